@@ -1,0 +1,126 @@
+//! Taut-cable dynamics of the offset quadrotor–load system (paper eq. 7-11,
+//! as corrected in `equations.md` §2), evaluated in closed form.
+//!
+//! The paper's coupled form `A [ẍ_L + g e3; Ω̇] = G u∥ + d + [0; M − Ω × JΩ]` is equivalent
+//! to the Newton–Euler form with the tension `T` as the constraint force:
+//!
+//! ```text
+//! m_Q a_Q = f b3 − m_Q g e3 + T q          (quadrotor, force at S)
+//! J Ω̇ + Ω × JΩ = M + T ρ,  ρ = r × q_b    (moment of T q about the CoM, q_b = Rᵀq)
+//! m_L a_L = −T q − m_L g e3                (load)
+//! q · (a_L − a_S) = −L |q̇|²               (second derivative of |x_L − x_S| = L)
+//! ```
+//!
+//! with `a_S = a_Q + R (hat(Ω)² + hat(Ω̇)) r`. Eliminating gives `T` in closed form with the
+//! effective inverse mass `1/m_L + 1/m_Q + ρᵀJ⁻¹ρ > 0`, so the step needs no linear solve.
+
+use crate::math::e3;
+use crate::params::Params;
+use crate::state::TautState;
+use nalgebra::Vector3;
+
+/// The time derivative of a taut state and the cable tension.
+///
+/// The derivative is returned in the same structure as the state: `x_l` holds `ẋ_L = v_L`,
+/// `v_l` holds `ẍ_L`, `q` holds `q̇ = ω × q`, `omega` holds `ω̇ = q × q̈`, `rot` holds
+/// `Ṙ = R hat(Ω)` and `big_omega` holds `Ω̇` (body). `thrust` is `f` (N, along `b3 = R e3`),
+/// `moment` is `M` (N m, body). The tension `T` (N) is positive when the cable pulls;
+/// negative means a real cable would go slack.
+#[inline]
+pub fn taut_derivative(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>) -> (TautState, f64) {
+    let g = p.gravity;
+    let r = &p.offset;
+    let q = &s.q;
+    let b3 = s.rot.column(2).into_owned();
+    let q_b = s.rot.transpose() * q;
+    let rho = r.cross(&q_b);
+    let q_dot = s.omega.cross(q);
+
+    // Free angular acceleration (without the cable) and the centripetal term at S.
+    let j_rho = p.inertia_inv * rho;
+    let alpha0 = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)));
+    let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
+
+    let inv_mass = 1.0 / p.load_mass + 1.0 / p.quad_mass + rho.dot(&j_rho);
+    let tension = (p.cable_length * q_dot.norm_squared()
+        - thrust * q.dot(&b3) / p.quad_mass
+        - q_b.dot(&centripetal)
+        - rho.dot(&alpha0))
+        / inv_mass;
+
+    let big_omega_dot = alpha0 + j_rho * tension;
+    let a_l = -q * (tension / p.load_mass) - g * e3();
+    let a_q = (b3 * thrust + q * tension) / p.quad_mass - g * e3();
+    let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
+    let q_ddot = (a_l - a_s) / p.cable_length;
+
+    let d = TautState {
+        x_l: s.v_l,
+        v_l: a_l,
+        q: q_dot,
+        omega: q.cross(&q_ddot),
+        rot: s.rot * crate::math::hat(&s.big_omega),
+        big_omega: big_omega_dot,
+    };
+    (d, tension)
+}
+
+/// Cable tension `T` (N) for the given state and input; see [`taut_derivative`].
+#[inline]
+pub fn tension(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>) -> f64 {
+    taut_derivative(p, s, thrust, moment).1
+}
+
+/// Total mechanical energy (J): `½ m_Q |v_Q|² + ½ Ωᵀ J Ω + ½ m_L |v_L|² + g (m_Q z_Q + m_L z_L)`.
+pub fn energy(p: &Params, s: &TautState) -> f64 {
+    let v_q = s.quad_velocity(p);
+    let x_q = s.quad_position(p);
+    0.5 * p.quad_mass * v_q.norm_squared()
+        + 0.5 * s.big_omega.dot(&(p.inertia * s.big_omega))
+        + 0.5 * p.load_mass * s.v_l.norm_squared()
+        + p.gravity * (p.quad_mass * x_q.z + p.load_mass * s.x_l.z)
+}
+
+/// Total linear momentum `m_Q v_Q + m_L v_L`, kg m/s, world.
+pub fn linear_momentum(p: &Params, s: &TautState) -> Vector3<f64> {
+    p.quad_mass * s.quad_velocity(p) + p.load_mass * s.v_l
+}
+
+/// Total angular momentum about the world point `point` (m), kg m²/s, world:
+/// the two translational parts plus the quadrotor's spin `R J Ω`.
+pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vector3<f64> {
+    let x_q = s.quad_position(p) - point;
+    let x_l = s.x_l - point;
+    p.quad_mass * x_q.cross(&s.quad_velocity(p))
+        + p.load_mass * x_l.cross(&s.v_l)
+        + s.rot * (p.inertia * s.big_omega)
+}
+
+#[cfg(test)]
+mod tests {
+    //! Equilibria of equations.md §2 ("Checks any implementation should pass").
+    use super::*;
+    use nalgebra::Matrix3;
+
+    fn amax(d: &TautState) -> f64 {
+        d.to_array().iter().fold(0.0f64, |m, x| m.max(x.abs()))
+    }
+
+    #[test]
+    fn hanging_at_rest_with_offset_along_b3_is_an_equilibrium_with_tension_m_l_g() {
+        let p = Params::new(0.5, 0.087, Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 4e-4)), 1.0, Vector3::new(0.0, 0.0, -0.05), 9.81).unwrap();
+        let s = TautState::hover(Vector3::new(0.3, -1.0, 2.0), 0.7);
+        let (d, t) = taut_derivative(&p, &s, p.total_mass() * p.gravity, &Vector3::zeros());
+        assert!(amax(&d) < 1e-14, "max |derivative| = {:e}", amax(&d));
+        assert!((t - p.load_mass * p.gravity).abs() < 1e-13, "T = {t}");
+    }
+
+    #[test]
+    fn the_paper_offset_hovers_with_the_trim_moment() {
+        let p = Params::paper();
+        let (f, m) = p.hover_input();
+        let (d, t) = taut_derivative(&p, &TautState::hover(Vector3::zeros(), 0.0), f, &m);
+        assert!(amax(&d) < 1e-13, "max |derivative| = {:e}", amax(&d));
+        assert!((t - p.load_mass * p.gravity).abs() < 1e-12, "T = {t}");
+    }
+}

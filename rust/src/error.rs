@@ -1,0 +1,59 @@
+//! The one error type of the crate.
+//!
+//! Every fallible entry point returns [`Result<T>`]. Messages name the field, the value
+//! and what was expected, so that the Python layer can pass them on unchanged
+//! (`cable_length must be finite and > 0, got -1`).
+
+use std::fmt;
+
+/// Errors raised by offsetquad.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Error {
+    /// An argument (parameter, state entry, input, option) is out of its domain.
+    #[error("{field} must be {expected}, got {value}")]
+    Invalid {
+        /// The argument's name, as the user spells it (`cable_length`, `state[3:6]`).
+        field: String,
+        /// The offending value, formatted.
+        value: String,
+        /// What was expected (`finite and > 0`).
+        expected: String,
+    },
+    /// The simulated state became non-finite or left the sane envelope.
+    #[error("simulation diverged at t = {time} s (step {step}): {reason}")]
+    Diverged {
+        /// Simulated time of the first bad step, s.
+        time: f64,
+        /// Index of the first bad step.
+        step: usize,
+        /// What went wrong.
+        reason: String,
+    },
+}
+
+/// Shorthand for `std::result::Result<T, offsetquad::Error>`.
+pub type Result<T> = std::result::Result<T, Error>;
+
+impl Error {
+    /// Builds [`Error::Invalid`] from anything printable.
+    pub fn invalid(field: impl Into<String>, value: impl fmt::Display, expected: impl Into<String>) -> Self {
+        Error::Invalid { field: field.into(), value: value.to_string(), expected: expected.into() }
+    }
+}
+
+/// Checks that `x` is finite and strictly positive.
+pub fn check_positive(field: &str, x: f64) -> Result<f64> {
+    if x.is_finite() && x > 0.0 {
+        Ok(x)
+    } else {
+        Err(Error::invalid(field, x, "finite and > 0"))
+    }
+}
+
+/// Checks that every entry of `xs` is finite.
+pub fn check_finite(field: &str, xs: &[f64]) -> Result<()> {
+    match xs.iter().position(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(i) => Err(Error::invalid(format!("{field}[{i}]"), xs[i], "finite")),
+    }
+}

@@ -1,0 +1,127 @@
+//! Hat/vee maps and helpers on SO(3) and S².
+//!
+//! `hat(a) b = a × b`; [`vee`] is its inverse on skew matrices.
+
+use nalgebra::{Matrix3, Vector3};
+
+/// The skew matrix of `a`: `hat(a) b = a × b`.
+#[inline]
+pub fn hat(a: &Vector3<f64>) -> Matrix3<f64> {
+    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+}
+
+/// The inverse of [`hat`], reading the skew part `(m - mᵀ)/2` of `m`.
+#[inline]
+pub fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
+    Vector3::new(
+        0.5 * (m[(2, 1)] - m[(1, 2)]),
+        0.5 * (m[(0, 2)] - m[(2, 0)]),
+        0.5 * (m[(1, 0)] - m[(0, 1)]),
+    )
+}
+
+/// World up, `e3`.
+#[inline]
+pub fn e3() -> Vector3<f64> {
+    Vector3::z()
+}
+
+/// Rotation by `angle` (rad) about world x.
+pub fn rot_x(angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    Matrix3::new(1.0, 0.0, 0.0, 0.0, c, -s, 0.0, s, c)
+}
+
+/// Rotation by `angle` (rad) about world z (a yaw).
+pub fn rot_z(angle: f64) -> Matrix3<f64> {
+    let (s, c) = angle.sin_cos();
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
+
+/// `‖RᵀR − I‖` (max-abs entry): how far `r` is from orthogonal.
+#[inline]
+pub fn orthogonality_error(r: &Matrix3<f64>) -> f64 {
+    (r.transpose() * r - Matrix3::identity()).amax()
+}
+
+/// Pulls a nearly orthogonal `r` back onto SO(3): the orthogonal polar factor, computed by
+/// Newton–Schulz iterations `R ← R (3I − RᵀR)/2` (quadratic convergence, no inverse).
+///
+/// Meant for the integrator, where `r` is within ~1e-8 of SO(3); farther away (error
+/// above 0.1) it falls back to [`nearest_rotation`].
+#[inline]
+pub fn reorthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
+    let mut x = *r;
+    for _ in 0..4 {
+        let e = x.transpose() * x - Matrix3::identity();
+        let err = e.amax();
+        if err > 0.1 {
+            return nearest_rotation(r).unwrap_or(x);
+        }
+        if err < 1e-16 {
+            break;
+        }
+        x -= 0.5 * x * e;
+    }
+    x
+}
+
+/// The rotation nearest to `m` in the Frobenius norm (SVD, with the sign of the smallest
+/// singular direction flipped when `det m < 0`). `None` if `m` is singular or not finite.
+pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
+    if !m.iter().all(|x| x.is_finite()) {
+        return None;
+    }
+    let svd = m.svd(true, true);
+    let (u, vt) = (svd.u?, svd.v_t?);
+    if svd.singular_values.min() <= 1e-12 * svd.singular_values.max().max(1e-300) {
+        return None;
+    }
+    let mut d = Matrix3::identity();
+    if (u * vt).determinant() < 0.0 {
+        // Flip the direction of the smallest singular value (nalgebra sorts them descending).
+        d[(2, 2)] = -1.0;
+    }
+    Some(u * d * vt)
+}
+
+/// Normalises `q` onto S² and removes the part of `omega` along it: the tangent
+/// projection used after every integration step (`|q| = 1`, `ω·q = 0`).
+#[inline]
+pub fn project_sphere(q: &Vector3<f64>, omega: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+    let qn = q / q.norm();
+    (qn, omega - qn * qn.dot(omega))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use approx::assert_relative_eq;
+
+    #[test]
+    fn hat_is_the_cross_product_and_vee_inverts_it() {
+        let a = Vector3::new(0.3, -1.2, 2.0);
+        let b = Vector3::new(-0.7, 0.4, 0.9);
+        assert_relative_eq!(hat(&a) * b, a.cross(&b), epsilon = 1e-15);
+        assert_relative_eq!(vee(&hat(&a)), a, epsilon = 1e-15);
+    }
+
+    #[test]
+    fn reorthonormalize_reaches_so3_and_agrees_with_the_svd_polar_factor() {
+        let r = rot_x(0.4) * rot_z(-1.1);
+        let perturbed = r + Matrix3::from_fn(|i, j| 1e-7 * ((i * 3 + j) as f64 - 4.0));
+        let a = reorthonormalize(&perturbed);
+        let b = nearest_rotation(&perturbed).unwrap();
+        assert!(orthogonality_error(&a) < 1e-15, "{}", orthogonality_error(&a));
+        assert_relative_eq!(a, b, epsilon = 1e-14);
+        assert!(a.determinant() > 0.0);
+    }
+
+    #[test]
+    fn nearest_rotation_refuses_singular_and_fixes_reflections() {
+        assert!(nearest_rotation(&Matrix3::zeros()).is_none());
+        let refl = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
+        let r = nearest_rotation(&refl).unwrap();
+        assert_relative_eq!(r.determinant(), 1.0, epsilon = 1e-14);
+    }
+}

@@ -1,0 +1,149 @@
+//! Physical parameters of the quadrotor–cable–load system (Table I/II of the paper).
+
+use crate::error::{check_finite, check_positive, Error, Result};
+use nalgebra::{Matrix3, Vector3};
+
+/// Physical parameters, validated on construction. SI units throughout.
+///
+/// | field | meaning | unit / frame |
+/// |---|---|---|
+/// | `quad_mass` | quadrotor mass `m_Q` | kg |
+/// | `load_mass` | load mass `m_L` | kg |
+/// | `inertia` | quadrotor inertia `J` about its CoM (symmetric positive definite) | kg m², body |
+/// | `inertia_inv` | `J⁻¹`, kept so that the step never inverts | 1/(kg m²), body |
+/// | `cable_length` | cable length `L` | m |
+/// | `offset` | `r`, from the quadrotor CoM to the suspension point `S` | m, body |
+/// | `gravity` | `g`; gravity is `−g e3` | m/s² |
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Params {
+    /// Quadrotor mass `m_Q`, kg.
+    pub quad_mass: f64,
+    /// Load mass `m_L`, kg.
+    pub load_mass: f64,
+    /// Quadrotor inertia `J`, kg m², body frame.
+    pub inertia: Matrix3<f64>,
+    /// `J⁻¹`, body frame.
+    pub inertia_inv: Matrix3<f64>,
+    /// Cable length `L`, m.
+    pub cable_length: f64,
+    /// Offset `r` from the quadrotor CoM to the suspension point, m, body frame.
+    pub offset: Vector3<f64>,
+    /// Gravitational acceleration `g`, m/s² (gravity is `−g e3`).
+    pub gravity: f64,
+}
+
+/// Upper bound on any mass, length or inertia entry; beyond it a value is a unit slip.
+const ABSURD: f64 = 1e9;
+
+impl Params {
+    /// Validates and builds parameters.
+    ///
+    /// Masses, cable length and gravity must be finite and > 0; `inertia` symmetric
+    /// (to 1e-12 relative) and positive definite; `offset` finite (zero is the plain
+    /// slung-load model). Values above 1e9 are refused as unit slips.
+    pub fn new(
+        quad_mass: f64,
+        load_mass: f64,
+        inertia: Matrix3<f64>,
+        cable_length: f64,
+        offset: Vector3<f64>,
+        gravity: f64,
+    ) -> Result<Self> {
+        for (name, x) in [
+            ("quad_mass", quad_mass),
+            ("load_mass", load_mass),
+            ("cable_length", cable_length),
+            ("gravity", gravity),
+        ] {
+            check_positive(name, x)?;
+            if x > ABSURD {
+                return Err(Error::invalid(name, x, format!("<= {ABSURD:e} (SI units)")));
+            }
+        }
+        check_finite("inertia", inertia.as_slice())?;
+        check_finite("offset", offset.as_slice())?;
+        if offset.amax() > ABSURD {
+            return Err(Error::invalid("offset", fmt_vec(offset.as_slice()), format!("entries <= {ABSURD:e} m")));
+        }
+        let scale = inertia.amax();
+        if (inertia - inertia.transpose()).amax() > 1e-12 * scale {
+            return Err(Error::invalid("inertia", fmt_vec(inertia.as_slice()), "a symmetric 3x3 matrix"));
+        }
+        let inertia = 0.5 * (inertia + inertia.transpose());
+        let chol = inertia.cholesky().ok_or_else(|| {
+            Error::invalid("inertia", fmt_vec(inertia.as_slice()), "positive definite (all principal moments > 0)")
+        })?;
+        if scale > ABSURD {
+            return Err(Error::invalid("inertia", scale, format!("entries <= {ABSURD:e} kg m^2")));
+        }
+        let inertia_inv = chol.inverse();
+        Ok(Params { quad_mass, load_mass, inertia, inertia_inv, cable_length, offset, gravity })
+    }
+
+    /// Table II of the paper: `m_Q = 0.5`, `m_L = 0.087`, `J = diag(2.32, 2.32, 0.4)·1e-3`,
+    /// `L = 1`, `r = (0.05, 0.05, −0.05)`, `g = 9.81`.
+    pub fn paper() -> Self {
+        Self::new(
+            0.5,
+            0.087,
+            Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 0.4e-3)),
+            1.0,
+            Vector3::new(0.05, 0.05, -0.05),
+            9.81,
+        )
+        .expect("the paper's parameters are valid")
+    }
+
+    /// The same parameters with another offset `r` (body frame, m).
+    pub fn with_offset(&self, offset: Vector3<f64>) -> Result<Self> {
+        Self::new(self.quad_mass, self.load_mass, self.inertia, self.cable_length, offset, self.gravity)
+    }
+
+    /// `m_Q + m_L`, kg.
+    #[inline]
+    pub fn total_mass(&self) -> f64 {
+        self.quad_mass + self.load_mass
+    }
+
+    /// The hover input for the load hanging still below the suspension point with the
+    /// quadrotor level: thrust `(m_Q + m_L) g` (N) and the trim moment `m_L g (r × e3)`
+    /// (N m, body) that cancels the tension's moment about the CoM.
+    pub fn hover_input(&self) -> (f64, Vector3<f64>) {
+        (self.total_mass() * self.gravity, self.load_mass * self.gravity * self.offset.cross(&Vector3::z()))
+    }
+}
+
+/// Formats a slice as `[a, b, c]` for error messages.
+pub(crate) fn fmt_vec(xs: &[f64]) -> String {
+    let parts: Vec<String> = xs.iter().map(|x| format!("{x}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn paper_parameters_are_table_two() {
+        let p = Params::paper();
+        assert_eq!(p.quad_mass, 0.5);
+        assert_eq!(p.load_mass, 0.087);
+        assert!((p.inertia * p.inertia_inv - Matrix3::identity()).amax() < 1e-12);
+    }
+
+    #[test]
+    fn bad_parameters_name_the_field_and_the_value() {
+        let j = Matrix3::identity();
+        let e = Params::new(0.5, 0.1, j, -1.0, Vector3::zeros(), 9.81).unwrap_err();
+        assert_eq!(e.to_string(), "cable_length must be finite and > 0, got -1");
+        let e = Params::new(f64::NAN, 0.1, j, 1.0, Vector3::zeros(), 9.81).unwrap_err();
+        assert!(e.to_string().starts_with("quad_mass"), "{e}");
+        let bad_j = Matrix3::from_diagonal(&Vector3::new(1.0, -1.0, 1.0));
+        let e = Params::new(0.5, 0.1, bad_j, 1.0, Vector3::zeros(), 9.81).unwrap_err();
+        assert!(e.to_string().contains("positive definite"), "{e}");
+        let mut asym = j;
+        asym[(0, 1)] = 0.1;
+        let e = Params::new(0.5, 0.1, asym, 1.0, Vector3::zeros(), 9.81).unwrap_err();
+        assert!(e.to_string().contains("symmetric"), "{e}");
+    }
+}

@@ -1,0 +1,259 @@
+//! The taut and slack states and their flat 24-entry layouts.
+//!
+//! Taut layout: `x_L(3) v_L(3) q(3) omega(3) R(9, row-major) Omega(3)`.
+//! Slack layout: `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`.
+//! World frame for positions, velocities, `q` and `omega`; `R` maps body to world;
+//! `Omega` is in the body frame. SI units.
+
+use crate::error::{check_finite, Error, Result};
+use crate::math::{nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z};
+use crate::params::{fmt_vec, Params};
+use nalgebra::{Matrix3, Vector3};
+
+/// Number of entries of a flat state (taut or slack).
+pub const STATE_DIM: usize = 24;
+
+/// Tolerance of [`TautState::check_manifold`] used by the dynamics entry points:
+/// `| |q| − 1 |`, `|ω·q| / max(1, |ω|)` and `‖RᵀR − I‖` (max entry) must not exceed it.
+/// States produced by the integrator are within 1e-15; the looser bound lets a user's own
+/// integrator drift a little while still catching a wrong layout.
+pub const MANIFOLD_TOL: f64 = 1e-6;
+
+/// The taut-cable state on `TQ = T(R³ × S² × SO(3))`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TautState {
+    /// Load position `x_L`, m, world.
+    pub x_l: Vector3<f64>,
+    /// Load velocity `v_L`, m/s, world.
+    pub v_l: Vector3<f64>,
+    /// Cable direction `q ∈ S²`, from the suspension point to the load, world.
+    pub q: Vector3<f64>,
+    /// Cable angular velocity `ω` (`q̇ = ω × q`, `ω·q = 0`), rad/s, world.
+    pub omega: Vector3<f64>,
+    /// Quadrotor attitude `R ∈ SO(3)`, body to world.
+    pub rot: Matrix3<f64>,
+    /// Quadrotor angular velocity `Ω`, rad/s, body.
+    pub big_omega: Vector3<f64>,
+}
+
+/// The slack-cable state: load and quadrotor fly free (paper eq. 12-14).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SlackState {
+    /// Load position `x_L`, m, world.
+    pub x_l: Vector3<f64>,
+    /// Load velocity `v_L`, m/s, world.
+    pub v_l: Vector3<f64>,
+    /// Quadrotor CoM position `x_Q`, m, world.
+    pub x_q: Vector3<f64>,
+    /// Quadrotor CoM velocity `v_Q`, m/s, world.
+    pub v_q: Vector3<f64>,
+    /// Quadrotor attitude `R`, body to world.
+    pub rot: Matrix3<f64>,
+    /// Quadrotor angular velocity `Ω`, rad/s, body.
+    pub big_omega: Vector3<f64>,
+}
+
+#[inline]
+fn v3(a: &[f64], i: usize) -> Vector3<f64> {
+    Vector3::new(a[i], a[i + 1], a[i + 2])
+}
+
+#[inline]
+fn mat_row_major(a: &[f64], i: usize) -> Matrix3<f64> {
+    Matrix3::new(a[i], a[i + 1], a[i + 2], a[i + 3], a[i + 4], a[i + 5], a[i + 6], a[i + 7], a[i + 8])
+}
+
+#[inline]
+fn put3(out: &mut [f64], i: usize, v: &Vector3<f64>) {
+    out[i..i + 3].copy_from_slice(v.as_slice());
+}
+
+#[inline]
+fn put_mat(out: &mut [f64], i: usize, m: &Matrix3<f64>) {
+    for r in 0..3 {
+        for c in 0..3 {
+            out[i + 3 * r + c] = m[(r, c)];
+        }
+    }
+}
+
+/// Shared layout code for the two 24-entry states: four vectors, a matrix, a vector.
+macro_rules! flat_layout {
+    ($ty:ident, $a:ident, $b:ident, $c:ident, $d:ident) => {
+        impl $ty {
+            /// Reads the flat layout (`R` row-major). Panics if `a.len() < 24`; use
+            /// [`Self::from_slice`] for a checked read.
+            #[inline]
+            pub fn from_array(a: &[f64]) -> Self {
+                $ty { $a: v3(a, 0), $b: v3(a, 3), $c: v3(a, 6), $d: v3(a, 9), rot: mat_row_major(a, 12), big_omega: v3(a, 21) }
+            }
+
+            /// Reads the flat layout, checking the length and finiteness.
+            pub fn from_slice(a: &[f64]) -> Result<Self> {
+                if a.len() != STATE_DIM {
+                    return Err(Error::invalid("state", format!("length {}", a.len()), "24 entries"));
+                }
+                check_finite("state", a)?;
+                Ok(Self::from_array(a))
+            }
+
+            /// Writes the flat layout into `out[..24]`.
+            #[inline]
+            pub fn write_to(&self, out: &mut [f64]) {
+                put3(out, 0, &self.$a);
+                put3(out, 3, &self.$b);
+                put3(out, 6, &self.$c);
+                put3(out, 9, &self.$d);
+                put_mat(out, 12, &self.rot);
+                put3(out, 21, &self.big_omega);
+            }
+
+            /// The flat layout as an array.
+            #[inline]
+            pub fn to_array(&self) -> [f64; STATE_DIM] {
+                let mut out = [0.0; STATE_DIM];
+                self.write_to(&mut out);
+                out
+            }
+
+            /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
+            #[inline]
+            pub fn axpy(&self, h: f64, d: &Self) -> Self {
+                $ty {
+                    $a: self.$a + d.$a * h,
+                    $b: self.$b + d.$b * h,
+                    $c: self.$c + d.$c * h,
+                    $d: self.$d + d.$d * h,
+                    rot: self.rot + d.rot * h,
+                    big_omega: self.big_omega + d.big_omega * h,
+                }
+            }
+
+            /// True when every entry is finite.
+            #[inline]
+            pub fn is_finite(&self) -> bool {
+                self.$a.iter()
+                    .chain(self.$b.iter())
+                    .chain(self.$c.iter())
+                    .chain(self.$d.iter())
+                    .chain(self.rot.iter())
+                    .chain(self.big_omega.iter())
+                    .all(|x| x.is_finite())
+            }
+        }
+    };
+}
+
+flat_layout!(TautState, x_l, v_l, q, omega);
+flat_layout!(SlackState, x_l, v_l, x_q, v_q);
+
+impl TautState {
+    /// The load hanging still below the suspension point (`q = −e3`, everything at rest),
+    /// the quadrotor level with yaw `yaw` (rad) about world z. With
+    /// [`Params::hover_input`] this is an equilibrium.
+    pub fn hover(x_l: Vector3<f64>, yaw: f64) -> Self {
+        TautState {
+            x_l,
+            v_l: Vector3::zeros(),
+            q: -Vector3::z(),
+            omega: Vector3::zeros(),
+            rot: rot_z(yaw),
+            big_omega: Vector3::zeros(),
+        }
+    }
+
+    /// The initial state of the paper experiments (control.md §5): `x_L = (−1, −1, 1)`,
+    /// `q = (−1, 0, 0)` (cable horizontal), `R = R_x(30°)`, all velocities zero.
+    pub fn paper_initial() -> Self {
+        TautState {
+            x_l: Vector3::new(-1.0, -1.0, 1.0),
+            v_l: Vector3::zeros(),
+            q: Vector3::new(-1.0, 0.0, 0.0),
+            omega: Vector3::zeros(),
+            rot: rot_x(30f64.to_radians()),
+            big_omega: Vector3::zeros(),
+        }
+    }
+
+    /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
+    #[inline]
+    pub fn project(&self) -> Self {
+        let (q, omega) = project_sphere(&self.q, &self.omega);
+        TautState { q, omega, rot: reorthonormalize(&self.rot), ..*self }
+    }
+
+    /// Projects a state that may be far from the manifold (the `project=True` packing):
+    /// like [`Self::project`] but with the SVD polar factor, refusing a zero `q` or a
+    /// singular `R`.
+    pub fn project_far(&self) -> Result<Self> {
+        let n = self.q.norm();
+        if !(n > 1e-12) {
+            return Err(Error::invalid("q", fmt_vec(self.q.as_slice()), "a nonzero vector (it is normalised)"));
+        }
+        let rot = nearest_rotation(&self.rot)
+            .ok_or_else(|| Error::invalid("R", fmt_vec(self.rot.as_slice()), "a nonsingular 3x3 matrix near SO(3)"))?;
+        let (q, omega) = project_sphere(&self.q, &self.omega);
+        Ok(TautState { q, omega, rot, ..*self })
+    }
+
+    /// Checks that the state is finite and on the manifold to `tol` (see [`MANIFOLD_TOL`]).
+    pub fn check_manifold(&self, tol: f64) -> Result<()> {
+        if !self.is_finite() {
+            check_finite("state", &self.to_array())?;
+        }
+        let nq = self.q.norm();
+        if (nq - 1.0).abs() > tol {
+            return Err(Error::invalid("q (state[6:9])", format!("{} with norm {nq}", fmt_vec(self.q.as_slice())), format!("a unit vector (to {tol:e})")));
+        }
+        let dot = self.omega.dot(&self.q);
+        if dot.abs() > tol * self.omega.norm().max(1.0) {
+            return Err(Error::invalid("omega (state[9:12])", format!("omega.q = {dot}"), format!("perpendicular to q (to {tol:e})")));
+        }
+        let oe = orthogonality_error(&self.rot);
+        let det = self.rot.determinant();
+        if oe > tol || det < 0.0 {
+            return Err(Error::invalid("R (state[12:21])", format!("|R^T R - I| = {oe:e}, det = {det}"), format!("a rotation matrix (to {tol:e})")));
+        }
+        Ok(())
+    }
+
+    /// Quadrotor CoM position `x_Q = x_L − L q − R r` (eq. 1), m, world.
+    #[inline]
+    pub fn quad_position(&self, p: &Params) -> Vector3<f64> {
+        self.x_l - p.cable_length * self.q - self.rot * p.offset
+    }
+
+    /// Quadrotor CoM velocity `v_Q = v_L − L q̇ − R hat(Ω) r`, m/s, world.
+    #[inline]
+    pub fn quad_velocity(&self, p: &Params) -> Vector3<f64> {
+        self.v_l - p.cable_length * self.omega.cross(&self.q) - self.rot * self.big_omega.cross(&p.offset)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_flat_layout_round_trips_with_row_major_rotation() {
+        let a: Vec<f64> = (0..24).map(|i| i as f64 * 0.5 - 3.0).collect();
+        let s = TautState::from_slice(&a).unwrap();
+        assert_eq!(s.rot[(0, 1)], a[13]);
+        assert_eq!(s.rot[(1, 0)], a[15]);
+        assert_eq!(s.to_array().to_vec(), a);
+        let x = SlackState::from_array(&a);
+        assert_eq!(x.to_array().to_vec(), a);
+    }
+
+    #[test]
+    fn checks_refuse_off_manifold_states_and_name_the_field() {
+        let mut s = TautState::paper_initial();
+        assert!(s.check_manifold(1e-12).is_ok());
+        s.q *= 1.01;
+        let e = s.check_manifold(MANIFOLD_TOL).unwrap_err().to_string();
+        assert!(e.starts_with("q (state[6:9])"), "{e}");
+        let s2 = s.project_far().unwrap();
+        assert!(s2.check_manifold(1e-14).is_ok());
+        assert!(TautState::from_slice(&[0.0; 23]).is_err());
+    }
+}

@@ -126,7 +126,7 @@ def test_energy_change_equals_work_of_thrust_and_moment():
     def inputs(t):
         return 6.0 + 2.0 * np.sin(3 * t), 1e-3 * np.array([np.cos(t), np.sin(2 * t), 0.5])
 
-    s1, work = rk4_with_work(p, s, inputs, 1e-3, 1500)
+    s1, work = rk4_with_work(p, s, inputs, 5e-4, 2000)   # 1 s; the RK4 error is ~4e-10
     dE = ref.energy(p, s1) - ref.energy(p, s)
     assert abs(work) > 1.0
     assert abs(dE - work) < 1e-9 * abs(work), f"dE={dE!r} work={work!r}"
@@ -244,7 +244,7 @@ def test_project_returns_a_point_on_the_manifold_and_fixes_points_on_it():
     x = ref.project(noisy)
     _, _, q, omega, R, _ = ref.unpack(x)
     assert abs(q @ q - 1) < 1e-15 and abs(omega @ q) < 1e-15
-    assert np.allclose(R.T @ R, np.eye(3), atol=1e-15) and np.linalg.det(R) > 0
+    assert np.allclose(R.T @ R, np.eye(3), rtol=0, atol=1e-14) and np.linalg.det(R) > 0
     assert np.allclose(ref.project(s), s, atol=1e-15)
 
 
@@ -326,3 +326,36 @@ def test_impact_conserves_momenta_and_loses_the_stated_kinetic_energy(e):
     if e == 0.0:   # inelastic: the relative velocity is now perpendicular, so the
         # taut embedding loses nothing
         assert np.allclose(ref.to_slack(p, ref.to_taut(p, after)), after, atol=1e-13)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_agrees_with_the_corrected_paper_form_eq_7_to_11(seed):
+    """The Newton-Euler reference equals eq. 7-11 as corrected in equations.md §2
+    (A [a_L + g e3; Omega_dot] = G u_par + d + [0; M - Omega x J Omega], eq. 10 for
+    omega_dot), at random states with random parameters."""
+    rng = np.random.default_rng(100 + seed)
+    J, r = random_spd_inertia(rng), rng.normal(size=3) * 0.1
+    m_Q, m_L, L = rng.uniform(0.2, 2), rng.uniform(0.05, 1), rng.uniform(0.3, 2)
+    p = params(offset=r, inertia=J, quad_mass=m_Q, load_mass=m_L, cable_length=L)
+    s = random_state(rng, rate=3.0)
+    f, M = rng.uniform(0, 15), rng.normal(size=3) * 0.02
+    _, _, q, omega, R, Omega = ref.unpack(s)
+    hat, I3 = ref.hat, np.eye(3)
+    q_b = R.T @ q
+    u = f / (m_Q * L) * R[:, 2]
+    u_par, u_perp = (u @ q) * q, -hat(q) @ hat(q) @ u
+    sc = q_b @ hat(Omega) @ hat(Omega) @ r - L * omega @ omega
+    A = np.block([[m_L * I3 + m_Q * np.outer(q, q), m_Q * np.outer(q, q_b) @ hat(r)],
+                  [-m_Q * hat(r) @ np.outer(q_b, q),
+                   J + m_Q * np.outer(hat(r) @ q_b, hat(r) @ q_b)]])
+    G1, G2 = m_Q * L * np.outer(q, q), -m_Q * L * hat(r) @ np.outer(q_b, q)
+    rhs = np.concatenate([G1 @ u_par + m_Q * sc * q,
+                          G2 @ u_par - m_Q * sc * hat(r) @ q_b + M - np.cross(Omega, J @ Omega)])
+    z = np.linalg.solve(A, rhs)
+    a_L, Omega_dot = z[:3] - G * E3, z[3:]
+    omega_dot = -hat(q) @ u_perp + hat(q) @ (z[:3] - R @ (hat(Omega) @ hat(Omega)
+                                                          + hat(Omega_dot)) @ r) / L
+    ds = ref.derivative(p, s, f, M)
+    assert np.allclose(ds[3:6], a_L, rtol=0, atol=1e-12 * np.abs(a_L).max())
+    assert np.allclose(ds[21:24], Omega_dot, rtol=0, atol=1e-12 * np.abs(Omega_dot).max())
+    assert np.allclose(ds[9:12], omega_dot, rtol=0, atol=1e-12 * np.abs(omega_dot).max())

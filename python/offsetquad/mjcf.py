@@ -57,23 +57,25 @@ _E3 = np.array([0.0, 0.0, 1.0])
 
 
 def _params(p):
-    """(m_Q, m_L, J 3x3, L, r, g) from a params object, validated."""
+    """(m_Q, m_L, J 3x3, L, r, g) from a params object (or a dict), validated."""
+    get = p.__getitem__ if isinstance(p, dict) else (lambda name: getattr(p, name))
     values = {}
     for name in ("quad_mass", "load_mass", "cable_length", "gravity"):
-        v = float(getattr(p, name))
+        v = float(get(name))
         if not (np.isfinite(v) and v > 0):
             raise ValueError(f"{name} must be finite and > 0, got {v!r}")
         values[name] = v
-    J = np.asarray(p.inertia, dtype=float)
+    J = np.asarray(get("inertia"), dtype=float)
     if J.shape == (3,):
         J = np.diag(J)
     if J.shape != (3, 3) or not np.all(np.isfinite(J)):
-        raise ValueError(f"inertia must be 3 finite principal moments or a 3x3 matrix, got {p.inertia!r}")
+        raise ValueError("inertia must be 3 finite principal moments or a 3x3 matrix (kg m²), "
+                         f"got {J.tolist()!r}")
     if not np.allclose(J, J.T, rtol=1e-12, atol=0) or np.linalg.eigvalsh(J).min() <= 0:
         raise ValueError(f"inertia must be symmetric positive definite, got {J.tolist()!r}")
-    r = np.asarray(p.offset, dtype=float)
+    r = np.asarray(get("offset"), dtype=float)
     if r.shape != (3,) or not np.all(np.isfinite(r)):
-        raise ValueError(f"offset must be 3 finite numbers (body frame, m), got {p.offset!r}")
+        raise ValueError(f"offset must be 3 finite numbers (body frame, m), got {r.tolist()!r}")
     return (values["quad_mass"], values["load_mass"], 0.5 * (J + J.T),
             values["cable_length"], r, values["gravity"])
 
@@ -92,7 +94,7 @@ def model_xml(p, dt: float = 1e-4, integrator: str = "RK4") -> str:
         raise ValueError(f"dt must be finite and > 0 (s), got {dt!r}")
     c = m_l * L * L  # the decoupled spin inertia, see the module docstring
     return f"""<mujoco model="offsetquad">
-  <compiler angle="radian" balanceinertia="true"/>
+  <compiler balanceinertia="true"/>
   <option timestep="{_num(dt)}" integrator="{integrator}" gravity="0 0 {_num(-g)}">
     <flag contact="disable" energy="enable"/>
   </option>
@@ -127,7 +129,7 @@ def build_model(p, dt: float = 1e-4, integrator: str = "RK4"):
     """
     import mujoco
 
-    m_q, m_l, J, L, r, g = _params(p)
+    _, m_l, J, L, _, _ = _params(p)
     model = mujoco.MjModel.from_xml_string(model_xml(p, dt, integrator))
     quad, load = model.body("quad").id, model.body("load").id
     # Exact J: MuJoCo stores principal moments and the principal-to-body rotation.
@@ -138,6 +140,10 @@ def build_model(p, dt: float = 1e-4, integrator: str = "RK4"):
     mujoco.mju_mat2Quat(quat, axes.ravel())
     model.body_inertia[quad] = moments
     model.body_iquat[quad] = quat
+    # The compiler flags a body whose inertial frame is its body frame (as for a diagonal
+    # J) and kinematics then ignores body_iquat, which now may differ: clear the flag.
+    if hasattr(model, "body_sameframe"):   # MuJoCo >= 3.1
+        model.body_sameframe[quad] = mujoco.mjtSameFrame.mjSAMEFRAME_NONE
     # Point-mass load: no inertia across the rod (see the module docstring).
     model.body_inertia[load] = (0.0, 0.0, m_l * L * L)
     model.body_iquat[load] = (1.0, 0.0, 0.0, 0.0)

@@ -28,7 +28,11 @@
 //!
 //! Nothing on the stepping path allocates; everything is `f64`.
 
+pub mod batch;
 pub mod dynamics;
+pub mod flatness;
+pub mod jet;
+pub mod trajectory;
 pub mod error;
 pub mod integrate;
 pub mod math;

@@ -187,7 +187,7 @@ impl TautState {
     /// singular `R`.
     pub fn project_far(&self) -> Result<Self> {
         let n = self.q.norm();
-        if !(n > 1e-12) {
+        if n.is_nan() || n <= 1e-12 {
             return Err(Error::invalid("q", fmt_vec(self.q.as_slice()), "a nonzero vector (it is normalised)"));
         }
         let rot = nearest_rotation(&self.rot)

@@ -1,0 +1,38 @@
+"""offsetquad: a quadrotor carrying a load on a cable hung from an offset suspension point.
+
+Dynamics and geometric control of the system of Zeng & Sreenath, "Geometric Control of a
+Quadrotor with a Load Suspended from an Offset", with a Rust core. SI units; z up, gravity
+-g e3; ``R`` maps body to world; ``Omega`` is the body angular velocity; ``q`` is the unit
+vector from the suspension point to the load and ``omega`` its angular velocity (world).
+
+The taut state is the ``(24,)`` array ``x_L v_L q omega R(row-major) Omega``; every function
+that takes a state also takes a batch ``(N, 24)``.
+"""
+
+from __future__ import annotations
+
+from . import _core
+from ._core import (
+    angular_momentum,
+    derivative,
+    energy,
+    hover_state,
+    linear_momentum,
+    paper_initial_state,
+    quad_position,
+    quad_velocity,
+    step,
+    tension,
+)
+from .errors import DivergenceError, OffsetQuadError
+from .params import Params
+from .state import STATE_TOL, StateParts, state, unpack
+
+__version__ = "0.1.0"
+
+__all__ = [
+    "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
+    "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
+    "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
+    "unpack",
+]

@@ -1,0 +1,73 @@
+"""Packing and unpacking the 24-entry state.
+
+Taut layout: ``x_L(3) v_L(3) q(3) omega(3) R(9, row-major) Omega(3)``; slack layout:
+``x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)``. World frame, except ``Omega``
+(body); ``R`` maps body to world; SI units.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import numpy as np
+
+from . import _core
+
+__all__ = ["state", "unpack", "StateParts", "STATE_TOL"]
+
+#: Tolerance of :func:`state`: ``| |q| - 1 |``, ``|omega . q|`` and ``max|R^T R - I|``.
+STATE_TOL = 1e-9
+
+
+class StateParts(NamedTuple):
+    """The named fields of a taut state (arrays of shape (3,)/(3, 3), or (N, 3)/(N, 3, 3))."""
+
+    x_load: np.ndarray
+    """Load position x_L, m, world."""
+    v_load: np.ndarray
+    """Load velocity v_L, m/s, world."""
+    q: np.ndarray
+    """Unit cable direction from the suspension point to the load, world."""
+    omega: np.ndarray
+    """Cable angular velocity (q_dot = omega x q), rad/s, world."""
+    R: np.ndarray
+    """Quadrotor attitude, body to world."""
+    Omega: np.ndarray
+    """Quadrotor angular velocity, rad/s, body."""
+
+
+def _vec(name: str, x: object, shape: tuple) -> np.ndarray:
+    try:
+        a = np.asarray(x, dtype=float)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of real numbers of shape {shape}, got {x!r}") from None
+    if a.shape != shape:
+        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
+    return a
+
+
+def state(x_load, v_load, q, omega, R, Omega, project: bool = False) -> np.ndarray:
+    """Packs a taut state into the flat ``(24,)`` layout and checks it.
+
+    Checks (tolerance ``STATE_TOL`` = 1e-9): every entry finite, ``|q| = 1``,
+    ``omega . q = 0``, ``R`` in SO(3). With ``project=True`` the state is pulled onto the
+    manifold instead (q normalised, omega's part along q removed, R replaced by the nearest
+    rotation) and only a zero q or a singular R is refused.
+    """
+    parts = [
+        _vec("x_load", x_load, (3,)), _vec("v_load", v_load, (3,)), _vec("q", q, (3,)),
+        _vec("omega", omega, (3,)), _vec("R", R, (3, 3)).reshape(9), _vec("Omega", Omega, (3,)),
+    ]
+    return _core.check_state(np.concatenate(parts), STATE_TOL, project)
+
+
+def unpack(s) -> StateParts:
+    """Splits a ``(24,)`` or ``(N, 24)`` state into named fields (views, not copies)."""
+    a = np.asarray(s, dtype=float)
+    if a.shape[-1:] != (24,) or a.ndim not in (1, 2):
+        raise ValueError(f"state must have shape (24,) or (N, 24), got shape {a.shape}")
+    lead = a.shape[:-1]
+    return StateParts(
+        a[..., 0:3], a[..., 3:6], a[..., 6:9], a[..., 9:12],
+        a[..., 12:21].reshape(lead + (3, 3)), a[..., 21:24],
+    )

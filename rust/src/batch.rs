@@ -1,0 +1,175 @@
+//! Many systems at once on flat row-major buffers: `(N, 24)` states, `(N,)` thrusts,
+//! `(N, 3)` moments. Each system is independent, so the results are bit-identical to the
+//! single-system functions whatever the number of threads.
+
+use crate::dynamics::taut_derivative;
+use crate::error::{check_finite, Error, Result};
+use crate::integrate::step_taut;
+use crate::params::Params;
+use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Systems per parallel task: large enough to amortise scheduling, small enough to balance.
+const CHUNK: usize = 64;
+
+/// Inputs of a batch call, borrowed. `thrust` has `N` entries or 1 (shared); `moment` has
+/// `3N` entries or 3 (shared).
+#[derive(Clone, Copy)]
+pub struct Inputs<'a> {
+    /// Thrusts, N.
+    pub thrust: &'a [f64],
+    /// Moments, N m, body, row-major `(N, 3)`.
+    pub moment: &'a [f64],
+}
+
+impl Inputs<'_> {
+    fn check(&self, n: usize) -> Result<()> {
+        if self.thrust.len() != n && self.thrust.len() != 1 {
+            return Err(Error::invalid("thrust", format!("{} entries", self.thrust.len()), format!("a scalar or shape ({n},)")));
+        }
+        if self.moment.len() != 3 * n && self.moment.len() != 3 {
+            return Err(Error::invalid("moment", format!("{} entries", self.moment.len()), format!("shape (3,) or ({n}, 3)")));
+        }
+        check_finite("thrust", self.thrust)?;
+        check_finite("moment", self.moment)
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> (f64, Vector3<f64>) {
+        let f = if self.thrust.len() == 1 { self.thrust[0] } else { self.thrust[i] };
+        let j = if self.moment.len() == 3 { 0 } else { 3 * i };
+        (f, Vector3::new(self.moment[j], self.moment[j + 1], self.moment[j + 2]))
+    }
+}
+
+/// Reads and checks system `i` of a flat `(N, 24)` buffer (finite, on the manifold to
+/// [`MANIFOLD_TOL`]); errors name `state[i]`.
+pub fn read_state(states: &[f64], i: usize, batch: bool) -> Result<TautState> {
+    let s = TautState::from_array(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
+    s.check_manifold(MANIFOLD_TOL).map_err(|e| prefix(e, i, batch))?;
+    Ok(s)
+}
+
+fn prefix(e: Error, i: usize, batch: bool) -> Error {
+    match e {
+        Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("states[{i}]: {field}"), value, expected },
+        other => other,
+    }
+}
+
+fn check_output(field: &str, xs: &[f64], i: usize, batch: bool) -> Result<()> {
+    if xs.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        let at = if batch { format!("{field} of system {i}") } else { field.to_string() };
+        Err(Error::invalid(at, "a non-finite result", "inputs small enough not to overflow"))
+    }
+}
+
+/// Runs `body(i, out_row)` for every system, in parallel chunks when `parallel`, and
+/// returns the error of the lowest-index failing system (deterministic).
+fn for_each_system<F>(out: &mut [f64], width: usize, parallel: bool, body: F) -> Result<()>
+where
+    F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
+{
+    let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
+        for (k, row) in chunk.chunks_mut(width).enumerate() {
+            body(c * CHUNK + k, row)?;
+        }
+        Ok(())
+    };
+    if parallel {
+        let errs: Vec<Result<()>> = out.par_chunks_mut(width * CHUNK).enumerate().map(run_chunk).collect();
+        errs.into_iter().collect()
+    } else {
+        out.chunks_mut(width * CHUNK).enumerate().try_for_each(run_chunk)
+    }
+}
+
+fn count(states: &[f64]) -> Result<usize> {
+    if states.len() % STATE_DIM != 0 {
+        return Err(Error::invalid("states", format!("{} entries", states.len()), "shape (N, 24)"));
+    }
+    Ok(states.len() / STATE_DIM)
+}
+
+/// Taut derivatives of `N` systems into `out` `(N, 24)`.
+pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], parallel: bool) -> Result<()> {
+    let n = count(states)?;
+    u.check(n)?;
+    let batch = n > 1;
+    for_each_system(out, STATE_DIM, parallel, |i, row| {
+        let s = read_state(states, i, batch)?;
+        let (f, m) = u.get(i);
+        taut_derivative(p, &s, f, &m).0.write_to(row);
+        check_output("derivative", row, i, batch)
+    })
+}
+
+/// Tensions (N) of `N` systems into `out` `(N,)`.
+pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64]) -> Result<()> {
+    let n = count(states)?;
+    u.check(n)?;
+    for_each_system(out, 1, false, |i, row| {
+        let s = read_state(states, i, n > 1)?;
+        let (f, m) = u.get(i);
+        row[0] = taut_derivative(p, &s, f, &m).1;
+        check_output("tension", row, i, n > 1)
+    })
+}
+
+/// One RK4 step of `dt` seconds for each of `N` systems into `out` `(N, 24)`.
+pub fn step_many(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool) -> Result<()> {
+    crate::error::check_positive("dt", dt)?;
+    let n = count(states)?;
+    u.check(n)?;
+    for_each_system(out, STATE_DIM, parallel, |i, row| {
+        let s = read_state(states, i, n > 1)?;
+        let (f, m) = u.get(i);
+        step_taut(p, &s, f, &m, dt).write_to(row);
+        check_output("step", row, i, n > 1)
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    //! A batch equals the single-system path bit for bit, serial or parallel.
+    use super::*;
+    use crate::math::rot_x;
+
+    #[test]
+    fn batch_step_is_bit_identical_to_single_steps_in_any_mode() {
+        let p = Params::paper();
+        let n = 300;
+        let mut states = vec![0.0; n * STATE_DIM];
+        let mut thrust = vec![0.0; n];
+        for i in 0..n {
+            let mut s = TautState::paper_initial();
+            s.rot = rot_x(0.01 * i as f64);
+            s.big_omega = Vector3::new(0.1, -0.02 * i as f64, 0.3);
+            s.write_to(&mut states[i * STATE_DIM..]);
+            thrust[i] = 5.0 + 0.01 * i as f64;
+        }
+        let moment = [1e-3, -2e-3, 0.0];
+        let u = Inputs { thrust: &thrust, moment: &moment };
+        let mut a = vec![0.0; n * STATE_DIM];
+        let mut b = vec![0.0; n * STATE_DIM];
+        step_many(&p, &states, u, 1e-3, &mut a, false).unwrap();
+        step_many(&p, &states, u, 1e-3, &mut b, true).unwrap();
+        assert_eq!(a, b);
+        let one = step_taut(&p, &TautState::from_array(&states[7 * 24..]), thrust[7], &Vector3::new(1e-3, -2e-3, 0.0), 1e-3);
+        assert_eq!(&a[7 * 24..8 * 24], &one.to_array()[..]);
+    }
+
+    #[test]
+    fn the_first_bad_system_is_reported() {
+        let p = Params::paper();
+        let mut states: Vec<f64> = (0..3).flat_map(|_| TautState::paper_initial().to_array()).collect();
+        states[24 + 6] = 2.0; // q of system 1 not unit
+        states[48 + 6] = 3.0;
+        let mut out = vec![0.0; 72];
+        let e = step_many(&p, &states, Inputs { thrust: &[5.0], moment: &[0.0; 3] }, 1e-3, &mut out, true).unwrap_err();
+        assert!(e.to_string().starts_with("states[1]: q"), "{e}");
+    }
+}

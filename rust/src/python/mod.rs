@@ -1,0 +1,295 @@
+//! The Python binding layer: the only code that knows Python. It converts and checks
+//! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics.
+
+mod convert;
+mod errors;
+mod params;
+
+use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
+use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
+use crate::error::Error;
+use crate::state::{TautState, STATE_DIM};
+use convert::{array, float, vec3, Arr};
+use nalgebra::Vector3;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use params::PyParams;
+use pyo3::exceptions::PyValueError;
+use pyo3::prelude::*;
+
+/// Batches at least this large run in parallel with the GIL released.
+const PARALLEL_MIN: usize = 256;
+
+/// A state argument: `(24,)` (one system) or `(N, 24)` (a batch).
+struct States<'py> {
+    arr: Arr<'py>,
+    n: usize,
+    batch: bool,
+}
+
+fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>> {
+    let arr = array(obj, name)?;
+    let (n, batch) = match arr.shape.as_slice() {
+        [STATE_DIM] => (1, false),
+        [n, STATE_DIM] => (*n, true),
+        s => return Err(PyValueError::new_err(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s)))),
+    };
+    Ok(States { arr, n, batch })
+}
+
+/// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
+struct InputArgs {
+    thrust: Vec<f64>,
+    moment: Vec<f64>,
+}
+
+impl InputArgs {
+    fn read(thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>, st: &States<'_>) -> PyResult<Self> {
+        let thrust = match thrust.extract::<f64>() {
+            Ok(f) => vec![f],
+            Err(_) => {
+                let a = array(thrust, "thrust")?;
+                if !st.batch || a.shape != [st.n] {
+                    let want = if st.batch { format!("a number or shape ({},)", st.n) } else { "a number".to_string() };
+                    return Err(PyValueError::new_err(format!("thrust must be {want}, got shape {}", convert::shape_str(&a.shape))));
+                }
+                a.data().into_owned()
+            }
+        };
+        let m = array(moment, "moment")?;
+        let ok = m.shape == [3] || (st.batch && m.shape == [st.n, 3]);
+        if !ok {
+            let want = if st.batch { format!("shape (3,) or ({}, 3)", st.n) } else { "shape (3,)".to_string() };
+            return Err(PyValueError::new_err(format!("moment must have {want}, got shape {}", convert::shape_str(&m.shape))));
+        }
+        let moment = m.data().into_owned();
+        Ok(InputArgs { thrust, moment })
+    }
+
+    fn inputs(&self) -> Inputs<'_> {
+        Inputs { thrust: &self.thrust, moment: &self.moment }
+    }
+}
+
+/// Runs `f(states, out)` for a (24,)/(N, 24) output, in parallel without the GIL for big
+/// batches, and returns the array of the caller's shape.
+fn map_states<'py, F>(py: Python<'py>, st: &States<'py>, f: F) -> PyResult<Bound<'py, PyAny>>
+where
+    F: Fn(&[f64], &mut [f64], bool) -> crate::Result<()> + Send + Sync,
+{
+    let data = st.arr.data();
+    if !st.batch {
+        let mut out = [0.0; STATE_DIM];
+        f(&data, &mut out, false)?;
+        return Ok(PyArray1::from_slice(py, &out).into_any());
+    }
+    let out = PyArray2::<f64>::zeros(py, [st.n, STATE_DIM], false);
+    {
+        let mut rw = out.readwrite();
+        let buf = rw.as_slice_mut().expect("fresh arrays are contiguous");
+        let big = st.n >= PARALLEL_MIN;
+        let src: &[f64] = &data;
+        if big {
+            py.detach(|| f(src, buf, true))?;
+        } else {
+            f(src, buf, false)?;
+        }
+    }
+    Ok(out.into_any())
+}
+
+/// Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
+#[pyfunction]
+fn derivative<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    s: &Bound<'py, PyAny>,
+    thrust: &Bound<'py, PyAny>,
+    moment: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let st = states_arg(s, "state")?;
+    let u = InputArgs::read(thrust, moment, &st)?;
+    let p = p.get().inner;
+    map_states(py, &st, |x, out, par| derivative_many(&p, x, u.inputs(), out, par))
+}
+
+/// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
+#[pyfunction]
+fn step<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    s: &Bound<'py, PyAny>,
+    thrust: &Bound<'py, PyAny>,
+    moment: &Bound<'py, PyAny>,
+    dt: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let dt = float(dt, "dt")?;
+    let st = states_arg(s, "state")?;
+    let u = InputArgs::read(thrust, moment, &st)?;
+    let p = p.get().inner;
+    map_states(py, &st, |x, out, par| step_many(&p, x, u.inputs(), dt, out, par))
+}
+
+/// Cable tension T (N; positive pulls, negative means a real cable would go slack).
+#[pyfunction]
+fn tension<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    s: &Bound<'py, PyAny>,
+    thrust: &Bound<'py, PyAny>,
+    moment: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let st = states_arg(s, "state")?;
+    let u = InputArgs::read(thrust, moment, &st)?;
+    let p = p.get().inner;
+    let mut out = vec![0.0; st.n];
+    tension_many(&p, &st.arr.data(), u.inputs(), &mut out)?;
+    if st.batch {
+        Ok(PyArray1::from_vec(py, out).into_any())
+    } else {
+        Ok(out[0].into_pyobject(py)?.into_any())
+    }
+}
+
+/// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
+fn per_state_scalar<'py>(
+    py: Python<'py>,
+    st: &States<'py>,
+    f: impl Fn(&TautState) -> f64,
+) -> PyResult<Bound<'py, PyAny>> {
+    let data = st.arr.data();
+    let mut out = Vec::with_capacity(st.n);
+    for i in 0..st.n {
+        out.push(f(&read_state(&data, i, st.batch)?));
+    }
+    if st.batch {
+        Ok(PyArray1::from_vec(py, out).into_any())
+    } else {
+        Ok(out[0].into_pyobject(py)?.into_any())
+    }
+}
+
+/// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
+fn per_state_vec3<'py>(
+    py: Python<'py>,
+    st: &States<'py>,
+    f: impl Fn(&TautState) -> Vector3<f64>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let data = st.arr.data();
+    let mut out = Vec::with_capacity(3 * st.n);
+    for i in 0..st.n {
+        out.extend_from_slice(f(&read_state(&data, i, st.batch)?).as_slice());
+    }
+    let arr = PyArray1::from_vec(py, out);
+    if st.batch {
+        Ok(arr.reshape([st.n, 3])?.into_any())
+    } else {
+        Ok(arr.into_any())
+    }
+}
+
+/// Total mechanical energy, J (kinetic + potential, zero at z = 0).
+#[pyfunction]
+fn energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let p = p.get().inner;
+    per_state_scalar(py, &states_arg(s, "state")?, |x| energy_of(&p, x))
+}
+
+/// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame.
+#[pyfunction]
+fn quad_position<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let p = p.get().inner;
+    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_position(&p))
+}
+
+/// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
+#[pyfunction]
+fn quad_velocity<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let p = p.get().inner;
+    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_velocity(&p))
+}
+
+/// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
+#[pyfunction]
+fn linear_momentum<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+    let p = p.get().inner;
+    per_state_vec3(py, &states_arg(s, "state")?, |x| lin_mom(&p, x))
+}
+
+/// Total angular momentum about the world point `point` (m), kg m²/s, world frame.
+#[pyfunction]
+#[pyo3(signature = (p, s, point=None))]
+fn angular_momentum<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    s: &Bound<'py, PyAny>,
+    point: Option<&Bound<'py, PyAny>>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let p = p.get().inner;
+    let o = match point {
+        Some(x) => Vector3::from(vec3(x, "point")?),
+        None => Vector3::zeros(),
+    };
+    per_state_vec3(py, &states_arg(s, "state")?, |x| ang_mom(&p, x, &o))
+}
+
+/// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
+#[pyfunction]
+#[pyo3(signature = (p, x_load=None, yaw=0.0))]
+fn hover_state<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    x_load: Option<&Bound<'py, PyAny>>,
+    yaw: f64,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let _ = p.get();
+    let x = match x_load {
+        Some(x) => Vector3::from(vec3(x, "x_load")?),
+        None => Vector3::zeros(),
+    };
+    crate::error::check_finite("x_load", x.as_slice())?;
+    if !yaw.is_finite() {
+        return Err(Error::invalid("yaw", yaw, "finite").into());
+    }
+    Ok(PyArray1::from_slice(py, &TautState::hover(x, yaw).to_array()))
+}
+
+/// The initial state of the paper experiments (control.md §5).
+#[pyfunction]
+fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
+    PyArray1::from_slice(py, &TautState::paper_initial().to_array())
+}
+
+/// Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
+/// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
+#[pyfunction]
+#[pyo3(signature = (s, tol=1e-9, project=false))]
+fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: bool) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let a = array(s, "state")?;
+    if a.shape != [STATE_DIM] {
+        return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
+    }
+    let x = TautState::from_slice(&a.data())?;
+    let x = if project { x.project_far()? } else { x };
+    x.check_manifold(tol)?;
+    Ok(PyArray1::from_slice(py, &x.to_array()))
+}
+
+/// The compiled core of offsetquad.
+#[pymodule]
+fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<PyParams>()?;
+    m.add("STATE_DIM", STATE_DIM)?;
+    m.add("MANIFOLD_TOL", crate::state::MANIFOLD_TOL)?;
+    m.add_function(wrap_pyfunction!(derivative, m)?)?;
+    m.add_function(wrap_pyfunction!(step, m)?)?;
+    m.add_function(wrap_pyfunction!(tension, m)?)?;
+    m.add_function(wrap_pyfunction!(energy, m)?)?;
+    m.add_function(wrap_pyfunction!(quad_position, m)?)?;
+    m.add_function(wrap_pyfunction!(quad_velocity, m)?)?;
+    m.add_function(wrap_pyfunction!(linear_momentum, m)?)?;
+    m.add_function(wrap_pyfunction!(angular_momentum, m)?)?;
+    m.add_function(wrap_pyfunction!(hover_state, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_initial_state, m)?)?;
+    m.add_function(wrap_pyfunction!(check_state, m)?)?;
+    Ok(())
+}

@@ -1,0 +1,222 @@
+//! Desired load trajectories x_L^d(t) (the flat output of Lemma 1) with analytic
+//! derivatives up to order 6, as the flat map of control.md §1 needs them.
+//!
+//! World frame, z up; positions in m, the k-th derivative in m/sᵏ; t in s.
+use core::f64::consts::{FRAC_PI_2, TAU};
+use nalgebra::Vector3;
+
+/// A desired load trajectory (world frame).
+pub trait Trajectory: Send + Sync {
+    /// `[x_L^d, ẋ_L^d, ẍ_L^d, …, x_L^d⁽⁶⁾]` at time `t` (s): world frame, m/sᵏ.
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7];
+
+    /// Desired heading b1d (world frame, unit, not parallel to e3) at `t`; e1 = yaw 0
+    /// (eq. 42). The flat map treats it as constant over the jet (its derivatives are
+    /// not used).
+    fn yaw_direction(&self, _t: f64) -> Vector3<f64> {
+        Vector3::x()
+    }
+}
+
+impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        (**self).derivatives(t)
+    }
+    fn yaw_direction(&self, t: f64) -> Vector3<f64> {
+        (**self).yaw_direction(t)
+    }
+}
+
+impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        (**self).derivatives(t)
+    }
+    fn yaw_direction(&self, t: f64) -> Vector3<f64> {
+        (**self).yaw_direction(t)
+    }
+}
+
+/// `d^k/dt^k sin(w t + φ) = wᵏ sin(w t + φ + kπ/2)`, k = 0..=6.
+fn sin_derivatives(w: f64, phase: f64, t: f64) -> [f64; 7] {
+    core::array::from_fn(|k| w.powi(k as i32) * (w * t + phase + k as f64 * FRAC_PI_2).sin())
+}
+
+/// The circle of eq. 41 in the horizontal plane:
+/// `x_L^d(t) = center + [−A cos wt, A sin wt, 0]`, `w = 2π f`.
+///
+/// `center` is the geometric centre (world, m). The paper's eq. 41,
+/// `[A(1 − cos wt), A sin wt, A_z]`, is `center = (A, 0, A_z)`: that is what
+/// [`Circle::new`] and [`Circle::eq41`] build, and it starts at `(0, 0, A_z)`.
+/// `frequency = 0` holds the start point `center − A e1`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Circle {
+    /// Radius A, m.
+    pub radius: f64,
+    /// Revolutions per second f, Hz (w = 2π f rad/s); 0 holds the start point.
+    pub frequency: f64,
+    /// Geometric centre of the circle, world frame, m.
+    pub center: Vector3<f64>,
+}
+
+impl Circle {
+    /// Eq. 41 with `A_x = A_y = radius`, `A_z = 0`: starts at the origin.
+    pub fn new(radius: f64, frequency: f64) -> Self {
+        Self::eq41(radius, frequency, 0.0)
+    }
+
+    /// Eq. 41 with `A_x = A_y = radius` (m), frequency f (Hz), height `A_z` (m).
+    pub fn eq41(radius: f64, frequency: f64, altitude: f64) -> Self {
+        Circle {
+            radius,
+            frequency,
+            center: Vector3::new(radius, 0.0, altitude),
+        }
+    }
+}
+
+impl Trajectory for Circle {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        let w = TAU * self.frequency;
+        // −A cos wt = A sin(wt − π/2)
+        let x = sin_derivatives(w, -FRAC_PI_2, t);
+        let y = sin_derivatives(w, 0.0, t);
+        let mut d: [Vector3<f64>; 7] =
+            core::array::from_fn(|k| Vector3::new(x[k], y[k], 0.0) * self.radius);
+        d[0] += self.center;
+        d
+    }
+}
+
+/// Holding still at `point` (world, m): all derivatives zero.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Hover {
+    /// Load position, world frame, m.
+    pub point: Vector3<f64>,
+}
+
+impl Trajectory for Hover {
+    fn derivatives(&self, _t: f64) -> [Vector3<f64>; 7] {
+        let mut d = [Vector3::zeros(); 7];
+        d[0] = self.point;
+        d
+    }
+}
+
+/// A Lissajous curve, per axis `x_i(t) = center_i + a_i sin(2π f_i t + φ_i)`.
+/// A figure eight is `f = (f, 2f, 0)`, see [`Lissajous::figure8`].
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Lissajous {
+    /// Centre, world frame, m.
+    pub center: Vector3<f64>,
+    /// Amplitudes a_i per world axis, m.
+    pub amplitude: Vector3<f64>,
+    /// Frequencies f_i per world axis, Hz.
+    pub frequency: Vector3<f64>,
+    /// Phases φ_i per world axis, rad.
+    pub phase: Vector3<f64>,
+}
+
+impl Lissajous {
+    /// Horizontal figure eight through `center` at t = 0: `x = a sin wt`,
+    /// `y = (a/2) sin 2wt`, `w = 2π f` (a in m, f in Hz).
+    pub fn figure8(center: Vector3<f64>, amplitude: f64, frequency: f64) -> Self {
+        Lissajous {
+            center,
+            amplitude: Vector3::new(amplitude, 0.5 * amplitude, 0.0),
+            frequency: Vector3::new(frequency, 2.0 * frequency, 0.0),
+            phase: Vector3::zeros(),
+        }
+    }
+}
+
+impl Trajectory for Lissajous {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        let axes: [[f64; 7]; 3] =
+            core::array::from_fn(|i| sin_derivatives(TAU * self.frequency[i], self.phase[i], t));
+        let mut d: [Vector3<f64>; 7] = core::array::from_fn(|k| {
+            Vector3::new(axes[0][k], axes[1][k], axes[2][k]).component_mul(&self.amplitude)
+        });
+        d[0] += self.center;
+        d
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! Each analytic derivative is the central finite difference of the one below it.
+    use super::*;
+    use approx::assert_relative_eq;
+
+    /// Max over k = 1..=6 and a few t of |x⁽ᵏ⁾ − FD(x⁽ᵏ⁻¹⁾)|, relative to max(1, |x⁽ᵏ⁾|).
+    fn fd_mismatch(traj: &dyn Trajectory) -> f64 {
+        let h = 1e-5;
+        let mut worst: f64 = 0.0;
+        for &t in &[0.0, 0.37, 1.9, 4.2] {
+            let (dp, d0, dm) = (
+                traj.derivatives(t + h),
+                traj.derivatives(t),
+                traj.derivatives(t - h),
+            );
+            for k in 1..7 {
+                let fd = (dp[k - 1] - dm[k - 1]) / (2.0 * h);
+                worst = worst.max((fd - d0[k]).norm() / d0[k].norm().max(1.0));
+            }
+        }
+        worst
+    }
+
+    #[test]
+    fn circle_is_eq41() {
+        let c = Circle::new(3.0, 0.3);
+        let w = TAU * 0.3;
+        for &t in &[0.0, 0.5, 2.0] {
+            let x = c.derivatives(t)[0];
+            let eq41 = Vector3::new(3.0 * (1.0 - (w * t).cos()), 3.0 * (w * t).sin(), 0.0);
+            assert_relative_eq!(x, eq41, epsilon = 1e-14);
+        }
+        assert_relative_eq!(c.derivatives(0.0)[0], Vector3::zeros(), epsilon = 1e-15);
+        // Centripetal acceleration A w² toward the centre.
+        let d = c.derivatives(1.1);
+        assert_relative_eq!(d[2], (c.center - d[0]) * w * w, epsilon = 1e-12);
+        assert_eq!(c.yaw_direction(1.0), Vector3::x());
+    }
+
+    #[test]
+    fn circle_derivatives_match_finite_differences() {
+        let e = fd_mismatch(&Circle::eq41(3.0, 0.3, 1.5));
+        assert!(e < 1e-8, "circle FD mismatch {e:e} (bound 1e-8)");
+    }
+
+    #[test]
+    fn circle_at_zero_frequency_holds_the_start() {
+        let c = Circle::eq41(3.0, 0.0, 2.0);
+        for &t in &[0.0, 10.0] {
+            let d = c.derivatives(t);
+            assert_relative_eq!(d[0], Vector3::new(0.0, 0.0, 2.0), epsilon = 1e-15);
+            for k in 1..7 {
+                assert_eq!(d[k], Vector3::zeros());
+            }
+        }
+    }
+
+    #[test]
+    fn hover_is_still() {
+        let p = Vector3::new(1.0, -2.0, 3.0);
+        let d = Hover { point: p }.derivatives(5.0);
+        assert_eq!(d[0], p);
+        assert!(d[1..].iter().all(|v| *v == Vector3::zeros()));
+    }
+
+    #[test]
+    fn lissajous_derivatives_match_finite_differences() {
+        let mut l = Lissajous::figure8(Vector3::new(0.0, 0.0, 1.0), 2.0, 0.2);
+        assert_relative_eq!(l.derivatives(0.0)[0], l.center, epsilon = 1e-15);
+        l.frequency.z = 0.1;
+        l.amplitude.z = 0.5;
+        l.phase = Vector3::new(0.1, 0.2, 0.3);
+        let e = fd_mismatch(&l);
+        assert!(e < 1e-8, "lissajous FD mismatch {e:e} (bound 1e-8)");
+        let shared: std::sync::Arc<dyn Trajectory> = std::sync::Arc::new(l);
+        assert_eq!(shared.derivatives(0.4), l.derivatives(0.4));
+    }
+}

@@ -29,6 +29,7 @@
 //! Nothing on the stepping path allocates; everything is `f64`.
 
 pub mod batch;
+pub mod control;
 pub mod dynamics;
 pub mod flatness;
 pub mod jet;
@@ -37,6 +38,7 @@ pub mod error;
 pub mod integrate;
 pub mod math;
 pub mod params;
+pub mod sim;
 pub mod state;
 
 #[cfg(feature = "python")]

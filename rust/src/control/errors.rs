@@ -1,0 +1,73 @@
+//! The geometric configuration errors of the paper (eq. 19-22, control.md §2).
+
+use crate::math::vee;
+use nalgebra::{Matrix3, Vector3};
+
+/// All tracking errors of one control evaluation. World frame for the load errors, body
+/// frame for the attitude errors; SI units.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct TrackingErrors {
+    /// Load position error `e_x = x_L − x_L^d` (eq. 22), m.
+    pub e_x: Vector3<f64>,
+    /// Load velocity error `e_v = v_L − v_L^d` (eq. 22), m/s.
+    pub e_v: Vector3<f64>,
+    /// Load-attitude error `e_q = q̂² q_c` (eq. 21), against the commanded `q_c`.
+    pub e_q: Vector3<f64>,
+    /// Load-attitude rate error `e_q̇ = q̇ − (q_c × q̇_d) × q` (eq. 21), 1/s.
+    pub e_qdot: Vector3<f64>,
+    /// Attitude error `e_R = ½ vee(R_cᵀR − RᵀR_c)` (eq. 20), against the commanded `R_c`.
+    pub e_r: Vector3<f64>,
+    /// Angular-velocity error `e_Ω = Ω − RᵀR_c Ω_c` (eq. 20), rad/s, body.
+    pub e_omega: Vector3<f64>,
+}
+
+/// Attitude error `e_R = ½ vee(R_dᵀR − RᵀR_d)` (eq. 20).
+#[inline]
+pub fn attitude_error(rot: &Matrix3<f64>, rot_d: &Matrix3<f64>) -> Vector3<f64> {
+    let m = rot_d.transpose() * rot - rot.transpose() * rot_d;
+    // vee reads the skew part (m − mᵀ)/2 = m here, since m is already skew.
+    vee(&m) * 0.5
+}
+
+/// Angular-velocity error `e_Ω = Ω − RᵀR_d Ω_d` (eq. 20), body, rad/s.
+#[inline]
+pub fn angular_velocity_error(rot: &Matrix3<f64>, big_omega: &Vector3<f64>, rot_d: &Matrix3<f64>, omega_d: &Vector3<f64>) -> Vector3<f64> {
+    big_omega - rot.transpose() * (rot_d * omega_d)
+}
+
+/// Load-attitude error `e_q = q̂² q_d = (q·q_d) q − q_d` (eq. 21).
+#[inline]
+pub fn load_attitude_error(q: &Vector3<f64>, q_d: &Vector3<f64>) -> Vector3<f64> {
+    q * q.dot(q_d) - q_d
+}
+
+/// Load-attitude rate error `e_q̇ = q̇ − (q_d × q̇_d) × q` (eq. 21), 1/s.
+#[inline]
+pub fn load_rate_error(q: &Vector3<f64>, q_dot: &Vector3<f64>, q_d: &Vector3<f64>, q_d_dot: &Vector3<f64>) -> Vector3<f64> {
+    q_dot - q_d.cross(q_d_dot).cross(q)
+}
+
+/// The configuration error `Ψ_R = ½ tr(I − R_dᵀR)` (eq. 19), in [0, 2].
+#[inline]
+pub fn attitude_error_function(rot: &Matrix3<f64>, rot_d: &Matrix3<f64>) -> f64 {
+    0.5 * (3.0 - (rot_d.transpose() * rot).trace())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::math::{rot_x, rot_z};
+
+    #[test]
+    fn errors_vanish_at_the_reference_and_e_r_is_sin_of_the_angle_for_small_rotations() {
+        let r = rot_z(0.3) * rot_x(-0.2);
+        assert!(attitude_error(&r, &r).norm() < 1e-16);
+        assert!(attitude_error_function(&r, &r).abs() < 1e-15);
+        let e = attitude_error(&(r * rot_x(1e-3)), &r);
+        assert!((e - Vector3::new(1e-3, 0.0, 0.0)).norm() < 1e-9, "{e}");
+        let q = Vector3::new(0.0, 0.0, -1.0);
+        assert!(load_attitude_error(&q, &q).norm() < 1e-16);
+        // Opposite directions: e_q vanishes (the antipodal equilibrium) but Ψ_q = 2.
+        assert!(load_attitude_error(&q, &-q).norm() < 1e-16);
+    }
+}

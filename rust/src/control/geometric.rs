@@ -1,0 +1,276 @@
+//! The geometric controller of Section IV (Steps 1-5, eq. 23-31) as corrected in
+//! control.md §3, for the offset model (C_O) and, with r = 0 in its model, the zero-offset
+//! controller C_Z (§4). The exact variant of control.md §7 swaps the feed-forward map and
+//! the Ω̇ estimate; the hold compensation of §7 (3) is available to both.
+
+use super::errors::{attitude_error, load_attitude_error, load_rate_error, TrackingErrors};
+use super::{Controller, Gains};
+use crate::dynamics::taut_derivative;
+use crate::error::{Error, Result};
+use crate::flatness::{flat_reference_with_offset, FlatReference};
+use crate::math::e3;
+use crate::params::Params;
+use crate::state::TautState;
+use crate::trajectory::Trajectory;
+use nalgebra::{Matrix3, Vector3};
+use std::sync::Arc;
+
+/// Which form of the offset controller.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Variant {
+    /// control.md §3: the low-angular-acceleration flat map, W2 from the previous step,
+    /// the Ω̇ term of eq. 26 dropped.
+    Paper,
+    /// control.md §7: the exact flat map, the feedback-free Ω̇ estimate in Steps 2 and 3.
+    Exact,
+}
+
+/// A source of the flat feed-forward along the desired trajectory.
+pub trait ReferenceMap: Send + Sync {
+    /// The nominal state and input at time `t` (s).
+    fn at(&self, t: f64) -> FlatReference;
+}
+
+/// The paper's flat map (control.md §1) of a trajectory, with the offset `r` of the
+/// controller's model (zero for C_Z).
+pub struct PaperMap {
+    /// The controller's model.
+    pub model: Params,
+    /// The desired load trajectory.
+    pub traj: Arc<dyn Trajectory>,
+}
+
+impl ReferenceMap for PaperMap {
+    fn at(&self, t: f64) -> FlatReference {
+        let d = self.traj.derivatives(t);
+        flat_reference_with_offset(&self.model, &d, &self.traj.yaw_direction(t), &self.model.offset).0
+    }
+}
+
+/// The offset controller C_O (or, with a zero-offset model, C_Z).
+pub struct GeometricController {
+    model: Params,
+    traj: Arc<dyn Trajectory>,
+    map: Arc<dyn ReferenceMap>,
+    gains: Gains,
+    variant: Variant,
+    hold_compensation: bool,
+    hold_dt: Option<f64>,
+    w2_prev: Option<Vector3<f64>>,
+    last_input: Option<(f64, Vector3<f64>)>,
+    errors: TrackingErrors,
+}
+
+impl GeometricController {
+    /// C_O with the paper's flat map (control.md §3). `model` is what the controller
+    /// believes about the plant (its offset enters Steps 2, 3, 5 and the flat map).
+    pub fn paper(model: Params, traj: Arc<dyn Trajectory>, gains: Gains) -> Result<Self> {
+        let map: Arc<dyn ReferenceMap> = Arc::new(PaperMap { model, traj: traj.clone() });
+        Self::with_map(model, traj, map, gains, Variant::Paper)
+    }
+
+    /// C_Z (control.md §4): the same design with r = 0 inside (model and flat map).
+    pub fn zero_offset(model: Params, traj: Arc<dyn Trajectory>, gains: Gains) -> Result<Self> {
+        let m0 = model.with_offset(Vector3::zeros())?;
+        Self::paper(m0, traj, gains)
+    }
+
+    /// A controller with any feed-forward map (the exact map of §7 for `Variant::Exact`).
+    pub fn with_map(model: Params, traj: Arc<dyn Trajectory>, map: Arc<dyn ReferenceMap>, gains: Gains, variant: Variant) -> Result<Self> {
+        Ok(GeometricController {
+            model,
+            traj,
+            map,
+            gains: gains.validate()?,
+            variant,
+            hold_compensation: variant == Variant::Exact,
+            hold_dt: None,
+            w2_prev: None,
+            last_input: None,
+            errors: TrackingErrors::default(),
+        })
+    }
+
+    /// Turns the zero-order-hold compensation of control.md §7 (3) on or off (default: on
+    /// for the exact variant, off for the paper's).
+    pub fn set_hold_compensation(&mut self, on: bool) {
+        self.hold_compensation = on;
+    }
+
+    /// Whether hold compensation is on.
+    pub fn hold_compensation(&self) -> bool {
+        self.hold_compensation
+    }
+
+    /// The controller's model of the plant.
+    pub fn model(&self) -> &Params {
+        &self.model
+    }
+
+    /// The gains.
+    pub fn gains(&self) -> &Gains {
+        &self.gains
+    }
+
+    /// The variant.
+    pub fn variant(&self) -> Variant {
+        self.variant
+    }
+
+    /// The desired load trajectory.
+    pub fn trajectory(&self) -> &Arc<dyn Trajectory> {
+        &self.traj
+    }
+
+    /// The flat feed-forward at `t`.
+    pub fn reference(&self, t: f64) -> FlatReference {
+        self.map.at(t)
+    }
+
+    /// Steps 1-5 at time `t` on state `s`.
+    fn law(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+        let p = &self.model;
+        let k = &self.gains;
+        let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
+        let fr = self.map.at(t);
+        let rot = &s.rot;
+        let big_omega = &s.big_omega;
+        let rt = rot.transpose();
+
+        // Step 1 (eq. 23): feed-forward and PD wrench.
+        let e_x = s.x_l - fr.x_l;
+        let e_v = s.v_l - fr.v_l;
+        let w1 = fr.a_l + p.gravity * e3() - k.kx.component_mul(&e_x) - k.kv.component_mul(&e_v);
+        let feedforward_w2 = |rot_c: &Matrix3<f64>| -> Vector3<f64> {
+            let rc = rt * rot_c;
+            -big_omega.cross(&(rc * fr.omega_d)) + rc * fr.omega_d_dot
+        };
+        let attitude_w2 = |rot_c: &Matrix3<f64>| -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+            let e_r = attitude_error(rot, rot_c);
+            let e_om = big_omega - rt * (rot_c * fr.omega_d);
+            let w = feedforward_w2(rot_c) - (k.k_r / (k.eps * k.eps)) * e_r - (k.k_omega / k.eps) * e_om;
+            (w, e_r, e_om)
+        };
+        let w2 = match self.variant {
+            // The previous step's W2c; eq. 23 with the flat R_d at the first step.
+            Variant::Paper => self.w2_prev.unwrap_or_else(|| attitude_w2(&fr.rot_d).0),
+            // control.md §7 (2): the feedback-free estimate of Ω̇.
+            Variant::Exact => feedforward_w2(&fr.rot_d),
+        };
+
+        // Step 2 (eq. 24-25, with A11 evaluated at q = q_c as control.md §3 explains).
+        let q = &s.q;
+        let q_b = rt * q;
+        let rho = r.cross(&q_b);
+        let q_dot = s.omega.cross(q);
+        let centripetal = rot * big_omega.cross(&big_omega.cross(&r)); // R hat(Ω)² r, world
+        let s_term = q.dot(&centripetal) - len * q_dot.norm_squared();
+        let n = (m_l + m_q) * w1 - m_q * rho.dot(&w2) * q - m_q * s_term * q;
+        let n_norm = n.norm();
+        if !(n_norm > 0.0 && n_norm.is_finite()) {
+            return Err(Error::invalid("controller wrench N", n_norm, "nonzero and finite (the desired load acceleration must not be free fall)"));
+        }
+        let u_par = q * (n.dot(q) / (m_q * len));
+        let q_c = -n / n_norm;
+
+        // Step 3 (eq. 26, PD sign fixed): cancel the load-acceleration effects on q.
+        let e_q = load_attitude_error(q, &q_c);
+        let e_qdot = load_rate_error(q, &q_dot, &q_c, &fr.q_d_dot);
+        let hat_q2 = |a: Vector3<f64>| q.cross(&q.cross(&a));
+        let mut u_perp = k.kq * e_q + k.kw * e_qdot
+            - q.dot(&q_c.cross(&fr.q_d_dot)) * q.cross(&q_dot)
+            - q_c.cross(&fr.q_d_ddot).cross(q)
+            + hat_q2(centripetal) / len;
+        if self.variant == Variant::Exact {
+            // The term (1/L) q̂² R hat(Ω̇) r that the paper drops, with Ω̇ estimated by w.
+            u_perp += hat_q2(rot * w2.cross(&r)) / len;
+        }
+
+        // Step 4 (eq. 27-30): thrust and commanded attitude.
+        let v = m_q * len * (u_par + u_perp);
+        let b3 = rot.column(2).into_owned();
+        let thrust = v.dot(&b3);
+        let b3c = v / v.norm();
+        let b1d = self.traj.yaw_direction(t);
+        let c = b3c.cross(&b1d);
+        let c_norm = c.norm();
+        if !(c_norm > 1e-9) {
+            return Err(Error::invalid("commanded thrust direction b3c", crate::params::fmt_vec(b3c.as_slice()), "not parallel to the heading b1d"));
+        }
+        let b1c = -b3c.cross(&c) / c_norm;
+        let rot_c = Matrix3::from_columns(&[b1c, b3c.cross(&b1c), b3c]);
+        let (w2c, e_r, e_omega) = attitude_w2(&rot_c);
+
+        // Step 5 (eq. 31, expanded): M = Ω×JΩ + A21 W1 + A22 W2c − G2 u∥ − d2.
+        let moment = big_omega.cross(&(p.inertia * big_omega))
+            + p.inertia * w2c
+            + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
+
+        self.w2_prev = Some(w2c);
+        self.errors = TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega };
+        if !(thrust.is_finite() && moment.iter().all(|x| x.is_finite())) {
+            return Err(Error::invalid("controller output", format!("f = {thrust}, M = {moment:?}"), "finite"));
+        }
+        Ok((thrust, moment))
+    }
+}
+
+impl Controller for GeometricController {
+    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+        let out = match (self.hold_compensation, self.hold_dt, self.last_input) {
+            // control.md §7 (3): evaluate at mid-hold on the model's half-step prediction.
+            (true, Some(dt), Some((f, m))) => {
+                let d = taut_derivative(&self.model, s, f, &m).0;
+                let predicted = s.axpy(0.5 * dt, &d).project();
+                self.law(t + 0.5 * dt, &predicted)?
+            }
+            (true, Some(dt), None) => self.law(t + 0.5 * dt, s)?,
+            _ => self.law(t, s)?,
+        };
+        self.last_input = Some(out);
+        Ok(out)
+    }
+
+    fn reset(&mut self) {
+        self.w2_prev = None;
+        self.last_input = None;
+        self.errors = TrackingErrors::default();
+    }
+
+    fn errors(&self) -> TrackingErrors {
+        self.errors
+    }
+
+    fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
+        Some(self.traj.derivatives(t)[0])
+    }
+
+    fn set_hold(&mut self, dt: Option<f64>) {
+        self.hold_dt = dt;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! At the hover equilibrium C_O returns the equilibrium input: f = (m_Q + m_L) g and the
+    //! trim moment m_L g (r × e3).
+    use super::*;
+    use crate::trajectory::Hover;
+
+    #[test]
+    fn offset_controller_returns_the_trim_input_at_hover() {
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) });
+        let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
+        let s = TautState::hover(Vector3::new(1.0, 2.0, 3.0), 0.0);
+        let (f, m) = c.compute(0.0, &s).unwrap();
+        let (f0, m0) = p.hover_input();
+        assert!((f - f0).abs() < 1e-12, "f = {f}, expected {f0}");
+        assert!((m - m0).norm() < 1e-12, "M = {m}, expected {m0}");
+        // The zero-offset controller does not know the trim moment.
+        let traj: Arc<dyn Trajectory> = Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) });
+        let mut z = GeometricController::zero_offset(p, traj, Gains::default()).unwrap();
+        let (_, mz) = z.compute(0.0, &s).unwrap();
+        assert!(mz.norm() < 1e-12, "C_Z moment {mz}");
+    }
+}

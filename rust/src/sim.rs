@@ -1,0 +1,188 @@
+//! The closed-loop simulator: RK4 with the controller's input held over each step
+//! (zero-order hold), the whole loop in Rust, everything recorded into buffers allocated
+//! once per run.
+
+use crate::control::Controller;
+use crate::dynamics::taut_derivative;
+use crate::error::{check_positive, Error, Result};
+use crate::integrate::step_taut;
+use crate::params::Params;
+use crate::state::{TautState, STATE_DIM};
+use nalgebra::Vector3;
+
+/// Options of a closed-loop run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimOptions {
+    /// Simulated time, s (> 0).
+    pub duration: f64,
+    /// Step and hold length, s (> 0). A last, shorter step ends exactly at `duration`.
+    pub dt: f64,
+    /// Record every n-th step (≥ 1); the first and the last sample are always recorded.
+    pub record_every: usize,
+    /// A run whose |x_L| exceeds this (m) has diverged.
+    pub envelope: f64,
+}
+
+impl Default for SimOptions {
+    /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
+    fn default() -> Self {
+        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4 }
+    }
+}
+
+impl SimOptions {
+    /// Checks the options and returns the number of steps.
+    pub fn steps(&self) -> Result<usize> {
+        check_positive("duration", self.duration)?;
+        check_positive("dt", self.dt)?;
+        check_positive("envelope", self.envelope)?;
+        if self.record_every == 0 {
+            return Err(Error::invalid("record_every", 0, "an integer >= 1"));
+        }
+        let n = (self.duration / self.dt - 1e-9).ceil().max(1.0);
+        if n > 1e9 {
+            return Err(Error::invalid("duration/dt", n, "at most 1e9 steps"));
+        }
+        Ok(n as usize)
+    }
+}
+
+/// What a run recorded, one row per recorded sample (flat row-major buffers).
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct SimRecord {
+    /// Sample times, s.
+    pub t: Vec<f64>,
+    /// States, `(n, 24)` taut layout.
+    pub states: Vec<f64>,
+    /// Thrust held from each sample, N.
+    pub thrust: Vec<f64>,
+    /// Moment held from each sample, `(n, 3)`, N m, body.
+    pub moment: Vec<f64>,
+    /// Cable tension at each sample under the held input, N.
+    pub tension: Vec<f64>,
+    /// Desired load position `(n, 3)`, m, world (NaN when the controller has none).
+    pub desired: Vec<f64>,
+    /// `‖x_L − x_L^d‖`, m (NaN when the controller has no reference).
+    pub load_error: Vec<f64>,
+}
+
+impl SimRecord {
+    fn with_capacity(n: usize) -> Self {
+        SimRecord {
+            t: Vec::with_capacity(n),
+            states: Vec::with_capacity(n * STATE_DIM),
+            thrust: Vec::with_capacity(n),
+            moment: Vec::with_capacity(3 * n),
+            tension: Vec::with_capacity(n),
+            desired: Vec::with_capacity(3 * n),
+            load_error: Vec::with_capacity(n),
+        }
+    }
+
+    /// Number of recorded samples.
+    pub fn len(&self) -> usize {
+        self.t.len()
+    }
+
+    /// True when nothing was recorded.
+    pub fn is_empty(&self) -> bool {
+        self.t.is_empty()
+    }
+
+    fn push(&mut self, t: f64, s: &TautState, f: f64, m: &Vector3<f64>, tension: f64, desired: Option<Vector3<f64>>) {
+        self.t.push(t);
+        let k = self.states.len();
+        self.states.resize(k + STATE_DIM, 0.0);
+        s.write_to(&mut self.states[k..]);
+        self.thrust.push(f);
+        self.moment.extend_from_slice(m.as_slice());
+        self.tension.push(tension);
+        match desired {
+            Some(d) => {
+                self.desired.extend_from_slice(d.as_slice());
+                self.load_error.push((s.x_l - d).norm());
+            }
+            None => {
+                self.desired.extend_from_slice(&[f64::NAN; 3]);
+                self.load_error.push(f64::NAN);
+            }
+        }
+    }
+
+    /// Mean and standard deviation of `load_error` over the samples with `t ≥ t_end − window`.
+    pub fn final_error(&self, window: f64) -> (f64, f64) {
+        final_error(&self.t, &self.load_error, window)
+    }
+}
+
+/// Mean and (population) standard deviation of `err` over the samples with
+/// `t ≥ t_last − window` (the paper's "final error" with window = 5 s).
+pub fn final_error(t: &[f64], err: &[f64], window: f64) -> (f64, f64) {
+    let Some(&t_end) = t.last() else { return (f64::NAN, f64::NAN) };
+    let tail: Vec<f64> = t.iter().zip(err).filter(|(ti, _)| **ti >= t_end - window - 1e-9).map(|(_, e)| *e).collect();
+    let n = tail.len() as f64;
+    let mean = tail.iter().sum::<f64>() / n;
+    let var = tail.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / n;
+    (mean, var.sqrt())
+}
+
+/// A run that stopped early, with everything recorded until then.
+#[derive(Debug, Clone)]
+pub struct SimFailure {
+    /// Why it stopped ([`Error::Diverged`] or an error of the controller).
+    pub error: Error,
+    /// The samples recorded before the failure.
+    pub record: SimRecord,
+}
+
+/// Runs the closed loop from `x0` on the taut (rigid-cable) model.
+///
+/// At each step k the controller is evaluated at `(t_k, x_k)`, its input is held over
+/// `[t_k, t_k + dt)`, and one RK4 step with projection advances the plant `p`. A run whose
+/// state becomes non-finite or leaves `|x_L| ≤ envelope` stops with [`Error::Diverged`].
+pub fn simulate(
+    p: &Params,
+    ctrl: &mut dyn Controller,
+    x0: &TautState,
+    opts: &SimOptions,
+) -> std::result::Result<SimRecord, SimFailure> {
+    let fail = |error: Error, record: SimRecord| SimFailure { error, record };
+    let n = match opts.steps() {
+        Ok(n) => n,
+        Err(e) => return Err(fail(e, SimRecord::default())),
+    };
+    if let Err(e) = x0.check_manifold(crate::state::MANIFOLD_TOL) {
+        return Err(fail(e, SimRecord::default()));
+    }
+    ctrl.set_hold(Some(opts.dt));
+    let mut rec = SimRecord::with_capacity(n / opts.record_every + 2);
+    let mut x = *x0;
+    for k in 0..=n {
+        let t = if k == n { opts.duration } else { k as f64 * opts.dt };
+        let (f, m) = match ctrl.compute(t, &x) {
+            Ok(u) => u,
+            Err(e) => return Err(fail(e, rec)),
+        };
+        if k % opts.record_every == 0 || k == n {
+            let tension = taut_derivative(p, &x, f, &m).1;
+            rec.push(t, &x, f, &m, tension, ctrl.desired_load_position(t));
+        }
+        if k == n {
+            break;
+        }
+        let h = if k + 1 == n { opts.duration - t } else { opts.dt };
+        let next = step_taut(p, &x, f, &m, h);
+        if !next.is_finite() || next.x_l.norm() > opts.envelope {
+            let reason = if next.is_finite() {
+                format!("|x_L| = {:.3e} m left the envelope {:.0e} m", next.x_l.norm(), opts.envelope)
+            } else {
+                "the state became non-finite".to_string()
+            };
+            ctrl.set_hold(None);
+            return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason }, rec));
+        }
+        x = next;
+    }
+    ctrl.set_hold(None);
+    Ok(rec)
+}

@@ -13,6 +13,14 @@ from __future__ import annotations
 
 from . import _core
 from ._core import (
+    Circle,
+    Controller,
+    Gains,
+    Hover,
+    Lissajous,
+    OffsetController,
+    Trajectory,
+    ZeroOffsetController,
     angular_momentum,
     derivative,
     energy,
@@ -26,11 +34,14 @@ from ._core import (
 )
 from .errors import DivergenceError, OffsetQuadError
 from .params import Params
+from .sim import Event, SimResult, simulate
 from .state import STATE_TOL, StateParts, state, unpack
 
 __version__ = "0.1.0"
 
 __all__ = [
+    "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "OffsetController",
+    "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",

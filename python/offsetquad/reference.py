@@ -37,8 +37,9 @@ E3 = np.array([0.0, 0.0, 1.0])
 __all__ = [
     "hat", "vee", "cross", "unpack", "pack", "unpack_slack", "model",
     "derivative", "tension", "quad_position", "quad_velocity", "energy",
-    "linear_momentum", "angular_momentum", "project", "step",
+    "linear_momentum", "angular_momentum", "nearest_rotation", "project", "step",
     "slack_derivative", "to_slack", "to_taut", "impact",
+    "Jet", "jdot", "jcross", "jpow", "jnormalize",
     "circle", "flat_reference", "errors", "DEFAULT_GAINS",
     "OffsetController", "ZeroOffsetController", "paper_initial_state", "simulate",
 ]
@@ -60,7 +61,7 @@ def cross(a, b):
 
 
 def vee(S):
-    """Inverse of :func:`hat` (of the skew part of ``S``)."""
+    """Inverse of :func:`hat`, applied to the skew part: ``vee((S - S^T)/2)``."""
     return 0.5 * np.array([S[2, 1] - S[1, 2], S[0, 2] - S[2, 0], S[1, 0] - S[0, 1]])
 
 
@@ -387,8 +388,10 @@ def _cross(a, b):
 
 
 def _scale(a, b):
-    """Scalar coefficients times scalar or vector coefficients."""
-    return a[..., None] * b if b.ndim > a.ndim else a * b
+    """Product of coefficients when at most one operand is a vector."""
+    if a.ndim < b.ndim:
+        return a[..., None] * b
+    return a * b[..., None] if b.ndim < a.ndim else a * b
 
 
 def jdot(a: Jet, b: Jet) -> Jet:

@@ -1,9 +1,11 @@
 //! The Python binding layer: the only code that knows Python. It converts and checks
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics.
 
+mod control;
 mod convert;
 mod errors;
 mod params;
+mod sim;
 
 use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
 use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
@@ -274,6 +276,15 @@ fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: b
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }
 
+/// Builds the exact offset controller of control.md §7.
+fn exact_controller(
+    _model: crate::params::Params,
+    _traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
+    _gains: crate::control::Gains,
+) -> crate::Result<crate::control::GeometricController> {
+    Err(Error::invalid("variant", "'exact'", "'paper' (the exact variant is not built yet)"))
+}
+
 /// The compiled core of offsetquad.
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
@@ -291,5 +302,14 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(hover_state, m)?)?;
     m.add_function(wrap_pyfunction!(paper_initial_state, m)?)?;
     m.add_function(wrap_pyfunction!(check_state, m)?)?;
+    m.add_class::<control::PyGains>()?;
+    m.add_class::<control::PyTrajectory>()?;
+    m.add_class::<control::PyCircle>()?;
+    m.add_class::<control::PyHover>()?;
+    m.add_class::<control::PyLissajous>()?;
+    m.add_class::<control::PyController>()?;
+    m.add_class::<control::PyOffsetController>()?;
+    m.add_class::<control::PyZeroOffsetController>()?;
+    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     Ok(())
 }

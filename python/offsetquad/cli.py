@@ -1,0 +1,81 @@
+"""The ``offsetquad`` command line: ``offsetquad <command> [options]``.
+
+Each command is a function ``_add_<command>(subparsers)`` that declares its arguments and
+sets ``func``, the function that runs it and returns the exit status. Add a command by
+writing one such pair and listing it in :data:`COMMANDS`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from typing import Callable, List, Optional, Sequence
+
+
+def _run_reproduce(args: argparse.Namespace) -> int:
+    from .reproduce import reproduce
+
+    out = reproduce(args.out, quick=args.quick, progress=not args.quiet)
+    rows = {(r["offset"], r["f_hz"], r["controller"]): r for r in out["rows"]
+            if r["experiment"] == "sweep"}
+    f = out["plan"].f_main
+    print(f"table: {out['paths']['table_md']}")
+    for offset in ("r1", "r2"):
+        parts = []
+        for name in ("C_O", "C_Z", "C_O exact"):
+            row = rows.get((offset, f, name))
+            if row is not None:
+                parts.append(f"{name} {row['final_error_m']:.3g} m")
+        if parts:
+            print(f"final error, {offset}, f = {f:g} Hz: " + ", ".join(parts))
+    hybrid = out["hybrid"].get("hybrid")
+    if hybrid:
+        print(f"hybrid cable (C_O, r1): final error {hybrid['final_error_m']:.3g} m, "
+              f"{hybrid['slack_events']} slack / {hybrid['taut_events']} taut events")
+    for what, why in out["unavailable"].items():
+        print(f"not run ({what}): {why}")
+    print(f"{len(out['rows'])} runs, {len(out['paths'])} files in {args.out} "
+          f"({out['runtime_s']:.1f} s)")
+    return 0
+
+
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser(
+        "reproduce", help="run the experiments of the paper (Fig. 3-5, Remark 7)",
+        description="Runs the experiments of Section V of the paper and writes the figures "
+                    "(PNG) and the comparison table (table.md, table.csv) into --out.")
+    p.add_argument("--out", default="results", metavar="DIR",
+                   help="output directory (default: %(default)s)")
+    p.add_argument("--quick", action="store_true",
+                   help="short runs at two frequencies (seconds; numbers not comparable)")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=_run_reproduce)
+
+
+COMMANDS: List[Callable] = [_add_reproduce]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser with every command of :data:`COMMANDS`."""
+    from . import __version__
+
+    parser = argparse.ArgumentParser(
+        prog="offsetquad",
+        description="Quadrotor with a load suspended from an offset: simulation and the "
+                    "paper's experiments.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="<command>")
+    sub.required = True
+    for add in COMMANDS:
+        add(sub)
+    return parser
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Entry point of the ``offsetquad`` console script; returns the exit status."""
+    args = build_parser().parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,559 @@
+"""The experiments of Section V of the paper (Fig. 3-5, Remark 7) in one call.
+
+:func:`reproduce` runs the closed loop of control.md §5 (RK4, zero-order hold, dt = 1 ms,
+40 s, the paper's initial state, the circle of eq. 41 with A = 3 m) for the offset
+controller C_O and the zero-offset controller C_Z, writes the figures and a table that puts
+every number beside the paper's and beside control.md's, and returns the numbers.
+
+When the installed offsetquad has them, it also runs the exact variant of control.md §7
+(``variant="exact"`` with gains C1), its convergence in dt, and the hybrid (slack-capable)
+cable; each of these is detected at run time, so this module works before they exist.
+
+Final error = mean ‖x_L − x_L^d‖ over the last 5 s, m, ± its standard deviation over that
+window.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Tuple
+
+import numpy as np
+
+import offsetquad as oq
+
+__all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC"]
+
+OFFSETS = {"r1": (0.05, 0.05, -0.05),   # Table II
+           "r2": (0.0, 0.0, -0.05)}     # Remark 7
+
+C_O, C_Z, C_EXACT = "C_O", "C_Z", "C_O exact"
+C_O_C1, C_Z_C1 = "C_O (gains C1)", "C_Z (gains C1)"
+
+# The paper's numbers (Section V text, Remark 7): key (offset, f [Hz], controller) ->
+# (value in m or None, as printed).
+PAPER: Dict[Tuple[str, float, str], Tuple[Optional[float], str]] = {
+    ("r1", 0.0, C_O): (0.0, "≈ 0"),
+    ("r1", 0.0, C_Z): (None, "non-zero"),
+    ("r1", 0.3, C_O): (0.0067, "0.0067"),
+    ("r1", 0.3, C_Z): (0.6, "0.6"),
+    ("r2", 0.3, C_O): (1e-4, "0.0001"),
+    ("r2", 0.3, C_Z): (0.1, "0.1"),
+}
+
+# control.md §6 (the paper variant, default gains) and §7 (exact variant and gains C1):
+# (mean, std or None), m.
+SPEC: Dict[Tuple[str, float, str], Tuple[float, Optional[float]]] = {
+    ("r1", 0.0, C_O): (3e-7, None),          # "still decaying"
+    ("r1", 0.0, C_Z): (0.23, None),
+    ("r1", 0.3, C_O): (0.032, 0.009),
+    ("r1", 0.3, C_Z): (0.48, 0.06),
+    ("r2", 0.3, C_O): (0.030, 0.004),
+    ("r2", 0.3, C_Z): (0.059, 0.003),
+    ("r1", 0.0, C_EXACT): (7e-14, None),
+    ("r1", 0.3, C_EXACT): (1.75e-6, None),
+    ("r2", 0.3, C_EXACT): (1.08e-6, None),
+    ("r1", 0.3, C_O_C1): (0.018, None),
+    ("r2", 0.3, C_O_C1): (0.017, None),
+    ("r1", 0.3, C_Z_C1): (0.166, None),
+    ("r2", 0.3, C_Z_C1): (0.028, None),
+}
+
+
+@dataclass(frozen=True)
+class Plan:
+    """What to run: durations (s), steps (s), frequencies (Hz)."""
+
+    duration: float = 40.0
+    dt: float = 1e-3
+    freqs: Tuple[float, ...] = (0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3)
+    dts: Tuple[float, ...] = (4e-3, 2e-3, 1e-3, 5e-4)           # exact-variant convergence
+    f_main: float = 0.3                                          # Fig. 3, 4, Remark 7
+    snapshot_times: Tuple[float, ...] = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0, 4.0, 6.0, 9.0)
+    snapshot_until: float = 10.0
+
+
+FULL = Plan()
+QUICK = Plan(duration=8.0, freqs=(0.0, 0.3), snapshot_times=(0.0, 0.5, 1.0, 2.0, 4.0, 7.5),
+             snapshot_until=8.0)
+
+
+# ---------------------------------------------------------------------------------------
+# Feature detection and single runs
+# ---------------------------------------------------------------------------------------
+
+def _exact_support(p) -> Optional[str]:
+    """None when the exact variant and gains C1 are available, else the reason."""
+    gains = getattr(oq, "Gains", None)
+    if gains is None or not hasattr(gains, "exact"):
+        return "oq.Gains.exact() is not available"
+    try:
+        oq.OffsetController(p, oq.Circle(radius=3.0, frequency=0.3), gains=gains.exact(),
+                            variant="exact")
+    except (TypeError, ValueError, NotImplementedError) as exc:
+        return f"variant='exact' refused: {exc}"
+    return None
+
+
+def _controller_factory(name: str) -> Callable[[Any, Any], Any]:
+    if name == C_O:
+        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains())
+    if name == C_Z:
+        return lambda p, traj: oq.ZeroOffsetController(p, traj, gains=oq.Gains())
+    if name == C_EXACT:
+        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains.exact(),
+                                                   variant="exact")
+    if name == C_O_C1:
+        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains.exact())
+    if name == C_Z_C1:
+        return lambda p, traj: oq.ZeroOffsetController(p, traj, gains=oq.Gains.exact())
+    raise ValueError(f"controller must be one of {C_O!r}, {C_Z!r}, {C_EXACT!r}, "
+                     f"{C_O_C1!r}, {C_Z_C1!r}, got {name!r}")
+
+
+@dataclass
+class _Job:
+    experiment: str                 # "sweep", "gains_C1", "dt_convergence", "hybrid"
+    offset: str
+    freq: float
+    controller: str
+    dt: float
+    duration: float
+    cable: str = "taut"
+    keep: bool = False              # keep the full result for the figures
+    row: Dict[str, Any] = field(default_factory=dict)
+    result: Any = None
+
+    @property
+    def label(self) -> str:
+        extra = "" if self.cable == "taut" else f", {self.cable} cable"
+        return (f"{self.experiment}: {self.controller} {self.offset} f={self.freq:g} Hz "
+                f"dt={self.dt * 1e3:g} ms{extra}")
+
+
+def _window_stats(res, last: float = 5.0) -> Tuple[float, float]:
+    t, err = np.asarray(res.t), np.asarray(res.load_error)
+    w = t >= t[-1] - last - 1e-9
+    mean = getattr(res, "final_error", None)
+    std = getattr(res, "final_error_std", None)
+    return (float(np.mean(err[w])) if mean is None else float(mean),
+            float(np.std(err[w])) if std is None else float(std))
+
+
+def _after(res, name: str, t0: float = 10.0) -> np.ndarray:
+    t = np.asarray(res.t)
+    values = np.asarray(getattr(res, name))
+    return values[t >= min(t0, t[-1])]
+
+
+def _run(job: _Job, plans_params: Dict[str, Any]) -> None:
+    """Runs one job and fills ``job.row`` (and ``job.result`` if ``job.keep``)."""
+    p = plans_params[job.offset]
+    traj = oq.Circle(radius=3.0, frequency=job.freq)
+    controller = _controller_factory(job.controller)(p, traj)
+    row = dict(experiment=job.experiment, offset=job.offset, f_hz=job.freq,
+               controller=job.controller, cable=job.cable, dt_s=job.dt,
+               duration_s=job.duration, diverged=False, note="")
+    start = time.perf_counter()
+    try:
+        res = oq.simulate(p, controller, duration=job.duration, dt=job.dt,
+                          initial_state=None, cable=job.cable)
+    except oq.DivergenceError as exc:
+        row.update(diverged=True, note=f"diverged at t = {exc.time:.3f} s",
+                   final_error_m=math.nan, final_error_std_m=math.nan)
+        res = None
+    except NotImplementedError as exc:    # a feature announced but not landed yet
+        row.update(note=f"not implemented: {exc}", final_error_m=math.nan,
+                   final_error_std_m=math.nan)
+        res = None
+    row["wall_s"] = time.perf_counter() - start
+    if res is not None:
+        row["final_error_m"], row["final_error_std_m"] = _window_stats(res)
+        tension, thrust = _after(res, "tension"), _after(res, "thrust")
+        row.update(min_tension_N=float(np.min(np.asarray(res.tension))),
+                   min_tension_after_10s_N=float(np.min(tension)),
+                   thrust_min_after_10s_N=float(np.min(thrust)),
+                   thrust_max_after_10s_N=float(np.max(thrust)))
+        events = list(getattr(res, "events", None) or [])
+        row["slack_events"] = sum(1 for e in events if e.kind == "slack")
+        row["taut_events"] = sum(1 for e in events if e.kind == "taut")
+        mode = getattr(res, "mode", None)
+        t = np.asarray(res.t)
+        row["slack_time_s"] = (float(np.sum(np.asarray(mode) == 1) * (t[1] - t[0]))
+                               if mode is not None and len(t) > 1 else 0.0)
+        if job.keep:
+            job.result = res
+    key = (job.offset, round(job.freq, 6), job.controller)
+    if job.experiment in ("sweep", "gains_C1"):
+        paper = PAPER.get(key)
+        spec = SPEC.get(key)
+        row["paper_m"] = "" if paper is None or paper[0] is None else paper[0]
+        row["paper_text"] = "" if paper is None else paper[1]
+        row["spec_m"] = "" if spec is None else spec[0]
+        row["spec_std_m"] = "" if spec is None or spec[1] is None else spec[1]
+    job.row = row
+
+
+# ---------------------------------------------------------------------------------------
+# Progress
+# ---------------------------------------------------------------------------------------
+
+class _Progress:
+    """tqdm when installed, plain prints otherwise, nothing when disabled."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.enabled, self.total, self.done, self.bar = enabled, total, 0, None
+        if enabled:
+            try:
+                from tqdm.auto import tqdm
+                self.bar = tqdm(total=total, unit="run", desc="reproduce")
+            except ImportError:
+                self.bar = None
+
+    def update(self, message: str) -> None:
+        self.done += 1
+        if not self.enabled:
+            return
+        if self.bar is not None:
+            self.bar.set_postfix_str(message[-60:], refresh=False)
+            self.bar.update(1)
+        else:
+            print(f"[{self.done:3d}/{self.total}] {message}", flush=True)
+
+    def note(self, message: str) -> None:
+        if self.enabled:
+            (self.bar.write if self.bar is not None else print)(message)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---------------------------------------------------------------------------------------
+# The experiment
+# ---------------------------------------------------------------------------------------
+
+def _jobs(plan: Plan, exact: bool, hybrid: bool) -> List[_Job]:
+    controllers = [C_O, C_Z] + ([C_EXACT] if exact else [])
+    jobs = []
+    for offset in OFFSETS:
+        for f in plan.freqs:
+            for name in controllers:
+                jobs.append(_Job("sweep", offset, f, name, plan.dt, plan.duration,
+                                 keep=math.isclose(f, plan.f_main)))
+    if exact:
+        for offset in OFFSETS:
+            for name in (C_O_C1, C_Z_C1):
+                jobs.append(_Job("gains_C1", offset, plan.f_main, name, plan.dt,
+                                 plan.duration))
+            for dt in plan.dts:
+                jobs.append(_Job("dt_convergence", offset, plan.f_main, C_EXACT, dt,
+                                 plan.duration))
+    if hybrid:
+        jobs.append(_Job("hybrid", "r1", plan.f_main, C_O, plan.dt, plan.duration,
+                         cable="hybrid", keep=True))
+    return jobs
+
+
+def _hybrid_support(p, plan: Plan) -> Optional[str]:
+    """None when ``oq.simulate(..., cable="hybrid")`` runs, else the reason."""
+    try:
+        oq.simulate(p, oq.OffsetController(p, oq.Circle(radius=3.0, frequency=plan.f_main),
+                                           gains=oq.Gains()),
+                    duration=10 * plan.dt, dt=plan.dt, cable="hybrid")
+    except oq.DivergenceError:
+        return None
+    except (TypeError, ValueError, NotImplementedError) as exc:
+        return f"cable='hybrid' refused: {exc}"
+    return None
+
+
+def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> dict:
+    """Runs the experiments of Section V and writes figures and tables into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : str or os.PathLike
+        Directory for the outputs (created if needed). Writes ``fig3_snapshots.png``,
+        ``fig4_top_view.png``, ``fig5_final_error.png`` (the paper's linear plot, r1),
+        ``fig5_final_error_log.png`` (every controller, both offsets, log scale),
+        ``remark7_top_view.png``, ``errors_r1.png``, ``tension_r1.png``, ``table.md``,
+        ``table.csv``; with the exact variant also ``exact_dt_convergence.png``, with the
+        hybrid cable ``rigid_vs_hybrid.png``.
+    quick : bool
+        8 s runs at f = 0 and 0.3 Hz only (for tests); the numbers are then not the
+        paper's (the final-error window still holds part of the transient).
+    progress : bool
+        Report each run (tqdm if installed, else one printed line per run).
+
+    Returns
+    -------
+    dict
+        ``rows`` (one dict per run, the columns of table.csv), ``sweep``
+        (offset -> controller -> {"freqs", "mean", "std"}, m), ``dt_convergence``
+        (offset -> {"dts" s, "errors" m, "slope"}), ``hybrid`` (rigid vs hybrid summary),
+        ``available`` ({"exact": bool, "hybrid": bool}), ``unavailable`` (reasons),
+        ``paths`` (name -> written file), ``runtime_s``, ``plan``.
+    """
+    import matplotlib.pyplot as plt
+
+    from . import plotting   # matplotlib only when figures are wanted
+
+    start = time.perf_counter()
+    plan = QUICK if quick else FULL
+    out = os.fspath(out_dir)
+    os.makedirs(out, exist_ok=True)
+    params = {name: oq.Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
+
+    unavailable = {}
+    reason = _exact_support(params["r1"])
+    if reason:
+        unavailable["exact"] = reason
+    reason = _hybrid_support(params["r1"], plan)
+    if reason:
+        unavailable["hybrid"] = reason
+    available = {"exact": "exact" not in unavailable, "hybrid": "hybrid" not in unavailable}
+
+    jobs = _jobs(plan, available["exact"], available["hybrid"])
+    bar = _Progress(len(jobs), progress)
+    for what, why in unavailable.items():
+        bar.note(f"skipping the {what} experiments: {why}")
+    for job in jobs:
+        _run(job, params)
+        fe = job.row["final_error_m"]
+        bar.update(f"{job.label}: final error {fe:.3g} m ({job.row['wall_s']:.2f} s)")
+    bar.close()
+
+    rows = [j.row for j in jobs]
+    kept = {(j.experiment, j.offset, j.controller): j.result for j in jobs if j.result is not None}
+    sweep = _sweep_table(rows, plan)
+    dt_conv = _dt_table(rows, plan)
+    hybrid = _hybrid_summary(rows)
+
+    paths = {}
+    figs = _figures(plotting, plan, params, kept, sweep, dt_conv, out, paths)
+    for fig in figs:
+        plt.close(fig)
+    paths["table_csv"] = _write_csv(os.path.join(out, "table.csv"), rows)
+    runtime = time.perf_counter() - start
+    paths["table_md"] = _write_md(os.path.join(out, "table.md"), rows, sweep, dt_conv,
+                                  hybrid, plan, available, unavailable, runtime)
+    return dict(rows=rows, sweep=sweep, dt_convergence=dt_conv, hybrid=hybrid,
+                available=available, unavailable=unavailable, paths=paths,
+                runtime_s=time.perf_counter() - start, plan=plan, quick=quick)
+
+
+def _sweep_table(rows, plan: Plan) -> Dict[str, Dict[str, Dict[str, list]]]:
+    table: Dict[str, Dict[str, Dict[str, list]]] = {}
+    for row in rows:
+        if row["experiment"] != "sweep":
+            continue
+        entry = table.setdefault(row["offset"], {}).setdefault(
+            row["controller"], {"freqs": list(plan.freqs), "mean": [math.nan] * len(plan.freqs),
+                                "std": [math.nan] * len(plan.freqs)})
+        i = plan.freqs.index(row["f_hz"])
+        entry["mean"][i], entry["std"][i] = row["final_error_m"], row["final_error_std_m"]
+    return table
+
+
+def _dt_table(rows, plan: Plan) -> Dict[str, Dict[str, Any]]:
+    out = {}
+    for offset in OFFSETS:
+        sel = [r for r in rows if r["experiment"] == "dt_convergence" and r["offset"] == offset]
+        if not sel:
+            continue
+        dts = np.array([r["dt_s"] for r in sel])
+        errs = np.array([r["final_error_m"] for r in sel])
+        ok = np.isfinite(errs) & (errs > 0)
+        slope = (float(np.polyfit(np.log(dts[ok]), np.log(errs[ok]), 1)[0])
+                 if ok.sum() >= 2 else math.nan)
+        out[offset] = dict(dts=dts.tolist(), errors=errs.tolist(), slope=slope,
+                           ratios=(errs[:-1] / errs[1:]).tolist())
+    return out
+
+
+def _hybrid_summary(rows) -> Dict[str, Any]:
+    hyb = [r for r in rows if r["experiment"] == "hybrid"]
+    if not hyb:
+        return {}
+    h = hyb[0]
+    rigid = next((r for r in rows if r["experiment"] == "sweep" and r["offset"] == h["offset"]
+                  and math.isclose(r["f_hz"], h["f_hz"]) and r["controller"] == h["controller"]),
+                 {})
+    keys = ("final_error_m", "final_error_std_m", "min_tension_N", "min_tension_after_10s_N",
+            "slack_events", "taut_events", "slack_time_s", "diverged", "note")
+    return {"rigid": {k: rigid.get(k) for k in keys}, "hybrid": {k: h.get(k) for k in keys}}
+
+
+# ---------------------------------------------------------------------------------------
+# Figures
+# ---------------------------------------------------------------------------------------
+
+def _figures(plotting, plan, params, kept, sweep, dt_conv, out, paths):
+    import matplotlib.pyplot as plt
+
+    figs = []
+
+    def save(name, fig):
+        path = os.path.join(out, name)
+        fig.savefig(path, dpi=120, bbox_inches="tight")
+        paths[name.rsplit(".", 1)[0]] = path
+        figs.append(fig)
+
+    f = plan.f_main
+    co = kept.get(("sweep", "r1", C_O))
+    if co is not None:
+        save("fig3_snapshots.png", plotting.plot_snapshots_3d(
+            co, params["r1"], times=plan.snapshot_times, until=plan.snapshot_until,
+            title=f"Fig. 3: C_O, r1, f = {f:g} Hz (first {plan.snapshot_until:g} s)"))
+        save("errors_r1.png", plotting.plot_errors(co, title=f"C_O, r1, f = {f:g} Hz"))
+        save("tension_r1.png", plotting.plot_tension(
+            co, title=f"C_O, r1, f = {f:g} Hz, rigid cable (T < 0: a real cable is slack)"))
+    for offset, name, title in (("r1", "fig4_top_view.png", "Fig. 4"),
+                                ("r2", "remark7_top_view.png", "Remark 7")):
+        runs = {c: kept[("sweep", offset, c)] for c in (C_O, C_Z, C_EXACT)
+                if ("sweep", offset, c) in kept}
+        if runs:
+            save(name, plotting.plot_top_view(
+                runs, title=f"{title}: top view of the last 5 s, offset {offset} = "
+                            f"{OFFSETS[offset]} m, f = {f:g} Hz"))
+    if "r1" in sweep:
+        table = {c: (v["mean"], v["std"]) for c, v in sweep["r1"].items() if c in (C_O, C_Z)}
+        styles = {C_O: dict(color="tab:blue"), C_Z: dict(color="tab:orange")}
+        reference = {"paper C_O": ([0.0, 0.3], [0.0, 0.0067], dict(color="tab:blue")),
+                     "paper C_Z": ([0.3], [0.6], dict(color="tab:orange"))}
+        save("fig5_final_error.png", plotting.plot_final_error_vs_frequency(
+            plan.freqs, table, reference=reference, styles=styles,
+            title="Fig. 5: final error, offset r1 (bars: ± std over the last 5 s)"))
+        table = {f"{c}, {o}": (v["mean"], v["std"]) for o in sweep for c, v in sweep[o].items()}
+        colors = {C_O: "tab:blue", C_Z: "tab:orange", C_EXACT: "tab:green"}
+        styles = {f"{c}, {o}": dict(color=colors.get(c), ls="-" if o == "r1" else "--",
+                                    marker="o" if o == "r1" else "s")
+                  for o in sweep for c in sweep[o]}
+        save("fig5_final_error_log.png", plotting.plot_final_error_vs_frequency(
+            plan.freqs, table, log=True, styles=styles,
+            title="final error, both offsets, log scale"))
+    if dt_conv:
+        fig, ax = plt.subplots(figsize=(5.6, 4.4))
+        for offset, d in dt_conv.items():
+            plotting.plot_dt_convergence(d["dts"], d["errors"], ax=ax,
+                                         label=f"C_O exact, {offset}")
+        ax.set_ylabel("final error [m]")
+        ax.set_title(f"exact variant (gains C1): residual vs dt, f = {f:g} Hz", fontsize=10)
+        save("exact_dt_convergence.png", fig)
+    hyb = kept.get(("hybrid", "r1", C_O))
+    if hyb is not None and co is not None:
+        save("rigid_vs_hybrid.png", plotting.plot_rigid_vs_hybrid(
+            co, hyb, title=None))
+    return figs
+
+
+# ---------------------------------------------------------------------------------------
+# Tables
+# ---------------------------------------------------------------------------------------
+
+CSV_COLUMNS = ["experiment", "offset", "f_hz", "controller", "cable", "dt_s", "duration_s",
+               "final_error_m", "final_error_std_m", "paper_m", "paper_text", "spec_m",
+               "spec_std_m", "min_tension_N", "min_tension_after_10s_N",
+               "thrust_min_after_10s_N", "thrust_max_after_10s_N", "slack_events",
+               "taut_events", "slack_time_s", "diverged", "note", "wall_s"]
+
+
+def _write_csv(path, rows) -> str:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: row.get(k, "") for k in CSV_COLUMNS})
+    return path
+
+
+def _num(x, std=None) -> str:
+    if x is None or x == "" or (isinstance(x, float) and math.isnan(x)):
+        return "—"
+    s = f"{x:.3g}"
+    if std not in (None, "") and not (isinstance(std, float) and math.isnan(std)):
+        s += f" ± {std:.2g}"
+    return s
+
+
+def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
+              runtime) -> str:
+    lines = [
+        "# Zeng & Sreenath, Section V: reproduction",
+        "",
+        f"RK4 with zero-order hold, dt = {plan.dt * 1e3:g} ms, {plan.duration:g} s, paper "
+        "initial state, circle of eq. 41 (A = 3 m). Final error = mean ‖x_L − x_L^d‖ over the "
+        "last 5 s (± std over that window), m. r1 = (0.05, 0.05, −0.05) m (Table II), "
+        "r2 = (0, 0, −0.05) m (Remark 7). C_O, C_Z: control.md §3-§5 with its default gains; "
+        "C_O exact: control.md §7 with gains C1.",
+        "",
+    ]
+    if plan.duration < FULL.duration:
+        lines += ["**Quick run**: short durations; the numbers are not comparable with the "
+                  "paper or control.md.", ""]
+    for what, why in unavailable.items():
+        lines += [f"*Not run ({what}):* {why}", ""]
+    lines += ["## Against the paper and control.md", "",
+              "| offset | f [Hz] | controller | this run [m] | paper [m] | control.md [m] "
+              "| run / control.md |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        if row["experiment"] not in ("sweep", "gains_C1"):
+            continue
+        if row.get("paper_text", "") == "" and row.get("spec_m", "") == "":
+            continue
+        fe, spec = row["final_error_m"], row.get("spec_m", "")
+        ratio = fe / spec if spec not in ("", None) and spec > 0 and math.isfinite(fe) else None
+        measured = _num(fe, row["final_error_std_m"]) + (" (diverged)" if row["diverged"] else "")
+        lines.append(f"| {row['offset']} | {row['f_hz']:g} | {row['controller']} | {measured} | "
+                     f"{row.get('paper_text') or '—'} | "
+                     f"{_num(spec, row.get('spec_std_m'))} | {_num(ratio)} |")
+    lines += ["", "## Fig. 5: final error against the orbit frequency [m]", ""]
+    cols = [(o, c) for o in sweep for c in sweep[o]]
+    lines += ["| f [Hz] | " + " | ".join(f"{c}, {o}" for o, c in cols) + " |",
+              "|---" * (len(cols) + 1) + "|"]
+    for i, f in enumerate(plan.freqs):
+        cells = [_num(sweep[o][c]["mean"][i], sweep[o][c]["std"][i]) for o, c in cols]
+        lines.append(f"| {f:g} | " + " | ".join(cells) + " |")
+    if dt_conv:
+        lines += ["", f"## Exact variant: residual against dt (f = {plan.f_main:g} Hz)", "",
+                  "Expected O(dt²): each halving of dt divides the final error by 4.", "",
+                  "| dt [ms] | " + " | ".join(f"{o} [m] | ratio" for o in dt_conv) + " |",
+                  "|---" * (1 + 2 * len(dt_conv)) + "|"]
+        for i, dt in enumerate(plan.dts):
+            cells = []
+            for o, d in dt_conv.items():
+                ratio = d["ratios"][i - 1] if i > 0 else None
+                cells += [_num(d["errors"][i]), _num(ratio)]
+            lines.append(f"| {dt * 1e3:g} | " + " | ".join(cells) + " |")
+        lines.append("| fitted slope | " + " | ".join(f"{d['slope']:.2f} | "
+                                                      for d in dt_conv.values()) + "|")
+        exact = [r for r in rows if r["experiment"] == "sweep" and r["controller"] == C_EXACT
+                 and r["f_hz"] == plan.f_main and r["offset"] == "r1"]
+        if exact and not exact[0]["diverged"]:
+            e = exact[0]
+            lines += ["", f"Exact variant, r1, f = {plan.f_main:g} Hz, after 10 s: min tension "
+                      f"{e['min_tension_after_10s_N']:.3g} N (control.md: 1.26 N), thrust "
+                      f"{e['thrust_min_after_10s_N']:.3g}-{e['thrust_max_after_10s_N']:.3g} N "
+                      "(control.md: 7.43-7.68 N)."]
+    if hybrid:
+        r, h = hybrid["rigid"], hybrid["hybrid"]
+        lines += ["", f"## Rigid against hybrid cable (C_O, r1, f = {plan.f_main:g} Hz)", "",
+                  "| | rigid | hybrid |", "|---|---|---|",
+                  f"| final error [m] | {_num(r['final_error_m'], r['final_error_std_m'])} | "
+                  f"{_num(h['final_error_m'], h['final_error_std_m'])} |",
+                  f"| min tension [N] | {_num(r['min_tension_N'])} | {_num(h['min_tension_N'])} |",
+                  f"| min tension after 10 s [N] | {_num(r['min_tension_after_10s_N'])} | "
+                  f"{_num(h['min_tension_after_10s_N'])} |",
+                  f"| slack / taut events | — | {h['slack_events']} / {h['taut_events']} |",
+                  f"| time slack [s] | — | {_num(h['slack_time_s'])} |"]
+        if h["diverged"]:
+            lines.append(f"| note | | {h['note']} |")
+    lines += ["", f"{len(rows)} runs, {runtime:.1f} s wall time.", ""]
+    with open(path, "w", encoding="utf-8") as fh:
+        fh.write("\n".join(lines))
+    return path

@@ -1,0 +1,147 @@
+"""Closed-loop simulation: :func:`simulate` and its result, :class:`SimResult`."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, List, Optional, Union
+
+import numpy as np
+
+from . import _core
+from .errors import DivergenceError
+
+__all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW"]
+
+#: The paper's "final error" averages the load error over the last 5 s.
+FINAL_WINDOW = 5.0
+
+
+@dataclass(frozen=True)
+class Event:
+    """A cable event of a hybrid run.
+
+    ``time`` (s) when it happened; ``kind`` is ``"slack"`` (the tension reached zero) or
+    ``"taut"`` (the cable snapped taut); ``impulse`` (N s) is the cable impulse of a
+    ``"taut"`` event (0 for ``"slack"``).
+    """
+
+    time: float
+    kind: str
+    impulse: float = 0.0
+
+
+@dataclass
+class SimResult:
+    """What a closed-loop run recorded, one row per recorded sample.
+
+    Attributes
+    ----------
+    t : (N,) sample times, s.
+    states : (N, 24) states; row i in the layout of ``mode[i]`` (taut:
+        ``x_L v_L q omega R Omega``; slack: ``x_L v_L x_Q v_Q R Omega``). x_L and v_L are
+        the first six entries in both.
+    thrust : (N,) thrust held from each sample, N.
+    moment : (N, 3) moment held from each sample, N m, body frame.
+    tension : (N,) cable tension under the held input, N (0 while slack).
+    desired : (N, 3) desired load position x_L^d(t), m, world (NaN without a reference).
+    load_error : (N,) ``|x_L - x_L^d|``, m.
+    mode : (N,) 0 taut, 1 slack.
+    events : list of :class:`Event`.
+    final_error, final_error_std : mean and standard deviation of ``load_error`` over the
+        last 5 s, m.
+    """
+
+    t: np.ndarray
+    states: np.ndarray
+    thrust: np.ndarray
+    moment: np.ndarray
+    tension: np.ndarray
+    desired: np.ndarray
+    load_error: np.ndarray
+    mode: np.ndarray
+    events: List[Event] = field(default_factory=list)
+    final_error: float = float("nan")
+    final_error_std: float = float("nan")
+    params: Any = None
+
+    @classmethod
+    def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
+        events = [Event(*e) if not isinstance(e, Event) else e for e in raw.get("events", [])]
+        res = cls(raw["t"], raw["states"], raw["thrust"], raw["moment"], raw["tension"],
+                  raw["desired"], raw["load_error"], raw["mode"], events, params=params)
+        res.final_error, res.final_error_std = final_error(res.t, res.load_error)
+        return res
+
+    @property
+    def x_load(self) -> np.ndarray:
+        """(N, 3) load positions, m, world."""
+        return self.states[:, 0:3]
+
+    @property
+    def quad_position(self) -> np.ndarray:
+        """(N, 3) quadrotor CoM positions, m, world (from either layout)."""
+        out = np.empty((len(self.t), 3))
+        taut = self.mode == 0
+        if taut.any():
+            if self.params is None:
+                raise ValueError("quad_position needs the result's params (run through oq.simulate)")
+            out[taut] = _core.quad_position(self.params, np.ascontiguousarray(self.states[taut]))
+        out[~taut] = self.states[~taut, 6:9]
+        return out
+
+    def __len__(self) -> int:
+        return len(self.t)
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The result as a dict of arrays and plain values."""
+        return {
+            "t": self.t, "states": self.states, "thrust": self.thrust, "moment": self.moment,
+            "tension": self.tension, "desired": self.desired, "load_error": self.load_error,
+            "mode": self.mode, "events": [(e.time, e.kind, e.impulse) for e in self.events],
+            "final_error": self.final_error, "final_error_std": self.final_error_std,
+        }
+
+
+def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
+    """Mean and standard deviation of ``load_error`` over ``t >= t[-1] - window``."""
+    if len(t) == 0:
+        return float("nan"), float("nan")
+    tail = load_error[t >= t[-1] - window - 1e-9]
+    return float(np.mean(tail)), float(np.std(tail))
+
+
+ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any]
+
+
+def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
+             initial_state: Optional[np.ndarray] = None, cable: str = "taut",
+             initial_mode: str = "taut", record_every: int = 1,
+             envelope: float = 1e4) -> SimResult:
+    """Runs the closed loop and returns a :class:`SimResult`.
+
+    The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
+    input held over each step (zero-order hold) for ``duration`` (s), from
+    ``initial_state`` (default :func:`paper_initial_state`). ``controller`` is a native
+    controller (:class:`OffsetController`, :class:`ZeroOffsetController`; the whole loop
+    then runs in Rust without the GIL), any object with ``compute(t, state) -> (thrust,
+    moment)``, or a callable with that signature. ``cable="taut"`` is the rigid-rod model.
+    A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
+    raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
+    """
+    if cable not in ("taut", "hybrid"):
+        raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
+    if initial_mode not in ("taut", "slack"):
+        raise ValueError(f"initial_mode must be 'taut' or 'slack', got {initial_mode!r}")
+    if cable == "hybrid" or initial_mode == "slack":
+        raise ValueError("cable='hybrid' is not available in this build (the hybrid cable model is not built yet)")
+    if initial_state is None:
+        initial_state = _core.paper_initial_state()
+    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)):
+        raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
+    raw, failure = _core.simulate(p, controller, float(duration), float(dt), initial_state,
+                                  int(record_every), float(envelope))
+    result = SimResult._from_raw(raw, params=p)
+    if failure is not None:
+        message, time, step = failure
+        raise DivergenceError(message, time, step, result)
+    return result

@@ -1,0 +1,567 @@
+//! Python classes for gains, trajectories and controllers (Section IV of the paper).
+
+use super::convert::{array, float, shape_str, vec3};
+use super::params::PyParams;
+use crate::control::{Controller, Gains, GeometricController, TrackingErrors};
+use crate::error::Error;
+use crate::flatness::FlatReference;
+use crate::state::{TautState, STATE_DIM};
+use crate::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use nalgebra::{Matrix3, Vector3};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple, PyType};
+use std::sync::{Arc, Mutex};
+
+pub(crate) fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v.as_slice())
+}
+
+pub(crate) fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> Bound<'py, PyArray2<f64>> {
+    let rows: Vec<Vec<f64>> = (0..3).map(|i| (0..3).map(|j| m[(i, j)]).collect()).collect();
+    PyArray2::from_vec2(py, &rows).expect("3x3")
+}
+
+// ---------------------------------------------------------------- gains
+
+/// Controller gains (control.md §5). All acceleration-level.
+#[pyclass(frozen, name = "Gains", module = "offsetquad._core")]
+pub struct PyGains {
+    pub inner: Gains,
+}
+
+#[pymethods]
+impl PyGains {
+    #[new]
+    #[pyo3(signature = (kx=None, kv=None, kq=None, kw=None, kR=None, kOmega=None, eps=None))]
+    #[allow(non_snake_case)]
+    fn new(
+        kx: Option<&Bound<'_, PyAny>>,
+        kv: Option<&Bound<'_, PyAny>>,
+        kq: Option<&Bound<'_, PyAny>>,
+        kw: Option<&Bound<'_, PyAny>>,
+        kR: Option<&Bound<'_, PyAny>>,
+        kOmega: Option<&Bound<'_, PyAny>>,
+        eps: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let d = Gains::default();
+        let num = |o: Option<&Bound<'_, PyAny>>, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
+        let diag = |o: Option<&Bound<'_, PyAny>>, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
+            match o {
+                None => Ok(dv),
+                Some(x) => match x.extract::<f64>() {
+                    Ok(s) => Ok(Vector3::repeat(s)),
+                    Err(_) => Ok(Vector3::from(vec3(x, name)?)),
+                },
+            }
+        };
+        let g = Gains {
+            kx: diag(kx, "kx", d.kx)?,
+            kv: diag(kv, "kv", d.kv)?,
+            kq: num(kq, "kq", d.kq)?,
+            kw: num(kw, "kw", d.kw)?,
+            k_r: num(kR, "kR", d.k_r)?,
+            k_omega: num(kOmega, "kOmega", d.k_omega)?,
+            eps: num(eps, "eps", d.eps)?,
+        };
+        Ok(PyGains { inner: g.validate()? })
+    }
+
+    /// Gains C1 of control.md §7 (4) for the exact variant: kq = 25, kw = 8, eps = 0.07.
+    #[staticmethod]
+    fn exact() -> Self {
+        PyGains { inner: Gains::exact() }
+    }
+
+    /// The gains as a dict of plain floats and lists (the constructor's keywords).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let g = &self.inner;
+        let d = PyDict::new(py);
+        d.set_item("kx", g.kx.iter().copied().collect::<Vec<_>>())?;
+        d.set_item("kv", g.kv.iter().copied().collect::<Vec<_>>())?;
+        d.set_item("kq", g.kq)?;
+        d.set_item("kw", g.kw)?;
+        d.set_item("kR", g.k_r)?;
+        d.set_item("kOmega", g.k_omega)?;
+        d.set_item("eps", g.eps)?;
+        Ok(d)
+    }
+
+    /// Builds gains from a dict with the constructor's keys; unknown keys are refused.
+    #[classmethod]
+    fn from_dict<'py>(cls: &Bound<'py, PyType>, d: &Bound<'py, PyDict>) -> PyResult<Bound<'py, PyAny>> {
+        const KEYS: [&str; 7] = ["kx", "kv", "kq", "kw", "kR", "kOmega", "eps"];
+        for k in d.keys() {
+            let key: String = k.extract()?;
+            if !KEYS.contains(&key.as_str()) {
+                return Err(PyValueError::new_err(format!("unknown Gains key '{key}'; expected one of {}", KEYS.join(", "))));
+            }
+        }
+        cls.call((), Some(d))
+    }
+
+    /// A copy with some gains changed.
+    #[pyo3(signature = (**changes))]
+    fn replace<'py>(slf: &Bound<'py, Self>, changes: Option<&Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyAny>> {
+        let d = slf.get().to_dict(slf.py())?;
+        if let Some(c) = changes {
+            d.update(c.as_mapping())?;
+        }
+        Self::from_dict(&slf.get_type(), &d)
+    }
+
+    #[getter]
+    fn kx<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        v3py(py, &self.inner.kx)
+    }
+    #[getter]
+    fn kv<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        v3py(py, &self.inner.kv)
+    }
+    #[getter]
+    fn kq(&self) -> f64 {
+        self.inner.kq
+    }
+    #[getter]
+    fn kw(&self) -> f64 {
+        self.inner.kw
+    }
+    #[getter]
+    #[allow(non_snake_case)]
+    fn kR(&self) -> f64 {
+        self.inner.k_r
+    }
+    #[getter]
+    #[allow(non_snake_case)]
+    fn kOmega(&self) -> f64 {
+        self.inner.k_omega
+    }
+    #[getter]
+    fn eps(&self) -> f64 {
+        self.inner.eps
+    }
+
+    fn __repr__(&self) -> String {
+        let g = &self.inner;
+        format!(
+            "Gains(kx=({}, {}, {}), kv=({}, {}, {}), kq={}, kw={}, kR={}, kOmega={}, eps={})",
+            g.kx.x, g.kx.y, g.kx.z, g.kv.x, g.kv.y, g.kv.z, g.kq, g.kw, g.k_r, g.k_omega, g.eps
+        )
+    }
+
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        other.cast::<PyGains>().map(|o| o.get().inner == self.inner).unwrap_or(false)
+    }
+
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
+        let py = slf.py();
+        Ok((slf.get_type().getattr("from_dict")?, PyTuple::new(py, [slf.get().to_dict(py)?])?))
+    }
+}
+
+pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
+    match g {
+        None => Ok(Gains::default()),
+        Some(g) if g.is_none() => Ok(Gains::default()),
+        Some(g) => g
+            .cast::<PyGains>()
+            .map(|g| g.get().inner)
+            .map_err(|_| PyTypeError::new_err(format!("gains must be an offsetquad.Gains, got {}", g.get_type().name().map(|n| n.to_string()).unwrap_or_default()))),
+    }
+}
+
+// ---------------------------------------------------------------- trajectories
+
+/// A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
+#[pyclass(frozen, subclass, name = "Trajectory", module = "offsetquad._core")]
+pub struct PyTrajectory {
+    pub inner: Arc<dyn Trajectory>,
+}
+
+#[pymethods]
+impl PyTrajectory {
+    /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
+    fn derivatives<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let d = self.inner.derivatives(t);
+        let rows: Vec<Vec<f64>> = d.iter().map(|v| v.iter().copied().collect()).collect();
+        Ok(PyArray2::from_vec2(py, &rows)?)
+    }
+
+    /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
+    fn position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        if let Ok(t) = t.extract::<f64>() {
+            return Ok(v3py(py, &self.inner.derivatives(t)[0]).into_any());
+        }
+        let ts = array(t, "t")?;
+        let mut out = Vec::with_capacity(3 * ts.data().len());
+        for &ti in ts.data().iter() {
+            out.extend_from_slice(self.inner.derivatives(ti)[0].as_slice());
+        }
+        let n = out.len() / 3;
+        Ok(PyArray1::from_vec(py, out).reshape([n, 3])?.into_any())
+    }
+
+    /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> Bound<'py, PyArray1<f64>> {
+        v3py(py, &self.inner.yaw_direction(t))
+    }
+}
+
+/// The circle of eq. 41: x = [A(1 - cos 2πft), A sin 2πft, height] (starts at (0, 0, height)).
+#[pyclass(frozen, extends = PyTrajectory, name = "Circle", module = "offsetquad._core")]
+pub struct PyCircle {
+    radius: f64,
+    frequency: f64,
+    height: f64,
+}
+
+#[pymethods]
+impl PyCircle {
+    #[new]
+    #[pyo3(signature = (radius=None, frequency=None, height=None))]
+    fn new(
+        radius: Option<&Bound<'_, PyAny>>,
+        frequency: Option<&Bound<'_, PyAny>>,
+        height: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let num = |o: Option<&Bound<'_, PyAny>>, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
+        let radius = num(radius, "radius", 3.0)?;
+        let frequency = num(frequency, "frequency", 0.3)?;
+        let height = num(height, "height", 0.0)?;
+        if !(radius.is_finite() && radius >= 0.0) {
+            return Err(Error::invalid("radius", radius, "finite and >= 0 (m)").into());
+        }
+        if !(frequency.is_finite() && frequency >= 0.0) {
+            return Err(Error::invalid("frequency", frequency, "finite and >= 0 (Hz)").into());
+        }
+        if !height.is_finite() {
+            return Err(Error::invalid("height", height, "finite (m)").into());
+        }
+        let c = Circle::eq41(radius, frequency, height);
+        Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(c) }).add_subclass(PyCircle { radius, frequency, height }))
+    }
+    #[getter]
+    fn radius(&self) -> f64 {
+        self.radius
+    }
+    #[getter]
+    fn frequency(&self) -> f64 {
+        self.frequency
+    }
+    #[getter]
+    fn height(&self) -> f64 {
+        self.height
+    }
+    fn __repr__(&self) -> String {
+        format!("Circle(radius={}, frequency={}, height={})", self.radius, self.frequency, self.height)
+    }
+}
+
+/// Holding the load still at `point` (m, world).
+#[pyclass(frozen, extends = PyTrajectory, name = "Hover", module = "offsetquad._core")]
+pub struct PyHover {
+    point: Vector3<f64>,
+}
+
+#[pymethods]
+impl PyHover {
+    #[new]
+    #[pyo3(signature = (point=None))]
+    fn new(point: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+        let point = match point {
+            Some(p) => Vector3::from(vec3(p, "point")?),
+            None => Vector3::zeros(),
+        };
+        crate::error::check_finite("point", point.as_slice())?;
+        Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(Hover { point }) }).add_subclass(PyHover { point }))
+    }
+    #[getter]
+    fn point<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        v3py(py, &self.point)
+    }
+    fn __repr__(&self) -> String {
+        format!("Hover(({}, {}, {}))", self.point.x, self.point.y, self.point.z)
+    }
+}
+
+/// x = center + amplitude ∘ sin(2π frequency t + phase), per axis (m, Hz, rad).
+#[pyclass(frozen, extends = PyTrajectory, name = "Lissajous", module = "offsetquad._core")]
+pub struct PyLissajous {}
+
+#[pymethods]
+impl PyLissajous {
+    #[new]
+    #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
+    fn new(
+        center: Option<&Bound<'_, PyAny>>,
+        amplitude: Option<&Bound<'_, PyAny>>,
+        frequency: Option<&Bound<'_, PyAny>>,
+        phase: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let get = |o: Option<&Bound<'_, PyAny>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
+            let v = Vector3::from(o.map_or(Ok(d), |x| vec3(x, name))?);
+            crate::error::check_finite(name, v.as_slice())?;
+            Ok(v)
+        };
+        let l = Lissajous {
+            center: get(center, "center", [0.0; 3])?,
+            amplitude: get(amplitude, "amplitude", [2.0, 1.0, 0.0])?,
+            frequency: get(frequency, "frequency", [0.2, 0.4, 0.0])?,
+            phase: get(phase, "phase", [0.0; 3])?,
+        };
+        Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(l) }).add_subclass(PyLissajous {}))
+    }
+}
+
+/// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
+/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same.
+/// A Python exception inside is kept and re-raised once the Rust caller returns.
+pub struct PyCallbackTrajectory {
+    obj: Py<PyAny>,
+    pub error: Arc<Mutex<Option<PyErr>>>,
+}
+
+impl PyCallbackTrajectory {
+    fn call(&self, t: f64) -> PyResult<[Vector3<f64>; 7]> {
+        Python::attach(|py| {
+            let o = self.obj.bind(py);
+            let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
+            let a = array(&r, "trajectory.derivatives(t)")?;
+            if a.shape != [7, 3] {
+                return Err(PyValueError::new_err(format!(
+                    "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6), got shape {}",
+                    shape_str(&a.shape)
+                )));
+            }
+            let d = a.data();
+            Ok(core::array::from_fn(|k| Vector3::new(d[3 * k], d[3 * k + 1], d[3 * k + 2])))
+        })
+    }
+}
+
+impl Trajectory for PyCallbackTrajectory {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        match self.call(t) {
+            Ok(d) => d,
+            Err(e) => {
+                let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+                if slot.is_none() {
+                    *slot = Some(e);
+                }
+                [Vector3::repeat(f64::NAN); 7]
+            }
+        }
+    }
+}
+
+pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajectory>, Option<Arc<Mutex<Option<PyErr>>>>)> {
+    if let Ok(t) = obj.cast::<PyTrajectory>() {
+        return Ok((t.get().inner.clone(), None));
+    }
+    if obj.hasattr("derivatives")? || obj.is_callable() {
+        let error = Arc::new(Mutex::new(None));
+        let cb = PyCallbackTrajectory { obj: obj.clone().unbind(), error: error.clone() };
+        return Ok((Arc::new(cb), Some(error)));
+    }
+    Err(PyTypeError::new_err(format!(
+        "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous) or an object with derivatives(t) -> (7, 3), got {}",
+        obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+    )))
+}
+
+// ---------------------------------------------------------------- controllers
+
+/// Base class of the native controllers: `compute(t, state) -> (thrust, moment)`.
+#[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
+pub struct PyController {
+    pub inner: GeometricController,
+    pub plant: crate::params::Params,
+    pub traj_error: Option<Arc<Mutex<Option<PyErr>>>>,
+}
+
+impl PyController {
+    /// Re-raises a Python exception that a Python trajectory raised during a Rust call.
+    pub fn take_callback_error(&self) -> Option<PyErr> {
+        self.traj_error.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
+    }
+}
+
+fn errors_dict<'py>(py: Python<'py>, e: &TrackingErrors) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("e_x", v3py(py, &e.e_x))?;
+    d.set_item("e_v", v3py(py, &e.e_v))?;
+    d.set_item("e_q", v3py(py, &e.e_q))?;
+    d.set_item("e_qdot", v3py(py, &e.e_qdot))?;
+    d.set_item("e_R", v3py(py, &e.e_r))?;
+    d.set_item("e_Omega", v3py(py, &e.e_omega))?;
+    Ok(d)
+}
+
+fn reference_dict<'py>(py: Python<'py>, r: &FlatReference) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("x_load", v3py(py, &r.x_l))?;
+    d.set_item("v_load", v3py(py, &r.v_l))?;
+    d.set_item("a_load", v3py(py, &r.a_l))?;
+    d.set_item("q", v3py(py, &r.q_d))?;
+    d.set_item("q_dot", v3py(py, &r.q_d_dot))?;
+    d.set_item("q_ddot", v3py(py, &r.q_d_ddot))?;
+    d.set_item("x_quad", v3py(py, &r.x_q))?;
+    d.set_item("R", m3py(py, &r.rot_d))?;
+    d.set_item("Omega", v3py(py, &r.omega_d))?;
+    d.set_item("Omega_dot", v3py(py, &r.omega_d_dot))?;
+    d.set_item("thrust", r.thrust_d)?;
+    Ok(d)
+}
+
+pub(crate) fn read_taut_state(s: &Bound<'_, PyAny>) -> PyResult<TautState> {
+    let a = array(s, "state")?;
+    if a.shape != [STATE_DIM] {
+        return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", shape_str(&a.shape))));
+    }
+    let x = TautState::from_slice(&a.data())?;
+    x.check_manifold(crate::state::MANIFOLD_TOL)?;
+    Ok(x)
+}
+
+#[pymethods]
+impl PyController {
+    /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
+    fn compute<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+        if !t.is_finite() {
+            return Err(Error::invalid("t", t, "finite (s)").into());
+        }
+        let s = read_taut_state(state)?;
+        let out = self.inner.compute(t, &s);
+        if let Some(e) = self.take_callback_error() {
+            return Err(e);
+        }
+        let (f, m) = out?;
+        Ok((f, v3py(py, &m)))
+    }
+
+    /// Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
+    /// e_Omega against the commanded R_c, Omega_c, e_q against q_c).
+    #[getter]
+    fn errors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        errors_dict(py, &self.inner.errors())
+    }
+
+    /// Forgets the controller's memory (the previous W2c and input).
+    fn reset(&mut self) {
+        self.inner.reset();
+    }
+
+    /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
+    /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
+    fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
+        let r = self.inner.reference(t);
+        if let Some(e) = self.take_callback_error() {
+            return Err(e);
+        }
+        reference_dict(py, &r)
+    }
+
+    /// The gains.
+    #[getter]
+    fn gains(&self) -> PyGains {
+        PyGains { inner: *self.inner.gains() }
+    }
+
+    /// "paper" or "exact".
+    #[getter]
+    fn variant(&self) -> &'static str {
+        match self.inner.variant() {
+            crate::control::Variant::Paper => "paper",
+            crate::control::Variant::Exact => "exact",
+        }
+    }
+
+    /// Whether the zero-order-hold compensation of control.md §7 (3) is on.
+    #[getter]
+    fn hold_compensation(&self) -> bool {
+        self.inner.hold_compensation()
+    }
+
+    /// The controller's own model of the plant (its offset is zero for C_Z).
+    #[getter]
+    fn model(&self) -> PyParams {
+        PyParams::wrap(*self.inner.model())
+    }
+
+    /// The plant parameters the controller was built for.
+    #[getter]
+    fn params(&self) -> PyParams {
+        PyParams::wrap(self.plant)
+    }
+
+    /// The desired load position at t (m, world).
+    fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> Option<Bound<'py, PyArray1<f64>>> {
+        self.inner.desired_load_position(t).map(|v| v3py(py, &v))
+    }
+
+    fn __call__<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+        self.compute(py, t, state)
+    }
+}
+
+fn model_arg(p: &Bound<'_, PyParams>, model: Option<&Bound<'_, PyAny>>) -> PyResult<crate::params::Params> {
+    match model {
+        None => Ok(p.get().inner),
+        Some(m) if m.is_none() => Ok(p.get().inner),
+        Some(m) => Ok(m.cast::<PyParams>().map_err(|_| PyTypeError::new_err("model must be an offsetquad.Params"))?.get().inner),
+    }
+}
+
+/// C_O, the offset controller of the paper (control.md §3), or its exact variant (§7).
+#[pyclass(extends = PyController, name = "OffsetController", module = "offsetquad._core")]
+pub struct PyOffsetController {}
+
+#[pymethods]
+impl PyOffsetController {
+    #[new]
+    #[pyo3(signature = (p, trajectory, gains=None, variant="paper", hold_compensation=None, model=None))]
+    fn new(
+        p: &Bound<'_, PyParams>,
+        trajectory: &Bound<'_, PyAny>,
+        gains: Option<&Bound<'_, PyAny>>,
+        variant: &str,
+        hold_compensation: Option<bool>,
+        model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let (traj, traj_error) = trajectory_arg(trajectory)?;
+        let g = gains_arg(gains)?;
+        let m = model_arg(p, model)?;
+        let mut inner = match variant {
+            "paper" => GeometricController::paper(m, traj, g)?,
+            "exact" => super::exact_controller(m, traj, g)?,
+            other => return Err(Error::invalid("variant", format!("'{other}'"), "'paper' or 'exact'").into()),
+        };
+        if let Some(h) = hold_compensation {
+            inner.set_hold_compensation(h);
+        }
+        Ok(PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error }).add_subclass(PyOffsetController {}))
+    }
+}
+
+/// C_Z, the zero-offset controller (control.md §4): the same design with r = 0 inside.
+#[pyclass(extends = PyController, name = "ZeroOffsetController", module = "offsetquad._core")]
+pub struct PyZeroOffsetController {}
+
+#[pymethods]
+impl PyZeroOffsetController {
+    #[new]
+    #[pyo3(signature = (p, trajectory, gains=None, hold_compensation=false, model=None))]
+    fn new(
+        p: &Bound<'_, PyParams>,
+        trajectory: &Bound<'_, PyAny>,
+        gains: Option<&Bound<'_, PyAny>>,
+        hold_compensation: bool,
+        model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let (traj, traj_error) = trajectory_arg(trajectory)?;
+        let mut inner = GeometricController::zero_offset(model_arg(p, model)?, traj, gains_arg(gains)?)?;
+        inner.set_hold_compensation(hold_compensation);
+        Ok(PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error }).add_subclass(PyZeroOffsetController {}))
+    }
+}

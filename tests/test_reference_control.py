@@ -178,14 +178,16 @@ def test_zero_offset_controller_on_the_exact_reference_is_inverse_dynamics():
         assert all(np.linalg.norm(v) < 1e-12 for v in c.errors.values()), c.errors
 
 
-@pytest.mark.parametrize("offset, frequency, bound", [((0, 0, 0), 0.3, 1e-4), (R1, 0.0, 1e-13)])
-def test_controller_holds_the_errors_near_zero_from_the_reference(offset, frequency, bound):
+@pytest.mark.parametrize("offset, frequency, dt, bound",
+                         [((0, 0, 0), 0.3, 2e-3, 1e-4), (R1, 0.0, 4e-3, 1e-13)])
+def test_controller_holds_the_errors_near_zero_from_the_reference(offset, frequency, dt, bound):
     """Starting on the flat reference (exact when r = 0 or f = 0), 2 s of closed loop keep
-    the load error at the zero-order-hold level (O(dt), dt = 2 ms) or at rounding."""
+    the load error at the zero-order-hold level (O(dt): 3.3e-5 m at dt = 2 ms) or, at
+    hover, at rounding."""
     p = params(offset)
     c = ref.OffsetController(p, traj(frequency))
     s0 = flat_state(ref.flat_reference(p, c.traj_fn(0.0)))
-    res = ref.simulate(p, c, 2.0, 2e-3, initial_state=s0)
+    res = ref.simulate(p, c, 2.0, dt, initial_state=s0)
     assert res["load_error"].max() < bound, res["load_error"].max()
     assert max(np.abs(v).max() for v in c.errors.values()) < 10 * bound, c.errors
 
@@ -302,3 +304,25 @@ def test_step_3_gives_the_designed_load_attitude_closed_loop(seed):
                 + np.cross(np.cross(q_c, d["q_d_ddot"]), q)
                 + hq2 @ R @ np.cross(ds[21:24], R1))
     assert np.allclose(q_ddot_perp - undelivered, designed, atol=1e-11)
+
+
+def test_jets_match_symbolic_taylor_coefficients():
+    """Jet arithmetic (Cauchy products, a^alpha, normalisation, derivative) against sympy's
+    series of v(t)/|v(t)| for v = (cos t, 2 sin t, 1 + t^2) at t = 0.3."""
+    sp = pytest.importorskip("sympy")
+    t = sp.symbols("t")
+    t0, K = 0.3, 4
+    v = sp.Matrix([sp.cos(t), 2 * sp.sin(t), 1 + t**2])
+    u = v / sp.sqrt(v.dot(v))
+    expected = np.array([[float(sp.diff(u[i], t, k).subs(t, t0)) / float(sp.factorial(k))
+                          for i in range(3)] for k in range(K + 1)])
+    derivs = np.array([[float(sp.diff(v[i], t, k).subs(t, t0)) for i in range(3)]
+                       for k in range(K + 1)])
+    jet = ref.jnormalize(ref.Jet.from_derivatives(derivs))
+    assert np.allclose(jet.c, expected, rtol=1e-12, atol=1e-12)
+    u0_ddot = float(sp.diff(u[0], t, 2).subs(t, t0))
+    assert jet.d().d().derivative(0)[0] == pytest.approx(u0_ddot, rel=1e-12)
+    assert jet.derivative(2)[0] == pytest.approx(u0_ddot, rel=1e-12)
+    # vector-times-scalar order does not matter
+    s = ref.jdot(jet, jet)
+    assert np.allclose((jet * s).c, (s * jet).c)

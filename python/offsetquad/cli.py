@@ -47,7 +47,7 @@ def _add_reproduce(sub) -> None:
     p.add_argument("--out", default="results", metavar="DIR",
                    help="output directory (default: %(default)s)")
     p.add_argument("--quick", action="store_true",
-                   help="short runs at two frequencies (seconds; numbers not comparable)")
+                   help="12 s runs at f = 0 and 0.3 Hz only (a few seconds; numbers not final)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_run_reproduce)
 

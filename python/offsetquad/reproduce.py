@@ -78,8 +78,10 @@ class Plan:
 
 
 FULL = Plan()
-QUICK = Plan(duration=8.0, freqs=(0.0, 0.3), snapshot_times=(0.0, 0.5, 1.0, 2.0, 4.0, 7.5),
-             snapshot_until=8.0)
+# 12 s puts the final-error window (7-12 s) after the initial transient, whose large-error
+# burst near 2.5-4 s (C_O, r1) would otherwise dominate it.
+QUICK = Plan(duration=12.0, freqs=(0.0, 0.3), snapshot_times=(0.0, 0.5, 1.0, 2.0, 4.0, 8.0),
+             snapshot_until=10.0)
 
 
 # ---------------------------------------------------------------------------------------
@@ -237,7 +239,7 @@ class _Progress:
 # The experiment
 # ---------------------------------------------------------------------------------------
 
-def _jobs(plan: Plan, exact: bool, hybrid: bool) -> List[_Job]:
+def _jobs(plan: Plan, exact: bool, hybrid: bool, c1: bool) -> List[_Job]:
     controllers = [C_O, C_Z] + ([C_EXACT] if exact else [])
     jobs = []
     for offset in OFFSETS:
@@ -245,11 +247,12 @@ def _jobs(plan: Plan, exact: bool, hybrid: bool) -> List[_Job]:
             for name in controllers:
                 jobs.append(_Job("sweep", offset, f, name, plan.dt, plan.duration,
                                  keep=math.isclose(f, plan.f_main)))
-    if exact:
-        for offset in OFFSETS:
+    for offset in OFFSETS:
+        if c1:
             for name in (C_O_C1, C_Z_C1):
                 jobs.append(_Job("gains_C1", offset, plan.f_main, name, plan.dt,
                                  plan.duration))
+        if exact:
             for dt in plan.dts:
                 jobs.append(_Job("dt_convergence", offset, plan.f_main, C_EXACT, dt,
                                  plan.duration))
@@ -285,8 +288,8 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
         ``table.csv``; with the exact variant also ``exact_dt_convergence.png``, with the
         hybrid cable ``rigid_vs_hybrid.png``.
     quick : bool
-        8 s runs at f = 0 and 0.3 Hz only (for tests); the numbers are then not the
-        paper's (the final-error window still holds part of the transient).
+        12 s runs at f = 0 and 0.3 Hz only (for tests); the numbers are then not the
+        paper's (the errors are still decaying), though C_O < C_Z already holds.
     progress : bool
         Report each run (tqdm if installed, else one printed line per run).
 
@@ -318,7 +321,8 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
         unavailable["hybrid"] = reason
     available = {"exact": "exact" not in unavailable, "hybrid": "hybrid" not in unavailable}
 
-    jobs = _jobs(plan, available["exact"], available["hybrid"])
+    c1 = hasattr(getattr(oq, "Gains", None), "exact")      # gains C1 of control.md §7 (4)
+    jobs = _jobs(plan, available["exact"], available["hybrid"], c1)
     bar = _Progress(len(jobs), progress)
     for what, why in unavailable.items():
         bar.note(f"skipping the {what} experiments: {why}")
@@ -530,8 +534,8 @@ def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
                 ratio = d["ratios"][i - 1] if i > 0 else None
                 cells += [_num(d["errors"][i]), _num(ratio)]
             lines.append(f"| {dt * 1e3:g} | " + " | ".join(cells) + " |")
-        lines.append("| fitted slope | " + " | ".join(f"{d['slope']:.2f} | "
-                                                      for d in dt_conv.values()) + "|")
+        cells = [c for d in dt_conv.values() for c in (f"{d['slope']:.2f}", "")]
+        lines.append("| fitted slope | " + " | ".join(cells) + " |")
         exact = [r for r in rows if r["experiment"] == "sweep" and r["controller"] == C_EXACT
                  and r["f_hz"] == plan.f_main and r["offset"] == "r1"]
         if exact and not exact[0]["diverged"]:

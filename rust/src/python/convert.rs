@@ -15,9 +15,11 @@ pub struct Arr<'py> {
 impl Arr<'_> {
     /// The entries, row-major.
     pub fn data(&self) -> Cow<'_, [f64]> {
+        // `as_slice` also accepts Fortran-ordered arrays (in memory order), so borrow only
+        // C-contiguous ones and copy the rest in logical row-major order.
         match self.a.as_slice() {
-            Ok(s) => Cow::Borrowed(s),
-            Err(_) => Cow::Owned(self.a.as_array().iter().copied().collect()),
+            Ok(s) if self.a.is_c_contiguous() => Cow::Borrowed(s),
+            _ => Cow::Owned(self.a.as_array().iter().copied().collect()),
         }
     }
 }

@@ -223,3 +223,43 @@ def test_gains_defaults_presets_and_round_trips():
     assert g.replace(kq=9.0).kq == 9.0
     with pytest.raises(ValueError, match="unknown Gains key 'kp'"):
         oq.Gains.from_dict({"kp": 1.0})
+
+
+def _cone(angle=np.radians(20), freq=0.5):
+    w = 2 * np.pi * freq
+
+    def qref(t):
+        c, s = np.cos(w * t), np.sin(w * t)
+        return (np.array([np.sin(angle) * c, np.sin(angle) * s, -np.cos(angle)]),
+                np.array([-np.sin(angle) * w * s, np.sin(angle) * w * c, 0.0]),
+                np.array([-np.sin(angle) * w * w * c, -np.sin(angle) * w * w * s, 0.0]))
+    return qref
+
+
+def test_load_attitude_goal_tracks_a_conical_swing_from_rest():
+    """Goal (b): from the load hanging still, the cable converges onto a 20° cone at 0.5 Hz."""
+    p = oq.Params.paper()
+    qref = _cone()
+    res = oq.simulate(p, oq.LoadAttitudeController(p, qref), duration=10.0, initial_state=oq.hover_state(p))
+    err = np.array([np.linalg.norm(s[6:9] - qref(t)[0]) for t, s in zip(res.t, res.states)])
+    assert err[0] > 0.3 and err[res.t > 8.0].max() < 0.01, (err[0], err[res.t > 8.0].max())
+
+
+def test_quad_attitude_goal_tracks_a_rolling_attitude_and_cancels_the_cable_moment():
+    """Goal (a): R_d(t) = R_x(0.3 sin t) with hover thrust, despite the lateral offset."""
+    p = oq.Params.paper()
+
+    def rref(t):
+        a = 0.3 * np.sin(t)
+        R = np.array([[1, 0, 0], [0, np.cos(a), -np.sin(a)], [0, np.sin(a), np.cos(a)]])
+        return R, np.array([0.3 * np.cos(t), 0, 0]), np.array([-0.3 * np.sin(t), 0, 0]), p.total_mass * p.gravity
+
+    res = oq.simulate(p, oq.QuadAttitudeController(p, rref), duration=5.0, initial_state=oq.hover_state(p))
+    err = np.array([np.linalg.norm(s[12:21].reshape(3, 3) - rref(t)[0]) for t, s in zip(res.t, res.states)])
+    tail = res.t > 1.0  # after the transient from Omega = 0 to Omega_d(0) = (0.3, 0, 0)
+    assert err[tail].max() < 2e-4, err[tail].max()
+    # Without cancelling the tension moment (the zero-offset model) the attitude drifts off.
+    res0 = oq.simulate(p, oq.QuadAttitudeController(p, rref, model=p.replace(offset=(0, 0, 0))),
+                       duration=5.0, initial_state=oq.hover_state(p))
+    err0 = np.array([np.linalg.norm(s[12:21].reshape(3, 3) - rref(t)[0]) for t, s in zip(res0.t, res0.states)])
+    assert err0[tail].max() > 10 * err[tail].max(), (err0[tail].max(), err[tail].max())

@@ -18,7 +18,9 @@ from ._core import (
     Gains,
     Hover,
     Lissajous,
+    LoadAttitudeController,
     OffsetController,
+    QuadAttitudeController,
     Trajectory,
     ZeroOffsetController,
     angular_momentum,
@@ -40,7 +42,7 @@ from .state import STATE_TOL, StateParts, state, unpack
 __version__ = "0.1.0"
 
 __all__ = [
-    "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "OffsetController",
+    "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",

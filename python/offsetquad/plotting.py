@@ -415,7 +415,14 @@ def plot_errors(res: Any, title: Optional[str] = None,
 
 
 def _events(res: Any, kind: str):
-    return [e for e in (_field(res, "events") or []) if _field(e, "kind") == kind]
+    """Event times, s, of one kind; events are ``oq.Event`` or the ``(time, kind, impulse)``
+    tuples of ``to_dict()``."""
+    out = []
+    for e in _field(res, "events") or []:
+        t, k = (e[0], e[1]) if isinstance(e, (tuple, list)) else (e.time, e.kind)
+        if k == kind:
+            out.append(float(t))
+    return out
 
 
 def plot_tension(res: Any, title: Optional[str] = None,
@@ -435,7 +442,7 @@ def plot_tension(res: Any, title: Optional[str] = None,
         _shade_slack(a, t, mode)
         for kind, style in (("slack", ":"), ("taut", "--")):
             for i, ev in enumerate(_events(res, kind)):
-                a.axvline(_field(ev, "time"), color="0.4", ls=style, lw=0.7,
+                a.axvline(ev, color="0.4", ls=style, lw=0.7,
                           label=f"{kind} event" if i == 0 else None)
         a.grid(alpha=0.3)
         a.legend(fontsize=8, loc="upper right")

@@ -4,10 +4,12 @@
 //! Every controller maps `(t, state)` to the input `(f, M)`: thrust f (N, along b3) and
 //! moment M (N m, body), held by the simulator over one step (zero-order hold).
 
+pub mod attitude;
 pub mod errors;
 pub mod geometric;
 
 pub use errors::TrackingErrors;
+pub use attitude::{AttitudeReference, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController};
 pub use geometric::{GeometricController, Variant};
 
 use crate::error::{check_finite, check_positive, Error, Result};

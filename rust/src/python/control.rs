@@ -2,7 +2,7 @@
 
 use super::convert::{array, float, shape_str, vec3};
 use super::params::PyParams;
-use crate::control::{Controller, Gains, GeometricController, TrackingErrors};
+use crate::control::{AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController, TrackingErrors};
 use crate::error::Error;
 use crate::flatness::FlatReference;
 use crate::state::{TautState, STATE_DIM};
@@ -372,10 +372,64 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
 
 // ---------------------------------------------------------------- controllers
 
+/// The native controllers behind the Python classes.
+pub enum AnyController {
+    /// C_O or C_Z.
+    Geometric(GeometricController),
+    /// Load-attitude tracking.
+    LoadAttitude(LoadAttitudeController),
+    /// Quadrotor-attitude tracking.
+    QuadAttitude(QuadAttitudeController),
+}
+
+impl AnyController {
+    fn geometric(&self) -> PyResult<&GeometricController> {
+        match self {
+            AnyController::Geometric(g) => Ok(g),
+            _ => Err(pyo3::exceptions::PyAttributeError::new_err("only OffsetController and ZeroOffsetController have a flat reference, gains and a variant")),
+        }
+    }
+}
+
+impl Controller for AnyController {
+    fn compute(&mut self, t: f64, s: &TautState) -> crate::Result<(f64, Vector3<f64>)> {
+        match self {
+            AnyController::Geometric(c) => c.compute(t, s),
+            AnyController::LoadAttitude(c) => c.compute(t, s),
+            AnyController::QuadAttitude(c) => c.compute(t, s),
+        }
+    }
+    fn reset(&mut self) {
+        match self {
+            AnyController::Geometric(c) => c.reset(),
+            AnyController::LoadAttitude(c) => c.reset(),
+            AnyController::QuadAttitude(c) => c.reset(),
+        }
+    }
+    fn errors(&self) -> TrackingErrors {
+        match self {
+            AnyController::Geometric(c) => c.errors(),
+            AnyController::LoadAttitude(c) => c.errors(),
+            AnyController::QuadAttitude(c) => c.errors(),
+        }
+    }
+    fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
+        match self {
+            AnyController::Geometric(c) => c.desired_load_position(t),
+            _ => None,
+        }
+    }
+    fn set_hold(&mut self, dt: Option<f64>) {
+        if let AnyController::Geometric(c) = self {
+            c.set_hold(dt)
+        }
+    }
+}
+
 /// Base class of the native controllers: `compute(t, state) -> (thrust, moment)`.
 #[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
 pub struct PyController {
-    pub inner: GeometricController,
+    pub inner: AnyController,
     pub plant: crate::params::Params,
     pub traj_error: Option<Arc<Mutex<Option<PyErr>>>>,
 }
@@ -455,7 +509,7 @@ impl PyController {
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
     fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.inner.reference(t);
+        let r = self.inner.geometric()?.reference(t);
         if let Some(e) = self.take_callback_error() {
             return Err(e);
         }
@@ -464,29 +518,29 @@ impl PyController {
 
     /// The gains.
     #[getter]
-    fn gains(&self) -> PyGains {
-        PyGains { inner: *self.inner.gains() }
+    fn gains(&self) -> PyResult<PyGains> {
+        Ok(PyGains { inner: *self.inner.geometric()?.gains() })
     }
 
     /// "paper" or "exact".
     #[getter]
-    fn variant(&self) -> &'static str {
-        match self.inner.variant() {
+    fn variant(&self) -> PyResult<&'static str> {
+        Ok(match self.inner.geometric()?.variant() {
             crate::control::Variant::Paper => "paper",
             crate::control::Variant::Exact => "exact",
-        }
+        })
     }
 
     /// Whether the zero-order-hold compensation of control.md §7 (3) is on.
     #[getter]
     fn hold_compensation(&self) -> bool {
-        self.inner.hold_compensation()
+        self.inner.geometric().map(|g| g.hold_compensation()).unwrap_or(false)
     }
 
     /// The controller's own model of the plant (its offset is zero for C_Z).
     #[getter]
-    fn model(&self) -> PyParams {
-        PyParams::wrap(*self.inner.model())
+    fn model(&self) -> PyResult<PyParams> {
+        Ok(PyParams::wrap(*self.inner.geometric()?.model()))
     }
 
     /// The plant parameters the controller was built for.
@@ -540,7 +594,7 @@ impl PyOffsetController {
         if let Some(h) = hold_compensation {
             inner.set_hold_compensation(h);
         }
-        Ok(PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error }).add_subclass(PyOffsetController {}))
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error }).add_subclass(PyOffsetController {}))
     }
 }
 
@@ -562,6 +616,104 @@ impl PyZeroOffsetController {
         let (traj, traj_error) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(p, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
-        Ok(PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error }).add_subclass(PyZeroOffsetController {}))
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error }).add_subclass(PyZeroOffsetController {}))
+    }
+}
+
+/// A Python callable as a reference for the attitude-only controllers; its exception is
+/// kept and re-raised once the Rust caller returns.
+struct PyCallbackReference {
+    obj: Py<PyAny>,
+    error: Arc<Mutex<Option<PyErr>>>,
+}
+
+impl PyCallbackReference {
+    fn keep(&self, e: PyErr) {
+        let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+        if slot.is_none() {
+            *slot = Some(e);
+        }
+    }
+}
+
+fn vec3_of(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector3<f64>> {
+    Ok(Vector3::from(vec3(obj, name)?))
+}
+
+impl LoadAttitudeReference for PyCallbackReference {
+    fn at(&self, t: f64) -> [Vector3<f64>; 3] {
+        let r: PyResult<[Vector3<f64>; 3]> = Python::attach(|py| {
+            let out = self.obj.bind(py).call1((t,))?;
+            let (a, b, c): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) = out
+                .extract()
+                .map_err(|_| PyTypeError::new_err("the load-attitude reference must return (q_d, q_d_dot, q_d_ddot)"))?;
+            Ok([vec3_of(&a, "q_d")?, vec3_of(&b, "q_d_dot")?, vec3_of(&c, "q_d_ddot")?])
+        });
+        r.unwrap_or_else(|e| {
+            self.keep(e);
+            [Vector3::repeat(f64::NAN); 3]
+        })
+    }
+}
+
+impl AttitudeReference for PyCallbackReference {
+    fn at(&self, t: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64) {
+        let r: PyResult<(Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64)> = Python::attach(|py| {
+            let out = self.obj.bind(py).call1((t,))?;
+            let (a, b, c, f): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) = out
+                .extract()
+                .map_err(|_| PyTypeError::new_err("the attitude reference must return (R_d, Omega_d, Omega_d_dot, thrust)"))?;
+            let m = array(&a, "R_d")?;
+            if m.shape != [3, 3] {
+                return Err(PyValueError::new_err(format!("R_d must have shape (3, 3), got shape {}", shape_str(&m.shape))));
+            }
+            Ok((Matrix3::from_row_slice(&m.data()), vec3_of(&b, "Omega_d")?, vec3_of(&c, "Omega_d_dot")?, float(&f, "thrust")?))
+        });
+        r.unwrap_or_else(|e| {
+            self.keep(e);
+            (Matrix3::repeat(f64::NAN), Vector3::repeat(f64::NAN), Vector3::repeat(f64::NAN), f64::NAN)
+        })
+    }
+}
+
+fn callback_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Arc<PyCallbackReference>, Arc<Mutex<Option<PyErr>>>)> {
+    if !obj.is_callable() {
+        return Err(PyTypeError::new_err(format!("reference must be a callable t -> {what}")));
+    }
+    let error = Arc::new(Mutex::new(None));
+    Ok((Arc::new(PyCallbackReference { obj: obj.clone().unbind(), error: error.clone() }), error))
+}
+
+/// Tracks a load attitude q_d(t) (goal (b) of the paper): Steps 2-5 of C_O with the
+/// commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
+/// `reference(t) -> (q_d, q_d_dot, q_d_ddot)` (world frame, unit / 1/s / 1/s²).
+#[pyclass(extends = PyController, name = "LoadAttitudeController", module = "offsetquad._core")]
+pub struct PyLoadAttitudeController {}
+
+#[pymethods]
+impl PyLoadAttitudeController {
+    #[new]
+    #[pyo3(signature = (p, reference, gains=None, model=None))]
+    fn new(p: &Bound<'_, PyParams>, reference: &Bound<'_, PyAny>, gains: Option<&Bound<'_, PyAny>>, model: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+        let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
+        let inner = LoadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::LoadAttitude(inner), plant: p.get().inner, traj_error: Some(error) }).add_subclass(PyLoadAttitudeController {}))
+    }
+}
+
+/// Tracks a quadrotor attitude R_d(t) with a given thrust (goal (a), Prop. 1), cancelling
+/// the cable's moment on the body. `reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)`
+/// (body to world; rad/s and rad/s² in the body frame; N).
+#[pyclass(extends = PyController, name = "QuadAttitudeController", module = "offsetquad._core")]
+pub struct PyQuadAttitudeController {}
+
+#[pymethods]
+impl PyQuadAttitudeController {
+    #[new]
+    #[pyo3(signature = (p, reference, gains=None, model=None))]
+    fn new(p: &Bound<'_, PyParams>, reference: &Bound<'_, PyAny>, gains: Option<&Bound<'_, PyAny>>, model: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+        let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
+        let inner = QuadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::QuadAttitude(inner), plant: p.get().inner, traj_error: Some(error) }).add_subclass(PyQuadAttitudeController {}))
     }
 }

@@ -310,6 +310,8 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::PyController>()?;
     m.add_class::<control::PyOffsetController>()?;
     m.add_class::<control::PyZeroOffsetController>()?;
+    m.add_class::<control::PyLoadAttitudeController>()?;
+    m.add_class::<control::PyQuadAttitudeController>()?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     Ok(())
 }

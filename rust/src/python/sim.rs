@@ -1,6 +1,6 @@
 //! `offsetquad._core.simulate`: the closed loop in Rust, results as NumPy arrays.
 
-use super::control::{read_taut_state, PyController};
+use super::control::{self, read_taut_state, PyController};
 use super::convert::float;
 use super::params::PyParams;
 use crate::control::Controller;
@@ -83,7 +83,7 @@ pub fn simulate<'py>(
 
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
-        let ctrl: &mut crate::control::GeometricController = &mut c.inner;
+        let ctrl: &mut control::AnyController = &mut c.inner;
         let outcome = py.detach(|| run(&plant, ctrl, &x0, &opts));
         (outcome, c.take_callback_error())
     } else {

@@ -34,6 +34,7 @@ from ._core import (
     step,
     tension,
 )
+from .batch import Batch, ManyResult, simulate_many
 from .errors import DivergenceError, OffsetQuadError
 from .params import Params
 from .sim import Event, SimResult, simulate
@@ -44,6 +45,7 @@ __version__ = "0.1.0"
 __all__ = [
     "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
+    "Batch", "ManyResult", "simulate_many",
     "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",

@@ -267,7 +267,7 @@ class _Checker:
             out["model"] = model
         return out
 
-    def initial_state(self, d: Dict[str, Any], p: Params) -> Dict[str, Any]:
+    def initial_state(self, d: Dict[str, Any], p: _core.Params) -> Dict[str, Any]:
         key = ("initial_state",)
         kind = self.check(key + ("type",), _choice("paper", "hover", "state"), d.pop("type", "paper"))
         mode = self.check(key + ("mode",), _choice("taut", "slack"), d.pop("mode", "taut"))
@@ -326,7 +326,7 @@ def _euler_zyx(deg: Sequence[float]) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def _initial_state(spec: Mapping[str, Any], p: Params) -> np.ndarray:
+def _initial_state(spec: Mapping[str, Any], p: _core.Params) -> np.ndarray:
     from .state import STATE_TOL, state as pack
 
     kind, mode = spec["type"], spec.get("mode", "taut")
@@ -357,7 +357,8 @@ def _initial_state(spec: Mapping[str, Any], p: Params) -> np.ndarray:
 # ---------------------------------------------------------------------------------------
 
 _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
-_KEY = re.compile(r'^\s*((?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')(?:\s*\.\s*(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\'))*)\s*=')
+_PART = r'(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')'          # a bare or quoted key part
+_KEY = re.compile(rf"^\s*({_PART}(?:\s*\.\s*{_PART})*)\s*=")
 
 
 def _split_key(k: str) -> Tuple[str, ...]:
@@ -448,7 +449,7 @@ class Scenario:
     every field is checked on construction (:class:`ScenarioError`). Times in s.
     """
 
-    params: Params = field(default_factory=Params.paper)
+    params: _core.Params = field(default_factory=Params.paper)
     gains: _core.Gains = field(default_factory=_core.Gains)
     trajectory: Dict[str, Any] = field(default_factory=lambda: {"type": "circle"})
     controller: Dict[str, Any] = field(default_factory=lambda: {"type": "offset"})
@@ -517,7 +518,8 @@ class Scenario:
 
     def to_toml(self, path: Optional[PathLike] = None) -> str:
         """The scenario as TOML text; also written to ``path`` when given."""
-        text = "# offsetquad scenario (SI units; see offsetquad.scenario)\n" + dumps_toml(self.to_dict()) + "\n"
+        text = ("# offsetquad scenario (SI units; see offsetquad.scenario)\n"
+                + dumps_toml(self.to_dict()) + "\n")
         if path is not None:
             with open(path, "w", encoding="utf-8") as fh:
                 fh.write(text)
@@ -638,7 +640,8 @@ def save_result(path: PathLike, result: SimResult, params: Optional[Params] = No
              "event_values": ev, "event_kinds": kinds, "format": np.array("offsetquad-result-1")}
     arrays = {k: np.asarray(getattr(result, k)) for k in _RESULT_ARRAYS}
     path = os.fspath(path)
-    np.savez_compressed(path, **arrays, **extra)
+    payload: Dict[str, Any] = {**arrays, **extra}
+    np.savez_compressed(path, **payload)
     return path if path.endswith(".npz") else path + ".npz"
 
 

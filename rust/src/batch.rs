@@ -87,6 +87,29 @@ where
     }
 }
 
+fn check_params(params: &[Params], n: usize) -> Result<()> {
+    if params.len() == 1 || params.len() == n {
+        Ok(())
+    } else {
+        Err(Error::invalid("params", format!("{} parameter sets", params.len()), format!("one or {n}")))
+    }
+}
+
+/// Runs `f` on a pool of `threads` threads (`None`: rayon's global pool, every core).
+pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
+    match threads {
+        None => Ok(f()),
+        Some(0) => Err(Error::invalid("threads", 0, "None or an integer >= 1")),
+        Some(k) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(k)
+                .build()
+                .map_err(|e| Error::invalid("threads", k, format!("a thread count the system allows ({e})")))?;
+            Ok(pool.install(f))
+        }
+    }
+}
+
 fn count(states: &[f64]) -> Result<usize> {
     if states.len() % STATE_DIM != 0 {
         return Err(Error::invalid("states", format!("{} entries", states.len()), "shape (N, 24)"));
@@ -121,14 +144,44 @@ pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64]) 
 
 /// One RK4 step of `dt` seconds for each of `N` systems into `out` `(N, 24)`.
 pub fn step_many(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool) -> Result<()> {
+    step_many_params(std::slice::from_ref(p), states, u, dt, out, parallel)
+}
+
+/// [`step_many`] with one parameter set per system (`params.len()` is `N` or 1).
+pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
+    check_params(params, n)?;
     for_each_system(out, STATE_DIM, parallel, |i, row| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
+        let p = &params[if params.len() == 1 { 0 } else { i }];
         step_taut(p, &s, f, &m, dt).write_to(row);
         check_output("step", row, i, n > 1)
+    })
+}
+
+/// Steps `N` systems in place: every row of `states` `(N, 24)` is replaced by one RK4 step
+/// of `dt`. All rows are checked first, so on error nothing has changed.
+pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f64, parallel: bool) -> Result<()> {
+    crate::error::check_positive("dt", dt)?;
+    let n = count(states)?;
+    u.check(n)?;
+    check_params(params, n)?;
+    for i in 0..n {
+        read_state(states, i, n > 1)?;
+    }
+    for_each_system(states, STATE_DIM, parallel, |i, row| {
+        let s = TautState::from_array(row);
+        let (f, m) = u.get(i);
+        let p = &params[if params.len() == 1 { 0 } else { i }];
+        let next = step_taut(p, &s, f, &m, dt);
+        if !next.is_finite() {
+            return Err(Error::invalid(format!("step of system {i}"), "a non-finite result", "inputs small enough not to overflow"));
+        }
+        next.write_to(row);
+        Ok(())
     })
 }
 

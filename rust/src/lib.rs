@@ -31,6 +31,7 @@
 pub mod batch;
 pub mod control;
 pub mod dynamics;
+pub mod exact;
 pub mod flatness;
 pub mod jet;
 pub mod trajectory;

@@ -10,6 +10,9 @@ use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
 
+/// The paper's final error averages the load error over the last 5 s.
+pub const FINAL_WINDOW: f64 = 5.0;
+
 /// Options of a closed-loop run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimOptions {
@@ -155,6 +158,7 @@ pub fn simulate(
         return Err(fail(e, SimRecord::default()));
     }
     ctrl.set_hold(Some(opts.dt));
+    ctrl.prepare(0.0, opts.dt, n);
     let mut rec = SimRecord::with_capacity(n / opts.record_every + 2);
     let mut x = *x0;
     for k in 0..=n {
@@ -185,4 +189,35 @@ pub fn simulate(
     }
     ctrl.set_hold(None);
     Ok(rec)
+}
+
+/// Runs `N` closed loops in parallel, one per controller, each exactly as [`simulate`]
+/// would (so the results are bit-identical to single runs whatever the thread count).
+/// `plants` has `N` entries or 1 (shared); `x0` has `N` entries or 1 (shared).
+pub fn simulate_many<C: Controller + Send>(
+    plants: &[Params],
+    ctrls: &mut [C],
+    x0: &[TautState],
+    opts: &SimOptions,
+    threads: Option<usize>,
+) -> Result<Vec<std::result::Result<SimRecord, SimFailure>>> {
+    use rayon::prelude::*;
+    let n = ctrls.len();
+    for (name, len) in [("params", plants.len()), ("initial_states", x0.len())] {
+        if len != 1 && len != n {
+            return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per controller)")));
+        }
+    }
+    opts.steps()?;
+    crate::batch::with_threads(threads, || {
+        ctrls
+            .par_iter_mut()
+            .enumerate()
+            .map(|(i, c)| {
+                let p = &plants[if plants.len() == 1 { 0 } else { i }];
+                let x = &x0[if x0.len() == 1 { 0 } else { i }];
+                simulate(p, c, x, opts)
+            })
+            .collect()
+    })
 }

@@ -16,6 +16,14 @@ pub trait Trajectory: Send + Sync {
     fn yaw_direction(&self, _t: f64) -> Vector3<f64> {
         Vector3::x()
     }
+
+    /// The period P (s) if the reference is periodic, `x_L^d(t + P) = x_L^d(t)` and
+    /// `yaw_direction(t + P) = yaw_direction(t)` for all t; `None` if it is not (the
+    /// default). A constant reference is periodic with any period and returns some P > 0.
+    /// The exact flat map ([`crate::exact`]) needs it.
+    fn period(&self) -> Option<f64> {
+        None
+    }
 }
 
 impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
@@ -25,6 +33,9 @@ impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
     fn yaw_direction(&self, t: f64) -> Vector3<f64> {
         (**self).yaw_direction(t)
     }
+    fn period(&self) -> Option<f64> {
+        (**self).period()
+    }
 }
 
 impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
@@ -33,6 +44,9 @@ impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
     }
     fn yaw_direction(&self, t: f64) -> Vector3<f64> {
         (**self).yaw_direction(t)
+    }
+    fn period(&self) -> Option<f64> {
+        (**self).period()
     }
 }
 
@@ -85,6 +99,15 @@ impl Trajectory for Circle {
         d[0] += self.center;
         d
     }
+
+    /// `1/|f|`; at `f = 0` the reference is constant and any period fits: 1 s.
+    fn period(&self) -> Option<f64> {
+        Some(if self.frequency != 0.0 {
+            1.0 / self.frequency.abs()
+        } else {
+            1.0
+        })
+    }
 }
 
 /// Holding still at `point` (world, m): all derivatives zero.
@@ -99,6 +122,11 @@ impl Trajectory for Hover {
         let mut d = [Vector3::zeros(); 7];
         d[0] = self.point;
         d
+    }
+
+    /// Constant, so periodic with any period: 1 s.
+    fn period(&self) -> Option<f64> {
+        Some(1.0)
     }
 }
 
@@ -139,6 +167,46 @@ impl Trajectory for Lissajous {
         d[0] += self.center;
         d
     }
+
+    /// The common period `1/f0`, f0 the largest frequency of which every |f_i| (of the
+    /// axes with a non-zero amplitude and frequency) is an integer multiple, the multiples
+    /// at most [`MAX_HARMONIC`] and integral to 1e-9 relative; `None` if there is no such
+    /// f0 (incommensurate frequencies). A constant curve returns 1 s.
+    fn period(&self) -> Option<f64> {
+        let active = (0..3)
+            .filter(|&i| self.amplitude[i] != 0.0 && self.frequency[i] != 0.0)
+            .map(|i| self.frequency[i].abs());
+        common_period(active)
+    }
+}
+
+/// Largest harmonic number [`Lissajous::period`] accepts: frequency ratios with larger
+/// denominators count as incommensurate.
+pub const MAX_HARMONIC: f64 = 1000.0;
+
+/// `1/f0` with f0 the approximate greatest common divisor of the (positive) frequencies;
+/// see [`Lissajous::period`].
+fn common_period(freqs: impl Iterator<Item = f64> + Clone) -> Option<f64> {
+    let fmax = freqs.clone().fold(0.0, f64::max);
+    if !fmax.is_finite() {
+        return None;
+    }
+    if fmax == 0.0 {
+        return Some(1.0);
+    }
+    // Euclid on reals, stopping once the remainder is rounding.
+    let tol = 1e-9 * fmax;
+    let f0 = freqs.clone().fold(fmax, |mut a, mut b| {
+        while b > tol {
+            (a, b) = (b, a % b);
+        }
+        a
+    });
+    let harmonic_ok = |f: f64| {
+        let n = f / f0;
+        n <= MAX_HARMONIC && (n - n.round()).abs() <= 1e-9 * n
+    };
+    (f0 > tol && freqs.into_iter().all(harmonic_ok)).then(|| 1.0 / f0)
 }
 
 #[cfg(test)]
@@ -218,5 +286,43 @@ mod tests {
         assert!(e < 1e-8, "lissajous FD mismatch {e:e} (bound 1e-8)");
         let shared: std::sync::Arc<dyn Trajectory> = std::sync::Arc::new(l);
         assert_eq!(shared.derivatives(0.4), l.derivatives(0.4));
+    }
+
+    #[test]
+    fn periods_repeat_the_reference() {
+        // x_L^d(t + P) = x_L^d(t) for every reference that reports a period P.
+        let mut l = Lissajous::figure8(Vector3::zeros(), 2.0, 0.2);
+        l.frequency.z = 0.3;
+        l.amplitude.z = 0.1;
+        let refs: [Box<dyn Trajectory>; 5] = [
+            Box::new(Circle::new(3.0, 0.3)),
+            Box::new(Circle::new(3.0, 0.0)),
+            Box::new(Hover {
+                point: Vector3::new(1.0, 2.0, 3.0),
+            }),
+            Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
+            Box::new(l),
+        ];
+        let expected = [1.0 / 0.3, 1.0, 1.0, 5.0, 10.0];
+        for (traj, want) in refs.iter().zip(expected) {
+            let p = traj.period().expect("periodic");
+            assert_relative_eq!(p, want, max_relative = 1e-12);
+            for t in [0.0, 0.7, 3.1] {
+                let (a, b) = (traj.derivatives(t), traj.derivatives(t + p));
+                for k in 0..7 {
+                    assert_relative_eq!(a[k], b[k], epsilon = 1e-10 * a[k].norm().max(1.0));
+                }
+            }
+        }
+        // Incommensurate frequencies: no period.
+        l.frequency.z = 0.2 * core::f64::consts::SQRT_2;
+        assert_eq!(l.period(), None);
+        // 0.1 and 0.3 Hz (not exact in binary): f0 = 0.1 Hz, P = 10 s.
+        let p = Lissajous {
+            frequency: Vector3::new(0.1, 0.3, 0.0),
+            ..l
+        }
+        .period();
+        assert_relative_eq!(p.expect("commensurate"), 10.0, max_relative = 1e-12);
     }
 }

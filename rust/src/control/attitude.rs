@@ -37,6 +37,7 @@ fn attitude_wrench(g: &Gains, s: &TautState, rot_c: &Matrix3<f64>, om_c: &Vector
 /// commanded cable direction `q_c := q_d(t)`. There is no load-position loop: `W1 = g e3`
 /// (no commanded load acceleration), so `u∥` holds the nominal tension while `u⊥` steers
 /// the cable, and the load's position is left free.
+#[derive(Clone)]
 pub struct LoadAttitudeController {
     model: Params,
     reference: Arc<dyn LoadAttitudeReference>,
@@ -106,6 +107,7 @@ impl Controller for LoadAttitudeController {
 /// eq. 23 and `T` the tension the model predicts when `Ω̇ = W2` (this is eq. 31's
 /// `A21 W1 + A22 W2 − G2 u∥ − d2` with the load-side terms taken from the model, so the
 /// cable's moment on the body is cancelled).
+#[derive(Clone)]
 pub struct QuadAttitudeController {
     model: Params,
     reference: Arc<dyn AttitudeReference>,

@@ -47,8 +47,60 @@ impl ReferenceMap for PaperMap {
     }
 }
 
+/// The flat feed-forward tabulated on a uniform time grid `t0 + k h` (precomputed once per
+/// run, shared by the clones of a controller). Off-grid times fall back to the map.
+#[derive(Debug)]
+pub struct ReferenceTable {
+    t0: f64,
+    h: f64,
+    refs: Vec<FlatReference>,
+}
+
+/// Runs longer than this many grid points evaluate the feed-forward on the fly.
+const MAX_TABLE: usize = 4_000_000;
+
+impl ReferenceTable {
+    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel).
+    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize) -> Self {
+        use rayon::prelude::*;
+        let refs = (0..n).into_par_iter().map(|k| map.at(t0 + k as f64 * h)).collect();
+        ReferenceTable { t0, h, refs }
+    }
+
+    /// The tabulated reference at `t` if `t` is a grid point (to 1e-9 of the spacing).
+    #[inline]
+    pub fn get(&self, t: f64) -> Option<&FlatReference> {
+        let x = (t - self.t0) / self.h;
+        let k = x.round();
+        if k >= 0.0 && (x - k).abs() < 1e-9 && (k as usize) < self.refs.len() {
+            // The grid point must be the very time the map would be evaluated at.
+            let tk = self.t0 + k * self.h;
+            (tk == t).then(|| &self.refs[k as usize])
+        } else {
+            None
+        }
+    }
+}
+
+/// The exact flat map of control.md §7 (1) (the boundary-value solve of
+/// [`crate::exact::ExactFlatMap`]), evaluated with the trajectory's own derivatives.
+pub struct ExactMap {
+    /// The periodic solution.
+    pub map: crate::exact::ExactFlatMap,
+    /// The desired load trajectory it was solved for.
+    pub traj: Arc<dyn Trajectory>,
+}
+
+impl ReferenceMap for ExactMap {
+    fn at(&self, t: f64) -> FlatReference {
+        self.map.eval_with_derivatives(t, &self.traj.derivatives(t))
+    }
+}
+
 /// The offset controller C_O (or, with a zero-offset model, C_Z).
+#[derive(Clone)]
 pub struct GeometricController {
+    table: Option<Arc<ReferenceTable>>,
     model: Params,
     traj: Arc<dyn Trajectory>,
     map: Arc<dyn ReferenceMap>,
@@ -75,9 +127,19 @@ impl GeometricController {
         Self::paper(m0, traj, gains)
     }
 
+    /// The exact offset controller of control.md §7: the exact flat map (solved once,
+    /// here), the feedback-free Ω̇ estimate in Steps 2-3, and hold compensation on.
+    /// Only periodic references are supported (the error says so otherwise).
+    pub fn exact(model: Params, traj: Arc<dyn Trajectory>, gains: Gains) -> Result<Self> {
+        let (map, _) = crate::exact::ExactFlatMap::solve(&model, traj.as_ref(), &crate::exact::ExactOptions::default())?;
+        let map: Arc<dyn ReferenceMap> = Arc::new(ExactMap { map, traj: traj.clone() });
+        Self::with_map(model, traj, map, gains, Variant::Exact)
+    }
+
     /// A controller with any feed-forward map (the exact map of §7 for `Variant::Exact`).
     pub fn with_map(model: Params, traj: Arc<dyn Trajectory>, map: Arc<dyn ReferenceMap>, gains: Gains, variant: Variant) -> Result<Self> {
         Ok(GeometricController {
+            table: None,
             model,
             traj,
             map,
@@ -122,9 +184,17 @@ impl GeometricController {
         &self.traj
     }
 
-    /// The flat feed-forward at `t`.
+    /// The flat feed-forward at `t` (from the precomputed table when `t` is on its grid).
     pub fn reference(&self, t: f64) -> FlatReference {
-        self.map.at(t)
+        match self.table.as_ref().and_then(|tab| tab.get(t)) {
+            Some(r) => *r,
+            None => self.map.at(t),
+        }
+    }
+
+    /// The precomputed feed-forward table, if any (shared by clones).
+    pub fn table(&self) -> Option<&Arc<ReferenceTable>> {
+        self.table.as_ref()
     }
 
     /// Steps 1-5 at time `t` on state `s`.
@@ -132,7 +202,7 @@ impl GeometricController {
         let p = &self.model;
         let k = &self.gains;
         let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
-        let fr = self.map.at(t);
+        let fr = self.reference(t);
         let rot = &s.rot;
         let big_omega = &s.big_omega;
         let rt = rot.transpose();
@@ -247,6 +317,15 @@ impl Controller for GeometricController {
 
     fn set_hold(&mut self, dt: Option<f64>) {
         self.hold_dt = dt;
+    }
+
+    fn prepare(&mut self, t0: f64, dt: f64, steps: usize) {
+        // With hold compensation the law is evaluated at mid-step too.
+        let (h, n) = if self.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
+        let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
+        if !fits && n <= MAX_TABLE {
+            self.table = Some(Arc::new(ReferenceTable::build(self.map.as_ref(), t0, h, n)));
+        }
     }
 }
 

@@ -99,4 +99,9 @@ pub trait Controller: Send {
     /// Told by the simulator how long each input is held (s); `None` for a user's own
     /// loop. Controllers with hold compensation (control.md §7 (3)) use it.
     fn set_hold(&mut self, _dt: Option<f64>) {}
+
+    /// Told by the simulator the time grid it will evaluate the controller on:
+    /// `t0 + k dt`, `k = 0..=steps`. Controllers may precompute their feed-forward there
+    /// (it must not change the results).
+    fn prepare(&mut self, _t0: f64, _dt: f64, _steps: usize) {}
 }

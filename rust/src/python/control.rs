@@ -202,6 +202,12 @@ impl PyTrajectory {
         Ok(PyArray1::from_vec(py, out).reshape([n, 3])?.into_any())
     }
 
+    /// The period (s) if the trajectory is periodic, else None.
+    #[getter]
+    fn period(&self) -> Option<f64> {
+        self.inner.period()
+    }
+
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
     fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> Bound<'py, PyArray1<f64>> {
         v3py(py, &self.inner.yaw_direction(t))
@@ -341,6 +347,16 @@ impl PyCallbackTrajectory {
 }
 
 impl Trajectory for PyCallbackTrajectory {
+    /// The object's `period` attribute (s), if it has one: needed by the exact variant.
+    fn period(&self) -> Option<f64> {
+        Python::attach(|py| {
+            let o = self.obj.bind(py);
+            let v = o.getattr("period").ok()?;
+            let v = if v.is_callable() { v.call0().ok()? } else { v };
+            v.extract::<f64>().ok().filter(|p| p.is_finite() && *p > 0.0)
+        })
+    }
+
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
         match self.call(t) {
             Ok(d) => d,
@@ -373,6 +389,7 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
 // ---------------------------------------------------------------- controllers
 
 /// The native controllers behind the Python classes.
+#[derive(Clone)]
 pub enum AnyController {
     /// C_O or C_Z.
     Geometric(GeometricController),
@@ -422,6 +439,11 @@ impl Controller for AnyController {
     fn set_hold(&mut self, dt: Option<f64>) {
         if let AnyController::Geometric(c) = self {
             c.set_hold(dt)
+        }
+    }
+    fn prepare(&mut self, t0: f64, dt: f64, steps: usize) {
+        if let AnyController::Geometric(c) = self {
+            c.prepare(t0, dt, steps)
         }
     }
 }

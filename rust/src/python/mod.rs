@@ -38,6 +38,12 @@ fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>>
     Ok(States { arr, n, batch })
 }
 
+/// The batch size seen by [`InputArgs::read_n`].
+struct NB {
+    n: usize,
+    batch: bool,
+}
+
 /// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
 struct InputArgs {
     thrust: Vec<f64>,
@@ -46,6 +52,11 @@ struct InputArgs {
 
 impl InputArgs {
     fn read(thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>, st: &States<'_>) -> PyResult<Self> {
+        Self::read_n(thrust, moment, st.n, st.batch)
+    }
+
+    fn read_n(thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>, n: usize, batch: bool) -> PyResult<Self> {
+        let st = NB { n, batch };
         let thrust = match thrust.extract::<f64>() {
             Ok(f) => vec![f],
             Err(_) => {
@@ -276,13 +287,46 @@ fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: b
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }
 
+/// Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
+/// RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
+/// (None: every core) with the GIL released. Used by `offsetquad.Batch`.
+#[pyfunction]
+#[pyo3(signature = (params, states, thrust, moment, dt, threads=None))]
+fn step_inplace<'py>(
+    py: Python<'py>,
+    params: &Bound<'py, PyAny>,
+    states: &Bound<'py, numpy::PyArray2<f64>>,
+    thrust: &Bound<'py, PyAny>,
+    moment: &Bound<'py, PyAny>,
+    dt: f64,
+    threads: Option<usize>,
+) -> PyResult<()> {
+    let plants: Vec<crate::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
+        vec![p.get().inner]
+    } else {
+        params
+            .try_iter()?
+            .map(|p| p?.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| pyo3::exceptions::PyTypeError::new_err("params must be an offsetquad.Params or a list of them")))
+            .collect::<PyResult<_>>()?
+    };
+    let shape = numpy::PyUntypedArrayMethods::shape(states).to_vec();
+    if shape.len() != 2 || shape[1] != STATE_DIM {
+        return Err(PyValueError::new_err(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
+    }
+    let u = InputArgs::read_n(thrust, moment, shape[0], true)?;
+    let mut rw = states.try_readwrite().map_err(|_| PyValueError::new_err("states must be writeable (not borrowed elsewhere)"))?;
+    let buf = rw.as_slice_mut().map_err(|_| PyValueError::new_err("states must be C-contiguous float64 of shape (N, 24)"))?;
+    py.detach(|| crate::batch::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true)))??;
+    Ok(())
+}
+
 /// Builds the exact offset controller of control.md §7.
 fn exact_controller(
-    _model: crate::params::Params,
-    _traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
-    _gains: crate::control::Gains,
+    model: crate::params::Params,
+    traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
+    gains: crate::control::Gains,
 ) -> crate::Result<crate::control::GeometricController> {
-    Err(Error::invalid("variant", "'exact'", "'paper' (the exact variant is not built yet)"))
+    crate::control::GeometricController::exact(model, traj, gains)
 }
 
 /// The compiled core of offsetquad.
@@ -313,5 +357,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::PyLoadAttitudeController>()?;
     m.add_class::<control::PyQuadAttitudeController>()?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
+    m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
+    m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
     Ok(())
 }

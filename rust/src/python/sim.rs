@@ -113,3 +113,133 @@ pub fn simulate<'py>(
     }
 }
 
+
+/// One item or a sequence of them: `(items, was_sequence)`.
+fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>> {
+    if obj.cast::<PyParams>().is_ok() || obj.cast::<PyController>().is_ok() {
+        return Ok(vec![obj.clone()]);
+    }
+    obj.try_iter()?.collect()
+}
+
+/// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
+/// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
+/// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
+#[pyfunction]
+#[pyo3(signature = (params, controllers, initial_states, duration, dt, record_every=1, envelope=1e4, threads=None))]
+pub fn simulate_many<'py>(
+    py: Python<'py>,
+    params: &Bound<'py, PyAny>,
+    controllers: &Bound<'py, PyAny>,
+    initial_states: &Bound<'py, PyAny>,
+    duration: f64,
+    dt: f64,
+    record_every: i64,
+    envelope: f64,
+    threads: Option<usize>,
+) -> PyResult<Bound<'py, PyDict>> {
+    use super::convert::{array, shape_str};
+    use pyo3::exceptions::{PyTypeError, PyValueError};
+    if record_every < 1 {
+        return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
+    }
+    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope };
+    opts.steps()?;
+    let plants: Vec<crate::params::Params> = one_or_many(params)?
+        .iter()
+        .map(|p| p.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them")))
+        .collect::<PyResult<_>>()?;
+    let a = array(initial_states, "initial_states")?;
+    let x0: Vec<TautState> = match a.shape.as_slice() {
+        [STATE_DIM] => vec![read_taut_state(initial_states)?],
+        [_, STATE_DIM] => {
+            let d = a.data();
+            (0..a.shape[0])
+                .map(|i| crate::batch::read_state(&d, i, true).map_err(|e| PyValueError::new_err(format!("initial_states: {e}"))))
+                .collect::<PyResult<_>>()?
+        }
+        s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
+    };
+    let ctl_objs = one_or_many(controllers)?;
+    let n = [plants.len(), x0.len(), ctl_objs.len()].into_iter().max().unwrap_or(1);
+    let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(n);
+    for c in &ctl_objs {
+        let c = c.cast::<PyController>().map_err(|_| {
+            PyTypeError::new_err("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
+        })?;
+        ctrls.push(c.try_borrow()?.inner.clone());
+    }
+    if ctrls.len() == 1 && n > 1 {
+        // One controller for every system: tabulate its feed-forward once and share it.
+        let steps = opts.steps()?;
+        ctrls[0].set_hold(Some(dt));
+        ctrls[0].prepare(0.0, dt, steps);
+        let proto = ctrls.pop().expect("one controller");
+        ctrls = vec![proto; n];
+    }
+    let outcomes = py.detach(|| crate::sim::simulate_many(&plants, &mut ctrls, &x0, &opts, threads))?;
+    for c in &ctl_objs {
+        if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
+            return Err(e);
+        }
+    }
+    let m = outcomes.iter().map(|o| match o {
+        Ok(r) => r.len(),
+        Err(f) => f.record.len(),
+    }).max().unwrap_or(0);
+    let mut t = vec![f64::NAN; m];
+    let mut states = vec![f64::NAN; n * m * STATE_DIM];
+    let mut thrust = vec![f64::NAN; n * m];
+    let mut moment = vec![f64::NAN; n * m * 3];
+    let mut tension = vec![f64::NAN; n * m];
+    let mut desired = vec![f64::NAN; n * m * 3];
+    let mut load_error = vec![f64::NAN; n * m];
+    let mut final_mean = vec![f64::NAN; n];
+    let mut final_std = vec![f64::NAN; n];
+    let mut diverged = vec![false; n];
+    let mut diverged_time = vec![f64::NAN; n];
+    let mut messages: Vec<Option<String>> = vec![None; n];
+    for (i, o) in outcomes.into_iter().enumerate() {
+        let rec = match o {
+            Ok(r) => {
+                let (a, b) = r.final_error(crate::sim::FINAL_WINDOW);
+                final_mean[i] = a;
+                final_std[i] = b;
+                r
+            }
+            Err(fail) => {
+                diverged[i] = true;
+                if let Error::Diverged { time, .. } = &fail.error {
+                    diverged_time[i] = *time;
+                }
+                messages[i] = Some(fail.error.to_string());
+                fail.record
+            }
+        };
+        let k = rec.len();
+        if k == m {
+            t.copy_from_slice(&rec.t);
+        }
+        states[i * m * STATE_DIM..(i * m + k) * STATE_DIM].copy_from_slice(&rec.states);
+        thrust[i * m..i * m + k].copy_from_slice(&rec.thrust);
+        moment[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.moment);
+        tension[i * m..i * m + k].copy_from_slice(&rec.tension);
+        desired[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.desired);
+        load_error[i * m..i * m + k].copy_from_slice(&rec.load_error);
+    }
+    let d = PyDict::new(py);
+    d.set_item("t", PyArray1::from_vec(py, t))?;
+    d.set_item("states", PyArray1::from_vec(py, states).reshape([n, m, STATE_DIM])?)?;
+    d.set_item("thrust", PyArray1::from_vec(py, thrust).reshape([n, m])?)?;
+    d.set_item("moment", PyArray1::from_vec(py, moment).reshape([n, m, 3])?)?;
+    d.set_item("tension", PyArray1::from_vec(py, tension).reshape([n, m])?)?;
+    d.set_item("desired", PyArray1::from_vec(py, desired).reshape([n, m, 3])?)?;
+    d.set_item("load_error", PyArray1::from_vec(py, load_error).reshape([n, m])?)?;
+    d.set_item("mode", PyArray1::from_vec(py, vec![0i8; n * m]).reshape([n, m])?)?;
+    d.set_item("final_error", PyArray1::from_vec(py, final_mean))?;
+    d.set_item("final_error_std", PyArray1::from_vec(py, final_std))?;
+    d.set_item("diverged", PyArray1::from_vec(py, diverged))?;
+    d.set_item("diverged_time", PyArray1::from_vec(py, diverged_time))?;
+    d.set_item("messages", messages)?;
+    Ok(d)
+}

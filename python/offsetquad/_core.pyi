@@ -1,0 +1,406 @@
+"""The compiled core of offsetquad (Rust, PyO3).
+
+Conventions (everywhere): SI units; world frame z up, gravity -g e3; ``R`` maps body to
+world; ``Omega`` is the body angular velocity; ``q`` is the unit vector from the suspension
+point S to the load and ``omega`` its angular velocity in the world frame
+(``q_dot = omega x q``, ``omega . q = 0``); ``x_Q = x_L - L q - R r`` with the offset ``r``
+in the body frame. Thrust ``f`` acts along ``b3 = R e3``; the moment ``M`` is in the body
+frame.
+
+The taut state is a ``(24,)`` float64 array ``x_L(3) v_L(3) q(3) omega(3) R(9, row-major)
+Omega(3)``; every function that takes a state also takes a batch ``(N, 24)`` with thrust
+``(N,)`` (or a scalar) and moment ``(N, 3)`` (or ``(3,)``). Bad input raises ``ValueError``
+(or ``TypeError``) naming the argument.
+"""
+
+from typing import Any, Callable, ClassVar, Dict, Optional, Protocol, Sequence, Tuple, Union
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+from typing_extensions import disjoint_base, final
+
+_F64 = NDArray[np.float64]
+_Vec3 = Union[ArrayLike, Tuple[float, float, float]]
+
+class _HasDerivatives(Protocol):
+    def derivatives(self, t: float, /) -> ArrayLike: ...
+
+class _HasCompute(Protocol):
+    def compute(self, t: float, state: _F64, /) -> Tuple[float, ArrayLike]: ...
+
+_TrajectoryLike = Union["Trajectory", _HasDerivatives, Callable[[float], ArrayLike]]
+_ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple[float, ArrayLike]]]
+
+__all__ = [
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "derivative", "step", "tension",
+    "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
+    "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
+    "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
+    "simulate", "simulate_many", "step_inplace",
+]
+
+#: Length of the flat state, 24.
+STATE_DIM: int
+#: Tolerance (1e-6) to which states given to the controllers must lie on the manifold.
+MANIFOLD_TOL: float
+
+@disjoint_base
+class Params:
+    """Physical parameters (SI units; frames as in the paper). Immutable.
+
+    ``Params(quad_mass=0.5, load_mass=0.087, inertia=(2.32e-3, 2.32e-3, 0.4e-3),
+    cable_length=1.0, offset=(0.05, 0.05, -0.05), gravity=9.81)``: masses in kg, inertia
+    (kg m², body frame, about the CoM) as three principal moments or a 3x3 symmetric
+    positive-definite matrix, cable length in m, offset r from the CoM to the suspension
+    point in m (body frame; zero is the plain slung-load model), gravity in m/s². Omitted
+    values are Table II's. Masses, L and g must be finite and > 0.
+    """
+
+    def __new__(
+        cls,
+        quad_mass: Optional[float] = None,
+        load_mass: Optional[float] = None,
+        inertia: Optional[ArrayLike] = None,
+        cable_length: Optional[float] = None,
+        offset: Optional[_Vec3] = None,
+        gravity: Optional[float] = None,
+    ) -> "Params": ...
+    @classmethod
+    def paper(cls) -> "Params":
+        """Table II of the paper: m_Q = 0.5 kg, m_L = 0.087 kg, J = diag(2.32, 2.32, 0.4)e-3 kg m²,
+        L = 1 m, r = (0.05, 0.05, -0.05) m (body), g = 9.81 m/s²."""
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Params":
+        """Builds parameters from a dict with the constructor's keys; unknown keys are refused."""
+    def to_dict(self) -> Dict[str, Any]:
+        """The parameters as a plain dict (floats and lists), the inverse of `from_dict`."""
+    def replace(self, **changes: Any) -> "Params":
+        """A copy with some fields changed: `p.replace(offset=(0, 0, -0.05))`."""
+    def hover_input(self) -> Tuple[float, _F64]:
+        """The hover input `(thrust, moment)`: (m_Q + m_L) g (N) and the trim moment
+        m_L g (r × e3) (N m, body) that holds the level quadrotor with the load below S."""
+    @property
+    def quad_mass(self) -> float:
+        """Quadrotor mass m_Q, kg."""
+    @property
+    def load_mass(self) -> float:
+        """Load mass m_L, kg."""
+    @property
+    def inertia(self) -> _F64:
+        """Quadrotor inertia J about its CoM, kg m², body frame, as a (3, 3) array."""
+    @property
+    def cable_length(self) -> float:
+        """Cable length L, m."""
+    @property
+    def offset(self) -> _F64:
+        """Offset r from the quadrotor CoM to the suspension point, m, body frame, (3,)."""
+    @property
+    def gravity(self) -> float:
+        """Gravitational acceleration g, m/s² (gravity is -g e3)."""
+    @property
+    def total_mass(self) -> float:
+        """m_Q + m_L, kg."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __ne__(self, value: object, /) -> bool: ...
+    def __lt__(self, value: object, /) -> bool: ...
+    def __le__(self, value: object, /) -> bool: ...
+    def __gt__(self, value: object, /) -> bool: ...
+    def __ge__(self, value: object, /) -> bool: ...
+    def __hash__(self, /) -> int: ...
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling (multiprocessing, Dask) goes through `from_dict`."""
+
+@final
+class Gains:
+    """Controller gains (control.md §5). All acceleration-level.
+
+    ``Gains(kx=(2, 2, 4), kv=(2.5, 2.5, 4), kq=16, kw=6, kR=4, kOmega=4, eps=0.1)``: ``kx``,
+    ``kv`` the diagonal load position and velocity gains (1/s², 1/s), ``kq``, ``kw`` the
+    cable-attitude PD gains, ``kR``, ``kOmega`` and ``eps`` the attitude loop (feedback
+    ``kR/eps² e_R + kOmega/eps e_Omega``). Omitted values are the defaults above; all must
+    be finite and > 0.
+    """
+
+    __hash__: ClassVar[None]  # type: ignore[assignment]
+    def __new__(
+        cls,
+        kx: Optional[_Vec3] = None,
+        kv: Optional[_Vec3] = None,
+        kq: Optional[float] = None,
+        kw: Optional[float] = None,
+        kR: Optional[float] = None,
+        kOmega: Optional[float] = None,
+        eps: Optional[float] = None,
+    ) -> "Gains": ...
+    @staticmethod
+    def exact() -> "Gains":
+        """Gains C1 of control.md §7 (4) for the exact variant: kq = 25, kw = 8, eps = 0.07."""
+    @classmethod
+    def from_dict(cls, d: Dict[str, Any]) -> "Gains":
+        """Builds gains from a dict with the constructor's keys; unknown keys are refused."""
+    def to_dict(self) -> Dict[str, Any]:
+        """The gains as a dict of plain floats and lists (the constructor's keywords)."""
+    def replace(self, **changes: Any) -> "Gains":
+        """A copy with some gains changed."""
+    @property
+    def kx(self) -> _F64:
+        """Load position gains, diagonal, (3,), 1/s²."""
+    @property
+    def kv(self) -> _F64:
+        """Load velocity gains, diagonal, (3,), 1/s."""
+    @property
+    def kq(self) -> float:
+        """Cable attitude gain k_q, 1/s²."""
+    @property
+    def kw(self) -> float:
+        """Cable angular-rate gain k_ω, 1/s."""
+    @property
+    def kR(self) -> float:
+        """Attitude gain k_R (used as k_R/ε²)."""
+    @property
+    def kOmega(self) -> float:
+        """Angular-rate gain k_Ω (used as k_Ω/ε)."""
+    @property
+    def eps(self) -> float:
+        """Time-scale separation ε of the attitude loop."""
+    def __eq__(self, value: object, /) -> bool: ...
+    def __ne__(self, value: object, /) -> bool: ...
+    def __lt__(self, value: object, /) -> bool: ...
+    def __le__(self, value: object, /) -> bool: ...
+    def __gt__(self, value: object, /) -> bool: ...
+    def __ge__(self, value: object, /) -> bool: ...
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]: ...
+
+@disjoint_base
+class Trajectory:
+    """A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
+
+    The native trajectories are :class:`Circle`, :class:`Hover` and :class:`Lissajous`.
+    Controllers also take any Python object with ``derivatives(t) -> (7, 3)`` or a callable
+    ``f(t) -> (7, 3)``.
+    """
+
+    def derivatives(self, t: float) -> _F64:
+        """The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k)."""
+    def position(self, t: Union[float, ArrayLike]) -> _F64:
+        """x_L^d(t), m, world. Also accepts an array of times and returns (n, 3)."""
+    def yaw_direction(self, t: float) -> _F64:
+        """The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default."""
+    @property
+    def period(self) -> Optional[float]:
+        """The period (s) if the trajectory is periodic, else None. A Python trajectory may
+        give one as its ``period`` attribute (the exact variant needs it)."""
+
+@final
+class Circle(Trajectory):
+    """The circle of eq. 41: x = [A(1 - cos 2πft), A sin 2πft, height] (starts at (0, 0, height)).
+
+    ``radius`` A (m, >= 0, default 3), ``frequency`` f (Hz, >= 0, default 0.3; 0 holds the
+    start point), ``height`` (m, default 0).
+    """
+
+    def __new__(cls, radius: Optional[float] = None, frequency: Optional[float] = None,
+                height: Optional[float] = None) -> "Circle": ...
+    @property
+    def radius(self) -> float:
+        """Radius A, m."""
+    @property
+    def frequency(self) -> float:
+        """Frequency f, Hz."""
+    @property
+    def height(self) -> float:
+        """Height of the circle's plane, m."""
+
+@final
+class Hover(Trajectory):
+    """Holding the load still at `point` (m, world; default the origin)."""
+
+    def __new__(cls, point: Optional[_Vec3] = None) -> "Hover": ...
+    @property
+    def point(self) -> _F64:
+        """The held load position, m, world, (3,)."""
+
+@final
+class Lissajous(Trajectory):
+    """x = center + amplitude ∘ sin(2π frequency t + phase), per axis (m, Hz, rad).
+
+    Defaults: center (0, 0, 0) m, amplitude (2, 1, 0) m, frequency (0.2, 0.4, 0) Hz (a
+    figure eight), phase (0, 0, 0) rad.
+    """
+
+    def __new__(cls, center: Optional[_Vec3] = None, amplitude: Optional[_Vec3] = None,
+                frequency: Optional[_Vec3] = None, phase: Optional[_Vec3] = None) -> "Lissajous": ...
+
+@disjoint_base
+class Controller:
+    """Base class of the native controllers: `compute(t, state) -> (thrust, moment)`."""
+
+    def compute(self, t: float, state: ArrayLike) -> Tuple[float, _F64]:
+        """The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`."""
+    def __call__(self, t: float, state: ArrayLike) -> Tuple[float, _F64]:
+        """Same as :meth:`compute`."""
+    @property
+    def errors(self) -> Dict[str, _F64]:
+        """Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
+        e_Omega against the commanded R_c, Omega_c, e_q against q_c). (3,) arrays: e_x m,
+        e_v m/s, world; e_R, e_Omega body."""
+    def reset(self) -> None:
+        """Forgets the controller's memory (the previous W2c and input)."""
+    def reference(self, t: float) -> Dict[str, Any]:
+        """The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
+        Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body)."""
+    def desired_position(self, t: float) -> Optional[_F64]:
+        """The desired load position at t (m, world)."""
+    @property
+    def gains(self) -> Gains:
+        """The gains."""
+    @property
+    def variant(self) -> str:
+        """"paper" or "exact"."""
+    @property
+    def hold_compensation(self) -> bool:
+        """Whether the zero-order-hold compensation of control.md §7 (3) is on."""
+    @property
+    def model(self) -> Params:
+        """The controller's own model of the plant (its offset is zero for C_Z)."""
+    @property
+    def params(self) -> Params:
+        """The plant parameters the controller was built for."""
+
+@final
+class OffsetController(Controller):
+    """C_O, the offset controller of the paper (control.md §3), or its exact variant (§7).
+
+    ``p`` the plant, ``trajectory`` the desired load trajectory (native or Python),
+    ``gains`` (default :class:`Gains`), ``variant`` ``"paper"`` or ``"exact"``,
+    ``hold_compensation`` (None: the variant's default), ``model`` the controller's own
+    :class:`Params` (default ``p``).
+    """
+
+    def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
+                variant: str = "paper", hold_compensation: Optional[bool] = None,
+                model: Optional[Params] = None) -> "OffsetController": ...
+
+@final
+class ZeroOffsetController(Controller):
+    """C_Z, the zero-offset controller (control.md §4): the same design with r = 0 inside.
+
+    Arguments as :class:`OffsetController`; the plant keeps its true offset.
+    """
+
+    def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
+                hold_compensation: bool = False,
+                model: Optional[Params] = None) -> "ZeroOffsetController": ...
+
+@final
+class LoadAttitudeController(Controller):
+    """Tracks a load attitude q_d(t) (goal (b) of the paper): Steps 2-5 of C_O with the
+    commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
+
+    ``reference(t) -> (q_d, q_d_dot, q_d_ddot)``: a Python callable returning the desired
+    unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²).
+    ``gains`` and ``model`` as in :class:`OffsetController`.
+    """
+
+    def __new__(cls, p: Params, reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike]],
+                gains: Optional[Gains] = None,
+                model: Optional[Params] = None) -> "LoadAttitudeController": ...
+
+@final
+class QuadAttitudeController(Controller):
+    """Tracks a quadrotor attitude R_d(t) with a given thrust (goal (a), Prop. 1), cancelling
+    the cable's moment on the body.
+
+    ``reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)``: a Python callable returning the
+    desired attitude (3x3, body to world), its body angular velocity (rad/s) and
+    acceleration (rad/s²), and the thrust to apply (N). ``gains`` and ``model`` as in
+    :class:`OffsetController`.
+    """
+
+    def __new__(cls, p: Params,
+                reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike, float]],
+                gains: Optional[Gains] = None,
+                model: Optional[Params] = None) -> "QuadAttitudeController": ...
+
+def derivative(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike],
+               moment: ArrayLike) -> _F64:
+    """Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
+
+    ``thrust`` N, ``moment`` N m (body frame).
+    """
+
+def step(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
+         dt: float) -> _F64:
+    """One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
+
+    ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
+    """
+
+def tension(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike],
+            moment: ArrayLike) -> Union[float, _F64]:
+    """Cable tension T (N; positive pulls, negative means a real cable would go slack).
+
+    A float for one state, ``(N,)`` for a batch.
+    """
+
+def energy(p: Params, s: ArrayLike) -> Union[float, _F64]:
+    """Total mechanical energy, J (kinetic + potential, zero at z = 0)."""
+
+def quad_position(p: Params, s: ArrayLike) -> _F64:
+    """Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame. (3,) or (N, 3)."""
+
+def quad_velocity(p: Params, s: ArrayLike) -> _F64:
+    """Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame."""
+
+def linear_momentum(p: Params, s: ArrayLike) -> _F64:
+    """Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame."""
+
+def angular_momentum(p: Params, s: ArrayLike, point: Optional[_Vec3] = None) -> _F64:
+    """Total angular momentum about the world point `point` (m, default the origin), kg m²/s, world frame."""
+
+def hover_state(p: Params, x_load: Optional[_Vec3] = None, yaw: float = 0.0) -> _F64:
+    """The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
+
+    ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
+    """
+
+def paper_initial_state() -> _F64:
+    """The initial state of the paper experiments (control.md §5): x_L = (-1, -1, 1) m, at
+    rest, cable horizontal q = (-1, 0, 0), R = R_x(30°), Omega = 0."""
+
+def check_state(s: ArrayLike, tol: float = 1e-9, project: bool = False) -> _F64:
+    """Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
+    onto the manifold (normalise q, remove omega's part along q, nearest rotation)."""
+
+def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
+             initial_state: ArrayLike, record_every: int = 1,
+             envelope: float = 1e4) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
+    """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
+    `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
+
+    ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m).
+    Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
+    """
+
+def simulate_many(params: Union[Params, Sequence[Params]],
+                  controllers: Union[Controller, Sequence[Controller]],
+                  initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
+                  envelope: float = 1e4, threads: Optional[int] = None) -> Dict[str, Any]:
+    """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
+    (leading axis N; runs that diverged are padded with NaN after their last sample) plus
+    `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
+
+    ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
+    ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses
+    every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
+    """
+
+def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.float64],
+                 thrust: Union[float, ArrayLike], moment: ArrayLike, dt: float,
+                 threads: Optional[int] = None) -> None:
+    """Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
+    RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
+    (None: every core) with the GIL released. Used by `offsetquad.Batch`.
+
+    ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
+    """

@@ -1,0 +1,249 @@
+"""The ``simulate`` and ``animate`` commands of the ``offsetquad`` command line.
+
+``offsetquad simulate SCENARIO [--out DIR]`` runs a scenario file (or a built-in scenario by
+name, see ``--list``) and writes ``result.npz``, the scenario as run (``scenario.toml``) and
+the plots into DIR; ``offsetquad animate RESULT.npz --out FILE.gif|.mp4`` turns a saved
+result into a 3-D animation. Long work shows a progress bar (tqdm) unless ``--quiet``.
+
+:func:`register` adds both commands to an ``argparse`` sub-parser set; :func:`main` runs
+them on their own (``python -m offsetquad.cli_scenario simulate ...``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from typing import Any, Callable, Dict, List, Optional, Sequence
+
+__all__ = ["register", "main", "run_simulate", "run_animate"]
+
+# Exit status: 0 done, 1 the run diverged (the partial result is still written),
+# 2 a bad scenario or argument.
+EXIT_DIVERGED, EXIT_BAD_INPUT = 1, 2
+
+
+class _Stages:
+    """A tqdm bar over named stages, or nothing when quiet."""
+
+    def __init__(self, names: Sequence[str], quiet: bool, desc: str) -> None:
+        self.bar, self.desc = None, desc
+        if not quiet:
+            try:
+                from tqdm.auto import tqdm
+                self.bar = tqdm(total=len(names), desc=desc, unit="step",
+                                bar_format="{desc} ({n_fmt}/{total_fmt}, {elapsed})")
+            except ImportError:   # pragma: no cover - tqdm comes with the extras
+                self.bar = None
+
+    def start(self, name: str) -> None:
+        if self.bar is not None:
+            self.bar.set_description_str(f"{self.desc}: {name}")
+
+    def done(self) -> None:
+        if self.bar is not None:
+            self.bar.update(1)
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
+    """Two plain figures when offsetquad.plotting is not there: the load error and the
+    top view (x-y) of the executed and desired load paths."""
+    import matplotlib
+    matplotlib.use("Agg", force=False)
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    paths = {}
+    fig = Figure(figsize=(7, 3.5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.semilogy(res.t, res.load_error + 1e-16)
+    ax.set_xlabel("t [s]")
+    ax.set_ylabel("|x_L - x_L^d| [m]")
+    ax.grid(True, which="both", alpha=0.3)
+    paths["errors"] = os.path.join(out, "errors.png")
+    fig.savefig(paths["errors"], dpi=120, bbox_inches="tight")
+    fig = Figure(figsize=(5, 5))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot()
+    ax.plot(res.desired[:, 0], res.desired[:, 1], "r--", lw=0.8, label="desired")
+    ax.plot(res.states[:, 0], res.states[:, 1], "b", lw=0.8, label="load")
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend()
+    paths["top_view"] = os.path.join(out, "top_view.png")
+    fig.savefig(paths["top_view"], dpi=120, bbox_inches="tight")
+    return paths
+
+
+def _plots(res: Any, params: Any, out: str, title: str) -> List[Callable[[], Dict[str, str]]]:
+    """The plot jobs for ``simulate --out``: offsetquad.plotting's figures when present."""
+    plotting: Any
+    try:
+        from . import plotting
+    except ImportError:
+        plotting = None
+    if plotting is None or not all(hasattr(plotting, f) for f in
+                                   ("plot_snapshots_3d", "plot_top_view", "plot_errors", "plot_tension")):
+        return [lambda: _fallback_plots(res, out)]
+
+    def one(name: str, make: Callable[[str], Any]) -> Callable[[], Dict[str, str]]:
+        def job() -> Dict[str, str]:
+            import matplotlib.pyplot as plt
+            path = os.path.join(out, name + ".png")
+            plt.close(make(path))
+            return {name: path}
+        return job
+
+    return [
+        one("snapshots_3d", lambda path: plotting.plot_snapshots_3d(res, params, title=title, save=path)),
+        one("top_view", lambda path: plotting.plot_top_view({title: res}, save=path)),
+        one("errors", lambda path: plotting.plot_errors(res, title=title, save=path)),
+        one("tension", lambda path: plotting.plot_tension(res, title=title, save=path)),
+    ]
+
+
+def run_simulate(args: argparse.Namespace) -> int:
+    """``offsetquad simulate``: runs a scenario and writes result, scenario and plots."""
+    from .errors import DivergenceError
+    from .scenario import Scenario, ScenarioError, save_result
+
+    if args.list:
+        for name in Scenario.builtins():
+            print(f"{name:28s} {Scenario.builtin(name).name}")
+        return 0
+    if not args.scenario:
+        print("offsetquad simulate: give a scenario file or a built-in name (see --list)",
+              file=sys.stderr)
+        return EXIT_BAD_INPUT
+    try:
+        sc = Scenario.load(args.scenario)
+        changes = {k: getattr(args, k) for k in ("duration", "dt") if getattr(args, k) is not None}
+        sc = sc.replace(**changes) if changes else sc
+    except (ScenarioError, OSError) as exc:
+        print(f"offsetquad simulate: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    stem = os.path.splitext(os.path.basename(str(args.scenario)))[0]
+    out = args.out or os.path.join("results", stem)
+    os.makedirs(out, exist_ok=True)
+    stages = (["simulate", "save"] + ([] if args.no_plots else ["plots"])
+              + (["animation"] if args.animate else []))
+    bar = _Stages(stages, args.quiet, f"simulate {stem}")
+    status, t0 = 0, time.perf_counter()
+    res: Any = None
+    try:
+        bar.start(f"simulate {sc.duration:g} s at dt = {sc.dt:g} s")
+        try:
+            res = sc.run()
+        except DivergenceError as exc:
+            res, status = exc.result, EXIT_DIVERGED
+            print(f"offsetquad simulate: diverged at t = {exc.time:.4g} s: {exc}", file=sys.stderr)
+        except ValueError as exc:      # e.g. a variant or cable model this build lacks
+            print(f"offsetquad simulate: {exc}", file=sys.stderr)
+            return EXIT_BAD_INPUT
+        bar.done()
+        bar.start("save")
+        files = {"result": save_result(os.path.join(out, "result.npz"), res, scenario=sc),
+                 "scenario": os.path.join(out, "scenario.toml")}
+        sc.to_toml(files["scenario"])
+        bar.done()
+        if not args.no_plots and len(res.t) > 1:
+            bar.start("plots")
+            for job in _plots(res, sc.params, out, sc.name):
+                files.update(job())
+            bar.done()
+        if args.animate:
+            from .animation import animate
+            bar.start("animation")
+            files["animation"] = animate(res, sc.params, out=os.path.join(out, "animation.gif"),
+                                         fps=args.fps, speed=args.speed, progress=not args.quiet)
+            bar.done()
+    finally:
+        bar.close()
+    print(f"{sc.name}: final error {res.final_error:.4g} ± {res.final_error_std:.2g} m "
+          f"(mean |x_L - x_L^d| over the last 5 s), {len(res.t)} samples, "
+          f"{time.perf_counter() - t0:.1f} s")
+    for what, path in files.items():
+        print(f"  {what}: {path}")
+    return status
+
+
+def run_animate(args: argparse.Namespace) -> int:
+    """``offsetquad animate``: a saved result to a .gif or .mp4."""
+    from .animation import animate
+    from .scenario import load_result
+
+    try:
+        res = load_result(args.result)
+    except (OSError, ValueError) as exc:
+        print(f"offsetquad animate: cannot read {args.result}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    title = getattr(getattr(res, "scenario", None), "name", None)
+    try:
+        path = animate(res, out=args.out, fps=args.fps, speed=args.speed, start=args.start,
+                       end=args.end, dpi=args.dpi, title=title, progress=not args.quiet)
+    except (ValueError, RuntimeError) as exc:
+        print(f"offsetquad animate: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    print(f"animation: {path}")
+    return 0
+
+
+def _add_video_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--fps", type=int, default=20, help="frames per second (default: %(default)s)")
+    p.add_argument("--speed", type=float, default=1.0,
+                   help="simulated seconds per second of video (default: %(default)s)")
+
+
+def register(subparsers: Any) -> None:
+    """Adds ``simulate`` and ``animate`` to ``subparsers`` (from ``add_subparsers``)."""
+    p = subparsers.add_parser(
+        "simulate", help="run a scenario file; save the result (.npz) and plots",
+        description="Runs a scenario (a TOML file, or a built-in scenario by name: see "
+                    "--list) and writes result.npz, scenario.toml and the plots into --out.")
+    p.add_argument("scenario", nargs="?", metavar="SCENARIO",
+                   help="scenario file (.toml) or built-in scenario name")
+    p.add_argument("--out", metavar="DIR", default=None,
+                   help="output directory (default: results/<scenario name>)")
+    p.add_argument("--duration", type=float, default=None, metavar="S",
+                   help="override the scenario's duration, s")
+    p.add_argument("--dt", type=float, default=None, metavar="S", help="override the step, s")
+    p.add_argument("--no-plots", action="store_true", help="write the result only")
+    p.add_argument("--animate", action="store_true", help="also write animation.gif")
+    _add_video_options(p)
+    p.add_argument("--list", action="store_true", help="list the built-in scenarios and exit")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run_simulate)
+
+    a = subparsers.add_parser(
+        "animate", help="3-D animation (.gif or .mp4) of a saved result",
+        description="Animates a result written by 'offsetquad simulate' (result.npz): "
+                    "quadrotor, offset arm, cable and load. .mp4 needs ffmpeg.")
+    a.add_argument("result", metavar="RESULT.npz")
+    a.add_argument("--out", required=True, metavar="FILE", help="output file, .gif or .mp4")
+    _add_video_options(a)
+    a.add_argument("--start", type=float, default=0.0, metavar="S", help="first time shown, s")
+    a.add_argument("--end", type=float, default=None, metavar="S", help="last time shown, s")
+    a.add_argument("--dpi", type=int, default=80, help="resolution (default: %(default)s)")
+    a.add_argument("--quiet", action="store_true", help="no progress bar")
+    a.set_defaults(func=run_animate)
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Runs ``simulate`` or ``animate`` without the rest of the command line."""
+    parser = argparse.ArgumentParser(prog="offsetquad")
+    sub = parser.add_subparsers(dest="command", metavar="<command>")
+    sub.required = True
+    register(sub)
+    args = parser.parse_args(argv)
+    return int(args.func(args))
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,57 @@
+"""The ``offsetquad sweep`` command: a sweep description run on Dask (see
+:mod:`offsetquad.sweep`). ``register(subparsers)`` adds it to the ``offsetquad`` parser."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+
+def _run_sweep(args: argparse.Namespace) -> int:
+    from . import sweep
+
+    try:
+        spec = sweep.load_spec(args.spec)
+    except (OSError, sweep.SpecError) as exc:
+        print(f"offsetquad sweep: {exc}", file=sys.stderr)
+        return 2
+    if args.scheduler and args.workers:
+        print("offsetquad sweep: --workers sizes the local cluster; it cannot be combined "
+              "with --scheduler", file=sys.stderr)
+        return 2
+    try:
+        report = sweep.run(spec, client=args.scheduler, out=args.out, workers=args.workers,
+                           chunk_size=args.chunk_size, progress=not args.quiet)
+    except KeyboardInterrupt:
+        print(f"\ninterrupted; every finished chunk is in {args.out}: run the same command "
+              "again to resume", file=sys.stderr)
+        return 130
+    print(report.summary())
+    if report.complete and spec.plots and not args.no_plots:
+        for path in sweep.plot_spec(spec, args.out):
+            print(f"figure: {path}")
+    return 0 if report.complete else 1
+
+
+def register(subparsers) -> argparse.ArgumentParser:
+    """Adds ``sweep SPEC.toml [--scheduler ADDRESS] [--workers N] --out DIR [--quiet]``."""
+    p = subparsers.add_parser(
+        "sweep", help="run a parameter/robustness sweep on Dask",
+        description="Expands the sweep SPEC.toml into closed-loop runs, runs the ones not "
+                    "yet in --out on a Dask cluster (a LocalCluster unless --scheduler is "
+                    "given) and writes one Parquet file per finished chunk into --out. "
+                    "Rerunning resumes. Exit status 1 when runs are still missing.")
+    p.add_argument("spec", metavar="SPEC.toml", help="the sweep description")
+    p.add_argument("--out", required=True, metavar="DIR",
+                   help="the results directory (a Parquet dataset; figures in DIR/_plots)")
+    p.add_argument("--scheduler", metavar="ADDRESS", default=None,
+                   help="a running Dask scheduler, e.g. tcp://host:8786 (default: start a "
+                        "LocalCluster)")
+    p.add_argument("--workers", type=int, metavar="N", default=None,
+                   help="worker processes of the LocalCluster (default: one per core)")
+    p.add_argument("--chunk-size", type=int, metavar="N", default=None,
+                   help="runs per Dask task (default: the spec's, else about 2 s of work)")
+    p.add_argument("--no-plots", action="store_true", help="skip the spec's [[plot]] figures")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run_sweep)
+    return p

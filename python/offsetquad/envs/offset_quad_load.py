@@ -1,0 +1,317 @@
+"""``OffsetQuadLoad-v0``: track a load trajectory with a quadrotor carrying it on an offset cable.
+
+The plant is the taut-cable model of offsetquad (Params, default Table II) stepped by
+:func:`offsetquad.step` (RK4 with the input held, then projection onto the manifold):
+``substeps`` steps of ``dt / substeps`` per environment step, ``dt`` = 0.01 s by default
+(100 Hz control, 1 ms integration as in the paper).
+
+Action, ``Box(-1, 1, (4,), float32)``, a = (a_f, a_M1, a_M2, a_M3):
+
+* ``action_mode="residual"`` (default): a correction on top of the offset controller C_O
+  (``controller="offset"``, ``variant`` passed through) or C_Z (``"zero_offset"``):
+  ``f = f_C + residual_scale[0] a_f`` (N), ``M = M_C + residual_scale[1:] a_M`` (N m,
+  body). ``a = 0`` is the model-based controller alone.
+* ``action_mode="direct"``: ``f = f_hover (1 + a_f)`` ∈ [0, 2 f_hover] with
+  ``f_hover = (m_Q + m_L) g``, ``M = M_trim + moment_scale a_M`` with the trim moment
+  ``m_L g (r × e3)`` of :meth:`Params.hover_input`.
+
+Either way the thrust is clipped to [0, ``max_thrust``] (default 3 f_hover).
+
+Observation, ``Box(-OBS_HIGH, OBS_HIGH, (27,), float32)``, each entry clipped to its bound
+(:data:`OBS_HIGH`), all world frame except Ω (body)::
+
+    [0:3]   e_x = x_L − x_L^d(t)            m        (bound 10)
+    [3:6]   e_v = v_L − v_L^d(t)            m/s      (bound 50)
+    [6:9]   q, unit cable direction (suspension point → load)
+    [9:12]  ω, cable angular velocity       rad/s    (bound 50)
+    [12:21] R, body to world, row-major
+    [21:24] Ω, body angular velocity        rad/s    (bound 100)
+    [24:27] ẍ_L^d(t), desired load acceleration, m/s² (bound 100)
+
+Reward per step: ``exp(−‖e_x‖ / reward_scale) − action_cost ‖a‖² / 4`` (in [−action_cost,
+1]), and ``−crash_penalty`` on the step that terminates.
+
+Termination: the state became non-finite or could not be stepped, ``‖e_x‖ >
+max_position_error`` (m), or the tilt of the body z axis from e3 exceeds ``max_tilt_deg``.
+Truncation: ``max_episode_steps`` steps (default 1000 = 10 s). A negative cable tension
+(a real cable would go slack) does not end the episode unless ``terminate_on_slack``; it is
+reported in ``info["tension"]`` (N).
+
+Initial state (``initial_state``): ``"reference"`` (default) — on the flat reference at
+t = 0 (the controller's ``reference(0)``) with uniform noise: position ±``init_noise[0]`` m,
+velocity ±``init_noise[1]`` m/s per axis, the cable and the attitude tilted by up to
+``init_noise[2]`` and ``init_noise[3]`` degrees; ``"hover"`` — at rest below the
+suspension point at x_L^d(0) with the same position noise; ``"paper"`` — the paper's
+initial state (control.md §5), no noise; or a ``(24,)`` array. ``reset(options={"state":
+s})`` starts one episode from ``s``.
+
+``render_mode="rgb_array"`` draws a 3-D frame (:class:`offsetquad.animation.FrameRenderer`).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from .. import _core
+from ..params import Params
+
+__all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore"]
+
+OBS_DIM = 27
+ACT_DIM = 4
+#: Bounds of the observation (each entry is clipped to them): e_x 10 m, e_v 50 m/s, q and R
+#: 1, ω 50 rad/s, Ω 100 rad/s, ẍ_L^d 100 m/s².
+OBS_HIGH = np.concatenate([np.full(3, 10.0), np.full(3, 50.0), np.ones(3), np.full(3, 50.0),
+                           np.ones(9), np.full(3, 100.0), np.full(3, 100.0)]).astype(np.float32)
+
+
+def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
+    """Rodrigues: rotation by ``angle`` (rad) about the unit ``axis``."""
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * (k @ k)
+
+
+def _random_unit(rng: np.random.Generator) -> np.ndarray:
+    v = rng.normal(size=3)
+    return v / np.linalg.norm(v)
+
+
+class EnvCore:
+    """Configuration and the batched maths shared by the single and the vector environment:
+    sampling initial states, turning actions into inputs, observations, rewards and
+    terminations for ``N`` systems at once (N = 1 for :class:`OffsetQuadLoadEnv`)."""
+
+    def __init__(self, params: Optional[Params] = None, trajectory: Any = None,
+                 action_mode: str = "residual", controller: str = "offset",
+                 variant: str = "paper", gains: Any = None,
+                 hold_compensation: Optional[bool] = None, dt: float = 0.01,
+                 substeps: int = 10, max_episode_steps: int = 1000,
+                 initial_state: Union[str, Sequence[float], np.ndarray] = "reference",
+                 init_noise: Sequence[float] = (0.2, 0.2, 10.0, 10.0),
+                 residual_scale: Sequence[float] = (1.0, 0.02, 0.02, 0.01),
+                 moment_scale: float = 0.1, max_thrust: Optional[float] = None,
+                 reward_scale: float = 0.5, action_cost: float = 0.01,
+                 crash_penalty: float = 10.0, max_position_error: float = 3.0,
+                 max_tilt_deg: float = 80.0, terminate_on_slack: bool = False) -> None:
+        self.p = Params.paper() if params is None else params
+        if not isinstance(self.p, _core.Params):
+            raise TypeError(f"params must be an oq.Params, got {params!r}")
+        self.trajectory = _core.Circle(3.0, 0.3) if trajectory is None else trajectory
+        if action_mode not in ("residual", "direct"):
+            raise ValueError(f"action_mode must be 'residual' or 'direct', got {action_mode!r}")
+        if controller not in ("offset", "zero_offset"):
+            raise ValueError(f"controller must be 'offset' or 'zero_offset', got {controller!r}")
+        for name, v in (("dt", dt), ("reward_scale", reward_scale)):
+            if not (np.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+        for name, v in (("substeps", substeps), ("max_episode_steps", max_episode_steps)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        self.action_mode, self.controller_kind, self.variant = action_mode, controller, variant
+        self.gains, self.hold_compensation = gains, hold_compensation
+        self.dt, self.substeps, self.max_episode_steps = float(dt), int(substeps), int(max_episode_steps)
+        self.init_noise = np.asarray(init_noise, dtype=float).reshape(4)
+        self.residual_scale = np.asarray(residual_scale, dtype=float).reshape(4)
+        self.moment_scale = float(moment_scale)
+        self.f_hover, self.m_trim = self.p.hover_input()
+        self.max_thrust = 3.0 * self.f_hover if max_thrust is None else float(max_thrust)
+        self.reward_scale, self.action_cost = float(reward_scale), float(action_cost)
+        self.crash_penalty, self.max_position_error = float(crash_penalty), float(max_position_error)
+        self.cos_max_tilt = float(np.cos(np.radians(max_tilt_deg)))
+        self.terminate_on_slack = bool(terminate_on_slack)
+        if isinstance(initial_state, str):
+            if initial_state not in ("reference", "hover", "paper"):
+                raise ValueError("initial_state must be 'reference', 'hover', 'paper' or a (24,) "
+                                 f"state, got {initial_state!r}")
+            self.initial_state: Union[str, np.ndarray] = initial_state
+        else:
+            self.initial_state = _core.check_state(np.asarray(initial_state, dtype=float), 1e-9)
+        self.make_controller()          # fail early on a bad variant/gains
+        self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
+        self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
+
+    def make_controller(self) -> _core.Controller:
+        kw: Dict[str, Any] = {"gains": self.gains}
+        if self.hold_compensation is not None:
+            kw["hold_compensation"] = self.hold_compensation
+        if self.controller_kind == "offset":
+            return _core.OffsetController(self.p, self.trajectory, variant=self.variant, **kw)
+        return _core.ZeroOffsetController(self.p, self.trajectory, **kw)
+
+    # -- initial states -----------------------------------------------------------------
+
+    def sample_initial(self, rng: np.random.Generator, ctrl: _core.Controller) -> np.ndarray:
+        """One initial state (24,), drawn with ``rng`` (same draws for every env)."""
+        if not isinstance(self.initial_state, str):
+            return self.initial_state.copy()
+        if self.initial_state == "paper":
+            return _core.paper_initial_state()
+        npos, nvel, ncable, natt = self.init_noise
+        dx = rng.uniform(-npos, npos, size=3)
+        if self.initial_state == "hover":
+            return _core.hover_state(self.p, self.trajectory.position(0.0) + dx, 0.0)
+        ref = ctrl.reference(0.0)
+        q = _rotation(_random_unit(rng), np.radians(rng.uniform(0, ncable))) @ ref["q"]
+        omega = np.cross(ref["q"], ref["q_dot"])
+        omega = omega - omega.dot(q) * q
+        R = _rotation(_random_unit(rng), np.radians(rng.uniform(0, natt))) @ ref["R"]
+        v = ref["v_load"] + rng.uniform(-nvel, nvel, size=3)
+        return _core.check_state(np.concatenate([ref["x_load"] + dx, v, q, omega, R.ravel(),
+                                                 ref["Omega"]]), 1e-9, True)
+
+    # -- one step for N systems ---------------------------------------------------------
+
+    def inputs(self, actions: np.ndarray, states: np.ndarray, times: np.ndarray,
+               controllers: List[_core.Controller], active: Optional[np.ndarray] = None
+               ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Thrust (N,), moment (N, 3) and a failure flag (N,) for actions (N, 4). Only the
+        controllers of ``active`` rows (default all) are called: a call updates their memory."""
+        a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
+        n = len(a)
+        failed = np.zeros(n, dtype=bool)
+        if self.action_mode == "direct":
+            thrust = self.f_hover * (1.0 + a[:, 0])
+            moment = self.m_trim + self.moment_scale * a[:, 1:]
+        else:
+            thrust, moment = np.full(n, self.f_hover), np.tile(self.m_trim, (n, 1))
+            for i in range(n):
+                if active is not None and not active[i]:
+                    continue
+                try:
+                    thrust[i], moment[i] = controllers[i].compute(float(times[i]), states[i])
+                except (ValueError, ArithmeticError):      # a state the controller refuses
+                    thrust[i], moment[i], failed[i] = self.f_hover, self.m_trim, True
+            thrust = thrust + self.residual_scale[0] * a[:, 0]
+            moment = moment + self.residual_scale[1:] * a[:, 1:]
+        return np.clip(thrust, 0.0, self.max_thrust), moment, failed
+
+    def integrate(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray
+                  ) -> Tuple[np.ndarray, np.ndarray]:
+        """``substeps`` RK4 steps of the batch (one Rust call each); rows that fail keep
+        their last state and are flagged."""
+        h = self.dt / self.substeps
+        try:
+            s = states
+            for _ in range(self.substeps):
+                s = _core.step(self.p, s, thrust, moment, h)
+            return s, ~np.isfinite(s).all(axis=1)
+        except ValueError:                 # one bad row refuses the batch: step row by row
+            out, failed = states.copy(), np.zeros(len(states), dtype=bool)
+            for i in range(len(states)):
+                try:
+                    si = states[i]
+                    for _ in range(self.substeps):
+                        si = _core.step(self.p, si, float(thrust[i]), moment[i], h)
+                    out[i], failed[i] = si, not np.isfinite(si).all()
+                except ValueError:
+                    failed[i] = True
+            return out, failed
+
+    def reference(self, times: np.ndarray) -> np.ndarray:
+        """Desired load position, velocity, acceleration at each time: (N, 3, 3)."""
+        return np.stack([np.asarray(self.trajectory.derivatives(float(t)))[:3] for t in times])
+
+    def observe(self, states: np.ndarray, times: np.ndarray) -> np.ndarray:
+        ref = self.reference(times)
+        obs = np.concatenate([states[:, 0:3] - ref[:, 0], states[:, 3:6] - ref[:, 1],
+                              states[:, 6:24], ref[:, 2]], axis=1)
+        return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
+
+    def outcome(self, obs: np.ndarray, states: np.ndarray, actions: np.ndarray,
+                failed: np.ndarray, tension: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Reward (N,) and termination (N,) of the step that led to ``obs``."""
+        err = np.linalg.norm(obs[:, 0:3].astype(float), axis=1)
+        a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
+        reward = np.exp(-err / self.reward_scale) - self.action_cost * np.sum(a * a, axis=1) / 4.0
+        terminated = (failed | ~np.isfinite(obs).all(axis=1) | (err > self.max_position_error)
+                      | (states[:, 20] < self.cos_max_tilt))          # R[2, 2] = b3 · e3
+        if self.terminate_on_slack:
+            terminated |= tension < 0
+        reward = np.where(terminated, reward - self.crash_penalty, reward)
+        return reward, terminated
+
+    def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray) -> np.ndarray:
+        try:
+            return np.asarray(_core.tension(self.p, states, thrust, moment), dtype=float).reshape(-1)
+        except ValueError:
+            return np.full(len(states), np.nan)
+
+
+class OffsetQuadLoadEnv(gym.Env):
+    """A quadrotor carrying a cable-suspended load from an offset point, tracking a desired
+    load trajectory. See the module docstring for action, observation, reward and
+    termination; every keyword of :class:`EnvCore` is accepted."""
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, render_mode: Optional[str] = None, **kwargs: Any) -> None:
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        self.render_mode = render_mode
+        self.core = EnvCore(**kwargs)
+        self.action_space = self.core.action_space
+        self.observation_space = self.core.observation_space
+        self.controller = self.core.make_controller()
+        self.state = self.core.sample_initial(np.random.default_rng(0), self.controller)
+        self.t, self.steps = 0.0, 0
+        self._renderer: Any = None
+        self._trail: List[np.ndarray] = []
+
+    @property
+    def params(self) -> _core.Params:
+        return self.core.p
+
+    def reset(self, *, seed: Optional[int] = None, options: Optional[Dict[str, Any]] = None
+              ) -> Tuple[np.ndarray, Dict[str, Any]]:
+        super().reset(seed=seed)
+        self.controller.reset()
+        if options and "state" in options:
+            self.state = _core.check_state(np.asarray(options["state"], dtype=float), 1e-9)
+        else:
+            self.state = self.core.sample_initial(self.np_random, self.controller)
+        self.t, self.steps = 0.0, 0
+        self._trail = [self.state[0:3].copy()]
+        obs = self.core.observe(self.state[None], np.array([self.t]))[0]
+        return obs, {"t": self.t}
+
+    def step(self, action: np.ndarray) -> Tuple[np.ndarray, float, bool, bool, Dict[str, Any]]:
+        c = self.core
+        a = np.asarray(action, dtype=float).reshape(1, ACT_DIM)
+        s0 = self.state[None]
+        thrust, moment, bad_input = c.inputs(a, s0, np.array([self.t]), [self.controller])
+        s1, bad_step = c.integrate(s0, thrust, moment)
+        failed = bad_input | bad_step
+        s1 = np.where(failed[:, None], s0, s1)
+        self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
+        obs = c.observe(s1, np.array([self.t]))
+        tension = c.tension(s1, thrust, moment)
+        reward, terminated = c.outcome(obs, s1, a, failed, tension)
+        truncated = bool(self.steps >= c.max_episode_steps and not terminated[0])
+        self._trail.append(self.state[0:3].copy())
+        info = {"t": self.t, "tension": float(tension[0]), "thrust": float(thrust[0]),
+                "moment": moment[0].copy(), "load_error": float(np.linalg.norm(obs[0, 0:3])),
+                "failed": bool(failed[0])}
+        return obs[0], float(reward[0]), bool(terminated[0]), truncated, info
+
+    def render(self) -> Optional[np.ndarray]:
+        if self.render_mode != "rgb_array":
+            return None
+        from ..animation import FrameRenderer, system_geometry
+
+        x_l, x_q, R = system_geometry(self.core.p, self.state[None])
+        if self._renderer is None:
+            path = np.asarray(self.core.trajectory.position(
+                np.linspace(0.0, self.core.dt * self.core.max_episode_steps, 200)))
+            pts = np.vstack([path, x_l, x_q])
+            lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
+            self._renderer = FrameRenderer(self.core.p, list(zip(lo, hi)), desired=path)
+        self._renderer.draw(x_l[0], x_q[0], R[0], trail=np.array(self._trail[-300:]),
+                            label=f"t = {self.t:5.2f} s")
+        return self._renderer.rgb()
+
+    def close(self) -> None:
+        self._renderer = None

@@ -1,0 +1,123 @@
+"""N copies of ``OffsetQuadLoad-v0`` stepped together by the Rust batch step.
+
+:class:`OffsetQuadLoadVectorEnv` advances all ``num_envs`` systems with one
+:func:`offsetquad.step` call on an ``(N, 24)`` batch per substep (parallel in Rust, GIL
+released for large N), and is step-for-step identical to
+``gymnasium.vector.SyncVectorEnv`` over N :class:`OffsetQuadLoadEnv` with the same keywords:
+same seeding (``reset(seed=s)`` seeds copy i with ``s + i``), same next-step autoreset
+(the step after an episode ends resets that copy, returns its first observation, reward 0
+and no termination), same observations, rewards and flags.
+
+``gym.make_vec("OffsetQuadLoad-v0", num_envs=N)`` builds it (``vector_entry_point``).
+"""
+
+from __future__ import annotations
+
+from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from .. import _core
+from .offset_quad_load import ACT_DIM, EnvCore
+
+__all__ = ["OffsetQuadLoadVectorEnv"]
+
+
+class OffsetQuadLoadVectorEnv(VectorEnv):
+    """``num_envs`` copies of :class:`~offsetquad.envs.OffsetQuadLoadEnv` in one batch.
+
+    Every keyword of the single environment is accepted and shared by all copies.
+    Observations are ``(N, 27)`` float32, actions ``(N, 4)`` in [−1, 1]; infos are dicts of
+    ``(N, ...)`` arrays (``t``, ``tension``, ``thrust``, ``moment``, ``load_error``,
+    ``failed``), each with its ``_key`` mask.
+    """
+
+    metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
+
+    def __init__(self, num_envs: int = 8, render_mode: Optional[str] = None, **kwargs: Any) -> None:
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        if render_mode is not None:
+            raise ValueError("the vector environment does not render; use OffsetQuadLoadEnv")
+        self.num_envs = int(num_envs)
+        self.core = EnvCore(**kwargs)
+        self.single_action_space = self.core.action_space
+        self.single_observation_space = self.core.observation_space
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.controllers = [self.core.make_controller() for _ in range(self.num_envs)]
+        self._rngs: List[Optional[np.random.Generator]] = [None] * self.num_envs
+        self.states = np.stack([self.core.sample_initial(np.random.default_rng(0), c)
+                                for c in self.controllers])
+        self.times = np.zeros(self.num_envs)
+        self.steps = np.zeros(self.num_envs, dtype=np.int64)
+        self._autoreset = np.zeros(self.num_envs, dtype=bool)
+
+    def _rng(self, i: int) -> np.random.Generator:
+        if self._rngs[i] is None:
+            self._rngs[i] = seeding.np_random()[0]
+        return self._rngs[i]  # type: ignore[return-value]
+
+    def _reset_one(self, i: int, options: Optional[Dict[str, Any]]) -> None:
+        self.controllers[i].reset()
+        state = None if not options or "state" not in options else np.asarray(options["state"], float)
+        if state is not None:
+            row = state if state.ndim == 1 else state[i]
+            self.states[i] = _core.check_state(row, 1e-9)
+        else:
+            self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
+        self.times[i], self.steps[i] = 0.0, 0
+
+    def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
+              options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
+        """Resets every copy; ``seed`` an int (copy i gets ``seed + i``) or a list of N."""
+        if seed is None:
+            seeds: Sequence[Optional[int]] = [None] * self.num_envs
+        elif isinstance(seed, (int, np.integer)):
+            seeds = [int(seed) + i for i in range(self.num_envs)]
+            self._np_random, self._np_random_seed = seeding.np_random(int(seed))
+        else:
+            seeds = list(seed)
+            if len(seeds) != self.num_envs:
+                raise ValueError(f"seed must be an int or a list of {self.num_envs}, got {len(seeds)}")
+        for i, s in enumerate(seeds):
+            if s is not None:
+                self._rngs[i] = seeding.np_random(s)[0]
+            self._reset_one(i, options)
+        self._autoreset[:] = False
+        obs = self.core.observe(self.states, self.times)
+        return obs, {"t": self.times.copy(), "_t": np.ones(self.num_envs, dtype=bool)}
+
+    def step(self, actions: np.ndarray
+             ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Dict[str, Any]]:
+        c, n = self.core, self.num_envs
+        a = np.asarray(actions, dtype=float).reshape(n, ACT_DIM)
+        restart = self._autoreset.copy()
+        for i in np.flatnonzero(restart):
+            self._reset_one(int(i), None)
+        s0 = self.states
+        thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
+        s1, bad_step = c.integrate(s0, thrust, moment)
+        failed = bad_input | bad_step
+        s1 = np.where((failed | restart)[:, None], s0, s1)
+        times = np.where(restart, self.times, self.times + c.dt)
+        steps = np.where(restart, self.steps, self.steps + 1)
+        obs = c.observe(s1, times)
+        tension = c.tension(s1, thrust, moment)
+        reward, terminated = c.outcome(obs, s1, a, failed, tension)
+        truncated = (steps >= c.max_episode_steps) & ~terminated
+        reward = np.where(restart, 0.0, reward)
+        terminated &= ~restart
+        truncated &= ~restart
+        self.states, self.times, self.steps = s1, times, steps
+        self._autoreset = terminated | truncated
+        stepped = ~restart
+        info = {"t": times.copy(), "tension": tension, "thrust": thrust, "moment": moment,
+                "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed}
+        infos: Dict[str, Any] = {}
+        for k, v in info.items():
+            infos[k], infos[f"_{k}"] = v, (np.ones(n, dtype=bool) if k == "t" else stepped.copy())
+        return obs, reward.astype(np.float64), terminated, truncated, infos

@@ -1,0 +1,1184 @@
+"""Robustness and parameter sweeps: thousands of closed-loop runs on a Dask cluster.
+
+A sweep is a base scenario plus axes. :func:`run` expands it into runs, each with a stable
+id (a hash of its canonical parameters), cuts the runs not yet in the output into chunks,
+sends one Dask task per chunk (each chunk steps its runs with the Rust core:
+``oq.simulate_many`` when the build has it, else ``oq.simulate`` in a loop) and writes one
+Parquet file per finished chunk into the output directory, atomically. Running the same
+sweep again computes only the missing runs. :func:`load` reads the results; the
+``plot_*`` functions draw the robustness figures from them.
+
+Spec format (TOML; every table is optional, the defaults are the paper's experiment)::
+
+    [sweep]
+    name = "fig5"          # label (progress bar, metadata)
+    seed = 1               # seeds the random axes
+    samples = 1            # joint draws of all random axes (crossed with the grid)
+    chunk_size = 16        # runs per Dask task (default: about 2 s of work per task)
+
+    [simulation]           # duration 40 s, dt 1e-3 s, cable "taut" | "hybrid", record_every 1
+    [params]               # the plant: Params keys; default Params.paper()
+    [model]                # what the controller believes: from = "plant" (default: this
+                           # run's plant, after the params axes) | "base" (the [params]
+                           # table, before the axes), then Params keys that override it
+    [controller]           # kind "C_O" | "C_Z", variant "paper" | "exact", hold_compensation
+    [gains]                # preset "default" | "exact", then Gains keys
+    [trajectory]           # kind "circle" (radius 3, frequency 0.3, height 0) | "hover" (point)
+    [initial]              # preset "paper", then x_load, v_load, q, omega, rpy_deg, Omega
+                           # (q is normalised, omega made perpendicular to q; R = Rz Ry Rx)
+
+    [[axis]]               # one per swept quantity
+    name = "offset_error"  # the result column holding the axis value
+    key = "model.offset"   # section.field, section.field[i], or a list of them (moved together)
+    op = "relative"        # set (default) | relative: base*(1+v) | factor: base*v | add: base+v
+    values = [-0.3, 0.0, 0.3]   # a grid; or linspace = [start, stop, n];
+                                # or uniform = [low, high] / normal = [mean, std] (random)
+    labels = ["r1", "r2"]       # required when the values are vectors
+
+    [[plot]]               # figures that ``offsetquad sweep`` draws into OUT/_plots/
+    kind = "error_vs_parameter" | "controller_comparison" | "success_heatmap"
+    file = "name.png"      # the other keys are the plot function's arguments
+
+Grid axes form a Cartesian product (the first axis outermost); random axes are drawn
+jointly ``samples`` times with ``numpy.random.default_rng((seed, crc32(name)))`` and the
+same draws are used at every grid point (so C_O and C_Z meet the same perturbations).
+
+Each record (one row per run): ``run_id``, the axis columns, every resolved input as
+``section.field`` / ``section.field[i]``, and ``status`` ("ok" | "diverged" | "error"),
+``message``, ``diverged``, ``diverged_time`` (s), ``final_error``, ``final_error_std``,
+``final_error_max`` (mean, std, max of ‖x_L − x_L^d‖ over the last 5 s, m; NaN unless ok),
+``max_error`` (m), ``min_tension`` (N), ``thrust_min``, ``thrust_max`` (N),
+``slack_time`` (s slack, hybrid cable), ``negative_tension_time`` (s taut with T < 0),
+``slack_events``. Runs the build refuses (e.g. ``cable = "hybrid"`` before it lands) are
+kept as ``status = "error"`` with the refusal in ``message``: they are never silently run
+with another model.
+"""
+
+from __future__ import annotations
+
+import copy
+import hashlib
+import json
+import math
+import os
+import re
+import sys
+import time
+import uuid
+import zlib
+from dataclasses import dataclass, field
+from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+
+import numpy as np
+
+import offsetquad as oq
+
+from .sim import final_error as _final_error_stats
+
+if sys.version_info >= (3, 11):
+    import tomllib
+else:  # pragma: no cover
+    import tomli as tomllib
+
+__all__ = ["Sweep", "Axis", "SpecError", "SweepReport", "load_spec", "expand", "run",
+           "run_serial", "evaluate", "load", "plot_error_vs_parameter",
+           "plot_controller_comparison", "plot_success_heatmap", "plot_spec"]
+
+PathLike = Union[str, "os.PathLike[str]"]
+
+_PARAMS = ("quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity")
+_FIELDS: Dict[str, Tuple[str, ...]] = {
+    "params": _PARAMS,
+    "model": _PARAMS + ("from",),
+    "gains": ("preset", "kx", "kv", "kq", "kw", "kR", "kOmega", "eps"),
+    "controller": ("kind", "variant", "hold_compensation"),
+    "trajectory": ("kind", "radius", "frequency", "height", "point"),
+    "initial": ("preset", "x_load", "v_load", "q", "omega", "rpy_deg", "Omega"),
+    "simulation": ("duration", "dt", "cable", "record_every"),
+}
+_NOT_SWEPT = {("model", "from"), ("gains", "preset"), ("initial", "preset"),
+              ("trajectory", "kind"), ("simulation", "record_every")}
+_TRAJ_DEFAULTS = {"circle": {"radius": 3.0, "frequency": 0.3, "height": 0.0},
+                  "hover": {"point": [0.0, 0.0, 0.0]}}
+_PAPER_INITIAL = {"x_load": [-1.0, -1.0, 1.0], "v_load": [0.0, 0.0, 0.0],
+                  "q": [-1.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.0],
+                  "rpy_deg": [30.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}
+_OPS = ("set", "relative", "factor", "add")
+_CONTROLLERS = ("C_O", "C_Z")
+OUTPUTS = ("status", "message", "diverged", "diverged_time", "final_error", "final_error_std",
+           "final_error_max", "max_error", "min_tension", "thrust_min", "thrust_max",
+           "slack_time", "negative_tension_time", "slack_events")
+_FILE_RE = re.compile(r"^part-[0-9a-f]{16}\.parquet$")
+
+
+# ---------------------------------------------------------------------------------------
+# The spec
+# ---------------------------------------------------------------------------------------
+
+class SpecError(ValueError):
+    """A bad sweep description; the message names the file, line (when found) and key."""
+
+    def __init__(self, message: str, key: str = "", source: str = "", line: Optional[int] = None):
+        where = source + (f":{line}" if line else "")
+        super().__init__(f"{where}: {message}" if where else message)
+        self.key, self.source, self.line = key, source, line
+
+
+@dataclass(frozen=True)
+class Axis:
+    """One swept quantity: ``keys`` set by ``op`` to each of ``values`` (grid) or to draws of
+    ``dist`` = ("uniform", low, high) | ("normal", mean, std) (random)."""
+
+    name: str
+    keys: Tuple[Tuple[str, str, Optional[int]], ...]
+    op: str = "set"
+    values: Optional[Tuple[Any, ...]] = None
+    dist: Optional[Tuple[str, float, float]] = None
+    labels: Optional[Tuple[str, ...]] = None
+
+    @property
+    def random(self) -> bool:
+        return self.dist is not None
+
+
+@dataclass
+class Sweep:
+    """A parsed sweep: base sections (resolved defaults), axes, plots and where it came from."""
+
+    name: str
+    base: Dict[str, Dict[str, Any]]
+    axes: List[Axis]
+    seed: int = 0
+    samples: int = 1
+    chunk_size: Optional[int] = None
+    plots: List[Dict[str, Any]] = field(default_factory=list)
+    source: str = ""
+    text: str = ""
+
+
+def _locate(text: str, table: str, index: int, key: Optional[str]) -> Optional[int]:
+    """The 1-based line of ``key`` in ``[table]`` (or the index-th ``[[table]]``), else the
+    header's line, else None. A plain scan: enough for error messages."""
+    current, count, header = None, -1, None
+    for n, line in enumerate(text.splitlines(), 1):
+        s = line.strip()
+        m = re.match(r"^\[\[\s*([^\]]+?)\s*\]\]", s) or re.match(r"^\[\s*([^\]]+?)\s*\]", s)
+        if m:
+            current = m.group(1)
+            if current == table:
+                count += 1
+                if count == index:
+                    header = n
+            continue
+        if current == table and count == index and key is not None:
+            if re.match(rf'^["\']?{re.escape(key)}["\']?\s*=', s):
+                return n
+    return header
+
+
+class _Ctx:
+    def __init__(self, source: str, text: str):
+        self.source, self.text = source, text
+
+    def error(self, message: str, table: str, key: Optional[str] = None, index: int = 0):
+        label = f"[[{table}]] #{index + 1}" if table in ("axis", "plot") else f"[{table}]"
+        line = _locate(self.text, table, index, key) if self.text else None
+        what = f"{label} key {key!r}" if key else label
+        return SpecError(f"{what}: {message}", key=f"{table}.{key}" if key else table,
+                         source=self.source, line=line)
+
+
+def _is_num(x: Any) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _floats(x: Any) -> Any:
+    """Numbers (and nested lists of them) as floats; other values unchanged."""
+    if _is_num(x):
+        return float(x)
+    if isinstance(x, (list, tuple)):
+        return [_floats(v) for v in x]
+    return x
+
+
+def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
+    """Parses a sweep from a TOML file path or an already-loaded dict (see the module doc).
+    Raises :class:`SpecError` naming the file, line and key of the first problem."""
+    if isinstance(spec, Sweep):
+        return spec
+    if isinstance(spec, Mapping):
+        data, ctx = dict(spec), _Ctx("<dict>", "")
+    else:
+        path = os.fspath(spec)
+        with open(path, "rb") as fh:
+            raw = fh.read()
+        text = raw.decode("utf-8")
+        try:
+            data = tomllib.loads(text)
+        except tomllib.TOMLDecodeError as exc:
+            raise SpecError(f"not valid TOML: {exc}", source=path) from None
+        ctx = _Ctx(path, text)
+    known = set(_FIELDS) | {"sweep", "axis", "plot"}
+    for top in data:
+        if top not in known:
+            raise ctx.error(f"unknown table; expected one of {sorted(known)}", top)
+
+    head = dict(data.get("sweep", {}))
+    for k in head:
+        if k not in ("name", "seed", "samples", "chunk_size"):
+            raise ctx.error("unknown key; expected name, seed, samples, chunk_size", "sweep", k)
+    name = head.get("name") or (os.path.splitext(os.path.basename(ctx.source))[0]
+                                if ctx.source != "<dict>" else "sweep")
+    for k in ("seed", "samples", "chunk_size"):
+        v = head.get(k)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < (0 if k == "seed" else 1)):
+            raise ctx.error(f"expected an integer >= {0 if k == 'seed' else 1}, got {v!r}", "sweep", k)
+
+    base = _parse_base(data, ctx)
+    axes = [_parse_axis(a, i, base, ctx) for i, a in enumerate(data.get("axis", []))]
+    names = [a.name for a in axes]
+    for i, a in enumerate(axes):
+        if names.index(a.name) != i:
+            raise ctx.error(f"axis name {a.name!r} used twice", "axis", "name", i)
+    samples = head.get("samples", 1)
+    plots = []
+    for i, p in enumerate(data.get("plot", [])):
+        if p.get("kind") not in _PLOTS:
+            raise ctx.error(f"expected one of {sorted(_PLOTS)}, got {p.get('kind')!r}", "plot", "kind", i)
+        if not isinstance(p.get("file"), str):
+            raise ctx.error("expected a file name such as 'error_vs_offset.png'", "plot", "file", i)
+        plots.append(dict(p))
+    return Sweep(name=str(name), base=base, axes=axes, seed=head.get("seed", 0),
+                 samples=samples, chunk_size=head.get("chunk_size"), plots=plots,
+                 source=ctx.source, text=ctx.text)
+
+
+def _parse_base(data: Mapping[str, Any], ctx: _Ctx) -> Dict[str, Dict[str, Any]]:
+    for sec, fields in _FIELDS.items():
+        for k in data.get(sec, {}):
+            if k not in fields:
+                raise ctx.error(f"unknown key; expected one of {list(fields)}", sec, k)
+    sec = lambda s: dict(data.get(s, {}))  # noqa: E731
+    base: Dict[str, Dict[str, Any]] = {}
+
+    params = oq.Params.paper().to_dict()
+    params.update(_floats(sec("params")))
+    base["params"] = _checked_params(params, ctx, "params", sec("params"))
+
+    model = sec("model")
+    src = model.pop("from", "plant")
+    if src not in ("plant", "base"):
+        raise ctx.error(f"expected 'plant' or 'base', got {src!r}", "model", "from")
+    base["model"] = {"from": src, **_floats(model)}
+    if model:
+        _checked_params({**base["params"], **_floats(model)}, ctx, "model", model)
+
+    gains = sec("gains")
+    preset = gains.pop("preset", "default")
+    if preset not in ("default", "exact"):
+        raise ctx.error(f"expected 'default' or 'exact', got {preset!r}", "gains", "preset")
+    g = (oq.Gains.exact() if preset == "exact" else oq.Gains()).to_dict()
+    g.update(_floats(gains))
+    try:
+        base["gains"] = _floats(oq.Gains.from_dict(g).to_dict())
+    except (TypeError, ValueError) as exc:
+        raise ctx.error(str(exc), "gains", _first_named(exc, gains)) from None
+
+    c = {"kind": "C_O", "variant": "paper", "hold_compensation": None}
+    c.update(sec("controller"))
+    _check_controller(c, ctx)
+    base["controller"] = c
+
+    t = sec("trajectory")
+    kind = t.pop("kind", "circle")
+    if kind not in _TRAJ_DEFAULTS:
+        raise ctx.error(f"expected one of {list(_TRAJ_DEFAULTS)}, got {kind!r}", "trajectory", "kind")
+    for k in t:
+        if k not in _TRAJ_DEFAULTS[kind]:
+            raise ctx.error(f"not a field of a {kind!r} trajectory (fields: "
+                            f"{list(_TRAJ_DEFAULTS[kind])})", "trajectory", k)
+    base["trajectory"] = {"kind": kind, **_TRAJ_DEFAULTS[kind], **_floats(t)}
+
+    init = sec("initial")
+    if init.pop("preset", "paper") != "paper":
+        raise ctx.error("expected 'paper'", "initial", "preset")
+    base["initial"] = {**_PAPER_INITIAL, **_floats(init)}
+    for k, v in base["initial"].items():
+        if not (isinstance(v, list) and len(v) == 3 and all(_is_num(x) for x in v)):
+            raise ctx.error(f"expected 3 numbers, got {v!r}", "initial", k)
+
+    s = {"duration": 40.0, "dt": 1e-3, "cable": "taut", "record_every": 1}
+    s.update(sec("simulation"))
+    for k in ("duration", "dt"):
+        if not _is_num(s[k]) or not s[k] > 0 or not math.isfinite(s[k]):
+            raise ctx.error(f"expected a number > 0, got {s[k]!r}", "simulation", k)
+        s[k] = float(s[k])
+    if s["cable"] not in ("taut", "hybrid"):
+        raise ctx.error(f"expected 'taut' or 'hybrid', got {s['cable']!r}", "simulation", "cable")
+    if not isinstance(s["record_every"], int) or isinstance(s["record_every"], bool) or s["record_every"] < 1:
+        raise ctx.error(f"expected an integer >= 1, got {s['record_every']!r}", "simulation", "record_every")
+    base["simulation"] = s
+    return base
+
+
+def _first_named(exc: Exception, keys: Iterable[str]) -> Optional[str]:
+    msg = str(exc)
+    return next((k for k in keys if k in msg), None)
+
+
+def _checked_params(d: Dict[str, Any], ctx: _Ctx, table: str, given: Mapping[str, Any]):
+    try:
+        return _floats(oq.Params.from_dict(d).to_dict())
+    except (TypeError, ValueError) as exc:
+        raise ctx.error(str(exc), table, _first_named(exc, given)) from None
+
+
+def _check_controller(c: Mapping[str, Any], ctx: _Ctx, table: str = "controller", index: int = 0):
+    if c["kind"] not in _CONTROLLERS:
+        raise ctx.error(f"expected one of {list(_CONTROLLERS)}, got {c['kind']!r}", table, "kind", index)
+    if c["variant"] not in ("paper", "exact"):
+        raise ctx.error(f"expected 'paper' or 'exact', got {c['variant']!r}", table, "variant", index)
+    hc = c["hold_compensation"]
+    if hc is not None and not isinstance(hc, bool):
+        raise ctx.error(f"expected true or false, got {hc!r}", table, "hold_compensation", index)
+
+
+_KEY_RE = re.compile(r"^([a-z]+)\.([A-Za-z_]+)(?:\[(\d+)\])?$")
+
+
+def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
+    allowed = ("name", "key", "op", "values", "linspace", "uniform", "normal", "labels")
+    for k in a:
+        if k not in allowed:
+            raise ctx.error(f"unknown key; expected one of {list(allowed)}", "axis", k, i)
+    name = a.get("name")
+    if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
+        raise ctx.error(f"expected an identifier such as 'offset_error', got {name!r}", "axis", "name", i)
+    if name in OUTPUTS or name == "run_id":
+        raise ctx.error(f"{name!r} is a result column; choose another name", "axis", "name", i)
+    raw_keys = a.get("key")
+    raw_keys = [raw_keys] if isinstance(raw_keys, str) else raw_keys
+    if not raw_keys or not all(isinstance(k, str) for k in raw_keys):
+        raise ctx.error("expected 'section.field', 'section.field[i]' or a list of them",
+                        "axis", "key", i)
+    keys = []
+    for k in raw_keys:
+        m = _KEY_RE.match(k)
+        if not m or m.group(1) not in _FIELDS or m.group(2) not in _FIELDS[m.group(1)]:
+            raise ctx.error(f"{k!r} names no sweepable field; expected section.field with a "
+                            f"section among {list(_FIELDS)}", "axis", "key", i)
+        sec_, fld, idx = m.group(1), m.group(2), m.group(3)
+        if (sec_, fld) in _NOT_SWEPT:
+            raise ctx.error(f"{k!r} cannot be swept", "axis", "key", i)
+        if sec_ == "trajectory" and fld not in _TRAJ_DEFAULTS[base["trajectory"]["kind"]]:
+            raise ctx.error(f"{k!r} is not a field of the {base['trajectory']['kind']!r} trajectory",
+                            "axis", "key", i)
+        keys.append((sec_, fld, None if idx is None else int(idx)))
+    op = a.get("op", "set")
+    if op not in _OPS:
+        raise ctx.error(f"expected one of {list(_OPS)}, got {op!r}", "axis", "op", i)
+    kinds = [k for k in ("values", "linspace", "uniform", "normal") if k in a]
+    if len(kinds) != 1:
+        raise ctx.error("give exactly one of values, linspace, uniform, normal", "axis",
+                        kinds[1] if len(kinds) > 1 else "values", i)
+    kind = kinds[0]
+    values = dist = None
+    if kind == "values":
+        values = a["values"]
+        if not isinstance(values, list) or not values:
+            raise ctx.error(f"expected a non-empty list, got {values!r}", "axis", "values", i)
+        values = _floats(values)
+        if op != "set" and not all(_is_num(v) for v in values):
+            raise ctx.error(f"op {op!r} needs numbers, got {values!r}", "axis", "values", i)
+    elif kind == "linspace":
+        ls = a["linspace"]
+        if not (isinstance(ls, list) and len(ls) == 3 and all(_is_num(v) for v in ls)
+                and isinstance(ls[2], int) and ls[2] >= 1):
+            raise ctx.error(f"expected [start, stop, count], got {ls!r}", "axis", "linspace", i)
+        values = [float(v) for v in np.linspace(ls[0], ls[1], ls[2])]
+    else:
+        d = a[kind]
+        if not (isinstance(d, list) and len(d) == 2 and all(_is_num(v) for v in d)):
+            raise ctx.error(f"expected [{'low, high' if kind == 'uniform' else 'mean, std'}], got {d!r}",
+                            "axis", kind, i)
+        dist = (kind, float(d[0]), float(d[1]))
+    labels = a.get("labels")
+    if values is not None and any(isinstance(v, list) for v in values):
+        if not (isinstance(labels, list) and len(labels) == len(values)
+                and all(isinstance(x, str) for x in labels)):
+            raise ctx.error("vector values need labels: a list of as many strings", "axis", "labels", i)
+    elif labels is not None:
+        raise ctx.error("labels are only for vector values", "axis", "labels", i)
+    axis = Axis(name=name, keys=tuple(keys), op=op, values=None if values is None else tuple(values),
+                dist=dist, labels=None if labels is None else tuple(labels))
+    for v in (axis.values or ()):     # every grid value must resolve on the base scenario
+        try:
+            _resolve(base, [(axis, v)])
+        except (TypeError, ValueError, IndexError) as exc:
+            raise ctx.error(f"value {v!r}: {exc}", "axis", kind, i) from None
+    return axis
+
+
+# ---------------------------------------------------------------------------------------
+# Expansion: runs with stable ids
+# ---------------------------------------------------------------------------------------
+
+def _apply(target: Dict[str, Any], fld: str, idx: Optional[int], op: str, v: Any) -> None:
+    cur = target[fld]
+    if idx is not None:
+        if not isinstance(cur, list) or idx >= len(cur):
+            raise IndexError(f"{fld}[{idx}]: {fld} has {len(cur) if isinstance(cur, list) else 'no'} entries")
+        cur = cur[idx]
+    if op == "set":
+        new = v
+    else:
+        arr = np.asarray(cur, dtype=float)
+        new = {"relative": lambda: arr * (1.0 + v), "factor": lambda: arr * v,
+               "add": lambda: arr + v}[op]()
+        new = new.tolist() if arr.ndim else float(new)
+    if idx is None:
+        target[fld] = copy.deepcopy(new)
+    else:
+        target[fld] = list(target[fld])
+        target[fld][idx] = new
+
+
+def _resolve(base: Mapping[str, Dict[str, Any]], assigned: Sequence[Tuple[Axis, Any]]) -> Dict[str, Any]:
+    """The canonical parameters of one run: plain JSON data, floats where numbers."""
+    s = copy.deepcopy(dict(base))
+    later = []
+    for axis, v in assigned:
+        for sec, fld, idx in axis.keys:
+            if sec == "model":
+                later.append((fld, idx, axis.op, v))
+            else:
+                _apply(s[sec], fld, idx, axis.op, v)
+    model_spec = dict(s["model"])
+    start = base["params"] if model_spec.pop("from") == "base" else s["params"]
+    model = {**start, **model_spec}
+    for fld, idx, op, v in later:
+        _apply(model, fld, idx, op, v)
+    plant = _floats(oq.Params.from_dict(s["params"]).to_dict())
+    model = _floats(oq.Params.from_dict(model).to_dict())
+    gains = _floats(oq.Gains.from_dict(s["gains"]).to_dict())
+    c = dict(s["controller"])
+    _check_controller(c, _Ctx("", ""))
+    if c["kind"] == "C_Z":
+        c["variant"] = None        # C_Z has one design; the variant does not change the run
+    fields = _TRAJ_DEFAULTS[s["trajectory"]["kind"]]
+    traj = {k: v for k, v in s["trajectory"].items() if k == "kind" or k in fields}
+    sim = dict(s["simulation"])
+    if sim["cable"] not in ("taut", "hybrid"):
+        raise ValueError(f"cable must be 'taut' or 'hybrid', got {sim['cable']!r}")
+    return {"params": plant, "model": model, "gains": gains, "controller": c,
+            "trajectory": _floats(traj), "initial": _floats(s["initial"]),
+            "simulation": {"duration": float(sim["duration"]), "dt": float(sim["dt"]),
+                           "cable": sim["cable"], "record_every": int(sim["record_every"])}}
+
+
+def run_id(canonical: Mapping[str, Any]) -> str:
+    """16 hex digits of SHA-256 over the canonical JSON of a run's parameters."""
+    text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+@dataclass(frozen=True)
+class Run:
+    id: str
+    params: Dict[str, Any]          # canonical parameters (what the id hashes)
+    axes: Dict[str, Any]            # axis name -> value (label for vector values)
+
+
+def expand(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> List[Run]:
+    """Every run of the sweep, in order; runs with identical parameters appear once."""
+    sw = load_spec(spec)
+    grid = [a for a in sw.axes if not a.random]
+    rand = [a for a in sw.axes if a.random]
+    draws = {}
+    for a in rand:
+        rng = np.random.default_rng((sw.seed, zlib.crc32(a.name.encode())))
+        kind, x, y = a.dist
+        draws[a.name] = (rng.uniform(x, y, sw.samples) if kind == "uniform"
+                         else rng.normal(x, y, sw.samples)).tolist()
+    n_samples = sw.samples if rand else 1
+    runs: List[Run] = []
+    seen = set()
+    for point in _product([range(len(a.values)) for a in grid]):
+        for k in range(n_samples):
+            assigned = [(a, a.values[j]) for a, j in zip(grid, point)]
+            assigned += [(a, draws[a.name][k]) for a in rand]
+            try:
+                params = _resolve(sw.base, assigned)
+            except (TypeError, ValueError, IndexError) as exc:
+                where = ", ".join(f"{a.name}={v!r}" for a, v in assigned)
+                raise SpecError(f"run ({where}): {exc}", source=sw.source) from None
+            rid = run_id(params)
+            if rid in seen:
+                continue
+            seen.add(rid)
+            labels = {a.name: (a.labels[j] if a.labels else a.values[j]) for a, j in zip(grid, point)}
+            labels.update({a.name: draws[a.name][k] for a in rand})
+            runs.append(Run(rid, params, labels))
+    return runs
+
+
+def _product(ranges: List[range]):
+    if not ranges:
+        yield ()
+        return
+    for i in ranges[0]:
+        for rest in _product(ranges[1:]):
+            yield (i,) + rest
+
+
+# ---------------------------------------------------------------------------------------
+# Evaluating runs (inside the Dask tasks)
+# ---------------------------------------------------------------------------------------
+
+def _rotation(rpy_deg: Sequence[float]) -> np.ndarray:
+    r, p, y = np.radians(rpy_deg)
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    return rz @ ry @ rx
+
+
+def _build(params: Mapping[str, Any]):
+    """(plant, controller, initial state) of a run."""
+    plant = oq.Params.from_dict(params["params"])
+    model = oq.Params.from_dict(params["model"])
+    gains = oq.Gains.from_dict(params["gains"])
+    t = params["trajectory"]
+    traj = (oq.Circle(radius=t["radius"], frequency=t["frequency"], height=t["height"])
+            if t["kind"] == "circle" else oq.Hover(tuple(t["point"])))
+    c = params["controller"]
+    kw: Dict[str, Any] = {"gains": gains, "model": model}
+    if c["hold_compensation"] is not None:
+        kw["hold_compensation"] = c["hold_compensation"]
+    if c["kind"] == "C_O":
+        ctrl = oq.OffsetController(plant, traj, variant=c["variant"], **kw)
+    else:
+        ctrl = oq.ZeroOffsetController(plant, traj, **kw)
+    i = params["initial"]
+    q = np.asarray(i["q"], float)
+    q = q / np.linalg.norm(q)
+    w = np.asarray(i["omega"], float)
+    w = w - w.dot(q) * q
+    s0 = oq.state(i["x_load"], i["v_load"], q, w, _rotation(i["rpy_deg"]), i["Omega"], project=True)
+    return plant, ctrl, s0
+
+
+def _metrics(sim: Mapping[str, Any], t, load_error, tension, thrust, mode, diverged: bool,
+             diverged_time: float) -> Dict[str, Any]:
+    t = np.asarray(t, float)
+    keep = t < diverged_time if diverged else np.ones(len(t), bool)
+    t, err = t[keep], np.asarray(load_error, float)[keep]
+    tension, thrust = np.asarray(tension, float)[keep], np.asarray(thrust, float)[keep]
+    mode = np.zeros(len(t), int) if mode is None else np.asarray(mode, int)[keep]
+    h = sim["dt"] * sim["record_every"]
+    nan = math.nan
+    out = dict(status="diverged" if diverged else "ok",
+               message=f"diverged at t = {diverged_time:.6g} s" if diverged else "",
+               diverged=bool(diverged), diverged_time=float(diverged_time) if diverged else nan,
+               final_error=nan, final_error_std=nan, final_error_max=nan,
+               max_error=float(err.max()) if len(err) else nan,
+               min_tension=float(tension.min()) if len(t) else nan,
+               thrust_min=float(thrust.min()) if len(t) else nan,
+               thrust_max=float(thrust.max()) if len(t) else nan,
+               slack_time=float(np.sum(mode == 1) * h),
+               negative_tension_time=float(np.sum((mode == 0) & (tension < 0)) * h),
+               slack_events=int(np.sum(np.diff(mode) == 1)) if len(mode) > 1 else 0)
+    if not diverged and len(t):
+        out["final_error"], out["final_error_std"] = _final_error_stats(t, err)
+        out["final_error_max"] = float(err[t >= t[-1] - 5.0 - 1e-9].max())
+    return out
+
+
+def _error(exc: BaseException) -> Dict[str, Any]:
+    out = {k: math.nan for k in OUTPUTS}
+    out.update(status="error", message=f"{type(exc).__name__}: {exc}", diverged=False,
+               slack_events=0)
+    return out
+
+
+_REFUSED = (ValueError, TypeError, NotImplementedError)
+
+
+def evaluate(params: Mapping[str, Any]) -> Dict[str, Any]:
+    """The output record of one run, by ``oq.simulate`` (the serial reference path)."""
+    sim = params["simulation"]
+    try:
+        plant, ctrl, s0 = _build(params)
+        res = oq.simulate(plant, ctrl, duration=sim["duration"], dt=sim["dt"], initial_state=s0,
+                          cable=sim["cable"], record_every=sim["record_every"])
+        diverged, t_div = False, math.nan
+    except oq.DivergenceError as exc:
+        res, diverged, t_div = exc.result, True, float(exc.time)
+    except _REFUSED as exc:
+        return _error(exc)
+    return _metrics(sim, res.t, res.load_error, res.tension, res.thrust,
+                    getattr(res, "mode", None), diverged, t_div)
+
+
+def _field(out: Any, name: str) -> Any:
+    return out[name] if isinstance(out, Mapping) else getattr(out, name)
+
+
+def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[str, Any]]:
+    """Output records of runs sharing duration, dt, cable and record_every, in one
+    ``oq.simulate_many`` call (samples after a divergence are ignored)."""
+    sim = group[0]["simulation"]
+    built, records = [], [None] * len(group)
+    for k, params in enumerate(group):
+        try:
+            built.append((k, _build(params)))
+        except _REFUSED as exc:
+            records[k] = _error(exc)
+    if built:
+        try:
+            out = oq.simulate_many([b[1][0] for b in built], [b[1][1] for b in built],
+                                   np.stack([b[1][2] for b in built]), duration=sim["duration"],
+                                   dt=sim["dt"], cable=sim["cable"], threads=threads,
+                                   record_every=sim["record_every"])
+        except _REFUSED as exc:
+            for k, _ in built:
+                records[k] = _error(exc)
+            return records
+        t = np.asarray(_field(out, "t"))
+        has_mode = ("mode" in out) if isinstance(out, Mapping) else hasattr(out, "mode")
+        mode = _field(out, "mode") if has_mode else None
+        for j, (k, _) in enumerate(built):
+            tj = t[j] if t.ndim == 2 else t
+            records[k] = _metrics(sim, tj, _field(out, "load_error")[j], _field(out, "tension")[j],
+                                  _field(out, "thrust")[j], None if mode is None else mode[j],
+                                  bool(_field(out, "diverged")[j]),
+                                  float(_field(out, "diverged_time")[j]))
+    return records
+
+
+def _run_chunk(runs: List[Tuple[str, Dict[str, Any]]], batch: str = "auto",
+               threads: int = 1) -> List[Dict[str, Any]]:
+    """The Dask task: output records (with ``run_id``) of a chunk of runs."""
+    use_batch = batch == "always" or (batch == "auto" and hasattr(oq, "simulate_many"))
+    records: List[Dict[str, Any]] = []
+    if not use_batch:
+        for rid, params in runs:
+            records.append({"run_id": rid, **evaluate(params)})
+        return records
+    groups: Dict[str, List[int]] = {}
+    for k, (_, params) in enumerate(runs):
+        groups.setdefault(json.dumps(params["simulation"], sort_keys=True), []).append(k)
+    by_index: Dict[int, Dict[str, Any]] = {}
+    for idx in groups.values():
+        for k, rec in zip(idx, _evaluate_batch([runs[k][1] for k in idx], threads)):
+            by_index[k] = rec
+    return [{"run_id": runs[k][0], **by_index[k]} for k in range(len(runs))]
+
+
+# ---------------------------------------------------------------------------------------
+# Records and the Parquet dataset
+# ---------------------------------------------------------------------------------------
+
+def _flatten(params: Mapping[str, Any]) -> Dict[str, Any]:
+    flat: Dict[str, Any] = {}
+    for sec, d in params.items():
+        for k, v in d.items():
+            if isinstance(v, list):
+                for i, x in enumerate(np.ravel(np.asarray(v, dtype=float)).tolist()):
+                    flat[f"{sec}.{k}[{i}]"] = x
+            else:
+                flat[f"{sec}.{k}"] = v
+    return flat
+
+
+def _schema(sw: Sweep, runs: List[Run]):
+    import pyarrow as pa
+
+    def typ(values):
+        vals = [v for v in values if v is not None]
+        if all(isinstance(v, bool) for v in vals):
+            return pa.bool_()
+        if all(_is_num(v) for v in vals):
+            return pa.int64() if vals and all(isinstance(v, int) for v in vals) else pa.float64()
+        return pa.string()
+
+    fields = [pa.field("run_id", pa.string())]
+    for a in sw.axes:
+        fields.append(pa.field(a.name, typ([r.axes[a.name] for r in runs])))
+    flats = [_flatten(r.params) for r in runs]
+    keys = list(flats[0]) if flats else []
+    for f in flats:
+        keys += [k for k in f if k not in keys]
+    fields += [pa.field(k, typ([f.get(k) for f in flats])) for k in keys]
+    out_types = dict(status=pa.string(), message=pa.string(), diverged=pa.bool_(),
+                     slack_events=pa.int64())
+    fields += [pa.field(k, out_types.get(k, pa.float64())) for k in OUTPUTS]
+    meta = {"offsetquad.sweep": json.dumps({"name": sw.name, "axes": [a.name for a in sw.axes],
+                                            "offsetquad_version": oq.__version__})}
+    return pa.schema(fields, metadata=meta)
+
+
+def _table(schema, runs: Mapping[str, Run], records: List[Dict[str, Any]]):
+    import pyarrow as pa
+
+    rows = []
+    for rec in records:
+        r = runs[rec["run_id"]]
+        rows.append({"run_id": r.id, **r.axes, **_flatten(r.params),
+                     **{k: rec[k] for k in OUTPUTS}})
+    return pa.Table.from_pylist(rows, schema=schema)
+
+
+def _parts(out: PathLike) -> List[str]:
+    if not os.path.isdir(out):
+        return []
+    return sorted(os.path.join(out, f) for f in os.listdir(out) if _FILE_RE.match(f))
+
+
+def _done_ids(out: PathLike) -> set:
+    import pyarrow.parquet as pq
+
+    done = set()
+    for path in _parts(out):
+        try:
+            done.update(pq.read_table(path, columns=["run_id"]).column(0).to_pylist())
+        except Exception as exc:  # a file that is not ours: refuse to guess
+            raise RuntimeError(f"{path}: not a readable sweep part ({exc}); move it away") from None
+    return done
+
+
+def _write_atomic(path: str, write: Callable[[str], None]) -> None:
+    """``write(tmp)`` to a hidden temp name in the same directory, fsync, then
+    ``os.replace`` onto ``path``: readers see the whole file or none."""
+    d, base = os.path.split(path)
+    tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
+    try:
+        write(tmp)
+        with open(tmp, "rb+") as fh:
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    finally:
+        if os.path.exists(tmp):
+            os.remove(tmp)
+    try:
+        fd = os.open(d or ".", os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+    except OSError:  # pragma: no cover - directories cannot be fsynced on some systems
+        pass
+
+
+def _write_part(out: str, table) -> str:
+    import pyarrow.parquet as pq
+
+    ids = sorted(table.column("run_id").to_pylist())
+    path = os.path.join(out, f"part-{hashlib.sha256(','.join(ids).encode()).hexdigest()[:16]}.parquet")
+    _write_atomic(path, lambda tmp: pq.write_table(table, tmp))
+    return path
+
+
+def load(out: PathLike, pandas: bool = True):
+    """The records of a sweep directory (every ``part-*.parquet``), sorted by ``run_id``:
+    a pandas DataFrame (``pandas=False``: a pyarrow Table)."""
+    import pyarrow as pa
+    import pyarrow.parquet as pq
+
+    parts = _parts(out)
+    if not parts:
+        raise FileNotFoundError(f"out: no sweep results (part-*.parquet) in {os.fspath(out)!r}")
+    table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
+    table = table.sort_by("run_id")
+    if not pandas:
+        return table
+    df = table.to_pandas()
+    meta = (table.schema.metadata or {}).get(b"offsetquad.sweep")
+    if meta:
+        df.attrs.update(json.loads(meta))
+    return df.reset_index(drop=True)
+
+
+# ---------------------------------------------------------------------------------------
+# Running on Dask
+# ---------------------------------------------------------------------------------------
+
+@dataclass
+class SweepReport:
+    """What :func:`run` did. ``runs`` in the sweep; ``skipped`` already in ``out``;
+    ``computed`` this time; of those ``diverged`` and ``errors`` (refused by the build, with
+    the first ``error_message``); ``failed_chunks`` lost after every retry (rerun to resume);
+    ``interrupted`` when stopped early (``max_chunks`` or a callback)."""
+
+    out: str
+    runs: int = 0
+    skipped: int = 0
+    computed: int = 0
+    chunks: int = 0
+    chunks_written: int = 0
+    diverged: int = 0
+    errors: int = 0
+    error_message: str = ""
+    failed_chunks: List[str] = field(default_factory=list)
+    interrupted: bool = False
+    wall_s: float = 0.0
+
+    @property
+    def complete(self) -> bool:
+        return self.skipped + self.computed == self.runs
+
+    def summary(self) -> str:
+        s = (f"{self.runs} runs: {self.skipped} already done, {self.computed} computed "
+             f"({self.diverged} diverged, {self.errors} refused) in {self.chunks_written} "
+             f"chunk files, {self.wall_s:.1f} s -> {self.out}")
+        if self.errors:
+            s += f"\nrefused runs: {self.error_message}"
+        if self.failed_chunks:
+            s += f"\n{len(self.failed_chunks)} chunks failed after retries; run again to resume"
+        elif self.interrupted:
+            s += "\ninterrupted; run again to resume"
+        return s
+
+
+def _auto_chunk(runs: List[Run], slots: int) -> int:
+    """About 2 s of work per task (3.75 µs per RK4 step), at least 4 tasks per slot."""
+    if not runs:
+        return 1
+    steps = np.mean([r.params["simulation"]["duration"] / r.params["simulation"]["dt"] for r in runs])
+    by_time = max(1, int(2.0 / (steps * 3.75e-6)))
+    by_balance = max(1, math.ceil(len(runs) / (4 * max(slots, 1))))
+    return int(min(by_time, by_balance, 256))
+
+
+def _progress(total: int, initial: int, desc: str, enabled: bool):
+    if not enabled:
+        return None
+    try:
+        from tqdm import tqdm
+    except ImportError:  # pragma: no cover
+        return None
+    return tqdm(total=total, initial=initial, desc=desc, unit="run", file=sys.stderr)
+
+
+def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
+        out: PathLike = "results.parquet", workers: Optional[int] = None,
+        chunk_size: Optional[int] = None, progress: bool = True, retries: int = 3,
+        batch: str = "auto", max_chunks: Optional[int] = None,
+        callback: Optional[Callable[[SweepReport], Any]] = None) -> SweepReport:
+    """Runs the sweep ``spec`` on Dask and writes its records into the directory ``out``.
+
+    ``client`` is a ``distributed.Client``, a scheduler address (``"tcp://host:8786"``), or
+    None for a fresh ``LocalCluster(n_workers=workers, processes=True,
+    threads_per_worker=1)`` that is closed afterwards. Runs already in ``out`` are skipped
+    (resume); the rest go in chunks of ``chunk_size`` runs (default: the spec's, else about
+    2 s of work) as tasks with ``retries``; a chunk whose worker dies is rerun by the
+    scheduler. Each finished chunk becomes one Parquet file, written atomically by this
+    process (workers need no shared filesystem). ``batch`` = "auto" | "always" | "never"
+    chooses ``oq.simulate_many`` inside the tasks. ``max_chunks`` stops after that many
+    files; ``callback(report)`` is called after each file and stops the sweep by returning
+    True. Returns a :class:`SweepReport`; runs refused by the build are recorded with
+    ``status = "error"`` and counted in it.
+    """
+    if batch not in ("auto", "always", "never"):
+        raise ValueError(f"batch must be 'auto', 'always' or 'never', got {batch!r}")
+    if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
+        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    start = time.perf_counter()
+    sw = load_spec(spec)
+    runs = expand(sw)
+    out = os.fspath(out)
+    os.makedirs(out, exist_ok=True)
+    for f in os.listdir(out):   # temp files of an interrupted writer: never visible, drop them
+        if f.startswith(".part-") and ".tmp-" in f:
+            os.remove(os.path.join(out, f))
+    done = _done_ids(out)
+    todo = [r for r in runs if r.id not in done]
+    report = SweepReport(out=out, runs=len(runs), skipped=len(runs) - len(todo))
+    meta = {"name": sw.name, "source": sw.source, "spec": sw.text, "runs": len(runs),
+            "offsetquad_version": oq.__version__}
+    def write_meta(tmp: str) -> None:
+        with open(tmp, "w") as fh:
+            json.dump(meta, fh, indent=1)
+
+    _write_atomic(os.path.join(out, "_sweep.json"), write_meta)
+    if not todo:
+        report.wall_s = time.perf_counter() - start
+        return report
+
+    from distributed import Client, LocalCluster, as_completed
+
+    own_cluster = own_client = None
+    if client is None:
+        own_cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True,
+                                   threads_per_worker=1, dashboard_address=None)
+        client = own_client = Client(own_cluster)
+    elif isinstance(client, str):
+        client = own_client = Client(client)
+    futures: List[Any] = []
+    bar = None
+    try:
+        _check_workers(client)
+        slots = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+        size = chunk_size or sw.chunk_size or _auto_chunk(todo, slots)
+        chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+        report.chunks = len(chunks)
+        by_id = {r.id: r for r in todo}
+        schema = _schema(sw, runs)
+        for ch in chunks:
+            key = "offsetquad-sweep-" + hashlib.sha256(",".join(r.id for r in ch).encode()).hexdigest()[:16]
+            futures.append(client.submit(_run_chunk, [(r.id, r.params) for r in ch], batch, 1,
+                                         key=key, retries=retries))
+        bar = _progress(len(runs), report.skipped, sw.name, progress)
+        for fut in as_completed(futures):
+            try:
+                records = fut.result()
+            except Exception as exc:  # lost after every retry: leave it for the resume
+                report.failed_chunks.append(f"{fut.key}: {type(exc).__name__}: {exc}")
+                continue
+            finally:
+                fut.release()
+            _write_part(out, _table(schema, by_id, records))
+            report.chunks_written += 1
+            report.computed += len(records)
+            for rec in records:
+                report.diverged += rec["diverged"]
+                if rec["status"] == "error":
+                    report.errors += 1
+                    report.error_message = report.error_message or rec["message"]
+            if bar is not None:
+                bar.update(len(records))
+            stop = callback(report) if callback is not None else False
+            if stop is True or (max_chunks is not None and report.chunks_written >= max_chunks):
+                report.interrupted = report.chunks_written < report.chunks
+                break
+    finally:
+        pending = [f for f in futures if not f.done()]
+        if pending:
+            client.cancel(pending)
+        if bar is not None:
+            bar.close()
+        if own_client is not None:
+            own_client.close()
+        if own_cluster is not None:
+            own_cluster.close()
+    report.wall_s = time.perf_counter() - start
+    return report
+
+
+def _worker_version() -> str:
+    import offsetquad
+
+    return offsetquad.__version__
+
+
+def _check_workers(client) -> None:
+    """Every worker must import offsetquad, at this version (else results would mix)."""
+    try:
+        versions = client.run(_worker_version)
+    except Exception as exc:
+        raise RuntimeError(f"the Dask workers cannot import offsetquad ({exc}); install it "
+                           "(same version) where the workers run") from None
+    bad = {w: v for w, v in versions.items() if v != oq.__version__}
+    if bad:
+        raise RuntimeError(f"workers run other offsetquad versions than {oq.__version__}: {bad}")
+
+
+def run_serial(spec: Union[PathLike, Mapping[str, Any], Sweep], pandas: bool = True):
+    """Every run of the sweep in this process with ``oq.simulate``, as :func:`load` returns
+    them (the reference the Dask path must match bit for bit)."""
+    sw = load_spec(spec)
+    runs = expand(sw)
+    records = [{"run_id": r.id, **evaluate(r.params)} for r in runs]
+    table = _table(_schema(sw, runs), {r.id: r for r in runs}, records).sort_by("run_id")
+    return table.to_pandas().reset_index(drop=True) if pandas else table
+
+
+# ---------------------------------------------------------------------------------------
+# Analysis: the robustness figures
+# ---------------------------------------------------------------------------------------
+
+def _data(data: Any):
+    import pandas as pd
+
+    if isinstance(data, pd.DataFrame):
+        return data
+    if isinstance(data, (str, os.PathLike)):
+        return load(data)
+    return data.to_pandas()
+
+
+def _where(df, where: Optional[Mapping[str, Any]]):
+    if not where:
+        return df
+    mask = np.ones(len(df), bool)
+    for col, val in where.items():
+        if col not in df.columns:
+            raise ValueError(f"where: no column {col!r}; columns: {list(df.columns)}")
+        vals = val if isinstance(val, (list, tuple)) else [val]
+        hit = np.zeros(len(df), bool)
+        for v in vals:
+            hit |= (np.isclose(df[col].astype(float), float(v), rtol=1e-9, atol=1e-12)
+                    if _is_num(v) else (df[col] == v).to_numpy())
+        mask &= hit
+    out = df[mask]
+    if out.empty:
+        raise ValueError(f"where: no run matches {dict(where)}")
+    return out
+
+
+def _axes(ax, figsize=(6.0, 4.0)):
+    from . import plotting  # noqa: F401  (headless backend choice)
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        fig, ax = plt.subplots(figsize=figsize)
+    return ax.figure, ax
+
+
+def _finish(fig, save: Optional[PathLike]):
+    if save is not None:
+        fig.savefig(save, dpi=150, bbox_inches="tight")
+    return fig
+
+
+def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "controller.kind",
+                            where: Optional[Mapping[str, Any]] = None, ax=None, logy: bool = True,
+                            title: Optional[str] = None, save: Optional[PathLike] = None):
+    """``y`` (default the final error, m) against the column ``x``, one line per value of
+    ``hue``: the median over the other varying inputs with their min-max band; an x marks
+    an x value where some run diverged or was refused. ``where`` = {column: value(s)}
+    filters first (e.g. the other axes at their nominal values). Returns the Figure."""
+    df = _where(_data(data), where)
+    fig, ax = _axes(ax)
+    for name, g in df.groupby(hue, sort=True, dropna=False) if hue else [("", df)]:
+        xs, med, lo, hi, bad = [], [], [], [], []
+        for xv, gx in g.groupby(x, sort=True):
+            ok = gx[gx["status"] == "ok"][y].astype(float)
+            if len(ok) < len(gx):
+                bad.append(xv)
+            if len(ok):
+                xs.append(xv)
+                med.append(ok.median())
+                lo.append(ok.min())
+                hi.append(ok.max())
+        line, = ax.plot(xs, med, "o-", ms=4, label=f"{name}" if hue else None)
+        if np.any(np.asarray(hi) > np.asarray(lo)):
+            ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+        if bad:
+            ax.plot(bad, [max(med or [1.0]) * 1.5] * len(bad), "x", color=line.get_color(), ms=8)
+    if logy:
+        ax.set_yscale("log")
+    ax.set_xlabel(x)
+    ax.set_ylabel(y + (" [m]" if "error" in y else ""))
+    ax.grid(True, which="both", alpha=0.3)
+    if hue:
+        ax.legend(title=hue)
+    if title:
+        ax.set_title(title)
+    return _finish(fig, save)
+
+
+def plot_controller_comparison(data, metric: str = "final_error", by: str = "controller.kind",
+                               a: Any = "C_O", b: Any = "C_Z", color: Optional[str] = None,
+                               where: Optional[Mapping[str, Any]] = None, ax=None,
+                               title: Optional[str] = None, save: Optional[PathLike] = None):
+    """``metric`` of controller ``a`` against that of ``b`` on the same runs otherwise
+    (paired on every input column outside ``controller.*``), log-log, with y = x; points
+    above the line favour ``a``. ``color`` names a column to colour by. Runs that did not
+    finish are drawn as x at the plot's edge. Returns the Figure."""
+    df = _where(_data(data), where)
+    inputs = [c for c in df.columns if "." in c and not c.startswith("controller.")]
+    A, B = df[df[by] == a], df[df[by] == b]
+    if A.empty or B.empty:
+        raise ValueError(f"{by}: need runs with {a!r} and {b!r}, found {sorted(df[by].unique())}")
+    keep = inputs + [metric, "status"] + ([color] if color and color not in inputs else [])
+    m = A[keep].merge(B[inputs + [metric, "status"]], on=inputs, suffixes=("_a", "_b"),
+                      validate="one_to_one")
+    if m.empty:
+        raise ValueError(f"no run of {a!r} has a twin of {b!r} (same inputs outside controller.*)")
+    fig, ax = _axes(ax, (5.0, 5.0))
+    va, vb = m[f"{metric}_a"].to_numpy(float), m[f"{metric}_b"].to_numpy(float)
+    fin = np.isfinite(va) & np.isfinite(vb) & (m["status_a"] == "ok") & (m["status_b"] == "ok")
+    pos = np.concatenate([va[fin & (va > 0)], vb[fin & (vb > 0)]])
+    lo, hi = (pos.min() / 2, pos.max() * 2) if len(pos) else (1e-3, 1.0)
+    kw = {}
+    if color:
+        kw = dict(c=m[color].astype(float)[fin], cmap="viridis")
+    sc = ax.scatter(va[fin], vb[fin], s=14, **kw)
+    if color:
+        fig.colorbar(sc, ax=ax, label=color)
+    if (~fin).any():
+        ax.plot(np.where(np.isfinite(va[~fin]), va[~fin], hi), np.where(np.isfinite(vb[~fin]), vb[~fin], hi),
+                "x", color="tab:red", label="did not finish")
+        ax.legend()
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1)
+    ax.set_xscale("log"), ax.set_yscale("log")
+    ax.set_xlim(lo, hi * 1.2), ax.set_ylim(lo, hi * 1.2)
+    ax.set_xlabel(f"{metric} of {a} [m]"), ax.set_ylabel(f"{metric} of {b} [m]")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.set_title(title or f"{a} vs {b}, {fin.sum()} paired runs")
+    return _finish(fig, save)
+
+
+def plot_success_heatmap(data, x: str, y: str, threshold: float = 0.1, metric: str = "final_error",
+                         where: Optional[Mapping[str, Any]] = None, bins: int = 10, ax=None,
+                         title: Optional[str] = None, save: Optional[PathLike] = None):
+    """The success region over two columns: each cell's colour is the fraction of its runs
+    that finished (``status == "ok"``) with ``metric < threshold`` (m), its label the median
+    ``metric``. Columns with more than 25 distinct values (random axes) are cut into
+    ``bins`` equal bins. Returns the Figure."""
+    import pandas as pd
+
+    df = _where(_data(data), where).copy()
+    df["_ok"] = (df["status"] == "ok") & (df[metric].astype(float) < threshold)
+    for c in (x, y):
+        if c not in df.columns:
+            raise ValueError(f"no column {c!r}; columns: {list(df.columns)}")
+    cols = []
+    for c in (x, y):
+        if df[c].nunique() > 25:
+            df["_" + c] = pd.cut(df[c].astype(float), bins).apply(lambda iv: round(iv.mid, 6))
+            cols.append("_" + c)
+        else:
+            cols.append(c)
+    groups = df.groupby([cols[1], cols[0]], observed=True)
+    grid = groups["_ok"].mean().unstack()
+    median = groups[metric].median().unstack().reindex_like(grid)
+    fig, ax = _axes(ax, (6.4, 4.8))
+    im = ax.imshow(grid.to_numpy(float), origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
+    ax.set_xticks(range(grid.shape[1]), [f"{v:g}" if _is_num(v) else str(v) for v in grid.columns])
+    ax.set_yticks(range(grid.shape[0]), [f"{v:g}" if _is_num(v) else str(v) for v in grid.index])
+    for (i, j), v in np.ndenumerate(median.to_numpy(float)):   # the median metric per cell
+        if np.isfinite(grid.iloc[i, j]):
+            ax.text(j, i, f"{v:.2g}" if np.isfinite(v) else "—", ha="center", va="center",
+                    fontsize=7)
+    fig.colorbar(im, ax=ax, label=f"fraction with {metric} < {threshold:g} m")
+    ax.set_xlabel(x), ax.set_ylabel(y)
+    if title:
+        ax.set_title(title)
+    return _finish(fig, save)
+
+
+_PLOTS = {"error_vs_parameter": plot_error_vs_parameter,
+          "controller_comparison": plot_controller_comparison,
+          "success_heatmap": plot_success_heatmap}
+
+
+def plot_spec(spec: Union[PathLike, Mapping[str, Any], Sweep], out: PathLike,
+              fig_dir: Optional[PathLike] = None) -> List[str]:
+    """Draws the spec's ``[[plot]]`` figures from the results in ``out`` into ``fig_dir``
+    (default ``out/_plots``); returns the paths written."""
+    import matplotlib.pyplot as plt
+
+    sw = load_spec(spec)
+    fig_dir = os.fspath(fig_dir or os.path.join(out, "_plots"))
+    os.makedirs(fig_dir, exist_ok=True)
+    df = load(out)
+    paths = []
+    for p in sw.plots:
+        kw = {k: v for k, v in p.items() if k not in ("kind", "file")}
+        path = os.path.join(fig_dir, p["file"])
+        fig = _PLOTS[p["kind"]](df, save=path, **kw)
+        plt.close(fig)
+        paths.append(path)
+    return paths

@@ -1,0 +1,191 @@
+"""The Gymnasium environments: API conformance (check_env), the documented reward and
+termination, residual-zero = the offset controller C_O, and the Rust-batched vector
+environment = N single environments step for step."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+gym = pytest.importorskip("gymnasium")
+from gymnasium.utils.env_checker import check_env  # noqa: E402
+
+import offsetquad as oq  # noqa: E402
+from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv  # noqa: E402
+from offsetquad.envs.offset_quad_load import OBS_DIM  # noqa: E402
+
+
+def on_reference(p, traj, t=0.0, shift=(0.0, 0.0, 0.0)):
+    """The flat reference state at t, the load moved by ``shift`` (m) with the whole body."""
+    ref = oq.OffsetController(p, traj).reference(t)
+    return oq.state(np.asarray(ref["x_load"]) + shift, ref["v_load"], ref["q"],
+                    np.cross(ref["q"], ref["q_dot"]), ref["R"], ref["Omega"], project=True)
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"action_mode": "direct"},
+                                    {"controller": "zero_offset", "initial_state": "hover"}])
+def test_check_env_passes_without_warnings(kwargs):
+    env = gym.make("OffsetQuadLoad-v0", **kwargs).unwrapped   # with a spec: every check runs
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        check_env(env)
+    assert [str(w.message) for w in caught if "gymnasium" in str(w.filename)] == []
+
+
+def test_registered_ids():
+    env = gym.make("offsetquad.envs:OffsetQuadLoad-v0", max_episode_steps=3)
+    assert isinstance(env.unwrapped, OffsetQuadLoadEnv)
+    envs = gym.make_vec("OffsetQuadLoad-v0", num_envs=3)
+    assert isinstance(envs.unwrapped, OffsetQuadLoadVectorEnv) and envs.num_envs == 3
+    assert envs.observation_space.shape == (3, OBS_DIM)
+
+
+def test_seeding_is_deterministic():
+    env = OffsetQuadLoadEnv()
+    a, _ = env.reset(seed=7)
+    b, _ = env.reset(seed=7)
+    c, _ = env.reset(seed=8)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(a, c)
+
+
+def test_zero_residual_is_the_offset_controller():
+    """Residual 0: the env flies C_O held over dt = 10 ms, integrated at 1 ms (bit for bit)."""
+    p, traj = oq.Params.paper(), oq.Circle(3.0, 0.3)
+    env = OffsetQuadLoadEnv(params=p, trajectory=traj)
+    s = oq.paper_initial_state()
+    env.reset(seed=0, options={"state": s})
+    c = oq.OffsetController(p, traj)
+    t = 0.0
+    for _ in range(50):
+        f, M = c.compute(t, s)
+        for _ in range(10):
+            s = oq.step(p, s[None], np.array([f]), M[None], 1e-3)[0]
+        t += 0.01
+        env.step(np.zeros(4, np.float32))
+    np.testing.assert_array_equal(env.state, s)
+
+
+def test_observation_layout_and_reward_on_the_reference():
+    p, traj = oq.Params.paper(), oq.Circle(3.0, 0.3)
+    env = OffsetQuadLoadEnv(params=p, trajectory=traj)
+    s = on_reference(p, traj)
+    obs, _ = env.reset(options={"state": s})
+    np.testing.assert_allclose(obs[0:6], 0.0, atol=1e-6)                 # e_x, e_v
+    np.testing.assert_allclose(obs[6:24], s[6:24], atol=1e-6)            # q omega R Omega
+    np.testing.assert_allclose(obs[24:27], traj.derivatives(0.0)[2], atol=1e-5)
+    obs, reward, terminated, truncated, info = env.step(np.zeros(4, np.float32))
+    err = np.linalg.norm(obs[0:3])
+    assert err < 0.01 and not terminated and not truncated
+    assert reward == pytest.approx(np.exp(-err / 0.5), abs=1e-6)
+    assert info["tension"] > 0 and info["load_error"] == pytest.approx(err, rel=1e-6)
+
+
+def test_reward_falls_with_the_error_and_the_action():
+    p, traj = oq.Params.paper(), oq.Hover((0.0, 0.0, 0.0))
+    env = OffsetQuadLoadEnv(params=p, trajectory=traj, action_mode="direct")
+    rewards = []
+    for shift in (0.0, 0.5, 1.0):
+        env.reset(options={"state": oq.hover_state(p, (shift, 0.0, 0.0))})
+        _, r, *_ = env.step(np.zeros(4, np.float32))
+        rewards.append(r)
+    np.testing.assert_allclose(rewards, np.exp(-np.array([0.0, 0.5, 1.0]) / 0.5), atol=1e-4)
+    env.reset(options={"state": oq.hover_state(p)})
+    _, r_full, *_ = env.step(np.array([0.0, 1.0, 1.0, 1.0], np.float32))
+    assert r_full == pytest.approx(1.0 - 0.01 * 3 / 4, abs=1e-3)
+
+
+def test_direct_zero_action_holds_hover():
+    """a = 0 in direct mode is the hover input: the hanging system stays put, T = m_L g."""
+    p = oq.Params.paper()
+    env = OffsetQuadLoadEnv(params=p, trajectory=oq.Hover((0, 0, 0)), action_mode="direct",
+                            initial_state="hover", init_noise=(0, 0, 0, 0))
+    env.reset(seed=0)
+    for _ in range(100):
+        _, _, terminated, _, info = env.step(np.zeros(4, np.float32))
+        assert not terminated
+    assert info["load_error"] < 1e-9
+    assert info["tension"] == pytest.approx(p.load_mass * p.gravity, rel=1e-9)
+
+
+def test_termination_far_away_tilted_and_truncation():
+    p, traj = oq.Params.paper(), oq.Hover((0.0, 0.0, 0.0))
+    env = OffsetQuadLoadEnv(params=p, trajectory=traj, action_mode="direct", max_episode_steps=5)
+    env.reset(options={"state": oq.hover_state(p, (3.5, 0.0, 0.0))})   # |e_x| > 3 m
+    _, r, terminated, truncated, _ = env.step(np.zeros(4, np.float32))
+    assert terminated and not truncated and r < -9.0
+    c, s_ = np.cos(np.radians(85)), np.sin(np.radians(85))
+    tilted = oq.state((0, 0, 0), (0, 0, 0), (0, 0, -1), (0, 0, 0),
+                      [[1, 0, 0], [0, c, -s_], [0, s_, c]], (0, 0, 0))
+    env.reset(options={"state": tilted})
+    _, _, terminated, _, _ = env.step(np.zeros(4, np.float32))
+    assert terminated
+    env.reset(options={"state": oq.hover_state(p)})
+    flags = [env.step(np.zeros(4, np.float32))[2:4] for _ in range(5)]
+    assert flags[:4] == [(False, False)] * 4 and flags[4] == (False, True)
+
+
+def test_slack_termination_is_optional():
+    p, traj = oq.Params.paper(), oq.Hover((0.0, 0.0, 0.0))
+    kw = dict(params=p, trajectory=traj, action_mode="direct")
+    for flag in (False, True):
+        env = OffsetQuadLoadEnv(terminate_on_slack=flag, **kw)
+        env.reset(options={"state": oq.hover_state(p)})
+        _, _, terminated, _, info = env.step(np.array([-1.0, 0, 0, 0], np.float32))  # no thrust
+        assert info["thrust"] == 0.0
+        assert terminated == (flag and info["tension"] < 0)
+
+
+@pytest.mark.parametrize("kwargs", [{"action_mode": "direct", "moment_scale": 0.5}, {}])
+def test_vector_env_equals_n_single_envs(kwargs):
+    """Same seeds, same actions: OffsetQuadLoadVectorEnv (one batch step) and SyncVectorEnv
+    over N OffsetQuadLoadEnv agree exactly, through crashes, time limits and autoresets."""
+    n, kw = 4, dict(max_episode_steps=25, init_noise=(0.5, 0.5, 20.0, 20.0), **kwargs)
+    vec = OffsetQuadLoadVectorEnv(num_envs=n, **kw)
+    ref = gym.vector.SyncVectorEnv([lambda: OffsetQuadLoadEnv(**kw) for _ in range(n)])
+    o1, _ = vec.reset(seed=11)
+    o2, _ = ref.reset(seed=11)
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(3)
+    ends = np.zeros(2, dtype=int)
+    for _ in range(80):
+        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        got, want = vec.step(a), ref.step(a)
+        for x, y in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(x, y)
+        ends += [got[2].sum(), got[3].sum()]
+    assert ends[1] > 0                                  # time limits were reached
+    if kwargs.get("action_mode") == "direct":
+        assert ends[0] > 0                              # random thrust and moment crash
+
+
+def test_vector_env_info_and_options():
+    vec = OffsetQuadLoadVectorEnv(num_envs=3, initial_state="paper")
+    obs, info = vec.reset(seed=0)
+    assert obs.shape == (3, OBS_DIM) and obs.dtype == np.float32
+    np.testing.assert_array_equal(obs[0], obs[2])
+    _, rew, term, trunc, info = vec.step(np.zeros((3, 4), np.float32))
+    assert rew.shape == term.shape == trunc.shape == (3,)
+    assert info["tension"].shape == (3,) and info["_tension"].all()
+
+
+def test_render_rgb_array():
+    env = OffsetQuadLoadEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.zeros(4, np.float32))
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.shape[2] == 3
+    assert frame.std() > 1.0
+
+
+def test_bad_arguments_are_refused():
+    with pytest.raises(ValueError, match="action_mode"):
+        OffsetQuadLoadEnv(action_mode="rotors")
+    with pytest.raises(ValueError, match="dt"):
+        OffsetQuadLoadEnv(dt=0.0)
+    with pytest.raises(ValueError, match="num_envs"):
+        OffsetQuadLoadVectorEnv(num_envs=0)
+    with pytest.raises(ValueError, match="initial_state"):
+        OffsetQuadLoadEnv(initial_state="upside-down")

@@ -1,0 +1,576 @@
+//! The hybrid cable (paper Section II-B, Remark 2; `equations.md` §3): taut flight
+//! (eq. 7-11), slack flight (eq. 12-14), and the switching between them with located
+//! events.
+//!
+//! # Guards
+//! - **taut → slack** when the taut tension `T` (N) computed from the taut model with the
+//!   held input falls below zero, including at the very start of a step: a new held
+//!   input that makes `T` negative makes the cable go slack at that instant. The cable
+//!   maps by [`to_slack`] (exact).
+//! - **slack → taut** when `|x_L − x_S|` reaches `L` while separating
+//!   (`v_rel = q·(v_L − v_S) > 0`): the [`impact`] map, then the taut mode (via
+//!   [`to_taut`]) if the cable stays taut, else the slack mode again.
+//!
+//! # Event location
+//! Within a step of `dt` with the input held, each mode is integrated by one RK4 step
+//! from the current point to the end of the step. When the guard function changes sign
+//! (`−T` in taut mode, `|x_L − x_S| − L` in slack mode), its root in the sub-step length
+//! is bracketed and located by the Illinois method on the length `h` of an RK4 step from
+//! the same start point (so the located state is exactly the state the integrator
+//! would reach there), down to a bracket of `event_tol` seconds. The rest of the step
+//! continues in the new mode from the located state; any number of events (up to the
+//! cap below) may happen in one step. A guard that changes sign twice inside one
+//! step is caught from the RK4 stage tensions (taut) or a cubic Hermite model of the gap
+//! from its values and rates at both ends (slack), then probed at the suspected point.
+//!
+//! # Zeno rule
+//! Chattering must not stall a simulation. Four rules, all in [`HybridOptions`]:
+//! 1. *Tension hysteresis*: the cable stays taut while `T ≥ −tension_tol` (default
+//!    1e-9 N), and a cable resting at full length with `|v_rel| ≤ contact_speed`
+//!    re-tautens only when `T > +tension_tol`. Rounding noise around `T = 0` (a freely
+//!    falling system, the paper's initial state with the cable horizontal) thus never
+//!    switches.
+//! 2. *Inelastic small impacts*: an impact whose rebound speed `e v_rel` would not exceed
+//!    `contact_speed` (default 1e-3 m/s) is perfectly inelastic (`e = 0`). This ends
+//!    the bouncing-ball cascade `v, e v, e² v, …` (which would otherwise take infinitely
+//!    many impacts in finite time) after about `ln(contact_speed/v)/ln e` impacts.
+//! 3. *Contact*: a cable at full length (`|x_L − x_S| ≥ L`) with `|v_rel| ≤
+//!    contact_speed` is a contact, not an impact: it goes taut (with the small
+//!    inelastic impulse that removes the residual `v_rel`) iff the taut tension is
+//!    `> tension_tol`.
+//! 4. *Cap*: after `max_events_per_step` events (default 64) in one step, the rest of
+//!    that step is integrated in its current mode without watching the guards; the next
+//!    step watches them again from its start (a slack cable left beyond `L` then snaps
+//!    at that start).
+//!
+//! # Events
+//! Events go out through a callback (nothing on this path allocates). They alternate
+//! `Slack, Taut, Slack, …` and after an event of kind `K` the mode is `K`, at least for
+//! an instant: a bouncing impact (`e > 0`) or an inelastic snap after which the tension
+//! is negative reports `Taut` (with its impulse) followed by `Slack` at the same time.
+
+use super::impact::impact;
+use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut};
+use super::taut::{energy, taut_derivative, tension};
+use crate::error::{check_finite, Error, Result};
+use crate::integrate::{rk4, step_taut};
+use crate::params::{fmt_vec, Params};
+use crate::state::{SlackState, TautState, STATE_DIM};
+use nalgebra::Vector3;
+
+/// The mode of the cable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Mode {
+    /// The cable is a rigid rod of length `L` (eq. 7-11); state layout [`TautState`].
+    Taut,
+    /// The cable is slack, load and quadrotor fly free (eq. 12-14); layout [`SlackState`].
+    Slack,
+}
+
+impl Mode {
+    /// `0` for taut, `1` for slack (the `mode` column of simulation results).
+    #[inline]
+    pub fn index(self) -> u8 {
+        match self {
+            Mode::Taut => 0,
+            Mode::Slack => 1,
+        }
+    }
+
+    /// `"taut"` or `"slack"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            Mode::Taut => "taut",
+            Mode::Slack => "slack",
+        }
+    }
+}
+
+/// A state of the hybrid system: the state of its current mode.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum HybridState {
+    /// Taut cable, layout `x_L v_L q ω R Ω`.
+    Taut(TautState),
+    /// Slack cable, layout `x_L v_L x_Q v_Q R Ω`.
+    Slack(SlackState),
+}
+
+impl HybridState {
+    /// The current mode.
+    #[inline]
+    pub fn mode(&self) -> Mode {
+        match self {
+            HybridState::Taut(_) => Mode::Taut,
+            HybridState::Slack(_) => Mode::Slack,
+        }
+    }
+
+    /// Reads a flat 24-entry state in the layout of `mode` (panics if `a.len() < 24`).
+    pub fn from_array(mode: Mode, a: &[f64]) -> Self {
+        match mode {
+            Mode::Taut => HybridState::Taut(TautState::from_array(a)),
+            Mode::Slack => HybridState::Slack(SlackState::from_array(a)),
+        }
+    }
+
+    /// The flat 24-entry state in the layout of its mode (`R` row-major).
+    #[inline]
+    pub fn to_array(&self) -> [f64; STATE_DIM] {
+        match self {
+            HybridState::Taut(s) => s.to_array(),
+            HybridState::Slack(s) => s.to_array(),
+        }
+    }
+
+    /// Load position `x_L`, m, world (the first three entries in both layouts).
+    #[inline]
+    pub fn load_position(&self) -> Vector3<f64> {
+        match self {
+            HybridState::Taut(s) => s.x_l,
+            HybridState::Slack(s) => s.x_l,
+        }
+    }
+
+    /// Load velocity `v_L`, m/s, world (entries 3..6 in both layouts).
+    #[inline]
+    pub fn load_velocity(&self) -> Vector3<f64> {
+        match self {
+            HybridState::Taut(s) => s.v_l,
+            HybridState::Slack(s) => s.v_l,
+        }
+    }
+
+    /// The taut view: the state itself, or [`to_taut`] of a slack state (the cable
+    /// direction and the perpendicular relative velocity); what controllers see.
+    #[inline]
+    pub fn taut_view(&self, p: &Params) -> TautState {
+        match self {
+            HybridState::Taut(s) => *s,
+            HybridState::Slack(s) => to_taut(p, s),
+        }
+    }
+
+    /// The slack layout of the state ([`to_slack`] of a taut state; exact).
+    #[inline]
+    pub fn slack_view(&self, p: &Params) -> SlackState {
+        match self {
+            HybridState::Taut(s) => to_slack(p, s),
+            HybridState::Slack(s) => *s,
+        }
+    }
+
+    /// The cable tension (N) under the input `thrust` (N), `moment` (N m, body): the taut
+    /// model's `T` while taut, `0` while slack.
+    #[inline]
+    pub fn tension(&self, p: &Params, thrust: f64, moment: &Vector3<f64>) -> f64 {
+        match self {
+            HybridState::Taut(s) => tension(p, s, thrust, moment),
+            HybridState::Slack(_) => 0.0,
+        }
+    }
+
+    /// Total mechanical energy (J), the same expression in both modes.
+    pub fn energy(&self, p: &Params) -> f64 {
+        match self {
+            HybridState::Taut(s) => energy(p, s),
+            HybridState::Slack(s) => slack_energy(p, s),
+        }
+    }
+}
+
+/// What happened at an event.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum EventKind {
+    /// The cable went slack (taut → slack; no impulse).
+    Slack,
+    /// The cable snapped taut (slack → taut, with the impact impulse).
+    Taut,
+}
+
+impl EventKind {
+    /// `"slack"` or `"taut"`.
+    pub fn name(self) -> &'static str {
+        match self {
+            EventKind::Slack => "slack",
+            EventKind::Taut => "taut",
+        }
+    }
+}
+
+/// A located mode switch.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Event {
+    /// Simulated time of the switch, s (within `event_tol` of the true guard crossing of
+    /// the integrated trajectory).
+    pub time: f64,
+    /// The kind of switch; the mode just after it.
+    pub kind: EventKind,
+    /// The impact impulse `P` (N s) of a [`EventKind::Taut`] event; `0` for `Slack`.
+    pub impulse: f64,
+}
+
+/// Options of the hybrid integration: the impact law, the event tolerance and the
+/// Zeno rule (see the module documentation).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct HybridOptions {
+    /// Coefficient of restitution `e ∈ [0, 1]` of the slack → taut impact; 0 (default)
+    /// is the perfectly inelastic cable.
+    pub restitution: f64,
+    /// Width (s) to which event times are bracketed; default 1e-9 s.
+    pub event_tol: f64,
+    /// Tension hysteresis (N): taut stays taut while `T ≥ −tension_tol`; a resting
+    /// contact re-tautens when `T > tension_tol`. Default 1e-9 N.
+    pub tension_tol: f64,
+    /// Separating speed (m/s) at or below which an impact is inelastic and a cable at
+    /// full length is a contact. Default 1e-3 m/s.
+    pub contact_speed: f64,
+    /// Most events watched in one step (default 64); the rest of the step then runs in
+    /// its mode without guards.
+    pub max_events_per_step: usize,
+}
+
+impl Default for HybridOptions {
+    fn default() -> Self {
+        HybridOptions { restitution: 0.0, event_tol: 1e-9, tension_tol: 1e-9, contact_speed: 1e-3, max_events_per_step: 64 }
+    }
+}
+
+impl HybridOptions {
+    /// Checks every option; messages name the option.
+    pub fn validate(&self) -> Result<()> {
+        if !(0.0..=1.0).contains(&self.restitution) {
+            return Err(Error::invalid("restitution", self.restitution, "in [0, 1] (0 inelastic, 1 elastic)"));
+        }
+        if !(self.event_tol.is_finite() && self.event_tol > 0.0) {
+            return Err(Error::invalid("event_tol", self.event_tol, "finite and > 0 (seconds)"));
+        }
+        if !(self.tension_tol.is_finite() && self.tension_tol >= 0.0) {
+            return Err(Error::invalid("tension_tol", self.tension_tol, "finite and >= 0 (N)"));
+        }
+        if !(self.contact_speed.is_finite() && self.contact_speed >= 0.0) {
+            return Err(Error::invalid("contact_speed", self.contact_speed, "finite and >= 0 (m/s)"));
+        }
+        if self.max_events_per_step == 0 {
+            return Err(Error::invalid("max_events_per_step", 0, ">= 1"));
+        }
+        Ok(())
+    }
+}
+
+/// Advances the hybrid system by one step of `dt` seconds from time `t` (s) with
+/// `thrust` (N, along `b3`) and `moment` (N m, body) held, switching modes at the
+/// located guard crossings (module documentation) and reporting each switch to
+/// `on_event` in time order. Returns the state at `t + dt` in the layout of its mode.
+///
+/// `dt = 0` only applies the guards at `t` (a new input that makes the tension negative
+/// makes the cable slack; a cable at full length that separates snaps taut).
+/// The state is assumed valid (on the manifold; check it at the boundary).
+///
+/// # Errors
+/// Invalid options, a non-finite or negative `dt`, a non-finite input.
+///
+/// ```
+/// use offsetquad::{Params, TautState};
+/// use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
+/// use nalgebra::Vector3;
+/// let p = Params::paper();
+/// let x = HybridState::Taut(TautState::hover(Vector3::zeros(), 0.0));
+/// let mut events = Vec::new();
+/// // A negative thrust pushes S towards the hanging load: the tension is negative at
+/// // once and the cable goes slack at t = 0 (any f > 0 would keep this load taut).
+/// let y = advance(&p, &x, -1.0, &Vector3::zeros(), 0.0, 1e-3, &HybridOptions::default(), &mut |e| events.push(e)).unwrap();
+/// assert_eq!(y.mode(), Mode::Slack);
+/// assert_eq!(events[0].time, 0.0);
+/// ```
+pub fn advance(
+    p: &Params,
+    x: &HybridState,
+    thrust: f64,
+    moment: &Vector3<f64>,
+    t: f64,
+    dt: f64,
+    opts: &HybridOptions,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<HybridState> {
+    opts.validate()?;
+    if !(dt.is_finite() && dt >= 0.0) {
+        return Err(Error::invalid("dt", dt, "finite and >= 0 (seconds)"));
+    }
+    if !thrust.is_finite() {
+        return Err(Error::invalid("thrust", thrust, "finite"));
+    }
+    if !moment.iter().all(|m| m.is_finite()) {
+        return Err(Error::invalid("moment", fmt_vec(moment.as_slice()), "finite"));
+    }
+    check_finite("t", &[t])?;
+    let mut run = Run { p, f: thrust, m: *moment, opts, on_event, events: 0 };
+    let mut x = *x;
+    let mut tau = 0.0;
+    loop {
+        let h = dt - tau;
+        let watch = run.events < opts.max_events_per_step;
+        match x {
+            HybridState::Taut(s) => {
+                if !watch {
+                    return Ok(HybridState::Taut(step_taut(p, &s, thrust, moment, h)));
+                }
+                match run.taut_substep(&s, h) {
+                    Substep::Done(y) => return Ok(y),
+                    Substep::Switch(hb, y) => {
+                        tau = if hb >= h { dt } else { tau + hb };
+                        run.emit(t + tau, EventKind::Slack, 0.0);
+                        x = y;
+                    }
+                }
+            }
+            HybridState::Slack(s) => {
+                if !watch {
+                    return Ok(HybridState::Slack(step_slack(p, &s, thrust, moment, h)));
+                }
+                match run.slack_substep(&s, h) {
+                    Substep::Done(y) => return Ok(y),
+                    Substep::Switch(ha, y) => {
+                        tau = if ha >= h { dt } else { tau + ha };
+                        x = run.snap(&y.slack_view(p), t + tau)?;
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// Outcome of integrating the rest of a step in one mode.
+enum Substep {
+    /// No event: the state at the end of the step.
+    Done(HybridState),
+    /// An event after `h` seconds of the sub-step: the state there (taut → slack: already
+    /// mapped to the slack layout; slack → taut: the slack state before the impact).
+    Switch(f64, HybridState),
+}
+
+/// The fixed context of one [`advance`] call.
+struct Run<'a> {
+    p: &'a Params,
+    f: f64,
+    m: Vector3<f64>,
+    opts: &'a HybridOptions,
+    on_event: &'a mut dyn FnMut(Event),
+    events: usize,
+}
+
+impl Run<'_> {
+    fn emit(&mut self, time: f64, kind: EventKind, impulse: f64) {
+        self.events += 1;
+        (self.on_event)(Event { time, kind, impulse });
+    }
+
+    fn tension(&self, s: &TautState) -> f64 {
+        tension(self.p, s, self.f, &self.m)
+    }
+
+    /// Taut mode for the rest of the step (`h` s): the guard is `T < −tension_tol`.
+    fn taut_substep(&self, s: &TautState, h: f64) -> Substep {
+        let (p, f, m, tol) = (self.p, self.f, &self.m, self.opts.tension_tol);
+        if h <= 0.0 {
+            return if self.tension(s) < -tol { Substep::Switch(0.0, HybridState::Slack(to_slack(p, s))) } else { Substep::Done(HybridState::Taut(*s)) };
+        }
+        // The step itself, keeping the stage tensions: the first is T at the start (the
+        // immediate guard), the others reveal a dip below zero inside the step.
+        let mut stage_t = [0.0; 4];
+        let mut k = 0;
+        let s1 = rk4(s, h, |y| {
+            let (d, tt) = taut_derivative(p, y, f, m);
+            stage_t[k.min(3)] = tt;
+            k += 1;
+            d
+        })
+        .project();
+        let t0 = stage_t[0];
+        if t0 < -tol {
+            return Substep::Switch(0.0, HybridState::Slack(to_slack(p, s)));
+        }
+        let t_min = stage_t[1].min(stage_t[2]).min(stage_t[3]);
+        let t1 = self.tension(&s1);
+        // Locate T = 0 when the step starts with T > 0; a step starting inside the
+        // hysteresis band [−tol, 0] locates T = −tol instead.
+        let level = if t0 > 0.0 { 0.0 } else { -tol };
+        let bracket = if t1 < -tol {
+            Some((h, level - t1, s1))
+        } else if t_min < -tol {
+            let sm = step_taut(p, s, f, m, 0.5 * h);
+            let tm = self.tension(&sm);
+            (tm < -tol).then_some((0.5 * h, level - tm, sm))
+        } else {
+            None
+        };
+        let Some((hb, gb, sb)) = bracket else {
+            return Substep::Done(HybridState::Taut(s1));
+        };
+        let ga = level - t0;
+        let (hb, sb) = if ga >= 0.0 {
+            (0.0, *s)
+        } else {
+            let eval = |hh: f64| {
+                let y = step_taut(p, s, f, m, hh);
+                (level - tension(p, &y, f, m), y)
+            };
+            locate(eval, (0.0, ga, *s), (hb, gb, sb), self.opts.event_tol).1
+        };
+        Substep::Switch(hb, HybridState::Slack(to_slack(p, &sb)))
+    }
+
+    /// Slack mode for the rest of the step (`h` s): the guard is `|x_L − x_S| ≥ L` while
+    /// separating. Returns the slack state at the impact, on the inner side of the
+    /// located bracket (the gap is `≤ L` there, so a rebound starts strictly inside).
+    fn slack_substep(&self, s: &SlackState, h: f64) -> Substep {
+        let (p, f, m) = (self.p, self.f, &self.m);
+        let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
+        let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
+        let (phi0, v0) = (gap(s), separation_speed(p, s));
+        if phi0 >= 0.0 && (v0 > cs || (v0 >= -cs && self.tension(&to_taut(p, s)) > tol)) {
+            // At full length and separating (an impact), or a resting contact that pulls.
+            return Substep::Switch(0.0, HybridState::Slack(*s));
+        }
+        if h <= 0.0 {
+            return Substep::Done(HybridState::Slack(*s));
+        }
+        let s1 = step_slack(p, s, f, m, h);
+        let (phi1, v1) = (gap(&s1), separation_speed(p, &s1));
+        let eval_gap = |hh: f64| {
+            let y = step_slack(p, s, f, m, hh);
+            (gap(&y), y)
+        };
+        let tol_t = self.opts.event_tol;
+        if phi0 < 0.0 {
+            let bracket = if phi1 >= 0.0 {
+                Some((h, phi1, s1))
+            } else {
+                // Both ends inside: did the gap poke out in between? Probe the maximum of
+                // the cubic Hermite model of the gap (values and rates v_rel at both ends).
+                hermite_max(phi0, v0 * h, phi1, v1 * h).and_then(|theta| {
+                    let (pm, sm) = eval_gap(theta * h);
+                    (pm >= 0.0).then_some((theta * h, pm, sm))
+                })
+            };
+            return match bracket {
+                None => Substep::Done(HybridState::Slack(s1)),
+                Some(b) => {
+                    let (ha, sa) = locate(eval_gap, (0.0, phi0, *s), b, tol_t).0;
+                    Substep::Switch(ha, HybridState::Slack(sa))
+                }
+            };
+        }
+        // Resting at full length (|v_rel| ≤ contact_speed or moving in): the cable
+        // re-tautens if, still at full length, it starts separating faster than
+        // contact_speed during the step.
+        if phi1 >= 0.0 && v1 > cs {
+            let eval_speed = |hh: f64| {
+                let y = step_slack(p, s, f, m, hh);
+                (separation_speed(p, &y) - cs, y)
+            };
+            let (hb, sb) = locate(eval_speed, (0.0, v0 - cs, *s), (h, v1 - cs, s1), tol_t).1;
+            return Substep::Switch(hb, HybridState::Slack(sb));
+        }
+        Substep::Done(HybridState::Slack(s1))
+    }
+
+    /// The slack → taut impact at `time`, then the mode decision (module docs, Zeno rules
+    /// 2-3): a rebound faster than `contact_speed` stays slack; otherwise the impact is
+    /// inelastic and the cable is taut iff the taut tension is `≥ −tension_tol`.
+    fn snap(&mut self, s: &SlackState, time: f64) -> Result<HybridState> {
+        let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
+        let v_rel = separation_speed(self.p, s);
+        let e = if self.opts.restitution * v_rel > cs { self.opts.restitution } else { 0.0 };
+        let (after, impulse) = impact(self.p, s, e)?;
+        self.emit(time, EventKind::Taut, impulse);
+        if e > 0.0 {
+            self.emit(time, EventKind::Slack, 0.0);
+            return Ok(HybridState::Slack(after));
+        }
+        let taut = to_taut(self.p, &after);
+        if self.tension(&taut) >= -tol {
+            Ok(HybridState::Taut(taut))
+        } else {
+            self.emit(time, EventKind::Slack, 0.0);
+            Ok(HybridState::Slack(after))
+        }
+    }
+}
+
+/// Locates the sign change of `g` on `[a, b]` with `g(a) < 0 ≤ g(b)` by the Illinois
+/// method (regula falsi that halves the stale end's value), each trial kept at least
+/// `tol/2` inside the bracket and a bisection whenever three trials fail to halve it.
+/// `eval(h)` returns `(g(h), state at h)`. Returns both ends `(a, state)`, `(b, state)`
+/// of the final bracket, whose width is `≤ tol`.
+fn locate<S: Copy>(mut eval: impl FnMut(f64) -> (f64, S), lo: (f64, f64, S), hi: (f64, f64, S), tol: f64) -> ((f64, S), (f64, S)) {
+    let (mut a, mut fa, mut sa) = lo;
+    let (mut b, mut fb, mut sb) = hi;
+    let (mut side, mut since, mut mark, mut bisect) = (0i8, 0u8, b - a, false);
+    // 200 trials: enough for any bracket down to tol (bisection alone needs ~60).
+    for _ in 0..200 {
+        if b - a <= tol {
+            break;
+        }
+        let mut c = if bisect { 0.5 * (a + b) } else { (a * fb - b * fa) / (fb - fa) };
+        if !c.is_finite() {
+            c = 0.5 * (a + b);
+        }
+        let c = c.clamp(a + 0.5 * tol, b - 0.5 * tol);
+        let (gc, sc) = eval(c);
+        if gc >= 0.0 {
+            (b, fb, sb) = (c, gc, sc);
+            if side > 0 {
+                fa *= 0.5;
+            }
+            side = 1;
+        } else {
+            (a, fa, sa) = (c, gc, sc);
+            if side < 0 {
+                fb *= 0.5;
+            }
+            side = -1;
+        }
+        since += 1;
+        bisect = false;
+        if since == 3 {
+            bisect = b - a > 0.5 * mark;
+            mark = b - a;
+            since = 0;
+        }
+    }
+    ((a, sa), (b, sb))
+}
+
+/// The interior maximiser `θ ∈ (0, 1)` of the cubic Hermite interpolant with values
+/// `y0, y1` and (scaled) slopes `d0, d1` at `θ = 0, 1`, if it exceeds both end values.
+fn hermite_max(y0: f64, d0: f64, y1: f64, d1: f64) -> Option<f64> {
+    // p(θ) = y0 + d0 θ + c2 θ² + c3 θ³.
+    let c2 = 3.0 * (y1 - y0) - 2.0 * d0 - d1;
+    let c3 = 2.0 * (y0 - y1) + d0 + d1;
+    let p = |th: f64| y0 + th * (d0 + th * (c2 + th * c3));
+    // p'(θ) = d0 + 2 c2 θ + 3 c3 θ² = 0.
+    let (qa, qb, qc) = (3.0 * c3, 2.0 * c2, d0);
+    let mut best: Option<f64> = None;
+    let mut consider = |th: f64| {
+        if th > 0.0 && th < 1.0 && p(th) > y0.max(y1) && best.is_none_or(|b| p(th) > p(b)) {
+            best = Some(th);
+        }
+    };
+    if qa.abs() < 1e-300 {
+        if qb != 0.0 {
+            consider(-qc / qb);
+        }
+    } else {
+        let disc = qb * qb - 4.0 * qa * qc;
+        if disc >= 0.0 {
+            let sq = disc.sqrt();
+            consider((-qb + sq) / (2.0 * qa));
+            consider((-qb - sq) / (2.0 * qa));
+        }
+    }
+    best.filter(|&th| p(th) >= 0.0)
+}
+
+#[cfg(test)]
+#[path = "hybrid_tests.rs"]
+mod tests;

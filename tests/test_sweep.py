@@ -20,18 +20,17 @@ from offsetquad import sweep
 
 # 2 controllers x 4 frequencies x 3 offset errors x 12 random draws = 288 runs of 2 s.
 SPEC = """
+duration = 2.0
+dt = 2e-3
+
 [sweep]
 name = "test"
 seed = 7
 samples = 12
 
-[simulation]
-duration = 2.0
-dt = 2e-3
-
 [[axis]]
 name = "controller"
-key = "controller.kind"
+key = "controller.type"
 values = ["C_O", "C_Z"]
 
 [[axis]]
@@ -41,19 +40,19 @@ linspace = [0.0, 0.3, 4]
 
 [[axis]]
 name = "offset_error"
-key = "model.offset"
+key = "controller.model.offset"
 op = "relative"
 values = [-0.3, 0.0, 0.3]
 
 [[axis]]
 name = "dx0"
-key = "initial.x_load[0]"
+key = "initial_state.x_load[0]"
 op = "add"
 normal = [0.0, 0.3]
 
 [[axis]]
 name = "mass_error"
-key = ["model.quad_mass", "model.load_mass"]
+key = ["controller.model.quad_mass", "controller.model.load_mass"]
 op = "relative"
 uniform = [-0.2, 0.2]
 """
@@ -94,6 +93,8 @@ def test_serial_reference_is_sane(serial):
     assert (serial["status"] == "ok").all(), serial["message"].unique()
     # common random numbers: the draws do not depend on the grid point
     per_point = serial.groupby(["controller", "f", "offset_error"])["dx0"].apply(sorted)
+    assert set(serial["controller.type"]) == {"offset", "zero_offset"}
+    assert serial["controller.variant"].isna().sum() == N_RUNS // 2      # C_Z has none
     assert all(v == per_point.iloc[0] for v in per_point)
     assert serial["dx0"].nunique() == 12
 
@@ -239,11 +240,11 @@ def test_cli_against_a_scheduler_address(client, spec_path, serial, tmp_path, ca
 # ---------------------------------------------------------------------------------------
 
 def test_ids_are_stable_and_follow_the_parameters():
-    spelled = lambda d: sweep.expand({"simulation": {"duration": d, "dt": 2e-3}})[0].id  # noqa: E731
+    spelled = lambda d: sweep.expand({"duration": d, "dt": 2e-3})[0].id  # noqa: E731
     assert spelled(2) == spelled(2.0)                  # 2 and 2.0 are the same run
     assert spelled(2.0) != spelled(2.002)
     a = {"axis": [{"name": "f", "key": "trajectory.frequency", "values": [0.1, 0.2]},
-                  {"name": "c", "key": "controller.kind", "values": ["C_O", "C_Z"]}]}
+                  {"name": "c", "key": "controller.type", "values": ["C_O", "C_Z"]}]}
     b = {"axis": a["axis"][::-1]}
     assert {r.id for r in sweep.expand(a)} == {r.id for r in sweep.expand(b)}
     # and not on the run's position or the sweep's name
@@ -251,23 +252,30 @@ def test_ids_are_stable_and_follow_the_parameters():
 
 
 def test_controller_model_differs_from_plant():
-    runs = sweep.expand({"axis": [{"name": "e", "key": "model.offset", "op": "relative",
-                                   "values": [0.3]}]})
-    p = runs[0].params
-    assert p["params"]["offset"] == [0.05, 0.05, -0.05]
-    assert np.allclose(p["model"]["offset"], [0.065, 0.065, -0.065], rtol=0, atol=1e-15)
+    runs = sweep.expand({"axis": [{"name": "e", "key": "controller.model.offset",
+                                   "op": "relative", "values": [0.3]},
+                                  {"name": "m", "key": "params.load_mass", "op": "factor",
+                                   "values": [2.0]}]})
+    sc = runs[0].scenario
+    assert sc["params"]["offset"] == [0.05, 0.05, -0.05]
+    assert np.allclose(sc["controller"]["model"]["offset"], [0.065, 0.065, -0.065], rtol=0,
+                       atol=1e-15)
+    # the belief starts from this run's plant: m_L doubled in both, r only in the model
+    assert sc["params"]["load_mass"] == sc["controller"]["model"]["load_mass"] == 0.174
 
 
 BAD = [
-    ("[[axis]]\nname = 'e'\nkey = 'model.ofset'\nvalues = [0.1]\n", "'key'", 3),
-    ("[[axis]]\nname = 'e'\nkey = 'model.offset'\nop = 'scale'\nvalues = [0.1]\n", "'op'", 4),
-    ("[[axis]]\nname = 'e'\nkey = 'model.offset'\n", "'values'", 1),
-    ("[params]\nquad_mass = 0.5\ncable_length = -1.0\n", "'cable_length'", 3),
-    ("[simulation]\nduration = 2.0\ncable = 'rope'\n", "'cable'", 3),
-    ("[sweep]\nname = 'x'\n[trajectory]\nkind = 'circle'\npoint = [0, 0, 1]\n", "'point'", 5),
-    ("[initial]\nx_load = [1, 2]\n", "'x_load'", 2),
+    ("[[axis]]\nname = 'e'\nkey = 'controller.model.ofset'\nvalues = [0.1]\n", "'key'", 3),
+    ("[[axis]]\nname = 'e'\nkey = 'params.offset'\nop = 'scale'\nvalues = [0.1]\n", "'op'", 4),
+    ("[[axis]]\nname = 'e'\nkey = 'params.offset'\n", "'values'", 1),
     ("[[axis]]\nname = 'a'\nkey = 'params.load_mass'\nvalues = [-1.0]\n", "'values'", 4),
-    ("[plants]\nquad_mass = 1.0\n", "[plants]", 1),
+    ("[[axis]]\nname = 'f'\nkey = 'trajectory.point'\nvalues = [1.0]\n", "point", 4),
+    ("[sweep]\nname = 'x'\nsamples = 0\n", "'samples'", 3),
+    ("[sweep]\nname = 'x'\nduration = 2.0\n", "'duration'", 3),   # top-level keys go first
+    ("[params]\nquad_mass = 0.5\ncable_length = -1.0\n", "cable_length", 3),
+    ("duration = 2.0\ncable = 'rope'\n", "cable", 2),
+    ("[trajectory]\ntype = 'circle'\npoint = [0, 0, 1]\n", "point", 3),
+    ("[plants]\nquad_mass = 1.0\n", "plants", 1),
 ]
 
 
@@ -275,15 +283,15 @@ BAD = [
 def test_spec_errors_name_the_key_and_line(tmp_path, text, key, line):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    with pytest.raises(sweep.SpecError) as info:
+    with pytest.raises(ValueError) as info:     # SpecError, or ScenarioError for the base
         sweep.load_spec(path)
     msg = str(info.value)
     assert key in msg and f"bad.toml:{line}:" in msg, msg
 
 
 def test_hybrid_cable_is_run_or_refused_loudly():
-    runs = sweep.expand({"simulation": {"duration": 0.1, "dt": 1e-3, "cable": "hybrid"}})
-    rec = sweep._run_chunk([(r.id, r.params) for r in runs])[0]
+    runs = sweep.expand({"duration": 0.1, "dt": 1e-3, "cable": "hybrid"})
+    rec = sweep._run_chunk([(r.id, r.scenario) for r in runs])[0]
     try:
         oq.simulate(oq.Params.paper(), lambda t, s: (5.0, np.zeros(3)), duration=1e-3,
                     dt=1e-3, cable="hybrid")
@@ -322,7 +330,7 @@ def test_shipped_example_parses():
     spec = sweep.load_spec(os.path.join(root, "examples", "sweeps", "fig5_misestimation.toml"))
     runs = sweep.expand(spec)
     assert len(runs) == 2 * 7 * 7 * 7 and len({r.id for r in runs}) == len(runs)
-    assert {r.params["model"]["load_mass"] for r in runs} == {
+    assert {r.scenario["controller"]["model"]["load_mass"] for r in runs} == {
         0.087 * (1 + e) for e in (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)}
     assert all(p["kind"] in sweep._PLOTS for p in spec.plots)
 
@@ -345,8 +353,27 @@ def test_batch_path_matches_the_serial_path(monkeypatch, spec_path, serial):
 
     monkeypatch.setattr(oq, "simulate_many", simulate_many, raising=False)
     runs = sweep.expand(spec_path)[:40]
-    records = sweep._run_chunk([(r.id, r.params) for r in runs], batch="auto")
+    records = sweep._run_chunk([(r.id, r.scenario) for r in runs], batch="auto")
     expected = serial.set_index("run_id").loc[[r.id for r in runs], list(sweep.OUTPUTS)]
     got = pd.DataFrame(records).set_index("run_id")[list(sweep.OUTPUTS)]
     pd.testing.assert_frame_equal(got, expected, check_exact=True, check_dtype=False,
                                   check_names=False)
+
+
+def test_base_scenario_file_and_initial_state_axes(tmp_path):
+    (tmp_path / "hover.toml").write_text(
+        "duration = 1.0\n[trajectory]\ntype = 'hover'\npoint = [0, 0, 0]\n"
+        "[controller]\ntype = 'zero_offset'\n")
+    (tmp_path / "s.toml").write_text(
+        "[sweep]\nbase = 'hover.toml'\n[controller]\ntype = 'offset'\n"
+        "[[axis]]\nname = 'qy'\nkey = 'initial_state.q[1]'\nop = 'add'\nvalues = [0.0, 0.5]\n")
+    runs = sweep.expand(tmp_path / "s.toml")
+    sc = [r.scenario for r in runs]
+    assert all(s["duration"] == 1.0 and s["trajectory"]["type"] == "hover" for s in sc)
+    assert all(s["controller"]["type"] == "offset" for s in sc)     # this file overrides
+    assert sc[0]["initial_state"]["type"] == "state"                  # the paper state, spelled out
+    assert np.isclose(np.linalg.norm(sc[1]["initial_state"]["q"]), 1.0)   # renormalised
+    rec = sweep.evaluate(sc[0])
+    paper = oq.simulate(oq.Params.paper(), oq.OffsetController(oq.Params.paper(),
+                        oq.Hover((0.0, 0.0, 0.0))), duration=1.0, dt=1e-3)
+    assert abs(rec["max_error"] - float(np.max(paper.load_error))) < 1e-9

@@ -27,27 +27,39 @@ from ._core import (
     derivative,
     energy,
     hover_state,
+    hybrid_step,
+    impact,
     linear_momentum,
     paper_initial_state,
     quad_position,
     quad_velocity,
+    slack_derivative,
+    slack_energy,
     step,
+    step_slack,
     tension,
+    to_slack,
+    to_taut,
 )
 from .batch import Batch, ManyResult, simulate_many
 from .errors import DivergenceError, OffsetQuadError
 from .params import Params
 from .sim import Event, SimResult, simulate
 from .state import STATE_TOL, StateParts, state, unpack
+from .reproduce import reproduce
+from .scenario import Scenario, ScenarioError, load_result, save_result
+from . import sweep
 
 __version__ = "0.1.0"
 
 __all__ = [
     "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
-    "Batch", "ManyResult", "simulate_many",
+    "Batch", "ManyResult", "simulate_many", "reproduce", "Scenario", "ScenarioError",
+    "load_result", "save_result", "sweep",
     "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
-    "unpack",
+    "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
+    "to_slack", "to_taut",
 ]

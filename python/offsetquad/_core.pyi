@@ -13,7 +13,7 @@ Omega(3)``; every function that takes a state also takes a batch ``(N, 24)`` wit
 (or ``TypeError``) naming the argument.
 """
 
-from typing import Any, Callable, ClassVar, Dict, Optional, Protocol, Sequence, Tuple, Union
+from typing import Any, Callable, ClassVar, Dict, List, Optional, Protocol, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -32,6 +32,7 @@ _TrajectoryLike = Union["Trajectory", _HasDerivatives, Callable[[float], ArrayLi
 _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple[float, ArrayLike]]]
 
 __all__ = [
+    "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
     "Params", "STATE_DIM", "MANIFOLD_TOL", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
@@ -374,7 +375,8 @@ def check_state(s: ArrayLike, tol: float = 1e-9, project: bool = False) -> _F64:
 
 def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
-             envelope: float = 1e4) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
+             envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
+             restitution: float = 0.0) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
 
@@ -385,7 +387,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
 def simulate_many(params: Union[Params, Sequence[Params]],
                   controllers: Union[Controller, Sequence[Controller]],
                   initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
-                  envelope: float = 1e4, threads: Optional[int] = None) -> Dict[str, Any]:
+                  envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
+                  restitution: float = 0.0) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -404,3 +407,39 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
 
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """
+
+
+# ---------------------------------------------------------------- slack cable and hybrid model
+
+def slack_derivative(p: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike) -> _F64:
+    """Time derivative of slack state(s) (eq. 12-14): the load falls freely, the quadrotor
+    flies with thrust f (N, along b3) and moment M (N m, body). Slack layout
+    ``x_L v_L x_Q v_Q R(row-major) Omega``; ``(24,)`` or ``(N, 24)``."""
+
+def step_slack(p: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
+               dt: Union[float, ArrayLike]) -> _F64:
+    """One RK4 step of ``dt`` s of slack flight, then R re-orthonormalised."""
+
+def to_slack(p: Params, s: ArrayLike) -> _F64:
+    """Taut layout -> slack layout (exact): x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r."""
+
+def to_taut(p: Params, xs: ArrayLike) -> _F64:
+    """Slack layout -> taut layout: q = (x_L - x_S)/|x_L - x_S| and omega = q x (v_L - v_S)/L
+    (the radial relative speed is dropped). Raises ValueError when the load is at S."""
+
+def impact(p: Params, xs: ArrayLike, restitution: Optional[float] = None) -> Tuple[_F64, Union[float, _F64]]:
+    """The slack -> taut impact map (equations.md §3): returns ``(xs_after, impulse)``, the
+    impulse P (N s) along the cable, ``-P q`` on the load and ``+P q`` at S; restitution
+    e in [0, 1] (default 0, inelastic). ``(N, 24)`` gives ``(N, 24)`` and ``(N,)``."""
+
+def slack_energy(p: Params, xs: ArrayLike) -> Union[float, _F64]:
+    """Total mechanical energy (J) of slack state(s), the same expression as ``energy``."""
+
+def hybrid_step(p: Params, x: ArrayLike, mode: str, thrust: float, moment: ArrayLike, dt: float,
+                t: float = 0.0, restitution: float = 0.0, event_tol: float = 1e-9,
+                tension_tol: float = 1e-9, contact_speed: float = 1e-3,
+                max_events_per_step: int = 64) -> Tuple[_F64, str, List[Tuple[float, str, float]]]:
+    """One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
+    located taut <-> slack switches, the impact map, the Zeno rule. ``x`` is a ``(24,)``
+    state in the layout of ``mode`` ("taut" or "slack"). Returns ``(x_new, mode_new,
+    events)``, ``events`` a list of ``(time, kind, impulse)``."""

@@ -9,6 +9,7 @@ from typing import Any, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _core
+from .sim import Event
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
@@ -19,6 +20,7 @@ class ManyResult:
 
     ``t (M,)``, ``states (N, M, 24)``, ``thrust (N, M)``, ``moment (N, M, 3)``,
     ``tension (N, M)``, ``desired (N, M, 3)``, ``load_error (N, M)``, ``mode (N, M)``,
+    ``events`` (a list of N lists of :class:`Event`),
     ``final_error (N,)`` and ``final_error_std (N,)`` (over the last 5 s), ``diverged (N,)``
     and ``diverged_time (N,)`` (s; NaN where the run did not diverge). A diverged run's
     rows after its last good sample are NaN and its ``final_error`` is NaN; ``messages[i]``
@@ -33,6 +35,7 @@ class ManyResult:
     desired: np.ndarray
     load_error: np.ndarray
     mode: np.ndarray
+    events: list
     final_error: np.ndarray
     final_error_std: np.ndarray
     diverged: np.ndarray
@@ -49,7 +52,7 @@ class ManyResult:
 
 def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   dt: float = 1e-3, cable: str = "taut", threads: Optional[int] = None,
-                  record_every: int = 1, envelope: float = 1e4) -> ManyResult:
+                  record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -62,14 +65,15 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     take ``N * (duration / dt / record_every) * 24 * 8`` bytes, so raise ``record_every``
     for big batches.
     """
-    if cable != "taut":
-        raise ValueError(f"simulate_many supports cable='taut' only in this build, got {cable!r}")
+    if cable not in ("taut", "hybrid"):
+        raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
     if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
         raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)):
         raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
     raw = _core.simulate_many(params, controllers, initial_states, float(duration), float(dt),
-                              int(record_every), float(envelope), threads)
+                              int(record_every), float(envelope), threads, cable, float(restitution))
+    raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     return ManyResult(**raw)
 
 

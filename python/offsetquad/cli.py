@@ -52,7 +52,19 @@ def _add_reproduce(sub) -> None:
     p.set_defaults(func=_run_reproduce)
 
 
-COMMANDS: List[Callable] = [_add_reproduce]
+def _add_scenario_commands(sub) -> None:
+    from . import cli_scenario
+
+    cli_scenario.register(sub)
+
+
+def _add_sweep(sub) -> None:
+    from . import cli_sweep
+
+    cli_sweep.register(sub)
+
+
+COMMANDS: List[Callable] = [_add_reproduce, _add_scenario_commands, _add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:

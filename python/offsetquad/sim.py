@@ -81,7 +81,7 @@ class SimResult:
     def quad_position(self) -> np.ndarray:
         """(N, 3) quadrotor CoM positions, m, world (from either layout)."""
         out = np.empty((len(self.t), 3))
-        taut = self.mode == 0
+        taut = np.asarray(self.mode) == 0
         if taut.any():
             if self.params is None:
                 raise ValueError("quad_position needs the result's params (run through oq.simulate)")
@@ -116,7 +116,7 @@ ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any
 def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
-             envelope: float = 1e4) -> SimResult:
+             envelope: float = 1e4, restitution: float = 0.0) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -124,7 +124,12 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     ``initial_state`` (default :func:`paper_initial_state`). ``controller`` is a native
     controller (:class:`OffsetController`, :class:`ZeroOffsetController`; the whole loop
     then runs in Rust without the GIL), any object with ``compute(t, state) -> (thrust,
-    moment)``, or a callable with that signature. ``cable="taut"`` is the rigid-rod model.
+    moment)``, or a callable with that signature. ``cable="taut"`` is the rigid-rod model;
+    ``cable="hybrid"`` lets the cable go slack when its tension reaches zero and snap taut
+    again (impact with coefficient of restitution ``restitution``, 0 = inelastic), with
+    every event located to 1e-9 s and listed in ``result.events``. While slack, the
+    controller sees the state mapped by :func:`to_taut`. ``initial_mode="slack"`` starts a
+    hybrid run from ``initial_state`` in the slack layout.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     """
@@ -132,14 +137,15 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
         raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
     if initial_mode not in ("taut", "slack"):
         raise ValueError(f"initial_mode must be 'taut' or 'slack', got {initial_mode!r}")
-    if cable == "hybrid" or initial_mode == "slack":
-        raise ValueError("cable='hybrid' is not available in this build (the hybrid cable model is not built yet)")
+    if initial_mode == "slack" and cable != "hybrid":
+        raise ValueError("initial_mode='slack' needs cable='hybrid'")
     if initial_state is None:
         initial_state = _core.paper_initial_state()
     if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)):
         raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
     raw, failure = _core.simulate(p, controller, float(duration), float(dt), initial_state,
-                                  int(record_every), float(envelope))
+                                  int(record_every), float(envelope), cable, initial_mode,
+                                  float(restitution))
     result = SimResult._from_raw(raw, params=p)
     if failure is not None:
         message, time, step = failure

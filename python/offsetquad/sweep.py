@@ -1,57 +1,61 @@
 """Robustness and parameter sweeps: thousands of closed-loop runs on a Dask cluster.
 
-A sweep is a base scenario plus axes. :func:`run` expands it into runs, each with a stable
-id (a hash of its canonical parameters), cuts the runs not yet in the output into chunks,
-sends one Dask task per chunk (each chunk steps its runs with the Rust core:
-``oq.simulate_many`` when the build has it, else ``oq.simulate`` in a loop) and writes one
-Parquet file per finished chunk into the output directory, atomically. Running the same
-sweep again computes only the missing runs. :func:`load` reads the results; the
+A sweep is a base scenario (:mod:`offsetquad.scenario`) plus axes. :func:`run` expands it
+into runs, each with a stable id (a hash of its canonical scenario), cuts the runs not yet
+in the output into chunks, sends one Dask task per chunk (each chunk steps its runs with the
+Rust core: ``oq.simulate_many`` when the build has it, else ``oq.simulate`` in a loop) and
+writes one Parquet file per finished chunk into the output directory, atomically. Running
+the same sweep again computes only the missing runs. :func:`load` reads the results; the
 ``plot_*`` functions draw the robustness figures from them.
 
-Spec format (TOML; every table is optional, the defaults are the paper's experiment)::
+Spec format: a scenario file (same tables and keys, same checks) plus three more tables::
 
     [sweep]
-    name = "fig5"          # label (progress bar, metadata)
+    name = "fig5"          # label (progress bar, metadata); default the file name
+    base = "paper_circle"  # optional: a scenario file (path relative to this file) or a
+                           # built-in scenario name; this file's own tables override it
     seed = 1               # seeds the random axes
     samples = 1            # joint draws of all random axes (crossed with the grid)
     chunk_size = 16        # runs per Dask task (default: about 2 s of work per task)
 
-    [simulation]           # duration 40 s, dt 1e-3 s, cable "taut" | "hybrid", record_every 1
-    [params]               # the plant: Params keys; default Params.paper()
-    [model]                # what the controller believes: from = "plant" (default: this
-                           # run's plant, after the params axes) | "base" (the [params]
-                           # table, before the axes), then Params keys that override it
-    [controller]           # kind "C_O" | "C_Z", variant "paper" | "exact", hold_compensation
-    [gains]                # preset "default" | "exact", then Gains keys
-    [trajectory]           # kind "circle" (radius 3, frequency 0.3, height 0) | "hover" (point)
-    [initial]              # preset "paper", then x_load, v_load, q, omega, rpy_deg, Omega
-                           # (q is normalised, omega made perpendicular to q; R = Rz Ry Rx)
+    duration = 40.0        # ... then any scenario keys and tables: [params], [gains],
+    [params]               # [trajectory], [controller] (with [controller.model]: what the
+    offset = [0.05, 0.05, -0.05]   # controller believes), [initial_state]
 
     [[axis]]               # one per swept quantity
     name = "offset_error"  # the result column holding the axis value
-    key = "model.offset"   # section.field, section.field[i], or a list of them (moved together)
+    key = "controller.model.offset"   # a scenario key: table.key, table.key[i], a top-level
+                           # key (duration, dt, cable), or a list of keys moved together
     op = "relative"        # set (default) | relative: base*(1+v) | factor: base*v | add: base+v
     values = [-0.3, 0.0, 0.3]   # a grid; or linspace = [start, stop, n];
                                 # or uniform = [low, high] / normal = [mean, std] (random)
     labels = ["r1", "r2"]       # required when the values are vectors
 
     [[plot]]               # figures that ``offsetquad sweep`` draws into OUT/_plots/
-    kind = "error_vs_parameter" | "controller_comparison" | "success_heatmap"
+    kind = "error_vs_parameter"   # | "controller_comparison" | "success_heatmap"
     file = "name.png"      # the other keys are the plot function's arguments
+
+Mis-estimation: ``controller.model.X`` starts from the base ``[controller.model]`` value if
+given, else from this run's plant value (after the ``params`` axes), so ``op = "relative"``
+on ``controller.model.offset`` is "the controller believes r off by v". To keep the belief
+at the nominal while the plant varies, write the nominal values in ``[controller.model]``.
+Axes on ``initial_state`` keys turn a ``type = "paper"`` state into the equivalent
+``type = "state"`` table (x_L = (-1, -1, 1), q = (-1, 0, 0), euler_deg = (30, 0, 0)); after
+the axes, q is normalised and omega made perpendicular to q.
 
 Grid axes form a Cartesian product (the first axis outermost); random axes are drawn
 jointly ``samples`` times with ``numpy.random.default_rng((seed, crc32(name)))`` and the
 same draws are used at every grid point (so C_O and C_Z meet the same perturbations).
 
-Each record (one row per run): ``run_id``, the axis columns, every resolved input as
-``section.field`` / ``section.field[i]``, and ``status`` ("ok" | "diverged" | "error"),
-``message``, ``diverged``, ``diverged_time`` (s), ``final_error``, ``final_error_std``,
-``final_error_max`` (mean, std, max of ‖x_L − x_L^d‖ over the last 5 s, m; NaN unless ok),
-``max_error`` (m), ``min_tension`` (N), ``thrust_min``, ``thrust_max`` (N),
-``slack_time`` (s slack, hybrid cable), ``negative_tension_time`` (s taut with T < 0),
-``slack_events``. Runs the build refuses (e.g. ``cable = "hybrid"`` before it lands) are
-kept as ``status = "error"`` with the refusal in ``message``: they are never silently run
-with another model.
+Each record (one row per run): ``run_id``, the axis columns, every input of the canonical
+scenario as ``table.key`` / ``table.key[i]`` (``controller.model.*`` is the full model the
+controller believes), and ``status`` ("ok" | "diverged" | "error"), ``message``,
+``diverged``, ``diverged_time`` (s), ``final_error``, ``final_error_std``,
+``final_error_max`` (mean, std, max of |x_L - x_L^d| over the last 5 s, m; NaN unless ok),
+``max_error`` (m), ``min_tension`` (N), ``thrust_min``, ``thrust_max`` (N), ``slack_time``
+(s slack, hybrid cable), ``negative_tension_time`` (s taut with T < 0), ``slack_events``.
+Runs the build refuses (e.g. ``cable = "hybrid"`` before it lands) are kept as ``status =
+"error"`` with the refusal in ``message``: they are never silently run with another model.
 """
 
 from __future__ import annotations
@@ -67,12 +71,13 @@ import time
 import uuid
 import zlib
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, Iterable, List, Mapping, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
 import offsetquad as oq
 
+from .scenario import Scenario, ScenarioError, key_lines
 from .sim import final_error as _final_error_stats
 
 if sys.version_info >= (3, 11):
@@ -80,34 +85,28 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover
     import tomli as tomllib
 
-__all__ = ["Sweep", "Axis", "SpecError", "SweepReport", "load_spec", "expand", "run",
-           "run_serial", "evaluate", "load", "plot_error_vs_parameter",
-           "plot_controller_comparison", "plot_success_heatmap", "plot_spec"]
+__all__ = ["Axis", "OUTPUTS", "Run", "SpecError", "Sweep", "SweepReport", "evaluate",
+           "expand", "load", "load_spec", "plot_controller_comparison",
+           "plot_error_vs_parameter", "plot_spec", "plot_success_heatmap", "run", "run_id",
+           "run_serial"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
-_PARAMS = ("quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity")
-_FIELDS: Dict[str, Tuple[str, ...]] = {
-    "params": _PARAMS,
-    "model": _PARAMS + ("from",),
-    "gains": ("preset", "kx", "kv", "kq", "kw", "kR", "kOmega", "eps"),
-    "controller": ("kind", "variant", "hold_compensation"),
-    "trajectory": ("kind", "radius", "frequency", "height", "point"),
-    "initial": ("preset", "x_load", "v_load", "q", "omega", "rpy_deg", "Omega"),
-    "simulation": ("duration", "dt", "cable", "record_every"),
-}
-_NOT_SWEPT = {("model", "from"), ("gains", "preset"), ("initial", "preset"),
-              ("trajectory", "kind"), ("simulation", "record_every")}
-_TRAJ_DEFAULTS = {"circle": {"radius": 3.0, "frequency": 0.3, "height": 0.0},
-                  "hover": {"point": [0.0, 0.0, 0.0]}}
-_PAPER_INITIAL = {"x_load": [-1.0, -1.0, 1.0], "v_load": [0.0, 0.0, 0.0],
-                  "q": [-1.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.0],
-                  "rpy_deg": [30.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}
+_PARAM_KEYS = ("quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity")
+_TOP_SWEPT = ("duration", "dt", "cable")
+_TABLES = ("params", "gains", "trajectory", "controller", "initial_state")
+_NOT_SWEPT = {("trajectory", "type"), ("initial_state", "type"), ("initial_state", "mode"),
+              ("gains", "preset")}
+_PAPER_STATE = {"type": "state", "x_load": [-1.0, -1.0, 1.0], "v_load": [0.0, 0.0, 0.0],
+                "q": [-1.0, 0.0, 0.0], "omega": [0.0, 0.0, 0.0],
+                "euler_deg": [30.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}   # control.md §5
 _OPS = ("set", "relative", "factor", "add")
-_CONTROLLERS = ("C_O", "C_Z")
+#: Input columns outside tables (the scenario's top-level keys).
+TOP_INPUTS = ("duration", "dt", "cable", "record_every")
 OUTPUTS = ("status", "message", "diverged", "diverged_time", "final_error", "final_error_std",
            "final_error_max", "max_error", "min_tension", "thrust_min", "thrust_max",
            "slack_time", "negative_tension_time", "slack_events")
+CONTROLLER_LABELS = {"offset": "C_O", "zero_offset": "C_Z"}
 _FILE_RE = re.compile(r"^part-[0-9a-f]{16}\.parquet$")
 
 
@@ -116,7 +115,8 @@ _FILE_RE = re.compile(r"^part-[0-9a-f]{16}\.parquet$")
 # ---------------------------------------------------------------------------------------
 
 class SpecError(ValueError):
-    """A bad sweep description; the message names the file, line (when found) and key."""
+    """A bad sweep description; the message starts with ``FILE:LINE:`` (when found) and
+    names the table and key."""
 
     def __init__(self, message: str, key: str = "", source: str = "", line: Optional[int] = None):
         where = source + (f":{line}" if line else "")
@@ -126,11 +126,12 @@ class SpecError(ValueError):
 
 @dataclass(frozen=True)
 class Axis:
-    """One swept quantity: ``keys`` set by ``op`` to each of ``values`` (grid) or to draws of
-    ``dist`` = ("uniform", low, high) | ("normal", mean, std) (random)."""
+    """One swept quantity: ``keys`` (paths into the scenario dict, with an optional vector
+    index) set by ``op`` to each of ``values`` (grid) or to draws of ``dist`` =
+    ("uniform", low, high) | ("normal", mean, std) (random)."""
 
     name: str
-    keys: Tuple[Tuple[str, str, Optional[int]], ...]
+    keys: Tuple[Tuple[Tuple[str, ...], Optional[int]], ...]
     op: str = "set"
     values: Optional[Tuple[Any, ...]] = None
     dist: Optional[Tuple[str, float, float]] = None
@@ -143,10 +144,11 @@ class Axis:
 
 @dataclass
 class Sweep:
-    """A parsed sweep: base sections (resolved defaults), axes, plots and where it came from."""
+    """A parsed sweep: the base scenario (checked, as :meth:`Scenario.to_dict` gives it),
+    the axes, the plots and where it came from."""
 
     name: str
-    base: Dict[str, Dict[str, Any]]
+    base: Dict[str, Any]
     axes: List[Axis]
     seed: int = 0
     samples: int = 1
@@ -157,20 +159,17 @@ class Sweep:
 
 
 def _locate(text: str, table: str, index: int, key: Optional[str]) -> Optional[int]:
-    """The 1-based line of ``key`` in ``[table]`` (or the index-th ``[[table]]``), else the
-    header's line, else None. A plain scan: enough for error messages."""
-    current, count, header = None, -1, None
+    """The 1-based line of ``key`` in the index-th ``[[table]]``, else of its header."""
+    count, inside, header = -1, False, None
     for n, line in enumerate(text.splitlines(), 1):
         s = line.strip()
-        m = re.match(r"^\[\[\s*([^\]]+?)\s*\]\]", s) or re.match(r"^\[\s*([^\]]+?)\s*\]", s)
-        if m:
-            current = m.group(1)
-            if current == table:
+        if re.match(r"^\[", s):
+            inside = bool(re.match(rf"^\[\[\s*{re.escape(table)}\s*\]\]", s))
+            if inside:
                 count += 1
-                if count == index:
-                    header = n
+                header = n if count == index else header
             continue
-        if current == table and count == index and key is not None:
+        if inside and count == index and key is not None:
             if re.match(rf'^["\']?{re.escape(key)}["\']?\s*=', s):
                 return n
     return header
@@ -179,10 +178,14 @@ def _locate(text: str, table: str, index: int, key: Optional[str]) -> Optional[i
 class _Ctx:
     def __init__(self, source: str, text: str):
         self.source, self.text = source, text
+        self.lines = key_lines(text) if text else {}
 
-    def error(self, message: str, table: str, key: Optional[str] = None, index: int = 0):
-        label = f"[[{table}]] #{index + 1}" if table in ("axis", "plot") else f"[{table}]"
-        line = _locate(self.text, table, index, key) if self.text else None
+    def error(self, message: str, table: str, key: Optional[str] = None, index: Optional[int] = None):
+        if index is not None:       # an array of tables: [[axis]], [[plot]]
+            label, line = f"[[{table}]] #{index + 1}", _locate(self.text, table, index, key)
+        else:
+            label = f"[{table}]"
+            line = self.lines.get((table, key)) or self.lines.get((table,))
         what = f"{label} key {key!r}" if key else label
         return SpecError(f"{what}: {message}", key=f"{table}.{key}" if key else table,
                          source=self.source, line=line)
@@ -201,152 +204,114 @@ def _floats(x: Any) -> Any:
     return x
 
 
+def _merge(base: Dict[str, Any], over: Mapping[str, Any]) -> Dict[str, Any]:
+    """``over`` on ``base``: tables merge key by key, unless ``type`` changes (then the
+    table is replaced); ``controller.model`` merges too."""
+    out = copy.deepcopy(base)
+    for k, v in over.items():
+        if isinstance(v, Mapping) and isinstance(out.get(k), Mapping) and \
+                v.get("type", out[k].get("type")) == out[k].get("type"):
+            merged = dict(out[k])
+            for kk, vv in v.items():
+                if isinstance(vv, Mapping) and isinstance(merged.get(kk), Mapping):
+                    merged[kk] = {**merged[kk], **vv}
+                else:
+                    merged[kk] = copy.deepcopy(vv)
+            out[k] = merged
+        else:
+            out[k] = copy.deepcopy(v)
+    return out
+
+
 def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
     """Parses a sweep from a TOML file path or an already-loaded dict (see the module doc).
-    Raises :class:`SpecError` naming the file, line and key of the first problem."""
+    Raises :class:`SpecError` (the scenario part: :class:`ScenarioError`, also a
+    ValueError) naming the file, line and key of the first problem."""
     if isinstance(spec, Sweep):
         return spec
     if isinstance(spec, Mapping):
-        data, ctx = dict(spec), _Ctx("<dict>", "")
+        data, ctx = copy.deepcopy(dict(spec)), _Ctx("<dict>", "")
     else:
         path = os.fspath(spec)
         with open(path, "rb") as fh:
-            raw = fh.read()
-        text = raw.decode("utf-8")
+            text = fh.read().decode("utf-8")
         try:
             data = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
-            raise SpecError(f"not valid TOML: {exc}", source=path) from None
+            m = re.search(r"line (\d+)", str(exc))
+            raise SpecError(f"not valid TOML: {exc}", source=path,
+                            line=int(m.group(1)) if m else None) from None
         ctx = _Ctx(path, text)
-    known = set(_FIELDS) | {"sweep", "axis", "plot"}
-    for top in data:
-        if top not in known:
-            raise ctx.error(f"unknown table; expected one of {sorted(known)}", top)
-
-    head = dict(data.get("sweep", {}))
+    head = data.pop("sweep", {})
+    axes_raw, plots_raw = data.pop("axis", []), data.pop("plot", [])
+    if not isinstance(head, Mapping):
+        raise ctx.error("must be a table", "sweep")
     for k in head:
-        if k not in ("name", "seed", "samples", "chunk_size"):
-            raise ctx.error("unknown key; expected name, seed, samples, chunk_size", "sweep", k)
-    name = head.get("name") or (os.path.splitext(os.path.basename(ctx.source))[0]
-                                if ctx.source != "<dict>" else "sweep")
-    for k in ("seed", "samples", "chunk_size"):
+        if k not in ("name", "base", "seed", "samples", "chunk_size"):
+            hint = (" (a scenario key: write it above [sweep], since TOML puts keys after a "
+                    "header into that table)" if k in TOP_INPUTS + ("name", "description") else "")
+            raise ctx.error("unknown key; expected name, base, seed, samples, chunk_size" + hint,
+                            "sweep", k)
+    for k, low in (("seed", 0), ("samples", 1), ("chunk_size", 1)):
         v = head.get(k)
-        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < (0 if k == "seed" else 1)):
-            raise ctx.error(f"expected an integer >= {0 if k == 'seed' else 1}, got {v!r}", "sweep", k)
-
-    base = _parse_base(data, ctx)
-    axes = [_parse_axis(a, i, base, ctx) for i, a in enumerate(data.get("axis", []))]
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < low):
+            raise ctx.error(f"expected an integer >= {low}, got {v!r}", "sweep", k)
+    if "base" in head:
+        ref = head["base"]
+        if not isinstance(ref, str):
+            raise ctx.error(f"expected a scenario path or built-in name, got {ref!r}", "sweep", "base")
+        near = os.path.join(os.path.dirname(ctx.source), ref) if ctx.source != "<dict>" else ref
+        try:
+            base_sc = Scenario.load(near if os.path.exists(near) else ref)
+        except (OSError, ScenarioError) as exc:
+            raise ctx.error(f"cannot load the base scenario: {exc}", "sweep", "base") from None
+        data = _merge(base_sc.to_dict(), data)
+    src = None if ctx.source == "<dict>" else ctx.source
+    base = Scenario.from_dict(data, source=src, _lines=ctx.lines).to_dict()
+    base.pop("description", None)
+    scenario_name = base.pop("name", "scenario")
+    axes = [_parse_axis(a, i, base, ctx) for i, a in enumerate(axes_raw)]
+    if any(k[0][0] == "initial_state" for a in axes for k in a.keys) and \
+            base["initial_state"]["type"] == "paper":
+        base["initial_state"] = {**_PAPER_STATE, "mode": base["initial_state"]["mode"]}
     names = [a.name for a in axes]
     for i, a in enumerate(axes):
         if names.index(a.name) != i:
             raise ctx.error(f"axis name {a.name!r} used twice", "axis", "name", i)
-    samples = head.get("samples", 1)
     plots = []
-    for i, p in enumerate(data.get("plot", [])):
+    for i, p in enumerate(plots_raw):
         if p.get("kind") not in _PLOTS:
             raise ctx.error(f"expected one of {sorted(_PLOTS)}, got {p.get('kind')!r}", "plot", "kind", i)
         if not isinstance(p.get("file"), str):
             raise ctx.error("expected a file name such as 'error_vs_offset.png'", "plot", "file", i)
         plots.append(dict(p))
+    name = head.get("name") or (os.path.splitext(os.path.basename(ctx.source))[0]
+                                if src else scenario_name)
     return Sweep(name=str(name), base=base, axes=axes, seed=head.get("seed", 0),
-                 samples=samples, chunk_size=head.get("chunk_size"), plots=plots,
-                 source=ctx.source, text=ctx.text)
+                 samples=head.get("samples", 1), chunk_size=head.get("chunk_size"),
+                 plots=plots, source=ctx.source, text=ctx.text)
 
 
-def _parse_base(data: Mapping[str, Any], ctx: _Ctx) -> Dict[str, Dict[str, Any]]:
-    for sec, fields in _FIELDS.items():
-        for k in data.get(sec, {}):
-            if k not in fields:
-                raise ctx.error(f"unknown key; expected one of {list(fields)}", sec, k)
-    sec = lambda s: dict(data.get(s, {}))  # noqa: E731
-    base: Dict[str, Dict[str, Any]] = {}
-
-    params = oq.Params.paper().to_dict()
-    params.update(_floats(sec("params")))
-    base["params"] = _checked_params(params, ctx, "params", sec("params"))
-
-    model = sec("model")
-    src = model.pop("from", "plant")
-    if src not in ("plant", "base"):
-        raise ctx.error(f"expected 'plant' or 'base', got {src!r}", "model", "from")
-    base["model"] = {"from": src, **_floats(model)}
-    if model:
-        _checked_params({**base["params"], **_floats(model)}, ctx, "model", model)
-
-    gains = sec("gains")
-    preset = gains.pop("preset", "default")
-    if preset not in ("default", "exact"):
-        raise ctx.error(f"expected 'default' or 'exact', got {preset!r}", "gains", "preset")
-    g = (oq.Gains.exact() if preset == "exact" else oq.Gains()).to_dict()
-    g.update(_floats(gains))
-    try:
-        base["gains"] = _floats(oq.Gains.from_dict(g).to_dict())
-    except (TypeError, ValueError) as exc:
-        raise ctx.error(str(exc), "gains", _first_named(exc, gains)) from None
-
-    c = {"kind": "C_O", "variant": "paper", "hold_compensation": None}
-    c.update(sec("controller"))
-    _check_controller(c, ctx)
-    base["controller"] = c
-
-    t = sec("trajectory")
-    kind = t.pop("kind", "circle")
-    if kind not in _TRAJ_DEFAULTS:
-        raise ctx.error(f"expected one of {list(_TRAJ_DEFAULTS)}, got {kind!r}", "trajectory", "kind")
-    for k in t:
-        if k not in _TRAJ_DEFAULTS[kind]:
-            raise ctx.error(f"not a field of a {kind!r} trajectory (fields: "
-                            f"{list(_TRAJ_DEFAULTS[kind])})", "trajectory", k)
-    base["trajectory"] = {"kind": kind, **_TRAJ_DEFAULTS[kind], **_floats(t)}
-
-    init = sec("initial")
-    if init.pop("preset", "paper") != "paper":
-        raise ctx.error("expected 'paper'", "initial", "preset")
-    base["initial"] = {**_PAPER_INITIAL, **_floats(init)}
-    for k, v in base["initial"].items():
-        if not (isinstance(v, list) and len(v) == 3 and all(_is_num(x) for x in v)):
-            raise ctx.error(f"expected 3 numbers, got {v!r}", "initial", k)
-
-    s = {"duration": 40.0, "dt": 1e-3, "cable": "taut", "record_every": 1}
-    s.update(sec("simulation"))
-    for k in ("duration", "dt"):
-        if not _is_num(s[k]) or not s[k] > 0 or not math.isfinite(s[k]):
-            raise ctx.error(f"expected a number > 0, got {s[k]!r}", "simulation", k)
-        s[k] = float(s[k])
-    if s["cable"] not in ("taut", "hybrid"):
-        raise ctx.error(f"expected 'taut' or 'hybrid', got {s['cable']!r}", "simulation", "cable")
-    if not isinstance(s["record_every"], int) or isinstance(s["record_every"], bool) or s["record_every"] < 1:
-        raise ctx.error(f"expected an integer >= 1, got {s['record_every']!r}", "simulation", "record_every")
-    base["simulation"] = s
-    return base
+_KEY_RE = re.compile(r"^([A-Za-z_]+(?:\.[A-Za-z_]+)*)(?:\[(\d+)\])?$")
 
 
-def _first_named(exc: Exception, keys: Iterable[str]) -> Optional[str]:
-    msg = str(exc)
-    return next((k for k in keys if k in msg), None)
+def _parse_key(k: Any, i: int, ctx: _Ctx) -> Tuple[Tuple[str, ...], Optional[int]]:
+    m = _KEY_RE.match(k) if isinstance(k, str) else None
+    if not m:
+        raise ctx.error(f"expected 'table.key', 'table.key[i]' or a top-level key, got {k!r}",
+                        "axis", "key", i)
+    path = tuple(m.group(1).split("."))
+    ok = (len(path) == 1 and path[0] in _TOP_SWEPT) or (
+        len(path) == 2 and path[0] in _TABLES and path not in _NOT_SWEPT
+        and path[1] != "model") or (
+        len(path) == 3 and path[:2] == ("controller", "model") and path[2] in _PARAM_KEYS)
+    if not ok:
+        raise ctx.error(f"{k!r} is not a sweepable scenario key (top-level {list(_TOP_SWEPT)}, "
+                        f"a key of {list(_TABLES)}, or controller.model.<param>)", "axis", "key", i)
+    return path, None if m.group(2) is None else int(m.group(2))
 
 
-def _checked_params(d: Dict[str, Any], ctx: _Ctx, table: str, given: Mapping[str, Any]):
-    try:
-        return _floats(oq.Params.from_dict(d).to_dict())
-    except (TypeError, ValueError) as exc:
-        raise ctx.error(str(exc), table, _first_named(exc, given)) from None
-
-
-def _check_controller(c: Mapping[str, Any], ctx: _Ctx, table: str = "controller", index: int = 0):
-    if c["kind"] not in _CONTROLLERS:
-        raise ctx.error(f"expected one of {list(_CONTROLLERS)}, got {c['kind']!r}", table, "kind", index)
-    if c["variant"] not in ("paper", "exact"):
-        raise ctx.error(f"expected 'paper' or 'exact', got {c['variant']!r}", table, "variant", index)
-    hc = c["hold_compensation"]
-    if hc is not None and not isinstance(hc, bool):
-        raise ctx.error(f"expected true or false, got {hc!r}", table, "hold_compensation", index)
-
-
-_KEY_RE = re.compile(r"^([a-z]+)\.([A-Za-z_]+)(?:\[(\d+)\])?$")
-
-
-def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
+def _parse_axis(a: Mapping[str, Any], i: int, base: Dict[str, Any], ctx: _Ctx) -> Axis:
     allowed = ("name", "key", "op", "values", "linspace", "uniform", "normal", "labels")
     for k in a:
         if k not in allowed:
@@ -354,26 +319,13 @@ def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
     name = a.get("name")
     if not isinstance(name, str) or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
         raise ctx.error(f"expected an identifier such as 'offset_error', got {name!r}", "axis", "name", i)
-    if name in OUTPUTS or name == "run_id":
-        raise ctx.error(f"{name!r} is a result column; choose another name", "axis", "name", i)
-    raw_keys = a.get("key")
-    raw_keys = [raw_keys] if isinstance(raw_keys, str) else raw_keys
-    if not raw_keys or not all(isinstance(k, str) for k in raw_keys):
-        raise ctx.error("expected 'section.field', 'section.field[i]' or a list of them",
-                        "axis", "key", i)
-    keys = []
-    for k in raw_keys:
-        m = _KEY_RE.match(k)
-        if not m or m.group(1) not in _FIELDS or m.group(2) not in _FIELDS[m.group(1)]:
-            raise ctx.error(f"{k!r} names no sweepable field; expected section.field with a "
-                            f"section among {list(_FIELDS)}", "axis", "key", i)
-        sec_, fld, idx = m.group(1), m.group(2), m.group(3)
-        if (sec_, fld) in _NOT_SWEPT:
-            raise ctx.error(f"{k!r} cannot be swept", "axis", "key", i)
-        if sec_ == "trajectory" and fld not in _TRAJ_DEFAULTS[base["trajectory"]["kind"]]:
-            raise ctx.error(f"{k!r} is not a field of the {base['trajectory']['kind']!r} trajectory",
-                            "axis", "key", i)
-        keys.append((sec_, fld, None if idx is None else int(idx)))
+    if name in OUTPUTS or name in TOP_INPUTS or name == "run_id":
+        raise ctx.error(f"{name!r} is already a result column; choose another name", "axis", "name", i)
+    raw = a.get("key")
+    raw = [raw] if isinstance(raw, str) else raw
+    if not raw or not isinstance(raw, list):
+        raise ctx.error("expected a scenario key or a list of them", "axis", "key", i)
+    keys = tuple(_parse_key(k, i, ctx) for k in raw)
     op = a.get("op", "set")
     if op not in _OPS:
         raise ctx.error(f"expected one of {list(_OPS)}, got {op!r}", "axis", "op", i)
@@ -399,8 +351,8 @@ def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
     else:
         d = a[kind]
         if not (isinstance(d, list) and len(d) == 2 and all(_is_num(v) for v in d)):
-            raise ctx.error(f"expected [{'low, high' if kind == 'uniform' else 'mean, std'}], got {d!r}",
-                            "axis", kind, i)
+            what = "low, high" if kind == "uniform" else "mean, std"
+            raise ctx.error(f"expected [{what}], got {d!r}", "axis", kind, i)
         dist = (kind, float(d[0]), float(d[1]))
     labels = a.get("labels")
     if values is not None and any(isinstance(v, list) for v in values):
@@ -409,12 +361,13 @@ def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
             raise ctx.error("vector values need labels: a list of as many strings", "axis", "labels", i)
     elif labels is not None:
         raise ctx.error("labels are only for vector values", "axis", "labels", i)
-    axis = Axis(name=name, keys=tuple(keys), op=op, values=None if values is None else tuple(values),
+    axis = Axis(name=name, keys=keys, op=op, values=None if values is None else tuple(values),
                 dist=dist, labels=None if labels is None else tuple(labels))
-    for v in (axis.values or ()):     # every grid value must resolve on the base scenario
+    probes = axis.values if axis.values is not None else ((dist[1],) if dist else ())
+    for v in probes:     # every grid value must resolve on the base scenario
         try:
             _resolve(base, [(axis, v)])
-        except (TypeError, ValueError, IndexError) as exc:
+        except (TypeError, ValueError, IndexError, KeyError) as exc:
             raise ctx.error(f"value {v!r}: {exc}", "axis", kind, i) from None
     return axis
 
@@ -423,74 +376,87 @@ def _parse_axis(a: Mapping[str, Any], i: int, base, ctx: _Ctx) -> Axis:
 # Expansion: runs with stable ids
 # ---------------------------------------------------------------------------------------
 
-def _apply(target: Dict[str, Any], fld: str, idx: Optional[int], op: str, v: Any) -> None:
-    cur = target[fld]
+def _apply(target: Dict[str, Any], key: str, idx: Optional[int], op: str, v: Any, start: Any) -> None:
+    cur = start
     if idx is not None:
         if not isinstance(cur, list) or idx >= len(cur):
-            raise IndexError(f"{fld}[{idx}]: {fld} has {len(cur) if isinstance(cur, list) else 'no'} entries")
+            raise IndexError(f"{key}[{idx}]: {key} is {cur!r}")
         cur = cur[idx]
     if op == "set":
-        new = v
+        new = copy.deepcopy(v)
     else:
         arr = np.asarray(cur, dtype=float)
-        new = {"relative": lambda: arr * (1.0 + v), "factor": lambda: arr * v,
-               "add": lambda: arr + v}[op]()
+        new = {"relative": arr * (1.0 + v), "factor": arr * v, "add": arr + v}[op]
         new = new.tolist() if arr.ndim else float(new)
     if idx is None:
-        target[fld] = copy.deepcopy(new)
+        target[key] = new
     else:
-        target[fld] = list(target[fld])
-        target[fld][idx] = new
+        target[key] = list(start)
+        target[key][idx] = new
 
 
-def _resolve(base: Mapping[str, Dict[str, Any]], assigned: Sequence[Tuple[Axis, Any]]) -> Dict[str, Any]:
-    """The canonical parameters of one run: plain JSON data, floats where numbers."""
-    s = copy.deepcopy(dict(base))
+def _resolve(base: Mapping[str, Any], assigned: Sequence[Tuple[Axis, Any]]) -> Dict[str, Any]:
+    """The canonical scenario of one run (checked by :class:`Scenario`): plain JSON data,
+    floats where numbers, the full controller model."""
+    if any(k[0][0] == "initial_state" for a, _ in assigned for k in a.keys) and \
+            base["initial_state"]["type"] == "paper":
+        base = {**base, "initial_state": {**_PAPER_STATE, "mode": base["initial_state"]["mode"]}}
+    d = copy.deepcopy(dict(base))
     later = []
     for axis, v in assigned:
-        for sec, fld, idx in axis.keys:
-            if sec == "model":
-                later.append((fld, idx, axis.op, v))
+        for path, idx in axis.keys:
+            if path[:2] == ("controller", "model"):
+                later.append((path[2], idx, axis.op, v))
+            elif len(path) == 1:
+                _apply(d, path[0], idx, axis.op, v, d[path[0]])
             else:
-                _apply(s[sec], fld, idx, axis.op, v)
-    model_spec = dict(s["model"])
-    start = base["params"] if model_spec.pop("from") == "base" else s["params"]
-    model = {**start, **model_spec}
-    for fld, idx, op, v in later:
-        _apply(model, fld, idx, op, v)
-    plant = _floats(oq.Params.from_dict(s["params"]).to_dict())
-    model = _floats(oq.Params.from_dict(model).to_dict())
-    gains = _floats(oq.Gains.from_dict(s["gains"]).to_dict())
-    c = dict(s["controller"])
-    _check_controller(c, _Ctx("", ""))
-    if c["kind"] == "C_Z":
-        c["variant"] = None        # C_Z has one design; the variant does not change the run
-    fields = _TRAJ_DEFAULTS[s["trajectory"]["kind"]]
-    traj = {k: v for k, v in s["trajectory"].items() if k == "kind" or k in fields}
-    sim = dict(s["simulation"])
-    if sim["cable"] not in ("taut", "hybrid"):
-        raise ValueError(f"cable must be 'taut' or 'hybrid', got {sim['cable']!r}")
-    return {"params": plant, "model": model, "gains": gains, "controller": c,
-            "trajectory": _floats(traj), "initial": _floats(s["initial"]),
-            "simulation": {"duration": float(sim["duration"]), "dt": float(sim["dt"]),
-                           "cable": sim["cable"], "record_every": int(sim["record_every"])}}
+                table = d[path[0]]
+                if path[1] not in table and axis.op != "set":
+                    raise KeyError(f"{'.'.join(path)} is not in the base scenario; op "
+                                   f"{axis.op!r} needs a value to start from")
+                _apply(table, path[1], idx, axis.op, v, table.get(path[1]))
+    if d["controller"].get("type") in ("zero_offset", "C_Z"):
+        d["controller"].pop("variant", None)   # C_Z has one design (a swept type may land here)
+    model = dict(d["controller"].get("model", {}))
+    for fld, idx, op, v in later:      # the belief starts from this run's plant
+        _apply(model, fld, idx, op, v, model.get(fld, d["params"][fld]))
+    d["controller"]["model"] = _floats(oq.Params.from_dict({**d["params"], **model}).to_dict())
+    s = d["initial_state"]
+    if s["type"] == "state" and s.get("mode", "taut") == "taut" and "q" in s and \
+            any(p[0] == ("initial_state", k) for a, _ in assigned for p in a.keys for k in ("q", "omega")):
+        q = np.asarray(s["q"], float)
+        q = q / np.linalg.norm(q)
+        w = np.asarray(s["omega"], float)
+        s["q"], s["omega"] = q.tolist(), (w - w.dot(q) * q).tolist()
+    canon = Scenario.from_dict(d).to_dict()
+    canon.pop("name", None)
+    canon.pop("description", None)
+    return _floats_deep(canon)
+
+
+def _floats_deep(d: Any) -> Any:
+    if isinstance(d, Mapping):
+        return {k: (v if k == "record_every" else _floats_deep(v)) for k, v in d.items()}
+    return _floats(d)
 
 
 def run_id(canonical: Mapping[str, Any]) -> str:
-    """16 hex digits of SHA-256 over the canonical JSON of a run's parameters."""
+    """16 hex digits of SHA-256 over the canonical JSON of a run's scenario."""
     text = json.dumps(canonical, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(text.encode()).hexdigest()[:16]
 
 
 @dataclass(frozen=True)
 class Run:
+    """One run: its ``id``, canonical ``scenario`` (what the id hashes) and axis values."""
+
     id: str
-    params: Dict[str, Any]          # canonical parameters (what the id hashes)
-    axes: Dict[str, Any]            # axis name -> value (label for vector values)
+    scenario: Dict[str, Any]
+    axes: Dict[str, Any]
 
 
 def expand(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> List[Run]:
-    """Every run of the sweep, in order; runs with identical parameters appear once."""
+    """Every run of the sweep, in order; runs with identical scenarios appear once."""
     sw = load_spec(spec)
     grid = [a for a in sw.axes if not a.random]
     rand = [a for a in sw.axes if a.random]
@@ -500,25 +466,24 @@ def expand(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> List[Run]:
         kind, x, y = a.dist
         draws[a.name] = (rng.uniform(x, y, sw.samples) if kind == "uniform"
                          else rng.normal(x, y, sw.samples)).tolist()
-    n_samples = sw.samples if rand else 1
     runs: List[Run] = []
     seen = set()
     for point in _product([range(len(a.values)) for a in grid]):
-        for k in range(n_samples):
+        for k in range(sw.samples if rand else 1):
             assigned = [(a, a.values[j]) for a, j in zip(grid, point)]
             assigned += [(a, draws[a.name][k]) for a in rand]
             try:
-                params = _resolve(sw.base, assigned)
-            except (TypeError, ValueError, IndexError) as exc:
+                scenario = _resolve(sw.base, assigned)
+            except (TypeError, ValueError, IndexError, KeyError) as exc:
                 where = ", ".join(f"{a.name}={v!r}" for a, v in assigned)
                 raise SpecError(f"run ({where}): {exc}", source=sw.source) from None
-            rid = run_id(params)
+            rid = run_id(scenario)
             if rid in seen:
                 continue
             seen.add(rid)
             labels = {a.name: (a.labels[j] if a.labels else a.values[j]) for a, j in zip(grid, point)}
             labels.update({a.name: draws[a.name][k] for a in rand})
-            runs.append(Run(rid, params, labels))
+            runs.append(Run(rid, scenario, labels))
     return runs
 
 
@@ -535,53 +500,20 @@ def _product(ranges: List[range]):
 # Evaluating runs (inside the Dask tasks)
 # ---------------------------------------------------------------------------------------
 
-def _rotation(rpy_deg: Sequence[float]) -> np.ndarray:
-    r, p, y = np.radians(rpy_deg)
-    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
-    ry = np.array([[np.cos(p), 0, np.sin(p)], [0, 1, 0], [-np.sin(p), 0, np.cos(p)]])
-    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
-def _build(params: Mapping[str, Any]):
-    """(plant, controller, initial state) of a run."""
-    plant = oq.Params.from_dict(params["params"])
-    model = oq.Params.from_dict(params["model"])
-    gains = oq.Gains.from_dict(params["gains"])
-    t = params["trajectory"]
-    traj = (oq.Circle(radius=t["radius"], frequency=t["frequency"], height=t["height"])
-            if t["kind"] == "circle" else oq.Hover(tuple(t["point"])))
-    c = params["controller"]
-    kw: Dict[str, Any] = {"gains": gains, "model": model}
-    if c["hold_compensation"] is not None:
-        kw["hold_compensation"] = c["hold_compensation"]
-    if c["kind"] == "C_O":
-        ctrl = oq.OffsetController(plant, traj, variant=c["variant"], **kw)
-    else:
-        ctrl = oq.ZeroOffsetController(plant, traj, **kw)
-    i = params["initial"]
-    q = np.asarray(i["q"], float)
-    q = q / np.linalg.norm(q)
-    w = np.asarray(i["omega"], float)
-    w = w - w.dot(q) * q
-    s0 = oq.state(i["x_load"], i["v_load"], q, w, _rotation(i["rpy_deg"]), i["Omega"], project=True)
-    return plant, ctrl, s0
-
-
-def _metrics(sim: Mapping[str, Any], t, load_error, tension, thrust, mode, diverged: bool,
+def _metrics(sc: Mapping[str, Any], t, load_error, tension, thrust, mode, diverged: bool,
              diverged_time: float) -> Dict[str, Any]:
     t = np.asarray(t, float)
     keep = t < diverged_time if diverged else np.ones(len(t), bool)
     t, err = t[keep], np.asarray(load_error, float)[keep]
     tension, thrust = np.asarray(tension, float)[keep], np.asarray(thrust, float)[keep]
     mode = np.zeros(len(t), int) if mode is None else np.asarray(mode, int)[keep]
-    h = sim["dt"] * sim["record_every"]
+    h = sc["dt"] * sc["record_every"]
     nan = math.nan
     out = dict(status="diverged" if diverged else "ok",
                message=f"diverged at t = {diverged_time:.6g} s" if diverged else "",
                diverged=bool(diverged), diverged_time=float(diverged_time) if diverged else nan,
                final_error=nan, final_error_std=nan, final_error_max=nan,
-               max_error=float(err.max()) if len(err) else nan,
+               max_error=float(err.max()) if len(t) else nan,
                min_tension=float(tension.min()) if len(t) else nan,
                thrust_min=float(thrust.min()) if len(t) else nan,
                thrust_max=float(thrust.max()) if len(t) else nan,
@@ -604,19 +536,17 @@ def _error(exc: BaseException) -> Dict[str, Any]:
 _REFUSED = (ValueError, TypeError, NotImplementedError)
 
 
-def evaluate(params: Mapping[str, Any]) -> Dict[str, Any]:
-    """The output record of one run, by ``oq.simulate`` (the serial reference path)."""
-    sim = params["simulation"]
+def evaluate(scenario: Mapping[str, Any]) -> Dict[str, Any]:
+    """The output record of one run (a canonical scenario dict), by ``Scenario.run``, that
+    is ``oq.simulate``: the serial reference path."""
     try:
-        plant, ctrl, s0 = _build(params)
-        res = oq.simulate(plant, ctrl, duration=sim["duration"], dt=sim["dt"], initial_state=s0,
-                          cable=sim["cable"], record_every=sim["record_every"])
+        res = Scenario.from_dict(scenario).run()
         diverged, t_div = False, math.nan
     except oq.DivergenceError as exc:
         res, diverged, t_div = exc.result, True, float(exc.time)
     except _REFUSED as exc:
         return _error(exc)
-    return _metrics(sim, res.t, res.load_error, res.tension, res.thrust,
+    return _metrics(scenario, res.t, res.load_error, res.tension, res.thrust,
                     getattr(res, "mode", None), diverged, t_div)
 
 
@@ -625,34 +555,36 @@ def _field(out: Any, name: str) -> Any:
 
 
 def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[str, Any]]:
-    """Output records of runs sharing duration, dt, cable and record_every, in one
-    ``oq.simulate_many`` call (samples after a divergence are ignored)."""
-    sim = group[0]["simulation"]
+    """Output records of runs sharing duration, dt, cable, record_every and the initial
+    mode, in one ``oq.simulate_many`` call (samples after a divergence are ignored)."""
+    sc0 = group[0]
     built, records = [], [None] * len(group)
-    for k, params in enumerate(group):
+    for k, scenario in enumerate(group):
         try:
-            built.append((k, _build(params)))
+            sc = Scenario.from_dict(scenario)
+            built.append((k, (sc.params, sc.build_controller(), sc.build_initial_state())))
         except _REFUSED as exc:
             records[k] = _error(exc)
-    if built:
-        try:
-            out = oq.simulate_many([b[1][0] for b in built], [b[1][1] for b in built],
-                                   np.stack([b[1][2] for b in built]), duration=sim["duration"],
-                                   dt=sim["dt"], cable=sim["cable"], threads=threads,
-                                   record_every=sim["record_every"])
-        except _REFUSED as exc:
-            for k, _ in built:
-                records[k] = _error(exc)
-            return records
-        t = np.asarray(_field(out, "t"))
-        has_mode = ("mode" in out) if isinstance(out, Mapping) else hasattr(out, "mode")
-        mode = _field(out, "mode") if has_mode else None
-        for j, (k, _) in enumerate(built):
-            tj = t[j] if t.ndim == 2 else t
-            records[k] = _metrics(sim, tj, _field(out, "load_error")[j], _field(out, "tension")[j],
-                                  _field(out, "thrust")[j], None if mode is None else mode[j],
-                                  bool(_field(out, "diverged")[j]),
-                                  float(_field(out, "diverged_time")[j]))
+    if not built:
+        return records
+    try:
+        out = oq.simulate_many([b[0] for _, b in built], [b[1] for _, b in built],
+                               np.stack([b[2] for _, b in built]), duration=sc0["duration"],
+                               dt=sc0["dt"], cable=sc0["cable"], threads=threads,
+                               record_every=sc0["record_every"])
+    except _REFUSED as exc:
+        for k, _ in built:
+            records[k] = _error(exc)
+        return records
+    t = np.asarray(_field(out, "t"))
+    has_mode = ("mode" in out) if isinstance(out, Mapping) else hasattr(out, "mode")
+    mode = _field(out, "mode") if has_mode else None
+    for j, (k, _) in enumerate(built):
+        records[k] = _metrics(sc0, t[j] if t.ndim == 2 else t, _field(out, "load_error")[j],
+                              _field(out, "tension")[j], _field(out, "thrust")[j],
+                              None if mode is None else mode[j],
+                              bool(_field(out, "diverged")[j]),
+                              float(_field(out, "diverged_time")[j]))
     return records
 
 
@@ -660,34 +592,36 @@ def _run_chunk(runs: List[Tuple[str, Dict[str, Any]]], batch: str = "auto",
                threads: int = 1) -> List[Dict[str, Any]]:
     """The Dask task: output records (with ``run_id``) of a chunk of runs."""
     use_batch = batch == "always" or (batch == "auto" and hasattr(oq, "simulate_many"))
-    records: List[Dict[str, Any]] = []
-    if not use_batch:
-        for rid, params in runs:
-            records.append({"run_id": rid, **evaluate(params)})
-        return records
     groups: Dict[str, List[int]] = {}
-    for k, (_, params) in enumerate(runs):
-        groups.setdefault(json.dumps(params["simulation"], sort_keys=True), []).append(k)
+    for k, (_, sc) in enumerate(runs):
+        if use_batch and sc["initial_state"]["mode"] == "taut":   # simulate_many: taut starts
+            key = json.dumps([sc[x] for x in TOP_INPUTS])
+            groups.setdefault(key, []).append(k)
     by_index: Dict[int, Dict[str, Any]] = {}
     for idx in groups.values():
         for k, rec in zip(idx, _evaluate_batch([runs[k][1] for k in idx], threads)):
             by_index[k] = rec
-    return [{"run_id": runs[k][0], **by_index[k]} for k in range(len(runs))]
+    return [{"run_id": rid, **(by_index[k] if k in by_index else evaluate(sc))}
+            for k, (rid, sc) in enumerate(runs)]
 
 
 # ---------------------------------------------------------------------------------------
 # Records and the Parquet dataset
 # ---------------------------------------------------------------------------------------
 
-def _flatten(params: Mapping[str, Any]) -> Dict[str, Any]:
+def _flatten(d: Mapping[str, Any], prefix: str = "") -> Dict[str, Any]:
+    """``{"params": {"offset": [a, b, c]}}`` -> ``{"params.offset[0]": a, ...}``; matrices
+    are flattened row-major."""
     flat: Dict[str, Any] = {}
-    for sec, d in params.items():
-        for k, v in d.items():
-            if isinstance(v, list):
-                for i, x in enumerate(np.ravel(np.asarray(v, dtype=float)).tolist()):
-                    flat[f"{sec}.{k}[{i}]"] = x
-            else:
-                flat[f"{sec}.{k}"] = v
+    for k, v in d.items():
+        name = prefix + k
+        if isinstance(v, Mapping):
+            flat.update(_flatten(v, name + "."))
+        elif isinstance(v, list):
+            for i, x in enumerate(np.ravel(np.asarray(v, dtype=float)).tolist()):
+                flat[f"{name}[{i}]"] = x
+        else:
+            flat[name] = v
     return flat
 
 
@@ -705,7 +639,7 @@ def _schema(sw: Sweep, runs: List[Run]):
     fields = [pa.field("run_id", pa.string())]
     for a in sw.axes:
         fields.append(pa.field(a.name, typ([r.axes[a.name] for r in runs])))
-    flats = [_flatten(r.params) for r in runs]
+    flats = [_flatten(r.scenario) for r in runs]
     keys = list(flats[0]) if flats else []
     for f in flats:
         keys += [k for k in f if k not in keys]
@@ -714,7 +648,8 @@ def _schema(sw: Sweep, runs: List[Run]):
                      slack_events=pa.int64())
     fields += [pa.field(k, out_types.get(k, pa.float64())) for k in OUTPUTS]
     meta = {"offsetquad.sweep": json.dumps({"name": sw.name, "axes": [a.name for a in sw.axes],
-                                            "offsetquad_version": oq.__version__})}
+                                            "offsetquad_version": oq.__version__,
+                                            "build": build_id()})}
     return pa.schema(fields, metadata=meta)
 
 
@@ -724,7 +659,7 @@ def _table(schema, runs: Mapping[str, Run], records: List[Dict[str, Any]]):
     rows = []
     for rec in records:
         r = runs[rec["run_id"]]
-        rows.append({"run_id": r.id, **r.axes, **_flatten(r.params),
+        rows.append({"run_id": r.id, **r.axes, **_flatten(r.scenario),
                      **{k: rec[k] for k in OUTPUTS}})
     return pa.Table.from_pylist(rows, schema=schema)
 
@@ -844,7 +779,7 @@ def _auto_chunk(runs: List[Run], slots: int) -> int:
     """About 2 s of work per task (3.75 µs per RK4 step), at least 4 tasks per slot."""
     if not runs:
         return 1
-    steps = np.mean([r.params["simulation"]["duration"] / r.params["simulation"]["dt"] for r in runs])
+    steps = np.mean([r.scenario["duration"] / r.scenario["dt"] for r in runs])
     by_time = max(1, int(2.0 / (steps * 3.75e-6)))
     by_balance = max(1, math.ceil(len(runs) / (4 * max(slots, 1))))
     return int(min(by_time, by_balance, 256))
@@ -892,10 +827,13 @@ def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
         if f.startswith(".part-") and ".tmp-" in f:
             os.remove(os.path.join(out, f))
     done = _done_ids(out)
+    if done:
+        _check_build(out)
     todo = [r for r in runs if r.id not in done]
     report = SweepReport(out=out, runs=len(runs), skipped=len(runs) - len(todo))
     meta = {"name": sw.name, "source": sw.source, "spec": sw.text, "runs": len(runs),
-            "offsetquad_version": oq.__version__}
+            "offsetquad_version": oq.__version__, "build": build_id()}
+
     def write_meta(tmp: str) -> None:
         with open(tmp, "w") as fh:
             json.dump(meta, fh, indent=1)
@@ -926,7 +864,7 @@ def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
         schema = _schema(sw, runs)
         for ch in chunks:
             key = "offsetquad-sweep-" + hashlib.sha256(",".join(r.id for r in ch).encode()).hexdigest()[:16]
-            futures.append(client.submit(_run_chunk, [(r.id, r.params) for r in ch], batch, 1,
+            futures.append(client.submit(_run_chunk, [(r.id, r.scenario) for r in ch], batch, 1,
                                          key=key, retries=retries))
         bar = _progress(len(runs), report.skipped, sw.name, progress)
         for fut in as_completed(futures):
@@ -965,22 +903,56 @@ def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
     return report
 
 
-def _worker_version() -> str:
-    import offsetquad
+_BUILD: List[str] = []
 
-    return offsetquad.__version__
+
+def build_id() -> str:
+    """Version and SHA-256 (12 hex digits) of the loaded Rust extension: run ids hash the
+    inputs only, so this is what tells results of two builds apart."""
+    if not _BUILD:
+        with open(oq._core.__file__, "rb") as fh:
+            _BUILD.append(f"{oq.__version__}+{hashlib.sha256(fh.read()).hexdigest()[:12]}")
+    return _BUILD[0]
+
+
+def _worker_version() -> str:
+    from offsetquad import sweep as _sweep
+
+    return _sweep.build_id()
 
 
 def _check_workers(client) -> None:
-    """Every worker must import offsetquad, at this version (else results would mix)."""
+    """Every worker must import offsetquad at this version; another build of the extension
+    (another binary of the same version) is only warned about: it may give other bits."""
+    import warnings
+
     try:
-        versions = client.run(_worker_version)
+        builds = client.run(_worker_version)
     except Exception as exc:
         raise RuntimeError(f"the Dask workers cannot import offsetquad ({exc}); install it "
                            "(same version) where the workers run") from None
-    bad = {w: v for w, v in versions.items() if v != oq.__version__}
+    mine = build_id()
+    bad = {w: b for w, b in builds.items() if b.split("+")[0] != oq.__version__}
     if bad:
         raise RuntimeError(f"workers run other offsetquad versions than {oq.__version__}: {bad}")
+    other = {w: b for w, b in builds.items() if b != mine}
+    if other:
+        warnings.warn(f"workers run other builds of offsetquad than this process ({mine}): "
+                      f"{other}; results may differ in the last bits", stacklevel=3)
+
+
+def _check_build(out: str) -> None:
+    """Warns when ``out`` holds results of another build: resuming would mix them."""
+    import warnings
+
+    path = os.path.join(out, "_sweep.json")
+    if os.path.exists(path):
+        with open(path) as fh:
+            old = json.load(fh).get("build")
+        if old and old != build_id():
+            warnings.warn(f"{out} holds results of build {old}; this is {build_id()}: the "
+                          "resumed runs come from another build (use a new --out to avoid "
+                          "mixing)", stacklevel=3)
 
 
 def run_serial(spec: Union[PathLike, Mapping[str, Any], Sweep], pandas: bool = True):
@@ -988,7 +960,7 @@ def run_serial(spec: Union[PathLike, Mapping[str, Any], Sweep], pandas: bool = T
     them (the reference the Dask path must match bit for bit)."""
     sw = load_spec(spec)
     runs = expand(sw)
-    records = [{"run_id": r.id, **evaluate(r.params)} for r in runs]
+    records = [{"run_id": r.id, **evaluate(r.scenario)} for r in runs]
     table = _table(_schema(sw, runs), {r.id: r for r in runs}, records).sort_by("run_id")
     return table.to_pandas().reset_index(drop=True) if pandas else table
 
@@ -1041,7 +1013,16 @@ def _finish(fig, save: Optional[PathLike]):
     return fig
 
 
-def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "controller.kind",
+def _label(v: Any) -> str:
+    return CONTROLLER_LABELS.get(v, str(v)) if isinstance(v, str) else f"{v:g}"
+
+
+def _inputs(df) -> List[str]:
+    """The columns that describe a run's scenario (not the axis labels, not outputs)."""
+    return [c for c in df.columns if "." in c or c in TOP_INPUTS]
+
+
+def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "controller.type",
                             where: Optional[Mapping[str, Any]] = None, ax=None, logy: bool = True,
                             title: Optional[str] = None, save: Optional[PathLike] = None):
     """``y`` (default the final error, m) against the column ``x``, one line per value of
@@ -1061,7 +1042,7 @@ def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "co
                 med.append(ok.median())
                 lo.append(ok.min())
                 hi.append(ok.max())
-        line, = ax.plot(xs, med, "o-", ms=4, label=f"{name}" if hue else None)
+        line, = ax.plot(xs, med, "o-", ms=4, label=_label(name) if hue else None)
         if np.any(np.asarray(hi) > np.asarray(lo)):
             ax.fill_between(xs, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
         if bad:
@@ -1078,17 +1059,18 @@ def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "co
     return _finish(fig, save)
 
 
-def plot_controller_comparison(data, metric: str = "final_error", by: str = "controller.kind",
-                               a: Any = "C_O", b: Any = "C_Z", color: Optional[str] = None,
+def plot_controller_comparison(data, metric: str = "final_error", by: str = "controller.type",
+                               a: Any = "offset", b: Any = "zero_offset", color: Optional[str] = None,
                                where: Optional[Mapping[str, Any]] = None, ax=None,
                                title: Optional[str] = None, save: Optional[PathLike] = None):
-    """``metric`` of controller ``a`` against that of ``b`` on the same runs otherwise
-    (paired on every input column outside ``controller.*``), log-log, with y = x; points
-    above the line favour ``a``. ``color`` names a column to colour by. Runs that did not
-    finish are drawn as x at the plot's edge. Returns the Figure."""
+    """``metric`` of the runs with ``by == a`` (default C_O) against their twins with
+    ``by == b`` (C_Z): the runs whose other inputs are equal (columns that only one side
+    has, such as ``controller.variant``, are left out), log-log, with y = x; points above the
+    line favour ``a``. ``color`` names a column to colour by. Runs that did not finish are
+    drawn as x at the plot's edge. Returns the Figure."""
     df = _where(_data(data), where)
-    inputs = [c for c in df.columns if "." in c and not c.startswith("controller.")]
     A, B = df[df[by] == a], df[df[by] == b]
+    inputs = [c for c in _inputs(df) if c != by and not (A[c].isna().all() or B[c].isna().all())]
     if A.empty or B.empty:
         raise ValueError(f"{by}: need runs with {a!r} and {b!r}, found {sorted(df[by].unique())}")
     keep = inputs + [metric, "status"] + ([color] if color and color not in inputs else [])
@@ -1112,11 +1094,14 @@ def plot_controller_comparison(data, metric: str = "final_error", by: str = "con
                 "x", color="tab:red", label="did not finish")
         ax.legend()
     ax.plot([lo, hi], [lo, hi], "k--", lw=1)
-    ax.set_xscale("log"), ax.set_yscale("log")
-    ax.set_xlim(lo, hi * 1.2), ax.set_ylim(lo, hi * 1.2)
-    ax.set_xlabel(f"{metric} of {a} [m]"), ax.set_ylabel(f"{metric} of {b} [m]")
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(lo, hi * 1.2)
+    ax.set_ylim(lo, hi * 1.2)
+    ax.set_xlabel(f"{metric} of {_label(a)} [m]")
+    ax.set_ylabel(f"{metric} of {_label(b)} [m]")
     ax.grid(True, which="both", alpha=0.3)
-    ax.set_title(title or f"{a} vs {b}, {fin.sum()} paired runs")
+    ax.set_title(title or f"{_label(a)} vs {_label(b)}, {fin.sum()} paired runs")
     return _finish(fig, save)
 
 
@@ -1153,7 +1138,8 @@ def plot_success_heatmap(data, x: str, y: str, threshold: float = 0.1, metric: s
             ax.text(j, i, f"{v:.2g}" if np.isfinite(v) else "—", ha="center", va="center",
                     fontsize=7)
     fig.colorbar(im, ax=ax, label=f"fraction with {metric} < {threshold:g} m")
-    ax.set_xlabel(x), ax.set_ylabel(y)
+    ax.set_xlabel(x)
+    ax.set_ylabel(y)
     if title:
         ax.set_title(title)
     return _finish(fig, save)

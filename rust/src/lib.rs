@@ -45,6 +45,9 @@ pub mod state;
 #[cfg(feature = "python")]
 mod python;
 
+pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState, Mode};
+pub use dynamics::impact::impact;
+pub use dynamics::slack::{slack_derivative, slack_energy, step_slack, to_slack, to_taut};
 pub use dynamics::{angular_momentum, energy, linear_momentum, taut_derivative, tension};
 pub use error::{Error, Result};
 pub use integrate::{rk4, step_taut, Axpy};

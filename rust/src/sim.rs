@@ -3,12 +3,22 @@
 //! once per run.
 
 use crate::control::Controller;
-use crate::dynamics::taut_derivative;
+use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState};
 use crate::error::{check_positive, Error, Result};
 use crate::integrate::step_taut;
 use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
+
+/// The cable model of a run.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Cable {
+    /// The rigid rod of the paper's taut model (eq. 7-11): the tension may go negative.
+    Taut,
+    /// The hybrid cable (equations.md §3): slack when the tension reaches zero, taut again
+    /// with an impact when the cable is stretched to L.
+    Hybrid(HybridOptions),
+}
 
 /// The paper's final error averages the load error over the last 5 s.
 pub const FINAL_WINDOW: f64 = 5.0;
@@ -24,12 +34,14 @@ pub struct SimOptions {
     pub record_every: usize,
     /// A run whose |x_L| exceeds this (m) has diverged.
     pub envelope: f64,
+    /// The cable model.
+    pub cable: Cable,
 }
 
 impl Default for SimOptions {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
-        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4 }
+        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut }
     }
 }
 
@@ -39,6 +51,9 @@ impl SimOptions {
         check_positive("duration", self.duration)?;
         check_positive("dt", self.dt)?;
         check_positive("envelope", self.envelope)?;
+        if let Cable::Hybrid(h) = &self.cable {
+            h.validate()?;
+        }
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
@@ -55,8 +70,12 @@ impl SimOptions {
 pub struct SimRecord {
     /// Sample times, s.
     pub t: Vec<f64>,
-    /// States, `(n, 24)` taut layout.
+    /// States, `(n, 24)`, each row in the layout of its mode (taut or slack).
     pub states: Vec<f64>,
+    /// Cable mode of each sample: 0 taut, 1 slack.
+    pub mode: Vec<u8>,
+    /// Every cable event of the run, in order.
+    pub events: Vec<Event>,
     /// Thrust held from each sample, N.
     pub thrust: Vec<f64>,
     /// Moment held from each sample, `(n, 3)`, N m, body.
@@ -74,6 +93,8 @@ impl SimRecord {
         SimRecord {
             t: Vec::with_capacity(n),
             states: Vec::with_capacity(n * STATE_DIM),
+            mode: Vec::with_capacity(n),
+            events: Vec::new(),
             thrust: Vec::with_capacity(n),
             moment: Vec::with_capacity(3 * n),
             tension: Vec::with_capacity(n),
@@ -92,18 +113,17 @@ impl SimRecord {
         self.t.is_empty()
     }
 
-    fn push(&mut self, t: f64, s: &TautState, f: f64, m: &Vector3<f64>, tension: f64, desired: Option<Vector3<f64>>) {
+    fn push(&mut self, t: f64, s: &HybridState, f: f64, m: &Vector3<f64>, tension: f64, desired: Option<Vector3<f64>>) {
         self.t.push(t);
-        let k = self.states.len();
-        self.states.resize(k + STATE_DIM, 0.0);
-        s.write_to(&mut self.states[k..]);
+        self.states.extend_from_slice(&s.to_array());
+        self.mode.push(s.mode().index());
         self.thrust.push(f);
         self.moment.extend_from_slice(m.as_slice());
         self.tension.push(tension);
         match desired {
             Some(d) => {
                 self.desired.extend_from_slice(d.as_slice());
-                self.load_error.push((s.x_l - d).norm());
+                self.load_error.push((s.load_position() - d).norm());
             }
             None => {
                 self.desired.extend_from_slice(&[f64::NAN; 3]);
@@ -138,15 +158,28 @@ pub struct SimFailure {
     pub record: SimRecord,
 }
 
-/// Runs the closed loop from `x0` on the taut (rigid-cable) model.
-///
-/// At each step k the controller is evaluated at `(t_k, x_k)`, its input is held over
-/// `[t_k, t_k + dt)`, and one RK4 step with projection advances the plant `p`. A run whose
-/// state becomes non-finite or leaves `|x_L| ≤ envelope` stops with [`Error::Diverged`].
+/// Runs the closed loop from the taut state `x0`; see [`simulate_from`].
 pub fn simulate(
     p: &Params,
     ctrl: &mut dyn Controller,
     x0: &TautState,
+    opts: &SimOptions,
+) -> std::result::Result<SimRecord, SimFailure> {
+    simulate_from(p, ctrl, &HybridState::Taut(*x0), opts)
+}
+
+/// Runs the closed loop from `x0` (taut, or slack for a hybrid run).
+///
+/// At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
+/// through [`HybridState::taut_view`]: the cable direction and the perpendicular relative
+/// velocity), its input is held over `[t_k, t_k + dt)`, and the plant `p` advances by one
+/// RK4 step with projection (taut) or by [`advance`] (hybrid: located events, impacts).
+/// A run whose state becomes non-finite or leaves `|x_L| ≤ envelope` stops with
+/// [`Error::Diverged`] and keeps what it recorded.
+pub fn simulate_from(
+    p: &Params,
+    ctrl: &mut dyn Controller,
+    x0: &HybridState,
     opts: &SimOptions,
 ) -> std::result::Result<SimRecord, SimFailure> {
     let fail = |error: Error, record: SimRecord| SimFailure { error, record };
@@ -154,7 +187,12 @@ pub fn simulate(
         Ok(n) => n,
         Err(e) => return Err(fail(e, SimRecord::default())),
     };
-    if let Err(e) = x0.check_manifold(crate::state::MANIFOLD_TOL) {
+    let check = match (x0, &opts.cable) {
+        (HybridState::Taut(s), _) => s.check_manifold(crate::state::MANIFOLD_TOL),
+        (HybridState::Slack(s), Cable::Hybrid(_)) => crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL),
+        (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
+    };
+    if let Err(e) = check {
         return Err(fail(e, SimRecord::default()));
     }
     ctrl.set_hold(Some(opts.dt));
@@ -163,22 +201,44 @@ pub fn simulate(
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
-        let (f, m) = match ctrl.compute(t, &x) {
+        let (f, m) = match ctrl.compute(t, &x.taut_view(p)) {
             Ok(u) => u,
             Err(e) => return Err(fail(e, rec)),
         };
+        if let Cable::Hybrid(o) = &opts.cable {
+            // The guards at the control sample itself: a new held input that makes the
+            // tension negative slackens the cable at that instant.
+            let events = &mut rec.events;
+            x = match advance(p, &x, f, &m, t, 0.0, o, &mut |e| events.push(e)) {
+                Ok(y) => y,
+                Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
+            };
+        }
         if k % opts.record_every == 0 || k == n {
-            let tension = taut_derivative(p, &x, f, &m).1;
-            rec.push(t, &x, f, &m, tension, ctrl.desired_load_position(t));
+            rec.push(t, &x, f, &m, x.tension(p, f, &m), ctrl.desired_load_position(t));
         }
         if k == n {
             break;
         }
         let h = if k + 1 == n { opts.duration - t } else { opts.dt };
-        let next = step_taut(p, &x, f, &m, h);
-        if !next.is_finite() || next.x_l.norm() > opts.envelope {
-            let reason = if next.is_finite() {
-                format!("|x_L| = {:.3e} m left the envelope {:.0e} m", next.x_l.norm(), opts.envelope)
+        let next = match (&opts.cable, &x) {
+            (Cable::Taut, HybridState::Taut(s)) => HybridState::Taut(step_taut(p, s, f, &m, h)),
+            (Cable::Hybrid(o), _) => {
+                let events = &mut rec.events;
+                match advance(p, &x, f, &m, t, h, o, &mut |e| events.push(e)) {
+                    Ok(y) => y,
+                    Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
+                }
+            }
+            (Cable::Taut, HybridState::Slack(_)) => {
+                return Err(fail(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid"), rec))
+            }
+        };
+        let x_l = next.load_position();
+        let finite = next.to_array().iter().all(|v| v.is_finite());
+        if !finite || x_l.norm() > opts.envelope {
+            let reason = if finite {
+                format!("|x_L| = {:.3e} m left the envelope {:.0e} m", x_l.norm(), opts.envelope)
             } else {
                 "the state became non-finite".to_string()
             };
@@ -197,7 +257,7 @@ pub fn simulate(
 pub fn simulate_many<C: Controller + Send>(
     plants: &[Params],
     ctrls: &mut [C],
-    x0: &[TautState],
+    x0: &[HybridState],
     opts: &SimOptions,
     threads: Option<usize>,
 ) -> Result<Vec<std::result::Result<SimRecord, SimFailure>>> {
@@ -216,7 +276,7 @@ pub fn simulate_many<C: Controller + Send>(
             .map(|(i, c)| {
                 let p = &plants[if plants.len() == 1 { 0 } else { i }];
                 let x = &x0[if x0.len() == 1 { 0 } else { i }];
-                simulate(p, c, x, opts)
+                simulate_from(p, c, x, opts)
             })
             .collect()
     })

@@ -4,6 +4,7 @@
 mod control;
 mod convert;
 mod errors;
+mod hybrid;
 mod params;
 mod sim;
 
@@ -333,6 +334,7 @@ fn exact_controller(
 #[pymodule]
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<PyParams>()?;
+    hybrid::register(m)?;
     m.add("STATE_DIM", STATE_DIM)?;
     m.add("MANIFOLD_TOL", crate::state::MANIFOLD_TOL)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;

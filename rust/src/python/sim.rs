@@ -5,7 +5,8 @@ use super::convert::float;
 use super::params::PyParams;
 use crate::control::Controller;
 use crate::error::{Error, Result};
-use crate::sim::{simulate as run, SimOptions, SimRecord};
+use crate::dynamics::hybrid::HybridState;
+use crate::sim::{simulate_from as run, SimOptions, SimRecord};
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
@@ -44,6 +45,24 @@ impl Controller for PyCallbackController {
     }
 }
 
+fn events_list<'py>(py: Python<'py>, events: &[crate::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
+    let items: Vec<(f64, &'static str, f64)> = events.iter().map(|e| (e.time, e.kind.name(), e.impulse)).collect();
+    pyo3::types::PyList::new(py, items)
+}
+
+/// The cable model from the Python arguments.
+pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<crate::sim::Cable> {
+    match cable {
+        "taut" => Ok(crate::sim::Cable::Taut),
+        "hybrid" => {
+            let o = crate::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
+            o.validate()?;
+            Ok(crate::sim::Cable::Hybrid(o))
+        }
+        other => Err(Error::invalid("cable", format!("'{other}'"), "'taut' or 'hybrid'").into()),
+    }
+}
+
 fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
@@ -54,15 +73,15 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     d.set_item("tension", PyArray1::from_vec(py, rec.tension))?;
     d.set_item("desired", PyArray1::from_vec(py, rec.desired).reshape([n, 3])?)?;
     d.set_item("load_error", PyArray1::from_vec(py, rec.load_error))?;
-    d.set_item("mode", PyArray1::from_vec(py, vec![0i8; n]))?;
-    d.set_item("events", pyo3::types::PyList::empty(py))?;
+    d.set_item("mode", PyArray1::from_vec(py, rec.mode))?;
+    d.set_item("events", events_list(py, &rec.events)?)?;
     Ok(d)
 }
 
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
 /// `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
 #[pyfunction]
-#[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4))]
+#[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4, cable="taut", initial_mode="taut", restitution=0.0))]
 pub fn simulate<'py>(
     py: Python<'py>,
     p: &Bound<'py, PyParams>,
@@ -72,13 +91,28 @@ pub fn simulate<'py>(
     initial_state: &Bound<'py, PyAny>,
     record_every: i64,
     envelope: f64,
+    cable: &str,
+    initial_mode: &str,
+    restitution: f64,
 ) -> PyResult<(Bound<'py, PyDict>, Option<(String, f64, usize)>)> {
     if record_every < 1 {
         return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
     }
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope };
+    let cable = cable_arg(cable, restitution)?;
+    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable };
     opts.steps()?;
-    let x0 = read_taut_state(initial_state).map_err(|e| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}")))?;
+    let initial_err = |e: PyErr| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}"));
+    let x0 = match initial_mode {
+        "taut" => HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?),
+        "slack" => {
+            let a = super::convert::array(initial_state, "initial_state")?;
+            if a.shape != [STATE_DIM] {
+                return Err(pyo3::exceptions::PyValueError::new_err(format!("initial_state must have shape (24,), got shape {}", super::convert::shape_str(&a.shape))));
+            }
+            HybridState::Slack(crate::state::SlackState::from_slice(&a.data())?)
+        }
+        other => return Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
+    };
     let plant = p.get().inner;
 
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
@@ -126,7 +160,7 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 /// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
 /// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
 #[pyfunction]
-#[pyo3(signature = (params, controllers, initial_states, duration, dt, record_every=1, envelope=1e4, threads=None))]
+#[pyo3(signature = (params, controllers, initial_states, duration, dt, record_every=1, envelope=1e4, threads=None, cable="taut", restitution=0.0))]
 pub fn simulate_many<'py>(
     py: Python<'py>,
     params: &Bound<'py, PyAny>,
@@ -137,25 +171,28 @@ pub fn simulate_many<'py>(
     record_every: i64,
     envelope: f64,
     threads: Option<usize>,
+    cable: &str,
+    restitution: f64,
 ) -> PyResult<Bound<'py, PyDict>> {
     use super::convert::{array, shape_str};
     use pyo3::exceptions::{PyTypeError, PyValueError};
     if record_every < 1 {
         return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
     }
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope };
+    let cable = cable_arg(cable, restitution)?;
+    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable };
     opts.steps()?;
     let plants: Vec<crate::params::Params> = one_or_many(params)?
         .iter()
         .map(|p| p.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them")))
         .collect::<PyResult<_>>()?;
     let a = array(initial_states, "initial_states")?;
-    let x0: Vec<TautState> = match a.shape.as_slice() {
-        [STATE_DIM] => vec![read_taut_state(initial_states)?],
+    let x0: Vec<HybridState> = match a.shape.as_slice() {
+        [STATE_DIM] => vec![HybridState::Taut(read_taut_state(initial_states)?)],
         [_, STATE_DIM] => {
             let d = a.data();
             (0..a.shape[0])
-                .map(|i| crate::batch::read_state(&d, i, true).map_err(|e| PyValueError::new_err(format!("initial_states: {e}"))))
+                .map(|i| crate::batch::read_state(&d, i, true).map(HybridState::Taut).map_err(|e| PyValueError::new_err(format!("initial_states: {e}"))))
                 .collect::<PyResult<_>>()?
         }
         s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
@@ -194,6 +231,8 @@ pub fn simulate_many<'py>(
     let mut tension = vec![f64::NAN; n * m];
     let mut desired = vec![f64::NAN; n * m * 3];
     let mut load_error = vec![f64::NAN; n * m];
+    let mut mode = vec![0u8; n * m];
+    let mut events: Vec<Bound<'py, pyo3::types::PyList>> = Vec::with_capacity(n);
     let mut final_mean = vec![f64::NAN; n];
     let mut final_std = vec![f64::NAN; n];
     let mut diverged = vec![false; n];
@@ -226,6 +265,8 @@ pub fn simulate_many<'py>(
         tension[i * m..i * m + k].copy_from_slice(&rec.tension);
         desired[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.desired);
         load_error[i * m..i * m + k].copy_from_slice(&rec.load_error);
+        mode[i * m..i * m + k].copy_from_slice(&rec.mode);
+        events.push(events_list(py, &rec.events)?);
     }
     let d = PyDict::new(py);
     d.set_item("t", PyArray1::from_vec(py, t))?;
@@ -235,7 +276,8 @@ pub fn simulate_many<'py>(
     d.set_item("tension", PyArray1::from_vec(py, tension).reshape([n, m])?)?;
     d.set_item("desired", PyArray1::from_vec(py, desired).reshape([n, m, 3])?)?;
     d.set_item("load_error", PyArray1::from_vec(py, load_error).reshape([n, m])?)?;
-    d.set_item("mode", PyArray1::from_vec(py, vec![0i8; n * m]).reshape([n, m])?)?;
+    d.set_item("mode", PyArray1::from_vec(py, mode).reshape([n, m])?)?;
+    d.set_item("events", events)?;
     d.set_item("final_error", PyArray1::from_vec(py, final_mean))?;
     d.set_item("final_error_std", PyArray1::from_vec(py, final_std))?;
     d.set_item("diverged", PyArray1::from_vec(py, diverged))?;

@@ -1,0 +1,331 @@
+"""The slack cable and the hybrid switching (equations.md §3; paper eq. 12-14, Remark 2).
+
+Each test states the physics it checks: free flight conserves energy, the impact loses
+exactly (1 - e^2) v_rel^2 / (2 m_eff^-1) of kinetic energy and conserves linear and
+angular momentum, a load dropped inside the cable sphere snaps at the free-fall time,
+located event times converge with dt, and chattering cannot stall a run. Dynamics and
+maps run against both the Rust core and the NumPy reference (offsetquad.reference).
+"""
+
+import math
+import time
+
+import numpy as np
+import pytest
+
+import offsetquad as oq
+from offsetquad import reference as ref
+
+if not hasattr(oq._core, "hybrid_step"):
+    pytest.skip("the hybrid bindings are not registered in this build "
+                "(rust/src/python/mod.rs: hybrid::register)", allow_module_level=True)
+
+E3 = np.array([0.0, 0.0, 1.0])
+
+
+@pytest.fixture(params=["rust", "numpy"])
+def impl(request):
+    """The slack-cable functions of one implementation, with the same signatures."""
+    if request.param == "rust":
+        return oq
+    return ref
+
+
+def rotation(rng):
+    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
+    return Q * np.sign(np.linalg.det(Q))
+
+
+def random_params(rng):
+    Q = rotation(rng)
+    J = Q @ np.diag(rng.uniform(0.5e-3, 3e-3, 3)) @ Q.T
+    return oq.Params(quad_mass=rng.uniform(0.3, 2.0), load_mass=rng.uniform(0.05, 0.5),
+                     inertia=0.5 * (J + J.T), cable_length=rng.uniform(0.5, 2.0),
+                     offset=rng.normal(size=3) * 0.05, gravity=9.81)
+
+
+def random_taut(rng, rate=1.0):
+    q = rng.normal(size=3)
+    q /= np.linalg.norm(q)
+    omega = rng.normal(size=3) * rate
+    omega -= (omega @ q) * q
+    return ref.pack(rng.normal(size=3) + 3 * E3, rng.normal(size=3), q, omega,
+                    rotation(rng), rng.normal(size=3) * rate)
+
+
+def random_slack(rng):
+    return ref.pack(rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) + E3,
+                    rng.normal(size=3), rotation(rng), rng.normal(size=3))
+
+
+def suspension(p, xs):
+    _, _, x_Q, v_Q, R, Om = ref.unpack_slack(xs)
+    r = np.asarray(p.offset)
+    return x_Q + R @ r, v_Q + R @ np.cross(Om, r)
+
+
+def at_full_length(p, rng, separating=1.5):
+    """A slack state with |x_L - x_S| = L, separating at `separating` m/s, with spin."""
+    xs = np.asarray(oq.to_slack(p, random_taut(rng)))
+    x_S, v_S = suspension(p, xs)
+    q = (xs[0:3] - x_S) / np.linalg.norm(xs[0:3] - x_S)
+    xs[3:6] += separating * q + np.cross(q, rng.normal(size=3))
+    return xs
+
+
+def kinetic_and_potential(p, xs):
+    return oq.slack_energy(p, xs)
+
+
+def momenta(p, xs):
+    x_L, v_L, x_Q, v_Q, R, Om = ref.unpack_slack(xs)
+    mQ, mL = p.quad_mass, p.load_mass
+    com = (mQ * x_Q + mL * x_L) / (mQ + mL)
+    lin = mQ * v_Q + mL * v_L
+    ang = mQ * np.cross(x_Q - com, v_Q) + mL * np.cross(x_L - com, v_L) + R @ (p.inertia @ Om)
+    return lin, ang, com
+
+
+# ---------------------------------------------------------------------------------------
+# Parity with the independent NumPy reference
+# ---------------------------------------------------------------------------------------
+
+def test_slack_functions_match_the_numpy_reference_at_random_states():
+    """Rust and NumPy agree to 1e-12 (relative to the entry scale) on random inputs."""
+    rng = np.random.default_rng(7)
+    worst = 0.0
+    for _ in range(200):
+        p = random_params(rng)
+        xs, s = random_slack(rng), random_taut(rng)
+        f, M = rng.uniform(-5, 15), rng.normal(size=3) * 1e-2
+        e = rng.uniform(0, 1)
+        pairs = [
+            (oq.slack_derivative(p, xs, f, M), ref.slack_derivative(p, xs, f, M)),
+            (oq.to_slack(p, s), ref.to_slack(p, s)),
+            (oq.to_taut(p, xs), ref.to_taut(p, xs)),
+            (oq.impact(p, xs, restitution=e)[0], ref.impact(p, xs, restitution=e)[0]),
+            (np.array([oq.impact(p, xs, e)[1]]), np.array([ref.impact(p, xs, e)[1]])),
+        ]
+        for a, b in pairs:
+            worst = max(worst, np.max(np.abs(a - b)) / max(1.0, np.max(np.abs(b))))
+    print(f"worst relative difference Rust vs NumPy: {worst:.2e} (bound 1e-12)")
+    assert worst < 1e-12
+
+
+def test_batches_equal_single_calls():
+    rng = np.random.default_rng(3)
+    p = oq.Params.paper()
+    xs = np.stack([random_slack(rng) for _ in range(5)])
+    f, M = rng.uniform(0, 10, 5), rng.normal(size=(5, 3)) * 1e-2
+    d = oq.slack_derivative(p, xs, f, M)
+    after, P = oq.impact(p, xs, 0.3)
+    assert d.shape == (5, 24) and after.shape == (5, 24) and P.shape == (5,)
+    for i in range(5):
+        np.testing.assert_array_equal(d[i], oq.slack_derivative(p, xs[i], f[i], M[i]))
+        a1, p1 = oq.impact(p, xs[i], 0.3)
+        np.testing.assert_array_equal(after[i], a1)
+        assert P[i] == p1
+    np.testing.assert_array_equal(oq.to_taut(p, xs)[2], oq.to_taut(p, xs[2]))
+
+
+# ---------------------------------------------------------------------------------------
+# Physics of the maps and the slack flight, for both implementations
+# ---------------------------------------------------------------------------------------
+
+def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
+    rng = np.random.default_rng(11)
+    p = random_params(rng)
+    for _ in range(20):
+        s = random_taut(rng)
+        back = impl.to_taut(p, impl.to_slack(p, s))
+        err = np.max(np.abs(back - s))
+        assert err < 1e-13, f"|to_taut(to_slack(s)) - s| = {err:.1e}"
+
+
+def test_to_taut_keeps_only_the_perpendicular_relative_velocity(impl):
+    """omega = q x (v_L - v_S)/L: a radial relative velocity leaves q and omega unchanged
+    (v_L itself is copied; the taut state then implies a different v_Q)."""
+    rng = np.random.default_rng(12)
+    p = oq.Params.paper()
+    xs = at_full_length(p, rng, separating=0.0)
+    x_S, _ = suspension(p, xs)
+    q = (xs[0:3] - x_S) / p.cable_length
+    pushed = xs.copy()
+    pushed[3:6] += 2.0 * q
+    np.testing.assert_allclose(impl.to_taut(p, pushed)[6:], impl.to_taut(p, xs)[6:], atol=1e-14)
+    np.testing.assert_array_equal(impl.to_taut(p, pushed)[3:6], pushed[3:6])
+
+
+def test_free_flight_conserves_energy(impl):
+    """f = M = 0: load and quadrotor in free fall, torque-free spin; RK4 dt = 1e-3, 2 s."""
+    rng = np.random.default_rng(5)
+    p = oq.Params.paper()
+    xs = random_slack(rng)
+    e0 = oq.slack_energy(p, xs)
+    h = 1e-3
+    for _ in range(2000):
+        k1 = impl.slack_derivative(p, xs, 0.0, np.zeros(3))
+        k2 = impl.slack_derivative(p, xs + 0.5 * h * k1, 0.0, np.zeros(3))
+        k3 = impl.slack_derivative(p, xs + 0.5 * h * k2, 0.0, np.zeros(3))
+        k4 = impl.slack_derivative(p, xs + h * k3, 0.0, np.zeros(3))
+        xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        xs[12:21] = ref.nearest_rotation(xs[12:21].reshape(3, 3)).reshape(9)
+    drift = abs(oq.slack_energy(p, xs) - e0) / abs(e0)
+    print(f"relative energy drift over 2 s of free flight: {drift:.1e}")
+    assert drift < 1e-10
+
+
+def test_rust_slack_step_conserves_energy():
+    rng = np.random.default_rng(6)
+    p = oq.Params.paper()
+    xs = random_slack(rng)
+    e0 = oq.slack_energy(p, xs)
+    for _ in range(2000):
+        xs = oq.step_slack(p, xs, 0.0, np.zeros(3), 1e-3)
+    assert abs(oq.slack_energy(p, xs) - e0) / abs(e0) < 1e-10
+
+
+@pytest.mark.parametrize("e", [0.0, 0.25, 0.5, 1.0])
+def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
+    """dE = -(1 - e^2) v_rel^2 / (2 (1/m_L + 1/m_Q + c^T J^-1 c)), c = r x q_b; linear
+    momentum and angular momentum about the centre of mass are unchanged."""
+    rng = np.random.default_rng(int(100 * e) + 1)
+    for _ in range(10):
+        p = random_params(rng)
+        xs = at_full_length(p, rng)
+        x_S, v_S = suspension(p, xs)
+        q = (xs[0:3] - x_S) / np.linalg.norm(xs[0:3] - x_S)
+        R = xs[12:21].reshape(3, 3)
+        c = np.cross(p.offset, R.T @ q)
+        m_inv = 1 / p.load_mass + 1 / p.quad_mass + c @ np.linalg.solve(p.inertia, c)
+        v_rel = q @ (xs[3:6] - v_S)
+        after, P = impl.impact(p, xs, restitution=e)
+        drop = oq.slack_energy(p, xs) - oq.slack_energy(p, after)
+        want = (1 - e * e) * v_rel ** 2 / (2 * m_inv)
+        assert drop == pytest.approx(want, abs=1e-13), f"drop {drop} vs closed form {want}"
+        assert P == pytest.approx((1 + e) * v_rel / m_inv, rel=1e-14)
+        lin0, ang0, com = momenta(p, xs)
+        lin1, ang1, _ = momenta(p, after)
+        assert np.max(np.abs(lin1 - lin0)) < 1e-14
+        # About the same (pre-impact) centre of mass: positions do not jump.
+        x_L, v_L, x_Q, v_Q, R1, Om = ref.unpack_slack(after)
+        ang1 = (p.quad_mass * np.cross(x_Q - com, v_Q) + p.load_mass * np.cross(x_L - com, v_L)
+                + R1 @ (p.inertia @ Om))
+        assert np.max(np.abs(ang1 - ang0)) < 1e-14, f"angular momentum change {ang1 - ang0}"
+        # The separating speed becomes -e v_rel.
+        _, v_S1 = suspension(p, after)
+        assert q @ (after[3:6] - v_S1) == pytest.approx(-e * v_rel, abs=1e-13)
+
+
+# ---------------------------------------------------------------------------------------
+# Hybrid switching (Rust core)
+# ---------------------------------------------------------------------------------------
+
+def hanging_inside(p, d):
+    """Quadrotor level at rest at (0, 0, 2); the load at rest d straight below S."""
+    x_Q = np.array([0.0, 0.0, 2.0])
+    x_S = x_Q + np.asarray(p.offset)
+    return ref.pack(x_S - d * E3, np.zeros(3), x_Q, np.zeros(3), np.eye(3), np.zeros(3))
+
+
+def run(p, x, mode, thrust, moment, dt, duration, **opts):
+    events = []
+    n = int(round(duration / dt))
+    for k in range(n):
+        x, mode, ev = oq.hybrid_step(p, x, mode, thrust, moment, dt, t=k * dt, **opts)
+        events += ev
+    return x, mode, events
+
+
+def test_a_dropped_load_snaps_at_the_free_fall_time():
+    """Quadrotor held by f = m_Q g, load released at rest d < L below S: the cable snaps
+    after a free fall of L - d, at t* = sqrt(2 (L - d)/g)."""
+    p = oq.Params.paper()
+    d = 0.3
+    t_star = math.sqrt(2 * (p.cable_length - d) / p.gravity)
+    x, mode, ev = run(p, hanging_inside(p, d), "slack", p.quad_mass * p.gravity, np.zeros(3),
+                      1e-3, 0.5)
+    err = abs(ev[0][0] - t_star)
+    print(f"snap at {ev[0][0]:.12f} s, closed form {t_star:.12f} s, error {err:.1e} s")
+    assert ev[0][1] == "taut" and err < 1e-9
+    assert mode == "taut" and len(ev) == 1
+
+
+def test_event_times_converge_as_dt_shrinks():
+    """A spinning, thrusting quadrotor: the located snap time converges at RK4's order."""
+    p = oq.Params.paper()
+    xs = hanging_inside(p, 0.5)
+    xs[12:21] = ref.nearest_rotation(np.array([[1, 0, 0], [0, 0.9553, -0.2955],
+                                               [0, 0.2955, 0.9553]])).reshape(9)
+    xs[21:24] = (2.0, -1.0, 3.0)
+    f, M = 1.3 * p.quad_mass * p.gravity, np.array([1e-3, 0.0, -5e-4])
+
+    def first(dt):
+        x, mode = xs, "slack"
+        for k in range(int(1.0 / dt)):
+            x, mode, ev = oq.hybrid_step(p, x, mode, f, M, dt, t=k * dt, event_tol=1e-13)
+            if ev:
+                return ev[0][0]
+        raise AssertionError("no event")
+
+    t_ref = first(1e-3 / 32)
+    errs = [abs(first(dt) - t_ref) for dt in (16e-3, 8e-3, 4e-3)]
+    print("event-time errors for dt = 16, 8, 4 ms:", ", ".join(f"{e:.1e}" for e in errs))
+    assert errs[0] / errs[1] > 8 and errs[1] / errs[2] > 8
+
+
+def test_a_negative_tension_input_slackens_the_cable_at_once():
+    p = oq.Params.paper()
+    x, mode, ev = oq.hybrid_step(p, oq.hover_state(p), "taut", -1.0, np.zeros(3), 1e-3, t=2.0)
+    assert mode == "slack" and ev == [(2.0, "slack", 0.0)]
+
+
+def test_a_bouncing_load_finishes_in_bounded_time():
+    """Zeno: with e = 0.8 the impacts v, e v, e^2 v, ... accumulate at a finite time; the
+    rule 'rebounds below contact_speed are inelastic' ends the cascade in taut contact."""
+    p = oq.Params.paper().replace(offset=(0.0, 0.0, -0.05))
+    start = time.perf_counter()
+    x, mode, ev = run(p, hanging_inside(p, 0.6), "slack", 1.5 * p.quad_mass * p.gravity,
+                      np.zeros(3), 1e-3, 3.0, restitution=0.8)
+    wall = time.perf_counter() - start
+    impacts = [e for e in ev if e[1] == "taut"]
+    print(f"{len(impacts)} impacts, contact at {impacts[-1][0]:.6f} s, wall {wall:.2f} s")
+    assert mode == "taut" and 20 < len(impacts) < 60
+    assert all(a[1] != b[1] for a, b in zip(ev, ev[1:])), "events must alternate"
+    assert wall < 30
+
+
+def test_a_freely_falling_taut_system_does_not_chatter():
+    """f = M = 0 from hover: the tension stays 0 up to rounding; hysteresis holds it taut."""
+    p = oq.Params.paper()
+    _, mode, ev = run(p, oq.hover_state(p), "taut", 0.0, np.zeros(3), 1e-3, 0.5)
+    assert mode == "taut" and ev == []
+
+
+# ---------------------------------------------------------------------------------------
+# Argument checks
+# ---------------------------------------------------------------------------------------
+
+def test_bad_arguments_raise_value_errors_that_name_them():
+    p = oq.Params.paper()
+    xs = oq.to_slack(p, oq.hover_state(p))
+    with pytest.raises(ValueError, match=r"restitution must be in \[0, 1\].*got 1.5"):
+        oq.impact(p, xs, restitution=1.5)
+    with pytest.raises(ValueError, match=r"xs must have shape \(24,\) or \(N, 24\)"):
+        oq.slack_derivative(p, np.zeros(23), 1.0, np.zeros(3))
+    bad = xs.copy()
+    bad[12] = 2.0
+    with pytest.raises(ValueError, match=r"R \(state\[12:21\]\)"):
+        oq.to_taut(p, bad)
+    on_s = xs.copy()
+    on_s[0:3] = suspension(p, xs)[0]
+    with pytest.raises(ValueError, match="x_L - x_S"):
+        oq.to_taut(p, on_s)
+    with pytest.raises(ValueError, match="mode must be 'taut' or 'slack'"):
+        oq.hybrid_step(p, xs, "loose", 1.0, np.zeros(3), 1e-3)
+    with pytest.raises(ValueError, match="dt must be"):
+        oq.hybrid_step(p, xs, "slack", 1.0, np.zeros(3), -1.0)
+    nan = xs.copy()
+    nan[4] = np.nan
+    with pytest.raises(ValueError, match=r"state\[4\]"):
+        oq.slack_derivative(p, nan, 1.0, np.zeros(3))

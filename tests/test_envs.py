@@ -9,7 +9,7 @@ import warnings
 import numpy as np
 import pytest
 
-gym = pytest.importorskip("gymnasium")
+import gymnasium as gym  # noqa: E402  (a declared test extra)
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import offsetquad as oq  # noqa: E402

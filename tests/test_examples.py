@@ -20,8 +20,6 @@ def test_every_example_is_tested():
 
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_example_runs(script, tmp_path):
-    if script == "gym_rollout.py":
-        pytest.importorskip("gymnasium")
     args = [sys.executable, os.path.join(EXAMPLES, script), "--quick"]
     if script == "scenario_run.py":
         args += ["--out", str(tmp_path)]

@@ -16,10 +16,6 @@ import pytest
 import offsetquad as oq
 from offsetquad import reference as ref
 
-if not hasattr(oq._core, "hybrid_step"):
-    pytest.skip("the hybrid bindings are not registered in this build "
-                "(rust/src/python/mod.rs: hybrid::register)", allow_module_level=True)
-
 E3 = np.array([0.0, 0.0, 1.0])
 
 

@@ -309,7 +309,7 @@ def test_step_3_gives_the_designed_load_attitude_closed_loop(seed):
 def test_jets_match_symbolic_taylor_coefficients():
     """Jet arithmetic (Cauchy products, a^alpha, normalisation, derivative) against sympy's
     series of v(t)/|v(t)| for v = (cos t, 2 sin t, 1 + t^2) at t = 0.3."""
-    sp = pytest.importorskip("sympy")
+    import sympy as sp
     t = sp.symbols("t")
     t0, K = 0.3, 4
     v = sp.Matrix([sp.cos(t), 2 * sp.sin(t), 1 + t**2])

@@ -34,7 +34,6 @@ def test_every_public_native_name_is_in_the_stub():
 
 
 def test_stubtest_passes(tmp_path):
-    pytest.importorskip("mypy")
     proc = subprocess.run(
         [sys.executable, "-m", "mypy.stubtest", "offsetquad._core",
          "--mypy-config-file", os.devnull],

@@ -1,0 +1,88 @@
+//! Criterion benches of the batch paths: `batch::step_many_params` at N = 1000 on one and
+//! two threads, and `sim::simulate_many`. Run: `cargo bench --bench batch`.
+//!
+//! `with_threads(Some(k), ..)` builds a rayon pool of k threads per call (that is what the
+//! Python `Batch(threads=k).step` does at every step), so each thread count is measured
+//! twice: the pool built per call, and one pool built once with every iteration inside it.
+use criterion::{criterion_group, criterion_main, Criterion, Throughput};
+use nalgebra::Vector3;
+use offsetquad::batch::{step_many_params, with_threads, Inputs};
+use offsetquad::control::{Gains, GeometricController};
+use offsetquad::dynamics::hybrid::HybridState;
+use offsetquad::math::rot_x;
+use offsetquad::sim::{simulate_many, SimOptions};
+use offsetquad::trajectory::{Circle, Trajectory};
+use offsetquad::{Params, TautState, STATE_DIM};
+use std::hint::black_box;
+use std::sync::Arc;
+
+const N: usize = 1000;
+
+fn states(n: usize) -> Vec<f64> {
+    let mut out = vec![0.0; n * STATE_DIM];
+    for i in 0..n {
+        let mut s = TautState::paper_initial();
+        s.rot = rot_x(0.001 * i as f64);
+        s.big_omega = Vector3::new(0.1, -0.0002 * i as f64, 0.3);
+        s.write_to(&mut out[i * STATE_DIM..]);
+    }
+    out
+}
+
+fn bench_step(c: &mut Criterion) {
+    let params = vec![Params::paper()];
+    let x = states(N);
+    let thrust: Vec<f64> = (0..N).map(|i| 5.7 + 1e-4 * i as f64).collect();
+    let moment = [1e-3, -2e-3, 0.0];
+    let mut out = vec![0.0; N * STATE_DIM];
+    let mut g = c.benchmark_group("step_many_params_1000");
+    g.throughput(Throughput::Elements(N as u64));
+    g.bench_function("serial", |b| {
+        b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false).unwrap())
+    });
+    for k in [1usize, 2] {
+        g.bench_function(format!("threads_{k}_pool_per_call"), |b| {
+            b.iter(|| {
+                with_threads(Some(k), || {
+                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true)
+                })
+                .unwrap()
+                .unwrap()
+            })
+        });
+        g.bench_function(format!("threads_{k}_pool_once"), |b| {
+            with_threads(Some(k), || {
+                b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true).unwrap())
+            })
+            .unwrap()
+        });
+    }
+    g.finish();
+}
+
+fn bench_simulate_many(c: &mut Criterion) {
+    let p = Params::paper();
+    let n = 8;
+    let opts = SimOptions { duration: 4.0, record_every: 100, ..SimOptions::default() };
+    let x0 = vec![HybridState::Taut(TautState::paper_initial())];
+    let protos: Vec<GeometricController> = (0..n)
+        .map(|i| {
+            let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.05 * i as f64));
+            GeometricController::paper(p, traj, Gains::default()).unwrap()
+        })
+        .collect();
+    let mut g = c.benchmark_group("simulate_many_8x4s");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((n * 4000) as u64));
+    for k in [1usize, 2] {
+        // The controllers keep their tables between iterations: the closed loops only.
+        let mut ctrls = protos.clone();
+        g.bench_function(format!("threads_{k}"), |b| {
+            b.iter(|| simulate_many(&[p], &mut ctrls, &x0, &opts, Some(k)).unwrap().len())
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_simulate_many);
+criterion_main!(benches);

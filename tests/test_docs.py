@@ -1,0 +1,26 @@
+"""The documentation site (mkdocs-material) builds without warnings from the README, the
+spec, the API reference (docstrings and the native stub) and the reproduced figures."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+
+def test_docs_site_builds_strictly_with_readme_api_and_figures(tmp_path):
+    env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
+    proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path)],
+                          cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    index = (tmp_path / "index.html").read_text()
+    assert "pip install . &amp;&amp; offsetquad reproduce" in index or "offsetquad reproduce" in index
+    api = (tmp_path / "api" / "offsetquad" / "index.html").read_text()
+    assert "simulate_many" in api and "Params" in api
+    core = (tmp_path / "api" / "core" / "index.html").read_text()
+    assert "OffsetController" in core and "tension" in core
+    figures = (tmp_path / "figures" / "index.html").read_text()
+    for name in ("fig3_snapshots.png", "fig4_top_view.png", "fig5_final_error.png", "rigid_vs_hybrid.png"):
+        assert name in figures and (tmp_path / "figures" / name).stat().st_size > 10_000

@@ -1,31 +1,51 @@
 //! Conversion of Python arguments: array-likes to flat `f64` buffers, checked once.
 
-use numpy::{AllowTypeChange, PyArrayLikeDyn, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use std::borrow::Cow;
 
 /// A float64 array argument and its shape. [`Arr::data`] borrows the entries when the
 /// array is C-contiguous float64 (zero-copy) and copies them in row-major order otherwise.
+/// Small float64 arrays (a single state, a moment) are copied at once, which is cheaper
+/// than NumPy's borrow tracking.
 pub struct Arr<'py> {
-    a: PyArrayLikeDyn<'py, f64, AllowTypeChange>,
+    inner: ArrInner<'py>,
     pub shape: Vec<usize>,
 }
+
+enum ArrInner<'py> {
+    Borrowed(PyArrayLikeDyn<'py, f64, AllowTypeChange>),
+    Small(Vec<f64>),
+}
+
+/// Arrays up to this many entries take the copying fast path.
+const SMALL: usize = 64;
 
 impl Arr<'_> {
     /// The entries, row-major.
     pub fn data(&self) -> Cow<'_, [f64]> {
-        // `as_slice` also accepts Fortran-ordered arrays (in memory order), so borrow only
-        // C-contiguous ones and copy the rest in logical row-major order.
-        match self.a.as_slice() {
-            Ok(s) if self.a.is_c_contiguous() => Cow::Borrowed(s),
-            _ => Cow::Owned(self.a.as_array().iter().copied().collect()),
+        match &self.inner {
+            ArrInner::Small(v) => Cow::Borrowed(v),
+            // `as_slice` also accepts Fortran-ordered arrays (in memory order), so borrow
+            // only C-contiguous ones and copy the rest in logical row-major order.
+            ArrInner::Borrowed(a) => match a.as_slice() {
+                Ok(s) if a.is_c_contiguous() => Cow::Borrowed(s),
+                _ => Cow::Owned(a.as_array().iter().copied().collect()),
+            },
         }
     }
 }
 
 /// Reads `obj` as a float64 array (converting lists and other dtypes), named `name` in errors.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
+    if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if a.len() <= SMALL && a.is_c_contiguous() {
+            if let Ok(v) = a.to_vec() {
+                return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Small(v) });
+            }
+        }
+    }
     let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         PyTypeError::new_err(format!(
             "{name} must be an array of real numbers, got {}",
@@ -33,7 +53,7 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
         ))
     })?;
     let shape = a.shape().to_vec();
-    Ok(Arr { a, shape })
+    Ok(Arr { inner: ArrInner::Borrowed(a), shape })
 }
 
 /// Reads a length-3 vector (tuple, list or array).

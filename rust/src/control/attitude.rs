@@ -78,7 +78,7 @@ impl Controller for LoadAttitudeController {
         let thrust = v.dot(&rot.column(2));
         let b3c = v / v.norm();
         let c = b3c.cross(&Vector3::x());
-        if !(c.norm() > 1e-9) {
+        if c.norm().is_nan() || c.norm() <= 1e-9 {
             return Err(Error::invalid("commanded thrust direction b3c", crate::params::fmt_vec(b3c.as_slice()), "not parallel to e1"));
         }
         let b1c = -b3c.cross(&c) / c.norm();

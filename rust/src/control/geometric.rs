@@ -264,7 +264,7 @@ impl GeometricController {
         let b1d = self.traj.yaw_direction(t);
         let c = b3c.cross(&b1d);
         let c_norm = c.norm();
-        if !(c_norm > 1e-9) {
+        if c_norm.is_nan() || c_norm <= 1e-9 {
             return Err(Error::invalid("commanded thrust direction b3c", crate::params::fmt_vec(b3c.as_slice()), "not parallel to the heading b1d"));
         }
         let b1c = -b3c.cross(&c) / c_norm;

@@ -15,6 +15,7 @@ from . import _core
 from ._core import (
     Circle,
     Controller,
+    Fourier,
     Gains,
     Hover,
     Lissajous,
@@ -47,6 +48,7 @@ from .params import Params
 from .sim import Event, SimResult, simulate
 from .state import STATE_TOL, StateParts, state, unpack
 from .reproduce import reproduce
+from .trajectories import SplineTrajectory, sampled_trajectory
 from .scenario import Scenario, ScenarioError, load_result, save_result
 from . import sweep
 
@@ -56,7 +58,7 @@ __all__ = [
     "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "Batch", "ManyResult", "simulate_many", "reproduce", "Scenario", "ScenarioError",
-    "load_result", "save_result", "sweep",
+    "load_result", "save_result", "sweep", "Fourier", "SplineTrajectory", "sampled_trajectory",
     "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",

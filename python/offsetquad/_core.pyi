@@ -32,6 +32,7 @@ _TrajectoryLike = Union["Trajectory", _HasDerivatives, Callable[[float], ArrayLi
 _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple[float, ArrayLike]]]
 
 __all__ = [
+    "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
     "Params", "STATE_DIM", "MANIFOLD_TOL", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
@@ -443,3 +444,15 @@ def hybrid_step(p: Params, x: ArrayLike, mode: str, thrust: float, moment: Array
     located taut <-> slack switches, the impact map, the Zeno rule. ``x`` is a ``(24,)``
     state in the layout of ``mode`` ("taut" or "slack"). Returns ``(x_new, mode_new,
     events)``, ``events`` a list of ``(time, kind, impulse)``."""
+
+
+@final
+class Fourier(Trajectory):
+    """A periodic trajectory from its Fourier series (world frame, m; period in s):
+    ``x = mean + sum_k cos[k-1] cos(k w t) + sin[k-1] sin(k w t)``, ``w = 2 pi / period``.
+    Exact derivatives; works with ``variant="exact"``. See ``offsetquad.sampled_trajectory``."""
+
+    def __new__(cls, period: float, mean: ArrayLike, cos: ArrayLike, sin: ArrayLike) -> Fourier: ...
+    @property
+    def harmonics(self) -> int:
+        """Number of harmonics K."""

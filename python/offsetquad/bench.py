@@ -68,17 +68,18 @@ class Plan:
     loop_max_n: int             # largest N a per-system Python loop is measured at
     durations: Tuple[float, ...]  # simulated seconds of the cost-vs-duration curve
     budget_s: float             # an alternative's run longer than this is extrapolated
-    prefix_s: float             # simulated seconds timed for an extrapolated run
+    prefix_s: float             # simulated seconds of the probe that estimates a run's cost
+    prefix_wall_s: float        # wall time of the prefix timed for an extrapolated run
     sweep_rounds: int
 
 
 FULL = Plan("full", rounds=7, sample_s=0.05, run_s=40.0, sweep_freqs=FIG5_FREQS,
             batch_ns=(1, 3, 10, 30, 100, 300, 1000, 3000, 10000), loop_max_n=100,
-            durations=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0), budget_s=8.0, prefix_s=1.0,
-            sweep_rounds=3)
+            durations=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0), budget_s=5.0, prefix_s=0.05,
+            prefix_wall_s=0.5, sweep_rounds=3)
 QUICK = Plan("quick", rounds=3, sample_s=0.003, run_s=0.5, sweep_freqs=(0.0, 0.3),
              batch_ns=(1, 10, 100), loop_max_n=10, durations=(0.05, 0.1, 0.2),
-             budget_s=0.05, prefix_s=0.01, sweep_rounds=1)
+             budget_s=0.05, prefix_s=0.01, prefix_wall_s=0.0, sweep_rounds=1)
 
 
 # ---------------------------------------------------------------------------------------
@@ -516,11 +517,13 @@ def _run_cases(S: _Setup, duration: float, freq: float = F_MAIN, zero_offset: bo
 def _timed_runs(S: _Setup, plan: Plan, duration: float, freq: float = F_MAIN,
                 zero_offset: bool = False, rounds: Optional[int] = None,
                 keys: Optional[Sequence[str]] = None) -> Dict[str, Cell]:
-    """Whole runs, interleaved; an alternative whose run would exceed the budget is timed on
-    a prefix and extrapolated (its first call estimates the cost)."""
+    """Whole runs, interleaved. An alternative whose run would exceed ``plan.budget_s``
+    (estimated from a ``plan.prefix_s`` probe) is timed on the prefix of the same run
+    that takes about ``plan.prefix_wall_s`` and extrapolated linearly."""
     rounds = plan.rounds if rounds is None else rounds
     full = _run_cases(S, duration, freq, zero_offset)
-    probe = _run_cases(S, min(plan.prefix_s, duration), freq, zero_offset)
+    probe_d = min(plan.prefix_s, duration)
+    probe = _run_cases(S, probe_d, freq, zero_offset)
     cases, scale, how = {}, {}, {}
     for k, fn in full.items():
         if keys is not None and k not in keys:
@@ -528,13 +531,14 @@ def _timed_runs(S: _Setup, plan: Plan, duration: float, freq: float = F_MAIN,
         if k in ("oq", "oq0"):
             cases[k] = fn
             continue
-        t = _loop(probe[k], 1) * duration / min(plan.prefix_s, duration)
-        if t <= plan.budget_s:
+        est = _loop(probe[k], 1) * duration / probe_d
+        if est <= plan.budget_s:
             cases[k] = fn
-        else:
-            cases[k] = probe[k]
-            scale[k] = duration / min(plan.prefix_s, duration)
-            how[k] = f"{min(plan.prefix_s, duration):g} s of the run timed, x{scale[k]:g}"
+            continue
+        pre = min(duration, max(probe_d, round(duration * plan.prefix_wall_s / est / DT) * DT))
+        cases[k] = _run_cases(S, pre, freq, zero_offset)[k] if pre != probe_d else probe[k]
+        scale[k] = duration / pre
+        how[k] = f"first {pre:g} s of the run timed, x{scale[k]:.4g}"
     sub = dataclasses.replace(plan, sample_s=0.0)  # one run per sample
     cells = interleaved(cases, sub, rounds=rounds, scale=scale)
     for k, h in how.items():
@@ -587,8 +591,8 @@ def _row_sweep(S: _Setup, plan: Plan) -> Row:
                                 rounds=1, keys=(k,))
                 per_f.append(c[k].median)
             total += statistics.mean(per_f) * len(freqs) * (2 if k == "ud" else 1)
-        cells[k] = Cell(total, [total], extrapolated=f"{n_runs} runs, each from a "
-                        f"{min(plan.prefix_s, plan.run_s):g} s prefix at f = {freqs[0]:g} and {freqs[-1]:g} Hz")
+        cells[k] = Cell(total, [total], extrapolated=f"the sum of {n_runs} runs, each timed on a "
+                        f"prefix as in the run row, at f = {freqs[0]:g} and {freqs[-1]:g} Hz")
     return Row("sweep", f"Fig. 5 sweep ({len(freqs)} f x C_O, C_Z, {plan.run_s:g} s each)", cells,
                "offsetquad: one `simulate_many` call (every core, record_every=10); udaan has one "
                "controller (r = 0: C_O = C_Z), run 2 x per frequency")
@@ -694,7 +698,7 @@ def duration_curve(S: _Setup, plan: Plan) -> Dict[str, Dict[float, Cell]]:
     """Seconds of one closed-loop run against the simulated duration."""
     out: Dict[str, Dict[float, Cell]] = {}
     for d in plan.durations:
-        cells = _timed_runs(S, plan, d, rounds=3)
+        cells = _timed_runs(S, plan, d, rounds=2)
         for k, c in cells.items():
             out.setdefault(k, {})[d] = c
     return out
@@ -733,7 +737,8 @@ def python_targets(S: _Setup, plan: Plan) -> Dict[str, Cell]:
         "compute C_O (table)": tab,
         "total_mass (bare binding call)": lambda: p.total_mass,
     }
-    return interleaved(cases, plan)
+    return interleaved(cases, dataclasses.replace(plan, sample_s=plan.sample_s / 2),
+                       rounds=2 * plan.rounds + 1)
 
 
 def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
@@ -741,11 +746,15 @@ def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
     oq = S.oq
     x = _batch_states(S, n)
     b1, b2, ball = oq.Batch(S.p, x, threads=1), oq.Batch(S.p, x, threads=2), oq.Batch(S.p, x)
+    x1 = x[:1].copy()
+    s1, sall = oq.Batch(S.p, x1, threads=1), oq.Batch(S.p, x1)
     f, M = S.f, S.M
     cases = {"threads=1": lambda: b1.step(f, M, 1e-6), "threads=2": lambda: b2.step(f, M, 1e-6),
              "threads=None": lambda: ball.step(f, M, 1e-6),
-             "oq.step (N,24)": lambda: oq.step(S.p, x, f, M, DT)}
-    return interleaved(cases, dataclasses.replace(plan, rounds=max(plan.rounds, 9)))
+             "N=1, threads=1": lambda: s1.step(f, M, 1e-6),
+             "N=1, threads=None": lambda: sall.step(f, M, 1e-6)}
+    return interleaved(cases, dataclasses.replace(plan, sample_s=plan.sample_s / 2),
+                       rounds=2 * plan.rounds + 1)
 
 
 # ---------------------------------------------------------------------------------------
@@ -760,6 +769,10 @@ def _fmt_s(x: float) -> str:
             v = x / f
             return f"{v:.3g} {unit}" if v < 1000 else f"{v:.0f} {unit}"
     return f"{x:g} s"
+
+
+def _fmt_load(x) -> str:
+    return "?" if not x else "/".join(f"{v:.1f}" for v in x)
 
 
 def _fmt_ratio(r: Optional[float]) -> str:
@@ -868,21 +881,37 @@ class Report:
         return "\n".join(lines)
 
     def targets_table(self) -> str:
+        """The Python-side targets: median and best (minimum) of the interleaved rounds; the
+        best is the closest to the cost on an otherwise idle machine."""
         t, th = self.targets, self.threads
-        lines = ["| Python-side target | measured (median) | target | met |", "|---|---|---|---|"]
+        lines = ["| Python-side target | median | best round | target | met (median / best) |",
+                 "|---|---|---|---|---|"]
+        goals = {"step": 2e-6, "compute C_O": 2e-6, "compute C_Z": 2e-6, "compute C_O (table)": 2e-6}
         for name in ("step", "compute C_O", "compute C_Z", "compute C_O (table)", "derivative",
                      "total_mass (bare binding call)"):
-            if name in t:
-                goal = 2e-6 if name in ("step", "compute C_O", "compute C_Z", "compute C_O (table)") else None
-                met = "" if goal is None else ("yes" if t[name].median <= goal else "no")
-                lines.append(f"| `{name}` per Python call | {_fmt_s(t[name].median)} | "
-                             f"{'≤ 2 µs' if goal else '(context)'} | {met} |")
+            if name not in t:
+                continue
+            c, goal = t[name], goals.get(name)
+            met = "" if goal is None else "/".join("yes" if v <= goal else "no" for v in (c.median, min(c.samples)))
+            lines.append(f"| `{name}` per Python call | {_fmt_s(c.median)} | {_fmt_s(min(c.samples))} | "
+                         f"{'≤ 2 µs' if goal else '(context)'} | {met} |")
         if "threads=1" in th and "threads=2" in th:
             a, b = th["threads=1"].samples, th["threads=2"].samples
             sp = statistics.median(x / y for x, y in zip(a, b))
-            lines.append(f"| Batch.step N = 1000, threads 1 → 2 | {_fmt_s(th['threads=1'].median)} → "
-                         f"{_fmt_s(th['threads=2'].median)}: {sp:.2f}× | ≥ 1.8× | "
-                         f"{'yes' if sp >= 1.8 else 'no'} |")
+            best = min(a) / min(b)
+            n = 1000 if self.plan.name != "quick" else 100
+            lines.append(f"| Batch.step N = {n}, threads 1 → 2 | {_fmt_s(th['threads=1'].median)} → "
+                         f"{_fmt_s(th['threads=2'].median)}: {sp:.2f}× | {_fmt_s(min(a))} → "
+                         f"{_fmt_s(min(b))}: {best:.2f}× | ≥ 1.8× | "
+                         f"{'yes' if sp >= 1.8 else 'no'}/{'yes' if best >= 1.8 else 'no'} |")
+            if "threads=None" in th:
+                lines.append(f"| Batch.step N = {n}, threads=None (global pool, "
+                             f"{self.machine['nproc']} threads) | {_fmt_s(th['threads=None'].median)} | "
+                             f"{_fmt_s(min(th['threads=None'].samples))} | (context) | |")
+            if "N=1, threads=1" in th and "N=1, threads=None" in th:
+                d = th["N=1, threads=1"].median - th["N=1, threads=None"].median
+                lines.append(f"| pool built per call (`threads=k`): Batch.step N = 1, threads=1 minus "
+                             f"threads=None | {_fmt_s(d)} | | (context) | |")
         return "\n".join(lines)
 
     def markdown(self) -> str:
@@ -890,7 +919,8 @@ class Report:
         out = [f"plan: {self.plan.name}; {m['nproc']} CPUs, {m['cpu']}; Python {m['python']}, "
                f"NumPy {m['numpy']}, MuJoCo {m['mujoco']}, udaan {m['udaan']}; "
                f"OPENBLAS_CORETYPE={m['OPENBLAS_CORETYPE']}, OPENBLAS_L2_SIZE={m['OPENBLAS_L2_SIZE']}; "
-               f"load average at start {m.get('loadavg', '?')}", "",
+               f"load average (1, 5, 15 min) at start {_fmt_load(m.get('loadavg'))}, at the end "
+               f"{_fmt_load(m.get('loadavg_end'))}", "",
                "Time per unit of work, median of interleaved rounds; in brackets the median "
                "per-round ratio against offsetquad (udaan: against offsetquad with r = 0). "
                "`~`: extrapolated from a prefix of the same run (see notes).", "",
@@ -1018,6 +1048,10 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
     report = Report(plan, machine, rows, batch, durations, targets, threads, agreement,
                     S.unavailable)
     report.runtime_s = time.perf_counter() - t0
+    try:
+        report.machine["loadavg_end"] = os.getloadavg()
+    except OSError:  # pragma: no cover
+        pass
     if out:
         os.makedirs(out, exist_ok=True)
         if plots:

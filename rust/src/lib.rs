@@ -33,6 +33,7 @@ pub mod control;
 pub mod dynamics;
 pub mod exact;
 pub mod flatness;
+pub mod fourier;
 pub mod jet;
 pub mod trajectory;
 pub mod error;

@@ -320,6 +320,40 @@ impl PyLissajous {
     }
 }
 
+/// A periodic trajectory from its Fourier series: x = mean + Σ_k cos[k-1] cos(kωt) +
+/// sin[k-1] sin(kωt), ω = 2π/period (m, s). Exact derivatives; works with the exact variant.
+#[pyclass(frozen, extends = PyTrajectory, name = "Fourier", module = "offsetquad._core")]
+pub struct PyFourier {
+    harmonics: usize,
+    period: f64,
+}
+
+#[pymethods]
+impl PyFourier {
+    #[new]
+    #[pyo3(signature = (period, mean, cos, sin))]
+    fn new(period: f64, mean: &Bound<'_, PyAny>, cos: &Bound<'_, PyAny>, sin: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+        let rows = |obj: &Bound<'_, PyAny>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
+            let a = array(obj, name)?;
+            match a.shape.as_slice() {
+                [_, 3] | [0] => Ok(a.data().chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect()),
+                s => Err(PyValueError::new_err(format!("{name} must have shape (K, 3), got shape {}", shape_str(s)))),
+            }
+        };
+        let f = crate::fourier::Fourier::new(period, Vector3::from(vec3(mean, "mean")?), rows(cos, "cos")?, rows(sin, "sin")?)?;
+        let harmonics = f.harmonics();
+        Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(f) }).add_subclass(PyFourier { harmonics, period }))
+    }
+    /// Number of harmonics K.
+    #[getter]
+    fn harmonics(&self) -> usize {
+        self.harmonics
+    }
+    fn __repr__(&self) -> String {
+        format!("Fourier(period={}, harmonics={})", self.period, self.harmonics)
+    }
+}
+
 /// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
 /// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same.
 /// A Python exception inside is kept and re-raised once the Rust caller returns.

@@ -353,6 +353,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<control::PyCircle>()?;
     m.add_class::<control::PyHover>()?;
     m.add_class::<control::PyLissajous>()?;
+    m.add_class::<control::PyFourier>()?;
     m.add_class::<control::PyController>()?;
     m.add_class::<control::PyOffsetController>()?;
     m.add_class::<control::PyZeroOffsetController>()?;

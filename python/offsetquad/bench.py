@@ -837,6 +837,55 @@ def criterion_results(target_dir: Optional[str] = None) -> Dict[str, Dict[str, f
     return out
 
 
+#: The Rust-side targets: criterion bench id, what it is, target (s) or None.
+RUST_TARGETS = (
+    ("derivative", "one taut derivative", 0.25e-6),
+    ("rk4_step", "one RK4 step + projection (4 derivatives)", None),
+    ("controller_table", "one C_O call, feed-forward from the table", None),
+    ("closed_loop_step_table", "one closed-loop step as simulate runs it (table C_O + RK4)", 1e-6),
+    ("controller_paper", "one C_O call, flat map on the fly", None),
+    ("closed_loop_step", "one closed-loop step, flat map on the fly", None),
+    ("flat_map_offset", "flat map with the offset (7-10 fixed-point passes)", None),
+    ("flat_map_zero_offset", "flat map, r = 0 (one pass)", None),
+    ("trajectory_derivatives", "Circle: 7 derivatives", None),
+    ("exact_map_eval_with_derivatives", "exact flat map, one evaluation", None),
+    ("simulate_40s/fresh_controller", "40 s paper run, fresh controller (table built in the run)", None),
+    ("simulate_40s/table_reused", "40 s paper run, table reused, every step recorded", None),
+    ("simulate_40s/table_reused_record_every_1000", "40 s paper run, table reused, every 1000th step recorded", None),
+    ("step_many_params_1000/serial", "N = 1000 batch step, serial", None),
+    ("step_many_params_1000/threads_1_pool_per_call", "N = 1000, with_threads(Some(1)), pool built per call", None),
+    ("step_many_params_1000/threads_2_pool_per_call", "N = 1000, with_threads(Some(2)), pool built per call", None),
+    ("step_many_params_1000/threads_1_pool_once", "N = 1000, 1-thread pool built once", None),
+    ("step_many_params_1000/threads_2_pool_once", "N = 1000, 2-thread pool built once", None),
+    ("simulate_many_8x4s/threads_1", "simulate_many, 8 runs of 4 s, 1 thread", None),
+    ("simulate_many_8x4s/threads_2", "simulate_many, 8 runs of 4 s, 2 threads", None),
+)
+
+
+def criterion_table(results: Optional[Dict[str, Dict[str, float]]] = None) -> str:
+    """The criterion medians (with their 95 % interval) of :data:`RUST_TARGETS`, and the
+    1 → 2 thread speedups of the N = 1000 batch step."""
+    res = criterion_results() if results is None else results
+    if not res:
+        return "(no criterion results under target/criterion: run `cargo bench` first)"
+    lines = ["| criterion bench | what | median [95 % CI] | target | met |", "|---|---|---|---|---|"]
+    for key, what, goal in RUST_TARGETS:
+        if key not in res:
+            continue
+        r = res[key]
+        met = "" if goal is None else ("yes" if r["median"] <= goal else "no")
+        lines.append(f"| `{key}` | {what} | {_fmt_s(r['median'])} [{_fmt_s(r['lo'])}, {_fmt_s(r['hi'])}] | "
+                     f"{'≤ ' + _fmt_s(goal) if goal else ''} | {met} |")
+    for kind in ("pool_per_call", "pool_once"):
+        a = res.get(f"step_many_params_1000/threads_1_{kind}")
+        b = res.get(f"step_many_params_1000/threads_2_{kind}")
+        if a and b:
+            sp = a["median"] / b["median"]
+            lines.append(f"| 1 → 2 threads, N = 1000 ({kind.replace('_', ' ')}) | speedup | {sp:.2f}× | ≥ 1.8× | "
+                         f"{'yes' if sp >= 1.8 else 'no'} |")
+    return "\n".join(lines)
+
+
 @dataclasses.dataclass
 class Report:
     plan: Plan

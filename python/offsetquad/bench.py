@@ -320,10 +320,10 @@ def _row_derivative(S: _Setup, plan: Plan) -> Row:
         mj = S.mujoco
         model, data, ids, _, _ = S.mujoco_system(p)
 
-        def glue():
+        def glue():  # the derivative at a given (24,) state: to_mujoco runs mj_forward
             mjcf.apply_input(p, model, data, f, M)
-            mj.mj_forward(model, data)
-            return mjcf.from_mujoco(p, model, data)
+            mjcf.to_mujoco(p, model, data, s)
+            return data.qacc
 
         u = np.array([f, *M])
         data.ctrl[ids] = u
@@ -342,7 +342,8 @@ def _row_derivative(S: _Setup, plan: Plan) -> Row:
 
         cases["ud"] = ud
     return Row("derivative", "one derivative", interleaved(cases, plan),
-               "MuJoCo: mj_forward (glue: + apply_input, from_mujoco); udaan has no "
+               "MuJoCo: mj_forward at the current MjData (glue: apply_input + to_mujoco of the "
+               "(24,) state, which runs mj_forward); udaan has no "
                "derivative function: one `_zoh` Euler substep (vector field + update)")
 
 
@@ -990,6 +991,10 @@ class Report:
                     f"{0.02 if self.plan.name == 'quick' else 0.5:g} s (first order in udaan's "
                     "Euler substep if the two are the same system):", ""]
             out += [f"- {k}: {v:.3g}" for k, v in self.agreement.items()]
+        crit = criterion_results()
+        if crit:
+            out += ["", "Rust side, from the last `cargo bench` (criterion, a separate process; "
+                    "read from target/criterion):", "", criterion_table(crit)]
         out += ["", f"runtime {self.runtime_s:.1f} s"]
         return "\n".join(out)
 

@@ -312,7 +312,10 @@ impl Controller for GeometricController {
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
-        Some(self.traj.derivatives(t)[0])
+        match self.table.as_ref().and_then(|tab| tab.get(t)) {
+            Some(r) => Some(r.x_l),
+            None => Some(self.traj.derivatives(t)[0]),
+        }
     }
 
     fn set_hold(&mut self, dt: Option<f64>) {

@@ -52,7 +52,9 @@ fn bench_step(c: &mut Criterion) {
         });
         g.bench_function(format!("threads_{k}_pool_once"), |b| {
             with_threads(Some(k), || {
-                b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true).unwrap())
+                b.iter(|| {
+                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true).unwrap()
+                })
             })
             .unwrap()
         });
@@ -77,9 +79,7 @@ fn bench_simulate_many(c: &mut Criterion) {
     for k in [1usize, 2] {
         // The controllers keep their tables between iterations: the closed loops only.
         let mut ctrls = protos.clone();
-        g.bench_function(format!("threads_{k}"), |b| {
-            b.iter(|| simulate_many(&[p], &mut ctrls, &x0, &opts, Some(k)).unwrap().len())
-        });
+        g.bench_function(format!("threads_{k}"), |b| b.iter(|| simulate_many(&[p], &mut ctrls, &x0, &opts, Some(k)).unwrap().len()));
     }
     g.finish();
 }

@@ -107,11 +107,7 @@ fn bench(c: &mut Criterion) {
     // A fresh controller per run: includes building the 40 001-entry table (rayon).
     let fresh = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
     g.bench_function("fresh_controller", |b| {
-        b.iter_batched(
-            || fresh.clone(),
-            |mut c| simulate(&p, &mut c, &x0, &opts).unwrap().len(),
-            BatchSize::LargeInput,
-        )
+        b.iter_batched(|| fresh.clone(), |mut c| simulate(&p, &mut c, &x0, &opts).unwrap().len(), BatchSize::LargeInput)
     });
     let sparse = SimOptions { record_every: 1000, ..SimOptions::default() };
     g.bench_function("table_reused_record_every_1000", |b| {

@@ -13,7 +13,9 @@ fn main() {
         for dt in [2e-3, 1e-3, 5e-4] {
             let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
             let mut c = GeometricController::exact(p, traj, Gains::exact()).unwrap();
-            let rec = simulate(&p, &mut c, &TautState::paper_initial(), &SimOptions { dt, ..SimOptions::default() }).map_err(|e| e.error).unwrap();
+            let rec = simulate(&p, &mut c, &TautState::paper_initial(), &SimOptions { dt, ..SimOptions::default() })
+                .map_err(|e| e.error)
+                .unwrap();
             let (e, s) = rec.final_error(5.0);
             let tmin = rec.tension.iter().zip(&rec.t).filter(|(_, t)| **t > 10.0).map(|(x, _)| *x).fold(f64::INFINITY, f64::min);
             println!("{name} dt={dt}: exact C_O {e:.3e} ± {s:.1e}, min tension after 10 s {tmin:.3}");

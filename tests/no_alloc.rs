@@ -49,7 +49,7 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
 fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     let p = Params::paper();
     let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
-    let mut controllers = vec![
+    let mut controllers = [
         ("C_O paper", GeometricController::paper(p, traj.clone(), Gains::default()).unwrap()),
         ("C_Z", GeometricController::zero_offset(p, traj.clone(), Gains::default()).unwrap()),
         ("C_O exact", GeometricController::exact(p, traj.clone(), Gains::exact()).unwrap()),

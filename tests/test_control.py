@@ -263,3 +263,21 @@ def test_quad_attitude_goal_tracks_a_rolling_attitude_and_cancels_the_cable_mome
                        duration=5.0, initial_state=oq.hover_state(p))
     err0 = np.array([np.linalg.norm(s[12:21].reshape(3, 3) - rref(t)[0]) for t, s in zip(res0.t, res0.states)])
     assert err0[tail].max() > 10 * err[tail].max(), (err0[tail].max(), err[tail].max())
+
+
+def test_thrust_limits_clamp_and_are_reported_and_negative_rigid_tension_is_warned():
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
+    free = oq.simulate(p, c, duration=10.0)
+    lo, hi = 2.0, 9.0
+    assert free.thrust.min() < lo or free.thrust.max() > hi  # the limits bind on this run
+    c.reset()
+    res = oq.simulate(p, c, duration=10.0, thrust_limits=(lo, hi))
+    assert res.thrust.min() >= lo and res.thrust.max() <= hi
+    assert res.saturated_steps > 0 and 0.0 <= res.first_saturation < 10.0
+    assert any("saturated" in w for w in res.warnings)
+    assert any("tension went negative" in w for w in free.warnings)
+    calm = oq.simulate(p, oq.OffsetController(p, oq.Hover()), duration=2.0, initial_state=oq.hover_state(p))
+    assert calm.warnings == [] and calm.saturated_steps == 0
+    with pytest.raises(ValueError, match="thrust_limits"):
+        oq.simulate(p, c, duration=1.0, thrust_limits=(9.0, 2.0))

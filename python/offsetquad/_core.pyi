@@ -377,7 +377,8 @@ def check_state(s: ArrayLike, tol: float = 1e-9, project: bool = False) -> _F64:
 def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
-             restitution: float = 0.0) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
+             restitution: float = 0.0,
+             thrust_limits: Optional[Tuple[float, float]] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
 

@@ -10,6 +10,7 @@ import numpy as np
 
 from . import _core
 from .sim import Event
+from .state import real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
@@ -89,7 +90,7 @@ class Batch:
     """
 
     def __init__(self, params, initial_states, threads: Optional[int] = None) -> None:
-        states = np.array(initial_states, dtype=float, order="C", copy=True)
+        states = real_array("initial_states", initial_states, order="C", copy=True)
         if states.ndim != 2 or states.shape[1] != 24:
             raise ValueError(f"initial_states must have shape (N, 24), got shape {states.shape}")
         n = states.shape[0]
@@ -134,7 +135,7 @@ class Batch:
 
     def set_states(self, states) -> None:
         """Replaces the states (same shape), checking them."""
-        new = np.asarray(states, dtype=float)
+        new = real_array("states", states)
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")
         _core.derivative(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],

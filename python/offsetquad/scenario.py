@@ -43,6 +43,7 @@ import math
 import os
 import re
 import sys
+import zipfile
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
@@ -58,7 +59,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python < 3.11 only
     import tomli as tomllib
 
-__all__ = ["Scenario", "ScenarioError", "OFFSETS", "save_result", "load_result"]
+__all__ = ["Scenario", "ScenarioError", "OFFSETS", "save_result", "load_result", "atomic_write"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -521,8 +522,7 @@ class Scenario:
         text = ("# offsetquad scenario (SI units; see offsetquad.scenario)\n"
                 + dumps_toml(self.to_dict()) + "\n")
         if path is not None:
-            with open(path, "w", encoding="utf-8") as fh:
-                fh.write(text)
+            atomic_write(path, lambda fh: fh.write(text.encode("utf-8")))
         return text
 
     def replace(self, **changes: Any) -> "Scenario":
@@ -623,6 +623,33 @@ class Scenario:
 # ---------------------------------------------------------------------------------------
 
 _RESULT_ARRAYS = ("t", "states", "thrust", "moment", "tension", "desired", "load_error", "mode")
+#: Trailing shape of each result array (the leading axis is the number of samples).
+_RESULT_SHAPES = {"t": (), "states": (24,), "thrust": (), "moment": (3,), "tension": (),
+                  "desired": (3,), "load_error": (), "mode": ()}
+
+
+def atomic_write(path: PathLike, write: Callable[[Any], Any]) -> None:
+    """Writes a file atomically: ``write(fh)`` fills a temporary file (binary mode) in the
+    same directory, which is flushed, fsynced and then renamed over ``path``
+    (``os.replace``). A reader sees the old file or the complete new one, never a partial
+    one; on any error the temporary file is removed and ``path`` is untouched."""
+    import tempfile
+
+    path = os.fspath(path)
+    folder = os.path.dirname(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
+    try:
+        with os.fdopen(fd, "wb") as fh:
+            write(fh)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+        raise
 
 
 def save_result(path: PathLike, result: SimResult, params: Optional[Params] = None,
@@ -639,10 +666,15 @@ def save_result(path: PathLike, result: SimResult, params: Optional[Params] = No
              "final_error_std": np.array(result.final_error_std),
              "event_values": ev, "event_kinds": kinds, "format": np.array("offsetquad-result-1")}
     arrays = {k: np.asarray(getattr(result, k)) for k in _RESULT_ARRAYS}
+    for k, a in arrays.items():
+        if a.dtype == object:
+            raise TypeError(f"result.{k} has dtype object; a result holds numeric arrays only")
     path = os.fspath(path)
+    if not path.endswith(".npz"):
+        path += ".npz"                   # what np.savez would do with a file name
     payload: Dict[str, Any] = {**arrays, **extra}
-    np.savez_compressed(path, **payload)
-    return path if path.endswith(".npz") else path + ".npz"
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **payload))
+    return path
 
 
 def load_result(path: PathLike) -> SimResult:
@@ -650,19 +682,63 @@ def load_result(path: PathLike) -> SimResult:
 
     The returned :class:`SimResult` has ``params`` set; its scenario, when saved, is in
     ``result.scenario`` (else None)."""
-    with np.load(os.fspath(path), allow_pickle=False) as z:
+    name = os.fspath(path)
+
+    def bad(why: str) -> ValueError:
+        return ValueError(f"{name} is not a valid offsetquad result: {why}")
+
+    try:
+        z = np.load(name, allow_pickle=False)
+    except ValueError as exc:            # pickled data (np.save of an object, a pickle file)
+        raise bad(f"{exc}") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:     # truncated or not a zip
+        raise bad(f"cannot read it as .npz ({type(exc).__name__}: {exc})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise bad("it is a single .npy array, not an .npz archive")
+
+    def get(k: str) -> np.ndarray:
+        try:
+            return z[k]
+        except ValueError:               # an object array: refused, never unpickled
+            raise bad(f"entry {k!r} holds Python objects (refused: no pickle)") from None
+        except Exception as exc:         # a corrupt member
+            raise bad(f"entry {k!r} cannot be read ({type(exc).__name__}: {exc})") from None
+
+    def text(k: str) -> str:
+        a = get(k)
+        if a.dtype.kind != "U" or a.ndim != 0:
+            raise bad(f"entry {k!r} must be a string, got dtype {a.dtype} shape {a.shape}")
+        return str(a)
+
+    with z:
         missing = [k for k in _RESULT_ARRAYS if k not in z.files]
         if missing:
-            raise ValueError(f"{os.fspath(path)} is not an offsetquad result: no {', '.join(missing)}")
-        arrays = {k: z[k] for k in _RESULT_ARRAYS}
-        pj = json.loads(str(z["params_json"])) if "params_json" in z.files else None
-        toml_text = str(z["scenario_toml"]) if "scenario_toml" in z.files else ""
+            raise ValueError(f"{name} is not an offsetquad result: no {', '.join(missing)}")
+        arrays = {k: get(k) for k in _RESULT_ARRAYS}
+        n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+        for k, a in arrays.items():
+            if a.dtype.kind not in ("f", "i", "u") or a.shape != (n,) + _RESULT_SHAPES[k]:
+                raise bad(f"{k} must be numeric of shape {(n,) + _RESULT_SHAPES[k]}, "
+                          f"got dtype {a.dtype} shape {a.shape}")
+        if not np.isin(arrays["mode"], (0, 1)).all():
+            raise bad("mode must hold 0 (taut) or 1 (slack)")
+        try:
+            pj = json.loads(text("params_json")) if "params_json" in z.files else None
+        except json.JSONDecodeError as exc:
+            raise bad(f"params_json is not JSON ({exc})") from None
+        if pj is not None and not isinstance(pj, dict):
+            raise bad(f"params_json must be an object, got {type(pj).__name__}")
+        toml_text = text("scenario_toml") if "scenario_toml" in z.files else ""
         events = []
         if "event_values" in z.files:
-            events = [Event(float(tv[0]), str(k), float(tv[1]))
-                      for tv, k in zip(z["event_values"], z["event_kinds"])]
-        fe = float(z["final_error"]) if "final_error" in z.files else float("nan")
-        fs = float(z["final_error_std"]) if "final_error_std" in z.files else float("nan")
+            ev, kinds = get("event_values"), get("event_kinds") if "event_kinds" in z.files else None
+            if (kinds is None or ev.dtype.kind != "f" or ev.ndim != 2 or ev.shape[1] != 2
+                    or kinds.dtype.kind != "U" or kinds.shape != (ev.shape[0],)
+                    or not np.isin(kinds, ("slack", "taut")).all()):
+                raise bad("event_values/event_kinds must be (k, 2) floats and k of 'slack'/'taut'")
+            events = [Event(float(tv[0]), str(k), float(tv[1])) for tv, k in zip(ev, kinds)]
+        fe = float(get("final_error")) if "final_error" in z.files else float("nan")
+        fs = float(get("final_error_std")) if "final_error_std" in z.files else float("nan")
     p = Params.from_dict(pj) if pj else None
     res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p)
     res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]

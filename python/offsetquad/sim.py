@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Any, Callable, Dict, List, Optional, Union
+from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
@@ -49,6 +49,10 @@ class SimResult:
     events : list of :class:`Event`.
     final_error, final_error_std : mean and standard deviation of ``load_error`` over the
         last 5 s, m.
+    saturated_steps, first_saturation : steps whose thrust was clamped to
+        ``thrust_limits`` and the time (s) of the first one.
+    warnings : what the run hit that a user should know: thrust saturation, a negative
+        tension of the rigid cable (a real cable would have gone slack).
     """
 
     t: np.ndarray
@@ -63,6 +67,9 @@ class SimResult:
     final_error: float = float("nan")
     final_error_std: float = float("nan")
     params: Any = None
+    saturated_steps: int = 0
+    first_saturation: Optional[float] = None
+    warnings: List[str] = field(default_factory=list)
 
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
@@ -70,6 +77,18 @@ class SimResult:
         res = cls(raw["t"], raw["states"], raw["thrust"], raw["moment"], raw["tension"],
                   raw["desired"], raw["load_error"], raw["mode"], events, params=params)
         res.final_error, res.final_error_std = final_error(res.t, res.load_error)
+        res.saturated_steps = int(raw.get("saturated_steps", 0))
+        res.first_saturation = raw.get("first_saturation")
+        if res.saturated_steps:
+            res.warnings.append(
+                f"thrust saturated at the limits in {res.saturated_steps} steps "
+                f"(first at t = {res.first_saturation:.4g} s)")
+        taut = np.asarray(res.mode) == 0
+        if len(res.t) and taut.any() and res.tension[taut].min() < 0.0:
+            i = int(np.argmin(np.where(taut, res.tension, np.inf)))
+            res.warnings.append(
+                f"the rigid cable's tension went negative (min {res.tension[i]:.3g} N at "
+                f"t = {res.t[i]:.4g} s): a real cable goes slack there; cable='hybrid' models it")
         return res
 
     @property
@@ -102,6 +121,16 @@ class SimResult:
         }
 
 
+def _limits(thrust_limits) -> Optional[Tuple[float, float]]:
+    if thrust_limits is None:
+        return None
+    try:
+        lo, hi = (float(v) for v in thrust_limits)
+    except (TypeError, ValueError):
+        raise TypeError(f"thrust_limits must be None or (min, max) in N, got {thrust_limits!r}") from None
+    return lo, hi
+
+
 def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
     """Mean and standard deviation of ``load_error`` over ``t >= t[-1] - window``."""
     if len(t) == 0:
@@ -116,7 +145,8 @@ ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any
 def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
-             envelope: float = 1e4, restitution: float = 0.0) -> SimResult:
+             envelope: float = 1e4, restitution: float = 0.0,
+             thrust_limits: Optional[Tuple[float, float]] = None) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -129,7 +159,9 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     again (impact with coefficient of restitution ``restitution``, 0 = inelastic), with
     every event located to 1e-9 s and listed in ``result.events``. While slack, the
     controller sees the state mapped by :func:`to_taut`. ``initial_mode="slack"`` starts a
-    hybrid run from ``initial_state`` in the slack layout.
+    hybrid run from ``initial_state`` in the slack layout. ``thrust_limits=(min, max)`` (N)
+    clamps the controller's thrust; clamped steps are counted in ``saturated_steps`` and
+    reported in ``warnings``, as is a negative tension of the rigid cable.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     """
@@ -145,7 +177,7 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
         raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
     raw, failure = _core.simulate(p, controller, float(duration), float(dt), initial_state,
                                   int(record_every), float(envelope), cable, initial_mode,
-                                  float(restitution))
+                                  float(restitution), _limits(thrust_limits))
     result = SimResult._from_raw(raw, params=p)
     if failure is not None:
         message, time, step = failure

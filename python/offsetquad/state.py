@@ -36,10 +36,26 @@ class StateParts(NamedTuple):
     """Quadrotor angular velocity, rad/s, body."""
 
 
+def real_array(name: str, x: object, **kwargs) -> np.ndarray:
+    """``x`` as a float64 array; bool, complex, string and object dtypes are refused with a
+    ``TypeError`` naming ``name`` (a cast would drop an imaginary part or parse strings)."""
+    try:
+        raw = np.asarray(x)
+    except (TypeError, ValueError):
+        raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from None
+    if raw.dtype.kind not in "fiu":
+        raise TypeError(f"{name} must be an array of real numbers (float or int dtype), "
+                        f"got dtype {raw.dtype}")
+    try:
+        return np.array(raw, dtype=float, **kwargs)
+    except (TypeError, ValueError, OverflowError):
+        raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from None
+
+
 def _vec(name: str, x: object, shape: tuple) -> np.ndarray:
     try:
-        a = np.asarray(x, dtype=float)
-    except (TypeError, ValueError):
+        a = real_array(name, x)
+    except TypeError:
         raise TypeError(f"{name} must be an array of real numbers of shape {shape}, got {x!r}") from None
     if a.shape != shape:
         raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")

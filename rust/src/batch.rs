@@ -133,10 +133,20 @@ fn count(states: &[f64]) -> Result<usize> {
     Ok(states.len() / STATE_DIM)
 }
 
+/// Checks that the output buffer has room for exactly `n` rows of `width`.
+fn check_out(out: &[f64], n: usize, width: usize) -> Result<()> {
+    if out.len() != n * width {
+        let want = if width == 1 { format!("shape ({n},)") } else { format!("shape ({n}, {width})") };
+        return Err(Error::invalid("out", format!("{} entries", out.len()), want));
+    }
+    Ok(())
+}
+
 /// Taut derivatives of `N` systems into `out` `(N, 24)`.
 pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], parallel: bool) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
+    check_out(out, n, STATE_DIM)?;
     let batch = n > 1;
     for_each_system(out, STATE_DIM, parallel, |i, row| {
         let s = read_state(states, i, batch)?;
@@ -150,6 +160,7 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
 pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64]) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
+    check_out(out, n, 1)?;
     for_each_system(out, 1, false, |i, row| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
@@ -169,6 +180,7 @@ pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f6
     let n = count(states)?;
     u.check(n)?;
     check_params(params, n)?;
+    check_out(out, n, STATE_DIM)?;
     for_each_system(out, STATE_DIM, parallel, |i, row| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
@@ -179,7 +191,9 @@ pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f6
 }
 
 /// Steps `N` systems in place: every row of `states` `(N, 24)` is replaced by one RK4 step
-/// of `dt`. All rows are checked first, so on error nothing has changed.
+/// of `dt`. All rows are checked first and the new states are computed into a scratch
+/// buffer (kept per thread and reused, so a steady loop does not allocate), so on error
+/// (a bad row, or a step that overflows) nothing has changed.
 pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f64, parallel: bool) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
@@ -188,15 +202,43 @@ pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f
     for i in 0..n {
         read_state(states, i, n > 1)?;
     }
-    for_each_system(states, STATE_DIM, parallel, |i, row| {
-        let s = TautState::from_array(row);
+    SCRATCH.with(|cell| {
+        // A nested call on this thread (a rayon worker that stole another batch while
+        // waiting) finds the scratch in use and takes a fresh buffer instead.
+        let mut fresh = Vec::new();
+        let mut guard = cell.try_borrow_mut();
+        let next: &mut Vec<f64> = match guard.as_mut() {
+            Ok(g) => g,
+            Err(_) => &mut fresh,
+        };
+        // Reused across calls (no allocation per step once it has grown); released when a
+        // much smaller batch follows a big one.
+        if next.capacity() > 4 * states.len().max(STATE_DIM * CHUNK) {
+            *next = Vec::new();
+        }
+        next.clear();
+        next.resize(states.len(), 0.0);
+        step_rows(params, states, u, dt, parallel, next)?;
+        states.copy_from_slice(next);
+        Ok(())
+    })
+}
+
+thread_local! {
+    /// The scratch rows of [`step_in_place`], per calling thread.
+    static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
+}
+
+fn step_rows(params: &[Params], src: &[f64], u: Inputs<'_>, dt: f64, parallel: bool, next: &mut [f64]) -> Result<()> {
+    for_each_system(next, STATE_DIM, parallel, |i, row| {
+        let s = TautState::from_array(&src[i * STATE_DIM..(i + 1) * STATE_DIM]);
         let (f, m) = u.get(i);
         let p = &params[if params.len() == 1 { 0 } else { i }];
-        let next = step_taut(p, &s, f, &m, dt);
-        if !next.is_finite() {
+        let y = step_taut(p, &s, f, &m, dt);
+        if !y.is_finite() {
             return Err(Error::invalid(format!("step of system {i}"), "a non-finite result", "inputs small enough not to overflow"));
         }
-        next.write_to(row);
+        y.write_to(row);
         Ok(())
     })
 }

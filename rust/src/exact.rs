@@ -63,12 +63,7 @@ pub struct ExactOptions {
 
 impl Default for ExactOptions {
     fn default() -> Self {
-        ExactOptions {
-            samples: 128,
-            tol: 1e-13,
-            max_iter: 20,
-            condition_estimate: false,
-        }
+        ExactOptions { samples: 128, tol: 1e-13, max_iter: 20, condition_estimate: false }
     }
 }
 
@@ -177,12 +172,7 @@ impl Sample {
             let db2 = db3.cross(&b1) + b3.cross(&db1);
             db1 * r.x + db2 * r.y + db3 * r.z
         });
-        Frame {
-            rot: Matrix3::from_columns(&[b1, b2, b3]),
-            b3,
-            d_b3,
-            d_w,
-        }
+        Frame { rot: Matrix3::from_columns(&[b1, b2, b3]), b3, d_b3, d_w }
     }
 }
 
@@ -200,10 +190,7 @@ struct Problem {
 
 /// `cos(2π m/N)` and `sin(2π m/N)`, m = 0..N.
 fn twiddles(n: usize) -> (Vec<f64>, Vec<f64>) {
-    (0..n)
-        .map(|m| (TAU * m as f64 / n as f64).sin_cos())
-        .map(|(s, c)| (c, s))
-        .unzip()
+    (0..n).map(|m| (TAU * m as f64 / n as f64).sin_cos()).map(|(s, c)| (c, s)).unzip()
 }
 
 /// One-sided Fourier weights: 1 for k = 0 and the Nyquist mode (even N), else 2.
@@ -224,10 +211,7 @@ impl Problem {
             let b1d = traj.yaw_direction(t);
             check_sample(t, &d, &b1d)?;
             let (_, g) = load_side(p, &[d[0], d[1], d[2], d[3], d[4]]);
-            let b3_0 = flat_reference(p, &d, &b1d, false)
-                .rot_d
-                .column(2)
-                .into_owned();
+            let b3_0 = flat_reference(p, &d, &b1d, false).rot_d.column(2).into_owned();
             let e_a = b3_0.cross(&b1d);
             if !(e_a.norm() > 1e-6 && g.norm() > 0.0 && b3_0.iter().all(|x| x.is_finite())) {
                 return Err(Error::invalid(
@@ -237,37 +221,20 @@ impl Problem {
                 ));
             }
             let e_a = e_a.normalize();
-            samples.push(Sample {
-                g,
-                b3_0,
-                e_a,
-                e_b: b3_0.cross(&e_a),
-                b1d,
-            });
+            samples.push(Sample { g, b3_0, e_a, e_b: b3_0.cross(&e_a), b1d });
         }
         // d2[m] = (1/N) Σ_{k=1..N/2} w_k (−ω_k²) cos(2πkm/N): the second derivative of the
         // trigonometric interpolant at the samples (Nyquist mode as a cosine).
         let (cos, _) = twiddles(n);
         let w0 = TAU / period;
         let mut d2: Vec<f64> = (0..n)
-            .map(|m| {
-                (1..=n / 2)
-                    .map(|k| -weight(k, n) * (w0 * k as f64).powi(2) * cos[(k * m) % n])
-                    .sum::<f64>()
-                    / n as f64
-            })
+            .map(|m| (1..=n / 2).map(|k| -weight(k, n) * (w0 * k as f64).powi(2) * cos[(k * m) % n]).sum::<f64>() / n as f64)
             .collect();
         // Rows sum to zero exactly, so a constant R_d r has no spurious acceleration
         // (otherwise ~1e-12 at N = 128: a hover would tilt by that much).
         d2[0] = -d2[1..].iter().sum::<f64>();
         let scale = samples.iter().map(|s| s.g.norm()).sum::<f64>() / n as f64;
-        Ok(Problem {
-            samples,
-            d2,
-            m_q: p.quad_mass,
-            r: p.offset,
-            scale,
-        })
+        Ok(Problem { samples, d2, m_q: p.quad_mass, r: p.offset, scale })
     }
 
     /// The rounding floor of the residual: `ε (1 + m_Q ‖r‖ Σ_m |d2[m]| / scale)`, ε the
@@ -284,11 +251,7 @@ impl Problem {
     }
 
     fn frames(&self, z: &DVector<f64>) -> Vec<Frame> {
-        self.samples
-            .iter()
-            .enumerate()
-            .map(|(j, s)| s.frame([z[2 * j], z[2 * j + 1]], &self.r))
-            .collect()
+        self.samples.iter().enumerate().map(|(j, s)| s.frame([z[2 * j], z[2 * j + 1]], &self.r)).collect()
     }
 
     /// `F_j = G_j − m_Q (D2 (R r))_j`, world, N.
@@ -299,9 +262,7 @@ impl Problem {
             .map(|j| {
                 // Σ_k d2[j − k] (w_k − w_j): the rows sum to zero, and differencing first
                 // rounds relative to the variation of R_d r rather than to its size.
-                let acc = (0..n).fold(Vector3::zeros(), |acc, k| {
-                    acc + (w[k] - w[j]) * self.d2[(j + n - k) % n]
-                });
+                let acc = (0..n).fold(Vector3::zeros(), |acc, k| acc + (w[k] - w[j]) * self.d2[(j + n - k) % n]);
                 self.samples[j].g - acc * self.m_q
             })
             .collect()
@@ -345,17 +306,10 @@ impl Problem {
 
 /// Refuses non-finite trajectory values and headings at a sample.
 fn check_sample(t: f64, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>) -> Result<()> {
-    if d.iter()
-        .chain(core::iter::once(b1d))
-        .all(|v| v.iter().all(|x| x.is_finite()))
-    {
+    if d.iter().chain(core::iter::once(b1d)).all(|v| v.iter().all(|x| x.is_finite())) {
         Ok(())
     } else {
-        Err(Error::invalid(
-            "trajectory",
-            format!("non-finite derivatives or heading at t = {t} s"),
-            "finite",
-        ))
+        Err(Error::invalid("trajectory", format!("non-finite derivatives or heading at t = {t} s"), "finite"))
     }
 }
 
@@ -380,11 +334,7 @@ impl ExactFlatMap {
     /// variant supports periodic references only), non-finite trajectory values, b3
     /// parallel to the heading, a singular Jacobian, Newton not converging within
     /// `opts.max_iter` iterations, or a negative thrust on the solution.
-    pub fn solve(
-        p: &Params,
-        traj: &dyn Trajectory,
-        opts: &ExactOptions,
-    ) -> Result<(ExactFlatMap, SolveInfo)> {
+    pub fn solve(p: &Params, traj: &dyn Trajectory, opts: &ExactOptions) -> Result<(ExactFlatMap, SolveInfo)> {
         let n = opts.samples;
         if !(8..=1024).contains(&n) {
             return Err(Error::invalid("samples", n, "in 8..=1024"));
@@ -401,11 +351,7 @@ impl ExactFlatMap {
             )
         })?;
         if !(period.is_finite() && period > 0.0) {
-            return Err(Error::invalid(
-                "trajectory.period()",
-                period,
-                "finite and > 0 s",
-            ));
+            return Err(Error::invalid("trajectory.period()", period, "finite and > 0 s"));
         }
         let problem = Problem::new(p, traj, n, period)?;
 
@@ -449,11 +395,7 @@ impl ExactFlatMap {
             z -= step;
         };
 
-        let thrust: Vec<f64> = frames
-            .iter()
-            .zip(&forces)
-            .map(|(f, force)| f.b3.dot(force))
-            .collect();
+        let thrust: Vec<f64> = frames.iter().zip(&forces).map(|(f, force)| f.b3.dot(force)).collect();
         let min_thrust = thrust.iter().copied().fold(f64::INFINITY, f64::min);
         let max_thrust = thrust.iter().copied().fold(f64::NEG_INFINITY, f64::max);
         if min_thrust.is_nan() || min_thrust <= 0.0 {
@@ -472,34 +414,18 @@ impl ExactFlatMap {
         let (mut rot_cos, mut rot_sin) = fourier(&rot_samples);
         let size = |k: usize| rot_cos[k].amax().max(rot_sin[k].amax());
         let spectral_tail = (7 * n / 16..rot_cos.len()).map(size).fold(0.0, f64::max);
-        let keep = (0..rot_cos.len())
-            .rfind(|&k| size(k) > ROT_MODE_CUTOFF)
-            .unwrap_or(0)
-            + 1;
+        let keep = (0..rot_cos.len()).rfind(|&k| size(k) > ROT_MODE_CUTOFF).unwrap_or(0) + 1;
         rot_cos.truncate(keep);
         rot_sin.truncate(keep);
-        let x_l: Vec<Vector3<f64>> = (0..n)
-            .map(|j| traj.derivatives(period * j as f64 / n as f64)[0])
-            .collect();
+        let x_l: Vec<Vector3<f64>> = (0..n).map(|j| traj.derivatives(period * j as f64 / n as f64)[0]).collect();
         let (x_cos, x_sin) = fourier(&x_l);
-        let biggest = x_cos
-            .iter()
-            .chain(&x_sin)
-            .fold(0.0f64, |m, v| m.max(v.norm()));
+        let biggest = x_cos.iter().chain(&x_sin).fold(0.0f64, |m, v| m.max(v.norm()));
         let w0 = TAU / period;
         let load = (0..x_cos.len())
             .filter(|&k| x_cos[k].norm().max(x_sin[k].norm()) > LOAD_MODE_CUTOFF * biggest)
             .map(|k| (w0 * k as f64, x_cos[k], x_sin[k]))
             .collect();
-        let map = ExactFlatMap {
-            params: *p,
-            period,
-            samples: n,
-            rot_cos,
-            rot_sin,
-            load,
-            rot_samples,
-        };
+        let map = ExactFlatMap { params: *p, period, samples: n, rot_cos, rot_sin, load, rot_samples };
         let info = SolveInfo {
             iterations: history.len() - 1,
             residual_history: history,

@@ -75,9 +75,7 @@ impl LoadSide {
     fn new(p: &Params, derivs: &[Vector3<f64>; 7]) -> Self {
         let ge3 = Vector3::new(0.0, 0.0, p.gravity);
         // ẍ_L + g e3 and its derivatives up to order 4 (needs x_L⁽⁶⁾).
-        let a = Jet3::<5>::from_derivatives(&core::array::from_fn(|k| {
-            derivs[k + 2] + if k == 0 { ge3 } else { Vector3::zeros() }
-        }));
+        let a = Jet3::<5>::from_derivatives(&core::array::from_fn(|k| derivs[k + 2] + if k == 0 { ge3 } else { Vector3::zeros() }));
         let q = (-a.normalize()).derivatives();
         let x_s = core::array::from_fn(|n| derivs[n] - q[n] * p.cable_length);
         LoadSide { q, x_s }
@@ -116,11 +114,8 @@ fn pass(
     let b2 = b3.cross(&b1);
     let [b1, b2, b3] = [b1, b2, b3].map(|b| b.derivatives());
     let omega_d = Vector3::new(b3[0].dot(&b2[1]), b1[0].dot(&b3[1]), b2[0].dot(&b1[1]));
-    let omega_d_dot = Vector3::new(
-        b3[1].dot(&b2[1]) + b3[0].dot(&b2[2]),
-        b1[1].dot(&b3[1]) + b1[0].dot(&b3[2]),
-        b2[1].dot(&b1[1]) + b2[0].dot(&b1[2]),
-    );
+    let omega_d_dot =
+        Vector3::new(b3[1].dot(&b2[1]) + b3[0].dot(&b2[2]), b1[1].dot(&b3[1]) + b1[0].dot(&b3[2]), b2[1].dot(&b1[1]) + b2[0].dot(&b1[2]));
     let rot_d = Matrix3::from_columns(&[b1[0], b2[0], b3[0]]);
     FlatReference {
         x_l: derivs[0],
@@ -160,11 +155,7 @@ pub fn flat_reference_with_offset(
     let zero = Vector3::zeros();
     // R_d r = 0 to start: the offset terms vanish whatever R, Ω are.
     let mut out = pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
-    let mut info = FixedPointInfo {
-        passes: 0,
-        change: [0.0; MAX_PASSES],
-        omega_change: [0.0; MAX_PASSES],
-    };
+    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES] };
     if *r == zero {
         return (out, info);
     }
@@ -184,27 +175,13 @@ pub fn flat_reference_with_offset(
 /// The flat reference of control.md §1 at one time: `zero_offset = false` uses the
 /// offset `p.offset` (controller C_O), `true` the zero-offset map with r = 0 inside
 /// (controller C_Z). See [`flat_reference_with_offset`] for the inputs and the steps.
-pub fn flat_reference(
-    p: &Params,
-    derivs: &[Vector3<f64>; 7],
-    b1d: &Vector3<f64>,
-    zero_offset: bool,
-) -> FlatReference {
-    let r = if zero_offset {
-        Vector3::zeros()
-    } else {
-        p.offset
-    };
+pub fn flat_reference(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, zero_offset: bool) -> FlatReference {
+    let r = if zero_offset { Vector3::zeros() } else { p.offset };
     flat_reference_with_offset(p, derivs, b1d, &r).0
 }
 
 /// [`flat_reference`] of a trajectory at time `t` (s), with its heading `yaw_direction(t)`.
-pub fn flat_reference_at(
-    p: &Params,
-    traj: &dyn Trajectory,
-    t: f64,
-    zero_offset: bool,
-) -> FlatReference {
+pub fn flat_reference_at(p: &Params, traj: &dyn Trajectory, t: f64, zero_offset: bool) -> FlatReference {
     flat_reference(p, &traj.derivatives(t), &traj.yaw_direction(t), zero_offset)
 }
 
@@ -265,8 +242,7 @@ mod tests {
         TIMES
             .iter()
             .map(|&t| {
-                let fd = (value(&at(p, t + h, zero_offset)) - value(&at(p, t - h, zero_offset)))
-                    / (2.0 * h);
+                let fd = (value(&at(p, t + h, zero_offset)) - value(&at(p, t - h, zero_offset))) / (2.0 * h);
                 (fd - claimed(&at(p, t, zero_offset))).norm()
             })
             .fold(0.0, f64::max)
@@ -281,10 +257,7 @@ mod tests {
     }
 
     fn omega_fd_error(p: &Params, zero_offset: bool) -> f64 {
-        TIMES
-            .iter()
-            .map(|&t| (omega_fd(p, t, zero_offset) - at(p, t, zero_offset).omega_d).norm())
-            .fold(0.0, f64::max)
+        TIMES.iter().map(|&t| (omega_fd(p, t, zero_offset) - at(p, t, zero_offset).omega_d).norm()).fold(0.0, f64::max)
     }
 
     #[test]
@@ -301,11 +274,7 @@ mod tests {
             assert_eq!(f.omega_d, Vector3::zeros());
             assert_eq!(f.omega_d_dot, Vector3::zeros());
             assert_eq!(f.q_d_dot, Vector3::zeros());
-            let r = if zero_offset {
-                Vector3::zeros()
-            } else {
-                p.offset
-            };
+            let r = if zero_offset { Vector3::zeros() } else { p.offset };
             assert_relative_eq!(f.x_q, point + Vector3::z() - r, epsilon = 1e-15);
         }
     }
@@ -319,10 +288,7 @@ mod tests {
                 let e = (r.transpose() * r - Matrix3::identity()).norm();
                 let det = r.determinant() - 1.0;
                 assert!(e < 1e-14, "‖RᵀR − I‖ = {e:e} at t = {t} (bound 1e-14)");
-                assert!(
-                    det.abs() < 1e-14,
-                    "det R − 1 = {det:e} at t = {t} (bound 1e-14)"
-                );
+                assert!(det.abs() < 1e-14, "det R − 1 = {det:e} at t = {t} (bound 1e-14)");
             }
         }
     }
@@ -332,12 +298,7 @@ mod tests {
         let mut p = paper_params();
         let a = at(&p, 1.3, true);
         p.offset = Vector3::zeros();
-        let (b, info) = flat_reference_with_offset(
-            &p,
-            &paper_circle().derivatives(1.3),
-            &Vector3::x(),
-            &p.offset,
-        );
+        let (b, info) = flat_reference_with_offset(&p, &paper_circle().derivatives(1.3), &Vector3::x(), &p.offset);
         assert_eq!(a, b);
         assert_eq!(info.passes, 0);
         assert_eq!(a, at(&p, 1.3, false));
@@ -348,12 +309,7 @@ mod tests {
         // Contracts by ≤ 0.03 per pass; 7-10 passes reach ‖ΔR_d‖ ≤ 1e-15 over a period.
         let p = paper_params();
         let c = paper_circle();
-        let fmt = |v: &[f64]| {
-            v.iter()
-                .map(|x| format!("{x:.1e}"))
-                .collect::<Vec<_>>()
-                .join(" ")
-        };
+        let fmt = |v: &[f64]| v.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(" ");
         for i in 0..200 {
             let t = i as f64 * (1.0 / 0.3) / 200.0;
             let d = c.derivatives(t);
@@ -370,27 +326,13 @@ mod tests {
             assert!(last <= 2e-15, "t = {t}: last ΔR = {last:e} (bound 2e-15)");
             for k in 1..4 {
                 let ratio = info.change[k] / info.change[k - 1];
-                assert!(
-                    ratio < 0.05,
-                    "t = {t}: contraction ratio {ratio} at pass {k} (bound 0.05)"
-                );
+                assert!(ratio < 0.05, "t = {t}: contraction ratio {ratio} at pass {k} (bound 0.05)");
             }
             // One more pass moves nothing beyond rounding.
-            let again = pass(
-                &p,
-                &d,
-                &LoadSide::new(&p, &d),
-                &Vector3::x(),
-                &p.offset,
-                &f.rot_d,
-                &f.omega_d,
-            );
+            let again = pass(&p, &d, &LoadSide::new(&p, &d), &Vector3::x(), &p.offset, &f.rot_d, &f.omega_d);
             let dr = (again.rot_d - f.rot_d).norm();
             let dw = (again.omega_d - f.omega_d).norm();
-            assert!(
-                dr < 2e-15 && dw < 2e-15,
-                "t = {t}: residual ΔR {dr:e}, ΔΩ {dw:e} (bound 2e-15)"
-            );
+            assert!(dr < 2e-15 && dw < 2e-15, "t = {t}: residual ΔR {dr:e}, ΔΩ {dw:e} (bound 2e-15)");
         }
     }
 
@@ -401,10 +343,7 @@ mod tests {
         let e2 = fd_error(&p, false, |f| f.q_d_dot, |f| f.q_d_ddot);
         let ev = fd_error(&p, false, |f| f.x_l, |f| f.v_l);
         eprintln!("q̇_d vs FD {e1:.2e}, q̈_d vs FD {e2:.2e}, v_L vs FD {ev:.2e}");
-        assert!(
-            e1 < 1e-7 && e2 < 1e-7 && ev < 1e-7,
-            "q̇ {e1:e}, q̈ {e2:e}, v {ev:e} (bound 1e-7)"
-        );
+        assert!(e1 < 1e-7 && e2 < 1e-7 && ev < 1e-7, "q̇ {e1:e}, q̈ {e2:e}, v {ev:e} (bound 1e-7)");
         for t in TIMES {
             let f = at(&p, t, false);
             assert_relative_eq!(f.q_d.norm(), 1.0, epsilon = 1e-15);
@@ -429,9 +368,7 @@ mod tests {
         let h = 1e-3;
         let ge3 = Vector3::new(0.0, 0.0, p.gravity);
         for t in TIMES {
-            let a_q = (at(&p, t + h, true).x_q - 2.0 * at(&p, t, true).x_q
-                + at(&p, t - h, true).x_q)
-                / (h * h);
+            let a_q = (at(&p, t + h, true).x_q - 2.0 * at(&p, t, true).x_q + at(&p, t - h, true).x_q) / (h * h);
             let f = at(&p, t, true);
             let force = (a_q + ge3) * p.quad_mass + (f.a_l + ge3) * p.load_mass;
             let e = (force - f.rot_d.column(2) * f.thrust_d).norm();
@@ -449,10 +386,7 @@ mod tests {
         let ew = omega_fd_error(&p, false);
         let ewd = fd_error(&p, false, |f| f.omega_d, |f| f.omega_d_dot);
         eprintln!("r = r1: Ω_d vs FD {ew:.2e}, Ω̇_d vs FD {ewd:.2e}");
-        assert!(
-            ew < 0.1 && ewd < 1.0,
-            "Ω {ew:e} (bound 0.1), Ω̇ {ewd:e} (bound 1)"
-        );
+        assert!(ew < 0.1 && ewd < 1.0, "Ω {ew:e} (bound 0.1), Ω̇ {ewd:e} (bound 1)");
     }
 
     #[test]
@@ -473,7 +407,11 @@ mod tests {
             eprintln!(
                 "t = {t}: |(R r)' − R Ω^ r| = {:.2e} (|(R r)'| {:.2e}); \
                  |(R r)'' − R Ω^² r| = {:.2e}, |(R r)'' − R(Ω^² + Ω̇^) r| = {:.2e} (|R Ω̇^ r| {:.2e})",
-                (d1 - a1).norm(), d1.norm(), (d2 - a2).norm(), (d2 - a2 - dropped).norm(), dropped.norm()
+                (d1 - a1).norm(),
+                d1.norm(),
+                (d2 - a2).norm(),
+                (d2 - a2 - dropped).norm(),
+                dropped.norm()
             );
         }
     }
@@ -485,14 +423,8 @@ mod tests {
         let traj = Lissajous::figure8(Vector3::zeros(), 2.0, 0.2);
         for t in TIMES {
             let f = flat_reference(&p, &traj.derivatives(t), &b1d, false);
-            let (b1, b3) = (
-                f.rot_d.column(0).into_owned(),
-                f.rot_d.column(2).into_owned(),
-            );
-            assert!(
-                b1.dot(&b3.cross(&b1d)).abs() < 1e-15,
-                "b1 leaves the (b3, b1d) plane"
-            );
+            let (b1, b3) = (f.rot_d.column(0).into_owned(), f.rot_d.column(2).into_owned());
+            assert!(b1.dot(&b3.cross(&b1d)).abs() < 1e-15, "b1 leaves the (b3, b1d) plane");
             assert!(b1.dot(&b1d) > 0.9);
         }
     }

@@ -86,7 +86,9 @@ mod tests {
     fn a_one_harmonic_series_is_the_circle_of_eq_41() {
         let f = 0.3;
         let circle = Circle::new(3.0, f);
-        let fourier = Fourier::new(1.0 / f, Vector3::new(3.0, 0.0, 0.0), vec![Vector3::new(-3.0, 0.0, 0.0)], vec![Vector3::new(0.0, 3.0, 0.0)]).unwrap();
+        let fourier =
+            Fourier::new(1.0 / f, Vector3::new(3.0, 0.0, 0.0), vec![Vector3::new(-3.0, 0.0, 0.0)], vec![Vector3::new(0.0, 3.0, 0.0)])
+                .unwrap();
         for &t in &[0.0, 0.4, 2.7, 11.1] {
             let (a, b) = (circle.derivatives(t), fourier.derivatives(t));
             for k in 0..7 {

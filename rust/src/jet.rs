@@ -76,9 +76,7 @@ impl<const N: usize> Jet<N> {
 
     /// From the derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
     pub fn from_derivatives(d: &[f64; N]) -> Self {
-        Jet {
-            c: derivatives_to_taylor(d),
-        }
+        Jet { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
@@ -139,27 +137,21 @@ impl<const N: usize> Jet<N> {
 impl<const N: usize> Add for Jet<N> {
     type Output = Self;
     fn add(self, o: Self) -> Self {
-        Jet {
-            c: core::array::from_fn(|k| self.c[k] + o.c[k]),
-        }
+        Jet { c: core::array::from_fn(|k| self.c[k] + o.c[k]) }
     }
 }
 
 impl<const N: usize> Sub for Jet<N> {
     type Output = Self;
     fn sub(self, o: Self) -> Self {
-        Jet {
-            c: core::array::from_fn(|k| self.c[k] - o.c[k]),
-        }
+        Jet { c: core::array::from_fn(|k| self.c[k] - o.c[k]) }
     }
 }
 
 impl<const N: usize> Neg for Jet<N> {
     type Output = Self;
     fn neg(self) -> Self {
-        Jet {
-            c: self.c.map(|x| -x),
-        }
+        Jet { c: self.c.map(|x| -x) }
     }
 }
 
@@ -167,18 +159,14 @@ impl<const N: usize> Neg for Jet<N> {
 impl<const N: usize> Mul for Jet<N> {
     type Output = Self;
     fn mul(self, o: Self) -> Self {
-        Jet {
-            c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j] * o.c[k - j]).sum()),
-        }
+        Jet { c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j] * o.c[k - j]).sum()) }
     }
 }
 
 impl<const N: usize> Mul<f64> for Jet<N> {
     type Output = Self;
     fn mul(self, s: f64) -> Self {
-        Jet {
-            c: self.c.map(|x| x * s),
-        }
+        Jet { c: self.c.map(|x| x * s) }
     }
 }
 
@@ -209,9 +197,7 @@ impl<const N: usize> Jet3<N> {
 
     /// From the derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
     pub fn from_derivatives(d: &[Vector3<f64>; N]) -> Self {
-        Jet3 {
-            c: derivatives_to_taylor(d),
-        }
+        Jet3 { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
@@ -231,9 +217,7 @@ impl<const N: usize> Jet3<N> {
 
     /// Component `i` (0, 1, 2) as a scalar jet.
     pub fn component(&self, i: usize) -> Jet<N> {
-        Jet {
-            c: core::array::from_fn(|k| self.c[k][i]),
-        }
+        Jet { c: core::array::from_fn(|k| self.c[k][i]) }
     }
 
     /// The time derivative; as for [`Jet::diff`], the top coefficient is set to 0.
@@ -247,28 +231,17 @@ impl<const N: usize> Jet3<N> {
 
     /// The truncated polynomial evaluated at `t0 + dt`.
     pub fn eval(&self, dt: f64) -> Vector3<f64> {
-        self.c
-            .iter()
-            .rev()
-            .fold(Vector3::zeros(), |acc, ck| acc * dt + ck)
+        self.c.iter().rev().fold(Vector3::zeros(), |acc, ck| acc * dt + ck)
     }
 
     /// `u · v` (Cauchy product of the dot products).
     pub fn dot(&self, o: &Self) -> Jet<N> {
-        Jet {
-            c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j].dot(&o.c[k - j])).sum()),
-        }
+        Jet { c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j].dot(&o.c[k - j])).sum()) }
     }
 
     /// `u × v` (Cauchy product of the cross products).
     pub fn cross(&self, o: &Self) -> Self {
-        Jet3 {
-            c: core::array::from_fn(|k| {
-                (0..=k).fold(Vector3::zeros(), |acc, j| {
-                    acc + self.c[j].cross(&o.c[k - j])
-                })
-            }),
-        }
+        Jet3 { c: core::array::from_fn(|k| (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j].cross(&o.c[k - j]))) }
     }
 
     /// `‖v‖²`.
@@ -283,11 +256,7 @@ impl<const N: usize> Jet3<N> {
 
     /// `s v` for a scalar jet `s`.
     pub fn scale(&self, s: &Jet<N>) -> Self {
-        Jet3 {
-            c: core::array::from_fn(|k| {
-                (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j] * s.c[k - j])
-            }),
-        }
+        Jet3 { c: core::array::from_fn(|k| (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j] * s.c[k - j])) }
     }
 
     /// `v/‖v‖` and its derivatives. Needs `v(t0) ≠ 0`.
@@ -299,36 +268,28 @@ impl<const N: usize> Jet3<N> {
 impl<const N: usize> Add for Jet3<N> {
     type Output = Self;
     fn add(self, o: Self) -> Self {
-        Jet3 {
-            c: core::array::from_fn(|k| self.c[k] + o.c[k]),
-        }
+        Jet3 { c: core::array::from_fn(|k| self.c[k] + o.c[k]) }
     }
 }
 
 impl<const N: usize> Sub for Jet3<N> {
     type Output = Self;
     fn sub(self, o: Self) -> Self {
-        Jet3 {
-            c: core::array::from_fn(|k| self.c[k] - o.c[k]),
-        }
+        Jet3 { c: core::array::from_fn(|k| self.c[k] - o.c[k]) }
     }
 }
 
 impl<const N: usize> Neg for Jet3<N> {
     type Output = Self;
     fn neg(self) -> Self {
-        Jet3 {
-            c: self.c.map(|v| -v),
-        }
+        Jet3 { c: self.c.map(|v| -v) }
     }
 }
 
 impl<const N: usize> Mul<f64> for Jet3<N> {
     type Output = Self;
     fn mul(self, s: f64) -> Self {
-        Jet3 {
-            c: self.c.map(|v| v * s),
-        }
+        Jet3 { c: self.c.map(|v| v * s) }
     }
 }
 
@@ -353,12 +314,8 @@ mod tests {
     #[test]
     fn cauchy_product_is_polynomial_product() {
         // (1 + 2t)(3 − t + t²) = 3 + 5t − t² + 2t³
-        let a = Jet {
-            c: [1.0, 2.0, 0.0, 0.0, 0.0],
-        };
-        let b = Jet {
-            c: [3.0, -1.0, 1.0, 0.0, 0.0],
-        };
+        let a = Jet { c: [1.0, 2.0, 0.0, 0.0, 0.0] };
+        let b = Jet { c: [3.0, -1.0, 1.0, 0.0, 0.0] };
         assert_eq!((a * b).c, [3.0, 5.0, -1.0, 2.0, 0.0]);
         assert_eq!((a + b).c, [4.0, 1.0, 1.0, 0.0, 0.0]);
         assert_eq!((a - b * 2.0).c, [-5.0, 4.0, -2.0, 0.0, 0.0]);
@@ -445,16 +402,8 @@ mod tests {
             if k > 0 {
                 assert!(uu.c[k].abs() < 1e-14, "u·u coefficient {k}: {}", uu.c[k]);
             }
-            assert!(
-                par.c[k].norm() < 1e-14,
-                "u×p coefficient {k}: {}",
-                par.c[k].norm()
-            );
-            assert!(
-                along.c[k].abs() < 1e-14,
-                "u·p − ‖p‖ coefficient {k}: {}",
-                along.c[k]
-            );
+            assert!(par.c[k].norm() < 1e-14, "u×p coefficient {k}: {}", par.c[k].norm());
+            assert!(along.c[k].abs() < 1e-14, "u·p − ‖p‖ coefficient {k}: {}", along.c[k]);
         }
     }
 
@@ -465,8 +414,7 @@ mod tests {
         let h = 1e-3;
         let fd1 = (u(t0 + h) - u(t0 - h)) / (2.0 * h);
         let fd2 = (u(t0 + h) - 2.0 * u(t0) + u(t0 - h)) / (h * h);
-        let fd3 = (u(t0 + 2.0 * h) - 2.0 * u(t0 + h) + 2.0 * u(t0 - h) - u(t0 - 2.0 * h))
-            / (2.0 * h * h * h);
+        let fd3 = (u(t0 + 2.0 * h) - 2.0 * u(t0 + h) + 2.0 * u(t0 - h) - u(t0 - 2.0 * h)) / (2.0 * h * h * h);
         let j = helix(t0).normalize();
         let e1 = (j.derivative(1) - fd1).norm();
         let e2 = (j.derivative(2) - fd2).norm();

@@ -31,17 +31,17 @@
 pub mod batch;
 pub mod control;
 pub mod dynamics;
+pub mod error;
 pub mod exact;
 pub mod flatness;
 pub mod fourier;
-pub mod jet;
-pub mod trajectory;
-pub mod error;
 pub mod integrate;
+pub mod jet;
 pub mod math;
 pub mod params;
 pub mod sim;
 pub mod state;
+pub mod trajectory;
 
 #[cfg(feature = "python")]
 mod python;

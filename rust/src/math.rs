@@ -13,11 +13,7 @@ pub fn hat(a: &Vector3<f64>) -> Matrix3<f64> {
 /// The inverse of [`hat`], reading the skew part `(m - mᵀ)/2` of `m`.
 #[inline]
 pub fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(
-        0.5 * (m[(2, 1)] - m[(1, 2)]),
-        0.5 * (m[(0, 2)] - m[(2, 0)]),
-        0.5 * (m[(1, 0)] - m[(0, 1)]),
-    )
+    Vector3::new(0.5 * (m[(2, 1)] - m[(1, 2)]), 0.5 * (m[(0, 2)] - m[(2, 0)]), 0.5 * (m[(1, 0)] - m[(0, 1)]))
 }
 
 /// World up, `e3`.

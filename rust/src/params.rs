@@ -32,15 +32,27 @@ pub struct Params {
     pub gravity: f64,
 }
 
-/// Upper bound on any mass, length or inertia entry; beyond it a value is a unit slip.
-const ABSURD: f64 = 1e9;
+/// Upper bound on any mass, length, gravity, offset or inertia entry; beyond it a value
+/// is a unit slip.
+pub const ABSURD: f64 = 1e9;
+
+/// Lower bound on masses, the cable length and gravity (and, in kg m², on the smallest
+/// principal moment of inertia times 1e-3); below it `1/m` and `J⁻¹` lose all meaning
+/// (a subnormal mass makes `1/m` infinite).
+pub const TINY: f64 = 1e-9;
+
+/// Largest accepted condition number of the inertia (largest / smallest principal
+/// moment); a nearly singular `J` makes `J⁻¹` and the angular acceleration meaningless.
+pub const MAX_INERTIA_CONDITION: f64 = 1e12;
 
 impl Params {
     /// Validates and builds parameters.
     ///
-    /// Masses, cable length and gravity must be finite and > 0; `inertia` symmetric
-    /// (to 1e-12 relative) and positive definite; `offset` finite (zero is the plain
-    /// slung-load model). Values above 1e9 are refused as unit slips.
+    /// Masses, cable length and gravity must be finite and in `[1e-9, 1e9]` (SI units);
+    /// `inertia` finite, symmetric (to 1e-12 relative), positive definite with principal
+    /// moments `>= 1e-12 kg m²`, condition number `<= 1e12` and entries `<= 1e9`;
+    /// `offset` finite with entries `<= 1e9 m` (zero is the plain slung-load model).
+    /// Values outside these ranges are refused as unit slips; errors name the field.
     pub fn new(
         quad_mass: f64,
         load_mass: f64,
@@ -49,15 +61,13 @@ impl Params {
         offset: Vector3<f64>,
         gravity: f64,
     ) -> Result<Self> {
-        for (name, x) in [
-            ("quad_mass", quad_mass),
-            ("load_mass", load_mass),
-            ("cable_length", cable_length),
-            ("gravity", gravity),
-        ] {
+        for (name, x) in [("quad_mass", quad_mass), ("load_mass", load_mass), ("cable_length", cable_length), ("gravity", gravity)] {
             check_positive(name, x)?;
             if x > ABSURD {
                 return Err(Error::invalid(name, x, format!("<= {ABSURD:e} (SI units)")));
+            }
+            if x < TINY {
+                return Err(Error::invalid(name, x, format!(">= {TINY:e} (SI units)")));
             }
         }
         check_finite("inertia", inertia.as_slice())?;
@@ -70,28 +80,36 @@ impl Params {
             return Err(Error::invalid("inertia", fmt_vec(inertia.as_slice()), "a symmetric 3x3 matrix"));
         }
         let inertia = 0.5 * (inertia + inertia.transpose());
-        let chol = inertia.cholesky().ok_or_else(|| {
-            Error::invalid("inertia", fmt_vec(inertia.as_slice()), "positive definite (all principal moments > 0)")
-        })?;
+        let chol = inertia
+            .cholesky()
+            .ok_or_else(|| Error::invalid("inertia", fmt_vec(inertia.as_slice()), "positive definite (all principal moments > 0)"))?;
         if scale > ABSURD {
             return Err(Error::invalid("inertia", scale, format!("entries <= {ABSURD:e} kg m^2")));
         }
+        let moments = inertia.symmetric_eigenvalues();
+        let (lo, hi) = (moments.min(), moments.max());
+        if lo.is_nan() || lo < 1e-3 * TINY {
+            return Err(Error::invalid("inertia", format!("smallest principal moment {lo:e}"), format!(">= {:e} kg m^2", 1e-3 * TINY)));
+        }
+        if hi > MAX_INERTIA_CONDITION * lo {
+            return Err(Error::invalid(
+                "inertia",
+                format!("principal moments in [{lo:e}, {hi:e}]"),
+                format!("condition number (largest / smallest) <= {MAX_INERTIA_CONDITION:e}"),
+            ));
+        }
         let inertia_inv = chol.inverse();
+        if !inertia_inv.iter().all(|x| x.is_finite()) {
+            return Err(Error::invalid("inertia", fmt_vec(inertia.as_slice()), "invertible in floating point"));
+        }
         Ok(Params { quad_mass, load_mass, inertia, inertia_inv, cable_length, offset, gravity })
     }
 
     /// Table II of the paper: `m_Q = 0.5`, `m_L = 0.087`, `J = diag(2.32, 2.32, 0.4)·1e-3`,
     /// `L = 1`, `r = (0.05, 0.05, −0.05)`, `g = 9.81`.
     pub fn paper() -> Self {
-        Self::new(
-            0.5,
-            0.087,
-            Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 0.4e-3)),
-            1.0,
-            Vector3::new(0.05, 0.05, -0.05),
-            9.81,
-        )
-        .expect("the paper's parameters are valid")
+        Self::new(0.5, 0.087, Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 0.4e-3)), 1.0, Vector3::new(0.05, 0.05, -0.05), 9.81)
+            .expect("the paper's parameters are valid")
     }
 
     /// The same parameters with another offset `r` (body frame, m).

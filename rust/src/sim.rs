@@ -36,12 +36,15 @@ pub struct SimOptions {
     pub envelope: f64,
     /// The cable model.
     pub cable: Cable,
+    /// Actuator limits `(min, max)` on the thrust (N): the controller's thrust is clamped
+    /// to them, and every clamped step is counted in [`SimRecord::saturated_steps`].
+    pub thrust_limits: Option<(f64, f64)>,
 }
 
 impl Default for SimOptions {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
-        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut }
+        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut, thrust_limits: None }
     }
 }
 
@@ -57,13 +60,39 @@ impl SimOptions {
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
+        if let Some((lo, hi)) = self.thrust_limits {
+            if lo.is_nan() || hi.is_nan() || lo > hi || lo == f64::INFINITY || hi == f64::NEG_INFINITY {
+                return Err(Error::invalid("thrust_limits", format!("({lo}, {hi})"), "(min, max) with min <= max, N"));
+            }
+        }
         let n = (self.duration / self.dt - 1e-9).ceil().max(1.0);
         if n > 1e9 {
             return Err(Error::invalid("duration/dt", n, "at most 1e9 steps"));
         }
+        let samples = (n / self.record_every as f64).floor() + 2.0;
+        if samples > MAX_SAMPLES as f64 {
+            return Err(Error::invalid(
+                "duration/(dt*record_every)",
+                samples,
+                format!(
+                    "at most {MAX_SAMPLES:e} recorded samples (~{} GB); raise record_every",
+                    MAX_SAMPLES * BYTES_PER_SAMPLE / 1_000_000_000
+                ),
+            ));
+        }
         Ok(n as usize)
     }
 }
+
+/// Most samples one run may record (each takes [`BYTES_PER_SAMPLE`]): a request beyond it
+/// is refused up front instead of exhausting memory halfway through.
+pub const MAX_SAMPLES: usize = 100_000_000;
+
+/// Memory of one recorded sample: 24 + 1 + 3 + 1 + 3 + 1 f64s and the mode byte.
+pub const BYTES_PER_SAMPLE: usize = 33 * 8 + 1;
+
+/// Samples reserved up front; longer records grow as they fill.
+const RESERVE_SAMPLES: usize = 1 << 20;
 
 /// What a run recorded, one row per recorded sample (flat row-major buffers).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -76,6 +105,10 @@ pub struct SimRecord {
     pub mode: Vec<u8>,
     /// Every cable event of the run, in order.
     pub events: Vec<Event>,
+    /// Steps whose commanded thrust was clamped to [`SimOptions::thrust_limits`].
+    pub saturated_steps: usize,
+    /// Time (s) of the first clamped step.
+    pub first_saturation: Option<f64>,
     /// Thrust held from each sample, N.
     pub thrust: Vec<f64>,
     /// Moment held from each sample, `(n, 3)`, N m, body.
@@ -95,6 +128,8 @@ impl SimRecord {
             states: Vec::with_capacity(n * STATE_DIM),
             mode: Vec::with_capacity(n),
             events: Vec::new(),
+            saturated_steps: 0,
+            first_saturation: None,
             thrust: Vec::with_capacity(n),
             moment: Vec::with_capacity(3 * n),
             tension: Vec::with_capacity(n),
@@ -159,12 +194,7 @@ pub struct SimFailure {
 }
 
 /// Runs the closed loop from the taut state `x0`; see [`simulate_from`].
-pub fn simulate(
-    p: &Params,
-    ctrl: &mut dyn Controller,
-    x0: &TautState,
-    opts: &SimOptions,
-) -> std::result::Result<SimRecord, SimFailure> {
+pub fn simulate(p: &Params, ctrl: &mut dyn Controller, x0: &TautState, opts: &SimOptions) -> std::result::Result<SimRecord, SimFailure> {
     simulate_from(p, ctrl, &HybridState::Taut(*x0), opts)
 }
 
@@ -197,14 +227,21 @@ pub fn simulate_from(
     }
     ctrl.set_hold(Some(opts.dt));
     ctrl.prepare(0.0, opts.dt, n);
-    let mut rec = SimRecord::with_capacity(n / opts.record_every + 2);
+    let mut rec = SimRecord::with_capacity((n / opts.record_every + 2).min(RESERVE_SAMPLES));
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
-        let (f, m) = match ctrl.compute(t, &x.taut_view(p)) {
+        let (mut f, m) = match ctrl.compute(t, &x.taut_view(p)) {
             Ok(u) => u,
             Err(e) => return Err(fail(e, rec)),
         };
+        if let Some((lo, hi)) = opts.thrust_limits {
+            if f < lo || f > hi {
+                f = f.clamp(lo, hi);
+                rec.saturated_steps += 1;
+                rec.first_saturation.get_or_insert(t);
+            }
+        }
         if let Cable::Hybrid(o) = &opts.cable {
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
@@ -268,7 +305,14 @@ pub fn simulate_many<C: Controller + Send>(
             return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per controller)")));
         }
     }
-    opts.steps()?;
+    let samples = (opts.steps()? / opts.record_every + 2) as f64 * n as f64;
+    if samples > MAX_SAMPLES as f64 {
+        return Err(Error::invalid(
+            "runs*duration/(dt*record_every)",
+            samples,
+            format!("at most {MAX_SAMPLES:e} recorded samples in all; raise record_every or split the batch"),
+        ));
+    }
     crate::batch::with_threads(threads, || {
         ctrls
             .par_iter_mut()

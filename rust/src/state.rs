@@ -132,7 +132,8 @@ macro_rules! flat_layout {
             /// True when every entry is finite.
             #[inline]
             pub fn is_finite(&self) -> bool {
-                self.$a.iter()
+                self.$a
+                    .iter()
                     .chain(self.$b.iter())
                     .chain(self.$c.iter())
                     .chain(self.$d.iter())
@@ -152,14 +153,7 @@ impl TautState {
     /// the quadrotor level with yaw `yaw` (rad) about world z. With
     /// [`Params::hover_input`] this is an equilibrium.
     pub fn hover(x_l: Vector3<f64>, yaw: f64) -> Self {
-        TautState {
-            x_l,
-            v_l: Vector3::zeros(),
-            q: -Vector3::z(),
-            omega: Vector3::zeros(),
-            rot: rot_z(yaw),
-            big_omega: Vector3::zeros(),
-        }
+        TautState { x_l, v_l: Vector3::zeros(), q: -Vector3::z(), omega: Vector3::zeros(), rot: rot_z(yaw), big_omega: Vector3::zeros() }
     }
 
     /// The initial state of the paper experiments (control.md §5): `x_L = (−1, −1, 1)`,
@@ -203,7 +197,11 @@ impl TautState {
         }
         let nq = self.q.norm();
         if (nq - 1.0).abs() > tol {
-            return Err(Error::invalid("q (state[6:9])", format!("{} with norm {nq}", fmt_vec(self.q.as_slice())), format!("a unit vector (to {tol:e})")));
+            return Err(Error::invalid(
+                "q (state[6:9])",
+                format!("{} with norm {nq}", fmt_vec(self.q.as_slice())),
+                format!("a unit vector (to {tol:e})"),
+            ));
         }
         let dot = self.omega.dot(&self.q);
         if dot.abs() > tol * self.omega.norm().max(1.0) {
@@ -212,7 +210,11 @@ impl TautState {
         let oe = orthogonality_error(&self.rot);
         let det = self.rot.determinant();
         if oe > tol || det < 0.0 {
-            return Err(Error::invalid("R (state[12:21])", format!("|R^T R - I| = {oe:e}, det = {det}"), format!("a rotation matrix (to {tol:e})")));
+            return Err(Error::invalid(
+                "R (state[12:21])",
+                format!("|R^T R - I| = {oe:e}, det = {det}"),
+                format!("a rotation matrix (to {tol:e})"),
+            ));
         }
         Ok(())
     }

@@ -80,11 +80,7 @@ impl Circle {
 
     /// Eq. 41 with `A_x = A_y = radius` (m), frequency f (Hz), height `A_z` (m).
     pub fn eq41(radius: f64, frequency: f64, altitude: f64) -> Self {
-        Circle {
-            radius,
-            frequency,
-            center: Vector3::new(radius, 0.0, altitude),
-        }
+        Circle { radius, frequency, center: Vector3::new(radius, 0.0, altitude) }
     }
 }
 
@@ -94,19 +90,14 @@ impl Trajectory for Circle {
         // −A cos wt = A sin(wt − π/2)
         let x = sin_derivatives(w, -FRAC_PI_2, t);
         let y = sin_derivatives(w, 0.0, t);
-        let mut d: [Vector3<f64>; 7] =
-            core::array::from_fn(|k| Vector3::new(x[k], y[k], 0.0) * self.radius);
+        let mut d: [Vector3<f64>; 7] = core::array::from_fn(|k| Vector3::new(x[k], y[k], 0.0) * self.radius);
         d[0] += self.center;
         d
     }
 
     /// `1/|f|`; at `f = 0` the reference is constant and any period fits: 1 s.
     fn period(&self) -> Option<f64> {
-        Some(if self.frequency != 0.0 {
-            1.0 / self.frequency.abs()
-        } else {
-            1.0
-        })
+        Some(if self.frequency != 0.0 { 1.0 / self.frequency.abs() } else { 1.0 })
     }
 }
 
@@ -159,11 +150,9 @@ impl Lissajous {
 
 impl Trajectory for Lissajous {
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-        let axes: [[f64; 7]; 3] =
-            core::array::from_fn(|i| sin_derivatives(TAU * self.frequency[i], self.phase[i], t));
-        let mut d: [Vector3<f64>; 7] = core::array::from_fn(|k| {
-            Vector3::new(axes[0][k], axes[1][k], axes[2][k]).component_mul(&self.amplitude)
-        });
+        let axes: [[f64; 7]; 3] = core::array::from_fn(|i| sin_derivatives(TAU * self.frequency[i], self.phase[i], t));
+        let mut d: [Vector3<f64>; 7] =
+            core::array::from_fn(|k| Vector3::new(axes[0][k], axes[1][k], axes[2][k]).component_mul(&self.amplitude));
         d[0] += self.center;
         d
     }
@@ -173,9 +162,7 @@ impl Trajectory for Lissajous {
     /// at most [`MAX_HARMONIC`] and integral to 1e-9 relative; `None` if there is no such
     /// f0 (incommensurate frequencies). A constant curve returns 1 s.
     fn period(&self) -> Option<f64> {
-        let active = (0..3)
-            .filter(|&i| self.amplitude[i] != 0.0 && self.frequency[i] != 0.0)
-            .map(|i| self.frequency[i].abs());
+        let active = (0..3).filter(|&i| self.amplitude[i] != 0.0 && self.frequency[i] != 0.0).map(|i| self.frequency[i].abs());
         common_period(active)
     }
 }
@@ -220,11 +207,7 @@ mod tests {
         let h = 1e-5;
         let mut worst: f64 = 0.0;
         for &t in &[0.0, 0.37, 1.9, 4.2] {
-            let (dp, d0, dm) = (
-                traj.derivatives(t + h),
-                traj.derivatives(t),
-                traj.derivatives(t - h),
-            );
+            let (dp, d0, dm) = (traj.derivatives(t + h), traj.derivatives(t), traj.derivatives(t - h));
             for k in 1..7 {
                 let fd = (dp[k - 1] - dm[k - 1]) / (2.0 * h);
                 worst = worst.max((fd - d0[k]).norm() / d0[k].norm().max(1.0));
@@ -297,9 +280,7 @@ mod tests {
         let refs: [Box<dyn Trajectory>; 5] = [
             Box::new(Circle::new(3.0, 0.3)),
             Box::new(Circle::new(3.0, 0.0)),
-            Box::new(Hover {
-                point: Vector3::new(1.0, 2.0, 3.0),
-            }),
+            Box::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) }),
             Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
             Box::new(l),
         ];
@@ -318,11 +299,7 @@ mod tests {
         l.frequency.z = 0.2 * core::f64::consts::SQRT_2;
         assert_eq!(l.period(), None);
         // 0.1 and 0.3 Hz (not exact in binary): f0 = 0.1 Hz, P = 10 s.
-        let p = Lissajous {
-            frequency: Vector3::new(0.1, 0.3, 0.0),
-            ..l
-        }
-        .period();
+        let p = Lissajous { frequency: Vector3::new(0.1, 0.3, 0.0), ..l }.period();
         assert_relative_eq!(p.expect("commensurate"), 10.0, max_relative = 1e-12);
     }
 }

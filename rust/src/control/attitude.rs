@@ -25,7 +25,13 @@ pub trait AttitudeReference: Send + Sync {
 }
 
 /// Attitude feedback of eq. 23 / Step 4: `W2 = −Ω × (RᵀR_cΩ_c) + RᵀR_cΩ̇_c − (k_R/ε²) e_R − (k_Ω/ε) e_Ω`.
-fn attitude_wrench(g: &Gains, s: &TautState, rot_c: &Matrix3<f64>, om_c: &Vector3<f64>, om_c_dot: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+fn attitude_wrench(
+    g: &Gains,
+    s: &TautState,
+    rot_c: &Matrix3<f64>,
+    om_c: &Vector3<f64>,
+    om_c_dot: &Vector3<f64>,
+) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
     let rc = s.rot.transpose() * rot_c;
     let e_r = attitude_error(&s.rot, rot_c);
     let e_om = s.big_omega - rc * om_c;
@@ -88,6 +94,7 @@ impl Controller for LoadAttitudeController {
         let moment = s.big_omega.cross(&(p.inertia * s.big_omega))
             + p.inertia * w2c
             + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
+        super::check_input(thrust, &moment)?;
         self.w2_prev = Some(w2c);
         self.errors = TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() };
         Ok((thrust, moment))
@@ -138,6 +145,7 @@ impl Controller for QuadAttitudeController {
         let tension = (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&w2))
             / (1.0 / p.load_mass + 1.0 / p.quad_mass);
         let moment = s.big_omega.cross(&(p.inertia * s.big_omega)) + p.inertia * w2 - tension * rho;
+        super::check_input(thrust, &moment)?;
         self.errors = TrackingErrors { e_r, e_omega, ..TrackingErrors::default() };
         Ok((thrust, moment))
     }

@@ -203,6 +203,18 @@ impl GeometricController {
         let k = &self.gains;
         let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
         let fr = self.reference(t);
+        let fr_finite = [fr.x_l, fr.v_l, fr.a_l, fr.q_d, fr.q_d_dot, fr.q_d_ddot, fr.omega_d, fr.omega_d_dot]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()))
+            && fr.rot_d.iter().all(|x| x.is_finite())
+            && fr.thrust_d.is_finite();
+        if !fr_finite {
+            return Err(Error::invalid(
+                format!("the flat reference at t = {t}"),
+                "a non-finite value",
+                "finite (finite trajectory derivatives, a heading b1d not parallel to the thrust direction, no free fall)",
+            ));
+        }
         let rot = &s.rot;
         let big_omega = &s.big_omega;
         let rt = rot.transpose();
@@ -238,7 +250,11 @@ impl GeometricController {
         let n = (m_l + m_q) * w1 - m_q * rho.dot(&w2) * q - m_q * s_term * q;
         let n_norm = n.norm();
         if !(n_norm > 0.0 && n_norm.is_finite()) {
-            return Err(Error::invalid("controller wrench N", n_norm, "nonzero and finite (the desired load acceleration must not be free fall)"));
+            return Err(Error::invalid(
+                "controller wrench N",
+                n_norm,
+                "nonzero and finite (the desired load acceleration must not be free fall)",
+            ));
         }
         let u_par = q * (n.dot(q) / (m_q * len));
         let q_c = -n / n_norm;
@@ -247,9 +263,7 @@ impl GeometricController {
         let e_q = load_attitude_error(q, &q_c);
         let e_qdot = load_rate_error(q, &q_dot, &q_c, &fr.q_d_dot);
         let hat_q2 = |a: Vector3<f64>| q.cross(&q.cross(&a));
-        let mut u_perp = k.kq * e_q + k.kw * e_qdot
-            - q.dot(&q_c.cross(&fr.q_d_dot)) * q.cross(&q_dot)
-            - q_c.cross(&fr.q_d_ddot).cross(q)
+        let mut u_perp = k.kq * e_q + k.kw * e_qdot - q.dot(&q_c.cross(&fr.q_d_dot)) * q.cross(&q_dot) - q_c.cross(&fr.q_d_ddot).cross(q)
             + hat_q2(centripetal) / len;
         if self.variant == Variant::Exact {
             // The term (1/L) q̂² R hat(Ω̇) r that the paper drops, with Ω̇ estimated by w.
@@ -265,7 +279,11 @@ impl GeometricController {
         let c = b3c.cross(&b1d);
         let c_norm = c.norm();
         if c_norm.is_nan() || c_norm <= 1e-9 {
-            return Err(Error::invalid("commanded thrust direction b3c", crate::params::fmt_vec(b3c.as_slice()), "not parallel to the heading b1d"));
+            return Err(Error::invalid(
+                "commanded thrust direction b3c",
+                crate::params::fmt_vec(b3c.as_slice()),
+                "not parallel to the heading b1d",
+            ));
         }
         let b1c = -b3c.cross(&c) / c_norm;
         let rot_c = Matrix3::from_columns(&[b1c, b3c.cross(&b1c), b3c]);
@@ -276,11 +294,9 @@ impl GeometricController {
             + p.inertia * w2c
             + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
 
+        super::check_input(thrust, &moment)?;
         self.w2_prev = Some(w2c);
         self.errors = TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega };
-        if !(thrust.is_finite() && moment.iter().all(|x| x.is_finite())) {
-            return Err(Error::invalid("controller output", format!("f = {thrust}, M = {moment:?}"), "finite"));
-        }
         Ok((thrust, moment))
     }
 }

@@ -8,13 +8,17 @@ pub mod attitude;
 pub mod errors;
 pub mod geometric;
 
-pub use errors::TrackingErrors;
 pub use attitude::{AttitudeReference, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController};
+pub use errors::TrackingErrors;
 pub use geometric::{GeometricController, Variant};
 
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::state::TautState;
 use nalgebra::Vector3;
+
+/// The largest gain [`Gains::validate`] accepts (also for `kR/eps²` and `kOmega/eps`):
+/// beyond it the feedback overflows long before it means anything.
+pub const MAX_GAIN: f64 = 1e12;
 
 /// The gains of C_O and C_Z. All are acceleration-level (they multiply inertia terms).
 ///
@@ -43,15 +47,7 @@ impl Default for Gains {
     /// control.md §5: `k_x = (2, 2, 4)`, `k_v = (2.5, 2.5, 4)`, `k_q = 16`, `k_ω = 6`,
     /// `k_R = 4`, `k_Ω = 4`, `ε = 0.1` (attitude loop critically damped at 20 rad/s).
     fn default() -> Self {
-        Gains {
-            kx: Vector3::new(2.0, 2.0, 4.0),
-            kv: Vector3::new(2.5, 2.5, 4.0),
-            kq: 16.0,
-            kw: 6.0,
-            k_r: 4.0,
-            k_omega: 4.0,
-            eps: 0.1,
-        }
+        Gains { kx: Vector3::new(2.0, 2.0, 4.0), kv: Vector3::new(2.5, 2.5, 4.0), kq: 16.0, kw: 6.0, k_r: 4.0, k_omega: 4.0, eps: 0.1 }
     }
 }
 
@@ -62,7 +58,8 @@ impl Gains {
         Gains { kq: 25.0, kw: 8.0, eps: 0.07, ..Gains::default() }
     }
 
-    /// Checks that every gain is finite and > 0.
+    /// Checks that every gain is finite, > 0 and at most [`MAX_GAIN`], and that the
+    /// applied attitude gains `kR/eps²` and `kOmega/eps` are at most [`MAX_GAIN`] too.
     pub fn validate(&self) -> Result<Self> {
         for (name, v) in [("kx", &self.kx), ("kv", &self.kv)] {
             check_finite(name, v.as_slice())?;
@@ -73,7 +70,40 @@ impl Gains {
         for (name, x) in [("kq", self.kq), ("kw", self.kw), ("kR", self.k_r), ("kOmega", self.k_omega), ("eps", self.eps)] {
             check_positive(name, x)?;
         }
+        for (name, x) in [
+            ("kx", self.kx.max()),
+            ("kv", self.kv.max()),
+            ("kq", self.kq),
+            ("kw", self.kw),
+            ("kR", self.k_r),
+            ("kOmega", self.k_omega),
+            ("eps", self.eps),
+        ] {
+            if x > MAX_GAIN {
+                return Err(Error::invalid(name, x, format!("<= {MAX_GAIN:e}")));
+            }
+        }
+        // The gains the attitude loop actually applies.
+        for (name, x) in [("kR/eps^2", self.k_r / (self.eps * self.eps)), ("kOmega/eps", self.k_omega / self.eps)] {
+            if x.is_nan() || x > MAX_GAIN {
+                return Err(Error::invalid(name, x, format!("<= {MAX_GAIN:e} (raise eps or lower the gain)")));
+            }
+        }
         Ok(*self)
+    }
+}
+
+/// Refuses a non-finite controller output (a state, reference or gain that overflows),
+/// so that no controller ever hands back NaN or inf.
+pub(crate) fn check_input(thrust: f64, moment: &Vector3<f64>) -> Result<()> {
+    if thrust.is_finite() && moment.iter().all(|x| x.is_finite()) {
+        Ok(())
+    } else {
+        Err(Error::invalid(
+            "controller output",
+            format!("f = {thrust}, M = {}", crate::params::fmt_vec(moment.as_slice())),
+            "finite (check the state, the reference and the gains)",
+        ))
     }
 }
 

@@ -264,10 +264,13 @@ impl HybridOptions {
 ///
 /// `dt = 0` only applies the guards at `t` (a new input that makes the tension negative
 /// makes the cable slack; a cable at full length that separates snaps taut).
-/// The state is assumed valid (on the manifold; check it at the boundary).
+/// The state is checked: finite, and on the manifold to [`crate::MANIFOLD_TOL`] (taut:
+/// `|q| = 1`, `ω ⊥ q`, `R ∈ SO(3)`; slack: `R ∈ SO(3)`).
 ///
 /// # Errors
-/// Invalid options, a non-finite or negative `dt`, a non-finite input.
+/// Invalid options, a non-finite or negative `dt`, a non-finite input, a state that is
+/// not finite or off the manifold, a step whose result (state or impulse) is not finite
+/// (the inputs overflow); no event is reported with a non-finite impulse.
 ///
 /// ```
 /// use offsetquad::{Params, TautState};
@@ -303,6 +306,28 @@ pub fn advance(
         return Err(Error::invalid("moment", fmt_vec(moment.as_slice()), "finite"));
     }
     check_finite("t", &[t])?;
+    match x {
+        HybridState::Taut(s) => s.check_manifold(crate::state::MANIFOLD_TOL)?,
+        HybridState::Slack(s) => super::slack::check_slack(s, crate::state::MANIFOLD_TOL)?,
+    }
+    let y = advance_unchecked(p, x, thrust, moment, t, dt, opts, on_event)?;
+    if !y.to_array().iter().all(|v| v.is_finite()) {
+        return Err(Error::invalid("state after the step", "a non-finite result", "inputs small enough not to overflow"));
+    }
+    Ok(y)
+}
+
+/// [`advance`] after its argument checks.
+fn advance_unchecked(
+    p: &Params,
+    x: &HybridState,
+    thrust: f64,
+    moment: &Vector3<f64>,
+    t: f64,
+    dt: f64,
+    opts: &HybridOptions,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<HybridState> {
     let mut run = Run { p, f: thrust, m: *moment, opts, on_event, events: 0 };
     let mut x = *x;
     let mut tau = 0.0;
@@ -372,7 +397,11 @@ impl Run<'_> {
     fn taut_substep(&self, s: &TautState, h: f64) -> Substep {
         let (p, f, m, tol) = (self.p, self.f, &self.m, self.opts.tension_tol);
         if h <= 0.0 {
-            return if self.tension(s) < -tol { Substep::Switch(0.0, HybridState::Slack(to_slack(p, s))) } else { Substep::Done(HybridState::Taut(*s)) };
+            return if self.tension(s) < -tol {
+                Substep::Switch(0.0, HybridState::Slack(to_slack(p, s)))
+            } else {
+                Substep::Done(HybridState::Taut(*s))
+            };
         }
         // The step itself, keeping the stage tensions: the first is T at the start (the
         // immediate guard), the others reveal a dip below zero inside the step.
@@ -482,6 +511,9 @@ impl Run<'_> {
         let v_rel = separation_speed(self.p, s);
         let e = if self.opts.restitution * v_rel > cs { self.opts.restitution } else { 0.0 };
         let (after, impulse) = impact(self.p, s, e)?;
+        if !(impulse.is_finite() && after.is_finite()) {
+            return Err(Error::invalid("state at the impact", format!("impulse {impulse} N s"), "finite (the velocities overflow)"));
+        }
         self.emit(time, EventKind::Taut, impulse);
         if e > 0.0 {
             self.emit(time, EventKind::Slack, 0.0);

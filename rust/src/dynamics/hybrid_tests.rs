@@ -23,7 +23,14 @@ fn run(p: &Params, x: HybridState, f: f64, m: Vector3<f64>, dt: f64, n: usize, o
 fn hanging_inside(p: &Params, d: f64) -> SlackState {
     let x_q = Vector3::new(0.0, 0.0, 2.0);
     let x_s = x_q + p.offset;
-    SlackState { x_l: x_s - d * e3(), v_l: Vector3::zeros(), x_q, v_q: Vector3::zeros(), rot: Matrix3::identity(), big_omega: Vector3::zeros() }
+    SlackState {
+        x_l: x_s - d * e3(),
+        v_l: Vector3::zeros(),
+        x_q,
+        v_q: Vector3::zeros(),
+        rot: Matrix3::identity(),
+        big_omega: Vector3::zeros(),
+    }
 }
 
 fn opts_tol(event_tol: f64) -> HybridOptions {
@@ -38,7 +45,8 @@ fn a_load_dropped_inside_the_cable_sphere_snaps_at_the_free_fall_time() {
     let d = 0.4;
     let t_star = (2.0 * (p.cable_length - d) / p.gravity).sqrt();
     for (tol, bound) in [(1e-9, 1e-9), (1e-13, 1e-12)] {
-        let (x, ev) = run(&p, HybridState::Slack(hanging_inside(&p, d)), p.quad_mass * p.gravity, Vector3::zeros(), 1e-3, 400, &opts_tol(tol));
+        let (x, ev) =
+            run(&p, HybridState::Slack(hanging_inside(&p, d)), p.quad_mass * p.gravity, Vector3::zeros(), 1e-3, 400, &opts_tol(tol));
         assert_eq!(ev[0].kind, EventKind::Taut);
         let err = (ev[0].time - t_star).abs();
         println!("snap time {} vs closed form {t_star}: error {err:e} (event_tol {tol:e})", ev[0].time);
@@ -225,7 +233,10 @@ fn without_the_inelastic_rule_the_event_cap_still_ends_each_step() {
         worst_gap = worst_gap.max(cable_vector(&p, &x.slack_view(&p)).norm() - p.cable_length);
     }
     let wall = start.elapsed();
-    println!("{total} events in 3 s simulated (at most {most} in a step), wall {wall:?}; final mode {:?}; largest gap beyond L {worst_gap:e} m", x.mode());
+    println!(
+        "{total} events in 3 s simulated (at most {most} in a step), wall {wall:?}; final mode {:?}; largest gap beyond L {worst_gap:e} m",
+        x.mode()
+    );
     assert_eq!(most, 16, "the cap should have been reached");
     assert!(wall.as_secs_f64() < 30.0);
     assert!(worst_gap < 1e-4, "the cable was left {worst_gap:e} m beyond its length");
@@ -236,7 +247,8 @@ fn without_the_inelastic_rule_the_event_cap_still_ends_each_step() {
 fn a_freely_falling_system_with_zero_tension_never_chatters() {
     // f = M = 0 from hover: T = 0 up to rounding for ever; the hysteresis keeps it taut.
     let p = Params::paper();
-    let (_, ev) = run(&p, HybridState::Taut(TautState::hover(Vector3::zeros(), 0.0)), 0.0, Vector3::zeros(), 1e-3, 1000, &HybridOptions::default());
+    let (_, ev) =
+        run(&p, HybridState::Taut(TautState::hover(Vector3::zeros(), 0.0)), 0.0, Vector3::zeros(), 1e-3, 1000, &HybridOptions::default());
     assert!(ev.is_empty(), "{} events: {:?}", ev.len(), &ev[..ev.len().min(4)]);
 }
 
@@ -276,5 +288,3 @@ fn the_hermite_probe_finds_an_interior_maximum() {
     assert!((th - 0.5).abs() < 1e-12, "{th}");
     assert!(hermite_max(-0.1, 0.1, -0.1, -0.1).is_none());
 }
-
-

@@ -62,7 +62,11 @@ pub fn impact(p: &Params, s: &SlackState, restitution: f64) -> Result<(SlackStat
         return Err(Error::invalid("restitution", restitution, "in [0, 1] (0 inelastic, 1 elastic)"));
     }
     let q = cable_direction(p, s).ok_or_else(|| {
-        Error::invalid("state", format!("x_L - x_S = {}", fmt_vec((s.x_l - suspension_point(p, s).0).as_slice())), "a load away from the suspension point (the cable direction is undefined)")
+        Error::invalid(
+            "state",
+            format!("x_L - x_S = {}", fmt_vec((s.x_l - suspension_point(p, s).0).as_slice())),
+            "a load away from the suspension point (the cable direction is undefined)",
+        )
     })?;
     let (_, v_s) = suspension_point(p, s);
     let v_rel = q.dot(&(s.v_l - v_s));
@@ -83,14 +87,23 @@ mod tests {
     //! The impact conserves momentum, loses the predicted kinetic energy, and leaves the
     //! separating speed at `−e v_rel`.
     use super::*;
-    use crate::dynamics::slack::{separation_speed, slack_angular_momentum, slack_centre_of_mass, slack_energy, slack_linear_momentum, to_slack};
+    use crate::dynamics::slack::{
+        separation_speed, slack_angular_momentum, slack_centre_of_mass, slack_energy, slack_linear_momentum, to_slack,
+    };
     use crate::math::{rot_x, rot_z};
     use crate::state::TautState;
 
     /// A slack state at full cable length, separating at about 1.5 m/s, with spin.
     fn at_guard(p: &Params) -> SlackState {
         let q = Vector3::new(0.4, 0.1, -0.9).normalize();
-        let s = TautState { x_l: Vector3::new(0.2, -0.1, 1.0), v_l: Vector3::zeros(), q, omega: Vector3::zeros(), rot: rot_x(0.3) * rot_z(1.0), big_omega: Vector3::new(0.3, -0.6, 1.5) };
+        let s = TautState {
+            x_l: Vector3::new(0.2, -0.1, 1.0),
+            v_l: Vector3::zeros(),
+            q,
+            omega: Vector3::zeros(),
+            rot: rot_x(0.3) * rot_z(1.0),
+            big_omega: Vector3::new(0.3, -0.6, 1.5),
+        };
         let mut xs = to_slack(p, &s);
         xs.v_l += Vector3::new(0.3, -0.5, 0.2) + 1.5 * q;
         xs

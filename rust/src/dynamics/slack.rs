@@ -96,14 +96,7 @@ pub fn separation_speed(p: &Params, s: &SlackState) -> f64 {
 /// `v_Q = v_L − L q̇ − R hat(Ω) r`; `x_L, v_L, R, Ω` are copied. Exact (no information lost).
 #[inline]
 pub fn to_slack(p: &Params, s: &TautState) -> SlackState {
-    SlackState {
-        x_l: s.x_l,
-        v_l: s.v_l,
-        x_q: s.quad_position(p),
-        v_q: s.quad_velocity(p),
-        rot: s.rot,
-        big_omega: s.big_omega,
-    }
+    SlackState { x_l: s.x_l, v_l: s.v_l, x_q: s.quad_position(p), v_q: s.quad_velocity(p), rot: s.rot, big_omega: s.big_omega }
 }
 
 /// Slack layout → taut layout: `q = (x_L − x_S)/|x_L − x_S|` and
@@ -135,7 +128,11 @@ pub fn check_slack(s: &SlackState, tol: f64) -> Result<()> {
     let oe = orthogonality_error(&s.rot);
     let det = s.rot.determinant();
     if oe > tol || det < 0.0 {
-        return Err(Error::invalid("R (state[12:21])", format!("|R^T R - I| = {oe:e}, det = {det}"), format!("a rotation matrix (to {tol:e})")));
+        return Err(Error::invalid(
+            "R (state[12:21])",
+            format!("|R^T R - I| = {oe:e}, det = {det}"),
+            format!("a rotation matrix (to {tol:e})"),
+        ));
     }
     Ok(())
 }

@@ -42,13 +42,13 @@ pub fn taut_derivative(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
     let inv_mass = 1.0 / p.load_mass + 1.0 / p.quad_mass + rho.dot(&j_rho);
-    let tension = (p.cable_length * q_dot.norm_squared()
-        - thrust * q.dot(&b3) / p.quad_mass
-        - q_b.dot(&centripetal)
-        - rho.dot(&alpha0))
-        / inv_mass;
+    let tension =
+        (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0)) / inv_mass;
 
-    let big_omega_dot = alpha0 + j_rho * tension;
+    // Ω̇ = J⁻¹ (M − Ω × JΩ + T ρ), the moments summed before J⁻¹ is applied (equal to
+    // α0 + J⁻¹ρ T, but a trim moment that cancels T ρ then cancels exactly, so the hover
+    // of `Params::hover_input` is an exact fixed point of the discrete step).
+    let big_omega_dot = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)) + rho * tension);
     let a_l = -q * (tension / p.load_mass) - g * e3();
     let a_q = (b3 * thrust + q * tension) / p.quad_mass - g * e3();
     let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
@@ -91,9 +91,7 @@ pub fn linear_momentum(p: &Params, s: &TautState) -> Vector3<f64> {
 pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vector3<f64> {
     let x_q = s.quad_position(p) - point;
     let x_l = s.x_l - point;
-    p.quad_mass * x_q.cross(&s.quad_velocity(p))
-        + p.load_mass * x_l.cross(&s.v_l)
-        + s.rot * (p.inertia * s.big_omega)
+    p.quad_mass * x_q.cross(&s.quad_velocity(p)) + p.load_mass * x_l.cross(&s.v_l) + s.rot * (p.inertia * s.big_omega)
 }
 
 #[cfg(test)]
@@ -108,7 +106,15 @@ mod tests {
 
     #[test]
     fn hanging_at_rest_with_offset_along_b3_is_an_equilibrium_with_tension_m_l_g() {
-        let p = Params::new(0.5, 0.087, Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 4e-4)), 1.0, Vector3::new(0.0, 0.0, -0.05), 9.81).unwrap();
+        let p = Params::new(
+            0.5,
+            0.087,
+            Matrix3::from_diagonal(&Vector3::new(2.32e-3, 2.32e-3, 4e-4)),
+            1.0,
+            Vector3::new(0.0, 0.0, -0.05),
+            9.81,
+        )
+        .unwrap();
         let s = TautState::hover(Vector3::new(0.3, -1.0, 2.0), 0.7);
         let (d, t) = taut_derivative(&p, &s, p.total_mass() * p.gravity, &Vector3::zeros());
         assert!(amax(&d) < 1e-14, "max |derivative| = {:e}", amax(&d));

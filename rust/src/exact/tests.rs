@@ -21,10 +21,7 @@ fn params(r: Vector3<f64>) -> Params {
 }
 
 fn solve_with(p: &Params, traj: &dyn Trajectory, samples: usize) -> (ExactFlatMap, SolveInfo) {
-    let opts = ExactOptions {
-        samples,
-        ..ExactOptions::default()
-    };
+    let opts = ExactOptions { samples, ..ExactOptions::default() };
     ExactFlatMap::solve(p, traj, &opts).unwrap_or_else(|e| panic!("solve failed: {e}"))
 }
 
@@ -35,17 +32,13 @@ fn solve(p: &Params, traj: &dyn Trajectory) -> (ExactFlatMap, SolveInfo) {
 /// Times strictly between the samples: `(j + 0.5) P/N` and `(j + 0.3) P/N`.
 fn fine_grid(map: &ExactFlatMap) -> Vec<f64> {
     let h = map.period() / map.samples() as f64;
-    (0..map.samples())
-        .flat_map(|j| [0.5, 0.3].map(|s| (j as f64 + s) * h))
-        .collect()
+    (0..map.samples()).flat_map(|j| [0.5, 0.3].map(|s| (j as f64 + s) * h)).collect()
 }
 
 /// Sixth-order central second difference of `f` at t with step h.
 fn second_difference(f: impl Fn(f64) -> Vector3<f64>, t: f64, h: f64) -> Vector3<f64> {
     const C: [f64; 4] = [-49.0 / 18.0, 1.5, -0.15, 1.0 / 90.0];
-    (1..4).fold(f(t) * C[0], |acc, i| {
-        acc + (f(t + i as f64 * h) + f(t - i as f64 * h)) * C[i]
-    }) / (h * h)
+    (1..4).fold(f(t) * C[0], |acc, i| acc + (f(t + i as f64 * h) + f(t - i as f64 * h)) * C[i]) / (h * h)
 }
 
 /// Fourth-order central first difference.
@@ -53,8 +46,7 @@ fn first_difference<V>(f: impl Fn(f64) -> V, t: f64, h: f64) -> V
 where
     V: core::ops::Sub<Output = V> + core::ops::Mul<f64, Output = V> + core::ops::Add<Output = V>,
 {
-    (f(t + h) - f(t - h)) * (8.0 / (12.0 * h))
-        + (f(t - 2.0 * h) - f(t + 2.0 * h)) * (1.0 / (12.0 * h))
+    (f(t + h) - f(t - h)) * (8.0 / (12.0 * h)) + (f(t - 2.0 * h) - f(t + 2.0 * h)) * (1.0 / (12.0 * h))
 }
 
 /// max over the fine grid of ‖b3 × F‖/‖F‖ with F = G − m_Q (R_d r)'': G from the
@@ -86,10 +78,7 @@ fn fine_grid_residual_series(map: &ExactFlatMap) -> f64 {
 }
 
 fn fmt(v: &[f64]) -> String {
-    v.iter()
-        .map(|x| format!("{x:.1e}"))
-        .collect::<Vec<_>>()
-        .join(" → ")
+    v.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(" → ")
 }
 
 #[test]
@@ -97,10 +86,7 @@ fn newton_converges_quadratically_on_the_paper_circle() {
     // control.md §7: 3-4 iterations, 1e-2 → 4e-5 → 6e-10 → 2e-14, cond ≈ 95.
     for (name, r) in [("r1", R1), ("r2", R2)] {
         let p = params(r);
-        let opts = ExactOptions {
-            condition_estimate: true,
-            ..ExactOptions::default()
-        };
+        let opts = ExactOptions { condition_estimate: true, ..ExactOptions::default() };
         let (_, info) = ExactFlatMap::solve(&p, &Circle::new(3.0, 0.3), &opts).unwrap();
         let h = &info.residual_history;
         eprintln!(
@@ -113,29 +99,12 @@ fn newton_converges_quadratically_on_the_paper_circle() {
             info.min_thrust,
             info.max_thrust
         );
-        assert!(
-            info.iterations <= 5,
-            "{} iterations (bound 5)",
-            info.iterations
-        );
-        assert!(
-            info.spectral_tail < 1e-15,
-            "N = 128 does not resolve R_d: tail {:e}",
-            info.spectral_tail
-        );
-        assert!(
-            *h.last().unwrap() < 1e-13,
-            "final residual {:e} (bound 1e-13)",
-            h.last().unwrap()
-        );
+        assert!(info.iterations <= 5, "{} iterations (bound 5)", info.iterations);
+        assert!(info.spectral_tail < 1e-15, "N = 128 does not resolve R_d: tail {:e}", info.spectral_tail);
+        assert!(*h.last().unwrap() < 1e-13, "final residual {:e} (bound 1e-13)", h.last().unwrap());
         for k in 1..h.len() {
             // Quadratic: each step squares the residual (up to a constant) until rounding.
-            assert!(
-                h[k] < 1e-13 || h[k] < 10.0 * h[k - 1] * h[k - 1],
-                "step {k}: {:e} after {:e} is not quadratic",
-                h[k],
-                h[k - 1]
-            );
+            assert!(h[k] < 1e-13 || h[k] < 10.0 * h[k - 1] * h[k - 1], "step {k}: {:e} after {:e} is not quadratic", h[k], h[k - 1]);
         }
     }
 }
@@ -157,10 +126,7 @@ fn thrust_is_along_b3_between_the_samples() {
                 fmt(&info.residual_history)
             );
             assert!(fd < 1e-10, "{name}, {f} Hz: FD {fd:e} (bound 1e-10)");
-            assert!(
-                series < 1e-12,
-                "{name}, {f} Hz: series {series:e} (bound 1e-12)"
-            );
+            assert!(series < 1e-12, "{name}, {f} Hz: series {series:e} (bound 1e-12)");
         }
     }
 }
@@ -204,14 +170,9 @@ fn the_result_does_not_depend_on_the_sample_count() {
             ewd = ewd.max((x.omega_d_dot - y.omega_d_dot).amax());
             ef = ef.max((x.thrust_d - y.thrust_d).abs());
         }
-        eprintln!(
-            "r = {r:?}: N 128 vs 256: R_d {er:.1e}, Ω_d {ew:.1e}, Ω̇_d {ewd:.1e}, f_d {ef:.1e} N"
-        );
+        eprintln!("r = {r:?}: N 128 vs 256: R_d {er:.1e}, Ω_d {ew:.1e}, Ω̇_d {ewd:.1e}, f_d {ef:.1e} N");
         assert!(er < 1e-12, "R_d differs by {er:e} (bound 1e-12)");
-        assert!(
-            ew < 1e-11 && ewd < 1e-10 && ef < 1e-11,
-            "Ω {ew:e}, Ω̇ {ewd:e}, f {ef:e}"
-        );
+        assert!(ew < 1e-11 && ewd < 1e-10 && ef < 1e-11, "Ω {ew:e}, Ω̇ {ewd:e}, f {ef:e}");
     }
 }
 
@@ -238,17 +199,11 @@ fn zero_offset_is_the_section1_zero_offset_map() {
                 *w = w.max(e);
             }
         }
-        eprintln!(
-            "r = 0, {f} Hz: R_d, Ω_d, Ω̇_d, f_d, (x_Q, q̈_d) vs §1: {}",
-            fmt(&worst).replace(" → ", ", ")
-        );
+        eprintln!("r = 0, {f} Hz: R_d, Ω_d, Ω̇_d, f_d, (x_Q, q̈_d) vs §1: {}", fmt(&worst).replace(" → ", ", "));
         // Ω̇_d comes from R̈_d, the series' rounding (~1e-16 per coefficient) times ω_k²:
         // bound 1e-11 for it, 1e-12 for the rest.
         let bounds = [1e-12, 1e-12, 1e-11, 1e-12, 1e-12];
-        assert!(
-            worst.iter().zip(bounds).all(|(&e, b)| e < b),
-            "{worst:?} (bounds {bounds:?})"
-        );
+        assert!(worst.iter().zip(bounds).all(|(&e, b)| e < b), "{worst:?} (bounds {bounds:?})");
     }
 }
 
@@ -259,21 +214,14 @@ fn a_hover_is_the_level_static_solution() {
     let point = Vector3::new(1.0, 2.0, 3.0);
     for r in [R1, R2] {
         let p = params(r);
-        let refs: [Box<dyn Trajectory>; 2] = [
-            Box::new(Hover { point }),
-            Box::new(Circle::eq41(3.0, 0.0, 3.0)),
-        ];
+        let refs: [Box<dyn Trajectory>; 2] = [Box::new(Hover { point }), Box::new(Circle::eq41(3.0, 0.0, 3.0))];
         for traj in &refs {
             let (map, info) = solve(&p, traj.as_ref());
             assert!(info.iterations <= 1);
             for t in [0.0, 0.37, 5.2] {
                 let f = map.eval(t);
                 let x_l = traj.derivatives(t)[0];
-                assert!(
-                    (f.rot_d - Matrix3::identity()).amax() < 1e-15,
-                    "{}",
-                    f.rot_d
-                );
+                assert!((f.rot_d - Matrix3::identity()).amax() < 1e-15, "{}", f.rot_d);
                 assert!((f.thrust_d - p.total_mass() * p.gravity).abs() < 1e-12);
                 assert!(f.omega_d.amax() < 1e-15 && f.omega_d_dot.amax() < 1e-15);
                 assert!((f.x_q - (x_l + Vector3::z() - r)).amax() < 1e-14);
@@ -296,23 +244,10 @@ fn exact_reference_is_the_inverse_dynamics_of_the_plant() {
     let mismatch = |f: &FlatReference| {
         let t_ref = p.load_mass * (f.a_l + ge3).norm();
         let rho = p.offset.cross(&(f.rot_d.transpose() * f.q_d));
-        let moment =
-            p.inertia * f.omega_d_dot + f.omega_d.cross(&(p.inertia * f.omega_d)) - rho * t_ref;
-        let s = TautState {
-            x_l: f.x_l,
-            v_l: f.v_l,
-            q: f.q_d,
-            omega: f.q_d.cross(&f.q_d_dot),
-            rot: f.rot_d,
-            big_omega: f.omega_d,
-        };
+        let moment = p.inertia * f.omega_d_dot + f.omega_d.cross(&(p.inertia * f.omega_d)) - rho * t_ref;
+        let s = TautState { x_l: f.x_l, v_l: f.v_l, q: f.q_d, omega: f.q_d.cross(&f.q_d_dot), rot: f.rot_d, big_omega: f.omega_d };
         let (d, tension) = taut_derivative(&p, &s, f.thrust_d, &moment);
-        [
-            (d.v_l - f.a_l).norm(),
-            (d.omega - f.q_d.cross(&f.q_d_ddot)).norm(),
-            (d.big_omega - f.omega_d_dot).norm(),
-            (tension - t_ref).abs(),
-        ]
+        [(d.v_l - f.a_l).norm(), (d.omega - f.q_d.cross(&f.q_d_ddot)).norm(), (d.big_omega - f.omega_d_dot).norm(), (tension - t_ref).abs()]
     };
     let (mut exact, mut paper) = ([0.0f64; 4], [0.0f64; 4]);
     for t in fine_grid(&map).into_iter().step_by(5) {
@@ -328,14 +263,8 @@ fn exact_reference_is_the_inverse_dynamics_of_the_plant() {
         fmt(&exact).replace(" → ", ", "),
         fmt(&paper).replace(" → ", ", ")
     );
-    assert!(
-        exact.iter().all(|&e| e < 1e-9),
-        "exact map: {exact:?} (bound 1e-9)"
-    );
-    assert!(
-        paper[2] > 1e3 * exact[2],
-        "the §1 map should miss Ω̇ visibly"
-    );
+    assert!(exact.iter().all(|&e| e < 1e-9), "exact map: {exact:?} (bound 1e-9)");
+    assert!(paper[2] > 1e3 * exact[2], "the §1 map should miss Ω̇ visibly");
 }
 
 #[test]
@@ -347,22 +276,11 @@ fn eval_agrees_with_the_trajectory_and_repeats_every_period() {
     let (map, _) = solve(&p, &traj);
     let per = map.period();
     for t in [0.0, 0.41, 1.7, 3.2] {
-        let (a, b) = (
-            map.eval(t),
-            map.eval_with_derivatives(t, &traj.derivatives(t)),
-        );
+        let (a, b) = (map.eval(t), map.eval_with_derivatives(t, &traj.derivatives(t)));
         let c = map.eval(t + 7.0 * per);
-        let dab = (a.x_q - b.x_q)
-            .amax()
-            .max((a.q_d_ddot - b.q_d_ddot).amax())
-            .max((a.thrust_d - b.thrust_d).abs());
-        let dac = (a.rot_d - c.rot_d)
-            .amax()
-            .max((a.omega_d_dot - c.omega_d_dot).amax());
-        assert!(
-            dab < 1e-12,
-            "series load side vs trajectory at t = {t}: {dab:e} (bound 1e-12)"
-        );
+        let dab = (a.x_q - b.x_q).amax().max((a.q_d_ddot - b.q_d_ddot).amax()).max((a.thrust_d - b.thrust_d).abs());
+        let dac = (a.rot_d - c.rot_d).amax().max((a.omega_d_dot - c.omega_d_dot).amax());
+        assert!(dab < 1e-12, "series load side vs trajectory at t = {t}: {dab:e} (bound 1e-12)");
         assert!(dac < 1e-11, "t vs t + 7P: {dac:e} (bound 1e-11)");
         assert!(map.eval(t).rot_d.determinant() > 0.0);
         assert!((a.rot_d.transpose() * a.rot_d - Matrix3::identity()).amax() < 1e-15);
@@ -381,10 +299,7 @@ fn a_figure_eight_solves_over_its_common_period() {
     let traj = Lissajous::figure8(Vector3::new(0.0, 0.0, 1.0), 2.0, 0.2);
     let (map, info) = solve(&p, &traj);
     let fd = fine_grid_residual_fd(&p, &traj, &map);
-    eprintln!(
-        "figure 8, 0.2 Hz, r1: residual {}; fine grid FD {fd:.1e}",
-        fmt(&info.residual_history)
-    );
+    eprintln!("figure 8, 0.2 Hz, r1: residual {}; fine grid FD {fd:.1e}", fmt(&info.residual_history));
     assert!((map.period() - 5.0).abs() < 1e-12);
     assert!(fd < 1e-10, "fine grid {fd:e} (bound 1e-10)");
 }
@@ -428,18 +343,10 @@ fn non_periodic_references_and_bad_options_are_refused() {
     let p = params(R1);
     let e = ExactFlatMap::solve(&p, &Ramp, &ExactOptions::default()).unwrap_err();
     assert!(e.to_string().contains("periodic references only"), "{e}");
-    let bad = ExactOptions {
-        samples: 4,
-        ..ExactOptions::default()
-    };
+    let bad = ExactOptions { samples: 4, ..ExactOptions::default() };
     let e = ExactFlatMap::solve(&p, &Circle::new(3.0, 0.3), &bad).unwrap_err();
     assert!(e.to_string().starts_with("samples"), "{e}");
-    let few = ExactOptions {
-        max_iter: 1,
-        ..ExactOptions::default()
-    };
+    let few = ExactOptions { max_iter: 1, ..ExactOptions::default() };
     let e = ExactFlatMap::solve(&p, &Circle::new(3.0, 0.3), &few).unwrap_err();
     assert!(e.to_string().contains("Newton residual"), "{e}");
 }
-
-

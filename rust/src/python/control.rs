@@ -2,7 +2,10 @@
 
 use super::convert::{array, float, shape_str, vec3};
 use super::params::PyParams;
-use crate::control::{AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController, TrackingErrors};
+use crate::control::{
+    AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController,
+    TrackingErrors,
+};
 use crate::error::Error;
 use crate::flatness::FlatReference;
 use crate::state::{TautState, STATE_DIM};
@@ -164,10 +167,30 @@ pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
     match g {
         None => Ok(Gains::default()),
         Some(g) if g.is_none() => Ok(Gains::default()),
-        Some(g) => g
-            .cast::<PyGains>()
-            .map(|g| g.get().inner)
-            .map_err(|_| PyTypeError::new_err(format!("gains must be an offsetquad.Gains, got {}", g.get_type().name().map(|n| n.to_string()).unwrap_or_default()))),
+        Some(g) => g.cast::<PyGains>().map(|g| g.get().inner).map_err(|_| {
+            PyTypeError::new_err(format!(
+                "gains must be an offsetquad.Gains, got {}",
+                g.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+            ))
+        }),
+    }
+}
+
+/// Refuses a non-finite time `t` (s).
+fn finite_time(t: f64) -> PyResult<f64> {
+    if t.is_finite() {
+        Ok(t)
+    } else {
+        Err(Error::invalid("t", t, "finite (s)").into())
+    }
+}
+
+/// Refuses a trajectory value that is not finite (a time so large that `ω t` overflows).
+fn finite_trajectory(t: f64, d: &[Vector3<f64>]) -> PyResult<()> {
+    if d.iter().all(|v| v.iter().all(|x| x.is_finite())) {
+        Ok(())
+    } else {
+        Err(Error::invalid("t", t, "a time at which the trajectory is finite (|t| too large?)").into())
     }
 }
 
@@ -183,7 +206,8 @@ pub struct PyTrajectory {
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
     fn derivatives<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let d = self.inner.derivatives(t);
+        let d = self.inner.derivatives(finite_time(t)?);
+        finite_trajectory(t, &d)?;
         let rows: Vec<Vec<f64>> = d.iter().map(|v| v.iter().copied().collect()).collect();
         Ok(PyArray2::from_vec2(py, &rows)?)
     }
@@ -191,12 +215,17 @@ impl PyTrajectory {
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
     fn position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
         if let Ok(t) = t.extract::<f64>() {
-            return Ok(v3py(py, &self.inner.derivatives(t)[0]).into_any());
+            let d = self.inner.derivatives(finite_time(t)?);
+            finite_trajectory(t, &d[..1])?;
+            return Ok(v3py(py, &d[0]).into_any());
         }
         let ts = array(t, "t")?;
+        crate::error::check_finite("t", &ts.data())?;
         let mut out = Vec::with_capacity(3 * ts.data().len());
         for &ti in ts.data().iter() {
-            out.extend_from_slice(self.inner.derivatives(ti)[0].as_slice());
+            let d = self.inner.derivatives(ti);
+            finite_trajectory(ti, &d[..1])?;
+            out.extend_from_slice(d[0].as_slice());
         }
         let n = out.len() / 3;
         Ok(PyArray1::from_vec(py, out).reshape([n, 3])?.into_any())
@@ -209,8 +238,8 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> Bound<'py, PyArray1<f64>> {
-        v3py(py, &self.inner.yaw_direction(t))
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 }
 
@@ -437,7 +466,9 @@ impl AnyController {
     fn geometric(&self) -> PyResult<&GeometricController> {
         match self {
             AnyController::Geometric(g) => Ok(g),
-            _ => Err(pyo3::exceptions::PyAttributeError::new_err("only OffsetController and ZeroOffsetController have a flat reference, gains and a variant")),
+            _ => Err(pyo3::exceptions::PyAttributeError::new_err(
+                "only OffsetController and ZeroOffsetController have a flat reference, gains and a variant",
+            )),
         }
     }
 }
@@ -565,7 +596,7 @@ impl PyController {
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
     fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.inner.geometric()?.reference(t);
+        let r = self.inner.geometric()?.reference(finite_time(t)?);
         if let Some(e) = self.take_callback_error() {
             return Err(e);
         }
@@ -606,8 +637,8 @@ impl PyController {
     }
 
     /// The desired load position at t (m, world).
-    fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> Option<Bound<'py, PyArray1<f64>>> {
-        self.inner.desired_load_position(t).map(|v| v3py(py, &v))
+    fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+        Ok(self.inner.desired_load_position(finite_time(t)?).map(|v| v3py(py, &v)))
     }
 
     fn __call__<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
@@ -650,7 +681,8 @@ impl PyOffsetController {
         if let Some(h) = hold_compensation {
             inner.set_hold_compensation(h);
         }
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error }).add_subclass(PyOffsetController {}))
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
+            .add_subclass(PyOffsetController {}))
     }
 }
 
@@ -672,7 +704,8 @@ impl PyZeroOffsetController {
         let (traj, traj_error) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(p, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error }).add_subclass(PyZeroOffsetController {}))
+        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
+            .add_subclass(PyZeroOffsetController {}))
     }
 }
 
@@ -700,9 +733,8 @@ impl LoadAttitudeReference for PyCallbackReference {
     fn at(&self, t: f64) -> [Vector3<f64>; 3] {
         let r: PyResult<[Vector3<f64>; 3]> = Python::attach(|py| {
             let out = self.obj.bind(py).call1((t,))?;
-            let (a, b, c): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) = out
-                .extract()
-                .map_err(|_| PyTypeError::new_err("the load-attitude reference must return (q_d, q_d_dot, q_d_ddot)"))?;
+            let (a, b, c): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                out.extract().map_err(|_| PyTypeError::new_err("the load-attitude reference must return (q_d, q_d_dot, q_d_ddot)"))?;
             Ok([vec3_of(&a, "q_d")?, vec3_of(&b, "q_d_dot")?, vec3_of(&c, "q_d_ddot")?])
         });
         r.unwrap_or_else(|e| {
@@ -750,10 +782,20 @@ pub struct PyLoadAttitudeController {}
 impl PyLoadAttitudeController {
     #[new]
     #[pyo3(signature = (p, reference, gains=None, model=None))]
-    fn new(p: &Bound<'_, PyParams>, reference: &Bound<'_, PyAny>, gains: Option<&Bound<'_, PyAny>>, model: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        p: &Bound<'_, PyParams>,
+        reference: &Bound<'_, PyAny>,
+        gains: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
         let inner = LoadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::LoadAttitude(inner), plant: p.get().inner, traj_error: Some(error) }).add_subclass(PyLoadAttitudeController {}))
+        Ok(PyClassInitializer::from(PyController {
+            inner: AnyController::LoadAttitude(inner),
+            plant: p.get().inner,
+            traj_error: Some(error),
+        })
+        .add_subclass(PyLoadAttitudeController {}))
     }
 }
 
@@ -767,9 +809,19 @@ pub struct PyQuadAttitudeController {}
 impl PyQuadAttitudeController {
     #[new]
     #[pyo3(signature = (p, reference, gains=None, model=None))]
-    fn new(p: &Bound<'_, PyParams>, reference: &Bound<'_, PyAny>, gains: Option<&Bound<'_, PyAny>>, model: Option<&Bound<'_, PyAny>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        p: &Bound<'_, PyParams>,
+        reference: &Bound<'_, PyAny>,
+        gains: Option<&Bound<'_, PyAny>>,
+        model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
         let inner = QuadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::QuadAttitude(inner), plant: p.get().inner, traj_error: Some(error) }).add_subclass(PyQuadAttitudeController {}))
+        Ok(PyClassInitializer::from(PyController {
+            inner: AnyController::QuadAttitude(inner),
+            plant: p.get().inner,
+            traj_error: Some(error),
+        })
+        .add_subclass(PyQuadAttitudeController {}))
     }
 }

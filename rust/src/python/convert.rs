@@ -1,6 +1,6 @@
 //! Conversion of Python arguments: array-likes to flat `f64` buffers, checked once.
 
-use numpy::{AllowTypeChange, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use std::borrow::Cow;
@@ -37,7 +37,39 @@ impl Arr<'_> {
     }
 }
 
-/// Reads `obj` as a float64 array (converting lists and other dtypes), named `name` in errors.
+fn type_name(obj: &Bound<'_, PyAny>) -> String {
+    obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// Refuses arrays whose dtype is not a real number (bool, complex, str, bytes, object,
+/// datetime, ...): a cast would silently drop an imaginary part or parse strings.
+fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
+    let arr = match obj.cast::<PyUntypedArray>() {
+        Ok(a) => a.clone(),
+        Err(_) => {
+            // A list, tuple or scalar: let NumPy infer its dtype first (no cast).
+            let np = obj.py().import("numpy")?;
+            match np.call_method1("asarray", (obj,)) {
+                Ok(a) => match a.cast_into::<PyUntypedArray>() {
+                    Ok(a) => a,
+                    Err(_) => return Ok(()),
+                },
+                Err(_) => return Err(PyTypeError::new_err(format!("{name} must be an array of real numbers, got {}", type_name(obj)))),
+            }
+        }
+    };
+    let kind = arr.dtype().kind();
+    if !matches!(kind, b'f' | b'i' | b'u') {
+        return Err(PyTypeError::new_err(format!(
+            "{name} must be an array of real numbers (float or int dtype), got dtype {}",
+            arr.dtype().str().map(|s| s.to_string()).unwrap_or_else(|_| (kind as char).to_string())
+        )));
+    }
+    Ok(())
+}
+
+/// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
+/// errors; bool, complex, string and object dtypes are refused with a `TypeError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
         if a.len() <= SMALL && a.is_c_contiguous() {
@@ -45,6 +77,8 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
                 return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Small(v) });
             }
         }
+    } else {
+        check_real_dtype(obj, name)?;
     }
     let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|_| {
         PyTypeError::new_err(format!(
@@ -69,8 +103,20 @@ pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
     Ok([d[0], d[1], d[2]])
 }
 
-/// Reads a float, naming the argument on a type error.
+/// Reads a float, naming the argument on a type error (bools are refused; an int too
+/// large for a float is a `ValueError`).
 pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
+    if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(PyTypeError::new_err(format!("{name} must be a real number, got bool")));
+    }
+    if obj.is_instance_of::<pyo3::types::PyInt>() {
+        return obj.extract::<f64>().map_err(|_| {
+            PyValueError::new_err(format!(
+                "{name} must be a real number that fits a float64, got an int of {} bits",
+                obj.call_method0("bit_length").and_then(|b| b.extract::<u64>()).unwrap_or(0)
+            ))
+        });
+    }
     obj.extract::<f64>().map_err(|_| {
         PyTypeError::new_err(format!(
             "{name} must be a real number, got {}",

@@ -12,15 +12,15 @@ impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
         match e {
             Error::Invalid { .. } => PyValueError::new_err(e.to_string()),
-            Error::Diverged { time, step, .. } => Python::attach(|py| {
-                match py.import("offsetquad.errors").and_then(|m| m.getattr("DivergenceError")) {
+            Error::Diverged { time, step, .. } => {
+                Python::attach(|py| match py.import("offsetquad.errors").and_then(|m| m.getattr("DivergenceError")) {
                     Ok(cls) => match cls.call1((e.to_string(), time, step)) {
                         Ok(obj) => PyErr::from_value(obj),
                         Err(err) => err,
                     },
                     Err(_) => PyRuntimeError::new_err(e.to_string()),
-                }
-            }),
+                })
+            }
         }
     }
 }

@@ -10,7 +10,10 @@ use super::{map_states, states_arg, InputArgs, States};
 use crate::batch::read_state;
 use crate::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
 use crate::dynamics::impact::impact as impact_map;
-use crate::dynamics::slack::{cable_direction, check_slack, slack_derivative as slack_rhs, slack_energy as energy_of, step_slack as step_of, to_slack as to_slack_map, to_taut as to_taut_map};
+use crate::dynamics::slack::{
+    cable_direction, check_slack, slack_derivative as slack_rhs, slack_energy as energy_of, step_slack as step_of,
+    to_slack as to_slack_map, to_taut as to_taut_map,
+};
 use crate::error::{check_finite, Error, Result};
 use crate::params::{fmt_vec, Params};
 use crate::state::{SlackState, MANIFOLD_TOL, STATE_DIM};
@@ -42,11 +45,16 @@ fn input(u: &InputArgs, i: usize) -> Result<(f64, Vector3<f64>)> {
 }
 
 /// Runs `body(i, row)` for every system of a `(24,)`/`(N, 24)` state argument.
-fn per_state<'py>(py: Python<'py>, st: &States<'py>, body: impl Fn(&[f64], usize, bool, &mut [f64]) -> Result<()> + Send + Sync) -> PyResult<Bound<'py, PyAny>> {
+fn per_state<'py>(
+    py: Python<'py>,
+    st: &States<'py>,
+    body: impl Fn(&[f64], usize, bool, &mut [f64]) -> Result<()> + Send + Sync,
+) -> PyResult<Bound<'py, PyAny>> {
     let batch = st.batch;
     map_states(py, st, |x, out, _parallel| {
         for (i, row) in out.chunks_mut(STATE_DIM).enumerate() {
             body(x, i, batch, row)?;
+            super::finite_output(row, i, batch)?;
         }
         Ok(())
     })
@@ -109,7 +117,11 @@ fn checked_direction(p: &Params, s: &SlackState, i: usize, batch: bool) -> Resul
     if cable_direction(p, s).is_none() {
         let field = if batch { format!("states[{i}]: x_L - x_S") } else { "x_L - x_S".to_string() };
         let d = s.x_l - s.x_q - s.rot * p.offset;
-        return Err(Error::invalid(field, fmt_vec(d.as_slice()), "nonzero (the load is on the suspension point; the cable direction is undefined)"));
+        return Err(Error::invalid(
+            field,
+            fmt_vec(d.as_slice()),
+            "nonzero (the load is on the suspension point; the cable direction is undefined)",
+        ));
     }
     Ok(())
 }
@@ -148,6 +160,8 @@ fn impact<'py>(
         let s = read_slack(&data, i, st.batch)?;
         checked_direction(&p, &s, i, st.batch)?;
         let (after, imp) = impact_map(&p, &s, e)?;
+        super::finite_output(&after.to_array(), i, st.batch)?;
+        super::finite_output(&[imp], i, st.batch)?;
         after.write_to(&mut out[i * STATE_DIM..]);
         impulses[i] = imp;
     }
@@ -164,7 +178,13 @@ fn slack_energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, xs: &Bound<'py, 
     let st = states_arg(xs, "xs")?;
     let p = p.get().inner;
     let data = st.arr.data();
-    let out = (0..st.n).map(|i| Ok(energy_of(&p, &read_slack(&data, i, st.batch)?))).collect::<Result<Vec<f64>>>()?;
+    let out = (0..st.n)
+        .map(|i| {
+            let e = energy_of(&p, &read_slack(&data, i, st.batch)?);
+            super::finite_output(&[e], i, st.batch)?;
+            Ok(e)
+        })
+        .collect::<Result<Vec<f64>>>()?;
     if st.batch {
         Ok(PyArray1::from_vec(py, out).into_any())
     } else {

@@ -58,6 +58,9 @@ impl InputArgs {
 
     fn read_n(thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>, n: usize, batch: bool) -> PyResult<Self> {
         let st = NB { n, batch };
+        if thrust.is_instance_of::<pyo3::types::PyBool>() {
+            return Err(pyo3::exceptions::PyTypeError::new_err("thrust must be a real number or an array of them, got bool"));
+        }
         let thrust = match thrust.extract::<f64>() {
             Ok(f) => vec![f],
             Err(_) => {
@@ -164,16 +167,24 @@ fn tension<'py>(
     }
 }
 
+/// Refuses a non-finite result (a finite but huge state that overflows): no function
+/// ever returns NaN or inf.
+pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> crate::Result<()> {
+    if xs.iter().all(|x| x.is_finite()) {
+        return Ok(());
+    }
+    let field = if batch { format!("states[{i}]") } else { "state".to_string() };
+    Err(Error::invalid(field, "a state whose result is not finite", "entries small enough not to overflow"))
+}
+
 /// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
-fn per_state_scalar<'py>(
-    py: Python<'py>,
-    st: &States<'py>,
-    f: impl Fn(&TautState) -> f64,
-) -> PyResult<Bound<'py, PyAny>> {
+fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> f64) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
     let mut out = Vec::with_capacity(st.n);
     for i in 0..st.n {
-        out.push(f(&read_state(&data, i, st.batch)?));
+        let v = f(&read_state(&data, i, st.batch)?);
+        finite_output(&[v], i, st.batch)?;
+        out.push(v);
     }
     if st.batch {
         Ok(PyArray1::from_vec(py, out).into_any())
@@ -183,15 +194,13 @@ fn per_state_scalar<'py>(
 }
 
 /// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
-fn per_state_vec3<'py>(
-    py: Python<'py>,
-    st: &States<'py>,
-    f: impl Fn(&TautState) -> Vector3<f64>,
-) -> PyResult<Bound<'py, PyAny>> {
+fn per_state_vec3<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> Vector3<f64>) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
     let mut out = Vec::with_capacity(3 * st.n);
     for i in 0..st.n {
-        out.extend_from_slice(f(&read_state(&data, i, st.batch)?).as_slice());
+        let v = f(&read_state(&data, i, st.batch)?);
+        finite_output(v.as_slice(), i, st.batch)?;
+        out.extend_from_slice(v.as_slice());
     }
     let arr = PyArray1::from_vec(py, out);
     if st.batch {
@@ -282,6 +291,9 @@ fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: b
     if a.shape != [STATE_DIM] {
         return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
     }
+    if !(tol.is_finite() && tol >= 0.0) {
+        return Err(Error::invalid("tol", tol, "finite and >= 0").into());
+    }
     let x = TautState::from_slice(&a.data())?;
     let x = if project { x.project_far()? } else { x };
     x.check_manifold(tol)?;
@@ -307,7 +319,11 @@ fn step_inplace<'py>(
     } else {
         params
             .try_iter()?
-            .map(|p| p?.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| pyo3::exceptions::PyTypeError::new_err("params must be an offsetquad.Params or a list of them")))
+            .map(|p| {
+                p?.cast::<PyParams>()
+                    .map(|p| p.get().inner)
+                    .map_err(|_| pyo3::exceptions::PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
+            })
             .collect::<PyResult<_>>()?
     };
     let shape = numpy::PyUntypedArrayMethods::shape(states).to_vec();

@@ -33,7 +33,8 @@ fn inertia_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Matrix3<f64>, bool)>
             Ok((m, diag))
         }
         s => Err(PyValueError::new_err(format!(
-            "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix, got shape {}", convert::shape_str(s)
+            "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix, got shape {}",
+            convert::shape_str(s)
         ))),
     }
 }
@@ -90,10 +91,7 @@ impl PyParams {
         for k in d.keys() {
             let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("Params keys must be strings, got {k}")))?;
             if !FIELDS.contains(&key.as_str()) {
-                return Err(PyValueError::new_err(format!(
-                    "unknown Params key '{key}'; expected one of {}",
-                    FIELDS.join(", ")
-                )));
+                return Err(PyValueError::new_err(format!("unknown Params key '{key}'; expected one of {}", FIELDS.join(", "))));
             }
         }
         cls.call((), Some(d))

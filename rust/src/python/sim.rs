@@ -4,8 +4,8 @@ use super::control::{self, read_taut_state, PyController};
 use super::convert::float;
 use super::params::PyParams;
 use crate::control::Controller;
-use crate::error::{Error, Result};
 use crate::dynamics::hybrid::HybridState;
+use crate::error::{Error, Result};
 use crate::sim::{simulate_from as run, SimOptions, SimRecord};
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
@@ -27,9 +27,9 @@ impl Controller for PyCallbackController {
             let st = PyArray1::from_slice(py, &s.to_array());
             let o = self.obj.bind(py);
             let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
-            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out.extract().map_err(|_| {
-                pyo3::exceptions::PyTypeError::new_err("controller.compute(t, state) must return (thrust, moment)")
-            })?;
+            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out
+                .extract()
+                .map_err(|_| pyo3::exceptions::PyTypeError::new_err("controller.compute(t, state) must return (thrust, moment)"))?;
             let f = float(&f, "thrust returned by the controller")?;
             let m = Vector3::from(super::convert::vec3(&m, "moment returned by the controller")?);
             Ok((f, m))
@@ -75,13 +75,15 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     d.set_item("load_error", PyArray1::from_vec(py, rec.load_error))?;
     d.set_item("mode", PyArray1::from_vec(py, rec.mode))?;
     d.set_item("events", events_list(py, &rec.events)?)?;
+    d.set_item("saturated_steps", rec.saturated_steps)?;
+    d.set_item("first_saturation", rec.first_saturation)?;
     Ok(d)
 }
 
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
 /// `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
 #[pyfunction]
-#[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4, cable="taut", initial_mode="taut", restitution=0.0))]
+#[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4, cable="taut", initial_mode="taut", restitution=0.0, thrust_limits=None))]
 pub fn simulate<'py>(
     py: Python<'py>,
     p: &Bound<'py, PyParams>,
@@ -94,12 +96,13 @@ pub fn simulate<'py>(
     cable: &str,
     initial_mode: &str,
     restitution: f64,
+    thrust_limits: Option<(f64, f64)>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<(String, f64, usize)>)> {
     if record_every < 1 {
         return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
     }
     let cable = cable_arg(cable, restitution)?;
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable };
+    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable, thrust_limits };
     opts.steps()?;
     let initial_err = |e: PyErr| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}"));
     let x0 = match initial_mode {
@@ -107,7 +110,10 @@ pub fn simulate<'py>(
         "slack" => {
             let a = super::convert::array(initial_state, "initial_state")?;
             if a.shape != [STATE_DIM] {
-                return Err(pyo3::exceptions::PyValueError::new_err(format!("initial_state must have shape (24,), got shape {}", super::convert::shape_str(&a.shape))));
+                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                    "initial_state must have shape (24,), got shape {}",
+                    super::convert::shape_str(&a.shape)
+                )));
             }
             HybridState::Slack(crate::state::SlackState::from_slice(&a.data())?)
         }
@@ -147,7 +153,6 @@ pub fn simulate<'py>(
     }
 }
 
-
 /// One item or a sequence of them: `(items, was_sequence)`.
 fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>> {
     if obj.cast::<PyParams>().is_ok() || obj.cast::<PyController>().is_ok() {
@@ -180,11 +185,15 @@ pub fn simulate_many<'py>(
         return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
     }
     let cable = cable_arg(cable, restitution)?;
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable };
+    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable, thrust_limits: None };
     opts.steps()?;
     let plants: Vec<crate::params::Params> = one_or_many(params)?
         .iter()
-        .map(|p| p.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them")))
+        .map(|p| {
+            p.cast::<PyParams>()
+                .map(|p| p.get().inner)
+                .map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
+        })
         .collect::<PyResult<_>>()?;
     let a = array(initial_states, "initial_states")?;
     let x0: Vec<HybridState> = match a.shape.as_slice() {
@@ -192,12 +201,19 @@ pub fn simulate_many<'py>(
         [_, STATE_DIM] => {
             let d = a.data();
             (0..a.shape[0])
-                .map(|i| crate::batch::read_state(&d, i, true).map(HybridState::Taut).map_err(|e| PyValueError::new_err(format!("initial_states: {e}"))))
+                .map(|i| {
+                    crate::batch::read_state(&d, i, true)
+                        .map(HybridState::Taut)
+                        .map_err(|e| PyValueError::new_err(format!("initial_states: {e}")))
+                })
                 .collect::<PyResult<_>>()?
         }
         s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
     };
     let ctl_objs = one_or_many(controllers)?;
+    if ctl_objs.is_empty() || plants.is_empty() {
+        return Err(Error::invalid(if plants.is_empty() { "params" } else { "controllers" }, "an empty list", "one or N entries").into());
+    }
     let n = [plants.len(), x0.len(), ctl_objs.len()].into_iter().max().unwrap_or(1);
     let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(n);
     for c in &ctl_objs {
@@ -220,10 +236,14 @@ pub fn simulate_many<'py>(
             return Err(e);
         }
     }
-    let m = outcomes.iter().map(|o| match o {
-        Ok(r) => r.len(),
-        Err(f) => f.record.len(),
-    }).max().unwrap_or(0);
+    let m = outcomes
+        .iter()
+        .map(|o| match o {
+            Ok(r) => r.len(),
+            Err(f) => f.record.len(),
+        })
+        .max()
+        .unwrap_or(0);
     let mut t = vec![f64::NAN; m];
     let mut states = vec![f64::NAN; n * m * STATE_DIM];
     let mut thrust = vec![f64::NAN; n * m];

@@ -1,0 +1,224 @@
+"""The fuzz loop of ``test_fuzz_subprocess.py``, run in a child process so that a segfault
+or an abort in the compiled core is caught by the parent as a non-zero exit.
+
+``python _fuzz_worker.py SECONDS SEED LOGFILE``: calls random public functions of
+offsetquad with random arguments (valid, perturbed, special floats, wrong types, shapes and
+dtypes, non-contiguous views) until SECONDS have passed. Before each call the input is
+written (and flushed) to LOGFILE, so the parent can print the one that crashed. Allowed
+outcomes: a finite result, ``ValueError``/``TypeError``/``OverflowError``, or
+``DivergenceError``. Anything else (a Rust panic surfaces as ``PanicException``), or a
+NaN/inf in a result, exits with status 3. On success prints one JSON line of counts.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import random
+import sys
+import time
+
+import numpy as np
+
+import offsetquad as oq
+
+SPECIAL = [0.0, -0.0, 1.0, -1.0, float("nan"), float("inf"), float("-inf"), 1e-310, 1e308,
+           -1e308, 1e-12, 1e12, 5e-324, 2.2250738585072014e-308]
+
+
+def rfloat(r: random.Random) -> float:
+    k = r.random()
+    if k < 0.15:
+        return r.choice(SPECIAL)
+    if k < 0.35:
+        return r.choice([-1, 1]) * 10 ** r.uniform(-15, 15)
+    return r.uniform(-3, 3)
+
+
+def garbage(r: random.Random):
+    return r.choice([None, "abc", b"\x00", 1j, [], [1, 2], {}, object(), True, 10 ** 400,
+                     np.zeros(0), np.zeros((2, 3, 4)), np.zeros(24, dtype=complex),
+                     np.array(["1.0"] * 24), np.zeros(24, dtype=bool), np.zeros(24, dtype=object),
+                     np.zeros(23), np.zeros((2, 25)), np.float32(1.5), np.int64(3)])
+
+
+def perturb(r: random.Random, a: np.ndarray) -> np.ndarray:
+    a = np.array(a, dtype=float)
+    for _ in range(r.randint(0, 3)):
+        i = r.randrange(a.size)
+        a.flat[i] = rfloat(r) if r.random() < 0.5 else a.flat[i] * (1 + 10 ** r.uniform(-12, 0))
+    if r.random() < 0.15:                          # a non-contiguous view of the same values
+        wide = np.zeros(a.shape[:-1] + (2 * a.shape[-1],))
+        wide[..., ::2] = a
+        a = wide[..., ::2]
+    if r.random() < 0.1:
+        a = np.asfortranarray(a)
+    return a
+
+
+class Gen:
+    def __init__(self, r: random.Random) -> None:
+        self.r = r
+        self.p = oq.Params.paper()
+        self.s = oq.paper_initial_state()
+        self.xs = oq.to_slack(self.p, self.s)
+
+    def maybe(self, valid, kind="vec"):
+        r = self.r
+        k = r.random()
+        if k < 0.6:
+            return valid
+        if k < 0.75:
+            return garbage(r)
+        if isinstance(valid, np.ndarray):
+            return perturb(r, valid)
+        if isinstance(valid, float):
+            return rfloat(r)
+        return valid
+
+    def state(self, slack=False):
+        r = self.r
+        base = self.xs if slack else self.s
+        if r.random() < 0.5:
+            try:
+                base = oq.state(*(r.uniform(-2, 2, ) * np.ones(3) if False else np.array([r.uniform(-2, 2) for _ in range(3)])
+                                  for _ in range(2)),
+                                np.array([r.gauss(0, 1) for _ in range(3)]),
+                                np.array([r.gauss(0, 1) for _ in range(3)]),
+                                np.linalg.qr(np.array([[r.gauss(0, 1) for _ in range(3)] for _ in range(3)]))[0],
+                                np.array([r.gauss(0, 2) for _ in range(3)]), project=True)
+                if slack:
+                    base = oq.to_slack(self.p, base)
+            except ValueError:
+                pass
+        if r.random() < 0.2:
+            base = np.stack([base] * r.randint(1, 4))
+        return self.maybe(base)
+
+
+def calls(g: Gen):
+    r, p, z = g.r, g.p, np.zeros(3)
+    f = lambda: g.maybe(5.7, "f")          # noqa: E731
+    m = lambda: g.maybe(np.array([1e-3, -2e-3, 0.0]))  # noqa: E731
+    dt = lambda: g.maybe(1e-3, "f")        # noqa: E731
+    traj = lambda: r.choice([oq.Circle(), oq.Hover((0, 0, 1)), oq.Lissajous()])  # noqa: E731
+    params_kw = lambda: {k: g.maybe(v) for k, v in oq.Params.paper().to_dict().items()  # noqa: E731
+                         if r.random() < 0.5}
+    table = [
+        ("derivative", lambda: (g.state(), f(), m()), oq.derivative),
+        ("step", lambda: (g.state(), f(), m(), dt()), oq.step),
+        ("tension", lambda: (g.state(), f(), m()), oq.tension),
+        ("energy", lambda: (g.state(),), oq.energy),
+        ("quad_position", lambda: (g.state(),), oq.quad_position),
+        ("linear_momentum", lambda: (g.state(),), oq.linear_momentum),
+        ("angular_momentum", lambda: (g.state(), g.maybe(z)), oq.angular_momentum),
+        ("slack_derivative", lambda: (g.state(True), f(), m()), oq.slack_derivative),
+        ("step_slack", lambda: (g.state(True), f(), m(), dt()), oq.step_slack),
+        ("to_taut", lambda: (g.state(True),), oq.to_taut),
+        ("to_slack", lambda: (g.state(),), oq.to_slack),
+        ("impact", lambda: (g.state(True), g.maybe(0.5)), oq.impact),
+        ("slack_energy", lambda: (g.state(True),), oq.slack_energy),
+    ]
+    name, args, fn = r.choice(table + [None] * 6) or (None, None, None)
+    if name is not None:
+        a = args()
+        return name, repr(a), lambda: fn(p, *a)
+    k = r.randrange(8)
+    if k == 0:
+        kw = params_kw()
+        return "Params", repr(kw), lambda: oq.Params(**kw)
+    if k == 1:
+        kw = {n: g.maybe(v) for n, v in oq.Gains().to_dict().items() if r.random() < 0.4}
+        return "Gains", repr(kw), lambda: oq.Gains(**kw)
+    if k == 2:
+        mode = r.choice(["taut", "slack", "bogus"])
+        a = (g.state(mode == "slack"), mode, f(), m(), dt())
+        kw = {"restitution": g.maybe(0.3), "event_tol": g.maybe(1e-9), "tension_tol": g.maybe(1e-9),
+              "contact_speed": g.maybe(1e-3), "t": g.maybe(0.0)}
+        return "hybrid_step", repr((a, kw)), lambda: oq.hybrid_step(p, *a, **kw)
+    if k == 3:
+        c = oq.OffsetController(p, traj(), variant="paper")
+        a = (g.maybe(0.5), g.state())
+        return "OffsetController.compute", repr(a), lambda: c.compute(*a)
+    if k == 4:
+        t = traj()
+        a = g.maybe(1.0)
+        return "Trajectory.derivatives", repr((t, a)), lambda: t.derivatives(a)
+    if k == 5:
+        c = oq.ZeroOffsetController(p, traj())
+        a = dict(duration=g.maybe(0.02), dt=g.maybe(1e-3), initial_state=g.state(),
+                 cable=r.choice(["taut", "hybrid", "x"]), envelope=g.maybe(1e4))
+        a = short(a)
+        return "simulate", repr(a), lambda: oq.simulate(p, c, **a)
+    if k == 6:
+        c = oq.OffsetController(p, traj())
+        a = dict(initial_states=g.state(), duration=g.maybe(0.02), dt=g.maybe(1e-3),
+                 threads=r.choice([None, 1, 2, 0, -1, 10 ** 6]))
+        a = short(a)
+        return "simulate_many", repr(a), lambda: oq.simulate_many(p, c, **a)
+    a = (g.state(), f(), m(), dt(), r.choice([None, 1, 2]))
+    def batch():
+        b = oq.Batch(p, a[0] if np.ndim(a[0]) == 2 else np.atleast_2d(a[0]), threads=a[4])
+        return b.step(a[1], a[2], a[3])
+    return "Batch.step", repr(a), batch
+
+
+def short(kw: dict) -> dict:
+    """Keeps valid runs short (<= 200 steps) so the loop tries many inputs; absurd step
+    counts (> 1e9, or too many samples) are left in, since they must be refused at once."""
+    d, h = kw.get("duration"), kw.get("dt")
+    if all(isinstance(x, float) and np.isfinite(x) and x > 0 for x in (d, h)) and 200 < d / h < 1e10:
+        kw["duration"] = 200 * h if d / h < 1e8 else d
+    return kw
+
+
+def finite(out) -> bool:
+    items = out if isinstance(out, (tuple, list)) else (out,)
+    for x in items:
+        if isinstance(x, oq.SimResult):
+            x = x.states
+        if isinstance(x, oq.ManyResult):
+            ok = ~x.diverged
+            x = x.states[ok]
+        if isinstance(x, (float, np.floating, np.ndarray)) and np.asarray(x).dtype.kind == "f":
+            if not np.isfinite(x).all():
+                return False
+    return True
+
+
+def main() -> int:
+    seconds, seed, log = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
+    r = random.Random(seed)
+    g = Gen(r)
+    counts = {"inputs": 0, "ok": 0, "refused": 0, "diverged": 0, "crashes": 0, "nans": 0}
+    deadline = time.monotonic() + seconds
+    with open(log, "w") as fh:
+        while time.monotonic() < deadline:
+            name, desc, call = calls(g)
+            fh.seek(0)
+            fh.write(f"{name}: {desc}\n")
+            fh.truncate()
+            fh.flush()
+            os.fsync(fh.fileno())
+            counts["inputs"] += 1
+            try:
+                out = call()
+            except oq.DivergenceError:
+                counts["diverged"] += 1
+                continue
+            except (ValueError, TypeError, OverflowError):
+                counts["refused"] += 1
+                continue
+            except BaseException as exc:  # noqa: BLE001 - a PanicException is a BaseException
+                print(f"CRASH {type(exc).__name__}: {exc}\nin {name}: {desc}", file=sys.stderr)
+                return 3
+            if not finite(out):
+                print(f"NaN/inf returned by {name}: {desc}\n-> {out!r}", file=sys.stderr)
+                return 3
+            counts["ok"] += 1
+    print(json.dumps(counts))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

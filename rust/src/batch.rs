@@ -199,9 +199,8 @@ pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f
     let n = count(states)?;
     u.check(n)?;
     check_params(params, n)?;
-    for i in 0..n {
-        read_state(states, i, n > 1)?;
-    }
+    // Rows are checked inside the (parallel) step; results go to the scratch rows and are
+    // copied over only when every row succeeded, so on error nothing has changed.
     SCRATCH.with(|cell| {
         // A nested call on this thread (a rayon worker that stole another batch while
         // waiting) finds the scratch in use and takes a fresh buffer instead.
@@ -231,7 +230,7 @@ thread_local! {
 
 fn step_rows(params: &[Params], src: &[f64], u: Inputs<'_>, dt: f64, parallel: bool, next: &mut [f64]) -> Result<()> {
     for_each_system(next, STATE_DIM, parallel, |i, row| {
-        let s = TautState::from_array(&src[i * STATE_DIM..(i + 1) * STATE_DIM]);
+        let s = read_state(src, i, src.len() > STATE_DIM)?;
         let (f, m) = u.get(i);
         let p = &params[if params.len() == 1 { 0 } else { i }];
         let y = step_taut(p, &s, f, &m, dt);

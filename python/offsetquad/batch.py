@@ -99,8 +99,8 @@ class Batch:
             raise ValueError(f"params must be one Params or a list of {n}, got {len(plist)}")
         if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
             raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
-        # Checks every state (shape, finite, manifold) once, up front.
-        _core.derivative(plist if isinstance(plist, _core.Params) else plist[0], states[:1], 0.0, np.zeros(3))
+        # Checks every state (finite, on the manifold) once, up front.
+        _core.derivative(plist if isinstance(plist, _core.Params) else plist[0], states, 0.0, np.zeros(3))
         self._params = plist
         self._states = states
         self._threads = threads

@@ -3,7 +3,7 @@
 //! once per run.
 
 use crate::control::Controller;
-use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState};
+use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
 use crate::error::{check_positive, Error, Result};
 use crate::integrate::step_taut;
 use crate::params::Params;
@@ -203,7 +203,7 @@ pub fn simulate(p: &Params, ctrl: &mut dyn Controller, x0: &TautState, opts: &Si
 /// At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
 /// through [`HybridState::taut_view`]: the cable direction and the perpendicular relative
 /// velocity), its input is held over `[t_k, t_k + dt)`, and the plant `p` advances by one
-/// RK4 step with projection (taut) or by [`advance`] (hybrid: located events, impacts).
+/// RK4 step with projection (taut) or by [`crate::dynamics::hybrid::advance`] (hybrid: located events, impacts).
 /// A run whose state becomes non-finite or leaves `|x_L| ≤ envelope` stops with
 /// [`Error::Diverged`] and keeps what it recorded.
 pub fn simulate_from(
@@ -246,7 +246,7 @@ pub fn simulate_from(
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
             let events = &mut rec.events;
-            x = match advance(p, &x, f, &m, t, 0.0, o, &mut |e| events.push(e)) {
+            x = match advance_unchecked(p, &x, f, &m, t, 0.0, o, &mut |e| events.push(e)) {
                 Ok(y) => y,
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
@@ -262,7 +262,7 @@ pub fn simulate_from(
             (Cable::Taut, HybridState::Taut(s)) => HybridState::Taut(step_taut(p, s, f, &m, h)),
             (Cable::Hybrid(o), _) => {
                 let events = &mut rec.events;
-                match advance(p, &x, f, &m, t, h, o, &mut |e| events.push(e)) {
+                match advance_unchecked(p, &x, f, &m, t, h, o, &mut |e| events.push(e)) {
                     Ok(y) => y,
                     Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
                 }

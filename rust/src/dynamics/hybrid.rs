@@ -317,8 +317,10 @@ pub fn advance(
     Ok(y)
 }
 
-/// [`advance`] after its argument checks.
-fn advance_unchecked(
+/// [`advance`] after its argument checks: for callers that already guarantee valid options,
+/// finite inputs and a state on the manifold (the simulator, which validates once and then
+/// only feeds its own projected states and checks finiteness after every step).
+pub(crate) fn advance_unchecked(
     p: &Params,
     x: &HybridState,
     thrust: f64,

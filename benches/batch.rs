@@ -10,6 +10,8 @@ use offsetquad::batch::{step_many_params, with_threads, Inputs};
 use offsetquad::control::{Gains, GeometricController};
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::math::rot_x;
+use offsetquad::cancel::NEVER;
+use offsetquad::control::Controller;
 use offsetquad::sim::{simulate_many, SimOptions};
 use offsetquad::trajectory::{Circle, Trajectory};
 use offsetquad::{Params, TautState, STATE_DIM};
@@ -38,13 +40,13 @@ fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step_many_params_1000");
     g.throughput(Throughput::Elements(N as u64));
     g.bench_function("serial", |b| {
-        b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false).unwrap())
+        b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false, &NEVER).unwrap())
     });
     for k in [1usize, 2] {
         g.bench_function(format!("threads_{k}_pool_per_call"), |b| {
             b.iter(|| {
                 with_threads(Some(k), || {
-                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true)
+                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER)
                 })
                 .unwrap()
                 .unwrap()
@@ -53,7 +55,7 @@ fn bench_step(c: &mut Criterion) {
         g.bench_function(format!("threads_{k}_pool_once"), |b| {
             with_threads(Some(k), || {
                 b.iter(|| {
-                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true).unwrap()
+                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER).unwrap()
                 })
             })
             .unwrap()
@@ -77,9 +79,12 @@ fn bench_simulate_many(c: &mut Criterion) {
     g.sample_size(10);
     g.throughput(Throughput::Elements((n * 4000) as u64));
     for k in [1usize, 2] {
-        // The controllers keep their tables between iterations: the closed loops only.
+        // Tables built once, outside: the runs' copies share them, so this times the closed loops only.
         let mut ctrls = protos.clone();
-        g.bench_function(format!("threads_{k}"), |b| b.iter(|| simulate_many(&[p], &mut ctrls, &x0, &opts, Some(k)).unwrap().len()));
+        for c in ctrls.iter_mut() {
+            c.prepare(0.0, opts.dt, 4000, &NEVER);
+        }
+        g.bench_function(format!("threads_{k}"), |b| b.iter(|| simulate_many(&[p], &ctrls, &x0, &opts, Some(k), &NEVER).unwrap().len()));
     }
     g.finish();
 }

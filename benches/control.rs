@@ -63,13 +63,12 @@ fn bench(c: &mut Criterion) {
     s.omega = Vector3::new(0.0, 0.4, 0.0);
     s.big_omega = Vector3::new(0.3, -0.1, 0.2);
     let mut ctrl = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
-    ctrl.set_hold(Some(DT));
-    ctrl.prepare(0.0, DT, STEPS);
+    ctrl.prepare(0.0, DT, STEPS, &offsetquad::cancel::NEVER);
     let mut k = 0usize;
     c.bench_function("controller_table", |b| {
         b.iter(|| {
             k = (k + 1) % STEPS;
-            ctrl.compute(black_box(k as f64 * DT), black_box(&s)).unwrap()
+            ctrl.compute(black_box(k as f64 * DT), black_box(&s), Some(DT)).unwrap()
         })
     });
 
@@ -79,7 +78,7 @@ fn bench(c: &mut Criterion) {
     let mut k = 0usize;
     c.bench_function("closed_loop_step_table", |b| {
         b.iter(|| {
-            let (f, m) = ctrl.compute(k as f64 * DT, &x).unwrap();
+            let (f, m) = ctrl.compute(k as f64 * DT, &x, Some(DT)).unwrap();
             x = step_taut(&p, &x, f, &m, DT);
             k += 1;
             if k == STEPS {

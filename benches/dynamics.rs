@@ -22,14 +22,14 @@ fn bench(c: &mut Criterion) {
     c.bench_function("controller_paper", |b| {
         b.iter(|| {
             t += 1e-3;
-            ctrl.compute(black_box(t), black_box(&s)).unwrap()
+            ctrl.compute(black_box(t), black_box(&s), None).unwrap()
         })
     });
     let mut x = s;
     let mut t = 0.0;
     c.bench_function("closed_loop_step", |b| {
         b.iter(|| {
-            let (f, mm) = ctrl.compute(t, &x).unwrap();
+            let (f, mm) = ctrl.compute(t, &x, None).unwrap();
             x = step_taut(&p, &x, f, &mm, 1e-3);
             t += 1e-3;
             if t > 30.0 {

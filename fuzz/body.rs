@@ -219,22 +219,22 @@ pub fn run(data: &[u8]) {
     let parallel = r.byte() % 2 == 0;
 
     let mut out = vec![0.0; n * STATE_DIM];
-    if derivative_many(&p, &states, u, &mut out, parallel).is_ok() {
+    if derivative_many(&p, &states, u, &mut out, parallel, &offsetquad::cancel::NEVER).is_ok() {
         assert!(finite(&out), "derivative_many returned a non-finite value");
     }
-    if step_many(&p, &states, u, dt, &mut out, parallel).is_ok() {
+    if step_many(&p, &states, u, dt, &mut out, parallel, &offsetquad::cancel::NEVER).is_ok() {
         assert!(finite(&out), "step_many returned a non-finite value");
     }
     let mut tens = vec![0.0; n];
-    if tension_many(&p, &states, u, &mut tens).is_ok() {
+    if tension_many(&p, &states, u, &mut tens, &offsetquad::cancel::NEVER).is_ok() {
         assert!(finite(&tens), "tension_many returned a non-finite value");
     }
     // Wrong output lengths must be refused, not panic.
     let mut short = vec![0.0; n * STATE_DIM - 1];
-    let _ = derivative_many(&p, &states, u, &mut short, parallel);
-    let _ = step_many(&p, &states, u, dt, &mut short, parallel);
+    let _ = derivative_many(&p, &states, u, &mut short, parallel, &offsetquad::cancel::NEVER);
+    let _ = step_many(&p, &states, u, dt, &mut short, parallel, &offsetquad::cancel::NEVER);
     let mut inplace = states.clone();
-    match step_in_place(std::slice::from_ref(&p), &mut inplace, u, dt, parallel) {
+    match step_in_place(std::slice::from_ref(&p), &mut inplace, u, dt, parallel, &offsetquad::cancel::NEVER) {
         Ok(()) => assert!(finite(&inplace), "step_in_place returned a non-finite value"),
         Err(_) => {
             assert!(inplace.iter().zip(&states).all(|(a, b)| a.to_bits() == b.to_bits()), "step_in_place changed the states on error")
@@ -290,9 +290,9 @@ pub fn run(data: &[u8]) {
         _ => None,
     };
     if let Some(c) = ctrl.as_mut() {
-        check_input(c.compute(t, &s));
-        c.set_hold(Some(dt));
-        check_input(c.compute(t, &s));
+        check_input(c.compute(t, &s, None));
+        check_input(c.evaluate(t, &s, Some(dt)));
+        check_input(c.compute(t, &s, Some(dt)));
         c.reset();
         // A few closed-loop steps, taut or hybrid.
         let steps = 1.0 + (r.byte() % 4) as f64;

@@ -58,14 +58,13 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     for (name, c) in controllers.iter_mut() {
         for tabulated in [false, true] {
             c.reset();
-            c.set_hold(Some(dt));
             if tabulated {
-                c.prepare(0.0, dt, 3000); // allocates once, outside the counted loop
+                c.prepare(0.0, dt, 3000, &offsetquad::cancel::NEVER); // allocates once, outside the counted loop
             }
             let mut x = TautState::paper_initial();
             let (_, n) = count(|| {
                 for k in 0..3000 {
-                    let (f, m) = c.compute(k as f64 * dt, &x).unwrap();
+                    let (f, m) = c.compute(k as f64 * dt, &x, Some(dt)).unwrap();
                     x = step_taut(&p, &x, f, &m, dt);
                 }
             });
@@ -81,7 +80,7 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     let (_, n) = count(|| {
         for k in 0..3000 {
             let t = k as f64 * dt;
-            let (f, m) = c.compute(t, &x.taut_view(&p)).unwrap();
+            let (f, m) = c.compute(t, &x.taut_view(&p), Some(dt)).unwrap();
             x = advance(&p, &x, f, &m, t, dt, &opts, &mut |_| events += 1).unwrap();
         }
     });

@@ -154,9 +154,9 @@ proptest! {
         let mut d = vec![0.0; n * STATE_DIM];
         let mut x = vec![0.0; n * STATE_DIM];
         let mut t = vec![0.0; n];
-        derivative_many(&p, &states, u, &mut d, parallel).unwrap();
-        step_many(&p, &states, u, dt, &mut x, parallel).unwrap();
-        tension_many(&p, &states, u, &mut t).unwrap();
+        derivative_many(&p, &states, u, &mut d, parallel, &offsetquad::cancel::NEVER).unwrap();
+        step_many(&p, &states, u, dt, &mut x, parallel, &offsetquad::cancel::NEVER).unwrap();
+        tension_many(&p, &states, u, &mut t, &offsetquad::cancel::NEVER).unwrap();
         for (i, (s, (f, m))) in systems.iter().enumerate() {
             let (di, ti) = taut_derivative(&p, s, *f, m);
             prop_assert_eq!(bits(&d[i * 24..(i + 1) * 24]), bits(&di.to_array()));
@@ -166,9 +166,9 @@ proptest! {
         // Per-system parameters, in place.
         let per: Vec<Params> = (0..n).map(|i| plants[i % plants.len()]).collect();
         let mut y = vec![0.0; n * STATE_DIM];
-        step_many_params(&per, &states, u, dt, &mut y, parallel).unwrap();
+        step_many_params(&per, &states, u, dt, &mut y, parallel, &offsetquad::cancel::NEVER).unwrap();
         let mut inplace = states.clone();
-        step_in_place(&per, &mut inplace, u, dt, parallel).unwrap();
+        step_in_place(&per, &mut inplace, u, dt, parallel, &offsetquad::cancel::NEVER).unwrap();
         prop_assert_eq!(bits(&y), bits(&inplace));
         for (i, (s, (f, m))) in systems.iter().enumerate() {
             prop_assert_eq!(bits(&y[i * 24..(i + 1) * 24]), bits(&step_taut(&per[i], s, *f, m, dt).to_array()));
@@ -203,10 +203,10 @@ fn batch_results_are_bit_identical_across_thread_counts_and_batch_sizes() {
     let run = |threads: Option<usize>| {
         with_threads(threads, || {
             let mut out = vec![0.0; n * STATE_DIM];
-            step_many(&p, &states, u, 1e-3, &mut out, true).unwrap();
+            step_many(&p, &states, u, 1e-3, &mut out, true, &offsetquad::cancel::NEVER).unwrap();
             let mut x = states.clone();
             for _ in 0..20 {
-                step_in_place(std::slice::from_ref(&p), &mut x, u, 1e-3, true).unwrap();
+                step_in_place(std::slice::from_ref(&p), &mut x, u, 1e-3, true, &offsetquad::cancel::NEVER).unwrap();
             }
             (bits(&out), bits(&x))
         })
@@ -220,7 +220,7 @@ fn batch_results_are_bit_identical_across_thread_counts_and_batch_sizes() {
     for size in [1usize, 2, 63, 64, 65, 500] {
         let mut out = vec![0.0; size * STATE_DIM];
         let th = &thrust[..size];
-        step_many(&p, &states[..size * STATE_DIM], Inputs { thrust: th, moment: &moment }, 1e-3, &mut out, true).unwrap();
+        step_many(&p, &states[..size * STATE_DIM], Inputs { thrust: th, moment: &moment }, 1e-3, &mut out, true, &offsetquad::cancel::NEVER).unwrap();
         assert_eq!(bits(&out), reference.0[..size * STATE_DIM].to_vec(), "batch of {size}");
     }
     assert!(with_threads(Some(0), || ()).is_err());
@@ -245,8 +245,8 @@ fn simulate_many_is_bit_identical_across_thread_counts() {
     let runs: Vec<Vec<Vec<u64>>> = [Some(1), Some(2), Some(4)]
         .into_iter()
         .map(|th| {
-            let mut c = make();
-            simulate_many(&[p], &mut c, &x0, &opts, th).unwrap().into_iter().map(|r| bits(&r.unwrap().states)).collect()
+            let c = make();
+            simulate_many(&[p], &c, &x0, &opts, th, &offsetquad::cancel::NEVER).unwrap().into_iter().map(|r| bits(&r.unwrap().states)).collect()
         })
         .collect();
     assert!(runs.iter().all(|r| *r == runs[0]));
@@ -309,19 +309,19 @@ proptest! {
         let u = Inputs { thrust: std::slice::from_ref(&f), moment: &m };
         let n = states.len() / STATE_DIM;
         let mut out = vec![0.0; states.len()];
-        if derivative_many(&p, &states, u, &mut out, false).is_ok() {
+        if derivative_many(&p, &states, u, &mut out, false, &offsetquad::cancel::NEVER).is_ok() {
             prop_assert!(out.iter().all(|x| x.is_finite()));
         }
-        if step_many(&p, &states, u, dt, &mut out, true).is_ok() {
+        if step_many(&p, &states, u, dt, &mut out, true, &offsetquad::cancel::NEVER).is_ok() {
             prop_assert!(out.iter().all(|x| x.is_finite()));
         }
         let mut t = vec![0.0; n];
-        if tension_many(&p, &states, u, &mut t).is_ok() {
+        if tension_many(&p, &states, u, &mut t, &offsetquad::cancel::NEVER).is_ok() {
             prop_assert!(t.iter().all(|x| x.is_finite()));
         }
         // Output buffers of the wrong length are refused.
         let mut wrong = vec![0.0; out.len() + 1];
-        prop_assert!(derivative_many(&p, &states, u, &mut wrong, false).is_err());
+        prop_assert!(derivative_many(&p, &states, u, &mut wrong, false, &offsetquad::cancel::NEVER).is_err());
     }
 
     /// `advance` on any taut or slack state, input and options: never panics, never a
@@ -365,7 +365,7 @@ proptest! {
             _ => Arc::new(Lissajous { center: Vector3::zeros(), amplitude: Vector3::new(raw[3], 1.0, 0.5), frequency: Vector3::new(0.2, 0.4, 0.1), phase: Vector3::zeros() }),
         };
         for mut c in [GeometricController::paper(p, traj.clone(), g).unwrap(), GeometricController::zero_offset(p, traj.clone(), g).unwrap()] {
-            if let Ok((f, m)) = c.compute(t, &s) {
+            if let Ok((f, m)) = c.compute(t, &s, None) {
                 prop_assert!(f.is_finite() && m.iter().all(|x| x.is_finite()));
             }
         }
@@ -401,15 +401,15 @@ fn degenerate_references_are_refused_with_a_named_error() {
     let hover = TautState::hover(Vector3::zeros(), 0.0);
     // b3c ∥ b1d: the heading along the thrust direction.
     let t: Arc<dyn Trajectory> = Arc::new(Odd { heading: Vector3::z(), accel: Vector3::zeros() });
-    let e = GeometricController::paper(p, t, Gains::default()).unwrap().compute(0.0, &hover).unwrap_err();
+    let e = GeometricController::paper(p, t, Gains::default()).unwrap().compute(0.0, &hover, None).unwrap_err();
     assert!(e.to_string().contains("heading b1d"), "{e}");
     // A free-fall reference: the commanded load acceleration is −g e3.
     let t: Arc<dyn Trajectory> = Arc::new(Odd { heading: Vector3::x(), accel: -p.gravity * Vector3::z() });
     let mut c = GeometricController::paper(p, t.clone(), Gains::default()).unwrap();
-    let e = c.compute(0.0, &hover).unwrap_err();
+    let e = c.compute(0.0, &hover, None).unwrap_err();
     assert!(e.to_string().contains("free fall"), "{e}");
     // A NaN time.
-    assert!(c.compute(f64::NAN, &hover).is_err());
+    assert!(c.compute(f64::NAN, &hover, None).is_err());
     // The exact flat map on odd references: an error or a solution, never a panic.
     for traj in [
         Arc::new(Odd { heading: Vector3::x(), accel: -p.gravity * Vector3::z() }) as Arc<dyn Trajectory>,
@@ -426,7 +426,7 @@ fn degenerate_references_are_refused_with_a_named_error() {
         }),
     ] {
         if let Ok(mut c) = GeometricController::exact(p, traj, Gains::exact()) {
-            if let Ok((f, m)) = c.compute(0.0, &hover) {
+            if let Ok((f, m)) = c.compute(0.0, &hover, None) {
                 assert!(f.is_finite() && m.iter().all(|x| x.is_finite()));
             }
         }
@@ -497,7 +497,7 @@ fn step_in_place_is_all_or_nothing_and_reentrant() {
     let mut thrust = vec![5.7; n];
     thrust[200] = 1e308; // overflows in the step
     let before = states.clone();
-    let e = step_in_place(&[p], &mut states, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true).unwrap_err();
+    let e = step_in_place(&[p], &mut states, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true, &offsetquad::cancel::NEVER).unwrap_err();
     assert!(e.to_string().contains("system 200"), "{e}");
     assert_eq!(bits(&states), bits(&before));
     thrust[200] = 5.7;
@@ -505,7 +505,7 @@ fn step_in_place_is_all_or_nothing_and_reentrant() {
         .into_par_iter()
         .map(|_| {
             let mut x = before.clone();
-            step_in_place(&[p], &mut x, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true).unwrap();
+            step_in_place(&[p], &mut x, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true, &offsetquad::cancel::NEVER).unwrap();
             bits(&x)
         })
         .collect();

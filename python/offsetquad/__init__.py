@@ -43,7 +43,7 @@ from ._core import (
     to_taut,
 )
 from .batch import Batch, ManyResult, simulate_many
-from .errors import DivergenceError, OffsetQuadError
+from .errors import DivergenceError, OffsetQuadError, SimulationInterrupted
 from .params import Params
 from .sim import Event, SimResult, simulate
 from .state import STATE_TOL, StateParts, state, unpack
@@ -59,7 +59,7 @@ __all__ = [
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "Batch", "ManyResult", "simulate_many", "reproduce", "Scenario", "ScenarioError",
     "load_result", "save_result", "sweep", "Fourier", "SplineTrajectory", "sampled_trajectory",
-    "DivergenceError", "OffsetQuadError", "Params", "STATE_TOL", "StateParts",
+    "DivergenceError", "OffsetQuadError", "SimulationInterrupted", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",

@@ -9,6 +9,7 @@ from typing import Any, List, Optional, Sequence, Union
 import numpy as np
 
 from . import _core
+from .errors import SimulationInterrupted
 from .sim import Event
 from .state import real_array
 
@@ -59,8 +60,11 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     any ``threads``.
 
     ``params`` and ``controllers`` are one (shared by every system) or a list of N;
-    ``initial_states`` is ``(N, 24)`` (or ``(24,)``, shared). A shared controller is copied
-    per system after its flat feed-forward has been tabulated once. Controllers must be
+    ``initial_states`` is ``(N, 24)`` (or ``(24,)``, shared). The controllers passed in are
+    not changed: every system runs its own copy, starting from the initial memory (so the
+    results do not depend on what the controllers did before). A shared controller has its
+    flat feed-forward tabulated once for all the copies. Ctrl-C stops every run within
+    ~0.1 s with :class:`SimulationInterrupted` carrying the partial :class:`ManyResult`. Controllers must be
     native (:class:`OffsetController`, :class:`ZeroOffsetController`, ...). Diverging runs
     do not raise: see ``diverged``. ``threads=None`` uses every core. Memory: the states
     take ``N * (duration / dt / record_every) * 24 * 8`` bytes, so raise ``record_every``
@@ -75,7 +79,12 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     raw = _core.simulate_many(params, controllers, initial_states, float(duration), float(dt),
                               int(record_every), float(envelope), threads, cable, float(restitution))
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
-    return ManyResult(**raw)
+    interrupted = raw.pop("interrupted", False)
+    result = ManyResult(**raw)
+    if interrupted:
+        t_end = float(np.nanmax(result.diverged_time)) if np.isfinite(result.diverged_time).any() else 0.0
+        raise SimulationInterrupted(f"simulate_many interrupted at t = {t_end} s", t_end, result)
+    return result
 
 
 class Batch:
@@ -103,6 +112,7 @@ class Batch:
         _core.derivative(plist if isinstance(plist, _core.Params) else plist[0], states, 0.0, np.zeros(3))
         self._params = plist
         self._states = states
+        self._scratch = np.empty_like(states)   # each step is computed here first
         self._threads = threads
         self._view = states.view()
         self._view.flags.writeable = False
@@ -121,8 +131,12 @@ class Batch:
         return self._states.shape[0]
 
     def step(self, thrust, moment, dt: float) -> np.ndarray:
-        """Advances every system by ``dt`` (s) with the inputs held; returns :attr:`states`."""
-        _core.step_inplace(self._params, self._states, thrust, moment, float(dt), self._threads)
+        """Advances every system by ``dt`` (s) with the inputs held; returns :attr:`states`.
+
+        All or nothing: on a bad input, an overflowing step or Ctrl-C (``KeyboardInterrupt``)
+        every state is left as it was."""
+        _core.step_inplace(self._params, self._states, thrust, moment, float(dt), self._threads,
+                           self._scratch)
         return self._view
 
     def derivative(self, thrust, moment) -> np.ndarray:

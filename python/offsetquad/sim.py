@@ -8,7 +8,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from . import _core
-from .errors import DivergenceError
+from .errors import DivergenceError, SimulationInterrupted
 
 __all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW"]
 
@@ -51,8 +51,15 @@ class SimResult:
         last 5 s, m.
     saturated_steps, first_saturation : steps whose thrust was clamped to
         ``thrust_limits`` and the time (s) of the first one.
-    warnings : what the run hit that a user should know: thrust saturation, a negative
-        tension of the rigid cable (a real cable would have gone slack).
+    thrust_stats : the commanded thrust at every control sample (not only the recorded
+        ones), before any limit: ``min``, ``max`` (N), ``negative`` (samples with a
+        negative command; no rotor pulls) and ``first_negative`` (s), ``alternations``
+        (samples where two consecutive thrust changes have opposite signs and both exceed
+        5 % of the hover thrust (m_Q + m_L) g: the signature of the paper variant's chatter) and
+        ``first_alternation`` (s), ``samples``.
+    warnings : what the run hit that a user should know: thrust saturation, negative or
+        alternating thrust commands, a negative tension of the rigid cable (a real cable
+        would have gone slack).
     """
 
     t: np.ndarray
@@ -70,6 +77,7 @@ class SimResult:
     saturated_steps: int = 0
     first_saturation: Optional[float] = None
     warnings: List[str] = field(default_factory=list)
+    thrust_stats: Dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
@@ -79,6 +87,8 @@ class SimResult:
         res.final_error, res.final_error_std = final_error(res.t, res.load_error)
         res.saturated_steps = int(raw.get("saturated_steps", 0))
         res.first_saturation = raw.get("first_saturation")
+        res.thrust_stats = dict(raw.get("thrust_stats", {}))
+        res.warnings.extend(thrust_warnings(res.thrust_stats))
         if res.saturated_steps:
             res.warnings.append(
                 f"thrust saturated at the limits in {res.saturated_steps} steps "
@@ -119,6 +129,23 @@ class SimResult:
             "mode": self.mode, "events": [(e.time, e.kind, e.impulse) for e in self.events],
             "final_error": self.final_error, "final_error_std": self.final_error_std,
         }
+
+
+def thrust_warnings(stats: Dict[str, Any]) -> List[str]:
+    """The warnings that the commanded-thrust tally ``stats`` (``SimResult.thrust_stats``) calls for."""
+    out = []
+    n = max(int(stats.get("samples", 0)), 1)
+    if stats.get("alternations"):
+        out.append(
+            f"the thrust command alternated up and down on consecutive samples {stats['alternations']} times "
+            f"(first at t = {stats['first_alternation']:.4g} s; range {stats['min']:.3g} .. {stats['max']:.3g} N): "
+            "a discrete loop with gain beyond -1; w2='estimate' removes it for the paper variant")
+    if stats.get("negative"):
+        out.append(
+            f"the commanded thrust was negative in {stats['negative'] / n:.2%} of the samples "
+            f"(min {stats['min']:.3g} N, first at t = {stats['first_negative']:.4g} s): no rotor pulls; "
+            "thrust_limits=(0, f_max) clamps it")
+    return out
 
 
 def _limits(thrust_limits) -> Optional[Tuple[float, float]]:
@@ -164,6 +191,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     reported in ``warnings``, as is a negative tension of the rigid cable.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
+    Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
+    ``KeyboardInterrupt``), which carries ``.result`` too.
     """
     if cable not in ("taut", "hybrid"):
         raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
@@ -180,6 +209,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
                                   float(restitution), _limits(thrust_limits))
     result = SimResult._from_raw(raw, params=p)
     if failure is not None:
-        message, time, step = failure
+        kind, message, time, step = failure
+        if kind == "interrupted":
+            raise SimulationInterrupted(message, time, result)
         raise DivergenceError(message, time, step, result)
     return result

@@ -2,6 +2,7 @@
 //! `(N, 3)` moments. Each system is independent, so the results are bit-identical to the
 //! single-system functions whatever the number of threads.
 
+use crate::cancel::Cancel;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
 use crate::integrate::step_taut;
@@ -69,11 +70,13 @@ fn check_output(field: &str, xs: &[f64], i: usize, batch: bool) -> Result<()> {
 
 /// Runs `body(i, out_row)` for every system, in parallel chunks when `parallel`, and
 /// returns the error of the lowest-index failing system (deterministic).
-fn for_each_system<F>(out: &mut [f64], width: usize, parallel: bool, body: F) -> Result<()>
+/// A raised `cancel` stops it between chunks with [`Error::Interrupted`].
+fn for_each_system<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
 where
     F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
 {
     let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
+        cancel.check(0.0, c * CHUNK)?;
         for (k, row) in chunk.chunks_mut(width).enumerate() {
             body(c * CHUNK + k, row)?;
         }
@@ -143,12 +146,12 @@ fn check_out(out: &[f64], n: usize, width: usize) -> Result<()> {
 }
 
 /// Taut derivatives of `N` systems into `out` `(N, 24)`.
-pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], parallel: bool) -> Result<()> {
+pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], parallel: bool, cancel: &Cancel) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
     check_out(out, n, STATE_DIM)?;
     let batch = n > 1;
-    for_each_system(out, STATE_DIM, parallel, |i, row| {
+    for_each_system(out, STATE_DIM, parallel, cancel, |i, row| {
         let s = read_state(states, i, batch)?;
         let (f, m) = u.get(i);
         taut_derivative(p, &s, f, &m).0.write_to(row);
@@ -157,11 +160,11 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
 }
 
 /// Tensions (N) of `N` systems into `out` `(N,)`.
-pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64]) -> Result<()> {
+pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], cancel: &Cancel) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
     check_out(out, n, 1)?;
-    for_each_system(out, 1, false, |i, row| {
+    for_each_system(out, 1, false, cancel, |i, row| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
         row[0] = taut_derivative(p, &s, f, &m).1;
@@ -170,18 +173,18 @@ pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64]) 
 }
 
 /// One RK4 step of `dt` seconds for each of `N` systems into `out` `(N, 24)`.
-pub fn step_many(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool) -> Result<()> {
-    step_many_params(std::slice::from_ref(p), states, u, dt, out, parallel)
+pub fn step_many(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool, cancel: &Cancel) -> Result<()> {
+    step_many_params(std::slice::from_ref(p), states, u, dt, out, parallel, cancel)
 }
 
 /// [`step_many`] with one parameter set per system (`params.len()` is `N` or 1).
-pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool) -> Result<()> {
+pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool, cancel: &Cancel) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
     check_params(params, n)?;
     check_out(out, n, STATE_DIM)?;
-    for_each_system(out, STATE_DIM, parallel, |i, row| {
+    for_each_system(out, STATE_DIM, parallel, cancel, |i, row| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
         let p = &params[if params.len() == 1 { 0 } else { i }];
@@ -193,14 +196,8 @@ pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f6
 /// Steps `N` systems in place: every row of `states` `(N, 24)` is replaced by one RK4 step
 /// of `dt`. All rows are checked first and the new states are computed into a scratch
 /// buffer (kept per thread and reused, so a steady loop does not allocate), so on error
-/// (a bad row, or a step that overflows) nothing has changed.
-pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f64, parallel: bool) -> Result<()> {
-    crate::error::check_positive("dt", dt)?;
-    let n = count(states)?;
-    u.check(n)?;
-    check_params(params, n)?;
-    // Rows are checked inside the (parallel) step; results go to the scratch rows and are
-    // copied over only when every row succeeded, so on error nothing has changed.
+/// (a bad row, a step that overflows, a raised `cancel`) nothing has changed.
+pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f64, parallel: bool, cancel: &Cancel) -> Result<()> {
     SCRATCH.with(|cell| {
         // A nested call on this thread (a rayon worker that stole another batch while
         // waiting) finds the scratch in use and takes a fresh buffer instead.
@@ -217,10 +214,29 @@ pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f
         }
         next.clear();
         next.resize(states.len(), 0.0);
-        step_rows(params, states, u, dt, parallel, next)?;
-        states.copy_from_slice(next);
-        Ok(())
+        step_in_place_with(params, states, next, u, dt, parallel, cancel)
     })
+}
+
+/// [`step_in_place`] with the caller's scratch rows `next` (same length as `states`), for
+/// callers that keep one per batch.
+pub fn step_in_place_with(
+    params: &[Params],
+    states: &mut [f64],
+    next: &mut [f64],
+    u: Inputs<'_>,
+    dt: f64,
+    parallel: bool,
+    cancel: &Cancel,
+) -> Result<()> {
+    crate::error::check_positive("dt", dt)?;
+    let n = count(states)?;
+    u.check(n)?;
+    check_params(params, n)?;
+    check_out(next, n, STATE_DIM)?;
+    step_rows(params, states, u, dt, parallel, next, cancel)?;
+    states.copy_from_slice(next);
+    Ok(())
 }
 
 thread_local! {
@@ -228,8 +244,8 @@ thread_local! {
     static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
 }
 
-fn step_rows(params: &[Params], src: &[f64], u: Inputs<'_>, dt: f64, parallel: bool, next: &mut [f64]) -> Result<()> {
-    for_each_system(next, STATE_DIM, parallel, |i, row| {
+fn step_rows(params: &[Params], src: &[f64], u: Inputs<'_>, dt: f64, parallel: bool, next: &mut [f64], cancel: &Cancel) -> Result<()> {
+    for_each_system(next, STATE_DIM, parallel, cancel, |i, row| {
         let s = read_state(src, i, src.len() > STATE_DIM)?;
         let (f, m) = u.get(i);
         let p = &params[if params.len() == 1 { 0 } else { i }];
@@ -265,8 +281,8 @@ mod tests {
         let u = Inputs { thrust: &thrust, moment: &moment };
         let mut a = vec![0.0; n * STATE_DIM];
         let mut b = vec![0.0; n * STATE_DIM];
-        step_many(&p, &states, u, 1e-3, &mut a, false).unwrap();
-        step_many(&p, &states, u, 1e-3, &mut b, true).unwrap();
+        step_many(&p, &states, u, 1e-3, &mut a, false, &crate::cancel::NEVER).unwrap();
+        step_many(&p, &states, u, 1e-3, &mut b, true, &crate::cancel::NEVER).unwrap();
         assert_eq!(a, b);
         let one = step_taut(&p, &TautState::from_array(&states[7 * 24..]), thrust[7], &Vector3::new(1e-3, -2e-3, 0.0), 1e-3);
         assert_eq!(&a[7 * 24..8 * 24], &one.to_array()[..]);
@@ -279,7 +295,7 @@ mod tests {
         states[24 + 6] = 2.0; // q of system 1 not unit
         states[48 + 6] = 3.0;
         let mut out = vec![0.0; 72];
-        let e = step_many(&p, &states, Inputs { thrust: &[5.0], moment: &[0.0; 3] }, 1e-3, &mut out, true).unwrap_err();
+        let e = step_many(&p, &states, Inputs { thrust: &[5.0], moment: &[0.0; 3] }, 1e-3, &mut out, true, &crate::cancel::NEVER).unwrap_err();
         assert!(e.to_string().starts_with("states[1]: q"), "{e}");
     }
 }

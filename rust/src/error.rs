@@ -29,6 +29,14 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
+    /// The computation was stopped through its [`crate::cancel::Cancel`] flag (Ctrl-C).
+    #[error("interrupted at t = {time} s (step {step})")]
+    Interrupted {
+        /// Simulated time reached, s (0 where the computation has no time).
+        time: f64,
+        /// Steps (or systems) completed.
+        step: usize,
+    },
 }
 
 /// Shorthand for `std::result::Result<T, offsetquad::Error>`.

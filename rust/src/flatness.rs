@@ -53,6 +53,17 @@ pub struct FlatReference {
     pub thrust_d: f64,
 }
 
+impl FlatReference {
+    /// Whether every entry is finite.
+    pub fn is_finite(&self) -> bool {
+        [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot]
+            .iter()
+            .all(|v| v.iter().all(|x| x.is_finite()))
+            && self.rot_d.iter().all(|x| x.is_finite())
+            && self.thrust_d.is_finite()
+    }
+}
+
 /// How the fixed point on R_d converged.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FixedPointInfo {

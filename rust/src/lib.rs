@@ -29,6 +29,7 @@
 //! Nothing on the stepping path allocates; everything is `f64`.
 
 pub mod batch;
+pub mod cancel;
 pub mod control;
 pub mod dynamics;
 pub mod error;

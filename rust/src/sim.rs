@@ -2,6 +2,7 @@
 //! (zero-order hold), the whole loop in Rust, everything recorded into buffers allocated
 //! once per run.
 
+use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
 use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
 use crate::error::{check_positive, Error, Result};
@@ -91,6 +92,83 @@ pub const MAX_SAMPLES: usize = 100_000_000;
 /// Memory of one recorded sample: 24 + 1 + 3 + 1 + 3 + 1 f64s and the mode byte.
 pub const BYTES_PER_SAMPLE: usize = 33 * 8 + 1;
 
+/// Thrust changes smaller than this fraction of the plant's hover thrust `(m_Q + m_L) g`
+/// do not count towards [`ThrustStats::alternations`]: 5 % of 5.76 N = 0.29 N for the
+/// paper's vehicle, far above the per-step change of a smooth thrust at dt ≤ 10 ms, below the
+/// 1-10 N flips of the paper variant's chatter (and above the ~0.1 N ripple that
+/// `w2 = "estimate"` shows for 40 ms near t = 2.5 s in the paper's run).
+pub const ALTERNATION_THRESHOLD: f64 = 0.05;
+
+/// What the controller commanded over a run, seen at every control sample (not only the
+/// recorded ones), before any thrust limit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ThrustStats {
+    /// Control samples seen.
+    pub samples: usize,
+    /// Smallest and largest commanded thrust, N.
+    pub min: f64,
+    /// Largest commanded thrust, N.
+    pub max: f64,
+    /// Samples whose commanded thrust was negative (no rotor pulls).
+    pub negative: usize,
+    /// Time (s) of the first negative command.
+    pub first_negative: Option<f64>,
+    /// Alternations: samples k where the thrust changes `f_k − f_{k−1}` and
+    /// `f_{k−1} − f_{k−2}` have opposite signs and both exceed [`ALTERNATION_THRESHOLD`]
+    /// times the hover thrust (the signature of a discrete loop gain beyond −1).
+    pub alternations: usize,
+    /// Time (s) of the first alternation.
+    pub first_alternation: Option<f64>,
+    threshold: f64,
+    prev: Option<f64>,
+    prev_change: f64,
+}
+
+impl ThrustStats {
+    /// An empty tally for the plant `p`.
+    pub fn new(p: &Params) -> Self {
+        ThrustStats {
+            samples: 0,
+            min: f64::INFINITY,
+            max: f64::NEG_INFINITY,
+            negative: 0,
+            first_negative: None,
+            alternations: 0,
+            first_alternation: None,
+            threshold: ALTERNATION_THRESHOLD * (p.quad_mass + p.load_mass) * p.gravity,
+            prev: None,
+            prev_change: 0.0,
+        }
+    }
+
+    /// Counts the thrust `f` (N) commanded at time `t` (s).
+    #[inline]
+    pub fn observe(&mut self, t: f64, f: f64) {
+        self.samples += 1;
+        self.min = self.min.min(f);
+        self.max = self.max.max(f);
+        if f < 0.0 {
+            self.negative += 1;
+            self.first_negative.get_or_insert(t);
+        }
+        if let Some(prev) = self.prev {
+            let change = f - prev;
+            if change.abs() > self.threshold && self.prev_change.abs() > self.threshold && change.signum() != self.prev_change.signum() {
+                self.alternations += 1;
+                self.first_alternation.get_or_insert(t);
+            }
+            self.prev_change = change;
+        }
+        self.prev = Some(f);
+    }
+}
+
+impl Default for ThrustStats {
+    fn default() -> Self {
+        ThrustStats::new(&Params::paper())
+    }
+}
+
 /// Samples reserved up front; longer records grow as they fill.
 const RESERVE_SAMPLES: usize = 1 << 20;
 
@@ -109,6 +187,8 @@ pub struct SimRecord {
     pub saturated_steps: usize,
     /// Time (s) of the first clamped step.
     pub first_saturation: Option<f64>,
+    /// The commanded thrust over every control sample.
+    pub thrust_stats: ThrustStats,
     /// Thrust held from each sample, N.
     pub thrust: Vec<f64>,
     /// Moment held from each sample, `(n, 3)`, N m, body.
@@ -130,6 +210,7 @@ impl SimRecord {
             events: Vec::new(),
             saturated_steps: 0,
             first_saturation: None,
+            thrust_stats: ThrustStats::default(),
             thrust: Vec::with_capacity(n),
             moment: Vec::with_capacity(3 * n),
             tension: Vec::with_capacity(n),
@@ -198,19 +279,34 @@ pub fn simulate(p: &Params, ctrl: &mut dyn Controller, x0: &TautState, opts: &Si
     simulate_from(p, ctrl, &HybridState::Taut(*x0), opts)
 }
 
-/// Runs the closed loop from `x0` (taut, or slack for a hybrid run).
-///
-/// At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
-/// through [`HybridState::taut_view`]: the cable direction and the perpendicular relative
-/// velocity), its input is held over `[t_k, t_k + dt)`, and the plant `p` advances by one
-/// RK4 step with projection (taut) or by [`crate::dynamics::hybrid::advance`] (hybrid: located events, impacts).
-/// A run whose state becomes non-finite or leaves `|x_L| ≤ envelope` stops with
-/// [`Error::Diverged`] and keeps what it recorded.
+/// Runs the closed loop from `x0` (taut, or slack for a hybrid run); see
+/// [`simulate_cancellable`] (this one cannot be cancelled).
 pub fn simulate_from(
     p: &Params,
     ctrl: &mut dyn Controller,
     x0: &HybridState,
     opts: &SimOptions,
+) -> std::result::Result<SimRecord, SimFailure> {
+    simulate_cancellable(p, ctrl, x0, opts, &NEVER)
+}
+
+/// Runs the closed loop from `x0` (taut, or slack for a hybrid run).
+///
+/// The controller starts from its initial memory ([`Controller::reset`] is called first),
+/// so the run depends only on the arguments; afterwards its memory and errors are those of
+/// the last control sample. At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
+/// through [`HybridState::taut_view`]: the cable direction and the perpendicular relative
+/// velocity), its input is held over `[t_k, t_k + dt)`, and the plant `p` advances by one
+/// RK4 step with projection (taut) or by [`crate::dynamics::hybrid::advance`] (hybrid: located events, impacts).
+/// A run whose state becomes non-finite or leaves `|x_L| ≤ envelope` stops with
+/// [`Error::Diverged`] and keeps what it recorded; one whose `cancel` flag is raised stops
+/// within [`POLL_EVERY`] steps with [`Error::Interrupted`], also keeping its record.
+pub fn simulate_cancellable(
+    p: &Params,
+    ctrl: &mut dyn Controller,
+    x0: &HybridState,
+    opts: &SimOptions,
+    cancel: &Cancel,
 ) -> std::result::Result<SimRecord, SimFailure> {
     let fail = |error: Error, record: SimRecord| SimFailure { error, record };
     let n = match opts.steps() {
@@ -225,16 +321,23 @@ pub fn simulate_from(
     if let Err(e) = check {
         return Err(fail(e, SimRecord::default()));
     }
-    ctrl.set_hold(Some(opts.dt));
-    ctrl.prepare(0.0, opts.dt, n);
+    ctrl.reset();
+    ctrl.prepare(0.0, opts.dt, n, cancel);
     let mut rec = SimRecord::with_capacity((n / opts.record_every + 2).min(RESERVE_SAMPLES));
+    rec.thrust_stats = ThrustStats::new(p);
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
-        let (mut f, m) = match ctrl.compute(t, &x.taut_view(p)) {
+        if k % POLL_EVERY == 0 {
+            if let Err(e) = cancel.check(t, k) {
+                return Err(fail(e, rec));
+            }
+        }
+        let (mut f, m) = match ctrl.compute(t, &x.taut_view(p), Some(opts.dt)) {
             Ok(u) => u,
             Err(e) => return Err(fail(e, rec)),
         };
+        rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
             if f < lo || f > hi {
                 f = f.clamp(lo, hi);
@@ -257,7 +360,7 @@ pub fn simulate_from(
         if k == n {
             break;
         }
-        let h = if k + 1 == n { opts.duration - t } else { opts.dt };
+        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
         let next = match (&opts.cable, &x) {
             (Cable::Taut, HybridState::Taut(s)) => HybridState::Taut(step_taut(p, s, f, &m, h)),
             (Cable::Hybrid(o), _) => {
@@ -279,33 +382,54 @@ pub fn simulate_from(
             } else {
                 "the state became non-finite".to_string()
             };
-            ctrl.set_hold(None);
             return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason }, rec));
         }
         x = next;
     }
-    ctrl.set_hold(None);
     Ok(rec)
 }
 
-/// Runs `N` closed loops in parallel, one per controller, each exactly as [`simulate`]
-/// would (so the results are bit-identical to single runs whatever the thread count).
-/// `plants` has `N` entries or 1 (shared); `x0` has `N` entries or 1 (shared).
-pub fn simulate_many<C: Controller + Send>(
+/// The length of a run's last step, `duration − (n − 1) dt`: shorter than `dt` when
+/// `duration` is not a whole number of steps, and exactly `dt` when it is up to rounding
+/// (so that a loop of `n` steps of `dt` reproduces the run bit for bit).
+fn last_step(opts: &SimOptions) -> f64 {
+    let n = (opts.duration / opts.dt - 1e-9).ceil().max(1.0);
+    let h = opts.duration - (n - 1.0) * opts.dt;
+    if (h - opts.dt).abs() <= 1e-9 * opts.dt {
+        opts.dt
+    } else {
+        h
+    }
+}
+
+/// Runs `N` closed loops in parallel, each exactly as [`simulate_from`] would (so the
+/// results are bit-identical to single runs whatever the thread count).
+///
+/// `plants`, `ctrls` and `x0` each have `N` entries or 1 (shared by every system). The
+/// controllers passed in are not changed: every system runs its own copy, which starts
+/// from the initial memory. A shared controller has its feed-forward tabulated once, and
+/// the copies share that table. A raised `cancel` stops every run within
+/// [`POLL_EVERY`] steps (each keeps its record, with [`Error::Interrupted`]).
+pub fn simulate_many<C: Controller + Clone + Send + Sync>(
     plants: &[Params],
-    ctrls: &mut [C],
+    ctrls: &[C],
     x0: &[HybridState],
     opts: &SimOptions,
     threads: Option<usize>,
+    cancel: &Cancel,
 ) -> Result<Vec<std::result::Result<SimRecord, SimFailure>>> {
     use rayon::prelude::*;
-    let n = ctrls.len();
-    for (name, len) in [("params", plants.len()), ("initial_states", x0.len())] {
+    let n = plants.len().max(ctrls.len()).max(x0.len());
+    for (name, len) in [("params", plants.len()), ("controllers", ctrls.len()), ("initial_states", x0.len())] {
+        if len == 0 {
+            return Err(Error::invalid(name, "an empty list", "one or N entries"));
+        }
         if len != 1 && len != n {
-            return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per controller)")));
+            return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per system)")));
         }
     }
-    let samples = (opts.steps()? / opts.record_every + 2) as f64 * n as f64;
+    let steps = opts.steps()?;
+    let samples = (steps / opts.record_every + 2) as f64 * n as f64;
     if samples > MAX_SAMPLES as f64 {
         return Err(Error::invalid(
             "runs*duration/(dt*record_every)",
@@ -314,13 +438,19 @@ pub fn simulate_many<C: Controller + Send>(
         ));
     }
     crate::batch::with_threads(threads, || {
-        ctrls
-            .par_iter_mut()
+        let mut runs: Vec<C> = if ctrls.len() == 1 {
+            let mut proto = ctrls[0].clone();
+            proto.prepare(0.0, opts.dt, steps, cancel);
+            vec![proto; n]
+        } else {
+            ctrls.to_vec()
+        };
+        runs.par_iter_mut()
             .enumerate()
             .map(|(i, c)| {
                 let p = &plants[if plants.len() == 1 { 0 } else { i }];
                 let x = &x0[if x0.len() == 1 { 0 } else { i }];
-                simulate_from(p, c, x, opts)
+                simulate_cancellable(p, c, x, opts, cancel)
             })
             .collect()
     })

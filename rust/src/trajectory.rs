@@ -24,6 +24,13 @@ pub trait Trajectory: Send + Sync {
     fn period(&self) -> Option<f64> {
         None
     }
+
+    /// Whether [`Trajectory::derivatives`] may be called from worker threads, ahead of
+    /// time (true for every trajectory of this crate; false for one that calls back into an
+    /// interpreter, which is then evaluated on the caller's thread only, when needed).
+    fn parallel_safe(&self) -> bool {
+        true
+    }
 }
 
 impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
@@ -35,6 +42,9 @@ impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
     }
     fn period(&self) -> Option<f64> {
         (**self).period()
+    }
+    fn parallel_safe(&self) -> bool {
+        (**self).parallel_safe()
     }
 }
 

@@ -3,7 +3,7 @@
 //! `R_d(t)` (Step 5 alone, Prop. 1).
 
 use super::errors::{attitude_error, load_attitude_error, load_rate_error, TrackingErrors};
-use super::{Controller, Gains};
+use super::{Controller, Gains, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::math::e3;
 use crate::params::Params;
@@ -48,19 +48,57 @@ pub struct LoadAttitudeController {
     model: Params,
     reference: Arc<dyn LoadAttitudeReference>,
     gains: Gains,
-    w2_prev: Option<Vector3<f64>>,
+    hold_compensation: bool,
+    memory: Memory,
     errors: TrackingErrors,
 }
 
 impl LoadAttitudeController {
     /// A load-attitude controller for the model `model` with `gains` (k_q, k_ω, k_R, k_Ω, ε used).
     pub fn new(model: Params, reference: Arc<dyn LoadAttitudeReference>, gains: Gains) -> Result<Self> {
-        Ok(LoadAttitudeController { model, reference, gains: gains.validate()?, w2_prev: None, errors: TrackingErrors::default() })
+        Ok(LoadAttitudeController {
+            model,
+            reference,
+            gains: gains.validate()?,
+            hold_compensation: false,
+            memory: Memory::default(),
+            errors: TrackingErrors::default(),
+        })
+    }
+
+    /// Turns the hold compensation of control.md §7 (3) on or off (default off).
+    pub fn set_hold_compensation(&mut self, on: bool) {
+        self.hold_compensation = on;
     }
 }
 
+/// The [`Controller`] methods every memory-carrying controller of this crate shares.
+macro_rules! memory_methods {
+    () => {
+        fn memory(&self) -> Memory {
+            self.memory
+        }
+        fn set_memory(&mut self, mem: Memory, errors: TrackingErrors) {
+            self.memory = mem;
+            self.errors = errors;
+        }
+        fn errors(&self) -> TrackingErrors {
+            self.errors
+        }
+        fn model(&self) -> Option<&Params> {
+            Some(&self.model)
+        }
+        fn hold_compensation(&self) -> bool {
+            self.hold_compensation
+        }
+    };
+}
+pub(crate) use memory_methods;
+
 impl Controller for LoadAttitudeController {
-    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+    memory_methods!();
+
+    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         let p = &self.model;
         let k = &self.gains;
         let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
@@ -73,7 +111,7 @@ impl Controller for LoadAttitudeController {
         let q_dot = s.omega.cross(q);
         let centripetal = rot * s.big_omega.cross(&s.big_omega.cross(&r));
         let s_term = q.dot(&centripetal) - len * q_dot.norm_squared();
-        let w2 = self.w2_prev.unwrap_or_else(Vector3::zeros);
+        let w2 = mem.w2c.unwrap_or_else(Vector3::zeros);
         let n = (m_l + m_q) * w1 - m_q * rho.dot(&w2) * q - m_q * s_term * q;
         let u_par = q * (n.dot(q) / (m_q * len));
         let e_q = load_attitude_error(q, &q_c);
@@ -95,17 +133,7 @@ impl Controller for LoadAttitudeController {
             + p.inertia * w2c
             + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
         super::check_input(thrust, &moment)?;
-        self.w2_prev = Some(w2c);
-        self.errors = TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() };
-        Ok((thrust, moment))
-    }
-
-    fn reset(&mut self) {
-        self.w2_prev = None;
-    }
-
-    fn errors(&self) -> TrackingErrors {
-        self.errors
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() } })
     }
 }
 
@@ -119,18 +147,34 @@ pub struct QuadAttitudeController {
     model: Params,
     reference: Arc<dyn AttitudeReference>,
     gains: Gains,
+    hold_compensation: bool,
+    memory: Memory,
     errors: TrackingErrors,
 }
 
 impl QuadAttitudeController {
     /// An attitude controller for the model `model` (k_R, k_Ω, ε of `gains` used).
     pub fn new(model: Params, reference: Arc<dyn AttitudeReference>, gains: Gains) -> Result<Self> {
-        Ok(QuadAttitudeController { model, reference, gains: gains.validate()?, errors: TrackingErrors::default() })
+        Ok(QuadAttitudeController {
+            model,
+            reference,
+            gains: gains.validate()?,
+            hold_compensation: false,
+            memory: Memory::default(),
+            errors: TrackingErrors::default(),
+        })
+    }
+
+    /// Turns the hold compensation of control.md §7 (3) on or off (default off).
+    pub fn set_hold_compensation(&mut self, on: bool) {
+        self.hold_compensation = on;
     }
 }
 
 impl Controller for QuadAttitudeController {
-    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+    memory_methods!();
+
+    fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
         let p = &self.model;
         let (rot_d, om_d, om_d_dot, thrust) = self.reference.at(t);
         let (w2, e_r, e_omega) = attitude_wrench(&self.gains, s, &rot_d, &om_d, &om_d_dot);
@@ -146,12 +190,7 @@ impl Controller for QuadAttitudeController {
             / (1.0 / p.load_mass + 1.0 / p.quad_mass);
         let moment = s.big_omega.cross(&(p.inertia * s.big_omega)) + p.inertia * w2 - tension * rho;
         super::check_input(thrust, &moment)?;
-        self.errors = TrackingErrors { e_r, e_omega, ..TrackingErrors::default() };
-        Ok((thrust, moment))
-    }
-
-    fn errors(&self) -> TrackingErrors {
-        self.errors
+        Ok(LawOutput { thrust, moment, w2c: None, errors: TrackingErrors { e_r, e_omega, ..TrackingErrors::default() } })
     }
 }
 
@@ -177,7 +216,7 @@ mod tests {
         s.omega = Vector3::new(0.0, 0.3, 0.1);
         s.omega -= s.q * s.q.dot(&s.omega);
         s.big_omega = Vector3::new(0.2, -0.4, 0.1);
-        let (f, m) = c.compute(0.0, &s).unwrap();
+        let (f, m) = c.compute(0.0, &s, None).unwrap();
         let (rot_d, om_d, om_d_dot, _) = Fixed(rot_x(0.2)).at(0.0);
         let (w2, _, _) = attitude_wrench(&Gains::default(), &s, &rot_d, &om_d, &om_d_dot);
         let d = taut_derivative(&p, &s, f, &m).0;

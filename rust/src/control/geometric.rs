@@ -4,8 +4,7 @@
 //! the Ω̇ estimate; the hold compensation of §7 (3) is available to both.
 
 use super::errors::{attitude_error, load_attitude_error, load_rate_error, TrackingErrors};
-use super::{Controller, Gains};
-use crate::dynamics::taut_derivative;
+use super::{Cancel, Controller, Gains, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};
 use crate::math::e3;
@@ -25,10 +24,28 @@ pub enum Variant {
     Exact,
 }
 
+/// Which `W2` Step 1 uses (control.md §3).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum W2 {
+    /// The previous sample's `W2c` (the paper variant's default; eq. 23 with the flat
+    /// `R_d` at the first sample). A discrete loop whose gain exceeds 1 in some transient
+    /// states: the thrust then flips up and down on alternate samples.
+    Previous,
+    /// The feedback-free estimate `w = −Ω × (RᵀR_dΩ_d) + RᵀR_dΩ̇_d` of control.md §7 (2)
+    /// (flat `R_d`): no memory, no alternation. The exact variant always uses it.
+    Estimate,
+}
+
 /// A source of the flat feed-forward along the desired trajectory.
 pub trait ReferenceMap: Send + Sync {
     /// The nominal state and input at time `t` (s).
     fn at(&self, t: f64) -> FlatReference;
+
+    /// Whether [`ReferenceMap::at`] may be evaluated on worker threads, ahead of time (a
+    /// map over a trajectory that calls back into an interpreter may not).
+    fn parallel_safe(&self) -> bool {
+        true
+    }
 }
 
 /// The paper's flat map (control.md §1) of a trajectory, with the offset `r` of the
@@ -45,6 +62,10 @@ impl ReferenceMap for PaperMap {
         let d = self.traj.derivatives(t);
         flat_reference_with_offset(&self.model, &d, &self.traj.yaw_direction(t), &self.model.offset).0
     }
+
+    fn parallel_safe(&self) -> bool {
+        self.traj.parallel_safe()
+    }
 }
 
 /// The flat feed-forward tabulated on a uniform time grid `t0 + k h` (precomputed once per
@@ -60,11 +81,17 @@ pub struct ReferenceTable {
 const MAX_TABLE: usize = 4_000_000;
 
 impl ReferenceTable {
-    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel).
-    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize) -> Self {
+    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel). `None` when `cancel` was
+    /// raised before the table was complete, or when an entry is not finite (then the run
+    /// evaluates the map on the fly and reports the bad time itself).
+    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize, cancel: &Cancel) -> Option<Self> {
         use rayon::prelude::*;
-        let refs = (0..n).into_par_iter().map(|k| map.at(t0 + k as f64 * h)).collect();
-        ReferenceTable { t0, h, refs }
+        let refs: Option<Vec<FlatReference>> = (0..n)
+            .into_par_iter()
+            .with_min_len(crate::cancel::POLL_EVERY / 8)
+            .map(|k| if cancel.is_cancelled() { None } else { Some(map.at(t0 + k as f64 * h)).filter(FlatReference::is_finite) })
+            .collect();
+        Some(ReferenceTable { t0, h, refs: refs? })
     }
 
     /// The tabulated reference at `t` if `t` is a grid point (to 1e-9 of the spacing).
@@ -95,6 +122,10 @@ impl ReferenceMap for ExactMap {
     fn at(&self, t: f64) -> FlatReference {
         self.map.eval_with_derivatives(t, &self.traj.derivatives(t))
     }
+
+    fn parallel_safe(&self) -> bool {
+        self.traj.parallel_safe()
+    }
 }
 
 /// The offset controller C_O (or, with a zero-offset model, C_Z).
@@ -106,10 +137,9 @@ pub struct GeometricController {
     map: Arc<dyn ReferenceMap>,
     gains: Gains,
     variant: Variant,
+    w2: W2,
     hold_compensation: bool,
-    hold_dt: Option<f64>,
-    w2_prev: Option<Vector3<f64>>,
-    last_input: Option<(f64, Vector3<f64>)>,
+    memory: Memory,
     errors: TrackingErrors,
 }
 
@@ -145,12 +175,26 @@ impl GeometricController {
             map,
             gains: gains.validate()?,
             variant,
+            w2: if variant == Variant::Exact { W2::Estimate } else { W2::Previous },
             hold_compensation: variant == Variant::Exact,
-            hold_dt: None,
-            w2_prev: None,
-            last_input: None,
+            memory: Memory::default(),
             errors: TrackingErrors::default(),
         })
+    }
+
+    /// Chooses Step 1's `W2` (default: [`W2::Previous`] for the paper variant). The exact
+    /// variant needs [`W2::Estimate`] (its Step 3 uses the same estimate).
+    pub fn set_w2(&mut self, w2: W2) -> Result<()> {
+        if self.variant == Variant::Exact && w2 == W2::Previous {
+            return Err(Error::invalid("w2", "'previous'", "'estimate' for variant='exact' (control.md §7 (2))"));
+        }
+        self.w2 = w2;
+        Ok(())
+    }
+
+    /// Step 1's `W2`.
+    pub fn w2(&self) -> W2 {
+        self.w2
     }
 
     /// Turns the zero-order-hold compensation of control.md §7 (3) on or off (default: on
@@ -197,18 +241,13 @@ impl GeometricController {
         self.table.as_ref()
     }
 
-    /// Steps 1-5 at time `t` on state `s`.
-    fn law(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+    /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
+    fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         let p = &self.model;
         let k = &self.gains;
         let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
         let fr = self.reference(t);
-        let fr_finite = [fr.x_l, fr.v_l, fr.a_l, fr.q_d, fr.q_d_dot, fr.q_d_ddot, fr.omega_d, fr.omega_d_dot]
-            .iter()
-            .all(|v| v.iter().all(|x| x.is_finite()))
-            && fr.rot_d.iter().all(|x| x.is_finite())
-            && fr.thrust_d.is_finite();
-        if !fr_finite {
+        if !fr.is_finite() {
             return Err(Error::invalid(
                 format!("the flat reference at t = {t}"),
                 "a non-finite value",
@@ -233,11 +272,11 @@ impl GeometricController {
             let w = feedforward_w2(rot_c) - (k.k_r / (k.eps * k.eps)) * e_r - (k.k_omega / k.eps) * e_om;
             (w, e_r, e_om)
         };
-        let w2 = match self.variant {
+        let w2 = match self.w2 {
             // The previous step's W2c; eq. 23 with the flat R_d at the first step.
-            Variant::Paper => self.w2_prev.unwrap_or_else(|| attitude_w2(&fr.rot_d).0),
+            W2::Previous => mem.w2c.unwrap_or_else(|| attitude_w2(&fr.rot_d).0),
             // control.md §7 (2): the feedback-free estimate of Ω̇.
-            Variant::Exact => feedforward_w2(&fr.rot_d),
+            W2::Estimate => feedforward_w2(&fr.rot_d),
         };
 
         // Step 2 (eq. 24-25, with A11 evaluated at q = q_c as control.md §3 explains).
@@ -295,36 +334,15 @@ impl GeometricController {
             + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
 
         super::check_input(thrust, &moment)?;
-        self.w2_prev = Some(w2c);
-        self.errors = TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega };
-        Ok((thrust, moment))
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega } })
     }
 }
 
 impl Controller for GeometricController {
-    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
-        let out = match (self.hold_compensation, self.hold_dt, self.last_input) {
-            // control.md §7 (3): evaluate at mid-hold on the model's half-step prediction.
-            (true, Some(dt), Some((f, m))) => {
-                let d = taut_derivative(&self.model, s, f, &m).0;
-                let predicted = s.axpy(0.5 * dt, &d).project();
-                self.law(t + 0.5 * dt, &predicted)?
-            }
-            (true, Some(dt), None) => self.law(t + 0.5 * dt, s)?,
-            _ => self.law(t, s)?,
-        };
-        self.last_input = Some(out);
-        Ok(out)
-    }
+    super::attitude::memory_methods!();
 
-    fn reset(&mut self) {
-        self.w2_prev = None;
-        self.last_input = None;
-        self.errors = TrackingErrors::default();
-    }
-
-    fn errors(&self) -> TrackingErrors {
-        self.errors
+    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
+        self.steps(t, s, mem)
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
@@ -334,16 +352,17 @@ impl Controller for GeometricController {
         }
     }
 
-    fn set_hold(&mut self, dt: Option<f64>) {
-        self.hold_dt = dt;
-    }
-
-    fn prepare(&mut self, t0: f64, dt: f64, steps: usize) {
+    fn prepare(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) {
+        if !self.map.parallel_safe() {
+            return; // evaluated on the fly, on the caller's thread
+        }
         // With hold compensation the law is evaluated at mid-step too.
         let (h, n) = if self.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
         let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
         if !fits && n <= MAX_TABLE {
-            self.table = Some(Arc::new(ReferenceTable::build(self.map.as_ref(), t0, h, n)));
+            if let Some(tab) = ReferenceTable::build(self.map.as_ref(), t0, h, n, cancel) {
+                self.table = Some(Arc::new(tab));
+            }
         }
     }
 }
@@ -361,14 +380,14 @@ mod tests {
         let traj: Arc<dyn Trajectory> = Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) });
         let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
         let s = TautState::hover(Vector3::new(1.0, 2.0, 3.0), 0.0);
-        let (f, m) = c.compute(0.0, &s).unwrap();
+        let (f, m) = c.compute(0.0, &s, None).unwrap();
         let (f0, m0) = p.hover_input();
         assert!((f - f0).abs() < 1e-12, "f = {f}, expected {f0}");
         assert!((m - m0).norm() < 1e-12, "M = {m}, expected {m0}");
         // The zero-offset controller does not know the trim moment.
         let traj: Arc<dyn Trajectory> = Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) });
         let mut z = GeometricController::zero_offset(p, traj, Gains::default()).unwrap();
-        let (_, mz) = z.compute(0.0, &s).unwrap();
+        let (_, mz) = z.compute(0.0, &s, None).unwrap();
         assert!(mz.norm() < 1e-12, "C_Z moment {mz}");
     }
 }

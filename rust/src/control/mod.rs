@@ -10,9 +10,12 @@ pub mod geometric;
 
 pub use attitude::{AttitudeReference, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController};
 pub use errors::TrackingErrors;
-pub use geometric::{GeometricController, Variant};
+pub use geometric::{GeometricController, Variant, W2};
 
+pub use crate::cancel::Cancel;
+use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, check_positive, Error, Result};
+use crate::params::Params;
 use crate::state::TautState;
 use nalgebra::Vector3;
 
@@ -107,18 +110,65 @@ pub(crate) fn check_input(thrust: f64, moment: &Vector3<f64>) -> Result<()> {
     }
 }
 
-/// A feedback law `(t, state) -> (f, M)`.
+/// What a controller carries from one control sample to the next: nothing else in it
+/// changes its output. [`Controller::reset`] restores the initial memory (the spec's
+/// first-step rule), and every simulation starts from it.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Memory {
+    /// Step 4's `W2c` of the previous sample (rad/s², body), which Step 1 uses with
+    /// `w2 = "previous"` (control.md §3); `None` before the first sample.
+    pub w2c: Option<Vector3<f64>>,
+    /// The input `(f, M)` returned at the previous sample (N, N m body), from which the
+    /// hold compensation predicts the state at mid-hold (control.md §7 (3)).
+    pub input: Option<(f64, Vector3<f64>)>,
+}
+
+/// One evaluation of a control law.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LawOutput {
+    /// Thrust, N (along b3).
+    pub thrust: f64,
+    /// Moment, N m, body.
+    pub moment: Vector3<f64>,
+    /// Step 4's `W2c`, if the law has one (the next sample's memory).
+    pub w2c: Option<Vector3<f64>>,
+    /// The tracking errors of this evaluation.
+    pub errors: TrackingErrors,
+}
+
+/// A feedback law `(t, state) -> (f, M)` with an explicit [`Memory`].
+///
+/// Implementors give the law itself ([`Controller::law`], which changes nothing) and where
+/// the memory lives; the provided methods are the same for every controller:
+/// [`Controller::compute`] evaluates the law and advances the memory,
+/// [`Controller::evaluate`] evaluates it without advancing it, [`Controller::reset`]
+/// restores the initial memory.
 pub trait Controller: Send {
-    /// The input to hold from time `t` (s) at the taut state `s`: thrust (N) and moment
-    /// (N m, body).
-    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)>;
+    /// The law at time `t` (s) on the taut state `s`, given the memory `mem`. Pure: the
+    /// controller is not changed.
+    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput>;
 
-    /// Forgets any memory (the previous W2c, the previous input).
-    fn reset(&mut self) {}
+    /// The current memory.
+    fn memory(&self) -> Memory;
 
-    /// The tracking errors of the last [`Controller::compute`].
+    /// Replaces the memory and the errors reported by [`Controller::errors`].
+    fn set_memory(&mut self, mem: Memory, errors: TrackingErrors);
+
+    /// The tracking errors of the last evaluation ([`Controller::compute`] or
+    /// [`Controller::evaluate`]).
     fn errors(&self) -> TrackingErrors {
         TrackingErrors::default()
+    }
+
+    /// The controller's model of the plant, used by the hold compensation's prediction;
+    /// `None` for a controller without one (then there is no hold compensation).
+    fn model(&self) -> Option<&Params> {
+        None
+    }
+
+    /// Whether the zero-order-hold compensation of control.md §7 (3) is on.
+    fn hold_compensation(&self) -> bool {
+        false
     }
 
     /// The desired load position at `t` (m, world), if the controller tracks one.
@@ -126,12 +176,120 @@ pub trait Controller: Send {
         None
     }
 
-    /// Told by the simulator how long each input is held (s); `None` for a user's own
-    /// loop. Controllers with hold compensation (control.md §7 (3)) use it.
-    fn set_hold(&mut self, _dt: Option<f64>) {}
-
     /// Told by the simulator the time grid it will evaluate the controller on:
-    /// `t0 + k dt`, `k = 0..=steps`. Controllers may precompute their feed-forward there
-    /// (it must not change the results).
-    fn prepare(&mut self, _t0: f64, _dt: f64, _steps: usize) {}
+    /// `t0 + k dt`, `k = 0..=steps` (and the mid-points when the hold compensation is on).
+    /// Controllers may precompute their feed-forward there; it must not change any result.
+    /// A raised `cancel` flag stops the precomputation early (nothing is kept then).
+    fn prepare(&mut self, _t0: f64, _dt: f64, _steps: usize, _cancel: &Cancel) {}
+
+    /// The law as the simulator applies it, from the memory `mem`: with `hold = Some(dt)`
+    /// (the input will be held for `dt` seconds) and the hold compensation on, the law is
+    /// evaluated at `t + dt/2` on the model's prediction of the state there, made with the
+    /// previous input (control.md §7 (3); on the state itself at the first sample). With
+    /// `hold = None`, or the compensation off, it is the law at `(t, s)`.
+    fn law_held(&self, t: f64, s: &TautState, hold: Option<f64>, mem: &Memory) -> Result<LawOutput> {
+        match (hold, self.hold_compensation(), self.model()) {
+            (Some(dt), true, Some(model)) => {
+                check_hold(dt)?;
+                let predicted = match mem.input {
+                    Some((f, m)) => s.axpy(0.5 * dt, &taut_derivative(model, s, f, &m).0).project(),
+                    None => *s,
+                };
+                self.law(t + 0.5 * dt, &predicted, mem)
+            }
+            _ => self.law(t, s, mem),
+        }
+    }
+
+    /// The input to hold from time `t` (s) at the taut state `s`: thrust (N) and moment
+    /// (N m, body). Advances the memory (this is the call a control loop makes once per
+    /// sample). `hold` as in [`Controller::law_held`].
+    fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        let out = self.law_held(t, s, hold, &self.memory())?;
+        self.set_memory(Memory { w2c: out.w2c, input: Some((out.thrust, out.moment)) }, out.errors);
+        Ok((out.thrust, out.moment))
+    }
+
+    /// What [`Controller::compute`] would return now, without advancing the memory (for
+    /// logging and analysis); only [`Controller::errors`] is updated.
+    fn evaluate(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        let mem = self.memory();
+        let out = self.law_held(t, s, hold, &mem)?;
+        self.set_memory(mem, out.errors);
+        Ok((out.thrust, out.moment))
+    }
+
+    /// Restores the initial memory (no previous W2c, no previous input) and clears the errors.
+    fn reset(&mut self) {
+        self.set_memory(Memory::default(), TrackingErrors::default());
+    }
+}
+
+/// Refuses a hold length that is not finite and > 0.
+fn check_hold(dt: f64) -> Result<()> {
+    check_positive("dt", dt).map(|_| ())
+}
+
+/// Any controller of this crate, for callers that choose one at run time (the Python
+/// layer, scenario files). Every method dispatches to the controller inside.
+#[derive(Clone)]
+pub enum AnyController {
+    /// C_O or C_Z.
+    Geometric(GeometricController),
+    /// Load-attitude tracking.
+    LoadAttitude(LoadAttitudeController),
+    /// Quadrotor-attitude tracking.
+    QuadAttitude(QuadAttitudeController),
+}
+
+macro_rules! dispatch {
+    ($self:expr, $c:ident => $e:expr) => {
+        match $self {
+            AnyController::Geometric($c) => $e,
+            AnyController::LoadAttitude($c) => $e,
+            AnyController::QuadAttitude($c) => $e,
+        }
+    };
+}
+
+impl AnyController {
+    /// The geometric controller (C_O, C_Z), if this is one.
+    pub fn geometric(&self) -> Option<&GeometricController> {
+        match self {
+            AnyController::Geometric(g) => Some(g),
+            _ => None,
+        }
+    }
+
+    /// Turns the hold compensation of control.md §7 (3) on or off.
+    pub fn set_hold_compensation(&mut self, on: bool) {
+        dispatch!(self, c => c.set_hold_compensation(on))
+    }
+}
+
+impl Controller for AnyController {
+    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
+        dispatch!(self, c => c.law(t, s, mem))
+    }
+    fn memory(&self) -> Memory {
+        dispatch!(self, c => c.memory())
+    }
+    fn set_memory(&mut self, mem: Memory, errors: TrackingErrors) {
+        dispatch!(self, c => c.set_memory(mem, errors))
+    }
+    fn errors(&self) -> TrackingErrors {
+        dispatch!(self, c => c.errors())
+    }
+    fn model(&self) -> Option<&Params> {
+        dispatch!(self, c => Controller::model(c))
+    }
+    fn hold_compensation(&self) -> bool {
+        dispatch!(self, c => Controller::hold_compensation(c))
+    }
+    fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
+        dispatch!(self, c => c.desired_load_position(t))
+    }
+    fn prepare(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) {
+        dispatch!(self, c => c.prepare(t0, dt, steps, cancel))
+    }
 }

@@ -2,9 +2,10 @@
 
 use super::convert::{array, float, shape_str, vec3};
 use super::params::PyParams;
+pub use crate::control::AnyController;
 use crate::control::{
     AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController,
-    TrackingErrors,
+    TrackingErrors, W2,
 };
 use crate::error::Error;
 use crate::flatness::FlatReference;
@@ -410,6 +411,12 @@ impl PyCallbackTrajectory {
 }
 
 impl Trajectory for PyCallbackTrajectory {
+    /// A Python trajectory is evaluated on the caller's thread only (never tabulated on
+    /// worker threads while the caller may hold the GIL).
+    fn parallel_safe(&self) -> bool {
+        false
+    }
+
     /// The object's `period` attribute (s), if it has one: needed by the exact variant.
     fn period(&self) -> Option<f64> {
         Python::attach(|py| {
@@ -451,68 +458,6 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
 
 // ---------------------------------------------------------------- controllers
 
-/// The native controllers behind the Python classes.
-#[derive(Clone)]
-pub enum AnyController {
-    /// C_O or C_Z.
-    Geometric(GeometricController),
-    /// Load-attitude tracking.
-    LoadAttitude(LoadAttitudeController),
-    /// Quadrotor-attitude tracking.
-    QuadAttitude(QuadAttitudeController),
-}
-
-impl AnyController {
-    fn geometric(&self) -> PyResult<&GeometricController> {
-        match self {
-            AnyController::Geometric(g) => Ok(g),
-            _ => Err(pyo3::exceptions::PyAttributeError::new_err(
-                "only OffsetController and ZeroOffsetController have a flat reference, gains and a variant",
-            )),
-        }
-    }
-}
-
-impl Controller for AnyController {
-    fn compute(&mut self, t: f64, s: &TautState) -> crate::Result<(f64, Vector3<f64>)> {
-        match self {
-            AnyController::Geometric(c) => c.compute(t, s),
-            AnyController::LoadAttitude(c) => c.compute(t, s),
-            AnyController::QuadAttitude(c) => c.compute(t, s),
-        }
-    }
-    fn reset(&mut self) {
-        match self {
-            AnyController::Geometric(c) => c.reset(),
-            AnyController::LoadAttitude(c) => c.reset(),
-            AnyController::QuadAttitude(c) => c.reset(),
-        }
-    }
-    fn errors(&self) -> TrackingErrors {
-        match self {
-            AnyController::Geometric(c) => c.errors(),
-            AnyController::LoadAttitude(c) => c.errors(),
-            AnyController::QuadAttitude(c) => c.errors(),
-        }
-    }
-    fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
-        match self {
-            AnyController::Geometric(c) => c.desired_load_position(t),
-            _ => None,
-        }
-    }
-    fn set_hold(&mut self, dt: Option<f64>) {
-        if let AnyController::Geometric(c) = self {
-            c.set_hold(dt)
-        }
-    }
-    fn prepare(&mut self, t0: f64, dt: f64, steps: usize) {
-        if let AnyController::Geometric(c) = self {
-            c.prepare(t0, dt, steps)
-        }
-    }
-}
-
 /// Base class of the native controllers: `compute(t, state) -> (thrust, moment)`.
 #[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
 pub struct PyController {
@@ -522,9 +467,33 @@ pub struct PyController {
 }
 
 impl PyController {
-    /// Re-raises a Python exception that a Python trajectory raised during a Rust call.
+    /// Takes the exception a Python trajectory or reference raised during a Rust call.
     pub fn take_callback_error(&self) -> Option<PyErr> {
         self.traj_error.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
+    }
+
+    /// Runs `f` with a clean callback slot: an exception a Python callback raises inside
+    /// is returned instead of `f`'s own error, and none outlives the call.
+    pub fn with_callbacks<R>(&self, f: impl FnOnce() -> crate::Result<R>) -> PyResult<R> {
+        with_slot(&self.traj_error, f)
+    }
+
+    fn geometric(&self) -> PyResult<&GeometricController> {
+        self.inner.geometric().ok_or_else(|| {
+            pyo3::exceptions::PyAttributeError::new_err("only OffsetController and ZeroOffsetController have a flat reference, gains and a variant")
+        })
+    }
+}
+
+/// Runs `f` with the callback slot `slot` emptied first: an exception that a Python
+/// callback raises inside is returned instead of `f`'s own error, and none outlives the call.
+pub(crate) fn with_slot<R>(slot: &Option<Arc<Mutex<Option<PyErr>>>>, f: impl FnOnce() -> crate::Result<R>) -> PyResult<R> {
+    let take = || slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take());
+    drop(take());
+    let out = f();
+    match take() {
+        Some(e) => Err(e),
+        None => Ok(out?),
     }
 }
 
@@ -568,17 +537,38 @@ pub(crate) fn read_taut_state(s: &Bound<'_, PyAny>) -> PyResult<TautState> {
 #[pymethods]
 impl PyController {
     /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
-    fn compute<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
-        if !t.is_finite() {
-            return Err(Error::invalid("t", t, "finite (s)").into());
-        }
+    /// `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
+    /// as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
+    /// advancing the memory.
+    #[pyo3(signature = (t, state, dt=None, advance=true))]
+    fn compute<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        state: &Bound<'py, PyAny>,
+        dt: Option<&Bound<'py, PyAny>>,
+        advance: bool,
+    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+        let t = finite_time(float(t, "t")?)?;
+        let hold = match dt {
+            Some(d) if !d.is_none() => Some(crate::error::check_positive("dt", float(d, "dt")?)?),
+            _ => None,
+        };
         let s = read_taut_state(state)?;
-        let out = self.inner.compute(t, &s);
-        if let Some(e) = self.take_callback_error() {
-            return Err(e);
-        }
-        let (f, m) = out?;
+        let inner = &mut self.inner;
+        let (f, m) = with_slot(&self.traj_error, || if advance { inner.compute(t, &s, hold) } else { inner.evaluate(t, &s, hold) })?;
         Ok((f, v3py(py, &m)))
+    }
+
+    /// What the controller carries to its next sample: `{"W2c": (3,) or None, "input":
+    /// (thrust, moment (3,)) or None}` (rad/s² body; N, N m body). Read-only.
+    #[getter]
+    fn memory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let mem = self.inner.memory();
+        let d = PyDict::new(py);
+        d.set_item("W2c", mem.w2c.map(|w| v3py(py, &w)))?;
+        d.set_item("input", mem.input.map(|(f, m)| (f, v3py(py, &m))))?;
+        Ok(d)
     }
 
     /// Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
@@ -588,7 +578,7 @@ impl PyController {
         errors_dict(py, &self.inner.errors())
     }
 
-    /// Forgets the controller's memory (the previous W2c and input).
+    /// Restores the initial memory (no previous W2c, no previous input) and clears `errors`.
     fn reset(&mut self) {
         self.inner.reset();
     }
@@ -596,38 +586,50 @@ impl PyController {
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
     fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
-        let r = self.inner.geometric()?.reference(finite_time(t)?);
-        if let Some(e) = self.take_callback_error() {
-            return Err(e);
-        }
+        let t = finite_time(t)?;
+        let g = self.geometric()?;
+        let r = self.with_callbacks(|| Ok(g.reference(t)))?;
         reference_dict(py, &r)
     }
 
     /// The gains.
     #[getter]
     fn gains(&self) -> PyResult<PyGains> {
-        Ok(PyGains { inner: *self.inner.geometric()?.gains() })
+        Ok(PyGains { inner: *self.geometric()?.gains() })
     }
 
     /// "paper" or "exact".
     #[getter]
     fn variant(&self) -> PyResult<&'static str> {
-        Ok(match self.inner.geometric()?.variant() {
+        Ok(match self.geometric()?.variant() {
             crate::control::Variant::Paper => "paper",
             crate::control::Variant::Exact => "exact",
         })
     }
 
-    /// Whether the zero-order-hold compensation of control.md §7 (3) is on.
+    /// Step 1's W2 of C_O / C_Z: "previous" (the previous sample's W2c, control.md §3) or
+    /// "estimate" (the feedback-free estimate of §7 (2)).
+    #[getter]
+    fn w2(&self) -> PyResult<&'static str> {
+        Ok(match self.geometric()?.w2() {
+            W2::Previous => "previous",
+            W2::Estimate => "estimate",
+        })
+    }
+
+    /// Whether the zero-order-hold compensation of control.md §7 (3) is on (it acts when
+    /// `compute` is given `dt`, and in every simulation).
     #[getter]
     fn hold_compensation(&self) -> bool {
-        self.inner.geometric().map(|g| g.hold_compensation()).unwrap_or(false)
+        Controller::hold_compensation(&self.inner)
     }
 
     /// The controller's own model of the plant (its offset is zero for C_Z).
     #[getter]
     fn model(&self) -> PyResult<PyParams> {
-        Ok(PyParams::wrap(*self.inner.geometric()?.model()))
+        Controller::model(&self.inner)
+            .map(|m| PyParams::wrap(*m))
+            .ok_or_else(|| pyo3::exceptions::PyAttributeError::new_err("this controller has no model"))
     }
 
     /// The plant parameters the controller was built for.
@@ -636,13 +638,56 @@ impl PyController {
         PyParams::wrap(self.plant)
     }
 
-    /// The desired load position at t (m, world).
+    /// The desired load position at t (m, world); None for the attitude-only controllers.
     fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
-        Ok(self.inner.desired_load_position(finite_time(t)?).map(|v| v3py(py, &v)))
+        let t = finite_time(t)?;
+        let x = self.with_callbacks(|| Ok(self.inner.desired_load_position(t)))?;
+        Ok(x.map(|v| v3py(py, &v)))
     }
 
-    fn __call__<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
-        self.compute(py, t, state)
+    /// Same as `compute(t, state, dt)`.
+    #[pyo3(signature = (t, state, dt=None))]
+    fn __call__<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        state: &Bound<'py, PyAny>,
+        dt: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+        self.compute(py, t, state, dt, true)
+    }
+}
+
+/// Step 1's W2 from its name.
+fn w2_arg(w: &str) -> PyResult<W2> {
+    match w {
+        "previous" => Ok(W2::Previous),
+        "estimate" => Ok(W2::Estimate),
+        other => Err(Error::invalid("w2", format!("'{other}'"), "'previous' or 'estimate'").into()),
+    }
+}
+
+/// The exact variant; an exception the user's trajectory raised during the solve is kept,
+/// chained under a ValueError that says where it happened.
+fn exact_arg(
+    m: crate::params::Params,
+    traj: Arc<dyn Trajectory>,
+    g: Gains,
+    slot: &Option<Arc<Mutex<Option<PyErr>>>>,
+) -> PyResult<GeometricController> {
+    let drained = || slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take());
+    drop(drained());
+    let out = super::exact_controller(m, traj, g);
+    match (out, drained()) {
+        (Ok(c), None) => Ok(c),
+        (Err(e), None) => Err(e.into()),
+        (_, Some(user)) if Python::attach(|py| user.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py)) => Err(user),
+        (out, Some(user)) => Python::attach(|py| {
+            let why = out.err().map(|e| format!(" ({e})")).unwrap_or_default();
+            let outer = PyValueError::new_err(format!("variant='exact': the trajectory raised while the exact flat map was solved{why}"));
+            outer.set_cause(py, Some(user));
+            Err(outer)
+        }),
     }
 }
 
@@ -661,7 +706,7 @@ pub struct PyOffsetController {}
 #[pymethods]
 impl PyOffsetController {
     #[new]
-    #[pyo3(signature = (p, trajectory, gains=None, variant="paper", hold_compensation=None, model=None))]
+    #[pyo3(signature = (p, trajectory, gains=None, variant="paper", hold_compensation=None, model=None, w2=None))]
     fn new(
         p: &Bound<'_, PyParams>,
         trajectory: &Bound<'_, PyAny>,
@@ -669,17 +714,21 @@ impl PyOffsetController {
         variant: &str,
         hold_compensation: Option<bool>,
         model: Option<&Bound<'_, PyAny>>,
+        w2: Option<&str>,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (traj, traj_error) = trajectory_arg(trajectory)?;
         let g = gains_arg(gains)?;
         let m = model_arg(p, model)?;
         let mut inner = match variant {
             "paper" => GeometricController::paper(m, traj, g)?,
-            "exact" => super::exact_controller(m, traj, g)?,
+            "exact" => exact_arg(m, traj, g, &traj_error)?,
             other => return Err(Error::invalid("variant", format!("'{other}'"), "'paper' or 'exact'").into()),
         };
         if let Some(h) = hold_compensation {
             inner.set_hold_compensation(h);
+        }
+        if let Some(w) = w2 {
+            inner.set_w2(w2_arg(w)?)?;
         }
         Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
             .add_subclass(PyOffsetController {}))
@@ -693,17 +742,19 @@ pub struct PyZeroOffsetController {}
 #[pymethods]
 impl PyZeroOffsetController {
     #[new]
-    #[pyo3(signature = (p, trajectory, gains=None, hold_compensation=false, model=None))]
+    #[pyo3(signature = (p, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
     fn new(
         p: &Bound<'_, PyParams>,
         trajectory: &Bound<'_, PyAny>,
         gains: Option<&Bound<'_, PyAny>>,
         hold_compensation: bool,
         model: Option<&Bound<'_, PyAny>>,
+        w2: &str,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (traj, traj_error) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(p, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
+        inner.set_w2(w2_arg(w2)?)?;
         Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
             .add_subclass(PyZeroOffsetController {}))
     }
@@ -781,15 +832,17 @@ pub struct PyLoadAttitudeController {}
 #[pymethods]
 impl PyLoadAttitudeController {
     #[new]
-    #[pyo3(signature = (p, reference, gains=None, model=None))]
+    #[pyo3(signature = (p, reference, gains=None, model=None, hold_compensation=false))]
     fn new(
         p: &Bound<'_, PyParams>,
         reference: &Bound<'_, PyAny>,
         gains: Option<&Bound<'_, PyAny>>,
         model: Option<&Bound<'_, PyAny>>,
+        hold_compensation: bool,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
-        let inner = LoadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        let mut inner = LoadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        inner.set_hold_compensation(hold_compensation);
         Ok(PyClassInitializer::from(PyController {
             inner: AnyController::LoadAttitude(inner),
             plant: p.get().inner,
@@ -808,15 +861,17 @@ pub struct PyQuadAttitudeController {}
 #[pymethods]
 impl PyQuadAttitudeController {
     #[new]
-    #[pyo3(signature = (p, reference, gains=None, model=None))]
+    #[pyo3(signature = (p, reference, gains=None, model=None, hold_compensation=false))]
     fn new(
         p: &Bound<'_, PyParams>,
         reference: &Bound<'_, PyAny>,
         gains: Option<&Bound<'_, PyAny>>,
         model: Option<&Bound<'_, PyAny>>,
+        hold_compensation: bool,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
-        let inner = QuadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        let mut inner = QuadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
+        inner.set_hold_compensation(hold_compensation);
         Ok(PyClassInitializer::from(PyController {
             inner: AnyController::QuadAttitude(inner),
             plant: p.get().inner,

@@ -51,7 +51,7 @@ fn per_state<'py>(
     body: impl Fn(&[f64], usize, bool, &mut [f64]) -> Result<()> + Send + Sync,
 ) -> PyResult<Bound<'py, PyAny>> {
     let batch = st.batch;
-    map_states(py, st, |x, out, _parallel| {
+    map_states(py, st, |x, out, _parallel, _cancel| {
         for (i, row) in out.chunks_mut(STATE_DIM).enumerate() {
             body(x, i, batch, row)?;
             super::finite_output(row, i, batch)?;

@@ -5,11 +5,13 @@ mod control;
 mod convert;
 mod errors;
 mod hybrid;
+mod interrupt;
 mod params;
 mod sim;
 
 use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
 use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
+use crate::cancel::{Cancel, NEVER};
 use crate::error::Error;
 use crate::state::{TautState, STATE_DIM};
 use convert::{array, float, vec3, Arr};
@@ -91,12 +93,12 @@ impl InputArgs {
 /// batches, and returns the array of the caller's shape.
 fn map_states<'py, F>(py: Python<'py>, st: &States<'py>, f: F) -> PyResult<Bound<'py, PyAny>>
 where
-    F: Fn(&[f64], &mut [f64], bool) -> crate::Result<()> + Send + Sync,
+    F: Fn(&[f64], &mut [f64], bool, &Cancel) -> crate::Result<()> + Send + Sync,
 {
     let data = st.arr.data();
     if !st.batch {
         let mut out = [0.0; STATE_DIM];
-        f(&data, &mut out, false)?;
+        f(&data, &mut out, false, &NEVER)?;
         return Ok(PyArray1::from_slice(py, &out).into_any());
     }
     let out = PyArray2::<f64>::zeros(py, [st.n, STATE_DIM], false);
@@ -106,9 +108,13 @@ where
         let big = st.n >= PARALLEL_MIN;
         let src: &[f64] = &data;
         if big {
-            py.detach(|| f(src, buf, true))?;
+            let (out, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| f(src, buf, true, cancel));
+            if let Some(e) = signal {
+                return Err(e);
+            }
+            out?;
         } else {
-            f(src, buf, false)?;
+            f(src, buf, false, &NEVER)?;
         }
     }
     Ok(out.into_any())
@@ -126,7 +132,7 @@ fn derivative<'py>(
     let st = states_arg(s, "state")?;
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
-    map_states(py, &st, |x, out, par| derivative_many(&p, x, u.inputs(), out, par))
+    map_states(py, &st, |x, out, par, cancel| derivative_many(&p, x, u.inputs(), out, par, cancel))
 }
 
 /// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
@@ -143,7 +149,7 @@ fn step<'py>(
     let st = states_arg(s, "state")?;
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
-    map_states(py, &st, |x, out, par| step_many(&p, x, u.inputs(), dt, out, par))
+    map_states(py, &st, |x, out, par, cancel| step_many(&p, x, u.inputs(), dt, out, par, cancel))
 }
 
 /// Cable tension T (N; positive pulls, negative means a real cable would go slack).
@@ -159,7 +165,12 @@ fn tension<'py>(
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
     let mut out = vec![0.0; st.n];
-    tension_many(&p, &st.arr.data(), u.inputs(), &mut out)?;
+    let data = st.arr.data();
+    let (res, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| tension_many(&p, &data, u.inputs(), &mut out, cancel));
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    res?;
     if st.batch {
         Ok(PyArray1::from_vec(py, out).into_any())
     } else {
@@ -302,9 +313,11 @@ fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: b
 
 /// Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
 /// RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
-/// (None: every core) with the GIL released. Used by `offsetquad.Batch`.
+/// (None: every core) with the GIL released. Used by `offsetquad.Batch`, which passes its
+/// own `scratch` rows (same shape) so that no step allocates. Ctrl-C raises
+/// KeyboardInterrupt with `states` unchanged.
 #[pyfunction]
-#[pyo3(signature = (params, states, thrust, moment, dt, threads=None))]
+#[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
 fn step_inplace<'py>(
     py: Python<'py>,
     params: &Bound<'py, PyAny>,
@@ -313,6 +326,7 @@ fn step_inplace<'py>(
     moment: &Bound<'py, PyAny>,
     dt: f64,
     threads: Option<usize>,
+    scratch: Option<&Bound<'py, numpy::PyArray2<f64>>>,
 ) -> PyResult<()> {
     let plants: Vec<crate::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
         vec![p.get().inner]
@@ -333,7 +347,24 @@ fn step_inplace<'py>(
     let u = InputArgs::read_n(thrust, moment, shape[0], true)?;
     let mut rw = states.try_readwrite().map_err(|_| PyValueError::new_err("states must be writeable (not borrowed elsewhere)"))?;
     let buf = rw.as_slice_mut().map_err(|_| PyValueError::new_err("states must be C-contiguous float64 of shape (N, 24)"))?;
-    py.detach(|| crate::batch::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true)))??;
+    let size = shape[0] as f64;
+    let (res, signal) = match scratch {
+        Some(scratch) => {
+            let mut sw = scratch.try_readwrite().map_err(|_| PyValueError::new_err("scratch must be writeable"))?;
+            let next = sw.as_slice_mut().map_err(|_| PyValueError::new_err("scratch must be C-contiguous float64"))?;
+            interrupt::detach_interruptible(py, size, |cancel| {
+                crate::batch::with_threads(threads, || crate::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel))
+            })
+        }
+        None => interrupt::detach_interruptible(py, size, |cancel| {
+            crate::batch::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
+        }),
+    };
+    // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
+    if let Some(e) = signal {
+        return Err(e);
+    }
+    res??;
     Ok(())
 }
 

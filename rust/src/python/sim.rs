@@ -3,26 +3,39 @@
 use super::control::{self, read_taut_state, PyController};
 use super::convert::float;
 use super::params::PyParams;
-use crate::control::Controller;
+use crate::control::{Controller, LawOutput, Memory, TrackingErrors};
 use crate::dynamics::hybrid::HybridState;
 use crate::error::{Error, Result};
-use crate::sim::{simulate_from as run, SimOptions, SimRecord};
+use crate::sim::{simulate_cancellable, SimOptions, SimRecord};
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
+use std::sync::Mutex;
 
 /// A controller written in Python: an object with `compute(t, state)` or a callable
-/// `f(t, state)`, returning `(thrust, moment)`. Its exception is kept and re-raised.
+/// `f(t, state)`, returning `(thrust, moment)`. Its memory is its own: [`Controller::reset`]
+/// calls the object's `reset()` if it has one. Its exception is kept and re-raised.
 struct PyCallbackController {
     obj: Py<PyAny>,
     method: bool,
-    error: Option<PyErr>,
+    error: Mutex<Option<PyErr>>,
+}
+
+impl PyCallbackController {
+    fn keep(&self, e: PyErr) {
+        let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
+        slot.get_or_insert(e);
+    }
+
+    fn take_error(&self) -> Option<PyErr> {
+        self.error.lock().unwrap_or_else(|p| p.into_inner()).take()
+    }
 }
 
 impl Controller for PyCallbackController {
-    fn compute(&mut self, t: f64, s: &TautState) -> Result<(f64, Vector3<f64>)> {
+    fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
         let r: PyResult<(f64, Vector3<f64>)> = Python::attach(|py| {
             let st = PyArray1::from_slice(py, &s.to_array());
             let o = self.obj.bind(py);
@@ -35,13 +48,46 @@ impl Controller for PyCallbackController {
             Ok((f, m))
         });
         match r {
-            Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => Ok((f, m)),
+            Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
+                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default() })
+            }
             Ok((f, m)) => Err(Error::invalid("controller output", format!("f = {f}, M = {m:?}"), "finite")),
             Err(e) => {
-                self.error = Some(e);
+                self.keep(e);
                 Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))
             }
         }
+    }
+
+    fn memory(&self) -> Memory {
+        Memory::default()
+    }
+
+    fn set_memory(&mut self, _mem: Memory, _errors: TrackingErrors) {}
+
+    fn reset(&mut self) {
+        let r = Python::attach(|py| {
+            let o = self.obj.bind(py);
+            match o.getattr("reset") {
+                Ok(f) if self.method && f.is_callable() => f.call0().map(|_| ()),
+                _ => Ok(()),
+            }
+        });
+        if let Err(e) = r {
+            self.keep(e);
+        }
+    }
+}
+
+/// How a run ended early, for the Python wrapper: `(kind, message, time, step)` with kind
+/// "diverged" or "interrupted".
+type Failure = (&'static str, String, f64, usize);
+
+fn failure_of(error: &Error) -> Option<Failure> {
+    match error {
+        Error::Diverged { time, step, .. } => Some(("diverged", error.to_string(), *time, *step)),
+        Error::Interrupted { time, step } => Some(("interrupted", error.to_string(), *time, *step)),
+        Error::Invalid { .. } => None,
     }
 }
 
@@ -77,11 +123,25 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     d.set_item("events", events_list(py, &rec.events)?)?;
     d.set_item("saturated_steps", rec.saturated_steps)?;
     d.set_item("first_saturation", rec.first_saturation)?;
+    d.set_item("thrust_stats", thrust_stats_dict(py, &rec.thrust_stats)?)?;
+    Ok(d)
+}
+
+fn thrust_stats_dict<'py>(py: Python<'py>, st: &crate::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("samples", st.samples)?;
+    d.set_item("min", st.min)?;
+    d.set_item("max", st.max)?;
+    d.set_item("negative", st.negative)?;
+    d.set_item("first_negative", st.first_negative)?;
+    d.set_item("alternations", st.alternations)?;
+    d.set_item("first_alternation", st.first_alternation)?;
     Ok(d)
 }
 
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
-/// `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
+/// `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
+/// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 #[pyfunction]
 #[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4, cable="taut", initial_mode="taut", restitution=0.0, thrust_limits=None))]
 pub fn simulate<'py>(
@@ -97,13 +157,13 @@ pub fn simulate<'py>(
     initial_mode: &str,
     restitution: f64,
     thrust_limits: Option<(f64, f64)>,
-) -> PyResult<(Bound<'py, PyDict>, Option<(String, f64, usize)>)> {
+) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     if record_every < 1 {
         return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
     }
     let cable = cable_arg(cable, restitution)?;
     let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable, thrust_limits };
-    opts.steps()?;
+    let steps = opts.steps()?;
     let initial_err = |e: PyErr| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}"));
     let x0 = match initial_mode {
         "taut" => HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?),
@@ -123,9 +183,12 @@ pub fn simulate<'py>(
 
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
+        drop(c.take_callback_error());
         let ctrl: &mut control::AnyController = &mut c.inner;
-        let outcome = py.detach(|| run(&plant, ctrl, &x0, &opts));
-        (outcome, c.take_callback_error())
+        let (outcome, signal) = super::interrupt::detach_interruptible(py, steps as f64, |cancel| {
+            simulate_cancellable(&plant, ctrl, &x0, &opts, cancel)
+        });
+        (outcome, c.take_callback_error().or(signal))
     } else {
         let method = controller.hasattr("compute")?;
         if !method && !controller.is_callable() {
@@ -134,22 +197,27 @@ pub fn simulate<'py>(
                 controller.get_type().name().map(|n| n.to_string()).unwrap_or_default()
             )));
         }
-        let mut cb = PyCallbackController { obj: controller.clone().unbind(), method, error: None };
-        let outcome = run(&plant, &mut cb, &x0, &opts);
-        (outcome, cb.error.take())
+        let mut cb = PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) };
+        let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &crate::cancel::NEVER);
+        (outcome, cb.take_error())
     };
-    if let Some(e) = py_err {
-        return Err(e);
-    }
-    match outcome {
-        Ok(rec) => Ok((record_dict(py, rec)?, None)),
-        Err(fail) => {
-            let info = match &fail.error {
-                Error::Diverged { time, step, .. } => (fail.error.to_string(), *time, *step),
-                other => return Err(other.clone().into()),
+    match (outcome, py_err) {
+        (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
+        // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
+        (outcome, Some(e)) if e.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py) => {
+            let rec = match outcome {
+                Ok(rec) => rec,
+                Err(fail) => fail.record,
             };
-            Ok((record_dict(py, fail.record)?, Some(info)))
+            let t_end = rec.t.last().copied().unwrap_or(0.0);
+            let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
+            Ok((record_dict(py, rec)?, Some(info)))
         }
+        (_, Some(e)) => Err(e),
+        (Err(fail), None) => match failure_of(&fail.error) {
+            Some(info) => Ok((record_dict(py, fail.record)?, Some(info))),
+            None => Err(fail.error.into()),
+        },
     }
 }
 
@@ -211,31 +279,26 @@ pub fn simulate_many<'py>(
         s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
     };
     let ctl_objs = one_or_many(controllers)?;
-    if ctl_objs.is_empty() || plants.is_empty() {
-        return Err(Error::invalid(if plants.is_empty() { "params" } else { "controllers" }, "an empty list", "one or N entries").into());
-    }
-    let n = [plants.len(), x0.len(), ctl_objs.len()].into_iter().max().unwrap_or(1);
-    let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(n);
+    let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(ctl_objs.len());
     for c in &ctl_objs {
         let c = c.cast::<PyController>().map_err(|_| {
             PyTypeError::new_err("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
         })?;
-        ctrls.push(c.try_borrow()?.inner.clone());
+        let c = c.try_borrow()?;
+        drop(c.take_callback_error());
+        ctrls.push(c.inner.clone());
     }
-    if ctrls.len() == 1 && n > 1 {
-        // One controller for every system: tabulate its feed-forward once and share it.
-        let steps = opts.steps()?;
-        ctrls[0].set_hold(Some(dt));
-        ctrls[0].prepare(0.0, dt, steps);
-        let proto = ctrls.pop().expect("one controller");
-        ctrls = vec![proto; n];
-    }
-    let outcomes = py.detach(|| crate::sim::simulate_many(&plants, &mut ctrls, &x0, &opts, threads))?;
+    let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
+    let size = (opts.steps()? as f64) * n as f64;
+    let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
+        crate::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
+    });
     for c in &ctl_objs {
         if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
             return Err(e);
         }
     }
+    let outcomes = outcomes?;
     let m = outcomes
         .iter()
         .map(|o| match o {
@@ -268,7 +331,7 @@ pub fn simulate_many<'py>(
             }
             Err(fail) => {
                 diverged[i] = true;
-                if let Error::Diverged { time, .. } = &fail.error {
+                if let Error::Diverged { time, .. } | Error::Interrupted { time, .. } = &fail.error {
                     diverged_time[i] = *time;
                 }
                 messages[i] = Some(fail.error.to_string());
@@ -303,5 +366,7 @@ pub fn simulate_many<'py>(
     d.set_item("diverged", PyArray1::from_vec(py, diverged))?;
     d.set_item("diverged_time", PyArray1::from_vec(py, diverged_time))?;
     d.set_item("messages", messages)?;
+    // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
+    d.set_item("interrupted", signal.is_some())?;
     Ok(d)
 }

@@ -158,7 +158,7 @@ def test_interrupted_then_resumed_equals_uninterrupted(client, spec_path, serial
 def test_readers_only_ever_see_whole_files(client, spec_path, serial, tmp_path):
     out = tmp_path / "out"
     os.makedirs(out)
-    stale = out / ".part-0123456789abcdef.parquet.tmp-1-deadbeef"
+    stale = out / ".part-0123456789abcdef.parquet.k2j3h4.tmp.parquet"
     stale.write_bytes(b"half a parquet file")          # left by a writer that crashed
     seen, bad, stop = set(), [], threading.Event()
 
@@ -182,43 +182,13 @@ def test_readers_only_ever_see_whole_files(client, spec_path, serial, tmp_path):
     assert not bad, bad[:3]
     assert seen, "the reader saw no file"
     assert sorted(os.listdir(out)) == sorted(
-        ["_sweep.json"] + [os.path.basename(p) for p in glob.glob(str(out / "part-*.parquet"))])
+        ["_sweep.json", ".offsetquad-sweep.lock"]
+        + [os.path.basename(p) for p in glob.glob(str(out / "part-*.parquet"))])
     assert_once_and_equal(sweep.load(out), serial)
 
 
-def test_file_being_written_is_invisible_until_complete(serial, tmp_path):
-    import pyarrow as pa
-
-    half, release = threading.Event(), threading.Event()
-    rows = pa.Table.from_pandas(serial.head(5), preserve_index=False)
-
-    def slow(tmp):
-        pq.write_table(rows, tmp)
-        half.set()
-        release.wait(10)
-
-    target = str(tmp_path / "part-00000000000000ff.parquet")
-    t = threading.Thread(target=sweep._write_atomic, args=(target, slow))
-    t.start()
-    assert half.wait(10)
-    assert not any(f.startswith("part-") for f in os.listdir(tmp_path))
-    with pytest.raises(FileNotFoundError):
-        sweep.load(tmp_path)
-    release.set()
-    t.join()
-    assert os.listdir(tmp_path) == ["part-00000000000000ff.parquet"]
-    assert len(sweep.load(tmp_path)) == 5
-
-
-def test_failed_write_leaves_nothing_visible(tmp_path):
-    def broken(tmp):
-        with open(tmp, "wb") as fh:
-            fh.write(b"PAR1 partial")
-        raise OSError("disk full")
-
-    with pytest.raises(OSError, match="disk full"):
-        sweep._write_atomic(str(tmp_path / "part-0000000000000000.parquet"), broken)
-    assert os.listdir(tmp_path) == []
+# The atomic writer itself (invisible until complete, nothing left on failure) is tested
+# in test_files.py: every file of offsetquad goes through offsetquad.files.
 
 
 def test_cli_against_a_scheduler_address(client, spec_path, serial, tmp_path, capsys):

@@ -42,6 +42,7 @@ import json
 import math
 import os
 import re
+import reprlib
 import sys
 import zipfile
 from dataclasses import dataclass, field
@@ -51,6 +52,7 @@ import numpy as np
 
 from . import _core
 from .errors import OffsetQuadError
+from .files import atomic_write
 from .params import Params
 from .sim import Event, SimResult, simulate
 
@@ -59,7 +61,7 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python < 3.11 only
     import tomli as tomllib
 
-__all__ = ["Scenario", "ScenarioError", "OFFSETS", "save_result", "load_result", "atomic_write"]
+__all__ = ["Scenario", "ScenarioError", "ScenarioTypeError", "OFFSETS", "save_result", "load_result", "atomic_write"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -86,16 +88,54 @@ class ScenarioError(OffsetQuadError, ValueError):
         self.key, self.path, self.line, self.reason = key, path, line, message
 
 
+class ScenarioTypeError(ScenarioError, TypeError):
+    """A scenario value of the wrong type (``kx = true`` where a number is expected, a
+    string where a list is): a :class:`ScenarioError` that is also a ``TypeError``."""
+
+
+#: Largest scenario or sweep file read, bytes (the shipped ones are < 4 KB).
+MAX_FILE_BYTES = 1 << 20
+#: Deepest nesting of tables and lists in a scenario or sweep (the schema needs 4).
+MAX_DEPTH = 16
+#: Most RK4 steps and recorded samples of one run (what ``oq.simulate`` accepts).
+MAX_STEPS, MAX_SAMPLES = 1e9, 1e8
+
+
 # ---------------------------------------------------------------------------------------
 # The schema: every table, its keys and their checks
 # ---------------------------------------------------------------------------------------
 
+#: Largest integer a number key accepts: past it a float would not hold it exactly.
+_INT_MAX = 2 ** 63 - 1
+
+
+def _show(v: Any) -> str:
+    """A short repr for messages (a huge integer or a long list is not printed whole)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
+        return f"an integer of {v.bit_length()} bits"
+    text = reprlib.repr(v) if not isinstance(v, int) else repr(v)
+    return text
+
+
 def _real(v: Any) -> float:
     if isinstance(v, bool) or not isinstance(v, (int, float)):
-        raise ValueError(f"must be a number, got {v!r}")
+        raise TypeError(f"must be a number, got {type(v).__name__} {_show(v)}")
+    if isinstance(v, int) and abs(v) > _INT_MAX:
+        raise ValueError(f"must be a number of magnitude <= 2**63 - 1, got {_show(v)}")
     if not math.isfinite(v):
         raise ValueError(f"must be finite, got {v!r}")
     return float(v)
+
+
+def _numbers(v: Any) -> Any:
+    """A number or a (nested) list of numbers, checked as :func:`_real` does; the value is
+    returned as given (the native constructor converts it)."""
+    if isinstance(v, (list, tuple)):
+        for x in v:
+            _numbers(x)
+        return v
+    _real(v)
+    return v
 
 
 def _positive(v: Any) -> float:
@@ -106,8 +146,10 @@ def _positive(v: Any) -> float:
 
 
 def _vec3(v: Any) -> List[float]:
-    if not isinstance(v, (list, tuple)) or len(v) != 3:
-        raise ValueError(f"must be a list of 3 numbers, got {v!r}")
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be a list of 3 numbers, got {type(v).__name__} {_show(v)}")
+    if len(v) != 3:
+        raise ValueError(f"must be a list of 3 numbers, got {_show(v)}")
     return [_real(x) for x in v]
 
 
@@ -115,37 +157,43 @@ def _choice(*options: str, aliases: Optional[Mapping[str, str]] = None) -> Calla
     aliases = dict(aliases or {})
 
     def check(v: Any) -> str:
-        v = aliases.get(v, v) if isinstance(v, str) else v
+        if not isinstance(v, str):
+            raise TypeError(f"must be one of {', '.join(map(repr, options))}, got "
+                            f"{type(v).__name__} {_show(v)}")
+        v = aliases.get(v, v)
         if v not in options:
-            raise ValueError(f"must be one of {', '.join(map(repr, options))}, got {v!r}")
+            raise ValueError(f"must be one of {', '.join(map(repr, options))}, got {_show(v)}")
         return v
     return check
 
 
 def _string(v: Any) -> str:
     if not isinstance(v, str):
-        raise ValueError(f"must be a string, got {v!r}")
+        raise TypeError(f"must be a string, got {type(v).__name__} {_show(v)}")
     return v
 
 
 def _boolean(v: Any) -> bool:
     if not isinstance(v, bool):
-        raise ValueError(f"must be true or false, got {v!r}")
+        raise TypeError(f"must be true or false, got {type(v).__name__} {_show(v)}")
     return v
 
 
 def _count(v: Any) -> int:
-    if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-        raise ValueError(f"must be an integer >= 1, got {v!r}")
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"must be an integer >= 1, got {type(v).__name__} {_show(v)}")
+    if not 1 <= v <= _INT_MAX:
+        raise ValueError(f"must be an integer in [1, 2**63 - 1], got {_show(v)}")
     return v
 
 
 def _native(build: Callable[..., Any], key: str) -> Callable[[Any], Any]:
     """A check that hands one keyword to a native constructor, which validates it."""
     def check(v: Any) -> Any:
+        _numbers(v)              # bool, str, ...: TypeError here, never a native cast
         try:
             build(**{key: v})
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ValueError(str(exc).replace(f"{key} ", "", 1)
                              if str(exc).startswith(f"{key} ") else str(exc)) from None
         return v
@@ -186,23 +234,25 @@ class _Checker:
     def __init__(self, path: Optional[str], lines: Mapping[Tuple[str, ...], int]) -> None:
         self.path, self.lines = path, lines
 
-    def fail(self, key: Tuple[str, ...], message: str) -> None:
+    def fail(self, key: Tuple[str, ...], message: str, kind: type = ScenarioError) -> None:
         line = None
         for n in range(len(key), 0, -1):      # the key, else the nearest table it is in
             if key[:n] in self.lines:
                 line = self.lines[key[:n]]
                 break
-        raise ScenarioError(message, ".".join(key), self.path, line)
+        raise kind(message, ".".join(key), self.path, line)
 
     def check(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:
         try:
             return fn(v)
-        except (TypeError, ValueError) as exc:
+        except TypeError as exc:
+            self.fail(key, str(exc), ScenarioTypeError)
+        except (ValueError, OverflowError) as exc:
             self.fail(key, str(exc))
 
     def table(self, key: Tuple[str, ...], v: Any) -> Dict[str, Any]:
         if not isinstance(v, Mapping):
-            self.fail(key, f"must be a table, got {v!r}")
+            self.fail(key, f"must be a table, got {type(v).__name__} {_show(v)}", ScenarioTypeError)
         return dict(v)
 
     def keys(self, key: Tuple[str, ...], d: Mapping[str, Any], allowed: Sequence[str]) -> None:
@@ -218,8 +268,15 @@ class _Checker:
     def scenario(self, data: Mapping[str, Any]) -> Dict[str, Any]:
         self.keys((), data, list(_TOP) + list(_TABLES))
         out = {k: self.check((k,), _TOP[k], v) for k, v in data.items() if k in _TOP}
-        if "dt" in out and out["dt"] > out.get("duration", 40.0):
-            self.fail(("dt",), f"must be <= duration ({out.get('duration', 40.0)} s), got {out['dt']}")
+        duration, dt = out.get("duration", 40.0), out.get("dt", 1e-3)
+        if dt > duration:
+            self.fail(("dt",), f"must be <= duration ({duration} s), got {dt}")
+        if duration / dt > MAX_STEPS:
+            self.fail(("duration",), f"duration / dt = {duration / dt:.3g} steps; at most "
+                      f"{MAX_STEPS:.0e} steps are run")
+        if duration / dt / out.get("record_every", 1) > MAX_SAMPLES:
+            self.fail(("record_every",), f"{duration / dt / out.get('record_every', 1):.3g} "
+                      f"recorded samples; at most {MAX_SAMPLES:.0e} (raise record_every)")
         params = self.section(("params",), self.table(("params",), data.get("params", {})),
                               _PARAMS_SCHEMA)
         out["params"] = self.build(("params",), Params.from_dict, params)
@@ -236,8 +293,8 @@ class _Checker:
     def build(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:
         try:
             return fn(v)
-        except (TypeError, ValueError) as exc:   # a combination no single key explains
-            self.fail(key, str(exc))
+        except (TypeError, ValueError, OverflowError) as exc:   # a combination no single key explains
+            self.fail(key, str(exc), ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
 
     def trajectory(self, d: Dict[str, Any]) -> Dict[str, Any]:
         kind = self.check(("trajectory", "type"), _choice(*_TRAJECTORIES), d.pop("type", "circle"))
@@ -288,7 +345,8 @@ class _Checker:
                     self.fail(key + (extra[0],), "cannot be given together with 'values'")
                 vals = d["values"]
                 if not isinstance(vals, list) or len(vals) != 24:
-                    self.fail(key + ("values",), f"must be a list of 24 numbers, got {vals!r}")
+                    self.fail(key + ("values",), f"must be a list of 24 numbers, got {_show(vals)}",
+                              ScenarioError if isinstance(vals, list) else ScenarioTypeError)
                 out["values"] = [self.check(key + ("values",), _real, v) for v in vals]
             else:
                 if "R" in d and "euler_deg" in d:
@@ -312,8 +370,10 @@ class _Checker:
 
 
 def _matrix3(v: Any) -> List[List[float]]:
-    if not isinstance(v, (list, tuple)) or len(v) != 3:
-        raise ValueError(f"must be 3 rows of 3 numbers (body to world), got {v!r}")
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be 3 rows of 3 numbers (body to world), got {type(v).__name__} {_show(v)}")
+    if len(v) != 3:
+        raise ValueError(f"must be 3 rows of 3 numbers (body to world), got {_show(v)}")
     return [_vec3(row) for row in v]
 
 
@@ -354,12 +414,71 @@ def _initial_state(spec: Mapping[str, Any], p: _core.Params) -> np.ndarray:
 
 
 # ---------------------------------------------------------------------------------------
+# Reading TOML text safely (scenario and sweep files)
+# ---------------------------------------------------------------------------------------
+
+def read_text(path: str) -> str:
+    """The text of a scenario or sweep file: refused (:class:`ScenarioError`, naming the
+    file) when it is not a regular file, exceeds :data:`MAX_FILE_BYTES`, or is not UTF-8
+    (with the line of the first bad byte). ``OSError`` when it cannot be opened."""
+    if os.path.isdir(path):
+        raise ScenarioError("is a directory, not a TOML file", path=path)
+    with open(path, "rb") as fh:
+        raw = fh.read(MAX_FILE_BYTES + 1)
+    if len(raw) > MAX_FILE_BYTES:
+        raise ScenarioError(f"larger than {MAX_FILE_BYTES} bytes; not a scenario file", path=path)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        line = raw[:exc.start].count(b"\n") + 1
+        raise ScenarioError(f"not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
+                            f"{exc.start})", path=path, line=line) from None
+
+
+def parse_toml(text: Any, source: Optional[str]) -> Dict[str, Any]:
+    """``tomllib.loads`` with every failure a :class:`ScenarioError` naming ``source`` and
+    the line: bad syntax, text over :data:`MAX_FILE_BYTES`, nesting past :data:`MAX_DEPTH`."""
+    if not isinstance(text, str):
+        raise ScenarioTypeError(f"TOML text must be a str, got {type(text).__name__}", path=source)
+    if len(text) > MAX_FILE_BYTES:
+        raise ScenarioError(f"longer than {MAX_FILE_BYTES} characters; not a scenario",
+                            path=source)
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        m = re.search(r"line (\d+)", str(exc))
+        raise ScenarioError(f"not valid TOML: {exc}", path=source,
+                            line=int(m.group(1)) if m else None) from None
+    except RecursionError:
+        raise ScenarioError(f"nested too deeply (at most {MAX_DEPTH} levels)", path=source) from None
+    check_depth(data, source)
+    return data
+
+
+def check_depth(data: Any, source: Optional[str]) -> None:
+    """Refuses tables and lists nested deeper than :data:`MAX_DEPTH` (iteratively, so
+    that the check itself cannot overflow the stack)."""
+    stack = [(data, 0)]
+    while stack:
+        v, depth = stack.pop()
+        if depth > MAX_DEPTH:
+            raise ScenarioError(f"nested too deeply (at most {MAX_DEPTH} levels)", path=source)
+        if isinstance(v, Mapping):
+            stack.extend((x, depth + 1) for x in v.values())
+        elif isinstance(v, (list, tuple)):
+            stack.extend((x, depth + 1) for x in v)
+
+
+# ---------------------------------------------------------------------------------------
 # TOML: where each key is, and a small writer
 # ---------------------------------------------------------------------------------------
 
 _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
 _PART = r'(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')'          # a bare or quoted key part
 _KEY = re.compile(rf"^\s*({_PART}(?:\s*\.\s*{_PART})*)\s*=")
+# Unrolled (no repeated group), so a long string costs no regex backtracking memory.
+_STRINGS = re.compile(r'"[^"\\]*(?:\\.[^"\\]*)*"|\'[^\']*\'')
+_KEY_SCAN = 1024
 
 
 def _split_key(k: str) -> Tuple[str, ...]:
@@ -380,19 +499,20 @@ def key_lines(text: str) -> Dict[Tuple[str, ...], int]:
             if in_string in line:
                 in_string = None
             continue
+        head = line[:_KEY_SCAN]                # a key or header longer than this is no schema key
         if depth == 0:
-            m = _HEADER.match(line)
+            m = _HEADER.match(head)
             if m:
                 table = _split_key(m.group(1))
                 out.setdefault(table, n)
                 continue
-            m = _KEY.match(line)
+            m = _KEY.match(head)
             if m:
                 out.setdefault(table + _split_key(m.group(1)), n)
         for quote in ('"""', "'''"):
             if line.count(quote) % 2 == 1:
                 in_string = quote
-        code = re.sub(r'"(?:[^"\\]|\\.)*"|\'[^\']*\'', "", line).split("#", 1)[0]
+        code = _STRINGS.sub("", line).split("#", 1)[0]
         depth = max(0, depth + code.count("[") - code.count("]"))
     return out
 
@@ -487,7 +607,9 @@ class Scenario:
                   _lines: Optional[Mapping[Tuple[str, ...], int]] = None) -> "Scenario":
         """Builds a scenario from a dict with the layout of the TOML file."""
         if not isinstance(data, Mapping):
-            raise ScenarioError(f"a scenario must be a table, got {data!r}", path=source)
+            raise ScenarioTypeError(f"a scenario must be a table, got {type(data).__name__}",
+                                    path=source)
+        check_depth(data, source)
         c = _Checker(source, _lines or {}).scenario(data)
         return cls(source=source, **c)
 
@@ -495,20 +617,12 @@ class Scenario:
     def from_toml(cls, path: PathLike) -> "Scenario":
         """Reads a scenario file. Errors name the file, the line and the key."""
         path = os.fspath(path)
-        with open(path, "rb") as fh:
-            raw = fh.read()
-        return cls.from_toml_string(raw.decode("utf-8"), source=path)
+        return cls.from_toml_string(read_text(path), source=path)
 
     @classmethod
     def from_toml_string(cls, text: str, source: Optional[str] = "<string>") -> "Scenario":
         """Reads a scenario from TOML text; ``source`` names it in error messages."""
-        try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            m = re.search(r"line (\d+)", str(exc))
-            raise ScenarioError(f"not valid TOML: {exc}", path=source,
-                                line=int(m.group(1)) if m else None) from None
-        return cls.from_dict(data, source=source, _lines=key_lines(text))
+        return cls.from_dict(parse_toml(text, source), source=source, _lines=key_lines(text))
 
     def to_dict(self) -> Dict[str, Any]:
         """The scenario as plain values and nested dicts (the TOML layout)."""
@@ -626,30 +740,6 @@ _RESULT_ARRAYS = ("t", "states", "thrust", "moment", "tension", "desired", "load
 #: Trailing shape of each result array (the leading axis is the number of samples).
 _RESULT_SHAPES = {"t": (), "states": (24,), "thrust": (), "moment": (3,), "tension": (),
                   "desired": (3,), "load_error": (), "mode": ()}
-
-
-def atomic_write(path: PathLike, write: Callable[[Any], Any]) -> None:
-    """Writes a file atomically: ``write(fh)`` fills a temporary file (binary mode) in the
-    same directory, which is flushed, fsynced and then renamed over ``path``
-    (``os.replace``). A reader sees the old file or the complete new one, never a partial
-    one; on any error the temporary file is removed and ``path`` is untouched."""
-    import tempfile
-
-    path = os.fspath(path)
-    folder = os.path.dirname(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix="." + os.path.basename(path) + ".", suffix=".tmp", dir=folder)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            write(fh)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
 
 
 def save_result(path: PathLike, result: SimResult, params: Optional[Params] = None,

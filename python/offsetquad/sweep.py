@@ -68,7 +68,7 @@ import os
 import re
 import sys
 import time
-import uuid
+import warnings
 import zlib
 from dataclasses import dataclass, field
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Union
@@ -77,13 +77,9 @@ import numpy as np
 
 import offsetquad as oq
 
-from .scenario import Scenario, ScenarioError, key_lines
+from .files import atomic_write, check_out_dir, inside, save_figure
+from .scenario import Scenario, ScenarioError, check_depth, key_lines, parse_toml, read_text
 from .sim import final_error as _final_error_stats
-
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover
-    import tomli as tomllib
 
 __all__ = ["Axis", "OUTPUTS", "Run", "SpecError", "Sweep", "SweepReport", "evaluate",
            "expand", "load", "load_spec", "plot_controller_comparison",
@@ -108,6 +104,10 @@ OUTPUTS = ("status", "message", "diverged", "diverged_time", "final_error", "fin
            "slack_time", "negative_tension_time", "slack_events")
 CONTROLLER_LABELS = {"offset": "C_O", "zero_offset": "C_Z"}
 _FILE_RE = re.compile(r"^part-[0-9a-f]{16}\.parquet$")
+#: Most runs one sweep expands to (about 2 KB of memory each while it runs); a bigger grid
+#: is refused before any work. Split it into several sweeps.
+MAX_RUNS = 200_000
+_LOCK = ".offsetquad-sweep.lock"
 
 
 # ---------------------------------------------------------------------------------------
@@ -122,6 +122,14 @@ class SpecError(ValueError):
         where = source + (f":{line}" if line else "")
         super().__init__(f"{where}: {message}" if where else message)
         self.key, self.source, self.line = key, source, line
+
+
+class SpecTooLarge(SpecError, MemoryError):
+    """A sweep that would expand to more than :data:`MAX_RUNS` runs."""
+
+
+class SweepLocked(RuntimeError):
+    """Another sweep is writing into the same output directory."""
 
 
 @dataclass(frozen=True)
@@ -195,6 +203,33 @@ def _is_num(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _finite_num(x: Any) -> bool:
+    """A number (not a bool) that is finite and converts to a float exactly enough."""
+    if not _is_num(x):
+        return False
+    return abs(x) <= 2 ** 63 - 1 if isinstance(x, int) else math.isfinite(x)
+
+
+def _all_finite(x: Any) -> bool:
+    """Every number in ``x`` (a value or nested lists) is :func:`_finite_num`; other
+    values (strings, bools) are left to the scenario schema."""
+    if isinstance(x, list):
+        return all(_all_finite(v) for v in x)
+    return _finite_num(x) if _is_num(x) else True
+
+
+def _short(v: Any) -> str:
+    """A short repr for messages (never a huge integer in full)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
+        return f"an integer of {v.bit_length()} bits"
+    if isinstance(v, list) and any(isinstance(x, int) and x.bit_length() > 64 for x in v
+                                   if not isinstance(x, bool)):
+        return "[" + ", ".join(_short(x) for x in v[:6]) + (", ...]" if len(v) > 6 else "]")
+    import reprlib
+
+    return reprlib.repr(v)
+
+
 def _floats(x: Any) -> Any:
     """Numbers (and nested lists of them) as floats; other values unchanged."""
     if _is_num(x):
@@ -233,29 +268,35 @@ def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
         data, ctx = copy.deepcopy(dict(spec)), _Ctx("<dict>", "")
     else:
         path = os.fspath(spec)
-        with open(path, "rb") as fh:
-            text = fh.read().decode("utf-8")
         try:
-            data = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            m = re.search(r"line (\d+)", str(exc))
-            raise SpecError(f"not valid TOML: {exc}", source=path,
-                            line=int(m.group(1)) if m else None) from None
+            text = read_text(path)
+            data = parse_toml(text, path)
+        except ScenarioError as exc:
+            raise SpecError(exc.reason, source=path, line=exc.line) from None
         ctx = _Ctx(path, text)
+    try:
+        check_depth(data, None)
+    except ScenarioError as exc:
+        raise SpecError(exc.reason, source=ctx.source) from None
     head = data.pop("sweep", {})
     axes_raw, plots_raw = data.pop("axis", []), data.pop("plot", [])
     if not isinstance(head, Mapping):
         raise ctx.error("must be a table", "sweep")
+    for table, raw in (("axis", axes_raw), ("plot", plots_raw)):
+        if not isinstance(raw, list) or not all(isinstance(x, Mapping) for x in raw):
+            raise ctx.error(f"must be an array of tables ([[{table}]]), got {type(raw).__name__}",
+                            table)
     for k in head:
         if k not in ("name", "base", "seed", "samples", "chunk_size"):
             hint = (" (a scenario key: write it above [sweep], since TOML puts keys after a "
                     "header into that table)" if k in TOP_INPUTS + ("name", "description") else "")
             raise ctx.error("unknown key; expected name, base, seed, samples, chunk_size" + hint,
                             "sweep", k)
-    for k, low in (("seed", 0), ("samples", 1), ("chunk_size", 1)):
+    for k, low, high in (("seed", 0, 2 ** 63 - 1), ("samples", 1, MAX_RUNS), ("chunk_size", 1, MAX_RUNS)):
         v = head.get(k)
-        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or v < low):
-            raise ctx.error(f"expected an integer >= {low}, got {v!r}", "sweep", k)
+        if v is not None and (not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high):
+            shown = v if not isinstance(v, int) or v.bit_length() < 64 else f"an integer of {v.bit_length()} bits"
+            raise ctx.error(f"expected an integer in [{low}, {high}], got {shown!r}", "sweep", k)
     if "base" in head:
         ref = head["base"]
         if not isinstance(ref, str):
@@ -278,13 +319,16 @@ def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
     for i, a in enumerate(axes):
         if names.index(a.name) != i:
             raise ctx.error(f"axis name {a.name!r} used twice", "axis", "name", i)
-    plots = []
-    for i, p in enumerate(plots_raw):
-        if p.get("kind") not in _PLOTS:
-            raise ctx.error(f"expected one of {sorted(_PLOTS)}, got {p.get('kind')!r}", "plot", "kind", i)
-        if not isinstance(p.get("file"), str):
-            raise ctx.error("expected a file name such as 'error_vs_offset.png'", "plot", "file", i)
-        plots.append(dict(p))
+    size = 1
+    for a in axes:
+        size *= len(a.values) if a.values is not None else 1
+    size *= head.get("samples", 1) if any(a.random for a in axes) else 1
+    if size > MAX_RUNS:
+        sizes = ", ".join(f"{a.name}: {len(a.values) if a.values else 'random'}" for a in axes)
+        raise SpecTooLarge(f"[[axis]]: the sweep expands to {size} runs ({sizes}, samples "
+                           f"{head.get('samples', 1)}); at most {MAX_RUNS} (split it)",
+                           key="axis", source=ctx.source, line=ctx.lines.get(("axis",)))
+    plots = [_parse_plot(p, i, ctx) for i, p in enumerate(plots_raw)]
     name = head.get("name") or (os.path.splitext(os.path.basename(ctx.source))[0]
                                 if src else scenario_name)
     return Sweep(name=str(name), base=base, axes=axes, seed=head.get("seed", 0),
@@ -338,21 +382,27 @@ def _parse_axis(a: Mapping[str, Any], i: int, base: Dict[str, Any], ctx: _Ctx) -
     if kind == "values":
         values = a["values"]
         if not isinstance(values, list) or not values:
-            raise ctx.error(f"expected a non-empty list, got {values!r}", "axis", "values", i)
+            raise ctx.error(f"expected a non-empty list, got {_short(values)}", "axis", "values", i)
+        if not _all_finite(values):
+            raise ctx.error(f"numbers must be finite, of magnitude < 2**63, got {_short(values)}",
+                            "axis", "values", i)
         values = _floats(values)
         if op != "set" and not all(_is_num(v) for v in values):
             raise ctx.error(f"op {op!r} needs numbers, got {values!r}", "axis", "values", i)
     elif kind == "linspace":
         ls = a["linspace"]
         if not (isinstance(ls, list) and len(ls) == 3 and all(_is_num(v) for v in ls)
-                and isinstance(ls[2], int) and ls[2] >= 1):
-            raise ctx.error(f"expected [start, stop, count], got {ls!r}", "axis", "linspace", i)
+                and isinstance(ls[2], int) and 1 <= ls[2] <= MAX_RUNS
+                and all(_finite_num(v) for v in ls[:2])):
+            raise ctx.error(f"expected [start, stop, count] (finite, 1 <= count <= {MAX_RUNS}), "
+                            f"got {_short(ls)}", "axis", "linspace", i)
         values = [float(v) for v in np.linspace(ls[0], ls[1], ls[2])]
     else:
         d = a[kind]
-        if not (isinstance(d, list) and len(d) == 2 and all(_is_num(v) for v in d)):
-            what = "low, high" if kind == "uniform" else "mean, std"
-            raise ctx.error(f"expected [{what}], got {d!r}", "axis", kind, i)
+        if not (isinstance(d, list) and len(d) == 2 and all(_finite_num(v) for v in d)
+                and (d[0] <= d[1] if kind == "uniform" else d[1] >= 0)):
+            what = "low, high], low <= high" if kind == "uniform" else "mean, std], std >= 0"
+            raise ctx.error(f"expected [{what} (finite numbers), got {_short(d)}", "axis", kind, i)
         dist = (kind, float(d[0]), float(d[1]))
     labels = a.get("labels")
     if values is not None and any(isinstance(v, list) for v in values):
@@ -370,6 +420,48 @@ def _parse_axis(a: Mapping[str, Any], i: int, base: Dict[str, Any], ctx: _Ctx) -
         except (TypeError, ValueError, IndexError, KeyError) as exc:
             raise ctx.error(f"value {v!r}: {exc}", "axis", kind, i) from None
     return axis
+
+
+#: The type each [[plot]] key must have (the arguments of the plot functions).
+_PLOT_TYPES: Dict[str, Tuple[Tuple[type, ...], str]] = {
+    **{k: ((str,), "a string") for k in ("x", "y", "hue", "metric", "by", "color", "title")},
+    "threshold": ((int, float), "a number"), "bins": ((int,), "an integer >= 1"),
+    "logy": ((bool,), "true or false"), "where": ((dict,), "a table {column = value(s)}"),
+    "a": ((str, int, float), "a string or a number"), "b": ((str, int, float), "a string or a number"),
+}
+
+
+def _parse_plot(p: Mapping[str, Any], i: int, ctx: _Ctx) -> Dict[str, Any]:
+    """A checked [[plot]] table: a known kind, a file name inside the figure folder, the
+    plot function's arguments only, each of its type."""
+    import inspect
+
+    if p.get("kind") not in _PLOTS:
+        raise ctx.error(f"expected one of {sorted(_PLOTS)}, got {_short(p.get('kind'))}", "plot", "kind", i)
+    try:
+        inside(".", p.get("file"), "file")
+    except (TypeError, ValueError) as exc:
+        raise ctx.error(f"{exc} (such as 'error_vs_offset.png')", "plot", "file", i) from None
+    sig = inspect.signature(_PLOTS[p["kind"]]).parameters
+    args = [k for k in sig if k not in ("data", "ax", "save")]
+    for k, v in p.items():
+        if k in ("kind", "file"):
+            continue
+        if k not in args:
+            raise ctx.error(f"unknown key for kind {p['kind']!r}; expected kind, file, "
+                            f"{', '.join(args)}", "plot", k, i)
+        types, what = _PLOT_TYPES[k]
+        ok = isinstance(v, types) and not (isinstance(v, bool) and bool not in types)
+        if ok and k == "threshold":
+            ok = _finite_num(v)
+        if ok and k == "bins":
+            ok = 1 <= v <= 1000
+        if not ok:
+            raise ctx.error(f"expected {what}, got {_short(v)}", "plot", k, i)
+    for k in args:
+        if sig[k].default is inspect.Parameter.empty and k not in p:
+            raise ctx.error(f"kind {p['kind']!r} needs {k!r}", "plot", k, i)
+    return dict(p)
 
 
 # ---------------------------------------------------------------------------------------
@@ -670,47 +762,66 @@ def _parts(out: PathLike) -> List[str]:
     return sorted(os.path.join(out, f) for f in os.listdir(out) if _FILE_RE.match(f))
 
 
-def _done_ids(out: PathLike) -> set:
+def _digest(table) -> str:
+    """SHA-256 over every column's values (JSON, floats exact): what a part's footer
+    records at write time and what :func:`_read_part` recomputes."""
+    h = hashlib.sha256()
+    for name in table.column_names:
+        h.update(json.dumps([name, table.column(name).to_pylist()], default=str).encode())
+    return h.hexdigest()
+
+
+def _part_name(ids: Sequence[str]) -> str:
+    return f"part-{hashlib.sha256(','.join(sorted(ids)).encode()).hexdigest()[:16]}.parquet"
+
+
+def _read_part(path: str):
+    """(table, None) for a sound part, (None, why) for a corrupt one: unreadable or
+    truncated, a row count or checksum that differs from the one its footer recorded, or
+    run ids that do not hash to its name. Parts of older versions carry no checksum: they
+    are checked by reading them whole."""
     import pyarrow.parquet as pq
 
-    done = set()
+    try:
+        table = pq.read_table(path)
+    except Exception as exc:   # noqa: BLE001 - pyarrow raises many kinds on a bad file
+        return None, f"unreadable ({type(exc).__name__}: {str(exc)[:200]})"
+    meta = table.schema.metadata or {}
+    rows, digest = meta.get(b"offsetquad.rows"), meta.get(b"offsetquad.sha256")
+    if "run_id" not in table.column_names:
+        return None, "no run_id column"
+    if rows is not None and int(rows) != table.num_rows:
+        return None, f"{table.num_rows} rows, {int(rows)} written"
+    if digest is not None and digest.decode() != _digest(table):
+        return None, "checksum mismatch"
+    if _part_name(table.column("run_id").to_pylist()) != os.path.basename(path):
+        return None, "its run ids do not match its name"
+    return table, None
+
+
+def _sound_parts(out: str) -> Tuple[List[Any], List[str]]:
+    """The tables of the sound parts of ``out``, and the corrupt ones, each moved aside to
+    ``NAME.corrupt`` (kept for inspection; their runs are missing, so a resume recomputes
+    them)."""
+    tables, bad = [], []
     for path in _parts(out):
-        try:
-            done.update(pq.read_table(path, columns=["run_id"]).column(0).to_pylist())
-        except Exception as exc:  # a file that is not ours: refuse to guess
-            raise RuntimeError(f"{path}: not a readable sweep part ({exc}); move it away") from None
-    return done
-
-
-def _write_atomic(path: str, write: Callable[[str], None]) -> None:
-    """``write(tmp)`` to a hidden temp name in the same directory, fsync, then
-    ``os.replace`` onto ``path``: readers see the whole file or none."""
-    d, base = os.path.split(path)
-    tmp = os.path.join(d, f".{base}.tmp-{os.getpid()}-{uuid.uuid4().hex[:8]}")
-    try:
-        write(tmp)
-        with open(tmp, "rb+") as fh:
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    finally:
-        if os.path.exists(tmp):
-            os.remove(tmp)
-    try:
-        fd = os.open(d or ".", os.O_RDONLY)
-        try:
-            os.fsync(fd)
-        finally:
-            os.close(fd)
-    except OSError:  # pragma: no cover - directories cannot be fsynced on some systems
-        pass
+        table, why = _read_part(path)
+        if table is None:
+            os.replace(path, path + ".corrupt")
+            bad.append(f"{os.path.basename(path)}: {why}")
+        else:
+            tables.append(table)
+    return tables, bad
 
 
 def _write_part(out: str, table) -> str:
     import pyarrow.parquet as pq
 
-    ids = sorted(table.column("run_id").to_pylist())
-    path = os.path.join(out, f"part-{hashlib.sha256(','.join(ids).encode()).hexdigest()[:16]}.parquet")
-    _write_atomic(path, lambda tmp: pq.write_table(table, tmp))
+    path = os.path.join(out, _part_name(table.column("run_id").to_pylist()))
+    meta = {**(table.schema.metadata or {}), b"offsetquad.rows": str(table.num_rows).encode(),
+            b"offsetquad.sha256": _digest(table).encode()}
+    table = table.replace_schema_metadata(meta)
+    atomic_write(path, lambda fh: pq.write_table(table, fh))
     return path
 
 
@@ -718,12 +829,23 @@ def load(out: PathLike, pandas: bool = True):
     """The records of a sweep directory (every ``part-*.parquet``), sorted by ``run_id``:
     a pandas DataFrame (``pandas=False``: a pyarrow Table)."""
     import pyarrow as pa
-    import pyarrow.parquet as pq
 
     parts = _parts(out)
     if not parts:
         raise FileNotFoundError(f"out: no sweep results (part-*.parquet) in {os.fspath(out)!r}")
-    table = pa.concat_tables([pq.read_table(p) for p in parts], promote_options="default")
+    tables = []
+    for p in parts:
+        t, why = _read_part(p)
+        if t is None:
+            raise ValueError(f"{p}: a corrupt sweep part ({why}); run the sweep again to "
+                             "recompute its runs")
+        tables.append(t)
+    table = pa.concat_tables(tables, promote_options="default")
+    seen: set = set()
+    first = [i for i, r in enumerate(table.column("run_id").to_pylist())
+             if not (r in seen or seen.add(r))]
+    if len(first) < table.num_rows:     # the same run in two parts (written by hand): once
+        table = table.take(pa.array(first, pa.int64()))
     table = table.sort_by("run_id")
     if not pandas:
         return table
@@ -743,7 +865,8 @@ class SweepReport:
     """What :func:`run` did. ``runs`` in the sweep; ``skipped`` already in ``out``;
     ``computed`` this time; of those ``diverged`` and ``errors`` (refused by the build, with
     the first ``error_message``); ``failed_chunks`` lost after every retry (rerun to resume);
-    ``interrupted`` when stopped early (``max_chunks`` or a callback)."""
+    ``interrupted`` when stopped early (``max_chunks`` or a callback); ``corrupt_parts`` the
+    part files found corrupt (moved aside to ``*.corrupt``; their runs were recomputed)."""
 
     out: str
     runs: int = 0
@@ -755,6 +878,7 @@ class SweepReport:
     errors: int = 0
     error_message: str = ""
     failed_chunks: List[str] = field(default_factory=list)
+    corrupt_parts: List[str] = field(default_factory=list)
     interrupted: bool = False
     wall_s: float = 0.0
 
@@ -768,6 +892,9 @@ class SweepReport:
              f"chunk files, {self.wall_s:.1f} s -> {self.out}")
         if self.errors:
             s += f"\nrefused runs: {self.error_message}"
+        if self.corrupt_parts:
+            s += (f"\n{len(self.corrupt_parts)} corrupt part file(s) moved aside (*.corrupt), "
+                  "their runs recomputed")
         if self.failed_chunks:
             s += f"\n{len(self.failed_chunks)} chunks failed after retries; run again to resume"
         elif self.interrupted:
@@ -793,6 +920,27 @@ def _progress(total: int, initial: int, desc: str, enabled: bool):
     except ImportError:  # pragma: no cover
         return None
     return tqdm(total=total, initial=initial, desc=desc, unit="run", file=sys.stderr)
+
+
+def _lock(out: str):
+    """Holds ``out/.offsetquad-sweep.lock`` (``flock``, released when the process ends, so
+    a killed sweep leaves no stale lock); :class:`SweepLocked` when another sweep holds it."""
+    import fcntl
+
+    fh = open(os.path.join(out, _LOCK), "a+")
+    try:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        fh.seek(0)
+        who = fh.read().strip() or "another process"
+        fh.close()
+        raise SweepLocked(f"another sweep ({who}) is writing into {out}; wait for it to "
+                          "finish or give another --out") from None
+    fh.seek(0)
+    fh.truncate()
+    fh.write(f"pid {os.getpid()} on {os.uname().nodename}, started {time.ctime()}")
+    fh.flush()
+    return fh
 
 
 def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
@@ -821,87 +969,92 @@ def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
     start = time.perf_counter()
     sw = load_spec(spec)
     runs = expand(sw)
-    out = os.fspath(out)
+    out = check_out_dir(out, "out")
     os.makedirs(out, exist_ok=True)
-    for f in os.listdir(out):   # temp files of an interrupted writer: never visible, drop them
-        if f.startswith(".part-") and ".tmp-" in f:
-            os.remove(os.path.join(out, f))
-    done = _done_ids(out)
-    if done:
-        _check_build(out)
-    todo = [r for r in runs if r.id not in done]
-    report = SweepReport(out=out, runs=len(runs), skipped=len(runs) - len(todo))
-    meta = {"name": sw.name, "source": sw.source, "spec": sw.text, "runs": len(runs),
-            "offsetquad_version": oq.__version__, "build": build_id()}
+    lock = _lock(out)
+    try:
+        for f in os.listdir(out):   # temp files of an interrupted writer: never visible, drop them
+            if f.startswith(".part-") and ".tmp" in f:
+                os.remove(os.path.join(out, f))
+        tables, bad = _sound_parts(out)
+        if bad:
+            warnings.warn(f"{out}: {len(bad)} corrupt part(s) moved aside (*.corrupt) and their "
+                          f"runs recomputed: {'; '.join(bad)}", stacklevel=3)
+        done = {r for t in tables for r in t.column("run_id").to_pylist()}
+        if done:
+            _check_build(out)
+        todo = [r for r in runs if r.id not in done]
+        report = SweepReport(out=out, runs=len(runs), skipped=len(runs) - len(todo),
+                             corrupt_parts=bad)
+        meta = {"name": sw.name, "source": sw.source, "spec": sw.text, "runs": len(runs),
+                "offsetquad_version": oq.__version__, "build": build_id()}
+        atomic_write(os.path.join(out, "_sweep.json"),
+                     lambda fh: fh.write(json.dumps(meta, indent=1).encode("utf-8")))
+        if not todo:
+            report.wall_s = time.perf_counter() - start
+            return report
 
-    def write_meta(tmp: str) -> None:
-        with open(tmp, "w") as fh:
-            json.dump(meta, fh, indent=1)
+        from distributed import Client, LocalCluster, as_completed
 
-    _write_atomic(os.path.join(out, "_sweep.json"), write_meta)
-    if not todo:
+        own_cluster = own_client = None
+        if client is None:
+            own_cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True,
+                                       threads_per_worker=1, dashboard_address=None)
+            client = own_client = Client(own_cluster)
+        elif isinstance(client, str):
+            client = own_client = Client(client)
+        futures: List[Any] = []
+        bar = None
+        try:
+            _check_workers(client)
+            slots = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
+            size = chunk_size or sw.chunk_size or _auto_chunk(todo, slots)
+            chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
+            report.chunks = len(chunks)
+            by_id = {r.id: r for r in todo}
+            schema = _schema(sw, runs)
+            for ch in chunks:
+                key = "offsetquad-sweep-" + hashlib.sha256(",".join(r.id for r in ch).encode()).hexdigest()[:16]
+                futures.append(client.submit(_run_chunk, [(r.id, r.scenario) for r in ch], batch, 1,
+                                             key=key, retries=retries))
+            bar = _progress(len(runs), report.skipped, sw.name, progress)
+            for fut in as_completed(futures):
+                try:
+                    records = fut.result()
+                except Exception as exc:  # lost after every retry: leave it for the resume
+                    report.failed_chunks.append(f"{fut.key}: {type(exc).__name__}: {exc}")
+                    continue
+                finally:
+                    fut.release()
+                _write_part(out, _table(schema, by_id, records))
+                report.chunks_written += 1
+                report.computed += len(records)
+                for rec in records:
+                    report.diverged += rec["diverged"]
+                    if rec["status"] == "error":
+                        report.errors += 1
+                        report.error_message = report.error_message or rec["message"]
+                if bar is not None:
+                    bar.update(len(records))
+                stop = callback(report) if callback is not None else False
+                if stop is True or (max_chunks is not None and report.chunks_written >= max_chunks):
+                    report.interrupted = report.chunks_written < report.chunks
+                    break
+        finally:
+            pending = [f for f in futures if not f.done()]
+            if pending:
+                client.cancel(pending)
+            if bar is not None:
+                bar.close()
+            if own_client is not None:
+                own_client.close()
+            if own_cluster is not None:
+                own_cluster.close()
         report.wall_s = time.perf_counter() - start
         return report
 
-    from distributed import Client, LocalCluster, as_completed
-
-    own_cluster = own_client = None
-    if client is None:
-        own_cluster = LocalCluster(n_workers=workers or os.cpu_count() or 1, processes=True,
-                                   threads_per_worker=1, dashboard_address=None)
-        client = own_client = Client(own_cluster)
-    elif isinstance(client, str):
-        client = own_client = Client(client)
-    futures: List[Any] = []
-    bar = None
-    try:
-        _check_workers(client)
-        slots = sum(w.get("nthreads", 1) for w in client.scheduler_info()["workers"].values())
-        size = chunk_size or sw.chunk_size or _auto_chunk(todo, slots)
-        chunks = [todo[i:i + size] for i in range(0, len(todo), size)]
-        report.chunks = len(chunks)
-        by_id = {r.id: r for r in todo}
-        schema = _schema(sw, runs)
-        for ch in chunks:
-            key = "offsetquad-sweep-" + hashlib.sha256(",".join(r.id for r in ch).encode()).hexdigest()[:16]
-            futures.append(client.submit(_run_chunk, [(r.id, r.scenario) for r in ch], batch, 1,
-                                         key=key, retries=retries))
-        bar = _progress(len(runs), report.skipped, sw.name, progress)
-        for fut in as_completed(futures):
-            try:
-                records = fut.result()
-            except Exception as exc:  # lost after every retry: leave it for the resume
-                report.failed_chunks.append(f"{fut.key}: {type(exc).__name__}: {exc}")
-                continue
-            finally:
-                fut.release()
-            _write_part(out, _table(schema, by_id, records))
-            report.chunks_written += 1
-            report.computed += len(records)
-            for rec in records:
-                report.diverged += rec["diverged"]
-                if rec["status"] == "error":
-                    report.errors += 1
-                    report.error_message = report.error_message or rec["message"]
-            if bar is not None:
-                bar.update(len(records))
-            stop = callback(report) if callback is not None else False
-            if stop is True or (max_chunks is not None and report.chunks_written >= max_chunks):
-                report.interrupted = report.chunks_written < report.chunks
-                break
     finally:
-        pending = [f for f in futures if not f.done()]
-        if pending:
-            client.cancel(pending)
-        if bar is not None:
-            bar.close()
-        if own_client is not None:
-            own_client.close()
-        if own_cluster is not None:
-            own_cluster.close()
-    report.wall_s = time.perf_counter() - start
-    return report
-
+        lock.close()   # closing the file releases the lock
 
 _BUILD: List[str] = []
 
@@ -947,8 +1100,11 @@ def _check_build(out: str) -> None:
 
     path = os.path.join(out, "_sweep.json")
     if os.path.exists(path):
-        with open(path) as fh:
-            old = json.load(fh).get("build")
+        try:
+            with open(path, encoding="utf-8") as fh:
+                old = json.load(fh).get("build")
+        except (OSError, ValueError, AttributeError):   # unreadable: rewritten below
+            old = None
         if old and old != build_id():
             warnings.warn(f"{out} holds results of build {old}; this is {build_id()}: the "
                           "resumed runs come from another build (use a new --out to avoid "
@@ -1009,7 +1165,7 @@ def _axes(ax, figsize=(6.0, 4.0)):
 
 def _finish(fig, save: Optional[PathLike]):
     if save is not None:
-        fig.savefig(save, dpi=150, bbox_inches="tight")
+        save_figure(fig, save, dpi=150, bbox_inches="tight")
     return fig
 
 
@@ -1163,7 +1319,8 @@ def plot_spec(spec: Union[PathLike, Mapping[str, Any], Sweep], out: PathLike,
     paths = []
     for p in sw.plots:
         kw = {k: v for k, v in p.items() if k not in ("kind", "file")}
-        path = os.path.join(fig_dir, p["file"])
+        path = inside(fig_dir, p["file"], "[[plot]] file")
+        os.makedirs(os.path.dirname(path), exist_ok=True)
         fig = _PLOTS[p["kind"]](df, save=path, **kw)
         plt.close(fig)
         paths.append(path)

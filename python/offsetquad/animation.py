@@ -21,6 +21,11 @@ from matplotlib import animation as mpl_animation
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
+from .files import atomic_path
+
+#: Most frames one animation renders (an hour at 30 fps).
+MAX_FRAMES = 108_000
+
 __all__ = ["animate", "FrameRenderer", "system_geometry"]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -163,6 +168,11 @@ def animate(result: Any, params: Any = None, out: PathLike = "animation.gif", fp
         raise ValueError("animate needs params (the result has none): pass params=oq.Params(...)")
     if isinstance(fps, bool) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be an integer >= 1, got {fps!r}")
+    if not all(isinstance(v, (int, float, np.number)) and not isinstance(v, bool)
+               for v in (speed, start) + (() if end is None else (end,))):
+        raise TypeError(f"speed, start and end must be numbers, got {speed!r}, {start!r}, {end!r}")
+    if not (np.isfinite(start) and (end is None or np.isfinite(end))):
+        raise ValueError(f"start and end must be finite, got {start!r}, {end!r}")
     if not (np.isfinite(speed) and speed > 0):
         raise ValueError(f"speed must be finite and > 0, got {speed!r}")
     out = os.fspath(out)
@@ -183,6 +193,10 @@ def animate(result: Any, params: Any = None, out: PathLike = "animation.gif", fp
     pts = np.vstack(shown)
     renderer = FrameRenderer(p, _limits(pts), desired=desired[window], figsize=figsize, dpi=dpi,
                              scale=scale, title=title)
+    frames = (end - start) * fps / speed
+    if frames > MAX_FRAMES:
+        raise ValueError(f"{frames:.3g} frames ((end - start) fps / speed); at most {MAX_FRAMES} "
+                         "(raise speed or lower fps)")
     frame_times = np.arange(start, end + 1e-9, speed / fps)
     idx = np.clip(np.searchsorted(t, frame_times), 0, len(t) - 1)
     bar = None
@@ -194,7 +208,7 @@ def animate(result: Any, params: Any = None, out: PathLike = "animation.gif", fp
             bar = None
     os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
     try:
-        with writer.saving(renderer.fig, out, dpi):
+        with atomic_path(out) as tmp, writer.saving(renderer.fig, tmp, dpi):
             for i in idx:
                 lo = max(np.searchsorted(t, t[i] - trail), np.searchsorted(t, start - 1e-12))
                 renderer.draw(x_l[i], x_q[i], R[i], slack=bool(mode[i] == 1),

@@ -9,7 +9,32 @@ from __future__ import annotations
 
 import argparse
 import sys
-from typing import Callable, List, Optional, Sequence
+from typing import Any, Callable, List, Optional, Sequence
+
+
+def bounded(kind: type, low: float, high: float, low_open: bool = False) -> Callable[[str], Any]:
+    """An argparse ``type``: ``kind`` (int or float) in [low, high] (``(low, high]`` with
+    ``low_open``), else an argparse error naming the argument; checked before any work."""
+    def parse(text: str) -> Any:
+        what = f"{'an integer' if kind is int else 'a number'} in {'(' if low_open else '['}{low:g}, {high:g}]"
+        try:
+            v = kind(text)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text[:40]!r}") from None
+        if not (low < v if low_open else low <= v) or not v <= high:   # also refuses nan
+            raise argparse.ArgumentTypeError(f"must be {what}, got {text[:40]!r}")
+        return v
+    return parse
+
+
+def out_dir(text: str) -> str:
+    """An argparse ``type`` for ``--out DIR``: refused when it names an existing non-directory."""
+    from .files import check_out_dir
+
+    try:
+        return check_out_dir(text, "")
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc).strip()) from None
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
@@ -44,7 +69,7 @@ def _add_reproduce(sub) -> None:
         "reproduce", help="run the experiments of the paper (Fig. 3-5, Remark 7)",
         description="Runs the experiments of Section V of the paper and writes the figures "
                     "(PNG) and the comparison table (table.md, table.csv) into --out.")
-    p.add_argument("--out", default="results", metavar="DIR",
+    p.add_argument("--out", default="results", metavar="DIR", type=out_dir,
                    help="output directory (default: %(default)s)")
     p.add_argument("--quick", action="store_true",
                    help="12 s runs at f = 0 and 0.3 Hz only (a few seconds; numbers not final)")

@@ -17,6 +17,8 @@ import sys
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
+from .cli import bounded, out_dir
+
 __all__ = ["register", "main", "run_simulate", "run_animate"]
 
 # Exit status: 0 done, 1 the run diverged (the partial result is still written),
@@ -58,6 +60,8 @@ def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
+    from .files import save_figure
+
     paths = {}
     fig = Figure(figsize=(7, 3.5))
     FigureCanvasAgg(fig)
@@ -66,8 +70,7 @@ def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("|x_L - x_L^d| [m]")
     ax.grid(True, which="both", alpha=0.3)
-    paths["errors"] = os.path.join(out, "errors.png")
-    fig.savefig(paths["errors"], dpi=120, bbox_inches="tight")
+    paths["errors"] = save_figure(fig, os.path.join(out, "errors.png"), dpi=120, bbox_inches="tight")
     fig = Figure(figsize=(5, 5))
     FigureCanvasAgg(fig)
     ax = fig.add_subplot()
@@ -77,8 +80,8 @@ def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.legend()
-    paths["top_view"] = os.path.join(out, "top_view.png")
-    fig.savefig(paths["top_view"], dpi=120, bbox_inches="tight")
+    paths["top_view"] = save_figure(fig, os.path.join(out, "top_view.png"), dpi=120,
+                                    bbox_inches="tight")
     return paths
 
 
@@ -112,6 +115,7 @@ def _plots(res: Any, params: Any, out: str, title: str) -> List[Callable[[], Dic
 def run_simulate(args: argparse.Namespace) -> int:
     """``offsetquad simulate``: runs a scenario and writes result, scenario and plots."""
     from .errors import DivergenceError
+    from .files import check_out_dir
     from .scenario import Scenario, ScenarioError, save_result
 
     if args.list:
@@ -126,12 +130,16 @@ def run_simulate(args: argparse.Namespace) -> int:
         sc = Scenario.load(args.scenario)
         changes = {k: getattr(args, k) for k in ("duration", "dt") if getattr(args, k) is not None}
         sc = sc.replace(**changes) if changes else sc
-    except (ScenarioError, OSError) as exc:
+    except (ScenarioError, OSError, ValueError, TypeError) as exc:
         print(f"offsetquad simulate: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     stem = os.path.splitext(os.path.basename(str(args.scenario)))[0]
     out = args.out or os.path.join("results", stem)
-    os.makedirs(out, exist_ok=True)
+    try:
+        os.makedirs(check_out_dir(out), exist_ok=True)
+    except (OSError, ValueError) as exc:
+        print(f"offsetquad simulate: --out: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     stages = (["simulate", "save"] + ([] if args.no_plots else ["plots"])
               + (["animation"] if args.animate else []))
     bar = _Stages(stages, args.quiet, f"simulate {stem}")
@@ -196,9 +204,18 @@ def run_animate(args: argparse.Namespace) -> int:
 
 
 def _add_video_options(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--fps", type=int, default=20, help="frames per second (default: %(default)s)")
-    p.add_argument("--speed", type=float, default=1.0,
+    p.add_argument("--fps", type=bounded(int, 1, 240), default=20,
+                   help="frames per second, 1-240 (default: %(default)s)")
+    p.add_argument("--speed", type=bounded(float, 0.0, 1e6, low_open=True), default=1.0,
                    help="simulated seconds per second of video (default: %(default)s)")
+
+
+def _video_file(text: str) -> str:
+    if os.path.splitext(text)[1].lower() not in (".gif", ".mp4"):
+        raise argparse.ArgumentTypeError(f"must end in .gif or .mp4, got {text[:80]!r}")
+    if os.path.isdir(text):
+        raise argparse.ArgumentTypeError(f"{text!r} is a directory, not a file name")
+    return text
 
 
 def register(subparsers: Any) -> None:
@@ -209,11 +226,12 @@ def register(subparsers: Any) -> None:
                     "--list) and writes result.npz, scenario.toml and the plots into --out.")
     p.add_argument("scenario", nargs="?", metavar="SCENARIO",
                    help="scenario file (.toml) or built-in scenario name")
-    p.add_argument("--out", metavar="DIR", default=None,
+    p.add_argument("--out", metavar="DIR", default=None, type=out_dir,
                    help="output directory (default: results/<scenario name>)")
-    p.add_argument("--duration", type=float, default=None, metavar="S",
-                   help="override the scenario's duration, s")
-    p.add_argument("--dt", type=float, default=None, metavar="S", help="override the step, s")
+    p.add_argument("--duration", type=bounded(float, 0.0, 1e9, low_open=True), default=None,
+                   metavar="S", help="override the scenario's duration, s")
+    p.add_argument("--dt", type=bounded(float, 0.0, 1e3, low_open=True), default=None,
+                   metavar="S", help="override the step, s")
     p.add_argument("--no-plots", action="store_true", help="write the result only")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     _add_video_options(p)
@@ -226,11 +244,15 @@ def register(subparsers: Any) -> None:
         description="Animates a result written by 'offsetquad simulate' (result.npz): "
                     "quadrotor, offset arm, cable and load. .mp4 needs ffmpeg.")
     a.add_argument("result", metavar="RESULT.npz")
-    a.add_argument("--out", required=True, metavar="FILE", help="output file, .gif or .mp4")
+    a.add_argument("--out", required=True, metavar="FILE", type=_video_file,
+                   help="output file, .gif or .mp4")
     _add_video_options(a)
-    a.add_argument("--start", type=float, default=0.0, metavar="S", help="first time shown, s")
-    a.add_argument("--end", type=float, default=None, metavar="S", help="last time shown, s")
-    a.add_argument("--dpi", type=int, default=80, help="resolution (default: %(default)s)")
+    a.add_argument("--start", type=bounded(float, -1e9, 1e9), default=0.0, metavar="S",
+                   help="first time shown, s")
+    a.add_argument("--end", type=bounded(float, -1e9, 1e9), default=None, metavar="S",
+                   help="last time shown, s")
+    a.add_argument("--dpi", type=bounded(int, 1, 1200), default=80,
+                   help="resolution, 1-1200 (default: %(default)s)")
     a.add_argument("--quiet", action="store_true", help="no progress bar")
     a.set_defaults(func=run_animate)
 

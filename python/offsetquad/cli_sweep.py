@@ -6,13 +6,24 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .cli import bounded, out_dir
+
+
+def sweep_max_runs() -> int:
+    from .sweep import MAX_RUNS
+
+    return MAX_RUNS
+
 
 def _run_sweep(args: argparse.Namespace) -> int:
     from . import sweep
 
     try:
         spec = sweep.load_spec(args.spec)
-    except (OSError, sweep.SpecError) as exc:
+        runs = sweep.expand(spec)
+        if spec.plots and not args.no_plots:
+            sweep.check_plots(spec, runs)
+    except (OSError, ValueError, TypeError, MemoryError) as exc:   # SpecError, ScenarioError
         print(f"offsetquad sweep: {exc}", file=sys.stderr)
         return 2
     if args.scheduler and args.workers:
@@ -22,6 +33,9 @@ def _run_sweep(args: argparse.Namespace) -> int:
     try:
         report = sweep.run(spec, client=args.scheduler, out=args.out, workers=args.workers,
                            chunk_size=args.chunk_size, progress=not args.quiet)
+    except sweep.SweepLocked as exc:
+        print(f"offsetquad sweep: {exc}", file=sys.stderr)
+        return 2
     except KeyboardInterrupt:
         print(f"\ninterrupted; every finished chunk is in {args.out}: run the same command "
               "again to resume", file=sys.stderr)
@@ -42,14 +56,14 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "given) and writes one Parquet file per finished chunk into --out. "
                     "Rerunning resumes. Exit status 1 when runs are still missing.")
     p.add_argument("spec", metavar="SPEC.toml", help="the sweep description")
-    p.add_argument("--out", required=True, metavar="DIR",
+    p.add_argument("--out", required=True, metavar="DIR", type=out_dir,
                    help="the results directory (a Parquet dataset; figures in DIR/_plots)")
     p.add_argument("--scheduler", metavar="ADDRESS", default=None,
                    help="a running Dask scheduler, e.g. tcp://host:8786 (default: start a "
                         "LocalCluster)")
-    p.add_argument("--workers", type=int, metavar="N", default=None,
+    p.add_argument("--workers", type=bounded(int, 1, 4096), metavar="N", default=None,
                    help="worker processes of the LocalCluster (default: one per core)")
-    p.add_argument("--chunk-size", type=int, metavar="N", default=None,
+    p.add_argument("--chunk-size", type=bounded(int, 1, sweep_max_runs()), metavar="N", default=None,
                    help="runs per Dask task (default: the spec's, else about 2 s of work)")
     p.add_argument("--no-plots", action="store_true", help="skip the spec's [[plot]] figures")
     p.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -24,6 +24,7 @@ if (sys.platform.startswith("linux") and "matplotlib.pyplot" not in sys.modules
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+from .files import save_figure  # noqa: E402
 
 __all__ = [
     "plot_snapshots_3d", "plot_top_view", "plot_final_error_vs_frequency", "plot_errors",
@@ -111,7 +112,7 @@ def _shade_slack(ax, t, mode, label: Optional[str] = "slack") -> None:
 
 def _finish(fig: Figure, save: Optional[PathLike], dpi: int = 120) -> Figure:
     if save is not None:
-        fig.savefig(os.fspath(save), dpi=dpi, bbox_inches="tight")
+        save_figure(fig, save, dpi=dpi, bbox_inches="tight")
     return fig
 
 

@@ -16,6 +16,7 @@ window.
 from __future__ import annotations
 
 import csv
+import io
 import math
 import os
 import time
@@ -25,6 +26,8 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 import numpy as np
 
 import offsetquad as oq
+
+from .files import atomic_write, check_out_dir, save_figure
 
 __all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC"]
 
@@ -308,7 +311,7 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
 
     start = time.perf_counter()
     plan = QUICK if quick else FULL
-    out = os.fspath(out_dir)
+    out = check_out_dir(out_dir, "out_dir")
     os.makedirs(out, exist_ok=True)
     params = {name: oq.Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
 
@@ -404,7 +407,7 @@ def _figures(plotting, plan, params, kept, sweep, dt_conv, out, paths):
 
     def save(name, fig):
         path = os.path.join(out, name)
-        fig.savefig(path, dpi=120, bbox_inches="tight")
+        save_figure(fig, path, dpi=120, bbox_inches="tight")
         paths[name.rsplit(".", 1)[0]] = path
         figs.append(fig)
 
@@ -468,11 +471,12 @@ CSV_COLUMNS = ["experiment", "offset", "f_hz", "controller", "cable", "dt_s", "d
 
 
 def _write_csv(path, rows) -> str:
-    with open(path, "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=CSV_COLUMNS, extrasaction="ignore")
-        writer.writeheader()
-        for row in rows:
-            writer.writerow({k: row.get(k, "") for k in CSV_COLUMNS})
+    buf = io.StringIO(newline="")
+    writer = csv.DictWriter(buf, fieldnames=CSV_COLUMNS, extrasaction="ignore")
+    writer.writeheader()
+    for row in rows:
+        writer.writerow({k: row.get(k, "") for k in CSV_COLUMNS})
+    atomic_write(path, lambda fh: fh.write(buf.getvalue().encode("utf-8")))
     return path
 
 
@@ -558,6 +562,5 @@ def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
         if h["diverged"]:
             lines.append(f"| note | | {h['note']} |")
     lines += ["", f"{len(rows)} runs, {runtime:.1f} s wall time.", ""]
-    with open(path, "w", encoding="utf-8") as fh:
-        fh.write("\n".join(lines))
+    atomic_write(path, lambda fh: fh.write("\n".join(lines).encode("utf-8")))
     return path

@@ -812,6 +812,11 @@ def load_result(path: PathLike) -> SimResult:
                           f"got dtype {a.dtype} shape {a.shape}")
         if not np.isin(arrays["mode"], (0, 1)).all():
             raise bad("mode must hold 0 (taut) or 1 (slack)")
+        for k in ("t", "states"):        # a run stops at its first non-finite state
+            if not np.isfinite(arrays[k]).all():
+                raise bad(f"{k} holds non-finite values (NaN or inf)")
+        if n > 1 and not (np.diff(arrays["t"]) > 0).all():
+            raise bad("t must increase")
         try:
             pj = json.loads(text("params_json")) if "params_json" in z.files else None
         except json.JSONDecodeError as exc:
@@ -827,8 +832,14 @@ def load_result(path: PathLike) -> SimResult:
                     or not np.isin(kinds, ("slack", "taut")).all()):
                 raise bad("event_values/event_kinds must be (k, 2) floats and k of 'slack'/'taut'")
             events = [Event(float(tv[0]), str(k), float(tv[1])) for tv, k in zip(ev, kinds)]
-        fe = float(get("final_error")) if "final_error" in z.files else float("nan")
-        fs = float(get("final_error_std")) if "final_error_std" in z.files else float("nan")
+        def scalar(k: str) -> float:
+            if k not in z.files:
+                return float("nan")
+            a = get(k)
+            if a.dtype.kind != "f" or a.ndim != 0:
+                raise bad(f"{k} must be a float scalar, got dtype {a.dtype} shape {a.shape}")
+            return float(a)
+        fe, fs = scalar("final_error"), scalar("final_error_std")
     p = Params.from_dict(pj) if pj else None
     res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p)
     res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]

@@ -78,8 +78,10 @@ def state(x_load, v_load, q, omega, R, Omega, project: bool = False) -> np.ndarr
 
 
 def unpack(s) -> StateParts:
-    """Splits a ``(24,)`` or ``(N, 24)`` state into named fields (views, not copies)."""
-    a = np.asarray(s, dtype=float)
+    """Splits a ``(24,)`` or ``(N, 24)`` state into named fields (views, not copies, of a
+    float64 array). Bool, complex, string and object arrays are refused (``TypeError``):
+    ``None`` would become NaN and a complex entry would lose its imaginary part."""
+    a = np.asarray(s) if isinstance(s, np.ndarray) and s.dtype == np.float64 else real_array("state", s)
     if a.shape[-1:] != (24,) or a.ndim not in (1, 2):
         raise ValueError(f"state must have shape (24,) or (N, 24), got shape {a.shape}")
     lead = a.shape[:-1]

@@ -81,8 +81,9 @@ from .files import atomic_write, check_out_dir, inside, save_figure
 from .scenario import Scenario, ScenarioError, check_depth, key_lines, parse_toml, read_text
 from .sim import final_error as _final_error_stats
 
-__all__ = ["Axis", "OUTPUTS", "Run", "SpecError", "Sweep", "SweepReport", "evaluate",
-           "expand", "load", "load_spec", "plot_controller_comparison",
+__all__ = ["Axis", "MAX_RUNS", "OUTPUTS", "Run", "SpecError", "SpecTooLarge", "Sweep",
+           "SweepLocked", "SweepReport", "evaluate",
+           "check_plots", "expand", "load", "load_spec", "plot_controller_comparison",
            "plot_error_vs_parameter", "plot_spec", "plot_success_heatmap", "run", "run_id",
            "run_serial"]
 
@@ -1304,6 +1305,26 @@ def plot_success_heatmap(data, x: str, y: str, threshold: float = 0.1, metric: s
 _PLOTS = {"error_vs_parameter": plot_error_vs_parameter,
           "controller_comparison": plot_controller_comparison,
           "success_heatmap": plot_success_heatmap}
+
+
+def check_plots(spec: Union[PathLike, Mapping[str, Any], Sweep],
+                runs: Optional[List[Run]] = None) -> None:
+    """Checks, before any run, that every column a ``[[plot]]`` names (``x``, ``y``,
+    ``hue``, ``metric``, ``by``, ``color``, the keys of ``where``) will be in the results;
+    :class:`SpecError` naming the plot and the key otherwise."""
+    sw = load_spec(spec)
+    runs = expand(sw) if runs is None else runs
+    columns = set(_schema(sw, runs).names)
+    ctx = _Ctx(sw.source, sw.text)
+    for i, p in enumerate(sw.plots):
+        for k in ("x", "y", "hue", "metric", "by", "color"):
+            v = p.get(k)
+            if isinstance(v, str) and v and v not in columns:
+                raise ctx.error(f"no result column {v!r}; columns: {', '.join(sorted(columns))}",
+                                "plot", k, i)
+        for col in p.get("where", {}):
+            if col not in columns:
+                raise ctx.error(f"where: no result column {col!r}", "plot", "where", i)
 
 
 def plot_spec(spec: Union[PathLike, Mapping[str, Any], Sweep], out: PathLike,

@@ -17,6 +17,13 @@ Action, ``Box(-1, 1, (4,), float32)``, a = (a_f, a_M1, a_M2, a_M3):
 
 Either way the thrust is clipped to [0, ``max_thrust``] (default 3 f_hover).
 
+Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a ``Box``
+action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
+step, which changes nothing: a non-finite entry (NaN, ±inf) raises ``ValueError``, a shape
+other than ``(4,)`` (``(N, 4)`` for the vector env) ``ValueError``, and a non-real dtype
+(bool, complex, string, object) ``TypeError``. Constructor numbers are checked likewise
+(``max_thrust`` > 0, scales and costs finite and >= 0).
+
 Observation, ``Box(-OBS_HIGH, OBS_HIGH, (27,), float32)``, each entry clipped to its bound
 (:data:`OBS_HIGH`), all world frame except Ω (body)::
 
@@ -58,6 +65,7 @@ from gymnasium import spaces
 
 from .. import _core
 from ..params import Params
+from ..state import real_array
 
 __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore"]
 
@@ -105,9 +113,24 @@ class EnvCore:
             raise ValueError(f"action_mode must be 'residual' or 'direct', got {action_mode!r}")
         if controller not in ("offset", "zero_offset"):
             raise ValueError(f"controller must be 'offset' or 'zero_offset', got {controller!r}")
-        for name, v in (("dt", dt), ("reward_scale", reward_scale)):
-            if not (np.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be finite and > 0, got {v!r}")
+        positive = {"dt": dt, "reward_scale": reward_scale, "max_position_error": max_position_error,
+                    "max_tilt_deg": max_tilt_deg}
+        if max_thrust is not None:
+            positive["max_thrust"] = max_thrust
+        nonneg = {"moment_scale": moment_scale, "action_cost": action_cost,
+                  "crash_penalty": crash_penalty}
+        for name, v in {**positive, **nonneg}.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
+                raise TypeError(f"{name} must be a real number, got {v!r}")
+            if not (np.isfinite(v) and (v > 0 if name in positive else v >= 0)):
+                raise ValueError(f"{name} must be finite and {'> 0' if name in positive else '>= 0'}, "
+                                 f"got {v!r}")
+        if max_tilt_deg > 180:
+            raise ValueError(f"max_tilt_deg must be in (0, 180], got {max_tilt_deg!r}")
+        for name, v in (("init_noise", init_noise), ("residual_scale", residual_scale)):
+            a = real_array(name, v)
+            if a.shape != (4,) or not (np.isfinite(a).all() and (a >= 0).all()):
+                raise ValueError(f"{name} must be 4 finite numbers >= 0, got {v!r}")
         for name, v in (("substeps", substeps), ("max_episode_steps", max_episode_steps)):
             if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
@@ -164,6 +187,18 @@ class EnvCore:
                                                  ref["Omega"]]), 1e-9, True)
 
     # -- one step for N systems ---------------------------------------------------------
+
+    @staticmethod
+    def check_actions(actions: Any, shape: Tuple[int, ...]) -> np.ndarray:
+        """``actions`` as float64 of ``shape``, clipped to [-1, 1]; refused when they cannot
+        be clipped (see the module doc): TypeError for a non-real dtype, ValueError for
+        another shape or a non-finite entry."""
+        a = real_array("action", actions)
+        if a.shape != shape:
+            raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
+        if not np.isfinite(a).all():
+            raise ValueError(f"action must be finite, got {actions!r}")
+        return np.clip(a, -1.0, 1.0)
 
     def inputs(self, actions: np.ndarray, states: np.ndarray, times: np.ndarray,
                controllers: List[_core.Controller], active: Optional[np.ndarray] = None
@@ -280,7 +315,7 @@ class OffsetQuadLoadEnv(gym.Env):
 
     def step(self, action: np.ndarray) -> Tuple[np.ndarray, float, bool, bool, Dict[str, Any]]:
         c = self.core
-        a = np.asarray(action, dtype=float).reshape(1, ACT_DIM)
+        a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
         thrust, moment, bad_input = c.inputs(a, s0, np.array([self.t]), [self.controller])
         s1, bad_step = c.integrate(s0, thrust, moment)

@@ -94,7 +94,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
     def step(self, actions: np.ndarray
              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Dict[str, Any]]:
         c, n = self.core, self.num_envs
-        a = np.asarray(actions, dtype=float).reshape(n, ACT_DIM)
+        a = c.check_actions(actions, (n, ACT_DIM))
         restart = self._autoreset.copy()
         for i in np.flatnonzero(restart):
             self._reset_one(int(i), None)

@@ -125,3 +125,171 @@ def test_scenario_toml_with_unknown_keys_is_refused(tmp_path):
                  good.replace("duration = 40.0", "duration = -1.0")]:
         with pytest.raises(oq.ScenarioError, match="duration"):
             oq.Scenario.from_toml_string(text)
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 13, class 5: every file offsetquad writes goes through offsetquad.files: atomic,
+# never through a symlink onto another file, with the user's umask, and (for names the
+# user gives inside an output folder) never outside that folder.
+#
+# The class search (every place that writes a file):
+#   grep -rn "open(\|savefig\|np.savez\|write_text\|write_bytes\|write_table\|json.dump\|\.saving(\|os.replace\|mkstemp" python/offsetquad
+# Hits outside files.py after the fix: read-only opens (params.py, scenario.read_text,
+# sweep.build_id/_check_build, bench.py's /proc/cpuinfo and criterion reads), the
+# writers below (each calling files.atomic_write / atomic_path / save_figure), and
+# bench.py's benchmarks.md/json (not part of this change; see the report).
+# Writers tried here: save_result, Scenario.to_toml, every plotting.plot_* save= (through
+# _finish), sweep parts, _sweep.json and [[plot]] figures, animate, `offsetquad simulate`
+# (result.npz, scenario.toml, the plots), reproduce's CSV/Markdown (tests/test_reproduce.py
+# runs reproduce; its writers are the same atomic_write).
+# ---------------------------------------------------------------------------------------
+
+import contextlib  # noqa: E402
+import threading  # noqa: E402
+
+from offsetquad import files  # noqa: E402
+
+
+@contextlib.contextmanager
+def umask(mask):
+    old = os.umask(mask)
+    try:
+        yield
+    finally:
+        os.umask(old)
+
+
+def _writers(tmp_path, result):
+    """(name, write(path)) for the public writers that take a path."""
+    import matplotlib.pyplot as plt
+
+    from offsetquad import plotting
+
+    sc, res = result
+
+    def plot(path):
+        plt.close(plotting.plot_errors(res, save=path))
+
+    return [("save_result", lambda path: oq.save_result(path, res, scenario=sc)),
+            ("to_toml", lambda path: sc.to_toml(path)),
+            ("plot_errors", plot),
+            ("atomic_write", lambda path: files.atomic_write(path, lambda fh: fh.write(b"x")))]
+
+
+_SUFFIX = {"save_result": ".npz", "to_toml": ".toml", "plot_errors": ".png", "atomic_write": ".bin"}
+
+
+@pytest.mark.parametrize("mask", [0o022, 0o077, 0o002])
+def test_files_get_the_users_umask(tmp_path, result, mask):
+    with umask(mask):
+        for name, write in _writers(tmp_path, result):
+            path = tmp_path / f"{name}{_SUFFIX[name]}"
+            write(path)
+            mode = os.stat(path).st_mode & 0o777
+            assert mode == 0o666 & ~mask, f"{name}: mode {oct(mode)}, umask {oct(mask)}"
+
+
+def test_no_writer_follows_a_symlink_onto_another_file(tmp_path, result):
+    for name, write in _writers(tmp_path, result):
+        victim = tmp_path / f"victim-{name}"
+        victim.write_bytes(b"precious")
+        link = tmp_path / f"link-{name}{_SUFFIX[name]}"
+        os.symlink(victim, link)
+        write(link)
+        assert victim.read_bytes() == b"precious", name
+        assert not os.path.islink(link) and os.path.getsize(link) > 0, name
+
+
+def test_a_file_being_written_is_invisible_until_complete(tmp_path):
+    half, release = threading.Event(), threading.Event()
+
+    def slow(fh):
+        fh.write(b"first half")
+        half.set()
+        release.wait(10)
+        fh.write(b", second half")
+
+    target = tmp_path / "data.bin"
+    t = threading.Thread(target=files.atomic_write, args=(target, slow))
+    t.start()
+    assert half.wait(10)
+    assert not target.exists()
+    assert all(f.startswith(".data.bin.") for f in os.listdir(tmp_path))   # the hidden temp
+    release.set()
+    t.join()
+    assert os.listdir(tmp_path) == ["data.bin"]
+    assert target.read_bytes() == b"first half, second half"
+
+
+def test_a_failed_write_leaves_nothing_and_keeps_the_old_file(tmp_path):
+    def broken(fh):
+        fh.write(b"partial")
+        raise OSError("disk full")
+
+    with pytest.raises(OSError, match="disk full"):
+        files.atomic_write(tmp_path / "new.bin", broken)
+    assert os.listdir(tmp_path) == []
+    (tmp_path / "old.bin").write_bytes(b"old")
+    with pytest.raises(OSError, match="disk full"):
+        files.atomic_write(tmp_path / "old.bin", broken)
+    assert os.listdir(tmp_path) == ["old.bin"] and (tmp_path / "old.bin").read_bytes() == b"old"
+
+
+@pytest.mark.parametrize("name", ["../x.png", "../../x.png", "/tmp/x.png", "a/../../x.png",
+                                  "a/../b/../../x.png", "", "sub/", "..", "a\\..\\..\\x.png",
+                                  "x\x00.png"])
+def test_names_that_leave_the_output_folder_are_refused(tmp_path, name):
+    with pytest.raises(ValueError, match="output folder"):
+        files.inside(tmp_path, name, "file")
+
+
+def test_a_symlinked_folder_that_leads_out_is_refused(tmp_path):
+    out, elsewhere = tmp_path / "out", tmp_path / "elsewhere"
+    out.mkdir()
+    elsewhere.mkdir()
+    os.symlink(elsewhere, out / "sub")
+    with pytest.raises(ValueError, match="symlink"):
+        files.inside(out, "sub/x.png")
+    assert files.inside(out, "fig.png") == os.path.join(out, "fig.png")
+    assert files.inside(out, "a/b.png") == os.path.join(out, "a/b.png")
+    with pytest.raises(TypeError):
+        files.inside(out, 3)
+
+
+def test_the_cli_writes_through_symlinks_by_replacing_them(tmp_path):
+    from offsetquad import cli
+
+    out = tmp_path / "run"
+    out.mkdir()
+    victims = {}
+    for name in ("result.npz", "scenario.toml", "errors.png"):
+        victims[name] = tmp_path / f"victim-{name}"
+        victims[name].write_bytes(b"precious")
+        os.symlink(victims[name], out / name)
+    with umask(0o022):
+        assert cli.main(["simulate", "paper_circle", "--duration", "0.3", "--out", str(out),
+                         "--quiet"]) == 0
+    for name, victim in victims.items():
+        assert victim.read_bytes() == b"precious", name
+        assert not os.path.islink(out / name), name
+    for name in ("result.npz", "scenario.toml", "errors.png", "top_view.png"):
+        assert os.stat(out / name).st_mode & 0o777 == 0o644, name
+    assert not [f for f in os.listdir(out) if f.startswith(".")]       # no temporary left
+
+
+def test_results_with_non_finite_states_or_bad_scalars_are_refused(tmp_path, result):
+    sc, res = result
+    path = oq.save_result(tmp_path / "r.npz", res)
+    states = res.states.copy()
+    for bad in (np.nan, np.inf):
+        states[1, 3] = bad
+        _rewrite(path, states=states)
+        with pytest.raises(ValueError, match="r.npz.*states.*non-finite"):
+            oq.load_result(path)
+    path = oq.save_result(tmp_path / "r.npz", res)
+    for k, v in [("final_error", np.zeros(3)), ("final_error_std", np.array("x")),
+                 ("t", res.t[::-1].copy())]:
+        path = oq.save_result(tmp_path / "r.npz", res)
+        _rewrite(path, **{k: v})
+        with pytest.raises(ValueError, match=f"r.npz.*{k}"):
+            oq.load_result(path)

@@ -189,14 +189,15 @@ class _Ctx:
         self.source, self.text = source, text
         self.lines = key_lines(text) if text else {}
 
-    def error(self, message: str, table: str, key: Optional[str] = None, index: Optional[int] = None):
+    def error(self, message: str, table: str, key: Optional[str] = None, index: Optional[int] = None,
+              kind: type = SpecError):
         if index is not None:       # an array of tables: [[axis]], [[plot]]
             label, line = f"[[{table}]] #{index + 1}", _locate(self.text, table, index, key)
         else:
             label = f"[{table}]"
             line = self.lines.get((table, key)) or self.lines.get((table,))
         what = f"{label} key {key!r}" if key else label
-        return SpecError(f"{what}: {message}", key=f"{table}.{key}" if key else table,
+        return kind(f"{what}: {message}", key=f"{table}.{key}" if key else table,
                          source=self.source, line=line)
 
 
@@ -296,8 +297,10 @@ def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
     for k, low, high in (("seed", 0, 2 ** 63 - 1), ("samples", 1, MAX_RUNS), ("chunk_size", 1, MAX_RUNS)):
         v = head.get(k)
         if v is not None and (not isinstance(v, int) or isinstance(v, bool) or not low <= v <= high):
-            shown = v if not isinstance(v, int) or v.bit_length() < 64 else f"an integer of {v.bit_length()} bits"
-            raise ctx.error(f"expected an integer in [{low}, {high}], got {shown!r}", "sweep", k)
+            big = isinstance(v, int) and not isinstance(v, bool) and v > high and k != "seed"
+            raise ctx.error(f"expected an integer in [{low}, {high}], got {_short(v)}"
+                            + (" (a sweep has at most that many runs; split it)" if big else ""),
+                            "sweep", k, kind=SpecTooLarge if big else SpecError)
     if "base" in head:
         ref = head["base"]
         if not isinstance(ref, str):
@@ -393,10 +396,12 @@ def _parse_axis(a: Mapping[str, Any], i: int, base: Dict[str, Any], ctx: _Ctx) -
     elif kind == "linspace":
         ls = a["linspace"]
         if not (isinstance(ls, list) and len(ls) == 3 and all(_is_num(v) for v in ls)
-                and isinstance(ls[2], int) and 1 <= ls[2] <= MAX_RUNS
-                and all(_finite_num(v) for v in ls[:2])):
-            raise ctx.error(f"expected [start, stop, count] (finite, 1 <= count <= {MAX_RUNS}), "
+                and isinstance(ls[2], int) and 1 <= ls[2] and all(_finite_num(v) for v in ls[:2])):
+            raise ctx.error(f"expected [start, stop, count] (finite numbers, an integer count >= 1), "
                             f"got {_short(ls)}", "axis", "linspace", i)
+        if ls[2] > MAX_RUNS:
+            raise ctx.error(f"{_short(ls[2])} values; a sweep has at most {MAX_RUNS} runs (split it)",
+                            "axis", "linspace", i, kind=SpecTooLarge)
         values = [float(v) for v in np.linspace(ls[0], ls[1], ls[2])]
     else:
         d = a[kind]

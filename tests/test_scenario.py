@@ -184,3 +184,176 @@ def test_cli_simulate_reports_bad_files_with_the_line(tmp_path, capsys):
     assert f"{bad}:3: trajectory.radius:" in capsys.readouterr().err
     assert cli_scenario.main(["simulate", "--list"]) == 0
     assert "paper_circle" in capsys.readouterr().out
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 13, class 3 (TOML) and 7: no silent casts, no tracebacks on bad files.
+# Class search: every check in the schema, `grep -n "_real\|_vec3\|_count\|_positive\|
+# _native\|_matrix3\|_boolean\|_string\|_choice" python/offsetquad/scenario.py`; every
+# number/vector key of every table is listed in NUMBER_KEYS and tried with each bad value.
+# ---------------------------------------------------------------------------------------
+
+from offsetquad.scenario import MAX_FILE_BYTES, ScenarioTypeError  # noqa: E402
+
+# (table header lines, key, a vector key?)
+_HOVER = "[initial_state]\ntype = 'hover'\n"
+_STATE = "[initial_state]\ntype = 'state'\n"
+_SLACK = "[initial_state]\ntype = 'state'\nmode = 'slack'\n"
+NUMBER_KEYS = (
+    [("", k, False) for k in ("duration", "dt", "record_every")]
+    + [("[params]\n", k, k in ("inertia", "offset")) for k in
+       ("quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity")]
+    + [("[controller]\ntype = 'offset'\n[controller.model]\n", k, k in ("inertia", "offset"))
+       for k in ("quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity")]
+    + [("[gains]\n", k, k in ("kx", "kv")) for k in ("kx", "kv", "kq", "kw", "kR", "kOmega", "eps")]
+    + [("[trajectory]\ntype = 'circle'\n", k, False) for k in ("radius", "frequency", "height")]
+    + [("[trajectory]\ntype = 'hover'\n", "point", True)]
+    + [("[trajectory]\ntype = 'lissajous'\n", k, True) for k in ("center", "amplitude", "frequency", "phase")]
+    + [(_HOVER, "x_load", True), (_HOVER, "yaw", False)]
+    + [(_STATE, k, True) for k in ("x_load", "v_load", "q", "omega", "R", "Omega", "euler_deg", "values")]
+    + [(_SLACK, k, True) for k in ("x_quad", "v_quad")]
+)
+BAD_SCALARS = ["true", "false", '"1.0"', "[1.0]", "{a = 1}", "1979-05-27"]
+BAD_VECTORS = ["true", '"1.0"', "[true, 0.0, 0.0]", '["0", 0.0, 0.0]', "[[true], 0.0, 0.0]", "{a = 1}"]
+
+
+@pytest.mark.parametrize("header, key, vector", NUMBER_KEYS,
+                         ids=[f"{h.splitlines()[0] if h else 'top'}.{k}" for h, k, _ in NUMBER_KEYS])
+def test_a_bool_or_string_where_a_number_is_expected_is_a_type_error(header, key, vector):
+    table = [ln for ln in header.splitlines() if ln.startswith("[")]
+    dotted = (table[-1].strip("[]") + "." if table else "") + key
+    line = len(header.splitlines()) + 1
+    tried = 0
+    for bad in (BAD_VECTORS if vector else BAD_SCALARS):
+        if key == "values" and bad.startswith("["):
+            bad = "[" + ", ".join([bad[1:-1].split(",")[0]] * 24) + "]"
+        if key == "R" and bad.startswith("[["):          # a matrix with a bool in it
+            bad = "[[true, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]"
+        with pytest.raises(ScenarioError) as info:
+            Scenario.from_toml_string(header + f"{key} = {bad}\n", source="s.toml")
+        exc = info.value
+        assert str(exc).startswith(f"s.toml:{line}: {dotted}:"), (bad, str(exc))
+        if bad != "[1.0]" and "{" not in bad:   # a list or table in place of a number: wrong type too
+            assert isinstance(exc, TypeError), (bad, str(exc))
+        tried += 1
+    assert tried == 6
+
+
+@pytest.mark.parametrize("text, key", [
+    ("record_every = %d" % 10 ** 30, "record_every"),
+    ("duration = %d" % 10 ** 400, "duration"),
+    ("[params]\nquad_mass = %d" % 10 ** 30, "params.quad_mass"),
+    ("[gains]\nkx = [%d, 1, 1]" % 10 ** 500, "gains.kx"),
+    ("duration = 1e9\ndt = 1e-6", "duration"),                     # 1e15 steps
+    ("duration = 1e5\ndt = 1e-4", "record_every"),                 # 1e9 samples
+])
+def test_huge_numbers_are_refused_with_the_key(text, key):
+    with pytest.raises(ScenarioError, match=key) as info:
+        Scenario.from_toml_string(text + "\n", source="h.toml")
+    assert str(info.value).startswith("h.toml:") and len(str(info.value)) < 400
+
+
+def test_files_that_are_not_scenarios_are_refused_with_the_file_and_line(tmp_path):
+    import tracemalloc
+
+    cases = {
+        "latin1.toml": "name = 'caf\xe9'\n".encode("latin-1"),
+        "deep.toml": b"x = " + b"[" * 5000 + b"]" * 5000 + b"\n",
+        "deep_tables.toml": b"x = " + b"{a = " * 400 + b"1" + b"}" * 400 + b"\n",
+        "big.toml": b'name = "' + b"a" * (MAX_FILE_BYTES + 10) + b'"\n',
+        "nul.toml": b"name = 'a\x00'\n",
+        "binary.toml": bytes(range(256)) * 4,
+    }
+    for name, raw in cases.items():
+        path = tmp_path / name
+        path.write_bytes(raw)
+        with pytest.raises(ScenarioError) as info:
+            Scenario.from_toml(path)
+        assert str(info.value).startswith(str(path)), (name, str(info.value)[:200])
+    with pytest.raises(ScenarioError, match=r"latin1.toml:1: not UTF-8"):
+        Scenario.from_toml(tmp_path / "latin1.toml")
+    with pytest.raises(ScenarioError, match="is a directory"):
+        Scenario.from_toml(tmp_path)
+    # The line-number map costs O(line length) memory, not 120 bytes per character: a
+    # one-line file just under the limit stays below 20 bytes per character of peak.
+    text = 'name = "' + "a" * (MAX_FILE_BYTES - 20) + '"\n'
+    tracemalloc.start()
+    key_lines(text)
+    peak = tracemalloc.get_traced_memory()[1]
+    tracemalloc.stop()
+    assert peak < 20 * len(text), f"key_lines peak {peak / 1e6:.1f} MB for {len(text) / 1e6:.1f} MB"
+
+
+def _simulate(args, capsys):
+    from offsetquad import cli
+
+    try:
+        status = cli.main(["simulate", *args, "--quiet"])
+    except SystemExit as exc:      # argparse refuses an argument
+        status = exc.code
+    err = capsys.readouterr().err.strip().splitlines()
+    return status, [ln for ln in err if not ln.startswith("usage:") and not ln.startswith("  ")]
+
+
+def test_cli_bad_inputs_exit_2_with_one_line_before_any_work(tmp_path, capsys, monkeypatch):
+    """Every bad input of simulate/animate: exit 2, one line naming the file/line/key or the
+    argument, no output folder created, no simulation started."""
+    monkeypatch.chdir(tmp_path)
+    ran = []
+    monkeypatch.setattr(Scenario, "run", lambda self, **kw: ran.append(1))
+    files = {"latin1.toml": "name = 'caf\xe9'\n".encode("latin-1"),
+             "kx.toml": b"[gains]\nkx = true\n",
+             "deep.toml": b"x = " + b"[" * 3000 + b"]" * 3000 + b"\n",
+             "huge.toml": b"record_every = 1" + b"0" * 40 + b"\n"}
+    for name, raw in files.items():
+        (tmp_path / name).write_bytes(raw)
+    (tmp_path / "afile").write_text("x")
+    cases = [
+        (["latin1.toml"], "latin1.toml:1"), (["kx.toml"], "kx.toml:2: gains.kx"),
+        (["deep.toml"], "deep.toml"), (["huge.toml"], "huge.toml:1: record_every"),
+        (["missing.toml"], "missing.toml"), (["no_such_builtin"], "no_such_builtin"),
+        (["paper_circle", "--out", "afile"], "not a directory"),
+        (["paper_circle", "--fps", "0", "--animate"], "--fps"),
+        (["paper_circle", "--fps", "10" * 30], "--fps"),
+        (["paper_circle", "--speed", "nan"], "--speed"),
+        (["paper_circle", "--speed", "-1"], "--speed"),
+        (["paper_circle", "--duration", "inf"], "--duration"),
+        (["paper_circle", "--dt", "0"], "--dt"),
+        (["paper_circle", "--duration", "1e8", "--dt", "1e-3"], "duration"),
+    ]
+    for args, where in cases:
+        status, err = _simulate(args + ["--out", "o"] if "--out" not in args else args, capsys)
+        assert status == 2, (args, status, err)
+        assert len(err) == 1 and where in err[0], (args, err)
+    assert not ran and not (tmp_path / "o").exists()
+
+
+def test_animate_refuses_bad_results_and_arguments_with_exit_2(tmp_path, capsys):
+    from offsetquad import cli
+
+    sc = Scenario.paper(duration=0.2)
+    res = sc.run()
+    good = save_result(tmp_path / "r.npz", res, scenario=sc)
+    with np.load(good) as z:
+        data = {k: z[k] for k in z.files}
+    bad_files = {"nan.npz": {**data, "states": np.where(np.arange(24) == 3, np.nan, data["states"])},
+                 "fe.npz": {**data, "final_error": np.zeros(3)}}
+    for name, d in bad_files.items():
+        np.savez(tmp_path / name, **d)
+    cases = [([str(tmp_path / "nan.npz"), "--out", str(tmp_path / "a.gif")], "non-finite"),
+             ([str(tmp_path / "fe.npz"), "--out", str(tmp_path / "a.gif")], "final_error"),
+             ([good, "--out", str(tmp_path / "a.txt")], "--out"),
+             ([good, "--out", str(tmp_path)], "--out"),
+             ([good, "--out", str(tmp_path / "a.gif"), "--fps", "0"], "--fps"),
+             ([good, "--out", str(tmp_path / "a.gif"), "--dpi", "-3"], "--dpi"),
+             ([good, "--out", str(tmp_path / "a.gif"), "--start", "nan"], "--start"),
+             ([good, "--out", str(tmp_path / "a.gif"), "--speed", "1e-9"], "frames")]
+    for args, where in cases:
+        try:
+            status = cli.main(["animate", *args, "--quiet"])
+        except SystemExit as exc:
+            status = exc.code
+        err = [ln for ln in capsys.readouterr().err.strip().splitlines()
+               if not ln.startswith(("usage:", "  "))]
+        assert status == 2 and len(err) == 1 and where in err[0], (args, status, err)
+    assert not (tmp_path / "a.gif").exists()

@@ -194,8 +194,9 @@ def _native(build: Callable[..., Any], key: str) -> Callable[[Any], Any]:
         try:
             build(**{key: v})
         except (TypeError, ValueError, OverflowError) as exc:
-            raise ValueError(str(exc).replace(f"{key} ", "", 1)
-                             if str(exc).startswith(f"{key} ") else str(exc)) from None
+            kind = TypeError if isinstance(exc, TypeError) else ValueError
+            raise kind(str(exc).replace(f"{key} ", "", 1)
+                       if str(exc).startswith(f"{key} ") else str(exc)) from None
         return v
     return check
 

@@ -189,3 +189,79 @@ def test_bad_arguments_are_refused():
         OffsetQuadLoadVectorEnv(num_envs=0)
     with pytest.raises(ValueError, match="initial_state"):
         OffsetQuadLoadEnv(initial_state="upside-down")
+
+
+# ---------------------------------------------------------------------------------------
+# Issue 13, class 8: actions and constructor numbers. Gymnasium convention (documented in
+# the module doc): a finite action outside the Box is clipped to [-1, 1]; an action that
+# cannot be clipped (non-finite, wrong shape, non-real dtype) is refused before the step,
+# and the environment state is unchanged. Class search: every entry point that takes an
+# action or a number, `grep -n "def step\|def __init__\|float(\|asarray" python/offsetquad/envs/`.
+# ---------------------------------------------------------------------------------------
+
+BAD_ACTIONS = [
+    (np.array([np.nan, 0, 0, 0]), ValueError), (np.array([0, 0, np.inf, 0]), ValueError),
+    (np.array([0, -np.inf, 0, 0]), ValueError), (np.zeros((2, 2)), ValueError),
+    (np.zeros((1, 4)), ValueError), (np.zeros(5), ValueError), (np.zeros(3), ValueError),
+    (np.float64(0.0), ValueError), (np.array(["0"] * 4), TypeError),
+    (np.zeros(4, dtype=complex), TypeError), (np.zeros(4, dtype=bool), TypeError),
+    (np.array([None] * 4), TypeError), ("0000", TypeError), ([0, 0, 0, 1j], TypeError),
+    ([0, 0, 0, None], TypeError), ({"a": 1}, TypeError),
+]
+
+
+@pytest.mark.parametrize("mode", ["residual", "direct"])
+def test_actions_that_cannot_be_clipped_are_refused_and_change_nothing(mode):
+    env = OffsetQuadLoadEnv(action_mode=mode)
+    env.reset(seed=1)
+    before = (env.state.copy(), env.t, env.steps)
+    for action, kind in BAD_ACTIONS:
+        with pytest.raises(kind, match="action"):
+            env.step(action)
+        assert np.array_equal(env.state, before[0]) and (env.t, env.steps) == before[1:]
+    # Out-of-range finite actions are clipped: the same step as the clipped action.
+    a, b = OffsetQuadLoadEnv(action_mode=mode), OffsetQuadLoadEnv(action_mode=mode)
+    a.reset(seed=2)
+    b.reset(seed=2)
+    for big in ([5.0, -7.0, 1e300, -2.0], [1e-3, 0.5, -0.5, 3]):
+        ra, rb = a.step(np.array(big)), b.step(np.clip(big, -1.0, 1.0))
+        assert np.array_equal(ra[0], rb[0]) and ra[1] == rb[1] and np.isfinite(ra[1])
+
+
+def test_vector_env_refuses_bad_actions_per_row_and_changes_nothing():
+    env = OffsetQuadLoadVectorEnv(num_envs=3)
+    env.reset(seed=3)
+    before = env.states.copy()
+    for row in range(3):
+        for bad in (np.nan, np.inf, -np.inf):
+            a = np.zeros((3, 4))
+            a[row, row] = bad
+            with pytest.raises(ValueError, match="finite"):
+                env.step(a)
+    for action, kind in [(np.zeros((3, 2, 2)), ValueError), (np.zeros((2, 4)), ValueError),
+                         (np.zeros(12), ValueError), (np.zeros((3, 4), complex), TypeError),
+                         (np.full((3, 4), "x"), TypeError)]:
+        with pytest.raises(kind, match="action"):
+            env.step(action)
+    assert np.array_equal(env.states, before)
+    _, reward, *_ = env.step(np.full((3, 4), 9.0))      # clipped, every reward finite
+    assert np.isfinite(reward).all()
+
+
+@pytest.mark.parametrize("kw, kind", [
+    ({"max_thrust": -5.0}, ValueError), ({"max_thrust": 0.0}, ValueError),
+    ({"max_thrust": np.nan}, ValueError), ({"max_thrust": "5"}, TypeError),
+    ({"max_thrust": True}, TypeError), ({"moment_scale": -0.1}, ValueError),
+    ({"action_cost": np.inf}, ValueError), ({"crash_penalty": -1.0}, ValueError),
+    ({"max_position_error": 0.0}, ValueError), ({"max_tilt_deg": 270.0}, ValueError),
+    ({"max_tilt_deg": 1j}, TypeError), ({"reward_scale": np.nan}, ValueError),
+    ({"residual_scale": (1.0, -0.1, 0.0, 0.0)}, ValueError),
+    ({"residual_scale": (1.0, 0.1)}, ValueError), ({"init_noise": (np.nan, 0, 0, 0)}, ValueError),
+    ({"init_noise": ("a", 0, 0, 0)}, TypeError), ({"dt": -0.01}, ValueError),
+])
+def test_constructor_numbers_are_checked(kw, kind):
+    name = next(iter(kw))
+    with pytest.raises(kind, match=name):
+        OffsetQuadLoadEnv(**kw)
+    with pytest.raises(kind, match=name):
+        OffsetQuadLoadVectorEnv(num_envs=2, **kw)

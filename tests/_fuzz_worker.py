@@ -173,6 +173,8 @@ def short(kw: dict) -> dict:
 
 
 def finite(out) -> bool:
+    if isinstance(out, oq.StateParts):
+        out = tuple(out)
     items = out if isinstance(out, (tuple, list)) else (out,)
     for x in items:
         if isinstance(x, oq.SimResult):
@@ -186,28 +188,222 @@ def finite(out) -> bool:
     return True
 
 
+# ---------------------------------------------------------------------------------------
+# Issue 13: the families outside the numerical core (scenario TOML, sweep specs, unpack,
+# the Gymnasium envs, output-folder names, the CLI). Each gives (name, description, call);
+# besides ValueError/TypeError/OverflowError a call may raise MemoryError (a request too
+# big, refused before any work); the CLI must exit 0/1, or 2 with exactly one message line.
+# ---------------------------------------------------------------------------------------
+
+TOML_GARBAGE = ["true", "false", '"x"', "1e400", "-1e400", "nan", "inf", str(10 ** 30),
+                str(-10 ** 30), "0", "-1.0", "[]", "{}", "[true, 1, 1]", '["a", 1, 2]',
+                "[[1, 2, 3]]", "[" * 60 + "]" * 60, "1979-05-27", '"""x"""', '"\\u0000"',
+                "{a = {b = 1}}", "[1.0, 2.0]", "[1, 2, 3, 4]", "0.0", "1e-320"]
+
+
+def mutate_toml(r: random.Random, text: str) -> str:
+    lines = text.splitlines()
+    for _ in range(r.randint(1, 3)):
+        k = r.random()
+        i = r.randrange(len(lines))
+        if k < 0.55 and "=" in lines[i]:
+            lines[i] = lines[i].split("=", 1)[0] + "= " + r.choice(TOML_GARBAGE)
+        elif k < 0.7:
+            del lines[i]
+            lines = lines or ["x = 1"]
+        elif k < 0.8:
+            lines.insert(i, lines[i])
+        elif k < 0.9:
+            lines.insert(i, r.choice(["[params]", "[[axis]]", "[bogus]", "x = 1", "= 3",
+                                      "[controller.model]", "offset = [0, 0]"]))
+        else:
+            j = r.randrange(len(lines[i]) + 1)
+            lines[i] = lines[i][:j] + r.choice(["\x00", "\ufffd", "é", "[", "]", '"', "#"]) + lines[i][j:]
+    return "\n".join(lines) + "\n"
+
+
+SWEEP_TEXT = """duration = 0.05
+dt = 0.01
+
+[sweep]
+name = "fuzz"
+seed = 1
+samples = 2
+
+[[axis]]
+name = "f"
+key = "trajectory.frequency"
+values = [0.0, 0.2]
+
+[[axis]]
+name = "m"
+key = "controller.model.load_mass"
+op = "relative"
+uniform = [-0.1, 0.1]
+
+[[axis]]
+name = "n"
+key = "params.cable_length"
+linspace = [0.8, 1.2, 2]
+
+[[plot]]
+kind = "error_vs_parameter"
+file = "e.png"
+x = "f"
+"""
+
+
+def unpack_views(a):
+    """oq.unpack splits, it computes nothing: its parts must hold the input's values (NaN
+    in, NaN out is not a silent NaN), so they are compared instead of checked finite."""
+    parts = oq.unpack(a)
+    flat = np.concatenate([p.reshape(p.shape[: np.ndim(a) - 1] + (-1,)) for p in parts], axis=-1)
+    if not np.array_equal(flat, np.asarray(a, dtype=float), equal_nan=True):
+        raise RuntimeError("unpack changed the values")
+    return None
+
+
+class Refused(Exception):
+    """The CLI exited 2 (a bad input, reported on one line)."""
+
+
+def run_cli(cli, argv):
+    import contextlib
+    import io
+
+    err = io.StringIO()
+    try:
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            status = cli.main(argv)
+    except SystemExit as exc:          # argparse: a usage line and one error line
+        status = exc.code
+    if status == 2:
+        lines = [ln for ln in err.getvalue().splitlines() if ln and not ln.startswith(("usage:", "  "))]
+        if len(lines) != 1:
+            raise RuntimeError(f"exit 2 with {len(lines)} message lines: {lines[:3]}")
+        raise Refused(lines[0])
+    if status not in (0, 1):
+        raise RuntimeError(f"exit status {status!r}")
+    return status
+
+
+class Outside:
+    """Inputs for the scenario, sweep, state, env, file and CLI families."""
+
+    def __init__(self, r: random.Random, tmp: str) -> None:
+        self.r, self.tmp = r, tmp
+        sc = oq.Scenario.paper(duration=0.05, dt=0.01)
+        self.toml = sc.to_toml()
+        self.npz = oq.save_result(os.path.join(tmp, "good.npz"), sc.run(), scenario=sc)
+        with open(self.npz, "rb") as fh:
+            self.npz_bytes = fh.read()
+        self.n = 0
+
+    def path(self, suffix: str, data: bytes) -> str:
+        self.n += 1
+        p = os.path.join(self.tmp, f"in{self.n % 8}{suffix}")
+        with open(p, "wb") as fh:
+            fh.write(data)
+        return p
+
+    def calls(self):
+        from offsetquad import cli, files, sweep
+        from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv
+
+        r = self.r
+        k = r.randrange(8)
+        if k == 0:
+            text = mutate_toml(r, self.toml)
+            return "scenario_toml", repr(text[:300]), lambda: oq.Scenario.from_toml_string(text)
+        if k == 1:
+            text = mutate_toml(r, SWEEP_TEXT)
+            path = self.path(".toml", text.encode("utf-8", "replace"))
+            return "sweep_spec", repr(text[:300]), lambda: (sweep.check_plots(path), len(sweep.expand(path)))[1]
+        if k == 2:
+            a = garbage(r) if r.random() < 0.6 else perturb(r, np.zeros((r.randint(1, 3), 24)))
+            return "unpack", repr(a)[:300], lambda: unpack_views(a)
+        if k == 3:
+            kw = {name: r.choice([rfloat(r), garbage(r), -5.0, 0.0])
+                  for name in r.sample(["max_thrust", "moment_scale", "action_cost", "dt",
+                                        "crash_penalty", "reward_scale", "max_tilt_deg",
+                                        "residual_scale", "init_noise"], r.randint(0, 2))}
+            return "env_init", repr(kw), lambda: OffsetQuadLoadEnv(**kw)
+        if k == 4:
+            vec = r.random() < 0.4
+            shape = (2, 4) if vec else (4,)
+            a = r.choice([perturb(r, np.zeros(shape)), garbage(r),
+                          np.array([rfloat(r) for _ in range(8)]).reshape(shape if vec else (8,))[:4 if not vec else None]])
+
+            def step():
+                env = OffsetQuadLoadVectorEnv(num_envs=2) if vec else OffsetQuadLoadEnv()
+                env.reset(seed=0)
+                return env.step(a)[:2]
+            return "env_step", repr(a)[:300], step
+        if k == 5:
+            name = r.choice(["../x", "/etc/x", "a/../../x", "", "ok.png", "a/b.png", "..", "x\x00",
+                             "a\\..\\..\\x", garbage(r)])
+            return "inside", repr(name), lambda: files.inside(self.tmp, name)
+        if k == 6:
+            data = bytearray(self.npz_bytes)
+            for _ in range(r.randint(0, 4)):
+                data[r.randrange(len(data))] ^= 1 << r.randrange(8)
+            if r.random() < 0.3:
+                data = data[: r.randrange(len(data))]
+            path = self.path(".npz", bytes(data))
+            argv = ["animate", path, "--out", os.path.join(self.tmp, "a.gif"),
+                    *r.choice([[], ["--fps", r.choice(["0", "-1", "x", "1e9", "3"])],
+                               ["--speed", r.choice(["nan", "0", "-1", "inf"])],
+                               ["--dpi", r.choice(["0", "99999"])]]),
+                    "--speed", "50", "--dpi", "10", "--quiet"]
+            return "cli_animate", repr(argv), lambda: run_cli(cli, argv)
+        text = mutate_toml(r, self.toml)
+        path = self.path(".toml", text.encode("utf-8", "replace") if r.random() < 0.8 else
+                         text.encode("latin-1", "replace"))
+        argv = ["simulate", path, *r.choice([[], ["--fps", "0", "--animate"], ["--dt", "nan"],
+                                             ["--out", self.npz], ["--duration", "-1"]]),
+                "--no-plots", "--quiet"]
+        if "--out" not in argv:
+            argv += ["--out", os.path.join(self.tmp, "sim")]
+        return "cli_simulate", repr(argv + [text[:200]]), lambda: run_cli(cli, argv)
+
+
 def main() -> int:
+    import tempfile
+    import warnings
+
+    warnings.simplefilter("ignore")
     seconds, seed, log = float(sys.argv[1]), int(sys.argv[2]), sys.argv[3]
     r = random.Random(seed)
     g = Gen(r)
+    tmp = tempfile.mkdtemp(prefix="oq-fuzz-")
+    outside = Outside(r, tmp)
     counts = {"inputs": 0, "ok": 0, "refused": 0, "diverged": 0, "crashes": 0, "nans": 0}
+    families: dict = {}
     deadline = time.monotonic() + seconds
     with open(log, "w") as fh:
         while time.monotonic() < deadline:
-            name, desc, call = calls(g)
+            name, desc, call = calls(g) if r.random() < 0.6 else outside.calls()
+            fam = families.setdefault(name, {"inputs": 0, "ok": 0, "refused": 0, "diverged": 0})
             fh.seek(0)
             fh.write(f"{name}: {desc}\n")
             fh.truncate()
             fh.flush()
             os.fsync(fh.fileno())
             counts["inputs"] += 1
+            fam["inputs"] += 1
             try:
                 out = call()
             except oq.DivergenceError:
                 counts["diverged"] += 1
+                fam["diverged"] += 1
                 continue
-            except (ValueError, TypeError, OverflowError):
+            except (ValueError, TypeError, OverflowError, MemoryError, Refused) as exc:
+                if type(exc).__module__.startswith("pyarrow"):    # ArrowInvalid is a ValueError
+                    print(f"CRASH (pyarrow leaked) {type(exc).__name__}: {exc}\nin {name}: {desc}",
+                          file=sys.stderr)
+                    return 3
                 counts["refused"] += 1
+                fam["refused"] += 1
                 continue
             except BaseException as exc:  # noqa: BLE001 - a PanicException is a BaseException
                 print(f"CRASH {type(exc).__name__}: {exc}\nin {name}: {desc}", file=sys.stderr)
@@ -216,6 +412,8 @@ def main() -> int:
                 print(f"NaN/inf returned by {name}: {desc}\n-> {out!r}", file=sys.stderr)
                 return 3
             counts["ok"] += 1
+            fam["ok"] += 1
+    counts["families"] = families
     print(json.dumps(counts))
     return 0
 

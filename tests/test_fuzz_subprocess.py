@@ -14,6 +14,12 @@ import subprocess
 import sys
 
 WORKER = os.path.join(os.path.dirname(__file__), "_fuzz_worker.py")
+#: The families outside the numerical core (issue 13): scenario TOML text, sweep specs,
+#: oq.unpack, the Gymnasium env (constructor and step), output-folder names, and the CLI
+#: (simulate with mutated scenario files, animate with bit-flipped/truncated .npz files),
+#: where exit 2 must come with exactly one message line.
+OUTSIDE_FAMILIES = ("scenario_toml", "sweep_spec", "unpack", "env_init", "env_step", "inside",
+                    "cli_simulate", "cli_animate")
 
 
 def test_the_public_api_survives_random_garbage(tmp_path):
@@ -28,9 +34,17 @@ def test_the_public_api_survives_random_garbage(tmp_path):
         f"fuzz worker exited with status {proc.returncode} (negative = killed by a signal)\n"
         f"last input: {last}\nstderr:\n{proc.stderr[-4000:]}")
     counts = json.loads(proc.stdout.strip().splitlines()[-1])
+    families = counts.pop("families")
     print(f"\nfuzz (seed {seed}, {seconds:g} s): {counts}")
+    for name, c in sorted(families.items()):
+        print(f"  {name:26s} {c['inputs']:6d} calls: {c['ok']:6d} ok, {c['refused']:6d} refused, "
+              f"{c['diverged']:4d} diverged")
     assert counts["crashes"] == 0 and counts["nans"] == 0
     assert counts["inputs"] > 100 and counts["ok"] > 0 and counts["refused"] > 0
+    # Every family of issue 13 was tried, and each refused something (the garbage reached it).
+    for name in OUTSIDE_FAMILIES:
+        assert families.get(name, {}).get("inputs", 0) > 0, f"family {name} never tried"
+        assert families[name]["refused"] > 0, f"family {name} refused nothing"
 
 
 KNOWN_CRASHERS = """

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import argparse
 
+from .cli import out_dir
+
 
 def _run_bench(args: argparse.Namespace) -> int:
     from . import bench
@@ -34,7 +36,7 @@ def register(subparsers) -> argparse.ArgumentParser:
                     "OPENBLAS_L2_SIZE offsetquad bench`.")
     p.add_argument("--quick", action="store_true",
                    help="few rounds, N <= 100, 0.5 s runs (a few seconds; numbers only indicative)")
-    p.add_argument("--out", default=None, metavar="DIR",
+    p.add_argument("--out", default=None, metavar="DIR", type=out_dir,
                    help="also write benchmarks.md, benchmarks.json and the plots (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=_run_bench)

@@ -1,4 +1,5 @@
-"""Shared fixtures: random parameters and states, and the rust/numpy parity fixture."""
+"""Shared fixtures: random parameters and states, the rust/numpy parity fixture, and the
+rounding bounds that every tolerance near machine precision is derived from."""
 
 from __future__ import annotations
 
@@ -9,6 +10,40 @@ import pytest
 
 import offsetquad as oq
 from offsetquad import reference as ref
+
+
+# --- rounding bounds (issue 12) ---------------------------------------------------------
+# NumPy dispatches other SIMD kernels (and OpenBLAS other gemm/dot kernels) on other CPUs, so
+# results differ in the last bits between machines: a tolerance near eps must come from the
+# operation count, never from what passed on one machine. The audit that found every such
+# tolerance (tests, Rust #[cfg(test)] modules, doctests, examples run by tests):
+#   grep -rnE '1e-1[3-9]|e-1[3-9]\b|EPSILON|finfo|ulp|array_equal|assert_eq!\(.*f64' \
+#       tests/ rust/src examples --include='*.py' --include='*.rs'
+# The tests using these bounds carry @pytest.mark.rounding and are re-run with NumPy's SIMD
+# dispatch disabled by tests/test_rounding_cpu.py.
+EPS = float(np.finfo(float).eps)  # 2.2e-16: one ulp of 1.0
+
+
+def rounding_bound(n_ops: float, magnitude: float = 1.0, factor: float = 4.0) -> float:
+    """``factor * n_ops * eps * magnitude``: the rounding error of ``n_ops`` chained float64
+    operations on numbers of size ``magnitude`` (each rounds by <= eps/2 relative; a k-term dot
+    product counts k, a norm k + 1). ``factor`` (4 unless stated) covers other summation orders,
+    FMA contraction and SIMD kernels, and the two sides of a comparison each rounding."""
+    return factor * n_ops * EPS * magnitude
+
+
+# A unit vector after one normalisation (norm 4 + division 1), checked by another norm (4).
+UNIT_NORM_TOL = rounding_bound(9)
+# R^T R - I after one projection onto SO(3): the orthogonality of the SVD factors U, V (3 each,
+# LAPACK's p(n) eps for n = 3), their product U D V^T (3-term dots, 3), the check R^T R (3);
+# |R| = 1; factor 8 for LAPACK's Givens/Householder sweeps (or the Rust Newton-Schulz pass).
+ORTHO_TOL = rounding_bound(12, factor=8.0)
+
+
+def tangent_tol(omega_norm: float) -> float:
+    """|omega . q| after the tangent projection omega - (omega . q) q: the dot (3), scale and
+    subtract (2), q's own unit-norm error (9) and the check dot (3), all times |omega|."""
+    return rounding_bound(17, omega_norm)
 
 
 def random_rotation(rng: np.random.Generator) -> np.ndarray:

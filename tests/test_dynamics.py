@@ -6,7 +6,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_params, random_state
+from conftest import ORTHO_TOL, UNIT_NORM_TOL, random_params, random_state, rounding_bound, tangent_tol
 
 import offsetquad as oq
 from offsetquad import reference as ref
@@ -56,15 +56,20 @@ def test_batches_equal_single_calls_bit_for_bit(rng):
     np.testing.assert_array_equal(oq.derivative(p, states[0].tolist(), float(thrust[0]), moment[0].tolist()), d[0])
 
 
+@pytest.mark.rounding
 def test_hanging_at_rest_with_offset_along_b3_is_an_equilibrium(impl, rng):
     p = oq.Params(offset=(0.0, 0.0, -0.07))
     s = oq.hover_state(p, x_load=(1.0, -2.0, 3.0), yaw=0.8)
     f = (p.quad_mass + p.load_mass) * p.gravity
     d = impl.derivative(p, s, f, np.zeros(3))
-    assert np.max(np.abs(d)) < 1e-13, f"{impl.name}: max |derivative| = {np.max(np.abs(d)):.2e}"
-    assert impl.tension(p, s, f, np.zeros(3)) == pytest.approx(p.load_mass * p.gravity, rel=1e-13)
+    # The moments vanish exactly (r along b3 = e3); the accelerations cancel f/m against g: a
+    # 10-unknown Newton-Euler solve, <= 10 terms per unknown, on numbers of size g.
+    tol = rounding_bound(10, p.gravity)
+    assert np.max(np.abs(d)) < tol, f"{impl.name}: max |derivative| = {np.max(np.abs(d)):.2e}"
+    assert impl.tension(p, s, f, np.zeros(3)) == pytest.approx(p.load_mass * p.gravity, rel=rounding_bound(10))
 
 
+@pytest.mark.rounding
 def test_the_paper_lateral_offset_hovers_with_the_trim_moment(impl):
     p = oq.Params.paper()
     s = oq.hover_state(p)
@@ -72,7 +77,9 @@ def test_the_paper_lateral_offset_hovers_with_the_trim_moment(impl):
     d = impl.derivative(p, s, (p.quad_mass + p.load_mass) * p.gravity, m_trim)
     assert np.max(np.abs(d)) < 1e-12, f"{impl.name}: max |derivative| = {np.max(np.abs(d)):.2e}"
     f, m = p.hover_input()
-    np.testing.assert_allclose(m, m_trim, rtol=0, atol=1e-15)
+    # m_L g (r x e3): 2 products per entry, each side in its own order (3 ops), size m_L g |r|.
+    trim_tol = rounding_bound(3, p.load_mass * p.gravity * np.linalg.norm(p.offset))
+    np.testing.assert_allclose(m, m_trim, rtol=0, atol=trim_tol)
     # Without the trim moment the quadrotor starts to rotate.
     d0 = impl.derivative(p, s, f, np.zeros(3))
     assert np.linalg.norm(d0[21:24]) > 1.0
@@ -146,6 +153,7 @@ def test_zero_offset_equals_the_sreenath_lee_kumar_equations(impl, rng):
         np.testing.assert_allclose(d[21:24], Om_dot, rtol=1e-11, atol=1e-11)
 
 
+@pytest.mark.rounding
 def test_constraints_are_preserved_by_the_derivative_and_the_step(impl, rng):
     """d/dt |q|^2 = 0, d/dt (omega . q) = 0, R^T R_dot skew; a step stays on the manifold."""
     for _ in range(30):
@@ -159,9 +167,10 @@ def test_constraints_are_preserved_by_the_derivative_and_the_step(impl, rng):
         assert np.max(np.abs(R.T @ Rd + (R.T @ Rd).T)) < 1e-12
         s1 = impl.step(p, s, 5.0, np.zeros(3), 1e-2)
         R1 = s1[12:21].reshape(3, 3)
-        assert abs(np.linalg.norm(s1[6:9]) - 1) < 1e-15 * 4
-        assert abs(s1[9:12].dot(s1[6:9])) < 1e-14 * max(1, np.linalg.norm(s1[9:12]))
-        assert np.max(np.abs(R1.T @ R1 - np.eye(3))) < 1e-15 * 4
+        # One projection after the step: bounds in conftest (unit norm, tangency, SO(3)).
+        assert abs(np.linalg.norm(s1[6:9]) - 1) < UNIT_NORM_TOL
+        assert abs(s1[9:12].dot(s1[6:9])) < tangent_tol(np.linalg.norm(s1[9:12]))
+        assert np.max(np.abs(R1.T @ R1 - np.eye(3))) < ORTHO_TOL
 
 
 def test_rk4_step_converges_at_fourth_order(rng):
@@ -238,6 +247,7 @@ def test_overflowing_inputs_raise_instead_of_returning_inf():
         oq.step(p, oq.paper_initial_state(), 1e308, np.zeros(3), 1.0)
 
 
+@pytest.mark.rounding
 def test_state_packs_checks_and_projects():
     R = np.eye(3)
     s = oq.state((0, 0, 1), (0, 0, 0), (0, 0, -1), (0.1, 0, 0), R, (0, 0, 0))
@@ -249,8 +259,10 @@ def test_state_packs_checks_and_projects():
         oq.state((0, 0, 1), (0, 0, 0), (0, 0, -1), (0, 0, 0.2), R, (0, 0, 0))
     s2 = oq.state((0, 0, 1), (0, 0, 0), (0, 0, -2), (0.1, 0, 0.2), R + 1e-3, (0, 0, 0), project=True)
     p2 = oq.unpack(s2)
-    assert abs(np.linalg.norm(p2.q) - 1) < 1e-15 and abs(p2.omega.dot(p2.q)) < 1e-15
-    assert np.max(np.abs(p2.R.T @ p2.R - np.eye(3))) < 1e-14
+    # project=True is one projection: the bounds of conftest.
+    assert abs(np.linalg.norm(p2.q) - 1) < UNIT_NORM_TOL
+    assert abs(p2.omega.dot(p2.q)) < tangent_tol(np.linalg.norm(p2.omega))
+    assert np.max(np.abs(p2.R.T @ p2.R - np.eye(3))) < ORTHO_TOL
     with pytest.raises(TypeError, match="x_load"):
         oq.state("abc", (0, 0, 0), (0, 0, -1), (0, 0, 0), R, (0, 0, 0))
     batch = oq.unpack(np.stack([s, s2]))

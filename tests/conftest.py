@@ -40,6 +40,14 @@ UNIT_NORM_TOL = rounding_bound(9)
 ORTHO_TOL = rounding_bound(12, factor=8.0)
 
 
+# A frame b1 = -b3 x (b3 x b1d)/|b3 x b1d|, b2 = b3 x b1 built from a normalised b3 (9): two
+# crosses (3 each), a norm and its inverse power (4 + 2), a product (1), b2's cross (3), the
+# check R^T R or b2 . e1 (3): 27 ops on unit vectors.
+FRAME_ORTHO_TOL = rounding_bound(27)
+# det R - 1 of such a frame: 3/2 of its orthogonality error plus a 3x3 LU determinant (9).
+FRAME_DET_TOL = 1.5 * FRAME_ORTHO_TOL + rounding_bound(9)
+
+
 def tangent_tol(omega_norm: float) -> float:
     """|omega . q| after the tangent projection omega - (omega . q) q: the dot (3), scale and
     subtract (2), q's own unit-norm error (9) and the check dot (3), all times |omega|."""

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import random_state
+from conftest import FRAME_DET_TOL, FRAME_ORTHO_TOL, random_state
 
 import offsetquad as oq
 from offsetquad import reference as ref
@@ -22,6 +22,7 @@ def flat_state(c, t=0.0):
 
 
 @pytest.mark.parametrize("offset", [R1, R2, (0.0, 0.0, 0.0)])
+@pytest.mark.rounding
 def test_flat_feedforward_matches_its_own_finite_differences(offset):
     """q_dot, q_ddot are the derivatives of q_d; with r = 0, Omega_d = vee(R_d^T R_d_dot)
     exactly; with an offset the low-angular-acceleration map is off by ~3e-2 (control.md §7)."""
@@ -43,7 +44,7 @@ def test_flat_feedforward_matches_its_own_finite_differences(offset):
         else:
             assert 1e-4 < np.linalg.norm(omega_fd - r0["Omega"]) < 0.1
         # Zero yaw: b1 is e1 projected perpendicular to b3, so b2 . e1 = 0.
-        assert abs(r0["R"][0, 1]) < 1e-14 and abs(np.linalg.det(r0["R"]) - 1) < 1e-14
+        assert abs(r0["R"][0, 1]) < FRAME_ORTHO_TOL and abs(np.linalg.det(r0["R"]) - 1) < FRAME_DET_TOL
 
 
 def test_rust_controllers_match_the_numpy_reference_at_random_states(rng):
@@ -120,6 +121,9 @@ def test_with_zero_offset_the_two_controllers_are_the_same_to_rounding(rng):
         fo, mo = co.compute(t, s)
         fz, mz = cz.compute(t, s)
         assert abs(fo - fz) < 1e-12 and np.max(np.abs(mo - mz)) < 1e-12
+    # 10 s from the paper's initial state pass its rounding-sensitive stretch (t ~ 2.3-2.5 s),
+    # so 1e-12 holds only because both runs do the same Rust arithmetic: with r = 0 C_O's extra
+    # terms are exact zeros (today the states are bit-identical, on every CPU alike).
     a = oq.simulate(p, oq.OffsetController(p, traj), duration=10.0)
     b = oq.simulate(p, oq.ZeroOffsetController(p, traj), duration=10.0)
     np.testing.assert_allclose(a.states, b.states, rtol=0, atol=1e-12)

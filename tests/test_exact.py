@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from conftest import rounding_bound
 
 import offsetquad as oq
 
@@ -17,6 +18,7 @@ def _vee(W):
 
 
 @pytest.mark.parametrize("offset", [R1, R2])
+@pytest.mark.rounding
 def test_exact_reference_is_dynamically_consistent(offset):
     """Omega_d and Omega_dot_d are the derivatives of R_d (the paper's map is off by 3e-2),
     and b3 is along F = G - m_Q d²/dt²(R_d r) at times between the Fourier samples."""
@@ -39,7 +41,9 @@ def test_exact_reference_is_dynamically_consistent(offset):
         b3 = R[2][:, 2]
         assert np.linalg.norm(np.cross(b3, F)) / np.linalg.norm(F) < 1e-6
         assert ref[2]["thrust"] == pytest.approx(F.dot(b3), rel=1e-6)
-        assert np.max(np.abs(ref[2]["x_quad"] - (ref[2]["x_load"] - p.cable_length * ref[2]["q"] - R[2] @ r))) < 1e-14
+        # Rust and NumPy each: R r (3-term dots, 3), L q (1), two subtractions (2), on |x_L| + L.
+        tol = rounding_bound(6, np.abs(ref[2]["x_load"]).max() + p.cable_length)
+        assert np.max(np.abs(ref[2]["x_quad"] - (ref[2]["x_load"] - p.cable_length * ref[2]["q"] - R[2] @ r))) < tol
 
 
 @pytest.mark.parametrize("offset", [R1, R2])

@@ -12,6 +12,7 @@ import time
 
 import numpy as np
 import pytest
+from conftest import rounding_bound
 
 import offsetquad as oq
 from offsetquad import reference as ref
@@ -181,6 +182,7 @@ def test_rust_slack_step_conserves_energy():
     assert abs(oq.slack_energy(p, xs) - e0) / abs(e0) < 1e-10
 
 
+@pytest.mark.rounding
 @pytest.mark.parametrize("e", [0.0, 0.25, 0.5, 1.0])
 def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
     """dE = -(1 - e^2) v_rel^2 / (2 (1/m_L + 1/m_Q + c^T J^-1 c)), c = r x q_b; linear
@@ -198,19 +200,35 @@ def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
         after, P = impl.impact(p, xs, restitution=e)
         drop = oq.slack_energy(p, xs) - oq.slack_energy(p, after)
         want = (1 - e * e) * v_rel ** 2 / (2 * m_inv)
-        assert drop == pytest.approx(want, abs=1e-13), f"drop {drop} vs closed form {want}"
-        assert P == pytest.approx((1 + e) * v_rel / m_inv, rel=1e-14)
+        # Sizes: the kinetic energy, the speeds |v_L| + |v_S|, the momenta m |v|, the moment arms.
+        x_L, v_L, x_Q, v_Q, _, Om0 = ref.unpack_slack(xs)
+        speed = np.linalg.norm(v_L) + np.linalg.norm(v_S)
+        mom = p.load_mass * np.linalg.norm(v_L) + p.quad_mass * np.linalg.norm(v_Q) + abs(P)
+        # The difference of two energies, each ~10 terms (squares 3, inertia 9, potential) of
+        # size E_kin + |E|, against the closed form.
+        kin = 0.5 * (p.load_mass * v_L @ v_L + p.quad_mass * v_Q @ v_Q + Om0 @ p.inertia @ Om0)
+        e_size = kin + abs(oq.slack_energy(p, xs))
+        assert drop == pytest.approx(want, abs=rounding_bound(20, e_size)), f"drop {drop} vs closed form {want}"
+        # v_rel: q (norm 4, division 1), v_S (R (Omega x r): 5), dot 3, relative to |v|/|v_rel|;
+        # m_inv: c (cross 2, R^T q 3) and the 3x3 solve (9): ~13 + 13 ops per side.
+        P_rel = rounding_bound(13, speed / abs(v_rel)) + rounding_bound(13)
+        assert P == pytest.approx((1 + e) * v_rel / m_inv, rel=P_rel)
         lin0, ang0, com = momenta(p, xs)
         lin1, ang1, _ = momenta(p, after)
-        assert np.max(np.abs(lin1 - lin0)) < 1e-14
+        # m v + (impulse P q)/m per velocity (3 ops), the two-term momentum sum (2): size m |v|.
+        assert np.max(np.abs(lin1 - lin0)) < rounding_bound(5, mom)
         # About the same (pre-impact) centre of mass: positions do not jump.
         x_L, v_L, x_Q, v_Q, R1, Om = ref.unpack_slack(after)
         ang1 = (p.quad_mass * np.cross(x_Q - com, v_Q) + p.load_mass * np.cross(x_L - com, v_L)
                 + R1 @ (p.inertia @ Om))
-        assert np.max(np.abs(ang1 - ang0)) < 1e-14, f"angular momentum change {ang1 - ang0}"
-        # The separating speed becomes -e v_rel.
+        # Besides the linear part (5): crosses with arms |x - com| (2), R J Omega (6) of size |J Omega|.
+        arm = max(np.linalg.norm(x_L - com), np.linalg.norm(x_Q - com))
+        ang_tol = rounding_bound(7, arm * mom) + rounding_bound(6, np.linalg.norm(p.inertia @ Om0) + abs(P) * np.linalg.norm(p.offset))
+        assert np.max(np.abs(ang1 - ang0)) < ang_tol, f"angular momentum change {ang1 - ang0}"
+        # The separating speed becomes -e v_rel: the update v + P q / m (3), v_S1 (5), the
+        # difference and dot (4), this test's q against the implementation's (2): 14 ops on |v|.
         _, v_S1 = suspension(p, after)
-        assert q @ (after[3:6] - v_S1) == pytest.approx(-e * v_rel, abs=1e-13)
+        assert q @ (after[3:6] - v_S1) == pytest.approx(-e * v_rel, abs=rounding_bound(14, speed))
 
 
 # ---------------------------------------------------------------------------------------

@@ -6,6 +6,7 @@ Every test states the physical law it checks; expected values are closed forms
 
 import numpy as np
 import pytest
+from conftest import ORTHO_TOL, rounding_bound, tangent_tol
 
 from offsetquad import reference as ref
 
@@ -160,6 +161,7 @@ def test_angular_momentum_about_a_point_shifts_by_the_moment_of_linear_momentum(
 # --- constraint and kinematics ---------------------------------------------------------
 
 @pytest.mark.parametrize("seed", range(5))
+@pytest.mark.rounding
 def test_flow_is_tangent_to_the_constraint_manifold(seed):
     """d/dt |q|^2 = 0, d/dt (omega.q) = 0, R^T R_dot skew, and the rod length is kept:
     q.q_ddot = -|q_dot|^2."""
@@ -170,7 +172,8 @@ def test_flow_is_tangent_to_the_constraint_manifold(seed):
     ds = ref.derivative(p, s, f, M)
     _, _, q, omega, R, _ = ref.unpack(s)
     q_dot, omega_dot, R_dot = ds[6:9], ds[9:12], ds[12:21].reshape(3, 3)
-    assert abs(2 * q @ q_dot) < 1e-14
+    # q . (omega x q): a cross (2 per entry) and a dot (3) on |omega| |q|; 2x exact.
+    assert abs(2 * q @ q_dot) < rounding_bound(5, 2 * np.linalg.norm(omega))
     assert abs(omega_dot @ q + omega @ q_dot) < 1e-12
     assert np.allclose(R.T @ R_dot + R_dot.T @ R, 0, atol=1e-13)
     q_ddot = np.cross(omega_dot, q) + np.cross(omega, q_dot)
@@ -237,14 +240,16 @@ def test_params_accepts_attributes_dict_principal_moments_and_matrix():
 
 # --- projection and slack mode ---------------------------------------------------------
 
+@pytest.mark.rounding
 def test_project_returns_a_point_on_the_manifold_and_fixes_points_on_it():
     rng = np.random.default_rng(6)
     s = random_state(rng)
     noisy = s + 1e-3 * rng.normal(size=24)
     x = ref.project(noisy)
     _, _, q, omega, R, _ = ref.unpack(x)
-    assert abs(q @ q - 1) < 1e-15 and abs(omega @ q) < 1e-15
-    assert np.allclose(R.T @ R, np.eye(3), rtol=0, atol=1e-14) and np.linalg.det(R) > 0
+    # One projection (conftest): q . q instead of |q| costs a dot (3) instead of a norm (4).
+    assert abs(q @ q - 1) < rounding_bound(8) and abs(omega @ q) < tangent_tol(np.linalg.norm(omega))
+    assert np.allclose(R.T @ R, np.eye(3), rtol=0, atol=ORTHO_TOL) and np.linalg.det(R) > 0
     assert np.allclose(ref.project(s), s, atol=1e-15)
 
 

@@ -7,6 +7,7 @@ trajectory and each other (C_O = C_Z when r = 0).
 
 import numpy as np
 import pytest
+from conftest import FRAME_ORTHO_TOL, rounding_bound
 
 from offsetquad import reference as ref
 
@@ -91,6 +92,7 @@ def test_zero_offset_flat_attitude_rates_are_exact_derivatives(t):
     assert np.linalg.norm(d["Omega_d"]) > 1.0   # not trivially zero
 
 
+@pytest.mark.rounding
 def test_offset_flat_map_is_the_low_angular_acceleration_approximation():
     """With r != 0, R_d solves b3 x F = 0 with (R_d r)'' ~ R_d hat(Omega_d)^2 r (eq. 17-18),
     R_d keeps yaw 0 (b2 . e1 = 0), and Omega_d is close to, but not exactly, the derivative
@@ -103,13 +105,15 @@ def test_offset_flat_map_is_the_low_angular_acceleration_approximation():
     t = 1.3
     d = flat(t)
     R_d, Om = d["R_d"], d["Omega_d"]
-    assert np.allclose(R_d.T @ R_d, np.eye(3), atol=1e-14) and np.linalg.det(R_d) > 0
-    assert abs(R_d[:, 1] @ E1) < 1e-14
+    assert np.allclose(R_d.T @ R_d, np.eye(3), rtol=0, atol=FRAME_ORTHO_TOL) and np.linalg.det(R_d) > 0
+    assert abs(R_d[:, 1] @ E1) < FRAME_ORTHO_TOL
     x_S_ddot = d["a_L"] - d["q_d_ddot"]               # L = 1
     F = M_Q * (x_S_ddot - R_d @ ref.hat(Om) @ ref.hat(Om) @ np.array(R1) + G * E3) \
         + M_L * (d["a_L"] + G * E3)
     assert np.linalg.norm(np.cross(F, R_d[:, 2])) < 1e-12 * np.linalg.norm(F)
-    assert d["thrust_d"] == pytest.approx(np.linalg.norm(F), rel=1e-14)
+    # F here and in flat_reference: ~6 ops each on terms of size |F| (the R hat hat r term is
+    # ~|Omega|^2 |r| << |F|), the norm 4: 16 ops relative to |F|.
+    assert d["thrust_d"] == pytest.approx(np.linalg.norm(F), rel=rounding_bound(16))
     true_rate = ref.vee(R_d.T @ central(lambda x: flat(x)["R_d"], t))
     gap = np.linalg.norm(true_rate - Om)
     assert 1e-4 < gap < 0.05 * np.linalg.norm(Om), gap
@@ -130,6 +134,7 @@ def test_zero_offset_flat_inputs_reproduce_the_reference_through_the_dynamics():
 
 # --- errors ----------------------------------------------------------------------------
 
+@pytest.mark.rounding
 def test_configuration_errors_closed_forms():
     """e_R = sin(phi) n for R = R_c exp(phi hat(n)); e_q = -q_c when q is perpendicular
     to q_c; e_Omega = Omega - R^T R_c Omega_c; all zero on the command."""
@@ -146,11 +151,13 @@ def test_configuration_errors_closed_forms():
     assert np.allclose(e["e_Omega"], np.array([0.1, 0.2, 0.3]) - R.T @ Omega_c)
     assert np.allclose(e["e_x"], 1) and np.allclose(e["e_v"], -1)
     on = ref.errors(s, np.ones(3), np.zeros(3), q, np.zeros(3), R, s[21:24])
-    assert all(np.allclose(v, 0, atol=1e-15) for v in on.values())
+    # R_c^T R vs R^T R_c (3-term dots each, 6) and R^T R_c Omega_c (3 more on |Omega| < 1).
+    assert all(np.allclose(v, 0, rtol=0, atol=rounding_bound(6)) for v in on.values())
 
 
 # --- controllers -----------------------------------------------------------------------
 
+@pytest.mark.rounding
 def test_offset_controller_at_hover_returns_the_equilibrium_inputs():
     """At rest under the hover point with R = I the controller asks for f = (m_Q+m_L) g
     and the moment m_L g (r x e3) that balances the cable (equations.md §2)."""
@@ -158,7 +165,8 @@ def test_offset_controller_at_hover_returns_the_equilibrium_inputs():
     c = ref.OffsetController(p, traj(0.0))
     f, M = c.compute(0.0, ref.pack(np.zeros(3), np.zeros(3), -E3, np.zeros(3), np.eye(3),
                                    np.zeros(3)))
-    assert f == pytest.approx((M_Q + M_L) * G, rel=1e-14)
+    # f = F . b3, F a sum of ~6 terms of size (m_Q + m_L) g, the dot 3: ~10 ops relative.
+    assert f == pytest.approx((M_Q + M_L) * G, rel=rounding_bound(10))
     assert np.allclose(M, M_L * G * np.cross(R1, E3), atol=1e-15)
     assert np.allclose(ref.derivative(p, ref.pack(np.zeros(3), np.zeros(3), -E3, np.zeros(3),
                                                   np.eye(3), np.zeros(3)), f, M), 0,

@@ -42,6 +42,8 @@ pub mod params;
 pub mod sim;
 pub mod state;
 pub mod trajectory;
+#[cfg(test)]
+mod test_support;
 
 #[cfg(feature = "python")]
 mod python;

@@ -92,6 +92,7 @@ mod tests {
     };
     use crate::math::{rot_x, rot_z};
     use crate::state::TautState;
+    use crate::test_support::rounding_bound;
 
     /// A slack state at full cable length, separating at about 1.5 m/s, with spin.
     fn at_guard(p: &Params) -> SlackState {
@@ -116,18 +117,31 @@ mod tests {
         let v_rel = separation_speed(&p, &xs);
         let q = cable_direction(&p, &xs).unwrap();
         let m_inv = effective_inverse_mass(&p, &xs.rot, &q);
+        // Sizes: the energy, the speeds, the momenta m |v| and the moment arms about the CoM.
+        let e_size = slack_energy(&p, &xs).abs() + 0.5 * (p.load_mass * xs.v_l.norm_squared() + p.quad_mass * xs.v_q.norm_squared());
+        let speed = xs.v_l.norm() + xs.v_q.norm() + xs.big_omega.norm() * p.offset.norm();
+        let o = slack_centre_of_mass(&p, &xs);
+        let arm = (xs.x_l - o).norm().max((xs.x_q - o).norm());
         for e in [0.0, 0.3, 1.0] {
             let (after, impulse) = impact(&p, &xs, e).unwrap();
+            let mom = p.load_mass * xs.v_l.norm() + p.quad_mass * xs.v_q.norm() + impulse.abs();
             let drop = slack_energy(&p, &xs) - slack_energy(&p, &after);
             let want = (1.0 - e * e) * v_rel * v_rel / (2.0 * m_inv);
-            assert!((drop - want).abs() < 1e-14, "e = {e}: energy drop {drop}, closed form {want}");
-            assert!((impulse - (1.0 + e) * v_rel / m_inv).abs() < 1e-15);
-            assert!((separation_speed(&p, &after) + e * v_rel).abs() < 1e-14, "v_rel after {}", separation_speed(&p, &after));
+            // Two energies of ~10 terms (squares 3, inertia 9, potential) of size e_size.
+            assert!((drop - want).abs() < rounding_bound(20.0, e_size, 4.0), "e = {e}: energy drop {drop}, closed form {want}");
+            // The same formula on the same operands as in impact, (1 + e), product, quotient: 3.
+            assert!((impulse - (1.0 + e) * v_rel / m_inv).abs() < rounding_bound(3.0, impulse.abs(), 4.0));
+            // v + P q / m (3), v_S (R (Omega x r): 5), difference and dot (4), twice: 24 on |v|.
+            let dv = (separation_speed(&p, &after) + e * v_rel).abs();
+            assert!(dv < rounding_bound(24.0, speed, 4.0), "v_rel after {}", separation_speed(&p, &after));
+            // m v + P q / m per velocity (3), the two-term sum (2): size m |v|.
             let dp = (slack_linear_momentum(&p, &after) - slack_linear_momentum(&p, &xs)).amax();
-            assert!(dp < 1e-15, "linear momentum change {dp:e}");
-            let o = slack_centre_of_mass(&p, &xs);
+            assert!(dp < rounding_bound(5.0, mom, 4.0), "linear momentum change {dp:e}");
+            // Besides the linear part (5): the arms' crosses (2); R J Omega (6) on |J Omega| + |P r|.
+            let spin = (p.inertia * xs.big_omega).norm() + impulse.abs() * p.offset.norm();
             let dl = (slack_angular_momentum(&p, &after, &o) - slack_angular_momentum(&p, &xs, &o)).amax();
-            assert!(dl < 1e-15, "angular momentum change about the CoM {dl:e}");
+            let dl_tol = rounding_bound(7.0, arm * mom, 4.0) + rounding_bound(6.0, spin, 4.0);
+            assert!(dl < dl_tol, "angular momentum change about the CoM {dl:e}");
         }
     }
 

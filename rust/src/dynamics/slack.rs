@@ -169,6 +169,7 @@ mod tests {
     use super::*;
     use crate::dynamics::taut::{angular_momentum, energy, linear_momentum};
     use crate::math::{rot_x, rot_z};
+    use crate::test_support::rounding_bound;
 
     fn swinging() -> TautState {
         let q = Vector3::new(0.3, -0.2, -0.9).normalize();
@@ -191,7 +192,9 @@ mod tests {
         let err = (back.to_array().iter().zip(s.to_array().iter())).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
         assert!(err < 1e-14, "max |to_taut(to_slack(s)) - s| = {err:e}, bound 1e-14");
         let xs = to_slack(&p, &s);
-        assert!((cable_vector(&p, &xs).norm() - p.cable_length).abs() < 1e-15);
+        // x_L - x_Q - R r (R r: 3, two differences 2) and the norm (4), on |x_L| + L.
+        let len_tol = rounding_bound(9.0, s.x_l.norm() + p.cable_length, 4.0);
+        assert!((cable_vector(&p, &xs).norm() - p.cable_length).abs() < len_tol);
         assert!(separation_speed(&p, &xs).abs() < 1e-14, "v_rel = {:e}", separation_speed(&p, &xs));
     }
 
@@ -201,7 +204,9 @@ mod tests {
         let s = swinging();
         let xs = to_slack(&p, &s);
         assert!((slack_energy(&p, &xs) - energy(&p, &s)).abs() < 1e-14);
-        assert!((slack_linear_momentum(&p, &xs) - linear_momentum(&p, &s)).amax() < 1e-15);
+        // v_Q = v_L - L (omega x q) - R (Omega x r) (cross 2, R 3, differences 2) and m v sums (2).
+        let mom = p.load_mass * s.v_l.norm() + p.quad_mass * (s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm());
+        assert!((slack_linear_momentum(&p, &xs) - linear_momentum(&p, &s)).amax() < rounding_bound(9.0, mom, 4.0));
         let o = Vector3::new(1.0, -2.0, 0.5);
         assert!((slack_angular_momentum(&p, &xs, &o) - angular_momentum(&p, &s, &o)).amax() < 1e-14);
     }
@@ -216,7 +221,8 @@ mod tests {
         }
         let rel = (slack_energy(&p, &xs) - e0).abs() / e0.abs();
         assert!(rel < 1e-11, "relative energy drift over 2 s = {rel:e}, bound 1e-11");
-        assert!(orthogonality_error(&xs.rot) < 1e-15);
+        // One final Newton-Schulz pass (x e: 3, subtraction 1) and the check R^T R (3); |R| = 1.
+        assert!(orthogonality_error(&xs.rot) < rounding_bound(7.0, 1.0, 4.0));
     }
 
     #[test]

@@ -134,7 +134,11 @@ def test_with_zero_offset_the_two_controllers_are_the_same_to_rounding(rng):
     (R2, (0.030, 0.004), (0.059, 0.003)),
 ])
 def test_paper_experiment_lands_on_the_numbers_of_control_md(offset, expect_o, expect_z):
-    """control.md §6, measured there with an independent NumPy implementation (RK4, 1 ms)."""
+    """control.md §6, measured there with an independent NumPy implementation (RK4, 1 ms).
+    Final errors (means over the last 5 s), not states, are compared: the trajectories separate
+    at rounding level near t = 2.3-2.5 s, but 1-ulp changes of x_L(0) move the final error by
+    < 1e-6 relative (C_O 0.0319551 +- 3e-8 m, r1), far inside the 5 % that covers control.md's
+    two printed digits (0.032 is +-1.6 %)."""
     p = oq.Params(offset=offset)
     traj = oq.Circle(3.0, 0.3)
     for cls, (mean, std) in ((oq.OffsetController, expect_o), (oq.ZeroOffsetController, expect_z)):

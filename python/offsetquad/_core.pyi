@@ -235,24 +235,39 @@ class Lissajous(Trajectory):
 
 @disjoint_base
 class Controller:
-    """Base class of the native controllers: `compute(t, state) -> (thrust, moment)`."""
+    """Base class of the native controllers: `compute(t, state, dt=None) -> (thrust, moment)`.
 
-    def compute(self, t: float, state: ArrayLike) -> Tuple[float, _F64]:
-        """The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`."""
-    def __call__(self, t: float, state: ArrayLike) -> Tuple[float, _F64]:
-        """Same as :meth:`compute`."""
+    Memory: a controller carries :attr:`memory` from one sample to the next (Step 4's W2c,
+    used by ``w2="previous"``, and the previous input, used by the hold compensation).
+    :meth:`compute` advances it, ``compute(..., advance=False)`` does not, :meth:`reset`
+    restores the initial memory. ``simulate`` resets the controller first and runs it in
+    place; ``simulate_many`` runs copies and leaves it unchanged.
+    """
+
+    def compute(self, t: float, state: ArrayLike, dt: Optional[float] = None,
+                advance: bool = True) -> Tuple[float, _F64]:
+        """The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
+        `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
+        as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
+        advancing the memory."""
+    def __call__(self, t: float, state: ArrayLike, dt: Optional[float] = None) -> Tuple[float, _F64]:
+        """Same as `compute(t, state, dt)`."""
+    @property
+    def memory(self) -> Dict[str, Any]:
+        """What the controller carries to its next sample: `{"W2c": (3,) or None, "input":
+        (thrust, moment (3,)) or None}` (rad/s² body; N, N m body). Read-only."""
     @property
     def errors(self) -> Dict[str, _F64]:
         """Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
         e_Omega against the commanded R_c, Omega_c, e_q against q_c). (3,) arrays: e_x m,
         e_v m/s, world; e_R, e_Omega body."""
     def reset(self) -> None:
-        """Forgets the controller's memory (the previous W2c and input)."""
+        """Restores the initial memory (no previous W2c, no previous input) and clears `errors`."""
     def reference(self, t: float) -> Dict[str, Any]:
         """The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
         Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body)."""
     def desired_position(self, t: float) -> Optional[_F64]:
-        """The desired load position at t (m, world)."""
+        """The desired load position at t (m, world); None for the attitude-only controllers."""
     @property
     def gains(self) -> Gains:
         """The gains."""
@@ -260,8 +275,13 @@ class Controller:
     def variant(self) -> str:
         """"paper" or "exact"."""
     @property
+    def w2(self) -> str:
+        """Step 1's W2 of C_O / C_Z: "previous" (the previous sample's W2c, control.md §3) or
+        "estimate" (the feedback-free estimate of §7 (2))."""
+    @property
     def hold_compensation(self) -> bool:
-        """Whether the zero-order-hold compensation of control.md §7 (3) is on."""
+        """Whether the zero-order-hold compensation of control.md §7 (3) is on (it acts when
+        `compute` is given `dt`, and in every simulation)."""
     @property
     def model(self) -> Params:
         """The controller's own model of the plant (its offset is zero for C_Z)."""
@@ -276,12 +296,14 @@ class OffsetController(Controller):
     ``p`` the plant, ``trajectory`` the desired load trajectory (native or Python),
     ``gains`` (default :class:`Gains`), ``variant`` ``"paper"`` or ``"exact"``,
     ``hold_compensation`` (None: the variant's default), ``model`` the controller's own
-    :class:`Params` (default ``p``).
+    :class:`Params` (default ``p``), ``w2`` Step 1's W2: ``"previous"`` (default of the paper
+    variant: the previous sample's W2c) or ``"estimate"`` (the feedback-free estimate of
+    control.md §7 (2); the only choice of the exact variant).
     """
 
     def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
                 variant: str = "paper", hold_compensation: Optional[bool] = None,
-                model: Optional[Params] = None) -> "OffsetController": ...
+                model: Optional[Params] = None, w2: Optional[str] = None) -> "OffsetController": ...
 
 @final
 class ZeroOffsetController(Controller):
@@ -292,7 +314,7 @@ class ZeroOffsetController(Controller):
 
     def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
                 hold_compensation: bool = False,
-                model: Optional[Params] = None) -> "ZeroOffsetController": ...
+                model: Optional[Params] = None, w2: str = "previous") -> "ZeroOffsetController": ...
 
 @final
 class LoadAttitudeController(Controller):
@@ -306,7 +328,7 @@ class LoadAttitudeController(Controller):
 
     def __new__(cls, p: Params, reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike]],
                 gains: Optional[Gains] = None,
-                model: Optional[Params] = None) -> "LoadAttitudeController": ...
+                model: Optional[Params] = None, hold_compensation: bool = False) -> "LoadAttitudeController": ...
 
 @final
 class QuadAttitudeController(Controller):
@@ -322,7 +344,7 @@ class QuadAttitudeController(Controller):
     def __new__(cls, p: Params,
                 reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike, float]],
                 gains: Optional[Gains] = None,
-                model: Optional[Params] = None) -> "QuadAttitudeController": ...
+                model: Optional[Params] = None, hold_compensation: bool = False) -> "QuadAttitudeController": ...
 
 def derivative(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike],
                moment: ArrayLike) -> _F64:
@@ -378,9 +400,10 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, float, int]]]:
+             thrust_limits: Optional[Tuple[float, float]] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
-    `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
+    `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
+    wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 
     ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m).
     Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
@@ -402,10 +425,12 @@ def simulate_many(params: Union[Params, Sequence[Params]],
 
 def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.float64],
                  thrust: Union[float, ArrayLike], moment: ArrayLike, dt: float,
-                 threads: Optional[int] = None) -> None:
+                 threads: Optional[int] = None, scratch: Optional[NDArray[np.float64]] = None) -> None:
     """Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
     RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
-    (None: every core) with the GIL released. Used by `offsetquad.Batch`.
+    (None: every core) with the GIL released. Used by `offsetquad.Batch`, which passes its
+    own `scratch` rows (same shape) so that no step allocates. Ctrl-C raises
+    KeyboardInterrupt with `states` unchanged.
 
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """

@@ -217,7 +217,8 @@ class EnvCore:
                 if active is not None and not active[i]:
                     continue
                 try:
-                    thrust[i], moment[i] = controllers[i].compute(float(times[i]), states[i])
+                    # held for one env step: the hold compensation acts as in oq.simulate
+                    thrust[i], moment[i] = controllers[i].compute(float(times[i]), states[i], dt=self.dt)
                 except (ValueError, ArithmeticError):      # a state the controller refuses
                     thrust[i], moment[i], failed[i] = self.f_hover, self.m_trim, True
             thrust = thrust + self.residual_scale[0] * a[:, 0]

@@ -1,0 +1,118 @@
+"""Ctrl-C reaches every long native loop: each case starts a computation that would run for
+minutes in a child process, sends it SIGINT, and checks that it stops with KeyboardInterrupt
+promptly and keeps what the API keeps (a partial result, or an unchanged batch).
+
+The class: every native loop whose length the user chooses. Found with
+``grep -n "detach\\|par_iter\\|for k in 0..=n" rust/src/python/*.rs rust/src/*.rs``: closed-loop
+runs (native and Python controllers, Python trajectories), simulate_many, the feed-forward
+table build, Batch.step and the batch derivative/step/tension functions.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+
+import pytest
+
+PRELUDE = """
+import sys, time, numpy as np, offsetquad as oq
+p = oq.Params.paper()
+c = oq.OffsetController(p, oq.Circle())
+def go():
+    print("go", flush=True)
+"""
+
+CASES = {
+    "simulate, native controller": """
+go()
+try:
+    oq.simulate(p, c, duration=2e4, record_every=1000)
+except oq.SimulationInterrupted as e:
+    assert isinstance(e, KeyboardInterrupt)
+    assert len(e.result.t) > 0 and e.result.t[-1] == e.time, (len(e.result.t), e.time)
+    print("caught", e.time)
+""",
+    "simulate, Python controller": """
+f0, m0 = p.hover_input()
+def ctrl(t, s):
+    return f0, m0
+go()
+try:
+    oq.simulate(p, ctrl, duration=2e4, initial_state=oq.hover_state(p), record_every=1000)
+except oq.SimulationInterrupted as e:
+    assert len(e.result.t) > 0
+    print("caught", e.time)
+""",
+    "simulate, Python trajectory": """
+circle = oq.Circle()
+cp = oq.OffsetController(p, lambda t: circle.derivatives(t))
+go()
+try:
+    oq.simulate(p, cp, duration=2e4, record_every=1000)
+except oq.SimulationInterrupted as e:
+    print("caught", e.time)
+""",
+    "simulate, feed-forward table build": """
+go()
+try:
+    oq.simulate(p, c, duration=3900.0, record_every=100000)
+except oq.SimulationInterrupted as e:
+    print("caught", e.time)
+""",
+    "simulate_many": """
+go()
+try:
+    oq.simulate_many(p, c, np.stack([oq.paper_initial_state()] * 4), duration=1e4, record_every=10000)
+except oq.SimulationInterrupted as e:
+    assert isinstance(e.result, oq.ManyResult) and e.result.diverged.all()
+    print("caught", e.time)
+""",
+    "Batch.step": """
+n = 2_000_000
+b = oq.Batch(p, np.stack([oq.hover_state(p)] * n))
+go()
+try:
+    for _ in range(1000):
+        b.step(5.0, np.zeros(3), 1e-3)
+except KeyboardInterrupt:
+    s = b.states
+    assert (s == s[0]).all(), "a partly stepped batch"
+    print("caught")
+""",
+    "step on a big batch": """
+s = np.stack([oq.hover_state(p)] * 2_000_000)
+go()
+try:
+    for _ in range(1000):
+        oq.step(p, s, 5.0, np.zeros(3), 1e-3)
+except KeyboardInterrupt:
+    print("caught")
+""",
+}
+
+
+@pytest.mark.parametrize("case", list(CASES))
+def test_ctrl_c_stops_the_loop_promptly_and_keeps_the_partial_result(case):
+    code = textwrap.dedent(PRELUDE) + textwrap.dedent(CASES[case])
+    child = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        assert child.stdout.readline().strip() == "go", child.stderr.read()
+        time.sleep(0.5)                                   # well inside the computation
+        sent = time.monotonic()
+        child.send_signal(signal.SIGINT)
+        out, err = child.communicate(timeout=30)
+        latency = time.monotonic() - sent
+    finally:
+        if child.poll() is None:
+            child.kill()
+    assert child.returncode == 0 and "caught" in out, f"{case}: rc {child.returncode}\n{out}\n{err}"
+    # Promised: within ~0.1 s (signals polled every 20 ms, loops poll every 4096 steps).
+    # 2 s leaves room for a loaded CI machine and the child's exit, and is still far below
+    # the minutes the computation would otherwise take.
+    assert latency < 2.0, f"{case}: {latency:.2f} s from SIGINT to exit"

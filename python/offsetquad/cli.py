@@ -57,6 +57,9 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     if hybrid:
         print(f"hybrid cable (C_O, r1): final error {hybrid['final_error_m']:.3g} m, "
               f"{hybrid['slack_events']} slack / {hybrid['taut_events']} taut events")
+    from .reproduce import chatter_markdown
+    print("paper variant, Step 1's W2 from the previous sample or the estimate:")
+    print(chatter_markdown(out["rows"]), end="")
     for what, why in out["unavailable"].items():
         print(f"not run ({what}): {why}")
     print(f"{len(out['rows'])} runs, {len(out['paths'])} files in {args.out} "

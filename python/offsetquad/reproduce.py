@@ -29,12 +29,14 @@ import offsetquad as oq
 
 from .files import atomic_write, check_out_dir, save_figure
 
-__all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC"]
+__all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC", "chatter_rows",
+           "chatter_markdown"]
 
 OFFSETS = {"r1": (0.05, 0.05, -0.05),   # Table II
            "r2": (0.0, 0.0, -0.05)}     # Remark 7
 
 C_O, C_Z, C_EXACT = "C_O", "C_Z", "C_O exact"
+C_O_EST = "C_O w2=estimate"     # Step 1's W2 from the feedback-free estimate (control.md §3)
 C_O_C1, C_Z_C1 = "C_O (gains C1)", "C_Z (gains C1)"
 
 # The paper's numbers (Section V text, Remark 7): key (offset, f [Hz], controller) ->
@@ -109,6 +111,8 @@ def _controller_factory(name: str) -> Callable[[Any, Any], Any]:
         return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains())
     if name == C_Z:
         return lambda p, traj: oq.ZeroOffsetController(p, traj, gains=oq.Gains())
+    if name == C_O_EST:
+        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains(), w2="estimate")
     if name == C_EXACT:
         return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains.exact(),
                                                    variant="exact")
@@ -190,6 +194,10 @@ def _run(job: _Job, plans_params: Dict[str, Any]) -> None:
         t = np.asarray(res.t)
         row["slack_time_s"] = (float(np.sum(np.asarray(mode) == 1) * (t[1] - t[0]))
                                if mode is not None and len(t) > 1 else 0.0)
+        st = res.thrust_stats
+        row.update(alternations=st["alternations"], first_alternation_s=st["first_alternation"],
+                   thrust_cmd_min_N=st["min"], thrust_cmd_max_N=st["max"],
+                   negative_thrust_fraction=st["negative"] / max(st["samples"], 1))
         if job.keep:
             job.result = res
     key = (job.offset, round(job.freq, 6), job.controller)
@@ -243,7 +251,7 @@ class _Progress:
 # ---------------------------------------------------------------------------------------
 
 def _jobs(plan: Plan, exact: bool, hybrid: bool, c1: bool) -> List[_Job]:
-    controllers = [C_O, C_Z] + ([C_EXACT] if exact else [])
+    controllers = [C_O, C_O_EST, C_Z] + ([C_EXACT] if exact else [])
     jobs = []
     for offset in OFFSETS:
         for f in plan.freqs:
@@ -467,7 +475,45 @@ CSV_COLUMNS = ["experiment", "offset", "f_hz", "controller", "cable", "dt_s", "d
                "final_error_m", "final_error_std_m", "paper_m", "paper_text", "spec_m",
                "spec_std_m", "min_tension_N", "min_tension_after_10s_N",
                "thrust_min_after_10s_N", "thrust_max_after_10s_N", "slack_events",
-               "taut_events", "slack_time_s", "diverged", "note", "wall_s"]
+               "taut_events", "slack_time_s", "alternations", "first_alternation_s",
+               "thrust_cmd_min_N", "thrust_cmd_max_N", "negative_thrust_fraction", "diverged",
+               "note", "wall_s"]
+
+
+def chatter_rows(plan: Plan = None) -> List[Dict[str, Any]]:
+    """Runs only the paper variant with both choices of Step 1's W2 (``"previous"``, the
+    paper's, and ``"estimate"``) on the Fig. 5 sweep (both offsets, every frequency of
+    ``plan``, default :data:`FULL`) and returns their rows (the columns of table.csv)."""
+    plan = FULL if plan is None else plan
+    params = {name: oq.Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
+    jobs = [_Job("sweep", o, f, c, plan.dt, plan.duration)
+            for o in OFFSETS for f in plan.freqs for c in (C_O, C_O_EST)]
+    for job in jobs:
+        _run(job, params)
+    return [j.row for j in jobs]
+
+
+def chatter_markdown(rows) -> str:
+    """The table "paper variant: Step 1's W2 from the previous sample or from the estimate"
+    from reproduce's rows (``chatter_rows()`` or ``reproduce(...)["rows"]``), as Markdown."""
+    by = {(r["offset"], r["f_hz"], r["controller"]): r for r in rows if r["experiment"] == "sweep"}
+    lines = ["| offset | f [Hz] | W2 | final error [m] | alternations (first at) | "
+             "commanded thrust [N] | negative thrust | min tension [N] |",
+             "|---|---|---|---|---|---|---|---|"]
+    for (o, f, c), r in sorted(by.items(), key=lambda kv: (kv[0][0], kv[0][1], kv[0][2] != C_O)):
+        if c not in (C_O, C_O_EST):
+            continue
+        if r["diverged"]:
+            lines.append(f"| {o} | {f:g} | {'previous' if c == C_O else 'estimate'} | {r['note']} |||||")
+            continue
+        first = r["first_alternation_s"]
+        alt = f"{r['alternations']}" + (f" ({first:.3g} s)" if first is not None else "")
+        lines.append(
+            f"| {o} | {f:g} | {'previous' if c == C_O else 'estimate'} | "
+            f"{_num(r['final_error_m'], r['final_error_std_m'])} | {alt} | "
+            f"{r['thrust_cmd_min_N']:.3g} … {r['thrust_cmd_max_N']:.3g} | "
+            f"{r['negative_thrust_fraction']:.2%} | {r['min_tension_N']:.3g} |")
+    return "\n".join(lines) + "\n"
 
 
 def _write_csv(path, rows) -> str:
@@ -527,6 +573,12 @@ def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
     for i, f in enumerate(plan.freqs):
         cells = [_num(sweep[o][c]["mean"][i], sweep[o][c]["std"][i]) for o, c in cols]
         lines.append(f"| {f:g} | " + " | ".join(cells) + " |")
+    lines += ["", "## The paper variant's chatter: Step 1's W2 from the previous sample or the "
+              "estimate", "",
+              "Alternations: samples where two consecutive changes of the commanded thrust have "
+              "opposite signs and both exceed 5 % of the hover thrust (control.md §3). Commanded "
+              "thrust before any limit; tension of the rigid cable.", "",
+              chatter_markdown(rows)]
     if dt_conv:
         lines += ["", f"## Exact variant: residual against dt (f = {plan.f_main:g} Hz)", "",
                   "Expected O(dt²): each halving of dt divides the final error by 4.", "",

@@ -177,6 +177,19 @@ def test_cli_simulate_writes_result_scenario_and_plots(tmp_path, capsys):
     assert "final error" in capsys.readouterr().out
 
 
+def test_cli_simulate_prints_the_runs_warnings(tmp_path, capsys):
+    """The paper's run chatters from 2.5 s and commands negative thrust at once: both show."""
+    rc = cli_scenario.main(["simulate", EXAMPLE, "--duration", "3", "--out", str(tmp_path), "--quiet",
+                            "--no-plots"])
+    out = capsys.readouterr().out
+    assert rc == 0
+    warnings = Scenario.from_toml(EXAMPLE).run(duration=3.0).warnings
+    assert warnings, "the paper run has warnings"
+    for w in warnings:
+        assert f"warning: {w}" in out
+    assert "alternated" in out and "negative" in out
+
+
 def test_cli_simulate_reports_bad_files_with_the_line(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "x"\n[trajectory]\nradius = "three"\n')

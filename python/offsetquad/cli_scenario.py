@@ -179,6 +179,8 @@ def run_simulate(args: argparse.Namespace) -> int:
           f"{time.perf_counter() - t0:.1f} s")
     for what, path in files.items():
         print(f"  {what}: {path}")
+    for warning in res.warnings:
+        print(f"  warning: {warning}")
     return status
 
 

@@ -458,7 +458,7 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
 
 // ---------------------------------------------------------------- controllers
 
-/// Base class of the native controllers: `compute(t, state) -> (thrust, moment)`.
+/// Base class of the native controllers: `compute(t, state, dt=None) -> (thrust, moment)`; see `memory`, `reset`.
 #[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
 pub struct PyController {
     pub inner: AnyController,

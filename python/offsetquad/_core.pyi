@@ -38,7 +38,7 @@ __all__ = [
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
-    "simulate", "simulate_many", "step_inplace",
+    "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
 ]
 
 #: Length of the flat state, 24.
@@ -409,6 +409,16 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
 
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """
+
+def as_real(name: str, x: float) -> float:
+    """The conversion layer's check of a real number, for the Python layer: ``x`` as a float.
+    ``TypeError`` naming ``name`` for bool (also ``np.bool_``), complex, str, None and arrays
+    with dimensions; ``ValueError`` for an int too large for a float64."""
+
+def as_int(name: str, x: int, lo: int = -9223372036854775808, hi: int = 9223372036854775807) -> int:
+    """The conversion layer's check of an integer in ``[lo, hi]`` (default the int64 range),
+    for the Python layer. ``TypeError`` naming ``name`` for anything but an int or a NumPy
+    integer (bool and float refused); ``ValueError`` when out of the range."""
 
 
 # ---------------------------------------------------------------- slack cable and hybrid model

@@ -68,12 +68,9 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     """
     if cable not in ("taut", "hybrid"):
         raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
-    if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
-        raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
-    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)):
-        raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
-    raw = _core.simulate_many(params, controllers, initial_states, float(duration), float(dt),
-                              int(record_every), float(envelope), threads, cable, float(restitution))
+    # Numbers go to the native conversion layer unconverted (no silent casts).
+    raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
+                              record_every, envelope, threads, cable, restitution)
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     return ManyResult(**raw)
 
@@ -97,8 +94,8 @@ class Batch:
         plist = params if isinstance(params, _core.Params) else list(params)
         if not isinstance(plist, _core.Params) and len(plist) not in (1, n):
             raise ValueError(f"params must be one Params or a list of {n}, got {len(plist)}")
-        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, (int, np.integer)) or threads < 1):
-            raise ValueError(f"threads must be None or an integer >= 1, got {threads!r}")
+        if threads is not None:
+            threads = _core.as_int("threads", threads, 1, 4096)
         # Checks every state (finite, on the manifold) once, up front.
         _core.derivative(plist if isinstance(plist, _core.Params) else plist[0], states, 0.0, np.zeros(3))
         self._params = plist
@@ -122,7 +119,7 @@ class Batch:
 
     def step(self, thrust, moment, dt: float) -> np.ndarray:
         """Advances every system by ``dt`` (s) with the inputs held; returns :attr:`states`."""
-        _core.step_inplace(self._params, self._states, thrust, moment, float(dt), self._threads)
+        _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads)
         return self._view
 
     def derivative(self, thrust, moment) -> np.ndarray:

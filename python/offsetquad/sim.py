@@ -121,16 +121,6 @@ class SimResult:
         }
 
 
-def _limits(thrust_limits) -> Optional[Tuple[float, float]]:
-    if thrust_limits is None:
-        return None
-    try:
-        lo, hi = (float(v) for v in thrust_limits)
-    except (TypeError, ValueError):
-        raise TypeError(f"thrust_limits must be None or (min, max) in N, got {thrust_limits!r}") from None
-    return lo, hi
-
-
 def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
     """Mean and standard deviation of ``load_error`` over ``t >= t[-1] - window``."""
     if len(t) == 0:
@@ -173,11 +163,10 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
         raise ValueError("initial_mode='slack' needs cable='hybrid'")
     if initial_state is None:
         initial_state = _core.paper_initial_state()
-    if isinstance(record_every, bool) or not isinstance(record_every, (int, np.integer)):
-        raise TypeError(f"record_every must be an integer >= 1, got {record_every!r}")
-    raw, failure = _core.simulate(p, controller, float(duration), float(dt), initial_state,
-                                  int(record_every), float(envelope), cable, initial_mode,
-                                  float(restitution), _limits(thrust_limits))
+    # The numbers go to the native conversion layer unconverted: it refuses bool, complex
+    # and str values (no silent casts) and names the argument.
+    raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
+                                  envelope, cable, initial_mode, restitution, thrust_limits)
     result = SimResult._from_raw(raw, params=p)
     if failure is not None:
         message, time, step = failure

@@ -29,6 +29,17 @@ pub enum Error {
         /// What went wrong.
         reason: String,
     },
+    /// A buffer that the arguments ask for is over [`crate::alloc::MAX_BUFFER_BYTES`] or
+    /// was refused by the allocator (Python: `MemoryError`).
+    #[error("{field} needs {bytes} bytes ({detail})")]
+    TooBig {
+        /// The argument whose size asked for the buffer (`state`, `duration/(dt*record_every)`).
+        field: String,
+        /// The size of the buffer, bytes.
+        bytes: u128,
+        /// Why it was refused (over the limit, or the allocation failed).
+        detail: String,
+    },
 }
 
 /// Shorthand for `std::result::Result<T, offsetquad::Error>`.

@@ -28,6 +28,7 @@
 //!
 //! Nothing on the stepping path allocates; everything is `f64`.
 
+pub mod alloc;
 pub mod batch;
 pub mod control;
 pub mod dynamics;

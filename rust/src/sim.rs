@@ -70,29 +70,30 @@ impl SimOptions {
             return Err(Error::invalid("duration/dt", n, "at most 1e9 steps"));
         }
         let samples = (n / self.record_every as f64).floor() + 2.0;
-        if samples > MAX_SAMPLES as f64 {
-            return Err(Error::invalid(
-                "duration/(dt*record_every)",
-                samples,
-                format!(
-                    "at most {MAX_SAMPLES:e} recorded samples (~{} GB); raise record_every",
-                    MAX_SAMPLES * BYTES_PER_SAMPLE / 1_000_000_000
-                ),
-            ));
-        }
+        check_samples("duration/(dt*record_every)", samples)?;
         Ok(n as usize)
     }
 }
 
-/// Most samples one run may record (each takes [`BYTES_PER_SAMPLE`]): a request beyond it
-/// is refused up front instead of exhausting memory halfway through.
-pub const MAX_SAMPLES: usize = 100_000_000;
+/// Most samples one run (or one `simulate_many` call, all runs together) may record: the
+/// record then takes at most [`crate::alloc::MAX_BUFFER_BYTES`] (4 GiB, ~1.6e7 samples). A
+/// request beyond it is refused up front (`Error::TooBig`) instead of exhausting memory.
+pub const MAX_SAMPLES: usize = crate::alloc::MAX_BUFFER_BYTES / BYTES_PER_SAMPLE;
 
 /// Memory of one recorded sample: 24 + 1 + 3 + 1 + 3 + 1 f64s and the mode byte.
 pub const BYTES_PER_SAMPLE: usize = 33 * 8 + 1;
 
-/// Samples reserved up front; longer records grow as they fill.
-const RESERVE_SAMPLES: usize = 1 << 20;
+/// Refuses a record of more than [`MAX_SAMPLES`] samples; the error names `field`.
+fn check_samples(field: &str, samples: f64) -> Result<()> {
+    if samples > MAX_SAMPLES as f64 {
+        return Err(Error::TooBig {
+            field: field.to_string(),
+            bytes: (samples * BYTES_PER_SAMPLE as f64) as u128,
+            detail: format!("{samples:e} recorded samples, over the limit of {MAX_SAMPLES} (4 GiB); raise record_every"),
+        });
+    }
+    Ok(())
+}
 
 /// What a run recorded, one row per recorded sample (flat row-major buffers).
 #[derive(Debug, Clone, Default, PartialEq)]
@@ -122,20 +123,23 @@ pub struct SimRecord {
 }
 
 impl SimRecord {
-    fn with_capacity(n: usize) -> Self {
-        SimRecord {
-            t: Vec::with_capacity(n),
-            states: Vec::with_capacity(n * STATE_DIM),
-            mode: Vec::with_capacity(n),
+    /// Room for exactly `n` samples, reserved fallibly (the record then never grows).
+    fn with_capacity(n: usize) -> Result<Self> {
+        use crate::alloc::try_with_capacity as buf;
+        let f = "duration/(dt*record_every)";
+        Ok(SimRecord {
+            t: buf(f, n)?,
+            states: buf(f, n * STATE_DIM)?,
+            mode: buf(f, n)?,
             events: Vec::new(),
             saturated_steps: 0,
             first_saturation: None,
-            thrust: Vec::with_capacity(n),
-            moment: Vec::with_capacity(3 * n),
-            tension: Vec::with_capacity(n),
-            desired: Vec::with_capacity(3 * n),
-            load_error: Vec::with_capacity(n),
-        }
+            thrust: buf(f, n)?,
+            moment: buf(f, 3 * n)?,
+            tension: buf(f, n)?,
+            desired: buf(f, 3 * n)?,
+            load_error: buf(f, n)?,
+        })
     }
 
     /// Number of recorded samples.
@@ -219,7 +223,9 @@ pub fn simulate_from(
     };
     let check = match (x0, &opts.cable) {
         (HybridState::Taut(s), _) => s.check_manifold(crate::state::MANIFOLD_TOL),
-        (HybridState::Slack(s), Cable::Hybrid(_)) => crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL),
+        (HybridState::Slack(s), Cable::Hybrid(_)) => {
+            crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL).and_then(|_| crate::dynamics::slack::check_cable_reach(p, s))
+        }
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
     if let Err(e) = check {
@@ -227,7 +233,10 @@ pub fn simulate_from(
     }
     ctrl.set_hold(Some(opts.dt));
     ctrl.prepare(0.0, opts.dt, n);
-    let mut rec = SimRecord::with_capacity((n / opts.record_every + 2).min(RESERVE_SAMPLES));
+    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2) {
+        Ok(r) => r,
+        Err(e) => return Err(fail(e, SimRecord::default())),
+    };
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
@@ -306,13 +315,7 @@ pub fn simulate_many<C: Controller + Send>(
         }
     }
     let samples = (opts.steps()? / opts.record_every + 2) as f64 * n as f64;
-    if samples > MAX_SAMPLES as f64 {
-        return Err(Error::invalid(
-            "runs*duration/(dt*record_every)",
-            samples,
-            format!("at most {MAX_SAMPLES:e} recorded samples in all; raise record_every or split the batch"),
-        ));
-    }
+    check_samples("runs*duration/(dt*record_every)", samples)?;
     crate::batch::with_threads(threads, || {
         ctrls
             .par_iter_mut()

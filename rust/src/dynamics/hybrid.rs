@@ -265,7 +265,8 @@ impl HybridOptions {
 /// `dt = 0` only applies the guards at `t` (a new input that makes the tension negative
 /// makes the cable slack; a cable at full length that separates snaps taut).
 /// The state is checked: finite, and on the manifold to [`crate::MANIFOLD_TOL`] (taut:
-/// `|q| = 1`, `ω ⊥ q`, `R ∈ SO(3)`; slack: `R ∈ SO(3)`).
+/// `|q| = 1`, `ω ⊥ q`, `R ∈ SO(3)`; slack: `R ∈ SO(3)` and the load within the cable's
+/// reach, [`super::slack::check_cable_reach`]).
 ///
 /// # Errors
 /// Invalid options, a non-finite or negative `dt`, a non-finite input, a state that is
@@ -308,7 +309,10 @@ pub fn advance(
     check_finite("t", &[t])?;
     match x {
         HybridState::Taut(s) => s.check_manifold(crate::state::MANIFOLD_TOL)?,
-        HybridState::Slack(s) => super::slack::check_slack(s, crate::state::MANIFOLD_TOL)?,
+        HybridState::Slack(s) => {
+            super::slack::check_slack(s, crate::state::MANIFOLD_TOL)?;
+            super::slack::check_cable_reach(p, s)?
+        }
     }
     let y = advance_unchecked(p, x, thrust, moment, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {

@@ -137,6 +137,26 @@ pub fn check_slack(s: &SlackState, tol: f64) -> Result<()> {
     Ok(())
 }
 
+/// How far beyond its length `L` a slack cable may be given, relative to `L`: a hybrid run
+/// or step refuses a slack state with `|x_L − x_S| > (1 + REACH_TOL) L` (the snap taut
+/// would move the quadrotor by the excess). The integrator itself leaves at most one
+/// step's travel beyond `L`, and only after the per-step event cap (1e-4 L measured).
+pub const REACH_TOL: f64 = 1e-3;
+
+/// Checks that the cable of the slack state `s` is not stretched beyond `L` (see
+/// [`REACH_TOL`]): the load within reach of the suspension point.
+pub fn check_cable_reach(p: &Params, s: &SlackState) -> Result<()> {
+    let d = cable_vector(p, s).norm();
+    if d > (1.0 + REACH_TOL) * p.cable_length {
+        return Err(Error::invalid(
+            "|x_L - x_S| (slack state)",
+            format!("{d} m"),
+            format!("at most the cable length L = {} m (to {REACH_TOL:e} L): the load must be within the cable's reach", p.cable_length),
+        ));
+    }
+    Ok(())
+}
+
 /// Total mechanical energy of a slack state (J):
 /// `½ m_Q |v_Q|² + ½ Ωᵀ J Ω + ½ m_L |v_L|² + g (m_Q z_Q + m_L z_L)`, the same expression
 /// as the taut [`energy`](super::taut::energy), so the two agree through [`to_slack`].

@@ -53,10 +53,8 @@ impl PyGains {
         let diag = |o: Option<&Bound<'_, PyAny>>, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
             match o {
                 None => Ok(dv),
-                Some(x) => match x.extract::<f64>() {
-                    Ok(s) => Ok(Vector3::repeat(s)),
-                    Err(_) => Ok(Vector3::from(vec3(x, name)?)),
-                },
+                Some(x) if super::convert::is_array_like(x) => Ok(Vector3::from(vec3(x, name)?)),
+                Some(x) => Ok(Vector3::repeat(float(x, name)?)),
             }
         };
         let g = Gains {
@@ -176,8 +174,9 @@ pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
     }
 }
 
-/// Refuses a non-finite time `t` (s).
-fn finite_time(t: f64) -> PyResult<f64> {
+/// Reads a time `t` (s): a real number (the conversion layer), finite.
+fn finite_time(t: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let t = float(t, "t")?;
     if t.is_finite() {
         Ok(t)
     } else {
@@ -205,8 +204,9 @@ pub struct PyTrajectory {
 #[pymethods]
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
-    fn derivatives<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let d = self.inner.derivatives(finite_time(t)?);
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let t = finite_time(t)?;
+        let d = self.inner.derivatives(t);
         finite_trajectory(t, &d)?;
         let rows: Vec<Vec<f64>> = d.iter().map(|v| v.iter().copied().collect()).collect();
         Ok(PyArray2::from_vec2(py, &rows)?)
@@ -214,15 +214,17 @@ impl PyTrajectory {
 
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
     fn position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        if let Ok(t) = t.extract::<f64>() {
-            let d = self.inner.derivatives(finite_time(t)?);
+        if !super::convert::is_array_like(t) {
+            let t = finite_time(t)?;
+            let d = self.inner.derivatives(t);
             finite_trajectory(t, &d[..1])?;
             return Ok(v3py(py, &d[0]).into_any());
         }
         let ts = array(t, "t")?;
-        crate::error::check_finite("t", &ts.data())?;
-        let mut out = Vec::with_capacity(3 * ts.data().len());
-        for &ti in ts.data().iter() {
+        let ts = ts.data();
+        crate::error::check_finite("t", &ts)?;
+        let mut out = crate::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
+        for &ti in ts.iter() {
             let d = self.inner.derivatives(ti);
             finite_trajectory(ti, &d[..1])?;
             out.extend_from_slice(d[0].as_slice());
@@ -238,7 +240,7 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 }
@@ -361,7 +363,13 @@ pub struct PyFourier {
 impl PyFourier {
     #[new]
     #[pyo3(signature = (period, mean, cos, sin))]
-    fn new(period: f64, mean: &Bound<'_, PyAny>, cos: &Bound<'_, PyAny>, sin: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        period: &Bound<'_, PyAny>,
+        mean: &Bound<'_, PyAny>,
+        cos: &Bound<'_, PyAny>,
+        sin: &Bound<'_, PyAny>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let period = float(period, "period")?;
         let rows = |obj: &Bound<'_, PyAny>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
             let a = array(obj, name)?;
             match a.shape.as_slice() {
@@ -416,7 +424,7 @@ impl Trajectory for PyCallbackTrajectory {
             let o = self.obj.bind(py);
             let v = o.getattr("period").ok()?;
             let v = if v.is_callable() { v.call0().ok()? } else { v };
-            v.extract::<f64>().ok().filter(|p| p.is_finite() && *p > 0.0)
+            float(&v, "trajectory.period").ok().filter(|p| p.is_finite() && *p > 0.0)
         })
     }
 
@@ -568,10 +576,13 @@ pub(crate) fn read_taut_state(s: &Bound<'_, PyAny>) -> PyResult<TautState> {
 #[pymethods]
 impl PyController {
     /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
-    fn compute<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
-        if !t.is_finite() {
-            return Err(Error::invalid("t", t, "finite (s)").into());
-        }
+    fn compute<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        state: &Bound<'py, PyAny>,
+    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+        let t = finite_time(t)?;
         let s = read_taut_state(state)?;
         let out = self.inner.compute(t, &s);
         if let Some(e) = self.take_callback_error() {
@@ -595,7 +606,7 @@ impl PyController {
 
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
-    fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
+    fn reference<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
         let r = self.inner.geometric()?.reference(finite_time(t)?);
         if let Some(e) = self.take_callback_error() {
             return Err(e);
@@ -637,11 +648,16 @@ impl PyController {
     }
 
     /// The desired load position at t (m, world).
-    fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    fn desired_position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         Ok(self.inner.desired_load_position(finite_time(t)?).map(|v| v3py(py, &v)))
     }
 
-    fn __call__<'py>(&mut self, py: Python<'py>, t: f64, state: &Bound<'py, PyAny>) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    fn __call__<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        state: &Bound<'py, PyAny>,
+    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
         self.compute(py, t, state)
     }
 }

@@ -1,14 +1,19 @@
-//! Conversion of Python arguments: array-likes to flat `f64` buffers, checked once.
+//! The one conversion layer of Python arguments, used by every entry point: array-likes to
+//! flat `f64` buffers, real numbers, integers in a range, thread counts. No silent casts:
+//! bool, complex, str and object values are a `TypeError`; out-of-range values a
+//! `ValueError`; too-big buffers a `MemoryError`. Every message names the argument.
 
 use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
+use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
 use std::borrow::Cow;
 
 /// A float64 array argument and its shape. [`Arr::data`] borrows the entries when the
-/// array is C-contiguous float64 (zero-copy) and copies them in row-major order otherwise.
-/// Small float64 arrays (a single state, a moment) are copied at once, which is cheaper
-/// than NumPy's borrow tracking.
+/// array is C-contiguous float64 (zero-copy); other arrays are copied in row-major order
+/// once, when read (the copy checked against [`crate::alloc::MAX_BUFFER_BYTES`]). Small
+/// float64 arrays (a single state, a moment) are copied at once, which is cheaper than
+/// NumPy's borrow tracking.
 pub struct Arr<'py> {
     inner: ArrInner<'py>,
     pub shape: Vec<usize>,
@@ -16,7 +21,7 @@ pub struct Arr<'py> {
 
 enum ArrInner<'py> {
     Borrowed(PyArrayLikeDyn<'py, f64, AllowTypeChange>),
-    Small(Vec<f64>),
+    Owned(Vec<f64>),
 }
 
 /// Arrays up to this many entries take the copying fast path.
@@ -26,19 +31,30 @@ impl Arr<'_> {
     /// The entries, row-major.
     pub fn data(&self) -> Cow<'_, [f64]> {
         match &self.inner {
-            ArrInner::Small(v) => Cow::Borrowed(v),
-            // `as_slice` also accepts Fortran-ordered arrays (in memory order), so borrow
-            // only C-contiguous ones and copy the rest in logical row-major order.
-            ArrInner::Borrowed(a) => match a.as_slice() {
-                Ok(s) if a.is_c_contiguous() => Cow::Borrowed(s),
-                _ => Cow::Owned(a.as_array().iter().copied().collect()),
-            },
+            ArrInner::Owned(v) => Cow::Borrowed(v),
+            ArrInner::Borrowed(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
         }
     }
 }
 
-fn type_name(obj: &Bound<'_, PyAny>) -> String {
+pub(crate) fn type_name(obj: &Bound<'_, PyAny>) -> String {
     obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
+}
+
+/// The NumPy dtype kind (`b'f'`, `b'b'`, `b'c'`, ...) and name of a NumPy array or scalar.
+fn numpy_kind(obj: &Bound<'_, PyAny>) -> Option<(u8, String)> {
+    if let Ok(a) = obj.cast::<PyUntypedArray>() {
+        let d = a.dtype();
+        let name = d.getattr("name").and_then(|n| n.extract::<String>()).unwrap_or_default();
+        return Some((d.kind(), name));
+    }
+    let np = obj.py().import("numpy").ok()?;
+    if !obj.is_instance(&np.getattr("generic").ok()?).ok()? {
+        return None;
+    }
+    let d = obj.getattr("dtype").ok()?;
+    let kind: String = d.getattr("kind").ok()?.extract().ok()?;
+    Some((kind.bytes().next().unwrap_or(b'?'), d.getattr("name").and_then(|s| s.extract()).unwrap_or_default()))
 }
 
 /// Refuses arrays whose dtype is not a real number (bool, complex, str, bytes, object,
@@ -54,6 +70,7 @@ fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
                     Ok(a) => a,
                     Err(_) => return Ok(()),
                 },
+                Err(e) if e.is_instance_of::<PyMemoryError>(obj.py()) => return Err(PyMemoryError::new_err(format!("{name}: {e}"))),
                 Err(_) => return Err(PyTypeError::new_err(format!("{name} must be an array of real numbers, got {}", type_name(obj)))),
             }
         }
@@ -65,35 +82,56 @@ fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
             arr.dtype().str().map(|s| s.to_string()).unwrap_or_else(|_| (kind as char).to_string())
         )));
     }
+    // A cast to float64 allocates a new buffer: check its size first.
+    if kind != b'f' || arr.dtype().itemsize() != 8 {
+        crate::alloc::check_buffer(name, arr.len(), 8)?;
+    }
     Ok(())
 }
 
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
-/// errors; bool, complex, string and object dtypes are refused with a `TypeError`.
+/// errors; bool, complex, string and object dtypes are refused with a `TypeError`, a
+/// conversion or copy over [`crate::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
+/// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
         if a.len() <= SMALL && a.is_c_contiguous() {
             if let Ok(v) = a.to_vec() {
-                return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Small(v) });
+                return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Owned(v) });
             }
         }
     } else {
         check_real_dtype(obj, name)?;
     }
-    let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{name} must be an array of real numbers, got {}",
-            obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
-        ))
+    let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
+        if e.is_instance_of::<PyMemoryError>(obj.py()) {
+            PyMemoryError::new_err(format!("{name}: converting to float64: {e}"))
+        } else {
+            PyTypeError::new_err(format!("{name} must be an array of real numbers, got {}", type_name(obj)))
+        }
     })?;
     let shape = a.shape().to_vec();
-    Ok(Arr { inner: ArrInner::Borrowed(a), shape })
+    if a.is_c_contiguous() && a.as_slice().is_ok() {
+        return Ok(Arr { inner: ArrInner::Borrowed(a), shape });
+    }
+    // Fortran-ordered or strided: copy in logical row-major order, fallibly.
+    let mut v = crate::alloc::try_with_capacity::<f64>(name, a.len())?;
+    v.extend(a.as_array().iter().copied());
+    Ok(Arr { inner: ArrInner::Owned(v), shape })
 }
 
-/// Reads a length-3 vector (tuple, list or array).
+/// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].
+pub fn is_array_like(obj: &Bound<'_, PyAny>) -> bool {
+    obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() || obj.cast::<PyUntypedArray>().map(|a| a.ndim() > 0).unwrap_or(false)
+}
+
+/// Reads a length-3 vector (tuple, list or array of real numbers).
 pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
-    if let Ok(v) = obj.extract::<[f64; 3]>() {
-        return Ok(v);
+    if obj.is_instance_of::<PyTuple>() || obj.is_instance_of::<PyList>() {
+        if let Ok(3) = obj.len() {
+            let item = |i: usize| obj.get_item(i).and_then(|x| float(&x, &format!("{name}[{i}]")));
+            return Ok([item(0)?, item(1)?, item(2)?]);
+        }
     }
     let a = array(obj, name)?;
     if a.shape != [3] {
@@ -103,13 +141,19 @@ pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
     Ok([d[0], d[1], d[2]])
 }
 
-/// Reads a float, naming the argument on a type error (bools are refused; an int too
-/// large for a float is a `ValueError`).
+/// Reads a real number: a Python float or int, a NumPy float or integer scalar (or 0-d
+/// array), or another `numbers.Real`. Refused with a `TypeError` naming `name`: bool
+/// (also `np.bool_`), complex, str, bytes, None, arrays with dimensions, anything else; an
+/// int too large for a float64 is a `ValueError`.
 pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
-    if obj.is_instance_of::<pyo3::types::PyBool>() {
-        return Err(PyTypeError::new_err(format!("{name} must be a real number, got bool")));
+    if let Ok(f) = obj.cast::<PyFloat>() {
+        return Ok(f.value());
     }
-    if obj.is_instance_of::<pyo3::types::PyInt>() {
+    let refuse = |what: String| PyTypeError::new_err(format!("{name} must be a real number, got {what}"));
+    if obj.is_instance_of::<PyBool>() {
+        return Err(refuse("bool".into()));
+    }
+    if obj.is_instance_of::<PyInt>() {
         return obj.extract::<f64>().map_err(|_| {
             PyValueError::new_err(format!(
                 "{name} must be a real number that fits a float64, got an int of {} bits",
@@ -117,12 +161,80 @@ pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
             ))
         });
     }
-    obj.extract::<f64>().map_err(|_| {
-        PyTypeError::new_err(format!(
-            "{name} must be a real number, got {}",
-            obj.get_type().name().map(|n| n.to_string()).unwrap_or_else(|_| "?".into())
-        ))
-    })
+    if let Some((kind, dtype)) = numpy_kind(obj) {
+        let ndim = obj.getattr("ndim").and_then(|n| n.extract::<usize>()).unwrap_or(0);
+        if !matches!(kind, b'f' | b'i' | b'u') || ndim != 0 {
+            let what = if ndim != 0 { format!("an array of {ndim} dimensions") } else { format!("dtype {dtype}") };
+            return Err(refuse(what));
+        }
+        return obj.extract::<f64>().map_err(|_| refuse(format!("dtype {dtype}")));
+    }
+    let numbers = obj.py().import("numbers")?;
+    if obj.is_instance(&numbers.getattr("Real")?)? {
+        return obj.extract::<f64>().map_err(|_| refuse(type_name(obj)));
+    }
+    Err(refuse(type_name(obj)))
+}
+
+/// [`float`] of an optional argument, `default` when absent or None.
+pub fn opt_float(obj: Option<&Bound<'_, PyAny>>, name: &str, default: f64) -> PyResult<f64> {
+    match obj {
+        Some(x) if !x.is_none() => float(x, name),
+        _ => Ok(default),
+    }
+}
+
+/// Reads an integer in `[lo, hi]`: a Python int (not bool) or a NumPy integer scalar.
+/// Other types are a `TypeError`, an integer out of the range (however large) a
+/// `ValueError`; both name `name`.
+pub fn int(obj: &Bound<'_, PyAny>, name: &str, lo: i64, hi: i64) -> PyResult<i64> {
+    let is_int = if obj.is_instance_of::<PyBool>() {
+        false
+    } else if obj.is_instance_of::<PyInt>() {
+        true
+    } else {
+        matches!(numpy_kind(obj), Some((b'i' | b'u', _))) && obj.getattr("ndim").and_then(|n| n.extract::<usize>()).unwrap_or(1) == 0
+    };
+    if !is_int {
+        return Err(PyTypeError::new_err(format!("{name} must be an integer in [{lo}, {hi}], got {}", type_name(obj))));
+    }
+    match obj.extract::<i64>() {
+        Ok(v) if (lo..=hi).contains(&v) => Ok(v),
+        _ => Err(PyValueError::new_err(format!(
+            "{name} must be an integer in [{lo}, {hi}], got {}",
+            obj.str().map(|s| s.to_string()).unwrap_or_default()
+        ))),
+    }
+}
+
+/// [`int`] of an optional argument, `default` when absent or None.
+pub fn opt_int(obj: Option<&Bound<'_, PyAny>>, name: &str, lo: i64, hi: i64, default: i64) -> PyResult<i64> {
+    match obj {
+        Some(x) if !x.is_none() => int(x, name, lo, hi),
+        _ => Ok(default),
+    }
+}
+
+/// The thread count of a parallel call: None (every core) or an integer in [1, 4096].
+pub fn threads(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
+    match obj {
+        Some(x) if !x.is_none() => Ok(Some(int(x, "threads", 1, 4096)? as usize)),
+        _ => Ok(None),
+    }
+}
+
+/// Checked conversion for the Python layer: `name` must be a real number (see [`float`]).
+#[pyfunction]
+pub fn as_real(name: &str, x: &Bound<'_, PyAny>) -> PyResult<f64> {
+    float(x, name)
+}
+
+/// Checked conversion for the Python layer: `name` must be an integer in `[lo, hi]`
+/// (see [`int`]).
+#[pyfunction]
+#[pyo3(signature = (name, x, lo=i64::MIN, hi=i64::MAX), text_signature = "(name, x, lo=-9223372036854775808, hi=9223372036854775807)")]
+pub fn as_int(name: &str, x: &Bound<'_, PyAny>, lo: i64, hi: i64) -> PyResult<i64> {
+    int(x, name, lo, hi)
 }
 
 /// Formats a shape the way NumPy prints it: `(5,)`, `(2, 24)`.

@@ -1,17 +1,18 @@
 //! The one mapping from [`crate::Error`] to Python exceptions.
 //!
 //! `Error::Invalid` becomes `ValueError` (the message names the field, the value and the
-//! expectation); `Error::Diverged` becomes `offsetquad.DivergenceError` (defined in
+//! expectation); `Error::TooBig` becomes `MemoryError` (the argument and the size); `Error::Diverged` becomes `offsetquad.DivergenceError` (defined in
 //! Python, so that it can carry the partial result).
 
 use crate::error::Error;
-use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::exceptions::{PyMemoryError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 
 impl From<Error> for PyErr {
     fn from(e: Error) -> PyErr {
         match e {
             Error::Invalid { .. } => PyValueError::new_err(e.to_string()),
+            Error::TooBig { .. } => PyMemoryError::new_err(e.to_string()),
             Error::Diverged { time, step, .. } => {
                 Python::attach(|py| match py.import("offsetquad.errors").and_then(|m| m.getattr("DivergenceError")) {
                     Ok(cls) => match cls.call1((e.to_string(), time, step)) {

@@ -4,7 +4,7 @@
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
 
-use super::convert::{array, float, shape_str};
+use super::convert::{array, float, opt_float, opt_int, shape_str};
 use super::params::PyParams;
 use super::{map_states, states_arg, InputArgs, States};
 use crate::batch::read_state;
@@ -154,8 +154,8 @@ fn impact<'py>(
     let st = states_arg(xs, "xs")?;
     let p = p.get().inner;
     let data = st.arr.data();
-    let mut out = vec![0.0; st.n * STATE_DIM];
-    let mut impulses = vec![0.0; st.n];
+    let mut out = crate::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let mut impulses = crate::alloc::try_filled(&st.output(1), st.n, 0.0)?;
     for i in 0..st.n {
         let s = read_slack(&data, i, st.batch)?;
         checked_direction(&p, &s, i, st.batch)?;
@@ -178,13 +178,12 @@ fn slack_energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, xs: &Bound<'py, 
     let st = states_arg(xs, "xs")?;
     let p = p.get().inner;
     let data = st.arr.data();
-    let out = (0..st.n)
-        .map(|i| {
-            let e = energy_of(&p, &read_slack(&data, i, st.batch)?);
-            super::finite_output(&[e], i, st.batch)?;
-            Ok(e)
-        })
-        .collect::<Result<Vec<f64>>>()?;
+    let mut out = crate::alloc::try_with_capacity(&st.output(1), st.n)?;
+    for i in 0..st.n {
+        let e = energy_of(&p, &read_slack(&data, i, st.batch)?);
+        super::finite_output(&[e], i, st.batch)?;
+        out.push(e);
+    }
     if st.batch {
         Ok(PyArray1::from_vec(py, out).into_any())
     } else {
@@ -208,23 +207,36 @@ fn mode_arg(mode: &str) -> PyResult<Mode> {
 /// in the layout of `mode` ("taut" or "slack"). Returns `(x_new, mode_new, events)`,
 /// `events` a list of `(time, kind, impulse)` with kind "slack" or "taut".
 #[pyfunction]
-#[pyo3(signature = (p, x, mode, thrust, moment, dt, t=0.0, restitution=0.0, event_tol=1e-9, tension_tol=1e-9, contact_speed=1e-3, max_events_per_step=64))]
+#[pyo3(
+    signature = (p, x, mode, thrust, moment, dt, t=None, restitution=None, event_tol=None, tension_tol=None, contact_speed=None, max_events_per_step=None),
+    text_signature = "(p, x, mode, thrust, moment, dt, t=0.0, restitution=0.0, event_tol=1e-9, tension_tol=1e-9, contact_speed=0.001, max_events_per_step=64)"
+)]
+#[allow(clippy::too_many_arguments)]
 fn hybrid_step<'py>(
     py: Python<'py>,
     p: &Bound<'py, PyParams>,
     x: &Bound<'py, PyAny>,
     mode: &str,
-    thrust: f64,
+    thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
-    dt: f64,
-    t: f64,
-    restitution: f64,
-    event_tol: f64,
-    tension_tol: f64,
-    contact_speed: f64,
-    max_events_per_step: usize,
+    dt: &Bound<'py, PyAny>,
+    t: Option<&Bound<'py, PyAny>>,
+    restitution: Option<&Bound<'py, PyAny>>,
+    event_tol: Option<&Bound<'py, PyAny>>,
+    tension_tol: Option<&Bound<'py, PyAny>>,
+    contact_speed: Option<&Bound<'py, PyAny>>,
+    max_events_per_step: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<StepOut<'py>> {
     let mode = mode_arg(mode)?;
+    let thrust = float(thrust, "thrust")?;
+    // A step of zero length would only apply the guards: refused here (the simulator uses it internally).
+    let dt = crate::error::check_positive("dt", float(dt, "dt")?)?;
+    let t = opt_float(t, "t", 0.0)?;
+    let restitution = opt_float(restitution, "restitution", 0.0)?;
+    let event_tol = opt_float(event_tol, "event_tol", 1e-9)?;
+    let tension_tol = opt_float(tension_tol, "tension_tol", 1e-9)?;
+    let contact_speed = opt_float(contact_speed, "contact_speed", 1e-3)?;
+    let max_events_per_step = opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, 64)? as usize;
     let a = array(x, "x")?;
     if a.shape != [STATE_DIM] {
         return Err(PyValueError::new_err(format!("x must have shape (24,), got shape {}", shape_str(&a.shape))));

@@ -12,9 +12,9 @@ use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs}
 use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
 use crate::error::Error;
 use crate::state::{TautState, STATE_DIM};
-use convert::{array, float, vec3, Arr};
+use convert::{array, float, opt_float, vec3, Arr};
 use nalgebra::Vector3;
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use numpy::{PyArray1, PyArrayMethods};
 use params::PyParams;
 use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
@@ -27,6 +27,33 @@ struct States<'py> {
     arr: Arr<'py>,
     n: usize,
     batch: bool,
+    /// The argument's name, for errors.
+    name: String,
+}
+
+impl States<'_> {
+    /// The name of an output of `width` entries per system, for allocation errors.
+    fn output(&self, width: usize) -> String {
+        let shape = if !self.batch {
+            vec![width]
+        } else if width == 1 {
+            vec![self.n]
+        } else {
+            vec![self.n, width]
+        };
+        format!("the output for {} of shape {}", self.name, convert::shape_str(&shape))
+    }
+}
+
+/// A fresh `(n, width)` float64 array (or `(width,)` for a single system) from a Rust
+/// buffer, without the panicking NumPy constructors.
+fn output_array<'py>(py: Python<'py>, st: &States<'_>, data: Vec<f64>, width: usize) -> PyResult<Bound<'py, PyAny>> {
+    let arr = PyArray1::from_vec(py, data);
+    if st.batch && width > 1 {
+        Ok(arr.reshape([st.n, width])?.into_any())
+    } else {
+        Ok(arr.into_any())
+    }
 }
 
 fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>> {
@@ -36,7 +63,7 @@ fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>>
         [n, STATE_DIM] => (*n, true),
         s => return Err(PyValueError::new_err(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s)))),
     };
-    Ok(States { arr, n, batch })
+    Ok(States { arr, n, batch, name: name.to_string() })
 }
 
 /// The batch size seen by [`InputArgs::read_n`].
@@ -58,12 +85,9 @@ impl InputArgs {
 
     fn read_n(thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>, n: usize, batch: bool) -> PyResult<Self> {
         let st = NB { n, batch };
-        if thrust.is_instance_of::<pyo3::types::PyBool>() {
-            return Err(pyo3::exceptions::PyTypeError::new_err("thrust must be a real number or an array of them, got bool"));
-        }
-        let thrust = match thrust.extract::<f64>() {
-            Ok(f) => vec![f],
-            Err(_) => {
+        let thrust = match convert::is_array_like(thrust) {
+            false => vec![float(thrust, "thrust")?],
+            true => {
                 let a = array(thrust, "thrust")?;
                 if !st.batch || a.shape != [st.n] {
                     let want = if st.batch { format!("a number or shape ({},)", st.n) } else { "a number".to_string() };
@@ -99,19 +123,14 @@ where
         f(&data, &mut out, false)?;
         return Ok(PyArray1::from_slice(py, &out).into_any());
     }
-    let out = PyArray2::<f64>::zeros(py, [st.n, STATE_DIM], false);
-    {
-        let mut rw = out.readwrite();
-        let buf = rw.as_slice_mut().expect("fresh arrays are contiguous");
-        let big = st.n >= PARALLEL_MIN;
-        let src: &[f64] = &data;
-        if big {
-            py.detach(|| f(src, buf, true))?;
-        } else {
-            f(src, buf, false)?;
-        }
+    let mut buf = crate::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let src: &[f64] = &data;
+    if st.n >= PARALLEL_MIN {
+        py.detach(|| f(src, &mut buf, true))?;
+    } else {
+        f(src, &mut buf, false)?;
     }
-    Ok(out.into_any())
+    output_array(py, st, buf, STATE_DIM)
 }
 
 /// Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
@@ -158,7 +177,7 @@ fn tension<'py>(
     let st = states_arg(s, "state")?;
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
-    let mut out = vec![0.0; st.n];
+    let mut out = crate::alloc::try_filled(&st.output(1), st.n, 0.0)?;
     tension_many(&p, &st.arr.data(), u.inputs(), &mut out)?;
     if st.batch {
         Ok(PyArray1::from_vec(py, out).into_any())
@@ -180,7 +199,7 @@ pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> crate::Result<
 /// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
 fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> f64) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
-    let mut out = Vec::with_capacity(st.n);
+    let mut out = crate::alloc::try_with_capacity(&st.output(1), st.n)?;
     for i in 0..st.n {
         let v = f(&read_state(&data, i, st.batch)?);
         finite_output(&[v], i, st.batch)?;
@@ -196,18 +215,13 @@ fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautStat
 /// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
 fn per_state_vec3<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> Vector3<f64>) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
-    let mut out = Vec::with_capacity(3 * st.n);
+    let mut out = crate::alloc::try_with_capacity(&st.output(3), 3 * st.n)?;
     for i in 0..st.n {
         let v = f(&read_state(&data, i, st.batch)?);
         finite_output(v.as_slice(), i, st.batch)?;
         out.extend_from_slice(v.as_slice());
     }
-    let arr = PyArray1::from_vec(py, out);
-    if st.batch {
-        Ok(arr.reshape([st.n, 3])?.into_any())
-    } else {
-        Ok(arr.into_any())
-    }
+    output_array(py, st, out, 3)
 }
 
 /// Total mechanical energy, J (kinetic + potential, zero at z = 0).
@@ -257,14 +271,15 @@ fn angular_momentum<'py>(
 
 /// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
 #[pyfunction]
-#[pyo3(signature = (p, x_load=None, yaw=0.0))]
+#[pyo3(signature = (p, x_load=None, yaw=None), text_signature = "(p, x_load=None, yaw=0.0)")]
 fn hover_state<'py>(
     py: Python<'py>,
     p: &Bound<'py, PyParams>,
     x_load: Option<&Bound<'py, PyAny>>,
-    yaw: f64,
+    yaw: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let _ = p.get();
+    let yaw = opt_float(yaw, "yaw", 0.0)?;
     let x = match x_load {
         Some(x) => Vector3::from(vec3(x, "x_load")?),
         None => Vector3::zeros(),
@@ -285,8 +300,14 @@ fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 /// Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
 /// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
 #[pyfunction]
-#[pyo3(signature = (s, tol=1e-9, project=false))]
-fn check_state<'py>(py: Python<'py>, s: &Bound<'py, PyAny>, tol: f64, project: bool) -> PyResult<Bound<'py, PyArray1<f64>>> {
+#[pyo3(signature = (s, tol=None, project=false), text_signature = "(s, tol=1e-9, project=False)")]
+fn check_state<'py>(
+    py: Python<'py>,
+    s: &Bound<'py, PyAny>,
+    tol: Option<&Bound<'py, PyAny>>,
+    project: bool,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let tol = opt_float(tol, "tol", 1e-9)?;
     let a = array(s, "state")?;
     if a.shape != [STATE_DIM] {
         return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
@@ -311,9 +332,11 @@ fn step_inplace<'py>(
     states: &Bound<'py, numpy::PyArray2<f64>>,
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
-    dt: f64,
-    threads: Option<usize>,
+    dt: &Bound<'py, PyAny>,
+    threads: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<()> {
+    let dt = float(dt, "dt")?;
+    let threads = convert::threads(threads)?;
     let plants: Vec<crate::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
         vec![p.get().inner]
     } else {
@@ -378,5 +401,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
+    m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
+    m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     Ok(())
 }

@@ -1,7 +1,7 @@
 //! `offsetquad._core.simulate`: the closed loop in Rust, results as NumPy arrays.
 
 use super::control::{self, read_taut_state, PyController};
-use super::convert::float;
+use super::convert::{float, opt_float, opt_int};
 use super::params::PyParams;
 use crate::control::Controller;
 use crate::dynamics::hybrid::HybridState;
@@ -50,6 +50,59 @@ fn events_list<'py>(py: Python<'py>, events: &[crate::dynamics::hybrid::Event]) 
     pyo3::types::PyList::new(py, items)
 }
 
+/// The numeric run arguments shared by `simulate` and `simulate_many`, converted.
+struct RunArgs {
+    duration: f64,
+    dt: f64,
+    record_every: usize,
+    envelope: f64,
+    restitution: f64,
+}
+
+impl RunArgs {
+    fn read(
+        duration: &Bound<'_, PyAny>,
+        dt: &Bound<'_, PyAny>,
+        record_every: Option<&Bound<'_, PyAny>>,
+        envelope: Option<&Bound<'_, PyAny>>,
+        restitution: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        Ok(RunArgs {
+            duration: float(duration, "duration")?,
+            dt: float(dt, "dt")?,
+            record_every: opt_int(record_every, "record_every", 1, i64::MAX, 1)? as usize,
+            envelope: opt_float(envelope, "envelope", 1e4)?,
+            restitution: opt_float(restitution, "restitution", 0.0)?,
+        })
+    }
+
+    /// The options with a taut cable and no thrust limits.
+    fn options(&self) -> SimOptions {
+        SimOptions {
+            duration: self.duration,
+            dt: self.dt,
+            record_every: self.record_every,
+            envelope: self.envelope,
+            cable: crate::sim::Cable::Taut,
+            thrust_limits: None,
+        }
+    }
+}
+
+/// `thrust_limits`: None or `(min, max)`, N (infinite bounds allowed).
+fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(None) };
+    let a = super::convert::array(obj, "thrust_limits")?;
+    if a.shape != [2] {
+        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+            "thrust_limits must be None or (min, max) in N, got shape {}",
+            super::convert::shape_str(&a.shape)
+        )));
+    }
+    let d = a.data();
+    Ok(Some((d[0], d[1])))
+}
+
 /// The cable model from the Python arguments.
 pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<crate::sim::Cable> {
     match cable {
@@ -83,26 +136,29 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
 /// `(message, time, step)`; the Python wrapper turns a failure into `DivergenceError`.
 #[pyfunction]
-#[pyo3(signature = (p, controller, duration, dt, initial_state, record_every=1, envelope=1e4, cable="taut", initial_mode="taut", restitution=0.0, thrust_limits=None))]
+#[pyo3(
+    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
+    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
+)]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
     p: &Bound<'py, PyParams>,
     controller: &Bound<'py, PyAny>,
-    duration: f64,
-    dt: f64,
+    duration: &Bound<'py, PyAny>,
+    dt: &Bound<'py, PyAny>,
     initial_state: &Bound<'py, PyAny>,
-    record_every: i64,
-    envelope: f64,
+    record_every: Option<&Bound<'py, PyAny>>,
+    envelope: Option<&Bound<'py, PyAny>>,
     cable: &str,
     initial_mode: &str,
-    restitution: f64,
-    thrust_limits: Option<(f64, f64)>,
+    restitution: Option<&Bound<'py, PyAny>>,
+    thrust_limits: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<(String, f64, usize)>)> {
-    if record_every < 1 {
-        return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
-    }
-    let cable = cable_arg(cable, restitution)?;
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable, thrust_limits };
+    let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
+    let cable = cable_arg(cable, run_args.restitution)?;
+    let thrust_limits = limits_arg(thrust_limits)?;
+    let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
     opts.steps()?;
     let initial_err = |e: PyErr| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}"));
     let x0 = match initial_mode {
@@ -165,27 +221,31 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 /// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
 /// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
 #[pyfunction]
-#[pyo3(signature = (params, controllers, initial_states, duration, dt, record_every=1, envelope=1e4, threads=None, cable="taut", restitution=0.0))]
+#[pyo3(
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None),
+    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0)"
+)]
+#[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
     py: Python<'py>,
     params: &Bound<'py, PyAny>,
     controllers: &Bound<'py, PyAny>,
     initial_states: &Bound<'py, PyAny>,
-    duration: f64,
-    dt: f64,
-    record_every: i64,
-    envelope: f64,
-    threads: Option<usize>,
+    duration: &Bound<'py, PyAny>,
+    dt: &Bound<'py, PyAny>,
+    record_every: Option<&Bound<'py, PyAny>>,
+    envelope: Option<&Bound<'py, PyAny>>,
+    threads: Option<&Bound<'py, PyAny>>,
     cable: &str,
-    restitution: f64,
+    restitution: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use super::convert::{array, shape_str};
     use pyo3::exceptions::{PyTypeError, PyValueError};
-    if record_every < 1 {
-        return Err(Error::invalid("record_every", record_every, "an integer >= 1").into());
-    }
-    let cable = cable_arg(cable, restitution)?;
-    let opts = SimOptions { duration, dt, record_every: record_every as usize, envelope, cable, thrust_limits: None };
+    let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
+    let threads = super::convert::threads(threads)?;
+    let cable = cable_arg(cable, run_args.restitution)?;
+    let opts = SimOptions { cable, ..run_args.options() };
+    let dt = opts.dt;
     opts.steps()?;
     let plants: Vec<crate::params::Params> = one_or_many(params)?
         .iter()
@@ -244,14 +304,17 @@ pub fn simulate_many<'py>(
         })
         .max()
         .unwrap_or(0);
-    let mut t = vec![f64::NAN; m];
-    let mut states = vec![f64::NAN; n * m * STATE_DIM];
-    let mut thrust = vec![f64::NAN; n * m];
-    let mut moment = vec![f64::NAN; n * m * 3];
-    let mut tension = vec![f64::NAN; n * m];
-    let mut desired = vec![f64::NAN; n * m * 3];
-    let mut load_error = vec![f64::NAN; n * m];
-    let mut mode = vec![0u8; n * m];
+    // The stacked outputs (their total was checked against MAX_SAMPLES by the core).
+    let field = "runs*duration/(dt*record_every)";
+    let nan = |len: usize| crate::alloc::try_filled(field, len, f64::NAN);
+    let mut t = nan(m)?;
+    let mut states = nan(n * m * STATE_DIM)?;
+    let mut thrust = nan(n * m)?;
+    let mut moment = nan(n * m * 3)?;
+    let mut tension = nan(n * m)?;
+    let mut desired = nan(n * m * 3)?;
+    let mut load_error = nan(n * m)?;
+    let mut mode = crate::alloc::try_filled(field, n * m, 0u8)?;
     let mut events: Vec<Bound<'py, pyo3::types::PyList>> = Vec::with_capacity(n);
     let mut final_mean = vec![f64::NAN; n];
     let mut final_std = vec![f64::NAN; n];

@@ -5,7 +5,7 @@ or an abort in the compiled core is caught by the parent as a non-zero exit.
 offsetquad with random arguments (valid, perturbed, special floats, wrong types, shapes and
 dtypes, non-contiguous views) until SECONDS have passed. Before each call the input is
 written (and flushed) to LOGFILE, so the parent can print the one that crashed. Allowed
-outcomes: a finite result, ``ValueError``/``TypeError``/``OverflowError``, or
+outcomes: a finite result, ``ValueError``/``TypeError``/``MemoryError``, or
 ``DivergenceError``. Anything else (a Rust panic surfaces as ``PanicException``), or a
 NaN/inf in a result, exits with status 3. On success prints one JSON line of counts.
 """
@@ -206,7 +206,7 @@ def main() -> int:
             except oq.DivergenceError:
                 counts["diverged"] += 1
                 continue
-            except (ValueError, TypeError, OverflowError):
+            except (ValueError, TypeError, MemoryError):
                 counts["refused"] += 1
                 continue
             except BaseException as exc:  # noqa: BLE001 - a PanicException is a BaseException

@@ -41,7 +41,7 @@ for call in (lambda: oq.simulate(p, c, 1e6, 1e-3),                 # 1e9 samples
              lambda: oq.simulate_many(p, c, oq.paper_initial_state()[None].repeat(200, 0), 1e3, 1e-3)):
     try:
         call()
-    except ValueError as exc:
+    except MemoryError as exc:
         assert "recorded samples" in str(exc), exc
     else:
         raise SystemExit("not refused")

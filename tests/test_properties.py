@@ -166,8 +166,8 @@ GARBAGE = [None, "abc", b"x", 1j, [1, 2], {}, object(), np.nan, np.inf, -np.inf,
 
 
 def _clean(exc: BaseException) -> bool:
-    return isinstance(exc, (ValueError, TypeError, OverflowError)) and not isinstance(
-        exc, (SystemError,))
+    return isinstance(exc, (ValueError, TypeError, MemoryError)) and not isinstance(
+        exc, (SystemError, OverflowError))
 
 
 def _public_calls(p, s, xs, c):

@@ -34,7 +34,7 @@ _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple
 __all__ = [
     "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
-    "Params", "STATE_DIM", "MANIFOLD_TOL", "derivative", "step", "tension",
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
@@ -45,6 +45,8 @@ __all__ = [
 STATE_DIM: int
 #: Tolerance (1e-6) to which states given to the controllers must lie on the manifold.
 MANIFOLD_TOL: float
+#: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
+MAX_BUFFER_BYTES: int
 
 @disjoint_base
 class Params:

@@ -38,7 +38,8 @@ class StateParts(NamedTuple):
 
 def real_array(name: str, x: object, **kwargs) -> np.ndarray:
     """``x`` as a float64 array; bool, complex, string and object dtypes are refused with a
-    ``TypeError`` naming ``name`` (a cast would drop an imaginary part or parse strings)."""
+    ``TypeError`` naming ``name`` (a cast would drop an imaginary part or parse strings); a
+    conversion that does not fit in memory is a ``MemoryError`` naming ``name``."""
     try:
         raw = np.asarray(x)
     except (TypeError, ValueError):
@@ -46,8 +47,13 @@ def real_array(name: str, x: object, **kwargs) -> np.ndarray:
     if raw.dtype.kind not in "fiu":
         raise TypeError(f"{name} must be an array of real numbers (float or int dtype), "
                         f"got dtype {raw.dtype}")
+    if raw.size * 8 > _core.MAX_BUFFER_BYTES:
+        raise MemoryError(f"{name} needs {raw.size * 8} bytes as float64 (over the limit of "
+                          f"{_core.MAX_BUFFER_BYTES} bytes (4 GiB) for one buffer)")
     try:
         return np.array(raw, dtype=float, **kwargs)
+    except MemoryError as exc:
+        raise MemoryError(f"{name}: {exc}") from None
     except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from None
 

@@ -231,12 +231,12 @@ pub fn simulate_from(
     if let Err(e) = check {
         return Err(fail(e, SimRecord::default()));
     }
-    ctrl.set_hold(Some(opts.dt));
-    ctrl.prepare(0.0, opts.dt, n);
     let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2) {
         Ok(r) => r,
         Err(e) => return Err(fail(e, SimRecord::default())),
     };
+    ctrl.set_hold(Some(opts.dt));
+    ctrl.prepare(0.0, opts.dt, n);
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };

@@ -60,11 +60,15 @@ pub struct ReferenceTable {
 const MAX_TABLE: usize = 4_000_000;
 
 impl ReferenceTable {
-    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel).
-    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize) -> Self {
+    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel); `None` when the memory for
+    /// the table cannot be reserved (the controller then evaluates the map at each call,
+    /// with the same results).
+    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize) -> Option<Self> {
         use rayon::prelude::*;
-        let refs = (0..n).into_par_iter().map(|k| map.at(t0 + k as f64 * h)).collect();
-        ReferenceTable { t0, h, refs }
+        let mut refs = Vec::new();
+        refs.try_reserve_exact(n).ok()?;
+        (0..n).into_par_iter().map(|k| map.at(t0 + k as f64 * h)).collect_into_vec(&mut refs);
+        Some(ReferenceTable { t0, h, refs })
     }
 
     /// The tabulated reference at `t` if `t` is a grid point (to 1e-9 of the spacing).
@@ -343,7 +347,7 @@ impl Controller for GeometricController {
         let (h, n) = if self.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
         let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
         if !fits && n <= MAX_TABLE {
-            self.table = Some(Arc::new(ReferenceTable::build(self.map.as_ref(), t0, h, n)));
+            self.table = ReferenceTable::build(self.map.as_ref(), t0, h, n).map(Arc::new);
         }
     }
 }

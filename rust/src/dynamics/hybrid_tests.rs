@@ -288,3 +288,18 @@ fn the_hermite_probe_finds_an_interior_maximum() {
     assert!((th - 0.5).abs() < 1e-12, "{th}");
     assert!(hermite_max(-0.1, 0.1, -0.1, -0.1).is_none());
 }
+
+#[test]
+fn a_slack_state_beyond_the_cable_length_is_refused() {
+    // The load 5 L below the suspension point: snapping taut would teleport the quadrotor.
+    let p = Params::paper();
+    let mut xs = crate::dynamics::slack::to_slack(&p, &TautState::hover(Vector3::zeros(), 0.0));
+    for (factor, ok) in [(0.5, true), (1.0, true), (1.0005, true), (1.002, false), (5.0, false)] {
+        xs.x_l = xs.x_q + xs.rot * p.offset - Vector3::new(0.0, 0.0, factor * p.cable_length);
+        let r = advance(&p, &HybridState::Slack(xs), 5.7, &Vector3::zeros(), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {});
+        assert_eq!(r.is_ok(), ok, "factor {factor}: {r:?}");
+        if let Err(e) = r {
+            assert!(e.to_string().contains("|x_L - x_S|"), "{e}");
+        }
+    }
+}

@@ -376,6 +376,7 @@ fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     hybrid::register(m)?;
     m.add("STATE_DIM", STATE_DIM)?;
     m.add("MANIFOLD_TOL", crate::state::MANIFOLD_TOL)?;
+    m.add("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
     m.add_function(wrap_pyfunction!(step, m)?)?;
     m.add_function(wrap_pyfunction!(tension, m)?)?;

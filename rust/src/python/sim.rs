@@ -160,7 +160,11 @@ pub fn simulate<'py>(
     let thrust_limits = limits_arg(thrust_limits)?;
     let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
     opts.steps()?;
-    let initial_err = |e: PyErr| pyo3::exceptions::PyValueError::new_err(format!("initial_state: {e}"));
+    // Value errors get the argument's name; type and memory errors already carry it.
+    let initial_err = |e: PyErr| match e.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
+        true => pyo3::exceptions::PyValueError::new_err(format!("initial_state: {}", e.value(py))),
+        false => e,
+    };
     let x0 = match initial_mode {
         "taut" => HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?),
         "slack" => {
@@ -295,6 +299,10 @@ pub fn simulate_many<'py>(
         if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
             return Err(e);
         }
+    }
+    // A run that could not reserve its record is an error of the call, not a divergence.
+    if let Some(e) = outcomes.iter().find_map(|o| o.as_ref().err().filter(|f| matches!(f.error, Error::TooBig { .. }))) {
+        return Err(e.error.clone().into());
     }
     let m = outcomes
         .iter()

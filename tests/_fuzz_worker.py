@@ -5,7 +5,7 @@ or an abort in the compiled core is caught by the parent as a non-zero exit.
 offsetquad with random arguments (valid, perturbed, special floats, wrong types, shapes and
 dtypes, non-contiguous views) until SECONDS have passed. Before each call the input is
 written (and flushed) to LOGFILE, so the parent can print the one that crashed. Allowed
-outcomes: a finite result, ``ValueError``/``TypeError``/``OverflowError``, or
+outcomes: a finite result, ``ValueError``/``TypeError``/``MemoryError``, or
 ``DivergenceError``. Anything else (a Rust panic surfaces as ``PanicException``), or a
 NaN/inf in a result, exits with status 3. On success prints one JSON line of counts.
 """
@@ -397,7 +397,7 @@ def main() -> int:
                 counts["diverged"] += 1
                 fam["diverged"] += 1
                 continue
-            except (ValueError, TypeError, OverflowError, MemoryError, Refused) as exc:
+            except (ValueError, TypeError, MemoryError, Refused) as exc:
                 if type(exc).__module__.startswith("pyarrow"):    # ArrowInvalid is a ValueError
                     print(f"CRASH (pyarrow leaked) {type(exc).__name__}: {exc}\nin {name}: {desc}",
                           file=sys.stderr)

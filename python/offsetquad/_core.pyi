@@ -34,17 +34,19 @@ _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple
 __all__ = [
     "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
-    "Params", "STATE_DIM", "MANIFOLD_TOL", "derivative", "step", "tension",
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
-    "simulate", "simulate_many", "step_inplace",
+    "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
 ]
 
 #: Length of the flat state, 24.
 STATE_DIM: int
 #: Tolerance (1e-6) to which states given to the controllers must lie on the manifold.
 MANIFOLD_TOL: float
+#: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
+MAX_BUFFER_BYTES: int
 
 @disjoint_base
 class Params:
@@ -434,6 +436,16 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
 
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """
+
+def as_real(name: str, x: float) -> float:
+    """The conversion layer's check of a real number, for the Python layer: ``x`` as a float.
+    ``TypeError`` naming ``name`` for bool (also ``np.bool_``), complex, str, None and arrays
+    with dimensions; ``ValueError`` for an int too large for a float64."""
+
+def as_int(name: str, x: int, lo: int = -9223372036854775808, hi: int = 9223372036854775807) -> int:
+    """The conversion layer's check of an integer in ``[lo, hi]`` (default the int64 range),
+    for the Python layer. ``TypeError`` naming ``name`` for anything but an int or a NumPy
+    integer (bool and float refused); ``ValueError`` when out of the range."""
 
 
 # ---------------------------------------------------------------- slack cable and hybrid model

@@ -54,6 +54,24 @@ pub struct FlatReference {
 }
 
 impl FlatReference {
+    /// A reference whose every entry is NaN (a placeholder that [`FlatReference::is_finite`] refuses).
+    pub fn nan() -> Self {
+        let v = Vector3::repeat(f64::NAN);
+        FlatReference {
+            x_l: v,
+            v_l: v,
+            a_l: v,
+            q_d: v,
+            q_d_dot: v,
+            q_d_ddot: v,
+            x_q: v,
+            rot_d: Matrix3::repeat(f64::NAN),
+            omega_d: v,
+            omega_d_dot: v,
+            thrust_d: f64::NAN,
+        }
+    }
+
     /// Whether every entry is finite.
     pub fn is_finite(&self) -> bool {
         [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot]

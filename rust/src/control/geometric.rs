@@ -81,17 +81,20 @@ pub struct ReferenceTable {
 const MAX_TABLE: usize = 4_000_000;
 
 impl ReferenceTable {
-    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel). `None` when `cancel` was
-    /// raised before the table was complete, or when an entry is not finite (then the run
-    /// evaluates the map on the fly and reports the bad time itself).
+    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel). `None` when the memory for
+    /// the table cannot be reserved, when `cancel` was raised before the table was complete,
+    /// or when an entry is not finite; the controller then evaluates the map at each call
+    /// (with the same results, and the run reports a bad time itself).
     pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize, cancel: &Cancel) -> Option<Self> {
         use rayon::prelude::*;
-        let refs: Option<Vec<FlatReference>> = (0..n)
+        let mut refs = Vec::new();
+        refs.try_reserve_exact(n).ok()?;
+        (0..n)
             .into_par_iter()
             .with_min_len(crate::cancel::POLL_EVERY / 8)
-            .map(|k| if cancel.is_cancelled() { None } else { Some(map.at(t0 + k as f64 * h)).filter(FlatReference::is_finite) })
-            .collect();
-        Some(ReferenceTable { t0, h, refs: refs? })
+            .map(|k| if cancel.is_cancelled() { FlatReference::nan() } else { map.at(t0 + k as f64 * h) })
+            .collect_into_vec(&mut refs);
+        (!cancel.is_cancelled() && refs.iter().all(FlatReference::is_finite)).then_some(ReferenceTable { t0, h, refs })
     }
 
     /// The tabulated reference at `t` if `t` is a grid point (to 1e-9 of the spacing).
@@ -360,9 +363,7 @@ impl Controller for GeometricController {
         let (h, n) = if self.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
         let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
         if !fits && n <= MAX_TABLE {
-            if let Some(tab) = ReferenceTable::build(self.map.as_ref(), t0, h, n, cancel) {
-                self.table = Some(Arc::new(tab));
-            }
+            self.table = ReferenceTable::build(self.map.as_ref(), t0, h, n, cancel).map(Arc::new);
         }
     }
 }

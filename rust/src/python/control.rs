@@ -54,10 +54,8 @@ impl PyGains {
         let diag = |o: Option<&Bound<'_, PyAny>>, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
             match o {
                 None => Ok(dv),
-                Some(x) => match x.extract::<f64>() {
-                    Ok(s) => Ok(Vector3::repeat(s)),
-                    Err(_) => Ok(Vector3::from(vec3(x, name)?)),
-                },
+                Some(x) if super::convert::is_array_like(x) => Ok(Vector3::from(vec3(x, name)?)),
+                Some(x) => Ok(Vector3::repeat(float(x, name)?)),
             }
         };
         let g = Gains {
@@ -177,8 +175,9 @@ pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
     }
 }
 
-/// Refuses a non-finite time `t` (s).
-fn finite_time(t: f64) -> PyResult<f64> {
+/// Reads a time `t` (s): a real number (the conversion layer), finite.
+fn finite_time(t: &Bound<'_, PyAny>) -> PyResult<f64> {
+    let t = float(t, "t")?;
     if t.is_finite() {
         Ok(t)
     } else {
@@ -206,8 +205,9 @@ pub struct PyTrajectory {
 #[pymethods]
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
-    fn derivatives<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray2<f64>>> {
-        let d = self.inner.derivatives(finite_time(t)?);
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let t = finite_time(t)?;
+        let d = self.inner.derivatives(t);
         finite_trajectory(t, &d)?;
         let rows: Vec<Vec<f64>> = d.iter().map(|v| v.iter().copied().collect()).collect();
         Ok(PyArray2::from_vec2(py, &rows)?)
@@ -215,15 +215,17 @@ impl PyTrajectory {
 
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
     fn position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        if let Ok(t) = t.extract::<f64>() {
-            let d = self.inner.derivatives(finite_time(t)?);
+        if !super::convert::is_array_like(t) {
+            let t = finite_time(t)?;
+            let d = self.inner.derivatives(t);
             finite_trajectory(t, &d[..1])?;
             return Ok(v3py(py, &d[0]).into_any());
         }
         let ts = array(t, "t")?;
-        crate::error::check_finite("t", &ts.data())?;
-        let mut out = Vec::with_capacity(3 * ts.data().len());
-        for &ti in ts.data().iter() {
+        let ts = ts.data();
+        crate::error::check_finite("t", &ts)?;
+        let mut out = crate::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
+        for &ti in ts.iter() {
             let d = self.inner.derivatives(ti);
             finite_trajectory(ti, &d[..1])?;
             out.extend_from_slice(d[0].as_slice());
@@ -239,7 +241,7 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 }
@@ -362,7 +364,13 @@ pub struct PyFourier {
 impl PyFourier {
     #[new]
     #[pyo3(signature = (period, mean, cos, sin))]
-    fn new(period: f64, mean: &Bound<'_, PyAny>, cos: &Bound<'_, PyAny>, sin: &Bound<'_, PyAny>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(
+        period: &Bound<'_, PyAny>,
+        mean: &Bound<'_, PyAny>,
+        cos: &Bound<'_, PyAny>,
+        sin: &Bound<'_, PyAny>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let period = float(period, "period")?;
         let rows = |obj: &Bound<'_, PyAny>, name: &str| -> PyResult<Vec<Vector3<f64>>> {
             let a = array(obj, name)?;
             match a.shape.as_slice() {
@@ -423,7 +431,7 @@ impl Trajectory for PyCallbackTrajectory {
             let o = self.obj.bind(py);
             let v = o.getattr("period").ok()?;
             let v = if v.is_callable() { v.call0().ok()? } else { v };
-            v.extract::<f64>().ok().filter(|p| p.is_finite() && *p > 0.0)
+            float(&v, "trajectory.period").ok().filter(|p| p.is_finite() && *p > 0.0)
         })
     }
 
@@ -549,7 +557,7 @@ impl PyController {
         dt: Option<&Bound<'py, PyAny>>,
         advance: bool,
     ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
-        let t = finite_time(float(t, "t")?)?;
+        let t = finite_time(t)?;
         let hold = match dt {
             Some(d) if !d.is_none() => Some(crate::error::check_positive("dt", float(d, "dt")?)?),
             _ => None,
@@ -585,7 +593,7 @@ impl PyController {
 
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
-    fn reference<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Bound<'py, PyDict>> {
+    fn reference<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
         let t = finite_time(t)?;
         let g = self.geometric()?;
         let r = self.with_callbacks(|| Ok(g.reference(t)))?;
@@ -639,7 +647,7 @@ impl PyController {
     }
 
     /// The desired load position at t (m, world); None for the attitude-only controllers.
-    fn desired_position<'py>(&self, py: Python<'py>, t: f64) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    fn desired_position<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
         let t = finite_time(t)?;
         let x = self.with_callbacks(|| Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))

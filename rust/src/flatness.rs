@@ -215,7 +215,13 @@ mod tests {
     use super::*;
     use crate::math::vee;
     use crate::trajectory::{Circle, Hover, Lissajous};
+    use crate::test_support::rounding_bound;
     use approx::assert_relative_eq;
+
+    /// Per-entry rounding of a frame b1 = −b3 × (b3 × b1d)/‖·‖, b2 = b3 × b1 from a
+    /// normalised b3 (normalisation 5, two crosses 6, norm and reciprocal 5, scale 1, b2's
+    /// cross 3, the check's 3-term dot 3 and its second side: 27 ops on unit vectors).
+    const FRAME_OPS: f64 = 27.0;
 
     /// Table II of the paper: r = (0.05, 0.05, −0.05).
     fn paper_params() -> Params {
@@ -277,16 +283,22 @@ mod tests {
         let point = Vector3::new(1.0, 2.0, 3.0);
         let hover = Hover { point };
         let (m, g) = (p.quad_mass + p.load_mass, p.gravity);
+        // A hover uses no libm, so these are pure IEEE arithmetic; the bounds still come
+        // from the op counts (factor 2: the two sides of each comparison).
         for zero_offset in [true, false] {
             let f = flat_reference_at(&p, &hover, 7.0, zero_offset);
-            assert_relative_eq!(f.q_d, -Vector3::z(), epsilon = 1e-15);
-            assert_relative_eq!(f.rot_d, Matrix3::identity(), epsilon = 1e-15);
-            assert_relative_eq!(f.thrust_d, m * g, epsilon = 1e-13);
+            // q_d = −a/‖a‖: norm 4 + division 1, unit.
+            assert_relative_eq!(f.q_d, -Vector3::z(), epsilon = rounding_bound(5.0, 1.0, 2.0));
+            assert_relative_eq!(f.rot_d, Matrix3::identity(), epsilon = rounding_bound(FRAME_OPS, 1.0, 2.0));
+            // F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3) (4 ops) and f_d = F · b3 (3), on m g.
+            assert_relative_eq!(f.thrust_d, m * g, epsilon = rounding_bound(7.0, m * g, 2.0));
             assert_eq!(f.omega_d, Vector3::zeros());
             assert_eq!(f.omega_d_dot, Vector3::zeros());
             assert_eq!(f.q_d_dot, Vector3::zeros());
             let r = if zero_offset { Vector3::zeros() } else { p.offset };
-            assert_relative_eq!(f.x_q, point + Vector3::z() - r, epsilon = 1e-15);
+            // x_L − L q_d (2) − R_d r (3-term dots, R_d's own FRAME_OPS error times |r|), on |x_L| + L + |r|.
+            let x_tol = rounding_bound(5.0 + FRAME_OPS, point.norm() + p.cable_length + r.norm(), 2.0);
+            assert_relative_eq!(f.x_q, point + Vector3::z() - r, epsilon = x_tol);
         }
     }
 
@@ -298,8 +310,13 @@ mod tests {
                 let r = at(&p, t, zero_offset).rot_d;
                 let e = (r.transpose() * r - Matrix3::identity()).norm();
                 let det = r.determinant() - 1.0;
-                assert!(e < 1e-14, "‖RᵀR − I‖ = {e:e} at t = {t} (bound 1e-14)");
-                assert!(det.abs() < 1e-14, "det R − 1 = {det:e} at t = {t} (bound 1e-14)");
+                // The circle goes through libm, the frame's rounding does not depend on it:
+                // FRAME_OPS per entry, Frobenius norm over 9 entries ≤ 3 × max.
+                let e_tol = 3.0 * rounding_bound(FRAME_OPS, 1.0, 2.0);
+                // det R − 1 ≈ ½ tr(RᵀR − I) ≤ 1.5 × the entry error, plus the 3x3 determinant (9).
+                let det_tol = 1.5 * rounding_bound(FRAME_OPS, 1.0, 2.0) + rounding_bound(9.0, 1.0, 2.0);
+                assert!(e < e_tol, "‖RᵀR − I‖ = {e:e} at t = {t} (bound {e_tol:e})");
+                assert!(det.abs() < det_tol, "det R − 1 = {det:e} at t = {t} (bound {det_tol:e})");
             }
         }
     }
@@ -334,7 +351,12 @@ mod tests {
                 );
             }
             let last = info.change[n - 1];
-            assert!(last <= 2e-15, "t = {t}: last ΔR = {last:e} (bound 2e-15)");
+            // Two passes at the fixed point differ by their own rounding only: ≤ FRAME_OPS ulp
+            // per entry (factor 1: eps/2 per op, two evaluations), Frobenius ≤ 3 × max. Below
+            // FIXED_POINT_TOL the loop stops; if this platform's floor is above it the loop
+            // runs MAX_PASSES and ends at the floor.
+            let floor_r = 3.0 * rounding_bound(FRAME_OPS, 1.0, 1.0);
+            assert!(last < FIXED_POINT_TOL || (n == MAX_PASSES && last <= floor_r), "t = {t}: last ΔR = {last:e} after {n} passes (floor {floor_r:e})");
             for k in 1..4 {
                 let ratio = info.change[k] / info.change[k - 1];
                 assert!(ratio < 0.05, "t = {t}: contraction ratio {ratio} at pass {k} (bound 0.05)");
@@ -343,7 +365,11 @@ mod tests {
             let again = pass(&p, &d, &LoadSide::new(&p, &d), &Vector3::x(), &p.offset, &f.rot_d, &f.omega_d);
             let dr = (again.rot_d - f.rot_d).norm();
             let dw = (again.omega_d - f.omega_d).norm();
-            assert!(dr < 2e-15 && dw < 2e-15, "t = {t}: residual ΔR {dr:e}, ΔΩ {dw:e} (bound 2e-15)");
+            // ≤ 0.05 × the last change (the contraction) plus one pass's rounding; Ω_d = b·ḃ
+            // from first-order jet coefficients: twice the frame's ops plus the dot (57), on
+            // 1 + |Ω_d| (the unit value coefficients enter every first-order product).
+            let (tol_r, tol_w) = (0.05 * last + floor_r, 0.05 * info.omega_change[n - 1] + rounding_bound(57.0, 1.0 + f.omega_d.norm(), 2.0));
+            assert!(dr < tol_r && dw < tol_w, "t = {t}: residual ΔR {dr:e}, ΔΩ {dw:e} (bounds {tol_r:e}, {tol_w:e})");
         }
     }
 
@@ -357,8 +383,13 @@ mod tests {
         assert!(e1 < 1e-7 && e2 < 1e-7 && ev < 1e-7, "q̇ {e1:e}, q̈ {e2:e}, v {ev:e} (bound 1e-7)");
         for t in TIMES {
             let f = at(&p, t, false);
-            assert_relative_eq!(f.q_d.norm(), 1.0, epsilon = 1e-15);
-            assert!(f.q_d.dot(&f.q_d_dot).abs() < 1e-14);
+            // One normalisation (5) and the check's norm (4), unit.
+            assert_relative_eq!(f.q_d.norm(), 1.0, epsilon = rounding_bound(9.0, 1.0, 2.0));
+            // q̇ = (ȧ − q (q·ȧ))/‖a‖ (dot 3, scale and subtract 2, division 1), q's own error
+            // (9) and the check dot (3): 18 ops on ‖ȧ‖/‖a‖ (the terms, not their difference).
+            let d = paper_circle().derivatives(t);
+            let mag = d[3].norm() / (d[2] + Vector3::new(0.0, 0.0, p.gravity)).norm();
+            assert!(f.q_d.dot(&f.q_d_dot).abs() < rounding_bound(18.0, mag, 2.0));
         }
     }
 
@@ -435,7 +466,9 @@ mod tests {
         for t in TIMES {
             let f = flat_reference(&p, &traj.derivatives(t), &b1d, false);
             let (b1, b3) = (f.rot_d.column(0).into_owned(), f.rot_d.column(2).into_owned());
-            assert!(b1.dot(&b3.cross(&b1d)).abs() < 1e-15, "b1 leaves the (b3, b1d) plane");
+            // b1 = −b3 × c/‖c‖, c = b3 × b1d: b1 carries 3 + 5 ops, the check recomputes c (3)
+            // and dots (3): 14 ops on unit vectors (‖c‖ ≈ 1, b3 near vertical, b1d level).
+            assert!(b1.dot(&b3.cross(&b1d)).abs() < rounding_bound(14.0, 1.0, 2.0), "b1 leaves the (b3, b1d) plane");
             assert!(b1.dot(&b1d) > 0.9);
         }
     }

@@ -297,7 +297,14 @@ impl<const N: usize> Mul<f64> for Jet3<N> {
 mod tests {
     //! Jet arithmetic reproduces closed-form Taylor coefficients and finite differences.
     use super::*;
+    use crate::test_support::rounding_bound;
     use approx::assert_relative_eq;
+
+    /// Jet recursions (recip, sqrt, normalize) build coefficient k from all lower ones: about
+    /// 2k + 2 own ops plus what the lower coefficients carry, (k + 1)² in all.
+    fn recursion_ops(k: usize) -> f64 {
+        ((k + 1) * (k + 1)) as f64
+    }
 
     #[test]
     fn factorials_and_conversions_round_trip() {
@@ -307,7 +314,8 @@ mod tests {
         let j = Jet::<7>::from_derivatives(&d);
         assert_eq!(j.c[3], 4.5 / 6.0);
         for (a, b) in j.derivatives().iter().zip(d.iter()) {
-            assert_relative_eq!(*a, *b, epsilon = 1e-14);
+            // Divide by k!, multiply by k! (2 ops) on |d_k|; no libm.
+            assert_relative_eq!(*a, *b, epsilon = rounding_bound(2.0, b.abs(), 2.0));
         }
     }
 
@@ -328,7 +336,9 @@ mod tests {
             let y = (Jet::<7>::variable(t0) + 1.0).recip();
             for k in 0..7 {
                 let exact = (-1f64).powi(k as i32) / (1.0 + t0).powi(k as i32 + 1);
-                assert_relative_eq!(y.c[k], exact, epsilon = 1e-14, max_relative = 1e-13);
+                // recip: c_k = −c_{k−1}/(1+t0), k + 1 divisions; powi ≤ 2 log2(k+2) + 1 products
+                // and the division: 2(k + 1) + 4 ops relative, no libm.
+                assert_relative_eq!(y.c[k], exact, epsilon = 0.0, max_relative = rounding_bound((2 * k + 6) as f64, 1.0, 2.0));
             }
         }
     }
@@ -340,7 +350,8 @@ mod tests {
         let y = (t * t + 1.0).sqrt();
         let exact = [1.0, 0.0, 0.5, 0.0, -0.125, 0.0, 0.0625];
         for k in 0..7 {
-            assert_relative_eq!(y.c[k], exact[k], epsilon = 1e-15);
+            // Dyadic coefficients on unit magnitudes, recursion_ops(k) each.
+            assert_relative_eq!(y.c[k], exact[k], epsilon = rounding_bound(recursion_ops(k), 1.0, 2.0));
         }
         // About t0 = 0.7: closed-form derivatives of y = √(1+t²).
         let t0: f64 = 0.7;
@@ -356,7 +367,10 @@ mod tests {
         let t = Jet::<6>::variable(t0);
         let y = (t * t + 1.0).sqrt().derivatives();
         for k in 0..6 {
-            assert_relative_eq!(y[k], d[k], epsilon = 1e-13, max_relative = 1e-13);
+            // The jet: recursion_ops(k) and k! (1); the closed form: sqrt, powi (≤ 4), ≤ 4 more
+            // (10), relative to the largest term 60 t³/y0⁹ ≤ 3 |d_k| (mild cancellation).
+            let ops = recursion_ops(k) + 11.0;
+            assert_relative_eq!(y[k], d[k], epsilon = 0.0, max_relative = rounding_bound(ops, 3.0, 2.0));
         }
     }
 
@@ -367,7 +381,8 @@ mod tests {
         let dy = y.diff();
         let expect = Jet::<5>::variable(0.5) * Jet::<5>::variable(0.5) * 3.0;
         for k in 0..4 {
-            assert_relative_eq!(dy.c[k], expect.c[k], epsilon = 1e-15);
+            // Products and sums of small dyadic numbers (0.5, 3): every op is exact.
+            assert_eq!(dy.c[k], expect.c[k]);
         }
     }
 
@@ -397,13 +412,19 @@ mod tests {
         let uu = u.dot(&u);
         let par = u.cross(&p);
         let along = u.dot(&p) - p.norm();
-        assert_relative_eq!(uu.c[0], 1.0, epsilon = 1e-15);
+        // The helix goes through libm; the identities' rounding does not: normalize's
+        // coefficient k (recursion_ops) plus the check's Cauchy dot/cross (3 (k + 1)), on
+        // Σ‖p_k‖/‖p_0‖ (u's coefficients) and that times ‖p_0‖ (p's).
+        let rel = p.c.iter().map(|v| v.norm()).sum::<f64>() / p.c[0].norm();
+        let tol = |k: usize, mag: f64| rounding_bound(recursion_ops(k) + 3.0 * (k + 1) as f64, mag, 2.0);
+        assert_relative_eq!(uu.c[0], 1.0, epsilon = tol(0, rel));
         for k in 0..5 {
             if k > 0 {
-                assert!(uu.c[k].abs() < 1e-14, "u·u coefficient {k}: {}", uu.c[k]);
+                assert!(uu.c[k].abs() < tol(k, rel), "u·u coefficient {k}: {}", uu.c[k]);
             }
-            assert!(par.c[k].norm() < 1e-14, "u×p coefficient {k}: {}", par.c[k].norm());
-            assert!(along.c[k].abs() < 1e-14, "u·p − ‖p‖ coefficient {k}: {}", along.c[k]);
+            let pm = rel * p.c[0].norm();
+            assert!(par.c[k].norm() < tol(k, pm), "u×p coefficient {k}: {}", par.c[k].norm());
+            assert!(along.c[k].abs() < tol(k, pm) + tol(k, pm), "u·p − ‖p‖ coefficient {k}: {}", along.c[k]);
         }
     }
 
@@ -430,11 +451,15 @@ mod tests {
         let b = helix(1.3);
         let c = a.cross(&b);
         let d1 = a.derivative(1).cross(&b.value()) + a.value().cross(&b.derivative(1));
-        assert_relative_eq!(c.derivative(1), d1, epsilon = 1e-14);
+        // Two crosses (3 each) and their sum (1), either order, on |a'||b| + |a||b'|.
+        let mag = a.derivative(1).norm() * b.value().norm() + a.value().norm() * b.derivative(1).norm();
+        assert_relative_eq!(c.derivative(1), d1, epsilon = rounding_bound(7.0, mag, 2.0));
         let s = a.norm();
         let sb = b.scale(&s);
         let d1 = b.derivative(1) * s.value() + b.value() * s.derivative(1);
-        assert_relative_eq!(sb.derivative(1), d1, epsilon = 1e-14);
+        // s' = (a·a')/s (dot 3, division 1, s's own 5), then b' s + b s' (3), on |b'| s + |b| |s'|.
+        let mag = b.derivative(1).norm() * s.value() + b.value().norm() * s.derivative(1).abs();
+        assert_relative_eq!(sb.derivative(1), d1, epsilon = rounding_bound(12.0, mag, 2.0));
         assert_relative_eq!(a.eval(0.0), a.value(), epsilon = 0.0);
         assert_relative_eq!((a - a).c[3].norm(), 0.0, epsilon = 0.0);
         assert_relative_eq!((a + (-a) * 1.0).c[2].norm(), 0.0, epsilon = 0.0);

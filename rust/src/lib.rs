@@ -43,8 +43,8 @@ pub mod params;
 pub mod sim;
 pub mod state;
 pub mod trajectory;
-#[cfg(test)]
-mod test_support;
+#[doc(hidden)]
+pub mod test_support;
 
 #[cfg(feature = "python")]
 mod python;

@@ -92,14 +92,17 @@ pub fn project_sphere(q: &Vector3<f64>, omega: &Vector3<f64>) -> (Vector3<f64>, 
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_support::rounding_bound;
     use approx::assert_relative_eq;
 
     #[test]
     fn hat_is_the_cross_product_and_vee_inverts_it() {
         let a = Vector3::new(0.3, -1.2, 2.0);
         let b = Vector3::new(-0.7, 0.4, 0.9);
-        assert_relative_eq!(hat(&a) * b, a.cross(&b), epsilon = 1e-15);
-        assert_relative_eq!(vee(&hat(&a)), a, epsilon = 1e-15);
+        // Two products and a sum per entry (3 ops) on |a||b|, in either summation order.
+        assert_relative_eq!(hat(&a) * b, a.cross(&b), epsilon = rounding_bound(3.0, a.norm() * b.norm(), 2.0));
+        // 0.5 (a − (−a)) = a exactly in IEEE arithmetic (negation, doubling, halving are exact).
+        assert_eq!(vee(&hat(&a)), a);
     }
 
     #[test]
@@ -108,8 +111,14 @@ mod tests {
         let perturbed = r + Matrix3::from_fn(|i, j| 1e-7 * ((i * 3 + j) as f64 - 4.0));
         let a = reorthonormalize(&perturbed);
         let b = nearest_rotation(&perturbed).unwrap();
-        assert!(orthogonality_error(&a) < 1e-15, "{}", orthogonality_error(&a));
-        assert_relative_eq!(a, b, epsilon = 1e-14);
+        // The last Newton-Schulz pass (x e: 3, scale 1, subtract 1) and the check xᵀx − I (4),
+        // |R| = 1; the libm rounding of rot_x, rot_z is removed by the passes themselves.
+        let ns_tol = rounding_bound(9.0, 1.0, 2.0);
+        assert!(orthogonality_error(&a) < ns_tol, "{}", orthogonality_error(&a));
+        // Both are the polar factor to rounding: Newton-Schulz as above, the SVD's U D Vᵀ
+        // (U, V orthogonal to 3 ops each, the product 3+3, factor 8 for the Givens sweeps).
+        let svd_tol = rounding_bound(12.0, 1.0, 8.0);
+        assert_relative_eq!(a, b, epsilon = ns_tol + svd_tol);
         assert!(a.determinant() > 0.0);
     }
 
@@ -118,6 +127,7 @@ mod tests {
         assert!(nearest_rotation(&Matrix3::zeros()).is_none());
         let refl = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
         let r = nearest_rotation(&refl).unwrap();
-        assert_relative_eq!(r.determinant(), 1.0, epsilon = 1e-14);
+        // det of the SVD product: 1.5 × its orthogonality error (as above) plus the 3x3 determinant (9).
+        assert_relative_eq!(r.determinant(), 1.0, epsilon = 1.5 * rounding_bound(12.0, 1.0, 8.0) + rounding_bound(9.0, 1.0, 2.0));
     }
 }

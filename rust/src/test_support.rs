@@ -1,13 +1,21 @@
-//! Rounding bounds for the unit tests (issue 12): a tolerance near machine precision is
+//! Rounding bounds for the tests (issue 12): a tolerance near machine precision is
 //! `factor * n_ops * EPSILON * magnitude`, derived from the operation count and the size of the
-//! numbers involved, never from what passed on one machine (libm's sin/cos/atan2/powf differ
-//! in the last bits between platforms). The audit that found the tight tolerances:
-//!   grep -rnE '1e-1[3-9]|e-1[3-9]\b|EPSILON|ulp' tests/ rust/src examples --include='*.rs'
-//! (the Python side, tests/conftest.py, has the same helper and the same grep).
+//! numbers involved, never from what passed on one machine. Rust's f64 arithmetic is IEEE and
+//! never contracted to FMA, so the same code on the same inputs gives the same bits everywhere;
+//! but libm's sin/cos/exp/powf/atan2 differ in the last bits between glibc, musl, macOS and
+//! aarch64, so any expected value that goes through libm, or any comparison of two formulas,
+//! needs a bound from here. Comparisons of one code path with itself (threads, batch vs single,
+//! determinism) stay bit-exact. The audit that found the tight tolerances:
+//!   grep -rnE '1e-1[3-9]|e-1[3-9]\b|EPSILON|ulp|assert_eq!\(.*f64|epsilon = 0' \
+//!       tests/ fuzz/ rust/src examples --include='*.rs'
+//! (the Python side, tests/conftest.py, has the same helper and grep). Public but hidden so the
+//! integration tests (tests/*.rs) use this one helper too; not part of the API.
 
 /// `factor * n_ops * f64::EPSILON * magnitude`: `n_ops` chained operations on numbers of size
-/// `magnitude`, each rounding by ≤ eps/2 (a k-term dot product counts k, a norm k + 1);
-/// `factor` covers other summation orders, FMA and the two sides of a comparison.
-pub(crate) fn rounding_bound(n_ops: f64, magnitude: f64, factor: f64) -> f64 {
+/// `magnitude`, each rounding by ≤ eps/2 (a k-term dot product counts k, a norm k + 1, a libm
+/// call 1 — they are faithful to ≤ 1 ulp); `factor` covers other summation orders and the two
+/// sides of a comparison.
+#[doc(hidden)]
+pub fn rounding_bound(n_ops: f64, magnitude: f64, factor: f64) -> f64 {
     factor * n_ops * f64::EPSILON * magnitude
 }

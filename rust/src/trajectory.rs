@@ -210,6 +210,7 @@ fn common_period(freqs: impl Iterator<Item = f64> + Clone) -> Option<f64> {
 mod tests {
     //! Each analytic derivative is the central finite difference of the one below it.
     use super::*;
+    use crate::test_support::rounding_bound;
     use approx::assert_relative_eq;
 
     /// Max over k = 1..=6 and a few t of |x⁽ᵏ⁾ − FD(x⁽ᵏ⁻¹⁾)|, relative to max(1, |x⁽ᵏ⁾|).
@@ -233,9 +234,14 @@ mod tests {
         for &t in &[0.0, 0.5, 2.0] {
             let x = c.derivatives(t)[0];
             let eq41 = Vector3::new(3.0 * (1.0 - (w * t).cos()), 3.0 * (w * t).sin(), 0.0);
-            assert_relative_eq!(x, eq41, epsilon = 1e-14);
+            // Two formulas through libm: A sin(wt − π/2) + A (argument 2 ops, sin ≤ 1 ulp, scale
+            // and shift 2) vs A (1 − cos wt) (cos, subtract, scale: 3): 8 ops on A, and the
+            // argument's rounding, A eps (wt + π/2).
+            let tol = rounding_bound(8.0, 3.0, 2.0) + rounding_bound(1.0, 3.0 * (w * t + FRAC_PI_2), 2.0);
+            assert_relative_eq!(x, eq41, epsilon = tol);
         }
-        assert_relative_eq!(c.derivatives(0.0)[0], Vector3::zeros(), epsilon = 1e-15);
+        // A sin(−π/2) + A: sin within 1 ulp of −1 on any libm, and the sum (2 ops on A).
+        assert_relative_eq!(c.derivatives(0.0)[0], Vector3::zeros(), epsilon = rounding_bound(2.0, 3.0, 2.0));
         // Centripetal acceleration A w² toward the centre.
         let d = c.derivatives(1.1);
         assert_relative_eq!(d[2], (c.center - d[0]) * w * w, epsilon = 1e-12);
@@ -253,7 +259,8 @@ mod tests {
         let c = Circle::eq41(3.0, 0.0, 2.0);
         for &t in &[0.0, 10.0] {
             let d = c.derivatives(t);
-            assert_relative_eq!(d[0], Vector3::new(0.0, 0.0, 2.0), epsilon = 1e-15);
+            // sin(−π/2) ≈ −1 (1 ulp on any libm) times A plus A (2 ops on A = 3).
+            assert_relative_eq!(d[0], Vector3::new(0.0, 0.0, 2.0), epsilon = rounding_bound(2.0, 3.0, 2.0));
             for k in 1..7 {
                 assert_eq!(d[k], Vector3::zeros());
             }
@@ -271,7 +278,8 @@ mod tests {
     #[test]
     fn lissajous_derivatives_match_finite_differences() {
         let mut l = Lissajous::figure8(Vector3::new(0.0, 0.0, 1.0), 2.0, 0.2);
-        assert_relative_eq!(l.derivatives(0.0)[0], l.center, epsilon = 1e-15);
+        // sin(0) = 0 on every libm; scale and shift (2 ops) on the amplitude and centre.
+        assert_relative_eq!(l.derivatives(0.0)[0], l.center, epsilon = rounding_bound(2.0, 2.0 + l.center.norm(), 2.0));
         l.frequency.z = 0.1;
         l.amplitude.z = 0.5;
         l.phase = Vector3::new(0.1, 0.2, 0.3);

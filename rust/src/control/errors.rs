@@ -57,17 +57,23 @@ pub fn attitude_error_function(rot: &Matrix3<f64>, rot_d: &Matrix3<f64>) -> f64 
 mod tests {
     use super::*;
     use crate::math::{rot_x, rot_z};
+    use crate::test_support::rounding_bound;
 
     #[test]
     fn errors_vanish_at_the_reference_and_e_r_is_sin_of_the_angle_for_small_rotations() {
         let r = rot_z(0.3) * rot_x(-0.2);
-        assert!(attitude_error(&r, &r).norm() < 1e-16);
-        assert!(attitude_error_function(&r, &r).abs() < 1e-15);
+        // RᵀR − RᵀR: 3-term dots (3), difference (1), vee and ½ (2), on |R| = 1; the norm (4).
+        assert!(attitude_error(&r, &r).norm() < rounding_bound(10.0, 1.0, 2.0));
+        // ½(3 − tr RᵀR): R = rot_z rot_x is orthogonal only to its libm sin/cos (1 ulp each,
+        // 2 per entry) and its product (3); the 9-term trace (9) and the subtraction (1), on 3.
+        assert!(attitude_error_function(&r, &r).abs() < rounding_bound(15.0, 3.0, 1.0));
         let e = attitude_error(&(r * rot_x(1e-3)), &r);
         assert!((e - Vector3::new(1e-3, 0.0, 0.0)).norm() < 1e-9, "{e}");
         let q = Vector3::new(0.0, 0.0, -1.0);
-        assert!(load_attitude_error(&q, &q).norm() < 1e-16);
+        // q̂² q_d with q = −e3 exact: two crosses (3 each) on unit vectors and the norm (4).
+        let eq_tol = rounding_bound(10.0, 1.0, 2.0);
+        assert!(load_attitude_error(&q, &q).norm() < eq_tol);
         // Opposite directions: e_q vanishes (the antipodal equilibrium) but Ψ_q = 2.
-        assert!(load_attitude_error(&q, &-q).norm() < 1e-16);
+        assert!(load_attitude_error(&q, &-q).norm() < eq_tol);
     }
 }

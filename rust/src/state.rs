@@ -255,7 +255,8 @@ mod tests {
         let e = s.check_manifold(MANIFOLD_TOL).unwrap_err().to_string();
         assert!(e.starts_with("q (state[6:9])"), "{e}");
         let s2 = s.project_far().unwrap();
-        assert!(s2.check_manifold(1e-14).is_ok());
+        // One SVD projection (nearest_rotation) and one normalisation: projected_tol.
+        assert!(s2.check_manifold(crate::test_support::projected_tol()).is_ok());
         assert!(TautState::from_slice(&[0.0; 23]).is_err());
     }
 }

@@ -19,3 +19,12 @@
 pub fn rounding_bound(n_ops: f64, magnitude: f64, factor: f64) -> f64 {
     factor * n_ops * f64::EPSILON * magnitude
 }
+
+/// The manifold error of a state after one projection ([`crate::state::TautState::project`]
+/// or `project_far`): |q| from one normalisation and the check's norm (9 ops), ω·q from the
+/// tangent projection and its check (17, relative to |ω|), R from Newton-Schulz (9) or its
+/// SVD fallback (`U D Vᵀ`: 12 ops, factor 8 for the Givens sweeps) — the largest of these.
+#[doc(hidden)]
+pub fn projected_tol() -> f64 {
+    rounding_bound(17.0, 1.0, 2.0).max(rounding_bound(12.0, 1.0, 8.0))
+}

@@ -78,7 +78,13 @@ fn dt_zero_applies_the_guards_at_once_with_the_closed_form_energy_loss() {
         let drop = slack_energy(&p, &xs) - y.energy(&p);
         let want = (1.0 - e * e) * v_rel * v_rel / (2.0 * m_inv);
         println!("e = {e}: energy drop {drop:.15} J, closed form {want:.15} J");
-        assert!((drop - want).abs() < 1e-13, "e = {e}: drop {drop} vs {want}");
+        // Energies before and after (32 ops each, as in slack's tests), the impact's new
+        // velocities (≈ 20 ops, doubled in a square) and the closed form (m⁻¹_eff 12, 6 more):
+        // ≈ 120 ops on the kinetic-plus-potential terms (factor 1: eps per op).
+        let e_terms = p.total_mass() * p.gravity * (xs.x_l.norm() + xs.x_q.norm()) + slack_energy(&p, &xs).abs() + want;
+        let tol = crate::test_support::rounding_bound(120.0, e_terms, 1.0);
+        assert!((drop - want).abs() < tol, "e = {e}: drop {drop} vs {want} (bound {tol:e})");
+        // The same expression in the same order as impact() on the same inputs: bit-identical.
         assert_eq!(ev[0], Event { time: 3.0, kind: EventKind::Taut, impulse: (1.0 + e) * v_rel / m_inv });
         let want_mode = if e > 0.0 { Mode::Slack } else { Mode::Taut };
         assert_eq!(y.mode(), want_mode, "{ev:?}");

@@ -190,12 +190,20 @@ mod tests {
         let s = swinging();
         let back = to_taut(&p, &to_slack(&p, &s));
         let err = (back.to_array().iter().zip(s.to_array().iter())).fold(0.0f64, |m, (a, b)| m.max((a - b).abs()));
-        assert!(err < 1e-14, "max |to_taut(to_slack(s)) - s| = {err:e}, bound 1e-14");
+        // Positions: x_Q = x_L − L q − R r and back (R r 3, differences 4, the norm and
+        // division 5); velocities likewise (crosses 6, differences 4, the cable rate 3): 12 ops
+        // on the largest position or velocity.
+        let pos = s.x_l.norm() + p.cable_length + p.offset.norm();
+        let vel = s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm();
+        let err_tol = rounding_bound(12.0, pos.max(vel), 2.0);
+        assert!(err < err_tol, "max |to_taut(to_slack(s)) - s| = {err:e}, bound {err_tol:e}");
         let xs = to_slack(&p, &s);
         // x_L - x_Q - R r (R r: 3, two differences 2) and the norm (4), on |x_L| + L.
         let len_tol = rounding_bound(9.0, s.x_l.norm() + p.cable_length, 4.0);
         assert!((cable_vector(&p, &xs).norm() - p.cable_length).abs() < len_tol);
-        assert!(separation_speed(&p, &xs).abs() < 1e-14, "v_rel = {:e}", separation_speed(&p, &xs));
+        // q · (v_L − v_S), zero in exact arithmetic: v_S from v_Q and R(Ω × r) (9), the difference
+        // (3) and the dot (3), on the velocity scale.
+        assert!(separation_speed(&p, &xs).abs() < rounding_bound(15.0, vel, 2.0), "v_rel = {:e}", separation_speed(&p, &xs));
     }
 
     #[test]
@@ -203,12 +211,20 @@ mod tests {
         let p = Params::paper();
         let s = swinging();
         let xs = to_slack(&p, &s);
-        assert!((slack_energy(&p, &xs) - energy(&p, &s)).abs() < 1e-14);
+        // Two energies, each ½ m |v|² (v_Q rebuilt: 9, squared: doubles it) + ½ ΩᵀJΩ (8) +
+        // m g z (2 each) + sums (4): 32 ops on the sum of the terms' magnitudes.
+        let pos = s.x_l.norm() + p.cable_length + p.offset.norm();
+        let vel = s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm();
+        let e_terms = p.total_mass() * (p.gravity * pos + vel * vel) + s.big_omega.norm() * (p.inertia * s.big_omega).norm();
+        assert!((slack_energy(&p, &xs) - energy(&p, &s)).abs() < rounding_bound(32.0, e_terms, 2.0));
         // v_Q = v_L - L (omega x q) - R (Omega x r) (cross 2, R 3, differences 2) and m v sums (2).
         let mom = p.load_mass * s.v_l.norm() + p.quad_mass * (s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm());
         assert!((slack_linear_momentum(&p, &xs) - linear_momentum(&p, &s)).amax() < rounding_bound(9.0, mom, 4.0));
         let o = Vector3::new(1.0, -2.0, 0.5);
-        assert!((slack_angular_momentum(&p, &xs, &o) - angular_momentum(&p, &s, &o)).amax() < 1e-14);
+        // (x − o) × m v (positions 5, velocities 9, cross 3) and R J Ω (6), sums (2): 25 ops on
+        // the total mass times (|x| + |o|) times the velocity scale, plus |J Ω|.
+        let l_scale = p.total_mass() * (pos + o.norm()) * vel + (p.inertia * s.big_omega).norm();
+        assert!((slack_angular_momentum(&p, &xs, &o) - angular_momentum(&p, &s, &o)).amax() < rounding_bound(25.0, l_scale, 2.0));
     }
 
     #[test]
@@ -235,9 +251,12 @@ mod tests {
             xs = step_slack(&p, &xs, 0.0, &Vector3::zeros(), t / 30.0);
         }
         let want = x0.x_l + x0.v_l * t - 0.5 * p.gravity * t * t * e3();
-        assert!((xs.x_l - want).amax() < 1e-14, "{:e}", (xs.x_l - want).amax());
+        // RK4 is exact on a parabola; each of the 30 steps rounds its 4 axpys on x and v (8
+        // ops), the closed form 5 more: 245 ops on |x| + |v| t + g t² (factor 1: eps per op).
+        let tol = |x: &Vector3<f64>, v: &Vector3<f64>| rounding_bound(245.0, x.norm() + v.norm() * t + p.gravity * t * t, 1.0);
+        assert!((xs.x_l - want).amax() < tol(&x0.x_l, &x0.v_l), "{:e}", (xs.x_l - want).amax());
         let want_q = x0.x_q + x0.v_q * t - 0.5 * p.gravity * t * t * e3();
-        assert!((xs.x_q - want_q).amax() < 1e-14);
+        assert!((xs.x_q - want_q).amax() < tol(&x0.x_q, &x0.v_q));
     }
 
     #[test]

@@ -29,6 +29,16 @@ fn solve(p: &Params, traj: &dyn Trajectory) -> (ExactFlatMap, SolveInfo) {
     solve_with(p, traj, 128)
 }
 
+/// `Σ_{k≥1} ω_k^order (|cos_k| + |sin_k|)` (max-abs entries) of the kept R_d series: by the
+/// triangle inequality, how far the series' derivative of that order can be from the one of
+/// its constant mode, measured on the coefficients this platform computed (its libm
+/// twiddles included). Plus the evaluation's rounding: 2 ops per kept mode on those terms.
+fn series_spread(map: &ExactFlatMap, order: i32) -> f64 {
+    let w = core::f64::consts::TAU / map.period();
+    let terms: f64 = (1..map.rot_cos.len()).map(|k| (k as f64 * w).powi(order) * (map.rot_cos[k].amax() + map.rot_sin[k].amax())).sum();
+    terms + crate::test_support::rounding_bound(2.0 * map.rot_cos.len() as f64, terms, 2.0)
+}
+
 /// Times strictly between the samples: `(j + 0.5) P/N` and `(j + 0.3) P/N`.
 fn fine_grid(map: &ExactFlatMap) -> Vec<f64> {
     let h = map.period() / map.samples() as f64;
@@ -100,11 +110,18 @@ fn newton_converges_quadratically_on_the_paper_circle() {
             info.max_thrust
         );
         assert!(info.iterations <= 5, "{} iterations (bound 5)", info.iterations);
-        assert!(info.spectral_tail < 1e-15, "N = 128 does not resolve R_d: tail {:e}", info.spectral_tail);
-        assert!(*h.last().unwrap() < 1e-13, "final residual {:e} (bound 1e-13)", h.last().unwrap());
+        // A resolved tail is rounding: (w/N) Σ_j x_j cos_j over N samples, each entry with the
+        // frame's 27 ops, each twiddle 1 ulp (libm), the N-term sum: 28 + N ops on |R| = 1
+        // (factor 2: w ≤ 2). An under-resolved R_d leaves a tail of 1e-10 and more.
+        let tail_tol = crate::test_support::rounding_bound(28.0 + 128.0, 1.0, 2.0);
+        assert!(info.spectral_tail < tail_tol, "N = 128 does not resolve R_d: tail {:e} (bound {tail_tol:e})", info.spectral_tail);
+        // The solver's own stopping tolerance max(opts.tol, 4 × rounding floor): on the paper
+        // circle the floor (≈ 1.9e-14, from d2's sum) is below opts.tol.
+        assert_eq!(info.tol, opts.tol, "rounding floor above opts.tol");
+        assert!(*h.last().unwrap() < info.tol, "final residual {:e} (bound {:e})", h.last().unwrap(), info.tol);
         for k in 1..h.len() {
             // Quadratic: each step squares the residual (up to a constant) until rounding.
-            assert!(h[k] < 1e-13 || h[k] < 10.0 * h[k - 1] * h[k - 1], "step {k}: {:e} after {:e} is not quadratic", h[k], h[k - 1]);
+            assert!(h[k] < info.tol || h[k] < 10.0 * h[k - 1] * h[k - 1], "step {k}: {:e} after {:e} is not quadratic", h[k], h[k - 1]);
         }
     }
 }
@@ -221,9 +238,15 @@ fn a_hover_is_the_level_static_solution() {
             for t in [0.0, 0.37, 5.2] {
                 let f = map.eval(t);
                 let x_l = traj.derivatives(t)[0];
-                assert!((f.rot_d - Matrix3::identity()).amax() < 1e-15, "{}", f.rot_d);
+                // R_d is I at the samples; between them the series moves by at most its
+                // non-constant coefficients (series_spread), plus |cos_0 − I| and one
+                // Newton-Schulz pass (9 ops). Ω_d = vee(R_dᵀ Ṙ_d): a 3-term product of the spreads.
+                let ns = crate::test_support::rounding_bound(9.0, 1.0, 2.0);
+                let rot_tol = (map.rot_cos[0] - Matrix3::identity()).amax() + series_spread(&map, 0) + ns;
+                assert!((f.rot_d - Matrix3::identity()).amax() <= rot_tol, "{} (bound {rot_tol:e})", f.rot_d);
                 assert!((f.thrust_d - p.total_mass() * p.gravity).abs() < 1e-12);
-                assert!(f.omega_d.amax() < 1e-15 && f.omega_d_dot.amax() < 1e-15);
+                let (w_tol, wd_tol) = (3.0 * series_spread(&map, 1), 3.0 * series_spread(&map, 2));
+                assert!(f.omega_d.amax() <= w_tol && f.omega_d_dot.amax() <= wd_tol, "{} {} (bounds {w_tol:e}, {wd_tol:e})", f.omega_d, f.omega_d_dot);
                 assert!((f.x_q - (x_l + Vector3::z() - r)).amax() < 1e-14);
                 assert!((f.x_l - x_l).amax() < 1e-14);
             }
@@ -283,12 +306,20 @@ fn eval_agrees_with_the_trajectory_and_repeats_every_period() {
         assert!(dab < 1e-12, "series load side vs trajectory at t = {t}: {dab:e} (bound 1e-12)");
         assert!(dac < 1e-11, "t vs t + 7P: {dac:e} (bound 1e-11)");
         assert!(map.eval(t).rot_d.determinant() > 0.0);
-        assert!((a.rot_d.transpose() * a.rot_d - Matrix3::identity()).amax() < 1e-15);
+        // One Newton-Schulz pass (5 ops) and the check RᵀR − I (4), |R| = 1.
+        assert!((a.rot_d.transpose() * a.rot_d - Matrix3::identity()).amax() < crate::test_support::rounding_bound(9.0, 1.0, 2.0));
     }
     // At the samples the series returns the solved R_d.
     for (j, rj) in map.rot_samples().iter().enumerate().step_by(13) {
         let t = per * j as f64 / map.samples() as f64;
-        assert!((map.eval(t).rot_d - rj).amax() < 1e-14);
+        // The series interpolates the samples up to the dropped modes (each < ROT_MODE_CUTOFF,
+        // cos and sin), the DFT's rounding (28 + N ops, as the tail) summed over the kept
+        // modes, and one Newton-Schulz pass (9).
+        let (kept, half) = (map.rot_cos.len() as f64, (map.samples() / 2 + 1) as f64);
+        let tol = 2.0 * (half - kept) * ROT_MODE_CUTOFF
+            + crate::test_support::rounding_bound(28.0 + map.samples() as f64, kept, 2.0)
+            + crate::test_support::rounding_bound(9.0, 1.0, 2.0);
+        assert!((map.eval(t).rot_d - rj).amax() < tol, "{:e} (bound {tol:e})", (map.eval(t).rot_d - rj).amax());
     }
 }
 

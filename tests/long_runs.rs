@@ -17,12 +17,27 @@
 //!   bit equality every 10⁴ steps. For random parameters the trim hover is a fixed point
 //!   only up to rounding; the derivative there is bounded instead.
 //!
+//!   The argument must hold on any libm, so it may not rely on sin/cos: at q = −e3 and rest,
+//!   `Rᵀq`, `b3 = R e3` and `ρ = r × Rᵀq` are exact for *any* finite yaw entries (products
+//!   with 0 and ±1), so the derivative is zero whatever `c, s` are. The projection after the
+//!   step, though, runs Newton-Schulz on `R` unless `fl(c² + s²) == 1` exactly, and that does
+//!   depend on libm's last bits (`rot_z(0.7)` satisfies it with glibc, but sin(0.7) one ulp
+//!   higher does not). So the yaws are literal `(c, s)` pairs checked to have
+//!   `c*c + s*s == 1.0` in IEEE arithmetic (no libm: the same bits on every machine).
+//!
 //! Runtime: ~1 s in release. Debug builds run 10⁴ steps (set `OFFSETQUAD_LONG=1` to force
 //! the full length).
 
 use nalgebra::{Matrix3, Vector3};
 use offsetquad::math::{orthogonality_error, rot_x, rot_z};
+use offsetquad::test_support::{hover_derivative_tol, hover_tension_tol};
 use offsetquad::{angular_momentum, step_taut, taut_derivative, Params, TautState};
+
+/// A yaw rotation from literal `(cos, sin)`, exactly orthogonal in floating point (checked).
+fn yaw_cs(c: f64, s: f64) -> Matrix3<f64> {
+    assert_eq!(c * c + s * s, 1.0, "({c}, {s}) is not exactly orthonormal in f64");
+    Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0)
+}
 
 fn steps(full: usize) -> usize {
     if cfg!(debug_assertions) && std::env::var_os("OFFSETQUAD_LONG").is_none() {
@@ -107,15 +122,16 @@ fn a_week_of_trim_hover_stays_exactly_put() {
     let dt = week / n as f64;
     for (name, p) in cases {
         let (f, m) = p.hover_input();
-        for (x_l, yaw) in [(Vector3::zeros(), 0.0), (Vector3::new(1.0, -2.0, 3.0), 0.7), (Vector3::new(-5.0, 0.5, 10.0), -2.5)] {
-            let x0 = TautState::hover(x_l, yaw);
+        // Yaw 0, ≈ 0.93 rad (0.6, 0.8) and ≈ −2.86 rad (−0.96, −0.28): libm-free rotations.
+        for (x_l, (c, s)) in [(Vector3::zeros(), (1.0, 0.0)), (Vector3::new(1.0, -2.0, 3.0), (0.6, 0.8)), (Vector3::new(-5.0, 0.5, 10.0), (-0.96, -0.28))] {
+            let x0 = TautState { rot: yaw_cs(c, s), ..TautState::hover(x_l, 0.0) };
             // The derivative is exactly zero, so one step of any length is the identity.
             let d = taut_derivative(&p, &x0, f, &m).0.to_array();
             assert!(d.iter().all(|v| *v == 0.0), "{name}: derivative at hover {d:?}");
             for h in [1e-3, 1e-2, dt, 10.0] {
                 assert_eq!(step_taut(&p, &x0, f, &m, h), x0, "{name}: hover is not a fixed point of a step of {h} s");
             }
-            if name != "r1 (Table II)" || yaw != 0.7 {
+            if name != "r1 (Table II)" || c != 0.6 {
                 continue;
             }
             // And the week itself (one case: the others are covered by the proof above),
@@ -153,14 +169,14 @@ fn for_random_parameters_the_trim_hover_is_a_fixed_point_up_to_rounding() {
         )
         .unwrap();
         let (f, m) = p.hover_input();
+        // rot_z goes through libm; the hover derivative does not see its bits (Rᵀq, b3, ρ exact).
         let x = TautState::hover(Vector3::new(rng.random_range(-5.0..5.0), 0.0, 1.0), rng.random_range(-3.0..3.0));
         let (d, tension) = taut_derivative(&p, &x, f, &m);
-        // Scale: the largest acceleration the trim input balances (g, and the moment's J⁻¹M).
-        let scale = p.gravity.max((p.inertia_inv * m).amax());
-        let r = d.to_array().iter().fold(0.0f64, |a, v| a.max(v.abs())) / scale;
+        // Bound: the op count of the derivative at hover (test_support::hover_derivative_tol).
+        let r = d.to_array().iter().fold(0.0f64, |a, v| a.max(v.abs())) / hover_derivative_tol(&p, f, &m);
         worst = worst.max(r);
-        assert!((tension - p.load_mass * p.gravity).abs() <= 1e-14 * p.load_mass * p.gravity + 1e-300);
+        assert!((tension - p.load_mass * p.gravity).abs() <= hover_tension_tol(&p));
     }
-    println!("random parameters: max |derivative at trim hover| / scale = {worst:.2e}");
-    assert!(worst < 1e-13, "derivative at hover {worst:e} of its scale");
+    println!("random parameters: max |derivative at trim hover| / its rounding bound = {worst:.2e}");
+    assert!(worst <= 1.0, "derivative at hover {worst:e} of its rounding bound");
 }

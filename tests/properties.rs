@@ -12,6 +12,8 @@ use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState};
 use offsetquad::sim::{simulate_many, SimOptions};
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
 use offsetquad::{energy, step_taut, taut_derivative, to_slack, Params, SlackState, TautState, STATE_DIM};
+use offsetquad::math::orthogonality_error;
+use offsetquad::test_support::{projected_tol, rounding_bound};
 use proptest::prelude::*;
 use std::sync::Arc;
 
@@ -83,15 +85,25 @@ proptest! {
     /// d/dt (ω·q) = ω̇·q + ω·q̇ = 0, and RᵀṘ = hat(Ω) is skew.
     #[test]
     fn the_derivative_is_tangent_to_the_manifold(p in params(), s in taut_state(), (f, m) in input()) {
-        let d = taut_derivative(&p, &s, f, &m).0;
-        let q_scale = 1.0 + s.omega.norm();
-        prop_assert!((2.0 * s.q.dot(&d.q)).abs() <= 1e-14 * q_scale, "d|q|²/dt = {:e}", 2.0 * s.q.dot(&d.q));
+        let (d, tension) = taut_derivative(&p, &s, f, &m);
+        // q·(ω × q), a triple product that vanishes for any computed q, ω: cross (3) and dot
+        // (3) on |q|²|ω|, doubled.
+        let q_tol = 2.0 * rounding_bound(6.0, s.q.norm_squared() * s.omega.norm(), 2.0);
+        prop_assert!((2.0 * s.q.dot(&d.q)).abs() <= q_tol, "d|q|²/dt = {:e} (bound {q_tol:e})", 2.0 * s.q.dot(&d.q));
+        // (q × q̈)·q + ω·(ω × q): two such triple products (6 each) and the sum (1), on
+        // |q|²|q̈| + |q||ω|², with |q̈| ≤ (|a_L| + |a_S|)/L (a_S = (f + T)/m_Q + g + R(Ω×Ω×r + Ω̇×r)).
         let dwq = d.omega.dot(&s.q) + s.omega.dot(&d.q);
-        let w_scale = 1.0 + d.omega.norm() + s.omega.norm_squared();
-        prop_assert!(dwq.abs() <= 1e-13 * w_scale, "d(ω·q)/dt = {dwq:e} (scale {w_scale:e})");
+        let a_s = (f.abs() + tension.abs()) / p.quad_mass + p.gravity + (s.big_omega.norm_squared() + d.big_omega.norm()) * p.offset.norm();
+        let q_ddot = (d.v_l.norm() + a_s) / p.cable_length;
+        let w_tol = rounding_bound(13.0, s.q.norm_squared() * q_ddot + s.q.norm() * s.omega.norm_squared(), 2.0);
+        prop_assert!(dwq.abs() <= w_tol, "d(ω·q)/dt = {dwq:e} (bound {w_tol:e})");
+        // Rᵀ(R hat Ω) + its transpose = (RᵀR) hat Ω + …: the two 3-term products (6 ops) on
+        // 3 |Ω|, plus the state's own orthogonality error E (measured here) in E hat Ω + hat Ωᵀ E.
         let a = s.rot.transpose() * d.rot;
         let sym = a + a.transpose();
-        prop_assert!(sym.amax() <= 1e-14 * (1.0 + s.big_omega.amax()), "RᵀṘ + ṘᵀR = {:e}", sym.amax());
+        let w = s.big_omega.amax();
+        let sym_tol = rounding_bound(7.0, 3.0 * w, 2.0) + 6.0 * orthogonality_error(&s.rot) * w;
+        prop_assert!(sym.amax() <= sym_tol, "RᵀṘ + ṘᵀR = {:e} (bound {sym_tol:e})", sym.amax());
     }
 
     /// Energy balance: dE/dt equals the input power f b3·v_Q + M·Ω (the tension is an
@@ -119,15 +131,20 @@ proptest! {
         let s1 = step_taut(&p, &s, f, &m, h);
         let p1 = f * s1.rot.column(2).dot(&s1.quad_velocity(&p)) + m.dot(&s1.big_omega);
         let de_step = energy(&p, &s1) - energy(&p, &s);
-        let e_scale = scale * h + 1e-14 * energy(&p, &s).abs();
-        prop_assert!((de_step - 0.5 * h * (power + p1)).abs() <= 1e-6 * e_scale + 1e-12, "ΔE = {de_step:e}, trapezoid power = {:e}", 0.5 * h * (power + p1));
+        // The difference of two energies rounds on the size of their terms (kinetic ½ m v²,
+        // potential m g z, ½ ΩᵀJΩ; ≈ 30 ops each, 60 for the pair), not 1e-6 of it.
+        let pos = s.x_l.norm() + p.cable_length + p.offset.norm() + h * (v_q.norm() + s.v_l.norm());
+        let e_terms = p.total_mass() * (p.gravity * pos + (v_q.norm() + s.v_l.norm()).powi(2)) + s.big_omega.norm() * (p.inertia * s.big_omega).norm();
+        let e_scale = scale * h;
+        prop_assert!((de_step - 0.5 * h * (power + p1)).abs() <= 1e-6 * e_scale + rounding_bound(60.0, e_terms, 2.0) + 1e-12, "ΔE = {de_step:e}, trapezoid power = {:e}", 0.5 * h * (power + p1));
     }
 
     /// A step keeps the state on the manifold to rounding.
     #[test]
     fn a_step_stays_on_the_manifold(p in params(), s in taut_state(), (f, m) in input(), dt in 1e-5f64..2e-2) {
         let y = step_taut(&p, &s, f, &m, dt);
-        prop_assert!(y.check_manifold(1e-14).is_ok(), "{:?}", y.check_manifold(1e-14));
+        // One projection (normalisation, tangent projection, Newton-Schulz or its SVD fallback).
+        prop_assert!(y.check_manifold(projected_tol()).is_ok(), "{:?}", y.check_manifold(projected_tol()));
     }
 }
 

@@ -28,3 +28,23 @@ pub fn rounding_bound(n_ops: f64, magnitude: f64, factor: f64) -> f64 {
 pub fn projected_tol() -> f64 {
     rounding_bound(17.0, 1.0, 2.0).max(rounding_bound(12.0, 1.0, 8.0))
 }
+
+/// The rounding of the taut derivative at a hanging hover (q = −e3, rates zero). Rᵀq, b3
+/// and ρ are exact there for any yaw (products with 0 and ±1), so libm's sin/cos do not
+/// enter. T: f (2), f/m_Q (1), ρ·J⁻¹ρ and ρ·α0 (6 + 6), the sums (3), the division (1):
+/// 20 ops on m_L g. The accelerations (a_Q = (f − T)/m_Q − g: 4 more on f/m_Q; a_S adds
+/// R(Ω̇ × r): 6; q̈ = (a_L − a_S)/L: 2; ω̇ = q × q̈: 3): 35 ops on (f/m_Q + |J⁻¹M| |r|)/L,
+/// and Ω̇ = J⁻¹(M + ρT) itself: 20 + 4 ops on |J⁻¹M|. The tension alone: [`hover_tension_tol`].
+#[doc(hidden)]
+pub fn hover_derivative_tol(p: &crate::params::Params, f: f64, m: &nalgebra::Vector3<f64>) -> f64 {
+    // |J⁻¹| |M| entrywise: the rounding of M + ρT is not along M, so J⁻¹'s anisotropy counts.
+    let jm = (p.inertia_inv.abs() * m.abs()).amax();
+    rounding_bound(35.0, (f / p.quad_mass + p.gravity + jm * p.offset.norm()) / p.cable_length, 2.0).max(rounding_bound(24.0, jm, 2.0))
+}
+
+/// The tension at a hanging hover with the trim input: 20 ops on `m_L g` (see above; the
+/// numerator's and denominator's terms are all positive, no cancellation).
+#[doc(hidden)]
+pub fn hover_tension_tol(p: &crate::params::Params) -> f64 {
+    rounding_bound(20.0, p.load_mass * p.gravity, 2.0)
+}

@@ -98,19 +98,9 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").
     use super::*;
-    use crate::test_support::rounding_bound;
+    use crate::test_support::{hover_derivative_tol, rounding_bound};
     use nalgebra::Matrix3;
 
-    /// The rounding of the taut derivative at a hanging hover (q = −e3, rates zero). Rᵀq, b3
-    /// and ρ are exact there for any yaw (products with 0 and ±1), so libm's sin/cos do not
-    /// enter. T: f (2), f/m_Q (1), ρ·J⁻¹ρ and ρ·α0 (6 + 6), the sums (3), the division (1):
-    /// 20 ops on m_L g. The accelerations (a_Q = (f − T)/m_Q − g: 4 more on f/m_Q; a_S adds
-    /// R(Ω̇ × r): 6; q̈ = (a_L − a_S)/L: 2; ω̇ = q × q̈: 3): 35 ops on (f/m_Q + |J⁻¹M| |r|)/L,
-    /// and Ω̇ = J⁻¹(M + ρT) itself: 20 + 4 ops on |J⁻¹M|.
-    fn hover_derivative_tol(p: &Params, f: f64, m: &Vector3<f64>) -> f64 {
-        let jm = (p.inertia_inv * m).amax();
-        rounding_bound(35.0, (f / p.quad_mass + p.gravity + jm * p.offset.norm()) / p.cable_length, 2.0).max(rounding_bound(24.0, jm, 2.0))
-    }
 
     fn amax(d: &TautState) -> f64 {
         d.to_array().iter().fold(0.0f64, |m, x| m.max(x.abs()))
@@ -131,7 +121,7 @@ mod tests {
         let f = p.total_mass() * p.gravity;
         let (d, t) = taut_derivative(&p, &s, f, &Vector3::zeros());
         assert!(amax(&d) < hover_derivative_tol(&p, f, &Vector3::zeros()), "max |derivative| = {:e}", amax(&d));
-        assert!((t - p.load_mass * p.gravity).abs() < rounding_bound(20.0, p.load_mass * p.gravity, 2.0), "T = {t}");
+        assert!((t - p.load_mass * p.gravity).abs() < crate::test_support::hover_tension_tol(&p), "T = {t}");
     }
 
     #[test]

@@ -129,6 +129,7 @@ def test_batches_equal_single_calls():
 # Physics of the maps and the slack flight, for both implementations
 # ---------------------------------------------------------------------------------------
 
+@pytest.mark.rounding
 def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
     rng = np.random.default_rng(11)
     p = random_params(rng)
@@ -136,7 +137,14 @@ def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
         s = random_taut(rng)
         back = impl.to_taut(p, impl.to_slack(p, s))
         err = np.max(np.abs(back - s))
-        assert err < 1e-13, f"|to_taut(to_slack(s)) - s| = {err:.1e}"
+        # x_Q = x_L - L q - R r and back (R r 3, differences 4, norm and division 5), the
+        # velocities likewise (crosses 6, differences 4, the rate 3): 13 ops on the largest
+        # position |x_L| + L + |r| or velocity |v_L| + L|omega| + |Omega||r|.
+        r = np.linalg.norm(p.offset)
+        pos = np.linalg.norm(s[0:3]) + p.cable_length + r
+        vel = np.linalg.norm(s[3:6]) + p.cable_length * np.linalg.norm(s[9:12]) + np.linalg.norm(s[21:24]) * r
+        tol = rounding_bound(13, max(pos, vel))
+        assert err < tol, f"|to_taut(to_slack(s)) - s| = {err:.1e} (bound {tol:.1e})"
 
 
 def test_to_taut_keeps_only_the_perpendicular_relative_velocity(impl):

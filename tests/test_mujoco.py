@@ -12,6 +12,8 @@ import mujoco
 import numpy as np
 import pytest
 
+from conftest import rounding_bound
+
 import offsetquad as oq
 from offsetquad import mjcf
 
@@ -188,6 +190,7 @@ def test_zero_offset_is_the_plain_slung_load():
 # --- the model itself: conventions, energy and tension at single states ---
 
 @pytest.mark.parametrize("seed", [21, 22])
+@pytest.mark.rounding
 def test_state_conversion_matches_mujoco_kinematics(seed):
     """to_mujoco/from_mujoco invert each other, and MuJoCo's own forward kinematics put the
     quadrotor CoM at x_Q = x_L - L q - R r (eq. 1), the load at x_L with velocity v_L, and
@@ -199,19 +202,31 @@ def test_state_conversion_matches_mujoco_kinematics(seed):
     for _ in range(20):
         s = random_state(rng, rate=2.0)
         mjcf.to_mujoco(p, model, data, s)
+        # Sizes: positions |x_L| + L + |r|, velocities |v_L| + L |omega| + |Omega| (1 + |r|).
+        pos = np.linalg.norm(s[0:3]) + p.cable_length + np.linalg.norm(p.offset)
+        vel_mag = (np.linalg.norm(s[3:6]) + p.cable_length * np.linalg.norm(s[9:12])
+                   + np.linalg.norm(s[21:24]) * (1 + np.linalg.norm(p.offset)))
+        # Round trip: matrix -> quaternion (10 ops, a sqrt), its normalisation (5), quaternion ->
+        # matrix (12), the frames composed back (3): 30 ops on the largest entry.
         back = np.abs(mjcf.from_mujoco(p, model, data) - s).max()
-        assert back <= 1e-13, f"from_mujoco(to_mujoco(s)) differs from s by {back:.1e}"
+        back_tol = rounding_bound(30, max(pos, vel_mag))
+        assert back <= back_tol, f"from_mujoco(to_mujoco(s)) differs from s by {back:.1e} (bound {back_tol:.1e})"
         quad, load = model.body("quad").id, model.body("load").id
         x_q = oq.quad_position(p, s)
-        assert np.abs(data.xipos[quad] - x_q).max() <= 1e-13
-        assert np.abs(data.xipos[load] - s[0:3]).max() <= 1e-13
+        # Forward kinematics through the chain (quaternion -> matrix 12, two frame offsets 3 + 1
+        # each) against x_L - L q - R r (6): 26 ops on the position size.
+        assert np.abs(data.xipos[quad] - x_q).max() <= rounding_bound(26, pos)
+        assert np.abs(data.xipos[load] - s[0:3]).max() <= rounding_bound(26, pos)
         vel = np.zeros(6)   # (angular, linear), world frame, at the body CoM
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_BODY, load, vel, 0)
-        assert np.abs(vel[3:] - s[3:6]).max() <= 1e-13, "load velocity"
-        assert np.abs(vel[:3] - s[9:12]).max() <= 1e-13, "rod angular velocity"
+        # Velocities: the joint rates rotated (3 each, twice), crosses with the lever arms (3)
+        # and the sums (2), plus the positions' rounding in those arms: 30 ops on vel_mag.
+        vel_tol = rounding_bound(30, vel_mag)
+        assert np.abs(vel[3:] - s[3:6]).max() <= vel_tol, "load velocity"
+        assert np.abs(vel[:3] - s[9:12]).max() <= vel_tol, "rod angular velocity"
         # XBODY: the body frame itself (BODY would be the principal-axes frame of J)
         mujoco.mj_objectVelocity(model, data, mujoco.mjtObj.mjOBJ_XBODY, quad, vel, 1)
-        assert np.abs(vel[:3] - s[21:24]).max() <= 1e-13, "quadrotor body rate"
+        assert np.abs(vel[:3] - s[21:24]).max() <= vel_tol, "quadrotor body rate"
 
 
 @pytest.mark.parametrize("seed", [31, 32])

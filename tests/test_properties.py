@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings, strategies as st
 
+from conftest import rounding_bound
+
 import offsetquad as oq
 from offsetquad import reference as ref
 
@@ -80,21 +82,30 @@ def test_rust_equals_the_numpy_reference(p, s, u, dt):
     assert math.isclose(oq.tension(p, s, f, m), ref.tension(p, s, f, m), rel_tol=1e-9, abs_tol=1e-9)
     assert np.allclose(oq.step(p, s, f, m, dt), ref.step(p, s, f, m, dt), rtol=0, atol=1e-9 * scale)
     assert math.isclose(oq.energy(p, s), ref.energy(p, s), rel_tol=1e-12, abs_tol=1e-12)
-    assert np.allclose(oq.quad_position(p, s), ref.quad_position(p, s), atol=1e-13)
+    # x_L - L q - R r: L q (1), R r (3), two differences (2) on |x_L| + L |q| + |r|, two codes.
+    x_mag = np.linalg.norm(s[0:3]) + p.cable_length * np.linalg.norm(s[6:9]) + np.linalg.norm(p.offset)
+    assert np.allclose(oq.quad_position(p, s), ref.quad_position(p, s), rtol=0,
+                       atol=rounding_bound(6, x_mag))
 
 
 # --------------------------------------------------------------------- invariants
 
 @given(params(), states(), inputs)
+@pytest.mark.rounding
 def test_derivative_invariants_and_energy_balance(p, s, u):
     f, m = u[0], np.array(u[1])
     d = oq.derivative(p, s, f, m)
     q, w, R, Om = s[6:9], s[9:12], s[12:21].reshape(3, 3), s[21:24]
     dq, dw, dR = d[6:9], d[9:12], d[12:21].reshape(3, 3)
-    assert abs(2 * q @ dq) <= 1e-13 * (1 + np.linalg.norm(w))                      # d|q|²/dt
+    # d|q|²/dt = 2 q.(ω × q): a triple product, cross (3) and dot (3) on |q|²|ω|, doubled.
+    assert abs(2 * q @ dq) <= 2 * rounding_bound(6, (q @ q) * np.linalg.norm(w))
     assert abs(dw @ q + w @ dq) <= 1e-12 * (1 + np.linalg.norm(dw) + w @ w)        # d(ω·q)/dt
+    # Rᵀ(R hat Ω) + transpose: two 3-term products (6) and the sum on 3|Ω|, plus the state's
+    # own orthogonality error E in E hat Ω + hat Ωᵀ E (measured).
     A = R.T @ dR
-    assert np.abs(A + A.T).max() <= 1e-13 * (1 + np.abs(Om).max())                 # RᵀṘ skew
+    ortho = np.abs(R.T @ R - np.eye(3)).max()
+    w_max = np.abs(Om).max()
+    assert np.abs(A + A.T).max() <= rounding_bound(7, 3 * w_max) + 6 * ortho * w_max   # RᵀṘ skew
     # dE/dt = input power, by a central difference along the derivative (O(h²)).
     h = 1e-6
     de = (oq.energy(p, s + h * d) - oq.energy(p, s - h * d)) / (2 * h)

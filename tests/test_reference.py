@@ -175,7 +175,10 @@ def test_flow_is_tangent_to_the_constraint_manifold(seed):
     # q . (omega x q): a cross (2 per entry) and a dot (3) on |omega| |q|; 2x exact.
     assert abs(2 * q @ q_dot) < rounding_bound(5, 2 * np.linalg.norm(omega))
     assert abs(omega_dot @ q + omega @ q_dot) < 1e-12
-    assert np.allclose(R.T @ R_dot + R_dot.T @ R, 0, atol=1e-13)
+    # Two 3-term products (6) and the sum on 3|Omega|, plus R's orthogonality error (measured).
+    w_max = np.abs(s[21:24]).max()
+    sym_tol = rounding_bound(7, 3 * w_max) + 6 * np.abs(R.T @ R - np.eye(3)).max() * w_max
+    assert np.allclose(R.T @ R_dot + R_dot.T @ R, 0, rtol=0, atol=sym_tol)
     q_ddot = np.cross(omega_dot, q) + np.cross(omega, q_dot)
     assert q @ q_ddot == pytest.approx(-q_dot @ q_dot, rel=1e-12)
 
@@ -299,6 +302,7 @@ def kinetic_energy(p, xs):
 
 
 @pytest.mark.parametrize("e", [0.0, 0.5, 1.0])
+@pytest.mark.rounding
 def test_impact_conserves_momenta_and_loses_the_stated_kinetic_energy(e):
     """The cable impulse is internal and acts along the line through the load and S:
     linear momentum and angular momentum about the CoM are conserved; the separating
@@ -312,9 +316,16 @@ def test_impact_conserves_momenta_and_loses_the_stated_kinetic_energy(e):
     def momentum(x):
         return p["load_mass"] * x[3:6] + p["quad_mass"] * x[9:12]
 
-    assert np.allclose(momentum(after), momentum(xs), atol=1e-14)
+    # Sizes: velocities (|v_L| + |v_Q| + |Omega|), positions, and the momenta built on them.
+    x_L, v_L, x_Q, v_Q, _, Omega = ref.unpack_slack(xs)
+    vel = np.linalg.norm(v_L) + np.linalg.norm(v_Q) + np.linalg.norm(Omega) * np.linalg.norm(m.r)
+    mass = p["load_mass"] + p["quad_mass"]
+    # The impulse's velocity updates (2 each) and the momentum sums (3): 7 ops on m |v|.
+    assert np.allclose(momentum(after), momentum(xs), rtol=0, atol=rounding_bound(7, mass * vel))
+    # Plus the positions' cross products (3) and R J Omega (6): 16 ops on m |x| |v| + |J Omega|.
+    l_mag = mass * (np.linalg.norm(x_L) + np.linalg.norm(x_Q)) * vel + np.linalg.norm(m.J @ Omega)
     assert np.allclose(system_angular_momentum(p, after), system_angular_momentum(p, xs),
-                       atol=1e-14)
+                       rtol=0, atol=rounding_bound(16, l_mag))
 
     def v_rel(x):
         x_L, v_L, x_Q, v_Q, R, Omega = ref.unpack_slack(x)
@@ -322,11 +333,15 @@ def test_impact_conserves_momenta_and_loses_the_stated_kinetic_energy(e):
         return q @ (v_L - v_Q - R @ np.cross(Omega, m.r)), q, R
 
     v0, q, R = v_rel(xs)
-    assert v_rel(after)[0] == pytest.approx(-e * v0, abs=1e-13)
+    # v_rel: q (6 ops), v_S (9), the difference and dot (6): 21 ops on vel, both sides.
+    assert v_rel(after)[0] == pytest.approx(-e * v0, abs=2 * rounding_bound(21, vel))
     c = np.cross(m.r, R.T @ q)
     D = 1 / m.m_L + 1 / m.m_Q + c @ np.linalg.solve(m.J, c)
     loss = kinetic_energy(p, xs) - kinetic_energy(p, after)
-    assert loss == pytest.approx((1 - e**2) * v0**2 / (2 * D), abs=1e-13)
+    # Two kinetic energies (½ m v² twice and ½ ΩᵀJΩ: 14 ops each) and the closed form
+    # (D by a solve: 15, 5 more): 48 ops on m vel² + |Omega||J Omega|.
+    e_mag = mass * vel**2 + np.linalg.norm(Omega) * np.linalg.norm(m.J @ Omega)
+    assert loss == pytest.approx((1 - e**2) * v0**2 / (2 * D), abs=rounding_bound(48, e_mag))
     assert P == pytest.approx((1 + e) * v0 / D, rel=1e-13)
     if e == 0.0:   # inelastic: the relative velocity is now perpendicular, so the
         # taut embedding loses nothing

@@ -98,7 +98,7 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").
     use super::*;
-    use crate::test_support::{hover_derivative_tol, rounding_bound};
+    use crate::test_support::hover_derivative_tol;
     use nalgebra::Matrix3;
 
 

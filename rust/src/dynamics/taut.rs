@@ -98,7 +98,9 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").
     use super::*;
+    use crate::test_support::hover_derivative_tol;
     use nalgebra::Matrix3;
+
 
     fn amax(d: &TautState) -> f64 {
         d.to_array().iter().fold(0.0f64, |m, x| m.max(x.abs()))
@@ -116,9 +118,10 @@ mod tests {
         )
         .unwrap();
         let s = TautState::hover(Vector3::new(0.3, -1.0, 2.0), 0.7);
-        let (d, t) = taut_derivative(&p, &s, p.total_mass() * p.gravity, &Vector3::zeros());
-        assert!(amax(&d) < 1e-14, "max |derivative| = {:e}", amax(&d));
-        assert!((t - p.load_mass * p.gravity).abs() < 1e-13, "T = {t}");
+        let f = p.total_mass() * p.gravity;
+        let (d, t) = taut_derivative(&p, &s, f, &Vector3::zeros());
+        assert!(amax(&d) < hover_derivative_tol(&p, f, &Vector3::zeros()), "max |derivative| = {:e}", amax(&d));
+        assert!((t - p.load_mass * p.gravity).abs() < crate::test_support::hover_tension_tol(&p), "T = {t}");
     }
 
     #[test]
@@ -126,7 +129,7 @@ mod tests {
         let p = Params::paper();
         let (f, m) = p.hover_input();
         let (d, t) = taut_derivative(&p, &TautState::hover(Vector3::zeros(), 0.0), f, &m);
-        assert!(amax(&d) < 1e-13, "max |derivative| = {:e}", amax(&d));
+        assert!(amax(&d) < hover_derivative_tol(&p, f, &m), "max |derivative| = {:e}", amax(&d));
         assert!((t - p.load_mass * p.gravity).abs() < 1e-12, "T = {t}");
     }
 }

@@ -342,7 +342,9 @@ def test_impact_conserves_momenta_and_loses_the_stated_kinetic_energy(e):
     # (D by a solve: 15, 5 more): 48 ops on m vel² + |Omega||J Omega|.
     e_mag = mass * vel**2 + np.linalg.norm(Omega) * np.linalg.norm(m.J @ Omega)
     assert loss == pytest.approx((1 - e**2) * v0**2 / (2 * D), abs=rounding_bound(48, e_mag))
-    assert P == pytest.approx((1 + e) * v0 / D, rel=1e-13)
+    # P in the impact map and here: v_rel (21 ops) and D (a 3x3 solve, whose relative error is
+    # cond(J) times a few eps, plus 10 ops): both sides, relative.
+    assert P == pytest.approx((1 + e) * v0 / D, rel=2 * rounding_bound(31 + 3 * np.linalg.cond(m.J)))
     if e == 0.0:   # inelastic: the relative velocity is now perpendicular, so the
         # taut embedding loses nothing
         assert np.allclose(ref.to_slack(p, ref.to_taut(p, after)), after, atol=1e-13)

@@ -210,8 +210,11 @@ def test_offset_and_zero_offset_controllers_agree_when_r_is_zero():
         t = 0.37 * k
         f_o, M_o = c_o.compute(t, s)
         f_z, M_z = c_z.compute(t, s)
-        assert f_o == pytest.approx(f_z, rel=1e-13)
-        assert np.allclose(M_o, M_z, rtol=1e-13, atol=1e-15)
+        # Same NumPy arithmetic on both sides, and every offset term is an exact zero (r = 0
+        # enters only through products and cross products), so the two agree to the bit; the
+        # bounds below only allow NumPy to sum in another order on another CPU (10 ops).
+        assert f_o == pytest.approx(f_z, rel=rounding_bound(10))
+        assert np.allclose(M_o, M_z, rtol=rounding_bound(10), atol=rounding_bound(10, np.abs(M_z).max()))
 
 
 def test_w2_memory_is_used_after_the_first_call_and_cleared_by_reset():

@@ -260,7 +260,7 @@ pub fn run(data: &[u8]) {
         eprintln!("advance: p = {p:?}\nx = {x:?}\nf = {f}, m = {m:?}, t0 = {t0}, dt = {}, opts = {opts:?}", dt.min(1.0));
     }
     if let Ok(y) =
-        advance(&p, &x, f, &m, t0, dt.min(1.0), &opts, &mut |e| assert!(e.time.is_finite() && e.impulse.is_finite(), "event {e:?}"))
+        advance(&p, &x, &offsetquad::Input::new(f, m), t0, dt.min(1.0), &opts, &mut |e| assert!(e.time.is_finite() && e.impulse.is_finite(), "event {e:?}"))
     {
         assert!(finite(&y.to_array()), "advance returned a non-finite state");
     }

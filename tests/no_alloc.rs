@@ -81,7 +81,7 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
         for k in 0..3000 {
             let t = k as f64 * dt;
             let (f, m) = c.compute(t, &x.taut_view(&p), Some(dt)).unwrap();
-            x = advance(&p, &x, f, &m, t, dt, &opts, &mut |_| events += 1).unwrap();
+            x = advance(&p, &x, &offsetquad::Input::new(f, m), t, dt, &opts, &mut |_| events += 1).unwrap();
         }
     });
     assert!(events >= 2, "expected slack/taut events, saw {events}");

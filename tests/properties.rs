@@ -357,7 +357,7 @@ proptest! {
         let x = if slack { HybridState::Slack(SlackState { rot: s.rot, ..SlackState::from_array(&raw) }) } else { HybridState::Taut(s) };
         let opts = HybridOptions { restitution: e, event_tol: tol.abs(), tension_tol: tol.abs(), contact_speed: cs, max_events_per_step: max_events };
         let mut bad_event = false;
-        if let Ok(y) = advance(&p, &x, f, &Vector3::from(m), t, dt.abs().min(1.0), &opts, &mut |ev| bad_event |= !(ev.time.is_finite() && ev.impulse.is_finite())) {
+        if let Ok(y) = advance(&p, &x, &offsetquad::Input::new(f, Vector3::from(m)), t, dt.abs().min(1.0), &opts, &mut |ev| bad_event |= !(ev.time.is_finite() && ev.impulse.is_finite())) {
             prop_assert!(y.to_array().iter().all(|v| v.is_finite()));
         }
         prop_assert!(!bad_event);
@@ -463,7 +463,7 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
         for f in [0.0, 5.0, -5.0, 1e6] {
             for dt in [0.0, 1e-3, 0.1] {
                 let mut events = Vec::new();
-                let y = advance(&p, &HybridState::Slack(xs), f, &Vector3::zeros(), 0.0, dt, &o, &mut |e| events.push(e)).unwrap();
+                let y = advance(&p, &HybridState::Slack(xs), &offsetquad::Input::new(f, Vector3::zeros()), 0.0, dt, &o, &mut |e| events.push(e)).unwrap();
                 assert!(y.to_array().iter().all(|v| v.is_finite()), "f = {f}, dt = {dt}: {y:?}");
                 assert!(events.iter().all(|e| e.time.is_finite() && e.impulse.is_finite()));
             }
@@ -473,14 +473,14 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
     let mut fast = to_slack(&p, &hover);
     fast.v_l = Vector3::new(0.0, 0.0, -1e6);
     let elastic = HybridOptions { restitution: 1.0, ..o };
-    let y = advance(&p, &HybridState::Slack(fast), 5.7, &Vector3::zeros(), 0.0, 1e-3, &elastic, &mut |_| {}).unwrap();
+    let y = advance(&p, &HybridState::Slack(fast), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &elastic, &mut |_| {}).unwrap();
     assert!(y.to_array().iter().all(|v| v.is_finite()));
     // Off-manifold and non-finite states are refused.
     let mut bad = hover;
     bad.q *= 2.0;
-    assert!(advance(&p, &HybridState::Taut(bad), 5.7, &Vector3::zeros(), 0.0, 1e-3, &o, &mut |_| {}).is_err());
+    assert!(advance(&p, &HybridState::Taut(bad), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &o, &mut |_| {}).is_err());
     bad.q = Vector3::new(f64::NAN, 0.0, -1.0);
-    assert!(advance(&p, &HybridState::Taut(bad), 5.7, &Vector3::zeros(), 0.0, 1e-3, &o, &mut |_| {}).is_err());
+    assert!(advance(&p, &HybridState::Taut(bad), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &o, &mut |_| {}).is_err());
 }
 
 #[test]

@@ -5,11 +5,13 @@
 use crate::cancel::Cancel;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
-use crate::integrate::step_taut;
+use crate::dynamics::step_taut;
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;
 use rayon::prelude::*;
+
+pub use crate::parallel::with_threads;
 
 /// Systems per parallel task: large enough to amortise scheduling, small enough to balance.
 const CHUNK: usize = 64;
@@ -95,37 +97,6 @@ fn check_params(params: &[Params], n: usize) -> Result<()> {
         Ok(())
     } else {
         Err(Error::invalid("params", format!("{} parameter sets", params.len()), format!("one or {n}")))
-    }
-}
-
-/// Runs `f` on a pool of `threads` threads (`None`: rayon's global pool, every core).
-/// Pools are built once per thread count and reused (building one costs ~0.2 ms).
-pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
-    use std::collections::HashMap;
-    use std::sync::{Arc, Mutex, OnceLock};
-    static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
-    match threads {
-        None => Ok(f()),
-        Some(0) => Err(Error::invalid("threads", 0, "None or an integer >= 1")),
-        Some(k) if k > 4096 => Err(Error::invalid("threads", k, "at most 4096")),
-        Some(k) => {
-            let pool = {
-                let mut pools = POOLS.get_or_init(|| Mutex::new(HashMap::new())).lock().unwrap_or_else(|e| e.into_inner());
-                match pools.get(&k) {
-                    Some(p) => p.clone(),
-                    None => {
-                        let p = rayon::ThreadPoolBuilder::new()
-                            .num_threads(k)
-                            .build()
-                            .map_err(|e| Error::invalid("threads", k, format!("a thread count the system allows ({e})")))?;
-                        let p = Arc::new(p);
-                        pools.insert(k, p.clone());
-                        p
-                    }
-                }
-            };
-            Ok(pool.install(f))
-        }
     }
 }
 

@@ -60,6 +60,12 @@ impl Error {
     }
 }
 
+/// Formats a slice as `[a, b, c]` for error messages.
+pub fn fmt_vec(xs: &[f64]) -> String {
+    let parts: Vec<String> = xs.iter().map(|x| format!("{x}")).collect();
+    format!("[{}]", parts.join(", "))
+}
+
 /// Checks that `x` is finite and strictly positive.
 pub fn check_positive(field: &str, x: f64) -> Result<f64> {
     if x.is_finite() && x > 0.0 {

@@ -1,10 +1,7 @@
 //! Fixed-step integration: classic RK4 in the embedding space with the inputs held
 //! constant over the step (zero-order hold), then projection back onto the manifold.
 
-use crate::dynamics::taut_derivative;
-use crate::params::Params;
 use crate::state::TautState;
-use nalgebra::Vector3;
 
 /// One classic RK4 step of `ẋ = F(x)` on any state with an `axpy`, without projection.
 #[inline]
@@ -40,18 +37,14 @@ impl Axpy for crate::state::SlackState {
     }
 }
 
-/// One RK4 step (s) of the taut dynamics with `thrust` (N) and `moment` (N m, body) held,
-/// followed by [`TautState::project`] (`|q| = 1`, `ω·q = 0`, `R ∈ SO(3)`).
-#[inline]
-pub fn step_taut(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> TautState {
-    rk4(s, dt, |x| taut_derivative(p, x, thrust, moment).0).project()
-}
-
 #[cfg(test)]
 mod tests {
     //! RK4 is fourth order: halving dt divides the one-step error by ~32 (local O(dt⁵)).
     use super::*;
+    use crate::dynamics::step_taut;
     use crate::math::rot_x;
+    use crate::params::Params;
+    use nalgebra::Vector3;
 
     #[test]
     fn rk4_local_error_is_fifth_order() {

@@ -1,6 +1,6 @@
 //! Physical parameters of the quadrotor–cable–load system (Table I/II of the paper).
 
-use crate::error::{check_finite, check_positive, Error, Result};
+use crate::error::{check_finite, check_positive, fmt_vec, Error, Result};
 use nalgebra::{Matrix3, Vector3};
 
 /// Physical parameters, validated on construction. SI units throughout.
@@ -129,12 +129,6 @@ impl Params {
     pub fn hover_input(&self) -> (f64, Vector3<f64>) {
         (self.total_mass() * self.gravity, self.load_mass * self.gravity * self.offset.cross(&Vector3::z()))
     }
-}
-
-/// Formats a slice as `[a, b, c]` for error messages.
-pub(crate) fn fmt_vec(xs: &[f64]) -> String {
-    let parts: Vec<String> = xs.iter().map(|x| format!("{x}")).collect();
-    format!("[{}]", parts.join(", "))
 }
 
 #[cfg(test)]

@@ -6,7 +6,7 @@ use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
 use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
 use crate::error::{check_positive, Error, Result};
-use crate::integrate::step_taut;
+use crate::dynamics::{step_taut, Input};
 use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
@@ -359,7 +359,7 @@ pub fn simulate_cancellable(
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
             let events = &mut rec.events;
-            x = match advance_unchecked(p, &x, f, &m, t, 0.0, o, &mut |e| events.push(e)) {
+            x = match advance_unchecked(p, &x, &Input::new(f, m), t, 0.0, o, &mut |e| events.push(e)) {
                 Ok(y) => y,
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
@@ -375,7 +375,7 @@ pub fn simulate_cancellable(
             (Cable::Taut, HybridState::Taut(s)) => HybridState::Taut(step_taut(p, s, f, &m, h)),
             (Cable::Hybrid(o), _) => {
                 let events = &mut rec.events;
-                match advance_unchecked(p, &x, f, &m, t, h, o, &mut |e| events.push(e)) {
+                match advance_unchecked(p, &x, &Input::new(f, m), t, h, o, &mut |e| events.push(e)) {
                     Ok(y) => y,
                     Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
                 }
@@ -441,7 +441,7 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
     let steps = opts.steps()?;
     let samples = (steps / opts.record_every + 2) as f64 * n as f64;
     check_samples("runs*duration/(dt*record_every)", samples)?;
-    crate::batch::with_threads(threads, || {
+    crate::parallel::with_threads(threads, || {
         let mut runs: Vec<C> = if ctrls.len() == 1 {
             let mut proto = ctrls[0].clone();
             proto.prepare(0.0, opts.dt, steps, cancel);

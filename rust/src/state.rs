@@ -7,7 +7,8 @@
 
 use crate::error::{check_finite, Error, Result};
 use crate::math::{nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z};
-use crate::params::{fmt_vec, Params};
+use crate::error::fmt_vec;
+use crate::params::Params;
 use nalgebra::{Matrix3, Vector3};
 
 /// Number of entries of a flat state (taut or slack).

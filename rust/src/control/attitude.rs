@@ -2,9 +2,9 @@
 //! of C_O with q_c given instead of computed, Steps 2-5) and the quadrotor attitude
 //! `R_d(t)` (Step 5 alone, Prop. 1).
 
-use super::errors::{attitude_error, load_attitude_error, load_rate_error, TrackingErrors};
-use super::{Controller, Gains, LawOutput, Memory};
-use crate::error::{Error, Result};
+use super::errors::TrackingErrors;
+use super::{steps, Controller, Gains, LawOutput, Memory};
+use crate::error::Result;
 use crate::math::e3;
 use crate::params::Params;
 use crate::state::TautState;
@@ -24,20 +24,45 @@ pub trait AttitudeReference: Send + Sync {
     fn at(&self, t: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64);
 }
 
-/// Attitude feedback of eq. 23 / Step 4: `W2 = −Ω × (RᵀR_cΩ_c) + RᵀR_cΩ̇_c − (k_R/ε²) e_R − (k_Ω/ε) e_Ω`.
-fn attitude_wrench(
-    g: &Gains,
-    s: &TautState,
-    rot_c: &Matrix3<f64>,
-    om_c: &Vector3<f64>,
-    om_c_dot: &Vector3<f64>,
-) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-    let rc = s.rot.transpose() * rot_c;
-    let e_r = attitude_error(&s.rot, rot_c);
-    let e_om = s.big_omega - rc * om_c;
-    let w = -s.big_omega.cross(&(rc * om_c)) + rc * om_c_dot - (g.k_r / (g.eps * g.eps)) * e_r - (g.k_omega / g.eps) * e_om;
-    (w, e_r, e_om)
+/// What every controller of this crate carries besides its law: the model, the gains, the
+/// hold-compensation switch, the memory and the last errors.
+#[derive(Clone)]
+pub(crate) struct Base {
+    pub(crate) model: Params,
+    pub(crate) gains: Gains,
+    pub(crate) hold_compensation: bool,
+    pub(crate) memory: Memory,
+    pub(crate) errors: TrackingErrors,
 }
+
+impl Base {
+    pub(crate) fn new(model: Params, gains: Gains, hold_compensation: bool) -> Result<Self> {
+        Ok(Base { model, gains: gains.validate()?, hold_compensation, memory: Memory::default(), errors: TrackingErrors::default() })
+    }
+}
+
+/// The [`Controller`] methods that read and write a controller's [`Base`] (`self.base`).
+macro_rules! base_methods {
+    () => {
+        fn memory(&self) -> Memory {
+            self.base.memory
+        }
+        fn set_memory(&mut self, mem: Memory, errors: TrackingErrors) {
+            self.base.memory = mem;
+            self.base.errors = errors;
+        }
+        fn errors(&self) -> TrackingErrors {
+            self.base.errors
+        }
+        fn model(&self) -> Option<&Params> {
+            Some(&self.base.model)
+        }
+        fn hold_compensation(&self) -> bool {
+            self.base.hold_compensation
+        }
+    };
+}
+pub(crate) use base_methods;
 
 /// Tracks a load attitude `q_d(t)` (goal (b) of the paper): Steps 2-5 of C_O with the
 /// commanded cable direction `q_c := q_d(t)`. There is no load-position loop: `W1 = g e3`
@@ -45,96 +70,8 @@ fn attitude_wrench(
 /// the cable, and the load's position is left free.
 #[derive(Clone)]
 pub struct LoadAttitudeController {
-    model: Params,
+    base: Base,
     reference: Arc<dyn LoadAttitudeReference>,
-    gains: Gains,
-    hold_compensation: bool,
-    memory: Memory,
-    errors: TrackingErrors,
-}
-
-impl LoadAttitudeController {
-    /// A load-attitude controller for the model `model` with `gains` (k_q, k_ω, k_R, k_Ω, ε used).
-    pub fn new(model: Params, reference: Arc<dyn LoadAttitudeReference>, gains: Gains) -> Result<Self> {
-        Ok(LoadAttitudeController {
-            model,
-            reference,
-            gains: gains.validate()?,
-            hold_compensation: false,
-            memory: Memory::default(),
-            errors: TrackingErrors::default(),
-        })
-    }
-
-    /// Turns the hold compensation of control.md §7 (3) on or off (default off).
-    pub fn set_hold_compensation(&mut self, on: bool) {
-        self.hold_compensation = on;
-    }
-}
-
-/// The [`Controller`] methods every memory-carrying controller of this crate shares.
-macro_rules! memory_methods {
-    () => {
-        fn memory(&self) -> Memory {
-            self.memory
-        }
-        fn set_memory(&mut self, mem: Memory, errors: TrackingErrors) {
-            self.memory = mem;
-            self.errors = errors;
-        }
-        fn errors(&self) -> TrackingErrors {
-            self.errors
-        }
-        fn model(&self) -> Option<&Params> {
-            Some(&self.model)
-        }
-        fn hold_compensation(&self) -> bool {
-            self.hold_compensation
-        }
-    };
-}
-pub(crate) use memory_methods;
-
-impl Controller for LoadAttitudeController {
-    memory_methods!();
-
-    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let p = &self.model;
-        let k = &self.gains;
-        let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
-        let [q_c, q_d_dot, q_d_ddot] = self.reference.at(t);
-        let q_c = q_c / q_c.norm();
-        let w1 = p.gravity * e3();
-        let q = &s.q;
-        let rot = &s.rot;
-        let rho = r.cross(&(rot.transpose() * q));
-        let q_dot = s.omega.cross(q);
-        let centripetal = rot * s.big_omega.cross(&s.big_omega.cross(&r));
-        let s_term = q.dot(&centripetal) - len * q_dot.norm_squared();
-        let w2 = mem.w2c.unwrap_or_else(Vector3::zeros);
-        let n = (m_l + m_q) * w1 - m_q * rho.dot(&w2) * q - m_q * s_term * q;
-        let u_par = q * (n.dot(q) / (m_q * len));
-        let e_q = load_attitude_error(q, &q_c);
-        let e_qdot = load_rate_error(q, &q_dot, &q_c, &q_d_dot);
-        let u_perp = k.kq * e_q + k.kw * e_qdot - q.dot(&q_c.cross(&q_d_dot)) * q.cross(&q_dot) - q_c.cross(&q_d_ddot).cross(q)
-            + q.cross(&q.cross(&centripetal)) / len;
-        let v = m_q * len * (u_par + u_perp);
-        let thrust = v.dot(&rot.column(2));
-        let b3c = v / v.norm();
-        let c = b3c.cross(&Vector3::x());
-        if c.norm().is_nan() || c.norm() <= 1e-9 {
-            return Err(Error::invalid("commanded thrust direction b3c", crate::params::fmt_vec(b3c.as_slice()), "not parallel to e1"));
-        }
-        let b1c = -b3c.cross(&c) / c.norm();
-        let rot_c = Matrix3::from_columns(&[b1c, b3c.cross(&b1c), b3c]);
-        // Without a flat reference the commanded attitude carries no feed-forward rate.
-        let (w2c, e_r, e_omega) = attitude_wrench(k, s, &rot_c, &Vector3::zeros(), &Vector3::zeros());
-        let moment = s.big_omega.cross(&(p.inertia * s.big_omega))
-            + p.inertia * w2c
-            + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
-        super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() } })
-    }
 }
 
 /// Tracks a quadrotor attitude `R_d(t)` with a given thrust (goal (a), Prop. 1): the
@@ -144,51 +81,61 @@ impl Controller for LoadAttitudeController {
 /// cable's moment on the body is cancelled).
 #[derive(Clone)]
 pub struct QuadAttitudeController {
-    model: Params,
+    base: Base,
     reference: Arc<dyn AttitudeReference>,
-    gains: Gains,
-    hold_compensation: bool,
-    memory: Memory,
-    errors: TrackingErrors,
 }
 
-impl QuadAttitudeController {
-    /// An attitude controller for the model `model` (k_R, k_Ω, ε of `gains` used).
-    pub fn new(model: Params, reference: Arc<dyn AttitudeReference>, gains: Gains) -> Result<Self> {
-        Ok(QuadAttitudeController {
-            model,
-            reference,
-            gains: gains.validate()?,
-            hold_compensation: false,
-            memory: Memory::default(),
-            errors: TrackingErrors::default(),
-        })
-    }
+macro_rules! attitude_constructors {
+    ($name:ident, $reference:ty, $gains:literal) => {
+        impl $name {
+            #[doc = concat!("A controller for the model `model` (", $gains, " of `gains` used), hold compensation off.")]
+            pub fn new(model: Params, reference: Arc<$reference>, gains: Gains) -> Result<Self> {
+                Ok($name { base: Base::new(model, gains, false)?, reference })
+            }
 
-    /// Turns the hold compensation of control.md §7 (3) on or off (default off).
-    pub fn set_hold_compensation(&mut self, on: bool) {
-        self.hold_compensation = on;
+            /// Turns the hold compensation of control.md §7 (3) on or off (default off).
+            pub fn set_hold_compensation(&mut self, on: bool) {
+                self.base.hold_compensation = on;
+            }
+        }
+    };
+}
+attitude_constructors!(LoadAttitudeController, dyn LoadAttitudeReference, "k_q, k_ω, k_R, k_Ω, ε");
+attitude_constructors!(QuadAttitudeController, dyn AttitudeReference, "k_R, k_Ω, ε");
+
+impl Controller for LoadAttitudeController {
+    base_methods!();
+
+    fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
+        let (p, k) = (&self.base.model, &self.base.gains);
+        let [q_c, q_d_dot, q_d_ddot] = self.reference.at(t);
+        let q_c = q_c / q_c.norm();
+        let w1 = p.gravity * e3();
+        let w2 = mem.w2c.unwrap_or_else(Vector3::zeros);
+        let c = steps::cable_terms(p, s);
+        let (_, u_par) = steps::parallel_input(p, s, &c, &w1, &w2);
+        let (u_perp, e_q, e_qdot) = steps::perpendicular_input(k, p, s, &c, &q_c, &q_d_dot, &q_d_ddot);
+        let (thrust, rot_c) = steps::thrust_and_attitude(p, s, &u_par, &u_perp, &Vector3::x(), "e1")?;
+        // Without a flat reference the commanded attitude carries no feed-forward rate.
+        let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &Vector3::zeros(), &Vector3::zeros());
+        let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
+        super::check_input(thrust, &moment)?;
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() } })
     }
 }
 
 impl Controller for QuadAttitudeController {
-    memory_methods!();
+    base_methods!();
 
     fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
-        let p = &self.model;
+        let p = &self.base.model;
         let (rot_d, om_d, om_d_dot, thrust) = self.reference.at(t);
-        let (w2, e_r, e_omega) = attitude_wrench(&self.gains, s, &rot_d, &om_d, &om_d_dot);
-        let q = &s.q;
-        let r = &p.offset;
-        let q_b = s.rot.transpose() * q;
-        let rho = r.cross(&q_b);
-        let q_dot = s.omega.cross(q);
+        let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains, s, &rot_d, &om_d, &om_d_dot);
+        let c = steps::cable_terms(p, s);
         let b3 = s.rot.column(2).into_owned();
-        let centripetal = s.big_omega.cross(&s.big_omega.cross(r));
         // The constraint q·(a_L − a_S) = −L|q̇|² with Ω̇ = W2 gives T.
-        let tension = (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&w2))
-            / (1.0 / p.load_mass + 1.0 / p.quad_mass);
-        let moment = s.big_omega.cross(&(p.inertia * s.big_omega)) + p.inertia * w2 - tension * rho;
+        let tension = (-c.s_term - thrust * s.q.dot(&b3) / p.quad_mass - c.rho.dot(&w2)) / (1.0 / p.load_mass + 1.0 / p.quad_mass);
+        let moment = s.big_omega.cross(&(p.inertia * s.big_omega)) + p.inertia * w2 - tension * c.rho;
         super::check_input(thrust, &moment)?;
         Ok(LawOutput { thrust, moment, w2c: None, errors: TrackingErrors { e_r, e_omega, ..TrackingErrors::default() } })
     }
@@ -218,7 +165,7 @@ mod tests {
         s.big_omega = Vector3::new(0.2, -0.4, 0.1);
         let (f, m) = c.compute(0.0, &s, None).unwrap();
         let (rot_d, om_d, om_d_dot, _) = Fixed(rot_x(0.2)).at(0.0);
-        let (w2, _, _) = attitude_wrench(&Gains::default(), &s, &rot_d, &om_d, &om_d_dot);
+        let (w2, _, _) = steps::attitude_wrench(&Gains::default(), &s, &rot_d, &om_d, &om_d_dot);
         let d = taut_derivative(&p, &s, f, &m).0;
         assert!((d.big_omega - w2).norm() < 1e-9 * w2.norm().max(1.0), "Ω̇ = {}, W2 = {}", d.big_omega, w2);
     }

@@ -3,7 +3,9 @@
 //! controller C_Z (§4). The exact variant of control.md §7 swaps the feed-forward map and
 //! the Ω̇ estimate; the hold compensation of §7 (3) is available to both.
 
-use super::errors::{attitude_error, load_attitude_error, load_rate_error, TrackingErrors};
+use super::errors::TrackingErrors;
+use super::steps;
+use super::attitude::Base;
 use super::{Cancel, Controller, Gains, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};
@@ -11,7 +13,7 @@ use crate::math::e3;
 use crate::params::Params;
 use crate::state::TautState;
 use crate::trajectory::Trajectory;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use std::sync::Arc;
 
 /// Which form of the offset controller.
@@ -134,16 +136,12 @@ impl ReferenceMap for ExactMap {
 /// The offset controller C_O (or, with a zero-offset model, C_Z).
 #[derive(Clone)]
 pub struct GeometricController {
+    base: Base,
     table: Option<Arc<ReferenceTable>>,
-    model: Params,
     traj: Arc<dyn Trajectory>,
     map: Arc<dyn ReferenceMap>,
-    gains: Gains,
     variant: Variant,
     w2: W2,
-    hold_compensation: bool,
-    memory: Memory,
-    errors: TrackingErrors,
 }
 
 impl GeometricController {
@@ -172,16 +170,12 @@ impl GeometricController {
     /// A controller with any feed-forward map (the exact map of §7 for `Variant::Exact`).
     pub fn with_map(model: Params, traj: Arc<dyn Trajectory>, map: Arc<dyn ReferenceMap>, gains: Gains, variant: Variant) -> Result<Self> {
         Ok(GeometricController {
+            base: Base::new(model, gains, variant == Variant::Exact)?,
             table: None,
-            model,
             traj,
             map,
-            gains: gains.validate()?,
             variant,
             w2: if variant == Variant::Exact { W2::Estimate } else { W2::Previous },
-            hold_compensation: variant == Variant::Exact,
-            memory: Memory::default(),
-            errors: TrackingErrors::default(),
         })
     }
 
@@ -203,22 +197,22 @@ impl GeometricController {
     /// Turns the zero-order-hold compensation of control.md §7 (3) on or off (default: on
     /// for the exact variant, off for the paper's).
     pub fn set_hold_compensation(&mut self, on: bool) {
-        self.hold_compensation = on;
+        self.base.hold_compensation = on;
     }
 
     /// Whether hold compensation is on.
     pub fn hold_compensation(&self) -> bool {
-        self.hold_compensation
+        self.base.hold_compensation
     }
 
     /// The controller's model of the plant.
     pub fn model(&self) -> &Params {
-        &self.model
+        &self.base.model
     }
 
     /// The gains.
     pub fn gains(&self) -> &Gains {
-        &self.gains
+        &self.base.gains
     }
 
     /// The variant.
@@ -246,9 +240,7 @@ impl GeometricController {
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let p = &self.model;
-        let k = &self.gains;
-        let (m_q, m_l, len, r) = (p.quad_mass, p.load_mass, p.cable_length, p.offset);
+        let (p, k) = (&self.base.model, &self.base.gains);
         let fr = self.reference(t);
         if !fr.is_finite() {
             return Err(Error::invalid(
@@ -257,39 +249,20 @@ impl GeometricController {
                 "finite (finite trajectory derivatives, a heading b1d not parallel to the thrust direction, no free fall)",
             ));
         }
-        let rot = &s.rot;
-        let big_omega = &s.big_omega;
-        let rt = rot.transpose();
-
         // Step 1 (eq. 23): feed-forward and PD wrench.
         let e_x = s.x_l - fr.x_l;
         let e_v = s.v_l - fr.v_l;
         let w1 = fr.a_l + p.gravity * e3() - k.kx.component_mul(&e_x) - k.kv.component_mul(&e_v);
-        let feedforward_w2 = |rot_c: &Matrix3<f64>| -> Vector3<f64> {
-            let rc = rt * rot_c;
-            -big_omega.cross(&(rc * fr.omega_d)) + rc * fr.omega_d_dot
-        };
-        let attitude_w2 = |rot_c: &Matrix3<f64>| -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
-            let e_r = attitude_error(rot, rot_c);
-            let e_om = big_omega - rt * (rot_c * fr.omega_d);
-            let w = feedforward_w2(rot_c) - (k.k_r / (k.eps * k.eps)) * e_r - (k.k_omega / k.eps) * e_om;
-            (w, e_r, e_om)
-        };
         let w2 = match self.w2 {
             // The previous step's W2c; eq. 23 with the flat R_d at the first step.
-            W2::Previous => mem.w2c.unwrap_or_else(|| attitude_w2(&fr.rot_d).0),
+            W2::Previous => mem.w2c.unwrap_or_else(|| steps::attitude_wrench(k, s, &fr.rot_d, &fr.omega_d, &fr.omega_d_dot).0),
             // control.md §7 (2): the feedback-free estimate of Ω̇.
-            W2::Estimate => feedforward_w2(&fr.rot_d),
+            W2::Estimate => steps::feedforward_wrench(s, &fr.rot_d, &fr.omega_d, &fr.omega_d_dot),
         };
 
         // Step 2 (eq. 24-25, with A11 evaluated at q = q_c as control.md §3 explains).
-        let q = &s.q;
-        let q_b = rt * q;
-        let rho = r.cross(&q_b);
-        let q_dot = s.omega.cross(q);
-        let centripetal = rot * big_omega.cross(&big_omega.cross(&r)); // R hat(Ω)² r, world
-        let s_term = q.dot(&centripetal) - len * q_dot.norm_squared();
-        let n = (m_l + m_q) * w1 - m_q * rho.dot(&w2) * q - m_q * s_term * q;
+        let c = steps::cable_terms(p, s);
+        let (n, u_par) = steps::parallel_input(p, s, &c, &w1, &w2);
         let n_norm = n.norm();
         if !(n_norm > 0.0 && n_norm.is_finite()) {
             return Err(Error::invalid(
@@ -298,43 +271,21 @@ impl GeometricController {
                 "nonzero and finite (the desired load acceleration must not be free fall)",
             ));
         }
-        let u_par = q * (n.dot(q) / (m_q * len));
         let q_c = -n / n_norm;
 
         // Step 3 (eq. 26, PD sign fixed): cancel the load-acceleration effects on q.
-        let e_q = load_attitude_error(q, &q_c);
-        let e_qdot = load_rate_error(q, &q_dot, &q_c, &fr.q_d_dot);
-        let hat_q2 = |a: Vector3<f64>| q.cross(&q.cross(&a));
-        let mut u_perp = k.kq * e_q + k.kw * e_qdot - q.dot(&q_c.cross(&fr.q_d_dot)) * q.cross(&q_dot) - q_c.cross(&fr.q_d_ddot).cross(q)
-            + hat_q2(centripetal) / len;
+        let (mut u_perp, e_q, e_qdot) = steps::perpendicular_input(k, p, s, &c, &q_c, &fr.q_d_dot, &fr.q_d_ddot);
         if self.variant == Variant::Exact {
             // The term (1/L) q̂² R hat(Ω̇) r that the paper drops, with Ω̇ estimated by w.
-            u_perp += hat_q2(rot * w2.cross(&r)) / len;
+            u_perp += steps::hat_q2(&s.q, &(s.rot * w2.cross(&p.offset))) / p.cable_length;
         }
 
         // Step 4 (eq. 27-30): thrust and commanded attitude.
-        let v = m_q * len * (u_par + u_perp);
-        let b3 = rot.column(2).into_owned();
-        let thrust = v.dot(&b3);
-        let b3c = v / v.norm();
-        let b1d = self.traj.yaw_direction(t);
-        let c = b3c.cross(&b1d);
-        let c_norm = c.norm();
-        if c_norm.is_nan() || c_norm <= 1e-9 {
-            return Err(Error::invalid(
-                "commanded thrust direction b3c",
-                crate::params::fmt_vec(b3c.as_slice()),
-                "not parallel to the heading b1d",
-            ));
-        }
-        let b1c = -b3c.cross(&c) / c_norm;
-        let rot_c = Matrix3::from_columns(&[b1c, b3c.cross(&b1c), b3c]);
-        let (w2c, e_r, e_omega) = attitude_w2(&rot_c);
+        let (thrust, rot_c) = steps::thrust_and_attitude(p, s, &u_par, &u_perp, &self.traj.yaw_direction(t), "the heading b1d")?;
+        let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &fr.omega_d, &fr.omega_d_dot);
 
         // Step 5 (eq. 31, expanded): M = Ω×JΩ + A21 W1 + A22 W2c − G2 u∥ − d2.
-        let moment = big_omega.cross(&(p.inertia * big_omega))
-            + p.inertia * w2c
-            + m_q * (-q.dot(&w1) + rho.dot(&w2c) + len * q.dot(&u_par) + s_term) * rho;
+        let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
 
         super::check_input(thrust, &moment)?;
         Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega } })
@@ -342,7 +293,7 @@ impl GeometricController {
 }
 
 impl Controller for GeometricController {
-    super::attitude::memory_methods!();
+    super::attitude::base_methods!();
 
     fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         self.steps(t, s, mem)
@@ -360,7 +311,7 @@ impl Controller for GeometricController {
             return; // evaluated on the fly, on the caller's thread
         }
         // With hold compensation the law is evaluated at mid-step too.
-        let (h, n) = if self.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
+        let (h, n) = if self.base.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
         let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
         if !fits && n <= MAX_TABLE {
             self.table = ReferenceTable::build(self.map.as_ref(), t0, h, n, cancel).map(Arc::new);

@@ -7,6 +7,7 @@
 pub mod attitude;
 pub mod errors;
 pub mod geometric;
+pub mod steps;
 
 pub use attitude::{AttitudeReference, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController};
 pub use errors::TrackingErrors;
@@ -67,7 +68,7 @@ impl Gains {
         for (name, v) in [("kx", &self.kx), ("kv", &self.kv)] {
             check_finite(name, v.as_slice())?;
             if v.iter().any(|x| *x <= 0.0) {
-                return Err(Error::invalid(name, crate::params::fmt_vec(v.as_slice()), "three gains > 0"));
+                return Err(Error::invalid(name, crate::error::fmt_vec(v.as_slice()), "three gains > 0"));
             }
         }
         for (name, x) in [("kq", self.kq), ("kw", self.kw), ("kR", self.k_r), ("kOmega", self.k_omega), ("eps", self.eps)] {
@@ -104,7 +105,7 @@ pub(crate) fn check_input(thrust: f64, moment: &Vector3<f64>) -> Result<()> {
     } else {
         Err(Error::invalid(
             "controller output",
-            format!("f = {thrust}, M = {}", crate::params::fmt_vec(moment.as_slice())),
+            format!("f = {thrust}, M = {}", crate::error::fmt_vec(moment.as_slice())),
             "finite (check the state, the reference and the gains)",
         ))
     }

@@ -53,8 +53,11 @@ use super::impact::impact;
 use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut};
 use super::taut::{energy, taut_derivative, tension};
 use crate::error::{check_finite, Error, Result};
-use crate::integrate::{rk4, step_taut};
-use crate::params::{fmt_vec, Params};
+use super::taut::step_taut;
+use super::Input;
+use crate::integrate::rk4;
+use crate::error::fmt_vec;
+use crate::params::Params;
 use crate::state::{SlackState, TautState, STATE_DIM};
 use nalgebra::Vector3;
 
@@ -282,15 +285,14 @@ impl HybridOptions {
 /// let mut events = Vec::new();
 /// // A negative thrust pushes S towards the hanging load: the tension is negative at
 /// // once and the cable goes slack at t = 0 (any f > 0 would keep this load taut).
-/// let y = advance(&p, &x, -1.0, &Vector3::zeros(), 0.0, 1e-3, &HybridOptions::default(), &mut |e| events.push(e)).unwrap();
+/// let y = advance(&p, &x, &Input::new(-1.0, Vector3::zeros()), 0.0, 1e-3, &HybridOptions::default(), &mut |e| events.push(e)).unwrap();
 /// assert_eq!(y.mode(), Mode::Slack);
 /// assert_eq!(events[0].time, 0.0);
 /// ```
 pub fn advance(
     p: &Params,
     x: &HybridState,
-    thrust: f64,
-    moment: &Vector3<f64>,
+    u: &Input,
     t: f64,
     dt: f64,
     opts: &HybridOptions,
@@ -300,11 +302,11 @@ pub fn advance(
     if !(dt.is_finite() && dt >= 0.0) {
         return Err(Error::invalid("dt", dt, "finite and >= 0 (seconds)"));
     }
-    if !thrust.is_finite() {
-        return Err(Error::invalid("thrust", thrust, "finite"));
+    if !u.thrust.is_finite() {
+        return Err(Error::invalid("thrust", u.thrust, "finite"));
     }
-    if !moment.iter().all(|m| m.is_finite()) {
-        return Err(Error::invalid("moment", fmt_vec(moment.as_slice()), "finite"));
+    if !u.moment.iter().all(|m| m.is_finite()) {
+        return Err(Error::invalid("moment", fmt_vec(u.moment.as_slice()), "finite"));
     }
     check_finite("t", &[t])?;
     match x {
@@ -314,7 +316,7 @@ pub fn advance(
             super::slack::check_cable_reach(p, s)?
         }
     }
-    let y = advance_unchecked(p, x, thrust, moment, t, dt, opts, on_event)?;
+    let y = advance_unchecked(p, x, u, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid("state after the step", "a non-finite result", "inputs small enough not to overflow"));
     }
@@ -327,13 +329,13 @@ pub fn advance(
 pub(crate) fn advance_unchecked(
     p: &Params,
     x: &HybridState,
-    thrust: f64,
-    moment: &Vector3<f64>,
+    u: &Input,
     t: f64,
     dt: f64,
     opts: &HybridOptions,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<HybridState> {
+    let (thrust, moment) = (u.thrust, &u.moment);
     let mut run = Run { p, f: thrust, m: *moment, opts, on_event, events: 0 };
     let mut x = *x;
     let mut tau = 0.0;

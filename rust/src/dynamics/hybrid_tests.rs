@@ -1,6 +1,7 @@
 //! Located switching of the hybrid cable: closed-form snap times, convergence of event
 //! times with dt, the impact's energy loss through `advance`, and Zeno protection.
 use super::*;
+use crate::dynamics::Input;
 use crate::dynamics::impact::effective_inverse_mass;
 use crate::dynamics::slack::{cable_direction, suspension_point};
 use crate::math::{e3, rot_x};
@@ -12,7 +13,7 @@ fn run(p: &Params, x: HybridState, f: f64, m: Vector3<f64>, dt: f64, n: usize, o
     let mut events = Vec::new();
     let mut x = x;
     for k in 0..n {
-        x = advance(p, &x, f, &m, k as f64 * dt, dt, opts, &mut |e| events.push(e)).unwrap();
+        x = advance(p, &x, &Input::new(f, m), k as f64 * dt, dt, opts, &mut |e| events.push(e)).unwrap();
         assert!(x.to_array().iter().all(|v| v.is_finite()), "non-finite state at step {k}");
     }
     (x, events)
@@ -74,7 +75,7 @@ fn dt_zero_applies_the_guards_at_once_with_the_closed_form_energy_loss() {
     for e in [0.0, 0.5, 1.0] {
         let mut ev = Vec::new();
         let opts = HybridOptions { restitution: e, ..HybridOptions::default() };
-        let y = advance(&p, &HybridState::Slack(xs), 0.0, &Vector3::zeros(), 3.0, 0.0, &opts, &mut |x| ev.push(x)).unwrap();
+        let y = advance(&p, &HybridState::Slack(xs), &Input::new(0.0, Vector3::zeros()), 3.0, 0.0, &opts, &mut |x| ev.push(x)).unwrap();
         let drop = slack_energy(&p, &xs) - y.energy(&p);
         let want = (1.0 - e * e) * v_rel * v_rel / (2.0 * m_inv);
         println!("e = {e}: energy drop {drop:.15} J, closed form {want:.15} J");
@@ -99,7 +100,7 @@ fn a_held_input_that_makes_the_tension_negative_slackens_the_cable_at_once() {
     // Any f > 0 keeps a hanging load taut (the quadrotor falls slower than the load
     // would); a negative thrust (the model's input may be) pushes S towards the load.
     assert!(tension(&p, &TautState::hover(Vector3::zeros(), 0.3), -1.0, &Vector3::zeros()) < 0.0);
-    let y = advance(&p, &x, -1.0, &Vector3::zeros(), 1.5, 1e-3, &HybridOptions::default(), &mut |e| ev.push(e)).unwrap();
+    let y = advance(&p, &x, &Input::new(-1.0, Vector3::zeros()), 1.5, 1e-3, &HybridOptions::default(), &mut |e| ev.push(e)).unwrap();
     assert_eq!(ev, vec![Event { time: 1.5, kind: EventKind::Slack, impulse: 0.0 }]);
     assert_eq!(y.mode(), Mode::Slack);
 }
@@ -118,7 +119,7 @@ fn first_event_time(p: &Params, x: HybridState, f: f64, m: Vector3<f64>, dt: f64
     let n = (duration / dt).round() as usize;
     let opts = opts_tol(1e-13);
     for k in 0..n {
-        x = advance(p, &x, f, &m, k as f64 * dt, dt, &opts, &mut |e| {
+        x = advance(p, &x, &Input::new(f, m), k as f64 * dt, dt, &opts, &mut |e| {
             first.get_or_insert(e);
         })
         .unwrap();
@@ -234,7 +235,7 @@ fn without_the_inelastic_rule_the_event_cap_still_ends_each_step() {
     let (mut x, mut total, mut most, mut worst_gap) = (x, 0usize, 0usize, f64::NEG_INFINITY);
     for k in 0..3000 {
         let mut n = 0;
-        x = advance(&p, &x, f, &Vector3::zeros(), k as f64 * 1e-3, 1e-3, &opts, &mut |_| n += 1).unwrap();
+        x = advance(&p, &x, &Input::new(f, Vector3::zeros()), k as f64 * 1e-3, 1e-3, &opts, &mut |_| n += 1).unwrap();
         (total, most) = (total + n, most.max(n));
         worst_gap = worst_gap.max(cable_vector(&p, &x.slack_view(&p)).norm() - p.cable_length);
     }
@@ -267,7 +268,7 @@ fn an_input_that_flips_the_tension_sign_every_step_switches_at_most_twice_per_st
     for k in 0..400 {
         let f = if k % 2 == 0 { -0.5 * p.quad_mass * p.gravity } else { 1.5 * fh };
         let mut per_step = 0;
-        x = advance(&p, &x, f, &mh, k as f64 * 1e-3, 1e-3, &HybridOptions::default(), &mut |_| per_step += 1).unwrap();
+        x = advance(&p, &x, &Input::new(f, mh), k as f64 * 1e-3, 1e-3, &HybridOptions::default(), &mut |_| per_step += 1).unwrap();
         assert!(per_step <= 3, "{per_step} events in step {k}");
         n += per_step;
     }
@@ -279,11 +280,11 @@ fn options_and_arguments_are_validated() {
     let p = Params::paper();
     let x = HybridState::Taut(TautState::hover(Vector3::zeros(), 0.0));
     let bad = HybridOptions { restitution: 1.2, ..HybridOptions::default() };
-    let e = advance(&p, &x, 1.0, &Vector3::zeros(), 0.0, 1e-3, &bad, &mut |_| {}).unwrap_err().to_string();
+    let e = advance(&p, &x, &Input::new(1.0, Vector3::zeros()), 0.0, 1e-3, &bad, &mut |_| {}).unwrap_err().to_string();
     assert_eq!(e, "restitution must be in [0, 1] (0 inelastic, 1 elastic), got 1.2");
-    let e = advance(&p, &x, 1.0, &Vector3::zeros(), 0.0, -1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
+    let e = advance(&p, &x, &Input::new(1.0, Vector3::zeros()), 0.0, -1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
     assert!(e.starts_with("dt must be"), "{e}");
-    let e = advance(&p, &x, f64::NAN, &Vector3::zeros(), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
+    let e = advance(&p, &x, &Input::new(f64::NAN, Vector3::zeros()), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
     assert!(e.starts_with("thrust must be finite"), "{e}");
 }
 
@@ -302,7 +303,7 @@ fn a_slack_state_beyond_the_cable_length_is_refused() {
     let mut xs = crate::dynamics::slack::to_slack(&p, &TautState::hover(Vector3::zeros(), 0.0));
     for (factor, ok) in [(0.5, true), (1.0, true), (1.0005, true), (1.002, false), (5.0, false)] {
         xs.x_l = xs.x_q + xs.rot * p.offset - Vector3::new(0.0, 0.0, factor * p.cable_length);
-        let r = advance(&p, &HybridState::Slack(xs), 5.7, &Vector3::zeros(), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {});
+        let r = advance(&p, &HybridState::Slack(xs), &Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {});
         assert_eq!(r.is_ok(), ok, "factor {factor}: {r:?}");
         if let Err(e) = r {
             assert!(e.to_string().contains("|x_L - x_S|"), "{e}");

@@ -17,7 +17,8 @@
 
 use super::slack::{cable_direction, suspension_point};
 use crate::error::{Error, Result};
-use crate::params::{fmt_vec, Params};
+use crate::error::fmt_vec;
+use crate::params::Params;
 use crate::state::SlackState;
 use nalgebra::{Matrix3, Vector3};
 

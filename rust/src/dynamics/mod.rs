@@ -6,4 +6,23 @@ pub mod impact;
 pub mod slack;
 pub mod taut;
 
-pub use taut::{angular_momentum, energy, linear_momentum, taut_derivative, tension};
+pub use taut::{angular_momentum, energy, linear_momentum, step_taut, taut_derivative, tension};
+
+use nalgebra::Vector3;
+
+/// The input held over a step: thrust `f` (N, along `b3 = R e3`) and moment `M` (N m, body).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Input {
+    /// Thrust, N.
+    pub thrust: f64,
+    /// Moment, N m, body.
+    pub moment: Vector3<f64>,
+}
+
+impl Input {
+    /// The input `(thrust, moment)`.
+    #[inline]
+    pub fn new(thrust: f64, moment: Vector3<f64>) -> Self {
+        Input { thrust, moment }
+    }
+}

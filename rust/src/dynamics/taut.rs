@@ -94,6 +94,13 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
     p.quad_mass * x_q.cross(&s.quad_velocity(p)) + p.load_mass * x_l.cross(&s.v_l) + s.rot * (p.inertia * s.big_omega)
 }
 
+/// One RK4 step (s) of the taut dynamics with `thrust` (N) and `moment` (N m, body) held,
+/// followed by [`TautState::project`] (`|q| = 1`, `ω·q = 0`, `R ∈ SO(3)`).
+#[inline]
+pub fn step_taut(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> TautState {
+    crate::integrate::rk4(s, dt, |x| taut_derivative(p, x, thrust, moment).0).project()
+}
+
 #[cfg(test)]
 mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").

@@ -8,6 +8,7 @@ use super::convert::{array, float, opt_float, opt_int, shape_str};
 use super::params::PyParams;
 use super::{map_states, states_arg, InputArgs, States};
 use crate::batch::read_state;
+use crate::dynamics::Input;
 use crate::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
 use crate::dynamics::impact::impact as impact_map;
 use crate::dynamics::slack::{
@@ -15,7 +16,8 @@ use crate::dynamics::slack::{
     to_slack as to_slack_map, to_taut as to_taut_map,
 };
 use crate::error::{check_finite, Error, Result};
-use crate::params::{fmt_vec, Params};
+use crate::error::fmt_vec;
+use crate::params::Params;
 use crate::state::{SlackState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
@@ -250,7 +252,7 @@ fn hybrid_step<'py>(
     let m = Vector3::from(super::convert::vec3(moment, "moment")?);
     let opts = HybridOptions { restitution, event_tol, tension_tol, contact_speed, max_events_per_step };
     let mut events = Vec::new();
-    let y = advance(&p, &state, thrust, &m, t, dt, &opts, &mut |e| events.push((e.time, e.kind.name(), e.impulse)))?;
+    let y = advance(&p, &state, &Input::new(thrust, m), t, dt, &opts, &mut |e| events.push((e.time, e.kind.name(), e.impulse)))?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid("x", "a non-finite result", "inputs small enough not to overflow").into());
     }

@@ -376,11 +376,11 @@ fn step_inplace<'py>(
             let mut sw = scratch.try_readwrite().map_err(|_| PyValueError::new_err("scratch must be writeable"))?;
             let next = sw.as_slice_mut().map_err(|_| PyValueError::new_err("scratch must be C-contiguous float64"))?;
             interrupt::detach_interruptible(py, size, |cancel| {
-                crate::batch::with_threads(threads, || crate::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel))
+                crate::parallel::with_threads(threads, || crate::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel))
             })
         }
         None => interrupt::detach_interruptible(py, size, |cancel| {
-            crate::batch::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
+            crate::parallel::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
         }),
     };
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).

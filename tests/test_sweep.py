@@ -17,6 +17,7 @@ from distributed import Client, LocalCluster
 
 import offsetquad as oq
 from offsetquad import sweep
+from offsetquad.sweep.plots import PLOTS
 
 # 2 controllers x 4 frequencies x 3 offset errors x 12 random draws = 288 runs of 2 s.
 SPEC = """
@@ -261,7 +262,7 @@ def test_spec_errors_name_the_key_and_line(tmp_path, text, key, line):
 
 def test_hybrid_cable_is_run_or_refused_loudly():
     runs = sweep.expand({"duration": 0.1, "dt": 1e-3, "cable": "hybrid"})
-    rec = sweep._run_chunk([(r.id, r.scenario) for r in runs])[0]
+    rec = sweep.run_chunk([(r.id, r.scenario) for r in runs])[0]
     try:
         oq.simulate(oq.Params.paper(), lambda t, s: (5.0, np.zeros(3)), duration=1e-3,
                     dt=1e-3, cable="hybrid")
@@ -302,32 +303,23 @@ def test_shipped_example_parses():
     assert len(runs) == 2 * 7 * 7 * 7 and len({r.id for r in runs}) == len(runs)
     assert {r.scenario["controller"]["model"]["load_mass"] for r in runs} == {
         0.087 * (1 + e) for e in (-0.3, -0.2, -0.1, 0.0, 0.1, 0.2, 0.3)}
-    assert all(p["kind"] in sweep._PLOTS for p in spec.plots)
+    assert all(p["kind"] in PLOTS for p in spec.plots)
 
 
-def test_batch_path_matches_the_serial_path(monkeypatch, spec_path, serial):
-    """The task's oq.simulate_many branch, against a stand-in with the api.md contract."""
-    def simulate_many(params, controllers, initial_states, duration, dt, cable="taut",
-                      threads=None, record_every=1):
-        fields = {k: [] for k in ("t", "load_error", "tension", "thrust", "mode")}
-        diverged, when = [], []
-        for p, c, s0 in zip(params, controllers, initial_states):
-            res = oq.simulate(p, c, duration=duration, dt=dt, initial_state=s0, cable=cable,
-                              record_every=record_every)
-            for k in fields:
-                fields[k].append(getattr(res, k))
-            diverged.append(False)
-            when.append(np.nan)
-        out = {k: np.stack(v) for k, v in fields.items()}
-        return {**out, "diverged": np.array(diverged), "diverged_time": np.array(when)}
-
-    monkeypatch.setattr(oq, "simulate_many", simulate_many, raising=False)
-    runs = sweep.expand(spec_path)[:40]
-    records = sweep._run_chunk([(r.id, r.scenario) for r in runs], batch="auto")
+def test_batch_path_matches_the_serial_path(spec_path, serial):
+    """The task's simulate_many branch (the real one: runs grouped by their time grid and
+    stepped together in Rust) gives the records of the serial oq.simulate path bit for bit,
+    for every output column, on runs of both controllers and every axis."""
+    runs = sweep.expand(spec_path)
+    runs = runs[:20] + runs[-20:]
+    assert len({r.scenario["controller"]["type"] for r in runs}) == 2
+    records = sweep.run_chunk([(r.id, r.scenario) for r in runs], batch="always", threads=2)
     expected = serial.set_index("run_id").loc[[r.id for r in runs], list(sweep.OUTPUTS)]
     got = pd.DataFrame(records).set_index("run_id")[list(sweep.OUTPUTS)]
     pd.testing.assert_frame_equal(got, expected, check_exact=True, check_dtype=False,
                                   check_names=False)
+    never = sweep.run_chunk([(r.id, r.scenario) for r in runs], batch="never")
+    assert pd.DataFrame(never).set_index("run_id")[list(sweep.OUTPUTS)].equals(got)
 
 
 def test_base_scenario_file_and_initial_state_axes(tmp_path):

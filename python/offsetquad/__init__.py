@@ -51,8 +51,7 @@ from .reproduce import reproduce
 from .trajectories import SplineTrajectory, sampled_trajectory
 from .scenario import Scenario, ScenarioError, load_result, save_result
 from . import sweep
-
-__version__ = "0.1.0"
+from ._version import __version__
 
 __all__ = [
     "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",

@@ -13,7 +13,14 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - exercised on Python < 3.11 only
     import tomli as tomllib
 
-__all__ = ["Params"]
+__all__ = ["Params", "PARAM_KEYS", "OFFSETS"]
+
+#: The keys of :class:`Params` (its keywords, ``to_dict`` keys, scenario ``[params]`` keys),
+#: as the Rust core lists them.
+PARAM_KEYS = tuple(_core.Params().to_dict())
+#: The paper's two offsets, m, body frame: r1 of Table II (the default of ``Params.paper()``)
+#: and r2 of Remark 7.
+OFFSETS = {"r1": tuple(float(x) for x in _core.Params.paper().offset), "r2": (0.0, 0.0, -0.05)}
 
 
 class Params(_core.Params):

@@ -25,6 +25,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 from .files import save_figure  # noqa: E402
+from .sim import FINAL_WINDOW, final_window as _final_window  # noqa: E402
 
 __all__ = [
     "plot_snapshots_3d", "plot_top_view", "plot_final_error_vs_frequency", "plot_errors",
@@ -88,11 +89,10 @@ def quad_positions(res: Any, p: Any = None) -> np.ndarray:
     return np.where((_mode(res) == 1)[:, None], states[:, 6:9], taut)
 
 
-def final_window(res: Any, last: float = 5.0) -> np.ndarray:
+def final_window(res: Any, last: float = FINAL_WINDOW) -> np.ndarray:
     """Boolean mask of the samples in the last ``last`` seconds of the run (t >= t_end - last),
-    the window of the paper's final error."""
-    t = _array(res, "t")
-    return t >= t[-1] - last - 1e-9
+    the window of the paper's final error (:func:`offsetquad.sim.final_window`)."""
+    return _final_window(_array(res, "t"), last)
 
 
 def _slack_intervals(t: np.ndarray, mode: np.ndarray):
@@ -116,7 +116,7 @@ def _finish(fig: Figure, save: Optional[PathLike], dpi: int = 120) -> Figure:
     return fig
 
 
-def _label_final_error(res: Any, last: float = 5.0) -> str:
+def _label_final_error(res: Any, last: float = FINAL_WINDOW) -> str:
     fe = _field(res, "final_error")
     if fe is None:
         fe = float(np.mean(_array(res, "load_error")[final_window(res, last)]))
@@ -223,7 +223,7 @@ def plot_snapshots_3d(res: Any, p: Any, times: Optional[Sequence[float]] = None,
 # Fig. 4: top view of the last seconds
 # ---------------------------------------------------------------------------------------
 
-def plot_top_view(results: Mapping[str, Any], last: float = 5.0, magnify: float = 1.0,
+def plot_top_view(results: Mapping[str, Any], last: float = FINAL_WINDOW, magnify: float = 1.0,
                   title: Optional[str] = None, save: Optional[PathLike] = None) -> Figure:
     """Fig. 4 of the paper: x-y of the load over the last ``last`` seconds (blue) against the
     desired path (red), one panel per result.

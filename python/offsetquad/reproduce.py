@@ -25,15 +25,15 @@ from typing import Any, Callable, Dict, List, Optional, Tuple
 
 import numpy as np
 
-import offsetquad as oq
-
+from . import _core
+from .errors import DivergenceError
 from .files import atomic_write, check_out_dir, save_figure
+from .params import OFFSETS, Params
+from .sim import final_error, simulate
 
 __all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC", "chatter_rows",
            "chatter_markdown"]
 
-OFFSETS = {"r1": (0.05, 0.05, -0.05),   # Table II
-           "r2": (0.0, 0.0, -0.05)}     # Remark 7
 
 C_O, C_Z, C_EXACT = "C_O", "C_Z", "C_O exact"
 C_O_EST = "C_O w2=estimate"     # Step 1's W2 from the feedback-free estimate (control.md §3)
@@ -95,12 +95,9 @@ QUICK = Plan(duration=12.0, freqs=(0.0, 0.3), snapshot_times=(0.0, 0.5, 1.0, 2.0
 
 def _exact_support(p) -> Optional[str]:
     """None when the exact variant and gains C1 are available, else the reason."""
-    gains = getattr(oq, "Gains", None)
-    if gains is None or not hasattr(gains, "exact"):
-        return "oq.Gains.exact() is not available"
     try:
-        oq.OffsetController(p, oq.Circle(radius=3.0, frequency=0.3), gains=gains.exact(),
-                            variant="exact")
+        _core.OffsetController(p, _core.Circle(radius=3.0, frequency=0.3),
+                               gains=_core.Gains.exact(), variant="exact")
     except (TypeError, ValueError, NotImplementedError) as exc:
         return f"variant='exact' refused: {exc}"
     return None
@@ -108,18 +105,18 @@ def _exact_support(p) -> Optional[str]:
 
 def _controller_factory(name: str) -> Callable[[Any, Any], Any]:
     if name == C_O:
-        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains())
+        return lambda p, traj: _core.OffsetController(p, traj, gains=_core.Gains())
     if name == C_Z:
-        return lambda p, traj: oq.ZeroOffsetController(p, traj, gains=oq.Gains())
+        return lambda p, traj: _core.ZeroOffsetController(p, traj, gains=_core.Gains())
     if name == C_O_EST:
-        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains(), w2="estimate")
+        return lambda p, traj: _core.OffsetController(p, traj, gains=_core.Gains(), w2="estimate")
     if name == C_EXACT:
-        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains.exact(),
+        return lambda p, traj: _core.OffsetController(p, traj, gains=_core.Gains.exact(),
                                                    variant="exact")
     if name == C_O_C1:
-        return lambda p, traj: oq.OffsetController(p, traj, gains=oq.Gains.exact())
+        return lambda p, traj: _core.OffsetController(p, traj, gains=_core.Gains.exact())
     if name == C_Z_C1:
-        return lambda p, traj: oq.ZeroOffsetController(p, traj, gains=oq.Gains.exact())
+        return lambda p, traj: _core.ZeroOffsetController(p, traj, gains=_core.Gains.exact())
     raise ValueError(f"controller must be one of {C_O!r}, {C_Z!r}, {C_EXACT!r}, "
                      f"{C_O_C1!r}, {C_Z_C1!r}, got {name!r}")
 
@@ -144,13 +141,14 @@ class _Job:
                 f"dt={self.dt * 1e3:g} ms{extra}")
 
 
-def _window_stats(res, last: float = 5.0) -> Tuple[float, float]:
-    t, err = np.asarray(res.t), np.asarray(res.load_error)
-    w = t >= t[-1] - last - 1e-9
-    mean = getattr(res, "final_error", None)
-    std = getattr(res, "final_error_std", None)
-    return (float(np.mean(err[w])) if mean is None else float(mean),
-            float(np.std(err[w])) if std is None else float(std))
+def _window_stats(res) -> Tuple[float, float]:
+    """The run's final error and its std (computed by :func:`offsetquad.sim.final_error`
+    when the result does not carry them)."""
+    mean, std = getattr(res, "final_error", None), getattr(res, "final_error_std", None)
+    if mean is None or std is None:
+        m, s = final_error(np.asarray(res.t), np.asarray(res.load_error))
+        mean, std = (m if mean is None else mean), (s if std is None else std)
+    return float(mean), float(std)
 
 
 def _after(res, name: str, t0: float = 10.0) -> np.ndarray:
@@ -162,16 +160,16 @@ def _after(res, name: str, t0: float = 10.0) -> np.ndarray:
 def _run(job: _Job, plans_params: Dict[str, Any]) -> None:
     """Runs one job and fills ``job.row`` (and ``job.result`` if ``job.keep``)."""
     p = plans_params[job.offset]
-    traj = oq.Circle(radius=3.0, frequency=job.freq)
+    traj = _core.Circle(radius=3.0, frequency=job.freq)
     controller = _controller_factory(job.controller)(p, traj)
     row = dict(experiment=job.experiment, offset=job.offset, f_hz=job.freq,
                controller=job.controller, cable=job.cable, dt_s=job.dt,
                duration_s=job.duration, diverged=False, note="")
     start = time.perf_counter()
     try:
-        res = oq.simulate(p, controller, duration=job.duration, dt=job.dt,
+        res = simulate(p, controller, duration=job.duration, dt=job.dt,
                           initial_state=None, cable=job.cable)
-    except oq.DivergenceError as exc:
+    except DivergenceError as exc:
         row.update(diverged=True, note=f"diverged at t = {exc.time:.3f} s",
                    final_error_m=math.nan, final_error_std_m=math.nan)
         res = None
@@ -250,7 +248,7 @@ class _Progress:
 # The experiment
 # ---------------------------------------------------------------------------------------
 
-def _jobs(plan: Plan, exact: bool, hybrid: bool, c1: bool) -> List[_Job]:
+def _jobs(plan: Plan, exact: bool, hybrid: bool) -> List[_Job]:
     controllers = [C_O, C_O_EST, C_Z] + ([C_EXACT] if exact else [])
     jobs = []
     for offset in OFFSETS:
@@ -259,10 +257,8 @@ def _jobs(plan: Plan, exact: bool, hybrid: bool, c1: bool) -> List[_Job]:
                 jobs.append(_Job("sweep", offset, f, name, plan.dt, plan.duration,
                                  keep=math.isclose(f, plan.f_main)))
     for offset in OFFSETS:
-        if c1:
-            for name in (C_O_C1, C_Z_C1):
-                jobs.append(_Job("gains_C1", offset, plan.f_main, name, plan.dt,
-                                 plan.duration))
+        for name in (C_O_C1, C_Z_C1):
+            jobs.append(_Job("gains_C1", offset, plan.f_main, name, plan.dt, plan.duration))
         if exact:
             for dt in plan.dts:
                 jobs.append(_Job("dt_convergence", offset, plan.f_main, C_EXACT, dt,
@@ -274,12 +270,12 @@ def _jobs(plan: Plan, exact: bool, hybrid: bool, c1: bool) -> List[_Job]:
 
 
 def _hybrid_support(p, plan: Plan) -> Optional[str]:
-    """None when ``oq.simulate(..., cable="hybrid")`` runs, else the reason."""
+    """None when ``simulate(..., cable="hybrid")`` runs, else the reason."""
     try:
-        oq.simulate(p, oq.OffsetController(p, oq.Circle(radius=3.0, frequency=plan.f_main),
-                                           gains=oq.Gains()),
+        simulate(p, _core.OffsetController(p, _core.Circle(radius=3.0, frequency=plan.f_main),
+                                           gains=_core.Gains()),
                     duration=10 * plan.dt, dt=plan.dt, cable="hybrid")
-    except oq.DivergenceError:
+    except DivergenceError:
         return None
     except (TypeError, ValueError, NotImplementedError) as exc:
         return f"cable='hybrid' refused: {exc}"
@@ -321,7 +317,7 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
     plan = QUICK if quick else FULL
     out = check_out_dir(out_dir, "out_dir")
     os.makedirs(out, exist_ok=True)
-    params = {name: oq.Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
+    params = {name: Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
 
     unavailable = {}
     reason = _exact_support(params["r1"])
@@ -332,8 +328,7 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
         unavailable["hybrid"] = reason
     available = {"exact": "exact" not in unavailable, "hybrid": "hybrid" not in unavailable}
 
-    c1 = hasattr(getattr(oq, "Gains", None), "exact")      # gains C1 of control.md §7 (4)
-    jobs = _jobs(plan, available["exact"], available["hybrid"], c1)
+    jobs = _jobs(plan, available["exact"], available["hybrid"])
     bar = _Progress(len(jobs), progress)
     for what, why in unavailable.items():
         bar.note(f"skipping the {what} experiments: {why}")
@@ -485,7 +480,7 @@ def chatter_rows(plan: Plan = None) -> List[Dict[str, Any]]:
     paper's, and ``"estimate"``) on the Fig. 5 sweep (both offsets, every frequency of
     ``plan``, default :data:`FULL`) and returns their rows (the columns of table.csv)."""
     plan = FULL if plan is None else plan
-    params = {name: oq.Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
+    params = {name: Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
     jobs = [_Job("sweep", o, f, c, plan.dt, plan.duration)
             for o in OFFSETS for f in plan.freqs for c in (C_O, C_O_EST)]
     for job in jobs:

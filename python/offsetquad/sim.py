@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
@@ -10,10 +10,14 @@ import numpy as np
 from . import _core
 from .errors import DivergenceError, SimulationInterrupted
 
-__all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW"]
+__all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW", "RESULT_ARRAYS", "final_window"]
 
-#: The paper's "final error" averages the load error over the last 5 s.
+#: The paper's "final error" averages the load error over the last 5 s (the one Python copy
+#: of ``crate::sim::FINAL_WINDOW``, which ``_core`` does not export yet).
 FINAL_WINDOW = 5.0
+#: Slack on the window's start, s: a sample at exactly ``t[-1] - FINAL_WINDOW`` is in it
+#: despite rounding of the sample times (as in ``crate::sim::final_error``).
+WINDOW_SLACK = 1e-9
 
 
 @dataclass(frozen=True)
@@ -82,8 +86,7 @@ class SimResult:
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
         events = [Event(*e) if not isinstance(e, Event) else e for e in raw.get("events", [])]
-        res = cls(raw["t"], raw["states"], raw["thrust"], raw["moment"], raw["tension"],
-                  raw["desired"], raw["load_error"], raw["mode"], events, params=params)
+        res = cls(*(raw[k] for k in RESULT_ARRAYS), events, params=params)
         res.final_error, res.final_error_std = final_error(res.t, res.load_error)
         res.saturated_steps = int(raw.get("saturated_steps", 0))
         res.first_saturation = raw.get("first_saturation")
@@ -124,11 +127,15 @@ class SimResult:
     def to_dict(self) -> Dict[str, Any]:
         """The result as a dict of arrays and plain values."""
         return {
-            "t": self.t, "states": self.states, "thrust": self.thrust, "moment": self.moment,
-            "tension": self.tension, "desired": self.desired, "load_error": self.load_error,
-            "mode": self.mode, "events": [(e.time, e.kind, e.impulse) for e in self.events],
+            **{k: getattr(self, k) for k in RESULT_ARRAYS},
+            "events": [(e.time, e.kind, e.impulse) for e in self.events],
             "final_error": self.final_error, "final_error_std": self.final_error_std,
         }
+
+
+#: The per-sample arrays of a result, in order: the one list that the result files and
+#: :class:`ManyResult` follow (the array fields of :class:`SimResult`).
+RESULT_ARRAYS = tuple(f.name for f in fields(SimResult) if f.type == "np.ndarray")
 
 
 def thrust_warnings(stats: Dict[str, Any]) -> List[str]:
@@ -158,11 +165,18 @@ def _limits(thrust_limits) -> Optional[Tuple[float, float]]:
     return lo, hi
 
 
+def final_window(t: np.ndarray, window: float = FINAL_WINDOW) -> np.ndarray:
+    """Boolean mask of the samples of ``t`` (s) in the final-error window: the last
+    ``window`` s (default :data:`FINAL_WINDOW`), start included to :data:`WINDOW_SLACK`."""
+    t = np.asarray(t, dtype=float)
+    return t >= t[-1] - window - WINDOW_SLACK
+
+
 def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
-    """Mean and standard deviation of ``load_error`` over ``t >= t[-1] - window``."""
+    """Mean and standard deviation of ``load_error`` over :func:`final_window`."""
     if len(t) == 0:
         return float("nan"), float("nan")
-    tail = load_error[t >= t[-1] - window - 1e-9]
+    tail = np.asarray(load_error)[final_window(t, window)]
     return float(np.mean(tail)), float(np.std(tail))
 
 

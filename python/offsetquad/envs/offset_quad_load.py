@@ -65,7 +65,7 @@ from gymnasium import spaces
 
 from .. import _core
 from ..params import Params
-from ..state import real_array
+from ..state import STATE_TOL, real_array
 
 __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore"]
 
@@ -152,7 +152,7 @@ class EnvCore:
                                  f"state, got {initial_state!r}")
             self.initial_state: Union[str, np.ndarray] = initial_state
         else:
-            self.initial_state = _core.check_state(np.asarray(initial_state, dtype=float), 1e-9)
+            self.initial_state = _core.check_state(np.asarray(initial_state, dtype=float), STATE_TOL)
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -184,7 +184,7 @@ class EnvCore:
         R = _rotation(_random_unit(rng), np.radians(rng.uniform(0, natt))) @ ref["R"]
         v = ref["v_load"] + rng.uniform(-nvel, nvel, size=3)
         return _core.check_state(np.concatenate([ref["x_load"] + dx, v, q, omega, R.ravel(),
-                                                 ref["Omega"]]), 1e-9, True)
+                                                 ref["Omega"]]), STATE_TOL, True)
 
     # -- one step for N systems ---------------------------------------------------------
 
@@ -306,7 +306,7 @@ class OffsetQuadLoadEnv(gym.Env):
         super().reset(seed=seed)
         self.controller.reset()
         if options and "state" in options:
-            self.state = _core.check_state(np.asarray(options["state"], dtype=float), 1e-9)
+            self.state = _core.check_state(np.asarray(options["state"], dtype=float), STATE_TOL)
         else:
             self.state = self.core.sample_initial(self.np_random, self.controller)
         self.t, self.steps = 0.0, 0

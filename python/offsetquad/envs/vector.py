@@ -21,6 +21,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import _core
+from ..state import STATE_TOL
 from .offset_quad_load import ACT_DIM, EnvCore
 
 __all__ = ["OffsetQuadLoadVectorEnv"]
@@ -66,7 +67,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         state = None if not options or "state" not in options else np.asarray(options["state"], float)
         if state is not None:
             row = state if state.ndim == 1 else state[i]
-            self.states[i] = _core.check_state(row, 1e-9)
+            self.states[i] = _core.check_state(row, STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
         self.times[i], self.steps[i] = 0.0, 0

@@ -11,7 +11,6 @@ import pytest
 import offsetquad as oq
 from offsetquad import reference as ref
 
-
 # --- rounding bounds (issue 12) ---------------------------------------------------------
 # NumPy dispatches other SIMD kernels (and OpenBLAS other gemm/dot kernels) on other CPUs, so
 # results differ in the last bits between machines: a tolerance near eps must come from the

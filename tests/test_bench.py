@@ -7,8 +7,6 @@ import dataclasses
 import json
 import math
 
-import pytest
-
 from offsetquad import bench
 
 

@@ -6,10 +6,9 @@ from __future__ import annotations
 
 import warnings
 
+import gymnasium as gym  # noqa: E402  (a declared test extra)
 import numpy as np
 import pytest
-
-import gymnasium as gym  # noqa: E402  (a declared test extra)
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import offsetquad as oq  # noqa: E402

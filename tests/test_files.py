@@ -3,16 +3,13 @@ shapes and dtypes checked); scenario TOML goes through the schema only."""
 
 from __future__ import annotations
 
-import io
 import os
 import pickle
-import zipfile
 
 import numpy as np
 import pytest
 
 import offsetquad as oq
-from offsetquad import scenario as scn
 
 
 @pytest.fixture(scope="module")

@@ -13,8 +13,8 @@ import os
 import pickle
 
 import numpy as np
-import pytest
-from hypothesis import HealthCheck, given, settings, strategies as st
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
 
 import offsetquad as oq
 from offsetquad import reference as ref

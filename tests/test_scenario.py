@@ -206,7 +206,7 @@ def test_cli_simulate_reports_bad_files_with_the_line(tmp_path, capsys):
 # number/vector key of every table is listed in NUMBER_KEYS and tried with each bad value.
 # ---------------------------------------------------------------------------------------
 
-from offsetquad.scenario import MAX_FILE_BYTES, ScenarioTypeError  # noqa: E402
+from offsetquad.scenario import MAX_FILE_BYTES  # noqa: E402
 
 # (table header lines, key, a vector key?)
 _HOVER = "[initial_state]\ntype = 'hover'\n"

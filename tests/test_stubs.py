@@ -11,8 +11,6 @@ import os
 import subprocess
 import sys
 
-import pytest
-
 import offsetquad
 import offsetquad._core as core
 

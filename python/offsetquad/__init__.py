@@ -11,7 +11,7 @@ that takes a state also takes a batch ``(N, 24)``.
 
 from __future__ import annotations
 
-from . import _core
+from . import _core, sweep  # noqa: F401  (_core: the compiled module, also public)
 from ._core import (
     Circle,
     Controller,
@@ -42,18 +42,18 @@ from ._core import (
     to_slack,
     to_taut,
 )
+from ._version import __version__
 from .batch import Batch, ManyResult, simulate_many
 from .errors import DivergenceError, OffsetQuadError, SimulationInterrupted
 from .params import Params
+from .reproduce import reproduce
+from .scenario import Scenario, ScenarioError, load_result, save_result
 from .sim import Event, SimResult, simulate
 from .state import STATE_TOL, StateParts, state, unpack
-from .reproduce import reproduce
 from .trajectories import SplineTrajectory, sampled_trajectory
-from .scenario import Scenario, ScenarioError, load_result, save_result
-from . import sweep
-from ._version import __version__
 
 __all__ = [
+    "__version__",
     "Circle", "Controller", "Event", "Gains", "Hover", "Lissajous", "LoadAttitudeController", "OffsetController", "QuadAttitudeController",
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "Batch", "ManyResult", "simulate_many", "reproduce", "Scenario", "ScenarioError",

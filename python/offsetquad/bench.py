@@ -652,7 +652,6 @@ def batch_curve(S: _Setup, plan: Plan) -> Dict[str, Dict[int, Cell]]:
                             rollout.rollout(model, datas, init, ctrl, nstep=1, state=st,
                                             sensordata=sens, persistent_pool=True))
             if n <= plan.loop_max_n:
-                from offsetquad import mjcf
                 mdatas = []
                 for _ in range(n):
                     d = mj.MjData(model)

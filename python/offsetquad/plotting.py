@@ -24,8 +24,10 @@ if (sys.platform.startswith("linux") and "matplotlib.pyplot" not in sys.modules
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
+
 from .files import save_figure  # noqa: E402
-from .sim import FINAL_WINDOW, final_window as _final_window  # noqa: E402
+from .sim import FINAL_WINDOW  # noqa: E402
+from .sim import final_window as _final_window
 
 __all__ = [
     "plot_snapshots_3d", "plot_top_view", "plot_final_error_vs_frequency", "plot_errors",

@@ -311,7 +311,7 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
     """
     import matplotlib.pyplot as plt
 
-    from . import plotting   # matplotlib only when figures are wanted
+    from . import plotting  # matplotlib only when figures are wanted
 
     start = time.perf_counter()
     plan = QUICK if quick else FULL

@@ -14,7 +14,6 @@ TOP_INPUTS = ("duration", "dt", "cable", "record_every")
 OUTPUTS = ("status", "message", "diverged", "diverged_time", "final_error", "final_error_std",
            "final_error_max", "max_error", "min_tension", "thrust_min", "thrust_max",
            "slack_time", "negative_tension_time", "slack_events")
-CONTROLLER_LABELS = {"offset": "C_O", "zero_offset": "C_Z"}
 #: Most runs one sweep expands to (about 2 KB of memory each while it runs); a bigger grid
 #: is refused before any work. Split it into several sweeps.
 MAX_RUNS = 200_000

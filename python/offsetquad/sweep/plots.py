@@ -9,7 +9,8 @@ from typing import Any, List, Optional
 import numpy as np
 
 from ..files import save_figure
-from .common import CONTROLLER_LABELS, TOP_INPUTS, PathLike, is_num
+from ..scenario.schema import CONTROLLER_LABELS
+from .common import TOP_INPUTS, PathLike, is_num
 from .store import load
 
 

@@ -196,7 +196,7 @@ def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
             raise ctx.error(f"cannot load the base scenario: {exc}", "sweep", "base") from None
         data = _merge(base_sc.to_dict(), data)
     src = None if ctx.source == "<dict>" else ctx.source
-    base = Scenario.from_dict(data, source=src, _lines=ctx.lines).to_dict()
+    base = Scenario.from_dict(data, source=src, lines=ctx.lines).to_dict()
     base.pop("description", None)
     scenario_name = base.pop("name", "scenario")
     axes = [_parse_axis(a, i, base, ctx) for i, a in enumerate(axes_raw)]

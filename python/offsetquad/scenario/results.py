@@ -1,0 +1,124 @@
+"""Results on disk: :func:`save_result` and :func:`load_result` keep a result, its
+parameters and its scenario in one ``.npz``."""
+
+from __future__ import annotations
+
+import json
+import os
+import zipfile
+from typing import Any, Dict, Optional
+
+import numpy as np
+
+from ..files import atomic_write
+from ..params import Params
+from ..sim import RESULT_ARRAYS, Event, SimResult
+from .scenario import PathLike, Scenario
+
+#: Trailing shape of each result array (the leading axis is the number of samples).
+_RESULT_SHAPES = {"t": (), "states": (24,), "thrust": (), "moment": (3,), "tension": (),
+                  "desired": (3,), "load_error": (), "mode": ()}
+
+
+def save_result(path: PathLike, result: SimResult, params: Optional[Params] = None,
+                scenario: Optional[Scenario] = None) -> str:
+    """Writes a result to ``path`` (``.npz``) with its parameters and scenario; returns the
+    path. :func:`load_result` reads it back."""
+    p = params if params is not None else (result.params if result.params is not None
+                                           else (scenario.params if scenario else None))
+    ev = np.array([[e.time, e.impulse] for e in result.events], dtype=float).reshape(-1, 2)
+    kinds = np.array([e.kind for e in result.events], dtype="U5")
+    extra = {"params_json": np.array(json.dumps(p.to_dict() if p is not None else None)),
+             "scenario_toml": np.array(scenario.to_toml() if scenario is not None else ""),
+             "final_error": np.array(result.final_error),
+             "final_error_std": np.array(result.final_error_std),
+             "event_values": ev, "event_kinds": kinds, "format": np.array("offsetquad-result-1")}
+    arrays = {k: np.asarray(getattr(result, k)) for k in RESULT_ARRAYS}
+    for k, a in arrays.items():
+        if a.dtype == object:
+            raise TypeError(f"result.{k} has dtype object; a result holds numeric arrays only")
+    path = os.fspath(path)
+    if not path.endswith(".npz"):
+        path += ".npz"                   # what np.savez would do with a file name
+    payload: Dict[str, Any] = {**arrays, **extra}
+    atomic_write(path, lambda fh: np.savez_compressed(fh, **payload))
+    return path
+
+
+def load_result(path: PathLike) -> SimResult:
+    """Reads a result written by :func:`save_result` (or ``offsetquad simulate``).
+
+    The returned :class:`SimResult` has ``params`` set; its scenario, when saved, is in
+    ``result.scenario`` (else None)."""
+    name = os.fspath(path)
+
+    def bad(why: str) -> ValueError:
+        return ValueError(f"{name} is not a valid offsetquad result: {why}")
+
+    try:
+        z = np.load(name, allow_pickle=False)
+    except ValueError as exc:            # pickled data (np.save of an object, a pickle file)
+        raise bad(f"{exc}") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:     # truncated or not a zip
+        raise bad(f"cannot read it as .npz ({type(exc).__name__}: {exc})") from None
+    if not isinstance(z, np.lib.npyio.NpzFile):
+        raise bad("it is a single .npy array, not an .npz archive")
+
+    def get(k: str) -> np.ndarray:
+        try:
+            return z[k]
+        except ValueError:               # an object array: refused, never unpickled
+            raise bad(f"entry {k!r} holds Python objects (refused: no pickle)") from None
+        except Exception as exc:         # a corrupt member
+            raise bad(f"entry {k!r} cannot be read ({type(exc).__name__}: {exc})") from None
+
+    def text(k: str) -> str:
+        a = get(k)
+        if a.dtype.kind != "U" or a.ndim != 0:
+            raise bad(f"entry {k!r} must be a string, got dtype {a.dtype} shape {a.shape}")
+        return str(a)
+
+    with z:
+        missing = [k for k in RESULT_ARRAYS if k not in z.files]
+        if missing:
+            raise ValueError(f"{name} is not an offsetquad result: no {', '.join(missing)}")
+        arrays = {k: get(k) for k in RESULT_ARRAYS}
+        n = arrays["t"].shape[0] if arrays["t"].ndim == 1 else -1
+        for k, a in arrays.items():
+            if a.dtype.kind not in ("f", "i", "u") or a.shape != (n,) + _RESULT_SHAPES[k]:
+                raise bad(f"{k} must be numeric of shape {(n,) + _RESULT_SHAPES[k]}, "
+                          f"got dtype {a.dtype} shape {a.shape}")
+        if not np.isin(arrays["mode"], (0, 1)).all():
+            raise bad("mode must hold 0 (taut) or 1 (slack)")
+        for k in ("t", "states"):        # a run stops at its first non-finite state
+            if not np.isfinite(arrays[k]).all():
+                raise bad(f"{k} holds non-finite values (NaN or inf)")
+        if n > 1 and not (np.diff(arrays["t"]) > 0).all():
+            raise bad("t must increase")
+        try:
+            pj = json.loads(text("params_json")) if "params_json" in z.files else None
+        except json.JSONDecodeError as exc:
+            raise bad(f"params_json is not JSON ({exc})") from None
+        if pj is not None and not isinstance(pj, dict):
+            raise bad(f"params_json must be an object, got {type(pj).__name__}")
+        toml_text = text("scenario_toml") if "scenario_toml" in z.files else ""
+        events = []
+        if "event_values" in z.files:
+            ev, kinds = get("event_values"), get("event_kinds") if "event_kinds" in z.files else None
+            if (kinds is None or ev.dtype.kind != "f" or ev.ndim != 2 or ev.shape[1] != 2
+                    or kinds.dtype.kind != "U" or kinds.shape != (ev.shape[0],)
+                    or not np.isin(kinds, ("slack", "taut")).all()):
+                raise bad("event_values/event_kinds must be (k, 2) floats and k of 'slack'/'taut'")
+            events = [Event(float(tv[0]), str(k), float(tv[1])) for tv, k in zip(ev, kinds)]
+        def scalar(k: str) -> float:
+            if k not in z.files:
+                return float("nan")
+            a = get(k)
+            if a.dtype.kind != "f" or a.ndim != 0:
+                raise bad(f"{k} must be a float scalar, got dtype {a.dtype} shape {a.shape}")
+            return float(a)
+        fe, fs = scalar("final_error"), scalar("final_error_std")
+    p = Params.from_dict(pj) if pj else None
+    res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p)
+    res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]
+    return res

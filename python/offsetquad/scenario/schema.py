@@ -1,0 +1,352 @@
+"""The scenario schema: every table, its keys and their checks, and the errors that name
+the file, line and key (:class:`ScenarioError`, :class:`ScenarioTypeError`)."""
+
+from __future__ import annotations
+
+import math
+import re
+import reprlib
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
+
+import numpy as np
+
+from .. import _core
+from ..errors import OffsetQuadError
+from ..params import PARAM_KEYS, Params
+from ..state import STATE_TOL
+from ..state import state as pack
+
+
+class ScenarioError(OffsetQuadError, ValueError):
+    """A scenario with an unknown key or a bad value.
+
+    ``key`` is the dotted key (``"trajectory.radius"``), ``line`` its line in ``path``
+    (1-based; None when not read from a file), and the message starts with
+    ``path:line: key:``.
+    """
+
+    def __init__(self, message: str, key: str = "", path: Optional[str] = None,
+                 line: Optional[int] = None) -> None:
+        where = ""
+        if path is not None:
+            where = f"{path}:{line}: " if line is not None else f"{path}: "
+        super().__init__(f"{where}{key}: {message}" if key else f"{where}{message}")
+        self.key, self.path, self.line, self.reason = key, path, line, message
+
+
+class ScenarioTypeError(ScenarioError, TypeError):
+    """A scenario value of the wrong type (``kx = true`` where a number is expected, a
+    string where a list is): a :class:`ScenarioError` that is also a ``TypeError``."""
+
+
+#: Most RK4 steps and recorded samples of one run (what ``oq.simulate`` accepts).
+MAX_STEPS, MAX_SAMPLES = 1e9, 1e8
+
+
+# ---------------------------------------------------------------------------------------
+# The schema: every table, its keys and their checks
+# ---------------------------------------------------------------------------------------
+
+#: Largest integer a number key accepts: past it a float would not hold it exactly.
+_INT_MAX = 2 ** 63 - 1
+
+
+def _show(v: Any) -> str:
+    """A short repr for messages (a huge integer or a long list is not printed whole)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
+        return f"an integer of {v.bit_length()} bits"
+    text = reprlib.repr(v) if not isinstance(v, int) else repr(v)
+    return text
+
+
+def _real(v: Any) -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)):
+        raise TypeError(f"must be a number, got {type(v).__name__} {_show(v)}")
+    if isinstance(v, int) and abs(v) > _INT_MAX:
+        raise ValueError(f"must be a number of magnitude <= 2**63 - 1, got {_show(v)}")
+    if not math.isfinite(v):
+        raise ValueError(f"must be finite, got {v!r}")
+    return float(v)
+
+
+def _numbers(v: Any) -> Any:
+    """A number or a (nested) list of numbers, checked as :func:`_real` does; the value is
+    returned as given (the native constructor converts it)."""
+    if isinstance(v, (list, tuple)):
+        for x in v:
+            _numbers(x)
+        return v
+    _real(v)
+    return v
+
+
+def _positive(v: Any) -> float:
+    x = _real(v)
+    if x <= 0:
+        raise ValueError(f"must be > 0, got {v!r}")
+    return x
+
+
+def _vec3(v: Any) -> List[float]:
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be a list of 3 numbers, got {type(v).__name__} {_show(v)}")
+    if len(v) != 3:
+        raise ValueError(f"must be a list of 3 numbers, got {_show(v)}")
+    return [_real(x) for x in v]
+
+
+def _choice(*options: str, aliases: Optional[Mapping[str, str]] = None) -> Callable[[Any], str]:
+    aliases = dict(aliases or {})
+
+    def check(v: Any) -> str:
+        if not isinstance(v, str):
+            raise TypeError(f"must be one of {', '.join(map(repr, options))}, got "
+                            f"{type(v).__name__} {_show(v)}")
+        v = aliases.get(v, v)
+        if v not in options:
+            raise ValueError(f"must be one of {', '.join(map(repr, options))}, got {_show(v)}")
+        return v
+    return check
+
+
+def _string(v: Any) -> str:
+    if not isinstance(v, str):
+        raise TypeError(f"must be a string, got {type(v).__name__} {_show(v)}")
+    return v
+
+
+def _boolean(v: Any) -> bool:
+    if not isinstance(v, bool):
+        raise TypeError(f"must be true or false, got {type(v).__name__} {_show(v)}")
+    return v
+
+
+def _count(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"must be an integer >= 1, got {type(v).__name__} {_show(v)}")
+    if not 1 <= v <= _INT_MAX:
+        raise ValueError(f"must be an integer in [1, 2**63 - 1], got {_show(v)}")
+    return v
+
+
+def _native(build: Callable[..., Any], key: str) -> Callable[[Any], Any]:
+    """A check that hands one keyword to a native constructor, which validates it."""
+    def check(v: Any) -> Any:
+        _numbers(v)              # bool, str, ...: TypeError here, never a native cast
+        try:
+            build(**{key: v})
+        except (TypeError, ValueError, OverflowError) as exc:
+            kind = TypeError if isinstance(exc, TypeError) else ValueError
+            raise kind(str(exc).replace(f"{key} ", "", 1)
+                       if str(exc).startswith(f"{key} ") else str(exc)) from None
+        return v
+    return check
+
+
+_GAIN_KEYS = ("kx", "kv", "kq", "kw", "kR", "kOmega", "eps")
+_PARAMS_SCHEMA = {k: _native(_core.Params, k) for k in PARAM_KEYS}
+_GAINS_SCHEMA = {"preset": _choice("default", "exact"),
+                 **{k: _native(_core.Gains, k) for k in _GAIN_KEYS}}
+
+_TRAJECTORIES: Dict[str, Dict[str, Any]] = {
+    # type -> {key: (check, default)}
+    "circle": {"radius": (_native(_core.Circle, "radius"), 3.0),
+               "frequency": (_native(_core.Circle, "frequency"), 0.3),
+               "height": (_native(_core.Circle, "height"), 0.0)},
+    "hover": {"point": (_vec3, [0.0, 0.0, 0.0])},
+    "lissajous": {"center": (_vec3, [0.0, 0.0, 0.0]), "amplitude": (_vec3, [2.0, 1.0, 0.0]),
+                  "frequency": (_vec3, [0.2, 0.4, 0.0]), "phase": (_vec3, [0.0, 0.0, 0.0])},
+}
+_CONTROLLERS = {"offset": ("variant", "hold_compensation", "model"),
+                "zero_offset": ("hold_compensation", "model")}
+CONTROLLER_ALIASES = {"C_O": "offset", "C_Z": "zero_offset"}
+#: The paper's label of each controller type (``"offset"`` -> ``"C_O"``).
+CONTROLLER_LABELS = {kind: label for label, kind in CONTROLLER_ALIASES.items()}
+_STATE_PARTS = {"taut": ("x_load", "v_load", "q", "omega", "R", "Omega"),
+                "slack": ("x_load", "v_load", "x_quad", "v_quad", "R", "Omega")}
+_STATE_DEFAULTS = {"x_load": [0.0, 0.0, 0.0], "v_load": [0.0, 0.0, 0.0], "q": [0.0, 0.0, -1.0],
+                   "omega": [0.0, 0.0, 0.0], "x_quad": [0.0, 0.0, 1.0],
+                   "v_quad": [0.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}
+_TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _positive,
+        "cable": _choice("taut", "hybrid"), "record_every": _count}
+_TABLES = ("params", "gains", "trajectory", "controller", "initial_state")
+
+
+class Checker:
+    """Validates a scenario dict, raising ScenarioError with the key and the file line."""
+
+    def __init__(self, path: Optional[str], lines: Mapping[Tuple[str, ...], int]) -> None:
+        self.path, self.lines = path, lines
+
+    def fail(self, key: Tuple[str, ...], message: str, kind: type = ScenarioError) -> None:
+        line = None
+        for n in range(len(key), 0, -1):      # the key, else the nearest table it is in
+            if key[:n] in self.lines:
+                line = self.lines[key[:n]]
+                break
+        raise kind(message, ".".join(key), self.path, line)
+
+    def check(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:
+        try:
+            return fn(v)
+        except TypeError as exc:
+            self.fail(key, str(exc), ScenarioTypeError)
+        except (ValueError, OverflowError) as exc:
+            self.fail(key, str(exc))
+
+    def table(self, key: Tuple[str, ...], v: Any) -> Dict[str, Any]:
+        if not isinstance(v, Mapping):
+            self.fail(key, f"must be a table, got {type(v).__name__} {_show(v)}", ScenarioTypeError)
+        return dict(v)
+
+    def keys(self, key: Tuple[str, ...], d: Mapping[str, Any], allowed: Sequence[str]) -> None:
+        for k in d:
+            if k not in allowed:
+                self.fail(key + (k,), f"unknown key; expected one of {', '.join(allowed)}")
+
+    def section(self, key: Tuple[str, ...], d: Mapping[str, Any],
+                schema: Mapping[str, Callable[[Any], Any]]) -> Dict[str, Any]:
+        self.keys(key, d, list(schema))
+        return {k: self.check(key + (k,), schema[k], v) for k, v in d.items()}
+
+    def scenario(self, data: Mapping[str, Any]) -> Dict[str, Any]:
+        self.keys((), data, list(_TOP) + list(_TABLES))
+        out = {k: self.check((k,), _TOP[k], v) for k, v in data.items() if k in _TOP}
+        duration, dt = out.get("duration", 40.0), out.get("dt", 1e-3)
+        if dt > duration:
+            self.fail(("dt",), f"must be <= duration ({duration} s), got {dt}")
+        if duration / dt > MAX_STEPS:
+            self.fail(("duration",), f"duration / dt = {duration / dt:.3g} steps; at most "
+                      f"{MAX_STEPS:.0e} steps are run")
+        if duration / dt / out.get("record_every", 1) > MAX_SAMPLES:
+            self.fail(("record_every",), f"{duration / dt / out.get('record_every', 1):.3g} "
+                      f"recorded samples; at most {MAX_SAMPLES:.0e} (raise record_every)")
+        params = self.section(("params",), self.table(("params",), data.get("params", {})),
+                              _PARAMS_SCHEMA)
+        out["params"] = self.build(("params",), Params.from_dict, params)
+        gains = self.section(("gains",), self.table(("gains",), data.get("gains", {})),
+                             _GAINS_SCHEMA)
+        base = _core.Gains.exact() if gains.pop("preset", "default") == "exact" else _core.Gains()
+        out["gains"] = self.build(("gains",), lambda g: base.replace(**g), gains)
+        out["trajectory"] = self.trajectory(self.table(("trajectory",), data.get("trajectory", {})))
+        out["controller"] = self.controller(self.table(("controller",), data.get("controller", {})))
+        out["initial_state"] = self.initial_state(
+            self.table(("initial_state",), data.get("initial_state", {})), out["params"])
+        return out
+
+    def build(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:
+        try:
+            return fn(v)
+        except (TypeError, ValueError, OverflowError) as exc:   # a combination no single key explains
+            self.fail(key, str(exc), ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
+
+    def trajectory(self, d: Dict[str, Any]) -> Dict[str, Any]:
+        kind = self.check(("trajectory", "type"), _choice(*_TRAJECTORIES), d.pop("type", "circle"))
+        spec = _TRAJECTORIES[kind]
+        self.keys(("trajectory",), d, ["type"] + list(spec))
+        out: Dict[str, Any] = {"type": kind}
+        for k, (check, default) in spec.items():
+            out[k] = self.check(("trajectory", k), check, d.get(k, default))
+        return out
+
+    def controller(self, d: Dict[str, Any]) -> Dict[str, Any]:
+        kind = self.check(("controller", "type"),
+                          _choice(*_CONTROLLERS, aliases=CONTROLLER_ALIASES),
+                          d.pop("type", "offset"))
+        self.keys(("controller",), d, ["type"] + list(_CONTROLLERS[kind]))
+        out: Dict[str, Any] = {"type": kind}
+        if kind == "offset":
+            # "exact" passes through: a build without it refuses it when the run starts.
+            out["variant"] = self.check(("controller", "variant"), _choice("paper", "exact"),
+                                        d.get("variant", "paper"))
+        if "hold_compensation" in d:
+            out["hold_compensation"] = self.check(("controller", "hold_compensation"),
+                                                  _boolean, d["hold_compensation"])
+        if "model" in d:
+            model = self.section(("controller", "model"),
+                                 self.table(("controller", "model"), d["model"]), _PARAMS_SCHEMA)
+            self.build(("controller", "model"), Params.from_dict, model)
+            out["model"] = model
+        return out
+
+    def initial_state(self, d: Dict[str, Any], p: _core.Params) -> Dict[str, Any]:
+        key = ("initial_state",)
+        kind = self.check(key + ("type",), _choice("paper", "hover", "state"), d.pop("type", "paper"))
+        mode = self.check(key + ("mode",), _choice("taut", "slack"), d.pop("mode", "taut"))
+        out: Dict[str, Any] = {"type": kind, "mode": mode}
+        if kind == "paper":
+            self.keys(key, d, ["type", "mode"])
+        elif kind == "hover":
+            self.keys(key, d, ["type", "mode", "x_load", "yaw"])
+            out["x_load"] = self.check(key + ("x_load",), _vec3, d.get("x_load", [0.0, 0.0, 0.0]))
+            out["yaw"] = self.check(key + ("yaw",), _real, d.get("yaw", 0.0))
+        else:
+            parts = _STATE_PARTS[mode]
+            self.keys(key, d, ["type", "mode", "values", "euler_deg"] + list(parts))
+            if "values" in d:
+                extra = [k for k in d if k != "values"]
+                if extra:
+                    self.fail(key + (extra[0],), "cannot be given together with 'values'")
+                vals = d["values"]
+                if not isinstance(vals, list) or len(vals) != 24:
+                    self.fail(key + ("values",), f"must be a list of 24 numbers, got {_show(vals)}",
+                              ScenarioError if isinstance(vals, list) else ScenarioTypeError)
+                out["values"] = [self.check(key + ("values",), _real, v) for v in vals]
+            else:
+                if "R" in d and "euler_deg" in d:
+                    self.fail(key + ("euler_deg",), "give either R or euler_deg, not both")
+                for k in parts:
+                    if k == "R":
+                        if "euler_deg" in d:
+                            out["euler_deg"] = self.check(key + ("euler_deg",), _vec3, d["euler_deg"])
+                        else:
+                            out["R"] = self.check(key + ("R",), _matrix3, d.get("R", np.eye(3).tolist()))
+                    else:
+                        out[k] = self.check(key + (k,), _vec3, d.get(k, _STATE_DEFAULTS[k]))
+            if mode == "taut":
+                try:
+                    initial_state_array(out, p)
+                except (TypeError, ValueError) as exc:   # names the part: "q (state[6:9]) ..."
+                    m = re.match(r"(\w+) \(state\[", str(exc))
+                    part = m.group(1) if m and m.group(1) in out else ("values" if "values" in out else "")
+                    self.fail(key + ((part,) if part else ()), str(exc))
+        return out
+
+
+def _matrix3(v: Any) -> List[List[float]]:
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be 3 rows of 3 numbers (body to world), got {type(v).__name__} {_show(v)}")
+    if len(v) != 3:
+        raise ValueError(f"must be 3 rows of 3 numbers (body to world), got {_show(v)}")
+    return [_vec3(row) for row in v]
+
+
+def _euler_zyx(deg: Sequence[float]) -> np.ndarray:
+    """R = R_z(yaw) R_y(pitch) R_x(roll) from [roll, pitch, yaw] in degrees (body to world)."""
+    r, p, y = np.radians(deg)
+    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1.0]])
+    ry = np.array([[cp, 0, sp], [0, 1.0, 0], [-sp, 0, cp]])
+    rx = np.array([[1.0, 0, 0], [0, cr, -sr], [0, sr, cr]])
+    return rz @ ry @ rx
+
+
+def initial_state_array(spec: Mapping[str, Any], p: _core.Params) -> np.ndarray:
+    kind, mode = spec["type"], spec.get("mode", "taut")
+    if kind == "paper":
+        s = _core.paper_initial_state()
+    elif kind == "hover":
+        s = _core.hover_state(p, spec["x_load"], spec["yaw"])
+    elif "values" in spec:
+        v = np.asarray(spec["values"], dtype=float)
+        return _core.check_state(v, STATE_TOL) if mode == "taut" else v
+    else:
+        R = _euler_zyx(spec["euler_deg"]) if "euler_deg" in spec else np.asarray(spec["R"], float)
+        if mode == "slack":
+            return np.concatenate([np.asarray(spec[k], float).ravel() if k != "R" else R.ravel()
+                                   for k in _STATE_PARTS["slack"]])
+        return pack(spec["x_load"], spec["v_load"], spec["q"], spec["omega"], R, spec["Omega"])
+    if mode == "slack":
+        s = _core.to_slack(p, s)
+    return s
+

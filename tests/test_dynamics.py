@@ -105,9 +105,10 @@ def test_energy_changes_by_the_work_of_thrust_and_moment(impl, rng):
         f, m = rng.uniform(0, 20), rng.normal(size=3) * 0.1
         d = impl.derivative(p, s, f, m)
         h = 1e-6
-        de = (oq.energy(p, ref.project(s + h * d)) - oq.energy(p, ref.project(s - h * d))) / (2 * h)
+        # Each arm uses its own energy and quad velocity (the NumPy arm never calls Rust).
+        de = (impl.energy(p, ref.project(s + h * d)) - impl.energy(p, ref.project(s - h * d))) / (2 * h)
         R = s[12:21].reshape(3, 3)
-        power = f * R[:, 2].dot(oq.quad_velocity(p, s)) + m.dot(s[21:24])
+        power = f * R[:, 2].dot(impl.quad_velocity(p, s)) + m.dot(s[21:24])
         assert de == pytest.approx(power, rel=1e-6, abs=1e-6), impl.name
 
 
@@ -120,13 +121,13 @@ def test_linear_and_angular_momentum_balances(impl, rng):
         d = impl.derivative(p, s, f, m)
         h = 1e-6
         sp, sm = ref.project(s + h * d), ref.project(s - h * d)
-        dP = (oq.linear_momentum(p, sp) - oq.linear_momentum(p, sm)) / (2 * h)
-        dH = (oq.angular_momentum(p, sp) - oq.angular_momentum(p, sm)) / (2 * h)
+        dP = (impl.linear_momentum(p, sp) - impl.linear_momentum(p, sm)) / (2 * h)
+        dH = (impl.angular_momentum(p, sp) - impl.angular_momentum(p, sm)) / (2 * h)
         R = s[12:21].reshape(3, 3)
         b3 = R[:, 2]
         mq, ml, g = p.quad_mass, p.load_mass, p.gravity
         force = f * b3 - (mq + ml) * g * E3
-        x_q = oq.quad_position(p, s)
+        x_q = impl.quad_position(p, s)
         torque = np.cross(x_q, f * b3 - mq * g * E3) + np.cross(s[0:3], -ml * g * E3) + R @ m
         np.testing.assert_allclose(dP, force, rtol=1e-6, atol=1e-6, err_msg=impl.name)
         np.testing.assert_allclose(dH, torque, rtol=1e-6, atol=1e-6, err_msg=impl.name)

@@ -1,13 +1,18 @@
-"""offsetquad.bench in its quickest mode produces a well-formed table (no timing is
-asserted: timings live only in the benchmarks)."""
+"""benches/sidebyside.py in its quickest mode produces a well-formed table (no timing is
+asserted: timings live only in the benchmarks), and benches/compare.py parses its options."""
 
 from __future__ import annotations
 
 import dataclasses
 import json
 import math
+import os
+import sys
 
-from offsetquad import bench
+sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "benches"))
+
+import compare  # noqa: E402  (benches/compare.py)
+import sidebyside as bench  # noqa: E402  (benches/sidebyside.py)
 
 
 def test_quick_bench_produces_a_well_formed_table(tmp_path):
@@ -40,12 +45,6 @@ def test_quick_bench_produces_a_well_formed_table(tmp_path):
     assert {r["key"] for r in data["rows"]} == {r.key for r in report.rows}
 
 
-def test_cli_registers_bench():
-    import argparse
-
-    from offsetquad import cli_bench
-
-    parser = argparse.ArgumentParser()
-    cli_bench.register(parser.add_subparsers(dest="command"))
-    args = parser.parse_args(["bench", "--quick", "--out", "x"])
-    assert args.quick and args.out == "x" and callable(args.func)
+def test_compare_script_parses_its_options():
+    args = compare.parser().parse_args(["--quick", "--out", "x"])
+    assert args.quick and args.out == "x" and not args.quiet

@@ -92,13 +92,7 @@ def _add_sweep(sub) -> None:
     cli_sweep.register(sub)
 
 
-def _add_bench(sub) -> None:
-    from . import cli_bench
-
-    cli_bench.register(sub)
-
-
-COMMANDS: List[Callable] = [_add_reproduce, _add_scenario_commands, _add_sweep, _add_bench]
+COMMANDS: List[Callable] = [_add_reproduce, _add_scenario_commands, _add_sweep]
 
 
 def build_parser() -> argparse.ArgumentParser:

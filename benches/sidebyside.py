@@ -1,7 +1,7 @@
 """Side-by-side timings of offsetquad and its alternatives, in one process (issue 5).
 
-``offsetquad bench [--quick] [--out DIR]`` and ``python benches/compare.py`` both call
-:func:`run`. The same work goes through
+``python benches/compare.py [--quick] [--out DIR]`` calls :func:`run`. This is benchmark
+machinery, not part of the installed package (it sets private attributes of udaan). The same work goes through
 
 - **offsetquad** (the Rust core through its Python API, and its native loops),
 - the **NumPy reference** (:mod:`offsetquad.reference`),

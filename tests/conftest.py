@@ -89,6 +89,18 @@ def random_state(rng: np.random.Generator, speed: float = 1.0) -> np.ndarray:
                     random_rotation(rng), speed * rng.normal(size=3))
 
 
+def random_taut_state(rng: np.random.Generator, rate: float = 1.0) -> np.ndarray:
+    """A random taut state built with NumPy only (the reference's tests never call Rust):
+    load 3 m up on average, unit q, omega perpendicular to q (rad/s, scale ``rate``), a
+    random attitude."""
+    q = rng.normal(size=3)
+    q /= np.linalg.norm(q)
+    omega = rng.normal(size=3) * rate
+    omega -= (omega @ q) * q
+    return ref.pack(rng.normal(size=3) + 3 * ref.E3, rng.normal(size=3), q, omega,
+                    random_rotation(rng), rng.normal(size=3) * rate)
+
+
 @pytest.fixture
 def rng() -> np.random.Generator:
     return np.random.default_rng(20261213)

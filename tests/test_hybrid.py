@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import rounding_bound
+from conftest import random_rotation, random_taut_state, rounding_bound
 
 import offsetquad as oq
 from offsetquad import reference as ref
@@ -28,31 +28,17 @@ def impl(request):
     return ref
 
 
-def rotation(rng):
-    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    return Q * np.sign(np.linalg.det(Q))
-
-
 def random_params(rng):
-    Q = rotation(rng)
+    Q = random_rotation(rng)
     J = Q @ np.diag(rng.uniform(0.5e-3, 3e-3, 3)) @ Q.T
     return oq.Params(quad_mass=rng.uniform(0.3, 2.0), load_mass=rng.uniform(0.05, 0.5),
                      inertia=0.5 * (J + J.T), cable_length=rng.uniform(0.5, 2.0),
                      offset=rng.normal(size=3) * 0.05, gravity=9.81)
 
 
-def random_taut(rng, rate=1.0):
-    q = rng.normal(size=3)
-    q /= np.linalg.norm(q)
-    omega = rng.normal(size=3) * rate
-    omega -= (omega @ q) * q
-    return ref.pack(rng.normal(size=3) + 3 * E3, rng.normal(size=3), q, omega,
-                    rotation(rng), rng.normal(size=3) * rate)
-
-
 def random_slack(rng):
     return ref.pack(rng.normal(size=3), rng.normal(size=3), rng.normal(size=3) + E3,
-                    rng.normal(size=3), rotation(rng), rng.normal(size=3))
+                    rng.normal(size=3), random_rotation(rng), rng.normal(size=3))
 
 
 def suspension(p, xs):
@@ -63,7 +49,7 @@ def suspension(p, xs):
 
 def at_full_length(p, rng, separating=1.5):
     """A slack state with |x_L - x_S| = L, separating at `separating` m/s, with spin."""
-    xs = np.asarray(oq.to_slack(p, random_taut(rng)))
+    xs = np.asarray(oq.to_slack(p, random_taut_state(rng)))
     x_S, v_S = suspension(p, xs)
     q = (xs[0:3] - x_S) / np.linalg.norm(xs[0:3] - x_S)
     xs[3:6] += separating * q + np.cross(q, rng.normal(size=3))
@@ -93,7 +79,7 @@ def test_slack_functions_match_the_numpy_reference_at_random_states():
     worst = 0.0
     for _ in range(200):
         p = random_params(rng)
-        xs, s = random_slack(rng), random_taut(rng)
+        xs, s = random_slack(rng), random_taut_state(rng)
         f, M = rng.uniform(-5, 15), rng.normal(size=3) * 1e-2
         e = rng.uniform(0, 1)
         pairs = [
@@ -133,7 +119,7 @@ def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
     rng = np.random.default_rng(11)
     p = random_params(rng)
     for _ in range(20):
-        s = random_taut(rng)
+        s = random_taut_state(rng)
         back = impl.to_taut(p, impl.to_slack(p, s))
         err = np.max(np.abs(back - s))
         assert err < 1e-13, f"|to_taut(to_slack(s)) - s| = {err:.1e}"

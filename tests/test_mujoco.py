@@ -11,6 +11,7 @@ Both use RK4 at DT = 1e-4 s, so over 1 s they must agree far below the 1e-6 boun
 import mujoco
 import numpy as np
 import pytest
+from conftest import random_rotation
 
 import offsetquad as oq
 from offsetquad import mjcf
@@ -22,12 +23,6 @@ BOUND = 1e-6       # largest allowed deviation per quantity (m, m/s, 1, rad/s)
 HOLD = 10          # time-varying inputs change every HOLD steps
 E3 = np.array([0.0, 0.0, 1.0])
 PAPER_OFFSET = (0.05, 0.05, -0.05)
-
-
-def rotation(rng):
-    """A uniformly random rotation matrix."""
-    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    return Q * np.sign(np.linalg.det(Q))
 
 
 def physical_inertia(rng, mass):
@@ -52,7 +47,7 @@ def random_state(rng, rate=1.0):
     omega = rng.normal(size=3) * rate
     omega -= (omega @ q) * q
     return oq.state(rng.normal(size=3), rng.normal(size=3) * 0.5, q, omega,
-                    rotation(rng), rng.normal(size=3) * rate)
+                    random_rotation(rng), rng.normal(size=3) * rate)
 
 
 def hanging_state():
@@ -169,7 +164,7 @@ def test_inertia_that_no_rigid_body_has_is_still_modelled_exactly():
     """An SPD J violating the triangle inequality (which offsetquad accepts and the MJCF
     compiler refuses) is written into the compiled model exactly."""
     rng = np.random.default_rng(11)
-    Q = rotation(rng)
+    Q = random_rotation(rng)
     J = Q @ np.diag([1e-3, 1.5e-3, 4e-3]) @ Q.T   # 1 + 1.5 < 4
     p = oq.Params(quad_mass=0.5, load_mass=0.087, inertia=J.tolist(), cable_length=1.0,
                   offset=(0.1, -0.05, -0.08), gravity=9.81)

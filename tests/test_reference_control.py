@@ -7,7 +7,7 @@ trajectory and each other (C_O = C_Z when r = 0).
 
 import numpy as np
 import pytest
-from conftest import FRAME_ORTHO_TOL, rounding_bound
+from conftest import FRAME_ORTHO_TOL, random_rotation, rounding_bound
 
 from offsetquad import reference as ref
 
@@ -35,11 +35,6 @@ def central(fn, t, h=1e-4):
     return (fn(t + h) - fn(t - h)) / (2 * h)
 
 
-def rotation(rng):
-    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    return Q * np.sign(np.linalg.det(Q))
-
-
 def random_state(rng):
     q = rng.normal(size=3)
     q /= np.linalg.norm(q)
@@ -47,7 +42,7 @@ def random_state(rng):
     q /= np.linalg.norm(q)
     omega = rng.normal(size=3)
     omega -= (omega @ q) * q
-    return ref.pack(rng.normal(size=3), rng.normal(size=3), q, omega, rotation(rng),
+    return ref.pack(rng.normal(size=3), rng.normal(size=3), q, omega, random_rotation(rng),
                     rng.normal(size=3))
 
 

@@ -66,9 +66,46 @@ def test_table_compares_c_o_and_c_z_at_0_3_hz(quick_run):
     assert {"C_O", "C_Z"} <= set(errors), f"controllers in the table: {sorted(errors)}"
     assert errors["C_O"] < errors["C_Z"], f"C_O {errors['C_O']:.4g} m, C_Z {errors['C_Z']:.4g} m"
     paper = {r["controller"]: r["paper_text"] for r in rows}
-    assert paper["C_O"] == "0.0067" and paper["C_Z"] == "0.6"
+    spec = control_md_table()
+    assert paper["C_O"] == spec[("r1", 0.3)]["paper C_O"] and paper["C_Z"] == spec[("r1", 0.3)]["paper C_Z"]
     md = (out_dir / "table.md").read_text(encoding="utf-8")
     assert "| r1 | 0.3 | C_O |" in md and "| r1 | 0.3 | C_Z |" in md
+
+
+def control_md_table():
+    """The table of docs/spec/control.md §6, {(offset, f): {column: text}}: the source the
+    constants of offsetquad.reproduce are copied from."""
+    root = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    with open(os.path.join(root, "docs", "spec", "control.md"), encoding="utf-8") as fh:
+        text = fh.read()
+    rows = [line.strip().strip("|").split("|") for line in text[text.index("## 6."):].splitlines()
+            if line.startswith("| r")]
+    head = ["offset", "f", "C_O", "C_Z", "paper C_O", "paper C_Z"]
+    out = {}
+    for cells in rows:
+        row = dict(zip(head, (c.strip() for c in cells)))
+        out[(row["offset"], float(row["f"]))] = row
+    assert len(out) == 3, out
+    return out
+
+
+def test_the_paper_and_spec_numbers_are_those_of_control_md():
+    """reproduce.PAPER (the paper's numbers) and reproduce.SPEC (control.md §6) hold what the
+    spec's table says, for every row of it (a typo in either would put a wrong number beside
+    the results)."""
+    from offsetquad.reproduce import C_O, C_Z, PAPER, SPEC
+
+    for (offset, f), row in control_md_table().items():
+        for name in (C_O, C_Z):
+            value, printed = PAPER[(offset, f, name)]
+            assert printed == row[f"paper {name}"], (offset, f, name)
+            if value is not None and printed[0].isdigit():
+                assert value == float(printed)
+            mean, std = SPEC[(offset, f, name)]
+            numbers = row[name].lstrip("~").split()[0::2]     # "0.032 ± 0.009" -> 0.032, 0.009
+            assert mean == float(numbers[0]), (offset, f, name, row[name])
+            if std is not None:
+                assert std == float(numbers[1]), (offset, f, name, row[name])
 
 
 def test_cli_reproduce_quick(tmp_path):

@@ -11,7 +11,6 @@ import pytest
 import offsetquad as oq
 from offsetquad import reference as ref
 
-
 # --- rounding bounds (issue 12) ---------------------------------------------------------
 # NumPy dispatches other SIMD kernels (and OpenBLAS other gemm/dot kernels) on other CPUs, so
 # results differ in the last bits between machines: a tolerance near eps must come from the
@@ -88,6 +87,18 @@ def random_state(rng: np.random.Generator, speed: float = 1.0) -> np.ndarray:
     w -= w.dot(q) * q
     return oq.state(rng.normal(size=3), speed * rng.normal(size=3), q, w,
                     random_rotation(rng), speed * rng.normal(size=3))
+
+
+def random_taut_state(rng: np.random.Generator, rate: float = 1.0) -> np.ndarray:
+    """A random taut state built with NumPy only (the reference's tests never call Rust):
+    load 3 m up on average, unit q, omega perpendicular to q (rad/s, scale ``rate``), a
+    random attitude."""
+    q = rng.normal(size=3)
+    q /= np.linalg.norm(q)
+    omega = rng.normal(size=3) * rate
+    omega -= (omega @ q) * q
+    return ref.pack(rng.normal(size=3) + 3 * ref.E3, rng.normal(size=3), q, omega,
+                    random_rotation(rng), rng.normal(size=3) * rate)
 
 
 @pytest.fixture

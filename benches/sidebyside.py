@@ -1,7 +1,7 @@
 """Side-by-side timings of offsetquad and its alternatives, in one process (issue 5).
 
-``offsetquad bench [--quick] [--out DIR]`` and ``python benches/compare.py`` both call
-:func:`run`. The same work goes through
+``python benches/compare.py [--quick] [--out DIR]`` calls :func:`run`. This is benchmark
+machinery, not part of the installed package (it sets private attributes of udaan). The same work goes through
 
 - **offsetquad** (the Rust core through its Python API, and its native loops),
 - the **NumPy reference** (:mod:`offsetquad.reference`),
@@ -652,7 +652,6 @@ def batch_curve(S: _Setup, plan: Plan) -> Dict[str, Dict[int, Cell]]:
                             rollout.rollout(model, datas, init, ctrl, nstep=1, state=st,
                                             sensordata=sens, persistent_pool=True))
             if n <= plan.loop_max_n:
-                from offsetquad import mjcf
                 mdatas = []
                 for _ in range(n):
                     d = mj.MjData(model)

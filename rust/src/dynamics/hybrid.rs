@@ -260,8 +260,8 @@ impl HybridOptions {
     }
 }
 
-/// Advances the hybrid system by one step of `dt` seconds from time `t` (s) with
-/// `thrust` (N, along `b3`) and `moment` (N m, body) held, switching modes at the
+/// Advances the hybrid system by one step of `dt` seconds from time `t` (s) with the input
+/// `u` (thrust N along `b3`, moment N m body) held, switching modes at the
 /// located guard crossings (module documentation) and reporting each switch to
 /// `on_event` in time order. Returns the state at `t + dt` in the layout of its mode.
 ///
@@ -277,7 +277,7 @@ impl HybridOptions {
 /// (the inputs overflow); no event is reported with a non-finite impulse.
 ///
 /// ```
-/// use offsetquad::{Params, TautState};
+/// use offsetquad::{Input, Params, TautState};
 /// use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
 /// use nalgebra::Vector3;
 /// let p = Params::paper();

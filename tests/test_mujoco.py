@@ -11,9 +11,7 @@ Both use RK4 at DT = 1e-4 s, so over 1 s they must agree far below the 1e-6 boun
 import mujoco
 import numpy as np
 import pytest
-from conftest import random_rotation
-
-from conftest import rounding_bound
+from conftest import random_rotation, rounding_bound
 
 import offsetquad as oq
 from offsetquad import mjcf

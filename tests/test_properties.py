@@ -13,10 +13,10 @@ import os
 import pickle
 
 import numpy as np
+import pytest
+from conftest import rounding_bound
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-
-from conftest import rounding_bound
 
 import offsetquad as oq
 from offsetquad import reference as ref

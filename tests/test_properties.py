@@ -80,7 +80,14 @@ def test_rust_equals_the_numpy_reference(p, s, u, dt):
     scale = 1.0 + np.abs(d_py).max()
     assert np.allclose(d_rs, d_py, rtol=0, atol=1e-9 * scale), np.abs(d_rs - d_py).max()
     assert math.isclose(oq.tension(p, s, f, m), ref.tension(p, s, f, m), rel_tol=1e-9, abs_tol=1e-9)
-    assert np.allclose(oq.step(p, s, f, m, dt), ref.step(p, s, f, m, dt), rtol=0, atol=1e-9 * scale)
+    # The two vector fields agree on the manifold but extend differently off it (Rust's
+    # closed-form tension assumes |q| = 1; the reference solves the constrained equations as
+    # given). RK4's stages leave the manifold by O((dt |w|)^2) (|q|^2 = 1 + (dt/2)^2 |q_dot|^2,
+    # and R likewise with Omega), so after projection the steps differ by
+    # O(dt (dt |w|)^2 |d|); e.g. 1.5e-8 for dt = 0.01, |omega| = 1, |d| = 14.
+    w2 = 1.0 + s[9:12] @ s[9:12] + s[21:24] @ s[21:24]
+    assert np.allclose(oq.step(p, s, f, m, dt), ref.step(p, s, f, m, dt), rtol=0,
+                       atol=1e-9 * scale + dt**3 * w2 * scale)
     assert math.isclose(oq.energy(p, s), ref.energy(p, s), rel_tol=1e-12, abs_tol=1e-12)
     # x_L - L q - R r: L q (1), R r (3), two differences (2) on |x_L| + L |q| + |r|, two codes.
     x_mag = np.linalg.norm(s[0:3]) + p.cable_length * np.linalg.norm(s[6:9]) + np.linalg.norm(p.offset)

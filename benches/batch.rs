@@ -7,11 +7,11 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Vector3;
 use offsetquad::batch::{step_many_params, with_threads, Inputs};
+use offsetquad::cancel::NEVER;
+use offsetquad::control::Controller;
 use offsetquad::control::{Gains, GeometricController};
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::math::rot_x;
-use offsetquad::cancel::NEVER;
-use offsetquad::control::Controller;
 use offsetquad::sim::{simulate_many, SimOptions};
 use offsetquad::trajectory::{Circle, Trajectory};
 use offsetquad::{Params, TautState, STATE_DIM};
@@ -40,7 +40,9 @@ fn bench_step(c: &mut Criterion) {
     let mut g = c.benchmark_group("step_many_params_1000");
     g.throughput(Throughput::Elements(N as u64));
     g.bench_function("serial", |b| {
-        b.iter(|| step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false, &NEVER).unwrap())
+        b.iter(|| {
+            step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false, &NEVER).unwrap()
+        })
     });
     for k in [1usize, 2] {
         g.bench_function(format!("threads_{k}_pool_per_call"), |b| {
@@ -55,7 +57,8 @@ fn bench_step(c: &mut Criterion) {
         g.bench_function(format!("threads_{k}_pool_once"), |b| {
             with_threads(Some(k), || {
                 b.iter(|| {
-                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER).unwrap()
+                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER)
+                        .unwrap()
                 })
             })
             .unwrap()

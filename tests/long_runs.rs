@@ -123,7 +123,9 @@ fn a_week_of_trim_hover_stays_exactly_put() {
     for (name, p) in cases {
         let (f, m) = p.hover_input();
         // Yaw 0, ≈ 0.93 rad (0.6, 0.8) and ≈ −2.86 rad (−0.96, −0.28): libm-free rotations.
-        for (x_l, (c, s)) in [(Vector3::zeros(), (1.0, 0.0)), (Vector3::new(1.0, -2.0, 3.0), (0.6, 0.8)), (Vector3::new(-5.0, 0.5, 10.0), (-0.96, -0.28))] {
+        for (x_l, (c, s)) in
+            [(Vector3::zeros(), (1.0, 0.0)), (Vector3::new(1.0, -2.0, 3.0), (0.6, 0.8)), (Vector3::new(-5.0, 0.5, 10.0), (-0.96, -0.28))]
+        {
             let x0 = TautState { rot: yaw_cs(c, s), ..TautState::hover(x_l, 0.0) };
             // The derivative is exactly zero, so one step of any length is the identity.
             let d = taut_derivative(&p, &x0, f, &m).0.to_array();

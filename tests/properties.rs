@@ -9,11 +9,11 @@ use nalgebra::{Matrix3, Rotation3, Vector3};
 use offsetquad::batch::{derivative_many, step_in_place, step_many, step_many_params, tension_many, with_threads, Inputs};
 use offsetquad::control::{Controller, Gains, GeometricController};
 use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState};
+use offsetquad::math::orthogonality_error;
 use offsetquad::sim::{simulate_many, SimOptions};
+use offsetquad::test_support::{projected_tol, rounding_bound};
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
 use offsetquad::{energy, step_taut, taut_derivative, to_slack, Params, SlackState, TautState, STATE_DIM};
-use offsetquad::math::orthogonality_error;
-use offsetquad::test_support::{projected_tol, rounding_bound};
 use proptest::prelude::*;
 use std::sync::Arc;
 
@@ -237,7 +237,16 @@ fn batch_results_are_bit_identical_across_thread_counts_and_batch_sizes() {
     for size in [1usize, 2, 63, 64, 65, 500] {
         let mut out = vec![0.0; size * STATE_DIM];
         let th = &thrust[..size];
-        step_many(&p, &states[..size * STATE_DIM], Inputs { thrust: th, moment: &moment }, 1e-3, &mut out, true, &offsetquad::cancel::NEVER).unwrap();
+        step_many(
+            &p,
+            &states[..size * STATE_DIM],
+            Inputs { thrust: th, moment: &moment },
+            1e-3,
+            &mut out,
+            true,
+            &offsetquad::cancel::NEVER,
+        )
+        .unwrap();
         assert_eq!(bits(&out), reference.0[..size * STATE_DIM].to_vec(), "batch of {size}");
     }
     assert!(with_threads(Some(0), || ()).is_err());
@@ -263,7 +272,11 @@ fn simulate_many_is_bit_identical_across_thread_counts() {
         .into_iter()
         .map(|th| {
             let c = make();
-            simulate_many(&[p], &c, &x0, &opts, th, &offsetquad::cancel::NEVER).unwrap().into_iter().map(|r| bits(&r.unwrap().states)).collect()
+            simulate_many(&[p], &c, &x0, &opts, th, &offsetquad::cancel::NEVER)
+                .unwrap()
+                .into_iter()
+                .map(|r| bits(&r.unwrap().states))
+                .collect()
         })
         .collect();
     assert!(runs.iter().all(|r| *r == runs[0]));
@@ -514,7 +527,8 @@ fn step_in_place_is_all_or_nothing_and_reentrant() {
     let mut thrust = vec![5.7; n];
     thrust[200] = 1e308; // overflows in the step
     let before = states.clone();
-    let e = step_in_place(&[p], &mut states, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true, &offsetquad::cancel::NEVER).unwrap_err();
+    let e = step_in_place(&[p], &mut states, Inputs { thrust: &thrust, moment: &[0.0; 3] }, 1e-3, true, &offsetquad::cancel::NEVER)
+        .unwrap_err();
     assert!(e.to_string().contains("system 200"), "{e}");
     assert_eq!(bits(&states), bits(&before));
     thrust[200] = 5.7;

@@ -178,7 +178,15 @@ pub fn step_many(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [
 }
 
 /// [`step_many`] with one parameter set per system (`params.len()` is `N` or 1).
-pub fn step_many_params(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool, cancel: &Cancel) -> Result<()> {
+pub fn step_many_params(
+    params: &[Params],
+    states: &[f64],
+    u: Inputs<'_>,
+    dt: f64,
+    out: &mut [f64],
+    parallel: bool,
+    cancel: &Cancel,
+) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
@@ -295,7 +303,8 @@ mod tests {
         states[24 + 6] = 2.0; // q of system 1 not unit
         states[48 + 6] = 3.0;
         let mut out = vec![0.0; 72];
-        let e = step_many(&p, &states, Inputs { thrust: &[5.0], moment: &[0.0; 3] }, 1e-3, &mut out, true, &crate::cancel::NEVER).unwrap_err();
+        let e =
+            step_many(&p, &states, Inputs { thrust: &[5.0], moment: &[0.0; 3] }, 1e-3, &mut out, true, &crate::cancel::NEVER).unwrap_err();
         assert!(e.to_string().starts_with("states[1]: q"), "{e}");
     }
 }

@@ -232,8 +232,8 @@ mod tests {
     //! convergence, and its derivatives against central finite differences over t.
     use super::*;
     use crate::math::vee;
-    use crate::trajectory::{Circle, Hover, Lissajous};
     use crate::test_support::rounding_bound;
+    use crate::trajectory::{Circle, Hover, Lissajous};
     use approx::assert_relative_eq;
 
     /// Per-entry rounding of a frame b1 = −b3 × (b3 × b1d)/‖·‖, b2 = b3 × b1 from a
@@ -374,7 +374,10 @@ mod tests {
             // FIXED_POINT_TOL the loop stops; if this platform's floor is above it the loop
             // runs MAX_PASSES and ends at the floor.
             let floor_r = 3.0 * rounding_bound(FRAME_OPS, 1.0, 1.0);
-            assert!(last < FIXED_POINT_TOL || (n == MAX_PASSES && last <= floor_r), "t = {t}: last ΔR = {last:e} after {n} passes (floor {floor_r:e})");
+            assert!(
+                last < FIXED_POINT_TOL || (n == MAX_PASSES && last <= floor_r),
+                "t = {t}: last ΔR = {last:e} after {n} passes (floor {floor_r:e})"
+            );
             for k in 1..4 {
                 let ratio = info.change[k] / info.change[k - 1];
                 assert!(ratio < 0.05, "t = {t}: contraction ratio {ratio} at pass {k} (bound 0.05)");
@@ -386,7 +389,8 @@ mod tests {
             // ≤ 0.05 × the last change (the contraction) plus one pass's rounding; Ω_d = b·ḃ
             // from first-order jet coefficients: twice the frame's ops plus the dot (57), on
             // 1 + |Ω_d| (the unit value coefficients enter every first-order product).
-            let (tol_r, tol_w) = (0.05 * last + floor_r, 0.05 * info.omega_change[n - 1] + rounding_bound(57.0, 1.0 + f.omega_d.norm(), 2.0));
+            let (tol_r, tol_w) =
+                (0.05 * last + floor_r, 0.05 * info.omega_change[n - 1] + rounding_bound(57.0, 1.0 + f.omega_d.norm(), 2.0));
             assert!(dr < tol_r && dw < tol_w, "t = {t}: residual ΔR {dr:e}, ΔΩ {dw:e} (bounds {tol_r:e}, {tol_w:e})");
         }
     }

@@ -26,7 +26,10 @@
 //! approx::assert_relative_eq!(s1.x_l, s0.x_l, epsilon = 1e-12);
 //! ```
 //!
-//! Nothing on the stepping path allocates; everything is `f64`.
+//! Nothing on the stepping path allocates; everything is `f64`. This crate knows nothing of
+//! Python: the extension module `offsetquad._core` is the separate crate in `rust/python/`.
+
+#![deny(missing_docs)]
 
 pub mod alloc;
 pub mod batch;
@@ -43,12 +46,9 @@ pub mod math;
 pub mod params;
 pub mod sim;
 pub mod state;
-pub mod trajectory;
 #[doc(hidden)]
 pub mod test_support;
-
-#[cfg(feature = "python")]
-mod python;
+pub mod trajectory;
 
 pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState, Mode};
 pub use dynamics::impact::impact;

@@ -161,7 +161,6 @@ impl Default for ThrustStats {
     }
 }
 
-
 /// Refuses a record of more than [`MAX_SAMPLES`] samples; the error names `field`.
 fn check_samples(field: &str, samples: f64) -> Result<()> {
     if samples > MAX_SAMPLES as f64 {

@@ -238,7 +238,8 @@ mod tests {
         let e_terms = p.total_mass() * (p.gravity * pos + vel * vel) + s.big_omega.norm() * (p.inertia * s.big_omega).norm();
         assert!((slack_energy(&p, &xs) - energy(&p, &s)).abs() < rounding_bound(32.0, e_terms, 2.0));
         // v_Q = v_L - L (omega x q) - R (Omega x r) (cross 2, R 3, differences 2) and m v sums (2).
-        let mom = p.load_mass * s.v_l.norm() + p.quad_mass * (s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm());
+        let mom = p.load_mass * s.v_l.norm()
+            + p.quad_mass * (s.v_l.norm() + p.cable_length * s.omega.norm() + s.big_omega.norm() * p.offset.norm());
         assert!((slack_linear_momentum(&p, &xs) - linear_momentum(&p, &s)).amax() < rounding_bound(9.0, mom, 4.0));
         let o = Vector3::new(1.0, -2.0, 0.5);
         // (x − o) × m v (positions 5, velocities 9, cross 3) and R J Ω (6), sums (2): 25 ops on

@@ -101,7 +101,6 @@ mod tests {
     use crate::test_support::hover_derivative_tol;
     use nalgebra::Matrix3;
 
-
     fn amax(d: &TautState) -> f64 {
         d.to_array().iter().fold(0.0f64, |m, x| m.max(x.abs()))
     }

@@ -246,7 +246,12 @@ fn a_hover_is_the_level_static_solution() {
                 assert!((f.rot_d - Matrix3::identity()).amax() <= rot_tol, "{} (bound {rot_tol:e})", f.rot_d);
                 assert!((f.thrust_d - p.total_mass() * p.gravity).abs() < 1e-12);
                 let (w_tol, wd_tol) = (3.0 * series_spread(&map, 1), 3.0 * series_spread(&map, 2));
-                assert!(f.omega_d.amax() <= w_tol && f.omega_d_dot.amax() <= wd_tol, "{} {} (bounds {w_tol:e}, {wd_tol:e})", f.omega_d, f.omega_d_dot);
+                assert!(
+                    f.omega_d.amax() <= w_tol && f.omega_d_dot.amax() <= wd_tol,
+                    "{} {} (bounds {w_tol:e}, {wd_tol:e})",
+                    f.omega_d,
+                    f.omega_d_dot
+                );
                 assert!((f.x_q - (x_l + Vector3::z() - r)).amax() < 1e-14);
                 assert!((f.x_l - x_l).amax() < 1e-14);
             }

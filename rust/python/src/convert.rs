@@ -3,15 +3,16 @@
 //! bool, complex, str and object values are a `TypeError`; out-of-range values a
 //! `ValueError`; too-big buffers a `MemoryError`. Every message names the argument.
 
+use crate::errors::PyResult;
 use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
-use pyo3::exceptions::{PyMemoryError, PyTypeError, PyValueError};
+use pyo3::exceptions::PyMemoryError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
 use std::borrow::Cow;
 
 /// A float64 array argument and its shape. [`Arr::data`] borrows the entries when the
 /// array is C-contiguous float64 (zero-copy); other arrays are copied in row-major order
-/// once, when read (the copy checked against [`crate::alloc::MAX_BUFFER_BYTES`]). Small
+/// once, when read (the copy checked against [`offsetquad::alloc::MAX_BUFFER_BYTES`]). Small
 /// float64 arrays (a single state, a moment) are copied at once, which is cheaper than
 /// NumPy's borrow tracking.
 pub struct Arr<'py> {
@@ -70,28 +71,32 @@ fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
                     Ok(a) => a,
                     Err(_) => return Ok(()),
                 },
-                Err(e) if e.is_instance_of::<PyMemoryError>(obj.py()) => return Err(PyMemoryError::new_err(format!("{name}: {e}"))),
-                Err(_) => return Err(PyTypeError::new_err(format!("{name} must be an array of real numbers, got {}", type_name(obj)))),
+                Err(e) if e.is_instance_of::<PyMemoryError>(obj.py()) => {
+                    return Err(crate::errors::Fail(PyMemoryError::new_err(format!("{name}: {e}"))))
+                }
+                Err(_) => {
+                    return Err(crate::errors::type_error(format!("{name} must be an array of real numbers, got {}", type_name(obj))))
+                }
             }
         }
     };
     let kind = arr.dtype().kind();
     if !matches!(kind, b'f' | b'i' | b'u') {
-        return Err(PyTypeError::new_err(format!(
+        return Err(crate::errors::type_error(format!(
             "{name} must be an array of real numbers (float or int dtype), got dtype {}",
             arr.dtype().str().map(|s| s.to_string()).unwrap_or_else(|_| (kind as char).to_string())
         )));
     }
     // A cast to float64 allocates a new buffer: check its size first.
     if kind != b'f' || arr.dtype().itemsize() != 8 {
-        crate::alloc::check_buffer(name, arr.len(), 8)?;
+        offsetquad::alloc::check_buffer(name, arr.len(), 8)?;
     }
     Ok(())
 }
 
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
 /// errors; bool, complex, string and object dtypes are refused with a `TypeError`, a
-/// conversion or copy over [`crate::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
+/// conversion or copy over [`offsetquad::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
 /// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
@@ -105,9 +110,9 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     }
     let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
         if e.is_instance_of::<PyMemoryError>(obj.py()) {
-            PyMemoryError::new_err(format!("{name}: converting to float64: {e}"))
+            crate::errors::Fail(PyMemoryError::new_err(format!("{name}: converting to float64: {e}")))
         } else {
-            PyTypeError::new_err(format!("{name} must be an array of real numbers, got {}", type_name(obj)))
+            crate::errors::type_error(format!("{name} must be an array of real numbers, got {}", type_name(obj)))
         }
     })?;
     let shape = a.shape().to_vec();
@@ -115,7 +120,7 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
         return Ok(Arr { inner: ArrInner::Borrowed(a), shape });
     }
     // Fortran-ordered or strided: copy in logical row-major order, fallibly.
-    let mut v = crate::alloc::try_with_capacity::<f64>(name, a.len())?;
+    let mut v = offsetquad::alloc::try_with_capacity::<f64>(name, a.len())?;
     v.extend(a.as_array().iter().copied());
     Ok(Arr { inner: ArrInner::Owned(v), shape })
 }
@@ -129,13 +134,13 @@ pub fn is_array_like(obj: &Bound<'_, PyAny>) -> bool {
 pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
     if obj.is_instance_of::<PyTuple>() || obj.is_instance_of::<PyList>() {
         if let Ok(3) = obj.len() {
-            let item = |i: usize| obj.get_item(i).and_then(|x| float(&x, &format!("{name}[{i}]")));
+            let item = |i: usize| obj.get_item(i).map_err(crate::errors::Fail).and_then(|x| float(&x, &format!("{name}[{i}]")));
             return Ok([item(0)?, item(1)?, item(2)?]);
         }
     }
     let a = array(obj, name)?;
     if a.shape != [3] {
-        return Err(PyValueError::new_err(format!("{name} must have shape (3,), got shape {}", shape_str(&a.shape))));
+        return Err(crate::errors::value_error(format!("{name} must have shape (3,), got shape {}", shape_str(&a.shape))));
     }
     let d = a.data();
     Ok([d[0], d[1], d[2]])
@@ -149,13 +154,13 @@ pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
     if let Ok(f) = obj.cast::<PyFloat>() {
         return Ok(f.value());
     }
-    let refuse = |what: String| PyTypeError::new_err(format!("{name} must be a real number, got {what}"));
+    let refuse = |what: String| crate::errors::type_error(format!("{name} must be a real number, got {what}"));
     if obj.is_instance_of::<PyBool>() {
         return Err(refuse("bool".into()));
     }
     if obj.is_instance_of::<PyInt>() {
         return obj.extract::<f64>().map_err(|_| {
-            PyValueError::new_err(format!(
+            crate::errors::value_error(format!(
                 "{name} must be a real number that fits a float64, got an int of {} bits",
                 obj.call_method0("bit_length").and_then(|b| b.extract::<u64>()).unwrap_or(0)
             ))
@@ -196,11 +201,11 @@ pub fn int(obj: &Bound<'_, PyAny>, name: &str, lo: i64, hi: i64) -> PyResult<i64
         matches!(numpy_kind(obj), Some((b'i' | b'u', _))) && obj.getattr("ndim").and_then(|n| n.extract::<usize>()).unwrap_or(1) == 0
     };
     if !is_int {
-        return Err(PyTypeError::new_err(format!("{name} must be an integer in [{lo}, {hi}], got {}", type_name(obj))));
+        return Err(crate::errors::type_error(format!("{name} must be an integer in [{lo}, {hi}], got {}", type_name(obj))));
     }
     match obj.extract::<i64>() {
         Ok(v) if (lo..=hi).contains(&v) => Ok(v),
-        _ => Err(PyValueError::new_err(format!(
+        _ => Err(crate::errors::value_error(format!(
             "{name} must be an integer in [{lo}, {hi}], got {}",
             obj.str().map(|s| s.to_string()).unwrap_or_default()
         ))),

@@ -1,7 +1,7 @@
 //! Long native work that Ctrl-C can stop: the work runs without the GIL on a scoped
 //! thread while the calling thread polls Python's signal handlers.
 
-use crate::cancel::Cancel;
+use offsetquad::cancel::Cancel;
 use pyo3::prelude::*;
 use std::sync::mpsc::{channel, RecvTimeoutError};
 use std::time::Duration;

@@ -1,10 +1,10 @@
 //! `offsetquad.Params`: the validated physical parameters as an immutable Python class.
 
 use super::convert::{self, array, float};
-use crate::params::Params;
+use crate::errors::PyResult;
 use nalgebra::{Matrix3, Vector3};
 use numpy::{PyArray1, PyArray2};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use offsetquad::params::Params;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple, PyType};
 
@@ -32,7 +32,7 @@ fn inertia_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Matrix3<f64>, bool)>
             let diag = (0..3).all(|i| (0..3).all(|j| i == j || m[(i, j)] == 0.0));
             Ok((m, diag))
         }
-        s => Err(PyValueError::new_err(format!(
+        s => Err(crate::errors::value_error(format!(
             "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix, got shape {}",
             convert::shape_str(s)
         ))),
@@ -81,20 +81,20 @@ impl PyParams {
     /// L = 1 m, r = (0.05, 0.05, -0.05) m (body), g = 9.81 m/s².
     #[classmethod]
     fn paper<'py>(cls: &Bound<'py, PyType>) -> PyResult<Bound<'py, PyAny>> {
-        cls.call0()
+        Ok(cls.call0()?)
     }
 
     /// Builds parameters from a dict with the constructor's keys; unknown keys are refused.
     #[classmethod]
     fn from_dict<'py>(cls: &Bound<'py, PyType>, d: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let d = d.cast::<PyDict>().map_err(|_| PyTypeError::new_err("Params.from_dict expects a dict"))?;
+        let d = d.cast::<PyDict>().map_err(|_| crate::errors::type_error("Params.from_dict expects a dict"))?;
         for k in d.keys() {
-            let key: String = k.extract().map_err(|_| PyTypeError::new_err(format!("Params keys must be strings, got {k}")))?;
+            let key: String = k.extract().map_err(|_| crate::errors::type_error(format!("Params keys must be strings, got {k}")))?;
             if !FIELDS.contains(&key.as_str()) {
-                return Err(PyValueError::new_err(format!("unknown Params key '{key}'; expected one of {}", FIELDS.join(", "))));
+                return Err(crate::errors::value_error(format!("unknown Params key '{key}'; expected one of {}", FIELDS.join(", "))));
             }
         }
-        cls.call((), Some(d))
+        Ok(cls.call((), Some(d))?)
     }
 
     /// The parameters as a plain dict (floats and lists), the inverse of `from_dict`.

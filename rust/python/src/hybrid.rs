@@ -1,5 +1,5 @@
 //! Python bindings of the slack cable and the hybrid switching (`equations.md` §3):
-//! conversion and checks only; the physics is in `crate::dynamics::{slack, impact, hybrid}`.
+//! conversion and checks only; the physics is in `offsetquad::dynamics::{slack, impact, hybrid}`.
 //!
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
@@ -7,19 +7,19 @@
 use super::convert::{array, float, opt_float, opt_int, shape_str};
 use super::params::PyParams;
 use super::{map_states, states_arg, InputArgs, States};
-use crate::batch::read_state;
-use crate::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
-use crate::dynamics::impact::impact as impact_map;
-use crate::dynamics::slack::{
+use crate::errors::PyResult;
+use nalgebra::Vector3;
+use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::batch::read_state;
+use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
+use offsetquad::dynamics::impact::impact as impact_map;
+use offsetquad::dynamics::slack::{
     cable_direction, check_slack, slack_derivative as slack_rhs, slack_energy as energy_of, step_slack as step_of,
     to_slack as to_slack_map, to_taut as to_taut_map,
 };
-use crate::error::{check_finite, Error, Result};
-use crate::params::{fmt_vec, Params};
-use crate::state::{SlackState, MANIFOLD_TOL, STATE_DIM};
-use nalgebra::Vector3;
-use numpy::{PyArray1, PyArrayMethods};
-use pyo3::exceptions::PyValueError;
+use offsetquad::error::{check_finite, Error, Result};
+use offsetquad::params::Params;
+use offsetquad::state::{SlackState, MANIFOLD_TOL, STATE_DIM};
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 
@@ -91,7 +91,7 @@ fn step_slack<'py>(
     moment: &Bound<'py, PyAny>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let dt = crate::error::check_positive("dt", float(dt, "dt")?)?;
+    let dt = offsetquad::error::check_positive("dt", float(dt, "dt")?)?;
     let st = states_arg(xs, "xs")?;
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
@@ -119,7 +119,7 @@ fn checked_direction(p: &Params, s: &SlackState, i: usize, batch: bool) -> Resul
         let d = s.x_l - s.x_q - s.rot * p.offset;
         return Err(Error::invalid(
             field,
-            fmt_vec(d.as_slice()),
+            format!("{d:?}"),
             "nonzero (the load is on the suspension point; the cable direction is undefined)",
         ));
     }
@@ -154,8 +154,8 @@ fn impact<'py>(
     let st = states_arg(xs, "xs")?;
     let p = p.get().inner;
     let data = st.arr.data();
-    let mut out = crate::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
-    let mut impulses = crate::alloc::try_filled(&st.output(1), st.n, 0.0)?;
+    let mut out = offsetquad::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let mut impulses = offsetquad::alloc::try_filled(&st.output(1), st.n, 0.0)?;
     for i in 0..st.n {
         let s = read_slack(&data, i, st.batch)?;
         checked_direction(&p, &s, i, st.batch)?;
@@ -178,7 +178,7 @@ fn slack_energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, xs: &Bound<'py, 
     let st = states_arg(xs, "xs")?;
     let p = p.get().inner;
     let data = st.arr.data();
-    let mut out = crate::alloc::try_with_capacity(&st.output(1), st.n)?;
+    let mut out = offsetquad::alloc::try_with_capacity(&st.output(1), st.n)?;
     for i in 0..st.n {
         let e = energy_of(&p, &read_slack(&data, i, st.batch)?);
         super::finite_output(&[e], i, st.batch)?;
@@ -198,7 +198,7 @@ fn mode_arg(mode: &str) -> PyResult<Mode> {
     match mode {
         "taut" => Ok(Mode::Taut),
         "slack" => Ok(Mode::Slack),
-        other => Err(PyValueError::new_err(format!("mode must be 'taut' or 'slack', got '{other}'"))),
+        other => Err(crate::errors::value_error(format!("mode must be 'taut' or 'slack', got '{other}'"))),
     }
 }
 
@@ -230,7 +230,7 @@ fn hybrid_step<'py>(
     let mode = mode_arg(mode)?;
     let thrust = float(thrust, "thrust")?;
     // A step of zero length would only apply the guards: refused here (the simulator uses it internally).
-    let dt = crate::error::check_positive("dt", float(dt, "dt")?)?;
+    let dt = offsetquad::error::check_positive("dt", float(dt, "dt")?)?;
     let t = opt_float(t, "t", 0.0)?;
     let restitution = opt_float(restitution, "restitution", 0.0)?;
     let event_tol = opt_float(event_tol, "event_tol", 1e-9)?;
@@ -239,7 +239,7 @@ fn hybrid_step<'py>(
     let max_events_per_step = opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, 64)? as usize;
     let a = array(x, "x")?;
     if a.shape != [STATE_DIM] {
-        return Err(PyValueError::new_err(format!("x must have shape (24,), got shape {}", shape_str(&a.shape))));
+        return Err(crate::errors::value_error(format!("x must have shape (24,), got shape {}", shape_str(&a.shape))));
     }
     let p = p.get().inner;
     let data = a.data();

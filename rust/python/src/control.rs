@@ -2,18 +2,18 @@
 
 use super::convert::{array, float, shape_str, vec3};
 use super::params::PyParams;
-pub use crate::control::AnyController;
-use crate::control::{
+use crate::errors::PyResult;
+use nalgebra::{Matrix3, Vector3};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+pub use offsetquad::control::AnyController;
+use offsetquad::control::{
     AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController,
     TrackingErrors, W2,
 };
-use crate::error::Error;
-use crate::flatness::FlatReference;
-use crate::state::{TautState, STATE_DIM};
-use crate::trajectory::{Circle, Hover, Lissajous, Trajectory};
-use nalgebra::{Matrix3, Vector3};
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use offsetquad::error::Error;
+use offsetquad::flatness::FlatReference;
+use offsetquad::state::{TautState, STATE_DIM};
+use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple, PyType};
 use std::sync::{Arc, Mutex};
@@ -97,10 +97,10 @@ impl PyGains {
         for k in d.keys() {
             let key: String = k.extract()?;
             if !KEYS.contains(&key.as_str()) {
-                return Err(PyValueError::new_err(format!("unknown Gains key '{key}'; expected one of {}", KEYS.join(", "))));
+                return Err(crate::errors::value_error(format!("unknown Gains key '{key}'; expected one of {}", KEYS.join(", "))));
             }
         }
-        cls.call((), Some(d))
+        Ok(cls.call((), Some(d))?)
     }
 
     /// A copy with some gains changed.
@@ -167,7 +167,7 @@ pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
         None => Ok(Gains::default()),
         Some(g) if g.is_none() => Ok(Gains::default()),
         Some(g) => g.cast::<PyGains>().map(|g| g.get().inner).map_err(|_| {
-            PyTypeError::new_err(format!(
+            crate::errors::type_error(format!(
                 "gains must be an offsetquad.Gains, got {}",
                 g.get_type().name().map(|n| n.to_string()).unwrap_or_default()
             ))
@@ -223,8 +223,8 @@ impl PyTrajectory {
         }
         let ts = array(t, "t")?;
         let ts = ts.data();
-        crate::error::check_finite("t", &ts)?;
-        let mut out = crate::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
+        offsetquad::error::check_finite("t", &ts)?;
+        let mut out = offsetquad::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
         for &ti in ts.iter() {
             let d = self.inner.derivatives(ti);
             finite_trajectory(ti, &d[..1])?;
@@ -311,7 +311,7 @@ impl PyHover {
             Some(p) => Vector3::from(vec3(p, "point")?),
             None => Vector3::zeros(),
         };
-        crate::error::check_finite("point", point.as_slice())?;
+        offsetquad::error::check_finite("point", point.as_slice())?;
         Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(Hover { point }) }).add_subclass(PyHover { point }))
     }
     #[getter]
@@ -339,7 +339,7 @@ impl PyLissajous {
     ) -> PyResult<PyClassInitializer<Self>> {
         let get = |o: Option<&Bound<'_, PyAny>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
             let v = Vector3::from(o.map_or(Ok(d), |x| vec3(x, name))?);
-            crate::error::check_finite(name, v.as_slice())?;
+            offsetquad::error::check_finite(name, v.as_slice())?;
             Ok(v)
         };
         let l = Lissajous {
@@ -375,10 +375,10 @@ impl PyFourier {
             let a = array(obj, name)?;
             match a.shape.as_slice() {
                 [_, 3] | [0] => Ok(a.data().chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect()),
-                s => Err(PyValueError::new_err(format!("{name} must have shape (K, 3), got shape {}", shape_str(s)))),
+                s => Err(crate::errors::value_error(format!("{name} must have shape (K, 3), got shape {}", shape_str(s)))),
             }
         };
-        let f = crate::fourier::Fourier::new(period, Vector3::from(vec3(mean, "mean")?), rows(cos, "cos")?, rows(sin, "sin")?)?;
+        let f = offsetquad::fourier::Fourier::new(period, Vector3::from(vec3(mean, "mean")?), rows(cos, "cos")?, rows(sin, "sin")?)?;
         let harmonics = f.harmonics();
         Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(f) }).add_subclass(PyFourier { harmonics, period }))
     }
@@ -407,7 +407,7 @@ impl PyCallbackTrajectory {
             let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
             let a = array(&r, "trajectory.derivatives(t)")?;
             if a.shape != [7, 3] {
-                return Err(PyValueError::new_err(format!(
+                return Err(crate::errors::value_error(format!(
                     "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6), got shape {}",
                     shape_str(&a.shape)
                 )));
@@ -441,7 +441,7 @@ impl Trajectory for PyCallbackTrajectory {
             Err(e) => {
                 let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
                 if slot.is_none() {
-                    *slot = Some(e);
+                    *slot = Some(e.0);
                 }
                 [Vector3::repeat(f64::NAN); 7]
             }
@@ -458,7 +458,7 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
         let cb = PyCallbackTrajectory { obj: obj.clone().unbind(), error: error.clone() };
         return Ok((Arc::new(cb), Some(error)));
     }
-    Err(PyTypeError::new_err(format!(
+    Err(crate::errors::type_error(format!(
         "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous) or an object with derivatives(t) -> (7, 3), got {}",
         obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
     )))
@@ -470,7 +470,7 @@ pub(crate) fn trajectory_arg(obj: &Bound<'_, PyAny>) -> PyResult<(Arc<dyn Trajec
 #[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
 pub struct PyController {
     pub inner: AnyController,
-    pub plant: crate::params::Params,
+    pub plant: offsetquad::params::Params,
     pub traj_error: Option<Arc<Mutex<Option<PyErr>>>>,
 }
 
@@ -482,25 +482,27 @@ impl PyController {
 
     /// Runs `f` with a clean callback slot: an exception a Python callback raises inside
     /// is returned instead of `f`'s own error, and none outlives the call.
-    pub fn with_callbacks<R>(&self, f: impl FnOnce() -> crate::Result<R>) -> PyResult<R> {
+    pub fn with_callbacks<R>(&self, f: impl FnOnce() -> offsetquad::Result<R>) -> PyResult<R> {
         with_slot(&self.traj_error, f)
     }
 
     fn geometric(&self) -> PyResult<&GeometricController> {
         self.inner.geometric().ok_or_else(|| {
-            pyo3::exceptions::PyAttributeError::new_err("only OffsetController and ZeroOffsetController have a flat reference, gains and a variant")
+            crate::errors::Fail(pyo3::exceptions::PyAttributeError::new_err(
+                "only OffsetController and ZeroOffsetController have a flat reference, gains and a variant",
+            ))
         })
     }
 }
 
 /// Runs `f` with the callback slot `slot` emptied first: an exception that a Python
 /// callback raises inside is returned instead of `f`'s own error, and none outlives the call.
-pub(crate) fn with_slot<R>(slot: &Option<Arc<Mutex<Option<PyErr>>>>, f: impl FnOnce() -> crate::Result<R>) -> PyResult<R> {
+pub(crate) fn with_slot<R>(slot: &Option<Arc<Mutex<Option<PyErr>>>>, f: impl FnOnce() -> offsetquad::Result<R>) -> PyResult<R> {
     let take = || slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take());
     drop(take());
     let out = f();
     match take() {
-        Some(e) => Err(e),
+        Some(e) => Err(e.into()),
         None => Ok(out?),
     }
 }
@@ -535,10 +537,10 @@ fn reference_dict<'py>(py: Python<'py>, r: &FlatReference) -> PyResult<Bound<'py
 pub(crate) fn read_taut_state(s: &Bound<'_, PyAny>) -> PyResult<TautState> {
     let a = array(s, "state")?;
     if a.shape != [STATE_DIM] {
-        return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", shape_str(&a.shape))));
+        return Err(crate::errors::value_error(format!("state must have shape (24,), got shape {}", shape_str(&a.shape))));
     }
     let x = TautState::from_slice(&a.data())?;
-    x.check_manifold(crate::state::MANIFOLD_TOL)?;
+    x.check_manifold(offsetquad::state::MANIFOLD_TOL)?;
     Ok(x)
 }
 
@@ -559,7 +561,7 @@ impl PyController {
     ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
         let t = finite_time(t)?;
         let hold = match dt {
-            Some(d) if !d.is_none() => Some(crate::error::check_positive("dt", float(d, "dt")?)?),
+            Some(d) if !d.is_none() => Some(offsetquad::error::check_positive("dt", float(d, "dt")?)?),
             _ => None,
         };
         let s = read_taut_state(state)?;
@@ -610,8 +612,8 @@ impl PyController {
     #[getter]
     fn variant(&self) -> PyResult<&'static str> {
         Ok(match self.geometric()?.variant() {
-            crate::control::Variant::Paper => "paper",
-            crate::control::Variant::Exact => "exact",
+            offsetquad::control::Variant::Paper => "paper",
+            offsetquad::control::Variant::Exact => "exact",
         })
     }
 
@@ -637,7 +639,7 @@ impl PyController {
     fn model(&self) -> PyResult<PyParams> {
         Controller::model(&self.inner)
             .map(|m| PyParams::wrap(*m))
-            .ok_or_else(|| pyo3::exceptions::PyAttributeError::new_err("this controller has no model"))
+            .ok_or_else(|| crate::errors::Fail(pyo3::exceptions::PyAttributeError::new_err("this controller has no model")))
     }
 
     /// The plant parameters the controller was built for.
@@ -678,7 +680,7 @@ fn w2_arg(w: &str) -> PyResult<W2> {
 /// The exact variant; an exception the user's trajectory raised during the solve is kept,
 /// chained under a ValueError that says where it happened.
 fn exact_arg(
-    m: crate::params::Params,
+    m: offsetquad::params::Params,
     traj: Arc<dyn Trajectory>,
     g: Gains,
     slot: &Option<Arc<Mutex<Option<PyErr>>>>,
@@ -689,21 +691,22 @@ fn exact_arg(
     match (out, drained()) {
         (Ok(c), None) => Ok(c),
         (Err(e), None) => Err(e.into()),
-        (_, Some(user)) if Python::attach(|py| user.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py)) => Err(user),
+        (_, Some(user)) if Python::attach(|py| user.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py)) => Err(user.into()),
         (out, Some(user)) => Python::attach(|py| {
             let why = out.err().map(|e| format!(" ({e})")).unwrap_or_default();
-            let outer = PyValueError::new_err(format!("variant='exact': the trajectory raised while the exact flat map was solved{why}"));
-            outer.set_cause(py, Some(user));
+            let outer =
+                crate::errors::value_error(format!("variant='exact': the trajectory raised while the exact flat map was solved{why}"));
+            outer.0.set_cause(py, Some(user));
             Err(outer)
         }),
     }
 }
 
-fn model_arg(p: &Bound<'_, PyParams>, model: Option<&Bound<'_, PyAny>>) -> PyResult<crate::params::Params> {
+fn model_arg(p: &Bound<'_, PyParams>, model: Option<&Bound<'_, PyAny>>) -> PyResult<offsetquad::params::Params> {
     match model {
         None => Ok(p.get().inner),
         Some(m) if m.is_none() => Ok(p.get().inner),
-        Some(m) => Ok(m.cast::<PyParams>().map_err(|_| PyTypeError::new_err("model must be an offsetquad.Params"))?.get().inner),
+        Some(m) => Ok(m.cast::<PyParams>().map_err(|_| crate::errors::type_error("model must be an offsetquad.Params"))?.get().inner),
     }
 }
 
@@ -793,11 +796,11 @@ impl LoadAttitudeReference for PyCallbackReference {
         let r: PyResult<[Vector3<f64>; 3]> = Python::attach(|py| {
             let out = self.obj.bind(py).call1((t,))?;
             let (a, b, c): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
-                out.extract().map_err(|_| PyTypeError::new_err("the load-attitude reference must return (q_d, q_d_dot, q_d_ddot)"))?;
+                out.extract().map_err(|_| crate::errors::type_error("the load-attitude reference must return (q_d, q_d_dot, q_d_ddot)"))?;
             Ok([vec3_of(&a, "q_d")?, vec3_of(&b, "q_d_dot")?, vec3_of(&c, "q_d_ddot")?])
         });
         r.unwrap_or_else(|e| {
-            self.keep(e);
+            self.keep(e.0);
             [Vector3::repeat(f64::NAN); 3]
         })
     }
@@ -809,15 +812,15 @@ impl AttitudeReference for PyCallbackReference {
             let out = self.obj.bind(py).call1((t,))?;
             let (a, b, c, f): (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) = out
                 .extract()
-                .map_err(|_| PyTypeError::new_err("the attitude reference must return (R_d, Omega_d, Omega_d_dot, thrust)"))?;
+                .map_err(|_| crate::errors::type_error("the attitude reference must return (R_d, Omega_d, Omega_d_dot, thrust)"))?;
             let m = array(&a, "R_d")?;
             if m.shape != [3, 3] {
-                return Err(PyValueError::new_err(format!("R_d must have shape (3, 3), got shape {}", shape_str(&m.shape))));
+                return Err(crate::errors::value_error(format!("R_d must have shape (3, 3), got shape {}", shape_str(&m.shape))));
             }
             Ok((Matrix3::from_row_slice(&m.data()), vec3_of(&b, "Omega_d")?, vec3_of(&c, "Omega_d_dot")?, float(&f, "thrust")?))
         });
         r.unwrap_or_else(|e| {
-            self.keep(e);
+            self.keep(e.0);
             (Matrix3::repeat(f64::NAN), Vector3::repeat(f64::NAN), Vector3::repeat(f64::NAN), f64::NAN)
         })
     }
@@ -825,7 +828,7 @@ impl AttitudeReference for PyCallbackReference {
 
 fn callback_arg(obj: &Bound<'_, PyAny>, what: &str) -> PyResult<(Arc<PyCallbackReference>, Arc<Mutex<Option<PyErr>>>)> {
     if !obj.is_callable() {
-        return Err(PyTypeError::new_err(format!("reference must be a callable t -> {what}")));
+        return Err(crate::errors::type_error(format!("reference must be a callable t -> {what}")));
     }
     let error = Arc::new(Mutex::new(None));
     Ok((Arc::new(PyCallbackReference { obj: obj.clone().unbind(), error: error.clone() }), error))

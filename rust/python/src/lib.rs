@@ -9,16 +9,16 @@ mod interrupt;
 mod params;
 mod sim;
 
-use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
-use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
-use crate::cancel::{Cancel, NEVER};
-use crate::error::Error;
-use crate::state::{TautState, STATE_DIM};
+use crate::errors::PyResult;
 use convert::{array, float, opt_float, vec3, Arr};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::cancel::{Cancel, NEVER};
+use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
+use offsetquad::error::Error;
+use offsetquad::state::{TautState, STATE_DIM};
 use params::PyParams;
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 /// Batches at least this large run in parallel with the GIL released.
@@ -63,7 +63,9 @@ fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>>
     let (n, batch) = match arr.shape.as_slice() {
         [STATE_DIM] => (1, false),
         [n, STATE_DIM] => (*n, true),
-        s => return Err(PyValueError::new_err(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s)))),
+        s => {
+            return Err(crate::errors::value_error(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s))))
+        }
     };
     Ok(States { arr, n, batch, name: name.to_string() })
 }
@@ -93,7 +95,7 @@ impl InputArgs {
                 let a = array(thrust, "thrust")?;
                 if !st.batch || a.shape != [st.n] {
                     let want = if st.batch { format!("a number or shape ({},)", st.n) } else { "a number".to_string() };
-                    return Err(PyValueError::new_err(format!("thrust must be {want}, got shape {}", convert::shape_str(&a.shape))));
+                    return Err(crate::errors::value_error(format!("thrust must be {want}, got shape {}", convert::shape_str(&a.shape))));
                 }
                 a.data().into_owned()
             }
@@ -102,7 +104,7 @@ impl InputArgs {
         let ok = m.shape == [3] || (st.batch && m.shape == [st.n, 3]);
         if !ok {
             let want = if st.batch { format!("shape (3,) or ({}, 3)", st.n) } else { "shape (3,)".to_string() };
-            return Err(PyValueError::new_err(format!("moment must have {want}, got shape {}", convert::shape_str(&m.shape))));
+            return Err(crate::errors::value_error(format!("moment must have {want}, got shape {}", convert::shape_str(&m.shape))));
         }
         let moment = m.data().into_owned();
         Ok(InputArgs { thrust, moment })
@@ -117,7 +119,7 @@ impl InputArgs {
 /// batches, and returns the array of the caller's shape.
 fn map_states<'py, F>(py: Python<'py>, st: &States<'py>, f: F) -> PyResult<Bound<'py, PyAny>>
 where
-    F: Fn(&[f64], &mut [f64], bool, &Cancel) -> crate::Result<()> + Send + Sync,
+    F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
 {
     let data = st.arr.data();
     if !st.batch {
@@ -125,12 +127,12 @@ where
         f(&data, &mut out, false, &NEVER)?;
         return Ok(PyArray1::from_slice(py, &out).into_any());
     }
-    let mut buf = crate::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let mut buf = offsetquad::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
     let src: &[f64] = &data;
     if st.n >= PARALLEL_MIN {
         let (out, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| f(src, &mut buf, true, cancel));
         if let Some(e) = signal {
-            return Err(e);
+            return Err(e.into());
         }
         out?;
     } else {
@@ -183,11 +185,11 @@ fn tension<'py>(
     let st = states_arg(s, "state")?;
     let u = InputArgs::read(thrust, moment, &st)?;
     let p = p.get().inner;
-    let mut out = crate::alloc::try_filled(&st.output(1), st.n, 0.0)?;
+    let mut out = offsetquad::alloc::try_filled(&st.output(1), st.n, 0.0)?;
     let data = st.arr.data();
     let (res, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| tension_many(&p, &data, u.inputs(), &mut out, cancel));
     if let Some(e) = signal {
-        return Err(e);
+        return Err(e.into());
     }
     res?;
     if st.batch {
@@ -199,7 +201,7 @@ fn tension<'py>(
 
 /// Refuses a non-finite result (a finite but huge state that overflows): no function
 /// ever returns NaN or inf.
-pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> crate::Result<()> {
+pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> offsetquad::Result<()> {
     if xs.iter().all(|x| x.is_finite()) {
         return Ok(());
     }
@@ -210,7 +212,7 @@ pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> crate::Result<
 /// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
 fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> f64) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
-    let mut out = crate::alloc::try_with_capacity(&st.output(1), st.n)?;
+    let mut out = offsetquad::alloc::try_with_capacity(&st.output(1), st.n)?;
     for i in 0..st.n {
         let v = f(&read_state(&data, i, st.batch)?);
         finite_output(&[v], i, st.batch)?;
@@ -226,7 +228,7 @@ fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautStat
 /// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
 fn per_state_vec3<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> Vector3<f64>) -> PyResult<Bound<'py, PyAny>> {
     let data = st.arr.data();
-    let mut out = crate::alloc::try_with_capacity(&st.output(3), 3 * st.n)?;
+    let mut out = offsetquad::alloc::try_with_capacity(&st.output(3), 3 * st.n)?;
     for i in 0..st.n {
         let v = f(&read_state(&data, i, st.batch)?);
         finite_output(v.as_slice(), i, st.batch)?;
@@ -295,7 +297,7 @@ fn hover_state<'py>(
         Some(x) => Vector3::from(vec3(x, "x_load")?),
         None => Vector3::zeros(),
     };
-    crate::error::check_finite("x_load", x.as_slice())?;
+    offsetquad::error::check_finite("x_load", x.as_slice())?;
     if !yaw.is_finite() {
         return Err(Error::invalid("yaw", yaw, "finite").into());
     }
@@ -321,7 +323,7 @@ fn check_state<'py>(
     let tol = opt_float(tol, "tol", 1e-9)?;
     let a = array(s, "state")?;
     if a.shape != [STATE_DIM] {
-        return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
+        return Err(crate::errors::value_error(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
     }
     if !(tol.is_finite() && tol >= 0.0) {
         return Err(Error::invalid("tol", tol, "finite and >= 0").into());
@@ -351,7 +353,7 @@ fn step_inplace<'py>(
 ) -> PyResult<()> {
     let dt = float(dt, "dt")?;
     let threads = convert::threads(threads)?;
-    let plants: Vec<crate::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
+    let plants: Vec<offsetquad::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
         vec![p.get().inner]
     } else {
         params
@@ -359,33 +361,35 @@ fn step_inplace<'py>(
             .map(|p| {
                 p?.cast::<PyParams>()
                     .map(|p| p.get().inner)
-                    .map_err(|_| pyo3::exceptions::PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
+                    .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
             })
             .collect::<PyResult<_>>()?
     };
     let shape = numpy::PyUntypedArrayMethods::shape(states).to_vec();
     if shape.len() != 2 || shape[1] != STATE_DIM {
-        return Err(PyValueError::new_err(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
+        return Err(crate::errors::value_error(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
     }
     let u = InputArgs::read_n(thrust, moment, shape[0], true)?;
-    let mut rw = states.try_readwrite().map_err(|_| PyValueError::new_err("states must be writeable (not borrowed elsewhere)"))?;
-    let buf = rw.as_slice_mut().map_err(|_| PyValueError::new_err("states must be C-contiguous float64 of shape (N, 24)"))?;
+    let mut rw = states.try_readwrite().map_err(|_| crate::errors::value_error("states must be writeable (not borrowed elsewhere)"))?;
+    let buf = rw.as_slice_mut().map_err(|_| crate::errors::value_error("states must be C-contiguous float64 of shape (N, 24)"))?;
     let size = shape[0] as f64;
     let (res, signal) = match scratch {
         Some(scratch) => {
-            let mut sw = scratch.try_readwrite().map_err(|_| PyValueError::new_err("scratch must be writeable"))?;
-            let next = sw.as_slice_mut().map_err(|_| PyValueError::new_err("scratch must be C-contiguous float64"))?;
+            let mut sw = scratch.try_readwrite().map_err(|_| crate::errors::value_error("scratch must be writeable"))?;
+            let next = sw.as_slice_mut().map_err(|_| crate::errors::value_error("scratch must be C-contiguous float64"))?;
             interrupt::detach_interruptible(py, size, |cancel| {
-                crate::batch::with_threads(threads, || crate::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel))
+                offsetquad::batch::with_threads(threads, || {
+                    offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel)
+                })
             })
         }
         None => interrupt::detach_interruptible(py, size, |cancel| {
-            crate::batch::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
+            offsetquad::batch::with_threads(threads, || offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
         }),
     };
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     if let Some(e) = signal {
-        return Err(e);
+        return Err(e.into());
     }
     res??;
     Ok(())
@@ -393,21 +397,21 @@ fn step_inplace<'py>(
 
 /// Builds the exact offset controller of control.md §7.
 fn exact_controller(
-    model: crate::params::Params,
-    traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
-    gains: crate::control::Gains,
-) -> crate::Result<crate::control::GeometricController> {
-    crate::control::GeometricController::exact(model, traj, gains)
+    model: offsetquad::params::Params,
+    traj: std::sync::Arc<dyn offsetquad::trajectory::Trajectory>,
+    gains: offsetquad::control::Gains,
+) -> offsetquad::Result<offsetquad::control::GeometricController> {
+    offsetquad::control::GeometricController::exact(model, traj, gains)
 }
 
 /// The compiled core of offsetquad.
 #[pymodule]
-fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<PyParams>()?;
     hybrid::register(m)?;
     m.add("STATE_DIM", STATE_DIM)?;
-    m.add("MANIFOLD_TOL", crate::state::MANIFOLD_TOL)?;
-    m.add("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES)?;
+    m.add("MANIFOLD_TOL", offsetquad::state::MANIFOLD_TOL)?;
+    m.add("MAX_BUFFER_BYTES", offsetquad::alloc::MAX_BUFFER_BYTES)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
     m.add_function(wrap_pyfunction!(step, m)?)?;
     m.add_function(wrap_pyfunction!(tension, m)?)?;

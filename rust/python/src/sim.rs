@@ -3,13 +3,14 @@
 use super::control::{self, read_taut_state, PyController};
 use super::convert::{float, opt_float, opt_int};
 use super::params::PyParams;
-use crate::control::{Controller, LawOutput, Memory, TrackingErrors};
-use crate::dynamics::hybrid::HybridState;
-use crate::error::{Error, Result};
-use crate::sim::{simulate_cancellable, SimOptions, SimRecord};
-use crate::state::{TautState, STATE_DIM};
+use crate::errors::PyResult;
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::control::{Controller, LawOutput, Memory, TrackingErrors};
+use offsetquad::dynamics::hybrid::HybridState;
+use offsetquad::error::{Error, Result};
+use offsetquad::sim::{simulate_cancellable, SimOptions, SimRecord};
+use offsetquad::state::{TautState, STATE_DIM};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
@@ -40,9 +41,8 @@ impl Controller for PyCallbackController {
             let st = PyArray1::from_slice(py, &s.to_array());
             let o = self.obj.bind(py);
             let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
-            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out
-                .extract()
-                .map_err(|_| pyo3::exceptions::PyTypeError::new_err("controller.compute(t, state) must return (thrust, moment)"))?;
+            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                out.extract().map_err(|_| crate::errors::type_error("controller.compute(t, state) must return (thrust, moment)"))?;
             let f = float(&f, "thrust returned by the controller")?;
             let m = Vector3::from(super::convert::vec3(&m, "moment returned by the controller")?);
             Ok((f, m))
@@ -53,7 +53,7 @@ impl Controller for PyCallbackController {
             }
             Ok((f, m)) => Err(Error::invalid("controller output", format!("f = {f}, M = {m:?}"), "finite")),
             Err(e) => {
-                self.keep(e);
+                self.keep(e.0);
                 Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))
             }
         }
@@ -91,9 +91,9 @@ fn failure_of(error: &Error) -> Option<Failure> {
     }
 }
 
-fn events_list<'py>(py: Python<'py>, events: &[crate::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
+fn events_list<'py>(py: Python<'py>, events: &[offsetquad::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
     let items: Vec<(f64, &'static str, f64)> = events.iter().map(|e| (e.time, e.kind.name(), e.impulse)).collect();
-    pyo3::types::PyList::new(py, items)
+    Ok(pyo3::types::PyList::new(py, items)?)
 }
 
 /// The numeric run arguments shared by `simulate` and `simulate_many`, converted.
@@ -129,7 +129,7 @@ impl RunArgs {
             dt: self.dt,
             record_every: self.record_every,
             envelope: self.envelope,
-            cable: crate::sim::Cable::Taut,
+            cable: offsetquad::sim::Cable::Taut,
             thrust_limits: None,
         }
     }
@@ -140,7 +140,7 @@ fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(None) };
     let a = super::convert::array(obj, "thrust_limits")?;
     if a.shape != [2] {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+        return Err(crate::errors::value_error(format!(
             "thrust_limits must be None or (min, max) in N, got shape {}",
             super::convert::shape_str(&a.shape)
         )));
@@ -150,13 +150,13 @@ fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
 }
 
 /// The cable model from the Python arguments.
-pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<crate::sim::Cable> {
+pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::sim::Cable> {
     match cable {
-        "taut" => Ok(crate::sim::Cable::Taut),
+        "taut" => Ok(offsetquad::sim::Cable::Taut),
         "hybrid" => {
-            let o = crate::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
+            let o = offsetquad::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
             o.validate()?;
-            Ok(crate::sim::Cable::Hybrid(o))
+            Ok(offsetquad::sim::Cable::Hybrid(o))
         }
         other => Err(Error::invalid("cable", format!("'{other}'"), "'taut' or 'hybrid'").into()),
     }
@@ -180,7 +180,7 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     Ok(d)
 }
 
-fn thrust_stats_dict<'py>(py: Python<'py>, st: &crate::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
+fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("samples", st.samples)?;
     d.set_item("min", st.min)?;
@@ -221,8 +221,8 @@ pub fn simulate<'py>(
     let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
     let steps = opts.steps()?;
     // Value errors get the argument's name; type and memory errors already carry it.
-    let initial_err = |e: PyErr| match e.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
-        true => pyo3::exceptions::PyValueError::new_err(format!("initial_state: {}", e.value(py))),
+    let initial_err = |e: crate::errors::Fail| match e.0.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
+        true => crate::errors::value_error(format!("initial_state: {}", e.0.value(py))),
         false => e,
     };
     let x0 = match initial_mode {
@@ -230,12 +230,12 @@ pub fn simulate<'py>(
         "slack" => {
             let a = super::convert::array(initial_state, "initial_state")?;
             if a.shape != [STATE_DIM] {
-                return Err(pyo3::exceptions::PyValueError::new_err(format!(
+                return Err(crate::errors::value_error(format!(
                     "initial_state must have shape (24,), got shape {}",
                     super::convert::shape_str(&a.shape)
                 )));
             }
-            HybridState::Slack(crate::state::SlackState::from_slice(&a.data())?)
+            HybridState::Slack(offsetquad::state::SlackState::from_slice(&a.data())?)
         }
         other => return Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
     };
@@ -245,20 +245,19 @@ pub fn simulate<'py>(
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
         let ctrl: &mut control::AnyController = &mut c.inner;
-        let (outcome, signal) = super::interrupt::detach_interruptible(py, steps as f64, |cancel| {
-            simulate_cancellable(&plant, ctrl, &x0, &opts, cancel)
-        });
+        let (outcome, signal) =
+            super::interrupt::detach_interruptible(py, steps as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
         (outcome, c.take_callback_error().or(signal))
     } else {
         let method = controller.hasattr("compute")?;
         if !method && !controller.is_callable() {
-            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+            return Err(crate::errors::type_error(format!(
                 "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
                 controller.get_type().name().map(|n| n.to_string()).unwrap_or_default()
             )));
         }
         let mut cb = PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) };
-        let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &crate::cancel::NEVER);
+        let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &offsetquad::cancel::NEVER);
         (outcome, cb.take_error())
     };
     match (outcome, py_err) {
@@ -273,7 +272,7 @@ pub fn simulate<'py>(
             let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
             Ok((record_dict(py, rec)?, Some(info)))
         }
-        (_, Some(e)) => Err(e),
+        (_, Some(e)) => Err(e.into()),
         (Err(fail), None) => match failure_of(&fail.error) {
             Some(info) => Ok((record_dict(py, fail.record)?, Some(info))),
             None => Err(fail.error.into()),
@@ -286,7 +285,7 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
     if obj.cast::<PyParams>().is_ok() || obj.cast::<PyController>().is_ok() {
         return Ok(vec![obj.clone()]);
     }
-    obj.try_iter()?.collect()
+    Ok(obj.try_iter()?.collect::<std::result::Result<_, PyErr>>()?)
 }
 
 /// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
@@ -312,18 +311,18 @@ pub fn simulate_many<'py>(
     restitution: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     use super::convert::{array, shape_str};
-    use pyo3::exceptions::{PyTypeError, PyValueError};
+
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let threads = super::convert::threads(threads)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let opts = SimOptions { cable, ..run_args.options() };
     opts.steps()?;
-    let plants: Vec<crate::params::Params> = one_or_many(params)?
+    let plants: Vec<offsetquad::params::Params> = one_or_many(params)?
         .iter()
         .map(|p| {
             p.cast::<PyParams>()
                 .map(|p| p.get().inner)
-                .map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
+                .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
         })
         .collect::<PyResult<_>>()?;
     let a = array(initial_states, "initial_states")?;
@@ -333,19 +332,21 @@ pub fn simulate_many<'py>(
             let d = a.data();
             (0..a.shape[0])
                 .map(|i| {
-                    crate::batch::read_state(&d, i, true)
+                    offsetquad::batch::read_state(&d, i, true)
                         .map(HybridState::Taut)
-                        .map_err(|e| PyValueError::new_err(format!("initial_states: {e}")))
+                        .map_err(|e| crate::errors::value_error(format!("initial_states: {e}")))
                 })
                 .collect::<PyResult<_>>()?
         }
-        s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
+        s => {
+            return Err(crate::errors::value_error(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s))))
+        }
     };
     let ctl_objs = one_or_many(controllers)?;
     let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(ctl_objs.len());
     for c in &ctl_objs {
         let c = c.cast::<PyController>().map_err(|_| {
-            PyTypeError::new_err("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
+            crate::errors::type_error("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
         })?;
         let c = c.try_borrow()?;
         drop(c.take_callback_error());
@@ -354,11 +355,11 @@ pub fn simulate_many<'py>(
     let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
     let size = (opts.steps()? as f64) * n as f64;
     let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
-        crate::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
+        offsetquad::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
     });
     for c in &ctl_objs {
         if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
-            return Err(e);
+            return Err(e.into());
         }
     }
     let outcomes = outcomes?;
@@ -376,7 +377,7 @@ pub fn simulate_many<'py>(
         .unwrap_or(0);
     // The stacked outputs (their total was checked against MAX_SAMPLES by the core).
     let field = "runs*duration/(dt*record_every)";
-    let nan = |len: usize| crate::alloc::try_filled(field, len, f64::NAN);
+    let nan = |len: usize| offsetquad::alloc::try_filled(field, len, f64::NAN);
     let mut t = nan(m)?;
     let mut states = nan(n * m * STATE_DIM)?;
     let mut thrust = nan(n * m)?;
@@ -384,7 +385,7 @@ pub fn simulate_many<'py>(
     let mut tension = nan(n * m)?;
     let mut desired = nan(n * m * 3)?;
     let mut load_error = nan(n * m)?;
-    let mut mode = crate::alloc::try_filled(field, n * m, 0u8)?;
+    let mut mode = offsetquad::alloc::try_filled(field, n * m, 0u8)?;
     let mut events: Vec<Bound<'py, pyo3::types::PyList>> = Vec::with_capacity(n);
     let mut final_mean = vec![f64::NAN; n];
     let mut final_std = vec![f64::NAN; n];
@@ -394,7 +395,7 @@ pub fn simulate_many<'py>(
     for (i, o) in outcomes.into_iter().enumerate() {
         let rec = match o {
             Ok(r) => {
-                let (a, b) = r.final_error(crate::sim::FINAL_WINDOW);
+                let (a, b) = r.final_error(offsetquad::sim::FINAL_WINDOW);
                 final_mean[i] = a;
                 final_std[i] = b;
                 r

@@ -36,8 +36,9 @@ impl Inputs<'_> {
         check_finite("moment", self.moment)
     }
 
+    /// The input of system `i` (a shared entry or row `i`).
     #[inline]
-    fn get(&self, i: usize) -> (f64, Vector3<f64>) {
+    pub fn get(&self, i: usize) -> (f64, Vector3<f64>) {
         let f = if self.thrust.len() == 1 { self.thrust[0] } else { self.thrust[i] };
         let j = if self.moment.len() == 3 { 0 } else { 3 * i };
         (f, Vector3::new(self.moment[j], self.moment[j + 1], self.moment[j + 2]))
@@ -52,7 +53,38 @@ pub fn read_state(states: &[f64], i: usize, batch: bool) -> Result<TautState> {
     Ok(s)
 }
 
-fn prefix(e: Error, i: usize, batch: bool) -> Error {
+/// Refuses a non-finite result of system `i` (a finite but huge state that overflows): no
+/// function ever returns NaN or inf.
+pub fn check_finite_output(xs: &[f64], i: usize, batch: bool) -> Result<()> {
+    if xs.iter().all(|x| x.is_finite()) {
+        return Ok(());
+    }
+    let field = if batch { format!("states[{i}]") } else { "state".to_string() };
+    Err(Error::invalid(field, "a state whose result is not finite", "entries small enough not to overflow"))
+}
+
+/// Applies `f` to every system of a flat `(N, 24)` buffer, each read (and checked) by
+/// `read`, and collects its `W` outputs per system, each checked finite. `out_name` names
+/// the output in allocation errors.
+pub fn collect_rows<S, const W: usize>(
+    states: &[f64],
+    batch: bool,
+    out_name: &str,
+    read: impl Fn(&[f64], usize, bool) -> Result<S>,
+    f: impl Fn(&S) -> [f64; W],
+) -> Result<Vec<f64>> {
+    let n = states.len() / STATE_DIM;
+    let mut out = crate::alloc::try_with_capacity(out_name, W * n)?;
+    for i in 0..n {
+        let v = f(&read(states, i, batch)?);
+        check_finite_output(&v, i, batch)?;
+        out.extend_from_slice(&v);
+    }
+    Ok(out)
+}
+
+/// Prefixes a batch error with the system `states[i]` it is about.
+pub fn prefix(e: Error, i: usize, batch: bool) -> Error {
     match e {
         Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("states[{i}]: {field}"), value, expected },
         other => other,

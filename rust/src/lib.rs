@@ -45,6 +45,8 @@ pub mod jet;
 pub mod math;
 pub mod params;
 pub mod sim;
+pub mod slack_batch;
+pub mod stack;
 pub mod state;
 #[doc(hidden)]
 pub mod test_support;

@@ -24,6 +24,10 @@ pub enum Cable {
 /// The paper's final error averages the load error over the last 5 s.
 pub const FINAL_WINDOW: f64 = 5.0;
 
+/// Slack (s) on the start of the final-error window, `t ≥ t_last − window − FINAL_WINDOW_TOL`,
+/// so that a sample lying exactly on the boundary counts despite rounding of the times.
+pub const FINAL_WINDOW_TOL: f64 = 1e-9;
+
 /// Options of a closed-loop run.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SimOptions {
@@ -262,7 +266,7 @@ impl SimRecord {
 /// `t ≥ t_last − window` (the paper's "final error" with window = 5 s).
 pub fn final_error(t: &[f64], err: &[f64], window: f64) -> (f64, f64) {
     let Some(&t_end) = t.last() else { return (f64::NAN, f64::NAN) };
-    let tail: Vec<f64> = t.iter().zip(err).filter(|(ti, _)| **ti >= t_end - window - 1e-9).map(|(_, e)| *e).collect();
+    let tail: Vec<f64> = t.iter().zip(err).filter(|(ti, _)| **ti >= t_end - window - FINAL_WINDOW_TOL).map(|(_, e)| *e).collect();
     let n = tail.len() as f64;
     let mean = tail.iter().sum::<f64>() / n;
     let var = tail.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / n;

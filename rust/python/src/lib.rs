@@ -13,7 +13,7 @@ use crate::errors::PyResult;
 use convert::{array, float, opt_float, vec3, Arr};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
 use offsetquad::cancel::{Cancel, NEVER};
 use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
 use offsetquad::error::Error;
@@ -68,6 +68,30 @@ fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>>
         }
     };
     Ok(States { arr, n, batch, name: name.to_string() })
+}
+
+/// The converted arguments `(p, states[, thrust, moment])` of a state function.
+struct StateCall<'py> {
+    p: offsetquad::Params,
+    st: States<'py>,
+    u: InputArgs,
+}
+
+impl<'py> StateCall<'py> {
+    /// Reads `s` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
+    fn read(
+        p: &Bound<'py, PyParams>,
+        s: &Bound<'py, PyAny>,
+        name: &str,
+        input: Option<(&Bound<'py, PyAny>, &Bound<'py, PyAny>)>,
+    ) -> PyResult<Self> {
+        let st = states_arg(s, name)?;
+        let u = match input {
+            Some((thrust, moment)) => InputArgs::read(thrust, moment, &st)?,
+            None => InputArgs { thrust: Vec::new(), moment: Vec::new() },
+        };
+        Ok(StateCall { p: p.get().inner, st, u })
+    }
 }
 
 /// The batch size seen by [`InputArgs::read_n`].
@@ -150,10 +174,8 @@ fn derivative<'py>(
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    map_states(py, &st, |x, out, par, cancel| derivative_many(&p, x, u.inputs(), out, par, cancel))
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    map_states(py, &c.st, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
 
 /// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
@@ -167,10 +189,8 @@ fn step<'py>(
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let dt = float(dt, "dt")?;
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    map_states(py, &st, |x, out, par, cancel| step_many(&p, x, u.inputs(), dt, out, par, cancel))
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    map_states(py, &c.st, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
 }
 
 /// Cable tension T (N; positive pulls, negative means a real cable would go slack).
@@ -182,87 +202,62 @@ fn tension<'py>(
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    let mut out = offsetquad::alloc::try_filled(&st.output(1), st.n, 0.0)?;
-    let data = st.arr.data();
-    let (res, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| tension_many(&p, &data, u.inputs(), &mut out, cancel));
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
+    let data = c.st.arr.data();
+    let (res, signal) =
+        interrupt::detach_interruptible(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel));
     if let Some(e) = signal {
         return Err(e.into());
     }
     res?;
-    if st.batch {
-        Ok(PyArray1::from_vec(py, out).into_any())
-    } else {
-        Ok(out[0].into_pyobject(py)?.into_any())
+    scalar_or_array(py, &c.st, out)
+}
+
+/// A float for one system, an `(N,)` array for a batch.
+fn scalar_or_array<'py>(py: Python<'py>, st: &States<'py>, out: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
+    match st.batch {
+        true => Ok(PyArray1::from_vec(py, out).into_any()),
+        false => Ok(out[0].into_pyobject(py)?.into_any()),
     }
 }
 
-/// Refuses a non-finite result (a finite but huge state that overflows): no function
-/// ever returns NaN or inf.
-pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> offsetquad::Result<()> {
-    if xs.iter().all(|x| x.is_finite()) {
-        return Ok(());
+/// Applies `f` to every checked taut state and returns its `W` outputs per state
+/// (a float or `(N,)` for `W = 1`; `(3,)` or `(N, 3)` for `W = 3`).
+fn per_state<'py, const W: usize>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> [f64; W]) -> PyResult<Bound<'py, PyAny>> {
+    let out = collect_rows(&st.arr.data(), st.batch, &st.output(W), read_state, f)?;
+    match W {
+        1 => scalar_or_array(py, st, out),
+        _ => output_array(py, st, out, W),
     }
-    let field = if batch { format!("states[{i}]") } else { "state".to_string() };
-    Err(Error::invalid(field, "a state whose result is not finite", "entries small enough not to overflow"))
-}
-
-/// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
-fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> f64) -> PyResult<Bound<'py, PyAny>> {
-    let data = st.arr.data();
-    let mut out = offsetquad::alloc::try_with_capacity(&st.output(1), st.n)?;
-    for i in 0..st.n {
-        let v = f(&read_state(&data, i, st.batch)?);
-        finite_output(&[v], i, st.batch)?;
-        out.push(v);
-    }
-    if st.batch {
-        Ok(PyArray1::from_vec(py, out).into_any())
-    } else {
-        Ok(out[0].into_pyobject(py)?.into_any())
-    }
-}
-
-/// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
-fn per_state_vec3<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> Vector3<f64>) -> PyResult<Bound<'py, PyAny>> {
-    let data = st.arr.data();
-    let mut out = offsetquad::alloc::try_with_capacity(&st.output(3), 3 * st.n)?;
-    for i in 0..st.n {
-        let v = f(&read_state(&data, i, st.batch)?);
-        finite_output(v.as_slice(), i, st.batch)?;
-        out.extend_from_slice(v.as_slice());
-    }
-    output_array(py, st, out, 3)
 }
 
 /// Total mechanical energy, J (kinetic + potential, zero at z = 0).
 #[pyfunction]
 fn energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_scalar(py, &states_arg(s, "state")?, |x| energy_of(&p, x))
+    per_state(py, &states_arg(s, "state")?, |x| [energy_of(&p, x)])
 }
 
 /// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame.
 #[pyfunction]
 fn quad_position<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_position(&p))
+    per_state(py, &states_arg(s, "state")?, |x| x.quad_position(&p).into())
 }
 
 /// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
 #[pyfunction]
 fn quad_velocity<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_velocity(&p))
+    per_state(py, &states_arg(s, "state")?, |x| x.quad_velocity(&p).into())
 }
 
 /// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
 #[pyfunction]
 fn linear_momentum<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| lin_mom(&p, x))
+    per_state(py, &states_arg(s, "state")?, |x| lin_mom(&p, x).into())
 }
 
 /// Total angular momentum about the world point `point` (m), kg m²/s, world frame.
@@ -279,7 +274,7 @@ fn angular_momentum<'py>(
         Some(x) => Vector3::from(vec3(x, "point")?),
         None => Vector3::zeros(),
     };
-    per_state_vec3(py, &states_arg(s, "state")?, |x| ang_mom(&p, x, &o))
+    per_state(py, &states_arg(s, "state")?, |x| ang_mom(&p, x, &o).into())
 }
 
 /// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).

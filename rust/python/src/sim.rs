@@ -10,6 +10,7 @@ use offsetquad::control::{Controller, LawOutput, Memory, TrackingErrors};
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::error::{Error, Result};
 use offsetquad::sim::{simulate_cancellable, SimOptions, SimRecord};
+use offsetquad::stack::{stack_records, Column, ColumnBuf};
 use offsetquad::state::{TautState, STATE_DIM};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -165,19 +166,33 @@ pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::s
 fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
-    d.set_item("t", PyArray1::from_vec(py, rec.t))?;
-    d.set_item("states", PyArray1::from_vec(py, rec.states).reshape([n, STATE_DIM])?)?;
-    d.set_item("thrust", PyArray1::from_vec(py, rec.thrust))?;
-    d.set_item("moment", PyArray1::from_vec(py, rec.moment).reshape([n, 3])?)?;
-    d.set_item("tension", PyArray1::from_vec(py, rec.tension))?;
-    d.set_item("desired", PyArray1::from_vec(py, rec.desired).reshape([n, 3])?)?;
-    d.set_item("load_error", PyArray1::from_vec(py, rec.load_error))?;
-    d.set_item("mode", PyArray1::from_vec(py, rec.mode))?;
-    d.set_item("events", events_list(py, &rec.events)?)?;
-    d.set_item("saturated_steps", rec.saturated_steps)?;
-    d.set_item("first_saturation", rec.first_saturation)?;
-    d.set_item("thrust_stats", thrust_stats_dict(py, &rec.thrust_stats)?)?;
+    let events = events_list(py, &rec.events)?;
+    let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
+    for (name, w, col) in rec.into_columns() {
+        d.set_item(name, column_array(py, col, &[n, w])?)?;
+    }
+    d.set_item("events", events)?;
+    d.set_item("saturated_steps", saturated)?;
+    d.set_item("first_saturation", first)?;
+    d.set_item("thrust_stats", stats)?;
     Ok(d)
+}
+
+/// A NumPy array of shape `shape` (a trailing width of 1 dropped) holding `col`.
+fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    let shape = if shape.last() == Some(&1) { &shape[..shape.len() - 1] } else { shape };
+    match col {
+        Column::F64(v) => shaped(py, v, shape),
+        Column::U8(v) => shaped(py, v, shape),
+    }
+}
+
+fn shaped<'py, T: numpy::Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    let a = PyArray1::from_vec(py, v);
+    match shape.len() {
+        1 => Ok(a.into_any()),
+        _ => Ok(a.reshape(shape.to_vec())?.into_any()),
+    }
 }
 
 fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
@@ -362,81 +377,18 @@ pub fn simulate_many<'py>(
             return Err(e.into());
         }
     }
-    let outcomes = outcomes?;
-    // A run that could not reserve its record is an error of the call, not a divergence.
-    if let Some(e) = outcomes.iter().find_map(|o| o.as_ref().err().filter(|f| matches!(f.error, Error::TooBig { .. }))) {
-        return Err(e.error.clone().into());
-    }
-    let m = outcomes
-        .iter()
-        .map(|o| match o {
-            Ok(r) => r.len(),
-            Err(f) => f.record.len(),
-        })
-        .max()
-        .unwrap_or(0);
-    // The stacked outputs (their total was checked against MAX_SAMPLES by the core).
-    let field = "runs*duration/(dt*record_every)";
-    let nan = |len: usize| offsetquad::alloc::try_filled(field, len, f64::NAN);
-    let mut t = nan(m)?;
-    let mut states = nan(n * m * STATE_DIM)?;
-    let mut thrust = nan(n * m)?;
-    let mut moment = nan(n * m * 3)?;
-    let mut tension = nan(n * m)?;
-    let mut desired = nan(n * m * 3)?;
-    let mut load_error = nan(n * m)?;
-    let mut mode = offsetquad::alloc::try_filled(field, n * m, 0u8)?;
-    let mut events: Vec<Bound<'py, pyo3::types::PyList>> = Vec::with_capacity(n);
-    let mut final_mean = vec![f64::NAN; n];
-    let mut final_std = vec![f64::NAN; n];
-    let mut diverged = vec![false; n];
-    let mut diverged_time = vec![f64::NAN; n];
-    let mut messages: Vec<Option<String>> = vec![None; n];
-    for (i, o) in outcomes.into_iter().enumerate() {
-        let rec = match o {
-            Ok(r) => {
-                let (a, b) = r.final_error(offsetquad::sim::FINAL_WINDOW);
-                final_mean[i] = a;
-                final_std[i] = b;
-                r
-            }
-            Err(fail) => {
-                diverged[i] = true;
-                if let Error::Diverged { time, .. } | Error::Interrupted { time, .. } = &fail.error {
-                    diverged_time[i] = *time;
-                }
-                messages[i] = Some(fail.error.to_string());
-                fail.record
-            }
-        };
-        let k = rec.len();
-        if k == m {
-            t.copy_from_slice(&rec.t);
-        }
-        states[i * m * STATE_DIM..(i * m + k) * STATE_DIM].copy_from_slice(&rec.states);
-        thrust[i * m..i * m + k].copy_from_slice(&rec.thrust);
-        moment[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.moment);
-        tension[i * m..i * m + k].copy_from_slice(&rec.tension);
-        desired[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.desired);
-        load_error[i * m..i * m + k].copy_from_slice(&rec.load_error);
-        mode[i * m..i * m + k].copy_from_slice(&rec.mode);
-        events.push(events_list(py, &rec.events)?);
-    }
+    let s = stack_records(outcomes?)?;
     let d = PyDict::new(py);
-    d.set_item("t", PyArray1::from_vec(py, t))?;
-    d.set_item("states", PyArray1::from_vec(py, states).reshape([n, m, STATE_DIM])?)?;
-    d.set_item("thrust", PyArray1::from_vec(py, thrust).reshape([n, m])?)?;
-    d.set_item("moment", PyArray1::from_vec(py, moment).reshape([n, m, 3])?)?;
-    d.set_item("tension", PyArray1::from_vec(py, tension).reshape([n, m])?)?;
-    d.set_item("desired", PyArray1::from_vec(py, desired).reshape([n, m, 3])?)?;
-    d.set_item("load_error", PyArray1::from_vec(py, load_error).reshape([n, m])?)?;
-    d.set_item("mode", PyArray1::from_vec(py, mode).reshape([n, m])?)?;
-    d.set_item("events", events)?;
-    d.set_item("final_error", PyArray1::from_vec(py, final_mean))?;
-    d.set_item("final_error_std", PyArray1::from_vec(py, final_std))?;
-    d.set_item("diverged", PyArray1::from_vec(py, diverged))?;
-    d.set_item("diverged_time", PyArray1::from_vec(py, diverged_time))?;
-    d.set_item("messages", messages)?;
+    d.set_item("t", PyArray1::from_vec(py, s.t))?;
+    for (name, w, col) in s.columns {
+        d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;
+    }
+    d.set_item("events", s.events.iter().map(|e| events_list(py, e)).collect::<PyResult<Vec<_>>>()?)?;
+    d.set_item("final_error", PyArray1::from_vec(py, s.final_error))?;
+    d.set_item("final_error_std", PyArray1::from_vec(py, s.final_error_std))?;
+    d.set_item("diverged", PyArray1::from_vec(py, s.diverged))?;
+    d.set_item("diverged_time", PyArray1::from_vec(py, s.diverged_time))?;
+    d.set_item("messages", s.messages)?;
     // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
     d.set_item("interrupted", signal.is_some())?;
     Ok(d)

@@ -17,13 +17,17 @@ fn env_u64(name: &str, default: u64) -> u64 {
 }
 
 /// `OFFSETQUAD_FUZZ_REPLAY=file.hex cargo test --release --test fuzz_stable replay -- --nocapture`
-/// runs one printed failing input again.
+/// runs one printed failing input again; without the variable it replays the committed
+/// input `tests/data/fuzz_replay.hex` (so the replay path itself is always exercised).
 #[test]
 fn replay() {
-    let Some(path) = std::env::var_os("OFFSETQUAD_FUZZ_REPLAY") else { return };
-    let text = std::fs::read_to_string(path).expect("a hex file");
+    let path = std::env::var_os("OFFSETQUAD_FUZZ_REPLAY")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/fuzz_replay.hex"));
+    let text = std::fs::read_to_string(&path).expect("a hex file");
     let text: String = text.chars().filter(|c| c.is_ascii_hexdigit()).collect();
     let data: Vec<u8> = (0..text.len() / 2).map(|i| u8::from_str_radix(&text[2 * i..2 * i + 2], 16).unwrap()).collect();
+    assert!(data.len() >= 100, "{}: expected a hex input of at least 100 bytes", path.display());
     body::run(&data);
 }
 

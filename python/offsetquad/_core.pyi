@@ -34,7 +34,8 @@ _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple
 __all__ = [
     "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
-    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES", "derivative", "step", "tension",
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES",
+    "FINAL_WINDOW", "FINAL_WINDOW_TOL", "RECORD_FIELDS", "PARAMS_KEYS", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
@@ -47,6 +48,14 @@ STATE_DIM: int
 MANIFOLD_TOL: float
 #: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
 MAX_BUFFER_BYTES: int
+#: The final-error window (5.0 s): ``final_error`` averages ``load_error`` over ``t >= t[-1] - FINAL_WINDOW - FINAL_WINDOW_TOL``.
+FINAL_WINDOW: float
+#: Slack (1e-9 s) on the start of the final-error window (a sample on the boundary counts).
+FINAL_WINDOW_TOL: float
+#: The per-sample fields of a simulation record, in order: t, states, thrust, moment, tension, desired, load_error, mode.
+RECORD_FIELDS: Tuple[str, ...]
+#: The keywords of ``Params`` and the keys of ``Params.to_dict`` / ``from_dict``, in order.
+PARAMS_KEYS: Tuple[str, ...]
 
 @disjoint_base
 class Params:

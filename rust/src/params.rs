@@ -32,6 +32,10 @@ pub struct Params {
     pub gravity: f64,
 }
 
+/// The parameter names, in order: the keywords of the Python `Params` and the keys of its
+/// `to_dict` / `from_dict` (`inertia` as 3 principal moments or a 3x3 matrix).
+pub const KEYS: [&str; 6] = ["quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity"];
+
 /// Upper bound on any mass, length, gravity, offset or inertia entry; beyond it a value
 /// is a unit slip.
 pub const ABSURD: f64 = 1e9;

@@ -92,6 +92,21 @@ impl Circle {
     pub fn eq41(radius: f64, frequency: f64, altitude: f64) -> Self {
         Circle { radius, frequency, center: Vector3::new(radius, 0.0, altitude) }
     }
+
+    /// [`Circle::eq41`] with its arguments checked: `radius` (m) and `frequency` (Hz) finite
+    /// and `>= 0`, `altitude` (m) finite; errors name the argument.
+    pub fn checked(radius: f64, frequency: f64, altitude: f64) -> crate::Result<Self> {
+        if !(radius.is_finite() && radius >= 0.0) {
+            return Err(crate::Error::invalid("radius", radius, "finite and >= 0 (m)"));
+        }
+        if !(frequency.is_finite() && frequency >= 0.0) {
+            return Err(crate::Error::invalid("frequency", frequency, "finite and >= 0 (Hz)"));
+        }
+        if !altitude.is_finite() {
+            return Err(crate::Error::invalid("height", altitude, "finite (m)"));
+        }
+        Ok(Self::eq41(radius, frequency, altitude))
+    }
 }
 
 impl Trajectory for Circle {

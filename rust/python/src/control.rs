@@ -267,16 +267,7 @@ impl PyCircle {
         let radius = num(radius, "radius", 3.0)?;
         let frequency = num(frequency, "frequency", 0.3)?;
         let height = num(height, "height", 0.0)?;
-        if !(radius.is_finite() && radius >= 0.0) {
-            return Err(Error::invalid("radius", radius, "finite and >= 0 (m)").into());
-        }
-        if !(frequency.is_finite() && frequency >= 0.0) {
-            return Err(Error::invalid("frequency", frequency, "finite and >= 0 (Hz)").into());
-        }
-        if !height.is_finite() {
-            return Err(Error::invalid("height", height, "finite (m)").into());
-        }
-        let c = Circle::eq41(radius, frequency, height);
+        let c = Circle::checked(radius, frequency, height)?;
         Ok(PyClassInitializer::from(PyTrajectory { inner: Arc::new(c) }).add_subclass(PyCircle { radius, frequency, height }))
     }
     #[getter]

@@ -348,18 +348,7 @@ fn step_inplace<'py>(
 ) -> PyResult<()> {
     let dt = float(dt, "dt")?;
     let threads = convert::threads(threads)?;
-    let plants: Vec<offsetquad::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
-        vec![p.get().inner]
-    } else {
-        params
-            .try_iter()?
-            .map(|p| {
-                p?.cast::<PyParams>()
-                    .map(|p| p.get().inner)
-                    .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
-            })
-            .collect::<PyResult<_>>()?
-    };
+    let plants = sim::params_list(params)?;
     let shape = numpy::PyUntypedArrayMethods::shape(states).to_vec();
     if shape.len() != 2 || shape[1] != STATE_DIM {
         return Err(crate::errors::value_error(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
@@ -368,20 +357,17 @@ fn step_inplace<'py>(
     let mut rw = states.try_readwrite().map_err(|_| crate::errors::value_error("states must be writeable (not borrowed elsewhere)"))?;
     let buf = rw.as_slice_mut().map_err(|_| crate::errors::value_error("states must be C-contiguous float64 of shape (N, 24)"))?;
     let size = shape[0] as f64;
-    let (res, signal) = match scratch {
-        Some(scratch) => {
-            let mut sw = scratch.try_readwrite().map_err(|_| crate::errors::value_error("scratch must be writeable"))?;
-            let next = sw.as_slice_mut().map_err(|_| crate::errors::value_error("scratch must be C-contiguous float64"))?;
-            interrupt::detach_interruptible(py, size, |cancel| {
-                offsetquad::batch::with_threads(threads, || {
-                    offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel)
-                })
-            })
-        }
-        None => interrupt::detach_interruptible(py, size, |cancel| {
-            offsetquad::batch::with_threads(threads, || offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
-        }),
-    };
+    let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| crate::errors::value_error("scratch must be writeable"))).transpose()?;
+    let next = sw
+        .as_mut()
+        .map(|w| w.as_slice_mut().map_err(|_| crate::errors::value_error("scratch must be C-contiguous float64")))
+        .transpose()?;
+    let (res, signal) = interrupt::detach_interruptible(py, size, |cancel| {
+        offsetquad::batch::with_threads(threads, || match next {
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel),
+        })
+    });
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     if let Some(e) = signal {
         return Err(e.into());
@@ -407,6 +393,10 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add("STATE_DIM", STATE_DIM)?;
     m.add("MANIFOLD_TOL", offsetquad::state::MANIFOLD_TOL)?;
     m.add("MAX_BUFFER_BYTES", offsetquad::alloc::MAX_BUFFER_BYTES)?;
+    m.add("FINAL_WINDOW", offsetquad::sim::FINAL_WINDOW)?;
+    m.add("FINAL_WINDOW_TOL", offsetquad::sim::FINAL_WINDOW_TOL)?;
+    m.add("RECORD_FIELDS", pyo3::types::PyTuple::new(m.py(), offsetquad::stack::RECORD_FIELDS.map(|(name, _)| name))?)?;
+    m.add("PARAMS_KEYS", pyo3::types::PyTuple::new(m.py(), offsetquad::params::KEYS)?)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
     m.add_function(wrap_pyfunction!(step, m)?)?;
     m.add_function(wrap_pyfunction!(tension, m)?)?;

@@ -8,8 +8,7 @@ use offsetquad::params::Params;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple, PyType};
 
-/// The keyword names of `Params`, in order.
-pub const FIELDS: [&str; 6] = ["quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity"];
+use offsetquad::params::KEYS as FIELDS;
 
 /// Physical parameters (SI units; frames as in the paper).
 #[pyclass(frozen, subclass, name = "Params", module = "offsetquad._core")]

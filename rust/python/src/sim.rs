@@ -26,6 +26,18 @@ struct PyCallbackController {
 }
 
 impl PyCallbackController {
+    /// Wraps `controller`: an object with `compute(t, state)` or a callable.
+    fn new(controller: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let method = controller.hasattr("compute")?;
+        if !method && !controller.is_callable() {
+            return Err(crate::errors::type_error(format!(
+                "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
+                crate::convert::type_name(controller)
+            )));
+        }
+        Ok(PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) })
+    }
+
     fn keep(&self, e: PyErr) {
         let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
         slot.get_or_insert(e);
@@ -235,27 +247,8 @@ pub fn simulate<'py>(
     let thrust_limits = limits_arg(thrust_limits)?;
     let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
     let steps = opts.steps()?;
-    // Value errors get the argument's name; type and memory errors already carry it.
-    let initial_err = |e: crate::errors::Fail| match e.0.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
-        true => crate::errors::value_error(format!("initial_state: {}", e.0.value(py))),
-        false => e,
-    };
-    let x0 = match initial_mode {
-        "taut" => HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?),
-        "slack" => {
-            let a = super::convert::array(initial_state, "initial_state")?;
-            if a.shape != [STATE_DIM] {
-                return Err(crate::errors::value_error(format!(
-                    "initial_state must have shape (24,), got shape {}",
-                    super::convert::shape_str(&a.shape)
-                )));
-            }
-            HybridState::Slack(offsetquad::state::SlackState::from_slice(&a.data())?)
-        }
-        other => return Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
-    };
+    let x0 = initial_arg(py, initial_state, initial_mode)?;
     let plant = p.get().inner;
-
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
@@ -264,25 +257,46 @@ pub fn simulate<'py>(
             super::interrupt::detach_interruptible(py, steps as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
         (outcome, c.take_callback_error().or(signal))
     } else {
-        let method = controller.hasattr("compute")?;
-        if !method && !controller.is_callable() {
-            return Err(crate::errors::type_error(format!(
-                "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
-                controller.get_type().name().map(|n| n.to_string()).unwrap_or_default()
-            )));
-        }
-        let mut cb = PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) };
+        let mut cb = PyCallbackController::new(controller)?;
         let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &offsetquad::cancel::NEVER);
         (outcome, cb.take_error())
     };
+    finish(py, outcome, py_err)
+}
+
+/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked.
+fn initial_arg(py: Python<'_>, initial_state: &Bound<'_, PyAny>, initial_mode: &str) -> PyResult<HybridState> {
+    // Value errors get the argument's name; type and memory errors already carry it.
+    let initial_err = |e: crate::errors::Fail| match e.0.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
+        true => crate::errors::value_error(format!("initial_state: {}", e.0.value(py))),
+        false => e,
+    };
+    match initial_mode {
+        "taut" => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?)),
+        "slack" => {
+            let a = super::convert::array(initial_state, "initial_state")?;
+            if a.shape != [STATE_DIM] {
+                let got = super::convert::shape_str(&a.shape);
+                return Err(crate::errors::value_error(format!("initial_state must have shape (24,), got shape {got}")));
+            }
+            Ok(HybridState::Slack(offsetquad::state::SlackState::from_slice(&a.data())?))
+        }
+        other => Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
+    }
+}
+
+/// `simulate`'s return value from the run's outcome and the exception a Python callback or
+/// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
+fn finish<'py>(
+    py: Python<'py>,
+    outcome: std::result::Result<SimRecord, offsetquad::sim::SimFailure>,
+    py_err: Option<PyErr>,
+) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     match (outcome, py_err) {
         (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
         // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
         (outcome, Some(e)) if e.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py) => {
-            let rec = match outcome {
-                Ok(rec) => rec,
-                Err(fail) => fail.record,
-            };
+            let rec = outcome.unwrap_or_else(|fail| fail.record);
             let t_end = rec.t.last().copied().unwrap_or(0.0);
             let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
             Ok((record_dict(py, rec)?, Some(info)))
@@ -325,48 +339,15 @@ pub fn simulate_many<'py>(
     cable: &str,
     restitution: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use super::convert::{array, shape_str};
-
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let threads = super::convert::threads(threads)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let opts = SimOptions { cable, ..run_args.options() };
     opts.steps()?;
-    let plants: Vec<offsetquad::params::Params> = one_or_many(params)?
-        .iter()
-        .map(|p| {
-            p.cast::<PyParams>()
-                .map(|p| p.get().inner)
-                .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
-        })
-        .collect::<PyResult<_>>()?;
-    let a = array(initial_states, "initial_states")?;
-    let x0: Vec<HybridState> = match a.shape.as_slice() {
-        [STATE_DIM] => vec![HybridState::Taut(read_taut_state(initial_states)?)],
-        [_, STATE_DIM] => {
-            let d = a.data();
-            (0..a.shape[0])
-                .map(|i| {
-                    offsetquad::batch::read_state(&d, i, true)
-                        .map(HybridState::Taut)
-                        .map_err(|e| crate::errors::value_error(format!("initial_states: {e}")))
-                })
-                .collect::<PyResult<_>>()?
-        }
-        s => {
-            return Err(crate::errors::value_error(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s))))
-        }
-    };
+    let plants = params_list(params)?;
+    let x0 = initial_states_arg(initial_states)?;
     let ctl_objs = one_or_many(controllers)?;
-    let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(ctl_objs.len());
-    for c in &ctl_objs {
-        let c = c.cast::<PyController>().map_err(|_| {
-            crate::errors::type_error("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
-        })?;
-        let c = c.try_borrow()?;
-        drop(c.take_callback_error());
-        ctrls.push(c.inner.clone());
-    }
+    let ctrls = native_controllers(&ctl_objs)?;
     let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
     let size = (opts.steps()? as f64) * n as f64;
     let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
@@ -377,7 +358,59 @@ pub fn simulate_many<'py>(
             return Err(e.into());
         }
     }
-    let s = stack_records(outcomes?)?;
+    let d = stacked_dict(py, stack_records(outcomes?)?)?;
+    // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
+    d.set_item("interrupted", signal.is_some())?;
+    Ok(d)
+}
+
+/// `params`: one `Params` or a sequence of them.
+pub(crate) fn params_list(params: &Bound<'_, PyAny>) -> PyResult<Vec<offsetquad::Params>> {
+    one_or_many(params)?
+        .iter()
+        .map(|p| {
+            p.cast::<PyParams>()
+                .map(|p| p.get().inner)
+                .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
+        })
+        .collect()
+}
+
+/// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
+fn initial_states_arg(initial_states: &Bound<'_, PyAny>) -> PyResult<Vec<HybridState>> {
+    let a = crate::convert::array(initial_states, "initial_states")?;
+    match a.shape.as_slice() {
+        [STATE_DIM] => Ok(vec![HybridState::Taut(read_taut_state(initial_states)?)]),
+        [n, STATE_DIM] => (0..*n)
+            .map(|i| {
+                offsetquad::batch::read_state(&a.data(), i, true)
+                    .map(HybridState::Taut)
+                    .map_err(|e| crate::errors::value_error(format!("initial_states: {e}")))
+            })
+            .collect(),
+        s => {
+            let got = crate::convert::shape_str(s);
+            Err(crate::errors::value_error(format!("initial_states must have shape (24,) or (N, 24), got shape {got}")))
+        }
+    }
+}
+
+/// Copies of the native controllers `objs` (their callback slots cleared).
+fn native_controllers(objs: &[Bound<'_, PyAny>]) -> PyResult<Vec<control::AnyController>> {
+    let mut ctrls = Vec::with_capacity(objs.len());
+    for c in objs {
+        let c = c.cast::<PyController>().map_err(|_| {
+            crate::errors::type_error("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
+        })?;
+        let c = c.try_borrow()?;
+        drop(c.take_callback_error());
+        ctrls.push(c.inner.clone());
+    }
+    Ok(ctrls)
+}
+
+/// The dict `simulate_many` returns (without `interrupted`).
+fn stacked_dict<'py>(py: Python<'py>, s: offsetquad::stack::Stacked) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("t", PyArray1::from_vec(py, s.t))?;
     for (name, w, col) in s.columns {
@@ -389,7 +422,5 @@ pub fn simulate_many<'py>(
     d.set_item("diverged", PyArray1::from_vec(py, s.diverged))?;
     d.set_item("diverged_time", PyArray1::from_vec(py, s.diverged_time))?;
     d.set_item("messages", s.messages)?;
-    // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
-    d.set_item("interrupted", signal.is_some())?;
     Ok(d)
 }

@@ -6,14 +6,14 @@ IndexError or PanicException, never an abort.
 
 How the places were found (the class, not the example):
   * every argument conversion: ``grep -nE "extract::<|: f64,|: usize,|: i64,|Option<usize>|
-    Option<\\(f64" rust/src/python/*.rs`` -> every numeric argument of a #[pyfunction] /
-    #[pymethods] now takes ``&Bound<PyAny>`` and goes through rust/src/python/convert.rs
+    Option<\\(f64" rust/python/src/*.rs`` -> every numeric argument of a #[pyfunction] /
+    #[pymethods] now takes ``&Bound<PyAny>`` and goes through rust/python/src/convert.rs
     (``float``, ``int``, ``threads``, ``vec3``, ``array``); the only ``extract::<f64>`` left are
     inside convert.rs, after its type checks.
   * the Python wrappers: ``grep -nE "float\\(|int\\(" python/offsetquad/{sim,batch,params,state}.py``
     -> no user value is converted in Python any more (passed through, or ``_core.as_int``).
   * every user-sized allocation: ``grep -nE "vec!\\[|Vec::with_capacity|PyArray[12]::(zeros|from_slice)|
-    collect::<|\\.collect\\(\\)" rust/src/python/*.rs rust/src/sim.rs rust/src/batch.rs`` -> batch
+    collect::<|\\.collect\\(\\)" rust/python/src/*.rs rust/src/sim.rs rust/src/batch.rs`` -> batch
     outputs, copies of non-contiguous inputs, the simulation record and simulate_many's stacked
     outputs go through rust/src/alloc.rs (4 GiB cap + try_reserve); the NumPy constructors that
     panic on failure (``PyArray::zeros``/``from_slice``, the source of ``PyObject pointer is

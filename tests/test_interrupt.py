@@ -3,7 +3,7 @@ minutes in a child process, sends it SIGINT, and checks that it stops with Keybo
 promptly and keeps what the API keeps (a partial result, or an unchanged batch).
 
 The class: every native loop whose length the user chooses. Found with
-``grep -n "detach\\|par_iter\\|for k in 0..=n" rust/src/python/*.rs rust/src/*.rs``: closed-loop
+``grep -n "detach\\|par_iter\\|for k in 0..=n" rust/python/src/*.rs rust/src/*.rs``: closed-loop
 runs (native and Python controllers, Python trajectories), simulate_many, the feed-forward
 table build, Batch.step and the batch derivative/step/tension functions.
 """

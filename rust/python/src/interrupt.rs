@@ -33,17 +33,13 @@ pub fn detach_interruptible<R: Send>(py: Python<'_>, size: f64, work: impl FnOnc
             out
         });
         let mut raised = None;
-        loop {
-            match py.detach(|| done_rx.lock().unwrap_or_else(|p| p.into_inner()).recv_timeout(POLL)) {
-                Err(RecvTimeoutError::Timeout) => {
-                    if raised.is_none() {
-                        if let Err(e) = py.check_signals() {
-                            cancel.cancel();
-                            raised = Some(e);
-                        }
-                    }
+        // Until the work ends (`Ok`, or `Disconnected` once it dropped its sender).
+        while let Err(RecvTimeoutError::Timeout) = py.detach(|| done_rx.lock().unwrap_or_else(|p| p.into_inner()).recv_timeout(POLL)) {
+            if raised.is_none() {
+                if let Err(e) = py.check_signals() {
+                    cancel.cancel();
+                    raised = Some(e);
                 }
-                Ok(()) | Err(RecvTimeoutError::Disconnected) => break,
             }
         }
         let out = py.detach(|| handle.join()).unwrap_or_else(|panic| std::panic::resume_unwind(panic));

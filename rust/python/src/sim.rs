@@ -3,13 +3,15 @@
 use super::control::{self, read_taut_state, PyController};
 use super::convert::{float, opt_float, opt_int};
 use super::params::PyParams;
-use crate::control::{Controller, LawOutput, Memory, TrackingErrors};
-use crate::dynamics::hybrid::HybridState;
-use crate::error::{Error, Result};
-use crate::sim::{simulate_cancellable, SimOptions, SimRecord};
-use crate::state::{TautState, STATE_DIM};
+use crate::errors::PyResult;
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::control::{Controller, LawOutput, Memory, TrackingErrors};
+use offsetquad::dynamics::hybrid::HybridState;
+use offsetquad::error::{Error, Result};
+use offsetquad::sim::{simulate_cancellable, SimOptions, SimRecord};
+use offsetquad::stack::{stack_records, Column, ColumnBuf};
+use offsetquad::state::{TautState, STATE_DIM};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::sync::Mutex;
@@ -24,6 +26,18 @@ struct PyCallbackController {
 }
 
 impl PyCallbackController {
+    /// Wraps `controller`: an object with `compute(t, state)` or a callable.
+    fn new(controller: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let method = controller.hasattr("compute")?;
+        if !method && !controller.is_callable() {
+            return Err(crate::errors::type_error(format!(
+                "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
+                crate::convert::type_name(controller)
+            )));
+        }
+        Ok(PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) })
+    }
+
     fn keep(&self, e: PyErr) {
         let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
         slot.get_or_insert(e);
@@ -40,9 +54,8 @@ impl Controller for PyCallbackController {
             let st = PyArray1::from_slice(py, &s.to_array());
             let o = self.obj.bind(py);
             let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
-            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) = out
-                .extract()
-                .map_err(|_| pyo3::exceptions::PyTypeError::new_err("controller.compute(t, state) must return (thrust, moment)"))?;
+            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                out.extract().map_err(|_| crate::errors::type_error("controller.compute(t, state) must return (thrust, moment)"))?;
             let f = float(&f, "thrust returned by the controller")?;
             let m = Vector3::from(super::convert::vec3(&m, "moment returned by the controller")?);
             Ok((f, m))
@@ -53,7 +66,7 @@ impl Controller for PyCallbackController {
             }
             Ok((f, m)) => Err(Error::invalid("controller output", format!("f = {f}, M = {m:?}"), "finite")),
             Err(e) => {
-                self.keep(e);
+                self.keep(e.0);
                 Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))
             }
         }
@@ -91,9 +104,9 @@ fn failure_of(error: &Error) -> Option<Failure> {
     }
 }
 
-fn events_list<'py>(py: Python<'py>, events: &[crate::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
+fn events_list<'py>(py: Python<'py>, events: &[offsetquad::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
     let items: Vec<(f64, &'static str, f64)> = events.iter().map(|e| (e.time, e.kind.name(), e.impulse)).collect();
-    pyo3::types::PyList::new(py, items)
+    Ok(pyo3::types::PyList::new(py, items)?)
 }
 
 /// The numeric run arguments shared by `simulate` and `simulate_many`, converted.
@@ -129,7 +142,7 @@ impl RunArgs {
             dt: self.dt,
             record_every: self.record_every,
             envelope: self.envelope,
-            cable: crate::sim::Cable::Taut,
+            cable: offsetquad::sim::Cable::Taut,
             thrust_limits: None,
         }
     }
@@ -140,7 +153,7 @@ fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(None) };
     let a = super::convert::array(obj, "thrust_limits")?;
     if a.shape != [2] {
-        return Err(pyo3::exceptions::PyValueError::new_err(format!(
+        return Err(crate::errors::value_error(format!(
             "thrust_limits must be None or (min, max) in N, got shape {}",
             super::convert::shape_str(&a.shape)
         )));
@@ -150,13 +163,13 @@ fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
 }
 
 /// The cable model from the Python arguments.
-pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<crate::sim::Cable> {
+pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::sim::Cable> {
     match cable {
-        "taut" => Ok(crate::sim::Cable::Taut),
+        "taut" => Ok(offsetquad::sim::Cable::Taut),
         "hybrid" => {
-            let o = crate::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
+            let o = offsetquad::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
             o.validate()?;
-            Ok(crate::sim::Cable::Hybrid(o))
+            Ok(offsetquad::sim::Cable::Hybrid(o))
         }
         other => Err(Error::invalid("cable", format!("'{other}'"), "'taut' or 'hybrid'").into()),
     }
@@ -165,22 +178,36 @@ pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<crate::sim::C
 fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
-    d.set_item("t", PyArray1::from_vec(py, rec.t))?;
-    d.set_item("states", PyArray1::from_vec(py, rec.states).reshape([n, STATE_DIM])?)?;
-    d.set_item("thrust", PyArray1::from_vec(py, rec.thrust))?;
-    d.set_item("moment", PyArray1::from_vec(py, rec.moment).reshape([n, 3])?)?;
-    d.set_item("tension", PyArray1::from_vec(py, rec.tension))?;
-    d.set_item("desired", PyArray1::from_vec(py, rec.desired).reshape([n, 3])?)?;
-    d.set_item("load_error", PyArray1::from_vec(py, rec.load_error))?;
-    d.set_item("mode", PyArray1::from_vec(py, rec.mode))?;
-    d.set_item("events", events_list(py, &rec.events)?)?;
-    d.set_item("saturated_steps", rec.saturated_steps)?;
-    d.set_item("first_saturation", rec.first_saturation)?;
-    d.set_item("thrust_stats", thrust_stats_dict(py, &rec.thrust_stats)?)?;
+    let events = events_list(py, &rec.events)?;
+    let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
+    for (name, w, col) in rec.into_columns() {
+        d.set_item(name, column_array(py, col, &[n, w])?)?;
+    }
+    d.set_item("events", events)?;
+    d.set_item("saturated_steps", saturated)?;
+    d.set_item("first_saturation", first)?;
+    d.set_item("thrust_stats", stats)?;
     Ok(d)
 }
 
-fn thrust_stats_dict<'py>(py: Python<'py>, st: &crate::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
+/// A NumPy array of shape `shape` (a trailing width of 1 dropped) holding `col`.
+fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    let shape = if shape.last() == Some(&1) { &shape[..shape.len() - 1] } else { shape };
+    match col {
+        Column::F64(v) => shaped(py, v, shape),
+        Column::U8(v) => shaped(py, v, shape),
+    }
+}
+
+fn shaped<'py, T: numpy::Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
+    let a = PyArray1::from_vec(py, v);
+    match shape.len() {
+        1 => Ok(a.into_any()),
+        _ => Ok(a.reshape(shape.to_vec())?.into_any()),
+    }
+}
+
+fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("samples", st.samples)?;
     d.set_item("min", st.min)?;
@@ -220,60 +247,61 @@ pub fn simulate<'py>(
     let thrust_limits = limits_arg(thrust_limits)?;
     let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
     let steps = opts.steps()?;
-    // Value errors get the argument's name; type and memory errors already carry it.
-    let initial_err = |e: PyErr| match e.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
-        true => pyo3::exceptions::PyValueError::new_err(format!("initial_state: {}", e.value(py))),
-        false => e,
-    };
-    let x0 = match initial_mode {
-        "taut" => HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?),
-        "slack" => {
-            let a = super::convert::array(initial_state, "initial_state")?;
-            if a.shape != [STATE_DIM] {
-                return Err(pyo3::exceptions::PyValueError::new_err(format!(
-                    "initial_state must have shape (24,), got shape {}",
-                    super::convert::shape_str(&a.shape)
-                )));
-            }
-            HybridState::Slack(crate::state::SlackState::from_slice(&a.data())?)
-        }
-        other => return Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
-    };
+    let x0 = initial_arg(py, initial_state, initial_mode)?;
     let plant = p.get().inner;
-
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
         let ctrl: &mut control::AnyController = &mut c.inner;
-        let (outcome, signal) = super::interrupt::detach_interruptible(py, steps as f64, |cancel| {
-            simulate_cancellable(&plant, ctrl, &x0, &opts, cancel)
-        });
+        let (outcome, signal) =
+            super::interrupt::detach_interruptible(py, steps as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
         (outcome, c.take_callback_error().or(signal))
     } else {
-        let method = controller.hasattr("compute")?;
-        if !method && !controller.is_callable() {
-            return Err(pyo3::exceptions::PyTypeError::new_err(format!(
-                "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
-                controller.get_type().name().map(|n| n.to_string()).unwrap_or_default()
-            )));
-        }
-        let mut cb = PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) };
-        let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &crate::cancel::NEVER);
+        let mut cb = PyCallbackController::new(controller)?;
+        let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &offsetquad::cancel::NEVER);
         (outcome, cb.take_error())
     };
+    finish(py, outcome, py_err)
+}
+
+/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked.
+fn initial_arg(py: Python<'_>, initial_state: &Bound<'_, PyAny>, initial_mode: &str) -> PyResult<HybridState> {
+    // Value errors get the argument's name; type and memory errors already carry it.
+    let initial_err = |e: crate::errors::Fail| match e.0.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
+        true => crate::errors::value_error(format!("initial_state: {}", e.0.value(py))),
+        false => e,
+    };
+    match initial_mode {
+        "taut" => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?)),
+        "slack" => {
+            let a = super::convert::array(initial_state, "initial_state")?;
+            if a.shape != [STATE_DIM] {
+                let got = super::convert::shape_str(&a.shape);
+                return Err(crate::errors::value_error(format!("initial_state must have shape (24,), got shape {got}")));
+            }
+            Ok(HybridState::Slack(offsetquad::state::SlackState::from_slice(&a.data())?))
+        }
+        other => Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
+    }
+}
+
+/// `simulate`'s return value from the run's outcome and the exception a Python callback or
+/// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
+fn finish<'py>(
+    py: Python<'py>,
+    outcome: std::result::Result<SimRecord, offsetquad::sim::SimFailure>,
+    py_err: Option<PyErr>,
+) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     match (outcome, py_err) {
         (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
         // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
         (outcome, Some(e)) if e.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py) => {
-            let rec = match outcome {
-                Ok(rec) => rec,
-                Err(fail) => fail.record,
-            };
+            let rec = outcome.unwrap_or_else(|fail| fail.record);
             let t_end = rec.t.last().copied().unwrap_or(0.0);
             let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
             Ok((record_dict(py, rec)?, Some(info)))
         }
-        (_, Some(e)) => Err(e),
+        (_, Some(e)) => Err(e.into()),
         (Err(fail), None) => match failure_of(&fail.error) {
             Some(info) => Ok((record_dict(py, fail.record)?, Some(info))),
             None => Err(fail.error.into()),
@@ -286,7 +314,7 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
     if obj.cast::<PyParams>().is_ok() || obj.cast::<PyController>().is_ok() {
         return Ok(vec![obj.clone()]);
     }
-    obj.try_iter()?.collect()
+    Ok(obj.try_iter()?.collect::<std::result::Result<_, PyErr>>()?)
 }
 
 /// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
@@ -311,132 +339,88 @@ pub fn simulate_many<'py>(
     cable: &str,
     restitution: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    use super::convert::{array, shape_str};
-    use pyo3::exceptions::{PyTypeError, PyValueError};
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let threads = super::convert::threads(threads)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let opts = SimOptions { cable, ..run_args.options() };
     opts.steps()?;
-    let plants: Vec<crate::params::Params> = one_or_many(params)?
+    let plants = params_list(params)?;
+    let x0 = initial_states_arg(initial_states)?;
+    let ctl_objs = one_or_many(controllers)?;
+    let ctrls = native_controllers(&ctl_objs)?;
+    let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
+    let size = (opts.steps()? as f64) * n as f64;
+    let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
+        offsetquad::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
+    });
+    for c in &ctl_objs {
+        if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
+            return Err(e.into());
+        }
+    }
+    let d = stacked_dict(py, stack_records(outcomes?)?)?;
+    // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
+    d.set_item("interrupted", signal.is_some())?;
+    Ok(d)
+}
+
+/// `params`: one `Params` or a sequence of them.
+pub(crate) fn params_list(params: &Bound<'_, PyAny>) -> PyResult<Vec<offsetquad::Params>> {
+    one_or_many(params)?
         .iter()
         .map(|p| {
             p.cast::<PyParams>()
                 .map(|p| p.get().inner)
-                .map_err(|_| PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
+                .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
         })
-        .collect::<PyResult<_>>()?;
-    let a = array(initial_states, "initial_states")?;
-    let x0: Vec<HybridState> = match a.shape.as_slice() {
-        [STATE_DIM] => vec![HybridState::Taut(read_taut_state(initial_states)?)],
-        [_, STATE_DIM] => {
-            let d = a.data();
-            (0..a.shape[0])
-                .map(|i| {
-                    crate::batch::read_state(&d, i, true)
-                        .map(HybridState::Taut)
-                        .map_err(|e| PyValueError::new_err(format!("initial_states: {e}")))
-                })
-                .collect::<PyResult<_>>()?
+        .collect()
+}
+
+/// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
+fn initial_states_arg(initial_states: &Bound<'_, PyAny>) -> PyResult<Vec<HybridState>> {
+    let a = crate::convert::array(initial_states, "initial_states")?;
+    match a.shape.as_slice() {
+        [STATE_DIM] => Ok(vec![HybridState::Taut(read_taut_state(initial_states)?)]),
+        [n, STATE_DIM] => (0..*n)
+            .map(|i| {
+                offsetquad::batch::read_state(&a.data(), i, true)
+                    .map(HybridState::Taut)
+                    .map_err(|e| crate::errors::value_error(format!("initial_states: {e}")))
+            })
+            .collect(),
+        s => {
+            let got = crate::convert::shape_str(s);
+            Err(crate::errors::value_error(format!("initial_states must have shape (24,) or (N, 24), got shape {got}")))
         }
-        s => return Err(PyValueError::new_err(format!("initial_states must have shape (24,) or (N, 24), got shape {}", shape_str(s)))),
-    };
-    let ctl_objs = one_or_many(controllers)?;
-    let mut ctrls: Vec<control::AnyController> = Vec::with_capacity(ctl_objs.len());
-    for c in &ctl_objs {
+    }
+}
+
+/// Copies of the native controllers `objs` (their callback slots cleared).
+fn native_controllers(objs: &[Bound<'_, PyAny>]) -> PyResult<Vec<control::AnyController>> {
+    let mut ctrls = Vec::with_capacity(objs.len());
+    for c in objs {
         let c = c.cast::<PyController>().map_err(|_| {
-            PyTypeError::new_err("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
+            crate::errors::type_error("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
         })?;
         let c = c.try_borrow()?;
         drop(c.take_callback_error());
         ctrls.push(c.inner.clone());
     }
-    let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
-    let size = (opts.steps()? as f64) * n as f64;
-    let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
-        crate::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
-    });
-    for c in &ctl_objs {
-        if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
-            return Err(e);
-        }
-    }
-    let outcomes = outcomes?;
-    // A run that could not reserve its record is an error of the call, not a divergence.
-    if let Some(e) = outcomes.iter().find_map(|o| o.as_ref().err().filter(|f| matches!(f.error, Error::TooBig { .. }))) {
-        return Err(e.error.clone().into());
-    }
-    let m = outcomes
-        .iter()
-        .map(|o| match o {
-            Ok(r) => r.len(),
-            Err(f) => f.record.len(),
-        })
-        .max()
-        .unwrap_or(0);
-    // The stacked outputs (their total was checked against MAX_SAMPLES by the core).
-    let field = "runs*duration/(dt*record_every)";
-    let nan = |len: usize| crate::alloc::try_filled(field, len, f64::NAN);
-    let mut t = nan(m)?;
-    let mut states = nan(n * m * STATE_DIM)?;
-    let mut thrust = nan(n * m)?;
-    let mut moment = nan(n * m * 3)?;
-    let mut tension = nan(n * m)?;
-    let mut desired = nan(n * m * 3)?;
-    let mut load_error = nan(n * m)?;
-    let mut mode = crate::alloc::try_filled(field, n * m, 0u8)?;
-    let mut events: Vec<Bound<'py, pyo3::types::PyList>> = Vec::with_capacity(n);
-    let mut final_mean = vec![f64::NAN; n];
-    let mut final_std = vec![f64::NAN; n];
-    let mut diverged = vec![false; n];
-    let mut diverged_time = vec![f64::NAN; n];
-    let mut messages: Vec<Option<String>> = vec![None; n];
-    for (i, o) in outcomes.into_iter().enumerate() {
-        let rec = match o {
-            Ok(r) => {
-                let (a, b) = r.final_error(crate::sim::FINAL_WINDOW);
-                final_mean[i] = a;
-                final_std[i] = b;
-                r
-            }
-            Err(fail) => {
-                diverged[i] = true;
-                if let Error::Diverged { time, .. } | Error::Interrupted { time, .. } = &fail.error {
-                    diverged_time[i] = *time;
-                }
-                messages[i] = Some(fail.error.to_string());
-                fail.record
-            }
-        };
-        let k = rec.len();
-        if k == m {
-            t.copy_from_slice(&rec.t);
-        }
-        states[i * m * STATE_DIM..(i * m + k) * STATE_DIM].copy_from_slice(&rec.states);
-        thrust[i * m..i * m + k].copy_from_slice(&rec.thrust);
-        moment[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.moment);
-        tension[i * m..i * m + k].copy_from_slice(&rec.tension);
-        desired[i * m * 3..(i * m + k) * 3].copy_from_slice(&rec.desired);
-        load_error[i * m..i * m + k].copy_from_slice(&rec.load_error);
-        mode[i * m..i * m + k].copy_from_slice(&rec.mode);
-        events.push(events_list(py, &rec.events)?);
-    }
+    Ok(ctrls)
+}
+
+/// The dict `simulate_many` returns (without `interrupted`).
+fn stacked_dict<'py>(py: Python<'py>, s: offsetquad::stack::Stacked) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    d.set_item("t", PyArray1::from_vec(py, t))?;
-    d.set_item("states", PyArray1::from_vec(py, states).reshape([n, m, STATE_DIM])?)?;
-    d.set_item("thrust", PyArray1::from_vec(py, thrust).reshape([n, m])?)?;
-    d.set_item("moment", PyArray1::from_vec(py, moment).reshape([n, m, 3])?)?;
-    d.set_item("tension", PyArray1::from_vec(py, tension).reshape([n, m])?)?;
-    d.set_item("desired", PyArray1::from_vec(py, desired).reshape([n, m, 3])?)?;
-    d.set_item("load_error", PyArray1::from_vec(py, load_error).reshape([n, m])?)?;
-    d.set_item("mode", PyArray1::from_vec(py, mode).reshape([n, m])?)?;
-    d.set_item("events", events)?;
-    d.set_item("final_error", PyArray1::from_vec(py, final_mean))?;
-    d.set_item("final_error_std", PyArray1::from_vec(py, final_std))?;
-    d.set_item("diverged", PyArray1::from_vec(py, diverged))?;
-    d.set_item("diverged_time", PyArray1::from_vec(py, diverged_time))?;
-    d.set_item("messages", messages)?;
-    // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
-    d.set_item("interrupted", signal.is_some())?;
+    d.set_item("t", PyArray1::from_vec(py, s.t))?;
+    for (name, w, col) in s.columns {
+        d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;
+    }
+    d.set_item("events", s.events.iter().map(|e| events_list(py, e)).collect::<PyResult<Vec<_>>>()?)?;
+    d.set_item("final_error", PyArray1::from_vec(py, s.final_error))?;
+    d.set_item("final_error_std", PyArray1::from_vec(py, s.final_error_std))?;
+    d.set_item("diverged", PyArray1::from_vec(py, s.diverged))?;
+    d.set_item("diverged_time", PyArray1::from_vec(py, s.diverged_time))?;
+    d.set_item("messages", s.messages)?;
     Ok(d)
 }

@@ -9,16 +9,16 @@ mod interrupt;
 mod params;
 mod sim;
 
-use crate::batch::{derivative_many, read_state, step_many, tension_many, Inputs};
-use crate::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
-use crate::cancel::{Cancel, NEVER};
-use crate::error::Error;
-use crate::state::{TautState, STATE_DIM};
+use crate::errors::PyResult;
 use convert::{array, float, opt_float, vec3, Arr};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::cancel::{Cancel, NEVER};
+use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
+use offsetquad::error::Error;
+use offsetquad::state::{TautState, STATE_DIM};
 use params::PyParams;
-use pyo3::exceptions::PyValueError;
 use pyo3::prelude::*;
 
 /// Batches at least this large run in parallel with the GIL released.
@@ -63,9 +63,35 @@ fn states_arg<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<States<'py>>
     let (n, batch) = match arr.shape.as_slice() {
         [STATE_DIM] => (1, false),
         [n, STATE_DIM] => (*n, true),
-        s => return Err(PyValueError::new_err(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s)))),
+        s => {
+            return Err(crate::errors::value_error(format!("{name} must have shape (24,) or (N, 24), got shape {}", convert::shape_str(s))))
+        }
     };
     Ok(States { arr, n, batch, name: name.to_string() })
+}
+
+/// The converted arguments `(p, states[, thrust, moment])` of a state function.
+struct StateCall<'py> {
+    p: offsetquad::Params,
+    st: States<'py>,
+    u: InputArgs,
+}
+
+impl<'py> StateCall<'py> {
+    /// Reads `s` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
+    fn read(
+        p: &Bound<'py, PyParams>,
+        s: &Bound<'py, PyAny>,
+        name: &str,
+        input: Option<(&Bound<'py, PyAny>, &Bound<'py, PyAny>)>,
+    ) -> PyResult<Self> {
+        let st = states_arg(s, name)?;
+        let u = match input {
+            Some((thrust, moment)) => InputArgs::read(thrust, moment, &st)?,
+            None => InputArgs { thrust: Vec::new(), moment: Vec::new() },
+        };
+        Ok(StateCall { p: p.get().inner, st, u })
+    }
 }
 
 /// The batch size seen by [`InputArgs::read_n`].
@@ -93,7 +119,7 @@ impl InputArgs {
                 let a = array(thrust, "thrust")?;
                 if !st.batch || a.shape != [st.n] {
                     let want = if st.batch { format!("a number or shape ({},)", st.n) } else { "a number".to_string() };
-                    return Err(PyValueError::new_err(format!("thrust must be {want}, got shape {}", convert::shape_str(&a.shape))));
+                    return Err(crate::errors::value_error(format!("thrust must be {want}, got shape {}", convert::shape_str(&a.shape))));
                 }
                 a.data().into_owned()
             }
@@ -102,7 +128,7 @@ impl InputArgs {
         let ok = m.shape == [3] || (st.batch && m.shape == [st.n, 3]);
         if !ok {
             let want = if st.batch { format!("shape (3,) or ({}, 3)", st.n) } else { "shape (3,)".to_string() };
-            return Err(PyValueError::new_err(format!("moment must have {want}, got shape {}", convert::shape_str(&m.shape))));
+            return Err(crate::errors::value_error(format!("moment must have {want}, got shape {}", convert::shape_str(&m.shape))));
         }
         let moment = m.data().into_owned();
         Ok(InputArgs { thrust, moment })
@@ -117,7 +143,7 @@ impl InputArgs {
 /// batches, and returns the array of the caller's shape.
 fn map_states<'py, F>(py: Python<'py>, st: &States<'py>, f: F) -> PyResult<Bound<'py, PyAny>>
 where
-    F: Fn(&[f64], &mut [f64], bool, &Cancel) -> crate::Result<()> + Send + Sync,
+    F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
 {
     let data = st.arr.data();
     if !st.batch {
@@ -125,12 +151,12 @@ where
         f(&data, &mut out, false, &NEVER)?;
         return Ok(PyArray1::from_slice(py, &out).into_any());
     }
-    let mut buf = crate::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let mut buf = offsetquad::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
     let src: &[f64] = &data;
     if st.n >= PARALLEL_MIN {
         let (out, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| f(src, &mut buf, true, cancel));
         if let Some(e) = signal {
-            return Err(e);
+            return Err(e.into());
         }
         out?;
     } else {
@@ -148,10 +174,8 @@ fn derivative<'py>(
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    map_states(py, &st, |x, out, par, cancel| derivative_many(&p, x, u.inputs(), out, par, cancel))
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    map_states(py, &c.st, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
 
 /// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
@@ -165,10 +189,8 @@ fn step<'py>(
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
     let dt = float(dt, "dt")?;
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    map_states(py, &st, |x, out, par, cancel| step_many(&p, x, u.inputs(), dt, out, par, cancel))
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    map_states(py, &c.st, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
 }
 
 /// Cable tension T (N; positive pulls, negative means a real cable would go slack).
@@ -180,87 +202,62 @@ fn tension<'py>(
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyAny>> {
-    let st = states_arg(s, "state")?;
-    let u = InputArgs::read(thrust, moment, &st)?;
-    let p = p.get().inner;
-    let mut out = crate::alloc::try_filled(&st.output(1), st.n, 0.0)?;
-    let data = st.arr.data();
-    let (res, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| tension_many(&p, &data, u.inputs(), &mut out, cancel));
+    let c = StateCall::read(p, s, "state", Some((thrust, moment)))?;
+    let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
+    let data = c.st.arr.data();
+    let (res, signal) =
+        interrupt::detach_interruptible(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel));
     if let Some(e) = signal {
-        return Err(e);
+        return Err(e.into());
     }
     res?;
-    if st.batch {
-        Ok(PyArray1::from_vec(py, out).into_any())
-    } else {
-        Ok(out[0].into_pyobject(py)?.into_any())
+    scalar_or_array(py, &c.st, out)
+}
+
+/// A float for one system, an `(N,)` array for a batch.
+fn scalar_or_array<'py>(py: Python<'py>, st: &States<'py>, out: Vec<f64>) -> PyResult<Bound<'py, PyAny>> {
+    match st.batch {
+        true => Ok(PyArray1::from_vec(py, out).into_any()),
+        false => Ok(out[0].into_pyobject(py)?.into_any()),
     }
 }
 
-/// Refuses a non-finite result (a finite but huge state that overflows): no function
-/// ever returns NaN or inf.
-pub(crate) fn finite_output(xs: &[f64], i: usize, batch: bool) -> crate::Result<()> {
-    if xs.iter().all(|x| x.is_finite()) {
-        return Ok(());
+/// Applies `f` to every checked taut state and returns its `W` outputs per state
+/// (a float or `(N,)` for `W = 1`; `(3,)` or `(N, 3)` for `W = 3`).
+fn per_state<'py, const W: usize>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> [f64; W]) -> PyResult<Bound<'py, PyAny>> {
+    let out = collect_rows(&st.arr.data(), st.batch, &st.output(W), read_state, f)?;
+    match W {
+        1 => scalar_or_array(py, st, out),
+        _ => output_array(py, st, out, W),
     }
-    let field = if batch { format!("states[{i}]") } else { "state".to_string() };
-    Err(Error::invalid(field, "a state whose result is not finite", "entries small enough not to overflow"))
-}
-
-/// Applies `f` to every checked state and returns a scalar per state (float or (N,)).
-fn per_state_scalar<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> f64) -> PyResult<Bound<'py, PyAny>> {
-    let data = st.arr.data();
-    let mut out = crate::alloc::try_with_capacity(&st.output(1), st.n)?;
-    for i in 0..st.n {
-        let v = f(&read_state(&data, i, st.batch)?);
-        finite_output(&[v], i, st.batch)?;
-        out.push(v);
-    }
-    if st.batch {
-        Ok(PyArray1::from_vec(py, out).into_any())
-    } else {
-        Ok(out[0].into_pyobject(py)?.into_any())
-    }
-}
-
-/// Applies `f` to every checked state and returns a 3-vector per state ((3,) or (N, 3)).
-fn per_state_vec3<'py>(py: Python<'py>, st: &States<'py>, f: impl Fn(&TautState) -> Vector3<f64>) -> PyResult<Bound<'py, PyAny>> {
-    let data = st.arr.data();
-    let mut out = crate::alloc::try_with_capacity(&st.output(3), 3 * st.n)?;
-    for i in 0..st.n {
-        let v = f(&read_state(&data, i, st.batch)?);
-        finite_output(v.as_slice(), i, st.batch)?;
-        out.extend_from_slice(v.as_slice());
-    }
-    output_array(py, st, out, 3)
 }
 
 /// Total mechanical energy, J (kinetic + potential, zero at z = 0).
 #[pyfunction]
 fn energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_scalar(py, &states_arg(s, "state")?, |x| energy_of(&p, x))
+    per_state(py, &states_arg(s, "state")?, |x| [energy_of(&p, x)])
 }
 
 /// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame.
 #[pyfunction]
 fn quad_position<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_position(&p))
+    per_state(py, &states_arg(s, "state")?, |x| x.quad_position(&p).into())
 }
 
 /// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
 #[pyfunction]
 fn quad_velocity<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| x.quad_velocity(&p))
+    per_state(py, &states_arg(s, "state")?, |x| x.quad_velocity(&p).into())
 }
 
 /// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
 #[pyfunction]
 fn linear_momentum<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
     let p = p.get().inner;
-    per_state_vec3(py, &states_arg(s, "state")?, |x| lin_mom(&p, x))
+    per_state(py, &states_arg(s, "state")?, |x| lin_mom(&p, x).into())
 }
 
 /// Total angular momentum about the world point `point` (m), kg m²/s, world frame.
@@ -277,7 +274,7 @@ fn angular_momentum<'py>(
         Some(x) => Vector3::from(vec3(x, "point")?),
         None => Vector3::zeros(),
     };
-    per_state_vec3(py, &states_arg(s, "state")?, |x| ang_mom(&p, x, &o))
+    per_state(py, &states_arg(s, "state")?, |x| ang_mom(&p, x, &o).into())
 }
 
 /// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
@@ -295,7 +292,7 @@ fn hover_state<'py>(
         Some(x) => Vector3::from(vec3(x, "x_load")?),
         None => Vector3::zeros(),
     };
-    crate::error::check_finite("x_load", x.as_slice())?;
+    offsetquad::error::check_finite("x_load", x.as_slice())?;
     if !yaw.is_finite() {
         return Err(Error::invalid("yaw", yaw, "finite").into());
     }
@@ -321,7 +318,7 @@ fn check_state<'py>(
     let tol = opt_float(tol, "tol", 1e-9)?;
     let a = array(s, "state")?;
     if a.shape != [STATE_DIM] {
-        return Err(PyValueError::new_err(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
+        return Err(crate::errors::value_error(format!("state must have shape (24,), got shape {}", convert::shape_str(&a.shape))));
     }
     if !(tol.is_finite() && tol >= 0.0) {
         return Err(Error::invalid("tol", tol, "finite and >= 0").into());
@@ -351,41 +348,29 @@ fn step_inplace<'py>(
 ) -> PyResult<()> {
     let dt = float(dt, "dt")?;
     let threads = convert::threads(threads)?;
-    let plants: Vec<crate::params::Params> = if let Ok(p) = params.cast::<PyParams>() {
-        vec![p.get().inner]
-    } else {
-        params
-            .try_iter()?
-            .map(|p| {
-                p?.cast::<PyParams>()
-                    .map(|p| p.get().inner)
-                    .map_err(|_| pyo3::exceptions::PyTypeError::new_err("params must be an offsetquad.Params or a list of them"))
-            })
-            .collect::<PyResult<_>>()?
-    };
+    let plants = sim::params_list(params)?;
     let shape = numpy::PyUntypedArrayMethods::shape(states).to_vec();
     if shape.len() != 2 || shape[1] != STATE_DIM {
-        return Err(PyValueError::new_err(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
+        return Err(crate::errors::value_error(format!("states must have shape (N, 24), got shape {}", convert::shape_str(&shape))));
     }
     let u = InputArgs::read_n(thrust, moment, shape[0], true)?;
-    let mut rw = states.try_readwrite().map_err(|_| PyValueError::new_err("states must be writeable (not borrowed elsewhere)"))?;
-    let buf = rw.as_slice_mut().map_err(|_| PyValueError::new_err("states must be C-contiguous float64 of shape (N, 24)"))?;
+    let mut rw = states.try_readwrite().map_err(|_| crate::errors::value_error("states must be writeable (not borrowed elsewhere)"))?;
+    let buf = rw.as_slice_mut().map_err(|_| crate::errors::value_error("states must be C-contiguous float64 of shape (N, 24)"))?;
     let size = shape[0] as f64;
-    let (res, signal) = match scratch {
-        Some(scratch) => {
-            let mut sw = scratch.try_readwrite().map_err(|_| PyValueError::new_err("scratch must be writeable"))?;
-            let next = sw.as_slice_mut().map_err(|_| PyValueError::new_err("scratch must be C-contiguous float64"))?;
-            interrupt::detach_interruptible(py, size, |cancel| {
-                crate::parallel::with_threads(threads, || crate::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel))
-            })
-        }
-        None => interrupt::detach_interruptible(py, size, |cancel| {
-            crate::parallel::with_threads(threads, || crate::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel))
-        }),
-    };
+    let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| crate::errors::value_error("scratch must be writeable"))).transpose()?;
+    let next = sw
+        .as_mut()
+        .map(|w| w.as_slice_mut().map_err(|_| crate::errors::value_error("scratch must be C-contiguous float64")))
+        .transpose()?;
+    let (res, signal) = interrupt::detach_interruptible(py, size, |cancel| {
+        offsetquad::parallel::with_threads(threads, || match next {
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel),
+        })
+    });
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     if let Some(e) = signal {
-        return Err(e);
+        return Err(e.into());
     }
     res??;
     Ok(())
@@ -393,21 +378,25 @@ fn step_inplace<'py>(
 
 /// Builds the exact offset controller of control.md §7.
 fn exact_controller(
-    model: crate::params::Params,
-    traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
-    gains: crate::control::Gains,
-) -> crate::Result<crate::control::GeometricController> {
-    crate::control::GeometricController::exact(model, traj, gains)
+    model: offsetquad::params::Params,
+    traj: std::sync::Arc<dyn offsetquad::trajectory::Trajectory>,
+    gains: offsetquad::control::Gains,
+) -> offsetquad::Result<offsetquad::control::GeometricController> {
+    offsetquad::control::GeometricController::exact(model, traj, gains)
 }
 
 /// The compiled core of offsetquad.
 #[pymodule]
-fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
+fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<PyParams>()?;
     hybrid::register(m)?;
     m.add("STATE_DIM", STATE_DIM)?;
-    m.add("MANIFOLD_TOL", crate::state::MANIFOLD_TOL)?;
-    m.add("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES)?;
+    m.add("MANIFOLD_TOL", offsetquad::state::MANIFOLD_TOL)?;
+    m.add("MAX_BUFFER_BYTES", offsetquad::alloc::MAX_BUFFER_BYTES)?;
+    m.add("FINAL_WINDOW", offsetquad::sim::FINAL_WINDOW)?;
+    m.add("FINAL_WINDOW_TOL", offsetquad::sim::FINAL_WINDOW_TOL)?;
+    m.add("RECORD_FIELDS", pyo3::types::PyTuple::new(m.py(), offsetquad::stack::RECORD_FIELDS.map(|(name, _)| name))?)?;
+    m.add("PARAMS_KEYS", pyo3::types::PyTuple::new(m.py(), offsetquad::params::KEYS)?)?;
     m.add_function(wrap_pyfunction!(derivative, m)?)?;
     m.add_function(wrap_pyfunction!(step, m)?)?;
     m.add_function(wrap_pyfunction!(tension, m)?)?;

@@ -44,7 +44,16 @@ from ._core import (
 )
 from ._version import __version__
 from .batch import Batch, ManyResult, simulate_many
-from .errors import DivergenceError, OffsetQuadError, SimulationInterrupted
+from .errors import (
+    ChatterWarning,
+    DivergenceError,
+    NegativeThrustWarning,
+    OffsetQuadError,
+    OffsetQuadWarning,
+    SaturationWarning,
+    SimulationInterrupted,
+    SlackTensionWarning,
+)
 from .params import Params
 from .reproduce import reproduce
 from .scenario import Scenario, ScenarioError, load_result, save_result
@@ -58,7 +67,8 @@ __all__ = [
     "SimResult", "Trajectory", "ZeroOffsetController", "simulate",
     "Batch", "ManyResult", "simulate_many", "reproduce", "Scenario", "ScenarioError",
     "load_result", "save_result", "sweep", "Fourier", "SplineTrajectory", "sampled_trajectory",
-    "DivergenceError", "OffsetQuadError", "SimulationInterrupted", "Params", "STATE_TOL", "StateParts",
+    "DivergenceError", "OffsetQuadError", "SimulationInterrupted", "OffsetQuadWarning", "ChatterWarning",
+    "NegativeThrustWarning", "SaturationWarning", "SlackTensionWarning", "Params", "STATE_TOL", "StateParts",
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",

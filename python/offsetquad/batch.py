@@ -3,13 +3,14 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+import warnings
+from dataclasses import dataclass, field
 from typing import List, Optional
 
 import numpy as np
 
-from . import _core
-from .errors import SimulationInterrupted
+from . import _core, report
+from .errors import NegativeThrustWarning, RunWarning, SimulationInterrupted
 from .sim import Event
 from .state import real_array
 
@@ -26,7 +27,11 @@ class ManyResult:
     ``final_error (N,)`` and ``final_error_std (N,)`` (over the last 5 s), ``diverged (N,)``
     and ``diverged_time (N,)`` (s; NaN where the run did not diverge). A diverged run's
     rows after its last good sample are NaN and its ``final_error`` is NaN; ``messages[i]``
-    says why it stopped.
+    says why it stopped. ``warnings[i]`` lists what system i hit, from its recorded samples:
+    a negative tension of the rigid cable (:class:`SlackTensionWarning`) and a negative
+    thrust command (:class:`NegativeThrustWarning`; the chatter and saturation tallies of
+    :attr:`SimResult.thrust_stats` are not kept per system). ``repr`` is one line,
+    :meth:`summary` a few (one per system up to 20).
     """
 
     t: np.ndarray
@@ -43,18 +48,93 @@ class ManyResult:
     diverged: np.ndarray
     diverged_time: np.ndarray
     messages: List[Optional[str]]
+    warnings: List[List[RunWarning]] = field(default_factory=list)
+
+    def __post_init__(self) -> None:
+        if not self.warnings:
+            self.warnings = [system_warnings(self.t, self.thrust[i], self.tension[i], self.mode[i])
+                             for i in range(len(self.final_error))]
 
     def __len__(self) -> int:
         return len(self.final_error)
+
+    def __repr__(self) -> str:
+        span = f"t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self.t) else "no samples"
+        return (f"ManyResult({report.plural(len(self), 'system')} x {report.plural(len(self.t), 'sample')}, "
+                f"{span}, final error {self._error_range()}, {int(np.sum(self.diverged))} diverged, "
+                f"{report.plural(sum(map(len, self.warnings)), 'warning')})")
+
+    def _error_range(self) -> str:
+        fe = np.asarray(self.final_error, dtype=float)
+        fe = fe[np.isfinite(fe)]
+        if not len(fe):
+            return "n/a"
+        return f"median {np.median(fe):.4g} m (min {fe.min():.4g}, max {fe.max():.4g})"
+
+    def _summary_items(self) -> List[report.Item]:
+        n_events = [len(e) for e in self.events]
+        items = [("systems", f"{len(self)} x {len(self.t)} samples"
+                             + (f", t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self.t) else "")),
+                 ("final error", self._error_range()),
+                 ("diverged", f"{int(np.sum(self.diverged))}"),
+                 ("events", f"{sum(n_events)} in {sum(1 for k in n_events if k)} systems")]
+        if len(self) <= 20:
+            for i in range(len(self)):
+                low = report.min_tension(self.t, self.tension[i], self.mode[i])
+                why = f"; {self.messages[i]}" if self.messages[i] else ""
+                items.append((f"system {i}", f"final error {self.final_error[i]:.4g} m, min tension "
+                              + ("n/a" if low is None else f"{low[0]:.4g} N")
+                              + f", slack {report.slack_time(self.t, self.mode[i]):.4g} s, "
+                              + f"{report.plural(n_events[i], 'event')}, "
+                              + f"{report.plural(len(self.warnings[i]), 'warning')}{why}"))
+        return items
+
+    def _warning_lines(self, most: int = 20) -> List[str]:
+        lines = [f"system {i}: {w}" for i, ws in enumerate(self.warnings) for w in ws]
+        return lines[:most] + ([f"... and {len(lines) - most} more"] if len(lines) > most else [])
+
+    def summary(self) -> str:
+        """What happened, in a few lines: final errors, divergences, events, one line per
+        system (up to 20) and every warning with its system."""
+        return report.text("ManyResult", self._summary_items(), self._warning_lines())
+
+    def _repr_html_(self) -> str:
+        return report.html_table("ManyResult", self._summary_items(), self._warning_lines())
 
     def to_dict(self) -> dict:
         """The result as a dict of arrays."""
         return dict(self.__dict__)
 
 
+def system_warnings(t: np.ndarray, thrust: np.ndarray, tension: np.ndarray, mode: np.ndarray) -> List[RunWarning]:
+    """The warnings of one system of a :class:`ManyResult`, from its recorded (finite) samples."""
+    ok = np.isfinite(thrust) & np.isfinite(tension)
+    t, thrust, tension, mode = t[ok], thrust[ok], tension[ok], mode[ok]
+    out = []
+    neg = thrust < 0
+    if neg.any():
+        out.append(RunWarning(
+            f"the thrust command was negative in {np.mean(neg):.2%} of the recorded samples (min "
+            f"{thrust.min():.3g} N, first at t = {t[np.argmax(neg)]:.4g} s): no rotor pulls", NegativeThrustWarning))
+    return out + report.tension_warning(t, tension, mode)
+
+
+def emit_many(result: ManyResult, stacklevel: int) -> None:
+    """One Python warning per category for the whole batch: how many systems hit it and the
+    first system's message."""
+    first: dict = {}
+    for i, ws in enumerate(result.warnings):
+        for w in ws:
+            first.setdefault(w.category, []).append((i, w))
+    for category, hits in first.items():
+        i, w = hits[0]
+        warnings.warn(f"{len(hits)} of {len(result)} systems; system {i}: {w}", category, stacklevel=stacklevel + 1)
+
+
 def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   dt: float = 1e-3, cable: str = "taut", threads: Optional[int] = None,
-                  record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0) -> ManyResult:
+                  record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0,
+                  warn: bool = True) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -68,7 +148,9 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     native (:class:`OffsetController`, :class:`ZeroOffsetController`, ...). Diverging runs
     do not raise: see ``diverged``. ``threads=None`` uses every core. Memory: the states
     take ``N * (duration / dt / record_every) * 24 * 8`` bytes, so raise ``record_every``
-    for big batches.
+    for big batches. With ``warn=True`` the systems' ``warnings`` are emitted as Python
+    warnings, one per category for the whole batch (how many systems, the first one's
+    message); ``warn=False`` only records them.
     """
     if cable not in ("taut", "hybrid"):
         raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
@@ -78,6 +160,8 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     interrupted = raw.pop("interrupted", False)
     result = ManyResult(**raw)
+    if warn:
+        emit_many(result, stacklevel=2)
     if interrupted:
         t_end = float(np.nanmax(result.diverged_time)) if np.isfinite(result.diverged_time).any() else 0.0
         raise SimulationInterrupted(f"simulate_many interrupted at t = {t_end} s", t_end, result)
@@ -126,6 +210,11 @@ class Batch:
 
     def __len__(self) -> int:
         return self._states.shape[0]
+
+    def __repr__(self) -> str:
+        shared = isinstance(self._params, _core.Params) or len(self._params) == 1
+        return (f"Batch({report.plural(len(self), 'system')}, {'one shared Params' if shared else 'a Params each'}, "
+                f"threads={self._threads})")
 
     def step(self, thrust, moment, dt: float) -> np.ndarray:
         """Advances every system by ``dt`` (s) with the inputs held; returns :attr:`states`.

@@ -57,3 +57,51 @@ class SimulationInterrupted(KeyboardInterrupt):
         super().__init__(message)
         self.time = float(time)
         self.result = result
+
+
+# ---------------------------------------------------------------------------------------
+# Warnings: what a finished run hit that a user should know (``SimResult.warnings``)
+# ---------------------------------------------------------------------------------------
+
+class OffsetQuadWarning(UserWarning):
+    """Base class of the warnings of offsetquad: filter them all with
+    ``warnings.filterwarnings("ignore", category=oq.OffsetQuadWarning)``."""
+
+
+class ChatterWarning(OffsetQuadWarning):
+    """The thrust command alternated up and down on consecutive samples (the paper
+    variant's discrete-loop chatter; ``w2="estimate"`` removes it)."""
+
+
+class NegativeThrustWarning(OffsetQuadWarning):
+    """The controller commanded a negative thrust (no rotor pulls; ``thrust_limits``
+    clamps it)."""
+
+
+class SaturationWarning(OffsetQuadWarning):
+    """The thrust was clamped to ``thrust_limits``."""
+
+
+class SlackTensionWarning(OffsetQuadWarning):
+    """The rigid cable's tension went negative: a real cable would have gone slack
+    (``cable="hybrid"`` models it)."""
+
+
+#: The warning categories by name (how a saved result keeps them).
+WARNING_CATEGORIES = {c.__name__: c for c in (OffsetQuadWarning, ChatterWarning, NegativeThrustWarning,
+                                              SaturationWarning, SlackTensionWarning)}
+
+
+class RunWarning(str):
+    """One entry of ``SimResult.warnings``: the message (a ``str``) with its ``category``
+    (a subclass of :class:`OffsetQuadWarning`)."""
+
+    category: type
+
+    def __new__(cls, message: str, category: type = OffsetQuadWarning) -> "RunWarning":
+        self = super().__new__(cls, message)
+        self.category = category
+        return self
+
+    def __reduce__(self) -> Any:
+        return (RunWarning, (str(self), self.category))

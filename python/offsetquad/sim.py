@@ -7,10 +7,17 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
 import numpy as np
 
-from . import _core
-from .errors import DivergenceError, SimulationInterrupted
+from . import _core, report
+from .errors import (
+    ChatterWarning,
+    DivergenceError,
+    NegativeThrustWarning,
+    RunWarning,
+    SaturationWarning,
+    SimulationInterrupted,
+)
 
-__all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW", "RESULT_ARRAYS", "final_window"]
+__all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW", "RESULT_ARRAYS", "final_window", "thrust_warnings"]
 
 #: The paper's "final error" averages the load error over the last 5 s (the one Python copy
 #: of ``crate::sim::FINAL_WINDOW``, which ``_core`` does not export yet).
@@ -63,7 +70,12 @@ class SimResult:
         ``first_alternation`` (s), ``samples``.
     warnings : what the run hit that a user should know: thrust saturation, negative or
         alternating thrust commands, a negative tension of the rigid cable (a real cable
-        would have gone slack).
+        would have gone slack). Each entry is a ``str`` with a ``category`` (a subclass of
+        :class:`offsetquad.OffsetQuadWarning`); :func:`simulate` also emits each as a Python
+        warning of that category.
+
+    ``repr(res)`` is one line; :meth:`summary` says what happened in a few lines (also shown
+    as a table in notebooks).
     """
 
     t: np.ndarray
@@ -93,15 +105,10 @@ class SimResult:
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
         res.warnings.extend(thrust_warnings(res.thrust_stats))
         if res.saturated_steps:
-            res.warnings.append(
+            res.warnings.append(RunWarning(
                 f"thrust saturated at the limits in {res.saturated_steps} steps "
-                f"(first at t = {res.first_saturation:.4g} s)")
-        taut = np.asarray(res.mode) == 0
-        if len(res.t) and taut.any() and res.tension[taut].min() < 0.0:
-            i = int(np.argmin(np.where(taut, res.tension, np.inf)))
-            res.warnings.append(
-                f"the rigid cable's tension went negative (min {res.tension[i]:.3g} N at "
-                f"t = {res.t[i]:.4g} s): a real cable goes slack there; cable='hybrid' models it")
+                f"(first at t = {res.first_saturation:.4g} s)", SaturationWarning))
+        res.warnings.extend(report.tension_warning(res.t, res.tension, res.mode))
         return res
 
     @property
@@ -124,6 +131,42 @@ class SimResult:
     def __len__(self) -> int:
         return len(self.t)
 
+    def __repr__(self) -> str:
+        span = f"t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self.t) else "no samples"
+        return (f"SimResult({report.plural(len(self.t), 'sample')}, {span}, final error "
+                f"{self.final_error:.4g} m, {report.plural(len(self.events), 'event')}, "
+                f"{report.plural(len(self.warnings), 'warning')})")
+
+    def _summary_items(self) -> List[report.Item]:
+        n = len(self.t)
+        items = [("samples", f"{n}" + (f", t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if n else "")),
+                 ("final error", f"{self.final_error:.4g} ± {self.final_error_std:.2g} m "
+                                 f"(mean |x_L - x_L^d| over the last {FINAL_WINDOW:g} s)")]
+        if n:
+            items.append(("max load error", f"{np.max(self.load_error):.4g} m"))
+        low = report.min_tension(self.t, self.tension, self.mode)
+        items.append(("min tension", "no taut sample" if low is None else f"{low[0]:.4g} N at t = {low[1]:.4g} s"))
+        if self.thrust_stats.get("samples"):
+            st = self.thrust_stats
+            items.append(("thrust range", f"{st['min']:.4g}..{st['max']:.4g} N commanded "
+                                          f"({st['samples']} control samples)"))
+        elif n:
+            items.append(("thrust range", f"{np.min(self.thrust):.4g}..{np.max(self.thrust):.4g} N (recorded)"))
+        items.append(("slack time", f"{report.slack_time(self.t, self.mode):.4g} s"))
+        kinds = [e.kind for e in self.events]
+        items.append(("events", f"{kinds.count('slack')} slack, {kinds.count('taut')} taut"
+                                + report.at(self.events[0].time if self.events else None)))
+        items.append(("saturation", f"{self.saturated_steps} steps" + report.at(self.first_saturation)))
+        return items
+
+    def summary(self) -> str:
+        """What happened, in a few lines: samples, final error, max load error, min
+        tension, thrust range, slack time, events, saturation and the warnings."""
+        return report.text("SimResult", self._summary_items(), self.warnings)
+
+    def _repr_html_(self) -> str:
+        return report.html_table("SimResult", self._summary_items(), self.warnings)
+
     def to_dict(self) -> Dict[str, Any]:
         """The result as a dict of arrays and plain values."""
         return {
@@ -138,20 +181,20 @@ class SimResult:
 RESULT_ARRAYS = tuple(f.name for f in fields(SimResult) if f.type == "np.ndarray")
 
 
-def thrust_warnings(stats: Dict[str, Any]) -> List[str]:
+def thrust_warnings(stats: Dict[str, Any]) -> List[RunWarning]:
     """The warnings that the commanded-thrust tally ``stats`` (``SimResult.thrust_stats``) calls for."""
     out = []
     n = max(int(stats.get("samples", 0)), 1)
     if stats.get("alternations"):
-        out.append(
+        out.append(RunWarning(
             f"the thrust command alternated up and down on consecutive samples {stats['alternations']} times "
             f"(first at t = {stats['first_alternation']:.4g} s; range {stats['min']:.3g} .. {stats['max']:.3g} N): "
-            "a discrete loop with gain beyond -1; w2='estimate' removes it for the paper variant")
+            "a discrete loop with gain beyond -1; w2='estimate' removes it for the paper variant", ChatterWarning))
     if stats.get("negative"):
-        out.append(
+        out.append(RunWarning(
             f"the commanded thrust was negative in {stats['negative'] / n:.2%} of the samples "
             f"(min {stats['min']:.3g} N, first at t = {stats['first_negative']:.4g} s): no rotor pulls; "
-            "thrust_limits=(0, f_max) clamps it")
+            "thrust_limits=(0, f_max) clamps it", NegativeThrustWarning))
     return out
 
 
@@ -177,7 +220,7 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None) -> SimResult:
+             thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -197,6 +240,12 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
     ``KeyboardInterrupt``), which carries ``.result`` too.
+
+    With ``warn=True`` each entry of ``result.warnings`` is also emitted once, at the end of
+    the run (diverged runs included), by ``warnings.warn`` with its category
+    (:class:`ChatterWarning`, :class:`NegativeThrustWarning`, :class:`SaturationWarning`,
+    :class:`SlackTensionWarning`, all :class:`OffsetQuadWarning`), so that the usual warning
+    filters select them; ``warn=False`` only records them.
     """
     if cable not in ("taut", "hybrid"):
         raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
@@ -211,6 +260,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
                                   envelope, cable, initial_mode, restitution, thrust_limits)
     result = SimResult._from_raw(raw, params=p)
+    if warn:
+        report.emit(result.warnings, stacklevel=2)
     if failure is not None:
         kind, message, time, step = failure
         if kind == "interrupted":

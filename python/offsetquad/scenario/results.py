@@ -10,6 +10,7 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from ..errors import WARNING_CATEGORIES, RunWarning
 from ..files import atomic_write
 from ..params import Params
 from ..sim import RESULT_ARRAYS, Event, SimResult
@@ -32,7 +33,14 @@ def save_result(path: PathLike, result: SimResult, params: Optional[Params] = No
              "scenario_toml": np.array(scenario.to_toml() if scenario is not None else ""),
              "final_error": np.array(result.final_error),
              "final_error_std": np.array(result.final_error_std),
-             "event_values": ev, "event_kinds": kinds, "format": np.array("offsetquad-result-1")}
+             "event_values": ev, "event_kinds": kinds, "format": np.array("offsetquad-result-1"),
+             "warnings": np.array([str(w) for w in result.warnings], dtype=str).reshape(-1),
+             "warning_categories": np.array([getattr(w, "category", UserWarning).__name__
+                                             for w in result.warnings], dtype=str).reshape(-1),
+             "thrust_stats_json": np.array(json.dumps(result.thrust_stats)),
+             "saturated_steps": np.array(int(result.saturated_steps)),
+             "first_saturation": np.array(float("nan") if result.first_saturation is None
+                                          else float(result.first_saturation))}
     arrays = {k: np.asarray(getattr(result, k)) for k in RESULT_ARRAYS}
     for k, a in arrays.items():
         if a.dtype == object:
@@ -49,7 +57,9 @@ def load_result(path: PathLike) -> SimResult:
     """Reads a result written by :func:`save_result` (or ``offsetquad simulate``).
 
     The returned :class:`SimResult` has ``params`` set; its scenario, when saved, is in
-    ``result.scenario`` (else None)."""
+    ``result.scenario`` (else None). ``warnings`` (with their categories), ``thrust_stats``,
+    ``saturated_steps`` and ``first_saturation`` come back as saved (a file from before they
+    were saved has none); loading emits no Python warning."""
     name = os.fspath(path)
 
     def bad(why: str) -> ValueError:
@@ -118,7 +128,35 @@ def load_result(path: PathLike) -> SimResult:
                 raise bad(f"{k} must be a float scalar, got dtype {a.dtype} shape {a.shape}")
             return float(a)
         fe, fs = scalar("final_error"), scalar("final_error_std")
+        first_sat = scalar("first_saturation")
+        run_warnings = _warnings(z.files, get, bad)
+        try:
+            stats = json.loads(text("thrust_stats_json")) if "thrust_stats_json" in z.files else {}
+        except json.JSONDecodeError as exc:
+            raise bad(f"thrust_stats_json is not JSON ({exc})") from None
+        if not isinstance(stats, dict):
+            raise bad(f"thrust_stats_json must be an object, got {type(stats).__name__}")
+        sat = get("saturated_steps") if "saturated_steps" in z.files else np.array(0)
+        if sat.dtype.kind not in ("i", "u") or sat.ndim != 0 or int(sat) < 0:
+            raise bad(f"saturated_steps must be an integer scalar >= 0, got dtype {sat.dtype} shape {sat.shape}")
     p = Params.from_dict(pj) if pj else None
-    res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p)
+    res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p,
+                    saturated_steps=int(sat), first_saturation=None if np.isnan(first_sat) else first_sat,
+                    warnings=run_warnings, thrust_stats=stats)
     res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]
     return res
+
+
+def _warnings(files: Any, get: Any, bad: Any) -> list:
+    """The saved ``warnings`` with their categories (:class:`RunWarning`)."""
+    if "warnings" not in files:
+        return []
+    text = get("warnings")
+    kinds = get("warning_categories") if "warning_categories" in files else None
+    if (text.dtype.kind != "U" or text.ndim != 1 or kinds is None or kinds.dtype.kind != "U"
+            or kinds.shape != text.shape):
+        raise bad("warnings/warning_categories must be two lists of strings of one length")
+    unknown = sorted(set(kinds) - set(WARNING_CATEGORIES) - {"UserWarning"})
+    if unknown:
+        raise bad(f"warning_categories holds unknown categories {unknown}; expected {sorted(WARNING_CATEGORIES)}")
+    return [RunWarning(str(m), WARNING_CATEGORIES.get(str(k), UserWarning)) for m, k in zip(text, kinds)]

@@ -192,9 +192,9 @@ def test_cli_simulate_prints_the_runs_warnings(tmp_path, capsys):
 
 def test_cli_simulate_reports_bad_files_with_the_line(tmp_path, capsys):
     bad = tmp_path / "bad.toml"
-    bad.write_text('name = "x"\n[trajectory]\nradius = "three"\n')
+    bad.write_text('name = "x"\n[trajectory]\ntype = "circle"\nradius = "three"\n')
     assert cli_scenario.main(["simulate", str(bad), "--out", str(tmp_path / "o"), "--quiet"]) == 2
-    assert f"{bad}:3: trajectory.radius:" in capsys.readouterr().err
+    assert f"{bad}:4: trajectory.radius:" in capsys.readouterr().err
     assert cli_scenario.main(["simulate", "--list"]) == 0
     assert "paper_circle" in capsys.readouterr().out
 

@@ -127,9 +127,7 @@ def run_simulate(args: argparse.Namespace) -> int:
               file=sys.stderr)
         return EXIT_BAD_INPUT
     try:
-        sc = Scenario.load(args.scenario)
-        changes = {k: getattr(args, k) for k in ("duration", "dt") if getattr(args, k) is not None}
-        sc = sc.replace(**changes) if changes else sc
+        sc = _with_overrides(Scenario.load(args.scenario), args)
     except (ScenarioError, OSError, ValueError, TypeError) as exc:
         print(f"offsetquad simulate: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -148,7 +146,7 @@ def run_simulate(args: argparse.Namespace) -> int:
     try:
         bar.start(f"simulate {sc.duration:g} s at dt = {sc.dt:g} s")
         try:
-            res = sc.run()
+            res = sc.run(warn=False)   # printed below
         except DivergenceError as exc:
             res, status = exc.result, EXIT_DIVERGED
             print(f"offsetquad simulate: diverged at t = {exc.time:.4g} s: {exc}", file=sys.stderr)
@@ -182,6 +180,23 @@ def run_simulate(args: argparse.Namespace) -> int:
     for warning in res.warnings:
         print(f"  warning: {warning}")
     return status
+
+
+#: The options of ``simulate`` that override a top-level key of the scenario.
+_RUN_OVERRIDES = ("duration", "dt", "cable", "record_every", "thrust_limits", "restitution", "envelope")
+
+
+def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
+    """The scenario with the command line's overrides applied (checked again by Scenario)."""
+    changes: Dict[str, Any] = {k: getattr(args, k) for k in _RUN_OVERRIDES if getattr(args, k) is not None}
+    controller = dict(sc.controller)
+    if args.hold_compensation is not None:
+        controller["hold_compensation"] = args.hold_compensation
+    if args.w2 is not None:
+        controller["w2"] = args.w2
+    if controller != sc.controller:
+        changes["controller"] = controller
+    return sc.replace(**changes) if changes else sc
 
 
 def run_animate(args: argparse.Namespace) -> int:
@@ -234,6 +249,23 @@ def register(subparsers: Any) -> None:
                    metavar="S", help="override the scenario's duration, s")
     p.add_argument("--dt", type=bounded(float, 0.0, 1e3, low_open=True), default=None,
                    metavar="S", help="override the step, s")
+    p.add_argument("--cable", choices=("taut", "hybrid"), default=None,
+                   help="override the cable model: taut (rigid rod) or hybrid (may go slack)")
+    p.add_argument("--record-every", type=bounded(int, 1, 2 ** 63 - 1), default=None, metavar="K",
+                   help="record every K-th step (default: the scenario's)")
+    p.add_argument("--thrust-limits", type=bounded(float, -1e9, 1e9), nargs=2, default=None,
+                   metavar=("MIN", "MAX"), help="clamp the thrust to [MIN, MAX], N")
+    p.add_argument("--restitution", type=bounded(float, 0.0, 1.0), default=None, metavar="E",
+                   help="coefficient of restitution of a taut snap (hybrid cable), 0-1")
+    p.add_argument("--envelope", type=bounded(float, 0.0, 1e300, low_open=True), default=None,
+                   metavar="M", help="|x_L| beyond which the run counts as diverged, m")
+    hold = p.add_mutually_exclusive_group()
+    hold.add_argument("--hold-compensation", dest="hold_compensation", action="store_true", default=None,
+                      help="turn the controller's zero-order-hold compensation on")
+    hold.add_argument("--no-hold-compensation", dest="hold_compensation", action="store_false",
+                      help="turn it off")
+    p.add_argument("--w2", choices=("previous", "estimate"), default=None,
+                   help="Step 1's W2 of the controller: the previous sample's or the estimate")
     p.add_argument("--no-plots", action="store_true", help="write the result only")
     p.add_argument("--animate", action="store_true", help="also write animation.gif")
     _add_video_options(p)

@@ -168,7 +168,7 @@ def _run(job: _Job, plans_params: Dict[str, Any]) -> None:
     start = time.perf_counter()
     try:
         res = simulate(p, controller, duration=job.duration, dt=job.dt,
-                          initial_state=None, cable=job.cable)
+                          initial_state=None, cable=job.cable, warn=False)
     except DivergenceError as exc:
         row.update(diverged=True, note=f"diverged at t = {exc.time:.3f} s",
                    final_error_m=math.nan, final_error_std_m=math.nan)
@@ -274,7 +274,7 @@ def _hybrid_support(p, plan: Plan) -> Optional[str]:
     try:
         simulate(p, _core.OffsetController(p, _core.Circle(radius=3.0, frequency=plan.f_main),
                                            gains=_core.Gains()),
-                    duration=10 * plan.dt, dt=plan.dt, cable="hybrid")
+                    duration=10 * plan.dt, dt=plan.dt, cable="hybrid", warn=False)
     except DivergenceError:
         return None
     except (TypeError, ValueError, NotImplementedError) as exc:

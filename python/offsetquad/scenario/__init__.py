@@ -8,6 +8,9 @@ the controller, the cable model, the initial state, the duration and the step::
     dt = 0.001                 # s, RK4 step with the input held over it
     cable = "taut"             # "taut" (rigid rod) or "hybrid" (the cable may go slack)
     record_every = 1
+    thrust_limits = [0.0, 15.0]  # N, optional: clamps the thrust (default: none)
+    restitution = 0.0          # of a taut snap of the hybrid cable, in [0, 1]
+    envelope = 1e4             # m: |x_L| beyond it is a divergence
 
     [params]                   # keywords of oq.Params; missing ones are Table II's
     offset = [0.05, 0.05, -0.05]
@@ -15,7 +18,7 @@ the controller, the cable model, the initial state, the duration and the step::
     [gains]                    # keywords of oq.Gains; preset = "default" or "exact" (C1)
     kq = 16.0
 
-    [trajectory]               # type = "circle" | "hover" | "lissajous"
+    [trajectory]               # type (required) = "circle" | "hover" | "lissajous"
     type = "circle"
     radius = 3.0               # m
     frequency = 0.3            # Hz
@@ -23,9 +26,11 @@ the controller, the cable model, the initial state, the duration and the step::
     [controller]               # type = "offset" (C_O) | "zero_offset" (C_Z)
     type = "offset"
     variant = "paper"          # "paper" | "exact" (C_O only)
+    w2 = "previous"            # Step 1's W2: "previous" | "estimate" (optional)
+    hold_compensation = false  # optional; default: the variant's
 
     [initial_state]            # type = "paper" | "hover" | "state"
-    type = "paper"
+    type = "paper"             # "hover": at rest at x_load (default: the reference's start)
 
 :meth:`Scenario.from_toml` reads and checks such a file: an unknown key or a bad value
 raises :class:`ScenarioError`, whose message starts with ``FILE:LINE: key:``.

@@ -10,13 +10,14 @@ from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple, Union
 
 import numpy as np
 
-from .. import _core
+from .. import _core, report
 from ..files import atomic_write
 from ..params import OFFSETS, Params
 from ..sim import SimResult, simulate
 from .schema import (
     CONTROLLER_ALIASES,
     CONTROLLER_LABELS,
+    RUN_DEFAULTS,
     Checker,
     ScenarioError,
     ScenarioTypeError,
@@ -36,6 +37,8 @@ class Scenario:
     ``trajectory``, ``controller`` and ``initial_state`` are the (checked) tables of the
     scenario file, e.g. ``{"type": "circle", "radius": 3.0, "frequency": 0.3, "height": 0.0}``;
     every field is checked on construction (:class:`ScenarioError`). Times in s.
+    ``thrust_limits`` ((min, max) N or None), ``restitution`` and ``envelope`` (m) are the
+    keywords of :func:`offsetquad.simulate` of the same names.
     """
 
     params: _core.Params = field(default_factory=Params.paper)
@@ -47,6 +50,9 @@ class Scenario:
     dt: float = 1e-3
     cable: str = "taut"
     record_every: int = 1
+    thrust_limits: Optional[Tuple[float, float]] = None
+    restitution: float = 0.0
+    envelope: float = 1e4
     name: str = "scenario"
     description: str = ""
     source: Optional[str] = field(default=None, compare=False)
@@ -60,13 +66,19 @@ class Scenario:
         for k in ("trajectory", "controller", "initial_state", "duration", "dt", "cable",
                   "record_every", "name", "description"):
             object.__setattr__(self, k, checked[k])
+        for k, default in RUN_DEFAULTS.items():
+            v = checked.get(k, default)
+            object.__setattr__(self, k, tuple(v) if isinstance(v, list) else v)
 
     def _raw(self) -> Dict[str, Any]:
         return {"name": self.name, "description": self.description,
                 "duration": self.duration, "dt": self.dt, "cable": self.cable,
                 "record_every": self.record_every, "params": self.params.to_dict(),
                 "gains": self.gains.to_dict(), "trajectory": dict(self.trajectory),
-                "controller": dict(self.controller), "initial_state": dict(self.initial_state)}
+                "controller": dict(self.controller), "initial_state": dict(self.initial_state),
+                # the run options only when set: a scenario without them keeps its old dict
+                **{k: (list(v) if isinstance(v, tuple) else v) for k, v in
+                   ((k, getattr(self, k)) for k in RUN_DEFAULTS) if v != RUN_DEFAULTS[k]}}
 
     # -- reading and writing ------------------------------------------------------------
 
@@ -179,6 +191,8 @@ class Scenario:
         kwargs: Dict[str, Any] = {"gains": self.gains}
         if "hold_compensation" in c:
             kwargs["hold_compensation"] = c["hold_compensation"]
+        if "w2" in c:
+            kwargs["w2"] = c["w2"]
         if "model" in c:
             kwargs["model"] = self.params.replace(**c["model"])
         if c["type"] == "offset":
@@ -186,18 +200,29 @@ class Scenario:
         return _core.ZeroOffsetController(self.params, traj, **kwargs)
 
     def build_initial_state(self) -> np.ndarray:
-        """The initial state, (24,), in the layout of ``initial_state["mode"]``."""
-        return initial_state_array(self.initial_state, self.params)
+        """The initial state, (24,), in the layout of ``initial_state["mode"]``; a hover
+        without ``x_load`` hovers at the reference's start x_L^d(0)."""
+        start = None
+        if self.initial_state["type"] == "hover" and "x_load" not in self.initial_state:
+            start = np.asarray(self.build_trajectory().position(0.0), dtype=float).reshape(3).tolist()
+        return initial_state_array(self.initial_state, self.params, start)
 
-    def run(self, **overrides: Any) -> SimResult:
-        """Runs the scenario with :func:`offsetquad.simulate`; keyword arguments override
-        ``duration``, ``dt``, ``record_every`` or ``cable`` for this run only."""
-        bad = set(overrides) - {"duration", "dt", "record_every", "cable"}
+    def run(self, warn: bool = True, **overrides: Any) -> SimResult:
+        """Runs the scenario with :func:`offsetquad.simulate` (``warn`` as there); keyword
+        arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
+        ``thrust_limits``, ``restitution`` or ``envelope`` for this run only."""
+        allowed = ("duration", "dt", "record_every", "cable") + tuple(RUN_DEFAULTS)
+        bad = set(overrides) - set(allowed)
         if bad:
             raise TypeError(f"run() got unexpected keyword argument(s) {sorted(bad)}; "
-                            "expected duration, dt, record_every, cable")
+                            f"expected {', '.join(allowed)}")
         sc = self.replace(**overrides) if overrides else self
-        return simulate(sc.params, sc.build_controller(), duration=sc.duration, dt=sc.dt,
-                        initial_state=sc.build_initial_state(), cable=sc.cable,
-                        initial_mode=sc.initial_state["mode"], record_every=sc.record_every)
+        res = simulate(sc.params, sc.build_controller(), duration=sc.duration, dt=sc.dt,
+                       initial_state=sc.build_initial_state(), cable=sc.cable,
+                       initial_mode=sc.initial_state["mode"], record_every=sc.record_every,
+                       thrust_limits=sc.thrust_limits, restitution=sc.restitution,
+                       envelope=sc.envelope, warn=False)
+        if warn:
+            report.emit(res.warnings, stacklevel=2)
+        return res
 

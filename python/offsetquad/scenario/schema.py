@@ -157,8 +157,8 @@ _TRAJECTORIES: Dict[str, Dict[str, Any]] = {
     "lissajous": {"center": (_vec3, [0.0, 0.0, 0.0]), "amplitude": (_vec3, [2.0, 1.0, 0.0]),
                   "frequency": (_vec3, [0.2, 0.4, 0.0]), "phase": (_vec3, [0.0, 0.0, 0.0])},
 }
-_CONTROLLERS = {"offset": ("variant", "hold_compensation", "model"),
-                "zero_offset": ("hold_compensation", "model")}
+_CONTROLLERS = {"offset": ("variant", "hold_compensation", "w2", "model"),
+                "zero_offset": ("hold_compensation", "w2", "model")}
 CONTROLLER_ALIASES = {"C_O": "offset", "C_Z": "zero_offset"}
 #: The paper's label of each controller type (``"offset"`` -> ``"C_O"``).
 CONTROLLER_LABELS = {kind: label for label, kind in CONTROLLER_ALIASES.items()}
@@ -167,8 +167,30 @@ _STATE_PARTS = {"taut": ("x_load", "v_load", "q", "omega", "R", "Omega"),
 _STATE_DEFAULTS = {"x_load": [0.0, 0.0, 0.0], "v_load": [0.0, 0.0, 0.0], "q": [0.0, 0.0, -1.0],
                    "omega": [0.0, 0.0, 0.0], "x_quad": [0.0, 0.0, 1.0],
                    "v_quad": [0.0, 0.0, 0.0], "Omega": [0.0, 0.0, 0.0]}
+def _restitution(v: Any) -> float:
+    x = _real(v)
+    if not 0.0 <= x <= 1.0:
+        raise ValueError(f"must be in [0, 1] (0 inelastic, 1 elastic), got {v!r}")
+    return x
+
+
+def _thrust_limits(v: Any) -> List[float]:
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be [min, max] in N, got {type(v).__name__} {_show(v)}")
+    if len(v) != 2:
+        raise ValueError(f"must be [min, max] in N, got {_show(v)}")
+    low, high = _real(v[0]), _real(v[1])
+    if not low < high:
+        raise ValueError(f"must be [min, max] with min < max, got {_show(v)}")
+    return [low, high]
+
+
 _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _positive,
-        "cable": _choice("taut", "hybrid"), "record_every": _count}
+        "cable": _choice("taut", "hybrid"), "record_every": _count, "thrust_limits": _thrust_limits,
+        "restitution": _restitution, "envelope": _positive}
+#: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
+#: a scenario's dict and file show them only when set to something else.
+RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4}
 _TABLES = ("params", "gains", "trajectory", "controller", "initial_state")
 
 
@@ -228,7 +250,8 @@ class Checker:
                              _GAINS_SCHEMA)
         base = _core.Gains.exact() if gains.pop("preset", "default") == "exact" else _core.Gains()
         out["gains"] = self.build(("gains",), lambda g: base.replace(**g), gains)
-        out["trajectory"] = self.trajectory(self.table(("trajectory",), data.get("trajectory", {})))
+        # No [trajectory] at all: the paper's circle (the Scenario default); a table must say its type.
+        out["trajectory"] = self.trajectory(self.table(("trajectory",), data.get("trajectory", {"type": "circle"})))
         out["controller"] = self.controller(self.table(("controller",), data.get("controller", {})))
         out["initial_state"] = self.initial_state(
             self.table(("initial_state",), data.get("initial_state", {})), out["params"])
@@ -241,7 +264,9 @@ class Checker:
             self.fail(key, str(exc), ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
 
     def trajectory(self, d: Dict[str, Any]) -> Dict[str, Any]:
-        kind = self.check(("trajectory", "type"), _choice(*_TRAJECTORIES), d.pop("type", "circle"))
+        if "type" not in d:
+            self.fail(("trajectory", "type"), f"missing; expected one of {', '.join(map(repr, _TRAJECTORIES))}")
+        kind = self.check(("trajectory", "type"), _choice(*_TRAJECTORIES), d.pop("type"))
         spec = _TRAJECTORIES[kind]
         self.keys(("trajectory",), d, ["type"] + list(spec))
         out: Dict[str, Any] = {"type": kind}
@@ -262,6 +287,8 @@ class Checker:
         if "hold_compensation" in d:
             out["hold_compensation"] = self.check(("controller", "hold_compensation"),
                                                   _boolean, d["hold_compensation"])
+        if "w2" in d:
+            out["w2"] = self.check(("controller", "w2"), _choice("previous", "estimate"), d["w2"])
         if "model" in d:
             model = self.section(("controller", "model"),
                                  self.table(("controller", "model"), d["model"]), _PARAMS_SCHEMA)
@@ -278,7 +305,8 @@ class Checker:
             self.keys(key, d, ["type", "mode"])
         elif kind == "hover":
             self.keys(key, d, ["type", "mode", "x_load", "yaw"])
-            out["x_load"] = self.check(key + ("x_load",), _vec3, d.get("x_load", [0.0, 0.0, 0.0]))
+            if "x_load" in d:            # else the reference's start, x_L^d(0)
+                out["x_load"] = self.check(key + ("x_load",), _vec3, d["x_load"])
             out["yaw"] = self.check(key + ("yaw",), _real, d.get("yaw", 0.0))
         else:
             parts = _STATE_PARTS[mode]
@@ -331,12 +359,18 @@ def _euler_zyx(deg: Sequence[float]) -> np.ndarray:
     return rz @ ry @ rx
 
 
-def initial_state_array(spec: Mapping[str, Any], p: _core.Params) -> np.ndarray:
+def initial_state_array(spec: Mapping[str, Any], p: _core.Params,
+                        start: Optional[Sequence[float]] = None) -> np.ndarray:
+    """The initial state of an ``[initial_state]`` table, (24,) in its mode's layout; a
+    hover without ``x_load`` hovers at ``start`` (m, world: the reference's x_L^d(0))."""
     kind, mode = spec["type"], spec.get("mode", "taut")
     if kind == "paper":
         s = _core.paper_initial_state()
     elif kind == "hover":
-        s = _core.hover_state(p, spec["x_load"], spec["yaw"])
+        x_load = spec.get("x_load", start)
+        if x_load is None:
+            raise ValueError("initial_state: a hover without x_load needs the reference's start")
+        s = _core.hover_state(p, list(x_load), spec["yaw"])
     elif "values" in spec:
         v = np.asarray(spec["values"], dtype=float)
         return _core.check_state(v, STATE_TOL) if mode == "taut" else v

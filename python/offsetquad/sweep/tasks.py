@@ -57,7 +57,7 @@ def evaluate(scenario: Mapping[str, Any]) -> Dict[str, Any]:
     """The output record of one run (a canonical scenario dict), by ``Scenario.run``, that
     is ``oq.simulate``: the serial reference path."""
     try:
-        res = Scenario.from_dict(scenario).run()
+        res = Scenario.from_dict(scenario).run(warn=False)     # the records keep the numbers
         diverged, t_div = False, math.nan
     except DivergenceError as exc:
         res, diverged, t_div = exc.result, True, float(exc.time)
@@ -84,7 +84,8 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
         out = simulate_many([b[0] for _, b in built], [b[1] for _, b in built],
                             np.stack([b[2] for _, b in built]), duration=sc0["duration"],
                             dt=sc0["dt"], cable=sc0["cable"], threads=threads,
-                            record_every=sc0["record_every"])
+                            record_every=sc0["record_every"], warn=False,
+                            restitution=sc0.get("restitution", 0.0), envelope=sc0.get("envelope", 1e4))
     except _REFUSED as exc:
         for k, _ in built:
             records[k] = _error(exc)
@@ -99,14 +100,16 @@ def run_chunk(runs: List[Tuple[str, Dict[str, Any]]], batch: str = "auto",
               threads: int = 1) -> List[Dict[str, Any]]:
     """The Dask task: the output records (each with its ``run_id``) of ``runs``, a list of
     ``(run_id, canonical scenario)``. ``batch`` = "auto" | "always" steps the runs with a
-    taut start and equal duration, dt, cable and record_every in one ``simulate_many`` call
-    (``threads`` threads); "never" (and hybrid starts) run each with ``simulate``. Both paths
+    taut start and equal duration, dt, cable, record_every, restitution and envelope in one
+    ``simulate_many`` call (``threads`` threads); "never" (and hybrid starts, and runs with
+    ``thrust_limits``) run each with ``simulate``. Both paths
     give the same records bit for bit."""
     use_batch = batch != "never"
     groups: Dict[str, List[int]] = {}
     for k, (_, sc) in enumerate(runs):
-        if use_batch and sc["initial_state"]["mode"] == "taut":   # simulate_many: taut starts
-            key = json.dumps([sc[x] for x in TOP_INPUTS])
+        # simulate_many: taut starts, no thrust limits; the same run options in a group
+        if use_batch and sc["initial_state"]["mode"] == "taut" and "thrust_limits" not in sc:
+            key = json.dumps([sc[x] for x in TOP_INPUTS] + [sc.get("restitution"), sc.get("envelope")])
             groups.setdefault(key, []).append(k)
     by_index: Dict[int, Dict[str, Any]] = {}
     for idx in groups.values():

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 from gymnasium.envs.registration import register, registry
 
-from .offset_quad_load import OffsetQuadLoadEnv
+from .offset_quad_load import MAX_EPISODE_STEPS, OffsetQuadLoadEnv
 from .vector import OffsetQuadLoadVectorEnv
 
 __all__ = ["OffsetQuadLoadEnv", "OffsetQuadLoadVectorEnv", "ENV_ID"]
@@ -28,7 +28,9 @@ __all__ = ["OffsetQuadLoadEnv", "OffsetQuadLoadVectorEnv", "ENV_ID"]
 ENV_ID = "OffsetQuadLoad-v0"
 
 if ENV_ID not in registry:
-    # No max_episode_steps here: the environment truncates itself (max_episode_steps
-    # keyword, default 1000), so gym.make and gym.make_vec end episodes alike.
+    # spec.max_episode_steps: gym.make adds TimeLimit(1000) (or the max_episode_steps given to
+    # it), and the env made so leaves truncation to it; gym.make_vec's env truncates itself
+    # at the same default.
     register(id=ENV_ID, entry_point="offsetquad.envs.offset_quad_load:OffsetQuadLoadEnv",
-             vector_entry_point="offsetquad.envs.vector:OffsetQuadLoadVectorEnv")
+             vector_entry_point="offsetquad.envs.vector:OffsetQuadLoadVectorEnv",
+             max_episode_steps=MAX_EPISODE_STEPS)

@@ -39,9 +39,14 @@ Reward per step: ``exp(−‖e_x‖ / reward_scale) − action_cost ‖a‖² / 
 1]), and ``−crash_penalty`` on the step that terminates.
 
 Termination: the state became non-finite or could not be stepped, ``‖e_x‖ >
-max_position_error`` (m), or the tilt of the body z axis from e3 exceeds ``max_tilt_deg``.
-Truncation: ``max_episode_steps`` steps (default 1000 = 10 s). A negative cable tension
-(a real cable would go slack) does not end the episode unless ``terminate_on_slack``; it is
+max_position_error`` (m), or the tilt of the body z axis from e3 exceeds ``max_tilt_deg``;
+``info["termination"]`` says which (``"non_finite"``, ``"distance"``, ``"tilt"``,
+``"slack"``; None while the episode goes on). Truncation: ``max_episode_steps`` steps
+(default 1000 = 10 s). ``gym.make`` registers that default as ``spec.max_episode_steps``
+and truncates with gymnasium's ``TimeLimit`` (``gym.make(ENV_ID, max_episode_steps=N)``
+changes it); an env built directly (``OffsetQuadLoadEnv(max_episode_steps=N)``) and the
+vector env truncate themselves. A negative cable tension (a real cable would go slack)
+does not end the episode unless ``terminate_on_slack`` (reason ``"slack"``); it is
 reported in ``info["tension"]`` (N).
 
 Initial state (``initial_state``): ``"reference"`` (default) — on the flat reference at
@@ -52,7 +57,9 @@ suspension point at x_L^d(0) with the same position noise; ``"paper"`` — the p
 initial state (control.md §5), no noise; or a ``(24,)`` array. ``reset(options={"state":
 s})`` starts one episode from ``s``.
 
-``render_mode="rgb_array"`` draws a 3-D frame (:class:`offsetquad.animation.FrameRenderer`).
+``render_mode="rgb_array"``: ``render()`` returns the current 3-D frame, an ``(H, W, 3)``
+uint8 array (:class:`offsetquad.animation.FrameRenderer`: quadrotor, offset arm, cable,
+load, its recent trail and the desired path); without it ``render()`` returns None.
 """
 
 from __future__ import annotations
@@ -67,7 +74,15 @@ from .. import _core
 from ..params import Params
 from ..state import STATE_TOL, real_array
 
-__all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore"]
+__all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore", "TERMINATION_REASONS",
+           "MAX_EPISODE_STEPS"]
+
+#: Why an episode terminated (``info["termination"]``), in the order they are tested: the
+#: state became non-finite or could not be stepped, ``‖e_x‖ > max_position_error``, the
+#: tilt exceeded ``max_tilt_deg``, the tension went negative with ``terminate_on_slack``.
+TERMINATION_REASONS = ("non_finite", "distance", "tilt", "slack")
+#: Default episode length, steps (the registered ``spec.max_episode_steps``).
+MAX_EPISODE_STEPS = 1000
 
 OBS_DIM = 27
 ACT_DIM = 4
@@ -97,7 +112,7 @@ class EnvCore:
                  action_mode: str = "residual", controller: str = "offset",
                  variant: str = "paper", gains: Any = None,
                  hold_compensation: Optional[bool] = None, dt: float = 0.01,
-                 substeps: int = 10, max_episode_steps: int = 1000,
+                 substeps: int = 10, max_episode_steps: int = MAX_EPISODE_STEPS,
                  initial_state: Union[str, Sequence[float], np.ndarray] = "reference",
                  init_noise: Sequence[float] = (0.2, 0.2, 10.0, 10.0),
                  residual_scale: Sequence[float] = (1.0, 0.02, 0.02, 0.01),
@@ -258,17 +273,22 @@ class EnvCore:
         return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
 
     def outcome(self, obs: np.ndarray, states: np.ndarray, actions: np.ndarray,
-                failed: np.ndarray, tension: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
-        """Reward (N,) and termination (N,) of the step that led to ``obs``."""
+                failed: np.ndarray, tension: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Reward (N,), termination (N,) and its reason (N,) of the step that led to ``obs``:
+        the first of :data:`TERMINATION_REASONS` that holds, "" where not terminated."""
         err = np.linalg.norm(obs[:, 0:3].astype(float), axis=1)
         a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
         reward = np.exp(-err / self.reward_scale) - self.action_cost * np.sum(a * a, axis=1) / 4.0
-        terminated = (failed | ~np.isfinite(obs).all(axis=1) | (err > self.max_position_error)
-                      | (states[:, 20] < self.cos_max_tilt))          # R[2, 2] = b3 · e3
-        if self.terminate_on_slack:
-            terminated |= tension < 0
+        causes = {"non_finite": failed | ~np.isfinite(obs).all(axis=1),
+                  "distance": err > self.max_position_error,
+                  "tilt": states[:, 20] < self.cos_max_tilt,                # R[2, 2] = b3 · e3
+                  "slack": (tension < 0) if self.terminate_on_slack else np.zeros(len(err), bool)}
+        reason = np.full(len(err), "", dtype=object)
+        for name in reversed(TERMINATION_REASONS):     # the first reason wins
+            reason[causes[name]] = name
+        terminated = reason != ""
         reward = np.where(terminated, reward - self.crash_penalty, reward)
-        return reward, terminated
+        return reward, terminated, reason
 
     def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray) -> np.ndarray:
         try:
@@ -325,12 +345,13 @@ class OffsetQuadLoadEnv(gym.Env):
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
         tension = c.tension(s1, thrust, moment)
-        reward, terminated = c.outcome(obs, s1, a, failed, tension)
-        truncated = bool(self.steps >= c.max_episode_steps and not terminated[0])
+        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
+        # Made by gym.make, gymnasium's TimeLimit (spec.max_episode_steps) truncates.
+        truncated = bool(self.spec is None and self.steps >= c.max_episode_steps and not terminated[0])
         self._trail.append(self.state[0:3].copy())
         info = {"t": self.t, "tension": float(tension[0]), "thrust": float(thrust[0]),
                 "moment": moment[0].copy(), "load_error": float(np.linalg.norm(obs[0, 0:3])),
-                "failed": bool(failed[0])}
+                "failed": bool(failed[0]), "termination": reason[0] or None}
         return obs[0], float(reward[0]), bool(terminated[0]), truncated, info
 
     def render(self) -> Optional[np.ndarray]:

@@ -108,7 +108,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         steps = np.where(restart, self.steps, self.steps + 1)
         obs = c.observe(s1, times)
         tension = c.tension(s1, thrust, moment)
-        reward, terminated = c.outcome(obs, s1, a, failed, tension)
+        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
         truncated = (steps >= c.max_episode_steps) & ~terminated
         reward = np.where(restart, 0.0, reward)
         terminated &= ~restart
@@ -117,7 +117,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self._autoreset = terminated | truncated
         stepped = ~restart
         info = {"t": times.copy(), "tension": tension, "thrust": thrust, "moment": moment,
-                "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed}
+                "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed,
+                "termination": np.where(terminated, reason, "").astype(str)}
         infos: Dict[str, Any] = {}
         for k, v in info.items():
             infos[k], infos[f"_{k}"] = v, (np.ones(n, dtype=bool) if k == "t" else stepped.copy())

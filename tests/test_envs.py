@@ -264,3 +264,61 @@ def test_constructor_numbers_are_checked(kw, kind):
         OffsetQuadLoadEnv(**kw)
     with pytest.raises(kind, match=name):
         OffsetQuadLoadVectorEnv(num_envs=2, **kw)
+
+
+# -- issue 18.7: spec.max_episode_steps and why an episode ended ---------------------------
+
+def test_spec_has_max_episode_steps_and_timelimit_truncates():
+    env = gym.make("OffsetQuadLoad-v0")
+    assert env.spec.max_episode_steps == 1000
+    short = gym.make("OffsetQuadLoad-v0", max_episode_steps=3)
+    short.reset(seed=0)
+    flags = [short.step(np.zeros(4))[3] for _ in range(3)]
+    assert flags == [False, False, True]
+    long = gym.make("OffsetQuadLoad-v0", max_episode_steps=1002, initial_state="paper",
+                    action_mode="residual").unwrapped
+    long.reset(seed=0)
+    long.steps = 1000              # past the env's own default: the TimeLimit decides alone
+    assert long.step(np.zeros(4))[3] is False
+
+
+@pytest.mark.parametrize("kwargs,reason", [
+    ({"max_position_error": 0.01, "init_noise": (0.5, 0.0, 0.0, 0.0)}, "distance"),
+    ({"max_tilt_deg": 1.0, "initial_state": "paper"}, "tilt"),
+    ({"terminate_on_slack": True, "initial_state": "paper", "action_mode": "direct"}, "slack"),
+])
+def test_info_says_why_the_episode_ended(kwargs, reason):
+    env = OffsetQuadLoadEnv(**kwargs)
+    env.reset(seed=1)
+    for _ in range(200):
+        a = -np.ones(4) if reason == "slack" else np.zeros(4)     # no thrust: the cable goes slack
+        _, _, terminated, _, info = env.step(a)
+        if terminated:
+            break
+    assert terminated and info["termination"] == reason
+
+
+def test_info_termination_non_finite_and_none():
+    env = OffsetQuadLoadEnv()
+    env.reset(seed=0)
+    assert env.step(np.zeros(4))[4]["termination"] is None
+    core = env.core
+    obs = np.full((1, OBS_DIM), np.nan, dtype=np.float32)
+    _, term, why = core.outcome(obs, env.state[None], np.zeros((1, 4)), np.array([False]), np.array([1.0]))
+    assert term[0] and why[0] == "non_finite"
+
+
+def test_vector_info_termination_is_an_array():
+    envs = OffsetQuadLoadVectorEnv(num_envs=2, max_position_error=0.01, init_noise=(0.5, 0.0, 0.0, 0.0))
+    envs.reset(seed=1)
+    _, _, terminated, _, info = envs.step(np.zeros((2, 4)))
+    assert list(info["termination"]) == ["distance" if t else "" for t in terminated] and terminated.any()
+
+
+def test_render_returns_an_rgb_frame():
+    env = OffsetQuadLoadEnv(render_mode="rgb_array")
+    env.reset(seed=0)
+    env.step(np.zeros(4))
+    frame = env.render()
+    assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 0
+    assert OffsetQuadLoadEnv().render() is None

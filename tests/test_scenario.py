@@ -370,3 +370,89 @@ def test_animate_refuses_bad_results_and_arguments_with_exit_2(tmp_path, capsys)
                if not ln.startswith(("usage:", "  "))]
         assert status == 2 and len(err) == 1 and where in err[0], (args, status, err)
     assert not (tmp_path / "a.gif").exists()
+
+
+# -- every option reachable (issue 18.3) ---------------------------------------------------
+# Search for the run options of oq.simulate and the controller keywords that a scenario
+# could not set: ``grep -n "def simulate\|def __new__" python/offsetquad/sim.py
+# python/offsetquad/_core.pyi`` against the keys of scenario/schema.py (_TOP, _CONTROLLERS).
+
+def test_run_options_reach_simulate():
+    text = ('thrust_limits = [0.0, 12.0]\nrestitution = 0.5\nenvelope = 2.5\nduration = 3.0\n'
+            'cable = "hybrid"\nrecord_every = 10\n[trajectory]\ntype = "circle"\n')
+    sc = Scenario.from_toml_string(text)
+    assert (sc.thrust_limits, sc.restitution, sc.envelope) == ((0.0, 12.0), 0.5, 2.5)
+    assert Scenario.from_toml_string(sc.to_toml()) == sc
+    res = sc.run(warn=False, envelope=1e4)
+    assert res.saturated_steps > 0 and res.thrust.max() <= 12.0 and res.thrust.min() >= 0.0
+    assert res.t[1] - res.t[0] == pytest.approx(0.01, rel=1e-12)
+    ref = oq.simulate(sc.params, sc.build_controller(), duration=3.0, cable="hybrid", record_every=10,
+                      thrust_limits=(0.0, 12.0), restitution=0.5, warn=False)
+    np.testing.assert_array_equal(res.states, ref.states)       # restitution reached simulate
+    with pytest.raises(oq.DivergenceError):                      # the envelope of 2.5 m is left
+        sc.run(warn=False)
+
+
+def test_run_options_are_omitted_at_their_defaults():
+    d = Scenario.paper().to_dict()
+    assert not {"thrust_limits", "restitution", "envelope"} & set(d)   # sweep run ids unchanged
+
+
+@pytest.mark.parametrize("text,key", [
+    ("thrust_limits = [5.0, 1.0]\n", "thrust_limits"),
+    ("thrust_limits = [5.0]\n", "thrust_limits"),
+    ("thrust_limits = 5.0\n", "thrust_limits"),
+    ("restitution = 1.5\n", "restitution"),
+    ("envelope = 0.0\n", "envelope"),
+    ('[controller]\ntype = "zero_offset"\nw2 = "later"\n', "controller.w2"),
+    ('[trajectory]\nradius = 2.0\n', "trajectory.type"),
+])
+def test_bad_run_options_name_the_key(text, key):
+    with pytest.raises(ScenarioError) as info:
+        Scenario.from_toml_string(text, source="bad.toml")
+    assert info.value.key == key
+
+
+@pytest.mark.parametrize("kind", ["offset", "zero_offset"])
+def test_w2_and_hold_compensation_reach_every_controller(kind):
+    sc = Scenario.from_toml_string(f'[controller]\ntype = "{kind}"\nw2 = "estimate"\nhold_compensation = true\n')
+    c = sc.build_controller()
+    assert (c.w2, c.hold_compensation) == ("estimate", True)
+    c = Scenario.from_toml_string(f'[controller]\ntype = "{kind}"\nhold_compensation = false\n').build_controller()
+    assert (c.w2, c.hold_compensation) == ("previous", False)
+
+
+def test_hover_starts_at_the_reference_start():
+    lis = {"type": "lissajous", "center": [1.0, 2.0, 3.0], "amplitude": [1.0, 1.0, 0.0],
+           "frequency": [0.2, 0.4, 0.0], "phase": [0.5, 0.0, 0.0]}
+    sc = Scenario(trajectory=lis, initial_state={"type": "hover"})
+    start = np.asarray(sc.build_trajectory().position(0.0))
+    assert np.linalg.norm(start - [1.0, 2.0, 3.0]) > 0.4          # not the origin, not the center
+    s = sc.build_initial_state()
+    np.testing.assert_array_equal(s, oq.hover_state(sc.params, start.tolist(), 0.0))
+    assert "x_load" not in sc.to_dict()["initial_state"]           # follows a new trajectory
+    moved = sc.replace(trajectory={"type": "hover", "point": [4.0, 5.0, 6.0]})
+    np.testing.assert_array_equal(moved.build_initial_state()[:3], [4.0, 5.0, 6.0])
+    given = sc.replace(initial_state={"type": "hover", "x_load": [0.0, 0.0, 0.0]})
+    np.testing.assert_array_equal(given.build_initial_state()[:3], [0.0, 0.0, 0.0])
+
+
+def test_cli_sets_every_run_option(tmp_path, capsys):
+    out = tmp_path / "o"
+    argv = ["simulate", "paper_circle", "--duration", "2", "--quiet", "--no-plots", "--out", str(out),
+            "--cable", "hybrid", "--record-every", "10", "--thrust-limits", "0", "12",
+            "--restitution", "0.5", "--envelope", "100", "--w2", "estimate", "--hold-compensation"]
+    assert cli_scenario.main(argv) == 0
+    sc = Scenario.from_toml(out / "scenario.toml")
+    assert (sc.cable, sc.record_every, sc.thrust_limits, sc.restitution, sc.envelope) == \
+        ("hybrid", 10, (0.0, 12.0), 0.5, 100.0)
+    assert (sc.controller["w2"], sc.controller["hold_compensation"]) == ("estimate", True)
+    res = oq.load_result(out / "result.npz")
+    assert len(res.t) == 201 and res.warnings          # saved warnings are the printed ones
+    printed = capsys.readouterr().out
+    assert all(f"warning: {w}" in printed for w in res.warnings)
+    argv[argv.index("--hold-compensation")] = "--no-hold-compensation"
+    assert cli_scenario.main(argv) == 0
+    assert Scenario.from_toml(out / "scenario.toml").controller["hold_compensation"] is False
+    assert cli_scenario.main(argv[:2] + ["--thrust-limits", "5", "1", "--quiet", "--out", str(out)]) == 2
+    assert "thrust_limits: must be [min, max] with min < max" in capsys.readouterr().err

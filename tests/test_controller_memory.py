@@ -259,3 +259,34 @@ def test_w2_is_validated():
         oq.OffsetController(P, CIRCLE, variant="exact", w2="previous")
     assert oq.OffsetController(P, CIRCLE).w2 == "previous"
     assert oq.OffsetController(P, CIRCLE, variant="exact").w2 == "estimate"
+
+
+def test_a_run_continued_by_hand_is_one_longer_run():
+    """The last sample's input is recorded, not applied: it leaves the memory alone, so a
+    hand-written loop from the final state goes on exactly as one longer simulate."""
+    for make in (lambda: oq.OffsetController(P, CIRCLE),
+                 lambda: oq.OffsetController(P, CIRCLE, gains=oq.Gains.exact(), variant="exact")):
+        long = oq.simulate(P, make(), duration=0.6)
+        c = make()
+        short = oq.simulate(P, c, duration=0.3)
+        s, dt = short.states[-1], 1e-3
+        for k in range(300, 600):
+            f, M = c.compute(k * dt, s, dt=dt)
+            s = oq.step(P, s, f, M, dt)
+        assert np.array_equal(s, long.states[-1])
+
+
+def test_tallies_see_every_sample_whatever_is_recorded_and_in_batches():
+    """The tension warning and the thrust tally do not depend on record_every, and a batch
+    reports each system's tallies and warnings as a single run does."""
+    runs = [oq.simulate(P, oq.OffsetController(P, CIRCLE), duration=3.0, record_every=r) for r in (1, 10, 500)]
+    for r in runs[1:]:
+        assert r.tension_stats == runs[0].tension_stats and r.thrust_stats == runs[0].thrust_stats
+        assert [str(w) for w in r.warnings] == [str(w) for w in runs[0].warnings]
+    assert runs[0].tension_stats["min"] == runs[0].tension.min()
+    many = oq.simulate_many(P, oq.OffsetController(P, CIRCLE), np.stack([oq.paper_initial_state()] * 2),
+                            duration=3.0, record_every=500)
+    for i in range(2):
+        assert many.thrust_stats[i] == runs[0].thrust_stats
+        assert many.tension_stats[i] == runs[0].tension_stats
+        assert [str(w) for w in many.warnings[i]] == [str(w) for w in runs[0].warnings]

@@ -25,6 +25,8 @@ p = oq.Params.paper()
 c = oq.OffsetController(p, oq.Circle())
 def go():
     print("go", flush=True)
+def caught():
+    print("caught", time.monotonic(), flush=True)   # CLOCK_MONOTONIC: the parent's clock too
 """
 
 CASES = {
@@ -35,7 +37,7 @@ try:
 except oq.SimulationInterrupted as e:
     assert isinstance(e, KeyboardInterrupt)
     assert len(e.result.t) > 0 and e.result.t[-1] == e.time, (len(e.result.t), e.time)
-    print("caught", e.time)
+    caught()
 """,
     "simulate, Python controller": """
 f0, m0 = p.hover_input()
@@ -46,7 +48,7 @@ try:
     oq.simulate(p, ctrl, duration=2e4, initial_state=oq.hover_state(p), record_every=1000)
 except oq.SimulationInterrupted as e:
     assert len(e.result.t) > 0
-    print("caught", e.time)
+    caught()
 """,
     "simulate, Python trajectory": """
 circle = oq.Circle()
@@ -55,14 +57,14 @@ go()
 try:
     oq.simulate(p, cp, duration=2e4, record_every=1000)
 except oq.SimulationInterrupted as e:
-    print("caught", e.time)
+    caught()
 """,
     "simulate, feed-forward table build": """
 go()
 try:
     oq.simulate(p, c, duration=3900.0, record_every=100000)
 except oq.SimulationInterrupted as e:
-    print("caught", e.time)
+    caught()
 """,
     "simulate_many": """
 go()
@@ -70,7 +72,14 @@ try:
     oq.simulate_many(p, c, np.stack([oq.paper_initial_state()] * 4), duration=1e4, record_every=10000)
 except oq.SimulationInterrupted as e:
     assert isinstance(e.result, oq.ManyResult) and e.result.diverged.all()
-    print("caught", e.time)
+    caught()
+""",
+    "simulate_many, 64 systems sharing one table": """
+go()
+try:
+    oq.simulate_many(p, c, np.stack([oq.paper_initial_state()] * 64), duration=500.0, record_every=1000)
+except oq.SimulationInterrupted as e:
+    caught()
 """,
     "Batch.step": """
 n = 2_000_000
@@ -82,7 +91,7 @@ try:
 except KeyboardInterrupt:
     s = b.states
     assert (s == s[0]).all(), "a partly stepped batch"
-    print("caught")
+    caught()
 """,
     "step on a big batch": """
 s = np.stack([oq.hover_state(p)] * 2_000_000)
@@ -91,7 +100,7 @@ try:
     for _ in range(1000):
         oq.step(p, s, 5.0, np.zeros(3), 1e-3)
 except KeyboardInterrupt:
-    print("caught")
+    caught()
 """,
 }
 
@@ -107,11 +116,12 @@ def test_ctrl_c_stops_the_loop_promptly_and_keeps_the_partial_result(case):
         sent = time.monotonic()
         child.send_signal(signal.SIGINT)
         out, err = child.communicate(timeout=30)
-        latency = time.monotonic() - sent
     finally:
         if child.poll() is None:
             child.kill()
     assert child.returncode == 0 and "caught" in out, f"{case}: rc {child.returncode}\n{out}\n{err}"
+    # From the signal to the handler in the child (not the child's exit, which frees big arrays).
+    latency = float(out.split("caught", 1)[1].split()[0]) - sent
     # Promised: within ~0.1 s (signals polled every 20 ms, loops poll every 4096 steps).
     # 2 s leaves room for a loaded CI machine and the child's exit, and is still far below
     # the minutes the computation would otherwise take.

@@ -10,8 +10,8 @@ from typing import List, Optional
 import numpy as np
 
 from . import _core, report
-from .errors import NegativeThrustWarning, RunWarning, SimulationInterrupted
-from .sim import Event
+from .errors import RunWarning, SimulationInterrupted
+from .sim import Event, run_warnings
 from .state import real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
@@ -27,10 +27,10 @@ class ManyResult:
     ``final_error (N,)`` and ``final_error_std (N,)`` (over the last 5 s), ``diverged (N,)``
     and ``diverged_time (N,)`` (s; NaN where the run did not diverge). A diverged run's
     rows after its last good sample are NaN and its ``final_error`` is NaN; ``messages[i]``
-    says why it stopped. ``warnings[i]`` lists what system i hit, from its recorded samples:
-    a negative tension of the rigid cable (:class:`SlackTensionWarning`) and a negative
-    thrust command (:class:`NegativeThrustWarning`; the chatter and saturation tallies of
-    :attr:`SimResult.thrust_stats` are not kept per system). ``repr`` is one line,
+    says why it stopped. ``thrust_stats[i]``, ``tension_stats[i]``, ``saturated_steps[i]``
+    and ``first_saturation[i]`` are system i's tallies over every control sample (as in
+    :class:`SimResult`), and ``warnings[i]`` lists what it hit, as :attr:`SimResult.warnings`
+    does. ``repr`` is one line,
     :meth:`summary` a few (one per system up to 20).
     """
 
@@ -48,12 +48,23 @@ class ManyResult:
     diverged: np.ndarray
     diverged_time: np.ndarray
     messages: List[Optional[str]]
+    thrust_stats: List[dict] = field(default_factory=list)
+    tension_stats: List[dict] = field(default_factory=list)
+    saturated_steps: List[int] = field(default_factory=list)
+    first_saturation: List[Optional[float]] = field(default_factory=list)
     warnings: List[List[RunWarning]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.warnings:
-            self.warnings = [system_warnings(self.t, self.thrust[i], self.tension[i], self.mode[i])
-                             for i in range(len(self.final_error))]
+            self.warnings = [self._system_warnings(i) for i in range(len(self.final_error))]
+
+    def _system_warnings(self, i: int) -> List[RunWarning]:
+        ok = np.isfinite(self.tension[i])
+        return run_warnings(self.thrust_stats[i] if self.thrust_stats else {},
+                            self.tension_stats[i] if self.tension_stats else {},
+                            self.saturated_steps[i] if self.saturated_steps else 0,
+                            self.first_saturation[i] if self.first_saturation else None,
+                            self.t[ok], self.tension[i][ok], self.mode[i][ok])
 
     def __len__(self) -> int:
         return len(self.final_error)
@@ -104,19 +115,6 @@ class ManyResult:
     def to_dict(self) -> dict:
         """The result as a dict of arrays."""
         return dict(self.__dict__)
-
-
-def system_warnings(t: np.ndarray, thrust: np.ndarray, tension: np.ndarray, mode: np.ndarray) -> List[RunWarning]:
-    """The warnings of one system of a :class:`ManyResult`, from its recorded (finite) samples."""
-    ok = np.isfinite(thrust) & np.isfinite(tension)
-    t, thrust, tension, mode = t[ok], thrust[ok], tension[ok], mode[ok]
-    out = []
-    neg = thrust < 0
-    if neg.any():
-        out.append(RunWarning(
-            f"the thrust command was negative in {np.mean(neg):.2%} of the recorded samples (min "
-            f"{thrust.min():.3g} N, first at t = {t[np.argmax(neg)]:.4g} s): no rotor pulls", NegativeThrustWarning))
-    return out + report.tension_warning(t, tension, mode)
 
 
 def emit_many(result: ManyResult, stacklevel: int) -> None:

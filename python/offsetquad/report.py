@@ -42,9 +42,15 @@ def min_tension(t: np.ndarray, tension: np.ndarray, mode: np.ndarray) -> Optiona
     return float(tension[i]), float(t[i])
 
 
-def tension_warning(t: np.ndarray, tension: np.ndarray, mode: np.ndarray) -> List[RunWarning]:
-    """The :class:`SlackTensionWarning` of a run whose rigid cable's tension went negative."""
-    low = min_tension(t, tension, mode)
+def tension_warning(t: np.ndarray, tension: np.ndarray, mode: np.ndarray,
+                    stats: Optional[dict] = None) -> List[RunWarning]:
+    """The :class:`SlackTensionWarning` of a run whose rigid cable's tension went negative.
+    ``stats`` (``SimResult.tension_stats``: every control sample, not only the recorded ones)
+    is used when given; otherwise the recorded samples."""
+    if stats and stats.get("samples"):
+        low = (stats["min"], stats["min_time"])
+    else:
+        low = min_tension(t, tension, mode)
     if low is None or low[0] >= 0.0:
         return []
     return [RunWarning(f"the rigid cable's tension went negative (min {low[0]:.3g} N at t = {low[1]:.4g} s): "

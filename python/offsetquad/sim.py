@@ -68,6 +68,8 @@ class SimResult:
         (samples where two consecutive thrust changes have opposite signs and both exceed
         5 % of the hover thrust (m_Q + m_L) g: the signature of the paper variant's chatter) and
         ``first_alternation`` (s), ``samples``.
+    tension_stats : the taut cable's tension at every control sample (not only the recorded
+        ones): ``min`` (N), ``min_time`` (s), ``samples`` (taut samples).
     warnings : what the run hit that a user should know: thrust saturation, negative or
         alternating thrust commands, a negative tension of the rigid cable (a real cable
         would have gone slack). Each entry is a ``str`` with a ``category`` (a subclass of
@@ -94,6 +96,7 @@ class SimResult:
     first_saturation: Optional[float] = None
     warnings: List[str] = field(default_factory=list)
     thrust_stats: Dict[str, Any] = field(default_factory=dict)
+    tension_stats: Dict[str, Any] = field(default_factory=dict)
 
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
@@ -103,12 +106,9 @@ class SimResult:
         res.saturated_steps = int(raw.get("saturated_steps", 0))
         res.first_saturation = raw.get("first_saturation")
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
-        res.warnings.extend(thrust_warnings(res.thrust_stats))
-        if res.saturated_steps:
-            res.warnings.append(RunWarning(
-                f"thrust saturated at the limits in {res.saturated_steps} steps "
-                f"(first at t = {res.first_saturation:.4g} s)", SaturationWarning))
-        res.warnings.extend(report.tension_warning(res.t, res.tension, res.mode))
+        res.tension_stats = dict(raw.get("tension_stats", {}))
+        res.warnings.extend(run_warnings(res.thrust_stats, res.tension_stats, res.saturated_steps,
+                                         res.first_saturation, res.t, res.tension, res.mode))
         return res
 
     @property
@@ -179,6 +179,19 @@ class SimResult:
 #: The per-sample arrays of a result, in order: the one list that the result files and
 #: :class:`ManyResult` follow (the array fields of :class:`SimResult`).
 RESULT_ARRAYS = tuple(f.name for f in fields(SimResult) if f.type == "np.ndarray")
+
+
+def run_warnings(thrust_stats: Dict[str, Any], tension_stats: Dict[str, Any], saturated_steps: int,
+                 first_saturation: Optional[float], t: np.ndarray, tension: np.ndarray,
+                 mode: np.ndarray) -> List[RunWarning]:
+    """Everything one run hit that a user should know, from its tallies over every control
+    sample (the recorded ``t``/``tension``/``mode`` only when a tally is missing)."""
+    out = thrust_warnings(thrust_stats)
+    if saturated_steps:
+        out.append(RunWarning(
+            f"thrust saturated at the limits in {saturated_steps} steps "
+            f"(first at t = {first_saturation:.4g} s)", SaturationWarning))
+    return out + report.tension_warning(t, tension, mode, tension_stats)
 
 
 def thrust_warnings(stats: Dict[str, Any]) -> List[RunWarning]:

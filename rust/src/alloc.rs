@@ -45,6 +45,18 @@ pub fn try_filled<T: Clone>(field: &str, len: usize, fill: T) -> Result<Vec<T>> 
     Ok(v)
 }
 
+/// Grows `v` to `len` entries of `fill` in blocks, polling `cancel` between blocks (so a
+/// buffer of gigabytes, whose first touch costs about a second, can be interrupted).
+pub fn fill_cancellable<T: Clone>(v: &mut Vec<T>, len: usize, fill: T, cancel: &crate::cancel::Cancel) -> Result<()> {
+    const BLOCK: usize = 1 << 20;
+    while v.len() < len {
+        cancel.check(0.0, v.len())?;
+        let k = (len - v.len()).min(BLOCK);
+        v.resize(v.len() + k, fill.clone());
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -6,7 +6,7 @@ use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
 use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
 use crate::error::{check_positive, Error, Result};
-use crate::dynamics::{step_taut, Input};
+use crate::dynamics::{step_taut_with_tension, Input};
 use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
@@ -159,6 +159,36 @@ impl ThrustStats {
     }
 }
 
+/// The smallest tension of the taut cable over every control sample of a run (not only the
+/// recorded ones): a negative value means a real cable would have gone slack there.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TensionStats {
+    /// Taut samples seen.
+    pub samples: usize,
+    /// The smallest tension, N (+inf before any taut sample).
+    pub min: f64,
+    /// Time (s) of the smallest tension.
+    pub min_time: Option<f64>,
+}
+
+impl Default for TensionStats {
+    fn default() -> Self {
+        TensionStats { samples: 0, min: f64::INFINITY, min_time: None }
+    }
+}
+
+impl TensionStats {
+    /// Counts the tension `tension` (N) of a taut sample at time `t` (s).
+    #[inline]
+    pub fn observe(&mut self, t: f64, tension: f64) {
+        self.samples += 1;
+        if tension < self.min {
+            self.min = tension;
+            self.min_time = Some(t);
+        }
+    }
+}
+
 impl Default for ThrustStats {
     fn default() -> Self {
         ThrustStats::new(&Params::paper())
@@ -194,6 +224,8 @@ pub struct SimRecord {
     pub first_saturation: Option<f64>,
     /// The commanded thrust over every control sample.
     pub thrust_stats: ThrustStats,
+    /// The taut cable's tension over every control sample.
+    pub tension_stats: TensionStats,
     /// Thrust held from each sample, N.
     pub thrust: Vec<f64>,
     /// Moment held from each sample, `(n, 3)`, N m, body.
@@ -219,6 +251,7 @@ impl SimRecord {
             saturated_steps: 0,
             first_saturation: None,
             thrust_stats: ThrustStats::default(),
+            tension_stats: TensionStats::default(),
             thrust: buf(f, n)?,
             moment: buf(f, 3 * n)?,
             tension: buf(f, n)?,
@@ -337,7 +370,9 @@ pub fn simulate_cancellable(
     };
     rec.thrust_stats = ThrustStats::new(p);
     ctrl.reset();
-    ctrl.prepare(0.0, opts.dt, n, cancel);
+    if !cancel.is_cancelled() {
+        ctrl.prepare(0.0, opts.dt, n, cancel);
+    }
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
@@ -346,7 +381,12 @@ pub fn simulate_cancellable(
                 return Err(fail(e, rec));
             }
         }
-        let (mut f, m) = match ctrl.compute(t, &x.taut_view(p), Some(opts.dt)) {
+        // The last sample's input is recorded but never applied: evaluating it leaves the
+        // memory at the last applied sample, so a loop continued from the final state goes
+        // on exactly as one longer run.
+        let taut_view = x.taut_view(p);
+        let u = if k == n { ctrl.evaluate(t, &taut_view, Some(opts.dt)) } else { ctrl.compute(t, &taut_view, Some(opts.dt)) };
+        let (mut f, m) = match u {
             Ok(u) => u,
             Err(e) => return Err(fail(e, rec)),
         };
@@ -367,23 +407,35 @@ pub fn simulate_cancellable(
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
         }
+        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
+        // The rigid cable's tension at this sample under the held input (0 while slack): the
+        // taut step's first RK4 stage gives it.
+        let (stepped, tension) = match (&opts.cable, &x) {
+            (Cable::Taut, HybridState::Taut(s)) if k < n => {
+                let (y, tension) = step_taut_with_tension(p, s, f, &m, h);
+                (Some(HybridState::Taut(y)), tension)
+            }
+            _ => (None, x.tension(p, f, &m)),
+        };
+        if x.mode() == crate::dynamics::hybrid::Mode::Taut {
+            rec.tension_stats.observe(t, tension);
+        }
         if k % opts.record_every == 0 || k == n {
-            rec.push(t, &x, f, &m, x.tension(p, f, &m), ctrl.desired_load_position(t));
+            rec.push(t, &x, f, &m, tension, ctrl.desired_load_position(t));
         }
         if k == n {
             break;
         }
-        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
-        let next = match (&opts.cable, &x) {
-            (Cable::Taut, HybridState::Taut(s)) => HybridState::Taut(step_taut(p, s, f, &m, h)),
-            (Cable::Hybrid(o), _) => {
+        let next = match (&opts.cable, &x, stepped) {
+            (Cable::Taut, HybridState::Taut(_), Some(y)) => y,
+            (Cable::Hybrid(o), _, _) => {
                 let events = &mut rec.events;
                 match advance_unchecked(p, &x, &Input::new(f, m), t, h, o, &mut |e| events.push(e)) {
                     Ok(y) => y,
                     Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
                 }
             }
-            (Cable::Taut, HybridState::Slack(_)) => {
+            (Cable::Taut, _, _) => {
                 return Err(fail(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid"), rec))
             }
         };

@@ -85,6 +85,12 @@ pub struct Stacked {
     pub diverged_time: Vec<f64>,
     /// Why each run stopped early, if it did.
     pub messages: Vec<Option<String>>,
+    /// Each run's commanded-thrust tally (every control sample).
+    pub thrust_stats: Vec<crate::sim::ThrustStats>,
+    /// Each run's taut-cable tension tally (every control sample).
+    pub tension_stats: Vec<crate::sim::TensionStats>,
+    /// Each run's count of clamped thrust samples, and the time of the first.
+    pub saturation: Vec<(usize, Option<f64>)>,
 }
 
 /// Stacks the outcomes of [`crate::sim::simulate_many`]. A run that could not reserve its
@@ -116,6 +122,9 @@ pub fn stack_records(outcomes: Vec<std::result::Result<SimRecord, SimFailure>>) 
         diverged: vec![false; n],
         diverged_time: vec![f64::NAN; n],
         messages: vec![None; n],
+        thrust_stats: Vec::with_capacity(n),
+        tension_stats: Vec::with_capacity(n),
+        saturation: Vec::with_capacity(n),
     };
     for (i, o) in outcomes.into_iter().enumerate() {
         let rec = match o {
@@ -144,6 +153,9 @@ pub fn stack_records(outcomes: Vec<std::result::Result<SimRecord, SimFailure>>) 
                 _ => unreachable!("RECORD_FIELDS and SimRecord::column agree"),
             }
         }
+        out.thrust_stats.push(rec.thrust_stats);
+        out.tension_stats.push(rec.tension_stats);
+        out.saturation.push((rec.saturated_steps, rec.first_saturation));
         out.events.push(rec.events);
     }
     Ok(out)

@@ -151,15 +151,21 @@ where
         f(&data, &mut out, false, &NEVER)?;
         return Ok(PyArray1::from_slice(py, &out).into_any());
     }
-    let mut buf = offsetquad::alloc::try_filled(&st.output(STATE_DIM), st.n * STATE_DIM, 0.0)?;
+    let len = st.n * STATE_DIM;
+    let mut buf = offsetquad::alloc::try_with_capacity(&st.output(STATE_DIM), len)?;
     let src: &[f64] = &data;
     if st.n >= PARALLEL_MIN {
-        let (out, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| f(src, &mut buf, true, cancel));
+        // The first touch of a big output is part of the interruptible work.
+        let (out, signal) = interrupt::detach_interruptible(py, st.n as f64, |cancel| {
+            offsetquad::alloc::fill_cancellable(&mut buf, len, 0.0, cancel)?;
+            f(src, &mut buf, true, cancel)
+        });
         if let Some(e) = signal {
             return Err(e.into());
         }
         out?;
     } else {
+        buf.resize(len, 0.0);
         f(src, &mut buf, false, &NEVER)?;
     }
     output_array(py, st, buf, STATE_DIM)

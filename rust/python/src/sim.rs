@@ -164,13 +164,12 @@ fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
 
 /// The cable model from the Python arguments.
 pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::sim::Cable> {
+    // Checked whatever the cable model: a bad value is refused, not ignored by a rigid run.
+    let o = offsetquad::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
+    o.validate()?;
     match cable {
         "taut" => Ok(offsetquad::sim::Cable::Taut),
-        "hybrid" => {
-            let o = offsetquad::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
-            o.validate()?;
-            Ok(offsetquad::sim::Cable::Hybrid(o))
-        }
+        "hybrid" => Ok(offsetquad::sim::Cable::Hybrid(o)),
         other => Err(Error::invalid("cable", format!("'{other}'"), "'taut' or 'hybrid'").into()),
     }
 }
@@ -180,6 +179,7 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     let d = PyDict::new(py);
     let events = events_list(py, &rec.events)?;
     let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
+    let tension = rec.tension_stats;
     for (name, w, col) in rec.into_columns() {
         d.set_item(name, column_array(py, col, &[n, w])?)?;
     }
@@ -187,6 +187,15 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
     d.set_item("saturated_steps", saturated)?;
     d.set_item("first_saturation", first)?;
     d.set_item("thrust_stats", stats)?;
+    d.set_item("tension_stats", tension_stats_dict(py, &tension)?)?;
+    Ok(d)
+}
+
+fn tension_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::TensionStats) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("samples", st.samples)?;
+    d.set_item("min", st.min)?;
+    d.set_item("min_time", st.min_time)?;
     Ok(d)
 }
 
@@ -422,5 +431,11 @@ fn stacked_dict<'py>(py: Python<'py>, s: offsetquad::stack::Stacked) -> PyResult
     d.set_item("diverged", PyArray1::from_vec(py, s.diverged))?;
     d.set_item("diverged_time", PyArray1::from_vec(py, s.diverged_time))?;
     d.set_item("messages", s.messages)?;
+    let stats = s.thrust_stats.iter().map(|st| thrust_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
+    d.set_item("thrust_stats", stats)?;
+    let tension = s.tension_stats.iter().map(|st| tension_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
+    d.set_item("tension_stats", tension)?;
+    d.set_item("saturated_steps", s.saturation.iter().map(|x| x.0).collect::<Vec<_>>())?;
+    d.set_item("first_saturation", s.saturation.iter().map(|x| x.1).collect::<Vec<_>>())?;
     Ok(d)
 }

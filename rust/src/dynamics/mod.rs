@@ -6,7 +6,7 @@ pub mod impact;
 pub mod slack;
 pub mod taut;
 
-pub use taut::{angular_momentum, energy, linear_momentum, step_taut, taut_derivative, tension};
+pub use taut::{angular_momentum, energy, linear_momentum, step_taut, step_taut_with_tension, taut_derivative, tension};
 
 use nalgebra::Vector3;
 

@@ -101,6 +101,19 @@ pub fn step_taut(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, 
     crate::integrate::rk4(s, dt, |x| taut_derivative(p, x, thrust, moment).0).project()
 }
 
+/// [`step_taut`] that also returns the cable tension (N) at the start of the step, which
+/// RK4's first stage computes anyway (the same bits as [`tension`] there).
+#[inline]
+pub fn step_taut_with_tension(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> (TautState, f64) {
+    let mut first = None;
+    let y = crate::integrate::rk4(s, dt, |x| {
+        let (d, t) = taut_derivative(p, x, thrust, moment);
+        first.get_or_insert(t);
+        d
+    });
+    (y.project(), first.unwrap_or(f64::NAN))
+}
+
 #[cfg(test)]
 mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").

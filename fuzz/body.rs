@@ -259,9 +259,9 @@ pub fn run(data: &[u8]) {
     if std::env::var_os("OFFSETQUAD_FUZZ_DEBUG").is_some() {
         eprintln!("advance: p = {p:?}\nx = {x:?}\nf = {f}, m = {m:?}, t0 = {t0}, dt = {}, opts = {opts:?}", dt.min(1.0));
     }
-    if let Ok(y) =
-        advance(&p, &x, &offsetquad::Input::new(f, m), t0, dt.min(1.0), &opts, &mut |e| assert!(e.time.is_finite() && e.impulse.is_finite(), "event {e:?}"))
-    {
+    if let Ok(y) = advance(&p, &x, &offsetquad::Input::new(f, m), t0, dt.min(1.0), &opts, &mut |e| {
+        assert!(e.time.is_finite() && e.impulse.is_finite(), "event {e:?}")
+    }) {
         assert!(finite(&y.to_array()), "advance returned a non-finite state");
     }
 

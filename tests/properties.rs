@@ -476,7 +476,10 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
         for f in [0.0, 5.0, -5.0, 1e6] {
             for dt in [0.0, 1e-3, 0.1] {
                 let mut events = Vec::new();
-                let y = advance(&p, &HybridState::Slack(xs), &offsetquad::Input::new(f, Vector3::zeros()), 0.0, dt, &o, &mut |e| events.push(e)).unwrap();
+                let y = advance(&p, &HybridState::Slack(xs), &offsetquad::Input::new(f, Vector3::zeros()), 0.0, dt, &o, &mut |e| {
+                    events.push(e)
+                })
+                .unwrap();
                 assert!(y.to_array().iter().all(|v| v.is_finite()), "f = {f}, dt = {dt}: {y:?}");
                 assert!(events.iter().all(|e| e.time.is_finite() && e.impulse.is_finite()));
             }
@@ -486,7 +489,8 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
     let mut fast = to_slack(&p, &hover);
     fast.v_l = Vector3::new(0.0, 0.0, -1e6);
     let elastic = HybridOptions { restitution: 1.0, ..o };
-    let y = advance(&p, &HybridState::Slack(fast), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &elastic, &mut |_| {}).unwrap();
+    let y =
+        advance(&p, &HybridState::Slack(fast), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &elastic, &mut |_| {}).unwrap();
     assert!(y.to_array().iter().all(|v| v.is_finite()));
     // Off-manifold and non-finite states are refused.
     let mut bad = hover;

@@ -3,9 +3,9 @@
 //! single-system functions whatever the number of threads.
 
 use crate::cancel::Cancel;
+use crate::dynamics::step_taut;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
-use crate::dynamics::step_taut;
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;

@@ -57,8 +57,8 @@ pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState
 pub use dynamics::impact::impact;
 pub use dynamics::slack::{slack_derivative, slack_energy, step_slack, to_slack, to_taut};
 pub use dynamics::{angular_momentum, energy, linear_momentum, taut_derivative, tension};
-pub use error::{Error, Result};
 pub use dynamics::{step_taut, Input};
+pub use error::{Error, Result};
 pub use integrate::{rk4, Axpy};
 pub use params::Params;
 pub use state::{SlackState, TautState, MANIFOLD_TOL, STATE_DIM};

@@ -5,8 +5,8 @@
 use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
 use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
-use crate::error::{check_positive, Error, Result};
 use crate::dynamics::{step_taut_with_tension, Input};
+use crate::error::{check_positive, Error, Result};
 use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;

@@ -6,8 +6,8 @@
 use crate::batch::{check_finite_output, collect_rows, prefix, Inputs};
 use crate::dynamics::impact::impact;
 use crate::dynamics::slack::{cable_direction, cable_vector, check_slack, slack_derivative, slack_energy, step_slack, to_slack, to_taut};
-use crate::error::{check_finite, Error, Result};
 use crate::error::fmt_vec;
+use crate::error::{check_finite, Error, Result};
 use crate::params::Params;
 use crate::state::{SlackState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;

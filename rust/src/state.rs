@@ -5,9 +5,9 @@
 //! World frame for positions, velocities, `q` and `omega`; `R` maps body to world;
 //! `Omega` is in the body frame. SI units.
 
+use crate::error::fmt_vec;
 use crate::error::{check_finite, Error, Result};
 use crate::math::{nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z};
-use crate::error::fmt_vec;
 use crate::params::Params;
 use nalgebra::{Matrix3, Vector3};
 

@@ -140,7 +140,9 @@ fn hybrid_step<'py>(
     let state = hybrid_state(x, mode)?;
     let m = Vector3::from(crate::convert::vec3(moment, "moment")?);
     let mut events = Vec::new();
-    let y = advance(&p.get().inner, &state, &offsetquad::Input::new(thrust, m), t, dt, &opts, &mut |e| events.push((e.time, e.kind.name(), e.impulse)))?;
+    let y = advance(&p.get().inner, &state, &offsetquad::Input::new(thrust, m), t, dt, &opts, &mut |e| {
+        events.push((e.time, e.kind.name(), e.impulse))
+    })?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid("x", "a non-finite result", "inputs small enough not to overflow").into());
     }

@@ -3,9 +3,9 @@
 //! controller C_Z (§4). The exact variant of control.md §7 swaps the feed-forward map and
 //! the Ω̇ estimate; the hold compensation of §7 (3) is available to both.
 
+use super::attitude::Base;
 use super::errors::TrackingErrors;
 use super::steps;
-use super::attitude::Base;
 use super::{Cancel, Controller, Gains, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};

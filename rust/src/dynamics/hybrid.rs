@@ -51,12 +51,12 @@
 
 use super::impact::impact;
 use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut};
-use super::taut::{energy, taut_derivative, tension};
-use crate::error::{check_finite, Error, Result};
 use super::taut::step_taut;
+use super::taut::{energy, taut_derivative, tension};
 use super::Input;
-use crate::integrate::rk4;
 use crate::error::fmt_vec;
+use crate::error::{check_finite, Error, Result};
+use crate::integrate::rk4;
 use crate::params::Params;
 use crate::state::{SlackState, TautState, STATE_DIM};
 use nalgebra::Vector3;

@@ -1,9 +1,9 @@
 //! Located switching of the hybrid cable: closed-form snap times, convergence of event
 //! times with dt, the impact's energy loss through `advance`, and Zeno protection.
 use super::*;
-use crate::dynamics::Input;
 use crate::dynamics::impact::effective_inverse_mass;
 use crate::dynamics::slack::{cable_direction, suspension_point};
+use crate::dynamics::Input;
 use crate::math::{e3, rot_x};
 use nalgebra::Matrix3;
 
@@ -282,9 +282,12 @@ fn options_and_arguments_are_validated() {
     let bad = HybridOptions { restitution: 1.2, ..HybridOptions::default() };
     let e = advance(&p, &x, &Input::new(1.0, Vector3::zeros()), 0.0, 1e-3, &bad, &mut |_| {}).unwrap_err().to_string();
     assert_eq!(e, "restitution must be in [0, 1] (0 inelastic, 1 elastic), got 1.2");
-    let e = advance(&p, &x, &Input::new(1.0, Vector3::zeros()), 0.0, -1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
+    let e =
+        advance(&p, &x, &Input::new(1.0, Vector3::zeros()), 0.0, -1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
     assert!(e.starts_with("dt must be"), "{e}");
-    let e = advance(&p, &x, &Input::new(f64::NAN, Vector3::zeros()), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {}).unwrap_err().to_string();
+    let e = advance(&p, &x, &Input::new(f64::NAN, Vector3::zeros()), 0.0, 1e-3, &HybridOptions::default(), &mut |_| {})
+        .unwrap_err()
+        .to_string();
     assert!(e.starts_with("thrust must be finite"), "{e}");
 }
 

@@ -16,8 +16,8 @@
 //! `(1 − e²) v_rel² / (2 (1/m_L + 1/m_Q + cᵀJ⁻¹c))`.
 
 use super::slack::{cable_direction, suspension_point};
-use crate::error::{Error, Result};
 use crate::error::fmt_vec;
+use crate::error::{Error, Result};
 use crate::params::Params;
 use crate::state::SlackState;
 use nalgebra::{Matrix3, Vector3};

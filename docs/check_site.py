@@ -1,16 +1,20 @@
 """The documentation site (mkdocs-material) builds without warnings from the README, the
-spec, the API reference (docstrings and the native stub) and the reproduced figures."""
+spec, the API reference (docstrings and the native stub) and the reproduced figures.
+
+Run by CI as its own step (``python3 docs/check_site.py``), not by the unit tests."""
 
 from __future__ import annotations
 
 import os
+import pathlib
 import subprocess
 import sys
+import tempfile
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
 
 
-def test_docs_site_builds_strictly_with_readme_api_and_figures(tmp_path):
+def check(tmp_path: pathlib.Path) -> None:
     env = dict(os.environ, NO_MKDOCS_2_WARNING="1")
     proc = subprocess.run([sys.executable, "-m", "mkdocs", "build", "--strict", "-q", "-d", str(tmp_path)],
                           cwd=ROOT, capture_output=True, text=True, env=env, timeout=300)
@@ -24,3 +28,9 @@ def test_docs_site_builds_strictly_with_readme_api_and_figures(tmp_path):
     figures = (tmp_path / "figures" / "index.html").read_text()
     for name in ("fig3_snapshots.png", "fig4_top_view.png", "fig5_final_error.png", "rigid_vs_hybrid.png"):
         assert name in figures and (tmp_path / "figures" / name).stat().st_size > 10_000
+
+
+if __name__ == "__main__":
+    with tempfile.TemporaryDirectory() as d:
+        check(pathlib.Path(d))
+    print("docs site: built strictly, pages and figures present")

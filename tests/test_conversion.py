@@ -387,3 +387,24 @@ def test_allocations_beyond_the_memory_are_memory_errors_not_aborts():
         assert kind == "MemoryError", f"{case}: {kind}: {msg}"
         assert name in msg, f"{case}: the message does not name {name!r}: {msg}"
     assert out["still alive"][0] == "ok"
+
+
+def test_str_and_bool_arguments_of_the_native_classes_name_themselves():
+    """pyo3 refuses a wrong type for a str/bool argument with TypeError and names the argument
+    in the exception's note (PEP 678: shown in the traceback)."""
+    import offsetquad as oq
+    p, c = oq.Params.paper(), oq.Circle()
+    cases = {
+        "variant": lambda: oq.OffsetController(p, c, variant=1),
+        "w2": lambda: oq.OffsetController(p, c, w2=2.0),
+        "hold_compensation": lambda: oq.OffsetController(p, c, hold_compensation="yes"),
+        "advance": lambda: oq.OffsetController(p, c).compute(0.0, oq.paper_initial_state(), advance="no"),
+    }
+    for name, call in cases.items():
+        try:
+            call()
+        except TypeError as e:
+            notes = " ".join(getattr(e, "__notes__", []))
+            assert name in str(e) or name in notes, (name, str(e), notes)
+        else:
+            raise AssertionError(f"{name}: a wrong type was accepted")

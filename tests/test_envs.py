@@ -13,7 +13,7 @@ from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import offsetquad as oq  # noqa: E402
 from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv  # noqa: E402
-from offsetquad.envs.offset_quad_load import OBS_DIM  # noqa: E402
+from offsetquad.envs.offset_quad_load import MAX_NUM_ENVS, MAX_SUBSTEPS, OBS_DIM  # noqa: E402
 
 
 def on_reference(p, traj, t=0.0, shift=(0.0, 0.0, 0.0)):
@@ -322,3 +322,77 @@ def test_render_returns_an_rgb_frame():
     frame = env.render()
     assert frame.ndim == 3 and frame.shape[2] == 3 and frame.dtype == np.uint8 and frame.std() > 0
     assert OffsetQuadLoadEnv().render() is None
+
+
+# -- review: counts, flags and choices of the constructors -------------------------------
+# Class search: every constructor argument of both envs,
+# `grep -n "def __init__" -A12 python/offsetquad/envs/*.py` and each name's use in EnvCore.
+# A count is an int or NumPy integer in [1, cap] (as_int): a bool or float is a TypeError,
+# above the cap a ValueError naming the argument and the cap (substeps=2**70 used to hang
+# step in a Python loop). A flag is a bool only; a choice is a str among the choices.
+
+@pytest.mark.parametrize("kw, kind, match", [
+    ({"substeps": 2**70}, ValueError, "substeps.*100000"),
+    ({"substeps": MAX_SUBSTEPS + 1}, ValueError, "substeps.*100000"),
+    ({"substeps": 0}, ValueError, "substeps"), ({"substeps": -3}, ValueError, "substeps"),
+    ({"substeps": True}, TypeError, "substeps"), ({"substeps": np.bool_(True)}, TypeError, "substeps"),
+    ({"substeps": 3.0}, TypeError, "substeps"), ({"substeps": "3"}, TypeError, "substeps"),
+    ({"max_episode_steps": 2**70}, ValueError, "max_episode_steps.*1000000000"),
+    ({"max_episode_steps": False}, TypeError, "max_episode_steps"),
+    ({"max_episode_steps": 10.5}, TypeError, "max_episode_steps"),
+    ({"terminate_on_slack": "yes"}, TypeError, "terminate_on_slack"),
+    ({"terminate_on_slack": 1}, TypeError, "terminate_on_slack"),
+    ({"terminate_on_slack": None}, TypeError, "terminate_on_slack"),
+    ({"hold_compensation": "no"}, TypeError, "hold_compensation"),
+    ({"hold_compensation": 0}, TypeError, "hold_compensation"),
+    ({"action_mode": 1}, TypeError, "action_mode"), ({"action_mode": None}, TypeError, "action_mode"),
+    ({"controller": b"offset"}, TypeError, "controller"), ({"controller": "pid"}, ValueError, "controller"),
+    ({"variant": 3}, TypeError, "variant"), ({"initial_state": 5}, ValueError, "initial_state"),
+    ({"initial_state": np.zeros(24, complex)}, TypeError, "initial_state"),
+    ({"initial_state": np.zeros(24, bool)}, TypeError, "initial_state"),
+    ({"initial_state": np.zeros(5)}, ValueError, "initial_state"),
+    ({"params": "paper"}, TypeError, "params"),
+    ({"dt": True}, TypeError, "dt"), ({"reward_scale": None}, TypeError, "reward_scale"),
+    ({"moment_scale": np.bool_(False)}, TypeError, "moment_scale"),
+])
+def test_constructor_counts_flags_choices_are_checked(kw, kind, match):
+    with pytest.raises(kind, match=match):
+        OffsetQuadLoadEnv(**kw)
+    with pytest.raises(kind, match=match):
+        OffsetQuadLoadVectorEnv(num_envs=2, **kw)
+
+
+def test_gym_make_refuses_huge_substeps_before_any_step():
+    with pytest.raises(ValueError, match="substeps"):
+        gym.make("OffsetQuadLoad-v0", substeps=2**70)
+
+
+@pytest.mark.parametrize("num_envs, kind", [(True, TypeError), (np.bool_(True), TypeError),
+                                            (2.0, TypeError), ("2", TypeError), (0, ValueError),
+                                            (MAX_NUM_ENVS + 1, ValueError), (2**70, ValueError)])
+def test_num_envs_is_a_capped_int(num_envs, kind):
+    with pytest.raises(kind, match="num_envs"):
+        OffsetQuadLoadVectorEnv(num_envs=num_envs)
+
+
+def test_numpy_ints_and_bools_are_accepted_where_they_fit():
+    env = OffsetQuadLoadEnv(substeps=np.int64(3), max_episode_steps=np.int32(5),
+                            terminate_on_slack=np.bool_(True), hold_compensation=False)
+    assert (env.core.substeps, env.core.max_episode_steps) == (3, 5)
+    assert type(env.core.substeps) is int and env.core.terminate_on_slack is True
+    vec = OffsetQuadLoadVectorEnv(num_envs=np.int64(2), substeps=np.uint8(2))
+    assert vec.num_envs == 2 and vec.core.substeps == 2
+    with pytest.raises(ValueError, match="render_mode"):
+        OffsetQuadLoadEnv(render_mode="human")
+    with pytest.raises(TypeError, match="render_mode"):
+        OffsetQuadLoadEnv(render_mode=1)
+
+
+def test_reset_state_option_is_not_cast():
+    env, vec = OffsetQuadLoadEnv(), OffsetQuadLoadVectorEnv(num_envs=2)
+    for bad, kind in [(np.zeros(24, complex), TypeError), (["x"] * 24, TypeError),
+                      (np.zeros(24, bool), TypeError), (np.zeros(23), ValueError)]:
+        with pytest.raises(kind, match="state"):
+            env.reset(options={"state": bad})
+        with pytest.raises(kind, match="state"):
+            vec.reset(options={"state": bad})

@@ -21,8 +21,12 @@ Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a
 action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
 step, which changes nothing: a non-finite entry (NaN, ±inf) raises ``ValueError``, a shape
 other than ``(4,)`` (``(N, 4)`` for the vector env) ``ValueError``, and a non-real dtype
-(bool, complex, string, object) ``TypeError``. Constructor numbers are checked likewise
-(``max_thrust`` > 0, scales and costs finite and >= 0).
+(bool, complex, string, object) ``TypeError``. Constructor arguments are checked likewise
+(``max_thrust`` > 0, scales and costs finite and >= 0; ``substeps`` an int in [1,
+:data:`MAX_SUBSTEPS`], ``max_episode_steps`` in [1, :data:`MAX_STEPS_CAP`], a NumPy integer
+is accepted, a bool or float is a ``TypeError``; ``terminate_on_slack`` and
+``hold_compensation`` bool only; string options must be a ``str`` (``TypeError``) among the
+choices (``ValueError``)).
 
 Observation, ``Box(-OBS_HIGH, OBS_HIGH, (27,), float32)``, each entry clipped to its bound
 (:data:`OBS_HIGH`), all world frame except Ω (body)::
@@ -75,7 +79,8 @@ from ..params import Params
 from ..state import STATE_TOL, real_array
 
 __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore", "TERMINATION_REASONS",
-           "MAX_EPISODE_STEPS"]
+           "MAX_EPISODE_STEPS",
+           "MAX_SUBSTEPS", "MAX_STEPS_CAP", "MAX_NUM_ENVS"]
 
 #: Why an episode terminated (``info["termination"]``), in the order they are tested: the
 #: state became non-finite or could not be stepped, ``‖e_x‖ > max_position_error``, the
@@ -83,6 +88,11 @@ __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore", "TE
 TERMINATION_REASONS = ("non_finite", "distance", "tilt", "slack")
 #: Default episode length, steps (the registered ``spec.max_episode_steps``).
 MAX_EPISODE_STEPS = 1000
+#: Caps of the counts (ValueError above them): substeps per env step (each one a Python
+#: call), episode length, number of copies of the vector env.
+MAX_SUBSTEPS = 100_000
+MAX_STEPS_CAP = 10**9
+MAX_NUM_ENVS = 1_000_000
 
 OBS_DIM = 27
 ACT_DIM = 4
@@ -90,6 +100,34 @@ ACT_DIM = 4
 #: 1, ω 50 rad/s, Ω 100 rad/s, ẍ_L^d 100 m/s².
 OBS_HIGH = np.concatenate([np.full(3, 10.0), np.full(3, 50.0), np.ones(3), np.full(3, 50.0),
                            np.ones(9), np.full(3, 100.0), np.full(3, 100.0)]).astype(np.float32)
+
+
+def choice(name: str, value: Any, choices: Tuple[str, ...], extra: str = "") -> str:
+    """``value`` if it is one of ``choices``: TypeError when not a str, ValueError otherwise."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a str (one of {', '.join(map(repr, choices))}{extra}), "
+                        f"got {type(value).__name__} {value!r}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}{extra}, "
+                         f"got {value!r}")
+    return value
+
+
+def flag(name: str, value: Any) -> bool:
+    """``value`` as a bool; only ``bool`` and ``np.bool_`` are accepted (TypeError otherwise:
+    a truthy string such as ``"no"`` must not switch an option on)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
+    return bool(value)
+
+
+def check_start(name: str, value: Any) -> np.ndarray:
+    """A (24,) start state given by the user: real dtype (TypeError naming ``name``), on the
+    manifold (ValueError)."""
+    a = real_array(name, value)
+    if a.shape != (24,):
+        raise ValueError(f"{name} must have shape (24,), got shape {a.shape}")
+    return _core.check_state(a, STATE_TOL)
 
 
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
@@ -124,10 +162,10 @@ class EnvCore:
         if not isinstance(self.p, _core.Params):
             raise TypeError(f"params must be an oq.Params, got {params!r}")
         self.trajectory = _core.Circle(3.0, 0.3) if trajectory is None else trajectory
-        if action_mode not in ("residual", "direct"):
-            raise ValueError(f"action_mode must be 'residual' or 'direct', got {action_mode!r}")
-        if controller not in ("offset", "zero_offset"):
-            raise ValueError(f"controller must be 'offset' or 'zero_offset', got {controller!r}")
+        choice("action_mode", action_mode, ("residual", "direct"))
+        choice("controller", controller, ("offset", "zero_offset"))
+        if not isinstance(variant, str):
+            raise TypeError(f"variant must be a str, got {type(variant).__name__} {variant!r}")
         positive = {"dt": dt, "reward_scale": reward_scale, "max_position_error": max_position_error,
                     "max_tilt_deg": max_tilt_deg}
         if max_thrust is not None:
@@ -135,39 +173,39 @@ class EnvCore:
         nonneg = {"moment_scale": moment_scale, "action_cost": action_cost,
                   "crash_penalty": crash_penalty}
         for name, v in {**positive, **nonneg}.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float, np.integer, np.floating)):
-                raise TypeError(f"{name} must be a real number, got {v!r}")
-            if not (np.isfinite(v) and (v > 0 if name in positive else v >= 0)):
+            x = _core.as_real(name, v)          # TypeError for bool, complex, str, None
+            if not (np.isfinite(x) and (x > 0 if name in positive else x >= 0)):
                 raise ValueError(f"{name} must be finite and {'> 0' if name in positive else '>= 0'}, "
                                  f"got {v!r}")
-        if max_tilt_deg > 180:
+        if _core.as_real("max_tilt_deg", max_tilt_deg) > 180:
             raise ValueError(f"max_tilt_deg must be in (0, 180], got {max_tilt_deg!r}")
         for name, v in (("init_noise", init_noise), ("residual_scale", residual_scale)):
             a = real_array(name, v)
             if a.shape != (4,) or not (np.isfinite(a).all() and (a >= 0).all()):
                 raise ValueError(f"{name} must be 4 finite numbers >= 0, got {v!r}")
-        for name, v in (("substeps", substeps), ("max_episode_steps", max_episode_steps)):
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < 1:
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        # as_int: TypeError for bool/np.bool_/float, ValueError (naming the cap) above it
+        substeps = _core.as_int("substeps", substeps, 1, MAX_SUBSTEPS)
+        max_episode_steps = _core.as_int("max_episode_steps", max_episode_steps, 1, MAX_STEPS_CAP)
+        if hold_compensation is not None:
+            hold_compensation = flag("hold_compensation", hold_compensation)
         self.action_mode, self.controller_kind, self.variant = action_mode, controller, variant
         self.gains, self.hold_compensation = gains, hold_compensation
-        self.dt, self.substeps, self.max_episode_steps = float(dt), int(substeps), int(max_episode_steps)
-        self.init_noise = np.asarray(init_noise, dtype=float).reshape(4)
-        self.residual_scale = np.asarray(residual_scale, dtype=float).reshape(4)
+        self.dt, self.substeps, self.max_episode_steps = float(dt), substeps, max_episode_steps
+        self.init_noise = real_array("init_noise", init_noise).reshape(4)
+        self.residual_scale = real_array("residual_scale", residual_scale).reshape(4)
         self.moment_scale = float(moment_scale)
         self.f_hover, self.m_trim = self.p.hover_input()
         self.max_thrust = 3.0 * self.f_hover if max_thrust is None else float(max_thrust)
         self.reward_scale, self.action_cost = float(reward_scale), float(action_cost)
         self.crash_penalty, self.max_position_error = float(crash_penalty), float(max_position_error)
-        self.cos_max_tilt = float(np.cos(np.radians(max_tilt_deg)))
-        self.terminate_on_slack = bool(terminate_on_slack)
+        self.cos_max_tilt = float(np.cos(np.radians(float(max_tilt_deg))))
+        self.terminate_on_slack = flag("terminate_on_slack", terminate_on_slack)
         if isinstance(initial_state, str):
-            if initial_state not in ("reference", "hover", "paper"):
-                raise ValueError("initial_state must be 'reference', 'hover', 'paper' or a (24,) "
-                                 f"state, got {initial_state!r}")
+            choice("initial_state", initial_state, ("reference", "hover", "paper"),
+                   " or a (24,) state")
             self.initial_state: Union[str, np.ndarray] = initial_state
         else:
-            self.initial_state = _core.check_state(np.asarray(initial_state, dtype=float), STATE_TOL)
+            self.initial_state = check_start("initial_state", initial_state)
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -305,8 +343,8 @@ class OffsetQuadLoadEnv(gym.Env):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
 
     def __init__(self, render_mode: Optional[str] = None, **kwargs: Any) -> None:
-        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
-            raise ValueError(f"render_mode must be None or 'rgb_array', got {render_mode!r}")
+        if render_mode is not None:
+            choice("render_mode", render_mode, ("rgb_array",), " or None")
         self.render_mode = render_mode
         self.core = EnvCore(**kwargs)
         self.action_space = self.core.action_space
@@ -326,7 +364,7 @@ class OffsetQuadLoadEnv(gym.Env):
         super().reset(seed=seed)
         self.controller.reset()
         if options and "state" in options:
-            self.state = _core.check_state(np.asarray(options["state"], dtype=float), STATE_TOL)
+            self.state = check_start('options["state"]', options["state"])
         else:
             self.state = self.core.sample_initial(self.np_random, self.controller)
         self.t, self.steps = 0.0, 0

@@ -21,8 +21,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import _core
-from ..state import STATE_TOL
-from .offset_quad_load import ACT_DIM, EnvCore
+from ..state import STATE_TOL, real_array
+from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, EnvCore
 
 __all__ = ["OffsetQuadLoadVectorEnv"]
 
@@ -39,11 +39,9 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
 
     def __init__(self, num_envs: int = 8, render_mode: Optional[str] = None, **kwargs: Any) -> None:
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be an integer >= 1, got {num_envs!r}")
+        self.num_envs = _core.as_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
         if render_mode is not None:
             raise ValueError("the vector environment does not render; use OffsetQuadLoadEnv")
-        self.num_envs = int(num_envs)
         self.core = EnvCore(**kwargs)
         self.single_action_space = self.core.action_space
         self.single_observation_space = self.core.observation_space
@@ -64,10 +62,13 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
 
     def _reset_one(self, i: int, options: Optional[Dict[str, Any]]) -> None:
         self.controllers[i].reset()
-        state = None if not options or "state" not in options else np.asarray(options["state"], float)
+        state = None if not options or "state" not in options else options["state"]
         if state is not None:
-            row = state if state.ndim == 1 else state[i]
-            self.states[i] = _core.check_state(row, STATE_TOL)
+            a = real_array('options["state"]', state)
+            if a.shape not in ((24,), (self.num_envs, 24)):
+                raise ValueError(f'options["state"] must have shape (24,) or ({self.num_envs}, 24), '
+                                 f"got shape {a.shape}")
+            self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
         self.times[i], self.steps[i] = 0.0, 0

@@ -226,6 +226,51 @@ def test_plot_files_stay_inside_the_figure_folder(client, tmp_path):
     assert os.listdir(tmp_path / "elsewhere") == []
 
 
+# Review: a [[plot]] file that leads out of OUT/_plots (a symlinked sub-folder there, made
+# before the sweep) is refused before the first run (exit 2, one line), not with a traceback
+# after all runs; names that are a folder ("." / "a/.") are refused; a name without an
+# extension is reported with the extension actually written. Class search: every place a
+# figure path is made or printed, `grep -n "inside(\|save_figure\|figure:" -r python/`.
+
+@pytest.mark.parametrize("name", ["linkdir/x.png", "linkdir/deeper/x.png", "linkdir/x"])
+def test_plot_file_through_a_symlink_is_refused_before_any_run(tmp_path, capsys, name):
+    spec = tmp_path / "s.toml"
+    spec.write_text("duration = 0.2\n" + PLOT + "kind = 'error_vs_parameter'\n"
+                    f"file = '{name}'\nx = 'f'\n")
+    out = tmp_path / "out"
+    (out / "_plots").mkdir(parents=True)
+    (tmp_path / "elsewhere").mkdir()
+    os.symlink(tmp_path / "elsewhere", out / "_plots" / "linkdir")
+    with pytest.raises(sweep.SpecError, match="s.toml:.*file.*symlink"):
+        sweep.check_plots(spec, out=out)
+    assert cli.main(["sweep", str(spec), "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "symlink" in err[0] and "s.toml" in err[0], err
+    assert sorted(os.listdir(out)) == ["_plots"]          # no run, no part file
+    assert os.listdir(tmp_path / "elsewhere") == []
+
+
+@pytest.mark.parametrize("name", [".", "./.", "sub/.", "..", "sub/..", "./"])
+def test_plot_file_naming_a_folder_is_refused(tmp_path, name):
+    spec = tmp_path / "s.toml"
+    spec.write_text("duration = 0.2\n" + PLOT + "kind = 'error_vs_parameter'\n"
+                    f"file = '{name}'\nx = 'f'\n")
+    with pytest.raises(sweep.SpecError, match="file"):
+        sweep.load_spec(spec)
+
+
+def test_plot_paths_returned_are_the_files_written(client, tmp_path):
+    spec = tmp_path / "s.toml"
+    spec.write_text("duration = 0.2\n" + PLOT + "kind = 'error_vs_parameter'\nfile = 'x'\n"
+                    "x = 'f'\n[[plot]]\nkind = 'error_vs_parameter'\nfile = 'd/y.svg'\nx = 'f'\n")
+    out = tmp_path / "out"
+    sweep.run(spec, client=client, out=out, progress=False)
+    paths = sweep.plot_spec(spec, out)
+    assert paths == [os.path.join(out, "_plots", "x.png"), os.path.join(out, "_plots", "d/y.svg")]
+    assert all(os.path.getsize(p) > 0 for p in paths)
+    assert sorted(os.listdir(out / "_plots")) == ["d", "x.png"]
+
+
 def test_out_naming_a_file_is_refused(spec, tmp_path, capsys):
     f = tmp_path / "file"
     f.write_text("x")

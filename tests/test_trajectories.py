@@ -4,6 +4,8 @@ path they sample, and drive the controllers like the analytic trajectories."""
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -77,3 +79,43 @@ def test_fourier_validates_its_coefficients():
         oq.Fourier(0.0, (0, 0, 0), np.zeros((1, 3)), np.zeros((1, 3)))
     with pytest.raises(ValueError, match="as many as cos"):
         oq.Fourier(1.0, (0, 0, 0), np.zeros((2, 3)), np.zeros((1, 3)))
+
+
+# Review: every argument of sampled_trajectory goes through the package's one conversion
+# path (state.real_array / as_bool, _core.as_int / as_real): a wrong type is a TypeError
+# naming the argument, never a silent cast (complex -> real part, bool -> 0/1, "yes" -> True).
+# Class search: `grep -n "asarray\|isinstance\|float(\|int(" python/offsetquad/trajectories.py`.
+_T = np.arange(16) * 0.25
+_X = np.stack([np.cos(_T), np.sin(_T), 0 * _T], axis=1)
+
+
+@pytest.mark.parametrize("kw, name", [
+    ({"harmonics": True}, "harmonics"), ({"harmonics": np.bool_(True)}, "harmonics"),
+    ({"harmonics": 2.0}, "harmonics"), ({"harmonics": "2"}, "harmonics"),
+    ({"x": _X.astype(bool)}, "x"), ({"x": _X.astype(complex)}, "x"),
+    ({"x": _X.astype(str)}, "x"), ({"x": _X.astype(object)}, "x"), ({"x": [[1, 2, "a"]] * 16}, "x"),
+    ({"t": True}, "t"), ({"t": _T.astype(complex)}, "t"), ({"t": _T.astype(str)}, "t"),
+    ({"t": None}, "t"), ({"periodic": "no"}, "periodic"), ({"periodic": 1}, "periodic"),
+    ({"periodic": None}, "periodic"),
+])
+def test_bad_argument_types_are_type_errors_naming_the_argument(kw, name):
+    args = {"t": _T, "x": _X, **kw}
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")             # no ComplexWarning instead of the error
+        with pytest.raises(TypeError, match=rf"^{name}\b"):
+            oq.sampled_trajectory(**args)
+
+
+def test_harmonics_range_and_numpy_integers():
+    with pytest.raises(ValueError, match=r"harmonics.*\[1, 7\]"):
+        oq.sampled_trajectory(_T, _X, harmonics=8)
+    a = oq.sampled_trajectory(_T, _X, harmonics=np.int64(1))
+    b = oq.sampled_trajectory(_T, _X, harmonics=1, periodic=np.bool_(True))
+    assert np.array_equal(a.derivatives(0.3), b.derivatives(0.3))
+
+
+def test_spline_time_is_a_real_number():
+    spline = oq.sampled_trajectory(_T, _X, periodic=False)
+    for bad in (True, 1j, "1", None):
+        with pytest.raises(TypeError, match="^t "):
+            spline.derivatives(bad)

@@ -22,7 +22,7 @@ def _run_sweep(args: argparse.Namespace) -> int:
         spec = sweep.load_spec(args.spec)
         runs = sweep.expand(spec)
         if spec.plots and not args.no_plots:
-            sweep.check_plots(spec, runs)
+            sweep.check_plots(spec, runs, out=args.out)
     except (OSError, ValueError, TypeError, MemoryError) as exc:   # SpecError, ScenarioError
         print(f"offsetquad sweep: {exc}", file=sys.stderr)
         return 2

@@ -18,7 +18,8 @@ import tempfile
 import threading
 from typing import Any, Callable, Iterator, Union
 
-__all__ = ["atomic_write", "atomic_path", "inside", "check_out_dir", "save_figure"]
+__all__ = ["atomic_write", "atomic_path", "inside", "check_out_dir", "save_figure",
+           "figure_path"]
 
 PathLike = Union[str, "os.PathLike[str]"]
 
@@ -80,11 +81,12 @@ def atomic_write(path: PathLike, write: Callable[[Any], Any]) -> None:
 def inside(folder: PathLike, name: Any, what: str = "file") -> str:
     """``folder/name``, refused with ValueError (naming ``what`` and the value) when
     ``name`` is not a relative path that stays inside ``folder``: absolute, with ``..``,
-    empty, or through a symlinked directory that leads out."""
+    empty, ending in ``.`` (a folder, not a file), or through a symlinked directory that leads out."""
     if not isinstance(name, str):
         raise TypeError(f"{what} must be a file name (a string), got {name!r}")
     parts = name.replace("\\", "/").split("/")
     if (not name or os.path.isabs(name) or name.startswith(("/", "\\")) or ".." in parts
+            or parts[-1] == "."
             or "\x00" in name or os.path.splitdrive(name)[0] or name.endswith(("/", "\\"))):
         raise ValueError(f"{what} must be a relative file name inside the output folder "
                          f"(no '..', not absolute), got {name!r}")
@@ -109,17 +111,23 @@ def check_out_dir(out: PathLike, what: str = "--out") -> str:
     return out
 
 
+def figure_path(path: PathLike) -> str:
+    """The file :func:`save_figure` writes for ``path``: ``path`` itself when it has an
+    extension, else ``path`` + ``.`` + matplotlib's ``savefig.format`` (as ``savefig`` does)."""
+    import matplotlib
+
+    path = os.fspath(path)
+    if not os.path.splitext(path)[1][1:]:
+        path = f"{path}.{matplotlib.rcParams['savefig.format']}"
+    return path
+
+
 def save_figure(fig: Any, path: PathLike, **kwargs: Any) -> str:
     """``fig.savefig`` through :func:`atomic_path`; the format comes from the extension
     (none: matplotlib's default format, whose extension is appended, as ``savefig`` does).
     Returns the path written."""
-    import matplotlib
-
-    path = os.fspath(path)
+    path = figure_path(path)
     ext = os.path.splitext(path)[1][1:].lower()
-    if not ext:
-        ext = matplotlib.rcParams["savefig.format"]
-        path = f"{path}.{ext}"
     with atomic_path(path) as tmp:
         fig.savefig(tmp, format=ext, **kwargs)
     return path

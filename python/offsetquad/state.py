@@ -7,13 +7,13 @@ Taut layout: ``x_L(3) v_L(3) q(3) omega(3) R(9, row-major) Omega(3)``; slack lay
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Any, NamedTuple, Tuple
 
 import numpy as np
 
 from . import _core
 
-__all__ = ["state", "unpack", "StateParts", "STATE_TOL"]
+__all__ = ["state", "unpack", "StateParts", "STATE_TOL", "real_array", "as_bool", "as_choice"]
 
 #: Tolerance of :func:`state`: ``| |q| - 1 |``, ``|omega . q|`` and ``max|R^T R - I|``.
 STATE_TOL = 1e-9
@@ -56,6 +56,25 @@ def real_array(name: str, x: object, **kwargs) -> np.ndarray:
         raise MemoryError(f"{name}: {exc}") from None
     except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from None
+
+
+def as_choice(name: str, value: Any, choices: Tuple[str, ...], extra: str = "") -> str:
+    """``value`` if it is one of ``choices``: TypeError when not a str, ValueError otherwise."""
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a str (one of {', '.join(map(repr, choices))}{extra}), "
+                        f"got {type(value).__name__} {value!r}")
+    if value not in choices:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}{extra}, "
+                         f"got {value!r}")
+    return value
+
+
+def as_bool(name: str, value: Any) -> bool:
+    """``value`` as a bool; only ``bool`` and ``np.bool_`` are accepted (TypeError otherwise:
+    a truthy string such as ``"no"`` must not switch an option on)."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
+    return bool(value)
 
 
 def _vec(name: str, x: object, shape: tuple) -> np.ndarray:

@@ -8,6 +8,7 @@ from typing import Optional
 import numpy as np
 
 from . import _core
+from .state import as_bool, real_array
 
 __all__ = ["sampled_trajectory", "SplineTrajectory"]
 
@@ -24,9 +25,13 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     ``periodic=False``: a degree-7 interpolating B-spline (needs SciPy), continuous up to the
     6th derivative, as a Python trajectory (:class:`SplineTrajectory`); times outside the
     samples raise ``ValueError``.
+
+    ``t`` and ``x`` must have a real dtype, ``periodic`` be a bool and ``harmonics`` an int
+    (or NumPy integer): other types raise ``TypeError`` naming the argument.
     """
-    t = np.asarray(t, dtype=float)
-    x = np.asarray(x, dtype=float)
+    t = real_array("t", t)      # TypeError naming the argument for bool/complex/str/object
+    x = real_array("x", x)
+    periodic = as_bool("periodic", periodic)
     if t.ndim != 1 or x.shape != (t.size, 3):
         raise ValueError(f"t must have shape (M,) and x shape (M, 3), got {t.shape} and {x.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
@@ -46,9 +51,7 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     spec = np.fft.rfft(x, axis=0)
     k_max = (m - 1) // 2  # harmonics strictly below Nyquist
     if harmonics is not None:
-        if not (isinstance(harmonics, (int, np.integer)) and 1 <= harmonics <= k_max):
-            raise ValueError(f"harmonics must be an integer in [1, {k_max}], got {harmonics!r}")
-        k_max = int(harmonics)
+        k_max = _core.as_int("harmonics", harmonics, 1, k_max)   # bool/float: TypeError
     k = np.arange(1, k_max + 1)[:, None]
     a = 2.0 * spec[1:k_max + 1].real / m
     b = -2.0 * spec[1:k_max + 1].imag / m
@@ -83,6 +86,7 @@ class SplineTrajectory:
         self.t_min, self.t_max = float(t[0]), float(t[-1])
 
     def derivatives(self, t: float) -> np.ndarray:
+        t = _core.as_real("t", t)
         if not (self.t_min <= t <= self.t_max):
             raise ValueError(f"t = {t} s is outside the sampled interval [{self.t_min}, {self.t_max}]")
         out = np.empty((7, 3))

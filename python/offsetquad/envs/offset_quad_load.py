@@ -76,7 +76,7 @@ from gymnasium import spaces
 
 from .. import _core
 from ..params import Params
-from ..state import STATE_TOL, real_array
+from ..state import STATE_TOL, as_bool as flag, as_choice as choice, real_array
 
 __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore", "TERMINATION_REASONS",
            "MAX_EPISODE_STEPS",
@@ -100,25 +100,6 @@ ACT_DIM = 4
 #: 1, ω 50 rad/s, Ω 100 rad/s, ẍ_L^d 100 m/s².
 OBS_HIGH = np.concatenate([np.full(3, 10.0), np.full(3, 50.0), np.ones(3), np.full(3, 50.0),
                            np.ones(9), np.full(3, 100.0), np.full(3, 100.0)]).astype(np.float32)
-
-
-def choice(name: str, value: Any, choices: Tuple[str, ...], extra: str = "") -> str:
-    """``value`` if it is one of ``choices``: TypeError when not a str, ValueError otherwise."""
-    if not isinstance(value, str):
-        raise TypeError(f"{name} must be a str (one of {', '.join(map(repr, choices))}{extra}), "
-                        f"got {type(value).__name__} {value!r}")
-    if value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}{extra}, "
-                         f"got {value!r}")
-    return value
-
-
-def flag(name: str, value: Any) -> bool:
-    """``value`` as a bool; only ``bool`` and ``np.bool_`` are accepted (TypeError otherwise:
-    a truthy string such as ``"no"`` must not switch an option on)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
-    return bool(value)
 
 
 def check_start(name: str, value: Any) -> np.ndarray:

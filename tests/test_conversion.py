@@ -387,3 +387,78 @@ def test_allocations_beyond_the_memory_are_memory_errors_not_aborts():
         assert kind == "MemoryError", f"{case}: {kind}: {msg}"
         assert name in msg, f"{case}: the message does not name {name!r}: {msg}"
     assert out["still alive"][0] == "ok"
+
+
+# -- review: choice strings, flags and params of the Python wrappers ----------------------
+# A choice (cable, initial_mode, sweep batch) must be a str (TypeError naming it: an array
+# used to give numpy's "truth value ambiguous", 1 / None a ValueError), then one of the
+# choices (ValueError); a flag (warn, progress) a bool; params a Params or a sequence of
+# them (TypeError naming params, not "'bool' object is not iterable"). Class search:
+# `grep -rn "not in (\"" python/offsetquad` and every `params`/`warn` of sim.py, batch.py,
+# scenario.py, sweep/dask.py.
+_P = oq.Params.paper()
+_C = oq.OffsetController(_P, oq.Circle(3.0, 0.3))
+_S0 = oq.paper_initial_state()
+
+
+def _sim(**kw):
+    return oq.simulate(_P, _C, duration=0.002, **kw)
+
+
+def _many(**kw):
+    return oq.simulate_many(kw.pop("params", _P), _C, _S0, duration=0.002, **kw)
+
+
+@pytest.mark.parametrize("run", [_sim, _many])
+@pytest.mark.parametrize("value", [np.array(["taut"]), np.array([1, 2]), 1, None, b"taut", ["taut"]])
+def test_cable_must_be_a_str(run, value):
+    with pytest.raises(TypeError, match="^cable must be a str"):
+        run(cable=value)
+
+
+@pytest.mark.parametrize("value", [np.array(["taut"]), np.array([1]), 1, None, True])
+def test_initial_mode_must_be_a_str(value):
+    with pytest.raises(TypeError, match="^initial_mode must be a str"):
+        _sim(initial_mode=value)
+
+
+@pytest.mark.parametrize("run, kw", [(_sim, {"cable": "rope"}), (_many, {"cable": "Taut"}),
+                                     (_sim, {"initial_mode": "loose"})])
+def test_unknown_choices_are_value_errors(run, kw):
+    with pytest.raises(ValueError, match=next(iter(kw))):
+        run(**kw)
+
+
+@pytest.mark.parametrize("run", [_sim, _many, lambda **kw: oq.Scenario().run(duration=0.002, **kw)])
+@pytest.mark.parametrize("value", ["no", 0, None, np.array([True])])
+def test_warn_must_be_a_bool(run, value):
+    with pytest.raises(TypeError, match="^warn must be a bool"):
+        run(warn=value)
+
+
+@pytest.mark.parametrize("value, name", [(True, "params"), (1.0, "params"), ("paper", "params"),
+                                         (None, "params"), ([_P, 1], r"params\[1\]"),
+                                         ((_P, "x"), r"params\[1\]")])
+def test_params_must_be_params_or_a_sequence_of_them(value, name):
+    with pytest.raises(TypeError, match=f"^{name}"):
+        _many(params=value)
+    with pytest.raises(TypeError, match=f"^{name}"):
+        oq.Batch(value, np.tile(_S0, (2, 1)))
+
+
+def test_params_sequences_are_still_accepted():
+    assert len(oq.Batch((_P, _P), np.tile(_S0, (2, 1)))) == 2
+    assert len(oq.simulate_many([_P], _C, np.tile(_S0, (2, 1)), duration=0.002)) == 2
+
+
+@pytest.mark.parametrize("kw, kind", [({"batch": np.array(["auto"])}, TypeError),
+                                      ({"batch": 1}, TypeError), ({"batch": "sometimes"}, ValueError),
+                                      ({"progress": "no"}, TypeError), ({"chunk_size": True}, TypeError),
+                                      ({"chunk_size": 2.0}, TypeError), ({"chunk_size": 0}, ValueError)])
+def test_sweep_run_options_are_checked_before_any_work(tmp_path, kw, kind):
+    from offsetquad import sweep
+
+    spec = {"duration": 0.01, "axis": [{"name": "f", "key": "trajectory.frequency", "values": [0.1]}]}
+    with pytest.raises(kind, match=next(iter(kw))):
+        sweep.run(spec, out=tmp_path / "o", **kw)
+    assert not (tmp_path / "o").exists()

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from collections.abc import Sequence
 from typing import List, Optional
 
 import numpy as np
@@ -12,7 +13,7 @@ import numpy as np
 from . import _core, report
 from .errors import NegativeThrustWarning, RunWarning, SimulationInterrupted
 from .sim import Event
-from .state import real_array
+from .state import as_bool, as_choice, real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
@@ -152,8 +153,9 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     warnings, one per category for the whole batch (how many systems, the first one's
     message); ``warn=False`` only records them.
     """
-    if cable not in ("taut", "hybrid"):
-        raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
+    as_choice("cable", cable, ("taut", "hybrid"))
+    warn = as_bool("warn", warn)
+    check_params(params)
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
                               record_every, envelope, threads, cable, restitution)
@@ -166,6 +168,20 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
         t_end = float(np.nanmax(result.diverged_time)) if np.isfinite(result.diverged_time).any() else 0.0
         raise SimulationInterrupted(f"simulate_many interrupted at t = {t_end} s", t_end, result)
     return result
+
+
+def check_params(params):
+    """``params`` if it is one :class:`Params` or a sequence (list, tuple) of them;
+    ``TypeError`` naming ``params`` otherwise (a bool or a float is not "a list of one")."""
+    if isinstance(params, _core.Params):
+        return params
+    if isinstance(params, (str, bytes)) or not isinstance(params, Sequence):
+        raise TypeError(f"params must be an oq.Params or a list of them, got "
+                        f"{type(params).__name__} {params!r}")
+    for i, p in enumerate(params):
+        if not isinstance(p, _core.Params):
+            raise TypeError(f"params[{i}] must be an oq.Params, got {type(p).__name__} {p!r}")
+    return list(params)
 
 
 class Batch:
@@ -184,7 +200,7 @@ class Batch:
         if states.ndim != 2 or states.shape[1] != 24:
             raise ValueError(f"initial_states must have shape (N, 24), got shape {states.shape}")
         n = states.shape[0]
-        plist = params if isinstance(params, _core.Params) else list(params)
+        plist = check_params(params)
         if not isinstance(plist, _core.Params) and len(plist) not in (1, n):
             raise ValueError(f"params must be one Params or a list of {n}, got {len(plist)}")
         if threads is not None:

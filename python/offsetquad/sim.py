@@ -8,6 +8,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from . import _core, report
+from .state import as_bool, as_choice
 from .errors import (
     ChatterWarning,
     DivergenceError,
@@ -247,10 +248,9 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     :class:`SlackTensionWarning`, all :class:`OffsetQuadWarning`), so that the usual warning
     filters select them; ``warn=False`` only records them.
     """
-    if cable not in ("taut", "hybrid"):
-        raise ValueError(f"cable must be 'taut' or 'hybrid', got {cable!r}")
-    if initial_mode not in ("taut", "slack"):
-        raise ValueError(f"initial_mode must be 'taut' or 'slack', got {initial_mode!r}")
+    as_choice("cable", cable, ("taut", "hybrid"))      # a str (TypeError), then a choice
+    as_choice("initial_mode", initial_mode, ("taut", "slack"))
+    warn = as_bool("warn", warn)
     if initial_mode == "slack" and cable != "hybrid":
         raise ValueError("initial_mode='slack' needs cable='hybrid'")
     if initial_state is None:

@@ -14,6 +14,7 @@ from .. import _core, report
 from ..files import atomic_write
 from ..params import OFFSETS, Params
 from ..sim import SimResult, simulate
+from ..state import as_bool
 from .schema import (
     CONTROLLER_ALIASES,
     CONTROLLER_LABELS,
@@ -211,6 +212,7 @@ class Scenario:
         """Runs the scenario with :func:`offsetquad.simulate` (``warn`` as there); keyword
         arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
         ``thrust_limits``, ``restitution`` or ``envelope`` for this run only."""
+        warn = as_bool("warn", warn)
         allowed = ("duration", "dt", "record_every", "cable") + tuple(RUN_DEFAULTS)
         bad = set(overrides) - set(allowed)
         if bad:

@@ -17,7 +17,9 @@ from typing import Any, Callable, List, Optional, Union
 import numpy as np
 
 from .._version import __version__
+from .. import _core
 from ..files import atomic_write, check_out_dir
+from ..state import as_bool, as_choice
 from .common import PathLike
 from .runs import Run, expand
 from .spec import Sweep, load_spec
@@ -133,10 +135,10 @@ def run(spec: Union[PathLike, Mapping[str, Any], Sweep], client: Any = None,
     True. Returns a :class:`SweepReport`; runs refused by the build are recorded with
     ``status = "error"`` and counted in it.
     """
-    if batch not in ("auto", "always", "never"):
-        raise ValueError(f"batch must be 'auto', 'always' or 'never', got {batch!r}")
-    if chunk_size is not None and (not isinstance(chunk_size, int) or chunk_size < 1):
-        raise ValueError(f"chunk_size must be an integer >= 1, got {chunk_size!r}")
+    as_choice("batch", batch, ("auto", "always", "never"))
+    progress = as_bool("progress", progress)
+    if chunk_size is not None:
+        chunk_size = _core.as_int("chunk_size", chunk_size, 1)     # bool/float: TypeError
     start = time.perf_counter()
     sw = load_spec(spec)
     runs = expand(sw)

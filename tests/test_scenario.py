@@ -456,3 +456,42 @@ def test_cli_sets_every_run_option(tmp_path, capsys):
     assert Scenario.from_toml(out / "scenario.toml").controller["hold_compensation"] is False
     assert cli_scenario.main(argv[:2] + ["--thrust-limits", "5", "1", "--quiet", "--out", str(out)]) == 2
     assert "thrust_limits: must be [min, max] with min < max" in capsys.readouterr().err
+
+
+# -- review: what the CLI's ChatterWarning advises (w2='estimate') works from a file, and a
+# UTF-8 file with a byte-order mark (Windows editors write one) is read with the mark dropped.
+# Class search: every reader of scenario/sweep files, `grep -rn "read_text(" python/offsetquad`.
+
+def _bom_and_w2(tmp_path, bom):
+    path = tmp_path / ("bom.toml" if bom else "plain.toml")
+    text = 'duration = 0.02\n[controller]\ntype = "offset"\nw2 = "estimate"\n'
+    path.write_bytes((b"\xef\xbb\xbf" if bom else b"") + text.encode())
+    return path
+
+
+@pytest.mark.parametrize("bom", [False, True])
+def test_w2_estimate_file_with_or_without_bom(tmp_path, bom):
+    path = _bom_and_w2(tmp_path, bom)
+    sc = Scenario.from_toml(path)
+    assert sc.controller["w2"] == "estimate" and sc.duration == 0.02
+    assert sc.build_controller().w2 == "estimate"
+    assert cli_scenario.main(["simulate", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 0
+
+
+def test_bom_keeps_line_numbers_and_only_a_leading_bom_is_dropped(tmp_path):
+    path = tmp_path / "b.toml"
+    path.write_bytes(b"\xef\xbb\xbfduration = 0.02\ndt = 'x'\n")
+    with pytest.raises(Exception, match=r"b.toml:2:.*dt"):
+        Scenario.from_toml(path)
+    path.write_bytes(b"duration = 0.02\n\xef\xbb\xbfdt = 0.001\n")     # a BOM mid-file is text
+    with pytest.raises(ScenarioError, match="b.toml:2"):
+        Scenario.from_toml(path)
+
+
+def test_sweep_spec_with_bom_is_read(tmp_path):
+    from offsetquad import sweep
+
+    path = tmp_path / "s.toml"
+    path.write_bytes(b"\xef\xbb\xbfduration = 0.02\n[[axis]]\nname = 'f'\nkey = 'trajectory.frequency'\n"
+                     b"values = [0.1, 0.2]\n")
+    assert len(sweep.expand(sweep.load_spec(path))) == 2

@@ -26,7 +26,8 @@ MAX_DEPTH = 16
 def read_text(path: str) -> str:
     """The text of a scenario or sweep file: refused (:class:`ScenarioError`, naming the
     file) when it is not a regular file, exceeds :data:`MAX_FILE_BYTES`, or is not UTF-8
-    (with the line of the first bad byte). ``OSError`` when it cannot be opened."""
+    (with the line of the first bad byte); a leading UTF-8 byte-order mark is dropped.
+    ``OSError`` when it cannot be opened."""
     if os.path.isdir(path):
         raise ScenarioError("is a directory, not a TOML file", path=path)
     with open(path, "rb") as fh:
@@ -34,11 +35,12 @@ def read_text(path: str) -> str:
     if len(raw) > MAX_FILE_BYTES:
         raise ScenarioError(f"larger than {MAX_FILE_BYTES} bytes; not a scenario file", path=path)
     try:
-        return raw.decode("utf-8")
+        text = raw.decode("utf-8")
     except UnicodeDecodeError as exc:
         line = raw[:exc.start].count(b"\n") + 1
         raise ScenarioError(f"not UTF-8 text (byte {raw[exc.start]:#04x} at offset "
                             f"{exc.start})", path=path, line=line) from None
+    return text[1:] if text.startswith("\ufeff") else text      # a UTF-8 BOM (Windows editors)
 
 
 def parse_toml(text: Any, source: Optional[str]) -> Dict[str, Any]:

@@ -60,12 +60,14 @@ def real_array(name: str, x: object, **kwargs) -> np.ndarray:
 
 def as_choice(name: str, value: Any, choices: Tuple[str, ...], extra: str = "") -> str:
     """``value`` if it is one of ``choices``: TypeError when not a str, ValueError otherwise."""
+    quoted = [repr(c) for c in choices]
+    if extra:
+        quoted.append(extra)
+    options = quoted[0] if len(quoted) == 1 else f"{', '.join(quoted[:-1])} or {quoted[-1]}"
     if not isinstance(value, str):
-        raise TypeError(f"{name} must be a str (one of {', '.join(map(repr, choices))}{extra}), "
-                        f"got {type(value).__name__} {value!r}")
+        raise TypeError(f"{name} must be a str ({options}), got {type(value).__name__} {value!r}")
     if value not in choices:
-        raise ValueError(f"{name} must be one of {', '.join(map(repr, choices))}{extra}, "
-                         f"got {value!r}")
+        raise ValueError(f"{name} must be {options}, got {value!r}")
     return value
 
 

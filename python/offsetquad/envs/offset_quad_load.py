@@ -183,7 +183,7 @@ class EnvCore:
         self.terminate_on_slack = flag("terminate_on_slack", terminate_on_slack)
         if isinstance(initial_state, str):
             choice("initial_state", initial_state, ("reference", "hover", "paper"),
-                   " or a (24,) state")
+                   "a (24,) state")
             self.initial_state: Union[str, np.ndarray] = initial_state
         else:
             self.initial_state = check_start("initial_state", initial_state)
@@ -325,7 +325,7 @@ class OffsetQuadLoadEnv(gym.Env):
 
     def __init__(self, render_mode: Optional[str] = None, **kwargs: Any) -> None:
         if render_mode is not None:
-            choice("render_mode", render_mode, ("rgb_array",), " or None")
+            choice("render_mode", render_mode, ("rgb_array",), "None")
         self.render_mode = render_mode
         self.core = EnvCore(**kwargs)
         self.action_space = self.core.action_space

@@ -17,7 +17,7 @@ __all__ = ["Params", "PARAM_KEYS", "OFFSETS"]
 
 #: The keys of :class:`Params` (its keywords, ``to_dict`` keys, scenario ``[params]`` keys),
 #: as the Rust core lists them.
-PARAM_KEYS = tuple(_core.Params().to_dict())
+PARAM_KEYS = tuple(_core.PARAMS_KEYS)
 #: The paper's two offsets, m, body frame: r1 of Table II (the default of ``Params.paper()``)
 #: and r2 of Remark 7.
 OFFSETS = {"r1": tuple(float(x) for x in _core.Params.paper().offset), "r2": (0.0, 0.0, -0.05)}

@@ -20,12 +20,12 @@ from .state import as_bool, as_choice
 
 __all__ = ["Event", "SimResult", "simulate", "FINAL_WINDOW", "RESULT_ARRAYS", "final_window", "thrust_warnings"]
 
-#: The paper's "final error" averages the load error over the last 5 s (the one Python copy
-#: of ``crate::sim::FINAL_WINDOW``, which ``_core`` does not export yet).
-FINAL_WINDOW = 5.0
+#: The paper's "final error" averages the load error over the last 5 s (``crate::sim::FINAL_WINDOW``,
+#: read from the core: one source).
+FINAL_WINDOW = _core.FINAL_WINDOW
 #: Slack on the window's start, s: a sample at exactly ``t[-1] - FINAL_WINDOW`` is in it
-#: despite rounding of the sample times (as in ``crate::sim::final_error``).
-WINDOW_SLACK = 1e-9
+#: despite rounding of the sample times (``crate::sim::FINAL_WINDOW_TOL``).
+WINDOW_SLACK = _core.FINAL_WINDOW_TOL
 
 
 @dataclass(frozen=True)

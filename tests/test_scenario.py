@@ -495,3 +495,13 @@ def test_sweep_spec_with_bom_is_read(tmp_path):
     path.write_bytes(b"\xef\xbb\xbfduration = 0.02\n[[axis]]\nname = 'f'\nkey = 'trajectory.frequency'\n"
                      b"values = [0.1, 0.2]\n")
     assert len(sweep.expand(sweep.load_spec(path))) == 2
+
+
+@pytest.mark.parametrize("argv", [["simulate", "paper", "--fps", "0"], ["reproduce", "--bogus"],
+                                  ["simulate", "paper", "--duration", "-1"], ["sweep"], ["nope"]])
+def test_cli_argument_errors_are_one_line_with_status_2(argv, capsys):
+    from offsetquad import cli
+    with pytest.raises(SystemExit) as info:
+        cli.main(argv)
+    err = capsys.readouterr().err
+    assert info.value.code == 2 and len(err.strip().splitlines()) == 1, err

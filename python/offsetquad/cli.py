@@ -95,11 +95,19 @@ def _add_sweep(sub) -> None:
 COMMANDS: List[Callable] = [_add_reproduce, _add_scenario_commands, _add_sweep]
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr and exit status 2 (the usage is
+    one ``--help`` away); its subcommands' parsers are of the same class."""
+
+    def error(self, message: str):  # type: ignore[override]
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every command of :data:`COMMANDS`."""
     from . import __version__
 
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="offsetquad",
         description="Quadrotor with a load suspended from an offset: simulation and the "
                     "paper's experiments.")

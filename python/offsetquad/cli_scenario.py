@@ -293,7 +293,9 @@ def register(subparsers: Any) -> None:
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Runs ``simulate`` or ``animate`` without the rest of the command line."""
-    parser = argparse.ArgumentParser(prog="offsetquad")
+    from .cli import OneLineParser
+
+    parser = OneLineParser(prog="offsetquad")
     sub = parser.add_subparsers(dest="command", metavar="<command>")
     sub.required = True
     register(sub)

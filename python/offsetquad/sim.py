@@ -242,7 +242,18 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     ``initial_state`` (default :func:`paper_initial_state`). ``controller`` is a native
     controller (:class:`OffsetController`, :class:`ZeroOffsetController`; the whole loop
     then runs in Rust without the GIL), any object with ``compute(t, state) -> (thrust,
-    moment)``, or a callable with that signature. ``cable="taut"`` is the rigid-rod model;
+    moment)``, or a callable with that signature.
+
+    Controller memory: the run starts from the controller's initial memory, so the same
+    arguments give the same bits whatever was called before. A native controller is reset
+    (``controller.reset()``) and runs in place: afterwards its ``memory`` is that of the last
+    applied input (the final sample, at ``duration``, is evaluated without advancing it, so a
+    loop continued from ``result.states[-1]`` goes on exactly as one longer run) and its
+    ``errors`` are the final sample's. A Python object's ``reset()`` is called first if it has
+    one. At each sample the controller is called as ``compute(t_k, x_k, dt=dt)``, so a
+    hand-written loop that does the same reproduces the run bit for bit.
+
+    ``cable="taut"`` is the rigid-rod model;
     ``cable="hybrid"`` lets the cable go slack when its tension reaches zero and snap taut
     again (impact with coefficient of restitution ``restitution``, 0 = inelastic), with
     every event located to 1e-9 s and listed in ``result.events``. While slack, the

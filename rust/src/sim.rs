@@ -334,8 +334,10 @@ pub fn simulate_from(
 /// Runs the closed loop from `x0` (taut, or slack for a hybrid run).
 ///
 /// The controller starts from its initial memory ([`Controller::reset`] is called first),
-/// so the run depends only on the arguments; afterwards its memory and errors are those of
-/// the last control sample. At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
+/// so the run depends only on the arguments. Afterwards its memory is that of the last
+/// applied input (the final sample, at `duration`, is evaluated without advancing it, so a
+/// loop continued from the final state goes on as one longer run) and its errors those of
+/// the final sample. At each step k the controller is evaluated at `(t_k, x_k)` (a slack state is shown to it
 /// through [`HybridState::taut_view`]: the cable direction and the perpendicular relative
 /// velocity), its input is held over `[t_k, t_k + dt)`, and the plant `p` advances by one
 /// RK4 step with projection (taut) or by [`crate::dynamics::hybrid::advance`] (hybrid: located events, impacts).

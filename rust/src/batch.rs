@@ -240,12 +240,7 @@ pub fn step_in_place_with(
     parallel: bool,
     cancel: &Cancel,
 ) -> Result<()> {
-    crate::error::check_positive("dt", dt)?;
-    let n = count(states)?;
-    u.check(n)?;
-    check_params(params, n)?;
-    check_out(next, n, STATE_DIM)?;
-    step_rows(params, states, u, dt, parallel, next, cancel)?;
+    step_many_params(params, states, u, dt, next, parallel, cancel)?;
     states.copy_from_slice(next);
     Ok(())
 }
@@ -253,20 +248,6 @@ pub fn step_in_place_with(
 thread_local! {
     /// The scratch rows of [`step_in_place`], per calling thread.
     static SCRATCH: std::cell::RefCell<Vec<f64>> = const { std::cell::RefCell::new(Vec::new()) };
-}
-
-fn step_rows(params: &[Params], src: &[f64], u: Inputs<'_>, dt: f64, parallel: bool, next: &mut [f64], cancel: &Cancel) -> Result<()> {
-    for_each_system(next, STATE_DIM, parallel, cancel, |i, row| {
-        let s = read_state(src, i, src.len() > STATE_DIM)?;
-        let (f, m) = u.get(i);
-        let p = &params[if params.len() == 1 { 0 } else { i }];
-        let y = step_taut(p, &s, f, &m, dt);
-        if !y.is_finite() {
-            return Err(Error::invalid(format!("step of system {i}"), "a non-finite result", "inputs small enough not to overflow"));
-        }
-        y.write_to(row);
-        Ok(())
-    })
 }
 
 #[cfg(test)]

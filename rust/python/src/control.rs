@@ -468,7 +468,7 @@ pub struct PyController {
 impl PyController {
     /// Takes the exception a Python trajectory or reference raised during a Rust call.
     pub fn take_callback_error(&self) -> Option<PyErr> {
-        self.traj_error.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
+        take_slot(&self.traj_error)
     }
 
     /// Runs `f` with a clean callback slot: an exception a Python callback raises inside
@@ -486,13 +486,17 @@ impl PyController {
     }
 }
 
+/// Empties the callback slot `slot`, returning the exception a Python callback left there.
+fn take_slot(slot: &Option<Arc<Mutex<Option<PyErr>>>>) -> Option<PyErr> {
+    slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
+}
+
 /// Runs `f` with the callback slot `slot` emptied first: an exception that a Python
 /// callback raises inside is returned instead of `f`'s own error, and none outlives the call.
 pub(crate) fn with_slot<R>(slot: &Option<Arc<Mutex<Option<PyErr>>>>, f: impl FnOnce() -> offsetquad::Result<R>) -> PyResult<R> {
-    let take = || slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take());
-    drop(take());
+    drop(take_slot(slot));
     let out = f();
-    match take() {
+    match take_slot(slot) {
         Some(e) => Err(e.into()),
         None => Ok(out?),
     }
@@ -676,10 +680,9 @@ fn exact_arg(
     g: Gains,
     slot: &Option<Arc<Mutex<Option<PyErr>>>>,
 ) -> PyResult<GeometricController> {
-    let drained = || slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take());
-    drop(drained());
+    drop(take_slot(slot));
     let out = super::exact_controller(m, traj, g);
-    match (out, drained()) {
+    match (out, take_slot(slot)) {
         (Ok(c), None) => Ok(c),
         (Err(e), None) => Err(e.into()),
         (_, Some(user)) if Python::attach(|py| user.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py)) => Err(user.into()),
@@ -691,6 +694,12 @@ fn exact_arg(
             Err(outer)
         }),
     }
+}
+
+/// The base-class part of a native controller: the controller, the plant it was built for
+/// and the slot where its Python callbacks leave their exceptions.
+fn base(p: &Bound<'_, PyParams>, inner: AnyController, traj_error: Option<Arc<Mutex<Option<PyErr>>>>) -> PyClassInitializer<PyController> {
+    PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error })
 }
 
 fn model_arg(p: &Bound<'_, PyParams>, model: Option<&Bound<'_, PyAny>>) -> PyResult<offsetquad::params::Params> {
@@ -732,8 +741,7 @@ impl PyOffsetController {
         if let Some(w) = w2 {
             inner.set_w2(w2_arg(w)?)?;
         }
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
-            .add_subclass(PyOffsetController {}))
+        Ok(base(p, AnyController::Geometric(inner), traj_error).add_subclass(PyOffsetController {}))
     }
 }
 
@@ -757,8 +765,7 @@ impl PyZeroOffsetController {
         let mut inner = GeometricController::zero_offset(model_arg(p, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
         inner.set_w2(w2_arg(w2)?)?;
-        Ok(PyClassInitializer::from(PyController { inner: AnyController::Geometric(inner), plant: p.get().inner, traj_error })
-            .add_subclass(PyZeroOffsetController {}))
+        Ok(base(p, AnyController::Geometric(inner), traj_error).add_subclass(PyZeroOffsetController {}))
     }
 }
 
@@ -845,12 +852,7 @@ impl PyLoadAttitudeController {
         let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
         let mut inner = LoadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
-        Ok(PyClassInitializer::from(PyController {
-            inner: AnyController::LoadAttitude(inner),
-            plant: p.get().inner,
-            traj_error: Some(error),
-        })
-        .add_subclass(PyLoadAttitudeController {}))
+        Ok(base(p, AnyController::LoadAttitude(inner), Some(error)).add_subclass(PyLoadAttitudeController {}))
     }
 }
 
@@ -874,11 +876,6 @@ impl PyQuadAttitudeController {
         let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
         let mut inner = QuadAttitudeController::new(model_arg(p, model)?, cb, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
-        Ok(PyClassInitializer::from(PyController {
-            inner: AnyController::QuadAttitude(inner),
-            plant: p.get().inner,
-            traj_error: Some(error),
-        })
-        .add_subclass(PyQuadAttitudeController {}))
+        Ok(base(p, AnyController::QuadAttitude(inner), Some(error)).add_subclass(PyQuadAttitudeController {}))
     }
 }

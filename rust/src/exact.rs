@@ -153,6 +153,25 @@ struct Frame {
 }
 
 impl Sample {
+    /// The data at time `t` (s): G from the jets, the §1 map's b3 and the tangent basis.
+    fn at(p: &Params, traj: &dyn Trajectory, t: f64) -> Result<Sample> {
+        let d = traj.derivatives(t);
+        let b1d = traj.yaw_direction(t);
+        check_sample(t, &d, &b1d)?;
+        let (_, g) = load_side(p, &[d[0], d[1], d[2], d[3], d[4]]);
+        let b3_0 = flat_reference(p, &d, &b1d, false).rot_d.column(2).into_owned();
+        let e_a = b3_0.cross(&b1d);
+        if !(e_a.norm() > 1e-6 && g.norm() > 0.0 && b3_0.iter().all(|x| x.is_finite())) {
+            return Err(Error::invalid(
+                "trajectory",
+                format!("b3 = {b3_0:?}, b1d = {b1d:?} at t = {t} s"),
+                "a reference with finite thrust and b3 not parallel to the heading b1d",
+            ));
+        }
+        let e_a = e_a.normalize();
+        Ok(Sample { g, b3_0, e_a, e_b: b3_0.cross(&e_a), b1d })
+    }
+
     /// `b3 = normalize(b3⁰ + z1 e_a + z2 e_b)`, `b1 = (b1d − (b3·b1d) b3)/‖·‖`
     /// (= −b3 × (b3 × b1d)/‖b3 × b1d‖, §1), `b2 = b3 × b1`, and their z-derivatives.
     fn frame(&self, z: [f64; 2], r: &Vector3<f64>) -> Frame {
@@ -204,25 +223,7 @@ fn weight(k: usize, n: usize) -> f64 {
 
 impl Problem {
     fn new(p: &Params, traj: &dyn Trajectory, n: usize, period: f64) -> Result<Self> {
-        let mut samples = Vec::with_capacity(n);
-        for j in 0..n {
-            let t = period * j as f64 / n as f64;
-            let d = traj.derivatives(t);
-            let b1d = traj.yaw_direction(t);
-            check_sample(t, &d, &b1d)?;
-            let (_, g) = load_side(p, &[d[0], d[1], d[2], d[3], d[4]]);
-            let b3_0 = flat_reference(p, &d, &b1d, false).rot_d.column(2).into_owned();
-            let e_a = b3_0.cross(&b1d);
-            if !(e_a.norm() > 1e-6 && g.norm() > 0.0 && b3_0.iter().all(|x| x.is_finite())) {
-                return Err(Error::invalid(
-                    "trajectory",
-                    format!("b3 = {b3_0:?}, b1d = {b1d:?} at t = {t} s"),
-                    "a reference with finite thrust and b3 not parallel to the heading b1d",
-                ));
-            }
-            let e_a = e_a.normalize();
-            samples.push(Sample { g, b3_0, e_a, e_b: b3_0.cross(&e_a), b1d });
-        }
+        let samples = (0..n).map(|j| Sample::at(p, traj, period * j as f64 / n as f64)).collect::<Result<Vec<_>>>()?;
         // d2[m] = (1/N) Σ_{k=1..N/2} w_k (−ω_k²) cos(2πkm/N): the second derivative of the
         // trigonometric interpolant at the samples (Nyquist mode as a cosine).
         let (cos, _) = twiddles(n);
@@ -517,25 +518,8 @@ impl ExactFlatMap {
     }
 
     fn assemble(&self, t: f64, d: &[Vector3<f64>; 5]) -> FlatReference {
-        let p = &self.params;
-        let (q, g) = load_side(p, d);
         let [rot, rot1, rot2] = self.rot_series(t);
-        let rot_d = reorthonormalize(&rot);
-        let rt = rot_d.transpose();
-        let force = g - rot2 * p.offset * p.quad_mass;
-        FlatReference {
-            x_l: d[0],
-            v_l: d[1],
-            a_l: d[2],
-            q_d: q[0],
-            q_d_dot: q[1],
-            q_d_ddot: q[2],
-            x_q: d[0] - q[0] * p.cable_length - rot_d * p.offset,
-            rot_d,
-            omega_d: vee(&(rt * rot1)),
-            omega_d_dot: vee(&(rt * rot2)),
-            thrust_d: rot_d.column(2).dot(&force),
-        }
+        reference_from(&self.params, d, &[rot, rot1, rot2])
     }
 
     /// The thrust vector `F = G − m_Q R̈_d r` at t (world, N), G from the load series and
@@ -544,6 +528,30 @@ impl ExactFlatMap {
     fn thrust_vector(&self, t: f64) -> Vector3<f64> {
         let (_, g) = load_side(&self.params, &self.load_series(t));
         g - self.rot_series(t)[2] * self.params.offset * self.params.quad_mass
+    }
+}
+
+/// The flat reference from the load's derivatives `d = [x_L^d, …, x_L^d⁽⁴⁾]` (world) and
+/// `[R_d, Ṙ_d, R̈_d]` (not yet orthonormal): the fields of
+/// [`ExactFlatMap::eval_with_derivatives`]. Allocation-free.
+fn reference_from(p: &Params, d: &[Vector3<f64>; 5], rots: &[Matrix3<f64>; 3]) -> FlatReference {
+    let [rot, rot1, rot2] = rots;
+    let (q, g) = load_side(p, d);
+    let rot_d = reorthonormalize(rot);
+    let rt = rot_d.transpose();
+    let force = g - rot2 * p.offset * p.quad_mass;
+    FlatReference {
+        x_l: d[0],
+        v_l: d[1],
+        a_l: d[2],
+        q_d: q[0],
+        q_d_dot: q[1],
+        q_d_ddot: q[2],
+        x_q: d[0] - q[0] * p.cable_length - rot_d * p.offset,
+        rot_d,
+        omega_d: vee(&(rt * rot1)),
+        omega_d_dot: vee(&(rt * rot2)),
+        thrust_d: rot_d.column(2).dot(&force),
     }
 }
 
@@ -572,6 +580,8 @@ where
         })
         .unzip()
 }
+
+pub mod finite;
 
 #[cfg(test)]
 mod tests;

@@ -25,6 +25,16 @@ pub trait Trajectory: Send + Sync {
         None
     }
 
+    /// `Some((t0, t1))` (s, `t0 <= t1`, finite) if the reference is at rest outside
+    /// `[t0, t1]`: for `t <= t0` every derivative of order 1-6 is zero and `x_L^d(t) =
+    /// x_L^d(t0)`, likewise after `t1` with `x_L^d(t1)`, and `yaw_direction` is constant on
+    /// each side (rest to rest, hover to hover). `None` (the default) if it is not. The exact
+    /// flat map solves such a reference as a two-point boundary-value problem
+    /// ([`crate::exact::finite`]).
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        None
+    }
+
     /// Whether [`Trajectory::derivatives`] may be called from worker threads, ahead of
     /// time (true for every trajectory of this crate; false for one that calls back into an
     /// interpreter, which is then evaluated on the caller's thread only, when needed).
@@ -43,6 +53,9 @@ impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
     fn period(&self) -> Option<f64> {
         (**self).period()
     }
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        (**self).rest_interval()
+    }
     fn parallel_safe(&self) -> bool {
         (**self).parallel_safe()
     }
@@ -57,6 +70,9 @@ impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
     }
     fn period(&self) -> Option<f64> {
         (**self).period()
+    }
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        (**self).rest_interval()
     }
 }
 

@@ -133,6 +133,26 @@ impl ReferenceMap for ExactMap {
     }
 }
 
+/// The exact flat map of control.md §7 (1) for a reference at rest outside a finite
+/// interval (the finite-horizon solve of [`crate::exact::finite::FiniteExactFlatMap`]),
+/// evaluated with the trajectory's own derivatives.
+pub struct ExactFiniteMap {
+    /// The finite-horizon solution.
+    pub map: crate::exact::finite::FiniteExactFlatMap,
+    /// The desired load trajectory it was solved for.
+    pub traj: Arc<dyn Trajectory>,
+}
+
+impl ReferenceMap for ExactFiniteMap {
+    fn at(&self, t: f64) -> FlatReference {
+        self.map.eval_with_derivatives(t, &self.traj.derivatives(t))
+    }
+
+    fn parallel_safe(&self) -> bool {
+        self.traj.parallel_safe()
+    }
+}
+
 /// The offset controller C_O (or, with a zero-offset model, C_Z).
 #[derive(Clone)]
 pub struct GeometricController {
@@ -160,10 +180,26 @@ impl GeometricController {
 
     /// The exact offset controller of control.md §7: the exact flat map (solved once,
     /// here), the feedback-free Ω̇ estimate in Steps 2-3, and hold compensation on.
-    /// Only periodic references are supported (the error says so otherwise).
+    /// A periodic reference (`traj.period()` is `Some`) is solved over one period
+    /// ([`crate::exact::ExactFlatMap`]), one at rest outside a finite interval
+    /// (`traj.rest_interval()` is `Some`) as a two-point boundary-value problem
+    /// ([`crate::exact::finite::FiniteExactFlatMap`]); any other reference is refused.
     pub fn exact(model: Params, traj: Arc<dyn Trajectory>, gains: Gains) -> Result<Self> {
-        let (map, _) = crate::exact::ExactFlatMap::solve(&model, traj.as_ref(), &crate::exact::ExactOptions::default())?;
-        let map: Arc<dyn ReferenceMap> = Arc::new(ExactMap { map, traj: traj.clone() });
+        let map: Arc<dyn ReferenceMap> = if traj.period().is_some() {
+            let (map, _) = crate::exact::ExactFlatMap::solve(&model, traj.as_ref(), &crate::exact::ExactOptions::default())?;
+            Arc::new(ExactMap { map, traj: traj.clone() })
+        } else if traj.rest_interval().is_some() {
+            let opts = crate::exact::finite::FiniteOptions::default();
+            let (map, _) = crate::exact::finite::FiniteExactFlatMap::solve(&model, traj.as_ref(), &opts)?;
+            Arc::new(ExactFiniteMap { map, traj: traj.clone() })
+        } else {
+            return Err(Error::invalid(
+                "trajectory",
+                "a reference with period() = None and rest_interval() = None",
+                "for variant='exact', a periodic reference (Circle, Hover, Fourier, a `period`) or one at rest outside \
+                 a finite interval (rest_interval() = Some((t0, t1)), a `rest_interval` attribute)",
+            ));
+        };
         Self::with_map(model, traj, map, gains, Variant::Exact)
     }
 

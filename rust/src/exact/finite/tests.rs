@@ -4,7 +4,7 @@
 //! quadratically, the collocation converges with the nodes, and the closed loop started on
 //! the reference tracks to O(dt²).
 use super::*;
-use crate::control::{Controller, Gains, GeometricController};
+use crate::control::{Gains, GeometricController};
 use crate::exact::{ExactFlatMap, ExactOptions};
 use crate::sim::{simulate, SimOptions};
 use crate::state::TautState;
@@ -238,34 +238,231 @@ fn a_long_finite_stretch_of_the_circle_is_the_periodic_solution_inside() {
     }
 }
 
+/// Sixth-order central second difference of `f` at t with step h.
+fn second_difference(f: impl Fn(f64) -> Vector3<f64>, t: f64, h: f64) -> Vector3<f64> {
+    const C: [f64; 4] = [-49.0 / 18.0, 1.5, -0.15, 1.0 / 90.0];
+    (1..4).fold(f(t) * C[0], |acc, i| acc + (f(t + i as f64 * h) + f(t - i as f64 * h)) * C[i]) / (h * h)
+}
+
+/// Times across the whole computational interval, off the nodes (an irrational step).
+fn grid(map: &FiniteExactFlatMap) -> Vec<f64> {
+    let (a, b) = map.interval();
+    let n = ((b - a) / 0.0173) as usize;
+    (0..n).map(|k| a + 0.005 + k as f64 * 0.0173).collect()
+}
+
 #[test]
-#[ignore]
-fn scan_resolution() {
-    let p = params(R1);
-    let circle = Circle::new(3.0, 0.3);
-    let period = 1.0 / 0.3;
-    let traj = BlendedCircle { circle, ramp: 3.0, span: 3.0 * period };
-    let (per, _) = ExactFlatMap::solve(&p, &circle, &ExactOptions { samples: 256, ..ExactOptions::default() }).unwrap();
-    for (nodes, h) in [(33, 0.5), (33, 0.25), (25, 0.5), (25, 0.25), (17, 0.25), (17, 0.125), (65, 1.0)] {
-        let opts = FiniteOptions { nodes, max_piece: h, ..FiniteOptions::default() };
-        let (fin, info) = solve(&p, &traj, &opts);
-        let (mut er, mut ewd) = (0.0f64, 0.0f64);
-        let mut t = 5.5;
-        while t <= 10.5 {
-            let d = circle.derivatives(t);
-            let (a, b) = (fin.eval_with_derivatives(t, &d), per.eval_with_derivatives(t, &d));
-            er = er.max((a.rot_d - b.rot_d).amax());
-            ewd = ewd.max((a.omega_d_dot - b.omega_d_dot).amax());
-            t += 0.0137;
+fn newton_converges_quadratically_and_b3_is_along_the_thrust_between_the_nodes() {
+    // On the manoeuvre: quadratic Newton from the §1 map; b3 × F = 0 off the nodes with F
+    // from the trajectory's jets and a sixth-order difference of the evaluated R_d r (h = 5 ms,
+    // independent of the interpolant's derivatives), and from the interpolant's R̈_d.
+    for (name, r) in [("r1", R1), ("r2", R2)] {
+        let p = params(r);
+        let traj = Legs::manoeuvre();
+        let (map, info) = solve(&p, &traj, &FiniteOptions::default());
+        let h = &info.residual_history;
+        let (mut fd, mut direct) = (0.0f64, 0.0f64);
+        for t in grid(&map) {
+            let d = traj.derivatives(t);
+            let (_, g) = load_side(&p, &[d[0], d[1], d[2], d[3], d[4]]);
+            let acc = second_difference(|s| map.eval_with_derivatives(s, &traj.derivatives(s)).rot_d * p.offset, t, 5e-3);
+            let f = g - acc * p.quad_mass;
+            let b3 = map.eval_with_derivatives(t, &d).rot_d.column(2).into_owned();
+            fd = fd.max(b3.cross(&f).norm() / f.norm());
+            let f2 = map.thrust_vector(t, &d);
+            direct = direct.max(b3.cross(&f2).norm() / f2.norm());
         }
         eprintln!(
-            "nodes {nodes} h {h}: R {er:.1e} Ωdot {ewd:.1e}; nodes {}, tail {:.0e}, tol {:.0e}, newton {}",
+            "{name}: interval [{:.3}, {:.3}] s (λ = {:.2}/s, M = {:.3} s), {} pieces, {} nodes; Newton {} ({} it., tol {:.0e}); \
+             tail {:.0e}; ‖b3×F‖/‖F‖ off the nodes: FD {fd:.1e}, interpolant {direct:.1e}; f_d in [{:.3}, {:.3}] N",
+            info.interval.0,
+            info.interval.1,
+            info.rate,
+            info.margin,
+            info.pieces,
             info.nodes,
-            info.spectral_tail,
+            fmt(h),
+            info.iterations,
             info.tol,
+            info.spectral_tail,
+            info.min_thrust,
+            info.max_thrust
+        );
+        assert!(info.iterations <= 6, "{} iterations", info.iterations);
+        for k in 1..h.len() {
+            assert!(h[k] < info.tol || h[k] < 10.0 * h[k - 1] * h[k - 1], "step {k}: {:e} after {:e} is not quadratic", h[k], h[k - 1]);
+        }
+        assert!(*h.last().unwrap() < info.tol);
+        // The FD's truncation, h⁶ (R r)⁽⁸⁾/560 with |(R r)⁽⁸⁾| ≲ |r| λ⁸ ... is ~1e-11 here; rounding
+        // ε |R r| / h² ≈ 4e-13 relative to F: bound 1e-9. The interpolant: rounding of D2 on the
+        // pieces and the Newton residual: bound 1e-10.
+        assert!(fd < 1e-9, "{name}: FD {fd:e} (bound 1e-9)");
+        assert!(direct < 1e-10, "{name}: interpolant {direct:e} (bound 1e-10)");
+        assert!(info.min_thrust > 0.0);
+    }
+}
+
+#[test]
+fn the_collocation_converges_spectrally_with_the_nodes() {
+    // R_d, Ω̇_d on a fine grid against a solve on another, finer grid (33 nodes per 0.25 s
+    // piece; more nodes per piece would raise the rounding of D2, ~m⁴ε/h²): the error falls
+    // faster than any power of the nodes until rounding.
+    let p = params(R1);
+    let traj = Legs::manoeuvre();
+    let fine = FiniteOptions { nodes: 33, max_piece: 0.25, ..FiniteOptions::default() };
+    let (reference, _) = solve(&p, &traj, &fine);
+    let mut errors = Vec::new();
+    for nodes in [9, 13, 17, 25, 33, 49, 65] {
+        let (map, info) = solve(&p, &traj, &FiniteOptions { nodes, ..FiniteOptions::default() });
+        let (mut er, mut ewd) = (0.0f64, 0.0f64);
+        for t in grid(&reference) {
+            let d = traj.derivatives(t);
+            let (a, b) = (map.eval_with_derivatives(t, &d), reference.eval_with_derivatives(t, &d));
+            er = er.max((a.rot_d - b.rot_d).amax());
+            ewd = ewd.max((a.omega_d_dot - b.omega_d_dot).amax());
+        }
+        eprintln!(
+            "nodes {nodes:3}: R_d {er:.1e}, Ω̇_d {ewd:.1e} rad/s²; tail {:.0e}, Newton {}",
+            info.spectral_tail,
             fmt(&info.residual_history)
         );
+        errors.push((nodes, er, ewd));
     }
+    // Spectral: from 9 to 25 nodes the error drops by more than 1e6 (an algebraic rate would
+    // need order > 13); at the default (65) it is at the rounding that the Newton residual
+    // leaves (≤ 1e-11 in R_d, amplified by D2 to ≤ 1e-8 rad/s² in Ω̇_d).
+    assert!(errors[0].1 > 1e6 * errors[3].1, "{errors:?}");
+    let last = errors.last().unwrap();
+    assert!(last.1 < 1e-11 && last.2 < 1e-8, "{errors:?}");
+}
+
+#[test]
+fn outside_the_interval_the_map_is_the_level_trim_and_joins_it_continuously() {
+    // Before t0 − M and after t1 + M the attitude is level (heading e1), Ω_d = Ω̇_d = 0 and
+    // f_d = (m_Q + m_L) g; at the interval's ends the solution meets that to e^{−40} ≈ 4e-18
+    // plus rounding; at t0 it is already tilted (the solution is non-causal).
+    let p = params(R1);
+    let traj = Legs::manoeuvre();
+    let (map, info) = solve(&p, &traj, &FiniteOptions::default());
+    let (a, b) = map.interval();
+    assert!((a - (0.0 - 40.0 / info.rate)).abs() < 1e-12 && (b - (8.0 + 40.0 / info.rate)).abs() < 1e-12);
+    for t in [a - 1.0, a, a + 1e-9, b - 1e-9, b, b + 3.0] {
+        let f = map.eval_with_derivatives(t, &traj.derivatives(t));
+        assert!((f.rot_d - Matrix3::identity()).amax() < 1e-14, "t = {t}: {}", f.rot_d);
+        assert!(f.omega_d.amax() < 1e-12 && f.omega_d_dot.amax() < 1e-9, "t = {t}: {} {}", f.omega_d, f.omega_d_dot);
+        assert!((f.thrust_d - p.total_mass() * p.gravity).abs() < 1e-12);
+    }
+    let tilt = map.eval_with_derivatives(0.0, &traj.derivatives(0.0)).rot_d.column(2).xy().norm();
+    let before = map.eval_with_derivatives(-0.2, &traj.derivatives(-0.2)).rot_d.column(2).xy().norm();
+    eprintln!("tilt at t0: {tilt:.2e}, 0.2 s before: {before:.2e} (ratio {:.1}, e^(0.2λ) = {:.1})", tilt / before, (0.2 * info.rate).exp());
+    assert!(tilt > 1e-4, "no anticipation at t0: tilt {tilt:e}");
+    // Before t0 the reference is at rest and the tilt grows like e^{λ t} (linear saddle).
+    assert!((tilt / before / (0.2 * info.rate).exp() - 1.0).abs() < 0.05);
+}
+
+#[test]
+fn bad_references_and_options_are_refused_with_clear_errors() {
+    struct Ramp;
+    impl Trajectory for Ramp {
+        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+            let mut d = [Vector3::zeros(); 7];
+            d[0] = Vector3::new(t, 0.0, 0.0);
+            d[1] = Vector3::x();
+            d
+        }
+    }
+    /// Claims rest outside [0, 1] but keeps moving.
+    struct Liar;
+    impl Trajectory for Liar {
+        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+            Ramp.derivatives(t)
+        }
+        fn rest_interval(&self) -> Option<(f64, f64)> {
+            Some((0.0, 1.0))
+        }
+    }
+    let p = params(R1);
+    let e = GeometricController::exact(p, Arc::new(Ramp), Gains::exact()).err().unwrap().to_string();
+    assert!(e.contains("periodic") && e.contains("rest_interval"), "{e}");
+    let e = GeometricController::exact(p, Arc::new(Liar), Gains::exact()).err().unwrap().to_string();
+    assert!(e.starts_with("trajectory.rest_interval()") && e.contains("moves at t"), "{e}");
+    let e = FiniteExactFlatMap::solve(&params(Vector3::new(0.0, 0.0, 0.05)), &Legs::manoeuvre(), &FiniteOptions::default()).unwrap_err();
+    assert!(e.to_string().starts_with("offset") && e.to_string().contains("r_z < 0"), "{e}");
+    let few = FiniteOptions { max_iter: 1, ..FiniteOptions::default() };
+    let e = FiniteExactFlatMap::solve(&p, &Legs::manoeuvre(), &few).unwrap_err();
+    assert!(e.to_string().contains("Newton residual"), "{e}");
+    for (opts, field) in [
+        (FiniteOptions { nodes: 4, ..FiniteOptions::default() }, "nodes"),
+        (FiniteOptions { max_piece: 0.0, ..FiniteOptions::default() }, "max_piece"),
+        (FiniteOptions { margin_decays: f64::NAN, ..FiniteOptions::default() }, "margin_decays"),
+        (FiniteOptions { tol: -1.0, ..FiniteOptions::default() }, "tol"),
+    ] {
+        let e = FiniteExactFlatMap::solve(&p, &Legs::manoeuvre(), &opts).unwrap_err().to_string();
+        assert!(e.starts_with(field), "{e}");
+    }
+    struct Backwards;
+    impl Trajectory for Backwards {
+        fn derivatives(&self, _t: f64) -> [Vector3<f64>; 7] {
+            [Vector3::zeros(); 7]
+        }
+        fn rest_interval(&self) -> Option<(f64, f64)> {
+            Some((2.0, 1.0))
+        }
+    }
+    let e = FiniteExactFlatMap::solve(&p, &Backwards, &FiniteOptions::default()).unwrap_err().to_string();
+    assert!(e.contains("t0 <= t1"), "{e}");
+}
+
+#[test]
+fn a_hover_and_a_zero_offset_need_no_newton_step() {
+    // A constant reference (t0 = t1) is the trim; with r = 0 the §1 map is exact (M = 0).
+    struct Still;
+    impl Trajectory for Still {
+        fn derivatives(&self, _t: f64) -> [Vector3<f64>; 7] {
+            let mut d = [Vector3::zeros(); 7];
+            d[0] = Vector3::new(1.0, 2.0, 3.0);
+            d
+        }
+        fn rest_interval(&self) -> Option<(f64, f64)> {
+            Some((1.0, 1.0))
+        }
+    }
+    let (_, info) = solve(&params(R1), &Still, &FiniteOptions::default());
+    assert_eq!(info.iterations, 0);
+    let p0 = params(Vector3::zeros());
+    let (map, info) = solve(&p0, &Legs::manoeuvre(), &FiniteOptions::default());
+    assert_eq!((info.iterations, info.margin), (0, 0.0));
+    let traj = Legs::manoeuvre();
+    for t in [0.3, 2.9, 7.1] {
+        let (a, b) = (map.eval_with_derivatives(t, &traj.derivatives(t)), crate::flatness::flat_reference_at(&p0, &traj, t, true));
+        assert!((a.rot_d - b.rot_d).amax() < 1e-11 && (a.omega_d - b.omega_d).amax() < 1e-9, "t = {t}");
+    }
+    let (_, info) = solve(&p0, &Still, &FiniteOptions::default());
+    assert_eq!((info.pieces, info.iterations), (0, 0));
+}
+
+#[test]
+fn the_band_solver_is_gaussian_elimination() {
+    // Against nalgebra's dense LU on a random banded system with pivoting needed.
+    let (n, kl, ku) = (40, 3, 5);
+    let mut band = Band::zeros(n, kl, ku);
+    let mut dense = DMatrix::zeros(n, n);
+    for i in 0..n {
+        for j in i.saturating_sub(kl)..(i + ku + 1).min(n) {
+            let v = ((i * 7 + j * 13) as f64 * 0.37).sin() + if i == j { 0.1 } else { 0.0 };
+            band.add(i, j, v);
+            dense[(i, j)] = v;
+        }
+    }
+    let b = DVector::from_fn(n, |i, _| (i as f64).cos());
+    let x = band.solve(&b).unwrap();
+    let y = dense.clone().lu().solve(&b).unwrap();
+    let cond = {
+        let sv = dense.singular_values();
+        sv.max() / sv.min()
+    };
+    let tol = crate::test_support::rounding_bound((n * (kl + ku)) as f64, cond * y.amax(), 4.0);
+    assert!((&x - &y).amax() < tol, "{:e} (bound {tol:e})", (&x - &y).amax());
 }
 
 /// The 24-entry state on the controller's flat reference at t: x_L^d, v_L^d, q_d,

@@ -426,6 +426,11 @@ impl Trajectory for PyCallbackTrajectory {
         })
     }
 
+    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s (`crate::finite`).
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        Python::attach(|py| crate::finite::rest_interval_attr(self.obj.bind(py)))
+    }
+
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
         match self.call(t) {
             Ok(d) => d,

@@ -4,6 +4,8 @@
 mod control;
 mod convert;
 mod errors;
+// Issue 17 item 3: finite references for the exact variant.
+mod finite;
 mod hybrid;
 mod interrupt;
 mod params;

@@ -202,7 +202,9 @@ class Trajectory:
     @property
     def period(self) -> Optional[float]:
         """The period (s) if the trajectory is periodic, else None. A Python trajectory may
-        give one as its ``period`` attribute (the exact variant needs it)."""
+        give one as its ``period`` attribute (the exact variant needs it, or else a
+        ``rest_interval = (t0, t1)`` attribute, or ``duration = T`` for ``(0, T)``: the
+        reference is at rest outside that interval)."""
 
 @final
 class Circle(Trajectory):

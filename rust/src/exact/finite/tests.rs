@@ -509,3 +509,104 @@ fn started_on_the_reference_the_exact_controller_tracks_a_manoeuvre_to_order_dt_
         assert!(errs.iter().all(|e| e.1 > 0.0), "{name}: tension {errs:?}");
     }
 }
+
+/// `< 1eK` with K the smallest integer such that x < 10^K: how rounding-level numbers are
+/// quoted in the README (their last digits depend on the platform's libm).
+fn below(x: f64) -> String {
+    format!("< 1e{}", x.log10().ceil() as i32)
+}
+
+/// The README's table of the finite-horizon exact map (section "Finite references"), from
+/// the same computations as the tests above.
+fn readme_table() -> String {
+    let mut rows: Vec<[String; 3]> = Vec::new();
+    let mut cols: Vec<Vec<String>> = Vec::new();
+    for r in [R1, R2] {
+        let p = params(r);
+        let traj: Arc<dyn Trajectory> = Arc::new(Legs::manoeuvre());
+        let (_, info) = solve(&p, traj.as_ref(), &FiniteOptions::default());
+        let h = &info.residual_history;
+        // The steps at rounding level (and so their count) may differ between platforms.
+        let newton = h.iter().filter(|&&x| x >= 1e-10).map(|x| format!("{x:.1e} → ")).collect::<String>() + "< 1e-10";
+        let circle = Circle::new(3.0, 0.3);
+        let blended = BlendedCircle { circle, ramp: 3.0, span: 3.0 / 0.3 };
+        let (fin, _) = solve(&p, &blended, &FiniteOptions::default());
+        let (per, _) = ExactFlatMap::solve(&p, &circle, &ExactOptions::default()).unwrap();
+        let mut worst = [0.0f64; 4];
+        let mut t = blended.ramp + 2.5;
+        while t <= blended.ramp + blended.span - 2.5 {
+            let d = circle.derivatives(t);
+            let (a, b) = (fin.eval_with_derivatives(t, &d), per.eval_with_derivatives(t, &d));
+            let e = [
+                (a.rot_d - b.rot_d).amax(),
+                (a.omega_d - b.omega_d).amax(),
+                (a.omega_d_dot - b.omega_d_dot).amax(),
+                (a.thrust_d - b.thrust_d).abs(),
+            ];
+            for (w, e) in worst.iter_mut().zip(e) {
+                *w = w.max(e);
+            }
+            t += 0.0137;
+        }
+        let mut exact = GeometricController::exact(p, traj.clone(), Gains::exact()).unwrap();
+        let x0 = reference_state(&exact, 0.0);
+        let errs: Vec<(f64, f64)> = [2e-3, 1e-3, 5e-4].iter().map(|&dt| run(&mut exact, &x0, dt)).collect();
+        let mut paper = GeometricController::paper(p, traj, Gains::exact()).unwrap();
+        let (e_paper, _) = run(&mut paper, &x0, 1e-3);
+        cols.push(vec![
+            format!("{:.2} s⁻¹, {:.3} s", info.rate, info.margin),
+            format!("{} pieces, {} nodes ({} unknowns)", info.pieces, info.nodes, 2 * info.nodes),
+            newton,
+            format!("{:.3}–{:.3} N", info.min_thrust, info.max_thrust),
+            worst.iter().map(|&x| below(x)).collect::<Vec<_>>().join(" / "),
+            format!("{:.2e} / {:.2e} / {:.2e} m", errs[0].0, errs[1].0, errs[2].0),
+            format!("{:.2}, {:.2}", errs[0].0 / errs[1].0, errs[1].0 / errs[2].0),
+            format!("{e_paper:.2e} m ({:.1e}× the exact one)", e_paper / errs[1].0),
+            format!("{:.3} N", errs[1].1),
+        ]);
+    }
+    let labels = [
+        "saddle rate λ at rest, margin M = 40/λ",
+        "grid on [−M, 8 s + M] (65 nodes per piece ≤ 1 s)",
+        "Newton residual from the §1 map",
+        "thrust f_d on the reference",
+        "0.3 Hz circle, finite vs periodic map inside: R_d / Ω_d / Ω̇_d / f_d",
+        "max tracking error, dt = 2 / 1 / 0.5 ms",
+        "ratio per halving of dt",
+        "paper variant (C1 gains), dt = 1 ms",
+        "min cable tension, dt = 1 ms",
+    ];
+    for (i, l) in labels.iter().enumerate() {
+        rows.push([l.to_string(), cols[0][i].clone(), cols[1][i].clone()]);
+    }
+    let mut out = String::from("| manoeuvre (4 waypoints, 8 s) | r1 | r2 |\n|---|---|---|\n");
+    for r in rows {
+        out += &format!("| {} | {} | {} |\n", r[0], r[1], r[2]);
+    }
+    // Collocation convergence (r1): R_d against a solve on a finer grid.
+    let p = params(R1);
+    let traj = Legs::manoeuvre();
+    let (reference, _) = solve(&p, &traj, &FiniteOptions { nodes: 33, max_piece: 0.25, ..FiniteOptions::default() });
+    let mut head = String::from("\n| nodes per 1 s piece |");
+    let mut line = String::from("| max ‖ΔR_d‖ (r1) |");
+    for nodes in [9, 13, 17, 25, 65] {
+        let (map, _) = solve(&p, &traj, &FiniteOptions { nodes, ..FiniteOptions::default() });
+        let e = grid(&reference).into_iter().map(|t| {
+            let d = traj.derivatives(t);
+            (map.eval_with_derivatives(t, &d).rot_d - reference.eval_with_derivatives(t, &d).rot_d).amax()
+        });
+        let e = e.fold(0.0, f64::max);
+        head += &format!(" {nodes} |");
+        line += &format!(" {} |", if e >= 1e-10 { format!("{e:.1e}") } else { below(e) });
+    }
+    out + &head + "\n|---|---|---|---|---|---|\n" + &line + "\n"
+}
+
+#[test]
+fn the_readme_table_is_the_current_output() {
+    let readme = include_str!("../../../../README.md");
+    let (start, end) = ("<!-- finite-table:start -->\n", "<!-- finite-table:end -->");
+    let table = readme.split(start).nth(1).and_then(|s| s.split(end).next()).expect("README has the finite table markers");
+    let now = readme_table();
+    assert_eq!(table, now, "regenerate the README's finite table:\n{now}");
+}

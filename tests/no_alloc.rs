@@ -45,16 +45,42 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
     (r, ALLOCATIONS.load(Ordering::SeqCst))
 }
 
+/// 1 m along e1 in 2 s by the degree-7 smoothstep `35u⁴ − 84u⁵ + 70u⁶ − 20u⁷`, at rest outside [0, 2] s.
+struct Ramp;
+
+impl Trajectory for Ramp {
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        let u = (t / 2.0).clamp(0.0, 1.0);
+        let mut c = [0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0];
+        let mut d = [Vector3::zeros(); 7];
+        for (k, dk) in d.iter_mut().enumerate() {
+            if k == 0 || (0.0 < u && u < 1.0) {
+                dk.x = c.iter().rev().fold(0.0, |acc, ci| acc * u + ci) / 2f64.powi(k as i32);
+            }
+            c = core::array::from_fn(|i| if i + 1 < 8 { c[i + 1] * (i + 1) as f64 } else { 0.0 });
+        }
+        d
+    }
+
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        Some((0.0, 2.0))
+    }
+}
+
 #[test]
 fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     let p = Params::paper();
     let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
-    let mut controllers = [
+    let controllers = [
         ("C_O paper", GeometricController::paper(p, traj.clone(), Gains::default()).unwrap()),
         ("C_Z", GeometricController::zero_offset(p, traj.clone(), Gains::default()).unwrap()),
         ("C_O exact", GeometricController::exact(p, traj.clone(), Gains::exact()).unwrap()),
     ];
     let dt = 1e-3;
+    // The exact variant on a finite (rest-to-rest) reference: the finite-horizon map.
+    let ramp: Arc<dyn Trajectory> = Arc::new(Ramp);
+    let finite = GeometricController::exact(p, ramp, Gains::exact()).unwrap();
+    let mut controllers: Vec<(&str, GeometricController)> = controllers.into_iter().chain([("C_O exact, finite", finite)]).collect();
     for (name, c) in controllers.iter_mut() {
         for tabulated in [false, true] {
             c.reset();

@@ -25,8 +25,10 @@
 //!
 //! Discretisation: the interval is cut at `t0` and `t1` (where the reference is only finitely
 //! smooth) and into pieces of at most `max_piece` seconds; on each piece a Chebyshev–Lobatto
-//! grid of `nodes` points. Unknowns: the two tangent coordinates z of b3 around the §1 map at
-//! every node (as the periodic solve, [`super::ExactFlatMap`]); `d²/dt²(R_d r)` by the piece's
+//! grid of `nodes` points. Unknowns: two tangent coordinates z of b3 at every node, around the
+//! cable direction −q_d (continuous where the reference joins its rest, see `cable_chart`),
+//! starting from the §1 map's b3 (as the periodic solve, [`super::ExactFlatMap`], does);
+//! `d²/dt²(R_d r)` by the piece's
 //! Chebyshev second-derivative matrix. Equations: the collocation residual
 //! `[(b3 × F)·e_a, (b3 × F)·e_b] / mean‖G‖` at the interior nodes of every piece, `z = 0` at
 //! both ends, and `ż` continuous at the piece boundaries (`(ż_left − ż_right)/λ`, the nodes
@@ -91,6 +93,8 @@ pub struct FiniteSolveInfo {
     pub margin: f64,
     /// The computational interval `[t0 − M, t1 + M]`, s.
     pub interval: (f64, f64),
+    /// Whether Newton was restarted from the cable direction after failing from the §1 map.
+    pub restarted: bool,
     /// Number of Chebyshev pieces.
     pub pieces: usize,
     /// Number of distinct nodes (unknowns / 2).
@@ -367,13 +371,90 @@ impl Problem {
     }
 }
 
+/// The node data at `t` in the chart around the cable direction: `b3 = normalize(−q_d + z1 e_a
+/// + z2 e_b)`, `e_a = −q_d × b1d/‖·‖`, `e_b = −q_d × e_a`, and the coordinates z of the §1
+/// map's b3 in it (Newton's start). The periodic solve charts around the §1 map itself, but
+/// that depends on x_L⁽⁴⁾ (through q̈_d), which may jump where a reference joins its rest
+/// (a minimum-snap path is C³ there); −q_d only needs x_L up to order 2 (C¹ in t for a C³
+/// reference), so z is continuous and C¹ wherever b3 is, and the continuity rows hold.
+fn cable_chart(p: &Params, traj: &dyn Trajectory, t: f64) -> Result<(Sample, [f64; 2])> {
+    let s = Sample::at(p, traj, t)?;
+    let d = traj.derivatives(t);
+    let (q, _) = load_side(p, &[d[0], d[1], d[2], d[3], d[4]]);
+    let base = -q[0];
+    let e_a = base.cross(&s.b1d);
+    if !(e_a.norm() > 1e-6 && s.b3_0.dot(&base) > 0.0) {
+        return Err(Error::invalid(
+            "trajectory",
+            format!("cable direction q_d = {:?}, b1d = {:?}, b3 = {:?} at t = {t} s", q[0], s.b1d, s.b3_0),
+            "a reference with −q_d not parallel to the heading b1d and within 90° of the §1 map's b3",
+        ));
+    }
+    let e_a = e_a.normalize();
+    let e_b = base.cross(&e_a);
+    let c = s.b3_0.dot(&base);
+    let z = [s.b3_0.dot(&e_a) / c, s.b3_0.dot(&e_b) / c];
+    Ok((Sample { g: s.g, b3_0: base, e_a, e_b, b1d: s.b1d }, z))
+}
+
+/// Newton's method on `problem` from `z` until the residual is below `tol` (see
+/// [`FiniteOptions::tol`]); with `r = 0` the start (the §1 map) is already the solution.
+/// Returns the frames, forces and residual history at the solution.
+fn newton(
+    problem: &Problem,
+    mut z: DVector<f64>,
+    tol: f64,
+    opts: &FiniteOptions,
+    exact_start: bool,
+) -> Result<(Vec<Frame>, Vec<Vector3<f64>>, Vec<f64>)> {
+    let mut history = Vec::new();
+    loop {
+        let frames = problem.frames(&z);
+        let forces = problem.forces(&frames);
+        let res = problem.residual(&z, &frames, &forces);
+        let norm = max_abs(&res);
+        history.push(norm);
+        let iterations = history.len() - 1;
+        // Below opts.tol: done. Below the rounding-floor tolerance: done once a step no
+        // longer gains a factor 10 (the floor is a worst-case bound; the residual usually
+        // stalls lower, and each extra step there still improves Ω̇_d).
+        let stalled = iterations > 0 && norm > 0.1 * history[iterations - 1];
+        if exact_start || norm < opts.tol || (norm < tol && (stalled || iterations >= opts.max_iter)) {
+            return Ok((frames, forces, history));
+        }
+        if iterations >= opts.max_iter || !norm.is_finite() {
+            return Err(Error::invalid(
+                "trajectory",
+                format!(
+                    "Newton residual {norm:.2e} after {iterations} iterations of the finite-horizon exact map (history {})",
+                    history.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(", ")
+                ),
+                format!(
+                    "a reference on which the exact flat map converges to tol = {tol:.1e} within max_iter = {} \
+                     (try more nodes, shorter pieces, a looser tol or a slower reference)",
+                    opts.max_iter
+                ),
+            ));
+        }
+        let jac = problem.jacobian(&frames, &forces);
+        let step = jac.solve(&res).ok_or_else(|| {
+            Error::invalid(
+                "trajectory",
+                format!("a singular Newton Jacobian at iteration {iterations} of the finite-horizon exact map"),
+                "a reference whose exact flat map is locally unique",
+            )
+        })?;
+        z -= step;
+    }
+}
+
 /// The saddle's rate at rest, 1/s: `sqrt((m_Q + m_L) g / (m_Q (−r_z)))`; infinite for r = 0.
 /// Errors for `r ≠ 0` with `r_z ≥ 0` (no saddle: the finite problem has no decaying solution).
 pub fn rest_rate(p: &Params) -> Result<f64> {
     if p.offset == Vector3::zeros() {
         return Ok(f64::INFINITY);
     }
-    if !(p.offset.z < 0.0) {
+    if p.offset.z >= 0.0 {
         return Err(Error::invalid(
             "offset",
             crate::error::fmt_vec(p.offset.as_slice()),
@@ -479,13 +560,16 @@ impl FiniteExactFlatMap {
         check_sample(t0, &start, &b1_start)?;
         check_sample(t1, &end, &b1_end)?;
         let mut samples = Vec::with_capacity(times.len());
+        let mut start_z = Vec::with_capacity(2 * times.len());
         for &t in &times {
             if t < t0 {
                 check_rest(t, &traj.derivatives(t), &traj.yaw_direction(t), &start[0], &b1_start)?;
             } else if t > t1 {
                 check_rest(t, &traj.derivatives(t), &traj.yaw_direction(t), &end[0], &b1_end)?;
             }
-            samples.push(Sample::at(p, traj, t)?);
+            let (sample, z) = cable_chart(p, traj, t)?;
+            samples.push(sample);
+            start_z.extend(z);
         }
         let rest_rot = [Sample::at(p, traj, t0)?, Sample::at(p, traj, t1)?].map(|s| s.frame([0.0, 0.0], &p.offset).rot);
         if pieces.is_empty() {
@@ -500,6 +584,7 @@ impl FiniteExactFlatMap {
                 rate,
                 margin,
                 interval: (ta, tb),
+                restarted: false,
                 pieces: 0,
                 nodes: 1,
                 spectral_tail: 0.0,
@@ -513,45 +598,16 @@ impl FiniteExactFlatMap {
         let problem = Problem { samples, pieces, d1, d2, m, m_q: p.quad_mass, r: p.offset, scale, tau };
 
         let tol = opts.tol.max(FLOOR_FACTOR * problem.rounding_floor());
-        let mut z = DVector::zeros(problem.unknowns());
-        let mut history = Vec::new();
-        let (frames, forces) = loop {
-            let frames = problem.frames(&z);
-            let forces = problem.forces(&frames);
-            let res = problem.residual(&z, &frames, &forces);
-            let norm = max_abs(&res);
-            history.push(norm);
-            let iterations = history.len() - 1;
-            // Below opts.tol: done. Below the rounding-floor tolerance: done once a step no
-            // longer gains a factor 10 (the floor is a worst-case bound; the residual usually
-            // stalls lower, and each extra step there still improves Ω̇_d).
-            let stalled = iterations > 0 && norm > 0.1 * history[iterations - 1];
-            if norm < opts.tol || (norm < tol && (stalled || iterations >= opts.max_iter)) {
-                break (frames, forces);
-            }
-            if iterations >= opts.max_iter || !norm.is_finite() {
-                return Err(Error::invalid(
-                    "trajectory",
-                    format!(
-                        "Newton residual {norm:.2e} after {iterations} iterations of the finite-horizon exact map (history {})",
-                        history.iter().map(|x| format!("{x:.1e}")).collect::<Vec<_>>().join(", ")
-                    ),
-                    format!(
-                        "a reference on which the exact flat map converges to tol = {tol:.1e} within max_iter = {} \
-                         (try more nodes, shorter pieces, a looser tol or a slower reference)",
-                        opts.max_iter
-                    ),
-                ));
-            }
-            let jac = problem.jacobian(&frames, &forces);
-            let step = jac.solve(&res).ok_or_else(|| {
-                Error::invalid(
-                    "trajectory",
-                    format!("a singular Newton Jacobian at iteration {iterations} of the finite-horizon exact map"),
-                    "a reference whose exact flat map is locally unique",
-                )
-            })?;
-            z -= step;
+        // From the §1 map; if Newton fails from there (a reference joining its rest with a
+        // jump in x_L⁽⁴⁾ makes that start discontinuous), once more from the cable direction
+        // (z = 0, continuous); the first error if both fail.
+        let exact_start = !rate.is_finite();
+        let (frames, forces, history, restarted) = match newton(&problem, DVector::from_vec(start_z), tol, opts, exact_start) {
+            Ok((f, g, h)) => (f, g, h, false),
+            Err(first) => match newton(&problem, DVector::zeros(problem.unknowns()), tol, opts, false) {
+                Ok((f, g, h)) => (f, g, h, true),
+                Err(_) => return Err(first),
+            },
         };
 
         let thrust: Vec<f64> = (0..forces.len())
@@ -591,6 +647,7 @@ impl FiniteExactFlatMap {
             rate,
             margin,
             interval: (ta, tb),
+            restarted,
             pieces: problem.pieces.len(),
             nodes: problem.samples.len(),
             spectral_tail,

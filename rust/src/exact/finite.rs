@@ -371,8 +371,9 @@ impl Problem {
     }
 }
 
-/// The node data at `t` in the chart around the cable direction: `b3 = normalize(−q_d + z1 e_a
-/// + z2 e_b)`, `e_a = −q_d × b1d/‖·‖`, `e_b = −q_d × e_a`, and the coordinates z of the §1
+/// The node data at `t` in the chart around the cable direction,
+/// `b3 = normalize(−q_d + z1 e_a + z2 e_b)`, `e_a = −q_d × b1d/‖·‖`, `e_b = −q_d × e_a`, and
+/// the coordinates z of the §1
 /// map's b3 in it (Newton's start). The periodic solve charts around the §1 map itself, but
 /// that depends on x_L⁽⁴⁾ (through q̈_d), which may jump where a reference joins its rest
 /// (a minimum-snap path is C³ there); −q_d only needs x_L up to order 2 (C¹ in t for a C³

@@ -331,8 +331,9 @@ impl ExactFlatMap {
     /// `opts.tol`. Then the nine entries of R_d at the samples are transformed to a Fourier
     /// series. Cost O(N²) memory and O(N³) time per iteration (N = 128: a few ms).
     ///
-    /// Errors: [`Error::Invalid`] for bad options, a reference without a period (the exact
-    /// variant supports periodic references only), non-finite trajectory values, b3
+    /// Errors: [`Error::Invalid`] for bad options, a reference without a period (this solve
+    /// handles periodic references only; [`finite::FiniteExactFlatMap`] those at rest outside
+    /// a finite interval), non-finite trajectory values, b3
     /// parallel to the heading, a singular Jacobian, Newton not converging within
     /// `opts.max_iter` iterations, or a negative thrust on the solution.
     pub fn solve(p: &Params, traj: &dyn Trajectory, opts: &ExactOptions) -> Result<(ExactFlatMap, SolveInfo)> {
@@ -348,7 +349,8 @@ impl ExactFlatMap {
                 "trajectory",
                 "a reference with period() = None",
                 "a periodic reference (Circle, Hover, or period() = Some(P)); \
-                 the exact variant supports periodic references only",
+                 ExactFlatMap solves periodic references only (one at rest outside [t0, t1]: \
+                 exact::finite::FiniteExactFlatMap)",
             )
         })?;
         if !(period.is_finite() && period > 0.0) {

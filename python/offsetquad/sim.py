@@ -230,14 +230,14 @@ def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WIN
 ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any]
 
 
-def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
+def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
-    The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
+    The plant ``params`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
     input held over each step (zero-order hold) for ``duration`` (s), from
     ``initial_state`` (default :func:`paper_initial_state`). ``controller`` is a native
     controller (:class:`OffsetController`, :class:`ZeroOffsetController`; the whole loop
@@ -281,9 +281,9 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
         initial_state = _core.paper_initial_state()
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
-    raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
+    raw, failure = _core.simulate(params, controller, duration, dt, initial_state, record_every,
                                   envelope, cable, initial_mode, restitution, thrust_limits)
-    result = SimResult._from_raw(raw, params=p)
+    result = SimResult._from_raw(raw, params=params)
     if warn:
         report.emit(result.warnings, stacklevel=2)
     if failure is not None:

@@ -10,6 +10,9 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
 use std::borrow::Cow;
 
+/// Any Python argument.
+pub type Any<'py> = Bound<'py, PyAny>;
+
 /// A float64 array argument and its shape. [`Arr::data`] borrows the entries when the
 /// array is C-contiguous float64 (zero-copy); other arrays are copied in row-major order
 /// once, when read (the copy checked against [`offsetquad::alloc::MAX_BUFFER_BYTES`]). Small
@@ -138,12 +141,30 @@ pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
             return Ok([item(0)?, item(1)?, item(2)?]);
         }
     }
-    let a = array(obj, name)?;
-    if a.shape != [3] {
-        return Err(crate::errors::value_error(format!("{name} must have shape (3,), got shape {}", shape_str(&a.shape))));
-    }
-    let d = a.data();
+    let d = fixed(obj, name, &[3])?;
     Ok([d[0], d[1], d[2]])
+}
+
+/// [`vec3`] of an optional argument as a vector, `default` when absent or None.
+pub fn opt_vec3(obj: Option<&Bound<'_, PyAny>>, name: &str, default: [f64; 3]) -> PyResult<nalgebra::Vector3<f64>> {
+    match obj {
+        Some(x) if !x.is_none() => Ok(vec3(x, name)?.into()),
+        _ => Ok(default.into()),
+    }
+}
+
+/// Reads an array of exactly `shape` (row-major entries).
+pub fn fixed(obj: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
+    let a = array(obj, name)?;
+    if a.shape != shape {
+        return Err(bad_shape(format!("{name} must have shape {}", shape_str(shape)), &a.shape));
+    }
+    Ok(a.data().into_owned())
+}
+
+/// The `ValueError` "`what`, got shape `got`".
+pub fn bad_shape(what: impl std::fmt::Display, got: &[usize]) -> crate::errors::Fail {
+    crate::errors::value_error(format!("{what}, got shape {}", shape_str(got)))
 }
 
 /// Reads a real number: a Python float or int, a NumPy float or integer scalar (or 0-d
@@ -248,4 +269,20 @@ pub fn shape_str(shape: &[usize]) -> String {
         [n] => format!("({n},)"),
         _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
     }
+}
+
+/// The value named `s` among `choices`; else a `ValueError` "`name` must be 'a' or 'b', got 's'".
+pub fn choice<T: Clone>(name: &str, s: &str, choices: &[(&str, T)]) -> PyResult<T> {
+    match choices.iter().find(|(k, _)| *k == s) {
+        Some((_, v)) => Ok(v.clone()),
+        None => {
+            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
+            Err(offsetquad::Error::invalid(name, format!("'{s}'"), names.join(" or ")).into())
+        }
+    }
+}
+
+/// The name of `v` among `choices`.
+pub fn name_of<T: PartialEq>(v: T, choices: &[(&'static str, T)]) -> &'static str {
+    choices.iter().find(|(_, x)| *x == v).map_or("?", |(k, _)| k)
 }

@@ -4,132 +4,112 @@
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
 
-use crate::convert::{array, float, opt_float, opt_int, shape_str};
+use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any};
 use crate::errors::PyResult;
-use crate::params::PyParams;
-use crate::{map_states, output_array, scalar_or_array, StateCall};
-use nalgebra::Vector3;
+use crate::params::Par;
+use crate::state::StateCall;
 use numpy::PyArray1;
 use offsetquad::batch::read_state;
 use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
-use offsetquad::error::Error;
-use offsetquad::slack_batch::{self, read_slack};
+use offsetquad::error::{check_positive, Error};
+use offsetquad::slack_batch::{self as rows, read_slack};
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 
-/// Time derivative of slack state(s) (paper eq. 12-14): load in free fall, quadrotor
-/// driven by thrust (N, along b3) and gravity, free attitude with moment (N m, body).
+/// Time derivative of slack state(s) (eq. 12-14): the load falls freely, the quadrotor
+/// flies with the thrust (N, along b3) and the moment (N m, body). Slack layout
+/// ``x_L v_L x_Q v_Q R(row-major) Omega``; ``(24,)`` or ``(N, 24)``.
 #[pyfunction]
-fn slack_derivative<'py>(
-    py: Python<'py>,
-    p: &Bound<'py, PyParams>,
-    xs: &Bound<'py, PyAny>,
-    thrust: &Bound<'py, PyAny>,
-    moment: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyAny>> {
-    let c = StateCall::read(p, xs, "xs", Some((thrust, moment)))?;
-    map_states(py, &c.st, |x, out, _, _| slack_batch::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
+fn slack_derivative<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
+    c.map(py, |x, out, _, _| rows::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
 }
 
-/// One RK4 step of `dt` seconds of the slack dynamics with the input held, then R
-/// re-orthonormalised.
+/// One RK4 step of ``dt`` s of slack flight with the input held, then R re-orthonormalised.
 #[pyfunction]
 fn step_slack<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
-    xs: &Bound<'py, PyAny>,
-    thrust: &Bound<'py, PyAny>,
-    moment: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-) -> PyResult<Bound<'py, PyAny>> {
-    let dt = offsetquad::error::check_positive("dt", float(dt, "dt")?)?;
-    let c = StateCall::read(p, xs, "xs", Some((thrust, moment)))?;
-    map_states(py, &c.st, |x, out, _, _| slack_batch::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
+    params: &Par<'py>,
+    xs: &Any<'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<Any<'py>> {
+    let dt = check_positive("dt", float(dt, "dt")?)?;
+    let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
+    c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
 }
 
-/// Taut layout -> slack layout: x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r.
+/// Taut layout -> slack layout (exact): x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r.
 #[pyfunction]
-fn to_slack<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, s: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    let c = StateCall::read(p, s, "s", None)?;
-    map_states(py, &c.st, |x, out, _, _| slack_batch::to_slack_rows(&c.p, x, out, c.st.batch))
+fn to_slack<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", None)?;
+    c.map(py, |x, out, _, _| rows::to_slack_rows(&c.p, x, out, c.st.batch))
 }
 
-/// Slack layout -> taut layout: q = (x_L - x_S)/|x_L - x_S|, omega = q x (v_L - v_S)/L.
-/// The radial relative velocity and the gap L - |x_L - x_S| are dropped.
+/// Slack layout -> taut layout: q = (x_L - x_S)/|x_L - x_S| and omega = q x (v_L - v_S)/L
+/// (the radial relative speed and the gap L - |x_L - x_S| are dropped). Raises ValueError
+/// when the load is at S.
 #[pyfunction]
-fn to_taut<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    let c = StateCall::read(p, xs, "xs", None)?;
-    map_states(py, &c.st, |x, out, _, _| slack_batch::to_taut_rows(&c.p, x, out, c.st.batch))
+fn to_taut<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, xs, "xs", None)?;
+    c.map(py, |x, out, _, _| rows::to_taut_rows(&c.p, x, out, c.st.batch))
 }
 
-/// The slack -> taut impact map: returns (xs_after, impulse) with the impulse P (N s)
-/// along the cable; `(N, 24)` states give `(N, 24)` and `(N,)`.
+/// The slack -> taut impact map (equations.md §3): returns ``(xs_after, impulse)``, the
+/// impulse P (N s) along the cable, ``-P q`` on the load and ``+P q`` at S; restitution
+/// e in [0, 1] (default 0, inelastic). ``(N, 24)`` gives ``(N, 24)`` and ``(N,)``.
 #[pyfunction]
-#[pyo3(signature = (p, xs, restitution=None))]
-fn impact<'py>(
-    py: Python<'py>,
-    p: &Bound<'py, PyParams>,
-    xs: &Bound<'py, PyAny>,
-    restitution: Option<&Bound<'py, PyAny>>,
-) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
-    let e = restitution.map_or(Ok(0.0), |r| float(r, "restitution"))?;
-    let c = StateCall::read(p, xs, "xs", None)?;
+#[pyo3(signature = (params, xs, restitution=None), text_signature = "(params, xs, restitution=0.0)")]
+fn impact<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, restitution: Option<&Any<'py>>) -> PyResult<(Any<'py>, Any<'py>)> {
+    let e = opt_float(restitution, "restitution", 0.0)?;
+    let c = StateCall::read(params, xs, "xs", None)?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(STATE_DIM), c.st.n * STATE_DIM, 0.0)?;
     let mut impulses = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
-    slack_batch::impact_rows(&c.p, &c.st.arr.data(), e, &mut out, &mut impulses, c.st.batch)?;
-    Ok((output_array(py, &c.st, out, STATE_DIM)?, scalar_or_array(py, &c.st, impulses)?))
+    rows::impact_rows(&c.p, &c.st.arr.data(), e, &mut out, &mut impulses, c.st.batch)?;
+    Ok((c.st.rows(py, out, STATE_DIM)?, c.st.scalars(py, impulses)?))
 }
 
-/// Total mechanical energy (J) of slack state(s), the same expression as `energy`.
+/// Total mechanical energy (J) of slack state(s), the same expression as ``energy``.
 #[pyfunction]
-fn slack_energy<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, xs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-    let c = StateCall::read(p, xs, "xs", None)?;
-    let out = slack_batch::slack_energy_rows(&c.p, &c.st.arr.data(), c.st.batch, &c.st.output(1))?;
-    scalar_or_array(py, &c.st, out)
+fn slack_energy<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, xs, "xs", None)?;
+    let out = rows::slack_energy_rows(&c.p, &c.st.arr.data(), c.st.batch, &c.st.output(1))?;
+    c.st.scalars(py, out)
 }
 
-/// `(x_new, mode_new, events)` of [`hybrid_step`].
+/// `(state_new, mode_new, events)` of [`hybrid_step`].
 type StepOut<'py> = (Bound<'py, PyArray1<f64>>, &'static str, Bound<'py, PyList>);
 
-fn mode_arg(mode: &str) -> PyResult<Mode> {
-    match mode {
-        "taut" => Ok(Mode::Taut),
-        "slack" => Ok(Mode::Slack),
-        other => Err(crate::errors::value_error(format!("mode must be 'taut' or 'slack', got '{other}'"))),
-    }
-}
-
-/// One hybrid step of `dt` seconds from time `t` with the input held (equations.md §3):
-/// located taut <-> slack switches, the impact map, the Zeno rule. `x` is a `(24,)` state
-/// in the layout of `mode` ("taut" or "slack"). Returns `(x_new, mode_new, events)`,
-/// `events` a list of `(time, kind, impulse)` with kind "slack" or "taut".
+/// One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
+/// located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
+/// state in the layout of ``mode`` ("taut" or "slack"). Returns ``(state_new, mode_new,
+/// events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut".
 #[pyfunction]
 #[pyo3(
-    signature = (p, x, mode, thrust, moment, dt, t=None, restitution=None, event_tol=None, tension_tol=None, contact_speed=None, max_events_per_step=None),
-    text_signature = "(p, x, mode, thrust, moment, dt, t=0.0, restitution=0.0, event_tol=1e-9, tension_tol=1e-9, contact_speed=0.001, max_events_per_step=64)"
+    signature = (params, state, mode, thrust, moment, dt, t=None, restitution=None, event_tol=None, tension_tol=None, contact_speed=None, max_events_per_step=None),
+    text_signature = "(params, state, mode, thrust, moment, dt, t=0.0, restitution=0.0, event_tol=1e-9, tension_tol=1e-9, contact_speed=0.001, max_events_per_step=64)"
 )]
 #[allow(clippy::too_many_arguments)]
 fn hybrid_step<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
-    x: &Bound<'py, PyAny>,
+    params: &Par<'py>,
+    state: &Any<'py>,
     mode: &str,
-    thrust: &Bound<'py, PyAny>,
-    moment: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-    t: Option<&Bound<'py, PyAny>>,
-    restitution: Option<&Bound<'py, PyAny>>,
-    event_tol: Option<&Bound<'py, PyAny>>,
-    tension_tol: Option<&Bound<'py, PyAny>>,
-    contact_speed: Option<&Bound<'py, PyAny>>,
-    max_events_per_step: Option<&Bound<'py, PyAny>>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+    t: Option<&Any<'py>>,
+    restitution: Option<&Any<'py>>,
+    event_tol: Option<&Any<'py>>,
+    tension_tol: Option<&Any<'py>>,
+    contact_speed: Option<&Any<'py>>,
+    max_events_per_step: Option<&Any<'py>>,
 ) -> PyResult<StepOut<'py>> {
-    let mode = mode_arg(mode)?;
-    let thrust = float(thrust, "thrust")?;
+    let mode = choice("mode", mode, &[("taut", Mode::Taut), ("slack", Mode::Slack)])?;
     // A step of zero length would only apply the guards: refused here (the simulator uses it internally).
-    let dt = offsetquad::error::check_positive("dt", float(dt, "dt")?)?;
-    let t = opt_float(t, "t", 0.0)?;
+    let (thrust, dt, t) = (float(thrust, "thrust")?, check_positive("dt", float(dt, "dt")?)?, opt_float(t, "t", 0.0)?);
     let opts = HybridOptions {
         restitution: opt_float(restitution, "restitution", 0.0)?,
         event_tol: opt_float(event_tol, "event_tol", 1e-9)?,
@@ -137,29 +117,19 @@ fn hybrid_step<'py>(
         contact_speed: opt_float(contact_speed, "contact_speed", 1e-3)?,
         max_events_per_step: opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, 64)? as usize,
     };
-    let state = hybrid_state(x, mode)?;
-    let m = Vector3::from(crate::convert::vec3(moment, "moment")?);
-    let mut events = Vec::new();
-    let y = advance(&p.get().inner, &state, &offsetquad::Input::new(thrust, m), t, dt, &opts, &mut |e| {
+    let data = fixed(state, "state", &[STATE_DIM])?;
+    let x = match mode {
+        Mode::Taut => HybridState::Taut(read_state(&data, 0, false)?),
+        Mode::Slack => HybridState::Slack(read_slack(&data, 0, false)?),
+    };
+    let (m, mut events) = (nalgebra::Vector3::from(vec3(moment, "moment")?), Vec::new());
+    let y = advance(&params.get().inner, &x, &offsetquad::Input::new(thrust, m), t, dt, &opts, &mut |e| {
         events.push((e.time, e.kind.name(), e.impulse))
     })?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
-        return Err(Error::invalid("x", "a non-finite result", "inputs small enough not to overflow").into());
+        return Err(Error::invalid("state", "a non-finite result", "inputs small enough not to overflow").into());
     }
     Ok((PyArray1::from_slice(py, &y.to_array()), y.mode().name(), PyList::new(py, events)?))
-}
-
-/// The `(24,)` state `x` in the layout of `mode`, checked.
-fn hybrid_state(x: &Bound<'_, PyAny>, mode: Mode) -> PyResult<HybridState> {
-    let a = array(x, "x")?;
-    if a.shape != [STATE_DIM] {
-        return Err(crate::errors::value_error(format!("x must have shape (24,), got shape {}", shape_str(&a.shape))));
-    }
-    let data = a.data();
-    Ok(match mode {
-        Mode::Taut => HybridState::Taut(read_state(&data, 0, false)?),
-        Mode::Slack => HybridState::Slack(read_slack(&data, 0, false)?),
-    })
 }
 
 /// Adds the slack-cable and hybrid functions to the module.

@@ -46,3 +46,11 @@ pub fn detach_interruptible<R: Send>(py: Python<'_>, size: f64, work: impl FnOnc
         (out, raised)
     })
 }
+
+/// The exception a signal handler raised during [`detach_interruptible`], if any, as an error.
+pub fn raised(signal: Option<PyErr>) -> crate::errors::PyResult<()> {
+    match signal {
+        Some(e) => Err(e.into()),
+        None => Ok(()),
+    }
+}

@@ -1,48 +1,52 @@
 //! `offsetquad.Params`: the validated physical parameters as an immutable Python class.
 
-use super::convert::{self, array, float};
+use crate::convert::{self, array, float, opt_vec3, Any};
 use crate::errors::PyResult;
+use crate::value;
 use nalgebra::{Matrix3, Vector3};
 use numpy::{PyArray1, PyArray2};
-use offsetquad::params::Params;
+use offsetquad::params::{Params, KEYS};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList, PyTuple, PyType};
+use pyo3::types::{PyDict, PyTuple, PyType};
 
-use offsetquad::params::KEYS as FIELDS;
+/// A `Params` argument.
+pub type Par<'py> = Bound<'py, PyParams>;
 
-/// Physical parameters (SI units; frames as in the paper).
+/// Physical parameters (SI units; frames as in the paper). Immutable.
+///
+/// ``Params(quad_mass=0.5, load_mass=0.087, inertia=(2.32e-3, 2.32e-3, 0.4e-3),
+/// cable_length=1.0, offset=(0.05, 0.05, -0.05), gravity=9.81)``: masses in kg, inertia
+/// (kg m², body frame, about the CoM) as three principal moments or a 3x3 symmetric
+/// positive-definite matrix, cable length in m, offset r from the CoM to the suspension
+/// point in m (body frame; zero is the plain slung-load model), gravity in m/s². Omitted
+/// values are Table II's. Masses, L and g must be finite and > 0.
 #[pyclass(frozen, subclass, name = "Params", module = "offsetquad._core")]
 pub struct PyParams {
     pub inner: Params,
-    /// True when the inertia was given (and is) diagonal: `to_dict` then writes 3 moments.
-    principal: bool,
 }
 
-fn inertia_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<(Matrix3<f64>, bool)> {
-    let Some(obj) = obj else {
-        return Ok((Params::paper().inertia, true));
-    };
-    let a = array(obj, "inertia")?;
-    let d = a.data();
+/// The rows of a 3x3 matrix.
+pub fn rows3(m: &Matrix3<f64>) -> Vec<Vec<f64>> {
+    (0..3).map(|i| (0..3).map(|j| m[(i, j)]).collect()).collect()
+}
+
+fn is_diagonal(m: &Matrix3<f64>) -> bool {
+    (0..3).all(|i| (0..3).all(|j| i == j || m[(i, j)] == 0.0))
+}
+
+fn inertia_arg(obj: Option<&Any<'_>>) -> PyResult<Matrix3<f64>> {
+    let Some(obj) = obj else { return Ok(Params::paper().inertia) };
+    let (a, what) = (array(obj, "inertia")?, "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix");
     match a.shape.as_slice() {
-        [3] => Ok((Matrix3::from_diagonal(&Vector3::new(d[0], d[1], d[2])), true)),
-        [3, 3] => {
-            let m = Matrix3::from_row_slice(&d);
-            let diag = (0..3).all(|i| (0..3).all(|j| i == j || m[(i, j)] == 0.0));
-            Ok((m, diag))
-        }
-        s => Err(crate::errors::value_error(format!(
-            "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix, got shape {}",
-            convert::shape_str(s)
-        ))),
+        [3] => Ok(Matrix3::from_diagonal(&Vector3::from_row_slice(&a.data()))),
+        [3, 3] => Ok(Matrix3::from_row_slice(&a.data())),
+        s => Err(convert::bad_shape(what, s)),
     }
 }
 
 impl PyParams {
     pub fn wrap(inner: Params) -> Self {
-        let m = inner.inertia;
-        let principal = (0..3).all(|i| (0..3).all(|j| i == j || m[(i, j)] == 0.0));
-        PyParams { inner, principal }
+        PyParams { inner }
     }
 }
 
@@ -51,77 +55,52 @@ impl PyParams {
     #[new]
     #[pyo3(signature = (quad_mass=None, load_mass=None, inertia=None, cable_length=None, offset=None, gravity=None))]
     fn new(
-        quad_mass: Option<&Bound<'_, PyAny>>,
-        load_mass: Option<&Bound<'_, PyAny>>,
-        inertia: Option<&Bound<'_, PyAny>>,
-        cable_length: Option<&Bound<'_, PyAny>>,
-        offset: Option<&Bound<'_, PyAny>>,
-        gravity: Option<&Bound<'_, PyAny>>,
+        quad_mass: Option<&Any<'_>>,
+        load_mass: Option<&Any<'_>>,
+        inertia: Option<&Any<'_>>,
+        cable_length: Option<&Any<'_>>,
+        offset: Option<&Any<'_>>,
+        gravity: Option<&Any<'_>>,
     ) -> PyResult<Self> {
         let d = Params::paper();
-        let num = |o: Option<&Bound<'_, PyAny>>, name: &str, default: f64| o.map_or(Ok(default), |x| float(x, name));
-        let (j, principal) = inertia_arg(inertia)?;
-        let r = match offset {
-            None => d.offset,
-            Some(o) => Vector3::from(super::convert::vec3(o, "offset")?),
-        };
-        let inner = Params::new(
-            num(quad_mass, "quad_mass", d.quad_mass)?,
-            num(load_mass, "load_mass", d.load_mass)?,
-            j,
-            num(cable_length, "cable_length", d.cable_length)?,
-            r,
-            num(gravity, "gravity", d.gravity)?,
-        )?;
-        Ok(PyParams { inner, principal })
+        let num = |o: Option<&Any<'_>>, name: &str, default: f64| o.map_or(Ok(default), |x| float(x, name));
+        let (m_q, m_l) = (num(quad_mass, "quad_mass", d.quad_mass)?, num(load_mass, "load_mass", d.load_mass)?);
+        let (inertia, l) = (inertia_arg(inertia)?, num(cable_length, "cable_length", d.cable_length)?);
+        let r = opt_vec3(offset, "offset", d.offset.into())?;
+        let inner = Params::new(m_q, m_l, inertia, l, r, num(gravity, "gravity", d.gravity)?)?;
+        Ok(PyParams { inner })
     }
 
     /// Table II of the paper: m_Q = 0.5 kg, m_L = 0.087 kg, J = diag(2.32, 2.32, 0.4)e-3 kg m²,
     /// L = 1 m, r = (0.05, 0.05, -0.05) m (body), g = 9.81 m/s².
     #[classmethod]
-    fn paper<'py>(cls: &Bound<'py, PyType>) -> PyResult<Bound<'py, PyAny>> {
+    fn paper<'py>(cls: &Bound<'py, PyType>) -> PyResult<Any<'py>> {
         Ok(cls.call0()?)
     }
 
     /// Builds parameters from a dict with the constructor's keys; unknown keys are refused.
     #[classmethod]
-    fn from_dict<'py>(cls: &Bound<'py, PyType>, d: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
-        let d = d.cast::<PyDict>().map_err(|_| crate::errors::type_error("Params.from_dict expects a dict"))?;
-        for k in d.keys() {
-            let key: String = k.extract().map_err(|_| crate::errors::type_error(format!("Params keys must be strings, got {k}")))?;
-            if !FIELDS.contains(&key.as_str()) {
-                return Err(crate::errors::value_error(format!("unknown Params key '{key}'; expected one of {}", FIELDS.join(", "))));
-            }
-        }
-        Ok(cls.call((), Some(d))?)
+    fn from_dict<'py>(cls: &Bound<'py, PyType>, d: &Any<'py>) -> PyResult<Any<'py>> {
+        value::from_dict(cls, d, &KEYS)
     }
 
     /// The parameters as a plain dict (floats and lists), the inverse of `from_dict`.
+    /// A diagonal inertia is written as its 3 principal moments.
     fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         let p = &self.inner;
-        let d = PyDict::new(py);
-        d.set_item("quad_mass", p.quad_mass)?;
-        d.set_item("load_mass", p.load_mass)?;
-        if self.principal {
-            d.set_item("inertia", PyList::new(py, [p.inertia[(0, 0)], p.inertia[(1, 1)], p.inertia[(2, 2)]])?)?;
-        } else {
-            let rows: Vec<Vec<f64>> = (0..3).map(|i| (0..3).map(|j| p.inertia[(i, j)]).collect()).collect();
-            d.set_item("inertia", rows)?;
-        }
-        d.set_item("cable_length", p.cable_length)?;
-        d.set_item("offset", PyList::new(py, p.offset.iter().copied())?)?;
-        d.set_item("gravity", p.gravity)?;
-        Ok(d)
+        let j = match is_diagonal(&p.inertia) {
+            true => value::plain(py, p.inertia.diagonal().as_slice().to_vec())?,
+            false => value::plain(py, rows3(&p.inertia))?,
+        };
+        let (m_q, m_l, l, r, g) = (p.quad_mass, p.load_mass, p.cable_length, p.offset.as_slice().to_vec(), p.gravity);
+        let values = [value::plain(py, m_q)?, value::plain(py, m_l)?, j, value::plain(py, l)?, value::plain(py, r)?, value::plain(py, g)?];
+        value::dict_of(py, KEYS.into_iter().zip(values))
     }
 
     /// A copy with some fields changed: `p.replace(offset=(0, 0, -0.05))`.
     #[pyo3(signature = (**changes))]
-    fn replace<'py>(slf: &Bound<'py, Self>, changes: Option<&Bound<'py, PyDict>>) -> PyResult<Bound<'py, PyAny>> {
-        let d = slf.get().to_dict(slf.py())?;
-        if let Some(c) = changes {
-            d.update(c.as_mapping())?;
-        }
-        Self::from_dict(&slf.get_type(), d.as_any())
+    fn replace<'py>(slf: &Bound<'py, Self>, changes: Option<&Bound<'py, PyDict>>) -> PyResult<Any<'py>> {
+        value::replace(slf.as_any(), slf.get().to_dict(slf.py())?, changes, &KEYS)
     }
 
     /// Quadrotor mass m_Q, kg.
@@ -136,10 +115,8 @@ impl PyParams {
     }
     /// Quadrotor inertia J about its CoM, kg m², body frame, as a (3, 3) array.
     #[getter]
-    fn inertia<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray2<f64>> {
-        let m = self.inner.inertia;
-        let rows: Vec<Vec<f64>> = (0..3).map(|i| (0..3).map(|j| m[(i, j)]).collect()).collect();
-        PyArray2::from_vec2(py, &rows).expect("3x3")
+    fn inertia<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        Ok(PyArray2::from_vec2(py, &rows3(&self.inner.inertia))?)
     }
     /// Cable length L, m.
     #[getter]
@@ -169,39 +146,26 @@ impl PyParams {
         (f, PyArray1::from_slice(py, m.as_slice()))
     }
 
-    fn __repr__(&self) -> String {
-        let p = &self.inner;
-        let j = if self.principal {
-            format!("({}, {}, {})", p.inertia[(0, 0)], p.inertia[(1, 1)], p.inertia[(2, 2)])
-        } else {
-            format!("{:?}", (0..3).map(|i| (0..3).map(|k| p.inertia[(i, k)]).collect::<Vec<_>>()).collect::<Vec<_>>())
-        };
-        format!(
-            "Params(quad_mass={}, load_mass={}, inertia={j}, cable_length={}, offset=({}, {}, {}), gravity={})",
-            p.quad_mass, p.load_mass, p.cable_length, p.offset.x, p.offset.y, p.offset.z, p.gravity
-        )
+    fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
+        value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
     }
 
-    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+    fn __eq__(&self, other: &Any<'_>) -> bool {
         other.cast::<PyParams>().map(|o| o.get().inner == self.inner).unwrap_or(false)
     }
 
     fn __hash__(&self) -> u64 {
         use std::hash::{Hash, Hasher};
         let mut h = std::collections::hash_map::DefaultHasher::new();
-        for x in self.inner.inertia.iter().chain(self.inner.offset.iter()) {
-            x.to_bits().hash(&mut h);
-        }
-        for x in [self.inner.quad_mass, self.inner.load_mass, self.inner.cable_length, self.inner.gravity] {
+        let p = &self.inner;
+        for x in p.inertia.iter().chain(p.offset.iter()).chain(&[p.quad_mass, p.load_mass, p.cable_length, p.gravity]) {
             x.to_bits().hash(&mut h);
         }
         h.finish()
     }
 
-    /// Pickling (multiprocessing, Dask) goes through `from_dict`.
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyTuple>)> {
-        let py = slf.py();
-        let f = slf.get_type().getattr("from_dict")?;
-        Ok((f, PyTuple::new(py, [slf.get().to_dict(py)?])?))
+    /// Pickling (multiprocessing, Dask) and `copy` go through the constructor.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
+        value::reduce(slf.as_any(), &slf.get().to_dict(slf.py())?)
     }
 }

@@ -1,19 +1,23 @@
-//! `offsetquad._core.simulate`: the closed loop in Rust, results as NumPy arrays.
+//! `offsetquad._core.simulate` and `simulate_many`: the closed loop in Rust, results as
+//! NumPy arrays; controllers written in Python.
 
-use super::control::{self, read_taut_state, PyController};
-use super::convert::{float, opt_float, opt_int};
-use super::params::PyParams;
-use crate::errors::PyResult;
+use crate::control::{read_taut_state, PyController};
+use crate::convert::{bad_shape, choice, fixed, float, opt_float, opt_int, vec3, Any};
+use crate::errors::{type_error, value_error, PyResult};
+use crate::interrupt::detach_interruptible;
+use crate::params::{Par, PyParams};
+use crate::value::{dict_of, plain};
 use nalgebra::Vector3;
-use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::control::{Controller, LawOutput, Memory, TrackingErrors};
-use offsetquad::dynamics::hybrid::HybridState;
+use numpy::PyArray1;
+use offsetquad::control::{AnyController, Controller, LawOutput, Memory, TrackingErrors};
+use offsetquad::dynamics::hybrid::{Event, HybridOptions, HybridState};
 use offsetquad::error::{Error, Result};
-use offsetquad::sim::{simulate_cancellable, SimOptions, SimRecord};
-use offsetquad::stack::{stack_records, Column, ColumnBuf};
-use offsetquad::state::{TautState, STATE_DIM};
+use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord, TensionStats, ThrustStats};
+use offsetquad::stack::{stack_records, Column, ColumnBuf, Stacked};
+use offsetquad::state::{SlackState, STATE_DIM};
+use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
+use pyo3::types::{PyDict, PyList};
 use std::sync::Mutex;
 
 /// A controller written in Python: an object with `compute(t, state)` or a callable
@@ -27,44 +31,41 @@ struct PyCallbackController {
 
 impl PyCallbackController {
     /// Wraps `controller`: an object with `compute(t, state)` or a callable.
-    fn new(controller: &Bound<'_, PyAny>) -> PyResult<Self> {
+    fn new(controller: &Any<'_>) -> PyResult<Self> {
         let method = controller.hasattr("compute")?;
         if !method && !controller.is_callable() {
-            return Err(crate::errors::type_error(format!(
-                "controller must have compute(t, state) -> (thrust, moment) or be callable, got {}",
-                crate::convert::type_name(controller)
-            )));
+            let got = crate::convert::type_name(controller);
+            return Err(type_error(format!("controller must have compute(t, state) -> (thrust, moment) or be callable, got {got}")));
         }
         Ok(PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) })
     }
 
     fn keep(&self, e: PyErr) {
-        let mut slot = self.error.lock().unwrap_or_else(|p| p.into_inner());
-        slot.get_or_insert(e);
+        self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
     }
 
     fn take_error(&self) -> Option<PyErr> {
         self.error.lock().unwrap_or_else(|p| p.into_inner()).take()
     }
+
+    fn call(&self, t: f64, s: &offsetquad::TautState) -> PyResult<(f64, Vector3<f64>)> {
+        Python::attach(|py| {
+            let (o, st) = (self.obj.bind(py), PyArray1::from_slice(py, &s.to_array()));
+            let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
+            let (f, m): (Any<'_>, Any<'_>) =
+                out.extract().map_err(|_| type_error("controller.compute(t, state) must return (thrust, moment)"))?;
+            Ok((float(&f, "thrust returned by the controller")?, Vector3::from(vec3(&m, "moment returned by the controller")?)))
+        })
+    }
 }
 
 impl Controller for PyCallbackController {
-    fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
-        let r: PyResult<(f64, Vector3<f64>)> = Python::attach(|py| {
-            let st = PyArray1::from_slice(py, &s.to_array());
-            let o = self.obj.bind(py);
-            let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
-            let (f, m): (Bound<'_, PyAny>, Bound<'_, PyAny>) =
-                out.extract().map_err(|_| crate::errors::type_error("controller.compute(t, state) must return (thrust, moment)"))?;
-            let f = float(&f, "thrust returned by the controller")?;
-            let m = Vector3::from(super::convert::vec3(&m, "moment returned by the controller")?);
-            Ok((f, m))
-        });
-        match r {
+    fn law(&self, t: f64, s: &offsetquad::TautState, _mem: &Memory) -> Result<LawOutput> {
+        match self.call(t, s) {
             Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
                 Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default() })
             }
-            Ok((f, m)) => Err(Error::invalid("controller output", format!("f = {f}, M = {m:?}"), "finite")),
+            Ok((f, m)) => Err(Error::invalid("controller output", format!("thrust = {f}, moment = {m:?}"), "finite")),
             Err(e) => {
                 self.keep(e.0);
                 Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))
@@ -79,12 +80,9 @@ impl Controller for PyCallbackController {
     fn set_memory(&mut self, _mem: Memory, _errors: TrackingErrors) {}
 
     fn reset(&mut self) {
-        let r = Python::attach(|py| {
-            let o = self.obj.bind(py);
-            match o.getattr("reset") {
-                Ok(f) if self.method && f.is_callable() => f.call0().map(|_| ()),
-                _ => Ok(()),
-            }
+        let r = Python::attach(|py| match self.obj.bind(py).getattr("reset") {
+            Ok(f) if self.method && f.is_callable() => f.call0().map(|_| ()),
+            _ => Ok(()),
         });
         if let Err(e) = r {
             self.keep(e);
@@ -104,166 +102,121 @@ fn failure_of(error: &Error) -> Option<Failure> {
     }
 }
 
-fn events_list<'py>(py: Python<'py>, events: &[offsetquad::dynamics::hybrid::Event]) -> PyResult<Bound<'py, pyo3::types::PyList>> {
-    let items: Vec<(f64, &'static str, f64)> = events.iter().map(|e| (e.time, e.kind.name(), e.impulse)).collect();
-    Ok(pyo3::types::PyList::new(py, items)?)
-}
-
-/// The numeric run arguments shared by `simulate` and `simulate_many`, converted.
-struct RunArgs {
-    duration: f64,
-    dt: f64,
-    record_every: usize,
-    envelope: f64,
-    restitution: f64,
-}
-
-impl RunArgs {
-    fn read(
-        duration: &Bound<'_, PyAny>,
-        dt: &Bound<'_, PyAny>,
-        record_every: Option<&Bound<'_, PyAny>>,
-        envelope: Option<&Bound<'_, PyAny>>,
-        restitution: Option<&Bound<'_, PyAny>>,
-    ) -> PyResult<Self> {
-        Ok(RunArgs {
-            duration: float(duration, "duration")?,
-            dt: float(dt, "dt")?,
-            record_every: opt_int(record_every, "record_every", 1, i64::MAX, 1)? as usize,
-            envelope: opt_float(envelope, "envelope", 1e4)?,
-            restitution: opt_float(restitution, "restitution", 0.0)?,
-        })
-    }
-
-    /// The options with a taut cable and no thrust limits.
-    fn options(&self) -> SimOptions {
-        SimOptions {
-            duration: self.duration,
-            dt: self.dt,
-            record_every: self.record_every,
-            envelope: self.envelope,
-            cable: offsetquad::sim::Cable::Taut,
-            thrust_limits: None,
-        }
-    }
+/// The run options shared by `simulate` and `simulate_many`, converted (no thrust limits).
+fn run_options(
+    duration: &Any<'_>,
+    dt: &Any<'_>,
+    record_every: Option<&Any<'_>>,
+    envelope: Option<&Any<'_>>,
+    cable: &str,
+    restitution: Option<&Any<'_>>,
+) -> PyResult<SimOptions> {
+    let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
+    let record_every = opt_int(record_every, "record_every", 1, i64::MAX, 1)? as usize;
+    let envelope = opt_float(envelope, "envelope", 1e4)?;
+    // Checked whatever the cable model: a bad value is refused, not ignored by a rigid run.
+    let hybrid = HybridOptions { restitution: opt_float(restitution, "restitution", 0.0)?, ..Default::default() };
+    hybrid.validate()?;
+    let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
+    let opts = SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None };
+    opts.steps()?;
+    Ok(opts)
 }
 
 /// `thrust_limits`: None or `(min, max)`, N (infinite bounds allowed).
-fn limits_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<(f64, f64)>> {
+fn limits_arg(obj: Option<&Any<'_>>) -> PyResult<Option<(f64, f64)>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(None) };
-    let a = super::convert::array(obj, "thrust_limits")?;
-    if a.shape != [2] {
-        return Err(crate::errors::value_error(format!(
-            "thrust_limits must be None or (min, max) in N, got shape {}",
-            super::convert::shape_str(&a.shape)
-        )));
+    let a = crate::convert::array(obj, "thrust_limits")?;
+    match a.data().as_ref() {
+        [lo, hi] if a.shape == [2] => Ok(Some((*lo, *hi))),
+        _ => Err(bad_shape("thrust_limits must be None or (min, max) in N", &a.shape)),
     }
-    let d = a.data();
-    Ok(Some((d[0], d[1])))
 }
 
-/// The cable model from the Python arguments.
-pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::sim::Cable> {
-    // Checked whatever the cable model: a bad value is refused, not ignored by a rigid run.
-    let o = offsetquad::dynamics::hybrid::HybridOptions { restitution, ..Default::default() };
-    o.validate()?;
-    match cable {
-        "taut" => Ok(offsetquad::sim::Cable::Taut),
-        "hybrid" => Ok(offsetquad::sim::Cable::Hybrid(o)),
-        other => Err(Error::invalid("cable", format!("'{other}'"), "'taut' or 'hybrid'").into()),
+fn events_list<'py>(py: Python<'py>, events: &[Event]) -> PyResult<Bound<'py, PyList>> {
+    Ok(PyList::new(py, events.iter().map(|e| (e.time, e.kind.name(), e.impulse)))?)
+}
+
+fn thrust_stats_dict<'py>(py: Python<'py>, st: &ThrustStats) -> PyResult<Bound<'py, PyDict>> {
+    let items = [
+        ("samples", plain(py, st.samples)?),
+        ("min", plain(py, st.min)?),
+        ("max", plain(py, st.max)?),
+        ("negative", plain(py, st.negative)?),
+        ("first_negative", plain(py, st.first_negative)?),
+        ("alternations", plain(py, st.alternations)?),
+        ("first_alternation", plain(py, st.first_alternation)?),
+    ];
+    dict_of(py, items)
+}
+
+fn tension_stats_dict<'py>(py: Python<'py>, st: &TensionStats) -> PyResult<Bound<'py, PyDict>> {
+    dict_of(py, [("samples", plain(py, st.samples)?), ("min", plain(py, st.min)?), ("min_time", plain(py, st.min_time)?)])
+}
+
+/// A NumPy array of shape `shape` (a trailing width of 1 dropped) holding `col`.
+fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResult<Any<'py>> {
+    let shape = if shape.last() == Some(&1) { &shape[..shape.len() - 1] } else { shape };
+    let a = match col {
+        Column::F64(v) => PyArray1::from_vec(py, v).into_any(),
+        Column::U8(v) => PyArray1::from_vec(py, v).into_any(),
+    };
+    match shape.len() {
+        1 => Ok(a),
+        _ => Ok(a.call_method1("reshape", (shape.to_vec(),))?),
     }
 }
 
 fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
+    let (events, thrust) = (events_list(py, &rec.events)?.into_any(), thrust_stats_dict(py, &rec.thrust_stats)?.into_any());
+    let (saturated, first, tension) =
+        (plain(py, rec.saturated_steps)?, plain(py, rec.first_saturation)?, tension_stats_dict(py, &rec.tension_stats)?);
     let d = PyDict::new(py);
-    let events = events_list(py, &rec.events)?;
-    let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
-    let tension = rec.tension_stats;
     for (name, w, col) in rec.into_columns() {
         d.set_item(name, column_array(py, col, &[n, w])?)?;
     }
-    d.set_item("events", events)?;
-    d.set_item("saturated_steps", saturated)?;
-    d.set_item("first_saturation", first)?;
-    d.set_item("thrust_stats", stats)?;
-    d.set_item("tension_stats", tension_stats_dict(py, &tension)?)?;
-    Ok(d)
-}
-
-fn tension_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::TensionStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("samples", st.samples)?;
-    d.set_item("min", st.min)?;
-    d.set_item("min_time", st.min_time)?;
-    Ok(d)
-}
-
-/// A NumPy array of shape `shape` (a trailing width of 1 dropped) holding `col`.
-fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    let shape = if shape.last() == Some(&1) { &shape[..shape.len() - 1] } else { shape };
-    match col {
-        Column::F64(v) => shaped(py, v, shape),
-        Column::U8(v) => shaped(py, v, shape),
-    }
-}
-
-fn shaped<'py, T: numpy::Element>(py: Python<'py>, v: Vec<T>, shape: &[usize]) -> PyResult<Bound<'py, PyAny>> {
-    let a = PyArray1::from_vec(py, v);
-    match shape.len() {
-        1 => Ok(a.into_any()),
-        _ => Ok(a.reshape(shape.to_vec())?.into_any()),
-    }
-}
-
-fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    d.set_item("samples", st.samples)?;
-    d.set_item("min", st.min)?;
-    d.set_item("max", st.max)?;
-    d.set_item("negative", st.negative)?;
-    d.set_item("first_negative", st.first_negative)?;
-    d.set_item("alternations", st.alternations)?;
-    d.set_item("first_alternation", st.first_alternation)?;
+    let tallies =
+        [("saturated_steps", saturated), ("first_saturation", first), ("thrust_stats", thrust), ("tension_stats", tension.into_any())];
+    d.update(dict_of(py, [("events", events)].into_iter().chain(tallies))?.as_mapping())?;
     Ok(d)
 }
 
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
 /// `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
 /// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
+///
+/// ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m).
+/// Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
 #[pyfunction]
 #[pyo3(
-    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
-    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
+    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
+    text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
-    controller: &Bound<'py, PyAny>,
-    duration: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-    initial_state: &Bound<'py, PyAny>,
-    record_every: Option<&Bound<'py, PyAny>>,
-    envelope: Option<&Bound<'py, PyAny>>,
+    params: &Par<'py>,
+    controller: &Any<'py>,
+    duration: &Any<'py>,
+    dt: &Any<'py>,
+    initial_state: &Any<'py>,
+    record_every: Option<&Any<'py>>,
+    envelope: Option<&Any<'py>>,
     cable: &str,
     initial_mode: &str,
-    restitution: Option<&Bound<'py, PyAny>>,
-    thrust_limits: Option<&Bound<'py, PyAny>>,
+    restitution: Option<&Any<'py>>,
+    thrust_limits: Option<&Any<'py>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
-    let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
-    let cable = cable_arg(cable, run_args.restitution)?;
-    let thrust_limits = limits_arg(thrust_limits)?;
-    let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
-    let steps = opts.steps()?;
-    let x0 = initial_arg(py, initial_state, initial_mode)?;
-    let plant = p.get().inner;
+    let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
+    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, ..opts };
+    let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
-        let ctrl: &mut control::AnyController = &mut c.inner;
+        let ctrl: &mut AnyController = &mut c.inner;
         let (outcome, signal) =
-            super::interrupt::detach_interruptible(py, steps as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
+            detach_interruptible(py, opts.steps()? as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
         (outcome, c.take_callback_error().or(signal))
     } else {
         let mut cb = PyCallbackController::new(controller)?;
@@ -274,23 +227,15 @@ pub fn simulate<'py>(
 }
 
 /// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked.
-fn initial_arg(py: Python<'_>, initial_state: &Bound<'_, PyAny>, initial_mode: &str) -> PyResult<HybridState> {
+fn initial_arg(py: Python<'_>, initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
     // Value errors get the argument's name; type and memory errors already carry it.
-    let initial_err = |e: crate::errors::Fail| match e.0.is_instance_of::<pyo3::exceptions::PyValueError>(py) {
-        true => crate::errors::value_error(format!("initial_state: {}", e.0.value(py))),
+    let named = |e: crate::errors::Fail| match e.0.is_instance_of::<PyValueError>(py) {
+        true => value_error(format!("initial_state: {}", e.0.value(py))),
         false => e,
     };
-    match initial_mode {
-        "taut" => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(initial_err)?)),
-        "slack" => {
-            let a = super::convert::array(initial_state, "initial_state")?;
-            if a.shape != [STATE_DIM] {
-                let got = super::convert::shape_str(&a.shape);
-                return Err(crate::errors::value_error(format!("initial_state must have shape (24,), got shape {got}")));
-            }
-            Ok(HybridState::Slack(offsetquad::state::SlackState::from_slice(&a.data())?))
-        }
-        other => Err(Error::invalid("initial_mode", format!("'{other}'"), "'taut' or 'slack'").into()),
+    match choice("initial_mode", initial_mode, &[("taut", false), ("slack", true)])? {
+        false => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(named)?)),
+        true => Ok(HybridState::Slack(SlackState::from_slice(&fixed(initial_state, "initial_state", &[STATE_DIM])?)?)),
     }
 }
 
@@ -298,13 +243,13 @@ fn initial_arg(py: Python<'_>, initial_state: &Bound<'_, PyAny>, initial_mode: &
 /// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
 fn finish<'py>(
     py: Python<'py>,
-    outcome: std::result::Result<SimRecord, offsetquad::sim::SimFailure>,
+    outcome: std::result::Result<SimRecord, SimFailure>,
     py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     match (outcome, py_err) {
         (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
         // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
-        (outcome, Some(e)) if e.is_instance_of::<pyo3::exceptions::PyKeyboardInterrupt>(py) => {
+        (outcome, Some(e)) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
             let rec = outcome.unwrap_or_else(|fail| fail.record);
             let t_end = rec.t.last().copied().unwrap_or(0.0);
             let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
@@ -318,8 +263,8 @@ fn finish<'py>(
     }
 }
 
-/// One item or a sequence of them: `(items, was_sequence)`.
-fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>> {
+/// One item (a `Params` or a controller) or a sequence of them.
+fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
     if obj.cast::<PyParams>().is_ok() || obj.cast::<PyController>().is_ok() {
         return Ok(vec![obj.clone()]);
     }
@@ -329,6 +274,10 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 /// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
 /// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
 /// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
+///
+/// ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
+/// ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses
+/// every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
 #[pyfunction]
 #[pyo3(
     signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None),
@@ -337,31 +286,25 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyAny>,
-    controllers: &Bound<'py, PyAny>,
-    initial_states: &Bound<'py, PyAny>,
-    duration: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-    record_every: Option<&Bound<'py, PyAny>>,
-    envelope: Option<&Bound<'py, PyAny>>,
-    threads: Option<&Bound<'py, PyAny>>,
+    params: &Any<'py>,
+    controllers: &Any<'py>,
+    initial_states: &Any<'py>,
+    duration: &Any<'py>,
+    dt: &Any<'py>,
+    record_every: Option<&Any<'py>>,
+    envelope: Option<&Any<'py>>,
+    threads: Option<&Any<'py>>,
     cable: &str,
-    restitution: Option<&Bound<'py, PyAny>>,
+    restitution: Option<&Any<'py>>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
-    let threads = super::convert::threads(threads)?;
-    let cable = cable_arg(cable, run_args.restitution)?;
-    let opts = SimOptions { cable, ..run_args.options() };
-    opts.steps()?;
-    let plants = params_list(params)?;
-    let x0 = initial_states_arg(initial_states)?;
+    let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
+    let (threads, plants, x0) = (crate::convert::threads(threads)?, params_list(params)?, initial_states_arg(initial_states)?);
     let ctl_objs = one_or_many(controllers)?;
     let ctrls = native_controllers(&ctl_objs)?;
     let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
     let size = (opts.steps()? as f64) * n as f64;
-    let (outcomes, signal) = super::interrupt::detach_interruptible(py, size, |cancel| {
-        offsetquad::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel)
-    });
+    let (outcomes, signal) =
+        detach_interruptible(py, size, |cancel| offsetquad::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel));
     for c in &ctl_objs {
         if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
             return Err(e.into());
@@ -374,68 +317,60 @@ pub fn simulate_many<'py>(
 }
 
 /// `params`: one `Params` or a sequence of them.
-pub(crate) fn params_list(params: &Bound<'_, PyAny>) -> PyResult<Vec<offsetquad::Params>> {
-    one_or_many(params)?
-        .iter()
-        .map(|p| {
-            p.cast::<PyParams>()
-                .map(|p| p.get().inner)
-                .map_err(|_| crate::errors::type_error("params must be an offsetquad.Params or a list of them"))
-        })
-        .collect()
+pub fn params_list(params: &Any<'_>) -> PyResult<Vec<offsetquad::Params>> {
+    let one = |p: &Any<'_>| {
+        p.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| type_error("params must be an offsetquad.Params or a list of them"))
+    };
+    one_or_many(params)?.iter().map(one).collect()
 }
 
 /// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
-fn initial_states_arg(initial_states: &Bound<'_, PyAny>) -> PyResult<Vec<HybridState>> {
+fn initial_states_arg(initial_states: &Any<'_>) -> PyResult<Vec<HybridState>> {
     let a = crate::convert::array(initial_states, "initial_states")?;
+    let row = |i: usize| {
+        offsetquad::batch::read_state(&a.data(), i, true).map(HybridState::Taut).map_err(|e| value_error(format!("initial_states: {e}")))
+    };
     match a.shape.as_slice() {
         [STATE_DIM] => Ok(vec![HybridState::Taut(read_taut_state(initial_states)?)]),
-        [n, STATE_DIM] => (0..*n)
-            .map(|i| {
-                offsetquad::batch::read_state(&a.data(), i, true)
-                    .map(HybridState::Taut)
-                    .map_err(|e| crate::errors::value_error(format!("initial_states: {e}")))
-            })
-            .collect(),
-        s => {
-            let got = crate::convert::shape_str(s);
-            Err(crate::errors::value_error(format!("initial_states must have shape (24,) or (N, 24), got shape {got}")))
-        }
+        [n, STATE_DIM] => (0..*n).map(row).collect(),
+        s => Err(bad_shape("initial_states must have shape (24,) or (N, 24)", s)),
     }
 }
 
 /// Copies of the native controllers `objs` (their callback slots cleared).
-fn native_controllers(objs: &[Bound<'_, PyAny>]) -> PyResult<Vec<control::AnyController>> {
-    let mut ctrls = Vec::with_capacity(objs.len());
-    for c in objs {
-        let c = c.cast::<PyController>().map_err(|_| {
-            crate::errors::type_error("simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers")
-        })?;
-        let c = c.try_borrow()?;
+fn native_controllers(objs: &[Any<'_>]) -> PyResult<Vec<AnyController>> {
+    let why = "simulate_many runs every loop in Rust and needs native controllers (OffsetController, ZeroOffsetController, ...); use simulate for Python controllers";
+    let copy = |c: &Any<'_>| -> PyResult<AnyController> {
+        let c = c.cast::<PyController>().map_err(|_| type_error(why))?.try_borrow()?;
         drop(c.take_callback_error());
-        ctrls.push(c.inner.clone());
-    }
-    Ok(ctrls)
+        Ok(c.inner.clone())
+    };
+    objs.iter().map(copy).collect()
 }
 
 /// The dict `simulate_many` returns (without `interrupted`).
-fn stacked_dict<'py>(py: Python<'py>, s: offsetquad::stack::Stacked) -> PyResult<Bound<'py, PyDict>> {
+fn stacked_dict<'py>(py: Python<'py>, s: Stacked) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     d.set_item("t", PyArray1::from_vec(py, s.t))?;
     for (name, w, col) in s.columns {
         d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;
     }
-    d.set_item("events", s.events.iter().map(|e| events_list(py, e)).collect::<PyResult<Vec<_>>>()?)?;
-    d.set_item("final_error", PyArray1::from_vec(py, s.final_error))?;
-    d.set_item("final_error_std", PyArray1::from_vec(py, s.final_error_std))?;
-    d.set_item("diverged", PyArray1::from_vec(py, s.diverged))?;
-    d.set_item("diverged_time", PyArray1::from_vec(py, s.diverged_time))?;
-    d.set_item("messages", s.messages)?;
-    let stats = s.thrust_stats.iter().map(|st| thrust_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
-    d.set_item("thrust_stats", stats)?;
+    let events = s.events.iter().map(|e| events_list(py, e)).collect::<PyResult<Vec<_>>>()?;
+    let thrust = s.thrust_stats.iter().map(|st| thrust_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
     let tension = s.tension_stats.iter().map(|st| tension_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
-    d.set_item("tension_stats", tension)?;
-    d.set_item("saturated_steps", s.saturation.iter().map(|x| x.0).collect::<Vec<_>>())?;
-    d.set_item("first_saturation", s.saturation.iter().map(|x| x.1).collect::<Vec<_>>())?;
+    let (sat, first): (Vec<usize>, Vec<Option<f64>>) = s.saturation.into_iter().unzip();
+    let items = [
+        ("events", plain(py, events)?),
+        ("final_error", PyArray1::from_vec(py, s.final_error).into_any()),
+        ("final_error_std", PyArray1::from_vec(py, s.final_error_std).into_any()),
+        ("diverged", PyArray1::from_vec(py, s.diverged).into_any()),
+        ("diverged_time", PyArray1::from_vec(py, s.diverged_time).into_any()),
+        ("messages", plain(py, s.messages)?),
+        ("thrust_stats", plain(py, thrust)?),
+        ("tension_stats", plain(py, tension)?),
+        ("saturated_steps", plain(py, sat)?),
+        ("first_saturation", plain(py, first)?),
+    ];
+    d.update(dict_of(py, items)?.as_mapping())?;
     Ok(d)
 }

@@ -1,0 +1,321 @@
+//! The functions of one taut state or a batch of them (`(24,)` or `(N, 24)`): conversion of
+//! `(params, state[, thrust, moment])` through [`StateCall`], then one call of the core.
+
+use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any};
+use crate::errors::{value_error, PyResult};
+use crate::interrupt::{detach_interruptible, raised};
+use crate::params::Par;
+use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::cancel::{Cancel, NEVER};
+use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
+use offsetquad::error::{check_finite, Error};
+use offsetquad::state::{TautState, STATE_DIM};
+use pyo3::prelude::*;
+
+/// Batches at least this large run in parallel with the GIL released.
+const PARALLEL_MIN: usize = 256;
+
+/// A state argument: `(24,)` (one system) or `(N, 24)` (a batch), named `name` in errors.
+pub struct States<'py> {
+    pub arr: convert::Arr<'py>,
+    pub n: usize,
+    pub batch: bool,
+    name: &'static str,
+}
+
+impl<'py> States<'py> {
+    fn read(obj: &Any<'py>, name: &'static str) -> PyResult<Self> {
+        let arr = array(obj, name)?;
+        let (n, batch) = match arr.shape.as_slice() {
+            [STATE_DIM] => (1, false),
+            [n, STATE_DIM] => (*n, true),
+            s => return Err(bad_shape(format!("{name} must have shape (24,) or (N, 24)"), s)),
+        };
+        Ok(States { arr, n, batch, name })
+    }
+
+    /// The name of an output of `width` entries per system, for allocation errors.
+    pub fn output(&self, width: usize) -> String {
+        let shape = match (self.batch, width) {
+            (false, w) => vec![w],
+            (true, 1) => vec![self.n],
+            (true, w) => vec![self.n, w],
+        };
+        format!("the output for {} of shape {}", self.name, convert::shape_str(&shape))
+    }
+
+    /// An `(N, width)` float64 array (`(width,)` for one system, `(N,)` for width 1) of `data`.
+    pub fn rows<'a>(&self, py: Python<'a>, data: Vec<f64>, width: usize) -> PyResult<Bound<'a, PyAny>> {
+        let arr = PyArray1::from_vec(py, data);
+        match self.batch && width > 1 {
+            true => Ok(arr.reshape([self.n, width])?.into_any()),
+            false => Ok(arr.into_any()),
+        }
+    }
+
+    /// A float for one system, an `(N,)` array for a batch.
+    pub fn scalars<'a>(&self, py: Python<'a>, out: Vec<f64>) -> PyResult<Bound<'a, PyAny>> {
+        match self.batch {
+            true => Ok(PyArray1::from_vec(py, out).into_any()),
+            false => Ok(out[0].into_pyobject(py)?.into_any()),
+        }
+    }
+}
+
+/// The converted arguments `(params, state[, thrust, moment])` of a state function.
+pub struct StateCall<'py> {
+    pub p: offsetquad::Params,
+    pub st: States<'py>,
+    pub u: InputArgs,
+}
+
+impl<'py> StateCall<'py> {
+    /// Reads `state` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
+    pub fn read(params: &Par<'py>, state: &Any<'py>, name: &'static str, input: Option<(&Any<'py>, &Any<'py>)>) -> PyResult<Self> {
+        let st = States::read(state, name)?;
+        let u = match input {
+            Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
+            None => InputArgs { thrust: Vec::new(), moment: Vec::new() },
+        };
+        Ok(StateCall { p: params.get().inner, st, u })
+    }
+
+    /// Runs `f(states, out, parallel, cancel)` for a `(24,)`/`(N, 24)` output, in parallel
+    /// without the GIL (and interruptible) for big batches, and returns the caller's shape.
+    pub fn map<F>(&self, py: Python<'py>, f: F) -> PyResult<Bound<'py, PyAny>>
+    where
+        F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
+    {
+        let (st, data) = (&self.st, self.st.arr.data());
+        if !st.batch {
+            let mut out = [0.0; STATE_DIM];
+            f(&data, &mut out, false, &NEVER)?;
+            return Ok(PyArray1::from_slice(py, &out).into_any());
+        }
+        let len = st.n * STATE_DIM;
+        let mut buf = offsetquad::alloc::try_with_capacity(&st.output(STATE_DIM), len)?;
+        if st.n < PARALLEL_MIN {
+            buf.resize(len, 0.0);
+            f(&data, &mut buf, false, &NEVER)?;
+            return st.rows(py, buf, STATE_DIM);
+        }
+        // The first touch of a big output is part of the interruptible work.
+        let (out, signal) = detach_interruptible(py, st.n as f64, |cancel| {
+            offsetquad::alloc::fill_cancellable(&mut buf, len, 0.0, cancel)?;
+            f(&data, &mut buf, true, cancel)
+        });
+        raised(signal)?;
+        out?;
+        st.rows(py, buf, STATE_DIM)
+    }
+
+    /// Applies `f` to every checked taut state: `W` outputs per state (a float or `(N,)` for
+    /// `W = 1`; `(3,)` or `(N, 3)` for `W = 3`).
+    fn per_state<const W: usize>(&self, py: Python<'py>, f: impl Fn(&TautState) -> [f64; W]) -> PyResult<Bound<'py, PyAny>> {
+        let out = collect_rows(&self.st.arr.data(), self.st.batch, &self.st.output(W), read_state, f)?;
+        match W {
+            1 => self.st.scalars(py, out),
+            _ => self.st.rows(py, out, W),
+        }
+    }
+}
+
+/// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
+pub struct InputArgs {
+    thrust: Vec<f64>,
+    moment: Vec<f64>,
+}
+
+impl InputArgs {
+    pub fn read(thrust: &Any<'_>, moment: &Any<'_>, n: usize, batch: bool) -> PyResult<Self> {
+        let thrust = match convert::is_array_like(thrust) {
+            false => vec![float(thrust, "thrust")?],
+            true => {
+                let a = array(thrust, "thrust")?;
+                if !batch || a.shape != [n] {
+                    let want = if batch { format!("a number or shape ({n},)") } else { "a number".to_string() };
+                    return Err(bad_shape(format!("thrust must be {want}"), &a.shape));
+                }
+                a.data().into_owned()
+            }
+        };
+        let m = array(moment, "moment")?;
+        if !(m.shape == [3] || (batch && m.shape == [n, 3])) {
+            let want = if batch { format!("shape (3,) or ({n}, 3)") } else { "shape (3,)".to_string() };
+            return Err(bad_shape(format!("moment must have {want}"), &m.shape));
+        }
+        Ok(InputArgs { thrust, moment: m.data().into_owned() })
+    }
+
+    pub fn inputs(&self) -> Inputs<'_> {
+        Inputs { thrust: &self.thrust, moment: &self.moment }
+    }
+}
+
+/// Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
+///
+/// ``thrust`` N, ``moment`` N m (body frame).
+#[pyfunction]
+pub fn derivative<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+    c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
+}
+
+/// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
+///
+/// ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
+#[pyfunction]
+pub fn step<'py>(
+    py: Python<'py>,
+    params: &Par<'py>,
+    state: &Any<'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<Any<'py>> {
+    let dt = float(dt, "dt")?;
+    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+    c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
+}
+
+/// Cable tension T (N; positive pulls, negative means a real cable would go slack).
+///
+/// A float for one state, ``(N,)`` for a batch.
+#[pyfunction]
+pub fn tension<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+    let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
+    let data = c.st.arr.data();
+    let (res, signal) = detach_interruptible(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel));
+    raised(signal)?;
+    res?;
+    c.st.scalars(py, out)
+}
+
+/// Total mechanical energy, J (kinetic + potential, zero at z = 0).
+#[pyfunction]
+pub fn energy<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", None)?;
+    c.per_state(py, |x| [energy_of(&c.p, x)])
+}
+
+/// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame. (3,) or (N, 3).
+#[pyfunction]
+pub fn quad_position<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", None)?;
+    c.per_state(py, |x| x.quad_position(&c.p).into())
+}
+
+/// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
+#[pyfunction]
+pub fn quad_velocity<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", None)?;
+    c.per_state(py, |x| x.quad_velocity(&c.p).into())
+}
+
+/// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
+#[pyfunction]
+pub fn linear_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(params, state, "state", None)?;
+    c.per_state(py, |x| lin_mom(&c.p, x).into())
+}
+
+/// Total angular momentum about the world point `point` (m, default the origin), kg m²/s, world frame.
+#[pyfunction]
+#[pyo3(signature = (params, state, point=None))]
+pub fn angular_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, point: Option<&Any<'py>>) -> PyResult<Any<'py>> {
+    let o = opt_vec3(point, "point", [0.0; 3])?;
+    let c = StateCall::read(params, state, "state", None)?;
+    c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
+}
+
+/// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
+///
+/// ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
+#[pyfunction]
+#[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
+pub fn hover_state<'py>(
+    py: Python<'py>,
+    params: &Par<'py>,
+    x_load: Option<&Any<'py>>,
+    yaw: Option<&Any<'py>>,
+) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let _ = params.get();
+    let yaw = opt_float(yaw, "yaw", 0.0)?;
+    let x = opt_vec3(x_load, "x_load", [0.0; 3])?;
+    check_finite("x_load", x.as_slice())?;
+    if !yaw.is_finite() {
+        return Err(Error::invalid("yaw", yaw, "finite").into());
+    }
+    Ok(PyArray1::from_slice(py, &TautState::hover(x, yaw).to_array()))
+}
+
+/// The initial state of the paper experiments (control.md §5): x_L = (-1, -1, 1) m, at
+/// rest, cable horizontal q = (-1, 0, 0), R = R_x(30°), Omega = 0.
+#[pyfunction]
+pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
+    PyArray1::from_slice(py, &TautState::paper_initial().to_array())
+}
+
+/// Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
+/// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
+#[pyfunction]
+#[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
+pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Option<&Any<'py>>, project: bool) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let tol = opt_float(tol, "tol", 1e-9)?;
+    let a = convert::fixed(state, "state", &[STATE_DIM])?;
+    if !(tol.is_finite() && tol >= 0.0) {
+        return Err(Error::invalid("tol", tol, "finite and >= 0").into());
+    }
+    let x = TautState::from_slice(&a)?;
+    let x = if project { x.project_far()? } else { x };
+    x.check_manifold(tol)?;
+    Ok(PyArray1::from_slice(py, &x.to_array()))
+}
+
+/// The rows of a writeable C-contiguous `(N, 24)` float64 array, named `name` in errors.
+fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> PyResult<&'a mut [f64]> {
+    rw.as_slice_mut().map_err(|_| value_error(format!("{name} must be C-contiguous float64 of shape (N, 24)")))
+}
+
+/// Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
+/// RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
+/// (None: every core) with the GIL released. Used by `offsetquad.Batch`, which passes its
+/// own `scratch` rows (same shape) so that no step allocates. Ctrl-C raises
+/// KeyboardInterrupt with `states` unchanged.
+///
+/// ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
+#[pyfunction]
+#[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn step_inplace<'py>(
+    py: Python<'py>,
+    params: &Any<'py>,
+    states: &Bound<'py, PyArray2<f64>>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+    threads: Option<&Any<'py>>,
+    scratch: Option<&Bound<'py, PyArray2<f64>>>,
+) -> PyResult<()> {
+    let (dt, threads, plants) = (float(dt, "dt")?, convert::threads(threads)?, crate::sim::params_list(params)?);
+    let shape = states.shape().to_vec();
+    if shape.len() != 2 || shape[1] != STATE_DIM {
+        return Err(bad_shape("states must have shape (N, 24)", &shape));
+    }
+    let u = InputArgs::read(thrust, moment, shape[0], true)?;
+    let mut rw = states.try_readwrite().map_err(|_| value_error("states must be writeable (not borrowed elsewhere)"))?;
+    let buf = rows_mut(&mut rw, "states")?;
+    let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| value_error("scratch must be writeable"))).transpose()?;
+    let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
+    let (res, signal) = detach_interruptible(py, shape[0] as f64, |cancel| {
+        offsetquad::parallel::with_threads(threads, || match next {
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel),
+        })
+    });
+    // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
+    raised(signal)?;
+    Ok(res??)
+}

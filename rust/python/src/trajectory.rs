@@ -1,0 +1,308 @@
+//! Python classes of the desired load trajectories (eq. 41 and the others), and Python
+//! objects used as trajectories.
+
+use crate::convert::{array, bad_shape, float, opt_vec3, vec3, Any};
+use crate::errors::{type_error, PyResult};
+use crate::value::{plain, Ctor};
+use nalgebra::{Matrix3, Vector3};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use offsetquad::error::{check_finite, Error};
+use offsetquad::fourier::Fourier;
+use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use pyo3::prelude::*;
+use pyo3::types::{PyTuple, PyType};
+use std::sync::{Arc, Mutex};
+
+/// Where a Python callback leaves the exception it raised inside a Rust call.
+pub type Slot = Arc<Mutex<Option<PyErr>>>;
+
+/// Keeps the first exception in `slot`.
+pub fn keep(slot: &Slot, e: PyErr) {
+    slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+}
+
+pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+    PyArray1::from_slice(py, v.as_slice())
+}
+
+pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    Ok(PyArray2::from_vec2(py, &crate::params::rows3(m))?)
+}
+
+/// Reads a time `t` (s): a real number (the conversion layer), finite.
+pub fn finite_time(t: &Any<'_>) -> PyResult<f64> {
+    let t = float(t, "t")?;
+    match t.is_finite() {
+        true => Ok(t),
+        false => Err(Error::invalid("t", t, "finite (s)").into()),
+    }
+}
+
+/// Refuses a trajectory value that is not finite (a time so large that `ω t` overflows).
+fn finite_trajectory(t: f64, d: &[Vector3<f64>]) -> PyResult<()> {
+    match d.iter().all(|v| v.iter().all(|x| x.is_finite())) {
+        true => Ok(()),
+        false => Err(Error::invalid("t", t, "a time at which the trajectory is finite (|t| too large?)").into()),
+    }
+}
+
+/// A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
+///
+/// The native trajectories are :class:`Circle`, :class:`Hover`, :class:`Lissajous` and
+/// :class:`Fourier`. Controllers also take any Python object with ``derivatives(t) -> (7, 3)``
+/// or a callable ``f(t) -> (7, 3)``.
+#[pyclass(frozen, subclass, name = "Trajectory", module = "offsetquad._core")]
+pub struct PyTrajectory {
+    pub inner: Arc<dyn Trajectory>,
+    ctor: Ctor,
+}
+
+/// The base part of a native trajectory built from the arguments `ctor`.
+fn base(inner: impl Trajectory + 'static, ctor: Ctor) -> PyClassInitializer<PyTrajectory> {
+    PyClassInitializer::from(PyTrajectory { inner: Arc::new(inner), ctor })
+}
+
+#[pymethods]
+impl PyTrajectory {
+    /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let t = finite_time(t)?;
+        let d = self.inner.derivatives(t);
+        finite_trajectory(t, &d)?;
+        Ok(PyArray2::from_vec2(py, &d.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>())?)
+    }
+
+    /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
+    fn position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Any<'py>> {
+        let at = |t: f64| -> PyResult<Vector3<f64>> {
+            let d = self.inner.derivatives(t);
+            finite_trajectory(t, &d[..1])?;
+            Ok(d[0])
+        };
+        if !crate::convert::is_array_like(t) {
+            return Ok(v3py(py, &at(finite_time(t)?)?).into_any());
+        }
+        let ts = array(t, "t")?;
+        let ts = ts.data();
+        check_finite("t", &ts)?;
+        let mut out = offsetquad::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
+        for &ti in ts.iter() {
+            out.extend_from_slice(at(ti)?.as_slice());
+        }
+        Ok(PyArray1::from_vec(py, out).reshape([ts.len(), 3])?.into_any())
+    }
+
+    /// The period (s) if the trajectory is periodic, else None. A Python trajectory may
+    /// give one as its ``period`` attribute (the exact variant needs it).
+    #[getter]
+    fn period(&self) -> Option<f64> {
+        self.inner.period()
+    }
+
+    /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
+    }
+
+    fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
+        slf.get().ctor.repr(slf.as_any())
+    }
+
+    /// Pickling and `copy` go through the constructor.
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
+        slf.get().ctor.reduce(slf.as_any())
+    }
+}
+
+/// The circle of eq. 41: x = [A(1 - cos 2πft), A sin 2πft, height] (starts at (0, 0, height)).
+///
+/// ``radius`` A (m, >= 0, default 3), ``frequency`` f (Hz, >= 0, default 0.3; 0 holds the
+/// start point), ``height`` (m, default 0).
+#[pyclass(frozen, get_all, extends = PyTrajectory, name = "Circle", module = "offsetquad._core")]
+pub struct PyCircle {
+    /// Radius A, m.
+    radius: f64,
+    /// Frequency f, Hz.
+    frequency: f64,
+    /// Height of the circle's plane, m.
+    height: f64,
+}
+
+#[pymethods]
+impl PyCircle {
+    #[new]
+    #[pyo3(signature = (radius=None, frequency=None, height=None))]
+    fn new(
+        py: Python<'_>,
+        radius: Option<&Any<'_>>,
+        frequency: Option<&Any<'_>>,
+        height: Option<&Any<'_>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let num = |o: Option<&Any<'_>>, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
+        let (radius, frequency, height) = (num(radius, "radius", 3.0)?, num(frequency, "frequency", 0.3)?, num(height, "height", 0.0)?);
+        let c = Circle::checked(radius, frequency, height)?;
+        let ctor = Ctor::new(py, [("radius", plain(py, radius)?), ("frequency", plain(py, frequency)?), ("height", plain(py, height)?)])?;
+        Ok(base(c, ctor).add_subclass(PyCircle { radius, frequency, height }))
+    }
+}
+
+/// Holding the load still at `point` (m, world; default the origin).
+#[pyclass(frozen, extends = PyTrajectory, name = "Hover", module = "offsetquad._core")]
+pub struct PyHover {
+    point: Vector3<f64>,
+}
+
+#[pymethods]
+impl PyHover {
+    #[new]
+    #[pyo3(signature = (point=None))]
+    fn new(py: Python<'_>, point: Option<&Any<'_>>) -> PyResult<PyClassInitializer<Self>> {
+        let point = opt_vec3(point, "point", [0.0; 3])?;
+        check_finite("point", point.as_slice())?;
+        let ctor = Ctor::new(py, [("point", plain(py, point.as_slice().to_vec())?)])?;
+        Ok(base(Hover { point }, ctor).add_subclass(PyHover { point }))
+    }
+
+    /// The held load position, m, world, (3,).
+    #[getter]
+    fn point<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        v3py(py, &self.point)
+    }
+}
+
+/// x = center + amplitude ∘ sin(2π frequency t + phase), per axis (m, Hz, rad).
+///
+/// Defaults: center (0, 0, 0) m, amplitude (2, 1, 0) m, frequency (0.2, 0.4, 0) Hz (a
+/// figure eight), phase (0, 0, 0) rad.
+#[pyclass(frozen, extends = PyTrajectory, name = "Lissajous", module = "offsetquad._core")]
+pub struct PyLissajous {}
+
+#[pymethods]
+impl PyLissajous {
+    #[new]
+    #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
+    fn new(
+        py: Python<'_>,
+        center: Option<&Any<'_>>,
+        amplitude: Option<&Any<'_>>,
+        frequency: Option<&Any<'_>>,
+        phase: Option<&Any<'_>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        let get = |o: Option<&Any<'_>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
+            let v = opt_vec3(o, name, d)?;
+            check_finite(name, v.as_slice())?;
+            Ok(v)
+        };
+        let (center, amplitude) = (get(center, "center", [0.0; 3])?, get(amplitude, "amplitude", [2.0, 1.0, 0.0])?);
+        let l = Lissajous {
+            center,
+            amplitude,
+            frequency: get(frequency, "frequency", [0.2, 0.4, 0.0])?,
+            phase: get(phase, "phase", [0.0; 3])?,
+        };
+        let v = |x: &Vector3<f64>| plain(py, x.as_slice().to_vec());
+        let ctor = Ctor::new(
+            py,
+            [("center", v(&l.center)?), ("amplitude", v(&l.amplitude)?), ("frequency", v(&l.frequency)?), ("phase", v(&l.phase)?)],
+        )?;
+        Ok(base(l, ctor).add_subclass(PyLissajous {}))
+    }
+}
+
+/// A periodic trajectory from its Fourier series (world frame, m; period in s):
+/// ``x = mean + sum_k cos[k-1] cos(k w t) + sin[k-1] sin(k w t)``, ``w = 2 pi / period``.
+/// Exact derivatives; works with ``variant="exact"``. See ``offsetquad.sampled_trajectory``.
+#[pyclass(frozen, extends = PyTrajectory, name = "Fourier", module = "offsetquad._core")]
+pub struct PyFourier {
+    /// Number of harmonics K.
+    #[pyo3(get)]
+    harmonics: usize,
+}
+
+/// A `(K, 3)` coefficient array as rows.
+fn coefficient_rows(obj: &Any<'_>, name: &str) -> PyResult<Vec<Vector3<f64>>> {
+    let a = array(obj, name)?;
+    match a.shape.as_slice() {
+        [_, 3] | [0] => Ok(a.data().chunks(3).map(Vector3::from_row_slice).collect()),
+        s => Err(bad_shape(format!("{name} must have shape (K, 3)"), s)),
+    }
+}
+
+#[pymethods]
+impl PyFourier {
+    #[new]
+    fn new(py: Python<'_>, period: &Any<'_>, mean: &Any<'_>, cos: &Any<'_>, sin: &Any<'_>) -> PyResult<PyClassInitializer<Self>> {
+        let (period, mean) = (float(period, "period")?, Vector3::from(vec3(mean, "mean")?));
+        let (c, s) = (coefficient_rows(cos, "cos")?, coefficient_rows(sin, "sin")?);
+        let rows = |r: &[Vector3<f64>]| plain(py, r.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>());
+        let args = [("period", plain(py, period)?), ("mean", plain(py, mean.as_slice().to_vec())?), ("cos", rows(&c)?), ("sin", rows(&s)?)];
+        let f = Fourier::new(period, mean, c, s)?;
+        let harmonics = f.harmonics();
+        let ctor = Ctor::new(py, args)?.show(py, &["period"], [("harmonics", plain(py, harmonics)?)])?;
+        Ok(base(f, ctor).add_subclass(PyFourier { harmonics }))
+    }
+}
+
+/// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
+/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same.
+/// A Python exception inside is kept in `error` and re-raised once the Rust caller returns.
+struct PyCallbackTrajectory {
+    obj: Py<PyAny>,
+    error: Slot,
+}
+
+impl PyCallbackTrajectory {
+    fn call(&self, t: f64) -> PyResult<[Vector3<f64>; 7]> {
+        Python::attach(|py| {
+            let o = self.obj.bind(py);
+            let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
+            let a = array(&r, "trajectory.derivatives(t)")?;
+            if a.shape != [7, 3] {
+                return Err(bad_shape(
+                    "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6)",
+                    &a.shape,
+                ));
+            }
+            Ok(core::array::from_fn(|k| Vector3::from_row_slice(&a.data()[3 * k..3 * k + 3])))
+        })
+    }
+}
+
+impl Trajectory for PyCallbackTrajectory {
+    /// A Python trajectory is evaluated on the caller's thread only (never tabulated on
+    /// worker threads while the caller may hold the GIL).
+    fn parallel_safe(&self) -> bool {
+        false
+    }
+
+    /// The object's `period` attribute (s), if it has one: needed by the exact variant.
+    fn period(&self) -> Option<f64> {
+        Python::attach(|py| {
+            let v = self.obj.bind(py).getattr("period").ok()?;
+            let v = if v.is_callable() { v.call0().ok()? } else { v };
+            float(&v, "trajectory.period").ok().filter(|p| p.is_finite() && *p > 0.0)
+        })
+    }
+
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        self.call(t).unwrap_or_else(|e| {
+            keep(&self.error, e.0);
+            [Vector3::repeat(f64::NAN); 7]
+        })
+    }
+}
+
+/// A trajectory argument: a native one, or a Python one with the slot of its exceptions.
+pub fn trajectory_arg(obj: &Any<'_>) -> PyResult<(Arc<dyn Trajectory>, Option<Slot>)> {
+    if let Ok(t) = obj.cast::<PyTrajectory>() {
+        return Ok((t.get().inner.clone(), None));
+    }
+    if obj.hasattr("derivatives")? || obj.is_callable() {
+        let error = Slot::default();
+        return Ok((Arc::new(PyCallbackTrajectory { obj: obj.clone().unbind(), error: error.clone() }), Some(error)));
+    }
+    Err(type_error(format!(
+        "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous, Fourier) or an object with derivatives(t) -> (7, 3), got {}",
+        crate::convert::type_name(obj)
+    )))
+}

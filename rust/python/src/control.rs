@@ -39,13 +39,8 @@ impl PyGains {
     #[pyo3(signature = (kx=None, kv=None, kq=None, kw=None, kR=None, kOmega=None, eps=None))]
     #[allow(non_snake_case)]
     fn new(
-        kx: Option<&Any<'_>>,
-        kv: Option<&Any<'_>>,
-        kq: Option<&Any<'_>>,
-        kw: Option<&Any<'_>>,
-        kR: Option<&Any<'_>>,
-        kOmega: Option<&Any<'_>>,
-        eps: Option<&Any<'_>>,
+        kx: Option<&Any<'_>>, kv: Option<&Any<'_>>, kq: Option<&Any<'_>>, kw: Option<&Any<'_>>, kR: Option<&Any<'_>>,
+        kOmega: Option<&Any<'_>>, eps: Option<&Any<'_>>,
     ) -> PyResult<Self> {
         let d = Gains::default();
         let num = |o: Option<&Any<'_>>, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
@@ -226,12 +221,7 @@ impl PyController {
     /// advancing the memory.
     #[pyo3(signature = (t, state, dt=None, advance=true))]
     fn compute<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
-        advance: bool,
+        &mut self, py: Python<'py>, t: &Any<'py>, state: &Any<'py>, dt: Option<&Any<'py>>, advance: bool,
     ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
         let t = finite_time(t)?;
         let hold = match dt.filter(|d| !d.is_none()) {
@@ -248,11 +238,7 @@ impl PyController {
     /// Same as `compute(t, state, dt)`.
     #[pyo3(signature = (t, state, dt=None))]
     fn __call__<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
+        &mut self, py: Python<'py>, t: &Any<'py>, state: &Any<'py>, dt: Option<&Any<'py>>,
     ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
         self.compute(py, t, state, dt, true)
     }
@@ -383,10 +369,7 @@ fn opt<'py>(py: Python<'py>, x: Option<&Any<'py>>) -> Any<'py> {
 /// The exact variant; an exception the user's trajectory raised during the solve is kept,
 /// chained under a ValueError that says where it happened.
 fn exact_arg(
-    m: offsetquad::Params,
-    traj: Arc<dyn offsetquad::trajectory::Trajectory>,
-    g: Gains,
-    slot: &Option<Slot>,
+    m: offsetquad::Params, traj: Arc<dyn offsetquad::trajectory::Trajectory>, g: Gains, slot: &Option<Slot>,
 ) -> PyResult<GeometricController> {
     drop(take_slot(slot));
     let out = GeometricController::exact(m, traj, g);
@@ -419,13 +402,8 @@ impl PyOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, variant="paper", hold_compensation=None, model=None, w2=None))]
     fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        variant: &str,
-        hold_compensation: Option<bool>,
-        model: Option<&Any<'_>>,
-        w2: Option<&str>,
+        params: &Par<'_>, trajectory: &Any<'_>, gains: Option<&Any<'_>>, variant: &str, hold_compensation: Option<bool>,
+        model: Option<&Any<'_>>, w2: Option<&str>,
     ) -> PyResult<PyClassInitializer<Self>> {
         let ((traj, traj_error), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
         let mut inner = match choice("variant", variant, &VARIANTS)? {
@@ -459,12 +437,7 @@ impl PyZeroOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
     fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        hold_compensation: bool,
-        model: Option<&Any<'_>>,
-        w2: &str,
+        params: &Par<'_>, trajectory: &Any<'_>, gains: Option<&Any<'_>>, hold_compensation: bool, model: Option<&Any<'_>>, w2: &str,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (traj, traj_error) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
@@ -559,11 +532,7 @@ impl PyLoadAttitudeController {
     #[new]
     #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
     fn new(
-        params: &Par<'_>,
-        reference: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        model: Option<&Any<'_>>,
-        hold_compensation: bool,
+        params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
         let mut inner = LoadAttitudeController::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
@@ -588,11 +557,7 @@ impl PyQuadAttitudeController {
     #[new]
     #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
     fn new(
-        params: &Par<'_>,
-        reference: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        model: Option<&Any<'_>>,
-        hold_compensation: bool,
+        params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
     ) -> PyResult<PyClassInitializer<Self>> {
         let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
         let mut inner = QuadAttitudeController::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;

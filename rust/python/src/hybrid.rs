@@ -29,12 +29,7 @@ fn slack_derivative<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, thru
 /// One RK4 step of ``dt`` s of slack flight with the input held, then R re-orthonormalised.
 #[pyfunction]
 fn step_slack<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    xs: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
+    py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any<'py>,
 ) -> PyResult<Any<'py>> {
     let dt = check_positive("dt", float(dt, "dt")?)?;
     let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
@@ -93,19 +88,9 @@ type StepOut<'py> = (Bound<'py, PyArray1<f64>>, &'static str, Bound<'py, PyList>
 )]
 #[allow(clippy::too_many_arguments)]
 fn hybrid_step<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    state: &Any<'py>,
-    mode: &str,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-    t: Option<&Any<'py>>,
-    restitution: Option<&Any<'py>>,
-    event_tol: Option<&Any<'py>>,
-    tension_tol: Option<&Any<'py>>,
-    contact_speed: Option<&Any<'py>>,
-    max_events_per_step: Option<&Any<'py>>,
+    py: Python<'py>, params: &Par<'py>, state: &Any<'py>, mode: &str, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any<'py>,
+    t: Option<&Any<'py>>, restitution: Option<&Any<'py>>, event_tol: Option<&Any<'py>>, tension_tol: Option<&Any<'py>>,
+    contact_speed: Option<&Any<'py>>, max_events_per_step: Option<&Any<'py>>,
 ) -> PyResult<StepOut<'py>> {
     let mode = choice("mode", mode, &[("taut", Mode::Taut), ("slack", Mode::Slack)])?;
     // A step of zero length would only apply the guards: refused here (the simulator uses it internally).

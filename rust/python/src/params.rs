@@ -55,12 +55,8 @@ impl PyParams {
     #[new]
     #[pyo3(signature = (quad_mass=None, load_mass=None, inertia=None, cable_length=None, offset=None, gravity=None))]
     fn new(
-        quad_mass: Option<&Any<'_>>,
-        load_mass: Option<&Any<'_>>,
-        inertia: Option<&Any<'_>>,
-        cable_length: Option<&Any<'_>>,
-        offset: Option<&Any<'_>>,
-        gravity: Option<&Any<'_>>,
+        quad_mass: Option<&Any<'_>>, load_mass: Option<&Any<'_>>, inertia: Option<&Any<'_>>, cable_length: Option<&Any<'_>>,
+        offset: Option<&Any<'_>>, gravity: Option<&Any<'_>>,
     ) -> PyResult<Self> {
         let d = Params::paper();
         let num = |o: Option<&Any<'_>>, name: &str, default: f64| o.map_or(Ok(default), |x| float(x, name));

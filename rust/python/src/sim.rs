@@ -104,11 +104,7 @@ fn failure_of(error: &Error) -> Option<Failure> {
 
 /// The run options shared by `simulate` and `simulate_many`, converted (no thrust limits).
 fn run_options(
-    duration: &Any<'_>,
-    dt: &Any<'_>,
-    record_every: Option<&Any<'_>>,
-    envelope: Option<&Any<'_>>,
-    cable: &str,
+    duration: &Any<'_>, dt: &Any<'_>, record_every: Option<&Any<'_>>, envelope: Option<&Any<'_>>, cable: &str,
     restitution: Option<&Any<'_>>,
 ) -> PyResult<SimOptions> {
     let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
@@ -195,17 +191,8 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    controller: &Any<'py>,
-    duration: &Any<'py>,
-    dt: &Any<'py>,
-    initial_state: &Any<'py>,
-    record_every: Option<&Any<'py>>,
-    envelope: Option<&Any<'py>>,
-    cable: &str,
-    initial_mode: &str,
-    restitution: Option<&Any<'py>>,
+    py: Python<'py>, params: &Par<'py>, controller: &Any<'py>, duration: &Any<'py>, dt: &Any<'py>, initial_state: &Any<'py>,
+    record_every: Option<&Any<'py>>, envelope: Option<&Any<'py>>, cable: &str, initial_mode: &str, restitution: Option<&Any<'py>>,
     thrust_limits: Option<&Any<'py>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
@@ -242,9 +229,7 @@ fn initial_arg(py: Python<'_>, initial_state: &Any<'_>, initial_mode: &str) -> P
 /// `simulate`'s return value from the run's outcome and the exception a Python callback or
 /// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
 fn finish<'py>(
-    py: Python<'py>,
-    outcome: std::result::Result<SimRecord, SimFailure>,
-    py_err: Option<PyErr>,
+    py: Python<'py>, outcome: std::result::Result<SimRecord, SimFailure>, py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     match (outcome, py_err) {
         (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
@@ -285,17 +270,8 @@ fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
-    py: Python<'py>,
-    params: &Any<'py>,
-    controllers: &Any<'py>,
-    initial_states: &Any<'py>,
-    duration: &Any<'py>,
-    dt: &Any<'py>,
-    record_every: Option<&Any<'py>>,
-    envelope: Option<&Any<'py>>,
-    threads: Option<&Any<'py>>,
-    cable: &str,
-    restitution: Option<&Any<'py>>,
+    py: Python<'py>, params: &Any<'py>, controllers: &Any<'py>, initial_states: &Any<'py>, duration: &Any<'py>, dt: &Any<'py>,
+    record_every: Option<&Any<'py>>, envelope: Option<&Any<'py>>, threads: Option<&Any<'py>>, cable: &str, restitution: Option<&Any<'py>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
     let (threads, plants, x0) = (crate::convert::threads(threads)?, params_list(params)?, initial_states_arg(initial_states)?);

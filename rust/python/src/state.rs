@@ -167,12 +167,7 @@ pub fn derivative<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thr
 /// ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
 #[pyfunction]
 pub fn step<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    state: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
+    py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any<'py>,
 ) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
@@ -236,10 +231,7 @@ pub fn angular_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
 pub fn hover_state<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    x_load: Option<&Any<'py>>,
-    yaw: Option<&Any<'py>>,
+    py: Python<'py>, params: &Par<'py>, x_load: Option<&Any<'py>>, yaw: Option<&Any<'py>>,
 ) -> PyResult<Bound<'py, PyArray1<f64>>> {
     let _ = params.get();
     let yaw = opt_float(yaw, "yaw", 0.0)?;
@@ -290,14 +282,8 @@ fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> Py
 #[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
 #[allow(clippy::too_many_arguments)]
 pub fn step_inplace<'py>(
-    py: Python<'py>,
-    params: &Any<'py>,
-    states: &Bound<'py, PyArray2<f64>>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-    threads: Option<&Any<'py>>,
-    scratch: Option<&Bound<'py, PyArray2<f64>>>,
+    py: Python<'py>, params: &Any<'py>, states: &Bound<'py, PyArray2<f64>>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any<'py>,
+    threads: Option<&Any<'py>>, scratch: Option<&Bound<'py, PyArray2<f64>>>,
 ) -> PyResult<()> {
     let (dt, threads, plants) = (float(dt, "dt")?, convert::threads(threads)?, crate::sim::params_list(params)?);
     let shape = states.shape().to_vec();

@@ -133,10 +133,7 @@ impl PyCircle {
     #[new]
     #[pyo3(signature = (radius=None, frequency=None, height=None))]
     fn new(
-        py: Python<'_>,
-        radius: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        height: Option<&Any<'_>>,
+        py: Python<'_>, radius: Option<&Any<'_>>, frequency: Option<&Any<'_>>, height: Option<&Any<'_>>,
     ) -> PyResult<PyClassInitializer<Self>> {
         let num = |o: Option<&Any<'_>>, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
         let (radius, frequency, height) = (num(radius, "radius", 3.0)?, num(frequency, "frequency", 0.3)?, num(height, "height", 0.0)?);
@@ -182,11 +179,7 @@ impl PyLissajous {
     #[new]
     #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
     fn new(
-        py: Python<'_>,
-        center: Option<&Any<'_>>,
-        amplitude: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        phase: Option<&Any<'_>>,
+        py: Python<'_>, center: Option<&Any<'_>>, amplitude: Option<&Any<'_>>, frequency: Option<&Any<'_>>, phase: Option<&Any<'_>>,
     ) -> PyResult<PyClassInitializer<Self>> {
         let get = |o: Option<&Any<'_>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
             let v = opt_vec3(o, name, d)?;

@@ -1,0 +1,133 @@
+"""Native objects have short reprs and survive copy.copy, copy.deepcopy and pickling: the copy
+computes and simulates bit for bit like the original (memory included)."""
+
+from __future__ import annotations
+
+import copy
+import pickle
+
+import numpy as np
+import pytest
+
+import offsetquad as oq
+
+P = oq.Params.paper()
+S = oq.paper_initial_state()
+
+
+def circle_derivatives(t):
+    """A module-level (picklable) Python trajectory."""
+    return oq.Circle(radius=1.0, frequency=0.25).derivatives(t)
+
+
+def load_reference(t):
+    return np.array([0.1 * np.sin(t), 0.0, -np.sqrt(1 - (0.1 * np.sin(t)) ** 2)]), np.zeros(3), np.zeros(3)
+
+
+def quad_reference(t):
+    return np.eye(3), np.zeros(3), np.zeros(3), 5.76
+
+
+TRAJECTORIES = {
+    "circle": lambda: oq.Circle(radius=2.0, frequency=0.2, height=1.0),
+    "hover": lambda: oq.Hover((1.0, 0.5, 0.2)),
+    "lissajous": lambda: oq.Lissajous(amplitude=(1.0, 0.5, 0.1), phase=(0.0, 0.3, 0.0)),
+    "fourier": lambda: oq.Fourier(10.0, (0, 0, 1), [[1.0, 0, 0], [0.1, 0.2, 0]], [[0, 1.0, 0], [0, 0, 0.1]]),
+}
+
+CONTROLLERS = {
+    "offset": lambda: oq.OffsetController(P, oq.Circle()),
+    "offset_exact": lambda: oq.OffsetController(P, oq.Circle(), gains=oq.Gains.exact(), variant="exact"),
+    "offset_options": lambda: oq.OffsetController(P, oq.Lissajous(), gains=oq.Gains(kx=3.0), w2="estimate",
+                                                  hold_compensation=True, model=P.replace(load_mass=0.1)),
+    "offset_fourier_exact": lambda: oq.OffsetController(P, TRAJECTORIES["fourier"](), gains=oq.Gains.exact(),
+                                                        variant="exact"),
+    "offset_python_trajectory": lambda: oq.OffsetController(P, circle_derivatives),
+    "zero_offset": lambda: oq.ZeroOffsetController(P, oq.Hover((0.5, 0.0, 0.0)), hold_compensation=True),
+    "load_attitude": lambda: oq.LoadAttitudeController(P, load_reference),
+    "quad_attitude": lambda: oq.QuadAttitudeController(P, quad_reference, hold_compensation=True),
+}
+
+COPIES = {"copy": copy.copy, "deepcopy": copy.deepcopy, "pickle": lambda x: pickle.loads(pickle.dumps(x))}
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+@pytest.mark.parametrize("how", COPIES)
+def test_trajectory_copies_evaluate_bit_for_bit(name, how):
+    traj = TRAJECTORIES[name]()
+    dup = COPIES[how](traj)
+    assert type(dup) is type(traj) and dup is not traj
+    for t in (0.0, 0.37, 12.5):
+        assert np.array_equal(dup.derivatives(t), traj.derivatives(t))
+    assert repr(dup) == repr(traj)
+
+
+@pytest.mark.parametrize("name", TRAJECTORIES)
+def test_trajectory_reprs_are_short_and_name_the_arguments(name):
+    text = repr(TRAJECTORIES[name]())
+    assert text.startswith(type(TRAJECTORIES[name]()).__name__ + "(") and " at 0x" not in text and len(text) < 160
+
+
+def test_trajectory_repr_rebuilds_the_trajectory():
+    for name in ("circle", "hover", "lissajous"):
+        traj = TRAJECTORIES[name]()
+        again = eval(repr(traj), {"Circle": oq.Circle, "Hover": oq.Hover, "Lissajous": oq.Lissajous})
+        assert np.array_equal(again.derivatives(1.3), traj.derivatives(1.3))
+
+
+def _advance(c, steps=5):
+    """Runs the controller a few samples so that its memory is not the initial one."""
+    s = S.copy()
+    for k in range(steps):
+        f, m = c.compute(0.002 * k, s, dt=0.002)
+        s = oq.step(P, s, f, m, 0.002)
+    return s
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+@pytest.mark.parametrize("how", COPIES)
+def test_controller_copies_compute_and_simulate_bit_for_bit(name, how):
+    c = CONTROLLERS[name]()
+    s = _advance(c)
+    dup = COPIES[how](c)
+    assert type(dup) is type(c) and dup is not c
+    assert repr(dup) == repr(c)
+    mem, mem_dup = c.memory, dup.memory
+    assert (mem["W2c"] is None) == (mem_dup["W2c"] is None)
+    if mem["W2c"] is not None:
+        assert np.array_equal(mem["W2c"], mem_dup["W2c"])
+    for k, v in c.errors.items():
+        assert np.array_equal(dup.errors[k], v), k
+    # The next sample depends on the memory carried over.
+    f0, m0 = c.compute(0.01, s, dt=0.002)
+    f1, m1 = dup.compute(0.01, s, dt=0.002)
+    assert f0 == f1 and np.array_equal(m0, m1)
+    r0 = oq.simulate(P, c, duration=0.3, dt=2e-3, warn=False)
+    r1 = oq.simulate(P, dup, duration=0.3, dt=2e-3, warn=False)
+    for field in ("states", "thrust", "moment", "tension"):
+        assert np.array_equal(getattr(r0, field), getattr(r1, field)), field
+
+
+@pytest.mark.parametrize("name", CONTROLLERS)
+def test_controller_reprs_are_short(name):
+    text = repr(CONTROLLERS[name]())
+    assert text.startswith(type(CONTROLLERS[name]()).__name__ + "(")
+    assert " object at 0x" not in text and len(text) < 200, text
+
+
+def test_controller_with_an_unpicklable_callable_is_refused_by_pickle_not_silently_changed():
+    c = oq.OffsetController(P, lambda t: circle_derivatives(t))
+    with pytest.raises((pickle.PicklingError, AttributeError, TypeError), match="lambda"):
+        pickle.dumps(c)
+    # copy.copy keeps the same callable.
+    dup = copy.copy(c)
+    assert np.array_equal(dup.compute(0.3, S)[1], c.compute(0.3, S)[1])
+
+
+@pytest.mark.parametrize("obj", [P, P.replace(inertia=[[2e-3, 1e-5, 0], [1e-5, 2e-3, 0], [0, 0, 4e-4]]),
+                                 oq.Gains(), oq.Gains(kx=(1.0, 2.0, 3.0), eps=0.2)])
+def test_params_and_gains_copies_are_equal_and_reprs_rebuild_them(obj):
+    for how in COPIES.values():
+        assert how(obj) == obj
+    assert eval(repr(obj), {"Params": oq.Params, "Gains": oq.Gains}) == obj
+    assert type(pickle.loads(pickle.dumps(obj))) is type(obj)

@@ -1,4 +1,6 @@
-"""The type stub of the native module matches it (mypy.stubtest) and ships with py.typed.
+"""The type stub of the native module matches it (mypy.stubtest), ships with py.typed, carries
+the Rust doc comments as its docstrings, and its argument names are the keywords every native
+function takes.
 
 When a function or class is added to the Rust bindings, add it to
 python/offsetquad/_core.pyi (signature, docstring with units and frames); this test names
@@ -7,9 +9,14 @@ whatever is missing or different.
 
 from __future__ import annotations
 
+import ast
+import inspect
 import os
 import subprocess
 import sys
+
+import numpy as np
+import pytest
 
 import offsetquad
 import offsetquad._core as core
@@ -38,3 +45,141 @@ def test_stubtest_passes(tmp_path):
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
         env={**os.environ, "MYPY_CACHE_DIR": str(tmp_path / "cache")})
     assert proc.returncode == 0, proc.stdout + proc.stderr
+
+
+# ---------------------------------------------------------------- one source of docstrings
+
+def _stub_tree():
+    with open(os.path.join(PKG, "_core.pyi"), encoding="utf-8") as fh:
+        return ast.parse(fh.read())
+
+
+def _stub_items(nodes, owner, prefix=""):
+    """(qualified name, stub node, runtime object) of every class, function and method."""
+    for n in nodes:
+        if not isinstance(n, (ast.FunctionDef, ast.ClassDef)):
+            continue
+        if n.name.startswith("_") and not n.name.startswith("__"):   # typing helpers of the stub
+            continue
+        obj = getattr(owner, n.name, None)
+        yield prefix + n.name, n, obj
+        if isinstance(n, ast.ClassDef) and obj is not None:
+            yield from _stub_items(n.body, obj, prefix + n.name + ".")
+
+
+def test_stub_docstrings_are_the_rust_doc_comments():
+    """The Rust doc comments are the one source: every class, function, method and property
+    of the stub has a docstring, and it is the native object's ``__doc__``. Dunder methods
+    that Python implements as slots (``__eq__``, ``__call__``, ...) carry Python's own text and
+    have none in the stub."""
+    missing, differ = [], []
+    for name, node, obj in _stub_items(_stub_tree().body, core):
+        assert obj is not None, f"{name} is in the stub but not in the module"
+        stub_doc = ast.get_docstring(node)
+        slot = node.name.startswith("__") and type(obj).__name__ != "method_descriptor"
+        if slot or node.name == "__new__":
+            assert stub_doc is None, f"{name}: Python's slot docstring is not the Rust doc comment; drop it from the stub"
+            continue
+        runtime_doc = inspect.cleandoc(obj.__doc__) if obj.__doc__ else None
+        if stub_doc is None and node.name.startswith("__") and runtime_doc is None:
+            continue
+        if stub_doc is None:
+            missing.append(name)
+        elif stub_doc != runtime_doc:
+            differ.append(f"{name}:\n  stub: {stub_doc!r}\n  rust: {runtime_doc!r}")
+    assert missing == [], f"add docstrings (the Rust doc comment) to the stub for: {missing}"
+    assert differ == [], "stub docstrings differ from the Rust doc comments:\n" + "\n".join(differ)
+
+
+# ---------------------------------------------------------------- keyword names
+
+P = core.Params()
+S = core.paper_initial_state()
+XS = core.to_slack(P, S)
+Z3 = np.zeros(3)
+CTRL = core.OffsetController(P, core.Circle())
+
+# One valid value per argument name (one name per quantity across the module).
+VALUES = {
+    "params": P, "state": S, "xs": XS, "thrust": 5.7, "moment": Z3, "dt": 1e-3, "point": (0.0, 0.0, 1.0),
+    "x_load": (0.0, 0.0, 1.0), "yaw": 0.1, "tol": 1e-6, "project": False, "mode": "taut", "t": 0.0,
+    "restitution": 0.0, "event_tol": 1e-9, "tension_tol": 1e-9, "contact_speed": 1e-3, "max_events_per_step": 64,
+    "controller": CTRL, "duration": 0.01, "initial_state": S, "record_every": 1, "envelope": 1e4, "cable": "taut",
+    "initial_mode": "taut", "thrust_limits": (0.0, 20.0), "controllers": CTRL, "initial_states": S[None],
+    "threads": 1, "name": "value", "x": 3, "lo": 0, "hi": 10,
+    "quad_mass": 0.6, "load_mass": 0.1, "inertia": (2e-3, 2e-3, 4e-4), "cable_length": 0.8, "offset": (0.0, 0.0, -0.05),
+    "gravity": 9.8, "kx": (2.0, 2.0, 3.0), "kv": 2.5, "kq": 15.0, "kw": 5.0, "kR": 4.0, "kOmega": 4.0, "eps": 0.1,
+    "radius": 2.0, "height": 1.0, "center": Z3, "amplitude": (1.0, 0.5, 0.0), "phase": Z3, "period": 10.0,
+    "mean": Z3, "cos": np.ones((1, 3)), "sin": np.zeros((1, 3)), "trajectory": core.Circle(), "gains": core.Gains(),
+    "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate",
+}
+# Where a name's value depends on the callee.
+OVERRIDES = {
+    "Circle": {"frequency": 0.2}, "Lissajous": {"frequency": (0.2, 0.4, 0.0)}, "ZeroOffsetController": {"w2": "previous"},
+    "LoadAttitudeController": {"reference": lambda t: (np.array([0.0, 0.0, -1.0]), Z3, Z3)},
+    "QuadAttitudeController": {"reference": lambda t: (np.eye(3), Z3, Z3, 5.7)},
+    "as_real": {"x": 1.5},
+}
+
+
+def _arguments(node, skip_self):
+    a = node.args
+    names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs][1 if skip_self else 0:]
+    return names
+
+
+def _callables():
+    """(name, callable, argument names) for every function and constructor of the stub,
+    and for ``step_inplace`` a fresh ``states`` per call."""
+    for n in _stub_tree().body:
+        if isinstance(n, ast.FunctionDef):
+            yield n.name, getattr(core, n.name), _arguments(n, False)
+        elif isinstance(n, ast.ClassDef):
+            for m in n.body:
+                if isinstance(m, ast.FunctionDef) and m.name == "__new__":
+                    yield n.name, getattr(core, n.name), _arguments(m, True)
+
+
+def _same(a, b):
+    if isinstance(a, (tuple, list)):
+        return len(a) == len(b) and all(_same(x, y) for x, y in zip(a, b))
+    if isinstance(a, dict):
+        return a.keys() == b.keys() and all(_same(a[k], b[k]) for k in a)
+    if isinstance(a, np.ndarray):
+        return np.array_equal(a, b, equal_nan=a.dtype.kind == "f")
+    if isinstance(a, (float, int, str, bool, type(None))):
+        return a == b
+    return repr(a) == repr(b)
+
+
+@pytest.mark.parametrize("name,fn,args", list(_callables()), ids=lambda x: x if isinstance(x, str) else "")
+def test_every_native_function_takes_its_documented_keywords(name, fn, args):
+    """Called with every argument as a keyword (the names of the stub), each native function
+    and constructor gives what the positional call gives."""
+    if name == "step_inplace":
+        kw = {"params": P, "states": S[None].copy(), "thrust": 5.7, "moment": Z3, "dt": 1e-3, "threads": 1,
+              "scratch": np.empty((1, 24))}
+        pos = [P, S[None].copy(), 5.7, Z3, 1e-3, 1, np.empty((1, 24))]
+        fn(**kw)
+        fn(*pos)
+        assert np.array_equal(kw["states"], pos[1]) and not np.array_equal(kw["states"], S[None])
+        return
+    values = {**VALUES, **OVERRIDES.get(name, {})}
+    unknown = [a for a in args if a not in values]
+    assert unknown == [], f"{name}: no test value for {unknown}"
+    by_keyword = fn(**{a: values[a] for a in args})
+    by_position = fn(*[values[a] for a in args])
+    if name.endswith("Controller"):
+        by_keyword, by_position = by_keyword.compute(0.1, S), by_position.compute(0.1, S)
+    elif isinstance(by_keyword, core.Trajectory):
+        by_keyword, by_position = by_keyword.derivatives(0.7), by_position.derivatives(0.7)
+    assert _same(by_keyword, by_position)
+
+
+def test_the_public_wrappers_take_the_same_keywords():
+    import offsetquad as oq
+
+    res = oq.simulate(params=P, controller=CTRL, duration=0.01, dt=1e-3, warn=False)
+    assert np.array_equal(res.states, oq.simulate(P, CTRL, 0.01, 1e-3, warn=False).states)
+    s1 = oq.step(params=P, state=S, thrust=5.7, moment=Z3, dt=1e-3)
+    assert np.array_equal(s1, oq.step(P, S, 5.7, Z3, 1e-3))

@@ -4,8 +4,8 @@ Conventions (everywhere): SI units; world frame z up, gravity -g e3; ``R`` maps 
 world; ``Omega`` is the body angular velocity; ``q`` is the unit vector from the suspension
 point S to the load and ``omega`` its angular velocity in the world frame
 (``q_dot = omega x q``, ``omega . q = 0``); ``x_Q = x_L - L q - R r`` with the offset ``r``
-in the body frame. Thrust ``f`` acts along ``b3 = R e3``; the moment ``M`` is in the body
-frame.
+in the body frame. The ``thrust`` (N) acts along ``b3 = R e3``; the ``moment`` (N m) is in
+the body frame.
 
 The taut state is a ``(24,)`` float64 array ``x_L(3) v_L(3) q(3) omega(3) R(9, row-major)
 Omega(3)``; every function that takes a state also takes a batch ``(N, 24)`` with thrust
@@ -86,7 +86,8 @@ class Params:
     def from_dict(cls, d: Dict[str, Any]) -> "Params":
         """Builds parameters from a dict with the constructor's keys; unknown keys are refused."""
     def to_dict(self) -> Dict[str, Any]:
-        """The parameters as a plain dict (floats and lists), the inverse of `from_dict`."""
+        """The parameters as a plain dict (floats and lists), the inverse of `from_dict`.
+        A diagonal inertia is written as its 3 principal moments."""
     def replace(self, **changes: Any) -> "Params":
         """A copy with some fields changed: `p.replace(offset=(0, 0, -0.05))`."""
     def hover_input(self) -> Tuple[float, _F64]:
@@ -121,7 +122,7 @@ class Params:
     def __ge__(self, value: object, /) -> bool: ...
     def __hash__(self, /) -> int: ...
     def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
-        """Pickling (multiprocessing, Dask) goes through `from_dict`."""
+        """Pickling (multiprocessing, Dask) and `copy` go through the constructor."""
 
 @final
 class Gains:
@@ -182,15 +183,16 @@ class Gains:
     def __le__(self, value: object, /) -> bool: ...
     def __gt__(self, value: object, /) -> bool: ...
     def __ge__(self, value: object, /) -> bool: ...
-    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]: ...
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the constructor."""
 
 @disjoint_base
 class Trajectory:
     """A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
 
-    The native trajectories are :class:`Circle`, :class:`Hover` and :class:`Lissajous`.
-    Controllers also take any Python object with ``derivatives(t) -> (7, 3)`` or a callable
-    ``f(t) -> (7, 3)``.
+    The native trajectories are :class:`Circle`, :class:`Hover`, :class:`Lissajous` and
+    :class:`Fourier`. Controllers also take any Python object with ``derivatives(t) -> (7, 3)``
+    or a callable ``f(t) -> (7, 3)``.
     """
 
     def derivatives(self, t: float) -> _F64:
@@ -203,6 +205,8 @@ class Trajectory:
     def period(self) -> Optional[float]:
         """The period (s) if the trajectory is periodic, else None. A Python trajectory may
         give one as its ``period`` attribute (the exact variant needs it)."""
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the constructor."""
 
 @final
 class Circle(Trajectory):
@@ -252,7 +256,9 @@ class Controller:
     used by ``w2="previous"``, and the previous input, used by the hold compensation).
     :meth:`compute` advances it, ``compute(..., advance=False)`` does not, :meth:`reset`
     restores the initial memory. ``simulate`` resets the controller first and runs it in
-    place; ``simulate_many`` runs copies and leaves it unchanged.
+    place; ``simulate_many`` runs copies and leaves it unchanged. ``copy.copy``,
+    ``copy.deepcopy`` and pickling rebuild the controller from its constructor's arguments
+    and carry the memory over (a Python trajectory or reference must be picklable itself).
     """
 
     def compute(self, t: float, state: ArrayLike, dt: Optional[float] = None,
@@ -261,8 +267,7 @@ class Controller:
         `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
         as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
         advancing the memory."""
-    def __call__(self, t: float, state: ArrayLike, dt: Optional[float] = None) -> Tuple[float, _F64]:
-        """Same as `compute(t, state, dt)`."""
+    def __call__(self, t: float, state: ArrayLike, dt: Optional[float] = None) -> Tuple[float, _F64]: ...  # compute(t, state, dt)
     @property
     def memory(self) -> Dict[str, Any]:
         """What the controller carries to its next sample: `{"W2c": (3,) or None, "input":
@@ -299,20 +304,24 @@ class Controller:
     @property
     def params(self) -> Params:
         """The plant parameters the controller was built for."""
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...], Any]:
+        """Pickling and `copy`: the constructor's arguments and the memory (see `__setstate__`)."""
+    def __setstate__(self, state: Any) -> None:
+        """Restores the memory and errors that `__reduce__` kept."""
 
 @final
 class OffsetController(Controller):
     """C_O, the offset controller of the paper (control.md §3), or its exact variant (§7).
 
-    ``p`` the plant, ``trajectory`` the desired load trajectory (native or Python),
+    ``params`` the plant, ``trajectory`` the desired load trajectory (native or Python),
     ``gains`` (default :class:`Gains`), ``variant`` ``"paper"`` or ``"exact"``,
     ``hold_compensation`` (None: the variant's default), ``model`` the controller's own
-    :class:`Params` (default ``p``), ``w2`` Step 1's W2: ``"previous"`` (default of the paper
-    variant: the previous sample's W2c) or ``"estimate"`` (the feedback-free estimate of
+    :class:`Params` (default ``params``), ``w2`` Step 1's W2: ``"previous"`` (default of the
+    paper variant: the previous sample's W2c) or ``"estimate"`` (the feedback-free estimate of
     control.md §7 (2); the only choice of the exact variant).
     """
 
-    def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
+    def __new__(cls, params: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
                 variant: str = "paper", hold_compensation: Optional[bool] = None,
                 model: Optional[Params] = None, w2: Optional[str] = None) -> "OffsetController": ...
 
@@ -323,7 +332,7 @@ class ZeroOffsetController(Controller):
     Arguments as :class:`OffsetController`; the plant keeps its true offset.
     """
 
-    def __new__(cls, p: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
+    def __new__(cls, params: Params, trajectory: _TrajectoryLike, gains: Optional[Gains] = None,
                 hold_compensation: bool = False,
                 model: Optional[Params] = None, w2: str = "previous") -> "ZeroOffsetController": ...
 
@@ -337,7 +346,7 @@ class LoadAttitudeController(Controller):
     ``gains`` and ``model`` as in :class:`OffsetController`.
     """
 
-    def __new__(cls, p: Params, reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike]],
+    def __new__(cls, params: Params, reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike]],
                 gains: Optional[Gains] = None,
                 model: Optional[Params] = None, hold_compensation: bool = False) -> "LoadAttitudeController": ...
 
@@ -352,48 +361,48 @@ class QuadAttitudeController(Controller):
     :class:`OffsetController`.
     """
 
-    def __new__(cls, p: Params,
+    def __new__(cls, params: Params,
                 reference: Callable[[float], Tuple[ArrayLike, ArrayLike, ArrayLike, float]],
                 gains: Optional[Gains] = None,
                 model: Optional[Params] = None, hold_compensation: bool = False) -> "QuadAttitudeController": ...
 
-def derivative(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike],
+def derivative(params: Params, state: ArrayLike, thrust: Union[float, ArrayLike],
                moment: ArrayLike) -> _F64:
     """Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
 
     ``thrust`` N, ``moment`` N m (body frame).
     """
 
-def step(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
+def step(params: Params, state: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
          dt: float) -> _F64:
     """One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
 
     ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
     """
 
-def tension(p: Params, s: ArrayLike, thrust: Union[float, ArrayLike],
+def tension(params: Params, state: ArrayLike, thrust: Union[float, ArrayLike],
             moment: ArrayLike) -> Union[float, _F64]:
     """Cable tension T (N; positive pulls, negative means a real cable would go slack).
 
     A float for one state, ``(N,)`` for a batch.
     """
 
-def energy(p: Params, s: ArrayLike) -> Union[float, _F64]:
+def energy(params: Params, state: ArrayLike) -> Union[float, _F64]:
     """Total mechanical energy, J (kinetic + potential, zero at z = 0)."""
 
-def quad_position(p: Params, s: ArrayLike) -> _F64:
+def quad_position(params: Params, state: ArrayLike) -> _F64:
     """Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame. (3,) or (N, 3)."""
 
-def quad_velocity(p: Params, s: ArrayLike) -> _F64:
+def quad_velocity(params: Params, state: ArrayLike) -> _F64:
     """Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame."""
 
-def linear_momentum(p: Params, s: ArrayLike) -> _F64:
+def linear_momentum(params: Params, state: ArrayLike) -> _F64:
     """Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame."""
 
-def angular_momentum(p: Params, s: ArrayLike, point: Optional[_Vec3] = None) -> _F64:
+def angular_momentum(params: Params, state: ArrayLike, point: Optional[_Vec3] = None) -> _F64:
     """Total angular momentum about the world point `point` (m, default the origin), kg m²/s, world frame."""
 
-def hover_state(p: Params, x_load: Optional[_Vec3] = None, yaw: float = 0.0) -> _F64:
+def hover_state(params: Params, x_load: Optional[_Vec3] = None, yaw: float = 0.0) -> _F64:
     """The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
 
     ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
@@ -403,11 +412,11 @@ def paper_initial_state() -> _F64:
     """The initial state of the paper experiments (control.md §5): x_L = (-1, -1, 1) m, at
     rest, cable horizontal q = (-1, 0, 0), R = R_x(30°), Omega = 0."""
 
-def check_state(s: ArrayLike, tol: float = 1e-9, project: bool = False) -> _F64:
+def check_state(state: ArrayLike, tol: float = 1e-9, project: bool = False) -> _F64:
     """Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
     onto the manifold (normalise q, remove omega's part along q, nearest rotation)."""
 
-def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
+def simulate(params: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
@@ -459,38 +468,39 @@ def as_int(name: str, x: int, lo: int = -9223372036854775808, hi: int = 92233720
 
 # ---------------------------------------------------------------- slack cable and hybrid model
 
-def slack_derivative(p: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike) -> _F64:
+def slack_derivative(params: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike) -> _F64:
     """Time derivative of slack state(s) (eq. 12-14): the load falls freely, the quadrotor
-    flies with thrust f (N, along b3) and moment M (N m, body). Slack layout
+    flies with the thrust (N, along b3) and the moment (N m, body). Slack layout
     ``x_L v_L x_Q v_Q R(row-major) Omega``; ``(24,)`` or ``(N, 24)``."""
 
-def step_slack(p: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
+def step_slack(params: Params, xs: ArrayLike, thrust: Union[float, ArrayLike], moment: ArrayLike,
                dt: Union[float, ArrayLike]) -> _F64:
-    """One RK4 step of ``dt`` s of slack flight, then R re-orthonormalised."""
+    """One RK4 step of ``dt`` s of slack flight with the input held, then R re-orthonormalised."""
 
-def to_slack(p: Params, s: ArrayLike) -> _F64:
+def to_slack(params: Params, state: ArrayLike) -> _F64:
     """Taut layout -> slack layout (exact): x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r."""
 
-def to_taut(p: Params, xs: ArrayLike) -> _F64:
+def to_taut(params: Params, xs: ArrayLike) -> _F64:
     """Slack layout -> taut layout: q = (x_L - x_S)/|x_L - x_S| and omega = q x (v_L - v_S)/L
-    (the radial relative speed is dropped). Raises ValueError when the load is at S."""
+    (the radial relative speed and the gap L - |x_L - x_S| are dropped). Raises ValueError
+    when the load is at S."""
 
-def impact(p: Params, xs: ArrayLike, restitution: Optional[float] = None) -> Tuple[_F64, Union[float, _F64]]:
+def impact(params: Params, xs: ArrayLike, restitution: float = 0.0) -> Tuple[_F64, Union[float, _F64]]:
     """The slack -> taut impact map (equations.md §3): returns ``(xs_after, impulse)``, the
     impulse P (N s) along the cable, ``-P q`` on the load and ``+P q`` at S; restitution
     e in [0, 1] (default 0, inelastic). ``(N, 24)`` gives ``(N, 24)`` and ``(N,)``."""
 
-def slack_energy(p: Params, xs: ArrayLike) -> Union[float, _F64]:
+def slack_energy(params: Params, xs: ArrayLike) -> Union[float, _F64]:
     """Total mechanical energy (J) of slack state(s), the same expression as ``energy``."""
 
-def hybrid_step(p: Params, x: ArrayLike, mode: str, thrust: float, moment: ArrayLike, dt: float,
+def hybrid_step(params: Params, state: ArrayLike, mode: str, thrust: float, moment: ArrayLike, dt: float,
                 t: float = 0.0, restitution: float = 0.0, event_tol: float = 1e-9,
                 tension_tol: float = 1e-9, contact_speed: float = 1e-3,
                 max_events_per_step: int = 64) -> Tuple[_F64, str, List[Tuple[float, str, float]]]:
     """One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
-    located taut <-> slack switches, the impact map, the Zeno rule. ``x`` is a ``(24,)``
-    state in the layout of ``mode`` ("taut" or "slack"). Returns ``(x_new, mode_new,
-    events)``, ``events`` a list of ``(time, kind, impulse)``."""
+    located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
+    state in the layout of ``mode`` ("taut" or "slack"). Returns ``(state_new, mode_new,
+    events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut"."""
 
 
 @final

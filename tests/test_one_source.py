@@ -14,3 +14,19 @@ def test_the_result_arrays_are_the_cores_record_fields_in_order():
 def test_window_keys_and_tolerances_come_from_the_core():
     assert (sim.FINAL_WINDOW, sim.WINDOW_SLACK) == (_core.FINAL_WINDOW, _core.FINAL_WINDOW_TOL)
     assert params.PARAM_KEYS == tuple(_core.PARAMS_KEYS) == tuple(oq.Params.paper().to_dict())
+
+
+def test_many_result_stacks_the_record_fields_and_simulate_many_fills_every_field():
+    import dataclasses
+
+    import numpy as np
+
+    names = [f.name for f in dataclasses.fields(oq.ManyResult)]
+    assert tuple(names[:len(_core.RECORD_FIELDS)]) == tuple(_core.RECORD_FIELDS)
+    p = oq.Params.paper()
+    raw = _core.simulate_many(p, oq.OffsetController(p, oq.Circle()), oq.paper_initial_state()[None], 0.01, 1e-3)
+    assert set(raw) - {"interrupted"} == set(names) - {"warnings"}
+    res = oq.simulate_many(p, oq.OffsetController(p, oq.Circle()), oq.paper_initial_state()[None], duration=0.01, warn=False)
+    one = oq.simulate(p, oq.OffsetController(p, oq.Circle()), duration=0.01, warn=False)
+    for k in _core.RECORD_FIELDS[1:]:
+        assert np.array_equal(getattr(res, k)[0], getattr(one, k), equal_nan=True), k

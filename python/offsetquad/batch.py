@@ -5,21 +5,20 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import field, make_dataclass
 from typing import List, Optional
 
 import numpy as np
 
 from . import _core, report
 from .errors import RunWarning, SimulationInterrupted
-from .sim import Event, run_warnings
+from .sim import RESULT_ARRAYS, Event, run_warnings
 from .state import as_bool, as_choice, real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
 
-@dataclass
-class ManyResult:
+class _ManyResultMethods:
     """Stacked results of :func:`simulate_many` (leading axis N = number of systems).
 
     ``t (M,)``, ``states (N, M, 24)``, ``thrust (N, M)``, ``moment (N, M, 3)``,
@@ -34,26 +33,6 @@ class ManyResult:
     does. ``repr`` is one line,
     :meth:`summary` a few (one per system up to 20).
     """
-
-    t: np.ndarray
-    states: np.ndarray
-    thrust: np.ndarray
-    moment: np.ndarray
-    tension: np.ndarray
-    desired: np.ndarray
-    load_error: np.ndarray
-    mode: np.ndarray
-    events: list
-    final_error: np.ndarray
-    final_error_std: np.ndarray
-    diverged: np.ndarray
-    diverged_time: np.ndarray
-    messages: List[Optional[str]]
-    thrust_stats: List[dict] = field(default_factory=list)
-    tension_stats: List[dict] = field(default_factory=list)
-    saturated_steps: List[int] = field(default_factory=list)
-    first_saturation: List[Optional[float]] = field(default_factory=list)
-    warnings: List[List[RunWarning]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.warnings:
@@ -116,6 +95,22 @@ class ManyResult:
     def to_dict(self) -> dict:
         """The result as a dict of arrays."""
         return dict(self.__dict__)
+
+
+# The per-sample arrays are ``sim.RESULT_ARRAYS`` (the core's record fields: one source), stacked
+# with a leading axis N; the per-system values follow.
+ManyResult = make_dataclass(
+    "ManyResult",
+    [(name, np.ndarray) for name in RESULT_ARRAYS]
+    + [("events", list), ("final_error", np.ndarray), ("final_error_std", np.ndarray), ("diverged", np.ndarray),
+       ("diverged_time", np.ndarray), ("messages", List[Optional[str]]),
+       ("thrust_stats", List[dict], field(default_factory=list)),
+       ("tension_stats", List[dict], field(default_factory=list)),
+       ("saturated_steps", List[int], field(default_factory=list)),
+       ("first_saturation", List[Optional[float]], field(default_factory=list)),
+       ("warnings", List[List[RunWarning]], field(default_factory=list))],
+    bases=(_ManyResultMethods,), repr=False,
+    namespace={"__module__": __name__, "__qualname__": "ManyResult", "__doc__": _ManyResultMethods.__doc__})
 
 
 def emit_many(result: ManyResult, stacklevel: int) -> None:

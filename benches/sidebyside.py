@@ -1,7 +1,8 @@
 """Side-by-side timings of offsetquad and its alternatives, in one process (issue 5).
 
 ``python benches/compare.py [--quick] [--out DIR]`` calls :func:`run`. This is benchmark
-machinery, not part of the installed package (it sets private attributes of udaan). The same work goes through
+machinery, not part of the installed package (the private attributes of udaan that it needs
+are set in one adapter, :class:`UdaanPrivate`). The same work goes through
 
 - **offsetquad** (the Rust core through its Python API, and its native loops),
 - the **NumPy reference** (:mod:`offsetquad.reference`),
@@ -217,13 +218,9 @@ class _Setup:
         J = np.asarray(p.inertia, dtype=float)
         model.mass, model.payload_mass, model.cable_length = p.quad_mass, p.load_mass, p.cable_length
         model.inertia = J
-        model._g = p.gravity
-        model._ge3 = np.array([0.0, 0.0, p.gravity])
         model.attitude_controller.inertia = J
+        UdaanPrivate.set_gravity_and_payload_model(model, p, J)
         pc = model.payload_controller
-        pc._quad_mass, pc._payload_mass, pc._cable_length = p.quad_mass, p.load_mass, p.cable_length
-        pc._quad_inertia, pc._quad_inertia_inv = J, np.linalg.inv(J)
-        pc._g, pc._ge3 = p.gravity, np.array([0.0, 0.0, p.gravity])
         w = 2.0 * math.pi * freq
 
         def setpoint(t, A=RADIUS, w=w):
@@ -245,6 +242,40 @@ class _Setup:
 
         reset()
         return model, reset, init
+
+
+class UdaanPrivate:
+    """The one place that touches udaan's private attributes; everything else here uses its
+    public API (the constructor, ``reset``, ``step``, ``state``, ``simulate``, the
+    controllers' ``setpoint``/``compute``).
+
+    Why: udaan has no public way to (1) set gravity (its model and payload controller keep
+    ``_g``/``_ge3``), (2) give its payload controller the plant's masses, cable length and
+    inertia (they are read once from its defaults into private fields), (3) change the number
+    of Euler substeps after construction (``_inner_loop_steps``, used by the agreement check),
+    and (4) take one bare Euler substep of its vector field (``_zoh``, the "one derivative"
+    row). Without them the comparison would run udaan on different parameters. If a udaan
+    release renames these, only this class needs to change (udaan is optional: a missing or
+    different udaan makes its columns "unavailable", the rest of the benchmark runs)."""
+
+    @staticmethod
+    def set_gravity_and_payload_model(model, p, J) -> None:
+        """Gravity of the model, and the plant parameters inside its payload controller."""
+        model._g, model._ge3 = p.gravity, np.array([0.0, 0.0, p.gravity])
+        pc = model.payload_controller
+        pc._quad_mass, pc._payload_mass, pc._cable_length = p.quad_mass, p.load_mass, p.cable_length
+        pc._quad_inertia, pc._quad_inertia_inv = J, np.linalg.inv(J)
+        pc._g, pc._ge3 = p.gravity, np.array([0.0, 0.0, p.gravity])
+
+    @staticmethod
+    def set_substeps(model, k: int) -> None:
+        """``k`` Euler substeps per control step of ``DT``."""
+        UdaanPrivate.set_substeps(model, k)
+
+    @staticmethod
+    def euler_substep(model, thrust, moment) -> None:
+        """One Euler substep of the held input (udaan's vector field and update only)."""
+        model._zoh(thrust, moment, model.h)
 
 
 def _try_import(name):
@@ -281,7 +312,7 @@ def udaan_agreement(S: _Setup, duration: float = 0.5, substeps: Sequence[int] = 
     out = {}
     for k in substeps:
         model, reset, _ = S.udaan_system(S.p0, wrench=True)
-        model._inner_loop_steps, model.h = k, DT / k
+        UdaanPrivate.set_substeps(model, k)
         reset()
         u = np.array([S.f0, *moment])
         err_x = err_r = 0.0
@@ -338,7 +369,7 @@ def _row_derivative(S: _Setup, plan: Plan) -> Row:
             counter[0] += 1
             if counter[0] % 4000 == 0:
                 reset()
-            um._zoh(f0, S.M0, um.h)
+            UdaanPrivate.euler_substep(um, f0, S.M0)
 
         cases["ud"] = ud
     return Row("derivative", "one derivative", interleaved(cases, plan),

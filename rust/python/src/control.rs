@@ -518,51 +518,48 @@ fn attitude_ctor(params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>,
     Ctor::new(py, args.into_iter().chain([("hold_compensation", plain(py, hold)?)]))?.show(py, &["reference", "hold_compensation"], [])
 }
 
-/// Tracks a load attitude q_d(t) (goal (b) of the paper): Steps 2-5 of C_O with the
-/// commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
-///
-/// ``reference(t) -> (q_d, q_d_dot, q_d_ddot)``: a Python callable returning the desired
-/// unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²).
-/// ``gains`` and ``model`` as in :class:`OffsetController`.
-#[pyclass(extends = PyController, name = "LoadAttitudeController", module = "offsetquad._core")]
-pub struct PyLoadAttitudeController {}
+/// The two attitude-only controllers: one constructor around the core controller `$core`
+/// and the reference it calls (`reference(t) -> $returns`).
+macro_rules! attitude_controller {
+    ($(#[$doc:meta])* $py:ident, $name:literal, $core:ident, $any:ident, $returns:literal) => {
+        $(#[$doc])*
+        #[pyclass(extends = PyController, name = $name, module = "offsetquad._core")]
+        pub struct $py {}
 
-#[pymethods]
-impl PyLoadAttitudeController {
-    #[new]
-    #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
-    fn new(
-        params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let (cb, error) = callback_arg(reference, "(q_d, q_d_dot, q_d_ddot)")?;
-        let mut inner = LoadAttitudeController::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
-        inner.set_hold_compensation(hold_compensation);
-        let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
-        Ok(base(params, AnyController::LoadAttitude(inner), Some(error), ctor).add_subclass(PyLoadAttitudeController {}))
-    }
+        #[pymethods]
+        impl $py {
+            #[new]
+            #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
+            fn new(
+                params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
+            ) -> PyResult<PyClassInitializer<Self>> {
+                let (cb, error) = callback_arg(reference, $returns)?;
+                let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
+                inner.set_hold_compensation(hold_compensation);
+                let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
+                Ok(base(params, AnyController::$any(inner), Some(error), ctor).add_subclass($py {}))
+            }
+        }
+    };
 }
 
-/// Tracks a quadrotor attitude R_d(t) with a given thrust (goal (a), Prop. 1), cancelling
-/// the cable's moment on the body.
-///
-/// ``reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)``: a Python callable returning the
-/// desired attitude (3x3, body to world), its body angular velocity (rad/s) and
-/// acceleration (rad/s²), and the thrust to apply (N). ``gains`` and ``model`` as in
-/// :class:`OffsetController`.
-#[pyclass(extends = PyController, name = "QuadAttitudeController", module = "offsetquad._core")]
-pub struct PyQuadAttitudeController {}
+attitude_controller!(
+    /// Tracks a load attitude q_d(t) (goal (b) of the paper): Steps 2-5 of C_O with the
+    /// commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
+    ///
+    /// ``reference(t) -> (q_d, q_d_dot, q_d_ddot)``: a Python callable returning the desired
+    /// unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²).
+    /// ``gains`` and ``model`` as in :class:`OffsetController`.
+    PyLoadAttitudeController, "LoadAttitudeController", LoadAttitudeController, LoadAttitude, "(q_d, q_d_dot, q_d_ddot)"
+);
 
-#[pymethods]
-impl PyQuadAttitudeController {
-    #[new]
-    #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
-    fn new(
-        params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let (cb, error) = callback_arg(reference, "(R_d, Omega_d, Omega_d_dot, thrust)")?;
-        let mut inner = QuadAttitudeController::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
-        inner.set_hold_compensation(hold_compensation);
-        let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
-        Ok(base(params, AnyController::QuadAttitude(inner), Some(error), ctor).add_subclass(PyQuadAttitudeController {}))
-    }
-}
+attitude_controller!(
+    /// Tracks a quadrotor attitude R_d(t) with a given thrust (goal (a), Prop. 1), cancelling
+    /// the cable's moment on the body.
+    ///
+    /// ``reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)``: a Python callable returning the
+    /// desired attitude (3x3, body to world), its body angular velocity (rad/s) and
+    /// acceleration (rad/s²), and the thrust to apply (N). ``gains`` and ``model`` as in
+    /// :class:`OffsetController`.
+    PyQuadAttitudeController, "QuadAttitudeController", QuadAttitudeController, QuadAttitude, "(R_d, Omega_d, Omega_d_dot, thrust)"
+);

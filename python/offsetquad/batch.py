@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Sequence
-from dataclasses import field, make_dataclass
+from dataclasses import dataclass, field, make_dataclass
 from typing import List, Optional
 
 import numpy as np
@@ -18,7 +18,23 @@ from .state import as_bool, as_choice, real_array
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
 
-class _ManyResultMethods:
+# The fields: the per-sample arrays are ``sim.RESULT_ARRAYS`` (the core's record fields: one
+# source), stacked with a leading axis N; the per-system values follow.
+_ManyResultFields = make_dataclass(
+    "_ManyResultFields",
+    [(name, np.ndarray) for name in RESULT_ARRAYS]
+    + [("events", list), ("final_error", np.ndarray), ("final_error_std", np.ndarray), ("diverged", np.ndarray),
+       ("diverged_time", np.ndarray), ("messages", List[Optional[str]]),
+       ("thrust_stats", List[dict], field(default_factory=list)),
+       ("tension_stats", List[dict], field(default_factory=list)),
+       ("saturated_steps", List[int], field(default_factory=list)),
+       ("first_saturation", List[Optional[float]], field(default_factory=list)),
+       ("warnings", List[List[RunWarning]], field(default_factory=list))],
+    repr=False, namespace={"__module__": __name__})
+
+
+@dataclass(repr=False)
+class ManyResult(_ManyResultFields):
     """Stacked results of :func:`simulate_many` (leading axis N = number of systems).
 
     ``t (M,)``, ``states (N, M, 24)``, ``thrust (N, M)``, ``moment (N, M, 3)``,
@@ -96,21 +112,6 @@ class _ManyResultMethods:
         """The result as a dict of arrays."""
         return dict(self.__dict__)
 
-
-# The per-sample arrays are ``sim.RESULT_ARRAYS`` (the core's record fields: one source), stacked
-# with a leading axis N; the per-system values follow.
-ManyResult = make_dataclass(
-    "ManyResult",
-    [(name, np.ndarray) for name in RESULT_ARRAYS]
-    + [("events", list), ("final_error", np.ndarray), ("final_error_std", np.ndarray), ("diverged", np.ndarray),
-       ("diverged_time", np.ndarray), ("messages", List[Optional[str]]),
-       ("thrust_stats", List[dict], field(default_factory=list)),
-       ("tension_stats", List[dict], field(default_factory=list)),
-       ("saturated_steps", List[int], field(default_factory=list)),
-       ("first_saturation", List[Optional[float]], field(default_factory=list)),
-       ("warnings", List[List[RunWarning]], field(default_factory=list))],
-    bases=(_ManyResultMethods,), repr=False,
-    namespace={"__module__": __name__, "__qualname__": "ManyResult", "__doc__": _ManyResultMethods.__doc__})
 
 
 def emit_many(result: ManyResult, stacklevel: int) -> None:

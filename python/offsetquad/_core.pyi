@@ -40,6 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "DIAGNOSTIC_FIELDS",
 ]
 
 #: Length of the flat state, 24.
@@ -411,7 +412,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             thrust_limits: Optional[Tuple[float, float]] = None,
+             diagnostics: bool = False) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -503,3 +505,11 @@ class Fourier(Trajectory):
     @property
     def harmonics(self) -> int:
         """Number of harmonics K."""
+
+
+# --- issue 18.4: controller diagnostics ---------------------------------------------------
+
+#: The fields of ``simulate(..., diagnostics=True)``'s ``record_dict["diagnostics"]``, in
+#: order: e_x, e_v, e_q, e_qdot, e_R, e_Omega, q_c, R_c, W2c, u_par, u_perp (frames and
+#: units: ``offsetquad.diagnostics.Diagnostics``).
+DIAGNOSTIC_FIELDS: Tuple[str, ...]

@@ -183,7 +183,8 @@ def run_simulate(args: argparse.Namespace) -> int:
 
 
 #: The options of ``simulate`` that override a top-level key of the scenario.
-_RUN_OVERRIDES = ("duration", "dt", "cable", "record_every", "thrust_limits", "restitution", "envelope")
+_RUN_OVERRIDES = ("duration", "dt", "cable", "record_every", "thrust_limits", "restitution", "envelope",
+                  "diagnostics")
 
 
 def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
@@ -259,6 +260,9 @@ def register(subparsers: Any) -> None:
                    help="coefficient of restitution of a taut snap (hybrid cable), 0-1")
     p.add_argument("--envelope", type=bounded(float, 0.0, 1e300, low_open=True), default=None,
                    metavar="M", help="|x_L| beyond which the run counts as diverged, m")
+    p.add_argument("--diagnostics", action="store_true", default=None,
+                   help="also record the controller's internals (errors, q_c, R_c, W2c, u_par, "
+                        "u_perp) into result.npz")
     hold = p.add_mutually_exclusive_group()
     hold.add_argument("--hold-compensation", dest="hold_compensation", action="store_true", default=None,
                       help="turn the controller's zero-order-hold compensation on")

@@ -8,6 +8,7 @@ from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 import numpy as np
 
 from . import _core, report
+from .diagnostics import Diagnostics
 from .errors import (
     ChatterWarning,
     DivergenceError,
@@ -76,6 +77,9 @@ class SimResult:
         would have gone slack). Each entry is a ``str`` with a ``category`` (a subclass of
         :class:`offsetquad.OffsetQuadWarning`); :func:`simulate` also emits each as a Python
         warning of that category.
+    diagnostics : the controller's internals at each sample (tracking errors, ``q_c``,
+        ``R_c``, ``W2c``, ``u_par``, ``u_perp``; :class:`offsetquad.diagnostics.Diagnostics`)
+        when run with ``diagnostics=True``, else None.
 
     ``repr(res)`` is one line; :meth:`summary` says what happened in a few lines (also shown
     as a table in notebooks).
@@ -98,6 +102,7 @@ class SimResult:
     warnings: List[str] = field(default_factory=list)
     thrust_stats: Dict[str, Any] = field(default_factory=dict)
     tension_stats: Dict[str, Any] = field(default_factory=dict)
+    diagnostics: Optional[Diagnostics] = None
 
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
@@ -108,6 +113,8 @@ class SimResult:
         res.first_saturation = raw.get("first_saturation")
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
         res.tension_stats = dict(raw.get("tension_stats", {}))
+        if raw.get("diagnostics") is not None:
+            res.diagnostics = Diagnostics(raw["diagnostics"])
         res.warnings.extend(run_warnings(res.thrust_stats, res.tension_stats, res.saturated_steps,
                                          res.first_saturation, res.t, res.tension, res.mode))
         return res
@@ -234,7 +241,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True) -> SimResult:
+             thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
+             diagnostics: bool = False) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -271,10 +279,16 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     (:class:`ChatterWarning`, :class:`NegativeThrustWarning`, :class:`SaturationWarning`,
     :class:`SlackTensionWarning`, all :class:`OffsetQuadWarning`), so that the usual warning
     filters select them; ``warn=False`` only records them.
+
+    ``diagnostics=True`` also records the controller's internals at every recorded sample
+    in ``result.diagnostics`` (:class:`offsetquad.diagnostics.Diagnostics`: the errors
+    e_x, e_v, e_q, e_qdot, e_R, e_Omega and the commanded q_c, R_c, W2c, u_par, u_perp); the
+    run itself is bit for bit the same, and with the default ``False`` nothing is recorded.
     """
     as_choice("cable", cable, ("taut", "hybrid"))      # a str (TypeError), then a choice
     as_choice("initial_mode", initial_mode, ("taut", "slack"))
     warn = as_bool("warn", warn)
+    diagnostics = as_bool("diagnostics", diagnostics)
     if initial_mode == "slack" and cable != "hybrid":
         raise ValueError("initial_mode='slack' needs cable='hybrid'")
     if initial_state is None:
@@ -282,7 +296,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
-                                  envelope, cable, initial_mode, restitution, thrust_limits)
+                                  envelope, cable, initial_mode, restitution, thrust_limits,
+                                  diagnostics)
     result = SimResult._from_raw(raw, params=p)
     if warn:
         report.emit(result.warnings, stacklevel=2)

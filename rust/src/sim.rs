@@ -44,12 +44,15 @@ pub struct SimOptions {
     /// Actuator limits `(min, max)` on the thrust (N): the controller's thrust is clamped
     /// to them, and every clamped step is counted in [`SimRecord::saturated_steps`].
     pub thrust_limits: Option<(f64, f64)>,
+    /// Record the controller's internals at each recorded sample into
+    /// [`SimRecord::diagnostics`] (see [`crate::diagnostics`]); off: nothing is recorded.
+    pub diagnostics: bool,
 }
 
 impl Default for SimOptions {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
-        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut, thrust_limits: None }
+        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut, thrust_limits: None, diagnostics: false }
     }
 }
 
@@ -76,6 +79,9 @@ impl SimOptions {
         }
         let samples = (n / self.record_every as f64).floor() + 2.0;
         check_samples("duration/(dt*record_every)", samples)?;
+        if self.diagnostics {
+            crate::diagnostics::check_samples(samples)?;
+        }
         Ok(n as usize)
     }
 }
@@ -236,6 +242,9 @@ pub struct SimRecord {
     pub desired: Vec<f64>,
     /// `‖x_L − x_L^d‖`, m (NaN when the controller has no reference).
     pub load_error: Vec<f64>,
+    /// The controller's internals at each recorded sample, when
+    /// [`SimOptions::diagnostics`] is on.
+    pub diagnostics: Option<crate::diagnostics::Diagnostics>,
 }
 
 impl SimRecord {
@@ -257,6 +266,7 @@ impl SimRecord {
             tension: buf(f, n)?,
             desired: buf(f, 3 * n)?,
             load_error: buf(f, n)?,
+            diagnostics: None,
         })
     }
 
@@ -371,6 +381,12 @@ pub fn simulate_cancellable(
         Err(e) => return Err(fail(e, SimRecord::default())),
     };
     rec.thrust_stats = ThrustStats::new(p);
+    if opts.diagnostics {
+        match crate::diagnostics::Diagnostics::with_capacity(n / opts.record_every + 2) {
+            Ok(d) => rec.diagnostics = Some(d),
+            Err(e) => return Err(fail(e, rec)),
+        }
+    }
     ctrl.reset();
     if !cancel.is_cancelled() {
         ctrl.prepare(0.0, opts.dt, n, cancel);
@@ -387,11 +403,12 @@ pub fn simulate_cancellable(
         // memory at the last applied sample, so a loop continued from the final state goes
         // on exactly as one longer run.
         let taut_view = x.taut_view(p);
-        let u = if k == n { ctrl.evaluate(t, &taut_view, Some(opts.dt)) } else { ctrl.compute(t, &taut_view, Some(opts.dt)) };
-        let (mut f, m) = match u {
+        let u = if k == n { ctrl.evaluate_output(t, &taut_view, Some(opts.dt)) } else { ctrl.compute_output(t, &taut_view, Some(opts.dt)) };
+        let law = match u {
             Ok(u) => u,
             Err(e) => return Err(fail(e, rec)),
         };
+        let (mut f, m) = (law.thrust, law.moment);
         rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
             if f < lo || f > hi {
@@ -424,6 +441,9 @@ pub fn simulate_cancellable(
         }
         if k % opts.record_every == 0 || k == n {
             rec.push(t, &x, f, &m, tension, ctrl.desired_load_position(t));
+            if let Some(d) = rec.diagnostics.as_mut() {
+                d.push(&law);
+            }
         }
         if k == n {
             break;

@@ -11,6 +11,7 @@ the controller, the cable model, the initial state, the duration and the step::
     thrust_limits = [0.0, 15.0]  # N, optional: clamps the thrust (default: none)
     restitution = 0.0          # of a taut snap of the hybrid cable, in [0, 1]
     envelope = 1e4             # m: |x_L| beyond it is a divergence
+    diagnostics = false        # also record the controller's internals (result.diagnostics)
 
     [params]                   # keywords of oq.Params; missing ones are Table II's
     offset = [0.05, 0.05, -0.05]

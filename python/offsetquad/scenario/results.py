@@ -10,12 +10,15 @@ from typing import Any, Dict, Optional
 
 import numpy as np
 
+from ..diagnostics import DIAGNOSTIC_FIELDS, Diagnostics
 from ..errors import WARNING_CATEGORIES, RunWarning
 from ..files import atomic_write
 from ..params import Params
 from ..sim import RESULT_ARRAYS, Event, SimResult
 from .scenario import PathLike, Scenario
 
+#: Prefix of the diagnostics' entries in a result file.
+_DIAG = "diag_"
 #: Trailing shape of each result array (the leading axis is the number of samples).
 _RESULT_SHAPES = {"t": (), "states": (24,), "thrust": (), "moment": (3,), "tension": (),
                   "desired": (3,), "load_error": (), "mode": ()}
@@ -48,6 +51,8 @@ def save_result(path: PathLike, result: SimResult, params: Optional[Params] = No
     path = os.fspath(path)
     if not path.endswith(".npz"):
         path += ".npz"                   # what np.savez would do with a file name
+    if result.diagnostics is not None:     # entries diag_<field>, only when recorded
+        extra.update({_DIAG + k: np.asarray(v) for k, v in result.diagnostics.items()})
     payload: Dict[str, Any] = {**arrays, **extra}
     atomic_write(path, lambda fh: np.savez_compressed(fh, **payload))
     return path
@@ -58,8 +63,8 @@ def load_result(path: PathLike) -> SimResult:
 
     The returned :class:`SimResult` has ``params`` set; its scenario, when saved, is in
     ``result.scenario`` (else None). ``warnings`` (with their categories), ``thrust_stats``,
-    ``saturated_steps`` and ``first_saturation`` come back as saved (a file from before they
-    were saved has none); loading emits no Python warning."""
+    ``saturated_steps``, ``first_saturation`` and ``diagnostics`` (when recorded) come back
+    as saved (a file from before they were saved has none); loading emits no Python warning."""
     name = os.fspath(path)
 
     def bad(why: str) -> ValueError:
@@ -139,10 +144,11 @@ def load_result(path: PathLike) -> SimResult:
         sat = get("saturated_steps") if "saturated_steps" in z.files else np.array(0)
         if sat.dtype.kind not in ("i", "u") or sat.ndim != 0 or int(sat) < 0:
             raise bad(f"saturated_steps must be an integer scalar >= 0, got dtype {sat.dtype} shape {sat.shape}")
+        diagnostics = _diagnostics(z.files, get, bad, n)
     p = Params.from_dict(pj) if pj else None
     res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p,
                     saturated_steps=int(sat), first_saturation=None if np.isnan(first_sat) else first_sat,
-                    warnings=run_warnings, thrust_stats=stats)
+                    warnings=run_warnings, thrust_stats=stats, diagnostics=diagnostics)
     res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]
     return res
 
@@ -160,3 +166,21 @@ def _warnings(files: Any, get: Any, bad: Any) -> list:
     if unknown:
         raise bad(f"warning_categories holds unknown categories {unknown}; expected {sorted(WARNING_CATEGORIES)}")
     return [RunWarning(str(m), WARNING_CATEGORIES.get(str(k), UserWarning)) for m, k in zip(text, kinds)]
+
+
+def _diagnostics(files: Any, get: Any, bad: Any, n: int) -> Optional[Diagnostics]:
+    """The saved diagnostics (entries ``diag_<field>``, all or none), checked, else None."""
+    present = [k for k in DIAGNOSTIC_FIELDS if _DIAG + k in files]
+    if not present:
+        return None
+    if len(present) != len(DIAGNOSTIC_FIELDS):
+        missing = [k for k in DIAGNOSTIC_FIELDS if k not in present]
+        raise bad(f"diagnostics are incomplete: no {', '.join(_DIAG + k for k in missing)}")
+    data = {k: get(_DIAG + k) for k in DIAGNOSTIC_FIELDS}
+    try:
+        diag = Diagnostics(data)
+    except ValueError as exc:
+        raise bad(str(exc)) from None
+    if diag.samples != n:
+        raise bad(f"diagnostics hold {diag.samples} samples, the result {n}")
+    return diag

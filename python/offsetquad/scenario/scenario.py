@@ -39,7 +39,8 @@ class Scenario:
     scenario file, e.g. ``{"type": "circle", "radius": 3.0, "frequency": 0.3, "height": 0.0}``;
     every field is checked on construction (:class:`ScenarioError`). Times in s.
     ``thrust_limits`` ((min, max) N or None), ``restitution`` and ``envelope`` (m) are the
-    keywords of :func:`offsetquad.simulate` of the same names.
+    keywords of :func:`offsetquad.simulate` of the same names, and so is ``diagnostics``
+    (record the controller's internals in ``result.diagnostics``).
     """
 
     params: _core.Params = field(default_factory=Params.paper)
@@ -54,6 +55,7 @@ class Scenario:
     thrust_limits: Optional[Tuple[float, float]] = None
     restitution: float = 0.0
     envelope: float = 1e4
+    diagnostics: bool = False
     name: str = "scenario"
     description: str = ""
     source: Optional[str] = field(default=None, compare=False)
@@ -211,7 +213,7 @@ class Scenario:
     def run(self, warn: bool = True, **overrides: Any) -> SimResult:
         """Runs the scenario with :func:`offsetquad.simulate` (``warn`` as there); keyword
         arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
-        ``thrust_limits``, ``restitution`` or ``envelope`` for this run only."""
+        ``thrust_limits``, ``restitution``, ``envelope`` or ``diagnostics`` for this run only."""
         warn = as_bool("warn", warn)
         allowed = ("duration", "dt", "record_every", "cable") + tuple(RUN_DEFAULTS)
         bad = set(overrides) - set(allowed)
@@ -223,7 +225,7 @@ class Scenario:
                        initial_state=sc.build_initial_state(), cable=sc.cable,
                        initial_mode=sc.initial_state["mode"], record_every=sc.record_every,
                        thrust_limits=sc.thrust_limits, restitution=sc.restitution,
-                       envelope=sc.envelope, warn=False)
+                       envelope=sc.envelope, diagnostics=sc.diagnostics, warn=False)
         if warn:
             report.emit(res.warnings, stacklevel=2)
         return res

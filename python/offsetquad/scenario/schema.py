@@ -187,10 +187,11 @@ def _thrust_limits(v: Any) -> List[float]:
 
 _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _positive,
         "cable": _choice("taut", "hybrid"), "record_every": _count, "thrust_limits": _thrust_limits,
-        "restitution": _restitution, "envelope": _positive}
+        "restitution": _restitution, "envelope": _positive, "diagnostics": _boolean}
 #: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
 #: a scenario's dict and file show them only when set to something else.
-RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4}
+RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4,
+                                "diagnostics": False}
 _TABLES = ("params", "gains", "trajectory", "controller", "initial_state")
 
 

@@ -3,6 +3,8 @@
 
 mod control;
 mod convert;
+// issue 18.4: controller diagnostics
+mod diagnostics;
 mod errors;
 mod hybrid;
 mod interrupt;
@@ -430,5 +432,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
+    // issue 18.4: controller diagnostics
+    diagnostics::register(m)?;
     Ok(())
 }

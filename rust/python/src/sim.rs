@@ -62,7 +62,7 @@ impl Controller for PyCallbackController {
         });
         match r {
             Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
-                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default() })
+                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default(), internals: Default::default() })
             }
             Ok((f, m)) => Err(Error::invalid("controller output", format!("f = {f}, M = {m:?}"), "finite")),
             Err(e) => {
@@ -144,6 +144,7 @@ impl RunArgs {
             envelope: self.envelope,
             cable: offsetquad::sim::Cable::Taut,
             thrust_limits: None,
+            diagnostics: false,
         }
     }
 }
@@ -174,9 +175,10 @@ pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::s
     }
 }
 
-fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
+fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
+    d.set_item("diagnostics", super::diagnostics::dict(py, rec.diagnostics.take())?)?;
     let events = events_list(py, &rec.events)?;
     let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
     let tension = rec.tension_stats;
@@ -233,8 +235,8 @@ fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) ->
 /// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 #[pyfunction]
 #[pyo3(
-    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
-    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
+    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false),
+    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, diagnostics=False)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
@@ -250,11 +252,12 @@ pub fn simulate<'py>(
     initial_mode: &str,
     restitution: Option<&Bound<'py, PyAny>>,
     thrust_limits: Option<&Bound<'py, PyAny>>,
+    diagnostics: bool,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let thrust_limits = limits_arg(thrust_limits)?;
-    let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
+    let opts = SimOptions { cable, thrust_limits, diagnostics, ..run_args.options() };
     let steps = opts.steps()?;
     let x0 = initial_arg(py, initial_state, initial_mode)?;
     let plant = p.get().inner;

@@ -3,7 +3,7 @@
 //! `R_d(t)` (Step 5 alone, Prop. 1).
 
 use super::errors::TrackingErrors;
-use super::{steps, Controller, Gains, LawOutput, Memory};
+use super::{steps, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::Result;
 use crate::math::e3;
 use crate::params::Params;
@@ -120,7 +120,10 @@ impl Controller for LoadAttitudeController {
         let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &Vector3::zeros(), &Vector3::zeros());
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
         super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() } })
+        let internals =
+            Internals { position_loop: false, q_c: Some(q_c), rot_c: Some(rot_c), w2c: Some(w2c), u_par: Some(u_par), u_perp: Some(u_perp) };
+        let errors = TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() };
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors, internals })
     }
 }
 
@@ -137,7 +140,8 @@ impl Controller for QuadAttitudeController {
         let tension = (-c.s_term - thrust * s.q.dot(&b3) / p.quad_mass - c.rho.dot(&w2)) / (1.0 / p.load_mass + 1.0 / p.quad_mass);
         let moment = s.big_omega.cross(&(p.inertia * s.big_omega)) + p.inertia * w2 - tension * c.rho;
         super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: None, errors: TrackingErrors { e_r, e_omega, ..TrackingErrors::default() } })
+        let internals = Internals { rot_c: Some(rot_d), w2c: Some(w2), ..Internals::default() };
+        Ok(LawOutput { thrust, moment, w2c: None, errors: TrackingErrors { e_r, e_omega, ..TrackingErrors::default() }, internals })
     }
 }
 

@@ -6,7 +6,7 @@
 use super::attitude::Base;
 use super::errors::TrackingErrors;
 use super::steps;
-use super::{Cancel, Controller, Gains, LawOutput, Memory};
+use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};
 use crate::math::e3;
@@ -288,7 +288,15 @@ impl GeometricController {
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
 
         super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega } })
+        let internals = Internals {
+            position_loop: true,
+            q_c: Some(q_c),
+            rot_c: Some(rot_c),
+            w2c: Some(w2c),
+            u_par: Some(u_par),
+            u_perp: Some(u_perp),
+        };
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega }, internals })
     }
 }
 

@@ -18,7 +18,7 @@ use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::params::Params;
 use crate::state::TautState;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 
 /// The largest gain [`Gains::validate`] accepts (also for `kR/eps²` and `kOmega/eps`):
 /// beyond it the feedback overflows long before it means anything.
@@ -135,6 +135,32 @@ pub struct LawOutput {
     pub w2c: Option<Vector3<f64>>,
     /// The tracking errors of this evaluation.
     pub errors: TrackingErrors,
+    /// What the law computed on the way (for the simulator's diagnostics).
+    pub internals: Internals,
+}
+
+/// What a law computed on the way to its input (control.md §3, Steps 1-4), which the
+/// simulator records when asked ([`crate::sim::SimOptions::diagnostics`]). `None` (and
+/// `false`) for what a law does not compute; computing these costs nothing extra, since
+/// every law needs them for its input.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Internals {
+    /// Whether the law has a load-position loop (C_O, C_Z): only then are `e_x`, `e_v` of
+    /// [`LawOutput::errors`] defined.
+    pub position_loop: bool,
+    /// The commanded cable direction `q_c` (unit, world): `−N/‖N‖` of Step 2, or `q_d(t)`
+    /// for the load-attitude goal. `e_q`, `e_q̇` are measured against it.
+    pub q_c: Option<Vector3<f64>>,
+    /// The commanded attitude `R_c` (body to world) of Step 4, or `R_d(t)` for the
+    /// quadrotor-attitude goal. `e_R`, `e_Ω` are measured against it.
+    pub rot_c: Option<Matrix3<f64>>,
+    /// The commanded angular acceleration `W2c` (rad/s², body) of Step 4 (eq. 23 with
+    /// `R_c`); for the quadrotor-attitude goal the `W2` of eq. 23 with `R_d`.
+    pub w2c: Option<Vector3<f64>>,
+    /// `u∥` of Step 2 (eq. 25), 1/s², world: the cable-parallel part of `v/(m_Q L)`.
+    pub u_par: Option<Vector3<f64>>,
+    /// `u⊥` of Step 3 (eq. 26, with the `Ω̇` term for the exact variant), 1/s², world.
+    pub u_perp: Option<Vector3<f64>>,
 }
 
 /// A feedback law `(t, state) -> (f, M)` with an explicit [`Memory`].
@@ -206,18 +232,29 @@ pub trait Controller: Send {
     /// (N m, body). Advances the memory (this is the call a control loop makes once per
     /// sample). `hold` as in [`Controller::law_held`].
     fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        self.compute_output(t, s, hold).map(|out| (out.thrust, out.moment))
+    }
+
+    /// [`Controller::compute`] with everything the law computed ([`LawOutput`]): the same
+    /// input, bit for bit, and the same memory update.
+    fn compute_output(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<LawOutput> {
         let out = self.law_held(t, s, hold, &self.memory())?;
         self.set_memory(Memory { w2c: out.w2c, input: Some((out.thrust, out.moment)) }, out.errors);
-        Ok((out.thrust, out.moment))
+        Ok(out)
     }
 
     /// What [`Controller::compute`] would return now, without advancing the memory (for
     /// logging and analysis); only [`Controller::errors`] is updated.
     fn evaluate(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        self.evaluate_output(t, s, hold).map(|out| (out.thrust, out.moment))
+    }
+
+    /// [`Controller::evaluate`] with everything the law computed ([`LawOutput`]).
+    fn evaluate_output(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<LawOutput> {
         let mem = self.memory();
         let out = self.law_held(t, s, hold, &mem)?;
         self.set_memory(mem, out.errors);
-        Ok((out.thrust, out.moment))
+        Ok(out)
     }
 
     /// Restores the initial memory (no previous W2c, no previous input) and clears the errors.

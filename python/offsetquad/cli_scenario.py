@@ -85,7 +85,8 @@ def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
     return paths
 
 
-def _plots(res: Any, params: Any, out: str, title: str) -> List[Callable[[], Dict[str, str]]]:
+def _plots(res: Any, params: Any, out: str, title: str,
+           thrust_limits: Any = None) -> List[Callable[[], Dict[str, str]]]:
     """The plot jobs for ``simulate --out``: offsetquad.plotting's figures when present."""
     plotting: Any
     try:
@@ -109,6 +110,8 @@ def _plots(res: Any, params: Any, out: str, title: str) -> List[Callable[[], Dic
         one("top_view", lambda path: plotting.plot_top_view({title: res}, save=path)),
         one("errors", lambda path: plotting.plot_errors(res, title=title, save=path)),
         one("tension", lambda path: plotting.plot_tension(res, title=title, save=path)),
+        one("overview", lambda path: plotting.plot_overview(res, params, thrust_limits=thrust_limits,
+                                                            title=title, save=path)),
     ]
 
 
@@ -161,7 +164,7 @@ def run_simulate(args: argparse.Namespace) -> int:
         bar.done()
         if not args.no_plots and len(res.t) > 1:
             bar.start("plots")
-            for job in _plots(res, sc.params, out, sc.name):
+            for job in _plots(res, sc.params, out, sc.name, sc.thrust_limits):
                 files.update(job())
             bar.done()
         if args.animate:

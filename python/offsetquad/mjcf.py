@@ -51,7 +51,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["model_xml", "build_model", "to_mujoco", "from_mujoco", "apply_input", "rollout"]
+__all__ = ["model_xml", "build_model", "to_mujoco", "from_mujoco", "apply_input", "rollout",
+           "replay", "render"]
 
 _E3 = np.array([0.0, 0.0, 1.0])
 
@@ -84,29 +85,59 @@ def _num(*xs) -> str:
     return " ".join(repr(float(x)) for x in xs)
 
 
-def model_xml(p, dt: float = 1e-4, integrator: str = "RK4") -> str:
+def _visual_geoms(L: float, r) -> tuple:
+    """Geoms that only show the system (no mass, no contact: the bodies' ``<inertial>``
+    sets their inertia): quad X-frame arms and rotors, the offset arm CoM -> S, the
+    cable and the load; and a tracking camera. (quad body, load body) XML."""
+    arm, rad = 0.175, 0.06
+    c = arm * np.sqrt(0.5)
+    vis = 'contype="0" conaffinity="0" mass="0"'
+    quad = [f'<geom type="capsule" fromto="{_num(-c, -c, 0, c, c, 0)}" size="0.008" rgba="0.1 0.1 0.1 1" {vis}/>',
+            f'<geom type="capsule" fromto="{_num(-c, c, 0, c, -c, 0)}" size="0.008" rgba="0.1 0.1 0.1 1" {vis}/>',
+            f'<geom type="box" size="0.04 0.04 0.015" rgba="0.2 0.2 0.6 1" {vis}/>']
+    quad += [f'<geom type="cylinder" pos="{_num(x, y, 0.01)}" size="{_num(rad)} 0.003" rgba="0.5 0.5 0.5 0.6" {vis}/>'
+             for x, y in ((c, c), (-c, -c), (c, -c), (-c, c))]
+    if np.linalg.norm(r) > 0:
+        quad.append(f'<geom type="capsule" fromto="0 0 0 {_num(*r)}" size="0.006" rgba="0.1 0.7 0.1 1" {vis}/>')
+    quad.append('<camera name="follow" mode="trackcom" pos="0 -2.6 0.9" xyaxes="1 0 0 0 0.45 0.9"/>')
+    load = [f'<geom type="capsule" fromto="0 0 0 0 0 {_num(-L)}" size="0.003" rgba="0.4 0.4 0.4 1" {vis}/>',
+            f'<geom type="sphere" pos="0 0 {_num(-L)}" size="0.04" rgba="0.05 0.05 0.05 1" {vis}/>']
+    return "\n      ".join(quad), "\n        ".join(load)
+
+
+def model_xml(p, dt: float = 1e-4, integrator: str = "RK4", visual: bool = False) -> str:
     """The MJCF text of the model (see the module docstring).
 
     `build_model` compiles it and then sets the exact inertias, which MJCF cannot state.
+    ``visual=True`` adds geoms that show the system (massless, without contacts: the
+    dynamics are the same), a floor grid, a light and a camera ``"follow"`` that tracks
+    the quadrotor; :func:`replay` and :func:`render` use it.
     """
     m_q, m_l, J, L, r, g = _params(p)
     if not (np.isfinite(dt) and dt > 0):
         raise ValueError(f"dt must be finite and > 0 (s), got {dt!r}")
     c = m_l * L * L  # the decoupled spin inertia, see the module docstring
+    quad_geoms, load_geoms = _visual_geoms(L, r) if visual else ("", "")
+    world = ('<light pos="0 0 6" dir="0 0 -1" directional="true"/>\n    '
+             '<geom name="floor" type="plane" size="20 20 0.1" pos="0 0 -3" rgba="0.85 0.85 0.8 1" '
+             'contype="0" conaffinity="0"/>') if visual else ""
     return f"""<mujoco model="offsetquad">
   <compiler balanceinertia="true"/>
   <option timestep="{_num(dt)}" integrator="{integrator}" gravity="0 0 {_num(-g)}">
     <flag contact="disable" energy="enable"/>
   </option>
   <worldbody>
+    {world}
     <body name="quad">
       <freejoint name="quad"/>
       <inertial pos="0 0 0" mass="{_num(m_q)}"
                 fullinertia="{_num(J[0, 0], J[1, 1], J[2, 2], J[0, 1], J[0, 2], J[1, 2])}"/>
       <site name="quad_com"/>
+      {quad_geoms}
       <body name="load" pos="{_num(*r)}">
         <joint name="cable" type="ball" damping="0" armature="0"/>
         <inertial pos="0 0 {_num(-L)}" mass="{_num(m_l)}" diaginertia="{_num(c / 2, c / 2, c)}"/>
+        {load_geoms}
       </body>
     </body>
   </worldbody>
@@ -120,17 +151,18 @@ def model_xml(p, dt: float = 1e-4, integrator: str = "RK4") -> str:
 """
 
 
-def build_model(p, dt: float = 1e-4, integrator: str = "RK4"):
+def build_model(p, dt: float = 1e-4, integrator: str = "RK4", visual: bool = False):
     """Compile the model of `p` into a ``mujoco.MjModel``.
 
     `p` has ``quad_mass, load_mass`` (kg), ``inertia`` (3 principal moments or a 3x3 SPD
     matrix, body frame, kg m²), ``cable_length`` (m), ``offset`` (body frame, m) and
     ``gravity`` (m/s²), like ``offsetquad.Params``.  `dt` is MuJoCo's timestep (s).
+    ``visual`` adds the geoms of :func:`model_xml` (the same dynamics).
     """
     import mujoco
 
     _, m_l, J, L, _, _ = _params(p)
-    model = mujoco.MjModel.from_xml_string(model_xml(p, dt, integrator))
+    model = mujoco.MjModel.from_xml_string(model_xml(p, dt, integrator, visual))
     quad, load = model.body("quad").id, model.body("load").id
     # Exact J: MuJoCo stores principal moments and the principal-to-body rotation.
     moments, axes = np.linalg.eigh(J)
@@ -286,3 +318,64 @@ def rollout(p, s0, thrust, moment, duration: float, dt: float = 1e-4,
         mujoco.mj_step(model, data)
         qpos[i + 1], qvel[i + 1] = data.qpos, data.qvel
     return _states(p, model, qpos, qvel)
+
+
+def _pose_state(p, row, slack: bool):
+    """A taut state that poses the model like the recorded ``row``: the row itself when
+    taut; while slack, the quadrotor as recorded and the rod pointing from S to the load
+    (the model's rod keeps length L, so the drawn load sits at L along that direction)."""
+    if not slack:
+        return row
+    _, _, _, L, r, _ = _params(p)
+    x_l, x_q, rot = row[0:3], row[6:9], row[12:21].reshape(3, 3)
+    d = x_l - (x_q + rot @ r)
+    n = np.linalg.norm(d)
+    q = d / n if n > 0 else -_E3
+    out = row.copy()
+    out[0:3] = x_q + rot @ r + L * q
+    out[6:9], out[9:12] = q, 0.0
+    return out
+
+
+def replay(p, result, every: int = 1):
+    """The recorded run ``result`` (a :class:`offsetquad.SimResult`, or anything with
+    ``t``, ``states`` and ``mode``) as MuJoCo poses: ``(model, t, qpos)`` with the visual
+    model of `p` (:func:`build_model` with ``visual=True``), the sample times (s) and one
+    ``qpos`` row per sample (every ``every``-th). Setting ``data.qpos = qpos[i]`` and
+    calling ``mujoco.mj_forward`` shows sample i; see :func:`render` and the viewer recipe
+    in docs/api/mjcf.md. Slack samples are posed with the rod towards the load."""
+    import mujoco
+
+    every = int(every)
+    if every < 1:
+        raise ValueError(f"every must be an integer >= 1, got {every!r}")
+    t = np.asarray(result.t, dtype=float)[::every]
+    states = np.asarray(result.states, dtype=float)[::every]
+    mode = np.asarray(getattr(result, "mode", np.zeros(len(result.t))), dtype=int)[::every]
+    model = build_model(p, visual=True)
+    data = mujoco.MjData(model)
+    qpos = np.empty((len(t), model.nq))
+    for i, (row, m) in enumerate(zip(states, mode)):
+        to_mujoco(p, model, data, _pose_state(p, row, m == 1))
+        qpos[i] = data.qpos
+    return model, t, qpos
+
+
+def render(p, result, times=None, width: int = 480, height: int = 360, camera: str = "follow"):
+    """Frames of the recorded run in MuJoCo's renderer at ``times`` (s; default the start
+    and the end): a list of ``(height, width, 3)`` uint8 arrays, seen from the model's
+    tracking ``camera`` ("follow") or any camera name / id of the model. Needs an OpenGL
+    context: headless, set ``MUJOCO_GL=egl`` (or ``osmesa``) before importing mujoco."""
+    import mujoco
+
+    model, t, qpos = replay(p, result)
+    times = [t[0], t[-1]] if times is None else list(times)
+    data = mujoco.MjData(model)
+    frames = []
+    with mujoco.Renderer(model, height, width) as renderer:
+        for ts in times:
+            data.qpos[:] = qpos[int(np.clip(np.searchsorted(t, ts), 0, len(t) - 1))]
+            mujoco.mj_forward(model, data)
+            renderer.update_scene(data, camera=camera)
+            frames.append(renderer.render().copy())
+    return frames

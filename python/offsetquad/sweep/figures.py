@@ -9,7 +9,7 @@ from typing import Any, List, Optional, Union
 
 from ..files import figure_path, inside
 from .common import PathLike
-from .plots import PLOTS
+from .plots import PLOTS, axis_units
 from .runs import Run, expand
 from .spec import SpecContext, Sweep, load_spec
 from .store import load, record_schema
@@ -53,9 +53,11 @@ def plot_spec(spec: Union[PathLike, Mapping[str, Any], Sweep], out: PathLike,
     fig_dir = os.fspath(fig_dir or os.path.join(out, "_plots"))
     os.makedirs(fig_dir, exist_ok=True)
     df = load(out)
+    units = axis_units(sw.axes)
     paths = []
     for p in sw.plots:
         kw = {k: v for k, v in p.items() if k not in ("kind", "file")}
+        kw.setdefault("units", units)
         path = inside(fig_dir, p["file"], "[[plot]] file")
         os.makedirs(os.path.dirname(path), exist_ok=True)
         fig = PLOTS[p["kind"]](df, save=path, **kw)

@@ -63,6 +63,43 @@ def _label(v: Any) -> str:
     return CONTROLLER_LABELS.get(v, str(v)) if isinstance(v, str) else f"{v:g}"
 
 
+#: SI units of the result columns and of the scenario keys an axis may set (the last part
+#: of a column such as ``controller.model.load_mass`` or ``params.offset[2]``).
+UNITS = {"final_error": "m", "final_error_std": "m", "final_error_max": "m", "max_error": "m",
+         "min_tension": "N", "thrust_min": "N", "thrust_max": "N", "slack_time": "s",
+         "negative_tension_time": "s", "diverged_time": "s", "slack_events": "count",
+         "duration": "s", "dt": "s", "quad_mass": "kg", "load_mass": "kg", "inertia": "kg m²",
+         "cable_length": "m", "offset": "m", "gravity": "m/s²", "frequency": "Hz", "radius": "m",
+         "height": "m", "kx": "1/s²", "kq": "1/s²", "kR": "1/s²", "kv": "1/s", "kw": "1/s",
+         "kOmega": "1/s", "eps": "1", "restitution": "1", "envelope": "m"}
+#: The unit of an axis that changes its keys by ``op`` (``set``/``add`` keep the key's unit).
+_OP_UNITS = {"relative": "relative error", "factor": "factor"}
+
+
+def axis_units(axes: Any) -> dict:
+    """``{axis name: unit}`` for the axes of a sweep (:class:`Sweep.axes`): a ``relative``
+    axis is a relative error, a ``factor`` axis a factor, else the unit of its first key."""
+    out = {}
+    for a in axes:
+        unit = (_OP_UNITS.get(a.op) or column_unit(".".join(a.keys[0][0]))) if a.keys else None
+        if unit:
+            out[a.name] = unit
+    return out
+
+
+def column_unit(col: str, units: Optional[Mapping[str, str]] = None) -> Optional[str]:
+    """The unit of the column ``col``: ``units[col]`` if given, else from :data:`UNITS` by
+    its last part (``params.offset[2]`` -> m); None when unknown."""
+    if units and col in units:
+        return units[col]
+    return UNITS.get(col.split(".")[-1].split("[")[0])
+
+
+def _axis_label(col: str, units: Optional[Mapping[str, str]] = None) -> str:
+    unit = column_unit(col, units)
+    return f"{col} [{unit}]" if unit else col
+
+
 def _inputs(df) -> List[str]:
     """The columns that describe a run's scenario (not the axis labels, not outputs)."""
     return [c for c in df.columns if "." in c or c in TOP_INPUTS]
@@ -70,11 +107,13 @@ def _inputs(df) -> List[str]:
 
 def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "controller.type",
                             where: Optional[Mapping[str, Any]] = None, ax=None, logy: bool = True,
-                            title: Optional[str] = None, save: Optional[PathLike] = None):
+                            title: Optional[str] = None, save: Optional[PathLike] = None,
+                            units: Optional[Mapping[str, str]] = None):
     """``y`` (default the final error, m) against the column ``x``, one line per value of
     ``hue``: the median over the other varying inputs with their min-max band; an x marks
     an x value where some run diverged or was refused. ``where`` = {column: value(s)}
-    filters first (e.g. the other axes at their nominal values). Returns the Figure."""
+    filters first (e.g. the other axes at their nominal values). Axis labels carry the units
+    (:func:`column_unit`; ``units`` = {column: unit} overrides). Returns the Figure."""
     df = _where(_data(data), where)
     fig, ax = _axes(ax)
     for name, g in df.groupby(hue, sort=True, dropna=False) if hue else [("", df)]:
@@ -95,8 +134,8 @@ def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "co
             ax.plot(bad, [max(med or [1.0]) * 1.5] * len(bad), "x", color=line.get_color(), ms=8)
     if logy:
         ax.set_yscale("log")
-    ax.set_xlabel(x)
-    ax.set_ylabel(y + (" [m]" if "error" in y else ""))
+    ax.set_xlabel(_axis_label(x, units))
+    ax.set_ylabel(_axis_label(y, units))
     ax.grid(True, which="both", alpha=0.3)
     if hue:
         ax.legend(title=hue)
@@ -108,7 +147,8 @@ def plot_error_vs_parameter(data, x: str, y: str = "final_error", hue: str = "co
 def plot_controller_comparison(data, metric: str = "final_error", by: str = "controller.type",
                                a: Any = "offset", b: Any = "zero_offset", color: Optional[str] = None,
                                where: Optional[Mapping[str, Any]] = None, ax=None,
-                               title: Optional[str] = None, save: Optional[PathLike] = None):
+                               title: Optional[str] = None, save: Optional[PathLike] = None,
+                               units: Optional[Mapping[str, str]] = None):
     """``metric`` of the runs with ``by == a`` (default C_O) against their twins with
     ``by == b`` (C_Z): the runs whose other inputs are equal (columns that only one side
     has, such as ``controller.variant``, are left out), log-log, with y = x; points above the
@@ -134,7 +174,7 @@ def plot_controller_comparison(data, metric: str = "final_error", by: str = "con
         kw = dict(c=m[color].astype(float)[fin], cmap="viridis")
     sc = ax.scatter(va[fin], vb[fin], s=14, **kw)
     if color:
-        fig.colorbar(sc, ax=ax, label=color)
+        fig.colorbar(sc, ax=ax, label=_axis_label(color, units))
     if (~fin).any():
         ax.plot(np.where(np.isfinite(va[~fin]), va[~fin], hi), np.where(np.isfinite(vb[~fin]), vb[~fin], hi),
                 "x", color="tab:red", label="did not finish")
@@ -144,8 +184,9 @@ def plot_controller_comparison(data, metric: str = "final_error", by: str = "con
     ax.set_yscale("log")
     ax.set_xlim(lo, hi * 1.2)
     ax.set_ylim(lo, hi * 1.2)
-    ax.set_xlabel(f"{metric} of {_label(a)} [m]")
-    ax.set_ylabel(f"{metric} of {_label(b)} [m]")
+    unit = column_unit(metric, units)
+    ax.set_xlabel(f"{metric} of {_label(a)}" + (f" [{unit}]" if unit else ""))
+    ax.set_ylabel(f"{metric} of {_label(b)}" + (f" [{unit}]" if unit else ""))
     ax.grid(True, which="both", alpha=0.3)
     ax.set_title(title or f"{_label(a)} vs {_label(b)}, {fin.sum()} paired runs")
     return _finish(fig, save)
@@ -153,11 +194,13 @@ def plot_controller_comparison(data, metric: str = "final_error", by: str = "con
 
 def plot_success_heatmap(data, x: str, y: str, threshold: float = 0.1, metric: str = "final_error",
                          where: Optional[Mapping[str, Any]] = None, bins: int = 10, ax=None,
-                         title: Optional[str] = None, save: Optional[PathLike] = None):
+                         title: Optional[str] = None, save: Optional[PathLike] = None,
+                         units: Optional[Mapping[str, str]] = None):
     """The success region over two columns: each cell's colour is the fraction of its runs
-    that finished (``status == "ok"``) with ``metric < threshold`` (m), its label the median
-    ``metric``. Columns with more than 25 distinct values (random axes) are cut into
-    ``bins`` equal bins. Returns the Figure."""
+    that finished (``status == "ok"``) with ``metric < threshold`` (in the metric's unit,
+    m for the errors), its label the median ``metric`` and the number of runs. Columns with
+    more than 25 distinct values (random axes) are cut into ``bins`` equal bins (labelled
+    with their centres). Axis labels carry the units. Returns the Figure."""
     import pandas as pd
 
     df = _where(_data(data), where).copy()
@@ -179,15 +222,20 @@ def plot_success_heatmap(data, x: str, y: str, threshold: float = 0.1, metric: s
     im = ax.imshow(grid.to_numpy(float), origin="lower", cmap="RdYlGn", vmin=0, vmax=1, aspect="auto")
     ax.set_xticks(range(grid.shape[1]), [f"{v:g}" if is_num(v) else str(v) for v in grid.columns])
     ax.set_yticks(range(grid.shape[0]), [f"{v:g}" if is_num(v) else str(v) for v in grid.index])
+    count = groups["_ok"].size().unstack().reindex_like(grid)
+    unit = column_unit(metric, units)
+    u = f" {unit}" if unit else ""
     for (i, j), v in np.ndenumerate(median.to_numpy(float)):   # the median metric per cell
-        if np.isfinite(grid.iloc[i, j]):
-            ax.text(j, i, f"{v:.2g}" if np.isfinite(v) else "—", ha="center", va="center",
-                    fontsize=7)
-    fig.colorbar(im, ax=ax, label=f"fraction with {metric} < {threshold:g} m")
-    ax.set_xlabel(x)
-    ax.set_ylabel(y)
-    if title:
-        ax.set_title(title)
+        frac = grid.iloc[i, j]
+        if np.isfinite(frac):
+            ink = "white" if frac < 0.2 or frac > 0.85 else "black"
+            ax.text(j, i, (f"{v:.2g}" if np.isfinite(v) else "—") + f"\n({int(count.iloc[i, j])})",
+                    ha="center", va="center", fontsize=8, color=ink)
+    fig.colorbar(im, ax=ax, label=f"fraction of runs with {metric} < {threshold:g}{u}")
+    ax.set_xlabel(_axis_label(x, units))
+    ax.set_ylabel(_axis_label(y, units))
+    note = f"cell: median {metric}{(' [' + unit + ']') if unit else ''} (runs)"
+    ax.set_title((title + "\n" if title else "") + note, fontsize=9)
     return _finish(fig, save)
 
 

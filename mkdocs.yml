@@ -16,6 +16,13 @@ nav:
   - API reference:
       - offsetquad: api/offsetquad.md
       - Native core: api/core.md
+      - Plotting: api/plotting.md
+      - Animation: api/animation.md
+      - MuJoCo model: api/mjcf.md
+      - Gymnasium: api/envs.md
+      - Sweeps: api/sweep.md
+      - Trajectories: api/trajectories.md
+      - Benchmarks: api/benchmarks.md
 markdown_extensions:
   - pymdownx.snippets:
       base_path: ['.']

@@ -1,7 +1,7 @@
 """Side by side: the 3-D animation before (matplotlib's PillowWriter, every frame drawn in
 full and saved through ``savefig``) and now (blitting, frames straight to Pillow / ffmpeg).
 
-``python benches/animation_speed.py [--old-commit REV] [--duration S]`` renders the same
+``python benches/animation_speed.py [--old-commit REV] [--duration S] [--out FILE]`` renders the same
 12 s paper run (30 fps, 361 frames) with both, at the old default size (480 x 400) and
 at the new default (640 x 540; new code only), and prints a Markdown table of wall and CPU
 times with the ratio old / new. The old module is read from git (``REV``, default
@@ -49,6 +49,8 @@ def main(argv=None) -> int:
     ap.add_argument("--old-commit", default="956541d")
     ap.add_argument("--duration", type=float, default=12.0)
     ap.add_argument("--repeat", type=int, default=1)
+    ap.add_argument("--out", default=None, help="also write the table to this file "
+                    "(benches/results/animation.md is what BENCHMARKS.md includes)")
     args = ap.parse_args(argv)
     import offsetquad as oq
     from offsetquad import animation as new
@@ -69,16 +71,21 @@ def main(argv=None) -> int:
         m = _time(lambda: new.animate(res, out=os.path.join(out, "new.mp4")), args.repeat)
         rows.append(("MP4 640 x 540 (ffmpeg), new only", None, m))
     frames = int(args.duration * 30) + 1
-    print(f"{args.duration:g} s paper run, 30 fps ({frames} frames), median of {args.repeat}; "
-          f"old = {args.old_commit}'s animation.py")
-    print()
-    print("| animation | old wall [s] | old CPU [s] | new wall [s] | new CPU [s] | old / new (CPU) |")
-    print("|---|---:|---:|---:|---:|---:|")
+    load = " / ".join(f"{x:.1f}" for x in os.getloadavg())
+    lines = [f"{args.duration:g} s paper run, 30 fps ({frames} frames), median of {args.repeat}; "
+             f"old = {args.old_commit}'s animation.py; {os.cpu_count()} CPUs, load average {load}", "",
+             "| animation | old wall [s] | old CPU [s] | new wall [s] | new CPU [s] | old / new (CPU) |",
+             "|---|---:|---:|---:|---:|---:|"]
     for name, o, n in rows:
         if o is None:
-            print(f"| {name} | | | {n[0]:.1f} | {n[1]:.1f} | |")
+            lines.append(f"| {name} | | | {n[0]:.1f} | {n[1]:.1f} | |")
         else:
-            print(f"| {name} | {o[0]:.1f} | {o[1]:.1f} | {n[0]:.1f} | {n[1]:.1f} | {o[1] / n[1]:.1f}x |")
+            lines.append(f"| {name} | {o[0]:.1f} | {o[1]:.1f} | {n[0]:.1f} | {n[1]:.1f} | {o[1] / n[1]:.1f}x |")
+    text = "\n".join(lines) + "\n"
+    print(text, end="")
+    if args.out:
+        with open(args.out, "w", encoding="utf-8") as fh:
+            fh.write(text)
     return 0
 
 

@@ -59,9 +59,8 @@ def main() -> None:
     start = oq.state(ref["x_load"], ref["v_load"], ref["q"], np.cross(ref["q"], ref["q_dot"]),
                      ref["R"], ref["Omega"], project=True)
     res = oq.simulate(p, controller, duration=duration, initial_state=start)
-    # A Python trajectory gives no native desired position to the result: compare here.
-    desired = np.array([helix.position(t) for t in res.t])
-    err = np.linalg.norm(res.x_load - desired, axis=1)
+    # The result records x_L^d from the Python trajectory too (res.desired, res.load_error).
+    err = res.load_error
     print(f"helix, started on the reference: max error {err.max():.2e} m, "
           f"final {err[-1]:.2e} m after {duration:g} s, climbed to z = {res.x_load[-1, 2]:.2f} m")
 

@@ -5,9 +5,10 @@
 controller C_O and the zero-offset controller C_Z, writes the figures and a table that puts
 every number beside the paper's and beside control.md's, and returns the numbers.
 
-When the installed offsetquad has them, it also runs the exact variant of control.md §7
-(``variant="exact"`` with gains C1), its convergence in dt, and the hybrid (slack-capable)
-cable; each of these is detected at run time, so this module works before they exist.
+It also runs the exact variant of control.md §7 (``variant="exact"`` with gains C1), its
+convergence in dt, and the hybrid (slack-capable) cable. :func:`doc_blocks` turns the rows
+into the tables that README.md and docs/reproduction.md include (checked by
+tests/test_readme.py).
 
 Final error = mean ‖x_L − x_L^d‖ over the last 5 s, m, ± its standard deviation over that
 window.
@@ -32,7 +33,7 @@ from .params import OFFSETS, Params
 from .sim import final_error, simulate
 
 __all__ = ["reproduce", "Plan", "FULL", "QUICK", "OFFSETS", "PAPER", "SPEC", "chatter_rows",
-           "chatter_markdown"]
+           "chatter_markdown", "reproduction_rows", "doc_blocks", "BLOCK_NAMES"]
 
 
 C_O, C_Z, C_EXACT = "C_O", "C_Z", "C_O exact"
@@ -530,8 +531,150 @@ def _num(x, std=None) -> str:
     return s
 
 
+def _block(name: str, text: str) -> str:
+    """``text`` between the markers that docs/ and README.md include it by."""
+    return f"<!-- {name}:start -->\n{text.rstrip()}\n<!-- {name}:end -->"
+
+
+def _comparison_md(rows) -> str:
+    lines = ["| offset | f [Hz] | controller | this run [m] | paper [m] | control.md [m] "
+             "| run / control.md |", "|---|---|---|---|---|---|---|"]
+    for row in rows:
+        if row["experiment"] not in ("sweep", "gains_C1"):
+            continue
+        if row.get("paper_text", "") == "" and row.get("spec_m", "") == "":
+            continue
+        fe, spec = row["final_error_m"], row.get("spec_m", "")
+        ratio = fe / spec if spec not in ("", None) and spec > 0 and math.isfinite(fe) else None
+        measured = _num(fe, row["final_error_std_m"]) + (" (diverged)" if row["diverged"] else "")
+        lines.append(f"| {row['offset']} | {row['f_hz']:g} | {row['controller']} | {measured} | "
+                     f"{row.get('paper_text') or '—'} | "
+                     f"{_num(spec, row.get('spec_std_m'))} | {_num(ratio)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _fig5_md(sweep, plan: Plan) -> str:
+    cols = [(o, c) for o in sweep for c in sweep[o]]
+    lines = ["| f [Hz] | " + " | ".join(f"{c}, {o}" for o, c in cols) + " |",
+             "|---" * (len(cols) + 1) + "|"]
+    for i, f in enumerate(plan.freqs):
+        cells = [_num(sweep[o][c]["mean"][i], sweep[o][c]["std"][i]) for o, c in cols]
+        lines.append(f"| {f:g} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def _dt_md(rows, dt_conv, plan: Plan) -> str:
+    lines = ["| dt [ms] | " + " | ".join(f"{o} [m] | ratio" for o in dt_conv) + " |",
+             "|---" * (1 + 2 * len(dt_conv)) + "|"]
+    for i, dt in enumerate(plan.dts):
+        cells = []
+        for o, d in dt_conv.items():
+            ratio = d["ratios"][i - 1] if i > 0 else None
+            cells += [_num(d["errors"][i]), _num(ratio)]
+        lines.append(f"| {dt * 1e3:g} | " + " | ".join(cells) + " |")
+    cells = [c for d in dt_conv.values() for c in (f"{d['slope']:.2f}", "")]
+    lines.append("| fitted slope | " + " | ".join(cells) + " |")
+    exact = [r for r in rows if r["experiment"] == "sweep" and r["controller"] == C_EXACT
+             and r["f_hz"] == plan.f_main and r["offset"] == "r1"]
+    if exact and not exact[0]["diverged"]:
+        e = exact[0]
+        lines += ["", f"Exact variant, r1, f = {plan.f_main:g} Hz, after 10 s: min tension "
+                  f"{e['min_tension_after_10s_N']:.3g} N (control.md: 1.26 N), thrust "
+                  f"{e['thrust_min_after_10s_N']:.3g}-{e['thrust_max_after_10s_N']:.3g} N "
+                  "(control.md: 7.43-7.68 N)."]
+    return "\n".join(lines) + "\n"
+
+
+def _hybrid_md(hybrid) -> str:
+    r, h = hybrid["rigid"], hybrid["hybrid"]
+    lines = ["| | rigid | hybrid |", "|---|---|---|",
+             f"| final error [m] | {_num(r['final_error_m'], r['final_error_std_m'])} | "
+             f"{_num(h['final_error_m'], h['final_error_std_m'])} |",
+             f"| min tension [N] | {_num(r['min_tension_N'])} | {_num(h['min_tension_N'])} |",
+             f"| min tension after 10 s [N] | {_num(r['min_tension_after_10s_N'])} | "
+             f"{_num(h['min_tension_after_10s_N'])} |",
+             f"| slack / taut events | — | {h['slack_events']} / {h['taut_events']} |",
+             f"| time slack [s] | — | {_num(h['slack_time_s'])} |"]
+    if h["diverged"]:
+        lines.append(f"| note | | {h['note']} |")
+    return "\n".join(lines) + "\n"
+
+
+def _row(rows, experiment: str, offset: str, f: float, controller: str):
+    for r in rows:
+        if (r["experiment"], r["offset"], r["controller"]) == (experiment, offset, controller) \
+                and math.isclose(r["f_hz"], f):
+            return r
+    return None
+
+
+def _cell(r, unit: str = " m") -> str:
+    if r is None:
+        return "—"
+    if r["diverged"]:
+        return "diverged"
+    return _num(r["final_error_m"], r["final_error_std_m"]) + unit
+
+
+def _paper_md(rows, plan: Plan) -> str:
+    """The README's table: C_O and C_Z (default gains) beside the paper's numbers."""
+    lines = ["| offset | f [Hz] | C_O (ours) | C_Z (ours) | C_O paper | C_Z paper |",
+             "|---|---|---|---|---|---|"]
+    for o, f in (("r1", 0.0), ("r1", plan.f_main), ("r2", plan.f_main)):
+        co, cz = _row(rows, "sweep", o, f, C_O), _row(rows, "sweep", o, f, C_Z)
+        lines.append(f"| {o} | {f:g} | {_cell(co)} | {_cell(cz)} | {PAPER.get((o, f, C_O), (0, '—'))[1]} "
+                     f"| {PAPER.get((o, f, C_Z), (0, '—'))[1]} |")
+    return "\n".join(lines) + "\n"
+
+
+def _exact_md(rows, plan: Plan) -> str:
+    """The README's table: the paper variant with gains C1 against the exact variant."""
+    lines = ["| offset | f [Hz] | paper's C_O (paper) | paper variant (ours, C1) | exact C_O (ours, C1) |",
+             "|---|---|---|---|---|"]
+    for o, f in (("r1", plan.f_main), ("r2", plan.f_main), ("r1", 0.0)):
+        c1 = _row(rows, "gains_C1", o, f, C_O_C1)
+        ex = _row(rows, "sweep", o, f, C_EXACT)
+        lines.append(f"| {o} | {f:g} | {PAPER.get((o, f, C_O), (0, '—'))[1]} | {_cell(c1)} | "
+                     f"**{_cell(ex)}** |")
+    return "\n".join(lines) + "\n"
+
+
+#: The blocks of the docs that :func:`doc_blocks` generates (README.md, docs/reproduction.md).
+BLOCK_NAMES = ("reproduction-paper", "reproduction-exact", "reproduction-comparison",
+               "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid")
+
+
+def doc_blocks(rows, plan: Plan = None) -> Dict[str, str]:
+    """The Markdown tables of :data:`BLOCK_NAMES` from reproduce's rows (``reproduce(...)["rows"]``
+    or :func:`reproduction_rows`): the text the docs hold between ``<!-- name:start -->`` and
+    ``<!-- name:end -->`` (tests/test_readme.py checks that they are the current output).
+    Blocks whose experiments did not run are left out."""
+    plan = FULL if plan is None else plan
+    sweep, dt_conv, hybrid = _sweep_table(rows, plan), _dt_table(rows, plan), _hybrid_summary(rows)
+    out = {"reproduction-paper": _paper_md(rows, plan), "reproduction-comparison": _comparison_md(rows),
+           "reproduction-fig5": _fig5_md(sweep, plan), "chatter-table": chatter_markdown(rows)}
+    if dt_conv:
+        out["reproduction-exact"] = _exact_md(rows, plan)
+        out["reproduction-dt"] = _dt_md(rows, dt_conv, plan)
+    if hybrid:
+        out["reproduction-hybrid"] = _hybrid_md(hybrid)
+    return out
+
+
+def reproduction_rows(plan: Plan = None) -> List[Dict[str, Any]]:
+    """Every run of :func:`reproduce` (``plan``, default :data:`FULL`) without the figures:
+    the rows of table.csv (what :func:`doc_blocks` needs)."""
+    plan = FULL if plan is None else plan
+    params = {name: Params.paper().replace(offset=r) for name, r in OFFSETS.items()}
+    jobs = _jobs(plan, _exact_support(params["r1"]) is None, _hybrid_support(params["r1"], plan) is None)
+    for job in jobs:
+        _run(job, params)
+    return [j.row for j in jobs]
+
+
 def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
               runtime) -> str:
+    blocks = doc_blocks(rows, plan)
     lines = [
         "# Zeng & Sreenath, Section V: reproduction",
         "",
@@ -547,67 +690,22 @@ def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
                   "paper or control.md.", ""]
     for what, why in unavailable.items():
         lines += [f"*Not run ({what}):* {why}", ""]
-    lines += ["## Against the paper and control.md", "",
-              "| offset | f [Hz] | controller | this run [m] | paper [m] | control.md [m] "
-              "| run / control.md |", "|---|---|---|---|---|---|---|"]
-    for row in rows:
-        if row["experiment"] not in ("sweep", "gains_C1"):
-            continue
-        if row.get("paper_text", "") == "" and row.get("spec_m", "") == "":
-            continue
-        fe, spec = row["final_error_m"], row.get("spec_m", "")
-        ratio = fe / spec if spec not in ("", None) and spec > 0 and math.isfinite(fe) else None
-        measured = _num(fe, row["final_error_std_m"]) + (" (diverged)" if row["diverged"] else "")
-        lines.append(f"| {row['offset']} | {row['f_hz']:g} | {row['controller']} | {measured} | "
-                     f"{row.get('paper_text') or '—'} | "
-                     f"{_num(spec, row.get('spec_std_m'))} | {_num(ratio)} |")
-    lines += ["", "## Fig. 5: final error against the orbit frequency [m]", ""]
-    cols = [(o, c) for o in sweep for c in sweep[o]]
-    lines += ["| f [Hz] | " + " | ".join(f"{c}, {o}" for o, c in cols) + " |",
-              "|---" * (len(cols) + 1) + "|"]
-    for i, f in enumerate(plan.freqs):
-        cells = [_num(sweep[o][c]["mean"][i], sweep[o][c]["std"][i]) for o, c in cols]
-        lines.append(f"| {f:g} | " + " | ".join(cells) + " |")
+    lines += ["## Against the paper and control.md", "", _block("reproduction-comparison", blocks["reproduction-comparison"])]
+    lines += ["", "## Fig. 5: final error against the orbit frequency [m]", "",
+              _block("reproduction-fig5", blocks["reproduction-fig5"])]
     lines += ["", "## The paper variant's chatter: Step 1's W2 from the previous sample or the "
               "estimate", "",
               "Alternations: samples where two consecutive changes of the commanded thrust have "
               "opposite signs and both exceed 5 % of the hover thrust (control.md §3). Commanded "
               "thrust before any limit; tension of the rigid cable.", "",
-              chatter_markdown(rows)]
+              _block("chatter-table", blocks["chatter-table"])]
     if dt_conv:
         lines += ["", f"## Exact variant: residual against dt (f = {plan.f_main:g} Hz)", "",
                   "Expected O(dt²): each halving of dt divides the final error by 4.", "",
-                  "| dt [ms] | " + " | ".join(f"{o} [m] | ratio" for o in dt_conv) + " |",
-                  "|---" * (1 + 2 * len(dt_conv)) + "|"]
-        for i, dt in enumerate(plan.dts):
-            cells = []
-            for o, d in dt_conv.items():
-                ratio = d["ratios"][i - 1] if i > 0 else None
-                cells += [_num(d["errors"][i]), _num(ratio)]
-            lines.append(f"| {dt * 1e3:g} | " + " | ".join(cells) + " |")
-        cells = [c for d in dt_conv.values() for c in (f"{d['slope']:.2f}", "")]
-        lines.append("| fitted slope | " + " | ".join(cells) + " |")
-        exact = [r for r in rows if r["experiment"] == "sweep" and r["controller"] == C_EXACT
-                 and r["f_hz"] == plan.f_main and r["offset"] == "r1"]
-        if exact and not exact[0]["diverged"]:
-            e = exact[0]
-            lines += ["", f"Exact variant, r1, f = {plan.f_main:g} Hz, after 10 s: min tension "
-                      f"{e['min_tension_after_10s_N']:.3g} N (control.md: 1.26 N), thrust "
-                      f"{e['thrust_min_after_10s_N']:.3g}-{e['thrust_max_after_10s_N']:.3g} N "
-                      "(control.md: 7.43-7.68 N)."]
+                  _block("reproduction-dt", blocks["reproduction-dt"])]
     if hybrid:
-        r, h = hybrid["rigid"], hybrid["hybrid"]
         lines += ["", f"## Rigid against hybrid cable (C_O, r1, f = {plan.f_main:g} Hz)", "",
-                  "| | rigid | hybrid |", "|---|---|---|",
-                  f"| final error [m] | {_num(r['final_error_m'], r['final_error_std_m'])} | "
-                  f"{_num(h['final_error_m'], h['final_error_std_m'])} |",
-                  f"| min tension [N] | {_num(r['min_tension_N'])} | {_num(h['min_tension_N'])} |",
-                  f"| min tension after 10 s [N] | {_num(r['min_tension_after_10s_N'])} | "
-                  f"{_num(h['min_tension_after_10s_N'])} |",
-                  f"| slack / taut events | — | {h['slack_events']} / {h['taut_events']} |",
-                  f"| time slack [s] | — | {_num(h['slack_time_s'])} |"]
-        if h["diverged"]:
-            lines.append(f"| note | | {h['note']} |")
+                  _block("reproduction-hybrid", blocks["reproduction-hybrid"])]
     lines += ["", f"{len(rows)} runs, {runtime:.1f} s wall time.", ""]
     atomic_write(path, lambda fh: fh.write("\n".join(lines).encode("utf-8")))
     return path

@@ -3,7 +3,8 @@
 A sweep is a base scenario (:mod:`offsetquad.scenario`) plus axes. :func:`run` expands it
 into runs, each with a stable id (a hash of its canonical scenario), cuts the runs not yet
 in the output into chunks, sends one Dask task per chunk (each chunk steps its runs with the
-Rust core: ``oq.simulate_many`` when the build has it, else ``oq.simulate`` in a loop) and
+Rust core: one ``oq.simulate_many`` call per group of runs that share their time grid and
+options, ``oq.simulate`` for the others, such as hybrid starts and thrust limits) and
 writes one Parquet file per finished chunk into the output directory, atomically. Running
 the same sweep again computes only the missing runs. :func:`load` reads the results; the
 ``plot_*`` functions draw the robustness figures from them.

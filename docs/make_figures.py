@@ -1,0 +1,46 @@
+"""Writes the figures of the API pages that ``offsetquad reproduce`` does not make:
+the overview dashboard, the tension plot of a hybrid run, a follow-camera animation frame
+and a MuJoCo replay frame (the last only where MuJoCo can render headless).
+
+    MUJOCO_GL=egl python docs/make_figures.py
+"""
+
+from __future__ import annotations
+
+import os
+import pathlib
+
+import numpy as np
+
+import offsetquad as oq
+from offsetquad import animation, plotting
+
+OUT = pathlib.Path(__file__).resolve().parent / "figures"
+
+
+def main() -> None:
+    import matplotlib.pyplot as plt
+    from PIL import Image
+
+    p = oq.Params.paper()
+    circle = oq.Circle(3.0, 0.3)
+    res = oq.simulate(p, oq.OffsetController(p, circle), duration=20.0, cable="hybrid",
+                      thrust_limits=(0.0, 12.0), record_every=10, diagnostics=True, warn=False)
+    plt.close(plotting.plot_overview(res, thrust_limits=(0.0, 12.0), save=OUT / "overview.png",
+                                     title="C_O, r1, f = 0.3 Hz, hybrid cable, thrust in [0, 12] N"))
+    plt.close(plotting.plot_tension(res, save=OUT / "tension_events.png"))
+    frame = animation.frames(res, times=[2.0], camera="follow",
+                             title="C_O, r1, f = 0.3 Hz (camera='follow')")[0]
+    Image.fromarray(frame).save(OUT / "animation_follow.png")
+    try:
+        from offsetquad import mjcf
+
+        a, b = mjcf.render(p, res, times=[1.0, 4.0], width=400, height=300)
+        Image.fromarray(np.hstack([a, b])).save(OUT / "mujoco_replay.png")
+    except Exception as exc:  # no OpenGL context: keep the committed image
+        print(f"MuJoCo frame not rendered ({type(exc).__name__}: {exc}); set MUJOCO_GL=egl")
+    print("figures written to", os.path.relpath(OUT))
+
+
+if __name__ == "__main__":
+    main()

@@ -44,6 +44,7 @@ from ._core import (
 )
 from ._version import __version__
 from .batch import Batch, ManyResult, simulate_many
+from .diagnostics import Diagnostics
 from .errors import (
     ChatterWarning,
     DivergenceError,
@@ -72,5 +73,5 @@ __all__ = [
     "angular_momentum", "derivative", "energy", "hover_state", "linear_momentum",
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
-    "to_slack", "to_taut",
+    "to_slack", "to_taut", "Diagnostics",
 ]

@@ -144,4 +144,30 @@ mod tests {
         let widths: usize = DIAGNOSTIC_FIELDS.iter().map(|f| f.1).sum();
         assert_eq!(widths * 8, DIAGNOSTIC_BYTES_PER_SAMPLE);
     }
+
+    #[test]
+    fn recording_changes_no_bit_of_the_run_and_e_x_is_the_recorded_error() {
+        use crate::control::{Gains, GeometricController};
+        use crate::sim::{simulate, SimOptions};
+        use crate::state::TautState;
+        use crate::trajectory::{Circle, Trajectory};
+        use std::sync::Arc;
+        let p = crate::Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+        let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
+        let off = SimOptions { duration: 0.5, record_every: 7, ..SimOptions::default() };
+        let on = SimOptions { diagnostics: true, ..off };
+        let a = simulate(&p, &mut c, &TautState::paper_initial(), &off).unwrap();
+        let mut b = simulate(&p, &mut c, &TautState::paper_initial(), &on).unwrap();
+        let d = b.diagnostics.take().expect("diagnostics recorded");
+        assert!(a.diagnostics.is_none());
+        assert_eq!(a, b, "the run is the same bit for bit");
+        assert_eq!(d.len(), b.len());
+        // e_x = x_L − x_L^d, the same subtraction as the recorded load error's.
+        for (k, e) in d.column("e_x").unwrap().chunks(3).enumerate() {
+            let x_l = &b.states[24 * k..24 * k + 3];
+            let x_d = &b.desired[3 * k..3 * k + 3];
+            assert_eq!([x_l[0] - x_d[0], x_l[1] - x_d[1], x_l[2] - x_d[2]], [e[0], e[1], e[2]]);
+        }
+    }
 }

@@ -120,8 +120,14 @@ impl Controller for LoadAttitudeController {
         let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &Vector3::zeros(), &Vector3::zeros());
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
         super::check_input(thrust, &moment)?;
-        let internals =
-            Internals { position_loop: false, q_c: Some(q_c), rot_c: Some(rot_c), w2c: Some(w2c), u_par: Some(u_par), u_perp: Some(u_perp) };
+        let internals = Internals {
+            position_loop: false,
+            q_c: Some(q_c),
+            rot_c: Some(rot_c),
+            w2c: Some(w2c),
+            u_par: Some(u_par),
+            u_perp: Some(u_perp),
+        };
         let errors = TrackingErrors { e_q, e_qdot, e_r, e_omega, ..TrackingErrors::default() };
         Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors, internals })
     }

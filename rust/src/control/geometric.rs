@@ -288,14 +288,8 @@ impl GeometricController {
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
 
         super::check_input(thrust, &moment)?;
-        let internals = Internals {
-            position_loop: true,
-            q_c: Some(q_c),
-            rot_c: Some(rot_c),
-            w2c: Some(w2c),
-            u_par: Some(u_par),
-            u_perp: Some(u_perp),
-        };
+        let internals =
+            Internals { position_loop: true, q_c: Some(q_c), rot_c: Some(rot_c), w2c: Some(w2c), u_par: Some(u_par), u_perp: Some(u_perp) };
         Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega }, internals })
     }
 }

@@ -66,10 +66,14 @@ def test_overview_panels_draw_the_results_data(runs):
 
 def test_params_come_from_the_result_or_the_error_says_how(runs):
     p, hyb, _ = runs
-    fig = pl.plot_snapshots_3d(hyb, times=[0.0, 1.0, 2.5])
+    x_q = hyb.quad_position
+    far = np.linalg.norm(x_q[np.searchsorted(hyb.t, 2.5)] - x_q[0]) > 1.2
+    assert far                                               # the two places are apart
+    fig = pl.plot_snapshots_3d(hyb, times=[0.0, 2.5, 2.5])
     try:
         texts = sorted(t.get_text() for t in fig.axes[0].texts)
-        assert texts == ["0 s", "1 s", "2.5 s"]            # every snapshot labelled with its time
+        # every snapshot labelled with its time; the two at one place share one label
+        assert texts == ["0 s", "2.5, 2.5 s"]
     finally:
         plt.close(fig)
     bare = hyb.to_dict()                                    # a dict: no params

@@ -159,6 +159,23 @@ def _draw_quadrotor(ax, x_q, R, r, x_l, arm: float, scale: float, color: str) ->
     ax.scatter(*x_l, color="k", s=8)
 
 
+def _place_labels(ax, labels, near: float = 1.2) -> None:
+    """Writes each ``(point, time)`` label at its 3-D point; snapshots closer than ``near``
+    (m) to an earlier one (the same place on a periodic path) share its label
+    (``"2.86, 10, 20 s"``) instead of overprinting it."""
+    groups: list = []
+    for at, ts in labels:
+        for g in groups:
+            if np.linalg.norm(g[0] - at) < near:
+                g[1].append(ts)
+                break
+        else:
+            groups.append((at, [ts]))
+    for at, times in groups:
+        ax.text(*at, ", ".join(f"{x:.3g}" for x in times) + " s", fontsize=7, ha="center",
+                va="bottom", color="0.2", bbox=dict(fc="white", ec="none", alpha=0.75, pad=0.6))
+
+
 def plot_snapshots_3d(res: Any, p: Any = None, times: Optional[Sequence[float]] = None,
                       n_snapshots: int = 9, until: Optional[float] = None,
                       arm: float = 0.175, scale: float = 2.0, ax=None,
@@ -189,7 +206,8 @@ def plot_snapshots_3d(res: Any, p: Any = None, times: Optional[Sequence[float]] 
     ax : mpl_toolkits.mplot3d.Axes3D, optional
         Axes to draw in; a new figure otherwise.
 
-    Each snapshot is labelled with its time (s).
+    Each snapshot is labelled with its time (s); snapshots at nearly the same place share
+    one label.
     """
     p = _params(res, p, "plot_snapshots_3d")
     t, states = _array(res, "t"), _array(res, "states")
@@ -210,16 +228,12 @@ def plot_snapshots_3d(res: Any, p: Any = None, times: Optional[Sequence[float]] 
         fig = ax.figure
     ax.plot(*x_d.T, color=DESIRED, lw=1.2, label="desired load path $x_L^d$")
     ax.plot(*x_l.T, color=EXECUTED, lw=1.0, label="executed load path $x_L$")
-    anchors: list = []
+    labels = []
     for ts in times:
         i = int(np.clip(np.searchsorted(t, ts), 0, len(t) - 1))
         _draw_quadrotor(ax, x_q[i], R[i], r, x_l[i], arm, scale,
                         color="tab:purple" if mode[i] == 1 else "k")
-        at = x_q[i] + np.array([0.0, 0.0, 0.25 + scale * arm * 0.5])
-        while any(np.linalg.norm(at - b) < 0.45 for b in anchors):   # stack labels that meet
-            at = at + np.array([0.0, 0.0, 0.3])
-        anchors.append(at)
-        ax.text(*at, f"{t[i]:.3g} s", fontsize=7, ha="center", va="bottom", color="0.2")
+        labels.append((x_q[i] + np.array([0.0, 0.0, 0.25 + scale * arm * 0.5]), t[i]))
     ax.scatter(*x_l[0], marker="*", s=180, color="gold", edgecolor="k", zorder=5,
                label="initial load position")
     ax.plot([], [], color="tab:green", lw=2, label=f"offset arm r (×{scale:g})")
@@ -238,6 +252,7 @@ def plot_snapshots_3d(res: Any, p: Any = None, times: Optional[Sequence[float]] 
         ax.set_box_aspect((1, 1, max((hi[2] - lo[2] + 0.6) / (2 * span), 0.25)))
     except AttributeError:  # pragma: no cover - matplotlib < 3.3
         pass
+    _place_labels(ax, labels)
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title(title or f"load tracking, {len(times)} snapshots (labelled with t); "
                  f"{_label_final_error(res)}", fontsize=9)

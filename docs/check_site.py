@@ -25,6 +25,11 @@ def check(tmp_path: pathlib.Path) -> None:
     assert "simulate_many" in api and "Params" in api
     core = (tmp_path / "api" / "core" / "index.html").read_text()
     assert "OffsetController" in core and "tension" in core
+    for page, name in (("plotting", "plot_overview"), ("animation", "FrameRenderer"), ("mjcf", "replay"),
+                       ("envs", "OffsetQuadLoadEnv"), ("sweep", "plot_success_heatmap"),
+                       ("trajectories", "sampled_trajectory"), ("benchmarks", "animation_speed.py")):
+        html = (tmp_path / "api" / page / "index.html").read_text()
+        assert name in html, f"api/{page}: {name} missing"
     figures = (tmp_path / "figures" / "index.html").read_text()
     for name in ("fig3_snapshots.png", "fig4_top_view.png", "fig5_final_error.png", "rigid_vs_hybrid.png"):
         assert name in figures and (tmp_path / "figures" / name).stat().st_size > 10_000

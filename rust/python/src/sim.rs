@@ -63,7 +63,7 @@ impl Controller for PyCallbackController {
     fn law(&self, t: f64, s: &offsetquad::TautState, _mem: &Memory) -> Result<LawOutput> {
         match self.call(t, s) {
             Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
-                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default() })
+                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default(), internals: Default::default() })
             }
             Ok((f, m)) => Err(Error::invalid("controller output", format!("thrust = {f}, moment = {m:?}"), "finite")),
             Err(e) => {
@@ -118,7 +118,7 @@ fn run_options(
     let hybrid = HybridOptions { restitution: opt_float(restitution, "restitution", 0.0)?, ..Default::default() };
     hybrid.validate()?;
     let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
-    let opts = SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None };
+    let opts = SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false };
     opts.steps()?;
     Ok(opts)
 }
@@ -167,12 +167,13 @@ fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResu
     }
 }
 
-fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
+fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let (events, thrust) = (events_list(py, &rec.events)?.into_any(), thrust_stats_dict(py, &rec.thrust_stats)?.into_any());
     let (saturated, first, tension) =
         (plain(py, rec.saturated_steps)?, plain(py, rec.first_saturation)?, tension_stats_dict(py, &rec.tension_stats)?);
     let d = PyDict::new(py);
+    d.set_item("diagnostics", super::diagnostics::dict(py, rec.diagnostics.take())?)?;
     for (name, w, col) in rec.into_columns() {
         d.set_item(name, column_array(py, col, &[n, w])?)?;
     }
@@ -190,8 +191,8 @@ fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDi
 /// Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
-    text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
+    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false),
+    text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, diagnostics=False)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
@@ -207,9 +208,10 @@ pub fn simulate<'py>(
     initial_mode: &str,
     restitution: Option<&Any<'py>>,
     thrust_limits: Option<&Any<'py>>,
+    diagnostics: bool,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, ..opts };
+    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, ..opts };
     let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;

@@ -79,11 +79,20 @@ GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
 }
 
 
+#: Blocks generated and checked by a Rust test (too slow to recompute here): name -> the test.
+#: ``cargo test --release`` fails when such a block is not the current output.
+CHECKED_BY_CARGO: Dict[str, str] = {
+    "finite-table": "rust/src/exact/finite/tests.rs::the_readme_table_is_the_current_output",
+}
+
+
 def stale(root: pathlib.Path = ROOT) -> List[str]:
     """One message per block that is not its generator's current output (or has none)."""
     out = []
     for path in doc_files(root):
         for name, content in blocks_in(path.read_text(encoding="utf-8")):
+            if name in CHECKED_BY_CARGO:
+                continue
             if name not in GENERATORS:
                 out.append(f"{path.relative_to(root)}: block {name!r} has no generator in docs/blocks.py")
             elif content != GENERATORS[name](root):
@@ -99,6 +108,8 @@ def write(root: pathlib.Path = ROOT) -> List[pathlib.Path]:
 
         def fill(m: "re.Match[str]") -> str:
             name = m.group(1)
+            if name in CHECKED_BY_CARGO:
+                return m.group(0)
             if name not in GENERATORS:
                 raise ValueError(f"{path}: block {name!r} has no generator")
             return f"<!-- {name}:start -->\n{GENERATORS[name](root)}<!-- {name}:end -->"

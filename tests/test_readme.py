@@ -69,8 +69,13 @@ def test_every_generated_block_in_the_docs_is_the_current_output():
     # The tables that come from outputs are all marked (a removed marker would hide them).
     assert {"chatter-table", "reproduction-paper", "reproduction-exact", "reproduction-comparison",
             "reproduction-fig5", "reproduction-dt", "reproduction-hybrid", "bench-side-by-side",
-            "bench-batch", "bench-targets", "bench-criterion", "bench-animation"} <= names, names
+            "bench-batch", "bench-targets", "bench-criterion", "bench-animation", "finite-table"} <= names, names
     assert blocks.stale() == []
+    # The blocks a Rust test checks instead name a test that exists and reads that block.
+    for name, where in blocks.CHECKED_BY_CARGO.items():
+        path, test = where.split("::")
+        src = (blocks.ROOT / path).read_text(encoding="utf-8")
+        assert f"fn {test}()" in src and f"<!-- {name}:start -->" in src, where
 
 
 def test_a_stale_or_unknown_block_is_reported(tmp_path):

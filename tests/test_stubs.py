@@ -111,7 +111,7 @@ VALUES = {
     "gravity": 9.8, "kx": (2.0, 2.0, 3.0), "kv": 2.5, "kq": 15.0, "kw": 5.0, "kR": 4.0, "kOmega": 4.0, "eps": 0.1,
     "radius": 2.0, "height": 1.0, "center": Z3, "amplitude": (1.0, 0.5, 0.0), "phase": Z3, "period": 10.0,
     "mean": Z3, "cos": np.ones((1, 3)), "sin": np.zeros((1, 3)), "trajectory": core.Circle(), "gains": core.Gains(),
-    "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate",
+    "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate", "diagnostics": True,
 }
 # Where a name's value depends on the callee.
 OVERRIDES = {

@@ -43,6 +43,7 @@ pub mod fourier;
 pub mod integrate;
 pub mod jet;
 pub mod math;
+pub mod min_snap;
 pub mod parallel;
 pub mod params;
 pub mod sim;

@@ -20,6 +20,7 @@ from ._core import (
     Hover,
     Lissajous,
     LoadAttitudeController,
+    MinSnap,
     OffsetController,
     QuadAttitudeController,
     Trajectory,
@@ -73,4 +74,5 @@ __all__ = [
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut",
+    "MinSnap",
 ]

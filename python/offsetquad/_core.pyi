@@ -40,6 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "MinSnap",
 ]
 
 #: Length of the flat state, 24.
@@ -279,6 +280,11 @@ class Controller:
         Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body)."""
     def desired_position(self, t: float) -> Optional[_F64]:
         """The desired load position at t (m, world); None for the attitude-only controllers."""
+    def reference_state(self, t: float) -> _F64:
+        """The (24,) taut state on the controller's flat reference at t (s): x_L^d, v_L^d (world),
+        q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
+        variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
+        starts there. AttributeError for the attitude-only controllers (no flat reference)."""
     @property
     def gains(self) -> Gains:
         """The gains."""
@@ -503,3 +509,38 @@ class Fourier(Trajectory):
     @property
     def harmonics(self) -> int:
         """Number of harmonics K."""
+
+
+# ---------------------------------------------------------------- waypoint trajectories (issue 17)
+
+@final
+class MinSnap(Trajectory):
+    """The minimum-snap load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,)
+    (s, strictly increasing): minimises the integral of |d^4 x/dt^4|^2; piecewise degree 7,
+    continuous to the 6th derivative at the interior waypoints. ``rest=True``: zero velocity,
+    acceleration and jerk at both ends (the snap there is free); ``rest=False``: the natural
+    ends (snap, crackle, pop zero; needs N >= 4). Constant (the end points, at rest) before
+    ``times[0]`` and from ``times[-1]`` on: C^3 at the ends with ``rest=True``. Not periodic."""
+
+    def __new__(cls, points: ArrayLike, times: ArrayLike, rest: bool = True) -> MinSnap: ...
+    @staticmethod
+    def through(points: ArrayLike, max_speed: float, max_acceleration: float) -> MinSnap:
+        """Time allocation: ``rest=True``, starting at t = 0; segment durations from a
+        rest-to-rest trapezoidal profile at the limits (m/s, m/s^2), all times then scaled by
+        one factor so that the speed and acceleration stay within the limits (a guaranteed
+        upper bound, ``bound``) and the binding one is reached."""
+    def bound(self, order: int) -> float:
+        """An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 0..7
+        (the Bernstein control points of each of 16 pieces per segment)."""
+    @property
+    def duration(self) -> float:
+        """times[-1] - times[0] (s)."""
+    @property
+    def times(self) -> _F64:
+        """The waypoint times (N,), s."""
+    @property
+    def points(self) -> _F64:
+        """The waypoints (N, 3), m, world."""
+    @property
+    def rest(self) -> bool:
+        """Whether the ends are at rest (zero velocity, acceleration, jerk)."""

@@ -227,11 +227,30 @@ def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WIN
     return float(np.mean(tail)), float(np.std(tail))
 
 
+def reference_start(controller: Any, initial_state: str, initial_mode: str = "taut") -> np.ndarray:
+    """The state ``initial_state="reference"`` stands for: ``controller.reference_state(0.0)``
+    (24,), the taut state on the controller's flat reference at t = 0."""
+    if initial_state != "reference":
+        raise ValueError(f"initial_state must be an array (24,) or 'reference', got {initial_state!r}")
+    if initial_mode != "taut":
+        raise ValueError("initial_state='reference' is a taut state: it needs initial_mode='taut'")
+    why = ""
+    get = getattr(controller, "reference_state", None)
+    if get is not None:
+        try:
+            return get(0.0)
+        except AttributeError as e:  # a native attitude-only controller: no flat reference
+            why = f" ({e})"
+    raise ValueError("initial_state='reference' needs a controller with a flat reference "
+                     "(OffsetController, ZeroOffsetController, or a reference_state(t) method), "
+                     f"got {type(controller).__name__}{why}")
+
+
 ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any]
 
 
 def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
-             initial_state: Optional[np.ndarray] = None, cable: str = "taut",
+             initial_state: Union[np.ndarray, str, None] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True) -> SimResult:
@@ -239,7 +258,10 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
     input held over each step (zero-order hold) for ``duration`` (s), from
-    ``initial_state`` (default :func:`paper_initial_state`). ``controller`` is a native
+    ``initial_state`` (default :func:`paper_initial_state`; ``"reference"``: the state on the
+    controller's flat reference at t = 0, ``controller.reference_state(0.0)``, for
+    :class:`OffsetController` and :class:`ZeroOffsetController` or any object with that
+    method; taut only). ``controller`` is a native
     controller (:class:`OffsetController`, :class:`ZeroOffsetController`; the whole loop
     then runs in Rust without the GIL), any object with ``compute(t, state) -> (thrust,
     moment)``, or a callable with that signature.
@@ -279,6 +301,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
         raise ValueError("initial_mode='slack' needs cable='hybrid'")
     if initial_state is None:
         initial_state = _core.paper_initial_state()
+    elif isinstance(initial_state, str):
+        initial_state = reference_start(controller, initial_state, initial_mode)
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,

@@ -72,6 +72,21 @@ impl FlatReference {
         }
     }
 
+    /// The taut state on this reference: `(x_L^d, v_L^d, q_d, ω_d = q_d × q̇_d, R_d, Ω_d)`
+    /// (ω_d world, rad/s: `q̇_d = ω_d × q_d` as q̇_d ⊥ q_d), projected on the manifold (the
+    /// entries move by rounding only).
+    pub fn state(&self) -> crate::state::TautState {
+        crate::state::TautState {
+            x_l: self.x_l,
+            v_l: self.v_l,
+            q: self.q_d,
+            omega: self.q_d.cross(&self.q_d_dot),
+            rot: self.rot_d,
+            big_omega: self.omega_d,
+        }
+        .project()
+    }
+
     /// Whether every entry is finite.
     pub fn is_finite(&self) -> bool {
         [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot]

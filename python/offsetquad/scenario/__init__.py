@@ -29,7 +29,7 @@ the controller, the cable model, the initial state, the duration and the step::
     w2 = "previous"            # Step 1's W2: "previous" | "estimate" (optional)
     hold_compensation = false  # optional; default: the variant's
 
-    [initial_state]            # type = "paper" | "hover" | "state"
+    [initial_state]            # type = "paper" | "hover" | "state" | "reference"
     type = "paper"             # "hover": at rest at x_load (default: the reference's start)
 
 :meth:`Scenario.from_toml` reads and checks such a file: an unknown key or a bad value

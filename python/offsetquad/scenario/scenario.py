@@ -200,9 +200,13 @@ class Scenario:
             return _core.OffsetController(self.params, traj, variant=c["variant"], **kwargs)
         return _core.ZeroOffsetController(self.params, traj, **kwargs)
 
-    def build_initial_state(self) -> np.ndarray:
+    def build_initial_state(self, controller: Optional[_core.Controller] = None) -> np.ndarray:
         """The initial state, (24,), in the layout of ``initial_state["mode"]``; a hover
-        without ``x_load`` hovers at the reference's start x_L^d(0)."""
+        without ``x_load`` hovers at the reference's start x_L^d(0); ``type = "reference"``
+        is ``controller.reference_state(0.0)`` (``controller`` default: a new
+        :meth:`build_controller`)."""
+        if self.initial_state["type"] == "reference":
+            return (controller or self.build_controller()).reference_state(0.0)
         start = None
         if self.initial_state["type"] == "hover" and "x_load" not in self.initial_state:
             start = np.asarray(self.build_trajectory().position(0.0), dtype=float).reshape(3).tolist()
@@ -219,8 +223,9 @@ class Scenario:
             raise TypeError(f"run() got unexpected keyword argument(s) {sorted(bad)}; "
                             f"expected {', '.join(allowed)}")
         sc = self.replace(**overrides) if overrides else self
-        res = simulate(sc.params, sc.build_controller(), duration=sc.duration, dt=sc.dt,
-                       initial_state=sc.build_initial_state(), cable=sc.cable,
+        ctrl = sc.build_controller()
+        res = simulate(sc.params, ctrl, duration=sc.duration, dt=sc.dt,
+                       initial_state=sc.build_initial_state(ctrl), cable=sc.cable,
                        initial_mode=sc.initial_state["mode"], record_every=sc.record_every,
                        thrust_limits=sc.thrust_limits, restitution=sc.restitution,
                        envelope=sc.envelope, warn=False)

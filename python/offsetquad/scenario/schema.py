@@ -298,11 +298,17 @@ class Checker:
 
     def initial_state(self, d: Dict[str, Any], p: _core.Params) -> Dict[str, Any]:
         key = ("initial_state",)
-        kind = self.check(key + ("type",), _choice("paper", "hover", "state"), d.pop("type", "paper"))
+        kind = self.check(key + ("type",), _choice("paper", "hover", "state", "reference"),
+                          d.pop("type", "paper"))
         mode = self.check(key + ("mode",), _choice("taut", "slack"), d.pop("mode", "taut"))
         out: Dict[str, Any] = {"type": kind, "mode": mode}
         if kind == "paper":
             self.keys(key, d, ["type", "mode"])
+        elif kind == "reference":       # the controller's flat reference at t = 0 (taut)
+            self.keys(key, d, ["type", "mode"])
+            if mode != "taut":
+                self.fail(key + ("mode",), "must be 'taut' with type = 'reference' (the reference "
+                          "state is taut)")
         elif kind == "hover":
             self.keys(key, d, ["type", "mode", "x_load", "yaw"])
             if "x_load" in d:            # else the reference's start, x_L^d(0)
@@ -364,6 +370,9 @@ def initial_state_array(spec: Mapping[str, Any], p: _core.Params,
     """The initial state of an ``[initial_state]`` table, (24,) in its mode's layout; a
     hover without ``x_load`` hovers at ``start`` (m, world: the reference's x_L^d(0))."""
     kind, mode = spec["type"], spec.get("mode", "taut")
+    if kind == "reference":
+        raise ValueError("initial_state: type = 'reference' is the controller's reference_state(0.0)"
+                         " (Scenario.build_initial_state)")
     if kind == "paper":
         s = _core.paper_initial_state()
     elif kind == "hover":

@@ -75,7 +75,8 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
     for k, scenario in enumerate(group):
         try:
             sc = Scenario.from_dict(scenario)
-            built.append((k, (sc.params, sc.build_controller(), sc.build_initial_state())))
+            ctrl = sc.build_controller()
+            built.append((k, (sc.params, ctrl, sc.build_initial_state(ctrl))))
         except _REFUSED as exc:
             records[k] = _error(exc)
     if not built:

@@ -176,7 +176,7 @@ pub(crate) fn gains_arg(g: Option<&Bound<'_, PyAny>>) -> PyResult<Gains> {
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.
-fn finite_time(t: &Bound<'_, PyAny>) -> PyResult<f64> {
+pub(crate) fn finite_time(t: &Bound<'_, PyAny>) -> PyResult<f64> {
     let t = float(t, "t")?;
     if t.is_finite() {
         Ok(t)
@@ -477,7 +477,7 @@ impl PyController {
         with_slot(&self.traj_error, f)
     }
 
-    fn geometric(&self) -> PyResult<&GeometricController> {
+    pub(crate) fn geometric(&self) -> PyResult<&GeometricController> {
         self.inner.geometric().ok_or_else(|| {
             crate::errors::Fail(pyo3::exceptions::PyAttributeError::new_err(
                 "only OffsetController and ZeroOffsetController have a flat reference, gains and a variant",
@@ -595,6 +595,11 @@ impl PyController {
         let g = self.geometric()?;
         let r = self.with_callbacks(|| Ok(g.reference(t)))?;
         reference_dict(py, &r)
+    }
+
+    /// The (24,) taut state on the flat reference at t (x_L^d, v_L^d, q_d, omega_d, R_d, Omega_d).
+    fn reference_state<'py>(&self, py: Python<'py>, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        super::min_snap::reference_state(py, self, t)
     }
 
     /// The gains.

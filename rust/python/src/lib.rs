@@ -6,6 +6,7 @@ mod convert;
 mod errors;
 mod hybrid;
 mod interrupt;
+mod min_snap;
 mod params;
 mod sim;
 
@@ -425,6 +426,8 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<control::PyZeroOffsetController>()?;
     m.add_class::<control::PyLoadAttitudeController>()?;
     m.add_class::<control::PyQuadAttitudeController>()?;
+    // waypoint trajectories (issue 17)
+    m.add_class::<min_snap::PyMinSnap>()?;
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;

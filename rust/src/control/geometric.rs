@@ -233,6 +233,17 @@ impl GeometricController {
         }
     }
 
+    /// The state on the controller's flat reference at `t` ([`FlatReference::state`]: the
+    /// load on x_L^d, the cable along q_d, the quadrotor at R_d, Ω_d; for the exact variant
+    /// its exact map); an error if the reference is not finite there.
+    pub fn reference_state(&self, t: f64) -> Result<TautState> {
+        let fr = self.reference(t);
+        if !fr.is_finite() {
+            return Err(Error::invalid(format!("the flat reference at t = {t}"), "a non-finite value", "finite"));
+        }
+        Ok(fr.state())
+    }
+
     /// The precomputed feed-forward table, if any (shared by clones).
     pub fn table(&self) -> Option<&Arc<ReferenceTable>> {
         self.table.as_ref()

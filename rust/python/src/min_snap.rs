@@ -1,0 +1,110 @@
+//! Python classes and methods for waypoint trajectories (`MinSnap`) and for starting on the
+//! reference (`Controller.reference_state`): conversion only, the work is in the core
+//! (`offsetquad::min_snap`, `GeometricController::reference_state`).
+
+use super::control::{finite_time, PyController, PyTrajectory};
+use super::convert::{array, float, shape_str};
+use crate::errors::PyResult;
+use nalgebra::Vector3;
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use offsetquad::min_snap::MinSnap;
+use pyo3::prelude::*;
+use std::sync::Arc;
+
+/// Reads `points` as an (N, 3) array of waypoints (m, world).
+fn points_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Vector3<f64>>> {
+    let a = array(obj, "points")?;
+    match a.shape.as_slice() {
+        [_, 3] => Ok(a.data().chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect()),
+        s => Err(crate::errors::value_error(format!("points must have shape (N, 3), got shape {}", shape_str(s)))),
+    }
+}
+
+/// Reads `times` as an (N,) array (s).
+fn times_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
+    let a = array(obj, "times")?;
+    match a.shape.as_slice() {
+        [_] => Ok(a.data().into_owned()),
+        s => Err(crate::errors::value_error(format!("times must have shape (N,), got shape {}", shape_str(s)))),
+    }
+}
+
+/// The minimum-snap load trajectory through waypoints (see the core's `min_snap` module).
+#[pyclass(frozen, extends = PyTrajectory, name = "MinSnap", module = "offsetquad._core")]
+pub struct PyMinSnap {
+    inner: Arc<MinSnap>,
+}
+
+impl PyMinSnap {
+    fn wrap(py: Python<'_>, m: MinSnap) -> PyResult<Py<PyMinSnap>> {
+        let inner = Arc::new(m);
+        let init = PyClassInitializer::from(PyTrajectory { inner: inner.clone() }).add_subclass(PyMinSnap { inner });
+        Ok(Py::new(py, init)?)
+    }
+}
+
+#[pymethods]
+impl PyMinSnap {
+    #[new]
+    #[pyo3(signature = (points, times, rest=true))]
+    fn new(points: &Bound<'_, PyAny>, times: &Bound<'_, PyAny>, rest: bool) -> PyResult<PyClassInitializer<Self>> {
+        let inner = Arc::new(MinSnap::new(points_arg(points)?, times_arg(times)?, rest)?);
+        Ok(PyClassInitializer::from(PyTrajectory { inner: inner.clone() }).add_subclass(PyMinSnap { inner }))
+    }
+
+    /// Time allocation from limits (m/s, m/s²); see the core's `MinSnap::through`.
+    #[staticmethod]
+    fn through(
+        py: Python<'_>,
+        points: &Bound<'_, PyAny>,
+        max_speed: &Bound<'_, PyAny>,
+        max_acceleration: &Bound<'_, PyAny>,
+    ) -> PyResult<Py<PyMinSnap>> {
+        let m = MinSnap::through(points_arg(points)?, float(max_speed, "max_speed")?, float(max_acceleration, "max_acceleration")?)?;
+        Self::wrap(py, m)
+    }
+
+    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 0..7).
+    fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
+        let k = super::convert::int(order, "order", 0, 7)?;
+        Ok(self.inner.bound(k as usize))
+    }
+
+    /// t_n - t_0 (s).
+    #[getter]
+    fn duration(&self) -> f64 {
+        self.inner.duration()
+    }
+
+    /// The waypoint times (N,), s.
+    #[getter]
+    fn times<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.times())
+    }
+
+    /// The waypoints (N, 3), m, world.
+    #[getter]
+    fn points<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let flat: Vec<f64> = self.inner.points().iter().flat_map(|p| p.iter().copied()).collect();
+        Ok(PyArray1::from_vec(py, flat).reshape([self.inner.points().len(), 3])?)
+    }
+
+    /// Whether the ends are at rest (zero velocity, acceleration, jerk).
+    #[getter]
+    fn rest(&self) -> bool {
+        self.inner.rest()
+    }
+
+    fn __repr__(&self) -> String {
+        let t = self.inner.times();
+        format!("MinSnap({} points, t = {} .. {} s, rest={})", t.len(), t[0], t[t.len() - 1], if self.inner.rest() { "True" } else { "False" })
+    }
+}
+
+/// `Controller.reference_state(t)`: the (24,) state on the controller's flat reference.
+pub(crate) fn reference_state<'py>(py: Python<'py>, c: &PyController, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    let t = finite_time(t)?;
+    let g = c.geometric()?;
+    let s = c.with_callbacks(|| g.reference_state(t))?;
+    Ok(PyArray1::from_slice(py, &s.to_array()))
+}

@@ -10,7 +10,7 @@ import pytest
 
 EXAMPLES = os.path.join(os.path.dirname(os.path.abspath(__file__)), os.pardir, "examples")
 SCRIPTS = ["quickstart.py", "custom_trajectory.py", "batch_stepping.py", "gym_rollout.py",
-           "scenario_run.py"]
+           "scenario_run.py", "waypoint_delivery.py"]
 
 
 def test_every_example_is_tested():
@@ -21,7 +21,7 @@ def test_every_example_is_tested():
 @pytest.mark.parametrize("script", SCRIPTS)
 def test_example_runs(script, tmp_path):
     args = [sys.executable, os.path.join(EXAMPLES, script), "--quick"]
-    if script == "scenario_run.py":
+    if script in ("scenario_run.py", "waypoint_delivery.py"):
         args += ["--out", str(tmp_path)]
     env = {**os.environ, "OFFSETQUAD_QUICK": "1", "MPLBACKEND": "Agg"}
     proc = subprocess.run(args, cwd=tmp_path, capture_output=True, text=True, timeout=120, env=env)

@@ -18,7 +18,8 @@ the controller, the cable model, the initial state, the duration and the step::
     [gains]                    # keywords of oq.Gains; preset = "default" or "exact" (C1)
     kq = 16.0
 
-    [trajectory]               # type (required) = "circle" | "hover" | "lissajous"
+    [trajectory]               # type (required) = "circle" | "hover" | "lissajous" |
+                               #   "min_snap" | "fourier" | "sampled"
     type = "circle"
     radius = 3.0               # m
     frequency = 0.3            # Hz

@@ -19,6 +19,7 @@ from .schema import (
     CONTROLLER_ALIASES,
     CONTROLLER_LABELS,
     RUN_DEFAULTS,
+    TRAJECTORY_BUILDERS,
     Checker,
     ScenarioError,
     ScenarioTypeError,
@@ -183,6 +184,8 @@ class Scenario:
             return _core.Circle(**t)
         if kind == "hover":
             return _core.Hover(t["point"])
+        if kind in TRAJECTORY_BUILDERS:
+            return TRAJECTORY_BUILDERS[kind](self.trajectory)
         return _core.Lissajous(**t)
 
     def build_controller(self, trajectory: Optional[Any] = None) -> _core.Controller:

@@ -157,6 +157,71 @@ _TRAJECTORIES: Dict[str, Dict[str, Any]] = {
     "lissajous": {"center": (_vec3, [0.0, 0.0, 0.0]), "amplitude": (_vec3, [2.0, 1.0, 0.0]),
                   "frequency": (_vec3, [0.2, 0.4, 0.0]), "phase": (_vec3, [0.0, 0.0, 0.0])},
 }
+
+
+def _points(v: Any) -> List[List[float]]:
+    """A list of [x, y, z] (m, world)."""
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be a list of [x, y, z] points, got {type(v).__name__} {_show(v)}")
+    return [_vec3(p) for p in v]
+
+
+def _reals(v: Any) -> List[float]:
+    if not isinstance(v, (list, tuple)):
+        raise TypeError(f"must be a list of numbers, got {type(v).__name__} {_show(v)}")
+    return [_real(x) for x in v]
+
+
+def _harmonics(v: Any) -> int:
+    return _count(v)
+
+
+#: A key without a default: required (``_REQUIRED``) or left out when absent (``_OPTIONAL``).
+_REQUIRED, _OPTIONAL = object(), object()
+
+# The trajectories from data (issue 17): waypoints, a Fourier series, samples.
+_TRAJECTORIES.update({
+    # times, or max_speed and max_acceleration (time allocation, MinSnap.through)
+    "min_snap": {"points": (_points, _REQUIRED), "times": (_reals, _OPTIONAL),
+                 "rest": (_boolean, True), "max_speed": (_positive, _OPTIONAL),
+                 "max_acceleration": (_positive, _OPTIONAL)},
+    "fourier": {"period": (_positive, _REQUIRED), "mean": (_vec3, [0.0, 0.0, 0.0]),
+                "cos": (_points, []), "sin": (_points, [])},
+    "sampled": {"t": (_reals, _REQUIRED), "x": (_points, _REQUIRED), "periodic": (_boolean, True),
+                "harmonics": (_harmonics, _OPTIONAL)},
+})
+
+
+def _min_snap(d: Mapping[str, Any]) -> Any:
+    if "times" in d:
+        for k in ("max_speed", "max_acceleration"):
+            if k in d:
+                raise KeyError(k, "cannot be given together with 'times'")
+        return _core.MinSnap(d["points"], d["times"], rest=d["rest"])
+    for k in ("max_speed", "max_acceleration"):
+        if k not in d:
+            raise KeyError(k, "missing: give times, or max_speed and max_acceleration")
+    if not d["rest"]:
+        raise KeyError("rest", "must be true with max_speed/max_acceleration (the time "
+                       "allocation is rest to rest)")
+    return _core.MinSnap.through(d["points"], d["max_speed"], d["max_acceleration"])
+
+
+def _fourier(d: Mapping[str, Any]) -> Any:
+    return _core.Fourier(d["period"], d["mean"], np.reshape(np.asarray(d["cos"], float), (-1, 3)),
+                         np.reshape(np.asarray(d["sin"], float), (-1, 3)))
+
+
+def _sampled(d: Mapping[str, Any]) -> Any:
+    from ..trajectories import sampled_trajectory   # applications may import the wrappers
+    return sampled_trajectory(d["t"], np.reshape(np.asarray(d["x"], float), (-1, 3)),
+                              periodic=d["periodic"], harmonics=d.get("harmonics"))
+
+
+#: type -> the builder of the trajectories that need more than their keys' own checks.
+TRAJECTORY_BUILDERS: Dict[str, Callable[[Mapping[str, Any]], Any]] = {
+    "min_snap": _min_snap, "fourier": _fourier, "sampled": _sampled}
+
 _CONTROLLERS = {"offset": ("variant", "hold_compensation", "w2", "model"),
                 "zero_offset": ("hold_compensation", "w2", "model")}
 CONTROLLER_ALIASES = {"C_O": "offset", "C_Z": "zero_offset"}
@@ -271,8 +336,29 @@ class Checker:
         self.keys(("trajectory",), d, ["type"] + list(spec))
         out: Dict[str, Any] = {"type": kind}
         for k, (check, default) in spec.items():
-            out[k] = self.check(("trajectory", k), check, d.get(k, default))
+            if k not in d and default is _REQUIRED:
+                self.fail(("trajectory", k), f"missing (required for type = {kind!r})")
+            if k in d or default is not _OPTIONAL:
+                out[k] = self.check(("trajectory", k), check, d.get(k, default))
+        if kind in TRAJECTORY_BUILDERS:
+            self.built_trajectory(kind, out)
         return out
+
+    def built_trajectory(self, kind: str, out: Mapping[str, Any]) -> Any:
+        """Builds a trajectory from data; an error names the key it is about (a native
+        message starting with a key's name, or a KeyError (key, message) of the builder)."""
+        try:
+            return TRAJECTORY_BUILDERS[kind](out)
+        except KeyError as exc:
+            self.fail(("trajectory", exc.args[0]), exc.args[1])
+        except (TypeError, ValueError, OverflowError) as exc:
+            msg = str(exc)
+            keys = sorted(_TRAJECTORIES[kind], key=len, reverse=True)
+            key = next((k for k in keys if re.match(rf"{re.escape(k)}\b", msg)), None)
+            kind_ = ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError
+            if key is None:
+                self.fail(("trajectory",), msg, kind_)
+            self.fail(("trajectory", key), msg[len(key):].lstrip(" ") if msg.startswith(key + " ") else msg, kind_)
 
     def controller(self, d: Dict[str, Any]) -> Dict[str, Any]:
         kind = self.check(("controller", "type"),

@@ -15,6 +15,7 @@ from ..errors import OffsetQuadError
 from ..params import PARAM_KEYS, Params
 from ..state import STATE_TOL
 from ..state import state as pack
+from ..trajectories import sampled_trajectory
 
 
 class ScenarioError(OffsetQuadError, ValueError):
@@ -213,7 +214,6 @@ def _fourier(d: Mapping[str, Any]) -> Any:
 
 
 def _sampled(d: Mapping[str, Any]) -> Any:
-    from ..trajectories import sampled_trajectory   # applications may import the wrappers
     return sampled_trajectory(d["t"], np.reshape(np.asarray(d["x"], float), (-1, 3)),
                               periodic=d["periodic"], harmonics=d.get("harmonics"))
 

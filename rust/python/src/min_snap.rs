@@ -97,7 +97,13 @@ impl PyMinSnap {
 
     fn __repr__(&self) -> String {
         let t = self.inner.times();
-        format!("MinSnap({} points, t = {} .. {} s, rest={})", t.len(), t[0], t[t.len() - 1], if self.inner.rest() { "True" } else { "False" })
+        format!(
+            "MinSnap({} points, t = {} .. {} s, rest={})",
+            t.len(),
+            t[0],
+            t[t.len() - 1],
+            if self.inner.rest() { "True" } else { "False" }
+        )
     }
 }
 

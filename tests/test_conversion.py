@@ -42,6 +42,7 @@ XS = oq.to_slack(P, S)
 Z3 = np.zeros(3)
 CIRCLE = oq.Circle()
 CTRL = oq.OffsetController(P, CIRCLE)
+WAYPOINTS = np.array([[0.0, 0.0, 1.0], [1.0, 0.5, 1.2], [2.0, 0.0, 1.0]])
 FOURIER = oq.Fourier(10.0, Z3, np.ones((1, 3)), np.zeros((1, 3)))
 
 
@@ -112,6 +113,14 @@ ENTRY = {
                   {a: ("vec", a) for a in ("center", "amplitude", "frequency", "phase")}),
     "Fourier": (_core.Fourier, dict(period=10.0, mean=Z3, cos=np.ones((1, 3)), sin=np.zeros((1, 3))),
                 {"period": ("real", "period"), "mean": ("vec", "mean"), "cos": ("vec", "cos"), "sin": ("vec", "sin")}),
+    "MinSnap": (_core.MinSnap, dict(points=WAYPOINTS, times=[0.0, 1.0, 2.5]),
+                {"points": ("vec", "points"), "times": ("vec", "times")}),
+    "MinSnap.through": (_core.MinSnap.through, dict(points=WAYPOINTS, max_speed=1.0, max_acceleration=0.5),
+                        {"points": ("vec", "points"), "max_speed": ("real", "max_speed"),
+                         "max_acceleration": ("real", "max_acceleration")}),
+    "MinSnap.bound": (lambda order: _core.MinSnap(WAYPOINTS, [0.0, 1.0, 2.5]).bound(order), dict(order=2),
+                      {"order": ("int", "order")}),
+    "Controller.reference_state": (lambda t: CTRL.reference_state(t), dict(t=0.0), {"t": ("real", "t")}),
     "Trajectory.derivatives": (lambda t: CIRCLE.derivatives(t), dict(t=1.0), {"t": ("real", "t")}),
     "Trajectory.position": (lambda t: FOURIER.position(t), dict(t=1.0), {"t": ("vec", "t")}),
     "Trajectory.yaw_direction": (lambda t: CIRCLE.yaw_direction(t), dict(t=1.0), {"t": ("real", "t")}),

@@ -90,7 +90,7 @@ def test_simulate_from_reference_equals_the_explicit_state_and_refuses_what_has_
         att.reference_state(0.0)
     with pytest.raises(ValueError, match="got LoadAttitudeController"):
         oq.simulate(p, att, duration=0.1, initial_state="reference")
-    with pytest.raises(ValueError, match="initial_state must be an array .* or 'reference', got 'paper'"):
+    with pytest.raises(TypeError, match="initial_state must be an array .* or 'reference', got 'paper'"):
         oq.simulate(p, c, duration=0.1, initial_state="paper")
     with pytest.raises(ValueError, match="initial_mode='taut'"):
         oq.simulate(p, c, duration=0.1, initial_state="reference", cable="hybrid", initial_mode="slack")

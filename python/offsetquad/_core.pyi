@@ -530,7 +530,7 @@ class MinSnap(Trajectory):
         one factor so that the speed and acceleration stay within the limits (a guaranteed
         upper bound, ``bound``) and the binding one is reached."""
     def bound(self, order: int) -> float:
-        """An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 0..7
+        """An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..7
         (the Bernstein control points of each of 16 pieces per segment)."""
     @property
     def duration(self) -> float:

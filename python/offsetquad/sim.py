@@ -231,7 +231,7 @@ def reference_start(controller: Any, initial_state: str, initial_mode: str = "ta
     """The state ``initial_state="reference"`` stands for: ``controller.reference_state(0.0)``
     (24,), the taut state on the controller's flat reference at t = 0."""
     if initial_state != "reference":
-        raise ValueError(f"initial_state must be an array (24,) or 'reference', got {initial_state!r}")
+        raise TypeError(f"initial_state must be an array (24,) or 'reference', got {initial_state!r}")
     if initial_mode != "taut":
         raise ValueError("initial_state='reference' is a taut state: it needs initial_mode='taut'")
     why = ""

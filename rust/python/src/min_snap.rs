@@ -64,9 +64,9 @@ impl PyMinSnap {
         Self::wrap(py, m)
     }
 
-    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 0..7).
+    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 1..7).
     fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let k = super::convert::int(order, "order", 0, 7)?;
+        let k = super::convert::int(order, "order", 1, 7)?;
         Ok(self.inner.bound(k as usize))
     }
 

@@ -19,7 +19,8 @@ the controller, the cable model, the initial state, the duration and the step::
     [gains]                    # keywords of oq.Gains; preset = "default" or "exact" (C1)
     kq = 16.0
 
-    [trajectory]               # type (required) = "circle" | "hover" | "lissajous"
+    [trajectory]               # type (required) = "circle" | "hover" | "lissajous" |
+                               #   "min_snap" | "fourier" | "sampled"
     type = "circle"
     radius = 3.0               # m
     frequency = 0.3            # Hz
@@ -30,7 +31,7 @@ the controller, the cable model, the initial state, the duration and the step::
     w2 = "previous"            # Step 1's W2: "previous" | "estimate" (optional)
     hold_compensation = false  # optional; default: the variant's
 
-    [initial_state]            # type = "paper" | "hover" | "state"
+    [initial_state]            # type = "paper" | "hover" | "state" | "reference"
     type = "paper"             # "hover": at rest at x_load (default: the reference's start)
 
 :meth:`Scenario.from_toml` reads and checks such a file: an unknown key or a bad value

@@ -180,7 +180,7 @@ type MemoryState = (Option<[f64; 3]>, Option<(f64, [f64; 3])>, [[f64; 3]; 6]);
 pub struct PyController {
     pub inner: AnyController,
     plant: offsetquad::Params,
-    traj_error: Option<Slot>,
+    pub(crate) traj_error: Option<Slot>,
     ctor: Ctor,
 }
 
@@ -197,7 +197,7 @@ impl PyController {
 
     /// Runs `f` with a clean callback slot: an exception a Python callback raises inside
     /// is returned instead of `f`'s own error, and none outlives the call.
-    fn with_callbacks<R>(slot: &Option<Slot>, f: impl FnOnce() -> offsetquad::Result<R>) -> PyResult<R> {
+    pub(crate) fn with_callbacks<R>(slot: &Option<Slot>, f: impl FnOnce() -> offsetquad::Result<R>) -> PyResult<R> {
         drop(take_slot(slot));
         let out = f();
         match take_slot(slot) {
@@ -206,7 +206,7 @@ impl PyController {
         }
     }
 
-    fn geometric(&self) -> PyResult<&GeometricController> {
+    pub(crate) fn geometric(&self) -> PyResult<&GeometricController> {
         self.inner.geometric().ok_or_else(|| {
             Fail(PyAttributeError::new_err("only OffsetController and ZeroOffsetController have a flat reference, gains and a variant"))
         })
@@ -307,6 +307,11 @@ impl PyController {
         let t = finite_time(t)?;
         let x = Self::with_callbacks(&self.traj_error, || Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))
+    }
+
+    /// The (24,) taut state on the flat reference at t (x_L^d, v_L^d, q_d, omega_d, R_d, Omega_d).
+    fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+        super::min_snap::reference_state(py, self, t)
     }
 
     /// The gains.

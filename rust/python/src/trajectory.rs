@@ -59,7 +59,12 @@ pub struct PyTrajectory {
 
 /// The base part of a native trajectory built from the arguments `ctor`.
 fn base(inner: impl Trajectory + 'static, ctor: Ctor) -> PyClassInitializer<PyTrajectory> {
-    PyClassInitializer::from(PyTrajectory { inner: Arc::new(inner), ctor })
+    shared_base(Arc::new(inner), ctor)
+}
+
+/// The base part of a native trajectory whose subclass keeps the same `Arc`.
+pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInitializer<PyTrajectory> {
+    PyClassInitializer::from(PyTrajectory { inner, ctor })
 }
 
 #[pymethods]

@@ -309,7 +309,10 @@ impl PyController {
         Ok(x.map(|v| v3py(py, &v)))
     }
 
-    /// The (24,) taut state on the flat reference at t (x_L^d, v_L^d, q_d, omega_d, R_d, Omega_d).
+    /// The (24,) taut state on the controller's flat reference at t (s): x_L^d, v_L^d (world),
+    /// q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
+    /// variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
+    /// starts there. AttributeError for the attitude-only controllers (no flat reference).
     fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
         super::min_snap::reference_state(py, self, t)
     }

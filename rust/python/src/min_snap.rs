@@ -31,7 +31,12 @@ fn times_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     }
 }
 
-/// The minimum-snap load trajectory through waypoints (see the core's `min_snap` module).
+/// The minimum-snap load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,)
+/// (s, strictly increasing): minimises the integral of |d^4 x/dt^4|^2; piecewise degree 7,
+/// continuous to the 6th derivative at the interior waypoints. ``rest=True``: zero velocity,
+/// acceleration and jerk at both ends (the snap there is free); ``rest=False``: the natural
+/// ends (snap, crackle, pop zero; needs N >= 4). Constant (the end points, at rest) before
+/// ``times[0]`` and from ``times[-1]`` on: C^3 at the ends with ``rest=True``. Not periodic.
 #[pyclass(frozen, extends = PyTrajectory, name = "MinSnap", module = "offsetquad._core")]
 pub struct PyMinSnap {
     inner: Arc<MinSnap>,
@@ -60,7 +65,10 @@ impl PyMinSnap {
         Self::init(py, MinSnap::new(points_arg(points)?, times_arg(times)?, rest)?)
     }
 
-    /// Time allocation from limits (m/s, m/s²); see the core's `MinSnap::through`.
+    /// Time allocation: ``rest=True``, starting at t = 0; segment durations from a
+    /// rest-to-rest trapezoidal profile at the limits (m/s, m/s^2), all times then scaled by
+    /// one factor so that the speed and acceleration stay within the limits (a guaranteed
+    /// upper bound, ``bound``) and the binding one is reached.
     #[staticmethod]
     fn through(
         py: Python<'_>,
@@ -72,13 +80,14 @@ impl PyMinSnap {
         Self::wrap(py, m)
     }
 
-    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 1..7).
+    /// An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..7
+    /// (the Bernstein control points of each of 16 pieces per segment).
     fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
         let k = super::convert::int(order, "order", 1, 7)?;
         Ok(self.inner.bound(k as usize))
     }
 
-    /// t_n - t_0 (s).
+    /// times[-1] - times[0] (s).
     #[getter]
     fn duration(&self) -> f64 {
         self.inner.duration()

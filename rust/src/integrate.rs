@@ -23,7 +23,7 @@ pub trait Axpy: Sized {
     fn axpy(&self, h: f64, d: &Self) -> Self;
 }
 
-impl Axpy for TautState {
+impl<T: crate::math::Real> Axpy for TautState<T> {
     #[inline]
     fn axpy(&self, h: f64, d: &Self) -> Self {
         TautState::axpy(self, h, d)

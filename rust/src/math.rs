@@ -2,23 +2,57 @@
 //!
 //! `hat(a) b = a × b`; [`vee`] is its inverse on skew matrices.
 
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, RealField, SimdRealField, Vector3};
+
+/// The scalars the generic dynamics and control run on: `f64` (every simulation) and the
+/// dual numbers of [`crate::linear`] (exact Jacobians by forward-mode differentiation of the
+/// same code). Comparisons (the projection's iteration, the controller's checks) read the
+/// real part.
+pub trait Real: RealField + Copy {}
+impl<T: RealField + Copy> Real for T {}
+
+/// The scalar `x` (an `f64` constant: a parameter, a gain, a literal) in the scalar type `T`
+/// (exact: `f64 -> f64` is the identity, a dual number gets a zero derivative).
+#[inline(always)]
+pub fn c<T: SimdRealField>(x: f64) -> T {
+    T::from_subset(&x)
+}
+
+/// The real part of `x` (itself for `f64`), for checks and error messages.
+#[inline(always)]
+pub fn re<T: SimdRealField>(x: T) -> f64 {
+    x.to_subset_unchecked()
+}
+
+/// `v` (f64 entries) in the scalar type `T`.
+#[inline]
+pub fn lift3<T: SimdRealField + Copy>(v: &Vector3<f64>) -> Vector3<T> {
+    v.map(c)
+}
+
+/// `m` (f64 entries) in the scalar type `T`.
+#[inline]
+pub fn lift33<T: SimdRealField + Copy>(m: &Matrix3<f64>) -> Matrix3<T> {
+    m.map(c)
+}
 
 /// The skew matrix of `a`: `hat(a) b = a × b`.
 #[inline]
-pub fn hat(a: &Vector3<f64>) -> Matrix3<f64> {
-    Matrix3::new(0.0, -a.z, a.y, a.z, 0.0, -a.x, -a.y, a.x, 0.0)
+pub fn hat<T: SimdRealField + Copy>(a: &Vector3<T>) -> Matrix3<T> {
+    let z = T::zero();
+    Matrix3::new(z, -a.z, a.y, a.z, z, -a.x, -a.y, a.x, z)
 }
 
 /// The inverse of [`hat`], reading the skew part `(m - mᵀ)/2` of `m`.
 #[inline]
-pub fn vee(m: &Matrix3<f64>) -> Vector3<f64> {
-    Vector3::new(0.5 * (m[(2, 1)] - m[(1, 2)]), 0.5 * (m[(0, 2)] - m[(2, 0)]), 0.5 * (m[(1, 0)] - m[(0, 1)]))
+pub fn vee<T: SimdRealField + Copy>(m: &Matrix3<T>) -> Vector3<T> {
+    let h: T = c(0.5);
+    Vector3::new(h * (m[(2, 1)] - m[(1, 2)]), h * (m[(0, 2)] - m[(2, 0)]), h * (m[(1, 0)] - m[(0, 1)]))
 }
 
 /// World up, `e3`.
 #[inline]
-pub fn e3() -> Vector3<f64> {
+pub fn e3<T: SimdRealField + Copy>() -> Vector3<T> {
     Vector3::z()
 }
 
@@ -46,37 +80,37 @@ pub fn orthogonality_error(r: &Matrix3<f64>) -> f64 {
 /// Meant for the integrator, where `r` is within ~1e-8 of SO(3); farther away (error
 /// above 0.1) it falls back to [`nearest_rotation`].
 #[inline]
-pub fn reorthonormalize(r: &Matrix3<f64>) -> Matrix3<f64> {
+pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
     let mut x = *r;
     for _ in 0..4 {
         let e = x.transpose() * x - Matrix3::identity();
-        let err = e.amax();
+        let err = re(e.amax());
         if err > 0.1 {
             return nearest_rotation(r).unwrap_or(x);
         }
         if err < 1e-16 {
             break;
         }
-        x -= 0.5 * x * e;
+        x -= x * c::<T>(0.5) * e;
     }
     x
 }
 
 /// The rotation nearest to `m` in the Frobenius norm (SVD, with the sign of the smallest
 /// singular direction flipped when `det m < 0`). `None` if `m` is singular or not finite.
-pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
-    if !m.iter().all(|x| x.is_finite()) {
+pub fn nearest_rotation<T: Real>(m: &Matrix3<T>) -> Option<Matrix3<T>> {
+    if !m.iter().all(|x| re(*x).is_finite()) {
         return None;
     }
     let svd = m.svd(true, true);
     let (u, vt) = (svd.u?, svd.v_t?);
-    if svd.singular_values.min() <= 1e-12 * svd.singular_values.max().max(1e-300) {
+    if re(svd.singular_values.min()) <= 1e-12 * re(svd.singular_values.max()).max(1e-300) {
         return None;
     }
     let mut d = Matrix3::identity();
-    if (u * vt).determinant() < 0.0 {
+    if re((u * vt).determinant()) < 0.0 {
         // Flip the direction of the smallest singular value (nalgebra sorts them descending).
-        d[(2, 2)] = -1.0;
+        d[(2, 2)] = -T::one();
     }
     Some(u * d * vt)
 }
@@ -84,7 +118,7 @@ pub fn nearest_rotation(m: &Matrix3<f64>) -> Option<Matrix3<f64>> {
 /// Normalises `q` onto S² and removes the part of `omega` along it: the tangent
 /// projection used after every integration step (`|q| = 1`, `ω·q = 0`).
 #[inline]
-pub fn project_sphere(q: &Vector3<f64>, omega: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub fn project_sphere<T: SimdRealField + Copy>(q: &Vector3<T>, omega: &Vector3<T>) -> (Vector3<T>, Vector3<T>) {
     let qn = q / q.norm();
     (qn, omega - qn * qn.dot(omega))
 }
@@ -124,7 +158,7 @@ mod tests {
 
     #[test]
     fn nearest_rotation_refuses_singular_and_fixes_reflections() {
-        assert!(nearest_rotation(&Matrix3::zeros()).is_none());
+        assert!(nearest_rotation(&Matrix3::<f64>::zeros()).is_none());
         let refl = Matrix3::from_diagonal(&Vector3::new(1.0, 1.0, -1.0));
         let r = nearest_rotation(&refl).unwrap();
         // det of the SVD product: 1.5 × its orthogonality error (as above) plus the 3x3 determinant (9).

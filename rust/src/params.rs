@@ -1,7 +1,7 @@
 //! Physical parameters of the quadrotor–cable–load system (Table I/II of the paper).
 
 use crate::error::{check_finite, check_positive, fmt_vec, Error, Result};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SimdRealField, Vector3};
 
 /// Physical parameters, validated on construction. SI units throughout.
 ///
@@ -49,7 +49,41 @@ pub const TINY: f64 = 1e-9;
 /// moment); a nearly singular `J` makes `J⁻¹` and the angular acceleration meaningless.
 pub const MAX_INERTIA_CONDITION: f64 = 1e12;
 
+/// The fields of [`Params`] in the scalar `T` of the generic dynamics and control (see
+/// [`crate::math::Real`]), built by [`Params::cast`]; same names, units and frames.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParamsOf<T> {
+    /// Quadrotor mass `m_Q`, kg.
+    pub quad_mass: T,
+    /// Load mass `m_L`, kg.
+    pub load_mass: T,
+    /// Quadrotor inertia `J`, kg m², body frame.
+    pub inertia: Matrix3<T>,
+    /// `J⁻¹`, body frame.
+    pub inertia_inv: Matrix3<T>,
+    /// Cable length `L`, m.
+    pub cable_length: T,
+    /// Offset `r` from the quadrotor CoM to the suspension point, m, body frame.
+    pub offset: Vector3<T>,
+    /// Gravitational acceleration `g`, m/s².
+    pub gravity: T,
+}
+
 impl Params {
+    /// The parameters in the scalar `T` (the identity for `f64`; constants for dual numbers).
+    #[inline(always)]
+    pub fn cast<T: SimdRealField + Copy>(&self) -> ParamsOf<T> {
+        use crate::math::{c, lift3, lift33};
+        ParamsOf {
+            quad_mass: c(self.quad_mass),
+            load_mass: c(self.load_mass),
+            inertia: lift33(&self.inertia),
+            inertia_inv: lift33(&self.inertia_inv),
+            cable_length: c(self.cable_length),
+            offset: lift3(&self.offset),
+            gravity: c(self.gravity),
+        }
+    }
     /// Validates and builds parameters.
     ///
     /// Masses, cable length and gravity must be finite and in `[1e-9, 1e9]` (SI units);

@@ -7,7 +7,7 @@
 
 use crate::error::fmt_vec;
 use crate::error::{check_finite, Error, Result};
-use crate::math::{nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z};
+use crate::math::{c, nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z, Real};
 use crate::params::Params;
 use nalgebra::{Matrix3, Vector3};
 
@@ -20,21 +20,22 @@ pub const STATE_DIM: usize = 24;
 /// integrator drift a little while still catching a wrong layout.
 pub const MANIFOLD_TOL: f64 = 1e-6;
 
-/// The taut-cable state on `TQ = T(R³ × S² × SO(3))`.
+/// The taut-cable state on `TQ = T(R³ × S² × SO(3))`, in the scalar `T` (`f64`; the dual
+/// numbers of [`crate::linear`] carry a tangent vector along).
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct TautState {
+pub struct TautState<T = f64> {
     /// Load position `x_L`, m, world.
-    pub x_l: Vector3<f64>,
+    pub x_l: Vector3<T>,
     /// Load velocity `v_L`, m/s, world.
-    pub v_l: Vector3<f64>,
+    pub v_l: Vector3<T>,
     /// Cable direction `q ∈ S²`, from the suspension point to the load, world.
-    pub q: Vector3<f64>,
+    pub q: Vector3<T>,
     /// Cable angular velocity `ω` (`q̇ = ω × q`, `ω·q = 0`), rad/s, world.
-    pub omega: Vector3<f64>,
+    pub omega: Vector3<T>,
     /// Quadrotor attitude `R ∈ SO(3)`, body to world.
-    pub rot: Matrix3<f64>,
+    pub rot: Matrix3<T>,
     /// Quadrotor angular velocity `Ω`, rad/s, body.
-    pub big_omega: Vector3<f64>,
+    pub big_omega: Vector3<T>,
 }
 
 /// The slack-cable state: load and quadrotor fly free (paper eq. 12-14).
@@ -117,19 +118,6 @@ macro_rules! flat_layout {
                 out
             }
 
-            /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
-            #[inline]
-            pub fn axpy(&self, h: f64, d: &Self) -> Self {
-                $ty {
-                    $a: self.$a + d.$a * h,
-                    $b: self.$b + d.$b * h,
-                    $c: self.$c + d.$c * h,
-                    $d: self.$d + d.$d * h,
-                    rot: self.rot + d.rot * h,
-                    big_omega: self.big_omega + d.big_omega * h,
-                }
-            }
-
             /// True when every entry is finite.
             #[inline]
             pub fn is_finite(&self) -> bool {
@@ -148,6 +136,44 @@ macro_rules! flat_layout {
 
 flat_layout!(TautState, x_l, v_l, q, omega);
 flat_layout!(SlackState, x_l, v_l, x_q, v_q);
+
+impl SlackState {
+    /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
+    #[inline]
+    pub fn axpy(&self, h: f64, d: &Self) -> Self {
+        SlackState {
+            x_l: self.x_l + d.x_l * h,
+            v_l: self.v_l + d.v_l * h,
+            x_q: self.x_q + d.x_q * h,
+            v_q: self.v_q + d.v_q * h,
+            rot: self.rot + d.rot * h,
+            big_omega: self.big_omega + d.big_omega * h,
+        }
+    }
+}
+
+impl<T: Real> TautState<T> {
+    /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
+    #[inline]
+    pub fn axpy(&self, h: f64, d: &Self) -> Self {
+        let h: T = c(h);
+        TautState {
+            x_l: self.x_l + d.x_l * h,
+            v_l: self.v_l + d.v_l * h,
+            q: self.q + d.q * h,
+            omega: self.omega + d.omega * h,
+            rot: self.rot + d.rot * h,
+            big_omega: self.big_omega + d.big_omega * h,
+        }
+    }
+
+    /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
+    #[inline]
+    pub fn project(&self) -> Self {
+        let (q, omega) = project_sphere(&self.q, &self.omega);
+        TautState { q, omega, rot: reorthonormalize(&self.rot), ..*self }
+    }
+}
 
 impl TautState {
     /// The load hanging still below the suspension point (`q = −e3`, everything at rest),
@@ -168,13 +194,6 @@ impl TautState {
             rot: rot_x(30f64.to_radians()),
             big_omega: Vector3::zeros(),
         }
-    }
-
-    /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
-    #[inline]
-    pub fn project(&self) -> Self {
-        let (q, omega) = project_sphere(&self.q, &self.omega);
-        TautState { q, omega, rot: reorthonormalize(&self.rot), ..*self }
     }
 
     /// Projects a state that may be far from the manifold (the `project=True` packing):

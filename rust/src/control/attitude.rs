@@ -107,7 +107,7 @@ impl Controller for LoadAttitudeController {
     base_methods!();
 
     fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let (p, k) = (&self.base.model, &self.base.gains);
+        let (p, k) = (&self.base.model.cast::<f64>(), &self.base.gains.cast::<f64>());
         let [q_c, q_d_dot, q_d_ddot] = self.reference.at(t);
         let q_c = q_c / q_c.norm();
         let w1 = p.gravity * e3();
@@ -128,9 +128,9 @@ impl Controller for QuadAttitudeController {
     base_methods!();
 
     fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
-        let p = &self.base.model;
+        let p = &self.base.model.cast::<f64>();
         let (rot_d, om_d, om_d_dot, thrust) = self.reference.at(t);
-        let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains, s, &rot_d, &om_d, &om_d_dot);
+        let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains.cast(), s, &rot_d, &om_d, &om_d_dot);
         let c = steps::cable_terms(p, s);
         let b3 = s.rot.column(2).into_owned();
         // The constraint q·(a_L − a_S) = −L|q̇|² with Ω̇ = W2 gives T.
@@ -165,7 +165,7 @@ mod tests {
         s.big_omega = Vector3::new(0.2, -0.4, 0.1);
         let (f, m) = c.compute(0.0, &s, None).unwrap();
         let (rot_d, om_d, om_d_dot, _) = Fixed(rot_x(0.2)).at(0.0);
-        let (w2, _, _) = steps::attitude_wrench(&Gains::default(), &s, &rot_d, &om_d, &om_d_dot);
+        let (w2, _, _) = steps::attitude_wrench(&Gains::default().cast(), &s, &rot_d, &om_d, &om_d_dot);
         let d = taut_derivative(&p, &s, f, &m).0;
         assert!((d.big_omega - w2).norm() < 1e-9 * w2.norm().max(1.0), "Ω̇ = {}, W2 = {}", d.big_omega, w2);
     }

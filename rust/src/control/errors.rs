@@ -1,49 +1,64 @@
 //! The geometric configuration errors of the paper (eq. 19-22, control.md §2).
 
-use crate::math::vee;
+use crate::math::{c, vee, Real};
 use nalgebra::{Matrix3, Vector3};
 
 /// All tracking errors of one control evaluation. World frame for the load errors, body
 /// frame for the attitude errors; SI units.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct TrackingErrors {
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrackingErrors<T = f64> {
     /// Load position error `e_x = x_L − x_L^d` (eq. 22), m.
-    pub e_x: Vector3<f64>,
+    pub e_x: Vector3<T>,
     /// Load velocity error `e_v = v_L − v_L^d` (eq. 22), m/s.
-    pub e_v: Vector3<f64>,
+    pub e_v: Vector3<T>,
     /// Load-attitude error `e_q = q̂² q_c` (eq. 21), against the commanded `q_c`.
-    pub e_q: Vector3<f64>,
+    pub e_q: Vector3<T>,
     /// Load-attitude rate error `e_q̇ = q̇ − (q_c × q̇_d) × q` (eq. 21), 1/s.
-    pub e_qdot: Vector3<f64>,
+    pub e_qdot: Vector3<T>,
     /// Attitude error `e_R = ½ vee(R_cᵀR − RᵀR_c)` (eq. 20), against the commanded `R_c`.
-    pub e_r: Vector3<f64>,
+    pub e_r: Vector3<T>,
     /// Angular-velocity error `e_Ω = Ω − RᵀR_c Ω_c` (eq. 20), rad/s, body.
-    pub e_omega: Vector3<f64>,
+    pub e_omega: Vector3<T>,
+}
+
+impl Default for TrackingErrors {
+    fn default() -> Self {
+        let z = Vector3::zeros();
+        TrackingErrors { e_x: z, e_v: z, e_q: z, e_qdot: z, e_r: z, e_omega: z }
+    }
+}
+
+impl<T: Real> TrackingErrors<T> {
+    /// The real parts (the errors themselves for `f64`).
+    pub fn real(&self) -> TrackingErrors {
+        let r = |v: &Vector3<T>| v.map(crate::math::re);
+        TrackingErrors { e_x: r(&self.e_x), e_v: r(&self.e_v), e_q: r(&self.e_q), e_qdot: r(&self.e_qdot), e_r: r(&self.e_r), e_omega: r(&self.e_omega) }
+    }
 }
 
 /// Attitude error `e_R = ½ vee(R_dᵀR − RᵀR_d)` (eq. 20).
 #[inline]
-pub fn attitude_error(rot: &Matrix3<f64>, rot_d: &Matrix3<f64>) -> Vector3<f64> {
+pub fn attitude_error<T: Real>(rot: &Matrix3<T>, rot_d: &Matrix3<T>) -> Vector3<T> {
     let m = rot_d.transpose() * rot - rot.transpose() * rot_d;
     // vee reads the skew part (m − mᵀ)/2 = m here, since m is already skew.
-    vee(&m) * 0.5
+    vee(&m) * c::<T>(0.5)
 }
 
 /// Angular-velocity error `e_Ω = Ω − RᵀR_d Ω_d` (eq. 20), body, rad/s.
 #[inline]
-pub fn angular_velocity_error(rot: &Matrix3<f64>, big_omega: &Vector3<f64>, rot_d: &Matrix3<f64>, omega_d: &Vector3<f64>) -> Vector3<f64> {
+pub fn angular_velocity_error<T: Real>(rot: &Matrix3<T>, big_omega: &Vector3<T>, rot_d: &Matrix3<T>, omega_d: &Vector3<T>) -> Vector3<T> {
     big_omega - rot.transpose() * (rot_d * omega_d)
 }
 
 /// Load-attitude error `e_q = q̂² q_d = (q·q_d) q − q_d` (eq. 21).
 #[inline]
-pub fn load_attitude_error(q: &Vector3<f64>, q_d: &Vector3<f64>) -> Vector3<f64> {
+pub fn load_attitude_error<T: Real>(q: &Vector3<T>, q_d: &Vector3<T>) -> Vector3<T> {
     q * q.dot(q_d) - q_d
 }
 
 /// Load-attitude rate error `e_q̇ = q̇ − (q_d × q̇_d) × q` (eq. 21), 1/s.
 #[inline]
-pub fn load_rate_error(q: &Vector3<f64>, q_dot: &Vector3<f64>, q_d: &Vector3<f64>, q_d_dot: &Vector3<f64>) -> Vector3<f64> {
+pub fn load_rate_error<T: Real>(q: &Vector3<T>, q_dot: &Vector3<T>, q_d: &Vector3<T>, q_d_dot: &Vector3<T>) -> Vector3<T> {
     q_dot - q_d.cross(q_d_dot).cross(q)
 }
 

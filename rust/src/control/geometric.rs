@@ -9,7 +9,7 @@ use super::steps;
 use super::{Cancel, Controller, Gains, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};
-use crate::math::e3;
+use crate::math::{e3, lift3, lift33, re, Real};
 use crate::params::Params;
 use crate::state::TautState;
 use crate::trajectory::Trajectory;
@@ -240,7 +240,16 @@ impl GeometricController {
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let (p, k) = (&self.base.model, &self.base.gains);
+        let out = self.steps_generic(t, s, mem.w2c)?;
+        Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors })
+    }
+
+    /// Steps 1-5 at time `t` (s) on the state `s`, with the previous sample's `W2c`
+    /// (rad/s², body; `None` at the first sample), in any scalar `T` (`f64`, or dual numbers
+    /// for [`crate::linear`]); the feed-forward is the `f64` reference at `t`. `W2c` is read
+    /// only with [`W2::Previous`].
+    pub fn steps_generic<T: Real>(&self, t: f64, s: &TautState<T>, w2c_prev: Option<Vector3<T>>) -> Result<GenericLaw<T>> {
+        let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains.cast::<T>());
         let fr = self.reference(t);
         if !fr.is_finite() {
             return Err(Error::invalid(
@@ -249,47 +258,64 @@ impl GeometricController {
                 "finite (finite trajectory derivatives, a heading b1d not parallel to the thrust direction, no free fall)",
             ));
         }
+        let (fr_x_l, fr_v_l, fr_a_l) = (lift3::<T>(&fr.x_l), lift3::<T>(&fr.v_l), lift3::<T>(&fr.a_l));
+        let (fr_rot_d, fr_omega_d, fr_omega_d_dot) = (lift33::<T>(&fr.rot_d), lift3::<T>(&fr.omega_d), lift3::<T>(&fr.omega_d_dot));
         // Step 1 (eq. 23): feed-forward and PD wrench.
-        let e_x = s.x_l - fr.x_l;
-        let e_v = s.v_l - fr.v_l;
-        let w1 = fr.a_l + p.gravity * e3() - k.kx.component_mul(&e_x) - k.kv.component_mul(&e_v);
+        let e_x = s.x_l - fr_x_l;
+        let e_v = s.v_l - fr_v_l;
+        let w1 = fr_a_l + e3() * p.gravity - k.kx.component_mul(&e_x) - k.kv.component_mul(&e_v);
         let w2 = match self.w2 {
             // The previous step's W2c; eq. 23 with the flat R_d at the first step.
-            W2::Previous => mem.w2c.unwrap_or_else(|| steps::attitude_wrench(k, s, &fr.rot_d, &fr.omega_d, &fr.omega_d_dot).0),
+            W2::Previous => w2c_prev.unwrap_or_else(|| steps::attitude_wrench(k, s, &fr_rot_d, &fr_omega_d, &fr_omega_d_dot).0),
             // control.md §7 (2): the feedback-free estimate of Ω̇.
-            W2::Estimate => steps::feedforward_wrench(s, &fr.rot_d, &fr.omega_d, &fr.omega_d_dot),
+            W2::Estimate => steps::feedforward_wrench(s, &fr_rot_d, &fr_omega_d, &fr_omega_d_dot),
         };
 
         // Step 2 (eq. 24-25, with A11 evaluated at q = q_c as control.md §3 explains).
         let c = steps::cable_terms(p, s);
         let (n, u_par) = steps::parallel_input(p, s, &c, &w1, &w2);
         let n_norm = n.norm();
-        if !(n_norm > 0.0 && n_norm.is_finite()) {
+        if !(re(n_norm) > 0.0 && re(n_norm).is_finite()) {
             return Err(Error::invalid(
                 "controller wrench N",
-                n_norm,
+                re(n_norm),
                 "nonzero and finite (the desired load acceleration must not be free fall)",
             ));
         }
         let q_c = -n / n_norm;
 
         // Step 3 (eq. 26, PD sign fixed): cancel the load-acceleration effects on q.
-        let (mut u_perp, e_q, e_qdot) = steps::perpendicular_input(k, p, s, &c, &q_c, &fr.q_d_dot, &fr.q_d_ddot);
+        let (mut u_perp, e_q, e_qdot) = steps::perpendicular_input(k, p, s, &c, &q_c, &lift3(&fr.q_d_dot), &lift3(&fr.q_d_ddot));
         if self.variant == Variant::Exact {
             // The term (1/L) q̂² R hat(Ω̇) r that the paper drops, with Ω̇ estimated by w.
             u_perp += steps::hat_q2(&s.q, &(s.rot * w2.cross(&p.offset))) / p.cable_length;
         }
 
         // Step 4 (eq. 27-30): thrust and commanded attitude.
-        let (thrust, rot_c) = steps::thrust_and_attitude(p, s, &u_par, &u_perp, &self.traj.yaw_direction(t), "the heading b1d")?;
-        let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &fr.omega_d, &fr.omega_d_dot);
+        let b1d = lift3(&self.traj.yaw_direction(t));
+        let (thrust, rot_c) = steps::thrust_and_attitude(p, s, &u_par, &u_perp, &b1d, "the heading b1d")?;
+        let (w2c, e_r, e_omega) = steps::attitude_wrench(k, s, &rot_c, &fr_omega_d, &fr_omega_d_dot);
 
         // Step 5 (eq. 31, expanded): M = Ω×JΩ + A21 W1 + A22 W2c − G2 u∥ − d2.
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
 
         super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega } })
+        let errors = TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega }.real();
+        Ok(GenericLaw { thrust, moment, w2c, errors })
     }
+}
+
+/// One evaluation of [`GeometricController::steps_generic`] in the scalar `T`.
+#[derive(Debug, Clone, Copy)]
+pub struct GenericLaw<T> {
+    /// Thrust, N (along b3).
+    pub thrust: T,
+    /// Moment, N m, body.
+    pub moment: Vector3<T>,
+    /// Step 4's `W2c` (rad/s², body): the next sample's memory.
+    pub w2c: Vector3<T>,
+    /// The tracking errors (real parts).
+    pub errors: TrackingErrors,
 }
 
 impl Controller for GeometricController {

@@ -55,7 +55,42 @@ impl Default for Gains {
     }
 }
 
+/// The gains in the scalar `T` of the generic control steps (see [`crate::math::Real`]),
+/// built by [`Gains::cast`]; same names and units as [`Gains`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct GainsOf<T> {
+    /// `k_x` diagonal, 1/s².
+    pub kx: Vector3<T>,
+    /// `k_v` diagonal, 1/s.
+    pub kv: Vector3<T>,
+    /// `k_q`, 1/s².
+    pub kq: T,
+    /// `k_ω`, 1/s.
+    pub kw: T,
+    /// `k_R` (scaled by 1/ε²).
+    pub k_r: T,
+    /// `k_Ω` (scaled by 1/ε).
+    pub k_omega: T,
+    /// `ε`.
+    pub eps: T,
+}
+
 impl Gains {
+    /// The gains in the scalar `T` (the identity for `f64`).
+    #[inline(always)]
+    pub fn cast<T: crate::math::Real>(&self) -> GainsOf<T> {
+        use crate::math::{c, lift3};
+        GainsOf {
+            kx: lift3(&self.kx),
+            kv: lift3(&self.kv),
+            kq: c(self.kq),
+            kw: c(self.kw),
+            k_r: c(self.k_r),
+            k_omega: c(self.k_omega),
+            eps: c(self.eps),
+        }
+    }
+
     /// Gains C1 of control.md §7 (4), for the exact variant: the defaults with
     /// `k_q = 25`, `k_ω = 8`, `ε = 0.07`.
     pub fn exact() -> Self {
@@ -99,13 +134,14 @@ impl Gains {
 
 /// Refuses a non-finite controller output (a state, reference or gain that overflows),
 /// so that no controller ever hands back NaN or inf.
-pub(crate) fn check_input(thrust: f64, moment: &Vector3<f64>) -> Result<()> {
-    if thrust.is_finite() && moment.iter().all(|x| x.is_finite()) {
+pub(crate) fn check_input<T: crate::math::Real>(thrust: T, moment: &Vector3<T>) -> Result<()> {
+    use crate::math::re;
+    if re(thrust).is_finite() && moment.iter().all(|x| re(*x).is_finite()) {
         Ok(())
     } else {
         Err(Error::invalid(
             "controller output",
-            format!("f = {thrust}, M = {}", crate::error::fmt_vec(moment.as_slice())),
+            format!("f = {}, M = {}", re(thrust), crate::error::fmt_vec(moment.map(re).as_slice())),
             "finite (check the state, the reference and the gains)",
         ))
     }
@@ -193,7 +229,7 @@ pub trait Controller: Send {
             (Some(dt), true, Some(model)) => {
                 check_hold(dt)?;
                 let predicted = match mem.input {
-                    Some((f, m)) => s.axpy(0.5 * dt, &taut_derivative(model, s, f, &m).0).project(),
+                    Some((f, m)) => predict_mid_hold(model, s, dt, f, &m),
                     None => *s,
                 };
                 self.law(t + 0.5 * dt, &predicted, mem)
@@ -224,6 +260,14 @@ pub trait Controller: Send {
     fn reset(&mut self) {
         self.set_memory(Memory::default(), TrackingErrors::default());
     }
+}
+
+/// The hold compensation's prediction of the state at mid-hold (control.md §7 (3)): one
+/// Euler step of `dt/2` (s) of the model with the previous input `(f, m)` (N, N m body),
+/// projected. Generic over the scalar like [`taut_derivative`].
+#[inline]
+pub fn predict_mid_hold<T: crate::math::Real>(model: &Params, s: &TautState<T>, dt: f64, f: T, m: &Vector3<T>) -> TautState<T> {
+    s.axpy(0.5 * dt, &taut_derivative(model, s, f, m).0).project()
 }
 
 /// Refuses a hold length that is not finite and > 0.

@@ -5,29 +5,35 @@
 //! Notation of control.md: `q_b = Rᵀq`, `ρ = r × q_b`, `q̇ = ω × q`,
 //! `s = q_bᵀ hat(Ω)² r − L‖q̇‖²` (evaluated here as `q · (R hat(Ω)² r) − L‖q̇‖²`).
 
+//!
+//! Every step is generic over the scalar (`f64`, or the dual numbers of [`crate::linear`]),
+//! with the model and gains cast once by the caller ([`Params::cast`](crate::params::Params::cast),
+//! [`Gains::cast`](super::Gains::cast)).
+
 use super::errors::{attitude_error, load_attitude_error, load_rate_error};
-use super::Gains;
+use super::GainsOf;
 use crate::error::{fmt_vec, Error, Result};
-use crate::params::Params;
+use crate::math::{re, Real};
+use crate::params::ParamsOf;
 use crate::state::TautState;
 use nalgebra::{Matrix3, Vector3};
 
 /// The cable and offset quantities that Steps 2, 3 and 5 share, at one state.
 #[derive(Debug, Clone, Copy)]
-pub struct CableTerms {
+pub struct CableTerms<T = f64> {
     /// `ρ = r × Rᵀq`, body, m.
-    pub rho: Vector3<f64>,
+    pub rho: Vector3<T>,
     /// `q̇ = ω × q`, world, 1/s.
-    pub q_dot: Vector3<f64>,
+    pub q_dot: Vector3<T>,
     /// `R hat(Ω)² r`, the suspension point's centripetal acceleration, world, m/s².
-    pub centripetal: Vector3<f64>,
+    pub centripetal: Vector3<T>,
     /// `s = q · (R hat(Ω)² r) − L‖q̇‖²`, m/s².
-    pub s_term: f64,
+    pub s_term: T,
 }
 
 /// [`CableTerms`] of the state `s` for the controller's model `model`.
 #[inline]
-pub fn cable_terms(model: &Params, s: &TautState) -> CableTerms {
+pub fn cable_terms<T: Real>(model: &ParamsOf<T>, s: &TautState<T>) -> CableTerms<T> {
     let q = &s.q;
     let q_b = s.rot.transpose() * q;
     let rho = model.offset.cross(&q_b);
@@ -40,10 +46,16 @@ pub fn cable_terms(model: &Params, s: &TautState) -> CableTerms {
 /// Step 2 (eq. 24-25, A11 at q = q_c): `N = (m_L + m_Q) W1 − m_Q (ρ·W2) q − m_Q s q` and
 /// `u∥ = ((N·q)/(m_Q L)) q` (1/s²).
 #[inline]
-pub fn parallel_input(model: &Params, s: &TautState, c: &CableTerms, w1: &Vector3<f64>, w2: &Vector3<f64>) -> (Vector3<f64>, Vector3<f64>) {
+pub fn parallel_input<T: Real>(
+    model: &ParamsOf<T>,
+    s: &TautState<T>,
+    c: &CableTerms<T>,
+    w1: &Vector3<T>,
+    w2: &Vector3<T>,
+) -> (Vector3<T>, Vector3<T>) {
     let (m_q, m_l, len) = (model.quad_mass, model.load_mass, model.cable_length);
     let q = &s.q;
-    let n = (m_l + m_q) * w1 - m_q * c.rho.dot(w2) * q - m_q * c.s_term * q;
+    let n = w1 * (m_l + m_q) - q * (m_q * c.rho.dot(w2)) - q * (m_q * c.s_term);
     let u_par = q * (n.dot(q) / (m_q * len));
     (n, u_par)
 }
@@ -52,26 +64,26 @@ pub fn parallel_input(model: &Params, s: &TautState, c: &CableTerms, w1: &Vector
 /// (q_c × q̈_d) × q + (1/L) hat(q)² R hat(Ω)² r` (1/s²), with the errors `e_q`, `e_q̇` against
 /// the commanded `q_c` (eq. 21). The term `(1/L) hat(q)² R hat(Ω̇) r` is left to the caller.
 #[inline]
-pub fn perpendicular_input(
-    g: &Gains,
-    model: &Params,
-    s: &TautState,
-    c: &CableTerms,
-    q_c: &Vector3<f64>,
-    q_d_dot: &Vector3<f64>,
-    q_d_ddot: &Vector3<f64>,
-) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+pub fn perpendicular_input<T: Real>(
+    g: &GainsOf<T>,
+    model: &ParamsOf<T>,
+    s: &TautState<T>,
+    c: &CableTerms<T>,
+    q_c: &Vector3<T>,
+    q_d_dot: &Vector3<T>,
+    q_d_ddot: &Vector3<T>,
+) -> (Vector3<T>, Vector3<T>, Vector3<T>) {
     let q = &s.q;
     let e_q = load_attitude_error(q, q_c);
     let e_qdot = load_rate_error(q, &c.q_dot, q_c, q_d_dot);
-    let u_perp = g.kq * e_q + g.kw * e_qdot - q.dot(&q_c.cross(q_d_dot)) * q.cross(&c.q_dot) - q_c.cross(q_d_ddot).cross(q)
+    let u_perp = e_q * g.kq + e_qdot * g.kw - q.cross(&c.q_dot) * q.dot(&q_c.cross(q_d_dot)) - q_c.cross(q_d_ddot).cross(q)
         + hat_q2(q, &c.centripetal) / model.cable_length;
     (u_perp, e_q, e_qdot)
 }
 
 /// `hat(q)² a = q × (q × a)`.
 #[inline]
-pub fn hat_q2(q: &Vector3<f64>, a: &Vector3<f64>) -> Vector3<f64> {
+pub fn hat_q2<T: Real>(q: &Vector3<T>, a: &Vector3<T>) -> Vector3<T> {
     q.cross(&q.cross(a))
 }
 
@@ -79,21 +91,22 @@ pub fn hat_q2(q: &Vector3<f64>, a: &Vector3<f64>) -> Vector3<f64> {
 /// attitude `R_c = [b1c, b3c × b1c, b3c]` with `b3c = v/‖v‖` and `b1c` from the heading
 /// `b1d` (world, unit; `heading` names it in the error when b3c is parallel to it).
 #[inline]
-pub fn thrust_and_attitude(
-    model: &Params,
-    s: &TautState,
-    u_par: &Vector3<f64>,
-    u_perp: &Vector3<f64>,
-    b1d: &Vector3<f64>,
+pub fn thrust_and_attitude<T: Real>(
+    model: &ParamsOf<T>,
+    s: &TautState<T>,
+    u_par: &Vector3<T>,
+    u_perp: &Vector3<T>,
+    b1d: &Vector3<T>,
     heading: &str,
-) -> Result<(f64, Matrix3<f64>)> {
-    let v = model.quad_mass * model.cable_length * (u_par + u_perp);
+) -> Result<(T, Matrix3<T>)> {
+    let v = (u_par + u_perp) * (model.quad_mass * model.cable_length);
     let b3 = s.rot.column(2).into_owned();
     let thrust = v.dot(&b3);
     let b3c = v / v.norm();
     let c = b3c.cross(b1d);
     let c_norm = c.norm();
-    if c_norm.is_nan() || c_norm <= 1e-9 {
+    if re(c_norm).is_nan() || re(c_norm) <= 1e-9 {
+        let b3c = b3c.map(re);
         return Err(Error::invalid("commanded thrust direction b3c", fmt_vec(b3c.as_slice()), format!("not parallel to {heading}")));
     }
     let b1c = -b3c.cross(&c) / c_norm;
@@ -103,7 +116,7 @@ pub fn thrust_and_attitude(
 /// The feed-forward part of eq. 23, `−Ω × (RᵀR_c Ω_c) + RᵀR_c Ω̇_c` (rad/s², body), for the
 /// commanded attitude `rot_c` with rates `om_c` (rad/s) and `om_c_dot` (rad/s²), body.
 #[inline]
-pub fn feedforward_wrench(s: &TautState, rot_c: &Matrix3<f64>, om_c: &Vector3<f64>, om_c_dot: &Vector3<f64>) -> Vector3<f64> {
+pub fn feedforward_wrench<T: Real>(s: &TautState<T>, rot_c: &Matrix3<T>, om_c: &Vector3<T>, om_c_dot: &Vector3<T>) -> Vector3<T> {
     let rc = s.rot.transpose() * rot_c;
     -s.big_omega.cross(&(rc * om_c)) + rc * om_c_dot
 }
@@ -111,26 +124,33 @@ pub fn feedforward_wrench(s: &TautState, rot_c: &Matrix3<f64>, om_c: &Vector3<f6
 /// The attitude feedback of eq. 23 / Step 4, `W2c = −Ω × (RᵀR_cΩ_c) + RᵀR_cΩ̇_c − (k_R/ε²) e_R −
 /// (k_Ω/ε) e_Ω` (rad/s², body), with the errors `e_R`, `e_Ω` (eq. 20) against `rot_c`.
 #[inline]
-pub fn attitude_wrench(
-    g: &Gains,
-    s: &TautState,
-    rot_c: &Matrix3<f64>,
-    om_c: &Vector3<f64>,
-    om_c_dot: &Vector3<f64>,
-) -> (Vector3<f64>, Vector3<f64>, Vector3<f64>) {
+pub fn attitude_wrench<T: Real>(
+    g: &GainsOf<T>,
+    s: &TautState<T>,
+    rot_c: &Matrix3<T>,
+    om_c: &Vector3<T>,
+    om_c_dot: &Vector3<T>,
+) -> (Vector3<T>, Vector3<T>, Vector3<T>) {
     let e_r = attitude_error(&s.rot, rot_c);
     let e_om = s.big_omega - s.rot.transpose() * (rot_c * om_c);
-    let w = feedforward_wrench(s, rot_c, om_c, om_c_dot) - (g.k_r / (g.eps * g.eps)) * e_r - (g.k_omega / g.eps) * e_om;
+    let w = feedforward_wrench(s, rot_c, om_c, om_c_dot) - e_r * (g.k_r / (g.eps * g.eps)) - e_om * (g.k_omega / g.eps);
     (w, e_r, e_om)
 }
 
 /// Step 5 (eq. 31, expanded): `M = Ω × JΩ + J W2c + m_Q [−(q·W1) + ρ·W2c + L (q·u∥) + s] ρ`
 /// (N m, body), i.e. `Ω×JΩ + A21 W1 + A22 W2c − G2 u∥ − d2`.
 #[inline]
-pub fn moment(model: &Params, s: &TautState, c: &CableTerms, w1: &Vector3<f64>, w2c: &Vector3<f64>, u_par: &Vector3<f64>) -> Vector3<f64> {
+pub fn moment<T: Real>(
+    model: &ParamsOf<T>,
+    s: &TautState<T>,
+    c: &CableTerms<T>,
+    w1: &Vector3<T>,
+    w2c: &Vector3<T>,
+    u_par: &Vector3<T>,
+) -> Vector3<T> {
     let q = &s.q;
     let j = &model.inertia;
     s.big_omega.cross(&(j * s.big_omega))
         + j * w2c
-        + model.quad_mass * (-q.dot(w1) + c.rho.dot(w2c) + model.cable_length * q.dot(u_par) + c.s_term) * c.rho
+        + c.rho * (model.quad_mass * (-q.dot(w1) + c.rho.dot(w2c) + model.cable_length * q.dot(u_par) + c.s_term))
 }

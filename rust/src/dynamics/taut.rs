@@ -14,10 +14,10 @@
 //! with `a_S = a_Q + R (hat(Ω)² + hat(Ω̇)) r`. Eliminating gives `T` in closed form with the
 //! effective inverse mass `1/m_L + 1/m_Q + ρᵀJ⁻¹ρ > 0`, so the step needs no linear solve.
 
-use crate::math::e3;
+use crate::math::{e3, Real};
 use crate::params::Params;
 use crate::state::TautState;
-use nalgebra::Vector3;
+use nalgebra::{SimdRealField, Vector3};
 
 /// The time derivative of a taut state and the cable tension.
 ///
@@ -26,8 +26,13 @@ use nalgebra::Vector3;
 /// `Ṙ = R hat(Ω)` and `big_omega` holds `Ω̇` (body). `thrust` is `f` (N, along `b3 = R e3`),
 /// `moment` is `M` (N m, body). The tension `T` (N) is positive when the cable pulls;
 /// negative means a real cable would go slack.
+///
+/// Generic over the scalar `T` (`f64`, or the dual numbers of [`crate::linear`], which
+/// differentiate this very code); the `f64` path is the one every simulation runs.
 #[inline]
-pub fn taut_derivative(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>) -> (TautState, f64) {
+pub fn taut_derivative<T: SimdRealField + Copy>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vector3<T>) -> (TautState<T>, T) {
+    let p = &p.cast::<T>();
+    let one = T::one();
     let g = p.gravity;
     let r = &p.offset;
     let q = &s.q;
@@ -41,7 +46,7 @@ pub fn taut_derivative(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<
     let alpha0 = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)));
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
-    let inv_mass = 1.0 / p.load_mass + 1.0 / p.quad_mass + rho.dot(&j_rho);
+    let inv_mass = one / p.load_mass + one / p.quad_mass + rho.dot(&j_rho);
     let tension =
         (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0)) / inv_mass;
 
@@ -49,8 +54,8 @@ pub fn taut_derivative(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<
     // α0 + J⁻¹ρ T, but a trim moment that cancels T ρ then cancels exactly, so the hover
     // of `Params::hover_input` is an exact fixed point of the discrete step).
     let big_omega_dot = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)) + rho * tension);
-    let a_l = -q * (tension / p.load_mass) - g * e3();
-    let a_q = (b3 * thrust + q * tension) / p.quad_mass - g * e3();
+    let a_l = -q * (tension / p.load_mass) - e3() * g;
+    let a_q = (b3 * thrust + q * tension) / p.quad_mass - e3() * g;
     let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
     let q_ddot = (a_l - a_s) / p.cable_length;
 
@@ -96,8 +101,9 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 
 /// One RK4 step (s) of the taut dynamics with `thrust` (N) and `moment` (N m, body) held,
 /// followed by [`TautState::project`] (`|q| = 1`, `ω·q = 0`, `R ∈ SO(3)`).
+/// Generic over the scalar like [`taut_derivative`].
 #[inline]
-pub fn step_taut(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> TautState {
+pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
     crate::integrate::rk4(s, dt, |x| taut_derivative(p, x, thrust, moment).0).project()
 }
 

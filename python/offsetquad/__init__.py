@@ -54,6 +54,14 @@ from .errors import (
     SimulationInterrupted,
     SlackTensionWarning,
 )
+from .linear import (
+    Stability,
+    closed_loop_eigenvalues,
+    closed_loop_jacobian,
+    floquet,
+    linearize,
+    step_jacobian,
+)
 from .params import Params
 from .reproduce import reproduce
 from .scenario import Scenario, ScenarioError, load_result, save_result
@@ -73,4 +81,5 @@ __all__ = [
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut",
+    "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian", "floquet", "linearize", "step_jacobian",
 ]

@@ -26,8 +26,9 @@
 //! approx::assert_relative_eq!(s1.x_l, s0.x_l, epsilon = 1e-12);
 //! ```
 //!
-//! Nothing on the stepping path allocates; everything is `f64`. This crate knows nothing of
-//! Python: the extension module `offsetquad._core` is the separate crate in `rust/python/`.
+//! Nothing on the stepping path allocates; every simulation runs in `f64` (the dynamics and
+//! the controller are generic over the scalar so that [`linear`] can differentiate them).
+//! This crate knows nothing of Python: the extension module `offsetquad._core` is the separate crate in `rust/python/`.
 
 #![deny(missing_docs)]
 
@@ -42,6 +43,7 @@ pub mod flatness;
 pub mod fourier;
 pub mod integrate;
 pub mod jet;
+pub mod linear;
 pub mod math;
 pub mod parallel;
 pub mod params;

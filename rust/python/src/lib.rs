@@ -6,6 +6,8 @@ mod convert;
 mod errors;
 mod hybrid;
 mod interrupt;
+// Linearisation and stability (issue 19).
+mod linear;
 mod params;
 mod sim;
 
@@ -430,5 +432,13 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
+    // Linearisation and stability (issue 19).
+    m.add_function(wrap_pyfunction!(linear::linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::step_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_eigenvalues, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::floquet, m)?)?;
+    m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::TANGENT_NAMES)?)?;
+    m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::INPUT_NAMES)?)?;
     Ok(())
 }

@@ -240,17 +240,16 @@ impl GeometricController {
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let out = self.steps_generic(t, s, mem.w2c)?;
+        let out = self.steps_generic(t, &self.reference(t), s, mem.w2c)?;
         Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors })
     }
 
     /// Steps 1-5 at time `t` (s) on the state `s`, with the previous sample's `W2c`
     /// (rad/s², body; `None` at the first sample), in any scalar `T` (`f64`, or dual numbers
-    /// for [`crate::linear`]); the feed-forward is the `f64` reference at `t`. `W2c` is read
-    /// only with [`W2::Previous`].
-    pub fn steps_generic<T: Real>(&self, t: f64, s: &TautState<T>, w2c_prev: Option<Vector3<T>>) -> Result<GenericLaw<T>> {
+    /// for [`crate::linear`]); `fr` is the `f64` feed-forward [`Self::reference`] at `t`.
+    /// `W2c` is read only with [`W2::Previous`].
+    pub fn steps_generic<T: Real>(&self, t: f64, fr: &FlatReference, s: &TautState<T>, w2c_prev: Option<Vector3<T>>) -> Result<GenericLaw<T>> {
         let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains.cast::<T>());
-        let fr = self.reference(t);
         if !fr.is_finite() {
             return Err(Error::invalid(
                 format!("the flat reference at t = {t}"),

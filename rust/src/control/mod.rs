@@ -228,11 +228,8 @@ pub trait Controller: Send {
         match (hold, self.hold_compensation(), self.model()) {
             (Some(dt), true, Some(model)) => {
                 check_hold(dt)?;
-                let predicted = match mem.input {
-                    Some((f, m)) => predict_mid_hold(model, s, dt, f, &m),
-                    None => *s,
-                };
-                self.law(t + 0.5 * dt, &predicted, mem)
+                let (t_mid, predicted) = held_point(model, t, s, dt, mem.input);
+                self.law(t_mid, &predicted, mem)
             }
             _ => self.law(t, s, mem),
         }
@@ -262,12 +259,17 @@ pub trait Controller: Send {
     }
 }
 
-/// The hold compensation's prediction of the state at mid-hold (control.md §7 (3)): one
-/// Euler step of `dt/2` (s) of the model with the previous input `(f, m)` (N, N m body),
-/// projected. Generic over the scalar like [`taut_derivative`].
+/// Where the hold compensation evaluates the law (control.md §7 (3)): at `t + dt/2` (s) on
+/// the model's prediction of the state there, one Euler step of `dt/2` with the previous
+/// input `(f, M)` (N, N m body), projected; on the state itself when there is no previous
+/// input. Generic over the scalar like [`taut_derivative`].
 #[inline]
-pub fn predict_mid_hold<T: crate::math::Real>(model: &Params, s: &TautState<T>, dt: f64, f: T, m: &Vector3<T>) -> TautState<T> {
-    s.axpy(0.5 * dt, &taut_derivative(model, s, f, m).0).project()
+pub fn held_point<T: crate::math::Real>(model: &Params, t: f64, s: &TautState<T>, dt: f64, input: Option<(T, Vector3<T>)>) -> (f64, TautState<T>) {
+    let predicted = match input {
+        Some((f, m)) => s.axpy(0.5 * dt, &taut_derivative(model, s, f, &m).0).project(),
+        None => *s,
+    };
+    (t + 0.5 * dt, predicted)
 }
 
 /// Refuses a hold length that is not finite and > 0.

@@ -1,0 +1,124 @@
+"""Linearisation and stability of the taut system and its closed loop (the core's
+``offsetquad::linear``; exact Jacobians by forward-mode automatic differentiation).
+
+Tangent coordinates of a taut state (16, names in :data:`TANGENT_NAMES`): ``dx_L`` (3, m,
+world), ``dv_L`` (3, m/s), ``dq = a b1 + b b2`` (2) in the basis of T_qS² given by the rule
+``e`` = the world axis with the smallest ``|q_i|`` (the first of equals),
+``b1 = (e - (e.q) q)/|...|``, ``b2 = q x b1``; ``domega = c b1 + d b2 - (omega.dq) q`` (2,
+rad/s); ``dtheta`` (3, rad, body) with ``R exp(hat(dtheta))``; ``dOmega`` (3, rad/s, body).
+Input coordinates (4, :data:`INPUT_NAMES`): thrust (N) and moment (N m, body).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Dict, Tuple
+
+import numpy as np
+
+from . import _core
+
+TANGENT_NAMES: Tuple[str, ...] = tuple(_core.TANGENT_NAMES)
+INPUT_NAMES: Tuple[str, ...] = tuple(_core.INPUT_NAMES)
+
+
+@dataclass(frozen=True)
+class Stability:
+    """The stability of a closed-loop orbit (a hover fixed point or a periodic orbit).
+
+    ``multipliers``: eigenvalues of the monodromy matrix (complex, by decreasing modulus);
+    ``rates``: their decay rates ``-ln|mu| / period`` (1/s); ``slowest_rate`` the smallest
+    (negative: unstable); ``mode``: the eigenvector of the largest multiplier by coordinate
+    name (complex, largest entry 1); ``names`` the coordinates (:data:`TANGENT_NAMES`, then the
+    controller memory it reads: ``W2c.*`` rad/s² body, ``prev_f`` N, ``prev_M.*`` N m);
+    ``state`` (24,) and ``memory`` the orbit at ``t = 0``; ``period`` (s), ``dt`` (s),
+    ``steps`` per period; ``monodromy`` (n, n); ``residual`` of the orbit's Newton solve.
+    """
+
+    multipliers: np.ndarray
+    rates: np.ndarray
+    slowest_rate: float
+    mode: Dict[str, complex]
+    names: Tuple[str, ...]
+    state: np.ndarray
+    memory: dict
+    period: float
+    dt: float
+    steps: int
+    monodromy: np.ndarray
+    residual: float
+
+    @property
+    def largest_multiplier(self) -> complex:
+        """The multiplier of largest modulus."""
+        return complex(self.multipliers[0])
+
+    @property
+    def stable(self) -> bool:
+        """Every multiplier strictly inside the unit circle."""
+        return bool(np.abs(self.multipliers[0]) < 1.0)
+
+    def __repr__(self) -> str:
+        return (f"Stability(period={self.period:g} s, steps={self.steps}, slowest_rate={self.slowest_rate:.4g} 1/s, "
+                f"largest multiplier={self.largest_multiplier:.4g})")
+
+
+def _stability(d: dict) -> Stability:
+    mult = d["multipliers"][0] + 1j * d["multipliers"][1]
+    mode = d["mode"][0] + 1j * d["mode"][1]
+    names = tuple(d["names"])
+    with np.errstate(divide="ignore"):
+        rates = -np.log(np.abs(mult)) / d["period"]
+    return Stability(
+        multipliers=mult, rates=rates, slowest_rate=float(d["slowest_rate"]),
+        mode={n: complex(z) for n, z in zip(names, mode)}, names=names, state=d["state"],
+        memory=d["memory"], period=float(d["period"]), dt=float(d["dt"]), steps=int(d["steps"]),
+        monodromy=d["monodromy"], residual=float(d["residual"]),
+    )
+
+
+def linearize(p, state, thrust: float, moment) -> Tuple[np.ndarray, np.ndarray]:
+    """``(A (16, 16), B (16, 4))`` of the taut dynamics at ``(state, thrust N, moment N m body)``:
+    ``d(zeta)/dt = A zeta + B du`` in the tangent coordinates of this module (the moving frame
+    of the basis rule, so that a step's Jacobian is ``I + dt A + O(dt²)``)."""
+    return _core.linearize(p, state, thrust, moment)
+
+
+def step_jacobian(p, state, thrust: float, moment, dt: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """One RK4 + projection step (:func:`offsetquad.step`) of ``dt`` s and its exact Jacobians:
+    ``(Phi (16, 16), Gamma (16, 4), end_state (24,))``, from the tangent coordinates at
+    ``state`` (and the input) to those at the end state."""
+    return _core.step_jacobian(p, state, thrust, moment, dt)
+
+
+def closed_loop_jacobian(p, controller, t: float, state, dt: float) -> Tuple[np.ndarray, Tuple[str, ...]]:
+    """The exact Jacobian of one closed-loop sample (``controller.compute(t, state, dt=dt)``
+    then :func:`offsetquad.step`) with respect to the state and the controller memory it
+    reads, from the controller's current ``memory`` (not advanced): ``(J (n, n), names)``.
+    Memory the controller reads but does not have yet (before its first sample) has zero
+    columns. ``controller``: :class:`OffsetController` or :class:`ZeroOffsetController`."""
+    j, names = _core.closed_loop_jacobian(p, controller, t, state, dt)
+    return j, tuple(names)
+
+
+def closed_loop_eigenvalues(p, controller, dt: float) -> Stability:
+    """The closed loop at hover, sampled every ``dt`` s: its fixed point (found by Newton's
+    method, so C_Z's offset equilibrium too) and the eigenvalues of the sample Jacobian there
+    (``period = dt``). The controller's reference must be constant (:class:`Hover`)."""
+    return _stability(_core.closed_loop_eigenvalues(p, controller, dt))
+
+
+def floquet(p, controller, dt: float) -> Stability:
+    """The Floquet multipliers of the closed loop along its periodic orbit (from ``t = 0``) for
+    a periodic reference, sampled every ``dt`` s; the period must be a whole number of samples
+    (else a ValueError suggests a ``dt``)."""
+    return _stability(_core.floquet(p, controller, dt))
+
+
+def period_dt(period: float, dt: float) -> float:
+    """The sample time nearest ``dt`` (s) that divides ``period`` (s) into whole samples."""
+    return period / max(1, round(period / dt))
+
+
+__all__ = ["INPUT_NAMES", "TANGENT_NAMES", "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian",
+           "floquet", "linearize", "period_dt", "step_jacobian"]

@@ -170,3 +170,117 @@ def test_linearize_refuses_bad_input_with_the_field_named():
         oq.linearize(p, bad, 5.0, np.zeros(3))
     with pytest.raises(ValueError, match="dt"):
         oq.step_jacobian(p, x, 5.0, np.zeros(3), -1e-3)
+
+
+# --- the closed loop ----------------------------------------------------------------------
+
+
+def retract(x, z):
+    """The state at tangent coordinates z from x (q normalised, omega made tangent, R exp)."""
+    y = x + tangent(x, z)
+    q = y[6:9] / np.linalg.norm(y[6:9])
+    w = y[9:12] - q * (q @ y[9:12])
+    th = z[10:13]
+    a = np.linalg.norm(th)
+    k = hat(th)
+    rot = x[12:21].reshape(3, 3) @ (np.eye(3) + np.sin(a) / a * k + (1 - np.cos(a)) / a ** 2 * k @ k)
+    return np.concatenate([y[0:6], q, w, rot.ravel(), y[21:24]])
+
+
+def difference(x, y):
+    """Coordinates at x of the nearby state y (vee of R_x^T R_y for the attitude)."""
+    d = y - x
+    d[12:21] = y[12:21]
+    return coords(x, d)
+
+
+@pytest.mark.parametrize("offset", sorted(OFFSETS))
+@pytest.mark.parametrize("frequency", [0.05, 0.1, 0.2, 0.3])
+def test_the_slowest_floquet_multiplier_predicts_the_decay_of_a_perturbed_paper_run(frequency, offset):
+    p = oq.Params.paper().replace(offset=OFFSETS[offset])
+    c = oq.OffsetController(p, oq.Circle(frequency=frequency))
+    period = 1.0 / frequency
+    s = oq.floquet(p, c, period_dt(period, 2e-3))
+    assert s.residual < 1e-9 and s.stable
+    # The multipliers are the eigenvalues of the monodromy matrix returned with them.
+    ev = np.linalg.eigvals(s.monodromy)
+    np.seterr(divide="ignore")  # exact zero multipliers (memory the loop overwrites) have rate inf
+    assert np.allclose(np.sort(np.abs(ev))[::-1], np.abs(s.multipliers), rtol=1e-9, atol=1e-14)
+    # Perturb the orbit, run both nonlinear loops, and read the perturbation at t = k period in
+    # the modes of the slow cluster (rates within 20 % of the slowest: the x and y pairs are
+    # nearly equal), whose real basis the state coordinates resolve.
+    rates = -np.log(np.abs(ev)) / period
+    vals, vecs = np.linalg.eig(s.monodromy)
+    slow = np.abs(-np.log(np.abs(vals)) / period - s.slowest_rate) < 0.2 * s.slowest_rate
+    fast = rates[rates > 1.2 * s.slowest_rate].min()
+    top = int(np.argmax(np.abs(vals)))
+    cols = [vecs[:16, top].real, vecs[:16, top].imag]
+    others = [i for i in np.flatnonzero(slow) if i != top and not np.isclose(vals[i], np.conj(vals[top]))]
+    for i in others:
+        cols += [vecs[:16, i].real, vecs[:16, i].imag]
+    basis = np.stack(cols, axis=1)
+    n_periods = max(3, int(np.ceil(20.0 / (s.slowest_rate * period))) + 1)
+    x0 = s.state
+    x1 = retract(x0, np.random.default_rng(19).normal(size=16) * 1e-3)
+    runs = [oq.simulate(p, c, duration=n_periods * period, dt=s.dt, initial_state=x, warn=False) for x in (x0, x1)]
+    amps = []
+    for k in range(n_periods + 1):
+        d = difference(runs[0].states[k * s.steps], runs[1].states[k * s.steps])
+        coef = np.linalg.lstsq(basis, d, rcond=None)[0]
+        amps.append(np.hypot(coef[0], coef[1]))
+    amps = np.array(amps)
+    # Use the periods after the faster modes fell below 1e-3 of the slow ones and before the
+    # perturbation reaches 1e-11 (rounding of the two runs' difference is ~1e-15).
+    k0 = int(np.ceil(np.log(1e3) / ((fast - s.slowest_rate) * period)))
+    ks = np.array([k for k in range(k0, n_periods + 1) if amps[k] > 1e-11])
+    assert len(ks) >= 2, amps
+    measured = -np.polyfit(ks * period, np.log(amps[ks]), 1)[0]
+    assert abs(measured - s.slowest_rate) <= 0.05 * s.slowest_rate, (measured, s.slowest_rate, amps)
+
+
+def test_hover_fixed_points_and_eigenvalues_of_every_controller_kind():
+    p = oq.Params.paper()
+    dt = 1e-3
+    kinds = {
+        "paper": oq.OffsetController(p, oq.Hover()),
+        "estimate": oq.OffsetController(p, oq.Hover(), w2="estimate"),
+        "exact": oq.OffsetController(p, oq.Hover(), gains=oq.Gains.exact(), variant="exact"),
+        "C_Z": oq.ZeroOffsetController(p, oq.Hover()),
+    }
+    for name, c in kinds.items():
+        s = oq.closed_loop_eigenvalues(p, c, dt)
+        assert s.stable and s.steps == 1 and s.residual < 1e-9, (name, s)
+        # The fixed point: one nonlinear sample from it returns to it.
+        c.reset()
+        x = s.state
+        for k in range(3):  # settle the memory at the fixed state
+            f, m = c.compute(k * dt, x, dt=dt)
+        y = oq.step(p, x, f, m, dt)
+        assert np.max(np.abs(y - x)) < 1e-9, name
+        # The eigenvalues are those of the sample Jacobian there (state columns and rows
+        # against central differences of compute + step).
+        j, names = oq.closed_loop_jacobian(p, c, 3 * dt, x, dt)
+        fd = np.zeros((16, 16))
+        for i in range(16):
+            e = tangent(x, np.eye(16)[i]) * H
+            hi = oq.step(p, x + e, *c.compute(3 * dt, x + e, dt=dt, advance=False), dt)
+            lo = oq.step(p, x - e, *c.compute(3 * dt, x - e, dt=dt, advance=False), dt)
+            fd[:, i] = coords(y, (hi - lo) / (2 * H))
+        assert rel_err(j[:16, :16], fd) < 1e-6, (name, rel_err(j[:16, :16], fd))
+        ev = np.sort(np.abs(np.linalg.eigvals(j)))[::-1]
+        assert np.allclose(ev, np.abs(s.multipliers), rtol=1e-6, atol=1e-12), name
+        assert s.slowest_rate == pytest.approx(-np.log(ev[0]) / dt, rel=1e-6)
+    # C_O hovers at the reference with the trim input; C_Z, which ignores the offset, does not.
+    assert np.max(np.abs(oq.closed_loop_eigenvalues(p, kinds["paper"], dt).state - oq.hover_state(p))) < 1e-9
+    assert np.max(np.abs(oq.closed_loop_eigenvalues(p, kinds["C_Z"], dt).state - oq.hover_state(p))) > 1e-3
+
+
+def test_floquet_and_eigenvalues_refuse_what_they_cannot_do():
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(frequency=0.3))
+    with pytest.raises(ValueError, match="dt"):
+        oq.floquet(p, c, 1e-3)  # 1/0.3 s is not a whole number of ms
+    with pytest.raises(ValueError, match="trajectory"):
+        oq.closed_loop_eigenvalues(p, c, 1e-3)
+    with pytest.raises(TypeError, match="controller"):
+        oq.floquet(p, oq.QuadAttitudeController(p, lambda t: (np.eye(3), np.zeros(3), np.zeros(3), 5.0)), 1e-3)

@@ -284,3 +284,15 @@ def test_floquet_and_eigenvalues_refuse_what_they_cannot_do():
         oq.closed_loop_eigenvalues(p, c, 1e-3)
     with pytest.raises(TypeError, match="controller"):
         oq.floquet(p, oq.QuadAttitudeController(p, lambda t: (np.eye(3), np.zeros(3), np.zeros(3), 5.0)), 1e-3)
+
+
+def test_the_readme_stability_table_is_the_current_output_and_every_multiplier_is_inside():
+    from pathlib import Path
+
+    from offsetquad.linear import stability_markdown, stability_rows
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text(encoding="utf-8")
+    start, end = "<!-- stability-table:start -->\n", "<!-- stability-table:end -->"
+    rows = stability_rows()
+    assert all(r[4] < 1.0 for r in rows), rows
+    assert readme.split(start, 1)[1].split(end, 1)[0] == stability_markdown(rows), "regenerate the README stability table"

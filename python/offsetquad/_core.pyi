@@ -40,6 +40,8 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
+    "TANGENT_NAMES", "INPUT_NAMES",
 ]
 
 #: Length of the flat state, 24.
@@ -503,3 +505,33 @@ class Fourier(Trajectory):
     @property
     def harmonics(self) -> int:
         """Number of harmonics K."""
+
+
+# ---------------------------------------------------------------- linearisation (issue 19)
+# Wrapped by offsetquad.linear (which documents the tangent coordinates).
+
+#: Names of the 16 tangent coordinates of a taut state (see offsetquad.linear).
+TANGENT_NAMES: Tuple[str, ...]
+#: Names of the 4 input coordinates: thrust (N), moment (N m, body).
+INPUT_NAMES: Tuple[str, ...]
+
+def linearize(p: Params, state: ArrayLike, thrust: float, moment: _Vec3) -> Tuple[_F64, _F64]:
+    """``(A (16, 16), B (16, 4))`` of the taut dynamics at the state (24,), thrust (N) and
+    moment (N m, body), in the tangent coordinates of offsetquad.linear; exact (dual numbers)."""
+
+def step_jacobian(p: Params, state: ArrayLike, thrust: float, moment: _Vec3, dt: float) -> Tuple[_F64, _F64, _F64]:
+    """One RK4 + projection step of ``dt`` s: ``(Phi (16, 16), Gamma (16, 4), end_state (24,))``,
+    tangent coordinates at the start state (and the input) to those at the end state."""
+
+def closed_loop_jacobian(p: Params, controller: Controller, t: float, state: ArrayLike,
+                         dt: float) -> Tuple[_F64, List[str]]:
+    """The exact Jacobian of one closed-loop sample at ``t`` (s) from the controller's current
+    memory (not advanced), with respect to the state and the memory it reads: ``(J, names)``."""
+
+def closed_loop_eigenvalues(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The hover fixed point of the closed loop and its sample Jacobian's eigenvalues (a dict;
+    offsetquad.closed_loop_eigenvalues wraps it in a Stability)."""
+
+def floquet(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The periodic orbit of the closed loop and its Floquet multipliers (a dict;
+    offsetquad.floquet wraps it in a Stability)."""

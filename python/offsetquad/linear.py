@@ -122,3 +122,62 @@ def period_dt(period: float, dt: float) -> float:
 
 __all__ = ["INPUT_NAMES", "TANGENT_NAMES", "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian",
            "floquet", "linearize", "period_dt", "step_jacobian"]
+
+
+# --- the README's "How stable is it?" table -------------------------------------------------
+
+#: The frequencies (Hz) of the paper's circle in the stability table (0: hover).
+TABLE_FREQUENCIES = (0.0, 0.05, 0.1, 0.2, 0.3)
+#: The sample time (s) the table aims at; each period is a whole number of samples near it.
+TABLE_DT = 2e-3
+
+
+def _table_controllers(p):
+    """(label, offset label, plant, controller factory) of the table's rows."""
+    from ._core import Circle, Gains, Hover, OffsetController, ZeroOffsetController
+    from .params import OFFSETS
+
+    def traj(f):
+        return Hover() if f == 0.0 else Circle(frequency=f)
+
+    rows = []
+    for off in sorted(OFFSETS):
+        plant = p.replace(offset=OFFSETS[off])
+        rows.append(("C_O paper variant, paper gains", off, plant, lambda f, q=plant: OffsetController(q, traj(f))))
+        rows.append(("C_O exact variant, C1 gains", off, plant,
+                     lambda f, q=plant: OffsetController(q, traj(f), gains=Gains.exact(), variant="exact")))
+        rows.append(("C_Z, paper gains", off, plant, lambda f, q=plant: ZeroOffsetController(q, traj(f))))
+    return rows
+
+
+def stability_rows(p=None):
+    """The table's numbers: ``(controller, offset, frequency, slowest rate 1/s, |largest multiplier|)``
+    per row and frequency (hover: eigenvalues of the sample map; else Floquet multipliers)."""
+    from .params import Params
+
+    p = Params.paper() if p is None else p
+    out = []
+    for label, off, plant, make in _table_controllers(p):
+        for f in TABLE_FREQUENCIES:
+            c = make(f)
+            if f == 0.0:
+                s = closed_loop_eigenvalues(plant, c, TABLE_DT)
+            else:
+                s = floquet(plant, c, period_dt(1.0 / f, TABLE_DT))
+            out.append((label, off, f, s.slowest_rate, abs(s.largest_multiplier)))
+    return out
+
+
+def stability_markdown(rows) -> str:
+    """The README table of :func:`stability_rows`: the slowest rate (1/s) and its time
+    constant per controller, offset and frequency."""
+    freqs = sorted({r[2] for r in rows})
+    head = "| controller | offset | " + " | ".join("hover" if f == 0 else f"{f:g} Hz" for f in freqs) + " |\n"
+    head += "|---|---|" + "---|" * len(freqs) + "\n"
+    body = ""
+    keys = list(dict.fromkeys((r[0], r[1]) for r in rows))
+    for key in keys:
+        cells = {r[2]: r for r in rows if (r[0], r[1]) == key}
+        body += f"| {key[0]} | {key[1]} | " + " | ".join(
+            f"{cells[f][3]:.3g} (τ {1 / cells[f][3]:.2f} s)" for f in freqs) + " |\n"
+    return head + body

@@ -157,7 +157,17 @@ fn eps(x: &TautState<Dual64>) -> TautState {
 }
 
 fn lift(s: &TautState) -> TautState<Dual64> {
-    seed(s, &TautState { x_l: Vector3::zeros(), v_l: Vector3::zeros(), q: Vector3::zeros(), omega: Vector3::zeros(), rot: Matrix3::zeros(), big_omega: Vector3::zeros() })
+    seed(
+        s,
+        &TautState {
+            x_l: Vector3::zeros(),
+            v_l: Vector3::zeros(),
+            q: Vector3::zeros(),
+            omega: Vector3::zeros(),
+            rot: Matrix3::zeros(),
+            big_omega: Vector3::zeros(),
+        },
+    )
 }
 
 fn dual_input(thrust: f64, moment: &Vector3<f64>, k: Option<usize>) -> (Dual64, Vector3<Dual64>) {
@@ -283,7 +293,14 @@ pub struct SampleJacobian {
 /// state `s` and memory `mem`, the input held for `dt` (s) (see [`loop_names`] for the
 /// coordinates). A memory part the controller reads but `mem` lacks (before the first
 /// sample) is not read, and its columns are zero.
-pub fn closed_loop_jacobian(p: &Params, ctrl: &GeometricController, t: f64, s: &TautState, mem: &Memory, dt: f64) -> Result<SampleJacobian> {
+pub fn closed_loop_jacobian(
+    p: &Params,
+    ctrl: &GeometricController,
+    t: f64,
+    s: &TautState,
+    mem: &Memory,
+    dt: f64,
+) -> Result<SampleJacobian> {
     s.check_manifold(MANIFOLD_TOL)?;
     check_positive("dt", dt)?;
     check_finite("t", &[t])?;
@@ -502,7 +519,11 @@ fn orbit(p: &Params, ctrl: &GeometricController, dt: f64, steps: usize) -> Resul
         (x, mem) = lp.update(&x, &mem, &d);
     }
     if residual.is_nan() || residual > ORBIT_TOL {
-        return Err(Error::invalid("closed-loop orbit", format!("Newton residual {residual:e}"), format!("<= {ORBIT_TOL:e} (is the loop stable?)")));
+        return Err(Error::invalid(
+            "closed-loop orbit",
+            format!("Newton residual {residual:e}"),
+            format!("<= {ORBIT_TOL:e} (is the loop stable?)"),
+        ));
     }
     let mono = lp.monodromy(&x, &mem)?;
     let mut mult: Vec<Complex<f64>> = mono.complex_eigenvalues().iter().copied().collect();
@@ -561,6 +582,47 @@ mod tests {
     }
 
     #[test]
+    fn the_closed_loop_jacobian_matches_central_differences_in_state_and_memory() {
+        use crate::control::{Controller, Gains};
+        use crate::trajectory::{Circle, Trajectory};
+        use std::sync::Arc;
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.2));
+        let exact = GeometricController::exact(p, traj.clone(), Gains::exact()).unwrap();
+        for ctrl in [GeometricController::paper(p, traj, Gains::default()).unwrap(), exact] {
+            // A transient state and memory: 300 samples of the paper run.
+            let (dt, mut c) = (1e-3, ctrl.clone());
+            let mut x = TautState::paper_initial();
+            for k in 0..300 {
+                let (f, m) = c.compute(k as f64 * dt, &x, Some(dt)).unwrap();
+                x = step_taut(&p, &x, f, &m, dt);
+            }
+            let (t, mem) = (0.3, c.memory());
+            let jac = closed_loop_jacobian(&p, &ctrl, t, &x, &mem, dt).unwrap();
+            let (uses_w, uses_u) = memory_parts(&ctrl);
+            let n = jac.matrix.nrows();
+            let h = 1e-6;
+            // The sample at the coordinates z of (state, memory) around (x, mem), in coordinates.
+            let at = |z: &DVector<f64>| {
+                let lp = Loop { p: &p, ctrl: &ctrl, dt, steps: 1 };
+                let (xs, ms) = lp.update(&x, &mem, z);
+                let (tt, fr) = law_reference(&ctrl, t, dt);
+                let (y, w, u) = sample(&p, &ctrl, (tt, &fr), &xs, ms.w2c, ms.input, dt).unwrap();
+                lp.residual(&jac.next_state, &jac.next_memory, &y, &Memory { w2c: Some(w), input: Some(u) })
+            };
+            let mut fd = DMatrix::zeros(n, n);
+            for j in 0..n {
+                let e = DVector::from_fn(n, |i, _| if i == j { h } else { 0.0 });
+                fd.set_column(j, &((at(&e) - at(&(-&e))) / (2.0 * h)));
+            }
+            let scale = jac.matrix.amax();
+            // Central differences: truncation h² |third derivative| and rounding eps |x| / h.
+            assert!((&jac.matrix - &fd).amax() < 1e-6 * scale, "{} {}", (&jac.matrix - &fd).amax(), scale);
+            assert_eq!(n, 16 + 3 * uses_w as usize + 4 * uses_u as usize);
+        }
+    }
+
+    #[test]
     fn the_load_swings_at_the_pendulum_frequency_under_a_held_free_quadrotor() {
         // r = 0, attitude held (rows and columns of δθ, δΩ dropped): the swing of the load
         // under the free quadrotor, ω² = g (m_Q + m_L) / (m_Q L), twice (two planes).
@@ -573,30 +635,5 @@ mod tests {
         let ev = sub.complex_eigenvalues();
         let swing = ev.iter().filter(|z| (z.im.abs() - w2.sqrt()).abs() < 1e-9 * w2.sqrt()).count();
         assert_eq!(swing, 4, "eigenvalues {ev}");
-    }
-}
-#[cfg(test)]
-mod probe {
-    use super::*;
-    use crate::control::Gains;
-    use crate::trajectory::{Circle, Hover, Trajectory};
-    use std::sync::Arc;
-    #[test]
-    fn probe() {
-        let p = Params::paper();
-        let traj: Arc<dyn Trajectory> = Arc::new(Hover { point: Vector3::new(0.0, 0.0, 1.0) });
-        for (name, c) in [
-            ("paper", GeometricController::paper(p, traj.clone(), Gains::default()).unwrap()),
-            ("cz", GeometricController::zero_offset(p, traj.clone(), Gains::default()).unwrap()),
-        ] {
-            let t0 = std::time::Instant::now();
-            let s = closed_loop_eigenvalues(&p, &c, 1e-3).unwrap();
-            println!("{name}: rate {} res {:e} top {:?} {:?}", s.slowest_rate, s.residual, &s.multipliers[..4], t0.elapsed());
-        }
-        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
-        let c = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
-        let t0 = std::time::Instant::now();
-        let s = floquet(&p, &c, 1.0 / 3000.0).unwrap();
-        println!("circle: rate {} res {:e} top {:?} {:?}", s.slowest_rate, s.residual, &s.multipliers[..4], t0.elapsed());
     }
 }

@@ -25,7 +25,11 @@ fn complex<'py>(py: Python<'py>, z: &[Complex<f64>]) -> (Bound<'py, PyArray1<f64
     (PyArray1::from_vec(py, re), PyArray1::from_vec(py, im))
 }
 
-fn point(state: &Bound<'_, PyAny>, thrust: &Bound<'_, PyAny>, moment: &Bound<'_, PyAny>) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
+fn point(
+    state: &Bound<'_, PyAny>,
+    thrust: &Bound<'_, PyAny>,
+    moment: &Bound<'_, PyAny>,
+) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
     Ok((read_taut_state(state)?, float(thrust, "thrust")?, Vector3::from(vec3(moment, "moment")?)))
 }
 
@@ -120,7 +124,12 @@ pub fn closed_loop_eigenvalues<'py>(
 
 /// The closed loop's periodic orbit and its Floquet multipliers (a dict).
 #[pyfunction]
-pub fn floquet<'py>(py: Python<'py>, p: &Bound<'py, PyParams>, controller: PyRef<'py, PyController>, dt: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+pub fn floquet<'py>(
+    py: Python<'py>,
+    p: &Bound<'py, PyParams>,
+    controller: PyRef<'py, PyController>,
+    dt: &Bound<'py, PyAny>,
+) -> PyResult<Bound<'py, PyDict>> {
     let dt = float(dt, "dt")?;
     let g = geometric(&controller)?;
     let s = controller.with_callbacks(|| linear::floquet(&p.get().inner, g, dt))?;

@@ -32,7 +32,14 @@ impl<T: Real> TrackingErrors<T> {
     /// The real parts (the errors themselves for `f64`).
     pub fn real(&self) -> TrackingErrors {
         let r = |v: &Vector3<T>| v.map(crate::math::re);
-        TrackingErrors { e_x: r(&self.e_x), e_v: r(&self.e_v), e_q: r(&self.e_q), e_qdot: r(&self.e_qdot), e_r: r(&self.e_r), e_omega: r(&self.e_omega) }
+        TrackingErrors {
+            e_x: r(&self.e_x),
+            e_v: r(&self.e_v),
+            e_q: r(&self.e_q),
+            e_qdot: r(&self.e_qdot),
+            e_r: r(&self.e_r),
+            e_omega: r(&self.e_omega),
+        }
     }
 }
 

@@ -248,7 +248,13 @@ impl GeometricController {
     /// (rad/s², body; `None` at the first sample), in any scalar `T` (`f64`, or dual numbers
     /// for [`crate::linear`]); `fr` is the `f64` feed-forward [`Self::reference`] at `t`.
     /// `W2c` is read only with [`W2::Previous`].
-    pub fn steps_generic<T: Real>(&self, t: f64, fr: &FlatReference, s: &TautState<T>, w2c_prev: Option<Vector3<T>>) -> Result<GenericLaw<T>> {
+    pub fn steps_generic<T: Real>(
+        &self,
+        t: f64,
+        fr: &FlatReference,
+        s: &TautState<T>,
+        w2c_prev: Option<Vector3<T>>,
+    ) -> Result<GenericLaw<T>> {
         let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains.cast::<T>());
         if !fr.is_finite() {
             return Err(Error::invalid(

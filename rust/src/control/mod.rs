@@ -264,7 +264,13 @@ pub trait Controller: Send {
 /// input `(f, M)` (N, N m body), projected; on the state itself when there is no previous
 /// input. Generic over the scalar like [`taut_derivative`].
 #[inline]
-pub fn held_point<T: crate::math::Real>(model: &Params, t: f64, s: &TautState<T>, dt: f64, input: Option<(T, Vector3<T>)>) -> (f64, TautState<T>) {
+pub fn held_point<T: crate::math::Real>(
+    model: &Params,
+    t: f64,
+    s: &TautState<T>,
+    dt: f64,
+    input: Option<(T, Vector3<T>)>,
+) -> (f64, TautState<T>) {
     let predicted = match input {
         Some((f, m)) => s.axpy(0.5 * dt, &taut_derivative(model, s, f, &m).0).project(),
         None => *s,

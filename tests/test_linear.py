@@ -296,3 +296,24 @@ def test_the_readme_stability_table_is_the_current_output_and_every_multiplier_i
     rows = stability_rows()
     assert all(r[4] < 1.0 for r in rows), rows
     assert readme.split(start, 1)[1].split(end, 1)[0] == stability_markdown(rows), "regenerate the README stability table"
+
+
+def test_the_readme_gain_study_is_the_studys_output_and_its_best_point_recomputes():
+    import importlib.util
+    import json
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    spec = importlib.util.spec_from_file_location("gain_study", root / "docs" / "stability" / "gain_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)
+    result = json.loads((root / "docs" / "stability" / "gain_study.json").read_text(encoding="utf-8"))
+    readme = (root / "README.md").read_text(encoding="utf-8")
+    start, end = "<!-- gain-study:start -->\n", "<!-- gain-study:end -->"
+    assert readme.split(start, 1)[1].split(end, 1)[0] == study.markdown(result), "rerun docs/stability/gain_study.py"
+    for name in ("best", "paper"):
+        point = {k: result[name][k] for k in study.GRID}
+        again = study.evaluate(point)
+        assert again["slowest_rate"] == pytest.approx(result[name]["slowest_rate"], rel=1e-9)
+        assert again["largest_multiplier"] < 1.0
+    assert result["best"]["slowest_rate"] == max(r["slowest_rate"] for r in result["rows"] if r["largest_multiplier"] < 1.0)

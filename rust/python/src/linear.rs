@@ -34,7 +34,7 @@ fn point(
 }
 
 /// The geometric controller inside `c` (C_O or C_Z), or a TypeError naming the argument.
-fn geometric<'a>(c: &'a PyController) -> PyResult<&'a GeometricController> {
+fn geometric(c: &PyController) -> PyResult<&GeometricController> {
     c.inner.geometric().ok_or_else(|| crate::errors::type_error("controller must be an OffsetController or a ZeroOffsetController"))
 }
 

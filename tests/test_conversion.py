@@ -42,6 +42,8 @@ XS = oq.to_slack(P, S)
 Z3 = np.zeros(3)
 CIRCLE = oq.Circle()
 CTRL = oq.OffsetController(P, CIRCLE)
+HOVER_CTRL = oq.OffsetController(P, oq.Hover())
+FAST_CTRL = oq.OffsetController(P, oq.Circle(radius=0.2, frequency=0.5))  # a 2 s period
 FOURIER = oq.Fourier(10.0, Z3, np.ones((1, 3)), np.zeros((1, 3)))
 
 
@@ -139,6 +141,16 @@ ENTRY = {
     "oq.Batch.step": (lambda thrust, moment, dt: oq.Batch(P, S[None]).step(thrust, moment, dt),
                       dict(thrust=5.0, moment=Z3, dt=1e-3),
                       {"thrust": ("real", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt")}),
+    "linearize": (_core.linearize, dict(p=P, state=S, thrust=5.0, moment=Z3),
+                  {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment")}),
+    "step_jacobian": (_core.step_jacobian, dict(p=P, state=S, thrust=5.0, moment=Z3, dt=1e-3),
+                      {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment"),
+                       "dt": ("real", "dt")}),
+    "closed_loop_jacobian": (_core.closed_loop_jacobian, dict(p=P, controller=CTRL, t=0.0, state=S, dt=1e-3),
+                             {"t": ("real", "t"), "state": ("array", "state"), "dt": ("real", "dt")}),
+    "closed_loop_eigenvalues": (_core.closed_loop_eigenvalues, dict(p=P, controller=HOVER_CTRL, dt=1e-3),
+                                {"dt": ("real", "dt")}),
+    "floquet": (_core.floquet, dict(p=P, controller=FAST_CTRL, dt=1e-3), {"dt": ("real", "dt")}),
 }
 
 # Members of each class of bad argument. Types: TypeError.

@@ -56,6 +56,14 @@ from .errors import (
     SimulationInterrupted,
     SlackTensionWarning,
 )
+from .linear import (
+    Stability,
+    closed_loop_eigenvalues,
+    closed_loop_jacobian,
+    floquet,
+    linearize,
+    step_jacobian,
+)
 from .params import Params
 from .reproduce import reproduce
 from .scenario import Scenario, ScenarioError, load_result, save_result
@@ -76,4 +84,5 @@ __all__ = [
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut", "Diagnostics",
     "MinSnap",
+    "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian", "floquet", "linearize", "step_jacobian",
 ]

@@ -11,6 +11,8 @@ mod finite;
 mod hybrid;
 mod interrupt;
 mod min_snap;
+// Linearisation and stability (issue 19).
+mod linear;
 mod params;
 mod sim;
 mod state;
@@ -66,5 +68,13 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     // issue 18.4: controller diagnostics
     diagnostics::register(m)?;
+    // Linearisation and stability (issue 19).
+    m.add_function(wrap_pyfunction!(linear::linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::step_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_eigenvalues, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::floquet, m)?)?;
+    m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::TANGENT_NAMES)?)?;
+    m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::INPUT_NAMES)?)?;
     Ok(())
 }

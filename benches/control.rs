@@ -6,7 +6,7 @@ use criterion::{criterion_group, criterion_main, BatchSize, Criterion};
 use nalgebra::Vector3;
 use offsetquad::control::{Controller, Gains, GeometricController};
 use offsetquad::exact::{ExactFlatMap, ExactOptions};
-use offsetquad::flatness::flat_reference_at;
+use offsetquad::flatness::{flat_reference_at, flat_reference_fixed_point};
 use offsetquad::sim::{simulate, SimOptions};
 use offsetquad::trajectory::{Circle, Trajectory};
 use offsetquad::{step_taut, Params, TautState};
@@ -21,13 +21,21 @@ fn bench(c: &mut Criterion) {
     let circle = Circle::new(3.0, 0.3);
     let traj: Arc<dyn Trajectory> = Arc::new(circle);
 
-    // The flat map of control.md §1 at a time inside the run (7-10 fixed-point passes with
-    // the offset, one pass without).
+    // The flat map of control.md §1 at a time inside the run (Newton: 3 steps and one pass
+    // of jets with the offset, one pass without), and the fixed-point iteration it replaced
+    // (7-10 passes), side by side.
     let mut t = 0.0;
     c.bench_function("flat_map_offset", |b| {
         b.iter(|| {
             t += DT;
             flat_reference_at(black_box(&p), &circle, black_box(t), false)
+        })
+    });
+    let mut t = 0.0;
+    c.bench_function("flat_map_offset_fixed_point", |b| {
+        b.iter(|| {
+            t += DT;
+            flat_reference_fixed_point(black_box(&p), &circle.derivatives(black_box(t)), &circle.yaw_direction(t), &p.offset)
         })
     });
     let mut t = 0.0;

@@ -5,8 +5,12 @@
 //! With the offset r the map is implicit (eq. 15: x_Q depends on R_d, which depends on
 //! ẍ_Q). The paper's low-angular-acceleration form (Lemma 1, eq. 17 with its index fixed
 //! to `dⁿR/dtⁿ ≈ R hat(Ω)ⁿ`) turns eq. 18 into
-//! `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`, n ≤ 4, which is solved at each t by a
-//! fixed-point iteration on (R_d, Ω_d) starting from `R_d r = 0` (the zero-offset map).
+//! `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`, n ≤ 4, implicit in (R_d, Ω_d). It is
+//! solved at each t by Newton on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d
+//! and Ω_d) with a closed-form Jacobian, from the zero-offset map: 3 steps to machine
+//! precision, then one pass of jets (issue 15). The fixed-point iteration on (R_d, Ω_d)
+//! from `R_d r = 0` that it replaces (7-10 passes) is kept as the reference and fallback,
+//! [`flat_reference_fixed_point`]; the two agree to ≤ 1e-15 (rounding).
 //! All derivatives are exact for this model, computed with jets ([`crate::jet`]); nothing
 //! here uses finite differences.
 //!
@@ -16,7 +20,7 @@ use crate::jet::Jet3;
 use crate::math::hat;
 use crate::params::Params;
 use crate::trajectory::Trajectory;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
 
 /// Maximum number of fixed-point passes after the zero-offset start. On the paper's
 /// circle (r1, f = 0.3 Hz) each pass shrinks the change in R_d by a factor ≤ 0.03, and
@@ -82,15 +86,19 @@ impl FlatReference {
     }
 }
 
-/// How the fixed point on R_d converged.
+/// How the implicit flat map was solved (Newton or the fixed point on R_d).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FixedPointInfo {
-    /// Passes run after the zero-offset start (0 when r = 0: the map is explicit).
+    /// Newton steps, or fixed-point passes, after the zero-offset start (0 when r = 0: the
+    /// map is explicit).
     pub passes: usize,
-    /// `change[k] = ‖R_d⁽ᵏ⁺¹⁾ − R_d⁽ᵏ⁾‖_F`, R_d⁽⁰⁾ the zero-offset map; `passes` entries used.
+    /// `change[k] = ‖R_d⁽ᵏ⁺¹⁾ − R_d⁽ᵏ⁾‖_F`, R_d⁽⁰⁾ the zero-offset map, R_d⁽ᵏ⁾ the k-th
+    /// iterate; `passes` entries used.
     pub change: [f64; MAX_PASSES],
     /// The same for Ω_d: `‖Ω_d⁽ᵏ⁺¹⁾ − Ω_d⁽ᵏ⁾‖`, rad/s.
     pub omega_change: [f64; MAX_PASSES],
+    /// Whether Newton solved it (false: the fixed-point iteration, or r = 0).
+    pub newton: bool,
 }
 
 /// What does not depend on R_d: the load trajectory and the cable direction with their
@@ -162,7 +170,7 @@ fn pass(
 }
 
 /// The flat map of control.md §1 (Lemma 1, eq. 15-18 with eq. 17 fixed), with the
-/// fixed-point record.
+/// solver's record.
 ///
 /// `derivs` = `[x_L^d, ẋ_L^d, …, x_L^d⁽⁶⁾]` (world, m/sᵏ, as from
 /// [`Trajectory::derivatives`]); `b1d` the heading (world, unit, treated as constant in t);
@@ -170,9 +178,13 @@ fn pass(
 ///
 /// Steps: `q_d = −(ẍ_L + g e3)/‖·‖` to order 4; `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`;
 /// `F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3)` to order 2; `b3 = F/‖F‖`,
-/// `b1 = −b3 × (b3 × b1d)/‖b3 × b1d‖`, `b2 = b3 × b1`; R_d, Ω_d from the jets; repeated
-/// from `R_d r = 0` until R_d changes by less than [`FIXED_POINT_TOL`] or
-/// [`MAX_PASSES`] passes. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
+/// `b1 = −b3 × (b3 × b1d)/‖b3 × b1d‖`, `b2 = b3 × b1`; R_d, Ω_d from the jets. The map is
+/// implicit in (R_d, Ω_d), which depend only on y = (F, Ḟ): it is solved by Newton on y with
+/// the closed-form Jacobian, from the zero-offset y (3 steps to machine precision on the
+/// paper's runs), then evaluated once at the solution. The solution is the fixed point of
+/// [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if Newton does not settle
+/// in [`MAX_NEWTON`] steps the fixed-point iteration is used instead. Nothing carries over
+/// between calls. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
 /// Allocation-free.
 pub fn flat_reference_with_offset(
     p: &Params,
@@ -181,15 +193,44 @@ pub fn flat_reference_with_offset(
     r: &Vector3<f64>,
 ) -> (FlatReference, FixedPointInfo) {
     let load = LoadSide::new(p, derivs);
+    if *r == Vector3::zeros() {
+        return fixed_point(p, derivs, &load, b1d, r);
+    }
+    match newton(p, derivs, &load, b1d, r) {
+        Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
+        None => fixed_point(p, derivs, &load, b1d, r),
+    }
+}
+
+/// The flat map of [`flat_reference_with_offset`] solved by the plain fixed-point iteration
+/// on (R_d, Ω_d) from `R_d r = 0`: repeated until R_d changes by less than
+/// [`FIXED_POINT_TOL`] or [`MAX_PASSES`] passes (7-10 on the paper's circle). The reference
+/// the Newton solver is tested against, and its fallback. Allocation-free.
+pub fn flat_reference_fixed_point(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> (FlatReference, FixedPointInfo) {
+    fixed_point(p, derivs, &LoadSide::new(p, derivs), b1d, r)
+}
+
+fn fixed_point(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> (FlatReference, FixedPointInfo) {
     let zero = Vector3::zeros();
     // R_d r = 0 to start: the offset terms vanish whatever R, Ω are.
-    let mut out = pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
-    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES] };
+    let mut out = pass(p, derivs, load, b1d, &zero, &Matrix3::identity(), &zero);
+    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: false };
     if *r == zero {
         return (out, info);
     }
     for k in 0..MAX_PASSES {
-        let next = pass(p, derivs, &load, b1d, r, &out.rot_d, &out.omega_d);
+        let next = pass(p, derivs, load, b1d, r, &out.rot_d, &out.omega_d);
         info.change[k] = (next.rot_d - out.rot_d).norm();
         info.omega_change[k] = (next.omega_d - out.omega_d).norm();
         info.passes = k + 1;
@@ -199,6 +240,228 @@ pub fn flat_reference_with_offset(
         }
     }
     (out, info)
+}
+
+/// Most Newton steps [`flat_reference_with_offset`] takes before it falls back to the
+/// fixed-point iteration (never reached on the paper's runs: 3 steps reach machine precision).
+pub const MAX_NEWTON: usize = 6;
+
+/// The offset terms' unknown, reduced: y = (F, Ḟ) (world, N and N/s), the thrust vector
+/// and its rate. (R_d, Ω_d) follow from y by the frame construction, and the offset terms
+/// (R_d r)⁽ⁿ⁾ ≈ R_d hat(Ω_d)ⁿ r (n = 2, 3) from (R_d, Ω_d); the map is solved for
+/// `y = c − m_Q (w₂(y), w₃(y))`, `c` the offset-free part. Written in world terms:
+/// ρ = R_d r, ω = R_d Ω_d, so `R_d hat(Ω_d)ⁿ r = (ω×)ⁿ ρ`.
+struct Frame {
+    /// R_d = [b1 b2 b3] (columns), body to world.
+    rot: Matrix3<f64>,
+    /// Ω_d = R_dᵀ ω, body, rad/s.
+    omega: Vector3<f64>,
+    /// (w₂, w₃) = ((ω×)² ρ, (ω×)³ ρ), world, m/s², m/s³.
+    w: [Vector3<f64>; 2],
+}
+
+/// The frame, the offset terms and (into `jacobian`, if given) their derivative
+/// ∂(w₂, w₃)/∂y (6×6) with respect to y = (F, Ḟ), in closed form (forward mode by hand; each δ is a 3×6 or 1×6 block):
+/// `b3 = F/‖F‖`, `ḃ3 = (Ḟ − b3 (b3·Ḟ))/‖F‖`, `b1 = u/‖u‖` with `u = b1d − b3 (b3·b1d)`
+/// (= −b3 × (b3 × b1d)/‖b3 × b1d‖), `b2 = b3 × b1`, `ω = b3 × ḃ3 + (b2·ḃ1) b3` with
+/// `b2·ḃ1 = −(b3·b1d)(b2·ḃ3)/‖u‖`, `ρ = R_d r`.
+fn frame(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>, jacobian: Option<&mut Matrix6<f64>>) -> Frame {
+    let f0 = Vector3::new(y[0], y[1], y[2]);
+    let f1 = Vector3::new(y[3], y[4], y[5]);
+    let n = f0.norm();
+    let b3 = f0 / n;
+    let s = b3.dot(&f1);
+    let b3_dot = (f1 - b3 * s) / n;
+    let k = b3.dot(b1d);
+    let u = b1d - b3 * k;
+    let m = u.norm();
+    let b1 = u / m;
+    let b2 = b3.cross(&b1);
+    let p = b2.dot(&b3_dot);
+    let yaw = -k * p / m;
+    let omega = b3.cross(&b3_dot) + b3 * yaw;
+    let rho = b1 * r[0] + b2 * r[1] + b3 * r[2];
+    let v1 = omega.cross(&rho);
+    let v2 = omega.cross(&v1);
+    let v3 = omega.cross(&v2);
+    let rot = Matrix3::from_columns(&[b1, b2, b3]);
+    if let Some(dw) = jacobian {
+        // Column j: the derivative along the j-th unit vector of y. Along F (j < 3) every
+        // quantity moves; along Ḟ (j ≥ 3) only ḃ3 and what follows from it (b1, b2, b3, ρ
+        // stay).
+        let unit = |i: usize| Vector3::from_fn(|l, _| if l == i { 1.0 } else { 0.0 });
+        let mut put = |j: usize, d_omega: Vector3<f64>, d_rho: Vector3<f64>| {
+            let d_v1 = d_omega.cross(&rho) + omega.cross(&d_rho);
+            let d_v2 = d_omega.cross(&v1) + omega.cross(&d_v1);
+            let d_v3 = d_omega.cross(&v2) + omega.cross(&d_v2);
+            for i in 0..3 {
+                dw[(i, j)] = d_v2[i];
+                dw[(i + 3, j)] = d_v3[i];
+            }
+        };
+        for j in 0..3 {
+            let d_f0 = unit(j);
+            let d_n = b3[j];
+            let d_b3 = (d_f0 - b3 * d_n) / n;
+            let d_s = f1.dot(&d_b3);
+            let d_b3_dot = (-(b3 * d_s) - d_b3 * s - b3_dot * d_n) / n;
+            let d_k = b1d.dot(&d_b3);
+            let d_u = -(b3 * d_k) - d_b3 * k;
+            let d_m = b1.dot(&d_u);
+            let d_b1 = (d_u - b1 * d_m) / m;
+            let d_b2 = d_b3.cross(&b1) + b3.cross(&d_b1);
+            let d_p = b3_dot.dot(&d_b2) + b2.dot(&d_b3_dot);
+            let d_yaw = -(d_k * p + d_p * k + d_m * yaw) / m;
+            let d_omega = d_b3.cross(&b3_dot) + b3.cross(&d_b3_dot) + b3 * d_yaw + d_b3 * yaw;
+            put(j, d_omega, d_b1 * r[0] + d_b2 * r[1] + d_b3 * r[2]);
+        }
+        for j in 0..3 {
+            let d_f1 = unit(j);
+            let d_b3_dot = (d_f1 - b3 * b3[j]) / n;
+            let d_yaw = -(b2.dot(&d_b3_dot) * k) / m;
+            put(j + 3, b3.cross(&d_b3_dot) + b3 * d_yaw, Vector3::zeros());
+        }
+    }
+    Frame { rot, omega: Vector3::new(b1.dot(&omega), b2.dot(&omega), b3.dot(&omega)), w: [v2, v3] }
+}
+
+/// y = (F, Ḟ) as one 6-vector.
+fn stack6(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
+    Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
+}
+
+/// `a x = b` for a 6×6 `a` that is strictly diagonally dominant by rows (as `I + m_Q
+/// ∂w/∂y` is when the offset terms are small), by Gaussian elimination without pivoting
+/// (stable for such matrices; dominance is kept by every elimination step), factored once
+/// and solved for a right-hand side. Allocation-free.
+struct Lu6 {
+    a: [[f64; 6]; 6],
+}
+
+impl Lu6 {
+    /// Factors `m`; `None` unless it is strictly diagonally dominant by rows and finite.
+    fn dominant(m: &Matrix6<f64>) -> Option<Self> {
+        let mut a: [[f64; 6]; 6] = core::array::from_fn(|i| core::array::from_fn(|j| m[(i, j)]));
+        for (i, row) in a.iter().enumerate() {
+            let mut off = 0.0;
+            for (j, x) in row.iter().enumerate() {
+                if j != i {
+                    off += x.abs();
+                }
+            }
+            if !(row[i].abs() > off && off.is_finite()) {
+                return None;
+            }
+        }
+        for k in 0..6 {
+            let (top, rest) = a.split_at_mut(k + 1);
+            let pivot = &top[k];
+            for row in rest.iter_mut() {
+                let l = row[k] / pivot[k];
+                row[k] = l;
+                for j in k + 1..6 {
+                    row[j] -= l * pivot[j];
+                }
+            }
+        }
+        Some(Lu6 { a })
+    }
+
+    /// The solution x of `a x = b`.
+    fn solve(&self, b: &Vector6<f64>) -> Vector6<f64> {
+        let a = &self.a;
+        let mut x: [f64; 6] = core::array::from_fn(|i| b[i]);
+        for i in 1..6 {
+            for j in 0..i {
+                x[i] -= a[i][j] * x[j];
+            }
+        }
+        for i in (0..6).rev() {
+            for j in i + 1..6 {
+                x[i] -= a[i][j] * x[j];
+            }
+            x[i] /= a[i][i];
+        }
+        Vector6::from(x)
+    }
+}
+
+/// The Newton step's linear solve: [`Lu6`] for a diagonally dominant Jacobian (the usual
+/// case), nalgebra's LU with partial pivoting otherwise.
+enum Solver {
+    Dominant(Lu6),
+    Pivoted(nalgebra::LU<f64, nalgebra::U6, nalgebra::U6>),
+}
+
+impl Solver {
+    /// Factors `m`; `None` if it is singular.
+    fn new(m: &Matrix6<f64>) -> Option<Self> {
+        match Lu6::dominant(m) {
+            Some(lu) => Some(Solver::Dominant(lu)),
+            None => {
+                let lu = m.lu();
+                lu.is_invertible().then_some(Solver::Pivoted(lu))
+            }
+        }
+    }
+
+    /// The solution x of `m x = b` (`None` from a singular pivoted factor).
+    fn solve(&self, b: &Vector6<f64>) -> Option<Vector6<f64>> {
+        match self {
+            Solver::Dominant(lu) => Some(lu.solve(b)),
+            Solver::Pivoted(lu) => lu.solve(b),
+        }
+    }
+
+}
+
+/// Newton on `g(y) = y − c + m_Q (w₂, w₃)(y) = 0` from the zero-offset y = c, with the
+/// Jacobian `I + m_Q ∂(w₂, w₃)/∂y` in closed form ([`frame`]) at every iterate. Stops once the predicted next step `‖Δy_k‖²/‖Δy_{k−1}‖` or the step itself is
+/// below `eps ‖y‖`. Returns (R_d, Ω_d) of the solution (Ω_d body) with the record, or
+/// `None` when it does not settle within [`MAX_NEWTON`] steps, leaves the finite numbers or
+/// meets a singular Jacobian.
+fn newton(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> Option<(Matrix3<f64>, Vector3<f64>, FixedPointInfo)> {
+    let (m_q, m_l) = (p.quad_mass, p.load_mass);
+    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+    let c = stack6(&((load.x_s[2] + ge3) * m_q + (derivs[2] + ge3) * m_l), &(load.x_s[3] * m_q + derivs[3] * m_l));
+    let mut y = c;
+    let mut dw = Matrix6::zeros();
+    let mut fr = frame(&y, b1d, r, Some(&mut dw));
+    let mut lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
+    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true };
+    let mut last_step = f64::INFINITY;
+    for k in 0..MAX_NEWTON {
+        let g = y - c + stack6(&fr.w[0], &fr.w[1]) * m_q;
+        let dy = lu.solve(&g)?;
+        y -= dy;
+        let next = frame(&y, b1d, r, Some(&mut dw));
+        lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
+        if k < MAX_PASSES {
+            info.change[k] = (next.rot - fr.rot).norm();
+            info.omega_change[k] = (next.omega - fr.omega).norm();
+        }
+        info.passes = k + 1;
+        fr = next;
+        let step = dy.norm();
+        let scale = f64::EPSILON * y.norm();
+        if !step.is_finite() {
+            return None;
+        }
+        // Quadratic convergence: the error left after this step is about K step², with
+        // K = step/last_step² observed.
+        let predicted = if k == 0 { f64::INFINITY } else { step * step * (step / (last_step * last_step)) };
+        if step <= scale || predicted <= scale {
+            return Some((fr.rot, fr.omega, info));
+        }
+        last_step = step;
+    }
+    None
 }
 
 /// The flat reference of control.md §1 at one time: `zero_offset = false` uses the
@@ -352,6 +615,7 @@ mod tests {
 
     #[test]
     fn fixed_point_converges_on_the_paper_circle() {
+        // The reference iteration (the pre-Newton solver, kept as the fallback).
         // Contracts by ≤ 0.03 per pass; 7-10 passes reach ‖ΔR_d‖ ≤ 1e-15 over a period.
         let p = paper_params();
         let c = paper_circle();
@@ -359,7 +623,7 @@ mod tests {
         for i in 0..200 {
             let t = i as f64 * (1.0 / 0.3) / 200.0;
             let d = c.derivatives(t);
-            let (f, info) = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
+            let (f, info) = flat_reference_fixed_point(&p, &d, &Vector3::x(), &p.offset);
             let n = info.passes;
             if i % 40 == 0 {
                 eprintln!(
@@ -494,4 +758,154 @@ mod tests {
             assert!(b1.dot(&b1d) > 0.9);
         }
     }
+
+    /// Every field of two references, the largest difference relative to max(1, |field|).
+    fn max_rel_diff(a: &FlatReference, b: &FlatReference) -> f64 {
+        let v = |x: &Vector3<f64>, y: &Vector3<f64>| (x - y).amax() / y.amax().max(1.0);
+        [
+            v(&a.x_q, &b.x_q),
+            (a.rot_d - b.rot_d).amax(),
+            v(&a.omega_d, &b.omega_d),
+            v(&a.omega_d_dot, &b.omega_d_dot),
+            (a.thrust_d - b.thrust_d).abs() / b.thrust_d.abs().max(1.0),
+        ]
+        .into_iter()
+        .fold(0.0, f64::max)
+    }
+
+    /// Random parameters, trajectories (circles, figure eights, tilted Lissajous curves and raw
+    /// derivative stacks) and headings.
+    fn random_cases(n: usize, mut check: impl FnMut(&Params, &[Vector3<f64>; 7], &Vector3<f64>, &Vector3<f64>)) {
+        use rand::{rngs::StdRng, Rng, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(15);
+        let base = paper_params();
+        for i in 0..n {
+            let mut p = base;
+            p.quad_mass = rng.random_range(0.2..2.0);
+            p.load_mass = rng.random_range(0.02..1.0);
+            p.cable_length = rng.random_range(0.3..2.0);
+            let mut u = || Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+            let r = u() * 0.1;
+            let c = u();
+            let raw: [Vector3<f64>; 7] = core::array::from_fn(|_| u() * 2.0);
+            let amp = u().abs() * 2.0;
+            let phase = u() * 3.0;
+            let yaw = std::f64::consts::PI * rng.random_range(-1.0..1.0);
+            let b1d = Vector3::new(yaw.cos(), yaw.sin(), 0.0);
+            let t = rng.random_range(0.0..10.0);
+            let d = match i % 4 {
+                0 => Circle::new(rng.random_range(0.5..4.0), rng.random_range(0.05..0.5)).derivatives(t),
+                1 => Lissajous::figure8(c, rng.random_range(0.5..3.0), rng.random_range(0.05..0.4)).derivatives(t),
+                2 => Lissajous { center: c, amplitude: amp, frequency: Vector3::new(0.2, 0.3, 0.1) * rng.random_range(0.3..1.5), phase }
+                    .derivatives(t),
+                _ => raw,
+            };
+            check(&p, &d, &b1d, &r);
+        }
+    }
+
+    #[test]
+    fn newton_equals_the_fixed_point_in_at_most_three_steps() {
+        // The paper's circle over a period with r1, then random models, offsets and curves.
+        // Both solve the same equation; they differ by the rounding of the last pass of jets
+        // (FRAME_OPS on the frame, twice that plus the dot for Ω_d and Ω̇_d, on unit sizes)
+        // and the fixed point's remainder below FIXED_POINT_TOL; issue 15 asks ≤ 1e-14.
+        let tol = (rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0, 2.0) + FIXED_POINT_TOL).min(1e-14);
+        let p = paper_params();
+        let c = paper_circle();
+        let mut worst = (0.0f64, 0usize);
+        for i in 0..400 {
+            let t = i as f64 * (1.0 / 0.3) / 400.0;
+            let d = c.derivatives(t);
+            let (a, info) = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
+            let (b, fp) = flat_reference_fixed_point(&p, &d, &Vector3::x(), &p.offset);
+            assert!(info.newton && info.passes <= 3, "t = {t}: {info:?}");
+            assert!(!fp.newton && fp.passes >= 5, "the fixed point takes several passes: {fp:?}");
+            let e = max_rel_diff(&a, &b);
+            assert!(e <= tol, "t = {t}: Newton vs fixed point {e:e} (bound {tol:e})");
+            worst = (worst.0.max(e), worst.1.max(info.passes));
+        }
+        eprintln!("paper circle: max difference {:.1e}, at most {} Newton steps", worst.0, worst.1);
+        let mut worst = (0.0f64, 0usize, 0usize);
+        let (mut compared, mut diverged) = (0, 0);
+        random_cases(4000, |p, d, b1d, r| {
+            let (a, info) = flat_reference_with_offset(p, d, b1d, r);
+            let (b, fp) = flat_reference_fixed_point(p, d, b1d, r);
+            if !fp.change[..fp.passes].iter().any(|&c| c < FIXED_POINT_TOL) {
+                // Aggressive curves (snap ~1e3 m/s⁴ and a heavy offset) where the fixed point
+                // does not converge: no reference to compare with.
+                diverged += 1;
+                return;
+            }
+            compared += 1;
+            assert!(info.newton && info.passes <= 3, "{info:?} for {p:?} {d:?} {r:?}");
+            let e = max_rel_diff(&a, &b);
+            assert!(e <= tol, "Newton vs fixed point {e:e} (bound {tol:e}) for {p:?} {d:?} {r:?}");
+            worst = (worst.0.max(e), worst.1.max(info.passes), worst.2.max(fp.passes));
+        });
+        eprintln!(
+            "random: {compared} compared ({diverged} where the fixed point diverges), max difference {:.1e}, \
+             at most {} Newton steps ({} fixed-point passes)",
+            worst.0, worst.1, worst.2
+        );
+        assert!(compared >= 3400, "only {compared} of 4000 random cases converge");
+    }
+
+    #[test]
+    fn newton_jacobian_matches_finite_differences() {
+        // The closed-form ∂(w₂, w₃)/∂y against central differences of w(y) (step h = 1e-5 |y|:
+        // truncation ~h² and rounding ~eps/h, both far below the bound).
+        random_cases(200, |p, d, b1d, r| {
+            let load = LoadSide::new(p, d);
+            let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+            let y = stack6(
+                &((load.x_s[2] + ge3) * p.quad_mass + (d[2] + ge3) * p.load_mass),
+                &(load.x_s[3] * p.quad_mass + d[3] * p.load_mass),
+            );
+            let mut dw = Matrix6::zeros();
+            frame(&y, b1d, r, Some(&mut dw));
+            let fd = |j: usize, h: f64| {
+                let e = Vector6::from_fn(|i, _| if i == j { h } else { 0.0 });
+                let (a, b) = (frame(&(y + e), b1d, r, None), frame(&(y - e), b1d, r, None));
+                (stack6(&a.w[0], &a.w[1]) - stack6(&b.w[0], &b.w[1])) / (2.0 * h)
+            };
+            for j in 0..6 {
+                // Central differences err by (h²/6) w‴ + O(h⁴) + rounding ~eps |w|/h: halving h
+                // divides the error by 4 when the Jacobian is right (h = 1e-3 |y| keeps the
+                // rounding below 1e-10 |w|, far under the truncation); a wrong column would
+                // leave a constant error instead.
+                let h = 1e-3 * y.norm();
+                let col = dw.column(j).into_owned();
+                let (e1, e2) = ((fd(j, h) - col).norm(), (fd(j, 0.5 * h) - col).norm());
+                let floor = 1e-9 * (1.0 + col.norm());
+                assert!(e2 <= 0.3 * e1 || e1 <= floor, "column {j}: FD errors {e1:e} (h) and {e2:e} (h/2) for |col| {:e}", col.norm());
+            }
+        });
+    }
+
+    #[test]
+    fn newton_frame_is_the_jets_frame() {
+        // At the solution, the closed-form (R_d, Ω_d) of `frame` and the jets' (of `pass`)
+        // are the same functions of y: the final pass moves them by rounding only.
+        random_cases(500, |p, d, b1d, r| {
+            let load = LoadSide::new(p, d);
+            let Some((rot, omega, _)) = newton(p, d, &load, b1d, r) else { return };
+            let out = pass(p, d, &load, b1d, r, &rot, &omega);
+            let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + omega.norm(), 4.0);
+            assert!((out.rot_d - rot).amax() <= tol && (out.omega_d - omega).amax() <= tol, "{:e} {:e}", (out.rot_d - rot).amax(), (out.omega_d - omega).amax());
+        });
+    }
+
+    #[test]
+    fn newton_result_does_not_depend_on_call_history() {
+        // Same inputs, same bits, whatever was solved before.
+        let p = paper_params();
+        let d = paper_circle().derivatives(1.234);
+        let first = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
+        random_cases(50, |p, d, b1d, r| {
+            flat_reference_with_offset(p, d, b1d, r);
+        });
+        assert_eq!(first, flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset));
+    }
+
 }

@@ -33,12 +33,34 @@ pub const fn factorial(k: usize) -> f64 {
     f
 }
 
+/// `k!` for k = 0..=22 (the same values as [`factorial`], looked up instead of multiplied out
+/// at each call).
+const FACTORIALS: [f64; 23] = {
+    let mut f = [1.0; 23];
+    let mut k = 0;
+    while k < 23 {
+        f[k] = factorial(k);
+        k += 1;
+    }
+    f
+};
+
+/// `k!` from the table for k ≤ 22, else computed.
+#[inline]
+fn fact(k: usize) -> f64 {
+    if k < FACTORIALS.len() {
+        FACTORIALS[k]
+    } else {
+        factorial(k)
+    }
+}
+
 /// Taylor coefficients `x⁽ᵏ⁾/k!` from derivatives `x⁽ᵏ⁾`, k = 0..N.
 pub fn derivatives_to_taylor<T, const N: usize>(d: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
 {
-    core::array::from_fn(|k| d[k] * (1.0 / factorial(k)))
+    core::array::from_fn(|k| d[k] * (1.0 / fact(k)))
 }
 
 /// Derivatives `x⁽ᵏ⁾ = k! c[k]` from Taylor coefficients, k = 0..N.
@@ -46,7 +68,7 @@ pub fn taylor_to_derivatives<T, const N: usize>(c: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
 {
-    core::array::from_fn(|k| c[k] * factorial(k))
+    core::array::from_fn(|k| c[k] * fact(k))
 }
 
 /// Scalar truncated Taylor series: `c[k] = x⁽ᵏ⁾(t0)/k!`, k = 0..N (order N − 1).
@@ -91,7 +113,7 @@ impl<const N: usize> Jet<N> {
 
     /// The k-th derivative `x⁽ᵏ⁾(t0) = k! c[k]`.
     pub fn derivative(&self, k: usize) -> f64 {
-        self.c[k] * factorial(k)
+        self.c[k] * fact(k)
     }
 
     /// The time derivative as a jet. Its top coefficient is unknown at this truncation
@@ -212,7 +234,7 @@ impl<const N: usize> Jet3<N> {
 
     /// The k-th derivative `v⁽ᵏ⁾(t0) = k! c[k]`.
     pub fn derivative(&self, k: usize) -> Vector3<f64> {
-        self.c[k] * factorial(k)
+        self.c[k] * fact(k)
     }
 
     /// Component `i` (0, 1, 2) as a scalar jet.

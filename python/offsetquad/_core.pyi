@@ -40,6 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "ControllerBatch", "EnvStepper",
 ]
 
 #: Length of the flat state, 24.
@@ -503,3 +504,42 @@ class Fourier(Trajectory):
     @property
     def harmonics(self) -> int:
         """Number of harmonics K."""
+
+
+# ---- issue 15: batched controllers and the vector environment's step -------------------
+
+@final
+class ControllerBatch:
+    """``n`` copies of a native controller, each with its own memory (starting from the
+    initial memory). :meth:`compute` evaluates all of them in one call, with the GIL
+    released, on ``threads`` threads (None: every core; batches below 64 on the calling
+    thread), bit-identical to ``n`` separate controllers."""
+
+    def __new__(cls, controller: Controller, n: int, threads: Optional[int] = None) -> ControllerBatch: ...
+    def __len__(self) -> int: ...
+    def compute(self, t: Union[float, ArrayLike], states: ArrayLike,
+                dt: Optional[float] = None) -> Tuple[_F64, _F64]:
+        """The inputs of every system: ``(thrust (N,) N, moment (N, 3) N m body)``. ``t`` a
+        number or (N,) (s); ``dt`` as in ``Controller.compute``. All or nothing: on an error
+        (naming ``states[i]``) no memory has advanced."""
+    def reset(self, rows: Optional[NDArray[np.bool_]] = None) -> None:
+        """Restores the initial memory of every system, or of the rows where ``rows`` (bool (N,)) is True."""
+    def memory(self, i: int) -> Dict[str, Any]:
+        """The memory of system ``i`` (as ``Controller.memory``)."""
+
+
+@final
+class EnvStepper:
+    """The fixed part of the vector environment's step (``OffsetQuadLoadVectorEnv``):
+    plant, trajectory, control period ``dt`` (s) with ``substeps`` RK4 steps, the action map
+    (``residual_scale`` (4,) for the residual mode, else the direct mode with
+    ``moment_scale``), ``f_hover`` (N), ``m_trim`` (3,) N m body and ``max_thrust`` (N)."""
+
+    def __new__(cls, params: Params, trajectory: Trajectory, dt: float, substeps: int, f_hover: float,
+                m_trim: ArrayLike, max_thrust: float, residual_scale: Optional[ArrayLike] = None,
+                moment_scale: float = 0.0) -> EnvStepper: ...
+    def step(self, batch: ControllerBatch, states: ArrayLike, t: ArrayLike, actions: ArrayLike,
+             active: NDArray[np.bool_]) -> Tuple[_F64, _F64, _F64, NDArray[np.bool_], _F64, _F64]:
+        """One step of every system with ``active`` True: ``(states (N, 24), thrust (N,),
+        moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3))``, desired = x_L^d,
+        v_L^d, a_L^d at the new time. ``actions`` (N, 4) in [-1, 1]."""

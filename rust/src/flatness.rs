@@ -412,7 +412,6 @@ impl Solver {
             Solver::Pivoted(lu) => lu.solve(b),
         }
     }
-
 }
 
 /// Newton on `g(y) = y − c + m_Q (w₂, w₃)(y) = 0` from the zero-offset y = c, with the
@@ -892,7 +891,12 @@ mod tests {
             let Some((rot, omega, _)) = newton(p, d, &load, b1d, r) else { return };
             let out = pass(p, d, &load, b1d, r, &rot, &omega);
             let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + omega.norm(), 4.0);
-            assert!((out.rot_d - rot).amax() <= tol && (out.omega_d - omega).amax() <= tol, "{:e} {:e}", (out.rot_d - rot).amax(), (out.omega_d - omega).amax());
+            assert!(
+                (out.rot_d - rot).amax() <= tol && (out.omega_d - omega).amax() <= tol,
+                "{:e} {:e}",
+                (out.rot_d - rot).amax(),
+                (out.omega_d - omega).amax()
+            );
         });
     }
 
@@ -907,5 +911,4 @@ mod tests {
         });
         assert_eq!(first, flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset));
     }
-
 }

@@ -35,6 +35,7 @@ pub mod alloc;
 pub mod batch;
 pub mod cancel;
 pub mod control;
+pub mod controller_batch;
 pub mod dynamics;
 pub mod error;
 pub mod exact;

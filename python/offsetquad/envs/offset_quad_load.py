@@ -288,7 +288,12 @@ class EnvCore:
         return np.stack([np.asarray(self.trajectory.derivatives(float(t)))[:3] for t in times])
 
     def observe(self, states: np.ndarray, times: np.ndarray) -> np.ndarray:
-        ref = self.reference(times)
+        return self.observe_reference(states, self.reference(times))
+
+    @staticmethod
+    def observe_reference(states: np.ndarray, ref: np.ndarray) -> np.ndarray:
+        """The observation of ``states`` (N, 24) given the desired load position, velocity and
+        acceleration ``ref`` (N, 3, 3) at their times."""
         obs = np.concatenate([states[:, 0:3] - ref[:, 0], states[:, 3:6] - ref[:, 1],
                               states[:, 6:24], ref[:, 2]], axis=1)
         return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)

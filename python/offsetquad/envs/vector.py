@@ -47,10 +47,23 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self.single_observation_space = self.core.observation_space
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
-        self.controllers = [self.core.make_controller() for _ in range(self.num_envs)]
+        c = self.core
+        # The copies' controllers: one ControllerBatch (per-copy memory) and the whole step
+        # in Rust (EnvStepper) for a native trajectory; per-copy controllers otherwise.
+        self._proto = c.make_controller()
+        self.batch = _core.ControllerBatch(self._proto, self.num_envs)
+        self.stepper: Optional[_core.EnvStepper] = None
+        self.controllers: List[_core.Controller] = []
+        if isinstance(c.trajectory, _core.Trajectory):
+            residual = c.residual_scale if c.action_mode == "residual" else None
+            self.stepper = _core.EnvStepper(c.p, c.trajectory, c.dt, c.substeps, c.f_hover, c.m_trim,
+                                            c.max_thrust, residual_scale=residual,
+                                            moment_scale=c.moment_scale)
+        else:
+            self.controllers = [c.make_controller() for _ in range(self.num_envs)]
         self._rngs: List[Optional[np.random.Generator]] = [None] * self.num_envs
-        self.states = np.stack([self.core.sample_initial(np.random.default_rng(0), c)
-                                for c in self.controllers])
+        self.states = np.stack([c.sample_initial(np.random.default_rng(0), self._proto)
+                                for _ in range(self.num_envs)])
         self.times = np.zeros(self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -61,7 +74,12 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         return self._rngs[i]  # type: ignore[return-value]
 
     def _reset_one(self, i: int, options: Optional[Dict[str, Any]]) -> None:
-        self.controllers[i].reset()
+        if self.controllers:
+            self.controllers[i].reset()
+        else:
+            rows = np.zeros(self.num_envs, dtype=bool)
+            rows[i] = True
+            self.batch.reset(rows)
         state = None if not options or "state" not in options else options["state"]
         if state is not None:
             a = real_array('options["state"]', state)
@@ -70,7 +88,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
                                  f"got shape {a.shape}")
             self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
-            self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
+            self.states[i] = self.core.sample_initial(self._rng(i), self._proto)
         self.times[i], self.steps[i] = 0.0, 0
 
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
@@ -101,14 +119,19 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         for i in np.flatnonzero(restart):
             self._reset_one(int(i), None)
         s0 = self.states
-        thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
-        s1, bad_step = c.integrate(s0, thrust, moment)
-        failed = bad_input | bad_step
-        s1 = np.where((failed | restart)[:, None], s0, s1)
         times = np.where(restart, self.times, self.times + c.dt)
+        if self.stepper is not None:
+            s1, thrust, moment, failed, tension, desired = self.stepper.step(
+                self.batch, s0, self.times, a, ~restart)
+            obs = c.observe_reference(s1, desired)
+        else:
+            thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
+            s1, bad_step = c.integrate(s0, thrust, moment)
+            failed = bad_input | bad_step
+            s1 = np.where((failed | restart)[:, None], s0, s1)
+            obs = c.observe(s1, times)
+            tension = c.tension(s1, thrust, moment)
         steps = np.where(restart, self.steps, self.steps + 1)
-        obs = c.observe(s1, times)
-        tension = c.tension(s1, thrust, moment)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
         truncated = (steps >= c.max_episode_steps) & ~terminated
         reward = np.where(restart, 0.0, reward)

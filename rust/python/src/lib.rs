@@ -2,6 +2,8 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics.
 
 mod control;
+// issue 15: batched controllers and the vector environment's step
+mod controller_batch;
 mod convert;
 mod errors;
 mod hybrid;
@@ -430,5 +432,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
+    // issue 15: batched controllers and the vector environment's step
+    controller_batch::register(m)?;
     Ok(())
 }

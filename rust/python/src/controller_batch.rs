@@ -1,0 +1,239 @@
+//! `ControllerBatch` (N copies of a native controller, evaluated on an (N, 24) batch in
+//! one call, GIL released, on threads) and `EnvStepper` (the vector environment's whole
+//! step in Rust), issue 15 item 5. Conversion only: the logic is
+//! `offsetquad::controller_batch`.
+
+use crate::control::{with_slot, PyController, PyTrajectory};
+use crate::convert::{self, array, float, shape_str};
+use crate::errors::PyResult;
+use crate::params::PyParams;
+use nalgebra::Vector3;
+use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
+use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
+use offsetquad::state::STATE_DIM;
+use pyo3::prelude::*;
+use std::sync::{Arc, Mutex};
+
+/// Batches at least this large run on the thread pool.
+const PARALLEL_MIN: usize = 64;
+
+/// The largest batch (as the vector environment's `MAX_NUM_ENVS`).
+const MAX_N: i64 = 1_000_000;
+
+/// `N` copies of a native controller, each with its own memory (starting from the initial
+/// one): `compute(t, states (N, 24), dt=None) -> (thrust (N,), moment (N, 3))` evaluates
+/// all of them in one call with the GIL released, on `threads` threads (None: every core),
+/// bit-identical to N separate controllers.
+#[pyclass(name = "ControllerBatch", module = "offsetquad._core")]
+pub struct PyControllerBatch {
+    inner: ControllerBatch,
+    threads: Option<usize>,
+    traj_error: Option<Arc<Mutex<Option<PyErr>>>>,
+}
+
+/// A `(rows, width)` float64 array from a flat buffer.
+fn rows_array<'py>(py: Python<'py>, data: Vec<f64>, rows: usize, width: usize) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_vec(py, data).reshape([rows, width])?.into_any())
+}
+
+/// `states` as (n, 24), `times` as a number or (n,).
+fn batch_args(states: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64>, Vec<f64>)> {
+    let st = array(states, "states")?;
+    if st.shape != [n, STATE_DIM] {
+        return Err(crate::errors::value_error(format!("states must have shape ({n}, 24), got shape {}", shape_str(&st.shape))));
+    }
+    let times = if convert::is_array_like(t) {
+        let a = array(t, "t")?;
+        if a.shape != [n] {
+            return Err(crate::errors::value_error(format!("t must be a number or shape ({n},), got shape {}", shape_str(&a.shape))));
+        }
+        a.data().into_owned()
+    } else {
+        vec![float(t, "t")?]
+    };
+    Ok((st.data().into_owned(), times))
+}
+
+impl PyControllerBatch {
+    /// Runs `work` without the GIL (interruptible), on the batch's pool, with the callback
+    /// slot of the controllers' Python trajectory or reference checked afterwards.
+    fn run<R: Send>(
+        &mut self,
+        py: Python<'_>,
+        size: f64,
+        work: impl FnOnce(&mut ControllerBatch, bool, &offsetquad::cancel::Cancel) -> offsetquad::Result<R> + Send,
+    ) -> PyResult<R> {
+        // One thread, or a small batch: on the calling thread, without a pool hand-off.
+        let parallel = self.inner.len() >= PARALLEL_MIN && self.threads != Some(1);
+        let (threads, inner) = (self.threads, &mut self.inner);
+        let (res, signal) = with_slot(&self.traj_error, || {
+            Ok(crate::interrupt::detach_interruptible(py, size, |cancel| match parallel {
+                true => offsetquad::parallel::with_threads(threads, || work(inner, true, cancel)).and_then(|r| r),
+                false => work(inner, false, cancel),
+            }))
+        })?;
+        if let Some(e) = signal {
+            return Err(e.into());
+        }
+        Ok(res?)
+    }
+}
+
+#[pymethods]
+impl PyControllerBatch {
+    #[new]
+    #[pyo3(signature = (controller, n, threads=None))]
+    fn new(controller: &Bound<'_, PyAny>, n: &Bound<'_, PyAny>, threads: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let c = controller
+            .cast::<PyController>()
+            .map_err(|_| crate::errors::type_error("controller must be a native offsetquad controller"))?;
+        let n = convert::int(n, "n", 1, MAX_N)? as usize;
+        let c = c.try_borrow().map_err(|_| crate::errors::value_error("controller is in use"))?;
+        Ok(PyControllerBatch {
+            inner: ControllerBatch::new(&c.inner, n)?,
+            threads: convert::threads(threads)?,
+            traj_error: c.traj_error.clone(),
+        })
+    }
+
+    fn __len__(&self) -> usize {
+        self.inner.len()
+    }
+
+    /// The inputs of every system: `(thrust (N,) N, moment (N, 3) N m body)`. `t` a number
+    /// or (N,) (s); `dt` as in `Controller.compute`. All or nothing: on an error (naming
+    /// `states[i]`) no memory has advanced.
+    #[pyo3(signature = (t, states, dt=None))]
+    fn compute<'py>(
+        &mut self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+        states: &Bound<'py, PyAny>,
+        dt: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+        let n = self.inner.len();
+        let (x, times) = batch_args(states, t, n)?;
+        let hold = dt.filter(|d| !d.is_none()).map(|d| float(d, "dt")).transpose()?;
+        let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
+        self.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
+        let thrust: Vec<f64> = out.iter().step_by(4).copied().collect();
+        let moment: Vec<f64> = out.chunks(4).flat_map(|r| r[1..4].iter().copied()).collect();
+        Ok((PyArray1::from_vec(py, thrust).into_any(), rows_array(py, moment, n, 3)?))
+    }
+
+    /// Restores the initial memory of every system, or of the rows where `rows` (bool (N,)) is True.
+    #[pyo3(signature = (rows=None))]
+    fn reset(&mut self, rows: Option<PyReadonlyArray1<'_, bool>>) -> PyResult<()> {
+        let r = rows
+            .as_ref()
+            .map(|r| r.as_slice())
+            .transpose()
+            .map_err(|_| crate::errors::value_error("rows must be a contiguous bool array"))?;
+        Ok(self.inner.reset(r)?)
+    }
+
+    /// The memory of system `i` (as `Controller.memory`).
+    fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+        let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
+        let mem = offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index"));
+        let d = pyo3::types::PyDict::new(py);
+        d.set_item("W2c", mem.w2c.map(|w| crate::control::v3py(py, &w)))?;
+        d.set_item("input", mem.input.map(|(f, m)| (f, crate::control::v3py(py, &m))))?;
+        Ok(d)
+    }
+}
+
+/// The fixed part of the vector environment's step: plant, trajectory, control period `dt`
+/// (s) with `substeps` RK4 steps, the action map (`residual_scale` (4,) for the residual
+/// mode, else the direct mode with `moment_scale`), `f_hover` (N), `m_trim` (3,) N m and
+/// `max_thrust` (N).
+#[pyclass(frozen, name = "EnvStepper", module = "offsetquad._core")]
+pub struct PyEnvStepper {
+    inner: EnvStepper,
+}
+
+#[pymethods]
+impl PyEnvStepper {
+    #[new]
+    #[pyo3(signature = (params, trajectory, dt, substeps, f_hover, m_trim, max_thrust, residual_scale=None, moment_scale=0.0))]
+    #[allow(clippy::too_many_arguments)]
+    fn new(
+        params: &Bound<'_, PyParams>,
+        trajectory: &Bound<'_, PyTrajectory>,
+        dt: &Bound<'_, PyAny>,
+        substeps: &Bound<'_, PyAny>,
+        f_hover: &Bound<'_, PyAny>,
+        m_trim: &Bound<'_, PyAny>,
+        max_thrust: &Bound<'_, PyAny>,
+        residual_scale: Option<&Bound<'_, PyAny>>,
+        moment_scale: f64,
+    ) -> PyResult<Self> {
+        let mode = match residual_scale.filter(|r| !r.is_none()) {
+            Some(r) => {
+                let a = array(r, "residual_scale")?;
+                let s: [f64; 4] =
+                    a.data().as_ref().try_into().map_err(|_| crate::errors::value_error("residual_scale must have shape (4,)"))?;
+                ActionMode::Residual(s)
+            }
+            None => ActionMode::Direct(moment_scale),
+        };
+        let inner = EnvStepper {
+            plant: params.get().inner,
+            traj: trajectory.get().inner.clone(),
+            dt: float(dt, "dt")?,
+            substeps: convert::int(substeps, "substeps", 1, 100_000)? as usize,
+            mode,
+            f_hover: float(f_hover, "f_hover")?,
+            m_trim: Vector3::from(convert::vec3(m_trim, "m_trim")?),
+            max_thrust: float(max_thrust, "max_thrust")?,
+        };
+        Ok(PyEnvStepper { inner: inner.checked()? })
+    }
+
+    /// One step of every system with `active` (bool (N,)) True: returns `(states (N, 24),
+    /// thrust (N,), moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3))`,
+    /// desired = x_L^d, v_L^d, a_L^d at the new time. `actions` (N, 4) in [−1, 1].
+    fn step<'py>(
+        &self,
+        py: Python<'py>,
+        batch: &Bound<'py, PyControllerBatch>,
+        states: &Bound<'py, PyAny>,
+        t: &Bound<'py, PyAny>,
+        actions: &Bound<'py, PyAny>,
+        active: PyReadonlyArray1<'py, bool>,
+    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+        let mut b = batch.try_borrow_mut().map_err(|_| crate::errors::value_error("batch is in use"))?;
+        let n = b.inner.len();
+        let (x, times) = batch_args(states, t, n)?;
+        let a = array(actions, "actions")?.data().into_owned();
+        let act = active.as_slice().map_err(|_| crate::errors::value_error("active must be a contiguous bool array"))?.to_vec();
+        let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), env_row::WIDTH * n, 0.0)?;
+        let env = &self.inner;
+        let size = (n * env.substeps) as f64;
+        b.run(py, size, |b, par, cancel| env.step(b, &x, &times, &a, &act, &mut out, par, cancel))?;
+        env_outputs(py, &out, n)
+    }
+}
+
+/// Splits the rows of [`EnvStepper::step`] into the arrays `step` returns.
+fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
+    let part = |lo: usize, w: usize| -> Vec<f64> { out.chunks(env_row::WIDTH).flat_map(|r| r[lo..lo + w].iter().copied()).collect() };
+    let failed: Vec<bool> = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
+    let desired = PyArray1::from_vec(py, part(env_row::DESIRED, 9)).reshape([n, 3, 3])?.into_any();
+    let items = [
+        rows_array(py, part(env_row::STATE, STATE_DIM), n, STATE_DIM)?,
+        PyArray1::from_vec(py, part(env_row::THRUST, 1)).into_any(),
+        rows_array(py, part(env_row::MOMENT, 3), n, 3)?,
+        PyArray1::from_vec(py, failed).into_any(),
+        PyArray1::from_vec(py, part(env_row::TENSION, 1)).into_any(),
+        desired,
+    ];
+    Ok(pyo3::types::PyTuple::new(py, items)?)
+}
+
+/// Registers the classes of this file.
+pub fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_class::<PyControllerBatch>()?;
+    m.add_class::<PyEnvStepper>()?;
+    Ok(())
+}

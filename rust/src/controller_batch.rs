@@ -1,0 +1,462 @@
+//! Many controllers at once: `N` copies of one controller, each with its own [`Memory`],
+//! evaluated on an `(N, 24)` batch of taut states in one call (on a thread pool), and the
+//! whole step of `N` learning environments (controller, residual action, RK4 substeps,
+//! tension, desired load state) built on it.
+//!
+//! Every row is computed by exactly the code a single controller and a single
+//! [`crate::step_taut`] run, in the same order, so the results are bit-identical to `N`
+//! separate controllers whatever the number of threads.
+//!
+//! Frames and units as everywhere: thrust N along b3, moment N m body, states in the
+//! layout of [`crate::state`], times s.
+
+use crate::batch::{prefix, read_state};
+use crate::cancel::Cancel;
+use crate::control::{AnyController, Controller, Memory, TrackingErrors};
+use crate::dynamics::{step_taut, taut_derivative};
+use crate::error::{check_finite, check_positive, Error, Result};
+use crate::params::Params;
+use crate::state::STATE_DIM;
+use crate::trajectory::Trajectory;
+use nalgebra::Vector3;
+use rayon::prelude::*;
+
+/// Rows per parallel task (a controller call is ~1-2 µs: enough to amortise scheduling).
+const CHUNK: usize = 16;
+
+/// One system of the batch: its controller and the memory its last evaluation produced
+/// (committed only once every row has succeeded, see [`ControllerBatch::compute`]).
+#[derive(Clone)]
+struct Slot {
+    ctrl: AnyController,
+    pending: (Memory, TrackingErrors),
+}
+
+/// `N` copies of one controller with per-system memory.
+#[derive(Clone)]
+pub struct ControllerBatch {
+    slots: Vec<Slot>,
+}
+
+/// Runs `body(i, slot, out_row)` for every row (rows of `width` entries of `out`), in
+/// parallel chunks when `parallel`, and returns the error of the lowest-index failing row.
+/// A raised `cancel` stops it between chunks with [`Error::Interrupted`].
+fn for_each_row<F>(slots: &mut [Slot], out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
+where
+    F: Fn(usize, &mut Slot, &mut [f64]) -> Result<()> + Sync,
+{
+    let run = |(c, (slots, out)): (usize, (&mut [Slot], &mut [f64]))| -> Result<()> {
+        cancel.check(0.0, c * CHUNK)?;
+        for (k, (slot, row)) in slots.iter_mut().zip(out.chunks_mut(width)).enumerate() {
+            body(c * CHUNK + k, slot, row)?;
+        }
+        Ok(())
+    };
+    if parallel {
+        // The lowest failing chunk's error (each chunk stops at its first failing row).
+        slots
+            .par_chunks_mut(CHUNK)
+            .zip(out.par_chunks_mut(width * CHUNK))
+            .enumerate()
+            .map(|c| run(c).err())
+            .reduce_with(|a, b| a.or(b))
+            .flatten()
+            .map_or(Ok(()), Err)
+    } else {
+        slots.chunks_mut(CHUNK).zip(out.chunks_mut(width * CHUNK)).enumerate().try_for_each(run)
+    }
+}
+
+impl ControllerBatch {
+    /// `n` copies of `proto`, each starting from the initial memory (as after
+    /// [`Controller::reset`]). Needs `n ≥ 1`.
+    pub fn new(proto: &AnyController, n: usize) -> Result<Self> {
+        if n == 0 {
+            return Err(Error::invalid("n", 0, "an integer >= 1"));
+        }
+        let mut ctrl = proto.clone();
+        ctrl.reset();
+        let mut slots = Vec::new();
+        slots.try_reserve_exact(n).map_err(|_| Error::invalid("n", n, "a batch that fits in memory"))?;
+        slots.resize(n, Slot { ctrl, pending: Default::default() });
+        Ok(ControllerBatch { slots })
+    }
+
+    /// The number of systems N.
+    pub fn len(&self) -> usize {
+        self.slots.len()
+    }
+
+    /// Always false (a batch has at least one system).
+    pub fn is_empty(&self) -> bool {
+        self.slots.is_empty()
+    }
+
+    /// The controller of system `i` (its memory and errors are those of system i).
+    pub fn get(&self, i: usize) -> Option<&AnyController> {
+        self.slots.get(i).map(|s| &s.ctrl)
+    }
+
+    /// Restores the initial memory of every system (`rows = None`) or of the systems whose
+    /// entry of `rows` (N flags) is true.
+    pub fn reset(&mut self, rows: Option<&[bool]>) -> Result<()> {
+        if let Some(r) = rows {
+            self.check_len("rows", r.len(), 1)?;
+        }
+        for (i, s) in self.slots.iter_mut().enumerate() {
+            if rows.is_none_or(|r| r[i]) {
+                s.ctrl.reset();
+            }
+        }
+        Ok(())
+    }
+
+    fn check_len(&self, name: &str, len: usize, width: usize) -> Result<()> {
+        let n = self.len();
+        if len != n * width {
+            let want = if width == 1 { format!("shape ({n},)") } else { format!("shape ({n}, {width})") };
+            return Err(Error::invalid(name, format!("{len} entries"), want));
+        }
+        Ok(())
+    }
+
+    /// Checks times (1 shared or N), states (N, 24) and the hold.
+    fn check_call(&self, times: &[f64], states: &[f64], hold: Option<f64>) -> Result<()> {
+        if times.len() != 1 {
+            self.check_len("t", times.len(), 1)?;
+        }
+        check_finite("t", times)?;
+        self.check_len("states", states.len(), STATE_DIM)?;
+        if let Some(dt) = hold {
+            check_positive("dt", dt)?;
+        }
+        Ok(())
+    }
+
+    /// What [`Controller::compute`] of each system returns at `(t_i, state_i)`: thrust into
+    /// `out[4i]`, moment (body) into `out[4i + 1..4i + 4]`. `times` has N entries or 1
+    /// (shared); `hold` as in [`Controller::law_held`]. All or nothing: the memories advance
+    /// only when every system succeeded; otherwise the error of the lowest-index failing
+    /// system is returned (naming `states[i]`) and no memory has changed. Allocation-free.
+    pub fn compute(
+        &mut self,
+        times: &[f64],
+        states: &[f64],
+        hold: Option<f64>,
+        out: &mut [f64],
+        parallel: bool,
+        cancel: &Cancel,
+    ) -> Result<()> {
+        self.check_call(times, states, hold)?;
+        self.check_len("out", out.len(), 4)?;
+        let batch = self.len() > 1;
+        for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
+            let t = times[if times.len() == 1 { 0 } else { i }];
+            let s = read_state(states, i, batch)?;
+            let law = slot.ctrl.law_held(t, &s, hold, &slot.ctrl.memory()).map_err(|e| prefix(e, i, batch))?;
+            slot.pending = (Memory { w2c: law.w2c, input: Some((law.thrust, law.moment)) }, law.errors);
+            row[0] = law.thrust;
+            row[1..4].copy_from_slice(law.moment.as_slice());
+            Ok(())
+        })?;
+        for s in self.slots.iter_mut() {
+            s.ctrl.set_memory(s.pending.0, s.pending.1);
+        }
+        Ok(())
+    }
+}
+
+/// How [`EnvStepper::step`] turns an action `a = (a_f, a_M)` (each in [−1, 1]) into the input.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ActionMode {
+    /// `f = f_C + s₀ a_f`, `M = M_C + s₁..₃ a_M` on top of the controller (scales N, N m).
+    Residual([f64; 4]),
+    /// `f = f_hover (1 + a_f)`, `M = M_trim + moment_scale a_M` (N m); no controller.
+    Direct(f64),
+}
+
+/// The fixed part of a learning environment's step (python/offsetquad/envs): the plant, the
+/// desired trajectory, the control period and the action map.
+#[derive(Clone)]
+pub struct EnvStepper {
+    /// The plant stepped.
+    pub plant: Params,
+    /// The desired load trajectory (observed at the new time).
+    pub traj: std::sync::Arc<dyn Trajectory>,
+    /// Control period, s (the input is held that long; the controller's hold).
+    pub dt: f64,
+    /// RK4 steps of `dt / substeps` per control period.
+    pub substeps: usize,
+    /// The action map.
+    pub mode: ActionMode,
+    /// Hover thrust `(m_Q + m_L) g`, N (the input of a system whose controller failed).
+    pub f_hover: f64,
+    /// Trim moment at hover, N m, body.
+    pub m_trim: Vector3<f64>,
+    /// Upper clip of the thrust, N (the lower is 0).
+    pub max_thrust: f64,
+}
+
+/// Width of one output row of [`EnvStepper::step`], and where each part of it starts.
+pub mod env_row {
+    /// The new state, 24 entries.
+    pub const STATE: usize = 0;
+    /// The applied (clipped) thrust, N.
+    pub const THRUST: usize = 24;
+    /// The applied moment, N m body, 3 entries.
+    pub const MOMENT: usize = 25;
+    /// The cable tension at the new state with that input, N (NaN where it cannot be computed).
+    pub const TENSION: usize = 28;
+    /// 1.0 when the controller refused the state or the step could not be taken, else 0.0.
+    pub const FAILED: usize = 29;
+    /// The desired load position, velocity and acceleration at the new time (world; m, m/s, m/s²), 9 entries.
+    pub const DESIRED: usize = 30;
+    /// The row width.
+    pub const WIDTH: usize = 39;
+}
+
+impl EnvStepper {
+    /// Checks the fixed part: `dt` > 0, `1 ≤ substeps`, finite scales, `max_thrust` > 0.
+    pub fn checked(self) -> Result<Self> {
+        check_positive("dt", self.dt)?;
+        check_positive("max_thrust", self.max_thrust)?;
+        if self.substeps == 0 {
+            return Err(Error::invalid("substeps", 0, "an integer >= 1"));
+        }
+        match self.mode {
+            ActionMode::Residual(s) => check_finite("residual_scale", &s)?,
+            ActionMode::Direct(s) => check_finite("moment_scale", &[s])?,
+        }
+        check_finite("f_hover", &[self.f_hover])?;
+        check_finite("m_trim", self.m_trim.as_slice())?;
+        Ok(self)
+    }
+
+    /// One environment step of every system `i` with `active[i]` (the others keep their
+    /// state and time; their controller is not called): the input from the action (and, in
+    /// residual mode, the controller's `compute(t_i, state_i, dt)`; a controller that refuses
+    /// the state gives `(f_hover, M_trim)` and flags the system), the thrust clipped to
+    /// [0, max_thrust], `substeps` RK4 steps of `dt / substeps` (a step that fails keeps the
+    /// old state and flags the system), the tension at the new state, and the desired load
+    /// state at the new time `t_i + dt`. `actions` (N, 4) must already be in [−1, 1];
+    /// `out` (N, [`env_row::WIDTH`]). Errors: shapes, and a trajectory that is not finite
+    /// at a new time. Allocation-free.
+    #[allow(clippy::too_many_arguments)]
+    pub fn step(
+        &self,
+        batch: &mut ControllerBatch,
+        states: &[f64],
+        times: &[f64],
+        actions: &[f64],
+        active: &[bool],
+        out: &mut [f64],
+        parallel: bool,
+        cancel: &Cancel,
+    ) -> Result<()> {
+        batch.check_len("states", states.len(), STATE_DIM)?;
+        batch.check_len("t", times.len(), 1)?;
+        batch.check_len("actions", actions.len(), 4)?;
+        batch.check_len("active", active.len(), 1)?;
+        batch.check_len("out", out.len(), env_row::WIDTH)?;
+        check_finite("t", times)?;
+        check_finite("actions", actions)?;
+        for_each_row(&mut batch.slots, out, env_row::WIDTH, parallel, cancel, |i, slot, row| {
+            self.row(i, slot, states, times[i], &actions[4 * i..4 * i + 4], active[i], row)
+        })
+    }
+
+    #[allow(clippy::too_many_arguments)]
+    fn row(&self, i: usize, slot: &mut Slot, states: &[f64], t: f64, a: &[f64], active: bool, row: &mut [f64]) -> Result<()> {
+        use env_row::*;
+        let s0 = &states[i * STATE_DIM..(i + 1) * STATE_DIM];
+        let (mut f, mut m, mut failed) = (self.f_hover, self.m_trim, false);
+        match self.mode {
+            ActionMode::Residual(k) => {
+                if active {
+                    match read_state(states, i, false).and_then(|s| slot.ctrl.compute(t, &s, Some(self.dt))) {
+                        Ok((fc, mc)) => (f, m) = (fc, mc),
+                        Err(_) => failed = true,
+                    }
+                }
+                f += k[0] * a[0];
+                m += Vector3::new(k[1] * a[1], k[2] * a[2], k[3] * a[3]);
+            }
+            ActionMode::Direct(k) => {
+                f = self.f_hover * (1.0 + a[0]);
+                m = self.m_trim + Vector3::new(a[1], a[2], a[3]) * k;
+            }
+        }
+        // np.clip: x below 0 gives 0, above the cap the cap, else x itself.
+        f = if f < 0.0 {
+            0.0
+        } else if f > self.max_thrust {
+            self.max_thrust
+        } else {
+            f
+        };
+        row[STATE..STATE + STATE_DIM].copy_from_slice(s0);
+        if active && !failed {
+            failed = self.integrate(&mut row[STATE..STATE + STATE_DIM], f, &m).is_err();
+            if failed {
+                row[STATE..STATE + STATE_DIM].copy_from_slice(s0);
+            }
+        }
+        row[THRUST] = f;
+        row[MOMENT..MOMENT + 3].copy_from_slice(m.as_slice());
+        let s1 = read_state(&row[STATE..STATE + STATE_DIM], 0, false);
+        row[TENSION] = s1.map(|s| taut_derivative(&self.plant, &s, f, &m).1).ok().filter(|x| x.is_finite()).unwrap_or(f64::NAN);
+        row[FAILED] = if failed { 1.0 } else { 0.0 };
+        let t1 = if active { t + self.dt } else { t };
+        let d = self.traj.derivatives(t1);
+        for k in 0..3 {
+            row[DESIRED + 3 * k..DESIRED + 3 * k + 3].copy_from_slice(d[k].as_slice());
+        }
+        if !row[DESIRED..DESIRED + 9].iter().all(|x| x.is_finite()) {
+            return Err(Error::invalid(format!("trajectory at t = {t1}"), "a non-finite value", "a trajectory finite at every time"));
+        }
+        Ok(())
+    }
+
+    /// `substeps` RK4 steps of one system in place, each from a checked state (as
+    /// `offsetquad.step` does), refusing a non-finite result.
+    fn integrate(&self, x: &mut [f64], f: f64, m: &Vector3<f64>) -> Result<()> {
+        let h = self.dt / self.substeps as f64;
+        for _ in 0..self.substeps {
+            let s = read_state(x, 0, false)?;
+            step_taut(&self.plant, &s, f, m, h).write_to(x);
+            if !x.iter().all(|v| v.is_finite()) {
+                return Err(Error::invalid("state", "a state whose result is not finite", "entries small enough not to overflow"));
+            }
+        }
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! A batch equals N single controllers bit for bit, serial or parallel; errors leave
+    //! every memory unchanged.
+    use super::*;
+    use crate::cancel::NEVER;
+    use crate::control::{Gains, GeometricController};
+    use crate::math::rot_x;
+    use crate::state::TautState;
+    use crate::trajectory::Circle;
+    use std::sync::Arc;
+
+    fn states(n: usize) -> Vec<f64> {
+        (0..n)
+            .flat_map(|i| {
+                let mut s = TautState::paper_initial();
+                s.rot = rot_x(0.01 * i as f64);
+                s.big_omega = Vector3::new(0.1, -0.02 * i as f64, 0.3);
+                s.to_array()
+            })
+            .collect()
+    }
+
+    fn controllers() -> Vec<AnyController> {
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+        let mut held = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
+        held.set_hold_compensation(true);
+        vec![
+            AnyController::Geometric(GeometricController::paper(p, traj.clone(), Gains::default()).unwrap()),
+            AnyController::Geometric(GeometricController::zero_offset(p, traj.clone(), Gains::default()).unwrap()),
+            AnyController::Geometric(held),
+        ]
+    }
+
+    #[test]
+    fn batch_equals_single_controllers_bit_for_bit() {
+        let n = 70;
+        let x = states(n);
+        for proto in controllers() {
+            for parallel in [false, true] {
+                let mut batch = ControllerBatch::new(&proto, n).unwrap();
+                let mut singles: Vec<AnyController> = (0..n).map(|_| proto.clone()).collect();
+                let mut out = vec![0.0; 4 * n];
+                for k in 0..3 {
+                    let times: Vec<f64> = (0..n).map(|i| 0.01 * k as f64 + 1e-3 * i as f64).collect();
+                    batch.compute(&times, &x, Some(0.01), &mut out, parallel, &NEVER).unwrap();
+                    for (i, c) in singles.iter_mut().enumerate() {
+                        let s = TautState::from_array(&x[24 * i..]);
+                        let (f, m) = c.compute(times[i], &s, Some(0.01)).unwrap();
+                        assert_eq!(out[4 * i], f);
+                        assert_eq!(&out[4 * i + 1..4 * i + 4], m.as_slice());
+                        assert_eq!(batch.get(i).unwrap().memory(), c.memory());
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_bad_row_is_named_and_changes_no_memory() {
+        let n = 40;
+        let mut x = states(n);
+        x[24 * 17 + 6] = 2.0; // q of system 17 not unit
+        x[24 * 30 + 6] = 2.0;
+        let mut batch = ControllerBatch::new(&controllers()[0], n).unwrap();
+        let mut out = vec![0.0; 4 * n];
+        let e = batch.compute(&[0.5], &x, None, &mut out, true, &NEVER).unwrap_err();
+        assert!(e.to_string().starts_with("states[17]: q"), "{e}");
+        assert!((0..n).all(|i| batch.get(i).unwrap().memory() == Memory::default()));
+        let e = batch.compute(&[0.5, 1.0], &states(n), None, &mut out, true, &NEVER).unwrap_err();
+        assert!(e.to_string().contains("t"), "{e}");
+    }
+
+    #[test]
+    fn env_step_equals_single_systems() {
+        // Each row: controller compute, residual, clip, substeps of step_taut, tension.
+        let n = 33;
+        let x = states(n);
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+        let (f_hover, m_trim) = (5.0, Vector3::new(0.01, -0.02, 0.0));
+        let env = EnvStepper {
+            plant: p,
+            traj: traj.clone(),
+            dt: 0.01,
+            substeps: 3,
+            mode: ActionMode::Residual([1.0, 0.02, 0.02, 0.01]),
+            f_hover,
+            m_trim,
+            max_thrust: 15.0,
+        }
+        .checked()
+        .unwrap();
+        let proto = controllers()[0].clone();
+        for parallel in [false, true] {
+            let mut batch = ControllerBatch::new(&proto, n).unwrap();
+            let actions: Vec<f64> = (0..4 * n).map(|k| ((k * 37 % 19) as f64 / 9.0 - 1.0).clamp(-1.0, 1.0)).collect();
+            let active: Vec<bool> = (0..n).map(|i| i % 5 != 3).collect();
+            let times: Vec<f64> = (0..n).map(|i| 0.01 * i as f64).collect();
+            let mut out = vec![0.0; env_row::WIDTH * n];
+            env.step(&mut batch, &x, &times, &actions, &active, &mut out, parallel, &NEVER).unwrap();
+            for i in 0..n {
+                let row = &out[env_row::WIDTH * i..env_row::WIDTH * (i + 1)];
+                let s = TautState::from_array(&x[24 * i..]);
+                let a = &actions[4 * i..4 * i + 4];
+                let mut c = proto.clone();
+                let (fc, mc) = if active[i] { c.compute(times[i], &s, Some(0.01)).unwrap() } else { (f_hover, m_trim) };
+                let f = (fc + a[0]).clamp(0.0, 15.0);
+                let m = mc + Vector3::new(0.02 * a[1], 0.02 * a[2], 0.01 * a[3]);
+                let mut s1 = s;
+                if active[i] {
+                    for _ in 0..3 {
+                        s1 = step_taut(&p, &s1, f, &m, 0.01 / 3.0);
+                    }
+                }
+                assert_eq!(&row[..24], &s1.to_array()[..]);
+                assert_eq!(row[env_row::THRUST], f);
+                assert_eq!(&row[env_row::MOMENT..env_row::MOMENT + 3], m.as_slice());
+                assert_eq!(row[env_row::TENSION], taut_derivative(&p, &s1, f, &m).1);
+                assert_eq!(row[env_row::FAILED], 0.0);
+                let t1 = if active[i] { times[i] + 0.01 } else { times[i] };
+                assert_eq!(&row[env_row::DESIRED..env_row::DESIRED + 3], traj.derivatives(t1)[0].as_slice());
+                assert_eq!(batch.get(i).unwrap().memory(), c.memory());
+            }
+        }
+    }
+}

@@ -1,6 +1,7 @@
 //! The stepping path allocates nothing: a counting global allocator sees zero allocations
 //! during thousands of RK4 steps, controller evaluations (paper and exact variants, C_Z,
-//! with and without a feed-forward table) and hybrid steps with events.
+//! with and without a feed-forward table) and hybrid steps with events; the batched
+//! controllers and the vector environment's step (issue 15).
 #![allow(unsafe_code)]
 
 use nalgebra::Vector3;
@@ -8,28 +9,35 @@ use offsetquad::control::{Controller, Gains, GeometricController};
 use offsetquad::trajectory::{Circle, Trajectory};
 use offsetquad::{advance, step_taut, HybridOptions, HybridState, Params, TautState};
 use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::cell::Cell;
 use std::sync::Arc;
 
 struct Counting;
-static COUNTING: AtomicBool = AtomicBool::new(false);
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
+
+thread_local! {
+    // Per thread: the test harness's own threads (printing results of other tests) are not
+    // counted; every counted path here runs on the test's thread.
+    static COUNTING: Cell<bool> = const { Cell::new(false) };
+    static ALLOCATIONS: Cell<usize> = const { Cell::new(0) };
+}
+
+fn note() {
+    if COUNTING.try_with(|c| c.get()).unwrap_or(false) {
+        let _ = ALLOCATIONS.try_with(|a| a.set(a.get() + 1));
+    }
+}
 
 // SAFETY: forwards to the system allocator; only counts.
 unsafe impl GlobalAlloc for Counting {
     unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        note();
         unsafe { System.alloc(layout) }
     }
     unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
         unsafe { System.dealloc(ptr, layout) }
     }
     unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        if COUNTING.load(Ordering::Relaxed) {
-            ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        }
+        note();
         unsafe { System.realloc(ptr, layout, new_size) }
     }
 }
@@ -38,11 +46,11 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
-    ALLOCATIONS.store(0, Ordering::SeqCst);
-    COUNTING.store(true, Ordering::SeqCst);
+    ALLOCATIONS.with(|a| a.set(0));
+    COUNTING.with(|c| c.set(true));
     let r = f();
-    COUNTING.store(false, Ordering::SeqCst);
-    (r, ALLOCATIONS.load(Ordering::SeqCst))
+    COUNTING.with(|c| c.set(false));
+    (r, ALLOCATIONS.with(|a| a.get()))
 }
 
 #[test]
@@ -87,4 +95,44 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     assert!(events >= 2, "expected slack/taut events, saw {events}");
     assert_eq!(n, 0, "{n} allocations in 3000 hybrid steps with {events} events");
     let _ = Vector3::<f64>::zeros();
+}
+
+#[test]
+fn controller_batch_and_env_step_do_not_allocate() {
+    // issue 15: the batched controllers and the vector env's step, serial (the path of one
+    // thread), with preallocated outputs; the flat map (Newton) is inside every call.
+    use offsetquad::control::AnyController;
+    use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
+    let p = Params::paper();
+    let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+    let proto = AnyController::Geometric(GeometricController::paper(p, traj.clone(), Gains::default()).unwrap());
+    let n = 40;
+    let x: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+    let times: Vec<f64> = (0..n).map(|i| 1e-3 * i as f64).collect();
+    let mut batch = ControllerBatch::new(&proto, n).unwrap();
+    let mut out = vec![0.0; 4 * n];
+    let env = EnvStepper {
+        plant: p,
+        traj,
+        dt: 0.01,
+        substeps: 10,
+        mode: ActionMode::Residual([1.0, 0.02, 0.02, 0.01]),
+        f_hover: 5.7,
+        m_trim: Vector3::zeros(),
+        max_thrust: 17.0,
+    };
+    let actions = vec![0.1; 4 * n];
+    let active: Vec<bool> = (0..n).map(|i| i % 7 != 0).collect();
+    let mut rows = vec![0.0; env_row::WIDTH * n];
+    // One call of each first: lazy one-time initialisations (thread-locals) are not the loop.
+    batch.compute(&times, &x, Some(0.01), &mut out, false, &offsetquad::cancel::NEVER).unwrap();
+    env.step(&mut batch, &x, &times, &actions, &active, &mut rows, false, &offsetquad::cancel::NEVER).unwrap();
+    let (_, allocs) = count(|| {
+        for _ in 0..20 {
+            batch.compute(&times, &x, Some(0.01), &mut out, false, &offsetquad::cancel::NEVER).unwrap();
+            env.step(&mut batch, &x, &times, &actions, &active, &mut rows, false, &offsetquad::cancel::NEVER).unwrap();
+        }
+    });
+    assert_eq!(allocs, 0, "ControllerBatch::compute / EnvStepper::step allocated {allocs} times");
+    assert!(out.iter().chain(rows.iter()).all(|v| v.is_finite()));
 }

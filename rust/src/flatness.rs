@@ -901,6 +901,25 @@ mod tests {
     }
 
     #[test]
+    fn newton_solution_is_a_fixed_point() {
+        // Where the fixed-point iteration is slow (0.5 Hz: ~0.3 per pass, not converged in
+        // MAX_PASSES), Newton's solution is still a fixed point of the pass: one more pass
+        // moves R_d and Ω_d by rounding only (the bound of newton_frame_is_the_jets_frame).
+        let p = paper_params();
+        let c = Circle::new(3.0, 0.5);
+        for i in 0..200 {
+            let t = i as f64 * 0.01;
+            let d = c.derivatives(t);
+            let (f, info) = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
+            assert!(info.newton && info.passes <= 4, "t = {t}: {info:?}");
+            let again = pass(&p, &d, &LoadSide::new(&p, &d), &Vector3::x(), &p.offset, &f.rot_d, &f.omega_d);
+            let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + f.omega_d.norm(), 4.0);
+            let (dr, dw) = ((again.rot_d - f.rot_d).amax(), (again.omega_d - f.omega_d).amax());
+            assert!(dr <= tol && dw <= tol, "t = {t}: one more pass moves R_d by {dr:e}, Ω_d by {dw:e} (bound {tol:e})");
+        }
+    }
+
+    #[test]
     fn newton_result_does_not_depend_on_call_history() {
         // Same inputs, same bits, whatever was solved before.
         let p = paper_params();

@@ -415,7 +415,9 @@ impl Solver {
 }
 
 /// Newton on `g(y) = y − c + m_Q (w₂, w₃)(y) = 0` from the zero-offset y = c, with the
-/// Jacobian `I + m_Q ∂(w₂, w₃)/∂y` in closed form ([`frame`]) at every iterate. Stops once the predicted next step `‖Δy_k‖²/‖Δy_{k−1}‖` or the step itself is
+/// Jacobian `I + m_Q ∂(w₂, w₃)/∂y` in closed form ([`frame`]) at the iterates reached by
+/// steps above 1e-5 ‖y‖, then kept (chord steps). Stops once the predicted error after a
+/// step or the step itself is
 /// below `eps ‖y‖`. Returns (R_d, Ω_d) of the solution (Ω_d body) with the record, or
 /// `None` when it does not settle within [`MAX_NEWTON`] steps, leaves the finite numbers or
 /// meets a singular Jacobian.
@@ -434,28 +436,40 @@ fn newton(
     let mut fr = frame(&y, b1d, r, Some(&mut dw));
     let mut lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
     let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true };
-    let mut last_step = f64::INFINITY;
+    let (mut last_step, mut fresh) = (f64::INFINITY, true);
     for k in 0..MAX_NEWTON {
         let g = y - c + stack6(&fr.w[0], &fr.w[1]) * m_q;
         let dy = lu.solve(&g)?;
         y -= dy;
-        let next = frame(&y, b1d, r, Some(&mut dw));
-        lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
+        let step = dy.norm();
+        if !step.is_finite() {
+            return None;
+        }
+        let scale = f64::EPSILON * y.norm();
+        // The error left after this step: K step² (K = step/last_step² observed) after a
+        // step with a Jacobian of its own iterate, step × (step/last_step) after a chord step.
+        let predicted = match (k, fresh) {
+            (0, _) => f64::INFINITY,
+            (_, true) => step * step * (step / (last_step * last_step)),
+            (_, false) => step * (step / last_step),
+        };
+        let done = step <= scale || predicted <= scale;
+        // A new Jacobian while the steps are large; once a step is below 1e-5 ‖y‖ the
+        // Jacobian's further change is of that relative size, and the chord steps (same
+        // Jacobian) still gain ~5 digits each.
+        let refresh = !done && step > 1e-5 * y.norm();
+        fresh = refresh;
+        let next = frame(&y, b1d, r, if refresh { Some(&mut dw) } else { None });
+        if refresh {
+            lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
+        }
         if k < MAX_PASSES {
             info.change[k] = (next.rot - fr.rot).norm();
             info.omega_change[k] = (next.omega - fr.omega).norm();
         }
         info.passes = k + 1;
         fr = next;
-        let step = dy.norm();
-        let scale = f64::EPSILON * y.norm();
-        if !step.is_finite() {
-            return None;
-        }
-        // Quadratic convergence: the error left after this step is about K step², with
-        // K = step/last_step² observed.
-        let predicted = if k == 0 { f64::INFINITY } else { step * step * (step / (last_step * last_step)) };
-        if step <= scale || predicted <= scale {
+        if done {
             return Some((fr.rot, fr.omega, info));
         }
         last_step = step;

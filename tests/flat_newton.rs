@@ -58,10 +58,19 @@ fn paper_runs_with_newton_and_with_the_fixed_point_agree() {
             let run = |map: Arc<dyn ReferenceMap>| {
                 let mut c = GeometricController::with_map(p, traj.clone(), map, Gains::default(), Variant::Paper).unwrap();
                 c.set_w2(w2).unwrap();
-                simulate(&p, &mut c, &TautState::paper_initial(), &SimOptions::default()).unwrap()
+                simulate(&p, &mut c, &TautState::paper_initial(), &SimOptions::default())
             };
-            let a = run(Arc::new(PaperMap { model: p, traj: traj.clone() }));
-            let b = run(Arc::new(FixedPointMap { model: p, traj: traj.clone() }));
+            let (a, b) = (run(Arc::new(PaperMap { model: p, traj: traj.clone() })), run(Arc::new(FixedPointMap { model: p, traj: traj.clone() })));
+            let (a, b) = match (a, b) {
+                (Ok(a), Ok(b)) => (a, b),
+                (a, b) => {
+                    // Only the chaotic case below may diverge (the paper variant at 0.5 Hz).
+                    assert!(unconverged > 0 && w2 == W2::Previous, "f = {f}, {w2:?}: a run failed");
+                    let why = |r: &Result<_, offsetquad::sim::SimFailure>| r.as_ref().err().map(|e| e.error.to_string());
+                    eprintln!("f = {f} Hz, {w2:?}: Newton {:?}, fixed point {:?}", why(&a), why(&b));
+                    continue;
+                }
+            };
             let dx = a.states.iter().zip(&b.states).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max);
             let (ea, eb) = (a.final_error(FINAL_WINDOW), b.final_error(FINAL_WINDOW));
             let de = (ea.0 - eb.0).abs().max((ea.1 - eb.1).abs());

@@ -124,6 +124,37 @@ fn bench(c: &mut Criterion) {
         })
     });
     g.finish();
+
+    // issue 15: 256 controllers in one call (1 thread, then the pool), and the vector env's
+    // whole step (controller, 10 RK4 substeps, tension, desired state) for 256 copies.
+    use offsetquad::control::AnyController;
+    use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
+    let n = 256;
+    let proto = AnyController::Geometric(GeometricController::paper(p, traj.clone(), Gains::default()).unwrap());
+    let states: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+    let times: Vec<f64> = (0..n).map(|i| 1e-3 * i as f64).collect();
+    let mut batch = ControllerBatch::new(&proto, n).unwrap();
+    let mut out = vec![0.0; 4 * n];
+    for parallel in [false, true] {
+        c.bench_function(if parallel { "controller_batch_256_pool" } else { "controller_batch_256_serial" }, |b| {
+            b.iter(|| batch.compute(&times, &states, Some(0.01), &mut out, parallel, &offsetquad::cancel::NEVER).unwrap())
+        });
+    }
+    let env = EnvStepper {
+        plant: p,
+        traj: traj.clone(),
+        dt: 0.01,
+        substeps: 10,
+        mode: ActionMode::Residual([1.0, 0.02, 0.02, 0.01]),
+        f_hover: (p.quad_mass + p.load_mass) * p.gravity,
+        m_trim: Vector3::zeros(),
+        max_thrust: 20.0,
+    };
+    let (actions, active) = (vec![0.0; 4 * n], vec![true; n]);
+    let mut rows = vec![0.0; env_row::WIDTH * n];
+    c.bench_function("env_step_256_pool", |b| {
+        b.iter(|| env.step(&mut batch, &states, &times, &actions, &active, &mut rows, true, &offsetquad::cancel::NEVER).unwrap())
+    });
 }
 
 criterion_group!(benches, bench);

@@ -60,7 +60,8 @@ fn paper_runs_with_newton_and_with_the_fixed_point_agree() {
                 c.set_w2(w2).unwrap();
                 simulate(&p, &mut c, &TautState::paper_initial(), &SimOptions::default())
             };
-            let (a, b) = (run(Arc::new(PaperMap { model: p, traj: traj.clone() })), run(Arc::new(FixedPointMap { model: p, traj: traj.clone() })));
+            let (a, b) =
+                (run(Arc::new(PaperMap { model: p, traj: traj.clone() })), run(Arc::new(FixedPointMap { model: p, traj: traj.clone() })));
             let (a, b) = match (a, b) {
                 (Ok(a), Ok(b)) => (a, b),
                 (a, b) => {

@@ -121,6 +121,21 @@ ENTRY = {
                             {"t": ("real", "t"), "state": ("array", "state")}),
     "Controller.reference": (lambda t: CTRL.reference(t), dict(t=0.0), {"t": ("real", "t")}),
     "Controller.desired_position": (lambda t: CTRL.desired_position(t), dict(t=0.0), {"t": ("real", "t")}),
+    # issue 15: batched controllers and the vector env's step
+    "ControllerBatch": (_core.ControllerBatch, dict(controller=CTRL, n=2, threads=1),
+                        {"n": ("int", "n"), "threads": ("int", "threads")}),
+    "ControllerBatch.compute": (lambda **k: _core.ControllerBatch(CTRL, 1).compute(**k),
+                                dict(t=0.0, states=S[None], dt=1e-3),
+                                {"t": ("real", "t"), "states": ("array", "states"), "dt": ("real", "dt")}),
+    "EnvStepper": (_core.EnvStepper, dict(params=P, trajectory=CIRCLE, dt=0.01, substeps=2, f_hover=5.7, m_trim=Z3,
+                                          max_thrust=17.0, residual_scale=np.ones(4), moment_scale=0.1),
+                   {"dt": ("real", "dt"), "substeps": ("int", "substeps"), "f_hover": ("real", "f_hover"),
+                    "m_trim": ("vec", "m_trim"), "max_thrust": ("real", "max_thrust"),
+                    "residual_scale": ("vec", "residual_scale"), "moment_scale": ("real", "moment_scale")}),
+    "EnvStepper.step": (lambda **k: _core.EnvStepper(P, CIRCLE, 0.01, 2, 5.7, Z3, 17.0).step(
+                            _core.ControllerBatch(CTRL, 1), active=np.ones(1, dtype=bool), **k),
+                        dict(states=S[None], t=np.zeros(1), actions=np.zeros((1, 4))),
+                        {"states": ("array", "states"), "t": ("real", "t"), "actions": ("array", "actions")}),
     "OffsetController": (_core.OffsetController, dict(p=P, trajectory=CIRCLE), {}),
     "ZeroOffsetController": (_core.ZeroOffsetController, dict(p=P, trajectory=CIRCLE), {}),
     "LoadAttitudeController": (_core.LoadAttitudeController, dict(p=P, reference=_load_att), {}),
@@ -163,7 +178,7 @@ def _cases(kinds):
 
 
 def test_every_native_entry_point_is_covered():
-    covered = {e.split(".")[0] for e in ENTRY} | {e.split(".")[1] for e in ENTRY if e.startswith("Trajectory") or e.startswith("Controller")}
+    covered = {e.split(".")[0] for e in ENTRY} | {e.split(".")[1] for e in ENTRY if e.startswith("Trajectory") or e.startswith("Controller.")}
     callables = [n for n in _core.__all__ if callable(getattr(_core, n))]
     missing = [n for n in callables if n not in covered]
     assert missing == [], f"add these native entry points to ENTRY: {missing}"

@@ -537,7 +537,7 @@ class EnvStepper:
 
     def __new__(cls, params: Params, trajectory: Trajectory, dt: float, substeps: int, f_hover: float,
                 m_trim: ArrayLike, max_thrust: float, residual_scale: Optional[ArrayLike] = None,
-                moment_scale: float = 0.0) -> EnvStepper: ...
+                moment_scale: Optional[float] = None) -> EnvStepper: ...
     def step(self, batch: ControllerBatch, states: ArrayLike, t: ArrayLike, actions: ArrayLike,
              active: NDArray[np.bool_]) -> Tuple[_F64, _F64, _F64, NDArray[np.bool_], _F64, _F64]:
         """One step of every system with ``active`` True: ``(states (N, 24), thrust (N,),

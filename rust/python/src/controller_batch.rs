@@ -155,7 +155,7 @@ pub struct PyEnvStepper {
 #[pymethods]
 impl PyEnvStepper {
     #[new]
-    #[pyo3(signature = (params, trajectory, dt, substeps, f_hover, m_trim, max_thrust, residual_scale=None, moment_scale=0.0))]
+    #[pyo3(signature = (params, trajectory, dt, substeps, f_hover, m_trim, max_thrust, residual_scale=None, moment_scale=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
         params: &Bound<'_, PyParams>,
@@ -166,8 +166,9 @@ impl PyEnvStepper {
         m_trim: &Bound<'_, PyAny>,
         max_thrust: &Bound<'_, PyAny>,
         residual_scale: Option<&Bound<'_, PyAny>>,
-        moment_scale: f64,
+        moment_scale: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
+        let moment_scale = convert::opt_float(moment_scale, "moment_scale", 0.0)?;
         let mode = match residual_scale.filter(|r| !r.is_none()) {
             Some(r) => {
                 let a = array(r, "residual_scale")?;

@@ -3,16 +3,16 @@
 //! step in Rust), issue 15 item 5. Conversion only: the logic is
 //! `offsetquad::controller_batch`.
 
-use crate::control::{with_slot, PyController, PyTrajectory};
+use crate::control::PyController;
 use crate::convert::{self, array, float, shape_str};
 use crate::errors::PyResult;
 use crate::params::PyParams;
+use crate::trajectory::{v3py, PyTrajectory};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
 use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
-use std::sync::{Arc, Mutex};
 
 /// Batches at least this large run on the thread pool.
 const PARALLEL_MIN: usize = 64;
@@ -28,7 +28,9 @@ const MAX_N: i64 = 1_000_000;
 pub struct PyControllerBatch {
     inner: ControllerBatch,
     threads: Option<usize>,
-    traj_error: Option<Arc<Mutex<Option<PyErr>>>>,
+    /// The controller the copies were made from: its Python trajectory or reference (shared
+    /// by the copies) leaves its exceptions in that controller's slot.
+    proto: Py<PyController>,
 }
 
 /// A `(rows, width)` float64 array from a flat buffer.
@@ -66,12 +68,15 @@ impl PyControllerBatch {
         // One thread, or a small batch: on the calling thread, without a pool hand-off.
         let parallel = self.inner.len() >= PARALLEL_MIN && self.threads != Some(1);
         let (threads, inner) = (self.threads, &mut self.inner);
-        let (res, signal) = with_slot(&self.traj_error, || {
-            Ok(crate::interrupt::detach_interruptible(py, size, |cancel| match parallel {
-                true => offsetquad::parallel::with_threads(threads, || work(inner, true, cancel)).and_then(|r| r),
-                false => work(inner, false, cancel),
-            }))
-        })?;
+        let proto = self.proto.bind(py).borrow();
+        drop(proto.take_callback_error());
+        let (res, signal) = crate::interrupt::detach_interruptible(py, size, |cancel| match parallel {
+            true => offsetquad::parallel::with_threads(threads, || work(inner, true, cancel)).and_then(|r| r),
+            false => work(inner, false, cancel),
+        });
+        if let Some(e) = proto.take_callback_error() {
+            return Err(e.into());
+        }
         if let Some(e) = signal {
             return Err(e.into());
         }
@@ -88,12 +93,8 @@ impl PyControllerBatch {
             .cast::<PyController>()
             .map_err(|_| crate::errors::type_error("controller must be a native offsetquad controller"))?;
         let n = convert::int(n, "n", 1, MAX_N)? as usize;
-        let c = c.try_borrow().map_err(|_| crate::errors::value_error("controller is in use"))?;
-        Ok(PyControllerBatch {
-            inner: ControllerBatch::new(&c.inner, n)?,
-            threads: convert::threads(threads)?,
-            traj_error: c.traj_error.clone(),
-        })
+        let inner = ControllerBatch::new(&c.try_borrow().map_err(|_| crate::errors::value_error("controller is in use"))?.inner, n)?;
+        Ok(PyControllerBatch { inner, threads: convert::threads(threads)?, proto: c.clone().unbind() })
     }
 
     fn __len__(&self) -> usize {
@@ -137,8 +138,8 @@ impl PyControllerBatch {
         let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
         let mem = offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index"));
         let d = pyo3::types::PyDict::new(py);
-        d.set_item("W2c", mem.w2c.map(|w| crate::control::v3py(py, &w)))?;
-        d.set_item("input", mem.input.map(|(f, m)| (f, crate::control::v3py(py, &m))))?;
+        d.set_item("W2c", mem.w2c.map(|w| v3py(py, &w)))?;
+        d.set_item("input", mem.input.map(|(f, m)| (f, v3py(py, &m))))?;
         Ok(d)
     }
 }

@@ -6,7 +6,7 @@
 use super::attitude::Base;
 use super::errors::TrackingErrors;
 use super::steps;
-use super::{Cancel, Controller, Gains, LawOutput, Memory};
+use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_with_offset, FlatReference};
 use crate::math::e3;
@@ -133,6 +133,26 @@ impl ReferenceMap for ExactMap {
     }
 }
 
+/// The exact flat map of control.md §7 (1) for a reference at rest outside a finite
+/// interval (the finite-horizon solve of [`crate::exact::finite::FiniteExactFlatMap`]),
+/// evaluated with the trajectory's own derivatives.
+pub struct ExactFiniteMap {
+    /// The finite-horizon solution.
+    pub map: crate::exact::finite::FiniteExactFlatMap,
+    /// The desired load trajectory it was solved for.
+    pub traj: Arc<dyn Trajectory>,
+}
+
+impl ReferenceMap for ExactFiniteMap {
+    fn at(&self, t: f64) -> FlatReference {
+        self.map.eval_with_derivatives(t, &self.traj.derivatives(t))
+    }
+
+    fn parallel_safe(&self) -> bool {
+        self.traj.parallel_safe()
+    }
+}
+
 /// The offset controller C_O (or, with a zero-offset model, C_Z).
 #[derive(Clone)]
 pub struct GeometricController {
@@ -160,10 +180,26 @@ impl GeometricController {
 
     /// The exact offset controller of control.md §7: the exact flat map (solved once,
     /// here), the feedback-free Ω̇ estimate in Steps 2-3, and hold compensation on.
-    /// Only periodic references are supported (the error says so otherwise).
+    /// A periodic reference (`traj.period()` is `Some`) is solved over one period
+    /// ([`crate::exact::ExactFlatMap`]), one at rest outside a finite interval
+    /// (`traj.rest_interval()` is `Some`) as a two-point boundary-value problem
+    /// ([`crate::exact::finite::FiniteExactFlatMap`]); any other reference is refused.
     pub fn exact(model: Params, traj: Arc<dyn Trajectory>, gains: Gains) -> Result<Self> {
-        let (map, _) = crate::exact::ExactFlatMap::solve(&model, traj.as_ref(), &crate::exact::ExactOptions::default())?;
-        let map: Arc<dyn ReferenceMap> = Arc::new(ExactMap { map, traj: traj.clone() });
+        let map: Arc<dyn ReferenceMap> = if traj.period().is_some() {
+            let (map, _) = crate::exact::ExactFlatMap::solve(&model, traj.as_ref(), &crate::exact::ExactOptions::default())?;
+            Arc::new(ExactMap { map, traj: traj.clone() })
+        } else if traj.rest_interval().is_some() {
+            let opts = crate::exact::finite::FiniteOptions::default();
+            let (map, _) = crate::exact::finite::FiniteExactFlatMap::solve(&model, traj.as_ref(), &opts)?;
+            Arc::new(ExactFiniteMap { map, traj: traj.clone() })
+        } else {
+            return Err(Error::invalid(
+                "trajectory",
+                "a reference with period() = None and rest_interval() = None",
+                "for variant='exact', a periodic reference (Circle, Hover, Fourier, a `period`) or one at rest outside \
+                 a finite interval (rest_interval() = Some((t0, t1)), a `rest_interval` attribute)",
+            ));
+        };
         Self::with_map(model, traj, map, gains, Variant::Exact)
     }
 
@@ -288,7 +324,9 @@ impl GeometricController {
         let moment = steps::moment(p, s, &c, &w1, &w2c, &u_par);
 
         super::check_input(thrust, &moment)?;
-        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega } })
+        let internals =
+            Internals { position_loop: true, q_c: Some(q_c), rot_c: Some(rot_c), w2c: Some(w2c), u_par: Some(u_par), u_perp: Some(u_perp) };
+        Ok(LawOutput { thrust, moment, w2c: Some(w2c), errors: TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega }, internals })
     }
 }
 

@@ -15,6 +15,7 @@ from . import _core, sweep  # noqa: F401  (_core: the compiled module, also publ
 from ._core import (
     Circle,
     Controller,
+    ControllerBatch,
     Fourier,
     Gains,
     Hover,
@@ -85,4 +86,5 @@ __all__ = [
     "to_slack", "to_taut", "Diagnostics",
     "MinSnap",
     "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian", "floquet", "linearize", "step_jacobian",
+    "ControllerBatch",
 ]

@@ -36,6 +36,7 @@ pub mod alloc;
 pub mod batch;
 pub mod cancel;
 pub mod control;
+pub mod controller_batch;
 pub mod diagnostics;
 pub mod dynamics;
 pub mod error;

@@ -2,6 +2,8 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics.
 
 mod control;
+// issue 15: batched controllers and the vector environment's step
+mod controller_batch;
 mod convert;
 // issue 18.4: controller diagnostics
 mod diagnostics;
@@ -76,5 +78,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(linear::floquet, m)?)?;
     m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::TANGENT_NAMES)?)?;
     m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::INPUT_NAMES)?)?;
+    // issue 15: batched controllers and the vector environment's step
+    controller_batch::register(m)?;
     Ok(())
 }

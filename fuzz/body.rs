@@ -298,7 +298,15 @@ pub fn run(data: &[u8]) {
         let steps = 1.0 + (r.byte() % 4) as f64;
         let cable = if r.byte() % 2 == 0 { Cable::Taut } else { Cable::Hybrid(HybridOptions::default()) };
         let sim_dt = dt.clamp(1e-6, 0.05);
-        let o = SimOptions { duration: steps * sim_dt, dt: sim_dt, record_every: 1, envelope: r.positive(1e4), cable, thrust_limits: None };
+        let o = SimOptions {
+            duration: steps * sim_dt,
+            dt: sim_dt,
+            record_every: 1,
+            envelope: r.positive(1e4),
+            cable,
+            thrust_limits: None,
+            vehicle: Default::default(),
+        };
         match simulate_from(&p, c.as_mut(), &HybridState::Taut(s), &o) {
             Ok(rec) => assert!(
                 finite(&rec.states) && finite(&rec.thrust) && finite(&rec.moment) && finite(&rec.tension),

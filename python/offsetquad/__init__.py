@@ -22,6 +22,7 @@ from ._core import (
     LoadAttitudeController,
     OffsetController,
     QuadAttitudeController,
+    Rotors,
     Trajectory,
     ZeroOffsetController,
     angular_momentum,
@@ -73,4 +74,5 @@ __all__ = [
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut",
+    "Rotors",
 ]

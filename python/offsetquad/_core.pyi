@@ -411,7 +411,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              initial_state: ArrayLike, record_every: int = 1,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             thrust_limits: Optional[Tuple[float, float]] = None,
+             rotors: Optional[Rotors] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -424,7 +425,7 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   controllers: Union[Controller, Sequence[Controller]],
                   initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
                   envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
-                  restitution: float = 0.0) -> Dict[str, Any]:
+                  restitution: float = 0.0, rotors: Optional[Rotors] = None) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -503,3 +504,68 @@ class Fourier(Trajectory):
     @property
     def harmonics(self) -> int:
         """Number of harmonics K."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): rotors
+# ---------------------------------------------------------------------------------------
+
+@final
+class Rotors:
+    """Rotors at ``positions`` (k, 3) m (body frame, from the CoM) pulling along b3, with
+    reaction-torque signs ``spin`` (k,) (+1: the rotor's drag torque is about +b3), per-rotor
+    thrust limits ``[thrust_min, thrust_max]`` N (``inf``/``-inf`` for none), reaction torque
+    per thrust ``yaw_coeff`` (m) and first-order lag ``time_constant`` (s, 0 for none).
+
+    The mixer is the pseudo-inverse of the allocation matrix; saturation keeps collective
+    thrust, then roll/pitch, then yaw (README "Real vehicles")."""
+
+    def __new__(cls, positions: ArrayLike, spin: ArrayLike, thrust_max: float,
+                thrust_min: Optional[float] = None, *, yaw_coeff: float,
+                time_constant: Optional[float] = None) -> Rotors: ...
+    @staticmethod
+    def quad_x(arm_length: float, thrust_max: float, yaw_coeff: float,
+               time_constant: Optional[float] = None) -> Rotors:
+        """The X layout: four rotors at ``arm_length`` (m) on the diagonals (front-left,
+        rear-left, rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N."""
+    @property
+    def count(self) -> int:
+        """Number of rotors k."""
+    @property
+    def positions(self) -> _F64:
+        """Rotor positions (k, 3), m, body frame."""
+    @property
+    def spin(self) -> _F64:
+        """Reaction-torque signs (k,)."""
+    @property
+    def thrust_max(self) -> float:
+        """Per-rotor upper thrust limit, N."""
+    @property
+    def thrust_min(self) -> float:
+        """Per-rotor lower thrust limit, N."""
+    @property
+    def yaw_coeff(self) -> float:
+        """Reaction torque per thrust, m."""
+    @property
+    def time_constant(self) -> float:
+        """First-order lag time constant, s."""
+    @property
+    def allocation_matrix(self) -> _F64:
+        """B (4, k): (f, M_x, M_y, M_z) = B @ thrusts (N, N m body)."""
+    @property
+    def mixer(self) -> _F64:
+        """B+ (k, 4), the pseudo-inverse of B: the unconstrained thrusts of (f, M)."""
+    def mix(self, thrust: float, moment: ArrayLike) -> _F64:
+        """The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body."""
+    def allocate(self, thrust: float, moment: ArrayLike) -> Tuple[_F64, bool]:
+        """``(thrusts (k,) N, saturated)`` within the limits (collective, roll/pitch, yaw)."""
+    def wrench(self, thrusts: ArrayLike) -> Tuple[float, _F64]:
+        """``(thrust N, moment (3,) N m body)`` of the rotor thrusts (k,) N."""
+    def __eq__(self, other: object) -> bool: ...
+
+def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: ArrayLike,
+                moment: ArrayLike, dt: float) -> Tuple[_F64, _F64, _F64, List[bool]]:
+    """One control sample of a batch's rotors: ``(thrust (N,), moment (N, 3), rotor_thrust
+    (N, k), saturated)`` from the actual rotor thrusts (N, k; None: each starts at its command),
+    the commands ``thrust`` (N,) N and ``moment`` (N, 3) N m body, step ``dt`` s. Used by
+    :class:`offsetquad.Batch`."""

@@ -31,7 +31,8 @@ class ManyResult:
     says why it stopped. ``thrust_stats[i]``, ``tension_stats[i]``, ``saturated_steps[i]``
     and ``first_saturation[i]`` are system i's tallies over every control sample (as in
     :class:`SimResult`), and ``warnings[i]`` lists what it hit, as :attr:`SimResult.warnings`
-    does. ``repr`` is one line,
+    does. With ``rotors``, ``rotor_thrust (N, M, k)`` (N, NaN-padded) and ``rotor_stats[i]``
+    are as in :class:`SimResult` (``None`` and ``[]`` without). ``repr`` is one line,
     :meth:`summary` a few (one per system up to 20).
     """
 
@@ -54,6 +55,8 @@ class ManyResult:
     saturated_steps: List[int] = field(default_factory=list)
     first_saturation: List[Optional[float]] = field(default_factory=list)
     warnings: List[List[RunWarning]] = field(default_factory=list)
+    rotor_thrust: Optional[np.ndarray] = None
+    rotor_stats: List[Optional[dict]] = field(default_factory=list)
 
     def __post_init__(self) -> None:
         if not self.warnings:
@@ -65,7 +68,8 @@ class ManyResult:
                             self.tension_stats[i] if self.tension_stats else {},
                             self.saturated_steps[i] if self.saturated_steps else 0,
                             self.first_saturation[i] if self.first_saturation else None,
-                            self.t[ok], self.tension[i][ok], self.mode[i][ok])
+                            self.t[ok], self.tension[i][ok], self.mode[i][ok],
+                            self.rotor_stats[i] if self.rotor_stats else None)
 
     def __len__(self) -> int:
         return len(self.final_error)
@@ -133,7 +137,7 @@ def emit_many(result: ManyResult, stacklevel: int) -> None:
 def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   dt: float = 1e-3, cable: str = "taut", threads: Optional[int] = None,
                   record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0,
-                  warn: bool = True) -> ManyResult:
+                  warn: bool = True, rotors: Optional[_core.Rotors] = None) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -149,14 +153,15 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     take ``N * (duration / dt / record_every) * 24 * 8`` bytes, so raise ``record_every``
     for big batches. With ``warn=True`` the systems' ``warnings`` are emitted as Python
     warnings, one per category for the whole batch (how many systems, the first one's
-    message); ``warn=False`` only records them.
+    message); ``warn=False`` only records them. ``rotors`` (one :class:`Rotors`, shared by
+    every system) as in :func:`offsetquad.simulate`.
     """
     as_choice("cable", cable, ("taut", "hybrid"))
     warn = as_bool("warn", warn)
     check_params(params)
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
-                              record_every, envelope, threads, cable, restitution)
+                              record_every, envelope, threads, cable, restitution, rotors)
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     interrupted = raw.pop("interrupted", False)
     result = ManyResult(**raw)
@@ -191,9 +196,15 @@ class Batch:
     ``(N, 3)`` N m body), in parallel with the GIL released, writing into
     ``batch.states`` (a read-only view for you; no copy per step). Results are
     bit-identical to :func:`offsetquad.step` on each row, for any thread count.
+
+    ``rotors`` (one :class:`Rotors`, shared): each step's ``(thrust, moment)`` is the command,
+    mixed, limited and lagged exactly as in :func:`offsetquad.simulate` (the rotors start at
+    the first step's command); the body receives the rotors' wrench. ``batch.rotor_thrust``
+    ``(N, k)`` holds the actual rotor thrusts (N) after the last step (``None`` before the
+    first), ``batch.rotor_saturated`` ``(N,)`` whether each system saturated in it.
     """
 
-    def __init__(self, params, initial_states, threads: Optional[int] = None) -> None:
+    def __init__(self, params, initial_states, threads: Optional[int] = None, rotors=None) -> None:
         states = real_array("initial_states", initial_states, order="C", copy=True)
         if states.ndim != 2 or states.shape[1] != 24:
             raise ValueError(f"initial_states must have shape (N, 24), got shape {states.shape}")
@@ -211,6 +222,11 @@ class Batch:
         self._threads = threads
         self._view = states.view()
         self._view.flags.writeable = False
+        if rotors is not None and not isinstance(rotors, _core.Rotors):
+            raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__}")
+        self._rotors = rotors
+        self.rotor_thrust: Optional[np.ndarray] = None
+        self.rotor_saturated: Optional[np.ndarray] = None
 
     @property
     def states(self) -> np.ndarray:
@@ -235,8 +251,16 @@ class Batch:
 
         All or nothing: on a bad input, an overflowing step or Ctrl-C (``KeyboardInterrupt``)
         every state is left as it was."""
-        _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads,
-                           self._scratch)
+        if self._rotors is None:
+            _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads,
+                               self._scratch)
+            return self._view
+        n = len(self)
+        f = np.ascontiguousarray(np.broadcast_to(real_array("thrust", thrust), (n,)))
+        m = np.ascontiguousarray(np.broadcast_to(real_array("moment", moment), (n, 3)))
+        fb, mb, rotor, sat = _core.rotors_step(self._rotors, self.rotor_thrust, f, m, dt)
+        _core.step_inplace(self._params, self._states, fb, mb, dt, self._threads, self._scratch)
+        self.rotor_thrust, self.rotor_saturated = rotor, np.asarray(sat)   # only after the step succeeded
         return self._view
 
     def derivative(self, thrust, moment) -> np.ndarray:

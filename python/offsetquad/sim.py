@@ -71,6 +71,14 @@ class SimResult:
         ``first_alternation`` (s), ``samples``.
     tension_stats : the taut cable's tension at every control sample (not only the recorded
         ones): ``min`` (N), ``min_time`` (s), ``samples`` (taut samples).
+    rotor_thrust : (N, k) the actual rotor thrusts at each sample, N (``None`` without
+        ``rotors``). With rotors, ``thrust``/``moment`` are the wrench the body received
+        (the rotors'), and ``thrust_stats`` still counts the controller's commands.
+    rotor_stats : with rotors, their tally over every control sample: ``samples``,
+        ``saturated`` (samples where a rotor's unconstrained thrust was outside its
+        limits), ``saturated_fraction``, ``first_saturation`` (s), ``negative`` (samples
+        with a negative rotor command), ``first_negative`` (s), ``min_command``,
+        ``max_command`` (N, unconstrained rotor thrusts); ``None`` without rotors.
     warnings : what the run hit that a user should know: thrust saturation, negative or
         alternating thrust commands, a negative tension of the rigid cable (a real cable
         would have gone slack). Each entry is a ``str`` with a ``category`` (a subclass of
@@ -98,6 +106,8 @@ class SimResult:
     warnings: List[str] = field(default_factory=list)
     thrust_stats: Dict[str, Any] = field(default_factory=dict)
     tension_stats: Dict[str, Any] = field(default_factory=dict)
+    rotor_thrust: Optional[np.ndarray] = None
+    rotor_stats: Optional[Dict[str, Any]] = None
 
     @classmethod
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
@@ -108,8 +118,11 @@ class SimResult:
         res.first_saturation = raw.get("first_saturation")
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
         res.tension_stats = dict(raw.get("tension_stats", {}))
+        res.rotor_thrust = raw.get("rotor_thrust")
+        res.rotor_stats = raw.get("rotor_stats")
         res.warnings.extend(run_warnings(res.thrust_stats, res.tension_stats, res.saturated_steps,
-                                         res.first_saturation, res.t, res.tension, res.mode))
+                                         res.first_saturation, res.t, res.tension, res.mode,
+                                         res.rotor_stats))
         return res
 
     @property
@@ -158,6 +171,10 @@ class SimResult:
         items.append(("events", f"{kinds.count('slack')} slack, {kinds.count('taut')} taut"
                                 + report.at(self.events[0].time if self.events else None)))
         items.append(("saturation", f"{self.saturated_steps} steps" + report.at(self.first_saturation)))
+        if self.rotor_stats:
+            st = self.rotor_stats
+            items.append(("rotor saturation", f"{st['saturated_fraction']:.2%} of {st['samples']} samples"
+                                              + report.at(st["first_saturation"])))
         return items
 
     def summary(self) -> str:
@@ -184,7 +201,7 @@ RESULT_ARRAYS = tuple(f.name for f in fields(SimResult) if f.type == "np.ndarray
 
 def run_warnings(thrust_stats: Dict[str, Any], tension_stats: Dict[str, Any], saturated_steps: int,
                  first_saturation: Optional[float], t: np.ndarray, tension: np.ndarray,
-                 mode: np.ndarray) -> List[RunWarning]:
+                 mode: np.ndarray, rotor_stats: Optional[Dict[str, Any]] = None) -> List[RunWarning]:
     """Everything one run hit that a user should know, from its tallies over every control
     sample (the recorded ``t``/``tension``/``mode`` only when a tally is missing)."""
     out = thrust_warnings(thrust_stats)
@@ -192,7 +209,28 @@ def run_warnings(thrust_stats: Dict[str, Any], tension_stats: Dict[str, Any], sa
         out.append(RunWarning(
             f"thrust saturated at the limits in {saturated_steps} steps "
             f"(first at t = {first_saturation:.4g} s)", SaturationWarning))
-    return out + report.tension_warning(t, tension, mode, tension_stats)
+    return out + rotor_warnings(rotor_stats) + report.tension_warning(t, tension, mode, tension_stats)
+
+
+def rotor_warnings(stats: Optional[Dict[str, Any]]) -> List[RunWarning]:
+    """The warnings that the rotor tally ``stats`` (``SimResult.rotor_stats``) calls for:
+    saturated rotors and negative rotor commands."""
+    out: List[RunWarning] = []
+    if not stats:
+        return out
+    n = max(int(stats["samples"]), 1)
+    if stats["saturated"]:
+        out.append(RunWarning(
+            f"a rotor saturated in {stats['saturated'] / n:.2%} of the samples (first at t = "
+            f"{stats['first_saturation']:.4g} s; unconstrained rotor thrusts {stats['min_command']:.3g} .. "
+            f"{stats['max_command']:.3g} N): collective thrust, then roll/pitch, then yaw were kept",
+            SaturationWarning))
+    if stats["negative"]:
+        out.append(RunWarning(
+            f"a rotor was commanded a negative thrust in {stats['negative'] / n:.2%} of the samples "
+            f"(min {stats['min_command']:.3g} N, first at t = {stats['first_negative']:.4g} s)",
+            NegativeThrustWarning))
+    return out
 
 
 def thrust_warnings(stats: Dict[str, Any]) -> List[RunWarning]:
@@ -234,7 +272,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
              initial_state: Optional[np.ndarray] = None, cable: str = "taut",
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
-             thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True) -> SimResult:
+             thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
+             rotors: Optional[_core.Rotors] = None) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -261,6 +300,12 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     hybrid run from ``initial_state`` in the slack layout. ``thrust_limits=(min, max)`` (N)
     clamps the controller's thrust; clamped steps are counted in ``saturated_steps`` and
     reported in ``warnings``, as is a negative tension of the rigid cable.
+    ``rotors`` (:class:`Rotors`) puts rotors between the controller and the body (after
+    ``thrust_limits``): the commanded ``(f, M)`` is mixed into rotor thrusts, limited by the
+    priority collective thrust, then roll/pitch, then yaw, lagged, and the body receives the
+    rotors' wrench; ``result.rotor_thrust`` and ``result.rotor_stats`` record them, and
+    saturated or negative rotor commands are warned. Unlimited rotors without lag give the
+    run without rotors bit for bit.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
@@ -282,7 +327,7 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
-                                  envelope, cable, initial_mode, restitution, thrust_limits)
+                                  envelope, cable, initial_mode, restitution, thrust_limits, rotors)
     result = SimResult._from_raw(raw, params=p)
     if warn:
         report.emit(result.warnings, stacklevel=2)

@@ -52,6 +52,7 @@ pub mod state;
 #[doc(hidden)]
 pub mod test_support;
 pub mod trajectory;
+pub mod vehicle;
 
 pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState, Mode};
 pub use dynamics::impact::impact;

@@ -44,12 +44,23 @@ pub struct SimOptions {
     /// Actuator limits `(min, max)` on the thrust (N): the controller's thrust is clamped
     /// to them, and every clamped step is counted in [`SimRecord::saturated_steps`].
     pub thrust_limits: Option<(f64, f64)>,
+    /// The vehicle stage between the controller and the plant (rotors; none by default,
+    /// which is the paper's loop bit for bit). It acts after `thrust_limits`.
+    pub vehicle: crate::vehicle::Vehicle,
 }
 
 impl Default for SimOptions {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
-        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut, thrust_limits: None }
+        SimOptions {
+            duration: 40.0,
+            dt: 1e-3,
+            record_every: 1,
+            envelope: 1e4,
+            cable: Cable::Taut,
+            thrust_limits: None,
+            vehicle: Default::default(),
+        }
     }
 }
 
@@ -234,13 +245,20 @@ pub struct SimRecord {
     pub tension: Vec<f64>,
     /// Desired load position `(n, 3)`, m, world (NaN when the controller has none).
     pub desired: Vec<f64>,
+    /// With rotors: the actual rotor thrusts at each sample `(n, rotor_count)`, N (empty
+    /// without rotors).
+    pub rotor_thrust: Vec<f64>,
+    /// Rotors of the run (0 without rotors).
+    pub rotor_count: usize,
+    /// With rotors: what they did at every control sample.
+    pub rotor_stats: Option<crate::vehicle::RotorStats>,
     /// `‖x_L − x_L^d‖`, m (NaN when the controller has no reference).
     pub load_error: Vec<f64>,
 }
 
 impl SimRecord {
     /// Room for exactly `n` samples, reserved fallibly (the record then never grows).
-    fn with_capacity(n: usize) -> Result<Self> {
+    fn with_capacity(n: usize, rotors: usize) -> Result<Self> {
         use crate::alloc::try_with_capacity as buf;
         let f = "duration/(dt*record_every)";
         Ok(SimRecord {
@@ -257,6 +275,9 @@ impl SimRecord {
             tension: buf(f, n)?,
             desired: buf(f, 3 * n)?,
             load_error: buf(f, n)?,
+            rotor_thrust: buf(f, rotors * n)?,
+            rotor_count: rotors,
+            rotor_stats: None,
         })
     }
 
@@ -366,7 +387,9 @@ pub fn simulate_cancellable(
     if let Err(e) = check {
         return Err(fail(e, SimRecord::default()));
     }
-    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2) {
+    let rotors = opts.vehicle.rotors.as_ref();
+    let mut rotor_state = crate::vehicle::RotorState::new();
+    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2, rotors.map_or(0, |r| r.count())) {
         Ok(r) => r,
         Err(e) => return Err(fail(e, SimRecord::default())),
     };
@@ -400,6 +423,21 @@ pub fn simulate_cancellable(
                 rec.first_saturation.get_or_insert(t);
             }
         }
+        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
+        // The vehicle stage: the body receives the rotors' wrench over the step (the
+        // commanded one itself when nothing saturates and there is no lag).
+        let m = match rotors {
+            None => m,
+            Some(r) => {
+                let stats = rec.rotor_stats.get_or_insert_with(crate::vehicle::RotorStats::new);
+                let (f_body, m_body) = rotor_state.control(r, stats, t, f, &m, if k == n { 0.0 } else { h });
+                if k % opts.record_every == 0 || k == n {
+                    rec.rotor_thrust.extend_from_slice(&rotor_state.at_sample[..r.count()]);
+                }
+                f = f_body;
+                m_body
+            }
+        };
         if let Cable::Hybrid(o) = &opts.cable {
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
@@ -409,7 +447,6 @@ pub fn simulate_cancellable(
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
         }
-        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
         // The rigid cable's tension at this sample under the held input (0 while slack): the
         // taut step's first RK4 stage gives it.
         let (stepped, tension) = match (&opts.cable, &x) {

@@ -91,6 +91,13 @@ pub struct Stacked {
     pub tension_stats: Vec<crate::sim::TensionStats>,
     /// Each run's count of clamped thrust samples, and the time of the first.
     pub saturation: Vec<(usize, Option<f64>)>,
+    /// Rotors per run (0 without rotors; every run of a call has the same).
+    pub rotor_count: usize,
+    /// With rotors: the actual rotor thrusts `(N, M, rotor_count)`, N, NaN after a run's
+    /// last sample (empty without rotors).
+    pub rotor_thrust: Vec<f64>,
+    /// Each run's rotor tally (None without rotors).
+    pub rotor_stats: Vec<Option<crate::vehicle::RotorStats>>,
 }
 
 /// Stacks the outcomes of [`crate::sim::simulate_many`]. A run that could not reserve its
@@ -125,7 +132,15 @@ pub fn stack_records(outcomes: Vec<std::result::Result<SimRecord, SimFailure>>) 
         thrust_stats: Vec::with_capacity(n),
         tension_stats: Vec::with_capacity(n),
         saturation: Vec::with_capacity(n),
+        rotor_count: 0,
+        rotor_thrust: Vec::new(),
+        rotor_stats: Vec::with_capacity(n),
     };
+    let rotors = outcomes.iter().map(|o| o.as_ref().map_or_else(|f| f.record.rotor_count, |r| r.rotor_count)).max().unwrap_or(0);
+    if rotors > 0 {
+        out.rotor_count = rotors;
+        out.rotor_thrust = crate::alloc::try_filled(field, n * m * rotors, f64::NAN)?;
+    }
     for (i, o) in outcomes.into_iter().enumerate() {
         let rec = match o {
             Ok(r) => {
@@ -156,6 +171,10 @@ pub fn stack_records(outcomes: Vec<std::result::Result<SimRecord, SimFailure>>) 
         out.thrust_stats.push(rec.thrust_stats);
         out.tension_stats.push(rec.tension_stats);
         out.saturation.push((rec.saturated_steps, rec.first_saturation));
+        if rotors > 0 {
+            out.rotor_thrust[i * m * rotors..][..rec.rotor_thrust.len()].copy_from_slice(&rec.rotor_thrust);
+        }
+        out.rotor_stats.push(rec.rotor_stats);
         out.events.push(rec.events);
     }
     Ok(out)

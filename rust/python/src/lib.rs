@@ -8,6 +8,8 @@ mod hybrid;
 mod interrupt;
 mod params;
 mod sim;
+// Vehicle effects (issue 16).
+mod vehicle;
 
 use crate::errors::PyResult;
 use convert::{array, float, opt_float, vec3, Arr};
@@ -428,6 +430,9 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
+    // Vehicle effects (issue 16): rotors.
+    m.add_class::<vehicle::PyRotors>()?;
+    m.add_function(wrap_pyfunction!(vehicle::rotors_step, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     Ok(())

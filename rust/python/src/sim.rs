@@ -144,6 +144,7 @@ impl RunArgs {
             envelope: self.envelope,
             cable: offsetquad::sim::Cable::Taut,
             thrust_limits: None,
+            vehicle: Default::default(),
         }
     }
 }
@@ -174,9 +175,10 @@ pub(crate) fn cable_arg(cable: &str, restitution: f64) -> PyResult<offsetquad::s
     }
 }
 
-fn record_dict<'py>(py: Python<'py>, rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
+fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
     let n = rec.len();
     let d = PyDict::new(py);
+    super::vehicle::rotor_items(&d, std::mem::take(&mut rec.rotor_thrust), &[n], rec.rotor_count, rec.rotor_stats.as_ref())?;
     let events = events_list(py, &rec.events)?;
     let (saturated, first, stats) = (rec.saturated_steps, rec.first_saturation, thrust_stats_dict(py, &rec.thrust_stats)?);
     let tension = rec.tension_stats;
@@ -233,8 +235,8 @@ fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) ->
 /// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 #[pyfunction]
 #[pyo3(
-    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None),
-    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None)"
+    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, rotors=None),
+    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, rotors=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
@@ -250,11 +252,13 @@ pub fn simulate<'py>(
     initial_mode: &str,
     restitution: Option<&Bound<'py, PyAny>>,
     thrust_limits: Option<&Bound<'py, PyAny>>,
+    rotors: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let thrust_limits = limits_arg(thrust_limits)?;
-    let opts = SimOptions { cable, thrust_limits, ..run_args.options() };
+    let vehicle = super::vehicle::vehicle_arg(rotors)?;
+    let opts = SimOptions { cable, thrust_limits, vehicle, ..run_args.options() };
     let steps = opts.steps()?;
     let x0 = initial_arg(py, initial_state, initial_mode)?;
     let plant = p.get().inner;
@@ -331,8 +335,8 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 /// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None),
-    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0)"
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None),
+    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
@@ -347,11 +351,13 @@ pub fn simulate_many<'py>(
     threads: Option<&Bound<'py, PyAny>>,
     cable: &str,
     restitution: Option<&Bound<'py, PyAny>>,
+    rotors: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let threads = super::convert::threads(threads)?;
     let cable = cable_arg(cable, run_args.restitution)?;
-    let opts = SimOptions { cable, ..run_args.options() };
+    let vehicle = super::vehicle::vehicle_arg(rotors)?;
+    let opts = SimOptions { cable, vehicle, ..run_args.options() };
     opts.steps()?;
     let plants = params_list(params)?;
     let x0 = initial_states_arg(initial_states)?;
@@ -419,8 +425,11 @@ fn native_controllers(objs: &[Bound<'_, PyAny>]) -> PyResult<Vec<control::AnyCon
 }
 
 /// The dict `simulate_many` returns (without `interrupted`).
-fn stacked_dict<'py>(py: Python<'py>, s: offsetquad::stack::Stacked) -> PyResult<Bound<'py, PyDict>> {
+fn stacked_dict<'py>(py: Python<'py>, mut s: offsetquad::stack::Stacked) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
+    let rotor_stats = s.rotor_stats.iter().map(|st| super::vehicle::rotor_stats(py, st.as_ref())).collect::<PyResult<Vec<_>>>()?;
+    super::vehicle::rotor_items(&d, std::mem::take(&mut s.rotor_thrust), &[s.runs, s.samples], s.rotor_count, None)?;
+    d.set_item("rotor_stats", rotor_stats)?;
     d.set_item("t", PyArray1::from_vec(py, s.t))?;
     for (name, w, col) in s.columns {
         d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;

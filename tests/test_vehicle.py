@@ -1,0 +1,182 @@
+"""Issue 16, item 1: rotors between the controller and the body (mixer, saturation
+priority, lag), in simulate, simulate_many, Batch, scenario files and the CLI."""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import offsetquad as oq
+from offsetquad import _core
+
+P = oq.Params()
+HOVER = (P.quad_mass + P.load_mass) * P.gravity / 4      # per rotor, N
+FREE = dict(thrust_max=np.inf, thrust_min=-np.inf, yaw_coeff=0.02)
+
+
+def x_positions(arm=0.2):
+    a = arm / np.sqrt(2)
+    return np.array([[a, a, 0], [-a, a, 0], [-a, -a, 0], [a, -a, 0]])
+
+
+def allocation(positions, spin, c):
+    """B (4, k) built here from the definition: f = sum T, M = sum p x (T e3) + spin c T e3."""
+    cols = [np.concatenate([[1.0], np.cross(p, [0, 0, 1.0])[:2], [s * c]]) for p, s in zip(positions, spin)]
+    return np.array(cols).T
+
+
+def test_quad_x_layout_allocation_and_mixer_match_their_definitions():
+    r = oq.Rotors.quad_x(0.2, 3.0, 0.02, 0.03)
+    b = allocation(x_positions(), [1, -1, 1, -1], 0.02)
+    np.testing.assert_allclose(r.positions, x_positions(), rtol=0, atol=1e-16)
+    np.testing.assert_allclose(r.allocation_matrix, b, rtol=0, atol=1e-16)
+    np.testing.assert_allclose(r.mixer, np.linalg.inv(b), rtol=1e-12, atol=1e-12)
+    hexa = np.array([[0.3 * np.cos(a), 0.3 * np.sin(a), 0.0] for a in np.arange(6) * np.pi / 3])
+    r6 = oq.Rotors(hexa, [1, -1, 1, -1, 1, -1], 4.0, yaw_coeff=0.015)
+    np.testing.assert_allclose(r6.mixer, np.linalg.pinv(allocation(hexa, r6.spin, 0.015)), rtol=1e-12, atol=1e-12)
+    assert (r6.count, r6.thrust_min, r6.time_constant) == (6, 0.0, 0.0)
+
+
+@pytest.mark.parametrize("w", [(10.0, (0.05, 0.0, 0.5)), (10.0, (1.0, 1.0, 0.1)), (15.0, (0.1, 0.0, 0.0)),
+                               (6.0, (0.4, -0.3, 0.2)), (-2.0, (0.0, 0.0, 0.0)), (5.0, (0.0, 0.0, 0.3))])
+def test_saturation_keeps_collective_then_roll_pitch_then_yaw(w):
+    """Each part's scale is the largest feasible one: raising it by 1e-9 leaves the limits."""
+    r = oq.Rotors.quad_x(0.15, 3.0, 0.02)
+    f, m = w[0], np.array(w[1])
+    t, sat = r.allocate(f, m)
+    assert sat == bool(np.any((r.mix(f, m) < 0) | (r.mix(f, m) > 3.0)))
+    assert np.all((t >= 0) & (t <= 3.0))
+    mix = r.mixer
+    f_ok = np.clip(mix[:, 0] * f, 0, 3.0)          # the collective, each share clamped
+    rp = mix[:, 1:3] @ m[:2]
+    yaw = mix[:, 3] * m[2]
+    # t = f_ok + a rp + b yaw: solve for the scales of the parts present, check maximality.
+    parts = [p for p in (rp, yaw) if np.any(p)]
+    scales = np.linalg.lstsq(np.column_stack(parts), t - f_ok, rcond=None)[0] if parts else []
+    a, b = (list(scales) + [1.0, 1.0])[:2] if np.any(rp) else (1.0, (list(scales) + [1.0])[0])
+    np.testing.assert_allclose(f_ok + a * rp + b * yaw, t, atol=1e-12)
+    assert -1e-12 <= a <= 1 + 1e-12 and -1e-12 <= b <= 1 + 1e-12
+
+    def feasible(x):
+        return np.all((x >= -1e-12) & (x <= 3.0 + 1e-12))
+    if a < 1 - 1e-9:
+        # (judged before yaw is added: yaw only takes the room roll/pitch left)
+        assert not feasible(f_ok + (a + 1e-6) * rp), "roll/pitch could have been larger"
+    if b < 1 - 1e-9:
+        assert not feasible(f_ok + a * rp + (b + 1e-6) * yaw), "yaw could have been larger"
+
+
+def run(controller, **kw):
+    return oq.simulate(P, controller, duration=5.0, warn=False, **kw)
+
+
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+@pytest.mark.parametrize("make", [lambda: oq.OffsetController(P, oq.Circle()),
+                                  lambda: oq.ZeroOffsetController(P, oq.Circle())])
+def test_unlimited_rotors_without_lag_give_the_run_without_rotors_bit_for_bit(cable, make):
+    free = oq.Rotors(x_positions(), [1, -1, 1, -1], **FREE)
+    a = run(make(), cable=cable)
+    b = run(make(), cable=cable, rotors=free)
+    for k in oq.sim.RESULT_ARRAYS:
+        assert np.array_equal(getattr(a, k), getattr(b, k)), k
+    assert a.rotor_thrust is None and b.rotor_thrust.shape == (len(b.t), 4)
+    assert b.rotor_stats["saturated"] == 0
+    # The recorded rotor thrusts are the mixer's: B @ rotor_thrust is the recorded input.
+    wrench = b.rotor_thrust @ free.allocation_matrix.T
+    scale = np.abs(b.thrust)[:, None] + 1.0
+    assert np.all(np.abs(wrench - np.column_stack([b.thrust, b.moment])) <= 64 * np.finfo(float).eps * scale)
+
+
+def test_limited_lagged_rotors_bound_every_rotor_and_the_body_gets_their_wrench():
+    r = oq.Rotors.quad_x(0.2, 2.5 * HOVER, 0.02, 0.02)
+    res = run(oq.OffsetController(P, oq.Circle(), w2="estimate"), rotors=r, cable="hybrid")
+    assert np.all((res.rotor_thrust >= 0) & (res.rotor_thrust <= 2.5 * HOVER))
+    st = res.rotor_stats
+    assert 0 < st["saturated"] < st["samples"] == len(res.t)
+    assert st["saturated_fraction"] == st["saturated"] / st["samples"]
+    # Body thrust within what four rotors can give.
+    assert np.all((res.thrust >= -1e-12) & (res.thrust <= 4 * 2.5 * HOVER + 1e-12))
+
+
+def test_lagged_rotor_thrust_follows_the_first_order_step_response():
+    tau = 0.04
+    r = oq.Rotors.quad_x(0.2, 10.0, 0.02, tau)
+    f0 = 4 * HOVER
+
+    def step_thrust(t, x):
+        return (f0 if t < 0.1 - 1e-9 else 1.3 * f0), np.zeros(3)
+    res = oq.simulate(P, step_thrust, duration=0.4, initial_state=oq.hover_state(P), rotors=r, warn=False)
+    t = res.t[res.t >= 0.1 - 1e-9]
+    expect = HOVER * (1.3 - 0.3 * np.exp(-(t - 0.1) / tau))
+    np.testing.assert_allclose(res.rotor_thrust[res.t >= 0.1 - 1e-9, 0], expect, rtol=1e-12, atol=0)
+
+
+def test_simulate_many_with_rotors_equals_single_runs_bit_for_bit():
+    r = oq.Rotors.quad_x(0.2, 2.5 * HOVER, 0.02, 0.03)
+    c = oq.OffsetController(P, oq.Circle(), w2="estimate")
+    x0 = np.stack([oq.paper_initial_state(), oq.hover_state(P, [-1.0, -1.0, 1.0])])
+    many = oq.simulate_many(P, c, x0, duration=2.0, rotors=r, warn=False, threads=2)
+    for i in range(2):
+        one = oq.simulate(P, c, duration=2.0, initial_state=x0[i], rotors=r, warn=False)
+        assert np.array_equal(many.states[i], one.states)
+        assert np.array_equal(many.rotor_thrust[i], one.rotor_thrust)
+        assert many.rotor_stats[i] == one.rotor_stats
+
+
+def test_batch_with_rotors_equals_simulate_with_the_same_commands():
+    r = oq.Rotors.quad_x(0.2, 2.0 * HOVER, 0.02, 0.03)
+    c = oq.OffsetController(P, oq.Circle())
+    ref = oq.simulate(P, c, duration=0.5, rotors=r, warn=False)
+    commands = []
+
+    def replay(t, x):
+        return ref_cmd[len(commands)]
+    # The commands of the reference run, recomputed on its states with a fresh controller.
+    c2 = oq.OffsetController(P, oq.Circle())
+    ref_cmd = [c2.compute(t, x, dt=1e-3) for t, x in zip(ref.t, ref.states)]
+    b = oq.Batch(P, ref.states[:1], rotors=r)
+    for k in range(len(ref.t) - 1):
+        f, m = ref_cmd[k]
+        b.step(f, m, 1e-3)
+        commands.append(k)
+    assert np.array_equal(b.states[0], ref.states[-1])
+    assert b.rotor_thrust.shape == (1, 4)
+
+
+def test_saturated_and_negative_rotor_commands_are_warned():
+    r = oq.Rotors.quad_x(0.2, 2.0 * HOVER, 0.02)
+    with pytest.warns(oq.SaturationWarning, match="a rotor saturated"):
+        with pytest.warns(oq.NegativeThrustWarning, match="a rotor was commanded a negative thrust"):
+            oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=1.0, rotors=r)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        big = oq.Rotors.quad_x(0.2, 100.0, 0.02)
+        oq.simulate(P, lambda t, x: (4 * HOVER, np.zeros(3)), duration=0.2,
+                    initial_state=oq.hover_state(P), rotors=big)
+
+
+@pytest.mark.parametrize("kw, field", [
+    (dict(positions=np.zeros((3, 3)), spin=[1, -1, 1]), "positions"),
+    (dict(spin=[1, -1, 1, 2]), "spin[3]"),
+    (dict(spin=[1, -1, 1]), "spin"),
+    (dict(thrust_max=-1.0), "thrust_max"),
+    (dict(thrust_min=np.nan), "thrust_min"),
+    (dict(yaw_coeff=0.0), "yaw_coeff"),
+    (dict(time_constant=-0.01), "time_constant"),
+    (dict(positions=[[0.1, 0, 0], [-0.1, 0, 0], [0.2, 0, 0], [-0.2, 0, 0]]), "positions"),
+    (dict(positions=np.zeros(4)), "positions"),
+])
+def test_bad_rotors_are_refused_naming_the_field(kw, field):
+    args = dict(positions=x_positions(), spin=[1, -1, 1, -1], thrust_max=3.0, yaw_coeff=0.02) | kw
+    with pytest.raises(ValueError, match=field.replace("[", r"\[").replace("]", r"\]")):
+        oq.Rotors(**args)
+    with pytest.raises(TypeError, match="rotors"):
+        oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=0.1, rotors="quad_x")
+    with pytest.raises(TypeError, match="thrust_max"):
+        oq.Rotors.quad_x(0.2, "3", 0.02)
+
+
+def test_rotors_in_the_core_stub_are_the_public_class():
+    assert oq.Rotors is _core.Rotors

@@ -180,3 +180,105 @@ def test_bad_rotors_are_refused_naming_the_field(kw, field):
 
 def test_rotors_in_the_core_stub_are_the_public_class():
     assert oq.Rotors is _core.Rotors
+
+
+# -- scenario files, results, CLI, Gymnasium --------------------------------------------
+
+ROTOR_TOML = """
+duration = 1.0
+[rotors]
+layout = "quad_x"
+arm_length = 0.2
+thrust_max = 3.5
+yaw_coeff = 0.02
+time_constant = 0.03
+"""
+
+
+def test_scenario_rotors_table_round_trips_and_runs_as_simulate(tmp_path):
+    from offsetquad.scenario import Scenario, load_result, save_result
+    sc = Scenario.from_toml_string(ROTOR_TOML)
+    assert sc.rotors == {"layout": "quad_x", "arm_length": 0.2, "thrust_max": 3.5, "yaw_coeff": 0.02,
+                         "time_constant": 0.03}
+    assert Scenario.from_toml_string(sc.to_toml()) == sc
+    assert sc.build_rotors() == oq.Rotors.quad_x(0.2, 3.5, 0.02, 0.03)
+    res = sc.run(warn=False)
+    ref = oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=1.0, warn=False,
+                      rotors=oq.Rotors.quad_x(0.2, 3.5, 0.02, 0.03))
+    assert np.array_equal(res.states, ref.states) and np.array_equal(res.rotor_thrust, ref.rotor_thrust)
+    back = load_result(save_result(tmp_path / "r.npz", res, scenario=sc))
+    assert np.array_equal(back.rotor_thrust, res.rotor_thrust) and back.rotor_stats == res.rotor_stats
+    assert back.scenario.rotors == sc.rotors
+    assert "rotors" not in Scenario.paper().to_dict()           # scenarios without rotors unchanged
+    custom = Scenario.from_toml_string(
+        "[rotors]\nlayout = 'custom'\npositions = " + str(x_positions().tolist())
+        + "\nspin = [1, -1, 1, -1]\nthrust_max = 3.5\nthrust_min = 0.1\nyaw_coeff = 0.02\n")
+    assert custom.build_rotors() == oq.Rotors(x_positions(), [1, -1, 1, -1], 3.5, 0.1, yaw_coeff=0.02)
+
+
+@pytest.mark.parametrize("text, key", [
+    ("[rotors]\narm_length = 0.2\nyaw_coeff = 0.02\n", "rotors.thrust_max"),
+    ("[rotors]\narm_length = 0.2\nthrust_max = 3.0\nyaw_coeff = 0.02\nspin = [1, 1, 1, 1]\n", "rotors.spin"),
+    ("[rotors]\narm_length = -0.2\nthrust_max = 3.0\nyaw_coeff = 0.02\n", "rotors.arm_length"),
+    ("[rotors]\nlayout = 'custom'\npositions = [[0, 0, 0]]\nspin = [1]\nthrust_max = 3.0\nyaw_coeff = 0.02\n",
+     "rotors"),
+    ("[rotors]\nlayout = 'hexa'\n", "rotors.layout"),
+])
+def test_bad_rotor_tables_name_the_key_and_line(text, key):
+    from offsetquad.scenario import Scenario, ScenarioError
+    with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+        Scenario.from_toml_string(text)
+
+
+def test_cli_simulate_takes_rotors_from_the_file_and_the_command_line(tmp_path, capsys):
+    from offsetquad import cli_scenario
+    from offsetquad.scenario import load_result
+    f = tmp_path / "s.toml"
+    f.write_text(ROTOR_TOML)
+    assert cli_scenario.main(["simulate", str(f), "--out", str(tmp_path / "a"), "--quiet", "--no-plots"]) == 0
+    a = load_result(tmp_path / "a" / "result.npz")
+    assert a.rotor_thrust.shape == (len(a.t), 4) and "rotor saturated" in capsys.readouterr().out
+    assert cli_scenario.main(["simulate", str(f), "--out", str(tmp_path / "b"), "--quiet", "--no-plots",
+                              "--rotors", "arm_length=0.2,thrust_max=100,yaw_coeff=0.02"]) == 0
+    b = load_result(tmp_path / "b" / "result.npz")
+    # no rotor reaches 100 N: every saturation is a negative command cut at thrust_min = 0
+    assert b.scenario.rotors["thrust_max"] == 100.0 and b.rotor_stats["max_command"] < 100
+    assert b.rotor_stats["saturated"] == b.rotor_stats["negative"] > 0
+    assert cli_scenario.main(["simulate", str(f), "--out", str(tmp_path / "c"), "--quiet", "--no-plots",
+                              "--no-rotors"]) == 0
+    assert load_result(tmp_path / "c" / "result.npz").rotor_thrust is None
+    capsys.readouterr()
+    assert cli_scenario.main(["simulate", str(f), "--out", str(tmp_path / "d"), "--quiet",
+                              "--rotors", "arm_length=0.2,thrust_max=-1,yaw_coeff=0.02"]) == 2
+    assert "rotors.thrust_max" in capsys.readouterr().err
+
+
+def test_gym_env_with_rotors_flies_the_rotor_loop_of_simulate():
+    """Residual 0 with rotors: the env equals the hand loop C_O -> rotors -> body (bit for bit)."""
+    from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv
+    r = oq.Rotors.quad_x(0.2, 2.5 * HOVER, 0.02, 0.03)
+    env = OffsetQuadLoadEnv(rotors=r)
+    s = oq.paper_initial_state()
+    env.reset(seed=0, options={"state": s})
+    c = oq.OffsetController(P, oq.Circle())
+    f_h, m_h = P.hover_input()
+    rotor = np.tile(r.allocate(f_h, m_h)[0], (1, 1))
+    t = 0.0
+    for _ in range(30):
+        f, M = c.compute(t, s, dt=0.01)
+        f = np.clip(f, 0.0, 3 * f_h)
+        for _ in range(10):
+            fb, mb, rotor, _ = _core.rotors_step(r, rotor, np.array([f]), M[None], 1e-3)
+            s = oq.step(P, s[None], fb, mb, 1e-3)[0]
+        t += 0.01
+        *_, info = env.step(np.zeros(4, np.float32))
+    np.testing.assert_array_equal(env.state, s)
+    np.testing.assert_array_equal(info["rotor_thrust"], rotor[0])
+    venv = OffsetQuadLoadVectorEnv(num_envs=2, rotors=r)
+    venv.reset(seed=0, options={"state": oq.paper_initial_state()})
+    for _ in range(30):
+        *_, vinfo = venv.step(np.zeros((2, 4), np.float32))
+    np.testing.assert_array_equal(venv.states[1], s)
+    assert vinfo["rotor_thrust"].shape == (2, 4)
+    with pytest.raises(TypeError, match="rotors"):
+        OffsetQuadLoadEnv(rotors={"arm_length": 0.2})

@@ -40,6 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "Rotors", "rotors_step",
 ]
 
 #: Length of the flat state, 24.
@@ -561,7 +562,7 @@ class Rotors:
         """``(thrusts (k,) N, saturated)`` within the limits (collective, roll/pitch, yaw)."""
     def wrench(self, thrusts: ArrayLike) -> Tuple[float, _F64]:
         """``(thrust N, moment (3,) N m body)`` of the rotor thrusts (k,) N."""
-    def __eq__(self, other: object) -> bool: ...
+    def __eq__(self, value: object, /) -> bool: ...
 
 def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: ArrayLike,
                 moment: ArrayLike, dt: float) -> Tuple[_F64, _F64, _F64, List[bool]]:

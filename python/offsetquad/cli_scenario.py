@@ -196,7 +196,31 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
         controller["w2"] = args.w2
     if controller != sc.controller:
         changes["controller"] = controller
+    if args.no_rotors:
+        changes["rotors"] = None
+    elif args.rotors is not None:
+        changes["rotors"] = args.rotors
     return sc.replace(**changes) if changes else sc
+
+
+def _rotor_table(text: str) -> Dict[str, Any]:
+    """``--rotors``: ``KEY=VALUE,...`` of the scenario's ``[rotors]`` table (numbers, and
+    ``layout=quad_x``), checked by the scenario afterwards."""
+    out: Dict[str, Any] = {}
+    for item in text.split(","):
+        key, eq, value = item.partition("=")
+        if not eq or not key.strip():
+            raise argparse.ArgumentTypeError(f"must be KEY=VALUE,... (e.g. arm_length=0.2,thrust_max=3,"
+                                             f"yaw_coeff=0.02,time_constant=0.03), got {text[:80]!r}")
+        key, value = key.strip(), value.strip()
+        if key == "layout":
+            out[key] = value
+            continue
+        try:
+            out[key] = float(value)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{key} must be a number, got {value[:40]!r}") from None
+    return out
 
 
 def run_animate(args: argparse.Namespace) -> int:
@@ -259,6 +283,11 @@ def register(subparsers: Any) -> None:
                    help="coefficient of restitution of a taut snap (hybrid cable), 0-1")
     p.add_argument("--envelope", type=bounded(float, 0.0, 1e300, low_open=True), default=None,
                    metavar="M", help="|x_L| beyond which the run counts as diverged, m")
+    rotors = p.add_mutually_exclusive_group()
+    rotors.add_argument("--rotors", type=_rotor_table, default=None, metavar="KEY=VALUE,...",
+                        help="rotors between controller and body, the [rotors] table of a scenario: "
+                             "arm_length (m), thrust_max (N per rotor), yaw_coeff (m), time_constant (s)")
+    rotors.add_argument("--no-rotors", action="store_true", help="drop the scenario's [rotors]")
     hold = p.add_mutually_exclusive_group()
     hold.add_argument("--hold-compensation", dest="hold_compensation", action="store_true", default=None,
                       help="turn the controller's zero-order-hold compensation on")

@@ -17,6 +17,12 @@ Action, ``Box(-1, 1, (4,), float32)``, a = (a_f, a_M1, a_M2, a_M3):
 
 Either way the thrust is clipped to [0, ``max_thrust``] (default 3 f_hover).
 
+``rotors`` (an :class:`offsetquad.Rotors`, default None): the input above is the command
+to rotors between the controller and the body, mixed, limited (collective thrust, then
+roll/pitch, then yaw) and lagged at every substep exactly as in :func:`offsetquad.simulate`;
+the rotors start each episode at the hover allocation of ``(f_hover, M_trim)``, and
+``info["rotor_thrust"]`` holds their actual thrusts (N) after the step.
+
 Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a ``Box``
 action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
 step, which changes nothing: a non-finite entry (NaN, ±inf) raises ``ValueError``, a shape
@@ -140,7 +146,8 @@ class EnvCore:
                  moment_scale: float = 0.1, max_thrust: Optional[float] = None,
                  reward_scale: float = 0.5, action_cost: float = 0.01,
                  crash_penalty: float = 10.0, max_position_error: float = 3.0,
-                 max_tilt_deg: float = 80.0, terminate_on_slack: bool = False) -> None:
+                 max_tilt_deg: float = 80.0, terminate_on_slack: bool = False,
+                 rotors: Optional[_core.Rotors] = None) -> None:
         self.p = Params.paper() if params is None else params
         if not isinstance(self.p, _core.Params):
             raise TypeError(f"params must be an oq.Params, got {params!r}")
@@ -189,6 +196,9 @@ class EnvCore:
             self.initial_state: Union[str, np.ndarray] = initial_state
         else:
             self.initial_state = check_start("initial_state", initial_state)
+        if rotors is not None and not isinstance(rotors, _core.Rotors):
+            raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__} {rotors!r}")
+        self.rotors = rotors
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -261,27 +271,48 @@ class EnvCore:
             moment = moment + self.residual_scale[1:] * a[:, 1:]
         return np.clip(thrust, 0.0, self.max_thrust), moment, failed
 
-    def integrate(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray
-                  ) -> Tuple[np.ndarray, np.ndarray]:
-        """``substeps`` RK4 steps of the batch (one Rust call each); rows that fail keep
-        their last state and are flagged."""
+    def rotor_start(self, n: int) -> Optional[np.ndarray]:
+        """The rotor thrusts (n, k) at the start of an episode: the hover allocation (None
+        without rotors)."""
+        if self.rotors is None:
+            return None
+        return np.tile(self.rotors.allocate(self.f_hover, self.m_trim)[0], (n, 1))
+
+    def _substeps(self, s: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
+                  rotor: Optional[np.ndarray]) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         h = self.dt / self.substeps
-        try:
-            s = states
-            for _ in range(self.substeps):
+        thrust = np.ascontiguousarray(thrust, dtype=float).reshape(-1)
+        moment = np.ascontiguousarray(moment, dtype=float).reshape(-1, 3)
+        for _ in range(self.substeps):
+            if self.rotors is None:
                 s = _core.step(self.p, s, thrust, moment, h)
-            return s, ~np.isfinite(s).all(axis=1)
+            else:
+                fb, mb, rotor, _ = _core.rotors_step(self.rotors, rotor, thrust, moment, h)
+                s = _core.step(self.p, s, fb, mb, h)
+        return s, rotor
+
+    def integrate(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
+                  rotor: Optional[np.ndarray] = None
+                  ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        """``substeps`` RK4 steps of the batch (one Rust call each, and one for the rotors
+        with ``rotors``); rows that fail keep their last state (and rotor thrusts) and are
+        flagged. Returns the states, the failure flags and the rotor thrusts (n, k)."""
+        try:
+            s, r = self._substeps(states, thrust, moment, rotor)
+            return s, ~np.isfinite(s).all(axis=1), r
         except ValueError:                 # one bad row refuses the batch: step row by row
             out, failed = states.copy(), np.zeros(len(states), dtype=bool)
+            r_out = None if rotor is None else rotor.copy()
             for i in range(len(states)):
                 try:
-                    si = states[i]
-                    for _ in range(self.substeps):
-                        si = _core.step(self.p, si, float(thrust[i]), moment[i], h)
-                    out[i], failed[i] = si, not np.isfinite(si).all()
+                    si, ri = self._substeps(states[i:i + 1], thrust[i:i + 1], moment[i:i + 1],
+                                            None if rotor is None else rotor[i:i + 1])
+                    out[i], failed[i] = si[0], not np.isfinite(si).all()
+                    if r_out is not None and ri is not None:
+                        r_out[i] = ri[0]
                 except ValueError:
                     failed[i] = True
-            return out, failed
+            return out, failed, r_out
 
     def reference(self, times: np.ndarray) -> np.ndarray:
         """Desired load position, velocity, acceleration at each time: (N, 3, 3)."""
@@ -334,6 +365,7 @@ class OffsetQuadLoadEnv(gym.Env):
         self.observation_space = self.core.observation_space
         self.controller = self.core.make_controller()
         self.state = self.core.sample_initial(np.random.default_rng(0), self.controller)
+        self.rotor_thrust = self.core.rotor_start(1)
         self.t, self.steps = 0.0, 0
         self._renderer: Any = None
         self._trail: List[np.ndarray] = []
@@ -350,6 +382,7 @@ class OffsetQuadLoadEnv(gym.Env):
             self.state = check_start('options["state"]', options["state"])
         else:
             self.state = self.core.sample_initial(self.np_random, self.controller)
+        self.rotor_thrust = self.core.rotor_start(1)
         self.t, self.steps = 0.0, 0
         self._trail = [self.state[0:3].copy()]
         obs = self.core.observe(self.state[None], np.array([self.t]))[0]
@@ -360,9 +393,11 @@ class OffsetQuadLoadEnv(gym.Env):
         a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
         thrust, moment, bad_input = c.inputs(a, s0, np.array([self.t]), [self.controller])
-        s1, bad_step = c.integrate(s0, thrust, moment)
+        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust)
         failed = bad_input | bad_step
         s1 = np.where(failed[:, None], s0, s1)
+        if rotor is not None and not failed[0]:
+            self.rotor_thrust = rotor
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
         tension = c.tension(s1, thrust, moment)
@@ -373,6 +408,8 @@ class OffsetQuadLoadEnv(gym.Env):
         info = {"t": self.t, "tension": float(tension[0]), "thrust": float(thrust[0]),
                 "moment": moment[0].copy(), "load_error": float(np.linalg.norm(obs[0, 0:3])),
                 "failed": bool(failed[0]), "termination": reason[0] or None}
+        if self.rotor_thrust is not None:
+            info["rotor_thrust"] = self.rotor_thrust[0].copy()
         return obs[0], float(reward[0]), bool(terminated[0]), truncated, info
 
     def render(self) -> Optional[np.ndarray]:

@@ -51,6 +51,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self._rngs: List[Optional[np.random.Generator]] = [None] * self.num_envs
         self.states = np.stack([self.core.sample_initial(np.random.default_rng(0), c)
                                 for c in self.controllers])
+        self.rotor_thrust = self.core.rotor_start(self.num_envs)
         self.times = np.zeros(self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -71,6 +72,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
+        if self.rotor_thrust is not None:
+            self.rotor_thrust[i] = self.core.rotor_start(1)[0]
         self.times[i], self.steps[i] = 0.0, 0
 
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
@@ -102,9 +105,11 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self._reset_one(int(i), None)
         s0 = self.states
         thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
-        s1, bad_step = c.integrate(s0, thrust, moment)
+        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust)
         failed = bad_input | bad_step
         s1 = np.where((failed | restart)[:, None], s0, s1)
+        if rotor is not None and self.rotor_thrust is not None:
+            self.rotor_thrust = np.where((failed | restart)[:, None], self.rotor_thrust, rotor)
         times = np.where(restart, self.times, self.times + c.dt)
         steps = np.where(restart, self.steps, self.steps + 1)
         obs = c.observe(s1, times)
@@ -120,6 +125,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         info = {"t": times.copy(), "tension": tension, "thrust": thrust, "moment": moment,
                 "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed,
                 "termination": np.where(terminated, reason, "").astype(str)}
+        if self.rotor_thrust is not None:
+            info["rotor_thrust"] = self.rotor_thrust.copy()
         infos: Dict[str, Any] = {}
         for k, v in info.items():
             infos[k], infos[f"_{k}"] = v, (np.ones(n, dtype=bool) if k == "t" else stepped.copy())

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import os
 import zipfile
-from typing import Any, Dict, Optional
+from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
@@ -41,6 +41,9 @@ def save_result(path: PathLike, result: SimResult, params: Optional[Params] = No
              "saturated_steps": np.array(int(result.saturated_steps)),
              "first_saturation": np.array(float("nan") if result.first_saturation is None
                                           else float(result.first_saturation))}
+    if result.rotor_thrust is not None:       # with rotors (issue 16) only: older files unchanged
+        extra["rotor_thrust"] = np.asarray(result.rotor_thrust, dtype=float)
+        extra["rotor_stats_json"] = np.array(json.dumps(result.rotor_stats))
     arrays = {k: np.asarray(getattr(result, k)) for k in RESULT_ARRAYS}
     for k, a in arrays.items():
         if a.dtype == object:
@@ -139,12 +142,32 @@ def load_result(path: PathLike) -> SimResult:
         sat = get("saturated_steps") if "saturated_steps" in z.files else np.array(0)
         if sat.dtype.kind not in ("i", "u") or sat.ndim != 0 or int(sat) < 0:
             raise bad(f"saturated_steps must be an integer scalar >= 0, got dtype {sat.dtype} shape {sat.shape}")
+        rotor_thrust, rotor_stats = _rotors(z.files, get, text, n, bad)
     p = Params.from_dict(pj) if pj else None
     res = SimResult(**arrays, events=events, final_error=fe, final_error_std=fs, params=p,
                     saturated_steps=int(sat), first_saturation=None if np.isnan(first_sat) else first_sat,
-                    warnings=run_warnings, thrust_stats=stats)
+                    warnings=run_warnings, thrust_stats=stats, rotor_thrust=rotor_thrust,
+                    rotor_stats=rotor_stats)
     res.scenario = Scenario.from_toml_string(toml_text, source=os.fspath(path)) if toml_text else None  # type: ignore[attr-defined]
     return res
+
+
+def _rotors(files: Any, get: Any, text: Any, n: int, bad: Any) -> Tuple[Optional[np.ndarray], Optional[dict]]:
+    """``rotor_thrust`` (n, k) and ``rotor_stats`` of a file with rotors, else None, None."""
+    if "rotor_thrust" not in files:
+        return None, None
+    a = get("rotor_thrust")
+    if a.dtype.kind != "f" or a.ndim != 2 or a.shape[0] != n or not 4 <= a.shape[1] <= 8 \
+            or not np.isfinite(a).all():
+        raise bad(f"rotor_thrust must be finite floats of shape ({n}, k), 4 <= k <= 8, "
+                  f"got dtype {a.dtype} shape {a.shape}")
+    try:
+        stats = json.loads(text("rotor_stats_json")) if "rotor_stats_json" in files else None
+    except json.JSONDecodeError as exc:
+        raise bad(f"rotor_stats_json is not JSON ({exc})") from None
+    if stats is not None and not isinstance(stats, dict):
+        raise bad(f"rotor_stats_json must be an object, got {type(stats).__name__}")
+    return a, stats
 
 
 def _warnings(files: Any, get: Any, bad: Any) -> list:

@@ -20,6 +20,7 @@ from .schema import (
     CONTROLLER_LABELS,
     RUN_DEFAULTS,
     Checker,
+    build_rotors,
     ScenarioError,
     ScenarioTypeError,
     initial_state_array,
@@ -39,7 +40,10 @@ class Scenario:
     scenario file, e.g. ``{"type": "circle", "radius": 3.0, "frequency": 0.3, "height": 0.0}``;
     every field is checked on construction (:class:`ScenarioError`). Times in s.
     ``thrust_limits`` ((min, max) N or None), ``restitution`` and ``envelope`` (m) are the
-    keywords of :func:`offsetquad.simulate` of the same names.
+    keywords of :func:`offsetquad.simulate` of the same names. ``rotors`` is the checked
+    ``[rotors]`` table (None: no rotors), e.g. ``{"layout": "quad_x", "arm_length": 0.2,
+    "thrust_max": 3.0, "yaw_coeff": 0.02, "time_constant": 0.03}``; :meth:`build_rotors`
+    makes the :class:`offsetquad.Rotors`.
     """
 
     params: _core.Params = field(default_factory=Params.paper)
@@ -54,6 +58,7 @@ class Scenario:
     thrust_limits: Optional[Tuple[float, float]] = None
     restitution: float = 0.0
     envelope: float = 1e4
+    rotors: Optional[Dict[str, Any]] = None
     name: str = "scenario"
     description: str = ""
     source: Optional[str] = field(default=None, compare=False)
@@ -70,6 +75,7 @@ class Scenario:
         for k, default in RUN_DEFAULTS.items():
             v = checked.get(k, default)
             object.__setattr__(self, k, tuple(v) if isinstance(v, list) else v)
+        object.__setattr__(self, "rotors", checked.get("rotors"))
 
     def _raw(self) -> Dict[str, Any]:
         return {"name": self.name, "description": self.description,
@@ -79,7 +85,8 @@ class Scenario:
                 "controller": dict(self.controller), "initial_state": dict(self.initial_state),
                 # the run options only when set: a scenario without them keeps its old dict
                 **{k: (list(v) if isinstance(v, tuple) else v) for k, v in
-                   ((k, getattr(self, k)) for k in RUN_DEFAULTS) if v != RUN_DEFAULTS[k]}}
+                   ((k, getattr(self, k)) for k in RUN_DEFAULTS) if v != RUN_DEFAULTS[k]},
+                **({"rotors": dict(self.rotors)} if self.rotors is not None else {})}
 
     # -- reading and writing ------------------------------------------------------------
 
@@ -200,6 +207,10 @@ class Scenario:
             return _core.OffsetController(self.params, traj, variant=c["variant"], **kwargs)
         return _core.ZeroOffsetController(self.params, traj, **kwargs)
 
+    def build_rotors(self) -> Optional[_core.Rotors]:
+        """The rotors of the scenario (None without a ``[rotors]`` table)."""
+        return None if self.rotors is None else build_rotors(self.rotors)
+
     def build_initial_state(self) -> np.ndarray:
         """The initial state, (24,), in the layout of ``initial_state["mode"]``; a hover
         without ``x_load`` hovers at the reference's start x_L^d(0)."""
@@ -211,9 +222,9 @@ class Scenario:
     def run(self, warn: bool = True, **overrides: Any) -> SimResult:
         """Runs the scenario with :func:`offsetquad.simulate` (``warn`` as there); keyword
         arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
-        ``thrust_limits``, ``restitution`` or ``envelope`` for this run only."""
+        ``thrust_limits``, ``restitution``, ``envelope`` or ``rotors`` for this run only."""
         warn = as_bool("warn", warn)
-        allowed = ("duration", "dt", "record_every", "cable") + tuple(RUN_DEFAULTS)
+        allowed = ("duration", "dt", "record_every", "cable", "rotors") + tuple(RUN_DEFAULTS)
         bad = set(overrides) - set(allowed)
         if bad:
             raise TypeError(f"run() got unexpected keyword argument(s) {sorted(bad)}; "
@@ -223,7 +234,7 @@ class Scenario:
                        initial_state=sc.build_initial_state(), cable=sc.cable,
                        initial_mode=sc.initial_state["mode"], record_every=sc.record_every,
                        thrust_limits=sc.thrust_limits, restitution=sc.restitution,
-                       envelope=sc.envelope, warn=False)
+                       envelope=sc.envelope, rotors=sc.build_rotors(), warn=False)
         if warn:
             report.emit(res.warnings, stacklevel=2)
         return res

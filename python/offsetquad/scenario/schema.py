@@ -191,7 +191,35 @@ _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _p
 #: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
 #: a scenario's dict and file show them only when set to something else.
 RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4}
-_TABLES = ("params", "gains", "trajectory", "controller", "initial_state")
+_TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors")
+
+
+def _nonnegative(v: Any) -> float:
+    x = _real(v)
+    if x < 0:
+        raise ValueError(f"must be >= 0, got {v!r}")
+    return x
+
+
+#: The ``[rotors]`` table (optional): ``layout = "quad_x"`` (``arm_length`` m) or
+#: ``"custom"`` (``positions`` [[x, y, z], ...] m body, ``spin`` [±1, ...], ``thrust_min`` N),
+#: and ``thrust_max`` (N per rotor), ``yaw_coeff`` (m), ``time_constant`` (s, default 0).
+ROTOR_KEYS = {"quad_x": ("layout", "arm_length", "thrust_max", "yaw_coeff", "time_constant"),
+              "custom": ("layout", "positions", "spin", "thrust_max", "thrust_min", "yaw_coeff",
+                         "time_constant")}
+_ROTOR_REQUIRED = {"quad_x": ("arm_length", "thrust_max", "yaw_coeff"),
+                   "custom": ("positions", "spin", "thrust_max", "yaw_coeff")}
+_ROTOR_CHECKS: Dict[str, Callable[[Any], Any]] = {
+    "arm_length": _positive, "thrust_max": _positive, "thrust_min": _real, "yaw_coeff": _positive,
+    "time_constant": _nonnegative, "positions": _numbers, "spin": _numbers}
+
+
+def build_rotors(d: Mapping[str, Any]) -> Any:
+    """The :class:`offsetquad.Rotors` of a checked ``[rotors]`` table."""
+    kw = {k: v for k, v in d.items() if k != "layout"}
+    if d["layout"] == "quad_x":
+        return _core.Rotors.quad_x(**kw)
+    return _core.Rotors(**kw)
 
 
 class Checker:
@@ -255,6 +283,20 @@ class Checker:
         out["controller"] = self.controller(self.table(("controller",), data.get("controller", {})))
         out["initial_state"] = self.initial_state(
             self.table(("initial_state",), data.get("initial_state", {})), out["params"])
+        if data.get("rotors") is not None:
+            out["rotors"] = self.rotors(self.table(("rotors",), data["rotors"]))
+        return out
+
+    def rotors(self, d: Dict[str, Any]) -> Dict[str, Any]:
+        key = ("rotors",)
+        layout = self.check(key + ("layout",), _choice(*ROTOR_KEYS), d.pop("layout", "quad_x"))
+        self.keys(key, d, list(ROTOR_KEYS[layout]))
+        for k in _ROTOR_REQUIRED[layout]:
+            if k not in d:
+                self.fail(key + (k,), f"missing; the {layout!r} layout needs {', '.join(_ROTOR_REQUIRED[layout])}")
+        out: Dict[str, Any] = {"layout": layout}
+        out.update({k: self.check(key + (k,), _ROTOR_CHECKS[k], v) for k, v in d.items()})
+        self.build(key, build_rotors, out)
         return out
 
     def build(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:

@@ -102,13 +102,14 @@ def run_chunk(runs: List[Tuple[str, Dict[str, Any]]], batch: str = "auto",
     ``(run_id, canonical scenario)``. ``batch`` = "auto" | "always" steps the runs with a
     taut start and equal duration, dt, cable, record_every, restitution and envelope in one
     ``simulate_many`` call (``threads`` threads); "never" (and hybrid starts, and runs with
-    ``thrust_limits``) run each with ``simulate``. Both paths
+    ``thrust_limits`` or ``rotors``) run each with ``simulate``. Both paths
     give the same records bit for bit."""
     use_batch = batch != "never"
     groups: Dict[str, List[int]] = {}
     for k, (_, sc) in enumerate(runs):
         # simulate_many: taut starts, no thrust limits; the same run options in a group
-        if use_batch and sc["initial_state"]["mode"] == "taut" and "thrust_limits" not in sc:
+        if use_batch and sc["initial_state"]["mode"] == "taut" and "thrust_limits" not in sc \
+                and "rotors" not in sc:
             key = json.dumps([sc[x] for x in TOP_INPUTS] + [sc.get("restitution"), sc.get("envelope")])
             groups.setdefault(key, []).append(k)
     by_index: Dict[int, Dict[str, Any]] = {}

@@ -282,3 +282,99 @@ def test_gym_env_with_rotors_flies_the_rotor_loop_of_simulate():
     assert vinfo["rotor_thrust"].shape == (2, 4)
     with pytest.raises(TypeError, match="rotors"):
         OffsetQuadLoadEnv(rotors={"arm_length": 0.2})
+
+
+# -- item 2: wind and drag --------------------------------------------------------------
+
+def test_dryden_gust_spectrum_matches_mil_f_8785c():
+    """Welch PSD of a long sampled gust vs the analytic one-sided PSD, band by band.
+
+    Welch with K non-overlapping Hann segments: each bin's estimate is ~ chi^2_{2K}/(2K) times
+    the true PSD (relative sd 1/sqrt(K)); the mean of the ratio over a band of B bins has sd
+    <= 1/sqrt(K B) (bins of a Hann window are correlated with their neighbours: B/2 independent
+    at worst, so sd <= sqrt(2/(K B))). Tolerance: 5 of those sd. The bands stay above 5
+    resolution bins (window leakage: the PSD changes little over a bin there) and below a tenth
+    of the Nyquist frequency (aliasing of the sampled process: < 1 % there for these spectra).
+    """
+    from scipy.signal import welch
+    mean, sigma, length = np.array([4.0, 3.0, 0.0]), np.array([1.0, 0.8, 0.6]), np.array([40.0, 20.0, 10.0])
+    w = oq.Wind.dryden(mean, sigma, length, seed=11)
+    h, nseg, k = 0.1, 4096, 128
+    v = w.sample(h, nseg * k)
+    g = (v - mean) @ w.axes                     # gust components along e_u, e_v, e_w
+    for axis in range(3):
+        f, pxx = welch(g[:, axis], fs=1 / h, window="hann", nperseg=nseg, noverlap=0)
+        true = 2 * np.pi * np.array([w.psd(axis, 2 * np.pi * fi) for fi in f])   # per Hz
+        ratio = pxx / true
+        edges = np.geomspace(5 * f[1], 0.1 * f[-1], 7)
+        for lo, hi in zip(edges[:-1], edges[1:]):
+            band = (f >= lo) & (f < hi)
+            b = band.sum()
+            tol = 5 * np.sqrt(2 / (k * b))
+            assert abs(ratio[band].mean() - 1) < tol, (axis, lo, hi, ratio[band].mean(), tol)
+        # The variance is sigma^2 (integral of the PSD).
+        assert abs(g[:, axis].var() / sigma[axis] ** 2 - 1) < 0.05
+
+
+def test_dryden_is_seeded_and_each_batch_system_has_its_own_stream():
+    w = oq.Wind.dryden([3.0, 0.0, 0.0], 1.0, 10.0, seed=5)
+    assert np.array_equal(w.sample(0.01, 100), oq.Wind.dryden([3.0, 0.0, 0.0], 1.0, 10.0, seed=5).sample(0.01, 100))
+    assert not np.array_equal(w.sample(0.01, 100), oq.Wind.dryden([3.0, 0.0, 0.0], 1.0, 10.0, seed=6).sample(0.01, 100))
+    d = oq.Drag(quad_quadratic=0.05, load_cd_area=0.01)
+    c = oq.OffsetController(P, oq.Circle(), w2="estimate")
+    many = oq.simulate_many(P, c, np.stack([oq.paper_initial_state()] * 3), duration=1.0, wind=w, drag=d,
+                            warn=False, threads=2)
+    for i in range(3):
+        wi = oq.Wind.dryden([3.0, 0.0, 0.0], 1.0, 10.0, seed=5 + i)
+        one = oq.simulate(P, c, duration=1.0, wind=wi, drag=d, warn=False)
+        assert np.array_equal(many.states[i], one.states)
+    assert not np.array_equal(many.states[0], many.states[1])
+
+
+def test_drag_forces_follow_their_formulas_and_zero_drag_is_the_plain_plant():
+    s = oq.paper_initial_state().copy()
+    s[3:6] = [0.5, -0.2, 0.3]
+    wind = np.array([2.0, 1.0, -0.5])
+    d = oq.Drag(quad_linear=[0.1, 0.2, 0.3], quad_quadratic=[0.05, 0.06, 0.07], load_cd_area=0.02, air_density=1.2)
+    fq, fl = d.forces(P, s, wind)
+    R = s[12:21].reshape(3, 3)
+    u = R.T @ (oq.quad_velocity(P, s) - wind)
+    np.testing.assert_allclose(fq, -R @ (np.array([0.1, 0.2, 0.3]) * u + np.linalg.norm(u) * np.array([0.05, 0.06, 0.07]) * u),
+                               rtol=1e-13, atol=1e-15)
+    vr = s[3:6] - wind
+    np.testing.assert_allclose(fl, -0.5 * 1.2 * 0.02 * np.linalg.norm(vr) * vr, rtol=1e-13, atol=1e-15)
+    c = oq.OffsetController(P, oq.Circle(), w2="estimate")
+    a = oq.simulate(P, c, duration=2.0, warn=False)
+    b = oq.simulate(P, c, duration=2.0, warn=False, drag=oq.Drag(), wind=oq.Wind.constant([3.0, 0, 0]))
+    # The external-force derivative differs from the plain one only by rounding, which the
+    # closed loop carries along: compare far below any physical effect (1e-9 m).
+    assert np.max(np.abs(a.states - b.states)) < 1e-9
+
+
+def test_wind_pushes_the_load_downwind_through_its_drag():
+    """Steady wind on the load only: the hanging load settles at the angle whose tangent is
+    drag / weight (the cable carries both), here for a quadrotor held by C_O at a hover point."""
+    wind = np.array([4.0, 0.0, 0.0])
+    cda = 0.02
+    drag_force = 0.5 * 1.225 * cda * 16.0
+    d = oq.Drag(load_cd_area=cda)
+    c = oq.ZeroOffsetController(P.replace(offset=(0.0, 0.0, 0.0)), oq.Hover([0.0, 0.0, 0.0]))
+    p0 = P.replace(offset=(0.0, 0.0, 0.0))
+    res = oq.simulate(p0, c, duration=30.0, initial_state=oq.hover_state(p0), wind=oq.Wind.constant(wind),
+                      drag=d, warn=False)
+    q = res.states[-1, 6:9]
+    assert np.degrees(np.arctan2(q[0], -q[2])) == pytest.approx(np.degrees(np.arctan(drag_force / (P.load_mass * P.gravity))), abs=0.2)
+
+
+def test_hybrid_with_drag_and_bad_wind_are_refused_naming_the_field():
+    c = oq.OffsetController(P, oq.Circle())
+    with pytest.raises(ValueError, match="cable"):
+        oq.simulate(P, c, duration=0.1, cable="hybrid", drag=oq.Drag(quad_linear=0.1))
+    with pytest.raises(ValueError, match="mean"):
+        oq.Wind.dryden([0.0, 0.0, 0.0], 1.0, 10.0)
+    with pytest.raises(ValueError, match=r"length_scale\[1\]"):
+        oq.Wind.dryden([1.0, 0.0, 0.0], 1.0, [10.0, -1.0, 5.0])
+    with pytest.raises(ValueError, match=r"quad_linear\[0\]"):
+        oq.Drag(quad_linear=-1.0)
+    with pytest.raises(TypeError, match="wind"):
+        oq.simulate(P, c, duration=0.1, wind=[1.0, 0.0, 0.0])

@@ -40,7 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
-    "Rotors", "rotors_step",
+    "Rotors", "rotors_step", "Wind", "Drag",
 ]
 
 #: Length of the flat state, 24.
@@ -413,7 +413,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None,
-             rotors: Optional[Rotors] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             rotors: Optional[Rotors] = None, wind: Optional[Wind] = None,
+             drag: Optional[Drag] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -426,7 +427,8 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   controllers: Union[Controller, Sequence[Controller]],
                   initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
                   envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
-                  restitution: float = 0.0, rotors: Optional[Rotors] = None) -> Dict[str, Any]:
+                  restitution: float = 0.0, rotors: Optional[Rotors] = None,
+                  wind: Optional[Wind] = None, drag: Optional[Drag] = None) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -570,3 +572,47 @@ def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: Array
     (N, k), saturated)`` from the actual rotor thrusts (N, k; None: each starts at its command),
     the commands ``thrust`` (N,) N and ``moment`` (N, 3) N m body, step ``dt`` s. Used by
     :class:`offsetquad.Batch`."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): wind and drag
+# ---------------------------------------------------------------------------------------
+
+@final
+class Wind:
+    """The air velocity as a function of time (m/s, world), uniform in space; sampled at each
+    step of a run and held over it. Build it with :meth:`constant`, :meth:`sinusoid` or
+    :meth:`dryden` (MIL-F-8785C turbulence, exact discretisation; README "Wind and drag")."""
+
+    @staticmethod
+    def constant(v: ArrayLike) -> Wind:
+        """A constant air velocity (3,) m/s, world."""
+    @staticmethod
+    def sinusoid(mean: Union[float, ArrayLike], amplitude: Union[float, ArrayLike],
+                 frequency: Union[float, ArrayLike], phase: Optional[Union[float, ArrayLike]] = None) -> Wind:
+        """``mean + amplitude * sin(2 pi frequency t + phase)`` per world axis (m/s, Hz, rad)."""
+    @staticmethod
+    def dryden(mean: ArrayLike, intensity: Union[float, ArrayLike], length_scale: Union[float, ArrayLike],
+               seed: Optional[int] = None) -> Wind:
+        """The mean wind (3,) m/s (nonzero) plus Dryden turbulence: intensities sigma (m/s) and
+        scale lengths L (m) along the mean wind's axes u, v, w; random stream ``seed``."""
+    def sample(self, dt: float, n: int) -> _F64:
+        """The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt, as a run at ``dt`` holds them."""
+    def psd(self, axis: int, omega: float) -> float:
+        """Dryden only: one-sided PSD of gust axis 0 (u), 1 (v), 2 (w) at omega rad/s, (m/s)^2/(rad/s)."""
+    @property
+    def axes(self) -> Optional[_F64]:
+        """Dryden only: the gust axes e_u, e_v, e_w as columns (3, 3), world (None otherwise)."""
+
+@final
+class Drag:
+    """Drag on the quadrotor, ``-R (C1 u + |u| C2 u)`` with ``u`` its air-relative velocity in
+    the body frame (``quad_linear`` C1 N s/m, ``quad_quadratic`` C2 N s^2/m^2, per body axis or
+    one number), and on the load, ``-1/2 rho C_d A |v_rel| v_rel`` (``load_cd_area`` m^2,
+    ``air_density`` kg/m^3)."""
+
+    def __new__(cls, quad_linear: Optional[Union[float, ArrayLike]] = None,
+                quad_quadratic: Optional[Union[float, ArrayLike]] = None,
+                load_cd_area: Optional[float] = None, air_density: Optional[float] = None) -> Drag: ...
+    def forces(self, p: Params, state: ArrayLike, wind: ArrayLike) -> Tuple[_F64, _F64]:
+        """``(force_quad, force_load)`` (3,) N world at the taut ``state`` in the air velocity ``wind`` m/s."""

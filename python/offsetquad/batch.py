@@ -137,7 +137,8 @@ def emit_many(result: ManyResult, stacklevel: int) -> None:
 def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   dt: float = 1e-3, cable: str = "taut", threads: Optional[int] = None,
                   record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0,
-                  warn: bool = True, rotors: Optional[_core.Rotors] = None) -> ManyResult:
+                  warn: bool = True, rotors: Optional[_core.Rotors] = None,
+                  wind: Optional[_core.Wind] = None, drag: Optional[_core.Drag] = None) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -154,14 +155,15 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     for big batches. With ``warn=True`` the systems' ``warnings`` are emitted as Python
     warnings, one per category for the whole batch (how many systems, the first one's
     message); ``warn=False`` only records them. ``rotors`` (one :class:`Rotors`, shared by
-    every system) as in :func:`offsetquad.simulate`.
+    every system), ``wind`` and ``drag`` as in :func:`offsetquad.simulate`; a Dryden wind
+    gives system i the seed ``seed + i`` (its own stream, whatever the threads).
     """
     as_choice("cable", cable, ("taut", "hybrid"))
     warn = as_bool("warn", warn)
     check_params(params)
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
-                              record_every, envelope, threads, cable, restitution, rotors)
+                              record_every, envelope, threads, cable, restitution, rotors, wind, drag)
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     interrupted = raw.pop("interrupted", False)
     result = ManyResult(**raw)

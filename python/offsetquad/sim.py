@@ -273,7 +273,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
              initial_mode: str = "taut", record_every: int = 1,
              envelope: float = 1e4, restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
-             rotors: Optional[_core.Rotors] = None) -> SimResult:
+             rotors: Optional[_core.Rotors] = None, wind: Optional[_core.Wind] = None,
+             drag: Optional[_core.Drag] = None) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -305,7 +306,10 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     priority collective thrust, then roll/pitch, then yaw, lagged, and the body receives the
     rotors' wrench; ``result.rotor_thrust`` and ``result.rotor_stats`` record them, and
     saturated or negative rotor commands are warned. Unlimited rotors without lag give the
-    run without rotors bit for bit.
+    run without rotors bit for bit. ``drag`` (:class:`Drag`) adds drag on the quadrotor and
+    the load in the air velocity of ``wind`` (:class:`Wind`; still air without), evaluated at
+    every RK4 stage with the wind sampled at each step and held over it (taut cable only so
+    far; ``cable="hybrid"`` with drag is refused).
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
@@ -327,7 +331,7 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
-                                  envelope, cable, initial_mode, restitution, thrust_limits, rotors)
+                                  envelope, cable, initial_mode, restitution, thrust_limits, rotors, wind, drag)
     result = SimResult._from_raw(raw, params=p)
     if warn:
         report.emit(result.warnings, stacklevel=2)

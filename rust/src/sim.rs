@@ -76,6 +76,9 @@ impl SimOptions {
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
+        if self.vehicle.has_aero() && matches!(self.cable, Cable::Hybrid(_)) {
+            return Err(Error::invalid("cable", "'hybrid'", "'taut' with drag (drag on the hybrid cable model is not implemented yet)"));
+        }
         if let Some((lo, hi)) = self.thrust_limits {
             if lo.is_nan() || hi.is_nan() || lo > hi || lo == f64::INFINITY || hi == f64::NEG_INFINITY {
                 return Err(Error::invalid("thrust_limits", format!("({lo}, {hi})"), "(min, max) with min <= max, N"));
@@ -389,6 +392,8 @@ pub fn simulate_cancellable(
     }
     let rotors = opts.vehicle.rotors.as_ref();
     let mut rotor_state = crate::vehicle::RotorState::new();
+    let aero = opts.vehicle.drag.as_ref();
+    let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
     let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2, rotors.map_or(0, |r| r.count())) {
         Ok(r) => r,
         Err(e) => return Err(fail(e, SimRecord::default())),
@@ -449,13 +454,23 @@ pub fn simulate_cancellable(
         }
         // The rigid cable's tension at this sample under the held input (0 while slack): the
         // taut step's first RK4 stage gives it.
-        let (stepped, tension) = match (&opts.cable, &x) {
-            (Cable::Taut, HybridState::Taut(s)) if k < n => {
+        let (stepped, tension) = match (&opts.cable, &x, aero) {
+            (Cable::Taut, HybridState::Taut(s), None) if k < n => {
                 let (y, tension) = step_taut_with_tension(p, s, f, &m, h);
                 (Some(HybridState::Taut(y)), tension)
             }
+            // The vehicle stage's aerodynamics: drag at every stage in the held wind.
+            (Cable::Taut, HybridState::Taut(s), Some(d)) => {
+                let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
+                let ext = crate::vehicle::External::default();
+                let (y, tension) = crate::vehicle::aero::step_taut_external(p, s, f, &m, Some(d), &w, &ext, if k < n { h } else { 0.0 });
+                (if k < n { Some(HybridState::Taut(y)) } else { None }, tension)
+            }
             _ => (None, x.tension(p, f, &m)),
         };
+        if let Some(w) = wind.as_mut() {
+            w.advance(h);
+        }
         if x.mode() == crate::dynamics::hybrid::Mode::Taut {
             rec.tension_stats.observe(t, tension);
         }
@@ -548,7 +563,8 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
             .map(|(i, c)| {
                 let p = &plants[if plants.len() == 1 { 0 } else { i }];
                 let x = &x0[if x0.len() == 1 { 0 } else { i }];
-                simulate_cancellable(p, c, x, opts, cancel)
+                let o = SimOptions { vehicle: opts.vehicle.for_system(i), ..*opts };
+                simulate_cancellable(p, c, x, &o, cancel)
             })
             .collect()
     })

@@ -5,7 +5,7 @@ use super::convert::{array, float, opt_float, shape_str};
 use crate::errors::{value_error, PyResult};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::vehicle::{RotorStats, Rotors, Vehicle};
+use offsetquad::vehicle::{Drag, Dryden, RotorStats, Rotors, Vehicle, Wind, WindState};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -175,20 +175,200 @@ impl PyRotors {
     }
 }
 
-/// The vehicle stage of a run from the `rotors` argument (None or an `oq.Rotors`).
-pub(crate) fn vehicle_arg(rotors: Option<&Bound<'_, PyAny>>) -> PyResult<Vehicle> {
-    let rotors = match rotors.filter(|r| !r.is_none()) {
-        None => None,
-        Some(r) => Some(
-            r.cast::<PyRotors>()
+/// The vehicle stage of a run from the `rotors`, `wind` and `drag` arguments (each None or
+/// its class).
+pub(crate) fn vehicle_arg(
+    rotors: Option<&Bound<'_, PyAny>>,
+    wind: Option<&Bound<'_, PyAny>>,
+    drag: Option<&Bound<'_, PyAny>>,
+) -> PyResult<Vehicle> {
+    fn get<T: Copy, C: pyo3::PyClass + Sync>(
+        o: Option<&Bound<'_, PyAny>>,
+        name: &str,
+        class: &str,
+        f: impl Fn(&C) -> T,
+    ) -> PyResult<Option<T>>
+    where
+        C: pyo3::PyClass<Frozen = pyo3::pyclass::boolean_struct::True>,
+    {
+        match o.filter(|r| !r.is_none()) {
+            None => Ok(None),
+            Some(r) => Ok(Some(f(r
+                .cast::<C>()
                 .map_err(|_| {
-                    crate::errors::type_error(format!("rotors must be None or an offsetquad.Rotors, got {}", super::convert::type_name(r)))
+                    crate::errors::type_error(format!("{name} must be None or an offsetquad.{class}, got {}", super::convert::type_name(r)))
                 })?
-                .get()
-                .inner,
-        ),
-    };
-    Ok(Vehicle { rotors })
+                .get()))),
+        }
+    }
+    Ok(Vehicle {
+        rotors: get(rotors, "rotors", "Rotors", |r: &PyRotors| r.inner)?,
+        wind: get(wind, "wind", "Wind", |w: &PyWind| w.inner)?,
+        drag: get(drag, "drag", "Drag", |d: &PyDrag| d.inner)?,
+    })
+}
+
+/// A 3-vector argument that may also be one number (the same on every axis).
+fn vec3_or_scalar(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<Vector3<f64>> {
+    match super::convert::is_array_like(obj) {
+        true => Ok(Vector3::from(super::convert::vec3(obj, name)?)),
+        false => Ok(Vector3::repeat(float(obj, name)?)),
+    }
+}
+
+/// The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden.
+#[pyclass(frozen, name = "Wind", module = "offsetquad._core")]
+pub struct PyWind {
+    pub inner: Wind,
+}
+
+#[pymethods]
+impl PyWind {
+    /// A constant air velocity `v` (3,) m/s, world.
+    #[staticmethod]
+    fn constant(v: &Bound<'_, PyAny>) -> PyResult<Self> {
+        Ok(PyWind { inner: Wind::constant(Vector3::from(super::convert::vec3(v, "v")?))? })
+    }
+
+    /// `mean + amplitude * sin(2 pi frequency t + phase)` per world axis (m/s, Hz, rad).
+    #[staticmethod]
+    #[pyo3(signature = (mean, amplitude, frequency, phase=None))]
+    fn sinusoid(
+        mean: &Bound<'_, PyAny>,
+        amplitude: &Bound<'_, PyAny>,
+        frequency: &Bound<'_, PyAny>,
+        phase: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let phase = phase.map(|p| vec3_or_scalar(p, "phase")).transpose()?.unwrap_or_else(Vector3::zeros);
+        let inner = Wind::sinusoid(
+            vec3_or_scalar(mean, "mean")?,
+            vec3_or_scalar(amplitude, "amplitude")?,
+            vec3_or_scalar(frequency, "frequency")?,
+            phase,
+        )?;
+        Ok(PyWind { inner })
+    }
+
+    /// The mean wind (3,) m/s plus Dryden turbulence of `intensity` (sigma_u, v, w) m/s and
+    /// `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`.
+    #[staticmethod]
+    #[pyo3(signature = (mean, intensity, length_scale, seed=None))]
+    fn dryden(
+        mean: &Bound<'_, PyAny>,
+        intensity: &Bound<'_, PyAny>,
+        length_scale: &Bound<'_, PyAny>,
+        seed: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let seed = super::convert::opt_int(seed, "seed", 0, i64::MAX, 0)? as u64;
+        let d = Dryden::new(
+            Vector3::from(super::convert::vec3(mean, "mean")?),
+            vec3_or_scalar(intensity, "intensity")?,
+            vec3_or_scalar(length_scale, "length_scale")?,
+            seed,
+        )?;
+        Ok(PyWind { inner: Wind::Dryden(d) })
+    }
+
+    /// The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt: what a run with step `dt`
+    /// holds over its steps.
+    fn sample<'py>(&self, py: Python<'py>, dt: &Bound<'py, PyAny>, n: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let dt = offsetquad::error::check_positive("dt", float(dt, "dt")?)?;
+        let n = super::convert::int(n, "n", 1, 100_000_000)? as usize;
+        let mut st = WindState::new(&self.inner);
+        let mut out = offsetquad::alloc::try_with_capacity("n", 3 * n)?;
+        for _ in 0..n {
+            out.extend_from_slice(st.velocity().as_slice());
+            st.advance(dt);
+        }
+        shaped(py, out, &[n, 3])
+    }
+
+    /// Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
+    /// (m/s)^2 / (rad/s) (MIL-F-8785C).
+    fn psd(&self, axis: usize, omega: &Bound<'_, PyAny>) -> PyResult<f64> {
+        match (&self.inner, axis) {
+            (Wind::Dryden(d), 0..=2) => Ok(d.psd(axis, float(omega, "omega")?)),
+            (Wind::Dryden(_), _) => Err(value_error(format!("axis must be 0, 1 or 2, got {axis}"))),
+            _ => Err(value_error("psd is defined for Wind.dryden only")),
+        }
+    }
+
+    /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
+    #[getter]
+    fn axes<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Wind::Dryden(d) = &self.inner else { return Ok(None) };
+        let a = d.axes();
+        Ok(Some(shaped(py, (0..9).map(|k| a[(k / 3, k % 3)]).collect(), &[3, 3])?))
+    }
+
+    fn __repr__(&self) -> String {
+        match &self.inner {
+            Wind::Constant(v) => format!("Wind.constant({:?})", v.as_slice()),
+            Wind::Sinusoid { mean, .. } => format!("Wind.sinusoid(mean={:?}, ...)", mean.as_slice()),
+            Wind::Dryden(d) => format!(
+                "Wind.dryden(mean={:?}, intensity={:?}, length_scale={:?}, seed={})",
+                d.mean.as_slice(),
+                d.intensity.as_slice(),
+                d.length_scale.as_slice(),
+                d.seed
+            ),
+        }
+    }
+}
+
+/// Drag: linear (N s/m) and quadratic (N s^2/m^2) on the quadrotor per body axis, the load's
+/// C_d A (m^2), the air density (kg/m^3).
+#[pyclass(frozen, name = "Drag", module = "offsetquad._core")]
+pub struct PyDrag {
+    pub inner: Drag,
+}
+
+#[pymethods]
+impl PyDrag {
+    #[new]
+    #[pyo3(signature = (quad_linear=None, quad_quadratic=None, load_cd_area=None, air_density=None))]
+    fn new(
+        quad_linear: Option<&Bound<'_, PyAny>>,
+        quad_quadratic: Option<&Bound<'_, PyAny>>,
+        load_cd_area: Option<&Bound<'_, PyAny>>,
+        air_density: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let v = |o: Option<&Bound<'_, PyAny>>, name: &str| {
+            o.map(|x| vec3_or_scalar(x, name)).transpose().map(|x| x.unwrap_or_else(Vector3::zeros))
+        };
+        let inner = Drag::new(
+            v(quad_linear, "quad_linear")?,
+            v(quad_quadratic, "quad_quadratic")?,
+            opt_float(load_cd_area, "load_cd_area", 0.0)?,
+            opt_float(air_density, "air_density", 1.225)?,
+        )?;
+        Ok(PyDrag { inner })
+    }
+
+    /// `(force_quad (3,) N world, force_load (3,) N world)` at the taut state `state` in the
+    /// air velocity `wind` (3,) m/s.
+    fn forces<'py>(
+        &self,
+        py: Python<'py>,
+        p: &Bound<'py, super::params::PyParams>,
+        state: &Bound<'py, PyAny>,
+        wind: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let s = super::control::read_taut_state(state)?;
+        let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(super::convert::vec3(wind, "wind")?));
+        Ok((PyArray1::from_slice(py, e.force_quad.as_slice()), PyArray1::from_slice(py, e.force_load.as_slice())))
+    }
+
+    fn __repr__(&self) -> String {
+        let d = &self.inner;
+        format!(
+            "Drag(quad_linear={:?}, quad_quadratic={:?}, load_cd_area={}, air_density={})",
+            d.quad_linear.as_slice(),
+            d.quad_quadratic.as_slice(),
+            d.load_cd_area,
+            d.air_density
+        )
+    }
 }
 
 /// The rotor tally as a dict (`samples`, `saturated`, `saturated_fraction`, ...), or None.

@@ -1,12 +1,17 @@
 //! What a real vehicle adds to the paper's plant, as an optional stage of the closed loop
-//! ([`crate::sim::SimOptions::vehicle`]): rotors with limits and lag ([`rotors`]).
+//! ([`crate::sim::SimOptions::vehicle`]): rotors with limits and lag ([`rotors`]), wind
+//! ([`wind`]) and drag ([`aero`]).
 //!
 //! With [`Vehicle::default`] (nothing added) the loop is exactly the paper's: the stage is
 //! skipped and runs are bit-identical to those without it.
 
+pub mod aero;
 pub mod rotors;
+pub mod wind;
 
+pub use aero::{Drag, External};
 pub use rotors::{Allocation, RotorState, RotorStats, Rotors, MAX_ROTORS};
+pub use wind::{Dryden, Wind, WindState};
 
 /// The vehicle effects of a run (none by default).
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
@@ -14,12 +19,27 @@ pub struct Vehicle {
     /// Rotors between the controller's `(f, M)` and the body (None: the body receives the
     /// commanded `(f, M)`).
     pub rotors: Option<Rotors>,
+    /// The air velocity (None: still air). Only matters with `drag`.
+    pub wind: Option<Wind>,
+    /// Drag on the quadrotor and the load (None: none).
+    pub drag: Option<Drag>,
 }
 
 impl Vehicle {
     /// True when nothing is added to the paper's plant.
     pub fn is_none(&self) -> bool {
-        self.rotors.is_none()
+        self.rotors.is_none() && !self.has_aero()
+    }
+
+    /// True when the plant has drag (the taut step then goes through
+    /// [`aero::step_taut_external`]).
+    pub fn has_aero(&self) -> bool {
+        self.drag.is_some()
+    }
+
+    /// The vehicle of system `i` of a batch: its own Dryden stream (seed + i).
+    pub fn for_system(&self, i: usize) -> Self {
+        Vehicle { wind: self.wind.map(|w| w.with_seed_offset(i as u64)), ..*self }
     }
 }
 

@@ -30,7 +30,7 @@ fn unlimited_rotors_without_lag_reproduce_the_paper_loop_bit_for_bit() {
     for cable in [Cable::Taut, Cable::Hybrid(HybridOptions::default())] {
         let base = SimOptions { duration: 6.0, cable, ..Default::default() };
         let a = simulate(&p, &mut controller(p), &TautState::paper_initial(), &base).unwrap();
-        let opts = SimOptions { vehicle: Vehicle { rotors: Some(free) }, ..base };
+        let opts = SimOptions { vehicle: Vehicle { rotors: Some(free), ..Default::default() }, ..base };
         let b = simulate(&p, &mut controller(p), &TautState::paper_initial(), &opts).unwrap();
         assert_eq!(a.states, b.states, "{cable:?}");
         assert_eq!((a.thrust, a.moment, a.events), (b.thrust.clone(), b.moment.clone(), b.events.clone()));
@@ -57,7 +57,7 @@ fn limited_rotors_saturate_the_paper_run_and_bound_every_rotor() {
     let p = Params::paper();
     let hover = p.total_mass() * p.gravity / 4.0;
     let r = Rotors::quad_x(0.2, 2.0 * hover, 0.02, 0.0).unwrap();
-    let opts = SimOptions { duration: 6.0, vehicle: Vehicle { rotors: Some(r) }, ..Default::default() };
+    let opts = SimOptions { duration: 6.0, vehicle: Vehicle { rotors: Some(r), ..Default::default() }, ..Default::default() };
     let rec = simulate(&p, &mut controller(p), &TautState::paper_initial(), &opts).unwrap();
     let st = rec.rotor_stats.unwrap();
     assert!(st.saturated > 0 && st.saturated < st.samples, "{st:?}");
@@ -141,7 +141,7 @@ fn zero_lag_rotor_thrusts_follow_the_command_and_lagged_ones_approach_it() {
     let hover = p.total_mass() * p.gravity;
     for tau in [0.0, 0.05] {
         let r = Rotors::quad_x(0.2, 10.0, 0.02, tau).unwrap();
-        let opts = SimOptions { duration: 0.5, vehicle: Vehicle { rotors: Some(r) }, ..Default::default() };
+        let opts = SimOptions { duration: 0.5, vehicle: Vehicle { rotors: Some(r), ..Default::default() }, ..Default::default() };
         let mut c = StepThrust(hover);
         let rec = simulate(&p, &mut c, &TautState::hover(Vector3::zeros(), 0.0), &opts).unwrap();
         let k = 300; // t = 0.3 s, 0.2 s after the step

@@ -88,3 +88,31 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     assert_eq!(n, 0, "{n} allocations in 3000 hybrid steps with {events} events");
     let _ = Vector3::<f64>::zeros();
 }
+
+#[test]
+fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {
+    use offsetquad::vehicle::aero::step_taut_external;
+    use offsetquad::vehicle::{Drag, Dryden, External, RotorState, RotorStats, Rotors, Wind, WindState};
+    let p = Params::paper();
+    let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+    let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
+    let rotors = Rotors::quad_x(0.2, 2.0, 0.02, 0.03).unwrap();
+    let dryden = Dryden::new(Vector3::new(3.0, 1.0, 0.0), Vector3::repeat(0.8), Vector3::repeat(20.0), 1).unwrap();
+    let drag = Drag::new(Vector3::repeat(0.1), Vector3::repeat(0.05), 0.01, 1.225).unwrap();
+    let mut wind = WindState::new(&Wind::Dryden(dryden));
+    let mut rs = RotorState::new();
+    let mut stats = RotorStats::new();
+    let mut x = TautState::paper_initial();
+    let dt = 1e-3;
+    let (_, n) = count(|| {
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            let (f, m) = c.compute(t, &x, Some(dt)).unwrap();
+            let (fb, mb) = rs.control(&rotors, &mut stats, t, f, &m, dt);
+            x = step_taut_external(&p, &x, fb, &mb, Some(&drag), &wind.velocity(), &External::default(), dt).0;
+            wind.advance(dt);
+        }
+    });
+    assert!(stats.saturated > 0, "the limits were exercised");
+    assert_eq!(n, 0, "{n} allocations in 3000 steps with rotors, Dryden wind and drag");
+}

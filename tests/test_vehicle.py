@@ -351,7 +351,8 @@ def test_drag_forces_follow_their_formulas_and_zero_drag_is_the_plain_plant():
     assert np.max(np.abs(a.states - b.states)) < 1e-9
 
 
-def test_wind_pushes_the_load_downwind_through_its_drag():
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+def test_wind_pushes_the_load_downwind_through_its_drag(cable):
     """Steady wind on the load only: the hanging load settles at the angle whose tangent is
     drag / weight (the cable carries both), here for a quadrotor held by C_O at a hover point."""
     wind = np.array([4.0, 0.0, 0.0])
@@ -361,15 +362,25 @@ def test_wind_pushes_the_load_downwind_through_its_drag():
     c = oq.ZeroOffsetController(P.replace(offset=(0.0, 0.0, 0.0)), oq.Hover([0.0, 0.0, 0.0]))
     p0 = P.replace(offset=(0.0, 0.0, 0.0))
     res = oq.simulate(p0, c, duration=30.0, initial_state=oq.hover_state(p0), wind=oq.Wind.constant(wind),
-                      drag=d, warn=False)
+                      drag=d, warn=False, cable=cable)
+    assert np.all(res.mode == 0)          # the cable stays taut: both models give the same angle
     q = res.states[-1, 6:9]
     assert np.degrees(np.arctan2(q[0], -q[2])) == pytest.approx(np.degrees(np.arctan(drag_force / (P.load_mass * P.gravity))), abs=0.2)
 
 
-def test_hybrid_with_drag_and_bad_wind_are_refused_naming_the_field():
+def test_hybrid_cable_with_drag_goes_slack_and_zero_drag_is_the_plain_hybrid_run():
     c = oq.OffsetController(P, oq.Circle())
-    with pytest.raises(ValueError, match="cable"):
-        oq.simulate(P, c, duration=0.1, cable="hybrid", drag=oq.Drag(quad_linear=0.1))
+    plain = oq.simulate(P, c, duration=4.0, cable="hybrid", warn=False)
+    zero = oq.simulate(P, c, duration=4.0, cable="hybrid", warn=False, drag=oq.Drag())
+    assert np.array_equal(plain.states, zero.states)      # zero held forces: the old equations
+    d = oq.Drag(quad_quadratic=0.1, load_cd_area=0.05)
+    res = oq.simulate(P, c, duration=4.0, cable="hybrid", warn=False, drag=d, wind=oq.Wind.constant([5.0, 0, 0]))
+    assert any(e.kind == "slack" for e in res.events) and np.any(res.mode == 1)
+    assert not np.array_equal(res.states, plain.states)
+
+
+def test_bad_wind_and_drag_are_refused_naming_the_field():
+    c = oq.OffsetController(P, oq.Circle())
     with pytest.raises(ValueError, match="mean"):
         oq.Wind.dryden([0.0, 0.0, 0.0], 1.0, 10.0)
     with pytest.raises(ValueError, match=r"length_scale\[1\]"):

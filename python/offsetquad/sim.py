@@ -308,8 +308,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     saturated or negative rotor commands are warned. Unlimited rotors without lag give the
     run without rotors bit for bit. ``drag`` (:class:`Drag`) adds drag on the quadrotor and
     the load in the air velocity of ``wind`` (:class:`Wind`; still air without), evaluated at
-    every RK4 stage with the wind sampled at each step and held over it (taut cable only so
-    far; ``cable="hybrid"`` with drag is refused).
+    every RK4 stage with the wind sampled at each step and held over it (with
+    ``cable="hybrid"``: evaluated at each step's start and held over the step).
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a

@@ -76,9 +76,6 @@ impl SimOptions {
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
-        if self.vehicle.has_aero() && matches!(self.cable, Cable::Hybrid(_)) {
-            return Err(Error::invalid("cable", "'hybrid'", "'taut' with drag (drag on the hybrid cable model is not implemented yet)"));
-        }
         if let Some((lo, hi)) = self.thrust_limits {
             if lo.is_nan() || hi.is_nan() || lo > hi || lo == f64::INFINITY || hi == f64::NEG_INFINITY {
                 return Err(Error::invalid("thrust_limits", format!("({lo}, {hi})"), "(min, max) with min <= max, N"));
@@ -443,11 +440,19 @@ pub fn simulate_cancellable(
                 m_body
             }
         };
+        // The hybrid cable with drag: the drag at the sample, held over the step.
+        let input = match (aero, &opts.cable) {
+            (Some(d), Cable::Hybrid(_)) => {
+                let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
+                Input { external: crate::vehicle::aero::hybrid_drag(p, d, &x, &w), ..Input::new(f, m) }
+            }
+            _ => Input::new(f, m),
+        };
         if let Cable::Hybrid(o) = &opts.cable {
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
             let events = &mut rec.events;
-            x = match advance_unchecked(p, &x, &Input::new(f, m), t, 0.0, o, &mut |e| events.push(e)) {
+            x = match advance_unchecked(p, &x, &input, t, 0.0, o, &mut |e| events.push(e)) {
                 Ok(y) => y,
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
@@ -466,6 +471,7 @@ pub fn simulate_cancellable(
                 let (y, tension) = crate::vehicle::aero::step_taut_external(p, s, f, &m, Some(d), &w, &ext, if k < n { h } else { 0.0 });
                 (if k < n { Some(HybridState::Taut(y)) } else { None }, tension)
             }
+            (_, HybridState::Taut(s), Some(_)) => (None, crate::vehicle::aero::taut_derivative_external(p, s, f, &m, &input.external).1),
             _ => (None, x.tension(p, f, &m)),
         };
         if let Some(w) = wind.as_mut() {
@@ -484,7 +490,7 @@ pub fn simulate_cancellable(
             (Cable::Taut, HybridState::Taut(_), Some(y)) => y,
             (Cable::Hybrid(o), _, _) => {
                 let events = &mut rec.events;
-                match advance_unchecked(p, &x, &Input::new(f, m), t, h, o, &mut |e| events.push(e)) {
+                match advance_unchecked(p, &x, &input, t, h, o, &mut |e| events.push(e)) {
                     Ok(y) => y,
                     Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
                 }

@@ -20,9 +20,9 @@ from .schema import (
     CONTROLLER_LABELS,
     RUN_DEFAULTS,
     Checker,
-    build_rotors,
     ScenarioError,
     ScenarioTypeError,
+    build_rotors,
     initial_state_array,
 )
 from .toml_io import check_depth, dumps_toml, key_lines, parse_toml, read_text

@@ -182,14 +182,9 @@ pub(crate) fn vehicle_arg(
     wind: Option<&Bound<'_, PyAny>>,
     drag: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vehicle> {
-    fn get<T: Copy, C: pyo3::PyClass + Sync>(
-        o: Option<&Bound<'_, PyAny>>,
-        name: &str,
-        class: &str,
-        f: impl Fn(&C) -> T,
-    ) -> PyResult<Option<T>>
+    fn get<T: Copy, C>(o: Option<&Bound<'_, PyAny>>, name: &str, class: &str, f: impl Fn(&C) -> T) -> PyResult<Option<T>>
     where
-        C: pyo3::PyClass<Frozen = pyo3::pyclass::boolean_struct::True>,
+        C: pyo3::PyClass<Frozen = pyo3::pyclass::boolean_struct::True> + Sync,
     {
         match o.filter(|r| !r.is_none()) {
             None => Ok(None),

@@ -336,7 +336,7 @@ pub(crate) fn advance_unchecked(
     on_event: &mut dyn FnMut(Event),
 ) -> Result<HybridState> {
     let (thrust, moment) = (u.thrust, &u.moment);
-    let mut run = Run { p, f: thrust, m: *moment, opts, on_event, events: 0 };
+    let mut run = Run { p, f: thrust, m: *moment, ext: u.external, opts, on_event, events: 0 };
     let mut x = *x;
     let mut tau = 0.0;
     loop {
@@ -345,7 +345,7 @@ pub(crate) fn advance_unchecked(
         match x {
             HybridState::Taut(s) => {
                 if !watch {
-                    return Ok(HybridState::Taut(step_taut(p, &s, thrust, moment, h)));
+                    return Ok(HybridState::Taut(run.step_taut(&s, h)));
                 }
                 match run.taut_substep(&s, h) {
                     Substep::Done(y) => return Ok(y),
@@ -358,7 +358,7 @@ pub(crate) fn advance_unchecked(
             }
             HybridState::Slack(s) => {
                 if !watch {
-                    return Ok(HybridState::Slack(step_slack(p, &s, thrust, moment, h)));
+                    return Ok(HybridState::Slack(run.step_slack(&s, h)));
                 }
                 match run.slack_substep(&s, h) {
                     Substep::Done(y) => return Ok(y),
@@ -386,6 +386,8 @@ struct Run<'a> {
     p: &'a Params,
     f: f64,
     m: Vector3<f64>,
+    /// External forces held over the step (zero: the paper's equations, bit for bit).
+    ext: super::External,
     opts: &'a HybridOptions,
     on_event: &'a mut dyn FnMut(Event),
     events: usize,
@@ -398,12 +400,42 @@ impl Run<'_> {
     }
 
     fn tension(&self, s: &TautState) -> f64 {
-        tension(self.p, s, self.f, &self.m)
+        self.derivative(s).1
+    }
+
+    /// The taut derivative and tension under the held input (and external forces).
+    #[inline]
+    fn derivative(&self, s: &TautState) -> (TautState, f64) {
+        if self.ext.is_zero() {
+            taut_derivative(self.p, s, self.f, &self.m)
+        } else {
+            crate::vehicle::aero::taut_derivative_external(self.p, s, self.f, &self.m, &self.ext)
+        }
+    }
+
+    /// One taut RK4 step with projection under the held input (and external forces).
+    #[inline]
+    fn step_taut(&self, s: &TautState, h: f64) -> TautState {
+        if self.ext.is_zero() {
+            step_taut(self.p, s, self.f, &self.m, h)
+        } else {
+            rk4(s, h, |y| self.derivative(y).0).project()
+        }
+    }
+
+    /// One slack RK4 step under the held input (and external forces).
+    #[inline]
+    fn step_slack(&self, s: &SlackState, h: f64) -> SlackState {
+        if self.ext.is_zero() {
+            return step_slack(self.p, s, self.f, &self.m, h);
+        }
+        let x = rk4(s, h, |y| crate::vehicle::aero::slack_derivative_external(self.p, y, self.f, &self.m, &self.ext));
+        SlackState { rot: crate::math::reorthonormalize(&x.rot), ..x }
     }
 
     /// Taut mode for the rest of the step (`h` s): the guard is `T < −tension_tol`.
     fn taut_substep(&self, s: &TautState, h: f64) -> Substep {
-        let (p, f, m, tol) = (self.p, self.f, &self.m, self.opts.tension_tol);
+        let (p, tol) = (self.p, self.opts.tension_tol);
         if h <= 0.0 {
             return if self.tension(s) < -tol {
                 Substep::Switch(0.0, HybridState::Slack(to_slack(p, s)))
@@ -416,7 +448,7 @@ impl Run<'_> {
         let mut stage_t = [0.0; 4];
         let mut k = 0;
         let s1 = rk4(s, h, |y| {
-            let (d, tt) = taut_derivative(p, y, f, m);
+            let (d, tt) = self.derivative(y);
             stage_t[k.min(3)] = tt;
             k += 1;
             d
@@ -434,7 +466,7 @@ impl Run<'_> {
         let bracket = if t1 < -tol {
             Some((h, level - t1, s1))
         } else if t_min < -tol {
-            let sm = step_taut(p, s, f, m, 0.5 * h);
+            let sm = self.step_taut(s, 0.5 * h);
             let tm = self.tension(&sm);
             (tm < -tol).then_some((0.5 * h, level - tm, sm))
         } else {
@@ -448,8 +480,8 @@ impl Run<'_> {
             (0.0, *s)
         } else {
             let eval = |hh: f64| {
-                let y = step_taut(p, s, f, m, hh);
-                (level - tension(p, &y, f, m), y)
+                let y = self.step_taut(s, hh);
+                (level - self.tension(&y), y)
             };
             locate(eval, (0.0, ga, *s), (hb, gb, sb), self.opts.event_tol).1
         };
@@ -460,7 +492,7 @@ impl Run<'_> {
     /// separating. Returns the slack state at the impact, on the inner side of the
     /// located bracket (the gap is `≤ L` there, so a rebound starts strictly inside).
     fn slack_substep(&self, s: &SlackState, h: f64) -> Substep {
-        let (p, f, m) = (self.p, self.f, &self.m);
+        let p = self.p;
         let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
         let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
         let (phi0, v0) = (gap(s), separation_speed(p, s));
@@ -471,10 +503,10 @@ impl Run<'_> {
         if h <= 0.0 {
             return Substep::Done(HybridState::Slack(*s));
         }
-        let s1 = step_slack(p, s, f, m, h);
+        let s1 = self.step_slack(s, h);
         let (phi1, v1) = (gap(&s1), separation_speed(p, &s1));
         let eval_gap = |hh: f64| {
-            let y = step_slack(p, s, f, m, hh);
+            let y = self.step_slack(s, hh);
             (gap(&y), y)
         };
         let tol_t = self.opts.event_tol;
@@ -502,7 +534,7 @@ impl Run<'_> {
         // contact_speed during the step.
         if phi1 >= 0.0 && v1 > cs {
             let eval_speed = |hh: f64| {
-                let y = step_slack(p, s, f, m, hh);
+                let y = self.step_slack(s, hh);
                 (separation_speed(p, &y) - cs, y)
             };
             let (hb, sb) = locate(eval_speed, (0.0, v0 - cs, *s), (h, v1 - cs, s1), tol_t).1;

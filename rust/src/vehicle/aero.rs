@@ -31,7 +31,9 @@
 //! the load, a sphere-like body, gets `F_L = −½ ρ C_d A |v_L − w| (v_L − w)`. Drag is
 //! evaluated at every RK4 stage with the stage's state and the step's held wind; its power
 //! `F_Q·v_r + F_L·(v_L − w) ≤ 0`: in still air the energy decreases by exactly the drag work
-//! (tested).
+//! (tested). With the hybrid cable the drag is evaluated at the step's start (in the layout
+//! of the mode there) and held over the step with the input ([`crate::dynamics::Input`]'s
+//! `external`), so the event location is unchanged; that is first order in `dt` (tested).
 
 use crate::error::{check_finite, Error, Result};
 use crate::math::e3;
@@ -39,16 +41,7 @@ use crate::params::Params;
 use crate::state::TautState;
 use nalgebra::Vector3;
 
-/// Forces and moment from outside the system, held or evaluated per stage.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct External {
-    /// Force on the quadrotor at its centre of mass, N, world.
-    pub force_quad: Vector3<f64>,
-    /// Moment on the quadrotor, N m, body.
-    pub moment: Vector3<f64>,
-    /// Force on the load, N, world.
-    pub force_load: Vector3<f64>,
-}
+pub use crate::dynamics::External;
 
 /// The drag coefficients (see the module documentation).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -159,6 +152,45 @@ pub fn step_taut_external(
     (y.project(), first.unwrap_or(f64::NAN))
 }
 
+/// The slack derivative (paper eq. 12-14) with the external forces `ext`:
+/// `v̇_L = F_L/m_L − g e3`, `v̇_Q = (f b3 + F_Q)/m_Q − g e3`, `Ω̇ = J⁻¹(M + M_e − Ω × JΩ)`.
+#[inline]
+pub fn slack_derivative_external(
+    p: &Params,
+    s: &crate::state::SlackState,
+    thrust: f64,
+    moment: &Vector3<f64>,
+    ext: &External,
+) -> crate::state::SlackState {
+    let mut d = crate::dynamics::slack::slack_derivative(p, s, thrust, &(moment + ext.moment));
+    d.v_l += ext.force_load / p.load_mass;
+    d.v_q += ext.force_quad / p.quad_mass;
+    d
+}
+
+/// The drag forces at the slack state `s` in the air velocity `wind` (m/s, world).
+#[inline]
+pub fn slack_drag_forces(d: &Drag, s: &crate::state::SlackState, wind: &Vector3<f64>) -> External {
+    let u = s.rot.transpose() * (s.v_q - wind);
+    let body = d.quad_linear.component_mul(&u) + d.quad_quadratic.component_mul(&u) * u.norm();
+    let v_l = s.v_l - wind;
+    External {
+        force_quad: -(s.rot * body),
+        moment: Vector3::zeros(),
+        force_load: v_l * (-0.5 * d.air_density * d.load_cd_area * v_l.norm()),
+    }
+}
+
+/// The drag at the hybrid state `x` in the air velocity `wind`: what the hybrid cable model
+/// holds over a step (evaluated at the step's start; see the README's "Wind and drag").
+#[inline]
+pub fn hybrid_drag(p: &Params, d: &Drag, x: &crate::dynamics::hybrid::HybridState, wind: &Vector3<f64>) -> External {
+    match x {
+        crate::dynamics::hybrid::HybridState::Taut(s) => d.forces(p, s, wind),
+        crate::dynamics::hybrid::HybridState::Slack(s) => slack_drag_forces(d, s, wind),
+    }
+}
+
 /// Refuses non-finite external forces, naming `field`.
 pub fn check_external(field: &str, e: &External) -> Result<()> {
     check_finite(&format!("{field}.force_quad"), e.force_quad.as_slice())?;
@@ -232,6 +264,29 @@ mod tests {
         let euler =
             p.inertia * d.big_omega + s.big_omega.cross(&(p.inertia * s.big_omega)) - Vector3::new(0.01, -0.02, 0.003) - e.moment - rho * t;
         assert!(euler.norm() < 1e-15 * 1e3, "{euler}");
+    }
+
+    #[test]
+    fn slack_flight_with_forces_is_newton_for_each_body() {
+        let p = Params::paper();
+        let xs = crate::dynamics::slack::to_slack(&p, &state());
+        let e = External {
+            force_quad: Vector3::new(0.3, -0.2, 0.5),
+            moment: Vector3::new(0.01, 0.02, -0.01),
+            force_load: Vector3::new(-0.4, 0.1, 0.2),
+        };
+        let d = slack_derivative_external(&p, &xs, 6.0, &Vector3::zeros(), &e);
+        let b3 = xs.rot.column(2).into_owned();
+        let tol = crate::test_support::rounding_bound(8.0, 20.0, 2.0);
+        assert!((p.load_mass * (d.v_l + p.gravity * e3()) - e.force_load).norm() < tol);
+        assert!((p.quad_mass * (d.v_q + p.gravity * e3()) - 6.0 * b3 - e.force_quad).norm() < tol);
+        let euler = p.inertia * d.big_omega + xs.big_omega.cross(&(p.inertia * xs.big_omega)) - e.moment;
+        assert!(euler.norm() < tol, "{euler}");
+        // Drag from the slack layout equals drag from the taut layout of the same state.
+        let drag = Drag::new(Vector3::repeat(0.1), Vector3::repeat(0.05), 0.01, 1.2).unwrap();
+        let w = Vector3::new(2.0, -1.0, 0.5);
+        let (a, b) = (drag.forces(&p, &state(), &w), slack_drag_forces(&drag, &xs, &w));
+        assert!((a.force_quad - b.force_quad).norm() < tol && (a.force_load - b.force_load).norm() < tol);
     }
 
     #[test]

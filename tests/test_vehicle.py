@@ -389,3 +389,71 @@ def test_bad_wind_and_drag_are_refused_naming_the_field():
         oq.Drag(quad_linear=-1.0)
     with pytest.raises(TypeError, match="wind"):
         oq.simulate(P, c, duration=0.1, wind=[1.0, 0.0, 0.0])
+
+
+# -- item 3: sensing --------------------------------------------------------------------
+
+NOISE = {"x_load": 0.005, "v_load": 0.02, "q": 0.01, "omega": 0.05, "R": 0.005, "Omega": 0.02}
+
+
+class Recorder:
+    """C_O that records the state it is shown."""
+
+    def __init__(self):
+        self.c = oq.OffsetController(P, oq.Circle())
+        self.seen = []
+
+    def reset(self):
+        self.c.reset()
+        self.seen = []
+
+    def compute(self, t, x):
+        self.seen.append(np.array(x))
+        return self.c.compute(t, x, dt=1e-3)
+
+
+def test_noiseless_undelayed_sensing_is_the_plain_run_bit_for_bit():
+    c = oq.OffsetController(P, oq.Circle())
+    a = oq.simulate(P, c, duration=3.0, warn=False)
+    b = oq.simulate(P, c, duration=3.0, warn=False, sensing=oq.Sensing(seed=9))
+    assert np.array_equal(a.states, b.states)
+
+
+def test_delay_and_rate_show_the_controller_old_held_measurements():
+    rec = Recorder()
+    res = oq.simulate(P, rec, duration=0.2, warn=False, sensing=oq.Sensing(delay=0.02, rate=200.0))
+    seen = np.array(rec.seen)
+    for k in range(len(res.t)):
+        j = max(k - 20, 0) // 5 * 5          # measured every 5 steps, seen 20 steps late
+        assert np.array_equal(seen[k], res.states[j]), k
+
+
+def test_noise_is_on_the_manifold_with_the_stated_spread_and_seeded():
+    s = oq.paper_initial_state()
+    m = oq.Sensing(noise=NOISE, seed=4).measure(s, 20000)
+    for row in m[:200]:
+        _core.check_state(row, 1e-12)          # finite and on the manifold (raises otherwise)
+    d = m[:, 0:3] - s[0:3]
+    # sample sd of 60000 normal draws: relative sd 1/sqrt(2 * 60000); 5 sigma
+    assert abs(d.std() / NOISE["x_load"] - 1) < 5 / np.sqrt(2 * d.size)
+    assert np.allclose(np.einsum("ij,ij->i", m[:, 6:9], m[:, 9:12]), 0, atol=1e-15)
+    assert np.array_equal(m, oq.Sensing(noise=NOISE, seed=4).measure(s, 20000))
+    c = oq.OffsetController(P, oq.Circle(), w2="estimate")
+    sens = oq.Sensing(noise=NOISE, delay=0.01, seed=2)
+    a = oq.simulate(P, c, duration=2.0, sensing=sens, warn=False)
+    b = oq.simulate(P, c, duration=2.0, sensing=sens, warn=False)
+    assert np.array_equal(a.states, b.states)
+    many = oq.simulate_many(P, c, np.stack([oq.paper_initial_state()] * 2), duration=1.0, sensing=sens,
+                            warn=False, threads=2)
+    for i in range(2):
+        one = oq.simulate(P, c, duration=1.0, warn=False, sensing=oq.Sensing(noise=NOISE, delay=0.01, seed=2 + i))
+        assert np.array_equal(many.states[i], one.states)
+
+
+@pytest.mark.parametrize("kw, field", [(dict(noise={"q": -0.1}), "noise.q"), (dict(noise={"z": 1.0}), "z"),
+                                       (dict(delay=-1.0), "delay"), (dict(rate=0.0), "rate")])
+def test_bad_sensing_is_refused_naming_the_field(kw, field):
+    with pytest.raises(ValueError, match=field):
+        oq.Sensing(**kw)
+    with pytest.raises(ValueError, match="rate"):
+        oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=0.1, sensing=oq.Sensing(rate=5000.0))

@@ -24,6 +24,7 @@ from ._core import (
     OffsetController,
     QuadAttitudeController,
     Rotors,
+    Sensing,
     Trajectory,
     Wind,
     ZeroOffsetController,
@@ -76,5 +77,5 @@ __all__ = [
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut",
-    "Rotors", "Wind", "Drag",
+    "Rotors", "Wind", "Drag", "Sensing",
 ]

@@ -40,7 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
-    "Rotors", "rotors_step", "Wind", "Drag",
+    "Rotors", "rotors_step", "Wind", "Drag", "Sensing",
 ]
 
 #: Length of the flat state, 24.
@@ -414,7 +414,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None,
              rotors: Optional[Rotors] = None, wind: Optional[Wind] = None,
-             drag: Optional[Drag] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             drag: Optional[Drag] = None,
+             sensing: Optional[Sensing] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -428,7 +429,8 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
                   envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
                   restitution: float = 0.0, rotors: Optional[Rotors] = None,
-                  wind: Optional[Wind] = None, drag: Optional[Drag] = None) -> Dict[str, Any]:
+                  wind: Optional[Wind] = None, drag: Optional[Drag] = None,
+                  sensing: Optional[Sensing] = None) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -616,3 +618,33 @@ class Drag:
                 load_cd_area: Optional[float] = None, air_density: Optional[float] = None) -> Drag: ...
     def forces(self, p: Params, state: ArrayLike, wind: ArrayLike) -> Tuple[_F64, _F64]:
         """``(force_quad, force_load)`` (3,) N world at the taut ``state`` in the air velocity ``wind`` m/s."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): sensing
+# ---------------------------------------------------------------------------------------
+
+@final
+class Sensing:
+    """What the controller sees: measurements every ``1/rate`` s (None: every step) of the
+    true state with zero-mean Gaussian noise of standard deviations ``noise`` (a dict with keys
+    among x_load m, v_load m/s, q rad, omega rad/s, R rad, Omega rad/s; on the manifold: q
+    rotated on S^2, omega kept normal to q, R exp(hat(delta))), seen ``delay`` s late; noise
+    stream ``seed``."""
+
+    def __new__(cls, noise: Optional[Dict[str, float]] = None, delay: Optional[float] = None,
+                rate: Optional[float] = None, seed: Optional[int] = None) -> Sensing: ...
+    @property
+    def noise(self) -> Dict[str, float]:
+        """The noise standard deviations by state part."""
+    @property
+    def delay(self) -> float:
+        """Delay, s."""
+    @property
+    def rate(self) -> Optional[float]:
+        """Measurement rate, Hz (None: every step)."""
+    @property
+    def seed(self) -> int:
+        """Seed of the noise stream."""
+    def measure(self, state: ArrayLike, n: int) -> _F64:
+        """``n`` noisy measurements (n, 24) of the taut ``state`` (no delay)."""

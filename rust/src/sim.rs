@@ -76,6 +76,9 @@ impl SimOptions {
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
+        if let Some(s) = &self.vehicle.sensing {
+            s.steps(self.dt)?;
+        }
         if let Some((lo, hi)) = self.thrust_limits {
             if lo.is_nan() || hi.is_nan() || lo > hi || lo == f64::INFINITY || hi == f64::NEG_INFINITY {
                 return Err(Error::invalid("thrust_limits", format!("({lo}, {hi})"), "(min, max) with min <= max, N"));
@@ -391,6 +394,10 @@ pub fn simulate_cancellable(
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
     let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
+    let mut sensors = match opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose() {
+        Ok(s) => s,
+        Err(e) => return Err(fail(e, SimRecord::default())),
+    };
     let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2, rotors.map_or(0, |r| r.count())) {
         Ok(r) => r,
         Err(e) => return Err(fail(e, SimRecord::default())),
@@ -411,7 +418,11 @@ pub fn simulate_cancellable(
         // The last sample's input is recorded but never applied: evaluating it leaves the
         // memory at the last applied sample, so a loop continued from the final state goes
         // on exactly as one longer run.
-        let taut_view = x.taut_view(p);
+        let mut taut_view = x.taut_view(p);
+        if let Some(s) = sensors.as_mut() {
+            // The vehicle stage's sensors: noisy, sampled, delayed.
+            taut_view = s.observe(k, &taut_view);
+        }
         let u = if k == n { ctrl.evaluate(t, &taut_view, Some(opts.dt)) } else { ctrl.compute(t, &taut_view, Some(opts.dt)) };
         let (mut f, m) = match u {
             Ok(u) => u,

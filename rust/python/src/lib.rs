@@ -435,6 +435,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(vehicle::rotors_step, m)?)?;
     m.add_class::<vehicle::PyWind>()?;
     m.add_class::<vehicle::PyDrag>()?;
+    m.add_class::<vehicle::PySensing>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     Ok(())

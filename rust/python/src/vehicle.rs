@@ -5,7 +5,7 @@ use super::convert::{array, float, opt_float, shape_str};
 use crate::errors::{value_error, PyResult};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::vehicle::{Drag, Dryden, RotorStats, Rotors, Vehicle, Wind, WindState};
+use offsetquad::vehicle::{Drag, Dryden, Noise, RotorStats, Rotors, Sensing, Vehicle, Wind, WindState};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -181,6 +181,7 @@ pub(crate) fn vehicle_arg(
     rotors: Option<&Bound<'_, PyAny>>,
     wind: Option<&Bound<'_, PyAny>>,
     drag: Option<&Bound<'_, PyAny>>,
+    sensing: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vehicle> {
     fn get<T: Copy, C>(o: Option<&Bound<'_, PyAny>>, name: &str, class: &str, f: impl Fn(&C) -> T) -> PyResult<Option<T>>
     where
@@ -200,6 +201,7 @@ pub(crate) fn vehicle_arg(
         rotors: get(rotors, "rotors", "Rotors", |r: &PyRotors| r.inner)?,
         wind: get(wind, "wind", "Wind", |w: &PyWind| w.inner)?,
         drag: get(drag, "drag", "Drag", |d: &PyDrag| d.inner)?,
+        sensing: get(sensing, "sensing", "Sensing", |s: &PySensing| s.inner)?,
     })
 }
 
@@ -363,6 +365,99 @@ impl PyDrag {
             d.load_cd_area,
             d.air_density
         )
+    }
+}
+
+/// The noise standard deviations by state part: a dict with keys among x_load (m), v_load
+/// (m/s), q (rad), omega (rad/s), R (rad), Omega (rad/s); missing ones are 0.
+fn noise_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Noise> {
+    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(Noise::default()) };
+    let d = obj.cast::<PyDict>().map_err(|_| {
+        crate::errors::type_error(format!(
+            "noise must be a dict of standard deviations by state part, got {}",
+            super::convert::type_name(obj)
+        ))
+    })?;
+    let mut n = Noise::default();
+    for (k, v) in d.iter() {
+        let key: String = k.extract().map_err(|_| crate::errors::type_error("noise keys must be str"))?;
+        let slot = match key.as_str() {
+            "x_load" => &mut n.x_load,
+            "v_load" => &mut n.v_load,
+            "q" => &mut n.q,
+            "omega" => &mut n.omega,
+            "R" => &mut n.rot,
+            "Omega" => &mut n.big_omega,
+            other => return Err(value_error(format!("noise has no key {other:?}; expected x_load, v_load, q, omega, R, Omega"))),
+        };
+        *slot = float(&v, &format!("noise.{key}"))?;
+    }
+    Ok(n)
+}
+
+/// Sensing: the controller sees a noisy (standard deviations `noise` by state part), delayed
+/// (`delay` s), possibly slower-sampled (`rate` Hz) state; noise stream `seed`.
+#[pyclass(frozen, name = "Sensing", module = "offsetquad._core")]
+pub struct PySensing {
+    pub inner: Sensing,
+}
+
+#[pymethods]
+impl PySensing {
+    #[new]
+    #[pyo3(signature = (noise=None, delay=None, rate=None, seed=None))]
+    fn new(
+        noise: Option<&Bound<'_, PyAny>>,
+        delay: Option<&Bound<'_, PyAny>>,
+        rate: Option<&Bound<'_, PyAny>>,
+        seed: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let rate = rate.filter(|r| !r.is_none()).map(|r| float(r, "rate")).transpose()?;
+        let seed = super::convert::opt_int(seed, "seed", 0, i64::MAX, 0)? as u64;
+        Ok(PySensing { inner: Sensing::new(noise_arg(noise)?, opt_float(delay, "delay", 0.0)?, rate, seed)? })
+    }
+
+    /// The noise standard deviations by state part.
+    #[getter]
+    fn noise<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        let n = &self.inner.noise;
+        let d = PyDict::new(py);
+        for (k, v) in [("x_load", n.x_load), ("v_load", n.v_load), ("q", n.q), ("omega", n.omega), ("R", n.rot), ("Omega", n.big_omega)] {
+            d.set_item(k, v)?;
+        }
+        Ok(d)
+    }
+    /// Delay, s.
+    #[getter]
+    fn delay(&self) -> f64 {
+        self.inner.delay
+    }
+    /// Measurement rate, Hz (None: every step).
+    #[getter]
+    fn rate(&self) -> Option<f64> {
+        self.inner.rate
+    }
+    /// Seed of the noise stream.
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.inner.seed
+    }
+
+    /// `n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise).
+    fn measure<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>, n: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyAny>> {
+        let s = super::control::read_taut_state(state)?;
+        let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;
+        let plain = Sensing { delay: 0.0, rate: None, ..self.inner };
+        let mut st = offsetquad::vehicle::SensorState::new(&plain, 1.0)?;
+        let mut out = offsetquad::alloc::try_with_capacity("n", 24 * n)?;
+        for _ in 0..n {
+            out.extend_from_slice(&st.measure(&s).to_array());
+        }
+        shaped(py, out, &[n, 24])
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Sensing(delay={}, rate={:?}, seed={})", self.inner.delay, self.inner.rate, self.inner.seed)
     }
 }
 

@@ -1,16 +1,18 @@
 //! What a real vehicle adds to the paper's plant, as an optional stage of the closed loop
 //! ([`crate::sim::SimOptions::vehicle`]): rotors with limits and lag ([`rotors`]), wind
-//! ([`wind`]) and drag ([`aero`]).
+//! ([`wind`]), drag ([`aero`]) and sensing ([`sensing`]).
 //!
 //! With [`Vehicle::default`] (nothing added) the loop is exactly the paper's: the stage is
 //! skipped and runs are bit-identical to those without it.
 
 pub mod aero;
 pub mod rotors;
+pub mod sensing;
 pub mod wind;
 
 pub use aero::{Drag, External};
 pub use rotors::{Allocation, RotorState, RotorStats, Rotors, MAX_ROTORS};
+pub use sensing::{Noise, Sensing, SensorState};
 pub use wind::{Dryden, Wind, WindState};
 
 /// The vehicle effects of a run (none by default).
@@ -23,12 +25,14 @@ pub struct Vehicle {
     pub wind: Option<Wind>,
     /// Drag on the quadrotor and the load (None: none).
     pub drag: Option<Drag>,
+    /// What the controller sees (None: the true state).
+    pub sensing: Option<Sensing>,
 }
 
 impl Vehicle {
     /// True when nothing is added to the paper's plant.
     pub fn is_none(&self) -> bool {
-        self.rotors.is_none() && !self.has_aero()
+        self.rotors.is_none() && !self.has_aero() && self.sensing.is_none()
     }
 
     /// True when the plant has drag (the taut step then goes through
@@ -37,9 +41,13 @@ impl Vehicle {
         self.drag.is_some()
     }
 
-    /// The vehicle of system `i` of a batch: its own Dryden stream (seed + i).
+    /// The vehicle of system `i` of a batch: its own Dryden and sensor streams (seed + i).
     pub fn for_system(&self, i: usize) -> Self {
-        Vehicle { wind: self.wind.map(|w| w.with_seed_offset(i as u64)), ..*self }
+        Vehicle {
+            wind: self.wind.map(|w| w.with_seed_offset(i as u64)),
+            sensing: self.sensing.map(|s| s.with_seed_offset(i as u64)),
+            ..*self
+        }
     }
 }
 

@@ -457,3 +457,40 @@ def test_bad_sensing_is_refused_naming_the_field(kw, field):
         oq.Sensing(**kw)
     with pytest.raises(ValueError, match="rate"):
         oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=0.1, sensing=oq.Sensing(rate=5000.0))
+
+
+# -- item 4: disturbances ---------------------------------------------------------------
+
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+def test_disturbance_forces_change_the_total_momentum_by_their_impulse(cable):
+    """With zero thrust, d/dt (m_Q v_Q + m_L v_L) = F_Q + F_L - (m_Q + m_L) g e3 whatever the
+    cable does (internal forces and impacts cancel): the momentum after T is the impulse's."""
+    fq, fl = np.array([0.3, -0.2, 0.1]), np.array([-0.1, 0.05, 0.2])
+    d = oq.Disturbance.constant(force_quad=fq, moment=[0.001, 0.0, -0.002], force_load=fl) \
+        + oq.Disturbance.pulse(0.2, 0.3, force_load=[0.5, 0.0, 0.0])
+    s0 = oq.paper_initial_state()
+    res = oq.simulate(P, lambda t, x: (0.0, np.zeros(3)), duration=1.0, initial_state=s0, cable=cable,
+                      disturbance=d, warn=False)
+    last = res.states[-1]
+    if res.mode[-1] == 0:
+        p_end = oq.linear_momentum(P, last)
+    else:
+        p_end = P.quad_mass * last[9:12] + P.load_mass * last[3:6]
+    total = P.quad_mass + P.load_mass
+    impulse = (fq + fl - total * P.gravity * np.array([0, 0, 1.0])) * 1.0 + np.array([0.5, 0, 0]) * 0.3
+    np.testing.assert_allclose(p_end, oq.linear_momentum(P, s0) + impulse, rtol=0, atol=1e-9)
+    a = d.at(0.25)
+    np.testing.assert_array_equal(a[2], fl + [0.5, 0.0, 0.0])
+
+
+def test_sinusoidal_disturbance_and_bad_ones():
+    d = oq.Disturbance.sinusoid(2.0, force_quad=[1.0, 0.0, 0.0], phase=0.5)
+    assert d.at(0.1)[0][0] == pytest.approx(np.sin(2 * np.pi * 0.2 + 0.5), abs=1e-15)
+    with pytest.raises(ValueError, match="duration"):
+        oq.Disturbance.pulse(0.0, 0.0, force_quad=[1.0, 0, 0])
+    with pytest.raises(ValueError, match="frequency"):
+        oq.Disturbance.sinusoid(-1.0)
+    with pytest.raises(TypeError, match="disturbance"):
+        oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=0.1, disturbance=lambda t: 0)
+    with pytest.raises(ValueError, match="force_load"):
+        oq.Disturbance.constant(force_load=[np.nan, 0, 0])

@@ -15,6 +15,7 @@ from . import _core, sweep  # noqa: F401  (_core: the compiled module, also publ
 from ._core import (
     Circle,
     Controller,
+    Disturbance,
     Drag,
     Fourier,
     Gains,
@@ -77,5 +78,5 @@ __all__ = [
     "paper_initial_state", "quad_position", "quad_velocity", "state", "step", "tension",
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut",
-    "Rotors", "Wind", "Drag", "Sensing",
+    "Rotors", "Wind", "Drag", "Sensing", "Disturbance",
 ]

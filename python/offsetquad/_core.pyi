@@ -40,7 +40,7 @@ __all__ = [
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
-    "Rotors", "rotors_step", "Wind", "Drag", "Sensing",
+    "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance",
 ]
 
 #: Length of the flat state, 24.
@@ -415,7 +415,8 @@ def simulate(p: Params, controller: _ControllerLike, duration: float, dt: float,
              thrust_limits: Optional[Tuple[float, float]] = None,
              rotors: Optional[Rotors] = None, wind: Optional[Wind] = None,
              drag: Optional[Drag] = None,
-             sensing: Optional[Sensing] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             sensing: Optional[Sensing] = None,
+             disturbance: Optional[Disturbance] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -430,7 +431,8 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
                   restitution: float = 0.0, rotors: Optional[Rotors] = None,
                   wind: Optional[Wind] = None, drag: Optional[Drag] = None,
-                  sensing: Optional[Sensing] = None) -> Dict[str, Any]:
+                  sensing: Optional[Sensing] = None,
+                  disturbance: Optional[Disturbance] = None) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -648,3 +650,32 @@ class Sensing:
         """Seed of the noise stream."""
     def measure(self, state: ArrayLike, n: int) -> _F64:
         """``n`` noisy measurements (n, 24) of the taut ``state`` (no delay)."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): disturbances
+# ---------------------------------------------------------------------------------------
+
+@final
+class Disturbance:
+    """External forces as functions of time, a sum of terms: a force on the quadrotor
+    (``force_quad`` N world, at its CoM), a moment on it (``moment`` N m body), a force on the
+    load (``force_load`` N world), times a shape (constant, sinusoid, pulse); sampled at each
+    step and held over it. ``a + b`` adds two (at most 8 terms)."""
+
+    @staticmethod
+    def constant(force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
+                 force_load: Optional[ArrayLike] = None) -> Disturbance:
+        """Constant forces and moment."""
+    @staticmethod
+    def sinusoid(frequency: float, force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
+                 force_load: Optional[ArrayLike] = None, phase: Optional[float] = None) -> Disturbance:
+        """The given amplitudes times sin(2 pi frequency t + phase) (Hz, rad)."""
+    @staticmethod
+    def pulse(start: float, duration: float, force_quad: Optional[ArrayLike] = None,
+              moment: Optional[ArrayLike] = None, force_load: Optional[ArrayLike] = None) -> Disturbance:
+        """The given values on start <= t < start + duration (s), zero elsewhere."""
+    def at(self, t: float) -> Tuple[_F64, _F64, _F64]:
+        """``(force_quad, moment, force_load)`` at ``t`` s, each (3,)."""
+    def __add__(self, value: Disturbance, /) -> Disturbance: ...
+    def __radd__(self, value: Disturbance, /) -> Disturbance: ...

@@ -139,7 +139,8 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0,
                   warn: bool = True, rotors: Optional[_core.Rotors] = None,
                   wind: Optional[_core.Wind] = None, drag: Optional[_core.Drag] = None,
-                  sensing: Optional[_core.Sensing] = None) -> ManyResult:
+                  sensing: Optional[_core.Sensing] = None,
+                  disturbance: Optional[_core.Disturbance] = None) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -158,14 +159,14 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     message); ``warn=False`` only records them. ``rotors`` (one :class:`Rotors`, shared by
     every system), ``wind`` and ``drag`` as in :func:`offsetquad.simulate`; a Dryden wind
     gives system i the seed ``seed + i`` (its own stream, whatever the threads), and so does
-    ``sensing``.
+    ``sensing``; ``disturbance`` (shared) as in :func:`offsetquad.simulate`.
     """
     as_choice("cable", cable, ("taut", "hybrid"))
     warn = as_bool("warn", warn)
     check_params(params)
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
-                              record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing)
+                              record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing, disturbance)
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     interrupted = raw.pop("interrupted", False)
     result = ManyResult(**raw)

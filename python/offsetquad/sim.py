@@ -274,7 +274,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
              envelope: float = 1e4, restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
              rotors: Optional[_core.Rotors] = None, wind: Optional[_core.Wind] = None,
-             drag: Optional[_core.Drag] = None, sensing: Optional[_core.Sensing] = None) -> SimResult:
+             drag: Optional[_core.Drag] = None, sensing: Optional[_core.Sensing] = None,
+             disturbance: Optional[_core.Disturbance] = None) -> SimResult:
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``p`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
@@ -312,6 +313,8 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     ``cable="hybrid"``: evaluated at each step's start and held over the step).
     ``sensing`` (:class:`Sensing`): the controller sees a noisy, delayed, possibly slower
     sampled state instead of the true one (the record keeps the true state).
+    ``disturbance`` (:class:`Disturbance`): forces on the quadrotor and the load and a moment
+    on the quadrotor as functions of time, sampled at each step and held over it.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
@@ -333,7 +336,7 @@ def simulate(p, controller: ControllerLike, duration: float = 40.0, dt: float = 
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
     raw, failure = _core.simulate(p, controller, duration, dt, initial_state, record_every,
-                                  envelope, cable, initial_mode, restitution, thrust_limits, rotors, wind, drag, sensing)
+                                  envelope, cable, initial_mode, restitution, thrust_limits, rotors, wind, drag, sensing, disturbance)
     result = SimResult._from_raw(raw, params=p)
     if warn:
         report.emit(result.warnings, stacklevel=2)

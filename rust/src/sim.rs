@@ -393,6 +393,8 @@ pub fn simulate_cancellable(
     let rotors = opts.vehicle.rotors.as_ref();
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
+    let disturbance = opts.vehicle.disturbance.as_ref();
+    let external = opts.vehicle.has_external();
     let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
     let mut sensors = match opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose() {
         Ok(s) => s,
@@ -451,13 +453,21 @@ pub fn simulate_cancellable(
                 m_body
             }
         };
-        // The hybrid cable with drag: the drag at the sample, held over the step.
+        // External forces held over the step: the disturbance at the sample, and with the
+        // hybrid cable the drag at the sample too.
+        let held = disturbance.map_or_else(Default::default, |d| d.at(t));
         let input = match (aero, &opts.cable) {
             (Some(d), Cable::Hybrid(_)) => {
                 let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
-                Input { external: crate::vehicle::aero::hybrid_drag(p, d, &x, &w), ..Input::new(f, m) }
+                let e = crate::vehicle::aero::hybrid_drag(p, d, &x, &w);
+                let external = crate::vehicle::External {
+                    force_quad: e.force_quad + held.force_quad,
+                    moment: held.moment,
+                    force_load: e.force_load + held.force_load,
+                };
+                Input { external, ..Input::new(f, m) }
             }
-            _ => Input::new(f, m),
+            _ => Input { external: held, ..Input::new(f, m) },
         };
         if let Cable::Hybrid(o) = &opts.cable {
             // The guards at the control sample itself: a new held input that makes the
@@ -470,19 +480,18 @@ pub fn simulate_cancellable(
         }
         // The rigid cable's tension at this sample under the held input (0 while slack): the
         // taut step's first RK4 stage gives it.
-        let (stepped, tension) = match (&opts.cable, &x, aero) {
-            (Cable::Taut, HybridState::Taut(s), None) if k < n => {
+        let (stepped, tension) = match (&opts.cable, &x, external) {
+            (Cable::Taut, HybridState::Taut(s), false) if k < n => {
                 let (y, tension) = step_taut_with_tension(p, s, f, &m, h);
                 (Some(HybridState::Taut(y)), tension)
             }
             // The vehicle stage's aerodynamics: drag at every stage in the held wind.
-            (Cable::Taut, HybridState::Taut(s), Some(d)) => {
+            (Cable::Taut, HybridState::Taut(s), true) => {
                 let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
-                let ext = crate::vehicle::External::default();
-                let (y, tension) = crate::vehicle::aero::step_taut_external(p, s, f, &m, Some(d), &w, &ext, if k < n { h } else { 0.0 });
+                let (y, tension) = crate::vehicle::aero::step_taut_external(p, s, f, &m, aero, &w, &held, if k < n { h } else { 0.0 });
                 (if k < n { Some(HybridState::Taut(y)) } else { None }, tension)
             }
-            (_, HybridState::Taut(s), Some(_)) => (None, crate::vehicle::aero::taut_derivative_external(p, s, f, &m, &input.external).1),
+            (_, HybridState::Taut(s), true) => (None, crate::vehicle::aero::taut_derivative_external(p, s, f, &m, &input.external).1),
             _ => (None, x.tension(p, f, &m)),
         };
         if let Some(w) = wind.as_mut() {

@@ -436,6 +436,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<vehicle::PyWind>()?;
     m.add_class::<vehicle::PyDrag>()?;
     m.add_class::<vehicle::PySensing>()?;
+    m.add_class::<vehicle::PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     Ok(())

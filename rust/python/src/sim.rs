@@ -235,8 +235,8 @@ fn thrust_stats_dict<'py>(py: Python<'py>, st: &offsetquad::sim::ThrustStats) ->
 /// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 #[pyfunction]
 #[pyo3(
-    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, rotors=None, wind=None, drag=None, sensing=None),
-    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, rotors=None, wind=None, drag=None, sensing=None)"
+    signature = (p, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
+    text_signature = "(p, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
@@ -256,11 +256,12 @@ pub fn simulate<'py>(
     wind: Option<&Bound<'py, PyAny>>,
     drag: Option<&Bound<'py, PyAny>>,
     sensing: Option<&Bound<'py, PyAny>>,
+    disturbance: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let cable = cable_arg(cable, run_args.restitution)?;
     let thrust_limits = limits_arg(thrust_limits)?;
-    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing)?;
+    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?;
     let opts = SimOptions { cable, thrust_limits, vehicle, ..run_args.options() };
     let steps = opts.steps()?;
     let x0 = initial_arg(py, initial_state, initial_mode)?;
@@ -338,8 +339,8 @@ fn one_or_many<'py>(obj: &Bound<'py, PyAny>) -> PyResult<Vec<Bound<'py, PyAny>>>
 /// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None),
-    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None)"
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
+    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
@@ -358,11 +359,12 @@ pub fn simulate_many<'py>(
     wind: Option<&Bound<'py, PyAny>>,
     drag: Option<&Bound<'py, PyAny>>,
     sensing: Option<&Bound<'py, PyAny>>,
+    disturbance: Option<&Bound<'py, PyAny>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let run_args = RunArgs::read(duration, dt, record_every, envelope, restitution)?;
     let threads = super::convert::threads(threads)?;
     let cable = cable_arg(cable, run_args.restitution)?;
-    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing)?;
+    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?;
     let opts = SimOptions { cable, vehicle, ..run_args.options() };
     opts.steps()?;
     let plants = params_list(params)?;

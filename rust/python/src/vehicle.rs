@@ -5,7 +5,7 @@ use super::convert::{array, float, opt_float, shape_str};
 use crate::errors::{value_error, PyResult};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::vehicle::{Drag, Dryden, Noise, RotorStats, Rotors, Sensing, Vehicle, Wind, WindState};
+use offsetquad::vehicle::{Disturbance, Drag, Dryden, External, Noise, RotorStats, Rotors, Sensing, Shape, Vehicle, Wind, WindState};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -182,6 +182,7 @@ pub(crate) fn vehicle_arg(
     wind: Option<&Bound<'_, PyAny>>,
     drag: Option<&Bound<'_, PyAny>>,
     sensing: Option<&Bound<'_, PyAny>>,
+    disturbance: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<Vehicle> {
     fn get<T: Copy, C>(o: Option<&Bound<'_, PyAny>>, name: &str, class: &str, f: impl Fn(&C) -> T) -> PyResult<Option<T>>
     where
@@ -202,6 +203,7 @@ pub(crate) fn vehicle_arg(
         wind: get(wind, "wind", "Wind", |w: &PyWind| w.inner)?,
         drag: get(drag, "drag", "Drag", |d: &PyDrag| d.inner)?,
         sensing: get(sensing, "sensing", "Sensing", |s: &PySensing| s.inner)?,
+        disturbance: get(disturbance, "disturbance", "Disturbance", |d: &PyDisturbance| d.inner)?,
     })
 }
 
@@ -458,6 +460,91 @@ impl PySensing {
 
     fn __repr__(&self) -> String {
         format!("Sensing(delay={}, rate={:?}, seed={})", self.inner.delay, self.inner.rate, self.inner.seed)
+    }
+}
+
+/// The external forces of a disturbance term from its Python arguments (each None or (3,)).
+fn external_arg(
+    force_quad: Option<&Bound<'_, PyAny>>,
+    moment: Option<&Bound<'_, PyAny>>,
+    force_load: Option<&Bound<'_, PyAny>>,
+) -> PyResult<External> {
+    let v = |o: Option<&Bound<'_, PyAny>>, name: &str| -> PyResult<Vector3<f64>> {
+        Ok(o.filter(|x| !x.is_none()).map(|x| super::convert::vec3(x, name)).transpose()?.map_or_else(Vector3::zeros, Vector3::from))
+    };
+    Ok(External { force_quad: v(force_quad, "force_quad")?, moment: v(moment, "moment")?, force_load: v(force_load, "force_load")? })
+}
+
+/// External forces as functions of time: a sum of terms (constant, sinusoid, pulse), each a
+/// force on the quadrotor (N, world), a moment on it (N m, body) and a force on the load (N,
+/// world); `a + b` adds two.
+#[pyclass(frozen, name = "Disturbance", module = "offsetquad._core")]
+pub struct PyDisturbance {
+    pub inner: Disturbance,
+}
+
+#[pymethods]
+impl PyDisturbance {
+    /// Constant forces and moment.
+    #[staticmethod]
+    #[pyo3(signature = (force_quad=None, moment=None, force_load=None))]
+    fn constant(
+        force_quad: Option<&Bound<'_, PyAny>>,
+        moment: Option<&Bound<'_, PyAny>>,
+        force_load: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        Ok(PyDisturbance { inner: Disturbance::new(Shape::Constant, external_arg(force_quad, moment, force_load)?)? })
+    }
+
+    /// The given amplitudes times sin(2 pi frequency t + phase): Hz, rad.
+    #[staticmethod]
+    #[pyo3(signature = (frequency, force_quad=None, moment=None, force_load=None, phase=None))]
+    fn sinusoid(
+        frequency: &Bound<'_, PyAny>,
+        force_quad: Option<&Bound<'_, PyAny>>,
+        moment: Option<&Bound<'_, PyAny>>,
+        force_load: Option<&Bound<'_, PyAny>>,
+        phase: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let shape = Shape::Sinusoid { frequency: float(frequency, "frequency")?, phase: opt_float(phase, "phase", 0.0)? };
+        Ok(PyDisturbance { inner: Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)? })
+    }
+
+    /// The given values on start <= t < start + duration (s), zero elsewhere.
+    #[staticmethod]
+    #[pyo3(signature = (start, duration, force_quad=None, moment=None, force_load=None))]
+    fn pulse(
+        start: &Bound<'_, PyAny>,
+        duration: &Bound<'_, PyAny>,
+        force_quad: Option<&Bound<'_, PyAny>>,
+        moment: Option<&Bound<'_, PyAny>>,
+        force_load: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let shape = Shape::Pulse { start: float(start, "start")?, duration: float(duration, "duration")? };
+        Ok(PyDisturbance { inner: Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)? })
+    }
+
+    /// `(force_quad, moment, force_load)` at `t` (s), each (3,).
+    fn at<'py>(
+        &self,
+        py: Python<'py>,
+        t: &Bound<'py, PyAny>,
+    ) -> PyResult<(Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>)> {
+        let e = self.inner.at(float(t, "t")?);
+        Ok((
+            PyArray1::from_slice(py, e.force_quad.as_slice()),
+            PyArray1::from_slice(py, e.moment.as_slice()),
+            PyArray1::from_slice(py, e.force_load.as_slice()),
+        ))
+    }
+
+    fn __add__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
+        let o = other.cast::<PyDisturbance>().map_err(|_| crate::errors::type_error("a Disturbance can only be added to a Disturbance"))?;
+        Ok(PyDisturbance { inner: self.inner.plus(&o.get().inner)? })
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Disturbance({} terms)", self.inner.terms().len())
     }
 }
 

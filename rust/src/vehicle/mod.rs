@@ -1,16 +1,18 @@
 //! What a real vehicle adds to the paper's plant, as an optional stage of the closed loop
 //! ([`crate::sim::SimOptions::vehicle`]): rotors with limits and lag ([`rotors`]), wind
-//! ([`wind`]), drag ([`aero`]) and sensing ([`sensing`]).
+//! ([`wind`]), drag ([`aero`]), sensing ([`sensing`]) and disturbances ([`disturbance`]).
 //!
 //! With [`Vehicle::default`] (nothing added) the loop is exactly the paper's: the stage is
 //! skipped and runs are bit-identical to those without it.
 
 pub mod aero;
+pub mod disturbance;
 pub mod rotors;
 pub mod sensing;
 pub mod wind;
 
 pub use aero::{Drag, External};
+pub use disturbance::{Disturbance, Shape};
 pub use rotors::{Allocation, RotorState, RotorStats, Rotors, MAX_ROTORS};
 pub use sensing::{Noise, Sensing, SensorState};
 pub use wind::{Dryden, Wind, WindState};
@@ -27,18 +29,25 @@ pub struct Vehicle {
     pub drag: Option<Drag>,
     /// What the controller sees (None: the true state).
     pub sensing: Option<Sensing>,
+    /// External forces as functions of time (None: none).
+    pub disturbance: Option<Disturbance>,
 }
 
 impl Vehicle {
     /// True when nothing is added to the paper's plant.
     pub fn is_none(&self) -> bool {
-        self.rotors.is_none() && !self.has_aero() && self.sensing.is_none()
+        self.rotors.is_none() && !self.has_aero() && self.sensing.is_none() && self.disturbance.is_none()
     }
 
     /// True when the plant has drag (the taut step then goes through
     /// [`aero::step_taut_external`]).
     pub fn has_aero(&self) -> bool {
         self.drag.is_some()
+    }
+
+    /// True when external forces act (drag or a disturbance).
+    pub fn has_external(&self) -> bool {
+        self.drag.is_some() || self.disturbance.is_some()
     }
 
     /// The vehicle of system `i` of a batch: its own Dryden and sensor streams (seed + i).

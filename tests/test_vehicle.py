@@ -494,3 +494,62 @@ def test_sinusoidal_disturbance_and_bad_ones():
         oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=0.1, disturbance=lambda t: 0)
     with pytest.raises(ValueError, match="force_load"):
         oq.Disturbance.constant(force_load=[np.nan, 0, 0])
+
+
+# -- item 5: domain randomisation in the Gymnasium envs ---------------------------------
+
+RAND = {"quad_mass": (0.4, 0.6), "load_mass": (0.05, 0.12), "cable_length": (0.8, 1.2),
+        "inertia_scale": (0.8, 1.25), "offset": ([0.0, 0.0, -0.08], [0.08, 0.08, -0.02]),
+        "rotor_thrust_max": (2.0, 4.0), "rotor_time_constant": (0.02, 0.05)}
+
+
+def test_randomised_plants_are_drawn_at_reset_reported_and_flown():
+    from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv
+    r = oq.Rotors.quad_x(0.2, 3.0, 0.02, 0.03)
+    env = OffsetQuadLoadEnv(rotors=r, randomize=RAND)
+    _, i1 = env.reset(seed=3)
+    _, i2 = env.reset(seed=3)
+    _, i3 = env.reset(seed=4)
+    assert i1["randomization"] == i2["randomization"] != i3["randomization"]
+    d = i3["randomization"]
+    for k, (lo, hi) in RAND.items():
+        assert np.all((np.asarray(lo) <= d[k]) & (np.asarray(d[k]) <= hi)), k
+    assert env.plant.quad_mass == d["quad_mass"] and env.plant_rotors.time_constant == d["rotor_time_constant"]
+    # The env flies the drawn plant: the same loop by hand with that plant and those rotors.
+    s = oq.paper_initial_state()
+    env.reset(seed=4, options={"state": s})
+    c = oq.OffsetController(P, oq.Circle())            # the controller keeps the nominal model
+    f_h, m_h = P.hover_input()
+    rotor = np.tile(env.plant_rotors.allocate(f_h, m_h)[0], (1, 1))
+    t = 0.0
+    for _ in range(20):
+        f, M = c.compute(t, s, dt=0.01)
+        f = np.clip(f, 0.0, 3 * f_h)
+        for _ in range(10):
+            fb, mb, rotor, _ = _core.rotors_step(env.plant_rotors, rotor, np.array([f]), M[None], 1e-3)
+            s = oq.step(env.plant, s[None], fb, mb, 1e-3)[0]
+        t += 0.01
+        env.step(np.zeros(4, np.float32))
+    np.testing.assert_array_equal(env.state, s)
+    venv = OffsetQuadLoadVectorEnv(num_envs=3, rotors=r, randomize=RAND)
+    _, vi = venv.reset(seed=10)
+    assert len({v["quad_mass"] for v in vi["randomization"]}) == 3
+
+
+def test_degenerate_ranges_give_the_nominal_env_bit_for_bit_and_bad_ranges_are_refused():
+    from offsetquad.envs import OffsetQuadLoadEnv
+    nominal = {"quad_mass": (P.quad_mass, P.quad_mass), "cable_length": (P.cable_length, P.cable_length)}
+    a, b = OffsetQuadLoadEnv(), OffsetQuadLoadEnv(randomize=nominal)
+    a.reset(seed=1)
+    b.reset(seed=1)
+    for _ in range(20):
+        oa = a.step(np.full(4, 0.1, np.float32))[0]
+        ob = b.step(np.full(4, 0.1, np.float32))[0]
+    np.testing.assert_array_equal(a.state, b.state)
+    np.testing.assert_array_equal(oa, ob)
+    with pytest.raises(ValueError, match="mass"):
+        OffsetQuadLoadEnv(randomize={"mass": (0.1, 0.2)})
+    with pytest.raises(ValueError, match="quad_mass"):
+        OffsetQuadLoadEnv(randomize={"quad_mass": (0.6, 0.4)})
+    with pytest.raises(ValueError, match="rotors"):
+        OffsetQuadLoadEnv(randomize={"rotor_time_constant": (0.01, 0.02)})

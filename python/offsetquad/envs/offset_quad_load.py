@@ -23,6 +23,14 @@ roll/pitch, then yaw) and lagged at every substep exactly as in :func:`offsetqua
 the rotors start each episode at the hover allocation of ``(f_hover, M_trim)``, and
 ``info["rotor_thrust"]`` holds their actual thrusts (N) after the step.
 
+Domain randomisation (``randomize``, default None): a dict of uniform ranges ``(low, high)``
+over the plant, drawn at every ``reset`` from the env's generator (so ``reset(seed=s)``
+draws the same plant; drawn after the initial state, so the start does not depend on it) and reported in ``info["randomization"]``; the controller keeps the
+nominal model (``params``), so the draw is a model error. Keys: ``quad_mass`` (kg),
+``load_mass`` (kg), ``cable_length`` (m), ``inertia_scale`` (a factor on J), ``offset`` (two
+3-vectors, m, body), and with ``rotors``: ``rotor_thrust_max`` (N per rotor) and
+``rotor_time_constant`` (s). The vector env draws one plant per copy.
+
 Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a ``Box``
 action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
 step, which changes nothing: a non-finite entry (NaN, ±inf) raises ``ValueError``, a shape
@@ -147,7 +155,8 @@ class EnvCore:
                  reward_scale: float = 0.5, action_cost: float = 0.01,
                  crash_penalty: float = 10.0, max_position_error: float = 3.0,
                  max_tilt_deg: float = 80.0, terminate_on_slack: bool = False,
-                 rotors: Optional[_core.Rotors] = None) -> None:
+                 rotors: Optional[_core.Rotors] = None,
+                 randomize: Optional[Dict[str, Any]] = None) -> None:
         self.p = Params.paper() if params is None else params
         if not isinstance(self.p, _core.Params):
             raise TypeError(f"params must be an oq.Params, got {params!r}")
@@ -199,6 +208,7 @@ class EnvCore:
         if rotors is not None and not isinstance(rotors, _core.Rotors):
             raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__} {rotors!r}")
         self.rotors = rotors
+        self.randomize = check_randomize(randomize, rotors)
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -271,18 +281,50 @@ class EnvCore:
             moment = moment + self.residual_scale[1:] * a[:, 1:]
         return np.clip(thrust, 0.0, self.max_thrust), moment, failed
 
-    def rotor_start(self, n: int) -> Optional[np.ndarray]:
-        """The rotor thrusts (n, k) at the start of an episode: the hover allocation (None
-        without rotors)."""
-        if self.rotors is None:
+    def draw(self, rng: np.random.Generator) -> Tuple[_core.Params, Optional[_core.Rotors], Dict[str, Any]]:
+        """One randomised plant and its rotors (the nominal ones without ``randomize``) and
+        the draw, key by key in sorted order."""
+        if not self.randomize:
+            return self.p, self.rotors, {}
+        d: Dict[str, Any] = {}
+        for k in sorted(self.randomize):
+            lo, hi = self.randomize[k]
+            d[k] = rng.uniform(lo, hi) if np.ndim(lo) == 0 else rng.uniform(lo, hi).tolist()
+        plant = self.p.replace(**{k: d[k] for k in ("quad_mass", "load_mass", "cable_length") if k in d},
+                               **({"offset": tuple(d["offset"])} if "offset" in d else {}),
+                               **({"inertia": np.asarray(self.p.inertia) * d["inertia_scale"]}
+                                  if "inertia_scale" in d else {}))
+        rotors = self.rotors
+        if rotors is not None and ("rotor_thrust_max" in d or "rotor_time_constant" in d):
+            rotors = _core.Rotors(rotors.positions, rotors.spin, d.get("rotor_thrust_max", rotors.thrust_max),
+                                  rotors.thrust_min, yaw_coeff=rotors.yaw_coeff,
+                                  time_constant=d.get("rotor_time_constant", rotors.time_constant))
+        return plant, rotors, {k: float(v) if np.ndim(v) == 0 else v for k, v in d.items()}
+
+    def rotor_start(self, n: int, rotors: Any = None) -> Optional[np.ndarray]:
+        """The rotor thrusts (n, k) at the start of an episode: the hover allocation of
+        ``rotors`` (default the nominal ones; None without rotors)."""
+        r = self.rotors if rotors is None else rotors
+        if r is None:
             return None
-        return np.tile(self.rotors.allocate(self.f_hover, self.m_trim)[0], (n, 1))
+        return np.tile(r.allocate(self.f_hover, self.m_trim)[0], (n, 1))
 
     def _substeps(self, s: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
-                  rotor: Optional[np.ndarray]) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+                  rotor: Optional[np.ndarray], plants: Optional[List[_core.Params]] = None,
+                  rotors: Optional[List[Any]] = None) -> Tuple[np.ndarray, Optional[np.ndarray]]:
         h = self.dt / self.substeps
         thrust = np.ascontiguousarray(thrust, dtype=float).reshape(-1)
         moment = np.ascontiguousarray(moment, dtype=float).reshape(-1, 3)
+        if plants is not None:          # randomised plants: each row with its own
+            out = np.empty_like(s)
+            r_out = None if rotor is None else np.empty_like(rotor)
+            for i in range(len(s)):
+                core = _RowCore(self, plants[i], rotors[i] if rotors else self.rotors)
+                out[i:i + 1], ri = core._substeps(s[i:i + 1], thrust[i:i + 1], moment[i:i + 1],
+                                                  None if rotor is None else rotor[i:i + 1])
+                if r_out is not None and ri is not None:
+                    r_out[i] = ri[0]
+            return out, r_out
         for _ in range(self.substeps):
             if self.rotors is None:
                 s = _core.step(self.p, s, thrust, moment, h)
@@ -292,13 +334,14 @@ class EnvCore:
         return s, rotor
 
     def integrate(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
-                  rotor: Optional[np.ndarray] = None
+                  rotor: Optional[np.ndarray] = None, plants: Optional[List[_core.Params]] = None,
+                  rotors: Optional[List[Any]] = None
                   ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
         """``substeps`` RK4 steps of the batch (one Rust call each, and one for the rotors
         with ``rotors``); rows that fail keep their last state (and rotor thrusts) and are
         flagged. Returns the states, the failure flags and the rotor thrusts (n, k)."""
         try:
-            s, r = self._substeps(states, thrust, moment, rotor)
+            s, r = self._substeps(states, thrust, moment, rotor, plants, rotors)
             return s, ~np.isfinite(s).all(axis=1), r
         except ValueError:                 # one bad row refuses the batch: step row by row
             out, failed = states.copy(), np.zeros(len(states), dtype=bool)
@@ -306,7 +349,9 @@ class EnvCore:
             for i in range(len(states)):
                 try:
                     si, ri = self._substeps(states[i:i + 1], thrust[i:i + 1], moment[i:i + 1],
-                                            None if rotor is None else rotor[i:i + 1])
+                                            None if rotor is None else rotor[i:i + 1],
+                                            None if plants is None else plants[i:i + 1],
+                                            None if rotors is None else rotors[i:i + 1])
                     out[i], failed[i] = si[0], not np.isfinite(si).all()
                     if r_out is not None and ri is not None:
                         r_out[i] = ri[0]
@@ -342,11 +387,50 @@ class EnvCore:
         reward = np.where(terminated, reward - self.crash_penalty, reward)
         return reward, terminated, reason
 
-    def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray) -> np.ndarray:
+    def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
+                plants: Optional[List[_core.Params]] = None) -> np.ndarray:
         try:
+            if plants is not None:
+                return np.array([float(_core.tension(pl, states[i], float(thrust[i]), moment[i]))
+                                 for i, pl in enumerate(plants)])
             return np.asarray(_core.tension(self.p, states, thrust, moment), dtype=float).reshape(-1)
         except ValueError:
             return np.full(len(states), np.nan)
+
+
+class _RowCore:
+    """One row's plant and rotors for :meth:`EnvCore._substeps` (randomised plants)."""
+
+    def __init__(self, core: EnvCore, p: _core.Params, rotors: Any) -> None:
+        self.p, self.rotors, self.dt, self.substeps = p, rotors, core.dt, core.substeps
+
+    _substeps = EnvCore._substeps
+
+
+#: The keys of ``randomize`` and whether each is a 3-vector.
+RANDOMIZE_KEYS = {"quad_mass": False, "load_mass": False, "cable_length": False, "inertia_scale": False,
+                  "offset": True, "rotor_thrust_max": False, "rotor_time_constant": False}
+
+
+def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any) -> Optional[Dict[str, Any]]:
+    """``randomize`` checked: known keys, ``(low, high)`` finite with low <= high (3-vectors for
+    ``offset``), rotor keys only with rotors; ValueError/TypeError naming the key."""
+    if randomize is None:
+        return None
+    if not isinstance(randomize, dict):
+        raise TypeError(f"randomize must be a dict of (low, high) ranges, got {type(randomize).__name__}")
+    out: Dict[str, Any] = {}
+    for k, v in randomize.items():
+        if k not in RANDOMIZE_KEYS:
+            raise ValueError(f"randomize has no key {k!r}; expected one of {', '.join(RANDOMIZE_KEYS)}")
+        if k.startswith("rotor_") and rotors is None:
+            raise ValueError(f"randomize[{k!r}] needs rotors=")
+        a = real_array(f"randomize[{k!r}]", v)
+        want = (2, 3) if RANDOMIZE_KEYS[k] else (2,)
+        if a.shape != want or not np.isfinite(a).all() or np.any(a[0] > a[1]):
+            raise ValueError(f"randomize[{k!r}] must be (low, high) with low <= high, shape {want}, got {v!r}")
+        out[k] = (a[0], a[1]) if RANDOMIZE_KEYS[k] else (float(a[0]), float(a[1]))
+    return out
 
 
 class OffsetQuadLoadEnv(gym.Env):
@@ -366,6 +450,7 @@ class OffsetQuadLoadEnv(gym.Env):
         self.controller = self.core.make_controller()
         self.state = self.core.sample_initial(np.random.default_rng(0), self.controller)
         self.rotor_thrust = self.core.rotor_start(1)
+        self.plant, self.plant_rotors, self.draw = self.core.p, self.core.rotors, {}
         self.t, self.steps = 0.0, 0
         self._renderer: Any = None
         self._trail: List[np.ndarray] = []
@@ -382,25 +467,32 @@ class OffsetQuadLoadEnv(gym.Env):
             self.state = check_start('options["state"]', options["state"])
         else:
             self.state = self.core.sample_initial(self.np_random, self.controller)
-        self.rotor_thrust = self.core.rotor_start(1)
+        # After the initial state: the same seed gives the same start with or without randomize.
+        self.plant, self.plant_rotors, self.draw = self.core.draw(self.np_random)
+        self.rotor_thrust = self.core.rotor_start(1, self.plant_rotors)
         self.t, self.steps = 0.0, 0
         self._trail = [self.state[0:3].copy()]
         obs = self.core.observe(self.state[None], np.array([self.t]))[0]
-        return obs, {"t": self.t}
+        info: Dict[str, Any] = {"t": self.t}
+        if self.core.randomize:
+            info["randomization"] = dict(self.draw)
+        return obs, info
 
     def step(self, action: np.ndarray) -> Tuple[np.ndarray, float, bool, bool, Dict[str, Any]]:
         c = self.core
         a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
         thrust, moment, bad_input = c.inputs(a, s0, np.array([self.t]), [self.controller])
-        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust)
+        rand = bool(c.randomize)
+        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
+                                          [self.plant] if rand else None, [self.plant_rotors] if rand else None)
         failed = bad_input | bad_step
         s1 = np.where(failed[:, None], s0, s1)
         if rotor is not None and not failed[0]:
             self.rotor_thrust = rotor
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
-        tension = c.tension(s1, thrust, moment)
+        tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
         # Made by gym.make, gymnasium's TimeLimit (spec.max_episode_steps) truncates.
         truncated = bool(self.spec is None and self.steps >= c.max_episode_steps and not terminated[0])

@@ -52,6 +52,9 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self.states = np.stack([self.core.sample_initial(np.random.default_rng(0), c)
                                 for c in self.controllers])
         self.rotor_thrust = self.core.rotor_start(self.num_envs)
+        self.plants = [self.core.p] * self.num_envs
+        self.plant_rotors = [self.core.rotors] * self.num_envs
+        self.draws: List[Dict[str, Any]] = [{} for _ in range(self.num_envs)]
         self.times = np.zeros(self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -72,8 +75,10 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self.controllers[i])
+        if self.core.randomize:
+            self.plants[i], self.plant_rotors[i], self.draws[i] = self.core.draw(self._rng(i))
         if self.rotor_thrust is not None:
-            self.rotor_thrust[i] = self.core.rotor_start(1)[0]
+            self.rotor_thrust[i] = self.core.rotor_start(1, self.plant_rotors[i])[0]
         self.times[i], self.steps[i] = 0.0, 0
 
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
@@ -94,7 +99,11 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self._reset_one(i, options)
         self._autoreset[:] = False
         obs = self.core.observe(self.states, self.times)
-        return obs, {"t": self.times.copy(), "_t": np.ones(self.num_envs, dtype=bool)}
+        info: Dict[str, Any] = {"t": self.times.copy(), "_t": np.ones(self.num_envs, dtype=bool)}
+        if self.core.randomize:
+            info["randomization"] = [dict(d) for d in self.draws]
+            info["_randomization"] = np.ones(self.num_envs, dtype=bool)
+        return obs, info
 
     def step(self, actions: np.ndarray
              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Dict[str, Any]]:
@@ -105,7 +114,9 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self._reset_one(int(i), None)
         s0 = self.states
         thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
-        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust)
+        rand = bool(c.randomize)
+        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
+                                          self.plants if rand else None, self.plant_rotors if rand else None)
         failed = bad_input | bad_step
         s1 = np.where((failed | restart)[:, None], s0, s1)
         if rotor is not None and self.rotor_thrust is not None:
@@ -113,7 +124,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         times = np.where(restart, self.times, self.times + c.dt)
         steps = np.where(restart, self.steps, self.steps + 1)
         obs = c.observe(s1, times)
-        tension = c.tension(s1, thrust, moment)
+        tension = c.tension(s1, thrust, moment, self.plants if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
         truncated = (steps >= c.max_episode_steps) & ~terminated
         reward = np.where(restart, 0.0, reward)

@@ -238,7 +238,8 @@ def test_integer_arguments_refuse_other_types(entry, arg, name):
 
 @pytest.mark.parametrize("entry,arg,name", _cases({"int"}))
 def test_out_of_range_integers_are_value_errors_not_overflow(entry, arg, name):
-    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) else []):
+    # 0 is out of range for the counts, in range for the seeds (any u64 up to 2**63 - 1)
+    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) and arg != "seed" else []):
         if entry == "as_int" and v in (-1,):
             continue  # in range of the default [int64 min, int64 max]
         _assert_refused(ValueError, entry, arg, name, v)

@@ -553,3 +553,23 @@ def test_degenerate_ranges_give_the_nominal_env_bit_for_bit_and_bad_ranges_are_r
         OffsetQuadLoadEnv(randomize={"quad_mass": (0.6, 0.4)})
     with pytest.raises(ValueError, match="rotors"):
         OffsetQuadLoadEnv(randomize={"rotor_time_constant": (0.01, 0.02)})
+
+
+# -- item 6: the real-vehicle experiment ------------------------------------------------
+
+def test_real_vehicle_experiment_rows_table_and_figure(tmp_path):
+    from offsetquad import real_vehicle as rv
+    rows = rv.run(duration=2.0)
+    assert len(rows) == len(rv.CONTROLLERS) * (4 + len(rv.ABLATION))
+    for r in rows:
+        if r["plant"] == "ideal":      # the ideal plant is the plain run
+            c = rv._controller(r["controller"], P)
+            plain = oq.simulate(P, c, duration=2.0, cable=r["cable"], warn=False)
+            assert r["final_error_m"] == plain.final_error
+        if r["plant"] == "real":
+            assert r["rotor_saturated_fraction"] > 0 and r["result"].rotor_thrust is not None
+    paths = rv.write(rows, str(tmp_path))
+    md = open(paths["real_vehicle_md"], encoding="utf-8").read()
+    assert md == rv.markdown(rows) and md.count("\n| C_") == len(rows)
+    with open(paths["real_vehicle_png"], "rb") as fh:
+        assert fh.read(8) == b"\x89PNG\r\n\x1a\n"

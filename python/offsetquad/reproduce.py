@@ -293,7 +293,9 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
         ``fig5_final_error_log.png`` (every controller, both offsets, log scale),
         ``remark7_top_view.png``, ``errors_r1.png``, ``tension_r1.png``, ``table.md``,
         ``table.csv``; with the exact variant also ``exact_dt_convergence.png``, with the
-        hybrid cable ``rigid_vs_hybrid.png``.
+        hybrid cable ``rigid_vs_hybrid.png``; and the "real vehicle" experiment
+        (:mod:`offsetquad.real_vehicle`): ``real_vehicle.md``, ``real_vehicle.csv``,
+        ``real_vehicle.png``.
     quick : bool
         12 s runs at f = 0 and 0.3 Hz only (for tests); the numbers are then not the
         paper's (the errors are still decaying), though C_O < C_Z already holds.
@@ -349,10 +351,18 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
     for fig in figs:
         plt.close(fig)
     paths["table_csv"] = _write_csv(os.path.join(out, "table.csv"), rows)
+    # The "real vehicle" experiment (issue 16): its own table and figure.
+    from . import real_vehicle
+    bar = _Progress(1, progress)
+    vehicle_rows = real_vehicle.run(duration=plan.duration, dt=plan.dt)
+    bar.update(f"real vehicle: {len(vehicle_rows)} runs")
+    bar.close()
+    paths.update(real_vehicle.write(vehicle_rows, out))
     runtime = time.perf_counter() - start
     paths["table_md"] = _write_md(os.path.join(out, "table.md"), rows, sweep, dt_conv,
                                   hybrid, plan, available, unavailable, runtime)
     return dict(rows=rows, sweep=sweep, dt_convergence=dt_conv, hybrid=hybrid,
+                real_vehicle=[{k: v for k, v in r.items() if k != "result"} for r in vehicle_rows],
                 available=available, unavailable=unavailable, paths=paths,
                 runtime_s=time.perf_counter() - start, plan=plan, quick=quick)
 

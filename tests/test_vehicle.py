@@ -573,3 +573,23 @@ def test_real_vehicle_experiment_rows_table_and_figure(tmp_path):
     assert md == rv.markdown(rows) and md.count("\n| C_") == len(rows)
     with open(paths["real_vehicle_png"], "rb") as fh:
         assert fh.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def test_scenario_wind_drag_and_sensing_tables_run_as_simulate():
+    from offsetquad.scenario import Scenario, ScenarioError
+    text = ("duration = 1.0\n[wind]\ntype = 'dryden'\nmean = [3.0, 0.0, 0.0]\nintensity = [1.0, 0.7, 0.5]\n"
+            "length_scale = [20.0, 10.0, 5.0]\nseed = 2\n[drag]\nquad_quadratic = 0.05\nload_cd_area = 0.005\n"
+            "[sensing]\ndelay = 0.01\nrate = 200.0\nseed = 1\n[sensing.noise]\nx_load = 0.001\nq = 0.0087\n")
+    sc = Scenario.from_toml_string(text)
+    assert Scenario.from_toml_string(sc.to_toml()) == sc
+    res = sc.run(warn=False)
+    ref = oq.simulate(P, oq.OffsetController(P, oq.Circle()), duration=1.0, warn=False,
+                      wind=oq.Wind.dryden([3.0, 0, 0], [1.0, 0.7, 0.5], [20.0, 10.0, 5.0], seed=2),
+                      drag=oq.Drag(quad_quadratic=0.05, load_cd_area=0.005),
+                      sensing=oq.Sensing(noise={"x_load": 0.001, "q": 0.0087}, delay=0.01, rate=200.0, seed=1))
+    assert np.array_equal(res.states, ref.states)
+    for bad, key in [("[wind]\ntype = 'gusty'\n", "wind.type"), ("[drag]\ncd = 1.0\n", "drag.cd"),
+                     ("[sensing]\nrate = -1.0\n", "sensing"), ("[wind]\ntype = 'dryden'\nmean = [0.0, 0.0, 0.0]\n"
+                                                               "intensity = 1.0\nlength_scale = 10.0\n", "wind")]:
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
+            Scenario.from_toml_string(bad)

@@ -22,12 +22,17 @@ from .schema import (
     Checker,
     ScenarioError,
     ScenarioTypeError,
+    build_drag,
     build_rotors,
+    build_sensing,
+    build_wind,
     initial_state_array,
 )
 from .toml_io import check_depth, dumps_toml, key_lines, parse_toml, read_text
 
 PathLike = Union[str, "os.PathLike[str]"]
+#: The optional vehicle tables of a scenario (issue 16), in the order of the keywords.
+VEHICLE_TABLES = ("rotors", "wind", "drag", "sensing")
 
 _BUILTIN_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scenarios")
 
@@ -59,6 +64,9 @@ class Scenario:
     restitution: float = 0.0
     envelope: float = 1e4
     rotors: Optional[Dict[str, Any]] = None
+    wind: Optional[Dict[str, Any]] = None
+    drag: Optional[Dict[str, Any]] = None
+    sensing: Optional[Dict[str, Any]] = None
     name: str = "scenario"
     description: str = ""
     source: Optional[str] = field(default=None, compare=False)
@@ -75,7 +83,8 @@ class Scenario:
         for k, default in RUN_DEFAULTS.items():
             v = checked.get(k, default)
             object.__setattr__(self, k, tuple(v) if isinstance(v, list) else v)
-        object.__setattr__(self, "rotors", checked.get("rotors"))
+        for k in VEHICLE_TABLES:
+            object.__setattr__(self, k, checked.get(k))
 
     def _raw(self) -> Dict[str, Any]:
         return {"name": self.name, "description": self.description,
@@ -86,7 +95,7 @@ class Scenario:
                 # the run options only when set: a scenario without them keeps its old dict
                 **{k: (list(v) if isinstance(v, tuple) else v) for k, v in
                    ((k, getattr(self, k)) for k in RUN_DEFAULTS) if v != RUN_DEFAULTS[k]},
-                **({"rotors": dict(self.rotors)} if self.rotors is not None else {})}
+                **{k: dict(getattr(self, k)) for k in VEHICLE_TABLES if getattr(self, k) is not None}}
 
     # -- reading and writing ------------------------------------------------------------
 
@@ -211,6 +220,12 @@ class Scenario:
         """The rotors of the scenario (None without a ``[rotors]`` table)."""
         return None if self.rotors is None else build_rotors(self.rotors)
 
+    def build_vehicle(self) -> Dict[str, Any]:
+        """The vehicle keywords of :func:`offsetquad.simulate` (``rotors``, ``wind``, ``drag``,
+        ``sensing``) of the scenario's tables (None where absent)."""
+        builds = {"rotors": build_rotors, "wind": build_wind, "drag": build_drag, "sensing": build_sensing}
+        return {k: (None if getattr(self, k) is None else builds[k](getattr(self, k))) for k in VEHICLE_TABLES}
+
     def build_initial_state(self) -> np.ndarray:
         """The initial state, (24,), in the layout of ``initial_state["mode"]``; a hover
         without ``x_load`` hovers at the reference's start x_L^d(0)."""
@@ -224,7 +239,7 @@ class Scenario:
         arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
         ``thrust_limits``, ``restitution``, ``envelope`` or ``rotors`` for this run only."""
         warn = as_bool("warn", warn)
-        allowed = ("duration", "dt", "record_every", "cable", "rotors") + tuple(RUN_DEFAULTS)
+        allowed = ("duration", "dt", "record_every", "cable") + VEHICLE_TABLES + tuple(RUN_DEFAULTS)
         bad = set(overrides) - set(allowed)
         if bad:
             raise TypeError(f"run() got unexpected keyword argument(s) {sorted(bad)}; "
@@ -234,7 +249,7 @@ class Scenario:
                        initial_state=sc.build_initial_state(), cable=sc.cable,
                        initial_mode=sc.initial_state["mode"], record_every=sc.record_every,
                        thrust_limits=sc.thrust_limits, restitution=sc.restitution,
-                       envelope=sc.envelope, rotors=sc.build_rotors(), warn=False)
+                       envelope=sc.envelope, warn=False, **sc.build_vehicle())
         if warn:
             report.emit(res.warnings, stacklevel=2)
         return res

@@ -191,7 +191,16 @@ _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _p
 #: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
 #: a scenario's dict and file show them only when set to something else.
 RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4}
-_TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors")
+_TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors", "wind", "drag",
+           "sensing")
+
+
+def _count_or_zero(v: Any) -> int:
+    if isinstance(v, bool) or not isinstance(v, int):
+        raise TypeError(f"must be an integer, got {type(v).__name__} {_show(v)}")
+    if not 0 <= v <= _INT_MAX:
+        raise ValueError(f"must be in [0, 2**63 - 1], got {_show(v)}")
+    return v
 
 
 def _nonnegative(v: Any) -> float:
@@ -212,6 +221,34 @@ _ROTOR_REQUIRED = {"quad_x": ("arm_length", "thrust_max", "yaw_coeff"),
 _ROTOR_CHECKS: Dict[str, Callable[[Any], Any]] = {
     "arm_length": _positive, "thrust_max": _positive, "thrust_min": _real, "yaw_coeff": _positive,
     "time_constant": _nonnegative, "positions": _numbers, "spin": _numbers}
+
+
+#: The ``[wind]`` table: ``type = "constant"`` (``velocity``), ``"sinusoid"`` (``mean``,
+#: ``amplitude``, ``frequency``, ``phase``) or ``"dryden"`` (``mean``, ``intensity``,
+#: ``length_scale``, ``seed``); ``[drag]``: the keywords of :class:`offsetquad.Drag`;
+#: ``[sensing]``: ``noise`` (a table by state part), ``delay``, ``rate``, ``seed``.
+WIND_KEYS = {"constant": ("velocity",), "sinusoid": ("mean", "amplitude", "frequency", "phase"),
+             "dryden": ("mean", "intensity", "length_scale", "seed")}
+DRAG_KEYS = ("quad_linear", "quad_quadratic", "load_cd_area", "air_density")
+SENSING_KEYS = ("noise", "delay", "rate", "seed")
+
+
+def build_wind(d: Mapping[str, Any]) -> Any:
+    """The :class:`offsetquad.Wind` of a checked ``[wind]`` table."""
+    kw = {k: v for k, v in d.items() if k != "type"}
+    if d["type"] == "constant":
+        return _core.Wind.constant(kw["velocity"])
+    return getattr(_core.Wind, d["type"])(**kw)
+
+
+def build_drag(d: Mapping[str, Any]) -> Any:
+    """The :class:`offsetquad.Drag` of a checked ``[drag]`` table."""
+    return _core.Drag(**d)
+
+
+def build_sensing(d: Mapping[str, Any]) -> Any:
+    """The :class:`offsetquad.Sensing` of a checked ``[sensing]`` table."""
+    return _core.Sensing(**d)
 
 
 def build_rotors(d: Mapping[str, Any]) -> Any:
@@ -285,6 +322,31 @@ class Checker:
             self.table(("initial_state",), data.get("initial_state", {})), out["params"])
         if data.get("rotors") is not None:
             out["rotors"] = self.rotors(self.table(("rotors",), data["rotors"]))
+        for name, build in (("wind", build_wind), ("drag", build_drag), ("sensing", build_sensing)):
+            if data.get(name) is not None:
+                out[name] = self.vehicle_table(name, self.table((name,), data[name]), build)
+        return out
+
+    def vehicle_table(self, name: str, d: Dict[str, Any], build: Callable[[Any], Any]) -> Dict[str, Any]:
+        """A ``[wind]``, ``[drag]`` or ``[sensing]`` table: known keys, numbers (the native
+        constructor checks the values), ``noise`` a table of numbers."""
+        key = (name,)
+        out: Dict[str, Any] = {}
+        if name == "wind":
+            kind = self.check(key + ("type",), _choice(*WIND_KEYS), d.pop("type", "constant"))
+            self.keys(key, d, ["type"] + list(WIND_KEYS[kind]))
+            out["type"] = kind
+        else:
+            self.keys(key, d, DRAG_KEYS if name == "drag" else SENSING_KEYS)
+        for k, v in d.items():
+            if k == "noise":
+                noise = self.table(key + (k,), v)
+                out[k] = {n: self.check(key + (k, n), _real, x) for n, x in noise.items()}
+            elif k == "seed":
+                out[k] = self.check(key + (k,), _count_or_zero, v)
+            else:
+                out[k] = self.check(key + (k,), _numbers, v)
+        self.build(key, build, out)
         return out
 
     def rotors(self, d: Dict[str, Any]) -> Dict[str, Any]:

@@ -109,7 +109,7 @@ def run_chunk(runs: List[Tuple[str, Dict[str, Any]]], batch: str = "auto",
     for k, (_, sc) in enumerate(runs):
         # simulate_many: taut starts, no thrust limits; the same run options in a group
         if use_batch and sc["initial_state"]["mode"] == "taut" and "thrust_limits" not in sc \
-                and "rotors" not in sc:
+                and not {"rotors", "wind", "drag", "sensing"} & set(sc):
             key = json.dumps([sc[x] for x in TOP_INPUTS] + [sc.get("restitution"), sc.get("envelope")])
             groups.setdefault(key, []).append(k)
     by_index: Dict[int, Dict[str, Any]] = {}

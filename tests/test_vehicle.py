@@ -593,3 +593,23 @@ def test_scenario_wind_drag_and_sensing_tables_run_as_simulate():
                                                                "intensity = 1.0\nlength_scale = 10.0\n", "wind")]:
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")):
             Scenario.from_toml_string(bad)
+
+
+def test_external_forces_match_the_numpy_reference_linear_solve():
+    """The core's closed-form tension with external forces against the NumPy reference, which
+    solves the full constrained Newton-Euler system (a 10 x 10 linear solve): 50 held steps."""
+    from offsetquad.reference import rigid
+    fq, mom, fl = np.array([0.3, -0.2, 0.5]), np.array([0.004, -0.003, 0.002]), np.array([-0.4, 0.1, 0.2])
+    d = oq.Disturbance.constant(force_quad=fq, moment=mom, force_load=fl)
+    u = (6.0, np.array([0.002, -0.001, 0.0005]))
+    s0 = oq.paper_initial_state()
+    res = oq.simulate(P, lambda t, x: u, duration=0.05, dt=1e-3, initial_state=s0, disturbance=d, warn=False)
+    s = s0.copy()
+    for k in range(50):
+        s = rigid.step(P, s, u[0], u[1], 1e-3, external=(fq, mom, fl))
+        # Two formulas for the same accelerations (|a| ~ 10): each step rounds ~100 ops on
+        # values ~10; 50 steps accumulate (and the dynamics amplify by far less than 10 here).
+        np.testing.assert_allclose(res.states[k + 1], s, rtol=0, atol=50 * 10 * 1e-13)
+    # and the external forces matter at that scale
+    plain = oq.simulate(P, lambda t, x: u, duration=0.05, dt=1e-3, initial_state=s0, warn=False)
+    assert np.max(np.abs(plain.states[-1] - res.states[-1])) > 1e-4

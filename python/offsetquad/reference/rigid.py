@@ -68,7 +68,7 @@ def pack(a, b, c, d, R, Omega):
     return np.concatenate([a, b, c, d, np.asarray(R).reshape(9), Omega]).astype(float)
 
 
-def _newton_euler(m: Model, s, thrust, moment):
+def _newton_euler(m: Model, s, thrust, moment, external=None):
     """Solve for ``a_L, a_Q`` (world, m/s^2), ``Omega_dot`` (body, rad/s^2) and ``T`` (N).
 
     Unknowns z = [a_L, a_Q, Omega_dot, T]; equations::
@@ -80,6 +80,8 @@ def _newton_euler(m: Model, s, thrust, moment):
                                                                     differentiated)
     with ``a_S = a_Q + R (hat(Omega)^2 + hat(Omega_dot)) r`` and ``q_b = R^T q``.
     The cable pulls the load by ``-T q`` and the quadrotor, at ``S``, by ``+T q``.
+    ``external = (F_Q, M_e, F_L)`` (issue 16) adds a force on the quadrotor (N, world), a
+    moment on it (N m, body) and a force on the load (N, world) to the right-hand sides.
     """
     _, _, q, omega, R, Omega = unpack(s)
     M = np.asarray(moment, dtype=float)
@@ -104,13 +106,18 @@ def _newton_euler(m: Model, s, thrust, moment):
     A[9, 3:6] = -q
     A[9, 6:9] = -c
     b[9] = -m.L * (q_dot @ q_dot) + q @ centripetal
+    if external is not None:
+        F_Q, M_e, F_L = (np.asarray(x, dtype=float) for x in external)
+        b[0:3] += F_L
+        b[3:6] += F_Q
+        b[6:9] += M_e
     z = np.linalg.solve(A, b)
     a_L, a_Q, Omega_dot, T = z[0:3], z[3:6], z[6:9], z[9]
     a_S = a_Q + centripetal + R @ cross(Omega_dot, m.r)
     return a_L, a_Q, Omega_dot, T, a_S
 
 
-def derivative(p, s, thrust, moment):
+def derivative(p, s, thrust, moment, external=None):
     """Time derivative (24,) of the taut state ``s`` under thrust ``f`` (N, along b3 = R e3)
     and body moment ``M`` (N m).
 
@@ -119,7 +126,7 @@ def derivative(p, s, thrust, moment):
     """
     m = model(p)
     _, v_L, q, omega, R, Omega = unpack(s)
-    a_L, _, Omega_dot, _, a_S = _newton_euler(m, s, thrust, moment)
+    a_L, _, Omega_dot, _, a_S = _newton_euler(m, s, thrust, moment, external)
     q_ddot = (a_L - a_S) / m.L
     return pack(v_L, a_L, cross(omega, q), cross(q, q_ddot), R @ hat(Omega), Omega_dot)
 
@@ -190,10 +197,10 @@ def rk4(f, s, dt):
     return s + dt / 6.0 * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
 
 
-def step(p, s, thrust, moment, dt):
-    """One classic RK4 step of length ``dt`` (s) in the 24-dim embedding, inputs held
-    constant, followed by :func:`project`."""
+def step(p, s, thrust, moment, dt, external=None):
+    """One classic RK4 step of length ``dt`` (s) in the 24-dim embedding, inputs (and the
+    ``external`` forces of :func:`_newton_euler`) held constant, followed by :func:`project`."""
     m = model(p)
     s = np.asarray(s, dtype=float)
-    return project(rk4(lambda x: derivative(m, x, thrust, moment), s, dt))
+    return project(rk4(lambda x: derivative(m, x, thrust, moment, external), s, dt))
 

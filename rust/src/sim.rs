@@ -65,6 +65,13 @@ impl Default for SimOptions {
 }
 
 impl SimOptions {
+    /// A recorded sample's memory relative to [`BYTES_PER_SAMPLE`]: 1 without rotors, more
+    /// with the rotor thrusts (8 bytes per rotor), so that the 4 GiB cap counts them.
+    pub fn sample_weight(&self) -> f64 {
+        let k = self.vehicle.rotors.map_or(0, |r| r.count());
+        (BYTES_PER_SAMPLE + 8 * k) as f64 / BYTES_PER_SAMPLE as f64
+    }
+
     /// Checks the options and returns the number of steps.
     pub fn steps(&self) -> Result<usize> {
         check_positive("duration", self.duration)?;
@@ -89,7 +96,7 @@ impl SimOptions {
             return Err(Error::invalid("duration/dt", n, "at most 1e9 steps"));
         }
         let samples = (n / self.record_every as f64).floor() + 2.0;
-        check_samples("duration/(dt*record_every)", samples)?;
+        check_samples("duration/(dt*record_every)", samples * self.sample_weight())?;
         Ok(n as usize)
     }
 }
@@ -574,7 +581,7 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
         }
     }
     let steps = opts.steps()?;
-    let samples = (steps / opts.record_every + 2) as f64 * n as f64;
+    let samples = (steps / opts.record_every + 2) as f64 * n as f64 * opts.sample_weight();
     check_samples("runs*duration/(dt*record_every)", samples)?;
     crate::parallel::with_threads(threads, || {
         let mut runs: Vec<C> = if ctrls.len() == 1 {

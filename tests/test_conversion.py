@@ -162,6 +162,36 @@ ENTRY = {
                           "restitution": ("real", "restitution"), "initial_states": ("array", "initial_states")}),
     "oq.Batch": (oq.Batch, dict(params=P, initial_states=S[None]),
                  {"threads": ("int", "threads"), "initial_states": ("array", "initial_states")}),
+    # Vehicle effects (issue 16).
+    "Rotors": (_core.Rotors, dict(positions=np.eye(4, 3) * 0.2 + [[0, 0, 0], [0, 0, 0], [-0.2, 0, 0], [0, -0.2, 0]],
+                                  spin=[1.0, -1.0, 1.0, -1.0], thrust_max=3.0, thrust_min=0.0, yaw_coeff=0.02,
+                                  time_constant=0.01),
+               {"positions": ("array", "positions"), "spin": ("vec", "spin"), "thrust_max": ("real", "thrust_max"),
+                "thrust_min": ("real", "thrust_min"), "yaw_coeff": ("real", "yaw_coeff"),
+                "time_constant": ("real", "time_constant")}),
+    "Rotors.quad_x": (_core.Rotors.quad_x, dict(arm_length=0.2, thrust_max=3.0, yaw_coeff=0.02, time_constant=0.01),
+                      {a: ("real", a) for a in ("arm_length", "thrust_max", "yaw_coeff", "time_constant")}),
+    "rotors_step": (_core.rotors_step, dict(rotors=_core.Rotors.quad_x(0.2, 3.0, 0.02), rotor_thrust=None,
+                                            thrust=np.array([5.0]), moment=np.zeros((1, 3)), dt=1e-3),
+                    {"thrust": ("vec", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt"),
+                     "rotor_thrust": ("vec", "rotor_thrust")}),
+    "Wind.constant": (_core.Wind.constant, dict(v=Z3), {"v": ("vec", "v")}),
+    "Wind.sinusoid": (_core.Wind.sinusoid, dict(mean=Z3, amplitude=Z3, frequency=Z3, phase=Z3),
+                      {a: ("vec", a) for a in ("mean", "amplitude", "frequency", "phase")}),
+    "Wind.dryden": (_core.Wind.dryden, dict(mean=[3.0, 0.0, 0.0], intensity=[1.0, 1.0, 1.0], length_scale=[10.0, 10.0, 10.0], seed=1),
+                    {"mean": ("vec", "mean"), "intensity": ("vec", "intensity"), "length_scale": ("vec", "length_scale"),
+                     "seed": ("int", "seed")}),
+    "Drag": (_core.Drag, dict(quad_linear=Z3, quad_quadratic=Z3, load_cd_area=0.01, air_density=1.2),
+             {"quad_linear": ("vec", "quad_linear"), "quad_quadratic": ("vec", "quad_quadratic"),
+              "load_cd_area": ("real", "load_cd_area"), "air_density": ("real", "air_density")}),
+    "Sensing": (_core.Sensing, dict(noise={"q": 0.01}, delay=0.01, rate=100.0, seed=1),
+                {"delay": ("real", "delay"), "rate": ("real", "rate"), "seed": ("int", "seed")}),
+    "Disturbance.constant": (_core.Disturbance.constant, dict(force_quad=Z3, moment=Z3, force_load=Z3),
+                             {a: ("vec", a) for a in ("force_quad", "moment", "force_load")}),
+    "Disturbance.pulse": (_core.Disturbance.pulse, dict(start=0.0, duration=1.0, force_quad=Z3),
+                          {"start": ("real", "start"), "duration": ("real", "duration"), "force_quad": ("vec", "force_quad")}),
+    "Disturbance.sinusoid": (_core.Disturbance.sinusoid, dict(frequency=1.0, force_load=Z3, phase=0.1),
+                             {"frequency": ("real", "frequency"), "phase": ("real", "phase"), "force_load": ("vec", "force_load")}),
     "oq.Batch.step": (lambda thrust, moment, dt: oq.Batch(P, S[None]).step(thrust, moment, dt),
                       dict(thrust=5.0, moment=Z3, dt=1e-3),
                       {"thrust": ("real", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt")}),
@@ -244,7 +274,8 @@ def test_integer_arguments_refuse_other_types(entry, arg, name):
 
 @pytest.mark.parametrize("entry,arg,name", _cases({"int"}))
 def test_out_of_range_integers_are_value_errors_not_overflow(entry, arg, name):
-    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) else []):
+    # 0 is out of range for the counts, in range for the seeds (any u64 up to 2**63 - 1)
+    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) and arg != "seed" else []):
         if entry == "as_int" and v in (-1,):
             continue  # in range of the default [int64 min, int64 max]
         _assert_refused(ValueError, entry, arg, name, v)

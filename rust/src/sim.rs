@@ -47,16 +47,35 @@ pub struct SimOptions {
     /// Record the controller's internals at each recorded sample into
     /// [`SimRecord::diagnostics`] (see [`crate::diagnostics`]); off: nothing is recorded.
     pub diagnostics: bool,
+    /// The vehicle stage between the controller and the plant (rotors; none by default,
+    /// which is the paper's loop bit for bit). It acts after `thrust_limits`.
+    pub vehicle: crate::vehicle::Vehicle,
 }
 
 impl Default for SimOptions {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
-        SimOptions { duration: 40.0, dt: 1e-3, record_every: 1, envelope: 1e4, cable: Cable::Taut, thrust_limits: None, diagnostics: false }
+        SimOptions {
+            duration: 40.0,
+            dt: 1e-3,
+            record_every: 1,
+            envelope: 1e4,
+            cable: Cable::Taut,
+            thrust_limits: None,
+            diagnostics: false,
+            vehicle: Default::default(),
+        }
     }
 }
 
 impl SimOptions {
+    /// A recorded sample's memory relative to [`BYTES_PER_SAMPLE`]: 1 without rotors, more
+    /// with the rotor thrusts (8 bytes per rotor), so that the 4 GiB cap counts them.
+    pub fn sample_weight(&self) -> f64 {
+        let k = self.vehicle.rotors.map_or(0, |r| r.count());
+        (BYTES_PER_SAMPLE + 8 * k) as f64 / BYTES_PER_SAMPLE as f64
+    }
+
     /// Checks the options and returns the number of steps.
     pub fn steps(&self) -> Result<usize> {
         check_positive("duration", self.duration)?;
@@ -68,6 +87,9 @@ impl SimOptions {
         if self.record_every == 0 {
             return Err(Error::invalid("record_every", 0, "an integer >= 1"));
         }
+        if let Some(s) = &self.vehicle.sensing {
+            s.steps(self.dt)?;
+        }
         if let Some((lo, hi)) = self.thrust_limits {
             if lo.is_nan() || hi.is_nan() || lo > hi || lo == f64::INFINITY || hi == f64::NEG_INFINITY {
                 return Err(Error::invalid("thrust_limits", format!("({lo}, {hi})"), "(min, max) with min <= max, N"));
@@ -78,7 +100,7 @@ impl SimOptions {
             return Err(Error::invalid("duration/dt", n, "at most 1e9 steps"));
         }
         let samples = (n / self.record_every as f64).floor() + 2.0;
-        check_samples("duration/(dt*record_every)", samples)?;
+        check_samples("duration/(dt*record_every)", samples * self.sample_weight())?;
         if self.diagnostics {
             crate::diagnostics::check_samples(samples)?;
         }
@@ -240,6 +262,13 @@ pub struct SimRecord {
     pub tension: Vec<f64>,
     /// Desired load position `(n, 3)`, m, world (NaN when the controller has none).
     pub desired: Vec<f64>,
+    /// With rotors: the actual rotor thrusts at each sample `(n, rotor_count)`, N (empty
+    /// without rotors).
+    pub rotor_thrust: Vec<f64>,
+    /// Rotors of the run (0 without rotors).
+    pub rotor_count: usize,
+    /// With rotors: what they did at every control sample.
+    pub rotor_stats: Option<crate::vehicle::RotorStats>,
     /// `‖x_L − x_L^d‖`, m (NaN when the controller has no reference).
     pub load_error: Vec<f64>,
     /// The controller's internals at each recorded sample, when
@@ -249,7 +278,7 @@ pub struct SimRecord {
 
 impl SimRecord {
     /// Room for exactly `n` samples, reserved fallibly (the record then never grows).
-    fn with_capacity(n: usize) -> Result<Self> {
+    fn with_capacity(n: usize, rotors: usize) -> Result<Self> {
         use crate::alloc::try_with_capacity as buf;
         let f = "duration/(dt*record_every)";
         Ok(SimRecord {
@@ -267,6 +296,9 @@ impl SimRecord {
             desired: buf(f, 3 * n)?,
             load_error: buf(f, n)?,
             diagnostics: None,
+            rotor_thrust: buf(f, rotors * n)?,
+            rotor_count: rotors,
+            rotor_stats: None,
         })
     }
 
@@ -376,7 +408,17 @@ pub fn simulate_cancellable(
     if let Err(e) = check {
         return Err(fail(e, SimRecord::default()));
     }
-    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2) {
+    let rotors = opts.vehicle.rotors.as_ref();
+    let mut rotor_state = crate::vehicle::RotorState::new();
+    let aero = opts.vehicle.drag.as_ref();
+    let disturbance = opts.vehicle.disturbance.as_ref();
+    let external = opts.vehicle.has_external();
+    let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
+    let mut sensors = match opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose() {
+        Ok(s) => s,
+        Err(e) => return Err(fail(e, SimRecord::default())),
+    };
+    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2, rotors.map_or(0, |r| r.count())) {
         Ok(r) => r,
         Err(e) => return Err(fail(e, SimRecord::default())),
     };
@@ -402,7 +444,11 @@ pub fn simulate_cancellable(
         // The last sample's input is recorded but never applied: evaluating it leaves the
         // memory at the last applied sample, so a loop continued from the final state goes
         // on exactly as one longer run.
-        let taut_view = x.taut_view(p);
+        let mut taut_view = x.taut_view(p);
+        if let Some(s) = sensors.as_mut() {
+            // The vehicle stage's sensors: noisy, sampled, delayed.
+            taut_view = s.observe(k, &taut_view);
+        }
         let u = if k == n { ctrl.evaluate_output(t, &taut_view, Some(opts.dt)) } else { ctrl.compute_output(t, &taut_view, Some(opts.dt)) };
         let law = match u {
             Ok(u) => u,
@@ -417,25 +463,65 @@ pub fn simulate_cancellable(
                 rec.first_saturation.get_or_insert(t);
             }
         }
+        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
+        // The vehicle stage: the body receives the rotors' wrench over the step (the
+        // commanded one itself when nothing saturates and there is no lag).
+        let m = match rotors {
+            None => m,
+            Some(r) => {
+                let stats = rec.rotor_stats.get_or_insert_with(crate::vehicle::RotorStats::new);
+                let (f_body, m_body) = rotor_state.control(r, stats, t, f, &m, if k == n { 0.0 } else { h });
+                if k % opts.record_every == 0 || k == n {
+                    rec.rotor_thrust.extend_from_slice(&rotor_state.at_sample[..r.count()]);
+                }
+                f = f_body;
+                m_body
+            }
+        };
+        // External forces held over the step: the disturbance at the sample, and with the
+        // hybrid cable the drag at the sample too.
+        let held = disturbance.map_or_else(Default::default, |d| d.at(t));
+        let input = match (aero, &opts.cable) {
+            (Some(d), Cable::Hybrid(_)) => {
+                let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
+                let e = crate::vehicle::aero::hybrid_drag(p, d, &x, &w);
+                let external = crate::vehicle::External {
+                    force_quad: e.force_quad + held.force_quad,
+                    moment: held.moment,
+                    force_load: e.force_load + held.force_load,
+                };
+                Input { external, ..Input::new(f, m) }
+            }
+            _ => Input { external: held, ..Input::new(f, m) },
+        };
         if let Cable::Hybrid(o) = &opts.cable {
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
             let events = &mut rec.events;
-            x = match advance_unchecked(p, &x, &Input::new(f, m), t, 0.0, o, &mut |e| events.push(e)) {
+            x = match advance_unchecked(p, &x, &input, t, 0.0, o, &mut |e| events.push(e)) {
                 Ok(y) => y,
                 Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
             };
         }
-        let h = if k + 1 == n { last_step(opts) } else { opts.dt };
         // The rigid cable's tension at this sample under the held input (0 while slack): the
         // taut step's first RK4 stage gives it.
-        let (stepped, tension) = match (&opts.cable, &x) {
-            (Cable::Taut, HybridState::Taut(s)) if k < n => {
+        let (stepped, tension) = match (&opts.cable, &x, external) {
+            (Cable::Taut, HybridState::Taut(s), false) if k < n => {
                 let (y, tension) = step_taut_with_tension(p, s, f, &m, h);
                 (Some(HybridState::Taut(y)), tension)
             }
+            // The vehicle stage's aerodynamics: drag at every stage in the held wind.
+            (Cable::Taut, HybridState::Taut(s), true) => {
+                let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());
+                let (y, tension) = crate::vehicle::aero::step_taut_external(p, s, f, &m, aero, &w, &held, if k < n { h } else { 0.0 });
+                (if k < n { Some(HybridState::Taut(y)) } else { None }, tension)
+            }
+            (_, HybridState::Taut(s), true) => (None, crate::vehicle::aero::taut_derivative_external(p, s, f, &m, &input.external).1),
             _ => (None, x.tension(p, f, &m)),
         };
+        if let Some(w) = wind.as_mut() {
+            w.advance(h);
+        }
         if x.mode() == crate::dynamics::hybrid::Mode::Taut {
             rec.tension_stats.observe(t, tension);
         }
@@ -452,7 +538,7 @@ pub fn simulate_cancellable(
             (Cable::Taut, HybridState::Taut(_), Some(y)) => y,
             (Cable::Hybrid(o), _, _) => {
                 let events = &mut rec.events;
-                match advance_unchecked(p, &x, &Input::new(f, m), t, h, o, &mut |e| events.push(e)) {
+                match advance_unchecked(p, &x, &input, t, h, o, &mut |e| events.push(e)) {
                     Ok(y) => y,
                     Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
                 }
@@ -516,7 +602,7 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
         }
     }
     let steps = opts.steps()?;
-    let samples = (steps / opts.record_every + 2) as f64 * n as f64;
+    let samples = (steps / opts.record_every + 2) as f64 * n as f64 * opts.sample_weight();
     check_samples("runs*duration/(dt*record_every)", samples)?;
     crate::parallel::with_threads(threads, || {
         let mut runs: Vec<C> = if ctrls.len() == 1 {
@@ -531,7 +617,8 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
             .map(|(i, c)| {
                 let p = &plants[if plants.len() == 1 { 0 } else { i }];
                 let x = &x0[if x0.len() == 1 { 0 } else { i }];
-                simulate_cancellable(p, c, x, opts, cancel)
+                let o = SimOptions { vehicle: opts.vehicle.for_system(i), ..*opts };
+                simulate_cancellable(p, c, x, &o, cancel)
             })
             .collect()
     })

@@ -49,12 +49,13 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         c = self.core
         # The copies' controllers: one ControllerBatch (per-copy memory) and the whole step
-        # in Rust (EnvStepper) for a native trajectory; per-copy controllers otherwise.
+        # in Rust (EnvStepper) for a native trajectory on the ideal plant; per-copy
+        # controllers otherwise (a Python trajectory, rotors or randomised plants).
         self._proto = c.make_controller()
         self.batch = _core.ControllerBatch(self._proto, self.num_envs)
         self.stepper: Optional[_core.EnvStepper] = None
         self.controllers: List[_core.Controller] = []
-        if isinstance(c.trajectory, _core.Trajectory):
+        if isinstance(c.trajectory, _core.Trajectory) and c.rotors is None and not c.randomize:
             residual = c.residual_scale if c.action_mode == "residual" else None
             self.stepper = _core.EnvStepper(c.p, c.trajectory, c.dt, c.substeps, c.f_hover, c.m_trim,
                                             c.max_thrust, residual_scale=residual,
@@ -64,6 +65,10 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self._rngs: List[Optional[np.random.Generator]] = [None] * self.num_envs
         self.states = np.stack([c.sample_initial(np.random.default_rng(0), self._proto)
                                 for _ in range(self.num_envs)])
+        self.rotor_thrust = self.core.rotor_start(self.num_envs)
+        self.plants = [self.core.p] * self.num_envs
+        self.plant_rotors = [self.core.rotors] * self.num_envs
+        self.draws: List[Dict[str, Any]] = [{} for _ in range(self.num_envs)]
         self.times = np.zeros(self.num_envs)
         self.steps = np.zeros(self.num_envs, dtype=np.int64)
         self._autoreset = np.zeros(self.num_envs, dtype=bool)
@@ -89,6 +94,10 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self._proto)
+        if self.core.randomize:
+            self.plants[i], self.plant_rotors[i], self.draws[i] = self.core.draw(self._rng(i))
+        if self.rotor_thrust is not None:
+            self.rotor_thrust[i] = self.core.rotor_start(1, self.plant_rotors[i])[0]
         self.times[i], self.steps[i] = 0.0, 0
 
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
@@ -109,7 +118,11 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             self._reset_one(i, options)
         self._autoreset[:] = False
         obs = self.core.observe(self.states, self.times)
-        return obs, {"t": self.times.copy(), "_t": np.ones(self.num_envs, dtype=bool)}
+        info: Dict[str, Any] = {"t": self.times.copy(), "_t": np.ones(self.num_envs, dtype=bool)}
+        if self.core.randomize:
+            info["randomization"] = [dict(d) for d in self.draws]
+            info["_randomization"] = np.ones(self.num_envs, dtype=bool)
+        return obs, info
 
     def step(self, actions: np.ndarray
              ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, Dict[str, Any]]:
@@ -126,11 +139,15 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             obs = c.observe_reference(s1, desired)
         else:
             thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
-            s1, bad_step = c.integrate(s0, thrust, moment)
+            rand = bool(c.randomize)
+            s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
+                                              self.plants if rand else None, self.plant_rotors if rand else None)
             failed = bad_input | bad_step
             s1 = np.where((failed | restart)[:, None], s0, s1)
+            if rotor is not None and self.rotor_thrust is not None:
+                self.rotor_thrust = np.where((failed | restart)[:, None], self.rotor_thrust, rotor)
             obs = c.observe(s1, times)
-            tension = c.tension(s1, thrust, moment)
+            tension = c.tension(s1, thrust, moment, self.plants if rand else None)
         steps = np.where(restart, self.steps, self.steps + 1)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
         truncated = (steps >= c.max_episode_steps) & ~terminated
@@ -143,6 +160,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         info = {"t": times.copy(), "tension": tension, "thrust": thrust, "moment": moment,
                 "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed,
                 "termination": np.where(terminated, reason, "").astype(str)}
+        if self.rotor_thrust is not None:
+            info["rotor_thrust"] = self.rotor_thrust.copy()
         infos: Dict[str, Any] = {}
         for k, v in info.items():
             infos[k], infos[f"_{k}"] = v, (np.ones(n, dtype=bool) if k == "t" else stepped.copy())

@@ -20,6 +20,8 @@ mod sim;
 mod state;
 mod trajectory;
 mod value;
+// Vehicle effects (issue 16).
+mod vehicle;
 
 use offsetquad::state::STATE_DIM;
 use params::PyParams;
@@ -66,6 +68,13 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
+    // Vehicle effects (issue 16): rotors.
+    m.add_class::<vehicle::PyRotors>()?;
+    m.add_function(wrap_pyfunction!(vehicle::rotors_step, m)?)?;
+    m.add_class::<vehicle::PyWind>()?;
+    m.add_class::<vehicle::PyDrag>()?;
+    m.add_class::<vehicle::PySensing>()?;
+    m.add_class::<vehicle::PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     // issue 18.4: controller diagnostics

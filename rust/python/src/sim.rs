@@ -118,7 +118,8 @@ fn run_options(
     let hybrid = HybridOptions { restitution: opt_float(restitution, "restitution", 0.0)?, ..Default::default() };
     hybrid.validate()?;
     let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
-    let opts = SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false };
+    let opts =
+        SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false, vehicle: Default::default() };
     opts.steps()?;
     Ok(opts)
 }
@@ -174,6 +175,7 @@ fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, 
         (plain(py, rec.saturated_steps)?, plain(py, rec.first_saturation)?, tension_stats_dict(py, &rec.tension_stats)?);
     let d = PyDict::new(py);
     d.set_item("diagnostics", super::diagnostics::dict(py, rec.diagnostics.take())?)?;
+    super::vehicle::rotor_items(&d, std::mem::take(&mut rec.rotor_thrust), &[n], rec.rotor_count, rec.rotor_stats.as_ref())?;
     for (name, w, col) in rec.into_columns() {
         d.set_item(name, column_array(py, col, &[n, w])?)?;
     }
@@ -191,8 +193,8 @@ fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, 
 /// Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false),
-    text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, diagnostics=False)"
+    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
+    text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, diagnostics=False, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
@@ -209,9 +211,15 @@ pub fn simulate<'py>(
     restitution: Option<&Any<'py>>,
     thrust_limits: Option<&Any<'py>>,
     diagnostics: bool,
+    rotors: Option<&Any<'py>>,
+    wind: Option<&Any<'py>>,
+    drag: Option<&Any<'py>>,
+    sensing: Option<&Any<'py>>,
+    disturbance: Option<&Any<'py>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, ..opts };
+    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?;
+    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, ..opts };
     let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
@@ -282,8 +290,8 @@ fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
 /// every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None),
-    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0)"
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
+    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
@@ -298,8 +306,14 @@ pub fn simulate_many<'py>(
     threads: Option<&Any<'py>>,
     cable: &str,
     restitution: Option<&Any<'py>>,
+    rotors: Option<&Any<'py>>,
+    wind: Option<&Any<'py>>,
+    drag: Option<&Any<'py>>,
+    sensing: Option<&Any<'py>>,
+    disturbance: Option<&Any<'py>>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
+    let opts = SimOptions { vehicle: super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?, ..opts };
     let (threads, plants, x0) = (crate::convert::threads(threads)?, params_list(params)?, initial_states_arg(initial_states)?);
     let ctl_objs = one_or_many(controllers)?;
     let ctrls = native_controllers(&ctl_objs)?;
@@ -351,8 +365,11 @@ fn native_controllers(objs: &[Any<'_>]) -> PyResult<Vec<AnyController>> {
 }
 
 /// The dict `simulate_many` returns (without `interrupted`).
-fn stacked_dict<'py>(py: Python<'py>, s: Stacked) -> PyResult<Bound<'py, PyDict>> {
+fn stacked_dict<'py>(py: Python<'py>, mut s: Stacked) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
+    let rotor_stats = s.rotor_stats.iter().map(|st| super::vehicle::rotor_stats(py, st.as_ref())).collect::<PyResult<Vec<_>>>()?;
+    super::vehicle::rotor_items(&d, std::mem::take(&mut s.rotor_thrust), &[s.runs, s.samples], s.rotor_count, None)?;
+    d.set_item("rotor_stats", rotor_stats)?;
     d.set_item("t", PyArray1::from_vec(py, s.t))?;
     for (name, w, col) in s.columns {
         d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;

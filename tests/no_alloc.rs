@@ -161,6 +161,7 @@ fn controller_batch_and_env_step_do_not_allocate() {
     });
     assert_eq!(allocs, 0, "ControllerBatch::compute / EnvStepper::step allocated {allocs} times");
     assert!(out.iter().chain(rows.iter()).all(|v| v.is_finite()));
+}
 
 #[test]
 fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {

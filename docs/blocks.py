@@ -65,6 +65,24 @@ def _first_line(file: str) -> Callable[[pathlib.Path], str]:
     return lambda root: (root / "benches" / "results" / file).read_text(encoding="utf-8").splitlines()[0] + "\n"
 
 
+def _stability_table() -> str:
+    from offsetquad.linear import stability_markdown, stability_rows
+
+    return stability_markdown(stability_rows())
+
+
+def _gain_study(root: pathlib.Path) -> str:
+    """The gain study's table from its stored result (docs/stability/gain_study.json of
+    docs/stability/gain_study.py; tests/test_linear.py recomputes its best point)."""
+    import importlib.util
+    import json
+
+    spec = importlib.util.spec_from_file_location("gain_study", root / "docs" / "stability" / "gain_study.py")
+    study = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(study)  # type: ignore[union-attr]
+    return study.markdown(json.loads((root / "docs" / "stability" / "gain_study.json").read_text(encoding="utf-8")))
+
+
 #: name -> generator(root) -> the block's text.
 GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     **{name: (lambda root, name=name: _reproduction()[name])
@@ -76,6 +94,8 @@ GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     "bench-criterion": _bench("benchmarks.md", "| criterion bench |"),
     "bench-animation-run": _first_line("animation.md"),
     "bench-animation": _bench("animation.md", "| animation |"),
+    "stability-table": lambda root: _stability_table(),
+    "gain-study": lambda root: _gain_study(root),
 }
 
 

@@ -112,6 +112,11 @@ VALUES = {
     "radius": 2.0, "height": 1.0, "center": Z3, "amplitude": (1.0, 0.5, 0.0), "phase": Z3, "period": 10.0,
     "mean": Z3, "cos": np.ones((1, 3)), "sin": np.zeros((1, 3)), "trajectory": core.Circle(), "gains": core.Gains(),
     "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate", "diagnostics": True,
+    "rotors": None, "wind": None, "drag": None, "sensing": None, "disturbance": None,
+    "positions": [[0.2, 0.0, 0.0], [0.0, 0.2, 0.0], [-0.2, 0.0, 0.0], [0.0, -0.2, 0.0]], "spin": [1.0, -1.0, 1.0, -1.0],
+    "thrust_max": 5.0, "thrust_min": 0.0, "yaw_coeff": 0.02, "time_constant": 0.03,
+    "quad_linear": 0.1, "quad_quadratic": 0.05, "load_cd_area": 0.01, "air_density": 1.225,
+    "noise": {"x_load": 0.01}, "delay": 0.0, "rate": None, "seed": 3,
     "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True,
 }
 # Where a name's value depends on the callee.
@@ -120,6 +125,10 @@ OVERRIDES = {
     "LoadAttitudeController": {"reference": lambda t: (np.array([0.0, 0.0, -1.0]), Z3, Z3)},
     "QuadAttitudeController": {"reference": lambda t: (np.eye(3), Z3, Z3, 5.7)},
     "as_real": {"x": 1.5},
+    "closed_loop_eigenvalues": {"controller": core.OffsetController(P, core.Hover())},
+    "floquet": {"controller": core.OffsetController(P, core.Circle(radius=0.2, frequency=0.5)), "dt": 0.01},
+    "rotors_step": {"rotors": core.Rotors.quad_x(0.2, 5.0, 0.02, 0.0), "rotor_thrust": None, "thrust": np.array([5.7]),
+                    "moment": np.zeros((1, 3))},
     # issue 15
     "ControllerBatch": {"n": 2},
     "EnvStepper": {"dt": 0.01, "substeps": 2, "f_hover": 5.7, "m_trim": Z3, "max_thrust": 17.0,
@@ -127,9 +136,15 @@ OVERRIDES = {
 }
 
 
-def _arguments(node, skip_self):
+#: The keyword-only arguments of each callable of the stub (passed by keyword in the "positional" call).
+_KWONLY = {}
+
+
+def _arguments(node, skip_self, name=None):
     a = node.args
     names = [x.arg for x in a.posonlyargs + a.args + a.kwonlyargs][1 if skip_self else 0:]
+    if name is not None:
+        _KWONLY[name] = {x.arg for x in a.kwonlyargs}
     return names
 
 
@@ -138,11 +153,11 @@ def _callables():
     and for ``step_inplace`` a fresh ``states`` per call."""
     for n in _stub_tree().body:
         if isinstance(n, ast.FunctionDef):
-            yield n.name, getattr(core, n.name), _arguments(n, False)
+            yield n.name, getattr(core, n.name), _arguments(n, False, n.name)
         elif isinstance(n, ast.ClassDef):
             for m in n.body:
                 if isinstance(m, ast.FunctionDef) and m.name == "__new__":
-                    yield n.name, getattr(core, n.name), _arguments(m, True)
+                    yield n.name, getattr(core, n.name), _arguments(m, True, n.name)
 
 
 def _same(a, b):
@@ -173,7 +188,8 @@ def test_every_native_function_takes_its_documented_keywords(name, fn, args):
     unknown = [a for a in args if a not in values]
     assert unknown == [], f"{name}: no test value for {unknown}"
     by_keyword = fn(**{a: values[a] for a in args})
-    by_position = fn(*[values[a] for a in args])
+    kwonly = _KWONLY.get(name, set())
+    by_position = fn(*[values[a] for a in args if a not in kwonly], **{a: values[a] for a in args if a in kwonly})
     if name.endswith("Controller"):
         by_keyword, by_position = by_keyword.compute(0.1, S), by_position.compute(0.1, S)
     elif isinstance(by_keyword, core.Trajectory):

@@ -583,26 +583,21 @@ TANGENT_NAMES: Tuple[str, ...]
 #: Names of the 4 input coordinates: thrust (N), moment (N m, body).
 INPUT_NAMES: Tuple[str, ...]
 
-def linearize(p: Params, state: ArrayLike, thrust: float, moment: _Vec3) -> Tuple[_F64, _F64]:
-    """``(A (16, 16), B (16, 4))`` of the taut dynamics at the state (24,), thrust (N) and
-    moment (N m, body), in the tangent coordinates of offsetquad.linear; exact (dual numbers)."""
+def linearize(params: Params, state: ArrayLike, thrust: float, moment: _Vec3) -> Tuple[_F64, _F64]:
+    """`(A (16, 16), B (16, 4))` of the continuous dynamics at `(state, thrust, moment)`."""
 
-def step_jacobian(p: Params, state: ArrayLike, thrust: float, moment: _Vec3, dt: float) -> Tuple[_F64, _F64, _F64]:
-    """One RK4 + projection step of ``dt`` s: ``(Phi (16, 16), Gamma (16, 4), end_state (24,))``,
-    tangent coordinates at the start state (and the input) to those at the end state."""
+def step_jacobian(params: Params, state: ArrayLike, thrust: float, moment: _Vec3, dt: float) -> Tuple[_F64, _F64, _F64]:
+    """`(Phi (16, 16), Gamma (16, 4), end state (24,))` of one RK4 + projection step."""
 
-def closed_loop_jacobian(p: Params, controller: Controller, t: float, state: ArrayLike,
+def closed_loop_jacobian(params: Params, controller: Controller, t: float, state: ArrayLike,
                          dt: float) -> Tuple[_F64, List[str]]:
-    """The exact Jacobian of one closed-loop sample at ``t`` (s) from the controller's current
-    memory (not advanced), with respect to the state and the memory it reads: ``(J, names)``."""
+    """`(J (n, n), names)` of one closed-loop sample from the controller's current memory."""
 
-def closed_loop_eigenvalues(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
-    """The hover fixed point of the closed loop and its sample Jacobian's eigenvalues (a dict;
-    offsetquad.closed_loop_eigenvalues wraps it in a Stability)."""
+def closed_loop_eigenvalues(params: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict)."""
 
-def floquet(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
-    """The periodic orbit of the closed loop and its Floquet multipliers (a dict;
-    offsetquad.floquet wraps it in a Stability)."""
+def floquet(params: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The closed loop's periodic orbit and its Floquet multipliers (a dict)."""
 
 # ---- issue 15: batched controllers and the vector environment's step -------------------
 
@@ -647,13 +642,8 @@ class EnvStepper:
 
 @final
 class Rotors:
-    """Rotors at ``positions`` (k, 3) m (body frame, from the CoM) pulling along b3, with
-    reaction-torque signs ``spin`` (k,) (+1: the rotor's drag torque is about +b3), per-rotor
-    thrust limits ``[thrust_min, thrust_max]`` N (``inf``/``-inf`` for none), reaction torque
-    per thrust ``yaw_coeff`` (m) and first-order lag ``time_constant`` (s, 0 for none).
-
-    The mixer is the pseudo-inverse of the allocation matrix; saturation keeps collective
-    thrust, then roll/pitch, then yaw (README "Real vehicles")."""
+    """Rotors: positions (m, body), spins (±1), per-rotor thrust limits (N), yaw coefficient
+    (m) and first-order lag (s); the mixer between `(f, M)` and the rotor thrusts."""
 
     def __new__(cls, positions: ArrayLike, spin: ArrayLike, thrust_max: float,
                 thrust_min: Optional[float] = None, *, yaw_coeff: float,
@@ -661,8 +651,8 @@ class Rotors:
     @staticmethod
     def quad_x(arm_length: float, thrust_max: float, yaw_coeff: float,
                time_constant: Optional[float] = None) -> Rotors:
-        """The X layout: four rotors at ``arm_length`` (m) on the diagonals (front-left,
-        rear-left, rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N."""
+        """The X layout: four rotors at `arm_length` (m) on the diagonals (front-left, rear-left,
+        rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N."""
     @property
     def count(self) -> int:
         """Number of rotors k."""
@@ -671,7 +661,7 @@ class Rotors:
         """Rotor positions (k, 3), m, body frame."""
     @property
     def spin(self) -> _F64:
-        """Reaction-torque signs (k,)."""
+        """Reaction-torque signs (k,): +1 puts the rotor's drag torque about +b3."""
     @property
     def thrust_max(self) -> float:
         """Per-rotor upper thrust limit, N."""
@@ -683,27 +673,27 @@ class Rotors:
         """Reaction torque per thrust, m."""
     @property
     def time_constant(self) -> float:
-        """First-order lag time constant, s."""
+        """First-order lag time constant, s (0: none)."""
     @property
     def allocation_matrix(self) -> _F64:
-        """B (4, k): (f, M_x, M_y, M_z) = B @ thrusts (N, N m body)."""
+        """The allocation matrix B (4, k): (f, M_x, M_y, M_z) = B @ thrusts."""
     @property
     def mixer(self) -> _F64:
-        """B+ (k, 4), the pseudo-inverse of B: the unconstrained thrusts of (f, M)."""
+        """The mixer B⁺ (k, 4): the unconstrained thrusts of (f, M_x, M_y, M_z)."""
     def mix(self, thrust: float, moment: ArrayLike) -> _F64:
         """The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body."""
     def allocate(self, thrust: float, moment: ArrayLike) -> Tuple[_F64, bool]:
-        """``(thrusts (k,) N, saturated)`` within the limits (collective, roll/pitch, yaw)."""
+        """`(thrusts (k,), saturated)`: the rotor thrusts within the limits by the priority
+        collective thrust, then roll/pitch, then yaw."""
     def wrench(self, thrusts: ArrayLike) -> Tuple[float, _F64]:
-        """``(thrust N, moment (3,) N m body)`` of the rotor thrusts (k,) N."""
+        """`(thrust, moment)`: the body wrench (N; (3,) N m body) of rotor thrusts (k,) N."""
     def __eq__(self, value: object, /) -> bool: ...
 
 def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: ArrayLike,
                 moment: ArrayLike, dt: float) -> Tuple[_F64, _F64, _F64, List[bool]]:
-    """One control sample of a batch's rotors: ``(thrust (N,), moment (N, 3), rotor_thrust
-    (N, k), saturated)`` from the actual rotor thrusts (N, k; None: each starts at its command),
-    the commands ``thrust`` (N,) N and ``moment`` (N, 3) N m body, step ``dt`` s. Used by
-    :class:`offsetquad.Batch`."""
+    """One control sample of a batch's rotors: `(thrust (N,), moment (N, 3), rotor_thrust (N, k),
+    saturated (N,))` from the actual rotor thrusts `rotor_thrust` (N, k; None: not started,
+    each starts at its command), commands `thrust` (N,) and `moment` (N, 3), step `dt` (s)."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -712,42 +702,41 @@ def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: Array
 
 @final
 class Wind:
-    """The air velocity as a function of time (m/s, world), uniform in space; sampled at each
-    step of a run and held over it. Build it with :meth:`constant`, :meth:`sinusoid` or
-    :meth:`dryden` (MIL-F-8785C turbulence, exact discretisation; README "Wind and drag")."""
+    """The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden."""
 
     @staticmethod
     def constant(v: ArrayLike) -> Wind:
-        """A constant air velocity (3,) m/s, world."""
+        """A constant air velocity `v` (3,) m/s, world."""
     @staticmethod
     def sinusoid(mean: Union[float, ArrayLike], amplitude: Union[float, ArrayLike],
                  frequency: Union[float, ArrayLike], phase: Optional[Union[float, ArrayLike]] = None) -> Wind:
-        """``mean + amplitude * sin(2 pi frequency t + phase)`` per world axis (m/s, Hz, rad)."""
+        """`mean + amplitude * sin(2 pi frequency t + phase)` per world axis (m/s, Hz, rad)."""
     @staticmethod
     def dryden(mean: ArrayLike, intensity: Union[float, ArrayLike], length_scale: Union[float, ArrayLike],
                seed: Optional[int] = None) -> Wind:
-        """The mean wind (3,) m/s (nonzero) plus Dryden turbulence: intensities sigma (m/s) and
-        scale lengths L (m) along the mean wind's axes u, v, w; random stream ``seed``."""
+        """The mean wind (3,) m/s plus Dryden turbulence of `intensity` (sigma_u, v, w) m/s and
+        `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`."""
     def sample(self, dt: float, n: int) -> _F64:
-        """The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt, as a run at ``dt`` holds them."""
+        """The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt: what a run with step `dt`
+        holds over its steps."""
     def psd(self, axis: int, omega: float) -> float:
-        """Dryden only: one-sided PSD of gust axis 0 (u), 1 (v), 2 (w) at omega rad/s, (m/s)^2/(rad/s)."""
+        """Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
+        (m/s)^2 / (rad/s) (MIL-F-8785C)."""
     @property
     def axes(self) -> Optional[_F64]:
-        """Dryden only: the gust axes e_u, e_v, e_w as columns (3, 3), world (None otherwise)."""
+        """Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world)."""
 
 @final
 class Drag:
-    """Drag on the quadrotor, ``-R (C1 u + |u| C2 u)`` with ``u`` its air-relative velocity in
-    the body frame (``quad_linear`` C1 N s/m, ``quad_quadratic`` C2 N s^2/m^2, per body axis or
-    one number), and on the load, ``-1/2 rho C_d A |v_rel| v_rel`` (``load_cd_area`` m^2,
-    ``air_density`` kg/m^3)."""
+    """Drag: linear (N s/m) and quadratic (N s^2/m^2) on the quadrotor per body axis, the load's
+    C_d A (m^2), the air density (kg/m^3)."""
 
     def __new__(cls, quad_linear: Optional[Union[float, ArrayLike]] = None,
                 quad_quadratic: Optional[Union[float, ArrayLike]] = None,
                 load_cd_area: Optional[float] = None, air_density: Optional[float] = None) -> Drag: ...
     def forces(self, p: Params, state: ArrayLike, wind: ArrayLike) -> Tuple[_F64, _F64]:
-        """``(force_quad, force_load)`` (3,) N world at the taut ``state`` in the air velocity ``wind`` m/s."""
+        """`(force_quad (3,) N world, force_load (3,) N world)` at the taut state `state` in the
+        air velocity `wind` (3,) m/s."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -756,11 +745,8 @@ class Drag:
 
 @final
 class Sensing:
-    """What the controller sees: measurements every ``1/rate`` s (None: every step) of the
-    true state with zero-mean Gaussian noise of standard deviations ``noise`` (a dict with keys
-    among x_load m, v_load m/s, q rad, omega rad/s, R rad, Omega rad/s; on the manifold: q
-    rotated on S^2, omega kept normal to q, R exp(hat(delta))), seen ``delay`` s late; noise
-    stream ``seed``."""
+    """Sensing: the controller sees a noisy (standard deviations `noise` by state part), delayed
+    (`delay` s), possibly slower-sampled (`rate` Hz) state; noise stream `seed`."""
 
     def __new__(cls, noise: Optional[Dict[str, float]] = None, delay: Optional[float] = None,
                 rate: Optional[float] = None, seed: Optional[int] = None) -> Sensing: ...
@@ -777,7 +763,7 @@ class Sensing:
     def seed(self) -> int:
         """Seed of the noise stream."""
     def measure(self, state: ArrayLike, n: int) -> _F64:
-        """``n`` noisy measurements (n, 24) of the taut ``state`` (no delay)."""
+        """`n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise)."""
 
 
 # ---------------------------------------------------------------------------------------
@@ -786,10 +772,9 @@ class Sensing:
 
 @final
 class Disturbance:
-    """External forces as functions of time, a sum of terms: a force on the quadrotor
-    (``force_quad`` N world, at its CoM), a moment on it (``moment`` N m body), a force on the
-    load (``force_load`` N world), times a shape (constant, sinusoid, pulse); sampled at each
-    step and held over it. ``a + b`` adds two (at most 8 terms)."""
+    """External forces as functions of time: a sum of terms (constant, sinusoid, pulse), each a
+    force on the quadrotor (N, world), a moment on it (N m, body) and a force on the load (N,
+    world); `a + b` adds two."""
 
     @staticmethod
     def constant(force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
@@ -798,12 +783,12 @@ class Disturbance:
     @staticmethod
     def sinusoid(frequency: float, force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
                  force_load: Optional[ArrayLike] = None, phase: Optional[float] = None) -> Disturbance:
-        """The given amplitudes times sin(2 pi frequency t + phase) (Hz, rad)."""
+        """The given amplitudes times sin(2 pi frequency t + phase): Hz, rad."""
     @staticmethod
     def pulse(start: float, duration: float, force_quad: Optional[ArrayLike] = None,
               moment: Optional[ArrayLike] = None, force_load: Optional[ArrayLike] = None) -> Disturbance:
         """The given values on start <= t < start + duration (s), zero elsewhere."""
     def at(self, t: float) -> Tuple[_F64, _F64, _F64]:
-        """``(force_quad, moment, force_load)`` at ``t`` s, each (3,)."""
+        """`(force_quad, moment, force_load)` at `t` (s), each (3,)."""
     def __add__(self, value: Disturbance, /) -> Disturbance: ...
     def __radd__(self, value: Disturbance, /) -> Disturbance: ...

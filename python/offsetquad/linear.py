@@ -77,42 +77,42 @@ def _stability(d: dict) -> Stability:
     )
 
 
-def linearize(p, state, thrust: float, moment) -> Tuple[np.ndarray, np.ndarray]:
+def linearize(params, state, thrust: float, moment) -> Tuple[np.ndarray, np.ndarray]:
     """``(A (16, 16), B (16, 4))`` of the taut dynamics at ``(state, thrust N, moment N m body)``:
     ``d(zeta)/dt = A zeta + B du`` in the tangent coordinates of this module (the moving frame
     of the basis rule, so that a step's Jacobian is ``I + dt A + O(dt²)``)."""
-    return _core.linearize(p, state, thrust, moment)
+    return _core.linearize(params, state, thrust, moment)
 
 
-def step_jacobian(p, state, thrust: float, moment, dt: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+def step_jacobian(params, state, thrust: float, moment, dt: float) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
     """One RK4 + projection step (:func:`offsetquad.step`) of ``dt`` s and its exact Jacobians:
     ``(Phi (16, 16), Gamma (16, 4), end_state (24,))``, from the tangent coordinates at
     ``state`` (and the input) to those at the end state."""
-    return _core.step_jacobian(p, state, thrust, moment, dt)
+    return _core.step_jacobian(params, state, thrust, moment, dt)
 
 
-def closed_loop_jacobian(p, controller, t: float, state, dt: float) -> Tuple[np.ndarray, Tuple[str, ...]]:
+def closed_loop_jacobian(params, controller, t: float, state, dt: float) -> Tuple[np.ndarray, Tuple[str, ...]]:
     """The exact Jacobian of one closed-loop sample (``controller.compute(t, state, dt=dt)``
     then :func:`offsetquad.step`) with respect to the state and the controller memory it
     reads, from the controller's current ``memory`` (not advanced): ``(J (n, n), names)``.
     Memory the controller reads but does not have yet (before its first sample) has zero
     columns. ``controller``: :class:`OffsetController` or :class:`ZeroOffsetController`."""
-    j, names = _core.closed_loop_jacobian(p, controller, t, state, dt)
+    j, names = _core.closed_loop_jacobian(params, controller, t, state, dt)
     return j, tuple(names)
 
 
-def closed_loop_eigenvalues(p, controller, dt: float) -> Stability:
+def closed_loop_eigenvalues(params, controller, dt: float) -> Stability:
     """The closed loop at hover, sampled every ``dt`` s: its fixed point (found by Newton's
     method, so C_Z's offset equilibrium too) and the eigenvalues of the sample Jacobian there
     (``period = dt``). The controller's reference must be constant (:class:`Hover`)."""
-    return _stability(_core.closed_loop_eigenvalues(p, controller, dt))
+    return _stability(_core.closed_loop_eigenvalues(params, controller, dt))
 
 
-def floquet(p, controller, dt: float) -> Stability:
+def floquet(params, controller, dt: float) -> Stability:
     """The Floquet multipliers of the closed loop along its periodic orbit (from ``t = 0``) for
     a periodic reference, sampled every ``dt`` s; the period must be a whole number of samples
     (else a ValueError suggests a ``dt``)."""
-    return _stability(_core.floquet(p, controller, dt))
+    return _stability(_core.floquet(params, controller, dt))
 
 
 def period_dt(period: float, dt: float) -> float:

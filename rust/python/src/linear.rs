@@ -50,13 +50,13 @@ fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict
 #[pyfunction]
 pub fn linearize<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
+    params: &Bound<'py, PyParams>,
     state: &Bound<'py, PyAny>,
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
     let (s, f, m) = point(state, thrust, moment)?;
-    let (a, b) = linear::linearize(&p.get().inner, &s, f, &m)?;
+    let (a, b) = linear::linearize(&params.get().inner, &s, f, &m)?;
     Ok((mat(py, &DMatrix::from_column_slice(16, 16, a.as_slice()))?, mat(py, &DMatrix::from_column_slice(16, 4, b.as_slice()))?))
 }
 
@@ -64,14 +64,14 @@ pub fn linearize<'py>(
 #[pyfunction]
 pub fn step_jacobian<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
+    params: &Bound<'py, PyParams>,
     state: &Bound<'py, PyAny>,
     thrust: &Bound<'py, PyAny>,
     moment: &Bound<'py, PyAny>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
     let (s, f, m) = point(state, thrust, moment)?;
-    let (y, phi, gamma) = linear::step_jacobian(&p.get().inner, &s, f, &m, float(dt, "dt")?)?;
+    let (y, phi, gamma) = linear::step_jacobian(&params.get().inner, &s, f, &m, float(dt, "dt")?)?;
     let phi = mat(py, &DMatrix::from_column_slice(16, 16, phi.as_slice()))?;
     Ok((phi, mat(py, &DMatrix::from_column_slice(16, 4, gamma.as_slice()))?, PyArray1::from_slice(py, &y.to_array())))
 }
@@ -80,7 +80,7 @@ pub fn step_jacobian<'py>(
 #[pyfunction]
 pub fn closed_loop_jacobian<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
+    params: &Bound<'py, PyParams>,
     controller: PyRef<'py, PyController>,
     t: &Bound<'py, PyAny>,
     state: &Bound<'py, PyAny>,
@@ -89,7 +89,7 @@ pub fn closed_loop_jacobian<'py>(
     let (t, s, dt) = (float(t, "t")?, read_taut_state(state)?, float(dt, "dt")?);
     let g = geometric(&controller)?;
     let mem = controller.inner.memory();
-    let j = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_jacobian(&p.get().inner, g, t, &s, &mem, dt))?;
+    let j = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_jacobian(&params.get().inner, g, t, &s, &mem, dt))?;
     Ok((mat(py, &j.matrix)?, linear::loop_names(g)))
 }
 
@@ -113,13 +113,13 @@ fn stability_dict<'py>(py: Python<'py>, s: &Stability) -> PyResult<Bound<'py, Py
 #[pyfunction]
 pub fn closed_loop_eigenvalues<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
+    params: &Bound<'py, PyParams>,
     controller: PyRef<'py, PyController>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let dt = float(dt, "dt")?;
     let g = geometric(&controller)?;
-    let s = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_eigenvalues(&p.get().inner, g, dt))?;
+    let s = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_eigenvalues(&params.get().inner, g, dt))?;
     stability_dict(py, &s)
 }
 
@@ -127,12 +127,12 @@ pub fn closed_loop_eigenvalues<'py>(
 #[pyfunction]
 pub fn floquet<'py>(
     py: Python<'py>,
-    p: &Bound<'py, PyParams>,
+    params: &Bound<'py, PyParams>,
     controller: PyRef<'py, PyController>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let dt = float(dt, "dt")?;
     let g = geometric(&controller)?;
-    let s = PyController::with_callbacks(&controller.traj_error, || linear::floquet(&p.get().inner, g, dt))?;
+    let s = PyController::with_callbacks(&controller.traj_error, || linear::floquet(&params.get().inner, g, dt))?;
     stability_dict(py, &s)
 }

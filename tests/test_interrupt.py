@@ -5,7 +5,8 @@ promptly and keeps what the API keeps (a partial result, or an unchanged batch).
 The class: every native loop whose length the user chooses. Found with
 ``grep -n "detach\\|par_iter\\|for k in 0..=n" rust/python/src/*.rs rust/src/*.rs``: closed-loop
 runs (native and Python controllers, Python trajectories), simulate_many, the feed-forward
-table build, Batch.step and the batch derivative/step/tension functions.
+table build, Batch.step, the batch derivative/step/tension functions and the stability analysis
+(`floquet`, `closed_loop_eigenvalues`).
 """
 
 from __future__ import annotations
@@ -91,6 +92,14 @@ try:
 except KeyboardInterrupt:
     s = b.states
     assert (s == s[0]).all(), "a partly stepped batch"
+    caught()
+""",
+    "floquet (a 20 s period at 1 ms: many seconds of Jacobians)": """
+slow = oq.OffsetController(p, oq.Circle(frequency=0.05))
+go()
+try:
+    oq.floquet(p, slow, 1e-3)
+except KeyboardInterrupt:
     caught()
 """,
     "step on a big batch": """

@@ -29,6 +29,7 @@
 //! it is the plain `P DF E`. A step's Jacobian maps the coordinates at the start state to
 //! those at the end state.
 
+use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::{held_point, GeometricController, Memory, W2};
 use crate::dynamics::{step_taut, taut_derivative};
 use crate::error::{check_finite, check_positive, Error, Result};
@@ -382,6 +383,12 @@ pub const ORBIT_TOL: f64 = 1e-9;
 /// so C_Z's offset equilibrium is found too) and the eigenvalues of its sample Jacobian.
 /// The controller's reference must be constant (a hover).
 pub fn closed_loop_eigenvalues(p: &Params, ctrl: &GeometricController, dt: f64) -> Result<Stability> {
+    closed_loop_eigenvalues_cancellable(p, ctrl, dt, &NEVER)
+}
+
+/// [`closed_loop_eigenvalues`] that stops with [`Error::Interrupted`] once `cancel` is raised
+/// (polled every [`POLL_EVERY`] samples).
+pub fn closed_loop_eigenvalues_cancellable(p: &Params, ctrl: &GeometricController, dt: f64, cancel: &Cancel) -> Result<Stability> {
     check_positive("dt", dt)?;
     let d = ctrl.trajectory().derivatives(0.0);
     if d[1..].iter().any(|v| v.amax() != 0.0) {
@@ -391,7 +398,7 @@ pub fn closed_loop_eigenvalues(p: &Params, ctrl: &GeometricController, dt: f64) 
             "a constant one (oq.Hover or a circle of frequency 0); use floquet for a periodic reference",
         ));
     }
-    orbit(p, ctrl, dt, 1)
+    orbit(p, ctrl, dt, 1, cancel)
 }
 
 /// The Floquet multipliers of `ctrl`'s closed loop with the plant `p` along its periodic
@@ -399,6 +406,12 @@ pub fn closed_loop_eigenvalues(p: &Params, ctrl: &GeometricController, dt: f64) 
 /// samples (to 1e-9 relative). The orbit starts at `t = 0` and is found by Newton's method
 /// from the flat reference.
 pub fn floquet(p: &Params, ctrl: &GeometricController, dt: f64) -> Result<Stability> {
+    floquet_cancellable(p, ctrl, dt, &NEVER)
+}
+
+/// [`floquet`] that stops with [`Error::Interrupted`] once `cancel` is raised (polled every
+/// [`POLL_EVERY`] samples).
+pub fn floquet_cancellable(p: &Params, ctrl: &GeometricController, dt: f64, cancel: &Cancel) -> Result<Stability> {
     check_positive("dt", dt)?;
     let period = ctrl
         .trajectory()
@@ -412,7 +425,7 @@ pub fn floquet(p: &Params, ctrl: &GeometricController, dt: f64) -> Result<Stabil
             format!("period/dt a whole number of samples (period {period} s; e.g. dt = {})", period / n.max(1.0)),
         ));
     }
-    orbit(p, ctrl, dt, n as usize)
+    orbit(p, ctrl, dt, n as usize, cancel)
 }
 
 /// The closed-loop state `(x, memory)` as `f64` values, and the period map.
@@ -421,6 +434,7 @@ struct Loop<'a> {
     ctrl: &'a GeometricController,
     dt: f64,
     steps: usize,
+    cancel: &'a Cancel,
 }
 
 impl Loop<'_> {
@@ -429,6 +443,9 @@ impl Loop<'_> {
         let (mut x, mut mem) = (*x, *mem);
         for k in 0..count {
             let t = (k % self.steps) as f64 * self.dt;
+            if k % POLL_EVERY == 0 {
+                self.cancel.check(t, k)?;
+            }
             let (t, fr) = law_reference(self.ctrl, t, self.dt);
             let (y, w, u) = sample(self.p, self.ctrl, (t, &fr), &x, mem.w2c, mem.input, self.dt)?;
             if !y.is_finite() {
@@ -443,6 +460,9 @@ impl Loop<'_> {
         let (mut x, mut mem) = (*x, *mem);
         let mut m: Option<DMatrix<f64>> = None;
         for k in 0..self.steps {
+            if k % (POLL_EVERY / 64) == 0 {
+                self.cancel.check(k as f64 * self.dt, k)?; // a Jacobian costs ~64 samples
+            }
             let j = closed_loop_jacobian(self.p, self.ctrl, k as f64 * self.dt, &x, &mem, self.dt)?;
             m = Some(match m {
                 None => j.matrix,
@@ -489,8 +509,8 @@ impl Loop<'_> {
 /// Newton iterations allowed for the orbit.
 const NEWTON_MAX: usize = 40;
 
-fn orbit(p: &Params, ctrl: &GeometricController, dt: f64, steps: usize) -> Result<Stability> {
-    let lp = Loop { p, ctrl, dt, steps };
+fn orbit(p: &Params, ctrl: &GeometricController, dt: f64, steps: usize, cancel: &Cancel) -> Result<Stability> {
+    let lp = Loop { p, ctrl, dt, steps, cancel };
     let fr = ctrl.reference(0.0);
     if !fr.is_finite() {
         return Err(Error::invalid("the flat reference at t = 0", "a non-finite value", "finite"));

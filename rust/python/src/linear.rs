@@ -109,6 +109,25 @@ fn stability_dict<'py>(py: Python<'py>, s: &Stability) -> PyResult<Bound<'py, Py
     Ok(d)
 }
 
+/// Runs `work` without the GIL, stoppable by Ctrl-C (`KeyboardInterrupt`), with the
+/// controller's callback slot: a Python trajectory's exception comes first. A controller
+/// with a Python trajectory runs on the calling thread (never on another one).
+fn interruptible<R: Send>(
+    py: Python<'_>,
+    controller: &PyController,
+    size: f64,
+    work: impl FnOnce(&offsetquad::cancel::Cancel) -> offsetquad::Result<R> + Send,
+) -> PyResult<R> {
+    let parallel_safe = controller.traj_error.is_none();
+    let size = if parallel_safe { size } else { 0.0 };
+    let (out, signal) = crate::interrupt::detach_interruptible(py, size, work);
+    let res = PyController::with_callbacks(&controller.traj_error, || out);
+    match signal {
+        Some(e) => Err(crate::errors::Fail(e)),
+        None => res,
+    }
+}
+
 /// The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict).
 #[pyfunction]
 pub fn closed_loop_eigenvalues<'py>(
@@ -119,7 +138,8 @@ pub fn closed_loop_eigenvalues<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let dt = float(dt, "dt")?;
     let g = geometric(&controller)?;
-    let s = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_eigenvalues(&params.get().inner, g, dt))?;
+    let plant = params.get().inner;
+    let s = interruptible(py, &controller, 1e6, |cancel| linear::closed_loop_eigenvalues_cancellable(&plant, g, dt, cancel))?;
     stability_dict(py, &s)
 }
 
@@ -133,6 +153,7 @@ pub fn floquet<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     let dt = float(dt, "dt")?;
     let g = geometric(&controller)?;
-    let s = PyController::with_callbacks(&controller.traj_error, || linear::floquet(&params.get().inner, g, dt))?;
+    let plant = params.get().inner;
+    let s = interruptible(py, &controller, 1e6, |cancel| linear::floquet_cancellable(&plant, g, dt, cancel))?;
     stability_dict(py, &s)
 }

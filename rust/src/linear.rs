@@ -624,7 +624,7 @@ mod tests {
             let h = 1e-6;
             // The sample at the coordinates z of (state, memory) around (x, mem), in coordinates.
             let at = |z: &DVector<f64>| {
-                let lp = Loop { p: &p, ctrl: &ctrl, dt, steps: 1 };
+                let lp = Loop { p: &p, ctrl: &ctrl, dt, steps: 1, cancel: &NEVER };
                 let (xs, ms) = lp.update(&x, &mem, z);
                 let (tt, fr) = law_reference(&ctrl, t, dt);
                 let (y, w, u) = sample(&p, &ctrl, (tt, &fr), &xs, ms.w2c, ms.input, dt).unwrap();

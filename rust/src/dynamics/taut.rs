@@ -31,7 +31,29 @@ use nalgebra::{SimdRealField, Vector3};
 /// differentiate this very code); the `f64` path is the one every simulation runs.
 #[inline]
 pub fn taut_derivative<T: SimdRealField + Copy>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vector3<T>) -> (TautState<T>, T) {
+    taut_derivative_forced(p, s, thrust, moment, None)
+}
+
+/// [`taut_derivative`] with external forces `ext = [force_quad, moment_ext, force_load]`:
+/// on the quadrotor's CoM (N, world), on its body (N m, body) and on the load (N, world);
+/// `None`: none (the force-free form, without the extra operations). Newton–Euler
+/// as in the module documentation with `f b3 + F_Q`, `M + M_e` and `−T q + F_L`; eliminating
+/// `T` adds `q·F_L/m_L − q·F_Q/m_Q` to the tension's numerator, so a force on the load along
+/// the cable loads it. Each external term is added once, after the terms of the force-free
+/// form: with zero forces the result is that form's bit for bit (`x + 0 = x`).
+#[inline]
+pub fn taut_derivative_forced<T: SimdRealField + Copy>(
+    p: &Params,
+    s: &TautState<T>,
+    thrust: T,
+    moment: &Vector3<T>,
+    ext: Option<&[Vector3<T>; 3]>,
+) -> (TautState<T>, T) {
     let p = &p.cast::<T>();
+    let moment = &match ext {
+        Some([_, moment_ext, _]) => moment + moment_ext,
+        None => *moment,
+    };
     let one = T::one();
     let g = p.gravity;
     let r = &p.offset;
@@ -47,15 +69,23 @@ pub fn taut_derivative<T: SimdRealField + Copy>(p: &Params, s: &TautState<T>, th
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
     let inv_mass = one / p.load_mass + one / p.quad_mass + rho.dot(&j_rho);
-    let tension =
-        (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0)) / inv_mass;
+    let mut numerator =
+        p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0);
+    if let Some([force_quad, _, force_load]) = ext {
+        numerator = numerator + q.dot(force_load) / p.load_mass - q.dot(force_quad) / p.quad_mass;
+    }
+    let tension = numerator / inv_mass;
 
     // Ω̇ = J⁻¹ (M − Ω × JΩ + T ρ), the moments summed before J⁻¹ is applied (equal to
     // α0 + J⁻¹ρ T, but a trim moment that cancels T ρ then cancels exactly, so the hover
     // of `Params::hover_input` is an exact fixed point of the discrete step).
     let big_omega_dot = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)) + rho * tension);
-    let a_l = -q * (tension / p.load_mass) - e3() * g;
-    let a_q = (b3 * thrust + q * tension) / p.quad_mass - e3() * g;
+    let mut a_l = -q * (tension / p.load_mass) - e3() * g;
+    let mut a_q = (b3 * thrust + q * tension) / p.quad_mass - e3() * g;
+    if let Some([force_quad, _, force_load]) = ext {
+        a_l += force_load / p.load_mass;
+        a_q += force_quad / p.quad_mass;
+    }
     let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
     let q_ddot = (a_l - a_s) / p.cable_length;
 

@@ -19,8 +19,9 @@
 //! ```
 //!
 //! so a force on the load along the cable pulls on it (a drag on the load loads the cable).
-//! [`taut_derivative_external`] evaluates it; with zero external forces it equals
-//! [`crate::dynamics::taut_derivative`] up to rounding (tested), and it is checked against a
+//! [`taut_derivative_external`] evaluates it (the one closed form,
+//! [`crate::dynamics::taut::taut_derivative_forced`]); with zero external forces it equals
+//! [`crate::dynamics::taut_derivative`] bit for bit (tested), and it is checked against a
 //! finite-difference of the constraint and the energy balance. The paper's loop without
 //! aerodynamics never calls it (bit-identical runs).
 //!
@@ -36,7 +37,6 @@
 //! `external`), so the event location is unchanged; that is first order in `dt` (tested).
 
 use crate::error::{check_finite, Error, Result};
-use crate::math::e3;
 use crate::params::Params;
 use crate::state::TautState;
 use nalgebra::Vector3;
@@ -89,37 +89,7 @@ impl Drag {
 /// (module documentation); `thrust` N along `b3`, `moment` N m body.
 #[inline]
 pub fn taut_derivative_external(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, ext: &External) -> (TautState, f64) {
-    let g = p.gravity;
-    let r = &p.offset;
-    let q = &s.q;
-    let b3 = s.rot.column(2).into_owned();
-    let q_b = s.rot.transpose() * q;
-    let rho = r.cross(&q_b);
-    let q_dot = s.omega.cross(q);
-    let m_total = moment + ext.moment;
-    let j_rho = p.inertia_inv * rho;
-    let gyro = s.big_omega.cross(&(p.inertia * s.big_omega));
-    let alpha0 = p.inertia_inv * (m_total - gyro);
-    let centripetal = s.big_omega.cross(&s.big_omega.cross(r));
-    let inv_mass = 1.0 / p.load_mass + 1.0 / p.quad_mass + rho.dot(&j_rho);
-    let tension = (p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0)
-        + q.dot(&ext.force_load) / p.load_mass
-        - q.dot(&ext.force_quad) / p.quad_mass)
-        / inv_mass;
-    let big_omega_dot = p.inertia_inv * (m_total - gyro + rho * tension);
-    let a_l = (ext.force_load - q * tension) / p.load_mass - g * e3();
-    let a_q = (b3 * thrust + q * tension + ext.force_quad) / p.quad_mass - g * e3();
-    let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
-    let q_ddot = (a_l - a_s) / p.cable_length;
-    let d = TautState {
-        x_l: s.v_l,
-        v_l: a_l,
-        q: q_dot,
-        omega: q.cross(&q_ddot),
-        rot: s.rot * crate::math::hat(&s.big_omega),
-        big_omega: big_omega_dot,
-    };
-    (d, tension)
+    crate::dynamics::taut::taut_derivative_forced(p, s, thrust, moment, Some(&[ext.force_quad, ext.moment, ext.force_load]))
 }
 
 /// One RK4 step of `h` s with the input held, the drag `drag` in the held air velocity
@@ -203,7 +173,7 @@ mod tests {
     //! Zero forces give the paper's derivative; the constraint holds; energy balance.
     use super::*;
     use crate::dynamics::{energy, taut_derivative};
-    use crate::math::rot_x;
+    use crate::math::{e3, rot_x};
 
     fn state() -> TautState {
         let mut s = TautState::paper_initial();
@@ -221,12 +191,9 @@ mod tests {
         let s = state();
         let (a, ta) = taut_derivative(&p, &s, 6.0, &Vector3::new(0.01, -0.02, 0.003));
         let (b, tb) = taut_derivative_external(&p, &s, 6.0, &Vector3::new(0.01, -0.02, 0.003), &External::default());
-        let scale = 1e3; // |Ω̇| ~ |M|/J ~ 10, |q̈| ~ 10: a few dozen ops on values below 1e3
-        let tol = crate::test_support::rounding_bound(64.0, scale, 4.0);
-        assert!((ta - tb).abs() < tol);
-        for (x, y) in a.to_array().iter().zip(b.to_array().iter()) {
-            assert!((x - y).abs() < tol, "{x} {y}");
-        }
+        // The external terms are added last: x + 0 = x, so the bits agree.
+        assert_eq!(ta, tb);
+        assert_eq!(a.to_array(), b.to_array());
     }
 
     #[test]

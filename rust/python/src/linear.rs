@@ -128,6 +128,24 @@ fn interruptible<R: Send>(
     }
 }
 
+/// The core's stability analysis `analyse` of the plant and the controller at `dt` (s), as a dict.
+fn stability<'py>(
+    py: Python<'py>,
+    params: &Bound<'py, PyParams>,
+    controller: PyRef<'py, PyController>,
+    dt: &Bound<'py, PyAny>,
+    analyse: fn(
+        &offsetquad::Params,
+        &offsetquad::control::GeometricController,
+        f64,
+        &offsetquad::cancel::Cancel,
+    ) -> offsetquad::Result<linear::Stability>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let (dt, g, plant) = (float(dt, "dt")?, geometric(&controller)?, params.get().inner);
+    let s = interruptible(py, &controller, 1e6, |cancel| analyse(&plant, g, dt, cancel))?;
+    stability_dict(py, &s)
+}
+
 /// The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict).
 #[pyfunction]
 pub fn closed_loop_eigenvalues<'py>(
@@ -136,11 +154,7 @@ pub fn closed_loop_eigenvalues<'py>(
     controller: PyRef<'py, PyController>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let dt = float(dt, "dt")?;
-    let g = geometric(&controller)?;
-    let plant = params.get().inner;
-    let s = interruptible(py, &controller, 1e6, |cancel| linear::closed_loop_eigenvalues_cancellable(&plant, g, dt, cancel))?;
-    stability_dict(py, &s)
+    stability(py, params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
 }
 
 /// The closed loop's periodic orbit and its Floquet multipliers (a dict).
@@ -151,9 +165,5 @@ pub fn floquet<'py>(
     controller: PyRef<'py, PyController>,
     dt: &Bound<'py, PyAny>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let dt = float(dt, "dt")?;
-    let g = geometric(&controller)?;
-    let plant = params.get().inner;
-    let s = interruptible(py, &controller, 1e6, |cancel| linear::floquet_cancellable(&plant, g, dt, cancel))?;
-    stability_dict(py, &s)
+    stability(py, params, controller, dt, linear::floquet_cancellable)
 }

@@ -35,6 +35,13 @@ pub trait Trajectory: Send + Sync {
         None
     }
 
+    /// Why the exact variant cannot use this reference, if the reference knows better than
+    /// the generic message (e.g. `MinSnap(rest=False)`, whose velocity jumps at its ends).
+    /// `None` (the default): the generic message.
+    fn exact_refusal(&self) -> Option<String> {
+        None
+    }
+
     /// Whether [`Trajectory::derivatives`] may be called from worker threads, ahead of
     /// time (true for every trajectory of this crate; false for one that calls back into an
     /// interpreter, which is then evaluated on the caller's thread only, when needed).
@@ -56,6 +63,9 @@ impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
     fn rest_interval(&self) -> Option<(f64, f64)> {
         (**self).rest_interval()
     }
+    fn exact_refusal(&self) -> Option<String> {
+        (**self).exact_refusal()
+    }
     fn parallel_safe(&self) -> bool {
         (**self).parallel_safe()
     }
@@ -73,6 +83,9 @@ impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
     }
     fn rest_interval(&self) -> Option<(f64, f64)> {
         (**self).rest_interval()
+    }
+    fn exact_refusal(&self) -> Option<String> {
+        (**self).exact_refusal()
     }
 }
 

@@ -9,7 +9,7 @@ use super::value::{plain, Ctor};
 use crate::errors::PyResult;
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use offsetquad::min_snap::MinSnap;
+use offsetquad::min_snap::{MinSnap, ORDERS};
 use pyo3::prelude::*;
 use std::sync::Arc;
 
@@ -31,6 +31,12 @@ fn times_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
     }
 }
 
+/// Reads the optional `order` (an int in the core's `ORDERS`; default 4).
+fn order_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+    let (lo, hi) = (*ORDERS.start() as i64, *ORDERS.end() as i64);
+    obj.map_or(Ok(4), |o| Ok(super::convert::int(o, "order", lo, hi)? as usize))
+}
+
 /// The minimum-snap load trajectory through waypoints (see the core's `min_snap` module).
 #[pyclass(frozen, extends = PyTrajectory, name = "MinSnap", module = "offsetquad._core")]
 pub struct PyMinSnap {
@@ -38,11 +44,12 @@ pub struct PyMinSnap {
 }
 
 impl PyMinSnap {
-    /// The class instance; it pickles as `MinSnap(points, times, rest)` (also when made by `through`).
+    /// The class instance; it pickles as `MinSnap(points, times, rest, order)` (also when made by `through`).
     fn init(py: Python<'_>, m: MinSnap) -> PyResult<PyClassInitializer<Self>> {
         let points: Vec<[f64; 3]> = m.points().iter().map(|p| [p.x, p.y, p.z]).collect();
-        let (times, rest) = (m.times().to_vec(), m.rest());
-        let ctor = Ctor::new(py, [("points", plain(py, points)?), ("times", plain(py, times)?), ("rest", plain(py, rest)?)])?;
+        let (times, rest, order) = (m.times().to_vec(), m.rest(), m.order());
+        let args = [("points", plain(py, points)?), ("times", plain(py, times)?), ("rest", plain(py, rest)?), ("order", plain(py, order)?)];
+        let ctor = Ctor::new(py, args)?;
         let inner = Arc::new(m);
         Ok(shared_base(inner.clone(), ctor).add_subclass(PyMinSnap { inner }))
     }
@@ -55,27 +62,41 @@ impl PyMinSnap {
 #[pymethods]
 impl PyMinSnap {
     #[new]
-    #[pyo3(signature = (points, times, rest=true))]
-    fn new(py: Python<'_>, points: &Bound<'_, PyAny>, times: &Bound<'_, PyAny>, rest: bool) -> PyResult<PyClassInitializer<Self>> {
-        Self::init(py, MinSnap::new(points_arg(points)?, times_arg(times)?, rest)?)
+    #[pyo3(signature = (points, times, rest=true, order=None))]
+    fn new(
+        py: Python<'_>,
+        points: &Bound<'_, PyAny>,
+        times: &Bound<'_, PyAny>,
+        rest: bool,
+        order: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<PyClassInitializer<Self>> {
+        Self::init(py, MinSnap::with_order(points_arg(points)?, times_arg(times)?, rest, order_arg(order)?)?)
     }
 
     /// Time allocation from limits (m/s, m/s²); see the core's `MinSnap::through`.
     #[staticmethod]
+    #[pyo3(signature = (points, max_speed, max_acceleration, order=None))]
     fn through(
         py: Python<'_>,
         points: &Bound<'_, PyAny>,
         max_speed: &Bound<'_, PyAny>,
         max_acceleration: &Bound<'_, PyAny>,
+        order: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Py<PyMinSnap>> {
-        let m = MinSnap::through(points_arg(points)?, float(max_speed, "max_speed")?, float(max_acceleration, "max_acceleration")?)?;
-        Self::wrap(py, m)
+        let (v, a) = (float(max_speed, "max_speed")?, float(max_acceleration, "max_acceleration")?);
+        Self::wrap(py, MinSnap::through_order(points_arg(points)?, v, a, order_arg(order)?)?)
     }
 
-    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 1..7).
+    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 1..2 order - 1).
     fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
-        let k = super::convert::int(order, "order", 1, 7)?;
+        let k = super::convert::int(order, "order", 1, 2 * self.inner.order() as i64 - 1)?;
         Ok(self.inner.bound(k as usize))
+    }
+
+    /// The order k of the minimised derivative (4: snap; 7: C^6 rest ends).
+    #[getter]
+    fn order(&self) -> usize {
+        self.inner.order()
     }
 
     /// t_n - t_0 (s).
@@ -106,11 +127,12 @@ impl PyMinSnap {
     fn __repr__(&self) -> String {
         let t = self.inner.times();
         format!(
-            "MinSnap({} points, t = {} .. {} s, rest={})",
+            "MinSnap({} points, t = {} .. {} s, rest={}, order={})",
             t.len(),
             t[0],
             t[t.len() - 1],
-            if self.inner.rest() { "True" } else { "False" }
+            if self.inner.rest() { "True" } else { "False" },
+            self.inner.order()
         )
     }
 }

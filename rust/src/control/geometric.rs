@@ -192,6 +192,12 @@ impl GeometricController {
             let opts = crate::exact::finite::FiniteOptions::default();
             let (map, _) = crate::exact::finite::FiniteExactFlatMap::solve(&model, traj.as_ref(), &opts)?;
             Arc::new(ExactFiniteMap { map, traj: traj.clone() })
+        } else if let Some(why) = traj.exact_refusal() {
+            return Err(Error::invalid(
+                "trajectory",
+                why,
+                "for variant='exact', a periodic reference or one at rest outside a finite interval",
+            ));
         } else {
             return Err(Error::invalid(
                 "trajectory",

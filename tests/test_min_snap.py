@@ -1,4 +1,4 @@
-"""oq.MinSnap: the minimum-snap load trajectory through waypoints (issue 17.1).
+"""oq.MinSnap: the minimum-snap (and minimum-k-th-derivative, ``order``) load trajectory through waypoints (issue 17.1).
 
 Optimality is checked against an independent dense solve (NumPy, KKT of the snap functional
 over monomial coefficients with equality constraints); continuity at the knots to order 6 is
@@ -19,73 +19,77 @@ POINTS = np.array([[0.0, 0.0, 1.0], [1.0, 0.6, 1.4], [2.0, 1.9, 1.2], [3.0, 0.5,
 TIMES = np.array([0.0, 2.5, 5.2, 8.0])
 
 
-def _row(k: int, t: float) -> np.ndarray:
-    """d^k/dt^k of the monomials 1, t, ..., t^7 at t."""
+def _row(k: int, t: float, ncoef: int = 8) -> np.ndarray:
+    """d^k/dt^k of the monomials 1, t, ..., t^(ncoef-1) at t."""
     return np.array([factorial(j) // factorial(j - k) * t ** (j - k) if j >= k else 0.0
-                     for j in range(8)])
+                     for j in range(ncoef)])
 
 
-def dense_min_snap(points, times, rest):
-    """min sum_i int_0^h_i |p_i''''|^2 over monomial coefficients (local time), s.t. the
-    interpolation, C^1..C^3 at the interior knots and (rest) zero derivatives 1-3 at the
-    ends: the KKT system, solved densely per axis. Returns (coefficients (n, 8, 3), h, cond)."""
-    n = len(times) - 1
+def dense_min_snap(points, times, rest, order=4):
+    """min sum_i int_0^h_i |p_i^(k)|^2 (k = order) over monomial coefficients of degree 2k-1
+    (local time), s.t. the interpolation, C^1..C^(k-1) at the interior knots and (rest) zero
+    derivatives 1..k-1 at the ends: the KKT system, solved densely per axis. Returns
+    (coefficients (n, 2k, 3), h, cond)."""
+    n, k, nc = len(times) - 1, order, 2 * order
     h = np.diff(times)
-    hess = np.zeros((8 * n, 8 * n))
+    hess = np.zeros((nc * n, nc * n))
     for i in range(n):
-        for a in range(4, 8):
-            for b in range(4, 8):
-                fa, fb = factorial(a) / factorial(a - 4), factorial(b) / factorial(b - 4)
-                hess[8 * i + a, 8 * i + b] = fa * fb * h[i] ** (a + b - 7) / (a + b - 7)
+        for a in range(k, nc):
+            for b in range(k, nc):
+                fa, fb = factorial(a) / factorial(a - k), factorial(b) / factorial(b - k)
+                hess[nc * i + a, nc * i + b] = fa * fb * h[i] ** (a + b - 2 * k + 1) / (a + b - 2 * k + 1)
     rows, rhs = [], []
 
-    def con(i, k, t, sign=1.0):
-        r = np.zeros(8 * n)
-        r[8 * i:8 * i + 8] = sign * _row(k, t)
+    def con(i, d, t, sign=1.0):
+        r = np.zeros(nc * n)
+        r[nc * i:nc * i + nc] = sign * _row(d, t, nc)
         return r
 
     for i in range(n):
         rows += [con(i, 0, 0.0), con(i, 0, h[i])]
         rhs += [points[i], points[i + 1]]
     for i in range(n - 1):
-        for k in range(1, 4):
-            rows.append(con(i, k, h[i]) - con(i + 1, k, 0.0))
+        for d in range(1, k):
+            rows.append(con(i, d, h[i]) - con(i + 1, d, 0.0))
             rhs.append(np.zeros(3))
     if rest:
-        for k in range(1, 4):
-            rows += [con(0, k, 0.0), con(n - 1, k, h[-1])]
+        for d in range(1, k):
+            rows += [con(0, d, 0.0), con(n - 1, d, h[-1])]
             rhs += [np.zeros(3), np.zeros(3)]
     a = np.array(rows)
     kkt = np.block([[2 * hess, a.T], [a, np.zeros((len(rows), len(rows)))]])
-    b = np.vstack([np.zeros((8 * n, 3)), np.array(rhs)])
+    b = np.vstack([np.zeros((nc * n, 3)), np.array(rhs)])
     sol = np.linalg.solve(kkt, b)
-    return sol[:8 * n].reshape(n, 8, 3), h, np.linalg.cond(kkt)
+    return sol[:nc * n].reshape(n, nc, 3), h, np.linalg.cond(kkt)
 
 
 def dense_eval(coef, times, h, t):
     i = min(max(np.searchsorted(times, t, side="right") - 1, 0), len(h) - 1)
-    return np.array([_row(k, t - times[i]) @ coef[i] for k in range(7)])
+    return np.array([_row(k, t - times[i], coef.shape[1]) @ coef[i] for k in range(7)])
 
 
-@pytest.mark.parametrize("rest", [True, False])
+@pytest.mark.parametrize("order, rest", [(4, True), (4, False), (5, True), (6, True), (7, True)])
 @pytest.mark.parametrize("times", [TIMES, np.array([0.0, 0.4, 5.0, 8.0]), np.array([1.0, 2.0, 3.0, 4.0])])
-def test_min_snap_is_the_minimiser_of_the_dense_constrained_problem(rest, times):
-    """The dense solve imposes only C^3 at the knots; its minimiser is C^6 and equals MinSnap
-    (forward error of the dense solve <= cond(KKT) * eps * |solution|, factor 8 for the
-    evaluation's 8-term sums)."""
-    m = oq.MinSnap(POINTS, times, rest=rest)
-    coef, h, cond = dense_min_snap(POINTS, times, rest)
+def test_min_snap_is_the_minimiser_of_the_dense_constrained_problem(order, rest, times):
+    """The dense solve imposes only C^(k-1) at the knots; its minimiser is C^(2k-2) and equals
+    MinSnap (forward error of the dense solve <= cond(KKT) * eps * |solution|, factor 2k for
+    the evaluation's 2k-term sums)."""
+    m = oq.MinSnap(POINTS, times, rest=rest, order=order)
+    assert m.order == order
+    coef, h, cond = dense_min_snap(POINTS, times, rest, order)
     for t in np.linspace(times[0], times[-1], 41)[:-1] + 0.013:
         ours, theirs = m.derivatives(t), dense_eval(coef, times, h, t)
         for k in range(7):
-            scale = np.abs(theirs[k]).max() + max(np.abs(_row(k, hi)).max() * np.abs(coef).max() for hi in h)
-            assert np.abs(ours[k] - theirs[k]).max() <= 8 * cond * EPS * scale, (k, t, ours[k], theirs[k])
-    # Optimality itself: the energy of the dense minimiser is no lower than ours (quadrature
-    # of |snap|^2 with 2001 Simpson points, the same rule for both).
+            scale = np.abs(theirs[k]).max() + max(np.abs(_row(k, hi, 2 * order)).max() * np.abs(coef).max() for hi in h)
+            assert np.abs(ours[k] - theirs[k]).max() <= 2 * order * cond * EPS * scale, (k, t, ours[k], theirs[k])
+    # Optimality itself: the energy of the dense minimiser is no lower than ours (the same
+    # trapezoidal rule with 2001 points for both; the k-th derivative from the dense
+    # coefficients, ours from finite differences of the 6th for k = 7).
     ts = np.linspace(times[0], times[-1] - 1e-12, 2001)
-    e_ours = np.trapezoid([np.sum(m.derivatives(t)[4] ** 2) for t in ts], ts)
-    e_dense = np.trapezoid([np.sum(dense_eval(coef, times, h, t)[4] ** 2) for t in ts], ts)
-    assert e_ours == pytest.approx(e_dense, rel=1e-6)
+    if order <= 6:
+        e_ours = np.trapezoid([np.sum(m.derivatives(t)[order] ** 2) for t in ts], ts)
+        e_dense = np.trapezoid([np.sum(dense_eval(coef, times, h, t)[order] ** 2) for t in ts], ts)
+        assert e_ours == pytest.approx(e_dense, rel=1e-6)
 
 
 def test_interpolates_the_waypoints_rests_at_the_ends_and_is_constant_outside():
@@ -156,6 +160,12 @@ def test_bad_arguments_name_the_field():
         oq.MinSnap(POINTS, TIMES, rest="yes")
     with pytest.raises(ValueError, match="order must be"):
         oq.MinSnap(POINTS, TIMES).bound(8)
+    with pytest.raises(ValueError, match=r"order must be an integer in \[4, 7\], got 3"):
+        oq.MinSnap(POINTS, TIMES, order=3)
+    with pytest.raises(ValueError, match=r"at least 5 points with rest=False and order=5"):
+        oq.MinSnap(POINTS, TIMES, rest=False, order=5)
+    with pytest.raises(ValueError, match=r"order must be an integer in \[4, 7\], got 8"):
+        oq.MinSnap.through(POINTS, 1.0, 1.0, order=8)
 
 
 def test_c_o_tracks_a_min_snap_delivery_and_stops_on_the_last_point():

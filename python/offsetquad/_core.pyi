@@ -535,23 +535,29 @@ DIAGNOSTIC_FIELDS: Tuple[str, ...]
 
 @final
 class MinSnap(Trajectory):
-    """The minimum-snap load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,)
-    (s, strictly increasing): minimises the integral of |d^4 x/dt^4|^2; piecewise degree 7,
-    continuous to the 6th derivative at the interior waypoints. ``rest=True``: zero velocity,
-    acceleration and jerk at both ends (the snap there is free); ``rest=False``: the natural
-    ends (snap, crackle, pop zero; needs N >= 4). Constant (the end points, at rest) before
-    ``times[0]`` and from ``times[-1]`` on: C^3 at the ends with ``rest=True``. Not periodic."""
+    """The load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,) (s, strictly
+    increasing) minimising the integral of |d^k x/dt^k|^2, k = ``order`` (4: minimum snap, the
+    default; 4..7): piecewise degree 2k-1, continuous to the (2k-2)-th derivative at the
+    interior waypoints (``order=None``: 4). ``rest=True``: derivatives 1..k-1 zero at both ends (the k-th is free);
+    ``rest=False``: the natural ends (derivatives k..2k-2 zero; needs N >= k). Constant (the
+    end points, at rest) before ``times[0]`` and from ``times[-1]`` on: C^(k-1) at the ends
+    with ``rest=True`` (``order=7``: C^6, every derivative the flat maps use is continuous).
+    Not periodic; with ``rest=True`` at rest outside [times[0], times[-1]] (its rest interval),
+    so the exact variant accepts it; ``rest=False`` is refused there (the velocity jumps)."""
 
-    def __new__(cls, points: ArrayLike, times: ArrayLike, rest: bool = True) -> MinSnap: ...
+    def __new__(cls, points: ArrayLike, times: ArrayLike, rest: bool = True, order: Optional[int] = None) -> MinSnap: ...
     @staticmethod
-    def through(points: ArrayLike, max_speed: float, max_acceleration: float) -> MinSnap:
+    def through(points: ArrayLike, max_speed: float, max_acceleration: float, order: Optional[int] = None) -> MinSnap:
         """Time allocation: ``rest=True``, starting at t = 0; segment durations from a
         rest-to-rest trapezoidal profile at the limits (m/s, m/s^2), all times then scaled by
         one factor so that the speed and acceleration stay within the limits (a guaranteed
         upper bound, ``bound``) and the binding one is reached."""
     def bound(self, order: int) -> float:
-        """An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..7
+        """An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..2 order - 1
         (the Bernstein control points of each of 16 pieces per segment)."""
+    @property
+    def order(self) -> int:
+        """The order k of the minimised derivative (4: snap; 7: C^6 rest ends)."""
     @property
     def duration(self) -> float:
         """times[-1] - times[0] (s)."""
@@ -563,4 +569,4 @@ class MinSnap(Trajectory):
         """The waypoints (N, 3), m, world."""
     @property
     def rest(self) -> bool:
-        """Whether the ends are at rest (zero velocity, acceleration, jerk)."""
+        """Whether the ends are at rest (zero derivatives 1..order-1)."""

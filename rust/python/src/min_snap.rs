@@ -118,7 +118,7 @@ impl PyMinSnap {
         Ok(PyArray1::from_vec(py, flat).reshape([self.inner.points().len(), 3])?)
     }
 
-    /// Whether the ends are at rest (zero velocity, acceleration, jerk).
+    /// Whether the ends are at rest (zero derivatives 1..order-1).
     #[getter]
     fn rest(&self) -> bool {
         self.inner.rest()

@@ -306,6 +306,7 @@ pub fn run(data: &[u8]) {
             cable,
             thrust_limits: None,
             diagnostics: false,
+            vehicle: Default::default(),
         };
         match simulate_from(&p, c.as_mut(), &HybridState::Taut(s), &o) {
             Ok(rec) => assert!(

@@ -43,6 +43,8 @@ Z3 = np.zeros(3)
 CIRCLE = oq.Circle()
 CTRL = oq.OffsetController(P, CIRCLE)
 WAYPOINTS = np.array([[0.0, 0.0, 1.0], [1.0, 0.5, 1.2], [2.0, 0.0, 1.0]])
+HOVER_CTRL = oq.OffsetController(P, oq.Hover())
+FAST_CTRL = oq.OffsetController(P, oq.Circle(radius=0.2, frequency=0.5))  # a 2 s period
 FOURIER = oq.Fourier(10.0, Z3, np.ones((1, 3)), np.zeros((1, 3)))
 
 
@@ -130,6 +132,21 @@ ENTRY = {
                             {"t": ("real", "t"), "state": ("array", "state")}),
     "Controller.reference": (lambda t: CTRL.reference(t), dict(t=0.0), {"t": ("real", "t")}),
     "Controller.desired_position": (lambda t: CTRL.desired_position(t), dict(t=0.0), {"t": ("real", "t")}),
+    # issue 15: batched controllers and the vector env's step
+    "ControllerBatch": (_core.ControllerBatch, dict(controller=CTRL, n=2, threads=1),
+                        {"n": ("int", "n"), "threads": ("int", "threads")}),
+    "ControllerBatch.compute": (lambda **k: _core.ControllerBatch(CTRL, 1).compute(**k),
+                                dict(t=0.0, states=S[None], dt=1e-3),
+                                {"t": ("real", "t"), "states": ("array", "states"), "dt": ("real", "dt")}),
+    "EnvStepper": (_core.EnvStepper, dict(params=P, trajectory=CIRCLE, dt=0.01, substeps=2, f_hover=5.7, m_trim=Z3,
+                                          max_thrust=17.0, residual_scale=np.ones(4), moment_scale=0.1),
+                   {"dt": ("real", "dt"), "substeps": ("int", "substeps"), "f_hover": ("real", "f_hover"),
+                    "m_trim": ("vec", "m_trim"), "max_thrust": ("real", "max_thrust"),
+                    "residual_scale": ("vec", "residual_scale"), "moment_scale": ("real", "moment_scale")}),
+    "EnvStepper.step": (lambda **k: _core.EnvStepper(P, CIRCLE, 0.01, 2, 5.7, Z3, 17.0).step(
+                            _core.ControllerBatch(CTRL, 1), active=np.ones(1, dtype=bool), **k),
+                        dict(states=S[None], t=np.zeros(1), actions=np.zeros((1, 4))),
+                        {"states": ("array", "states"), "t": ("real", "t"), "actions": ("array", "actions")}),
     "OffsetController": (_core.OffsetController, dict(params=P, trajectory=CIRCLE), {}),
     "ZeroOffsetController": (_core.ZeroOffsetController, dict(params=P, trajectory=CIRCLE), {}),
     "LoadAttitudeController": (_core.LoadAttitudeController, dict(params=P, reference=_load_att), {}),
@@ -145,9 +162,49 @@ ENTRY = {
                           "restitution": ("real", "restitution"), "initial_states": ("array", "initial_states")}),
     "oq.Batch": (oq.Batch, dict(params=P, initial_states=S[None]),
                  {"threads": ("int", "threads"), "initial_states": ("array", "initial_states")}),
+    # Vehicle effects (issue 16).
+    "Rotors": (_core.Rotors, dict(positions=np.eye(4, 3) * 0.2 + [[0, 0, 0], [0, 0, 0], [-0.2, 0, 0], [0, -0.2, 0]],
+                                  spin=[1.0, -1.0, 1.0, -1.0], thrust_max=3.0, thrust_min=0.0, yaw_coeff=0.02,
+                                  time_constant=0.01),
+               {"positions": ("array", "positions"), "spin": ("vec", "spin"), "thrust_max": ("real", "thrust_max"),
+                "thrust_min": ("real", "thrust_min"), "yaw_coeff": ("real", "yaw_coeff"),
+                "time_constant": ("real", "time_constant")}),
+    "Rotors.quad_x": (_core.Rotors.quad_x, dict(arm_length=0.2, thrust_max=3.0, yaw_coeff=0.02, time_constant=0.01),
+                      {a: ("real", a) for a in ("arm_length", "thrust_max", "yaw_coeff", "time_constant")}),
+    "rotors_step": (_core.rotors_step, dict(rotors=_core.Rotors.quad_x(0.2, 3.0, 0.02), rotor_thrust=None,
+                                            thrust=np.array([5.0]), moment=np.zeros((1, 3)), dt=1e-3),
+                    {"thrust": ("vec", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt"),
+                     "rotor_thrust": ("vec", "rotor_thrust")}),
+    "Wind.constant": (_core.Wind.constant, dict(v=Z3), {"v": ("vec", "v")}),
+    "Wind.sinusoid": (_core.Wind.sinusoid, dict(mean=Z3, amplitude=Z3, frequency=Z3, phase=Z3),
+                      {a: ("vec", a) for a in ("mean", "amplitude", "frequency", "phase")}),
+    "Wind.dryden": (_core.Wind.dryden, dict(mean=[3.0, 0.0, 0.0], intensity=[1.0, 1.0, 1.0], length_scale=[10.0, 10.0, 10.0], seed=1),
+                    {"mean": ("vec", "mean"), "intensity": ("vec", "intensity"), "length_scale": ("vec", "length_scale"),
+                     "seed": ("int", "seed")}),
+    "Drag": (_core.Drag, dict(quad_linear=Z3, quad_quadratic=Z3, load_cd_area=0.01, air_density=1.2),
+             {"quad_linear": ("vec", "quad_linear"), "quad_quadratic": ("vec", "quad_quadratic"),
+              "load_cd_area": ("real", "load_cd_area"), "air_density": ("real", "air_density")}),
+    "Sensing": (_core.Sensing, dict(noise={"q": 0.01}, delay=0.01, rate=100.0, seed=1),
+                {"delay": ("real", "delay"), "rate": ("real", "rate"), "seed": ("int", "seed")}),
+    "Disturbance.constant": (_core.Disturbance.constant, dict(force_quad=Z3, moment=Z3, force_load=Z3),
+                             {a: ("vec", a) for a in ("force_quad", "moment", "force_load")}),
+    "Disturbance.pulse": (_core.Disturbance.pulse, dict(start=0.0, duration=1.0, force_quad=Z3),
+                          {"start": ("real", "start"), "duration": ("real", "duration"), "force_quad": ("vec", "force_quad")}),
+    "Disturbance.sinusoid": (_core.Disturbance.sinusoid, dict(frequency=1.0, force_load=Z3, phase=0.1),
+                             {"frequency": ("real", "frequency"), "phase": ("real", "phase"), "force_load": ("vec", "force_load")}),
     "oq.Batch.step": (lambda thrust, moment, dt: oq.Batch(P, S[None]).step(thrust, moment, dt),
                       dict(thrust=5.0, moment=Z3, dt=1e-3),
                       {"thrust": ("real", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt")}),
+    "linearize": (_core.linearize, dict(p=P, state=S, thrust=5.0, moment=Z3),
+                  {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment")}),
+    "step_jacobian": (_core.step_jacobian, dict(p=P, state=S, thrust=5.0, moment=Z3, dt=1e-3),
+                      {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment"),
+                       "dt": ("real", "dt")}),
+    "closed_loop_jacobian": (_core.closed_loop_jacobian, dict(p=P, controller=CTRL, t=0.0, state=S, dt=1e-3),
+                             {"t": ("real", "t"), "state": ("array", "state"), "dt": ("real", "dt")}),
+    "closed_loop_eigenvalues": (_core.closed_loop_eigenvalues, dict(p=P, controller=HOVER_CTRL, dt=1e-3),
+                                {"dt": ("real", "dt")}),
+    "floquet": (_core.floquet, dict(p=P, controller=FAST_CTRL, dt=1e-3), {"dt": ("real", "dt")}),
 }
 
 # Members of each class of bad argument. Types: TypeError.
@@ -172,7 +229,7 @@ def _cases(kinds):
 
 
 def test_every_native_entry_point_is_covered():
-    covered = {e.split(".")[0] for e in ENTRY} | {e.split(".")[1] for e in ENTRY if e.startswith("Trajectory") or e.startswith("Controller")}
+    covered = {e.split(".")[0] for e in ENTRY} | {e.split(".")[1] for e in ENTRY if e.startswith("Trajectory") or e.startswith("Controller.")}
     callables = [n for n in _core.__all__ if callable(getattr(_core, n))]
     missing = [n for n in callables if n not in covered]
     assert missing == [], f"add these native entry points to ENTRY: {missing}"
@@ -217,7 +274,8 @@ def test_integer_arguments_refuse_other_types(entry, arg, name):
 
 @pytest.mark.parametrize("entry,arg,name", _cases({"int"}))
 def test_out_of_range_integers_are_value_errors_not_overflow(entry, arg, name):
-    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) else []):
+    # 0 is out of range for the counts, in range for the seeds (any u64 up to 2**63 - 1)
+    for v in BAD_INT_VALUES + ([0] if entry not in ("as_int",) and arg != "seed" else []):
         if entry == "as_int" and v in (-1,):
             continue  # in range of the default [int64 min, int64 max]
         _assert_refused(ValueError, entry, arg, name, v)

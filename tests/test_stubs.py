@@ -112,6 +112,7 @@ VALUES = {
     "radius": 2.0, "height": 1.0, "center": Z3, "amplitude": (1.0, 0.5, 0.0), "phase": Z3, "period": 10.0,
     "mean": Z3, "cos": np.ones((1, 3)), "sin": np.zeros((1, 3)), "trajectory": core.Circle(), "gains": core.Gains(),
     "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate", "diagnostics": True,
+    "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True,
 }
 # Where a name's value depends on the callee.
 OVERRIDES = {
@@ -119,6 +120,10 @@ OVERRIDES = {
     "LoadAttitudeController": {"reference": lambda t: (np.array([0.0, 0.0, -1.0]), Z3, Z3)},
     "QuadAttitudeController": {"reference": lambda t: (np.eye(3), Z3, Z3, 5.7)},
     "as_real": {"x": 1.5},
+    # issue 15
+    "ControllerBatch": {"n": 2},
+    "EnvStepper": {"dt": 0.01, "substeps": 2, "f_hover": 5.7, "m_trim": Z3, "max_thrust": 17.0,
+                   "residual_scale": np.ones(4), "moment_scale": 0.1},
 }
 
 
@@ -173,6 +178,12 @@ def test_every_native_function_takes_its_documented_keywords(name, fn, args):
         by_keyword, by_position = by_keyword.compute(0.1, S), by_position.compute(0.1, S)
     elif isinstance(by_keyword, core.Trajectory):
         by_keyword, by_position = by_keyword.derivatives(0.7), by_position.derivatives(0.7)
+    elif isinstance(by_keyword, core.ControllerBatch):
+        by_keyword, by_position = by_keyword.compute(0.1, np.stack([S, S])), by_position.compute(0.1, np.stack([S, S]))
+    elif isinstance(by_keyword, core.EnvStepper):
+        args1 = (S[None], np.zeros(1), np.zeros((1, 4)), np.ones(1, dtype=bool))
+        by_keyword = by_keyword.step(core.ControllerBatch(CTRL, 1), *args1)
+        by_position = by_position.step(core.ControllerBatch(CTRL, 1), *args1)
     assert _same(by_keyword, by_position)
 
 

@@ -15,6 +15,9 @@ from . import _core, sweep  # noqa: F401  (_core: the compiled module, also publ
 from ._core import (
     Circle,
     Controller,
+    ControllerBatch,
+    Disturbance,
+    Drag,
     Fourier,
     Gains,
     Hover,
@@ -23,7 +26,10 @@ from ._core import (
     MinSnap,
     OffsetController,
     QuadAttitudeController,
+    Rotors,
+    Sensing,
     Trajectory,
+    Wind,
     ZeroOffsetController,
     angular_momentum,
     derivative,
@@ -56,6 +62,14 @@ from .errors import (
     SimulationInterrupted,
     SlackTensionWarning,
 )
+from .linear import (
+    Stability,
+    closed_loop_eigenvalues,
+    closed_loop_jacobian,
+    floquet,
+    linearize,
+    step_jacobian,
+)
 from .params import Params
 from .reproduce import reproduce
 from .scenario import Scenario, ScenarioError, load_result, save_result
@@ -76,4 +90,7 @@ __all__ = [
     "unpack", "hybrid_step", "impact", "slack_derivative", "slack_energy", "step_slack",
     "to_slack", "to_taut", "Diagnostics",
     "MinSnap",
+    "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian", "floquet", "linearize", "step_jacobian",
+    "ControllerBatch",
+    "Rotors", "Wind", "Drag", "Sensing", "Disturbance",
 ]

@@ -42,6 +42,10 @@ __all__ = [
     "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
     "DIAGNOSTIC_FIELDS",
     "MinSnap",
+    "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
+    "TANGENT_NAMES", "INPUT_NAMES",
+    "ControllerBatch", "EnvStepper",
+    "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance",
 ]
 
 #: Length of the flat state, 24.
@@ -430,7 +434,11 @@ def simulate(params: Params, controller: _ControllerLike, duration: float, dt: f
              envelope: float = 1e4, cable: str = "taut", initial_mode: str = "taut",
              restitution: float = 0.0,
              thrust_limits: Optional[Tuple[float, float]] = None,
-             diagnostics: bool = False) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
+             diagnostics: bool = False,
+             rotors: Optional[Rotors] = None, wind: Optional[Wind] = None,
+             drag: Optional[Drag] = None,
+             sensing: Optional[Sensing] = None,
+             disturbance: Optional[Disturbance] = None) -> Tuple[Dict[str, Any], Optional[Tuple[str, str, float, int]]]:
     """Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
@@ -443,7 +451,10 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   controllers: Union[Controller, Sequence[Controller]],
                   initial_states: ArrayLike, duration: float, dt: float, record_every: int = 1,
                   envelope: float = 1e4, threads: Optional[int] = None, cable: str = "taut",
-                  restitution: float = 0.0) -> Dict[str, Any]:
+                  restitution: float = 0.0, rotors: Optional[Rotors] = None,
+                  wind: Optional[Wind] = None, drag: Optional[Drag] = None,
+                  sensing: Optional[Sensing] = None,
+                  disturbance: Optional[Disturbance] = None) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
     `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
@@ -570,3 +581,235 @@ class MinSnap(Trajectory):
     @property
     def rest(self) -> bool:
         """Whether the ends are at rest (zero derivatives 1..order-1)."""
+# ---------------------------------------------------------------- linearisation (issue 19)
+# Wrapped by offsetquad.linear (which documents the tangent coordinates).
+
+#: Names of the 16 tangent coordinates of a taut state (see offsetquad.linear).
+TANGENT_NAMES: Tuple[str, ...]
+#: Names of the 4 input coordinates: thrust (N), moment (N m, body).
+INPUT_NAMES: Tuple[str, ...]
+
+def linearize(p: Params, state: ArrayLike, thrust: float, moment: _Vec3) -> Tuple[_F64, _F64]:
+    """``(A (16, 16), B (16, 4))`` of the taut dynamics at the state (24,), thrust (N) and
+    moment (N m, body), in the tangent coordinates of offsetquad.linear; exact (dual numbers)."""
+
+def step_jacobian(p: Params, state: ArrayLike, thrust: float, moment: _Vec3, dt: float) -> Tuple[_F64, _F64, _F64]:
+    """One RK4 + projection step of ``dt`` s: ``(Phi (16, 16), Gamma (16, 4), end_state (24,))``,
+    tangent coordinates at the start state (and the input) to those at the end state."""
+
+def closed_loop_jacobian(p: Params, controller: Controller, t: float, state: ArrayLike,
+                         dt: float) -> Tuple[_F64, List[str]]:
+    """The exact Jacobian of one closed-loop sample at ``t`` (s) from the controller's current
+    memory (not advanced), with respect to the state and the memory it reads: ``(J, names)``."""
+
+def closed_loop_eigenvalues(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The hover fixed point of the closed loop and its sample Jacobian's eigenvalues (a dict;
+    offsetquad.closed_loop_eigenvalues wraps it in a Stability)."""
+
+def floquet(p: Params, controller: Controller, dt: float) -> Dict[str, Any]:
+    """The periodic orbit of the closed loop and its Floquet multipliers (a dict;
+    offsetquad.floquet wraps it in a Stability)."""
+
+# ---- issue 15: batched controllers and the vector environment's step -------------------
+
+@final
+class ControllerBatch:
+    """`N` copies of a native controller, each with its own memory (starting from the initial
+    one): `compute(t, states (N, 24), dt=None) -> (thrust (N,), moment (N, 3))` evaluates
+    all of them in one call with the GIL released, on `threads` threads (None: every core),
+    bit-identical to N separate controllers."""
+
+    def __new__(cls, controller: Controller, n: int, threads: Optional[int] = None) -> ControllerBatch: ...
+    def __len__(self) -> int: ...
+    def compute(self, t: Union[float, ArrayLike], states: ArrayLike,
+                dt: Optional[float] = None) -> Tuple[_F64, _F64]:
+        """The inputs of every system: `(thrust (N,) N, moment (N, 3) N m body)`. `t` a number
+        or (N,) (s); `dt` as in `Controller.compute`. All or nothing: on an error (naming
+        `states[i]`) no memory has advanced."""
+    def reset(self, rows: Optional[NDArray[np.bool_]] = None) -> None:
+        """Restores the initial memory of every system, or of the rows where `rows` (bool (N,)) is True."""
+    def memory(self, i: int) -> Dict[str, Any]:
+        """The memory of system `i` (as `Controller.memory`)."""
+
+
+@final
+class EnvStepper:
+    """The fixed part of the vector environment's step: plant, trajectory, control period `dt`
+    (s) with `substeps` RK4 steps, the action map (`residual_scale` (4,) for the residual
+    mode, else the direct mode with `moment_scale`), `f_hover` (N), `m_trim` (3,) N m and
+    `max_thrust` (N)."""
+
+    def __new__(cls, params: Params, trajectory: Trajectory, dt: float, substeps: int, f_hover: float,
+                m_trim: ArrayLike, max_thrust: float, residual_scale: Optional[ArrayLike] = None,
+                moment_scale: Optional[float] = None) -> EnvStepper: ...
+    def step(self, batch: ControllerBatch, states: ArrayLike, t: ArrayLike, actions: ArrayLike,
+             active: NDArray[np.bool_]) -> Tuple[_F64, _F64, _F64, NDArray[np.bool_], _F64, _F64]:
+        """One step of every system with `active` (bool (N,)) True: returns `(states (N, 24),
+        thrust (N,), moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3))`,
+        desired = x_L^d, v_L^d, a_L^d at the new time. `actions` (N, 4) in [−1, 1]."""
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): rotors
+# ---------------------------------------------------------------------------------------
+
+@final
+class Rotors:
+    """Rotors at ``positions`` (k, 3) m (body frame, from the CoM) pulling along b3, with
+    reaction-torque signs ``spin`` (k,) (+1: the rotor's drag torque is about +b3), per-rotor
+    thrust limits ``[thrust_min, thrust_max]`` N (``inf``/``-inf`` for none), reaction torque
+    per thrust ``yaw_coeff`` (m) and first-order lag ``time_constant`` (s, 0 for none).
+
+    The mixer is the pseudo-inverse of the allocation matrix; saturation keeps collective
+    thrust, then roll/pitch, then yaw (README "Real vehicles")."""
+
+    def __new__(cls, positions: ArrayLike, spin: ArrayLike, thrust_max: float,
+                thrust_min: Optional[float] = None, *, yaw_coeff: float,
+                time_constant: Optional[float] = None) -> Rotors: ...
+    @staticmethod
+    def quad_x(arm_length: float, thrust_max: float, yaw_coeff: float,
+               time_constant: Optional[float] = None) -> Rotors:
+        """The X layout: four rotors at ``arm_length`` (m) on the diagonals (front-left,
+        rear-left, rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N."""
+    @property
+    def count(self) -> int:
+        """Number of rotors k."""
+    @property
+    def positions(self) -> _F64:
+        """Rotor positions (k, 3), m, body frame."""
+    @property
+    def spin(self) -> _F64:
+        """Reaction-torque signs (k,)."""
+    @property
+    def thrust_max(self) -> float:
+        """Per-rotor upper thrust limit, N."""
+    @property
+    def thrust_min(self) -> float:
+        """Per-rotor lower thrust limit, N."""
+    @property
+    def yaw_coeff(self) -> float:
+        """Reaction torque per thrust, m."""
+    @property
+    def time_constant(self) -> float:
+        """First-order lag time constant, s."""
+    @property
+    def allocation_matrix(self) -> _F64:
+        """B (4, k): (f, M_x, M_y, M_z) = B @ thrusts (N, N m body)."""
+    @property
+    def mixer(self) -> _F64:
+        """B+ (k, 4), the pseudo-inverse of B: the unconstrained thrusts of (f, M)."""
+    def mix(self, thrust: float, moment: ArrayLike) -> _F64:
+        """The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body."""
+    def allocate(self, thrust: float, moment: ArrayLike) -> Tuple[_F64, bool]:
+        """``(thrusts (k,) N, saturated)`` within the limits (collective, roll/pitch, yaw)."""
+    def wrench(self, thrusts: ArrayLike) -> Tuple[float, _F64]:
+        """``(thrust N, moment (3,) N m body)`` of the rotor thrusts (k,) N."""
+    def __eq__(self, value: object, /) -> bool: ...
+
+def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: ArrayLike,
+                moment: ArrayLike, dt: float) -> Tuple[_F64, _F64, _F64, List[bool]]:
+    """One control sample of a batch's rotors: ``(thrust (N,), moment (N, 3), rotor_thrust
+    (N, k), saturated)`` from the actual rotor thrusts (N, k; None: each starts at its command),
+    the commands ``thrust`` (N,) N and ``moment`` (N, 3) N m body, step ``dt`` s. Used by
+    :class:`offsetquad.Batch`."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): wind and drag
+# ---------------------------------------------------------------------------------------
+
+@final
+class Wind:
+    """The air velocity as a function of time (m/s, world), uniform in space; sampled at each
+    step of a run and held over it. Build it with :meth:`constant`, :meth:`sinusoid` or
+    :meth:`dryden` (MIL-F-8785C turbulence, exact discretisation; README "Wind and drag")."""
+
+    @staticmethod
+    def constant(v: ArrayLike) -> Wind:
+        """A constant air velocity (3,) m/s, world."""
+    @staticmethod
+    def sinusoid(mean: Union[float, ArrayLike], amplitude: Union[float, ArrayLike],
+                 frequency: Union[float, ArrayLike], phase: Optional[Union[float, ArrayLike]] = None) -> Wind:
+        """``mean + amplitude * sin(2 pi frequency t + phase)`` per world axis (m/s, Hz, rad)."""
+    @staticmethod
+    def dryden(mean: ArrayLike, intensity: Union[float, ArrayLike], length_scale: Union[float, ArrayLike],
+               seed: Optional[int] = None) -> Wind:
+        """The mean wind (3,) m/s (nonzero) plus Dryden turbulence: intensities sigma (m/s) and
+        scale lengths L (m) along the mean wind's axes u, v, w; random stream ``seed``."""
+    def sample(self, dt: float, n: int) -> _F64:
+        """The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt, as a run at ``dt`` holds them."""
+    def psd(self, axis: int, omega: float) -> float:
+        """Dryden only: one-sided PSD of gust axis 0 (u), 1 (v), 2 (w) at omega rad/s, (m/s)^2/(rad/s)."""
+    @property
+    def axes(self) -> Optional[_F64]:
+        """Dryden only: the gust axes e_u, e_v, e_w as columns (3, 3), world (None otherwise)."""
+
+@final
+class Drag:
+    """Drag on the quadrotor, ``-R (C1 u + |u| C2 u)`` with ``u`` its air-relative velocity in
+    the body frame (``quad_linear`` C1 N s/m, ``quad_quadratic`` C2 N s^2/m^2, per body axis or
+    one number), and on the load, ``-1/2 rho C_d A |v_rel| v_rel`` (``load_cd_area`` m^2,
+    ``air_density`` kg/m^3)."""
+
+    def __new__(cls, quad_linear: Optional[Union[float, ArrayLike]] = None,
+                quad_quadratic: Optional[Union[float, ArrayLike]] = None,
+                load_cd_area: Optional[float] = None, air_density: Optional[float] = None) -> Drag: ...
+    def forces(self, p: Params, state: ArrayLike, wind: ArrayLike) -> Tuple[_F64, _F64]:
+        """``(force_quad, force_load)`` (3,) N world at the taut ``state`` in the air velocity ``wind`` m/s."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): sensing
+# ---------------------------------------------------------------------------------------
+
+@final
+class Sensing:
+    """What the controller sees: measurements every ``1/rate`` s (None: every step) of the
+    true state with zero-mean Gaussian noise of standard deviations ``noise`` (a dict with keys
+    among x_load m, v_load m/s, q rad, omega rad/s, R rad, Omega rad/s; on the manifold: q
+    rotated on S^2, omega kept normal to q, R exp(hat(delta))), seen ``delay`` s late; noise
+    stream ``seed``."""
+
+    def __new__(cls, noise: Optional[Dict[str, float]] = None, delay: Optional[float] = None,
+                rate: Optional[float] = None, seed: Optional[int] = None) -> Sensing: ...
+    @property
+    def noise(self) -> Dict[str, float]:
+        """The noise standard deviations by state part."""
+    @property
+    def delay(self) -> float:
+        """Delay, s."""
+    @property
+    def rate(self) -> Optional[float]:
+        """Measurement rate, Hz (None: every step)."""
+    @property
+    def seed(self) -> int:
+        """Seed of the noise stream."""
+    def measure(self, state: ArrayLike, n: int) -> _F64:
+        """``n`` noisy measurements (n, 24) of the taut ``state`` (no delay)."""
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): disturbances
+# ---------------------------------------------------------------------------------------
+
+@final
+class Disturbance:
+    """External forces as functions of time, a sum of terms: a force on the quadrotor
+    (``force_quad`` N world, at its CoM), a moment on it (``moment`` N m body), a force on the
+    load (``force_load`` N world), times a shape (constant, sinusoid, pulse); sampled at each
+    step and held over it. ``a + b`` adds two (at most 8 terms)."""
+
+    @staticmethod
+    def constant(force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
+                 force_load: Optional[ArrayLike] = None) -> Disturbance:
+        """Constant forces and moment."""
+    @staticmethod
+    def sinusoid(frequency: float, force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,
+                 force_load: Optional[ArrayLike] = None, phase: Optional[float] = None) -> Disturbance:
+        """The given amplitudes times sin(2 pi frequency t + phase) (Hz, rad)."""
+    @staticmethod
+    def pulse(start: float, duration: float, force_quad: Optional[ArrayLike] = None,
+              moment: Optional[ArrayLike] = None, force_load: Optional[ArrayLike] = None) -> Disturbance:
+        """The given values on start <= t < start + duration (s), zero elsewhere."""
+    def at(self, t: float) -> Tuple[_F64, _F64, _F64]:
+        """``(force_quad, moment, force_load)`` at ``t`` s, each (3,)."""
+    def __add__(self, value: Disturbance, /) -> Disturbance: ...
+    def __radd__(self, value: Disturbance, /) -> Disturbance: ...

@@ -26,8 +26,9 @@
 //! approx::assert_relative_eq!(s1.x_l, s0.x_l, epsilon = 1e-12);
 //! ```
 //!
-//! Nothing on the stepping path allocates; everything is `f64`. This crate knows nothing of
-//! Python: the extension module `offsetquad._core` is the separate crate in `rust/python/`.
+//! Nothing on the stepping path allocates; every simulation runs in `f64` (the dynamics and
+//! the controller are generic over the scalar so that [`linear`] can differentiate them).
+//! This crate knows nothing of Python: the extension module `offsetquad._core` is the separate crate in `rust/python/`.
 
 #![deny(missing_docs)]
 
@@ -35,6 +36,7 @@ pub mod alloc;
 pub mod batch;
 pub mod cancel;
 pub mod control;
+pub mod controller_batch;
 pub mod diagnostics;
 pub mod dynamics;
 pub mod error;
@@ -43,6 +45,7 @@ pub mod flatness;
 pub mod fourier;
 pub mod integrate;
 pub mod jet;
+pub mod linear;
 pub mod math;
 pub mod min_snap;
 pub mod parallel;
@@ -54,6 +57,7 @@ pub mod state;
 #[doc(hidden)]
 pub mod test_support;
 pub mod trajectory;
+pub mod vehicle;
 
 pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState, Mode};
 pub use dynamics::impact::impact;

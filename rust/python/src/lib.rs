@@ -2,6 +2,8 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics.
 
 mod control;
+// issue 15: batched controllers and the vector environment's step
+mod controller_batch;
 mod convert;
 // issue 18.4: controller diagnostics
 mod diagnostics;
@@ -11,11 +13,15 @@ mod finite;
 mod hybrid;
 mod interrupt;
 mod min_snap;
+// Linearisation and stability (issue 19).
+mod linear;
 mod params;
 mod sim;
 mod state;
 mod trajectory;
 mod value;
+// Vehicle effects (issue 16).
+mod vehicle;
 
 use offsetquad::state::STATE_DIM;
 use params::PyParams;
@@ -62,9 +68,26 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
     m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
+    // Vehicle effects (issue 16): rotors.
+    m.add_class::<vehicle::PyRotors>()?;
+    m.add_function(wrap_pyfunction!(vehicle::rotors_step, m)?)?;
+    m.add_class::<vehicle::PyWind>()?;
+    m.add_class::<vehicle::PyDrag>()?;
+    m.add_class::<vehicle::PySensing>()?;
+    m.add_class::<vehicle::PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     // issue 18.4: controller diagnostics
     diagnostics::register(m)?;
+    // Linearisation and stability (issue 19).
+    m.add_function(wrap_pyfunction!(linear::linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::step_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::closed_loop_eigenvalues, m)?)?;
+    m.add_function(wrap_pyfunction!(linear::floquet, m)?)?;
+    m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::TANGENT_NAMES)?)?;
+    m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), offsetquad::linear::INPUT_NAMES)?)?;
+    // issue 15: batched controllers and the vector environment's step
+    controller_batch::register(m)?;
     Ok(())
 }

@@ -37,7 +37,15 @@ fn order_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
     obj.map_or(Ok(4), |o| Ok(super::convert::int(o, "order", lo, hi)? as usize))
 }
 
-/// The minimum-snap load trajectory through waypoints (see the core's `min_snap` module).
+/// The load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,) (s, strictly
+/// increasing) minimising the integral of |d^k x/dt^k|^2, k = ``order`` (4: minimum snap, the
+/// default; 4..7): piecewise degree 2k-1, continuous to the (2k-2)-th derivative at the
+/// interior waypoints (``order=None``: 4). ``rest=True``: derivatives 1..k-1 zero at both ends (the k-th is free);
+/// ``rest=False``: the natural ends (derivatives k..2k-2 zero; needs N >= k). Constant (the
+/// end points, at rest) before ``times[0]`` and from ``times[-1]`` on: C^(k-1) at the ends
+/// with ``rest=True`` (``order=7``: C^6, every derivative the flat maps use is continuous).
+/// Not periodic; with ``rest=True`` at rest outside [times[0], times[-1]] (its rest interval),
+/// so the exact variant accepts it; ``rest=False`` is refused there (the velocity jumps).
 #[pyclass(frozen, extends = PyTrajectory, name = "MinSnap", module = "offsetquad._core")]
 pub struct PyMinSnap {
     inner: Arc<MinSnap>,
@@ -73,7 +81,10 @@ impl PyMinSnap {
         Self::init(py, MinSnap::with_order(points_arg(points)?, times_arg(times)?, rest, order_arg(order)?)?)
     }
 
-    /// Time allocation from limits (m/s, m/s²); see the core's `MinSnap::through`.
+    /// Time allocation: ``rest=True``, starting at t = 0; segment durations from a
+    /// rest-to-rest trapezoidal profile at the limits (m/s, m/s^2), all times then scaled by
+    /// one factor so that the speed and acceleration stay within the limits (a guaranteed
+    /// upper bound, ``bound``) and the binding one is reached.
     #[staticmethod]
     #[pyo3(signature = (points, max_speed, max_acceleration, order=None))]
     fn through(
@@ -87,7 +98,8 @@ impl PyMinSnap {
         Self::wrap(py, MinSnap::through_order(points_arg(points)?, v, a, order_arg(order)?)?)
     }
 
-    /// An upper bound (m/s^k) of max |d^k x / dt^k| over [t_0, t_n] (k = 1..2 order - 1).
+    /// An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..2 order - 1
+    /// (the Bernstein control points of each of 16 pieces per segment).
     fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
         let k = super::convert::int(order, "order", 1, 2 * self.inner.order() as i64 - 1)?;
         Ok(self.inner.bound(k as usize))
@@ -99,7 +111,7 @@ impl PyMinSnap {
         self.inner.order()
     }
 
-    /// t_n - t_0 (s).
+    /// times[-1] - times[0] (s).
     #[getter]
     fn duration(&self) -> f64 {
         self.inner.duration()

@@ -1,11 +1,12 @@
-"""Waypoint delivery: carry the load through 4 waypoints over 3 m in about 8 s and stop.
+"""Waypoint delivery: carry the load through 4 waypoints over 3 m in 8 s and stop.
 
-The load path is the minimum-snap trajectory through the waypoints (``oq.MinSnap``, at rest
-at both ends), its times allocated from a speed limit of 1 m/s and an acceleration limit of
-0.6 m/s^2 (``oq.MinSnap.through``: 8.2 s). The offset controller C_O (paper variant; the exact variant too once it
-accepts finite references) and the zero-offset controller C_Z fly it with the rigid cable
-and with the hybrid (taut/slack) cable, each started on its own flat reference
-(``initial_state="reference"``). Writes the error against time and a 3-D view of the paths.
+The load path is ``oq.MinSnap(WAYPOINTS, TIMES, order=7)``: at rest at both ends and C^6 where
+it joins its rest (``order=4``, plain minimum snap, is only C^3 there; ``--order 4`` flies
+that). The offset controller C_O (paper variant with default gains, exact variant with gains
+C1) and the zero-offset controller C_Z fly it with the rigid cable and with the hybrid
+(taut/slack) cable, each started on its own flat reference (``initial_state="reference"``).
+Writes the error against time and a 3-D view of the paths. ``offsetquad.reproduce`` runs the
+same manoeuvre (``offsetquad.waypoint``) with both orders and a dt study.
 
     python examples/waypoint_delivery.py                 # 20 s runs, figures in ./waypoint_delivery
     python examples/waypoint_delivery.py --quick --out DIR
@@ -23,18 +24,14 @@ import numpy as np  # noqa: E402
 import offsetquad as oq  # noqa: E402
 
 WAYPOINTS = np.array([[0.0, 0.0, 1.0], [1.0, 0.7, 1.4], [2.0, 0.7, 1.4], [3.0, 0.0, 1.0]])  # m, world
-MAX_SPEED, MAX_ACCELERATION = 1.0, 0.6                                                    # m/s, m/s^2
+TIMES = np.array([0.0, 2.7, 5.3, 8.0])                                                     # s
 
 
 def controllers(p, traj):
-    """(label, controller) for every controller that accepts this (finite) reference."""
-    out = [("C_O paper", oq.OffsetController(p, traj))]
-    try:
-        out.append(("C_O exact", oq.OffsetController(p, traj, gains=oq.Gains.exact(), variant="exact")))
-    except ValueError:                 # this build's exact variant needs a periodic reference
-        pass
-    out.append(("C_Z", oq.ZeroOffsetController(p, traj)))
-    return out
+    """(label, controller): C_O paper, C_O exact (the finite boundary-value problem), C_Z."""
+    return [("C_O paper", oq.OffsetController(p, traj)),
+            ("C_O exact", oq.OffsetController(p, traj, gains=oq.Gains.exact(), variant="exact")),
+            ("C_Z", oq.ZeroOffsetController(p, traj))]
 
 
 def main() -> None:
@@ -42,18 +39,16 @@ def main() -> None:
     ap.add_argument("--quick", action="store_true", default=bool(os.environ.get("OFFSETQUAD_QUICK")),
                     help="12 s runs (also OFFSETQUAD_QUICK=1)")
     ap.add_argument("--out", default="waypoint_delivery", help="folder for the figures")
+    ap.add_argument("--order", type=int, default=7, help="MinSnap order (7: C^6 rest ends; 4: minimum snap)")
     args = ap.parse_args()
     duration = 12.0 if args.quick else 20.0
     os.makedirs(args.out, exist_ok=True)
 
     p = oq.Params.paper()
-    traj = oq.MinSnap.through(WAYPOINTS, MAX_SPEED, MAX_ACCELERATION)   # rest: v, a, jerk zero at the ends
+    traj = oq.MinSnap(WAYPOINTS, TIMES, order=args.order)   # rest: derivatives 1..order-1 zero at the ends
     end = traj.times[-1]
-    print(f"{traj!r}, waypoint times {np.round(traj.times, 3)} s: max speed <= {traj.bound(1):.3f} m/s, "
-          f"max acceleration <= {traj.bound(2):.3f} m/s^2")
+    print(f"{traj!r}: max speed <= {traj.bound(1):.3f} m/s, max acceleration <= {traj.bound(2):.3f} m/s^2")
     labels = [label for label, _ in controllers(p, traj)]
-    if "C_O exact" not in labels:
-        print("C_O exact: this build's exact variant accepts periodic references only (skipped)")
 
     runs = {}
     for cable in ("taut", "hybrid"):
@@ -80,7 +75,7 @@ def main() -> None:
         ax.grid(True, which="both", alpha=0.3)
     axes[0].set_ylabel("|x_L - x_L^d| (m)")
     axes[0].legend()
-    fig.suptitle(f"waypoint delivery (MinSnap, 4 waypoints, 3 m, {end:.1f} s), started on the reference")
+    fig.suptitle(f"waypoint delivery (MinSnap order {args.order}, 4 waypoints, 3 m, {end:.1f} s), started on the reference")
     fig.tight_layout()
     fig.savefig(os.path.join(args.out, "error.png"), dpi=110)
 
@@ -88,7 +83,7 @@ def main() -> None:
     ax = fig.add_subplot(projection="3d")
     ts = np.linspace(0.0, end, 400)
     xd = traj.position(ts)
-    ax.plot(*xd.T, "k--", lw=1.5, label="x_L^d (MinSnap)")
+    ax.plot(*xd.T, "k--", lw=1.5, label=f"x_L^d (MinSnap, order {args.order})")
     ax.scatter(*WAYPOINTS.T, color="k", s=30, label="waypoints")
     for (cable, label), res in runs.items():
         if cable == "taut":

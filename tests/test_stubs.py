@@ -112,7 +112,7 @@ VALUES = {
     "radius": 2.0, "height": 1.0, "center": Z3, "amplitude": (1.0, 0.5, 0.0), "phase": Z3, "period": 10.0,
     "mean": Z3, "cos": np.ones((1, 3)), "sin": np.zeros((1, 3)), "trajectory": core.Circle(), "gains": core.Gains(),
     "variant": "paper", "hold_compensation": True, "model": P, "w2": "estimate", "diagnostics": True,
-    "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True,
+    "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True, "order": 5,
 }
 # Where a name's value depends on the callee.
 OVERRIDES = {

@@ -20,7 +20,7 @@ the controller, the cable model, the initial state, the duration and the step::
     kq = 16.0
 
     [trajectory]               # type (required) = "circle" | "hover" | "lissajous" |
-                               #   "min_snap" | "fourier" | "sampled"
+                               #   "min_snap" (order = 4..7) | "fourier" | "sampled"
     type = "circle"
     radius = 3.0               # m
     frequency = 0.3            # Hz

@@ -185,7 +185,7 @@ _TRAJECTORIES.update({
     # times, or max_speed and max_acceleration (time allocation, MinSnap.through)
     "min_snap": {"points": (_points, _REQUIRED), "times": (_reals, _OPTIONAL),
                  "rest": (_boolean, True), "max_speed": (_positive, _OPTIONAL),
-                 "max_acceleration": (_positive, _OPTIONAL)},
+                 "max_acceleration": (_positive, _OPTIONAL), "order": (_count, 4)},
     "fourier": {"period": (_positive, _REQUIRED), "mean": (_vec3, [0.0, 0.0, 0.0]),
                 "cos": (_points, []), "sin": (_points, [])},
     "sampled": {"t": (_reals, _REQUIRED), "x": (_points, _REQUIRED), "periodic": (_boolean, True),
@@ -198,14 +198,14 @@ def _min_snap(d: Mapping[str, Any]) -> Any:
         for k in ("max_speed", "max_acceleration"):
             if k in d:
                 raise KeyError(k, "cannot be given together with 'times'")
-        return _core.MinSnap(d["points"], d["times"], rest=d["rest"])
+        return _core.MinSnap(d["points"], d["times"], rest=d["rest"], order=d["order"])
     for k in ("max_speed", "max_acceleration"):
         if k not in d:
             raise KeyError(k, "missing: give times, or max_speed and max_acceleration")
     if not d["rest"]:
         raise KeyError("rest", "must be true with max_speed/max_acceleration (the time "
                        "allocation is rest to rest)")
-    return _core.MinSnap.through(d["points"], d["max_speed"], d["max_acceleration"])
+    return _core.MinSnap.through(d["points"], d["max_speed"], d["max_acceleration"], order=d["order"])
 
 
 def _fourier(d: Mapping[str, Any]) -> Any:

@@ -88,7 +88,15 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
     // The exact variant on a finite (rest-to-rest) reference: the finite-horizon map.
     let ramp: Arc<dyn Trajectory> = Arc::new(Ramp);
     let finite = GeometricController::exact(p, ramp, Gains::exact()).unwrap();
-    let mut controllers: Vec<(&str, GeometricController)> = controllers.into_iter().chain([("C_O exact, finite", finite)]).collect();
+    // And on a waypoint path (MinSnap order 7, C⁶ rest ends): its evaluation is a search and Horner.
+    let pts = vec![Vector3::new(0.0, 0.0, 1.0), Vector3::new(1.0, 0.7, 1.4), Vector3::new(2.0, 0.7, 1.4), Vector3::new(3.0, 0.0, 1.0)];
+    let snap: Arc<dyn Trajectory> = Arc::new(offsetquad::min_snap::MinSnap::with_order(pts, vec![0.0, 2.7, 5.3, 8.0], true, 7).unwrap());
+    let waypoint = GeometricController::exact(p, snap.clone(), Gains::exact()).unwrap();
+    let paper_waypoint = GeometricController::paper(p, snap, Gains::default()).unwrap();
+    let mut controllers: Vec<(&str, GeometricController)> = controllers
+        .into_iter()
+        .chain([("C_O exact, finite", finite), ("C_O exact, MinSnap order 7", waypoint), ("C_O paper, MinSnap order 7", paper_waypoint)])
+        .collect();
     for (name, c) in controllers.iter_mut() {
         for tabulated in [false, true] {
             c.reset();

@@ -45,6 +45,13 @@ def _reproduction() -> Dict[str, str]:
     return r.doc_blocks(r.reproduction_rows(r.FULL), r.FULL)
 
 
+@functools.lru_cache(maxsize=None)
+def _waypoint() -> Dict[str, str]:
+    from offsetquad import waypoint
+
+    return waypoint.markdown(waypoint.run())
+
+
 def _table(path: pathlib.Path, header: str) -> str:
     """The Markdown table of ``path`` whose first line starts with ``header``."""
     lines = path.read_text(encoding="utf-8").splitlines()
@@ -88,6 +95,7 @@ GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     **{name: (lambda root, name=name: _reproduction()[name])
        for name in ("reproduction-paper", "reproduction-exact", "reproduction-comparison",
                     "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid")},
+    **{name: (lambda root, name=name: _waypoint()[name]) for name in ("waypoint-delivery", "waypoint-dt")},
     "bench-side-by-side": _bench("benchmarks.md", "| workload |"),
     "bench-batch": _bench("benchmarks.md", "| per system-step |"),
     "bench-targets": _bench("benchmarks.md", "| Python-side target |"),

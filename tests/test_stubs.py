@@ -117,7 +117,7 @@ VALUES = {
     "thrust_max": 5.0, "thrust_min": 0.0, "yaw_coeff": 0.02, "time_constant": 0.03,
     "quad_linear": 0.1, "quad_quadratic": 0.05, "load_cd_area": 0.01, "air_density": 1.225,
     "noise": {"x_load": 0.01}, "delay": 0.0, "rate": None, "seed": 3,
-    "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True,
+    "points": [[0.0, 0.0, 0.0], [1.0, 0.5, 0.2], [2.0, 0.0, 0.0]], "times": [0.0, 2.0, 4.0], "rest": True, "order": 5,
 }
 # Where a name's value depends on the callee.
 OVERRIDES = {

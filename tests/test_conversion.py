@@ -195,16 +195,16 @@ ENTRY = {
     "oq.Batch.step": (lambda thrust, moment, dt: oq.Batch(P, S[None]).step(thrust, moment, dt),
                       dict(thrust=5.0, moment=Z3, dt=1e-3),
                       {"thrust": ("real", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt")}),
-    "linearize": (_core.linearize, dict(p=P, state=S, thrust=5.0, moment=Z3),
+    "linearize": (_core.linearize, dict(params=P, state=S, thrust=5.0, moment=Z3),
                   {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment")}),
-    "step_jacobian": (_core.step_jacobian, dict(p=P, state=S, thrust=5.0, moment=Z3, dt=1e-3),
+    "step_jacobian": (_core.step_jacobian, dict(params=P, state=S, thrust=5.0, moment=Z3, dt=1e-3),
                       {"state": ("array", "state"), "thrust": ("real", "thrust"), "moment": ("vec", "moment"),
                        "dt": ("real", "dt")}),
-    "closed_loop_jacobian": (_core.closed_loop_jacobian, dict(p=P, controller=CTRL, t=0.0, state=S, dt=1e-3),
+    "closed_loop_jacobian": (_core.closed_loop_jacobian, dict(params=P, controller=CTRL, t=0.0, state=S, dt=1e-3),
                              {"t": ("real", "t"), "state": ("array", "state"), "dt": ("real", "dt")}),
-    "closed_loop_eigenvalues": (_core.closed_loop_eigenvalues, dict(p=P, controller=HOVER_CTRL, dt=1e-3),
+    "closed_loop_eigenvalues": (_core.closed_loop_eigenvalues, dict(params=P, controller=HOVER_CTRL, dt=1e-3),
                                 {"dt": ("real", "dt")}),
-    "floquet": (_core.floquet, dict(p=P, controller=FAST_CTRL, dt=1e-3), {"dt": ("real", "dt")}),
+    "floquet": (_core.floquet, dict(params=P, controller=FAST_CTRL, dt=1e-3), {"dt": ("real", "dt")}),
 }
 
 # Members of each class of bad argument. Types: TypeError.

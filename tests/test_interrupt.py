@@ -21,7 +21,10 @@ import time
 import pytest
 
 PRELUDE = """
-import sys, time, numpy as np, offsetquad as oq
+import signal, sys, time, numpy as np, offsetquad as oq
+# Python's own SIGINT handler, whatever the test runner inherited (a shell's background job
+# starts with SIGINT ignored, and Python then installs no KeyboardInterrupt handler).
+signal.signal(signal.SIGINT, signal.default_int_handler)
 p = oq.Params.paper()
 c = oq.OffsetController(p, oq.Circle())
 def go():

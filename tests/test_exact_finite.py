@@ -138,3 +138,29 @@ def test_references_neither_periodic_nor_at_rest_are_refused_and_motion_outside_
         oq.OffsetController(p, Liar(), variant="exact")
     with pytest.raises(ValueError, match="r_z < 0"):
         oq.OffsetController(oq.Params(offset=(0.0, 0.0, 0.05)), Legs(), variant="exact")
+
+
+class _LongRest:
+    """A Python trajectory at rest (hovering) that claims a rest interval (0, t1)."""
+
+    def __init__(self, t1):
+        self.rest_interval = (0.0, t1)
+
+    def derivatives(self, t):
+        d = np.zeros((7, 3))
+        d[0, 2] = 1.0
+        return d
+
+
+@pytest.mark.parametrize("make", [
+    lambda: oq.MinSnap([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], [0.0, 1e4]),
+    lambda: oq.MinSnap([[0.0, 0.0, 1.0], [1.0, 0.0, 1.0]], [0.0, 1e7]),
+    lambda: _LongRest(1e12),
+    lambda: _LongRest(1e300),
+], ids=["min_snap 1e4 s", "min_snap 1e7 s", "python 1e12 s", "python 1e300 s"])
+def test_a_rest_interval_too_long_to_solve_is_refused_not_allocated(make):
+    """A hostile-user find: (0, 1e7) used to abort the process allocating 4 GiB. The solve
+    refuses more than MAX_PIECES collocation pieces with an error naming the interval."""
+    p = oq.Params.paper()
+    with pytest.raises(ValueError, match=r"rest interval.*at most 1000 pieces"):
+        oq.OffsetController(p, make(), variant="exact")

@@ -317,3 +317,18 @@ def test_the_readme_gain_study_is_the_studys_output_and_its_best_point_recompute
         assert again["slowest_rate"] == pytest.approx(result[name]["slowest_rate"], rel=1e-9)
         assert again["largest_multiplier"] < 1.0
     assert result["best"]["slowest_rate"] == max(r["slowest_rate"] for r in result["rows"] if r["largest_multiplier"] < 1.0)
+
+
+@pytest.mark.parametrize("call", [
+    lambda p, x, f, m: oq.linearize(p, x, 1e308, m),
+    lambda p, x, f, m: oq.step_jacobian(p, x, 1e155, m, 1e-3),
+    lambda p, x, f, m: oq.step_jacobian(p, x, f, m, 1e300),
+    lambda p, x, f, m: oq.closed_loop_jacobian(p, oq.OffsetController(p, oq.Hover()), 0.0, x, 1e300),
+])
+def test_finite_inputs_that_overflow_the_dynamics_are_errors_not_nan(call):
+    """A hostile-user find: finite but huge inputs returned Jacobians full of NaN."""
+    p = oq.Params.paper()
+    x = oq.hover_state(p)
+    f, m = p.hover_input()
+    with pytest.raises(ValueError, match="finite"):
+        call(p, x, f, m)

@@ -201,7 +201,17 @@ pub fn linearize(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>) 
         let (f, m) = dual_input(thrust, moment, Some(k));
         b.set_column(k, &coordinates(s, &eps(&taut_derivative(p, &lift(s), f, &m).0)));
     }
+    finite_result("the Jacobians (A, B) at this state and input", &[a.as_slice(), b.as_slice()])?;
     Ok((a, b))
+}
+
+/// Refuses a result with a non-finite entry: finite inputs so large that the dynamics
+/// overflow (thrust 1e308, say) must not come back as NaN.
+fn finite_result(what: &str, parts: &[&[f64]]) -> Result<()> {
+    match parts.iter().flat_map(|x| x.iter()).find(|x| !x.is_finite()) {
+        None => Ok(()),
+        Some(x) => Err(Error::invalid(what, *x, "finite (the state, input or dt overflow the dynamics)")),
+    }
 }
 
 /// One RK4 + projection step ([`step_taut`]) of `dt` (s) from `s` with `(f, M)` held, and
@@ -228,6 +238,7 @@ pub fn step_jacobian(
         let (f, m) = dual_input(thrust, moment, Some(k));
         gamma.set_column(k, &coordinates(&y, &eps(&step_taut(p, &lift(s), f, &m, dt))));
     }
+    finite_result("the step's Jacobians (Phi, Gamma) and end state", &[phi.as_slice(), gamma.as_slice(), &y.to_array()])?;
     Ok((y, phi, gamma))
 }
 
@@ -343,6 +354,7 @@ pub fn closed_loop_jacobian(
         }
         jac.set_column(j, &col);
     }
+    finite_result("the closed-loop sample's Jacobian and next state", &[jac.as_slice(), &y.to_array()])?;
     Ok(SampleJacobian { matrix: jac, next_state: y, next_memory: Memory { w2c: Some(w2c), input: Some(input) } })
 }
 

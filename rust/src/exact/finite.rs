@@ -500,6 +500,10 @@ fn rest_interval_of(traj: &dyn Trajectory) -> Result<(f64, f64)> {
     Ok((t0, t1))
 }
 
+/// The most collocation pieces one finite solve takes (the band LU holds about 0.4 MB per
+/// 1 s piece with the default 65 nodes): a longer rest interval is refused, not allocated.
+pub const MAX_PIECES: usize = 1000;
+
 /// Splits `[a, b]` into `ceil((b − a)/h)` equal pieces (none if `b == a`), appending the
 /// boundaries after `a` to `bounds`.
 fn split(bounds: &mut Vec<f64>, a: f64, b: f64, h: f64) {
@@ -540,6 +544,15 @@ impl FiniteExactFlatMap {
         let rate = rest_rate(p)?;
         let margin = if rate.is_finite() { opts.margin_decays / rate } else { 0.0 };
         let (ta, tb) = (t0 - margin, t1 + margin);
+        let pieces_of = |a: f64, b: f64| if b > a { ((b - a) / opts.max_piece).ceil().max(1.0) } else { 0.0 };
+        let count = pieces_of(ta, t0) + pieces_of(t0, t1) + pieces_of(t1, tb);
+        if !(count <= MAX_PIECES as f64) {
+            return Err(Error::invalid(
+                "the reference's rest interval (t0, t1)",
+                format!("({t0}, {t1}) s, {count} pieces of at most max_piece = {} s", opts.max_piece),
+                format!("at most {MAX_PIECES} pieces (about {MAX_PIECES} s of motion with the defaults: ~0.4 MB and ~6 ms per second)"),
+            ));
+        }
 
         let mut bounds = vec![ta];
         split(&mut bounds, ta, t0, opts.max_piece);

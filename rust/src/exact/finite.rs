@@ -546,7 +546,7 @@ impl FiniteExactFlatMap {
         let (ta, tb) = (t0 - margin, t1 + margin);
         let pieces_of = |a: f64, b: f64| if b > a { ((b - a) / opts.max_piece).ceil().max(1.0) } else { 0.0 };
         let count = pieces_of(ta, t0) + pieces_of(t0, t1) + pieces_of(t1, tb);
-        if !(count <= MAX_PIECES as f64) {
+        if count.is_nan() || count > MAX_PIECES as f64 {
             return Err(Error::invalid(
                 "the reference's rest interval (t0, t1)",
                 format!("({t0}, {t1}) s, {count} pieces of at most max_piece = {} s", opts.max_piece),

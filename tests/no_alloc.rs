@@ -53,27 +53,7 @@ fn count<R>(f: impl FnOnce() -> R) -> (R, usize) {
     (r, ALLOCATIONS.with(|a| a.get()))
 }
 
-/// 1 m along e1 in 2 s by the degree-7 smoothstep `35u⁴ − 84u⁵ + 70u⁶ − 20u⁷`, at rest outside [0, 2] s.
-struct Ramp;
-
-impl Trajectory for Ramp {
-    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-        let u = (t / 2.0).clamp(0.0, 1.0);
-        let mut c = [0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0];
-        let mut d = [Vector3::zeros(); 7];
-        for (k, dk) in d.iter_mut().enumerate() {
-            if k == 0 || (0.0 < u && u < 1.0) {
-                dk.x = c.iter().rev().fold(0.0, |acc, ci| acc * u + ci) / 2f64.powi(k as i32);
-            }
-            c = core::array::from_fn(|i| if i + 1 < 8 { c[i + 1] * (i + 1) as f64 } else { 0.0 });
-        }
-        d
-    }
-
-    fn rest_interval(&self) -> Option<(f64, f64)> {
-        Some((0.0, 2.0))
-    }
-}
+use offsetquad::test_support::Ramp;
 
 #[test]
 fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {

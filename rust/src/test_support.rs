@@ -48,3 +48,27 @@ pub fn hover_derivative_tol(p: &crate::params::Params, f: f64, m: &nalgebra::Vec
 pub fn hover_tension_tol(p: &crate::params::Params) -> f64 {
     rounding_bound(20.0, p.load_mass * p.gravity, 2.0)
 }
+
+/// A test reference: 1 m along e1 in 2 s by the degree-7 smoothstep `35u⁴ − 84u⁵ + 70u⁶ −
+/// 20u⁷` (u = t/2), at rest outside [0, 2] s; C³ where it joins its rest (x_L⁽⁴⁾ jumps).
+#[doc(hidden)]
+pub struct Ramp;
+
+impl crate::trajectory::Trajectory for Ramp {
+    fn derivatives(&self, t: f64) -> [nalgebra::Vector3<f64>; 7] {
+        let u = (t / 2.0).clamp(0.0, 1.0);
+        let mut c = [0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0];
+        let mut d = [nalgebra::Vector3::zeros(); 7];
+        for (k, dk) in d.iter_mut().enumerate() {
+            if k == 0 || (0.0 < u && u < 1.0) {
+                dk.x = c.iter().rev().fold(0.0, |acc, ci| acc * u + ci) / 2f64.powi(k as i32);
+            }
+            c = core::array::from_fn(|i| if i + 1 < 8 { c[i + 1] * (i + 1) as f64 } else { 0.0 });
+        }
+        d
+    }
+
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        Some((0.0, 2.0))
+    }
+}

@@ -616,24 +616,7 @@ fn a_reference_joining_its_rest_only_c3_is_solved_from_the_cable_direction() {
     // A degree-7 smoothstep (as a minimum-snap path with rest ends) is C³ against its rest:
     // x_L⁽⁴⁾ jumps at t0 and t1, so the §1 start jumps there and Newton fails from it; the
     // restart from the (continuous) cable direction converges quadratically.
-    struct Ramp;
-    impl Trajectory for Ramp {
-        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-            let u = (t / 2.0).clamp(0.0, 1.0);
-            let mut c = [0.0, 0.0, 0.0, 0.0, 35.0, -84.0, 70.0, -20.0];
-            let mut d = [Vector3::zeros(); 7];
-            for (k, dk) in d.iter_mut().enumerate() {
-                if k == 0 || (0.0 < u && u < 1.0) {
-                    dk.x = c.iter().rev().fold(0.0, |acc, ci| acc * u + ci) / 2f64.powi(k as i32);
-                }
-                c = core::array::from_fn(|i| if i + 1 < 8 { c[i + 1] * (i + 1) as f64 } else { 0.0 });
-            }
-            d
-        }
-        fn rest_interval(&self) -> Option<(f64, f64)> {
-            Some((0.0, 2.0))
-        }
-    }
+    use crate::test_support::Ramp;
     for t in [0.5, 1.0, 1.5] {
         eprintln!("{t}: {:?}", Ramp.derivatives(t).map(|v| v.x));
     }

@@ -126,17 +126,27 @@ proptest! {
             s.big_omega.norm() * (p.inertia * d.big_omega).norm(), p.gravity * p.total_mass() * (v_q.norm() + s.v_l.norm()), power.abs(), 1e-300]
             .into_iter().fold(0.0f64, f64::max);
         prop_assert!((de - power).abs() <= 1e-11 * scale, "dE/dt = {de}, power = {power}, scale {scale:e}");
-        // And through one short step: ΔE ≈ ∫ power dt (RK4, O(dt⁵) per step).
-        let h = 1e-4;
+        // And through one short step: ΔE = ∫ power dt. Simpson's rule on the step's start,
+        // midpoint and end errs by h⁵/2880 |P⁗|; P varies on the state's own time scale 1/κ
+        // (rates |Ω|, |ω| and √ of the accelerations: a stiff offset coupling with a tiny J
+        // makes it fast), so h = min(1e-4, 1e-2/κ) keeps (hκ)⁴/2880 ≈ 3e-12 ≪ 1e-6 relative,
+        // as do RK4's own O((hκ)⁵) local error and the projection. (A fixed h = 1e-4 with the
+        // trapezoid rule, error (hκ)²/12, failed about once in 15 000 cases.)
+        let kappa = [s.big_omega.norm(), s.omega.norm(), d.big_omega.norm().sqrt(), d.omega.norm().sqrt(), (d.v_l.norm() / p.cable_length).sqrt()]
+            .into_iter()
+            .fold(1.0f64, f64::max);
+        let h = (1e-2 / kappa).min(1e-4);
+        let power_at = |y: &TautState| f * y.rot.column(2).dot(&y.quad_velocity(&p)) + m.dot(&y.big_omega);
+        let s_mid = step_taut(&p, &s, f, &m, 0.5 * h);
         let s1 = step_taut(&p, &s, f, &m, h);
-        let p1 = f * s1.rot.column(2).dot(&s1.quad_velocity(&p)) + m.dot(&s1.big_omega);
+        let simpson = h / 6.0 * (power + 4.0 * power_at(&s_mid) + power_at(&s1));
         let de_step = energy(&p, &s1) - energy(&p, &s);
         // The difference of two energies rounds on the size of their terms (kinetic ½ m v²,
         // potential m g z, ½ ΩᵀJΩ; ≈ 30 ops each, 60 for the pair), not 1e-6 of it.
         let pos = s.x_l.norm() + p.cable_length + p.offset.norm() + h * (v_q.norm() + s.v_l.norm());
         let e_terms = p.total_mass() * (p.gravity * pos + (v_q.norm() + s.v_l.norm()).powi(2)) + s.big_omega.norm() * (p.inertia * s.big_omega).norm();
         let e_scale = scale * h;
-        prop_assert!((de_step - 0.5 * h * (power + p1)).abs() <= 1e-6 * e_scale + rounding_bound(60.0, e_terms, 2.0) + 1e-12, "ΔE = {de_step:e}, trapezoid power = {:e}", 0.5 * h * (power + p1));
+        prop_assert!((de_step - simpson).abs() <= 1e-6 * e_scale + rounding_bound(60.0, e_terms, 2.0) + 1e-12, "ΔE = {de_step:e}, Simpson ∫power = {simpson:e}, h = {h:e}");
     }
 
     /// A step keeps the state on the manifold to rounding.

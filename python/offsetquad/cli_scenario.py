@@ -204,7 +204,51 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
         changes["rotors"] = None
     elif args.rotors is not None:
         changes["rotors"] = args.rotors
+    changes.update(_vehicle_overrides(sc, args))
     return sc.replace(**changes) if changes else sc
+
+
+def _vehicle_overrides(sc: Any, args: argparse.Namespace) -> Dict[str, Any]:
+    """The ``[wind]``, ``[drag]``, ``[sensing]`` and ``[disturbance]`` tables the command line
+    sets (``--no-X`` drops one; the other options change or add keys of the scenario's)."""
+    out: Dict[str, Any] = {}
+    wind = None if sc.wind is None else dict(sc.wind)
+    if args.wind_mean is not None or args.wind_intensity is not None or args.wind_seed is not None:
+        wind = wind or {"type": "constant", "velocity": [0.0, 0.0, 0.0]}
+        mean = args.wind_mean or wind.get("mean", wind.get("velocity"))
+        if args.wind_intensity is not None or args.wind_seed is not None or wind["type"] == "dryden":
+            wind = {"type": "dryden", "mean": mean,
+                    "intensity": wind.get("intensity", 0.0) if args.wind_intensity is None else args.wind_intensity,
+                    "length_scale": wind.get("length_scale", WIND_LENGTH_SCALE),
+                    "seed": wind.get("seed", 0) if args.wind_seed is None else args.wind_seed}
+        else:
+            wind[("velocity" if wind["type"] == "constant" else "mean")] = mean
+        out["wind"] = wind
+    if args.no_wind:
+        out["wind"] = None
+    if args.drag is not None:
+        out["drag"] = {**(sc.drag or {}), **args.drag}
+    if args.no_drag:
+        out["drag"] = None
+    if args.sensing_noise is not None or args.sensing_delay is not None or args.sensing_seed is not None:
+        sensing = dict(sc.sensing or {})
+        for key, v in (("noise", args.sensing_noise), ("delay", args.sensing_delay), ("seed", args.sensing_seed)):
+            if v is not None:
+                sensing[key] = {**sensing.get("noise", {}), **v} if key == "noise" else v
+        out["sensing"] = sensing
+    if args.no_sensing:
+        out["sensing"] = None
+    forces = {"force_quad": args.force_quad, "moment": args.disturbance_moment, "force_load": args.force_load}
+    if any(v is not None for v in forces.values()):
+        out["disturbance"] = {"type": "constant", **{k: v for k, v in forces.items() if v is not None}}
+    if args.no_disturbance:
+        out["disturbance"] = None
+    return out
+
+
+#: ``--wind-intensity`` without a Dryden ``[wind]`` in the scenario: the turbulence length
+#: scales (L_u, L_v, L_w), m.
+WIND_LENGTH_SCALE = [200.0, 200.0, 50.0]
 
 
 def _rotor_table(text: str) -> Dict[str, Any]:
@@ -255,6 +299,38 @@ def _add_video_options(p: argparse.ArgumentParser) -> None:
                    help="simulated seconds per second of video (default: %(default)s)")
 
 
+def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
+    """The wind, drag, sensing and disturbance overrides of ``simulate`` (issue 16)."""
+    g = p.add_argument_group("vehicle overrides (the scenario's [wind], [drag], [sensing], [disturbance])")
+    vec = {"type": bounded(float, -1e6, 1e6), "nargs": 3, "default": None, "metavar": ("X", "Y", "Z")}
+    g.add_argument("--wind-mean", **vec, help="mean air velocity, m/s world (a constant wind unless Dryden)")
+    g.add_argument("--wind-intensity", type=bounded(float, 0.0, 1e3), default=None, metavar="S",
+                   help="Dryden turbulence intensity sigma, m/s (makes the wind Dryden; length scales the "
+                        f"scenario's or {WIND_LENGTH_SCALE} m)")
+    g.add_argument("--wind-seed", type=bounded(int, 0, 2 ** 63 - 1), default=None, metavar="N",
+                   help="Dryden random stream")
+    g.add_argument("--no-wind", action="store_true", help="drop the scenario's [wind]")
+    g.add_argument("--drag", type=_rotor_table, default=None, metavar="KEY=VALUE,...",
+                   help="drag keys: quad_linear (N s/m), quad_quadratic (N s^2/m^2), load_cd_area (m^2), "
+                        "air_density (kg/m^3)")
+    g.add_argument("--no-drag", action="store_true", help="drop the scenario's [drag]")
+    g.add_argument("--sensing-noise", type=_rotor_table, default=None, metavar="PART=SIGMA,...",
+                   help="measurement noise standard deviations by state part: x_load (m), v_load (m/s), "
+                        "q (rad), omega (rad/s), R (rad), Omega (rad/s)")
+    g.add_argument("--sensing-delay", type=bounded(float, 0.0, 1e3), default=None, metavar="S",
+                   help="measurement delay, s")
+    g.add_argument("--sensing-seed", type=bounded(int, 0, 2 ** 63 - 1), default=None, metavar="N",
+                   help="noise random stream")
+    g.add_argument("--no-sensing", action="store_true", help="drop the scenario's [sensing]")
+    g.add_argument("--force-quad", **{**vec, "metavar": ("FX", "FY", "FZ")},
+                   help="constant force on the quadrotor, N world (replaces the [disturbance])")
+    g.add_argument("--force-load", **{**vec, "metavar": ("FX", "FY", "FZ")},
+                   help="constant force on the load, N world (replaces the [disturbance])")
+    g.add_argument("--disturbance-moment", **{**vec, "metavar": ("MX", "MY", "MZ")},
+                   help="constant moment on the quadrotor, N m body (replaces the [disturbance])")
+    g.add_argument("--no-disturbance", action="store_true", help="drop the scenario's [disturbance]")
+
+
 def _video_file(text: str) -> str:
     if os.path.splitext(text)[1].lower() not in (".gif", ".mp4"):
         raise argparse.ArgumentTypeError(f"must end in .gif or .mp4, got {text[:80]!r}")
@@ -295,6 +371,7 @@ def register(subparsers: Any) -> None:
                         help="rotors between controller and body, the [rotors] table of a scenario: "
                              "arm_length (m), thrust_max (N per rotor), yaw_coeff (m), time_constant (s)")
     rotors.add_argument("--no-rotors", action="store_true", help="drop the scenario's [rotors]")
+    _add_vehicle_options(p)
     hold = p.add_mutually_exclusive_group()
     hold.add_argument("--hold-compensation", dest="hold_compensation", action="store_true", default=None,
                       help="turn the controller's zero-order-hold compensation on")

@@ -30,7 +30,7 @@ pub const FINAL_WINDOW_TOL: f64 = 1e-9;
 
 /// Options of a closed-loop run.
 #[derive(Debug, Clone, Copy, PartialEq)]
-pub struct SimOptions {
+pub struct SimOptions<'a> {
     /// Simulated time, s (> 0).
     pub duration: f64,
     /// Step and hold length, s (> 0). A last, shorter step ends exactly at `duration`.
@@ -50,9 +50,12 @@ pub struct SimOptions {
     /// The vehicle stage between the controller and the plant (rotors; none by default,
     /// which is the paper's loop bit for bit). It acts after `thrust_limits`.
     pub vehicle: crate::vehicle::Vehicle,
+    /// A disturbance computed by the caller at each sample from `(t, state)`, added to
+    /// `vehicle.disturbance` (None by default; see [`crate::vehicle::DisturbanceFn`]).
+    pub disturbance_fn: Option<crate::vehicle::DisturbanceCallback<'a>>,
 }
 
-impl Default for SimOptions {
+impl Default for SimOptions<'_> {
     /// The paper's runs: 40 s at 1 ms, every step recorded, envelope 1e4 m.
     fn default() -> Self {
         SimOptions {
@@ -64,11 +67,12 @@ impl Default for SimOptions {
             thrust_limits: None,
             diagnostics: false,
             vehicle: Default::default(),
+            disturbance_fn: None,
         }
     }
 }
 
-impl SimOptions {
+impl SimOptions<'_> {
     /// A recorded sample's memory relative to [`BYTES_PER_SAMPLE`]: 1 without rotors, more
     /// with the rotor thrusts (8 bytes per rotor), so that the 4 GiB cap counts them.
     pub fn sample_weight(&self) -> f64 {
@@ -412,7 +416,7 @@ pub fn simulate_cancellable(
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
     let disturbance = opts.vehicle.disturbance.as_ref();
-    let external = opts.vehicle.has_external();
+    let external = opts.vehicle.has_external() || opts.disturbance_fn.is_some();
     let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
     let mut sensors = match opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose() {
         Ok(s) => s,
@@ -480,7 +484,13 @@ pub fn simulate_cancellable(
         };
         // External forces held over the step: the disturbance at the sample, and with the
         // hybrid cable the drag at the sample too.
-        let held = disturbance.map_or_else(Default::default, |d| d.at(t));
+        let mut held = disturbance.map_or_else(Default::default, |d| d.at(t));
+        if let Some(cb) = &opts.disturbance_fn {
+            held = match cb.add_to(held, t, &x) {
+                Ok(e) => e,
+                Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }, rec)),
+            };
+        }
         let input = match (aero, &opts.cable) {
             (Some(d), Cable::Hybrid(_)) => {
                 let w = wind.as_ref().map_or_else(Vector3::zeros, |w| w.velocity());

@@ -29,7 +29,23 @@ draws the same plant; drawn after the initial state, so the start does not depen
 nominal model (``params``), so the draw is a model error. Keys: ``quad_mass`` (kg),
 ``load_mass`` (kg), ``cable_length`` (m), ``inertia_scale`` (a factor on J), ``offset`` (two
 3-vectors, m, body), and with ``rotors``: ``rotor_thrust_max`` (N per rotor) and
-``rotor_time_constant`` (s). The vector env draws one plant per copy.
+``rotor_time_constant`` (s); with ``wind``: ``wind_mean`` (two 3-vectors, m/s, world) and, for
+a ``Wind.dryden``, ``wind_intensity`` (m/s, the same on every axis); with ``sensing``:
+``sensing_noise_scale`` (a factor on every noise standard deviation). The vector env draws
+one plant per copy.
+
+Vehicle effects (issue 16; the single env only, the vector env refuses them): ``wind`` (an
+:class:`offsetquad.Wind`), ``drag`` (:class:`offsetquad.Drag`) and ``disturbance``
+(:class:`offsetquad.Disturbance`, native terms; a ``Disturbance.callback`` is refused) act on
+the plant at every substep exactly as in :func:`offsetquad.simulate` (the wind sampled at
+each substep and held over it, the disturbance at the substep's start; the step is
+:func:`offsetquad.step_external`). ``sensing`` (:class:`offsetquad.Sensing`, ``rate=None``
+only): the controller (residual mode) and the observation see the state of
+``round(delay / dt)`` env steps before, with the noise of ``Sensing.measure`` (a fresh seed
+per step from the episode's stream); reward and termination use the true state. A Dryden
+wind and the sensing noise draw their seeds at ``reset`` from the env's generator (after the
+plant), reported in ``info["randomization"]`` as ``wind_seed`` and ``sensing_seed``: the same
+``reset(seed=s)`` gives the same wind and noise.
 
 Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a ``Box``
 action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
@@ -156,7 +172,10 @@ class EnvCore:
                  crash_penalty: float = 10.0, max_position_error: float = 3.0,
                  max_tilt_deg: float = 80.0, terminate_on_slack: bool = False,
                  rotors: Optional[_core.Rotors] = None,
-                 randomize: Optional[Dict[str, Any]] = None) -> None:
+                 randomize: Optional[Dict[str, Any]] = None,
+                 wind: Optional[_core.Wind] = None, drag: Optional[_core.Drag] = None,
+                 sensing: Optional[_core.Sensing] = None,
+                 disturbance: Optional[_core.Disturbance] = None) -> None:
         self.p = Params.paper() if params is None else params
         if not isinstance(self.p, _core.Params):
             raise TypeError(f"params must be an oq.Params, got {params!r}")
@@ -208,7 +227,8 @@ class EnvCore:
         if rotors is not None and not isinstance(rotors, _core.Rotors):
             raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__} {rotors!r}")
         self.rotors = rotors
-        self.randomize = check_randomize(randomize, rotors)
+        self.wind, self.drag, self.sensing, self.disturbance = check_vehicle(wind, drag, sensing, disturbance)
+        self.randomize = check_randomize(randomize, rotors, wind, sensing)
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -300,6 +320,58 @@ class EnvCore:
                                   rotors.thrust_min, yaw_coeff=rotors.yaw_coeff,
                                   time_constant=d.get("rotor_time_constant", rotors.time_constant))
         return plant, rotors, {k: float(v) if np.ndim(v) == 0 else v for k, v in d.items()}
+
+    @property
+    def has_vehicle(self) -> bool:
+        """True when wind, drag, sensing or a disturbance is set (the per-substep
+        :func:`offsetquad.step_external` path)."""
+        return any(v is not None for v in (self.wind, self.drag, self.sensing, self.disturbance))
+
+    def needs_per_copy(self) -> bool:
+        """For the vector env: True when its copies must be stepped one by one (rotors or
+        randomised plants); vehicle effects (wind, drag, sensing, disturbance) are refused
+        there (ValueError)."""
+        if self.has_vehicle:
+            raise ValueError("the vector env does not take wind, drag, sensing or disturbance; "
+                             "use OffsetQuadLoadEnv (gym.make) for them")
+        return self.rotors is not None or bool(self.randomize)
+
+    def draw_vehicle(self, rng: np.random.Generator, d: Dict[str, Any]) -> "_Episode":
+        """The episode's wind and sensing from the draw ``d`` (updated with the seeds drawn
+        from ``rng``: ``wind_seed`` for a Dryden wind, ``sensing_seed`` with sensing)."""
+        wind = self.wind
+        if wind is not None:
+            seed = None
+            if wind.intensity is not None:
+                seed = d["wind_seed"] = int(rng.integers(0, 2**62))
+            intensity = d.get("wind_intensity")
+            wind = wind.replace(mean=d.get("wind_mean"), seed=seed,
+                                intensity=None if intensity is None else float(intensity))
+        sensing = self.sensing
+        if sensing is not None:
+            d["sensing_seed"] = int(rng.integers(0, 2**62))
+            scale = float(d.get("sensing_noise_scale", 1.0))
+            sensing = _core.Sensing({k: v * scale for k, v in sensing.noise.items()}, sensing.delay)
+        return _Episode(self, wind, sensing, d.get("sensing_seed", 0))
+
+    def _vehicle_substeps(self, s: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
+                          rotor: Optional[np.ndarray], plant: _core.Params, rotors: Any,
+                          episode: "_Episode", t: float, step: int
+                          ) -> Tuple[np.ndarray, Optional[np.ndarray]]:
+        """One env step of one system with the vehicle effects: ``substeps`` steps of
+        :func:`offsetquad.step_external` (rotors first with ``rotors``), as in ``simulate``."""
+        h = self.dt / self.substeps
+        thrust = np.ascontiguousarray(thrust, dtype=float).reshape(-1)
+        moment = np.ascontiguousarray(moment, dtype=float).reshape(-1, 3)
+        for j in range(self.substeps):
+            fb, mb = thrust, moment
+            if rotors is not None:
+                fb, mb, rotor, _ = _core.rotors_step(rotors, rotor, thrust, moment, h)
+            t_j = t + j * h
+            ext = None if self.disturbance is None else np.concatenate(self.disturbance.at(t_j))
+            s = _core.step_external(plant, s, fb, mb, h, drag=self.drag,
+                                    wind=episode.wind_at(step * self.substeps + j), external=ext)
+        return s, rotor
 
     def rotor_start(self, n: int, rotors: Any = None) -> Optional[np.ndarray]:
         """The rotor thrusts (n, k) at the start of an episode: the hover allocation of
@@ -403,6 +475,47 @@ class EnvCore:
             return np.full(len(states), np.nan)
 
 
+class _Episode:
+    """One episode's vehicle effects: the wind samples (grown on demand: a prefix of a
+    longer sample is the shorter sample) and the sensing with its delay line."""
+
+    def __init__(self, core: EnvCore, wind: Optional[_core.Wind], sensing: Optional[_core.Sensing],
+                 seed: int) -> None:
+        self.wind, self.sensing, self.seed, self.h = wind, sensing, seed, core.dt / core.substeps
+        self.samples = np.zeros((0, 3))
+        self.delay = 0 if sensing is None else int(round(sensing.delay / core.dt))
+        self.past: List[np.ndarray] = []
+
+    def wind_at(self, k: int) -> Optional[np.ndarray]:
+        if self.wind is None:
+            return None
+        if k >= len(self.samples):
+            self.samples = np.asarray(self.wind.sample(self.h, max(2 * len(self.samples), k + 1, 1024)))
+        return self.samples[k]
+
+    def sense(self, state: np.ndarray, step: int) -> np.ndarray:
+        """What the controller and the observation see at env step ``step``."""
+        if self.sensing is None:
+            return state
+        self.past = (self.past + [state.copy()])[-(self.delay + 1):]
+        seen = self.past[0]
+        noisy = _core.Sensing(self.sensing.noise, seed=(self.seed + step) % 2**62).measure(seen, 1)
+        return np.asarray(noisy)[0]
+
+
+def check_vehicle(wind: Any, drag: Any, sensing: Any, disturbance: Any) -> Tuple[Any, Any, Any, Any]:
+    """The env's vehicle effects checked: each None or its class; TypeError/ValueError naming it."""
+    for name, v, cls in (("wind", wind, _core.Wind), ("drag", drag, _core.Drag),
+                         ("sensing", sensing, _core.Sensing), ("disturbance", disturbance, _core.Disturbance)):
+        if v is not None and not isinstance(v, cls):
+            raise TypeError(f"{name} must be None or an oq.{cls.__name__}, got {type(v).__name__} {v!r}")
+    if sensing is not None and sensing.rate is not None:
+        raise ValueError(f"sensing.rate must be None in the env (it observes once per env step), got {sensing.rate!r}")
+    if disturbance is not None and disturbance.has_callback:
+        raise ValueError("disturbance: a Disturbance.callback runs in oq.simulate only; use Disturbance.constant, sinusoid or pulse")
+    return wind, drag, sensing, disturbance
+
+
 class _RowCore:
     """One row's plant and rotors for :meth:`EnvCore._substeps` (randomised plants)."""
 
@@ -414,12 +527,16 @@ class _RowCore:
 
 #: The keys of ``randomize`` and whether each is a 3-vector.
 RANDOMIZE_KEYS = {"quad_mass": False, "load_mass": False, "cable_length": False, "inertia_scale": False,
-                  "offset": True, "rotor_thrust_max": False, "rotor_time_constant": False}
+                  "offset": True, "rotor_thrust_max": False, "rotor_time_constant": False,
+                  "wind_mean": True, "wind_intensity": False, "sensing_noise_scale": False}
 
 
-def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any) -> Optional[Dict[str, Any]]:
+def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any, wind: Any = None,
+                    sensing: Any = None) -> Optional[Dict[str, Any]]:
     """``randomize`` checked: known keys, ``(low, high)`` finite with low <= high (3-vectors for
-    ``offset``), rotor keys only with rotors; ValueError/TypeError naming the key."""
+    ``offset`` and ``wind_mean``), rotor keys only with rotors, wind keys only with wind
+    (``wind_intensity`` with a Dryden wind, >= 0), ``sensing_noise_scale`` (>= 0) only with
+    sensing; ValueError/TypeError naming the key."""
     if randomize is None:
         return None
     if not isinstance(randomize, dict):
@@ -428,12 +545,18 @@ def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any) -> Optiona
     for k, v in randomize.items():
         if k not in RANDOMIZE_KEYS:
             raise ValueError(f"randomize has no key {k!r}; expected one of {', '.join(RANDOMIZE_KEYS)}")
-        if k.startswith("rotor_") and rotors is None:
-            raise ValueError(f"randomize[{k!r}] needs rotors=")
+        needs = {"rotor_": (rotors, "rotors="), "wind_": (wind, "wind="), "sensing_": (sensing, "sensing=")}
+        for prefix, (obj, what) in needs.items():
+            if k.startswith(prefix) and obj is None:
+                raise ValueError(f"randomize[{k!r}] needs {what}")
+        if k == "wind_intensity" and wind.intensity is None:
+            raise ValueError(f"randomize[{k!r}] needs a Wind.dryden, got {wind!r}")
         a = real_array(f"randomize[{k!r}]", v)
         want = (2, 3) if RANDOMIZE_KEYS[k] else (2,)
         if a.shape != want or not np.isfinite(a).all() or np.any(a[0] > a[1]):
             raise ValueError(f"randomize[{k!r}] must be (low, high) with low <= high, shape {want}, got {v!r}")
+        if k in ("wind_intensity", "sensing_noise_scale") and a[0] < 0:
+            raise ValueError(f"randomize[{k!r}] must be >= 0, got {v!r}")
         out[k] = (a[0], a[1]) if RANDOMIZE_KEYS[k] else (float(a[0]), float(a[1]))
     return out
 
@@ -456,6 +579,7 @@ class OffsetQuadLoadEnv(gym.Env):
         self.state = self.core.sample_initial(np.random.default_rng(0), self.controller)
         self.rotor_thrust = self.core.rotor_start(1)
         self.plant, self.plant_rotors, self.draw = self.core.p, self.core.rotors, {}
+        self.episode = self.core.draw_vehicle(np.random.default_rng(0), {})
         self.t, self.steps = 0.0, 0
         self._renderer: Any = None
         self._trail: List[np.ndarray] = []
@@ -474,12 +598,15 @@ class OffsetQuadLoadEnv(gym.Env):
             self.state = self.core.sample_initial(self.np_random, self.controller)
         # After the initial state: the same seed gives the same start with or without randomize.
         self.plant, self.plant_rotors, self.draw = self.core.draw(self.np_random)
+        if self.core.has_vehicle:       # after the plant: the same seed, the same plant
+            self.episode = self.core.draw_vehicle(self.np_random, self.draw)
         self.rotor_thrust = self.core.rotor_start(1, self.plant_rotors)
         self.t, self.steps = 0.0, 0
         self._trail = [self.state[0:3].copy()]
-        obs = self.core.observe(self.state[None], np.array([self.t]))[0]
+        self.seen = self.episode.sense(self.state, 0)
+        obs = self.core.observe(self.seen[None], np.array([self.t]))[0]
         info: Dict[str, Any] = {"t": self.t}
-        if self.core.randomize:
+        if self.draw:
             info["randomization"] = dict(self.draw)
         return obs, info
 
@@ -487,10 +614,14 @@ class OffsetQuadLoadEnv(gym.Env):
         c = self.core
         a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
-        thrust, moment, bad_input = c.inputs(a, s0, np.array([self.t]), [self.controller])
+        thrust, moment, bad_input = c.inputs(a, getattr(self, "seen", self.state)[None], np.array([self.t]),
+                                             [self.controller])
         rand = bool(c.randomize)
-        s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
-                                          [self.plant] if rand else None, [self.plant_rotors] if rand else None)
+        if c.has_vehicle:
+            s1, bad_step, rotor = self._vehicle_step(s0, thrust, moment)
+        else:
+            s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
+                                              [self.plant] if rand else None, [self.plant_rotors] if rand else None)
         failed = bad_input | bad_step
         s1 = np.where(failed[:, None], s0, s1)
         if rotor is not None and not failed[0]:
@@ -499,6 +630,9 @@ class OffsetQuadLoadEnv(gym.Env):
         obs = c.observe(s1, np.array([self.t]))
         tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
+        if c.has_vehicle:               # the controller and the agent see the sensed state
+            self.seen = self.episode.sense(self.state, self.steps)
+            obs = c.observe(self.seen[None], np.array([self.t]))
         # Made by gym.make, gymnasium's TimeLimit (spec.max_episode_steps) truncates.
         truncated = bool(self.spec is None and self.steps >= c.max_episode_steps and not terminated[0])
         self._trail.append(self.state[0:3].copy())
@@ -508,6 +642,15 @@ class OffsetQuadLoadEnv(gym.Env):
         if self.rotor_thrust is not None:
             info["rotor_thrust"] = self.rotor_thrust[0].copy()
         return obs[0], float(reward[0]), bool(terminated[0]), truncated, info
+
+    def _vehicle_step(self, s0: np.ndarray, thrust: np.ndarray, moment: np.ndarray
+                      ) -> Tuple[np.ndarray, np.ndarray, Optional[np.ndarray]]:
+        try:
+            s1, rotor = self.core._vehicle_substeps(s0, thrust, moment, self.rotor_thrust, self.plant,
+                                                    self.plant_rotors, self.episode, self.t, self.steps)
+            return s1, ~np.isfinite(s1).all(axis=1), rotor
+        except ValueError:              # a state the step refuses or that overflows
+            return s0.copy(), np.ones(1, dtype=bool), self.rotor_thrust
 
     def render(self) -> Optional[np.ndarray]:
         if self.render_mode != "rgb_array":

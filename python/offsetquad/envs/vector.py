@@ -55,7 +55,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self.batch = _core.ControllerBatch(self._proto, self.num_envs)
         self.stepper: Optional[_core.EnvStepper] = None
         self.controllers: List[_core.Controller] = []
-        if isinstance(c.trajectory, _core.Trajectory) and c.rotors is None and not c.randomize:
+        if isinstance(c.trajectory, _core.Trajectory) and not c.needs_per_copy():
             residual = c.residual_scale if c.action_mode == "residual" else None
             self.stepper = _core.EnvStepper(c.p, c.trajectory, c.dt, c.substeps, c.f_hover, c.m_trim,
                                             c.max_thrust, residual_scale=residual,

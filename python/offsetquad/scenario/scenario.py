@@ -23,6 +23,7 @@ from .schema import (
     Checker,
     ScenarioError,
     ScenarioTypeError,
+    build_disturbance,
     build_drag,
     build_rotors,
     build_sensing,
@@ -33,7 +34,7 @@ from .toml_io import check_depth, dumps_toml, key_lines, parse_toml, read_text
 
 PathLike = Union[str, "os.PathLike[str]"]
 #: The optional vehicle tables of a scenario (issue 16), in the order of the keywords.
-VEHICLE_TABLES = ("rotors", "wind", "drag", "sensing")
+VEHICLE_TABLES = ("rotors", "wind", "drag", "sensing", "disturbance")
 
 _BUILTIN_DIR = os.path.join(os.path.dirname(os.path.dirname(__file__)), "scenarios")
 
@@ -70,6 +71,7 @@ class Scenario:
     wind: Optional[Dict[str, Any]] = None
     drag: Optional[Dict[str, Any]] = None
     sensing: Optional[Dict[str, Any]] = None
+    disturbance: Optional[Dict[str, Any]] = None
     name: str = "scenario"
     description: str = ""
     source: Optional[str] = field(default=None, compare=False)
@@ -227,8 +229,9 @@ class Scenario:
 
     def build_vehicle(self) -> Dict[str, Any]:
         """The vehicle keywords of :func:`offsetquad.simulate` (``rotors``, ``wind``, ``drag``,
-        ``sensing``) of the scenario's tables (None where absent)."""
-        builds = {"rotors": build_rotors, "wind": build_wind, "drag": build_drag, "sensing": build_sensing}
+        ``sensing``, ``disturbance``) of the scenario's tables (None where absent)."""
+        builds = {"rotors": build_rotors, "wind": build_wind, "drag": build_drag, "sensing": build_sensing,
+                  "disturbance": build_disturbance}
         return {k: (None if getattr(self, k) is None else builds[k](getattr(self, k))) for k in VEHICLE_TABLES}
 
     def build_initial_state(self, controller: Optional[_core.Controller] = None) -> np.ndarray:
@@ -246,7 +249,8 @@ class Scenario:
     def run(self, warn: bool = True, **overrides: Any) -> SimResult:
         """Runs the scenario with :func:`offsetquad.simulate` (``warn`` as there); keyword
         arguments override ``duration``, ``dt``, ``record_every``, ``cable``,
-        ``thrust_limits``, ``restitution``, ``envelope``, ``diagnostics`` or ``rotors`` for this run only."""
+        ``thrust_limits``, ``restitution``, ``envelope``, ``diagnostics`` or a vehicle table
+        (``rotors``, ``wind``, ``drag``, ``sensing``, ``disturbance``) for this run only."""
         warn = as_bool("warn", warn)
         allowed = ("duration", "dt", "record_every", "cable") + VEHICLE_TABLES + tuple(RUN_DEFAULTS)
         bad = set(overrides) - set(allowed)

@@ -258,7 +258,7 @@ _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _p
 RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4,
                                 "diagnostics": False}
 _TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors", "wind", "drag",
-           "sensing")
+           "sensing", "disturbance")
 
 
 def _count_or_zero(v: Any) -> int:
@@ -296,6 +296,13 @@ _ROTOR_CHECKS: Dict[str, Callable[[Any], Any]] = {
 WIND_KEYS = {"constant": ("velocity",), "sinusoid": ("mean", "amplitude", "frequency", "phase"),
              "dryden": ("mean", "intensity", "length_scale", "seed")}
 DRAG_KEYS = ("quad_linear", "quad_quadratic", "load_cd_area", "air_density")
+#: The ``[disturbance]`` table (one term of :class:`offsetquad.Disturbance`): ``type =
+#: "constant"``, ``"sinusoid"`` (``frequency`` Hz, ``phase`` rad) or ``"pulse"`` (``start``,
+#: ``duration`` s), with ``force_quad`` (N, world), ``moment`` (N m, body), ``force_load`` (N,
+#: world), each [x, y, z] (default zero).
+_FORCES = ("force_quad", "moment", "force_load")
+DISTURBANCE_KEYS = {"constant": _FORCES, "sinusoid": ("frequency", "phase") + _FORCES,
+                    "pulse": ("start", "duration") + _FORCES}
 SENSING_KEYS = ("noise", "delay", "rate", "seed")
 
 
@@ -305,6 +312,12 @@ def build_wind(d: Mapping[str, Any]) -> Any:
     if d["type"] == "constant":
         return _core.Wind.constant(kw["velocity"])
     return getattr(_core.Wind, d["type"])(**kw)
+
+
+def build_disturbance(d: Mapping[str, Any]) -> Any:
+    """The :class:`offsetquad.Disturbance` of a checked ``[disturbance]`` table."""
+    kw = {k: v for k, v in d.items() if k != "type"}
+    return getattr(_core.Disturbance, d["type"])(**kw)
 
 
 def build_drag(d: Mapping[str, Any]) -> Any:
@@ -388,19 +401,21 @@ class Checker:
             self.table(("initial_state",), data.get("initial_state", {})), out["params"])
         if data.get("rotors") is not None:
             out["rotors"] = self.rotors(self.table(("rotors",), data["rotors"]))
-        for name, build in (("wind", build_wind), ("drag", build_drag), ("sensing", build_sensing)):
+        for name, build in (("wind", build_wind), ("drag", build_drag), ("sensing", build_sensing),
+                            ("disturbance", build_disturbance)):
             if data.get(name) is not None:
                 out[name] = self.vehicle_table(name, self.table((name,), data[name]), build)
         return out
 
     def vehicle_table(self, name: str, d: Dict[str, Any], build: Callable[[Any], Any]) -> Dict[str, Any]:
-        """A ``[wind]``, ``[drag]`` or ``[sensing]`` table: known keys, numbers (the native
-        constructor checks the values), ``noise`` a table of numbers."""
+        """A ``[wind]``, ``[drag]``, ``[sensing]`` or ``[disturbance]`` table: known keys,
+        numbers (the native constructor checks the values), ``noise`` a table of numbers."""
         key = (name,)
         out: Dict[str, Any] = {}
-        if name == "wind":
-            kind = self.check(key + ("type",), _choice(*WIND_KEYS), d.pop("type", "constant"))
-            self.keys(key, d, ["type"] + list(WIND_KEYS[kind]))
+        if name in ("wind", "disturbance"):
+            kinds = WIND_KEYS if name == "wind" else DISTURBANCE_KEYS
+            kind = self.check(key + ("type",), _choice(*kinds), d.pop("type", "constant"))
+            self.keys(key, d, ["type"] + list(kinds[kind]))
             out["type"] = kind
         else:
             self.keys(key, d, DRAG_KEYS if name == "drag" else SENSING_KEYS)

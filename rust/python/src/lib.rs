@@ -22,6 +22,8 @@ mod trajectory;
 mod value;
 // Vehicle effects (issue 16).
 mod vehicle;
+mod vehicle_callback;
+mod vehicle_step;
 
 use offsetquad::state::STATE_DIM;
 use params::PyParams;
@@ -75,6 +77,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<vehicle::PyDrag>()?;
     m.add_class::<vehicle::PySensing>()?;
     m.add_class::<vehicle::PyDisturbance>()?;
+    m.add_function(wrap_pyfunction!(vehicle_step::step_external, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     // issue 18.4: controller diagnostics

@@ -110,7 +110,7 @@ fn run_options(
     envelope: Option<&Any<'_>>,
     cable: &str,
     restitution: Option<&Any<'_>>,
-) -> PyResult<SimOptions> {
+) -> PyResult<SimOptions<'static>> {
     let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
     let record_every = opt_int(record_every, "record_every", 1, i64::MAX, 1)? as usize;
     let envelope = opt_float(envelope, "envelope", 1e4)?;
@@ -119,7 +119,7 @@ fn run_options(
     hybrid.validate()?;
     let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
     let opts =
-        SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false, vehicle: Default::default() };
+        SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false, vehicle: Default::default(), disturbance_fn: None };
     opts.steps()?;
     Ok(opts)
 }
@@ -218,8 +218,9 @@ pub fn simulate<'py>(
     disturbance: Option<&Any<'py>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let vehicle = super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?;
-    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, ..opts };
+    let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback(rotors, wind, drag, sensing, disturbance)?;
+    let disturbance_fn = dist_fn.as_ref().map(|f| offsetquad::vehicle::DisturbanceCallback(f));
+    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, disturbance_fn, ..opts };
     let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
@@ -227,11 +228,11 @@ pub fn simulate<'py>(
         let ctrl: &mut AnyController = &mut c.inner;
         let (outcome, signal) =
             detach_interruptible(py, opts.steps()? as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
-        (outcome, c.take_callback_error().or(signal))
+        (outcome, dist_fn.and_then(|f| f.take_error()).or(c.take_callback_error()).or(signal))
     } else {
         let mut cb = PyCallbackController::new(controller)?;
         let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &offsetquad::cancel::NEVER);
-        (outcome, cb.take_error())
+        (outcome, dist_fn.and_then(|f| f.take_error()).or(cb.take_error()))
     };
     finish(py, outcome, py_err)
 }

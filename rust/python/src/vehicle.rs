@@ -175,8 +175,26 @@ impl PyRotors {
     }
 }
 
-/// The vehicle stage of a run from the `rotors`, `wind` and `drag` arguments (each None or
-/// its class).
+/// The vehicle stage of `simulate` and the function of a `Disturbance.callback`.
+pub(crate) fn vehicle_and_callback(
+    rotors: Option<&Bound<'_, PyAny>>,
+    wind: Option<&Bound<'_, PyAny>>,
+    drag: Option<&Bound<'_, PyAny>>,
+    sensing: Option<&Bound<'_, PyAny>>,
+    disturbance: Option<&Bound<'_, PyAny>>,
+) -> PyResult<(Vehicle, Option<super::vehicle_callback::PyDisturbanceFn>)> {
+    let callback = disturbance.and_then(|d| d.cast::<PyDisturbance>().ok()).and_then(|d| d.get().callback.as_ref().map(|c| c.clone_ref(d.py())));
+    let plain = disturbance.filter(|_| callback.is_none());
+    let mut v = vehicle_arg(rotors, wind, drag, sensing, plain)?;
+    if callback.is_some() {
+        v.disturbance = disturbance.and_then(|d| d.cast::<PyDisturbance>().ok()).map(|d| d.get().inner);
+    }
+    Ok((v, callback.map(super::vehicle_callback::PyDisturbanceFn::new)))
+}
+
+/// The vehicle stage of a run from the `rotors`, `wind`, `drag`, `sensing` and `disturbance`
+/// arguments (each None or its class; a `Disturbance.callback` is refused: it runs in
+/// `simulate` only).
 pub(crate) fn vehicle_arg(
     rotors: Option<&Bound<'_, PyAny>>,
     wind: Option<&Bound<'_, PyAny>>,
@@ -203,7 +221,10 @@ pub(crate) fn vehicle_arg(
         wind: get(wind, "wind", "Wind", |w: &PyWind| w.inner)?,
         drag: get(drag, "drag", "Drag", |d: &PyDrag| d.inner)?,
         sensing: get(sensing, "sensing", "Sensing", |s: &PySensing| s.inner)?,
-        disturbance: get(disturbance, "disturbance", "Disturbance", |d: &PyDisturbance| d.inner)?,
+        disturbance: match disturbance.and_then(|d| d.cast::<PyDisturbance>().ok()).filter(|d| d.get().callback.is_some()) {
+            Some(_) => return Err(value_error("disturbance: a Disturbance.callback runs in simulate only (it calls Python at every step); simulate_many and Batch run without Python: use Disturbance.constant, sinusoid or pulse")),
+            None => get(disturbance, "disturbance", "Disturbance", |d: &PyDisturbance| d.inner)?,
+        },
     })
 }
 
@@ -290,6 +311,28 @@ impl PyWind {
             (Wind::Dryden(_), _) => Err(value_error(format!("axis must be 0, 1 or 2, got {axis}"))),
             _ => Err(value_error("psd is defined for Wind.dryden only")),
         }
+    }
+
+    /// The mean air velocity (3,) m/s, world.
+    #[getter]
+    fn mean<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+        PyArray1::from_slice(py, self.inner.mean().as_slice())
+    }
+    /// Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise).
+    #[getter]
+    fn intensity<'py>(&self, py: Python<'py>) -> Option<Bound<'py, PyArray1<f64>>> {
+        let Wind::Dryden(d) = &self.inner else { return None };
+        Some(PyArray1::from_slice(py, d.intensity.as_slice()))
+    }
+
+    /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
+    /// and `seed`, replaced where given.
+    #[pyo3(signature = (mean=None, intensity=None, seed=None))]
+    fn replace(&self, mean: Option<&Bound<'_, PyAny>>, intensity: Option<&Bound<'_, PyAny>>, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+        let mean = mean.map(|m| super::convert::vec3(m, "mean").map(Vector3::from)).transpose()?;
+        let intensity = intensity.map(|i| vec3_or_scalar(i, "intensity")).transpose()?;
+        let seed = seed.map(|s| super::convert::int(s, "seed", 0, i64::MAX).map(|v| v as u64)).transpose()?;
+        Ok(PyWind { inner: self.inner.replace(mean, intensity, seed)? })
     }
 
     /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
@@ -481,6 +524,14 @@ fn external_arg(
 #[pyclass(frozen, name = "Disturbance", module = "offsetquad._core")]
 pub struct PyDisturbance {
     pub inner: Disturbance,
+    /// `Disturbance.callback`'s function (at most one per disturbance).
+    pub callback: Option<Py<PyAny>>,
+}
+
+impl From<Disturbance> for PyDisturbance {
+    fn from(inner: Disturbance) -> Self {
+        PyDisturbance { inner, callback: None }
+    }
 }
 
 #[pymethods]
@@ -493,7 +544,7 @@ impl PyDisturbance {
         moment: Option<&Bound<'_, PyAny>>,
         force_load: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
-        Ok(PyDisturbance { inner: Disturbance::new(Shape::Constant, external_arg(force_quad, moment, force_load)?)? })
+        Ok(Disturbance::new(Shape::Constant, external_arg(force_quad, moment, force_load)?)?.into())
     }
 
     /// The given amplitudes times sin(2 pi frequency t + phase): Hz, rad.
@@ -507,7 +558,7 @@ impl PyDisturbance {
         phase: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let shape = Shape::Sinusoid { frequency: float(frequency, "frequency")?, phase: opt_float(phase, "phase", 0.0)? };
-        Ok(PyDisturbance { inner: Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)? })
+        Ok(Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)?.into())
     }
 
     /// The given values on start <= t < start + duration (s), zero elsewhere.
@@ -521,10 +572,28 @@ impl PyDisturbance {
         force_load: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let shape = Shape::Pulse { start: float(start, "start")?, duration: float(duration, "duration")? };
-        Ok(PyDisturbance { inner: Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)? })
+        Ok(Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)?.into())
     }
 
-    /// `(force_quad, moment, force_load)` at `t` (s), each (3,).
+    /// `fn(t, state) -> (force_quad (3,) N world, moment (3,) N m body, force_load (3,) N
+    /// world)`, called at each sample with the true state (24,) (slack layout while slack) and
+    /// held over the step; `simulate` only (it calls Python at every step).
+    #[staticmethod]
+    #[pyo3(name = "callback")]
+    fn from_callback(r#fn: &Bound<'_, PyAny>) -> PyResult<Self> {
+        if !r#fn.is_callable() {
+            return Err(crate::errors::type_error(format!("fn must be callable, got {}", super::convert::type_name(r#fn))));
+        }
+        Ok(PyDisturbance { inner: Disturbance::zero(), callback: Some(r#fn.clone().unbind()) })
+    }
+
+    /// True for a `Disturbance.callback` (or a sum holding one).
+    #[getter]
+    fn has_callback(&self) -> bool {
+        self.callback.is_some()
+    }
+
+    /// `(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only).
     fn at<'py>(
         &self,
         py: Python<'py>,
@@ -540,11 +609,15 @@ impl PyDisturbance {
 
     fn __add__(&self, other: &Bound<'_, PyAny>) -> PyResult<Self> {
         let o = other.cast::<PyDisturbance>().map_err(|_| crate::errors::type_error("a Disturbance can only be added to a Disturbance"))?;
-        Ok(PyDisturbance { inner: self.inner.plus(&o.get().inner)? })
+        let callback = match (&self.callback, &o.get().callback) {
+            (Some(_), Some(_)) => return Err(value_error("a Disturbance can hold at most one callback")),
+            (a, b) => a.as_ref().or(b.as_ref()).map(|c| c.clone_ref(other.py())),
+        };
+        Ok(PyDisturbance { inner: self.inner.plus(&o.get().inner)?, callback })
     }
 
     fn __repr__(&self) -> String {
-        format!("Disturbance({} terms)", self.inner.terms().len())
+        format!("Disturbance({} terms{})", self.inner.terms().len(), if self.callback.is_some() { ", callback" } else { "" })
     }
 }
 

@@ -7,6 +7,7 @@
 //! controller's input it is sampled at each control sample `t_k` and held over the step (a
 //! pulse's edges fall on the step grid), in the taut and the hybrid cable models.
 
+use crate::dynamics::hybrid::HybridState;
 use crate::dynamics::External;
 use crate::error::{check_finite, Error, Result};
 
@@ -82,6 +83,11 @@ impl Disturbance {
         Ok(Disturbance { terms, count: 1 })
     }
 
+    /// No terms (zero at all times): the native part of a callback disturbance.
+    pub fn zero() -> Self {
+        Disturbance { terms: [(Shape::Constant, External::default()); MAX_TERMS], count: 0 }
+    }
+
     /// The sum of two disturbances (at most [`MAX_TERMS`] terms in all).
     pub fn plus(&self, other: &Disturbance) -> Result<Self> {
         if self.count + other.count > MAX_TERMS {
@@ -109,6 +115,46 @@ impl Disturbance {
             e.force_load += v.force_load * a;
         }
         e
+    }
+}
+
+/// A disturbance computed by the caller at each control sample from the time and the true
+/// state (e.g. a Python function, for experiments). It is held over the step like the native
+/// forms and added to them; `Sync` so that the run options stay shareable.
+pub trait DisturbanceFn: Sync {
+    /// The external forces at the sample `t` (s) in the true state `x` (an error stops the
+    /// run at `t`, keeping its record).
+    fn at(&self, t: f64, x: &HybridState) -> Result<External>;
+}
+
+/// A borrowed [`DisturbanceFn`] in [`crate::sim::SimOptions::disturbance_fn`]: a reference,
+/// so the options stay `Copy`; equal when it is the same object.
+#[derive(Clone, Copy)]
+pub struct DisturbanceCallback<'a>(pub &'a dyn DisturbanceFn);
+
+impl std::fmt::Debug for DisturbanceCallback<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("DisturbanceCallback(..)")
+    }
+}
+
+impl PartialEq for DisturbanceCallback<'_> {
+    fn eq(&self, other: &Self) -> bool {
+        std::ptr::addr_eq(self.0, other.0)
+    }
+}
+
+impl DisturbanceCallback<'_> {
+    /// The callback's forces at `(t, x)` plus `native`, checked finite (a non-finite value is
+    /// an error naming the part and the time).
+    pub fn add_to(&self, native: External, t: f64, x: &HybridState) -> Result<External> {
+        let e = self.0.at(t, x)?;
+        for (name, v) in [("force_quad", &e.force_quad), ("moment", &e.moment), ("force_load", &e.force_load)] {
+            if !v.iter().all(|c| c.is_finite()) {
+                return Err(Error::invalid(format!("the disturbance callback's {name} at t = {t} s"), format!("{:?}", v.as_slice()), "finite"));
+            }
+        }
+        Ok(External { force_quad: native.force_quad + e.force_quad, moment: native.moment + e.moment, force_load: native.force_load + e.force_load })
     }
 }
 

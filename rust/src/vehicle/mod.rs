@@ -6,13 +6,14 @@
 //! skipped and runs are bit-identical to those without it.
 
 pub mod aero;
+pub mod batch;
 pub mod disturbance;
 pub mod rotors;
 pub mod sensing;
 pub mod wind;
 
 pub use aero::{Drag, External};
-pub use disturbance::{Disturbance, Shape};
+pub use disturbance::{Disturbance, DisturbanceCallback, DisturbanceFn, Shape};
 pub use rotors::{Allocation, RotorState, RotorStats, Rotors, MAX_ROTORS};
 pub use sensing::{Noise, Sensing, SensorState};
 pub use wind::{Dryden, Wind, WindState};

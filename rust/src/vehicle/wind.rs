@@ -186,6 +186,31 @@ impl Wind {
         Ok(Wind::Constant(v))
     }
 
+    /// The mean air velocity, m/s, world.
+    pub fn mean(&self) -> Vector3<f64> {
+        match self {
+            Wind::Constant(v) => *v,
+            Wind::Sinusoid { mean, .. } => *mean,
+            Wind::Dryden(d) => d.mean,
+        }
+    }
+
+    /// The same kind of wind with its mean, and for Dryden its intensity and seed, replaced
+    /// where given (checked like the constructors; an intensity or a seed for a wind without
+    /// turbulence is refused).
+    pub fn replace(&self, mean: Option<Vector3<f64>>, intensity: Option<Vector3<f64>>, seed: Option<u64>) -> Result<Self> {
+        match *self {
+            Wind::Dryden(d) => {
+                Dryden::new(mean.unwrap_or(d.mean), intensity.unwrap_or(d.intensity), d.length_scale, seed.unwrap_or(d.seed)).map(Wind::Dryden)
+            }
+            _ if intensity.is_some() || seed.is_some() => {
+                Err(crate::error::Error::invalid("intensity/seed", "given", "a Wind.dryden (only it has turbulence)"))
+            }
+            Wind::Constant(v) => Wind::constant(mean.unwrap_or(v)),
+            Wind::Sinusoid { mean: m, amplitude, frequency, phase } => Wind::sinusoid(mean.unwrap_or(m), amplitude, frequency, phase),
+        }
+    }
+
     /// The same wind with the Dryden seed `seed + offset` (wrapping), so that system
     /// `offset` of a batch has its own stream; other winds unchanged.
     pub fn with_seed_offset(&self, offset: u64) -> Self {

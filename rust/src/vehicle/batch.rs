@@ -1,0 +1,79 @@
+//! The vehicle stage for systems stepped from outside the closed loop (`offsetquad.Batch`,
+//! the Gymnasium env, `offsetquad.step_external`): one taut RK4 step per system with drag in
+//! a held wind and held external forces, exactly the step [`crate::sim::simulate_cancellable`]
+//! takes (so a loop of these with the same held inputs reproduces `simulate`'s plant bit for
+//! bit). A separate per-system path: the SIMD lanes of [`crate::batch`] are not used.
+
+use super::aero::{step_taut_external, Drag, External};
+use crate::batch::read_state;
+use crate::error::{Error, Result};
+use crate::params::Params;
+use crate::state::STATE_DIM;
+use nalgebra::Vector3;
+
+/// Per-system held inputs of [`step_external_many`], row-major.
+#[derive(Debug, Clone, Copy)]
+pub struct Held<'a> {
+    /// Thrusts (N,), N.
+    pub thrust: &'a [f64],
+    /// Moments (N, 3), N m, body.
+    pub moment: &'a [f64],
+    /// Air velocities (N, 3) or one (3,) for all, m/s, world (empty: still air).
+    pub wind: &'a [f64],
+    /// External forces (N, 9) or one (9,) for all: force on the quadrotor (N, world), moment
+    /// (N m, body), force on the load (N, world) (empty: none).
+    pub external: &'a [f64],
+}
+
+fn rows(name: &str, a: &[f64], width: usize, n: usize) -> Result<()> {
+    match a.len() {
+        0 => Ok(()),
+        l if l == width || l == width * n => Ok(()),
+        l => Err(Error::invalid(name, format!("{l} values"), format!("({width},) or ({n}, {width}), or None"))),
+    }
+}
+
+fn row3(a: &[f64], i: usize, width: usize) -> impl Fn(usize) -> Vector3<f64> + '_ {
+    let base = if a.len() == width { 0 } else { i * width };
+    move |k| if a.is_empty() { Vector3::zeros() } else { Vector3::from_column_slice(&a[base + 3 * k..base + 3 * k + 3]) }
+}
+
+/// Steps the taut states (N, 24) in place by `h` (s) with `drag` (None: none) in the held
+/// wind and external forces of `u`; `plants` has one entry or N. Checks shapes, `h > 0`,
+/// finite inputs and each state's manifold before changing anything; a system whose step
+/// is non-finite is an error naming it (the states are then those before the call up to it).
+pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, drag: Option<&Drag>, h: f64) -> Result<()> {
+    crate::error::check_positive("dt", h)?;
+    let n = states.len() / STATE_DIM;
+    if states.len() != n * STATE_DIM || n == 0 {
+        return Err(Error::invalid("states", format!("{} values", states.len()), "(N, 24) with N >= 1"));
+    }
+    if plants.len() != 1 && plants.len() != n {
+        return Err(Error::invalid("params", format!("{} entries", plants.len()), format!("one or {n}")));
+    }
+    if u.thrust.len() != n || u.moment.len() != 3 * n {
+        return Err(Error::invalid("thrust/moment", format!("{} and {} values", u.thrust.len(), u.moment.len()), format!("({n},) and ({n}, 3)")));
+    }
+    rows("wind", u.wind, 3, n)?;
+    rows("external", u.external, 9, n)?;
+    for (name, a) in [("thrust", u.thrust), ("moment", u.moment), ("wind", u.wind), ("external", u.external)] {
+        crate::error::check_finite(name, a)?;
+    }
+    for i in 0..n {
+        read_state(states, i, true)?;
+    }
+    for i in 0..n {
+        let s = read_state(states, i, true)?;
+        let p = &plants[if plants.len() == 1 { 0 } else { i }];
+        let (w, e) = (row3(u.wind, i, 3), row3(u.external, i, 9));
+        let held = External { force_quad: e(0), moment: e(1), force_load: e(2) };
+        let m = Vector3::from_column_slice(&u.moment[3 * i..3 * i + 3]);
+        let (y, _) = step_taut_external(p, &s, u.thrust[i], &m, drag, &w(0), &held, h);
+        let out = y.to_array();
+        if !out.iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid(format!("states[{i}]"), "a non-finite step", "a state the step keeps finite"));
+        }
+        states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(&out);
+    }
+    Ok(())
+}

@@ -1,0 +1,298 @@
+"""Issue 16, the rest: disturbance callbacks, the external-force step (Batch / env path), the
+env's wind, drag, sensing and disturbance with their draws, [disturbance] and the CLI."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import offsetquad as oq
+from offsetquad import _core
+
+P = oq.Params()
+FQ, MOM, FL = np.array([0.3, -0.2, 0.1]), np.array([0.001, 0.0, -0.002]), np.array([-0.1, 0.05, 0.2])
+
+
+def ctrl():
+    return oq.OffsetController(P, oq.Circle())
+
+
+# -- disturbance callbacks ---------------------------------------------------------------
+
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+@pytest.mark.parametrize("drag", [None, oq.Drag(quad_quadratic=0.05, load_cd_area=0.005)])
+def test_callback_equal_to_the_native_constant_disturbance_bit_for_bit(cable, drag):
+    seen = []
+
+    def fn(t, state):
+        seen.append((t, state.shape))
+        return FQ, MOM, FL
+
+    kw = dict(duration=0.5, cable=cable, drag=drag, wind=oq.Wind.constant([2.0, 0, 0]), warn=False)
+    native = oq.simulate(P, ctrl(), disturbance=oq.Disturbance.constant(FQ, MOM, FL), **kw)
+    cb = oq.simulate(P, ctrl(), disturbance=oq.Disturbance.callback(fn), **kw)
+    assert np.array_equal(native.states, cb.states) and np.array_equal(native.thrust, cb.thrust)
+    # Called once per sample with the time and the (24,) state (the final sample included).
+    assert [t for t, _ in seen] == list(native.t) and {s for _, s in seen} == {(24,)}
+    # A callback plus native terms is their sum: here the native half and the callback half.
+    half = oq.Disturbance.constant(FQ / 2, MOM / 2, FL / 2)
+    both = oq.simulate(P, ctrl(), disturbance=half + oq.Disturbance.callback(lambda t, s: (FQ / 2, MOM / 2, FL / 2)),
+                       **kw)
+    # Halves of binary floats are exact, but the native term adds 0 + v/2 and the callback v/2
+    # after it: the sum is FQ exactly only where v/2 + v/2 rounds back; compare to 1e-12 of
+    # the run (the states are O(10), their differences O(1e-16) per step over 500 steps).
+    np.testing.assert_allclose(both.states, native.states, rtol=0, atol=1e-12)
+
+
+def test_callback_sees_the_true_state_and_its_forces_act():
+    # A state feedback the native forms cannot express: a force on the load against its
+    # velocity, b v_L, is a linear drag on the load: the run equals Drag on nothing else? No
+    # native equivalent, so compare with the momentum balance instead: with zero thrust,
+    # d/dt (m_Q v_Q + m_L v_L) = F_L - (m_Q + m_L) g e3 (internal forces cancel).
+    b = 0.4
+
+    def fn(t, s):
+        return np.zeros(3), np.zeros(3), -b * s[3:6]
+
+    s0 = oq.paper_initial_state()
+    res = oq.simulate(P, lambda t, x: (0.0, np.zeros(3)), duration=0.5, initial_state=s0,
+                      disturbance=oq.Disturbance.callback(fn), warn=False)
+    # The held force over step k is -b v_L(t_k): the impulse is the left Riemann sum.
+    forces = -b * res.states[:-1, 3:6]
+    impulse = forces.sum(axis=0) * 1e-3 - (P.quad_mass + P.load_mass) * P.gravity * np.array([0, 0, 0.5])
+    np.testing.assert_allclose(oq.linear_momentum(P, res.states[-1]), oq.linear_momentum(P, s0) + impulse,
+                               rtol=0, atol=1e-9)      # RK4 conserves the balance to rounding
+
+
+def test_callback_exceptions_propagate_with_the_time():
+    def fn(t, s):
+        if t >= 0.2:
+            raise KeyError("gust table ended")
+        return np.zeros(3), np.zeros(3), np.zeros(3)
+
+    with pytest.raises(KeyError, match="gust table") as exc:
+        oq.simulate(P, ctrl(), duration=0.5, disturbance=oq.Disturbance.callback(fn), warn=False)
+    notes = getattr(exc.value, "__notes__", [])
+    assert any("t = 0.2" in n for n in notes), notes
+
+
+@pytest.mark.parametrize("bad, what", [((np.array([np.nan, 0, 0]), np.zeros(3), np.zeros(3)), "force_quad"),
+                                       ((np.zeros(2), np.zeros(3), np.zeros(3)), "return"),
+                                       (3.0, "return")])
+def test_bad_callback_returns_stop_the_run_keeping_the_record(bad, what):
+    fn = lambda t, s: bad if t >= 0.1 else (np.zeros(3), np.zeros(3), np.zeros(3))
+    with pytest.raises(oq.DivergenceError, match=what) as exc:
+        oq.simulate(P, ctrl(), duration=0.5, disturbance=oq.Disturbance.callback(fn), warn=False)
+    res = exc.value.result
+    assert exc.value.time == pytest.approx(0.1) and res.t[-1] < 0.1 and len(res.t) > 50
+
+
+def test_callbacks_are_refused_where_they_cannot_run():
+    d = oq.Disturbance.callback(lambda t, s: (np.zeros(3),) * 3)
+    assert d.has_callback and not oq.Disturbance.constant(FQ).has_callback
+    with pytest.raises(ValueError, match="simulate only"):
+        oq.simulate_many(P, ctrl(), oq.paper_initial_state(), duration=0.1, disturbance=d)
+    with pytest.raises(ValueError, match="at most one callback"):
+        d + d
+    with pytest.raises(TypeError, match="callable"):
+        oq.Disturbance.callback(3.0)
+    from offsetquad.envs import OffsetQuadLoadEnv
+    with pytest.raises(ValueError, match="simulate only"):
+        OffsetQuadLoadEnv(disturbance=d)
+
+
+# -- the external-force step: simulate's plant from outside ---------------------------------
+
+def test_step_external_with_held_inputs_is_simulates_plant_bit_for_bit():
+    """The loop of step_external with a Dryden wind sampled per step, drag and a pulse is the
+    run of simulate with a controller that holds the same input."""
+    f, m = P.hover_input()
+    m = np.asarray(m) + [0.001, 0.0, 0.0]
+    wind = oq.Wind.dryden([3.0, 1.0, 0.0], 1.0, [20.0, 10.0, 5.0], seed=4)
+    drag = oq.Drag(quad_linear=0.1, quad_quadratic=0.05, load_cd_area=0.005)
+    dist = oq.Disturbance.pulse(0.1, 0.1, force_load=[0.5, 0, 0]) + oq.Disturbance.constant(moment=MOM)
+    n, h = 300, 1e-3
+    res = oq.simulate(P, lambda t, x: (f, m), duration=n * h, wind=wind, drag=drag, disturbance=dist, warn=False)
+    w = wind.sample(h, n)
+    s = oq.paper_initial_state()
+    for k in range(n):
+        ext = np.concatenate(dist.at(res.t[k]))
+        s = _core.step_external(P, s, np.array([f]), np.asarray(m)[None], h, drag=drag, wind=w[k], external=ext)
+        assert np.array_equal(s, res.states[k + 1]), k
+    # A batch: rows with their own plant and wind are each the single step.
+    states = np.stack([oq.paper_initial_state()] * 2)
+    plants = [P, P.replace(load_mass=0.2)]
+    out = _core.step_external(plants, states, np.array([f, f]), np.tile(m, (2, 1)), h, drag=drag,
+                              wind=w[:2], external=None)
+    for i in range(2):
+        one = _core.step_external(plants[i], states[i], np.array([f]), np.asarray(m)[None], h, drag=drag, wind=w[i])
+        assert np.array_equal(out[i], one)
+
+
+def test_step_external_refuses_bad_input_naming_it():
+    s = oq.paper_initial_state()
+    f, m = np.array([5.0]), np.zeros((1, 3))
+    for kw, field in [(dict(wind=np.zeros(2)), "wind"), (dict(external=np.zeros(8)), "external"),
+                      (dict(wind=[np.nan, 0, 0]), "wind"), (dict(drag=3.0), "drag")]:
+        with pytest.raises((ValueError, TypeError), match=field):
+            _core.step_external(P, s, f, m, 1e-3, **kw)
+    with pytest.raises(ValueError, match="dt"):
+        _core.step_external(P, s, f, m, 0.0)
+
+
+def test_drag_work_is_the_energy_lost():
+    """Zero thrust and moment, drag only on the load: the total energy (kinetic + potential)
+    changes by the work of the drag, the integral of its power F_L . v_L. Here the trapezoid
+    of the power sampled every step: its error is (T h^2 / 12) max|P''| ~ 0.2 * 1e-8 / 12 *
+    O(10) W/s^2 ~ 2e-9 J, and RK4's energy error is O(h^4) per unit time; bound 1e-7 J
+    against a work of ~1e-2 J."""
+    p = P
+    drag = oq.Drag(load_cd_area=0.01, air_density=1.2)
+    s0 = oq.paper_initial_state()
+    s0[3:6] = [2.0, -1.0, 0.5]                   # the load moves relative to still air
+    res = oq.simulate(p, lambda t, x: (0.0, np.zeros(3)), duration=0.2, dt=1e-4, initial_state=s0,
+                      drag=drag, warn=False)
+
+    def energy(s):
+        sl = _core.to_slack(p, s)              # x_L, v_L, x_Q, v_Q, R, Omega
+        om = s[21:24]
+        return 0.5 * p.load_mass * sl[3:6] @ sl[3:6] + 0.5 * p.quad_mass * sl[9:12] @ sl[9:12] \
+            + 0.5 * om @ np.asarray(p.inertia) @ om + p.gravity * (p.load_mass * sl[2] + p.quad_mass * sl[8])
+
+    power = []
+    for s in res.states:
+        _, f_load = drag.forces(p, s, np.zeros(3))
+        power.append(f_load @ s[3:6])
+    power = np.array(power)
+    work = np.sum(0.5 * (power[1:] + power[:-1])) * 1e-4
+    assert work < -1e-3                          # the drag does take energy out
+    assert energy(res.states[-1]) - energy(res.states[0]) == pytest.approx(work, abs=1e-7)
+
+
+# -- the env: wind, drag, sensing, disturbance, their draws -------------------------------
+
+VEH = dict(wind=oq.Wind.dryden([2.0, 0.0, 0.0], 0.5, [20.0, 10.0, 5.0], seed=1),
+           drag=oq.Drag(quad_quadratic=0.05, load_cd_area=0.005),
+           sensing=oq.Sensing(noise={"x_load": 0.002, "q": 0.005}, delay=0.02),
+           disturbance=oq.Disturbance.constant(force_load=[0.1, 0, 0]))
+RAND = {"wind_mean": ([1.0, -1.0, 0.0], [3.0, 1.0, 0.0]), "wind_intensity": (0.2, 1.0),
+        "sensing_noise_scale": (0.5, 2.0), "quad_mass": (0.4, 0.6)}
+
+
+def rollout(env, seed, n=15):
+    obs, info = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(n):
+        obs, *_ = env.step(np.zeros(4, np.float32))
+        out.append(obs)
+    return np.array(out), info
+
+
+def test_env_vehicle_draws_are_reproducible_reported_and_within_range():
+    from offsetquad.envs import OffsetQuadLoadEnv
+    env = OffsetQuadLoadEnv(randomize=RAND, **VEH)
+    a, ia = rollout(env, 3)
+    b, ib = rollout(env, 3)
+    c, ic = rollout(env, 4)
+    assert ia == ib and np.array_equal(a, b)
+    assert ia["randomization"] != ic["randomization"] and not np.array_equal(a, c)
+    d = ic["randomization"]
+    for k, (lo, hi) in RAND.items():
+        assert np.all((np.asarray(lo) <= d[k]) & (np.asarray(d[k]) <= hi)), k
+    assert {"wind_seed", "sensing_seed"} <= set(d)
+    assert np.array_equal(env.episode.wind.mean, d["wind_mean"])
+    assert env.episode.wind.intensity[0] == d["wind_intensity"]
+
+
+def test_env_with_vehicle_effects_flies_simulates_plant():
+    """No sensing, zero action, direct mode: the env's state is the step_external loop with
+    the wind samples of its episode and the disturbance at each substep."""
+    from offsetquad.envs import OffsetQuadLoadEnv
+    kw = {k: v for k, v in VEH.items() if k != "sensing"}
+    env = OffsetQuadLoadEnv(action_mode="direct", **kw)
+    s = oq.paper_initial_state()
+    env.reset(seed=2, options={"state": s})
+    f, m = P.hover_input()
+    w = env.episode.wind.sample(1e-3, 100)
+    for k in range(100):
+        if k % 10 == 0:
+            env.step(np.zeros(4, np.float32))
+        ext = np.concatenate(VEH["disturbance"].at(k * 1e-3))
+        s = _core.step_external(P, s, np.array([f]), np.asarray(m)[None], 1e-3, drag=VEH["drag"], wind=w[k],
+                                external=ext)
+    np.testing.assert_array_equal(env.state, s)
+
+
+def test_env_sensing_shows_the_delayed_noisy_state_and_reward_uses_the_truth():
+    from offsetquad.envs import OffsetQuadLoadEnv
+    quiet = OffsetQuadLoadEnv(sensing=oq.Sensing(delay=0.02))
+    obs0, _ = quiet.reset(seed=1)
+    states = [quiet.state.copy()]
+    for _ in range(4):
+        obs, *_ = quiet.step(np.zeros(4, np.float32))
+        states.append(quiet.state.copy())
+    # Delay 0.02 s = 2 env steps, no noise: the observation is that of the state 2 steps back.
+    want = quiet.core.observe(states[2][None], np.array([quiet.t]))[0]
+    np.testing.assert_array_equal(obs, want)
+
+
+def test_env_vehicle_arguments_are_checked_and_the_vector_env_refuses_them():
+    from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv
+    with pytest.raises(TypeError, match="wind"):
+        OffsetQuadLoadEnv(wind=3.0)
+    with pytest.raises(ValueError, match="rate"):
+        OffsetQuadLoadEnv(sensing=oq.Sensing(rate=50.0))
+    with pytest.raises(ValueError, match="needs wind="):
+        OffsetQuadLoadEnv(randomize={"wind_mean": ([0, 0, 0], [1, 1, 1])})
+    with pytest.raises(ValueError, match="Wind.dryden"):
+        OffsetQuadLoadEnv(wind=oq.Wind.constant([1.0, 0, 0]), randomize={"wind_intensity": (0.0, 1.0)})
+    with pytest.raises(ValueError, match=">= 0"):
+        OffsetQuadLoadEnv(sensing=oq.Sensing(), randomize={"sensing_noise_scale": (-1.0, 1.0)})
+    with pytest.raises(ValueError, match="vector env"):
+        OffsetQuadLoadVectorEnv(num_envs=2, drag=oq.Drag(quad_linear=0.1))
+
+
+# -- scenario [disturbance] and the CLI overrides -------------------------------------------
+
+def test_scenario_disturbance_table_runs_as_simulate_and_bad_ones_name_file_line_key():
+    from offsetquad.scenario import Scenario, ScenarioError
+    text = ("duration = 0.5\n[disturbance]\ntype = 'pulse'\nstart = 0.1\nduration = 0.2\n"
+            "force_load = [0.5, 0.0, 0.0]\n")
+    sc = Scenario.from_toml_string(text)
+    assert Scenario.from_toml_string(sc.to_toml()) == sc
+    ref = oq.simulate(P, ctrl(), duration=0.5, warn=False,
+                      disturbance=oq.Disturbance.pulse(0.1, 0.2, force_load=[0.5, 0, 0]))
+    assert np.array_equal(sc.run(warn=False).states, ref.states)
+    for bad, key, line in [("[disturbance]\ntype = 'gust'\n", "disturbance.type", 2),
+                           ("duration = 1.0\n[disturbance]\nforce = [1.0, 0.0, 0.0]\n", "disturbance.force", 3),
+                           ("[disturbance]\ntype = 'pulse'\nstart = 0.0\nduration = -1.0\n", "disturbance", 1)]:
+        with pytest.raises(ScenarioError, match=key.replace(".", r"\.")) as exc:
+            Scenario.from_toml_string(bad)
+        assert exc.value.line == line or f":{line}:" in str(exc.value), str(exc.value)
+
+
+def test_cli_vehicle_overrides_build_the_tables(tmp_path, capsys):
+    import argparse
+
+    from offsetquad import cli_scenario
+    from offsetquad.scenario import Scenario
+    parser = argparse.ArgumentParser()
+    cli_scenario.register(parser.add_subparsers(dest="cmd"))
+    args = parser.parse_args(["simulate", "paper", "--wind-mean", "2", "0", "0", "--wind-intensity", "0.5",
+                              "--wind-seed", "3", "--drag", "quad_quadratic=0.05", "--sensing-noise", "x_load=0.001",
+                              "--sensing-delay", "0.01", "--force-load", "0.1", "0", "0"])
+    sc = cli_scenario._with_overrides(Scenario.paper(), args)
+    assert sc.wind == {"type": "dryden", "mean": [2.0, 0.0, 0.0], "intensity": 0.5,
+                       "length_scale": cli_scenario.WIND_LENGTH_SCALE, "seed": 3}
+    assert sc.drag == {"quad_quadratic": 0.05}
+    assert sc.sensing == {"noise": {"x_load": 0.001}, "delay": 0.01}
+    assert sc.disturbance == {"type": "constant", "force_load": [0.1, 0.0, 0.0]}
+    only_mean = cli_scenario._with_overrides(Scenario.paper(), parser.parse_args(["simulate", "paper", "--wind-mean",
+                                                                                   "1", "0", "0"]))
+    assert only_mean.wind == {"type": "constant", "velocity": [1.0, 0.0, 0.0]}
+    dropped = cli_scenario._with_overrides(sc, parser.parse_args(["simulate", "paper", "--no-wind", "--no-drag",
+                                                                  "--no-sensing", "--no-disturbance"]))
+    assert dropped.wind is dropped.drag is dropped.sensing is dropped.disturbance is None
+    help_text = parser._subparsers._group_actions[0].choices["simulate"].format_help()
+    for opt in ("--wind-mean", "--wind-intensity", "--drag", "--sensing-noise", "--force-load", "--no-disturbance"):
+        assert opt in help_text

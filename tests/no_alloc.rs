@@ -178,3 +178,23 @@ fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {
     assert!(stats.saturated > 0, "the limits were exercised");
     assert_eq!(n, 0, "{n} allocations in 3000 steps with rotors, Dryden wind and drag");
 }
+
+#[test]
+fn the_external_batch_step_does_not_allocate() {
+    use offsetquad::vehicle::batch::ExternalBatch;
+    use offsetquad::vehicle::{Disturbance, Drag, Dryden, External, Shape, Wind};
+    let p = [Params::paper()];
+    let dryden = Dryden::new(Vector3::new(3.0, 1.0, 0.0), Vector3::repeat(0.8), Vector3::repeat(20.0), 1).unwrap();
+    let drag = Drag::new(Vector3::repeat(0.1), Vector3::repeat(0.05), 0.01, 1.225).unwrap();
+    let dist = Disturbance::new(Shape::Constant, External { force_load: Vector3::new(0.1, 0.0, 0.0), ..Default::default() }).unwrap();
+    let n = 4;
+    let mut b = ExternalBatch::new(n, Some(&Wind::Dryden(dryden)), Some(drag), Some(dist)).unwrap();
+    let mut states: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+    let (f, h) = p[0].hover_input();
+    let thrust = vec![f; n];
+    let moment: Vec<f64> = (0..n).flat_map(|_| h.iter().copied().collect::<Vec<_>>()).collect();
+    let (r, allocs) = count(|| (0..500).try_for_each(|_| b.step(&p, &mut states, &thrust, &moment, 1e-3)));
+    r.unwrap();
+    assert_eq!(allocs, 0, "ExternalBatch::step allocated {allocs} times in 500 steps");
+    assert!(states.iter().all(|v| v.is_finite()));
+}

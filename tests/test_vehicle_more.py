@@ -296,3 +296,37 @@ def test_cli_vehicle_overrides_build_the_tables(tmp_path, capsys):
     help_text = parser._subparsers._group_actions[0].choices["simulate"].format_help()
     for opt in ("--wind-mean", "--wind-intensity", "--drag", "--sensing-noise", "--force-load", "--no-disturbance"):
         assert opt in help_text
+
+
+# -- Batch with wind, drag and disturbances ---------------------------------------------
+
+def test_batch_with_wind_drag_disturbance_is_simulates_plant_with_the_same_held_inputs():
+    """System i of the batch has the Dryden stream seed + i: it is simulate's run with that
+    seed and a controller holding the same input, bit for bit (with rotors too)."""
+    f, m = P.hover_input()
+    wind = oq.Wind.dryden([3.0, 1.0, 0.0], 1.0, [20.0, 10.0, 5.0], seed=7)
+    drag = oq.Drag(quad_linear=0.1, load_cd_area=0.005)
+    dist = oq.Disturbance.constant(force_quad=FQ, moment=MOM)
+    rotors = oq.Rotors.quad_x(0.2, 2.0, 0.02, 0.03)
+    n, h = 200, 1e-3
+    for r in (None, rotors):
+        b = oq.Batch(P, np.stack([oq.paper_initial_state()] * 3), rotors=r, wind=wind, drag=drag, disturbance=dist)
+        for _ in range(n):
+            b.step(f, m, h)
+        assert b.time == pytest.approx(n * h, rel=1e-12)
+        for i in range(3):
+            res = oq.simulate(P, lambda t, x: (f, m), duration=n * h, rotors=r, drag=drag, disturbance=dist,
+                              wind=wind.replace(seed=7 + i), warn=False)
+            assert np.array_equal(b.states[i], res.states[-1]), (r, i)
+    assert not np.array_equal(b.states[0], b.states[1])      # their own gust streams
+
+
+def test_batch_refuses_a_callback_and_keeps_its_states_on_a_bad_step():
+    d = oq.Disturbance.callback(lambda t, s: (np.zeros(3),) * 3)
+    with pytest.raises(ValueError, match="simulate only"):
+        oq.Batch(P, oq.paper_initial_state()[None], disturbance=d)
+    b = oq.Batch(P, np.stack([oq.paper_initial_state()] * 2), drag=oq.Drag(quad_linear=0.1))
+    before = b.states.copy()
+    with pytest.raises(ValueError, match="thrust"):
+        b.step([1.0, np.nan], np.zeros(3), 1e-3)
+    assert np.array_equal(b.states, before) and b.time == 0.0

@@ -203,9 +203,16 @@ class Batch:
     the first step's command); the body receives the rotors' wrench. ``batch.rotor_thrust``
     ``(N, k)`` holds the actual rotor thrusts (N) after the last step (``None`` before the
     first), ``batch.rotor_saturated`` ``(N,)`` whether each system saturated in it.
+
+    ``wind`` (:class:`Wind`; each system its own Dryden stream, seed + i, as in
+    :func:`simulate_many`), ``drag`` (:class:`Drag`) and ``disturbance`` (:class:`Disturbance`,
+    native terms, evaluated at ``batch.time``, the sum of the steps taken) act as in
+    :func:`offsetquad.simulate`: a step of the batch is then the step of ``simulate`` with
+    those options (:func:`offsetquad.step_external`), system by system, not threaded.
     """
 
-    def __init__(self, params, initial_states, threads: Optional[int] = None, rotors=None) -> None:
+    def __init__(self, params, initial_states, threads: Optional[int] = None, rotors=None,
+                 wind=None, drag=None, disturbance=None) -> None:
         states = real_array("initial_states", initial_states, order="C", copy=True)
         if states.ndim != 2 or states.shape[1] != 24:
             raise ValueError(f"initial_states must have shape (N, 24), got shape {states.shape}")
@@ -226,6 +233,8 @@ class Batch:
         if rotors is not None and not isinstance(rotors, _core.Rotors):
             raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__}")
         self._rotors = rotors
+        self._external = None if wind is None and drag is None and disturbance is None else \
+            _core.ExternalBatch(n, wind, drag, disturbance)
         self.rotor_thrust: Optional[np.ndarray] = None
         self.rotor_saturated: Optional[np.ndarray] = None
 
@@ -233,6 +242,11 @@ class Batch:
     def states(self) -> np.ndarray:
         """The current states ``(N, 24)``, a read-only view that each step updates."""
         return self._view
+
+    @property
+    def time(self) -> float:
+        """With wind, drag or a disturbance: the sum of the steps taken, s (0.0 otherwise)."""
+        return 0.0 if self._external is None else self._external.time
 
     @property
     def params(self):
@@ -252,15 +266,21 @@ class Batch:
 
         All or nothing: on a bad input, an overflowing step or Ctrl-C (``KeyboardInterrupt``)
         every state is left as it was."""
-        if self._rotors is None:
+        if self._rotors is None and self._external is None:
             _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads,
                                self._scratch)
             return self._view
         n = len(self)
         f = np.ascontiguousarray(np.broadcast_to(real_array("thrust", thrust), (n,)))
         m = np.ascontiguousarray(np.broadcast_to(real_array("moment", moment), (n, 3)))
-        fb, mb, rotor, sat = _core.rotors_step(self._rotors, self.rotor_thrust, f, m, dt)
-        _core.step_inplace(self._params, self._states, fb, mb, dt, self._threads, self._scratch)
+        fb, mb, rotor, sat = (f, m, None, None) if self._rotors is None else \
+            _core.rotors_step(self._rotors, self.rotor_thrust, f, m, dt)
+        if self._external is not None:
+            self._external.step(self._params, self._states, fb, mb, dt)
+            if self._rotors is None:
+                return self._view
+        else:
+            _core.step_inplace(self._params, self._states, fb, mb, dt, self._threads, self._scratch)
         self.rotor_thrust, self.rotor_saturated = rotor, np.asarray(sat)   # only after the step succeeded
         return self._view
 

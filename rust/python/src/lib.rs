@@ -78,6 +78,7 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_class::<vehicle::PySensing>()?;
     m.add_class::<vehicle::PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(vehicle_step::step_external, m)?)?;
+    m.add_class::<vehicle_step::PyExternalBatch>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
     m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
     // issue 18.4: controller diagnostics

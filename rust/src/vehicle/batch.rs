@@ -5,6 +5,7 @@
 //! bit). A separate per-system path: the SIMD lanes of [`crate::batch`] are not used.
 
 use super::aero::{step_taut_external, Drag, External};
+use super::{Disturbance, Wind, WindState};
 use crate::batch::read_state;
 use crate::error::{Error, Result};
 use crate::params::Params;
@@ -76,4 +77,66 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
         states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(&out);
     }
     Ok(())
+}
+
+/// The wind, drag and disturbance of `N` systems stepped together (`offsetquad.Batch`): each
+/// system's own wind stream (Dryden seed `seed + i`, as in `simulate_many`), the time of the
+/// steps taken, and buffers allocated once, so that a step does not allocate.
+#[derive(Debug, Clone)]
+pub struct ExternalBatch {
+    winds: Vec<WindState>,
+    drag: Option<Drag>,
+    disturbance: Option<Disturbance>,
+    t: f64,
+    wind_buf: Vec<f64>,
+    ext_buf: [f64; 9],
+    scratch: Vec<f64>,
+}
+
+impl ExternalBatch {
+    /// For `n` systems (≥ 1) with `wind` (None: still air), `drag` and `disturbance`.
+    pub fn new(n: usize, wind: Option<&Wind>, drag: Option<Drag>, disturbance: Option<Disturbance>) -> Result<Self> {
+        if n == 0 {
+            return Err(Error::invalid("states", "0 systems", "N >= 1"));
+        }
+        let mut winds = crate::alloc::try_with_capacity("states", if wind.is_some() { n } else { 0 })?;
+        if let Some(w) = wind {
+            winds.extend((0..n).map(|i| WindState::new(&w.with_seed_offset(i as u64))));
+        }
+        let wind_buf = crate::alloc::try_with_capacity("states", if wind.is_some() { 3 * n } else { 0 })?;
+        let scratch = crate::alloc::try_with_capacity("states", n * STATE_DIM)?;
+        Ok(ExternalBatch { winds, drag, disturbance, t: 0.0, wind_buf, ext_buf: [0.0; 9], scratch })
+    }
+
+    /// The time of the steps taken so far (their sum), s: the disturbance is evaluated at it.
+    pub fn time(&self) -> f64 {
+        self.t
+    }
+
+    /// One step of `h` (s) of every system (see [`step_external_many`]), all or nothing: on
+    /// an error the states, the winds and the time are unchanged.
+    pub fn step(&mut self, plants: &[Params], states: &mut [f64], thrust: &[f64], moment: &[f64], h: f64) -> Result<()> {
+        if !self.winds.is_empty() && self.winds.len() * STATE_DIM != states.len() {
+            return Err(Error::invalid("states", format!("{} values", states.len()), format!("({}, 24)", self.winds.len())));
+        }
+        self.wind_buf.clear();
+        for w in &self.winds {
+            self.wind_buf.extend_from_slice(w.velocity().as_slice());
+        }
+        let e = self.disturbance.map_or_else(External::default, |d| d.at(self.t));
+        for (k, v) in [e.force_quad, e.moment, e.force_load].iter().enumerate() {
+            self.ext_buf[3 * k..3 * k + 3].copy_from_slice(v.as_slice());
+        }
+        self.scratch.clear();
+        self.scratch.extend_from_slice(states);
+        let external: &[f64] = if self.disturbance.is_some() { &self.ext_buf } else { &[] };
+        let u = Held { thrust, moment, wind: &self.wind_buf, external };
+        step_external_many(plants, &mut self.scratch, u, self.drag.as_ref(), h)?;
+        states.copy_from_slice(&self.scratch);
+        for w in &mut self.winds {
+            w.advance(h);
+        }
+        self.t += h;
+        Ok(())
+    }
 }

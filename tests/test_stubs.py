@@ -129,6 +129,9 @@ OVERRIDES = {
     "floquet": {"controller": core.OffsetController(P, core.Circle(radius=0.2, frequency=0.5)), "dt": 0.01},
     "rotors_step": {"rotors": core.Rotors.quad_x(0.2, 5.0, 0.02, 0.0), "rotor_thrust": None, "thrust": np.array([5.7]),
                     "moment": np.zeros((1, 3))},
+    "step_external": {"states": S, "thrust": np.array([5.7]), "moment": np.zeros((1, 3)), "wind": Z3,
+                      "external": np.zeros(9), "drag": core.Drag(quad_linear=0.1)},
+    "ExternalBatch": {"n": 2},
     # issue 15
     "ControllerBatch": {"n": 2},
     "EnvStepper": {"dt": 0.01, "substeps": 2, "f_hover": 5.7, "m_trim": Z3, "max_thrust": 17.0,

@@ -44,6 +44,7 @@ from ._core import (
     slack_derivative,
     slack_energy,
     step,
+    step_external,
     step_slack,
     tension,
     to_slack,
@@ -92,5 +93,5 @@ __all__ = [
     "MinSnap",
     "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian", "floquet", "linearize", "step_jacobian",
     "ControllerBatch",
-    "Rotors", "Wind", "Drag", "Sensing", "Disturbance",
+    "Rotors", "Wind", "Drag", "Sensing", "Disturbance", "step_external",
 ]

@@ -45,7 +45,7 @@ __all__ = [
     "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
     "TANGENT_NAMES", "INPUT_NAMES",
     "ControllerBatch", "EnvStepper",
-    "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance",
+    "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance", "step_external", "ExternalBatch",
 ]
 
 #: Length of the flat state, 24.
@@ -729,6 +729,16 @@ class Wind:
         """Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
         (m/s)^2 / (rad/s) (MIL-F-8785C)."""
     @property
+    def mean(self) -> _F64:
+        """The mean air velocity (3,) m/s, world."""
+    @property
+    def intensity(self) -> Optional[_F64]:
+        """Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise)."""
+    def replace(self, mean: Optional[ArrayLike] = None, intensity: Optional[Union[float, ArrayLike]] = None,
+                seed: Optional[int] = None) -> Wind:
+        """The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
+        and `seed`, replaced where given."""
+    @property
     def axes(self) -> Optional[_F64]:
         """Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world)."""
 
@@ -794,7 +804,44 @@ class Disturbance:
     def pulse(start: float, duration: float, force_quad: Optional[ArrayLike] = None,
               moment: Optional[ArrayLike] = None, force_load: Optional[ArrayLike] = None) -> Disturbance:
         """The given values on start <= t < start + duration (s), zero elsewhere."""
+    @staticmethod
+    def callback(fn: Callable[[float, _F64], Tuple[ArrayLike, ArrayLike, ArrayLike]]) -> Disturbance:
+        """`fn(t, state) -> (force_quad (3,) N world, moment (3,) N m body, force_load (3,) N
+        world)`, called at each sample with the true state (24,) (slack layout while slack) and
+        held over the step; `simulate` only (it calls Python at every step)."""
+    @property
+    def has_callback(self) -> bool:
+        """True for a `Disturbance.callback` (or a sum holding one)."""
     def at(self, t: float) -> Tuple[_F64, _F64, _F64]:
-        """`(force_quad, moment, force_load)` at `t` (s), each (3,)."""
+        """`(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only)."""
     def __add__(self, value: Disturbance, /) -> Disturbance: ...
     def __radd__(self, value: Disturbance, /) -> Disturbance: ...
+
+
+# ---------------------------------------------------------------------------------------
+# Vehicle effects (issue 16): the plant step with drag, wind and external forces
+# ---------------------------------------------------------------------------------------
+
+def step_external(params: Union[Params, Sequence[Params]], states: ArrayLike, thrust: ArrayLike, moment: ArrayLike,
+                  dt: float, drag: Optional[Drag] = None, wind: Optional[ArrayLike] = None,
+                  external: Optional[ArrayLike] = None) -> _F64:
+    """One taut RK4 step of `dt` (s) with drag (`drag`, an offsetquad.Drag, or None) in the held
+    air velocity `wind` ((3,) or (N, 3) m/s, world; None: still air) and the held external
+    forces `external` ((9,) or (N, 9): force on the quadrotor N world, moment N m body, force
+    on the load N world; None: none), then projection: the plant step of `simulate` with
+    those options. `states` (24,) or (N, 24); `params` one Params or a list of N."""
+
+@final
+class ExternalBatch:
+    """The wind (each system its own Dryden stream, seed + i), drag and disturbance of `n`
+    systems stepped together, for `offsetquad.Batch`; `time` is the sum of the steps taken."""
+
+    def __new__(cls, n: int, wind: Optional[Wind] = None, drag: Optional[Drag] = None,
+                disturbance: Optional[Disturbance] = None) -> ExternalBatch: ...
+    def step(self, params: Union[Params, Sequence[Params]], states: NDArray[np.float64], thrust: ArrayLike,
+             moment: ArrayLike, dt: float) -> None:
+        """Steps `states` (N, 24) C-contiguous float64 in place by `dt` (s) with the held
+        `thrust` (N,) and `moment` (N, 3); all or nothing."""
+    @property
+    def time(self) -> float:
+        """The time of the steps taken, s."""

@@ -488,7 +488,9 @@ pub fn simulate_cancellable(
         if let Some(cb) = &opts.disturbance_fn {
             held = match cb.add_to(held, t, &x) {
                 Ok(e) => e,
-                Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }, rec)),
+                Err(e) => {
+                    return Err(fail(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }, rec))
+                }
             };
         }
         let input = match (aero, &opts.cable) {

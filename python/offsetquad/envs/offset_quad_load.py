@@ -580,6 +580,7 @@ class OffsetQuadLoadEnv(gym.Env):
         self.rotor_thrust = self.core.rotor_start(1)
         self.plant, self.plant_rotors, self.draw = self.core.p, self.core.rotors, {}
         self.episode = self.core.draw_vehicle(np.random.default_rng(0), {})
+        self.seen = self.state
         self.t, self.steps = 0.0, 0
         self._renderer: Any = None
         self._trail: List[np.ndarray] = []
@@ -614,8 +615,8 @@ class OffsetQuadLoadEnv(gym.Env):
         c = self.core
         a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
-        thrust, moment, bad_input = c.inputs(a, getattr(self, "seen", self.state)[None], np.array([self.t]),
-                                             [self.controller])
+        seen = self.seen if c.sensing is not None else self.state     # what the controller sees
+        thrust, moment, bad_input = c.inputs(a, seen[None], np.array([self.t]), [self.controller])
         rand = bool(c.randomize)
         if c.has_vehicle:
             s1, bad_step, rotor = self._vehicle_step(s0, thrust, moment)
@@ -630,7 +631,7 @@ class OffsetQuadLoadEnv(gym.Env):
         obs = c.observe(s1, np.array([self.t]))
         tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
-        if c.has_vehicle:               # the controller and the agent see the sensed state
+        if c.sensing is not None:       # the controller and the agent see the sensed state
             self.seen = self.episode.sense(self.state, self.steps)
             obs = c.observe(self.seen[None], np.array([self.t]))
         # Made by gym.make, gymnasium's TimeLimit (spec.max_episode_steps) truncates.

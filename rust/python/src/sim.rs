@@ -118,8 +118,7 @@ fn run_options(
     let hybrid = HybridOptions { restitution: opt_float(restitution, "restitution", 0.0)?, ..Default::default() };
     hybrid.validate()?;
     let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
-    let opts =
-        SimOptions { duration, dt, record_every, envelope, cable, thrust_limits: None, diagnostics: false, vehicle: Default::default(), disturbance_fn: None };
+    let opts = SimOptions { duration, dt, record_every, envelope, cable, ..Default::default() };
     opts.steps()?;
     Ok(opts)
 }

@@ -183,7 +183,8 @@ pub(crate) fn vehicle_and_callback(
     sensing: Option<&Bound<'_, PyAny>>,
     disturbance: Option<&Bound<'_, PyAny>>,
 ) -> PyResult<(Vehicle, Option<super::vehicle_callback::PyDisturbanceFn>)> {
-    let callback = disturbance.and_then(|d| d.cast::<PyDisturbance>().ok()).and_then(|d| d.get().callback.as_ref().map(|c| c.clone_ref(d.py())));
+    let callback =
+        disturbance.and_then(|d| d.cast::<PyDisturbance>().ok()).and_then(|d| d.get().callback.as_ref().map(|c| c.clone_ref(d.py())));
     let plain = disturbance.filter(|_| callback.is_none());
     let mut v = vehicle_arg(rotors, wind, drag, sensing, plain)?;
     if callback.is_some() {
@@ -328,7 +329,12 @@ impl PyWind {
     /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
     /// and `seed`, replaced where given.
     #[pyo3(signature = (mean=None, intensity=None, seed=None))]
-    fn replace(&self, mean: Option<&Bound<'_, PyAny>>, intensity: Option<&Bound<'_, PyAny>>, seed: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    fn replace(
+        &self,
+        mean: Option<&Bound<'_, PyAny>>,
+        intensity: Option<&Bound<'_, PyAny>>,
+        seed: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let mean = mean.map(|m| super::convert::vec3(m, "mean").map(Vector3::from)).transpose()?;
         let intensity = intensity.map(|i| vec3_or_scalar(i, "intensity")).transpose()?;
         let seed = seed.map(|s| super::convert::int(s, "seed", 0, i64::MAX).map(|v| v as u64)).transpose()?;

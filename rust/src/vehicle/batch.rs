@@ -53,7 +53,11 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
         return Err(Error::invalid("params", format!("{} entries", plants.len()), format!("one or {n}")));
     }
     if u.thrust.len() != n || u.moment.len() != 3 * n {
-        return Err(Error::invalid("thrust/moment", format!("{} and {} values", u.thrust.len(), u.moment.len()), format!("({n},) and ({n}, 3)")));
+        return Err(Error::invalid(
+            "thrust/moment",
+            format!("{} and {} values", u.thrust.len(), u.moment.len()),
+            format!("({n},) and ({n}, 3)"),
+        ));
     }
     rows("wind", u.wind, 3, n)?;
     rows("external", u.external, 9, n)?;

@@ -151,10 +151,18 @@ impl DisturbanceCallback<'_> {
         let e = self.0.at(t, x)?;
         for (name, v) in [("force_quad", &e.force_quad), ("moment", &e.moment), ("force_load", &e.force_load)] {
             if !v.iter().all(|c| c.is_finite()) {
-                return Err(Error::invalid(format!("the disturbance callback's {name} at t = {t} s"), format!("{:?}", v.as_slice()), "finite"));
+                return Err(Error::invalid(
+                    format!("the disturbance callback's {name} at t = {t} s"),
+                    format!("{:?}", v.as_slice()),
+                    "finite",
+                ));
             }
         }
-        Ok(External { force_quad: native.force_quad + e.force_quad, moment: native.moment + e.moment, force_load: native.force_load + e.force_load })
+        Ok(External {
+            force_quad: native.force_quad + e.force_quad,
+            moment: native.moment + e.moment,
+            force_load: native.force_load + e.force_load,
+        })
     }
 }
 

@@ -201,7 +201,8 @@ impl Wind {
     pub fn replace(&self, mean: Option<Vector3<f64>>, intensity: Option<Vector3<f64>>, seed: Option<u64>) -> Result<Self> {
         match *self {
             Wind::Dryden(d) => {
-                Dryden::new(mean.unwrap_or(d.mean), intensity.unwrap_or(d.intensity), d.length_scale, seed.unwrap_or(d.seed)).map(Wind::Dryden)
+                Dryden::new(mean.unwrap_or(d.mean), intensity.unwrap_or(d.intensity), d.length_scale, seed.unwrap_or(d.seed))
+                    .map(Wind::Dryden)
             }
             _ if intensity.is_some() || seed.is_some() => {
                 Err(crate::error::Error::invalid("intensity/seed", "given", "a Wind.dryden (only it has turbulence)"))

@@ -307,6 +307,7 @@ pub fn run(data: &[u8]) {
             thrust_limits: None,
             diagnostics: false,
             vehicle: Default::default(),
+            disturbance_fn: None,
         };
         match simulate_from(&p, c.as_mut(), &HybridState::Taut(s), &o) {
             Ok(rec) => assert!(

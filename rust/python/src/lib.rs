@@ -22,7 +22,7 @@ mod trajectory;
 mod value;
 // Vehicle effects (issue 16).
 mod vehicle;
-mod vehicle_callback;
+mod vehicle_disturbance;
 mod vehicle_step;
 
 use offsetquad::state::STATE_DIM;
@@ -72,11 +72,11 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add_function(wrap_pyfunction!(step_inplace, m)?)?;
     // Vehicle effects (issue 16): rotors.
     m.add_class::<vehicle::PyRotors>()?;
-    m.add_function(wrap_pyfunction!(vehicle::rotors_step, m)?)?;
+    m.add_function(wrap_pyfunction!(vehicle_step::rotors_step, m)?)?;
     m.add_class::<vehicle::PyWind>()?;
     m.add_class::<vehicle::PyDrag>()?;
     m.add_class::<vehicle::PySensing>()?;
-    m.add_class::<vehicle::PyDisturbance>()?;
+    m.add_class::<vehicle_disturbance::PyDisturbance>()?;
     m.add_function(wrap_pyfunction!(vehicle_step::step_external, m)?)?;
     m.add_class::<vehicle_step::PyExternalBatch>()?;
     m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;

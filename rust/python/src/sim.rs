@@ -217,7 +217,7 @@ pub fn simulate<'py>(
     disturbance: Option<&Any<'py>>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback(rotors, wind, drag, sensing, disturbance)?;
+    let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback((rotors, wind, drag, sensing), disturbance)?;
     let disturbance_fn = dist_fn.as_ref().map(|f| offsetquad::vehicle::DisturbanceCallback(f));
     let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, disturbance_fn, ..opts };
     let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);

@@ -1,14 +1,77 @@
-//! `offsetquad._core.step_external` and `ExternalBatch`: conversion only; the steps are
-//! `offsetquad::vehicle::batch`.
+//! The vehicle stage stepped from outside `simulate` (`rotors_step`, `step_external`,
+//! `ExternalBatch`) and its record items: conversion only; the steps are
+//! `offsetquad::vehicle::rotors` and `offsetquad::vehicle::batch`.
 
-use crate::convert::{array, float};
-use crate::errors::PyResult;
+use crate::convert::{array, float, shape_str, Any};
+use crate::errors::{value_error, PyResult};
+use crate::vehicle::{shaped, Opt, PyRotors};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
+use offsetquad::vehicle::RotorStats;
 use pyo3::prelude::*;
+use pyo3::types::PyDict;
 use std::sync::Mutex;
 
-type Opt<'a, 'py> = Option<&'a Bound<'py, PyAny>>;
+/// The rotor tally as a dict (`samples`, `saturated`, `saturated_fraction`, ...), or None.
+pub(crate) fn rotor_stats<'py>(py: Python<'py>, st: Option<&RotorStats>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    let Some(st) = st else { return Ok(None) };
+    let d = PyDict::new(py);
+    d.set_item("samples", st.samples)?;
+    d.set_item("saturated", st.saturated)?;
+    d.set_item("saturated_fraction", st.saturated_fraction())?;
+    d.set_item("first_saturation", st.first_saturation)?;
+    d.set_item("negative", st.negative)?;
+    d.set_item("first_negative", st.first_negative)?;
+    d.set_item("min_command", st.min_command)?;
+    d.set_item("max_command", st.max_command)?;
+    Ok(Some(d))
+}
+
+/// Puts `rotor_thrust` (shape `lead + (k,)`, or None) and `rotor_stats` into `d`.
+pub(crate) fn rotor_items(d: &Bound<'_, PyDict>, thrust: Vec<f64>, lead: &[usize], k: usize, stats: Option<&RotorStats>) -> PyResult<()> {
+    let py = d.py();
+    match k {
+        0 => d.set_item("rotor_thrust", py.None())?,
+        _ => d.set_item("rotor_thrust", shaped(py, thrust, &[lead, &[k]].concat())?)?,
+    }
+    Ok(d.set_item("rotor_stats", rotor_stats(py, stats)?)?)
+}
+
+/// One control sample of a batch's rotors: `(thrust (N,), moment (N, 3), rotor_thrust (N, k),
+/// saturated (N,))` from the actual rotor thrusts `rotor_thrust` (N, k; None: not started,
+/// each starts at its command), commands `thrust` (N,) and `moment` (N, 3), step `dt` (s).
+#[pyfunction]
+#[pyo3(signature = (rotors, rotor_thrust, thrust, moment, dt))]
+pub fn rotors_step<'py>(
+    py: Python<'py>,
+    rotors: &Bound<'py, PyRotors>,
+    rotor_thrust: Opt<'_, 'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<(Any<'py>, Any<'py>, Any<'py>, Vec<bool>)> {
+    let (r, f, m) = (rotors.get().inner, array(thrust, "thrust")?, array(moment, "moment")?);
+    let n = f.shape.first().copied().unwrap_or(0);
+    if f.shape.len() != 1 || m.shape != [n, 3] {
+        return Err(value_error(format!(
+            "thrust (N,) and moment (N, 3) expected, got shapes {} and {}",
+            shape_str(&f.shape),
+            shape_str(&m.shape)
+        )));
+    }
+    let started = rotor_thrust.filter(|o| !o.is_none()).map(|o| array(o, "rotor_thrust")).transpose()?;
+    let mut state = match &started {
+        Some(a) if a.shape == [n, r.count()] => a.data().into_owned(),
+        Some(a) => {
+            return Err(value_error(format!("rotor_thrust must have shape ({n}, {}), got shape {}", r.count(), shape_str(&a.shape))))
+        }
+        None => vec![0.0; n * r.count()],
+    };
+    let (mut fb, mut mb, mut sat) = (vec![0.0; n], vec![0.0; 3 * n], vec![false; n]);
+    let u = offsetquad::batch::Inputs { thrust: &f.data(), moment: &m.data() };
+    offsetquad::vehicle::rotors::control_many(&r, &mut state, started.is_some(), u, float(dt, "dt")?, &mut fb, &mut mb, &mut sat)?;
+    Ok((shaped(py, fb, &[n])?, shaped(py, mb, &[n, 3])?, shaped(py, state, &[n, r.count()])?, sat))
+}
 
 /// An optional float array argument (empty when None).
 fn opt_values(o: Opt<'_, '_>, name: &str) -> PyResult<Vec<f64>> {

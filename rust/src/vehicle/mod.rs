@@ -8,6 +8,7 @@
 pub mod aero;
 pub mod batch;
 pub mod disturbance;
+mod present;
 pub mod rotors;
 pub mod sensing;
 pub mod wind;

@@ -1,0 +1,143 @@
+//! `offsetquad.Disturbance`, and its `callback`: a Python function as a [`DisturbanceFn`]
+//! for `simulate` (conversion only; the loop adds it in `offsetquad::sim`).
+
+use crate::convert::{float, opt_float, type_name, vec3, Any};
+use crate::errors::{type_error, value_error, PyResult};
+use crate::vehicle::{out3, Arr, Opt};
+use nalgebra::Vector3;
+use numpy::PyArray1;
+use offsetquad::dynamics::hybrid::HybridState;
+use offsetquad::error::{Error, Result};
+use offsetquad::vehicle::{Disturbance, DisturbanceFn, External, Shape};
+use pyo3::prelude::*;
+use std::sync::Mutex;
+
+/// The external forces of a disturbance term from its Python arguments (each None or (3,)).
+fn external_arg(force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<External> {
+    let v = |o: Opt<'_, '_>, name| super::convert::opt_vec3(o.filter(|x| !x.is_none()), name, [0.0; 3]);
+    Ok(External { force_quad: v(force_quad, "force_quad")?, moment: v(moment, "moment")?, force_load: v(force_load, "force_load")? })
+}
+
+/// External forces as functions of time: a sum of terms (constant, sinusoid, pulse), each a
+/// force on the quadrotor (N, world), a moment on it (N m, body) and a force on the load (N,
+/// world); `a + b` adds two.
+#[pyclass(frozen, name = "Disturbance", module = "offsetquad._core")]
+pub struct PyDisturbance {
+    pub inner: Disturbance,
+    /// `Disturbance.callback`'s function (at most one per disturbance).
+    pub callback: Option<Py<PyAny>>,
+}
+
+/// A one-term disturbance of `shape` with the given values.
+fn term(shape: Shape, force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<PyDisturbance> {
+    Ok(PyDisturbance { inner: Disturbance::new(shape, external_arg(force_quad, moment, force_load)?)?, callback: None })
+}
+
+#[pymethods]
+impl PyDisturbance {
+    /// Constant forces and moment.
+    #[staticmethod]
+    #[pyo3(signature = (force_quad=None, moment=None, force_load=None))]
+    fn constant(force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<Self> {
+        term(Shape::Constant, force_quad, moment, force_load)
+    }
+
+    /// The given amplitudes times sin(2 pi frequency t + phase): Hz, rad.
+    #[staticmethod]
+    #[pyo3(signature = (frequency, force_quad=None, moment=None, force_load=None, phase=None))]
+    fn sinusoid(
+        frequency: &Any<'_>,
+        force_quad: Opt<'_, '_>,
+        moment: Opt<'_, '_>,
+        force_load: Opt<'_, '_>,
+        phase: Opt<'_, '_>,
+    ) -> PyResult<Self> {
+        let shape = Shape::Sinusoid { frequency: float(frequency, "frequency")?, phase: opt_float(phase, "phase", 0.0)? };
+        term(shape, force_quad, moment, force_load)
+    }
+
+    /// The given values on start <= t < start + duration (s), zero elsewhere.
+    #[staticmethod]
+    #[pyo3(signature = (start, duration, force_quad=None, moment=None, force_load=None))]
+    fn pulse(start: &Any<'_>, duration: &Any<'_>, force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<Self> {
+        term(Shape::Pulse { start: float(start, "start")?, duration: float(duration, "duration")? }, force_quad, moment, force_load)
+    }
+
+    /// `fn(t, state) -> (force_quad (3,) N world, moment (3,) N m body, force_load (3,) N
+    /// world)`, called at each sample with the true state (24,) (slack layout while slack) and
+    /// held over the step; `simulate` only (it calls Python at every step).
+    #[staticmethod]
+    #[pyo3(name = "callback")]
+    fn from_callback(r#fn: &Any<'_>) -> PyResult<Self> {
+        if !r#fn.is_callable() {
+            return Err(type_error(format!("fn must be callable, got {}", type_name(r#fn))));
+        }
+        Ok(PyDisturbance { inner: Disturbance::zero(), callback: Some(r#fn.clone().unbind()) })
+    }
+
+    /// True for a `Disturbance.callback` (or a sum holding one).
+    #[getter]
+    fn has_callback(&self) -> bool {
+        self.callback.is_some()
+    }
+
+    /// `(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only).
+    #[allow(clippy::type_complexity)]
+    fn at<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
+        let e = self.inner.at(float(t, "t")?);
+        Ok((out3(py, &e.force_quad), out3(py, &e.moment), out3(py, &e.force_load)))
+    }
+
+    fn __add__(&self, other: &Any<'_>) -> PyResult<Self> {
+        let o = other.cast::<PyDisturbance>().map_err(|_| type_error("a Disturbance can only be added to a Disturbance"))?;
+        let callback = match (&self.callback, &o.get().callback) {
+            (Some(_), Some(_)) => return Err(value_error("a Disturbance can hold at most one callback")),
+            (a, b) => a.as_ref().or(b.as_ref()).map(|c| c.clone_ref(other.py())),
+        };
+        Ok(PyDisturbance { inner: self.inner.plus(&o.get().inner)?, callback })
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Disturbance({} terms{})", self.inner.terms().len(), if self.callback.is_some() { ", callback" } else { "" })
+    }
+}
+
+/// `fn(t, state) -> (force_quad, moment, force_load)`, called with the GIL at each sample;
+/// its exception is kept (with the time) and re-raised after the run.
+pub struct PyDisturbanceFn {
+    pub obj: Py<PyAny>,
+    error: Mutex<Option<(PyErr, f64)>>,
+}
+
+impl PyDisturbanceFn {
+    pub fn new(obj: Py<PyAny>) -> Self {
+        PyDisturbanceFn { obj, error: Mutex::new(None) }
+    }
+
+    /// The exception the function raised, with a note saying when.
+    pub fn take_error(&self) -> Option<PyErr> {
+        let (e, t) = self.error.lock().unwrap_or_else(|p| p.into_inner()).take()?;
+        Python::attach(|py| drop(e.value(py).call_method1("add_note", (format!("raised by the disturbance callback at t = {t} s"),))));
+        Some(e)
+    }
+}
+
+impl DisturbanceFn for PyDisturbanceFn {
+    fn at(&self, t: f64, x: &HybridState) -> Result<External> {
+        Python::attach(|py| {
+            let out = match self.obj.bind(py).call1((t, PyArray1::from_slice(py, &x.to_array()))) {
+                Ok(o) => o,
+                Err(e) => {
+                    self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert((e, t));
+                    return Err(Error::invalid("disturbance callback", "an exception", "no exception (re-raised)"));
+                }
+            };
+            let expected = "(force_quad (3,) N, moment (3,) N m, force_load (3,) N)";
+            let bad = |why: String| Error::invalid(format!("the disturbance callback's return at t = {t} s"), why, expected);
+            let parts: (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
+                out.extract().map_err(|_| bad(format!("a {}", crate::convert::type_name(&out))))?;
+            let v = |o: &Bound<'_, PyAny>, name: &str| vec3(o, name).map(Vector3::from).map_err(|e| bad(e.0.to_string()));
+            Ok(External { force_quad: v(&parts.0, "force_quad")?, moment: v(&parts.1, "moment")?, force_load: v(&parts.2, "force_load")? })
+        })
+    }
+}

@@ -1,0 +1,133 @@
+//! The vehicle types as the bindings show them: flat matrices, checked conversions, sampled
+//! series and their `Display` (Python `repr`), so that `rust/python/src/vehicle.rs` only
+//! converts.
+
+use super::{Drag, Noise, Rotors, Sensing, SensorState, Wind, WindState};
+use crate::error::{check_finite, check_positive, Error, Result};
+use crate::state::TautState;
+use nalgebra::Vector3;
+use std::fmt;
+
+impl Rotors {
+    /// The positions `(k, 3)` row-major, m, body.
+    pub fn positions_flat(&self) -> Vec<f64> {
+        self.positions().iter().flat_map(|p| p.iter().copied()).collect()
+    }
+
+    /// The allocation matrix `B (4, k)` row-major: `(f, M_x, M_y, M_z) = B T`.
+    pub fn allocation_matrix(&self) -> Vec<f64> {
+        let k = self.count();
+        (0..4).flat_map(|r| (0..k).map(move |i| (r, i))).map(|(r, i)| self.allocation_column(i)[r]).collect()
+    }
+
+    /// The mixer `B⁺ (k, 4)` row-major.
+    pub fn mixer_matrix(&self) -> Vec<f64> {
+        (0..self.count()).flat_map(|i| self.mixer_row(i).iter().copied().collect::<Vec<_>>()).collect()
+    }
+
+    /// [`Rotors::wrench`] of `k` finite thrusts (errors name `thrusts`).
+    pub fn wrench_checked(&self, thrusts: &[f64]) -> Result<(f64, Vector3<f64>)> {
+        if thrusts.len() != self.count() {
+            return Err(Error::invalid("thrusts", format!("{} entries", thrusts.len()), format!("shape ({},)", self.count())));
+        }
+        check_finite("thrusts", thrusts)?;
+        Ok(self.wrench(thrusts))
+    }
+}
+
+impl fmt::Display for Rotors {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (k, lo, hi, c, tau) = (self.count(), self.thrust_min(), self.thrust_max(), self.yaw_coeff(), self.time_constant());
+        write!(f, "Rotors(count={k}, thrust_min={lo}, thrust_max={hi}, yaw_coeff={c}, time_constant={tau})")
+    }
+}
+
+impl Wind {
+    /// The air velocities `(n, 3)` row-major, m/s, at `t = 0, dt, …, (n−1) dt`: what a run
+    /// with step `dt` (s, > 0) holds over its steps.
+    pub fn sample(&self, dt: f64, n: usize) -> Result<Vec<f64>> {
+        check_positive("dt", dt)?;
+        let mut st = WindState::new(self);
+        let mut out = crate::alloc::try_with_capacity("n", 3 * n)?;
+        for _ in 0..n {
+            out.extend_from_slice(st.velocity().as_slice());
+            st.advance(dt);
+        }
+        Ok(out)
+    }
+
+    /// Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s.
+    pub fn psd_checked(&self, axis: usize, omega: f64) -> Result<f64> {
+        match (self, axis) {
+            (Wind::Dryden(d), 0..=2) => Ok(d.psd(axis, omega)),
+            (Wind::Dryden(_), _) => Err(Error::invalid("axis", axis, "0, 1 or 2")),
+            _ => Err(Error::invalid("psd", "a wind without turbulence", "a Wind.dryden")),
+        }
+    }
+}
+
+impl fmt::Display for Wind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Wind::Constant(v) => write!(f, "Wind.constant({:?})", v.as_slice()),
+            Wind::Sinusoid { mean, .. } => write!(f, "Wind.sinusoid(mean={:?}, ...)", mean.as_slice()),
+            Wind::Dryden(d) => write!(
+                f,
+                "Wind.dryden(mean={:?}, intensity={:?}, length_scale={:?}, seed={})",
+                d.mean.as_slice(),
+                d.intensity.as_slice(),
+                d.length_scale.as_slice(),
+                d.seed
+            ),
+        }
+    }
+}
+
+impl fmt::Display for Drag {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        let (l, q) = (self.quad_linear.as_slice(), self.quad_quadratic.as_slice());
+        write!(f, "Drag(quad_linear={l:?}, quad_quadratic={q:?}, load_cd_area={}, air_density={})", self.load_cd_area, self.air_density)
+    }
+}
+
+impl Noise {
+    /// The parts by the names users give them, with their standard deviations.
+    pub fn items(&self) -> [(&'static str, f64); 6] {
+        [("x_load", self.x_load), ("v_load", self.v_load), ("q", self.q), ("omega", self.omega), ("R", self.rot), ("Omega", self.big_omega)]
+    }
+
+    /// Sets the part `key` (x_load, v_load, q, omega, R, Omega) to `sigma`.
+    pub fn set(&mut self, key: &str, sigma: f64) -> Result<()> {
+        let slot = match key {
+            "x_load" => &mut self.x_load,
+            "v_load" => &mut self.v_load,
+            "q" => &mut self.q,
+            "omega" => &mut self.omega,
+            "R" => &mut self.rot,
+            "Omega" => &mut self.big_omega,
+            other => return Err(Error::invalid("noise", format!("the key {other:?}"), "x_load, v_load, q, omega, R, Omega")),
+        };
+        *slot = sigma;
+        Ok(())
+    }
+}
+
+impl Sensing {
+    /// `n` noisy measurements `(n, 24)` row-major of the taut `state` (no delay, every
+    /// step): for checking the noise.
+    pub fn measure_many(&self, state: &TautState, n: usize) -> Result<Vec<f64>> {
+        let plain = Sensing { delay: 0.0, rate: None, ..*self };
+        let mut st = SensorState::new(&plain, 1.0)?;
+        let mut out = crate::alloc::try_with_capacity("n", 24 * n)?;
+        for _ in 0..n {
+            out.extend_from_slice(&st.measure(state).to_array());
+        }
+        Ok(out)
+    }
+}
+
+impl fmt::Display for Sensing {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "Sensing(delay={}, rate={:?}, seed={})", self.delay, self.rate, self.seed)
+    }
+}

@@ -1,0 +1,154 @@
+//! The vehicle stage stepped from outside `simulate` (`rotors_step`, `step_external`,
+//! `ExternalBatch`) and its record items: conversion only; the steps are
+//! `offsetquad::vehicle::rotors` and `offsetquad::vehicle::batch`.
+
+use crate::convert::{array, float, shape_str, Any};
+use crate::errors::{value_error, PyResult};
+use crate::vehicle::{shaped, Opt, PyRotors};
+use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
+use offsetquad::vehicle::RotorStats;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::sync::Mutex;
+
+/// The rotor tally as a dict (`samples`, `saturated`, `saturated_fraction`, ...), or None.
+pub(crate) fn rotor_stats<'py>(py: Python<'py>, st: Option<&RotorStats>) -> PyResult<Option<Bound<'py, PyDict>>> {
+    let Some(st) = st else { return Ok(None) };
+    let d = PyDict::new(py);
+    d.set_item("samples", st.samples)?;
+    d.set_item("saturated", st.saturated)?;
+    d.set_item("saturated_fraction", st.saturated_fraction())?;
+    d.set_item("first_saturation", st.first_saturation)?;
+    d.set_item("negative", st.negative)?;
+    d.set_item("first_negative", st.first_negative)?;
+    d.set_item("min_command", st.min_command)?;
+    d.set_item("max_command", st.max_command)?;
+    Ok(Some(d))
+}
+
+/// Puts `rotor_thrust` (shape `lead + (k,)`, or None) and `rotor_stats` into `d`.
+pub(crate) fn rotor_items(d: &Bound<'_, PyDict>, thrust: Vec<f64>, lead: &[usize], k: usize, stats: Option<&RotorStats>) -> PyResult<()> {
+    let py = d.py();
+    match k {
+        0 => d.set_item("rotor_thrust", py.None())?,
+        _ => d.set_item("rotor_thrust", shaped(py, thrust, &[lead, &[k]].concat())?)?,
+    }
+    Ok(d.set_item("rotor_stats", rotor_stats(py, stats)?)?)
+}
+
+/// One control sample of a batch's rotors: `(thrust (N,), moment (N, 3), rotor_thrust (N, k),
+/// saturated (N,))` from the actual rotor thrusts `rotor_thrust` (N, k; None: not started,
+/// each starts at its command), commands `thrust` (N,) and `moment` (N, 3), step `dt` (s).
+#[pyfunction]
+#[pyo3(signature = (rotors, rotor_thrust, thrust, moment, dt))]
+pub fn rotors_step<'py>(
+    py: Python<'py>,
+    rotors: &Bound<'py, PyRotors>,
+    rotor_thrust: Opt<'_, 'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<(Any<'py>, Any<'py>, Any<'py>, Vec<bool>)> {
+    let (r, f, m) = (rotors.get().inner, array(thrust, "thrust")?, array(moment, "moment")?);
+    let n = f.shape.first().copied().unwrap_or(0);
+    if f.shape.len() != 1 || m.shape != [n, 3] {
+        return Err(value_error(format!(
+            "thrust (N,) and moment (N, 3) expected, got shapes {} and {}",
+            shape_str(&f.shape),
+            shape_str(&m.shape)
+        )));
+    }
+    let started = rotor_thrust.filter(|o| !o.is_none()).map(|o| array(o, "rotor_thrust")).transpose()?;
+    let mut state = match &started {
+        Some(a) if a.shape == [n, r.count()] => a.data().into_owned(),
+        Some(a) => {
+            return Err(value_error(format!("rotor_thrust must have shape ({n}, {}), got shape {}", r.count(), shape_str(&a.shape))))
+        }
+        None => vec![0.0; n * r.count()],
+    };
+    let (mut fb, mut mb, mut sat) = (vec![0.0; n], vec![0.0; 3 * n], vec![false; n]);
+    let u = offsetquad::batch::Inputs { thrust: &f.data(), moment: &m.data() };
+    offsetquad::vehicle::rotors::control_many(&r, &mut state, started.is_some(), u, float(dt, "dt")?, &mut fb, &mut mb, &mut sat)?;
+    Ok((shaped(py, fb, &[n])?, shaped(py, mb, &[n, 3])?, shaped(py, state, &[n, r.count()])?, sat))
+}
+
+/// An optional float array argument (empty when None).
+fn opt_values(o: Opt<'_, '_>, name: &str) -> PyResult<Vec<f64>> {
+    Ok(o.filter(|v| !v.is_none()).map(|v| array(v, name)).transpose()?.map_or_else(Vec::new, |a| a.data().into_owned()))
+}
+
+/// One taut RK4 step of `dt` (s) with drag (`drag`, an offsetquad.Drag, or None) in the held
+/// air velocity `wind` ((3,) or (N, 3) m/s, world; None: still air) and the held external
+/// forces `external` ((9,) or (N, 9): force on the quadrotor N world, moment N m body, force
+/// on the load N world; None: none), then projection: the plant step of `simulate` with
+/// those options. `states` (24,) or (N, 24); `params` one Params or a list of N.
+#[pyfunction]
+#[pyo3(signature = (params, states, thrust, moment, dt, drag=None, wind=None, external=None))]
+#[allow(clippy::too_many_arguments)]
+pub fn step_external<'py>(
+    py: Python<'py>,
+    params: &Bound<'py, PyAny>,
+    states: &Bound<'py, PyAny>,
+    thrust: &Bound<'py, PyAny>,
+    moment: &Bound<'py, PyAny>,
+    dt: &Bound<'py, PyAny>,
+    drag: Opt<'_, 'py>,
+    wind: Opt<'_, 'py>,
+    external: Opt<'_, 'py>,
+) -> PyResult<Bound<'py, PyAny>> {
+    let (plants, s) = (super::sim::params_list(params)?, array(states, "states")?);
+    let mut x = s.data().into_owned();
+    let (f, m) = (array(thrust, "thrust")?, array(moment, "moment")?);
+    let (w, e) = (opt_values(wind, "wind")?, opt_values(external, "external")?);
+    let drag = super::vehicle::vehicle_arg(None, None, drag, None, None)?.drag;
+    let u = Held { thrust: &f.data(), moment: &m.data(), wind: &w, external: &e };
+    step_external_many(&plants, &mut x, u, drag.as_ref(), float(dt, "dt")?)?;
+    Ok(PyArray1::from_vec(py, x).reshape(s.shape.clone())?.into_any())
+}
+
+/// The wind (each system its own Dryden stream, seed + i), drag and disturbance of `n`
+/// systems stepped together, for `offsetquad.Batch`; `time` is the sum of the steps taken.
+#[pyclass(name = "ExternalBatch", module = "offsetquad._core")]
+pub struct PyExternalBatch {
+    inner: Mutex<ExternalBatch>,
+}
+
+#[pymethods]
+impl PyExternalBatch {
+    #[new]
+    #[pyo3(signature = (n, wind=None, drag=None, disturbance=None))]
+    fn new(n: &Bound<'_, PyAny>, wind: Opt<'_, '_>, drag: Opt<'_, '_>, disturbance: Opt<'_, '_>) -> PyResult<Self> {
+        let v = super::vehicle::vehicle_arg(None, wind, drag, None, disturbance)?;
+        let n = crate::convert::int(n, "n", 1, 1 << 40)? as usize;
+        Ok(PyExternalBatch { inner: Mutex::new(ExternalBatch::new(n, v.wind.as_ref(), v.drag, v.disturbance)?) })
+    }
+
+    /// Steps `states` (N, 24) C-contiguous float64 in place by `dt` (s) with the held
+    /// `thrust` (N,) and `moment` (N, 3); all or nothing.
+    fn step(
+        &self,
+        params: &Bound<'_, PyAny>,
+        states: &Bound<'_, PyArray2<f64>>,
+        thrust: &Bound<'_, PyAny>,
+        moment: &Bound<'_, PyAny>,
+        dt: &Bound<'_, PyAny>,
+    ) -> PyResult<()> {
+        let plants = super::sim::params_list(params)?;
+        let (f, m, h) = (array(thrust, "thrust")?, array(moment, "moment")?, float(dt, "dt")?);
+        let mut rw = states.try_readwrite().map_err(|e| crate::errors::value_error(format!("states: {e}")))?;
+        let x = rw.as_slice_mut().map_err(|_| crate::errors::value_error("states must be C-contiguous"))?;
+        let mut b = self.inner.lock().unwrap_or_else(|p| p.into_inner());
+        Ok(b.step(&plants, x, &f.data(), &m.data(), h)?)
+    }
+
+    /// The time of the steps taken, s.
+    #[getter]
+    fn time(&self) -> f64 {
+        self.inner.lock().unwrap_or_else(|p| p.into_inner()).time()
+    }
+
+    fn __repr__(&self) -> String {
+        format!("ExternalBatch(time={})", self.time())
+    }
+}

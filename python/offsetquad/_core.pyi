@@ -43,7 +43,7 @@ __all__ = [
     "DIAGNOSTIC_FIELDS",
     "MinSnap",
     "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
-    "TANGENT_NAMES", "INPUT_NAMES",
+    "TANGENT_NAMES", "INPUT_NAMES", "MAX_ORBIT_SAMPLES",
     "ControllerBatch", "EnvStepper",
     "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance",
 ]
@@ -52,6 +52,8 @@ __all__ = [
 STATE_DIM: int
 #: Tolerance (1e-6) to which states given to the controllers must lie on the manifold.
 MANIFOLD_TOL: float
+#: The most samples per period (1e7) that ``floquet`` takes.
+MAX_ORBIT_SAMPLES: float
 #: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
 MAX_BUFFER_BYTES: int
 #: The final-error window (5.0 s): ``final_error`` averages ``load_error`` over ``t >= t[-1] - FINAL_WINDOW - FINAL_WINDOW_TOL``.

@@ -116,12 +116,28 @@ def floquet(params, controller, dt: float) -> Stability:
 
 
 def period_dt(period: float, dt: float) -> float:
-    """The sample time nearest ``dt`` (s) that divides ``period`` (s) into whole samples."""
-    return period / max(1, round(period / dt))
+    """The sample time nearest ``dt`` (s) that divides ``period`` (s) into whole samples.
+
+    Both must be finite and > 0 (``ValueError``; bools and non-numbers: ``TypeError``), and
+    ``period/dt`` at most ``floquet``'s cap of 1e7 samples per period.
+    """
+    period, dt = _core.as_real("period", period), _core.as_real("dt", dt)
+    for name, x in (("period", period), ("dt", dt)):
+        if not (np.isfinite(x) and x > 0):
+            raise ValueError(f"{name} must be finite and > 0 (s), got {x!r}")
+    n = round(period / dt) if np.isfinite(period / dt) else np.inf
+    if n > MAX_ORBIT_SAMPLES:
+        raise ValueError(f"dt must be at least period/{MAX_ORBIT_SAMPLES:g} = {period / MAX_ORBIT_SAMPLES!r} s "
+                         f"(floquet takes at most {MAX_ORBIT_SAMPLES:g} samples per period), got {dt!r}")
+    return period / max(1, n)
+
+
+#: The most samples per period that ``floquet`` takes (the core's ``MAX_ORBIT_SAMPLES``).
+MAX_ORBIT_SAMPLES = _core.MAX_ORBIT_SAMPLES
 
 
 __all__ = ["INPUT_NAMES", "TANGENT_NAMES", "Stability", "closed_loop_eigenvalues", "closed_loop_jacobian",
-           "floquet", "linearize", "period_dt", "step_jacobian"]
+           "floquet", "linearize", "MAX_ORBIT_SAMPLES", "period_dt", "step_jacobian"]
 
 
 # --- the README's "How stable is it?" table -------------------------------------------------

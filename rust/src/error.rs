@@ -56,13 +56,28 @@ pub type Result<T> = std::result::Result<T, Error>;
 impl Error {
     /// Builds [`Error::Invalid`] from anything printable.
     pub fn invalid(field: impl Into<String>, value: impl fmt::Display, expected: impl Into<String>) -> Self {
-        Error::Invalid { field: field.into(), value: value.to_string(), expected: expected.into() }
+        Error::Invalid { field: field.into(), value: compact(value.to_string()), expected: expected.into() }
+    }
+}
+
+/// A real number as errors print it: Rust's shortest round-trip form, in exponent form when
+/// that is long (`1e308`, not 309 digits).
+pub fn fmt_real(x: f64) -> String {
+    compact(x.to_string())
+}
+
+/// `s` unchanged, unless it is a number written with more than 24 characters: then in
+/// exponent form (the same value, round-trip).
+fn compact(s: String) -> String {
+    match s.parse::<f64>() {
+        Ok(x) if s.len() > 24 && x.is_finite() => format!("{x:e}"),
+        _ => s,
     }
 }
 
 /// Formats a slice as `[a, b, c]` for error messages.
 pub fn fmt_vec(xs: &[f64]) -> String {
-    let parts: Vec<String> = xs.iter().map(|x| format!("{x}")).collect();
+    let parts: Vec<String> = xs.iter().map(|&x| fmt_real(x)).collect();
     format!("[{}]", parts.join(", "))
 }
 
@@ -80,5 +95,24 @@ pub fn check_finite(field: &str, xs: &[f64]) -> Result<()> {
     match xs.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::invalid(format!("{field}[{i}]"), xs[i], "finite")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Huge and tiny values print in exponent form and read back as the same number; short
+    /// ones (every message the tests spell out) are unchanged.
+    #[test]
+    fn errors_print_values_compactly() {
+        assert_eq!(Error::invalid("x", 1e308, "finite").to_string(), "x must be finite, got 1e308");
+        assert_eq!(fmt_vec(&[-1.5, 1e300, 1.234e-200]), "[-1.5, 1e300, 1.234e-200]");
+        assert_eq!(fmt_real(-1.0), "-1");
+        assert_eq!(Error::invalid("x", 0.25, "finite").to_string(), "x must be finite, got 0.25");
+        for x in [f64::MAX, -f64::MIN_POSITIVE, 3.0e-7, 1.0 / 3.0e20] {
+            assert!(fmt_real(x).len() <= 24);
+            assert_eq!(fmt_real(x).parse::<f64>(), Ok(x));
+        }
     }
 }

@@ -356,6 +356,7 @@ impl ExactFlatMap {
         if !(period.is_finite() && period > 0.0) {
             return Err(Error::invalid("trajectory.period()", period, "finite and > 0 s"));
         }
+        crate::trajectory::check_period(traj, period)?;
         let problem = Problem::new(p, traj, n, period)?;
 
         let floor = problem.rounding_floor();

@@ -32,7 +32,7 @@
 use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::{held_point, GeometricController, Memory, W2};
 use crate::dynamics::{step_taut, taut_derivative};
-use crate::error::{check_finite, check_positive, Error, Result};
+use crate::error::{check_finite, check_positive, fmt_real, Error, Result};
 use crate::flatness::FlatReference;
 use crate::math::{c, hat, re, vee, Real};
 use crate::params::Params;
@@ -413,9 +413,12 @@ pub fn closed_loop_eigenvalues_cancellable(p: &Params, ctrl: &GeometricControlle
     orbit(p, ctrl, dt, 1, cancel)
 }
 
+/// The most samples per period [`floquet`] takes (each costs a step Jacobian).
+pub const MAX_ORBIT_SAMPLES: f64 = 1e7;
+
 /// The Floquet multipliers of `ctrl`'s closed loop with the plant `p` along its periodic
 /// orbit, sampled every `dt` (s): the trajectory's period must be a whole number of
-/// samples (to 1e-9 relative). The orbit starts at `t = 0` and is found by Newton's method
+/// samples (to 1e-9 relative), at most [`MAX_ORBIT_SAMPLES`]. The orbit starts at `t = 0` and is found by Newton's method
 /// from the flat reference.
 pub fn floquet(p: &Params, ctrl: &GeometricController, dt: f64) -> Result<Stability> {
     floquet_cancellable(p, ctrl, dt, &NEVER)
@@ -429,8 +432,22 @@ pub fn floquet_cancellable(p: &Params, ctrl: &GeometricController, dt: f64, canc
         .trajectory()
         .period()
         .ok_or_else(|| Error::invalid("controller trajectory", "not periodic", "a periodic trajectory (e.g. oq.Circle)"))?;
+    crate::trajectory::check_period(ctrl.trajectory(), period)?;
     let n = (period / dt).round();
-    if !(n >= 1.0 && (n * dt - period).abs() <= 1e-9 * period) || n > 1e7 {
+    if n > MAX_ORBIT_SAMPLES {
+        let least = period / MAX_ORBIT_SAMPLES;
+        return Err(Error::invalid(
+            "dt",
+            dt,
+            format!(
+                "at least period/{MAX_ORBIT_SAMPLES:e} = {} s: floquet samples one period (period {} s) and refuses more than \
+                 {MAX_ORBIT_SAMPLES:e} samples; choose a larger dt (e.g. oq.linear.period_dt(period, dt))",
+                fmt_real(least),
+                fmt_real(period)
+            ),
+        ));
+    }
+    if !(n >= 1.0 && (n * dt - period).abs() <= 1e-9 * period) {
         return Err(Error::invalid(
             "dt",
             dt,

@@ -358,14 +358,17 @@ impl MinSnap {
         check_order(order)?;
         check_points(&points, rest, order)?;
         check_times(&times, points.len())?;
-        let segments = match order {
-            4 => build::<3, 8>(&points, &times, rest)?,
-            5 => build::<4, 10>(&points, &times, rest)?,
-            6 => build::<5, 12>(&points, &times, rest)?,
-            _ => build::<6, 14>(&points, &times, rest)?,
-        };
+        let segments = build_order(&points, &times, rest, order)?;
         let out = MinSnap { times, points, segments, rest, order };
-        if out.segments.iter().any(|s| s.coef.iter().flatten().any(|c| !c.is_finite())) {
+        if !finite(&out.segments) {
+            // The solution is linear in the points: if the scaled points solve finitely, their
+            // size overflowed, else the durations did.
+            let scale = out.points.iter().map(|p| p.amax()).fold(0.0, f64::max);
+            let unit: Vec<Vector3<f64>> = out.points.iter().map(|p| p / scale).collect();
+            if scale > 1.0 && finite(&build_order(&unit, &out.times, rest, order)?) {
+                let what = "waypoints small enough that the solution stays finite (scale them)";
+                return Err(Error::invalid("points", format!("values up to {}", crate::error::fmt_real(scale)), what));
+            }
             return Err(Error::invalid("times", crate::error::fmt_vec(&out.times), "segment durations with a finite solution"));
         }
         Ok(out)
@@ -527,6 +530,21 @@ impl Trajectory for MinSnap {
                 .to_string()
         })
     }
+}
+
+/// The segments of the order-`order` trajectory (see [`MinSnap::with_order`]).
+fn build_order(points: &[Vector3<f64>], times: &[f64], rest: bool, order: usize) -> Result<Vec<Segment>> {
+    match order {
+        4 => build::<3, 8>(points, times, rest),
+        5 => build::<4, 10>(points, times, rest),
+        6 => build::<5, 12>(points, times, rest),
+        _ => build::<6, 14>(points, times, rest),
+    }
+}
+
+/// Whether every coefficient is finite.
+fn finite(segments: &[Segment]) -> bool {
+    segments.iter().all(|s| s.coef.iter().flatten().all(|c| c.is_finite()))
 }
 
 #[cfg(test)]

@@ -50,42 +50,93 @@ pub trait Trajectory: Send + Sync {
     }
 }
 
-impl<T: Trajectory + ?Sized> Trajectory for std::sync::Arc<T> {
-    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-        (**self).derivatives(t)
-    }
-    fn yaw_direction(&self, t: f64) -> Vector3<f64> {
-        (**self).yaw_direction(t)
-    }
-    fn period(&self) -> Option<f64> {
-        (**self).period()
-    }
-    fn rest_interval(&self) -> Option<(f64, f64)> {
-        (**self).rest_interval()
-    }
-    fn exact_refusal(&self) -> Option<String> {
-        (**self).exact_refusal()
-    }
-    fn parallel_safe(&self) -> bool {
-        (**self).parallel_safe()
+/// The smart pointers forward every method of [`Trajectory`], the provided ones included (a
+/// wrapper that fell back to a default would silently change what the wrapped reference says:
+/// `parallel_safe`, `period`, ...). One list of the methods, for every wrapper; the test
+/// `wrappers_forward_every_method` checks it.
+macro_rules! forward_trajectory {
+    ($($wrapper:ident)::+) => {
+        impl<T: Trajectory + ?Sized> Trajectory for $($wrapper)::+<T> {
+            fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+                (**self).derivatives(t)
+            }
+            fn yaw_direction(&self, t: f64) -> Vector3<f64> {
+                (**self).yaw_direction(t)
+            }
+            fn period(&self) -> Option<f64> {
+                (**self).period()
+            }
+            fn rest_interval(&self) -> Option<(f64, f64)> {
+                (**self).rest_interval()
+            }
+            fn exact_refusal(&self) -> Option<String> {
+                (**self).exact_refusal()
+            }
+            fn parallel_safe(&self) -> bool {
+                (**self).parallel_safe()
+            }
+        }
+    };
+}
+forward_trajectory!(std::sync::Arc);
+forward_trajectory!(Box);
+
+/// Checks a rest interval `(t0, t1)` (s) that a reference claims, named `field`: finite
+/// and `t0 <= t1`.
+pub fn check_rest_interval(field: &str, t0: f64, t1: f64) -> crate::Result<(f64, f64)> {
+    match t0.is_finite() && t1.is_finite() && t0 <= t1 {
+        true => Ok((t0, t1)),
+        false => Err(crate::Error::invalid(
+            field,
+            format!("({}, {})", crate::error::fmt_real(t0), crate::error::fmt_real(t1)),
+            "finite times (t0, t1) with t0 <= t1 (s; duration T: (0, T), T >= 0)",
+        )),
     }
 }
 
-impl<T: Trajectory + ?Sized> Trajectory for Box<T> {
-    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-        (**self).derivatives(t)
+/// The relative tolerance of [`check_period`]. Error analysis: a reference evaluated at
+/// `t + P` instead of `t` differs by the rounding of its phase, `|δφ| <= 2 ε ω (|t| + P)`
+/// (ε = 2^-53, t and P within a period: `|δφ| < 10 ε · 2π`), so the k-th derivative moves by
+/// at most its scale times `|δφ| ≈ 1.4e-14`; a table or spline wrapped by `rem_euclid` moves
+/// by the next derivative times the rounding of `t mod P`, the same order. 1e-8 leaves six
+/// orders of margin, and a wrong period moves x by O(its scale).
+pub const PERIOD_TOL: f64 = 1e-8;
+
+/// Checks the period `period` (s) that `traj` claims: finite, > 0, and `x_L^d(t + P) =
+/// x_L^d(t)` with every derivative to order 6 and the heading, to [`PERIOD_TOL`] of each
+/// row's scale (`max |x⁽ᵏ⁾|` over the samples, plus `max |x| (2π/P)ᵏ`), at four times in
+/// `[0, P)`. Non-finite values are left to the caller's own check.
+pub fn check_period(traj: &dyn Trajectory, period: f64) -> crate::Result<()> {
+    if !(period.is_finite() && period > 0.0) {
+        return Err(crate::Error::invalid("trajectory.period", period, "finite and > 0 s"));
     }
-    fn yaw_direction(&self, t: f64) -> Vector3<f64> {
-        (**self).yaw_direction(t)
+    let times = [0.0, 0.29, 0.61, 0.83].map(|f| f * period);
+    let pairs = times.map(|t| (traj.derivatives(t), traj.derivatives(t + period)));
+    let scale = |k: usize| pairs.iter().map(|(a, b)| a[k].amax().max(b[k].amax())).fold(0.0, f64::max);
+    let w = TAU / period;
+    for k in 0..7 {
+        let bound = PERIOD_TOL * (scale(k) + scale(0) * w.powi(k as i32));
+        for (&t, (a, b)) in times.iter().zip(&pairs) {
+            let gap = (b[k] - a[k]).amax();
+            if gap > bound {
+                let what = format!(
+                    "the reference's period: x_L^d(t + P) = x_L^d(t), but derivative {k} differs by {} at t = {} s \
+                     (bound {}); give the true period or none",
+                    crate::error::fmt_real(gap),
+                    crate::error::fmt_real(t),
+                    crate::error::fmt_real(bound)
+                );
+                return Err(crate::Error::invalid("trajectory.period", period, what));
+            }
+        }
     }
-    fn period(&self) -> Option<f64> {
-        (**self).period()
-    }
-    fn rest_interval(&self) -> Option<(f64, f64)> {
-        (**self).rest_interval()
-    }
-    fn exact_refusal(&self) -> Option<String> {
-        (**self).exact_refusal()
+    match times.iter().map(|&t| (traj.yaw_direction(t + period) - traj.yaw_direction(t)).amax()).find(|g| *g > PERIOD_TOL) {
+        Some(g) => Err(crate::Error::invalid(
+            "trajectory.period",
+            period,
+            format!("the reference's period: its heading at t + P differs by {} from the one at t", crate::error::fmt_real(g)),
+        )),
+        None => Ok(()),
     }
 }
 
@@ -269,6 +320,43 @@ mod tests {
             }
         }
         worst
+    }
+
+    /// A reference whose every method differs from the trait's default.
+    struct Unusual;
+    impl Trajectory for Unusual {
+        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+            [Vector3::repeat(t); 7]
+        }
+        fn yaw_direction(&self, _t: f64) -> Vector3<f64> {
+            Vector3::y()
+        }
+        fn period(&self) -> Option<f64> {
+            Some(2.5)
+        }
+        fn rest_interval(&self) -> Option<(f64, f64)> {
+            Some((1.0, 2.0))
+        }
+        fn exact_refusal(&self) -> Option<String> {
+            Some("unusual".into())
+        }
+        fn parallel_safe(&self) -> bool {
+            false
+        }
+    }
+
+    /// Every wrapper says what the wrapped reference says, for every method (a method not
+    /// forwarded would return the default, which `Unusual` never does).
+    #[test]
+    fn wrappers_forward_every_method() {
+        let wrapped: [Box<dyn Trajectory>; 3] =
+            [Box::new(Box::new(Unusual)), Box::new(std::sync::Arc::new(Unusual)), Box::new(std::sync::Arc::new(Box::new(Unusual)))];
+        for w in &wrapped {
+            assert_eq!(w.derivatives(0.5), Unusual.derivatives(0.5));
+            assert_eq!(w.yaw_direction(0.0), Vector3::y());
+            assert_eq!((w.period(), w.rest_interval()), (Some(2.5), Some((1.0, 2.0))));
+            assert_eq!((w.exact_refusal().as_deref(), w.parallel_safe()), (Some("unusual"), false));
+        }
     }
 
     #[test]

@@ -3,7 +3,7 @@
 use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::params::{Par, PyParams};
-use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Slot};
+use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Held, Slot};
 use crate::value::{self, dict_of, plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
 use numpy::PyArray1;
@@ -15,6 +15,7 @@ use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use pyo3::exceptions::{PyAttributeError, PyKeyboardInterrupt};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::{PyTraverseError, PyVisit};
 use std::sync::Arc;
 
 const GAIN_KEYS: [&str; 7] = ["kx", "kv", "kq", "kw", "kR", "kOmega", "eps"];
@@ -181,6 +182,8 @@ pub struct PyController {
     pub inner: AnyController,
     plant: offsetquad::Params,
     pub(crate) traj_error: Option<Slot>,
+    /// The Python objects the core calls back (for the garbage collector).
+    held: Option<Held>,
     ctor: Ctor,
 }
 
@@ -220,6 +223,21 @@ fn errors_dict<'py>(py: Python<'py>, e: &TrackingErrors) -> PyResult<Bound<'py, 
 
 #[pymethods]
 impl PyController {
+    /// Garbage-collector support: the Python objects a controller holds (its arguments and
+    /// the trajectory or reference it calls), so that cycles through them are freed.
+    fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
+        self.ctor.visit(&visit)?;
+        self.held.as_ref().map_or(Ok(()), |h| h.visit(&visit))
+    }
+
+    fn __clear__(&mut self) {
+        self.ctor.clear();
+        if let Some(h) = &self.held {
+            h.clear();
+        }
+        drop(take_slot(&self.traj_error));
+    }
+
     /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
     /// `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
     /// as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
@@ -379,8 +397,9 @@ impl PyController {
 }
 
 /// The base-class part of a native controller built for the plant `p` from the arguments `ctor`.
-fn base(p: &Par<'_>, inner: AnyController, traj_error: Option<Slot>, ctor: Ctor) -> PyClassInitializer<PyController> {
-    PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, ctor })
+fn base(p: &Par<'_>, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
+    let (traj_error, held) = callback.unzip();
+    PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, held, ctor })
 }
 
 /// The plain value of an optional argument (None when absent).
@@ -435,10 +454,10 @@ impl PyOffsetController {
         model: Option<&Any<'_>>,
         w2: Option<&str>,
     ) -> PyResult<PyClassInitializer<Self>> {
-        let ((traj, traj_error), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
+        let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
         let mut inner = match choice("variant", variant, &VARIANTS)? {
             Variant::Paper => GeometricController::paper(m, traj, g)?,
-            Variant::Exact => exact_arg(m, traj, g, &traj_error)?,
+            Variant::Exact => exact_arg(m, traj, g, &callback.as_ref().map(|c| c.0.clone()))?,
         };
         if let Some(h) = hold_compensation {
             inner.set_hold_compensation(h);
@@ -452,7 +471,7 @@ impl PyOffsetController {
         let args =
             args.into_iter().chain([("variant", plain(py, variant)?), ("hold_compensation", h), ("model", opt(py, model)), ("w2", w)]);
         let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "variant", "hold_compensation", "w2"], [])?;
-        Ok(base(params, AnyController::Geometric(inner), traj_error, ctor).add_subclass(PyOffsetController {}))
+        Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyOffsetController {}))
     }
 }
 
@@ -474,7 +493,7 @@ impl PyZeroOffsetController {
         model: Option<&Any<'_>>,
         w2: &str,
     ) -> PyResult<PyClassInitializer<Self>> {
-        let (traj, traj_error) = trajectory_arg(trajectory)?;
+        let (traj, callback) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
         inner.set_w2(choice("w2", w2, &W2S)?)?;
@@ -486,14 +505,14 @@ impl PyZeroOffsetController {
             ("w2", plain(py, w2)?),
         ]);
         let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "hold_compensation", "w2"], [])?;
-        Ok(base(params, AnyController::Geometric(inner), traj_error, ctor).add_subclass(PyZeroOffsetController {}))
+        Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyZeroOffsetController {}))
     }
 }
 
 /// A Python callable as a reference for the attitude-only controllers; its exception is
 /// kept and re-raised once the Rust caller returns.
 struct PyCallbackReference {
-    obj: Py<PyAny>,
+    obj: Held,
     error: Slot,
 }
 
@@ -501,7 +520,7 @@ impl PyCallbackReference {
     /// `reference(t)` unpacked into `N` items; on an exception, kept, `fail`.
     fn call<const N: usize, R>(&self, t: f64, what: &str, read: impl Fn([Any<'_>; N]) -> PyResult<R>, fail: R) -> R {
         let r = Python::attach(|py| {
-            let out = self.obj.bind(py).call1((t,))?;
+            let out = self.obj.get(py)?.call1((t,))?;
             let items = out.try_iter().and_then(|i| i.collect::<Result<Vec<_>, _>>()).ok().and_then(|v| <[Any<'_>; N]>::try_from(v).ok());
             read(items.ok_or_else(|| type_error(format!("the {what}")))?)
         });
@@ -537,12 +556,12 @@ impl AttitudeReference for PyCallbackReference {
 }
 
 /// The reference argument of an attitude controller, with the slot of its exceptions.
-fn callback_arg(obj: &Any<'_>, what: &str) -> PyResult<(Arc<PyCallbackReference>, Slot)> {
+fn callback_arg(obj: &Any<'_>, what: &str) -> PyResult<(Arc<PyCallbackReference>, (Slot, Held))> {
     if !obj.is_callable() {
         return Err(type_error(format!("reference must be a callable t -> {what}")));
     }
-    let error = Slot::default();
-    Ok((Arc::new(PyCallbackReference { obj: obj.clone().unbind(), error: error.clone() }), error))
+    let (error, held) = (Slot::default(), Held::new(obj));
+    Ok((Arc::new(PyCallbackReference { obj: held.clone(), error: error.clone() }), (error, held)))
 }
 
 /// The arguments of an attitude controller, as its constructor takes them.
@@ -568,11 +587,11 @@ macro_rules! attitude_controller {
             fn new(
                 params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
             ) -> PyResult<PyClassInitializer<Self>> {
-                let (cb, error) = callback_arg(reference, $returns)?;
+                let (cb, callback) = callback_arg(reference, $returns)?;
                 let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
                 inner.set_hold_compensation(hold_compensation);
                 let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
-                Ok(base(params, AnyController::$any(inner), Some(error), ctor).add_subclass($py {}))
+                Ok(base(params, AnyController::$any(inner), Some(callback), ctor).add_subclass($py {}))
             }
         }
     };
@@ -598,3 +617,13 @@ attitude_controller!(
     /// :class:`OffsetController`.
     PyQuadAttitudeController, "QuadAttitudeController", QuadAttitudeController, QuadAttitude, "(R_d, Omega_d, Omega_d_dot, thrust)"
 );
+
+/// Gains and the controller classes.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_class::<PyGains>()?;
+    m.add_class::<PyController>()?;
+    m.add_class::<PyOffsetController>()?;
+    m.add_class::<PyZeroOffsetController>()?;
+    m.add_class::<PyLoadAttitudeController>()?;
+    m.add_class::<PyQuadAttitudeController>()
+}

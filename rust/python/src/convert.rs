@@ -66,6 +66,9 @@ fn numpy_kind(obj: &Bound<'_, PyAny>) -> Option<(u8, String)> {
 fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
     let arr = match obj.cast::<PyUntypedArray>() {
         Ok(a) => a.clone(),
+        Err(_) if holds_bool(obj) => {
+            return Err(crate::errors::type_error(format!("{name} must be an array of real numbers, got a bool among its entries")))
+        }
         Err(_) => {
             // A list, tuple or scalar: let NumPy infer its dtype first (no cast).
             let np = obj.py().import("numpy")?;
@@ -95,6 +98,34 @@ fn check_real_dtype(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<()> {
         offsetquad::alloc::check_buffer(name, arr.len(), 8)?;
     }
     Ok(())
+}
+
+/// Whether the list or tuple `obj` (nested to any depth) holds a bool (also `np.bool_`, or
+/// a bool array): NumPy would read `[True, 2]` as the integers `[1, 2]`.
+fn holds_bool(obj: &Bound<'_, PyAny>) -> bool {
+    let items = match (obj.cast::<PyList>(), obj.cast::<PyTuple>()) {
+        (Ok(l), _) => l.iter().collect::<Vec<_>>(),
+        (_, Ok(t)) => t.iter().collect(),
+        _ if obj.is_instance_of::<PyBool>() => return true,
+        _ if obj.is_instance_of::<PyFloat>() || obj.is_instance_of::<PyInt>() => return false,
+        _ => return matches!(numpy_kind(obj), Some((b'b', _))),
+    };
+    items.iter().any(holds_bool)
+}
+
+/// Reads a bool argument: only `bool` and `np.bool_` (a truthy string such as `"no"` must
+/// not switch an option on); a `TypeError` naming `name` otherwise.
+pub fn boolean(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
+    match obj.is_instance_of::<PyBool>()
+        || matches!(numpy_kind(obj), Some((b'b', _))) && obj.getattr("ndim").and_then(|n| n.extract::<usize>()).ok() == Some(0)
+    {
+        true => Ok(obj.is_truthy()?),
+        false => Err(crate::errors::type_error(format!(
+            "{name} must be a bool, got {} {}",
+            type_name(obj),
+            obj.repr().map(|s| s.to_string()).unwrap_or_default()
+        ))),
+    }
 }
 
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
@@ -226,10 +257,16 @@ pub fn int(obj: &Bound<'_, PyAny>, name: &str, lo: i64, hi: i64) -> PyResult<i64
     }
     match obj.extract::<i64>() {
         Ok(v) if (lo..=hi).contains(&v) => Ok(v),
-        _ => Err(crate::errors::value_error(format!(
-            "{name} must be an integer in [{lo}, {hi}], got {}",
-            obj.str().map(|s| s.to_string()).unwrap_or_default()
-        ))),
+        _ => Err(crate::errors::value_error(format!("{name} must be an integer in [{lo}, {hi}], got {}", int_str(obj)))),
+    }
+}
+
+/// An int as errors print it: its digits, or its size when that is long (`an int of 1024 bits`).
+fn int_str(obj: &Bound<'_, PyAny>) -> String {
+    let s = obj.str().map(|s| s.to_string()).unwrap_or_default();
+    match s.len() > 24 {
+        true => format!("an int of {} bits", obj.call_method0("bit_length").and_then(|b| b.extract::<u64>()).unwrap_or(0)),
+        false => s,
     }
 }
 

@@ -167,3 +167,14 @@ pub fn floquet<'py>(
 ) -> PyResult<Bound<'py, PyDict>> {
     stability(py, params, controller, dt, linear::floquet_cancellable)
 }
+
+/// Linearisation and stability, and the names of the tangent and input coordinates.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_function(wrap_pyfunction!(linearize, m)?)?;
+    m.add_function(wrap_pyfunction!(step_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(closed_loop_jacobian, m)?)?;
+    m.add_function(wrap_pyfunction!(closed_loop_eigenvalues, m)?)?;
+    m.add_function(wrap_pyfunction!(floquet, m)?)?;
+    m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::TANGENT_NAMES)?)?;
+    m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::INPUT_NAMES)?)
+}

@@ -70,14 +70,15 @@ impl PyMinSnap {
 #[pymethods]
 impl PyMinSnap {
     #[new]
-    #[pyo3(signature = (points, times, rest=true, order=None))]
+    #[pyo3(signature = (points, times, rest=None, order=None), text_signature = "(points, times, rest=True, order=None)")]
     fn new(
         py: Python<'_>,
         points: &Bound<'_, PyAny>,
         times: &Bound<'_, PyAny>,
-        rest: bool,
+        rest: Option<&Bound<'_, PyAny>>,
         order: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<PyClassInitializer<Self>> {
+        let rest = rest.map_or(Ok(true), |r| super::convert::boolean(r, "rest"))?;
         Self::init(py, MinSnap::with_order(points_arg(points)?, times_arg(times)?, rest, order_arg(order)?)?)
     }
 

@@ -319,3 +319,19 @@ pub fn step_inplace<'py>(
     raised(signal)?;
     Ok(res??)
 }
+
+/// The functions of one state or a batch.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_function(wrap_pyfunction!(derivative, m)?)?;
+    m.add_function(wrap_pyfunction!(step, m)?)?;
+    m.add_function(wrap_pyfunction!(tension, m)?)?;
+    m.add_function(wrap_pyfunction!(energy, m)?)?;
+    m.add_function(wrap_pyfunction!(quad_position, m)?)?;
+    m.add_function(wrap_pyfunction!(quad_velocity, m)?)?;
+    m.add_function(wrap_pyfunction!(linear_momentum, m)?)?;
+    m.add_function(wrap_pyfunction!(angular_momentum, m)?)?;
+    m.add_function(wrap_pyfunction!(hover_state, m)?)?;
+    m.add_function(wrap_pyfunction!(paper_initial_state, m)?)?;
+    m.add_function(wrap_pyfunction!(check_state, m)?)?;
+    m.add_function(wrap_pyfunction!(step_inplace, m)?)
+}

@@ -9,8 +9,10 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::error::{check_finite, Error};
 use offsetquad::fourier::Fourier;
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyTuple, PyType};
+use pyo3::{PyTraverseError, PyVisit};
 use std::sync::{Arc, Mutex};
 
 /// Where a Python callback leaves the exception it raised inside a Rust call.
@@ -19,6 +21,38 @@ pub type Slot = Arc<Mutex<Option<PyErr>>>;
 /// Keeps the first exception in `slot`.
 pub fn keep(slot: &Slot, e: PyErr) {
     slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+}
+
+/// A Python object that core code calls back (a trajectory, a reference), in a cell that
+/// the owning controller's garbage-collector support visits and empties (`__traverse__`,
+/// `__clear__`), so that a cycle through it (an object holding its own controller) is freed.
+#[derive(Clone)]
+pub struct Held(Arc<Mutex<Option<Py<PyAny>>>>);
+
+impl Held {
+    pub fn new(obj: &Any<'_>) -> Self {
+        Held(Arc::new(Mutex::new(Some(obj.clone().unbind()))))
+    }
+
+    /// The object (a RuntimeError once the garbage collector has cleared it).
+    pub fn get<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
+        let obj = self.0.lock().unwrap_or_else(|p| p.into_inner()).as_ref().map(|o| o.clone_ref(py));
+        obj.map(|o| o.into_bound(py))
+            .ok_or_else(|| crate::errors::Fail(PyRuntimeError::new_err("the callback was cleared (garbage collection)")))
+    }
+
+    /// Visits the object for the garbage collector (skipped while another thread holds the cell).
+    pub fn visit(&self, visit: &PyVisit<'_>) -> Result<(), PyTraverseError> {
+        match self.0.try_lock().ok().as_deref() {
+            Some(Some(obj)) => visit.call(obj),
+            _ => Ok(()),
+        }
+    }
+
+    /// Drops the object (`__clear__`).
+    pub fn clear(&self) {
+        drop(self.0.lock().unwrap_or_else(|p| p.into_inner()).take());
+    }
 }
 
 pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
@@ -113,6 +147,19 @@ impl PyTrajectory {
 
     fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
         slf.get().ctor.repr(slf.as_any())
+    }
+
+    /// Equal: the same class built from equal arguments.
+    fn __eq__(slf: &Bound<'_, Self>, other: &Any<'_>) -> PyResult<bool> {
+        match other.cast::<PyTrajectory>() {
+            Ok(o) if o.get_type().is(slf.get_type()) => Ok(slf.get().ctor.args(slf.py()).eq(o.get().ctor.args(slf.py()))?),
+            _ => Ok(false),
+        }
+    }
+
+    /// The hash of the arguments' repr (equal trajectories hash equal).
+    fn __hash__(slf: &Bound<'_, Self>) -> PyResult<isize> {
+        Ok(slf.get().ctor.args(slf.py()).repr()?.hash()?)
     }
 
     /// Pickling and `copy` go through the constructor.
@@ -251,17 +298,20 @@ impl PyFourier {
 }
 
 /// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
-/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same.
-/// A Python exception inside is kept in `error` and re-raised once the Rust caller returns.
+/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same; its
+/// `period` and rest interval as read once (`crate::finite`). A Python exception inside is
+/// kept in `error` and re-raised once the Rust caller returns.
 struct PyCallbackTrajectory {
-    obj: Py<PyAny>,
+    obj: Held,
     error: Slot,
+    period: Option<f64>,
+    rest: Option<(f64, f64)>,
 }
 
 impl PyCallbackTrajectory {
     fn call(&self, t: f64) -> PyResult<[Vector3<f64>; 7]> {
         Python::attach(|py| {
-            let o = self.obj.bind(py);
+            let o = self.obj.get(py)?;
             let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
             let a = array(&r, "trajectory.derivatives(t)")?;
             if a.shape != [7, 3] {
@@ -282,18 +332,15 @@ impl Trajectory for PyCallbackTrajectory {
         false
     }
 
-    /// The object's `period` attribute (s), if it has one: needed by the exact variant.
+    /// The object's `period` attribute (s), if it has one: needed by the exact variant,
+    /// which checks it against the derivatives.
     fn period(&self) -> Option<f64> {
-        Python::attach(|py| {
-            let v = self.obj.bind(py).getattr("period").ok()?;
-            let v = if v.is_callable() { v.call0().ok()? } else { v };
-            float(&v, "trajectory.period").ok().filter(|p| p.is_finite() && *p > 0.0)
-        })
+        self.period
     }
 
-    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s (`crate::finite`).
+    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s.
     fn rest_interval(&self) -> Option<(f64, f64)> {
-        Python::attach(|py| crate::finite::rest_interval_attr(self.obj.bind(py)))
+        self.rest
     }
 
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
@@ -304,17 +351,28 @@ impl Trajectory for PyCallbackTrajectory {
     }
 }
 
-/// A trajectory argument: a native one, or a Python one with the slot of its exceptions.
-pub fn trajectory_arg(obj: &Any<'_>) -> PyResult<(Arc<dyn Trajectory>, Option<Slot>)> {
+/// A trajectory argument: a native one, or a Python one with the slot of its exceptions and
+/// its object's cell.
+pub fn trajectory_arg(obj: &Any<'_>) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot, Held)>)> {
     if let Ok(t) = obj.cast::<PyTrajectory>() {
         return Ok((t.get().inner.clone(), None));
     }
     if obj.hasattr("derivatives")? || obj.is_callable() {
-        let error = Slot::default();
-        return Ok((Arc::new(PyCallbackTrajectory { obj: obj.clone().unbind(), error: error.clone() }), Some(error)));
+        let ((period, rest), error, held) = (crate::finite::claims(obj)?, Slot::default(), Held::new(obj));
+        let traj = PyCallbackTrajectory { obj: held.clone(), error: error.clone(), period, rest };
+        return Ok((Arc::new(traj), Some((error, held))));
     }
     Err(type_error(format!(
         "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous, Fourier) or an object with derivatives(t) -> (7, 3), got {}",
         crate::convert::type_name(obj)
     )))
+}
+
+/// The trajectory classes.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_class::<PyTrajectory>()?;
+    m.add_class::<PyCircle>()?;
+    m.add_class::<PyHover>()?;
+    m.add_class::<PyLissajous>()?;
+    m.add_class::<PyFourier>()
 }

@@ -39,6 +39,25 @@ impl Ctor {
         repr(obj, self.shown.bind(obj.py()), &[])
     }
 
+    /// The arguments.
+    pub fn args<'py>(&self, py: Python<'py>) -> &Bound<'py, PyDict> {
+        self.args.bind(py)
+    }
+
+    /// Visits the arguments for the garbage collector.
+    pub fn visit(&self, visit: &pyo3::PyVisit<'_>) -> Result<(), pyo3::PyTraverseError> {
+        visit.call(&self.args)?;
+        visit.call(&self.shown)
+    }
+
+    /// Empties the argument dicts (`__clear__`: breaks the cycles through them).
+    pub fn clear(&self) {
+        Python::attach(|py| {
+            self.args.bind(py).clear();
+            self.shown.bind(py).clear();
+        })
+    }
+
     /// `(type(obj), arguments)`, see [`reduce`].
     pub fn reduce<'py>(&self, obj: &Any<'py>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
         reduce(obj, self.args.bind(obj.py()))

@@ -1,0 +1,209 @@
+"""Hostile-user finds of session 3 in the binding's area (issue 14 follow-up): what a Python
+trajectory claims about itself is checked, malformed claims and bad arguments are refused
+with the field named, values print compactly, bools are never reals, MinSnap compares by
+value, and a controller in a reference cycle is freed by the garbage collector."""
+
+from __future__ import annotations
+
+import gc
+import math
+import weakref
+
+import numpy as np
+import pytest
+
+import offsetquad as oq
+from offsetquad.linear import MAX_ORBIT_SAMPLES, period_dt
+
+P = oq.Params()
+CIRCLE = oq.Circle()  # radius 3 m, 0.3 Hz: period 1/0.3 s
+TRUE_PERIOD = 1.0 / 0.3
+
+
+class PyCircle:
+    """The native circle as a Python trajectory, claiming `period` (or other attributes)."""
+
+    def __init__(self, **claims):
+        self.__dict__.update(claims)
+
+    def derivatives(self, t):
+        return CIRCLE.derivatives(t)
+
+
+# --- a Python trajectory's period is checked against its derivatives --------------------------
+
+@pytest.mark.parametrize("factor", [0.9, 0.5, 2.0 / 3.0, 1.5])
+def test_a_false_period_is_refused_by_the_exact_variant(factor):
+    """The exact map of a periodic reference solves one period: a wrong period would solve
+    another problem silently. x(t + P) - x(t) is O(radius) for these factors (none is a
+    multiple of the true period)."""
+    with pytest.raises(ValueError, match=r"trajectory\.period must be the reference's period"):
+        oq.OffsetController(P, PyCircle(period=factor * TRUE_PERIOD), variant="exact")
+
+
+def test_a_false_period_is_refused_by_floquet():
+    c = oq.OffsetController(P, PyCircle(period=0.9 * TRUE_PERIOD))
+    with pytest.raises(ValueError, match=r"trajectory\.period"):
+        oq.linear.floquet(P, c, dt=0.9 * TRUE_PERIOD / 100)
+
+
+def test_the_true_period_gives_the_native_exact_reference():
+    """The check accepts the true period (and its double: periodic with 2P too), and the
+    solve then is the native circle's: same derivatives at the same sample times, so the
+    same Newton iterations, bit for bit."""
+    native = oq.OffsetController(P, CIRCLE, variant="exact")
+    py = oq.OffsetController(P, PyCircle(period=TRUE_PERIOD), variant="exact")
+    oq.OffsetController(P, PyCircle(period=2 * TRUE_PERIOD), variant="exact")
+    for t in (0.0, 0.7, 2.9):
+        np.testing.assert_array_equal(py.reference_state(t), native.reference_state(t))
+
+
+# --- malformed claims are refused, not dropped ------------------------------------------------
+
+@pytest.mark.parametrize("claims, exc, match", [
+    ({"period": -1.0}, ValueError, r"trajectory\.period must be finite and > 0, got -1"),
+    ({"period": math.inf}, ValueError, r"trajectory\.period must be finite and > 0, got inf"),
+    ({"period": "3"}, TypeError, r"trajectory\.period must be a real number, got str"),
+    ({"period": True}, TypeError, r"trajectory\.period must be a real number, got bool"),
+    ({"rest_interval": "ab"}, TypeError, r"trajectory\.rest_interval must be a pair \(t0, t1\)"),
+    ({"rest_interval": (1.0, 0.0)}, ValueError, r"trajectory\.rest_interval must be finite times .*got \(1, 0\)"),
+    ({"rest_interval": (0.0, math.nan)}, ValueError, r"trajectory\.rest_interval must be finite times"),
+    ({"rest_interval": (0.0, "1")}, TypeError, r"trajectory\.rest_interval\[1\] must be a real number"),
+    ({"duration": -2.0}, ValueError, r"trajectory\.duration must be finite times .*got \(0, -2\)"),
+    ({"duration": [1.0]}, TypeError, r"trajectory\.duration must be a real number"),
+], ids=lambda v: repr(v)[:40])
+def test_malformed_claims_are_refused(claims, exc, match):
+    """Every controller that takes the trajectory reads the claims once and refuses a bad
+    one (they used to be dropped, and the exact variant then said the reference was neither
+    periodic nor at rest)."""
+    for variant in ("paper", "exact"):
+        with pytest.raises(exc, match=match):
+            oq.OffsetController(P, PyCircle(**claims), variant=variant)
+    with pytest.raises(exc, match=match):
+        oq.ZeroOffsetController(P, PyCircle(**claims))
+
+
+def test_claims_may_be_methods_and_a_raising_one_propagates():
+    class Raises(PyCircle):
+        def period(self):
+            raise RuntimeError("no period today")
+
+    oq.OffsetController(P, PyCircle(period=lambda: TRUE_PERIOD), variant="exact")
+    with pytest.raises(RuntimeError, match="no period today"):
+        oq.OffsetController(P, Raises())
+
+
+# --- period_dt and floquet's cap ----------------------------------------------------------------
+
+@pytest.mark.parametrize("period, dt, exc", [
+    (0.0, 1e-3, ValueError), (-1.0, 1e-3, ValueError), (math.nan, 1e-3, ValueError),
+    (1.0, 0.0, ValueError), (1.0, -1e-3, ValueError), (1.0, math.inf, ValueError),
+    (True, 1e-3, TypeError), (1.0, "1e-3", TypeError), (1.0, None, TypeError),
+    (1.0, 1.0 / (10 * MAX_ORBIT_SAMPLES), ValueError),
+])
+def test_period_dt_refuses_bad_arguments(period, dt, exc):
+    with pytest.raises(exc, match="period|dt"):
+        period_dt(period, dt)
+
+
+def test_period_dt_divides_the_period():
+    """The nearest whole number of samples: 1/0.3 s at 2 ms is 1667 samples (1666.67 rounded)."""
+    dt = period_dt(TRUE_PERIOD, 2e-3)
+    assert dt == TRUE_PERIOD / 1667
+    assert period_dt(1.0, 5.0) == 1.0  # at least one sample
+
+
+def test_floquet_cap_message_says_what_the_cap_is_and_what_to_change():
+    c = oq.OffsetController(P, CIRCLE)
+    with pytest.raises(ValueError) as e:
+        oq.linear.floquet(P, c, dt=TRUE_PERIOD / (2 * MAX_ORBIT_SAMPLES))
+    msg = str(e.value)
+    assert "more than 1e7 samples" in msg and "larger dt" in msg and "whole number" not in msg
+
+
+# --- MinSnap: blame, compact values, bools, equality --------------------------------------------
+
+def test_min_snap_huge_points_blame_the_points_compactly():
+    with pytest.raises(ValueError) as e:
+        oq.MinSnap([[0, 0, 0], [1e308, 0, 0], [0, 1e308, 0]], [0.0, 1.0, 2.0])
+    msg = str(e.value)
+    assert msg.startswith("points must be") and "1e308" in msg and len(msg) < 200
+
+
+def test_errors_print_huge_numbers_compactly():
+    """Rust's f64 Display writes 1e300 with 301 digits; errors use the exponent form."""
+    with pytest.raises(ValueError) as e:
+        oq.Params(cable_length=-1e300)
+    assert "got -1e300" in str(e.value)
+    with pytest.raises(ValueError) as e:
+        oq._core.as_int("n", 10**400, 0, 5)
+    assert "an int of 1329 bits" in str(e.value) and len(str(e.value)) < 100
+
+
+def test_min_snap_rest_must_be_a_bool():
+    pts, ts = [[0, 0, 0], [1, 0, 0], [2, 1, 0]], [0.0, 1.0, 2.0]
+    with pytest.raises(TypeError, match=r"rest must be a bool, got str 'no'"):
+        oq.MinSnap(pts, ts, rest="no")
+    with pytest.raises(TypeError, match=r"rest must be a bool, got int 1"):
+        oq.MinSnap(pts, ts, rest=1)
+    assert not oq.MinSnap([*pts, [3, 0, 0]], [*ts, 3.0], rest=np.bool_(False)).rest
+
+
+def test_min_snap_and_trajectories_compare_by_value():
+    pts, ts = [[0, 0, 0], [1, 0, 0], [2, 1, 0]], [0.0, 1.0, 2.0]
+    a, b = oq.MinSnap(pts, ts), oq.MinSnap(np.array(pts, float), np.array(ts))
+    assert a == b and hash(a) == hash(b)
+    assert a != oq.MinSnap(pts, [0.0, 1.0, 3.0]) and a != oq.MinSnap(pts, ts, order=5)
+    assert oq.Circle() == oq.Circle(radius=3.0) and oq.Circle() != oq.Circle(radius=2.0)
+    assert oq.Circle(frequency=0.0) != oq.Hover() and a != "MinSnap"
+    assert len({oq.Circle(), oq.Circle(), oq.Hover()}) == 2
+
+
+PTS = [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [2.0, 1.0, 0.0]]
+
+
+@pytest.mark.parametrize("call", [
+    lambda: oq.MinSnap([[True, 0.0, 0.0], *PTS[1:]], [0.0, 1.0, 2.0]),
+    lambda: oq.MinSnap([[np.True_, 0.0, 0.0], *PTS[1:]], [0.0, 1.0, 2.0]),
+    lambda: oq.MinSnap([np.array([True, False, True]), *PTS[1:]], [0.0, 1.0, 2.0]),
+    lambda: oq.MinSnap(PTS, [0, True, 2]),
+    lambda: oq.MinSnap.through(PTS, True, 1.0),
+    lambda: oq.Fourier(1.0, [0, 0, 0], [[True, 0, 0]], [[0, 0, 0]]),
+    lambda: oq.Params(inertia=[True, 1e-3, 1e-3]),
+    lambda: oq.Params(offset=(0.0, False, 0.0)),
+    lambda: oq.Lissajous(center=[0, True, 0]),
+    lambda: oq.Gains(kx=[2, 2, True]),
+    lambda: oq.energy(P, [*oq.paper_initial_state()[:23], True]),
+    lambda: oq.step(P, oq.paper_initial_state(), 10.0, [True, 0.0, 0.0], 0.01),
+    lambda: oq.linearize(P, oq.paper_initial_state(), 10.0, [0.0, True, 0.0]),
+], ids=["minsnap-point", "minsnap-np-bool", "minsnap-bool-row", "minsnap-time", "through", "fourier",
+        "inertia", "offset", "lissajous", "gains", "state", "moment", "linearize-moment"])
+def test_bools_are_never_reals(call):
+    """NumPy reads [True, 2] as the integers [1, 2]: every real-valued argument refuses a bool
+    anywhere in it (a list entry, a NumPy bool scalar, a bool row)."""
+    with pytest.raises(TypeError, match="bool"):
+        call()
+
+
+# --- a controller in a reference cycle is collected ---------------------------------------------
+
+@pytest.mark.parametrize("kind", ["offset", "zero", "load-attitude"])
+def test_a_controller_in_a_cycle_is_freed(kind):
+    """A Python trajectory (or reference) that holds its own controller forms a cycle through
+    the native object; without __traverse__/__clear__ it would never be freed."""
+
+    class Traj(PyCircle):
+        def __call__(self, t):
+            return (np.array([0.0, 0.0, -1.0]), np.zeros(3), np.zeros(3))
+
+    obj = Traj()
+    if kind == "offset":
+        obj.controller = oq.OffsetController(P, obj)
+    elif kind == "zero":
+        obj.controller = oq.ZeroOffsetController(P, obj)
+    else:
+        obj.controller = oq.LoadAttitudeController(P, obj)
+    alive = weakref.ref(obj)
+    del obj
+    gc.collect()
+    assert alive() is None

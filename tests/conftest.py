@@ -122,3 +122,54 @@ _IMPLS = {
 def impl(request) -> types.SimpleNamespace:
     """Every physics test runs against the Rust core and the NumPy reference."""
     return _IMPLS[request.param]
+
+
+# --- helpers shared by several test files (issue 14: one definition each) --------------------
+
+class Line:
+    """A Python trajectory moving along e1 at 1 m/s forever: neither periodic nor at rest."""
+
+    def derivatives(self, t):
+        d = np.zeros((7, 3))
+        d[0] = (t, 0, 0)
+        d[1] = (1, 0, 0)
+        return d
+
+
+def write_spec(tmp_path_factory, name: str, text: str) -> str:
+    """Writes a sweep spec `text` to a fresh temporary directory; returns its path."""
+    path = tmp_path_factory.mktemp("spec") / name
+    path.write_text(text)
+    return str(path)
+
+
+def dask_client(n_workers: int):
+    """A Dask client on a LocalCluster of `n_workers` processes (one thread each), closed
+    after use: `yield from dask_client(2)` in a fixture."""
+    from distributed import Client, LocalCluster
+
+    cluster = LocalCluster(n_workers=n_workers, processes=True, threads_per_worker=1, dashboard_address=None)
+    with Client(cluster) as c:
+        yield c
+    cluster.close()
+
+
+def step_vector_envs(vec, ref, n: int, steps: int, seeds=(11, 3), check=None):
+    """Resets the vector env `vec` and the reference `ref` (a SyncVectorEnv of n single envs)
+    with one seed, steps both with the same random actions, and asserts that observations,
+    rewards, terminations and truncations agree exactly; `check(got, want)` checks more.
+    Returns the counts (terminated, truncated)."""
+    o1, _ = vec.reset(seed=seeds[0])
+    o2, _ = ref.reset(seed=seeds[0])
+    np.testing.assert_array_equal(o1, o2)
+    rng = np.random.default_rng(seeds[1])
+    ends = np.zeros(2, dtype=int)
+    for _ in range(steps):
+        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        got, want = vec.step(a), ref.step(a)
+        for x, y in zip(got[:4], want[:4]):
+            np.testing.assert_array_equal(x, y)
+        if check is not None:
+            check(got, want)
+        ends += [got[2].sum(), got[3].sum()]
+    return ends

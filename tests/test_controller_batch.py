@@ -8,6 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
+from conftest import step_vector_envs
 from test_controller_memory import KINDS, P, _start, controllers
 
 import offsetquad as oq
@@ -99,6 +100,17 @@ class _PyCircle:
         return self.c.position(t)
 
 
+def _same_infos(got, want):
+    """The per-copy infos agree where they are set (the masks `_key`)."""
+    for key in ("tension", "thrust", "moment", "failed"):
+        mask = got[4][f"_{key}"]
+        if key not in want[4]:                      # every copy was reset this step
+            assert not mask.any()
+            continue
+        np.testing.assert_array_equal(mask, want[4][f"_{key}"])
+        np.testing.assert_array_equal(got[4][key][mask], np.asarray(want[4][key])[mask])
+
+
 @pytest.mark.parametrize("kwargs", [{}, {"action_mode": "direct", "moment_scale": 0.5},
                                     {"controller": "zero_offset", "hold_compensation": True},
                                     {"trajectory": "python"}])
@@ -111,22 +123,5 @@ def test_vector_env_on_threads_equals_single_envs(kwargs):
     vec = OffsetQuadLoadVectorEnv(num_envs=n, **kw)
     assert (vec.stepper is None) == ("trajectory" in kwargs)
     ref = gym.vector.SyncVectorEnv([lambda: OffsetQuadLoadEnv(**kw) for _ in range(n)])
-    o1, _ = vec.reset(seed=5)
-    o2, _ = ref.reset(seed=5)
-    np.testing.assert_array_equal(o1, o2)
-    rng = np.random.default_rng(4)
-    ends = np.zeros(2, dtype=int)
-    for _ in range(30):
-        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
-        got, want = vec.step(a), ref.step(a)
-        for x, y in zip(got[:4], want[:4]):
-            np.testing.assert_array_equal(x, y)
-        for key in ("tension", "thrust", "moment", "failed"):
-            mask = got[4][f"_{key}"]
-            if key not in want[4]:                      # every copy was reset this step
-                assert not mask.any()
-                continue
-            np.testing.assert_array_equal(mask, want[4][f"_{key}"])
-            np.testing.assert_array_equal(got[4][key][mask], np.asarray(want[4][key])[mask])
-        ends += [got[2].sum(), got[3].sum()]
+    ends = step_vector_envs(vec, ref, n, 30, seeds=(5, 4), check=_same_infos)
     assert ends[1] > 0

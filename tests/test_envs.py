@@ -9,6 +9,7 @@ import warnings
 import gymnasium as gym  # noqa: E402  (a declared test extra)
 import numpy as np
 import pytest
+from conftest import step_vector_envs
 from gymnasium.utils.env_checker import check_env  # noqa: E402
 
 import offsetquad as oq  # noqa: E402
@@ -144,17 +145,7 @@ def test_vector_env_equals_n_single_envs(kwargs):
     n, kw = 4, dict(max_episode_steps=25, init_noise=(0.5, 0.5, 20.0, 20.0), **kwargs)
     vec = OffsetQuadLoadVectorEnv(num_envs=n, **kw)
     ref = gym.vector.SyncVectorEnv([lambda: OffsetQuadLoadEnv(**kw) for _ in range(n)])
-    o1, _ = vec.reset(seed=11)
-    o2, _ = ref.reset(seed=11)
-    np.testing.assert_array_equal(o1, o2)
-    rng = np.random.default_rng(3)
-    ends = np.zeros(2, dtype=int)
-    for _ in range(80):
-        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
-        got, want = vec.step(a), ref.step(a)
-        for x, y in zip(got[:4], want[:4]):
-            np.testing.assert_array_equal(x, y)
-        ends += [got[2].sum(), got[3].sum()]
+    ends = step_vector_envs(vec, ref, n, 80, seeds=(11, 3))
     assert ends[1] > 0                                  # time limits were reached
     if kwargs.get("action_mode") == "direct":
         assert ends[0] > 0                              # random thrust and moment crash

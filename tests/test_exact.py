@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import rounding_bound
+from conftest import Line, rounding_bound
 
 import offsetquad as oq
 
@@ -104,13 +104,6 @@ def test_hold_compensation_helps_the_zero_offset_controller_too():
 
 def test_exact_variant_refuses_non_periodic_references_with_a_clear_error():
     p = oq.Params.paper()
-
-    class Line:
-        def derivatives(self, t):
-            d = np.zeros((7, 3))
-            d[0] = (t, 0, 0)
-            d[1] = (1, 0, 0)
-            return d
 
     with pytest.raises(ValueError, match="periodic"):
         oq.OffsetController(p, Line(), variant="exact")

@@ -10,6 +10,7 @@ import re
 
 import numpy as np
 import pytest
+from conftest import Line
 
 import offsetquad as oq
 
@@ -120,13 +121,6 @@ def test_a_duration_attribute_means_rest_outside_zero_to_duration():
 
 def test_references_neither_periodic_nor_at_rest_are_refused_and_motion_outside_is_caught():
     p = oq.Params(offset=R1)
-
-    class Line:
-        def derivatives(self, t):
-            d = np.zeros((7, 3))
-            d[0] = (t, 0, 0)
-            d[1] = (1, 0, 0)
-            return d
 
     with pytest.raises(ValueError, match="rest_interval"):
         oq.OffsetController(p, Line(), variant="exact")

@@ -13,7 +13,7 @@ import numpy as np
 import pandas as pd
 import pyarrow.parquet as pq
 import pytest
-from distributed import Client, LocalCluster
+from conftest import dask_client, write_spec
 
 import offsetquad as oq
 from offsetquad import sweep
@@ -62,9 +62,7 @@ N_RUNS = 2 * 4 * 3 * 12
 
 @pytest.fixture(scope="module")
 def spec_path(tmp_path_factory):
-    path = tmp_path_factory.mktemp("spec") / "sweep.toml"
-    path.write_text(SPEC)
-    return str(path)
+    return write_spec(tmp_path_factory, "sweep.toml", SPEC)
 
 
 @pytest.fixture(scope="module")
@@ -74,11 +72,7 @@ def serial(spec_path):
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = LocalCluster(n_workers=2, processes=True, threads_per_worker=1,
-                           dashboard_address=None)
-    with Client(cluster) as c:
-        yield c
-    cluster.close()
+    yield from dask_client(2)
 
 
 def assert_once_and_equal(df: pd.DataFrame, serial: pd.DataFrame) -> None:

@@ -22,7 +22,7 @@ import pandas as pd
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
-from distributed import Client, LocalCluster
+from conftest import dask_client, write_spec
 
 from offsetquad import cli, sweep
 
@@ -44,18 +44,12 @@ values = ["C_O", "C_Z"]
 
 @pytest.fixture(scope="module")
 def client():
-    cluster = LocalCluster(n_workers=1, processes=True, threads_per_worker=1,
-                           dashboard_address=None)
-    with Client(cluster) as c:
-        yield c
-    cluster.close()
+    yield from dask_client(1)
 
 
 @pytest.fixture(scope="module")
 def spec(tmp_path_factory):
-    path = tmp_path_factory.mktemp("spec") / "small.toml"
-    path.write_text(SMALL)
-    return str(path)
+    return write_spec(tmp_path_factory, "small.toml", SMALL)
 
 
 @pytest.fixture(scope="module")

@@ -183,6 +183,28 @@ impl TautState {
         TautState { x_l, v_l: Vector3::zeros(), q: -Vector3::z(), omega: Vector3::zeros(), rot: rot_z(yaw), big_omega: Vector3::zeros() }
     }
 
+    /// [`Self::hover`] of user input: `x_l` and `yaw` must be finite (messages name them).
+    pub fn hover_checked(x_l: Vector3<f64>, yaw: f64) -> Result<Self> {
+        crate::error::check_finite("x_load", x_l.as_slice())?;
+        match yaw.is_finite() {
+            true => Ok(Self::hover(x_l, yaw)),
+            false => Err(Error::invalid("yaw", yaw, "finite")),
+        }
+    }
+
+    /// A packed state checked (`oq.check_state`): `tol` finite and >= 0, the entries finite
+    /// and on the manifold to `tol`; with `project`, first pulled onto the manifold
+    /// ([`Self::project_far`]).
+    pub fn checked(a: &[f64], tol: f64, project: bool) -> Result<Self> {
+        if !(tol.is_finite() && tol >= 0.0) {
+            return Err(Error::invalid("tol", tol, "finite and >= 0"));
+        }
+        let x = TautState::from_slice(a)?;
+        let x = if project { x.project_far()? } else { x };
+        x.check_manifold(tol)?;
+        Ok(x)
+    }
+
     /// The initial state of the paper experiments (control.md §5): `x_L = (−1, −1, 1)`,
     /// `q = (−1, 0, 0)` (cable horizontal), `R = R_x(30°)`, all velocities zero.
     pub fn paper_initial() -> Self {

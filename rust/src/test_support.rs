@@ -49,6 +49,19 @@ pub fn hover_tension_tol(p: &crate::params::Params) -> f64 {
     rounding_bound(20.0, p.load_mass * p.gravity, 2.0)
 }
 
+/// A test reference moving along e1 at 1 m/s forever: neither periodic nor at rest.
+#[doc(hidden)]
+pub struct Line;
+
+impl crate::trajectory::Trajectory for Line {
+    fn derivatives(&self, t: f64) -> [nalgebra::Vector3<f64>; 7] {
+        let mut d = [nalgebra::Vector3::zeros(); 7];
+        d[0] = nalgebra::Vector3::new(t, 0.0, 0.0);
+        d[1] = nalgebra::Vector3::x();
+        d
+    }
+}
+
 /// A test reference: 1 m along e1 in 2 s by the degree-7 smoothstep `35u⁴ − 84u⁵ + 70u⁶ −
 /// 20u⁷` (u = t/2), at rest outside [0, 2] s; C³ where it joins its rest (x_L⁽⁴⁾ jumps).
 #[doc(hidden)]

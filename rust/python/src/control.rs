@@ -1,6 +1,6 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
-use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any};
+use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any, Arr1};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::params::{Par, PyParams};
 use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Held, Slot};
@@ -91,12 +91,12 @@ impl PyGains {
 
     /// Load position gains, diagonal, (3,), 1/s².
     #[getter]
-    fn kx<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn kx<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.inner.kx)
     }
     /// Load velocity gains, diagonal, (3,), 1/s.
     #[getter]
-    fn kv<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn kv<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.inner.kv)
     }
     /// Cable attitude gain k_q, 1/s².
@@ -250,7 +250,7 @@ impl PyController {
         state: &Any<'py>,
         dt: Option<&Any<'py>>,
         advance: bool,
-    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    ) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
         let hold = match dt.filter(|d| !d.is_none()) {
             Some(d) => Some(offsetquad::error::check_positive("dt", float(d, "dt")?)?),
@@ -265,13 +265,7 @@ impl PyController {
 
     /// Same as `compute(t, state, dt)`.
     #[pyo3(signature = (t, state, dt=None))]
-    fn __call__<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
-    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    fn __call__<'py>(&mut self, py: Python<'py>, t: &Any<'py>, state: &Any<'py>, dt: Option<&Any<'py>>) -> PyResult<(f64, Arr1<'py>)> {
         self.compute(py, t, state, dt, true)
     }
 
@@ -302,26 +296,14 @@ impl PyController {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         let r = Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?;
         let names = ["x_load", "v_load", "a_load", "q", "q_dot", "q_ddot", "x_quad", "R", "Omega", "Omega_dot", "thrust"];
-        let v = |x: &Vector3<f64>| v3py(py, x).into_any();
-        let (rot, thrust) = (m3py(py, &r.rot_d)?.into_any(), plain(py, r.thrust_d)?);
-        let values = [
-            v(&r.x_l),
-            v(&r.v_l),
-            v(&r.a_l),
-            v(&r.q_d),
-            v(&r.q_d_dot),
-            v(&r.q_d_ddot),
-            v(&r.x_q),
-            rot,
-            v(&r.omega_d),
-            v(&r.omega_d_dot),
-            thrust,
-        ];
+        let v = [r.x_l, r.v_l, r.a_l, r.q_d, r.q_d_dot, r.q_d_ddot, r.x_q].map(|x| v3py(py, &x).into_any());
+        let w = [m3py(py, &r.rot_d)?.into_any(), v3py(py, &r.omega_d).into_any(), v3py(py, &r.omega_d_dot).into_any()];
+        let values = v.into_iter().chain(w).chain([plain(py, r.thrust_d)?]);
         dict_of(py, names.into_iter().zip(values))
     }
 
     /// The desired load position at t (m, world); None for the attitude-only controllers.
-    fn desired_position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    fn desired_position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Option<Arr1<'py>>> {
         let t = finite_time(t)?;
         let x = Self::with_callbacks(&self.traj_error, || Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))
@@ -331,8 +313,9 @@ impl PyController {
     /// q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
     /// variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
     /// starts there. AttributeError for the attitude-only controllers (no flat reference).
-    fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        super::min_snap::reference_state(py, self, t)
+    fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr1<'py>> {
+        let (t, g) = (finite_time(t)?, self.geometric()?);
+        Ok(PyArray1::from_slice(py, &Self::with_callbacks(&self.traj_error, || g.reference_state(t))?.to_array()))
     }
 
     /// The gains.

@@ -12,6 +12,9 @@ use std::borrow::Cow;
 
 /// Any Python argument.
 pub type Any<'py> = Bound<'py, PyAny>;
+/// A float64 NumPy vector / matrix result.
+pub type Arr1<'py> = Bound<'py, numpy::PyArray1<f64>>;
+pub type Arr2<'py> = Bound<'py, numpy::PyArray2<f64>>;
 
 /// A float64 array argument and its shape. [`Arr::data`] borrows the entries when the
 /// array is C-contiguous float64 (zero-copy); other arrays are copied in row-major order
@@ -181,6 +184,25 @@ pub fn opt_vec3(obj: Option<&Bound<'_, PyAny>>, name: &str, default: [f64; 3]) -
     match obj {
         Some(x) if !x.is_none() => Ok(vec3(x, name)?.into()),
         _ => Ok(default.into()),
+    }
+}
+
+/// Reads an `(N, 3)` array (`(0,)` too: no rows) as rows; the error says `(K, 3)` with `k`
+/// for K.
+pub fn rows3(obj: &Any<'_>, name: &str, k: char) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
+    let a = array(obj, name)?;
+    match a.shape.as_slice() {
+        [_, 3] | [0] => Ok(a.data().chunks(3).map(nalgebra::Vector3::from_row_slice).collect()),
+        s => Err(bad_shape(format!("{name} must have shape ({k}, 3)"), s)),
+    }
+}
+
+/// Reads a one-dimensional array (`(N,)`).
+pub fn vector(obj: &Any<'_>, name: &str) -> PyResult<Vec<f64>> {
+    let a = array(obj, name)?;
+    match a.shape.as_slice() {
+        [_] => Ok(a.data().into_owned()),
+        s => Err(bad_shape(format!("{name} must have shape (N,)"), s)),
     }
 }
 

@@ -4,7 +4,7 @@
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
 
-use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any};
+use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any, Arr1};
 use crate::errors::PyResult;
 use crate::params::Par;
 use crate::state::StateCall;
@@ -80,7 +80,7 @@ fn slack_energy<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyRes
 }
 
 /// `(state_new, mode_new, events)` of [`hybrid_step`].
-type StepOut<'py> = (Bound<'py, PyArray1<f64>>, &'static str, Bound<'py, PyList>);
+type StepOut<'py> = (Arr1<'py>, &'static str, Bound<'py, PyList>);
 
 /// One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
 /// located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
@@ -110,12 +110,13 @@ fn hybrid_step<'py>(
     let mode = choice("mode", mode, &[("taut", Mode::Taut), ("slack", Mode::Slack)])?;
     // A step of zero length would only apply the guards: refused here (the simulator uses it internally).
     let (thrust, dt, t) = (float(thrust, "thrust")?, check_positive("dt", float(dt, "dt")?)?, opt_float(t, "t", 0.0)?);
+    let d = HybridOptions::default();
     let opts = HybridOptions {
-        restitution: opt_float(restitution, "restitution", 0.0)?,
-        event_tol: opt_float(event_tol, "event_tol", 1e-9)?,
-        tension_tol: opt_float(tension_tol, "tension_tol", 1e-9)?,
-        contact_speed: opt_float(contact_speed, "contact_speed", 1e-3)?,
-        max_events_per_step: opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, 64)? as usize,
+        restitution: opt_float(restitution, "restitution", d.restitution)?,
+        event_tol: opt_float(event_tol, "event_tol", d.event_tol)?,
+        tension_tol: opt_float(tension_tol, "tension_tol", d.tension_tol)?,
+        contact_speed: opt_float(contact_speed, "contact_speed", d.contact_speed)?,
+        max_events_per_step: opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, d.max_events_per_step as i64)? as usize,
     };
     let data = fixed(state, "state", &[STATE_DIM])?;
     let x = match mode {

@@ -2,9 +2,9 @@
 //! only. The Python wrappers are in `python/offsetquad/linear.py`.
 
 use crate::control::{read_taut_state, PyController};
-use crate::convert::{float, vec3};
+use crate::convert::{float, vec3, Any, Arr1, Arr2};
 use crate::errors::PyResult;
-use crate::params::PyParams;
+use crate::params::Par;
 use crate::trajectory::v3py;
 use nalgebra::{Complex, DMatrix, Vector3};
 use numpy::{PyArray1, PyArray2};
@@ -14,23 +14,19 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 /// A matrix as a float64 NumPy array of the same shape.
-fn mat<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+fn mat<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Arr2<'py>> {
     let rows: Vec<Vec<f64>> = m.row_iter().map(|r| r.iter().copied().collect()).collect();
     PyArray2::from_vec2(py, &rows).map_err(|e| crate::errors::value_error(e.to_string()))
 }
 
 /// `(re, im)` arrays of complex numbers.
-fn complex<'py>(py: Python<'py>, z: &[Complex<f64>]) -> (Bound<'py, PyArray1<f64>>, Bound<'py, PyArray1<f64>>) {
+fn complex<'py>(py: Python<'py>, z: &[Complex<f64>]) -> (Arr1<'py>, Arr1<'py>) {
     let re: Vec<f64> = z.iter().map(|c| c.re).collect();
     let im: Vec<f64> = z.iter().map(|c| c.im).collect();
     (PyArray1::from_vec(py, re), PyArray1::from_vec(py, im))
 }
 
-fn point(
-    state: &Bound<'_, PyAny>,
-    thrust: &Bound<'_, PyAny>,
-    moment: &Bound<'_, PyAny>,
-) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
+fn point(state: &Any<'_>, thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
     Ok((read_taut_state(state)?, float(thrust, "thrust")?, Vector3::from(vec3(moment, "moment")?)))
 }
 
@@ -50,11 +46,11 @@ fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict
 #[pyfunction]
 pub fn linearize<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
-    state: &Bound<'py, PyAny>,
-    thrust: &Bound<'py, PyAny>,
-    moment: &Bound<'py, PyAny>,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>)> {
+    params: &Par<'py>,
+    state: &Any<'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (a, b) = linear::linearize(&params.get().inner, &s, f, &m)?;
     Ok((mat(py, &DMatrix::from_column_slice(16, 16, a.as_slice()))?, mat(py, &DMatrix::from_column_slice(16, 4, b.as_slice()))?))
@@ -64,12 +60,12 @@ pub fn linearize<'py>(
 #[pyfunction]
 pub fn step_jacobian<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
-    state: &Bound<'py, PyAny>,
-    thrust: &Bound<'py, PyAny>,
-    moment: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyArray2<f64>>, Bound<'py, PyArray1<f64>>)> {
+    params: &Par<'py>,
+    state: &Any<'py>,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr1<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (y, phi, gamma) = linear::step_jacobian(&params.get().inner, &s, f, &m, float(dt, "dt")?)?;
     let phi = mat(py, &DMatrix::from_column_slice(16, 16, phi.as_slice()))?;
@@ -80,12 +76,12 @@ pub fn step_jacobian<'py>(
 #[pyfunction]
 pub fn closed_loop_jacobian<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
+    params: &Par<'py>,
     controller: PyRef<'py, PyController>,
-    t: &Bound<'py, PyAny>,
-    state: &Bound<'py, PyAny>,
-    dt: &Bound<'py, PyAny>,
-) -> PyResult<(Bound<'py, PyArray2<f64>>, Vec<String>)> {
+    t: &Any<'py>,
+    state: &Any<'py>,
+    dt: &Any<'py>,
+) -> PyResult<(Arr2<'py>, Vec<String>)> {
     let (t, s, dt) = (float(t, "t")?, read_taut_state(state)?, float(dt, "dt")?);
     let g = geometric(&controller)?;
     let mem = controller.inner.memory();
@@ -131,9 +127,9 @@ fn interruptible<R: Send>(
 /// The core's stability analysis `analyse` of the plant and the controller at `dt` (s), as a dict.
 fn stability<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
+    params: &Par<'py>,
     controller: PyRef<'py, PyController>,
-    dt: &Bound<'py, PyAny>,
+    dt: &Any<'py>,
     analyse: fn(
         &offsetquad::Params,
         &offsetquad::control::GeometricController,
@@ -150,9 +146,9 @@ fn stability<'py>(
 #[pyfunction]
 pub fn closed_loop_eigenvalues<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
+    params: &Par<'py>,
     controller: PyRef<'py, PyController>,
-    dt: &Bound<'py, PyAny>,
+    dt: &Any<'py>,
 ) -> PyResult<Bound<'py, PyDict>> {
     stability(py, params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
 }
@@ -161,9 +157,9 @@ pub fn closed_loop_eigenvalues<'py>(
 #[pyfunction]
 pub fn floquet<'py>(
     py: Python<'py>,
-    params: &Bound<'py, PyParams>,
+    params: &Par<'py>,
     controller: PyRef<'py, PyController>,
-    dt: &Bound<'py, PyAny>,
+    dt: &Any<'py>,
 ) -> PyResult<Bound<'py, PyDict>> {
     stability(py, params, controller, dt, linear::floquet_cancellable)
 }

@@ -2,9 +2,8 @@
 //! reference (`Controller.reference_state`): conversion only, the work is in the core
 //! (`offsetquad::min_snap`, `GeometricController::reference_state`).
 
-use super::control::PyController;
-use super::convert::{array, float, shape_str};
-use super::trajectory::{finite_time, shared_base, PyTrajectory};
+use super::convert::{float, rows3, vector, Any};
+use super::trajectory::{shared_base, PyTrajectory};
 use super::value::{plain, Ctor};
 use crate::errors::PyResult;
 use nalgebra::Vector3;
@@ -13,26 +12,13 @@ use offsetquad::min_snap::{MinSnap, ORDERS};
 use pyo3::prelude::*;
 use std::sync::Arc;
 
-/// Reads `points` as an (N, 3) array of waypoints (m, world).
-fn points_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<Vector3<f64>>> {
-    let a = array(obj, "points")?;
-    match a.shape.as_slice() {
-        [_, 3] => Ok(a.data().chunks(3).map(|c| Vector3::new(c[0], c[1], c[2])).collect()),
-        s => Err(crate::errors::value_error(format!("points must have shape (N, 3), got shape {}", shape_str(s)))),
-    }
-}
-
-/// Reads `times` as an (N,) array (s).
-fn times_arg(obj: &Bound<'_, PyAny>) -> PyResult<Vec<f64>> {
-    let a = array(obj, "times")?;
-    match a.shape.as_slice() {
-        [_] => Ok(a.data().into_owned()),
-        s => Err(crate::errors::value_error(format!("times must have shape (N,), got shape {}", shape_str(s)))),
-    }
-}
-
 /// Reads the optional `order` (an int in the core's `ORDERS`; default 4).
-fn order_arg(obj: Option<&Bound<'_, PyAny>>) -> PyResult<usize> {
+/// Reads `points` as an (N, 3) array of waypoints (m, world); `(0,)` is left to the core.
+fn points_arg(obj: &Any<'_>) -> PyResult<Vec<Vector3<f64>>> {
+    rows3(obj, "points", 'N')
+}
+
+fn order_arg(obj: Option<&Any<'_>>) -> PyResult<usize> {
     let (lo, hi) = (*ORDERS.start() as i64, *ORDERS.end() as i64);
     obj.map_or(Ok(4), |o| Ok(super::convert::int(o, "order", lo, hi)? as usize))
 }
@@ -73,13 +59,13 @@ impl PyMinSnap {
     #[pyo3(signature = (points, times, rest=None, order=None), text_signature = "(points, times, rest=True, order=None)")]
     fn new(
         py: Python<'_>,
-        points: &Bound<'_, PyAny>,
-        times: &Bound<'_, PyAny>,
-        rest: Option<&Bound<'_, PyAny>>,
-        order: Option<&Bound<'_, PyAny>>,
+        points: &Any<'_>,
+        times: &Any<'_>,
+        rest: Option<&Any<'_>>,
+        order: Option<&Any<'_>>,
     ) -> PyResult<PyClassInitializer<Self>> {
         let rest = rest.map_or(Ok(true), |r| super::convert::boolean(r, "rest"))?;
-        Self::init(py, MinSnap::with_order(points_arg(points)?, times_arg(times)?, rest, order_arg(order)?)?)
+        Self::init(py, MinSnap::with_order(points_arg(points)?, vector(times, "times")?, rest, order_arg(order)?)?)
     }
 
     /// Time allocation: ``rest=True``, starting at t = 0; segment durations from a
@@ -90,10 +76,10 @@ impl PyMinSnap {
     #[pyo3(signature = (points, max_speed, max_acceleration, order=None))]
     fn through(
         py: Python<'_>,
-        points: &Bound<'_, PyAny>,
-        max_speed: &Bound<'_, PyAny>,
-        max_acceleration: &Bound<'_, PyAny>,
-        order: Option<&Bound<'_, PyAny>>,
+        points: &Any<'_>,
+        max_speed: &Any<'_>,
+        max_acceleration: &Any<'_>,
+        order: Option<&Any<'_>>,
     ) -> PyResult<Py<PyMinSnap>> {
         let (v, a) = (float(max_speed, "max_speed")?, float(max_acceleration, "max_acceleration")?);
         Self::wrap(py, MinSnap::through_order(points_arg(points)?, v, a, order_arg(order)?)?)
@@ -101,7 +87,7 @@ impl PyMinSnap {
 
     /// An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..2 order - 1
     /// (the Bernstein control points of each of 16 pieces per segment).
-    fn bound(&self, order: &Bound<'_, PyAny>) -> PyResult<f64> {
+    fn bound(&self, order: &Any<'_>) -> PyResult<f64> {
         let k = super::convert::int(order, "order", 1, 2 * self.inner.order() as i64 - 1)?;
         Ok(self.inner.bound(k as usize))
     }
@@ -148,12 +134,4 @@ impl PyMinSnap {
             self.inner.order()
         )
     }
-}
-
-/// `Controller.reference_state(t)`: the (24,) state on the controller's flat reference.
-pub(crate) fn reference_state<'py>(py: Python<'py>, c: &PyController, t: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-    let t = finite_time(t)?;
-    let g = c.geometric()?;
-    let s = PyController::with_callbacks(&c.traj_error, || g.reference_state(t))?;
-    Ok(PyArray1::from_slice(py, &s.to_array()))
 }

@@ -1,6 +1,6 @@
 //! `offsetquad.Params`: the validated physical parameters as an immutable Python class.
 
-use crate::convert::{self, array, float, opt_vec3, Any};
+use crate::convert::{self, array, float, opt_vec3, Any, Arr1, Arr2};
 use crate::errors::PyResult;
 use crate::value;
 use nalgebra::{Matrix3, Vector3};
@@ -115,7 +115,7 @@ impl PyParams {
     }
     /// Quadrotor inertia J about its CoM, kg m², body frame, as a (3, 3) array.
     #[getter]
-    fn inertia<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn inertia<'py>(&self, py: Python<'py>) -> PyResult<Arr2<'py>> {
         Ok(PyArray2::from_vec2(py, &rows3(&self.inner.inertia))?)
     }
     /// Cable length L, m.
@@ -125,7 +125,7 @@ impl PyParams {
     }
     /// Offset r from the quadrotor CoM to the suspension point, m, body frame, (3,).
     #[getter]
-    fn offset<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn offset<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         PyArray1::from_slice(py, self.inner.offset.as_slice())
     }
     /// Gravitational acceleration g, m/s² (gravity is -g e3).
@@ -141,7 +141,7 @@ impl PyParams {
 
     /// The hover input `(thrust, moment)`: (m_Q + m_L) g (N) and the trim moment
     /// m_L g (r × e3) (N m, body) that holds the level quadrotor with the load below S.
-    fn hover_input<'py>(&self, py: Python<'py>) -> (f64, Bound<'py, PyArray1<f64>>) {
+    fn hover_input<'py>(&self, py: Python<'py>) -> (f64, Arr1<'py>) {
         let (f, m) = self.inner.hover_input();
         (f, PyArray1::from_slice(py, m.as_slice()))
     }

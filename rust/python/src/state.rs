@@ -1,15 +1,14 @@
 //! The functions of one taut state or a batch of them (`(24,)` or `(N, 24)`): conversion of
 //! `(params, state[, thrust, moment])` through [`StateCall`], then one call of the core.
 
-use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any};
+use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any, Arr1, Arr2};
 use crate::errors::{value_error, PyResult};
 use crate::interrupt::{detach_interruptible, raised};
 use crate::params::Par;
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
 use offsetquad::cancel::{Cancel, NEVER};
 use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
-use offsetquad::error::{check_finite, Error};
 use offsetquad::state::{TautState, STATE_DIM};
 use pyo3::prelude::*;
 
@@ -235,20 +234,11 @@ pub fn angular_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py
 /// ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
-pub fn hover_state<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    x_load: Option<&Any<'py>>,
-    yaw: Option<&Any<'py>>,
-) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn hover_state<'py>(py: Python<'py>, params: &Par<'py>, x_load: Option<&Any<'py>>, yaw: Option<&Any<'py>>) -> PyResult<Arr1<'py>> {
     let _ = params.get();
     let yaw = opt_float(yaw, "yaw", 0.0)?;
-    let x = opt_vec3(x_load, "x_load", [0.0; 3])?;
-    check_finite("x_load", x.as_slice())?;
-    if !yaw.is_finite() {
-        return Err(Error::invalid("yaw", yaw, "finite").into());
-    }
-    Ok(PyArray1::from_slice(py, &TautState::hover(x, yaw).to_array()))
+    let x = TautState::hover_checked(opt_vec3(x_load, "x_load", [0.0; 3])?, yaw)?;
+    Ok(PyArray1::from_slice(py, &x.to_array()))
 }
 
 /// The initial state of the paper experiments (control.md §5): x_L = (-1, -1, 1) m, at
@@ -262,15 +252,9 @@ pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 /// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
 #[pyfunction]
 #[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
-pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Option<&Any<'py>>, project: bool) -> PyResult<Bound<'py, PyArray1<f64>>> {
+pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Option<&Any<'py>>, project: bool) -> PyResult<Arr1<'py>> {
     let tol = opt_float(tol, "tol", 1e-9)?;
-    let a = convert::fixed(state, "state", &[STATE_DIM])?;
-    if !(tol.is_finite() && tol >= 0.0) {
-        return Err(Error::invalid("tol", tol, "finite and >= 0").into());
-    }
-    let x = TautState::from_slice(&a)?;
-    let x = if project { x.project_far()? } else { x };
-    x.check_manifold(tol)?;
+    let x = TautState::checked(&convert::fixed(state, "state", &[STATE_DIM])?, tol, project)?;
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }
 
@@ -292,12 +276,12 @@ fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> Py
 pub fn step_inplace<'py>(
     py: Python<'py>,
     params: &Any<'py>,
-    states: &Bound<'py, PyArray2<f64>>,
+    states: &Arr2<'py>,
     thrust: &Any<'py>,
     moment: &Any<'py>,
     dt: &Any<'py>,
     threads: Option<&Any<'py>>,
-    scratch: Option<&Bound<'py, PyArray2<f64>>>,
+    scratch: Option<&Arr2<'py>>,
 ) -> PyResult<()> {
     let (dt, threads, plants) = (float(dt, "dt")?, convert::threads(threads)?, crate::sim::params_list(params)?);
     let shape = states.shape().to_vec();

@@ -1,7 +1,7 @@
 //! Python classes of the desired load trajectories (eq. 41 and the others), and Python
 //! objects used as trajectories.
 
-use crate::convert::{array, bad_shape, float, opt_vec3, vec3, Any};
+use crate::convert::{array, bad_shape, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
@@ -55,11 +55,11 @@ impl Held {
     }
 }
 
-pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr1<'py> {
     PyArray1::from_slice(py, v.as_slice())
 }
 
-pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
     Ok(PyArray2::from_vec2(py, &crate::params::rows3(m))?)
 }
 
@@ -104,7 +104,7 @@ pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInit
 #[pymethods]
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
-    fn derivatives<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr2<'py>> {
         let t = finite_time(t)?;
         let d = self.inner.derivatives(t);
         finite_trajectory(t, &d)?;
@@ -141,7 +141,7 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr1<'py>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 
@@ -219,7 +219,7 @@ impl PyHover {
 
     /// The held load position, m, world, (3,).
     #[getter]
-    fn point<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn point<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.point)
     }
 }
@@ -273,21 +273,12 @@ pub struct PyFourier {
     harmonics: usize,
 }
 
-/// A `(K, 3)` coefficient array as rows.
-fn coefficient_rows(obj: &Any<'_>, name: &str) -> PyResult<Vec<Vector3<f64>>> {
-    let a = array(obj, name)?;
-    match a.shape.as_slice() {
-        [_, 3] | [0] => Ok(a.data().chunks(3).map(Vector3::from_row_slice).collect()),
-        s => Err(bad_shape(format!("{name} must have shape (K, 3)"), s)),
-    }
-}
-
 #[pymethods]
 impl PyFourier {
     #[new]
     fn new(py: Python<'_>, period: &Any<'_>, mean: &Any<'_>, cos: &Any<'_>, sin: &Any<'_>) -> PyResult<PyClassInitializer<Self>> {
         let (period, mean) = (float(period, "period")?, Vector3::from(vec3(mean, "mean")?));
-        let (c, s) = (coefficient_rows(cos, "cos")?, coefficient_rows(sin, "sin")?);
+        let (c, s) = (rows3(cos, "cos", 'K')?, rows3(sin, "sin", 'K')?);
         let rows = |r: &[Vector3<f64>]| plain(py, r.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>());
         let args = [("period", plain(py, period)?), ("mean", plain(py, mean.as_slice().to_vec())?), ("cos", rows(&c)?), ("sin", rows(&s)?)];
         let f = Fourier::new(period, mean, c, s)?;

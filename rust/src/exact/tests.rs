@@ -367,15 +367,7 @@ fn analytic_jacobian_matches_finite_differences() {
 
 #[test]
 fn non_periodic_references_and_bad_options_are_refused() {
-    struct Ramp;
-    impl Trajectory for Ramp {
-        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-            let mut d = [Vector3::zeros(); 7];
-            d[0] = Vector3::new(t, 0.0, 0.0);
-            d[1] = Vector3::x();
-            d
-        }
-    }
+    use crate::test_support::Line as Ramp;
     let p = params(R1);
     let e = ExactFlatMap::solve(&p, &Ramp, &ExactOptions::default()).unwrap_err();
     assert!(e.to_string().contains("periodic references only"), "{e}");

@@ -362,15 +362,7 @@ fn outside_the_interval_the_map_is_the_level_trim_and_joins_it_continuously() {
 
 #[test]
 fn bad_references_and_options_are_refused_with_clear_errors() {
-    struct Ramp;
-    impl Trajectory for Ramp {
-        fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-            let mut d = [Vector3::zeros(); 7];
-            d[0] = Vector3::new(t, 0.0, 0.0);
-            d[1] = Vector3::x();
-            d
-        }
-    }
+    use crate::test_support::Line as Ramp;
     /// Claims rest outside [0, 1] but keeps moving.
     struct Liar;
     impl Trajectory for Liar {

@@ -1,6 +1,6 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
-use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any, Arr1};
+use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::params::{Par, PyParams};
 use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Held, Slot};
@@ -12,11 +12,14 @@ use offsetquad::control::{
     QuadAttitudeController, TrackingErrors, Variant, W2,
 };
 use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
+use offsetquad::trajectory::Trajectory;
 use pyo3::exceptions::{PyAttributeError, PyKeyboardInterrupt};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple, PyType};
 use pyo3::{PyTraverseError, PyVisit};
 use std::sync::Arc;
+
+type Init<T> = PyClassInitializer<T>;
 
 const GAIN_KEYS: [&str; 7] = ["kx", "kv", "kq", "kw", "kR", "kOmega", "eps"];
 const VARIANTS: [(&str, Variant); 2] = [("paper", Variant::Paper), ("exact", Variant::Exact)];
@@ -39,18 +42,10 @@ impl PyGains {
     #[new]
     #[pyo3(signature = (kx=None, kv=None, kq=None, kw=None, kR=None, kOmega=None, eps=None))]
     #[allow(non_snake_case)]
-    fn new(
-        kx: Option<&Any<'_>>,
-        kv: Option<&Any<'_>>,
-        kq: Option<&Any<'_>>,
-        kw: Option<&Any<'_>>,
-        kR: Option<&Any<'_>>,
-        kOmega: Option<&Any<'_>>,
-        eps: Option<&Any<'_>>,
-    ) -> PyResult<Self> {
+    fn new(kx: Opt, kv: Opt, kq: Opt, kw: Opt, kR: Opt, kOmega: Opt, eps: Opt) -> PyResult<Self> {
         let d = Gains::default();
-        let num = |o: Option<&Any<'_>>, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
-        let diag = |o: Option<&Any<'_>>, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
+        let num = |o: Opt, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
+        let diag = |o: Opt, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
             match o {
                 None => Ok(dv),
                 Some(x) if crate::convert::is_array_like(x) => Ok(Vector3::from(vec3(x, name)?)),
@@ -131,7 +126,7 @@ impl PyGains {
         value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
     }
 
-    fn __eq__(&self, other: &Any<'_>) -> bool {
+    fn __eq__(&self, other: &Any) -> bool {
         other.cast::<PyGains>().map(|o| o.get().inner == self.inner).unwrap_or(false)
     }
 
@@ -141,7 +136,7 @@ impl PyGains {
     }
 }
 
-fn gains_arg(g: Option<&Any<'_>>) -> PyResult<Gains> {
+fn gains_arg(g: Opt) -> PyResult<Gains> {
     match g.filter(|g| !g.is_none()) {
         None => Ok(Gains::default()),
         Some(g) => g
@@ -151,7 +146,7 @@ fn gains_arg(g: Option<&Any<'_>>) -> PyResult<Gains> {
     }
 }
 
-fn model_arg(p: &Par<'_>, model: Option<&Any<'_>>) -> PyResult<offsetquad::Params> {
+fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
     match model.filter(|m| !m.is_none()) {
         None => Ok(p.get().inner),
         Some(m) => Ok(m.cast::<PyParams>().map_err(|_| type_error("model must be an offsetquad.Params"))?.get().inner),
@@ -159,7 +154,7 @@ fn model_arg(p: &Par<'_>, model: Option<&Any<'_>>) -> PyResult<offsetquad::Param
 }
 
 /// A taut `(24,)` state argument, checked to lie on the manifold to `MANIFOLD_TOL`.
-pub fn read_taut_state(s: &Any<'_>) -> PyResult<TautState> {
+pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
     let x = TautState::from_slice(&fixed(s, "state", &[STATE_DIM])?)?;
     x.check_manifold(MANIFOLD_TOL)?;
     Ok(x)
@@ -243,14 +238,7 @@ impl PyController {
     /// as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
     /// advancing the memory.
     #[pyo3(signature = (t, state, dt=None, advance=true))]
-    fn compute<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
-        advance: bool,
-    ) -> PyResult<(f64, Arr1<'py>)> {
+    fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
         let hold = match dt.filter(|d| !d.is_none()) {
             Some(d) => Some(offsetquad::error::check_positive("dt", float(d, "dt")?)?),
@@ -265,7 +253,7 @@ impl PyController {
 
     /// Same as `compute(t, state, dt)`.
     #[pyo3(signature = (t, state, dt=None))]
-    fn __call__<'py>(&mut self, py: Python<'py>, t: &Any<'py>, state: &Any<'py>, dt: Option<&Any<'py>>) -> PyResult<(f64, Arr1<'py>)> {
+    fn __call__<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt) -> PyResult<(f64, Arr1<'py>)> {
         self.compute(py, t, state, dt, true)
     }
 
@@ -292,7 +280,7 @@ impl PyController {
 
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
-    fn reference<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         let r = Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?;
         let names = ["x_load", "v_load", "a_load", "q", "q_dot", "q_ddot", "x_quad", "R", "Omega", "Omega_dot", "thrust"];
@@ -303,7 +291,7 @@ impl PyController {
     }
 
     /// The desired load position at t (m, world); None for the attitude-only controllers.
-    fn desired_position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Option<Arr1<'py>>> {
+    fn desired_position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Option<Arr1<'py>>> {
         let t = finite_time(t)?;
         let x = Self::with_callbacks(&self.traj_error, || Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))
@@ -313,7 +301,7 @@ impl PyController {
     /// q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
     /// variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
     /// starts there. AttributeError for the attitude-only controllers (no flat reference).
-    fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr1<'py>> {
+    fn reference_state<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         Ok(PyArray1::from_slice(py, &Self::with_callbacks(&self.traj_error, || g.reference_state(t))?.to_array()))
     }
@@ -380,7 +368,7 @@ impl PyController {
 }
 
 /// The base-class part of a native controller built for the plant `p` from the arguments `ctor`.
-fn base(p: &Par<'_>, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
+fn base(p: &Par, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
     let (traj_error, held) = callback.unzip();
     PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, held, ctor })
 }
@@ -392,12 +380,7 @@ fn opt<'py>(py: Python<'py>, x: Option<&Any<'py>>) -> Any<'py> {
 
 /// The exact variant; an exception the user's trajectory raised during the solve is kept,
 /// chained under a ValueError that says where it happened.
-fn exact_arg(
-    m: offsetquad::Params,
-    traj: Arc<dyn offsetquad::trajectory::Trajectory>,
-    g: Gains,
-    slot: &Option<Slot>,
-) -> PyResult<GeometricController> {
+fn exact_arg(m: offsetquad::Params, traj: Arc<dyn Trajectory>, g: Gains, slot: &Option<Slot>) -> PyResult<GeometricController> {
     drop(take_slot(slot));
     let out = GeometricController::exact(m, traj, g);
     match (out, take_slot(slot)) {
@@ -429,14 +412,14 @@ impl PyOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, variant="paper", hold_compensation=None, model=None, w2=None))]
     fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
+        params: &Par,
+        trajectory: &Any,
+        gains: Opt,
         variant: &str,
         hold_compensation: Option<bool>,
-        model: Option<&Any<'_>>,
+        model: Opt,
         w2: Option<&str>,
-    ) -> PyResult<PyClassInitializer<Self>> {
+    ) -> PyResult<Init<Self>> {
         let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
         let mut inner = match choice("variant", variant, &VARIANTS)? {
             Variant::Paper => GeometricController::paper(m, traj, g)?,
@@ -468,14 +451,7 @@ pub struct PyZeroOffsetController {}
 impl PyZeroOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
-    fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        hold_compensation: bool,
-        model: Option<&Any<'_>>,
-        w2: &str,
-    ) -> PyResult<PyClassInitializer<Self>> {
+    fn new(params: &Par, trajectory: &Any, gains: Opt, hold_compensation: bool, model: Opt, w2: &str) -> PyResult<Init<Self>> {
         let (traj, callback) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
@@ -539,7 +515,7 @@ impl AttitudeReference for PyCallbackReference {
 }
 
 /// The reference argument of an attitude controller, with the slot of its exceptions.
-fn callback_arg(obj: &Any<'_>, what: &str) -> PyResult<(Arc<PyCallbackReference>, (Slot, Held))> {
+fn callback_arg(obj: &Any, what: &str) -> PyResult<(Arc<PyCallbackReference>, (Slot, Held))> {
     if !obj.is_callable() {
         return Err(type_error(format!("reference must be a callable t -> {what}")));
     }
@@ -548,7 +524,7 @@ fn callback_arg(obj: &Any<'_>, what: &str) -> PyResult<(Arc<PyCallbackReference>
 }
 
 /// The arguments of an attitude controller, as its constructor takes them.
-fn attitude_ctor(params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold: bool) -> PyResult<Ctor> {
+fn attitude_ctor(params: &Par, reference: &Any, gains: Opt, model: Opt, hold: bool) -> PyResult<Ctor> {
     let py = params.py();
     let args =
         [("params", params.clone().into_any()), ("reference", reference.clone()), ("gains", opt(py, gains)), ("model", opt(py, model))];
@@ -568,8 +544,8 @@ macro_rules! attitude_controller {
             #[new]
             #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
             fn new(
-                params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
-            ) -> PyResult<PyClassInitializer<Self>> {
+                params: &Par, reference: &Any, gains: Opt, model: Opt, hold_compensation: bool,
+            ) -> PyResult<Init<Self>> {
                 let (cb, callback) = callback_arg(reference, $returns)?;
                 let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
                 inner.set_hold_compensation(hold_compensation);

@@ -12,6 +12,8 @@ use std::borrow::Cow;
 
 /// Any Python argument.
 pub type Any<'py> = Bound<'py, PyAny>;
+/// An optional argument (absent: None, or a default).
+pub type Opt<'a, 'py> = Option<&'a Any<'py>>;
 /// A float64 NumPy vector / matrix result.
 pub type Arr1<'py> = Bound<'py, numpy::PyArray1<f64>>;
 pub type Arr2<'py> = Bound<'py, numpy::PyArray2<f64>>;

@@ -4,7 +4,7 @@
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
 
-use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any, Arr1};
+use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any, Arr1, Opt};
 use crate::errors::PyResult;
 use crate::params::Par;
 use crate::state::StateCall;
@@ -21,21 +21,14 @@ use pyo3::types::PyList;
 /// flies with the thrust (N, along b3) and the moment (N m, body). Slack layout
 /// ``x_L v_L x_Q v_Q R(row-major) Omega``; ``(24,)`` or ``(N, 24)``.
 #[pyfunction]
-fn slack_derivative<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+fn slack_derivative<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
 }
 
 /// One RK4 step of ``dt`` s of slack flight with the input held, then R re-orthonormalised.
 #[pyfunction]
-fn step_slack<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    xs: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-) -> PyResult<Any<'py>> {
+fn step_slack<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = check_positive("dt", float(dt, "dt")?)?;
     let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
@@ -43,7 +36,7 @@ fn step_slack<'py>(
 
 /// Taut layout -> slack layout (exact): x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r.
 #[pyfunction]
-fn to_slack<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+fn to_slack<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.map(py, |x, out, _, _| rows::to_slack_rows(&c.p, x, out, c.st.batch))
 }
@@ -52,7 +45,7 @@ fn to_slack<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResu
 /// (the radial relative speed and the gap L - |x_L - x_S| are dropped). Raises ValueError
 /// when the load is at S.
 #[pyfunction]
-fn to_taut<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyResult<Any<'py>> {
+fn to_taut<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", None)?;
     c.map(py, |x, out, _, _| rows::to_taut_rows(&c.p, x, out, c.st.batch))
 }
@@ -62,7 +55,7 @@ fn to_taut<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyResult<A
 /// e in [0, 1] (default 0, inelastic). ``(N, 24)`` gives ``(N, 24)`` and ``(N,)``.
 #[pyfunction]
 #[pyo3(signature = (params, xs, restitution=None), text_signature = "(params, xs, restitution=0.0)")]
-fn impact<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, restitution: Option<&Any<'py>>) -> PyResult<(Any<'py>, Any<'py>)> {
+fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -> PyResult<(Any<'py>, Any<'py>)> {
     let e = opt_float(restitution, "restitution", 0.0)?;
     let c = StateCall::read(params, xs, "xs", None)?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(STATE_DIM), c.st.n * STATE_DIM, 0.0)?;
@@ -73,7 +66,7 @@ fn impact<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>, restitution: O
 
 /// Total mechanical energy (J) of slack state(s), the same expression as ``energy``.
 #[pyfunction]
-fn slack_energy<'py>(py: Python<'py>, params: &Par<'py>, xs: &Any<'py>) -> PyResult<Any<'py>> {
+fn slack_energy<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", None)?;
     let out = rows::slack_energy_rows(&c.p, &c.st.arr.data(), c.st.batch, &c.st.output(1))?;
     c.st.scalars(py, out)
@@ -94,18 +87,18 @@ type StepOut<'py> = (Arr1<'py>, &'static str, Bound<'py, PyList>);
 #[allow(clippy::too_many_arguments)]
 fn hybrid_step<'py>(
     py: Python<'py>,
-    params: &Par<'py>,
+    params: &Par,
     state: &Any<'py>,
     mode: &str,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-    t: Option<&Any<'py>>,
-    restitution: Option<&Any<'py>>,
-    event_tol: Option<&Any<'py>>,
-    tension_tol: Option<&Any<'py>>,
-    contact_speed: Option<&Any<'py>>,
-    max_events_per_step: Option<&Any<'py>>,
+    thrust: &Any,
+    moment: &Any,
+    dt: &Any,
+    t: Opt,
+    restitution: Opt,
+    event_tol: Opt,
+    tension_tol: Opt,
+    contact_speed: Opt,
+    max_events_per_step: Opt,
 ) -> PyResult<StepOut<'py>> {
     let mode = choice("mode", mode, &[("taut", Mode::Taut), ("slack", Mode::Slack)])?;
     // A step of zero length would only apply the guards: refused here (the simulator uses it internally).

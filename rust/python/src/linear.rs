@@ -13,6 +13,11 @@ use offsetquad::linear::{self, Stability};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+type Ctl<'py> = PyRef<'py, PyController>;
+type Dict<'py> = Bound<'py, PyDict>;
+/// A stability analysis of the core (`closed_loop_eigenvalues`, `floquet`).
+type Analysis = fn(&offsetquad::Params, &GeometricController, f64, &offsetquad::cancel::Cancel) -> offsetquad::Result<Stability>;
+
 /// A matrix as a float64 NumPy array of the same shape.
 fn mat<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Arr2<'py>> {
     let rows: Vec<Vec<f64>> = m.row_iter().map(|r| r.iter().copied().collect()).collect();
@@ -26,7 +31,7 @@ fn complex<'py>(py: Python<'py>, z: &[Complex<f64>]) -> (Arr1<'py>, Arr1<'py>) {
     (PyArray1::from_vec(py, re), PyArray1::from_vec(py, im))
 }
 
-fn point(state: &Any<'_>, thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
+fn point(state: &Any, thrust: &Any, moment: &Any) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
     Ok((read_taut_state(state)?, float(thrust, "thrust")?, Vector3::from(vec3(moment, "moment")?)))
 }
 
@@ -35,7 +40,7 @@ fn geometric(c: &PyController) -> PyResult<&GeometricController> {
     c.inner.geometric().ok_or_else(|| crate::errors::type_error("controller must be an OffsetController or a ZeroOffsetController"))
 }
 
-fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict>> {
+fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Dict<'py>> {
     let d = PyDict::new(py);
     d.set_item("W2c", mem.w2c.map(|w| v3py(py, &w)))?;
     d.set_item("input", mem.input.map(|(f, m)| (f, v3py(py, &m))))?;
@@ -44,13 +49,7 @@ fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict
 
 /// `(A (16, 16), B (16, 4))` of the continuous dynamics at `(state, thrust, moment)`.
 #[pyfunction]
-pub fn linearize<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    state: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
+pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (a, b) = linear::linearize(&params.get().inner, &s, f, &m)?;
     Ok((mat(py, &DMatrix::from_column_slice(16, 16, a.as_slice()))?, mat(py, &DMatrix::from_column_slice(16, 4, b.as_slice()))?))
@@ -60,11 +59,11 @@ pub fn linearize<'py>(
 #[pyfunction]
 pub fn step_jacobian<'py>(
     py: Python<'py>,
-    params: &Par<'py>,
-    state: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
+    params: &Par,
+    state: &Any,
+    thrust: &Any,
+    moment: &Any,
+    dt: &Any,
 ) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr1<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (y, phi, gamma) = linear::step_jacobian(&params.get().inner, &s, f, &m, float(dt, "dt")?)?;
@@ -76,11 +75,11 @@ pub fn step_jacobian<'py>(
 #[pyfunction]
 pub fn closed_loop_jacobian<'py>(
     py: Python<'py>,
-    params: &Par<'py>,
-    controller: PyRef<'py, PyController>,
-    t: &Any<'py>,
-    state: &Any<'py>,
-    dt: &Any<'py>,
+    params: &Par,
+    controller: Ctl<'py>,
+    t: &Any,
+    state: &Any,
+    dt: &Any,
 ) -> PyResult<(Arr2<'py>, Vec<String>)> {
     let (t, s, dt) = (float(t, "t")?, read_taut_state(state)?, float(dt, "dt")?);
     let g = geometric(&controller)?;
@@ -89,7 +88,7 @@ pub fn closed_loop_jacobian<'py>(
     Ok((mat(py, &j.matrix)?, linear::loop_names(g)))
 }
 
-fn stability_dict<'py>(py: Python<'py>, s: &Stability) -> PyResult<Bound<'py, PyDict>> {
+fn stability_dict<'py>(py: Python<'py>, s: &Stability) -> PyResult<Dict<'py>> {
     let d = PyDict::new(py);
     d.set_item("period", s.period)?;
     d.set_item("dt", s.dt)?;
@@ -125,18 +124,7 @@ fn interruptible<R: Send>(
 }
 
 /// The core's stability analysis `analyse` of the plant and the controller at `dt` (s), as a dict.
-fn stability<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    controller: PyRef<'py, PyController>,
-    dt: &Any<'py>,
-    analyse: fn(
-        &offsetquad::Params,
-        &offsetquad::control::GeometricController,
-        f64,
-        &offsetquad::cancel::Cancel,
-    ) -> offsetquad::Result<linear::Stability>,
-) -> PyResult<Bound<'py, PyDict>> {
+fn stability<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any, analyse: Analysis) -> PyResult<Dict<'py>> {
     let (dt, g, plant) = (float(dt, "dt")?, geometric(&controller)?, params.get().inner);
     let s = interruptible(py, &controller, 1e6, |cancel| analyse(&plant, g, dt, cancel))?;
     stability_dict(py, &s)
@@ -144,23 +132,13 @@ fn stability<'py>(
 
 /// The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict).
 #[pyfunction]
-pub fn closed_loop_eigenvalues<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    controller: PyRef<'py, PyController>,
-    dt: &Any<'py>,
-) -> PyResult<Bound<'py, PyDict>> {
+pub fn closed_loop_eigenvalues<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
     stability(py, params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
 }
 
 /// The closed loop's periodic orbit and its Floquet multipliers (a dict).
 #[pyfunction]
-pub fn floquet<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    controller: PyRef<'py, PyController>,
-    dt: &Any<'py>,
-) -> PyResult<Bound<'py, PyDict>> {
+pub fn floquet<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
     stability(py, params, controller, dt, linear::floquet_cancellable)
 }
 

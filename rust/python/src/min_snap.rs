@@ -2,7 +2,7 @@
 //! reference (`Controller.reference_state`): conversion only, the work is in the core
 //! (`offsetquad::min_snap`, `GeometricController::reference_state`).
 
-use super::convert::{float, rows3, vector, Any};
+use super::convert::{float, rows3, vector, Any, Opt};
 use super::trajectory::{shared_base, PyTrajectory};
 use super::value::{plain, Ctor};
 use crate::errors::PyResult;
@@ -14,11 +14,11 @@ use std::sync::Arc;
 
 /// Reads the optional `order` (an int in the core's `ORDERS`; default 4).
 /// Reads `points` as an (N, 3) array of waypoints (m, world); `(0,)` is left to the core.
-fn points_arg(obj: &Any<'_>) -> PyResult<Vec<Vector3<f64>>> {
+fn points_arg(obj: &Any) -> PyResult<Vec<Vector3<f64>>> {
     rows3(obj, "points", 'N')
 }
 
-fn order_arg(obj: Option<&Any<'_>>) -> PyResult<usize> {
+fn order_arg(obj: Opt) -> PyResult<usize> {
     let (lo, hi) = (*ORDERS.start() as i64, *ORDERS.end() as i64);
     obj.map_or(Ok(4), |o| Ok(super::convert::int(o, "order", lo, hi)? as usize))
 }
@@ -57,13 +57,7 @@ impl PyMinSnap {
 impl PyMinSnap {
     #[new]
     #[pyo3(signature = (points, times, rest=None, order=None), text_signature = "(points, times, rest=True, order=None)")]
-    fn new(
-        py: Python<'_>,
-        points: &Any<'_>,
-        times: &Any<'_>,
-        rest: Option<&Any<'_>>,
-        order: Option<&Any<'_>>,
-    ) -> PyResult<PyClassInitializer<Self>> {
+    fn new(py: Python<'_>, points: &Any, times: &Any, rest: Opt, order: Opt) -> PyResult<PyClassInitializer<Self>> {
         let rest = rest.map_or(Ok(true), |r| super::convert::boolean(r, "rest"))?;
         Self::init(py, MinSnap::with_order(points_arg(points)?, vector(times, "times")?, rest, order_arg(order)?)?)
     }
@@ -74,20 +68,14 @@ impl PyMinSnap {
     /// upper bound, ``bound``) and the binding one is reached.
     #[staticmethod]
     #[pyo3(signature = (points, max_speed, max_acceleration, order=None))]
-    fn through(
-        py: Python<'_>,
-        points: &Any<'_>,
-        max_speed: &Any<'_>,
-        max_acceleration: &Any<'_>,
-        order: Option<&Any<'_>>,
-    ) -> PyResult<Py<PyMinSnap>> {
+    fn through(py: Python<'_>, points: &Any, max_speed: &Any, max_acceleration: &Any, order: Opt) -> PyResult<Py<PyMinSnap>> {
         let (v, a) = (float(max_speed, "max_speed")?, float(max_acceleration, "max_acceleration")?);
         Self::wrap(py, MinSnap::through_order(points_arg(points)?, v, a, order_arg(order)?)?)
     }
 
     /// An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..2 order - 1
     /// (the Bernstein control points of each of 16 pieces per segment).
-    fn bound(&self, order: &Any<'_>) -> PyResult<f64> {
+    fn bound(&self, order: &Any) -> PyResult<f64> {
         let k = super::convert::int(order, "order", 1, 2 * self.inner.order() as i64 - 1)?;
         Ok(self.inner.bound(k as usize))
     }

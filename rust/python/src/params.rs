@@ -1,6 +1,6 @@
 //! `offsetquad.Params`: the validated physical parameters as an immutable Python class.
 
-use crate::convert::{self, array, float, opt_vec3, Any, Arr1, Arr2};
+use crate::convert::{self, array, float, opt_vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::PyResult;
 use crate::value;
 use nalgebra::{Matrix3, Vector3};
@@ -34,7 +34,7 @@ fn is_diagonal(m: &Matrix3<f64>) -> bool {
     (0..3).all(|i| (0..3).all(|j| i == j || m[(i, j)] == 0.0))
 }
 
-fn inertia_arg(obj: Option<&Any<'_>>) -> PyResult<Matrix3<f64>> {
+fn inertia_arg(obj: Opt) -> PyResult<Matrix3<f64>> {
     let Some(obj) = obj else { return Ok(Params::paper().inertia) };
     let (a, what) = (array(obj, "inertia")?, "inertia must be 3 principal moments or a 3x3 symmetric positive-definite matrix");
     match a.shape.as_slice() {
@@ -54,16 +54,9 @@ impl PyParams {
 impl PyParams {
     #[new]
     #[pyo3(signature = (quad_mass=None, load_mass=None, inertia=None, cable_length=None, offset=None, gravity=None))]
-    fn new(
-        quad_mass: Option<&Any<'_>>,
-        load_mass: Option<&Any<'_>>,
-        inertia: Option<&Any<'_>>,
-        cable_length: Option<&Any<'_>>,
-        offset: Option<&Any<'_>>,
-        gravity: Option<&Any<'_>>,
-    ) -> PyResult<Self> {
+    fn new(quad_mass: Opt, load_mass: Opt, inertia: Opt, cable_length: Opt, offset: Opt, gravity: Opt) -> PyResult<Self> {
         let d = Params::paper();
-        let num = |o: Option<&Any<'_>>, name: &str, default: f64| o.map_or(Ok(default), |x| float(x, name));
+        let num = |o: Opt, name: &str, default: f64| o.map_or(Ok(default), |x| float(x, name));
         let (m_q, m_l) = (num(quad_mass, "quad_mass", d.quad_mass)?, num(load_mass, "load_mass", d.load_mass)?);
         let (inertia, l) = (inertia_arg(inertia)?, num(cable_length, "cable_length", d.cable_length)?);
         let r = opt_vec3(offset, "offset", d.offset.into())?;
@@ -150,7 +143,7 @@ impl PyParams {
         value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
     }
 
-    fn __eq__(&self, other: &Any<'_>) -> bool {
+    fn __eq__(&self, other: &Any) -> bool {
         other.cast::<PyParams>().map(|o| o.get().inner == self.inner).unwrap_or(false)
     }
 

@@ -1,7 +1,7 @@
 //! The functions of one taut state or a batch of them (`(24,)` or `(N, 24)`): conversion of
 //! `(params, state[, thrust, moment])` through [`StateCall`], then one call of the core.
 
-use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any, Arr1, Arr2};
+use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{value_error, PyResult};
 use crate::interrupt::{detach_interruptible, raised};
 use crate::params::Par;
@@ -71,7 +71,7 @@ pub struct StateCall<'py> {
 
 impl<'py> StateCall<'py> {
     /// Reads `state` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
-    pub fn read(params: &Par<'py>, state: &Any<'py>, name: &'static str, input: Option<(&Any<'py>, &Any<'py>)>) -> PyResult<Self> {
+    pub fn read(params: &Par, state: &Any<'py>, name: &'static str, input: Option<(&Any, &Any)>) -> PyResult<Self> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
@@ -127,7 +127,7 @@ pub struct InputArgs {
 }
 
 impl InputArgs {
-    pub fn read(thrust: &Any<'_>, moment: &Any<'_>, n: usize, batch: bool) -> PyResult<Self> {
+    pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
         let thrust = match convert::is_array_like(thrust) {
             false => vec![float(thrust, "thrust")?],
             true => {
@@ -156,7 +156,7 @@ impl InputArgs {
 ///
 /// ``thrust`` N, ``moment`` N m (body frame).
 #[pyfunction]
-pub fn derivative<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn derivative<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
@@ -165,14 +165,7 @@ pub fn derivative<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thr
 ///
 /// ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
 #[pyfunction]
-pub fn step<'py>(
-    py: Python<'py>,
-    params: &Par<'py>,
-    state: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-) -> PyResult<Any<'py>> {
+pub fn step<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
@@ -182,7 +175,7 @@ pub fn step<'py>(
 ///
 /// A float for one state, ``(N,)`` for a batch.
 #[pyfunction]
-pub fn tension<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
@@ -194,28 +187,28 @@ pub fn tension<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, thrust
 
 /// Total mechanical energy, J (kinetic + potential, zero at z = 0).
 #[pyfunction]
-pub fn energy<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn energy<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| [energy_of(&c.p, x)])
 }
 
 /// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame. (3,) or (N, 3).
 #[pyfunction]
-pub fn quad_position<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn quad_position<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| x.quad_position(&c.p).into())
 }
 
 /// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
 #[pyfunction]
-pub fn quad_velocity<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn quad_velocity<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| x.quad_velocity(&c.p).into())
 }
 
 /// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
 #[pyfunction]
-pub fn linear_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn linear_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| lin_mom(&c.p, x).into())
 }
@@ -223,7 +216,7 @@ pub fn linear_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>
 /// Total angular momentum about the world point `point` (m, default the origin), kg m²/s, world frame.
 #[pyfunction]
 #[pyo3(signature = (params, state, point=None))]
-pub fn angular_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py>, point: Option<&Any<'py>>) -> PyResult<Any<'py>> {
+pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
     let o = opt_vec3(point, "point", [0.0; 3])?;
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
@@ -234,7 +227,7 @@ pub fn angular_momentum<'py>(py: Python<'py>, params: &Par<'py>, state: &Any<'py
 /// ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
-pub fn hover_state<'py>(py: Python<'py>, params: &Par<'py>, x_load: Option<&Any<'py>>, yaw: Option<&Any<'py>>) -> PyResult<Arr1<'py>> {
+pub fn hover_state<'py>(py: Python<'py>, params: &Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
     let _ = params.get();
     let yaw = opt_float(yaw, "yaw", 0.0)?;
     let x = TautState::hover_checked(opt_vec3(x_load, "x_load", [0.0; 3])?, yaw)?;
@@ -252,7 +245,7 @@ pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 /// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
 #[pyfunction]
 #[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
-pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Option<&Any<'py>>, project: bool) -> PyResult<Arr1<'py>> {
+pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bool) -> PyResult<Arr1<'py>> {
     let tol = opt_float(tol, "tol", 1e-9)?;
     let x = TautState::checked(&convert::fixed(state, "state", &[STATE_DIM])?, tol, project)?;
     Ok(PyArray1::from_slice(py, &x.to_array()))
@@ -275,12 +268,12 @@ fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> Py
 #[allow(clippy::too_many_arguments)]
 pub fn step_inplace<'py>(
     py: Python<'py>,
-    params: &Any<'py>,
+    params: &Any,
     states: &Arr2<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
-    dt: &Any<'py>,
-    threads: Option<&Any<'py>>,
+    thrust: &Any,
+    moment: &Any,
+    dt: &Any,
+    threads: Opt,
     scratch: Option<&Arr2<'py>>,
 ) -> PyResult<()> {
     let (dt, threads, plants) = (float(dt, "dt")?, convert::threads(threads)?, crate::sim::params_list(params)?);

@@ -1,7 +1,7 @@
 //! Python classes of the desired load trajectories (eq. 41 and the others), and Python
 //! objects used as trajectories.
 
-use crate::convert::{array, bad_shape, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2};
+use crate::convert::{array, bad_shape, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
@@ -30,7 +30,7 @@ pub fn keep(slot: &Slot, e: PyErr) {
 pub struct Held(Arc<Mutex<Option<Py<PyAny>>>>);
 
 impl Held {
-    pub fn new(obj: &Any<'_>) -> Self {
+    pub fn new(obj: &Any) -> Self {
         Held(Arc::new(Mutex::new(Some(obj.clone().unbind()))))
     }
 
@@ -64,7 +64,7 @@ pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.
-pub fn finite_time(t: &Any<'_>) -> PyResult<f64> {
+pub fn finite_time(t: &Any) -> PyResult<f64> {
     let t = float(t, "t")?;
     match t.is_finite() {
         true => Ok(t),
@@ -104,7 +104,7 @@ pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInit
 #[pymethods]
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
-    fn derivatives<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr2<'py>> {
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr2<'py>> {
         let t = finite_time(t)?;
         let d = self.inner.derivatives(t);
         finite_trajectory(t, &d)?;
@@ -112,7 +112,7 @@ impl PyTrajectory {
     }
 
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
-    fn position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Any<'py>> {
+    fn position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Any<'py>> {
         let at = |t: f64| -> PyResult<Vector3<f64>> {
             let d = self.inner.derivatives(t);
             finite_trajectory(t, &d[..1])?;
@@ -141,7 +141,7 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Arr1<'py>> {
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 
@@ -150,7 +150,7 @@ impl PyTrajectory {
     }
 
     /// Equal: the same class built from equal arguments.
-    fn __eq__(slf: &Bound<'_, Self>, other: &Any<'_>) -> PyResult<bool> {
+    fn __eq__(slf: &Bound<'_, Self>, other: &Any) -> PyResult<bool> {
         match other.cast::<PyTrajectory>() {
             Ok(o) if o.get_type().is(slf.get_type()) => Ok(slf.get().ctor.args(slf.py()).eq(o.get().ctor.args(slf.py()))?),
             _ => Ok(false),
@@ -186,13 +186,8 @@ pub struct PyCircle {
 impl PyCircle {
     #[new]
     #[pyo3(signature = (radius=None, frequency=None, height=None))]
-    fn new(
-        py: Python<'_>,
-        radius: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        height: Option<&Any<'_>>,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let num = |o: Option<&Any<'_>>, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
+    fn new(py: Python<'_>, radius: Opt, frequency: Opt, height: Opt) -> PyResult<PyClassInitializer<Self>> {
+        let num = |o: Opt, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
         let (radius, frequency, height) = (num(radius, "radius", 3.0)?, num(frequency, "frequency", 0.3)?, num(height, "height", 0.0)?);
         let c = Circle::checked(radius, frequency, height)?;
         let ctor = Ctor::new(py, [("radius", plain(py, radius)?), ("frequency", plain(py, frequency)?), ("height", plain(py, height)?)])?;
@@ -210,7 +205,7 @@ pub struct PyHover {
 impl PyHover {
     #[new]
     #[pyo3(signature = (point=None))]
-    fn new(py: Python<'_>, point: Option<&Any<'_>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(py: Python<'_>, point: Opt) -> PyResult<PyClassInitializer<Self>> {
         let point = opt_vec3(point, "point", [0.0; 3])?;
         check_finite("point", point.as_slice())?;
         let ctor = Ctor::new(py, [("point", plain(py, point.as_slice().to_vec())?)])?;
@@ -235,14 +230,8 @@ pub struct PyLissajous {}
 impl PyLissajous {
     #[new]
     #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
-    fn new(
-        py: Python<'_>,
-        center: Option<&Any<'_>>,
-        amplitude: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        phase: Option<&Any<'_>>,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let get = |o: Option<&Any<'_>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
+    fn new(py: Python<'_>, center: Opt, amplitude: Opt, frequency: Opt, phase: Opt) -> PyResult<PyClassInitializer<Self>> {
+        let get = |o: Opt, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
             let v = opt_vec3(o, name, d)?;
             check_finite(name, v.as_slice())?;
             Ok(v)
@@ -276,7 +265,7 @@ pub struct PyFourier {
 #[pymethods]
 impl PyFourier {
     #[new]
-    fn new(py: Python<'_>, period: &Any<'_>, mean: &Any<'_>, cos: &Any<'_>, sin: &Any<'_>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(py: Python<'_>, period: &Any, mean: &Any, cos: &Any, sin: &Any) -> PyResult<PyClassInitializer<Self>> {
         let (period, mean) = (float(period, "period")?, Vector3::from(vec3(mean, "mean")?));
         let (c, s) = (rows3(cos, "cos", 'K')?, rows3(sin, "sin", 'K')?);
         let rows = |r: &[Vector3<f64>]| plain(py, r.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>());
@@ -344,7 +333,7 @@ impl Trajectory for PyCallbackTrajectory {
 
 /// A trajectory argument: a native one, or a Python one with the slot of its exceptions and
 /// its object's cell.
-pub fn trajectory_arg(obj: &Any<'_>) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot, Held)>)> {
+pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot, Held)>)> {
     if let Ok(t) = obj.cast::<PyTrajectory>() {
         return Ok((t.get().inner.clone(), None));
     }

@@ -1,9 +1,9 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
-use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any};
+use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::params::{Par, PyParams};
-use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Slot};
+use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Held, Slot};
 use crate::value::{self, dict_of, plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
 use numpy::PyArray1;
@@ -12,10 +12,14 @@ use offsetquad::control::{
     QuadAttitudeController, TrackingErrors, Variant, W2,
 };
 use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
+use offsetquad::trajectory::Trajectory;
 use pyo3::exceptions::{PyAttributeError, PyKeyboardInterrupt};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::{PyTraverseError, PyVisit};
 use std::sync::Arc;
+
+type Init<T> = PyClassInitializer<T>;
 
 const GAIN_KEYS: [&str; 7] = ["kx", "kv", "kq", "kw", "kR", "kOmega", "eps"];
 const VARIANTS: [(&str, Variant); 2] = [("paper", Variant::Paper), ("exact", Variant::Exact)];
@@ -38,18 +42,10 @@ impl PyGains {
     #[new]
     #[pyo3(signature = (kx=None, kv=None, kq=None, kw=None, kR=None, kOmega=None, eps=None))]
     #[allow(non_snake_case)]
-    fn new(
-        kx: Option<&Any<'_>>,
-        kv: Option<&Any<'_>>,
-        kq: Option<&Any<'_>>,
-        kw: Option<&Any<'_>>,
-        kR: Option<&Any<'_>>,
-        kOmega: Option<&Any<'_>>,
-        eps: Option<&Any<'_>>,
-    ) -> PyResult<Self> {
+    fn new(kx: Opt, kv: Opt, kq: Opt, kw: Opt, kR: Opt, kOmega: Opt, eps: Opt) -> PyResult<Self> {
         let d = Gains::default();
-        let num = |o: Option<&Any<'_>>, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
-        let diag = |o: Option<&Any<'_>>, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
+        let num = |o: Opt, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
+        let diag = |o: Opt, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
             match o {
                 None => Ok(dv),
                 Some(x) if crate::convert::is_array_like(x) => Ok(Vector3::from(vec3(x, name)?)),
@@ -90,12 +86,12 @@ impl PyGains {
 
     /// Load position gains, diagonal, (3,), 1/s².
     #[getter]
-    fn kx<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn kx<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.inner.kx)
     }
     /// Load velocity gains, diagonal, (3,), 1/s.
     #[getter]
-    fn kv<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn kv<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.inner.kv)
     }
     /// Cable attitude gain k_q, 1/s².
@@ -130,7 +126,7 @@ impl PyGains {
         value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
     }
 
-    fn __eq__(&self, other: &Any<'_>) -> bool {
+    fn __eq__(&self, other: &Any) -> bool {
         other.cast::<PyGains>().map(|o| o.get().inner == self.inner).unwrap_or(false)
     }
 
@@ -140,7 +136,7 @@ impl PyGains {
     }
 }
 
-fn gains_arg(g: Option<&Any<'_>>) -> PyResult<Gains> {
+fn gains_arg(g: Opt) -> PyResult<Gains> {
     match g.filter(|g| !g.is_none()) {
         None => Ok(Gains::default()),
         Some(g) => g
@@ -150,7 +146,7 @@ fn gains_arg(g: Option<&Any<'_>>) -> PyResult<Gains> {
     }
 }
 
-fn model_arg(p: &Par<'_>, model: Option<&Any<'_>>) -> PyResult<offsetquad::Params> {
+fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
     match model.filter(|m| !m.is_none()) {
         None => Ok(p.get().inner),
         Some(m) => Ok(m.cast::<PyParams>().map_err(|_| type_error("model must be an offsetquad.Params"))?.get().inner),
@@ -158,7 +154,7 @@ fn model_arg(p: &Par<'_>, model: Option<&Any<'_>>) -> PyResult<offsetquad::Param
 }
 
 /// A taut `(24,)` state argument, checked to lie on the manifold to `MANIFOLD_TOL`.
-pub fn read_taut_state(s: &Any<'_>) -> PyResult<TautState> {
+pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
     let x = TautState::from_slice(&fixed(s, "state", &[STATE_DIM])?)?;
     x.check_manifold(MANIFOLD_TOL)?;
     Ok(x)
@@ -181,6 +177,8 @@ pub struct PyController {
     pub inner: AnyController,
     plant: offsetquad::Params,
     pub(crate) traj_error: Option<Slot>,
+    /// The Python objects the core calls back (for the garbage collector).
+    held: Option<Held>,
     ctor: Ctor,
 }
 
@@ -220,19 +218,27 @@ fn errors_dict<'py>(py: Python<'py>, e: &TrackingErrors) -> PyResult<Bound<'py, 
 
 #[pymethods]
 impl PyController {
+    /// Garbage-collector support: the Python objects a controller holds (its arguments and
+    /// the trajectory or reference it calls), so that cycles through them are freed.
+    fn __traverse__(&self, visit: PyVisit<'_>) -> Result<(), PyTraverseError> {
+        self.ctor.visit(&visit)?;
+        self.held.as_ref().map_or(Ok(()), |h| h.visit(&visit))
+    }
+
+    fn __clear__(&mut self) {
+        self.ctor.clear();
+        if let Some(h) = &self.held {
+            h.clear();
+        }
+        drop(take_slot(&self.traj_error));
+    }
+
     /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
     /// `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
     /// as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
     /// advancing the memory.
     #[pyo3(signature = (t, state, dt=None, advance=true))]
-    fn compute<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
-        advance: bool,
-    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
         let hold = match dt.filter(|d| !d.is_none()) {
             Some(d) => Some(offsetquad::error::check_positive("dt", float(d, "dt")?)?),
@@ -247,13 +253,7 @@ impl PyController {
 
     /// Same as `compute(t, state, dt)`.
     #[pyo3(signature = (t, state, dt=None))]
-    fn __call__<'py>(
-        &mut self,
-        py: Python<'py>,
-        t: &Any<'py>,
-        state: &Any<'py>,
-        dt: Option<&Any<'py>>,
-    ) -> PyResult<(f64, Bound<'py, PyArray1<f64>>)> {
+    fn __call__<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt) -> PyResult<(f64, Arr1<'py>)> {
         self.compute(py, t, state, dt, true)
     }
 
@@ -280,30 +280,18 @@ impl PyController {
 
     /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
-    fn reference<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyDict>> {
+    fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         let r = Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?;
         let names = ["x_load", "v_load", "a_load", "q", "q_dot", "q_ddot", "x_quad", "R", "Omega", "Omega_dot", "thrust"];
-        let v = |x: &Vector3<f64>| v3py(py, x).into_any();
-        let (rot, thrust) = (m3py(py, &r.rot_d)?.into_any(), plain(py, r.thrust_d)?);
-        let values = [
-            v(&r.x_l),
-            v(&r.v_l),
-            v(&r.a_l),
-            v(&r.q_d),
-            v(&r.q_d_dot),
-            v(&r.q_d_ddot),
-            v(&r.x_q),
-            rot,
-            v(&r.omega_d),
-            v(&r.omega_d_dot),
-            thrust,
-        ];
+        let v = [r.x_l, r.v_l, r.a_l, r.q_d, r.q_d_dot, r.q_d_ddot, r.x_q].map(|x| v3py(py, &x).into_any());
+        let w = [m3py(py, &r.rot_d)?.into_any(), v3py(py, &r.omega_d).into_any(), v3py(py, &r.omega_d_dot).into_any()];
+        let values = v.into_iter().chain(w).chain([plain(py, r.thrust_d)?]);
         dict_of(py, names.into_iter().zip(values))
     }
 
     /// The desired load position at t (m, world); None for the attitude-only controllers.
-    fn desired_position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Option<Bound<'py, PyArray1<f64>>>> {
+    fn desired_position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Option<Arr1<'py>>> {
         let t = finite_time(t)?;
         let x = Self::with_callbacks(&self.traj_error, || Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))
@@ -313,8 +301,9 @@ impl PyController {
     /// q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
     /// variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
     /// starts there. AttributeError for the attitude-only controllers (no flat reference).
-    fn reference_state<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
-        super::min_snap::reference_state(py, self, t)
+    fn reference_state<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
+        let (t, g) = (finite_time(t)?, self.geometric()?);
+        Ok(PyArray1::from_slice(py, &Self::with_callbacks(&self.traj_error, || g.reference_state(t))?.to_array()))
     }
 
     /// The gains.
@@ -379,8 +368,9 @@ impl PyController {
 }
 
 /// The base-class part of a native controller built for the plant `p` from the arguments `ctor`.
-fn base(p: &Par<'_>, inner: AnyController, traj_error: Option<Slot>, ctor: Ctor) -> PyClassInitializer<PyController> {
-    PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, ctor })
+fn base(p: &Par, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
+    let (traj_error, held) = callback.unzip();
+    PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, held, ctor })
 }
 
 /// The plain value of an optional argument (None when absent).
@@ -390,12 +380,7 @@ fn opt<'py>(py: Python<'py>, x: Option<&Any<'py>>) -> Any<'py> {
 
 /// The exact variant; an exception the user's trajectory raised during the solve is kept,
 /// chained under a ValueError that says where it happened.
-fn exact_arg(
-    m: offsetquad::Params,
-    traj: Arc<dyn offsetquad::trajectory::Trajectory>,
-    g: Gains,
-    slot: &Option<Slot>,
-) -> PyResult<GeometricController> {
+fn exact_arg(m: offsetquad::Params, traj: Arc<dyn Trajectory>, g: Gains, slot: &Option<Slot>) -> PyResult<GeometricController> {
     drop(take_slot(slot));
     let out = GeometricController::exact(m, traj, g);
     match (out, take_slot(slot)) {
@@ -427,18 +412,18 @@ impl PyOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, variant="paper", hold_compensation=None, model=None, w2=None))]
     fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
+        params: &Par,
+        trajectory: &Any,
+        gains: Opt,
         variant: &str,
         hold_compensation: Option<bool>,
-        model: Option<&Any<'_>>,
+        model: Opt,
         w2: Option<&str>,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let ((traj, traj_error), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
+    ) -> PyResult<Init<Self>> {
+        let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
         let mut inner = match choice("variant", variant, &VARIANTS)? {
             Variant::Paper => GeometricController::paper(m, traj, g)?,
-            Variant::Exact => exact_arg(m, traj, g, &traj_error)?,
+            Variant::Exact => exact_arg(m, traj, g, &callback.as_ref().map(|c| c.0.clone()))?,
         };
         if let Some(h) = hold_compensation {
             inner.set_hold_compensation(h);
@@ -452,7 +437,7 @@ impl PyOffsetController {
         let args =
             args.into_iter().chain([("variant", plain(py, variant)?), ("hold_compensation", h), ("model", opt(py, model)), ("w2", w)]);
         let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "variant", "hold_compensation", "w2"], [])?;
-        Ok(base(params, AnyController::Geometric(inner), traj_error, ctor).add_subclass(PyOffsetController {}))
+        Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyOffsetController {}))
     }
 }
 
@@ -466,15 +451,8 @@ pub struct PyZeroOffsetController {}
 impl PyZeroOffsetController {
     #[new]
     #[pyo3(signature = (params, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
-    fn new(
-        params: &Par<'_>,
-        trajectory: &Any<'_>,
-        gains: Option<&Any<'_>>,
-        hold_compensation: bool,
-        model: Option<&Any<'_>>,
-        w2: &str,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let (traj, traj_error) = trajectory_arg(trajectory)?;
+    fn new(params: &Par, trajectory: &Any, gains: Opt, hold_compensation: bool, model: Opt, w2: &str) -> PyResult<Init<Self>> {
+        let (traj, callback) = trajectory_arg(trajectory)?;
         let mut inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
         inner.set_hold_compensation(hold_compensation);
         inner.set_w2(choice("w2", w2, &W2S)?)?;
@@ -486,14 +464,14 @@ impl PyZeroOffsetController {
             ("w2", plain(py, w2)?),
         ]);
         let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "hold_compensation", "w2"], [])?;
-        Ok(base(params, AnyController::Geometric(inner), traj_error, ctor).add_subclass(PyZeroOffsetController {}))
+        Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyZeroOffsetController {}))
     }
 }
 
 /// A Python callable as a reference for the attitude-only controllers; its exception is
 /// kept and re-raised once the Rust caller returns.
 struct PyCallbackReference {
-    obj: Py<PyAny>,
+    obj: Held,
     error: Slot,
 }
 
@@ -501,7 +479,7 @@ impl PyCallbackReference {
     /// `reference(t)` unpacked into `N` items; on an exception, kept, `fail`.
     fn call<const N: usize, R>(&self, t: f64, what: &str, read: impl Fn([Any<'_>; N]) -> PyResult<R>, fail: R) -> R {
         let r = Python::attach(|py| {
-            let out = self.obj.bind(py).call1((t,))?;
+            let out = self.obj.get(py)?.call1((t,))?;
             let items = out.try_iter().and_then(|i| i.collect::<Result<Vec<_>, _>>()).ok().and_then(|v| <[Any<'_>; N]>::try_from(v).ok());
             read(items.ok_or_else(|| type_error(format!("the {what}")))?)
         });
@@ -537,16 +515,16 @@ impl AttitudeReference for PyCallbackReference {
 }
 
 /// The reference argument of an attitude controller, with the slot of its exceptions.
-fn callback_arg(obj: &Any<'_>, what: &str) -> PyResult<(Arc<PyCallbackReference>, Slot)> {
+fn callback_arg(obj: &Any, what: &str) -> PyResult<(Arc<PyCallbackReference>, (Slot, Held))> {
     if !obj.is_callable() {
         return Err(type_error(format!("reference must be a callable t -> {what}")));
     }
-    let error = Slot::default();
-    Ok((Arc::new(PyCallbackReference { obj: obj.clone().unbind(), error: error.clone() }), error))
+    let (error, held) = (Slot::default(), Held::new(obj));
+    Ok((Arc::new(PyCallbackReference { obj: held.clone(), error: error.clone() }), (error, held)))
 }
 
 /// The arguments of an attitude controller, as its constructor takes them.
-fn attitude_ctor(params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold: bool) -> PyResult<Ctor> {
+fn attitude_ctor(params: &Par, reference: &Any, gains: Opt, model: Opt, hold: bool) -> PyResult<Ctor> {
     let py = params.py();
     let args =
         [("params", params.clone().into_any()), ("reference", reference.clone()), ("gains", opt(py, gains)), ("model", opt(py, model))];
@@ -566,13 +544,13 @@ macro_rules! attitude_controller {
             #[new]
             #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
             fn new(
-                params: &Par<'_>, reference: &Any<'_>, gains: Option<&Any<'_>>, model: Option<&Any<'_>>, hold_compensation: bool,
-            ) -> PyResult<PyClassInitializer<Self>> {
-                let (cb, error) = callback_arg(reference, $returns)?;
+                params: &Par, reference: &Any, gains: Opt, model: Opt, hold_compensation: bool,
+            ) -> PyResult<Init<Self>> {
+                let (cb, callback) = callback_arg(reference, $returns)?;
                 let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
                 inner.set_hold_compensation(hold_compensation);
                 let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
-                Ok(base(params, AnyController::$any(inner), Some(error), ctor).add_subclass($py {}))
+                Ok(base(params, AnyController::$any(inner), Some(callback), ctor).add_subclass($py {}))
             }
         }
     };
@@ -598,3 +576,13 @@ attitude_controller!(
     /// :class:`OffsetController`.
     PyQuadAttitudeController, "QuadAttitudeController", QuadAttitudeController, QuadAttitude, "(R_d, Omega_d, Omega_d_dot, thrust)"
 );
+
+/// Gains and the controller classes.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_class::<PyGains>()?;
+    m.add_class::<PyController>()?;
+    m.add_class::<PyOffsetController>()?;
+    m.add_class::<PyZeroOffsetController>()?;
+    m.add_class::<PyLoadAttitudeController>()?;
+    m.add_class::<PyQuadAttitudeController>()
+}

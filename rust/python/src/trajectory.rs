@@ -1,7 +1,7 @@
 //! Python classes of the desired load trajectories (eq. 41 and the others), and Python
 //! objects used as trajectories.
 
-use crate::convert::{array, bad_shape, float, opt_vec3, vec3, Any};
+use crate::convert::{array, bad_shape, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
@@ -9,8 +9,10 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::error::{check_finite, Error};
 use offsetquad::fourier::Fourier;
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyTuple, PyType};
+use pyo3::{PyTraverseError, PyVisit};
 use std::sync::{Arc, Mutex};
 
 /// Where a Python callback leaves the exception it raised inside a Rust call.
@@ -21,16 +23,48 @@ pub fn keep(slot: &Slot, e: PyErr) {
     slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
 }
 
-pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Bound<'py, PyArray1<f64>> {
+/// A Python object that core code calls back (a trajectory, a reference), in a cell that
+/// the owning controller's garbage-collector support visits and empties (`__traverse__`,
+/// `__clear__`), so that a cycle through it (an object holding its own controller) is freed.
+#[derive(Clone)]
+pub struct Held(Arc<Mutex<Option<Py<PyAny>>>>);
+
+impl Held {
+    pub fn new(obj: &Any) -> Self {
+        Held(Arc::new(Mutex::new(Some(obj.clone().unbind()))))
+    }
+
+    /// The object (a RuntimeError once the garbage collector has cleared it).
+    pub fn get<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
+        let obj = self.0.lock().unwrap_or_else(|p| p.into_inner()).as_ref().map(|o| o.clone_ref(py));
+        obj.map(|o| o.into_bound(py))
+            .ok_or_else(|| crate::errors::Fail(PyRuntimeError::new_err("the callback was cleared (garbage collection)")))
+    }
+
+    /// Visits the object for the garbage collector (skipped while another thread holds the cell).
+    pub fn visit(&self, visit: &PyVisit<'_>) -> Result<(), PyTraverseError> {
+        match self.0.try_lock().ok().as_deref() {
+            Some(Some(obj)) => visit.call(obj),
+            _ => Ok(()),
+        }
+    }
+
+    /// Drops the object (`__clear__`).
+    pub fn clear(&self) {
+        drop(self.0.lock().unwrap_or_else(|p| p.into_inner()).take());
+    }
+}
+
+pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr1<'py> {
     PyArray1::from_slice(py, v.as_slice())
 }
 
-pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
     Ok(PyArray2::from_vec2(py, &crate::params::rows3(m))?)
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.
-pub fn finite_time(t: &Any<'_>) -> PyResult<f64> {
+pub fn finite_time(t: &Any) -> PyResult<f64> {
     let t = float(t, "t")?;
     match t.is_finite() {
         true => Ok(t),
@@ -70,7 +104,7 @@ pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInit
 #[pymethods]
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
-    fn derivatives<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn derivatives<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr2<'py>> {
         let t = finite_time(t)?;
         let d = self.inner.derivatives(t);
         finite_trajectory(t, &d)?;
@@ -78,7 +112,7 @@ impl PyTrajectory {
     }
 
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
-    fn position<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Any<'py>> {
+    fn position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Any<'py>> {
         let at = |t: f64| -> PyResult<Vector3<f64>> {
             let d = self.inner.derivatives(t);
             finite_trajectory(t, &d[..1])?;
@@ -107,12 +141,25 @@ impl PyTrajectory {
     }
 
     /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
-    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<Bound<'py, PyArray1<f64>>> {
+    fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
 
     fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
         slf.get().ctor.repr(slf.as_any())
+    }
+
+    /// Equal: the same class built from equal arguments.
+    fn __eq__(slf: &Bound<'_, Self>, other: &Any) -> PyResult<bool> {
+        match other.cast::<PyTrajectory>() {
+            Ok(o) if o.get_type().is(slf.get_type()) => Ok(slf.get().ctor.args(slf.py()).eq(o.get().ctor.args(slf.py()))?),
+            _ => Ok(false),
+        }
+    }
+
+    /// The hash of the arguments' repr (equal trajectories hash equal).
+    fn __hash__(slf: &Bound<'_, Self>) -> PyResult<isize> {
+        Ok(slf.get().ctor.args(slf.py()).repr()?.hash()?)
     }
 
     /// Pickling and `copy` go through the constructor.
@@ -139,13 +186,8 @@ pub struct PyCircle {
 impl PyCircle {
     #[new]
     #[pyo3(signature = (radius=None, frequency=None, height=None))]
-    fn new(
-        py: Python<'_>,
-        radius: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        height: Option<&Any<'_>>,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let num = |o: Option<&Any<'_>>, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
+    fn new(py: Python<'_>, radius: Opt, frequency: Opt, height: Opt) -> PyResult<PyClassInitializer<Self>> {
+        let num = |o: Opt, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
         let (radius, frequency, height) = (num(radius, "radius", 3.0)?, num(frequency, "frequency", 0.3)?, num(height, "height", 0.0)?);
         let c = Circle::checked(radius, frequency, height)?;
         let ctor = Ctor::new(py, [("radius", plain(py, radius)?), ("frequency", plain(py, frequency)?), ("height", plain(py, height)?)])?;
@@ -163,7 +205,7 @@ pub struct PyHover {
 impl PyHover {
     #[new]
     #[pyo3(signature = (point=None))]
-    fn new(py: Python<'_>, point: Option<&Any<'_>>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(py: Python<'_>, point: Opt) -> PyResult<PyClassInitializer<Self>> {
         let point = opt_vec3(point, "point", [0.0; 3])?;
         check_finite("point", point.as_slice())?;
         let ctor = Ctor::new(py, [("point", plain(py, point.as_slice().to_vec())?)])?;
@@ -172,7 +214,7 @@ impl PyHover {
 
     /// The held load position, m, world, (3,).
     #[getter]
-    fn point<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
+    fn point<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.point)
     }
 }
@@ -188,14 +230,8 @@ pub struct PyLissajous {}
 impl PyLissajous {
     #[new]
     #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
-    fn new(
-        py: Python<'_>,
-        center: Option<&Any<'_>>,
-        amplitude: Option<&Any<'_>>,
-        frequency: Option<&Any<'_>>,
-        phase: Option<&Any<'_>>,
-    ) -> PyResult<PyClassInitializer<Self>> {
-        let get = |o: Option<&Any<'_>>, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
+    fn new(py: Python<'_>, center: Opt, amplitude: Opt, frequency: Opt, phase: Opt) -> PyResult<PyClassInitializer<Self>> {
+        let get = |o: Opt, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
             let v = opt_vec3(o, name, d)?;
             check_finite(name, v.as_slice())?;
             Ok(v)
@@ -226,21 +262,12 @@ pub struct PyFourier {
     harmonics: usize,
 }
 
-/// A `(K, 3)` coefficient array as rows.
-fn coefficient_rows(obj: &Any<'_>, name: &str) -> PyResult<Vec<Vector3<f64>>> {
-    let a = array(obj, name)?;
-    match a.shape.as_slice() {
-        [_, 3] | [0] => Ok(a.data().chunks(3).map(Vector3::from_row_slice).collect()),
-        s => Err(bad_shape(format!("{name} must have shape (K, 3)"), s)),
-    }
-}
-
 #[pymethods]
 impl PyFourier {
     #[new]
-    fn new(py: Python<'_>, period: &Any<'_>, mean: &Any<'_>, cos: &Any<'_>, sin: &Any<'_>) -> PyResult<PyClassInitializer<Self>> {
+    fn new(py: Python<'_>, period: &Any, mean: &Any, cos: &Any, sin: &Any) -> PyResult<PyClassInitializer<Self>> {
         let (period, mean) = (float(period, "period")?, Vector3::from(vec3(mean, "mean")?));
-        let (c, s) = (coefficient_rows(cos, "cos")?, coefficient_rows(sin, "sin")?);
+        let (c, s) = (rows3(cos, "cos", 'K')?, rows3(sin, "sin", 'K')?);
         let rows = |r: &[Vector3<f64>]| plain(py, r.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>());
         let args = [("period", plain(py, period)?), ("mean", plain(py, mean.as_slice().to_vec())?), ("cos", rows(&c)?), ("sin", rows(&s)?)];
         let f = Fourier::new(period, mean, c, s)?;
@@ -251,17 +278,20 @@ impl PyFourier {
 }
 
 /// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
-/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same.
-/// A Python exception inside is kept in `error` and re-raised once the Rust caller returns.
+/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same; its
+/// `period` and rest interval as read once (`crate::finite`). A Python exception inside is
+/// kept in `error` and re-raised once the Rust caller returns.
 struct PyCallbackTrajectory {
-    obj: Py<PyAny>,
+    obj: Held,
     error: Slot,
+    period: Option<f64>,
+    rest: Option<(f64, f64)>,
 }
 
 impl PyCallbackTrajectory {
     fn call(&self, t: f64) -> PyResult<[Vector3<f64>; 7]> {
         Python::attach(|py| {
-            let o = self.obj.bind(py);
+            let o = self.obj.get(py)?;
             let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
             let a = array(&r, "trajectory.derivatives(t)")?;
             if a.shape != [7, 3] {
@@ -282,18 +312,15 @@ impl Trajectory for PyCallbackTrajectory {
         false
     }
 
-    /// The object's `period` attribute (s), if it has one: needed by the exact variant.
+    /// The object's `period` attribute (s), if it has one: needed by the exact variant,
+    /// which checks it against the derivatives.
     fn period(&self) -> Option<f64> {
-        Python::attach(|py| {
-            let v = self.obj.bind(py).getattr("period").ok()?;
-            let v = if v.is_callable() { v.call0().ok()? } else { v };
-            float(&v, "trajectory.period").ok().filter(|p| p.is_finite() && *p > 0.0)
-        })
+        self.period
     }
 
-    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s (`crate::finite`).
+    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s.
     fn rest_interval(&self) -> Option<(f64, f64)> {
-        Python::attach(|py| crate::finite::rest_interval_attr(self.obj.bind(py)))
+        self.rest
     }
 
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
@@ -304,17 +331,28 @@ impl Trajectory for PyCallbackTrajectory {
     }
 }
 
-/// A trajectory argument: a native one, or a Python one with the slot of its exceptions.
-pub fn trajectory_arg(obj: &Any<'_>) -> PyResult<(Arc<dyn Trajectory>, Option<Slot>)> {
+/// A trajectory argument: a native one, or a Python one with the slot of its exceptions and
+/// its object's cell.
+pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot, Held)>)> {
     if let Ok(t) = obj.cast::<PyTrajectory>() {
         return Ok((t.get().inner.clone(), None));
     }
     if obj.hasattr("derivatives")? || obj.is_callable() {
-        let error = Slot::default();
-        return Ok((Arc::new(PyCallbackTrajectory { obj: obj.clone().unbind(), error: error.clone() }), Some(error)));
+        let ((period, rest), error, held) = (crate::finite::claims(obj)?, Slot::default(), Held::new(obj));
+        let traj = PyCallbackTrajectory { obj: held.clone(), error: error.clone(), period, rest };
+        return Ok((Arc::new(traj), Some((error, held))));
     }
     Err(type_error(format!(
         "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous, Fourier) or an object with derivatives(t) -> (7, 3), got {}",
         crate::convert::type_name(obj)
     )))
+}
+
+/// The trajectory classes.
+pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
+    m.add_class::<PyTrajectory>()?;
+    m.add_class::<PyCircle>()?;
+    m.add_class::<PyHover>()?;
+    m.add_class::<PyLissajous>()?;
+    m.add_class::<PyFourier>()
 }

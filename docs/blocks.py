@@ -90,11 +90,38 @@ def _gain_study(root: pathlib.Path) -> str:
     return study.markdown(json.loads((root / "docs" / "stability" / "gain_study.json").read_text(encoding="utf-8")))
 
 
+def python_snippets(text: str) -> List[str]:
+    """The ```python code blocks of ``text``, in order."""
+    return re.findall(r"^```python\n(.*?)^```", text, re.S | re.M)
+
+
+def _quick_start_output(root: pathlib.Path) -> str:
+    """What the README's quick start prints, run as printed (from ``root``, in a fresh
+    namespace, warnings not shown: they go to stderr)."""
+    import contextlib
+    import io
+    import os
+    import warnings
+
+    text = (root / "README.md").read_text(encoding="utf-8")
+    code = python_snippets(text.split("## Quick start", 1)[1])[0]
+    out, cwd = io.StringIO(), os.getcwd()
+    try:
+        os.chdir(root)
+        with contextlib.redirect_stdout(out), warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            exec(compile(code, "README quick start", "exec"), {})
+    finally:
+        os.chdir(cwd)
+    return "```text\n" + out.getvalue() + "```\n"
+
+
 #: name -> generator(root) -> the block's text.
 GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     **{name: (lambda root, name=name: _reproduction()[name])
        for name in ("reproduction-paper", "reproduction-exact", "reproduction-comparison",
-                    "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid")},
+                    "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid",
+                    "reproduction-paper-prose", "reproduction-exact-prose", "reproduction-hybrid-prose")},
     **{name: (lambda root, name=name: _waypoint()[name]) for name in ("waypoint-delivery", "waypoint-dt")},
     "bench-side-by-side": _bench("benchmarks.md", "| workload |"),
     "bench-batch": _bench("benchmarks.md", "| per system-step |"),
@@ -103,6 +130,7 @@ GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     "bench-animation-run": _first_line("animation.md"),
     "bench-animation": _bench("animation.md", "| animation |"),
     "stability-table": lambda root: _stability_table(),
+    "quick-start-output": _quick_start_output,
     "gain-study": lambda root: _gain_study(root),
 }
 

@@ -653,14 +653,88 @@ def _exact_md(rows, plan: Plan) -> str:
     for o, f in (("r1", plan.f_main), ("r2", plan.f_main), ("r1", 0.0)):
         c1 = _row(rows, "gains_C1", o, f, C_O_C1)
         ex = _row(rows, "sweep", o, f, C_EXACT)
-        lines.append(f"| {o} | {f:g} | {PAPER.get((o, f, C_O), (0, '—'))[1]} | {_cell(c1)} | "
+        if c1 is None:   # gains C1 run only at f_main: say so, with the default gains' run
+            dflt = _row(rows, "sweep", o, f, C_O)
+            c1_cell = (f"not run (C1 only at {plan.f_main:g} Hz); default gains: {_cell(dflt)}"
+                       if dflt is not None else "not run")
+        else:
+            c1_cell = _cell(c1)
+        lines.append(f"| {o} | {f:g} | {PAPER.get((o, f, C_O), (0, '—'))[1]} | {c1_cell} | "
                      f"**{_cell(ex)}** |")
     return "\n".join(lines) + "\n"
 
 
+def _times(x: float) -> str:
+    """A ratio to two significant digits with a thin thousands separator: ``10 000×``."""
+    if not math.isfinite(x):
+        return "—"
+    v = float(f"{x:.2g}")
+    return (f"{v:,.0f}".replace(",", "\u202f") if v >= 10 else f"{v:g}") + "×"
+
+
+def _para(text: str) -> str:
+    """A generated sentence block, wrapped like the hand-written prose."""
+    import textwrap
+
+    return textwrap.fill(text, width=96, break_long_words=False, break_on_hyphens=False) + "\n"
+
+
+def _fe(r) -> float:
+    return math.nan if r is None or r["diverged"] else r["final_error_m"]
+
+
+def _paper_prose(rows, plan: Plan) -> str:
+    """The README's sentences on C_O vs C_Z and vs the paper, from the sweep rows."""
+    f = plan.f_main
+    co, cz = _fe(_row(rows, "sweep", "r1", f, C_O)), _fe(_row(rows, "sweep", "r1", f, C_Z))
+    paper_co, paper_cz = PAPER[("r1", f, C_O)][0], PAPER[("r1", f, C_Z)][0]
+    cz_r2_hover = _fe(_row(rows, "sweep", "r2", 0.0, C_Z))
+    c1 = [_fe(r) for r in rows if r["experiment"] == "gains_C1" and r["controller"] == C_O_C1]
+    best_c1 = min((x for x in c1 if math.isfinite(x)), default=math.nan)
+    cz_word = "smaller" if cz < paper_cz else "larger"
+    return _para(f"As in the paper, C_O beats C_Z at every frequency ({_times(cz / co)} at {f:g} Hz "
+            f"for r1), and at hover C_O converges while C_Z keeps a steady error. These gains "
+            f"give C_O a residual {_times(co / paper_co)} the paper's {paper_co:g} m, and C_Z a "
+            f"{cz_word} error than the paper's {paper_cz:g} m. No gains we tried bring the paper "
+            f"variant below {best_c1:.2g} m (gains C1). With r2, C_Z converges at hover "
+            f"({cz_r2_hover:.1g} m).")
+
+
+def _exact_prose(rows, dt_conv, plan: Plan) -> str:
+    """The README's sentences on the exact variant: ratio to the paper variant, dt², tension."""
+    f = plan.f_main
+    ex = _row(rows, "sweep", "r1", f, C_EXACT)
+    c1 = _row(rows, "gains_C1", "r1", f, C_O_C1)
+    d = dt_conv.get("r1")
+    if ex is None or ex["diverged"] or c1 is None or not d:
+        return "The exact variant's runs did not complete here.\n"
+    ratios = ", ".join(f"{x:.2f}" for x in d["ratios"])
+    errors = " → ".join(f"{x:.3g}" for x in d["errors"])
+    dts = ", ".join(f"{x * 1e3:g}" for x in d["dts"])
+    return _para(f"On the correct taut model the same controller tracks the f = {f:g} Hz circle "
+            f"{_times(_fe(c1) / _fe(ex))} closer than the paper variant does (both with gains "
+            f"C1, r1). The remainder is the O(dt²) error of the sampled loop: each halving of dt "
+            f"divides it by {ratios} ({errors} m for dt = {dts} ms). After 10 s the minimum "
+            f"tension is {ex['min_tension_after_10s_N']:.3g} N and the thrust stays within "
+            f"{ex['thrust_min_after_10s_N']:.3g}-{ex['thrust_max_after_10s_N']:.3g} N.")
+
+
+def _hybrid_prose(hybrid, plan: Plan) -> str:
+    """The README's sentence on the hybrid run, from its summary."""
+    r, h = hybrid["rigid"], hybrid["hybrid"]
+    if h["diverged"]:
+        return _para(f"The hybrid run {h['note']}.")
+    return _para(f"From the paper's initial state the rigid model's tension falls to "
+            f"{r['min_tension_N']:.2g} N in the first second, so a real cable goes slack: the "
+            f"hybrid run (C_O, r1, f = {plan.f_main:g} Hz) has {h['slack_events']} slack intervals, "
+            f"{h['slack_time_s']:.2g} s slack in all, and then converges like the rigid one "
+            f"({h['final_error_m']:.3g} m against {r['final_error_m']:.3g} m).")
+
+
 #: The blocks of the docs that :func:`doc_blocks` generates (README.md, docs/reproduction.md).
 BLOCK_NAMES = ("reproduction-paper", "reproduction-exact", "reproduction-comparison",
-               "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid")
+               "reproduction-fig5", "chatter-table", "reproduction-dt", "reproduction-hybrid",
+               "reproduction-paper-prose", "reproduction-exact-prose", "reproduction-hybrid-prose")
 
 
 def doc_blocks(rows, plan: Plan = None) -> Dict[str, str]:
@@ -675,8 +749,11 @@ def doc_blocks(rows, plan: Plan = None) -> Dict[str, str]:
     if dt_conv:
         out["reproduction-exact"] = _exact_md(rows, plan)
         out["reproduction-dt"] = _dt_md(rows, dt_conv, plan)
+        out["reproduction-exact-prose"] = _exact_prose(rows, dt_conv, plan)
+    out["reproduction-paper-prose"] = _paper_prose(rows, plan)
     if hybrid:
         out["reproduction-hybrid"] = _hybrid_md(hybrid)
+        out["reproduction-hybrid-prose"] = _hybrid_prose(hybrid, plan)
     return out
 
 

@@ -103,7 +103,8 @@ class FrameRenderer:
         self.arms = [line(color="k", lw=1.8) for _ in range(2)]
         self.rotors = [line(color="0.3", lw=0.8) for _ in range(4)]
         self.body_z = line(color="k", lw=0.8)
-        self.offset_arm = line(color="tab:green", lw=2.2, label="offset r")
+        drawn = f" (vehicle ×{self.scale:g})" if self.scale != 1.0 else ""
+        self.offset_arm = line(color="tab:green", lw=2.2, label="offset r" + drawn)
         self.cable = line(color="0.4", lw=1.0)
         self.load = line(color="k", marker="o", ms=5, ls="none")
         self.text = ax.text2D(0.02, 0.95, "", transform=ax.transAxes, fontsize=9)

@@ -520,7 +520,8 @@ class OffsetQuadLoadEnv(gym.Env):
                 np.linspace(0.0, self.core.dt * self.core.max_episode_steps, 200)))
             pts = np.vstack([path, x_l, x_q])
             lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
-            self._renderer = FrameRenderer(self.core.p, list(zip(lo, hi)), desired=path, blit=True)
+            self._renderer = FrameRenderer(self.core.p, list(zip(lo, hi)), desired=path, blit=True,
+                                           figsize=(6.4, 5.4), dpi=100, scale=3.0)
         self._renderer.draw(x_l[0], x_q[0], R[0], trail=np.array(self._trail[-300:]),
                             label=f"t = {self.t:5.2f} s")
         return self._renderer.rgb()

@@ -667,7 +667,9 @@ def _draw_axis(ax, t, actual, desired, k: int, mode) -> None:
     ax.set_ylabel(f"{name} [m]")
     _shade_slack(ax, t, mode)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=7, loc="upper right")
+    lo, hi = ax.get_ylim()   # headroom for the legend: a periodic path fills every corner
+    ax.set_ylim(lo, hi + 0.3 * (hi - lo))
+    ax.legend(fontsize=7, loc="upper center", ncol=3)
 
 
 def plot_tracking(res: Any, title: Optional[str] = None,
@@ -695,7 +697,7 @@ def _draw_thrust(ax, res: Any, limits: Optional[Sequence[float]]) -> None:
                 ax.axhline(v, color="tab:red", ls="--", lw=0.9, label="thrust limits" if i == 0 else None)
     stats = _field(res, "thrust_stats") or {}
     if stats.get("samples"):
-        ax.set_title(f"commanded {stats['min']:.3g}..{stats['max']:.3g} N", fontsize=8, loc="right")
+        ax.set_title(f"commanded thrust {stats['min']:.3g} … {stats['max']:.3g} N", fontsize=8, loc="right")
     ax.set_ylabel("f [N]")
 
 

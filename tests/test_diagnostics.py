@@ -142,3 +142,40 @@ def test_scenario_cli_and_result_files_keep_the_diagnostics(tmp_path):
     assert oq.load_result(out / "result.npz").diagnostics.samples == 201
     with pytest.raises(Exception, match="diagnostics"):
         oq.Scenario.from_toml_string('diagnostics = "yes"\n')
+
+
+def test_simulate_many_diagnostics_equal_single_runs_bit_for_bit():
+    """``simulate_many(..., diagnostics=True)``: system i's diagnostics are those of
+    ``simulate(..., diagnostics=True)`` on system i, bit for bit (same loop in Rust), for a
+    shared controller and per-system ones, 1 and 2 threads; a system that diverges early is
+    NaN after its last sample, like the other fields; without it ``diagnostics`` is None."""
+    p = oq.Params(offset=R1)
+    s0 = oq.paper_initial_state()
+    states = np.stack([s0] * 4)
+    states[2, 0] += 40.0       # far off: leaves the 30 m envelope within the run
+    ctrls = [oq.OffsetController(p, oq.Circle(3.0, 0.3)), oq.ZeroOffsetController(p, oq.Circle(3.0, 0.3))]
+    kw = dict(duration=0.5, dt=1e-3, record_every=3, envelope=30.0)
+    for controllers in (ctrls[0], [ctrls[0], ctrls[1], ctrls[0], ctrls[1]]):
+        singles = []
+        for i in range(4):
+            c = controllers if not isinstance(controllers, list) else controllers[i]
+            try:
+                singles.append(oq.simulate(p, c, initial_state=states[i], diagnostics=True, warn=False, **kw))
+            except oq.DivergenceError as e:
+                singles.append(e.result)
+        for threads in (1, 2):
+            many = oq.simulate_many(p, controllers, states, diagnostics=True, threads=threads, warn=False, **kw)
+            assert many.diverged.tolist() == [False, False, True, False]
+            assert isinstance(many.diagnostics, Diagnostics)
+            m = len(many.t)
+            for name in DIAGNOSTIC_FIELDS:
+                got = many.diagnostics[name]
+                assert got.shape[:2] == (4, m)
+                for i, single in enumerate(singles):
+                    k = len(single.t)
+                    assert np.array_equal(got[i, :k], single.diagnostics[name], equal_nan=True), (name, i)
+                    assert np.isnan(got[i, k:]).all(), (name, i)
+            # The rest of the result is unchanged by recording the diagnostics.
+            plain = oq.simulate_many(p, controllers, states, threads=threads, warn=False, **kw)
+            assert plain.diagnostics is None
+            assert np.array_equal(plain.states, many.states, equal_nan=True)

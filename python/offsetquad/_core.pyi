@@ -454,10 +454,12 @@ def simulate_many(params: Union[Params, Sequence[Params]],
                   restitution: float = 0.0, rotors: Optional[Rotors] = None,
                   wind: Optional[Wind] = None, drag: Optional[Drag] = None,
                   sensing: Optional[Sensing] = None,
-                  disturbance: Optional[Disturbance] = None) -> Dict[str, Any]:
+                  disturbance: Optional[Disturbance] = None,
+                  diagnostics: bool = False) -> Dict[str, Any]:
     """Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
     (leading axis N; runs that diverged are padded with NaN after their last sample) plus
-    `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
+    `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`; with
+    ``diagnostics=True`` a dict ``diagnostics`` of ``(N, M, ...)`` arrays (else None).
 
     ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
     ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses

@@ -11,6 +11,7 @@ from typing import List, Optional
 import numpy as np
 
 from . import _core, report
+from .diagnostics import Diagnostics
 from .errors import RunWarning, SimulationInterrupted
 from .sim import RESULT_ARRAYS, Event, run_warnings
 from .state import as_bool, as_choice, real_array
@@ -31,7 +32,8 @@ _ManyResultFields = make_dataclass(
        ("first_saturation", List[Optional[float]], field(default_factory=list)),
        ("warnings", List[List[RunWarning]], field(default_factory=list)),
        ("rotor_thrust", Optional[np.ndarray], field(default=None)),
-       ("rotor_stats", List[Optional[dict]], field(default_factory=list))],
+       ("rotor_stats", List[Optional[dict]], field(default_factory=list)),
+       ("diagnostics", Optional[Diagnostics], field(default=None))],
     repr=False, namespace={"__module__": __name__})
 
 
@@ -49,7 +51,9 @@ class ManyResult(_ManyResultFields):
     and ``first_saturation[i]`` are system i's tallies over every control sample (as in
     :class:`SimResult`), and ``warnings[i]`` lists what it hit, as :attr:`SimResult.warnings`
     does. With ``rotors``, ``rotor_thrust (N, M, k)`` (N, NaN-padded) and ``rotor_stats[i]``
-    are as in :class:`SimResult` (``None`` and ``[]`` without). ``repr`` is one line,
+    are as in :class:`SimResult` (``None`` and ``[]`` without). With ``diagnostics=True``,
+    ``diagnostics`` is a :class:`Diagnostics` whose fields have the leading axes ``(N, M)``
+    (NaN-padded like the other fields; ``None`` without). ``repr`` is one line,
     :meth:`summary` a few (one per system up to 20).
     """
 
@@ -136,7 +140,8 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   warn: bool = True, rotors: Optional[_core.Rotors] = None,
                   wind: Optional[_core.Wind] = None, drag: Optional[_core.Drag] = None,
                   sensing: Optional[_core.Sensing] = None,
-                  disturbance: Optional[_core.Disturbance] = None) -> ManyResult:
+                  disturbance: Optional[_core.Disturbance] = None,
+                  diagnostics: bool = False) -> ManyResult:
     """Runs N closed loops in parallel (rayon, GIL released), each exactly as
     :func:`offsetquad.simulate` would: the results are bit-identical to N single runs for
     any ``threads``.
@@ -156,13 +161,19 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     every system), ``wind`` and ``drag`` as in :func:`offsetquad.simulate`; a Dryden wind
     gives system i the seed ``seed + i`` (its own stream, whatever the threads), and so does
     ``sensing``; ``disturbance`` (shared) as in :func:`offsetquad.simulate`.
+    ``diagnostics=True`` records the controllers' internals per sample as
+    :func:`offsetquad.simulate` does, in :attr:`ManyResult.diagnostics` (axes ``(N, M, ...)``).
     """
     as_choice("cable", cable, ("taut", "hybrid"))
     warn = as_bool("warn", warn)
+    diagnostics = as_bool("diagnostics", diagnostics)
     check_params(params)
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
-                              record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing, disturbance)
+                              record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing, disturbance,
+                              diagnostics)
+    if raw["diagnostics"] is not None:
+        raw["diagnostics"] = Diagnostics(raw["diagnostics"])
     raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
     interrupted = raw.pop("interrupted", False)
     result = ManyResult(**raw)

@@ -1,5 +1,6 @@
 """The controller's internals per recorded sample: ``simulate(..., diagnostics=True)``
-returns them in :attr:`SimResult.diagnostics` (:class:`Diagnostics`)."""
+returns them in :attr:`SimResult.diagnostics` and ``simulate_many(..., diagnostics=True)``
+in :attr:`ManyResult.diagnostics` (:class:`Diagnostics`, with a leading axis N there)."""
 
 from __future__ import annotations
 
@@ -58,10 +59,11 @@ class Diagnostics(Mapping):
         if extra:
             raise ValueError(f"unknown diagnostics fields {extra}; expected {DIAGNOSTIC_FIELDS}")
         arrays = {k: np.asarray(data[k]) for k in DIAGNOSTIC_FIELDS}
-        n = arrays["e_x"].shape[0] if arrays["e_x"].ndim else -1
+        # The leading axes: (n,) for one run, (N, n) for simulate_many's systems.
+        lead = arrays["e_x"].shape[:-1] if arrays["e_x"].ndim in (2, 3) else (-1,)
         for k, a in arrays.items():
-            if a.dtype.kind != "f" or a.shape != (n,) + DIAGNOSTIC_SHAPES[k]:
-                raise ValueError(f"diagnostics {k} must be floats of shape {(n,) + DIAGNOSTIC_SHAPES[k]}, "
+            if a.dtype.kind != "f" or a.shape != lead + DIAGNOSTIC_SHAPES[k]:
+                raise ValueError(f"diagnostics {k} must be floats of shape {lead + DIAGNOSTIC_SHAPES[k]}, "
                                  f"got dtype {a.dtype} shape {a.shape}")
         object.__setattr__(self, "_data", arrays)
 
@@ -90,8 +92,8 @@ class Diagnostics(Mapping):
 
     @property
     def samples(self) -> int:
-        """Number of recorded samples."""
-        return int(self._data["e_x"].shape[0])
+        """Number of recorded samples (per system for :func:`offsetquad.simulate_many`)."""
+        return int(self._data["e_x"].shape[-2])
 
     def to_dict(self) -> Dict[str, np.ndarray]:
         """The fields as a plain dict of arrays."""

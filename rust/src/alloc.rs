@@ -38,6 +38,15 @@ pub fn try_with_capacity<T>(field: &str, len: usize) -> Result<Vec<T>> {
     Ok(v)
 }
 
+/// Room for `len` elements in the empty `v`: kept when it has it, else a new buffer from
+/// [`try_with_capacity`] (so a reused buffer is not touched again).
+pub fn reserve_empty<T>(field: &str, v: &mut Vec<T>, len: usize) -> Result<()> {
+    if v.capacity() < len {
+        *v = try_with_capacity(field, len)?;
+    }
+    Ok(())
+}
+
 /// `vec![fill; len]`, checked and allocated fallibly (see [`try_with_capacity`]).
 pub fn try_filled<T: Clone>(field: &str, len: usize, fill: T) -> Result<Vec<T>> {
     let mut v = try_with_capacity(field, len)?;

@@ -75,10 +75,17 @@ impl Diagnostics {
     /// Room for exactly `n` samples, reserved fallibly (recording then never allocates).
     pub fn with_capacity(n: usize) -> Result<Self> {
         let mut d = Diagnostics::default();
-        for (col, (_, w)) in d.columns.iter_mut().zip(DIAGNOSTIC_FIELDS) {
-            *col = crate::alloc::try_with_capacity("diagnostics", w * n)?;
-        }
+        d.reserve(n)?;
         Ok(d)
+    }
+
+    /// Empties the columns and makes room for `n` samples, keeping buffers big enough.
+    pub fn reserve(&mut self, n: usize) -> Result<()> {
+        for (col, (_, w)) in self.columns.iter_mut().zip(DIAGNOSTIC_FIELDS) {
+            col.clear();
+            crate::alloc::reserve_empty("diagnostics", col, w * n)?;
+        }
+        Ok(())
     }
 
     /// Number of recorded samples.

@@ -46,6 +46,7 @@ pub mod fourier;
 pub mod integrate;
 pub mod jet;
 pub mod linear;
+pub mod many;
 pub mod math;
 pub mod min_snap;
 pub mod parallel;

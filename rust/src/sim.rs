@@ -277,29 +277,34 @@ pub struct SimRecord {
 }
 
 impl SimRecord {
-    /// Room for exactly `n` samples, reserved fallibly (the record then never grows).
-    fn with_capacity(n: usize, rotors: usize) -> Result<Self> {
-        use crate::alloc::try_with_capacity as buf;
+    /// Empties the record (equal to `SimRecord::default()` afterwards) but keeps its
+    /// buffers' capacity; returns the diagnostics' buffers for reuse.
+    fn clear(&mut self) -> Option<crate::diagnostics::Diagnostics> {
+        for v in [&mut self.t, &mut self.states, &mut self.thrust, &mut self.moment, &mut self.tension, &mut self.desired] {
+            v.clear();
+        }
+        self.load_error.clear();
+        self.rotor_thrust.clear();
+        self.mode.clear();
+        self.events.clear();
+        (self.saturated_steps, self.first_saturation, self.rotor_count, self.rotor_stats) = (0, None, 0, None);
+        (self.thrust_stats, self.tension_stats) = (ThrustStats::default(), TensionStats::default());
+        self.diagnostics.take()
+    }
+
+    /// Room for `n` samples (reserved fallibly where the buffers are smaller: the record
+    /// then never grows), with `rotors` rotor thrusts each.
+    fn reserve(&mut self, n: usize, rotors: usize) -> Result<()> {
         let f = "duration/(dt*record_every)";
-        Ok(SimRecord {
-            t: buf(f, n)?,
-            states: buf(f, n * STATE_DIM)?,
-            mode: buf(f, n)?,
-            events: Vec::new(),
-            saturated_steps: 0,
-            first_saturation: None,
-            thrust_stats: ThrustStats::default(),
-            tension_stats: TensionStats::default(),
-            thrust: buf(f, n)?,
-            moment: buf(f, 3 * n)?,
-            tension: buf(f, n)?,
-            desired: buf(f, 3 * n)?,
-            load_error: buf(f, n)?,
-            diagnostics: None,
-            rotor_thrust: buf(f, rotors * n)?,
-            rotor_count: rotors,
-            rotor_stats: None,
-        })
+        for (v, w) in [(&mut self.t, 1), (&mut self.states, STATE_DIM), (&mut self.thrust, 1), (&mut self.moment, 3)] {
+            crate::alloc::reserve_empty(f, v, w * n)?;
+        }
+        for (v, w) in [(&mut self.tension, 1), (&mut self.desired, 3), (&mut self.load_error, 1), (&mut self.rotor_thrust, rotors)] {
+            crate::alloc::reserve_empty(f, v, w * n)?;
+        }
+        crate::alloc::reserve_empty(f, &mut self.mode, n)?;
+        self.rotor_count = rotors;
+        Ok(())
     }
 
     /// Number of recorded samples.
@@ -393,11 +398,26 @@ pub fn simulate_cancellable(
     opts: &SimOptions,
     cancel: &Cancel,
 ) -> std::result::Result<SimRecord, SimFailure> {
-    let fail = |error: Error, record: SimRecord| SimFailure { error, record };
-    let n = match opts.steps() {
-        Ok(n) => n,
-        Err(e) => return Err(fail(e, SimRecord::default())),
-    };
+    let mut record = SimRecord::default();
+    match run_into(p, ctrl, x0, opts, cancel, &mut record) {
+        Ok(()) => Ok(record),
+        Err(error) => Err(SimFailure { error, record }),
+    }
+}
+
+/// [`simulate_cancellable`] recording into `rec`, whose buffers are reused when they are
+/// big enough (a worker of [`crate::many`] runs many systems through one record, so its
+/// pages are touched once, not per system). On an error `rec` holds what was recorded.
+pub fn run_into(
+    p: &Params,
+    ctrl: &mut dyn Controller,
+    x0: &HybridState,
+    opts: &SimOptions,
+    cancel: &Cancel,
+    rec: &mut SimRecord,
+) -> Result<()> {
+    let spare = rec.clear();
+    let n = opts.steps()?;
     let check = match (x0, &opts.cable) {
         (HybridState::Taut(s), _) => s.check_manifold(crate::state::MANIFOLD_TOL),
         (HybridState::Slack(s), Cable::Hybrid(_)) => {
@@ -405,29 +425,19 @@ pub fn simulate_cancellable(
         }
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
-    if let Err(e) = check {
-        return Err(fail(e, SimRecord::default()));
-    }
+    check?;
     let rotors = opts.vehicle.rotors.as_ref();
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
     let disturbance = opts.vehicle.disturbance.as_ref();
     let external = opts.vehicle.has_external();
     let mut wind = opts.vehicle.wind.as_ref().map(crate::vehicle::WindState::new);
-    let mut sensors = match opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose() {
-        Ok(s) => s,
-        Err(e) => return Err(fail(e, SimRecord::default())),
-    };
-    let mut rec = match SimRecord::with_capacity(n / opts.record_every + 2, rotors.map_or(0, |r| r.count())) {
-        Ok(r) => r,
-        Err(e) => return Err(fail(e, SimRecord::default())),
-    };
+    let mut sensors = opts.vehicle.sensing.as_ref().map(|s| crate::vehicle::SensorState::new(s, opts.dt)).transpose()?;
+    rec.reserve(n / opts.record_every + 2, rotors.map_or(0, |r| r.count()))?;
     rec.thrust_stats = ThrustStats::new(p);
     if opts.diagnostics {
-        match crate::diagnostics::Diagnostics::with_capacity(n / opts.record_every + 2) {
-            Ok(d) => rec.diagnostics = Some(d),
-            Err(e) => return Err(fail(e, rec)),
-        }
+        rec.diagnostics = Some(spare.unwrap_or_default());
+        rec.diagnostics.as_mut().map_or(Ok(()), |d| d.reserve(n / opts.record_every + 2))?;
     }
     ctrl.reset();
     if !cancel.is_cancelled() {
@@ -437,9 +447,7 @@ pub fn simulate_cancellable(
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
         if k % POLL_EVERY == 0 {
-            if let Err(e) = cancel.check(t, k) {
-                return Err(fail(e, rec));
-            }
+            cancel.check(t, k)?;
         }
         // The last sample's input is recorded but never applied: evaluating it leaves the
         // memory at the last applied sample, so a loop continued from the final state goes
@@ -450,10 +458,7 @@ pub fn simulate_cancellable(
             taut_view = s.observe(k, &taut_view);
         }
         let u = if k == n { ctrl.evaluate_output(t, &taut_view, Some(opts.dt)) } else { ctrl.compute_output(t, &taut_view, Some(opts.dt)) };
-        let law = match u {
-            Ok(u) => u,
-            Err(e) => return Err(fail(e, rec)),
-        };
+        let law = u?;
         let (mut f, m) = (law.thrust, law.moment);
         rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
@@ -498,10 +503,11 @@ pub fn simulate_cancellable(
             // The guards at the control sample itself: a new held input that makes the
             // tension negative slackens the cable at that instant.
             let events = &mut rec.events;
-            x = match advance_unchecked(p, &x, &input, t, 0.0, o, &mut |e| events.push(e)) {
-                Ok(y) => y,
-                Err(e) => return Err(fail(Error::Diverged { time: t, step: k, reason: e.to_string() }, rec)),
-            };
+            x = advance_unchecked(p, &x, &input, t, 0.0, o, &mut |e| events.push(e)).map_err(|e| Error::Diverged {
+                time: t,
+                step: k,
+                reason: e.to_string(),
+            })?;
         }
         // The rigid cable's tension at this sample under the held input (0 while slack): the
         // taut step's first RK4 stage gives it.
@@ -538,14 +544,13 @@ pub fn simulate_cancellable(
             (Cable::Taut, HybridState::Taut(_), Some(y)) => y,
             (Cable::Hybrid(o), _, _) => {
                 let events = &mut rec.events;
-                match advance_unchecked(p, &x, &input, t, h, o, &mut |e| events.push(e)) {
-                    Ok(y) => y,
-                    Err(e) => return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() }, rec)),
-                }
+                advance_unchecked(p, &x, &input, t, h, o, &mut |e| events.push(e)).map_err(|e| Error::Diverged {
+                    time: t + h,
+                    step: k + 1,
+                    reason: e.to_string(),
+                })?
             }
-            (Cable::Taut, _, _) => {
-                return Err(fail(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid"), rec))
-            }
+            (Cable::Taut, _, _) => return Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
         };
         let x_l = next.load_position();
         let finite = next.to_array().iter().all(|v| v.is_finite());
@@ -555,11 +560,32 @@ pub fn simulate_cancellable(
             } else {
                 "the state became non-finite".to_string()
             };
-            return Err(fail(Error::Diverged { time: t + h, step: k + 1, reason }, rec));
+            return Err(Error::Diverged { time: t + h, step: k + 1, reason });
         }
         x = next;
     }
-    Ok(rec)
+    Ok(())
+}
+
+/// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call and the
+/// memory of all its records together; returns `(N, steps per run)`.
+pub(crate) fn check_many(plants: usize, ctrls: usize, x0: usize, opts: &SimOptions) -> Result<(usize, usize)> {
+    let n = plants.max(ctrls).max(x0);
+    for (name, len) in [("params", plants), ("controllers", ctrls), ("initial_states", x0)] {
+        if len == 0 {
+            return Err(Error::invalid(name, "an empty list", "one or N entries"));
+        }
+        if len != 1 && len != n {
+            return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per system)")));
+        }
+    }
+    let steps = opts.steps()?;
+    let samples = (steps / opts.record_every + 2) as f64 * n as f64;
+    check_samples("runs*duration/(dt*record_every)", samples * opts.sample_weight())?;
+    if opts.diagnostics {
+        crate::diagnostics::check_samples(samples)?;
+    }
+    Ok((n, steps))
 }
 
 /// The length of a run's last step, `duration − (n − 1) dt`: shorter than `dt` when
@@ -592,18 +618,7 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
     cancel: &Cancel,
 ) -> Result<Vec<std::result::Result<SimRecord, SimFailure>>> {
     use rayon::prelude::*;
-    let n = plants.len().max(ctrls.len()).max(x0.len());
-    for (name, len) in [("params", plants.len()), ("controllers", ctrls.len()), ("initial_states", x0.len())] {
-        if len == 0 {
-            return Err(Error::invalid(name, "an empty list", "one or N entries"));
-        }
-        if len != 1 && len != n {
-            return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per system)")));
-        }
-    }
-    let steps = opts.steps()?;
-    let samples = (steps / opts.record_every + 2) as f64 * n as f64 * opts.sample_weight();
-    check_samples("runs*duration/(dt*record_every)", samples)?;
+    let (n, steps) = check_many(plants.len(), ctrls.len(), x0.len(), opts)?;
     crate::parallel::with_threads(threads, || {
         let mut runs: Vec<C> = if ctrls.len() == 1 {
             let mut proto = ctrls[0].clone();

@@ -98,6 +98,10 @@ pub struct Stacked {
     pub rotor_thrust: Vec<f64>,
     /// Each run's rotor tally (None without rotors).
     pub rotor_stats: Vec<Option<crate::vehicle::RotorStats>>,
+    /// With diagnostics ([`crate::many::simulate_many_stacked`]): each field of
+    /// [`crate::diagnostics::DIAGNOSTIC_FIELDS`] as `(name, width, (N, M, width) values)`,
+    /// NaN after a run's last sample (empty without).
+    pub diagnostics: Vec<(&'static str, usize, Vec<f64>)>,
 }
 
 /// Stacks the outcomes of [`crate::sim::simulate_many`]. A run that could not reserve its
@@ -135,6 +139,7 @@ pub fn stack_records(outcomes: Vec<std::result::Result<SimRecord, SimFailure>>) 
         rotor_count: 0,
         rotor_thrust: Vec::new(),
         rotor_stats: Vec::with_capacity(n),
+        diagnostics: Vec::new(),
     };
     let rotors = outcomes.iter().map(|o| o.as_ref().map_or_else(|f| f.record.rotor_count, |r| r.rotor_count)).max().unwrap_or(0);
     if rotors > 0 {

@@ -11,12 +11,22 @@ use pyo3::types::PyDict;
 pub(crate) fn dict<'py>(py: Python<'py>, diag: Option<Diagnostics>) -> PyResult<Option<Bound<'py, PyDict>>> {
     let Some(diag) = diag else { return Ok(None) };
     let n = diag.len();
+    let cols = DIAGNOSTIC_FIELDS.into_iter().zip(diag.columns).map(|((name, w), col)| (name, w, col));
+    columns(py, cols, &[n]).map(Some)
+}
+
+/// A dict of `(*lead, 3)` arrays (`R_c`: `(*lead, 3, 3)`) from `(name, width, values)`.
+pub(crate) fn columns<'py>(
+    py: Python<'py>,
+    cols: impl IntoIterator<Item = (&'static str, usize, Vec<f64>)>,
+    lead: &[usize],
+) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
-    for ((name, width), col) in DIAGNOSTIC_FIELDS.into_iter().zip(diag.columns) {
-        let shape = if width == 9 { vec![n, 3, 3] } else { vec![n, width] };
-        d.set_item(name, PyArray1::from_vec(py, col).reshape(shape)?)?;
+    for (name, width, col) in cols {
+        let tail: &[usize] = if width == 9 { &[3, 3] } else { &[width] };
+        d.set_item(name, PyArray1::from_vec(py, col).reshape([lead, tail].concat())?)?;
     }
-    Ok(Some(d))
+    Ok(d)
 }
 
 /// The field names, in order (`_core.DIAGNOSTIC_FIELDS`).

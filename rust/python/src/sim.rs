@@ -13,7 +13,7 @@ use offsetquad::control::{AnyController, Controller, LawOutput, Memory, Tracking
 use offsetquad::dynamics::hybrid::{Event, HybridOptions, HybridState};
 use offsetquad::error::{Error, Result};
 use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord, TensionStats, ThrustStats};
-use offsetquad::stack::{stack_records, Column, ColumnBuf, Stacked};
+use offsetquad::stack::{Column, ColumnBuf, Stacked};
 use offsetquad::state::{SlackState, STATE_DIM};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
@@ -283,15 +283,16 @@ fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
 
 /// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
 /// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
-/// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`.
+/// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`; with
+/// ``diagnostics=True`` a dict ``diagnostics`` of ``(N, M, ...)`` arrays (else None).
 ///
 /// ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
 /// ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses
 /// every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
 #[pyfunction]
 #[pyo3(
-    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
-    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=false),
+    text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=False)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate_many<'py>(
@@ -311,22 +312,23 @@ pub fn simulate_many<'py>(
     drag: Option<&Any<'py>>,
     sensing: Option<&Any<'py>>,
     disturbance: Option<&Any<'py>>,
+    diagnostics: bool,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let opts = SimOptions { vehicle: super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?, ..opts };
+    let opts = SimOptions { vehicle: super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?, diagnostics, ..opts };
     let (threads, plants, x0) = (crate::convert::threads(threads)?, params_list(params)?, initial_states_arg(initial_states)?);
     let ctl_objs = one_or_many(controllers)?;
     let ctrls = native_controllers(&ctl_objs)?;
     let n = [plants.len(), x0.len(), ctrls.len()].into_iter().max().unwrap_or(1);
     let size = (opts.steps()? as f64) * n as f64;
     let (outcomes, signal) =
-        detach_interruptible(py, size, |cancel| offsetquad::sim::simulate_many(&plants, &ctrls, &x0, &opts, threads, cancel));
+        detach_interruptible(py, size, |cancel| offsetquad::many::simulate_many_stacked(&plants, &ctrls, &x0, &opts, threads, cancel));
     for c in &ctl_objs {
         if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
             return Err(e.into());
         }
     }
-    let d = stacked_dict(py, stack_records(outcomes?)?)?;
+    let d = stacked_dict(py, outcomes?)?;
     // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
     d.set_item("interrupted", signal.is_some())?;
     Ok(d)
@@ -370,6 +372,9 @@ fn stacked_dict<'py>(py: Python<'py>, mut s: Stacked) -> PyResult<Bound<'py, PyD
     let rotor_stats = s.rotor_stats.iter().map(|st| super::vehicle::rotor_stats(py, st.as_ref())).collect::<PyResult<Vec<_>>>()?;
     super::vehicle::rotor_items(&d, std::mem::take(&mut s.rotor_thrust), &[s.runs, s.samples], s.rotor_count, None)?;
     d.set_item("rotor_stats", rotor_stats)?;
+    let diag =
+        (!s.diagnostics.is_empty()).then(|| super::diagnostics::columns(py, std::mem::take(&mut s.diagnostics), &[s.runs, s.samples]));
+    d.set_item("diagnostics", diag.transpose()?)?;
     d.set_item("t", PyArray1::from_vec(py, s.t))?;
     for (name, w, col) in s.columns {
         d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;

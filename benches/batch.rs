@@ -1,5 +1,5 @@
 //! Criterion benches of the batch paths: `batch::step_many_params` at N = 1000 on one and
-//! two threads, and `sim::simulate_many`. Run: `cargo bench --bench batch`.
+//! two threads, `sim::simulate_many` and `many::simulate_many_stacked`. Run: `cargo bench --bench batch`.
 //!
 //! `with_threads(Some(k), ..)` builds a rayon pool of k threads per call (that is what the
 //! Python `Batch(threads=k).step` does at every step), so each thread count is measured
@@ -92,5 +92,28 @@ fn bench_simulate_many(c: &mut Criterion) {
     g.finish();
 }
 
-criterion_group!(benches, bench_step, bench_simulate_many);
+/// `many::simulate_many_stacked` (what Python's `oq.simulate_many` runs): N = 1000 systems
+/// sharing one C_O, 0.25 s each, the default recording (every step) and `record_every=1000`,
+/// on 1 and 2 threads (issue 15 items 2 and 6: the two recordings' ratio, the thread scaling).
+fn bench_simulate_many_stacked(c: &mut Criterion) {
+    let p = Params::paper();
+    let n = 1000;
+    let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+    let ctrl = [GeometricController::paper(p, traj, Gains::default()).unwrap()];
+    let x0 = vec![HybridState::Taut(TautState::paper_initial())];
+    let mut g = c.benchmark_group("simulate_many_stacked_1000x0.25s");
+    g.sample_size(10);
+    g.throughput(Throughput::Elements((n * 250) as u64));
+    for record_every in [1usize, 1000] {
+        let opts = SimOptions { duration: 0.25, record_every, ..SimOptions::default() };
+        for k in [1usize, 2] {
+            g.bench_function(format!("record_every_{record_every}/threads_{k}"), |b| {
+                b.iter(|| offsetquad::many::simulate_many_stacked(&[p], &ctrl, &x0, &opts, Some(k), &NEVER).unwrap().runs)
+            });
+        }
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_step, bench_simulate_many, bench_simulate_many_stacked);
 criterion_main!(benches);

@@ -178,3 +178,23 @@ fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {
     assert!(stats.saturated > 0, "the limits were exercised");
     assert_eq!(n, 0, "{n} allocations in 3000 steps with rotors, Dryden wind and drag");
 }
+
+#[test]
+fn a_whole_run_into_a_reused_record_does_not_allocate() {
+    // simulate_many's workers run system after system through one record (offsetquad::many):
+    // the second run of the same length, taut or hybrid, with diagnostics, allocates nothing.
+    use offsetquad::sim::{run_into, Cable, SimOptions, SimRecord};
+    let p = Params::paper();
+    let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+    for cable in [Cable::Taut, Cable::Hybrid(HybridOptions::default())] {
+        let opts = SimOptions { duration: 2.0, diagnostics: true, cable, ..Default::default() };
+        let mut c = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
+        let (x0, mut rec) = (HybridState::Taut(TautState::paper_initial()), SimRecord::default());
+        run_into(&p, &mut c, &x0, &opts, &offsetquad::cancel::NEVER, &mut rec).unwrap();
+        let first = rec.clone();
+        let (r, n) = count(|| run_into(&p, &mut c, &x0, &opts, &offsetquad::cancel::NEVER, &mut rec));
+        r.unwrap();
+        assert_eq!(n, 0, "{cable:?}: {n} allocations in a 2 s run into a reused record");
+        assert_eq!(rec, first, "the reused record holds the same run");
+    }
+}

@@ -100,7 +100,8 @@ fn bench_simulate_many_stacked(c: &mut Criterion) {
     let n = 1000;
     let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
     let ctrl = [GeometricController::paper(p, traj, Gains::default()).unwrap()];
-    let x0 = vec![HybridState::Taut(TautState::paper_initial())];
+    // N entries: the number of systems is the longest argument list.
+    let x0 = vec![HybridState::Taut(TautState::paper_initial()); n];
     let mut g = c.benchmark_group("simulate_many_stacked_1000x0.25s");
     g.sample_size(10);
     g.throughput(Throughput::Elements((n * 250) as u64));

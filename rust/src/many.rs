@@ -280,6 +280,9 @@ mod tests {
             for threads in [1, 2] {
                 let new = simulate_many_stacked(&p, &c, &x0, &opts, Some(threads), &NEVER).unwrap();
                 same(&old, &new);
+                // The far-off systems diverge (with the small envelope), the others run to the end.
+                let expected: Vec<bool> = (0..7).map(|i| envelope < 1e4 && i % 3 == 2).collect();
+                assert_eq!(new.diverged, expected, "{:?}", new.messages);
                 assert_eq!(new.diagnostics.is_empty(), !diagnostics);
                 // The diagnostics rows are the single runs' (NaN after a run's end).
                 for (k, (name, w, col)) in new.diagnostics.iter().enumerate() {

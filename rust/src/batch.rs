@@ -6,6 +6,7 @@ use crate::cancel::Cancel;
 use crate::dynamics::step_taut;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
+use crate::lanes::{self, LANES};
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;
@@ -109,16 +110,34 @@ fn for_each_system<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Ca
 where
     F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
 {
-    let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
-        cancel.check(0.0, c * CHUNK)?;
-        for (k, row) in chunk.chunks_mut(width).enumerate() {
-            body(c * CHUNK + k, row)?;
+    for_each_chunk(out, width, parallel, cancel, |first, rows| {
+        for (k, row) in rows.chunks_mut(width).enumerate() {
+            body(first + k, row)?;
         }
         Ok(())
+    })
+}
+
+/// Runs `body(first, rows)` on consecutive chunks of [`CHUNK`] rows of `width` (the last
+/// one shorter), `first` being the index of the chunk's first system; in parallel when
+/// `parallel`. The error returned is the first chunk's that failed (each chunk returns its
+/// lowest-index error), whatever the thread count; a raised `cancel` stops it between chunks.
+/// Allocation-free: the errors are reduced, not collected.
+fn for_each_chunk<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
+where
+    F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
+{
+    let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
+        cancel.check(0.0, c * CHUNK)?;
+        body(c * CHUNK, chunk)
     };
     if parallel {
-        let errs: Vec<Result<()>> = out.par_chunks_mut(width * CHUNK).enumerate().map(run_chunk).collect();
-        errs.into_iter().collect()
+        let first_err = out
+            .par_chunks_mut(width * CHUNK)
+            .enumerate()
+            .filter_map(|(c, chunk)| run_chunk((c, chunk)).err().map(|e| (c, e)))
+            .min_by_key(|(c, _)| *c);
+        first_err.map_or(Ok(()), |(_, e)| Err(e))
     } else {
         out.chunks_mut(width * CHUNK).enumerate().try_for_each(run_chunk)
     }
@@ -154,12 +173,72 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
     u.check(n)?;
     check_out(out, n, STATE_DIM)?;
     let batch = n > 1;
-    for_each_system(out, STATE_DIM, parallel, cancel, |i, row| {
+    let scalar = |i: usize, row: &mut [f64]| {
         let s = read_state(states, i, batch)?;
         let (f, m) = u.get(i);
         taut_derivative(p, &s, f, &m).0.write_to(row);
         check_output("derivative", row, i, batch)
+    };
+    if !lanes_enabled() {
+        return for_each_system(out, STATE_DIM, parallel, cancel, scalar);
+    }
+    let p4 = lanes::pack_params([p; LANES]);
+    for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
+        by_lanes(states, first, rows, batch, &scalar, |i, s| {
+            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
+            (lanes::derivative4(&p4, &lanes::pack_states(s), f, &m), [false; LANES])
+        })
     })
+}
+
+/// The lane path of a chunk of rows (`rows` holds systems `first..`): groups of [`LANES`]
+/// systems whose states all read (and check) fine go through `group(i, states)`, which
+/// returns the group's results and the lanes to recompute by `scalar`; the other groups,
+/// the lanes whose result is not finite, and the remainder run `scalar(i, row)`. Errors
+/// are therefore the scalar path's, for the same lowest-index system.
+fn by_lanes(
+    states: &[f64],
+    first: usize,
+    rows: &mut [f64],
+    batch: bool,
+    scalar: &impl Fn(usize, &mut [f64]) -> Result<()>,
+    group: impl Fn(usize, &[TautState; LANES]) -> ([TautState; LANES], [bool; LANES]),
+) -> Result<()> {
+    let whole = rows.len() / (LANES * STATE_DIM) * LANES;
+    let mut groups = rows.chunks_exact_mut(LANES * STATE_DIM);
+    for (g, out) in (&mut groups).enumerate() {
+        let i = first + g * LANES;
+        let read: [Result<TautState>; LANES] = std::array::from_fn(|k| read_state(states, i + k, batch));
+        let s = match read {
+            [Ok(a), Ok(b), Ok(c), Ok(d)] => [a, b, c, d],
+            _ => {
+                for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
+                    scalar(i + k, row)?;
+                }
+                continue;
+            }
+        };
+        let (y, redo) = group(i, &s);
+        for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
+            y[k].write_to(row);
+            if redo[k] || !row.iter().all(|x| x.is_finite()) {
+                scalar(i + k, row)?;
+            }
+        }
+    }
+    let rest = groups.into_remainder();
+    for (k, row) in rest.chunks_mut(STATE_DIM).enumerate() {
+        scalar(first + whole + k, row)?;
+    }
+    Ok(())
+}
+
+/// Whether the batch functions use the `f64x4` lanes of [`crate::lanes`] (the default).
+/// `OFFSETQUAD_LANES=0` in the environment, read once per process, selects the scalar path
+/// (one system at a time; the same bits) for comparison and benchmarks.
+pub fn lanes_enabled() -> bool {
+    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
+    *ON.get_or_init(|| std::env::var("OFFSETQUAD_LANES").map_or(true, |v| v != "0"))
 }
 
 /// Tensions (N) of `N` systems into `out` `(N,)`.
@@ -195,12 +274,29 @@ pub fn step_many_params(
     u.check(n)?;
     check_params(params, n)?;
     check_out(out, n, STATE_DIM)?;
-    for_each_system(out, STATE_DIM, parallel, cancel, |i, row| {
+    step_rows(params, states, u, dt, out, parallel, lanes_enabled(), cancel)
+}
+
+/// The body of [`step_many_params`] (arguments checked), on lanes of 4 systems when `lanes`.
+fn step_rows(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool, lanes: bool, cancel: &Cancel) -> Result<()> {
+    let n = states.len() / STATE_DIM;
+    let plant = |i: usize| &params[if params.len() == 1 { 0 } else { i }];
+    let scalar = |i: usize, row: &mut [f64]| {
         let s = read_state(states, i, n > 1)?;
         let (f, m) = u.get(i);
-        let p = &params[if params.len() == 1 { 0 } else { i }];
-        step_taut(p, &s, f, &m, dt).write_to(row);
+        step_taut(plant(i), &s, f, &m, dt).write_to(row);
         check_output("step", row, i, n > 1)
+    };
+    if !lanes {
+        return for_each_system(out, STATE_DIM, parallel, cancel, scalar);
+    }
+    let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
+    for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
+        by_lanes(states, first, rows, n > 1, &scalar, |i, s| {
+            let p4 = shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
+            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
+            lanes::step4(&p4, &lanes::pack_states(s), f, &m, dt)
+        })
     })
 }
 

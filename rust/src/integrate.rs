@@ -23,7 +23,7 @@ pub trait Axpy: Sized {
     fn axpy(&self, h: f64, d: &Self) -> Self;
 }
 
-impl<T: crate::math::Real> Axpy for TautState<T> {
+impl<T: nalgebra::SimdRealField + Copy> Axpy for TautState<T> {
     #[inline]
     fn axpy(&self, h: f64, d: &Self) -> Self {
         TautState::axpy(self, h, d)

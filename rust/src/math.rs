@@ -2,7 +2,7 @@
 //!
 //! `hat(a) b = a × b`; [`vee`] is its inverse on skew matrices.
 
-use nalgebra::{Matrix3, RealField, SimdRealField, Vector3};
+use nalgebra::{Matrix3, RealField, SimdBool, SimdRealField, Vector3};
 
 /// The scalars the generic dynamics and control run on: `f64` (every simulation) and the
 /// dual numbers of [`crate::linear`] (exact Jacobians by forward-mode differentiation of the
@@ -81,19 +81,39 @@ pub fn orthogonality_error(r: &Matrix3<f64>) -> f64 {
 /// above 0.1) it falls back to [`nearest_rotation`].
 #[inline]
 pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
+    let (x, far) = reorthonormalize_lanes(r);
+    if far {
+        return nearest_rotation(r).unwrap_or(x);
+    }
+    x
+}
+
+/// The Newton–Schulz iterations of [`reorthonormalize`] on any scalar, lane by lane (one
+/// source for `f64`, dual numbers and the `f64x4` lanes of [`crate::lanes`]): each lane
+/// stops where it would stop alone (error below 1e-16, or after 4 iterations), so a lane's
+/// bits are those of the scalar call. Returns the iterate and the mask of the lanes whose
+/// error exceeded 0.1 (their iterate is frozen there; the caller takes [`nearest_rotation`]
+/// of `r` for them, which has no lane form).
+#[inline]
+pub fn reorthonormalize_lanes<T: SimdRealField + Copy>(r: &Matrix3<T>) -> (Matrix3<T>, T::SimdBool) {
+    let one = T::one();
+    let no = one.simd_ne(one);
+    let (far_limit, done_limit): (T, T) = (c(0.1), c(1e-16));
+    let (mut far, mut done) = (no, no);
     let mut x = *r;
     for _ in 0..4 {
         let e = x.transpose() * x - Matrix3::identity();
-        let err = re(e.amax());
-        if err > 0.1 {
-            return nearest_rotation(r).unwrap_or(x);
-        }
-        if err < 1e-16 {
+        let err = e.amax();
+        let now_far = err.simd_gt(far_limit) & !done;
+        far = far | now_far;
+        done = done | now_far | err.simd_lt(done_limit);
+        if done.all() {
             break;
         }
-        x -= x * c::<T>(0.5) * e;
+        let next = x - x * c::<T>(0.5) * e;
+        x = x.zip_map(&next, |old, new| old.select(done, new));
     }
-    x
+    (x, far)
 }
 
 /// The rotation nearest to `m` in the Frobenius norm (SVD, with the sign of the smallest

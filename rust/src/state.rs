@@ -7,9 +7,9 @@
 
 use crate::error::fmt_vec;
 use crate::error::{check_finite, Error, Result};
-use crate::math::{c, nearest_rotation, orthogonality_error, project_sphere, reorthonormalize, rot_x, rot_z, Real};
+use crate::math::{c, nearest_rotation, orthogonality_error, project_sphere, reorthonormalize_lanes, rot_x, rot_z, Real};
 use crate::params::Params;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, SimdRealField, Vector3};
 
 /// Number of entries of a flat state (taut or slack).
 pub const STATE_DIM: usize = 24;
@@ -152,7 +152,7 @@ impl SlackState {
     }
 }
 
-impl<T: Real> TautState<T> {
+impl<T: SimdRealField + Copy> TautState<T> {
     /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
     #[inline]
     pub fn axpy(&self, h: f64, d: &Self) -> Self {
@@ -167,11 +167,28 @@ impl<T: Real> TautState<T> {
         }
     }
 
+
+    /// [`Self::project`] lane by lane (any scalar, e.g. the `f64x4` lanes of
+    /// [`crate::lanes`]): the projected state and the mask of the lanes whose `R` was too
+    /// far from SO(3) for the Newton–Schulz iterations (see
+    /// [`crate::math::reorthonormalize_lanes`]); those lanes need the scalar path.
+    #[inline]
+    pub fn project_lanes(&self) -> (Self, T::SimdBool) {
+        let (q, omega) = project_sphere(&self.q, &self.omega);
+        let (rot, far) = reorthonormalize_lanes(&self.rot);
+        (TautState { q, omega, rot, ..*self }, far)
+    }
+}
+
+impl<T: Real> TautState<T> {
     /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
     #[inline]
     pub fn project(&self) -> Self {
-        let (q, omega) = project_sphere(&self.q, &self.omega);
-        TautState { q, omega, rot: reorthonormalize(&self.rot), ..*self }
+        let (y, far) = self.project_lanes();
+        if far {
+            return TautState { rot: nearest_rotation(&self.rot).unwrap_or(y.rot), ..y };
+        }
+        y
     }
 }
 

@@ -15,7 +15,7 @@
 //! effective inverse mass `1/m_L + 1/m_Q + ρᵀJ⁻¹ρ > 0`, so the step needs no linear solve.
 
 use crate::math::{e3, Real};
-use crate::params::Params;
+use crate::params::{Params, ParamsOf};
 use crate::state::TautState;
 use nalgebra::{SimdRealField, Vector3};
 
@@ -49,7 +49,20 @@ pub fn taut_derivative_forced<T: SimdRealField + Copy>(
     moment: &Vector3<T>,
     ext: Option<&[Vector3<T>; 3]>,
 ) -> (TautState<T>, T) {
-    let p = &p.cast::<T>();
+    taut_derivative_of(&p.cast::<T>(), s, thrust, moment, ext)
+}
+
+/// [`taut_derivative_forced`] with the parameters already in the scalar `T` (for the
+/// `f64x4` lanes of [`crate::lanes`], whose 4 systems may have 4 parameter sets). For `f64`
+/// the cast is the identity, so both give the same bits.
+#[inline]
+pub fn taut_derivative_of<T: SimdRealField + Copy>(
+    p: &ParamsOf<T>,
+    s: &TautState<T>,
+    thrust: T,
+    moment: &Vector3<T>,
+    ext: Option<&[Vector3<T>; 3]>,
+) -> (TautState<T>, T) {
     let moment = &match ext {
         Some([_, moment_ext, _]) => moment + moment_ext,
         None => *moment,
@@ -134,7 +147,15 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 /// Generic over the scalar like [`taut_derivative`].
 #[inline]
 pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
-    crate::integrate::rk4(s, dt, |x| taut_derivative(p, x, thrust, moment).0).project()
+    rk4_taut(&p.cast::<T>(), s, thrust, moment, dt).project()
+}
+
+/// The RK4 part of [`step_taut`] (no projection) on any scalar, the parameters already
+/// cast: the one source of the step for `f64` and the `f64x4` lanes of [`crate::lanes`]
+/// (which project with [`TautState::project_lanes`]).
+#[inline]
+pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
+    crate::integrate::rk4(s, dt, |x| taut_derivative_of(p, x, thrust, moment, None).0)
 }
 
 /// [`step_taut`] that also returns the cable tension (N) at the start of the step, which

@@ -179,21 +179,19 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
         taut_derivative(p, &s, f, &m).0.write_to(row);
         check_output("derivative", row, i, batch)
     };
-    if !lanes_enabled() {
-        return for_each_system(out, STATE_DIM, parallel, cancel, scalar);
-    }
     let p4 = lanes::pack_params([p; LANES]);
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, batch, &scalar, |i, s| {
+        by_lanes(states, first, rows, batch, &scalar, |i| {
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            (lanes::derivative4(&p4, &lanes::pack_states(s), f, &m), [false; LANES])
+            (lanes::derivative4(&p4, &lanes::pack_rows(&states[i * STATE_DIM..]), f, &m), [false; LANES])
         })
     })
 }
 
 /// The lane path of a chunk of rows (`rows` holds systems `first..`): groups of [`LANES`]
-/// systems whose states all read (and check) fine go through `group(i, states)`, which
-/// returns the group's results and the lanes to recompute by `scalar`; the other groups,
+/// systems whose states all read (and check) fine go through `group(i)` (systems
+/// `i..i + 4`), which returns the group's lane results and the lanes to recompute by
+/// `scalar`; the other groups,
 /// the lanes whose result is not finite, and the remainder run `scalar(i, row)`. Errors
 /// are therefore the scalar path's, for the same lowest-index system.
 fn by_lanes(
@@ -202,25 +200,21 @@ fn by_lanes(
     rows: &mut [f64],
     batch: bool,
     scalar: &impl Fn(usize, &mut [f64]) -> Result<()>,
-    group: impl Fn(usize, &[TautState; LANES]) -> ([TautState; LANES], [bool; LANES]),
+    group: impl Fn(usize) -> (TautState<lanes::F64x4>, [bool; LANES]),
 ) -> Result<()> {
     let whole = rows.len() / (LANES * STATE_DIM) * LANES;
     let mut groups = rows.chunks_exact_mut(LANES * STATE_DIM);
     for (g, out) in (&mut groups).enumerate() {
         let i = first + g * LANES;
-        let read: [Result<TautState>; LANES] = std::array::from_fn(|k| read_state(states, i + k, batch));
-        let s = match read {
-            [Ok(a), Ok(b), Ok(c), Ok(d)] => [a, b, c, d],
-            _ => {
-                for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
-                    scalar(i + k, row)?;
-                }
-                continue;
+        if !(0..LANES).all(|k| read_state(states, i + k, batch).is_ok()) {
+            for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
+                scalar(i + k, row)?;
             }
-        };
-        let (y, redo) = group(i, &s);
+            continue;
+        }
+        let (y, redo) = group(i);
+        lanes::write_rows(&y, out);
         for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
-            y[k].write_to(row);
             if redo[k] || !row.iter().all(|x| x.is_finite()) {
                 scalar(i + k, row)?;
             }
@@ -231,14 +225,6 @@ fn by_lanes(
         scalar(first + whole + k, row)?;
     }
     Ok(())
-}
-
-/// Whether the batch functions use the `f64x4` lanes of [`crate::lanes`] (the default).
-/// `OFFSETQUAD_LANES=0` in the environment, read once per process, selects the scalar path
-/// (one system at a time; the same bits) for comparison and benchmarks.
-pub fn lanes_enabled() -> bool {
-    static ON: std::sync::OnceLock<bool> = std::sync::OnceLock::new();
-    *ON.get_or_init(|| std::env::var("OFFSETQUAD_LANES").map_or(true, |v| v != "0"))
 }
 
 /// Tensions (N) of `N` systems into `out` `(N,)`.
@@ -269,17 +255,27 @@ pub fn step_many_params(
     parallel: bool,
     cancel: &Cancel,
 ) -> Result<()> {
+    step_many_params_lanes(params, states, u, dt, out, parallel, true, cancel)
+}
+
+/// [`step_many_params`] on lanes of 4 systems ([`crate::lanes`]) when `lanes` (what
+/// [`step_many_params`] does), else one system at a time. Both give the same bits (tested
+/// below); the scalar mode stays for the benchmarks' comparison.
+pub fn step_many_params_lanes(
+    params: &[Params],
+    states: &[f64],
+    u: Inputs<'_>,
+    dt: f64,
+    out: &mut [f64],
+    parallel: bool,
+    lanes: bool,
+    cancel: &Cancel,
+) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
     check_params(params, n)?;
     check_out(out, n, STATE_DIM)?;
-    step_rows(params, states, u, dt, out, parallel, lanes_enabled(), cancel)
-}
-
-/// The body of [`step_many_params`] (arguments checked), on lanes of 4 systems when `lanes`.
-fn step_rows(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], parallel: bool, lanes: bool, cancel: &Cancel) -> Result<()> {
-    let n = states.len() / STATE_DIM;
     let plant = |i: usize| &params[if params.len() == 1 { 0 } else { i }];
     let scalar = |i: usize, row: &mut [f64]| {
         let s = read_state(states, i, n > 1)?;
@@ -292,10 +288,10 @@ fn step_rows(params: &[Params], states: &[f64], u: Inputs<'_>, dt: f64, out: &mu
     }
     let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, n > 1, &scalar, |i, s| {
+        by_lanes(states, first, rows, n > 1, &scalar, |i| {
             let p4 = shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            lanes::step4(&p4, &lanes::pack_states(s), f, &m, dt)
+            lanes::step4(&p4, &lanes::pack_rows(&states[i * STATE_DIM..]), f, &m, dt)
         })
     })
 }
@@ -337,7 +333,12 @@ pub fn step_in_place_with(
     cancel: &Cancel,
 ) -> Result<()> {
     step_many_params(params, states, u, dt, next, parallel, cancel)?;
-    states.copy_from_slice(next);
+    // The copy back in parallel too: serial, it was ~10 % of a 2-thread lane step at N = 10⁴.
+    if parallel {
+        states.par_chunks_mut(STATE_DIM * CHUNK).zip(next.par_chunks(STATE_DIM * CHUNK)).for_each(|(a, b)| a.copy_from_slice(b));
+    } else {
+        states.copy_from_slice(next);
+    }
     Ok(())
 }
 
@@ -374,6 +375,117 @@ mod tests {
         assert_eq!(a, b);
         let one = step_taut(&p, &TautState::from_array(&states[7 * 24..]), thrust[7], &Vector3::new(1e-3, -2e-3, 0.0), 1e-3);
         assert_eq!(&a[7 * 24..8 * 24], &one.to_array()[..]);
+    }
+
+    /// The bit patterns (so that `-0.0` and `0.0` differ).
+    fn bits(x: &[f64]) -> Vec<u64> {
+        x.iter().map(|x| x.to_bits()).collect()
+    }
+
+    /// Random parameters: masses, inertia (a rotated diagonal, so off-diagonal entries too),
+    /// cable length, gravity; the offset zero, paper-sized or large (10 m: far beyond a real
+    /// vehicle, where the `ρ` terms dominate the tension).
+    fn random_params(rng: &mut impl rand::Rng) -> Params {
+        let d = Vector3::new(rng.random_range(1e-3..1e-2), rng.random_range(1e-3..1e-2), rng.random_range(1e-3..2e-2));
+        let r = crate::math::rot_z(rng.random_range(0.0..6.3)) * rot_x(rng.random_range(0.0..3.0));
+        let inertia = r * nalgebra::Matrix3::from_diagonal(&d) * r.transpose();
+        let inertia = (inertia + inertia.transpose()) * 0.5;
+        let offset = match rng.random_range(0..3) {
+            0 => Vector3::zeros(),
+            1 => Vector3::new(rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1), rng.random_range(-0.1..0.1)),
+            _ => Vector3::new(rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0), rng.random_range(-10.0..10.0)),
+        };
+        let (mq, ml, l, g) =
+            (rng.random_range(0.1..3.0), rng.random_range(0.01..1.0), rng.random_range(0.2..3.0), rng.random_range(1.0..20.0));
+        Params::new(mq, ml, inertia, l, offset, g).unwrap()
+    }
+
+    /// A random taut state on the manifold (spins up to 20 rad/s).
+    fn random_state(rng: &mut impl rand::Rng) -> TautState {
+        let mut v = || Vector3::new(rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0), rng.random_range(-1.0..1.0));
+        let q = (v() + Vector3::new(0.0, 0.0, -1.5)).normalize();
+        let w = v() * 5.0;
+        let rot = nalgebra::Rotation3::new(v() * 2.0).into_inner();
+        TautState { x_l: v() * 10.0, v_l: v() * 3.0, q, omega: w - q * q.dot(&w), rot, big_omega: v() * 20.0 }
+    }
+
+    /// The lane path gives the scalar path's bits (not a bound: the same IEEE operations in
+    /// the same order, see `lanes.rs`), for N from 1 to 67 (remainders 0-3 after the lane
+    /// groups, and a second chunk), per-system or shared parameters and inputs, serial or
+    /// parallel; and equals `step_taut` / `taut_derivative` called on each system.
+    #[test]
+    fn lanes_are_bit_identical_to_the_scalar_path_on_random_systems() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(15);
+        for trial in 0..120 {
+            let n = if trial < 8 { 1 + trial } else { rng.random_range(1..70) };
+            let per_system = trial % 2 == 0;
+            let params: Vec<Params> = (0..if per_system { n } else { 1 }).map(|_| random_params(&mut rng)).collect();
+            let mut states = vec![0.0; n * STATE_DIM];
+            for i in 0..n {
+                random_state(&mut rng).write_to(&mut states[i * STATE_DIM..]);
+            }
+            let thrust: Vec<f64> = (0..if trial % 3 == 0 { 1 } else { n }).map(|_| rng.random_range(0.0..40.0)).collect();
+            let moment: Vec<f64> = (0..if trial % 5 == 0 { 3 } else { 3 * n }).map(|_| rng.random_range(-0.5..0.5)).collect();
+            let u = Inputs { thrust: &thrust, moment: &moment };
+            let dt = [1e-4, 1e-3, 1e-2][trial % 3];
+            let mut scalar = vec![0.0; n * STATE_DIM];
+            let mut lanes = vec![0.0; n * STATE_DIM];
+            let never = &crate::cancel::NEVER;
+            step_many_params_lanes(&params, &states, u, dt, &mut scalar, false, false, never).unwrap();
+            step_many_params_lanes(&params, &states, u, dt, &mut lanes, trial % 4 == 1, true, never).unwrap();
+            for i in 0..n {
+                let p = &params[if per_system { i } else { 0 }];
+                let (f, m) = u.get(i);
+                let s = TautState::from_array(&states[i * STATE_DIM..]);
+                let one = step_taut(p, &s, f, &m, dt).to_array();
+                let row = i * STATE_DIM..(i + 1) * STATE_DIM;
+                assert_eq!(bits(&lanes[row.clone()]), bits(&one), "trial {trial}, system {i} of {n}");
+                assert_eq!(bits(&scalar[row]), bits(&one), "trial {trial}, system {i} of {n}");
+            }
+            if !per_system {
+                let mut d = vec![0.0; n * STATE_DIM];
+                derivative_many(&params[0], &states, u, &mut d, trial % 4 == 1, never).unwrap();
+                for i in 0..n {
+                    let (f, m) = u.get(i);
+                    let one = taut_derivative(&params[0], &TautState::from_array(&states[i * STATE_DIM..]), f, &m).0.to_array();
+                    assert_eq!(bits(&d[i * STATE_DIM..(i + 1) * STATE_DIM]), bits(&one), "trial {trial}, system {i} of {n}");
+                }
+            }
+        }
+    }
+
+    /// In a lane group, a bad row, an overflowing system and a rotation the Newton–Schulz
+    /// iterations cannot reach fall back to the scalar path: the same error (the
+    /// lowest-index one) and the same bits as one system at a time.
+    #[test]
+    fn lane_groups_fall_back_per_system_with_the_scalar_errors() {
+        let p = Params::paper();
+        let n = 9;
+        let mut states: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+        // System 2: a spin so fast that one long step leaves the Newton–Schulz range (SVD).
+        states[2 * STATE_DIM + 21] = 300.0;
+        let u = Inputs { thrust: &[5.0], moment: &[0.0; 3] };
+        let (mut a, mut b) = (vec![0.0; n * STATE_DIM], vec![0.0; n * STATE_DIM]);
+        let never = &crate::cancel::NEVER;
+        step_many_params_lanes(&[p], &states, u, 0.1, &mut a, false, false, never).unwrap();
+        step_many_params_lanes(&[p], &states, u, 0.1, &mut b, false, true, never).unwrap();
+        assert_eq!(bits(&a), bits(&b));
+        // System 5 off the manifold, system 6 overflowing: both paths report system 5 first,
+        // then (with 5 fixed) system 6.
+        let q_x = states[5 * STATE_DIM + 6];
+        states[5 * STATE_DIM + 6] = 2.0;
+        states[6 * STATE_DIM + 21] = 1e200; // Ω × JΩ overflows
+        for lanes in [false, true] {
+            let e = step_many_params_lanes(&[p], &states, u, 1e-3, &mut a, false, lanes, never).unwrap_err();
+            assert!(e.to_string().starts_with("states[5]: q"), "{e}");
+        }
+        states[5 * STATE_DIM + 6] = q_x;
+        let msgs: Vec<String> = [false, true]
+            .map(|lanes| step_many_params_lanes(&[p], &states, u, 1e-3, &mut a, true, lanes, never).unwrap_err().to_string())
+            .into();
+        assert_eq!(msgs[0], msgs[1]);
+        assert!(msgs[0].contains("system 6"), "{}", msgs[0]);
     }
 
     #[test]

@@ -14,7 +14,7 @@
 
 use crate::dynamics::taut::{rk4_taut, taut_derivative_of};
 use crate::params::{Params, ParamsOf};
-use crate::state::TautState;
+use crate::state::{TautState, STATE_DIM};
 use nalgebra::{Matrix3, SimdBool, SimdValue, Vector3};
 
 /// Four `f64` lanes (SSE2 pairs or AVX, as the target allows).
@@ -53,16 +53,39 @@ pub fn pack_params(p: [&Params; LANES]) -> ParamsOf<F64x4> {
     }
 }
 
-/// Four states, one per lane.
+/// Four consecutive rows of a flat `(N, 24)` buffer (`x[..96]`), one system per lane.
 #[inline]
-pub fn pack_states(s: &[TautState; LANES]) -> TautState<F64x4> {
-    TautState {
-        x_l: pack3([&s[0].x_l, &s[1].x_l, &s[2].x_l, &s[3].x_l]),
-        v_l: pack3([&s[0].v_l, &s[1].v_l, &s[2].v_l, &s[3].v_l]),
-        q: pack3([&s[0].q, &s[1].q, &s[2].q, &s[3].q]),
-        omega: pack3([&s[0].omega, &s[1].omega, &s[2].omega, &s[3].omega]),
-        rot: pack33([&s[0].rot, &s[1].rot, &s[2].rot, &s[3].rot]),
-        big_omega: pack3([&s[0].big_omega, &s[1].big_omega, &s[2].big_omega, &s[3].big_omega]),
+pub fn pack_rows(x: &[f64]) -> TautState<F64x4> {
+    let x = &x[..LANES * STATE_DIM];
+    let a = |j: usize| pack([x[j], x[STATE_DIM + j], x[2 * STATE_DIM + j], x[3 * STATE_DIM + j]]);
+    let v = |j: usize| Vector3::new(a(j), a(j + 1), a(j + 2));
+    let rot = Matrix3::new(a(12), a(13), a(14), a(15), a(16), a(17), a(18), a(19), a(20));
+    TautState { x_l: v(0), v_l: v(3), q: v(6), omega: v(9), rot, big_omega: v(21) }
+}
+
+/// Writes the four lanes of `s` as four consecutive rows of a flat buffer (`out[..96]`),
+/// the layout of [`TautState::write_to`].
+#[inline]
+pub fn write_rows(s: &TautState<F64x4>, out: &mut [f64]) {
+    let out = &mut out[..LANES * STATE_DIM];
+    let mut put = |j: usize, x: &F64x4| {
+        let x = x.0.to_array();
+        for k in 0..LANES {
+            out[k * STATE_DIM + j] = x[k];
+        }
+    };
+    for (j, v) in [&s.x_l, &s.v_l, &s.q, &s.omega].into_iter().enumerate() {
+        for r in 0..3 {
+            put(3 * j + r, &v[r]);
+        }
+    }
+    for r in 0..3 {
+        for c in 0..3 {
+            put(12 + 3 * r + c, &s.rot[(r, c)]);
+        }
+    }
+    for r in 0..3 {
+        put(21 + r, &s.big_omega[r]);
     }
 }
 
@@ -70,7 +93,14 @@ pub fn pack_states(s: &[TautState; LANES]) -> TautState<F64x4> {
 #[inline]
 pub fn lane(s: &TautState<F64x4>, k: usize) -> TautState {
     let v = |v: &Vector3<F64x4>| v.map(|x| x.extract(k));
-    TautState { x_l: v(&s.x_l), v_l: v(&s.v_l), q: v(&s.q), omega: v(&s.omega), rot: s.rot.map(|x| x.extract(k)), big_omega: v(&s.big_omega) }
+    TautState {
+        x_l: v(&s.x_l),
+        v_l: v(&s.v_l),
+        q: v(&s.q),
+        omega: v(&s.omega),
+        rot: s.rot.map(|x| x.extract(k)),
+        big_omega: v(&s.big_omega),
+    }
 }
 
 /// Four thrusts and moments, one per lane.
@@ -79,21 +109,26 @@ pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (F64x4, Vector3<F64x4>) 
     (pack([u[0].0, u[1].0, u[2].0, u[3].0]), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
 }
 
-/// [`crate::dynamics::step_taut`] of four systems at once: the four results, and per lane
+/// [`crate::dynamics::step_taut`] of four systems at once: the lane results, and per lane
 /// whether it must be recomputed by the scalar path (its rotation left the Newton–Schulz
 /// range). Lanes not flagged have the scalar path's bits.
 #[inline]
-pub fn step4(p: &ParamsOf<F64x4>, s: &TautState<F64x4>, thrust: F64x4, moment: &Vector3<F64x4>, dt: f64) -> ([TautState; LANES], [bool; LANES]) {
+pub fn step4(
+    p: &ParamsOf<F64x4>,
+    s: &TautState<F64x4>,
+    thrust: F64x4,
+    moment: &Vector3<F64x4>,
+    dt: f64,
+) -> (TautState<F64x4>, [bool; LANES]) {
     let (y, far) = rk4_taut(p, s, thrust, moment, dt).project_lanes();
     let mask = far.bitmask();
-    (std::array::from_fn(|k| lane(&y, k)), std::array::from_fn(|k| mask & (1 << k) != 0))
+    (y, std::array::from_fn(|k| mask & (1 << k) != 0))
 }
 
 /// [`crate::dynamics::taut_derivative`] of four systems at once (the derivatives only).
 #[inline]
-pub fn derivative4(p: &ParamsOf<F64x4>, s: &TautState<F64x4>, thrust: F64x4, moment: &Vector3<F64x4>) -> [TautState; LANES] {
-    let d = taut_derivative_of(p, s, thrust, moment, None).0;
-    std::array::from_fn(|k| lane(&d, k))
+pub fn derivative4(p: &ParamsOf<F64x4>, s: &TautState<F64x4>, thrust: F64x4, moment: &Vector3<F64x4>) -> TautState<F64x4> {
+    taut_derivative_of(p, s, thrust, moment, None).0
 }
 
 #[cfg(test)]
@@ -112,7 +147,11 @@ mod tests {
             x.rot = rot_x(0.1 * k as f64);
             x.big_omega = Vector3::new(0.1 * k as f64, -0.3, 2.0);
         }
-        let x = pack_states(&s);
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let x = pack_rows(&rows);
+        let mut back = vec![0.0; rows.len()];
+        write_rows(&x, &mut back);
+        assert_eq!(back, rows);
         for k in 0..LANES {
             assert_eq!(lane(&x, k), s[k]);
         }
@@ -123,12 +162,13 @@ mod tests {
         let d = derivative4(&p4, &x, f, &m);
         for k in 0..LANES {
             assert!(!far[k]);
-            assert_eq!(y[k], step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2));
-            assert_eq!(d[k], taut_derivative(&p, &s[k], u[k].0, &u[k].1).0);
+            assert_eq!(lane(&y, k), step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2));
+            assert_eq!(lane(&d, k), taut_derivative(&p, &s[k], u[k].0, &u[k].1).0);
         }
         // A huge spin over a long step takes RK4's R far from SO(3): flagged, not guessed.
         s[2].big_omega = Vector3::new(300.0, 0.0, 0.0);
-        let (_, far) = step4(&p4, &pack_states(&s), f, &m, 0.1);
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let (_, far) = step4(&p4, &pack_rows(&rows), f, &m, 0.1);
         assert_eq!(far, [false, false, true, false]);
     }
 }

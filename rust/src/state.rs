@@ -121,14 +121,9 @@ macro_rules! flat_layout {
             /// True when every entry is finite.
             #[inline]
             pub fn is_finite(&self) -> bool {
-                self.$a
-                    .iter()
-                    .chain(self.$b.iter())
-                    .chain(self.$c.iter())
-                    .chain(self.$d.iter())
-                    .chain(self.rot.iter())
-                    .chain(self.big_omega.iter())
-                    .all(|x| x.is_finite())
+                // A fold without early exit over the flat copy: branch-free, vectorised (the
+                // chained iterators with `all` cost ~500 instructions per state in batches).
+                self.to_array().iter().fold(true, |ok, x| ok & x.is_finite())
             }
         }
     };
@@ -166,7 +161,6 @@ impl<T: SimdRealField + Copy> TautState<T> {
             big_omega: self.big_omega + d.big_omega * h,
         }
     }
-
 
     /// [`Self::project`] lane by lane (any scalar, e.g. the `f64x4` lanes of
     /// [`crate::lanes`]): the projected state and the mask of the lanes whose `R` was too

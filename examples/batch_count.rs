@@ -1,0 +1,33 @@
+//! Steps a batch of N systems a few times, scalar or on f64x4 lanes, for instruction counts
+//! that do not depend on the machine's load (the Criterion timings of `benches/batch.rs` do):
+//! `valgrind --tool=callgrind target/release/examples/batch_count 10000 10 lanes`
+//! (arguments: N, steps, `lanes` or `scalar`). Prints a checksum of the final states.
+use nalgebra::Vector3;
+use offsetquad::batch::{step_many_params_lanes, Inputs};
+use offsetquad::cancel::NEVER;
+use offsetquad::math::rot_x;
+use offsetquad::{Params, TautState, STATE_DIM};
+
+fn main() {
+    let args: Vec<String> = std::env::args().collect();
+    let n: usize = args.get(1).map_or(10_000, |a| a.parse().expect("N"));
+    let steps: usize = args.get(2).map_or(10, |a| a.parse().expect("steps"));
+    let lanes = args.get(3).is_none_or(|a| a == "lanes");
+    let mut x = vec![0.0; n * STATE_DIM];
+    for i in 0..n {
+        let mut s = TautState::paper_initial();
+        s.rot = rot_x(1e-4 * i as f64);
+        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
+        s.write_to(&mut x[i * STATE_DIM..]);
+    }
+    let thrust: Vec<f64> = (0..n).map(|i| 5.7 + 1e-5 * i as f64).collect();
+    let moment = [1e-3, -2e-3, 0.0];
+    let mut next = vec![0.0; x.len()];
+    let params = [Params::paper()];
+    for _ in 0..steps {
+        let u = Inputs { thrust: &thrust, moment: &moment };
+        step_many_params_lanes(&params, &x, u, 1e-3, &mut next, false, lanes, &NEVER).unwrap();
+        std::mem::swap(&mut x, &mut next);
+    }
+    println!("{}", x.iter().sum::<f64>());
+}

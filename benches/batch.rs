@@ -1,12 +1,12 @@
-//! Criterion benches of the batch paths: `batch::step_many_params` at N = 1000 on one and
-//! two threads, and `sim::simulate_many`. Run: `cargo bench --bench batch`.
-//!
-//! `with_threads(Some(k), ..)` builds a rayon pool of k threads per call (that is what the
-//! Python `Batch(threads=k).step` does at every step), so each thread count is measured
-//! twice: the pool built per call, and one pool built once with every iteration inside it.
+//! Criterion benches of the batch paths: `batch::step_many_params_lanes` (one RK4 step of
+//! N systems) on f64x4 lanes and one system at a time, at N = 1000 and 10 000, on one and two
+//! threads (each pool built once, as `with_threads` caches them; every iteration inside it),
+//! and `sim::simulate_many`. Run: `cargo bench --bench batch`. The lane and scalar modes give
+//! the same bits (`batch.rs` tests); on a loaded machine compare their instruction counts
+//! instead (`examples/batch_count.rs` under callgrind).
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Vector3;
-use offsetquad::batch::{step_many_params, with_threads, Inputs};
+use offsetquad::batch::{step_many_params_lanes, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::control::Controller;
 use offsetquad::control::{Gains, GeometricController};
@@ -18,14 +18,12 @@ use offsetquad::{Params, TautState, STATE_DIM};
 use std::hint::black_box;
 use std::sync::Arc;
 
-const N: usize = 1000;
-
 fn states(n: usize) -> Vec<f64> {
     let mut out = vec![0.0; n * STATE_DIM];
     for i in 0..n {
         let mut s = TautState::paper_initial();
-        s.rot = rot_x(0.001 * i as f64);
-        s.big_omega = Vector3::new(0.1, -0.0002 * i as f64, 0.3);
+        s.rot = rot_x(1e-4 * i as f64);
+        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
         s.write_to(&mut out[i * STATE_DIM..]);
     }
     out
@@ -33,38 +31,25 @@ fn states(n: usize) -> Vec<f64> {
 
 fn bench_step(c: &mut Criterion) {
     let params = vec![Params::paper()];
-    let x = states(N);
-    let thrust: Vec<f64> = (0..N).map(|i| 5.7 + 1e-4 * i as f64).collect();
     let moment = [1e-3, -2e-3, 0.0];
-    let mut out = vec![0.0; N * STATE_DIM];
-    let mut g = c.benchmark_group("step_many_params_1000");
-    g.throughput(Throughput::Elements(N as u64));
-    g.bench_function("serial", |b| {
-        b.iter(|| {
-            step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, false, &NEVER).unwrap()
-        })
-    });
-    for k in [1usize, 2] {
-        g.bench_function(format!("threads_{k}_pool_per_call"), |b| {
-            b.iter(|| {
-                with_threads(Some(k), || {
-                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER)
-                })
-                .unwrap()
-                .unwrap()
-            })
-        });
-        g.bench_function(format!("threads_{k}_pool_once"), |b| {
-            with_threads(Some(k), || {
-                b.iter(|| {
-                    step_many_params(&params, black_box(&x), Inputs { thrust: &thrust, moment: &moment }, 1e-3, &mut out, true, &NEVER)
-                        .unwrap()
-                })
-            })
-            .unwrap()
-        });
+    for n in [1000usize, 10_000] {
+        let x = states(n);
+        let thrust: Vec<f64> = (0..n).map(|i| 5.7 + 1e-5 * i as f64).collect();
+        let mut out = vec![0.0; n * STATE_DIM];
+        let mut g = c.benchmark_group(format!("batch_step_{n}"));
+        g.throughput(Throughput::Elements(n as u64));
+        for (mode, lanes) in [("scalar", false), ("lanes", true)] {
+            let mut step = |parallel: bool| {
+                let u = Inputs { thrust: &thrust, moment: &moment };
+                step_many_params_lanes(&params, black_box(&x), u, 1e-3, &mut out, parallel, lanes, &NEVER).unwrap()
+            };
+            g.bench_function(format!("{mode}_serial"), |b| b.iter(|| step(false)));
+            for k in [1usize, 2] {
+                g.bench_function(format!("{mode}_threads_{k}"), |b| with_threads(Some(k), || b.iter(|| step(true))).unwrap());
+            }
+        }
+        g.finish();
     }
-    g.finish();
 }
 
 fn bench_simulate_many(c: &mut Criterion) {

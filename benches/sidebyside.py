@@ -883,11 +883,18 @@ RUST_TARGETS = (
     ("simulate_40s/fresh_controller", "40 s paper run, fresh controller (table built in the run)", None),
     ("simulate_40s/table_reused", "40 s paper run, table reused, every step recorded", None),
     ("simulate_40s/table_reused_record_every_1000", "40 s paper run, table reused, every 1000th step recorded", None),
-    ("step_many_params_1000/serial", "N = 1000 batch step, serial", None),
-    ("step_many_params_1000/threads_1_pool_per_call", "N = 1000, with_threads(Some(1)), pool built per call", None),
-    ("step_many_params_1000/threads_2_pool_per_call", "N = 1000, with_threads(Some(2)), pool built per call", None),
-    ("step_many_params_1000/threads_1_pool_once", "N = 1000, 1-thread pool built once", None),
-    ("step_many_params_1000/threads_2_pool_once", "N = 1000, 2-thread pool built once", None),
+    ("batch_step_1000/scalar_serial", "N = 1000 batch step, one system at a time, serial", None),
+    ("batch_step_1000/scalar_threads_1", "N = 1000 batch step, one system at a time, 1-thread pool", None),
+    ("batch_step_1000/scalar_threads_2", "N = 1000 batch step, one system at a time, 2-thread pool", None),
+    ("batch_step_1000/lanes_serial", "N = 1000 batch step, f64x4 lanes, serial", None),
+    ("batch_step_1000/lanes_threads_1", "N = 1000 batch step, f64x4 lanes, 1-thread pool", None),
+    ("batch_step_1000/lanes_threads_2", "N = 1000 batch step, f64x4 lanes, 2-thread pool", None),
+    ("batch_step_10000/scalar_serial", "N = 10 000 batch step, one system at a time, serial", None),
+    ("batch_step_10000/scalar_threads_1", "N = 10 000 batch step, one system at a time, 1-thread pool", None),
+    ("batch_step_10000/scalar_threads_2", "N = 10 000 batch step, one system at a time, 2-thread pool", None),
+    ("batch_step_10000/lanes_serial", "N = 10 000 batch step, f64x4 lanes, serial", None),
+    ("batch_step_10000/lanes_threads_1", "N = 10 000 batch step, f64x4 lanes, 1-thread pool", None),
+    ("batch_step_10000/lanes_threads_2", "N = 10 000 batch step, f64x4 lanes, 2-thread pool", None),
     ("simulate_many_8x4s/threads_1", "simulate_many, 8 runs of 4 s, 1 thread", None),
     ("simulate_many_8x4s/threads_2", "simulate_many, 8 runs of 4 s, 2 threads", None),
 )
@@ -895,7 +902,7 @@ RUST_TARGETS = (
 
 def criterion_table(results: Optional[Dict[str, Dict[str, float]]] = None) -> str:
     """The criterion medians (with their 95 % interval) of :data:`RUST_TARGETS`, and the
-    1 → 2 thread speedups of the N = 1000 batch step."""
+    1 → 2 thread and lanes-vs-scalar speedups of the batch step (N = 1000 and 10 000)."""
     res = criterion_results() if results is None else results
     if not res:
         return "(no criterion results under target/criterion: run `cargo bench` first)"
@@ -907,13 +914,18 @@ def criterion_table(results: Optional[Dict[str, Dict[str, float]]] = None) -> st
         met = "" if goal is None else ("yes" if r["median"] <= goal else "no")
         lines.append(f"| `{key}` | {what} | {_fmt_s(r['median'])} [{_fmt_s(r['lo'])}, {_fmt_s(r['hi'])}] | "
                      f"{'≤ ' + _fmt_s(goal) if goal else ''} | {met} |")
-    for kind in ("pool_per_call", "pool_once"):
-        a = res.get(f"step_many_params_1000/threads_1_{kind}")
-        b = res.get(f"step_many_params_1000/threads_2_{kind}")
+    for n in (1000, 10000):
+        for mode in ("scalar", "lanes"):
+            a = res.get(f"batch_step_{n}/{mode}_threads_1")
+            b = res.get(f"batch_step_{n}/{mode}_threads_2")
+            if a and b:
+                sp = a["median"] / b["median"]
+                lines.append(f"| 1 → 2 threads, N = {n}, {mode} | speedup | {sp:.2f}× | ≥ 1.8× | "
+                             f"{'yes' if sp >= 1.8 else 'no'} |")
+        a = res.get(f"batch_step_{n}/scalar_threads_1")
+        b = res.get(f"batch_step_{n}/lanes_threads_1")
         if a and b:
-            sp = a["median"] / b["median"]
-            lines.append(f"| 1 → 2 threads, N = 1000 ({kind.replace('_', ' ')}) | speedup | {sp:.2f}× | ≥ 1.8× | "
-                         f"{'yes' if sp >= 1.8 else 'no'} |")
+            lines.append(f"| lanes vs scalar, N = {n}, 1 thread | speedup | {a['median'] / b['median']:.2f}× | | |")
     return "\n".join(lines)
 
 

@@ -178,3 +178,27 @@ fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {
     assert!(stats.saturated > 0, "the limits were exercised");
     assert_eq!(n, 0, "{n} allocations in 3000 steps with rotors, Dryden wind and drag");
 }
+
+#[test]
+fn batch_steps_on_lanes_do_not_allocate() {
+    // issue 15: the f64x4 lane path of the batch step (and its scalar mode), shared and
+    // per-system parameters, N = 103 (lane groups, a remainder, two chunks), serial (the
+    // counter sees the test's thread only; the parallel path runs the same chunk body).
+    use offsetquad::batch::{step_in_place_with, step_many_params_lanes, Inputs};
+    let n = 103;
+    let mut x: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+    let plants: Vec<Params> = (0..n).map(|i| Params::paper().with_offset(Vector3::new(0.0, 1e-3 * i as f64, -0.05)).unwrap()).collect();
+    let thrust: Vec<f64> = (0..n).map(|i| 5.7 + 1e-3 * i as f64).collect();
+    let moment = [1e-3, -2e-3, 0.0];
+    let mut next = vec![0.0; x.len()];
+    let never = &offsetquad::cancel::NEVER;
+    let ((), allocations) = count(|| {
+        for k in 0..200 {
+            let u = Inputs { thrust: &thrust, moment: &moment };
+            let params = if k % 2 == 0 { &plants[..1] } else { &plants[..] };
+            step_many_params_lanes(params, &x, u, 1e-3, &mut next, false, k % 3 != 0, never).unwrap();
+            step_in_place_with(params, &mut x, &mut next, u, 1e-3, false, never).unwrap();
+        }
+    });
+    assert_eq!(allocations, 0, "{allocations} allocations in 400 batch steps");
+}

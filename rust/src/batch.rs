@@ -333,7 +333,8 @@ pub fn step_in_place_with(
     cancel: &Cancel,
 ) -> Result<()> {
     step_many_params(params, states, u, dt, next, parallel, cancel)?;
-    // The copy back in parallel too: serial, it was ~10 % of a 2-thread lane step at N = 10⁴.
+    // The copy back in parallel too: serial, this pass over 2·N·192 bytes ran on one core while
+    // the other waited (Amdahl: a serial part of s caps 2 threads at 2/(1 + s)).
     if parallel {
         states.par_chunks_mut(STATE_DIM * CHUNK).zip(next.par_chunks(STATE_DIM * CHUNK)).for_each(|(a, b)| a.copy_from_slice(b));
     } else {

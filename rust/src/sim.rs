@@ -494,7 +494,7 @@ pub fn run_into(
             held = match cb.add_to(held, t, &x) {
                 Ok(e) => e,
                 Err(e) => {
-                    return Err(fail(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }, rec))
+                    return Err(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") })
                 }
             };
         }

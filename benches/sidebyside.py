@@ -270,7 +270,7 @@ class UdaanPrivate:
     @staticmethod
     def set_substeps(model, k: int) -> None:
         """``k`` Euler substeps per control step of ``DT``."""
-        UdaanPrivate.set_substeps(model, k)
+        model._inner_loop_steps, model.h = k, DT / k
 
     @staticmethod
     def euler_substep(model, thrust, moment) -> None:

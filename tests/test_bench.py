@@ -48,3 +48,14 @@ def test_quick_bench_produces_a_well_formed_table(tmp_path):
 def test_compare_script_parses_its_options():
     args = compare.parser().parse_args(["--quick", "--out", "x"])
     assert args.quick and args.out == "x" and not args.quiet
+
+
+def test_the_udaan_adapter_sets_the_private_attributes_it_names():
+    # udaan is optional (the bench extra), so CI may never run its columns: the one class
+    # that touches its private attributes is checked on a stand-in object instead (a
+    # refactor once made set_substeps call itself).
+    import types
+
+    model = types.SimpleNamespace(_inner_loop_steps=4, h=bench.DT / 4)
+    bench.UdaanPrivate.set_substeps(model, 40)
+    assert model._inner_loop_steps == 40 and model.h == bench.DT / 40

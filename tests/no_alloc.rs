@@ -178,3 +178,25 @@ fn the_vehicle_stage_rotors_dryden_wind_and_drag_do_not_allocate() {
     assert!(stats.saturated > 0, "the limits were exercised");
     assert_eq!(n, 0, "{n} allocations in 3000 steps with rotors, Dryden wind and drag");
 }
+
+#[test]
+fn the_flat_map_solvers_do_not_allocate() {
+    // Both routes of the y-solver (cheap steps alone at 0.3 Hz; Newton after them at 0.5 Hz,
+    // where the steps contract by ~0.3), the fixed point on jets and the zero-offset map.
+    use offsetquad::flatness::{flat_reference_fixed_point, flat_reference_with_offset};
+    let p = Params::paper();
+    let mut jacobians = 0;
+    for f in [0.3, 0.5] {
+        let traj = Circle::new(3.0, f);
+        let derivs: Vec<_> = (0..500).map(|k| traj.derivatives(k as f64 * 7e-3)).collect();
+        let (_, n) = count(|| {
+            for d in &derivs {
+                jacobians += flat_reference_with_offset(&p, d, &Vector3::x(), &p.offset).1.jacobians;
+                flat_reference_fixed_point(&p, d, &Vector3::x(), &p.offset);
+                flat_reference_with_offset(&p, d, &Vector3::x(), &Vector3::zeros());
+            }
+        });
+        assert_eq!(n, 0, "{n} allocations in 1500 flat maps at {f} Hz");
+    }
+    assert!(jacobians > 0, "the Newton route was not exercised");
+}

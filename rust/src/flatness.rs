@@ -6,11 +6,13 @@
 //! ẍ_Q). The paper's low-angular-acceleration form (Lemma 1, eq. 17 with its index fixed
 //! to `dⁿR/dtⁿ ≈ R hat(Ω)ⁿ`) turns eq. 18 into
 //! `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`, n ≤ 4, implicit in (R_d, Ω_d). It is
-//! solved at each t by Newton on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d
-//! and Ω_d) with a closed-form Jacobian, from the zero-offset map: 3 steps to machine
-//! precision, then one pass of jets (issue 15). The fixed-point iteration on (R_d, Ω_d)
-//! from `R_d r = 0` that it replaces (7-10 passes) is kept as the reference and fallback,
-//! [`flat_reference_fixed_point`]; the two agree to ≤ 1e-15 (rounding).
+//! solved at each t on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d and Ω_d)
+//! from the zero-offset map, by cheap fixed-point steps with the closed-form frame (no jets:
+//! ≤ 9 steps on the paper's circle, ~0.24 k instructions each) and, where those contract
+//! slowly, Newton with a closed-form Jacobian (≤ 3 steps); then one pass of jets (issue 15).
+//! The fixed-point iteration on (R_d, Ω_d) with full passes of jets from `R_d r = 0` that it
+//! replaces (7-10 passes) is kept as the reference and fallback,
+//! [`flat_reference_fixed_point`]; they agree to ≤ 1e-15 (rounding).
 //! All derivatives are exact for this model, computed with jets ([`crate::jet`]); nothing
 //! here uses finite differences.
 //!
@@ -104,16 +106,20 @@ impl FlatReference {
 /// How the implicit flat map was solved (Newton or the fixed point on R_d).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct FixedPointInfo {
-    /// Newton steps, or fixed-point passes, after the zero-offset start (0 when r = 0: the
-    /// map is explicit).
+    /// Steps on y (cheap steps, then Newton steps), or fixed-point passes, after the
+    /// zero-offset start (0 when r = 0: the map is explicit).
     pub passes: usize,
     /// `change[k] = ‖R_d⁽ᵏ⁺¹⁾ − R_d⁽ᵏ⁾‖_F`, R_d⁽⁰⁾ the zero-offset map, R_d⁽ᵏ⁾ the k-th
     /// iterate; `passes` entries used.
     pub change: [f64; MAX_PASSES],
     /// The same for Ω_d: `‖Ω_d⁽ᵏ⁺¹⁾ − Ω_d⁽ᵏ⁾‖`, rad/s.
     pub omega_change: [f64; MAX_PASSES],
-    /// Whether Newton solved it (false: the fixed-point iteration, or r = 0).
+    /// Whether the solver on y = (F, Ḟ) solved it (false: the fixed-point iteration on
+    /// jets, or r = 0).
     pub newton: bool,
+    /// Closed-form Jacobians the y-solver computed (0: the cheap fixed-point steps on y
+    /// settled by themselves).
+    pub jacobians: usize,
 }
 
 /// What does not depend on R_d: the load trajectory and the cable direction with their
@@ -194,11 +200,12 @@ fn pass(
 /// Steps: `q_d = −(ẍ_L + g e3)/‖·‖` to order 4; `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`;
 /// `F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3)` to order 2; `b3 = F/‖F‖`,
 /// `b1 = −b3 × (b3 × b1d)/‖b3 × b1d‖`, `b2 = b3 × b1`; R_d, Ω_d from the jets. The map is
-/// implicit in (R_d, Ω_d), which depend only on y = (F, Ḟ): it is solved by Newton on y with
-/// the closed-form Jacobian, from the zero-offset y (3 steps to machine precision on the
-/// paper's runs), then evaluated once at the solution. The solution is the fixed point of
-/// [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if Newton does not settle
-/// in [`MAX_NEWTON`] steps the fixed-point iteration is used instead. Nothing carries over
+/// implicit in (R_d, Ω_d), which depend only on y = (F, Ḟ): it is solved on y from the
+/// zero-offset y by cheap fixed-point steps with the closed-form frame, then Newton with the
+/// closed-form Jacobian if those contract slowly (see `solve_y`; ≤ 9 cheap steps and no
+/// Jacobian on the paper's circle), then evaluated once at the solution. The solution is the
+/// fixed point of [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if the
+/// y-solver does not settle the fixed-point iteration is used instead. Nothing carries over
 /// between calls. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
 /// Allocation-free.
 pub fn flat_reference_with_offset(
@@ -211,7 +218,7 @@ pub fn flat_reference_with_offset(
     if *r == Vector3::zeros() {
         return fixed_point(p, derivs, &load, b1d, r);
     }
-    match newton(p, derivs, &load, b1d, r) {
+    match solve_y(p, derivs, &load, b1d, r) {
         Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
         None => fixed_point(p, derivs, &load, b1d, r),
     }
@@ -240,7 +247,7 @@ fn fixed_point(
     let zero = Vector3::zeros();
     // R_d r = 0 to start: the offset terms vanish whatever R, Ω are.
     let mut out = pass(p, derivs, load, b1d, &zero, &Matrix3::identity(), &zero);
-    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: false };
+    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: false, jacobians: 0 };
     if *r == zero {
         return (out, info);
     }
@@ -257,8 +264,9 @@ fn fixed_point(
     (out, info)
 }
 
-/// Most Newton steps [`flat_reference_with_offset`] takes before it falls back to the
-/// fixed-point iteration (never reached on the paper's runs: 3 steps reach machine precision).
+/// Most Newton steps [`flat_reference_with_offset`] takes (after its cheap steps) before it
+/// falls back to the fixed-point iteration (never reached on the paper's runs: Newton alone
+/// from the zero-offset y reaches machine precision in 3 steps).
 pub const MAX_NEWTON: usize = 6;
 
 /// The offset terms' unknown, reduced: y = (F, Ḟ) (world, N and N/s), the thrust vector
@@ -429,7 +437,72 @@ impl Solver {
     }
 }
 
-/// Newton on `g(y) = y − c + m_Q (w₂, w₃)(y) = 0` from the zero-offset y = c, with the
+/// y = (F, Ḟ) without the offset terms: `c = (m_Q(ẍ_S + g e3) + m_L(ẍ_L + g e3), m_Q x_S⁽³⁾
+/// + m_L x_L⁽³⁾)`, the zero-offset y; the map is solved for `y = c − m_Q (w₂, w₃)(y)`.
+fn offset_free_y(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide) -> Vector6<f64> {
+    let (m_q, m_l) = (p.quad_mass, p.load_mass);
+    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+    stack6(&((load.x_s[2] + ge3) * m_q + (derivs[2] + ge3) * m_l), &(load.x_s[3] * m_q + derivs[3] * m_l))
+}
+
+/// Most cheap fixed-point steps on y before [`solve_y`] gives up on them (at the largest
+/// contraction it accepts, [`CHEAP_RATIO`], 17 steps gain 17 digits).
+const MAX_CHEAP: usize = 17;
+
+/// [`solve_y`] switches to Newton once a cheap step shrinks by less than this.
+const CHEAP_RATIO: f64 = 0.1;
+
+/// Solves `y = G(y) := c − m_Q (w₂, w₃)(y)` from the zero-offset y = c: first by the plain
+/// iteration `y ← G(y)` with the closed-form [`frame`] (no jets, no Jacobian: about a tenth
+/// of a pass of jets each), which contracts by ≤ 0.03 per step on the paper's circle; it stops
+/// once the error left, estimated from the last two steps as `step · ratio/(1 − ratio)`, is
+/// below `eps ‖y‖`. If a step shrinks by less than [`CHEAP_RATIO`] (fast references, heavy
+/// offsets: ~0.3 at 0.5 Hz) it continues with [`newton`] from the iterate reached. Same
+/// equation, same solution as the fixed point on jets ([`flat_reference_fixed_point`]).
+/// Returns (R_d, Ω_d) at the solution (Ω_d body) with the record, `None` as [`newton`].
+fn solve_y(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> Option<(Matrix3<f64>, Vector3<f64>, FixedPointInfo)> {
+    let m_q = p.quad_mass;
+    let c = offset_free_y(p, derivs, load);
+    let mut y = c;
+    let mut fr = frame(&y, b1d, r, None);
+    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
+    let mut last_step = f64::INFINITY;
+    for k in 0..MAX_CHEAP {
+        let y_next = c - stack6(&fr.w[0], &fr.w[1]) * m_q;
+        let step = (y_next - y).norm();
+        if !step.is_finite() {
+            return None;
+        }
+        y = y_next;
+        let next = frame(&y, b1d, r, None);
+        if k < MAX_PASSES {
+            info.change[k] = (next.rot - fr.rot).norm();
+            info.omega_change[k] = (next.omega - fr.omega).norm();
+        }
+        info.passes = k + 1;
+        fr = next;
+        let scale = f64::EPSILON * y.norm();
+        // The contraction observed over the last two steps (unknown after the first).
+        let ratio = if k == 0 { 1.0 } else { step / last_step };
+        if step <= scale || (ratio < 0.5 && step * ratio <= scale * (1.0 - ratio)) {
+            return Some((fr.rot, fr.omega, info));
+        }
+        if ratio > CHEAP_RATIO && k > 0 {
+            break;
+        }
+        last_step = step;
+    }
+    newton(b1d, r, m_q, &c, y, info)
+}
+
+/// Newton on `g(y) = y − c + m_Q (w₂, w₃)(y) = 0` from `y` (where [`solve_y`]'s cheap
+/// steps left it; `info` their record, continued), with the
 /// Jacobian `I + m_Q ∂(w₂, w₃)/∂y` in closed form ([`frame`]) at the iterates reached by
 /// steps above 1e-5 ‖y‖, then kept (chord steps). Stops once the predicted error after a
 /// step or the step itself is
@@ -437,20 +510,19 @@ impl Solver {
 /// `None` when it does not settle within [`MAX_NEWTON`] steps, leaves the finite numbers or
 /// meets a singular Jacobian.
 fn newton(
-    p: &Params,
-    derivs: &[Vector3<f64>; 7],
-    load: &LoadSide,
     b1d: &Vector3<f64>,
     r: &Vector3<f64>,
+    m_q: f64,
+    c: &Vector6<f64>,
+    mut y: Vector6<f64>,
+    mut info: FixedPointInfo,
 ) -> Option<(Matrix3<f64>, Vector3<f64>, FixedPointInfo)> {
-    let (m_q, m_l) = (p.quad_mass, p.load_mass);
-    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
-    let c = stack6(&((load.x_s[2] + ge3) * m_q + (derivs[2] + ge3) * m_l), &(load.x_s[3] * m_q + derivs[3] * m_l));
-    let mut y = c;
+    let c = *c;
     let mut dw = Matrix6::zeros();
     let mut fr = frame(&y, b1d, r, Some(&mut dw));
     let mut lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
-    let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true };
+    info.jacobians += 1;
+    let start = info.passes;
     let (mut last_step, mut fresh) = (f64::INFINITY, true);
     for k in 0..MAX_NEWTON {
         let g = y - c + stack6(&fr.w[0], &fr.w[1]) * m_q;
@@ -477,12 +549,13 @@ fn newton(
         let next = frame(&y, b1d, r, if refresh { Some(&mut dw) } else { None });
         if refresh {
             lu = Solver::new(&(Matrix6::identity() + dw * m_q))?;
+            info.jacobians += 1;
         }
-        if k < MAX_PASSES {
-            info.change[k] = (next.rot - fr.rot).norm();
-            info.omega_change[k] = (next.omega - fr.omega).norm();
+        if start + k < MAX_PASSES {
+            info.change[start + k] = (next.rot - fr.rot).norm();
+            info.omega_change[start + k] = (next.omega - fr.omega).norm();
         }
-        info.passes = k + 1;
+        info.passes = start + k + 1;
         fr = next;
         if done {
             return Some((fr.rot, fr.omega, info));
@@ -832,30 +905,46 @@ mod tests {
         }
     }
 
+    /// The flat map with Newton from the zero-offset y (no cheap steps first): the other
+    /// route of [`solve_y`], forced.
+    fn newton_only(p: &Params, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> Option<(FlatReference, FixedPointInfo)> {
+        let load = LoadSide::new(p, d);
+        let c = offset_free_y(p, d, &load);
+        let info0 = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
+        let (rot, omega, info) = newton(b1d, r, p.quad_mass, &c, c, info0)?;
+        Some((pass(p, d, &load, b1d, r, &rot, &omega), info))
+    }
+
     #[test]
-    fn newton_equals_the_fixed_point_in_at_most_three_steps() {
-        // The paper's circle over a period with r1, then random models, offsets and curves.
-        // Both solve the same equation; they differ by the rounding of the last pass of jets
-        // (FRAME_OPS on the frame, twice that plus the dot for Ω_d and Ω̇_d, on unit sizes)
-        // and the fixed point's remainder below FIXED_POINT_TOL; issue 15 asks ≤ 1e-14.
+    fn y_solver_and_newton_equal_the_fixed_point() {
+        // The paper's circle over a period with r1, then random models, offsets and curves,
+        // each solved three ways: the library's (cheap steps on y, Newton if they are slow),
+        // Newton alone from the zero-offset y, and the fixed point on jets. All solve the same
+        // equation; they differ by the rounding of the last pass of jets (FRAME_OPS on the
+        // frame, twice that plus the dot for Ω_d and Ω̇_d, on unit sizes) and the fixed point's
+        // remainder below FIXED_POINT_TOL; issue 15 asks ≤ 1e-14.
         let tol = (rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0, 2.0) + FIXED_POINT_TOL).min(1e-14);
         let p = paper_params();
         let c = paper_circle();
-        let mut worst = (0.0f64, 0usize);
+        let mut worst = (0.0f64, 0usize, 0usize);
         for i in 0..400 {
             let t = i as f64 * (1.0 / 0.3) / 400.0;
             let d = c.derivatives(t);
             let (a, info) = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
             let (b, fp) = flat_reference_fixed_point(&p, &d, &Vector3::x(), &p.offset);
-            assert!(info.newton && info.passes <= 3, "t = {t}: {info:?}");
+            let (n, ninfo) = newton_only(&p, &d, &Vector3::x(), &p.offset).expect("Newton settles");
+            // The paper's circle contracts by ≤ 0.03 per step (fixed_point_converges_on_the_
+            // paper_circle): the cheap steps settle alone, no Jacobian.
+            assert!(info.newton && info.jacobians == 0 && info.passes <= MAX_CHEAP, "t = {t}: {info:?}");
+            assert!(ninfo.passes <= 3, "t = {t}: Newton alone {ninfo:?}");
             assert!(!fp.newton && fp.passes >= 5, "the fixed point takes several passes: {fp:?}");
-            let e = max_rel_diff(&a, &b);
-            assert!(e <= tol, "t = {t}: Newton vs fixed point {e:e} (bound {tol:e})");
-            worst = (worst.0.max(e), worst.1.max(info.passes));
+            let e = max_rel_diff(&a, &b).max(max_rel_diff(&n, &b));
+            assert!(e <= tol, "t = {t}: y-solver or Newton vs fixed point {e:e} (bound {tol:e})");
+            worst = (worst.0.max(e), worst.1.max(info.passes), worst.2.max(ninfo.passes));
         }
-        eprintln!("paper circle: max difference {:.1e}, at most {} Newton steps", worst.0, worst.1);
-        let mut worst = (0.0f64, 0usize, 0usize);
-        let (mut compared, mut diverged) = (0, 0);
+        eprintln!("paper circle: max difference {:.1e}, at most {} cheap steps, Newton alone {} steps", worst.0, worst.1, worst.2);
+        let mut worst = (0.0f64, 0usize, 0usize, 0usize);
+        let (mut compared, mut diverged, mut with_newton) = (0, 0, 0);
         random_cases(4000, |p, d, b1d, r| {
             let (a, info) = flat_reference_with_offset(p, d, b1d, r);
             let (b, fp) = flat_reference_fixed_point(p, d, b1d, r);
@@ -866,15 +955,18 @@ mod tests {
                 return;
             }
             compared += 1;
-            assert!(info.newton && info.passes <= 3, "{info:?} for {p:?} {d:?} {r:?}");
-            let e = max_rel_diff(&a, &b);
-            assert!(e <= tol, "Newton vs fixed point {e:e} (bound {tol:e}) for {p:?} {d:?} {r:?}");
-            worst = (worst.0.max(e), worst.1.max(info.passes), worst.2.max(fp.passes));
+            assert!(info.newton && info.jacobians <= 3, "{info:?} for {p:?} {d:?} {r:?}");
+            let (n, ninfo) = newton_only(p, d, b1d, r).expect("Newton settles where the fixed point does");
+            assert!(ninfo.passes <= 3, "Newton alone {ninfo:?} for {p:?} {d:?} {r:?}");
+            let e = max_rel_diff(&a, &b).max(max_rel_diff(&n, &b));
+            assert!(e <= tol, "y-solver or Newton vs fixed point {e:e} (bound {tol:e}) for {p:?} {d:?} {r:?}");
+            with_newton += usize::from(info.jacobians > 0);
+            worst = (worst.0.max(e), worst.1.max(info.passes), worst.2.max(ninfo.passes), worst.3.max(fp.passes));
         });
         eprintln!(
             "random: {compared} compared ({diverged} where the fixed point diverges), max difference {:.1e}, \
-             at most {} Newton steps ({} fixed-point passes)",
-            worst.0, worst.1, worst.2
+             at most {} steps ({with_newton} needing Newton), Newton alone {} steps ({} fixed-point passes)",
+            worst.0, worst.1, worst.2, worst.3
         );
         assert!(compared >= 3400, "only {compared} of 4000 random cases converge");
     }
@@ -917,7 +1009,7 @@ mod tests {
         // are the same functions of y: the final pass moves them by rounding only.
         random_cases(500, |p, d, b1d, r| {
             let load = LoadSide::new(p, d);
-            let Some((rot, omega, _)) = newton(p, d, &load, b1d, r) else { return };
+            let Some((rot, omega, _)) = solve_y(p, d, &load, b1d, r) else { return };
             let out = pass(p, d, &load, b1d, r, &rot, &omega);
             let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + omega.norm(), 4.0);
             assert!(
@@ -940,7 +1032,7 @@ mod tests {
             let t = i as f64 * 0.01;
             let d = c.derivatives(t);
             let (f, info) = flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset);
-            assert!(info.newton && info.passes <= 4, "t = {t}: {info:?}");
+            assert!(info.newton && info.jacobians <= 3, "t = {t}: {info:?}");
             let again = pass(&p, &d, &LoadSide::new(&p, &d), &Vector3::x(), &p.offset, &f.rot_d, &f.omega_d);
             let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + f.omega_d.norm(), 4.0);
             let (dr, dw) = ((again.rot_d - f.rot_d).amax(), (again.omega_d - f.omega_d).amax());

@@ -93,13 +93,12 @@ impl FlatReference {
         .project()
     }
 
-    /// Whether every entry is finite.
+    /// Whether every entry is finite. (Every entry is tested, without early exit: branch-free,
+    /// and the controller asks it at every call.)
     pub fn is_finite(&self) -> bool {
-        [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot]
-            .iter()
-            .all(|v| v.iter().all(|x| x.is_finite()))
-            && self.rot_d.iter().all(|x| x.is_finite())
-            && self.thrust_d.is_finite()
+        let vectors = [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot];
+        let all = |acc: bool, x: &f64| acc & x.is_finite();
+        vectors.iter().fold(true, |acc, v| v.iter().fold(acc, all)) & self.rot_d.iter().fold(true, all) & self.thrust_d.is_finite()
     }
 }
 

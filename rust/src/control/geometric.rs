@@ -293,7 +293,11 @@ impl GeometricController {
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let out = self.steps_generic(t, &self.reference(t), s, mem.w2c)?;
+        // The table's entry is borrowed, not copied (a reference is 264 bytes).
+        let out = match self.table.as_ref().and_then(|tab| tab.get(t)) {
+            Some(fr) => self.steps_generic(t, fr, s, mem.w2c)?,
+            None => self.steps_generic(t, &self.map.at(t), s, mem.w2c)?,
+        };
         Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors, internals: out.internals })
     }
 

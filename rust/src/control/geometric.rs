@@ -71,7 +71,8 @@ impl ReferenceMap for PaperMap {
 }
 
 /// The flat feed-forward tabulated on a uniform time grid `t0 + k h` (precomputed once per
-/// run, shared by the clones of a controller). Off-grid times fall back to the map.
+/// run, shared by the clones of a controller; every entry finite). Off-grid times fall back to
+/// the map.
 #[derive(Debug)]
 pub struct ReferenceTable {
     t0: f64,
@@ -293,9 +294,10 @@ impl GeometricController {
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        // The table's entry is borrowed, not copied (a reference is 264 bytes).
+        // The table's entry is borrowed, not copied (a reference is 264 bytes), and not
+        // checked again (`ReferenceTable::build` keeps only finite tables).
         let out = match self.table.as_ref().and_then(|tab| tab.get(t)) {
-            Some(fr) => self.steps_generic(t, fr, s, mem.w2c)?,
+            Some(fr) => self.steps_of(t, fr, s, mem.w2c, false)?,
             None => self.steps_generic(t, &self.map.at(t), s, mem.w2c)?,
         };
         Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors, internals: out.internals })
@@ -312,8 +314,22 @@ impl GeometricController {
         s: &TautState<T>,
         w2c_prev: Option<Vector3<T>>,
     ) -> Result<GenericLaw<T>> {
+        self.steps_of(t, fr, s, w2c_prev, true)
+    }
+
+    /// [`Self::steps_generic`]; `check = false` skips the finiteness check of `fr` (for a
+    /// reference known to be finite).
+    #[inline]
+    fn steps_of<T: Real>(
+        &self,
+        t: f64,
+        fr: &FlatReference,
+        s: &TautState<T>,
+        w2c_prev: Option<Vector3<T>>,
+        check: bool,
+    ) -> Result<GenericLaw<T>> {
         let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains.cast::<T>());
-        if !fr.is_finite() {
+        if check && !fr.is_finite() {
             return Err(Error::invalid(
                 format!("the flat reference at t = {t}"),
                 "a non-finite value",

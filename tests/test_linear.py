@@ -205,7 +205,14 @@ def test_the_slowest_floquet_multiplier_predicts_the_decay_of_a_perturbed_paper_
     # The multipliers are the eigenvalues of the monodromy matrix returned with them.
     ev = np.linalg.eigvals(s.monodromy)
     np.seterr(divide="ignore")  # exact zero multipliers (memory the loop overwrites) have rate inf
-    assert np.allclose(np.sort(np.abs(ev))[::-1], np.abs(s.multipliers), rtol=1e-9, atol=1e-14)
+    # Both eigensolvers are backward stable: eigenvalues of M + E with ‖E‖ ≈ n eps ‖M‖ (n the
+    # size). A well-separated multiplier moves by that times its condition number (rtol); the
+    # rounding-level ones (~1e-15, a cluster at 0: memory the loop overwrites) are noise of
+    # size ‖E‖ in each solver, so the absolute tolerance is 100 n eps ‖M‖ (a 1e-16 change of
+    # the feed-forward moved one from 3e-16 to 1.1e-14 against a fixed 1e-14).
+    n = s.monodromy.shape[0]
+    atol = 100 * n * np.finfo(float).eps * np.linalg.norm(s.monodromy, 2)
+    assert np.allclose(np.sort(np.abs(ev))[::-1], np.abs(s.multipliers), rtol=1e-9, atol=atol)
     # Perturb the orbit, run both nonlinear loops, and read the perturbation at t = k period in
     # the modes of the slow cluster (rates within 20 % of the slowest: the x and y pairs are
     # nearly equal), whose real basis the state coordinates resolve.

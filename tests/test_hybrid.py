@@ -300,7 +300,8 @@ def test_a_bouncing_load_finishes_in_bounded_time():
     print(f"{len(impacts)} impacts, contact at {impacts[-1][0]:.6f} s, wall {wall:.2f} s")
     assert mode == "taut" and 20 < len(impacts) < 60
     assert all(a[1] != b[1] for a, b in zip(ev, ev[1:])), "events must alternate"
-    assert wall < 30
+    # (No wall-clock bound: timings live in the benchmarks. Bounded time is the event count
+    # above, and the per-step cap of 64 events, tested in the core.)
 
 
 def test_a_freely_falling_taut_system_does_not_chatter():

@@ -21,7 +21,7 @@ import time
 import pytest
 
 PRELUDE = """
-import signal, sys, time, numpy as np, offsetquad as oq
+import os, signal, sys, time, numpy as np, offsetquad as oq
 # Python's own SIGINT handler, whatever the test runner inherited (a shell's background job
 # starts with SIGINT ignored, and Python then installs no KeyboardInterrupt handler).
 signal.signal(signal.SIGINT, signal.default_int_handler)
@@ -30,7 +30,10 @@ c = oq.OffsetController(p, oq.Circle())
 def go():
     print("go", flush=True)
 def caught():
-    print("caught", time.monotonic(), flush=True)   # CLOCK_MONOTONIC: the parent's clock too
+    # CLOCK_MONOTONIC is the parent's clock too; os.times() is this process's CPU time in the
+    # same accounting as /proc/<pid>/stat, which the parent reads when it sends the signal.
+    t = os.times()
+    print("caught", time.monotonic(), t.user + t.system, flush=True)
 """
 
 CASES = {
@@ -125,7 +128,7 @@ def test_ctrl_c_stops_the_loop_promptly_and_keeps_the_partial_result(case):
     try:
         assert child.stdout.readline().strip() == "go", child.stderr.read()
         time.sleep(0.5)                                   # well inside the computation
-        sent = time.monotonic()
+        sent, cpu_sent = time.monotonic(), cpu_seconds(child.pid)
         child.send_signal(signal.SIGINT)
         out, err = child.communicate(timeout=30)
     finally:
@@ -133,8 +136,19 @@ def test_ctrl_c_stops_the_loop_promptly_and_keeps_the_partial_result(case):
             child.kill()
     assert child.returncode == 0 and "caught" in out, f"{case}: rc {child.returncode}\n{out}\n{err}"
     # From the signal to the handler in the child (not the child's exit, which frees big arrays).
-    latency = float(out.split("caught", 1)[1].split()[0]) - sent
-    # Promised: within ~0.1 s (signals polled every 20 ms, loops poll every 4096 steps).
-    # 2 s leaves room for a loaded CI machine and the child's exit, and is still far below
-    # the minutes the computation would otherwise take.
-    assert latency < 2.0, f"{case}: {latency:.2f} s from SIGINT to exit"
+    fields = out.split("caught", 1)[1].split()
+    latency, cpu = float(fields[0]) - sent, float(fields[1]) - cpu_sent
+    # Promised: within ~0.1 s of work (signals polled every 20 ms, loops poll every 4096 steps).
+    # The bound is on the CPU time the child spent between the signal and its handler (all its
+    # threads), not on wall-clock time: on a loaded machine the child may wait seconds for a
+    # core without doing any work, and that says nothing about how promptly it stops. 1 s of
+    # CPU is ten times the promise (two busy threads, CPU accounting in 10 ms ticks) and still
+    # far below the minutes of work the computation would otherwise take.
+    assert cpu < 1.0, f"{case}: {cpu:.2f} s of CPU from SIGINT to the handler (wall {latency:.2f} s)"
+
+
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of process ``pid`` so far, from /proc/<pid>/stat (fields 14, 15)."""
+    with open(f"/proc/{pid}/stat") as f:
+        fields = f.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")

@@ -16,7 +16,7 @@ from __future__ import annotations
 import fcntl
 import os
 import shutil
-import time
+import tracemalloc
 
 import pandas as pd
 import pyarrow as pa
@@ -136,10 +136,16 @@ def test_grids_too_big_for_memory_are_refused_before_any_work(tmp_path, axes, sa
         text += f"[[axis]]\nname = 'a{i}'\nkey = 'trajectory.frequency'\n{axes}\n"
     path = tmp_path / "big.toml"
     path.write_text(text)
-    start = time.perf_counter()
-    with pytest.raises(MemoryError) as info:
-        sweep.load_spec(path)
-    assert time.perf_counter() - start < 5.0
+    # "Before any work" is a memory fact, not a timing: the smallest of these grids holds 1e7
+    # samples (80 MB of floats), so refusing it must never have allocated more than 16 MB.
+    tracemalloc.start()
+    try:
+        with pytest.raises(MemoryError) as info:
+            sweep.load_spec(path)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 16e6, f"{peak / 1e6:.1f} MB allocated before refusing"
     assert "big.toml:" in str(info.value) and "at most" in str(info.value)
     assert isinstance(info.value, sweep.SpecError)            # also a ValueError, with the line
     assert cli.main(["sweep", str(path), "--out", str(tmp_path / "o"), "--quiet"]) == 2

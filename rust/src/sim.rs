@@ -493,9 +493,7 @@ pub fn run_into(
         if let Some(cb) = &opts.disturbance_fn {
             held = match cb.add_to(held, t, &x) {
                 Ok(e) => e,
-                Err(e) => {
-                    return Err(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") })
-                }
+                Err(e) => return Err(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }),
             };
         }
         let input = match (aero, &opts.cable) {

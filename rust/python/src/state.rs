@@ -252,8 +252,22 @@ pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bo
 }
 
 /// The rows of a writeable C-contiguous `(N, 24)` float64 array, named `name` in errors.
-fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> PyResult<&'a mut [f64]> {
-    rw.as_slice_mut().map_err(|_| value_error(format!("{name} must be C-contiguous float64 of shape (N, 24)")))
+/// `obj` as a float64 `(N, 24)` array to write into, or an error naming `name` (a float32 or
+/// integer array is refused here, not converted: the caller's buffer is written in place).
+pub fn rows_arg<'py>(obj: &Any<'py>, name: &str) -> PyResult<Arr2<'py>> {
+    obj.cast::<numpy::PyArray2<f64>>().cloned().map_err(|_| {
+        let what = obj.getattr("dtype").map_or_else(|_| obj.get_type().to_string(), |d| format!("an array of dtype {d}"));
+        value_error(format!("{name} must be a float64 array of shape (N, 24), got {what}"))
+    })
+}
+
+/// (numpy's `as_slice_mut` also takes a Fortran-ordered array, whose memory is not rows.)
+pub fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> PyResult<&'a mut [f64]> {
+    let refuse = || value_error(format!("{name} must be C-contiguous float64 of shape (N, 24)"));
+    if !rw.is_c_contiguous() {
+        return Err(refuse());
+    }
+    rw.as_slice_mut().map_err(|_| refuse())
 }
 
 /// Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
@@ -269,13 +283,16 @@ fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -> Py
 pub fn step_inplace<'py>(
     py: Python<'py>,
     params: &Any,
-    states: &Arr2<'py>,
+    states: &Any<'py>,
     thrust: &Any,
     moment: &Any,
     dt: &Any,
     threads: Opt,
-    scratch: Option<&Arr2<'py>>,
+    scratch: Option<&Any<'py>>,
 ) -> PyResult<()> {
+    let states = &rows_arg(states, "states")?;
+    let scratch = scratch.map(|s| rows_arg(s, "scratch")).transpose()?;
+    let scratch = scratch.as_ref();
     let (dt, threads, plants) = (float(dt, "dt")?, convert::threads(threads)?, crate::sim::params_list(params)?);
     let shape = states.shape().to_vec();
     if shape.len() != 2 || shape[1] != STATE_DIM {

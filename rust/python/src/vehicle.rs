@@ -57,7 +57,12 @@ pub(crate) fn out3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr<'py> {
 
 /// `(f, M)` arguments: a thrust (N) and a moment (3,) N m.
 fn wrench_arg(thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(f64, Vector3<f64>)> {
-    Ok((float(thrust, "thrust")?, Vector3::from(vec3(moment, "moment")?)))
+    let (f, m) = (float(thrust, "thrust")?, vec3(moment, "moment")?);
+    if !f.is_finite() {
+        return Err(offsetquad::Error::invalid("thrust", f, "finite").into());
+    }
+    offsetquad::error::check_finite("moment", &m)?;
+    Ok((f, Vector3::from(m)))
 }
 
 methods! { PyRotors;

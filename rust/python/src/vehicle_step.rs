@@ -5,7 +5,7 @@
 use crate::convert::{array, float, shape_str, Any};
 use crate::errors::{value_error, PyResult};
 use crate::vehicle::{shaped, Opt, PyRotors};
-use numpy::{PyArray1, PyArray2, PyArrayMethods};
+use numpy::{PyArray1, PyArrayMethods};
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
 use offsetquad::vehicle::RotorStats;
 use pyo3::prelude::*;
@@ -129,15 +129,16 @@ impl PyExternalBatch {
     fn step(
         &self,
         params: &Bound<'_, PyAny>,
-        states: &Bound<'_, PyArray2<f64>>,
+        states: &Bound<'_, PyAny>,
         thrust: &Bound<'_, PyAny>,
         moment: &Bound<'_, PyAny>,
         dt: &Bound<'_, PyAny>,
     ) -> PyResult<()> {
         let plants = super::sim::params_list(params)?;
         let (f, m, h) = (array(thrust, "thrust")?, array(moment, "moment")?, float(dt, "dt")?);
+        let states = super::state::rows_arg(states, "states")?;
         let mut rw = states.try_readwrite().map_err(|e| crate::errors::value_error(format!("states: {e}")))?;
-        let x = rw.as_slice_mut().map_err(|_| crate::errors::value_error("states must be C-contiguous"))?;
+        let x = super::state::rows_mut(&mut rw, "states")?;
         let mut b = self.inner.lock().unwrap_or_else(|p| p.into_inner());
         Ok(b.step(&plants, x, &f.data(), &m.data(), h)?)
     }

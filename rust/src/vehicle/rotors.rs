@@ -257,6 +257,11 @@ impl Rotors {
         }
         for part in [&rp, &yaw] {
             let s = self.largest_scale(&out, part);
+            if s == 0.0 {
+                // Nothing of this part fits (also when it overflowed to ±inf: 0 · inf would be
+                // NaN); out + 0 · part is out for every finite part, so the bits are unchanged.
+                continue;
+            }
             for i in 0..k {
                 // Clamped again against rounding in `out + s part` at an active limit.
                 out[i] = (out[i] + s * part[i]).clamp(lo, hi);

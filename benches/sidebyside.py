@@ -823,7 +823,18 @@ def machine_info() -> Dict[str, object]:
                     break
     except OSError:  # pragma: no cover - not Linux
         cpu = platform.processor() or "unknown"
+    flags: List[str] = []
+    try:
+        with open("/proc/cpuinfo") as fh:
+            for line in fh:
+                if line.startswith("flags"):
+                    have = set(line.split(":", 1)[1].split())
+                    flags = [f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f") if f in have]
+                    break
+    except OSError:  # pragma: no cover - not Linux
+        pass
     info: Dict[str, object] = {
+        "cpu_flags": flags,
         "nproc": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "cpu": cpu, "python": platform.python_version(), "platform": platform.platform(),
         "numpy": np.__version__,
@@ -837,10 +848,33 @@ def machine_info() -> Dict[str, object]:
         except Exception:
             info[name] = "not installed"
     try:
+        import subprocess
+        info["rustc"] = subprocess.run(["rustc", "--version"], capture_output=True, text=True,
+                                       timeout=10).stdout.strip() or "rustc: not found"
+    except (OSError, subprocess.SubprocessError):
+        info["rustc"] = "rustc: not found"
+    try:
         info["loadavg"] = os.getloadavg()
     except OSError:  # pragma: no cover
         pass
     return info
+
+
+def busy_cpu_s() -> Optional[float]:
+    """CPU seconds the whole machine has been busy (all CPUs, /proc/stat), or None."""
+    try:
+        with open("/proc/stat") as fh:
+            f = [int(x) for x in fh.readline().split()[1:]]
+    except (OSError, ValueError):  # pragma: no cover - not Linux
+        return None
+    user, nice, system, _idle, _iowait, irq, softirq, steal = (f + [0] * 8)[:8]
+    return (user + nice + system + irq + softirq + steal) / os.sysconf("SC_CLK_TCK")
+
+
+def own_cpu_s() -> float:
+    """CPU seconds of this process (all its threads)."""
+    t = os.times()
+    return t.user + t.system
 
 
 def criterion_results(target_dir: Optional[str] = None) -> Dict[str, Dict[str, float]]:
@@ -848,7 +882,8 @@ def criterion_results(target_dir: Optional[str] = None) -> Dict[str, Dict[str, f
     ``target/criterion`` (from the last ``cargo bench``; a separate process)."""
     if target_dir is None:
         here = os.path.dirname(os.path.abspath(__file__))
-        target_dir = os.path.join(here, "..", "..", "target", "criterion")
+        target_dir = os.path.join(os.environ.get("CARGO_TARGET_DIR") or os.path.join(here, "..", "target"),
+                                  "criterion")
     out: Dict[str, Dict[str, float]] = {}
     if not os.path.isdir(target_dir):
         return out
@@ -876,7 +911,8 @@ RUST_TARGETS = (
     ("closed_loop_step_table", "one closed-loop step as simulate runs it (table C_O + RK4)", 1e-6),
     ("controller_paper", "one C_O call, flat map on the fly", None),
     ("closed_loop_step", "one closed-loop step, flat map on the fly", None),
-    ("flat_map_offset", "flat map with the offset (7-10 fixed-point passes)", None),
+    ("flat_map_offset", "flat map with the offset (r1)", None),
+    ("flat_map_offset_fixed_point", "flat map with the offset, the previous fixed-point solver", None),
     ("flat_map_zero_offset", "flat map, r = 0 (one pass)", None),
     ("trajectory_derivatives", "Circle: 7 derivatives", None),
     ("exact_map_eval_with_derivatives", "exact flat map, one evaluation", None),
@@ -895,6 +931,9 @@ RUST_TARGETS = (
     ("batch_step_10000/lanes_serial", "N = 10 000 batch step, f64x4 lanes, serial", None),
     ("batch_step_10000/lanes_threads_1", "N = 10 000 batch step, f64x4 lanes, 1-thread pool", None),
     ("batch_step_10000/lanes_threads_2", "N = 10 000 batch step, f64x4 lanes, 2-thread pool", None),
+    ("controller_batch_256_serial", "ControllerBatch::compute, 256 systems, serial", None),
+    ("controller_batch_256_pool", "ControllerBatch::compute, 256 systems, the pool", None),
+    ("env_step_256_pool", "EnvStepper::step, 256 envs, 10 substeps, the pool", None),
     ("simulate_many_8x4s/threads_1", "simulate_many, 8 runs of 4 s, 1 thread", None),
     ("simulate_many_8x4s/threads_2", "simulate_many, 8 runs of 4 s, 2 threads", None),
     ("simulate_many_stacked_1000x0.25s/record_every_1/threads_1", "simulate_many into the stacked output, N = 1000, every step recorded, 1 thread", None),
@@ -1056,7 +1095,8 @@ class Report:
             durations={k: {str(d): cell(c) for d, c in v.items()} for k, v in self.durations.items()},
             targets={k: cell(c) for k, c in self.targets.items()},
             threads={k: cell(c) for k, c in self.threads.items()},
-            agreement=self.agreement, unavailable=self.unavailable, plots=self.plots)
+            agreement=self.agreement, unavailable=self.unavailable, plots=self.plots,
+            criterion=criterion_results())
 
 
 def plot(report: Report, out: str) -> Dict[str, str]:
@@ -1118,6 +1158,7 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
     plan = plan or (QUICK if quick else FULL)
     t0 = time.perf_counter()
     machine = machine_info()
+    busy0, own0 = busy_cpu_s(), own_cpu_s()
     S = _Setup()
 
     def say(msg):
@@ -1152,6 +1193,11 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
         report.machine["loadavg_end"] = os.getloadavg()
     except OSError:  # pragma: no cover
         pass
+    busy1 = busy_cpu_s()
+    if busy0 is not None and busy1 is not None and report.runtime_s > 0:
+        # the other processes' average CPU use during the run, in cores (the load average at
+        # the end includes this process, so it cannot tell whether the machine was idle)
+        report.machine["others_cpu_cores"] = max(0.0, (busy1 - busy0) - (own_cpu_s() - own0)) / report.runtime_s
     if out:
         os.makedirs(out, exist_ok=True)
         if plots:

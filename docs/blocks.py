@@ -4,8 +4,9 @@ A block is the text between ``<!-- name:start -->`` and ``<!-- name:end -->`` in
 BENCHMARKS.md or docs/*.md. Each name has a generator here: the reproduction tables come from
 :func:`offsetquad.reproduce.doc_blocks` (the same runs ``offsetquad reproduce`` makes, without
 the figures), the benchmark tables from the stored output of the benchmark scripts
-(``benches/results/benchmarks.md`` of ``benches/compare.py``, ``benches/results/animation.md``
-of ``benches/animation_speed.py``).
+(``benches/results/benchmarks.md`` and ``benchmarks.json`` of ``benches/compare.py``, through
+``benches/summary.py`` for the machine and the goals' verdicts; ``benches/results/profile.json``
+for the instruction counts; ``benches/results/animation.md`` of ``benches/animation_speed.py``).
 
     python docs/blocks.py           # rewrite every block with the current output
     python docs/blocks.py --check   # list the stale blocks (exit 1), write nothing
@@ -116,6 +117,21 @@ def _quick_start_output(root: pathlib.Path) -> str:
     return "```text\n" + out.getvalue() + "```\n"
 
 
+def _summary(root: pathlib.Path):
+    """benches/summary.py of ``root``: BENCHMARKS.md's blocks computed from benchmarks.json
+    (machine, issue 15's goals with their verdicts) and profile.json (instruction counts)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("bench_summary", root / "benches" / "summary.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)  # type: ignore[union-attr]
+    return mod
+
+
+_SUMMARY_BLOCKS = ("bench-machine", "bench-goals", "bench-goals-summary", "bench-udaan-agreement",
+                   "bench-profile-run", "bench-profile", "bench-profile-parts")
+
+
 #: name -> generator(root) -> the block's text.
 GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     **{name: (lambda root, name=name: _reproduction()[name])
@@ -127,6 +143,7 @@ GENERATORS: Dict[str, Callable[[pathlib.Path], str]] = {
     "bench-batch": _bench("benchmarks.md", "| per system-step |"),
     "bench-targets": _bench("benchmarks.md", "| Python-side target |"),
     "bench-criterion": _bench("benchmarks.md", "| criterion bench |"),
+    **{name: (lambda root, name=name: _summary(root).GENERATORS[name](root)) for name in _SUMMARY_BLOCKS},
     "bench-animation-run": _first_line("animation.md"),
     "bench-animation": _bench("animation.md", "| animation |"),
     "stability-table": lambda root: _stability_table(),

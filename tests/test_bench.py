@@ -13,6 +13,7 @@ sys.path.insert(0, os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
 
 import compare  # noqa: E402  (benches/compare.py)
 import sidebyside as bench  # noqa: E402  (benches/sidebyside.py)
+import summary  # noqa: E402  (benches/summary.py)
 
 
 def test_quick_bench_produces_a_well_formed_table(tmp_path):
@@ -43,6 +44,49 @@ def test_quick_bench_produces_a_well_formed_table(tmp_path):
     assert report.table() in md
     data = json.loads((tmp_path / "benchmarks.json").read_text())
     assert {r["key"] for r in data["rows"]} == {r.key for r in report.rows}
+    # what BENCHMARKS.md's machine block and idle verdict read
+    m = data["machine"]
+    assert {"cpu", "cpu_flags", "nproc", "loadavg", "loadavg_end", "rustc"} <= set(m), m
+    if os.path.exists("/proc/stat"):  # Linux: the other processes' CPU during the run
+        assert m["others_cpu_cores"] >= 0
+    assert "criterion" in data
+
+
+def _estimates(root, name, median_ns):
+    d = root.joinpath(*name.split("/"), "new")
+    d.mkdir(parents=True)
+    d.joinpath("estimates.json").write_text(json.dumps({"median": {
+        "point_estimate": median_ns,
+        "confidence_interval": {"lower_bound": 0.9 * median_ns, "upper_bound": 1.1 * median_ns}}}))
+
+
+def test_criterion_results_are_read_from_the_estimates_and_judged_against_the_goals(tmp_path):
+    """criterion_results reads target/criterion/<group>/<bench>/new/estimates.json (ns -> s);
+    summary.goal_rows turns them into issue 15's verdicts: checked against throughputs and
+    ratios computed here by hand from the same made-up medians."""
+    crit = tmp_path / "criterion"
+    stacked = "simulate_many_stacked_1000x0.25s/record_every_{}/threads_{}"
+    made_up = {"flat_map_offset": 400.0, "closed_loop_step_table": 600.0,
+               "batch_step_1000/lanes_threads_1": 1.0e6, "batch_step_1000/lanes_threads_2": 0.5e6,
+               stacked.format(1, 1): 150e6, stacked.format(1000, 1): 100e6,
+               stacked.format(1, 2): 50e6, stacked.format(1000, 2): 60e6}
+    for name, ns in made_up.items():
+        _estimates(crit, name, ns)
+    res = bench.criterion_results(str(crit))
+    assert set(res) == set(made_up)
+    assert math.isclose(res["flat_map_offset"]["median"], 400e-9) and math.isclose(res["flat_map_offset"]["hi"], 440e-9)
+    rows = {(g, by): (v, met) for g, by, v, _, met in summary.goal_rows({"criterion": res})}
+    by_goal = {g: (v, met) for (g, by), (v, met) in rows.items() if by.startswith("criterion")}
+    assert by_goal["3. `flat_map_offset`"] == (res["flat_map_offset"]["median"], True)  # 400 ns <= 500 ns
+    assert by_goal["4. closed-loop step (table C_O + RK4)"][1] is False  # 600 ns > 500 ns
+    v, met = by_goal["2. `simulate_many` closed loop, `record_every=1000`, 2 threads"]
+    assert math.isclose(v, 1000 * 250 / 60e-3) and met is True  # 4.17e6 >= 4e6
+    assert by_goal["2. recording cost: every step / every 1000th, 1 thread"][1] is True  # 1.5 < 2
+    assert by_goal["6. thread scaling 1 → 2, batch step N = 1000, lanes"] == (2.0, True)
+    v, met = by_goal["6. thread scaling 1 → 2, `simulate_many` N = 1000, `record_every=1000`"]
+    assert math.isclose(v, 100 / 60) and met is False
+    # Not measured stays empty, not "no".
+    assert by_goal["5. vector env, per env-step at 256 envs (Rust core, 10 substeps)"] == (None, None)
 
 
 def test_compare_script_parses_its_options():

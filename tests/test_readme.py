@@ -115,11 +115,17 @@ ALLOWED = [
     ("README.md", "so 4 passes"),
     ("README.md", "agree to 3e-15"),                                # §7's claim, quoted
     ("reproduction.md", "exceed 5 % of the hover thrust"),
+    ("BENCHMARKS.md", "dt = 0.25 ms"),                              # udaan's substep (input)
+    ("BENCHMARKS.md", "dt = 1.25 ms"),                              # udaan's default (input)
+    ("BENCHMARKS.md", "step (1 ms)"),                               # the bench's dt (input)
+    ("BENCHMARKS.md", "40 s at 1 ms each"),
+    ("BENCHMARKS.md", "1 ms control period"),
+    ("BENCHMARKS.md", "their 95 % interval"),                       # criterion's setting
 ]
 
-#: The docs the rule covers. BENCHMARKS.md's prose is a measurement log of one run; its tables
-#: are generated blocks, its prose is not covered yet (see the report of issue 18).
-PROSE_FILES = ("README.md",)
+#: The docs the rule covers (besides docs/*.md). BENCHMARKS.md's numbers are all generated
+#: blocks (benches/summary.py and the stored results of the benchmark scripts).
+PROSE_FILES = ("README.md", "BENCHMARKS.md")
 
 
 def _prose_lines(text: str):
@@ -162,7 +168,8 @@ def _covered_docs():
 
 
 def test_the_prose_types_no_result_numbers():
-    """README.md and docs/*.md: a number that comes from an output is in a generated block."""
+    """README.md, BENCHMARKS.md and docs/*.md: a number that comes from an output is in a
+    generated block."""
     hits, used = [], set()
     for path in _covered_docs():
         h, u = typed_numbers(path.name, path.read_text(encoding="utf-8"), ALLOWED)

@@ -4,7 +4,7 @@
 The machinery is ``benches/sidebyside.py`` (next to this script; not in the wheel). The
 table of BENCHMARKS.md comes from
 
-    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/compare.py --out benches/results
+    env -u OPENBLAS_CORETYPE -u OPENBLAS_L2_SIZE python benches/compare.py --wait-idle 600 --out benches/results
 
 (the `env -u` only keeps OpenBLAS overrides of the environment out of the NumPy timings).
 Install the alternatives with ``pip install ".[bench]"``; missing ones are skipped.
@@ -36,11 +36,33 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, metavar="DIR", type=out_dir,
                    help="also write benchmarks.md, benchmarks.json and the plots (PNG) into DIR")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.add_argument("--wait-idle", type=float, default=0.0, metavar="SECONDS",
+                   help="first wait (at most SECONDS) until the 1-min load average is below "
+                        "0.3, e.g. after the cargo bench run that precedes this one")
     return p
+
+
+def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=print) -> bool:
+    """Waits until ``os.getloadavg()[0] < threshold`` or ``limit_s`` has passed; True if idle."""
+    import time
+
+    t0 = time.monotonic()
+    while True:
+        load = os.getloadavg()[0]
+        if load < threshold:
+            return True
+        if time.monotonic() - t0 >= limit_s:
+            say(f"still not idle after {limit_s:g} s (load {load:.2f}); running anyway")
+            return False
+        say(f"load {load:.2f} >= {threshold:g}, waiting")
+        time.sleep(poll_s)
 
 
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
+    if args.wait_idle > 0:
+        wait_idle(args.wait_idle, say=(lambda msg: None) if args.quiet else
+                  (lambda msg: print(msg, file=sys.stderr, flush=True)))
     report = sidebyside.run(quick=args.quick, out=args.out, progress=not args.quiet)
     print(report.table())
     print()

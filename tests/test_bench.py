@@ -91,7 +91,17 @@ def test_criterion_results_are_read_from_the_estimates_and_judged_against_the_go
 
 def test_compare_script_parses_its_options():
     args = compare.parser().parse_args(["--quick", "--out", "x"])
-    assert args.quick and args.out == "x" and not args.quiet
+    assert args.quick and args.out == "x" and not args.quiet and args.wait_idle == 0
+    assert compare.parser().parse_args(["--wait-idle", "60"]).wait_idle == 60
+
+
+def test_wait_idle_returns_at_once_when_idle_and_gives_up_after_its_limit():
+    # thresholds above / below any possible load average, so the outcome does not depend on
+    # what else runs on the machine
+    assert compare.wait_idle(0.0, threshold=float("inf"), say=lambda m: None) is True
+    said = []
+    assert compare.wait_idle(0.0, threshold=-1.0, poll_s=0.0, say=said.append) is False
+    assert said and "not idle" in said[-1]
 
 
 def test_the_udaan_adapter_sets_the_private_attributes_it_names():

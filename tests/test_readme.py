@@ -37,7 +37,8 @@ def test_every_generated_block_in_the_docs_is_the_current_output():
             "reproduction-fig5", "reproduction-dt", "reproduction-hybrid", "bench-side-by-side",
             "bench-batch", "bench-targets", "bench-criterion", "bench-animation", "finite-table",
             "quick-start-output", "reproduction-paper-prose", "reproduction-exact-prose",
-            "reproduction-hybrid-prose"} <= names, names
+            "reproduction-hybrid-prose", "bench-machine", "bench-goals", "bench-goals-summary",
+            "bench-profile", "bench-profile-run"} <= names, names
     assert blocks.stale() == []
     # The blocks a Rust test checks instead name a test that exists and reads that block.
     for name, where in blocks.CHECKED_BY_CARGO.items():

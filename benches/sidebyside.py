@@ -947,9 +947,10 @@ def criterion_table(results: Optional[Dict[str, Dict[str, float]]] = None) -> st
     """The criterion medians (with their 95 % interval) of :data:`RUST_TARGETS`, and the
     1 → 2 thread and lanes-vs-scalar speedups of the batch step (N = 1000 and 10 000)."""
     res = criterion_results() if results is None else results
-    if not res:
-        return "(no criterion results under target/criterion: run `cargo bench` first)"
     lines = ["| criterion bench | what | median [95 % CI] | target | met |", "|---|---|---|---|---|"]
+    if not res:  # still a table, so that BENCHMARKS.md's block can be generated
+        return "\n".join(lines + ["| (none) | no criterion results under target/criterion: run `cargo bench` "
+                                   "first | | | |"])
     for key, what, goal in RUST_TARGETS:
         if key not in res:
             continue
@@ -1076,10 +1077,8 @@ class Report:
                     f"{0.02 if self.plan.name == 'quick' else 0.5:g} s (first order in udaan's "
                     "Euler substep if the two are the same system):", ""]
             out += [f"- {k}: {v:.3g}" for k, v in self.agreement.items()]
-        crit = criterion_results()
-        if crit:
-            out += ["", "Rust side, from the last `cargo bench` (criterion, a separate process; "
-                    "read from target/criterion):", "", criterion_table(crit)]
+        out += ["", "Rust side, from the last `cargo bench` (criterion, a separate process; "
+                "read from target/criterion):", "", criterion_table(criterion_results())]
         out += ["", f"runtime {self.runtime_s:.1f} s"]
         return "\n".join(out)
 

@@ -97,7 +97,16 @@ def _crit(d: dict, key: str) -> Optional[float]:
     return None if c is None else c["median"]
 
 
+def _paper_plan(d: dict) -> bool:
+    """The run and sweep rows are the goals' workloads only with the full plan's 40 s runs
+    and 7 frequencies (--quick shortens both)."""
+    plan = d.get("plan", {})
+    return plan.get("run_s") == 40.0 and len(plan.get("sweep_freqs", ())) == 7
+
+
 def _row(d: dict, key: str, col: str, what: str = "median_s") -> Optional[float]:
+    if key in ("run", "sweep") and not _paper_plan(d):
+        return None
     for r in d.get("rows", []):
         if r["key"] == key and col in r["cells"]:
             return r["cells"][col][what]
@@ -111,6 +120,8 @@ def _batch(d: dict, col: str, n: int) -> Optional[float]:
 
 def _thread_ratio(d: dict) -> Optional[float]:
     th = d.get("threads", {})
+    if d.get("plan", {}).get("name") != "full":  # --quick measures N = 100, not 1000
+        return None
     if "threads=1" not in th or "threads=2" not in th:
         return None
     return statistics.median(a / b for a, b in zip(th["threads=1"]["samples_s"], th["threads=2"]["samples_s"]))
@@ -199,7 +210,8 @@ def goals_summary(root: Optional[pathlib.Path] = None) -> str:
     missed = [r[0] for r in rows if r[4] is False]
     none = sum(1 for r in rows if r[4] is None)
     return (f"Of the {len(rows)} rows, {met} are met, {len(missed)} missed and {none} not measured in "
-            f"the stored run (not measured: a criterion bench absent from benchmarks.json).\n")
+            f"the stored run (not measured: a criterion bench absent from benchmarks.json, or a row that `--quick` "
+            f"shortens).\n")
 
 
 def udaan_agreement(root: Optional[pathlib.Path] = None) -> str:

@@ -87,6 +87,12 @@ def test_criterion_results_are_read_from_the_estimates_and_judged_against_the_go
     assert math.isclose(v, 100 / 60) and met is False
     # Not measured stays empty, not "no".
     assert by_goal["5. vector env, per env-step at 256 envs (Rust core, 10 substeps)"] == (None, None)
+    # The Python run row judges a 40 s run only: a --quick plan's shorter run is not measured.
+    run_row = {"key": "run", "cells": {"oq": {"median_s": 0.02}}}
+    for plan, expect in (({"name": "full", "run_s": 40.0, "sweep_freqs": [0] * 7}, (0.02, True)),
+                         ({"name": "quick", "run_s": 0.5, "sweep_freqs": [0, 0.3]}, (None, None))):
+        got = {(g, by): (v, met) for g, by, v, _, met in summary.goal_rows({"plan": plan, "rows": [run_row]})}
+        assert got[("3. fresh 40 s paper run", "Python `oq.simulate` (side by side)")] == expect
 
 
 def test_compare_script_parses_its_options():

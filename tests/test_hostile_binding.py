@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 import offsetquad as oq
+from offsetquad import _core
 from offsetquad.linear import MAX_ORBIT_SAMPLES, period_dt
 
 P = oq.Params()
@@ -207,3 +208,36 @@ def test_a_controller_in_a_cycle_is_freed(kind):
     del obj
     gc.collect()
     assert alive() is None
+
+
+# ---- session 4 review: overflowed rotor commands, in-place buffers of the wrong layout
+
+
+def test_an_overflowing_rotor_command_saturates_instead_of_giving_nan():
+    r = oq.Rotors.quad_x(arm_length=0.2, thrust_max=3.0, yaw_coeff=0.02)
+    for moment in ([0.0, 0.0, 1e308], [1e308, 0.0, 0.0], [0.0, -1e308, 1e308]):
+        thrusts, saturated = r.allocate(5.0, moment)
+        # The collective part fits (5 N over 4 rotors of 3 N) and has priority, so it is kept
+        # (to the rounding of a few additions of 1.25-sized terms); what is left of the huge
+        # moment is scaled into the limits, and a part that overflowed to ±inf cannot fit at
+        # all, so it is dropped.
+        assert saturated and np.isfinite(thrusts).all(), (moment, thrusts)
+        assert (thrusts >= 0.0).all() and (thrusts <= 3.0).all(), (moment, thrusts)
+        assert abs(thrusts.sum() - 5.0) <= 8 * np.finfo(float).eps * 5.0, (moment, thrusts)
+    assert np.array_equal(r.allocate(5.0, [0.0, 0.0, 1e308])[0], np.full(4, 1.25))   # yaw: ±inf
+    for thrust, moment in ((float("nan"), [0.0, 0.0, 0.0]), (5.0, [0.0, float("inf"), 0.0])):
+        with pytest.raises(ValueError, match="thrust must be finite|moment\\[1\\] must be finite"):
+            r.allocate(thrust, moment)
+
+
+@pytest.mark.parametrize("layout", ["fortran", "float32", "int"])
+def test_in_place_batch_buffers_must_be_c_ordered_float64(layout):
+    p = oq.Params.paper()
+    x = np.stack([oq.hover_state(p, yaw=0.1 * i) for i in range(3)])
+    bad = {"fortran": np.asfortranarray(x), "float32": x.astype(np.float32), "int": x.astype(int)}[layout]
+    before = bad.copy()
+    with pytest.raises(ValueError, match="states must be (C-contiguous )?(a )?float64"):
+        _core.step_inplace(p, bad, 5.0, np.zeros(3), 1e-3)
+    with pytest.raises(ValueError, match="states must be (C-contiguous )?(a )?float64"):
+        _core.ExternalBatch(3).step(p, bad, np.full(3, 5.0), np.zeros((3, 3)), 1e-3)
+    assert np.array_equal(bad, before), "a refused buffer is not written"

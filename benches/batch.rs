@@ -94,7 +94,7 @@ fn bench_simulate_many_stacked(c: &mut Criterion) {
     for record_every in [1usize, 1000] {
         let opts = SimOptions { duration: 0.25, record_every, ..SimOptions::default() };
         for k in [1usize, 2] {
-            g.bench_function(format!("record_every_{record_every}/threads_{k}"), |b| {
+            g.bench_function(format!("record_every_{record_every}_threads_{k}"), |b| {
                 b.iter(|| offsetquad::many::simulate_many_stacked(&[p], &ctrl, &x0, &opts, Some(k), &NEVER).unwrap().runs)
             });
         }

@@ -936,10 +936,10 @@ RUST_TARGETS = (
     ("env_step_256_pool", "EnvStepper::step, 256 envs, 10 substeps, the pool", None),
     ("simulate_many_8x4s/threads_1", "simulate_many, 8 runs of 4 s, 1 thread", None),
     ("simulate_many_8x4s/threads_2", "simulate_many, 8 runs of 4 s, 2 threads", None),
-    ("simulate_many_stacked_1000x0.25s/record_every_1/threads_1", "simulate_many into the stacked output, N = 1000, every step recorded, 1 thread", None),
-    ("simulate_many_stacked_1000x0.25s/record_every_1/threads_2", "the same, 2 threads", None),
-    ("simulate_many_stacked_1000x0.25s/record_every_1000/threads_1", "simulate_many into the stacked output, N = 1000, record_every=1000, 1 thread", None),
-    ("simulate_many_stacked_1000x0.25s/record_every_1000/threads_2", "the same, 2 threads (goal: 4e6 system-steps/s = 62.5 ms)", 0.0625),
+    ("simulate_many_stacked_1000x0.25s/record_every_1_threads_1", "simulate_many into the stacked output, N = 1000, every step recorded, 1 thread", None),
+    ("simulate_many_stacked_1000x0.25s/record_every_1_threads_2", "the same, 2 threads", None),
+    ("simulate_many_stacked_1000x0.25s/record_every_1000_threads_1", "simulate_many into the stacked output, N = 1000, record_every=1000, 1 thread", None),
+    ("simulate_many_stacked_1000x0.25s/record_every_1000_threads_2", "the same, 2 threads (goal: 4e6 system-steps/s = 62.5 ms)", 0.0625),
 )
 
 

@@ -131,7 +131,7 @@ def _div(a: Optional[float], b: Optional[float]) -> Optional[float]:
     return None if a is None or b is None or b == 0 else a / b
 
 
-STACKED = "simulate_many_stacked_1000x0.25s/record_every_{}/threads_{}"
+STACKED = "simulate_many_stacked_1000x0.25s/record_every_{}_threads_{}"
 #: system-steps of one iteration of the stacked simulate_many bench (1000 systems × 250 steps).
 STACKED_STEPS = 1000 * 250
 

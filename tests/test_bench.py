@@ -65,7 +65,8 @@ def test_criterion_results_are_read_from_the_estimates_and_judged_against_the_go
     summary.goal_rows turns them into issue 15's verdicts: checked against throughputs and
     ratios computed here by hand from the same made-up medians."""
     crit = tmp_path / "criterion"
-    stacked = "simulate_many_stacked_1000x0.25s/record_every_{}/threads_{}"
+    # (criterion writes a "/" inside a bench id as "_": the ids below are its directory names)
+    stacked = "simulate_many_stacked_1000x0.25s/record_every_{}_threads_{}"
     made_up = {"flat_map_offset": 400.0, "closed_loop_step_table": 600.0,
                "batch_step_1000/lanes_threads_1": 1.0e6, "batch_step_1000/lanes_threads_2": 0.5e6,
                stacked.format(1, 1): 150e6, stacked.format(1000, 1): 100e6,

@@ -298,6 +298,26 @@ def test_cli_vehicle_overrides_build_the_tables(tmp_path, capsys):
         assert opt in help_text
 
 
+@pytest.mark.parametrize("argv, message", [
+    (["--no-wind", "--wind-mean", "1", "0", "0"], "--no-wind contradicts --wind-mean"),
+    (["--no-drag", "--drag", "quad_linear=0.1"], "--no-drag contradicts --drag"),
+    (["--no-sensing", "--sensing-delay", "0.01"], "--no-sensing contradicts --sensing-delay"),
+    (["--no-disturbance", "--force-load", "0.1", "0", "0"], "--no-disturbance contradicts --force-load"),
+    (["--wind-intensity", "1"], "--wind-intensity and --wind-seed need --wind-mean"),
+    (["--wind-seed", "5"], "--wind-intensity and --wind-seed need --wind-mean"),
+    (["--wind-mean", "1", "0", "0", "--wind-seed", "5"], "only a Dryden wind has a seed"),
+    (["--drag", "quad_linear=-1"], "after the command-line options for --drag"),
+])
+def test_cli_vehicle_options_that_contradict_or_break_the_scenario_name_the_options(argv, message, capsys, tmp_path):
+    # Found by a hostile-user review: --no-wind with --wind-mean ran silently without wind, and
+    # errors that only the options caused blamed the (valid) scenario file.
+    from offsetquad import cli
+    out = tmp_path / "out"
+    assert cli.main(["simulate", "paper_hover", "--duration", "0.01", "--no-plots", "--quiet", "--out", str(out), *argv]) == 2
+    assert message in capsys.readouterr().err
+    assert not out.exists()
+
+
 # -- Batch with wind, drag and disturbances ---------------------------------------------
 
 def test_batch_with_wind_drag_disturbance_is_simulates_plant_with_the_same_held_inputs():
@@ -330,3 +350,10 @@ def test_batch_refuses_a_callback_and_keeps_its_states_on_a_bad_step():
     with pytest.raises(ValueError, match="thrust"):
         b.step([1.0, np.nan], np.zeros(3), 1e-3)
     assert np.array_equal(b.states, before) and b.time == 0.0
+
+
+def test_simulate_many_refuses_a_python_callable_controller_by_name():
+    f, m = P.hover_input()
+    for controllers, where in ((lambda t, s: (f, m), "controllers must"), ([oq.OffsetController(P, oq.Circle()), lambda t, s: (f, m)], "controllers[1] must")):
+        with pytest.raises(TypeError, match=where.replace("[", "\\[").replace("]", "\\]") + " be a native controller"):
+            oq.simulate_many(P, controllers, oq.hover_state(P), duration=0.01)

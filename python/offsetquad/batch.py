@@ -168,6 +168,12 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     warn = as_bool("warn", warn)
     diagnostics = as_bool("diagnostics", diagnostics)
     check_params(params)
+    for i, c in enumerate(controllers if isinstance(controllers, (list, tuple)) else [controllers]):
+        if callable(c) and not isinstance(c, _core.Controller):
+            where = "controllers" if not isinstance(controllers, (list, tuple)) else f"controllers[{i}]"
+            raise TypeError(f"{where} must be a native controller (OffsetController, ZeroOffsetController, "
+                            f"...), got the Python callable {c!r}: simulate_many runs its systems without "
+                            "the GIL; run a Python controller with oq.simulate")
     # Numbers go to the native conversion layer unconverted (no silent casts).
     raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
                               record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing, disturbance,

@@ -204,15 +204,38 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
         changes["rotors"] = None
     elif args.rotors is not None:
         changes["rotors"] = args.rotors
-    changes.update(_vehicle_overrides(sc, args))
-    return sc.replace(**changes) if changes else sc
+    vehicle = _vehicle_overrides(sc, args)
+    changes.update(vehicle)
+    if not changes:
+        return sc
+    try:
+        return sc.replace(**changes)
+    except (ValueError, TypeError) as exc:
+        if not vehicle:
+            raise
+        # The scenario file was valid on its own: say which options made it invalid.
+        flags = ", ".join(sorted({_VEHICLE_FLAG[k] for k in vehicle}))
+        raise type(exc)(f"{exc} (after the command-line options for {flags})") from exc
+
+
+#: The scenario table each group of vehicle options of ``simulate`` sets.
+_VEHICLE_FLAG = {"wind": "--wind-*", "drag": "--drag", "sensing": "--sensing-*",
+                 "disturbance": "--force-quad/--force-load/--disturbance-moment"}
 
 
 def _vehicle_overrides(sc: Any, args: argparse.Namespace) -> Dict[str, Any]:
     """The ``[wind]``, ``[drag]``, ``[sensing]`` and ``[disturbance]`` tables the command line
     sets (``--no-X`` drops one; the other options change or add keys of the scenario's)."""
     out: Dict[str, Any] = {}
+    _refuse_contradictions(args)
     wind = None if sc.wind is None else dict(sc.wind)
+    if sc.wind is None and args.wind_mean is None and (args.wind_intensity is not None or args.wind_seed is not None):
+        raise ValueError("--wind-intensity and --wind-seed need --wind-mean: the scenario has no [wind] "
+                         "(Dryden turbulence is around a nonzero mean wind)")
+    if (args.wind_seed is not None and args.wind_intensity is None
+            and (wind or {}).get("type") != "dryden"):
+        raise ValueError(f"--wind-seed {args.wind_seed}: only a Dryden wind has a seed; give --wind-intensity "
+                         "too (the scenario's wind is not Dryden)")
     if args.wind_mean is not None or args.wind_intensity is not None or args.wind_seed is not None:
         wind = wind or {"type": "constant", "velocity": [0.0, 0.0, 0.0]}
         mean = args.wind_mean or wind.get("mean", wind.get("velocity"))
@@ -244,6 +267,18 @@ def _vehicle_overrides(sc: Any, args: argparse.Namespace) -> Dict[str, Any]:
     if args.no_disturbance:
         out["disturbance"] = None
     return out
+
+
+def _refuse_contradictions(args: argparse.Namespace) -> None:
+    """``--no-X`` together with an option that sets X is a contradiction, not a silent choice."""
+    groups = {"--no-wind": ("wind_mean", "wind_intensity", "wind_seed"), "--no-drag": ("drag",),
+              "--no-sensing": ("sensing_noise", "sensing_delay", "sensing_seed"),
+              "--no-disturbance": ("force_quad", "force_load", "disturbance_moment")}
+    for flag, keys in groups.items():
+        given = [k for k in keys if getattr(args, k) is not None]
+        if getattr(args, flag[2:].replace("-", "_")) and given:
+            opts = ", ".join("--" + k.replace("_", "-") for k in given)
+            raise ValueError(f"{flag} contradicts {opts}: give one or the other")
 
 
 #: ``--wind-intensity`` without a Dryden ``[wind]`` in the scenario: the turbulence length

@@ -37,6 +37,9 @@ from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import summary  # noqa: E402  (benches/summary.py, next to this file)
+
 __all__ = ["Plan", "FULL", "QUICK", "Report", "run", "machine_info", "criterion_results"]
 
 DT = 1e-3
@@ -792,14 +795,9 @@ def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
 # the report
 # ---------------------------------------------------------------------------------------
 
-def _fmt_s(x: float) -> str:
-    if not (x == x) or x is None:
-        return "-"
-    for unit, f in (("s", 1.0), ("ms", 1e-3), ("µs", 1e-6), ("ns", 1e-9)):
-        if x >= f or unit == "ns":
-            v = x / f
-            return f"{v:.3g} {unit}" if v < 1000 else f"{v:.0f} {unit}"
-    return f"{x:g} s"
+# Seconds with a unit, three significant digits: one definition, in benches/summary.py (which
+# docs/blocks.py imports without this heavy module).
+_fmt_s = summary.fmt_s
 
 
 def _fmt_load(x) -> str:

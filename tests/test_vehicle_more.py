@@ -264,8 +264,18 @@ def test_scenario_disturbance_table_runs_as_simulate_and_bad_ones_name_file_line
                       disturbance=oq.Disturbance.pulse(0.1, 0.2, force_load=[0.5, 0, 0]))
     assert np.array_equal(sc.run(warn=False).states, ref.states)
     for bad, key, line in [("[disturbance]\ntype = 'gust'\n", "disturbance.type", 2),
-                           ("duration = 1.0\n[disturbance]\nforce = [1.0, 0.0, 0.0]\n", "disturbance.force", 3),
-                           ("[disturbance]\ntype = 'pulse'\nstart = 0.0\nduration = -1.0\n", "disturbance", 1)]:
+                           ("duration = 1.0\n[disturbance]\ntype = 'constant'\nforce = [1.0, 0.0, 0.0]\n", "disturbance.force", 4),
+                           ("[disturbance]\ntype = 'pulse'\nstart = 0.0\nduration = -1.0\n", "disturbance.duration", 4),
+                           # (found by a hostile-user review) no type, missing keys, a bad value
+                           # on its own line, limits that depend on dt, the wind's own names:
+                           ("[disturbance]\nforce_quad = [1.0, 0.0, 0.0]\n", "disturbance.type", 1),
+                           ("[disturbance]\n", "disturbance.type", 1),
+                           ("[disturbance]\ntype = 'pulse'\nstart = 0.0\n", "disturbance.duration", 1),
+                           ("[disturbance]\ntype = 'constant'\n\nforce_quad = [0.3, 0.0]\n", "disturbance.force_quad", 4),
+                           ("[wind]\ntype = 'dryden'\nmean = [1.0, 0.0, 0.0]\n", "wind.intensity", 1),
+                           ("[wind]\ntype = 'constant'\nvelocity = [1.0, 0.0]\n", "wind.velocity", 3),
+                           ("dt = 1e-3\n[sensing]\ndelay = 0.01\nrate = 5000.0\n", "sensing.rate", 4),
+                           ("dt = 1e-3\n[sensing]\ndelay = 5000.0\n", "sensing.delay", 3)]:
         with pytest.raises(ScenarioError, match=key.replace(".", r"\.")) as exc:
             Scenario.from_toml_string(bad)
         assert exc.value.line == line or f":{line}:" in str(exc.value), str(exc.value)

@@ -34,7 +34,7 @@ _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple
 __all__ = [
     "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
-    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES",
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES", "MAX_SENSING_DELAY_STEPS",
     "FINAL_WINDOW", "FINAL_WINDOW_TOL", "RECORD_FIELDS", "PARAMS_KEYS", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
@@ -56,6 +56,8 @@ MANIFOLD_TOL: float
 MAX_ORBIT_SAMPLES: float
 #: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
 MAX_BUFFER_BYTES: int
+#: The longest sensing delay, in steps of dt (the delay line's length).
+MAX_SENSING_DELAY_STEPS: int
 #: The final-error window (5.0 s): ``final_error`` averages ``load_error`` over ``t >= t[-1] - FINAL_WINDOW - FINAL_WINDOW_TOL``.
 FINAL_WINDOW: float
 #: Slack (1e-9 s) on the start of the final-error window (a sample on the boundary counts).

@@ -304,6 +304,11 @@ _FORCES = ("force_quad", "moment", "force_load")
 DISTURBANCE_KEYS = {"constant": _FORCES, "sinusoid": ("frequency", "phase") + _FORCES,
                     "pulse": ("start", "duration") + _FORCES}
 SENSING_KEYS = ("noise", "delay", "rate", "seed")
+#: The keys each kind of ``[wind]`` / ``[disturbance]`` cannot do without (the native
+#: constructors' required arguments).
+_VEHICLE_REQUIRED = {"wind": {"constant": ("velocity",), "sinusoid": ("mean", "amplitude", "frequency"),
+                              "dryden": ("mean", "intensity", "length_scale")},
+                     "disturbance": {"constant": (), "sinusoid": ("frequency",), "pulse": ("start", "duration")}}
 
 
 def build_wind(d: Mapping[str, Any]) -> Any:
@@ -405,6 +410,8 @@ class Checker:
                             ("disturbance", build_disturbance)):
             if data.get(name) is not None:
                 out[name] = self.vehicle_table(name, self.table((name,), data[name]), build)
+        if "sensing" in out:
+            self.sensing_steps(out["sensing"], dt)
         return out
 
     def vehicle_table(self, name: str, d: Dict[str, Any], build: Callable[[Any], Any]) -> Dict[str, Any]:
@@ -414,8 +421,13 @@ class Checker:
         out: Dict[str, Any] = {}
         if name in ("wind", "disturbance"):
             kinds = WIND_KEYS if name == "wind" else DISTURBANCE_KEYS
-            kind = self.check(key + ("type",), _choice(*kinds), d.pop("type", "constant"))
+            if "type" not in d:   # as for [trajectory]: no silent default kind
+                self.fail(key + ("type",), f"missing; expected one of {', '.join(kinds)}")
+            kind = self.check(key + ("type",), _choice(*kinds), d.pop("type"))
             self.keys(key, d, ["type"] + list(kinds[kind]))
+            for k in _VEHICLE_REQUIRED[name][kind]:
+                if k not in d:
+                    self.fail(key + (k,), f"missing; type = {kind!r} needs {', '.join(_VEHICLE_REQUIRED[name][kind])}")
             out["type"] = kind
         else:
             self.keys(key, d, DRAG_KEYS if name == "drag" else SENSING_KEYS)
@@ -427,8 +439,27 @@ class Checker:
                 out[k] = self.check(key + (k,), _count_or_zero, v)
             else:
                 out[k] = self.check(key + (k,), _numbers, v)
-        self.build(key, build, out)
+        try:
+            build(out)
+        except (ValueError, TypeError, OverflowError) as exc:
+            # The native constructor names the argument first ("rate must be ...", "force_quad[1]
+            # ..."): point at that key's line. (Wind.constant calls its velocity "v".)
+            first = str(exc).split(" ", 1)[0].split("[", 1)[0].split(".", 1)[0]
+            first = "velocity" if (name, first) == ("wind", "v") else first
+            text = str(exc) if first != "velocity" else "velocity" + str(exc)[1:]
+            where = key + (first,) if first in out else key
+            self.fail(where, text, ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
         return out
+
+    def sensing_steps(self, sensing: Mapping[str, Any], dt: float) -> None:
+        """The ``[sensing]`` limits that depend on the scenario's ``dt`` (the native check runs
+        only when the simulation starts, where it could not name the file's line)."""
+        rate, delay = sensing.get("rate"), sensing.get("delay")
+        if rate is not None and rate * dt > 1.0 + 1e-9:
+            self.fail(("sensing", "rate"), f"must be at most 1/dt = {1.0 / dt:g} Hz (one measurement per step), got {rate:g}")
+        if delay is not None and round(delay / dt) > _core.MAX_SENSING_DELAY_STEPS:
+            self.fail(("sensing", "delay"), f"must be at most {_core.MAX_SENSING_DELAY_STEPS} steps of "
+                      f"dt = {dt:g} s, got {delay:g} s ({delay / dt:.3g} steps)")
 
     def rotors(self, d: Dict[str, Any]) -> Dict[str, Any]:
         key = ("rotors",)

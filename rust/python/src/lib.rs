@@ -58,6 +58,7 @@ fn facts(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     m.add("STATE_DIM", offsetquad::state::STATE_DIM)?;
     m.add("MANIFOLD_TOL", offsetquad::state::MANIFOLD_TOL)?;
     m.add("MAX_BUFFER_BYTES", offsetquad::alloc::MAX_BUFFER_BYTES)?;
+    m.add("MAX_SENSING_DELAY_STEPS", offsetquad::vehicle::sensing::MAX_DELAY_STEPS)?;
     m.add("FINAL_WINDOW", offsetquad::sim::FINAL_WINDOW)?;
     m.add("FINAL_WINDOW_TOL", offsetquad::sim::FINAL_WINDOW_TOL)?;
     m.add("RECORD_FIELDS", PyTuple::new(m.py(), offsetquad::stack::RECORD_FIELDS.map(|(name, _)| name))?)?;

@@ -367,3 +367,37 @@ def test_simulate_many_refuses_a_python_callable_controller_by_name():
     for controllers, where in ((lambda t, s: (f, m), "controllers must"), ([oq.OffsetController(P, oq.Circle()), lambda t, s: (f, m)], "controllers[1] must")):
         with pytest.raises(TypeError, match=where.replace("[", "\\[").replace("]", "\\]") + " be a native controller"):
             oq.simulate_many(P, controllers, oq.hover_state(P), duration=0.01)
+
+
+# -- session 4 review: small API edges -------------------------------------------------------
+
+def test_step_external_broadcasts_inputs_like_step():
+    f, m = P.hover_input()
+    xs = np.stack([oq.hover_state(P, yaw=0.2 * i) for i in range(3)])
+    shared = oq.step_external(P, xs, f, m, 1e-3)
+    per_row = oq.step_external(P, xs, np.full(3, f), np.stack([m] * 3), 1e-3)
+    assert np.array_equal(shared, per_row)
+    # No drag, wind or external force: the plain batched step, bit for bit.
+    assert np.array_equal(shared, oq.step(P, xs, f, m, 1e-3))
+    with pytest.raises(ValueError, match=r"thrust must be a scalar or shape \(3,\)"):
+        oq.step_external(P, xs, [f, f], m, 1e-3)
+
+
+def test_disturbance_sums_refuses_a_nan_time_and_counts_its_terms():
+    a = oq.Disturbance.constant(force_quad=[1.0, 0.0, 0.0])
+    b = oq.Disturbance.sinusoid(2.0, moment=[0.0, 0.0, 0.1])
+    assert repr(a) == "Disturbance(1 term)" and repr(a + b) == "Disturbance(2 terms)"
+    total = sum([a, b])
+    for t in (0.0, 0.3, 1.7):
+        assert all(np.array_equal(u, v) for u, v in zip(total.at(t), (a + b).at(t)))
+    with pytest.raises(ValueError, match="t must be finite"):
+        a.at(float("nan"))
+    with pytest.raises(TypeError):
+        True + a
+
+
+def test_wind_replace_and_sensing_delay_say_what_is_wrong():
+    with pytest.raises(ValueError, match="seed must be given only for a Wind.dryden.*got a constant wind"):
+        oq.Wind.constant([1.0, 0.0, 0.0]).replace(seed=3)
+    with pytest.raises(ValueError, match=r"got 5000 s \(5e6 steps\)"):
+        oq.simulate(P, ctrl(), duration=0.01, sensing=oq.Sensing(delay=5000.0), warn=False)

@@ -84,7 +84,11 @@ impl PyDisturbance {
     /// `(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only).
     #[allow(clippy::type_complexity)]
     fn at<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
-        let e = self.inner.at(float(t, "t")?);
+        let t = float(t, "t")?;
+        if !t.is_finite() {
+            return Err(offsetquad::Error::invalid("t", t, "finite").into());
+        }
+        let e = self.inner.at(t);
         Ok((out3(py, &e.force_quad), out3(py, &e.moment), out3(py, &e.force_load)))
     }
 
@@ -97,8 +101,18 @@ impl PyDisturbance {
         Ok(PyDisturbance { inner: self.inner.plus(&o.get().inner)?, callback })
     }
 
+    /// `0 + d` is `d`, so that `sum([d1, d2])` works.
+    fn __radd__(&self, other: &Any<'_>) -> PyResult<Self> {
+        if other.extract::<i64>().is_ok_and(|v| v == 0) && !other.is_instance_of::<pyo3::types::PyBool>() {
+            let callback = self.callback.as_ref().map(|c| c.clone_ref(other.py()));
+            return Ok(PyDisturbance { inner: self.inner.clone(), callback });
+        }
+        self.__add__(other)
+    }
+
     fn __repr__(&self) -> String {
-        format!("Disturbance({} terms{})", self.inner.terms().len(), if self.callback.is_some() { ", callback" } else { "" })
+        let n = self.inner.terms().len();
+        format!("Disturbance({n} term{}{})", if n == 1 { "" } else { "s" }, if self.callback.is_some() { ", callback" } else { "" })
     }
 }
 

@@ -82,7 +82,8 @@ fn opt_values(o: Opt<'_, '_>, name: &str) -> PyResult<Vec<f64>> {
 /// air velocity `wind` ((3,) or (N, 3) m/s, world; None: still air) and the held external
 /// forces `external` ((9,) or (N, 9): force on the quadrotor N world, moment N m body, force
 /// on the load N world; None: none), then projection: the plant step of `simulate` with
-/// those options. `states` (24,) or (N, 24); `params` one Params or a list of N.
+/// those options. `states` (24,) or (N, 24); `params` one Params or a list of N; `thrust` a
+/// scalar or (N,), `moment` (3,) or (N, 3), as in `step`.
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, drag=None, wind=None, external=None))]
 #[allow(clippy::too_many_arguments)]

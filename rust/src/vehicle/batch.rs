@@ -15,9 +15,9 @@ use nalgebra::Vector3;
 /// Per-system held inputs of [`step_external_many`], row-major.
 #[derive(Debug, Clone, Copy)]
 pub struct Held<'a> {
-    /// Thrusts (N,), N.
+    /// Thrusts (N,) or one for all, N.
     pub thrust: &'a [f64],
-    /// Moments (N, 3), N m, body.
+    /// Moments (N, 3) or one (3,) for all, N m, body.
     pub moment: &'a [f64],
     /// Air velocities (N, 3) or one (3,) for all, m/s, world (empty: still air).
     pub wind: &'a [f64],
@@ -52,12 +52,12 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
     if plants.len() != 1 && plants.len() != n {
         return Err(Error::invalid("params", format!("{} entries", plants.len()), format!("one or {n}")));
     }
-    if u.thrust.len() != n || u.moment.len() != 3 * n {
-        return Err(Error::invalid(
-            "thrust/moment",
-            format!("{} and {} values", u.thrust.len(), u.moment.len()),
-            format!("({n},) and ({n}, 3)"),
-        ));
+    // Shared or per system, as in the batched `oq.step` (batch::Inputs).
+    if u.thrust.len() != n && u.thrust.len() != 1 {
+        return Err(Error::invalid("thrust", format!("{} values", u.thrust.len()), format!("a scalar or shape ({n},)")));
+    }
+    if u.moment.len() != 3 * n && u.moment.len() != 3 {
+        return Err(Error::invalid("moment", format!("{} values", u.moment.len()), format!("shape (3,) or ({n}, 3)")));
     }
     rows("wind", u.wind, 3, n)?;
     rows("external", u.external, 9, n)?;
@@ -72,8 +72,8 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
         let p = &plants[if plants.len() == 1 { 0 } else { i }];
         let (w, e) = (row3(u.wind, i, 3), row3(u.external, i, 9));
         let held = External { force_quad: e(0), moment: e(1), force_load: e(2) };
-        let m = Vector3::from_column_slice(&u.moment[3 * i..3 * i + 3]);
-        let (y, _) = step_taut_external(p, &s, u.thrust[i], &m, drag, &w(0), &held, h);
+        let (f, m) = crate::batch::Inputs { thrust: u.thrust, moment: u.moment }.get(i);
+        let (y, _) = step_taut_external(p, &s, f, &m, drag, &w(0), &held, h);
         let out = y.to_array();
         if !out.iter().all(|v| v.is_finite()) {
             return Err(Error::invalid(format!("states[{i}]"), "a non-finite step", "a state the step keeps finite"));

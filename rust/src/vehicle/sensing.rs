@@ -89,7 +89,11 @@ impl Sensing {
     pub fn steps(&self, dt: f64) -> Result<(usize, usize)> {
         let d = (self.delay / dt).round();
         if d > MAX_DELAY_STEPS as f64 {
-            return Err(Error::invalid("delay", self.delay, format!("at most {MAX_DELAY_STEPS} steps of dt = {dt} s")));
+            return Err(Error::invalid(
+                "delay",
+                format!("{} s ({d:e} steps)", crate::error::fmt_real(self.delay)),
+                format!("at most {MAX_DELAY_STEPS} steps of dt = {dt} s"),
+            ));
         }
         let period = match self.rate {
             None => 1.0,

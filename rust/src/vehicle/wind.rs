@@ -205,7 +205,9 @@ impl Wind {
                     .map(Wind::Dryden)
             }
             _ if intensity.is_some() || seed.is_some() => {
-                Err(crate::error::Error::invalid("intensity/seed", "given", "a Wind.dryden (only it has turbulence)"))
+                let kind = if matches!(self, Wind::Constant(_)) { "a constant wind" } else { "a sinusoid wind" };
+                let field = if seed.is_some() { "seed" } else { "intensity" };
+                Err(crate::error::Error::invalid(field, kind, "given only for a Wind.dryden (only it has turbulence)"))
             }
             Wind::Constant(v) => Wind::constant(mean.unwrap_or(v)),
             Wind::Sinusoid { mean: m, amplitude, frequency, phase } => Wind::sinusoid(mean.unwrap_or(m), amplitude, frequency, phase),

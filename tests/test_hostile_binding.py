@@ -241,3 +241,15 @@ def test_in_place_batch_buffers_must_be_c_ordered_float64(layout):
     with pytest.raises(ValueError, match="states must be (C-contiguous )?(a )?float64"):
         _core.ExternalBatch(3).step(p, bad, np.full(3, 5.0), np.zeros((3, 3)), 1e-3)
     assert np.array_equal(bad, before), "a refused buffer is not written"
+
+
+def test_rotor_mix_and_wrench_refuse_overflow_instead_of_returning_inf():
+    r = oq.Rotors.quad_x(arm_length=0.2, thrust_max=3.0, yaw_coeff=0.02)
+    with pytest.raises(ValueError, match="moment .*do not overflow"):
+        r.mix(5.0, [0.0, 0.0, 1e308])
+    with pytest.raises(ValueError, match="thrusts .*does not overflow"):
+        r.wrench([1e308] * 4)
+    # Ordinary commands: mix and wrench are inverse (independent of the limits).
+    t = r.mix(5.0, [0.01, -0.02, 0.003])
+    f, m = r.wrench(t)
+    assert abs(f - 5.0) <= 1e-14 * 5 and np.allclose(m, [0.01, -0.02, 0.003], rtol=0, atol=1e-15)

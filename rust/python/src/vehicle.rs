@@ -122,7 +122,7 @@ methods! { PyRotors;
     /// The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body.
     fn mix<'py>(&self, py: Python<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Arr<'py>> {
         let (f, m) = wrench_arg(thrust, moment)?;
-        Ok(PyArray1::from_slice(py, &self.inner.mix(f, &m)[..self.inner.count()]))
+        Ok(PyArray1::from_slice(py, &self.inner.mix_checked(f, &m)?[..self.inner.count()]))
     }
 
     /// `(thrusts (k,), saturated)`: the rotor thrusts within the limits by the priority

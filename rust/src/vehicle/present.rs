@@ -31,7 +31,24 @@ impl Rotors {
             return Err(Error::invalid("thrusts", format!("{} entries", thrusts.len()), format!("shape ({},)", self.count())));
         }
         check_finite("thrusts", thrusts)?;
-        Ok(self.wrench(thrusts))
+        let (f, m) = self.wrench(thrusts);
+        if !(f.is_finite() && m.iter().all(|v| v.is_finite())) {
+            return Err(Error::invalid("thrusts", crate::error::fmt_vec(thrusts), "small enough that the wrench does not overflow"));
+        }
+        Ok((f, m))
+    }
+
+    /// [`Rotors::mix`] refusing a command whose rotor thrusts overflow (never ±inf).
+    pub fn mix_checked(&self, thrust: f64, moment: &Vector3<f64>) -> Result<[f64; super::rotors::MAX_ROTORS]> {
+        let t = self.mix(thrust, moment);
+        if !t[..self.count()].iter().all(|v| v.is_finite()) {
+            return Err(Error::invalid(
+                "moment",
+                crate::error::fmt_vec(moment.as_slice()),
+                "small enough that the rotor thrusts do not overflow",
+            ));
+        }
+        Ok(t)
     }
 }
 

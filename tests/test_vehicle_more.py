@@ -180,7 +180,7 @@ RAND = {"wind_mean": ([1.0, -1.0, 0.0], [3.0, 1.0, 0.0]), "wind_intensity": (0.2
 
 
 def rollout(env, seed, n=15):
-    obs, info = env.reset(seed=seed)
+    obs, info = env.reset(seed=seed) if seed is not None else env.reset()
     out = [obs]
     for _ in range(n):
         obs, *_ = env.step(np.zeros(4, np.float32))
@@ -250,6 +250,93 @@ def test_env_vehicle_arguments_are_checked_and_the_vector_env_refuses_them():
         OffsetQuadLoadEnv(sensing=oq.Sensing(), randomize={"sensing_noise_scale": (-1.0, 1.0)})
     with pytest.raises(ValueError, match="vector env"):
         OffsetQuadLoadVectorEnv(num_envs=2, drag=oq.Drag(quad_linear=0.1))
+
+
+@pytest.mark.parametrize("kw, named", [
+    ({"randomize": {"wind_mean": ([1.0, 0, 0], [2.0, 0, 0])}}, "randomize['wind_mean']"),
+    ({"wind": VEH["wind"], "randomize": {"wind_mean": ([1.0, 0, 0], [2.0, 0, 0])}}, "wind"),
+    ({"sensing": VEH["sensing"]}, "sensing"),
+    ({"randomize": {"sensing_noise_scale": (0.5, 1.0), "quad_mass": (0.4, 0.6)}}, "randomize['sensing_noise_scale']"),
+])
+def test_vector_env_refuses_the_vehicle_effects_up_front_with_one_message(kw, named):
+    # Found by a hostile-user review: randomize={"wind_mean": ...} asked for wind=, which the
+    # vector env then refused. Both now get the same refusal, naming what was given and the
+    # way that works (the sync mode, tested below).
+    import gymnasium as gym
+    with pytest.raises(ValueError, match="vector env") as exc:
+        gym.make_vec("OffsetQuadLoad-v0", num_envs=2, **kw)
+    msg = str(exc.value)
+    assert named in msg and "vectorization_mode='sync'" in msg and "needs" not in msg
+
+
+def test_sync_vector_env_runs_the_vehicle_effects_as_n_single_envs():
+    """The way the refusal names: gym.make_vec(..., vectorization_mode="sync") with wind,
+    drag, sensing, disturbance and their draws equals N single envs seeded s + i, bit for bit."""
+    import gymnasium as gym
+
+    from offsetquad.envs import OffsetQuadLoadEnv
+    n, kw = 3, dict(randomize=RAND, **VEH)
+    vec = gym.make_vec("OffsetQuadLoad-v0", num_envs=n, vectorization_mode="sync", **kw)
+    assert isinstance(vec, gym.vector.SyncVectorEnv)
+    singles = [OffsetQuadLoadEnv(**kw) for _ in range(n)]
+    obs, info = vec.reset(seed=5)
+    want = [e.reset(seed=5 + i) for i, e in enumerate(singles)]
+    np.testing.assert_array_equal(obs, np.array([o for o, _ in want]))
+    assert list(info["randomization"]["wind_seed"]) == [i["randomization"]["wind_seed"] for _, i in want]
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        a = rng.uniform(-1, 1, (n, 4)).astype(np.float32)
+        obs, reward, *_ = vec.step(a)
+        ref = [e.step(a[i]) for i, e in enumerate(singles)]
+        np.testing.assert_array_equal(obs, np.array([r[0] for r in ref]))
+        np.testing.assert_array_equal(reward, np.array([r[1] for r in ref]))
+    assert len({tuple(o) for o in obs}) == n          # the copies had their own draws
+
+
+def test_env_wind_and_sensing_seeds_are_their_own_seed_plus_the_episode_draw():
+    """Found by a hostile-user review: the Wind's and Sensing's own seeds were ignored (the same
+    env with other seeds gave the same episode). Now each episode's seed is the user's seed plus
+    a draw from the env's generator: the same reset seed, the same episode; no reset seed, a new
+    one; another Wind/Sensing seed, another wind/noise (and exactly that shift of the seed)."""
+    from offsetquad.envs import OffsetQuadLoadEnv
+    from offsetquad.envs.offset_quad_load import wind_seed
+    kw = {k: v for k, v in VEH.items() if k not in ("wind", "sensing")}
+    base = OffsetQuadLoadEnv(wind=VEH["wind"], sensing=VEH["sensing"], **kw)   # seeds 1 and 0
+    other = OffsetQuadLoadEnv(wind=VEH["wind"].replace(seed=2**63 - 2),
+                              sensing=oq.Sensing(VEH["sensing"].noise, VEH["sensing"].delay, seed=7), **kw)
+    a, ia = rollout(base, 3)
+    b, ib = rollout(other, 3)
+    da, db = ia["randomization"], ib["randomization"]           # no randomize: the seeds only
+    assert set(da) == {"wind_seed", "sensing_seed"}
+    assert db["wind_seed"] == (da["wind_seed"] - 1 + 2**63 - 2) % 2**63
+    assert db["sensing_seed"] == da["sensing_seed"] + 7
+    assert not np.array_equal(a, b)
+    # The episode flies the Wind with the reported seed.
+    np.testing.assert_array_equal(other.episode.wind.sample(1e-3, 50),
+                                  VEH["wind"].replace(seed=db["wind_seed"]).sample(1e-3, 50))
+    again, i2 = rollout(other, 3)
+    assert i2 == ib and np.array_equal(again, b)
+    other.reset()                                                # no seed: a new episode
+    c, ic = rollout(other, None)
+    assert ic["randomization"]["wind_seed"] != db["wind_seed"] and not np.array_equal(c, b)
+    for k in (0, 5, 2**63 - 1):
+        assert wind_seed(oq.Wind.dryden([2.0, 0, 0], 0.5, 10.0, seed=k)) == k
+    assert wind_seed(oq.Wind.constant([1.0, 0, 0])) == 0
+
+
+@pytest.mark.parametrize("low, high", [([-1.0, 0, 0], [1.0, 0, 0]), ([0.0, -1.0, 0.0], [2.0, 1.0, 0.0]),
+                                       ([0.0, 0.0, 0.0], [0.0, 0.0, 0.0])])
+def test_randomize_wind_mean_holding_zero_is_refused_for_a_dryden_wind(low, high):
+    # Found by a hostile-user review: a range straddling zero was accepted, and a reset whose
+    # draw came near the zero mean (refused for Dryden: V = |mean|) failed later.
+    from offsetquad.envs import OffsetQuadLoadEnv
+    with pytest.raises(ValueError, match=r"randomize\['wind_mean'\] must exclude the zero vector") as exc:
+        OffsetQuadLoadEnv(wind=VEH["wind"], randomize={"wind_mean": (low, high)})
+    assert repr(low) in str(exc.value) and "Wind.dryden" in str(exc.value)
+    OffsetQuadLoadEnv(wind=oq.Wind.constant([1.0, 0, 0]), randomize={"wind_mean": (low, high)}).reset(seed=0)
+    # One axis off zero suffices: every draw then has |mean| >= 0.1 > 0.
+    env = OffsetQuadLoadEnv(wind=VEH["wind"], randomize={"wind_mean": ([-1.0, 0.1, 0.0], [1.0, 1.0, 0.0])})
+    env.reset(seed=0)
 
 
 # -- scenario [disturbance] and the CLI overrides -------------------------------------------
@@ -326,6 +413,33 @@ def test_cli_vehicle_options_that_contradict_or_break_the_scenario_name_the_opti
     assert cli.main(["simulate", "paper_hover", "--duration", "0.01", "--no-plots", "--quiet", "--out", str(out), *argv]) == 2
     assert message in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_cli_drag_takes_per_axis_values_and_its_errors_give_its_own_example(tmp_path, capsys):
+    # Found by a hostile-user review: --drag's syntax errors gave the rotors' example
+    # (arm_length=...), and a per-axis quad_quadratic could not be given.
+    from offsetquad import cli
+    from offsetquad.scenario import Scenario
+    base = ["simulate", "paper_hover", "--duration", "0.01", "--no-plots", "--quiet"]
+    out = tmp_path / "ok"
+    assert cli.main([*base, "--out", str(out), "--drag", "quad_quadratic=0.1:0.1:0.2,quad_linear=0.01"]) == 0
+    assert Scenario.load(str(out / "scenario.toml")).drag == {"quad_quadratic": [0.1, 0.1, 0.2], "quad_linear": 0.01}
+    capsys.readouterr()
+    for opt, value, want in [("--drag", "quad_linear", "quad_quadratic=0.05:0.05:0.08"),
+                             ("--drag", "quad_quadratic=0.1:0.1", "X:Y:Z"),
+                             ("--drag", "load_cd_area=1:2:3", "load_cd_area must be a number"),
+                             ("--drag", "quad_linear=-1", "quad_linear[0] must be finite and >= 0, got -1"),
+                             ("--sensing-noise", "x_load", "x_load=0.005"),
+                             ("--rotors", "arm_length", "arm_length=0.2")]:
+        try:                    # a syntax error exits from argparse, a bad value returns 2
+            status = cli.main([*base, "--out", str(tmp_path / "bad"), opt, value])
+        except SystemExit as stop:
+            status = stop.code
+        assert status == 2
+        err = capsys.readouterr().err
+        assert want in err, (opt, value, err)
+        assert opt == "--rotors" or "arm_length" not in err
+    assert not (tmp_path / "bad").exists()
 
 
 # -- Batch with wind, drag and disturbances ---------------------------------------------

@@ -286,24 +286,46 @@ def _refuse_contradictions(args: argparse.Namespace) -> None:
 WIND_LENGTH_SCALE = [200.0, 200.0, 50.0]
 
 
-def _rotor_table(text: str) -> Dict[str, Any]:
-    """``--rotors``: ``KEY=VALUE,...`` of the scenario's ``[rotors]`` table (numbers, and
-    ``layout=quad_x``), checked by the scenario afterwards."""
-    out: Dict[str, Any] = {}
-    for item in text.split(","):
-        key, eq, value = item.partition("=")
-        if not eq or not key.strip():
-            raise argparse.ArgumentTypeError(f"must be KEY=VALUE,... (e.g. arm_length=0.2,thrust_max=3,"
-                                             f"yaw_coeff=0.02,time_constant=0.03), got {text[:80]!r}")
-        key, value = key.strip(), value.strip()
-        if key == "layout":
-            out[key] = value
-            continue
-        try:
-            out[key] = float(value)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{key} must be a number, got {value[:40]!r}") from None
-    return out
+def _key_values(example: str, keys: str, per_axis: Sequence[str] = (),
+                strings: Sequence[str] = ()) -> Callable[[str], Dict[str, Any]]:
+    """The argparse type of a ``KEY=VALUE,...`` option (``--rotors``, ``--drag``,
+    ``--sensing-noise``): numbers, ``X:Y:Z`` (three numbers, per body axis) for the keys in
+    ``per_axis``, the text itself for those in ``strings``; a syntax error gives the option's
+    own ``example`` and ``keys``. The keys and values are checked by the scenario afterwards."""
+
+    def parse(text: str) -> Dict[str, Any]:
+        out: Dict[str, Any] = {}
+        for item in text.split(","):
+            key, eq, value = item.partition("=")
+            if not eq or not key.strip():
+                raise argparse.ArgumentTypeError(f"must be KEY=VALUE,... (e.g. {example}; keys: {keys}), "
+                                                 f"got {text[:80]!r}")
+            key, value = key.strip(), value.strip()
+            if key in strings:
+                out[key] = value
+                continue
+            parts = value.split(":") if key in per_axis else [value]
+            if len(parts) not in (1, 3):
+                raise argparse.ArgumentTypeError(f"{key} must be a number or X:Y:Z (one per body axis), "
+                                                 f"got {value[:40]!r}")
+            try:
+                nums = [float(v) for v in parts]
+            except ValueError:
+                what = "a number or X:Y:Z (one per body axis)" if key in per_axis else "a number"
+                raise argparse.ArgumentTypeError(f"{key} must be {what}, got {value[:40]!r}") from None
+            out[key] = nums[0] if len(nums) == 1 else nums
+        return out
+
+    return parse
+
+
+_rotor_table = _key_values("arm_length=0.2,thrust_max=3,yaw_coeff=0.02,time_constant=0.03",
+                           "layout (quad_x), arm_length, thrust_max, yaw_coeff, time_constant",
+                           strings=("layout",))
+_drag_table = _key_values("quad_quadratic=0.05:0.05:0.08,load_cd_area=0.01",
+                          "quad_linear, quad_quadratic (a number or X:Y:Z per body axis), load_cd_area, "
+                          "air_density", per_axis=("quad_linear", "quad_quadratic"))
+_noise_table = _key_values("x_load=0.005,q=0.01", "x_load, v_load, q, omega, R, Omega")
 
 
 def run_animate(args: argparse.Namespace) -> int:
@@ -345,11 +367,12 @@ def _add_vehicle_options(p: argparse.ArgumentParser) -> None:
     g.add_argument("--wind-seed", type=bounded(int, 0, 2 ** 63 - 1), default=None, metavar="N",
                    help="Dryden random stream")
     g.add_argument("--no-wind", action="store_true", help="drop the scenario's [wind]")
-    g.add_argument("--drag", type=_rotor_table, default=None, metavar="KEY=VALUE,...",
-                   help="drag keys: quad_linear (N s/m), quad_quadratic (N s^2/m^2), load_cd_area (m^2), "
-                        "air_density (kg/m^3)")
+    g.add_argument("--drag", type=_drag_table, default=None, metavar="KEY=VALUE,...",
+                   help="drag keys: quad_linear (N s/m), quad_quadratic (N s^2/m^2), each a number or "
+                        "X:Y:Z per body axis, load_cd_area (m^2), air_density (kg/m^3); e.g. "
+                        "quad_quadratic=0.05:0.05:0.08,load_cd_area=0.01")
     g.add_argument("--no-drag", action="store_true", help="drop the scenario's [drag]")
-    g.add_argument("--sensing-noise", type=_rotor_table, default=None, metavar="PART=SIGMA,...",
+    g.add_argument("--sensing-noise", type=_noise_table, default=None, metavar="PART=SIGMA,...",
                    help="measurement noise standard deviations by state part: x_load (m), v_load (m/s), "
                         "q (rad), omega (rad/s), R (rad), Omega (rad/s)")
     g.add_argument("--sensing-delay", type=bounded(float, 0.0, 1e3), default=None, metavar="S",

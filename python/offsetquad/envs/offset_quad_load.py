@@ -29,7 +29,8 @@ draws the same plant; drawn after the initial state, so the start does not depen
 nominal model (``params``), so the draw is a model error. Keys: ``quad_mass`` (kg),
 ``load_mass`` (kg), ``cable_length`` (m), ``inertia_scale`` (a factor on J), ``offset`` (two
 3-vectors, m, body), and with ``rotors``: ``rotor_thrust_max`` (N per rotor) and
-``rotor_time_constant`` (s); with ``wind``: ``wind_mean`` (two 3-vectors, m/s, world) and, for
+``rotor_time_constant`` (s); with ``wind``: ``wind_mean`` (two 3-vectors, m/s, world; for a
+Dryden wind the box must exclude the zero vector, its mean carrying the turbulence) and, for
 a ``Wind.dryden``, ``wind_intensity`` (m/s, the same on every axis); with ``sensing``:
 ``sensing_noise_scale`` (a factor on every noise standard deviation). The vector env draws
 one plant per copy.
@@ -43,9 +44,15 @@ each substep and held over it, the disturbance at the substep's start; the step 
 only): the controller (residual mode) and the observation see the state of
 ``round(delay / dt)`` env steps before, with the noise of ``Sensing.measure`` (a fresh seed
 per step from the episode's stream); reward and termination use the true state. A Dryden
-wind and the sensing noise draw their seeds at ``reset`` from the env's generator (after the
-plant), reported in ``info["randomization"]`` as ``wind_seed`` and ``sensing_seed``: the same
-``reset(seed=s)`` gives the same wind and noise.
+wind and the sensing noise get a new stream at every ``reset``, with or without
+``randomize``: the episode's seed is the Wind's (Sensing's) own ``seed`` plus a number drawn
+from the env's generator (after the plant), modulo 2**63, reported in
+``info["randomization"]`` as ``wind_seed`` and ``sensing_seed``. So the same ``reset(seed=s)``
+gives the same wind and noise, resets without a seed give new ones (as gymnasium's
+``np_random`` does for everything else), and changing the Wind's or Sensing's seed changes
+them (by exactly the seed's change). The vector env does not run these effects: put the
+single env in gymnasium's ``SyncVectorEnv`` (``gym.make_vec(ENV_ID, num_envs=N,
+vectorization_mode="sync", wind=...)``).
 
 Actions outside the box are clipped to [−1, 1] (the Gymnasium convention for a ``Box``
 action, as ``ClipAction`` does). Actions that cannot be clipped are refused before the
@@ -98,6 +105,7 @@ load, its recent trail and the desired path); without it ``render()`` returns No
 
 from __future__ import annotations
 
+import re
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
@@ -332,8 +340,7 @@ class EnvCore:
         randomised plants); vehicle effects (wind, drag, sensing, disturbance) are refused
         there (ValueError)."""
         if self.has_vehicle:
-            raise ValueError("the vector env does not take wind, drag, sensing or disturbance; "
-                             "use OffsetQuadLoadEnv (gym.make) for them")
+            raise ValueError(vector_refusal([k for k in VEHICLE_KEYWORDS if getattr(self, k) is not None]))
         return self.rotors is not None or bool(self.randomize)
 
     def draw_vehicle(self, rng: np.random.Generator, d: Dict[str, Any]) -> "_Episode":
@@ -342,14 +349,14 @@ class EnvCore:
         wind = self.wind
         if wind is not None:
             seed = None
-            if wind.intensity is not None:
-                seed = d["wind_seed"] = int(rng.integers(0, 2**62))
+            if wind.intensity is not None:      # the Wind's own seed plus a draw
+                seed = d["wind_seed"] = (wind_seed(wind) + int(rng.integers(0, 2**62))) % 2**63
             intensity = d.get("wind_intensity")
             wind = wind.replace(mean=d.get("wind_mean"), seed=seed,
                                 intensity=None if intensity is None else float(intensity))
         sensing = self.sensing
         if sensing is not None:
-            d["sensing_seed"] = int(rng.integers(0, 2**62))
+            d["sensing_seed"] = (sensing.seed + int(rng.integers(0, 2**62))) % 2**63
             scale = float(d.get("sensing_noise_scale", 1.0))
             sensing = _core.Sensing({k: v * scale for k, v in sensing.noise.items()}, sensing.delay)
         return _Episode(self, wind, sensing, d.get("sensing_seed", 0))
@@ -503,6 +510,26 @@ class _Episode:
         return np.asarray(noisy)[0]
 
 
+#: The env's vehicle-effect keywords (the single env only).
+VEHICLE_KEYWORDS = ("wind", "drag", "sensing", "disturbance")
+
+
+def vector_refusal(given: Sequence[str]) -> str:
+    """The vector env's refusal of the vehicle effects (``given``: the keywords or
+    ``randomize`` keys the user gave), saying what to use instead."""
+    return (f"the vector env (gym.make_vec's default) does not run wind, drag, sensing or disturbance, "
+            f"nor randomize's wind_*/sensing_* keys; got {', '.join(given)}. Use the single env in "
+            f"gymnasium's SyncVectorEnv: gym.make_vec('OffsetQuadLoad-v0', num_envs=N, "
+            f"vectorization_mode='sync', wind=..., ...)")
+
+
+def wind_seed(wind: _core.Wind) -> int:
+    """The seed of a Dryden ``wind`` (0 for the others), read from its repr (``Wind`` has no
+    ``seed`` property; the repr ends in ``seed=N)`` for a Dryden wind)."""
+    m = re.search(r"seed=(\d+)\)$", repr(wind))
+    return int(m.group(1)) if m else 0
+
+
 def check_vehicle(wind: Any, drag: Any, sensing: Any, disturbance: Any) -> Tuple[Any, Any, Any, Any]:
     """The env's vehicle effects checked: each None or its class; TypeError/ValueError naming it."""
     for name, v, cls in (("wind", wind, _core.Wind), ("drag", drag, _core.Drag),
@@ -557,6 +584,13 @@ def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any, wind: Any 
             raise ValueError(f"randomize[{k!r}] must be (low, high) with low <= high, shape {want}, got {v!r}")
         if k in ("wind_intensity", "sensing_noise_scale") and a[0] < 0:
             raise ValueError(f"randomize[{k!r}] must be >= 0, got {v!r}")
+        if k == "wind_mean" and wind.intensity is not None and np.all((a[0] <= 0) & (a[1] >= 0)):
+            # The box holds the zero vector: a draw at or near it (a Dryden wind refuses a zero
+            # mean: V = |mean| carries the turbulence) would fail or degenerate at some reset.
+            raise ValueError(f"randomize[{k!r}] must exclude the zero vector for a Wind.dryden (its "
+                             f"mean carries the turbulence: V = |mean| > 0), got {v!r}, whose box holds "
+                             f"[0, 0, 0]; give a range with low > 0 or high < 0 on at least one axis, "
+                             f"e.g. ([1, -1, 0], [3, 1, 0])")
         out[k] = (a[0], a[1]) if RANDOMIZE_KEYS[k] else (float(a[0]), float(a[1]))
     return out
 

@@ -9,6 +9,10 @@ same seeding (``reset(seed=s)`` seeds copy i with ``s + i``), same next-step aut
 and no termination), same observations, rewards and flags.
 
 ``gym.make_vec("OffsetQuadLoad-v0", num_envs=N)`` builds it (``vector_entry_point``).
+It does not run wind, drag, sensing or disturbances (nor ``randomize``'s ``wind_*`` and
+``sensing_*`` keys) and refuses them (``ValueError``) before anything else; for them use the
+single env in gymnasium's ``SyncVectorEnv``: ``gym.make_vec("OffsetQuadLoad-v0", num_envs=N,
+vectorization_mode="sync", wind=...)``.
 """
 
 from __future__ import annotations
@@ -22,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import _core
 from ..state import STATE_TOL, real_array
-from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, EnvCore
+from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, VEHICLE_KEYWORDS, EnvCore, vector_refusal
 
 __all__ = ["OffsetQuadLoadVectorEnv"]
 
@@ -30,7 +34,8 @@ __all__ = ["OffsetQuadLoadVectorEnv"]
 class OffsetQuadLoadVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~offsetquad.envs.OffsetQuadLoadEnv` in one batch.
 
-    Every keyword of the single environment is accepted and shared by all copies.
+    Every keyword of the single environment but the vehicle effects (wind, drag, sensing,
+    disturbance: see the module doc) is accepted and shared by all copies.
     Observations are ``(N, 27)`` float32, actions ``(N, 4)`` in [−1, 1]; infos are dicts of
     ``(N, ...)`` arrays (``t``, ``tension``, ``thrust``, ``moment``, ``load_error``,
     ``failed``), each with its ``_key`` mask.
@@ -42,6 +47,13 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         self.num_envs = _core.as_int("num_envs", num_envs, 1, MAX_NUM_ENVS)
         if render_mode is not None:
             raise ValueError("the vector environment does not render; use OffsetQuadLoadEnv")
+        # Before EnvCore: its checks would ask for wind= that this env then refuses.
+        rand = kwargs.get("randomize")
+        given = [k for k in VEHICLE_KEYWORDS if kwargs.get(k) is not None] + (
+            [f"randomize[{k!r}]" for k in rand if str(k).startswith(("wind_", "sensing_"))]
+            if isinstance(rand, dict) else [])
+        if given:
+            raise ValueError(vector_refusal(given))
         self.core = EnvCore(**kwargs)
         self.single_action_space = self.core.action_space
         self.single_observation_space = self.core.observation_space

@@ -740,6 +740,9 @@ class Wind:
     @property
     def intensity(self) -> Optional[_F64]:
         """Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise)."""
+    @property
+    def seed(self) -> Optional[int]:
+        """Dryden only: the seed of the gust stream (None otherwise)."""
     def replace(self, mean: Optional[ArrayLike] = None, intensity: Optional[Union[float, ArrayLike]] = None,
                 seed: Optional[int] = None) -> Wind:
         """The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s

@@ -105,7 +105,6 @@ load, its recent trail and the desired path); without it ``render()`` returns No
 
 from __future__ import annotations
 
-import re
 from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import gymnasium as gym
@@ -524,10 +523,8 @@ def vector_refusal(given: Sequence[str]) -> str:
 
 
 def wind_seed(wind: _core.Wind) -> int:
-    """The seed of a Dryden ``wind`` (0 for the others), read from its repr (``Wind`` has no
-    ``seed`` property; the repr ends in ``seed=N)`` for a Dryden wind)."""
-    m = re.search(r"seed=(\d+)\)$", repr(wind))
-    return int(m.group(1)) if m else 0
+    """The seed of a Dryden ``wind`` (0 for the others)."""
+    return 0 if wind.seed is None else wind.seed
 
 
 def check_vehicle(wind: Any, drag: Any, sensing: Any, disturbance: Any) -> Tuple[Any, Any, Any, Any]:

@@ -263,6 +263,12 @@ impl PyWind {
         let Wind::Dryden(d) = &self.inner else { return None };
         Some(out3(py, &d.intensity))
     }
+    /// Dryden only: the seed of the gust stream (None otherwise).
+    #[getter]
+    fn seed(&self) -> Option<u64> {
+        let Wind::Dryden(d) = &self.inner else { return None };
+        Some(d.seed)
+    }
 
     /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
     /// and `seed`, replaced where given.

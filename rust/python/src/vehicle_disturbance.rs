@@ -105,7 +105,7 @@ impl PyDisturbance {
     fn __radd__(&self, other: &Any<'_>) -> PyResult<Self> {
         if other.extract::<i64>().is_ok_and(|v| v == 0) && !other.is_instance_of::<pyo3::types::PyBool>() {
             let callback = self.callback.as_ref().map(|c| c.clone_ref(other.py()));
-            return Ok(PyDisturbance { inner: self.inner.clone(), callback });
+            return Ok(PyDisturbance { inner: self.inner, callback });
         }
         self.__add__(other)
     }

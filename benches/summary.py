@@ -239,21 +239,11 @@ def profile_run(root: Optional[pathlib.Path] = None) -> str:
 
 
 def profile_table(root: Optional[pathlib.Path] = None) -> str:
-    """Instructions per call (callgrind), before and after the session-4 flat-map change."""
+    """Instructions per call (callgrind), as ``benches/profile.py`` measured them."""
     p = load(root, "profile.json")
-    lines = ["| work | before | after | note |", "|---|---|---|---|"]
+    lines = ["| work | instructions per call | note |", "|---|---|---|"]
     for r in p["rows"]:
-        lines.append(f"| {r['work']} | {_count(r.get('before'))} | {_count(r.get('after'))} | {r.get('note', '')} |")
-    return "\n".join(lines) + "\n"
-
-
-def profile_parts(root: Optional[pathlib.Path] = None) -> str:
-    """Where the instructions of the flat map, the closed-loop step and the Python call go."""
-    p = load(root, "profile.json")
-    lines = ["| call | part | instructions |", "|---|---|---|"]
-    for call, parts in p["parts"].items():
-        for name, n in parts.items():
-            lines.append(f"| {call} | {name} | {_count(n)} |")
+        lines.append(f"| {r['work']} | {_count(r.get('after'))} | {r.get('note', '')} |")
     return "\n".join(lines) + "\n"
 
 
@@ -264,5 +254,4 @@ GENERATORS: Dict[str, Callable[[Optional[pathlib.Path]], str]] = {
     "bench-udaan-agreement": udaan_agreement,
     "bench-profile-run": profile_run,
     "bench-profile": profile_table,
-    "bench-profile-parts": profile_parts,
 }

@@ -129,7 +129,7 @@ def _summary(root: pathlib.Path):
 
 
 _SUMMARY_BLOCKS = ("bench-machine", "bench-goals", "bench-goals-summary", "bench-udaan-agreement",
-                   "bench-profile-run", "bench-profile", "bench-profile-parts")
+                   "bench-profile-run", "bench-profile")
 
 
 #: name -> generator(root) -> the block's text.

@@ -439,16 +439,8 @@ class Checker:
                 out[k] = self.check(key + (k,), _count_or_zero, v)
             else:
                 out[k] = self.check(key + (k,), _numbers, v)
-        try:
-            build(out)
-        except (ValueError, TypeError, OverflowError) as exc:
-            # The native constructor names the argument first ("rate must be ...", "force_quad[1]
-            # ..."): point at that key's line. (Wind.constant calls its velocity "v".)
-            first = str(exc).split(" ", 1)[0].split("[", 1)[0].split(".", 1)[0]
-            first = "velocity" if (name, first) == ("wind", "v") else first
-            text = str(exc) if first != "velocity" else "velocity" + str(exc)[1:]
-            where = key + (first,) if first in out else key
-            self.fail(where, text, ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
+        # (Wind.constant calls its velocity "v".)
+        self.build(key, build, out, by_key={"v": "velocity"} if name == "wind" else {})
         return out
 
     def sensing_steps(self, sensing: Mapping[str, Any], dt: float) -> None:
@@ -473,11 +465,22 @@ class Checker:
         self.build(key, build_rotors, out)
         return out
 
-    def build(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any) -> Any:
+    def build(self, key: Tuple[str, ...], fn: Callable[[Any], Any], v: Any,
+              by_key: Optional[Mapping[str, str]] = None) -> Any:
+        """``fn(v)``; its error is the table's (a combination no single key explains), or with
+        ``by_key`` (argument name -> key, where they differ) the key's whose name the native
+        message starts with ("rate must be ...", "force_quad[1] ..."), at that key's line."""
         try:
             return fn(v)
-        except (TypeError, ValueError, OverflowError) as exc:   # a combination no single key explains
-            self.fail(key, str(exc), ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError)
+        except (TypeError, ValueError, OverflowError) as exc:
+            kind, text, where = ScenarioTypeError if isinstance(exc, TypeError) else ScenarioError, str(exc), key
+            if by_key is not None:
+                first = text.split(" ", 1)[0].split("[", 1)[0].split(".", 1)[0]
+                if first in by_key:
+                    text, first = by_key[first] + text[len(first):], by_key[first]
+                if first in v:
+                    where = key + (first,)
+            self.fail(where, text, kind)
 
     def trajectory(self, d: Dict[str, Any]) -> Dict[str, Any]:
         if "type" not in d:

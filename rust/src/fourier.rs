@@ -1,6 +1,6 @@
 //! A periodic load trajectory given by its Fourier series, with exact derivatives: the
 //! general periodic reference (for example a sampled periodic path, see
-//! `offsetquad.SampledTrajectory`), usable by every controller including the exact variant.
+//! `offsetquad.sampled_trajectory`), usable by every controller including the exact variant.
 
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::trajectory::Trajectory;

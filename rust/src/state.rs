@@ -203,9 +203,9 @@ impl TautState {
         }
     }
 
-    /// A packed state checked (`oq.check_state`): `tol` finite and >= 0, the entries finite
-    /// and on the manifold to `tol`; with `project`, first pulled onto the manifold
-    /// ([`Self::project_far`]).
+    /// A packed state checked (`offsetquad._core.check_state`, behind `oq.state`): `tol`
+    /// finite and >= 0, the entries finite and on the manifold to `tol`; with `project`, first
+    /// pulled onto the manifold ([`Self::project_far`]).
     pub fn checked(a: &[f64], tol: f64, project: bool) -> Result<Self> {
         if !(tol.is_finite() && tol >= 0.0) {
             return Err(Error::invalid("tol", tol, "finite and >= 0"));

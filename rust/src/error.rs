@@ -60,6 +60,32 @@ impl Error {
     }
 }
 
+/// An array argument (or a callback's result) of the wrong shape: a type of its own, not an
+/// [`Error`] variant, so that code matching every [`Error`] is unaffected (Python: `ValueError`).
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("{what}, got shape {}", fmt_shape(got))]
+pub struct ShapeError {
+    /// What was expected, naming the argument (`moment must have shape (3,)`).
+    pub what: String,
+    /// The shape given.
+    pub got: Vec<usize>,
+}
+
+impl ShapeError {
+    /// `what` (naming the argument) was expected, `got` given.
+    pub fn new(what: impl fmt::Display, got: &[usize]) -> Self {
+        ShapeError { what: what.to_string(), got: got.to_vec() }
+    }
+}
+
+/// Formats a shape the way NumPy prints it: `(5,)`, `(2, 24)`.
+pub fn fmt_shape(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
+    }
+}
+
 /// A real number as errors print it: Rust's shortest round-trip form, in exponent form when
 /// that is long (`1e308`, not 309 digits).
 pub fn fmt_real(x: f64) -> String {
@@ -110,6 +136,10 @@ mod tests {
         assert_eq!(fmt_vec(&[-1.5, 1e300, 1.234e-200]), "[-1.5, 1e300, 1.234e-200]");
         assert_eq!(fmt_real(-1.0), "-1");
         assert_eq!(Error::invalid("x", 0.25, "finite").to_string(), "x must be finite, got 0.25");
+        // Shapes as NumPy prints them (the one-element tuple keeps its comma).
+        assert_eq!(ShapeError::new("m must have shape (3,)", &[2, 24]).to_string(), "m must have shape (3,), got shape (2, 24)");
+        assert_eq!(fmt_shape(&[5]), "(5,)");
+        assert_eq!(fmt_shape(&[]), "()");
         for x in [f64::MAX, -f64::MIN_POSITIVE, 3.0e-7, 1.0 / 3.0e20] {
             assert!(fmt_real(x).len() <= 24);
             assert_eq!(fmt_real(x).parse::<f64>(), Ok(x));

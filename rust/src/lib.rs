@@ -34,6 +34,7 @@
 
 pub mod alloc;
 pub mod batch;
+pub mod callback;
 pub mod cancel;
 pub mod control;
 pub mod controller_batch;

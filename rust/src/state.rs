@@ -6,7 +6,7 @@
 //! `Omega` is in the body frame. SI units.
 
 use crate::error::fmt_vec;
-use crate::error::{check_finite, Error, Result};
+use crate::error::{check_finite, Error, Result, ShapeError};
 use crate::math::{c, nearest_rotation, orthogonality_error, project_sphere, reorthonormalize_lanes, rot_x, rot_z, Real};
 use crate::params::Params;
 use nalgebra::{Matrix3, SimdRealField, Vector3};
@@ -285,6 +285,60 @@ impl TautState {
     }
 }
 
+/// The shape of a state argument of the state functions: `(24,)`, one system, or
+/// `(N, 24)`, a batch of `n`; and the shapes of the inputs and outputs that go with it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Systems {
+    /// The number of systems (1 for a single state).
+    pub n: usize,
+    /// Whether the argument is a batch `(N, 24)` (also for N = 1).
+    pub batch: bool,
+}
+
+impl Systems {
+    /// The systems of the state argument `name` of shape `shape`: `(24,)` or `(N, 24)`.
+    pub fn of(name: &str, shape: &[usize]) -> std::result::Result<Self, ShapeError> {
+        match shape {
+            [STATE_DIM] => Ok(Systems { n: 1, batch: false }),
+            [n, STATE_DIM] => Ok(Systems { n: *n, batch: true }),
+            s => Err(ShapeError::new(format!("{name} must have shape (24,) or (N, 24)"), s)),
+        }
+    }
+
+    /// The shape of an output of `width` entries per system: `(width,)` for one system,
+    /// `(N,)` for a batch and width 1, else `(N, width)`.
+    pub fn output_shape(&self, width: usize) -> Vec<usize> {
+        match (self.batch, width) {
+            (false, w) => vec![w],
+            (true, 1) => vec![self.n],
+            (true, w) => vec![self.n, w],
+        }
+    }
+
+    /// The name of that output for the state argument `name`, for allocation errors.
+    pub fn output_name(&self, name: &str, width: usize) -> String {
+        format!("the output for {name} of shape {}", crate::error::fmt_shape(&self.output_shape(width)))
+    }
+
+    /// Checks the shape of a thrust array (a number is always accepted): `(N,)` in a batch.
+    pub fn check_thrust(&self, shape: &[usize]) -> std::result::Result<(), ShapeError> {
+        if self.batch && shape == [self.n] {
+            return Ok(());
+        }
+        let want = if self.batch { format!("a number or shape ({},)", self.n) } else { "a number".to_string() };
+        Err(ShapeError::new(format!("thrust must be {want}"), shape))
+    }
+
+    /// Checks the shape of a moment array: `(3,)` (shared), or `(N, 3)` in a batch.
+    pub fn check_moment(&self, shape: &[usize]) -> std::result::Result<(), ShapeError> {
+        if shape == [3] || (self.batch && shape == [self.n, 3]) {
+            return Ok(());
+        }
+        let want = if self.batch { format!("shape (3,) or ({}, 3)", self.n) } else { "shape (3,)".to_string() };
+        Err(ShapeError::new(format!("moment must have {want}"), shape))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -311,5 +365,23 @@ mod tests {
         // One SVD projection (nearest_rotation) and one normalisation: projected_tol.
         assert!(s2.check_manifold(crate::test_support::projected_tol()).is_ok());
         assert!(TautState::from_slice(&[0.0; 23]).is_err());
+    }
+
+    /// The shapes of the state functions' arguments, and the messages of the wrong ones
+    /// (spelled out: the Python layer passes them on unchanged).
+    #[test]
+    fn systems_read_shapes_and_name_the_wrong_ones() {
+        assert_eq!(Systems::of("state", &[24]), Ok(Systems { n: 1, batch: false }));
+        assert_eq!(Systems::of("xs", &[1, 24]), Ok(Systems { n: 1, batch: true }));
+        let e = Systems::of("xs", &[24, 1]).unwrap_err().to_string();
+        assert_eq!(e, "xs must have shape (24,) or (N, 24), got shape (24, 1)");
+        let (one, five) = (Systems { n: 1, batch: false }, Systems { n: 5, batch: true });
+        assert_eq!((one.output_shape(3), five.output_shape(1), five.output_shape(24)), (vec![3], vec![5], vec![5, 24]));
+        assert_eq!(five.output_name("state", 1), "the output for state of shape (5,)");
+        assert!(five.check_thrust(&[5]).is_ok() && five.check_moment(&[5, 3]).is_ok() && one.check_moment(&[3]).is_ok());
+        assert_eq!(one.check_thrust(&[1]).unwrap_err().to_string(), "thrust must be a number, got shape (1,)");
+        assert_eq!(five.check_thrust(&[4]).unwrap_err().to_string(), "thrust must be a number or shape (5,), got shape (4,)");
+        assert_eq!(one.check_moment(&[1, 3]).unwrap_err().to_string(), "moment must have shape (3,), got shape (1, 3)");
+        assert_eq!(five.check_moment(&[4, 3]).unwrap_err().to_string(), "moment must have shape (3,) or (5, 3), got shape (4, 3)");
     }
 }

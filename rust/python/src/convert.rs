@@ -183,43 +183,46 @@ pub fn vec3(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<[f64; 3]> {
 
 /// [`vec3`] of an optional argument as a vector, `default` when absent or None.
 pub fn opt_vec3(obj: Option<&Bound<'_, PyAny>>, name: &str, default: [f64; 3]) -> PyResult<nalgebra::Vector3<f64>> {
+    Ok(or_default(obj, default, |x| vec3(x, name))?.into())
+}
+
+/// `read` of an optional argument, `default` when absent or None.
+fn or_default<T>(obj: Opt<'_, '_>, default: T, read: impl FnOnce(&Any<'_>) -> PyResult<T>) -> PyResult<T> {
     match obj {
-        Some(x) if !x.is_none() => Ok(vec3(x, name)?.into()),
-        _ => Ok(default.into()),
+        Some(x) if !x.is_none() => read(x),
+        _ => Ok(default),
+    }
+}
+
+/// Reads an array whose shape `ok` accepts; else the `ValueError` "`what()`, got shape ...".
+fn shaped<'py>(obj: &Any<'py>, name: &str, ok: impl Fn(&[usize]) -> bool, what: impl Fn() -> String) -> PyResult<Arr<'py>> {
+    let a = array(obj, name)?;
+    match ok(&a.shape) {
+        true => Ok(a),
+        false => Err(bad_shape(what(), &a.shape)),
     }
 }
 
 /// Reads an `(N, 3)` array (`(0,)` too: no rows) as rows; the error says `(K, 3)` with `k`
 /// for K.
 pub fn rows3(obj: &Any<'_>, name: &str, k: char) -> PyResult<Vec<nalgebra::Vector3<f64>>> {
-    let a = array(obj, name)?;
-    match a.shape.as_slice() {
-        [_, 3] | [0] => Ok(a.data().chunks(3).map(nalgebra::Vector3::from_row_slice).collect()),
-        s => Err(bad_shape(format!("{name} must have shape ({k}, 3)"), s)),
-    }
+    let a = shaped(obj, name, |s| matches!(s, [_, 3] | [0]), || format!("{name} must have shape ({k}, 3)"))?;
+    Ok(a.data().chunks(3).map(nalgebra::Vector3::from_row_slice).collect())
 }
 
 /// Reads a one-dimensional array (`(N,)`).
 pub fn vector(obj: &Any<'_>, name: &str) -> PyResult<Vec<f64>> {
-    let a = array(obj, name)?;
-    match a.shape.as_slice() {
-        [_] => Ok(a.data().into_owned()),
-        s => Err(bad_shape(format!("{name} must have shape (N,)"), s)),
-    }
+    Ok(shaped(obj, name, |s| s.len() == 1, || format!("{name} must have shape (N,)"))?.data().into_owned())
 }
 
 /// Reads an array of exactly `shape` (row-major entries).
 pub fn fixed(obj: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
-    let a = array(obj, name)?;
-    if a.shape != shape {
-        return Err(bad_shape(format!("{name} must have shape {}", shape_str(shape)), &a.shape));
-    }
-    Ok(a.data().into_owned())
+    Ok(shaped(obj, name, |s| s == shape, || format!("{name} must have shape {}", shape_str(shape)))?.data().into_owned())
 }
 
 /// The `ValueError` "`what`, got shape `got`".
 pub fn bad_shape(what: impl std::fmt::Display, got: &[usize]) -> crate::errors::Fail {
-    crate::errors::value_error(format!("{what}, got shape {}", shape_str(got)))
+    offsetquad::error::ShapeError::new(what, got).into()
 }
 
 /// Reads a real number: a Python float or int, a NumPy float or integer scalar (or 0-d
@@ -259,10 +262,7 @@ pub fn float(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<f64> {
 
 /// [`float`] of an optional argument, `default` when absent or None.
 pub fn opt_float(obj: Option<&Bound<'_, PyAny>>, name: &str, default: f64) -> PyResult<f64> {
-    match obj {
-        Some(x) if !x.is_none() => float(x, name),
-        _ => Ok(default),
-    }
+    or_default(obj, default, |x| float(x, name))
 }
 
 /// Reads an integer in `[lo, hi]`: a Python int (not bool) or a NumPy integer scalar.
@@ -296,18 +296,12 @@ fn int_str(obj: &Bound<'_, PyAny>) -> String {
 
 /// [`int`] of an optional argument, `default` when absent or None.
 pub fn opt_int(obj: Option<&Bound<'_, PyAny>>, name: &str, lo: i64, hi: i64, default: i64) -> PyResult<i64> {
-    match obj {
-        Some(x) if !x.is_none() => int(x, name, lo, hi),
-        _ => Ok(default),
-    }
+    or_default(obj, default, |x| int(x, name, lo, hi))
 }
 
 /// The thread count of a parallel call: None (every core) or an integer in [1, 4096].
 pub fn threads(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
-    match obj {
-        Some(x) if !x.is_none() => Ok(Some(int(x, "threads", 1, 4096)? as usize)),
-        _ => Ok(None),
-    }
+    or_default(obj, None, |x| Ok(Some(int(x, "threads", 1, 4096)? as usize)))
 }
 
 /// The conversion layer's check of a real number, for the Python layer: ``x`` as a float.
@@ -329,10 +323,7 @@ pub fn as_int(name: &str, x: &Bound<'_, PyAny>, lo: i64, hi: i64) -> PyResult<i6
 
 /// Formats a shape the way NumPy prints it: `(5,)`, `(2, 24)`.
 pub fn shape_str(shape: &[usize]) -> String {
-    match shape {
-        [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
-    }
+    offsetquad::error::fmt_shape(shape)
 }
 
 /// The value named `s` among `choices`; else a `ValueError` "`name` must be 'a' or 'b', got 's'".

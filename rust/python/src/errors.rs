@@ -1,11 +1,11 @@
 //! The one mapping from [`offsetquad::Error`] to Python exceptions.
 //!
-//! `Error::Invalid` becomes `ValueError` (the message names the field, the value and the
-//! expectation); `Error::TooBig` becomes `MemoryError` (the argument and the size);
+//! `Error::Invalid` and `ShapeError` become `ValueError` (the message names the field, the
+//! value and the expectation); `Error::TooBig` becomes `MemoryError` (the argument and the size);
 //! `Error::Diverged` becomes `offsetquad.DivergenceError` (defined in Python, so that it can
 //! carry the partial result); `Error::Interrupted` (Ctrl-C) becomes `KeyboardInterrupt`.
 
-use offsetquad::error::Error;
+use offsetquad::error::{Error, ShapeError};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyMemoryError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 
@@ -53,6 +53,12 @@ pub fn value_error(msg: impl Into<String>) -> Fail {
 /// A `TypeError` with `msg` (which names the argument).
 pub fn type_error(msg: impl Into<String>) -> Fail {
     Fail(PyTypeError::new_err(msg.into()))
+}
+
+impl From<ShapeError> for Fail {
+    fn from(e: ShapeError) -> Self {
+        value_error(e.to_string())
+    }
 }
 
 impl From<Error> for Fail {

@@ -2,6 +2,20 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics. Each
 //! module registers what it defines; this file is the module table.
 
+/// Adds the `#[pyfunction]`s `f, ...` to the module `m` (in a function returning a `PyResult`).
+macro_rules! add_functions {
+    ($m:expr, $($f:path),+ $(,)?) => {
+        $($m.add_function(pyo3::wrap_pyfunction!($f, $m)?)?;)+
+    };
+}
+
+/// Adds the `#[pyclass]`es `C, ...` to the module `m` (in a function returning a `PyResult`).
+macro_rules! add_classes {
+    ($m:expr, $($c:ty),+ $(,)?) => {
+        $($m.add_class::<$c>()?;)+
+    };
+}
+
 mod control;
 // issue 15: batched controllers and the vector environment's step
 mod controller_batch;
@@ -40,11 +54,9 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     trajectory::register(m)?;
     // waypoint trajectories (issue 17)
     m.add_class::<min_snap::PyMinSnap>()?;
-    m.add_function(wrap_pyfunction!(sim::simulate, m)?)?;
-    m.add_function(wrap_pyfunction!(sim::simulate_many, m)?)?;
+    add_functions!(m, sim::simulate, sim::simulate_many);
     vehicles(m)?;
-    m.add_function(wrap_pyfunction!(convert::as_real, m)?)?;
-    m.add_function(wrap_pyfunction!(convert::as_int, m)?)?;
+    add_functions!(m, convert::as_real, convert::as_int);
     // issue 18.4: controller diagnostics
     diagnostics::register(m)?;
     // Linearisation and stability (issue 19).
@@ -68,12 +80,8 @@ fn facts(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
 
 /// Vehicle effects (issue 16).
 fn vehicles(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_class::<vehicle::PyRotors>()?;
-    m.add_function(wrap_pyfunction!(vehicle_step::rotors_step, m)?)?;
-    m.add_class::<vehicle::PyWind>()?;
-    m.add_class::<vehicle::PyDrag>()?;
-    m.add_class::<vehicle::PySensing>()?;
-    m.add_class::<vehicle_disturbance::PyDisturbance>()?;
-    m.add_function(wrap_pyfunction!(vehicle_step::step_external, m)?)?;
-    m.add_class::<vehicle_step::PyExternalBatch>()
+    add_classes!(m, vehicle::PyRotors, vehicle::PyWind, vehicle::PyDrag, vehicle::PySensing);
+    add_classes!(m, vehicle_disturbance::PyDisturbance, vehicle_step::PyExternalBatch);
+    add_functions!(m, vehicle_step::rotors_step, vehicle_step::step_external);
+    Ok(())
 }

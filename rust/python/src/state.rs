@@ -9,7 +9,7 @@ use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
 use offsetquad::cancel::{Cancel, NEVER};
 use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
-use offsetquad::state::{TautState, STATE_DIM};
+use offsetquad::state::{Systems, TautState, STATE_DIM};
 use pyo3::prelude::*;
 
 /// Batches at least this large run in parallel with the GIL released.
@@ -26,22 +26,13 @@ pub struct States<'py> {
 impl<'py> States<'py> {
     fn read(obj: &Any<'py>, name: &'static str) -> PyResult<Self> {
         let arr = array(obj, name)?;
-        let (n, batch) = match arr.shape.as_slice() {
-            [STATE_DIM] => (1, false),
-            [n, STATE_DIM] => (*n, true),
-            s => return Err(bad_shape(format!("{name} must have shape (24,) or (N, 24)"), s)),
-        };
+        let Systems { n, batch } = Systems::of(name, &arr.shape)?;
         Ok(States { arr, n, batch, name })
     }
 
     /// The name of an output of `width` entries per system, for allocation errors.
     pub fn output(&self, width: usize) -> String {
-        let shape = match (self.batch, width) {
-            (false, w) => vec![w],
-            (true, 1) => vec![self.n],
-            (true, w) => vec![self.n, w],
-        };
-        format!("the output for {} of shape {}", self.name, convert::shape_str(&shape))
+        Systems { n: self.n, batch: self.batch }.output_name(self.name, width)
     }
 
     /// An `(N, width)` float64 array (`(width,)` for one system, `(N,)` for width 1) of `data`.
@@ -128,22 +119,17 @@ pub struct InputArgs {
 
 impl InputArgs {
     pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
+        let systems = Systems { n, batch };
         let thrust = match convert::is_array_like(thrust) {
             false => vec![float(thrust, "thrust")?],
             true => {
                 let a = array(thrust, "thrust")?;
-                if !batch || a.shape != [n] {
-                    let want = if batch { format!("a number or shape ({n},)") } else { "a number".to_string() };
-                    return Err(bad_shape(format!("thrust must be {want}"), &a.shape));
-                }
+                systems.check_thrust(&a.shape)?;
                 a.data().into_owned()
             }
         };
         let m = array(moment, "moment")?;
-        if !(m.shape == [3] || (batch && m.shape == [n, 3])) {
-            let want = if batch { format!("shape (3,) or ({n}, 3)") } else { "shape (3,)".to_string() };
-            return Err(bad_shape(format!("moment must have {want}"), &m.shape));
-        }
+        systems.check_moment(&m.shape)?;
         Ok(InputArgs { thrust, moment: m.data().into_owned() })
     }
 
@@ -316,16 +302,7 @@ pub fn step_inplace<'py>(
 
 /// The functions of one state or a batch.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_function(wrap_pyfunction!(derivative, m)?)?;
-    m.add_function(wrap_pyfunction!(step, m)?)?;
-    m.add_function(wrap_pyfunction!(tension, m)?)?;
-    m.add_function(wrap_pyfunction!(energy, m)?)?;
-    m.add_function(wrap_pyfunction!(quad_position, m)?)?;
-    m.add_function(wrap_pyfunction!(quad_velocity, m)?)?;
-    m.add_function(wrap_pyfunction!(linear_momentum, m)?)?;
-    m.add_function(wrap_pyfunction!(angular_momentum, m)?)?;
-    m.add_function(wrap_pyfunction!(hover_state, m)?)?;
-    m.add_function(wrap_pyfunction!(paper_initial_state, m)?)?;
-    m.add_function(wrap_pyfunction!(check_state, m)?)?;
-    m.add_function(wrap_pyfunction!(step_inplace, m)?)
+    add_functions!(m, derivative, step, tension, energy, quad_position, quad_velocity, linear_momentum);
+    add_functions!(m, angular_momentum, hover_state, paper_initial_state, check_state, step_inplace);
+    Ok(())
 }

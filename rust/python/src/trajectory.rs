@@ -1,12 +1,13 @@
 //! Python classes of the desired load trajectories (eq. 41 and the others), and Python
 //! objects used as trajectories.
 
-use crate::convert::{array, bad_shape, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
+use crate::convert::{array, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
 use nalgebra::{Matrix3, Vector3};
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use offsetquad::error::{check_finite, Error};
+use offsetquad::callback::{self, keep_first, Callback, ErrorSlot};
+use offsetquad::error::check_finite;
 use offsetquad::fourier::Fourier;
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
 use pyo3::exceptions::PyRuntimeError;
@@ -16,11 +17,11 @@ use pyo3::{PyTraverseError, PyVisit};
 use std::sync::{Arc, Mutex};
 
 /// Where a Python callback leaves the exception it raised inside a Rust call.
-pub type Slot = Arc<Mutex<Option<PyErr>>>;
+pub type Slot = ErrorSlot<PyErr>;
 
 /// Keeps the first exception in `slot`.
 pub fn keep(slot: &Slot, e: PyErr) {
-    slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+    keep_first(slot, e)
 }
 
 /// A Python object that core code calls back (a trajectory, a reference), in a cell that
@@ -65,19 +66,7 @@ pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.
 pub fn finite_time(t: &Any) -> PyResult<f64> {
-    let t = float(t, "t")?;
-    match t.is_finite() {
-        true => Ok(t),
-        false => Err(Error::invalid("t", t, "finite (s)").into()),
-    }
-}
-
-/// Refuses a trajectory value that is not finite (a time so large that `ω t` overflows).
-fn finite_trajectory(t: f64, d: &[Vector3<f64>]) -> PyResult<()> {
-    match d.iter().all(|v| v.iter().all(|x| x.is_finite())) {
-        true => Ok(()),
-        false => Err(Error::invalid("t", t, "a time at which the trajectory is finite (|t| too large?)").into()),
-    }
+    Ok(callback::check_time(float(t, "t")?)?)
 }
 
 /// A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
@@ -105,30 +94,18 @@ pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInit
 impl PyTrajectory {
     /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
     fn derivatives<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr2<'py>> {
-        let t = finite_time(t)?;
-        let d = self.inner.derivatives(t);
-        finite_trajectory(t, &d)?;
+        let d = callback::derivatives(&*self.inner, float(t, "t")?)?;
         Ok(PyArray2::from_vec2(py, &d.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>())?)
     }
 
     /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
     fn position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Any<'py>> {
-        let at = |t: f64| -> PyResult<Vector3<f64>> {
-            let d = self.inner.derivatives(t);
-            finite_trajectory(t, &d[..1])?;
-            Ok(d[0])
-        };
         if !crate::convert::is_array_like(t) {
-            return Ok(v3py(py, &at(finite_time(t)?)?).into_any());
+            return Ok(v3py(py, &callback::position(&*self.inner, float(t, "t")?)?).into_any());
         }
-        let ts = array(t, "t")?;
-        let ts = ts.data();
-        check_finite("t", &ts)?;
-        let mut out = offsetquad::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
-        for &ti in ts.iter() {
-            out.extend_from_slice(at(ti)?.as_slice());
-        }
-        Ok(PyArray1::from_vec(py, out).reshape([ts.len(), 3])?.into_any())
+        let out = callback::positions(&*self.inner, &array(t, "t")?.data())?;
+        let n = out.len() / 3;
+        Ok(PyArray1::from_vec(py, out).reshape([n, 3])?.into_any())
     }
 
     /// The period (s) if the trajectory is periodic, else None. A Python trajectory may
@@ -278,57 +255,14 @@ impl PyFourier {
 }
 
 /// A trajectory defined in Python: any object with `derivatives(t)` returning a (7, 3)
-/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same; its
-/// `period` and rest interval as read once (`crate::finite`). A Python exception inside is
-/// kept in `error` and re-raised once the Rust caller returns.
-struct PyCallbackTrajectory {
-    obj: Held,
-    error: Slot,
-    period: Option<f64>,
-    rest: Option<(f64, f64)>,
-}
-
-impl PyCallbackTrajectory {
-    fn call(&self, t: f64) -> PyResult<[Vector3<f64>; 7]> {
-        Python::attach(|py| {
-            let o = self.obj.get(py)?;
-            let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
-            let a = array(&r, "trajectory.derivatives(t)")?;
-            if a.shape != [7, 3] {
-                return Err(bad_shape(
-                    "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6)",
-                    &a.shape,
-                ));
-            }
-            Ok(core::array::from_fn(|k| Vector3::from_row_slice(&a.data()[3 * k..3 * k + 3])))
-        })
-    }
-}
-
-impl Trajectory for PyCallbackTrajectory {
-    /// A Python trajectory is evaluated on the caller's thread only (never tabulated on
-    /// worker threads while the caller may hold the GIL).
-    fn parallel_safe(&self) -> bool {
-        false
-    }
-
-    /// The object's `period` attribute (s), if it has one: needed by the exact variant,
-    /// which checks it against the derivatives.
-    fn period(&self) -> Option<f64> {
-        self.period
-    }
-
-    /// The object's `rest_interval` `(t0, t1)` or `duration` `T` (= `(0, T)`), s.
-    fn rest_interval(&self) -> Option<(f64, f64)> {
-        self.rest
-    }
-
-    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
-        self.call(t).unwrap_or_else(|e| {
-            keep(&self.error, e.0);
-            [Vector3::repeat(f64::NAN); 7]
-        })
-    }
+/// array (x_L^d and its derivatives to order 6), or a callable `f(t)` doing the same, called
+/// at `t`. Wrapped in the core's [`Callback`] with its `period` and rest interval as read once
+/// (`crate::finite`); a Python exception inside is kept in its slot and re-raised once the
+/// Rust caller returns.
+fn call_back(o: &Any, t: f64) -> PyResult<[Vector3<f64>; 7]> {
+    let r = if o.hasattr("derivatives")? { o.call_method1("derivatives", (t,))? } else { o.call1((t,))? };
+    let a = array(&r, "trajectory.derivatives(t)")?;
+    Ok(callback::derivative_rows(&a.shape, &a.data())?)
 }
 
 /// A trajectory argument: a native one, or a Python one with the slot of its exceptions and
@@ -338,8 +272,10 @@ pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot,
         return Ok((t.get().inner.clone(), None));
     }
     if obj.hasattr("derivatives")? || obj.is_callable() {
-        let ((period, rest), error, held) = (crate::finite::claims(obj)?, Slot::default(), Held::new(obj));
-        let traj = PyCallbackTrajectory { obj: held.clone(), error: error.clone(), period, rest };
+        let ((period, rest), held) = (crate::finite::claims(obj)?, Held::new(obj));
+        let cell = held.clone();
+        let eval = Box::new(move |t| Python::attach(|py| call_back(&cell.get(py)?, t)).map_err(|e| e.0));
+        let (traj, error) = Callback::new(eval, period, rest);
         return Ok((Arc::new(traj), Some((error, held))));
     }
     Err(type_error(format!(
@@ -350,9 +286,6 @@ pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot,
 
 /// The trajectory classes.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_class::<PyTrajectory>()?;
-    m.add_class::<PyCircle>()?;
-    m.add_class::<PyHover>()?;
-    m.add_class::<PyLissajous>()?;
-    m.add_class::<PyFourier>()
+    add_classes!(m, PyTrajectory, PyCircle, PyHover, PyLissajous, PyFourier);
+    Ok(())
 }

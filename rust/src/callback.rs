@@ -1,0 +1,154 @@
+//! Trajectories as callers outside Rust use them: evaluated with their times and values
+//! checked (an error naming `t`, never a NaN), and [`Callback`], the adapter of a trajectory
+//! defined by a fallible function (a Python object), which keeps the function's first error
+//! for the caller to raise once the core returns.
+
+use crate::error::{check_finite, Error, Result, ShapeError};
+use crate::trajectory::Trajectory;
+use nalgebra::Vector3;
+use std::sync::{Arc, Mutex};
+
+/// `t` (s) if it is finite.
+pub fn check_time(t: f64) -> Result<f64> {
+    match t.is_finite() {
+        true => Ok(t),
+        false => Err(Error::invalid("t", t, "finite (s)")),
+    }
+}
+
+/// Refuses a trajectory value that is not finite (a time so large that `ω t` overflows).
+fn check_values(t: f64, d: &[Vector3<f64>]) -> Result<()> {
+    match d.iter().all(|v| v.iter().all(|x| x.is_finite())) {
+        true => Ok(()),
+        false => Err(Error::invalid("t", t, "a time at which the trajectory is finite (|t| too large?)")),
+    }
+}
+
+/// The derivatives of `traj` at `t` (s, finite), each finite.
+pub fn derivatives(traj: &dyn Trajectory, t: f64) -> Result<[Vector3<f64>; 7]> {
+    let d = traj.derivatives(check_time(t)?);
+    check_values(t, &d)?;
+    Ok(d)
+}
+
+/// The position of `traj` at `t` (s, finite), finite.
+pub fn position(traj: &dyn Trajectory, t: f64) -> Result<Vector3<f64>> {
+    let d = traj.derivatives(check_time(t)?);
+    check_values(t, &d[..1])?;
+    Ok(d[0])
+}
+
+/// The positions of `traj` at the times `ts` (s, each finite), row-major `(len, 3)`.
+pub fn positions(traj: &dyn Trajectory, ts: &[f64]) -> Result<Vec<f64>> {
+    check_finite("t", ts)?;
+    let mut out = crate::alloc::try_with_capacity(&format!("the output for t of shape ({}, 3)", ts.len()), 3 * ts.len())?;
+    for &t in ts {
+        out.extend_from_slice(position(traj, t)?.as_slice());
+    }
+    Ok(out)
+}
+
+/// The derivatives `[x, x', ..., x^(6)]` of a callback's result `data` of shape `shape`,
+/// which must be `(7, 3)`.
+pub fn derivative_rows(shape: &[usize], data: &[f64]) -> std::result::Result<[Vector3<f64>; 7], ShapeError> {
+    if shape != [7, 3] {
+        let what = "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6)";
+        return Err(ShapeError::new(what, shape));
+    }
+    Ok(core::array::from_fn(|k| Vector3::from_row_slice(&data[3 * k..3 * k + 3])))
+}
+
+/// Where a callback leaves its first error.
+pub type ErrorSlot<E> = Arc<Mutex<Option<E>>>;
+
+/// Keeps `e` in `slot` unless it already holds an earlier error.
+pub fn keep_first<E>(slot: &ErrorSlot<E>, e: E) {
+    slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+}
+
+/// The function of a [`Callback`]: the derivatives at `t`, or its error.
+pub type Eval<E> = Box<dyn Fn(f64) -> std::result::Result<[Vector3<f64>; 7], E> + Send + Sync>;
+
+/// A trajectory defined by a fallible function: its `period` and rest interval as the
+/// caller read them once. A failing call returns NaN derivatives (which the core refuses
+/// as a divergence or an invalid reference) and leaves its error in the slot, the first
+/// one kept, for the caller to raise instead. Evaluated on the caller's thread only.
+pub struct Callback<E> {
+    eval: Eval<E>,
+    error: ErrorSlot<E>,
+    period: Option<f64>,
+    rest: Option<(f64, f64)>,
+}
+
+impl<E: Send> Callback<E> {
+    /// The trajectory of `eval`, and the slot of its first error.
+    pub fn new(eval: Eval<E>, period: Option<f64>, rest: Option<(f64, f64)>) -> (Self, ErrorSlot<E>) {
+        let error = ErrorSlot::default();
+        (Callback { eval, error: error.clone(), period, rest }, error)
+    }
+}
+
+impl<E: Send> Trajectory for Callback<E> {
+    /// A callback is evaluated on the caller's thread only (never tabulated on worker
+    /// threads while the caller may hold an interpreter lock).
+    fn parallel_safe(&self) -> bool {
+        false
+    }
+
+    /// The period (s) given by the caller, if any: needed by the exact variant, which
+    /// checks it against the derivatives.
+    fn period(&self) -> Option<f64> {
+        self.period
+    }
+
+    /// The rest interval `(t0, t1)` (s) given by the caller, if any.
+    fn rest_interval(&self) -> Option<(f64, f64)> {
+        self.rest
+    }
+
+    fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
+        (self.eval)(t).unwrap_or_else(|e| {
+            keep_first(&self.error, e);
+            [Vector3::repeat(f64::NAN); 7]
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::trajectory::{Circle, Hover};
+
+    /// Checked evaluation: non-finite times and values are errors naming `t`; finite ones
+    /// give exactly what the trajectory gives.
+    #[test]
+    fn checked_evaluation_refuses_non_finite_times_and_values() {
+        let c = Circle::new(2.0, 0.5);
+        assert_eq!(derivatives(&c, 0.3).unwrap(), c.derivatives(0.3));
+        assert_eq!(position(&c, 0.3).unwrap(), c.derivatives(0.3)[0]);
+        assert_eq!(check_time(f64::NAN).unwrap_err().to_string(), "t must be finite (s), got NaN");
+        // sin(ω t) of a huge t is still finite, but a non-finite point is not.
+        let far = Hover { point: Vector3::new(f64::INFINITY, 0.0, 0.0) };
+        assert!(derivatives(&far, 1.0).unwrap_err().to_string().contains("|t| too large?"));
+        let ps = positions(&c, &[0.0, 1.0]).unwrap();
+        assert_eq!(ps[3..], *c.derivatives(1.0)[0].as_slice());
+        assert_eq!(positions(&c, &[0.0, f64::INFINITY]).unwrap_err().to_string(), "t[1] must be finite, got inf");
+        let e = derivative_rows(&[3, 7], &[0.0; 21]).unwrap_err().to_string();
+        assert!(e.ends_with("order 6), got shape (3, 7)"), "{e}");
+        let rows: Vec<f64> = (0..21).map(f64::from).collect();
+        assert_eq!(derivative_rows(&[7, 3], &rows).unwrap()[6], Vector3::new(18.0, 19.0, 20.0));
+    }
+
+    /// A failing callback gives NaN and keeps its first error; it is serial and reports the
+    /// period and rest interval it was given.
+    #[test]
+    fn callbacks_keep_their_first_error() {
+        let eval: Eval<String> = Box::new(|t| if t < 1.0 { Ok([Vector3::repeat(t); 7]) } else { Err(format!("failed at {t}")) });
+        let (cb, slot) = Callback::new(eval, Some(2.0), None);
+        assert_eq!(cb.derivatives(0.5)[3], Vector3::repeat(0.5));
+        assert!(slot.lock().unwrap().is_none());
+        assert!(cb.derivatives(1.5)[0].x.is_nan() && cb.derivatives(2.5)[6].z.is_nan());
+        assert_eq!(slot.lock().unwrap().as_deref(), Some("failed at 1.5"));
+        assert!(!cb.parallel_safe() && cb.period() == Some(2.0) && cb.rest_interval().is_none());
+    }
+}

@@ -5,6 +5,7 @@
 //! World frame for positions, velocities, `q` and `omega`; `R` maps body to world;
 //! `Omega` is in the body frame. SI units.
 
+use crate::cancel::Cancel;
 use crate::error::fmt_vec;
 use crate::error::{check_finite, Error, Result, ShapeError};
 use crate::math::{c, nearest_rotation, orthogonality_error, project_sphere, reorthonormalize_lanes, rot_x, rot_z, Real};
@@ -285,6 +286,9 @@ impl TautState {
     }
 }
 
+/// Batches of at least this many systems run in parallel ([`Systems::parallel`]).
+pub const PARALLEL_MIN: usize = 256;
+
 /// The shape of a state argument of the state functions: `(24,)`, one system, or
 /// `(N, 24)`, a batch of `n`; and the shapes of the inputs and outputs that go with it.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -318,6 +322,29 @@ impl Systems {
     /// The name of that output for the state argument `name`, for allocation errors.
     pub fn output_name(&self, name: &str, width: usize) -> String {
         format!("the output for {name} of shape {}", crate::error::fmt_shape(&self.output_shape(width)))
+    }
+
+    /// Whether these systems run in parallel (and, from Python, interruptibly): a batch of
+    /// at least [`PARALLEL_MIN`].
+    pub fn parallel(&self) -> bool {
+        self.batch && self.n >= PARALLEL_MIN
+    }
+
+    /// Runs `f(states, out, parallel, cancel)` into a new `(N, 24)` output (`out_name` names
+    /// it in allocation errors) and returns it; in parallel when [`Systems::parallel`], the
+    /// first touch of the (big) output then being part of the cancellable work.
+    pub fn map_rows<F>(&self, out_name: &str, states: &[f64], cancel: &Cancel, f: F) -> Result<Vec<f64>>
+    where
+        F: Fn(&[f64], &mut [f64], bool, &Cancel) -> Result<()>,
+    {
+        let (len, parallel) = (self.n * STATE_DIM, self.parallel());
+        let mut out = crate::alloc::try_with_capacity(out_name, len)?;
+        match parallel {
+            true => crate::alloc::fill_cancellable(&mut out, len, 0.0, cancel)?,
+            false => out.resize(len, 0.0),
+        }
+        f(states, &mut out, parallel, cancel)?;
+        Ok(out)
     }
 
     /// Checks the shape of a thrust array (a number is always accepted): `(N,)` in a batch.
@@ -383,5 +410,25 @@ mod tests {
         assert_eq!(five.check_thrust(&[4]).unwrap_err().to_string(), "thrust must be a number or shape (5,), got shape (4,)");
         assert_eq!(one.check_moment(&[1, 3]).unwrap_err().to_string(), "moment must have shape (3,), got shape (1, 3)");
         assert_eq!(five.check_moment(&[4, 3]).unwrap_err().to_string(), "moment must have shape (3,) or (5, 3), got shape (4, 3)");
+    }
+
+    /// `map_rows` hands `f` the states and a zeroed `(N, 24)` output, in parallel from
+    /// [`PARALLEL_MIN`] systems on; a raised flag stops a parallel run before `f`.
+    #[test]
+    fn map_rows_runs_serially_below_the_parallel_size() {
+        let copy = |x: &[f64], out: &mut [f64], par: bool, _: &Cancel| {
+            assert!(out.iter().all(|&v| v == 0.0));
+            out.iter_mut().zip(x).for_each(|(o, &v)| *o = if par { -v } else { v });
+            Ok(())
+        };
+        let x: Vec<f64> = (0..PARALLEL_MIN * STATE_DIM).map(|i| i as f64).collect();
+        let few = Systems { n: 2, batch: true };
+        assert_eq!(few.map_rows("out", &x[..48], &crate::cancel::NEVER, copy).unwrap(), x[..48]);
+        let many = Systems { n: PARALLEL_MIN, batch: true };
+        assert!(!few.parallel() && many.parallel() && !Systems { n: PARALLEL_MIN, batch: false }.parallel());
+        assert_eq!(many.map_rows("out", &x, &crate::cancel::NEVER, copy).unwrap()[5], -5.0);
+        let stop = Cancel::new();
+        stop.cancel();
+        assert!(matches!(many.map_rows("out", &x, &stop, copy), Err(Error::Interrupted { .. })));
     }
 }

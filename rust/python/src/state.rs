@@ -12,9 +12,6 @@ use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, lin
 use offsetquad::state::{Systems, TautState, STATE_DIM};
 use pyo3::prelude::*;
 
-/// Batches at least this large run in parallel with the GIL released.
-const PARALLEL_MIN: usize = 256;
-
 /// A state argument: `(24,)` (one system) or `(N, 24)` (a batch), named `name` in errors.
 pub struct States<'py> {
     pub arr: convert::Arr<'py>,
@@ -78,26 +75,17 @@ impl<'py> StateCall<'py> {
         F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
     {
         let (st, data) = (&self.st, self.st.arr.data());
-        if !st.batch {
-            let mut out = [0.0; STATE_DIM];
-            f(&data, &mut out, false, &NEVER)?;
-            return Ok(PyArray1::from_slice(py, &out).into_any());
-        }
-        let len = st.n * STATE_DIM;
-        let mut buf = offsetquad::alloc::try_with_capacity(&st.output(STATE_DIM), len)?;
-        if st.n < PARALLEL_MIN {
-            buf.resize(len, 0.0);
-            f(&data, &mut buf, false, &NEVER)?;
-            return st.rows(py, buf, STATE_DIM);
-        }
-        // The first touch of a big output is part of the interruptible work.
-        let (out, signal) = detach_interruptible(py, st.n as f64, |cancel| {
-            offsetquad::alloc::fill_cancellable(&mut buf, len, 0.0, cancel)?;
-            f(&data, &mut buf, true, cancel)
-        });
-        raised(signal)?;
-        out?;
-        st.rows(py, buf, STATE_DIM)
+        let (systems, name) = (Systems { n: st.n, batch: st.batch }, st.output(STATE_DIM));
+        let run = |cancel: &Cancel| systems.map_rows(&name, &data, cancel, &f);
+        let out = match systems.parallel() {
+            false => run(&NEVER)?,
+            true => {
+                let (out, signal) = detach_interruptible(py, st.n as f64, run);
+                raised(signal)?;
+                out?
+            }
+        };
+        st.rows(py, out, STATE_DIM)
     }
 
     /// Applies `f` to every checked taut state: `W` outputs per state (a float or `(N,)` for

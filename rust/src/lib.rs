@@ -52,6 +52,7 @@ pub mod math;
 pub mod min_snap;
 pub mod parallel;
 pub mod params;
+pub mod present;
 pub mod sim;
 pub mod slack_batch;
 pub mod stack;

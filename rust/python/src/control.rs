@@ -1,16 +1,18 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
-use crate::convert::{array, bad_shape, choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
+use crate::convert::{choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
+use crate::macros_control::{ctor, fields_dict, memory_dict, read_fields, value_class};
 use crate::params::{Par, PyParams};
-use crate::trajectory::{finite_time, keep, m3py, trajectory_arg, v3py, Held, Slot};
-use crate::value::{self, dict_of, plain, Ctor};
+use crate::trajectory::{finite_time, keep, trajectory_arg, v3py, Held, Slot};
+use crate::value::Ctor;
 use nalgebra::{Matrix3, Vector3};
 use numpy::PyArray1;
 use offsetquad::control::{
-    AnyController, AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference, Memory,
-    QuadAttitudeController, TrackingErrors, Variant, W2,
+    AnyController, AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference,
+    QuadAttitudeController, Variant,
 };
+use offsetquad::present::{pack_memory, unpack_memory, MemoryState, GAIN_FIELDS, VARIANTS, W2S};
 use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use offsetquad::trajectory::Trajectory;
 use pyo3::exceptions::{PyAttributeError, PyKeyboardInterrupt};
@@ -20,10 +22,6 @@ use pyo3::{PyTraverseError, PyVisit};
 use std::sync::Arc;
 
 type Init<T> = PyClassInitializer<T>;
-
-const GAIN_KEYS: [&str; 7] = ["kx", "kv", "kq", "kw", "kR", "kOmega", "eps"];
-const VARIANTS: [(&str, Variant); 2] = [("paper", Variant::Paper), ("exact", Variant::Exact)];
-const W2S: [(&str, W2); 2] = [("previous", W2::Previous), ("estimate", W2::Estimate)];
 
 /// Controller gains (control.md §5). All acceleration-level.
 ///
@@ -37,102 +35,48 @@ pub struct PyGains {
     pub inner: Gains,
 }
 
-#[pymethods]
-impl PyGains {
+value_class! {
+    PyGains(GAIN_FIELDS) {
+        to_dict:
+        /// The gains as a dict of plain floats and lists (the constructor's keywords).
+        ,
+        from_dict:
+        /// Builds gains from a dict with the constructor's keys; unknown keys are refused.
+        ,
+        replace:
+        /// A copy with some gains changed.
+        ,
+        reduce:
+        /// Pickling and `copy` go through the constructor.
+        ,
+        /// Load position gains, diagonal, (3,), 1/s².
+        get kx = kx;
+        /// Load velocity gains, diagonal, (3,), 1/s.
+        get kv = kv;
+        /// Cable attitude gain k_q, 1/s².
+        get kq = kq;
+        /// Cable angular-rate gain k_ω, 1/s.
+        get kw = kw;
+        /// Attitude gain k_R (used as k_R/ε²).
+        get kR = k_r;
+        /// Angular-rate gain k_Ω (used as k_Ω/ε).
+        get kOmega = k_omega;
+        /// Time-scale separation ε of the attitude loop.
+        get eps = eps;
+    }
+
     #[new]
     #[pyo3(signature = (kx=None, kv=None, kq=None, kw=None, kR=None, kOmega=None, eps=None))]
     #[allow(non_snake_case)]
     fn new(kx: Opt, kv: Opt, kq: Opt, kw: Opt, kR: Opt, kOmega: Opt, eps: Opt) -> PyResult<Self> {
-        let d = Gains::default();
-        let num = |o: Opt, name: &str, dv: f64| o.map_or(Ok(dv), |x| float(x, name));
-        let diag = |o: Opt, name: &str, dv: Vector3<f64>| -> PyResult<Vector3<f64>> {
-            match o {
-                None => Ok(dv),
-                Some(x) if crate::convert::is_array_like(x) => Ok(Vector3::from(vec3(x, name)?)),
-                Some(x) => Ok(Vector3::repeat(float(x, name)?)),
-            }
-        };
-        let (kx, kv) = (diag(kx, "kx", d.kx)?, diag(kv, "kv", d.kv)?);
-        let (kq, kw, k_r) = (num(kq, "kq", d.kq)?, num(kw, "kw", d.kw)?, num(kR, "kR", d.k_r)?);
-        let g = Gains { kx, kv, kq, kw, k_r, k_omega: num(kOmega, "kOmega", d.k_omega)?, eps: num(eps, "eps", d.eps)? };
-        Ok(PyGains { inner: g.validate()? })
+        let f = read_fields([kx, kv, kq, kw, kR, kOmega, eps], &GAIN_FIELDS)?;
+        Ok(PyGains { inner: Gains::from_fields(&f)? })
     }
 
     /// Gains C1 of control.md §7 (4) for the exact variant: kq = 25, kw = 8, eps = 0.07.
     #[staticmethod]
     fn exact() -> Self {
         PyGains { inner: Gains::exact() }
-    }
-
-    /// The gains as a dict of plain floats and lists (the constructor's keywords).
-    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let g = &self.inner;
-        let (kx, kv) = (plain(py, g.kx.as_slice().to_vec())?, plain(py, g.kv.as_slice().to_vec())?);
-        let rest = [g.kq, g.kw, g.k_r, g.k_omega, g.eps].map(|x| plain(py, x));
-        dict_of(py, GAIN_KEYS.into_iter().zip([Ok(kx), Ok(kv)].into_iter().chain(rest).collect::<PyResult<Vec<_>>>()?))
-    }
-
-    /// Builds gains from a dict with the constructor's keys; unknown keys are refused.
-    #[classmethod]
-    fn from_dict<'py>(cls: &Bound<'py, PyType>, d: &Any<'py>) -> PyResult<Any<'py>> {
-        value::from_dict(cls, d, &GAIN_KEYS)
-    }
-
-    /// A copy with some gains changed.
-    #[pyo3(signature = (**changes))]
-    fn replace<'py>(slf: &Bound<'py, Self>, changes: Option<&Bound<'py, PyDict>>) -> PyResult<Any<'py>> {
-        value::replace(slf.as_any(), slf.get().to_dict(slf.py())?, changes, &GAIN_KEYS)
-    }
-
-    /// Load position gains, diagonal, (3,), 1/s².
-    #[getter]
-    fn kx<'py>(&self, py: Python<'py>) -> Arr1<'py> {
-        v3py(py, &self.inner.kx)
-    }
-    /// Load velocity gains, diagonal, (3,), 1/s.
-    #[getter]
-    fn kv<'py>(&self, py: Python<'py>) -> Arr1<'py> {
-        v3py(py, &self.inner.kv)
-    }
-    /// Cable attitude gain k_q, 1/s².
-    #[getter]
-    fn kq(&self) -> f64 {
-        self.inner.kq
-    }
-    /// Cable angular-rate gain k_ω, 1/s.
-    #[getter]
-    fn kw(&self) -> f64 {
-        self.inner.kw
-    }
-    /// Attitude gain k_R (used as k_R/ε²).
-    #[getter]
-    #[allow(non_snake_case)]
-    fn kR(&self) -> f64 {
-        self.inner.k_r
-    }
-    /// Angular-rate gain k_Ω (used as k_Ω/ε).
-    #[getter]
-    #[allow(non_snake_case)]
-    fn kOmega(&self) -> f64 {
-        self.inner.k_omega
-    }
-    /// Time-scale separation ε of the attitude loop.
-    #[getter]
-    fn eps(&self) -> f64 {
-        self.inner.eps
-    }
-
-    fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
-        value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
-    }
-
-    fn __eq__(&self, other: &Any) -> bool {
-        other.cast::<PyGains>().map(|o| o.get().inner == self.inner).unwrap_or(false)
-    }
-
-    /// Pickling and `copy` go through the constructor.
-    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
-        value::reduce(slf.as_any(), &slf.get().to_dict(slf.py())?)
     }
 }
 
@@ -159,9 +103,6 @@ pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
     x.check_manifold(MANIFOLD_TOL)?;
     Ok(x)
 }
-
-/// The memory, as `__reduce__` keeps it: `(W2c, (thrust, moment), errors)`.
-type MemoryState = (Option<[f64; 3]>, Option<(f64, [f64; 3])>, [[f64; 3]; 6]);
 
 /// Base class of the native controllers: `compute(t, state, dt=None) -> (thrust, moment)`.
 ///
@@ -211,11 +152,6 @@ impl PyController {
     }
 }
 
-fn errors_dict<'py>(py: Python<'py>, e: &TrackingErrors) -> PyResult<Bound<'py, PyDict>> {
-    let names = ["e_x", "e_v", "e_q", "e_qdot", "e_R", "e_Omega"];
-    dict_of(py, names.into_iter().zip([e.e_x, e.e_v, e.e_q, e.e_qdot, e.e_r, e.e_omega].map(|v| v3py(py, &v).into_any())))
-}
-
 #[pymethods]
 impl PyController {
     /// Garbage-collector support: the Python objects a controller holds (its arguments and
@@ -261,8 +197,7 @@ impl PyController {
     /// (thrust, moment (3,)) or None}` (rad/s² body; N, N m body). Read-only.
     #[getter]
     fn memory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        let mem = self.inner.memory();
-        dict_of(py, [("W2c", plain(py, mem.w2c.map(|w| v3py(py, &w)))?), ("input", plain(py, mem.input.map(|(f, m)| (f, v3py(py, &m))))?)])
+        memory_dict(py, &self.inner.memory())
     }
 
     /// Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
@@ -270,7 +205,7 @@ impl PyController {
     /// e_v m/s, world; e_R, e_Omega body.
     #[getter]
     fn errors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        errors_dict(py, &self.inner.errors())
+        fields_dict(py, self.inner.errors().fields(), true)
     }
 
     /// Restores the initial memory (no previous W2c, no previous input) and clears `errors`.
@@ -282,12 +217,7 @@ impl PyController {
     /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
     fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
-        let r = Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?;
-        let names = ["x_load", "v_load", "a_load", "q", "q_dot", "q_ddot", "x_quad", "R", "Omega", "Omega_dot", "thrust"];
-        let v = [r.x_l, r.v_l, r.a_l, r.q_d, r.q_d_dot, r.q_d_ddot, r.x_q].map(|x| v3py(py, &x).into_any());
-        let w = [m3py(py, &r.rot_d)?.into_any(), v3py(py, &r.omega_d).into_any(), v3py(py, &r.omega_d_dot).into_any()];
-        let values = v.into_iter().chain(w).chain([plain(py, r.thrust_d)?]);
-        dict_of(py, names.into_iter().zip(values))
+        fields_dict(py, Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?.fields(), true)
     }
 
     /// The desired load position at t (m, world); None for the attitude-only controllers.
@@ -353,17 +283,13 @@ impl PyController {
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>, MemoryState)> {
         let c = slf.try_borrow()?;
         let (cls, args) = c.ctor.reduce(slf.as_any())?;
-        let (mem, e) = (c.inner.memory(), c.inner.errors());
-        let errors = [e.e_x, e.e_v, e.e_q, e.e_qdot, e.e_r, e.e_omega].map(Into::into);
-        Ok((cls, args, (mem.w2c.map(Into::into), mem.input.map(|(f, m)| (f, m.into())), errors)))
+        Ok((cls, args, pack_memory(&c.inner.memory(), &c.inner.errors())))
     }
 
     /// Restores the memory and errors that `__reduce__` kept.
     fn __setstate__(&mut self, state: MemoryState) {
-        let (w2c, input, e) = state;
-        let mem = Memory { w2c: w2c.map(Vector3::from), input: input.map(|(f, m)| (f, Vector3::from(m))) };
-        let [e_x, e_v, e_q, e_qdot, e_r, e_omega] = e.map(Vector3::from);
-        self.inner.set_memory(mem, TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega });
+        let (mem, errors) = unpack_memory(state);
+        self.inner.set_memory(mem, errors);
     }
 }
 
@@ -371,11 +297,6 @@ impl PyController {
 fn base(p: &Par, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
     let (traj_error, held) = callback.unzip();
     PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, held, ctor })
-}
-
-/// The plain value of an optional argument (None when absent).
-fn opt<'py>(py: Python<'py>, x: Option<&Any<'py>>) -> Any<'py> {
-    x.cloned().unwrap_or_else(|| py.None().into_bound(py))
 }
 
 /// The exact variant; an exception the user's trajectory raised during the solve is kept,
@@ -432,11 +353,8 @@ impl PyOffsetController {
             inner.set_w2(choice("w2", w, &W2S)?)?;
         }
         let py = params.py();
-        let (h, w) = (plain(py, hold_compensation)?, plain(py, w2)?);
-        let args = [("params", params.clone().into_any()), ("trajectory", trajectory.clone()), ("gains", opt(py, gains))];
-        let args =
-            args.into_iter().chain([("variant", plain(py, variant)?), ("hold_compensation", h), ("model", opt(py, model)), ("w2", w)]);
-        let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "variant", "hold_compensation", "w2"], [])?;
+        let ctor =
+            ctor!(py; params, trajectory, gains, variant, hold_compensation, model, w2; show trajectory, variant, hold_compensation, w2)?;
         Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyOffsetController {}))
     }
 }
@@ -457,13 +375,7 @@ impl PyZeroOffsetController {
         inner.set_hold_compensation(hold_compensation);
         inner.set_w2(choice("w2", w2, &W2S)?)?;
         let py = params.py();
-        let args = [("params", params.clone().into_any()), ("trajectory", trajectory.clone()), ("gains", opt(py, gains))];
-        let args = args.into_iter().chain([
-            ("hold_compensation", plain(py, hold_compensation)?),
-            ("model", opt(py, model)),
-            ("w2", plain(py, w2)?),
-        ]);
-        let ctor = Ctor::new(py, args)?.show(py, &["trajectory", "hold_compensation", "w2"], [])?;
+        let ctor = ctor!(py; params, trajectory, gains, hold_compensation, model, w2; show trajectory, hold_compensation, w2)?;
         Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyZeroOffsetController {}))
     }
 }
@@ -502,11 +414,7 @@ impl AttitudeReference for PyCallbackReference {
     fn at(&self, t: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64) {
         let what = "attitude reference must return (R_d, Omega_d, Omega_d_dot, thrust)";
         let read = |[a, b, c, f]: [Any<'_>; 4]| {
-            let m = array(&a, "R_d")?;
-            if m.shape != [3, 3] {
-                return Err(bad_shape("R_d must have shape (3, 3)", &m.shape));
-            }
-            let rot = Matrix3::from_row_slice(&m.data());
+            let rot = Matrix3::from_row_slice(&fixed(&a, "R_d", &[3, 3])?);
             Ok((rot, Vector3::from(vec3(&b, "Omega_d")?), Vector3::from(vec3(&c, "Omega_d_dot")?), float(&f, "thrust")?))
         };
         let nan = Vector3::repeat(f64::NAN);
@@ -521,14 +429,6 @@ fn callback_arg(obj: &Any, what: &str) -> PyResult<(Arc<PyCallbackReference>, (S
     }
     let (error, held) = (Slot::default(), Held::new(obj));
     Ok((Arc::new(PyCallbackReference { obj: held.clone(), error: error.clone() }), (error, held)))
-}
-
-/// The arguments of an attitude controller, as its constructor takes them.
-fn attitude_ctor(params: &Par, reference: &Any, gains: Opt, model: Opt, hold: bool) -> PyResult<Ctor> {
-    let py = params.py();
-    let args =
-        [("params", params.clone().into_any()), ("reference", reference.clone()), ("gains", opt(py, gains)), ("model", opt(py, model))];
-    Ctor::new(py, args.into_iter().chain([("hold_compensation", plain(py, hold)?)]))?.show(py, &["reference", "hold_compensation"], [])
 }
 
 /// The two attitude-only controllers: one constructor around the core controller `$core`
@@ -549,7 +449,8 @@ macro_rules! attitude_controller {
                 let (cb, callback) = callback_arg(reference, $returns)?;
                 let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
                 inner.set_hold_compensation(hold_compensation);
-                let ctor = attitude_ctor(params, reference, gains, model, hold_compensation)?;
+                let py = params.py();
+                let ctor = ctor!(py; params, reference, gains, model, hold_compensation; show reference, hold_compensation)?;
                 Ok(base(params, AnyController::$any(inner), Some(callback), ctor).add_subclass($py {}))
             }
         }

@@ -4,15 +4,18 @@
 //! `offsetquad::controller_batch`.
 
 use crate::control::PyController;
-use crate::convert::{self, array, float, shape_str};
-use crate::errors::PyResult;
+use crate::convert::{self, array, bad_shape, fixed, float};
+use crate::errors::{type_error, value_error, PyResult};
+use crate::macros_control::memory_dict;
 use crate::params::PyParams;
-use crate::trajectory::{v3py, PyTrajectory};
+use crate::trajectory::PyTrajectory;
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
 use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
+use offsetquad::present::columns;
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyTuple};
 
 /// Batches at least this large run on the thread pool.
 const PARALLEL_MIN: usize = 64;
@@ -40,20 +43,17 @@ fn rows_array<'py>(py: Python<'py>, data: Vec<f64>, rows: usize, width: usize) -
 
 /// `states` as (n, 24), `times` as a number or (n,).
 fn batch_args(states: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, n: usize) -> PyResult<(Vec<f64>, Vec<f64>)> {
-    let st = array(states, "states")?;
-    if st.shape != [n, STATE_DIM] {
-        return Err(crate::errors::value_error(format!("states must have shape ({n}, 24), got shape {}", shape_str(&st.shape))));
-    }
+    let st = fixed(states, "states", &[n, STATE_DIM])?;
     let times = if convert::is_array_like(t) {
         let a = array(t, "t")?;
         if a.shape != [n] {
-            return Err(crate::errors::value_error(format!("t must be a number or shape ({n},), got shape {}", shape_str(&a.shape))));
+            return Err(bad_shape(format!("t must be a number or shape ({n},)"), &a.shape));
         }
         a.data().into_owned()
     } else {
         vec![float(t, "t")?]
     };
-    Ok((st.data().into_owned(), times))
+    Ok((st, times))
 }
 
 impl PyControllerBatch {
@@ -89,11 +89,9 @@ impl PyControllerBatch {
     #[new]
     #[pyo3(signature = (controller, n, threads=None))]
     fn new(controller: &Bound<'_, PyAny>, n: &Bound<'_, PyAny>, threads: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
-        let c = controller
-            .cast::<PyController>()
-            .map_err(|_| crate::errors::type_error("controller must be a native offsetquad controller"))?;
+        let c = controller.cast::<PyController>().map_err(|_| type_error("controller must be a native offsetquad controller"))?;
         let n = convert::int(n, "n", 1, MAX_N)? as usize;
-        let inner = ControllerBatch::new(&c.try_borrow().map_err(|_| crate::errors::value_error("controller is in use"))?.inner, n)?;
+        let inner = ControllerBatch::new(&c.try_borrow().map_err(|_| value_error("controller is in use"))?.inner, n)?;
         Ok(PyControllerBatch { inner, threads: convert::threads(threads)?, proto: c.clone().unbind() })
     }
 
@@ -117,30 +115,20 @@ impl PyControllerBatch {
         let hold = dt.filter(|d| !d.is_none()).map(|d| float(d, "dt")).transpose()?;
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
         self.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
-        let thrust: Vec<f64> = out.iter().step_by(4).copied().collect();
-        let moment: Vec<f64> = out.chunks(4).flat_map(|r| r[1..4].iter().copied()).collect();
-        Ok((PyArray1::from_vec(py, thrust).into_any(), rows_array(py, moment, n, 3)?))
+        Ok((PyArray1::from_vec(py, columns(&out, 4, 0, 1)).into_any(), rows_array(py, columns(&out, 4, 1, 3), n, 3)?))
     }
 
     /// Restores the initial memory of every system, or of the rows where `rows` (bool (N,)) is True.
     #[pyo3(signature = (rows=None))]
     fn reset(&mut self, rows: Option<PyReadonlyArray1<'_, bool>>) -> PyResult<()> {
-        let r = rows
-            .as_ref()
-            .map(|r| r.as_slice())
-            .transpose()
-            .map_err(|_| crate::errors::value_error("rows must be a contiguous bool array"))?;
+        let r = rows.as_ref().map(|r| r.as_slice()).transpose().map_err(|_| value_error("rows must be a contiguous bool array"))?;
         Ok(self.inner.reset(r)?)
     }
 
     /// The memory of system `i` (as `Controller.memory`).
-    fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
         let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
-        let mem = offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index"));
-        let d = pyo3::types::PyDict::new(py);
-        d.set_item("W2c", mem.w2c.map(|w| v3py(py, &w)))?;
-        d.set_item("input", mem.input.map(|(f, m)| (f, v3py(py, &m))))?;
-        Ok(d)
+        memory_dict(py, &offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")))
     }
 }
 
@@ -173,8 +161,7 @@ impl PyEnvStepper {
         let mode = match residual_scale.filter(|r| !r.is_none()) {
             Some(r) => {
                 let a = array(r, "residual_scale")?;
-                let s: [f64; 4] =
-                    a.data().as_ref().try_into().map_err(|_| crate::errors::value_error("residual_scale must have shape (4,)"))?;
+                let s: [f64; 4] = a.data().as_ref().try_into().map_err(|_| value_error("residual_scale must have shape (4,)"))?;
                 ActionMode::Residual(s)
             }
             None => ActionMode::Direct(moment_scale),
@@ -203,12 +190,12 @@ impl PyEnvStepper {
         t: &Bound<'py, PyAny>,
         actions: &Bound<'py, PyAny>,
         active: PyReadonlyArray1<'py, bool>,
-    ) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
-        let mut b = batch.try_borrow_mut().map_err(|_| crate::errors::value_error("batch is in use"))?;
+    ) -> PyResult<Bound<'py, PyTuple>> {
+        let mut b = batch.try_borrow_mut().map_err(|_| value_error("batch is in use"))?;
         let n = b.inner.len();
         let (x, times) = batch_args(states, t, n)?;
         let a = array(actions, "actions")?.data().into_owned();
-        let act = active.as_slice().map_err(|_| crate::errors::value_error("active must be a contiguous bool array"))?.to_vec();
+        let act = active.as_slice().map_err(|_| value_error("active must be a contiguous bool array"))?.to_vec();
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), env_row::WIDTH * n, 0.0)?;
         let env = &self.inner;
         let size = (n * env.substeps) as f64;
@@ -218,8 +205,8 @@ impl PyEnvStepper {
 }
 
 /// Splits the rows of [`EnvStepper::step`] into the arrays `step` returns.
-fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'py, pyo3::types::PyTuple>> {
-    let part = |lo: usize, w: usize| -> Vec<f64> { out.chunks(env_row::WIDTH).flat_map(|r| r[lo..lo + w].iter().copied()).collect() };
+fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'py, PyTuple>> {
+    let part = |lo: usize, w: usize| columns(out, env_row::WIDTH, lo, w);
     let failed: Vec<bool> = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
     let desired = PyArray1::from_vec(py, part(env_row::DESIRED, 9)).reshape([n, 3, 3])?.into_any();
     let items = [
@@ -230,7 +217,7 @@ fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'p
         PyArray1::from_vec(py, part(env_row::TENSION, 1)).into_any(),
         desired,
     ];
-    Ok(pyo3::types::PyTuple::new(py, items)?)
+    Ok(PyTuple::new(py, items)?)
 }
 
 /// Registers the classes of this file.

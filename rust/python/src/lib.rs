@@ -16,6 +16,8 @@ mod interrupt;
 mod min_snap;
 // Linearisation and stability (issue 19).
 mod linear;
+// Issue 14: the plumbing of Gains, Params and the controllers.
+mod macros_control;
 mod params;
 mod sim;
 mod state;

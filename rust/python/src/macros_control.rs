@@ -1,0 +1,129 @@
+//! The plumbing `Gains`, `Params` and the controllers share (issue 14: the binding only
+//! converts; what the fields are is `offsetquad::present`): reading keywords as the core's
+//! [`Kind`]s, showing the core's [`Field`]s as Python values, the memory dict, the
+//! `value_class!` block (getters, `to_dict`, `from_dict`, `replace`, `__repr__`, `__eq__`,
+//! `__reduce__`) and `ctor!` (a controller's constructor arguments).
+
+use crate::convert::{array, float, is_array_like, vec3, Any, Opt};
+use crate::errors::PyResult;
+use crate::trajectory::{m3py, v3py};
+use crate::value::{dict_of, plain};
+use offsetquad::control::Memory;
+use offsetquad::present::{Field, Kind};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+
+/// Reads the keywords `args` (None: omitted) as the core's `fields` (name, kind), in order.
+pub fn read_fields<const N: usize>(args: [Opt; N], fields: &[(&str, Kind); N]) -> PyResult<[Option<Field>; N]> {
+    let mut out = [None; N];
+    for ((o, a), (name, kind)) in out.iter_mut().zip(args).zip(fields) {
+        *o = a.map(|x| read(x, name, *kind)).transpose()?;
+    }
+    Ok(out)
+}
+
+/// One keyword `name` of `kind`.
+fn read(x: &Any, name: &str, kind: Kind) -> PyResult<Field> {
+    Ok(match kind {
+        Kind::Num => Field::Num(float(x, name)?),
+        Kind::NumOrVec3 if !is_array_like(x) => Field::Num(float(x, name)?),
+        Kind::NumOrVec3 | Kind::Vec3 => Field::Vec3(vec3(x, name)?.into()),
+        Kind::Vec3OrMat3(_) => {
+            let a = array(x, name)?;
+            kind.from_array(name, &a.shape, &a.data())?
+        }
+    })
+}
+
+/// A field as a plain value (float, list, list of rows) or, with `arrays`, as a float or a
+/// NumPy array.
+pub fn show<'py>(py: Python<'py>, f: &Field, arrays: bool) -> PyResult<Any<'py>> {
+    match (f, arrays) {
+        (Field::Num(x), _) => plain(py, *x),
+        (Field::Vec3(v), false) => plain(py, v.as_slice().to_vec()),
+        (Field::Mat3(m), false) => plain(py, crate::params::rows3(m)),
+        (Field::Vec3(v), true) => Ok(v3py(py, v).into_any()),
+        (Field::Mat3(m), true) => Ok(m3py(py, m)?.into_any()),
+    }
+}
+
+/// The dict of the core's named `fields`, shown by [`show`].
+pub fn fields_dict<'py, const N: usize>(py: Python<'py>, fields: [(&'static str, Field); N], arrays: bool) -> PyResult<Bound<'py, PyDict>> {
+    dict_of(py, fields.into_iter().map(|(k, f)| show(py, &f, arrays).map(|v| (k, v))).collect::<PyResult<Vec<_>>>()?)
+}
+
+/// `{"W2c": (3,) or None, "input": (thrust, moment (3,)) or None}`.
+pub fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict>> {
+    dict_of(py, [("W2c", plain(py, mem.w2c.map(|w| v3py(py, &w)))?), ("input", plain(py, mem.input.map(|(f, m)| (f, v3py(py, &m))))?)])
+}
+
+/// The methods of a frozen value class `$py` around a core value `inner` with named fields
+/// (`$fields`: the core's keywords and kinds; `inner.fields()` its `to_dict`): `to_dict`,
+/// `from_dict`, `replace`, `__reduce__` (their docstrings given), the getters `get name = field` (the
+/// core field, shown as a float or array), `__repr__`, `__eq__`, `__reduce__`, then `$body`.
+macro_rules! value_class {
+    ($py:ident($fields:expr) {
+        to_dict: $(#[$td:meta])*, from_dict: $(#[$fd:meta])*, replace: $(#[$rd:meta])*, reduce: $(#[$red:meta])*,
+        $($(#[$gd:meta])* get $name:ident = $field:ident;)*
+    } $($body:tt)*) => {
+        #[pymethods]
+        impl $py {
+            $($body)*
+
+            $(#[$td])*
+            fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, ::pyo3::types::PyDict>> {
+                $crate::macros_control::fields_dict(py, self.inner.fields(), false)
+            }
+
+            $(#[$fd])*
+            #[classmethod]
+            fn from_dict<'py>(cls: &Bound<'py, ::pyo3::types::PyType>, d: &$crate::convert::Any<'py>) -> PyResult<$crate::convert::Any<'py>> {
+                $crate::value::from_dict(cls, d, &$fields.map(|(k, _)| k))
+            }
+
+            $(#[$rd])*
+            #[pyo3(signature = (**changes))]
+            fn replace<'py>(
+                slf: &Bound<'py, Self>,
+                changes: Option<&Bound<'py, ::pyo3::types::PyDict>>,
+            ) -> PyResult<$crate::convert::Any<'py>> {
+                $crate::value::replace(slf.as_any(), slf.get().to_dict(slf.py())?, changes, &$fields.map(|(k, _)| k))
+            }
+
+            $(
+                $(#[$gd])*
+                #[getter]
+                #[allow(non_snake_case)]
+                fn $name<'py>(&self, py: Python<'py>) -> PyResult<$crate::convert::Any<'py>> {
+                    $crate::macros_control::show(py, &self.inner.$field.into(), true)
+                }
+            )*
+
+            fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
+                $crate::value::repr(slf.as_any(), &slf.get().to_dict(slf.py())?, &[])
+            }
+
+            fn __eq__(&self, other: &$crate::convert::Any) -> bool {
+                other.cast::<$py>().map(|o| o.get().inner == self.inner).unwrap_or(false)
+            }
+
+            $(#[$red])*
+            fn __reduce__<'py>(
+                slf: &Bound<'py, Self>,
+            ) -> PyResult<(Bound<'py, ::pyo3::types::PyType>, Bound<'py, ::pyo3::types::PyTuple>)> {
+                $crate::value::reduce(slf.as_any(), &slf.get().to_dict(slf.py())?)
+            }
+        }
+    };
+}
+pub(crate) use value_class;
+
+/// The constructor arguments `$arg` (each under its own name, as a plain Python value) as a
+/// [`crate::value::Ctor`] whose `repr` shows `$shown`.
+macro_rules! ctor {
+    ($py:expr; $($arg:ident),+; show $($shown:ident),+) => {
+        $crate::value::Ctor::new($py, [$((stringify!($arg), $crate::value::plain($py, $arg)?)),+])?
+            .show($py, &[$(stringify!($shown)),+], [])
+    };
+}
+pub(crate) use ctor;

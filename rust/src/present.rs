@@ -1,0 +1,314 @@
+//! What the Python layer shows of the value types and controllers, decided here so that
+//! the binding only converts (issue 14): the named fields of [`Gains`] and [`Params`] (the
+//! constructor's keywords, their kinds, the defaults of omitted ones, the `to_dict`
+//! content), the names of the tracking errors and of the flat feed-forward, the packing of
+//! a controller's memory for pickling, and the columns of a batch's row-major outputs.
+
+use crate::control::{Gains, Memory, TrackingErrors, Variant, W2};
+use crate::error::{Error, Result};
+use crate::flatness::FlatReference;
+use crate::params::{Params, KEYS};
+use nalgebra::{Matrix3, Vector3};
+
+/// A named value: a number, a 3-vector or a 3x3 matrix.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Field {
+    /// A number.
+    Num(f64),
+    /// A 3-vector.
+    Vec3(Vector3<f64>),
+    /// A 3x3 matrix.
+    Mat3(Matrix3<f64>),
+}
+
+impl From<f64> for Field {
+    fn from(x: f64) -> Self {
+        Field::Num(x)
+    }
+}
+
+impl From<Vector3<f64>> for Field {
+    fn from(v: Vector3<f64>) -> Self {
+        Field::Vec3(v)
+    }
+}
+
+impl From<Matrix3<f64>> for Field {
+    fn from(m: Matrix3<f64>) -> Self {
+        Field::Mat3(m)
+    }
+}
+
+/// What a constructor keyword accepts.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Kind {
+    /// A real number.
+    Num,
+    /// A real number (every entry of a diagonal) or a length-3 vector.
+    NumOrVec3,
+    /// A length-3 vector.
+    Vec3,
+    /// An array of shape (3,) (a diagonal) or (3, 3); the text is what the error expects.
+    Vec3OrMat3(&'static str),
+}
+
+impl Kind {
+    /// The field of an array of `shape` (row-major `data`) for a [`Kind::Vec3OrMat3`]
+    /// keyword `name`; any other shape is refused naming `name`, the shape and the expectation.
+    pub fn from_array(self, name: &str, shape: &[usize], data: &[f64]) -> Result<Field> {
+        match (self, shape) {
+            (Kind::Vec3OrMat3(_), [3]) => Ok(Field::Vec3(Vector3::from_row_slice(data))),
+            (Kind::Vec3OrMat3(_), [3, 3]) => Ok(Field::Mat3(Matrix3::from_row_slice(data))),
+            (Kind::Vec3OrMat3(what), s) => Err(Error::invalid(name, format!("shape {}", shape_str(s)), what)),
+            (kind, _) => Err(Error::invalid(name, "an array", format!("a {kind:?} value"))),
+        }
+    }
+}
+
+/// A shape the way NumPy prints it: `(5,)`, `(3, 3)`.
+pub fn shape_str(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+impl Field {
+    /// The number (NaN for a vector or matrix, which validation then refuses; the binding
+    /// reads every keyword as its [`Kind`], so this does not happen).
+    pub fn num(&self) -> f64 {
+        match self {
+            Field::Num(x) => *x,
+            _ => f64::NAN,
+        }
+    }
+
+    /// The vector: a number is repeated, a matrix gives its diagonal.
+    pub fn vec3(&self) -> Vector3<f64> {
+        match self {
+            Field::Num(x) => Vector3::repeat(*x),
+            Field::Vec3(v) => *v,
+            Field::Mat3(m) => m.diagonal(),
+        }
+    }
+
+    /// The matrix: a vector is a diagonal, a number a multiple of the identity.
+    pub fn mat3(&self) -> Matrix3<f64> {
+        match self {
+            Field::Num(x) => Matrix3::identity() * *x,
+            Field::Vec3(v) => Matrix3::from_diagonal(v),
+            Field::Mat3(m) => *m,
+        }
+    }
+}
+
+/// `f`'s number, `default` when omitted.
+fn num_or(f: &Option<Field>, default: f64) -> f64 {
+    f.as_ref().map_or(default, Field::num)
+}
+
+/// The keywords of `Gains`, in order, with their kinds.
+pub const GAIN_FIELDS: [(&str, Kind); 7] = [
+    ("kx", Kind::NumOrVec3),
+    ("kv", Kind::NumOrVec3),
+    ("kq", Kind::Num),
+    ("kw", Kind::Num),
+    ("kR", Kind::Num),
+    ("kOmega", Kind::Num),
+    ("eps", Kind::Num),
+];
+
+/// What the `Params` inertia keyword expects.
+const INERTIA: &str = "3 principal moments or a 3x3 symmetric positive-definite matrix";
+
+/// The keywords of `Params` ([`KEYS`]), in order, with their kinds.
+pub const PARAMS_FIELDS: [(&str, Kind); 6] = [
+    (KEYS[0], Kind::Num),
+    (KEYS[1], Kind::Num),
+    (KEYS[2], Kind::Vec3OrMat3(INERTIA)),
+    (KEYS[3], Kind::Num),
+    (KEYS[4], Kind::Vec3),
+    (KEYS[5], Kind::Num),
+];
+
+/// The names of a controller's modes.
+pub const VARIANTS: [(&str, Variant); 2] = [("paper", Variant::Paper), ("exact", Variant::Exact)];
+/// The names of Step 1's W2 choices.
+pub const W2S: [(&str, W2); 2] = [("previous", W2::Previous), ("estimate", W2::Estimate)];
+
+impl Gains {
+    /// Gains from the keywords of [`GAIN_FIELDS`] (omitted: the [`Default`]), validated.
+    pub fn from_fields(f: &[Option<Field>; 7]) -> Result<Gains> {
+        let d = Gains::default();
+        let [kx, kv] = [(&f[0], d.kx), (&f[1], d.kv)].map(|(x, dv)| x.as_ref().map_or(dv, Field::vec3));
+        let [kq, kw, k_r, k_omega, eps] = [(2, d.kq), (3, d.kw), (4, d.k_r), (5, d.k_omega), (6, d.eps)].map(|(i, dv)| num_or(&f[i], dv));
+        Gains { kx, kv, kq, kw, k_r, k_omega, eps }.validate()
+    }
+
+    /// The gains as the keywords of [`GAIN_FIELDS`] (`to_dict`).
+    pub fn fields(&self) -> [(&'static str, Field); 7] {
+        let v = [Field::Vec3(self.kx), Field::Vec3(self.kv)];
+        let n = [self.kq, self.kw, self.k_r, self.k_omega, self.eps].map(Field::Num);
+        let mut it = v.into_iter().chain(n);
+        GAIN_FIELDS.map(|(k, _)| (k, it.next().expect("7 values")))
+    }
+}
+
+impl Params {
+    /// Parameters from the keywords of [`PARAMS_FIELDS`] (omitted: [`Params::paper`]), validated.
+    pub fn from_fields(f: &[Option<Field>; 6]) -> Result<Params> {
+        let d = Params::paper();
+        let (m_q, m_l, l, g) =
+            (num_or(&f[0], d.quad_mass), num_or(&f[1], d.load_mass), num_or(&f[3], d.cable_length), num_or(&f[5], d.gravity));
+        let (inertia, offset) = (f[2].as_ref().map_or(d.inertia, Field::mat3), f[4].as_ref().map_or(d.offset, Field::vec3));
+        Params::new(m_q, m_l, inertia, l, offset, g)
+    }
+
+    /// The parameters as the keywords of [`PARAMS_FIELDS`] (`to_dict`): a diagonal inertia
+    /// as its 3 principal moments, any other as the matrix.
+    pub fn fields(&self) -> [(&'static str, Field); 6] {
+        let j = &self.inertia;
+        let diagonal = (0..3).all(|i| (0..3).all(|k| i == k || j[(i, k)] == 0.0));
+        let j = if diagonal { Field::Vec3(j.diagonal()) } else { Field::Mat3(*j) };
+        let v = [Field::Num(self.quad_mass), Field::Num(self.load_mass), j, Field::Num(self.cable_length)];
+        let mut it = v.into_iter().chain([Field::Vec3(self.offset), Field::Num(self.gravity)]);
+        KEYS.map(|k| (k, it.next().expect("6 values")))
+    }
+
+    /// A hash of the bits of every field (equal parameters hash alike; Python's `__hash__`).
+    pub fn bits_hash(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::collections::hash_map::DefaultHasher::new();
+        for x in self.inertia.iter().chain(self.offset.iter()).chain(&[self.quad_mass, self.load_mass, self.cable_length, self.gravity]) {
+            x.to_bits().hash(&mut h);
+        }
+        h.finish()
+    }
+}
+
+/// The names of [`TrackingErrors`], in the order of [`TrackingErrors::fields`].
+pub const ERROR_KEYS: [&str; 6] = ["e_x", "e_v", "e_q", "e_qdot", "e_R", "e_Omega"];
+
+impl TrackingErrors {
+    /// The errors as `(name, vector)`, in the order of [`ERROR_KEYS`].
+    pub fn fields(&self) -> [(&'static str, Field); 6] {
+        let v = self.rows();
+        let mut it = v.into_iter();
+        ERROR_KEYS.map(|k| (k, Field::Vec3(Vector3::from(it.next().expect("6 errors")))))
+    }
+
+    /// The errors as six rows, in the order of [`ERROR_KEYS`].
+    pub fn rows(&self) -> [[f64; 3]; 6] {
+        [self.e_x, self.e_v, self.e_q, self.e_qdot, self.e_r, self.e_omega].map(Into::into)
+    }
+
+    /// The inverse of [`TrackingErrors::rows`].
+    pub fn from_rows(rows: [[f64; 3]; 6]) -> Self {
+        let [e_x, e_v, e_q, e_qdot, e_r, e_omega] = rows.map(Vector3::from);
+        TrackingErrors { e_x, e_v, e_q, e_qdot, e_r, e_omega }
+    }
+}
+
+/// The names of [`FlatReference::fields`].
+pub const REFERENCE_KEYS: [&str; 11] =
+    ["x_load", "v_load", "a_load", "q", "q_dot", "q_ddot", "x_quad", "R", "Omega", "Omega_dot", "thrust"];
+
+impl FlatReference {
+    /// The flat feed-forward as `(name, value)`, in the order of [`REFERENCE_KEYS`].
+    pub fn fields(&self) -> [(&'static str, Field); 11] {
+        let v = [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q].map(Field::Vec3);
+        let w = [Field::Mat3(self.rot_d), Field::Vec3(self.omega_d), Field::Vec3(self.omega_d_dot), Field::Num(self.thrust_d)];
+        let mut it = v.into_iter().chain(w);
+        REFERENCE_KEYS.map(|k| (k, it.next().expect("11 values")))
+    }
+}
+
+/// A controller's memory and last errors as pickling keeps them: `(W2c, (thrust, moment), errors)`.
+pub type MemoryState = (Option<[f64; 3]>, Option<(f64, [f64; 3])>, [[f64; 3]; 6]);
+
+/// Packs `mem` and `errors` into a [`MemoryState`].
+pub fn pack_memory(mem: &Memory, errors: &TrackingErrors) -> MemoryState {
+    (mem.w2c.map(Into::into), mem.input.map(|(f, m)| (f, m.into())), errors.rows())
+}
+
+/// The inverse of [`pack_memory`].
+pub fn unpack_memory(state: MemoryState) -> (Memory, TrackingErrors) {
+    let (w2c, input, e) = state;
+    let mem = Memory { w2c: w2c.map(Vector3::from), input: input.map(|(f, m)| (f, Vector3::from(m))) };
+    (mem, TrackingErrors::from_rows(e))
+}
+
+/// Columns `lo..lo + w` of the row-major rows of `width` entries in `out`, row after row.
+pub fn columns(out: &[f64], width: usize, lo: usize, w: usize) -> Vec<f64> {
+    out.chunks(width).flat_map(|r| r[lo..lo + w].iter().copied()).collect()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Omitted keywords are the defaults; a number for a diagonal is repeated; every
+    /// field read back from `fields` rebuilds the same value.
+    #[test]
+    fn gains_fields_default_repeat_and_round_trip() {
+        assert_eq!(Gains::from_fields(&[None; 7]).unwrap(), Gains::default());
+        let mut f = [None; 7];
+        f[0] = Some(Field::Num(3.0));
+        f[6] = Some(Field::Num(0.2));
+        let g = Gains::from_fields(&f).unwrap();
+        assert_eq!((g.kx, g.eps, g.kv), (Vector3::repeat(3.0), 0.2, Gains::default().kv));
+        assert_eq!(Gains::from_fields(&g.fields().map(|(_, v)| Some(v))).unwrap(), g);
+        assert_eq!(g.fields().map(|(k, _)| k), GAIN_FIELDS.map(|(k, _)| k));
+        f[2] = Some(Field::Num(-1.0));
+        assert!(Gains::from_fields(&f).unwrap_err().to_string().starts_with("kq"));
+    }
+
+    /// A diagonal inertia is shown as its moments, another as the matrix; both rebuild the
+    /// same parameters; the hash follows equality.
+    #[test]
+    fn params_fields_show_a_diagonal_inertia_as_moments_and_round_trip() {
+        let p = Params::paper();
+        assert_eq!(Params::from_fields(&[None; 6]).unwrap(), p);
+        assert_eq!(p.fields()[2].1, Field::Vec3(p.inertia.diagonal()));
+        let mut j = p.inertia;
+        j[(0, 1)] = 1e-4;
+        j[(1, 0)] = 1e-4;
+        let q = Params::new(p.quad_mass, p.load_mass, j, p.cable_length, p.offset, p.gravity).unwrap();
+        assert_eq!(q.fields()[2].1, Field::Mat3(j));
+        for x in [p, q] {
+            assert_eq!(Params::from_fields(&x.fields().map(|(_, v)| Some(v))).unwrap(), x);
+        }
+        assert_eq!(p.bits_hash(), Params::paper().bits_hash());
+        assert_ne!(p.bits_hash(), q.bits_hash());
+    }
+
+    /// An inertia array of shape (3,) is a diagonal, (3, 3) a matrix, others are refused
+    /// with the shape as NumPy prints it.
+    #[test]
+    fn inertia_arrays_are_read_by_shape() {
+        let k = PARAMS_FIELDS[2].1;
+        assert_eq!(k.from_array("inertia", &[3], &[1.0, 2.0, 3.0]).unwrap(), Field::Vec3(Vector3::new(1.0, 2.0, 3.0)));
+        let m = k.from_array("inertia", &[3, 3], &[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0]).unwrap();
+        assert_eq!(m.mat3()[(0, 1)], 2.0);
+        let e = k.from_array("inertia", &[2], &[1.0, 2.0]).unwrap_err().to_string();
+        assert_eq!(e, format!("inertia must be {INERTIA}, got shape (2,)"));
+        assert_eq!(shape_str(&[2, 24]), "(2, 24)");
+    }
+
+    /// The memory and errors survive packing; the error names follow the fields.
+    #[test]
+    fn memory_packs_and_unpacks() {
+        let mem = Memory { w2c: Some(Vector3::new(1.0, 2.0, 3.0)), input: Some((4.0, Vector3::new(5.0, 6.0, 7.0))) };
+        let e = TrackingErrors { e_omega: Vector3::new(8.0, 9.0, 10.0), ..TrackingErrors::default() };
+        assert_eq!(unpack_memory(pack_memory(&mem, &e)), (mem, e));
+        assert_eq!(e.fields()[5], ("e_Omega", Field::Vec3(e.e_omega)));
+    }
+
+    /// The columns of two rows of width 4.
+    #[test]
+    fn columns_of_rows() {
+        let out = [0.0, 1.0, 2.0, 3.0, 10.0, 11.0, 12.0, 13.0];
+        assert_eq!(columns(&out, 4, 0, 1), vec![0.0, 10.0]);
+        assert_eq!(columns(&out, 4, 1, 3), vec![1.0, 2.0, 3.0, 11.0, 12.0, 13.0]);
+    }
+}

@@ -15,9 +15,10 @@ BINDING, CORE = ROOT / "rust" / "python" / "src", ROOT / "rust" / "src"
 
 #: The goal of issue 14: the binding at most 15 % of all Rust lines.
 GOAL = 0.15
-#: The ratchet on the way there: the share after session 4 (20.8 %) (lower it whenever the binding
-#: shrinks; never raise it: new binding code must be paid for by moving logic to the core).
-CEILING = 0.21
+#: The ratchet on the way there: the share after session 5's control/params step (20.3 %; 20.8 %
+#: after session 4) (lower it whenever the binding shrinks; never raise it: new binding code must
+#: be paid for by moving logic to the core).
+CEILING = 0.205
 #: The longest function allowed in the binding (lines).
 MAX_FN_LINES = 40
 

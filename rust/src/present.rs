@@ -2,9 +2,12 @@
 //! the binding only converts (issue 14): the named fields of [`Gains`] and [`Params`] (the
 //! constructor's keywords, their kinds, the defaults of omitted ones, the `to_dict`
 //! content), the names of the tracking errors and of the flat feed-forward, the packing of
-//! a controller's memory for pickling, and the columns of a batch's row-major outputs.
+//! a controller's memory for pickling, the columns of a batch's row-major outputs; and the
+//! choices the Python constructors make (a controller's options, a batch's thread policy and
+//! size bound, an environment's action mode).
 
-use crate::control::{Gains, Memory, TrackingErrors, Variant, W2};
+use crate::control::{Gains, GeometricController, Memory, TrackingErrors, Variant, W2};
+use crate::controller_batch::ActionMode;
 use crate::error::{Error, Result};
 use crate::flatness::FlatReference;
 use crate::params::{Params, KEYS};
@@ -243,6 +246,39 @@ pub fn columns(out: &[f64], width: usize, lo: usize, w: usize) -> Vec<f64> {
     out.chunks(width).flat_map(|r| r[lo..lo + w].iter().copied()).collect()
 }
 
+impl GeometricController {
+    /// The controller with the hold compensation and Step 1's `w2` set where given (None:
+    /// the design's default); a `w2` the variant does not allow is refused.
+    pub fn with_options(mut self, hold_compensation: Option<bool>, w2: Option<W2>) -> Result<Self> {
+        if let Some(h) = hold_compensation {
+            self.set_hold_compensation(h);
+        }
+        if let Some(w) = w2 {
+            self.set_w2(w)?;
+        }
+        Ok(self)
+    }
+}
+
+/// Batches at least this large run on the thread pool.
+pub const PARALLEL_MIN: usize = 64;
+
+/// The largest controller batch (as the vector environment's `MAX_NUM_ENVS`).
+pub const MAX_BATCH: i64 = 1_000_000;
+
+/// Whether a batch of `n` systems on `threads` threads (None: every core) runs on the pool:
+/// one thread, or a small batch, runs on the calling thread, without a pool hand-off.
+pub fn runs_parallel(n: usize, threads: Option<usize>) -> bool {
+    n >= PARALLEL_MIN && threads != Some(1)
+}
+
+impl ActionMode {
+    /// The residual mode with `residual_scale` when given, else the direct mode with `moment_scale`.
+    pub fn new(residual_scale: Option<[f64; 4]>, moment_scale: f64) -> Self {
+        residual_scale.map_or(ActionMode::Direct(moment_scale), ActionMode::Residual)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -302,6 +338,30 @@ mod tests {
         let e = TrackingErrors { e_omega: Vector3::new(8.0, 9.0, 10.0), ..TrackingErrors::default() };
         assert_eq!(unpack_memory(pack_memory(&mem, &e)), (mem, e));
         assert_eq!(e.fields()[5], ("e_Omega", Field::Vec3(e.e_omega)));
+    }
+
+    /// Options override the design's defaults only where given; the exact variant refuses
+    /// `w2 = "previous"`.
+    #[test]
+    fn controller_options_apply_where_given() {
+        let traj: std::sync::Arc<dyn crate::trajectory::Trajectory> = std::sync::Arc::new(crate::trajectory::Circle::new(1.0, 0.3));
+        let paper = || GeometricController::paper(Params::paper(), traj.clone(), Gains::default()).unwrap();
+        let (h, w) = (paper().hold_compensation(), paper().w2());
+        let same = paper().with_options(None, None).unwrap();
+        assert_eq!((same.hold_compensation(), same.w2()), (h, w));
+        let other = paper().with_options(Some(!h), Some(W2::Estimate)).unwrap();
+        assert_eq!((other.hold_compensation(), other.w2()), (!h, W2::Estimate));
+        let exact = GeometricController::exact(Params::paper(), traj, Gains::exact()).unwrap();
+        assert!(exact.with_options(None, Some(W2::Previous)).is_err());
+    }
+
+    /// The pool only for big batches with more than one thread; the action mode by its argument.
+    #[test]
+    fn batch_policy_and_action_mode() {
+        assert!(!runs_parallel(PARALLEL_MIN - 1, None) && runs_parallel(PARALLEL_MIN, None));
+        assert!(!runs_parallel(PARALLEL_MIN, Some(1)) && runs_parallel(PARALLEL_MIN, Some(2)));
+        assert_eq!(ActionMode::new(None, 0.5), ActionMode::Direct(0.5));
+        assert_eq!(ActionMode::new(Some([1.0; 4]), 0.5), ActionMode::Residual([1.0; 4]));
     }
 
     /// The columns of two rows of width 4.

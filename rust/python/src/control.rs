@@ -342,16 +342,11 @@ impl PyOffsetController {
         w2: Option<&str>,
     ) -> PyResult<Init<Self>> {
         let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
-        let mut inner = match choice("variant", variant, &VARIANTS)? {
+        let inner = match choice("variant", variant, &VARIANTS)? {
             Variant::Paper => GeometricController::paper(m, traj, g)?,
             Variant::Exact => exact_arg(m, traj, g, &callback.as_ref().map(|c| c.0.clone()))?,
         };
-        if let Some(h) = hold_compensation {
-            inner.set_hold_compensation(h);
-        }
-        if let Some(w) = w2 {
-            inner.set_w2(choice("w2", w, &W2S)?)?;
-        }
+        let inner = inner.with_options(hold_compensation, w2.map(|w| choice("w2", w, &W2S)).transpose()?)?;
         let py = params.py();
         let ctor =
             ctor!(py; params, trajectory, gains, variant, hold_compensation, model, w2; show trajectory, variant, hold_compensation, w2)?;
@@ -371,9 +366,8 @@ impl PyZeroOffsetController {
     #[pyo3(signature = (params, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
     fn new(params: &Par, trajectory: &Any, gains: Opt, hold_compensation: bool, model: Opt, w2: &str) -> PyResult<Init<Self>> {
         let (traj, callback) = trajectory_arg(trajectory)?;
-        let mut inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
-        inner.set_hold_compensation(hold_compensation);
-        inner.set_w2(choice("w2", w2, &W2S)?)?;
+        let inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
+        let inner = inner.with_options(Some(hold_compensation), Some(choice("w2", w2, &W2S)?))?;
         let py = params.py();
         let ctor = ctor!(py; params, trajectory, gains, hold_compensation, model, w2; show trajectory, hold_compensation, w2)?;
         Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyZeroOffsetController {}))

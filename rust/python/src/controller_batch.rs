@@ -12,16 +12,10 @@ use crate::trajectory::PyTrajectory;
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
 use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
-use offsetquad::present::columns;
+use offsetquad::present::{columns, runs_parallel, MAX_BATCH};
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
-
-/// Batches at least this large run on the thread pool.
-const PARALLEL_MIN: usize = 64;
-
-/// The largest batch (as the vector environment's `MAX_NUM_ENVS`).
-const MAX_N: i64 = 1_000_000;
 
 /// `N` copies of a native controller, each with its own memory (starting from the initial
 /// one): `compute(t, states (N, 24), dt=None) -> (thrust (N,), moment (N, 3))` evaluates
@@ -65,8 +59,7 @@ impl PyControllerBatch {
         size: f64,
         work: impl FnOnce(&mut ControllerBatch, bool, &offsetquad::cancel::Cancel) -> offsetquad::Result<R> + Send,
     ) -> PyResult<R> {
-        // One thread, or a small batch: on the calling thread, without a pool hand-off.
-        let parallel = self.inner.len() >= PARALLEL_MIN && self.threads != Some(1);
+        let parallel = runs_parallel(self.inner.len(), self.threads);
         let (threads, inner) = (self.threads, &mut self.inner);
         let proto = self.proto.bind(py).borrow();
         drop(proto.take_callback_error());
@@ -90,7 +83,7 @@ impl PyControllerBatch {
     #[pyo3(signature = (controller, n, threads=None))]
     fn new(controller: &Bound<'_, PyAny>, n: &Bound<'_, PyAny>, threads: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
         let c = controller.cast::<PyController>().map_err(|_| type_error("controller must be a native offsetquad controller"))?;
-        let n = convert::int(n, "n", 1, MAX_N)? as usize;
+        let n = convert::int(n, "n", 1, MAX_BATCH)? as usize;
         let inner = ControllerBatch::new(&c.try_borrow().map_err(|_| value_error("controller is in use"))?.inner, n)?;
         Ok(PyControllerBatch { inner, threads: convert::threads(threads)?, proto: c.clone().unbind() })
     }
@@ -158,14 +151,10 @@ impl PyEnvStepper {
         moment_scale: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let moment_scale = convert::opt_float(moment_scale, "moment_scale", 0.0)?;
-        let mode = match residual_scale.filter(|r| !r.is_none()) {
-            Some(r) => {
-                let a = array(r, "residual_scale")?;
-                let s: [f64; 4] = a.data().as_ref().try_into().map_err(|_| value_error("residual_scale must have shape (4,)"))?;
-                ActionMode::Residual(s)
-            }
-            None => ActionMode::Direct(moment_scale),
+        let scale = |r: &Bound<'_, PyAny>| {
+            array(r, "residual_scale")?.data().as_ref().try_into().map_err(|_| value_error("residual_scale must have shape (4,)"))
         };
+        let mode = ActionMode::new(residual_scale.filter(|r| !r.is_none()).map(scale).transpose()?, moment_scale);
         let inner = EnvStepper {
             plant: params.get().inner,
             traj: trajectory.get().inner.clone(),

@@ -34,6 +34,7 @@
 
 pub mod alloc;
 pub mod batch;
+pub mod callback;
 pub mod cancel;
 pub mod control;
 pub mod controller_batch;
@@ -41,6 +42,7 @@ pub mod diagnostics;
 pub mod dynamics;
 pub mod error;
 pub mod exact;
+pub mod fields;
 pub mod flatness;
 pub mod fourier;
 pub mod integrate;
@@ -52,6 +54,7 @@ pub mod math;
 pub mod min_snap;
 pub mod parallel;
 pub mod params;
+pub mod run_spec;
 pub mod sim;
 pub mod slack_batch;
 pub mod stack;

@@ -8,11 +8,12 @@ use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any, Arr1, 
 use crate::errors::PyResult;
 use crate::params::Par;
 use crate::state::StateCall;
+use nalgebra::Vector3;
 use numpy::PyArray1;
-use offsetquad::batch::read_state;
-use offsetquad::dynamics::hybrid::{advance, HybridOptions, HybridState, Mode};
-use offsetquad::error::{check_positive, Error};
-use offsetquad::slack_batch::{self as rows, read_slack};
+use offsetquad::dynamics::hybrid::{HybridOptions, Mode};
+use offsetquad::error::check_positive;
+use offsetquad::run_spec::{hybrid_step as hybrid_step_checked, read_hybrid};
+use offsetquad::slack_batch as rows;
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::PyList;
@@ -111,18 +112,9 @@ fn hybrid_step<'py>(
         contact_speed: opt_float(contact_speed, "contact_speed", d.contact_speed)?,
         max_events_per_step: opt_int(max_events_per_step, "max_events_per_step", 1, i64::MAX, d.max_events_per_step as i64)? as usize,
     };
-    let data = fixed(state, "state", &[STATE_DIM])?;
-    let x = match mode {
-        Mode::Taut => HybridState::Taut(read_state(&data, 0, false)?),
-        Mode::Slack => HybridState::Slack(read_slack(&data, 0, false)?),
-    };
-    let (m, mut events) = (nalgebra::Vector3::from(vec3(moment, "moment")?), Vec::new());
-    let y = advance(&params.get().inner, &x, &offsetquad::Input::new(thrust, m), t, dt, &opts, &mut |e| {
-        events.push((e.time, e.kind.name(), e.impulse))
-    })?;
-    if !y.to_array().iter().all(|v| v.is_finite()) {
-        return Err(Error::invalid("state", "a non-finite result", "inputs small enough not to overflow").into());
-    }
+    let x = read_hybrid(mode, &fixed(state, "state", &[STATE_DIM])?)?;
+    let (u, mut events) = (offsetquad::Input::new(thrust, Vector3::from(vec3(moment, "moment")?)), Vec::new());
+    let y = hybrid_step_checked(&params.get().inner, &x, &u, (t, dt), &opts, &mut |e| events.push((e.time, e.kind.name(), e.impulse)))?;
     Ok((PyArray1::from_slice(py, &y.to_array()), y.mode().name(), PyList::new(py, events)?))
 }
 

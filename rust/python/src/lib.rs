@@ -2,6 +2,7 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics. Each
 //! module registers what it defines; this file is the module table.
 
+mod args_sim;
 mod control;
 // issue 15: batched controllers and the vector environment's step
 mod controller_batch;

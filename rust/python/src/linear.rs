@@ -1,14 +1,15 @@
 //! Linearisation and stability (`offsetquad::linear`): converts the arguments and the results
 //! only. The Python wrappers are in `python/offsetquad/linear.py`.
 
+use crate::args_sim::{dict, to_py};
 use crate::control::{read_taut_state, PyController};
-use crate::convert::{float, vec3, Any, Arr1, Arr2};
+use crate::convert::{float, vec3, Any, Arr1};
 use crate::errors::PyResult;
 use crate::params::Par;
-use crate::trajectory::v3py;
-use nalgebra::{Complex, DMatrix, Vector3};
-use numpy::{PyArray1, PyArray2};
-use offsetquad::control::{Controller, GeometricController, Memory};
+use nalgebra::{DMatrix, Vector3};
+use numpy::PyArray1;
+use offsetquad::control::{Controller, GeometricController};
+use offsetquad::fields::Value;
 use offsetquad::linear::{self, Stability};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -19,16 +20,8 @@ type Dict<'py> = Bound<'py, PyDict>;
 type Analysis = fn(&offsetquad::Params, &GeometricController, f64, &offsetquad::cancel::Cancel) -> offsetquad::Result<Stability>;
 
 /// A matrix as a float64 NumPy array of the same shape.
-fn mat<'py>(py: Python<'py>, m: &DMatrix<f64>) -> PyResult<Arr2<'py>> {
-    let rows: Vec<Vec<f64>> = m.row_iter().map(|r| r.iter().copied().collect()).collect();
-    PyArray2::from_vec2(py, &rows).map_err(|e| crate::errors::value_error(e.to_string()))
-}
-
-/// `(re, im)` arrays of complex numbers.
-fn complex<'py>(py: Python<'py>, z: &[Complex<f64>]) -> (Arr1<'py>, Arr1<'py>) {
-    let re: Vec<f64> = z.iter().map(|c| c.re).collect();
-    let im: Vec<f64> = z.iter().map(|c| c.im).collect();
-    (PyArray1::from_vec(py, re), PyArray1::from_vec(py, im))
+fn mat<'py>(py: Python<'py>, rows: usize, cols: usize, m: &[f64]) -> PyResult<Any<'py>> {
+    to_py(py, Value::matrix(&DMatrix::from_column_slice(rows, cols, m)))
 }
 
 fn point(state: &Any, thrust: &Any, moment: &Any) -> PyResult<(offsetquad::TautState, f64, Vector3<f64>)> {
@@ -40,19 +33,12 @@ fn geometric(c: &PyController) -> PyResult<&GeometricController> {
     c.inner.geometric().ok_or_else(|| crate::errors::type_error("controller must be an OffsetController or a ZeroOffsetController"))
 }
 
-fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Dict<'py>> {
-    let d = PyDict::new(py);
-    d.set_item("W2c", mem.w2c.map(|w| v3py(py, &w)))?;
-    d.set_item("input", mem.input.map(|(f, m)| (f, v3py(py, &m))))?;
-    Ok(d)
-}
-
 /// `(A (16, 16), B (16, 4))` of the continuous dynamics at `(state, thrust, moment)`.
 #[pyfunction]
-pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
+pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Any<'py>, Any<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (a, b) = linear::linearize(&params.get().inner, &s, f, &m)?;
-    Ok((mat(py, &DMatrix::from_column_slice(16, 16, a.as_slice()))?, mat(py, &DMatrix::from_column_slice(16, 4, b.as_slice()))?))
+    Ok((mat(py, 16, 16, a.as_slice())?, mat(py, 16, 4, b.as_slice())?))
 }
 
 /// `(Phi (16, 16), Gamma (16, 4), end state (24,))` of one RK4 + projection step.
@@ -64,11 +50,10 @@ pub fn step_jacobian<'py>(
     thrust: &Any,
     moment: &Any,
     dt: &Any,
-) -> PyResult<(Arr2<'py>, Arr2<'py>, Arr1<'py>)> {
+) -> PyResult<(Any<'py>, Any<'py>, Arr1<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (y, phi, gamma) = linear::step_jacobian(&params.get().inner, &s, f, &m, float(dt, "dt")?)?;
-    let phi = mat(py, &DMatrix::from_column_slice(16, 16, phi.as_slice()))?;
-    Ok((phi, mat(py, &DMatrix::from_column_slice(16, 4, gamma.as_slice()))?, PyArray1::from_slice(py, &y.to_array())))
+    Ok((mat(py, 16, 16, phi.as_slice())?, mat(py, 16, 4, gamma.as_slice())?, PyArray1::from_slice(py, &y.to_array())))
 }
 
 /// `(J (n, n), names)` of one closed-loop sample from the controller's current memory.
@@ -80,28 +65,12 @@ pub fn closed_loop_jacobian<'py>(
     t: &Any,
     state: &Any,
     dt: &Any,
-) -> PyResult<(Arr2<'py>, Vec<String>)> {
+) -> PyResult<(Any<'py>, Vec<String>)> {
     let (t, s, dt) = (float(t, "t")?, read_taut_state(state)?, float(dt, "dt")?);
     let g = geometric(&controller)?;
     let mem = controller.inner.memory();
     let j = PyController::with_callbacks(&controller.traj_error, || linear::closed_loop_jacobian(&params.get().inner, g, t, &s, &mem, dt))?;
-    Ok((mat(py, &j.matrix)?, linear::loop_names(g)))
-}
-
-fn stability_dict<'py>(py: Python<'py>, s: &Stability) -> PyResult<Dict<'py>> {
-    let d = PyDict::new(py);
-    d.set_item("period", s.period)?;
-    d.set_item("dt", s.dt)?;
-    d.set_item("steps", s.steps)?;
-    d.set_item("names", s.names.clone())?;
-    d.set_item("state", PyArray1::from_slice(py, &s.state.to_array()))?;
-    d.set_item("memory", memory_dict(py, &s.memory)?)?;
-    d.set_item("monodromy", mat(py, &s.monodromy)?)?;
-    d.set_item("multipliers", complex(py, &s.multipliers))?;
-    d.set_item("mode", complex(py, &s.mode))?;
-    d.set_item("slowest_rate", s.slowest_rate)?;
-    d.set_item("residual", s.residual)?;
-    Ok(d)
+    Ok((to_py(py, Value::matrix(&j.matrix))?, linear::loop_names(g)))
 }
 
 /// Runs `work` without the GIL, stoppable by Ctrl-C (`KeyboardInterrupt`), with the
@@ -127,7 +96,7 @@ fn interruptible<R: Send>(
 fn stability<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any, analyse: Analysis) -> PyResult<Dict<'py>> {
     let (dt, g, plant) = (float(dt, "dt")?, geometric(&controller)?, params.get().inner);
     let s = interruptible(py, &controller, 1e6, |cancel| analyse(&plant, g, dt, cancel))?;
-    stability_dict(py, &s)
+    dict(py, s.value())
 }
 
 /// The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict).

@@ -1,187 +1,80 @@
 //! `offsetquad._core.simulate` and `simulate_many`: the closed loop in Rust, results as
 //! NumPy arrays; controllers written in Python.
 
+use crate::args_sim::dict;
+use crate::args_sim::{given, opt_count, opt_real};
 use crate::control::{read_taut_state, PyController};
-use crate::convert::{bad_shape, choice, fixed, float, opt_float, opt_int, vec3, Any};
+use crate::convert::{array, bad_shape, choice, fixed, float, vec3, Any, Opt};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::interrupt::detach_interruptible;
 use crate::params::{Par, PyParams};
-use crate::value::{dict_of, plain};
+use crate::vehicle_disturbance::disturbance_error;
 use nalgebra::Vector3;
 use numpy::PyArray1;
-use offsetquad::control::{AnyController, Controller, LawOutput, Memory, TrackingErrors};
-use offsetquad::dynamics::hybrid::{Event, HybridOptions, HybridState};
-use offsetquad::error::{Error, Result};
-use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord, TensionStats, ThrustStats};
-use offsetquad::stack::{Column, ColumnBuf, Stacked};
-use offsetquad::state::{SlackState, STATE_DIM};
+use offsetquad::callback::FnController;
+use offsetquad::control::AnyController;
+use offsetquad::dynamics::hybrid::HybridState;
+use offsetquad::run_spec::{self, Failure, RunSpec};
+use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord};
+use offsetquad::state::{SlackState, TautState, STATE_DIM};
 use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
-use std::sync::Mutex;
+use pyo3::types::PyDict;
 
 /// A controller written in Python: an object with `compute(t, state)` or a callable
 /// `f(t, state)`, returning `(thrust, moment)`. Its memory is its own: [`Controller::reset`]
 /// calls the object's `reset()` if it has one. Its exception is kept and re-raised.
-struct PyCallbackController {
-    obj: Py<PyAny>,
-    method: bool,
-    error: Mutex<Option<PyErr>>,
-}
-
-impl PyCallbackController {
-    /// Wraps `controller`: an object with `compute(t, state)` or a callable.
-    fn new(controller: &Any<'_>) -> PyResult<Self> {
-        let method = controller.hasattr("compute")?;
-        if !method && !controller.is_callable() {
-            let got = crate::convert::type_name(controller);
-            return Err(type_error(format!("controller must have compute(t, state) -> (thrust, moment) or be callable, got {got}")));
-        }
-        Ok(PyCallbackController { obj: controller.clone().unbind(), method, error: Mutex::new(None) })
+#[allow(clippy::type_complexity)]
+fn py_controller(
+    controller: &Any<'_>,
+) -> PyResult<
+    FnController<impl Fn(f64, &TautState) -> Result<(f64, Vector3<f64>), PyErr> + Send, impl FnMut() -> Result<(), PyErr> + Send, PyErr>,
+> {
+    let method = controller.hasattr("compute")?;
+    if !method && !controller.is_callable() {
+        let got = crate::convert::type_name(controller);
+        return Err(type_error(format!("controller must have compute(t, state) -> (thrust, moment) or be callable, got {got}")));
     }
-
-    fn keep(&self, e: PyErr) {
-        self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
-    }
-
-    fn take_error(&self) -> Option<PyErr> {
-        self.error.lock().unwrap_or_else(|p| p.into_inner()).take()
-    }
-
-    fn call(&self, t: f64, s: &offsetquad::TautState) -> PyResult<(f64, Vector3<f64>)> {
+    let (obj, own) = (controller.clone().unbind(), controller.clone().unbind());
+    let law = move |t: f64, s: &TautState| {
         Python::attach(|py| {
-            let (o, st) = (self.obj.bind(py), PyArray1::from_slice(py, &s.to_array()));
-            let out = if self.method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
+            let (o, st) = (obj.bind(py), PyArray1::from_slice(py, &s.to_array()));
+            let out = if method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
             let (f, m): (Any<'_>, Any<'_>) =
                 out.extract().map_err(|_| type_error("controller.compute(t, state) must return (thrust, moment)"))?;
             Ok((float(&f, "thrust returned by the controller")?, Vector3::from(vec3(&m, "moment returned by the controller")?)))
         })
-    }
-}
-
-impl Controller for PyCallbackController {
-    fn law(&self, t: f64, s: &offsetquad::TautState, _mem: &Memory) -> Result<LawOutput> {
-        match self.call(t, s) {
-            Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
-                Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default(), internals: Default::default() })
-            }
-            Ok((f, m)) => Err(Error::invalid("controller output", format!("thrust = {f}, moment = {m:?}"), "finite")),
-            Err(e) => {
-                self.keep(e.0);
-                Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))
-            }
-        }
-    }
-
-    fn memory(&self) -> Memory {
-        Memory::default()
-    }
-
-    fn set_memory(&mut self, _mem: Memory, _errors: TrackingErrors) {}
-
-    fn reset(&mut self) {
-        let r = Python::attach(|py| match self.obj.bind(py).getattr("reset") {
-            Ok(f) if self.method && f.is_callable() => f.call0().map(|_| ()),
+        .map_err(|e: crate::errors::Fail| e.0)
+    };
+    let reset = move || {
+        Python::attach(|py| match own.bind(py).getattr("reset") {
+            Ok(f) if method && f.is_callable() => f.call0().map(|_| ()),
             _ => Ok(()),
-        });
-        if let Err(e) = r {
-            self.keep(e);
-        }
-    }
-}
-
-/// How a run ended early, for the Python wrapper: `(kind, message, time, step)` with kind
-/// "diverged" or "interrupted".
-type Failure = (&'static str, String, f64, usize);
-
-fn failure_of(error: &Error) -> Option<Failure> {
-    match error {
-        Error::Diverged { time, step, .. } => Some(("diverged", error.to_string(), *time, *step)),
-        Error::Interrupted { time, step } => Some(("interrupted", error.to_string(), *time, *step)),
-        Error::Invalid { .. } | Error::TooBig { .. } => None,
-    }
+        })
+    };
+    Ok(FnController::new(law, reset))
 }
 
 /// The run options shared by `simulate` and `simulate_many`, converted (no thrust limits).
 fn run_options(
     duration: &Any<'_>,
     dt: &Any<'_>,
-    record_every: Option<&Any<'_>>,
-    envelope: Option<&Any<'_>>,
+    every: Opt,
+    envelope: Opt,
     cable: &str,
-    restitution: Option<&Any<'_>>,
+    restitution: Opt,
 ) -> PyResult<SimOptions<'static>> {
     let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
-    let record_every = opt_int(record_every, "record_every", 1, i64::MAX, 1)? as usize;
-    let envelope = opt_float(envelope, "envelope", 1e4)?;
-    // Checked whatever the cable model: a bad value is refused, not ignored by a rigid run.
-    let hybrid = HybridOptions { restitution: opt_float(restitution, "restitution", 0.0)?, ..Default::default() };
-    hybrid.validate()?;
+    let (record_every, envelope) = (opt_count(every, "record_every", 1, i64::MAX)?, opt_real(envelope, "envelope")?);
+    let hybrid = RunSpec::hybrid_options(opt_real(restitution, "restitution")?)?;
     let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
-    let opts = SimOptions { duration, dt, record_every, envelope, cable, ..Default::default() };
-    opts.steps()?;
-    Ok(opts)
+    Ok(RunSpec { duration, dt, record_every, envelope, cable }.options()?)
 }
 
-/// `thrust_limits`: None or `(min, max)`, N (infinite bounds allowed).
-fn limits_arg(obj: Option<&Any<'_>>) -> PyResult<Option<(f64, f64)>> {
-    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(None) };
-    let a = crate::convert::array(obj, "thrust_limits")?;
-    match a.data().as_ref() {
-        [lo, hi] if a.shape == [2] => Ok(Some((*lo, *hi))),
-        _ => Err(bad_shape("thrust_limits must be None or (min, max) in N", &a.shape)),
-    }
-}
-
-fn events_list<'py>(py: Python<'py>, events: &[Event]) -> PyResult<Bound<'py, PyList>> {
-    Ok(PyList::new(py, events.iter().map(|e| (e.time, e.kind.name(), e.impulse)))?)
-}
-
-fn thrust_stats_dict<'py>(py: Python<'py>, st: &ThrustStats) -> PyResult<Bound<'py, PyDict>> {
-    let items = [
-        ("samples", plain(py, st.samples)?),
-        ("min", plain(py, st.min)?),
-        ("max", plain(py, st.max)?),
-        ("negative", plain(py, st.negative)?),
-        ("first_negative", plain(py, st.first_negative)?),
-        ("alternations", plain(py, st.alternations)?),
-        ("first_alternation", plain(py, st.first_alternation)?),
-    ];
-    dict_of(py, items)
-}
-
-fn tension_stats_dict<'py>(py: Python<'py>, st: &TensionStats) -> PyResult<Bound<'py, PyDict>> {
-    dict_of(py, [("samples", plain(py, st.samples)?), ("min", plain(py, st.min)?), ("min_time", plain(py, st.min_time)?)])
-}
-
-/// A NumPy array of shape `shape` (a trailing width of 1 dropped) holding `col`.
-fn column_array<'py>(py: Python<'py>, col: ColumnBuf, shape: &[usize]) -> PyResult<Any<'py>> {
-    let shape = if shape.last() == Some(&1) { &shape[..shape.len() - 1] } else { shape };
-    let a = match col {
-        Column::F64(v) => PyArray1::from_vec(py, v).into_any(),
-        Column::U8(v) => PyArray1::from_vec(py, v).into_any(),
-    };
-    match shape.len() {
-        1 => Ok(a),
-        _ => Ok(a.call_method1("reshape", (shape.to_vec(),))?),
-    }
-}
-
-fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, PyDict>> {
-    let n = rec.len();
-    let (events, thrust) = (events_list(py, &rec.events)?.into_any(), thrust_stats_dict(py, &rec.thrust_stats)?.into_any());
-    let (saturated, first, tension) =
-        (plain(py, rec.saturated_steps)?, plain(py, rec.first_saturation)?, tension_stats_dict(py, &rec.tension_stats)?);
-    let d = PyDict::new(py);
-    d.set_item("diagnostics", super::diagnostics::dict(py, rec.diagnostics.take())?)?;
-    super::vehicle::rotor_items(&d, std::mem::take(&mut rec.rotor_thrust), &[n], rec.rotor_count, rec.rotor_stats.as_ref())?;
-    for (name, w, col) in rec.into_columns() {
-        d.set_item(name, column_array(py, col, &[n, w])?)?;
-    }
-    let tallies =
-        [("saturated_steps", saturated), ("first_saturation", first), ("thrust_stats", thrust), ("tension_stats", tension.into_any())];
-    d.update(dict_of(py, [("events", events)].into_iter().chain(tallies))?.as_mapping())?;
-    Ok(d)
+/// `thrust_limits`: None or `(min, max)`, N (checked by the core).
+fn limits_arg(obj: Opt) -> PyResult<Option<(f64, f64)>> {
+    let a = given(obj).map(|o| array(o, "thrust_limits")).transpose()?;
+    Ok(a.map(|a| run_spec::thrust_limits(&a.data(), &a.shape)).transpose()?)
 }
 
 /// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
@@ -227,11 +120,11 @@ pub fn simulate<'py>(
         let ctrl: &mut AnyController = &mut c.inner;
         let (outcome, signal) =
             detach_interruptible(py, opts.steps()? as f64, |cancel| simulate_cancellable(&plant, ctrl, &x0, &opts, cancel));
-        (outcome, dist_fn.and_then(|f| f.take_error()).or(c.take_callback_error()).or(signal))
+        (outcome, dist_fn.and_then(|f| disturbance_error(&f)).or(c.take_callback_error()).or(signal))
     } else {
-        let mut cb = PyCallbackController::new(controller)?;
+        let mut cb = py_controller(controller)?;
         let outcome = simulate_cancellable(&plant, &mut cb, &x0, &opts, &offsetquad::cancel::NEVER);
-        (outcome, dist_fn.and_then(|f| f.take_error()).or(cb.take_error()))
+        (outcome, dist_fn.and_then(|f| disturbance_error(&f)).or(cb.take_error()))
     };
     finish(py, outcome, py_err)
 }
@@ -257,17 +150,16 @@ fn finish<'py>(
     py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     match (outcome, py_err) {
-        (Ok(rec), None) => Ok((record_dict(py, rec)?, None)),
+        (Ok(rec), None) => Ok((dict(py, rec.into_value())?, None)),
         // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
         (outcome, Some(e)) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
             let rec = outcome.unwrap_or_else(|fail| fail.record);
-            let t_end = rec.t.last().copied().unwrap_or(0.0);
-            let info = ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len());
-            Ok((record_dict(py, rec)?, Some(info)))
+            let info = run_spec::interrupted(&rec);
+            Ok((dict(py, rec.into_value())?, Some(info)))
         }
         (_, Some(e)) => Err(e.into()),
-        (Err(fail), None) => match failure_of(&fail.error) {
-            Some(info) => Ok((record_dict(py, fail.record)?, Some(info))),
+        (Err(fail), None) => match run_spec::failure(&fail.error) {
+            Some(info) => Ok((dict(py, fail.record.into_value())?, Some(info))),
             None => Err(fail.error.into()),
         },
     }
@@ -328,7 +220,7 @@ pub fn simulate_many<'py>(
             return Err(e.into());
         }
     }
-    let d = stacked_dict(py, outcomes?)?;
+    let d = dict(py, outcomes?.into_value())?;
     // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
     d.set_item("interrupted", signal.is_some())?;
     Ok(d)
@@ -364,37 +256,4 @@ fn native_controllers(objs: &[Any<'_>]) -> PyResult<Vec<AnyController>> {
         Ok(c.inner.clone())
     };
     objs.iter().map(copy).collect()
-}
-
-/// The dict `simulate_many` returns (without `interrupted`).
-fn stacked_dict<'py>(py: Python<'py>, mut s: Stacked) -> PyResult<Bound<'py, PyDict>> {
-    let d = PyDict::new(py);
-    let rotor_stats = s.rotor_stats.iter().map(|st| super::vehicle::rotor_stats(py, st.as_ref())).collect::<PyResult<Vec<_>>>()?;
-    super::vehicle::rotor_items(&d, std::mem::take(&mut s.rotor_thrust), &[s.runs, s.samples], s.rotor_count, None)?;
-    d.set_item("rotor_stats", rotor_stats)?;
-    let diag =
-        (!s.diagnostics.is_empty()).then(|| super::diagnostics::columns(py, std::mem::take(&mut s.diagnostics), &[s.runs, s.samples]));
-    d.set_item("diagnostics", diag.transpose()?)?;
-    d.set_item("t", PyArray1::from_vec(py, s.t))?;
-    for (name, w, col) in s.columns {
-        d.set_item(name, column_array(py, col, &[s.runs, s.samples, w])?)?;
-    }
-    let events = s.events.iter().map(|e| events_list(py, e)).collect::<PyResult<Vec<_>>>()?;
-    let thrust = s.thrust_stats.iter().map(|st| thrust_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
-    let tension = s.tension_stats.iter().map(|st| tension_stats_dict(py, st)).collect::<PyResult<Vec<_>>>()?;
-    let (sat, first): (Vec<usize>, Vec<Option<f64>>) = s.saturation.into_iter().unzip();
-    let items = [
-        ("events", plain(py, events)?),
-        ("final_error", PyArray1::from_vec(py, s.final_error).into_any()),
-        ("final_error_std", PyArray1::from_vec(py, s.final_error_std).into_any()),
-        ("diverged", PyArray1::from_vec(py, s.diverged).into_any()),
-        ("diverged_time", PyArray1::from_vec(py, s.diverged_time).into_any()),
-        ("messages", plain(py, s.messages)?),
-        ("thrust_stats", plain(py, thrust)?),
-        ("tension_stats", plain(py, tension)?),
-        ("saturated_steps", plain(py, sat)?),
-        ("first_saturation", plain(py, first)?),
-    ];
-    d.update(dict_of(py, items)?.as_mapping())?;
-    Ok(d)
 }

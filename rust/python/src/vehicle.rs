@@ -2,28 +2,39 @@
 //! conversion only, the physics is `offsetquad::vehicle`.
 
 use super::convert::{array, float, opt_float, shape_str, type_name, vec3, Any};
+use crate::args_sim::{given, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::fields::Value;
 use offsetquad::vehicle::{Drag, Dryden, Noise, Rotors, Sensing, Vehicle, Wind};
 use pyo3::prelude::*;
-use pyo3::types::{IntoPyDict, PyDict};
+use pyo3::types::PyDict;
 
 pub(crate) use super::vehicle_disturbance::PyDisturbance;
-pub(crate) use super::vehicle_step::{rotor_items, rotor_stats};
 
 /// An optional argument.
 pub(crate) type Opt<'a, 'py> = Option<&'a Any<'py>>;
 /// A float64 NumPy array.
 pub(crate) type Arr<'py> = Bound<'py, PyArray1<f64>>;
 
-/// `#[pymethods]` of a class wrapping `inner`: getters written `/// doc` `name: Type = |s|
-/// expr;` (`s` is `&self.inner`), then the other methods.
+/// `#[pymethods]` of a class wrapping `inner`, its `repr` the `Display` of `inner`: getters
+/// written `/// doc` `name: Type = |s| expr;` (`s` is `&self.inner`), then getters of a core
+/// [`Value`] (NumPy arrays, dicts, None) written `/// doc` `name => |s| expr;`, then the
+/// other methods.
 macro_rules! methods {
-    ($ty:ty; $($(#[$m:meta])* $name:ident: $t:ty = |$s:ident| $e:expr;)* ; $($rest:tt)*) => {
+    ($ty:ty; $($(#[$m:meta])* $name:ident: $t:ty = |$s:ident| $e:expr;)* ;
+     $($(#[$vm:meta])* $vname:ident => |$vs:ident| $ve:expr;)* ; $($rest:tt)*) => {
         #[pymethods]
         impl $ty {
             $($(#[$m])* #[getter] fn $name(&self) -> $t { let $s = &self.inner; $e })*
+            $($(#[$vm])* #[getter] fn $vname<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
+                let $vs = &self.inner;
+                crate::args_sim::to_py(py, $ve)
+            })*
+            fn __repr__(&self) -> String {
+                self.inner.to_string()
+            }
             $($rest)*
         }
     };
@@ -77,6 +88,15 @@ methods! { PyRotors;
     /// First-order lag time constant, s (0: none).
     time_constant: f64 = |r| r.time_constant();
     ;
+    /// Rotor positions (k, 3), m, body frame.
+    positions => |r| Value::array(r.positions_flat(), &[r.count(), 3]);
+    /// Reaction-torque signs (k,): +1 puts the rotor's drag torque about +b3.
+    spin => |r| Value::array1(r.spin().to_vec());
+    /// The allocation matrix B (4, k): (f, M_x, M_y, M_z) = B @ thrusts.
+    allocation_matrix => |r| Value::array(r.allocation_matrix(), &[4, r.count()]);
+    /// The mixer B⁺ (k, 4): the unconstrained thrusts of (f, M_x, M_y, M_z).
+    mixer => |r| Value::array(r.mixer_matrix(), &[r.count(), 4]);
+    ;
     #[new]
     #[pyo3(signature = (positions, spin, thrust_max, thrust_min=None, *, yaw_coeff, time_constant=None))]
     fn new(positions: &Any<'_>, spin: &Any<'_>, thrust_max: &Any<'_>, thrust_min: Opt<'_, '_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
@@ -96,27 +116,6 @@ methods! { PyRotors;
     fn quad_x(arm_length: &Any<'_>, thrust_max: &Any<'_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
         let (a, hi, c) = (float(arm_length, "arm_length")?, float(thrust_max, "thrust_max")?, float(yaw_coeff, "yaw_coeff")?);
         Ok(PyRotors { inner: Rotors::quad_x(a, hi, c, opt_float(time_constant, "time_constant", 0.0)?)? })
-    }
-
-    /// Rotor positions (k, 3), m, body frame.
-    #[getter]
-    fn positions<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
-        shaped(py, self.inner.positions_flat(), &[self.inner.count(), 3])
-    }
-    /// Reaction-torque signs (k,): +1 puts the rotor's drag torque about +b3.
-    #[getter]
-    fn spin<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        PyArray1::from_slice(py, self.inner.spin())
-    }
-    /// The allocation matrix B (4, k): (f, M_x, M_y, M_z) = B @ thrusts.
-    #[getter]
-    fn allocation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
-        shaped(py, self.inner.allocation_matrix(), &[4, self.inner.count()])
-    }
-    /// The mixer B⁺ (k, 4): the unconstrained thrusts of (f, M_x, M_y, M_z).
-    #[getter]
-    fn mixer<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
-        shaped(py, self.inner.mixer_matrix(), &[self.inner.count(), 4])
     }
 
     /// The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body.
@@ -139,10 +138,6 @@ methods! { PyRotors;
         Ok((f, out3(py, &m)))
     }
 
-    fn __repr__(&self) -> String {
-        self.inner.to_string()
-    }
-
     fn __eq__(&self, other: &Any<'_>) -> bool {
         other.cast::<PyRotors>().is_ok_and(|o| o.get().inner == self.inner)
     }
@@ -157,7 +152,7 @@ pub(crate) fn vehicle_and_callback(
     let mut v = vehicle_arg(rotors, wind, drag, sensing, disturbance.filter(|_| d.is_none()))?;
     let Some(d) = d else { return Ok((v, None)) };
     v.disturbance = Some(d.get().inner);
-    Ok((v, d.get().callback.as_ref().map(|c| super::vehicle_disturbance::PyDisturbanceFn::new(c.clone_ref(d.py())))))
+    Ok((v, d.get().callback.as_ref().map(|c| super::vehicle_disturbance::disturbance_fn(c.clone_ref(d.py())))))
 }
 
 /// One vehicle argument: None or an instance of the class `C` (`offsetquad.{class}`).
@@ -165,7 +160,7 @@ fn get<T, C>(o: Opt<'_, '_>, name: &str, class: &str, f: impl Fn(&C) -> T) -> Py
 where
     C: pyo3::PyClass<Frozen = pyo3::pyclass::boolean_struct::True> + Sync,
 {
-    let Some(r) = o.filter(|r| !r.is_none()) else { return Ok(None) };
+    let Some(r) = given(o) else { return Ok(None) };
     let c = r.cast::<C>().map_err(|_| type_error(format!("{name} must be None or an offsetquad.{class}, got {}", type_name(r))))?;
     Ok(Some(f(c.get())))
 }
@@ -203,7 +198,7 @@ fn vec3_or_scalar(obj: &Any<'_>, name: &str) -> PyResult<Vector3<f64>> {
 
 /// An optional [`vec3_or_scalar`].
 fn opt_vec3_or_scalar(obj: Opt<'_, '_>, name: &str) -> PyResult<Option<Vector3<f64>>> {
-    obj.filter(|o| !o.is_none()).map(|o| vec3_or_scalar(o, name)).transpose()
+    given(obj).map(|o| vec3_or_scalar(o, name)).transpose()
 }
 
 /// The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden.
@@ -212,8 +207,20 @@ pub struct PyWind {
     pub inner: Wind,
 }
 
-#[pymethods]
-impl PyWind {
+methods! { PyWind;
+    /// Dryden only: the seed of the gust stream (None otherwise).
+    seed: Option<u64> = |w| if let Wind::Dryden(d) = w { Some(d.seed) } else { None };
+    ;
+    /// The mean air velocity (3,) m/s, world.
+    mean => |w| Value::vec3(&w.mean());
+    /// Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise).
+    intensity => |w| if let Wind::Dryden(d) = w { Value::vec3(&d.intensity) } else { Value::None };
+    /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
+    axes => |w| match w {
+        Wind::Dryden(d) => Value::matrix(&nalgebra::DMatrix::from_column_slice(3, 3, d.axes().as_slice())),
+        _ => Value::None,
+    };
+    ;
     /// A constant air velocity `v` (3,) m/s, world.
     #[staticmethod]
     fn constant(v: &Any<'_>) -> PyResult<Self> {
@@ -252,24 +259,6 @@ impl PyWind {
         Ok(self.inner.psd_checked(axis, float(omega, "omega")?)?)
     }
 
-    /// The mean air velocity (3,) m/s, world.
-    #[getter]
-    fn mean<'py>(&self, py: Python<'py>) -> Arr<'py> {
-        out3(py, &self.inner.mean())
-    }
-    /// Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise).
-    #[getter]
-    fn intensity<'py>(&self, py: Python<'py>) -> Option<Arr<'py>> {
-        let Wind::Dryden(d) = &self.inner else { return None };
-        Some(out3(py, &d.intensity))
-    }
-    /// Dryden only: the seed of the gust stream (None otherwise).
-    #[getter]
-    fn seed(&self) -> Option<u64> {
-        let Wind::Dryden(d) = &self.inner else { return None };
-        Some(d.seed)
-    }
-
     /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
     /// and `seed`, replaced where given.
     #[pyo3(signature = (mean=None, intensity=None, seed=None))]
@@ -277,18 +266,6 @@ impl PyWind {
         let mean = mean.map(|m| vec3(m, "mean").map(Vector3::from)).transpose()?;
         let seed = seed.map(|s| super::convert::int(s, "seed", 0, i64::MAX).map(|v| v as u64)).transpose()?;
         Ok(PyWind { inner: self.inner.replace(mean, opt_vec3_or_scalar(intensity, "intensity")?, seed)? })
-    }
-
-    /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
-    #[getter]
-    fn axes<'py>(&self, py: Python<'py>) -> PyResult<Option<Any<'py>>> {
-        let Wind::Dryden(d) = &self.inner else { return Ok(None) };
-        let a = d.axes();
-        Ok(Some(shaped(py, (0..9).map(|k| a[(k / 3, k % 3)]).collect(), &[3, 3])?))
-    }
-
-    fn __repr__(&self) -> String {
-        self.inner.to_string()
     }
 }
 
@@ -299,8 +276,7 @@ pub struct PyDrag {
     pub inner: Drag,
 }
 
-#[pymethods]
-impl PyDrag {
+methods! { PyDrag; ; ;
     #[new]
     #[pyo3(signature = (quad_linear=None, quad_quadratic=None, load_cd_area=None, air_density=None))]
     fn new(quad_linear: Opt<'_, '_>, quad_quadratic: Opt<'_, '_>, load_cd_area: Opt<'_, '_>, air_density: Opt<'_, '_>) -> PyResult<Self> {
@@ -322,17 +298,13 @@ impl PyDrag {
         let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(vec3(wind, "wind")?));
         Ok((out3(py, &e.force_quad), out3(py, &e.force_load)))
     }
-
-    fn __repr__(&self) -> String {
-        self.inner.to_string()
-    }
 }
 
 /// The noise standard deviations by state part: a dict with keys among x_load (m), v_load
 /// (m/s), q (rad), omega (rad/s), R (rad), Omega (rad/s); missing ones are 0.
 fn noise_arg(obj: Opt<'_, '_>) -> PyResult<Noise> {
     let mut n = Noise::default();
-    let Some(obj) = obj.filter(|o| !o.is_none()) else { return Ok(n) };
+    let Some(obj) = given(obj) else { return Ok(n) };
     let d = obj
         .cast::<PyDict>()
         .map_err(|_| type_error(format!("noise must be a dict of standard deviations by state part, got {}", type_name(obj))))?;
@@ -358,18 +330,15 @@ methods! { PySensing;
     /// Seed of the noise stream.
     seed: u64 = |s| s.seed;
     ;
+    /// The noise standard deviations by state part.
+    noise => |s| Value::Dict(s.noise.items().map(|(k, v)| (k, Value::F64(v))).to_vec());
+    ;
     #[new]
     #[pyo3(signature = (noise=None, delay=None, rate=None, seed=None))]
     fn new(noise: Opt<'_, '_>, delay: Opt<'_, '_>, rate: Opt<'_, '_>, seed: Opt<'_, '_>) -> PyResult<Self> {
-        let rate = rate.filter(|r| !r.is_none()).map(|r| float(r, "rate")).transpose()?;
+        let rate = opt_real(rate, "rate")?;
         let seed = super::convert::opt_int(seed, "seed", 0, i64::MAX, 0)? as u64;
         Ok(PySensing { inner: Sensing::new(noise_arg(noise)?, opt_float(delay, "delay", 0.0)?, rate, seed)? })
-    }
-
-    /// The noise standard deviations by state part.
-    #[getter]
-    fn noise<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        Ok(self.inner.noise.items().into_py_dict(py)?)
     }
 
     /// `n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise).
@@ -377,9 +346,5 @@ methods! { PySensing;
         let s = super::control::read_taut_state(state)?;
         let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;
         shaped(py, self.inner.measure_many(&s, n)?, &[n, 24])
-    }
-
-    fn __repr__(&self) -> String {
-        self.inner.to_string()
     }
 }

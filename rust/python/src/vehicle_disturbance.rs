@@ -1,20 +1,18 @@
 //! `offsetquad.Disturbance`, and its `callback`: a Python function as a [`DisturbanceFn`]
 //! for `simulate` (conversion only; the loop adds it in `offsetquad::sim`).
 
+use crate::args_sim::given;
 use crate::convert::{float, opt_float, type_name, vec3, Any};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::vehicle::{out3, Arr, Opt};
-use nalgebra::Vector3;
 use numpy::PyArray1;
-use offsetquad::dynamics::hybrid::HybridState;
-use offsetquad::error::{Error, Result};
-use offsetquad::vehicle::{Disturbance, DisturbanceFn, External, Shape};
+use offsetquad::callback::{FnDisturbance, Returned};
+use offsetquad::vehicle::{Disturbance, External, Shape};
 use pyo3::prelude::*;
-use std::sync::Mutex;
 
 /// The external forces of a disturbance term from its Python arguments (each None or (3,)).
 fn external_arg(force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<External> {
-    let v = |o: Opt<'_, '_>, name| super::convert::opt_vec3(o.filter(|x| !x.is_none()), name, [0.0; 3]);
+    let v = |o: Opt<'_, '_>, name| super::convert::opt_vec3(given(o), name, [0.0; 3]);
     Ok(External { force_quad: v(force_quad, "force_quad")?, moment: v(moment, "moment")?, force_load: v(force_load, "force_load")? })
 }
 
@@ -118,40 +116,24 @@ impl PyDisturbance {
 
 /// `fn(t, state) -> (force_quad, moment, force_load)`, called with the GIL at each sample;
 /// its exception is kept (with the time) and re-raised after the run.
-pub struct PyDisturbanceFn {
-    pub obj: Py<PyAny>,
-    error: Mutex<Option<(PyErr, f64)>>,
-}
+pub type PyDisturbanceFn = FnDisturbance<PyErr>;
 
-impl PyDisturbanceFn {
-    pub fn new(obj: Py<PyAny>) -> Self {
-        PyDisturbanceFn { obj, error: Mutex::new(None) }
-    }
-
-    /// The exception the function raised, with a note saying when.
-    pub fn take_error(&self) -> Option<PyErr> {
-        let (e, t) = self.error.lock().unwrap_or_else(|p| p.into_inner()).take()?;
-        Python::attach(|py| drop(e.value(py).call_method1("add_note", (format!("raised by the disturbance callback at t = {t} s"),))));
-        Some(e)
-    }
-}
-
-impl DisturbanceFn for PyDisturbanceFn {
-    fn at(&self, t: f64, x: &HybridState) -> Result<External> {
+/// The [`PyDisturbanceFn`] of the Python function `obj`.
+pub fn disturbance_fn(obj: Py<PyAny>) -> PyDisturbanceFn {
+    FnDisturbance::new(Box::new(move |t, x| {
         Python::attach(|py| {
-            let out = match self.obj.bind(py).call1((t, PyArray1::from_slice(py, &x.to_array()))) {
-                Ok(o) => o,
-                Err(e) => {
-                    self.error.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert((e, t));
-                    return Err(Error::invalid("disturbance callback", "an exception", "no exception (re-raised)"));
-                }
-            };
-            let expected = "(force_quad (3,) N, moment (3,) N m, force_load (3,) N)";
-            let bad = |why: String| Error::invalid(format!("the disturbance callback's return at t = {t} s"), why, expected);
-            let parts: (Bound<'_, PyAny>, Bound<'_, PyAny>, Bound<'_, PyAny>) =
-                out.extract().map_err(|_| bad(format!("a {}", crate::convert::type_name(&out))))?;
-            let v = |o: &Bound<'_, PyAny>, name: &str| vec3(o, name).map(Vector3::from).map_err(|e| bad(e.0.to_string()));
-            Ok(External { force_quad: v(&parts.0, "force_quad")?, moment: v(&parts.1, "moment")?, force_load: v(&parts.2, "force_load")? })
+            let out = obj.bind(py).call1((t, PyArray1::from_slice(py, &x.to_array()))).map_err(Returned::Error)?;
+            let parts: (Any<'_>, Any<'_>, Any<'_>) =
+                out.extract().map_err(|_| Returned::Malformed(format!("a {}", crate::convert::type_name(&out))))?;
+            let v = |o: &Any<'_>, name: &str| vec3(o, name).map_err(|e| Returned::Malformed(e.0.to_string()));
+            Ok([v(&parts.0, "force_quad")?, v(&parts.1, "moment")?, v(&parts.2, "force_load")?])
         })
-    }
+    }))
+}
+
+/// The exception the function of `f` raised, with a note saying when.
+pub fn disturbance_error(f: &PyDisturbanceFn) -> Option<PyErr> {
+    let (e, t) = f.take_error()?;
+    Python::attach(|py| drop(e.value(py).call_method1("add_note", (format!("raised by the disturbance callback at t = {t} s"),))));
+    Some(e)
 }

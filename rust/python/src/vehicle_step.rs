@@ -2,40 +2,14 @@
 //! `ExternalBatch`) and its record items: conversion only; the steps are
 //! `offsetquad::vehicle::rotors` and `offsetquad::vehicle::batch`.
 
+use crate::args_sim::given;
 use crate::convert::{array, float, shape_str, Any};
 use crate::errors::{value_error, PyResult};
 use crate::vehicle::{shaped, Opt, PyRotors};
 use numpy::{PyArray1, PyArrayMethods};
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
-use offsetquad::vehicle::RotorStats;
 use pyo3::prelude::*;
-use pyo3::types::PyDict;
 use std::sync::Mutex;
-
-/// The rotor tally as a dict (`samples`, `saturated`, `saturated_fraction`, ...), or None.
-pub(crate) fn rotor_stats<'py>(py: Python<'py>, st: Option<&RotorStats>) -> PyResult<Option<Bound<'py, PyDict>>> {
-    let Some(st) = st else { return Ok(None) };
-    let d = PyDict::new(py);
-    d.set_item("samples", st.samples)?;
-    d.set_item("saturated", st.saturated)?;
-    d.set_item("saturated_fraction", st.saturated_fraction())?;
-    d.set_item("first_saturation", st.first_saturation)?;
-    d.set_item("negative", st.negative)?;
-    d.set_item("first_negative", st.first_negative)?;
-    d.set_item("min_command", st.min_command)?;
-    d.set_item("max_command", st.max_command)?;
-    Ok(Some(d))
-}
-
-/// Puts `rotor_thrust` (shape `lead + (k,)`, or None) and `rotor_stats` into `d`.
-pub(crate) fn rotor_items(d: &Bound<'_, PyDict>, thrust: Vec<f64>, lead: &[usize], k: usize, stats: Option<&RotorStats>) -> PyResult<()> {
-    let py = d.py();
-    match k {
-        0 => d.set_item("rotor_thrust", py.None())?,
-        _ => d.set_item("rotor_thrust", shaped(py, thrust, &[lead, &[k]].concat())?)?,
-    }
-    Ok(d.set_item("rotor_stats", rotor_stats(py, stats)?)?)
-}
 
 /// One control sample of a batch's rotors: `(thrust (N,), moment (N, 3), rotor_thrust (N, k),
 /// saturated (N,))` from the actual rotor thrusts `rotor_thrust` (N, k; None: not started,
@@ -59,7 +33,7 @@ pub fn rotors_step<'py>(
             shape_str(&m.shape)
         )));
     }
-    let started = rotor_thrust.filter(|o| !o.is_none()).map(|o| array(o, "rotor_thrust")).transpose()?;
+    let started = given(rotor_thrust).map(|o| array(o, "rotor_thrust")).transpose()?;
     let mut state = match &started {
         Some(a) if a.shape == [n, r.count()] => a.data().into_owned(),
         Some(a) => {
@@ -75,7 +49,7 @@ pub fn rotors_step<'py>(
 
 /// An optional float array argument (empty when None).
 fn opt_values(o: Opt<'_, '_>, name: &str) -> PyResult<Vec<f64>> {
-    Ok(o.filter(|v| !v.is_none()).map(|v| array(v, name)).transpose()?.map_or_else(Vec::new, |a| a.data().into_owned()))
+    Ok(given(o).map(|v| array(v, name)).transpose()?.map_or_else(Vec::new, |a| a.data().into_owned()))
 }
 
 /// One taut RK4 step of `dt` (s) with drag (`drag`, an offsetquad.Drag, or None) in the held

@@ -1,0 +1,169 @@
+//! The run arguments of the bindings' `simulate` and `simulate_many` as the caller gave them
+//! (`None`: not given), with their defaults and checks ([`RunSpec::options`]), the checked
+//! `thrust_limits`, how a run that ended early is reported ([`failure`]), and the checked
+//! single hybrid step of `hybrid_step` ([`hybrid_step`]).
+
+use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState, Mode};
+use crate::error::{Error, Result};
+use crate::sim::{Cable, SimOptions, SimRecord};
+
+/// The run arguments shared by `simulate` and `simulate_many` (no thrust limits, no vehicle).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunSpec {
+    /// Duration, s.
+    pub duration: f64,
+    /// Step, s.
+    pub dt: f64,
+    /// Record every this many steps (default 1).
+    pub record_every: Option<usize>,
+    /// The run stops when `|x_L|` exceeds this, m (default 1e4).
+    pub envelope: Option<f64>,
+    /// The cable model (its hybrid options from [`RunSpec::hybrid_options`]).
+    pub cable: Cable,
+}
+
+impl RunSpec {
+    /// `record_every` when not given.
+    pub const RECORD_EVERY: usize = 1;
+    /// `envelope` when not given, m.
+    pub const ENVELOPE: f64 = 1e4;
+
+    /// The hybrid options of a run: the restitution given (default 0), the rest default;
+    /// checked whatever the cable model (a bad value is refused, not ignored by a taut run).
+    pub fn hybrid_options(restitution: Option<f64>) -> Result<HybridOptions> {
+        let hybrid = HybridOptions { restitution: restitution.unwrap_or(0.0), ..Default::default() };
+        hybrid.validate()?;
+        Ok(hybrid)
+    }
+
+    /// The options of the run, checked (the step count must fit).
+    pub fn options(&self) -> Result<SimOptions<'static>> {
+        let (duration, dt, cable) = (self.duration, self.dt, self.cable);
+        let record_every = self.record_every.unwrap_or(Self::RECORD_EVERY);
+        let opts =
+            SimOptions { duration, dt, record_every, envelope: self.envelope.unwrap_or(Self::ENVELOPE), cable, ..Default::default() };
+        opts.steps()?;
+        Ok(opts)
+    }
+}
+
+/// A shape as messages print it: `(n,)`, `(a, b)`.
+pub fn shape_str(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+/// `thrust_limits` of `shape` holding `values`: `(min, max)`, N (infinite bounds allowed).
+pub fn thrust_limits(values: &[f64], shape: &[usize]) -> Result<(f64, f64)> {
+    match values {
+        [lo, hi] if shape == [2] => Ok((*lo, *hi)),
+        _ => Err(Error::invalid("thrust_limits", format!("shape {}", shape_str(shape)), "None or (min, max) in N")),
+    }
+}
+
+/// How a run ended early, for the Python wrapper: `(kind, message, time, step)` with kind
+/// "diverged" or "interrupted".
+pub type Failure = (&'static str, String, f64, usize);
+
+/// The [`Failure`] of a run stopped by `error` (`None`: a bad argument, no partial run).
+pub fn failure(error: &Error) -> Option<Failure> {
+    match error {
+        Error::Diverged { time, step, .. } => Some(("diverged", error.to_string(), *time, *step)),
+        Error::Interrupted { time, step } => Some(("interrupted", error.to_string(), *time, *step)),
+        Error::Invalid { .. } | Error::TooBig { .. } => None,
+    }
+}
+
+/// The [`Failure`] of a run interrupted by the caller (Ctrl-C) after recording `rec`.
+pub fn interrupted(rec: &SimRecord) -> Failure {
+    let t_end = rec.t.last().copied().unwrap_or(0.0);
+    ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len())
+}
+
+/// The `(24,)` state `data` in the layout of `mode`, checked on its manifold.
+pub fn read_hybrid(mode: Mode, data: &[f64]) -> Result<HybridState> {
+    Ok(match mode {
+        Mode::Taut => HybridState::Taut(crate::batch::read_state(data, 0, false)?),
+        Mode::Slack => HybridState::Slack(crate::slack_batch::read_slack(data, 0, false)?),
+    })
+}
+
+/// One hybrid step of `dt` s from `t` with the input `u` held ([`advance`]); a non-finite
+/// result is refused.
+pub fn hybrid_step(
+    p: &crate::Params,
+    x: &HybridState,
+    u: &crate::Input,
+    (t, dt): (f64, f64),
+    opts: &HybridOptions,
+    on_event: &mut dyn FnMut(Event),
+) -> Result<HybridState> {
+    let y = advance(p, x, u, t, dt, opts, on_event)?;
+    if !y.to_array().iter().all(|v| v.is_finite()) {
+        return Err(Error::invalid("state", "a non-finite result", "inputs small enough not to overflow"));
+    }
+    Ok(y)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Absent arguments take the documented defaults; a bad restitution is refused for a
+    /// taut run too; a step count that does not fit is refused.
+    #[test]
+    fn defaults_and_checks() {
+        let spec = RunSpec { duration: 1.0, dt: 0.01, record_every: None, envelope: None, cable: Cable::Taut };
+        let opts = spec.options().unwrap();
+        assert_eq!((opts.record_every, opts.envelope, opts.cable), (1, 1e4, Cable::Taut));
+        assert_eq!(RunSpec::hybrid_options(None).unwrap(), HybridOptions::default());
+        assert_eq!(RunSpec::hybrid_options(Some(0.5)).unwrap().restitution, 0.5);
+        assert!(RunSpec::hybrid_options(Some(1.5)).unwrap_err().to_string().starts_with("restitution must be in [0, 1]"));
+        let hybrid = RunSpec { record_every: Some(5), envelope: Some(2.0), ..spec }.options().unwrap();
+        assert_eq!((hybrid.record_every, hybrid.envelope), (5, 2.0));
+        assert!(RunSpec { dt: 0.0, ..spec }.options().is_err());
+    }
+
+    /// `(min, max)` passes; another shape is refused naming it.
+    #[test]
+    fn limits_shape() {
+        assert_eq!(thrust_limits(&[0.0, f64::INFINITY], &[2]).unwrap(), (0.0, f64::INFINITY));
+        let e = thrust_limits(&[0.0; 3], &[3]).unwrap_err().to_string();
+        assert_eq!(e, "thrust_limits must be None or (min, max) in N, got shape (3,)");
+        assert!(thrust_limits(&[0.0, 1.0], &[1, 2]).unwrap_err().to_string().ends_with("got shape (1, 2)"));
+    }
+
+    /// Divergence and interruption are partial runs; a bad argument is not.
+    #[test]
+    fn failures() {
+        let d = Error::Diverged { time: 1.5, step: 150, reason: "x".into() };
+        assert_eq!(failure(&d).map(|f| (f.0, f.2, f.3)), Some(("diverged", 1.5, 150)));
+        assert!(failure(&Error::invalid("dt", 0.0, "> 0")).is_none());
+        let rec = SimRecord { t: vec![0.0, 0.5], ..Default::default() };
+        assert_eq!(interrupted(&rec).1, "interrupted at t = 0.5 s");
+    }
+
+    /// A step of the hover state at the hover thrust stays taut and finite (the same as
+    /// `advance`); an overflowing input is refused; a state off its manifold is refused.
+    #[test]
+    fn checked_hybrid_step() {
+        let p = crate::Params::paper();
+        let x = crate::TautState::hover(nalgebra::Vector3::zeros(), 0.0).to_array();
+        let f = (p.quad_mass + p.load_mass) * p.gravity;
+        let u = crate::Input::new(f, nalgebra::Vector3::zeros());
+        let opts = HybridOptions::default();
+        let s = read_hybrid(Mode::Taut, &x).unwrap();
+        assert_eq!(s, HybridState::Taut(crate::TautState::from_array(&x)));
+        let y = hybrid_step(&p, &s, &u, (0.0, 0.01), &opts, &mut |_| {}).unwrap();
+        let want = advance(&p, &s, &u, 0.0, 0.01, &opts, &mut |_| {}).unwrap();
+        assert_eq!(y.to_array(), want.to_array());
+        let huge = crate::Input::new(1e308, nalgebra::Vector3::new(1e308, 0.0, 0.0));
+        assert!(hybrid_step(&p, &s, &huge, (0.0, 0.01), &opts, &mut |_| {}).is_err());
+        let mut off = x;
+        off[6] += 0.5;
+        assert!(read_hybrid(Mode::Taut, &off).is_err());
+        assert!(read_hybrid(Mode::Slack, &off).is_ok());
+    }
+}

@@ -6,6 +6,7 @@
 use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState, Mode};
 use crate::error::{Error, Result};
 use crate::sim::{Cable, SimOptions, SimRecord};
+use crate::state::STATE_DIM;
 
 /// The run arguments shared by `simulate` and `simulate_many` (no thrust limits, no vehicle).
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -66,6 +67,23 @@ pub fn thrust_limits(values: &[f64], shape: &[usize]) -> Result<(f64, f64)> {
 /// How a run ended early, for the Python wrapper: `(kind, message, time, step)` with kind
 /// "diverged" or "interrupted".
 pub type Failure = (&'static str, String, f64, usize);
+
+/// `initial_states` of shape `(24,)` (one taut state, shared) or `(N, 24)`, holding `values`:
+/// each checked on the manifold (a row's error names `initial_states: states[i]`).
+pub fn initial_states(values: &[f64], shape: &[usize]) -> Result<Vec<HybridState>> {
+    let named = |e: Error| match e {
+        Error::Invalid { field, value, expected } => Error::Invalid { field: format!("initial_states: {field}"), value, expected },
+        other => other,
+    };
+    match shape {
+        [n, STATE_DIM] => (0..*n).map(|i| crate::batch::read_state(values, i, true).map(HybridState::Taut).map_err(named)).collect(),
+        _ => {
+            let x = crate::TautState::from_slice(values)?;
+            x.check_manifold(crate::state::MANIFOLD_TOL)?;
+            Ok(vec![HybridState::Taut(x)])
+        }
+    }
+}
 
 /// The [`Failure`] of a run stopped by `error` (`None`: a bad argument, no partial run).
 pub fn failure(error: &Error) -> Option<Failure> {
@@ -165,5 +183,18 @@ mod tests {
         off[6] += 0.5;
         assert!(read_hybrid(Mode::Taut, &off).is_err());
         assert!(read_hybrid(Mode::Slack, &off).is_ok());
+    }
+
+    /// One state is shared; rows are checked each, an error naming the row; a state off the
+    /// manifold is refused in both shapes.
+    #[test]
+    fn initial_state_rows() {
+        let x = crate::TautState::hover(nalgebra::Vector3::zeros(), 0.0).to_array();
+        assert_eq!(initial_states(&x, &[STATE_DIM]).unwrap().len(), 1);
+        let mut rows = [x, x, x].concat();
+        assert_eq!(initial_states(&rows, &[3, STATE_DIM]).unwrap().len(), 3);
+        rows[STATE_DIM + 6] += 0.5;
+        assert!(initial_states(&rows, &[3, STATE_DIM]).unwrap_err().to_string().starts_with("initial_states: states[1]: "));
+        assert!(initial_states(&rows[STATE_DIM..2 * STATE_DIM], &[STATE_DIM]).is_err());
     }
 }

@@ -236,13 +236,9 @@ pub fn params_list(params: &Any<'_>) -> PyResult<Vec<offsetquad::Params>> {
 
 /// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
 fn initial_states_arg(initial_states: &Any<'_>) -> PyResult<Vec<HybridState>> {
-    let a = crate::convert::array(initial_states, "initial_states")?;
-    let row = |i: usize| {
-        offsetquad::batch::read_state(&a.data(), i, true).map(HybridState::Taut).map_err(|e| value_error(format!("initial_states: {e}")))
-    };
+    let a = array(initial_states, "initial_states")?;
     match a.shape.as_slice() {
-        [STATE_DIM] => Ok(vec![HybridState::Taut(read_taut_state(initial_states)?)]),
-        [n, STATE_DIM] => (0..*n).map(row).collect(),
+        [STATE_DIM] | [_, STATE_DIM] => Ok(run_spec::initial_states(&a.data(), &a.shape)?),
         s => Err(bad_shape("initial_states must have shape (24,) or (N, 24)", s)),
     }
 }

@@ -66,14 +66,9 @@ pub(crate) fn out3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr<'py> {
     PyArray1::from_slice(py, v.as_slice())
 }
 
-/// `(f, M)` arguments: a thrust (N) and a moment (3,) N m.
+/// `(f, M)` arguments: a thrust (N) and a moment (3,) N m (finite: checked by the core).
 fn wrench_arg(thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(f64, Vector3<f64>)> {
-    let (f, m) = (float(thrust, "thrust")?, vec3(moment, "moment")?);
-    if !f.is_finite() {
-        return Err(offsetquad::Error::invalid("thrust", f, "finite").into());
-    }
-    offsetquad::error::check_finite("moment", &m)?;
-    Ok((f, Vector3::from(m)))
+    Ok(Rotors::check_command(float(thrust, "thrust")?, vec3(moment, "moment")?)?)
 }
 
 methods! { PyRotors;

@@ -1,4 +1,4 @@
-//! `offsetquad.Disturbance`, and its `callback`: a Python function as a [`DisturbanceFn`]
+//! `offsetquad.Disturbance`, and its `callback`: a Python function as a `FnDisturbance`
 //! for `simulate` (conversion only; the loop adds it in `offsetquad::sim`).
 
 use crate::args_sim::given;
@@ -82,11 +82,7 @@ impl PyDisturbance {
     /// `(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only).
     #[allow(clippy::type_complexity)]
     fn at<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
-        let t = float(t, "t")?;
-        if !t.is_finite() {
-            return Err(offsetquad::Error::invalid("t", t, "finite").into());
-        }
-        let e = self.inner.at(t);
+        let e = self.inner.at_checked(float(t, "t")?)?;
         Ok((out3(py, &e.force_quad), out3(py, &e.moment), out3(py, &e.force_load)))
     }
 
@@ -109,8 +105,7 @@ impl PyDisturbance {
     }
 
     fn __repr__(&self) -> String {
-        let n = self.inner.terms().len();
-        format!("Disturbance({n} term{}{})", if n == 1 { "" } else { "s" }, if self.callback.is_some() { ", callback" } else { "" })
+        self.inner.describe(self.callback.is_some())
     }
 }
 

@@ -2,13 +2,23 @@
 //! series and their `Display` (Python `repr`), so that `rust/python/src/vehicle.rs` only
 //! converts.
 
-use super::{Drag, Noise, Rotors, Sensing, SensorState, Wind, WindState};
+use super::{Disturbance, Drag, External, Noise, Rotors, Sensing, SensorState, Wind, WindState};
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::state::TautState;
 use nalgebra::Vector3;
 use std::fmt;
 
 impl Rotors {
+    /// A command `(thrust, moment)` (N; N m, body) for [`Rotors::mix`] and
+    /// [`Rotors::allocate`]: finite (errors name `thrust`, `moment[i]`).
+    pub fn check_command(thrust: f64, moment: [f64; 3]) -> Result<(f64, Vector3<f64>)> {
+        if !thrust.is_finite() {
+            return Err(Error::invalid("thrust", thrust, "finite"));
+        }
+        check_finite("moment", &moment)?;
+        Ok((thrust, Vector3::from(moment)))
+    }
+
     /// The positions `(k, 3)` row-major, m, body.
     pub fn positions_flat(&self) -> Vec<f64> {
         self.positions().iter().flat_map(|p| p.iter().copied()).collect()
@@ -49,6 +59,22 @@ impl Rotors {
             ));
         }
         Ok(t)
+    }
+}
+
+impl Disturbance {
+    /// [`Disturbance::at`] a finite time `t` (s).
+    pub fn at_checked(&self, t: f64) -> Result<External> {
+        if !t.is_finite() {
+            return Err(Error::invalid("t", t, "finite"));
+        }
+        Ok(self.at(t))
+    }
+
+    /// `Disturbance(n terms[, callback])`, the `repr` of a disturbance with or without a callback.
+    pub fn describe(&self, callback: bool) -> String {
+        let n = self.terms().len();
+        format!("Disturbance({n} term{}{})", if n == 1 { "" } else { "s" }, if callback { ", callback" } else { "" })
     }
 }
 

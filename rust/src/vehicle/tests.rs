@@ -155,3 +155,17 @@ fn zero_lag_rotor_thrusts_follow_the_command_and_lagged_ones_approach_it() {
         assert!((rec.rotor_thrust[4 * k] - expect).abs() < 1e-9 * hover, "tau {tau}: {} vs {expect}", rec.rotor_thrust[4 * k]);
     }
 }
+
+/// The presentation checks: a non-finite command or time is refused naming it; the
+/// description counts the terms (singular for one) and says when a callback rides along.
+#[test]
+fn presentation_checks() {
+    assert_eq!(Rotors::check_command(2.0, [0.0, 1.0, 0.0]).unwrap(), (2.0, Vector3::new(0.0, 1.0, 0.0)));
+    assert!(Rotors::check_command(f64::NAN, [0.0; 3]).unwrap_err().to_string().starts_with("thrust must be finite"));
+    assert!(Rotors::check_command(1.0, [0.0, f64::INFINITY, 0.0]).unwrap_err().to_string().starts_with("moment[1] must be finite"));
+    let one = Disturbance::new(Shape::Constant, External { force_quad: Vector3::new(1.0, 0.0, 0.0), ..External::default() }).unwrap();
+    assert_eq!(one.at_checked(3.0).unwrap(), one.at(3.0));
+    assert!(one.at_checked(f64::INFINITY).is_err());
+    assert_eq!(one.describe(false), "Disturbance(1 term)");
+    assert_eq!(one.plus(&one).unwrap().describe(true), "Disturbance(2 terms, callback)");
+}

@@ -1,12 +1,16 @@
 //! Trajectories as callers outside Rust use them: evaluated with their times and values
 //! checked (an error naming `t`, never a NaN), and [`Callback`], the adapter of a trajectory
 //! defined by a fallible function (a Python object), which keeps the function's first error
-//! for the caller to raise once the core returns.
+//! for the caller to raise once the core returns. Controllers and disturbances given as such
+//! functions are in [`functions`] (re-exported here).
 
 use crate::error::{check_finite, Error, Result, ShapeError};
 use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
 use std::sync::{Arc, Mutex};
+
+pub mod functions;
+pub use functions::{DisturbanceFnBox, FirstError, FnController, FnDisturbance, Returned};
 
 /// `t` (s) if it is finite.
 pub fn check_time(t: f64) -> Result<f64> {

@@ -16,6 +16,7 @@ macro_rules! add_classes {
     };
 }
 
+mod args_sim;
 mod control;
 // issue 15: batched controllers and the vector environment's step
 mod controller_batch;

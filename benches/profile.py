@@ -27,6 +27,13 @@ CALLS = (
     ("controller_paper", "C_O `compute` at an arbitrary time (flat map on the fly)", "flat map + Steps 1-5"),
     ("closed_loop_step_table", "closed-loop step with the table (`closed_loop_step_table`)", "table C_O + RK4 + projection"),
     ("step_taut", "`step_taut` (RK4 + projection)", "four taut derivatives"),
+    # The parts of the closed-loop step (issue 15 item 4: where the time goes).
+    ("controller_table", "table C_O `compute` alone", "Steps 1-5 on a tabulated reference"),
+    ("taut_derivative", "one `taut_derivative`", "closed form, no solve"),
+    ("rk4_taut", "`rk4_taut` (RK4 without projection)", "four derivatives and the stage sums"),
+    ("project", "`TautState::project` of an RK4 result", "Newton-Schulz passes on R"),
+    ("sim_step_sparse", "one step of `sim::run_into`, `record_every=1000`", "the closed-loop step and the loop's own work"),
+    ("env_step", "one `EnvStepper::step` row", "C_O off the table, 10 RK4 substeps, tension, desired state"),
 )
 N = 2000
 

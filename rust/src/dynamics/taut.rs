@@ -14,7 +14,7 @@
 //! with `a_S = a_Q + R (hat(Ω)² + hat(Ω̇)) r`. Eliminating gives `T` in closed form with the
 //! effective inverse mass `1/m_L + 1/m_Q + ρᵀJ⁻¹ρ > 0`, so the step needs no linear solve.
 
-use crate::math::{e3, Real};
+use crate::math::Real;
 use crate::params::{Params, ParamsOf};
 use crate::state::TautState;
 use nalgebra::{SimdRealField, Vector3};
@@ -63,11 +63,41 @@ pub fn taut_derivative_of<T: SimdRealField + Copy>(
     moment: &Vector3<T>,
     ext: Option<&[Vector3<T>; 3]>,
 ) -> (TautState<T>, T) {
-    let moment = &match ext {
-        Some([_, moment_ext, _]) => moment + moment_ext,
-        None => *moment,
-    };
-    let one = T::one();
+    taut_derivative_held(p, &Held::new(p, thrust, moment, ext), s, ext)
+}
+
+/// What the taut derivative computes from the parameters and the held input alone, once per
+/// step instead of once per RK4 stage: the same operations in the same order, so the stages
+/// give the same bits as [`taut_derivative_of`] computing them itself.
+#[derive(Clone, Copy)]
+struct Held<T> {
+    thrust: T,
+    /// `M` (with the external moment added).
+    moment: Vector3<T>,
+    /// `1/m_L + 1/m_Q`, the state-free part of the effective inverse mass.
+    inv_masses: T,
+}
+
+impl<T: SimdRealField + Copy> Held<T> {
+    #[inline(always)]
+    fn new(p: &ParamsOf<T>, thrust: T, moment: &Vector3<T>, ext: Option<&[Vector3<T>; 3]>) -> Self {
+        let moment = match ext {
+            Some([_, moment_ext, _]) => moment + moment_ext,
+            None => *moment,
+        };
+        Held { thrust, moment, inv_masses: T::one() / p.load_mass + T::one() / p.quad_mass }
+    }
+}
+
+/// The body of [`taut_derivative_of`], with the input part `u` precomputed ([`Held`]).
+#[inline(always)]
+fn taut_derivative_held<T: SimdRealField + Copy>(
+    p: &ParamsOf<T>,
+    u: &Held<T>,
+    s: &TautState<T>,
+    ext: Option<&[Vector3<T>; 3]>,
+) -> (TautState<T>, T) {
+    let (thrust, moment) = (u.thrust, &u.moment);
     let g = p.gravity;
     let r = &p.offset;
     let q = &s.q;
@@ -78,10 +108,11 @@ pub fn taut_derivative_of<T: SimdRealField + Copy>(
 
     // Free angular acceleration (without the cable) and the centripetal term at S.
     let j_rho = p.inertia_inv * rho;
-    let alpha0 = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)));
+    let free_moment = moment - s.big_omega.cross(&(p.inertia * s.big_omega)); // M − Ω × JΩ
+    let alpha0 = p.inertia_inv * free_moment;
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
-    let inv_mass = one / p.load_mass + one / p.quad_mass + rho.dot(&j_rho);
+    let inv_mass = u.inv_masses + rho.dot(&j_rho);
     let mut numerator =
         p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0);
     if let Some([force_quad, _, force_load]) = ext {
@@ -92,9 +123,12 @@ pub fn taut_derivative_of<T: SimdRealField + Copy>(
     // Ω̇ = J⁻¹ (M − Ω × JΩ + T ρ), the moments summed before J⁻¹ is applied (equal to
     // α0 + J⁻¹ρ T, but a trim moment that cancels T ρ then cancels exactly, so the hover
     // of `Params::hover_input` is an exact fixed point of the discrete step).
-    let big_omega_dot = p.inertia_inv * (moment - s.big_omega.cross(&(p.inertia * s.big_omega)) + rho * tension);
-    let mut a_l = -q * (tension / p.load_mass) - e3() * g;
-    let mut a_q = (b3 * thrust + q * tension) / p.quad_mass - e3() * g;
+    let big_omega_dot = p.inertia_inv * (free_moment + rho * tension);
+    // − g e3 on z alone: the x and y entries of g e3 are 0·g = +0 (g finite), and x − (+0) = x.
+    let mut a_l = -q * (tension / p.load_mass);
+    a_l.z -= g;
+    let mut a_q = (b3 * thrust + q * tension) / p.quad_mass;
+    a_q.z -= g;
     if let Some([force_quad, _, force_load]) = ext {
         a_l += force_load / p.load_mass;
         a_q += force_quad / p.quad_mass;
@@ -155,7 +189,8 @@ pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vect
 /// (which project with [`TautState::project_lanes`]).
 #[inline]
 pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
-    crate::integrate::rk4(s, dt, |x| taut_derivative_of(p, x, thrust, moment, None).0)
+    let u = Held::new(p, thrust, moment, None);
+    crate::integrate::rk4(s, dt, |x| taut_derivative_held(p, &u, x, None).0)
 }
 
 /// [`step_taut`] that also returns the cable tension (N) at the start of the step, which
@@ -163,8 +198,10 @@ pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thru
 #[inline]
 pub fn step_taut_with_tension(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> (TautState, f64) {
     let mut first = None;
+    let p = &p.cast::<f64>();
+    let u = Held::new(p, thrust, moment, None);
     let y = crate::integrate::rk4(s, dt, |x| {
-        let (d, t) = taut_derivative(p, x, thrust, moment);
+        let (d, t) = taut_derivative_held(p, &u, x, None);
         first.get_or_insert(t);
         d
     });

@@ -104,8 +104,11 @@ impl ReferenceTable {
     #[inline]
     pub fn get(&self, t: f64) -> Option<&FlatReference> {
         let x = (t - self.t0) / self.h;
-        let k = x.round();
-        if k >= 0.0 && (x - k).abs() < 1e-9 && (k as usize) < self.refs.len() {
+        // round(x) for every x within 1e-9 of an integer k >= 0 (x + 0.5 is then exact to far
+        // below 0.5 for any table length, and `as` truncates it to k), without libm's `round`;
+        // any other x fails the test below with either choice of k (a NaN casts to 0).
+        let k = (x + 0.5) as u64 as f64;
+        if (x - k).abs() < 1e-9 && (k as usize) < self.refs.len() {
             // The grid point must be the very time the map would be evaluated at.
             let tk = self.t0 + k * self.h;
             (tk == t).then(|| &self.refs[k as usize])
@@ -293,6 +296,7 @@ impl GeometricController {
     }
 
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
+    #[inline]
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         // The table's entry is borrowed, not copied (a reference is 264 bytes), and not
         // checked again (`ReferenceTable::build` keeps only finite tables).
@@ -410,6 +414,7 @@ pub struct GenericLaw<T> {
 impl Controller for GeometricController {
     super::attitude::base_methods!();
 
+    #[inline]
     fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         self.steps(t, s, mem)
     }
@@ -456,5 +461,39 @@ mod tests {
         let mut z = GeometricController::zero_offset(p, traj, Gains::default()).unwrap();
         let (_, mz) = z.compute(0.0, &s, None).unwrap();
         assert!(mz.norm() < 1e-12, "C_Z moment {mz}");
+    }
+
+    /// The index the table's lookup used to compute, with libm's `round` (the definition
+    /// [`ReferenceTable::get`] must reproduce).
+    fn index_by_round(tab: &ReferenceTable, t: f64) -> Option<usize> {
+        let x = (t - tab.t0) / tab.h;
+        let k = x.round();
+        (k >= 0.0 && (x - k).abs() < 1e-9 && (k as usize) < tab.refs.len() && tab.t0 + k * tab.h == t).then_some(k as usize)
+    }
+
+    #[test]
+    fn table_lookup_finds_the_entry_the_rounded_index_finds() {
+        let p = Params::paper();
+        let map = PaperMap { model: p, traj: Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) }) };
+        for (t0, h, n) in [(0.0, 1e-3, 40_001), (-0.25, 5e-4, 1_000), (3.0, 0.01, 7)] {
+            let tab = ReferenceTable { t0, h, refs: vec![map.at(0.0); n] };
+            let index =
+                |t: f64| tab.get(t).map(|r| (r as *const FlatReference as usize - tab.refs.as_ptr() as usize) / size_of::<FlatReference>());
+            let mut times: Vec<f64> = vec![f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -1e300, t0, t0 - h, t0 - 0.5 * h];
+            for k in [0usize, 1, 2, 3, n / 2, n - 2, n - 1, n, n + 1, 1 << 40] {
+                let tk = t0 + k as f64 * h;
+                for d in [0.0, 1e-13, -1e-13, 1e-10, -1e-10, 0.25, 0.5, -0.5, 0.7] {
+                    times.push(tk + d * h);
+                }
+                times.push(k as f64 * h); // off by the rounding of t0 + k h when t0 != 0
+            }
+            for t in times {
+                assert_eq!(index(t), index_by_round(&tab, t), "t = {t:e} (t0 = {t0}, h = {h}, n = {n})");
+            }
+            // Every grid point is found, at its own index.
+            for k in 0..n {
+                assert_eq!(index(t0 + k as f64 * h), Some(k));
+            }
+        }
     }
 }

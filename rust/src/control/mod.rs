@@ -250,6 +250,7 @@ pub trait Controller: Send {
     /// evaluated at `t + dt/2` on the model's prediction of the state there, made with the
     /// previous input (control.md §7 (3); on the state itself at the first sample). With
     /// `hold = None`, or the compensation off, it is the law at `(t, s)`.
+    #[inline]
     fn law_held(&self, t: f64, s: &TautState, hold: Option<f64>, mem: &Memory) -> Result<LawOutput> {
         match (hold, self.hold_compensation(), self.model()) {
             (Some(dt), true, Some(model)) => {
@@ -270,6 +271,7 @@ pub trait Controller: Send {
 
     /// [`Controller::compute`] with everything the law computed ([`LawOutput`]): the same
     /// input, bit for bit, and the same memory update.
+    #[inline]
     fn compute_output(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<LawOutput> {
         let out = self.law_held(t, s, hold, &self.memory())?;
         self.set_memory(Memory { w2c: out.w2c, input: Some((out.thrust, out.moment)) }, out.errors);

@@ -10,7 +10,9 @@
 //! with the model and gains cast once by the caller ([`Params::cast`](crate::params::Params::cast),
 //! [`Gains::cast`](super::Gains::cast)).
 
-use super::errors::{attitude_error, load_attitude_error, load_rate_error};
+#[cfg(any(doc, test))]
+use super::errors::attitude_error;
+use super::errors::{load_attitude_error, load_rate_error};
 use super::GainsOf;
 use crate::error::{fmt_vec, Error, Result};
 use crate::math::{re, Real};
@@ -117,12 +119,22 @@ pub fn thrust_and_attitude<T: Real>(
 /// commanded attitude `rot_c` with rates `om_c` (rad/s) and `om_c_dot` (rad/s²), body.
 #[inline]
 pub fn feedforward_wrench<T: Real>(s: &TautState<T>, rot_c: &Matrix3<T>, om_c: &Vector3<T>, om_c_dot: &Vector3<T>) -> Vector3<T> {
-    let rc = s.rot.transpose() * rot_c;
+    feedforward_of(s, &(s.rot.transpose() * rot_c), om_c, om_c_dot)
+}
+
+/// [`feedforward_wrench`] with `rc = RᵀR_c` given.
+#[inline(always)]
+fn feedforward_of<T: Real>(s: &TautState<T>, rc: &Matrix3<T>, om_c: &Vector3<T>, om_c_dot: &Vector3<T>) -> Vector3<T> {
     -s.big_omega.cross(&(rc * om_c)) + rc * om_c_dot
 }
 
 /// The attitude feedback of eq. 23 / Step 4, `W2c = −Ω × (RᵀR_cΩ_c) + RᵀR_cΩ̇_c − (k_R/ε²) e_R −
 /// (k_Ω/ε) e_Ω` (rad/s², body), with the errors `e_R`, `e_Ω` (eq. 20) against `rot_c`.
+///
+/// One product `rc = RᵀR_c` serves both the feed-forward and `e_R`: `R_cᵀR` is `rcᵀ` bit for
+/// bit (each entry is the same three products, commuted, summed in the same order), so
+/// [`attitude_error`]'s `½ vee(R_cᵀR − RᵀR_c)` is `½ (rc₁₂ − rc₂₁, rc₂₀ − rc₀₂, rc₀₁ − rc₁₀)`
+/// exactly (its `vee` of the skew difference doubles and halves, both exact).
 #[inline]
 pub fn attitude_wrench<T: Real>(
     g: &GainsOf<T>,
@@ -131,9 +143,11 @@ pub fn attitude_wrench<T: Real>(
     om_c: &Vector3<T>,
     om_c_dot: &Vector3<T>,
 ) -> (Vector3<T>, Vector3<T>, Vector3<T>) {
-    let e_r = attitude_error(&s.rot, rot_c);
+    let rc = s.rot.transpose() * rot_c;
+    let half: T = crate::math::c(0.5);
+    let e_r = Vector3::new(rc[(1, 2)] - rc[(2, 1)], rc[(2, 0)] - rc[(0, 2)], rc[(0, 1)] - rc[(1, 0)]) * half;
     let e_om = s.big_omega - s.rot.transpose() * (rot_c * om_c);
-    let w = feedforward_wrench(s, rot_c, om_c, om_c_dot) - e_r * (g.k_r / (g.eps * g.eps)) - e_om * (g.k_omega / g.eps);
+    let w = feedforward_of(s, &rc, om_c, om_c_dot) - e_r * (g.k_r / (g.eps * g.eps)) - e_om * (g.k_omega / g.eps);
     (w, e_r, e_om)
 }
 
@@ -153,4 +167,34 @@ pub fn moment<T: Real>(
     s.big_omega.cross(&(j * s.big_omega))
         + j * w2c
         + c.rho * (model.quad_mass * (-q.dot(w1) + c.rho.dot(w2c) + model.cable_length * q.dot(u_par) + c.s_term))
+}
+
+#[cfg(test)]
+mod tests {
+    //! `attitude_wrench` shares one product between e_R and the feed-forward: it must give
+    //! the bits of the definitions it replaces (eq. 20's `attitude_error`, `feedforward_wrench`).
+    use super::*;
+    use crate::control::errors::angular_velocity_error;
+    use crate::control::Gains;
+    use crate::math::{rot_x, rot_z};
+
+    #[test]
+    fn attitude_wrench_is_the_definitions_bit_for_bit() {
+        let g = Gains::default().cast::<f64>();
+        let mut s = TautState::paper_initial();
+        for i in 0..200 {
+            let a = i as f64 * 0.173;
+            s.rot = rot_z(a) * rot_x(1.3 - 0.71 * a);
+            s.big_omega = Vector3::new(a.sin(), -0.4 * a, 2.0 * a.cos());
+            // A commanded attitude near and far from R, with a perturbation off SO(3).
+            let rot_c = rot_x(0.2 * a) * rot_z(-a) + Matrix3::from_fn(|r, c| 1e-9 * (r as f64 - c as f64) * a);
+            let (om_c, om_c_dot) = (Vector3::new(0.3, -a, 0.1), Vector3::new(a, 0.2, -1.5));
+            let (w, e_r, e_om) = attitude_wrench(&g, &s, &rot_c, &om_c, &om_c_dot);
+            let e_r_def = attitude_error(&s.rot, &rot_c);
+            let e_om_def = angular_velocity_error(&s.rot, &s.big_omega, &rot_c, &om_c);
+            let w_def =
+                feedforward_wrench(&s, &rot_c, &om_c, &om_c_dot) - e_r_def * (g.k_r / (g.eps * g.eps)) - e_om_def * (g.k_omega / g.eps);
+            assert_eq!((e_r, e_om, w), (e_r_def, e_om_def, w_def), "sample {i}");
+        }
+    }
 }

@@ -16,7 +16,7 @@ use crate::control::{AnyController, Controller, Memory, TrackingErrors};
 use crate::dynamics::{step_taut, taut_derivative};
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::params::Params;
-use crate::state::STATE_DIM;
+use crate::state::{MANIFOLD_TOL, STATE_DIM};
 use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -318,16 +318,23 @@ impl EnvStepper {
     }
 
     /// `substeps` RK4 steps of one system in place, each from a checked state (as
-    /// `offsetquad.step` does), refusing a non-finite result.
+    /// `offsetquad.step` does), refusing a non-finite result. The state stays a
+    /// [`crate::state::TautState`] between substeps (the flat copy of a state reads back bit for bit, so
+    /// checking the state itself is checking what `offsetquad.step` would read); `x` is
+    /// written once, at the end.
     fn integrate(&self, x: &mut [f64], f: f64, m: &Vector3<f64>) -> Result<()> {
         let h = self.dt / self.substeps as f64;
-        for _ in 0..self.substeps {
-            let s = read_state(x, 0, false)?;
-            step_taut(&self.plant, &s, f, m, h).write_to(x);
-            if !x.iter().all(|v| v.is_finite()) {
+        let mut s = read_state(x, 0, false)?;
+        for k in 0..self.substeps {
+            if k > 0 {
+                s.check_manifold(MANIFOLD_TOL)?;
+            }
+            s = step_taut(&self.plant, &s, f, m, h);
+            if !s.is_finite() {
                 return Err(Error::invalid("state", "a state whose result is not finite", "entries small enough not to overflow"));
             }
         }
+        s.write_to(x);
         Ok(())
     }
 }

@@ -14,19 +14,38 @@ where
     let k2 = rhs(&s.axpy(0.5 * dt, &k1));
     let k3 = rhs(&s.axpy(0.5 * dt, &k2));
     let k4 = rhs(&s.axpy(dt, &k3));
-    s.axpy(dt / 6.0, &k1).axpy(dt / 3.0, &k2).axpy(dt / 3.0, &k3).axpy(dt / 6.0, &k4)
+    s.rk4_sum(dt / 6.0, dt / 3.0, [&k1, &k2, &k3, &k4])
 }
 
 /// States that RK4 can combine: `self + h d`.
 pub trait Axpy: Sized {
     /// `self + h d`.
     fn axpy(&self, h: f64, d: &Self) -> Self;
+
+    /// RK4's combination `self + a k₁ + b k₂ + b k₃ + a k₄`, summed left to right: the
+    /// chained [`Axpy::axpy`] calls; an override (one pass over the entries) gives the same bits.
+    #[inline]
+    fn rk4_sum(&self, a: f64, b: f64, k: [&Self; 4]) -> Self {
+        self.axpy(a, k[0]).axpy(b, k[1]).axpy(b, k[2]).axpy(a, k[3])
+    }
 }
 
 impl<T: nalgebra::SimdRealField + Copy> Axpy for TautState<T> {
     #[inline]
     fn axpy(&self, h: f64, d: &Self) -> Self {
         TautState::axpy(self, h, d)
+    }
+
+    #[inline]
+    fn rk4_sum(&self, a: f64, b: f64, [k1, k2, k3, k4]: [&Self; 4]) -> Self {
+        let (a, b): (T, T) = (crate::math::c(a), crate::math::c(b));
+        // Entry by entry ((((x + k₁a) + k₂b) + k₃b) + k₄a), as the chained axpy sums it.
+        macro_rules! sum {
+            ($f:ident) => {
+                self.$f + k1.$f * a + k2.$f * b + k3.$f * b + k4.$f * a
+            };
+        }
+        TautState { x_l: sum!(x_l), v_l: sum!(v_l), q: sum!(q), omega: sum!(omega), rot: sum!(rot), big_omega: sum!(big_omega) }
     }
 }
 

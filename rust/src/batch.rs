@@ -6,7 +6,7 @@ use crate::cancel::Cancel;
 use crate::dynamics::step_taut;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
-use crate::lanes::{self, LANES};
+use crate::lanes::{self, Kernel, LANES};
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;
@@ -181,17 +181,18 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
     };
     let p4 = lanes::pack_params([p; LANES]);
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, batch, &scalar, |i| {
+        by_lanes(states, first, rows, batch, &scalar, |i, out| {
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            (lanes::derivative4(&p4, &lanes::pack_rows(&states[i * STATE_DIM..]), f, &m), [false; LANES])
+            lanes::derivative_rows(Kernel::Auto, &p4, &states[i * STATE_DIM..], f, &m, out);
+            [false; LANES]
         })
     })
 }
 
 /// The lane path of a chunk of rows (`rows` holds systems `first..`): groups of [`LANES`]
-/// systems whose states all read (and check) fine go through `group(i)` (systems
-/// `i..i + 4`), which returns the group's lane results and the lanes to recompute by
-/// `scalar`; the other groups,
+/// systems whose states all read (and check) fine go through `group(i, out)` (systems
+/// `i..i + 4`), which writes the group's lane results into its rows `out` and returns the
+/// lanes to recompute by `scalar`; the other groups,
 /// the lanes whose result is not finite, and the remainder run `scalar(i, row)`. Errors
 /// are therefore the scalar path's, for the same lowest-index system.
 fn by_lanes(
@@ -200,7 +201,7 @@ fn by_lanes(
     rows: &mut [f64],
     batch: bool,
     scalar: &impl Fn(usize, &mut [f64]) -> Result<()>,
-    group: impl Fn(usize) -> (TautState<lanes::F64x4>, [bool; LANES]),
+    group: impl Fn(usize, &mut [f64]) -> [bool; LANES],
 ) -> Result<()> {
     let whole = rows.len() / (LANES * STATE_DIM) * LANES;
     let mut groups = rows.chunks_exact_mut(LANES * STATE_DIM);
@@ -212,8 +213,7 @@ fn by_lanes(
             }
             continue;
         }
-        let (y, redo) = group(i);
-        lanes::write_rows(&y, out);
+        let redo = group(i, out);
         for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
             if redo[k] || !row.iter().all(|x| x.is_finite()) {
                 scalar(i + k, row)?;
@@ -271,6 +271,21 @@ pub fn step_many_params_lanes(
     lanes: bool,
     cancel: &Cancel,
 ) -> Result<()> {
+    step_many_params_kernel(params, states, u, dt, out, parallel, lanes.then_some(Kernel::Auto), cancel)
+}
+
+/// [`step_many_params_lanes`] with the build of the lane kernel chosen (`None`: one system
+/// at a time), so that tests compare the AVX2 and the portable builds with the scalar path.
+pub fn step_many_params_kernel(
+    params: &[Params],
+    states: &[f64],
+    u: Inputs<'_>,
+    dt: f64,
+    out: &mut [f64],
+    parallel: bool,
+    kernel: Option<Kernel>,
+    cancel: &Cancel,
+) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
@@ -283,15 +298,15 @@ pub fn step_many_params_lanes(
         step_taut(plant(i), &s, f, &m, dt).write_to(row);
         check_output("step", row, i, n > 1)
     };
-    if !lanes {
+    let Some(kernel) = kernel else {
         return for_each_system(out, STATE_DIM, parallel, cancel, scalar);
-    }
+    };
     let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, n > 1, &scalar, |i| {
+        by_lanes(states, first, rows, n > 1, &scalar, |i, out| {
             let p4 = shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            lanes::step4(&p4, &lanes::pack_rows(&states[i * STATE_DIM..]), f, &m, dt)
+            lanes::step_rows(kernel, &p4, &states[i * STATE_DIM..], f, &m, dt, out)
         })
     })
 }
@@ -411,7 +426,8 @@ mod tests {
     }
 
     /// The lane path gives the scalar path's bits (not a bound: the same IEEE operations in
-    /// the same order, see `lanes.rs`), for N from 1 to 67 (remainders 0-3 after the lane
+    /// the same order, see `lane_kernel.rs`), in both builds of the kernel (AVX2 where the
+    /// CPU has it, and portable), for N from 1 to 67 (remainders 0-3 after the lane
     /// groups, and a second chunk), per-system or shared parameters and inputs, serial or
     /// parallel; and equals `step_taut` / `taut_derivative` called on each system.
     #[test]
@@ -432,9 +448,12 @@ mod tests {
             let dt = [1e-4, 1e-3, 1e-2][trial % 3];
             let mut scalar = vec![0.0; n * STATE_DIM];
             let mut lanes = vec![0.0; n * STATE_DIM];
+            let mut portable = vec![0.0; n * STATE_DIM];
             let never = &crate::cancel::NEVER;
             step_many_params_lanes(&params, &states, u, dt, &mut scalar, false, false, never).unwrap();
             step_many_params_lanes(&params, &states, u, dt, &mut lanes, trial % 4 == 1, true, never).unwrap();
+            // The portable build of the kernel too (on a CPU with AVX2, `lanes` ran the other).
+            step_many_params_kernel(&params, &states, u, dt, &mut portable, trial % 4 == 3, Some(Kernel::Portable), never).unwrap();
             for i in 0..n {
                 let p = &params[if per_system { i } else { 0 }];
                 let (f, m) = u.get(i);
@@ -442,6 +461,7 @@ mod tests {
                 let one = step_taut(p, &s, f, &m, dt).to_array();
                 let row = i * STATE_DIM..(i + 1) * STATE_DIM;
                 assert_eq!(bits(&lanes[row.clone()]), bits(&one), "trial {trial}, system {i} of {n}");
+                assert_eq!(bits(&portable[row.clone()]), bits(&one), "portable: trial {trial}, system {i} of {n}");
                 assert_eq!(bits(&scalar[row]), bits(&one), "trial {trial}, system {i} of {n}");
             }
             if !per_system {

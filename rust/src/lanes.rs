@@ -1,146 +1,176 @@
-//! Four systems at once: the taut dynamics, RK4 and projection on `f64x4` lanes
-//! ([`F64x4`], simba's `wide` type, the AoSoA layout of rapier/parry), for the batches of
-//! [`crate::batch`].
+//! Four systems at once: the taut step and derivative on `[f64; 4]` lanes
+//! ([`crate::lane_kernel`]), for the batches of [`crate::batch`].
 //!
-//! There is no lane copy of the physics: [`rk4_taut`], [`taut_derivative_of`] and
-//! [`TautState::project_lanes`] are the generic functions the `f64` path runs, instantiated
-//! on [`F64x4`]. Every lane operation is the IEEE operation of the scalar code on each lane
-//! (add, sub, mul, div, sqrt, abs, max, comparisons; Rust never contracts `a * b + c` into an
-//! FMA), in the same order, so a lane's result has the bits of the scalar call on that
-//! system. The projection's data-dependent loop runs lane by lane under a mask
-//! ([`crate::math::reorthonormalize_lanes`]); a lane that needs what has no lane form (the
+//! The kernel is compiled twice: portable (SSE2 on x86-64) and inside an
+//! `#[target_feature(enable = "avx2")]` function (one `ymm` register per lane value), chosen
+//! at run time by `is_x86_feature_detected!`. Both are the same IEEE operations in the same
+//! order as the scalar step (no FMA: `fma` is never enabled and Rust does not contract
+//! `a * b + c`), so every lane has the bits of [`crate::dynamics::step_taut`] of its system
+//! (tested in `batch.rs` for both builds). A lane that needs what has no lane form (the
 //! SVD fallback of a rotation far from SO(3)) or whose result is not finite is recomputed by
 //! the scalar path, so errors are the scalar path's too.
+//!
+//! The entry points take and write the flat `(N, 24)` rows themselves, so the packing of
+//! 4 rows into lanes and back runs inside the AVX2 body as well.
 
-use crate::dynamics::taut::{rk4_taut, taut_derivative_of};
-use crate::params::{Params, ParamsOf};
-use crate::state::{TautState, STATE_DIM};
-use nalgebra::{Matrix3, SimdBool, SimdValue, Vector3};
-
-/// Four `f64` lanes (SSE2 pairs or AVX, as the target allows).
-pub type F64x4 = simba::simd::WideF64x4;
+use crate::lane_kernel::{self, Mask, Params4, State4, L, M, V};
+use crate::params::Params;
+use crate::state::STATE_DIM;
+use nalgebra::{Matrix3, Vector3};
 
 /// Systems per lane group.
 pub const LANES: usize = 4;
 
 #[inline(always)]
-fn pack(x: [f64; LANES]) -> F64x4 {
-    F64x4::from(x)
+fn pack3(v: [&Vector3<f64>; LANES]) -> V {
+    std::array::from_fn(|r| std::array::from_fn(|k| v[k][r]))
 }
 
 #[inline(always)]
-fn pack3(v: [&Vector3<f64>; LANES]) -> Vector3<F64x4> {
-    Vector3::from_fn(|r, _| pack([v[0][r], v[1][r], v[2][r], v[3][r]]))
-}
-
-#[inline(always)]
-fn pack33(m: [&Matrix3<f64>; LANES]) -> Matrix3<F64x4> {
-    Matrix3::from_fn(|r, c| pack([m[0][(r, c)], m[1][(r, c)], m[2][(r, c)], m[3][(r, c)]]))
+fn pack33(m: [&Matrix3<f64>; LANES]) -> M {
+    std::array::from_fn(|r| std::array::from_fn(|c| std::array::from_fn(|k| m[k][(r, c)])))
 }
 
 /// Four parameter sets, one per lane.
 #[inline]
-pub fn pack_params(p: [&Params; LANES]) -> ParamsOf<F64x4> {
-    let f = |g: fn(&Params) -> f64| pack([g(p[0]), g(p[1]), g(p[2]), g(p[3])]);
-    ParamsOf {
+pub fn pack_params(p: [&Params; LANES]) -> Params4 {
+    let f = |g: fn(&Params) -> f64| -> L { std::array::from_fn(|k| g(p[k])) };
+    Params4 {
         quad_mass: f(|p| p.quad_mass),
         load_mass: f(|p| p.load_mass),
-        inertia: pack33([&p[0].inertia, &p[1].inertia, &p[2].inertia, &p[3].inertia]),
-        inertia_inv: pack33([&p[0].inertia_inv, &p[1].inertia_inv, &p[2].inertia_inv, &p[3].inertia_inv]),
+        inertia: pack33(p.map(|p| &p.inertia)),
+        inertia_inv: pack33(p.map(|p| &p.inertia_inv)),
         cable_length: f(|p| p.cable_length),
-        offset: pack3([&p[0].offset, &p[1].offset, &p[2].offset, &p[3].offset]),
+        offset: pack3(p.map(|p| &p.offset)),
         gravity: f(|p| p.gravity),
-    }
-}
-
-/// Four consecutive rows of a flat `(N, 24)` buffer (`x[..96]`), one system per lane.
-#[inline]
-pub fn pack_rows(x: &[f64]) -> TautState<F64x4> {
-    let x = &x[..LANES * STATE_DIM];
-    let a = |j: usize| pack([x[j], x[STATE_DIM + j], x[2 * STATE_DIM + j], x[3 * STATE_DIM + j]]);
-    let v = |j: usize| Vector3::new(a(j), a(j + 1), a(j + 2));
-    let rot = Matrix3::new(a(12), a(13), a(14), a(15), a(16), a(17), a(18), a(19), a(20));
-    TautState { x_l: v(0), v_l: v(3), q: v(6), omega: v(9), rot, big_omega: v(21) }
-}
-
-/// Writes the four lanes of `s` as four consecutive rows of a flat buffer (`out[..96]`),
-/// the layout of [`TautState::write_to`].
-#[inline]
-pub fn write_rows(s: &TautState<F64x4>, out: &mut [f64]) {
-    let out = &mut out[..LANES * STATE_DIM];
-    let mut put = |j: usize, x: &F64x4| {
-        let x = x.0.to_array();
-        for k in 0..LANES {
-            out[k * STATE_DIM + j] = x[k];
-        }
-    };
-    for (j, v) in [&s.x_l, &s.v_l, &s.q, &s.omega].into_iter().enumerate() {
-        for r in 0..3 {
-            put(3 * j + r, &v[r]);
-        }
-    }
-    for r in 0..3 {
-        for c in 0..3 {
-            put(12 + 3 * r + c, &s.rot[(r, c)]);
-        }
-    }
-    for r in 0..3 {
-        put(21 + r, &s.big_omega[r]);
-    }
-}
-
-/// Lane `k` of a lane state.
-#[inline]
-pub fn lane(s: &TautState<F64x4>, k: usize) -> TautState {
-    let v = |v: &Vector3<F64x4>| v.map(|x| x.extract(k));
-    TautState {
-        x_l: v(&s.x_l),
-        v_l: v(&s.v_l),
-        q: v(&s.q),
-        omega: v(&s.omega),
-        rot: s.rot.map(|x| x.extract(k)),
-        big_omega: v(&s.big_omega),
     }
 }
 
 /// Four thrusts and moments, one per lane.
 #[inline]
-pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (F64x4, Vector3<F64x4>) {
-    (pack([u[0].0, u[1].0, u[2].0, u[3].0]), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
+pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (L, V) {
+    (std::array::from_fn(|k| u[k].0), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
 }
 
-/// [`crate::dynamics::step_taut`] of four systems at once: the lane results, and per lane
-/// whether it must be recomputed by the scalar path (its rotation left the Newton–Schulz
-/// range). Lanes not flagged have the scalar path's bits.
-#[inline]
-pub fn step4(
-    p: &ParamsOf<F64x4>,
-    s: &TautState<F64x4>,
-    thrust: F64x4,
-    moment: &Vector3<F64x4>,
-    dt: f64,
-) -> (TautState<F64x4>, [bool; LANES]) {
-    let (y, far) = rk4_taut(p, s, thrust, moment, dt).project_lanes();
-    let mask = far.bitmask();
-    (y, std::array::from_fn(|k| mask & (1 << k) != 0))
+/// Four consecutive rows of a flat `(N, 24)` buffer (`x[..96]`), one system per lane.
+#[inline(always)]
+pub fn pack_rows(x: &[f64]) -> State4 {
+    let x = &x[..LANES * STATE_DIM];
+    let a = |j: usize| -> L { std::array::from_fn(|k| x[k * STATE_DIM + j]) };
+    let v = |j: usize| -> V { [a(j), a(j + 1), a(j + 2)] };
+    State4 { x_l: v(0), v_l: v(3), q: v(6), omega: v(9), rot: [v(12), v(15), v(18)], big_omega: v(21) }
 }
 
-/// [`crate::dynamics::taut_derivative`] of four systems at once (the derivatives only).
+/// Writes the four lanes of `s` as four consecutive rows of a flat buffer (`out[..96]`),
+/// the layout of [`crate::state::TautState::write_to`].
+#[inline(always)]
+pub fn write_rows(s: &State4, out: &mut [f64]) {
+    let out = &mut out[..LANES * STATE_DIM];
+    let vs = [&s.x_l, &s.v_l, &s.q, &s.omega, &s.rot[0], &s.rot[1], &s.rot[2], &s.big_omega];
+    for k in 0..LANES {
+        for (j, v) in vs.iter().enumerate() {
+            for r in 0..3 {
+                out[k * STATE_DIM + 3 * j + r] = v[r][k];
+            }
+        }
+    }
+}
+
+/// Which build of the kernel runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX2 when the CPU has it, else portable (what the batches use).
+    Auto,
+    /// The portable build (SSE2 on x86-64), for tests and comparisons.
+    Portable,
+}
+
+#[inline(always)]
+fn step_body(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
+    let (y, far) = lane_kernel::step(p, &pack_rows(x), thrust, moment, dt);
+    write_rows(&y, out);
+    far
+}
+
+#[inline(always)]
+fn derivative_body(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
+    write_rows(&lane_kernel::derivative(p, &pack_rows(x), thrust, moment), out);
+}
+
+#[inline(never)]
+fn step_portable(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
+    step_body(p, x, thrust, moment, dt, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn step_avx2(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
+    step_body(p, x, thrust, moment, dt, out)
+}
+
+#[inline(never)]
+fn derivative_portable(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
+    derivative_body(p, x, thrust, moment, out)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn derivative_avx2(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
+    derivative_body(p, x, thrust, moment, out)
+}
+
+/// True when the AVX2 build may run (`is_x86_feature_detected!` caches its answer).
 #[inline]
-pub fn derivative4(p: &ParamsOf<F64x4>, s: &TautState<F64x4>, thrust: F64x4, moment: &Vector3<F64x4>) -> TautState<F64x4> {
-    taut_derivative_of(p, s, thrust, moment, None).0
+fn avx2(kernel: Kernel) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        kernel == Kernel::Auto && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = kernel;
+        false
+    }
+}
+
+/// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into `out[..96]`;
+/// returns the lanes that must be recomputed by the scalar path (their rotation left the
+/// Newton–Schulz range). Lanes not flagged have the scalar path's bits.
+#[inline]
+pub fn step_rows(kernel: Kernel, p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
+    #[cfg(target_arch = "x86_64")]
+    if avx2(kernel) {
+        // SAFETY: `step_avx2` needs only AVX2, which `avx2` has just checked the CPU has.
+        #[allow(unsafe_code)]
+        return unsafe { step_avx2(p, x, thrust, moment, dt, out) };
+    }
+    step_portable(p, x, thrust, moment, dt, out)
+}
+
+/// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in rows
+/// `x[..96]` into `out[..96]`.
+#[inline]
+pub fn derivative_rows(kernel: Kernel, p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
+    #[cfg(target_arch = "x86_64")]
+    if avx2(kernel) {
+        // SAFETY: `derivative_avx2` needs only AVX2, which `avx2` has just checked the CPU has.
+        #[allow(unsafe_code)]
+        return unsafe { derivative_avx2(p, x, thrust, moment, out) };
+    }
+    derivative_portable(p, x, thrust, moment, out)
 }
 
 #[cfg(test)]
 mod tests {
     //! Lanes equal the scalar functions bit for bit (the batch-level tests over random
-    //! states and parameters are in `batch.rs`).
+    //! states and parameters, both kernel builds, are in `batch.rs`).
     use super::*;
     use crate::dynamics::{step_taut, taut_derivative};
     use crate::math::rot_x;
+    use crate::state::TautState;
 
     #[test]
-    fn pack_and_lane_are_inverse_and_a_far_rotation_is_flagged() {
+    fn pack_and_write_are_inverse_and_a_far_rotation_is_flagged() {
         let p = Params::paper();
         let mut s = [TautState::paper_initial(); LANES];
         for (k, x) in s.iter_mut().enumerate() {
@@ -148,27 +178,27 @@ mod tests {
             x.big_omega = Vector3::new(0.1 * k as f64, -0.3, 2.0);
         }
         let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
-        let x = pack_rows(&rows);
         let mut back = vec![0.0; rows.len()];
-        write_rows(&x, &mut back);
+        write_rows(&pack_rows(&rows), &mut back);
         assert_eq!(back, rows);
-        for k in 0..LANES {
-            assert_eq!(lane(&x, k), s[k]);
-        }
         let u = [(5.0, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
         let (f, m) = pack_inputs(&u);
         let p4 = pack_params([&p; LANES]);
-        let (y, far) = step4(&p4, &x, f, &m, 1e-2);
-        let d = derivative4(&p4, &x, f, &m);
-        for k in 0..LANES {
-            assert!(!far[k]);
-            assert_eq!(lane(&y, k), step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2));
-            assert_eq!(lane(&d, k), taut_derivative(&p, &s[k], u[k].0, &u[k].1).0);
+        for kernel in [Kernel::Auto, Kernel::Portable] {
+            let (mut y, mut d) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
+            let far = step_rows(kernel, &p4, &rows, f, &m, 1e-2, &mut y);
+            derivative_rows(kernel, &p4, &rows, f, &m, &mut d);
+            assert_eq!(far, [false; LANES]);
+            for k in 0..LANES {
+                let row = k * STATE_DIM..(k + 1) * STATE_DIM;
+                assert_eq!(y[row.clone()], step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2).to_array());
+                assert_eq!(d[row], taut_derivative(&p, &s[k], u[k].0, &u[k].1).0.to_array());
+            }
+            // A huge spin over a long step takes RK4's R far from SO(3): flagged, not guessed.
+            let mut s2 = s;
+            s2[2].big_omega = Vector3::new(300.0, 0.0, 0.0);
+            let rows: Vec<f64> = s2.iter().flat_map(|x| x.to_array()).collect();
+            assert_eq!(step_rows(kernel, &p4, &rows, f, &m, 0.1, &mut y), [false, false, true, false]);
         }
-        // A huge spin over a long step takes RK4's R far from SO(3): flagged, not guessed.
-        s[2].big_omega = Vector3::new(300.0, 0.0, 0.0);
-        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
-        let (_, far) = step4(&p4, &pack_rows(&rows), f, &m, 0.1);
-        assert_eq!(far, [false, false, true, false]);
     }
 }

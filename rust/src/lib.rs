@@ -45,6 +45,7 @@ pub mod flatness;
 pub mod fourier;
 pub mod integrate;
 pub mod jet;
+pub mod lane_kernel;
 pub mod lanes;
 pub mod linear;
 pub mod many;

@@ -1,10 +1,11 @@
 //! The taut derivative, RK4 and projection of four systems at once, written out on plain
 //! `[f64; 4]` lanes (structure of arrays within a group of 4), for [`crate::lanes`].
 //!
-//! Every function is `#[inline(always)]` and loop-free over the lanes' entries (each lane
-//! operation is one expression per lane), so that the whole step inlines into one body
-//! which LLVM vectorises: two SSE2 halves in the portable build, one `ymm` register per
-//! lane value inside the AVX2 entry of [`crate::lanes`].
+//! The kernel is written once (the `kernel!` macro) over a handful of lane operations and
+//! instantiated twice: [`portable`] on `[f64; 4]` (what LLVM makes of it: mostly scalar SSE2
+//! code) and, on x86-64, [`avx2`] on `__m256d` (one `ymm` register per lane value; every
+//! function there is a safe `#[target_feature(enable = "avx2")]` function, so the only
+//! `unsafe` is the one call into it in [`crate::lanes`], after `is_x86_feature_detected!`).
 //!
 //! **Bits.** This is a transcription of [`crate::dynamics::taut::taut_derivative_of`],
 //! [`crate::integrate::rk4`], [`crate::state::TautState::axpy`] and
@@ -19,275 +20,584 @@
 //! of its system; `batch.rs` tests this on random systems, in both builds of the kernel.
 //! A change to the scalar arithmetic must be made here too (that test fails otherwise).
 
-/// One value per system of a group of 4.
-pub type L = [f64; 4];
-/// A 3-vector of lanes.
-pub type V = [L; 3];
-/// A 3x3 matrix of lanes, `m[row][col]`.
-pub type M = [[L; 3]; 3];
-/// One mask bit per lane.
-pub type Mask = [bool; 4];
+/// The kernel over the lane type `L` and the lane operations of the module that invokes it,
+/// every function carrying the attributes given (`#[inline(always)]`, or AVX2's
+/// `#[target_feature]` with `#[inline]`).
+macro_rules! kernel {
+    ($(#[$attr:meta])*) => {
+        /// A 3-vector of lanes.
+        pub type V = [L; 3];
+        /// A 3x3 matrix of lanes, `m[row][col]`.
+        pub type M = [[L; 3]; 3];
 
-/// A taut state of 4 systems (the fields of [`crate::state::TautState`]).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct State4 {
-    /// Load positions, m, world.
-    pub x_l: V,
-    /// Load velocities, m/s, world.
-    pub v_l: V,
-    /// Cable directions (unit).
-    pub q: V,
-    /// Cable angular velocities, rad/s.
-    pub omega: V,
-    /// Attitudes.
-    pub rot: M,
-    /// Body rates, rad/s.
-    pub big_omega: V,
+        /// A taut state of 4 systems (the fields of [`crate::state::TautState`]).
+        #[derive(Clone, Copy)]
+        pub struct State4 {
+            /// Load positions, m, world.
+            pub x_l: V,
+            /// Load velocities, m/s, world.
+            pub v_l: V,
+            /// Cable directions (unit).
+            pub q: V,
+            /// Cable angular velocities, rad/s.
+            pub omega: V,
+            /// Attitudes.
+            pub rot: M,
+            /// Body rates, rad/s.
+            pub big_omega: V,
+        }
+
+        /// The parameters of 4 systems (the fields of [`crate::params::ParamsOf`]).
+        #[derive(Clone, Copy)]
+        pub struct Params4 {
+            /// `m_Q`, kg.
+            pub quad_mass: L,
+            /// `m_L`, kg.
+            pub load_mass: L,
+            /// `J`, kg m², body.
+            pub inertia: M,
+            /// `J⁻¹`.
+            pub inertia_inv: M,
+            /// `L`, m.
+            pub cable_length: L,
+            /// `r`, m, body.
+            pub offset: V,
+            /// `g`, m/s².
+            pub gravity: L,
+        }
+
+        $(#[$attr])*
+        fn vadd(a: &V, b: &V) -> V {
+            [add(a[0], b[0]), add(a[1], b[1]), add(a[2], b[2])]
+        }
+
+        $(#[$attr])*
+        fn vsub(a: &V, b: &V) -> V {
+            [sub(a[0], b[0]), sub(a[1], b[1]), sub(a[2], b[2])]
+        }
+
+        /// `a * s` (nalgebra's vector times scalar).
+        $(#[$attr])*
+        fn vscale(a: &V, s: L) -> V {
+            [mul(a[0], s), mul(a[1], s), mul(a[2], s)]
+        }
+
+        /// `a / s`, entry by entry.
+        $(#[$attr])*
+        fn vdiv(a: &V, s: L) -> V {
+            [div(a[0], s), div(a[1], s), div(a[2], s)]
+        }
+
+        $(#[$attr])*
+        fn vneg(a: &V) -> V {
+            [neg(a[0]), neg(a[1]), neg(a[2])]
+        }
+
+        /// nalgebra's 3-vector dot: `(a0 b0 + a1 b1) + a2 b2`.
+        $(#[$attr])*
+        fn dot(a: &V, b: &V) -> L {
+            add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]))
+        }
+
+        $(#[$attr])*
+        fn cross(a: &V, b: &V) -> V {
+            [
+                sub(mul(a[1], b[2]), mul(a[2], b[1])),
+                sub(mul(a[2], b[0]), mul(a[0], b[2])),
+                sub(mul(a[0], b[1]), mul(a[1], b[0])),
+            ]
+        }
+
+        /// Entry `(i, j)` of `a b` (nalgebra's gemv: `(a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j`),
+        /// the rows of `a` and the column of `b` given.
+        $(#[$attr])*
+        fn dot3(a0: L, a1: L, a2: L, b0: L, b1: L, b2: L) -> L {
+            add(add(mul(a0, b0), mul(a1, b1)), mul(a2, b2))
+        }
+
+        /// `m v`.
+        $(#[$attr])*
+        fn mv(m: &M, v: &V) -> V {
+            [
+                dot3(m[0][0], m[0][1], m[0][2], v[0], v[1], v[2]),
+                dot3(m[1][0], m[1][1], m[1][2], v[0], v[1], v[2]),
+                dot3(m[2][0], m[2][1], m[2][2], v[0], v[1], v[2]),
+            ]
+        }
+
+        /// `mᵀ v` (nalgebra's product with the transposed matrix).
+        $(#[$attr])*
+        fn mtv(m: &M, v: &V) -> V {
+            [
+                dot3(m[0][0], m[1][0], m[2][0], v[0], v[1], v[2]),
+                dot3(m[0][1], m[1][1], m[2][1], v[0], v[1], v[2]),
+                dot3(m[0][2], m[1][2], m[2][2], v[0], v[1], v[2]),
+            ]
+        }
+
+        /// `a b`.
+        $(#[$attr])*
+        fn mm(a: &M, b: &M) -> M {
+            let mut out = [[splat(0.0); 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    out[i][j] = dot3(a[i][0], a[i][1], a[i][2], b[0][j], b[1][j], b[2][j]);
+                }
+            }
+            out
+        }
+
+        /// `aᵀ b`.
+        $(#[$attr])*
+        fn mtm(a: &M, b: &M) -> M {
+            let mut out = [[splat(0.0); 3]; 3];
+            for i in 0..3 {
+                for j in 0..3 {
+                    out[i][j] = dot3(a[0][i], a[1][i], a[2][i], b[0][j], b[1][j], b[2][j]);
+                }
+            }
+            out
+        }
+
+        /// [`crate::math::hat`]: `[[0, −a_z, a_y], [a_z, 0, −a_x], [−a_y, a_x, 0]]`.
+        $(#[$attr])*
+        fn hat(a: &V) -> M {
+            let z = splat(0.0);
+            [[z, neg(a[2]), a[1]], [a[2], z, neg(a[0])], [neg(a[1]), a[0], z]]
+        }
+
+        /// [`crate::dynamics::taut::taut_derivative_of`] without external forces (the
+        /// derivative).
+        $(#[$attr])*
+        pub fn derivative(p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
+            let one = splat(1.0);
+            let g = p.gravity;
+            let r = &p.offset;
+            let q = &s.q;
+            let b3 = [s.rot[0][2], s.rot[1][2], s.rot[2][2]];
+            let q_b = mtv(&s.rot, q);
+            let rho = cross(r, &q_b);
+            let q_dot = cross(&s.omega, q);
+
+            let j_rho = mv(&p.inertia_inv, &rho);
+            let torque = vsub(moment, &cross(&s.big_omega, &mv(&p.inertia, &s.big_omega)));
+            let alpha0 = mv(&p.inertia_inv, &torque);
+            let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
+
+            let inv_mass = add(add(div(one, p.load_mass), div(one, p.quad_mass)), dot(&rho, &j_rho));
+            // `norm_squared` is `0 + v·v`; adding +0 to a sum of squares (never −0) is exact.
+            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), div(mul(thrust, dot(q, &b3)), p.quad_mass));
+            let numerator = sub(sub(first, dot(&q_b, &centripetal)), dot(&rho, &alpha0));
+            let tension = div(numerator, inv_mass);
+
+            let big_omega_dot = mv(&p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
+            let zero = splat(0.0);
+            let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
+            let a_l = vsub(&vscale(&vneg(q), div(tension, p.load_mass)), &e3g);
+            let a_q = vsub(&vdiv(&vadd(&vscale(&b3, thrust), &vscale(q, tension)), p.quad_mass), &e3g);
+            let a_s = vadd(&a_q, &mv(&s.rot, &vadd(&centripetal, &cross(&big_omega_dot, r))));
+            let q_ddot = vdiv(&vsub(&a_l, &a_s), p.cable_length);
+
+            State4 {
+                x_l: s.v_l,
+                v_l: a_l,
+                q: q_dot,
+                omega: cross(q, &q_ddot),
+                rot: mm(&s.rot, &hat(&s.big_omega)),
+                big_omega: big_omega_dot,
+            }
+        }
+
+        /// `a + b h` (one vector of [`crate::state::TautState::axpy`]).
+        $(#[$attr])*
+        fn vaxpy(a: &V, h: L, b: &V) -> V {
+            vadd(a, &vscale(b, h))
+        }
+
+        /// [`crate::state::TautState::axpy`]: `s + h d`.
+        $(#[$attr])*
+        fn axpy(s: &State4, h: f64, d: &State4) -> State4 {
+            let h = splat(h);
+            State4 {
+                x_l: vaxpy(&s.x_l, h, &d.x_l),
+                v_l: vaxpy(&s.v_l, h, &d.v_l),
+                q: vaxpy(&s.q, h, &d.q),
+                omega: vaxpy(&s.omega, h, &d.omega),
+                rot: [vaxpy(&s.rot[0], h, &d.rot[0]), vaxpy(&s.rot[1], h, &d.rot[1]), vaxpy(&s.rot[2], h, &d.rot[2])],
+                big_omega: vaxpy(&s.big_omega, h, &d.big_omega),
+            }
+        }
+
+        /// [`crate::dynamics::taut::rk4_taut`] followed by
+        /// [`crate::state::TautState::project_lanes`]: the stepped states and the lanes
+        /// whose rotation left the Newton–Schulz range (the caller recomputes them by the
+        /// scalar path, which takes the SVD there).
+        $(#[$attr])*
+        pub fn step(p: &Params4, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
+            let k1 = derivative(p, s, thrust, moment);
+            let k2 = derivative(p, &axpy(s, 0.5 * dt, &k1), thrust, moment);
+            let k3 = derivative(p, &axpy(s, 0.5 * dt, &k2), thrust, moment);
+            let k4 = derivative(p, &axpy(s, dt, &k3), thrust, moment);
+            let y = axpy(&axpy(&axpy(&axpy(s, dt / 6.0, &k1), dt / 3.0, &k2), dt / 3.0, &k3), dt / 6.0, &k4);
+            project(&y)
+        }
+
+        /// [`crate::state::TautState::project_lanes`]: [`crate::math::project_sphere`] and
+        /// [`crate::math::reorthonormalize_lanes`].
+        $(#[$attr])*
+        fn project(y: &State4) -> (State4, Mask) {
+            let qn = vdiv(&y.q, sqrt(dot(&y.q, &y.q)));
+            let omega = vsub(&y.omega, &vscale(&qn, dot(&qn, &y.omega)));
+            let (rot, far) = reorthonormalize(&y.rot);
+            (State4 { q: qn, omega, rot, ..*y }, far)
+        }
+
+        /// [`crate::math::reorthonormalize_lanes`]: at most 4 Newton–Schulz passes
+        /// `x ← x − (x/2)(xᵀx − I)`, each lane frozen once its error (max |entry|) is below
+        /// 1e-16 or above 0.1 (then flagged).
+        $(#[$attr])*
+        fn reorthonormalize(r: &M) -> (M, Mask) {
+            let (far_limit, done_limit, half) = (splat(0.1), splat(1e-16), splat(0.5));
+            let (mut far, mut done) = (no(), no());
+            let mut x = *r;
+            for _ in 0..4 {
+                let mut e = mtm(&x, &x);
+                for i in 0..3 {
+                    e[i][i] = sub(e[i][i], splat(1.0));
+                    // (`x − 0` off the diagonal is `x` exactly, so not spelled out.)
+                }
+                // nalgebra's amax: |first entry|, then max with each |entry| in
+                // column-major order (the same for finite entries; a non-finite one makes
+                // the lane's result non-finite, and such lanes are recomputed by the caller).
+                let mut err = abs(e[0][0]);
+                for (i, j) in [(1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (0, 2), (1, 2), (2, 2)] {
+                    err = max(err, abs(e[i][j]));
+                }
+                let now_far = and_not(gt(err, far_limit), done);
+                far = or(far, now_far);
+                done = or(or(done, now_far), lt(err, done_limit));
+                if all(done) {
+                    break;
+                }
+                let mut xh = x;
+                for i in 0..3 {
+                    for j in 0..3 {
+                        xh[i][j] = mul(x[i][j], half);
+                    }
+                }
+                let c = mm(&xh, &e);
+                for i in 0..3 {
+                    for j in 0..3 {
+                        x[i][j] = select(done, x[i][j], sub(x[i][j], c[i][j]));
+                    }
+                }
+            }
+            (x, far)
+        }
+
+        /// The lanes of four rows `x[..96]` of a flat `(N, 24)` buffer.
+        $(#[$attr])*
+        fn pack_rows(x: &[f64]) -> State4 {
+            let x = &x[..4 * STATE_DIM];
+            let mut a = [splat(0.0); STATE_DIM];
+            for j in 0..STATE_DIM {
+                a[j] = from_array([x[j], x[STATE_DIM + j], x[2 * STATE_DIM + j], x[3 * STATE_DIM + j]]);
+            }
+            State4 {
+                x_l: [a[0], a[1], a[2]],
+                v_l: [a[3], a[4], a[5]],
+                q: [a[6], a[7], a[8]],
+                omega: [a[9], a[10], a[11]],
+                rot: [[a[12], a[13], a[14]], [a[15], a[16], a[17]], [a[18], a[19], a[20]]],
+                big_omega: [a[21], a[22], a[23]],
+            }
+        }
+
+        /// Writes `s` as four rows `out[..96]`, the layout of
+        /// [`crate::state::TautState::write_to`].
+        $(#[$attr])*
+        fn write_rows(s: &State4, out: &mut [f64]) {
+            let out = &mut out[..4 * STATE_DIM];
+            let vs = [&s.x_l, &s.v_l, &s.q, &s.omega, &s.rot[0], &s.rot[1], &s.rot[2], &s.big_omega];
+            for (j, v) in vs.into_iter().enumerate() {
+                for r in 0..3 {
+                    let a = to_array(v[r]);
+                    for k in 0..4 {
+                        out[k * STATE_DIM + 3 * j + r] = a[k];
+                    }
+                }
+            }
+        }
+
+        $(#[$attr])*
+        fn lanes3(v: &[Lanes; 3]) -> V {
+            [from_array(v[0]), from_array(v[1]), from_array(v[2])]
+        }
+
+        /// The parameters in this module's lanes.
+        $(#[$attr])*
+        fn params(p: &Soa) -> Params4 {
+            Params4 {
+                quad_mass: from_array(p.quad_mass),
+                load_mass: from_array(p.load_mass),
+                inertia: [lanes3(&p.inertia[0]), lanes3(&p.inertia[1]), lanes3(&p.inertia[2])],
+                inertia_inv: [lanes3(&p.inertia_inv[0]), lanes3(&p.inertia_inv[1]), lanes3(&p.inertia_inv[2])],
+                cable_length: from_array(p.cable_length),
+                offset: lanes3(&p.offset),
+                gravity: from_array(p.gravity),
+            }
+        }
+
+        /// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into
+        /// `out[..96]`; returns the lanes that must be recomputed by the scalar path.
+        $(#[$attr])*
+        pub fn step_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; 4] {
+            let (y, far) = step(&params(p), &pack_rows(x), from_array(thrust), &lanes3(moment), dt);
+            write_rows(&y, out);
+            bits(far)
+        }
+
+        /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in
+        /// rows `x[..96]` into `out[..96]`.
+        $(#[$attr])*
+        pub fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) {
+            write_rows(&derivative(&params(p), &pack_rows(x), from_array(thrust), &lanes3(moment)), out);
+        }
+    };
 }
 
-/// The parameters of 4 systems (the fields of [`crate::params::ParamsOf`]).
+/// One `f64` per system of a group of 4.
+pub type Lanes = [f64; 4];
+
+/// The parameters of 4 systems, one entry per lane (built once per batch when shared).
 #[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Params4 {
+pub struct Soa {
     /// `m_Q`, kg.
-    pub quad_mass: L,
+    pub quad_mass: Lanes,
     /// `m_L`, kg.
-    pub load_mass: L,
-    /// `J`, kg m², body.
-    pub inertia: M,
+    pub load_mass: Lanes,
+    /// `J`, kg m², body, `[row][col]`.
+    pub inertia: [[Lanes; 3]; 3],
     /// `J⁻¹`.
-    pub inertia_inv: M,
+    pub inertia_inv: [[Lanes; 3]; 3],
     /// `L`, m.
-    pub cable_length: L,
+    pub cable_length: Lanes,
     /// `r`, m, body.
-    pub offset: V,
+    pub offset: [Lanes; 3],
     /// `g`, m/s².
-    pub gravity: L,
+    pub gravity: Lanes,
 }
 
-#[inline(always)]
-pub(crate) fn splat(x: f64) -> L {
-    [x; 4]
-}
+/// The kernel on `[f64; 4]`: any CPU.
+pub mod portable {
+    use super::{Lanes, Soa};
+    use crate::state::STATE_DIM;
 
-#[inline(always)]
-fn add(a: L, b: L) -> L {
-    [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]
-}
+    /// A lane value.
+    pub type L = [f64; 4];
+    /// A lane mask.
+    pub type Mask = [bool; 4];
 
-#[inline(always)]
-fn sub(a: L, b: L) -> L {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3]]
-}
-
-#[inline(always)]
-fn mul(a: L, b: L) -> L {
-    [a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]]
-}
-
-#[inline(always)]
-fn div(a: L, b: L) -> L {
-    [a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3]]
-}
-
-#[inline(always)]
-fn neg(a: L) -> L {
-    [-a[0], -a[1], -a[2], -a[3]]
-}
-
-#[inline(always)]
-fn sqrt(a: L) -> L {
-    [a[0].sqrt(), a[1].sqrt(), a[2].sqrt(), a[3].sqrt()]
-}
-
-#[inline(always)]
-fn vadd(a: &V, b: &V) -> V {
-    [add(a[0], b[0]), add(a[1], b[1]), add(a[2], b[2])]
-}
-
-#[inline(always)]
-fn vsub(a: &V, b: &V) -> V {
-    [sub(a[0], b[0]), sub(a[1], b[1]), sub(a[2], b[2])]
-}
-
-/// `a * s` (nalgebra's vector times scalar).
-#[inline(always)]
-fn vscale(a: &V, s: L) -> V {
-    [mul(a[0], s), mul(a[1], s), mul(a[2], s)]
-}
-
-/// `a / s`, entry by entry.
-#[inline(always)]
-fn vdiv(a: &V, s: L) -> V {
-    [div(a[0], s), div(a[1], s), div(a[2], s)]
-}
-
-#[inline(always)]
-fn vneg(a: &V) -> V {
-    [neg(a[0]), neg(a[1]), neg(a[2])]
-}
-
-/// nalgebra's 3-vector dot: `(a0 b0 + a1 b1) + a2 b2`.
-#[inline(always)]
-fn dot(a: &V, b: &V) -> L {
-    add(add(mul(a[0], b[0]), mul(a[1], b[1])), mul(a[2], b[2]))
-}
-
-#[inline(always)]
-fn cross(a: &V, b: &V) -> V {
-    [sub(mul(a[1], b[2]), mul(a[2], b[1])), sub(mul(a[2], b[0]), mul(a[0], b[2])), sub(mul(a[0], b[1]), mul(a[1], b[0]))]
-}
-
-/// `m v` (nalgebra's gemv: `(m_i0 v0 + m_i1 v1) + m_i2 v2`).
-#[inline(always)]
-fn mv(m: &M, v: &V) -> V {
-    let row = |i: usize| add(add(mul(m[i][0], v[0]), mul(m[i][1], v[1])), mul(m[i][2], v[2]));
-    [row(0), row(1), row(2)]
-}
-
-/// `mᵀ v` (nalgebra's product with the transposed matrix).
-#[inline(always)]
-fn mtv(m: &M, v: &V) -> V {
-    let row = |i: usize| add(add(mul(m[0][i], v[0]), mul(m[1][i], v[1])), mul(m[2][i], v[2]));
-    [row(0), row(1), row(2)]
-}
-
-/// `a b`.
-#[inline(always)]
-fn mm(a: &M, b: &M) -> M {
-    let e = |i: usize, j: usize| add(add(mul(a[i][0], b[0][j]), mul(a[i][1], b[1][j])), mul(a[i][2], b[2][j]));
-    [[e(0, 0), e(0, 1), e(0, 2)], [e(1, 0), e(1, 1), e(1, 2)], [e(2, 0), e(2, 1), e(2, 2)]]
-}
-
-/// `aᵀ b`.
-#[inline(always)]
-fn mtm(a: &M, b: &M) -> M {
-    let e = |i: usize, j: usize| add(add(mul(a[0][i], b[0][j]), mul(a[1][i], b[1][j])), mul(a[2][i], b[2][j]));
-    [[e(0, 0), e(0, 1), e(0, 2)], [e(1, 0), e(1, 1), e(1, 2)], [e(2, 0), e(2, 1), e(2, 2)]]
-}
-
-#[inline(always)]
-fn mmap(a: &M, b: &M, f: impl Fn(L, L) -> L) -> M {
-    let r = |i: usize| [f(a[i][0], b[i][0]), f(a[i][1], b[i][1]), f(a[i][2], b[i][2])];
-    [r(0), r(1), r(2)]
-}
-
-/// [`crate::math::hat`]: `[[0, −a_z, a_y], [a_z, 0, −a_x], [−a_y, a_x, 0]]`.
-#[inline(always)]
-fn hat(a: &V) -> M {
-    let z = splat(0.0);
-    [[z, neg(a[2]), a[1]], [a[2], z, neg(a[0])], [neg(a[1]), a[0], z]]
-}
-
-/// [`crate::dynamics::taut::taut_derivative_of`] without external forces (the derivative).
-#[inline(always)]
-pub fn derivative(p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
-    let one = splat(1.0);
-    let g = p.gravity;
-    let r = &p.offset;
-    let q = &s.q;
-    let b3 = [s.rot[0][2], s.rot[1][2], s.rot[2][2]];
-    let q_b = mtv(&s.rot, q);
-    let rho = cross(r, &q_b);
-    let q_dot = cross(&s.omega, q);
-
-    let j_rho = mv(&p.inertia_inv, &rho);
-    let torque = vsub(moment, &cross(&s.big_omega, &mv(&p.inertia, &s.big_omega)));
-    let alpha0 = mv(&p.inertia_inv, &torque);
-    let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
-
-    let inv_mass = add(add(div(one, p.load_mass), div(one, p.quad_mass)), dot(&rho, &j_rho));
-    // `norm_squared` is `0 + v·v`; adding +0 to a sum of squares (never −0) is exact.
-    let numerator = sub(
-        sub(sub(mul(p.cable_length, dot(&q_dot, &q_dot)), div(mul(thrust, dot(q, &b3)), p.quad_mass)), dot(&q_b, &centripetal)),
-        dot(&rho, &alpha0),
-    );
-    let tension = div(numerator, inv_mass);
-
-    let big_omega_dot = mv(&p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
-    let zero = splat(0.0);
-    let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
-    let a_l = vsub(&vscale(&vneg(q), div(tension, p.load_mass)), &e3g);
-    let a_q = vsub(&vdiv(&vadd(&vscale(&b3, thrust), &vscale(q, tension)), p.quad_mass), &e3g);
-    let a_s = vadd(&a_q, &mv(&s.rot, &vadd(&centripetal, &cross(&big_omega_dot, r))));
-    let q_ddot = vdiv(&vsub(&a_l, &a_s), p.cable_length);
-
-    State4 {
-        x_l: s.v_l,
-        v_l: a_l,
-        q: q_dot,
-        omega: cross(q, &q_ddot),
-        rot: mm(&s.rot, &hat(&s.big_omega)),
-        big_omega: big_omega_dot,
+    #[inline(always)]
+    fn splat(x: f64) -> L {
+        [x; 4]
     }
-}
-
-/// [`crate::state::TautState::axpy`]: `s + h d`.
-#[inline(always)]
-fn axpy(s: &State4, h: f64, d: &State4) -> State4 {
-    let h = splat(h);
-    let v = |a: &V, b: &V| vadd(a, &vscale(b, h));
-    State4 {
-        x_l: v(&s.x_l, &d.x_l),
-        v_l: v(&s.v_l, &d.v_l),
-        q: v(&s.q, &d.q),
-        omega: v(&s.omega, &d.omega),
-        rot: [v(&s.rot[0], &d.rot[0]), v(&s.rot[1], &d.rot[1]), v(&s.rot[2], &d.rot[2])],
-        big_omega: v(&s.big_omega, &d.big_omega),
+    #[inline(always)]
+    fn from_array(a: Lanes) -> L {
+        a
     }
-}
-
-/// [`crate::dynamics::taut::rk4_taut`] followed by [`crate::state::TautState::project_lanes`]:
-/// the stepped states and the lanes whose rotation left the Newton–Schulz range (the caller
-/// recomputes them by the scalar path, which takes the SVD there).
-#[inline(always)]
-pub fn step(p: &Params4, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
-    let f = |x: &State4| derivative(p, x, thrust, moment);
-    let k1 = f(s);
-    let k2 = f(&axpy(s, 0.5 * dt, &k1));
-    let k3 = f(&axpy(s, 0.5 * dt, &k2));
-    let k4 = f(&axpy(s, dt, &k3));
-    let y = axpy(&axpy(&axpy(&axpy(s, dt / 6.0, &k1), dt / 3.0, &k2), dt / 3.0, &k3), dt / 6.0, &k4);
-    project(&y)
-}
-
-/// [`crate::state::TautState::project_lanes`]: [`crate::math::project_sphere`] and
-/// [`crate::math::reorthonormalize_lanes`].
-#[inline(always)]
-fn project(y: &State4) -> (State4, Mask) {
-    let qn = vdiv(&y.q, sqrt(dot(&y.q, &y.q)));
-    let omega = vsub(&y.omega, &vscale(&qn, dot(&qn, &y.omega)));
-    let (rot, far) = reorthonormalize(&y.rot);
-    (State4 { q: qn, omega, rot, ..*y }, far)
-}
-
-/// [`crate::math::reorthonormalize_lanes`]: at most 4 Newton–Schulz passes
-/// `x ← x − (x/2)(xᵀx − I)`, each lane frozen once its error (max |entry|) is below 1e-16
-/// or above 0.1 (then flagged).
-#[inline(always)]
-fn reorthonormalize(r: &M) -> (M, Mask) {
-    let (mut far, mut done) = ([false; 4], [false; 4]);
-    let mut x = *r;
-    let eye = |i: usize, j: usize| splat(if i == j { 1.0 } else { 0.0 });
-    for _ in 0..4 {
-        let xtx = mtm(&x, &x);
-        let e: M = std::array::from_fn(|i| std::array::from_fn(|j| sub(xtx[i][j], eye(i, j))));
-        // nalgebra's amax: |first entry|, then max with each |entry| in column-major order.
-        let mut err = e[0][0].map(f64::abs);
-        for (i, j) in [(1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (0, 2), (1, 2), (2, 2)] {
-            err = std::array::from_fn(|k| err[k].max(e[i][j][k].abs()));
-        }
-        for k in 0..4 {
-            let now_far = err[k] > 0.1 && !done[k];
-            far[k] |= now_far;
-            done[k] |= now_far || err[k] < 1e-16;
-        }
-        if done == [true; 4] {
-            break;
-        }
-        let half = splat(0.5);
-        let xh: M = std::array::from_fn(|i| std::array::from_fn(|j| mul(x[i][j], half)));
-        let next = mmap(&x, &mm(&xh, &e), sub);
-        x = mmap(&x, &next, |old, new| std::array::from_fn(|k| if done[k] { old[k] } else { new[k] }));
+    #[inline(always)]
+    fn to_array(a: L) -> Lanes {
+        a
     }
-    (x, far)
+    #[inline(always)]
+    fn add(a: L, b: L) -> L {
+        [a[0] + b[0], a[1] + b[1], a[2] + b[2], a[3] + b[3]]
+    }
+    #[inline(always)]
+    fn sub(a: L, b: L) -> L {
+        [a[0] - b[0], a[1] - b[1], a[2] - b[2], a[3] - b[3]]
+    }
+    #[inline(always)]
+    fn mul(a: L, b: L) -> L {
+        [a[0] * b[0], a[1] * b[1], a[2] * b[2], a[3] * b[3]]
+    }
+    #[inline(always)]
+    fn div(a: L, b: L) -> L {
+        [a[0] / b[0], a[1] / b[1], a[2] / b[2], a[3] / b[3]]
+    }
+    #[inline(always)]
+    fn neg(a: L) -> L {
+        [-a[0], -a[1], -a[2], -a[3]]
+    }
+    #[inline(always)]
+    fn sqrt(a: L) -> L {
+        a.map(f64::sqrt)
+    }
+    #[inline(always)]
+    fn abs(a: L) -> L {
+        a.map(f64::abs)
+    }
+    /// `f64::max` per lane (nalgebra's `simd_max` on `f64`).
+    #[inline(always)]
+    fn max(a: L, b: L) -> L {
+        [a[0].max(b[0]), a[1].max(b[1]), a[2].max(b[2]), a[3].max(b[3])]
+    }
+    #[inline(always)]
+    fn gt(a: L, b: L) -> Mask {
+        [a[0] > b[0], a[1] > b[1], a[2] > b[2], a[3] > b[3]]
+    }
+    #[inline(always)]
+    fn lt(a: L, b: L) -> Mask {
+        [a[0] < b[0], a[1] < b[1], a[2] < b[2], a[3] < b[3]]
+    }
+    #[inline(always)]
+    fn no() -> Mask {
+        [false; 4]
+    }
+    #[inline(always)]
+    fn or(a: Mask, b: Mask) -> Mask {
+        [a[0] | b[0], a[1] | b[1], a[2] | b[2], a[3] | b[3]]
+    }
+    /// `a & !b`.
+    #[inline(always)]
+    fn and_not(a: Mask, b: Mask) -> Mask {
+        [a[0] & !b[0], a[1] & !b[1], a[2] & !b[2], a[3] & !b[3]]
+    }
+    #[inline(always)]
+    fn all(a: Mask) -> bool {
+        a == [true; 4]
+    }
+    #[inline(always)]
+    fn bits(a: Mask) -> [bool; 4] {
+        a
+    }
+    /// `m ? a : b` per lane.
+    #[inline(always)]
+    fn select(m: Mask, a: L, b: L) -> L {
+        std::array::from_fn(|k| if m[k] { a[k] } else { b[k] })
+    }
+
+    kernel!(#[inline(always)]);
+}
+
+/// The kernel on AVX2 registers (`__m256d`, one per lane value). Every function is a safe
+/// `#[target_feature(enable = "avx2")]` function: callable only from AVX2 code or, after
+/// checking the CPU, through one `unsafe` call ([`crate::lanes`]).
+#[cfg(target_arch = "x86_64")]
+pub mod avx2 {
+    use super::{Lanes, Soa};
+    use crate::state::STATE_DIM;
+    use std::arch::x86_64::*;
+
+    /// A lane value.
+    pub type L = __m256d;
+    /// A lane mask (all bits set in a true lane, as AVX comparisons give).
+    pub type Mask = __m256d;
+
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn splat(x: f64) -> L {
+        _mm256_set1_pd(x)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn from_array(a: Lanes) -> L {
+        bytemuck::cast(a)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn to_array(a: L) -> Lanes {
+        bytemuck::cast(a)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn add(a: L, b: L) -> L {
+        _mm256_add_pd(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn sub(a: L, b: L) -> L {
+        _mm256_sub_pd(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn mul(a: L, b: L) -> L {
+        _mm256_mul_pd(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn div(a: L, b: L) -> L {
+        _mm256_div_pd(a, b)
+    }
+    /// `−a`: the sign bit flipped, as Rust's `-x` on `f64`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn neg(a: L) -> L {
+        _mm256_xor_pd(a, _mm256_set1_pd(-0.0))
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn sqrt(a: L) -> L {
+        _mm256_sqrt_pd(a)
+    }
+    /// `|a|`: the sign bit cleared, as `f64::abs`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn abs(a: L) -> L {
+        _mm256_andnot_pd(_mm256_set1_pd(-0.0), a)
+    }
+    /// `max(a, b)`: `f64::max` on numbers; with a NaN it returns `a` (only the Newton–Schulz
+    /// error uses it, and a NaN there makes the lane's result non-finite, recomputed by the
+    /// scalar path).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn max(a: L, b: L) -> L {
+        _mm256_max_pd(b, a)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn gt(a: L, b: L) -> Mask {
+        _mm256_cmp_pd::<_CMP_GT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn lt(a: L, b: L) -> Mask {
+        _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn no() -> Mask {
+        _mm256_setzero_pd()
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn or(a: Mask, b: Mask) -> Mask {
+        _mm256_or_pd(a, b)
+    }
+    /// `a & !b`.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn and_not(a: Mask, b: Mask) -> Mask {
+        _mm256_andnot_pd(b, a)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn all(a: Mask) -> bool {
+        _mm256_movemask_pd(a) == 0b1111
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn bits(a: Mask) -> [bool; 4] {
+        let m = _mm256_movemask_pd(a);
+        [m & 1 != 0, m & 2 != 0, m & 4 != 0, m & 8 != 0]
+    }
+    /// `m ? a : b` per lane.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn select(m: Mask, a: L, b: L) -> L {
+        _mm256_blendv_pd(b, a, m)
+    }
+
+    kernel!(#[target_feature(enable = "avx2")] #[inline]);
 }

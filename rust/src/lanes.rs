@@ -13,29 +13,28 @@
 //! The entry points take and write the flat `(N, 24)` rows themselves, so the packing of
 //! 4 rows into lanes and back runs inside the AVX2 body as well.
 
-use crate::lane_kernel::{self, Mask, Params4, State4, L, M, V};
+use crate::lane_kernel::{self, Lanes, Soa};
 use crate::params::Params;
-use crate::state::STATE_DIM;
 use nalgebra::{Matrix3, Vector3};
 
 /// Systems per lane group.
 pub const LANES: usize = 4;
 
 #[inline(always)]
-fn pack3(v: [&Vector3<f64>; LANES]) -> V {
+fn pack3(v: [&Vector3<f64>; LANES]) -> [Lanes; 3] {
     std::array::from_fn(|r| std::array::from_fn(|k| v[k][r]))
 }
 
 #[inline(always)]
-fn pack33(m: [&Matrix3<f64>; LANES]) -> M {
+fn pack33(m: [&Matrix3<f64>; LANES]) -> [[Lanes; 3]; 3] {
     std::array::from_fn(|r| std::array::from_fn(|c| std::array::from_fn(|k| m[k][(r, c)])))
 }
 
 /// Four parameter sets, one per lane.
 #[inline]
-pub fn pack_params(p: [&Params; LANES]) -> Params4 {
-    let f = |g: fn(&Params) -> f64| -> L { std::array::from_fn(|k| g(p[k])) };
-    Params4 {
+pub fn pack_params(p: [&Params; LANES]) -> Soa {
+    let f = |g: fn(&Params) -> f64| -> Lanes { std::array::from_fn(|k| g(p[k])) };
+    Soa {
         quad_mass: f(|p| p.quad_mass),
         load_mass: f(|p| p.load_mass),
         inertia: pack33(p.map(|p| &p.inertia)),
@@ -48,32 +47,8 @@ pub fn pack_params(p: [&Params; LANES]) -> Params4 {
 
 /// Four thrusts and moments, one per lane.
 #[inline]
-pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (L, V) {
+pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (Lanes, [Lanes; 3]) {
     (std::array::from_fn(|k| u[k].0), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
-}
-
-/// Four consecutive rows of a flat `(N, 24)` buffer (`x[..96]`), one system per lane.
-#[inline(always)]
-pub fn pack_rows(x: &[f64]) -> State4 {
-    let x = &x[..LANES * STATE_DIM];
-    let a = |j: usize| -> L { std::array::from_fn(|k| x[k * STATE_DIM + j]) };
-    let v = |j: usize| -> V { [a(j), a(j + 1), a(j + 2)] };
-    State4 { x_l: v(0), v_l: v(3), q: v(6), omega: v(9), rot: [v(12), v(15), v(18)], big_omega: v(21) }
-}
-
-/// Writes the four lanes of `s` as four consecutive rows of a flat buffer (`out[..96]`),
-/// the layout of [`crate::state::TautState::write_to`].
-#[inline(always)]
-pub fn write_rows(s: &State4, out: &mut [f64]) {
-    let out = &mut out[..LANES * STATE_DIM];
-    let vs = [&s.x_l, &s.v_l, &s.q, &s.omega, &s.rot[0], &s.rot[1], &s.rot[2], &s.big_omega];
-    for k in 0..LANES {
-        for (j, v) in vs.iter().enumerate() {
-            for r in 0..3 {
-                out[k * STATE_DIM + 3 * j + r] = v[r][k];
-            }
-        }
-    }
 }
 
 /// Which build of the kernel runs.
@@ -81,42 +56,8 @@ pub fn write_rows(s: &State4, out: &mut [f64]) {
 pub enum Kernel {
     /// AVX2 when the CPU has it, else portable (what the batches use).
     Auto,
-    /// The portable build (SSE2 on x86-64), for tests and comparisons.
+    /// The portable build ([`lane_kernel::portable`]), for tests and comparisons.
     Portable,
-}
-
-#[inline(always)]
-fn step_body(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
-    let (y, far) = lane_kernel::step(p, &pack_rows(x), thrust, moment, dt);
-    write_rows(&y, out);
-    far
-}
-
-#[inline(always)]
-fn derivative_body(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
-    write_rows(&lane_kernel::derivative(p, &pack_rows(x), thrust, moment), out);
-}
-
-#[inline(never)]
-fn step_portable(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
-    step_body(p, x, thrust, moment, dt, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn step_avx2(p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
-    step_body(p, x, thrust, moment, dt, out)
-}
-
-#[inline(never)]
-fn derivative_portable(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
-    derivative_body(p, x, thrust, moment, out)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn derivative_avx2(p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
-    derivative_body(p, x, thrust, moment, out)
 }
 
 /// True when the AVX2 build may run (`is_x86_feature_detected!` caches its answer).
@@ -137,27 +78,27 @@ fn avx2(kernel: Kernel) -> bool {
 /// returns the lanes that must be recomputed by the scalar path (their rotation left the
 /// Newton–Schulz range). Lanes not flagged have the scalar path's bits.
 #[inline]
-pub fn step_rows(kernel: Kernel, p: &Params4, x: &[f64], thrust: L, moment: &V, dt: f64, out: &mut [f64]) -> Mask {
+pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; LANES] {
     #[cfg(target_arch = "x86_64")]
     if avx2(kernel) {
-        // SAFETY: `step_avx2` needs only AVX2, which `avx2` has just checked the CPU has.
+        // SAFETY: the AVX2 build needs only AVX2, which `avx2` has just checked the CPU has.
         #[allow(unsafe_code)]
-        return unsafe { step_avx2(p, x, thrust, moment, dt, out) };
+        return unsafe { lane_kernel::avx2::step_rows(p, x, thrust, moment, dt, out) };
     }
-    step_portable(p, x, thrust, moment, dt, out)
+    lane_kernel::portable::step_rows(p, x, thrust, moment, dt, out)
 }
 
 /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in rows
 /// `x[..96]` into `out[..96]`.
 #[inline]
-pub fn derivative_rows(kernel: Kernel, p: &Params4, x: &[f64], thrust: L, moment: &V, out: &mut [f64]) {
+pub fn derivative_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) {
     #[cfg(target_arch = "x86_64")]
     if avx2(kernel) {
-        // SAFETY: `derivative_avx2` needs only AVX2, which `avx2` has just checked the CPU has.
+        // SAFETY: the AVX2 build needs only AVX2, which `avx2` has just checked the CPU has.
         #[allow(unsafe_code)]
-        return unsafe { derivative_avx2(p, x, thrust, moment, out) };
+        return unsafe { lane_kernel::avx2::derivative_rows(p, x, thrust, moment, out) };
     }
-    derivative_portable(p, x, thrust, moment, out)
+    lane_kernel::portable::derivative_rows(p, x, thrust, moment, out)
 }
 
 #[cfg(test)]
@@ -167,10 +108,10 @@ mod tests {
     use super::*;
     use crate::dynamics::{step_taut, taut_derivative};
     use crate::math::rot_x;
-    use crate::state::TautState;
+    use crate::state::{TautState, STATE_DIM};
 
     #[test]
-    fn pack_and_write_are_inverse_and_a_far_rotation_is_flagged() {
+    fn both_builds_equal_the_scalar_step_and_a_far_rotation_is_flagged() {
         let p = Params::paper();
         let mut s = [TautState::paper_initial(); LANES];
         for (k, x) in s.iter_mut().enumerate() {
@@ -178,9 +119,6 @@ mod tests {
             x.big_omega = Vector3::new(0.1 * k as f64, -0.3, 2.0);
         }
         let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
-        let mut back = vec![0.0; rows.len()];
-        write_rows(&pack_rows(&rows), &mut back);
-        assert_eq!(back, rows);
         let u = [(5.0, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
         let (f, m) = pack_inputs(&u);
         let p4 = pack_params([&p; LANES]);

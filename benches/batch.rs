@@ -1,5 +1,5 @@
 //! Criterion benches of the batch paths: `batch::step_many_params_lanes` (one RK4 step of
-//! N systems) on f64x4 lanes and one system at a time, at N = 1000 and 10 000, on one and two
+//! N systems) on lanes of 4 (the AVX2 kernel where the CPU has it) and one system at a time, at N = 1000 and 10 000, on one and two
 //! threads (each pool built once, as `with_threads` caches them; every iteration inside it),
 //! and `sim::simulate_many`. Run: `cargo bench --bench batch`. The lane and scalar modes give
 //! the same bits (`batch.rs` tests); on a loaded machine compare their instruction counts

@@ -1,10 +1,13 @@
-//! Steps a batch of N systems a few times, scalar or on f64x4 lanes, for instruction counts
+//! Steps a batch of N systems a few times, scalar or on lanes of 4, for instruction counts
 //! that do not depend on the machine's load (the Criterion timings of `benches/batch.rs` do):
 //! `valgrind --tool=callgrind target/release/examples/batch_count 10000 10 lanes`
-//! (arguments: N, steps, `lanes` or `scalar`). Prints a checksum of the final states.
+//! (arguments: N, steps, `lanes` (the AVX2 kernel where the CPU has it), `portable` (the
+//! portable kernel) or `scalar`). Prints a checksum of the final states (the same in every
+//! mode). Per system-step: (count at 4 steps − count at 2 steps) / (2 N).
 use nalgebra::Vector3;
-use offsetquad::batch::{step_many_params_lanes, Inputs};
+use offsetquad::batch::{step_many_params_kernel, Inputs};
 use offsetquad::cancel::NEVER;
+use offsetquad::lanes::Kernel;
 use offsetquad::math::rot_x;
 use offsetquad::{Params, TautState, STATE_DIM};
 
@@ -12,7 +15,12 @@ fn main() {
     let args: Vec<String> = std::env::args().collect();
     let n: usize = args.get(1).map_or(10_000, |a| a.parse().expect("N"));
     let steps: usize = args.get(2).map_or(10, |a| a.parse().expect("steps"));
-    let lanes = args.get(3).is_none_or(|a| a == "lanes");
+    let kernel = match args.get(3).map_or("lanes", |a| a.as_str()) {
+        "lanes" => Some(Kernel::Auto),
+        "portable" => Some(Kernel::Portable),
+        "scalar" => None,
+        other => panic!("mode {other:?}: expected lanes, portable or scalar"),
+    };
     let mut x = vec![0.0; n * STATE_DIM];
     for i in 0..n {
         let mut s = TautState::paper_initial();
@@ -26,7 +34,7 @@ fn main() {
     let params = [Params::paper()];
     for _ in 0..steps {
         let u = Inputs { thrust: &thrust, moment: &moment };
-        step_many_params_lanes(&params, &x, u, 1e-3, &mut next, false, lanes, &NEVER).unwrap();
+        step_many_params_kernel(&params, &x, u, 1e-3, &mut next, false, kernel, &NEVER).unwrap();
         std::mem::swap(&mut x, &mut next);
     }
     println!("{}", x.iter().sum::<f64>());

@@ -221,10 +221,12 @@ fn a_whole_run_into_a_reused_record_does_not_allocate() {
 
 #[test]
 fn batch_steps_on_lanes_do_not_allocate() {
-    // issue 15: the f64x4 lane path of the batch step (and its scalar mode), shared and
-    // per-system parameters, N = 103 (lane groups, a remainder, two chunks), serial (the
-    // counter sees the test's thread only; the parallel path runs the same chunk body).
-    use offsetquad::batch::{step_in_place_with, step_many_params_lanes, Inputs};
+    // issue 15: the lane path of the batch step (the AVX2 build where the CPU has it, the
+    // portable build, and its scalar mode), shared and per-system parameters, N = 103 (lane
+    // groups, a remainder, two chunks), serial (the counter sees the test's thread only; the
+    // parallel path runs the same chunk body).
+    use offsetquad::batch::{step_in_place_with, step_many_params_kernel, step_many_params_lanes, Inputs};
+    use offsetquad::lanes::Kernel;
     let n = 103;
     let mut x: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
     let plants: Vec<Params> = (0..n).map(|i| Params::paper().with_offset(Vector3::new(0.0, 1e-3 * i as f64, -0.05)).unwrap()).collect();
@@ -237,10 +239,11 @@ fn batch_steps_on_lanes_do_not_allocate() {
             let u = Inputs { thrust: &thrust, moment: &moment };
             let params = if k % 2 == 0 { &plants[..1] } else { &plants[..] };
             step_many_params_lanes(params, &x, u, 1e-3, &mut next, false, k % 3 != 0, never).unwrap();
+            step_many_params_kernel(params, &x, u, 1e-3, &mut next, false, Some(Kernel::Portable), never).unwrap();
             step_in_place_with(params, &mut x, &mut next, u, 1e-3, false, never).unwrap();
         }
     });
-    assert_eq!(allocations, 0, "{allocations} allocations in 400 batch steps");
+    assert_eq!(allocations, 0, "{allocations} allocations in 600 batch steps");
 }
 
 #[test]

@@ -181,25 +181,22 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
     };
     let p4 = lanes::pack_params([p; LANES]);
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, batch, &scalar, |i, out| {
+        by_lanes(first, rows, &scalar, |i, out| {
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            lanes::derivative_rows(Kernel::Auto, &p4, &states[i * STATE_DIM..], f, &m, out);
-            [false; LANES]
+            lanes::derivative_rows(Kernel::Auto, &p4, &states[i * STATE_DIM..], f, &m, out)
         })
     })
 }
 
-/// The lane path of a chunk of rows (`rows` holds systems `first..`): groups of [`LANES`]
-/// systems whose states all read (and check) fine go through `group(i, out)` (systems
-/// `i..i + 4`), which writes the group's lane results into its rows `out` and returns the
-/// lanes to recompute by `scalar`; the other groups,
+/// The lane path of a chunk of rows (`rows` holds systems `first..`): each group of
+/// [`LANES`] systems goes through `group(i, out)` (systems `i..i + 4`), which writes the
+/// group's lane results into its rows `out` and returns the lanes to recompute by `scalar`
+/// (all four when one of its states does not pass the scalar path's check); those lanes,
 /// the lanes whose result is not finite, and the remainder run `scalar(i, row)`. Errors
 /// are therefore the scalar path's, for the same lowest-index system.
 fn by_lanes(
-    states: &[f64],
     first: usize,
     rows: &mut [f64],
-    batch: bool,
     scalar: &impl Fn(usize, &mut [f64]) -> Result<()>,
     group: impl Fn(usize, &mut [f64]) -> [bool; LANES],
 ) -> Result<()> {
@@ -207,12 +204,6 @@ fn by_lanes(
     let mut groups = rows.chunks_exact_mut(LANES * STATE_DIM);
     for (g, out) in (&mut groups).enumerate() {
         let i = first + g * LANES;
-        if !(0..LANES).all(|k| read_state(states, i + k, batch).is_ok()) {
-            for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
-                scalar(i + k, row)?;
-            }
-            continue;
-        }
         let redo = group(i, out);
         for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
             if redo[k] || !row.iter().all(|x| x.is_finite()) {
@@ -303,7 +294,7 @@ pub fn step_many_params_kernel(
     };
     let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(states, first, rows, n > 1, &scalar, |i, out| {
+        by_lanes(first, rows, &scalar, |i, out| {
             let p4 = shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
             let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
             lanes::step_rows(kernel, &p4, &states[i * STATE_DIM..], f, &m, dt, out)
@@ -507,6 +498,53 @@ mod tests {
             .into();
         assert_eq!(msgs[0], msgs[1]);
         assert!(msgs[0].contains("system 6"), "{}", msgs[0]);
+    }
+
+    /// The lane kernel's own manifold check passes a group exactly when the scalar check
+    /// passes each row: rows just inside and just outside `MANIFOLD_TOL` in `|q|`, `ω·q`
+    /// and `RᵀR − I`, and a reflection, alone in a group of good rows, give the scalar
+    /// path's result or error in both kernel builds.
+    #[test]
+    fn the_lane_manifold_check_accepts_exactly_the_scalar_paths_rows() {
+        let p = Params::paper();
+        let good = TautState::paper_initial();
+        let t = MANIFOLD_TOL;
+        let mut cases: Vec<TautState> = Vec::new();
+        for f in [0.5, 0.99, 1.01, 2.0] {
+            let mut s = good;
+            s.q *= 1.0 + f * t; // |q| − 1 on either side of the tolerance
+            cases.push(s);
+            let mut s = good;
+            s.omega = Vector3::new(0.0, 3.0, -2.0) + s.q * (f * t * 3.0); // ω·q ≈ f·tol·|ω|·… near the bound
+            cases.push(s);
+            let mut s = good;
+            s.rot[(0, 0)] *= 1.0 + 0.5 * f * t; // (RᵀR − I)₀₀ ≈ f·tol
+            cases.push(s);
+        }
+        let mut s = good;
+        s.rot.set_column(0, &-s.rot.column(0)); // orthogonal, det −1
+        cases.push(s);
+        let u = Inputs { thrust: &[5.0], moment: &[1e-3, 0.0, 0.0] };
+        let never = &crate::cancel::NEVER;
+        let mut refused = 0;
+        for (c, bad) in cases.iter().enumerate() {
+            let mut states: Vec<f64> = (0..8).flat_map(|_| good.to_array()).collect();
+            bad.write_to(&mut states[5 * STATE_DIM..]);
+            let mut want = vec![0.0; states.len()];
+            let expect = step_many_params_kernel(&[p], &states, u, 1e-3, &mut want, false, None, never).map_err(|e| e.to_string());
+            refused += usize::from(expect.is_err());
+            for kernel in [Kernel::Auto, Kernel::Portable] {
+                let mut got = vec![0.0; states.len()];
+                let r = step_many_params_kernel(&[p], &states, u, 1e-3, &mut got, false, Some(kernel), never).map_err(|e| e.to_string());
+                assert_eq!(r, expect, "case {c}, {kernel:?}");
+                if r.is_ok() {
+                    assert_eq!(bits(&got), bits(&want), "case {c}, {kernel:?}");
+                }
+            }
+        }
+        // Both sides of each bound were exercised: inside f = 0.5, 0.99 (and 1.01 for ω·q,
+        // whose bound is tol·|ω| ≈ 3.6 tol); outside the rest and the reflection.
+        assert_eq!(refused, 6, "{refused} of {} cases refused", cases.len());
     }
 
     #[test]

@@ -261,18 +261,7 @@ macro_rules! kernel {
             let (mut far, mut done) = (no(), no());
             let mut x = *r;
             for _ in 0..4 {
-                let mut e = mtm(&x, &x);
-                for i in 0..3 {
-                    e[i][i] = sub(e[i][i], splat(1.0));
-                    // (`x − 0` off the diagonal is `x` exactly, so not spelled out.)
-                }
-                // nalgebra's amax: |first entry|, then max with each |entry| in
-                // column-major order (the same for finite entries; a non-finite one makes
-                // the lane's result non-finite, and such lanes are recomputed by the caller).
-                let mut err = abs(e[0][0]);
-                for (i, j) in [(1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (0, 2), (1, 2), (2, 2)] {
-                    err = max(err, abs(e[i][j]));
-                }
+                let (e, err) = orthogonality(&x);
                 let now_far = and_not(gt(err, far_limit), done);
                 far = or(far, now_far);
                 done = or(or(done, now_far), lt(err, done_limit));
@@ -293,6 +282,43 @@ macro_rules! kernel {
                 }
             }
             (x, far)
+        }
+
+        /// `xᵀx − I` and its max |entry| ([`crate::math::orthogonality_error`]).
+        $(#[$attr])*
+        fn orthogonality(x: &M) -> (M, L) {
+            let mut e = mtm(x, x);
+            for i in 0..3 {
+                e[i][i] = sub(e[i][i], splat(1.0));
+                // (`x − 0` off the diagonal is `x` exactly, so not spelled out.)
+            }
+            // nalgebra's amax: |first entry|, then max with each |entry| in column-major
+            // order (the same for finite entries; a non-finite one makes the lane's result
+            // non-finite, and such lanes are recomputed by the caller).
+            let mut err = abs(e[0][0]);
+            for (i, j) in [(1, 0), (2, 0), (0, 1), (1, 1), (2, 1), (0, 2), (1, 2), (2, 2)] {
+                err = max(err, abs(e[i][j]));
+            }
+            (e, err)
+        }
+
+        /// Whether all four (finite) states pass
+        /// [`crate::state::TautState::check_manifold`] at [`MANIFOLD_TOL`], with its
+        /// operations (`|q|`, `ω·q`, `‖ω‖`, `‖RᵀR − I‖` and nalgebra's 3x3 determinant), so
+        /// a group passes exactly when each of its rows would.
+        $(#[$attr])*
+        fn on_manifold(s: &State4) -> bool {
+            let (tol, one, zero) = (splat(MANIFOLD_TOL), splat(1.0), splat(0.0));
+            let bad_q = gt(abs(sub(sqrt(dot(&s.q, &s.q)), one)), tol);
+            let w_q = dot(&s.omega, &s.q);
+            let bad_w = gt(abs(w_q), mul(tol, max(sqrt(dot(&s.omega, &s.omega)), one)));
+            let m = &s.rot;
+            let minor1 = sub(mul(m[1][1], m[2][2]), mul(m[2][1], m[1][2]));
+            let minor2 = sub(mul(m[1][0], m[2][2]), mul(m[2][0], m[1][2]));
+            let minor3 = sub(mul(m[1][0], m[2][1]), mul(m[2][0], m[1][1]));
+            let det = add(sub(mul(m[0][0], minor1), mul(m[0][1], minor2)), mul(m[0][2], minor3));
+            let bad_r = or(gt(orthogonality(m).1, tol), lt(det, zero));
+            !any(or(or(bad_q, bad_w), bad_r))
         }
 
         /// The lanes of four rows `x[..96]` of a flat `(N, 24)` buffer.
@@ -348,20 +374,34 @@ macro_rules! kernel {
             }
         }
 
+        /// The four rows `x[..96]` in lanes, if they are all finite and on the manifold.
+        $(#[$attr])*
+        fn checked_rows(x: &[f64]) -> Option<State4> {
+            let x = &x[..4 * STATE_DIM];
+            let finite = x.iter().fold(true, |ok, v| ok & v.is_finite());
+            let s = pack_rows(x);
+            (finite && on_manifold(&s)).then_some(s)
+        }
+
         /// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into
-        /// `out[..96]`; returns the lanes that must be recomputed by the scalar path.
+        /// `out[..96]`; returns the lanes that must be recomputed by the scalar path: those
+        /// whose rotation left the Newton–Schulz range, or all four (`out` untouched) when a
+        /// row is not finite or off the manifold (the scalar path reports it).
         $(#[$attr])*
         pub fn step_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; 4] {
-            let (y, far) = step(&params(p), &pack_rows(x), from_array(thrust), &lanes3(moment), dt);
+            let Some(s) = checked_rows(x) else { return [true; 4] };
+            let (y, far) = step(&params(p), &s, from_array(thrust), &lanes3(moment), dt);
             write_rows(&y, out);
             bits(far)
         }
 
         /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in
-        /// rows `x[..96]` into `out[..96]`.
+        /// rows `x[..96]` into `out[..96]`; the lanes to recompute as for [`step_rows`].
         $(#[$attr])*
-        pub fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) {
-            write_rows(&derivative(&params(p), &pack_rows(x), from_array(thrust), &lanes3(moment)), out);
+        pub fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; 4] {
+            let Some(s) = checked_rows(x) else { return [true; 4] };
+            write_rows(&derivative(&params(p), &s, from_array(thrust), &lanes3(moment)), out);
+            [false; 4]
         }
     };
 }
@@ -391,7 +431,7 @@ pub struct Soa {
 /// The kernel on `[f64; 4]`: any CPU.
 pub mod portable {
     use super::{Lanes, Soa};
-    use crate::state::STATE_DIM;
+    use crate::state::{MANIFOLD_TOL, STATE_DIM};
 
     /// A lane value.
     pub type L = [f64; 4];
@@ -469,6 +509,10 @@ pub mod portable {
         a == [true; 4]
     }
     #[inline(always)]
+    fn any(a: Mask) -> bool {
+        a != [false; 4]
+    }
+    #[inline(always)]
     fn bits(a: Mask) -> [bool; 4] {
         a
     }
@@ -487,7 +531,7 @@ pub mod portable {
 #[cfg(target_arch = "x86_64")]
 pub mod avx2 {
     use super::{Lanes, Soa};
-    use crate::state::STATE_DIM;
+    use crate::state::{MANIFOLD_TOL, STATE_DIM};
     use std::arch::x86_64::*;
 
     /// A lane value.
@@ -585,6 +629,11 @@ pub mod avx2 {
     #[inline]
     fn all(a: Mask) -> bool {
         _mm256_movemask_pd(a) == 0b1111
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn any(a: Mask) -> bool {
+        _mm256_movemask_pd(a) != 0
     }
     #[target_feature(enable = "avx2")]
     #[inline]

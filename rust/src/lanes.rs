@@ -75,8 +75,10 @@ fn avx2(kernel: Kernel) -> bool {
 }
 
 /// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into `out[..96]`;
-/// returns the lanes that must be recomputed by the scalar path (their rotation left the
-/// Newton–Schulz range). Lanes not flagged have the scalar path's bits.
+/// returns the lanes that must be recomputed by the scalar path: those whose rotation left
+/// the Newton–Schulz range, or all four when a row is not finite or not on the manifold to
+/// [`crate::state::MANIFOLD_TOL`] (the scalar path then reports it). Lanes not flagged have
+/// the scalar path's bits.
 #[inline]
 pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; LANES] {
     #[cfg(target_arch = "x86_64")]
@@ -89,9 +91,9 @@ pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[La
 }
 
 /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in rows
-/// `x[..96]` into `out[..96]`.
+/// `x[..96]` into `out[..96]`; the lanes to recompute as for [`step_rows`].
 #[inline]
-pub fn derivative_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) {
+pub fn derivative_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; LANES] {
     #[cfg(target_arch = "x86_64")]
     if avx2(kernel) {
         // SAFETY: the AVX2 build needs only AVX2, which `avx2` has just checked the CPU has.
@@ -125,7 +127,7 @@ mod tests {
         for kernel in [Kernel::Auto, Kernel::Portable] {
             let (mut y, mut d) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
             let far = step_rows(kernel, &p4, &rows, f, &m, 1e-2, &mut y);
-            derivative_rows(kernel, &p4, &rows, f, &m, &mut d);
+            assert_eq!(derivative_rows(kernel, &p4, &rows, f, &m, &mut d), [false; LANES]);
             assert_eq!(far, [false; LANES]);
             for k in 0..LANES {
                 let row = k * STATE_DIM..(k + 1) * STATE_DIM;

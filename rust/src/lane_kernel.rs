@@ -169,7 +169,7 @@ macro_rules! kernel {
         /// [`crate::dynamics::taut::taut_derivative_of`] without external forces (the
         /// derivative).
         $(#[$attr])*
-        pub fn derivative(p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
+        pub(crate) fn derivative(p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
             let one = splat(1.0);
             let g = p.gravity;
             let r = &p.offset;
@@ -233,7 +233,7 @@ macro_rules! kernel {
         /// whose rotation left the Newton–Schulz range (the caller recomputes them by the
         /// scalar path, which takes the SVD there).
         $(#[$attr])*
-        pub fn step(p: &Params4, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
+        pub(crate) fn step(p: &Params4, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
             let k1 = derivative(p, s, thrust, moment);
             let k2 = derivative(p, &axpy(s, 0.5 * dt, &k1), thrust, moment);
             let k3 = derivative(p, &axpy(s, 0.5 * dt, &k2), thrust, moment);
@@ -388,7 +388,7 @@ macro_rules! kernel {
         /// whose rotation left the Newton–Schulz range, or all four (`out` untouched) when a
         /// row is not finite or off the manifold (the scalar path reports it).
         $(#[$attr])*
-        pub fn step_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; 4] {
+        pub(crate) fn step_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; 4] {
             let Some(s) = checked_rows(x) else { return [true; 4] };
             let (y, far) = step(&params(p), &s, from_array(thrust), &lanes3(moment), dt);
             write_rows(&y, out);
@@ -398,7 +398,7 @@ macro_rules! kernel {
         /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in
         /// rows `x[..96]` into `out[..96]`; the lanes to recompute as for [`step_rows`].
         $(#[$attr])*
-        pub fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; 4] {
+        pub(crate) fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; 4] {
             let Some(s) = checked_rows(x) else { return [true; 4] };
             write_rows(&derivative(&params(p), &s, from_array(thrust), &lanes3(moment)), out);
             [false; 4]

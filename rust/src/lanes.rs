@@ -1,146 +1,119 @@
-//! Four systems at once: the taut dynamics, RK4 and projection on `f64x4` lanes
-//! ([`F64x4`], simba's `wide` type, the AoSoA layout of rapier/parry), for the batches of
-//! [`crate::batch`].
+//! Four systems at once: the taut step and derivative on `[f64; 4]` lanes
+//! ([`crate::lane_kernel`]), for the batches of [`crate::batch`].
 //!
-//! There is no lane copy of the physics: [`rk4_taut`], [`taut_derivative_of`] and
-//! [`TautState::project_lanes`] are the generic functions the `f64` path runs, instantiated
-//! on [`F64x4`]. Every lane operation is the IEEE operation of the scalar code on each lane
-//! (add, sub, mul, div, sqrt, abs, max, comparisons; Rust never contracts `a * b + c` into an
-//! FMA), in the same order, so a lane's result has the bits of the scalar call on that
-//! system. The projection's data-dependent loop runs lane by lane under a mask
-//! ([`crate::math::reorthonormalize_lanes`]); a lane that needs what has no lane form (the
+//! The kernel is compiled twice: portable (SSE2 on x86-64) and inside an
+//! `#[target_feature(enable = "avx2")]` function (one `ymm` register per lane value), chosen
+//! at run time by `is_x86_feature_detected!`. Both are the same IEEE operations in the same
+//! order as the scalar step (no FMA: `fma` is never enabled and Rust does not contract
+//! `a * b + c`), so every lane has the bits of [`crate::dynamics::step_taut`] of its system
+//! (tested in `batch.rs` for both builds). A lane that needs what has no lane form (the
 //! SVD fallback of a rotation far from SO(3)) or whose result is not finite is recomputed by
 //! the scalar path, so errors are the scalar path's too.
+//!
+//! The entry points take and write the flat `(N, 24)` rows themselves, so the packing of
+//! 4 rows into lanes and back runs inside the AVX2 body as well.
 
-use crate::dynamics::taut::{rk4_taut, taut_derivative_of};
-use crate::params::{Params, ParamsOf};
-use crate::state::{TautState, STATE_DIM};
-use nalgebra::{Matrix3, SimdBool, SimdValue, Vector3};
-
-/// Four `f64` lanes (SSE2 pairs or AVX, as the target allows).
-pub type F64x4 = simba::simd::WideF64x4;
+use crate::lane_kernel::{self, Lanes, Soa};
+use crate::params::Params;
+use nalgebra::{Matrix3, Vector3};
 
 /// Systems per lane group.
 pub const LANES: usize = 4;
 
 #[inline(always)]
-fn pack(x: [f64; LANES]) -> F64x4 {
-    F64x4::from(x)
+fn pack3(v: [&Vector3<f64>; LANES]) -> [Lanes; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|k| v[k][r]))
 }
 
 #[inline(always)]
-fn pack3(v: [&Vector3<f64>; LANES]) -> Vector3<F64x4> {
-    Vector3::from_fn(|r, _| pack([v[0][r], v[1][r], v[2][r], v[3][r]]))
-}
-
-#[inline(always)]
-fn pack33(m: [&Matrix3<f64>; LANES]) -> Matrix3<F64x4> {
-    Matrix3::from_fn(|r, c| pack([m[0][(r, c)], m[1][(r, c)], m[2][(r, c)], m[3][(r, c)]]))
+fn pack33(m: [&Matrix3<f64>; LANES]) -> [[Lanes; 3]; 3] {
+    std::array::from_fn(|r| std::array::from_fn(|c| std::array::from_fn(|k| m[k][(r, c)])))
 }
 
 /// Four parameter sets, one per lane.
 #[inline]
-pub fn pack_params(p: [&Params; LANES]) -> ParamsOf<F64x4> {
-    let f = |g: fn(&Params) -> f64| pack([g(p[0]), g(p[1]), g(p[2]), g(p[3])]);
-    ParamsOf {
+pub fn pack_params(p: [&Params; LANES]) -> Soa {
+    let f = |g: fn(&Params) -> f64| -> Lanes { std::array::from_fn(|k| g(p[k])) };
+    Soa {
         quad_mass: f(|p| p.quad_mass),
         load_mass: f(|p| p.load_mass),
-        inertia: pack33([&p[0].inertia, &p[1].inertia, &p[2].inertia, &p[3].inertia]),
-        inertia_inv: pack33([&p[0].inertia_inv, &p[1].inertia_inv, &p[2].inertia_inv, &p[3].inertia_inv]),
+        inertia: pack33(p.map(|p| &p.inertia)),
+        inertia_inv: pack33(p.map(|p| &p.inertia_inv)),
         cable_length: f(|p| p.cable_length),
-        offset: pack3([&p[0].offset, &p[1].offset, &p[2].offset, &p[3].offset]),
+        offset: pack3(p.map(|p| &p.offset)),
         gravity: f(|p| p.gravity),
-    }
-}
-
-/// Four consecutive rows of a flat `(N, 24)` buffer (`x[..96]`), one system per lane.
-#[inline]
-pub fn pack_rows(x: &[f64]) -> TautState<F64x4> {
-    let x = &x[..LANES * STATE_DIM];
-    let a = |j: usize| pack([x[j], x[STATE_DIM + j], x[2 * STATE_DIM + j], x[3 * STATE_DIM + j]]);
-    let v = |j: usize| Vector3::new(a(j), a(j + 1), a(j + 2));
-    let rot = Matrix3::new(a(12), a(13), a(14), a(15), a(16), a(17), a(18), a(19), a(20));
-    TautState { x_l: v(0), v_l: v(3), q: v(6), omega: v(9), rot, big_omega: v(21) }
-}
-
-/// Writes the four lanes of `s` as four consecutive rows of a flat buffer (`out[..96]`),
-/// the layout of [`TautState::write_to`].
-#[inline]
-pub fn write_rows(s: &TautState<F64x4>, out: &mut [f64]) {
-    let out = &mut out[..LANES * STATE_DIM];
-    let mut put = |j: usize, x: &F64x4| {
-        let x = x.0.to_array();
-        for k in 0..LANES {
-            out[k * STATE_DIM + j] = x[k];
-        }
-    };
-    for (j, v) in [&s.x_l, &s.v_l, &s.q, &s.omega].into_iter().enumerate() {
-        for r in 0..3 {
-            put(3 * j + r, &v[r]);
-        }
-    }
-    for r in 0..3 {
-        for c in 0..3 {
-            put(12 + 3 * r + c, &s.rot[(r, c)]);
-        }
-    }
-    for r in 0..3 {
-        put(21 + r, &s.big_omega[r]);
-    }
-}
-
-/// Lane `k` of a lane state.
-#[inline]
-pub fn lane(s: &TautState<F64x4>, k: usize) -> TautState {
-    let v = |v: &Vector3<F64x4>| v.map(|x| x.extract(k));
-    TautState {
-        x_l: v(&s.x_l),
-        v_l: v(&s.v_l),
-        q: v(&s.q),
-        omega: v(&s.omega),
-        rot: s.rot.map(|x| x.extract(k)),
-        big_omega: v(&s.big_omega),
     }
 }
 
 /// Four thrusts and moments, one per lane.
 #[inline]
-pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (F64x4, Vector3<F64x4>) {
-    (pack([u[0].0, u[1].0, u[2].0, u[3].0]), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
+pub fn pack_inputs(u: &[(f64, Vector3<f64>); LANES]) -> (Lanes, [Lanes; 3]) {
+    (std::array::from_fn(|k| u[k].0), pack3([&u[0].1, &u[1].1, &u[2].1, &u[3].1]))
 }
 
-/// [`crate::dynamics::step_taut`] of four systems at once: the lane results, and per lane
-/// whether it must be recomputed by the scalar path (its rotation left the Newton–Schulz
-/// range). Lanes not flagged have the scalar path's bits.
-#[inline]
-pub fn step4(
-    p: &ParamsOf<F64x4>,
-    s: &TautState<F64x4>,
-    thrust: F64x4,
-    moment: &Vector3<F64x4>,
-    dt: f64,
-) -> (TautState<F64x4>, [bool; LANES]) {
-    let (y, far) = rk4_taut(p, s, thrust, moment, dt).project_lanes();
-    let mask = far.bitmask();
-    (y, std::array::from_fn(|k| mask & (1 << k) != 0))
+/// Which build of the kernel runs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kernel {
+    /// AVX2 when the CPU has it, else portable (what the batches use).
+    Auto,
+    /// The portable build ([`lane_kernel::portable`]), for tests and comparisons.
+    Portable,
 }
 
-/// [`crate::dynamics::taut_derivative`] of four systems at once (the derivatives only).
+/// True when the AVX2 build may run (`is_x86_feature_detected!` caches its answer).
 #[inline]
-pub fn derivative4(p: &ParamsOf<F64x4>, s: &TautState<F64x4>, thrust: F64x4, moment: &Vector3<F64x4>) -> TautState<F64x4> {
-    taut_derivative_of(p, s, thrust, moment, None).0
+fn avx2(kernel: Kernel) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        kernel == Kernel::Auto && std::arch::is_x86_feature_detected!("avx2")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        let _ = kernel;
+        false
+    }
+}
+
+/// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into `out[..96]`;
+/// returns the lanes that must be recomputed by the scalar path: those whose rotation left
+/// the Newton–Schulz range, or all four when a row is not finite or not on the manifold to
+/// [`crate::state::MANIFOLD_TOL`] (the scalar path then reports it). Lanes not flagged have
+/// the scalar path's bits.
+#[inline]
+pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if avx2(kernel) {
+        // SAFETY: the AVX2 build needs only AVX2, which `avx2` has just checked the CPU has.
+        #[allow(unsafe_code)]
+        return unsafe { lane_kernel::avx2::step_rows(p, x, thrust, moment, dt, out) };
+    }
+    lane_kernel::portable::step_rows(p, x, thrust, moment, dt, out)
+}
+
+/// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in rows
+/// `x[..96]` into `out[..96]`; the lanes to recompute as for [`step_rows`].
+#[inline]
+pub fn derivative_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; LANES] {
+    #[cfg(target_arch = "x86_64")]
+    if avx2(kernel) {
+        // SAFETY: the AVX2 build needs only AVX2, which `avx2` has just checked the CPU has.
+        #[allow(unsafe_code)]
+        return unsafe { lane_kernel::avx2::derivative_rows(p, x, thrust, moment, out) };
+    }
+    lane_kernel::portable::derivative_rows(p, x, thrust, moment, out)
 }
 
 #[cfg(test)]
 mod tests {
     //! Lanes equal the scalar functions bit for bit (the batch-level tests over random
-    //! states and parameters are in `batch.rs`).
+    //! states and parameters, both kernel builds, are in `batch.rs`).
     use super::*;
     use crate::dynamics::{step_taut, taut_derivative};
     use crate::math::rot_x;
+    use crate::state::{TautState, STATE_DIM};
 
     #[test]
-    fn pack_and_lane_are_inverse_and_a_far_rotation_is_flagged() {
+    fn both_builds_equal_the_scalar_step_and_a_far_rotation_is_flagged() {
         let p = Params::paper();
         let mut s = [TautState::paper_initial(); LANES];
         for (k, x) in s.iter_mut().enumerate() {
@@ -148,27 +121,24 @@ mod tests {
             x.big_omega = Vector3::new(0.1 * k as f64, -0.3, 2.0);
         }
         let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
-        let x = pack_rows(&rows);
-        let mut back = vec![0.0; rows.len()];
-        write_rows(&x, &mut back);
-        assert_eq!(back, rows);
-        for k in 0..LANES {
-            assert_eq!(lane(&x, k), s[k]);
-        }
         let u = [(5.0, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
         let (f, m) = pack_inputs(&u);
         let p4 = pack_params([&p; LANES]);
-        let (y, far) = step4(&p4, &x, f, &m, 1e-2);
-        let d = derivative4(&p4, &x, f, &m);
-        for k in 0..LANES {
-            assert!(!far[k]);
-            assert_eq!(lane(&y, k), step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2));
-            assert_eq!(lane(&d, k), taut_derivative(&p, &s[k], u[k].0, &u[k].1).0);
+        for kernel in [Kernel::Auto, Kernel::Portable] {
+            let (mut y, mut d) = (vec![0.0; rows.len()], vec![0.0; rows.len()]);
+            let far = step_rows(kernel, &p4, &rows, f, &m, 1e-2, &mut y);
+            assert_eq!(derivative_rows(kernel, &p4, &rows, f, &m, &mut d), [false; LANES]);
+            assert_eq!(far, [false; LANES]);
+            for k in 0..LANES {
+                let row = k * STATE_DIM..(k + 1) * STATE_DIM;
+                assert_eq!(y[row.clone()], step_taut(&p, &s[k], u[k].0, &u[k].1, 1e-2).to_array());
+                assert_eq!(d[row], taut_derivative(&p, &s[k], u[k].0, &u[k].1).0.to_array());
+            }
+            // A huge spin over a long step takes RK4's R far from SO(3): flagged, not guessed.
+            let mut s2 = s;
+            s2[2].big_omega = Vector3::new(300.0, 0.0, 0.0);
+            let rows: Vec<f64> = s2.iter().flat_map(|x| x.to_array()).collect();
+            assert_eq!(step_rows(kernel, &p4, &rows, f, &m, 0.1, &mut y), [false, false, true, false]);
         }
-        // A huge spin over a long step takes RK4's R far from SO(3): flagged, not guessed.
-        s[2].big_omega = Vector3::new(300.0, 0.0, 0.0);
-        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
-        let (_, far) = step4(&p4, &pack_rows(&rows), f, &m, 0.1);
-        assert_eq!(far, [false, false, true, false]);
     }
 }

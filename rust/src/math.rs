@@ -89,7 +89,7 @@ pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
 }
 
 /// The Newton–Schulz iterations of [`reorthonormalize`] on any scalar, lane by lane (one
-/// source for `f64`, dual numbers and the `f64x4` lanes of [`crate::lanes`]): each lane
+/// source for `f64` and dual numbers; [`crate::lane_kernel`] transcribes it): each lane
 /// stops where it would stop alone (error below 1e-16, or after 4 iterations), so a lane's
 /// bits are those of the scalar call. Returns the iterate and the mask of the lanes whose
 /// error exceeded 0.1 (their iterate is frozen there; the caller takes [`nearest_rotation`]

@@ -163,8 +163,8 @@ impl<T: SimdRealField + Copy> TautState<T> {
         }
     }
 
-    /// [`Self::project`] lane by lane (any scalar, e.g. the `f64x4` lanes of
-    /// [`crate::lanes`]): the projected state and the mask of the lanes whose `R` was too
+    /// [`Self::project`] lane by lane (any scalar; [`crate::lane_kernel`] transcribes it on
+    /// 4-system lanes): the projected state and the mask of the lanes whose `R` was too
     /// far from SO(3) for the Newton–Schulz iterations (see
     /// [`crate::math::reorthonormalize_lanes`]); those lanes need the scalar path.
     #[inline]

@@ -52,9 +52,9 @@ pub fn taut_derivative_forced<T: SimdRealField + Copy>(
     taut_derivative_of(&p.cast::<T>(), s, thrust, moment, ext)
 }
 
-/// [`taut_derivative_forced`] with the parameters already in the scalar `T` (for the
-/// `f64x4` lanes of [`crate::lanes`], whose 4 systems may have 4 parameter sets). For `f64`
-/// the cast is the identity, so both give the same bits.
+/// [`taut_derivative_forced`] with the parameters already in the scalar `T` (dual numbers for
+/// the exact Jacobians; [`crate::lane_kernel`] transcribes it on 4-system lanes, bit for bit).
+/// For `f64` the cast is the identity, so both give the same bits.
 #[inline]
 pub fn taut_derivative_of<T: SimdRealField + Copy>(
     p: &ParamsOf<T>,
@@ -185,8 +185,8 @@ pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vect
 }
 
 /// The RK4 part of [`step_taut`] (no projection) on any scalar, the parameters already
-/// cast: the one source of the step for `f64` and the `f64x4` lanes of [`crate::lanes`]
-/// (which project with [`TautState::project_lanes`]).
+/// cast: the one source of the step for `f64` and dual numbers ([`crate::lane_kernel`]
+/// transcribes it, with [`TautState::project_lanes`], on 4-system lanes, bit for bit).
 #[inline]
 pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
     let u = Held::new(p, thrust, moment, None);

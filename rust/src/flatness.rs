@@ -166,7 +166,7 @@ fn pass(
         x_q[4] * m_q + derivs[4] * m_l,
     ]);
     let b3 = f.normalize();
-    let c = b3.cross(&Jet3::constant(b1d));
+    let c = b3.cross_constant(b1d);
     let b1 = -b3.cross(&c).scale(&c.norm().recip());
     let b2 = b3.cross(&b1);
     let [b1, b2, b3] = [b1, b2, b3].map(|b| b.derivatives());

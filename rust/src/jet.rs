@@ -266,6 +266,12 @@ impl<const N: usize> Jet3<N> {
         Jet3 { c: core::array::from_fn(|k| (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j].cross(&o.c[k - j]))) }
     }
 
+    /// `u × v` for a constant `v` (the Cauchy product with a constant jet, without its zero
+    /// terms: the same values).
+    pub fn cross_constant(&self, v: &Vector3<f64>) -> Self {
+        Jet3 { c: self.c.map(|u| u.cross(v)) }
+    }
+
     /// `‖v‖²`.
     pub fn norm_squared(&self) -> Jet<N> {
         self.dot(self)

@@ -2,7 +2,7 @@
 //! derivatives up to order 6, as the flat map of control.md §1 needs them.
 //!
 //! World frame, z up; positions in m, the k-th derivative in m/sᵏ; t in s.
-use core::f64::consts::{FRAC_PI_2, TAU};
+use core::f64::consts::TAU;
 use nalgebra::Vector3;
 
 /// A desired load trajectory (world frame).
@@ -140,9 +140,22 @@ pub fn check_period(traj: &dyn Trajectory, period: f64) -> crate::Result<()> {
     }
 }
 
+/// `d^k/dt^k sin θ(t) = wᵏ sin(θ + kπ/2)`, k = 0..=6, θ = w t + φ, from `(s, c) = (sin θ, cos θ)`:
+/// the cycle `s, c, −s, −c` times `wᵏ` (one sine and cosine for every order; issue 15).
+fn sin_derivatives_of(w: f64, s: f64, c: f64) -> [f64; 7] {
+    let cycle = [s, c, -s, -c];
+    let mut wk = 1.0;
+    core::array::from_fn(|k| {
+        let v = wk * cycle[k % 4];
+        wk *= w;
+        v
+    })
+}
+
 /// `d^k/dt^k sin(w t + φ) = wᵏ sin(w t + φ + kπ/2)`, k = 0..=6.
 fn sin_derivatives(w: f64, phase: f64, t: f64) -> [f64; 7] {
-    core::array::from_fn(|k| w.powi(k as i32) * (w * t + phase + k as f64 * FRAC_PI_2).sin())
+    let (s, c) = (w * t + phase).sin_cos();
+    sin_derivatives_of(w, s, c)
 }
 
 /// The circle of eq. 41 in the horizontal plane:
@@ -192,9 +205,11 @@ impl Circle {
 impl Trajectory for Circle {
     fn derivatives(&self, t: f64) -> [Vector3<f64>; 7] {
         let w = TAU * self.frequency;
-        // −A cos wt = A sin(wt − π/2)
-        let x = sin_derivatives(w, -FRAC_PI_2, t);
-        let y = sin_derivatives(w, 0.0, t);
+        // One sine and cosine of wt for both axes: A sin wt, and −A cos wt = A sin(wt − π/2),
+        // whose sine and cosine are (−cos wt, sin wt).
+        let (s, c) = (w * t).sin_cos();
+        let x = sin_derivatives_of(w, -c, s);
+        let y = sin_derivatives_of(w, s, c);
         let mut d: [Vector3<f64>; 7] = core::array::from_fn(|k| Vector3::new(x[k], y[k], 0.0) * self.radius);
         d[0] += self.center;
         d
@@ -366,13 +381,13 @@ mod tests {
         for &t in &[0.0, 0.5, 2.0] {
             let x = c.derivatives(t)[0];
             let eq41 = Vector3::new(3.0 * (1.0 - (w * t).cos()), 3.0 * (w * t).sin(), 0.0);
-            // Two formulas through libm: A sin(wt − π/2) + A (argument 2 ops, sin ≤ 1 ulp, scale
-            // and shift 2) vs A (1 − cos wt) (cos, subtract, scale: 3): 8 ops on A, and the
-            // argument's rounding, A eps (wt + π/2).
-            let tol = rounding_bound(8.0, 3.0, 2.0) + rounding_bound(1.0, 3.0 * (w * t + FRAC_PI_2), 2.0);
+            // Two formulas on cos wt: −A cos wt + A (sin_cos of the argument wt, the same one
+            // as here; cos ≤ 1 ulp, scale and shift 2) vs A (1 − cos wt) (cos, subtract, scale:
+            // 3): 6 ops on A, and the arguments' rounding (1 op each), A eps wt.
+            let tol = rounding_bound(6.0, 3.0, 2.0) + rounding_bound(2.0, 3.0 * w * t, 2.0);
             assert_relative_eq!(x, eq41, epsilon = tol);
         }
-        // A sin(−π/2) + A: sin within 1 ulp of −1 on any libm, and the sum (2 ops on A).
+        // −A cos 0 + A: cos within 1 ulp of 1 on any libm, and the sum (2 ops on A).
         assert_relative_eq!(c.derivatives(0.0)[0], Vector3::zeros(), epsilon = rounding_bound(2.0, 3.0, 2.0));
         // Centripetal acceleration A w² toward the centre.
         let d = c.derivatives(1.1);

@@ -246,8 +246,9 @@ fn batch_steps_on_lanes_do_not_allocate() {
 #[test]
 fn the_flat_map_solvers_do_not_allocate() {
     // Both routes of the y-solver (cheap steps alone at 0.3 Hz; Newton after them at 0.5 Hz,
-    // where the steps contract by ~0.3), the fixed point on jets and the zero-offset map.
-    use offsetquad::flatness::{flat_reference_fixed_point, flat_reference_with_offset};
+    // where the steps contract by ~0.3), with and without the record, the fixed point on jets
+    // and the zero-offset map.
+    use offsetquad::flatness::{flat_reference_fixed_point, flat_reference_unrecorded, flat_reference_with_offset};
     let p = Params::paper();
     let mut jacobians = 0;
     for f in [0.3, 0.5] {
@@ -256,11 +257,12 @@ fn the_flat_map_solvers_do_not_allocate() {
         let (_, n) = count(|| {
             for d in &derivs {
                 jacobians += flat_reference_with_offset(&p, d, &Vector3::x(), &p.offset).1.jacobians;
+                flat_reference_unrecorded(&p, d, &Vector3::x(), &p.offset);
                 flat_reference_fixed_point(&p, d, &Vector3::x(), &p.offset);
                 flat_reference_with_offset(&p, d, &Vector3::x(), &Vector3::zeros());
             }
         });
-        assert_eq!(n, 0, "{n} allocations in 1500 flat maps at {f} Hz");
+        assert_eq!(n, 0, "{n} allocations in 2000 flat maps at {f} Hz");
     }
     assert!(jacobians > 0, "the Newton route was not exercised");
 }

@@ -213,11 +213,29 @@ pub fn flat_reference_with_offset(
     b1d: &Vector3<f64>,
     r: &Vector3<f64>,
 ) -> (FlatReference, FixedPointInfo) {
+    solve::<true>(p, derivs, b1d, r)
+}
+
+/// [`flat_reference_with_offset`] without the solver's record: the same reference, bit for
+/// bit, a little faster (the controllers' feed-forward and its table use it). Allocation-free.
+pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> FlatReference {
+    solve::<false>(p, derivs, b1d, r).0
+}
+
+/// The flat map of [`flat_reference_with_offset`]; the record of the cheap steps only if
+/// `RECORD` (see [`solve_y`]).
+#[inline(always)]
+fn solve<const RECORD: bool>(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> (FlatReference, FixedPointInfo) {
     let load = LoadSide::new(p, derivs);
     if *r == Vector3::zeros() {
         return fixed_point(p, derivs, &load, b1d, r);
     }
-    match solve_y(p, derivs, &load, b1d, r) {
+    match solve_y::<RECORD>(p, derivs, &load, b1d, r) {
         Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
         None => fixed_point(p, derivs, &load, b1d, r),
     }
@@ -288,26 +306,74 @@ struct Frame {
 /// (= −b3 × (b3 × b1d)/‖b3 × b1d‖), `b2 = b3 × b1`, `ω = b3 × ḃ3 + (b2·ḃ1) b3` with
 /// `b2·ḃ1 = −(b3·b1d)(b2·ḃ3)/‖u‖`, `ρ = R_d r`.
 fn frame(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>, jacobian: Option<&mut Matrix6<f64>>) -> Frame {
-    let f0 = Vector3::new(y[0], y[1], y[2]);
-    let f1 = Vector3::new(y[3], y[4], y[5]);
-    let n = f0.norm();
-    let b3 = f0 / n;
-    let s = b3.dot(&f1);
-    let b3_dot = (f1 - b3 * s) / n;
-    let k = b3.dot(b1d);
-    let u = b1d - b3 * k;
-    let m = u.norm();
-    let b1 = u / m;
-    let b2 = b3.cross(&b1);
-    let p = b2.dot(&b3_dot);
-    let yaw = -k * p / m;
-    let omega = b3.cross(&b3_dot) + b3 * yaw;
-    let rho = b1 * r[0] + b2 * r[1] + b3 * r[2];
-    let v1 = omega.cross(&rho);
-    let v2 = omega.cross(&v1);
-    let v3 = omega.cross(&v2);
-    let rot = Matrix3::from_columns(&[b1, b2, b3]);
+    let parts = FrameParts::at(y, b1d, r);
     if let Some(dw) = jacobian {
+        parts.jacobian(b1d, r, dw);
+    }
+    parts.frame()
+}
+
+/// The intermediates of [`frame`] at one y (world; names as there): what the cheap steps of
+/// [`solve_y`] need (`v2`, `v3`), inlined into them, and what the Jacobian reuses.
+#[derive(Clone, Copy)]
+struct FrameParts {
+    f1: Vector3<f64>,
+    n: f64,
+    s: f64,
+    k: f64,
+    m: f64,
+    p: f64,
+    yaw: f64,
+    b1: Vector3<f64>,
+    b2: Vector3<f64>,
+    b3: Vector3<f64>,
+    b3_dot: Vector3<f64>,
+    omega: Vector3<f64>,
+    rho: Vector3<f64>,
+    v1: Vector3<f64>,
+    v2: Vector3<f64>,
+    v3: Vector3<f64>,
+}
+
+impl FrameParts {
+    /// The frame and the offset terms at y (see [`frame`]).
+    #[inline(always)]
+    fn at(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>) -> Self {
+        let f0 = Vector3::new(y[0], y[1], y[2]);
+        let f1 = Vector3::new(y[3], y[4], y[5]);
+        let n = f0.norm();
+        let b3 = f0 / n;
+        let s = b3.dot(&f1);
+        let b3_dot = (f1 - b3 * s) / n;
+        let k = b3.dot(b1d);
+        let u = b1d - b3 * k;
+        let m = u.norm();
+        let b1 = u / m;
+        let b2 = b3.cross(&b1);
+        let p = b2.dot(&b3_dot);
+        let yaw = -k * p / m;
+        let omega = b3.cross(&b3_dot) + b3 * yaw;
+        let rho = b1 * r[0] + b2 * r[1] + b3 * r[2];
+        let v1 = omega.cross(&rho);
+        let v2 = omega.cross(&v1);
+        let v3 = omega.cross(&v2);
+        FrameParts { f1, n, s, k, m, p, yaw, b1, b2, b3, b3_dot, omega, rho, v1, v2, v3 }
+    }
+
+    /// R_d, Ω_d (body) and the offset terms.
+    #[inline(always)]
+    fn frame(&self) -> Frame {
+        let (b1, b2, b3, omega) = (self.b1, self.b2, self.b3, self.omega);
+        Frame {
+            rot: Matrix3::from_columns(&[b1, b2, b3]),
+            omega: Vector3::new(b1.dot(&omega), b2.dot(&omega), b3.dot(&omega)),
+            w: [self.v2, self.v3],
+        }
+    }
+
+    /// ∂(w₂, w₃)/∂y into `dw` (see [`frame`]).
+    fn jacobian(&self, b1d: &Vector3<f64>, r: &Vector3<f64>, dw: &mut Matrix6<f64>) {
+        let FrameParts { f1, n, s, k, m, p, yaw, b1, b2, b3, b3_dot, omega, rho, v1, v2, .. } = *self;
         // Column j: the derivative along the j-th unit vector of y. Along F (j < 3) every
         // quantity moves; along Ḟ (j ≥ 3) only ḃ3 and what follows from it (b1, b2, b3, ρ
         // stay).
@@ -344,7 +410,6 @@ fn frame(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>, jacobian: Optio
             put(j + 3, b3.cross(&d_b3_dot) + b3 * d_yaw, Vector3::zeros());
         }
     }
-    Frame { rot, omega: Vector3::new(b1.dot(&omega), b2.dot(&omega), b3.dot(&omega)), w: [v2, v3] }
 }
 
 /// y = (F, Ḟ) as one 6-vector.
@@ -459,7 +524,9 @@ const CHEAP_RATIO: f64 = 0.1;
 /// offsets: ~0.3 at 0.5 Hz) it continues with [`newton`] from the iterate reached. Same
 /// equation, same solution as the fixed point on jets ([`flat_reference_fixed_point`]).
 /// Returns (R_d, Ω_d) at the solution (Ω_d body) with the record, `None` as [`newton`].
-fn solve_y(
+/// With `RECORD = false` the cheap steps skip the record (`change`, `omega_change` stay 0;
+/// the steps, and so the result, are the same: the record only reads the iterates).
+fn solve_y<const RECORD: bool>(
     p: &Params,
     derivs: &[Vector3<f64>; 7],
     load: &LoadSide,
@@ -469,20 +536,22 @@ fn solve_y(
     let m_q = p.quad_mass;
     let c = offset_free_y(p, derivs, load);
     let mut y = c;
-    let mut fr = frame(&y, b1d, r, None);
+    // The frame's intermediates, inlined: a cheap step needs only the offset terms.
+    let mut fr = FrameParts::at(&y, b1d, r);
     let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
     let mut last_step = f64::INFINITY;
     for k in 0..MAX_CHEAP {
-        let y_next = c - stack6(&fr.w[0], &fr.w[1]) * m_q;
+        let y_next = c - stack6(&fr.v2, &fr.v3) * m_q;
         let step = (y_next - y).norm();
         if !step.is_finite() {
             return None;
         }
         y = y_next;
-        let next = frame(&y, b1d, r, None);
-        if k < MAX_PASSES {
-            info.change[k] = (next.rot - fr.rot).norm();
-            info.omega_change[k] = (next.omega - fr.omega).norm();
+        let next = FrameParts::at(&y, b1d, r);
+        if RECORD && k < MAX_PASSES {
+            let (a, b) = (next.frame(), fr.frame());
+            info.change[k] = (a.rot - b.rot).norm();
+            info.omega_change[k] = (a.omega - b.omega).norm();
         }
         info.passes = k + 1;
         fr = next;
@@ -490,6 +559,7 @@ fn solve_y(
         // The contraction observed over the last two steps (unknown after the first).
         let ratio = if k == 0 { 1.0 } else { step / last_step };
         if step <= scale || (ratio < 0.5 && step * ratio <= scale * (1.0 - ratio)) {
+            let fr = fr.frame();
             return Some((fr.rot, fr.omega, info));
         }
         if ratio > CHEAP_RATIO && k > 0 {
@@ -569,7 +639,7 @@ fn newton(
 /// (controller C_Z). See [`flat_reference_with_offset`] for the inputs and the steps.
 pub fn flat_reference(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, zero_offset: bool) -> FlatReference {
     let r = if zero_offset { Vector3::zeros() } else { p.offset };
-    flat_reference_with_offset(p, derivs, b1d, &r).0
+    flat_reference_unrecorded(p, derivs, b1d, &r)
 }
 
 /// [`flat_reference`] of a trajectory at time `t` (s), with its heading `yaw_direction(t)`.
@@ -1008,7 +1078,7 @@ mod tests {
         // are the same functions of y: the final pass moves them by rounding only.
         random_cases(500, |p, d, b1d, r| {
             let load = LoadSide::new(p, d);
-            let Some((rot, omega, _)) = solve_y(p, d, &load, b1d, r) else { return };
+            let Some((rot, omega, _)) = solve_y::<true>(p, d, &load, b1d, r) else { return };
             let out = pass(p, d, &load, b1d, r, &rot, &omega);
             let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + omega.norm(), 4.0);
             assert!(
@@ -1037,6 +1107,30 @@ mod tests {
             let (dr, dw) = ((again.rot_d - f.rot_d).amax(), (again.omega_d - f.omega_d).amax());
             assert!(dr <= tol && dw <= tol, "t = {t}: one more pass moves R_d by {dr:e}, Ω_d by {dw:e} (bound {tol:e})");
         }
+    }
+
+    #[test]
+    fn the_unrecorded_map_is_the_recorded_one() {
+        // The record only reads the iterates: the same reference, bit for bit (Debug prints
+        // the shortest round trip of each f64, sign of zero and NaN included), on the paper's
+        // circle (cheap steps), at 0.5 Hz (Newton) and on random cases (the fixed-point
+        // fallback too).
+        let bits = |a: &FlatReference, b: &FlatReference| format!("{a:?}") == format!("{b:?}");
+        let p = paper_params();
+        for c in [paper_circle(), Circle::new(3.0, 0.5)] {
+            for i in 0..200 {
+                let d = c.derivatives(i as f64 * 0.017);
+                let (a, b) = (
+                    flat_reference_unrecorded(&p, &d, &Vector3::x(), &p.offset),
+                    flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset).0,
+                );
+                assert!(bits(&a, &b), "{a:?} vs {b:?}");
+            }
+        }
+        random_cases(1000, |p, d, b1d, r| {
+            let (a, b) = (flat_reference_unrecorded(p, d, b1d, r), flat_reference_with_offset(p, d, b1d, r).0);
+            assert!(bits(&a, &b), "{a:?} vs {b:?}");
+        });
     }
 
     #[test]

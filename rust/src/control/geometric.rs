@@ -8,7 +8,7 @@ use super::errors::TrackingErrors;
 use super::steps;
 use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::{Error, Result};
-use crate::flatness::{flat_reference_with_offset, FlatReference};
+use crate::flatness::{flat_reference_unrecorded, FlatReference};
 use crate::math::{e3, lift3, lift33, re, Real};
 use crate::params::Params;
 use crate::state::TautState;
@@ -62,7 +62,7 @@ pub struct PaperMap {
 impl ReferenceMap for PaperMap {
     fn at(&self, t: f64) -> FlatReference {
         let d = self.traj.derivatives(t);
-        flat_reference_with_offset(&self.model, &d, &self.traj.yaw_direction(t), &self.model.offset).0
+        flat_reference_unrecorded(&self.model, &d, &self.traj.yaw_direction(t), &self.model.offset)
     }
 
     fn parallel_safe(&self) -> bool {

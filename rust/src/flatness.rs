@@ -1110,6 +1110,54 @@ mod tests {
     }
 
     #[test]
+    fn one_sin_cos_moves_the_map_by_rounding_only() {
+        // Issue 15: the circle's derivatives come from one sine and cosine of wt (the cycle
+        // s, c, −s, −c times wᵏ) instead of a sine of wt + φ + kπ/2 per order (14 libm calls,
+        // wᵏ by powi), the formula before. Per order, on its scale A wᵏ: wᵏ (≤ 5 products each
+        // side), the libm value (1 ulp each), × wᵏ, × A, + centre (3 each): 18 ops; and the
+        // arguments, wt (1 op) vs wt + φ + kπ/2 (3 ops) on |wt| + 3π, through a sine of
+        // slope ≤ 1. Through the map: each side rounds on its own path (the y-solver test's bound,
+        // 2 FRAME_OPS + 3 ops on unit sizes, both sides), plus the inputs' relative change (the
+        // arguments' rounding; b3 = F/‖F‖ and the jets after it move by the relative change of
+        // F, a Lipschitz constant ~1). Over the first 10 s (wt ≤ 32); the old formula's own
+        // argument rounding grows with t, the new one's is a third of it.
+        let old = |c: &Circle, t: f64| -> [Vector3<f64>; 7] {
+            let w = std::f64::consts::TAU * c.frequency;
+            let sin_d = |phase: f64| -> [f64; 7] {
+                core::array::from_fn(|k| w.powi(k as i32) * (w * t + phase + k as f64 * std::f64::consts::FRAC_PI_2).sin())
+            };
+            let (x, y) = (sin_d(-std::f64::consts::FRAC_PI_2), sin_d(0.0));
+            let mut d: [Vector3<f64>; 7] = core::array::from_fn(|k| Vector3::new(x[k], y[k], 0.0) * c.radius);
+            d[0] += c.center;
+            d
+        };
+        let p = paper_params();
+        let mut worst = 0.0f64;
+        for c in [paper_circle(), Circle::new(3.0, 0.5), Circle::eq41(1.0, 0.2, 1.5)] {
+            let w = std::f64::consts::TAU * c.frequency;
+            for i in 0..200 {
+                let t = i as f64 * 0.05;
+                let (new, was) = (c.derivatives(t), old(&c, t));
+                for (k, (a, b)) in new.iter().zip(&was).enumerate() {
+                    let scale = c.radius * w.powi(k as i32);
+                    let tol = rounding_bound(18.0, scale, 2.0) + rounding_bound(4.0, scale * (w * t + 3.0 * std::f64::consts::PI), 2.0);
+                    assert!((a - b).amax() <= tol, "t = {t}, order {k}: {:e} (bound {tol:e})", (a - b).amax());
+                }
+                for zero_offset in [false, true] {
+                    let (a, b) =
+                        (flat_reference(&p, &new, &Vector3::x(), zero_offset), flat_reference(&p, &was, &Vector3::x(), zero_offset));
+                    let e = max_rel_diff(&a, &b);
+                    worst = worst.max(e);
+                    let tol =
+                        rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0, 2.0) + rounding_bound(4.0, w * t + 3.0 * std::f64::consts::PI, 2.0);
+                    assert!(e <= tol, "t = {t}: the map moves by {e:e} (bound {tol:e})");
+                }
+            }
+        }
+        eprintln!("one sin_cos vs a sine per order: the flat map moves by at most {worst:.1e}");
+    }
+
+    #[test]
     fn the_unrecorded_map_is_the_recorded_one() {
         // The record only reads the iterates: the same reference, bit for bit (Debug prints
         // the shortest round trip of each f64, sign of zero and NaN included), on the paper's

@@ -45,6 +45,11 @@ const FACTORIALS: [f64; 23] = {
     f
 };
 
+/// The start of the sums of products below: what `Iterator::sum` of f64 starts from (−0.0,
+/// so that the loops give the same bits as the sums they replace; `−0.0 + x = x` for
+/// every x).
+const SUM_START: f64 = -0.0;
+
 /// `k!` from the table for k ≤ 22, else computed.
 #[inline]
 fn fact(k: usize) -> f64 {
@@ -56,19 +61,29 @@ fn fact(k: usize) -> f64 {
 }
 
 /// Taylor coefficients `x⁽ᵏ⁾/k!` from derivatives `x⁽ᵏ⁾`, k = 0..N.
+#[inline]
 pub fn derivatives_to_taylor<T, const N: usize>(d: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
 {
-    core::array::from_fn(|k| d[k] * (1.0 / fact(k)))
+    let mut c = *d;
+    for (k, ck) in c.iter_mut().enumerate() {
+        *ck = *ck * (1.0 / fact(k));
+    }
+    c
 }
 
 /// Derivatives `x⁽ᵏ⁾ = k! c[k]` from Taylor coefficients, k = 0..N.
+#[inline]
 pub fn taylor_to_derivatives<T, const N: usize>(c: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
 {
-    core::array::from_fn(|k| c[k] * fact(k))
+    let mut d = *c;
+    for (k, dk) in d.iter_mut().enumerate() {
+        *dk = *dk * fact(k);
+    }
+    d
 }
 
 /// Scalar truncated Taylor series: `c[k] = x⁽ᵏ⁾(t0)/k!`, k = 0..N (order N − 1).
@@ -97,11 +112,13 @@ impl<const N: usize> Jet<N> {
     }
 
     /// From the derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
+    #[inline]
     pub fn from_derivatives(d: &[f64; N]) -> Self {
         Jet { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
+    #[inline]
     pub fn derivatives(&self) -> [f64; N] {
         taylor_to_derivatives(&self.c)
     }
@@ -132,24 +149,32 @@ impl<const N: usize> Jet<N> {
     }
 
     /// `1/x`: `y0 = 1/x0`, `y_k = −(1/x0) Σ_{j=1..k} x_j y_{k−j}`. Needs `x0 ≠ 0`.
+    #[inline]
     pub fn recip(&self) -> Self {
         let inv0 = 1.0 / self.c[0];
         let mut y = [0.0; N];
         y[0] = inv0;
         for k in 1..N {
-            let s: f64 = (1..=k).map(|j| self.c[j] * y[k - j]).sum();
+            let mut s = SUM_START;
+            for j in 1..=k {
+                s += self.c[j] * y[k - j];
+            }
             y[k] = -inv0 * s;
         }
         Jet { c: y }
     }
 
     /// `√x`: `y0 = √x0`, `y_k = (x_k − Σ_{j=1..k−1} y_j y_{k−j})/(2 y0)`. Needs `x0 > 0`.
+    #[inline]
     pub fn sqrt(&self) -> Self {
         let mut y = [0.0; N];
         y[0] = self.c[0].sqrt();
         let inv2y0 = 0.5 / y[0];
         for k in 1..N {
-            let s: f64 = (1..k).map(|j| y[j] * y[k - j]).sum();
+            let mut s = SUM_START;
+            for j in 1..k {
+                s += y[j] * y[k - j];
+            }
             y[k] = (self.c[k] - s) * inv2y0;
         }
         Jet { c: y }
@@ -180,8 +205,15 @@ impl<const N: usize> Neg for Jet<N> {
 /// Cauchy product: `(xy)_k = Σ_{j=0..k} x_j y_{k−j}`.
 impl<const N: usize> Mul for Jet<N> {
     type Output = Self;
+    #[inline]
     fn mul(self, o: Self) -> Self {
-        Jet { c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j] * o.c[k - j]).sum()) }
+        let mut c = [SUM_START; N];
+        for (k, ck) in c.iter_mut().enumerate() {
+            for j in 0..=k {
+                *ck += self.c[j] * o.c[k - j];
+            }
+        }
+        Jet { c }
     }
 }
 
@@ -218,11 +250,13 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// From the derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
+    #[inline]
     pub fn from_derivatives(d: &[Vector3<f64>; N]) -> Self {
         Jet3 { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
+    #[inline]
     pub fn derivatives(&self) -> [Vector3<f64>; N] {
         taylor_to_derivatives(&self.c)
     }
@@ -257,37 +291,62 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `u · v` (Cauchy product of the dot products).
+    #[inline]
     pub fn dot(&self, o: &Self) -> Jet<N> {
-        Jet { c: core::array::from_fn(|k| (0..=k).map(|j| self.c[j].dot(&o.c[k - j])).sum()) }
+        let mut c = [SUM_START; N];
+        for (k, ck) in c.iter_mut().enumerate() {
+            for j in 0..=k {
+                *ck += self.c[j].dot(&o.c[k - j]);
+            }
+        }
+        Jet { c }
     }
 
     /// `u × v` (Cauchy product of the cross products).
+    #[inline]
     pub fn cross(&self, o: &Self) -> Self {
-        Jet3 { c: core::array::from_fn(|k| (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j].cross(&o.c[k - j]))) }
+        let mut c = [Vector3::zeros(); N];
+        for (k, ck) in c.iter_mut().enumerate() {
+            for j in 0..=k {
+                *ck += self.c[j].cross(&o.c[k - j]);
+            }
+        }
+        Jet3 { c }
     }
 
     /// `u × v` for a constant `v` (the Cauchy product with a constant jet, without its zero
     /// terms: the same values).
+    #[inline]
     pub fn cross_constant(&self, v: &Vector3<f64>) -> Self {
         Jet3 { c: self.c.map(|u| u.cross(v)) }
     }
 
     /// `‖v‖²`.
+    #[inline]
     pub fn norm_squared(&self) -> Jet<N> {
         self.dot(self)
     }
 
     /// `‖v‖ = √(v·v)`. Needs `v(t0) ≠ 0`.
+    #[inline]
     pub fn norm(&self) -> Jet<N> {
         self.norm_squared().sqrt()
     }
 
     /// `s v` for a scalar jet `s`.
+    #[inline]
     pub fn scale(&self, s: &Jet<N>) -> Self {
-        Jet3 { c: core::array::from_fn(|k| (0..=k).fold(Vector3::zeros(), |acc, j| acc + self.c[j] * s.c[k - j])) }
+        let mut c = [Vector3::zeros(); N];
+        for (k, ck) in c.iter_mut().enumerate() {
+            for j in 0..=k {
+                *ck += self.c[j] * s.c[k - j];
+            }
+        }
+        Jet3 { c }
     }
 
     /// `v/‖v‖` and its derivatives. Needs `v(t0) ≠ 0`.
+    #[inline]
     pub fn normalize(&self) -> Self {
         self.scale(&self.norm().recip())
     }

@@ -23,45 +23,20 @@ use std::sync::Arc;
 
 type Init<T> = PyClassInitializer<T>;
 
-/// Controller gains (control.md §5). All acceleration-level.
-///
-/// ``Gains(kx=(2, 2, 4), kv=(2.5, 2.5, 4), kq=16, kw=6, kR=4, kOmega=4, eps=0.1)``: ``kx``,
-/// ``kv`` the diagonal load position and velocity gains (1/s², 1/s), ``kq``, ``kw`` the
-/// cable-attitude PD gains, ``kR``, ``kOmega`` and ``eps`` the attitude loop (feedback
-/// ``kR/eps² e_R + kOmega/eps e_Omega``). Omitted values are the defaults above; all must
-/// be finite and > 0.
+#[doc = pydoc!(Gains)]
 #[pyclass(frozen, name = "Gains", module = "offsetquad._core")]
 pub struct PyGains {
     pub inner: Gains,
 }
 
 value_class! {
-    PyGains(GAIN_FIELDS) {
-        to_dict:
-        /// The gains as a dict of plain floats and lists (the constructor's keywords).
-        ,
-        from_dict:
-        /// Builds gains from a dict with the constructor's keys; unknown keys are refused.
-        ,
-        replace:
-        /// A copy with some gains changed.
-        ,
-        reduce:
-        /// Pickling and `copy` go through the constructor.
-        ,
-        /// Load position gains, diagonal, (3,), 1/s².
+    PyGains(Gains, GAIN_FIELDS) {
         get kx = kx;
-        /// Load velocity gains, diagonal, (3,), 1/s.
         get kv = kv;
-        /// Cable attitude gain k_q, 1/s².
         get kq = kq;
-        /// Cable angular-rate gain k_ω, 1/s.
         get kw = kw;
-        /// Attitude gain k_R (used as k_R/ε²).
         get kR = k_r;
-        /// Angular-rate gain k_Ω (used as k_Ω/ε).
         get kOmega = k_omega;
-        /// Time-scale separation ε of the attitude loop.
         get eps = eps;
     }
 
@@ -73,7 +48,7 @@ value_class! {
         Ok(PyGains { inner: Gains::from_fields(&f)? })
     }
 
-    /// Gains C1 of control.md §7 (4) for the exact variant: kq = 25, kw = 8, eps = 0.07.
+    #[doc = pydoc!(Gains.exact)]
     #[staticmethod]
     fn exact() -> Self {
         PyGains { inner: Gains::exact() }
@@ -104,15 +79,7 @@ pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
     Ok(x)
 }
 
-/// Base class of the native controllers: `compute(t, state, dt=None) -> (thrust, moment)`.
-///
-/// Memory: a controller carries :attr:`memory` from one sample to the next (Step 4's W2c,
-/// used by ``w2="previous"``, and the previous input, used by the hold compensation).
-/// :meth:`compute` advances it, ``compute(..., advance=False)`` does not, :meth:`reset`
-/// restores the initial memory. ``simulate`` resets the controller first and runs it in
-/// place; ``simulate_many`` runs copies and leaves it unchanged. ``copy.copy``,
-/// ``copy.deepcopy`` and pickling rebuild the controller from its constructor's arguments
-/// and carry the memory over (a Python trajectory or reference must be picklable itself).
+#[doc = pydoc!(Controller)]
 #[pyclass(subclass, name = "Controller", module = "offsetquad._core")]
 pub struct PyController {
     pub inner: AnyController,
@@ -169,10 +136,7 @@ impl PyController {
         drop(take_slot(&self.traj_error));
     }
 
-    /// The input to hold from time `t` (s) at the taut `state` (24,): `(thrust N, moment (3,) N m body)`.
-    /// `dt` (s): the input will be held that long, and the hold compensation (if on) is applied
-    /// as in `simulate`; `None`: no hold compensation. `advance=False` evaluates without
-    /// advancing the memory.
+    #[doc = pydoc!(Controller.compute)]
     #[pyo3(signature = (t, state, dt=None, advance=true))]
     fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
@@ -193,83 +157,74 @@ impl PyController {
         self.compute(py, t, state, dt, true)
     }
 
-    /// What the controller carries to its next sample: `{"W2c": (3,) or None, "input":
-    /// (thrust, moment (3,)) or None}` (rad/s² body; N, N m body). Read-only.
+    #[doc = pydoc!(Controller.memory)]
     #[getter]
     fn memory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         memory_dict(py, &self.inner.memory())
     }
 
-    /// Tracking errors of the last `compute` (e_x, e_v, e_q, e_qdot, e_R, e_Omega; e_R and
-    /// e_Omega against the commanded R_c, Omega_c, e_q against q_c). (3,) arrays: e_x m,
-    /// e_v m/s, world; e_R, e_Omega body.
+    #[doc = pydoc!(Controller.errors)]
     #[getter]
     fn errors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         fields_dict(py, self.inner.errors().fields(), true)
     }
 
-    /// Restores the initial memory (no previous W2c, no previous input) and clears `errors`.
+    #[doc = pydoc!(Controller.reset)]
     fn reset(&mut self) {
         self.inner.reset();
     }
 
-    /// The flat feed-forward at time t: x_load, v_load, a_load, q, q_dot, q_ddot, x_quad, R,
-    /// Omega, Omega_dot, thrust (world frame except Omega, Omega_dot: body).
+    #[doc = pydoc!(Controller.reference)]
     fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         fields_dict(py, Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?.fields(), true)
     }
 
-    /// The desired load position at t (m, world); None for the attitude-only controllers.
+    #[doc = pydoc!(Controller.desired_position)]
     fn desired_position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Option<Arr1<'py>>> {
         let t = finite_time(t)?;
         let x = Self::with_callbacks(&self.traj_error, || Ok(self.inner.desired_load_position(t)))?;
         Ok(x.map(|v| v3py(py, &v)))
     }
 
-    /// The (24,) taut state on the controller's flat reference at t (s): x_L^d, v_L^d (world),
-    /// q_d, omega_d = q_d x q_d_dot (world), R_d (row-major), Omega_d (body); for the exact
-    /// variant its exact map. On the manifold. ``simulate(..., initial_state="reference")``
-    /// starts there. AttributeError for the attitude-only controllers (no flat reference).
+    #[doc = pydoc!(Controller.reference_state)]
     fn reference_state<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
         Ok(PyArray1::from_slice(py, &Self::with_callbacks(&self.traj_error, || g.reference_state(t))?.to_array()))
     }
 
-    /// The gains.
+    #[doc = pydoc!(Controller.gains)]
     #[getter]
     fn gains(&self) -> PyResult<PyGains> {
         Ok(PyGains { inner: *self.geometric()?.gains() })
     }
 
-    /// "paper" or "exact".
+    #[doc = pydoc!(Controller.variant)]
     #[getter]
     fn variant(&self) -> PyResult<&'static str> {
         Ok(name_of(self.geometric()?.variant(), &VARIANTS))
     }
 
-    /// Step 1's W2 of C_O / C_Z: "previous" (the previous sample's W2c, control.md §3) or
-    /// "estimate" (the feedback-free estimate of §7 (2)).
+    #[doc = pydoc!(Controller.w2)]
     #[getter]
     fn w2(&self) -> PyResult<&'static str> {
         Ok(name_of(self.geometric()?.w2(), &W2S))
     }
 
-    /// Whether the zero-order-hold compensation of control.md §7 (3) is on (it acts when
-    /// `compute` is given `dt`, and in every simulation).
+    #[doc = pydoc!(Controller.hold_compensation)]
     #[getter]
     fn hold_compensation(&self) -> bool {
         Controller::hold_compensation(&self.inner)
     }
 
-    /// The controller's own model of the plant (its offset is zero for C_Z).
+    #[doc = pydoc!(Controller.model)]
     #[getter]
     fn model(&self) -> PyResult<PyParams> {
         let m = Controller::model(&self.inner).ok_or_else(|| Fail(PyAttributeError::new_err("this controller has no model")))?;
         Ok(PyParams::wrap(*m))
     }
 
-    /// The plant parameters the controller was built for.
+    #[doc = pydoc!(Controller.params)]
     #[getter]
     fn params(&self) -> PyParams {
         PyParams::wrap(self.plant)
@@ -279,14 +234,14 @@ impl PyController {
         slf.try_borrow()?.ctor.repr(slf.as_any())
     }
 
-    /// Pickling and `copy`: the constructor's arguments and the memory (see `__setstate__`).
+    #[doc = pydoc!(Controller.__reduce__)]
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>, MemoryState)> {
         let c = slf.try_borrow()?;
         let (cls, args) = c.ctor.reduce(slf.as_any())?;
         Ok((cls, args, pack_memory(&c.inner.memory(), &c.inner.errors())))
     }
 
-    /// Restores the memory and errors that `__reduce__` kept.
+    #[doc = pydoc!(Controller.__setstate__)]
     fn __setstate__(&mut self, state: MemoryState) {
         let (mem, errors) = unpack_memory(state);
         self.inner.set_memory(mem, errors);
@@ -317,14 +272,7 @@ fn exact_arg(m: offsetquad::Params, traj: Arc<dyn Trajectory>, g: Gains, slot: &
     }
 }
 
-/// C_O, the offset controller of the paper (control.md §3), or its exact variant (§7).
-///
-/// ``params`` the plant, ``trajectory`` the desired load trajectory (native or Python),
-/// ``gains`` (default :class:`Gains`), ``variant`` ``"paper"`` or ``"exact"``,
-/// ``hold_compensation`` (None: the variant's default), ``model`` the controller's own
-/// :class:`Params` (default ``params``), ``w2`` Step 1's W2: ``"previous"`` (default of the
-/// paper variant: the previous sample's W2c) or ``"estimate"`` (the feedback-free estimate of
-/// control.md §7 (2); the only choice of the exact variant).
+#[doc = pydoc!(OffsetController)]
 #[pyclass(extends = PyController, name = "OffsetController", module = "offsetquad._core")]
 pub struct PyOffsetController {}
 
@@ -354,9 +302,7 @@ impl PyOffsetController {
     }
 }
 
-/// C_Z, the zero-offset controller (control.md §4): the same design with r = 0 inside.
-///
-/// Arguments as :class:`OffsetController`; the plant keeps its true offset.
+#[doc = pydoc!(ZeroOffsetController)]
 #[pyclass(extends = PyController, name = "ZeroOffsetController", module = "offsetquad._core")]
 pub struct PyZeroOffsetController {}
 
@@ -452,24 +398,21 @@ macro_rules! attitude_controller {
 }
 
 attitude_controller!(
-    /// Tracks a load attitude q_d(t) (goal (b) of the paper): Steps 2-5 of C_O with the
-    /// commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
-    ///
-    /// ``reference(t) -> (q_d, q_d_dot, q_d_ddot)``: a Python callable returning the desired
-    /// unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²).
-    /// ``gains`` and ``model`` as in :class:`OffsetController`.
-    PyLoadAttitudeController, "LoadAttitudeController", LoadAttitudeController, LoadAttitude, "(q_d, q_d_dot, q_d_ddot)"
+    #[doc = pydoc!(LoadAttitudeController)]
+    PyLoadAttitudeController,
+    "LoadAttitudeController",
+    LoadAttitudeController,
+    LoadAttitude,
+    "(q_d, q_d_dot, q_d_ddot)"
 );
 
 attitude_controller!(
-    /// Tracks a quadrotor attitude R_d(t) with a given thrust (goal (a), Prop. 1), cancelling
-    /// the cable's moment on the body.
-    ///
-    /// ``reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)``: a Python callable returning the
-    /// desired attitude (3x3, body to world), its body angular velocity (rad/s) and
-    /// acceleration (rad/s²), and the thrust to apply (N). ``gains`` and ``model`` as in
-    /// :class:`OffsetController`.
-    PyQuadAttitudeController, "QuadAttitudeController", QuadAttitudeController, QuadAttitude, "(R_d, Omega_d, Omega_d_dot, thrust)"
+    #[doc = pydoc!(QuadAttitudeController)]
+    PyQuadAttitudeController,
+    "QuadAttitudeController",
+    QuadAttitudeController,
+    QuadAttitude,
+    "(R_d, Omega_d, Omega_d_dot, thrust)"
 );
 
 /// Gains and the controller classes.

@@ -17,10 +17,7 @@ use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyTuple};
 
-/// `N` copies of a native controller, each with its own memory (starting from the initial
-/// one): `compute(t, states (N, 24), dt=None) -> (thrust (N,), moment (N, 3))` evaluates
-/// all of them in one call with the GIL released, on `threads` threads (None: every core),
-/// bit-identical to N separate controllers.
+#[doc = pydoc!(ControllerBatch)]
 #[pyclass(name = "ControllerBatch", module = "offsetquad._core")]
 pub struct PyControllerBatch {
     inner: ControllerBatch,
@@ -92,9 +89,7 @@ impl PyControllerBatch {
         self.inner.len()
     }
 
-    /// The inputs of every system: `(thrust (N,) N, moment (N, 3) N m body)`. `t` a number
-    /// or (N,) (s); `dt` as in `Controller.compute`. All or nothing: on an error (naming
-    /// `states[i]`) no memory has advanced.
+    #[doc = pydoc!(ControllerBatch.compute)]
     #[pyo3(signature = (t, states, dt=None))]
     fn compute<'py>(
         &mut self,
@@ -111,24 +106,21 @@ impl PyControllerBatch {
         Ok((PyArray1::from_vec(py, columns(&out, 4, 0, 1)).into_any(), rows_array(py, columns(&out, 4, 1, 3), n, 3)?))
     }
 
-    /// Restores the initial memory of every system, or of the rows where `rows` (bool (N,)) is True.
+    #[doc = pydoc!(ControllerBatch.reset)]
     #[pyo3(signature = (rows=None))]
     fn reset(&mut self, rows: Option<PyReadonlyArray1<'_, bool>>) -> PyResult<()> {
         let r = rows.as_ref().map(|r| r.as_slice()).transpose().map_err(|_| value_error("rows must be a contiguous bool array"))?;
         Ok(self.inner.reset(r)?)
     }
 
-    /// The memory of system `i` (as `Controller.memory`).
+    #[doc = pydoc!(ControllerBatch.memory)]
     fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
         let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
         memory_dict(py, &offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")))
     }
 }
 
-/// The fixed part of the vector environment's step: plant, trajectory, control period `dt`
-/// (s) with `substeps` RK4 steps, the action map (`residual_scale` (4,) for the residual
-/// mode, else the direct mode with `moment_scale`), `f_hover` (N), `m_trim` (3,) N m and
-/// `max_thrust` (N).
+#[doc = pydoc!(EnvStepper)]
 #[pyclass(frozen, name = "EnvStepper", module = "offsetquad._core")]
 pub struct PyEnvStepper {
     inner: EnvStepper,
@@ -168,9 +160,7 @@ impl PyEnvStepper {
         Ok(PyEnvStepper { inner: inner.checked()? })
     }
 
-    /// One step of every system with `active` (bool (N,)) True: returns `(states (N, 24),
-    /// thrust (N,), moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3))`,
-    /// desired = x_L^d, v_L^d, a_L^d at the new time. `actions` (N, 4) in [−1, 1].
+    #[doc = pydoc!(EnvStepper.step)]
     fn step<'py>(
         &self,
         py: Python<'py>,

@@ -2,6 +2,9 @@
 //! arguments once, calls the core, and maps errors ([`errors`]); it holds no physics. Each
 //! module registers what it defines; this file is the module table.
 
+// Issue 14: `pydoc!`, the docstrings from the stub (first: the other modules use it).
+#[macro_use]
+mod pydoc;
 mod control;
 // issue 15: batched controllers and the vector environment's step
 mod controller_batch;

@@ -57,31 +57,29 @@ pub fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, Py
     dict_of(py, [("W2c", plain(py, mem.w2c.map(|w| v3py(py, &w)))?), ("input", plain(py, mem.input.map(|(f, m)| (f, v3py(py, &m))))?)])
 }
 
-/// The methods of a frozen value class `$py` around a core value `inner` with named fields
-/// (`$fields`: the core's keywords and kinds; `inner.fields()` its `to_dict`): `to_dict`,
-/// `from_dict`, `replace`, `__reduce__` (their docstrings given), the getters `get name = field` (the
-/// core field, shown as a float or array), `__repr__`, `__eq__`, `__reduce__`, then `$body`.
+/// The methods of a frozen value class `$py` (Python name `$class`) around a core value `inner`
+/// with named fields (`$fields`: the core's keywords and kinds; `inner.fields()` its
+/// `to_dict`): `to_dict`, `from_dict`, `replace`, the getters `get name = field` (the core
+/// field, shown as a float or array), `__repr__`, `__eq__`, `__reduce__`, then `$body`. The
+/// docstrings are the stub's `$class.to_dict`, `$class.name`, ... (`pydoc!`).
 macro_rules! value_class {
-    ($py:ident($fields:expr) {
-        to_dict: $(#[$td:meta])*, from_dict: $(#[$fd:meta])*, replace: $(#[$rd:meta])*, reduce: $(#[$red:meta])*,
-        $($(#[$gd:meta])* get $name:ident = $field:ident;)*
-    } $($body:tt)*) => {
+    ($py:ident($class:ident, $fields:expr) { $(get $name:ident = $field:ident;)* } $($body:tt)*) => {
         #[pymethods]
         impl $py {
             $($body)*
 
-            $(#[$td])*
+            #[doc = pydoc!($class . to_dict)]
             fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, ::pyo3::types::PyDict>> {
                 $crate::macros_control::fields_dict(py, self.inner.fields(), false)
             }
 
-            $(#[$fd])*
+            #[doc = pydoc!($class . from_dict)]
             #[classmethod]
             fn from_dict<'py>(cls: &Bound<'py, ::pyo3::types::PyType>, d: &$crate::convert::Any<'py>) -> PyResult<$crate::convert::Any<'py>> {
                 $crate::value::from_dict(cls, d, &$fields.map(|(k, _)| k))
             }
 
-            $(#[$rd])*
+            #[doc = pydoc!($class . replace)]
             #[pyo3(signature = (**changes))]
             fn replace<'py>(
                 slf: &Bound<'py, Self>,
@@ -91,7 +89,7 @@ macro_rules! value_class {
             }
 
             $(
-                $(#[$gd])*
+                #[doc = pydoc!($class . $name)]
                 #[getter]
                 #[allow(non_snake_case)]
                 fn $name<'py>(&self, py: Python<'py>) -> PyResult<$crate::convert::Any<'py>> {
@@ -107,7 +105,7 @@ macro_rules! value_class {
                 other.cast::<$py>().map(|o| o.get().inner == self.inner).unwrap_or(false)
             }
 
-            $(#[$red])*
+            #[doc = pydoc!($class . __reduce__)]
             fn __reduce__<'py>(
                 slf: &Bound<'py, Self>,
             ) -> PyResult<(Bound<'py, ::pyo3::types::PyType>, Bound<'py, ::pyo3::types::PyTuple>)> {

@@ -310,17 +310,13 @@ pub fn threads(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
     }
 }
 
-/// The conversion layer's check of a real number, for the Python layer: ``x`` as a float.
-/// ``TypeError`` naming ``name`` for bool (also ``np.bool_``), complex, str, None and arrays
-/// with dimensions; ``ValueError`` for an int too large for a float64.
+#[doc = pydoc!(as_real)]
 #[pyfunction]
 pub fn as_real(name: &str, x: &Bound<'_, PyAny>) -> PyResult<f64> {
     float(x, name)
 }
 
-/// The conversion layer's check of an integer in ``[lo, hi]`` (default the int64 range),
-/// for the Python layer. ``TypeError`` naming ``name`` for anything but an int or a NumPy
-/// integer (bool and float refused); ``ValueError`` when out of the range.
+#[doc = pydoc!(as_int)]
 #[pyfunction]
 #[pyo3(signature = (name, x, lo=i64::MIN, hi=i64::MAX), text_signature = "(name, x, lo=-9223372036854775808, hi=9223372036854775807)")]
 pub fn as_int(name: &str, x: &Bound<'_, PyAny>, lo: i64, hi: i64) -> PyResult<i64> {

@@ -17,16 +17,14 @@ use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::PyList;
 
-/// Time derivative of slack state(s) (eq. 12-14): the load falls freely, the quadrotor
-/// flies with the thrust (N, along b3) and the moment (N m, body). Slack layout
-/// ``x_L v_L x_Q v_Q R(row-major) Omega``; ``(24,)`` or ``(N, 24)``.
+#[doc = pydoc!(slack_derivative)]
 #[pyfunction]
 fn slack_derivative<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
 }
 
-/// One RK4 step of ``dt`` s of slack flight with the input held, then R re-orthonormalised.
+#[doc = pydoc!(step_slack)]
 #[pyfunction]
 fn step_slack<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = check_positive("dt", float(dt, "dt")?)?;
@@ -34,25 +32,21 @@ fn step_slack<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, m
     c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
 }
 
-/// Taut layout -> slack layout (exact): x_Q = x_L - L q - R r, v_Q = v_L - L q_dot - R hat(Omega) r.
+#[doc = pydoc!(to_slack)]
 #[pyfunction]
 fn to_slack<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.map(py, |x, out, _, _| rows::to_slack_rows(&c.p, x, out, c.st.batch))
 }
 
-/// Slack layout -> taut layout: q = (x_L - x_S)/|x_L - x_S| and omega = q x (v_L - v_S)/L
-/// (the radial relative speed and the gap L - |x_L - x_S| are dropped). Raises ValueError
-/// when the load is at S.
+#[doc = pydoc!(to_taut)]
 #[pyfunction]
 fn to_taut<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", None)?;
     c.map(py, |x, out, _, _| rows::to_taut_rows(&c.p, x, out, c.st.batch))
 }
 
-/// The slack -> taut impact map (equations.md §3): returns ``(xs_after, impulse)``, the
-/// impulse P (N s) along the cable, ``-P q`` on the load and ``+P q`` at S; restitution
-/// e in [0, 1] (default 0, inelastic). ``(N, 24)`` gives ``(N, 24)`` and ``(N,)``.
+#[doc = pydoc!(impact)]
 #[pyfunction]
 #[pyo3(signature = (params, xs, restitution=None), text_signature = "(params, xs, restitution=0.0)")]
 fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -> PyResult<(Any<'py>, Any<'py>)> {
@@ -64,7 +58,7 @@ fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -
     Ok((c.st.rows(py, out, STATE_DIM)?, c.st.scalars(py, impulses)?))
 }
 
-/// Total mechanical energy (J) of slack state(s), the same expression as ``energy``.
+#[doc = pydoc!(slack_energy)]
 #[pyfunction]
 fn slack_energy<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, xs, "xs", None)?;
@@ -75,10 +69,7 @@ fn slack_energy<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<A
 /// `(state_new, mode_new, events)` of [`hybrid_step`].
 type StepOut<'py> = (Arr1<'py>, &'static str, Bound<'py, PyList>);
 
-/// One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
-/// located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
-/// state in the layout of ``mode`` ("taut" or "slack"). Returns ``(state_new, mode_new,
-/// events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut".
+#[doc = pydoc!(hybrid_step)]
 #[pyfunction]
 #[pyo3(
     signature = (params, state, mode, thrust, moment, dt, t=None, restitution=None, event_tol=None, tension_tol=None, contact_speed=None, max_events_per_step=None),

@@ -47,7 +47,7 @@ fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Dict<'py>> {
     Ok(d)
 }
 
-/// `(A (16, 16), B (16, 4))` of the continuous dynamics at `(state, thrust, moment)`.
+#[doc = pydoc!(linearize)]
 #[pyfunction]
 pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Arr2<'py>, Arr2<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
@@ -55,7 +55,7 @@ pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, 
     Ok((mat(py, &DMatrix::from_column_slice(16, 16, a.as_slice()))?, mat(py, &DMatrix::from_column_slice(16, 4, b.as_slice()))?))
 }
 
-/// `(Phi (16, 16), Gamma (16, 4), end state (24,))` of one RK4 + projection step.
+#[doc = pydoc!(step_jacobian)]
 #[pyfunction]
 pub fn step_jacobian<'py>(
     py: Python<'py>,
@@ -71,7 +71,7 @@ pub fn step_jacobian<'py>(
     Ok((phi, mat(py, &DMatrix::from_column_slice(16, 4, gamma.as_slice()))?, PyArray1::from_slice(py, &y.to_array())))
 }
 
-/// `(J (n, n), names)` of one closed-loop sample from the controller's current memory.
+#[doc = pydoc!(closed_loop_jacobian)]
 #[pyfunction]
 pub fn closed_loop_jacobian<'py>(
     py: Python<'py>,
@@ -130,13 +130,13 @@ fn stability<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any,
     stability_dict(py, &s)
 }
 
-/// The closed loop's fixed point at hover and its sample Jacobian's eigenvalues (a dict).
+#[doc = pydoc!(closed_loop_eigenvalues)]
 #[pyfunction]
 pub fn closed_loop_eigenvalues<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
     stability(py, params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
 }
 
-/// The closed loop's periodic orbit and its Floquet multipliers (a dict).
+#[doc = pydoc!(floquet)]
 #[pyfunction]
 pub fn floquet<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
     stability(py, params, controller, dt, linear::floquet_cancellable)

@@ -23,15 +23,7 @@ fn order_arg(obj: Opt) -> PyResult<usize> {
     obj.map_or(Ok(4), |o| Ok(super::convert::int(o, "order", lo, hi)? as usize))
 }
 
-/// The load trajectory through ``points`` (N, 3) (m, world) at ``times`` (N,) (s, strictly
-/// increasing) minimising the integral of |d^k x/dt^k|^2, k = ``order`` (4: minimum snap, the
-/// default; 4..7): piecewise degree 2k-1, continuous to the (2k-2)-th derivative at the
-/// interior waypoints (``order=None``: 4). ``rest=True``: derivatives 1..k-1 zero at both ends (the k-th is free);
-/// ``rest=False``: the natural ends (derivatives k..2k-2 zero; needs N >= k). Constant (the
-/// end points, at rest) before ``times[0]`` and from ``times[-1]`` on: C^(k-1) at the ends
-/// with ``rest=True`` (``order=7``: C^6, every derivative the flat maps use is continuous).
-/// Not periodic; with ``rest=True`` at rest outside [times[0], times[-1]] (its rest interval),
-/// so the exact variant accepts it; ``rest=False`` is refused there (the velocity jumps).
+#[doc = pydoc!(MinSnap)]
 #[pyclass(frozen, extends = PyTrajectory, name = "MinSnap", module = "offsetquad._core")]
 pub struct PyMinSnap {
     inner: Arc<MinSnap>,
@@ -62,10 +54,7 @@ impl PyMinSnap {
         Self::init(py, MinSnap::with_order(points_arg(points)?, vector(times, "times")?, rest, order_arg(order)?)?)
     }
 
-    /// Time allocation: ``rest=True``, starting at t = 0; segment durations from a
-    /// rest-to-rest trapezoidal profile at the limits (m/s, m/s^2), all times then scaled by
-    /// one factor so that the speed and acceleration stay within the limits (a guaranteed
-    /// upper bound, ``bound``) and the binding one is reached.
+    #[doc = pydoc!(MinSnap.through)]
     #[staticmethod]
     #[pyo3(signature = (points, max_speed, max_acceleration, order=None))]
     fn through(py: Python<'_>, points: &Any, max_speed: &Any, max_acceleration: &Any, order: Opt) -> PyResult<Py<PyMinSnap>> {
@@ -73,39 +62,38 @@ impl PyMinSnap {
         Self::wrap(py, MinSnap::through_order(points_arg(points)?, v, a, order_arg(order)?)?)
     }
 
-    /// An upper bound (m/s^k) of max |d^k x/dt^k| over [times[0], times[-1]], k = 1..2 order - 1
-    /// (the Bernstein control points of each of 16 pieces per segment).
+    #[doc = pydoc!(MinSnap.bound)]
     fn bound(&self, order: &Any) -> PyResult<f64> {
         let k = super::convert::int(order, "order", 1, 2 * self.inner.order() as i64 - 1)?;
         Ok(self.inner.bound(k as usize))
     }
 
-    /// The order k of the minimised derivative (4: snap; 7: C^6 rest ends).
+    #[doc = pydoc!(MinSnap.order)]
     #[getter]
     fn order(&self) -> usize {
         self.inner.order()
     }
 
-    /// times[-1] - times[0] (s).
+    #[doc = pydoc!(MinSnap.duration)]
     #[getter]
     fn duration(&self) -> f64 {
         self.inner.duration()
     }
 
-    /// The waypoint times (N,), s.
+    #[doc = pydoc!(MinSnap.times)]
     #[getter]
     fn times<'py>(&self, py: Python<'py>) -> Bound<'py, PyArray1<f64>> {
         PyArray1::from_slice(py, self.inner.times())
     }
 
-    /// The waypoints (N, 3), m, world.
+    #[doc = pydoc!(MinSnap.points)]
     #[getter]
     fn points<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let flat: Vec<f64> = self.inner.points().iter().flat_map(|p| p.iter().copied()).collect();
         Ok(PyArray1::from_vec(py, flat).reshape([self.inner.points().len(), 3])?)
     }
 
-    /// Whether the ends are at rest (zero derivatives 1..order-1).
+    #[doc = pydoc!(MinSnap.rest)]
     #[getter]
     fn rest(&self) -> bool {
         self.inner.rest()

@@ -184,12 +184,7 @@ fn record_dict<'py>(py: Python<'py>, mut rec: SimRecord) -> PyResult<Bound<'py, 
     Ok(d)
 }
 
-/// Runs the closed loop. Returns `(record_dict, failure)` where `failure` is `None` or
-/// `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
-/// wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
-///
-/// ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m).
-/// Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
+#[doc = pydoc!(simulate)]
 #[pyfunction]
 #[pyo3(
     signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
@@ -281,14 +276,7 @@ fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
     Ok(obj.try_iter()?.collect::<std::result::Result<_, PyErr>>()?)
 }
 
-/// Runs N closed loops in parallel in Rust (GIL released). Returns a dict of stacked arrays
-/// (leading axis N; runs that diverged are padded with NaN after their last sample) plus
-/// `diverged (N,)`, `diverged_time (N,)` (NaN where not diverged) and `messages`; with
-/// ``diagnostics=True`` a dict ``diagnostics`` of ``(N, M, ...)`` arrays (else None).
-///
-/// ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
-/// ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses
-/// every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
+#[doc = pydoc!(simulate_many)]
 #[pyfunction]
 #[pyo3(
     signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=false),

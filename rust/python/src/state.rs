@@ -152,18 +152,14 @@ impl InputArgs {
     }
 }
 
-/// Time derivative of the taut state(s) (paper eq. 7-11, corrected): `(24,)` or `(N, 24)`.
-///
-/// ``thrust`` N, ``moment`` N m (body frame).
+#[doc = pydoc!(derivative)]
 #[pyfunction]
 pub fn derivative<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
 
-/// One RK4 step of `dt` seconds with the inputs held, then projection onto the manifold.
-///
-/// ``(24,)`` or ``(N, 24)``; batches run in parallel with the GIL released.
+#[doc = pydoc!(step)]
 #[pyfunction]
 pub fn step<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
@@ -171,9 +167,7 @@ pub fn step<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, 
     c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
 }
 
-/// Cable tension T (N; positive pulls, negative means a real cable would go slack).
-///
-/// A float for one state, ``(N,)`` for a batch.
+#[doc = pydoc!(tension)]
 #[pyfunction]
 pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
@@ -185,35 +179,35 @@ pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &An
     c.st.scalars(py, out)
 }
 
-/// Total mechanical energy, J (kinetic + potential, zero at z = 0).
+#[doc = pydoc!(energy)]
 #[pyfunction]
 pub fn energy<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| [energy_of(&c.p, x)])
 }
 
-/// Quadrotor CoM position x_Q = x_L - L q - R r (eq. 1), m, world frame. (3,) or (N, 3).
+#[doc = pydoc!(quad_position)]
 #[pyfunction]
 pub fn quad_position<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| x.quad_position(&c.p).into())
 }
 
-/// Quadrotor CoM velocity v_Q = v_L - L q_dot - R hat(Omega) r, m/s, world frame.
+#[doc = pydoc!(quad_velocity)]
 #[pyfunction]
 pub fn quad_velocity<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| x.quad_velocity(&c.p).into())
 }
 
-/// Total linear momentum m_Q v_Q + m_L v_L, kg m/s, world frame.
+#[doc = pydoc!(linear_momentum)]
 #[pyfunction]
 pub fn linear_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| lin_mom(&c.p, x).into())
 }
 
-/// Total angular momentum about the world point `point` (m, default the origin), kg m²/s, world frame.
+#[doc = pydoc!(angular_momentum)]
 #[pyfunction]
 #[pyo3(signature = (params, state, point=None))]
 pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
@@ -222,9 +216,7 @@ pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, po
     c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
 }
 
-/// The load hanging still below the suspension point, quadrotor level with `yaw` (rad).
-///
-/// ``x_load`` the load position, m, world (default the origin). Returns a (24,) state.
+#[doc = pydoc!(hover_state)]
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
 pub fn hover_state<'py>(py: Python<'py>, params: &Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
@@ -234,15 +226,13 @@ pub fn hover_state<'py>(py: Python<'py>, params: &Par, x_load: Opt, yaw: Opt) ->
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }
 
-/// The initial state of the paper experiments (control.md §5): x_L = (-1, -1, 1) m, at
-/// rest, cable horizontal q = (-1, 0, 0), R = R_x(30°), Omega = 0.
+#[doc = pydoc!(paper_initial_state)]
 #[pyfunction]
 pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
     PyArray1::from_slice(py, &TautState::paper_initial().to_array())
 }
 
-/// Checks a packed state: finite and on the manifold to `tol`; or, with `project`, pulls it
-/// onto the manifold (normalise q, remove omega's part along q, nearest rotation).
+#[doc = pydoc!(check_state)]
 #[pyfunction]
 #[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
 pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bool) -> PyResult<Arr1<'py>> {
@@ -270,13 +260,7 @@ pub fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -
     rw.as_slice_mut().map_err(|_| refuse())
 }
 
-/// Steps a batch in place: `states` (N, 24) C-contiguous float64 is overwritten with one
-/// RK4 step of `dt` (s). `params` is one Params or a list of N; runs on `threads` threads
-/// (None: every core) with the GIL released. Used by `offsetquad.Batch`, which passes its
-/// own `scratch` rows (same shape) so that no step allocates. Ctrl-C raises
-/// KeyboardInterrupt with `states` unchanged.
-///
-/// ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
+#[doc = pydoc!(step_inplace)]
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
 #[allow(clippy::too_many_arguments)]

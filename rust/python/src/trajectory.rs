@@ -80,11 +80,7 @@ fn finite_trajectory(t: f64, d: &[Vector3<f64>]) -> PyResult<()> {
     }
 }
 
-/// A desired load trajectory x_L^d(t) (world frame, m) with its derivatives up to order 6.
-///
-/// The native trajectories are :class:`Circle`, :class:`Hover`, :class:`Lissajous` and
-/// :class:`Fourier`. Controllers also take any Python object with ``derivatives(t) -> (7, 3)``
-/// or a callable ``f(t) -> (7, 3)``.
+#[doc = pydoc!(Trajectory)]
 #[pyclass(frozen, subclass, name = "Trajectory", module = "offsetquad._core")]
 pub struct PyTrajectory {
     pub inner: Arc<dyn Trajectory>,
@@ -103,7 +99,7 @@ pub(crate) fn shared_base(inner: Arc<dyn Trajectory>, ctor: Ctor) -> PyClassInit
 
 #[pymethods]
 impl PyTrajectory {
-    /// The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k).
+    #[doc = pydoc!(Trajectory.derivatives)]
     fn derivatives<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr2<'py>> {
         let t = finite_time(t)?;
         let d = self.inner.derivatives(t);
@@ -111,7 +107,7 @@ impl PyTrajectory {
         Ok(PyArray2::from_vec2(py, &d.iter().map(|v| v.as_slice().to_vec()).collect::<Vec<_>>())?)
     }
 
-    /// x_L^d(t), m, world. Also accepts an array of times and returns (n, 3).
+    #[doc = pydoc!(Trajectory.position)]
     fn position<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Any<'py>> {
         let at = |t: f64| -> PyResult<Vector3<f64>> {
             let d = self.inner.derivatives(t);
@@ -131,16 +127,13 @@ impl PyTrajectory {
         Ok(PyArray1::from_vec(py, out).reshape([ts.len(), 3])?.into_any())
     }
 
-    /// The period (s) if the trajectory is periodic, else None. A Python trajectory may
-    /// give one as its ``period`` attribute (the exact variant needs it, or else a
-    /// ``rest_interval = (t0, t1)`` attribute, or ``duration = T`` for ``(0, T)``: the
-    /// reference is at rest outside that interval).
+    #[doc = pydoc!(Trajectory.period)]
     #[getter]
     fn period(&self) -> Option<f64> {
         self.inner.period()
     }
 
-    /// The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default.
+    #[doc = pydoc!(Trajectory.yaw_direction)]
     fn yaw_direction<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Arr1<'py>> {
         Ok(v3py(py, &self.inner.yaw_direction(finite_time(t)?)))
     }
@@ -162,23 +155,20 @@ impl PyTrajectory {
         Ok(slf.get().ctor.args(slf.py()).repr()?.hash()?)
     }
 
-    /// Pickling and `copy` go through the constructor.
+    #[doc = pydoc!(Trajectory.__reduce__)]
     fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Bound<'py, PyType>, Bound<'py, PyTuple>)> {
         slf.get().ctor.reduce(slf.as_any())
     }
 }
 
-/// The circle of eq. 41: x = [A(1 - cos 2πft), A sin 2πft, height] (starts at (0, 0, height)).
-///
-/// ``radius`` A (m, >= 0, default 3), ``frequency`` f (Hz, >= 0, default 0.3; 0 holds the
-/// start point), ``height`` (m, default 0).
+#[doc = pydoc!(Circle)]
 #[pyclass(frozen, get_all, extends = PyTrajectory, name = "Circle", module = "offsetquad._core")]
 pub struct PyCircle {
-    /// Radius A, m.
+    #[doc = pydoc!(Circle.radius)]
     radius: f64,
-    /// Frequency f, Hz.
+    #[doc = pydoc!(Circle.frequency)]
     frequency: f64,
-    /// Height of the circle's plane, m.
+    #[doc = pydoc!(Circle.height)]
     height: f64,
 }
 
@@ -195,7 +185,7 @@ impl PyCircle {
     }
 }
 
-/// Holding the load still at `point` (m, world; default the origin).
+#[doc = pydoc!(Hover)]
 #[pyclass(frozen, extends = PyTrajectory, name = "Hover", module = "offsetquad._core")]
 pub struct PyHover {
     point: Vector3<f64>,
@@ -212,17 +202,14 @@ impl PyHover {
         Ok(base(Hover { point }, ctor).add_subclass(PyHover { point }))
     }
 
-    /// The held load position, m, world, (3,).
+    #[doc = pydoc!(Hover.point)]
     #[getter]
     fn point<'py>(&self, py: Python<'py>) -> Arr1<'py> {
         v3py(py, &self.point)
     }
 }
 
-/// x = center + amplitude ∘ sin(2π frequency t + phase), per axis (m, Hz, rad).
-///
-/// Defaults: center (0, 0, 0) m, amplitude (2, 1, 0) m, frequency (0.2, 0.4, 0) Hz (a
-/// figure eight), phase (0, 0, 0) rad.
+#[doc = pydoc!(Lissajous)]
 #[pyclass(frozen, extends = PyTrajectory, name = "Lissajous", module = "offsetquad._core")]
 pub struct PyLissajous {}
 
@@ -252,12 +239,10 @@ impl PyLissajous {
     }
 }
 
-/// A periodic trajectory from its Fourier series (world frame, m; period in s):
-/// ``x = mean + sum_k cos[k-1] cos(k w t) + sin[k-1] sin(k w t)``, ``w = 2 pi / period``.
-/// Exact derivatives; works with ``variant="exact"``. See ``offsetquad.sampled_trajectory``.
+#[doc = pydoc!(Fourier)]
 #[pyclass(frozen, extends = PyTrajectory, name = "Fourier", module = "offsetquad._core")]
 pub struct PyFourier {
-    /// Number of harmonics K.
+    #[doc = pydoc!(Fourier.harmonics)]
     #[pyo3(get)]
     harmonics: usize,
 }

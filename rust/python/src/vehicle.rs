@@ -29,8 +29,7 @@ macro_rules! methods {
     };
 }
 
-/// Rotors: positions (m, body), spins (±1), per-rotor thrust limits (N), yaw coefficient
-/// (m) and first-order lag (s); the mixer between `(f, M)` and the rotor thrusts.
+#[doc = pydoc!(Rotors)]
 #[pyclass(frozen, name = "Rotors", module = "offsetquad._core")]
 pub struct PyRotors {
     pub inner: Rotors,
@@ -66,15 +65,15 @@ fn wrench_arg(thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(f64, Vector3<f64>
 }
 
 methods! { PyRotors;
-    /// Number of rotors k.
+    #[doc = pydoc!(Rotors.count)]
     count: usize = |r| r.count();
-    /// Per-rotor upper thrust limit, N.
+    #[doc = pydoc!(Rotors.thrust_max)]
     thrust_max: f64 = |r| r.thrust_max();
-    /// Per-rotor lower thrust limit, N.
+    #[doc = pydoc!(Rotors.thrust_min)]
     thrust_min: f64 = |r| r.thrust_min();
-    /// Reaction torque per thrust, m.
+    #[doc = pydoc!(Rotors.yaw_coeff)]
     yaw_coeff: f64 = |r| r.yaw_coeff();
-    /// First-order lag time constant, s (0: none).
+    #[doc = pydoc!(Rotors.time_constant)]
     time_constant: f64 = |r| r.time_constant();
     ;
     #[new]
@@ -89,8 +88,7 @@ methods! { PyRotors;
         Ok(PyRotors { inner: Rotors::new(&positions_arg(positions)?, &s.data(), hi, lo, c, tau)? })
     }
 
-    /// The X layout: four rotors at `arm_length` (m) on the diagonals (front-left, rear-left,
-    /// rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N.
+    #[doc = pydoc!(Rotors.quad_x)]
     #[staticmethod]
     #[pyo3(signature = (arm_length, thrust_max, yaw_coeff, time_constant=None))]
     fn quad_x(arm_length: &Any<'_>, thrust_max: &Any<'_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
@@ -98,42 +96,41 @@ methods! { PyRotors;
         Ok(PyRotors { inner: Rotors::quad_x(a, hi, c, opt_float(time_constant, "time_constant", 0.0)?)? })
     }
 
-    /// Rotor positions (k, 3), m, body frame.
+    #[doc = pydoc!(Rotors.positions)]
     #[getter]
     fn positions<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
         shaped(py, self.inner.positions_flat(), &[self.inner.count(), 3])
     }
-    /// Reaction-torque signs (k,): +1 puts the rotor's drag torque about +b3.
+    #[doc = pydoc!(Rotors.spin)]
     #[getter]
     fn spin<'py>(&self, py: Python<'py>) -> Arr<'py> {
         PyArray1::from_slice(py, self.inner.spin())
     }
-    /// The allocation matrix B (4, k): (f, M_x, M_y, M_z) = B @ thrusts.
+    #[doc = pydoc!(Rotors.allocation_matrix)]
     #[getter]
     fn allocation_matrix<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
         shaped(py, self.inner.allocation_matrix(), &[4, self.inner.count()])
     }
-    /// The mixer B⁺ (k, 4): the unconstrained thrusts of (f, M_x, M_y, M_z).
+    #[doc = pydoc!(Rotors.mixer)]
     #[getter]
     fn mixer<'py>(&self, py: Python<'py>) -> PyResult<Any<'py>> {
         shaped(py, self.inner.mixer_matrix(), &[self.inner.count(), 4])
     }
 
-    /// The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body.
+    #[doc = pydoc!(Rotors.mix)]
     fn mix<'py>(&self, py: Python<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Arr<'py>> {
         let (f, m) = wrench_arg(thrust, moment)?;
         Ok(PyArray1::from_slice(py, &self.inner.mix_checked(f, &m)?[..self.inner.count()]))
     }
 
-    /// `(thrusts (k,), saturated)`: the rotor thrusts within the limits by the priority
-    /// collective thrust, then roll/pitch, then yaw.
+    #[doc = pydoc!(Rotors.allocate)]
     fn allocate<'py>(&self, py: Python<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<(Arr<'py>, bool)> {
         let (f, m) = wrench_arg(thrust, moment)?;
         let a = self.inner.allocate(f, &m);
         Ok((PyArray1::from_slice(py, &a.thrusts[..self.inner.count()]), a.saturated))
     }
 
-    /// `(thrust, moment)`: the body wrench (N; (3,) N m body) of rotor thrusts (k,) N.
+    #[doc = pydoc!(Rotors.wrench)]
     fn wrench<'py>(&self, py: Python<'py>, thrusts: &Any<'py>) -> PyResult<(f64, Arr<'py>)> {
         let (f, m) = self.inner.wrench_checked(&array(thrusts, "thrusts")?.data())?;
         Ok((f, out3(py, &m)))
@@ -206,7 +203,7 @@ fn opt_vec3_or_scalar(obj: Opt<'_, '_>, name: &str) -> PyResult<Option<Vector3<f
     obj.filter(|o| !o.is_none()).map(|o| vec3_or_scalar(o, name)).transpose()
 }
 
-/// The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden.
+#[doc = pydoc!(Wind)]
 #[pyclass(frozen, name = "Wind", module = "offsetquad._core")]
 pub struct PyWind {
     pub inner: Wind,
@@ -214,13 +211,13 @@ pub struct PyWind {
 
 #[pymethods]
 impl PyWind {
-    /// A constant air velocity `v` (3,) m/s, world.
+    #[doc = pydoc!(Wind.constant)]
     #[staticmethod]
     fn constant(v: &Any<'_>) -> PyResult<Self> {
         Ok(PyWind { inner: Wind::constant(Vector3::from(vec3(v, "v")?))? })
     }
 
-    /// `mean + amplitude * sin(2 pi frequency t + phase)` per world axis (m/s, Hz, rad).
+    #[doc = pydoc!(Wind.sinusoid)]
     #[staticmethod]
     #[pyo3(signature = (mean, amplitude, frequency, phase=None))]
     fn sinusoid(mean: &Any<'_>, amplitude: &Any<'_>, frequency: &Any<'_>, phase: Opt<'_, '_>) -> PyResult<Self> {
@@ -228,8 +225,7 @@ impl PyWind {
         Ok(PyWind { inner: Wind::sinusoid(m, a, f, opt_vec3_or_scalar(phase, "phase")?.unwrap_or_else(Vector3::zeros))? })
     }
 
-    /// The mean wind (3,) m/s plus Dryden turbulence of `intensity` (sigma_u, v, w) m/s and
-    /// `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`.
+    #[doc = pydoc!(Wind.dryden)]
     #[staticmethod]
     #[pyo3(signature = (mean, intensity, length_scale, seed=None))]
     fn dryden(mean: &Any<'_>, intensity: &Any<'_>, length_scale: &Any<'_>, seed: Opt<'_, '_>) -> PyResult<Self> {
@@ -239,39 +235,36 @@ impl PyWind {
         Ok(PyWind { inner: Wind::Dryden(Dryden::new(m, s, l, seed)?) })
     }
 
-    /// The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt: what a run with step `dt`
-    /// holds over its steps.
+    #[doc = pydoc!(Wind.sample)]
     fn sample<'py>(&self, py: Python<'py>, dt: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let n = super::convert::int(n, "n", 1, 100_000_000)? as usize;
         shaped(py, self.inner.sample(float(dt, "dt")?, n)?, &[n, 3])
     }
 
-    /// Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
-    /// (m/s)^2 / (rad/s) (MIL-F-8785C).
+    #[doc = pydoc!(Wind.psd)]
     fn psd(&self, axis: usize, omega: &Any<'_>) -> PyResult<f64> {
         Ok(self.inner.psd_checked(axis, float(omega, "omega")?)?)
     }
 
-    /// The mean air velocity (3,) m/s, world.
+    #[doc = pydoc!(Wind.mean)]
     #[getter]
     fn mean<'py>(&self, py: Python<'py>) -> Arr<'py> {
         out3(py, &self.inner.mean())
     }
-    /// Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise).
+    #[doc = pydoc!(Wind.intensity)]
     #[getter]
     fn intensity<'py>(&self, py: Python<'py>) -> Option<Arr<'py>> {
         let Wind::Dryden(d) = &self.inner else { return None };
         Some(out3(py, &d.intensity))
     }
-    /// Dryden only: the seed of the gust stream (None otherwise).
+    #[doc = pydoc!(Wind.seed)]
     #[getter]
     fn seed(&self) -> Option<u64> {
         let Wind::Dryden(d) = &self.inner else { return None };
         Some(d.seed)
     }
 
-    /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
-    /// and `seed`, replaced where given.
+    #[doc = pydoc!(Wind.replace)]
     #[pyo3(signature = (mean=None, intensity=None, seed=None))]
     fn replace(&self, mean: Opt<'_, '_>, intensity: Opt<'_, '_>, seed: Opt<'_, '_>) -> PyResult<Self> {
         let mean = mean.map(|m| vec3(m, "mean").map(Vector3::from)).transpose()?;
@@ -279,7 +272,7 @@ impl PyWind {
         Ok(PyWind { inner: self.inner.replace(mean, opt_vec3_or_scalar(intensity, "intensity")?, seed)? })
     }
 
-    /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
+    #[doc = pydoc!(Wind.axes)]
     #[getter]
     fn axes<'py>(&self, py: Python<'py>) -> PyResult<Option<Any<'py>>> {
         let Wind::Dryden(d) = &self.inner else { return Ok(None) };
@@ -292,8 +285,7 @@ impl PyWind {
     }
 }
 
-/// Drag: linear (N s/m) and quadratic (N s^2/m^2) on the quadrotor per body axis, the load's
-/// C_d A (m^2), the air density (kg/m^3).
+#[doc = pydoc!(Drag)]
 #[pyclass(frozen, name = "Drag", module = "offsetquad._core")]
 pub struct PyDrag {
     pub inner: Drag,
@@ -309,8 +301,7 @@ impl PyDrag {
         Ok(PyDrag { inner: Drag::new(l, q, opt_float(load_cd_area, "load_cd_area", 0.0)?, opt_float(air_density, "air_density", 1.225)?)? })
     }
 
-    /// `(force_quad (3,) N world, force_load (3,) N world)` at the taut state `state` in the
-    /// air velocity `wind` (3,) m/s.
+    #[doc = pydoc!(Drag.forces)]
     fn forces<'py>(
         &self,
         py: Python<'py>,
@@ -343,19 +334,18 @@ fn noise_arg(obj: Opt<'_, '_>) -> PyResult<Noise> {
     Ok(n)
 }
 
-/// Sensing: the controller sees a noisy (standard deviations `noise` by state part), delayed
-/// (`delay` s), possibly slower-sampled (`rate` Hz) state; noise stream `seed`.
+#[doc = pydoc!(Sensing)]
 #[pyclass(frozen, name = "Sensing", module = "offsetquad._core")]
 pub struct PySensing {
     pub inner: Sensing,
 }
 
 methods! { PySensing;
-    /// Delay, s.
+    #[doc = pydoc!(Sensing.delay)]
     delay: f64 = |s| s.delay;
-    /// Measurement rate, Hz (None: every step).
+    #[doc = pydoc!(Sensing.rate)]
     rate: Option<f64> = |s| s.rate;
-    /// Seed of the noise stream.
+    #[doc = pydoc!(Sensing.seed)]
     seed: u64 = |s| s.seed;
     ;
     #[new]
@@ -366,13 +356,13 @@ methods! { PySensing;
         Ok(PySensing { inner: Sensing::new(noise_arg(noise)?, opt_float(delay, "delay", 0.0)?, rate, seed)? })
     }
 
-    /// The noise standard deviations by state part.
+    #[doc = pydoc!(Sensing.noise)]
     #[getter]
     fn noise<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
         Ok(self.inner.noise.items().into_py_dict(py)?)
     }
 
-    /// `n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise).
+    #[doc = pydoc!(Sensing.measure)]
     fn measure<'py>(&self, py: Python<'py>, state: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let s = super::control::read_taut_state(state)?;
         let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;

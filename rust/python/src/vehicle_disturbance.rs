@@ -18,9 +18,7 @@ fn external_arg(force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_
     Ok(External { force_quad: v(force_quad, "force_quad")?, moment: v(moment, "moment")?, force_load: v(force_load, "force_load")? })
 }
 
-/// External forces as functions of time: a sum of terms (constant, sinusoid, pulse), each a
-/// force on the quadrotor (N, world), a moment on it (N m, body) and a force on the load (N,
-/// world); `a + b` adds two.
+#[doc = pydoc!(Disturbance)]
 #[pyclass(frozen, name = "Disturbance", module = "offsetquad._core")]
 pub struct PyDisturbance {
     pub inner: Disturbance,
@@ -35,14 +33,14 @@ fn term(shape: Shape, force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: 
 
 #[pymethods]
 impl PyDisturbance {
-    /// Constant forces and moment.
+    #[doc = pydoc!(Disturbance.constant)]
     #[staticmethod]
     #[pyo3(signature = (force_quad=None, moment=None, force_load=None))]
     fn constant(force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<Self> {
         term(Shape::Constant, force_quad, moment, force_load)
     }
 
-    /// The given amplitudes times sin(2 pi frequency t + phase): Hz, rad.
+    #[doc = pydoc!(Disturbance.sinusoid)]
     #[staticmethod]
     #[pyo3(signature = (frequency, force_quad=None, moment=None, force_load=None, phase=None))]
     fn sinusoid(
@@ -56,16 +54,14 @@ impl PyDisturbance {
         term(shape, force_quad, moment, force_load)
     }
 
-    /// The given values on start <= t < start + duration (s), zero elsewhere.
+    #[doc = pydoc!(Disturbance.pulse)]
     #[staticmethod]
     #[pyo3(signature = (start, duration, force_quad=None, moment=None, force_load=None))]
     fn pulse(start: &Any<'_>, duration: &Any<'_>, force_quad: Opt<'_, '_>, moment: Opt<'_, '_>, force_load: Opt<'_, '_>) -> PyResult<Self> {
         term(Shape::Pulse { start: float(start, "start")?, duration: float(duration, "duration")? }, force_quad, moment, force_load)
     }
 
-    /// `fn(t, state) -> (force_quad (3,) N world, moment (3,) N m body, force_load (3,) N
-    /// world)`, called at each sample with the true state (24,) (slack layout while slack) and
-    /// held over the step; `simulate` only (it calls Python at every step).
+    #[doc = pydoc!(Disturbance.callback)]
     #[staticmethod]
     #[pyo3(name = "callback")]
     fn from_callback(r#fn: &Any<'_>) -> PyResult<Self> {
@@ -75,13 +71,13 @@ impl PyDisturbance {
         Ok(PyDisturbance { inner: Disturbance::zero(), callback: Some(r#fn.clone().unbind()) })
     }
 
-    /// True for a `Disturbance.callback` (or a sum holding one).
+    #[doc = pydoc!(Disturbance.has_callback)]
     #[getter]
     fn has_callback(&self) -> bool {
         self.callback.is_some()
     }
 
-    /// `(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only).
+    #[doc = pydoc!(Disturbance.at)]
     #[allow(clippy::type_complexity)]
     fn at<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
         let t = float(t, "t")?;

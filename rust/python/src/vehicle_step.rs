@@ -37,9 +37,7 @@ pub(crate) fn rotor_items(d: &Bound<'_, PyDict>, thrust: Vec<f64>, lead: &[usize
     Ok(d.set_item("rotor_stats", rotor_stats(py, stats)?)?)
 }
 
-/// One control sample of a batch's rotors: `(thrust (N,), moment (N, 3), rotor_thrust (N, k),
-/// saturated (N,))` from the actual rotor thrusts `rotor_thrust` (N, k; None: not started,
-/// each starts at its command), commands `thrust` (N,) and `moment` (N, 3), step `dt` (s).
+#[doc = pydoc!(rotors_step)]
 #[pyfunction]
 #[pyo3(signature = (rotors, rotor_thrust, thrust, moment, dt))]
 pub fn rotors_step<'py>(
@@ -78,12 +76,7 @@ fn opt_values(o: Opt<'_, '_>, name: &str) -> PyResult<Vec<f64>> {
     Ok(o.filter(|v| !v.is_none()).map(|v| array(v, name)).transpose()?.map_or_else(Vec::new, |a| a.data().into_owned()))
 }
 
-/// One taut RK4 step of `dt` (s) with drag (`drag`, an offsetquad.Drag, or None) in the held
-/// air velocity `wind` ((3,) or (N, 3) m/s, world; None: still air) and the held external
-/// forces `external` ((9,) or (N, 9): force on the quadrotor N world, moment N m body, force
-/// on the load N world; None: none), then projection: the plant step of `simulate` with
-/// those options. `states` (24,) or (N, 24); `params` one Params or a list of N; `thrust` a
-/// scalar or (N,), `moment` (3,) or (N, 3), as in `step`.
+#[doc = pydoc!(step_external)]
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, drag=None, wind=None, external=None))]
 #[allow(clippy::too_many_arguments)]
@@ -108,8 +101,7 @@ pub fn step_external<'py>(
     Ok(PyArray1::from_vec(py, x).reshape(s.shape.clone())?.into_any())
 }
 
-/// The wind (each system its own Dryden stream, seed + i), drag and disturbance of `n`
-/// systems stepped together, for `offsetquad.Batch`; `time` is the sum of the steps taken.
+#[doc = pydoc!(ExternalBatch)]
 #[pyclass(name = "ExternalBatch", module = "offsetquad._core")]
 pub struct PyExternalBatch {
     inner: Mutex<ExternalBatch>,
@@ -125,8 +117,7 @@ impl PyExternalBatch {
         Ok(PyExternalBatch { inner: Mutex::new(ExternalBatch::new(n, v.wind.as_ref(), v.drag, v.disturbance)?) })
     }
 
-    /// Steps `states` (N, 24) C-contiguous float64 in place by `dt` (s) with the held
-    /// `thrust` (N,) and `moment` (N, 3); all or nothing.
+    #[doc = pydoc!(ExternalBatch.step)]
     fn step(
         &self,
         params: &Bound<'_, PyAny>,
@@ -144,7 +135,7 @@ impl PyExternalBatch {
         Ok(b.step(&plants, x, &f.data(), &m.data(), h)?)
     }
 
-    /// The time of the steps taken, s.
+    #[doc = pydoc!(ExternalBatch.time)]
     #[getter]
     fn time(&self) -> f64 {
         self.inner.lock().unwrap_or_else(|p| p.into_inner()).time()

@@ -15,10 +15,11 @@ BINDING, CORE = ROOT / "rust" / "python" / "src", ROOT / "rust" / "src"
 
 #: The goal of issue 14: the binding at most 15 % of all Rust lines.
 GOAL = 0.15
-#: The ratchet on the way there: the share after session 5's control/params step (20.3 %; 20.8 %
+#: The ratchet on the way there: the share after session 5's docstrings step (19.5 %: the stub
+#: is their one source, the binding writes `pydoc!`; 20.3 % after the control/params step, 20.8 %
 #: after session 4) (lower it whenever the binding shrinks; never raise it: new binding code must
 #: be paid for by moving logic to the core).
-CEILING = 0.205
+CEILING = 0.196
 #: The longest function allowed in the binding (lines).
 MAX_FN_LINES = 40
 

@@ -1,10 +1,10 @@
-"""The type stub of the native module matches it (mypy.stubtest), ships with py.typed, carries
-the Rust doc comments as its docstrings, and its argument names are the keywords every native
-function takes.
+"""The type stub of the native module matches it (mypy.stubtest), ships with py.typed, is the
+one source of its docstrings (rust/python/build.rs builds them into the extension; the binding
+keeps no copy), and its argument names are the keywords every native function takes.
 
 When a function or class is added to the Rust bindings, add it to
-python/offsetquad/_core.pyi (signature, docstring with units and frames); this test names
-whatever is missing or different.
+python/offsetquad/_core.pyi (signature, docstring with units and frames) and give the Rust item
+`#[doc = pydoc!(Name)]`; this test names whatever is missing or different.
 """
 
 from __future__ import annotations
@@ -12,6 +12,7 @@ from __future__ import annotations
 import ast
 import inspect
 import os
+import re
 import subprocess
 import sys
 
@@ -67,9 +68,10 @@ def _stub_items(nodes, owner, prefix=""):
             yield from _stub_items(n.body, obj, prefix + n.name + ".")
 
 
-def test_stub_docstrings_are_the_rust_doc_comments():
-    """The Rust doc comments are the one source: every class, function, method and property
-    of the stub has a docstring, and it is the native object's ``__doc__``. Dunder methods
+def test_stub_docstrings_are_the_runtime_docstrings():
+    """The stub is the one source: every class, function, method and property of the stub has
+    a docstring, and it is the native object's ``__doc__`` (what build.rs's ``pydoc!`` put
+    there: this checks that pipeline, parser and ``cleandoc`` included). Dunder methods
     that Python implements as slots (``__eq__``, ``__call__``, ...) carry Python's own text and
     have none in the stub."""
     missing, differ = [], []
@@ -78,7 +80,7 @@ def test_stub_docstrings_are_the_rust_doc_comments():
         stub_doc = ast.get_docstring(node)
         slot = node.name.startswith("__") and type(obj).__name__ != "method_descriptor"
         if slot or node.name == "__new__":
-            assert stub_doc is None, f"{name}: Python's slot docstring is not the Rust doc comment; drop it from the stub"
+            assert stub_doc is None, f"{name}: Python gives a slot its own docstring, not the stub's; drop it from the stub"
             continue
         runtime_doc = inspect.cleandoc(obj.__doc__) if obj.__doc__ else None
         if stub_doc is None and node.name.startswith("__") and runtime_doc is None:
@@ -87,8 +89,121 @@ def test_stub_docstrings_are_the_rust_doc_comments():
             missing.append(name)
         elif stub_doc != runtime_doc:
             differ.append(f"{name}:\n  stub: {stub_doc!r}\n  rust: {runtime_doc!r}")
-    assert missing == [], f"add docstrings (the Rust doc comment) to the stub for: {missing}"
-    assert differ == [], "stub docstrings differ from the Rust doc comments:\n" + "\n".join(differ)
+    assert missing == [], f"add docstrings to the stub (and #[doc = pydoc!(Name)] to the binding) for: {missing}"
+    assert differ == [], "stub docstrings differ from the native __doc__:\n" + "\n".join(differ)
+
+
+# The binding carries no copy: its Python docstrings are `#[doc = pydoc!(Key)]`, which
+# rust/python/build.rs fills from the stub (so the test above checks that pipeline).
+
+BINDING = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), "rust", "python", "src")
+#: Attributes that make the item after them Python-visible (its doc comment a docstring). (The
+#: module's own docstring, lib.rs's `#[pymodule]`, is not one of the stub's: not checked.)
+_EXPOSING = ("#[pyfunction", "#[pyclass", "#[getter", "#[setter", "#[staticmethod", "#[classmethod")
+
+
+def _doc_blocks(text):
+    """(first line, pyo3's docstring text, the lines after it) of every `///` block of Rust `text`."""
+    lines = text.splitlines()
+    i = 0
+    while i < len(lines):
+        if not lines[i].lstrip().startswith("///") or lines[i].lstrip().startswith("////"):
+            i += 1
+            continue
+        j = i
+        while j < len(lines) and lines[j].lstrip().startswith("///"):
+            j += 1
+        body = [x.lstrip()[3:] for x in lines[i:j]]
+        yield i + 1, inspect.cleandoc("\n".join(x[1:] if x.startswith(" ") else x for x in body)), lines[j:]
+        i = j
+
+
+def _methods_regions(text):
+    """Line numbers (1-based) inside `#[pymethods]` impls and `value_class!` invocations."""
+    inside, depth, opened, armed = set(), 0, False, False
+    for n, line in enumerate(text.splitlines(), 1):
+        code = line.split("//")[0]
+        armed = armed or "#[pymethods]" in code or code.lstrip().startswith("value_class! {")
+        if armed:
+            inside.add(n)
+            depth += code.count("{") - code.count("}")
+            opened = opened or "{" in code
+            if opened and depth <= 0:
+                armed, opened, depth = False, False, 0
+    return inside
+
+
+def leftover_docstrings(text, stub_texts, dunders=("__reduce__",)):
+    """`///` blocks of Rust `text` that are Python docstrings: on an item with a pyo3
+    attribute, on a fn of a `#[pymethods]` impl (a dunder only if in `dunders`, the ones with
+    a docstring in the stub: pyo3 drops the doc of a slot such as `__eq__`), or repeating a
+    docstring of the stub."""
+    bad, methods = [], _methods_regions(text)
+    for line, doc, after in _doc_blocks(text):
+        attrs = []
+        for x in after:
+            if not x.strip().startswith("#["):
+                break
+            attrs.append(x.strip())
+        item = after[len(attrs)].strip() if len(attrs) < len(after) else ""
+        exposed = any(a.startswith(_EXPOSING) for a in attrs)
+        fn = re.match(r"(pub(\([a-z]+\))?\s+)?fn\s+(\w+)", item)
+        method = line in methods and fn is not None and (not fn.group(3).startswith("__") or fn.group(3) in dunders)
+        if exposed or method or doc in stub_texts:
+            bad.append(f"line {line}: {doc.splitlines()[0] if doc else ''!r}")
+    return bad
+
+
+def _documented():
+    return [n for n in ast.walk(_stub_tree()) if isinstance(n, (ast.FunctionDef, ast.ClassDef)) and ast.get_docstring(n)]
+
+
+def test_the_leftover_finder_finds_what_it_should():
+    """The checker itself can fail: a `///` docstring on a pyfunction, on a getter of a
+    #[pymethods] impl, one repeating the stub's text; not a Rust-only doc or a pydoc! line."""
+    sample = """/// Rust only.
+fn helper() {}
+
+/// The load.
+#[pyfunction]
+#[pyo3(signature = (x))]
+fn f(x: f64) {}
+
+#[pymethods]
+impl PyX {
+    /// A getter.
+    #[getter]
+    fn kx(&self) {}
+    /// A method.
+    fn m(&self) {}
+    /// A slot: pyo3 drops this doc.
+    fn __eq__(&self) {}
+    /// Pickling.
+    fn __reduce__(&self) {}
+}
+
+#[doc = pydoc!(f)]
+#[pyfunction]
+fn g() {}
+
+/// Copied text.
+struct S;
+"""
+    assert leftover_docstrings(sample, {"Copied text."}) == [
+        "line 4: 'The load.'", "line 11: 'A getter.'", "line 14: 'A method.'", "line 18: 'Pickling.'",
+        "line 26: 'Copied text.'"]
+
+
+def test_the_binding_has_no_docstring_of_its_own():
+    """No `///` docstring on a Python-exposed item of rust/python/src: the text lives in the
+    stub only (tools/convert_docs.py turns a copy into `#[doc = pydoc!(Key)]`)."""
+    nodes, bad = _documented(), []
+    texts, dunders = {ast.get_docstring(n) for n in nodes}, {n.name for n in nodes if n.name.startswith("__")}
+    for f in sorted(os.listdir(BINDING)):
+        if f.endswith(".rs"):
+            with open(os.path.join(BINDING, f), encoding="utf-8") as fh:
+                bad += [f"{f}:{b}" for b in leftover_docstrings(fh.read(), texts, dunders)]
+    assert bad == [], "docstrings in the binding (write them in _core.pyi, use pydoc!):\n" + "\n".join(bad)
 
 
 # ---------------------------------------------------------------- keyword names

@@ -11,6 +11,11 @@ The taut state is a ``(24,)`` float64 array ``x_L(3) v_L(3) q(3) omega(3) R(9, r
 Omega(3)``; every function that takes a state also takes a batch ``(N, 24)`` with thrust
 ``(N,)`` (or a scalar) and moment ``(N, 3)`` (or ``(3,)``). Bad input raises ``ValueError``
 (or ``TypeError``) naming the argument.
+
+Docstrings: this stub is their one source. ``rust/python/build.rs`` reads the docstring of every
+class, function, method and property here into the extension (``#[doc = pydoc!(Key)]`` in the
+binding), so edit them here only; the build fails on a docstring it cannot parse (write
+triple-double-quoted strings, plain or ``r``) and on a name the binding documents that this file lacks.
 """
 
 from typing import Any, Callable, ClassVar, Dict, List, Optional, Protocol, Sequence, Tuple, Union

@@ -16,6 +16,9 @@ macro_rules! add_classes {
     };
 }
 
+// Issue 14: `pydoc!`, the docstrings from the stub (first: the other modules use it).
+#[macro_use]
+mod pydoc;
 mod args_sim;
 mod control;
 // issue 15: batched controllers and the vector environment's step

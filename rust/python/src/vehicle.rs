@@ -40,8 +40,7 @@ macro_rules! methods {
     };
 }
 
-/// Rotors: positions (m, body), spins (±1), per-rotor thrust limits (N), yaw coefficient
-/// (m) and first-order lag (s); the mixer between `(f, M)` and the rotor thrusts.
+#[doc = pydoc!(Rotors)]
 #[pyclass(frozen, name = "Rotors", module = "offsetquad._core")]
 pub struct PyRotors {
     pub inner: Rotors,
@@ -72,24 +71,24 @@ fn wrench_arg(thrust: &Any<'_>, moment: &Any<'_>) -> PyResult<(f64, Vector3<f64>
 }
 
 methods! { PyRotors;
-    /// Number of rotors k.
+    #[doc = pydoc!(Rotors.count)]
     count: usize = |r| r.count();
-    /// Per-rotor upper thrust limit, N.
+    #[doc = pydoc!(Rotors.thrust_max)]
     thrust_max: f64 = |r| r.thrust_max();
-    /// Per-rotor lower thrust limit, N.
+    #[doc = pydoc!(Rotors.thrust_min)]
     thrust_min: f64 = |r| r.thrust_min();
-    /// Reaction torque per thrust, m.
+    #[doc = pydoc!(Rotors.yaw_coeff)]
     yaw_coeff: f64 = |r| r.yaw_coeff();
-    /// First-order lag time constant, s (0: none).
+    #[doc = pydoc!(Rotors.time_constant)]
     time_constant: f64 = |r| r.time_constant();
     ;
-    /// Rotor positions (k, 3), m, body frame.
+    #[doc = pydoc!(Rotors.positions)]
     positions => |r| Value::array(r.positions_flat(), &[r.count(), 3]);
-    /// Reaction-torque signs (k,): +1 puts the rotor's drag torque about +b3.
+    #[doc = pydoc!(Rotors.spin)]
     spin => |r| Value::array1(r.spin().to_vec());
-    /// The allocation matrix B (4, k): (f, M_x, M_y, M_z) = B @ thrusts.
+    #[doc = pydoc!(Rotors.allocation_matrix)]
     allocation_matrix => |r| Value::array(r.allocation_matrix(), &[4, r.count()]);
-    /// The mixer B⁺ (k, 4): the unconstrained thrusts of (f, M_x, M_y, M_z).
+    #[doc = pydoc!(Rotors.mixer)]
     mixer => |r| Value::array(r.mixer_matrix(), &[r.count(), 4]);
     ;
     #[new]
@@ -104,8 +103,7 @@ methods! { PyRotors;
         Ok(PyRotors { inner: Rotors::new(&positions_arg(positions)?, &s.data(), hi, lo, c, tau)? })
     }
 
-    /// The X layout: four rotors at `arm_length` (m) on the diagonals (front-left, rear-left,
-    /// rear-right, front-right; spins +1, -1, +1, -1), thrust in [0, thrust_max] N.
+    #[doc = pydoc!(Rotors.quad_x)]
     #[staticmethod]
     #[pyo3(signature = (arm_length, thrust_max, yaw_coeff, time_constant=None))]
     fn quad_x(arm_length: &Any<'_>, thrust_max: &Any<'_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
@@ -113,21 +111,20 @@ methods! { PyRotors;
         Ok(PyRotors { inner: Rotors::quad_x(a, hi, c, opt_float(time_constant, "time_constant", 0.0)?)? })
     }
 
-    /// The unconstrained rotor thrusts (k,) N for thrust (N) and moment (3,) N m body.
+    #[doc = pydoc!(Rotors.mix)]
     fn mix<'py>(&self, py: Python<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Arr<'py>> {
         let (f, m) = wrench_arg(thrust, moment)?;
         Ok(PyArray1::from_slice(py, &self.inner.mix_checked(f, &m)?[..self.inner.count()]))
     }
 
-    /// `(thrusts (k,), saturated)`: the rotor thrusts within the limits by the priority
-    /// collective thrust, then roll/pitch, then yaw.
+    #[doc = pydoc!(Rotors.allocate)]
     fn allocate<'py>(&self, py: Python<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<(Arr<'py>, bool)> {
         let (f, m) = wrench_arg(thrust, moment)?;
         let a = self.inner.allocate(f, &m);
         Ok((PyArray1::from_slice(py, &a.thrusts[..self.inner.count()]), a.saturated))
     }
 
-    /// `(thrust, moment)`: the body wrench (N; (3,) N m body) of rotor thrusts (k,) N.
+    #[doc = pydoc!(Rotors.wrench)]
     fn wrench<'py>(&self, py: Python<'py>, thrusts: &Any<'py>) -> PyResult<(f64, Arr<'py>)> {
         let (f, m) = self.inner.wrench_checked(&array(thrusts, "thrusts")?.data())?;
         Ok((f, out3(py, &m)))
@@ -196,33 +193,33 @@ fn opt_vec3_or_scalar(obj: Opt<'_, '_>, name: &str) -> PyResult<Option<Vector3<f
     given(obj).map(|o| vec3_or_scalar(o, name)).transpose()
 }
 
-/// The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden.
+#[doc = pydoc!(Wind)]
 #[pyclass(frozen, name = "Wind", module = "offsetquad._core")]
 pub struct PyWind {
     pub inner: Wind,
 }
 
 methods! { PyWind;
-    /// Dryden only: the seed of the gust stream (None otherwise).
+    #[doc = pydoc!(Wind.seed)]
     seed: Option<u64> = |w| if let Wind::Dryden(d) = w { Some(d.seed) } else { None };
     ;
-    /// The mean air velocity (3,) m/s, world.
+    #[doc = pydoc!(Wind.mean)]
     mean => |w| Value::vec3(&w.mean());
-    /// Dryden only: the turbulence intensities (sigma_u, v, w) (3,) m/s (None otherwise).
+    #[doc = pydoc!(Wind.intensity)]
     intensity => |w| if let Wind::Dryden(d) = w { Value::vec3(&d.intensity) } else { Value::None };
-    /// Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world).
+    #[doc = pydoc!(Wind.axes)]
     axes => |w| match w {
         Wind::Dryden(d) => Value::matrix(&nalgebra::DMatrix::from_column_slice(3, 3, d.axes().as_slice())),
         _ => Value::None,
     };
     ;
-    /// A constant air velocity `v` (3,) m/s, world.
+    #[doc = pydoc!(Wind.constant)]
     #[staticmethod]
     fn constant(v: &Any<'_>) -> PyResult<Self> {
         Ok(PyWind { inner: Wind::constant(Vector3::from(vec3(v, "v")?))? })
     }
 
-    /// `mean + amplitude * sin(2 pi frequency t + phase)` per world axis (m/s, Hz, rad).
+    #[doc = pydoc!(Wind.sinusoid)]
     #[staticmethod]
     #[pyo3(signature = (mean, amplitude, frequency, phase=None))]
     fn sinusoid(mean: &Any<'_>, amplitude: &Any<'_>, frequency: &Any<'_>, phase: Opt<'_, '_>) -> PyResult<Self> {
@@ -230,8 +227,7 @@ methods! { PyWind;
         Ok(PyWind { inner: Wind::sinusoid(m, a, f, opt_vec3_or_scalar(phase, "phase")?.unwrap_or_else(Vector3::zeros))? })
     }
 
-    /// The mean wind (3,) m/s plus Dryden turbulence of `intensity` (sigma_u, v, w) m/s and
-    /// `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`.
+    #[doc = pydoc!(Wind.dryden)]
     #[staticmethod]
     #[pyo3(signature = (mean, intensity, length_scale, seed=None))]
     fn dryden(mean: &Any<'_>, intensity: &Any<'_>, length_scale: &Any<'_>, seed: Opt<'_, '_>) -> PyResult<Self> {
@@ -241,21 +237,18 @@ methods! { PyWind;
         Ok(PyWind { inner: Wind::Dryden(Dryden::new(m, s, l, seed)?) })
     }
 
-    /// The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt: what a run with step `dt`
-    /// holds over its steps.
+    #[doc = pydoc!(Wind.sample)]
     fn sample<'py>(&self, py: Python<'py>, dt: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let n = super::convert::int(n, "n", 1, 100_000_000)? as usize;
         shaped(py, self.inner.sample(float(dt, "dt")?, n)?, &[n, 3])
     }
 
-    /// Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
-    /// (m/s)^2 / (rad/s) (MIL-F-8785C).
+    #[doc = pydoc!(Wind.psd)]
     fn psd(&self, axis: usize, omega: &Any<'_>) -> PyResult<f64> {
         Ok(self.inner.psd_checked(axis, float(omega, "omega")?)?)
     }
 
-    /// The same wind with `mean` (3,) m/s, and for Dryden `intensity` (a number or 3) m/s
-    /// and `seed`, replaced where given.
+    #[doc = pydoc!(Wind.replace)]
     #[pyo3(signature = (mean=None, intensity=None, seed=None))]
     fn replace(&self, mean: Opt<'_, '_>, intensity: Opt<'_, '_>, seed: Opt<'_, '_>) -> PyResult<Self> {
         let mean = mean.map(|m| vec3(m, "mean").map(Vector3::from)).transpose()?;
@@ -264,8 +257,7 @@ methods! { PyWind;
     }
 }
 
-/// Drag: linear (N s/m) and quadratic (N s^2/m^2) on the quadrotor per body axis, the load's
-/// C_d A (m^2), the air density (kg/m^3).
+#[doc = pydoc!(Drag)]
 #[pyclass(frozen, name = "Drag", module = "offsetquad._core")]
 pub struct PyDrag {
     pub inner: Drag,
@@ -280,8 +272,7 @@ methods! { PyDrag; ; ;
         Ok(PyDrag { inner: Drag::new(l, q, opt_float(load_cd_area, "load_cd_area", 0.0)?, opt_float(air_density, "air_density", 1.225)?)? })
     }
 
-    /// `(force_quad (3,) N world, force_load (3,) N world)` at the taut state `state` in the
-    /// air velocity `wind` (3,) m/s.
+    #[doc = pydoc!(Drag.forces)]
     fn forces<'py>(
         &self,
         py: Python<'py>,
@@ -310,22 +301,21 @@ fn noise_arg(obj: Opt<'_, '_>) -> PyResult<Noise> {
     Ok(n)
 }
 
-/// Sensing: the controller sees a noisy (standard deviations `noise` by state part), delayed
-/// (`delay` s), possibly slower-sampled (`rate` Hz) state; noise stream `seed`.
+#[doc = pydoc!(Sensing)]
 #[pyclass(frozen, name = "Sensing", module = "offsetquad._core")]
 pub struct PySensing {
     pub inner: Sensing,
 }
 
 methods! { PySensing;
-    /// Delay, s.
+    #[doc = pydoc!(Sensing.delay)]
     delay: f64 = |s| s.delay;
-    /// Measurement rate, Hz (None: every step).
+    #[doc = pydoc!(Sensing.rate)]
     rate: Option<f64> = |s| s.rate;
-    /// Seed of the noise stream.
+    #[doc = pydoc!(Sensing.seed)]
     seed: u64 = |s| s.seed;
     ;
-    /// The noise standard deviations by state part.
+    #[doc = pydoc!(Sensing.noise)]
     noise => |s| Value::Dict(s.noise.items().map(|(k, v)| (k, Value::F64(v))).to_vec());
     ;
     #[new]
@@ -336,7 +326,7 @@ methods! { PySensing;
         Ok(PySensing { inner: Sensing::new(noise_arg(noise)?, opt_float(delay, "delay", 0.0)?, rate, seed)? })
     }
 
-    /// `n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise).
+    #[doc = pydoc!(Sensing.measure)]
     fn measure<'py>(&self, py: Python<'py>, state: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let s = super::control::read_taut_state(state)?;
         let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;

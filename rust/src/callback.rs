@@ -55,7 +55,7 @@ pub fn positions(traj: &dyn Trajectory, ts: &[f64]) -> Result<Vec<f64>> {
 /// The derivatives `[x, x', ..., x^(6)]` of a callback's result `data` of shape `shape`,
 /// which must be `(7, 3)`.
 pub fn derivative_rows(shape: &[usize], data: &[f64]) -> std::result::Result<[Vector3<f64>; 7], ShapeError> {
-    if shape != [7, 3] {
+    if shape != [7, 3] || data.len() != 21 {
         let what = "trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its derivatives to order 6)";
         return Err(ShapeError::new(what, shape));
     }

@@ -60,6 +60,21 @@ impl Error {
     }
 }
 
+/// Checks that a buffer `name` of `len` entries holds the row-major entries of `shape` (the
+/// `(data, shape)` pairs of the core's array-reading functions: an inconsistent pair is an
+/// error, never an out-of-bounds panic).
+pub fn check_len(name: &str, len: usize, shape: &[usize]) -> Result<()> {
+    let want = shape.iter().try_fold(1usize, |a, &n| a.checked_mul(n));
+    match want == Some(len) {
+        true => Ok(()),
+        false => Err(Error::invalid(
+            name,
+            format!("{len} entries"),
+            format!("the {} entries of shape {}", want.map_or("overflowing".into(), |n| n.to_string()), fmt_shape(shape)),
+        )),
+    }
+}
+
 /// An array argument (or a callback's result) of the wrong shape: a type of its own, not an
 /// [`Error`] variant, so that code matching every [`Error`] is unaffected (Python: `ValueError`).
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
@@ -126,6 +141,24 @@ pub fn check_finite(field: &str, xs: &[f64]) -> Result<()> {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn check_len_refuses_inconsistent_pairs() {
+        use super::check_len;
+        assert!(check_len("a", 6, &[2, 3]).is_ok() && check_len("a", 1, &[]).is_ok() && check_len("a", 0, &[0, 24]).is_ok());
+        let e = check_len("a", 5, &[2, 3]).unwrap_err().to_string();
+        assert!(e.contains("a") && e.contains("5 entries") && e.contains("6 entries of shape (2, 3)"), "{e}");
+        assert!(check_len("a", 0, &[usize::MAX, 2]).unwrap_err().to_string().contains("overflowing"));
+    }
+
+    #[test]
+    fn the_core_array_readers_refuse_short_data_instead_of_panicking() {
+        let short = [0.0; 5];
+        assert!(crate::run_spec::initial_states(&short, &[2, crate::state::STATE_DIM]).is_err());
+        assert!(crate::callback::derivative_rows(&[7, 3], &short).is_err());
+        let kind = crate::present::PARAMS_FIELDS.iter().find(|(_, k)| matches!(k, crate::present::Kind::Vec3OrMat3(_))).unwrap().1;
+        assert!(kind.from_array("inertia", &[3, 3], &short).is_err());
+    }
+
     use super::*;
 
     /// Huge and tiny values print in exponent form and read back as the same number; short

@@ -315,7 +315,8 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `u × v` for a constant `v` (the Cauchy product with a constant jet, without its zero
-    /// terms: the same values).
+    /// terms: the same values, except that an exact zero may come out as −0 where the full
+    /// sum, which starts from +0, gives +0).
     #[inline]
     pub fn cross_constant(&self, v: &Vector3<f64>) -> Self {
         Jet3 { c: self.c.map(|u| u.cross(v)) }

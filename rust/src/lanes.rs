@@ -79,6 +79,9 @@ fn avx2(kernel: Kernel) -> bool {
 /// the Newton–Schulz range, or all four when a row is not finite or not on the manifold to
 /// [`crate::state::MANIFOLD_TOL`] (the scalar path then reports it). Lanes not flagged have
 /// the scalar path's bits.
+///
+/// # Panics
+/// If `x` or `out` is shorter than 96 entries (4 rows of 24).
 #[inline]
 pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; LANES] {
     #[cfg(target_arch = "x86_64")]
@@ -92,6 +95,9 @@ pub fn step_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[La
 
 /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in rows
 /// `x[..96]` into `out[..96]`; the lanes to recompute as for [`step_rows`].
+///
+/// # Panics
+/// If `x` or `out` is shorter than 96 entries (4 rows of 24).
 #[inline]
 pub fn derivative_rows(kernel: Kernel, p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; LANES] {
     #[cfg(target_arch = "x86_64")]

@@ -59,6 +59,7 @@ impl Kind {
     /// The field of an array of `shape` (row-major `data`) for a [`Kind::Vec3OrMat3`]
     /// keyword `name`; any other shape is refused naming `name`, the shape and the expectation.
     pub fn from_array(self, name: &str, shape: &[usize], data: &[f64]) -> Result<Field> {
+        crate::error::check_len(name, data.len(), shape)?;
         match (self, shape) {
             (Kind::Vec3OrMat3(_), [3]) => Ok(Field::Vec3(Vector3::from_row_slice(data))),
             (Kind::Vec3OrMat3(_), [3, 3]) => Ok(Field::Mat3(Matrix3::from_row_slice(data))),
@@ -68,13 +69,8 @@ impl Kind {
     }
 }
 
-/// A shape the way NumPy prints it: `(5,)`, `(3, 3)`.
-pub fn shape_str(shape: &[usize]) -> String {
-    match shape {
-        [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
-    }
-}
+/// A shape the way NumPy prints it (one formatter: [`crate::error::fmt_shape`]).
+pub use crate::error::fmt_shape as shape_str;
 
 impl Field {
     /// The number (NaN for a vector or matrix, which validation then refuses; the binding
@@ -260,8 +256,9 @@ impl GeometricController {
     }
 }
 
-/// Batches at least this large run on the thread pool.
-pub const PARALLEL_MIN: usize = 64;
+/// Controller batches at least this large run on the thread pool (the state functions'
+/// threshold is [`crate::state::PARALLEL_MIN`]).
+pub const BATCH_PARALLEL_MIN: usize = 64;
 
 /// The largest controller batch (as the vector environment's `MAX_NUM_ENVS`).
 pub const MAX_BATCH: i64 = 1_000_000;
@@ -269,7 +266,7 @@ pub const MAX_BATCH: i64 = 1_000_000;
 /// Whether a batch of `n` systems on `threads` threads (None: every core) runs on the pool:
 /// one thread, or a small batch, runs on the calling thread, without a pool hand-off.
 pub fn runs_parallel(n: usize, threads: Option<usize>) -> bool {
-    n >= PARALLEL_MIN && threads != Some(1)
+    n >= BATCH_PARALLEL_MIN && threads != Some(1)
 }
 
 impl ActionMode {
@@ -358,8 +355,8 @@ mod tests {
     /// The pool only for big batches with more than one thread; the action mode by its argument.
     #[test]
     fn batch_policy_and_action_mode() {
-        assert!(!runs_parallel(PARALLEL_MIN - 1, None) && runs_parallel(PARALLEL_MIN, None));
-        assert!(!runs_parallel(PARALLEL_MIN, Some(1)) && runs_parallel(PARALLEL_MIN, Some(2)));
+        assert!(!runs_parallel(BATCH_PARALLEL_MIN - 1, None) && runs_parallel(BATCH_PARALLEL_MIN, None));
+        assert!(!runs_parallel(BATCH_PARALLEL_MIN, Some(1)) && runs_parallel(BATCH_PARALLEL_MIN, Some(2)));
         assert_eq!(ActionMode::new(None, 0.5), ActionMode::Direct(0.5));
         assert_eq!(ActionMode::new(Some([1.0; 4]), 0.5), ActionMode::Residual([1.0; 4]));
     }

@@ -48,13 +48,8 @@ impl RunSpec {
     }
 }
 
-/// A shape as messages print it: `(n,)`, `(a, b)`.
-pub fn shape_str(shape: &[usize]) -> String {
-    match shape {
-        [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(|n| n.to_string()).collect::<Vec<_>>().join(", ")),
-    }
-}
+/// A shape the way NumPy prints it (one formatter: [`crate::error::fmt_shape`]).
+pub use crate::error::fmt_shape as shape_str;
 
 /// `thrust_limits` of `shape` holding `values`: `(min, max)`, N (infinite bounds allowed).
 pub fn thrust_limits(values: &[f64], shape: &[usize]) -> Result<(f64, f64)> {
@@ -71,6 +66,7 @@ pub type Failure = (&'static str, String, f64, usize);
 /// `initial_states` of shape `(24,)` (one taut state, shared) or `(N, 24)`, holding `values`:
 /// each checked on the manifold (a row's error names `initial_states: states[i]`).
 pub fn initial_states(values: &[f64], shape: &[usize]) -> Result<Vec<HybridState>> {
+    crate::error::check_len("initial_states", values.len(), shape)?;
     let named = |e: Error| match e {
         Error::Invalid { field, value, expected } => Error::Invalid { field: format!("initial_states: {field}"), value, expected },
         other => other,

@@ -417,10 +417,6 @@ attitude_controller!(
 
 /// Gains and the controller classes.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_class::<PyGains>()?;
-    m.add_class::<PyController>()?;
-    m.add_class::<PyOffsetController>()?;
-    m.add_class::<PyZeroOffsetController>()?;
-    m.add_class::<PyLoadAttitudeController>()?;
+    add_classes!(m, PyGains, PyController, PyOffsetController, PyZeroOffsetController, PyLoadAttitudeController);
     m.add_class::<PyQuadAttitudeController>()
 }

@@ -201,7 +201,6 @@ fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'p
 
 /// Registers the classes of this file.
 pub fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_class::<PyControllerBatch>()?;
-    m.add_class::<PyEnvStepper>()?;
+    add_classes!(m, PyControllerBatch, PyEnvStepper);
     Ok(())
 }

@@ -111,12 +111,6 @@ fn hybrid_step<'py>(
 
 /// Adds the slack-cable and hybrid functions to the module.
 pub fn register(m: &Bound<'_, PyModule>) -> PyResult<()> {
-    m.add_function(wrap_pyfunction!(slack_derivative, m)?)?;
-    m.add_function(wrap_pyfunction!(step_slack, m)?)?;
-    m.add_function(wrap_pyfunction!(to_slack, m)?)?;
-    m.add_function(wrap_pyfunction!(to_taut, m)?)?;
-    m.add_function(wrap_pyfunction!(impact, m)?)?;
-    m.add_function(wrap_pyfunction!(slack_energy, m)?)?;
-    m.add_function(wrap_pyfunction!(hybrid_step, m)?)?;
+    add_functions!(m, slack_derivative, step_slack, to_slack, to_taut, impact, slack_energy, hybrid_step);
     Ok(())
 }

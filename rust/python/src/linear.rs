@@ -113,11 +113,7 @@ pub fn floquet<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &An
 
 /// Linearisation and stability, and the names of the tangent and input coordinates.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add_function(wrap_pyfunction!(linearize, m)?)?;
-    m.add_function(wrap_pyfunction!(step_jacobian, m)?)?;
-    m.add_function(wrap_pyfunction!(closed_loop_jacobian, m)?)?;
-    m.add_function(wrap_pyfunction!(closed_loop_eigenvalues, m)?)?;
-    m.add_function(wrap_pyfunction!(floquet, m)?)?;
+    add_functions!(m, linearize, step_jacobian, closed_loop_jacobian, closed_loop_eigenvalues, floquet);
     m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::TANGENT_NAMES)?)?;
     m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::INPUT_NAMES)?)
 }

@@ -1,8 +1,10 @@
 """Issue 14's rules for the binding (rust/python/src), checked: it only converts, so it stays
 small against the core (rust/src), and no function in it is over 40 lines.
 
-Counted honestly: every line (code, comments, blank) of rust/python/src/*.rs against every
-line of rust/src/**/*.rs (tests included: they are Rust the project maintains). A function's
+Counted honestly: every line (code, comments, blank) of the extension crate's Rust
+(rust/python/src/*.rs and its build script rust/python/build.rs, which turns the stub's
+docstrings into the binding's) against every line of rust/src/**/*.rs (tests included: they
+are Rust the project maintains). A function's
 length runs from its `fn` line to its closing brace, macros' bodies included."""
 
 from __future__ import annotations
@@ -12,14 +14,16 @@ import re
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 BINDING, CORE = ROOT / "rust" / "python" / "src", ROOT / "rust" / "src"
+#: The extension crate's build script (counted with the binding).
+BUILD_SCRIPT = ROOT / "rust" / "python" / "build.rs"
 
 #: The goal of issue 14: the binding at most 15 % of all Rust lines.
 GOAL = 0.15
-#: The ratchet on the way there: the share after session 5's docstrings step (19.5 %: the stub
-#: is their one source, the binding writes `pydoc!`; 20.3 % after the control/params step, 20.8 %
-#: after session 4) (lower it whenever the binding shrinks; never raise it: new binding code must
-#: be paid for by moving logic to the core).
-CEILING = 0.196
+#: The ratchet on the way there: the share after session 5 (17.0 % with the build script, which
+#: generates the docstrings from the stub; 16.0 % without it; 20.8 % after session 4) (lower it
+#: whenever the binding shrinks; never raise it: new binding code must be paid for by moving
+#: logic to the core).
+CEILING = 0.171
 #: The longest function allowed in the binding (lines).
 MAX_FN_LINES = 40
 
@@ -64,13 +68,13 @@ def test_the_function_finder_measures_what_it_should():
 
 
 def test_no_binding_function_is_over_40_lines():
-    long = [f"{p.name}:{line} {name} ({n} lines)" for p in sorted(BINDING.glob("*.rs"))
+    long = [f"{p.name}:{line} {name} ({n} lines)" for p in [*sorted(BINDING.glob("*.rs")), BUILD_SCRIPT]
             for name, line, n in functions(p.read_text()) if n > MAX_FN_LINES]
     assert not long, f"binding functions over {MAX_FN_LINES} lines: {long}"
 
 
 def test_the_binding_share_of_the_rust_lines_does_not_grow():
-    binding, core = _lines(BINDING), _lines(CORE)
+    binding, core = _lines(BINDING) + len(BUILD_SCRIPT.read_text().splitlines()), _lines(CORE)
     share = binding / (binding + core)
     assert share <= CEILING, (
         f"the binding is {binding} lines, {share:.1%} of {binding + core} Rust lines: over the ratchet "

@@ -44,13 +44,7 @@ fn docstrings(src: &str) -> Result<Vec<(String, String)>, String> {
             classes.pop();
         }
         let Some((kind, name)) = header_name(code) else {
-            // a triple-quoted string statement (the module's docstring): skipped whole
-            let triple = code.starts_with("\"\"\"") || code.starts_with("r\"\"\"");
-            i = if !triple {
-                i + 1
-            } else {
-                literal(&lines, i).map_err(|e| format!("line {}: {e}", i + 1))?.map_or(i + 1, |(_, next)| next)
-            };
+            i = skip_statement(&lines, i, code)?;
             continue;
         };
         let end = header_end(&lines, i).map_err(|e| format!("line {}: {e}", i + 1))?;
@@ -73,6 +67,16 @@ fn docstrings(src: &str) -> Result<Vec<(String, String)>, String> {
         }
     }
     Ok(out)
+}
+
+/// The line after the statement at line `i` (`code`, not a header): a triple-quoted string
+/// statement (the module's docstring) is skipped whole.
+fn skip_statement(lines: &[&str], i: usize, code: &str) -> Result<usize, String> {
+    let triple = code.starts_with("\"\"\"") || code.starts_with("r\"\"\"");
+    match triple {
+        false => Ok(i + 1),
+        true => Ok(literal(lines, i).map_err(|e| format!("line {}: {e}", i + 1))?.map_or(i + 1, |(_, next)| next)),
+    }
 }
 
 /// `("class" | "def", name)` of a header line.
@@ -156,6 +160,29 @@ fn closing(text: &str) -> Option<usize> {
     None
 }
 
+/// The character of `\xHH`, `\uHHHH` or `\UHHHHHHHH` (`e` the letter; `it` after it).
+fn hex_escape(e: char, it: &mut std::iter::Peekable<std::str::Chars<'_>>) -> Result<char, String> {
+    let n = [('x', 2), ('u', 4), ('U', 8)].iter().find(|p| p.0 == e).map_or(0, |p| p.1);
+    let hex: String = (0..n).filter_map(|_| it.next()).collect();
+    let v = u32::from_str_radix(&hex, 16).ok().filter(|_| hex.len() == n);
+    v.and_then(char::from_u32).ok_or(format!("a bad escape \\{e}{hex}"))
+}
+
+/// The character of an octal escape `\ooo` (`e` its first digit; `it` after it; 1-3 digits).
+fn octal_escape(e: char, it: &mut std::iter::Peekable<std::str::Chars<'_>>) -> Result<char, String> {
+    let mut v = e.to_digit(8).unwrap_or(0);
+    for _ in 0..2 {
+        match it.peek().and_then(|c| c.to_digit(8)) {
+            Some(d) => {
+                v = v * 8 + d;
+                it.next();
+            }
+            None => break,
+        }
+    }
+    char::from_u32(v).ok_or_else(|| "a bad octal escape".to_string())
+}
+
 /// Python's escapes in a non-raw string literal.
 fn unescape(s: &str) -> Result<String, String> {
     let mut out = String::new();
@@ -176,25 +203,8 @@ fn unescape(s: &str) -> Result<String, String> {
             'b' => out.push('\x08'),
             'f' => out.push('\x0c'),
             'v' => out.push('\x0b'),
-            'x' | 'u' | 'U' => {
-                let n = [('x', 2), ('u', 4), ('U', 8)].iter().find(|p| p.0 == e).map_or(0, |p| p.1);
-                let hex: String = (0..n).filter_map(|_| it.next()).collect();
-                let v = u32::from_str_radix(&hex, 16).ok().filter(|_| hex.len() == n);
-                out.push(v.and_then(char::from_u32).ok_or(format!("a bad escape \\{e}{hex}"))?);
-            }
-            '0'..='7' => {
-                let mut v = e.to_digit(8).unwrap_or(0);
-                for _ in 0..2 {
-                    match it.peek().and_then(|c| c.to_digit(8)) {
-                        Some(d) => {
-                            v = v * 8 + d;
-                            it.next();
-                        }
-                        None => break,
-                    }
-                }
-                out.push(char::from_u32(v).ok_or("a bad octal escape")?);
-            }
+            'x' | 'u' | 'U' => out.push(hex_escape(e, &mut it)?),
+            '0'..='7' => out.push(octal_escape(e, &mut it)?),
             'N' => return Err("\\N{...} escapes are not supported; write the character".into()),
             _ => {
                 out.push('\\'); // Python keeps an unknown escape as it is

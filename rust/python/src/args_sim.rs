@@ -1,29 +1,13 @@
-//! What the simulation, hybrid, linearisation and vehicle bindings share: optional arguments
-//! read as `Option` (the core applies the defaults) and the core's result trees ([`Value`],
-//! built in `offsetquad::fields`) as Python objects.
+//! What the simulation, hybrid, linearisation and vehicle bindings share: the core's result
+//! trees ([`Value`], built in `offsetquad::fields`) as Python objects.
 
-use crate::convert::{float, int, Any, Opt};
+use crate::convert::Any;
 use crate::errors::PyResult;
 use crate::value::plain;
 use numpy::{PyArray1, PyArrayMethods};
 use offsetquad::fields::{Data, Value};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList, PyTuple};
-
-/// An optional argument: `None` when absent or None.
-pub(crate) fn given<'a, 'py>(obj: Opt<'a, 'py>) -> Opt<'a, 'py> {
-    obj.filter(|o| !o.is_none())
-}
-
-/// An optional real number (`float`): `None` when absent or None.
-pub(crate) fn opt_real(obj: Opt, name: &str) -> PyResult<Option<f64>> {
-    given(obj).map(|o| float(o, name)).transpose()
-}
-
-/// An optional count in `[lo, hi]` (`int`): `None` when absent or None.
-pub(crate) fn opt_count(obj: Opt, name: &str, lo: i64, hi: i64) -> PyResult<Option<usize>> {
-    given(obj).map(|o| int(o, name, lo, hi).map(|v| v as usize)).transpose()
-}
 
 /// A NumPy array of `shape` holding `values`.
 fn array<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, shape: Vec<usize>) -> PyResult<Any<'py>> {

@@ -56,7 +56,7 @@ value_class! {
 }
 
 fn gains_arg(g: Opt) -> PyResult<Gains> {
-    match g.filter(|g| !g.is_none()) {
+    match crate::convert::given(g) {
         None => Ok(Gains::default()),
         Some(g) => g
             .cast::<PyGains>()
@@ -66,7 +66,7 @@ fn gains_arg(g: Opt) -> PyResult<Gains> {
 }
 
 fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
-    match model.filter(|m| !m.is_none()) {
+    match crate::convert::given(model) {
         None => Ok(p.get().inner),
         Some(m) => Ok(m.cast::<PyParams>().map_err(|_| type_error("model must be an offsetquad.Params"))?.get().inner),
     }
@@ -140,10 +140,7 @@ impl PyController {
     #[pyo3(signature = (t, state, dt=None, advance=true))]
     fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
-        let hold = match dt.filter(|d| !d.is_none()) {
-            Some(d) => Some(offsetquad::error::check_positive("dt", float(d, "dt")?)?),
-            None => None,
-        };
+        let hold = crate::convert::opt_real(dt, "dt")?.map(|d| offsetquad::error::check_positive("dt", d)).transpose()?;
         let s = read_taut_state(state)?;
         let inner = &mut self.inner;
         let (f, m) =

@@ -100,7 +100,7 @@ impl PyControllerBatch {
     ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
         let n = self.inner.len();
         let (x, times) = batch_args(states, t, n)?;
-        let hold = dt.filter(|d| !d.is_none()).map(|d| float(d, "dt")).transpose()?;
+        let hold = crate::convert::opt_real(dt, "dt")?;
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
         self.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
         Ok((PyArray1::from_vec(py, columns(&out, 4, 0, 1)).into_any(), rows_array(py, columns(&out, 4, 1, 3), n, 3)?))
@@ -146,7 +146,7 @@ impl PyEnvStepper {
         let scale = |r: &Bound<'_, PyAny>| {
             array(r, "residual_scale")?.data().as_ref().try_into().map_err(|_| value_error("residual_scale must have shape (4,)"))
         };
-        let mode = ActionMode::new(residual_scale.filter(|r| !r.is_none()).map(scale).transpose()?, moment_scale);
+        let mode = ActionMode::new(crate::convert::given(residual_scale).map(scale).transpose()?, moment_scale);
         let inner = EnvStepper {
             plant: params.get().inner,
             traj: trajectory.get().inner.clone(),

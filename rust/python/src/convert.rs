@@ -186,12 +186,24 @@ pub fn opt_vec3(obj: Option<&Bound<'_, PyAny>>, name: &str, default: [f64; 3]) -
     Ok(or_default(obj, default, |x| vec3(x, name))?.into())
 }
 
+/// An optional argument: `None` when absent or None.
+pub(crate) fn given<'a, 'py>(obj: Opt<'a, 'py>) -> Opt<'a, 'py> {
+    obj.filter(|o| !o.is_none())
+}
+
 /// `read` of an optional argument, `default` when absent or None.
 fn or_default<T>(obj: Opt<'_, '_>, default: T, read: impl FnOnce(&Any<'_>) -> PyResult<T>) -> PyResult<T> {
-    match obj {
-        Some(x) if !x.is_none() => read(x),
-        _ => Ok(default),
-    }
+    given(obj).map_or(Ok(default), read)
+}
+
+/// An optional real number ([`float`]): `None` when absent or None (the core applies the default).
+pub(crate) fn opt_real(obj: Opt, name: &str) -> PyResult<Option<f64>> {
+    given(obj).map(|o| float(o, name)).transpose()
+}
+
+/// An optional count in `[lo, hi]` ([`int`]): `None` when absent or None.
+pub(crate) fn opt_count(obj: Opt, name: &str, lo: i64, hi: i64) -> PyResult<Option<usize>> {
+    given(obj).map(|o| int(o, name, lo, hi).map(|v| v as usize)).transpose()
 }
 
 /// Reads an array whose shape `ok` accepts; else the `ValueError` "`what()`, got shape ...".

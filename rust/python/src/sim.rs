@@ -2,9 +2,9 @@
 //! NumPy arrays; controllers written in Python.
 
 use crate::args_sim::dict;
-use crate::args_sim::{given, opt_count, opt_real};
 use crate::control::{read_taut_state, PyController};
 use crate::convert::{array, bad_shape, choice, fixed, float, vec3, Any, Opt};
+use crate::convert::{given, opt_count, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::interrupt::detach_interruptible;
 use crate::params::{Par, PyParams};

@@ -2,7 +2,7 @@
 //! conversion only, the physics is `offsetquad::vehicle`.
 
 use super::convert::{array, float, opt_float, shape_str, type_name, vec3, Any};
-use crate::args_sim::{given, opt_real};
+use crate::convert::{given, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArrayMethods};

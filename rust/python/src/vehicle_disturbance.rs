@@ -1,7 +1,7 @@
 //! `offsetquad.Disturbance`, and its `callback`: a Python function as a `FnDisturbance`
 //! for `simulate` (conversion only; the loop adds it in `offsetquad::sim`).
 
-use crate::args_sim::given;
+use crate::convert::given;
 use crate::convert::{float, opt_float, type_name, vec3, Any};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::vehicle::{out3, Arr, Opt};

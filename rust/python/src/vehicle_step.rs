@@ -2,7 +2,7 @@
 //! `ExternalBatch`) and its record items: conversion only; the steps are
 //! `offsetquad::vehicle::rotors` and `offsetquad::vehicle::batch`.
 
-use crate::args_sim::given;
+use crate::convert::given;
 use crate::convert::{array, float, shape_str, Any};
 use crate::errors::{value_error, PyResult};
 use crate::vehicle::{shaped, Opt, PyRotors};

@@ -63,14 +63,11 @@ impl Kind {
         match (self, shape) {
             (Kind::Vec3OrMat3(_), [3]) => Ok(Field::Vec3(Vector3::from_row_slice(data))),
             (Kind::Vec3OrMat3(_), [3, 3]) => Ok(Field::Mat3(Matrix3::from_row_slice(data))),
-            (Kind::Vec3OrMat3(what), s) => Err(Error::invalid(name, format!("shape {}", shape_str(s)), what)),
+            (Kind::Vec3OrMat3(what), s) => Err(Error::invalid(name, format!("shape {}", crate::error::fmt_shape(s)), what)),
             (kind, _) => Err(Error::invalid(name, "an array", format!("a {kind:?} value"))),
         }
     }
 }
-
-/// A shape the way NumPy prints it (one formatter: [`crate::error::fmt_shape`]).
-pub use crate::error::fmt_shape as shape_str;
 
 impl Field {
     /// The number (NaN for a vector or matrix, which validation then refuses; the binding
@@ -325,7 +322,7 @@ mod tests {
         assert_eq!(m.mat3()[(0, 1)], 2.0);
         let e = k.from_array("inertia", &[2], &[1.0, 2.0]).unwrap_err().to_string();
         assert_eq!(e, format!("inertia must be {INERTIA}, got shape (2,)"));
-        assert_eq!(shape_str(&[2, 24]), "(2, 24)");
+        assert_eq!(crate::error::fmt_shape(&[2, 24]), "(2, 24)");
     }
 
     /// The memory and errors survive packing; the error names follow the fields.

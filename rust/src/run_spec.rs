@@ -48,14 +48,11 @@ impl RunSpec {
     }
 }
 
-/// A shape the way NumPy prints it (one formatter: [`crate::error::fmt_shape`]).
-pub use crate::error::fmt_shape as shape_str;
-
 /// `thrust_limits` of `shape` holding `values`: `(min, max)`, N (infinite bounds allowed).
 pub fn thrust_limits(values: &[f64], shape: &[usize]) -> Result<(f64, f64)> {
     match values {
         [lo, hi] if shape == [2] => Ok((*lo, *hi)),
-        _ => Err(Error::invalid("thrust_limits", format!("shape {}", shape_str(shape)), "None or (min, max) in N")),
+        _ => Err(Error::invalid("thrust_limits", format!("shape {}", crate::error::fmt_shape(shape)), "None or (min, max) in N")),
     }
 }
 

@@ -202,12 +202,16 @@ fn the_external_batch_step_does_not_allocate() {
 #[test]
 fn a_whole_run_into_a_reused_record_does_not_allocate() {
     // simulate_many's workers run system after system through one record (offsetquad::many):
-    // the second run of the same length, taut or hybrid, with diagnostics, allocates nothing.
+    // the second run of the same length, taut or hybrid, with diagnostics (every step builds
+    // the law's full output) or sparse without (the steps between samples only its input),
+    // allocates nothing.
     use offsetquad::sim::{run_into, Cable, SimOptions, SimRecord};
     let p = Params::paper();
     let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
-    for cable in [Cable::Taut, Cable::Hybrid(HybridOptions::default())] {
-        let opts = SimOptions { duration: 2.0, diagnostics: true, cable, ..Default::default() };
+    let hybrid = || Cable::Hybrid(HybridOptions::default());
+    for (cable, diagnostics, record_every) in [(Cable::Taut, true, 1), (hybrid(), true, 1), (Cable::Taut, false, 10), (hybrid(), false, 10)]
+    {
+        let opts = SimOptions { duration: 2.0, diagnostics, record_every, cable, ..Default::default() };
         let mut c = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
         let (x0, mut rec) = (HybridState::Taut(TautState::paper_initial()), SimRecord::default());
         run_into(&p, &mut c, &x0, &opts, &offsetquad::cancel::NEVER, &mut rec).unwrap();

@@ -412,9 +412,11 @@ pub fn simulate_cancellable(
 /// [`simulate_cancellable`] recording into `rec`, whose buffers are reused when they are
 /// big enough (a worker of [`crate::many`] runs many systems through one record, so its
 /// pages are touched once, not per system). On an error `rec` holds what was recorded.
-pub fn run_into(
+/// Generic over the controller so that a concrete one ([`crate::many`]'s) is inlined into
+/// the loop, without a dynamic call per step; a `&mut dyn Controller` works as well.
+pub fn run_into<C: Controller + ?Sized>(
     p: &Params,
-    ctrl: &mut dyn Controller,
+    ctrl: &mut C,
     x0: &HybridState,
     opts: &SimOptions,
     cancel: &Cancel,
@@ -461,9 +463,19 @@ pub fn run_into(
             // The vehicle stage's sensors: noisy, sampled, delayed.
             taut_view = s.observe(k, &taut_view);
         }
-        let u = if k == n { ctrl.evaluate_output(t, &taut_view, Some(opts.dt)) } else { ctrl.compute_output(t, &taut_view, Some(opts.dt)) };
-        let law = u?;
-        let (mut f, m) = (law.thrust, law.moment);
+        // Everything the law computed only where the diagnostics record it; elsewhere just
+        // the input (the same bits and memory update, without building a `LawOutput`).
+        let recorded = k % opts.record_every == 0 || k == n;
+        let law = match (rec.diagnostics.is_some() && recorded, k == n) {
+            (true, true) => Some(ctrl.evaluate_output(t, &taut_view, Some(opts.dt))?),
+            (true, false) => Some(ctrl.compute_output(t, &taut_view, Some(opts.dt))?),
+            (false, _) => None,
+        };
+        let (mut f, m) = match &law {
+            Some(law) => (law.thrust, law.moment),
+            None if k == n => ctrl.evaluate(t, &taut_view, Some(opts.dt))?,
+            None => ctrl.compute(t, &taut_view, Some(opts.dt))?,
+        };
         rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
             if f < lo || f > hi {
@@ -480,7 +492,7 @@ pub fn run_into(
             Some(r) => {
                 let stats = rec.rotor_stats.get_or_insert_with(crate::vehicle::RotorStats::new);
                 let (f_body, m_body) = rotor_state.control(r, stats, t, f, &m, if k == n { 0.0 } else { h });
-                if k % opts.record_every == 0 || k == n {
+                if recorded {
                     rec.rotor_thrust.extend_from_slice(&rotor_state.at_sample[..r.count()]);
                 }
                 f = f_body;
@@ -541,10 +553,10 @@ pub fn run_into(
         if x.mode() == crate::dynamics::hybrid::Mode::Taut {
             rec.tension_stats.observe(t, tension);
         }
-        if k % opts.record_every == 0 || k == n {
+        if recorded {
             rec.push(t, &x, f, &m, tension, ctrl.desired_load_position(t));
-            if let Some(d) = rec.diagnostics.as_mut() {
-                d.push(&law);
+            if let (Some(d), Some(law)) = (rec.diagnostics.as_mut(), &law) {
+                d.push(law);
             }
         }
         if k == n {

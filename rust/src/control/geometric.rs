@@ -298,13 +298,20 @@ impl GeometricController {
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     #[inline]
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
+        let out = self.steps_f64(t, s, mem)?;
+        Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors, internals: out.internals })
+    }
+
+    /// [`Self::steps`] as a [`GenericLaw`]: what [`Controller::compute`] reads without
+    /// building (and copying) a [`LawOutput`].
+    #[inline(always)]
+    fn steps_f64(&self, t: f64, s: &TautState, mem: &Memory) -> Result<GenericLaw<f64>> {
         // The table's entry is borrowed, not copied (a reference is 264 bytes), and not
         // checked again (`ReferenceTable::build` keeps only finite tables).
-        let out = match self.table.as_ref().and_then(|tab| tab.get(t)) {
-            Some(fr) => self.steps_of(t, fr, s, mem.w2c, false)?,
-            None => self.steps_generic(t, &self.map.at(t), s, mem.w2c)?,
-        };
-        Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors, internals: out.internals })
+        match self.table.as_ref().and_then(|tab| tab.get(t)) {
+            Some(fr) => self.steps_of(t, fr, s, mem.w2c, false),
+            None => self.steps_generic(t, &self.map.at(t), s, mem.w2c),
+        }
     }
 
     /// Steps 1-5 at time `t` (s) on the state `s`, with the previous sample's `W2c`
@@ -323,7 +330,7 @@ impl GeometricController {
 
     /// [`Self::steps_generic`]; `check = false` skips the finiteness check of `fr` (for a
     /// reference known to be finite).
-    #[inline]
+    #[inline(always)]
     fn steps_of<T: Real>(
         &self,
         t: f64,
@@ -419,6 +426,26 @@ impl Controller for GeometricController {
         self.steps(t, s, mem)
     }
 
+    /// The provided [`Controller::compute`] (the law where [`Controller::law_held`]
+    /// evaluates it, then the same memory update as [`Controller::compute_output`]) without
+    /// the [`LawOutput`]: the same input and memory, bit for bit, and the internals that
+    /// nobody reads are never stored (the closed loop's step between recorded samples).
+    #[inline]
+    fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        let mem = self.base.memory;
+        let out = match hold {
+            Some(dt) if self.base.hold_compensation => {
+                super::check_hold(dt)?;
+                let (t_mid, predicted) = super::held_point(&self.base.model, t, s, dt, mem.input);
+                self.steps_f64(t_mid, &predicted, &mem)?
+            }
+            _ => self.steps_f64(t, s, &mem)?,
+        };
+        self.base.memory = Memory { w2c: Some(out.w2c), input: Some((out.thrust, out.moment)) };
+        self.base.errors = out.errors;
+        Ok((out.thrust, out.moment))
+    }
+
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
         match self.table.as_ref().and_then(|tab| tab.get(t)) {
             Some(r) => Some(r.x_l),
@@ -461,6 +488,34 @@ mod tests {
         let mut z = GeometricController::zero_offset(p, traj, Gains::default()).unwrap();
         let (_, mz) = z.compute(0.0, &s, None).unwrap();
         assert!(mz.norm() < 1e-12, "C_Z moment {mz}");
+    }
+
+    #[test]
+    fn compute_gives_the_bits_and_memory_of_compute_output() {
+        // `GeometricController::compute` skips the `LawOutput` of the provided method: on and
+        // off the table, with and without the hold compensation, both must return the same
+        // input and leave the same memory and errors, sample after sample.
+        use crate::trajectory::Circle;
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(1.0, 0.3));
+        let dt = 1e-3;
+        for (hold, table) in [(false, false), (false, true), (true, false), (true, true)] {
+            let mut a = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
+            a.set_hold_compensation(hold);
+            if table {
+                a.prepare(0.0, dt, 50, &crate::cancel::NEVER);
+            }
+            let mut b = a.clone();
+            let mut s = TautState::paper_initial();
+            for k in 0..50 {
+                let t = k as f64 * dt;
+                let (f, m) = a.compute(t, &s, Some(dt)).unwrap();
+                let out = b.compute_output(t, &s, Some(dt)).unwrap();
+                assert_eq!((f.to_bits(), m.map(f64::to_bits)), (out.thrust.to_bits(), out.moment.map(f64::to_bits)), "k = {k}");
+                assert_eq!((a.memory(), a.errors()), (b.memory(), b.errors()), "k = {k}");
+                s = crate::dynamics::step_taut(&p, &s, f, &m, dt);
+            }
+        }
     }
 
     /// The index the table's lookup used to compute, with libm's `round` (the definition

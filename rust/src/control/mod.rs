@@ -318,7 +318,7 @@ pub fn held_point<T: crate::math::Real>(
 }
 
 /// Refuses a hold length that is not finite and > 0.
-fn check_hold(dt: f64) -> Result<()> {
+pub(crate) fn check_hold(dt: f64) -> Result<()> {
     check_positive("dt", dt).map(|_| ())
 }
 
@@ -383,5 +383,8 @@ impl Controller for AnyController {
     }
     fn prepare(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) {
         dispatch!(self, c => c.prepare(t0, dt, steps, cancel))
+    }
+    fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
+        dispatch!(self, c => c.compute(t, s, hold))
     }
 }

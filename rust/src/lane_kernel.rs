@@ -14,7 +14,8 @@
 //! entry `(a_i0 b_0j + a_i1 b_1j) + a_i2 b_2j` (its gemv, column by column; the
 //! multiplications by its `alpha = 1` are exact), the cross product
 //! `(a_y b_z − a_z b_y, a_z b_x − a_x b_z, a_x b_y − a_y b_x)`, `‖v‖ = sqrt(v·v)`, a vector
-//! divided by a scalar entry by entry, `Ṙ = R hat(Ω)` a full product with hat's zeros. Each
+//! divided by a scalar entry by entry, `Ṙ = R hat(Ω)` row by row as `rᵢ × Ω` (the scalar
+//! code's `rot_hat`). Each
 //! lane operation is the IEEE operation of the scalar code (no FMA: Rust never contracts
 //! `a * b + c`, and neither path enables `fma`), so a lane has the bits of the scalar step
 //! of its system; `batch.rs` tests this on random systems, in both builds of the kernel.
@@ -159,13 +160,6 @@ macro_rules! kernel {
             out
         }
 
-        /// [`crate::math::hat`]: `[[0, −a_z, a_y], [a_z, 0, −a_x], [−a_y, a_x, 0]]`.
-        $(#[$attr])*
-        fn hat(a: &V) -> M {
-            let z = splat(0.0);
-            [[z, neg(a[2]), a[1]], [a[2], z, neg(a[0])], [neg(a[1]), a[0], z]]
-        }
-
         /// [`crate::dynamics::taut::taut_derivative_of`] without external forces (the
         /// derivative).
         $(#[$attr])*
@@ -203,7 +197,7 @@ macro_rules! kernel {
                 v_l: a_l,
                 q: q_dot,
                 omega: cross(q, &q_ddot),
-                rot: mm(&s.rot, &hat(&s.big_omega)),
+                rot: [cross(&s.rot[0], &s.big_omega), cross(&s.rot[1], &s.big_omega), cross(&s.rot[2], &s.big_omega)],
                 big_omega: big_omega_dot,
             }
         }

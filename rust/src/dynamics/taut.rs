@@ -17,7 +17,7 @@
 use crate::math::Real;
 use crate::params::{Params, ParamsOf};
 use crate::state::TautState;
-use nalgebra::{SimdRealField, Vector3};
+use nalgebra::{Matrix3, SimdRealField, Vector3};
 
 /// The time derivative of a taut state and the cable tension.
 ///
@@ -136,15 +136,26 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
     let q_ddot = (a_l - a_s) / p.cable_length;
 
-    let d = TautState {
-        x_l: s.v_l,
-        v_l: a_l,
-        q: q_dot,
-        omega: q.cross(&q_ddot),
-        rot: s.rot * crate::math::hat(&s.big_omega),
-        big_omega: big_omega_dot,
-    };
+    let d =
+        TautState { x_l: s.v_l, v_l: a_l, q: q_dot, omega: q.cross(&q_ddot), rot: rot_hat(&s.rot, &s.big_omega), big_omega: big_omega_dot };
     (d, tension)
+}
+
+/// `Ṙ = R hat(Ω)` as three cross products: row `i` is `rᵢ × Ω` (`rᵢ` the i-th row of `R`),
+/// 18 products and 9 differences instead of the 27 products and 18 sums of the full
+/// product with hat's zeros. Entry by entry the full product is `(R_i0 h_0j + R_i1 h_1j) +
+/// R_i2 h_2j` with one `h_kj` zero: the product by zero is `±0`, and adding `±0` to the other
+/// two terms (or them to it) changes nothing but, on an exact zero, its sign; `x + (−y)` is
+/// `x − y`. So the entries are the same numbers (the sign of a zero entry aside, for finite
+/// `R`), and [`crate::lane_kernel`] computes them the same way.
+#[inline(always)]
+fn rot_hat<T: SimdRealField + Copy>(r: &Matrix3<T>, w: &Vector3<T>) -> Matrix3<T> {
+    let row = |i: usize| {
+        let (a0, a1, a2) = (r[(i, 0)], r[(i, 1)], r[(i, 2)]);
+        [a1 * w.z - a2 * w.y, a2 * w.x - a0 * w.z, a0 * w.y - a1 * w.x]
+    };
+    let ([a, b, c], [d, e, f], [g, h, i]) = (row(0), row(1), row(2));
+    Matrix3::new(a, b, c, d, e, f, g, h, i)
 }
 
 /// Cable tension `T` (N) for the given state and input; see [`taut_derivative`].
@@ -213,7 +224,6 @@ mod tests {
     //! Equilibria of equations.md §2 ("Checks any implementation should pass").
     use super::*;
     use crate::test_support::hover_derivative_tol;
-    use nalgebra::Matrix3;
 
     fn amax(d: &TautState) -> f64 {
         d.to_array().iter().fold(0.0f64, |m, x| m.max(x.abs()))

@@ -5,7 +5,8 @@
 //! `closed_loop_step_table` (table C_O + RK4 + projection), `step_taut`, and the parts of the
 //! closed-loop step: `controller_table` (table C_O alone), `taut_derivative` (one derivative),
 //! `rk4_taut` (RK4 without projection), `project` (the projection alone), `sim_step_sparse`
-//! (one step of `sim::run_into`, `record_every = 1000`) and `env_step` (one
+//! (one step of `sim::run_into`, `record_every = 1000`), `many_sparse` (one system-step of
+//! `many::simulate_many_stacked`, 0.25 s runs, `record_every = 1000`) and `env_step` (one
 //! `EnvStepper::step` row: on-the-fly C_O, 10 RK4 substeps, tension, desired state).
 use nalgebra::Vector3;
 use offsetquad::control::{Controller, Gains, GeometricController};
@@ -98,6 +99,17 @@ fn main() {
             let x0 = offsetquad::HybridState::Taut(TautState::paper_initial());
             run_into(&p, &mut c, &x0, &opts, &offsetquad::cancel::NEVER, &mut rec).unwrap();
             black_box(rec.len());
+        }
+        "many_sparse" => {
+            // `many::simulate_many_stacked` of N systems of 0.25 s (250 steps each) sharing one
+            // C_O, `record_every = 1000`, one thread: per call, N = 250 system-steps with each
+            // run's own work (clone, reset, record, rows) included.
+            use offsetquad::sim::SimOptions;
+            let ctrl = [GeometricController::paper(p, traj, Gains::default()).unwrap()];
+            let x0 = vec![offsetquad::HybridState::Taut(TautState::paper_initial()); n / 250];
+            let opts = SimOptions { duration: 0.25, record_every: 1000, ..SimOptions::default() };
+            let out = offsetquad::many::simulate_many_stacked(&[p], &ctrl, &x0, &opts, Some(1), &offsetquad::cancel::NEVER).unwrap();
+            black_box(out.runs);
         }
         "env_step" => {
             use offsetquad::control::AnyController;

@@ -575,7 +575,8 @@ pub fn run_into<C: Controller + ?Sized>(
             (Cable::Taut, _, _) => return Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
         };
         let x_l = next.load_position();
-        let finite = next.to_array().iter().all(|v| v.is_finite());
+        // A fold without early exit (branch-free, as `TautState::is_finite`).
+        let finite = next.to_array().iter().fold(true, |ok, v| ok & v.is_finite());
         if !finite || x_l.norm() > opts.envelope {
             let reason = if finite {
                 format!("|x_L| = {:.3e} m left the envelope {:.0e} m", x_l.norm(), opts.envelope)

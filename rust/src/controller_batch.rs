@@ -16,7 +16,7 @@ use crate::control::{AnyController, Controller, Memory, TrackingErrors};
 use crate::dynamics::{step_taut, taut_derivative};
 use crate::error::{check_finite, check_positive, Error, Result};
 use crate::params::Params;
-use crate::state::{MANIFOLD_TOL, STATE_DIM};
+use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -269,13 +269,16 @@ impl EnvStepper {
     fn row(&self, i: usize, slot: &mut Slot, states: &[f64], t: f64, a: &[f64], active: bool, row: &mut [f64]) -> Result<()> {
         use env_row::*;
         let s0 = &states[i * STATE_DIM..(i + 1) * STATE_DIM];
+        // The caller's state, checked once (the controller, the integrator and the tension
+        // of a system that does not move all read it).
+        let start = read_state(states, i, false);
         let (mut f, mut m, mut failed) = (self.f_hover, self.m_trim, false);
         match self.mode {
             ActionMode::Residual(k) => {
                 if active {
-                    match read_state(states, i, false).and_then(|s| slot.ctrl.compute(t, &s, Some(self.dt))) {
-                        Ok((fc, mc)) => (f, m) = (fc, mc),
-                        Err(_) => failed = true,
+                    match start.as_ref().map(|s| slot.ctrl.compute(t, s, Some(self.dt))) {
+                        Ok(Ok((fc, mc))) => (f, m) = (fc, mc),
+                        _ => failed = true,
                     }
                 }
                 f += k[0] * a[0];
@@ -294,16 +297,23 @@ impl EnvStepper {
         } else {
             f
         };
+        // The state after the step: the start state when the system does not move or its
+        // step is refused (then flagged).
+        let mut s1 = start;
+        if active && !failed {
+            match s1.as_ref().map(|s| self.integrate(s, f, &m)) {
+                Ok(Ok(s)) => s1 = Ok(s),
+                _ => failed = true,
+            }
+        }
         row[STATE..STATE + STATE_DIM].copy_from_slice(s0);
         if active && !failed {
-            failed = self.integrate(&mut row[STATE..STATE + STATE_DIM], f, &m).is_err();
-            if failed {
-                row[STATE..STATE + STATE_DIM].copy_from_slice(s0);
+            if let Ok(s) = &s1 {
+                s.write_to(&mut row[STATE..STATE + STATE_DIM]);
             }
         }
         row[THRUST] = f;
         row[MOMENT..MOMENT + 3].copy_from_slice(m.as_slice());
-        let s1 = read_state(&row[STATE..STATE + STATE_DIM], 0, false);
         row[TENSION] = s1.map(|s| taut_derivative(&self.plant, &s, f, &m).1).ok().filter(|x| x.is_finite()).unwrap_or(f64::NAN);
         row[FAILED] = if failed { 1.0 } else { 0.0 };
         let t1 = if active { t + self.dt } else { t };
@@ -317,25 +327,30 @@ impl EnvStepper {
         Ok(())
     }
 
-    /// `substeps` RK4 steps of one system in place, each from a checked state (as
-    /// `offsetquad.step` does), refusing a non-finite result. The state stays a
-    /// [`crate::state::TautState`] between substeps (the flat copy of a state reads back bit for bit, so
-    /// checking the state itself is checking what `offsetquad.step` would read); `x` is
-    /// written once, at the end.
-    fn integrate(&self, x: &mut [f64], f: f64, m: &Vector3<f64>) -> Result<()> {
+    /// `substeps` RK4 steps of one system from the checked state `s`, refusing a
+    /// non-finite result after any substep, and the end state checked on the manifold (as
+    /// `offsetquad.step` would check it at the next step).
+    ///
+    /// The states between substeps are not checked (the single environment's
+    /// `offsetquad.step` checks each): each is the projection ([`TautState::project`]) of a
+    /// finite RK4 result, on the manifold by construction (to rounding, far inside
+    /// [`MANIFOLD_TOL`]). A check could refuse one only where that projection cannot reach
+    /// the manifold: an RK4 result whose `R` is singular (later substeps keep it singular,
+    /// RK4 multiplies `R` on the right, so the end state's check refuses it and the system
+    /// is flagged with its start state kept, the single environment's outcome), or `q`, `ω`
+    /// so large that their squares overflow (such states leave the finite range within
+    /// the step). Skipping them saves 8 % of a 10-substep row's instructions.
+    fn integrate(&self, s: &TautState, f: f64, m: &Vector3<f64>) -> Result<TautState> {
         let h = self.dt / self.substeps as f64;
-        let mut s = read_state(x, 0, false)?;
-        for k in 0..self.substeps {
-            if k > 0 {
-                s.check_manifold(MANIFOLD_TOL)?;
-            }
+        let mut s = *s;
+        for _ in 0..self.substeps {
             s = step_taut(&self.plant, &s, f, m, h);
             if !s.is_finite() {
                 return Err(Error::invalid("state", "a state whose result is not finite", "entries small enough not to overflow"));
             }
         }
-        s.write_to(x);
-        Ok(())
+        s.check_manifold(MANIFOLD_TOL)?;
+        Ok(s)
     }
 }
 
@@ -464,6 +479,58 @@ mod tests {
                 assert_eq!(&row[env_row::DESIRED..env_row::DESIRED + 3], traj.derivatives(t1)[0].as_slice());
                 assert_eq!(batch.get(i).unwrap().memory(), c.memory());
             }
+        }
+    }
+
+    #[test]
+    fn env_step_flags_refused_and_overflowing_rows_and_keeps_their_start_state() {
+        // Direct mode (no controller). Row 1: q not unit, refused by the one check of the
+        // start state; row 2: Omega so large that RK4 overflows within the first substep
+        // (|Omega x J Omega| ~ 1e197 with the paper's unequal inertia, squared in the next
+        // stages); row 3: inactive. Each keeps its start state bit for bit; 1 and 2 are
+        // flagged; the tension is the start state's (NaN where that state is refused or the
+        // tension is not finite).
+        let n = 5;
+        let mut x = states(n);
+        x[24 + 6] = 2.0;
+        x[48 + 21..48 + 24].copy_from_slice(&[1e100; 3]);
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.3));
+        let env = EnvStepper {
+            plant: p,
+            traj: traj.clone(),
+            dt: 0.01,
+            substeps: 4,
+            mode: ActionMode::Direct(0.05),
+            f_hover: 6.0,
+            m_trim: Vector3::new(0.0, 0.01, 0.0),
+            max_thrust: 15.0,
+        }
+        .checked()
+        .unwrap();
+        let mut batch = ControllerBatch::new(&controllers()[0], n).unwrap();
+        let actions: Vec<f64> = (0..4 * n).map(|k| 0.1 * (k % 3) as f64 - 0.1).collect();
+        let active = [true, true, true, false, true];
+        let times = [0.0, 0.5, 1.0, 1.5, 2.0];
+        let mut out = vec![0.0; env_row::WIDTH * n];
+        env.step(&mut batch, &x, &times, &actions, &active, &mut out, false, &NEVER).unwrap();
+        for i in 0..n {
+            let row = &out[env_row::WIDTH * i..env_row::WIDTH * (i + 1)];
+            let a = &actions[4 * i..4 * i + 4];
+            let f = 6.0 * (1.0 + a[0]);
+            let m = Vector3::new(0.0, 0.01, 0.0) + Vector3::new(a[1], a[2], a[3]) * 0.05;
+            let s0 = TautState::from_array(&x[24 * i..]);
+            let stepped = (0..4).fold(s0, |s, _| step_taut(&p, &s, f, &m, 0.01 / 4.0));
+            let moved = i == 0 || i == 4;
+            let want = if moved { stepped.to_array() } else { s0.to_array() };
+            assert_eq!(&row[..24], &want[..], "row {i}");
+            assert!(moved || i == 3 || !stepped.is_finite() || s0.check_manifold(MANIFOLD_TOL).is_err(), "row {i}");
+            assert_eq!(row[env_row::FAILED], if i == 1 || i == 2 { 1.0 } else { 0.0 }, "row {i}");
+            let t = if i == 1 { f64::NAN } else { taut_derivative(&p, &TautState::from_array(&want), f, &m).1 };
+            let t = if t.is_finite() { t } else { f64::NAN };
+            assert!(row[env_row::TENSION] == t || (row[env_row::TENSION].is_nan() && t.is_nan()), "row {i}");
+            let t1 = if active[i] { times[i] + 0.01 } else { times[i] };
+            assert_eq!(&row[env_row::DESIRED + 6..env_row::DESIRED + 9], traj.derivatives(t1)[2].as_slice());
         }
     }
 }

@@ -14,8 +14,15 @@ use rayon::prelude::*;
 
 pub use crate::parallel::with_threads;
 
-/// Systems per parallel task: large enough to amortise scheduling, small enough to balance.
+/// Systems per parallel task at most (large enough to amortise scheduling; fewer in small
+/// batches, [`crate::parallel::task_rows`]) and at least.
 const CHUNK: usize = 64;
+const MIN_CHUNK: usize = 16;
+
+/// Systems per task of a batch of `n` on the current pool (a multiple of [`LANES`]).
+fn chunk_rows(n: usize) -> usize {
+    crate::parallel::task_rows(n, MIN_CHUNK, CHUNK, LANES)
+}
 
 /// Inputs of a batch call, borrowed. `thrust` has `N` entries or 1 (shared); `moment` has
 /// `3N` entries or 3 (shared).
@@ -118,8 +125,8 @@ where
     })
 }
 
-/// Runs `body(first, rows)` on consecutive chunks of [`CHUNK`] rows of `width` (the last
-/// one shorter), `first` being the index of the chunk's first system; in parallel when
+/// Runs `body(first, rows)` on consecutive chunks of [`chunk_rows`] rows of `width` (the
+/// last one shorter), `first` being the index of the chunk's first system; in parallel when
 /// `parallel`. The error returned is the first chunk's that failed (each chunk returns its
 /// lowest-index error), whatever the thread count; a raised `cancel` stops it between chunks.
 /// Allocation-free: the errors are reduced, not collected.
@@ -127,19 +134,20 @@ fn for_each_chunk<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Can
 where
     F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
 {
+    let rows = chunk_rows(out.len() / width.max(1));
     let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
-        cancel.check(0.0, c * CHUNK)?;
-        body(c * CHUNK, chunk)
+        cancel.check(0.0, c * rows)?;
+        body(c * rows, chunk)
     };
     if parallel {
         let first_err = out
-            .par_chunks_mut(width * CHUNK)
+            .par_chunks_mut(width * rows)
             .enumerate()
             .filter_map(|(c, chunk)| run_chunk((c, chunk)).err().map(|e| (c, e)))
             .min_by_key(|(c, _)| *c);
         first_err.map_or(Ok(()), |(_, e)| Err(e))
     } else {
-        out.chunks_mut(width * CHUNK).enumerate().try_for_each(run_chunk)
+        out.chunks_mut(width * rows).enumerate().try_for_each(run_chunk)
     }
 }
 
@@ -342,7 +350,8 @@ pub fn step_in_place_with(
     // The copy back in parallel too: serial, this pass over 2·N·192 bytes ran on one core while
     // the other waited (Amdahl: a serial part of s caps 2 threads at 2/(1 + s)).
     if parallel {
-        states.par_chunks_mut(STATE_DIM * CHUNK).zip(next.par_chunks(STATE_DIM * CHUNK)).for_each(|(a, b)| a.copy_from_slice(b));
+        let len = STATE_DIM * chunk_rows(states.len() / STATE_DIM);
+        states.par_chunks_mut(len).zip(next.par_chunks(len)).for_each(|(a, b)| a.copy_from_slice(b));
     } else {
         states.copy_from_slice(next);
     }

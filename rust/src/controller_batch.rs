@@ -21,7 +21,10 @@ use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
 use rayon::prelude::*;
 
-/// Rows per parallel task (a controller call is ~1-2 µs: enough to amortise scheduling).
+/// Rows per parallel task at most (a controller call is ~1-2 µs, an environment row ~6 µs:
+/// enough to amortise scheduling); fewer in small batches ([`crate::parallel::task_rows`]:
+/// 8 rows for 256 environments on 2 threads, 32 tasks, where 16 rows left 16 tasks, so that
+/// the thread that finished first waited up to 16 rows of the other's).
 const CHUNK: usize = 16;
 
 /// One system of the batch: its controller and the memory its last evaluation produced
@@ -45,25 +48,26 @@ fn for_each_row<F>(slots: &mut [Slot], out: &mut [f64], width: usize, parallel: 
 where
     F: Fn(usize, &mut Slot, &mut [f64]) -> Result<()> + Sync,
 {
+    let rows = crate::parallel::task_rows(slots.len(), 1, CHUNK, 1);
     let run = |(c, (slots, out)): (usize, (&mut [Slot], &mut [f64]))| -> Result<()> {
-        cancel.check(0.0, c * CHUNK)?;
+        cancel.check(0.0, c * rows)?;
         for (k, (slot, row)) in slots.iter_mut().zip(out.chunks_mut(width)).enumerate() {
-            body(c * CHUNK + k, slot, row)?;
+            body(c * rows + k, slot, row)?;
         }
         Ok(())
     };
     if parallel {
         // The lowest failing chunk's error (each chunk stops at its first failing row).
         slots
-            .par_chunks_mut(CHUNK)
-            .zip(out.par_chunks_mut(width * CHUNK))
+            .par_chunks_mut(rows)
+            .zip(out.par_chunks_mut(width * rows))
             .enumerate()
             .map(|c| run(c).err())
             .reduce_with(|a, b| a.or(b))
             .flatten()
             .map_or(Ok(()), Err)
     } else {
-        slots.chunks_mut(CHUNK).zip(out.chunks_mut(width * CHUNK)).enumerate().try_for_each(run)
+        slots.chunks_mut(rows).zip(out.chunks_mut(width * rows)).enumerate().try_for_each(run)
     }
 }
 

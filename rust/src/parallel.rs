@@ -2,6 +2,25 @@
 
 use crate::error::{Error, Result};
 
+/// Tasks per pool thread that a parallel batch is cut into (unless its tasks would then
+/// be smaller or larger than the caller's bounds): a call ends when its last task does, so
+/// a thread that starts late (woken from sleep) or draws the heavier rows leaves the other
+/// waiting for up to one task, 1/16 of a thread's share here (N = 1000 cut into tasks of 64
+/// rows gave 16 tasks, 1/8 of each of 2 threads' share). A task costs one of rayon's splits
+/// (well under a microsecond).
+pub const TASKS_PER_THREAD: usize = 16;
+
+/// Rows per task for `n` rows on the current pool ([`rayon::current_num_threads`]): the
+/// smallest multiple of `multiple` (4 for the lane kernel: each task's groups of 4 are then
+/// the batch's own) that gives at most [`TASKS_PER_THREAD`] tasks per thread, kept within
+/// `min..=max` (`max`: the size whose scheduling is negligible next to its work, for large
+/// batches; `min`: the smallest task worth a split). Where the rows are cut changes no
+/// result: every row is computed on its own.
+pub fn task_rows(n: usize, min: usize, max: usize, multiple: usize) -> usize {
+    let tasks = TASKS_PER_THREAD * rayon::current_num_threads().max(1);
+    n.div_ceil(tasks).clamp(min.max(1), max.max(min).max(1)).next_multiple_of(multiple.max(1))
+}
+
 /// Runs `f` on a pool of `threads` threads (`None`: rayon's global pool, every core).
 /// Pools are built once per thread count and reused (building one costs ~0.2 ms).
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
@@ -30,5 +49,24 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
             };
             Ok(pool.install(f))
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn task_rows_are_the_smallest_multiple_giving_at_most_tasks_per_thread_tasks() {
+        for k in [1usize, 2, 3, 8] {
+            for n in [1usize, 5, 255, 256, 1000, 4097, 10_000, 1_000_000] {
+                let got = with_threads(Some(k), || task_rows(n, 16, 64, 4)).unwrap();
+                // By search: the first multiple of 4 in [16, 64] whose tasks number at most
+                // TASKS_PER_THREAD per thread, else the cap.
+                let want = (16..=64).step_by(4).find(|r| r * TASKS_PER_THREAD * k >= n).unwrap_or(64);
+                assert_eq!(got, want, "{k} threads, n = {n}");
+            }
+        }
+        assert_eq!(with_threads(Some(2), || task_rows(256, 1, 16, 1)).unwrap(), 8);
     }
 }

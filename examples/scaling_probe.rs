@@ -1,0 +1,141 @@
+//! What limits the 1 → 2 thread scaling (issue 15 goal 6), separated into its causes; run
+//! it on an idle machine: `cargo run --release --example scaling_probe` (under a minute; prints
+//! one line per row, each a ratio of medians measured interleaved in this one process).
+//!
+//! * `cpu`: the same private work (one batch stepped serially, no memory shared) on 1 and
+//!   on 2 plain OS threads, no pool: the machine's own scaling, for the lane kernel (AVX2)
+//!   and one system at a time (scalar). Two vCPUs that are SMT siblings of one physical
+//!   core show well under 2x for the lane kernel, whose 1-thread run already keeps the
+//!   core's vector units busy, and nearer 2x for the scalar path.
+//! * `pool`: `batch::step_many_params_lanes` at N on a 1- and a 2-thread pool, called from
+//!   the pool (as the criterion rows `batch_step_N/*_threads_k`) and from outside it (as
+//!   Python's `Batch.step`: a hand-off to the pool and back per call).
+//! * `handoff`: one empty call through `with_threads(Some(k))` from outside the pool: the
+//!   fixed cost of a call that Python pays and criterion's rows do not.
+//! * `member`: the calling thread as one of the pool's two threads (rayon's
+//!   `use_current_thread`, on a fresh thread): serial on the caller vs that pool, at N. What
+//!   a pool that the caller joins would give Python's calls (no hand-off, the caller works).
+use nalgebra::Vector3;
+use offsetquad::batch::{step_many_params_kernel, with_threads, Inputs};
+use offsetquad::cancel::NEVER;
+use offsetquad::lanes::Kernel;
+use offsetquad::math::rot_x;
+use offsetquad::{Params, TautState, STATE_DIM};
+use std::time::Instant;
+
+fn states(n: usize) -> Vec<f64> {
+    let mut x = vec![0.0; n * STATE_DIM];
+    for i in 0..n {
+        let mut s = TautState::paper_initial();
+        s.rot = rot_x(1e-4 * i as f64);
+        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
+        s.write_to(&mut x[i * STATE_DIM..]);
+    }
+    x
+}
+
+/// One call: N systems stepped from `x` into `out`.
+fn step(x: &[f64], out: &mut [f64], kernel: Option<Kernel>, parallel: bool) {
+    let (p, thrust, moment) = ([Params::paper()], [5.7], [1e-3, -2e-3, 0.0]);
+    step_many_params_kernel(&p, x, Inputs { thrust: &thrust, moment: &moment }, 1e-3, out, parallel, kernel, &NEVER).unwrap();
+}
+
+/// Seconds of `f`, the median of `reps` runs.
+fn median(reps: usize, mut f: impl FnMut()) -> f64 {
+    let mut t: Vec<f64> = (0..reps)
+        .map(|_| {
+            let t0 = Instant::now();
+            f();
+            t0.elapsed().as_secs_f64()
+        })
+        .collect();
+    t.sort_by(f64::total_cmp);
+    t[reps / 2]
+}
+
+/// Medians of the named cases, measured in `rounds` interleaved rounds (the median of each
+/// case over the rounds), so that a change of the machine's load hits every case alike.
+fn interleaved(rounds: usize, cases: &mut [(&str, &mut dyn FnMut() -> f64)]) -> Vec<f64> {
+    let mut all = vec![Vec::new(); cases.len()];
+    for _ in 0..rounds {
+        for (k, (_, f)) in cases.iter_mut().enumerate() {
+            all[k].push(f());
+        }
+    }
+    all.into_iter()
+        .map(|mut v| {
+            v.sort_by(f64::total_cmp);
+            v[v.len() / 2]
+        })
+        .collect()
+}
+
+fn main() {
+    let rounds = 15;
+    // cpu: 1 thread doing the work once vs 2 threads each doing it once (private buffers).
+    for (name, kernel) in [("lanes", Some(Kernel::Auto)), ("scalar", None)] {
+        let n = 1000;
+        let work = move || {
+            let (x, mut out) = (states(n), vec![0.0; n * STATE_DIM]);
+            median(5, || {
+                for _ in 0..20 {
+                    step(&x, &mut out, kernel, false);
+                }
+            })
+        };
+        // Each thread times its own repetitions; with two, both run at once.
+        let mut one = || std::thread::scope(|s| s.spawn(work).join().unwrap());
+        let mut two = || {
+            std::thread::scope(|s| {
+                let (a, b) = (s.spawn(work), s.spawn(work));
+                a.join().unwrap().max(b.join().unwrap())
+            })
+        };
+        let m = interleaved(rounds, &mut [("1", &mut one), ("2", &mut two)]);
+        println!("cpu {name:6}: 1 thread {:.3} ms per 20 steps of N = {n}; 2 threads, each as much: x{:.2}", m[0] * 1e3, 2.0 * m[0] / m[1]);
+    }
+    // pool: from inside (criterion) and from outside (Python) a k-thread pool.
+    for n in [1000usize, 10_000] {
+        let x = states(n);
+        let mut out = vec![0.0; n * STATE_DIM];
+        let mut row = |k: usize, inside: bool| {
+            let reps = (2_000_000 / n).max(20);
+            if inside {
+                with_threads(Some(k), || median(reps, || step(&x, &mut out, Some(Kernel::Auto), true))).unwrap()
+            } else {
+                median(reps, || with_threads(Some(k), || step(&x, &mut out, Some(Kernel::Auto), true)).unwrap())
+            }
+        };
+        let (mut a, mut b, mut c, mut d) = (0.0, 0.0, 0.0, 0.0);
+        for _ in 0..rounds {
+            a += row(1, true);
+            b += row(2, true);
+            c += row(1, false);
+            d += row(2, false);
+        }
+        println!("pool N = {n:5}: from inside the pool 1 -> 2 threads x{:.2}; from outside (each call handed over) x{:.2}", a / b, c / d);
+    }
+    // handoff: an empty call through a k-thread pool, from outside it.
+    for k in [1usize, 2] {
+        let t = median(2001, || with_threads(Some(k), || std::hint::black_box(0)).map(drop).unwrap());
+        println!("handoff, {k}-thread pool: {:.2} us per call", t * 1e6);
+    }
+    // member: a fresh thread builds a 2-thread pool that it belongs to (it can belong to one
+    // pool only, hence not the main thread, which used the pools above).
+    for n in [1000usize, 10_000] {
+        let (serial, pooled) = std::thread::spawn(move || {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(2).use_current_thread().build().unwrap();
+            let (x, mut out) = (states(n), vec![0.0; n * STATE_DIM]);
+            let reps = (2_000_000 / n).max(20);
+            let (mut a, mut b) = (0.0, 0.0);
+            for _ in 0..rounds {
+                a += median(reps, || step(&x, &mut out, Some(Kernel::Auto), false));
+                b += median(reps, || pool.install(|| step(&x, &mut out, Some(Kernel::Auto), true)));
+            }
+            (a, b)
+        })
+        .join()
+        .unwrap();
+        println!("member N = {n:5}: serial on the caller -> a 2-thread pool the caller is part of: x{:.2}", serial / pooled);
+    }
+}

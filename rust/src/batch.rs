@@ -125,16 +125,17 @@ where
     })
 }
 
-/// Runs `body(first, rows)` on consecutive chunks of [`chunk_rows`] rows of `width` (the
-/// last one shorter), `first` being the index of the chunk's first system; in parallel when
-/// `parallel`. The error returned is the first chunk's that failed (each chunk returns its
+/// Runs `body(first, rows)` on consecutive chunks of [`chunk_rows`] rows of `width`
+/// ([`CHUNK`] when serial; the last one shorter), `first` being the index of the chunk's
+/// first system; in parallel when `parallel`. The error returned is the first chunk's that failed (each chunk returns its
 /// lowest-index error), whatever the thread count; a raised `cancel` stops it between chunks.
 /// Allocation-free: the errors are reduced, not collected.
 fn for_each_chunk<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
 where
     F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
 {
-    let rows = chunk_rows(out.len() / width.max(1));
+    // Serial: the largest tasks (the pool is not consulted, nor started).
+    let rows = if parallel { chunk_rows(out.len() / width.max(1)) } else { CHUNK };
     let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
         cancel.check(0.0, c * rows)?;
         body(c * rows, chunk)

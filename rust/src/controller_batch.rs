@@ -48,7 +48,8 @@ fn for_each_row<F>(slots: &mut [Slot], out: &mut [f64], width: usize, parallel: 
 where
     F: Fn(usize, &mut Slot, &mut [f64]) -> Result<()> + Sync,
 {
-    let rows = crate::parallel::task_rows(slots.len(), 1, CHUNK, 1);
+    // Serial: the largest tasks (the pool is not consulted, nor started).
+    let rows = if parallel { crate::parallel::task_rows(slots.len(), 1, CHUNK, 1) } else { CHUNK };
     let run = |(c, (slots, out)): (usize, (&mut [Slot], &mut [f64]))| -> Result<()> {
         cancel.check(0.0, c * rows)?;
         for (k, (slot, row)) in slots.iter_mut().zip(out.chunks_mut(width)).enumerate() {
@@ -339,11 +340,13 @@ impl EnvStepper {
     /// `offsetquad.step` checks each): each is the projection ([`TautState::project`]) of a
     /// finite RK4 result, on the manifold by construction (to rounding, far inside
     /// [`MANIFOLD_TOL`]). A check could refuse one only where that projection cannot reach
-    /// the manifold: an RK4 result whose `R` is singular (later substeps keep it singular,
-    /// RK4 multiplies `R` on the right, so the end state's check refuses it and the system
-    /// is flagged with its start state kept, the single environment's outcome), or `q`, `ω`
-    /// so large that their squares overflow (such states leave the finite range within
-    /// the step). Skipping them saves 8 % of a 10-substep row's instructions.
+    /// the manifold: an RK4 result whose `R` is (numerically) singular, or `q`, `ω` so large
+    /// that their squares overflow. RK4 multiplies `R` on the right, so a singular `R` stays
+    /// singular in the later substeps and the end state's check refuses it: the system is
+    /// flagged with its start state kept, the single environment's outcome; overflowing
+    /// states leave the finite range within the step and are refused as non-finite. Only a
+    /// state that left the manifold and came back within one step would be treated
+    /// differently. Skipping the checks saves 7 % of a 10-substep row's instructions.
     fn integrate(&self, s: &TautState, f: f64, m: &Vector3<f64>) -> Result<TautState> {
         let h = self.dt / self.substeps as f64;
         let mut s = *s;

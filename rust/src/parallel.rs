@@ -15,7 +15,8 @@ pub const TASKS_PER_THREAD: usize = 16;
 /// the batch's own) that gives at most [`TASKS_PER_THREAD`] tasks per thread, kept within
 /// `min..=max` (`max`: the size whose scheduling is negligible next to its work, for large
 /// batches; `min`: the smallest task worth a split). Where the rows are cut changes no
-/// result: every row is computed on its own.
+/// result: every row is computed on its own. For parallel paths only: reading the pool's
+/// size starts rayon's global pool (threads, allocations) when called outside any pool.
 pub fn task_rows(n: usize, min: usize, max: usize, multiple: usize) -> usize {
     let tasks = TASKS_PER_THREAD * rayon::current_num_threads().max(1);
     n.div_ceil(tasks).clamp(min.max(1), max.max(min).max(1)).next_multiple_of(multiple.max(1))

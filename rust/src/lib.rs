@@ -56,6 +56,7 @@ pub mod min_snap;
 pub mod parallel;
 pub mod params;
 pub mod present;
+pub mod pystub;
 pub mod run_spec;
 pub mod sim;
 pub mod slack_batch;

@@ -3,6 +3,7 @@
 //! records ([`SimRecord`], [`Stacked`], [`Stability`], the stats), so that the field lists,
 //! the shapes and the key order live in the core and the binding converts one tree.
 
+use crate::control::Memory;
 use crate::diagnostics::{Diagnostics, DIAGNOSTIC_FIELDS};
 use crate::dynamics::hybrid::Event;
 use crate::linear::Stability;
@@ -280,19 +281,25 @@ impl Stacked {
     }
 }
 
+impl Memory {
+    /// `{"W2c": (3,) array or None, "input": (thrust, moment (3,)) or None}`.
+    pub fn value(&self) -> Value {
+        let input = self.input.map(|(f, m)| Value::Tuple(vec![f.into(), Value::vec3(&m)]));
+        Value::Dict(vec![("W2c", self.w2c.as_ref().map(Value::vec3).into()), ("input", input.into())])
+    }
+}
+
 impl Stability {
     /// The analysis as a dict (`memory`: `W2c` and the held `input`; complex values as
     /// `(re, im)`).
     pub fn value(&self) -> Value {
-        let input = self.memory.input.map(|(f, m)| Value::Tuple(vec![f.into(), Value::vec3(&m)]));
-        let memory = Value::Dict(vec![("W2c", self.memory.w2c.as_ref().map(Value::vec3).into()), ("input", input.into())]);
         Value::Dict(vec![
             ("period", self.period.into()),
             ("dt", self.dt.into()),
             ("steps", self.steps.into()),
             ("names", self.names.clone().into()),
             ("state", Value::array1(self.state.to_array().to_vec())),
-            ("memory", memory),
+            ("memory", self.memory.value()),
             ("monodromy", Value::matrix(&self.monodromy)),
             ("multipliers", Value::complex(&self.multipliers)),
             ("mode", Value::complex(&self.mode)),

@@ -9,6 +9,7 @@
 use crate::control::{Gains, GeometricController, Memory, TrackingErrors, Variant, W2};
 use crate::controller_batch::ActionMode;
 use crate::error::{Error, Result};
+use crate::fields::Value;
 use crate::flatness::FlatReference;
 use crate::params::{Params, KEYS};
 use nalgebra::{Matrix3, Vector3};
@@ -96,6 +97,25 @@ impl Field {
             Field::Mat3(m) => *m,
         }
     }
+
+    /// The field as a result value ([`Value`], the one tree the binding converts): a float,
+    /// and a vector or matrix as a `(3,)` or `(3, 3)` array with `arrays` (the getters, the
+    /// controller's dicts), else as a list or a list of rows (`to_dict`, plain values).
+    pub fn value(&self, arrays: bool) -> Value {
+        let rows = |m: &Matrix3<f64>| (0..3).map(|i| m.row(i).iter().copied().collect()).collect::<Vec<Vec<f64>>>();
+        match (self, arrays) {
+            (Field::Num(x), _) => Value::F64(*x),
+            (Field::Vec3(v), false) => v.as_slice().to_vec().into(),
+            (Field::Mat3(m), false) => rows(m).into(),
+            (Field::Vec3(v), true) => Value::vec3(v),
+            (Field::Mat3(m), true) => Value::array(rows(m).concat(), &[3, 3]),
+        }
+    }
+}
+
+/// The dict of the named `fields`, each shown by [`Field::value`].
+pub fn dict(fields: impl IntoIterator<Item = (&'static str, Field)>, arrays: bool) -> Value {
+    Value::Dict(fields.into_iter().map(|(k, f)| (k, f.value(arrays))).collect())
 }
 
 /// `f`'s number, `default` when omitted.
@@ -314,6 +334,20 @@ mod tests {
 
     /// An inertia array of shape (3,) is a diagonal, (3, 3) a matrix, others are refused
     /// with the shape as NumPy prints it.
+    /// A matrix field comes out row by row (checked against its entries), as rows or as a
+    /// `(3, 3)` array; a vector as a list or a `(3,)` array; a number as a float either way.
+    #[test]
+    fn fields_as_values() {
+        let m = Matrix3::from_fn(|i, j| (10 * i + j) as f64);
+        let rows = |r: [[f64; 3]; 3]| Value::List(r.iter().map(|r| r.to_vec().into()).collect());
+        assert_eq!(Field::Mat3(m).value(false), rows([[0.0, 1.0, 2.0], [10.0, 11.0, 12.0], [20.0, 21.0, 22.0]]));
+        assert_eq!(Field::Mat3(m).value(true), Value::array(vec![0.0, 1.0, 2.0, 10.0, 11.0, 12.0, 20.0, 21.0, 22.0], &[3, 3]));
+        let v = Vector3::new(1.0, 2.0, 3.0);
+        assert_eq!(Field::Vec3(v).value(false), Value::List(vec![1.0.into(), 2.0.into(), 3.0.into()]));
+        assert_eq!(Field::Vec3(v).value(true), Value::array(vec![1.0, 2.0, 3.0], &[3]));
+        assert_eq!(dict([("k", Field::Num(2.5))], true), Value::Dict(vec![("k", Value::F64(2.5))]));
+    }
+
     #[test]
     fn inertia_arrays_are_read_by_shape() {
         let k = PARAMS_FIELDS[2].1;

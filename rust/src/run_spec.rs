@@ -64,12 +64,9 @@ pub type Failure = (&'static str, String, f64, usize);
 /// each checked on the manifold (a row's error names `initial_states: states[i]`).
 pub fn initial_states(values: &[f64], shape: &[usize]) -> Result<Vec<HybridState>> {
     crate::error::check_len("initial_states", values.len(), shape)?;
-    let named = |e: Error| match e {
-        Error::Invalid { field, value, expected } => Error::Invalid { field: format!("initial_states: {field}"), value, expected },
-        other => other,
-    };
+    let named = under("initial_states");
     match shape {
-        [n, STATE_DIM] => (0..*n).map(|i| crate::batch::read_state(values, i, true).map(HybridState::Taut).map_err(named)).collect(),
+        [n, STATE_DIM] => (0..*n).map(|i| crate::batch::read_state(values, i, true).map(HybridState::Taut).map_err(&named)).collect(),
         _ => {
             let x = crate::TautState::from_slice(values)?;
             x.check_manifold(crate::state::MANIFOLD_TOL)?;
@@ -91,6 +88,30 @@ pub fn failure(error: &Error) -> Option<Failure> {
 pub fn interrupted(rec: &SimRecord) -> Failure {
     let t_end = rec.t.last().copied().unwrap_or(0.0);
     ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len())
+}
+
+/// An error of the argument `arg`, its field named under it (`initial_state: q (state[6:9])`).
+fn under(arg: &str) -> impl Fn(Error) -> Error + '_ {
+    move |e| match e {
+        Error::Invalid { field, value, expected } => Error::Invalid { field: format!("{arg}: {field}"), value, expected },
+        other => other,
+    }
+}
+
+/// The modes of `simulate`'s `initial_mode`: whether the initial state is slack.
+pub const INITIAL_MODES: [(&str, bool); 2] = [("taut", false), ("slack", true)];
+
+/// `simulate`'s `initial_state` (its 24 entries `values`) in the layout of its mode: taut,
+/// checked on the manifold to [`crate::MANIFOLD_TOL`], or slack (checked finite); an error
+/// names `initial_state`.
+pub fn initial_state(values: &[f64], slack: bool) -> Result<HybridState> {
+    let named = under("initial_state");
+    if slack {
+        return crate::SlackState::from_slice(values).map(HybridState::Slack).map_err(named);
+    }
+    let x = crate::TautState::from_slice(values).map_err(&named)?;
+    x.check_manifold(crate::MANIFOLD_TOL).map_err(named)?;
+    Ok(HybridState::Taut(x))
 }
 
 /// The `(24,)` state `data` in the layout of `mode`, checked on its manifold.
@@ -189,5 +210,20 @@ mod tests {
         rows[STATE_DIM + 6] += 0.5;
         assert!(initial_states(&rows, &[3, STATE_DIM]).unwrap_err().to_string().starts_with("initial_states: states[1]: "));
         assert!(initial_states(&rows[STATE_DIM..2 * STATE_DIM], &[STATE_DIM]).is_err());
+    }
+
+    /// `simulate`'s one initial state: taut on the manifold or slack; an error names
+    /// `initial_state` and the entry.
+    #[test]
+    fn initial_state_of_either_mode() {
+        let mut x = crate::TautState::hover(nalgebra::Vector3::zeros(), 0.0).to_array();
+        assert!(matches!(initial_state(&x, false), Ok(HybridState::Taut(_))));
+        x[6] += 0.5;
+        assert!(initial_state(&x, false).unwrap_err().to_string().starts_with("initial_state: q (state[6:9]) must be a unit vector"));
+        assert!(matches!(initial_state(&x, true), Ok(HybridState::Slack(_))));
+        x[0] = f64::NAN;
+        for slack in [false, true] {
+            assert!(initial_state(&x, slack).unwrap_err().to_string().starts_with("initial_state: state"), "{slack}");
+        }
     }
 }

@@ -1,8 +1,9 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
+use crate::args_sim::dict;
 use crate::convert::{choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
-use crate::macros_control::{ctor, fields_dict, memory_dict, read_fields, value_class};
+use crate::macros_control::{ctor, read_fields, value_class};
 use crate::params::{Par, PyParams};
 use crate::trajectory::{finite_time, keep, trajectory_arg, v3py, Held, Slot};
 use crate::value::Ctor;
@@ -12,7 +13,7 @@ use offsetquad::control::{
     AnyController, AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference,
     QuadAttitudeController, Variant,
 };
-use offsetquad::present::{pack_memory, unpack_memory, MemoryState, GAIN_FIELDS, VARIANTS, W2S};
+use offsetquad::present::{self, pack_memory, unpack_memory, MemoryState, GAIN_FIELDS, VARIANTS, W2S};
 use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use offsetquad::trajectory::Trajectory;
 use pyo3::exceptions::{PyAttributeError, PyKeyboardInterrupt};
@@ -157,13 +158,13 @@ impl PyController {
     #[doc = pydoc!(Controller.memory)]
     #[getter]
     fn memory<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        memory_dict(py, &self.inner.memory())
+        dict(py, self.inner.memory().value())
     }
 
     #[doc = pydoc!(Controller.errors)]
     #[getter]
     fn errors<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
-        fields_dict(py, self.inner.errors().fields(), true)
+        dict(py, present::dict(self.inner.errors().fields(), true))
     }
 
     #[doc = pydoc!(Controller.reset)]
@@ -174,7 +175,7 @@ impl PyController {
     #[doc = pydoc!(Controller.reference)]
     fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
-        fields_dict(py, Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?.fields(), true)
+        dict(py, present::dict(Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?.fields(), true))
     }
 
     #[doc = pydoc!(Controller.desired_position)]

@@ -6,7 +6,6 @@
 use crate::control::PyController;
 use crate::convert::{self, array, bad_shape, fixed, float};
 use crate::errors::{type_error, value_error, PyResult};
-use crate::macros_control::memory_dict;
 use crate::params::PyParams;
 use crate::trajectory::PyTrajectory;
 use nalgebra::Vector3;
@@ -116,7 +115,7 @@ impl PyControllerBatch {
     #[doc = pydoc!(ControllerBatch.memory)]
     fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
         let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
-        memory_dict(py, &offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")))
+        crate::args_sim::dict(py, offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")).value())
     }
 }
 

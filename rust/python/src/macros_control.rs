@@ -1,17 +1,11 @@
 //! The plumbing `Gains`, `Params` and the controllers share (issue 14: the binding only
-//! converts; what the fields are is `offsetquad::present`): reading keywords as the core's
-//! [`Kind`]s, showing the core's [`Field`]s as Python values, the memory dict, the
-//! `value_class!` block (getters, `to_dict`, `from_dict`, `replace`, `__repr__`, `__eq__`,
+//! converts; what the fields are is `offsetquad::present`, shown as the core's result tree
+//! `fields::Value`): reading keywords as the core's [`Kind`]s, the `value_class!` block (getters, `to_dict`, `from_dict`, `replace`, `__repr__`, `__eq__`,
 //! `__reduce__`) and `ctor!` (a controller's constructor arguments).
 
 use crate::convert::{array, float, is_array_like, vec3, Any, Opt};
 use crate::errors::PyResult;
-use crate::trajectory::{m3py, v3py};
-use crate::value::{dict_of, plain};
-use offsetquad::control::Memory;
 use offsetquad::present::{Field, Kind};
-use pyo3::prelude::*;
-use pyo3::types::PyDict;
 
 /// Reads the keywords `args` (None: omitted) as the core's `fields` (name, kind), in order.
 pub fn read_fields<const N: usize>(args: [Opt; N], fields: &[(&str, Kind); N]) -> PyResult<[Option<Field>; N]> {
@@ -35,28 +29,6 @@ fn read(x: &Any, name: &str, kind: Kind) -> PyResult<Field> {
     })
 }
 
-/// A field as a plain value (float, list, list of rows) or, with `arrays`, as a float or a
-/// NumPy array.
-pub fn show<'py>(py: Python<'py>, f: &Field, arrays: bool) -> PyResult<Any<'py>> {
-    match (f, arrays) {
-        (Field::Num(x), _) => plain(py, *x),
-        (Field::Vec3(v), false) => plain(py, v.as_slice().to_vec()),
-        (Field::Mat3(m), false) => plain(py, crate::params::rows3(m)),
-        (Field::Vec3(v), true) => Ok(v3py(py, v).into_any()),
-        (Field::Mat3(m), true) => Ok(m3py(py, m)?.into_any()),
-    }
-}
-
-/// The dict of the core's named `fields`, shown by [`show`].
-pub fn fields_dict<'py, const N: usize>(py: Python<'py>, fields: [(&'static str, Field); N], arrays: bool) -> PyResult<Bound<'py, PyDict>> {
-    dict_of(py, fields.into_iter().map(|(k, f)| show(py, &f, arrays).map(|v| (k, v))).collect::<PyResult<Vec<_>>>()?)
-}
-
-/// `{"W2c": (3,) or None, "input": (thrust, moment (3,)) or None}`.
-pub fn memory_dict<'py>(py: Python<'py>, mem: &Memory) -> PyResult<Bound<'py, PyDict>> {
-    dict_of(py, [("W2c", plain(py, mem.w2c.map(|w| v3py(py, &w)))?), ("input", plain(py, mem.input.map(|(f, m)| (f, v3py(py, &m))))?)])
-}
-
 /// The methods of a frozen value class `$py` (Python name `$class`) around a core value `inner`
 /// with named fields (`$fields`: the core's keywords and kinds; `inner.fields()` its
 /// `to_dict`): `to_dict`, `from_dict`, `replace`, the getters `get name = field` (the core
@@ -70,7 +42,7 @@ macro_rules! value_class {
 
             #[doc = pydoc!($class . to_dict)]
             fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, ::pyo3::types::PyDict>> {
-                $crate::macros_control::fields_dict(py, self.inner.fields(), false)
+                $crate::args_sim::dict(py, ::offsetquad::present::dict(self.inner.fields(), false))
             }
 
             #[doc = pydoc!($class . from_dict)]
@@ -93,7 +65,7 @@ macro_rules! value_class {
                 #[getter]
                 #[allow(non_snake_case)]
                 fn $name<'py>(&self, py: Python<'py>) -> PyResult<$crate::convert::Any<'py>> {
-                    $crate::macros_control::show(py, &self.inner.$field.into(), true)
+                    $crate::args_sim::to_py(py, ::offsetquad::present::Field::from(self.inner.$field).value(true))
                 }
             )*
 

@@ -3,7 +3,6 @@
 use crate::convert::{Any, Arr1, Opt};
 use crate::errors::PyResult;
 use crate::macros_control::{read_fields, value_class};
-use nalgebra::Matrix3;
 use numpy::PyArray1;
 use offsetquad::params::Params;
 use offsetquad::present::PARAMS_FIELDS;
@@ -17,11 +16,6 @@ pub type Par<'py> = Bound<'py, PyParams>;
 #[pyclass(frozen, subclass, name = "Params", module = "offsetquad._core")]
 pub struct PyParams {
     pub inner: Params,
-}
-
-/// The rows of a 3x3 matrix.
-pub fn rows3(m: &Matrix3<f64>) -> Vec<Vec<f64>> {
-    (0..3).map(|i| (0..3).map(|j| m[(i, j)]).collect()).collect()
 }
 
 impl PyParams {

@@ -2,10 +2,10 @@
 //! NumPy arrays; controllers written in Python.
 
 use crate::args_sim::dict;
-use crate::control::{read_taut_state, PyController};
+use crate::control::PyController;
 use crate::convert::{array, bad_shape, choice, fixed, float, vec3, Any, Opt};
 use crate::convert::{given, opt_count, opt_real};
-use crate::errors::{type_error, value_error, PyResult};
+use crate::errors::{type_error, PyResult};
 use crate::interrupt::detach_interruptible;
 use crate::params::{Par, PyParams};
 use crate::vehicle_disturbance::disturbance_error;
@@ -16,8 +16,8 @@ use offsetquad::control::AnyController;
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::run_spec::{self, Failure, RunSpec};
 use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord};
-use offsetquad::state::{SlackState, TautState, STATE_DIM};
-use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use offsetquad::state::{TautState, STATE_DIM};
+use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -108,7 +108,7 @@ pub fn simulate<'py>(
     let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback((rotors, wind, drag, sensing), disturbance)?;
     let disturbance_fn = dist_fn.as_ref().map(|f| offsetquad::vehicle::DisturbanceCallback(f));
     let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, disturbance_fn, ..opts };
-    let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
+    let (x0, plant) = (initial_arg(initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
@@ -124,17 +124,10 @@ pub fn simulate<'py>(
     finish(py, outcome, py_err)
 }
 
-/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked.
-fn initial_arg(py: Python<'_>, initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
-    // Value errors get the argument's name; type and memory errors already carry it.
-    let named = |e: crate::errors::Fail| match e.0.is_instance_of::<PyValueError>(py) {
-        true => value_error(format!("initial_state: {}", e.0.value(py))),
-        false => e,
-    };
-    match choice("initial_mode", initial_mode, &[("taut", false), ("slack", true)])? {
-        false => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(named)?)),
-        true => Ok(HybridState::Slack(SlackState::from_slice(&fixed(initial_state, "initial_state", &[STATE_DIM])?)?)),
-    }
+/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked by the core.
+fn initial_arg(initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
+    let slack = choice("initial_mode", initial_mode, &run_spec::INITIAL_MODES)?;
+    Ok(run_spec::initial_state(&fixed(initial_state, "initial_state", &[STATE_DIM])?, slack)?)
 }
 
 /// `simulate`'s return value from the run's outcome and the exception a Python callback or

@@ -4,7 +4,7 @@
 use crate::convert::{array, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::callback::{self, keep_first, Callback, ErrorSlot};
 use offsetquad::error::check_finite;
@@ -58,10 +58,6 @@ impl Held {
 
 pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr1<'py> {
     PyArray1::from_slice(py, v.as_slice())
-}
-
-pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
-    Ok(PyArray2::from_vec2(py, &crate::params::rows3(m))?)
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.

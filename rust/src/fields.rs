@@ -4,11 +4,14 @@
 //! the shapes and the key order live in the core and the binding converts one tree.
 
 use crate::control::Memory;
+use crate::controller_batch::env_row;
 use crate::diagnostics::{Diagnostics, DIAGNOSTIC_FIELDS};
 use crate::dynamics::hybrid::Event;
 use crate::linear::Stability;
+use crate::present::columns;
 use crate::sim::{SimRecord, TensionStats, ThrustStats};
 use crate::stack::{Column, ColumnBuf, Stacked};
+use crate::state::STATE_DIM;
 use crate::vehicle::RotorStats;
 use nalgebra::{Complex, DMatrix, Vector3};
 
@@ -309,6 +312,28 @@ impl Stability {
     }
 }
 
+/// `ControllerBatch.compute`'s result from its `(n, 4)` rows `[f, M]`: the thrusts `(n,)`
+/// and the moments `(n, 3)`.
+pub fn thrust_moment(out: &[f64], n: usize) -> Value {
+    Value::Tuple(vec![Value::array1(columns(out, 4, 0, 1)), Value::array(columns(out, 4, 1, 3), &[n, 3])])
+}
+
+/// `EnvStepper.step`'s result from its `n` rows ([`env_row`]): the states `(n, 24)`, the
+/// thrusts `(n,)`, the moments `(n, 3)`, whether each failed `(n,)`, the tensions `(n,)`,
+/// the desired attitudes `(n, 3, 3)`.
+pub fn env_outputs(out: &[f64], n: usize) -> Value {
+    let part = |lo: usize, w: usize| columns(out, env_row::WIDTH, lo, w);
+    let failed = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
+    Value::Tuple(vec![
+        Value::array(part(env_row::STATE, STATE_DIM), &[n, STATE_DIM]),
+        Value::array1(part(env_row::THRUST, 1)),
+        Value::array(part(env_row::MOMENT, 3), &[n, 3]),
+        Value::bools(failed),
+        Value::array1(part(env_row::TENSION, 1)),
+        Value::array(part(env_row::DESIRED, 9), &[n, 3, 3]),
+    ])
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -358,6 +383,24 @@ mod tests {
         assert_eq!(rotor_thrust(vec![1.0; 12], &[3], 4).shape(), Some([3, 4].as_slice()));
         let st = RotorStats { samples: 4, saturated: 1, ..RotorStats::new() };
         assert_eq!(st.value().get("saturated_fraction"), Some(&Value::F64(0.25)));
+    }
+
+    /// The batch outputs are cut from their rows by column, each row's entries in order.
+    #[test]
+    fn batch_outputs_by_column() {
+        let out: Vec<f64> = (0..8).map(f64::from).collect();
+        let want = Value::Tuple(vec![Value::array1(vec![0.0, 4.0]), Value::array(vec![1.0, 2.0, 3.0, 5.0, 6.0, 7.0], &[2, 3])]);
+        assert_eq!(thrust_moment(&out, 2), want);
+        let mut rows = vec![0.0; 2 * env_row::WIDTH];
+        rows[env_row::WIDTH + env_row::FAILED] = 1.0;
+        rows[env_row::WIDTH + env_row::TENSION] = 7.0;
+        let Value::Tuple(items) = env_outputs(&rows, 2) else { panic!("a tuple") };
+        assert_eq!(
+            items.iter().map(|v| v.shape().unwrap().to_vec()).collect::<Vec<_>>(),
+            [vec![2, 24], vec![2], vec![2, 3], vec![2], vec![2], vec![2, 3, 3]]
+        );
+        assert_eq!(items[3], Value::bools(vec![false, true]));
+        assert_eq!(items[4], Value::array1(vec![0.0, 7.0]));
     }
 
     /// The diagnostics' `R_c` (width 9) is `(.., 3, 3)`; the others `(.., width)`.

@@ -5,7 +5,7 @@
 
 use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState, Mode};
 use crate::error::{Error, Result};
-use crate::sim::{Cable, SimOptions, SimRecord};
+use crate::sim::{Cable, SimFailure, SimOptions, SimRecord};
 use crate::state::STATE_DIM;
 
 /// The run arguments shared by `simulate` and `simulate_many` (no thrust limits, no vehicle).
@@ -88,6 +88,25 @@ pub fn failure(error: &Error) -> Option<Failure> {
 pub fn interrupted(rec: &SimRecord) -> Failure {
     let t_end = rec.t.last().copied().unwrap_or(0.0);
     ("interrupted", format!("interrupted at t = {t_end} s"), t_end, rec.len())
+}
+
+/// What a run returns from its `outcome`, `interrupted` when the caller stopped it (Ctrl-C,
+/// seen by the signal poll or raised inside a callback): the record (the partial one of a
+/// run that ended early) with `None` or the [`Failure`] that ended it, or the error of a run
+/// that did not start (a bad argument: no partial record).
+pub fn outcome(outcome: std::result::Result<SimRecord, SimFailure>, interrupted: bool) -> Result<(SimRecord, Option<Failure>)> {
+    match (outcome, interrupted) {
+        (Ok(rec), false) => Ok((rec, None)),
+        (outcome, true) => {
+            let rec = outcome.unwrap_or_else(|fail| fail.record);
+            let info = self::interrupted(&rec);
+            Ok((rec, Some(info)))
+        }
+        (Err(fail), false) => match failure(&fail.error) {
+            Some(info) => Ok((fail.record, Some(info))),
+            None => Err(fail.error),
+        },
+    }
 }
 
 /// An error of the argument `arg`, its field named under it (`initial_state: q (state[6:9])`).
@@ -210,6 +229,23 @@ mod tests {
         rows[STATE_DIM + 6] += 0.5;
         assert!(initial_states(&rows, &[3, STATE_DIM]).unwrap_err().to_string().starts_with("initial_states: states[1]: "));
         assert!(initial_states(&rows[STATE_DIM..2 * STATE_DIM], &[STATE_DIM]).is_err());
+    }
+
+    /// A finished run has no failure; a diverged one keeps its record and says when; a bad
+    /// argument is an error; an interrupted run keeps its record, however it ended.
+    #[test]
+    fn outcomes() {
+        let rec = |n: usize| SimRecord { t: vec![0.5; n], ..Default::default() };
+        assert_eq!(outcome(Ok(rec(2)), false).unwrap().1, None);
+        let diverged = Error::Diverged { time: 1.5, step: 3, reason: "x".into() };
+        let (r, info) = outcome(Err(SimFailure { error: diverged, record: rec(3) }), false).unwrap();
+        assert_eq!((r.t.len(), info.map(|i| (i.0, i.2, i.3))), (3, Some(("diverged", 1.5, 3))));
+        let bad = Error::invalid("dt", -1.0, "> 0");
+        assert_eq!(outcome(Err(SimFailure { error: bad.clone(), record: rec(0) }), false).unwrap_err(), bad);
+        for run in [Ok(rec(2)), Err(SimFailure { error: bad, record: rec(2) })] {
+            let (r, info) = outcome(run, true).unwrap();
+            assert_eq!((r.t.len(), info.map(|i| (i.0, i.2, i.3))), (2, Some(("interrupted", 0.5, 2))));
+        }
     }
 
     /// `simulate`'s one initial state: taut on the manifold or slack; an error names

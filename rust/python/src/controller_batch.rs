@@ -3,18 +3,20 @@
 //! step in Rust), issue 15 item 5. Conversion only: the logic is
 //! `offsetquad::controller_batch`.
 
+use crate::args_sim::to_py;
 use crate::control::PyController;
 use crate::convert::{self, array, bad_shape, fixed, float};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::params::PyParams;
 use crate::trajectory::PyTrajectory;
 use nalgebra::Vector3;
-use numpy::{PyArray1, PyArrayMethods, PyReadonlyArray1};
+use numpy::PyReadonlyArray1;
 use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
-use offsetquad::present::{columns, runs_parallel, MAX_BATCH};
+use offsetquad::fields;
+use offsetquad::present::{runs_parallel, MAX_BATCH};
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple};
+use pyo3::types::PyDict;
 
 #[doc = pydoc!(ControllerBatch)]
 #[pyclass(name = "ControllerBatch", module = "offsetquad._core")]
@@ -24,11 +26,6 @@ pub struct PyControllerBatch {
     /// The controller the copies were made from: its Python trajectory or reference (shared
     /// by the copies) leaves its exceptions in that controller's slot.
     proto: Py<PyController>,
-}
-
-/// A `(rows, width)` float64 array from a flat buffer.
-fn rows_array<'py>(py: Python<'py>, data: Vec<f64>, rows: usize, width: usize) -> PyResult<Bound<'py, PyAny>> {
-    Ok(PyArray1::from_vec(py, data).reshape([rows, width])?.into_any())
 }
 
 /// `states` as (n, 24), `times` as a number or (n,).
@@ -96,13 +93,13 @@ impl PyControllerBatch {
         t: &Bound<'py, PyAny>,
         states: &Bound<'py, PyAny>,
         dt: Option<&Bound<'py, PyAny>>,
-    ) -> PyResult<(Bound<'py, PyAny>, Bound<'py, PyAny>)> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         let n = self.inner.len();
         let (x, times) = batch_args(states, t, n)?;
         let hold = crate::convert::opt_real(dt, "dt")?;
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
         self.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
-        Ok((PyArray1::from_vec(py, columns(&out, 4, 0, 1)).into_any(), rows_array(py, columns(&out, 4, 1, 3), n, 3)?))
+        to_py(py, fields::thrust_moment(&out, n))
     }
 
     #[doc = pydoc!(ControllerBatch.reset)]
@@ -168,7 +165,7 @@ impl PyEnvStepper {
         t: &Bound<'py, PyAny>,
         actions: &Bound<'py, PyAny>,
         active: PyReadonlyArray1<'py, bool>,
-    ) -> PyResult<Bound<'py, PyTuple>> {
+    ) -> PyResult<Bound<'py, PyAny>> {
         let mut b = batch.try_borrow_mut().map_err(|_| value_error("batch is in use"))?;
         let n = b.inner.len();
         let (x, times) = batch_args(states, t, n)?;
@@ -178,24 +175,8 @@ impl PyEnvStepper {
         let env = &self.inner;
         let size = (n * env.substeps) as f64;
         b.run(py, size, |b, par, cancel| env.step(b, &x, &times, &a, &act, &mut out, par, cancel))?;
-        env_outputs(py, &out, n)
+        to_py(py, fields::env_outputs(&out, n))
     }
-}
-
-/// Splits the rows of [`EnvStepper::step`] into the arrays `step` returns.
-fn env_outputs<'py>(py: Python<'py>, out: &[f64], n: usize) -> PyResult<Bound<'py, PyTuple>> {
-    let part = |lo: usize, w: usize| columns(out, env_row::WIDTH, lo, w);
-    let failed: Vec<bool> = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
-    let desired = PyArray1::from_vec(py, part(env_row::DESIRED, 9)).reshape([n, 3, 3])?.into_any();
-    let items = [
-        rows_array(py, part(env_row::STATE, STATE_DIM), n, STATE_DIM)?,
-        PyArray1::from_vec(py, part(env_row::THRUST, 1)).into_any(),
-        rows_array(py, part(env_row::MOMENT, 3), n, 3)?,
-        PyArray1::from_vec(py, failed).into_any(),
-        PyArray1::from_vec(py, part(env_row::TENSION, 1)).into_any(),
-        desired,
-    ];
-    Ok(PyTuple::new(py, items)?)
 }
 
 /// Registers the classes of this file.

@@ -131,26 +131,19 @@ fn initial_arg(initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridSt
 }
 
 /// `simulate`'s return value from the run's outcome and the exception a Python callback or
-/// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
+/// the signal poll raised: the record with `None` or a [`Failure`] (the core's
+/// `run_spec::outcome`; Ctrl-C keeps the partial record), or the exception.
 fn finish<'py>(
     py: Python<'py>,
     outcome: std::result::Result<SimRecord, SimFailure>,
     py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
-    match (outcome, py_err) {
-        (Ok(rec), None) => Ok((dict(py, rec.into_value())?, None)),
-        // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
-        (outcome, Some(e)) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
-            let rec = outcome.unwrap_or_else(|fail| fail.record);
-            let info = run_spec::interrupted(&rec);
-            Ok((dict(py, rec.into_value())?, Some(info)))
-        }
-        (_, Some(e)) => Err(e.into()),
-        (Err(fail), None) => match run_spec::failure(&fail.error) {
-            Some(info) => Ok((dict(py, fail.record.into_value())?, Some(info))),
-            None => Err(fail.error.into()),
-        },
-    }
+    let ctrl_c = match py_err {
+        Some(e) if !e.is_instance_of::<PyKeyboardInterrupt>(py) => return Err(e.into()),
+        e => e.is_some(),
+    };
+    let (rec, info) = run_spec::outcome(outcome, ctrl_c)?;
+    Ok((dict(py, rec.into_value())?, info))
 }
 
 /// One item (a `Params` or a controller) or a sequence of them.

@@ -4,8 +4,9 @@
 use super::convert::{array, float, opt_float, shape_str, type_name, vec3, Any};
 use crate::convert::{given, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
+use crate::trajectory::v3py;
 use nalgebra::Vector3;
-use numpy::{PyArray1, PyArrayMethods};
+use numpy::PyArray1;
 use offsetquad::fields::Value;
 use offsetquad::vehicle::{Drag, Dryden, Noise, Rotors, Sensing, Vehicle, Wind};
 use pyo3::prelude::*;
@@ -13,10 +14,7 @@ use pyo3::types::PyDict;
 
 pub(crate) use super::vehicle_disturbance::PyDisturbance;
 
-/// An optional argument.
-pub(crate) type Opt<'a, 'py> = Option<&'a Any<'py>>;
-/// A float64 NumPy array.
-pub(crate) type Arr<'py> = Bound<'py, PyArray1<f64>>;
+pub(crate) use crate::convert::{Arr1 as Arr, Opt};
 
 /// `#[pymethods]` of a class wrapping `inner`, its `repr` the `Display` of `inner`: getters
 /// written `/// doc` `name: Type = |s| expr;` (`s` is `&self.inner`), then getters of a core
@@ -53,16 +51,6 @@ fn positions_arg(obj: &Any<'_>) -> PyResult<Vec<Vector3<f64>>> {
         [_, 3] => Ok(a.data().chunks(3).map(Vector3::from_column_slice).collect()),
         s => Err(value_error(format!("positions must have shape (k, 3) in m (body frame), got shape {}", shape_str(s)))),
     }
-}
-
-/// A float array as a NumPy array of `shape`.
-pub(crate) fn shaped<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Any<'py>> {
-    Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
-}
-
-/// A 3-vector as a NumPy array.
-pub(crate) fn out3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr<'py> {
-    PyArray1::from_slice(py, v.as_slice())
 }
 
 /// `(f, M)` arguments: a thrust (N) and a moment (3,) N m (finite: checked by the core).
@@ -127,7 +115,7 @@ methods! { PyRotors;
     #[doc = pydoc!(Rotors.wrench)]
     fn wrench<'py>(&self, py: Python<'py>, thrusts: &Any<'py>) -> PyResult<(f64, Arr<'py>)> {
         let (f, m) = self.inner.wrench_checked(&array(thrusts, "thrusts")?.data())?;
-        Ok((f, out3(py, &m)))
+        Ok((f, v3py(py, &m)))
     }
 
     fn __eq__(&self, other: &Any<'_>) -> bool {
@@ -240,7 +228,7 @@ methods! { PyWind;
     #[doc = pydoc!(Wind.sample)]
     fn sample<'py>(&self, py: Python<'py>, dt: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let n = super::convert::int(n, "n", 1, 100_000_000)? as usize;
-        shaped(py, self.inner.sample(float(dt, "dt")?, n)?, &[n, 3])
+        crate::args_sim::to_py(py, Value::array(self.inner.sample(float(dt, "dt")?, n)?, &[n, 3]))
     }
 
     #[doc = pydoc!(Wind.psd)]
@@ -282,7 +270,7 @@ methods! { PyDrag; ; ;
     ) -> PyResult<(Arr<'py>, Arr<'py>)> {
         let s = super::control::read_taut_state(state)?;
         let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(vec3(wind, "wind")?));
-        Ok((out3(py, &e.force_quad), out3(py, &e.force_load)))
+        Ok((v3py(py, &e.force_quad), v3py(py, &e.force_load)))
     }
 }
 
@@ -330,6 +318,6 @@ methods! { PySensing;
     fn measure<'py>(&self, py: Python<'py>, state: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let s = super::control::read_taut_state(state)?;
         let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;
-        shaped(py, self.inner.measure_many(&s, n)?, &[n, 24])
+        crate::args_sim::to_py(py, Value::array(self.inner.measure_many(&s, n)?, &[n, 24]))
     }
 }

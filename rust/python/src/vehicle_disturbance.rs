@@ -4,7 +4,8 @@
 use crate::convert::given;
 use crate::convert::{float, opt_float, type_name, vec3, Any};
 use crate::errors::{type_error, value_error, PyResult};
-use crate::vehicle::{out3, Arr, Opt};
+use crate::trajectory::v3py;
+use crate::vehicle::{Arr, Opt};
 use numpy::PyArray1;
 use offsetquad::callback::{FnDisturbance, Returned};
 use offsetquad::vehicle::{Disturbance, External, Shape};
@@ -79,7 +80,7 @@ impl PyDisturbance {
     #[allow(clippy::type_complexity)]
     fn at<'py>(&self, py: Python<'py>, t: &Any<'py>) -> PyResult<(Arr<'py>, Arr<'py>, Arr<'py>)> {
         let e = self.inner.at_checked(float(t, "t")?)?;
-        Ok((out3(py, &e.force_quad), out3(py, &e.moment), out3(py, &e.force_load)))
+        Ok((v3py(py, &e.force_quad), v3py(py, &e.moment), v3py(py, &e.force_load)))
     }
 
     fn __add__(&self, other: &Any<'_>) -> PyResult<Self> {

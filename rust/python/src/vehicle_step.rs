@@ -2,11 +2,13 @@
 //! `ExternalBatch`) and its record items: conversion only; the steps are
 //! `offsetquad::vehicle::rotors` and `offsetquad::vehicle::batch`.
 
+use crate::args_sim::to_py;
 use crate::convert::given;
 use crate::convert::{array, float, shape_str, Any};
 use crate::errors::{value_error, PyResult};
-use crate::vehicle::{shaped, Opt, PyRotors};
+use crate::vehicle::{Opt, PyRotors};
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::fields::Value;
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
 use pyo3::prelude::*;
 use std::sync::Mutex;
@@ -42,7 +44,7 @@ pub fn rotors_step<'py>(
     let (mut fb, mut mb, mut sat) = (vec![0.0; n], vec![0.0; 3 * n], vec![false; n]);
     let u = offsetquad::batch::Inputs { thrust: &f.data(), moment: &m.data() };
     offsetquad::vehicle::rotors::control_many(&r, &mut state, started.is_some(), u, float(dt, "dt")?, &mut fb, &mut mb, &mut sat)?;
-    Ok((shaped(py, fb, &[n])?, shaped(py, mb, &[n, 3])?, shaped(py, state, &[n, r.count()])?, sat))
+    Ok((to_py(py, Value::array1(fb))?, to_py(py, Value::array(mb, &[n, 3]))?, to_py(py, Value::array(state, &[n, r.count()]))?, sat))
 }
 
 /// An optional float array argument (empty when None).

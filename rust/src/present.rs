@@ -11,6 +11,7 @@ use crate::controller_batch::ActionMode;
 use crate::error::{Error, Result};
 use crate::fields::Value;
 use crate::flatness::FlatReference;
+use crate::min_snap::MinSnap;
 use crate::params::{Params, KEYS};
 use nalgebra::{Matrix3, Vector3};
 
@@ -254,6 +255,31 @@ pub fn unpack_memory(state: MemoryState) -> (Memory, TrackingErrors) {
     (mem, TrackingErrors::from_rows(e))
 }
 
+impl MinSnap {
+    /// What the Python `repr` shows: `MinSnap(3 points, t = 0 .. 2 s, rest=True, order=4)`.
+    pub fn describe(&self) -> String {
+        let (t, rest) = (self.times(), if self.rest() { "True" } else { "False" });
+        format!("MinSnap({} points, t = {} .. {} s, rest={rest}, order={})", t.len(), t[0], t[t.len() - 1], self.order())
+    }
+}
+
+/// The value named `s` among the named `choices` (a Python keyword's string options); else
+/// the error "`name` must be 'a' or 'b', got 's'".
+pub fn choice<T: Clone>(name: &str, s: &str, choices: &[(&str, T)]) -> Result<T> {
+    match choices.iter().find(|(k, _)| *k == s) {
+        Some((_, v)) => Ok(v.clone()),
+        None => {
+            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
+            Err(Error::invalid(name, format!("'{s}'"), names.join(" or ")))
+        }
+    }
+}
+
+/// The name of `v` among `choices` (`"?"` for a value they lack).
+pub fn name_of<T: PartialEq>(v: T, choices: &[(&'static str, T)]) -> &'static str {
+    choices.iter().find(|(_, x)| *x == v).map_or("?", |(k, _)| k)
+}
+
 /// Columns `lo..lo + w` of the row-major rows of `width` entries in `out`, row after row.
 pub fn columns(out: &[f64], width: usize, lo: usize, w: usize) -> Vec<f64> {
     out.chunks(width).flat_map(|r| r[lo..lo + w].iter().copied()).collect()
@@ -346,6 +372,22 @@ mod tests {
         assert_eq!(Field::Vec3(v).value(false), Value::List(vec![1.0.into(), 2.0.into(), 3.0.into()]));
         assert_eq!(Field::Vec3(v).value(true), Value::array(vec![1.0, 2.0, 3.0], &[3]));
         assert_eq!(dict([("k", Field::Num(2.5))], true), Value::Dict(vec![("k", Value::F64(2.5))]));
+    }
+
+    /// A waypoint trajectory shows its size, its time span, its rest flag and its order.
+    #[test]
+    fn min_snap_description() {
+        let points = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(1.0, 1.0, 0.0)];
+        let m = MinSnap::with_order(points, vec![0.0, 1.0, 2.5], true, 5).unwrap();
+        assert_eq!(m.describe(), "MinSnap(3 points, t = 0 .. 2.5 s, rest=True, order=5)");
+    }
+
+    /// A choice is found by its name and named back; another name is refused listing them.
+    #[test]
+    fn choices_by_name() {
+        assert_eq!(choice("variant", "exact", &VARIANTS).map(|v| name_of(v, &VARIANTS)), Ok("exact"));
+        let e = choice("w2", "nope", &[("a", 1), ("b", 2)]).unwrap_err().to_string();
+        assert_eq!(e, "w2 must be 'a' or 'b', got 'nope'");
     }
 
     #[test]

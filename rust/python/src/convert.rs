@@ -10,6 +10,8 @@ use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
 use std::borrow::Cow;
 
+pub use offsetquad::present::{choice, name_of};
+
 /// Any Python argument.
 pub type Any<'py> = Bound<'py, PyAny>;
 /// An optional argument (absent: None, or a default).
@@ -229,7 +231,7 @@ pub fn vector(obj: &Any<'_>, name: &str) -> PyResult<Vec<f64>> {
 
 /// Reads an array of exactly `shape` (row-major entries).
 pub fn fixed(obj: &Bound<'_, PyAny>, name: &str, shape: &[usize]) -> PyResult<Vec<f64>> {
-    Ok(shaped(obj, name, |s| s == shape, || format!("{name} must have shape {}", shape_str(shape)))?.data().into_owned())
+    Ok(shaped(obj, name, |s| s == shape, || format!("{name} must have shape {}", offsetquad::error::fmt_shape(shape)))?.data().into_owned())
 }
 
 /// The `ValueError` "`what`, got shape `got`".
@@ -327,25 +329,4 @@ pub fn as_real(name: &str, x: &Bound<'_, PyAny>) -> PyResult<f64> {
 #[pyo3(signature = (name, x, lo=i64::MIN, hi=i64::MAX), text_signature = "(name, x, lo=-9223372036854775808, hi=9223372036854775807)")]
 pub fn as_int(name: &str, x: &Bound<'_, PyAny>, lo: i64, hi: i64) -> PyResult<i64> {
     int(x, name, lo, hi)
-}
-
-/// Formats a shape the way NumPy prints it: `(5,)`, `(2, 24)`.
-pub fn shape_str(shape: &[usize]) -> String {
-    offsetquad::error::fmt_shape(shape)
-}
-
-/// The value named `s` among `choices`; else a `ValueError` "`name` must be 'a' or 'b', got 's'".
-pub fn choice<T: Clone>(name: &str, s: &str, choices: &[(&str, T)]) -> PyResult<T> {
-    match choices.iter().find(|(k, _)| *k == s) {
-        Some((_, v)) => Ok(v.clone()),
-        None => {
-            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
-            Err(offsetquad::Error::invalid(name, format!("'{s}'"), names.join(" or ")).into())
-        }
-    }
-}
-
-/// The name of `v` among `choices`.
-pub fn name_of<T: PartialEq>(v: T, choices: &[(&'static str, T)]) -> &'static str {
-    choices.iter().find(|(_, x)| *x == v).map_or("?", |(k, _)| k)
 }

@@ -100,14 +100,6 @@ impl PyMinSnap {
     }
 
     fn __repr__(&self) -> String {
-        let t = self.inner.times();
-        format!(
-            "MinSnap({} points, t = {} .. {} s, rest={}, order={})",
-            t.len(),
-            t[0],
-            t[t.len() - 1],
-            if self.inner.rest() { "True" } else { "False" },
-            self.inner.order()
-        )
+        self.inner.describe()
     }
 }

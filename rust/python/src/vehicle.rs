@@ -1,7 +1,7 @@
 //! `offsetquad.Rotors` and the vehicle arguments of `simulate`/`simulate_many` (issue 16):
 //! conversion only, the physics is `offsetquad::vehicle`.
 
-use super::convert::{array, float, opt_float, shape_str, type_name, vec3, Any};
+use super::convert::{array, bad_shape, float, opt_float, type_name, vec3, Any};
 use crate::convert::{given, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
 use crate::trajectory::v3py;
@@ -49,7 +49,7 @@ fn positions_arg(obj: &Any<'_>) -> PyResult<Vec<Vector3<f64>>> {
     let a = array(obj, "positions")?;
     match a.shape.as_slice() {
         [_, 3] => Ok(a.data().chunks(3).map(Vector3::from_column_slice).collect()),
-        s => Err(value_error(format!("positions must have shape (k, 3) in m (body frame), got shape {}", shape_str(s)))),
+        s => Err(bad_shape("positions must have shape (k, 3) in m (body frame)", s)),
     }
 }
 
@@ -84,7 +84,7 @@ methods! { PyRotors;
     fn new(positions: &Any<'_>, spin: &Any<'_>, thrust_max: &Any<'_>, thrust_min: Opt<'_, '_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
         let s = array(spin, "spin")?;
         if s.shape.len() != 1 {
-            return Err(value_error(format!("spin must have shape (k,) with entries +1 or -1, got shape {}", shape_str(&s.shape))));
+            return Err(bad_shape("spin must have shape (k,) with entries +1 or -1", &s.shape));
         }
         let (hi, lo) = (float(thrust_max, "thrust_max")?, opt_float(thrust_min, "thrust_min", 0.0)?);
         let (c, tau) = (float(yaw_coeff, "yaw_coeff")?, opt_float(time_constant, "time_constant", 0.0)?);

@@ -4,10 +4,11 @@
 
 use crate::args_sim::to_py;
 use crate::convert::given;
-use crate::convert::{array, float, shape_str, Any};
+use crate::convert::{array, bad_shape, float, Any};
 use crate::errors::{value_error, PyResult};
 use crate::vehicle::{Opt, PyRotors};
 use numpy::{PyArray1, PyArrayMethods};
+use offsetquad::error::fmt_shape;
 use offsetquad::fields::Value;
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
 use pyo3::prelude::*;
@@ -29,16 +30,14 @@ pub fn rotors_step<'py>(
     if f.shape.len() != 1 || m.shape != [n, 3] {
         return Err(value_error(format!(
             "thrust (N,) and moment (N, 3) expected, got shapes {} and {}",
-            shape_str(&f.shape),
-            shape_str(&m.shape)
+            fmt_shape(&f.shape),
+            fmt_shape(&m.shape)
         )));
     }
     let started = given(rotor_thrust).map(|o| array(o, "rotor_thrust")).transpose()?;
     let mut state = match &started {
         Some(a) if a.shape == [n, r.count()] => a.data().into_owned(),
-        Some(a) => {
-            return Err(value_error(format!("rotor_thrust must have shape ({n}, {}), got shape {}", r.count(), shape_str(&a.shape))))
-        }
+        Some(a) => return Err(bad_shape(format!("rotor_thrust must have shape ({n}, {})", r.count()), &a.shape)),
         None => vec![0.0; n * r.count()],
     };
     let (mut fb, mut mb, mut sat) = (vec![0.0; n], vec![0.0; 3 * n], vec![false; n]);

@@ -1,12 +1,14 @@
 //! Trajectories as callers outside Rust use them: evaluated with their times and values
 //! checked (an error naming `t`, never a NaN), and [`Callback`], the adapter of a trajectory
 //! defined by a fallible function (a Python object), which keeps the function's first error
-//! for the caller to raise once the core returns. Controllers and disturbances given as such
+//! for the caller to raise once the core returns, and [`FnReference`], the same for the
+//! reference of an attitude-only controller. Controllers and disturbances given as such
 //! functions are in [`functions`] (re-exported here).
 
+use crate::control::{AttitudeReference, LoadAttitudeReference};
 use crate::error::{check_finite, Error, Result, ShapeError};
 use crate::trajectory::Trajectory;
-use nalgebra::Vector3;
+use nalgebra::{Matrix3, Vector3};
 use std::sync::{Arc, Mutex};
 
 pub mod functions;
@@ -118,6 +120,53 @@ impl<E: Send> Trajectory for Callback<E> {
     }
 }
 
+/// The reference of an attitude-only controller given by a fallible function `f(t)`:
+/// [`LoadAttitudeReference`] for `f` returning `[q_d, q̇_d, q̈_d]`, [`AttitudeReference`] for
+/// `(R_d, Ω_d, Ω̇_d, f_d)`. A failing call returns NaN (which the controller refuses) and
+/// leaves its error in the slot, the first one kept, as [`Callback`] does.
+pub struct FnReference<F, E> {
+    f: F,
+    error: ErrorSlot<E>,
+}
+
+impl<F, E> FnReference<F, E> {
+    /// The reference of `f`, and the slot of its first error.
+    pub fn new(f: F) -> (Self, ErrorSlot<E>) {
+        let error = ErrorSlot::default();
+        (FnReference { f, error: error.clone() }, error)
+    }
+
+    /// `f(t)`, or `fail` with the error kept.
+    fn value<T>(&self, t: f64, fail: T) -> T
+    where
+        F: Fn(f64) -> std::result::Result<T, E>,
+    {
+        (self.f)(t).unwrap_or_else(|e| {
+            keep_first(&self.error, e);
+            fail
+        })
+    }
+}
+
+impl<F, E: Send> LoadAttitudeReference for FnReference<F, E>
+where
+    F: Fn(f64) -> std::result::Result<[Vector3<f64>; 3], E> + Send + Sync,
+{
+    fn at(&self, t: f64) -> [Vector3<f64>; 3] {
+        self.value(t, [Vector3::repeat(f64::NAN); 3])
+    }
+}
+
+impl<F, E: Send> AttitudeReference for FnReference<F, E>
+where
+    F: Fn(f64) -> std::result::Result<(Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64), E> + Send + Sync,
+{
+    fn at(&self, t: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64) {
+        let nan = Vector3::repeat(f64::NAN);
+        self.value(t, (Matrix3::repeat(f64::NAN), nan, nan, f64::NAN))
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -154,5 +203,20 @@ mod tests {
         assert!(cb.derivatives(1.5)[0].x.is_nan() && cb.derivatives(2.5)[6].z.is_nan());
         assert_eq!(slot.lock().unwrap().as_deref(), Some("failed at 1.5"));
         assert!(!cb.parallel_safe() && cb.period() == Some(2.0) && cb.rest_interval().is_none());
+    }
+
+    /// A failing reference gives NaN and keeps its first error; a working one its values.
+    #[test]
+    fn references_keep_their_first_error() {
+        let load = |t: f64| if t < 1.0 { Ok([Vector3::repeat(t); 3]) } else { Err(format!("load at {t}")) };
+        let (r, slot) = FnReference::new(load);
+        assert_eq!(LoadAttitudeReference::at(&r, 0.5)[2], Vector3::repeat(0.5));
+        assert!(LoadAttitudeReference::at(&r, 1.5)[0].x.is_nan() && LoadAttitudeReference::at(&r, 2.5)[1].y.is_nan());
+        assert_eq!(slot.lock().unwrap().as_deref(), Some("load at 1.5"));
+        let quad = |t: f64| if t < 1.0 { Ok((Matrix3::identity(), Vector3::zeros(), Vector3::zeros(), t)) } else { Err(t) };
+        let (q, slot) = FnReference::new(quad);
+        assert_eq!(AttitudeReference::at(&q, 0.25).3, 0.25);
+        let (rot, _, _, f) = AttitudeReference::at(&q, 3.0);
+        assert!(rot[(0, 0)].is_nan() && f.is_nan() && *slot.lock().unwrap() == Some(3.0));
     }
 }

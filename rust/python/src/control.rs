@@ -5,14 +5,12 @@ use crate::convert::{choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::macros_control::{ctor, read_fields, value_class};
 use crate::params::{Par, PyParams};
-use crate::trajectory::{finite_time, keep, trajectory_arg, v3py, Held, Slot};
+use crate::trajectory::{finite_time, trajectory_arg, v3py, Held, Slot};
 use crate::value::Ctor;
 use nalgebra::{Matrix3, Vector3};
 use numpy::PyArray1;
-use offsetquad::control::{
-    AnyController, AttitudeReference, Controller, Gains, GeometricController, LoadAttitudeController, LoadAttitudeReference,
-    QuadAttitudeController, Variant,
-};
+use offsetquad::callback::FnReference;
+use offsetquad::control::{AnyController, Controller, Gains, GeometricController, LoadAttitudeController, QuadAttitudeController, Variant};
 use offsetquad::present::{self, pack_memory, unpack_memory, MemoryState, GAIN_FIELDS, VARIANTS, W2S};
 use offsetquad::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use offsetquad::trajectory::Trajectory;
@@ -318,61 +316,51 @@ impl PyZeroOffsetController {
     }
 }
 
-/// A Python callable as a reference for the attitude-only controllers; its exception is
-/// kept and re-raised once the Rust caller returns.
-struct PyCallbackReference {
-    obj: Held,
-    error: Slot,
+/// `reference(t)` of the Python callable in `cell`, unpacked into `N` items read by `read`
+/// (else a TypeError: "the `what`").
+fn call_reference<const N: usize, R>(cell: &Held, t: f64, what: &str, read: Read<N, R>) -> Result<R, PyErr> {
+    let r = Python::attach(|py| {
+        let out = cell.get(py)?.call1((t,))?;
+        let items = out.try_iter().and_then(|i| i.collect::<Result<Vec<_>, _>>()).ok().and_then(|v| <[Any<'_>; N]>::try_from(v).ok());
+        read(items.ok_or_else(|| type_error(format!("the {what}")))?)
+    });
+    r.map_err(|e: Fail| e.0)
 }
 
-impl PyCallbackReference {
-    /// `reference(t)` unpacked into `N` items; on an exception, kept, `fail`.
-    fn call<const N: usize, R>(&self, t: f64, what: &str, read: impl Fn([Any<'_>; N]) -> PyResult<R>, fail: R) -> R {
-        let r = Python::attach(|py| {
-            let out = self.obj.get(py)?.call1((t,))?;
-            let items = out.try_iter().and_then(|i| i.collect::<Result<Vec<_>, _>>()).ok().and_then(|v| <[Any<'_>; N]>::try_from(v).ok());
-            read(items.ok_or_else(|| type_error(format!("the {what}")))?)
-        });
-        r.unwrap_or_else(|e: Fail| {
-            keep(&self.error, e.0);
-            fail
-        })
-    }
+/// What a reference returns: `N` items, read into `R`.
+type Read<const N: usize, R> = for<'py> fn([Any<'py>; N]) -> PyResult<R>;
+
+fn load_reference([a, b, c]: [Any<'_>; 3]) -> PyResult<[Vector3<f64>; 3]> {
+    Ok([vec3(&a, "q_d")?, vec3(&b, "q_d_dot")?, vec3(&c, "q_d_ddot")?].map(Vector3::from))
 }
 
-impl LoadAttitudeReference for PyCallbackReference {
-    fn at(&self, t: f64) -> [Vector3<f64>; 3] {
-        let what = "load-attitude reference must return (q_d, q_d_dot, q_d_ddot)";
-        let read = |[a, b, c]: [Any<'_>; 3]| Ok([vec3(&a, "q_d")?, vec3(&b, "q_d_dot")?, vec3(&c, "q_d_ddot")?].map(Vector3::from));
-        self.call(t, what, read, [Vector3::repeat(f64::NAN); 3])
-    }
+fn quad_reference([a, b, c, f]: [Any<'_>; 4]) -> PyResult<(Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64)> {
+    let rot = Matrix3::from_row_slice(&fixed(&a, "R_d", &[3, 3])?);
+    Ok((rot, Vector3::from(vec3(&b, "Omega_d")?), Vector3::from(vec3(&c, "Omega_d_dot")?), float(&f, "thrust")?))
 }
 
-impl AttitudeReference for PyCallbackReference {
-    fn at(&self, t: f64) -> (Matrix3<f64>, Vector3<f64>, Vector3<f64>, f64) {
-        let what = "attitude reference must return (R_d, Omega_d, Omega_d_dot, thrust)";
-        let read = |[a, b, c, f]: [Any<'_>; 4]| {
-            let rot = Matrix3::from_row_slice(&fixed(&a, "R_d", &[3, 3])?);
-            Ok((rot, Vector3::from(vec3(&b, "Omega_d")?), Vector3::from(vec3(&c, "Omega_d_dot")?), float(&f, "thrust")?))
-        };
-        let nan = Vector3::repeat(f64::NAN);
-        self.call(t, what, read, (Matrix3::repeat(f64::NAN), nan, nan, f64::NAN))
-    }
-}
-
-/// The reference argument of an attitude controller, with the slot of its exceptions.
-fn callback_arg(obj: &Any, what: &str) -> PyResult<(Arc<PyCallbackReference>, (Slot, Held))> {
+/// The reference argument of an attitude controller (the core's `FnReference` of its call;
+/// `what`: "... reference must return `returns`"), with the slot of its exceptions and its
+/// object's cell.
+#[allow(clippy::type_complexity)]
+fn callback_arg<const N: usize, R>(
+    obj: &Any,
+    (what, returns): (&'static str, &str),
+    read: Read<N, R>,
+) -> PyResult<(Arc<FnReference<impl Fn(f64) -> Result<R, PyErr> + Send + Sync, PyErr>>, (Slot, Held))> {
     if !obj.is_callable() {
-        return Err(type_error(format!("reference must be a callable t -> {what}")));
+        return Err(type_error(format!("reference must be a callable t -> {returns}")));
     }
-    let (error, held) = (Slot::default(), Held::new(obj));
-    Ok((Arc::new(PyCallbackReference { obj: held.clone(), error: error.clone() }), (error, held)))
+    let held = Held::new(obj);
+    let cell = held.clone();
+    let (reference, error) = FnReference::new(move |t| call_reference(&cell, t, what, read));
+    Ok((Arc::new(reference), (error, held)))
 }
 
 /// The two attitude-only controllers: one constructor around the core controller `$core`
 /// and the reference it calls (`reference(t) -> $returns`).
 macro_rules! attitude_controller {
-    ($(#[$doc:meta])* $py:ident, $name:literal, $core:ident, $any:ident, $returns:literal) => {
+    ($(#[$doc:meta])* $py:ident, $name:literal, $core:ident, $any:ident, $read:ident, $kind:literal, $returns:literal) => {
         $(#[$doc])*
         #[pyclass(extends = PyController, name = $name, module = "offsetquad._core")]
         pub struct $py {}
@@ -384,7 +372,7 @@ macro_rules! attitude_controller {
             fn new(
                 params: &Par, reference: &Any, gains: Opt, model: Opt, hold_compensation: bool,
             ) -> PyResult<Init<Self>> {
-                let (cb, callback) = callback_arg(reference, $returns)?;
+                let (cb, callback) = callback_arg(reference, (concat!($kind, " reference must return ", $returns), $returns), $read)?;
                 let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
                 inner.set_hold_compensation(hold_compensation);
                 let py = params.py();
@@ -401,6 +389,8 @@ attitude_controller!(
     "LoadAttitudeController",
     LoadAttitudeController,
     LoadAttitude,
+    load_reference,
+    "load-attitude",
     "(q_d, q_d_dot, q_d_ddot)"
 );
 
@@ -410,6 +400,8 @@ attitude_controller!(
     "QuadAttitudeController",
     QuadAttitudeController,
     QuadAttitude,
+    quad_reference,
+    "attitude",
     "(R_d, Omega_d, Omega_d_dot, thrust)"
 );
 

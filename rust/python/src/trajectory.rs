@@ -6,7 +6,7 @@ use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use offsetquad::callback::{self, keep_first, Callback, ErrorSlot};
+use offsetquad::callback::{self, Callback, ErrorSlot};
 use offsetquad::error::check_finite;
 use offsetquad::fourier::Fourier;
 use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
@@ -18,11 +18,6 @@ use std::sync::{Arc, Mutex};
 
 /// Where a Python callback leaves the exception it raised inside a Rust call.
 pub type Slot = ErrorSlot<PyErr>;
-
-/// Keeps the first exception in `slot`.
-pub fn keep(slot: &Slot, e: PyErr) {
-    keep_first(slot, e)
-}
 
 /// A Python object that core code calls back (a trajectory, a reference), in a cell that
 /// the owning controller's garbage-collector support visits and empties (`__traverse__`,

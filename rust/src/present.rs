@@ -13,6 +13,7 @@ use crate::fields::Value;
 use crate::flatness::FlatReference;
 use crate::min_snap::MinSnap;
 use crate::params::{Params, KEYS};
+use crate::trajectory::Lissajous;
 use nalgebra::{Matrix3, Vector3};
 
 /// A named value: a number, a 3-vector or a 3x3 matrix.
@@ -255,6 +256,43 @@ pub fn unpack_memory(state: MemoryState) -> (Memory, TrackingErrors) {
     (mem, TrackingErrors::from_rows(e))
 }
 
+/// The constants the Python module exports (`_core.STATE_DIM`, ...), each defined once in the
+/// core: name and value (names as tuples of str).
+pub fn facts() -> Vec<(&'static str, Value)> {
+    let names = |n: &[&str]| Value::Tuple(n.iter().map(|s| Value::Str(s.to_string())).collect());
+    let fields = |f: &[(&str, usize)]| names(&f.iter().map(|(n, _)| *n).collect::<Vec<_>>());
+    vec![
+        ("STATE_DIM", crate::state::STATE_DIM.into()),
+        ("MANIFOLD_TOL", crate::state::MANIFOLD_TOL.into()),
+        ("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES.into()),
+        ("MAX_SENSING_DELAY_STEPS", crate::vehicle::sensing::MAX_DELAY_STEPS.into()),
+        ("FINAL_WINDOW", crate::sim::FINAL_WINDOW.into()),
+        ("FINAL_WINDOW_TOL", crate::sim::FINAL_WINDOW_TOL.into()),
+        ("RECORD_FIELDS", fields(&crate::stack::RECORD_FIELDS)),
+        ("PARAMS_KEYS", names(&KEYS)),
+        ("MAX_ORBIT_SAMPLES", crate::linear::MAX_ORBIT_SAMPLES.into()),
+        ("DIAGNOSTIC_FIELDS", fields(&crate::diagnostics::DIAGNOSTIC_FIELDS)),
+        ("TANGENT_NAMES", names(&crate::linear::TANGENT_NAMES)),
+        ("INPUT_NAMES", names(&crate::linear::INPUT_NAMES)),
+    ]
+}
+
+/// The keywords of the Python `Lissajous` and their defaults (m, m, Hz, rad per world axis).
+pub const LISSAJOUS_FIELDS: [(&str, [f64; 3]); 4] =
+    [("center", [0.0; 3]), ("amplitude", [2.0, 1.0, 0.0]), ("frequency", [0.2, 0.4, 0.0]), ("phase", [0.0; 3])];
+
+/// The Python `Lissajous` from its keywords in [`LISSAJOUS_FIELDS`]' order (None: the
+/// default), each finite.
+pub fn lissajous(given: [Option<Vector3<f64>>; 4]) -> Result<Lissajous> {
+    let mut v = [Vector3::zeros(); 4];
+    for ((out, x), (name, default)) in v.iter_mut().zip(given).zip(LISSAJOUS_FIELDS) {
+        *out = x.unwrap_or(default.into());
+        crate::error::check_finite(name, out.as_slice())?;
+    }
+    let [center, amplitude, frequency, phase] = v;
+    Ok(Lissajous { center, amplitude, frequency, phase })
+}
+
 impl MinSnap {
     /// What the Python `repr` shows: `MinSnap(3 points, t = 0 .. 2 s, rest=True, order=4)`.
     pub fn describe(&self) -> String {
@@ -372,6 +410,28 @@ mod tests {
         assert_eq!(Field::Vec3(v).value(false), Value::List(vec![1.0.into(), 2.0.into(), 3.0.into()]));
         assert_eq!(Field::Vec3(v).value(true), Value::array(vec![1.0, 2.0, 3.0], &[3]));
         assert_eq!(dict([("k", Field::Num(2.5))], true), Value::Dict(vec![("k", Value::F64(2.5))]));
+    }
+
+    /// Omitted Lissajous keywords are the defaults; a non-finite one is refused by name.
+    #[test]
+    fn lissajous_keywords() {
+        let l = lissajous([None, Some(Vector3::new(1.0, 2.0, 3.0)), None, None]).unwrap();
+        assert_eq!((l.center, l.amplitude, l.frequency), (Vector3::zeros(), Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.2, 0.4, 0.0)));
+        let e = lissajous([None, None, None, Some(Vector3::new(0.0, f64::NAN, 0.0))]).unwrap_err().to_string();
+        assert!(e.starts_with("phase[1] must be finite"), "{e}");
+    }
+
+    /// The exported constants are the core's, once each, names as tuples of str.
+    #[test]
+    fn facts_are_the_cores() {
+        let f = facts();
+        let get = |k: &str| f.iter().find(|(n, _)| *n == k).map(|(_, v)| v.clone());
+        assert_eq!(get("STATE_DIM"), Some(Value::Int(24)));
+        assert_eq!(get("INPUT_NAMES"), Some(Value::Tuple(["f", "M.x", "M.y", "M.z"].map(|s| Value::Str(s.into())).to_vec())));
+        assert!(matches!(get("RECORD_FIELDS"), Some(Value::Tuple(v)) if v.len() == crate::stack::RECORD_FIELDS.len()));
+        let mut names: Vec<_> = f.iter().map(|(n, _)| *n).collect();
+        names.dedup();
+        assert_eq!(names.len(), f.len());
     }
 
     /// A waypoint trajectory shows its size, its time span, its rest flag and its order.

@@ -24,8 +24,6 @@ mod control;
 // issue 15: batched controllers and the vector environment's step
 mod controller_batch;
 mod convert;
-// issue 18.4: controller diagnostics
-mod diagnostics;
 mod errors;
 // Issue 17 item 3: finite references for the exact variant.
 mod finite;
@@ -47,7 +45,6 @@ mod vehicle_disturbance;
 mod vehicle_step;
 
 use pyo3::prelude::*;
-use pyo3::types::PyTuple;
 
 /// The compiled core of offsetquad.
 #[pymodule]
@@ -63,25 +60,18 @@ fn _core(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     add_functions!(m, sim::simulate, sim::simulate_many);
     vehicles(m)?;
     add_functions!(m, convert::as_real, convert::as_int);
-    // issue 18.4: controller diagnostics
-    diagnostics::register(m)?;
     // Linearisation and stability (issue 19).
     linear::register(m)?;
     // issue 15: batched controllers and the vector environment's step
     controller_batch::register(m)
 }
 
-/// The facts defined once in the core.
+/// The facts defined once in the core (`offsetquad::present::facts`).
 fn facts(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
-    m.add("STATE_DIM", offsetquad::state::STATE_DIM)?;
-    m.add("MANIFOLD_TOL", offsetquad::state::MANIFOLD_TOL)?;
-    m.add("MAX_BUFFER_BYTES", offsetquad::alloc::MAX_BUFFER_BYTES)?;
-    m.add("MAX_SENSING_DELAY_STEPS", offsetquad::vehicle::sensing::MAX_DELAY_STEPS)?;
-    m.add("FINAL_WINDOW", offsetquad::sim::FINAL_WINDOW)?;
-    m.add("FINAL_WINDOW_TOL", offsetquad::sim::FINAL_WINDOW_TOL)?;
-    m.add("RECORD_FIELDS", PyTuple::new(m.py(), offsetquad::stack::RECORD_FIELDS.map(|(name, _)| name))?)?;
-    m.add("PARAMS_KEYS", PyTuple::new(m.py(), offsetquad::params::KEYS)?)?;
-    m.add("MAX_ORBIT_SAMPLES", offsetquad::linear::MAX_ORBIT_SAMPLES)
+    for (name, value) in offsetquad::present::facts() {
+        m.add(name, args_sim::to_py(m.py(), value)?)?;
+    }
+    Ok(())
 }
 
 /// Vehicle effects (issue 16).

@@ -111,9 +111,8 @@ pub fn floquet<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &An
     stability(py, params, controller, dt, linear::floquet_cancellable)
 }
 
-/// Linearisation and stability, and the names of the tangent and input coordinates.
+/// Linearisation and stability.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     add_functions!(m, linearize, step_jacobian, closed_loop_jacobian, closed_loop_eigenvalues, floquet);
-    m.add("TANGENT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::TANGENT_NAMES)?)?;
-    m.add("INPUT_NAMES", pyo3::types::PyTuple::new(m.py(), linear::INPUT_NAMES)?)
+    Ok(())
 }

@@ -3,7 +3,7 @@
 
 use crate::args_sim::dict;
 use crate::control::PyController;
-use crate::convert::{array, bad_shape, choice, fixed, float, vec3, Any, Opt};
+use crate::convert::{array, choice, fixed, float, vec3, Any, Opt};
 use crate::convert::{given, opt_count, opt_real};
 use crate::errors::{type_error, PyResult};
 use crate::interrupt::detach_interruptible;
@@ -211,10 +211,8 @@ pub fn params_list(params: &Any<'_>) -> PyResult<Vec<offsetquad::Params>> {
 /// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
 fn initial_states_arg(initial_states: &Any<'_>) -> PyResult<Vec<HybridState>> {
     let a = array(initial_states, "initial_states")?;
-    match a.shape.as_slice() {
-        [STATE_DIM] | [_, STATE_DIM] => Ok(run_spec::initial_states(&a.data(), &a.shape)?),
-        s => Err(bad_shape("initial_states must have shape (24,) or (N, 24)", s)),
-    }
+    offsetquad::state::Systems::of("initial_states", &a.shape)?;
+    Ok(run_spec::initial_states(&a.data(), &a.shape)?)
 }
 
 /// Copies of the native controllers `objs` (their callback slots cleared).

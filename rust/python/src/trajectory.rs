@@ -9,7 +9,8 @@ use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::callback::{self, Callback, ErrorSlot};
 use offsetquad::error::check_finite;
 use offsetquad::fourier::Fourier;
-use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use offsetquad::present::{self, LISSAJOUS_FIELDS};
+use offsetquad::trajectory::{Circle, Hover, Trajectory};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyTuple, PyType};
@@ -186,18 +187,11 @@ impl PyLissajous {
     #[new]
     #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
     fn new(py: Python<'_>, center: Opt, amplitude: Opt, frequency: Opt, phase: Opt) -> PyResult<PyClassInitializer<Self>> {
-        let get = |o: Opt, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
-            let v = opt_vec3(o, name, d)?;
-            check_finite(name, v.as_slice())?;
-            Ok(v)
-        };
-        let (center, amplitude) = (get(center, "center", [0.0; 3])?, get(amplitude, "amplitude", [2.0, 1.0, 0.0])?);
-        let l = Lissajous {
-            center,
-            amplitude,
-            frequency: get(frequency, "frequency", [0.2, 0.4, 0.0])?,
-            phase: get(phase, "phase", [0.0; 3])?,
-        };
+        let mut given = [None; 4];
+        for (g, (o, (name, _))) in given.iter_mut().zip([center, amplitude, frequency, phase].into_iter().zip(LISSAJOUS_FIELDS)) {
+            *g = crate::convert::given(o).map(|x| vec3(x, name).map(Vector3::from)).transpose()?;
+        }
+        let l = present::lissajous(given)?;
         let v = |x: &Vector3<f64>| plain(py, x.as_slice().to_vec());
         let ctor = Ctor::new(
             py,

@@ -11,7 +11,7 @@ use crate::linear::Stability;
 use crate::present::columns;
 use crate::sim::{SimRecord, TensionStats, ThrustStats};
 use crate::stack::{Column, ColumnBuf, Stacked};
-use crate::state::STATE_DIM;
+use crate::state::{Systems, STATE_DIM};
 use crate::vehicle::RotorStats;
 use nalgebra::{Complex, DMatrix, Vector3};
 
@@ -312,6 +312,25 @@ impl Stability {
     }
 }
 
+impl Systems {
+    /// An output of `width` entries per system, `data` row-major: `(N, width)` for a batch
+    /// (`(N,)` for width 1), `(width,)` for one system.
+    pub fn rows(&self, data: Vec<f64>, width: usize) -> Value {
+        match self.batch && width > 1 {
+            true => Value::array(data, &[self.n, width]),
+            false => Value::array1(data),
+        }
+    }
+
+    /// One number per system: an `(N,)` array for a batch, a float for one system.
+    pub fn scalars(&self, out: Vec<f64>) -> Value {
+        match self.batch {
+            true => Value::array1(out),
+            false => Value::F64(out[0]),
+        }
+    }
+}
+
 /// `ControllerBatch.compute`'s result from its `(n, 4)` rows `[f, M]`: the thrusts `(n,)`
 /// and the moments `(n, 3)`.
 pub fn thrust_moment(out: &[f64], n: usize) -> Value {
@@ -383,6 +402,17 @@ mod tests {
         assert_eq!(rotor_thrust(vec![1.0; 12], &[3], 4).shape(), Some([3, 4].as_slice()));
         let st = RotorStats { samples: 4, saturated: 1, ..RotorStats::new() };
         assert_eq!(st.value().get("saturated_fraction"), Some(&Value::F64(0.25)));
+    }
+
+    /// A state function's outputs keep the caller's shape: rows for a batch, one row or one
+    /// float for one system.
+    #[test]
+    fn outputs_of_one_system_or_a_batch() {
+        let (one, two) = (Systems { n: 1, batch: false }, Systems { n: 2, batch: true });
+        assert_eq!(two.rows(vec![0.0; 6], 3).shape(), Some([2, 3].as_slice()));
+        assert_eq!(two.rows(vec![0.0; 2], 1).shape(), Some([2].as_slice()));
+        assert_eq!(one.rows(vec![0.0; 3], 3).shape(), Some([3].as_slice()));
+        assert_eq!((one.scalars(vec![2.5]), two.scalars(vec![1.0, 2.0]).shape()), (Value::F64(2.5), Some([2].as_slice())));
     }
 
     /// The batch outputs are cut from their rows by column, each row's entries in order.

@@ -8,7 +8,7 @@
 
 use crate::control::{Gains, GeometricController, Memory, TrackingErrors, Variant, W2};
 use crate::controller_batch::ActionMode;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, ShapeError};
 use crate::fields::Value;
 use crate::flatness::FlatReference;
 use crate::min_snap::MinSnap;
@@ -293,6 +293,25 @@ pub fn lissajous(given: [Option<Vector3<f64>>; 4]) -> Result<Lissajous> {
     Ok(Lissajous { center, amplitude, frequency, phase })
 }
 
+/// `rotors_step`'s command count `n` and rotor state from the shapes of its `thrust` (`(n,)`)
+/// and `moment` (`(n, 3)`) and its rotor thrusts `started` for `k` rotors (`(n, k)`; zeros
+/// when not given); else the shape error naming the argument.
+pub fn rotor_state(thrust: &[usize], moment: &[usize], started: Option<(&[f64], &[usize])>, k: usize) -> ShapeResult<(usize, Vec<f64>)> {
+    let n = match thrust {
+        [n] => *n,
+        s => return Err(ShapeError::new("thrust must have shape (N,)", s)),
+    };
+    match started {
+        _ if moment != [n, 3] => Err(ShapeError::new(format!("moment must have shape ({n}, 3)"), moment)),
+        None => Ok((n, vec![0.0; n * k])),
+        Some((_, s)) if s != [n, k] => Err(ShapeError::new(format!("rotor_thrust must have shape ({n}, {k})"), s)),
+        Some((v, _)) => Ok((n, v.to_vec())),
+    }
+}
+
+/// A result whose error is a [`ShapeError`].
+pub type ShapeResult<T> = std::result::Result<T, ShapeError>;
+
 impl MinSnap {
     /// What the Python `repr` shows: `MinSnap(3 points, t = 0 .. 2 s, rest=True, order=4)`.
     pub fn describe(&self) -> String {
@@ -419,6 +438,18 @@ mod tests {
         assert_eq!((l.center, l.amplitude, l.frequency), (Vector3::zeros(), Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.2, 0.4, 0.0)));
         let e = lissajous([None, None, None, Some(Vector3::new(0.0, f64::NAN, 0.0))]).unwrap_err().to_string();
         assert!(e.starts_with("phase[1] must be finite"), "{e}");
+    }
+
+    /// `rotors_step`'s shapes: the count from the thrusts, zeros or the given rotor state;
+    /// each wrong shape is refused naming its argument and the shape expected.
+    #[test]
+    fn rotor_state_shapes() {
+        assert_eq!(rotor_state(&[2], &[2, 3], None, 4), Ok((2, vec![0.0; 8])));
+        assert_eq!(rotor_state(&[1], &[1, 3], Some((&[1.0, 2.0], &[1, 2])), 2), Ok((1, vec![1.0, 2.0])));
+        let e = |r: ShapeResult<(usize, Vec<f64>)>| r.unwrap_err().to_string();
+        assert_eq!(e(rotor_state(&[2, 1], &[2, 3], None, 4)), "thrust must have shape (N,), got shape (2, 1)");
+        assert_eq!(e(rotor_state(&[2], &[3], None, 4)), "moment must have shape (2, 3), got shape (3,)");
+        assert_eq!(e(rotor_state(&[1], &[1, 3], Some((&[1.0], &[1])), 2)), "rotor_thrust must have shape (1, 2), got shape (1,)");
     }
 
     /// The exported constants are the core's, once each, names as tuples of str.

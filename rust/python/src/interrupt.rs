@@ -22,10 +22,11 @@ pub fn detach_interruptible<R: Send>(py: Python<'_>, size: f64, work: impl FnOnc
     watched(work, |f| py.detach(f), || py.check_signals().err())
 }
 
-/// The exception a signal handler raised during [`detach_interruptible`], if any, as an error.
-pub fn raised(signal: Option<PyErr>) -> crate::errors::PyResult<()> {
-    match signal {
-        Some(e) => Err(e.into()),
-        None => Ok(()),
+/// [`detach_interruptible`] of fallible core work: the exception a signal handler raised
+/// meanwhile first (Ctrl-C), else the work's result.
+pub fn run<R: Send>(py: Python<'_>, size: f64, work: impl FnOnce(&Cancel) -> offsetquad::Result<R> + Send) -> crate::errors::PyResult<R> {
+    match detach_interruptible(py, size, work) {
+        (_, Some(e)) => Err(e.into()),
+        (res, None) => Ok(res?),
     }
 }

@@ -17,7 +17,7 @@ pub fn read_fields<const N: usize>(args: [Opt; N], fields: &[(&str, Kind); N]) -
 }
 
 /// One keyword `name` of `kind`.
-fn read(x: &Any, name: &str, kind: Kind) -> PyResult<Field> {
+pub(crate) fn read(x: &Any, name: &str, kind: Kind) -> PyResult<Field> {
     Ok(match kind {
         Kind::Num => Field::Num(float(x, name)?),
         Kind::NumOrVec3 if !is_array_like(x) => Field::Num(float(x, name)?),

@@ -1,9 +1,10 @@
 //! The functions of one taut state or a batch of them (`(24,)` or `(N, 24)`): conversion of
 //! `(params, state[, thrust, moment])` through [`StateCall`], then one call of the core.
 
+use crate::args_sim::to_py;
 use crate::convert::{self, array, bad_shape, float, opt_float, opt_vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{value_error, PyResult};
-use crate::interrupt::{detach_interruptible, raised};
+use crate::interrupt;
 use crate::params::Par;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
 use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
@@ -29,24 +30,22 @@ impl<'py> States<'py> {
 
     /// The name of an output of `width` entries per system, for allocation errors.
     pub fn output(&self, width: usize) -> String {
-        Systems { n: self.n, batch: self.batch }.output_name(self.name, width)
+        self.systems().output_name(self.name, width)
+    }
+
+    /// The core's `Systems` of this argument.
+    fn systems(&self) -> Systems {
+        Systems { n: self.n, batch: self.batch }
     }
 
     /// An `(N, width)` float64 array (`(width,)` for one system, `(N,)` for width 1) of `data`.
     pub fn rows<'a>(&self, py: Python<'a>, data: Vec<f64>, width: usize) -> PyResult<Bound<'a, PyAny>> {
-        let arr = PyArray1::from_vec(py, data);
-        match self.batch && width > 1 {
-            true => Ok(arr.reshape([self.n, width])?.into_any()),
-            false => Ok(arr.into_any()),
-        }
+        to_py(py, self.systems().rows(data, width))
     }
 
     /// A float for one system, an `(N,)` array for a batch.
     pub fn scalars<'a>(&self, py: Python<'a>, out: Vec<f64>) -> PyResult<Bound<'a, PyAny>> {
-        match self.batch {
-            true => Ok(PyArray1::from_vec(py, out).into_any()),
-            false => Ok(out[0].into_pyobject(py)?.into_any()),
-        }
+        to_py(py, self.systems().scalars(out))
     }
 }
 
@@ -75,15 +74,11 @@ impl<'py> StateCall<'py> {
         F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
     {
         let (st, data) = (&self.st, self.st.arr.data());
-        let (systems, name) = (Systems { n: st.n, batch: st.batch }, st.output(STATE_DIM));
+        let (systems, name) = (st.systems(), st.output(STATE_DIM));
         let run = |cancel: &Cancel| systems.map_rows(&name, &data, cancel, &f);
         let out = match systems.parallel() {
             false => run(&NEVER)?,
-            true => {
-                let (out, signal) = detach_interruptible(py, st.n as f64, run);
-                raised(signal)?;
-                out?
-            }
+            true => interrupt::run(py, st.n as f64, run)?,
         };
         st.rows(py, out, STATE_DIM)
     }
@@ -147,9 +142,7 @@ pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &An
     let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
-    let (res, signal) = detach_interruptible(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel));
-    raised(signal)?;
-    res?;
+    interrupt::run(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel))?;
     c.st.scalars(py, out)
 }
 
@@ -261,15 +254,13 @@ pub fn step_inplace<'py>(
     let buf = rows_mut(&mut rw, "states")?;
     let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| value_error("scratch must be writeable"))).transpose()?;
     let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
-    let (res, signal) = detach_interruptible(py, shape[0] as f64, |cancel| {
+    // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
+    interrupt::run(py, shape[0] as f64, |cancel| {
         offsetquad::parallel::with_threads(threads, || match next {
             Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel),
             None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel),
-        })
-    });
-    // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
-    raised(signal)?;
-    Ok(res??)
+        })?
+    })
 }
 
 /// The functions of one state or a batch.

@@ -168,12 +168,10 @@ pub(crate) fn vehicle_arg(
     })
 }
 
-/// A 3-vector argument that may also be one number (the same on every axis).
+/// A 3-vector argument that may also be one number (the same on every axis): the core's
+/// `Kind::NumOrVec3`, read as the gains' `kx` is.
 fn vec3_or_scalar(obj: &Any<'_>, name: &str) -> PyResult<Vector3<f64>> {
-    match super::convert::is_array_like(obj) {
-        true => Ok(Vector3::from(vec3(obj, name)?)),
-        false => Ok(Vector3::repeat(float(obj, name)?)),
-    }
+    Ok(crate::macros_control::read(obj, name, offsetquad::present::Kind::NumOrVec3)?.vec3())
 }
 
 /// An optional [`vec3_or_scalar`].

@@ -4,12 +4,12 @@
 
 use crate::args_sim::to_py;
 use crate::convert::given;
-use crate::convert::{array, bad_shape, float, Any};
-use crate::errors::{value_error, PyResult};
+use crate::convert::{array, float, Any};
+use crate::errors::PyResult;
 use crate::vehicle::{Opt, PyRotors};
 use numpy::{PyArray1, PyArrayMethods};
-use offsetquad::error::fmt_shape;
 use offsetquad::fields::Value;
+use offsetquad::present::rotor_state;
 use offsetquad::vehicle::batch::{step_external_many, ExternalBatch, Held};
 use pyo3::prelude::*;
 use std::sync::Mutex;
@@ -26,20 +26,9 @@ pub fn rotors_step<'py>(
     dt: &Any<'py>,
 ) -> PyResult<(Any<'py>, Any<'py>, Any<'py>, Vec<bool>)> {
     let (r, f, m) = (rotors.get().inner, array(thrust, "thrust")?, array(moment, "moment")?);
-    let n = f.shape.first().copied().unwrap_or(0);
-    if f.shape.len() != 1 || m.shape != [n, 3] {
-        return Err(value_error(format!(
-            "thrust (N,) and moment (N, 3) expected, got shapes {} and {}",
-            fmt_shape(&f.shape),
-            fmt_shape(&m.shape)
-        )));
-    }
     let started = given(rotor_thrust).map(|o| array(o, "rotor_thrust")).transpose()?;
-    let mut state = match &started {
-        Some(a) if a.shape == [n, r.count()] => a.data().into_owned(),
-        Some(a) => return Err(bad_shape(format!("rotor_thrust must have shape ({n}, {})", r.count()), &a.shape)),
-        None => vec![0.0; n * r.count()],
-    };
+    let given_state = started.as_ref().map(|a| (a.data(), a.shape.as_slice()));
+    let (n, mut state) = rotor_state(&f.shape, &m.shape, given_state.as_ref().map(|(d, s)| (d.as_ref(), *s)), r.count())?;
     let (mut fb, mut mb, mut sat) = (vec![0.0; n], vec![0.0; 3 * n], vec![false; n]);
     let u = offsetquad::batch::Inputs { thrust: &f.data(), moment: &m.data() };
     offsetquad::vehicle::rotors::control_many(&r, &mut state, started.is_some(), u, float(dt, "dt")?, &mut fb, &mut mb, &mut sat)?;

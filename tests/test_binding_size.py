@@ -19,11 +19,11 @@ BUILD_SCRIPT = ROOT / "rust" / "python" / "build.rs"
 
 #: The goal of issue 14: the binding at most 15 % of all Rust lines.
 GOAL = 0.15
-#: The ratchet on the way there: the share after session 5 (17.0 % with the build script, which
-#: generates the docstrings from the stub; 16.0 % without it; 20.8 % after session 4) (lower it
-#: whenever the binding shrinks; never raise it: new binding code must be paid for by moving
-#: logic to the core).
-CEILING = 0.171
+#: The ratchet: the share after session 6 (14.99 % with the build script, which generates the
+#: docstrings from the stub; 17.0 % after session 5, 20.8 % after session 4). At most GOAL;
+#: lower it whenever the binding shrinks; never raise it: new binding code must be paid for by
+#: moving logic to the core.
+CEILING = 0.1499
 #: The longest function allowed in the binding (lines).
 MAX_FN_LINES = 40
 
@@ -73,9 +73,13 @@ def test_no_binding_function_is_over_40_lines():
     assert not long, f"binding functions over {MAX_FN_LINES} lines: {long}"
 
 
-def test_the_binding_share_of_the_rust_lines_does_not_grow():
+def test_the_binding_share_of_the_rust_lines_meets_the_goal_and_does_not_grow():
     binding, core = _lines(BINDING) + len(BUILD_SCRIPT.read_text().splitlines()), _lines(CORE)
     share = binding / (binding + core)
+    assert CEILING <= GOAL, f"the ratchet {CEILING:.2%} must not be above the goal {GOAL:.0%}"
+    assert share <= GOAL, (
+        f"the binding is {binding} lines, {share:.1%} of {binding + core} Rust lines: over issue 14's goal "
+        f"{GOAL:.0%}; move logic into the core instead of growing the binding")
     assert share <= CEILING, (
         f"the binding is {binding} lines, {share:.1%} of {binding + core} Rust lines: over the ratchet "
-        f"{CEILING:.1%} (goal {GOAL:.0%}); move logic into the core instead of growing the binding")
+        f"{CEILING:.2%} (goal {GOAL:.0%}); move logic into the core instead of growing the binding")

@@ -3,11 +3,15 @@
 //! records ([`SimRecord`], [`Stacked`], [`Stability`], the stats), so that the field lists,
 //! the shapes and the key order live in the core and the binding converts one tree.
 
+use crate::control::Memory;
+use crate::controller_batch::env_row;
 use crate::diagnostics::{Diagnostics, DIAGNOSTIC_FIELDS};
 use crate::dynamics::hybrid::Event;
 use crate::linear::Stability;
+use crate::present::columns;
 use crate::sim::{SimRecord, TensionStats, ThrustStats};
 use crate::stack::{Column, ColumnBuf, Stacked};
+use crate::state::{Systems, STATE_DIM};
 use crate::vehicle::RotorStats;
 use nalgebra::{Complex, DMatrix, Vector3};
 
@@ -280,19 +284,25 @@ impl Stacked {
     }
 }
 
+impl Memory {
+    /// `{"W2c": (3,) array or None, "input": (thrust, moment (3,)) or None}`.
+    pub fn value(&self) -> Value {
+        let input = self.input.map(|(f, m)| Value::Tuple(vec![f.into(), Value::vec3(&m)]));
+        Value::Dict(vec![("W2c", self.w2c.as_ref().map(Value::vec3).into()), ("input", input.into())])
+    }
+}
+
 impl Stability {
     /// The analysis as a dict (`memory`: `W2c` and the held `input`; complex values as
     /// `(re, im)`).
     pub fn value(&self) -> Value {
-        let input = self.memory.input.map(|(f, m)| Value::Tuple(vec![f.into(), Value::vec3(&m)]));
-        let memory = Value::Dict(vec![("W2c", self.memory.w2c.as_ref().map(Value::vec3).into()), ("input", input.into())]);
         Value::Dict(vec![
             ("period", self.period.into()),
             ("dt", self.dt.into()),
             ("steps", self.steps.into()),
             ("names", self.names.clone().into()),
             ("state", Value::array1(self.state.to_array().to_vec())),
-            ("memory", memory),
+            ("memory", self.memory.value()),
             ("monodromy", Value::matrix(&self.monodromy)),
             ("multipliers", Value::complex(&self.multipliers)),
             ("mode", Value::complex(&self.mode)),
@@ -300,6 +310,47 @@ impl Stability {
             ("residual", self.residual.into()),
         ])
     }
+}
+
+impl Systems {
+    /// An output of `width` entries per system, `data` row-major: `(N, width)` for a batch
+    /// (`(N,)` for width 1), `(width,)` for one system.
+    pub fn rows(&self, data: Vec<f64>, width: usize) -> Value {
+        match self.batch && width > 1 {
+            true => Value::array(data, &[self.n, width]),
+            false => Value::array1(data),
+        }
+    }
+
+    /// One number per system: an `(N,)` array for a batch, a float for one system.
+    pub fn scalars(&self, out: Vec<f64>) -> Value {
+        match self.batch {
+            true => Value::array1(out),
+            false => Value::F64(out[0]),
+        }
+    }
+}
+
+/// `ControllerBatch.compute`'s result from its `(n, 4)` rows `[f, M]`: the thrusts `(n,)`
+/// and the moments `(n, 3)`.
+pub fn thrust_moment(out: &[f64], n: usize) -> Value {
+    Value::Tuple(vec![Value::array1(columns(out, 4, 0, 1)), Value::array(columns(out, 4, 1, 3), &[n, 3])])
+}
+
+/// `EnvStepper.step`'s result from its `n` rows ([`env_row`]): the states `(n, 24)`, the
+/// thrusts `(n,)`, the moments `(n, 3)`, whether each failed `(n,)`, the tensions `(n,)`,
+/// the desired attitudes `(n, 3, 3)`.
+pub fn env_outputs(out: &[f64], n: usize) -> Value {
+    let part = |lo: usize, w: usize| columns(out, env_row::WIDTH, lo, w);
+    let failed = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
+    Value::Tuple(vec![
+        Value::array(part(env_row::STATE, STATE_DIM), &[n, STATE_DIM]),
+        Value::array1(part(env_row::THRUST, 1)),
+        Value::array(part(env_row::MOMENT, 3), &[n, 3]),
+        Value::bools(failed),
+        Value::array1(part(env_row::TENSION, 1)),
+        Value::array(part(env_row::DESIRED, 9), &[n, 3, 3]),
+    ])
 }
 
 #[cfg(test)]
@@ -351,6 +402,35 @@ mod tests {
         assert_eq!(rotor_thrust(vec![1.0; 12], &[3], 4).shape(), Some([3, 4].as_slice()));
         let st = RotorStats { samples: 4, saturated: 1, ..RotorStats::new() };
         assert_eq!(st.value().get("saturated_fraction"), Some(&Value::F64(0.25)));
+    }
+
+    /// A state function's outputs keep the caller's shape: rows for a batch, one row or one
+    /// float for one system.
+    #[test]
+    fn outputs_of_one_system_or_a_batch() {
+        let (one, two) = (Systems { n: 1, batch: false }, Systems { n: 2, batch: true });
+        assert_eq!(two.rows(vec![0.0; 6], 3).shape(), Some([2, 3].as_slice()));
+        assert_eq!(two.rows(vec![0.0; 2], 1).shape(), Some([2].as_slice()));
+        assert_eq!(one.rows(vec![0.0; 3], 3).shape(), Some([3].as_slice()));
+        assert_eq!((one.scalars(vec![2.5]), two.scalars(vec![1.0, 2.0]).shape()), (Value::F64(2.5), Some([2].as_slice())));
+    }
+
+    /// The batch outputs are cut from their rows by column, each row's entries in order.
+    #[test]
+    fn batch_outputs_by_column() {
+        let out: Vec<f64> = (0..8).map(f64::from).collect();
+        let want = Value::Tuple(vec![Value::array1(vec![0.0, 4.0]), Value::array(vec![1.0, 2.0, 3.0, 5.0, 6.0, 7.0], &[2, 3])]);
+        assert_eq!(thrust_moment(&out, 2), want);
+        let mut rows = vec![0.0; 2 * env_row::WIDTH];
+        rows[env_row::WIDTH + env_row::FAILED] = 1.0;
+        rows[env_row::WIDTH + env_row::TENSION] = 7.0;
+        let Value::Tuple(items) = env_outputs(&rows, 2) else { panic!("a tuple") };
+        assert_eq!(
+            items.iter().map(|v| v.shape().unwrap().to_vec()).collect::<Vec<_>>(),
+            [vec![2, 24], vec![2], vec![2, 3], vec![2], vec![2], vec![2, 3, 3]]
+        );
+        assert_eq!(items[3], Value::bools(vec![false, true]));
+        assert_eq!(items[4], Value::array1(vec![0.0, 7.0]));
     }
 
     /// The diagnostics' `R_c` (width 9) is `(.., 3, 3)`; the others `(.., width)`.

@@ -8,9 +8,12 @@
 
 use crate::control::{Gains, GeometricController, Memory, TrackingErrors, Variant, W2};
 use crate::controller_batch::ActionMode;
-use crate::error::{Error, Result};
+use crate::error::{Error, Result, ShapeError};
+use crate::fields::Value;
 use crate::flatness::FlatReference;
+use crate::min_snap::MinSnap;
 use crate::params::{Params, KEYS};
+use crate::trajectory::Lissajous;
 use nalgebra::{Matrix3, Vector3};
 
 /// A named value: a number, a 3-vector or a 3x3 matrix.
@@ -96,6 +99,25 @@ impl Field {
             Field::Mat3(m) => *m,
         }
     }
+
+    /// The field as a result value ([`Value`], the one tree the binding converts): a float,
+    /// and a vector or matrix as a `(3,)` or `(3, 3)` array with `arrays` (the getters, the
+    /// controller's dicts), else as a list or a list of rows (`to_dict`, plain values).
+    pub fn value(&self, arrays: bool) -> Value {
+        let rows = |m: &Matrix3<f64>| (0..3).map(|i| m.row(i).iter().copied().collect()).collect::<Vec<Vec<f64>>>();
+        match (self, arrays) {
+            (Field::Num(x), _) => Value::F64(*x),
+            (Field::Vec3(v), false) => v.as_slice().to_vec().into(),
+            (Field::Mat3(m), false) => rows(m).into(),
+            (Field::Vec3(v), true) => Value::vec3(v),
+            (Field::Mat3(m), true) => Value::array(rows(m).concat(), &[3, 3]),
+        }
+    }
+}
+
+/// The dict of the named `fields`, each shown by [`Field::value`].
+pub fn dict(fields: impl IntoIterator<Item = (&'static str, Field)>, arrays: bool) -> Value {
+    Value::Dict(fields.into_iter().map(|(k, f)| (k, f.value(arrays))).collect())
 }
 
 /// `f`'s number, `default` when omitted.
@@ -234,6 +256,87 @@ pub fn unpack_memory(state: MemoryState) -> (Memory, TrackingErrors) {
     (mem, TrackingErrors::from_rows(e))
 }
 
+/// The constants the Python module exports (`_core.STATE_DIM`, ...), each defined once in the
+/// core: name and value (names as tuples of str).
+pub fn facts() -> Vec<(&'static str, Value)> {
+    let names = |n: &[&str]| Value::Tuple(n.iter().map(|s| Value::Str(s.to_string())).collect());
+    let fields = |f: &[(&str, usize)]| names(&f.iter().map(|(n, _)| *n).collect::<Vec<_>>());
+    vec![
+        ("STATE_DIM", crate::state::STATE_DIM.into()),
+        ("MANIFOLD_TOL", crate::state::MANIFOLD_TOL.into()),
+        ("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES.into()),
+        ("MAX_SENSING_DELAY_STEPS", crate::vehicle::sensing::MAX_DELAY_STEPS.into()),
+        ("FINAL_WINDOW", crate::sim::FINAL_WINDOW.into()),
+        ("FINAL_WINDOW_TOL", crate::sim::FINAL_WINDOW_TOL.into()),
+        ("RECORD_FIELDS", fields(&crate::stack::RECORD_FIELDS)),
+        ("PARAMS_KEYS", names(&KEYS)),
+        ("MAX_ORBIT_SAMPLES", crate::linear::MAX_ORBIT_SAMPLES.into()),
+        ("DIAGNOSTIC_FIELDS", fields(&crate::diagnostics::DIAGNOSTIC_FIELDS)),
+        ("TANGENT_NAMES", names(&crate::linear::TANGENT_NAMES)),
+        ("INPUT_NAMES", names(&crate::linear::INPUT_NAMES)),
+    ]
+}
+
+/// The keywords of the Python `Lissajous` and their defaults (m, m, Hz, rad per world axis).
+pub const LISSAJOUS_FIELDS: [(&str, [f64; 3]); 4] =
+    [("center", [0.0; 3]), ("amplitude", [2.0, 1.0, 0.0]), ("frequency", [0.2, 0.4, 0.0]), ("phase", [0.0; 3])];
+
+/// The Python `Lissajous` from its keywords in [`LISSAJOUS_FIELDS`]' order (None: the
+/// default), each finite.
+pub fn lissajous(given: [Option<Vector3<f64>>; 4]) -> Result<Lissajous> {
+    let mut v = [Vector3::zeros(); 4];
+    for ((out, x), (name, default)) in v.iter_mut().zip(given).zip(LISSAJOUS_FIELDS) {
+        *out = x.unwrap_or(default.into());
+        crate::error::check_finite(name, out.as_slice())?;
+    }
+    let [center, amplitude, frequency, phase] = v;
+    Ok(Lissajous { center, amplitude, frequency, phase })
+}
+
+/// `rotors_step`'s command count `n` and rotor state from the shapes of its `thrust` (`(n,)`)
+/// and `moment` (`(n, 3)`) and its rotor thrusts `started` for `k` rotors (`(n, k)`; zeros
+/// when not given); else the shape error naming the argument.
+pub fn rotor_state(thrust: &[usize], moment: &[usize], started: Option<(&[f64], &[usize])>, k: usize) -> ShapeResult<(usize, Vec<f64>)> {
+    let n = match thrust {
+        [n] => *n,
+        s => return Err(ShapeError::new("thrust must have shape (N,)", s)),
+    };
+    match started {
+        _ if moment != [n, 3] => Err(ShapeError::new(format!("moment must have shape ({n}, 3)"), moment)),
+        None => Ok((n, vec![0.0; n * k])),
+        Some((_, s)) if s != [n, k] => Err(ShapeError::new(format!("rotor_thrust must have shape ({n}, {k})"), s)),
+        Some((v, _)) => Ok((n, v.to_vec())),
+    }
+}
+
+/// A result whose error is a [`ShapeError`].
+pub type ShapeResult<T> = std::result::Result<T, ShapeError>;
+
+impl MinSnap {
+    /// What the Python `repr` shows: `MinSnap(3 points, t = 0 .. 2 s, rest=True, order=4)`.
+    pub fn describe(&self) -> String {
+        let (t, rest) = (self.times(), if self.rest() { "True" } else { "False" });
+        format!("MinSnap({} points, t = {} .. {} s, rest={rest}, order={})", t.len(), t[0], t[t.len() - 1], self.order())
+    }
+}
+
+/// The value named `s` among the named `choices` (a Python keyword's string options); else
+/// the error "`name` must be 'a' or 'b', got 's'".
+pub fn choice<T: Clone>(name: &str, s: &str, choices: &[(&str, T)]) -> Result<T> {
+    match choices.iter().find(|(k, _)| *k == s) {
+        Some((_, v)) => Ok(v.clone()),
+        None => {
+            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
+            Err(Error::invalid(name, format!("'{s}'"), names.join(" or ")))
+        }
+    }
+}
+
+/// The name of `v` among `choices` (`"?"` for a value they lack).
+pub fn name_of<T: PartialEq>(v: T, choices: &[(&'static str, T)]) -> &'static str {
+    choices.iter().find(|(_, x)| *x == v).map_or("?", |(k, _)| k)
+}
+
 /// Columns `lo..lo + w` of the row-major rows of `width` entries in `out`, row after row.
 pub fn columns(out: &[f64], width: usize, lo: usize, w: usize) -> Vec<f64> {
     out.chunks(width).flat_map(|r| r[lo..lo + w].iter().copied()).collect()
@@ -314,6 +417,70 @@ mod tests {
 
     /// An inertia array of shape (3,) is a diagonal, (3, 3) a matrix, others are refused
     /// with the shape as NumPy prints it.
+    /// A matrix field comes out row by row (checked against its entries), as rows or as a
+    /// `(3, 3)` array; a vector as a list or a `(3,)` array; a number as a float either way.
+    #[test]
+    fn fields_as_values() {
+        let m = Matrix3::from_fn(|i, j| (10 * i + j) as f64);
+        let rows = |r: [[f64; 3]; 3]| Value::List(r.iter().map(|r| r.to_vec().into()).collect());
+        assert_eq!(Field::Mat3(m).value(false), rows([[0.0, 1.0, 2.0], [10.0, 11.0, 12.0], [20.0, 21.0, 22.0]]));
+        assert_eq!(Field::Mat3(m).value(true), Value::array(vec![0.0, 1.0, 2.0, 10.0, 11.0, 12.0, 20.0, 21.0, 22.0], &[3, 3]));
+        let v = Vector3::new(1.0, 2.0, 3.0);
+        assert_eq!(Field::Vec3(v).value(false), Value::List(vec![1.0.into(), 2.0.into(), 3.0.into()]));
+        assert_eq!(Field::Vec3(v).value(true), Value::array(vec![1.0, 2.0, 3.0], &[3]));
+        assert_eq!(dict([("k", Field::Num(2.5))], true), Value::Dict(vec![("k", Value::F64(2.5))]));
+    }
+
+    /// Omitted Lissajous keywords are the defaults; a non-finite one is refused by name.
+    #[test]
+    fn lissajous_keywords() {
+        let l = lissajous([None, Some(Vector3::new(1.0, 2.0, 3.0)), None, None]).unwrap();
+        assert_eq!((l.center, l.amplitude, l.frequency), (Vector3::zeros(), Vector3::new(1.0, 2.0, 3.0), Vector3::new(0.2, 0.4, 0.0)));
+        let e = lissajous([None, None, None, Some(Vector3::new(0.0, f64::NAN, 0.0))]).unwrap_err().to_string();
+        assert!(e.starts_with("phase[1] must be finite"), "{e}");
+    }
+
+    /// `rotors_step`'s shapes: the count from the thrusts, zeros or the given rotor state;
+    /// each wrong shape is refused naming its argument and the shape expected.
+    #[test]
+    fn rotor_state_shapes() {
+        assert_eq!(rotor_state(&[2], &[2, 3], None, 4), Ok((2, vec![0.0; 8])));
+        assert_eq!(rotor_state(&[1], &[1, 3], Some((&[1.0, 2.0], &[1, 2])), 2), Ok((1, vec![1.0, 2.0])));
+        let e = |r: ShapeResult<(usize, Vec<f64>)>| r.unwrap_err().to_string();
+        assert_eq!(e(rotor_state(&[2, 1], &[2, 3], None, 4)), "thrust must have shape (N,), got shape (2, 1)");
+        assert_eq!(e(rotor_state(&[2], &[3], None, 4)), "moment must have shape (2, 3), got shape (3,)");
+        assert_eq!(e(rotor_state(&[1], &[1, 3], Some((&[1.0], &[1])), 2)), "rotor_thrust must have shape (1, 2), got shape (1,)");
+    }
+
+    /// The exported constants are the core's, once each, names as tuples of str.
+    #[test]
+    fn facts_are_the_cores() {
+        let f = facts();
+        let get = |k: &str| f.iter().find(|(n, _)| *n == k).map(|(_, v)| v.clone());
+        assert_eq!(get("STATE_DIM"), Some(Value::Int(24)));
+        assert_eq!(get("INPUT_NAMES"), Some(Value::Tuple(["f", "M.x", "M.y", "M.z"].map(|s| Value::Str(s.into())).to_vec())));
+        assert!(matches!(get("RECORD_FIELDS"), Some(Value::Tuple(v)) if v.len() == crate::stack::RECORD_FIELDS.len()));
+        let mut names: Vec<_> = f.iter().map(|(n, _)| *n).collect();
+        names.dedup();
+        assert_eq!(names.len(), f.len());
+    }
+
+    /// A waypoint trajectory shows its size, its time span, its rest flag and its order.
+    #[test]
+    fn min_snap_description() {
+        let points = vec![Vector3::zeros(), Vector3::new(1.0, 0.0, 0.0), Vector3::new(1.0, 1.0, 0.0)];
+        let m = MinSnap::with_order(points, vec![0.0, 1.0, 2.5], true, 5).unwrap();
+        assert_eq!(m.describe(), "MinSnap(3 points, t = 0 .. 2.5 s, rest=True, order=5)");
+    }
+
+    /// A choice is found by its name and named back; another name is refused listing them.
+    #[test]
+    fn choices_by_name() {
+        assert_eq!(choice("variant", "exact", &VARIANTS).map(|v| name_of(v, &VARIANTS)), Ok("exact"));
+        let e = choice("w2", "nope", &[("a", 1), ("b", 2)]).unwrap_err().to_string();
+        assert_eq!(e, "w2 must be 'a' or 'b', got 'nope'");
+    }
+
     #[test]
     fn inertia_arrays_are_read_by_shape() {
         let k = PARAMS_FIELDS[2].1;

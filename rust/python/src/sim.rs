@@ -2,10 +2,10 @@
 //! NumPy arrays; controllers written in Python.
 
 use crate::args_sim::dict;
-use crate::control::{read_taut_state, PyController};
-use crate::convert::{array, bad_shape, choice, fixed, float, vec3, Any, Opt};
+use crate::control::PyController;
+use crate::convert::{array, choice, fixed, float, vec3, Any, Opt};
 use crate::convert::{given, opt_count, opt_real};
-use crate::errors::{type_error, value_error, PyResult};
+use crate::errors::{type_error, PyResult};
 use crate::interrupt::detach_interruptible;
 use crate::params::{Par, PyParams};
 use crate::vehicle_disturbance::disturbance_error;
@@ -16,8 +16,8 @@ use offsetquad::control::AnyController;
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::run_spec::{self, Failure, RunSpec};
 use offsetquad::sim::{simulate_cancellable, Cable, SimFailure, SimOptions, SimRecord};
-use offsetquad::state::{SlackState, TautState, STATE_DIM};
-use pyo3::exceptions::{PyKeyboardInterrupt, PyValueError};
+use offsetquad::state::{TautState, STATE_DIM};
+use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -108,7 +108,7 @@ pub fn simulate<'py>(
     let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback((rotors, wind, drag, sensing), disturbance)?;
     let disturbance_fn = dist_fn.as_ref().map(|f| offsetquad::vehicle::DisturbanceCallback(f));
     let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, disturbance_fn, ..opts };
-    let (x0, plant) = (initial_arg(py, initial_state, initial_mode)?, params.get().inner);
+    let (x0, plant) = (initial_arg(initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
         drop(c.take_callback_error());
@@ -124,40 +124,26 @@ pub fn simulate<'py>(
     finish(py, outcome, py_err)
 }
 
-/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked.
-fn initial_arg(py: Python<'_>, initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
-    // Value errors get the argument's name; type and memory errors already carry it.
-    let named = |e: crate::errors::Fail| match e.0.is_instance_of::<PyValueError>(py) {
-        true => value_error(format!("initial_state: {}", e.0.value(py))),
-        false => e,
-    };
-    match choice("initial_mode", initial_mode, &[("taut", false), ("slack", true)])? {
-        false => Ok(HybridState::Taut(read_taut_state(initial_state).map_err(named)?)),
-        true => Ok(HybridState::Slack(SlackState::from_slice(&fixed(initial_state, "initial_state", &[STATE_DIM])?)?)),
-    }
+/// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked by the core.
+fn initial_arg(initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
+    let slack = choice("initial_mode", initial_mode, &run_spec::INITIAL_MODES)?;
+    Ok(run_spec::initial_state(&fixed(initial_state, "initial_state", &[STATE_DIM])?, slack)?)
 }
 
 /// `simulate`'s return value from the run's outcome and the exception a Python callback or
-/// the signal poll raised: the record with `None` or a [`Failure`], or the exception.
+/// the signal poll raised: the record with `None` or a [`Failure`] (the core's
+/// `run_spec::outcome`; Ctrl-C keeps the partial record), or the exception.
 fn finish<'py>(
     py: Python<'py>,
     outcome: std::result::Result<SimRecord, SimFailure>,
     py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
-    match (outcome, py_err) {
-        (Ok(rec), None) => Ok((dict(py, rec.into_value())?, None)),
-        // Ctrl-C, seen by the signal poll or raised inside a Python callback: the partial record.
-        (outcome, Some(e)) if e.is_instance_of::<PyKeyboardInterrupt>(py) => {
-            let rec = outcome.unwrap_or_else(|fail| fail.record);
-            let info = run_spec::interrupted(&rec);
-            Ok((dict(py, rec.into_value())?, Some(info)))
-        }
-        (_, Some(e)) => Err(e.into()),
-        (Err(fail), None) => match run_spec::failure(&fail.error) {
-            Some(info) => Ok((dict(py, fail.record.into_value())?, Some(info))),
-            None => Err(fail.error.into()),
-        },
-    }
+    let ctrl_c = match py_err {
+        Some(e) if !e.is_instance_of::<PyKeyboardInterrupt>(py) => return Err(e.into()),
+        e => e.is_some(),
+    };
+    let (rec, info) = run_spec::outcome(outcome, ctrl_c)?;
+    Ok((dict(py, rec.into_value())?, info))
 }
 
 /// One item (a `Params` or a controller) or a sequence of them.
@@ -225,10 +211,8 @@ pub fn params_list(params: &Any<'_>) -> PyResult<Vec<offsetquad::Params>> {
 /// `initial_states`: one taut `(24,)` state (shared) or `(N, 24)`, each checked.
 fn initial_states_arg(initial_states: &Any<'_>) -> PyResult<Vec<HybridState>> {
     let a = array(initial_states, "initial_states")?;
-    match a.shape.as_slice() {
-        [STATE_DIM] | [_, STATE_DIM] => Ok(run_spec::initial_states(&a.data(), &a.shape)?),
-        s => Err(bad_shape("initial_states must have shape (24,) or (N, 24)", s)),
-    }
+    offsetquad::state::Systems::of("initial_states", &a.shape)?;
+    Ok(run_spec::initial_states(&a.data(), &a.shape)?)
 }
 
 /// Copies of the native controllers `objs` (their callback slots cleared).

@@ -4,12 +4,13 @@
 use crate::convert::{array, float, opt_vec3, rows3, vec3, Any, Arr1, Arr2, Opt};
 use crate::errors::{type_error, PyResult};
 use crate::value::{plain, Ctor};
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::Vector3;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
-use offsetquad::callback::{self, keep_first, Callback, ErrorSlot};
+use offsetquad::callback::{self, Callback, ErrorSlot};
 use offsetquad::error::check_finite;
 use offsetquad::fourier::Fourier;
-use offsetquad::trajectory::{Circle, Hover, Lissajous, Trajectory};
+use offsetquad::present::{self, LISSAJOUS_FIELDS};
+use offsetquad::trajectory::{Circle, Hover, Trajectory};
 use pyo3::exceptions::PyRuntimeError;
 use pyo3::prelude::*;
 use pyo3::types::{PyTuple, PyType};
@@ -18,11 +19,6 @@ use std::sync::{Arc, Mutex};
 
 /// Where a Python callback leaves the exception it raised inside a Rust call.
 pub type Slot = ErrorSlot<PyErr>;
-
-/// Keeps the first exception in `slot`.
-pub fn keep(slot: &Slot, e: PyErr) {
-    keep_first(slot, e)
-}
 
 /// A Python object that core code calls back (a trajectory, a reference), in a cell that
 /// the owning controller's garbage-collector support visits and empties (`__traverse__`,
@@ -58,10 +54,6 @@ impl Held {
 
 pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr1<'py> {
     PyArray1::from_slice(py, v.as_slice())
-}
-
-pub fn m3py<'py>(py: Python<'py>, m: &Matrix3<f64>) -> PyResult<Arr2<'py>> {
-    Ok(PyArray2::from_vec2(py, &crate::params::rows3(m))?)
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.
@@ -195,18 +187,11 @@ impl PyLissajous {
     #[new]
     #[pyo3(signature = (center=None, amplitude=None, frequency=None, phase=None))]
     fn new(py: Python<'_>, center: Opt, amplitude: Opt, frequency: Opt, phase: Opt) -> PyResult<PyClassInitializer<Self>> {
-        let get = |o: Opt, name: &str, d: [f64; 3]| -> PyResult<Vector3<f64>> {
-            let v = opt_vec3(o, name, d)?;
-            check_finite(name, v.as_slice())?;
-            Ok(v)
-        };
-        let (center, amplitude) = (get(center, "center", [0.0; 3])?, get(amplitude, "amplitude", [2.0, 1.0, 0.0])?);
-        let l = Lissajous {
-            center,
-            amplitude,
-            frequency: get(frequency, "frequency", [0.2, 0.4, 0.0])?,
-            phase: get(phase, "phase", [0.0; 3])?,
-        };
+        let mut given = [None; 4];
+        for (g, (o, (name, _))) in given.iter_mut().zip([center, amplitude, frequency, phase].into_iter().zip(LISSAJOUS_FIELDS)) {
+            *g = crate::convert::given(o).map(|x| vec3(x, name).map(Vector3::from)).transpose()?;
+        }
+        let l = present::lissajous(given)?;
         let v = |x: &Vector3<f64>| plain(py, x.as_slice().to_vec());
         let ctor = Ctor::new(
             py,

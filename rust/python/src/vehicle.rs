@@ -1,11 +1,12 @@
 //! `offsetquad.Rotors` and the vehicle arguments of `simulate`/`simulate_many` (issue 16):
 //! conversion only, the physics is `offsetquad::vehicle`.
 
-use super::convert::{array, float, opt_float, shape_str, type_name, vec3, Any};
+use super::convert::{array, bad_shape, float, opt_float, type_name, vec3, Any};
 use crate::convert::{given, opt_real};
 use crate::errors::{type_error, value_error, PyResult};
+use crate::trajectory::v3py;
 use nalgebra::Vector3;
-use numpy::{PyArray1, PyArrayMethods};
+use numpy::PyArray1;
 use offsetquad::fields::Value;
 use offsetquad::vehicle::{Drag, Dryden, Noise, Rotors, Sensing, Vehicle, Wind};
 use pyo3::prelude::*;
@@ -13,10 +14,7 @@ use pyo3::types::PyDict;
 
 pub(crate) use super::vehicle_disturbance::PyDisturbance;
 
-/// An optional argument.
-pub(crate) type Opt<'a, 'py> = Option<&'a Any<'py>>;
-/// A float64 NumPy array.
-pub(crate) type Arr<'py> = Bound<'py, PyArray1<f64>>;
+pub(crate) use crate::convert::{Arr1 as Arr, Opt};
 
 /// `#[pymethods]` of a class wrapping `inner`, its `repr` the `Display` of `inner`: getters
 /// written `/// doc` `name: Type = |s| expr;` (`s` is `&self.inner`), then getters of a core
@@ -51,18 +49,8 @@ fn positions_arg(obj: &Any<'_>) -> PyResult<Vec<Vector3<f64>>> {
     let a = array(obj, "positions")?;
     match a.shape.as_slice() {
         [_, 3] => Ok(a.data().chunks(3).map(Vector3::from_column_slice).collect()),
-        s => Err(value_error(format!("positions must have shape (k, 3) in m (body frame), got shape {}", shape_str(s)))),
+        s => Err(bad_shape("positions must have shape (k, 3) in m (body frame)", s)),
     }
-}
-
-/// A float array as a NumPy array of `shape`.
-pub(crate) fn shaped<'py>(py: Python<'py>, v: Vec<f64>, shape: &[usize]) -> PyResult<Any<'py>> {
-    Ok(PyArray1::from_vec(py, v).reshape(shape.to_vec())?.into_any())
-}
-
-/// A 3-vector as a NumPy array.
-pub(crate) fn out3<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr<'py> {
-    PyArray1::from_slice(py, v.as_slice())
 }
 
 /// `(f, M)` arguments: a thrust (N) and a moment (3,) N m (finite: checked by the core).
@@ -96,7 +84,7 @@ methods! { PyRotors;
     fn new(positions: &Any<'_>, spin: &Any<'_>, thrust_max: &Any<'_>, thrust_min: Opt<'_, '_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
         let s = array(spin, "spin")?;
         if s.shape.len() != 1 {
-            return Err(value_error(format!("spin must have shape (k,) with entries +1 or -1, got shape {}", shape_str(&s.shape))));
+            return Err(bad_shape("spin must have shape (k,) with entries +1 or -1", &s.shape));
         }
         let (hi, lo) = (float(thrust_max, "thrust_max")?, opt_float(thrust_min, "thrust_min", 0.0)?);
         let (c, tau) = (float(yaw_coeff, "yaw_coeff")?, opt_float(time_constant, "time_constant", 0.0)?);
@@ -127,7 +115,7 @@ methods! { PyRotors;
     #[doc = pydoc!(Rotors.wrench)]
     fn wrench<'py>(&self, py: Python<'py>, thrusts: &Any<'py>) -> PyResult<(f64, Arr<'py>)> {
         let (f, m) = self.inner.wrench_checked(&array(thrusts, "thrusts")?.data())?;
-        Ok((f, out3(py, &m)))
+        Ok((f, v3py(py, &m)))
     }
 
     fn __eq__(&self, other: &Any<'_>) -> bool {
@@ -180,12 +168,10 @@ pub(crate) fn vehicle_arg(
     })
 }
 
-/// A 3-vector argument that may also be one number (the same on every axis).
+/// A 3-vector argument that may also be one number (the same on every axis): the core's
+/// `Kind::NumOrVec3`, read as the gains' `kx` is.
 fn vec3_or_scalar(obj: &Any<'_>, name: &str) -> PyResult<Vector3<f64>> {
-    match super::convert::is_array_like(obj) {
-        true => Ok(Vector3::from(vec3(obj, name)?)),
-        false => Ok(Vector3::repeat(float(obj, name)?)),
-    }
+    Ok(crate::macros_control::read(obj, name, offsetquad::present::Kind::NumOrVec3)?.vec3())
 }
 
 /// An optional [`vec3_or_scalar`].
@@ -240,7 +226,7 @@ methods! { PyWind;
     #[doc = pydoc!(Wind.sample)]
     fn sample<'py>(&self, py: Python<'py>, dt: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let n = super::convert::int(n, "n", 1, 100_000_000)? as usize;
-        shaped(py, self.inner.sample(float(dt, "dt")?, n)?, &[n, 3])
+        crate::args_sim::to_py(py, Value::array(self.inner.sample(float(dt, "dt")?, n)?, &[n, 3]))
     }
 
     #[doc = pydoc!(Wind.psd)]
@@ -282,7 +268,7 @@ methods! { PyDrag; ; ;
     ) -> PyResult<(Arr<'py>, Arr<'py>)> {
         let s = super::control::read_taut_state(state)?;
         let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(vec3(wind, "wind")?));
-        Ok((out3(py, &e.force_quad), out3(py, &e.force_load)))
+        Ok((v3py(py, &e.force_quad), v3py(py, &e.force_load)))
     }
 }
 
@@ -330,6 +316,6 @@ methods! { PySensing;
     fn measure<'py>(&self, py: Python<'py>, state: &Any<'py>, n: &Any<'py>) -> PyResult<Any<'py>> {
         let s = super::control::read_taut_state(state)?;
         let n = super::convert::int(n, "n", 1, 10_000_000)? as usize;
-        shaped(py, self.inner.measure_many(&s, n)?, &[n, 24])
+        crate::args_sim::to_py(py, Value::array(self.inner.measure_many(&s, n)?, &[n, 24]))
     }
 }

@@ -8,7 +8,7 @@
 //! `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`, n ≤ 4, implicit in (R_d, Ω_d). It is
 //! solved at each t on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d and Ω_d)
 //! from the zero-offset map, by cheap fixed-point steps with the closed-form frame (no jets:
-//! ≤ 9 steps on the paper's circle, ~0.24 k instructions each) and, where those contract
+//! ≤ 8 steps on the paper's circle, ~0.2 k instructions each) and, where those contract
 //! slowly, Newton with a closed-form Jacobian (≤ 3 steps); then one pass of jets (issue 15).
 //! The fixed-point iteration on (R_d, Ω_d) with full passes of jets from `R_d r = 0` that it
 //! replaces (7-10 passes) is kept as the reference and fallback,
@@ -166,8 +166,10 @@ fn pass(
         x_q[4] * m_q + derivs[4] * m_l,
     ]);
     let b3 = f.normalize();
-    let c = b3.cross_constant(b1d);
-    let b1 = -b3.cross(&c).scale(&c.norm().recip());
+    // −b3 × (b3 × b1d) = b1d (b3·b3) − b3 (b3·b1d) = b1d − b3 (b3·b1d) for the unit jet b3
+    // (b3·b3 = 1 to rounding at every order): one scale instead of two crosses.
+    let u = Jet3::constant(b1d) - b3.scale(&b3.dot_constant(b1d));
+    let b1 = u.normalize();
     let b2 = b3.cross(&b1);
     let [b1, b2, b3] = [b1, b2, b3].map(|b| b.derivatives());
     let omega_d = Vector3::new(b3[0].dot(&b2[1]), b1[0].dot(&b3[1]), b2[0].dot(&b1[1]));
@@ -198,10 +200,10 @@ fn pass(
 ///
 /// Steps: `q_d = −(ẍ_L + g e3)/‖·‖` to order 4; `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`;
 /// `F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3)` to order 2; `b3 = F/‖F‖`,
-/// `b1 = −b3 × (b3 × b1d)/‖b3 × b1d‖`, `b2 = b3 × b1`; R_d, Ω_d from the jets. The map is
+/// `b1 = −b3 × (b3 × b1d)/‖b3 × b1d‖` (computed as `(b1d − b3 (b3·b1d))/‖·‖`), `b2 = b3 × b1`; R_d, Ω_d from the jets. The map is
 /// implicit in (R_d, Ω_d), which depend only on y = (F, Ḟ): it is solved on y from the
 /// zero-offset y by cheap fixed-point steps with the closed-form frame, then Newton with the
-/// closed-form Jacobian if those contract slowly (see `solve_y`; ≤ 9 cheap steps and no
+/// closed-form Jacobian if those contract slowly (see `solve_y`; ≤ 8 cheap steps and no
 /// Jacobian on the paper's circle), then evaluated once at the solution. The solution is the
 /// fixed point of [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if the
 /// y-solver does not settle the fixed-point iteration is used instead. Nothing carries over
@@ -213,31 +215,29 @@ pub fn flat_reference_with_offset(
     b1d: &Vector3<f64>,
     r: &Vector3<f64>,
 ) -> (FlatReference, FixedPointInfo) {
-    solve::<true>(p, derivs, b1d, r)
+    let load = LoadSide::new(p, derivs);
+    if *r == Vector3::zeros() {
+        return fixed_point(p, derivs, &load, b1d, r);
+    }
+    match solve_y::<true>(p, derivs, &load, b1d, r) {
+        Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
+        None => fixed_point(p, derivs, &load, b1d, r),
+    }
 }
 
 /// [`flat_reference_with_offset`] without the solver's record: the same reference, bit for
 /// bit, a little faster (the controllers' feed-forward and its table use it). Allocation-free.
 pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> FlatReference {
-    solve::<false>(p, derivs, b1d, r).0
-}
-
-/// The flat map of [`flat_reference_with_offset`]; the record of the cheap steps only if
-/// `RECORD` (see [`solve_y`]).
-#[inline(always)]
-fn solve<const RECORD: bool>(
-    p: &Params,
-    derivs: &[Vector3<f64>; 7],
-    b1d: &Vector3<f64>,
-    r: &Vector3<f64>,
-) -> (FlatReference, FixedPointInfo) {
+    // The steps of `flat_reference_with_offset` (the r = 0 one is `fixed_point`'s first pass)
+    // returning the reference alone: a (reference, record) pair cost two copies per call.
     let load = LoadSide::new(p, derivs);
-    if *r == Vector3::zeros() {
-        return fixed_point(p, derivs, &load, b1d, r);
+    let zero = Vector3::zeros();
+    if *r == zero {
+        return pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
     }
-    match solve_y::<RECORD>(p, derivs, &load, b1d, r) {
-        Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
-        None => fixed_point(p, derivs, &load, b1d, r),
+    match solve_y::<false>(p, derivs, &load, b1d, r) {
+        Some((rot, omega, _)) => pass(p, derivs, &load, b1d, r, &rot, &omega),
+        None => fixed_point(p, derivs, &load, b1d, r).0,
     }
 }
 
@@ -341,17 +341,20 @@ impl FrameParts {
     fn at(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>) -> Self {
         let f0 = Vector3::new(y[0], y[1], y[2]);
         let f1 = Vector3::new(y[3], y[4], y[5]);
+        // One division per norm (the cheap steps of `solve_y` call this ~6 times per map).
         let n = f0.norm();
-        let b3 = f0 / n;
+        let n_inv = n.recip();
+        let b3 = f0 * n_inv;
         let s = b3.dot(&f1);
-        let b3_dot = (f1 - b3 * s) / n;
+        let b3_dot = (f1 - b3 * s) * n_inv;
         let k = b3.dot(b1d);
         let u = b1d - b3 * k;
         let m = u.norm();
-        let b1 = u / m;
+        let m_inv = m.recip();
+        let b1 = u * m_inv;
         let b2 = b3.cross(&b1);
         let p = b2.dot(&b3_dot);
-        let yaw = -k * p / m;
+        let yaw = -k * p * m_inv;
         let omega = b3.cross(&b3_dot) + b3 * yaw;
         let rho = b1 * r[0] + b2 * r[1] + b3 * r[2];
         let v1 = omega.cross(&rho);
@@ -516,11 +519,16 @@ const MAX_CHEAP: usize = 17;
 /// [`solve_y`] switches to Newton once a cheap step shrinks by less than this.
 const CHEAP_RATIO: f64 = 0.1;
 
+/// [`solve_y`] counts the final pass of jets as one more step where two successive cheap
+/// steps shrink by at least this much (the paper's circle: ≤ 0.016 per step).
+const FAST_RATIO: f64 = 0.05;
+
 /// Solves `y = G(y) := c − m_Q (w₂, w₃)(y)` from the zero-offset y = c: first by the plain
 /// iteration `y ← G(y)` with the closed-form [`frame`] (no jets, no Jacobian: about a tenth
 /// of a pass of jets each), which contracts by ≤ 0.03 per step on the paper's circle; it stops
 /// once the error left, estimated from the last two steps as `step · ratio/(1 − ratio)`, is
-/// below `eps ‖y‖`. If a step shrinks by less than [`CHEAP_RATIO`] (fast references, heavy
+/// below `eps ‖y‖` (`eps ‖c‖`), or, where the last two steps contracted by ≤ [`FAST_RATIO`],
+/// once the error the final pass of jets leaves (one more contraction) is. If a step shrinks by less than [`CHEAP_RATIO`] (fast references, heavy
 /// offsets: ~0.3 at 0.5 Hz) it continues with [`newton`] from the iterate reached. Same
 /// equation, same solution as the fixed point on jets ([`flat_reference_fixed_point`]).
 /// Returns (R_d, Ω_d) at the solution (Ω_d body) with the record, `None` as [`newton`].
@@ -539,7 +547,10 @@ fn solve_y<const RECORD: bool>(
     // The frame's intermediates, inlined: a cheap step needs only the offset terms.
     let mut fr = FrameParts::at(&y, b1d, r);
     let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
-    let mut last_step = f64::INFINITY;
+    let (mut last_step, mut last_ratio) = (f64::INFINITY, 1.0);
+    // The tolerance's scale: ‖y‖ moves from ‖c‖ by the offset terms only (≤ 3 % on the
+    // paper's runs), so ‖c‖, once, serves as well as ‖y‖ at every step.
+    let scale = f64::EPSILON * c.norm();
     for k in 0..MAX_CHEAP {
         let y_next = c - stack6(&fr.v2, &fr.v3) * m_q;
         let step = (y_next - y).norm();
@@ -555,10 +566,16 @@ fn solve_y<const RECORD: bool>(
         }
         info.passes = k + 1;
         fr = next;
-        let scale = f64::EPSILON * y.norm();
         // The contraction observed over the last two steps (unknown after the first).
         let ratio = if k == 0 { 1.0 } else { step / last_step };
-        if step <= scale || (ratio < 0.5 && step * ratio <= scale * (1.0 - ratio)) {
+        // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
+        // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the paper's
+        // runs), the final pass of jets, which is one more step of the same map (its frame
+        // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the loop
+        // may stop one step earlier.
+        let q = ratio.max(last_ratio);
+        let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
+        if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
             let fr = fr.frame();
             return Some((fr.rot, fr.omega, info));
         }
@@ -566,6 +583,7 @@ fn solve_y<const RECORD: bool>(
             break;
         }
         last_step = step;
+        last_ratio = ratio;
     }
     newton(b1d, r, m_q, &c, y, info)
 }
@@ -1076,9 +1094,20 @@ mod tests {
     fn newton_frame_is_the_jets_frame() {
         // At the solution, the closed-form (R_d, Ω_d) of `frame` and the jets' (of `pass`)
         // are the same functions of y: the final pass moves them by rounding only.
+        // (At a y converged by 60 cheap steps: `solve_y` may stop one step short of it, the
+        // final pass being that step.)
         random_cases(500, |p, d, b1d, r| {
             let load = LoadSide::new(p, d);
-            let Some((rot, omega, _)) = solve_y::<true>(p, d, &load, b1d, r) else { return };
+            let c = offset_free_y(p, d, &load);
+            let g = |y: &Vector6<f64>| {
+                let f = FrameParts::at(y, b1d, r);
+                c - stack6(&f.v2, &f.v3) * p.quad_mass
+            };
+            let y = (0..60).fold(c, |y, _| g(&y));
+            if !((g(&y) - y).norm() <= 4.0 * f64::EPSILON * y.norm()) {
+                return; // the fixed point does not converge here
+            }
+            let Frame { rot, omega, .. } = frame(&y, b1d, r, None);
             let out = pass(p, d, &load, b1d, r, &rot, &omega);
             let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + omega.norm(), 4.0);
             assert!(

@@ -322,6 +322,13 @@ impl<const N: usize> Jet3<N> {
         Jet3 { c: self.c.map(|u| u.cross(v)) }
     }
 
+    /// `u · v` for a constant `v` (the Cauchy product with a constant jet, without its zero
+    /// terms).
+    #[inline]
+    pub fn dot_constant(&self, v: &Vector3<f64>) -> Jet<N> {
+        Jet { c: self.c.map(|u| u.dot(v)) }
+    }
+
     /// `‖v‖²`.
     #[inline]
     pub fn norm_squared(&self) -> Jet<N> {

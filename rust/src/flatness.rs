@@ -1104,8 +1104,9 @@ mod tests {
                 c - stack6(&f.v2, &f.v3) * p.quad_mass
             };
             let y = (0..60).fold(c, |y, _| g(&y));
-            if !((g(&y) - y).norm() <= 4.0 * f64::EPSILON * y.norm()) {
-                return; // the fixed point does not converge here
+            let settled = (g(&y) - y).norm() <= 4.0 * f64::EPSILON * y.norm();
+            if !settled {
+                return; // the fixed point does not converge here (a NaN step included)
             }
             let Frame { rot, omega, .. } = frame(&y, b1d, r, None);
             let out = pass(p, d, &load, b1d, r, &rot, &omega);

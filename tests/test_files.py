@@ -110,6 +110,19 @@ def test_a_truncated_file_is_refused(tmp_path, result):
         oq.load_result(path)
 
 
+def test_a_file_claiming_an_unsupported_zip_version_is_refused(tmp_path, result):
+    # zipfile raises NotImplementedError (not BadZipFile) for a central-directory entry whose
+    # "version needed to extract" it does not support: one flipped byte of a saved result.
+    sc, res = result
+    path = oq.save_result(tmp_path / "version.npz", res)
+    data = bytearray(open(path, "rb").read())
+    entry = data.find(b"PK\x01\x02")
+    data[entry + 6] = 109                          # version 10.9
+    open(path, "wb").write(bytes(data))
+    with pytest.raises(ValueError, match="version.npz.*NotImplementedError"):
+        oq.load_result(path)
+
+
 def test_scenario_toml_with_unknown_keys_is_refused(tmp_path):
     good = oq.Scenario.paper().to_toml()
     for text in [good + "\nbogus = 1\n", good.replace("[params]", "[params]\nmass = 3.0"),

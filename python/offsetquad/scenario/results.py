@@ -77,7 +77,8 @@ def load_result(path: PathLike) -> SimResult:
         z = np.load(name, allow_pickle=False)
     except ValueError as exc:            # pickled data (np.save of an object, a pickle file)
         raise bad(f"{exc}") from None
-    except (OSError, EOFError, zipfile.BadZipFile) as exc:     # truncated or not a zip
+    # truncated, not a zip, or a zip whose (corrupt) version field says it needs a newer zip
+    except (OSError, EOFError, zipfile.BadZipFile, NotImplementedError) as exc:
         raise bad(f"cannot read it as .npz ({type(exc).__name__}: {exc})") from None
     if not isinstance(z, np.lib.npyio.NpzFile):
         raise bad("it is a single .npy array, not an .npz archive")

@@ -32,6 +32,7 @@ from matplotlib.figure import Figure  # noqa: E402
 
 from .files import save_figure  # noqa: E402
 from .sim import FINAL_WINDOW  # noqa: E402
+from .sim import final_error as _final_error  # noqa: E402
 from .sim import final_window as _final_window
 
 __all__ = [
@@ -135,7 +136,7 @@ def _finish(fig: Figure, save: Optional[PathLike], dpi: int = 120) -> Figure:
 def _label_final_error(res: Any, last: float = FINAL_WINDOW) -> str:
     fe = _field(res, "final_error")
     if fe is None:
-        fe = float(np.mean(_array(res, "load_error")[final_window(res, last)]))
+        fe = _final_error(_array(res, "t"), _array(res, "load_error"), last)[0]
     return f"final error {fe:.3g} m"
 
 

@@ -118,7 +118,10 @@ class SimResult:
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
         events = [Event(*e) if not isinstance(e, Event) else e for e in raw.get("events", [])]
         res = cls(*(raw[k] for k in RESULT_ARRAYS), events, params=params)
-        res.final_error, res.final_error_std = final_error(res.t, res.load_error)
+        if "final_error" in raw:
+            res.final_error, res.final_error_std = float(raw["final_error"]), float(raw["final_error_std"])
+        else:
+            res.final_error, res.final_error_std = final_error(res.t, res.load_error)
         res.saturated_steps = int(raw.get("saturated_steps", 0))
         res.first_saturation = raw.get("first_saturation")
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
@@ -265,11 +268,17 @@ def final_window(t: np.ndarray, window: float = FINAL_WINDOW) -> np.ndarray:
 
 
 def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
-    """Mean and standard deviation of ``load_error`` over :func:`final_window`."""
+    """Mean and (population) standard deviation of ``load_error`` over :func:`final_window`
+    (NaN, NaN when empty). The core's formula (``crate::sim::final_error``: sums taken in
+    sample order, not NumPy's pairwise sums), so it gives the bits of a result's own
+    ``final_error`` for an array that has none (a loaded or user-built result)."""
     if len(t) == 0:
         return float("nan"), float("nan")
-    tail = np.asarray(load_error)[final_window(t, window)]
-    return float(np.mean(tail)), float(np.std(tail))
+    tail = np.asarray(load_error, dtype=float)[final_window(t, window)]
+    n = float(len(tail))
+    mean = float(np.cumsum(tail)[-1]) / n
+    dev = tail - mean
+    return mean, float(np.sqrt(float(np.cumsum(dev * dev)[-1]) / n))
 
 
 def reference_start(controller: Any, initial_state: str, initial_mode: str = "taut") -> np.ndarray:

@@ -9,7 +9,7 @@ use crate::diagnostics::{Diagnostics, DIAGNOSTIC_FIELDS};
 use crate::dynamics::hybrid::Event;
 use crate::linear::Stability;
 use crate::present::columns;
-use crate::sim::{SimRecord, TensionStats, ThrustStats};
+use crate::sim::{SimRecord, TensionStats, ThrustStats, FINAL_WINDOW};
 use crate::stack::{Column, ColumnBuf, Stacked};
 use crate::state::{Systems, STATE_DIM};
 use crate::vehicle::RotorStats;
@@ -231,10 +231,13 @@ impl Diagnostics {
 impl SimRecord {
     /// What `simulate` returns: the diagnostics (or `None`), the rotor items, the columns of
     /// [`crate::stack::RECORD_FIELDS`] (`(n, width)`, a width of 1 dropped), the events and
-    /// the tallies.
+    /// the tallies, and the final error (mean, std over [`FINAL_WINDOW`]; NaN when empty).
     pub fn into_value(mut self) -> Value {
         let n = self.len();
+        let (fe, fe_std) = self.final_error(FINAL_WINDOW);
         let mut d = vec![
+            ("final_error", fe.into()),
+            ("final_error_std", fe_std.into()),
             ("diagnostics", self.diagnostics.take().map_or(Value::None, Diagnostics::value)),
             ("rotor_thrust", rotor_thrust(std::mem::take(&mut self.rotor_thrust), &[n], self.rotor_count)),
             ("rotor_stats", rotor_stats(self.rotor_stats.as_ref())),

@@ -5,14 +5,20 @@ the core does."""
 
 from __future__ import annotations
 
+import ast
+import inspect
 import math
+import pathlib
 
 import numpy as np
 import pytest
 
 import offsetquad as oq
-from offsetquad import sim
+from offsetquad import _core, sim
+from offsetquad.scenario import key_lines
+from offsetquad.scenario.schema import RUN_DEFAULTS as SCENARIO_DEFAULTS
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 P = oq.Params.paper()
 
 
@@ -65,3 +71,86 @@ def test_the_plot_label_uses_the_results_final_error():
     assert plotting._label_final_error(one) == f"final error {one.final_error:.3g} m"
     as_dict = {k: getattr(one, k) for k in sim.RESULT_ARRAYS}   # no field: the same formula
     assert plotting._label_final_error(as_dict) == f"final error {one.final_error:.3g} m"
+
+
+# ---------------------------------------------------------------------------------------
+# run defaults: the core's signature, everywhere
+# ---------------------------------------------------------------------------------------
+
+def _stub_defaults(name: str):
+    tree = ast.parse((ROOT / "python" / "offsetquad" / "_core.pyi").read_text())
+    fn = next(n for n in tree.body if isinstance(n, ast.FunctionDef) and n.name == name)
+    args = fn.args.args[len(fn.args.args) - len(fn.args.defaults):]
+    return {a.arg: ast.literal_eval(d) for a, d in zip(args, fn.args.defaults)}
+
+
+@pytest.mark.parametrize("name", ["simulate", "simulate_many"])
+def test_run_defaults_are_the_cores_in_stub_signature_and_wrappers(name):
+    runtime = inspect.signature(getattr(_core, name)).parameters
+    stub = _stub_defaults(name)
+    wrapper = inspect.signature(getattr(oq, name)).parameters
+    for key, value in sim.RUN_DEFAULTS.items():
+        assert runtime[key].default == stub[key] == wrapper[key].default == value, key
+        assert type(runtime[key].default) is type(stub[key]), key
+    sc = oq.Scenario()
+    assert (sc.record_every, sc.envelope, sc.restitution) == tuple(
+        sim.RUN_DEFAULTS[k] for k in ("record_every", "envelope", "restitution"))
+    assert SCENARIO_DEFAULTS["envelope"] == sim.RUN_DEFAULTS["envelope"]
+    assert SCENARIO_DEFAULTS["restitution"] == sim.RUN_DEFAULTS["restitution"]
+
+
+# ---------------------------------------------------------------------------------------
+# one TOML line scanner (scenario and sweep)
+# ---------------------------------------------------------------------------------------
+
+def test_key_lines_numbers_the_tables_of_an_array():
+    text = ("duration = 2.0\n[sweep]\nname = 'x'\n[[axis]]\nname = 'a'\n"
+            "values = [1,\n  2]\n[[axis]]\n'name' = 'b'\n[params]\nload_mass = 1.0\n")
+    lines = key_lines(text)
+    assert lines[("duration",)] == 1 and lines[("sweep", "name")] == 3
+    assert lines[("axis", 0)] == 4 and lines[("axis", 0, "name")] == 5 and lines[("axis", 0, "values")] == 6
+    assert lines[("axis", 1)] == 8 and lines[("axis", 1, "name")] == 9
+    assert lines[("params", "load_mass")] == 11
+    assert ("sweep", "values") not in lines            # an [[axis]] key is not the table's before
+
+
+def test_a_sweep_error_in_the_second_axis_names_its_line(tmp_path):
+    from offsetquad import sweep
+
+    path = tmp_path / "bad.toml"
+    path.write_text("[[axis]]\nname = 'a'\nkey = 'params.load_mass'\nvalues = [1.0]\n"
+                    "[[axis]]\nname = 'b'\nkey = 'params.load_mass'\nvalues = [-1.0]\n")
+    with pytest.raises(ValueError) as info:
+        sweep.load_spec(path)
+    assert "bad.toml:8:" in str(info.value), str(info.value)
+
+
+# ---------------------------------------------------------------------------------------
+# Params is documented by the core; the CLI takes the version without the package
+# ---------------------------------------------------------------------------------------
+
+def test_params_doc_is_the_cores_and_the_stubs():
+    tree = ast.parse((ROOT / "python" / "offsetquad" / "_core.pyi").read_text())
+    cls = next(n for n in tree.body if isinstance(n, ast.ClassDef) and n.name == "Params")
+    assert oq.Params.__doc__ == _core.Params.__doc__
+    assert inspect.cleandoc(oq.Params.__doc__) == ast.get_docstring(cls)
+
+
+def test_the_cli_does_not_import_the_package_namespace():
+    from offsetquad import cli
+
+    tree = ast.parse(inspect.getsource(cli))
+    bad = [n.lineno for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.level == 1
+           and n.module is None and any(a.name == "__version__" for a in n.names)]
+    assert not bad, bad
+    parser = cli.build_parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--version"])
+
+
+def test_result_file_shapes_are_those_of_a_run():
+    from offsetquad.scenario.results import _RESULT_SHAPES
+
+    one = oq.simulate(P, _ctrl(), duration=0.01, warn=False)
+    assert tuple(_RESULT_SHAPES) == tuple(_core.RECORD_FIELDS)
+    assert {k: getattr(one, k).shape[1:] for k in _core.RECORD_FIELDS} == _RESULT_SHAPES

@@ -13,7 +13,7 @@ import numpy as np
 from . import _core, report
 from .diagnostics import Diagnostics
 from .errors import RunWarning, SimulationInterrupted
-from .sim import RESULT_ARRAYS, Event, run_warnings
+from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, run_warnings
 from .state import as_bool, as_choice, real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
@@ -136,7 +136,8 @@ def emit_many(result: ManyResult, stacklevel: int) -> None:
 
 def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                   dt: float = 1e-3, cable: str = "taut", threads: Optional[int] = None,
-                  record_every: int = 1, envelope: float = 1e4, restitution: float = 0.0,
+                  record_every: int = RUN_DEFAULTS["record_every"], envelope: float = RUN_DEFAULTS["envelope"],
+                  restitution: float = RUN_DEFAULTS["restitution"],
                   warn: bool = True, rotors: Optional[_core.Rotors] = None,
                   wind: Optional[_core.Wind] = None, drag: Optional[_core.Drag] = None,
                   sensing: Optional[_core.Sensing] = None,

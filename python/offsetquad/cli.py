@@ -105,7 +105,7 @@ class OneLineParser(argparse.ArgumentParser):
 
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser with every command of :data:`COMMANDS`."""
-    from . import __version__
+    from ._version import __version__
 
     parser = OneLineParser(
         prog="offsetquad",

@@ -24,29 +24,9 @@ OFFSETS = {"r1": tuple(float(x) for x in _core.Params.paper().offset), "r2": (0.
 
 
 class Params(_core.Params):
-    """Physical parameters of the quadrotor, cable and load. SI units; immutable.
-
-    Parameters
-    ----------
-    quad_mass : float
-        Quadrotor mass m_Q, kg (> 0). Default 0.5 (Table II).
-    load_mass : float
-        Load mass m_L, kg (> 0). Default 0.087.
-    inertia : sequence
-        Quadrotor inertia J about its CoM in the body frame, kg m²: three principal moments
-        or a full 3x3 symmetric positive-definite matrix. Default diag(2.32, 2.32, 0.4)e-3.
-    cable_length : float
-        Cable length L, m (> 0). Default 1.
-    offset : sequence of 3 floats
-        Offset r from the quadrotor CoM to the suspension point, body frame, m. Zero is the
-        plain slung-load model. Default (0.05, 0.05, -0.05).
-    gravity : float
-        g, m/s² (> 0); gravity is -g e3 (z up). Default 9.81.
-
-    Every bad value raises ``ValueError`` naming the field, e.g.
-    ``cable_length must be finite and > 0, got -1``.
-    """
-
+    # The class is documented once, by the core (its Rust doc comment, the stub's
+    # docstring); this subclass only adds file loading.
+    __doc__ = _core.Params.__doc__
     __slots__ = ()
 
     @classmethod

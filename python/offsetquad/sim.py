@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
@@ -27,6 +28,11 @@ FINAL_WINDOW = _core.FINAL_WINDOW
 #: Slack on the window's start, s: a sample at exactly ``t[-1] - FINAL_WINDOW`` is in it
 #: despite rounding of the sample times (``crate::sim::FINAL_WINDOW_TOL``).
 WINDOW_SLACK = _core.FINAL_WINDOW_TOL
+#: The run options' defaults (``record_every``, ``envelope`` m, ``restitution``), read from the
+#: core's signature (the binding's ``text_signature``: one source); :func:`simulate`,
+#: :func:`offsetquad.simulate_many` and the scenario schema take them from here.
+RUN_DEFAULTS: Dict[str, Any] = {k: inspect.signature(_core.simulate).parameters[k].default
+                                for k in ("record_every", "envelope", "restitution")}
 
 
 @dataclass(frozen=True)
@@ -305,8 +311,8 @@ ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any
 
 def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
              initial_state: Union[np.ndarray, str, None] = None, cable: str = "taut",
-             initial_mode: str = "taut", record_every: int = 1,
-             envelope: float = 1e4, restitution: float = 0.0,
+             initial_mode: str = "taut", record_every: int = RUN_DEFAULTS["record_every"],
+             envelope: float = RUN_DEFAULTS["envelope"], restitution: float = RUN_DEFAULTS["restitution"],
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
              diagnostics: bool = False,
              rotors: Optional[_core.Rotors] = None, wind: Optional[_core.Wind] = None,

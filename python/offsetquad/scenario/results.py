@@ -10,6 +10,7 @@ from typing import Any, Dict, Optional, Tuple
 
 import numpy as np
 
+from .. import _core
 from ..diagnostics import DIAGNOSTIC_FIELDS, Diagnostics
 from ..errors import WARNING_CATEGORIES, RunWarning
 from ..files import atomic_write
@@ -19,9 +20,12 @@ from .scenario import PathLike, Scenario
 
 #: Prefix of the diagnostics' entries in a result file.
 _DIAG = "diag_"
-#: Trailing shape of each result array (the leading axis is the number of samples).
-_RESULT_SHAPES = {"t": (), "states": (24,), "thrust": (), "moment": (3,), "tension": (),
-                  "desired": (3,), "load_error": (), "mode": ()}
+#: The widths above 1 of the core's record fields (``crate::stack::RECORD_FIELDS``; the
+#: binding exports their names only, ``_core.RECORD_FIELDS``).
+_WIDTHS = {"states": _core.STATE_DIM, "moment": 3, "desired": 3}
+#: Trailing shape of each result array (the leading axis is the number of samples), for each
+#: of the core's record fields (``sim.RESULT_ARRAYS``).
+_RESULT_SHAPES = {k: (_WIDTHS[k],) if k in _WIDTHS else () for k in RESULT_ARRAYS}
 
 
 def save_result(path: PathLike, result: SimResult, params: Optional[Params] = None,

@@ -13,6 +13,7 @@ import numpy as np
 from .. import _core, report
 from ..files import atomic_write
 from ..params import OFFSETS, Params
+from ..sim import RUN_DEFAULTS as _RUN
 from ..sim import SimResult, simulate
 from ..state import as_bool
 from .schema import (
@@ -62,10 +63,10 @@ class Scenario:
     duration: float = 40.0
     dt: float = 1e-3
     cable: str = "taut"
-    record_every: int = 1
+    record_every: int = _RUN["record_every"]
     thrust_limits: Optional[Tuple[float, float]] = None
-    restitution: float = 0.0
-    envelope: float = 1e4
+    restitution: float = _RUN["restitution"]
+    envelope: float = _RUN["envelope"]
     diagnostics: bool = False
     rotors: Optional[Dict[str, Any]] = None
     wind: Optional[Dict[str, Any]] = None

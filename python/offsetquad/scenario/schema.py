@@ -13,6 +13,7 @@ import numpy as np
 from .. import _core
 from ..errors import OffsetQuadError
 from ..params import PARAM_KEYS, Params
+from ..sim import RUN_DEFAULTS as _SIM_DEFAULTS
 from ..state import STATE_TOL
 from ..state import state as pack
 from ..trajectories import sampled_trajectory
@@ -255,8 +256,8 @@ _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _p
         "restitution": _restitution, "envelope": _positive, "diagnostics": _boolean}
 #: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
 #: a scenario's dict and file show them only when set to something else.
-RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4,
-                                "diagnostics": False}
+RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": _SIM_DEFAULTS["restitution"],
+                                "envelope": _SIM_DEFAULTS["envelope"], "diagnostics": False}
 _TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors", "wind", "drag",
            "sensing", "disturbance")
 
@@ -389,8 +390,9 @@ class Checker:
         if duration / dt > MAX_STEPS:
             self.fail(("duration",), f"duration / dt = {duration / dt:.3g} steps; at most "
                       f"{MAX_STEPS:.0e} steps are run")
-        if duration / dt / out.get("record_every", 1) > MAX_SAMPLES:
-            self.fail(("record_every",), f"{duration / dt / out.get('record_every', 1):.3g} "
+        every = out.get("record_every", _SIM_DEFAULTS["record_every"])
+        if duration / dt / every > MAX_SAMPLES:
+            self.fail(("record_every",), f"{duration / dt / every:.3g} "
                       f"recorded samples; at most {MAX_SAMPLES:.0e} (raise record_every)")
         params = self.section(("params",), self.table(("params",), data.get("params", {})),
                               _PARAMS_SCHEMA)

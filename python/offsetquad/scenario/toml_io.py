@@ -78,6 +78,7 @@ def check_depth(data: Any, source: Optional[str]) -> None:
 
 
 _HEADER = re.compile(r"^\s*\[\s*([^\[\]]+?)\s*\]\s*(#.*)?$")
+_ARRAY_HEADER = re.compile(r"^\s*\[\[\s*([^\[\]]+?)\s*\]\]\s*(#.*)?$")
 _PART = r'(?:[A-Za-z0-9_-]+|"[^"]*"|\'[^\']*\')'          # a bare or quoted key part
 _KEY = re.compile(rf"^\s*({_PART}(?:\s*\.\s*{_PART})*)\s*=")
 # Unrolled (no repeated group), so a long string costs no regex backtracking memory.
@@ -89,13 +90,15 @@ def _split_key(k: str) -> Tuple[str, ...]:
     return tuple(part.strip("\"'") for part in re.findall(r'"[^"]*"|\'[^\']*\'|[A-Za-z0-9_-]+', k))
 
 
-def key_lines(text: str) -> Dict[Tuple[str, ...], int]:
+def key_lines(text: str) -> Dict[Tuple[Any, ...], int]:
     """Maps each dotted key and table header of a TOML text to its (1-based) line.
 
     A plain scan (tables, ``key =`` lines, multi-line strings skipped), enough to point an
-    error at the line a key is written on."""
-    out: Dict[Tuple[str, ...], int] = {}
-    table: Tuple[str, ...] = ()
+    error at the line a key is written on. The i-th (0-based) ``[[name]]`` of an array of
+    tables is the table ``(name, i)``: its keys are ``(name, i, key)``."""
+    out: Dict[Tuple[Any, ...], int] = {}
+    table: Tuple[Any, ...] = ()
+    arrays: Dict[Tuple[str, ...], int] = {}    # tables of each [[name]] so far
     in_string: Optional[str] = None            # inside a multi-line string
     depth = 0                                  # open brackets of a multi-line array
     for n, line in enumerate(text.splitlines(), start=1):
@@ -105,6 +108,13 @@ def key_lines(text: str) -> Dict[Tuple[str, ...], int]:
             continue
         head = line[:_KEY_SCAN]                # a key or header longer than this is no schema key
         if depth == 0:
+            m = _ARRAY_HEADER.match(head)
+            if m:
+                name = _split_key(m.group(1))
+                arrays[name] = arrays.get(name, -1) + 1
+                table = name + (arrays[name],)
+                out.setdefault(table, n)
+                continue
             m = _HEADER.match(head)
             if m:
                 table = _split_key(m.group(1))

@@ -91,23 +91,6 @@ class Sweep:
     text: str = ""
 
 
-def _locate(text: str, table: str, index: int, key: Optional[str]) -> Optional[int]:
-    """The 1-based line of ``key`` in the index-th ``[[table]]``, else of its header."""
-    count, inside, header = -1, False, None
-    for n, line in enumerate(text.splitlines(), 1):
-        s = line.strip()
-        if re.match(r"^\[", s):
-            inside = bool(re.match(rf"^\[\[\s*{re.escape(table)}\s*\]\]", s))
-            if inside:
-                count += 1
-                header = n if count == index else header
-            continue
-        if inside and count == index and key is not None:
-            if re.match(rf'^["\']?{re.escape(key)}["\']?\s*=', s):
-                return n
-    return header
-
-
 class SpecContext:
     def __init__(self, source: str, text: str):
         self.source, self.text = source, text
@@ -116,7 +99,8 @@ class SpecContext:
     def error(self, message: str, table: str, key: Optional[str] = None, index: Optional[int] = None,
               kind: type = SpecError):
         if index is not None:       # an array of tables: [[axis]], [[plot]]
-            label, line = f"[[{table}]] #{index + 1}", _locate(self.text, table, index, key)
+            label = f"[[{table}]] #{index + 1}"
+            line = self.lines.get((table, index, key)) or self.lines.get((table, index))
         else:
             label = f"[{table}]"
             line = self.lines.get((table, key)) or self.lines.get((table,))
@@ -215,7 +199,7 @@ def load_spec(spec: Union[PathLike, Mapping[str, Any], Sweep]) -> Sweep:
         sizes = ", ".join(f"{a.name}: {len(a.values) if a.values else 'random'}" for a in axes)
         raise SpecTooLarge(f"[[axis]]: the sweep expands to {size} runs ({sizes}, samples "
                            f"{head.get('samples', 1)}); at most {MAX_RUNS} (split it)",
-                           key="axis", source=ctx.source, line=ctx.lines.get(("axis",)))
+                           key="axis", source=ctx.source, line=ctx.lines.get(("axis",)) or ctx.lines.get(("axis", 0)))
     plots = [_parse_plot(p, i, ctx) for i, p in enumerate(plots_raw)]
     name = head.get("name") or (os.path.splitext(os.path.basename(ctx.source))[0]
                                 if src else scenario_name)

@@ -148,6 +148,62 @@ def test_the_cli_does_not_import_the_package_namespace():
         parser.parse_args(["--version"])
 
 
+# ---------------------------------------------------------------------------------------
+# the schema's copies of run-time core checks: the same values accepted and refused
+# ---------------------------------------------------------------------------------------
+
+def _core_accepts(dt: float = 1e-3, **kw) -> bool:
+    try:
+        oq.simulate(P, _ctrl(), duration=2 * dt, dt=dt, warn=False, **kw)
+    except (ValueError, TypeError):
+        return False
+    except oq.DivergenceError:      # the checks passed; a 0.5 s step does not track
+        return True
+    return True
+
+
+def _schema_accepts(**kw) -> bool:
+    dt = kw.pop("dt", 1e-3)
+    try:
+        oq.Scenario.from_dict({"duration": 2 * dt, "dt": dt, **kw})
+    except (ValueError, TypeError):
+        return False
+    return True
+
+
+TINY = 2.0 ** -52
+
+
+@pytest.mark.parametrize("e", [0.0, 1.0, -5e-324, 1.0 + TINY, TINY, 1.0 - TINY / 2, math.nan])
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+def test_restitution_rule_is_the_cores(e, cable):
+    assert _schema_accepts(restitution=e, cable=cable) == _core_accepts(restitution=e, cable=cable)
+
+
+INF = math.inf
+
+
+@pytest.mark.parametrize("limits", [(0.0, 0.0), (1.0, 0.0), (1.0, 1.0 + TINY), (1.0 + TINY, 1.0),
+                                    (0.0, INF), (-INF, 0.0), (-INF, INF), (INF, INF),
+                                    (-INF, -INF), (math.nan, 1.0), (0.0, math.nan)])
+def test_thrust_limit_rule_is_the_cores(limits):
+    assert _schema_accepts(thrust_limits=list(limits)) == _core_accepts(thrust_limits=limits)
+
+
+M = _core.MAX_SENSING_DELAY_STEPS
+
+
+@pytest.mark.parametrize("dt, sensing", [
+    (1e-3, {"rate": 1000.0}), (1e-3, {"rate": 1000.0 * (1 + 2e-9)}), (1e-3, {"rate": 1000.0 * (1 + 5e-10)}),
+    # delay / dt exactly M + 0.5 (dt = 0.5 and 0.25 make it exact): the core rounds half away
+    # from zero (refused), Python's round() would round to even (M: accepted)
+    (0.5, {"delay": (M + 0.5) * 0.5}), (0.25, {"delay": (M + 0.5) * 0.25}),
+    (0.5, {"delay": (M + 0.25) * 0.5}), (0.5, {"delay": (M - 0.5) * 0.5}), (0.5, {"delay": M * 0.5}),
+])
+def test_sensing_rate_and_delay_rules_are_the_cores(dt, sensing):
+    assert _schema_accepts(dt=dt, sensing=dict(sensing)) == _core_accepts(dt=dt, sensing=oq.Sensing(**sensing))
+
+
 def test_result_file_shapes_are_those_of_a_run():
     from offsetquad.scenario.results import _RESULT_SHAPES
 

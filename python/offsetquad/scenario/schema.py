@@ -241,14 +241,29 @@ def _restitution(v: Any) -> float:
 
 
 def _thrust_limits(v: Any) -> List[float]:
+    """The core's rule (``SimOptions::steps``): numbers, not NaN, ``min <= max``, infinite
+    bounds allowed (``[0, inf]``: no upper limit) but not ``min = inf`` or ``max = -inf``."""
     if not isinstance(v, (list, tuple)):
         raise TypeError(f"must be [min, max] in N, got {type(v).__name__} {_show(v)}")
     if len(v) != 2:
         raise ValueError(f"must be [min, max] in N, got {_show(v)}")
-    low, high = _real(v[0]), _real(v[1])
-    if not low < high:
-        raise ValueError(f"must be [min, max] with min < max, got {_show(v)}")
+    bounds = []
+    for x in v:
+        if isinstance(x, float) and math.isinf(x):
+            bounds.append(x)
+        else:
+            bounds.append(_real(x))
+    low, high = bounds
+    if low > high or low == math.inf or high == -math.inf:
+        raise ValueError(f"must be [min, max] with min <= max, got {_show(v)}")
     return [low, high]
+
+
+def _steps(x: float) -> float:
+    """``x >= 0`` rounded half away from zero, as Rust's ``f64::round`` (Python's ``round``
+    rounds half to even): the sensing delay in steps exactly as the core counts it."""
+    r = math.floor(x)
+    return r + 1.0 if x - r >= 0.5 else float(r)
 
 
 _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _positive,
@@ -451,7 +466,7 @@ class Checker:
         rate, delay = sensing.get("rate"), sensing.get("delay")
         if rate is not None and rate * dt > 1.0 + 1e-9:
             self.fail(("sensing", "rate"), f"must be at most 1/dt = {1.0 / dt:g} Hz (one measurement per step), got {rate:g}")
-        if delay is not None and round(delay / dt) > _core.MAX_SENSING_DELAY_STEPS:
+        if delay is not None and _steps(delay / dt) > _core.MAX_SENSING_DELAY_STEPS:
             self.fail(("sensing", "delay"), f"must be at most {_core.MAX_SENSING_DELAY_STEPS} steps of "
                       f"dt = {dt:g} s, got {delay:g} s ({delay / dt:.3g} steps)")
 

@@ -397,6 +397,10 @@ mod tests {
         assert_eq!(v.get("saturated_steps"), Some(&Value::Int(0)));
         assert_eq!(v.get("events"), Some(&Value::List(vec![])));
         assert_eq!(v.get("tension_stats").map(Value::keys), Some(vec!["samples", "min", "min_time"]));
+        // the final error is the record's own (zero errors: mean and std 0); none when empty
+        assert_eq!((v.get("final_error"), v.get("final_error_std")), (Some(&Value::F64(0.0)), Some(&Value::F64(0.0))));
+        let empty = SimRecord::default().into_value();
+        assert!(matches!(empty.get("final_error"), Some(Value::F64(x)) if x.is_nan()));
     }
 
     /// Rotor thrusts get the shape `lead + (k,)`; the rotor tally its fraction.

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import inspect
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
@@ -27,6 +28,11 @@ FINAL_WINDOW = _core.FINAL_WINDOW
 #: Slack on the window's start, s: a sample at exactly ``t[-1] - FINAL_WINDOW`` is in it
 #: despite rounding of the sample times (``crate::sim::FINAL_WINDOW_TOL``).
 WINDOW_SLACK = _core.FINAL_WINDOW_TOL
+#: The run options' defaults (``record_every``, ``envelope`` m, ``restitution``), read from the
+#: core's signature (the binding's ``text_signature``: one source); :func:`simulate`,
+#: :func:`offsetquad.simulate_many` and the scenario schema take them from here.
+RUN_DEFAULTS: Dict[str, Any] = {k: inspect.signature(_core.simulate).parameters[k].default
+                                for k in ("record_every", "envelope", "restitution")}
 
 
 @dataclass(frozen=True)
@@ -118,7 +124,10 @@ class SimResult:
     def _from_raw(cls, raw: Dict[str, Any], params: Any = None) -> "SimResult":
         events = [Event(*e) if not isinstance(e, Event) else e for e in raw.get("events", [])]
         res = cls(*(raw[k] for k in RESULT_ARRAYS), events, params=params)
-        res.final_error, res.final_error_std = final_error(res.t, res.load_error)
+        if "final_error" in raw:
+            res.final_error, res.final_error_std = float(raw["final_error"]), float(raw["final_error_std"])
+        else:
+            res.final_error, res.final_error_std = final_error(res.t, res.load_error)
         res.saturated_steps = int(raw.get("saturated_steps", 0))
         res.first_saturation = raw.get("first_saturation")
         res.thrust_stats = dict(raw.get("thrust_stats", {}))
@@ -265,11 +274,17 @@ def final_window(t: np.ndarray, window: float = FINAL_WINDOW) -> np.ndarray:
 
 
 def final_error(t: np.ndarray, load_error: np.ndarray, window: float = FINAL_WINDOW):
-    """Mean and standard deviation of ``load_error`` over :func:`final_window`."""
+    """Mean and (population) standard deviation of ``load_error`` over :func:`final_window`
+    (NaN, NaN when empty). The core's formula (``crate::sim::final_error``: sums taken in
+    sample order, not NumPy's pairwise sums), so it gives the bits of a result's own
+    ``final_error`` for an array that has none (a loaded or user-built result)."""
     if len(t) == 0:
         return float("nan"), float("nan")
-    tail = np.asarray(load_error)[final_window(t, window)]
-    return float(np.mean(tail)), float(np.std(tail))
+    tail = np.asarray(load_error, dtype=float)[final_window(t, window)]
+    n = float(len(tail))
+    mean = float(np.cumsum(tail)[-1]) / n
+    dev = tail - mean
+    return mean, float(np.sqrt(float(np.cumsum(dev * dev)[-1]) / n))
 
 
 def reference_start(controller: Any, initial_state: str, initial_mode: str = "taut") -> np.ndarray:
@@ -296,8 +311,8 @@ ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any
 
 def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: float = 1e-3,
              initial_state: Union[np.ndarray, str, None] = None, cable: str = "taut",
-             initial_mode: str = "taut", record_every: int = 1,
-             envelope: float = 1e4, restitution: float = 0.0,
+             initial_mode: str = "taut", record_every: int = RUN_DEFAULTS["record_every"],
+             envelope: float = RUN_DEFAULTS["envelope"], restitution: float = RUN_DEFAULTS["restitution"],
              thrust_limits: Optional[Tuple[float, float]] = None, warn: bool = True,
              diagnostics: bool = False,
              rotors: Optional[_core.Rotors] = None, wind: Optional[_core.Wind] = None,

@@ -13,6 +13,7 @@ import numpy as np
 from .. import _core
 from ..errors import OffsetQuadError
 from ..params import PARAM_KEYS, Params
+from ..sim import RUN_DEFAULTS as _SIM_DEFAULTS
 from ..state import STATE_TOL
 from ..state import state as pack
 from ..trajectories import sampled_trajectory
@@ -240,14 +241,29 @@ def _restitution(v: Any) -> float:
 
 
 def _thrust_limits(v: Any) -> List[float]:
+    """The core's rule (``SimOptions::steps``): numbers, not NaN, ``min <= max``, infinite
+    bounds allowed (``[0, inf]``: no upper limit) but not ``min = inf`` or ``max = -inf``."""
     if not isinstance(v, (list, tuple)):
         raise TypeError(f"must be [min, max] in N, got {type(v).__name__} {_show(v)}")
     if len(v) != 2:
         raise ValueError(f"must be [min, max] in N, got {_show(v)}")
-    low, high = _real(v[0]), _real(v[1])
-    if not low < high:
-        raise ValueError(f"must be [min, max] with min < max, got {_show(v)}")
+    bounds = []
+    for x in v:
+        if isinstance(x, float) and math.isinf(x):
+            bounds.append(x)
+        else:
+            bounds.append(_real(x))
+    low, high = bounds
+    if low > high or low == math.inf or high == -math.inf:
+        raise ValueError(f"must be [min, max] with min <= max, got {_show(v)}")
     return [low, high]
+
+
+def _steps(x: float) -> float:
+    """``x >= 0`` rounded half away from zero, as Rust's ``f64::round`` (Python's ``round``
+    rounds half to even): the sensing delay in steps exactly as the core counts it."""
+    r = math.floor(x)
+    return r + 1.0 if x - r >= 0.5 else float(r)
 
 
 _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _positive,
@@ -255,8 +271,8 @@ _TOP = {"name": _string, "description": _string, "duration": _positive, "dt": _p
         "restitution": _restitution, "envelope": _positive, "diagnostics": _boolean}
 #: The run options of :func:`offsetquad.simulate` a scenario may set, with their defaults;
 #: a scenario's dict and file show them only when set to something else.
-RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": 0.0, "envelope": 1e4,
-                                "diagnostics": False}
+RUN_DEFAULTS: Dict[str, Any] = {"thrust_limits": None, "restitution": _SIM_DEFAULTS["restitution"],
+                                "envelope": _SIM_DEFAULTS["envelope"], "diagnostics": False}
 _TABLES = ("params", "gains", "trajectory", "controller", "initial_state", "rotors", "wind", "drag",
            "sensing", "disturbance")
 
@@ -389,8 +405,9 @@ class Checker:
         if duration / dt > MAX_STEPS:
             self.fail(("duration",), f"duration / dt = {duration / dt:.3g} steps; at most "
                       f"{MAX_STEPS:.0e} steps are run")
-        if duration / dt / out.get("record_every", 1) > MAX_SAMPLES:
-            self.fail(("record_every",), f"{duration / dt / out.get('record_every', 1):.3g} "
+        every = out.get("record_every", _SIM_DEFAULTS["record_every"])
+        if duration / dt / every > MAX_SAMPLES:
+            self.fail(("record_every",), f"{duration / dt / every:.3g} "
                       f"recorded samples; at most {MAX_SAMPLES:.0e} (raise record_every)")
         params = self.section(("params",), self.table(("params",), data.get("params", {})),
                               _PARAMS_SCHEMA)
@@ -449,7 +466,7 @@ class Checker:
         rate, delay = sensing.get("rate"), sensing.get("delay")
         if rate is not None and rate * dt > 1.0 + 1e-9:
             self.fail(("sensing", "rate"), f"must be at most 1/dt = {1.0 / dt:g} Hz (one measurement per step), got {rate:g}")
-        if delay is not None and round(delay / dt) > _core.MAX_SENSING_DELAY_STEPS:
+        if delay is not None and _steps(delay / dt) > _core.MAX_SENSING_DELAY_STEPS:
             self.fail(("sensing", "delay"), f"must be at most {_core.MAX_SENSING_DELAY_STEPS} steps of "
                       f"dt = {dt:g} s, got {delay:g} s ({delay / dt:.3g} steps)")
 

@@ -39,7 +39,7 @@ _ControllerLike = Union["Controller", _HasCompute, Callable[[float, _F64], Tuple
 __all__ = [
     "Fourier",
     "slack_derivative", "step_slack", "to_slack", "to_taut", "impact", "slack_energy", "hybrid_step",
-    "Params", "STATE_DIM", "MANIFOLD_TOL", "MAX_BUFFER_BYTES", "MAX_SENSING_DELAY_STEPS",
+    "Params", "STATE_DIM", "MANIFOLD_TOL", "STATE_TOL", "MAX_BUFFER_BYTES", "MAX_SENSING_DELAY_STEPS",
     "FINAL_WINDOW", "FINAL_WINDOW_TOL", "RECORD_FIELDS", "PARAMS_KEYS", "derivative", "step", "tension",
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
@@ -57,6 +57,8 @@ __all__ = [
 STATE_DIM: int
 #: Tolerance (1e-6) to which states given to the controllers must lie on the manifold.
 MANIFOLD_TOL: float
+#: Default tolerance (1e-9) of ``check_state`` and ``offsetquad.state`` on the same three quantities.
+STATE_TOL: float
 #: The most samples per period (1e7) that ``floquet`` takes.
 MAX_ORBIT_SAMPLES: float
 #: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.

@@ -16,7 +16,7 @@ from . import _core
 __all__ = ["state", "unpack", "StateParts", "STATE_TOL", "real_array", "as_bool", "as_choice"]
 
 #: Tolerance of :func:`state`: ``| |q| - 1 |``, ``|omega . q|`` and ``max|R^T R - I|``.
-STATE_TOL = 1e-9
+STATE_TOL: float = _core.STATE_TOL
 
 
 class StateParts(NamedTuple):

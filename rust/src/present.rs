@@ -264,6 +264,7 @@ pub fn facts() -> Vec<(&'static str, Value)> {
     vec![
         ("STATE_DIM", crate::state::STATE_DIM.into()),
         ("MANIFOLD_TOL", crate::state::MANIFOLD_TOL.into()),
+        ("STATE_TOL", crate::state::STATE_TOL.into()),
         ("MAX_BUFFER_BYTES", crate::alloc::MAX_BUFFER_BYTES.into()),
         ("MAX_SENSING_DELAY_STEPS", crate::vehicle::sensing::MAX_DELAY_STEPS.into()),
         ("FINAL_WINDOW", crate::sim::FINAL_WINDOW.into()),

@@ -21,6 +21,11 @@ pub const STATE_DIM: usize = 24;
 /// integrator drift a little while still catching a wrong layout.
 pub const MANIFOLD_TOL: f64 = 1e-6;
 
+/// Default tolerance of [`TautState::checked`] as Python's `check_state` and `oq.state`
+/// use it (`STATE_TOL`): the same three quantities as [`MANIFOLD_TOL`], held tighter for a
+/// state a user packs by hand.
+pub const STATE_TOL: f64 = 1e-9;
+
 /// The taut-cable state on `TQ = T(R³ × S² × SO(3))`, in the scalar `T` (`f64`; the dual
 /// numbers of [`crate::linear`] carry a tangent vector along).
 #[derive(Debug, Clone, Copy, PartialEq)]

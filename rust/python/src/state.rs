@@ -203,7 +203,7 @@ pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 #[pyfunction]
 #[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
 pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bool) -> PyResult<Arr1<'py>> {
-    let tol = opt_float(tol, "tol", 1e-9)?;
+    let tol = opt_float(tol, "tol", offsetquad::state::STATE_TOL)?;
     let x = TautState::checked(&convert::fixed(state, "state", &[STATE_DIM])?, tol, project)?;
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }

@@ -176,6 +176,16 @@ pub struct Circle {
 }
 
 impl Circle {
+    /// The keywords of the Python `Circle` and their defaults: `radius` A (m), `frequency`
+    /// f (Hz), `height` `A_z` (m), in [`Circle::checked`]'s order.
+    pub const FIELDS: [(&'static str, f64); 3] = [("radius", 3.0), ("frequency", 0.3), ("height", 0.0)];
+
+    /// [`Circle::checked`] from [`Circle::FIELDS`]' values, each `None` taking its default.
+    pub fn given(given: [Option<f64>; 3]) -> crate::Result<Self> {
+        let [radius, frequency, height] = core::array::from_fn(|i| given[i].unwrap_or(Self::FIELDS[i].1));
+        Self::checked(radius, frequency, height)
+    }
+
     /// Eq. 41 with `A_x = A_y = radius`, `A_z = 0`: starts at the origin.
     pub fn new(radius: f64, frequency: f64) -> Self {
         Self::eq41(radius, frequency, 0.0)
@@ -226,6 +236,14 @@ impl Trajectory for Circle {
 pub struct Hover {
     /// Load position, world frame, m.
     pub point: Vector3<f64>,
+}
+
+impl Hover {
+    /// Holding `point` (world, m), which must be finite; the error names `point`.
+    pub fn checked(point: Vector3<f64>) -> crate::Result<Self> {
+        crate::error::check_finite("point", point.as_slice())?;
+        Ok(Hover { point })
+    }
 }
 
 impl Trajectory for Hover {

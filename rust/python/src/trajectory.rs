@@ -7,7 +7,6 @@ use crate::value::{plain, Ctor};
 use nalgebra::Vector3;
 use numpy::{PyArray1, PyArray2, PyArrayMethods};
 use offsetquad::callback::{self, Callback, ErrorSlot};
-use offsetquad::error::check_finite;
 use offsetquad::fourier::Fourier;
 use offsetquad::present::{self, LISSAJOUS_FIELDS};
 use offsetquad::trajectory::{Circle, Hover, Trajectory};
@@ -146,9 +145,12 @@ impl PyCircle {
     #[new]
     #[pyo3(signature = (radius=None, frequency=None, height=None))]
     fn new(py: Python<'_>, radius: Opt, frequency: Opt, height: Opt) -> PyResult<PyClassInitializer<Self>> {
-        let num = |o: Opt, name: &str, d: f64| o.map_or(Ok(d), |x| float(x, name));
-        let (radius, frequency, height) = (num(radius, "radius", 3.0)?, num(frequency, "frequency", 0.3)?, num(height, "height", 0.0)?);
-        let c = Circle::checked(radius, frequency, height)?;
+        let mut given = [None; 3];
+        for (g, (o, (name, _))) in given.iter_mut().zip([radius, frequency, height].into_iter().zip(Circle::FIELDS)) {
+            *g = o.map(|x| float(x, name)).transpose()?;
+        }
+        let c = Circle::given(given)?;
+        let (radius, frequency, height) = (c.radius, c.frequency, c.center.z);
         let ctor = Ctor::new(py, [("radius", plain(py, radius)?), ("frequency", plain(py, frequency)?), ("height", plain(py, height)?)])?;
         Ok(base(c, ctor).add_subclass(PyCircle { radius, frequency, height }))
     }
@@ -165,10 +167,9 @@ impl PyHover {
     #[new]
     #[pyo3(signature = (point=None))]
     fn new(py: Python<'_>, point: Opt) -> PyResult<PyClassInitializer<Self>> {
-        let point = opt_vec3(point, "point", [0.0; 3])?;
-        check_finite("point", point.as_slice())?;
-        let ctor = Ctor::new(py, [("point", plain(py, point.as_slice().to_vec())?)])?;
-        Ok(base(Hover { point }, ctor).add_subclass(PyHover { point }))
+        let h = Hover::checked(opt_vec3(point, "point", [0.0; 3])?)?;
+        let ctor = Ctor::new(py, [("point", plain(py, h.point.as_slice().to_vec())?)])?;
+        Ok(base(h, ctor).add_subclass(PyHover { point: h.point }))
     }
 
     #[doc = pydoc!(Hover.point)]

@@ -32,7 +32,7 @@ impl RunSpec {
     /// The hybrid options of a run: the restitution given (default 0), the rest default;
     /// checked whatever the cable model (a bad value is refused, not ignored by a taut run).
     pub fn hybrid_options(restitution: Option<f64>) -> Result<HybridOptions> {
-        let hybrid = HybridOptions { restitution: restitution.unwrap_or(0.0), ..Default::default() };
+        let hybrid = HybridOptions { restitution: restitution.unwrap_or(HybridOptions::default().restitution), ..Default::default() };
         hybrid.validate()?;
         Ok(hybrid)
     }
@@ -141,8 +141,9 @@ pub fn read_hybrid(mode: Mode, data: &[f64]) -> Result<HybridState> {
     })
 }
 
-/// One hybrid step of `dt` s from `t` with the input `u` held ([`advance`]); a non-finite
-/// result is refused.
+/// One hybrid step of `dt` s from `t` with the input `u` held ([`advance`]); `dt` must be
+/// `> 0` (a step of zero length would only apply the guards; the simulator uses that
+/// internally), and a non-finite result is refused.
 pub fn hybrid_step(
     p: &crate::Params,
     x: &HybridState,
@@ -151,6 +152,7 @@ pub fn hybrid_step(
     opts: &HybridOptions,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<HybridState> {
+    crate::error::check_positive("dt", dt)?;
     let y = advance(p, x, u, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid("state", "a non-finite result", "inputs small enough not to overflow"));

@@ -72,6 +72,7 @@ pub fn slack_derivative_rows(p: &Params, states: &[f64], u: Inputs<'_>, out: &mu
 
 /// One RK4 slack step of `dt` s (input held, R re-orthonormalised) of every system into `out`.
 pub fn step_slack_rows(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: &mut [f64], batch: bool) -> Result<()> {
+    crate::error::check_positive("dt", dt)?;
     map_rows(out, batch, |i| {
         let (f, m) = input(&u, i)?;
         Ok(SlackOrTaut::Slack(step_slack(p, &read_slack(states, i, batch)?, f, &m, dt)))

@@ -11,7 +11,6 @@ use crate::state::StateCall;
 use nalgebra::Vector3;
 use numpy::PyArray1;
 use offsetquad::dynamics::hybrid::{HybridOptions, Mode};
-use offsetquad::error::check_positive;
 use offsetquad::run_spec::{hybrid_step as hybrid_step_checked, read_hybrid};
 use offsetquad::slack_batch as rows;
 use offsetquad::state::STATE_DIM;
@@ -28,7 +27,7 @@ fn slack_derivative<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &
 #[doc = pydoc!(step_slack)]
 #[pyfunction]
 fn step_slack<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
-    let dt = check_positive("dt", float(dt, "dt")?)?;
+    let dt = float(dt, "dt")?;
     let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
 }
@@ -51,7 +50,7 @@ fn to_taut<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'p
 #[pyfunction]
 #[pyo3(signature = (params, xs, restitution=None), text_signature = "(params, xs, restitution=0.0)")]
 fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -> PyResult<(Any<'py>, Any<'py>)> {
-    let e = opt_float(restitution, "restitution", 0.0)?;
+    let e = opt_float(restitution, "restitution", HybridOptions::default().restitution)?;
     let c = StateCall::read(params, xs, "xs", None)?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(STATE_DIM), c.st.n * STATE_DIM, 0.0)?;
     let mut impulses = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
@@ -92,9 +91,8 @@ fn hybrid_step<'py>(
     contact_speed: Opt,
     max_events_per_step: Opt,
 ) -> PyResult<StepOut<'py>> {
-    let mode = choice("mode", mode, &[("taut", Mode::Taut), ("slack", Mode::Slack)])?;
-    // A step of zero length would only apply the guards: refused here (the simulator uses it internally).
-    let (thrust, dt, t) = (float(thrust, "thrust")?, check_positive("dt", float(dt, "dt")?)?, opt_float(t, "t", 0.0)?);
+    let mode = choice("mode", mode, &Mode::NAMES)?;
+    let (thrust, dt, t) = (float(thrust, "thrust")?, float(dt, "dt")?, opt_float(t, "t", 0.0)?);
     let d = HybridOptions::default();
     let opts = HybridOptions {
         restitution: opt_float(restitution, "restitution", d.restitution)?,

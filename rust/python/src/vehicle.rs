@@ -255,7 +255,7 @@ methods! { PyDrag; ; ;
     fn new(quad_linear: Opt<'_, '_>, quad_quadratic: Opt<'_, '_>, load_cd_area: Opt<'_, '_>, air_density: Opt<'_, '_>) -> PyResult<Self> {
         let v = |o, name| opt_vec3_or_scalar(o, name).map(|x| x.unwrap_or_else(Vector3::zeros));
         let (l, q) = (v(quad_linear, "quad_linear")?, v(quad_quadratic, "quad_quadratic")?);
-        Ok(PyDrag { inner: Drag::new(l, q, opt_float(load_cd_area, "load_cd_area", 0.0)?, opt_float(air_density, "air_density", 1.225)?)? })
+        Ok(PyDrag { inner: Drag::new(l, q, opt_float(load_cd_area, "load_cd_area", 0.0)?, opt_float(air_density, "air_density", Drag::SEA_LEVEL_DENSITY)?)? })
     }
 
     #[doc = pydoc!(Drag.forces)]

@@ -80,12 +80,12 @@ impl Mode {
         }
     }
 
-    /// `"taut"` or `"slack"`.
+    /// The modes by their Python names (`mode="taut"` / `"slack"`).
+    pub const NAMES: [(&'static str, Mode); 2] = [("taut", Mode::Taut), ("slack", Mode::Slack)];
+
+    /// `"taut"` or `"slack"` (its entry in [`Mode::NAMES`]).
     pub fn name(self) -> &'static str {
-        match self {
-            Mode::Taut => "taut",
-            Mode::Slack => "slack",
-        }
+        crate::present::name_of(self, &Self::NAMES)
     }
 }
 

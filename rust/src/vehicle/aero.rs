@@ -57,6 +57,9 @@ pub struct Drag {
 }
 
 impl Drag {
+    /// Sea-level air density (ISA, 15 °C), kg/m³: `air_density`'s default.
+    pub const SEA_LEVEL_DENSITY: f64 = 1.225;
+
     /// Checks the coefficients (finite, ≥ 0; density > 0); the errors name the field.
     pub fn new(quad_linear: Vector3<f64>, quad_quadratic: Vector3<f64>, load_cd_area: f64, air_density: f64) -> Result<Self> {
         for (name, v) in [("quad_linear", &quad_linear), ("quad_quadratic", &quad_quadratic)] {

@@ -343,7 +343,26 @@ pub fn columns(out: &[f64], width: usize, lo: usize, w: usize) -> Vec<f64> {
     out.chunks(width).flat_map(|r| r[lo..lo + w].iter().copied()).collect()
 }
 
+/// `Controller.compute`'s `dt`, the hold (s) of one call: None, or `> 0`.
+pub fn hold(dt: Option<f64>) -> Result<Option<f64>> {
+    dt.map(|d| crate::error::check_positive("dt", d)).transpose()
+}
+
 impl GeometricController {
+    /// The offset controller of `variant` ([`GeometricController::paper`] or
+    /// [`GeometricController::exact`]; Python's `variant` names are [`VARIANTS`]).
+    pub fn of_variant(
+        variant: Variant,
+        model: Params,
+        traj: std::sync::Arc<dyn crate::trajectory::Trajectory>,
+        gains: Gains,
+    ) -> Result<Self> {
+        match variant {
+            Variant::Paper => Self::paper(model, traj, gains),
+            Variant::Exact => Self::exact(model, traj, gains),
+        }
+    }
+
     /// The controller with the hold compensation and Step 1's `w2` set where given (None:
     /// the design's default); a `w2` the variant does not allow is refused.
     pub fn with_options(mut self, hold_compensation: Option<bool>, w2: Option<W2>) -> Result<Self> {

@@ -139,7 +139,7 @@ impl PyController {
     #[pyo3(signature = (t, state, dt=None, advance=true))]
     fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
         let t = finite_time(t)?;
-        let hold = crate::convert::opt_real(dt, "dt")?.map(|d| offsetquad::error::check_positive("dt", d)).transpose()?;
+        let hold = present::hold(crate::convert::opt_real(dt, "dt")?)?;
         let s = read_taut_state(state)?;
         let inner = &mut self.inner;
         let (f, m) =
@@ -254,7 +254,7 @@ fn base(p: &Par, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Cto
 /// chained under a ValueError that says where it happened.
 fn exact_arg(m: offsetquad::Params, traj: Arc<dyn Trajectory>, g: Gains, slot: &Option<Slot>) -> PyResult<GeometricController> {
     drop(take_slot(slot));
-    let out = GeometricController::exact(m, traj, g);
+    let out = GeometricController::of_variant(Variant::Exact, m, traj, g);
     match (out, take_slot(slot)) {
         (Ok(c), None) => Ok(c),
         (Err(e), None) => Err(e.into()),
@@ -286,9 +286,10 @@ impl PyOffsetController {
         w2: Option<&str>,
     ) -> PyResult<Init<Self>> {
         let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
+        // The exact variant solves its flat map now: a Python trajectory raising there is chained.
         let inner = match choice("variant", variant, &VARIANTS)? {
-            Variant::Paper => GeometricController::paper(m, traj, g)?,
             Variant::Exact => exact_arg(m, traj, g, &callback.as_ref().map(|c| c.0.clone()))?,
+            v => GeometricController::of_variant(v, m, traj, g)?,
         };
         let inner = inner.with_options(hold_compensation, w2.map(|w| choice("w2", w, &W2S)).transpose()?)?;
         let py = params.py();

@@ -22,6 +22,9 @@ pub fn task_rows(n: usize, min: usize, max: usize, multiple: usize) -> usize {
     n.div_ceil(tasks).clamp(min.max(1), max.max(min).max(1)).next_multiple_of(multiple.max(1))
 }
 
+/// The most threads a parallel call may ask for (`threads` in `1..=MAX_THREADS`).
+pub const MAX_THREADS: usize = 4096;
+
 /// Runs `f` on a pool of `threads` threads (`None`: rayon's global pool, every core).
 /// Pools are built once per thread count and reused (building one costs ~0.2 ms).
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
@@ -31,7 +34,7 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
     match threads {
         None => Ok(f()),
         Some(0) => Err(Error::invalid("threads", 0, "None or an integer >= 1")),
-        Some(k) if k > 4096 => Err(Error::invalid("threads", k, "at most 4096")),
+        Some(k) if k > MAX_THREADS => Err(Error::invalid("threads", k, format!("at most {MAX_THREADS}"))),
         Some(k) => {
             let pool = {
                 let mut pools = POOLS.get_or_init(|| Mutex::new(HashMap::new())).lock().unwrap_or_else(|e| e.into_inner());

@@ -21,6 +21,14 @@ pub enum Cable {
     Hybrid(HybridOptions),
 }
 
+impl Cable {
+    /// The cable models by their Python names (`cable="taut"` / `"hybrid"`), the hybrid one
+    /// with the options `hybrid`.
+    pub fn choices(hybrid: HybridOptions) -> [(&'static str, Cable); 2] {
+        [("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))]
+    }
+}
+
 /// The paper's final error averages the load error over the last 5 s.
 pub const FINAL_WINDOW: f64 = 5.0;
 

@@ -313,9 +313,10 @@ pub fn opt_int(obj: Option<&Bound<'_, PyAny>>, name: &str, lo: i64, hi: i64, def
     or_default(obj, default, |x| int(x, name, lo, hi))
 }
 
-/// The thread count of a parallel call: None (every core) or an integer in [1, 4096].
+/// The thread count of a parallel call: None (every core) or an integer in
+/// [1, [`offsetquad::parallel::MAX_THREADS`]].
 pub fn threads(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Option<usize>> {
-    or_default(obj, None, |x| Ok(Some(int(x, "threads", 1, 4096)? as usize)))
+    or_default(obj, None, |x| Ok(Some(int(x, "threads", 1, offsetquad::parallel::MAX_THREADS as i64)? as usize)))
 }
 
 #[doc = pydoc!(as_real)]

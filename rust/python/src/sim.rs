@@ -67,7 +67,7 @@ fn run_options(
     let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
     let (record_every, envelope) = (opt_count(every, "record_every", 1, i64::MAX)?, opt_real(envelope, "envelope")?);
     let hybrid = RunSpec::hybrid_options(opt_real(restitution, "restitution")?)?;
-    let cable = choice("cable", cable, &[("taut", Cable::Taut), ("hybrid", Cable::Hybrid(hybrid))])?;
+    let cable = choice("cable", cable, &Cable::choices(hybrid))?;
     Ok(RunSpec { duration, dt, record_every, envelope, cable }.options()?)
 }
 

@@ -12,7 +12,7 @@ use nalgebra::{Matrix3, Vector3};
 use std::sync::{Arc, Mutex};
 
 pub mod functions;
-pub use functions::{DisturbanceFnBox, FirstError, FnController, FnDisturbance, Returned};
+pub use functions::{DisturbanceFnBox, FirstError, FnController, FnDisturbance, ObjectCall, Returned};
 
 /// `t` (s) if it is finite.
 pub fn check_time(t: f64) -> Result<f64> {

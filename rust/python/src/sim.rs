@@ -11,7 +11,7 @@ use crate::params::{Par, PyParams};
 use crate::vehicle_disturbance::disturbance_error;
 use nalgebra::Vector3;
 use numpy::PyArray1;
-use offsetquad::callback::FnController;
+use offsetquad::callback::{FnController, ObjectCall};
 use offsetquad::control::AnyController;
 use offsetquad::dynamics::hybrid::HybridState;
 use offsetquad::run_spec::{self, Failure, RunSpec};
@@ -30,16 +30,15 @@ fn py_controller(
 ) -> PyResult<
     FnController<impl Fn(f64, &TautState) -> Result<(f64, Vector3<f64>), PyErr> + Send, impl FnMut() -> Result<(), PyErr> + Send, PyErr>,
 > {
-    let method = controller.hasattr("compute")?;
-    if !method && !controller.is_callable() {
+    let Some(how) = ObjectCall::of(controller.hasattr(ObjectCall::METHOD)?, controller.is_callable()) else {
         let got = crate::convert::type_name(controller);
         return Err(type_error(format!("controller must have compute(t, state) -> (thrust, moment) or be callable, got {got}")));
-    }
+    };
     let (obj, own) = (controller.clone().unbind(), controller.clone().unbind());
     let law = move |t: f64, s: &TautState| {
         Python::attach(|py| {
             let (o, st) = (obj.bind(py), PyArray1::from_slice(py, &s.to_array()));
-            let out = if method { o.call_method1("compute", (t, st))? } else { o.call1((t, st))? };
+            let out = if how == ObjectCall::Method { o.call_method1(ObjectCall::METHOD, (t, st))? } else { o.call1((t, st))? };
             let (f, m): (Any<'_>, Any<'_>) =
                 out.extract().map_err(|_| type_error("controller.compute(t, state) must return (thrust, moment)"))?;
             Ok((float(&f, "thrust returned by the controller")?, Vector3::from(vec3(&m, "moment returned by the controller")?)))
@@ -48,7 +47,7 @@ fn py_controller(
     };
     let reset = move || {
         Python::attach(|py| match own.bind(py).getattr("reset") {
-            Ok(f) if method && f.is_callable() => f.call0().map(|_| ()),
+            Ok(f) if how.resets() && f.is_callable() => f.call0().map(|_| ()),
             _ => Ok(()),
         })
     };

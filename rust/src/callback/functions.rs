@@ -32,6 +32,38 @@ impl<E> FirstError<E> {
     }
 }
 
+/// How a controller object given from outside Rust (Python) is driven, from what it has:
+/// its `compute(t, state)` method when it has one, else the object itself called; `reset()`
+/// is called on a reset only for an object driven by its method (a plain callable has no
+/// memory the core could clear).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ObjectCall {
+    /// `obj.compute(t, state)`.
+    Method,
+    /// `obj(t, state)`.
+    Call,
+}
+
+impl ObjectCall {
+    /// The method's name, `"compute"`.
+    pub const METHOD: &'static str = "compute";
+
+    /// The way to drive an object that has the method `has_method` and is `callable`; None:
+    /// neither, the object is refused.
+    pub fn of(has_method: bool, callable: bool) -> Option<Self> {
+        match (has_method, callable) {
+            (true, _) => Some(ObjectCall::Method),
+            (false, true) => Some(ObjectCall::Call),
+            (false, false) => None,
+        }
+    }
+
+    /// Whether a reset calls the object's `reset()` (when it has a callable one).
+    pub fn resets(self) -> bool {
+        self == ObjectCall::Method
+    }
+}
+
 /// A controller of the caller's `law(t, state) -> (thrust, moment)` and `reset()`, without
 /// memory of its own; a non-finite output stops the run, the caller's error is kept.
 pub struct FnController<L, R, E> {
@@ -137,6 +169,16 @@ mod tests {
 
     fn hover() -> TautState {
         TautState::hover(Vector3::zeros(), 0.0)
+    }
+
+    /// A method wins over being callable; neither is refused; only the method form resets.
+    #[test]
+    fn object_call_prefers_the_method() {
+        assert_eq!(ObjectCall::of(true, true), Some(ObjectCall::Method));
+        assert_eq!(ObjectCall::of(true, false), Some(ObjectCall::Method));
+        assert_eq!(ObjectCall::of(false, true), Some(ObjectCall::Call));
+        assert_eq!(ObjectCall::of(false, false), None);
+        assert!(ObjectCall::Method.resets() && !ObjectCall::Call.resets());
     }
 
     /// A finite output passes unchanged; a non-finite one and the caller's error stop the

@@ -39,6 +39,7 @@ from .rigid import (
                     derivative,
                     energy,
                     hat,
+                    hover_state,
                     linear_momentum,
                     model,
                     nearest_rotation,
@@ -52,13 +53,13 @@ from .rigid import (
                     unpack_slack,
                     vee,
 )
-from .slack import impact, slack_derivative, to_slack, to_taut
+from .slack import impact, slack_derivative, slack_energy, to_slack, to_taut
 
 __all__ = [
     "hat", "vee", "cross", "unpack", "pack", "unpack_slack", "model",
     "derivative", "tension", "quad_position", "quad_velocity", "energy",
-    "linear_momentum", "angular_momentum", "nearest_rotation", "project", "step",
-    "slack_derivative", "to_slack", "to_taut", "impact",
+    "linear_momentum", "angular_momentum", "hover_state", "nearest_rotation", "project", "step",
+    "slack_derivative", "to_slack", "to_taut", "impact", "slack_energy",
     "Jet", "jdot", "jcross", "jpow", "jnormalize",
     "circle", "flat_reference", "errors", "DEFAULT_GAINS", "E1", "E3", "FINAL_WINDOW",
     "OffsetController", "ZeroOffsetController", "paper_initial_state", "simulate",

@@ -159,6 +159,17 @@ def energy(p, s):
     return float(kinetic + m.g * (m.m_Q * x_Q[2] + m.m_L * x_L[2]))
 
 
+def hover_state(p, x_load=None, yaw=0.0):
+    """The load hanging still straight below the suspension point (``q = -e3``, everything at
+    rest), the quadrotor level with heading ``yaw`` (rad): ``R = R_z(yaw)``. ``x_load`` is the
+    load position (world, m; default the origin). Returns a taut state (24,)."""
+    x_L = np.zeros(3) if x_load is None else np.asarray(x_load, dtype=float).reshape(3)
+    c, s = np.cos(yaw), np.sin(yaw)
+    R = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    zero = np.zeros(3)
+    return pack(x_L, zero, -E3, zero, R, zero)
+
+
 def linear_momentum(p, s):
     """Total linear momentum ``m_Q v_Q + m_L v_L`` (world, kg m/s)."""
     m = model(p)

@@ -24,6 +24,16 @@ def to_slack(p, s):
     return pack(x_L, v_L, quad_position(p, s), quad_velocity(p, s), R, Omega)
 
 
+def slack_energy(p, xs):
+    """Total energy (J) of a slack state: the kinetic energy of the load, of the quadrotor's
+    CoM and of its rotation (eq. 2 with ``x_Q, v_Q`` as coordinates) plus the gravitational
+    potential (eq. 3), the same expression as the taut :func:`energy`."""
+    m = model(p)
+    x_L, v_L, x_Q, v_Q, _, Omega = unpack_slack(xs)
+    kinetic = 0.5 * (m.m_Q * v_Q @ v_Q + m.m_L * v_L @ v_L + Omega @ m.J @ Omega)
+    return float(kinetic + m.g * (m.m_Q * x_Q[2] + m.m_L * x_L[2]))
+
+
 def _suspension_point(m: Model, xs):
     """Suspension point ``x_S = x_Q + R r`` and its velocity ``v_S = v_Q + R (Omega x r)``."""
     _, _, x_Q, v_Q, R, Omega = unpack_slack(xs)

@@ -10,6 +10,10 @@ import pytest
 
 import offsetquad as oq
 from offsetquad import reference as ref
+from offsetquad.params import OFFSETS
+
+# The paper's two offsets (Table II): lateral r1 and vertical r2, from their one source.
+R1, R2 = OFFSETS["r1"], OFFSETS["r2"]
 
 # --- rounding bounds (issue 12) ---------------------------------------------------------
 # NumPy dispatches other SIMD kernels (and OpenBLAS other gemm/dot kernels) on other CPUs, so
@@ -62,8 +66,17 @@ def random_rotation(rng: np.random.Generator) -> np.ndarray:
     return q
 
 
-def random_params(rng: np.random.Generator, kind: str = "any") -> oq.Params:
-    """Random physical parameters: non-diagonal inertia, zero/small/large offsets."""
+def physical_inertia(rng: np.random.Generator, mass: float) -> np.ndarray:
+    """A full (non-diagonal) inertia of a real mass distribution (triangle inequality holds,
+    as MuJoCo requires)."""
+    A = rng.normal(size=(3, 3)) * 0.1
+    spread = A @ A.T + 1e-3 * np.eye(3)   # second moments of the mass distribution, m^2
+    return mass * (np.trace(spread) * np.eye(3) - spread)
+
+
+def random_params(rng: np.random.Generator, kind: str = "any", physical: bool = False) -> oq.Params:
+    """Random physical parameters: non-diagonal inertia, zero/small/large offsets.
+    ``physical``: the inertia of a real mass distribution (``physical_inertia``)."""
     a = rng.uniform(0.5, 2.0, size=3) * 10.0 ** rng.uniform(-3.5, -1.5)
     rot = random_rotation(rng)
     inertia = rot @ np.diag(a) @ rot.T
@@ -74,7 +87,10 @@ def random_params(rng: np.random.Generator, kind: str = "any") -> oq.Params:
         offset = rng.uniform(-0.5, 0.5, size=3)
     else:
         offset = rng.choice([0.0, 0.01, 0.1, 0.4]) * rng.normal(size=3)
-    return oq.Params(quad_mass=rng.uniform(0.2, 3.0), load_mass=rng.uniform(0.01, 2.0),
+    quad_mass = rng.uniform(0.2, 3.0)
+    if physical:
+        inertia = physical_inertia(rng, quad_mass)
+    return oq.Params(quad_mass=quad_mass, load_mass=rng.uniform(0.01, 2.0),
                      inertia=inertia, cable_length=rng.uniform(0.2, 3.0), offset=offset,
                      gravity=rng.uniform(1.0, 12.0))
 
@@ -89,11 +105,13 @@ def random_state(rng: np.random.Generator, speed: float = 1.0) -> np.ndarray:
                     random_rotation(rng), speed * rng.normal(size=3))
 
 
-def random_taut_state(rng: np.random.Generator, rate: float = 1.0) -> np.ndarray:
+def random_taut_state(rng: np.random.Generator, rate: float = 1.0, below: bool = False) -> np.ndarray:
     """A random taut state built with NumPy only (the reference's tests never call Rust):
     load 3 m up on average, unit q, omega perpendicular to q (rad/s, scale ``rate``), a
-    random attitude."""
+    random attitude. ``below``: q in the lower hemisphere (the load below S)."""
     q = rng.normal(size=3)
+    if below:
+        q[2] = -abs(q[2])
     q /= np.linalg.norm(q)
     omega = rng.normal(size=3) * rate
     omega -= (omega @ q) * q
@@ -110,11 +128,13 @@ _IMPLS = {
     "rust": types.SimpleNamespace(
         name="rust", derivative=oq.derivative, tension=oq.tension, step=oq.step,
         energy=oq.energy, quad_position=oq.quad_position, quad_velocity=oq.quad_velocity,
-        linear_momentum=oq.linear_momentum, angular_momentum=oq.angular_momentum),
+        linear_momentum=oq.linear_momentum, angular_momentum=oq.angular_momentum,
+        hover_state=oq.hover_state),
     "numpy": types.SimpleNamespace(
         name="numpy", derivative=ref.derivative, tension=ref.tension, step=ref.step,
         energy=ref.energy, quad_position=ref.quad_position, quad_velocity=ref.quad_velocity,
-        linear_momentum=ref.linear_momentum, angular_momentum=ref.angular_momentum),
+        linear_momentum=ref.linear_momentum, angular_momentum=ref.angular_momentum,
+        hover_state=ref.hover_state),
 }
 
 

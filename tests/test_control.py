@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import FRAME_DET_TOL, FRAME_ORTHO_TOL, random_state
+from conftest import FRAME_DET_TOL, FRAME_ORTHO_TOL, R1, R2, random_state
 
 import offsetquad as oq
 from offsetquad import reference as ref
 
-R1 = (0.05, 0.05, -0.05)
-R2 = (0.0, 0.0, -0.05)
 FREQS = [0.0, 0.05, 0.1, 0.15, 0.2, 0.25, 0.3]
 
 

@@ -8,12 +8,12 @@ import math
 
 import numpy as np
 import pytest
+from conftest import R1
 
 import offsetquad as oq
 from offsetquad import reference as ref
 from offsetquad.diagnostics import DIAGNOSTIC_FIELDS, Diagnostics
 
-R1 = (0.05, 0.05, -0.05)
 # The bound of test_control.py::test_rust_controllers_match_the_numpy_reference_at_random_states
 # (the same law in NumPy and Rust, relative to the size of the quantity).
 REL = 1e-9

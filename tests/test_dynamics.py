@@ -56,10 +56,20 @@ def test_batches_equal_single_calls_bit_for_bit(rng):
     np.testing.assert_array_equal(oq.derivative(p, states[0].tolist(), float(thrust[0]), moment[0].tolist()), d[0])
 
 
+def test_hover_state_is_the_references_hanging_state():
+    """oq.hover_state builds what the NumPy reference builds: q = -e3, at rest, R = R_z(yaw);
+    sin and cos may differ by an ulp between libm and NumPy (1 op each on unit numbers)."""
+    p = oq.Params.paper()
+    for x_load, yaw in [(None, 0.0), ((1.0, -2.0, 3.0), 0.8), ((0.0, 0.0, -5.0), -2.5)]:
+        kw = {} if x_load is None else {"x_load": x_load}
+        np.testing.assert_allclose(oq.hover_state(p, yaw=yaw, **kw), ref.hover_state(p, x_load, yaw),
+                                   rtol=0, atol=rounding_bound(1))
+
+
 @pytest.mark.rounding
 def test_hanging_at_rest_with_offset_along_b3_is_an_equilibrium(impl, rng):
     p = oq.Params(offset=(0.0, 0.0, -0.07))
-    s = oq.hover_state(p, x_load=(1.0, -2.0, 3.0), yaw=0.8)
+    s = impl.hover_state(p, x_load=(1.0, -2.0, 3.0), yaw=0.8)
     f = (p.quad_mass + p.load_mass) * p.gravity
     d = impl.derivative(p, s, f, np.zeros(3))
     # The moments vanish exactly (r along b3 = e3); the accelerations cancel f/m against g: a
@@ -72,7 +82,7 @@ def test_hanging_at_rest_with_offset_along_b3_is_an_equilibrium(impl, rng):
 @pytest.mark.rounding
 def test_the_paper_lateral_offset_hovers_with_the_trim_moment(impl):
     p = oq.Params.paper()
-    s = oq.hover_state(p)
+    s = impl.hover_state(p)
     m_trim = p.load_mass * p.gravity * np.cross(p.offset, E3)
     d = impl.derivative(p, s, (p.quad_mass + p.load_mass) * p.gravity, m_trim)
     assert np.max(np.abs(d)) < 1e-12, f"{impl.name}: max |derivative| = {np.max(np.abs(d)):.2e}"

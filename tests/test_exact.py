@@ -5,12 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import Line, rounding_bound
+from conftest import R1, R2, Line, rounding_bound
 
 import offsetquad as oq
-
-R1 = (0.05, 0.05, -0.05)
-R2 = (0.0, 0.0, -0.05)
 
 
 def _vee(W):

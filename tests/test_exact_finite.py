@@ -10,11 +10,10 @@ import re
 
 import numpy as np
 import pytest
-from conftest import Line
+from conftest import R1, Line
 
 import offsetquad as oq
 
-R1 = (0.05, 0.05, -0.05)
 POINTS = np.array([[0.0, 0.0, 1.0], [1.2, 0.4, 1.3], [1.6, -0.7, 1.0], [0.6, -1.4, 1.4]])
 STARTS, LEG = (0.0, 2.0, 4.0), 4.0
 

@@ -12,7 +12,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import random_rotation, random_taut_state, rounding_bound
+from conftest import random_params, random_rotation, random_taut_state, rounding_bound
 
 import offsetquad as oq
 from offsetquad import reference as ref
@@ -21,19 +21,11 @@ E3 = np.array([0.0, 0.0, 1.0])
 
 
 @pytest.fixture(params=["rust", "numpy"])
-def impl(request):
+def slack_impl(request):
     """The slack-cable functions of one implementation, with the same signatures."""
     if request.param == "rust":
         return oq
     return ref
-
-
-def random_params(rng):
-    Q = random_rotation(rng)
-    J = Q @ np.diag(rng.uniform(0.5e-3, 3e-3, 3)) @ Q.T
-    return oq.Params(quad_mass=rng.uniform(0.3, 2.0), load_mass=rng.uniform(0.05, 0.5),
-                     inertia=0.5 * (J + J.T), cable_length=rng.uniform(0.5, 2.0),
-                     offset=rng.normal(size=3) * 0.05, gravity=9.81)
 
 
 def random_slack(rng):
@@ -57,7 +49,22 @@ def at_full_length(p, rng, separating=1.5):
 
 
 def kinetic_and_potential(p, xs):
-    return oq.slack_energy(p, xs)
+    return ref.slack_energy(p, xs)
+
+
+@pytest.mark.rounding
+def test_slack_energy_is_the_references_expression():
+    """oq.slack_energy == the NumPy reference's kinetic + potential energy of a slack state."""
+    rng = np.random.default_rng(9)
+    for _ in range(20):
+        p = random_params(rng)
+        xs = random_slack(rng)
+        _, v_L, x_Q, v_Q, _, Om = ref.unpack_slack(xs)
+        # Five terms (squares 3 ops, Omega J Omega 9 ops, two products): 20 ops on the sum of
+        # the terms' sizes, in any order on either side.
+        size = (0.5 * (p.load_mass * v_L @ v_L + p.quad_mass * v_Q @ v_Q + abs(Om @ p.inertia @ Om))
+                + p.gravity * (p.quad_mass * abs(x_Q[2]) + p.load_mass * abs(xs[2])))
+        assert abs(oq.slack_energy(p, xs) - ref.slack_energy(p, xs)) <= rounding_bound(20, size)
 
 
 def momenta(p, xs):
@@ -116,12 +123,12 @@ def test_batches_equal_single_calls():
 # ---------------------------------------------------------------------------------------
 
 @pytest.mark.rounding
-def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
+def test_to_taut_inverts_to_slack_on_a_taut_state(slack_impl):
     rng = np.random.default_rng(11)
     p = random_params(rng)
     for _ in range(20):
         s = random_taut_state(rng)
-        back = impl.to_taut(p, impl.to_slack(p, s))
+        back = slack_impl.to_taut(p, slack_impl.to_slack(p, s))
         err = np.max(np.abs(back - s))
         # x_Q = x_L - L q - R r and back (R r 3, differences 4, norm and division 5), the
         # velocities likewise (crosses 6, differences 4, the rate 3): 13 ops on the largest
@@ -133,7 +140,7 @@ def test_to_taut_inverts_to_slack_on_a_taut_state(impl):
         assert err < tol, f"|to_taut(to_slack(s)) - s| = {err:.1e} (bound {tol:.1e})"
 
 
-def test_to_taut_keeps_only_the_perpendicular_relative_velocity(impl):
+def test_to_taut_keeps_only_the_perpendicular_relative_velocity(slack_impl):
     """omega = q x (v_L - v_S)/L: a radial relative velocity leaves q and omega unchanged
     (v_L itself is copied; the taut state then implies a different v_Q)."""
     rng = np.random.default_rng(12)
@@ -143,25 +150,25 @@ def test_to_taut_keeps_only_the_perpendicular_relative_velocity(impl):
     q = (xs[0:3] - x_S) / p.cable_length
     pushed = xs.copy()
     pushed[3:6] += 2.0 * q
-    np.testing.assert_allclose(impl.to_taut(p, pushed)[6:], impl.to_taut(p, xs)[6:], atol=1e-14)
-    np.testing.assert_array_equal(impl.to_taut(p, pushed)[3:6], pushed[3:6])
+    np.testing.assert_allclose(slack_impl.to_taut(p, pushed)[6:], slack_impl.to_taut(p, xs)[6:], atol=1e-14)
+    np.testing.assert_array_equal(slack_impl.to_taut(p, pushed)[3:6], pushed[3:6])
 
 
-def test_free_flight_conserves_energy(impl):
+def test_free_flight_conserves_energy(slack_impl):
     """f = M = 0: load and quadrotor in free fall, torque-free spin; RK4 dt = 1e-3, 2 s."""
     rng = np.random.default_rng(5)
     p = oq.Params.paper()
     xs = random_slack(rng)
-    e0 = oq.slack_energy(p, xs)
+    e0 = slack_impl.slack_energy(p, xs)
     h = 1e-3
     for _ in range(2000):
-        k1 = impl.slack_derivative(p, xs, 0.0, np.zeros(3))
-        k2 = impl.slack_derivative(p, xs + 0.5 * h * k1, 0.0, np.zeros(3))
-        k3 = impl.slack_derivative(p, xs + 0.5 * h * k2, 0.0, np.zeros(3))
-        k4 = impl.slack_derivative(p, xs + h * k3, 0.0, np.zeros(3))
+        k1 = slack_impl.slack_derivative(p, xs, 0.0, np.zeros(3))
+        k2 = slack_impl.slack_derivative(p, xs + 0.5 * h * k1, 0.0, np.zeros(3))
+        k3 = slack_impl.slack_derivative(p, xs + 0.5 * h * k2, 0.0, np.zeros(3))
+        k4 = slack_impl.slack_derivative(p, xs + h * k3, 0.0, np.zeros(3))
         xs = xs + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
         xs[12:21] = ref.nearest_rotation(xs[12:21].reshape(3, 3)).reshape(9)
-    drift = abs(oq.slack_energy(p, xs) - e0) / abs(e0)
+    drift = abs(slack_impl.slack_energy(p, xs) - e0) / abs(e0)
     print(f"relative energy drift over 2 s of free flight: {drift:.1e}")
     assert drift < 1e-10
 
@@ -178,7 +185,7 @@ def test_rust_slack_step_conserves_energy():
 
 @pytest.mark.rounding
 @pytest.mark.parametrize("e", [0.0, 0.25, 0.5, 1.0])
-def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
+def test_impact_loses_the_closed_form_energy_and_conserves_momentum(slack_impl, e):
     """dE = -(1 - e^2) v_rel^2 / (2 (1/m_L + 1/m_Q + c^T J^-1 c)), c = r x q_b; linear
     momentum and angular momentum about the centre of mass are unchanged."""
     rng = np.random.default_rng(int(100 * e) + 1)
@@ -191,8 +198,8 @@ def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
         c = np.cross(p.offset, R.T @ q)
         m_inv = 1 / p.load_mass + 1 / p.quad_mass + c @ np.linalg.solve(p.inertia, c)
         v_rel = q @ (xs[3:6] - v_S)
-        after, P = impl.impact(p, xs, restitution=e)
-        drop = oq.slack_energy(p, xs) - oq.slack_energy(p, after)
+        after, P = slack_impl.impact(p, xs, restitution=e)
+        drop = slack_impl.slack_energy(p, xs) - slack_impl.slack_energy(p, after)
         want = (1 - e * e) * v_rel ** 2 / (2 * m_inv)
         # Sizes: the kinetic energy, the speeds |v_L| + |v_S|, the momenta m |v|, the moment arms.
         x_L, v_L, x_Q, v_Q, _, Om0 = ref.unpack_slack(xs)
@@ -201,7 +208,7 @@ def test_impact_loses_the_closed_form_energy_and_conserves_momentum(impl, e):
         # The difference of two energies, each ~10 terms (squares 3, inertia 9, potential) of
         # size E_kin + |E|, against the closed form.
         kin = 0.5 * (p.load_mass * v_L @ v_L + p.quad_mass * v_Q @ v_Q + Om0 @ p.inertia @ Om0)
-        e_size = kin + abs(oq.slack_energy(p, xs))
+        e_size = kin + abs(slack_impl.slack_energy(p, xs))
         assert drop == pytest.approx(want, abs=rounding_bound(20, e_size)), f"drop {drop} vs closed form {want}"
         # v_rel: q (norm 4, division 1), v_S (R (Omega x r): 5), dot 3, relative to |v|/|v_rel|;
         # m_inv: c (cross 2, R^T q 3) and the 3x3 solve (9): ~13 + 13 ops per side.

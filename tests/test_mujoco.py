@@ -11,7 +11,7 @@ Both use RK4 at DT = 1e-4 s, so over 1 s they must agree far below the 1e-6 boun
 import mujoco
 import numpy as np
 import pytest
-from conftest import random_rotation, rounding_bound
+from conftest import R1, random_params, random_rotation, random_taut_state, rounding_bound
 
 import offsetquad as oq
 from offsetquad import mjcf
@@ -22,32 +22,6 @@ STEPS = round(DURATION / DT)
 BOUND = 1e-6       # largest allowed deviation per quantity (m, m/s, 1, rad/s)
 HOLD = 10          # time-varying inputs change every HOLD steps
 E3 = np.array([0.0, 0.0, 1.0])
-PAPER_OFFSET = (0.05, 0.05, -0.05)
-
-
-def physical_inertia(rng, mass):
-    """A full (non-diagonal) inertia of a real mass distribution (triangle inequality holds)."""
-    A = rng.normal(size=(3, 3)) * 0.1
-    spread = A @ A.T + 1e-3 * np.eye(3)   # second moments of the mass distribution, m²
-    return mass * (np.trace(spread) * np.eye(3) - spread)
-
-
-def random_params(rng, offset_scale=0.3, inertia=None):
-    m_q = rng.uniform(0.3, 2.0)
-    return oq.Params(quad_mass=m_q, load_mass=rng.uniform(0.05, 0.5),
-                     inertia=(physical_inertia(rng, m_q) if inertia is None else inertia).tolist(),
-                     cable_length=rng.uniform(0.3, 2.0),
-                     offset=tuple(rng.uniform(-offset_scale, offset_scale, 3)), gravity=9.81)
-
-
-def random_state(rng, rate=1.0):
-    """Random cable direction (any hemisphere), attitude and rates (rad/s), velocities (m/s)."""
-    q = rng.normal(size=3)
-    q /= np.linalg.norm(q)
-    omega = rng.normal(size=3) * rate
-    omega -= (omega @ q) * q
-    return oq.state(rng.normal(size=3), rng.normal(size=3) * 0.5, q, omega,
-                    random_rotation(rng), rng.normal(size=3) * rate)
 
 
 def hanging_state():
@@ -123,7 +97,7 @@ def test_paper_lateral_offset_equilibrium_needs_the_tension_moment():
     the moment that cancels the tension's moment about the CoM."""
     p = oq.Params.paper()
     r = np.asarray(p.offset, dtype=float)
-    assert np.allclose(r, PAPER_OFFSET)
+    assert np.allclose(r, R1)
     s0 = hanging_state()
     moment = p.load_mass * p.gravity * np.cross(r, E3)
     traj_mj, _ = assert_agree(p, s0, (p.quad_mass + p.load_mass) * p.gravity, moment)
@@ -148,16 +122,16 @@ def test_paper_offset_with_time_varying_inputs():
     """Paper parameters, inputs changing every 10 steps (a zero-order hold, as a controller)."""
     rng = np.random.default_rng(7)
     p = oq.Params.paper()
-    assert_agree(p, random_state(rng), *varying_inputs(rng, p))
+    assert_agree(p, random_taut_state(rng), *varying_inputs(rng, p))
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
 def test_random_states_with_full_inertia_and_large_offsets(seed):
-    """Random masses, cable length, non-diagonal J and offsets up to 0.3 m per axis; random
+    """Random masses, cable length, non-diagonal J and offsets up to 0.5 m per axis; random
     state (cable in any direction, also above the quadrotor) and time-varying inputs."""
     rng = np.random.default_rng(seed)
-    p = random_params(rng)
-    assert_agree(p, random_state(rng), *varying_inputs(rng, p))
+    p = random_params(rng, "large", physical=True)
+    assert_agree(p, random_taut_state(rng), *varying_inputs(rng, p))
 
 
 def test_inertia_that_no_rigid_body_has_is_still_modelled_exactly():
@@ -168,16 +142,16 @@ def test_inertia_that_no_rigid_body_has_is_still_modelled_exactly():
     J = Q @ np.diag([1e-3, 1.5e-3, 4e-3]) @ Q.T   # 1 + 1.5 < 4
     p = oq.Params(quad_mass=0.5, load_mass=0.087, inertia=J.tolist(), cable_length=1.0,
                   offset=(0.1, -0.05, -0.08), gravity=9.81)
-    assert_agree(p, random_state(rng), *varying_inputs(rng, p))
+    assert_agree(p, random_taut_state(rng), *varying_inputs(rng, p))
 
 
 def test_zero_offset_is_the_plain_slung_load():
     """r = 0 (Sreenath, Lee & Kumar 2013): the cable pulls at the CoM, so the tension exerts
     no moment; still swinging and tumbling under time-varying inputs."""
     rng = np.random.default_rng(5)
-    p = random_params(rng, offset_scale=0.0)
+    p = random_params(rng, "zero", physical=True)
     assert np.all(np.asarray(p.offset) == 0.0)
-    assert_agree(p, random_state(rng), *varying_inputs(rng, p))
+    assert_agree(p, random_taut_state(rng), *varying_inputs(rng, p))
 
 
 # --- the model itself: conventions, energy and tension at single states ---
@@ -189,11 +163,11 @@ def test_state_conversion_matches_mujoco_kinematics(seed):
     quadrotor CoM at x_Q = x_L - L q - R r (eq. 1), the load at x_L with velocity v_L, and
     give the rod the angular velocity omega (world) and the quadrotor Omega (body)."""
     rng = np.random.default_rng(seed)
-    p = random_params(rng)
+    p = random_params(rng, "large", physical=True)
     model = mjcf.build_model(p, DT)
     data = mujoco.MjData(model)
     for _ in range(20):
-        s = random_state(rng, rate=2.0)
+        s = random_taut_state(rng, rate=2.0)
         mjcf.to_mujoco(p, model, data, s)
         # Sizes: positions |x_L| + L + |r|, velocities |v_L| + L |omega| + |Omega| (1 + |r|).
         pos = np.linalg.norm(s[0:3]) + p.cable_length + np.linalg.norm(p.offset)
@@ -227,11 +201,11 @@ def test_energy_and_tension_agree_with_mujoco(seed):
     """MuJoCo's kinetic + potential energy equals oq.energy (paper eq. 2-3), and the force
     MuJoCo's ball joint exerts on the load is -T q with T = oq.tension."""
     rng = np.random.default_rng(seed)
-    p = random_params(rng)
+    p = random_params(rng, "large", physical=True)
     model = mjcf.build_model(p, DT)
     data = mujoco.MjData(model)
     for _ in range(20):
-        s = random_state(rng, rate=2.0)
+        s = random_taut_state(rng, rate=2.0)
         thrust, moment = varying_inputs(rng, p)
         mjcf.to_mujoco(p, model, data, s)
         mjcf.apply_input(p, model, data, thrust[0], moment[0])

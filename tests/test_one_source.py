@@ -30,3 +30,34 @@ def test_many_result_stacks_the_record_fields_and_simulate_many_fills_every_fiel
     one = oq.simulate(p, oq.OffsetController(p, oq.Circle()), duration=0.01, warn=False)
     for k in _core.RECORD_FIELDS[1:]:
         assert np.array_equal(getattr(res, k)[0], getattr(one, k), equal_nan=True), k
+
+
+def _top_level_names(path) -> set[str]:
+    """The functions, classes and constants a module defines at its top level."""
+    import ast
+
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                for n in ast.walk(t):
+                    if isinstance(n, ast.Name):
+                        names.add(n.id)
+    return names
+
+
+def test_no_test_module_redefines_a_conftest_helper():
+    """A helper, fixture or constant of tests/conftest.py has one definition: a test module
+    that needs a variant parametrises conftest's helper instead of shadowing its name."""
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    shared = {n for n in _top_level_names(tests / "conftest.py") if not n.startswith("_")}
+    assert shared >= {"random_rotation", "random_params", "random_taut_state", "R1", "R2"}
+    clashes = {p.name: sorted(_top_level_names(p) & shared) for p in sorted(tests.glob("test_*.py"))}
+    clashes = {k: v for k, v in clashes.items() if v}
+    assert not clashes, f"test modules redefining conftest helpers (import them instead): {clashes}"
+

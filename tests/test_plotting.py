@@ -11,11 +11,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
+from conftest import R1  # noqa: E402
 
 import offsetquad as oq  # noqa: E402
 from offsetquad import plotting as pl  # noqa: E402
-
-R1 = (0.05, 0.05, -0.05)
 
 
 @pytest.fixture(scope="module")

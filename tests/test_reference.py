@@ -6,13 +6,12 @@ Every test states the physical law it checks; expected values are closed forms
 
 import numpy as np
 import pytest
-from conftest import ORTHO_TOL, rounding_bound, tangent_tol
+from conftest import ORTHO_TOL, R1, random_rotation, random_taut_state, rounding_bound, tangent_tol
 
 from offsetquad import reference as ref
 
 G = 9.81
 E3 = np.array([0.0, 0.0, 1.0])
-R1 = (0.05, 0.05, -0.05)   # the paper's lateral offset (Table II)
 
 
 def params(offset=R1, inertia=(2.32e-3, 2.32e-3, 0.4e-3), gravity=G, **kw):
@@ -31,22 +30,8 @@ class DuckParams:
 
 def random_spd_inertia(rng):
     """A full (non-diagonal) symmetric positive-definite inertia, kg m^2."""
-    Q = rotation(rng)
+    Q = random_rotation(rng)
     return Q @ np.diag(rng.uniform(0.5e-3, 3e-3, 3)) @ Q.T
-
-
-def rotation(rng):
-    Q, _ = np.linalg.qr(rng.normal(size=(3, 3)))
-    return Q * np.sign(np.linalg.det(Q))
-
-
-def random_state(rng, rate=1.0):
-    q = rng.normal(size=3)
-    q /= np.linalg.norm(q)
-    omega = rng.normal(size=3) * rate
-    omega -= (omega @ q) * q
-    return ref.pack(rng.normal(size=3) + 3 * E3, rng.normal(size=3), q, omega,
-                    rotation(rng), rng.normal(size=3) * rate)
 
 
 def rot_z(psi):
@@ -110,7 +95,7 @@ def test_energy_is_conserved_without_inputs(seed):
     """f = M = 0: gravity is conservative and the rigid cable does no work."""
     rng = np.random.default_rng(seed)
     p = params(offset=rng.normal(size=3) * 0.05, inertia=random_spd_inertia(rng))
-    s = random_state(rng)
+    s = random_taut_state(rng)
     E0 = ref.energy(p, s)
     for _ in range(2000):   # 2 s
         s = ref.step(p, s, 0.0, np.zeros(3), 1e-3)
@@ -122,7 +107,7 @@ def test_energy_change_equals_work_of_thrust_and_moment():
     """dE/dt = f b3.v_Q + M.Omega (tension internal and workless)."""
     rng = np.random.default_rng(3)
     p = params(inertia=random_spd_inertia(rng))
-    s = random_state(rng)
+    s = random_taut_state(rng)
 
     def inputs(t):
         return 6.0 + 2.0 * np.sin(3 * t), 1e-3 * np.array([np.cos(t), np.sin(2 * t), 0.5])
@@ -138,21 +123,32 @@ def test_momenta_are_conserved_without_gravity_and_inputs():
     angular momentum about the origin (orbital terms plus the spin R J Omega) are constant."""
     rng = np.random.default_rng(4)
     p = params(offset=(0.04, -0.03, -0.06), inertia=random_spd_inertia(rng), gravity=0.0)
-    s = random_state(rng, rate=2.0)
+    s = random_taut_state(rng, rate=2.0)
     P0, H0 = ref.linear_momentum(p, s), ref.angular_momentum(p, s)
-    for _ in range(1500):
-        s = ref.step(p, s, 0.0, np.zeros(3), 1e-3)
-    dP = np.linalg.norm(ref.linear_momentum(p, s) - P0)
-    dH = np.linalg.norm(ref.angular_momentum(p, s) - H0)
-    assert dP < 1e-10 * np.linalg.norm(P0), dP
-    assert dH < 1e-10 * np.linalg.norm(H0), dH
+
+    def drift(dt):
+        x = s
+        for _ in range(round(1.5 / dt)):
+            x = ref.step(p, x, 0.0, np.zeros(3), dt)
+        return (np.linalg.norm(ref.linear_momentum(p, x) - P0) / np.linalg.norm(P0),
+                np.linalg.norm(ref.angular_momentum(p, x) - H0) / np.linalg.norm(H0))
+
+    # RK4 + projection conserve neither momentum exactly: the drift over 1.5 s is the
+    # integration error, O(dt^4). Conserved by the model means: small at dt = 1e-3 and
+    # falling with dt^4 (16x per halving; 8x allowed) down to the rounding floor (3000
+    # steps of ~100 ops each on O(1) relative numbers).
+    coarse, fine = drift(1e-3), drift(5e-4)
+    floor = rounding_bound(3000 * 100)
+    for c, f in zip(coarse, fine):
+        assert c < 1e-7, coarse
+        assert f < max(c / 8, floor), (coarse, fine)
 
 
 def test_angular_momentum_about_a_point_shifts_by_the_moment_of_linear_momentum():
     """H_o = H_0 - o x P (definition of the moment of momentum)."""
     rng = np.random.default_rng(5)
     p = params()
-    s = random_state(rng)
+    s = random_taut_state(rng)
     o = rng.normal(size=3)
     expected = ref.angular_momentum(p, s) - np.cross(o, ref.linear_momentum(p, s))
     assert np.allclose(ref.angular_momentum(p, s, point=o), expected, atol=1e-14)
@@ -167,7 +163,7 @@ def test_flow_is_tangent_to_the_constraint_manifold(seed):
     q.q_ddot = -|q_dot|^2."""
     rng = np.random.default_rng(seed)
     p = params(offset=rng.normal(size=3) * 0.05, inertia=random_spd_inertia(rng))
-    s = random_state(rng, rate=3.0)
+    s = random_taut_state(rng, rate=3.0)
     f, M = rng.uniform(0, 10), rng.normal(size=3) * 0.01
     ds = ref.derivative(p, s, f, M)
     _, _, q, omega, R, _ = ref.unpack(s)
@@ -191,7 +187,7 @@ def test_newton_euler_holds_for_the_quadrotor_along_the_flow(seed):
     rng = np.random.default_rng(10 + seed)
     p = params(offset=rng.normal(size=3) * 0.05, inertia=random_spd_inertia(rng))
     J = ref.model(p).J
-    s = random_state(rng, rate=2.0)
+    s = random_taut_state(rng, rate=2.0)
     f, M = rng.uniform(2, 10), rng.normal(size=3) * 0.01
     h = 1e-5
     sp, sm = ref.step(p, s, f, M, h), ref.step(p, s, f, M, -h)
@@ -217,7 +213,7 @@ def test_zero_offset_matches_sreenath_lee_kumar_2013(seed):
     J = random_spd_inertia(rng)
     m_Q, m_L, L = 0.5, 0.087, 1.3
     p = DuckParams(**params(offset=(0, 0, 0), inertia=J, cable_length=L))
-    s = random_state(rng, rate=2.0)
+    s = random_taut_state(rng, rate=2.0)
     f, M = rng.uniform(0, 10), rng.normal(size=3) * 0.01
     _, _, q, omega, R, Omega = ref.unpack(s)
     q_dot = np.cross(omega, q)
@@ -246,7 +242,7 @@ def test_params_accepts_attributes_dict_principal_moments_and_matrix():
 @pytest.mark.rounding
 def test_project_returns_a_point_on_the_manifold_and_fixes_points_on_it():
     rng = np.random.default_rng(6)
-    s = random_state(rng)
+    s = random_taut_state(rng)
     noisy = s + 1e-3 * rng.normal(size=24)
     x = ref.project(noisy)
     _, _, q, omega, R, _ = ref.unpack(x)
@@ -261,7 +257,7 @@ def test_slack_free_flight():
     rng = np.random.default_rng(7)
     J = random_spd_inertia(rng)
     p = params(inertia=J)
-    xs = ref.to_slack(p, random_state(rng))
+    xs = ref.to_slack(p, random_taut_state(rng))
     f, M = 7.0, rng.normal(size=3) * 0.01
     d = ref.slack_derivative(p, xs, f, M)
     R, Omega = xs[12:21].reshape(3, 3), xs[21:24]
@@ -274,13 +270,13 @@ def test_slack_free_flight():
 def test_to_slack_and_to_taut_are_inverse_on_taut_states():
     rng = np.random.default_rng(8)
     p = params(inertia=random_spd_inertia(rng))
-    s = random_state(rng)
+    s = random_taut_state(rng)
     assert np.allclose(ref.to_taut(p, ref.to_slack(p, s)), s, atol=1e-14)
 
 
 def slack_state_at_the_guard(rng, p):
     """A slack state with |x_L - x_S| = L and the load separating (v_rel > 0)."""
-    xs = ref.to_slack(p, random_state(rng, rate=2.0))
+    xs = ref.to_slack(p, random_taut_state(rng, rate=2.0))
     x_L, v_L, x_Q, v_Q, R, Omega = ref.unpack_slack(xs)
     q = (x_L - x_Q - R @ np.asarray(p["offset"])) / p["cable_length"]
     return ref.pack(x_L, v_L + 1.5 * q, x_Q, v_Q, R, Omega)
@@ -359,7 +355,7 @@ def test_agrees_with_the_corrected_paper_form_eq_7_to_11(seed):
     J, r = random_spd_inertia(rng), rng.normal(size=3) * 0.1
     m_Q, m_L, L = rng.uniform(0.2, 2), rng.uniform(0.05, 1), rng.uniform(0.3, 2)
     p = params(offset=r, inertia=J, quad_mass=m_Q, load_mass=m_L, cable_length=L)
-    s = random_state(rng, rate=3.0)
+    s = random_taut_state(rng, rate=3.0)
     f, M = rng.uniform(0, 15), rng.normal(size=3) * 0.02
     _, _, q, omega, R, Omega = ref.unpack(s)
     hat, I3 = ref.hat, np.eye(3)

@@ -7,13 +7,12 @@ trajectory and each other (C_O = C_Z when r = 0).
 
 import numpy as np
 import pytest
-from conftest import FRAME_ORTHO_TOL, random_rotation, rounding_bound
+from conftest import FRAME_ORTHO_TOL, R1, random_taut_state, rounding_bound
 
 from offsetquad import reference as ref
 
 G = 9.81
 E1, E3 = np.array([1.0, 0, 0]), np.array([0, 0, 1.0])
-R1, R2 = (0.05, 0.05, -0.05), (0.0, 0.0, -0.05)
 M_Q, M_L = 0.5, 0.087
 
 
@@ -33,17 +32,6 @@ def flat_state(d):
 
 def central(fn, t, h=1e-4):
     return (fn(t + h) - fn(t - h)) / (2 * h)
-
-
-def random_state(rng):
-    q = rng.normal(size=3)
-    q /= np.linalg.norm(q)
-    q = -np.abs(q[2]) * E3 + np.array([q[0], q[1], 0])   # load below S
-    q /= np.linalg.norm(q)
-    omega = rng.normal(size=3)
-    omega -= (omega @ q) * q
-    return ref.pack(rng.normal(size=3), rng.normal(size=3), q, omega, random_rotation(rng),
-                    rng.normal(size=3))
 
 
 # --- trajectory and flat feed-forward --------------------------------------------------
@@ -201,7 +189,7 @@ def test_offset_and_zero_offset_controllers_agree_when_r_is_zero():
     p = params((0, 0, 0), inertia=(2e-3, 3e-3, 1e-3))
     c_o, c_z = ref.OffsetController(p, traj()), ref.ZeroOffsetController(p, traj())
     for k in range(5):
-        s = random_state(rng)
+        s = random_taut_state(rng, below=True)
         t = 0.37 * k
         f_o, M_o = c_o.compute(t, s)
         f_z, M_z = c_z.compute(t, s)
@@ -218,7 +206,7 @@ def test_w2_memory_is_used_after_the_first_call_and_cleared_by_reset():
     rng = np.random.default_rng(1)
     p = params(R1)
     c = ref.OffsetController(p, traj())
-    s = random_state(rng)
+    s = random_taut_state(rng, below=True)
     first = c.compute(0.5, s)
     second = c.compute(0.5, s)
     c.reset()
@@ -258,7 +246,7 @@ def closed_loop(p, C, seed):
     """A random state, C's command there, and the plant's response to it."""
     rng = np.random.default_rng(seed)
     c = C(p, traj())
-    s = random_state(rng)
+    s = random_taut_state(rng, below=True)
     c.compute(0.4, s)                 # fill the W2 memory
     f, M = c.compute(0.4 + 1e-3, s)
     return c, s, f, M, ref.derivative(p, s, f, M)

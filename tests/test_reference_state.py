@@ -5,13 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from conftest import UNIT_NORM_TOL, rounding_bound
+from conftest import R1, UNIT_NORM_TOL, rounding_bound
 
 import offsetquad as oq
 from offsetquad import reference as ref
 from offsetquad.scenario import Scenario, ScenarioError
-
-R1 = (0.05, 0.05, -0.05)
 
 
 def numpy_flat_state(p, derivs, zero_offset):

@@ -75,13 +75,22 @@ def test_blitted_frames_leave_nothing_behind(result):
     assert np.array_equal(a, a2)
 
 
-def test_title_is_inside_the_frame_and_follow_camera_centres_the_vehicle(result):
+def test_title_is_inside_the_frame_and_follow_camera_centres_the_vehicle(result, monkeypatch):
     r = animation.FrameRenderer(result.params, ((0, 1), (0, 1), (0, 1)), title="x" * 60, blit=True)
     r.rgb()
     box = r.fig.texts[0].get_window_extent(r.canvas.get_renderer())
     assert box.y1 <= r.fig.bbox.y1 and box.x0 >= 0 and box.x1 <= r.fig.bbox.x1
     _, x_q, _ = animation.system_geometry(result.params, result.states, result.mode)
-    lim = animation._follow_limits(x_q[5], 1.5, 0.5)
+    # The limits the follow camera sets at sample 5 (recorded from the renderer's public
+    # set_limits): a cube of side 2 view around x_Q, lowered by half the cable length (0.5 m).
+    seen = []
+    set_limits = animation.FrameRenderer.set_limits
+    monkeypatch.setattr(animation.FrameRenderer, "set_limits",
+                        lambda self, lim: (seen.append(lim), set_limits(self, lim))[1])
+    animation.frames(result, times=[result.t[5]], camera="follow", view=1.5, dpi=20)
+    monkeypatch.undo()
+    assert result.params.cable_length == 1.0
+    lim = seen[-1]                     # after the renderer's initial (fixed) limits
     assert np.allclose([np.mean(v) for v in lim[:2]], x_q[5, :2])
     assert np.isclose(np.mean(lim[2]), x_q[5, 2] - 0.5) and all(np.isclose(v[1] - v[0], 3.0) for v in lim)
     fixed, follow = (animation.frames(result, times=[1.0], camera=c)[0] for c in ("fixed", "follow"))
@@ -121,7 +130,12 @@ def test_mujoco_replay_poses_are_the_recorded_states(result):
 
     model, t, qpos = mjcf.replay(result.params, result, every=3)
     assert np.array_equal(t, result.t[::3]) and qpos.shape == (len(t), model.nq)
-    back = mjcf._states(result.params, model, qpos, np.zeros((len(t), model.nv)))
+    data = mujoco.MjData(model)
+    back = []
+    for pose in qpos:                  # through the public reader, one pose at a time
+        data.qpos[:], data.qvel[:] = pose, 0.0
+        back.append(mjcf.from_mujoco(result.params, model, data))
+    back = np.array(back)
     # Positions and attitudes round-trip through quaternions (a few ulp of O(1) values).
     np.testing.assert_allclose(back[:, 0:3], result.states[::3, 0:3], atol=1e-12)
     np.testing.assert_allclose(back[:, 6:9], result.states[::3, 6:9], atol=1e-12)

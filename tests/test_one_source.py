@@ -61,3 +61,46 @@ def test_no_test_module_redefines_a_conftest_helper():
     clashes = {k: v for k, v in clashes.items() if v}
     assert not clashes, f"test modules redefining conftest helpers (import them instead): {clashes}"
 
+
+# Private names of the package that tests may use, each because no public route exists:
+# `_core` is the native module itself (maturin's module name): the binding's own tests
+# (stubs, conversion, hostile input) must call it directly.
+PRIVATE_ALLOWED = {"_core"}
+
+
+def _private_uses(path) -> list:
+    """Every `module._name` access (and `from offsetquad... import _name`) in a test file,
+    where `module` is offsetquad or one of its modules as that file imports them."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    aliases, found = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            aliases |= {(a.asname or a.name).split(".")[0] for a in node.names if a.name.startswith("offsetquad")}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("offsetquad"):
+            for a in node.names:
+                aliases.add(a.asname or a.name)
+                if a.name.startswith("_") and a.name not in PRIVATE_ALLOWED:
+                    found.append(f"{path.name}:{node.lineno}: from {node.module} import {a.name}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            chain, v = [node.attr], node.value
+            while isinstance(v, ast.Attribute):
+                chain.append(v.attr)
+                v = v.value
+            if isinstance(v, ast.Name) and v.id in aliases:
+                name = node.attr
+                if name.startswith("_") and not name.startswith("__") and name not in PRIVATE_ALLOWED:
+                    found.append(f"{path.name}:{node.lineno}: {v.id}.{'.'.join(reversed(chain))}")
+    return found
+
+
+def test_tests_use_only_the_public_api():
+    """Tests exercise what users can call: no `module._private` of offsetquad (the allow-list
+    PRIVATE_ALLOWED says why each exception cannot be avoided)."""
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    found = [u for p in sorted(tests.glob("*.py")) for u in _private_uses(p)]
+    assert not found, "tests reaching private names:\n" + "\n".join(found)

@@ -561,9 +561,16 @@ def test_real_vehicle_experiment_rows_table_and_figure(tmp_path):
     from offsetquad import real_vehicle as rv
     rows = rv.run(duration=2.0)
     assert len(rows) == len(rv.CONTROLLERS) * (4 + len(rv.ABLATION))
+    # The controllers the table's names stand for (the module documentation), built here.
+    traj = oq.Circle(radius=3.0, frequency=0.3)
+    build = {"C_O": lambda: oq.OffsetController(P, traj, gains=oq.Gains()),
+             "C_O w2=estimate": lambda: oq.OffsetController(P, traj, gains=oq.Gains(), w2="estimate"),
+             "C_O exact": lambda: oq.OffsetController(P, traj, gains=oq.Gains.exact(), variant="exact"),
+             "C_Z": lambda: oq.ZeroOffsetController(P, traj, gains=oq.Gains())}
+    assert set(build) == set(rv.CONTROLLERS)
     for r in rows:
         if r["plant"] == "ideal":      # the ideal plant is the plain run
-            c = rv._controller(r["controller"], P)
+            c = build[r["controller"]]()
             plain = oq.simulate(P, c, duration=2.0, cable=r["cable"], warn=False)
             assert r["final_error_m"] == plain.final_error
         if r["plant"] == "real":

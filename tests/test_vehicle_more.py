@@ -369,28 +369,36 @@ def test_scenario_disturbance_table_runs_as_simulate_and_bad_ones_name_file_line
 
 
 def test_cli_vehicle_overrides_build_the_tables(tmp_path, capsys):
-    import argparse
-
     from offsetquad import cli_scenario
     from offsetquad.scenario import Scenario
-    parser = argparse.ArgumentParser()
-    cli_scenario.register(parser.add_subparsers(dest="cmd"))
-    args = parser.parse_args(["simulate", "paper", "--wind-mean", "2", "0", "0", "--wind-intensity", "0.5",
-                              "--wind-seed", "3", "--drag", "quad_quadratic=0.05", "--sensing-noise", "x_load=0.001",
-                              "--sensing-delay", "0.01", "--force-load", "0.1", "0", "0"])
-    sc = cli_scenario._with_overrides(Scenario.paper(), args)
+
+    def simulated(scenario, *options):
+        """The scenario `offsetquad simulate` ran with `options` (its written scenario.toml)."""
+        out = tmp_path / f"run{len(list(tmp_path.iterdir()))}"
+        assert cli_scenario.main(["simulate", scenario, "--out", str(out), "--duration", "0.002",
+                                  "--no-plots", "--quiet", *options]) == 0
+        return Scenario.load(str(out / "scenario.toml"))
+
+    paper = tmp_path / "paper.toml"
+    Scenario.paper().to_toml(str(paper))
+    sc = simulated(str(paper), "--wind-mean", "2", "0", "0", "--wind-intensity", "0.5", "--wind-seed", "3",
+                   "--drag", "quad_quadratic=0.05", "--sensing-noise", "x_load=0.001",
+                   "--sensing-delay", "0.01", "--force-load", "0.1", "0", "0")
     assert sc.wind == {"type": "dryden", "mean": [2.0, 0.0, 0.0], "intensity": 0.5,
                        "length_scale": cli_scenario.WIND_LENGTH_SCALE, "seed": 3}
     assert sc.drag == {"quad_quadratic": 0.05}
     assert sc.sensing == {"noise": {"x_load": 0.001}, "delay": 0.01}
     assert sc.disturbance == {"type": "constant", "force_load": [0.1, 0.0, 0.0]}
-    only_mean = cli_scenario._with_overrides(Scenario.paper(), parser.parse_args(["simulate", "paper", "--wind-mean",
-                                                                                   "1", "0", "0"]))
+    only_mean = simulated(str(paper), "--wind-mean", "1", "0", "0")
     assert only_mean.wind == {"type": "constant", "velocity": [1.0, 0.0, 0.0]}
-    dropped = cli_scenario._with_overrides(sc, parser.parse_args(["simulate", "paper", "--no-wind", "--no-drag",
-                                                                  "--no-sensing", "--no-disturbance"]))
+    sc_file = tmp_path / "vehicle.toml"
+    sc.to_toml(str(sc_file))
+    dropped = simulated(str(sc_file), "--no-wind", "--no-drag", "--no-sensing", "--no-disturbance")
     assert dropped.wind is dropped.drag is dropped.sensing is dropped.disturbance is None
-    help_text = parser._subparsers._group_actions[0].choices["simulate"].format_help()
+    capsys.readouterr()
+    with pytest.raises(SystemExit):
+        cli_scenario.main(["simulate", "--help"])
+    help_text = capsys.readouterr().out
     for opt in ("--wind-mean", "--wind-intensity", "--drag", "--sensing-noise", "--force-load", "--no-disturbance"):
         assert opt in help_text
 

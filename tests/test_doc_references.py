@@ -54,3 +54,53 @@ def test_every_named_offsetquad_object_exists():
     assert not stale, f"names that no longer exist: {stale}"
     texts = {text for text, _, _ in found}
     assert NOT_NAMES <= texts, f"unused exceptions: {NOT_NAMES - texts}"
+
+
+# --- repo paths ------------------------------------------------------------------------------
+# Every file path a test, page, docstring or Rust doc comment names (`python/offsetquad/x.py`,
+# `rust/src/y.rs`, `dynamics/hybrid.rs`, a bare `x.py`) is a file of the repo: a path with a
+# folder must end an existing file's path, a bare name must be some file's name.
+PATH = re.compile(r"(?<![\w/.:-])((?:[\w-]+/)*[\w-]+\.(?:py|rs|pyi))(?![\w/(-])")
+PATH_GLOBS = GLOBS + ["tests/*.rs", "examples/*.rs", "benches/*.rs"]
+#: Named files that are not in the repo by design: build.rs's generated docstring table (in
+#: cargo's OUT_DIR) and the temporary copy of the old animation module the benchmark writes.
+NOT_PATHS = {"OUT_DIR/pydoc.rs", "animation_old.py"}
+SKIP_DIRS = {"target", ".git", "node_modules", "__pycache__"}
+
+
+def repo_files() -> list:
+    return [p.relative_to(ROOT).as_posix() for p in ROOT.rglob("*")
+            if p.is_file() and not SKIP_DIRS & set(p.relative_to(ROOT).parts)]
+
+
+def path_exists(named: str, files: list) -> bool:
+    if "/" not in named:
+        return any(f.rsplit("/", 1)[-1] == named for f in files)
+    return any(f == named or f.endswith("/" + named) for f in files)
+
+
+def path_references():
+    for pattern in dict.fromkeys(PATH_GLOBS):
+        for path in sorted(ROOT.glob(pattern)):
+            if SKIP_DIRS & set(path.relative_to(ROOT).parts) or path == pathlib.Path(__file__).resolve():
+                continue   # this file names missing paths on purpose (the checker's own test)
+            for m in PATH.finditer(path.read_text()):
+                yield m.group(1), path.relative_to(ROOT).as_posix()
+
+
+def test_the_path_checker_can_fail():
+    files = repo_files()
+    assert path_exists("python/offsetquad/sim.py", files) and path_exists("dynamics/hybrid.rs", files)
+    assert path_exists("conftest.py", files)
+    assert not path_exists("python/offsetquad/sweep.py", files) and not path_exists("bench.py", files)
+    assert [m.group(1) for m in PATH.finditer("see `rust/src/lib.rs`, obj.py() and x.pyc")] == ["rust/src/lib.rs"]
+
+
+def test_every_named_repo_path_exists():
+    files = repo_files()
+    found = list(path_references())
+    assert len(found) > 200  # the scan sees the tree
+    stale = sorted({(named, where) for named, where in found if named not in NOT_PATHS
+                    and not path_exists(named, files)})
+    assert not stale, f"paths that do not exist (renamed or removed files): {stale}"
+    assert NOT_PATHS <= {named for named, _ in found}, "unused exceptions"

@@ -144,10 +144,11 @@ def test_scenario_toml_with_unknown_keys_is_refused(tmp_path):
 #
 # The class search (every place that writes a file):
 #   grep -rn "open(\|savefig\|np.savez\|write_text\|write_bytes\|write_table\|json.dump\|\.saving(\|os.replace\|mkstemp" python/offsetquad
-# Hits outside files.py after the fix: read-only opens (params.py, scenario.read_text,
-# sweep.build_id/_check_build, bench.py's /proc/cpuinfo and criterion reads), the
-# writers below (each calling files.atomic_write / atomic_path / save_figure), and
-# bench.py's benchmarks.md/json (not part of this change; see the report).
+# Hits outside files.py after the fix: read-only opens (params.py, scenario/toml_io.py's
+# read_text, sweep/store.py's build id, sweep/dask.py's spec read), the sweep lock file
+# (sweep/dask.py), the writers below (each calling files.atomic_write / atomic_path /
+# save_figure). The benchmark reports (benchmarks.md/json) are written by
+# benches/sidebyside.py, outside the package.
 # Writers tried here: save_result, Scenario.to_toml, every plotting.plot_* save= (through
 # _finish), sweep parts, _sweep.json and [[plot]] figures, animate, `offsetquad simulate`
 # (result.npz, scenario.toml, the plots), reproduce's CSV/Markdown (tests/test_reproduce.py

@@ -202,7 +202,7 @@ def test_cli_simulate_reports_bad_files_with_the_line(tmp_path, capsys):
 # ---------------------------------------------------------------------------------------
 # Issue 13, class 3 (TOML) and 7: no silent casts, no tracebacks on bad files.
 # Class search: every check in the schema, `grep -n "_real\|_vec3\|_count\|_positive\|
-# _native\|_matrix3\|_boolean\|_string\|_choice" python/offsetquad/scenario.py`; every
+# _native\|_matrix3\|_boolean\|_string\|_choice" python/offsetquad/scenario/schema.py`; every
 # number/vector key of every table is listed in NUMBER_KEYS and tried with each bad value.
 # ---------------------------------------------------------------------------------------
 

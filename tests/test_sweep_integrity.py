@@ -4,7 +4,7 @@ recomputed, ``load()`` never returns a run twice, absurd grids refused before an
 and every [[axis]]/[[sweep]]/[[plot]] key that expects a number refuses bools and strings.
 
 Class searches:
-  * ways a part can be bad: grep -n "read_table\|ParquetFile\|_parts(" python/offsetquad/sweep.py
+  * ways a part can be bad: grep -n "read_table\|ParquetFile\|_parts(" python/offsetquad/sweep/*.py
     (every reader goes through _read_part: resume and load);
   * keys expecting a number: [sweep] seed/samples/chunk_size, [[axis]] values/linspace/
     uniform/normal, [[plot]] threshold/bins/logy, and every scenario key (test_scenario.py);

@@ -96,12 +96,13 @@ def random_params(rng: np.random.Generator, kind: str = "any", physical: bool = 
 
 
 def random_state(rng: np.random.Generator, speed: float = 1.0) -> np.ndarray:
-    """A random taut state on the manifold (unit q, omega perpendicular to q, R in SO(3))."""
+    """A random taut state on the manifold (unit q, omega perpendicular to q, R in SO(3)),
+    packed with NumPy (the NumPy arms of the parity tests never call Rust)."""
     q = rng.normal(size=3)
     q /= np.linalg.norm(q)
     w = speed * rng.normal(size=3)
     w -= w.dot(q) * q
-    return oq.state(rng.normal(size=3), speed * rng.normal(size=3), q, w,
+    return ref.pack(rng.normal(size=3), speed * rng.normal(size=3), q, w,
                     random_rotation(rng), speed * rng.normal(size=3))
 
 

@@ -409,7 +409,7 @@ impl Run<'_> {
         if self.ext.is_zero() {
             taut_derivative(self.p, s, self.f, &self.m)
         } else {
-            crate::vehicle::aero::taut_derivative_external(self.p, s, self.f, &self.m, &self.ext)
+            super::taut_derivative_external(self.p, s, self.f, &self.m, &self.ext)
         }
     }
 
@@ -429,7 +429,7 @@ impl Run<'_> {
         if self.ext.is_zero() {
             return step_slack(self.p, s, self.f, &self.m, h);
         }
-        let x = rk4(s, h, |y| crate::vehicle::aero::slack_derivative_external(self.p, y, self.f, &self.m, &self.ext));
+        let x = rk4(s, h, |y| super::slack_derivative_external(self.p, y, self.f, &self.m, &self.ext));
         SlackState { rot: crate::math::reorthonormalize(&x.rot), ..x }
     }
 

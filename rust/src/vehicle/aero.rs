@@ -85,12 +85,9 @@ impl Drag {
     }
 }
 
-/// The time derivative of a taut state and the tension with the external forces `ext`
-/// (module documentation); `thrust` N along `b3`, `moment` N m body.
-#[inline]
-pub fn taut_derivative_external(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, ext: &External) -> (TautState, f64) {
-    crate::dynamics::taut::taut_derivative_forced(p, s, thrust, moment, Some(&[ext.force_quad, ext.moment, ext.force_load]))
-}
+// The forced derivatives live in `dynamics` (the lower module: the hybrid integrator uses
+// them, and `dynamics` does not import `vehicle`); re-exported here with the drag.
+pub use crate::dynamics::{slack_derivative_external, taut_derivative_external};
 
 /// One RK4 step of `h` s with the input held, the drag `drag` in the held air velocity
 /// `wind` (m/s, world) evaluated at every stage plus the held external forces `held`, then
@@ -120,22 +117,6 @@ pub fn step_taut_external(
         d
     });
     (y.project(), first.unwrap_or(f64::NAN))
-}
-
-/// The slack derivative (paper eq. 12-14) with the external forces `ext`:
-/// `v̇_L = F_L/m_L − g e3`, `v̇_Q = (f b3 + F_Q)/m_Q − g e3`, `Ω̇ = J⁻¹(M + M_e − Ω × JΩ)`.
-#[inline]
-pub fn slack_derivative_external(
-    p: &Params,
-    s: &crate::state::SlackState,
-    thrust: f64,
-    moment: &Vector3<f64>,
-    ext: &External,
-) -> crate::state::SlackState {
-    let mut d = crate::dynamics::slack::slack_derivative(p, s, thrust, &(moment + ext.moment));
-    d.v_l += ext.force_load / p.load_mass;
-    d.v_q += ext.force_quad / p.quad_mass;
-    d
 }
 
 /// The drag forces at the slack state `s` in the air velocity `wind` (m/s, world).

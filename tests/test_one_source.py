@@ -64,3 +64,77 @@ def test_the_zero_offset_literal_defaults_are_the_designs_defaults():
     p = oq.Params.paper()
     c = _core.OffsetController(p, oq.Circle())
     assert (sig["hold_compensation"].default, sig["w2"].default) == (c.hold_compensation, c.w2)
+
+
+def _top_level_names(path) -> set[str]:
+    """The functions, classes and constants a module defines at its top level."""
+    import ast
+
+    names = set()
+    for node in ast.parse(path.read_text()).body:
+        if isinstance(node, (ast.FunctionDef, ast.ClassDef)):
+            names.add(node.name)
+        elif isinstance(node, (ast.Assign, ast.AnnAssign)):
+            targets = node.targets if isinstance(node, ast.Assign) else [node.target]
+            for t in targets:
+                for n in ast.walk(t):
+                    if isinstance(n, ast.Name):
+                        names.add(n.id)
+    return names
+
+
+def test_no_test_module_redefines_a_conftest_helper():
+    """A helper, fixture or constant of tests/conftest.py has one definition: a test module
+    that needs a variant parametrises conftest's helper instead of shadowing its name."""
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    shared = {n for n in _top_level_names(tests / "conftest.py") if not n.startswith("_")}
+    assert shared >= {"random_rotation", "random_params", "random_taut_state", "R1", "R2"}
+    clashes = {p.name: sorted(_top_level_names(p) & shared) for p in sorted(tests.glob("test_*.py"))}
+    clashes = {k: v for k, v in clashes.items() if v}
+    assert not clashes, f"test modules redefining conftest helpers (import them instead): {clashes}"
+
+
+# Private names of the package that tests may use, each because no public route exists:
+# `_core` is the native module itself (maturin's module name): the binding's own tests
+# (stubs, conversion, hostile input) must call it directly.
+PRIVATE_ALLOWED = {"_core"}
+
+
+def _private_uses(path) -> list:
+    """Every `module._name` access (and `from offsetquad... import _name`) in a test file,
+    where `module` is offsetquad or one of its modules as that file imports them."""
+    import ast
+
+    tree = ast.parse(path.read_text())
+    aliases, found = set(), []
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            aliases |= {(a.asname or a.name).split(".")[0] for a in node.names if a.name.startswith("offsetquad")}
+        elif isinstance(node, ast.ImportFrom) and (node.module or "").startswith("offsetquad"):
+            for a in node.names:
+                aliases.add(a.asname or a.name)
+                if a.name.startswith("_") and a.name not in PRIVATE_ALLOWED:
+                    found.append(f"{path.name}:{node.lineno}: from {node.module} import {a.name}")
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Attribute):
+            chain, v = [node.attr], node.value
+            while isinstance(v, ast.Attribute):
+                chain.append(v.attr)
+                v = v.value
+            if isinstance(v, ast.Name) and v.id in aliases:
+                name = node.attr
+                if name.startswith("_") and not name.startswith("__") and name not in PRIVATE_ALLOWED:
+                    found.append(f"{path.name}:{node.lineno}: {v.id}.{'.'.join(reversed(chain))}")
+    return found
+
+
+def test_tests_use_only_the_public_api():
+    """Tests exercise what users can call: no `module._private` of offsetquad (the allow-list
+    PRIVATE_ALLOWED says why each exception cannot be avoided)."""
+    from pathlib import Path
+
+    tests = Path(__file__).parent
+    found = [u for p in sorted(tests.glob("*.py")) for u in _private_uses(p)]
+    assert not found, "tests reaching private names:\n" + "\n".join(found)

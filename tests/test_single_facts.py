@@ -57,20 +57,25 @@ def test_python_final_error_on_an_empty_record_is_nan():
 
 
 def test_a_result_without_the_field_gets_the_same_bits():
+    """A result built by hand has no final error: the package's formula (sim.final_error, used
+    for it and by the plot labels) gives the core's bits."""
     one = oq.simulate(P, _ctrl(), duration=6.0, warn=False)
-    raw = {k: getattr(one, k) for k in sim.RESULT_ARRAYS}      # a user-built result: no final_error
-    rebuilt = sim.SimResult._from_raw(raw)
-    assert (_bits(rebuilt.final_error), _bits(rebuilt.final_error_std)) == (
-        _bits(one.final_error), _bits(one.final_error_std))
+    mean, std = sim.final_error(one.t, one.load_error)
+    assert (_bits(mean), _bits(std)) == (_bits(one.final_error), _bits(one.final_error_std))
 
 
 def test_the_plot_label_uses_the_results_final_error():
+    import matplotlib
+
+    matplotlib.use("Agg")
     from offsetquad import plotting
 
     one = oq.simulate(P, _ctrl(), duration=6.0, warn=False)
-    assert plotting._label_final_error(one) == f"final error {one.final_error:.3g} m"
     as_dict = {k: getattr(one, k) for k in sim.RESULT_ARRAYS}   # no field: the same formula
-    assert plotting._label_final_error(as_dict) == f"final error {one.final_error:.3g} m"
+    for res in (one, as_dict):
+        fig = plotting.plot_errors(res)
+        assert f"final error {one.final_error:.3g} m" in fig.axes[0].get_title()
+        matplotlib.pyplot.close(fig)
 
 
 # ---------------------------------------------------------------------------------------
@@ -204,9 +209,20 @@ def test_sensing_rate_and_delay_rules_are_the_cores(dt, sensing):
     assert _schema_accepts(dt=dt, sensing=dict(sensing)) == _core_accepts(dt=dt, sensing=oq.Sensing(**sensing))
 
 
-def test_result_file_shapes_are_those_of_a_run():
-    from offsetquad.scenario.results import _RESULT_SHAPES
+def test_result_file_shapes_are_those_of_a_run(tmp_path):
+    """The result file's shape rules accept a real run of every field and refuse any field one
+    column wider (the widths the loader checks are those of the core's record)."""
+    from offsetquad.scenario import results
 
     one = oq.simulate(P, _ctrl(), duration=0.01, warn=False)
-    assert tuple(_RESULT_SHAPES) == tuple(_core.RECORD_FIELDS)
-    assert {k: getattr(one, k).shape[1:] for k in _core.RECORD_FIELDS} == _RESULT_SHAPES
+    results.save_result(tmp_path / "ok.npz", one)
+    back = results.load_result(tmp_path / "ok.npz")
+    assert all(np.array_equal(getattr(back, k), getattr(one, k)) for k in _core.RECORD_FIELDS)
+    for k in _core.RECORD_FIELDS:
+        with np.load(tmp_path / "ok.npz") as z:
+            files = {f: z[f] for f in z.files}
+        a = files[k]
+        files[k] = np.concatenate([a.reshape(len(a), -1), a.reshape(len(a), -1)[:, :1]], axis=1)
+        np.savez(tmp_path / "bad.npz", **files)
+        with pytest.raises(ValueError, match=k):
+            results.load_result(tmp_path / "bad.npz")

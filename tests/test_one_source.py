@@ -54,6 +54,46 @@ def test_the_state_tolerance_is_the_cores_in_the_stub_the_signature_and_oq_state
     assert _stub_default("check_state", "tol") == _core.STATE_TOL
 
 
+def test_hybrid_steps_literal_defaults_are_the_cores():
+    """pyo3 needs literals in `signature`: hybrid_step's option defaults, in its runtime
+    signature and in the stub, must be the core's HybridOptions::default()."""
+    import inspect
+
+    assert set(_core.HYBRID_DEFAULTS) == {"restitution", "event_tol", "tension_tol", "contact_speed",
+                                         "max_events_per_step"}
+    sig = inspect.signature(_core.hybrid_step).parameters
+    for name, value in _core.HYBRID_DEFAULTS.items():
+        assert sig[name].default == value, name
+        assert _stub_default("hybrid_step", name) == value, name
+
+
+def test_the_variant_default_is_the_paper_one():
+    """OffsetController's `variant` default ("paper") is the variant a controller built
+    without it reports, in the runtime signature and in the stub alike."""
+    import inspect
+
+    c = oq.OffsetController(oq.Params.paper(), oq.Circle())
+    default = inspect.signature(_core.OffsetController).parameters["variant"].default
+    assert default == _stub_default_init("OffsetController", "variant") == c.variant == "paper"
+
+
+def _stub_default_init(cls: str, arg: str):
+    """The default of `arg` in the stub's `class cls: def __new__/__init__(...)`."""
+    import ast
+    from pathlib import Path
+
+    tree = ast.parse(Path(_core.__file__).with_name("_core.pyi").read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ClassDef) and node.name == cls:
+            for f in node.body:
+                if isinstance(f, ast.FunctionDef) and f.name in ("__new__", "__init__"):
+                    a = f.args
+                    if arg in [x.arg for x in a.kwonlyargs]:
+                        return ast.literal_eval(a.kw_defaults[[x.arg for x in a.kwonlyargs].index(arg)])
+                    return ast.literal_eval(a.defaults[[x.arg for x in a.args].index(arg) - (len(a.args) - len(a.defaults))])
+    raise AssertionError(f"{cls} not in the stub")
+
+
 def test_the_zero_offset_literal_defaults_are_the_designs_defaults():
     """pyo3 needs literals in `signature`: ZeroOffsetController's `hold_compensation=False`
     and `w2="previous"` must be what the core's design takes when they are not given (the

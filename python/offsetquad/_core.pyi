@@ -48,7 +48,7 @@ __all__ = [
     "DIAGNOSTIC_FIELDS",
     "MinSnap",
     "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
-    "TANGENT_NAMES", "INPUT_NAMES", "MAX_ORBIT_SAMPLES",
+    "TANGENT_NAMES", "INPUT_NAMES", "MAX_ORBIT_SAMPLES", "HYBRID_DEFAULTS",
     "ControllerBatch", "EnvStepper",
     "Rotors", "rotors_step", "Wind", "Drag", "Sensing", "Disturbance", "step_external", "ExternalBatch",
 ]
@@ -61,6 +61,9 @@ MANIFOLD_TOL: float
 STATE_TOL: float
 #: The most samples per period (1e7) that ``floquet`` takes.
 MAX_ORBIT_SAMPLES: float
+#: The hybrid cable's option defaults of ``hybrid_step`` (restitution, event_tol s, tension_tol N,
+#: contact_speed m/s, max_events_per_step): the core's, one source for the signature's literals.
+HYBRID_DEFAULTS: Dict[str, float]
 #: Largest buffer (bytes, 4 GiB) one call may allocate for its arguments; beyond: MemoryError.
 MAX_BUFFER_BYTES: int
 #: The longest sensing delay, in steps of dt (the delay line's length).

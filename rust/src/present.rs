@@ -275,7 +275,22 @@ pub fn facts() -> Vec<(&'static str, Value)> {
         ("DIAGNOSTIC_FIELDS", fields(&crate::diagnostics::DIAGNOSTIC_FIELDS)),
         ("TANGENT_NAMES", names(&crate::linear::TANGENT_NAMES)),
         ("INPUT_NAMES", names(&crate::linear::INPUT_NAMES)),
+        ("HYBRID_DEFAULTS", hybrid_defaults()),
     ]
+}
+
+/// The hybrid cable's options as `hybrid_step` defaults them ([`HybridOptions::default`]):
+/// `restitution`, `event_tol` (s), `tension_tol` (N), `contact_speed` (m/s),
+/// `max_events_per_step`.
+fn hybrid_defaults() -> Value {
+    let o = crate::dynamics::hybrid::HybridOptions::default();
+    Value::Dict(vec![
+        ("restitution", o.restitution.into()),
+        ("event_tol", o.event_tol.into()),
+        ("tension_tol", o.tension_tol.into()),
+        ("contact_speed", o.contact_speed.into()),
+        ("max_events_per_step", o.max_events_per_step.into()),
+    ])
 }
 
 /// The keywords of the Python `Lissajous` and their defaults (m, m, Hz, rad per world axis).

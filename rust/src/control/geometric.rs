@@ -433,13 +433,9 @@ impl Controller for GeometricController {
     #[inline]
     fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
         let mem = self.base.memory;
-        let out = match hold {
-            Some(dt) if self.base.hold_compensation => {
-                super::check_hold(dt)?;
-                let (t_mid, predicted) = super::held_point(&self.base.model, t, s, dt, mem.input);
-                self.steps_f64(t_mid, &predicted, &mem)?
-            }
-            _ => self.steps_f64(t, s, &mem)?,
+        let out = match super::hold_point(hold, self.base.hold_compensation, Some(&self.base.model), t, s, mem.input)? {
+            Some((t_mid, predicted)) => self.steps_f64(t_mid, &predicted, &mem)?,
+            None => self.steps_f64(t, s, &mem)?,
         };
         self.base.memory = Memory { w2c: Some(out.w2c), input: Some((out.thrust, out.moment)) };
         self.base.errors = out.errors;

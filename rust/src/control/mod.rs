@@ -252,13 +252,9 @@ pub trait Controller: Send {
     /// `hold = None`, or the compensation off, it is the law at `(t, s)`.
     #[inline]
     fn law_held(&self, t: f64, s: &TautState, hold: Option<f64>, mem: &Memory) -> Result<LawOutput> {
-        match (hold, self.hold_compensation(), self.model()) {
-            (Some(dt), true, Some(model)) => {
-                check_hold(dt)?;
-                let (t_mid, predicted) = held_point(model, t, s, dt, mem.input);
-                self.law(t_mid, &predicted, mem)
-            }
-            _ => self.law(t, s, mem),
+        match hold_point(hold, self.hold_compensation(), self.model(), t, s, mem.input)? {
+            Some((t_mid, predicted)) => self.law(t_mid, &predicted, mem),
+            None => self.law(t, s, mem),
         }
     }
 
@@ -315,6 +311,28 @@ pub fn held_point<T: crate::math::Real>(
         None => *s,
     };
     (t + 0.5 * dt, predicted)
+}
+
+/// Where the law runs for an input held over `hold` (s): the [`held_point`] of `model` when
+/// the hold is compensated (`hold` given, `compensate`, a model), else `None` (at `t` on `s`
+/// itself); a bad `hold` is refused as by [`check_hold`]. One rule for
+/// [`Controller::law_held`] and the controllers that override [`Controller::compute`].
+#[inline]
+pub(crate) fn hold_point(
+    hold: Option<f64>,
+    compensate: bool,
+    model: Option<&Params>,
+    t: f64,
+    s: &TautState,
+    input: Option<(f64, Vector3<f64>)>,
+) -> Result<Option<(f64, TautState)>> {
+    match (hold, compensate, model) {
+        (Some(dt), true, Some(model)) => {
+            check_hold(dt)?;
+            Ok(Some(held_point(model, t, s, dt, input)))
+        }
+        _ => Ok(None),
+    }
 }
 
 /// Refuses a hold length that is not finite and > 0.

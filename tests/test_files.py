@@ -3,6 +3,7 @@ shapes and dtypes checked); scenario TOML goes through the schema only."""
 
 from __future__ import annotations
 
+import re
 import os
 import pickle
 
@@ -304,3 +305,17 @@ def test_results_with_non_finite_states_or_bad_scalars_are_refused(tmp_path, res
         _rewrite(path, **{k: v})
         with pytest.raises(ValueError, match=f"r.npz.*{k}"):
             oq.load_result(path)
+
+
+def test_save_result_refuses_what_is_not_one_run(tmp_path):
+    """A result of the wrong kind (a ManyResult, a path, swapped arguments) is a TypeError that
+    names ``result`` and what it got, before anything is written (not an AttributeError from
+    inside)."""
+    p = oq.Params.paper()
+    res = oq.simulate(p, oq.OffsetController(p, oq.Hover()), 0.01, 1e-3, initial_state=oq.hover_state(p))
+    many = oq.simulate_many(p, [oq.OffsetController(p, oq.Hover())], oq.hover_state(p), 0.01, 1e-3)
+    for path, result, got in [(tmp_path / "a.npz", many, "got ManyResult"), (tmp_path / "b.npz", "x", "got str"),
+                              (res, str(tmp_path / "c.npz"), "got str (the arguments are (path, result))")]:
+        with pytest.raises(TypeError, match=r"^result must be a SimResult .*" + re.escape(got) + "$"):
+            oq.save_result(path, result)
+    assert list(tmp_path.iterdir()) == []

@@ -253,3 +253,29 @@ def test_rotor_mix_and_wrench_refuse_overflow_instead_of_returning_inf():
     t = r.mix(5.0, [0.01, -0.02, 0.003])
     f, m = r.wrench(t)
     assert abs(f - 5.0) <= 1e-14 * 5 and np.allclose(m, [0.01, -0.02, 0.003], rtol=0, atol=1e-15)
+
+
+# --- messages of the "<field> must be <expected>, got <value>" template read as sentences ----------
+
+def test_overflow_and_sampling_messages_read_as_sentences():
+    """One phrase per kind of refusal, at every place that raises it: a step that overflows (the
+    single step, a batch row, the hybrid step), a floquet sample time that does not divide the
+    period, a spectrum at a non-finite frequency. Each names the field and what it must be."""
+    p = oq.Params.paper()
+    s = oq.hover_state(p)
+    overflowing = [
+        ("step", lambda: oq.step(p, s, 1e308, np.zeros(3), 1e-3)),
+        ("step of system 1", lambda: oq.step(p, np.stack([s, s]), np.array([5.0, 1e308]), np.zeros(3), 1e-3)),
+        ("state after the step", lambda: oq.hybrid_step(p, s, "taut", 1e308, np.zeros(3), 1e-3)),
+    ]
+    for field, call in overflowing:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert str(e.value).startswith(f"{field} must be finite (the step overflowed"), str(e.value)
+    with pytest.raises(ValueError, match=r"^dt must be a whole fraction of the period \(3\.33"):
+        oq.linear.floquet(p, oq.OffsetController(p, CIRCLE), dt=1.1e-3)
+    w = oq.Wind.dryden([3.0, 0.0, 0.0], [1.0, 1.0, 1.0], [40.0, 20.0, 10.0], seed=1)
+    for bad in (math.nan, math.inf, -math.inf):
+        with pytest.raises(ValueError, match=r"^omega must be finite \(rad/s\), got"):
+            w.psd(1, bad)
+    assert math.isfinite(w.psd(1, 1e300)) and w.psd(0, -2.0) == w.psd(0, 2.0)  # even in omega

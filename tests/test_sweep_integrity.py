@@ -14,6 +14,7 @@ Class searches:
 from __future__ import annotations
 
 import fcntl
+import sys
 import os
 import shutil
 import tracemalloc
@@ -280,3 +281,15 @@ def test_out_naming_a_file_is_refused(spec, tmp_path, capsys):
         cli.main(["sweep", spec, "--out", str(f)])
     assert info.value.code == 2 and "not a directory" in capsys.readouterr().err
     assert f.read_text() == "x"
+
+
+@pytest.mark.parametrize("absent", ["pyarrow", "pandas", "dask.distributed"])
+def test_sweep_without_its_extra_says_what_to_install(absent, monkeypatch, tmp_path, capsys):
+    """Without one of the [sweep] extra's modules the command refuses in one line that names
+    the module and the install command (exit 2), instead of a traceback from deep inside."""
+    monkeypatch.setitem(sys.modules, absent, None)   # `import absent` now raises ImportError
+    spec = tmp_path / "s.toml"
+    spec.write_text('[sweep]\nname = "x"\n')
+    assert cli.main(["sweep", str(spec), "--out", str(tmp_path / "o"), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and absent in err[0] and "pip install 'offsetquad[sweep]'" in err[0], err

@@ -15,7 +15,29 @@ def sweep_max_runs() -> int:
     return MAX_RUNS
 
 
+#: The modules that ``offsetquad sweep`` needs beyond the base install (the ``[sweep]`` extra).
+SWEEP_MODULES = ("dask.distributed", "pyarrow", "pandas")
+
+
+def missing_modules() -> list:
+    """The modules of :data:`SWEEP_MODULES` that do not import here."""
+    import importlib
+
+    missing = []
+    for name in SWEEP_MODULES:
+        try:
+            importlib.import_module(name)
+        except ImportError:
+            missing.append(name)
+    return missing
+
+
 def _run_sweep(args: argparse.Namespace) -> int:
+    missing = missing_modules()
+    if missing:
+        print(f"offsetquad sweep: needs {', '.join(missing)} (not installed): "
+              "pip install 'offsetquad[sweep]'", file=sys.stderr)
+        return 2
     from . import sweep
 
     try:

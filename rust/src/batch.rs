@@ -70,7 +70,7 @@ pub fn check_finite_output(xs: &[f64], i: usize, batch: bool) -> Result<()> {
         return Ok(());
     }
     let field = if batch { format!("states[{i}]") } else { "state".to_string() };
-    Err(Error::invalid(field, "a state whose result is not finite", "entries small enough not to overflow"))
+    Err(Error::invalid(field, "a state whose result is not finite", "small enough that the result stays finite (it overflowed)"))
 }
 
 /// Applies `f` to every system of a flat `(N, 24)` buffer, each read (and checked) by
@@ -106,7 +106,7 @@ fn check_output(field: &str, xs: &[f64], i: usize, batch: bool) -> Result<()> {
         Ok(())
     } else {
         let at = if batch { format!("{field} of system {i}") } else { field.to_string() };
-        Err(Error::invalid(at, "a non-finite result", "inputs small enough not to overflow"))
+        Err(Error::invalid(at, "a non-finite result", "finite (the step overflowed: the inputs or the state are too large)"))
     }
 }
 

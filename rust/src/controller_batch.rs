@@ -353,7 +353,11 @@ impl EnvStepper {
         for _ in 0..self.substeps {
             s = step_taut(&self.plant, &s, f, m, h);
             if !s.is_finite() {
-                return Err(Error::invalid("state", "a state whose result is not finite", "entries small enough not to overflow"));
+                return Err(Error::invalid(
+                    "state",
+                    "a state whose result is not finite",
+                    "small enough that the result stays finite (it overflowed)",
+                ));
             }
         }
         s.check_manifold(MANIFOLD_TOL)?;

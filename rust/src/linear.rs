@@ -451,7 +451,7 @@ pub fn floquet_cancellable(p: &Params, ctrl: &GeometricController, dt: f64, canc
         return Err(Error::invalid(
             "dt",
             dt,
-            format!("period/dt a whole number of samples (period {period} s; e.g. dt = {})", period / n.max(1.0)),
+            format!("a whole fraction of the period ({period} s: period/dt a whole number; e.g. dt = {})", period / n.max(1.0)),
         ));
     }
     orbit(p, ctrl, dt, n as usize, cancel)
@@ -478,7 +478,11 @@ impl Loop<'_> {
             let (t, fr) = law_reference(self.ctrl, t, self.dt);
             let (y, w, u) = sample(self.p, self.ctrl, (t, &fr), &x, mem.w2c, mem.input, self.dt)?;
             if !y.is_finite() {
-                return Err(Error::invalid("closed loop", "diverged while looking for its orbit", "a stable or nearly stable loop"));
+                return Err(Error::invalid(
+                    "the closed loop",
+                    "a loop that diverged while its orbit was sought",
+                    "stable or nearly stable for floquet",
+                ));
             }
             (x, mem) = (y, Memory { w2c: Some(w), input: Some(u) });
         }

@@ -155,7 +155,7 @@ pub fn hybrid_step(
     crate::error::check_positive("dt", dt)?;
     let y = advance(p, x, u, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
-        return Err(Error::invalid("state", "a non-finite result", "inputs small enough not to overflow"));
+        return Err(Error::invalid("state", "a non-finite result", "finite (the step overflowed: the inputs or the state are too large)"));
     }
     Ok(y)
 }

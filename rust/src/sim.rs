@@ -241,7 +241,7 @@ fn check_samples(field: &str, samples: f64) -> Result<()> {
         return Err(Error::TooBig {
             field: field.to_string(),
             bytes: (samples * BYTES_PER_SAMPLE as f64) as u128,
-            detail: format!("{samples:e} recorded samples, over the limit of {MAX_SAMPLES} (4 GiB); raise record_every"),
+            detail: format!("{samples:e} recorded samples, over the limit of {MAX_SAMPLES} samples (4 GiB); raise record_every"),
         });
     }
     Ok(())

@@ -31,7 +31,12 @@ _RESULT_SHAPES = {k: (_WIDTHS[k],) if k in _WIDTHS else () for k in RESULT_ARRAY
 def save_result(path: PathLike, result: SimResult, params: Optional[Params] = None,
                 scenario: Optional[Scenario] = None) -> str:
     """Writes a result to ``path`` (``.npz``) with its parameters and scenario; returns the
-    path. :func:`load_result` reads it back."""
+    path. :func:`load_result` reads it back. One run: ``result`` must be a :class:`SimResult`
+    (a ``TypeError`` otherwise)."""
+    if not isinstance(result, SimResult):
+        hint = " (the arguments are (path, result))" if isinstance(path, SimResult) else ""
+        raise TypeError(f"result must be a SimResult (what oq.simulate returns), got "
+                        f"{type(result).__name__}{hint}")
     p = params if params is not None else (result.params if result.params is not None
                                            else (scenario.params if scenario else None))
     ev = np.array([[e.time, e.impulse] for e in result.events], dtype=float).reshape(-1, 2)

@@ -205,9 +205,9 @@ impl GeometricController {
         } else {
             return Err(Error::invalid(
                 "trajectory",
-                "a reference with period() = None and rest_interval() = None",
+                "a reference with neither a period nor a rest interval",
                 "for variant='exact', a periodic reference (Circle, Hover, Fourier, a `period`) or one at rest outside \
-                 a finite interval (rest_interval() = Some((t0, t1)), a `rest_interval` attribute)",
+                 a finite interval (a `rest_interval` (t0, t1))",
             ));
         };
         Self::with_map(model, traj, map, gains, Variant::Exact)

@@ -318,7 +318,11 @@ pub fn advance(
     }
     let y = advance_unchecked(p, x, u, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
-        return Err(Error::invalid("state after the step", "a non-finite result", "inputs small enough not to overflow"));
+        return Err(Error::invalid(
+            "state after the step",
+            "a non-finite result",
+            "finite (the step overflowed: the inputs or the state are too large)",
+        ));
     }
     Ok(y)
 }

@@ -490,8 +490,8 @@ fn rest_interval_of(traj: &dyn Trajectory) -> Result<(f64, f64)> {
     let (t0, t1) = traj.rest_interval().ok_or_else(|| {
         Error::invalid(
             "trajectory",
-            "a reference with rest_interval() = None",
-            "a reference at rest outside a finite interval (rest_interval() = Some((t0, t1)))",
+            "a reference without a rest interval",
+            "a reference at rest outside a finite interval (a `rest_interval` (t0, t1))",
         )
     })?;
     if !(t0.is_finite() && t1.is_finite() && t0 <= t1) {

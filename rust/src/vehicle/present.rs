@@ -102,6 +102,7 @@ impl Wind {
     /// Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s.
     pub fn psd_checked(&self, axis: usize, omega: f64) -> Result<f64> {
         match (self, axis) {
+            (Wind::Dryden(_), 0..=2) if !omega.is_finite() => Err(Error::invalid("omega", omega, "finite (rad/s)")),
             (Wind::Dryden(d), 0..=2) => Ok(d.psd(axis, omega)),
             (Wind::Dryden(_), _) => Err(Error::invalid("axis", axis, "0, 1 or 2")),
             _ => Err(Error::invalid("psd", "a wind without turbulence", "a Wind.dryden")),

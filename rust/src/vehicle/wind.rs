@@ -135,10 +135,13 @@ impl Dryden {
     pub fn psd(&self, i: usize, omega: f64) -> f64 {
         let (s, l, v) = (self.intensity[i], self.length_scale[i], self.mean.norm());
         let x = l * omega / v;
+        // y = 1/(1 + x²) keeps every finite ω finite: (1 + 3x²)/(1 + x²)² = 3y − 2y², which
+        // tends to 0 where x² overflows (the quotient form gives inf/inf = NaN there).
+        let y = 1.0 / (1.0 + x * x);
         if i == 0 {
-            s * s * 2.0 * l / (std::f64::consts::PI * v) / (1.0 + x * x)
+            s * s * 2.0 * l / (std::f64::consts::PI * v) * y
         } else {
-            s * s * l / (std::f64::consts::PI * v) * (1.0 + 3.0 * x * x) / ((1.0 + x * x) * (1.0 + x * x))
+            s * s * l / (std::f64::consts::PI * v) * (3.0 * y - 2.0 * y * y)
         }
     }
 

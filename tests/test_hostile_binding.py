@@ -279,3 +279,102 @@ def test_overflow_and_sampling_messages_read_as_sentences():
         with pytest.raises(ValueError, match=r"^omega must be finite \(rad/s\), got"):
             w.psd(1, bad)
     assert math.isfinite(w.psd(1, 1e300)) and w.psd(0, -2.0) == w.psd(0, 2.0)  # even in omega
+
+
+# --- a run that fails after its first sample says when and keeps what it computed ------------
+
+def _hover_input(p):
+    return (p.quad_mass + p.load_mass) * p.gravity, p.load_mass * p.gravity * np.cross(p.offset, [0, 0, 1])
+
+
+class _FailingCircle:
+    """The native circle as a Python trajectory that, from t > 0.5 s, returns NaN or raises."""
+
+    def __init__(self, how):
+        self.how = how
+
+    def derivatives(self, t):
+        if t > 0.5 and self.how == "nan":
+            return np.full((7, 3), np.nan)
+        if t > 0.5:
+            raise KeyError("trajectory table ended")
+        return CIRCLE.derivatives(t)
+
+
+def _failing_runs(p):
+    """Every kind of failure after the first sample: (name, simulate's keyword arguments, the
+    exception type, the same run's arguments that do not fail)."""
+    f0, m0 = _hover_input(p)
+
+    def nan_after(t, s):
+        return (np.nan if t > 0.5 else f0), m0
+
+    def raise_after(t, s):
+        if t > 0.5:
+            raise KeyError("controller table ended")
+        return f0, m0
+
+    def steady(t, s):
+        return f0, m0
+
+    hover = dict(initial_state=oq.hover_state(p))
+    return [
+        ("python controller output NaN", dict(controller=nan_after, **hover), oq.DivergenceError, dict(controller=steady, **hover)),
+        ("python controller raises", dict(controller=raise_after, **hover), KeyError, dict(controller=steady, **hover)),
+        ("python trajectory returns NaN", dict(controller=oq.OffsetController(p, _FailingCircle("nan"))),
+         oq.DivergenceError, dict(controller=oq.OffsetController(p, CIRCLE))),
+        ("python trajectory raises", dict(controller=oq.OffsetController(p, _FailingCircle("raise"))), KeyError,
+         dict(controller=oq.OffsetController(p, CIRCLE))),
+    ]
+
+
+@pytest.mark.parametrize("case", range(4))
+def test_a_run_failing_after_its_first_sample_says_when_and_keeps_its_samples(case):
+    """Rule: a run that cannot go on stops with an error that says when and keeps what it
+    computed. The kept samples are checked against the same run with a reference/controller
+    that does not fail (bit for bit: the run is deterministic and identical up to the failure)."""
+    p = oq.Params.paper()
+    name, kwargs, exc_type, good = _failing_runs(p)[case]
+    with pytest.raises(exc_type) as e:
+        oq.simulate(p, duration=1.0, dt=1e-3, warn=False, **kwargs)
+    exc = e.value
+    said = str(exc) + " ".join(getattr(exc, "__notes__", []))
+    assert "t = 0.501 s (step 501)" in said, (name, said)
+    res = exc.result
+    assert len(res.t) == 501 and res.t[-1] == 0.5, name
+    ref = oq.simulate(p, duration=0.5, dt=1e-3, warn=False, **good)
+    assert np.array_equal(res.states, ref.states) and np.array_equal(res.thrust, ref.thrust), name
+
+
+def test_a_controller_failing_at_the_first_sample_is_a_plain_error():
+    """Nothing has run at the first sample: the controller's own error, no partial result."""
+    p = oq.Params.paper()
+    with pytest.raises(ValueError, match=r"^controller output must be finite, got thrust = NaN, moment = \[0, 0, 0\]$"):
+        oq.simulate(p, lambda t, s: (np.nan, np.zeros(3)), 1.0, 1e-3, initial_state=oq.hover_state(p), warn=False)
+    late = _FailingCircle("raise")
+    late.derivatives = lambda t: (_ for _ in ()).throw(KeyError("no table at all"))
+    with pytest.raises(KeyError, match="no table at all") as e:
+        oq.simulate(p, oq.OffsetController(p, late), 1.0, 1e-3, initial_state=oq.hover_state(p), warn=False)
+    assert not hasattr(e.value, "result")
+
+
+@pytest.mark.parametrize("how", ["nan", "raise"])
+def test_simulate_many_keeps_every_system_when_one_fails_after_its_first_sample(how):
+    """One system's reference fails at t > 0.5 s: that row stops there (diverged, with the
+    time), the other runs to the end, and both equal their runs alone. A Python exception
+    keeps its type and carries the whole batch as ``result``."""
+    p = oq.Params.paper()
+    x0 = oq.paper_initial_state()
+    ctrls = [oq.OffsetController(p, _FailingCircle(how)), oq.OffsetController(p, CIRCLE)]
+    if how == "nan":
+        many = oq.simulate_many(p, ctrls, x0, 1.0, 1e-3, warn=False)
+    else:
+        with pytest.raises(KeyError, match="trajectory table ended") as e:
+            oq.simulate_many(p, ctrls, x0, 1.0, 1e-3, warn=False)
+        assert any("result" in n for n in e.value.__notes__)
+        many = e.value.result
+    assert list(many.diverged) == [True, False] and many.diverged_time[0] == 0.501
+    alone = oq.simulate(p, oq.OffsetController(p, CIRCLE), 1.0, 1e-3, warn=False)
+    assert np.array_equal(many.states[1], alone.states)
+    assert np.array_equal(many.states[0][:501], alone.states[:501]) and np.isnan(many.states[0][501:]).all()
+

@@ -6,7 +6,7 @@ from __future__ import annotations
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, make_dataclass
-from typing import List, Optional
+from typing import List, Optional, Tuple
 
 import numpy as np
 
@@ -176,20 +176,33 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                             f"...), got the Python callable {c!r}: simulate_many runs its systems without "
                             "the GIL; run a Python controller with oq.simulate")
     # Numbers go to the native conversion layer unconverted (no silent casts).
-    raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
-                              record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing, disturbance,
-                              diagnostics)
-    if raw["diagnostics"] is not None:
-        raw["diagnostics"] = Diagnostics(raw["diagnostics"])
-    raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
-    interrupted = raw.pop("interrupted", False)
-    result = ManyResult(**raw)
+    try:
+        raw = _core.simulate_many(params, controllers, initial_states, duration, dt,
+                                  record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing,
+                                  disturbance, diagnostics)
+    except Exception as exc:
+        # A Python trajectory's exception out of a run it stopped: it keeps its type, and
+        # carries every system's samples as `result` (the core attached the record).
+        partial = exc.__dict__.pop("_offsetquad_record", None)
+        if partial is not None:
+            exc.result = _many_result(partial)[0]
+        raise
+    result, interrupted = _many_result(raw)
     if warn:
         emit_many(result, stacklevel=2)
     if interrupted:
         t_end = float(np.nanmax(result.diverged_time)) if np.isfinite(result.diverged_time).any() else 0.0
         raise SimulationInterrupted(f"simulate_many interrupted at t = {t_end} s", t_end, result)
     return result
+
+
+def _many_result(raw: dict) -> Tuple[ManyResult, bool]:
+    """The :class:`ManyResult` of the core's record dict, and whether Ctrl-C stopped it."""
+    if raw["diagnostics"] is not None:
+        raw["diagnostics"] = Diagnostics(raw["diagnostics"])
+    raw["events"] = [[Event(*e) for e in ev] for ev in raw["events"]]
+    interrupted = raw.pop("interrupted", False)
+    return ManyResult(**raw), interrupted
 
 
 def check_params(params):

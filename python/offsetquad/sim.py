@@ -362,6 +362,10 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
     on the quadrotor as functions of time, sampled at each step and held over it.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
     raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
+    So does a controller that fails after the first sample (a non-finite output, a reference
+    it cannot follow); an exception raised by a Python callback (controller, trajectory,
+    disturbance) after the first sample propagates with its own type, a note saying when,
+    and the samples until then as its ``.result``.
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
     ``KeyboardInterrupt``), which carries ``.result`` too.
 
@@ -388,9 +392,17 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
         initial_state = reference_start(controller, initial_state, initial_mode)
     # The numbers go to the native conversion layer unconverted: it refuses bool, complex
     # and str values (no silent casts) and names the argument.
-    raw, failure = _core.simulate(params, controller, duration, dt, initial_state, record_every,
-                                  envelope, cable, initial_mode, restitution, thrust_limits,
-                                  diagnostics, rotors, wind, drag, sensing, disturbance)
+    try:
+        raw, failure = _core.simulate(params, controller, duration, dt, initial_state, record_every,
+                                      envelope, cable, initial_mode, restitution, thrust_limits,
+                                      diagnostics, rotors, wind, drag, sensing, disturbance)
+    except Exception as exc:
+        # A Python callback's exception out of a run it stopped: it keeps its type, and
+        # carries the samples until then as `result` (the core attached the record).
+        partial = exc.__dict__.pop("_offsetquad_record", None)
+        if partial is not None:
+            exc.result = SimResult._from_raw(partial, params=params)
+        raise
     result = SimResult._from_raw(raw, params=params)
     if warn:
         report.emit(result.warnings, stacklevel=2)

@@ -475,14 +475,14 @@ pub fn run_into<C: Controller + ?Sized>(
         // the input (the same bits and memory update, without building a `LawOutput`).
         let recorded = k % opts.record_every == 0 || k == n;
         let law = match (rec.diagnostics.is_some() && recorded, k == n) {
-            (true, true) => Some(ctrl.evaluate_output(t, &taut_view, Some(opts.dt))?),
-            (true, false) => Some(ctrl.compute_output(t, &taut_view, Some(opts.dt))?),
+            (true, true) => Some(ctrl.evaluate_output(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
+            (true, false) => Some(ctrl.compute_output(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
             (false, _) => None,
         };
         let (mut f, m) = match &law {
             Some(law) => (law.thrust, law.moment),
-            None if k == n => ctrl.evaluate(t, &taut_view, Some(opts.dt))?,
-            None => ctrl.compute(t, &taut_view, Some(opts.dt))?,
+            None if k == n => ctrl.evaluate(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
+            None => ctrl.compute(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
         };
         rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
@@ -600,6 +600,17 @@ pub fn run_into<C: Controller + ?Sized>(
 
 /// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call and the
 /// memory of all its records together; returns `(N, steps per run)`.
+/// An error of the controller at sample `k` (time `t`). After the first sample the run has
+/// computed something, so it stops as a failed run ([`Error::Diverged`]: it says when, and
+/// the caller keeps the record); at the first sample nothing has run, and the controller's
+/// own error (a bad reference or configuration) is returned as it is.
+fn stopped(e: Error, t: f64, k: usize) -> Error {
+    match e {
+        Error::Invalid { .. } if k > 0 => Error::Diverged { time: t, step: k, reason: format!("the controller failed: {e}") },
+        other => other,
+    }
+}
+
 pub(crate) fn check_many(plants: usize, ctrls: usize, x0: usize, opts: &SimOptions) -> Result<(usize, usize)> {
     let n = plants.max(ctrls).max(x0);
     for (name, len) in [("params", plants), ("controllers", ctrls), ("initial_states", x0)] {

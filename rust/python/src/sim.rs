@@ -138,11 +138,49 @@ fn finish<'py>(
     py_err: Option<PyErr>,
 ) -> PyResult<(Bound<'py, PyDict>, Option<Failure>)> {
     let ctrl_c = match py_err {
-        Some(e) if !e.is_instance_of::<PyKeyboardInterrupt>(py) => return Err(e.into()),
+        Some(e) if !e.is_instance_of::<PyKeyboardInterrupt>(py) => return Err(with_partial(py, e, outcome)?.into()),
         e => e.is_some(),
     };
     let (rec, info) = run_spec::outcome(outcome, ctrl_c)?;
     Ok((dict(py, rec.into_value())?, info))
+}
+
+/// A Python callback's exception `e`, out of a run that it stopped after the first sample:
+/// a note says when, and the record goes with it (`_offsetquad_record`, which the Python
+/// wrapper turns into the exception's `result`, as `DivergenceError` carries it).
+fn with_partial(py: Python<'_>, e: PyErr, outcome: std::result::Result<SimRecord, SimFailure>) -> PyResult<PyErr> {
+    if let Err(SimFailure { error: offsetquad::Error::Diverged { time, step, .. }, record }) = outcome {
+        let note = format!("the run stopped at t = {time} s (step {step}); the exception's `result` holds its samples until then");
+        attach(py, &e, record.into_value(), note)?;
+    }
+    Ok(e)
+}
+
+/// `simulate_many`'s stacked record, or the exception a Python trajectory of `ctl_objs` raised
+/// (with every system's samples attached), or the run's error.
+fn many_outcome(
+    py: Python<'_>,
+    ctl_objs: &[Any<'_>],
+    outcomes: offsetquad::Result<offsetquad::stack::Stacked>,
+) -> PyResult<offsetquad::stack::Stacked> {
+    let raised = ctl_objs.iter().find_map(|c| c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok()?.take_callback_error()));
+    match (raised, outcomes) {
+        (Some(e), Ok(rec)) => {
+            let note = "the system that raised it stopped there (see `result.diverged_time`); the exception's `result` holds every system's samples";
+            attach(py, &e, rec.into_value(), note.to_string())?;
+            Err(e.into())
+        }
+        (Some(e), Err(_)) => Err(e.into()),
+        (None, outcomes) => Ok(outcomes?),
+    }
+}
+
+/// Adds `note` to the exception `e` and the record `value` as its `_offsetquad_record`.
+fn attach(py: Python<'_>, e: &PyErr, value: offsetquad::fields::Value, note: String) -> PyResult<()> {
+    let v = e.value(py);
+    v.call_method1("add_note", (note,))?;
+    v.setattr("_offsetquad_record", dict(py, value)?)?;
+    Ok(())
 }
 
 /// One item (a `Params` or a controller) or a sequence of them.
@@ -188,12 +226,7 @@ pub fn simulate_many<'py>(
     let size = (opts.steps()? as f64) * n as f64;
     let (outcomes, signal) =
         detach_interruptible(py, size, |cancel| offsetquad::many::simulate_many_stacked(&plants, &ctrls, &x0, &opts, threads, cancel));
-    for c in &ctl_objs {
-        if let Some(e) = c.cast::<PyController>().ok().and_then(|c| c.try_borrow().ok().and_then(|c| c.take_callback_error())) {
-            return Err(e.into());
-        }
-    }
-    let d = dict(py, outcomes?.into_value())?;
+    let d = dict(py, many_outcome(py, &ctl_objs, outcomes)?.into_value())?;
     // Ctrl-C: the Python wrapper raises SimulationInterrupted with this partial result.
     d.set_item("interrupted", signal.is_some())?;
     Ok(d)

@@ -95,7 +95,11 @@ where
             Ok((f, m)) if f.is_finite() && m.iter().all(|x| x.is_finite()) => {
                 Ok(LawOutput { thrust: f, moment: m, w2c: None, errors: TrackingErrors::default(), internals: Default::default() })
             }
-            Ok((f, m)) => Err(Error::invalid("controller output", format!("thrust = {f}, moment = {m:?}"), "finite")),
+            Ok((f, m)) => Err(Error::invalid(
+                "controller output",
+                format!("thrust = {f}, moment = {}", crate::error::fmt_vec(m.as_slice())),
+                "finite",
+            )),
             Err(e) => {
                 self.error.keep(e);
                 Err(Error::invalid("controller", "an exception", "no exception (re-raised)"))

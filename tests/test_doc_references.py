@@ -104,3 +104,36 @@ def test_every_named_repo_path_exists():
                     and not path_exists(named, files)})
     assert not stale, f"paths that do not exist (renamed or removed files): {stale}"
     assert NOT_PATHS <= {named for named, _ in found}, "unused exceptions"
+
+
+def _extras() -> dict:
+    try:
+        import tomllib
+    except ImportError:  # Python < 3.11
+        import tomli as tomllib
+    return tomllib.loads((ROOT / "pyproject.toml").read_text())["project"]["optional-dependencies"]
+
+
+def test_every_extra_named_in_messages_and_docs_is_declared_with_what_it_installs():
+    """Every `offsetquad[X]` that an error message or the docs tell a user to install is an
+    extra of pyproject.toml, and the modules the message says it is for are in it."""
+    extras = _extras()
+    files = [*sorted((ROOT / "python" / "offsetquad").rglob("*.py")), ROOT / "README.md", *sorted((ROOT / "docs").glob("*.md"))]
+    named = {m for f in files for m in re.findall(r"offsetquad\[([a-z_-]+)\]", f.read_text())}
+    assert {"spline", "sweep"} <= named, named   # the checker sees the two that exist
+    missing = sorted(named - set(extras))
+    assert not missing, f"extras named but not declared: {missing}"
+    assert any(r.startswith("scipy") for r in extras["spline"])
+    assert {"pyarrow", "pandas"} <= {re.split(r"[<>=\[]", r)[0] for r in extras["sweep"]}
+
+
+def test_sampled_trajectory_without_scipy_names_its_extra(monkeypatch):
+    """sampled_trajectory(periodic=False) without SciPy says which extra installs it."""
+    import sys
+
+    import numpy as np
+    import pytest
+    monkeypatch.setitem(sys.modules, "scipy.interpolate", None)
+    t = np.linspace(0.0, 1.0, 11)
+    with pytest.raises(ImportError, match=r"pip install 'offsetquad\[spline\]'"):
+        offsetquad.sampled_trajectory(t, np.stack([t, t, t], axis=1), periodic=False)

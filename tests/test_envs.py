@@ -387,3 +387,27 @@ def test_reset_state_option_is_not_cast():
             env.reset(options={"state": bad})
         with pytest.raises(kind, match="state"):
             vec.reset(options={"state": bad})
+
+
+@pytest.mark.parametrize("key, box, bad", [("quad_mass", (-1.0, 0.6), "low"), ("load_mass", (0.1, np.inf), None),
+                                           ("cable_length", (0.0, 1.0), "low"), ("inertia_scale", (0.5, -2.0), None)])
+def test_randomize_ranges_whose_ends_give_a_bad_plant_are_refused_at_construction(key, box, bad):
+    """A range is checked when the env is made, not at some later reset: both ends must give a
+    valid plant (each constraint is an interval, so every draw between them is then valid).
+    The message names randomize, the end and the plant's own complaint."""
+    match = rf"^randomize: the {bad} ends of its ranges .*{key}" if bad else rf"randomize\['{key}'\]"
+    with pytest.raises(ValueError, match=match):
+        OffsetQuadLoadEnv(randomize={key: box})
+    with pytest.raises(ValueError, match=match):
+        OffsetQuadLoadVectorEnv(2, randomize={key: box})
+    OffsetQuadLoadEnv(randomize={key: (0.5, 0.6)}).reset(seed=0)   # a valid range still works
+
+
+@pytest.mark.parametrize("options", [{"bogus": 1}, {"state": None, "seed": 3}, ["state"], "state"])
+def test_reset_refuses_unknown_options(options):
+    """An unknown reset option is refused (it used to be ignored), by the single and the vector env."""
+    for env in (OffsetQuadLoadEnv(), OffsetQuadLoadVectorEnv(2)):
+        with pytest.raises(ValueError, match=r'^options must be None or a dict with the only key "state"'):
+            env.reset(seed=0, options=options)
+        env.reset(seed=0, options={})           # empty options: the default start
+        env.reset(seed=0, options=None)

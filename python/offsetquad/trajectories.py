@@ -80,7 +80,7 @@ class SplineTrajectory:
         try:
             from scipy.interpolate import make_interp_spline
         except ImportError as exc:  # pragma: no cover - scipy is a test extra
-            raise ImportError("sampled_trajectory(periodic=False) needs SciPy: pip install scipy") from exc
+            raise ImportError("sampled_trajectory(periodic=False) needs SciPy: pip install 'offsetquad[spline]'") from exc
         self._spline = make_interp_spline(t, x, k=7)
         self._derivs = [self._spline.derivative(n) for n in range(1, 7)]
         self.t_min, self.t_max = float(t[0]), float(t[-1])

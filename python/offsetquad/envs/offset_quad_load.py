@@ -236,6 +236,7 @@ class EnvCore:
         self.rotors = rotors
         self.wind, self.drag, self.sensing, self.disturbance = check_vehicle(wind, drag, sensing, disturbance)
         self.randomize = check_randomize(randomize, rotors, wind, sensing)
+        self.check_draw_ends()          # fail early on a range whose ends give a bad plant
         self.make_controller()          # fail early on a bad variant/gains
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
@@ -317,6 +318,22 @@ class EnvCore:
         for k in sorted(self.randomize):
             lo, hi = self.randomize[k]
             d[k] = rng.uniform(lo, hi) if np.ndim(lo) == 0 else rng.uniform(lo, hi).tolist()
+        plant, rotors = self.plant_of(d)
+        return plant, rotors, {k: float(v) if np.ndim(v) == 0 else v for k, v in d.items()}
+
+    def check_draw_ends(self) -> None:
+        """Builds the plant and rotors at the low ends of every ``randomize`` range, then at the
+        high ends: each constraint on them is an interval (a mass > 0, ...), so every draw
+        between the ends is valid when both ends are. A bad end is a ValueError naming it."""
+        for end, name in ((0, "low"), (1, "high")):
+            d = {k: (float(r[end]) if np.ndim(r[end]) == 0 else list(r[end])) for k, r in (self.randomize or {}).items()}
+            try:
+                self.plant_of(d)
+            except (ValueError, TypeError) as exc:
+                raise ValueError(f"randomize: the {name} ends of its ranges ({d}) give an invalid plant: {exc}") from None
+
+    def plant_of(self, d: Dict[str, Any]) -> Tuple[_core.Params, Optional[_core.Rotors]]:
+        """The plant and rotors of one draw ``d`` (the ``randomize`` keys that it holds)."""
         plant = self.p.replace(**{k: d[k] for k in ("quad_mass", "load_mass", "cable_length") if k in d},
                                **({"offset": tuple(d["offset"])} if "offset" in d else {}),
                                **({"inertia": np.asarray(self.p.inertia) * d["inertia_scale"]}
@@ -326,7 +343,7 @@ class EnvCore:
             rotors = _core.Rotors(rotors.positions, rotors.spin, d.get("rotor_thrust_max", rotors.thrust_max),
                                   rotors.thrust_min, yaw_coeff=rotors.yaw_coeff,
                                   time_constant=d.get("rotor_time_constant", rotors.time_constant))
-        return plant, rotors, {k: float(v) if np.ndim(v) == 0 else v for k, v in d.items()}
+        return plant, rotors
 
     @property
     def has_vehicle(self) -> bool:
@@ -555,6 +572,13 @@ RANDOMIZE_KEYS = {"quad_mass": False, "load_mass": False, "cable_length": False,
                   "wind_mean": True, "wind_intensity": False, "sensing_noise_scale": False}
 
 
+def check_options(options: Any) -> None:
+    """``reset``'s ``options``: None or a dict whose only key is ``"state"`` (a start); a
+    ValueError names what else it got (an unknown key is refused, not ignored)."""
+    if options is not None and not (isinstance(options, dict) and set(options) <= {"state"}):
+        raise ValueError(f'options must be None or a dict with the only key "state" (the start), got {options!r}')
+
+
 def check_randomize(randomize: Optional[Dict[str, Any]], rotors: Any, wind: Any = None,
                     sensing: Any = None) -> Optional[Dict[str, Any]]:
     """``randomize`` checked: known keys, ``(low, high)`` finite with low <= high (3-vectors for
@@ -624,6 +648,7 @@ class OffsetQuadLoadEnv(gym.Env):
               ) -> Tuple[np.ndarray, Dict[str, Any]]:
         super().reset(seed=seed)
         self.controller.reset()
+        check_options(options)
         if options and "state" in options:
             self.state = check_start('options["state"]', options["state"])
         else:

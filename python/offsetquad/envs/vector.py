@@ -26,7 +26,7 @@ from gymnasium.vector.utils import batch_space
 
 from .. import _core
 from ..state import STATE_TOL, real_array
-from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, VEHICLE_KEYWORDS, EnvCore, vector_refusal
+from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, VEHICLE_KEYWORDS, EnvCore, check_options, vector_refusal
 
 __all__ = ["OffsetQuadLoadVectorEnv"]
 
@@ -115,6 +115,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
     def reset(self, *, seed: Union[int, Sequence[Optional[int]], None] = None,
               options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
         """Resets every copy; ``seed`` an int (copy i gets ``seed + i``) or a list of N."""
+        check_options(options)
         if seed is None:
             seeds: Sequence[Optional[int]] = [None] * self.num_envs
         elif isinstance(seed, (int, np.integer)):

@@ -3,9 +3,9 @@ shapes and dtypes checked); scenario TOML goes through the schema only."""
 
 from __future__ import annotations
 
-import re
 import os
 import pickle
+import re
 
 import numpy as np
 import pytest

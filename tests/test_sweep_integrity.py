@@ -14,9 +14,9 @@ Class searches:
 from __future__ import annotations
 
 import fcntl
-import sys
 import os
 import shutil
+import sys
 import tracemalloc
 
 import pandas as pd

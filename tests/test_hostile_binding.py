@@ -378,3 +378,46 @@ def test_simulate_many_keeps_every_system_when_one_fails_after_its_first_sample(
     assert np.array_equal(many.states[1], alone.states)
     assert np.array_equal(many.states[0][:501], alone.states[:501]) and np.isnan(many.states[0][501:]).all()
 
+
+
+# --- attitude references off their manifold are refused, not silently used -----------------------
+
+def _rx(a):
+    c, s = np.cos(a), np.sin(a)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+@pytest.mark.parametrize("rot_d, ok", [
+    (np.ones((3, 3)), False), (np.zeros((3, 3)), False), (np.diag([1.0, 1.0, -1.0]), False),
+    (2 * _rx(0.3), False), (np.full((3, 3), np.nan), False), (_rx(0.3) * (1 + 2e-6), False),
+    (_rx(0.3), True), (_rx(0.3) * (1 + 1e-8), True),    # 1e-8: rounding of a user's own R_d
+])
+def test_quad_attitude_reference_must_be_a_rotation(rot_d, ok):
+    """R_d = ones, zeros, a reflection, a scaled rotation used to give a moment as if it were
+    a rotation. max|RᵀR − I| of (1+e) R is 2e + e²: 2e-6 scale is beyond the 1e-6 tolerance,
+    1e-8 well within."""
+    p = oq.Params.paper()
+    z = np.zeros(3)
+    c = oq.QuadAttitudeController(p, lambda t: (rot_d, z, z, 5.76))
+    if ok:
+        f, m = c.compute(0.25, oq.hover_state(p))
+        assert f == 5.76 and np.isfinite(m).all()
+    else:
+        with pytest.raises(ValueError, match=r"^R_d \(the reference at t = 0\.25, rows\) must be a rotation"):
+            c.compute(0.25, oq.hover_state(p))
+
+
+@pytest.mark.parametrize("q_d, q_d_dot, field", [
+    ([2.0, 0.0, 0.0], [0.0, 0.0, 0.0], "q_d"), ([0.0, 0.0, -1.0 - 2e-6], [0.0, 0.0, 0.0], "q_d"),
+    ([np.nan, 0.0, -1.0], [0.0, 0.0, 0.0], "q_d"), ([0.0, 0.0, -1.0], [0.0, 0.1, 0.5], "q_d_dot"),
+    ([0.0, 0.0, -1.0], [0.3, 0.1, 0.0], None), ([0.0, 0.0, -1.0 - 1e-9], [0.3, 0.1, 1e-9], None),
+])
+def test_load_attitude_reference_must_be_on_the_sphere(q_d, q_d_dot, field):
+    """A non-unit q_d used to be normalised silently and a q_d_dot along q_d accepted."""
+    p = oq.Params.paper()
+    c = oq.LoadAttitudeController(p, lambda t: (np.array(q_d), np.array(q_d_dot), np.zeros(3)))
+    if field is None:
+        assert np.isfinite(c.compute(0.5, oq.hover_state(p))[1]).all()
+    else:
+        with pytest.raises(ValueError, match=rf"^{field} \(the reference at t = 0\.5\) must be"):
+            c.compute(0.5, oq.hover_state(p))

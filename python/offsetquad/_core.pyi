@@ -369,7 +369,9 @@ class LoadAttitudeController(Controller):
     commanded cable direction q_c = q_d(t); no load-position loop (W1 = g e3).
 
     ``reference(t) -> (q_d, q_d_dot, q_d_ddot)``: a Python callable returning the desired
-    unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²).
+    unit cable direction and its first two derivatives (world frame; unit, 1/s, 1/s²);
+    ``q_d`` must be unit and ``q_d_dot`` perpendicular to it to the states' tolerance 1e-6
+    (a ``ValueError`` naming them and the time otherwise).
     ``gains`` and ``model`` as in :class:`OffsetController`.
     """
 
@@ -384,8 +386,9 @@ class QuadAttitudeController(Controller):
 
     ``reference(t) -> (R_d, Omega_d, Omega_d_dot, thrust)``: a Python callable returning the
     desired attitude (3x3, body to world), its body angular velocity (rad/s) and
-    acceleration (rad/s²), and the thrust to apply (N). ``gains`` and ``model`` as in
-    :class:`OffsetController`.
+    acceleration (rad/s²), and the thrust to apply (N); ``R_d`` must be a rotation to the
+    states' tolerance (``max|R_dᵀR_d − I| <= 1e-6``, ``det R_d > 0``; a ``ValueError`` naming
+    it and the time otherwise). ``gains`` and ``model`` as in :class:`OffsetController`.
     """
 
     def __new__(cls, params: Params,

@@ -4,10 +4,10 @@
 
 use super::errors::TrackingErrors;
 use super::{steps, Controller, Gains, Internals, LawOutput, Memory};
-use crate::error::Result;
+use crate::error::{fmt_vec, Error, Result};
 use crate::math::e3;
 use crate::params::Params;
-use crate::state::TautState;
+use crate::state::{TautState, MANIFOLD_TOL};
 use nalgebra::{Matrix3, Vector3};
 use std::sync::Arc;
 
@@ -103,12 +103,48 @@ macro_rules! attitude_constructors {
 attitude_constructors!(LoadAttitudeController, dyn LoadAttitudeReference, "k_q, k_ω, k_R, k_Ω, ε");
 attitude_constructors!(QuadAttitudeController, dyn AttitudeReference, "k_R, k_Ω, ε");
 
+/// A load-attitude reference at `t` on its manifold, to the states' tolerance
+/// ([`MANIFOLD_TOL`]): `q_d` unit and `q̇_d ⟂ q_d` (a NaN fails too). The law normalises
+/// `q_d` within that tolerance; beyond it the reference is not a cable direction.
+fn check_load_reference(t: f64, q_d: &Vector3<f64>, q_d_dot: &Vector3<f64>) -> Result<()> {
+    if !((q_d.norm() - 1.0).abs() <= MANIFOLD_TOL) {
+        return Err(Error::invalid(
+            format!("q_d (the reference at t = {t})"),
+            fmt_vec(q_d.as_slice()),
+            "a unit vector (| |q_d| - 1 | <= 1e-6)",
+        ));
+    }
+    if !(q_d.dot(q_d_dot).abs() <= MANIFOLD_TOL * q_d_dot.norm().max(1.0)) {
+        return Err(Error::invalid(
+            format!("q_d_dot (the reference at t = {t})"),
+            fmt_vec(q_d_dot.as_slice()),
+            "perpendicular to q_d (|q_d . q_d_dot| <= 1e-6 max(1, |q_d_dot|))",
+        ));
+    }
+    Ok(())
+}
+
+/// An attitude reference `R_d` at `t` in SO(3) to the states' tolerance ([`MANIFOLD_TOL`]):
+/// `max|R_dᵀR_d − I| <= 1e-6` and `det R_d > 0` (a NaN fails too).
+fn check_rotation_reference(t: f64, rot_d: &Matrix3<f64>) -> Result<()> {
+    let err = (rot_d.transpose() * rot_d - Matrix3::identity()).amax();
+    match err <= MANIFOLD_TOL && rot_d.determinant() > 0.0 {
+        true => Ok(()),
+        false => Err(Error::invalid(
+            format!("R_d (the reference at t = {t}, rows)"),
+            fmt_vec(rot_d.transpose().as_slice()),
+            "a rotation (max|R_d^T R_d - I| <= 1e-6, det R_d > 0)",
+        )),
+    }
+}
+
 impl Controller for LoadAttitudeController {
     base_methods!();
 
     fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
         let (p, k) = (&self.base.model.cast::<f64>(), &self.base.gains.cast::<f64>());
         let [q_c, q_d_dot, q_d_ddot] = self.reference.at(t);
+        check_load_reference(t, &q_c, &q_d_dot)?;
         let q_c = q_c / q_c.norm();
         let w1 = p.gravity * e3();
         let w2 = mem.w2c.unwrap_or_else(Vector3::zeros);
@@ -139,6 +175,7 @@ impl Controller for QuadAttitudeController {
     fn law(&self, t: f64, s: &TautState, _mem: &Memory) -> Result<LawOutput> {
         let p = &self.base.model.cast::<f64>();
         let (rot_d, om_d, om_d_dot, thrust) = self.reference.at(t);
+        check_rotation_reference(t, &rot_d)?;
         let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains.cast(), s, &rot_d, &om_d, &om_d_dot);
         let c = steps::cable_terms(p, s);
         let b3 = s.rot.column(2).into_owned();

@@ -78,10 +78,16 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
         .chain([("C_O exact, finite", finite), ("C_O exact, MinSnap order 7", waypoint), ("C_O paper, MinSnap order 7", paper_waypoint)])
         .collect();
     for (name, c) in controllers.iter_mut() {
-        for tabulated in [false, true] {
+        // No table; one reserved by `prepare_ahead` and filled while the loop runs (by a
+        // helper and by the loop itself, which fills what the helper has not reached, into
+        // the buffers reserved beforehand); then that table completed by `prepare`.
+        for tabulated in ["none", "ahead", "full"] {
             c.reset();
-            if tabulated {
-                c.prepare(0.0, dt, 3000, &offsetquad::cancel::NEVER); // allocates once, outside the counted loop
+            let mut ahead = None;
+            match tabulated {
+                "full" => c.prepare(0.0, dt, 3000, &offsetquad::cancel::NEVER), // allocates once, outside the counted loop
+                "ahead" => ahead = Some(c.prepare_ahead(0.0, dt, 3000, &offsetquad::cancel::NEVER)),
+                _ => {}
             }
             let mut x = TautState::paper_initial();
             let (_, n) = count(|| {
@@ -91,6 +97,7 @@ fn closed_loop_steps_controllers_and_hybrid_steps_do_not_allocate() {
                 }
             });
             assert_eq!(n, 0, "{name} (table: {tabulated}): {n} allocations in 3000 closed-loop steps");
+            drop(ahead);
         }
     }
 

@@ -454,9 +454,9 @@ pub fn run_into<C: Controller + ?Sized>(
         rec.diagnostics.as_mut().map_or(Ok(()), |d| d.reserve(n / opts.record_every + 2))?;
     }
     ctrl.reset();
-    if !cancel.is_cancelled() {
-        ctrl.prepare(0.0, opts.dt, n, cancel);
-    }
+    // The feed-forward table fills while the loop runs (a helper ahead of it, when there is
+    // a spare thread); the guard stops the helper however the run ends.
+    let _ahead = if cancel.is_cancelled() { Default::default() } else { ctrl.prepare_ahead(0.0, opts.dt, n, cancel) };
     let mut x = *x0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };

@@ -6,6 +6,7 @@
 use super::attitude::Base;
 use super::errors::TrackingErrors;
 use super::steps;
+use super::table::Ahead;
 use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::{Error, Result};
 use crate::flatness::{flat_reference_unrecorded, FlatReference};
@@ -70,53 +71,10 @@ impl ReferenceMap for PaperMap {
     }
 }
 
-/// The flat feed-forward tabulated on a uniform time grid `t0 + k h` (precomputed once per
-/// run, shared by the clones of a controller; every entry finite). Off-grid times fall back to
-/// the map.
-#[derive(Debug)]
-pub struct ReferenceTable {
-    t0: f64,
-    h: f64,
-    refs: Vec<FlatReference>,
-}
+pub use super::table::ReferenceTable;
 
 /// Runs longer than this many grid points evaluate the feed-forward on the fly.
 const MAX_TABLE: usize = 4_000_000;
-
-impl ReferenceTable {
-    /// Tabulates `map` at `t0 + k h`, `k = 0..n` (in parallel). `None` when the memory for
-    /// the table cannot be reserved, when `cancel` was raised before the table was complete,
-    /// or when an entry is not finite; the controller then evaluates the map at each call
-    /// (with the same results, and the run reports a bad time itself).
-    pub fn build(map: &dyn ReferenceMap, t0: f64, h: f64, n: usize, cancel: &Cancel) -> Option<Self> {
-        use rayon::prelude::*;
-        let mut refs = Vec::new();
-        refs.try_reserve_exact(n).ok()?;
-        (0..n)
-            .into_par_iter()
-            .with_min_len(crate::cancel::POLL_EVERY / 8)
-            .map(|k| if cancel.is_cancelled() { FlatReference::nan() } else { map.at(t0 + k as f64 * h) })
-            .collect_into_vec(&mut refs);
-        (!cancel.is_cancelled() && refs.iter().all(FlatReference::is_finite)).then_some(ReferenceTable { t0, h, refs })
-    }
-
-    /// The tabulated reference at `t` if `t` is a grid point (to 1e-9 of the spacing).
-    #[inline]
-    pub fn get(&self, t: f64) -> Option<&FlatReference> {
-        let x = (t - self.t0) / self.h;
-        // round(x) for every x within 1e-9 of an integer k >= 0 (x + 0.5 is then exact to far
-        // below 0.5 for any table length, and `as` truncates it to k), without libm's `round`;
-        // any other x fails the test below with either choice of k (a NaN casts to 0).
-        let k = (x + 0.5) as u64 as f64;
-        if (x - k).abs() < 1e-9 && (k as usize) < self.refs.len() {
-            // The grid point must be the very time the map would be evaluated at.
-            let tk = self.t0 + k * self.h;
-            (tk == t).then(|| &self.refs[k as usize])
-        } else {
-            None
-        }
-    }
-}
 
 /// The exact flat map of control.md §7 (1) (the boundary-value solve of
 /// [`crate::exact::ExactFlatMap`]), evaluated with the trajectory's own derivatives.
@@ -273,7 +231,7 @@ impl GeometricController {
 
     /// The flat feed-forward at `t` (from the precomputed table when `t` is on its grid).
     pub fn reference(&self, t: f64) -> FlatReference {
-        match self.table.as_ref().and_then(|tab| tab.get(t)) {
+        match self.table.as_ref().and_then(|tab| tab.peek(t)) {
             Some(r) => *r,
             None => self.map.at(t),
         }
@@ -443,22 +401,46 @@ impl Controller for GeometricController {
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
-        match self.table.as_ref().and_then(|tab| tab.get(t)) {
+        // A table entry's x_L is the trajectory's position itself (both flat maps copy it).
+        match self.table.as_ref().and_then(|tab| tab.peek(t)) {
             Some(r) => Some(r.x_l),
             None => Some(self.traj.derivatives(t)[0]),
         }
     }
 
     fn prepare(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) {
+        if let Some((tab, n)) = self.table_for(t0, dt, steps) {
+            tab.fill_all(n, cancel);
+        }
+    }
+
+    fn prepare_ahead(&mut self, t0: f64, dt: f64, steps: usize, _cancel: &Cancel) -> Ahead {
+        if rayon::current_thread_index().is_some() {
+            // On a pool worker (simulate_many's runs, each a whole system): no extra worker is
+            // held and no table built; a fitting one (the shared prototype's) is used.
+            return Ahead::default();
+        }
+        match self.table_for(t0, dt, steps) {
+            Some((tab, n)) if rayon::current_num_threads() > 1 && !tab.is_filled(n) => Ahead::spawn(tab, n),
+            _ => Ahead::default(), // one thread: the loop fills the table itself as it goes
+        }
+    }
+}
+
+impl GeometricController {
+    /// The table for the grid of a run of `steps` steps of `dt` from `t0` (the fitting one
+    /// this controller holds, else a new empty one, kept), and how many of its points the
+    /// run reads; `None` for a map that must stay on the caller's thread or a run too long.
+    fn table_for(&mut self, t0: f64, dt: f64, steps: usize) -> Option<(Arc<ReferenceTable>, usize)> {
         if !self.map.parallel_safe() {
-            return; // evaluated on the fly, on the caller's thread
+            return None; // evaluated on the fly, on the caller's thread
         }
         // With hold compensation the law is evaluated at mid-step too.
         let (h, n) = if self.base.hold_compensation { (0.5 * dt, 2 * steps + 2) } else { (dt, steps + 1) };
-        let fits = self.table.as_ref().is_some_and(|tab| tab.t0 == t0 && tab.h == h && tab.refs.len() >= n);
-        if !fits && n <= MAX_TABLE {
-            self.table = ReferenceTable::build(self.map.as_ref(), t0, h, n, cancel).map(Arc::new);
+        if !self.table.as_ref().is_some_and(|tab| tab.fits(t0, h, n)) {
+            self.table = (n <= MAX_TABLE).then(|| ReferenceTable::new(self.map.clone(), t0, h, n).map(Arc::new)).flatten();
         }
+        self.table.clone().map(|tab| (tab, n))
     }
 }
 
@@ -510,40 +492,6 @@ mod tests {
                 assert_eq!((f.to_bits(), m.map(f64::to_bits)), (out.thrust.to_bits(), out.moment.map(f64::to_bits)), "k = {k}");
                 assert_eq!((a.memory(), a.errors()), (b.memory(), b.errors()), "k = {k}");
                 s = crate::dynamics::step_taut(&p, &s, f, &m, dt);
-            }
-        }
-    }
-
-    /// The index the table's lookup used to compute, with libm's `round` (the definition
-    /// [`ReferenceTable::get`] must reproduce).
-    fn index_by_round(tab: &ReferenceTable, t: f64) -> Option<usize> {
-        let x = (t - tab.t0) / tab.h;
-        let k = x.round();
-        (k >= 0.0 && (x - k).abs() < 1e-9 && (k as usize) < tab.refs.len() && tab.t0 + k * tab.h == t).then_some(k as usize)
-    }
-
-    #[test]
-    fn table_lookup_finds_the_entry_the_rounded_index_finds() {
-        let p = Params::paper();
-        let map = PaperMap { model: p, traj: Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) }) };
-        for (t0, h, n) in [(0.0, 1e-3, 40_001), (-0.25, 5e-4, 1_000), (3.0, 0.01, 7)] {
-            let tab = ReferenceTable { t0, h, refs: vec![map.at(0.0); n] };
-            let index =
-                |t: f64| tab.get(t).map(|r| (r as *const FlatReference as usize - tab.refs.as_ptr() as usize) / size_of::<FlatReference>());
-            let mut times: Vec<f64> = vec![f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -1e300, t0, t0 - h, t0 - 0.5 * h];
-            for k in [0usize, 1, 2, 3, n / 2, n - 2, n - 1, n, n + 1, 1 << 40] {
-                let tk = t0 + k as f64 * h;
-                for d in [0.0, 1e-13, -1e-13, 1e-10, -1e-10, 0.25, 0.5, -0.5, 0.7] {
-                    times.push(tk + d * h);
-                }
-                times.push(k as f64 * h); // off by the rounding of t0 + k h when t0 != 0
-            }
-            for t in times {
-                assert_eq!(index(t), index_by_round(&tab, t), "t = {t:e} (t0 = {t0}, h = {h}, n = {n})");
-            }
-            // Every grid point is found, at its own index.
-            for k in 0..n {
-                assert_eq!(index(t0 + k as f64 * h), Some(k));
             }
         }
     }

@@ -8,10 +8,12 @@ pub mod attitude;
 pub mod errors;
 pub mod geometric;
 pub mod steps;
+pub mod table;
 
 pub use attitude::{AttitudeReference, LoadAttitudeController, LoadAttitudeReference, QuadAttitudeController};
 pub use errors::TrackingErrors;
 pub use geometric::{GeometricController, Variant, W2};
+pub use table::Ahead;
 
 pub use crate::cancel::Cancel;
 use crate::dynamics::taut_derivative;
@@ -242,8 +244,21 @@ pub trait Controller: Send {
     /// Told by the simulator the time grid it will evaluate the controller on:
     /// `t0 + k dt`, `k = 0..=steps` (and the mid-points when the hold compensation is on).
     /// Controllers may precompute their feed-forward there; it must not change any result.
-    /// A raised `cancel` flag stops the precomputation early (nothing is kept then).
+    /// A raised `cancel` flag stops the precomputation early (what was computed may be kept:
+    /// it must not change any result either).
     fn prepare(&mut self, _t0: f64, _dt: f64, _steps: usize, _cancel: &Cancel) {}
+
+    /// [`Controller::prepare`] for a run about to start on the calling thread, which does not
+    /// wait for the precomputation: a controller may start a helper that precomputes ahead
+    /// of the run while the run computes what the helper has not reached (with the same
+    /// results, whoever computes them). The returned [`Ahead`] stops and waits for the
+    /// helper when dropped (at the end of the run). No helper is started on a thread of a
+    /// pool (each worker of `simulate_many` runs whole systems) or when the pool has one
+    /// thread. The default calls [`Controller::prepare`].
+    fn prepare_ahead(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) -> Ahead {
+        self.prepare(t0, dt, steps, cancel);
+        Ahead::default()
+    }
 
     /// The law as the simulator applies it, from the memory `mem`: with `hold = Some(dt)`
     /// (the input will be held for `dt` seconds) and the hold compensation on, the law is
@@ -401,6 +416,9 @@ impl Controller for AnyController {
     }
     fn prepare(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) {
         dispatch!(self, c => c.prepare(t0, dt, steps, cancel))
+    }
+    fn prepare_ahead(&mut self, t0: f64, dt: f64, steps: usize, cancel: &Cancel) -> Ahead {
+        dispatch!(self, c => c.prepare_ahead(t0, dt, steps, cancel))
     }
     fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
         dispatch!(self, c => c.compute(t, s, hold))

@@ -1,0 +1,421 @@
+//! The flat feed-forward tabulated on a run's time grid, filled while the run goes (issue 15,
+//! goal 3: a fresh run no longer waits for its table).
+//!
+//! The table is cut in chunks of [`CHUNK`] grid points. Each chunk is unclaimed (its buffer,
+//! reserved but empty, is in `spare`), claimed (a filler took the buffer) or done (its entries
+//! are in `done`). A helper on the thread pool ([`Ahead`]) claims and fills chunks from the
+//! start; the run's loop, on reaching a grid point, uses its chunk if done, fills the chunk
+//! itself if unclaimed, and, if another filler holds it, evaluates the map for that sample
+//! on the fly: the same function of the same time, so the same bits whoever computed an
+//! entry, and the loop never waits. A table is a pure cache of the map: keeping one between
+//! runs, sharing it among clones, or filling it in any order changes no result.
+
+use super::geometric::ReferenceMap;
+use super::Cancel;
+use crate::flatness::FlatReference;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Condvar, Mutex, OnceLock};
+
+/// Grid points per chunk: a chunk is ~68 KB (below glibc's mmap threshold) and ~0.2 ms of
+/// flat maps, so a filler sees a stop request within that time.
+pub const CHUNK: usize = 256;
+
+/// One chunk's entries once filled, and whether all of them are finite.
+struct Filled {
+    refs: Vec<FlatReference>,
+    finite: bool,
+}
+
+/// One chunk: the empty reserved buffer while unclaimed, the entries once done.
+struct Chunk {
+    spare: Mutex<Option<Vec<FlatReference>>>,
+    done: OnceLock<Filled>,
+}
+
+/// The flat feed-forward on the uniform grid `t0 + k h`, `k = 0..len`, filled chunk by chunk
+/// on demand ([`ReferenceTable::get`]) or ahead of a run ([`ReferenceTable::fill_all`],
+/// [`Ahead`]). Shared by the clones of a controller. Off-grid times, entries not filled yet
+/// and chunks with a non-finite entry fall back to the map.
+pub struct ReferenceTable {
+    t0: f64,
+    h: f64,
+    len: usize,
+    map: Arc<dyn ReferenceMap>,
+    chunks: Vec<Chunk>,
+}
+
+impl std::fmt::Debug for ReferenceTable {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ReferenceTable").field("t0", &self.t0).field("h", &self.h).field("len", &self.len).finish_non_exhaustive()
+    }
+}
+
+impl ReferenceTable {
+    /// An empty table of `map` at `t0 + k h`, `k = 0..n`, its memory reserved (not touched:
+    /// the pages are faulted in by whoever fills them). `None` when the memory cannot be
+    /// reserved (the controller then evaluates the map at each call, with the same results).
+    pub fn new(map: Arc<dyn ReferenceMap>, t0: f64, h: f64, n: usize) -> Option<Self> {
+        let mut chunks = Vec::new();
+        chunks.try_reserve_exact(n.div_ceil(CHUNK)).ok()?;
+        for c in 0..n.div_ceil(CHUNK) {
+            let mut buf = Vec::new();
+            buf.try_reserve_exact(CHUNK.min(n - c * CHUNK)).ok()?;
+            chunks.push(Chunk { spare: Mutex::new(Some(buf)), done: OnceLock::new() });
+        }
+        Some(ReferenceTable { t0, h, len: n, map, chunks })
+    }
+
+    /// Whether this table covers the grid `t0 + k h`, `k = 0..n`.
+    pub fn fits(&self, t0: f64, h: f64, n: usize) -> bool {
+        self.t0 == t0 && self.h == h && self.len >= n
+    }
+
+    /// The chunks that hold the first `n` grid points.
+    fn chunks_for(&self, n: usize) -> usize {
+        n.min(self.len).div_ceil(CHUNK)
+    }
+
+    /// Whether the first `n` grid points are all filled.
+    pub fn is_filled(&self, n: usize) -> bool {
+        self.chunks[..self.chunks_for(n)].iter().all(|c| c.done.get().is_some())
+    }
+
+    /// Fills every unclaimed chunk of the first `n` grid points, in parallel on the current
+    /// pool; stops early when `cancel` is raised (what was filled is kept: every entry is
+    /// the map's value whenever it was computed). Chunks another filler holds are left to it.
+    pub fn fill_all(&self, n: usize, cancel: &Cancel) {
+        use rayon::prelude::*;
+        (0..self.chunks_for(n)).into_par_iter().for_each(|c| {
+            self.fill(c, || cancel.is_cancelled());
+        });
+    }
+
+    /// Claims chunk `c` and fills it unless `stop()` turns true first (the buffer is then
+    /// given back, the chunk unclaimed again). Returns whether the chunk is done (by this
+    /// call or an earlier one); `false` when another filler holds it.
+    fn fill(&self, c: usize, stop: impl Fn() -> bool) -> bool {
+        let chunk = &self.chunks[c];
+        if chunk.done.get().is_some() {
+            return true;
+        }
+        // A lock held only to take or give back the buffer: contention means another
+        // filler is claiming it (a poisoned lock cannot happen: nothing panics under it).
+        let Some(mut buf) = chunk.spare.try_lock().ok().and_then(|mut s| s.take()) else {
+            return chunk.done.get().is_some();
+        };
+        for k in c * CHUNK..(c * CHUNK + CHUNK).min(self.len) {
+            if stop() {
+                buf.clear();
+                *chunk.spare.lock().unwrap_or_else(|e| e.into_inner()) = Some(buf);
+                return false;
+            }
+            // The very time the loop evaluates (`get` requires t == t0 + k h).
+            buf.push(self.map.at(self.t0 + k as f64 * self.h));
+        }
+        let finite = buf.iter().all(FlatReference::is_finite);
+        // Only the claimant sets a chunk, so `set` cannot fail.
+        let _ = chunk.done.set(Filled { refs: buf, finite });
+        true
+    }
+
+    /// The grid index of `t` if `t` is a grid point (to 1e-9 of the spacing) below `len`.
+    #[inline]
+    fn index(&self, t: f64) -> Option<usize> {
+        let x = (t - self.t0) / self.h;
+        // round(x) for every x within 1e-9 of an integer k >= 0 (x + 0.5 is then exact to far
+        // below 0.5 for any table length, and `as` truncates it to k), without libm's `round`;
+        // any other x fails the test below with either choice of k (a NaN casts to 0).
+        let k = (x + 0.5) as u64 as f64;
+        // The grid point must be the very time the map would be evaluated at.
+        ((x - k).abs() < 1e-9 && (k as usize) < self.len && self.t0 + k * self.h == t).then_some(k as usize)
+    }
+
+    /// The entry at grid index `k` if its chunk is done and finite.
+    #[inline]
+    fn entry(&self, k: usize) -> Option<&FlatReference> {
+        let f = self.chunks[k / CHUNK].done.get()?;
+        f.finite.then(|| &f.refs[k % CHUNK])
+    }
+
+    /// The tabulated reference at `t` if `t` is a grid point; an unclaimed chunk is filled
+    /// first (by the caller: the run's loop fills what no helper has reached). `None` off the
+    /// grid, while another filler holds the chunk, or when the chunk has a non-finite entry.
+    #[inline]
+    pub fn get(&self, t: f64) -> Option<&FlatReference> {
+        let k = self.index(t)?;
+        match self.entry(k) {
+            Some(r) => Some(r),
+            None => {
+                self.fill(k / CHUNK, || false);
+                self.entry(k)
+            }
+        }
+    }
+
+    /// [`ReferenceTable::get`] without filling anything.
+    #[inline]
+    pub fn peek(&self, t: f64) -> Option<&FlatReference> {
+        self.entry(self.index(t)?)
+    }
+}
+
+/// The states of a helper's job.
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum JobState {
+    Queued,
+    Running,
+    Finished,
+}
+
+/// A helper's job: the table, how far to fill it, the stop request and the job's state.
+struct Job {
+    table: Arc<ReferenceTable>,
+    chunks: usize,
+    stop: AtomicBool,
+    state: Mutex<JobState>,
+    finished: Condvar,
+}
+
+impl Job {
+    fn run(&self) {
+        {
+            let mut s = self.state.lock().unwrap_or_else(|e| e.into_inner());
+            if *s != JobState::Queued {
+                return; // stopped before it started
+            }
+            *s = JobState::Running;
+        }
+        let stop = || self.stop.load(Ordering::Relaxed);
+        // A panicking map is left to the loop, which evaluates it on its own thread (the
+        // chunk stays claimed, so the loop computes it on the fly and the panic surfaces there).
+        let _ = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            for c in 0..self.chunks {
+                if stop() {
+                    break;
+                }
+                self.table.fill(c, stop);
+            }
+        }));
+        *self.state.lock().unwrap_or_else(|e| e.into_inner()) = JobState::Finished;
+        self.finished.notify_all();
+    }
+}
+
+/// A helper filling a table ahead of a run ([`super::Controller::prepare_ahead`]); dropping
+/// it (at the end of the run, however it ends: done, diverged, cancelled) stops the helper
+/// and waits for it to give up, which takes at most one map evaluation. Nothing runs on after
+/// the drop. `Ahead::default()` holds no helper.
+#[derive(Default)]
+pub struct Ahead {
+    job: Option<Arc<Job>>,
+}
+
+impl Ahead {
+    /// Starts a helper on rayon's global pool filling the chunks of `table`'s first `n`
+    /// grid points (call only from outside the pool: see [`super::Controller::prepare_ahead`]).
+    pub fn spawn(table: Arc<ReferenceTable>, n: usize) -> Self {
+        let chunks = table.chunks_for(n);
+        let job =
+            Arc::new(Job { table, chunks, stop: AtomicBool::new(false), state: Mutex::new(JobState::Queued), finished: Condvar::new() });
+        let j = job.clone();
+        rayon::spawn(move || j.run());
+        Ahead { job: Some(job) }
+    }
+
+    /// Whether a helper was started.
+    pub fn is_running(&self) -> bool {
+        self.job.is_some()
+    }
+}
+
+impl Drop for Ahead {
+    fn drop(&mut self) {
+        if let Some(job) = self.job.take() {
+            job.stop.store(true, Ordering::Relaxed);
+            let mut s = job.state.lock().unwrap_or_else(|e| e.into_inner());
+            if *s == JobState::Queued {
+                *s = JobState::Finished; // never started: it will return at once
+            }
+            while *s != JobState::Finished {
+                s = job.finished.wait(s).unwrap_or_else(|e| e.into_inner());
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    //! The lookup finds the entry libm's rounding finds; a run's results do not depend on who
+    //! fills the table or when (a slow helper, a fast one, none, one thread, a table kept
+    //! from an earlier run); a raised cancel flag stops the helper with the run.
+    use super::*;
+    use crate::cancel::NEVER;
+    use crate::control::geometric::{GeometricController, PaperMap, Variant};
+    use crate::control::{Controller, Gains};
+    use crate::dynamics::hybrid::HybridState;
+    use crate::params::Params;
+    use crate::sim::{run_into, SimOptions, SimRecord};
+    use crate::state::TautState;
+    use crate::trajectory::{Circle, Hover, Trajectory};
+    use nalgebra::Vector3;
+    use std::sync::atomic::AtomicUsize;
+    use std::thread::ThreadId;
+    use std::time::{Duration, Instant};
+
+    /// The index the table's lookup used to compute, with libm's `round` (the definition
+    /// [`ReferenceTable::index`] must reproduce).
+    fn index_by_round(tab: &ReferenceTable, t: f64) -> Option<usize> {
+        let x = (t - tab.t0) / tab.h;
+        let k = x.round();
+        (k >= 0.0 && (x - k).abs() < 1e-9 && (k as usize) < tab.len && tab.t0 + k * tab.h == t).then_some(k as usize)
+    }
+
+    #[test]
+    fn table_lookup_finds_the_entry_the_rounded_index_finds() {
+        let p = Params::paper();
+        let map: Arc<dyn ReferenceMap> = Arc::new(PaperMap { model: p, traj: Arc::new(Hover { point: Vector3::new(1.0, 2.0, 3.0) }) });
+        for (t0, h, n) in [(0.0, 1e-3, 40_001), (-0.25, 5e-4, 1_000), (3.0, 0.01, 7)] {
+            let tab = ReferenceTable::new(map.clone(), t0, h, n).unwrap();
+            let mut times: Vec<f64> = vec![f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -1e300, t0, t0 - h, t0 - 0.5 * h];
+            for k in [0usize, 1, 2, 3, n / 2, n - 2, n - 1, n, n + 1, 1 << 40] {
+                let tk = t0 + k as f64 * h;
+                for d in [0.0, 1e-13, -1e-13, 1e-10, -1e-10, 0.25, 0.5, -0.5, 0.7] {
+                    times.push(tk + d * h);
+                }
+                times.push(k as f64 * h); // off by the rounding of t0 + k h when t0 != 0
+            }
+            for t in times {
+                assert_eq!(tab.index(t), index_by_round(&tab, t), "t = {t:e} (t0 = {t0}, h = {h}, n = {n})");
+            }
+            // Every grid point is found, at its own index, and its entry is the map's value there.
+            for k in 0..n {
+                let t = t0 + k as f64 * h;
+                assert_eq!(tab.index(t), Some(k));
+                assert_eq!(tab.peek(t).is_some(), tab.entry(k).is_some());
+            }
+            let t = t0 + (n - 1) as f64 * h;
+            assert_eq!(format!("{:?}", tab.get(t).unwrap()), format!("{:?}", map.at(t)));
+        }
+    }
+
+    /// The paper's map of a circle, made slow (a busy wait per evaluation) on the loop's
+    /// thread or off it, counting the evaluations made off it, and raising `cancel` (if
+    /// given) at its first evaluation at or after `cancel_at`.
+    struct Timed {
+        inner: PaperMap,
+        loop_thread: Mutex<Option<ThreadId>>,
+        slow_on_loop: Duration,
+        slow_off_loop: Duration,
+        off_loop: AtomicUsize,
+        cancel: Option<(Arc<Cancel>, f64)>,
+    }
+
+    impl ReferenceMap for Timed {
+        fn at(&self, t: f64) -> FlatReference {
+            let on_loop = *self.loop_thread.lock().unwrap() == Some(std::thread::current().id());
+            if !on_loop {
+                self.off_loop.fetch_add(1, Ordering::Relaxed);
+            }
+            let wait = if on_loop { self.slow_on_loop } else { self.slow_off_loop };
+            let start = Instant::now();
+            while start.elapsed() < wait {
+                std::hint::spin_loop();
+            }
+            if let Some((c, at)) = &self.cancel {
+                if t >= *at {
+                    c.cancel();
+                }
+            }
+            self.inner.at(t)
+        }
+    }
+
+    fn timed(slow_on_loop: Duration, slow_off_loop: Duration, cancel: Option<(Arc<Cancel>, f64)>) -> Arc<Timed> {
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(1.0, 0.3));
+        Arc::new(Timed {
+            inner: PaperMap { model: Params::paper(), traj },
+            loop_thread: Mutex::new(None),
+            slow_on_loop,
+            slow_off_loop,
+            off_loop: AtomicUsize::new(0),
+            cancel,
+        })
+    }
+
+    fn controller(map: &Arc<Timed>, hold: bool) -> GeometricController {
+        let traj = map.inner.traj.clone();
+        let mut c = GeometricController::with_map(Params::paper(), traj, map.clone(), Gains::default(), Variant::Paper).unwrap();
+        c.set_hold_compensation(hold);
+        c
+    }
+
+    /// Runs `c` on the calling thread (marked as the loop's) and returns the record's text
+    /// (`{:?}` prints every f64 exactly: equal texts are equal bits).
+    fn run(map: &Timed, c: &mut GeometricController, opts: &SimOptions, cancel: &Cancel) -> (String, crate::error::Result<()>) {
+        *map.loop_thread.lock().unwrap() = Some(std::thread::current().id());
+        let mut rec = SimRecord::default();
+        let r = run_into(&Params::paper(), c, &HybridState::Taut(TautState::paper_initial()), opts, cancel, &mut rec);
+        (format!("{rec:?}"), r)
+    }
+
+    #[test]
+    fn a_run_is_the_same_bits_whoever_fills_the_table_and_when() {
+        let opts = SimOptions { duration: 2.0, ..Default::default() };
+        let us = Duration::from_micros(1);
+        for hold in [false, true] {
+            // Reference: one thread (a pool of 1, whose worker holds no helper and builds no
+            // table: every sample evaluates the map on the fly), and it spawns nothing.
+            let map = timed(Duration::ZERO, Duration::ZERO, None);
+            let (want, r) = crate::parallel::with_threads(Some(1), || run(&map, &mut controller(&map, hold), &opts, &NEVER)).unwrap();
+            r.unwrap();
+            assert_eq!(map.off_loop.load(Ordering::Relaxed), 0, "threads=1 evaluated the map off the loop's thread");
+            // A pool of 2: the same (the runs of a pool hold no helper either).
+            let (got, _) = crate::parallel::with_threads(Some(2), || run(&map, &mut controller(&map, hold), &opts, &NEVER)).unwrap();
+            assert!(got == want, "hold {hold}: a pool of 2 threads changed the run");
+            for (name, on_loop, off_loop) in [
+                ("slow helper", Duration::ZERO, 20 * us),
+                ("fast helper", 20 * us, Duration::ZERO),
+                ("even", Duration::ZERO, Duration::ZERO),
+            ] {
+                let map = timed(on_loop, off_loop, None);
+                let mut c = controller(&map, hold);
+                let (got, r) = run(&map, &mut c, &opts, &NEVER);
+                r.unwrap();
+                assert!(got == want, "hold {hold}, {name}: the run changed ({} maps off the loop)", map.off_loop.load(Ordering::Relaxed));
+                // The table kept in the controller (complete now, or partly filled) gives the
+                // same run again; so does one filled completely beforehand.
+                let (again, _) = run(&map, &mut c, &opts, &NEVER);
+                assert!(again == want, "hold {hold}, {name}: the kept table changed the run");
+                let mut full = controller(&map, hold);
+                full.prepare(0.0, opts.dt, 2000, &NEVER);
+                assert!(full.table().unwrap().is_filled(2001 + 2001 * usize::from(hold)));
+                assert!(run(&map, &mut full, &opts, &NEVER).0 == want, "hold {hold}, {name}: a full table changed the run");
+            }
+        }
+    }
+
+    #[test]
+    fn a_raised_cancel_flag_stops_the_helper_with_the_run() {
+        // A helper slow enough to need 40 001 × 50 µs = 2 s for the table; the map raises the
+        // flag at t = 0.5 s; the loop sees it within POLL_EVERY steps (a few ms: its own maps
+        // are fast) and returns. The helper must then have stopped: no evaluation after the
+        // return, and the table left incomplete.
+        let cancel = Arc::new(Cancel::new());
+        let map = timed(Duration::ZERO, Duration::from_micros(50), Some((cancel.clone(), 0.5)));
+        let mut c = controller(&map, false);
+        let opts = SimOptions { duration: 40.0, ..Default::default() };
+        let (_, r) = run(&map, &mut c, &opts, &cancel);
+        assert!(matches!(r, Err(crate::error::Error::Interrupted { .. })), "{r:?}");
+        let after = map.off_loop.load(Ordering::Relaxed);
+        std::thread::sleep(Duration::from_millis(30));
+        assert_eq!(map.off_loop.load(Ordering::Relaxed), after, "the helper went on after the run returned");
+        assert!(!c.table().unwrap().is_filled(40_001), "the helper filled the whole table");
+        // The partial table is a valid cache: a new run completes with the bits of a fresh one.
+        let map2 = timed(Duration::ZERO, Duration::ZERO, None);
+        let short = SimOptions { duration: 1.0, ..Default::default() };
+        let (want, _) = run(&map2, &mut controller(&map2, false), &short, &NEVER);
+        let (got, r) = run(&map2, &mut c, &short, &NEVER);
+        r.unwrap();
+        assert!(got == want, "a table left by a cancelled run changed a later run");
+    }
+}

@@ -111,7 +111,8 @@ fn bench(c: &mut Criterion) {
             simulate(&p, &mut warm, &x0, &opts).unwrap().len()
         })
     });
-    // A fresh controller per run: includes building the 40 001-entry table (rayon).
+    // A fresh controller per run: its 40 001-entry table is filled while the loop runs (a
+    // helper on the pool ahead of the loop, control/table.rs).
     let fresh = GeometricController::paper(p, traj.clone(), Gains::default()).unwrap();
     g.bench_function("fresh_controller", |b| {
         b.iter_batched(|| fresh.clone(), |mut c| simulate(&p, &mut c, &x0, &opts).unwrap().len(), BatchSize::LargeInput)

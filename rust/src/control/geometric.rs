@@ -401,9 +401,12 @@ impl Controller for GeometricController {
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
-        // A table entry's x_L is the trajectory's position itself (both flat maps copy it).
-        match self.table.as_ref().and_then(|tab| tab.peek(t)) {
-            Some(r) => Some(r.x_l),
+        // On the table's grid the map's x_L (from the table when filled), so that which
+        // samples a helper had reached changes nothing even for a map whose x_L is not the
+        // trajectory's position (the paper's and the exact maps copy it).
+        match self.table.as_ref().and_then(|tab| tab.on_grid(t)) {
+            Some(Some(r)) => Some(r.x_l),
+            Some(None) => Some(self.map.at(t).x_l),
             None => Some(self.traj.derivatives(t)[0]),
         }
     }

@@ -152,6 +152,12 @@ impl ReferenceTable {
         }
     }
 
+    /// `None` off the grid, else [`ReferenceTable::peek`]'s entry (`None` if not filled).
+    #[inline]
+    pub fn on_grid(&self, t: f64) -> Option<Option<&FlatReference>> {
+        self.index(t).map(|k| self.entry(k))
+    }
+
     /// [`ReferenceTable::get`] without filling anything.
     #[inline]
     pub fn peek(&self, t: f64) -> Option<&FlatReference> {

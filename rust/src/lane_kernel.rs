@@ -246,19 +246,20 @@ macro_rules! kernel {
             (State4 { q: qn, omega, rot, ..*y }, far)
         }
 
-        /// [`crate::math::reorthonormalize_lanes`]: at most 4 Newton–Schulz passes
-        /// `x ← x − (x/2)(xᵀx − I)`, each lane frozen once its error (max |entry|) is below
-        /// 1e-16 or above 0.1 (then flagged).
+        /// [`crate::math::reorthonormalize_lanes`]: at most
+        /// [`crate::math::NEWTON_SCHULZ_PASSES`] Newton–Schulz passes `x ← x − (x/2)(xᵀx − I)`,
+        /// each lane frozen once its error (max |entry|) is above 0.1 (then flagged, no pass),
+        /// or after the pass made at an error within [`crate::math::NEWTON_SCHULZ_LAST`].
         $(#[$attr])*
         fn reorthonormalize(r: &M) -> (M, Mask) {
-            let (far_limit, done_limit, half) = (splat(0.1), splat(1e-16), splat(0.5));
+            let (far_limit, last_limit, half) = (splat(0.1), splat(crate::math::NEWTON_SCHULZ_LAST), splat(0.5));
             let (mut far, mut done) = (no(), no());
             let mut x = *r;
-            for _ in 0..4 {
+            for _ in 0..crate::math::NEWTON_SCHULZ_PASSES {
                 let (e, err) = orthogonality(&x);
                 let now_far = and_not(gt(err, far_limit), done);
                 far = or(far, now_far);
-                done = or(or(done, now_far), lt(err, done_limit));
+                done = or(done, now_far);
                 if all(done) {
                     break;
                 }
@@ -273,6 +274,10 @@ macro_rules! kernel {
                     for j in 0..3 {
                         x[i][j] = select(done, x[i][j], sub(x[i][j], c[i][j]));
                     }
+                }
+                done = or(done, le(err, last_limit));
+                if all(done) {
+                    break;
                 }
             }
             (x, far)
@@ -486,6 +491,10 @@ pub mod portable {
         [a[0] < b[0], a[1] < b[1], a[2] < b[2], a[3] < b[3]]
     }
     #[inline(always)]
+    fn le(a: L, b: L) -> Mask {
+        [a[0] <= b[0], a[1] <= b[1], a[2] <= b[2], a[3] <= b[3]]
+    }
+    #[inline(always)]
     fn no() -> Mask {
         [false; 4]
     }
@@ -602,6 +611,11 @@ pub mod avx2 {
     #[inline]
     fn lt(a: L, b: L) -> Mask {
         _mm256_cmp_pd::<_CMP_LT_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn le(a: L, b: L) -> Mask {
+        _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
     }
     #[target_feature(enable = "avx2")]
     #[inline]

@@ -88,30 +88,58 @@ pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
     x
 }
 
+/// The most Newton–Schulz passes [`reorthonormalize_lanes`] makes: enough to reach the stop
+/// test from anywhere in its range (see there).
+pub const NEWTON_SCHULZ_PASSES: usize = 5;
+
+/// Below this error (max |entry| of `xᵀx − I`) one more Newton–Schulz pass reaches the
+/// rounding floor, so [`reorthonormalize_lanes`] makes that pass and stops (see there).
+pub const NEWTON_SCHULZ_LAST: f64 = 1e-8;
+
 /// The Newton–Schulz iterations of [`reorthonormalize`] on any scalar, lane by lane (one
 /// source for `f64` and dual numbers; [`crate::lane_kernel`] transcribes it): each lane
-/// stops where it would stop alone (error below 1e-16, or after 4 iterations), so a lane's
-/// bits are those of the scalar call. Returns the iterate and the mask of the lanes whose
-/// error exceeded 0.1 (their iterate is frozen there; the caller takes [`nearest_rotation`]
-/// of `r` for them, which has no lane form).
+/// stops where it would stop alone, so a lane's bits are those of the scalar call. Returns
+/// the iterate and the mask of the lanes whose error exceeded 0.1 (their iterate is frozen
+/// there; the caller takes [`nearest_rotation`] of `r` for them, which has no lane form).
+///
+/// The stop rule. Write `x = R (I + S)` (polar decomposition, `S` symmetric) and
+/// `e = xᵀx − I = 2S + S²`, with eigenvalues `λ`. A pass `x ← x − (x/2) e` gives
+/// `R (I + S)(I − S − S²/2)`, whose `e` has eigenvalues `λ' = −¾λ² + ¼λ³`, and moves `x` by
+/// `(x/2) e`. With `err = max |e_ij|`, `|λ| ≤ ‖e‖_F ≤ 3 err`. So:
+/// - `err ≤` [`NEWTON_SCHULZ_LAST`] (1e-8): after this one pass `|λ'| ≤ ¾ (3e-8)² < 7e-16`,
+///   the size of the rounding of `xᵀx − I` itself (a few ulp); a second pass would only trade
+///   rounding for rounding. The lane makes the pass and stops. (After an RK4 step `err` is
+///   ~1e-15: one `e`, one pass.)
+/// - `err > 0.1`: far; frozen and flagged.
+/// - between: pass and test again. From `|λ| ≤ 0.3` the `|λ|` after each pass are at most
+///   0.075, 4.3e-3, 1.4e-5, 1.5e-10, so the fifth `e` is below 1e-8 and the fifth pass
+///   ([`NEWTON_SCHULZ_PASSES`]) reaches the floor: every lane not flagged far ends there.
+///
+/// (The earlier rule stopped below 1e-16, under the rounding floor of `e`, so it made every
+/// pass it was allowed, 4, after each RK4 step.)
 #[inline]
 pub fn reorthonormalize_lanes<T: SimdRealField + Copy>(r: &Matrix3<T>) -> (Matrix3<T>, T::SimdBool) {
     let one = T::one();
     let no = one.simd_ne(one);
-    let (far_limit, done_limit): (T, T) = (c(0.1), c(1e-16));
+    let (far_limit, last_limit): (T, T) = (c(0.1), c(NEWTON_SCHULZ_LAST));
     let (mut far, mut done) = (no, no);
     let mut x = *r;
-    for _ in 0..4 {
+    for _ in 0..NEWTON_SCHULZ_PASSES {
         let e = x.transpose() * x - Matrix3::identity();
         let err = e.amax();
         let now_far = err.simd_gt(far_limit) & !done;
         far = far | now_far;
-        done = done | now_far | err.simd_lt(done_limit);
+        done = done | now_far;
         if done.all() {
             break;
         }
         let next = x - x * c::<T>(0.5) * e;
         x = x.zip_map(&next, |old, new| old.select(done, new));
+        // This pass was the last one for the lanes that were within `last_limit`.
+        done = done | err.simd_le(last_limit);
+        if done.all() {
+            break;
+        }
     }
     (x, far)
 }
@@ -174,6 +202,82 @@ mod tests {
         let svd_tol = rounding_bound(12.0, 1.0, 8.0);
         assert_relative_eq!(a, b, epsilon = ns_tol + svd_tol);
         assert!(a.determinant() > 0.0);
+    }
+
+    /// The stop rule of [`reorthonormalize_lanes`] on many random `x = R (I + S)` (`S`
+    /// symmetric, scaled so that `max |xᵀx − I|` is a chosen size, on both sides of
+    /// [`NEWTON_SCHULZ_LAST`]): the result is orthogonal to the rounding floor, is the SVD
+    /// polar factor of `x` and the result of the earlier rule (4 passes, stop below 1e-16) to
+    /// the bounds derived below, and within `NEWTON_SCHULZ_LAST` it is exactly one pass.
+    #[test]
+    fn newton_schulz_stop_rule_reaches_the_rounding_floor_and_the_polar_factor() {
+        use rand::{rngs::StdRng, Rng, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(15);
+        // The earlier rule, for comparison.
+        let four_passes = |r: &Matrix3<f64>| {
+            let mut x = *r;
+            for _ in 0..4 {
+                let e = x.transpose() * x - Matrix3::identity();
+                if e.amax() < 1e-16 {
+                    break;
+                }
+                x -= x * 0.5 * e;
+            }
+            x
+        };
+        // Truncation: the last pass starts at err <= 1e-8, so the eigenvalues of e after it
+        // are at most (3/4)(3 err)^2 (see reorthonormalize_lanes); x's distance from its polar
+        // factor is half that (e = 2S + S^2).
+        let truncation = 0.75 * (3.0 * NEWTON_SCHULZ_LAST).powi(2);
+        // Rounding of the last pass and of the check, as in the test above.
+        let ns_tol = rounding_bound(9.0, 1.0, 2.0);
+        // Each pass rounds x by a few ulp (x e: 3 ops on |e| < 1, the subtraction: 1 op on
+        // |x| ~ 1); that moves the polar factor as much (its derivative at SO(3) has norm
+        // <= 1) and later passes keep it: the drift of `passes` passes.
+        let drift = |passes: f64| passes * rounding_bound(4.0, 1.0, 2.0);
+        // The SVD's U D Vᵀ, as in the test above.
+        let svd_tol = rounding_bound(12.0, 1.0, 8.0);
+        let sizes = [1e-16, 1e-14, 1e-12, 1e-10, 3e-9, 0.99e-8, 1.01e-8, 3e-8, 1e-6, 1e-4, 1e-3, 1e-2, 0.09];
+        for &size in &sizes {
+            for _ in 0..200 {
+                let r = rot_z(rng.random_range(-3.0..3.0)) * rot_x(rng.random_range(-3.0..3.0)) * rot_z(rng.random_range(-3.0..3.0));
+                let a: Matrix3<f64> = Matrix3::from_fn(|_, _| rng.random_range(-1.0..1.0));
+                let a = (a + a.transpose()) * 0.5;
+                // e = 2tA + t^2 A^2: t from the linear part, then one correction for the square.
+                let mut t = size / (2.0 * a.amax());
+                t *= size / (2.0 * t * a + t * t * a * a).amax();
+                let x = r * (Matrix3::identity() + a * t);
+                let err = orthogonality_error(&x);
+                // The sizes next to the limit stay on their side of it (x's own rounding is
+                // ~1e-16, far below the 1 % margin).
+                if size == 0.99e-8 {
+                    assert!(err <= NEWTON_SCHULZ_LAST, "{err}");
+                }
+                if size == 1.01e-8 {
+                    assert!(err > NEWTON_SCHULZ_LAST, "{err}");
+                }
+                let (y, far) = reorthonormalize_lanes(&x);
+                assert!(!far, "size {size}: err {err}");
+                assert!(orthogonality_error(&y) <= truncation + ns_tol, "size {size}: {}", orthogonality_error(&y));
+                assert!(y.determinant() > 0.0);
+                let polar = nearest_rotation(&x).unwrap();
+                let passes = NEWTON_SCHULZ_PASSES as f64;
+                assert_relative_eq!(y, polar, epsilon = truncation / 2.0 + ns_tol + drift(passes) + svd_tol);
+                if size <= 1e-3 {
+                    // The earlier rule reaches the floor in 4 passes from here (3e-3 -> 7e-6
+                    // -> 4e-11 -> floor): both are the polar factor, each to its own bounds.
+                    assert_relative_eq!(y, four_passes(&x), epsilon = truncation / 2.0 + 2.0 * (ns_tol + drift(passes)));
+                }
+                if err <= NEWTON_SCHULZ_LAST {
+                    // Exactly one pass, bit for bit.
+                    let e = x.transpose() * x - Matrix3::identity();
+                    assert_eq!(y, x - x * 0.5 * e, "size {size}");
+                }
+            }
+        }
+        // Above 0.1: flagged far (the caller takes the SVD).
+        let x = rot_x(0.3) * (Matrix3::identity() + Matrix3::from_diagonal(&Vector3::new(0.06, 0.0, 0.0)));
+        assert!(reorthonormalize_lanes(&x).1);
     }
 
     #[test]

@@ -4,17 +4,34 @@
 use crate::state::TautState;
 
 /// One classic RK4 step of `ẋ = F(x)` on any state with an `axpy`, without projection.
-#[inline]
+#[inline(always)]
 pub fn rk4<S, F>(s: &S, dt: f64, mut rhs: F) -> S
 where
     S: Axpy,
     F: FnMut(&S) -> S,
 {
-    let k1 = rhs(s);
-    let k2 = rhs(&s.axpy(0.5 * dt, &k1));
-    let k3 = rhs(&s.axpy(0.5 * dt, &k2));
-    let k4 = rhs(&s.axpy(dt, &k3));
-    s.rk4_sum(dt / 6.0, dt / 3.0, [&k1, &k2, &k3, &k4])
+    rk4_with(
+        s,
+        dt,
+        #[inline(always)]
+        |x| (rhs(x), ()),
+    )
+    .0
+}
+
+/// [`rk4`] with a right-hand side that also returns a by-product of its evaluation (the
+/// taut derivative's cable tension): the step and the by-product of the first stage (at `s`).
+#[inline(always)]
+pub fn rk4_with<S, A, F>(s: &S, dt: f64, mut rhs: F) -> (S, A)
+where
+    S: Axpy,
+    F: FnMut(&S) -> (S, A),
+{
+    let (k1, first) = rhs(s);
+    let k2 = rhs(&s.axpy(0.5 * dt, &k1)).0;
+    let k3 = rhs(&s.axpy(0.5 * dt, &k2)).0;
+    let k4 = rhs(&s.axpy(dt, &k3)).0;
+    (s.rk4_sum(dt / 6.0, dt / 3.0, [&k1, &k2, &k3, &k4]), first)
 }
 
 /// States that RK4 can combine: `self + h d`.

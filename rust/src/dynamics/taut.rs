@@ -201,22 +201,27 @@ pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vect
 #[inline]
 pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
     let u = Held::new(p, thrust, moment, None);
-    crate::integrate::rk4(s, dt, |x| taut_derivative_held(p, &u, x, None).0)
+    crate::integrate::rk4(
+        s,
+        dt,
+        #[inline(always)]
+        |x| taut_derivative_held(p, &u, x, None).0,
+    )
 }
 
 /// [`step_taut`] that also returns the cable tension (N) at the start of the step, which
 /// RK4's first stage computes anyway (the same bits as [`tension`] there).
 #[inline]
 pub fn step_taut_with_tension(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> (TautState, f64) {
-    let mut first = None;
     let p = &p.cast::<f64>();
     let u = Held::new(p, thrust, moment, None);
-    let y = crate::integrate::rk4(s, dt, |x| {
-        let (d, t) = taut_derivative_held(p, &u, x, None);
-        first.get_or_insert(t);
-        d
-    });
-    (y.project(), first.unwrap_or(f64::NAN))
+    let (y, tension) = crate::integrate::rk4_with(
+        s,
+        dt,
+        #[inline(always)]
+        |x| taut_derivative_held(p, &u, x, None),
+    );
+    (y.project(), tension)
 }
 
 #[cfg(test)]

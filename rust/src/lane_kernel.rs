@@ -658,3 +658,48 @@ pub mod avx2 {
 
     kernel!(#[target_feature(enable = "avx2")] #[inline]);
 }
+
+#[cfg(test)]
+mod tests {
+    //! The lanes of one group stop their Newton–Schulz passes at different passes (each where
+    //! it would stop alone): a group whose RK4 rotations are at errors on both sides of
+    //! [`crate::math::NEWTON_SCHULZ_LAST`] (and one far) gives the scalar step's bits.
+    use crate::dynamics::step_taut;
+    use crate::dynamics::taut::rk4_taut;
+    use crate::lanes::{pack_inputs, pack_params, step_rows, Kernel, LANES};
+    use crate::math::{orthogonality_error, rot_x, NEWTON_SCHULZ_LAST};
+    use crate::params::Params;
+    use crate::state::{TautState, STATE_DIM};
+    use nalgebra::Vector3;
+
+    #[test]
+    fn lanes_stopping_at_different_passes_equal_the_scalar_step() {
+        let p = Params::paper();
+        let dt = 0.02;
+        // Spins giving RK4 rotation errors from below 1e-8 to far (checked below).
+        let spins = [0.0, 10.0, 60.0, 400.0];
+        let mut s = [TautState::paper_initial(); LANES];
+        for (x, w) in s.iter_mut().zip(spins) {
+            x.rot = rot_x(0.3);
+            x.big_omega = Vector3::new(w, 0.2 * w, -0.1 * w);
+        }
+        let u = [(5.0, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
+        let errs: Vec<f64> = s.iter().map(|x| orthogonality_error(&rk4_taut(&p.cast::<f64>(), x, u[0].0, &u[0].1, dt).rot)).collect();
+        // One pass, then two at ~1e-6 and three or four at ~0.04, then the SVD.
+        assert!(errs[0] <= NEWTON_SCHULZ_LAST, "{errs:?}");
+        assert!(errs[1..3].iter().all(|&e| e > NEWTON_SCHULZ_LAST && e <= 0.1), "{errs:?}");
+        assert!(errs[3] > 0.1, "{errs:?}");
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let (f, m) = pack_inputs(&u);
+        let p4 = pack_params([&p; LANES]);
+        for kernel in [Kernel::Auto, Kernel::Portable] {
+            let mut y = vec![0.0; rows.len()];
+            assert_eq!(step_rows(kernel, &p4, &rows, f, &m, dt, &mut y), [false, false, false, true]);
+            for k in 0..3 {
+                let one = step_taut(&p, &s[k], u[k].0, &u[k].1, dt).to_array();
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&y[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
+            }
+        }
+    }
+}

@@ -92,7 +92,7 @@ pub fn hat_q2<T: Real>(q: &Vector3<T>, a: &Vector3<T>) -> Vector3<T> {
 /// Step 4 (eq. 27-30): `v = m_Q L (u∥ + u⊥)`, the thrust `f = v · R e3` (N) and the commanded
 /// attitude `R_c = [b1c, b3c × b1c, b3c]` with `b3c = v/‖v‖` and `b1c` from the heading
 /// `b1d` (world, unit; `heading` names it in the error when b3c is parallel to it).
-#[inline]
+#[inline(always)]
 pub fn thrust_and_attitude<T: Real>(
     model: &ParamsOf<T>,
     s: &TautState<T>,
@@ -135,7 +135,7 @@ fn feedforward_of<T: Real>(s: &TautState<T>, rc: &Matrix3<T>, om_c: &Vector3<T>,
 /// bit (each entry is the same three products, commuted, summed in the same order), so
 /// [`attitude_error`]'s `½ vee(R_cᵀR − RᵀR_c)` is `½ (rc₁₂ − rc₂₁, rc₂₀ − rc₀₂, rc₀₁ − rc₁₀)`
 /// exactly (its `vee` of the skew difference doubles and halves, both exact).
-#[inline]
+#[inline(always)]
 pub fn attitude_wrench<T: Real>(
     g: &GainsOf<T>,
     s: &TautState<T>,
@@ -153,7 +153,7 @@ pub fn attitude_wrench<T: Real>(
 
 /// Step 5 (eq. 31, expanded): `M = Ω × JΩ + J W2c + m_Q [−(q·W1) + ρ·W2c + L (q·u∥) + s] ρ`
 /// (N m, body), i.e. `Ω×JΩ + A21 W1 + A22 W2c − G2 u∥ − d2`.
-#[inline]
+#[inline(always)]
 pub fn moment<T: Real>(
     model: &ParamsOf<T>,
     s: &TautState<T>,

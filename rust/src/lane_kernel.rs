@@ -246,19 +246,20 @@ macro_rules! kernel {
             (State4 { q: qn, omega, rot, ..*y }, far)
         }
 
-        /// [`crate::math::reorthonormalize_lanes`]: at most 4 Newton–Schulz passes
-        /// `x ← x − (x/2)(xᵀx − I)`, each lane frozen once its error (max |entry|) is below
-        /// 1e-16 or above 0.1 (then flagged).
+        /// [`crate::math::reorthonormalize_lanes`]: at most
+        /// [`crate::math::NEWTON_SCHULZ_PASSES`] Newton–Schulz passes `x ← x − (x/2)(xᵀx − I)`,
+        /// each lane frozen once its error (max |entry|) is above 0.1 (then flagged, no pass),
+        /// or after the pass made at an error within [`crate::math::NEWTON_SCHULZ_LAST`].
         $(#[$attr])*
         fn reorthonormalize(r: &M) -> (M, Mask) {
-            let (far_limit, done_limit, half) = (splat(0.1), splat(1e-16), splat(0.5));
+            let (far_limit, last_limit, half) = (splat(0.1), splat(crate::math::NEWTON_SCHULZ_LAST), splat(0.5));
             let (mut far, mut done) = (no(), no());
             let mut x = *r;
-            for _ in 0..4 {
+            for _ in 0..crate::math::NEWTON_SCHULZ_PASSES {
                 let (e, err) = orthogonality(&x);
                 let now_far = and_not(gt(err, far_limit), done);
                 far = or(far, now_far);
-                done = or(or(done, now_far), lt(err, done_limit));
+                done = or(done, now_far);
                 if all(done) {
                     break;
                 }
@@ -273,6 +274,10 @@ macro_rules! kernel {
                     for j in 0..3 {
                         x[i][j] = select(done, x[i][j], sub(x[i][j], c[i][j]));
                     }
+                }
+                done = or(done, le(err, last_limit));
+                if all(done) {
+                    break;
                 }
             }
             (x, far)
@@ -486,6 +491,10 @@ pub mod portable {
         [a[0] < b[0], a[1] < b[1], a[2] < b[2], a[3] < b[3]]
     }
     #[inline(always)]
+    fn le(a: L, b: L) -> Mask {
+        [a[0] <= b[0], a[1] <= b[1], a[2] <= b[2], a[3] <= b[3]]
+    }
+    #[inline(always)]
     fn no() -> Mask {
         [false; 4]
     }
@@ -605,6 +614,11 @@ pub mod avx2 {
     }
     #[target_feature(enable = "avx2")]
     #[inline]
+    fn le(a: L, b: L) -> Mask {
+        _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
+    }
+    #[target_feature(enable = "avx2")]
+    #[inline]
     fn no() -> Mask {
         _mm256_setzero_pd()
     }
@@ -643,4 +657,49 @@ pub mod avx2 {
     }
 
     kernel!(#[target_feature(enable = "avx2")] #[inline]);
+}
+
+#[cfg(test)]
+mod tests {
+    //! The lanes of one group stop their Newton–Schulz passes at different passes (each where
+    //! it would stop alone): a group whose RK4 rotations are at errors on both sides of
+    //! [`crate::math::NEWTON_SCHULZ_LAST`] (and one far) gives the scalar step's bits.
+    use crate::dynamics::step_taut;
+    use crate::dynamics::taut::rk4_taut;
+    use crate::lanes::{pack_inputs, pack_params, step_rows, Kernel, LANES};
+    use crate::math::{orthogonality_error, rot_x, NEWTON_SCHULZ_LAST};
+    use crate::params::Params;
+    use crate::state::{TautState, STATE_DIM};
+    use nalgebra::Vector3;
+
+    #[test]
+    fn lanes_stopping_at_different_passes_equal_the_scalar_step() {
+        let p = Params::paper();
+        let dt = 0.02;
+        // Spins giving RK4 rotation errors from below 1e-8 to far (checked below).
+        let spins = [0.0, 10.0, 60.0, 400.0];
+        let mut s = [TautState::paper_initial(); LANES];
+        for (x, w) in s.iter_mut().zip(spins) {
+            x.rot = rot_x(0.3);
+            x.big_omega = Vector3::new(w, 0.2 * w, -0.1 * w);
+        }
+        let u = [(5.0, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
+        let errs: Vec<f64> = s.iter().map(|x| orthogonality_error(&rk4_taut(&p.cast::<f64>(), x, u[0].0, &u[0].1, dt).rot)).collect();
+        // One pass, then two at ~1e-6 and three or four at ~0.04, then the SVD.
+        assert!(errs[0] <= NEWTON_SCHULZ_LAST, "{errs:?}");
+        assert!(errs[1..3].iter().all(|&e| e > NEWTON_SCHULZ_LAST && e <= 0.1), "{errs:?}");
+        assert!(errs[3] > 0.1, "{errs:?}");
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let (f, m) = pack_inputs(&u);
+        let p4 = pack_params([&p; LANES]);
+        for kernel in [Kernel::Auto, Kernel::Portable] {
+            let mut y = vec![0.0; rows.len()];
+            assert_eq!(step_rows(kernel, &p4, &rows, f, &m, dt, &mut y), [false, false, false, true]);
+            for k in 0..3 {
+                let one = step_taut(&p, &s[k], u[k].0, &u[k].1, dt).to_array();
+                let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                assert_eq!(bits(&y[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
+            }
+        }
+    }
 }

@@ -584,7 +584,7 @@ def _timed_runs(S: _Setup, plan: Plan, duration: float, freq: float = F_MAIN,
 def _row_run(S: _Setup, plan: Plan) -> Row:
     cells = _timed_runs(S, plan, plan.run_s, rounds=max(3, plan.rounds // 2))
     return Row("run", f"a {plan.run_s:g} s paper run (C_O, 1 ms)", cells,
-               "`oq.simulate` with a fresh controller (its feed-forward table built in the run, "
+               "`oq.simulate` with a fresh controller (its feed-forward table filled during the run, "
                "every step recorded); NumPy: `reference.simulate`; MuJoCo: the Python loop of "
                "the closed-loop row; udaan: `simulate(tf)`")
 
@@ -914,7 +914,7 @@ RUST_TARGETS = (
     ("flat_map_zero_offset", "flat map, r = 0 (one pass)", None),
     ("trajectory_derivatives", "Circle: 7 derivatives", None),
     ("exact_map_eval_with_derivatives", "exact flat map, one evaluation", None),
-    ("simulate_40s/fresh_controller", "40 s paper run, fresh controller (table built in the run)", None),
+    ("simulate_40s/fresh_controller", "40 s paper run, fresh controller (table filled during the run)", None),
     ("simulate_40s/table_reused", "40 s paper run, table reused, every step recorded", None),
     ("simulate_40s/table_reused_record_every_1000", "40 s paper run, table reused, every 1000th step recorded", None),
     ("batch_step_1000/scalar_serial", "N = 1000 batch step, one system at a time, serial", None),

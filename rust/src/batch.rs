@@ -6,6 +6,7 @@ use crate::cancel::Cancel;
 use crate::dynamics::step_taut;
 use crate::dynamics::taut_derivative;
 use crate::error::{check_finite, Error, Result};
+use crate::lane_kernel;
 use crate::lanes::{self, Kernel, LANES};
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
@@ -291,24 +292,47 @@ pub fn step_many_params_kernel(
     u.check(n)?;
     check_params(params, n)?;
     check_out(out, n, STATE_DIM)?;
-    let plant = |i: usize| &params[if params.len() == 1 { 0 } else { i }];
-    let scalar = |i: usize, row: &mut [f64]| {
-        let s = read_state(states, i, n > 1)?;
-        let (f, m) = u.get(i);
-        step_taut(plant(i), &s, f, &m, dt).write_to(row);
-        check_output("step", row, i, n > 1)
-    };
-    let Some(kernel) = kernel else {
-        return for_each_system(out, STATE_DIM, parallel, cancel, scalar);
-    };
-    let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
-    for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
-        by_lanes(first, rows, &scalar, |i, out| {
-            let p4 = shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
-            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
-            lanes::step_rows(kernel, &p4, &states[i * STATE_DIM..], f, &m, dt, out)
+    let shared = (params.len() == 1 && kernel.is_some()).then(|| lanes::pack_params([&params[0]; LANES]));
+    let step = StepRows { params, u, dt, kernel, shared, batch: n > 1 };
+    for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| step.run(first, &states[first * STATE_DIM..][..rows.len()], rows))
+}
+
+/// One RK4 step of the rows of a chunk, for [`step_many_params_kernel`] and
+/// [`step_in_place_with`]: the same work whichever buffer the input rows are read from.
+struct StepRows<'a> {
+    params: &'a [Params],
+    u: Inputs<'a>,
+    dt: f64,
+    kernel: Option<Kernel>,
+    /// The shared parameters packed once per call (`params.len() == 1`, lane path).
+    shared: Option<lane_kernel::Soa>,
+    batch: bool,
+}
+
+impl StepRows<'_> {
+    /// Steps systems `first..` from their rows `x` into `out` (as many rows): on lanes of 4
+    /// ([`by_lanes`]) when a kernel is chosen, else one system at a time; errors name the
+    /// system's index in the whole batch.
+    fn run(&self, first: usize, x: &[f64], out: &mut [f64]) -> Result<()> {
+        let plant = |i: usize| &self.params[if self.params.len() == 1 { 0 } else { i }];
+        let scalar = |i: usize, row: &mut [f64]| {
+            let s = read_state(x, i - first, false).map_err(|e| prefix(e, i, self.batch))?;
+            let (f, m) = self.u.get(i);
+            step_taut(plant(i), &s, f, &m, self.dt).write_to(row);
+            check_output("step", row, i, self.batch)
+        };
+        let Some(kernel) = self.kernel else {
+            for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
+                scalar(first + k, row)?;
+            }
+            return Ok(());
+        };
+        by_lanes(first, out, &scalar, |i, out| {
+            let p4 = self.shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
+            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| self.u.get(i + k)));
+            lanes::step_rows(kernel, &p4, &x[(i - first) * STATE_DIM..], f, &m, self.dt, out)
         })
-    })
+    }
 }
 
 /// Steps `N` systems in place: every row of `states` `(N, 24)` is replaced by one RK4 step
@@ -330,14 +354,24 @@ pub fn step_in_place(params: &[Params], states: &mut [f64], u: Inputs<'_>, dt: f
         if next.capacity() > 4 * states.len().max(STATE_DIM * CHUNK) {
             *next = Vec::new();
         }
-        next.clear();
-        next.resize(states.len(), 0.0);
+        // Its contents are never read before each chunk's copy overwrites them.
+        if next.len() != states.len() {
+            next.clear();
+            next.resize(states.len(), 0.0);
+        }
         step_in_place_with(params, states, next, u, dt, parallel, cancel)
     })
 }
 
 /// [`step_in_place`] with the caller's scratch rows `next` (same length as `states`), for
 /// callers that keep one per batch.
+///
+/// One pass, chunk by chunk (in parallel when `parallel`): a chunk's rows are first copied
+/// into `next` (while they are in cache), then stepped from there back into `states`. Every
+/// chunk makes its copy, even one that a raised `cancel` stops, so on any error `next` holds
+/// every original row and is copied back: nothing has changed. (Stepping into `next` and
+/// copying all of it back afterwards cost a second pass over both buffers, and, in
+/// parallel, a second hand-off to the pool and a second wait for its slowest thread.)
 pub fn step_in_place_with(
     params: &[Params],
     states: &mut [f64],
@@ -347,16 +381,43 @@ pub fn step_in_place_with(
     parallel: bool,
     cancel: &Cancel,
 ) -> Result<()> {
-    step_many_params(params, states, u, dt, next, parallel, cancel)?;
-    // The copy back in parallel too: serial, this pass over 2·N·192 bytes ran on one core while
-    // the other waited (Amdahl: a serial part of s caps 2 threads at 2/(1 + s)).
-    if parallel {
-        let len = STATE_DIM * chunk_rows(states.len() / STATE_DIM);
-        states.par_chunks_mut(len).zip(next.par_chunks(len)).for_each(|(a, b)| a.copy_from_slice(b));
+    crate::error::check_positive("dt", dt)?;
+    let n = count(states)?;
+    u.check(n)?;
+    check_params(params, n)?;
+    check_out(next, n, STATE_DIM)?;
+    let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
+    let step = StepRows { params, u, dt, kernel: Some(Kernel::Auto), shared, batch: n > 1 };
+    let rows = if parallel { chunk_rows(n) } else { CHUNK };
+    let run = |(c, (x, old)): (usize, (&mut [f64], &mut [f64]))| -> Result<()> {
+        old.copy_from_slice(x);
+        cancel.check(0.0, c * rows)?;
+        step.run(c * rows, old, x)
+    };
+    let len = STATE_DIM * rows;
+    // The first failing chunk and its error, and how many leading rows' entries may have
+    // changed: all of them in parallel (every chunk runs), up to that chunk's end when serial.
+    let (first_err, changed) = if parallel {
+        let first_err = states
+            .par_chunks_mut(len)
+            .zip(next.par_chunks_mut(len))
+            .enumerate()
+            .filter_map(|(c, pair)| run((c, pair)).err().map(|e| (c, e)))
+            .min_by_key(|(c, _)| *c);
+        (first_err, states.len())
     } else {
-        states.copy_from_slice(next);
+        let first_err =
+            states.chunks_mut(len).zip(next.chunks_mut(len)).enumerate().find_map(|(c, pair)| run((c, pair)).err().map(|e| (c, e)));
+        let changed = first_err.as_ref().map_or(0, |(c, _)| ((c + 1) * len).min(states.len()));
+        (first_err, changed)
+    };
+    match first_err {
+        None => Ok(()),
+        Some((_, e)) => {
+            states[..changed].copy_from_slice(&next[..changed]);
+            Err(e)
+        }
     }
-    Ok(())
 }
 
 thread_local! {
@@ -555,6 +616,55 @@ mod tests {
         // Both sides of each bound were exercised: inside f = 0.5, 0.99 (and 1.01 for ω·q,
         // whose bound is tol·|ω| ≈ 3.6 tol); outside the rest and the reflection.
         assert_eq!(refused, 6, "{refused} of {} cases refused", cases.len());
+    }
+
+    /// Stepping in place gives `step_many`'s bits and errors, serial or parallel, and on an
+    /// error (a bad row in a later chunk, an overflowing row, a raised cancel) leaves every
+    /// row as it was: the rows already stepped are restored from their copies.
+    #[test]
+    fn in_place_steps_equal_step_many_and_change_nothing_on_error() {
+        let p = [Params::paper()];
+        let n = 1000;
+        let mut x = vec![0.0; n * STATE_DIM];
+        for i in 0..n {
+            let mut s = TautState::paper_initial();
+            s.rot = rot_x(1e-3 * i as f64);
+            s.big_omega = Vector3::new(0.1, -0.02, 1e-3 * i as f64);
+            s.write_to(&mut x[i * STATE_DIM..]);
+        }
+        let thrust: Vec<f64> = (0..n).map(|i| 5.0 + 1e-3 * i as f64).collect();
+        let u = Inputs { thrust: &thrust, moment: &[1e-3, 0.0, -1e-3] };
+        let never = &crate::cancel::NEVER;
+        let mut want = vec![0.0; x.len()];
+        step_many(&p[0], &x, u, 1e-3, &mut want, false, never).unwrap();
+        let stop = Cancel::new();
+        stop.cancel();
+        for parallel in [false, true] {
+            let (mut y, mut next) = (x.clone(), vec![0.0; x.len()]);
+            step_in_place_with(&p, &mut y, &mut next, u, 1e-3, parallel, never).unwrap();
+            assert_eq!(bits(&y), bits(&want), "parallel {parallel}");
+            let mut y = x.clone();
+            step_in_place(&p, &mut y, u, 1e-3, parallel, never).unwrap();
+            assert_eq!(bits(&y), bits(&want), "parallel {parallel}");
+            // Row 700 off the manifold, row 900 overflowing: the first is reported (as by
+            // step_many), nothing changed; then, with 700 fixed, the overflow.
+            let mut bad = x.clone();
+            bad[700 * STATE_DIM + 6] = 2.0;
+            bad[900 * STATE_DIM + 21] = 1e200;
+            for _ in 0..2 {
+                let mut out = vec![0.0; x.len()];
+                let expect = step_many(&p[0], &bad, u, 1e-3, &mut out, parallel, never).unwrap_err().to_string();
+                let mut y = bad.clone();
+                let e = step_in_place_with(&p, &mut y, &mut next, u, 1e-3, parallel, never).unwrap_err();
+                assert_eq!(e.to_string(), expect);
+                assert_eq!(bits(&y), bits(&bad), "parallel {parallel}: {e}");
+                bad[700 * STATE_DIM + 6] = x[700 * STATE_DIM + 6];
+            }
+            let mut y = x.clone();
+            let e = step_in_place_with(&p, &mut y, &mut next, u, 1e-3, parallel, &stop).unwrap_err();
+            assert!(matches!(e, Error::Interrupted { .. }), "{e}");
+            assert_eq!(bits(&y), bits(&x));
+        }
     }
 
     #[test]

@@ -27,11 +27,17 @@ pub const MAX_THREADS: usize = 4096;
 
 /// Runs `f` on a pool of `threads` threads (`None`: rayon's global pool, every core).
 /// Pools are built once per thread count and reused (building one costs ~0.2 ms).
+///
+/// Called from outside any pool, `f` is handed to the pool once and runs there whole, so
+/// its parallel loops start from inside (each parallel loop started from outside a pool is
+/// a hand-off of its own, several microseconds: waking a worker, and waking the caller at
+/// the end). Inside a pool, `None` runs `f` right there, on that pool.
 pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Send) -> Result<R> {
     use std::collections::HashMap;
     use std::sync::{Arc, Mutex, OnceLock};
     static POOLS: OnceLock<Mutex<HashMap<usize, Arc<rayon::ThreadPool>>>> = OnceLock::new();
     match threads {
+        None if rayon::current_thread_index().is_none() => Ok(rayon::scope(|_| f())),
         None => Ok(f()),
         Some(0) => Err(Error::invalid("threads", 0, "None or an integer >= 1")),
         Some(k) if k > MAX_THREADS => Err(Error::invalid("threads", k, format!("at most {MAX_THREADS}"))),
@@ -56,6 +62,19 @@ pub fn with_threads<R: Send>(threads: Option<usize>, f: impl FnOnce() -> R + Sen
     }
 }
 
+/// Runs `f(parallel)` for a batch: on the calling thread with `parallel` false when the
+/// batch is not `big` enough to share or `threads` is 1 (no hand-off to a pool: a 1-thread
+/// pool computes the same as the caller would, a hand-off later), else in [`with_threads`]
+/// with `parallel` true. Refuses a bad `threads` either way.
+pub fn run_batch<R: Send>(threads: Option<usize>, big: bool, f: impl FnOnce(bool) -> R + Send) -> Result<R> {
+    match threads {
+        Some(k) if k == 0 || k > MAX_THREADS => with_threads(threads, || f(false)),
+        Some(1) => Ok(f(false)),
+        _ if !big => Ok(f(false)),
+        _ => with_threads(threads, || f(true)),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -72,5 +91,24 @@ mod tests {
             }
         }
         assert_eq!(with_threads(Some(2), || task_rows(256, 1, 16, 1)).unwrap(), 8);
+    }
+
+    /// `None` from outside a pool runs on the global pool (its worker), from inside a pool
+    /// on that pool; `run_batch` runs serially on the caller for 1 thread or a small batch,
+    /// on a `k`-thread pool otherwise, and refuses what `with_threads` refuses.
+    #[test]
+    fn calls_run_where_their_thread_count_says() {
+        let global = rayon::current_num_threads(); // outside any pool: the global pool's
+        assert_eq!(with_threads(None, || (rayon::current_thread_index().is_some(), rayon::current_num_threads())).unwrap(), (true, global));
+        assert_eq!(with_threads(Some(3), || with_threads(None, rayon::current_num_threads).unwrap()).unwrap(), 3);
+        let here = || (rayon::current_thread_index(), rayon::current_num_threads());
+        let caller = here();
+        assert_eq!(run_batch(Some(1), true, |p| (p, here())).unwrap(), (false, caller));
+        assert_eq!(run_batch(None, false, |p| (p, here())).unwrap(), (false, caller));
+        let (p, (index, k)) = run_batch(Some(3), true, |p| (p, here())).unwrap();
+        assert!(p && index.is_some() && k == 3);
+        for bad in [0, MAX_THREADS + 1] {
+            assert!(run_batch(Some(bad), false, |_| ()).unwrap_err().to_string().starts_with("threads"));
+        }
     }
 }

@@ -256,9 +256,10 @@ pub fn step_inplace<'py>(
     let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     interrupt::run(py, shape[0] as f64, |cancel| {
-        offsetquad::parallel::with_threads(threads, || match next {
-            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, true, cancel),
-            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, true, cancel),
+        let big = shape[0] >= offsetquad::state::PARALLEL_MIN;
+        offsetquad::parallel::run_batch(threads, big, |parallel| match next {
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, parallel, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, parallel, cancel),
         })?
     })
 }

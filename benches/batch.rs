@@ -4,10 +4,13 @@
 //! and `sim::simulate_many`. Run: `cargo bench --bench batch`. The lane and scalar modes give
 //! the same bits (`batch.rs` tests); on a loaded machine compare their instruction counts
 //! instead (`examples/batch_count.rs` under callgrind).
-//! Also `many::simulate_many_stacked` (what Python's `simulate_many` runs).
+//! Also `many::simulate_many_stacked` (what Python's `simulate_many` runs), and
+//! `batch_step_inplace_N`: what Python's `Batch.step` runs natively, each iteration one call
+//! from outside the pool (`parallel::run_batch` of `batch::step_in_place_with`: threads=1 on
+//! the calling thread, threads=2 handed to the pool), so that it pays what Python pays.
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Vector3;
-use offsetquad::batch::{step_many_params_lanes, with_threads, Inputs};
+use offsetquad::batch::{step_in_place_with, step_many_params_lanes, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::control::Controller;
 use offsetquad::control::{Gains, GeometricController};
@@ -48,6 +51,22 @@ fn bench_step(c: &mut Criterion) {
             for k in [1usize, 2] {
                 g.bench_function(format!("{mode}_threads_{k}"), |b| with_threads(Some(k), || b.iter(|| step(true))).unwrap());
             }
+        }
+        g.finish();
+        // Python's Batch.step: in place, from outside the pool (the states reset each
+        // iteration, a copy that the serial and threaded rows both pay).
+        let mut g = c.benchmark_group(format!("batch_step_inplace_{n}"));
+        g.throughput(Throughput::Elements(n as u64));
+        let (mut y, mut next) = (x.clone(), vec![0.0; n * STATE_DIM]);
+        for k in [1usize, 2] {
+            g.bench_function(format!("threads_{k}_from_outside"), |b| {
+                b.iter(|| {
+                    y.copy_from_slice(&x);
+                    let u = Inputs { thrust: &thrust, moment: &moment };
+                    let step = |par| step_in_place_with(&params, &mut y, &mut next, u, 1e-3, par, &NEVER).unwrap();
+                    offsetquad::parallel::run_batch(Some(k), true, step).unwrap()
+                })
+            });
         }
         g.finish();
     }

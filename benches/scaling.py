@@ -6,11 +6,13 @@ idle 2-core machine (on a loaded one the ratios mean nothing):
     python benches/scaling.py --no-probe # only the Python rows
 
 Prints, each measured interleaved in this one process (median over rounds, and the best):
-``Batch.step`` from Python at N = 1000 (the Python row of the goal) and ``simulate_many``
+``Batch.step`` from Python at N = 1000 (the Python row of the goal) and at N = 10 000 (goal 1's
+system-steps per second on 2 threads, and with ``threads=None``), ``simulate_many``
 at N = 1000, 0.25 s, ``record_every=1000`` and the default recording; then, unless
 ``--no-probe``, ``examples/scaling_probe.rs``, which separates the causes: the machine's own
 scaling of the same work on plain OS threads (lane kernel vs one system at a time), the pool
-called from inside (criterion's rows) vs from outside (Python's calls), the per-call hand-off.
+called from inside (criterion's rows) vs from outside (Python's calls), the per-call hand-off,
+the batch's tasks vs two static halves, ``Batch.step``'s native call on 1 and 2 threads.
 Timings only: nothing is written.
 """
 
@@ -68,6 +70,14 @@ def main(argv) -> int:
     f, m = np.full(n, (p.quad_mass + p.load_mass) * p.gravity), np.zeros(3)
     b = {k: oq.Batch(p, x, threads=k) for k in (1, 2)}
     report("Batch.step N = 1000", interleaved({f"threads={k}": (lambda k=k: b[k].step(f, m, 1e-6)) for k in (1, 2)}))
+    # Goal 1: system-steps per second at N = 10 000 on 2 threads (and threads=None, every core).
+    n10 = 10 * n
+    x10, f10 = states(n10), np.full(n10, (p.quad_mass + p.load_mass) * p.gravity)
+    b10 = {k: oq.Batch(p, x10, threads=k) for k in (1, 2, None)}
+    res = interleaved({f"threads={k}": (lambda k=k: b10[k].step(f10, m, 1e-6)) for k in (1, 2, None)}, rounds=11)
+    report("Batch.step N = 10000", res)
+    print(f"Batch.step N = 10000: {n10 / res['threads=2'][0]:.3g} system-steps/s on 2 threads, "
+          f"{n10 / res['threads=None'][0]:.3g} with threads=None; goal >= 1e7", flush=True)
     c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
     x0 = np.tile(oq.paper_initial_state(), (n, 1))
     for every in (1000, 1):

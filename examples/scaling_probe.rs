@@ -12,11 +12,17 @@
 //!   Python's `Batch.step`: a hand-off to the pool and back per call).
 //! * `handoff`: one empty call through `with_threads(Some(k))` from outside the pool: the
 //!   fixed cost of a call that Python pays and criterion's rows do not.
+//! * `halves`: the same call at N on the 2-thread pool from inside, cut into 2 static halves
+//!   (one `rayon::join`, each half serial) vs the batch's own cutting into tasks (16 per
+//!   thread, stolen one by one): what the tasks cost next to the machine's own scaling.
 //! * `member`: the calling thread as one of the pool's two threads (rayon's
 //!   `use_current_thread`, on a fresh thread): serial on the caller vs that pool, at N. What
 //!   a pool that the caller joins would give Python's calls (no hand-off, the caller works).
+//! * `in place`: what Python's `Batch.step` runs natively, `parallel::run_batch` of
+//!   `batch::step_in_place_with` from outside the pool: threads=1 (on the caller, no pool)
+//!   -> threads=2, and on one thread its cost next to `step_many` (the copy of each chunk).
 use nalgebra::Vector3;
-use offsetquad::batch::{step_many_params_kernel, with_threads, Inputs};
+use offsetquad::batch::{step_in_place_with, step_many_params_kernel, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::lanes::Kernel;
 use offsetquad::math::rot_x;
@@ -73,8 +79,7 @@ fn interleaved(rounds: usize, cases: &mut [(&str, &mut dyn FnMut() -> f64)]) -> 
 fn main() {
     let rounds = 15;
     // cpu: 1 thread doing the work once vs 2 threads each doing it once (private buffers).
-    for (name, kernel) in [("lanes", Some(Kernel::Auto)), ("scalar", None)] {
-        let n = 1000;
+    for (name, kernel, n) in [("lanes", Some(Kernel::Auto), 1000usize), ("scalar", None, 1000), ("lanes", Some(Kernel::Auto), 10_000)] {
         let work = move || {
             let (x, mut out) = (states(n), vec![0.0; n * STATE_DIM]);
             median(5, || {
@@ -92,7 +97,11 @@ fn main() {
             })
         };
         let m = interleaved(rounds, &mut [("1", &mut one), ("2", &mut two)]);
-        println!("cpu {name:6}: 1 thread {:.3} ms per 20 steps of N = {n}; 2 threads, each as much: x{:.2}", m[0] * 1e3, 2.0 * m[0] / m[1]);
+        println!(
+            "cpu {name:6}: 1 thread {:.3} ms per 20 steps of N = {n:5}; 2 threads, each as much: x{:.2}",
+            m[0] * 1e3,
+            2.0 * m[0] / m[1]
+        );
     }
     // pool: from inside (criterion) and from outside (Python) a k-thread pool.
     for n in [1000usize, 10_000] {
@@ -115,10 +124,62 @@ fn main() {
         }
         println!("pool N = {n:5}: from inside the pool 1 -> 2 threads x{:.2}; from outside (each call handed over) x{:.2}", a / b, c / d);
     }
-    // handoff: an empty call through a k-thread pool, from outside it.
-    for k in [1usize, 2] {
-        let t = median(2001, || with_threads(Some(k), || std::hint::black_box(0)).map(drop).unwrap());
-        println!("handoff, {k}-thread pool: {:.2} us per call", t * 1e6);
+    // halves: the batch's tasks vs 2 static halves, on the 2-thread pool from inside.
+    for n in [1000usize, 10_000] {
+        let x = states(n);
+        let mut out = vec![0.0; n * STATE_DIM];
+        let reps = (2_000_000 / n).max(20);
+        let half = n.div_ceil(8) * 4 * STATE_DIM;
+        let (mut tasks, mut halves) = (0.0, 0.0);
+        for _ in 0..rounds {
+            tasks += with_threads(Some(2), || median(reps, || step(&x, &mut out, Some(Kernel::Auto), true))).unwrap();
+            halves += with_threads(Some(2), || {
+                median(reps, || {
+                    let ((xa, xb), (oa, ob)) = (x.split_at(half), out.split_at_mut(half));
+                    rayon::join(|| step(xa, oa, Some(Kernel::Auto), false), || step(xb, ob, Some(Kernel::Auto), false));
+                })
+            })
+            .unwrap();
+        }
+        println!("halves N = {n:5}: 2-thread pool, the batch's tasks -> 2 static halves: x{:.2}", tasks / halves);
+    }
+    // handoff: an empty call through a k-thread pool (None: the global one), from outside it.
+    for k in [Some(1usize), Some(2), None] {
+        let t = median(2001, || with_threads(k, || std::hint::black_box(0)).map(drop).unwrap());
+        println!("handoff, threads = {k:?}: {:.2} us per call", t * 1e6);
+    }
+    // in place: Batch.step's native call, from outside the pool, as Python makes it.
+    for n in [1000usize, 10_000] {
+        let (x, mut next, mut out) = (states(n), vec![0.0; n * STATE_DIM], vec![0.0; n * STATE_DIM]);
+        let (p, thrust, moment) = ([Params::paper()], [5.7], [1e-3, -2e-3, 0.0]);
+        let u = Inputs { thrust: &thrust, moment: &moment };
+        let reps = (2_000_000 / n).max(20);
+        let mut y = x.clone();
+        let mut in_place = |k: usize| {
+            // Each call steps from the same states (reset first), by the same dt as `step`.
+            median(reps, || {
+                y.copy_from_slice(&x);
+                offsetquad::parallel::run_batch(Some(k), true, |par| {
+                    step_in_place_with(&p, &mut y, &mut next, u, 1e-3, par, &NEVER).unwrap()
+                })
+                .unwrap()
+            })
+        };
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        let mut y2 = x.clone();
+        for _ in 0..rounds {
+            a += in_place(1);
+            b += in_place(2);
+            c += median(reps, || {
+                y2.copy_from_slice(&x);
+                step(std::hint::black_box(&y2), &mut out, Some(Kernel::Auto), false);
+            });
+        }
+        println!(
+            "in place N = {n:5}: threads 1 (on the caller) -> 2 (pool, from outside) x{:.2}; on 1 thread, step_many (+ the same reset) -> in place x{:.2}",
+            a / b,
+            c / a
+        );
     }
     // member: a fresh thread builds a 2-thread pool that it belongs to (it can belong to one
     // pool only, hence not the main thread, which used the pools above).

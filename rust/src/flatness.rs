@@ -141,6 +141,7 @@ impl LoadSide {
 
 /// One evaluation of the map (R_d, Ω_d) ↦ (R_d, Ω_d, Ω̇_d, f_d) of control.md §1, with the
 /// offset terms `(R_d r)⁽ⁿ⁾ ≈ rot hat(omega)ⁿ r` (eq. 17-18, fixed) from the previous pass.
+#[inline(always)]
 fn pass(
     p: &Params,
     derivs: &[Vector3<f64>; 7],
@@ -152,18 +153,18 @@ fn pass(
 ) -> FlatReference {
     let (m_q, m_l) = (p.quad_mass, p.load_mass);
     let ge3 = Vector3::new(0.0, 0.0, p.gravity);
-    // w[n] = R hat(Ω)ⁿ r, n = 0..4.
-    let mut w = [*r; 5];
-    for n in 1..5 {
-        w[n] = omega.cross(&w[n - 1]);
-    }
-    let w = w.map(|v| rot * v);
-    // x_Q⁽ⁿ⁾ (eq. 18, fixed), then F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3) to order 2.
-    let x_q: [Vector3<f64>; 5] = core::array::from_fn(|n| load.x_s[n] - w[n]);
+    // w[n] = R hat(Ω)ⁿ r for the orders F uses, n = 2..4 (the products of the lower orders
+    // are not needed).
+    let h2 = omega.cross(&omega.cross(r));
+    let h3 = omega.cross(&h2);
+    let h4 = omega.cross(&h3);
+    let w = [rot * h2, rot * h3, rot * h4];
+    // x_Q⁽ⁿ⁾ (eq. 18, fixed), n = 2..4, then F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3) to order 2.
+    let x_q: [Vector3<f64>; 3] = core::array::from_fn(|n| load.x_s[n + 2] - w[n]);
     let f = Jet3::<3>::from_derivatives(&[
-        (x_q[2] + ge3) * m_q + (derivs[2] + ge3) * m_l,
-        x_q[3] * m_q + derivs[3] * m_l,
-        x_q[4] * m_q + derivs[4] * m_l,
+        (x_q[0] + ge3) * m_q + (derivs[2] + ge3) * m_l,
+        x_q[1] * m_q + derivs[3] * m_l,
+        x_q[2] * m_q + derivs[4] * m_l,
     ]);
     let b3 = f.normalize();
     // −b3 × (b3 × b1d) = b1d (b3·b3) − b3 (b3·b1d) = b1d − b3 (b3·b1d) for the unit jet b3
@@ -171,7 +172,7 @@ fn pass(
     let u = Jet3::constant(b1d) - b3.scale(&b3.dot_constant(b1d));
     let b1 = u.normalize();
     let b2 = b3.cross(&b1);
-    let [b1, b2, b3] = [b1, b2, b3].map(|b| b.derivatives());
+    let (b1, b2, b3) = (b1.derivatives(), b2.derivatives(), b3.derivatives());
     let omega_d = Vector3::new(b3[0].dot(&b2[1]), b1[0].dot(&b3[1]), b2[0].dot(&b1[1]));
     let omega_d_dot =
         Vector3::new(b3[1].dot(&b2[1]) + b3[0].dot(&b2[2]), b1[1].dot(&b3[1]) + b1[0].dot(&b3[2]), b2[1].dot(&b1[1]) + b2[0].dot(&b1[2]));

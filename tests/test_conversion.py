@@ -558,3 +558,25 @@ def test_sweep_run_options_are_checked_before_any_work(tmp_path, kw, kind):
     with pytest.raises(kind, match=next(iter(kw))):
         sweep.run(spec, out=tmp_path / "o", **kw)
     assert not (tmp_path / "o").exists()
+
+
+def test_every_layout_of_a_state_gives_the_same_compute():
+    # compute reads a C-contiguous float64 (24,) state in place and every other layout
+    # through the general conversion: a strided view, a non-native byte order, a list and a
+    # read-only array hold the same 24 numbers, so the result is the same to the bit (a fresh
+    # controller for each call: compute advances the controller's memory).
+    def fresh():
+        return oq.OffsetController(oq.Params.paper(), oq.Circle(3.0, 0.3))
+
+    s = np.asarray(S, dtype=float)
+    wide = np.zeros(48)
+    wide[::2] = s
+    swapped = s.astype(">f8")
+    frozen = s.copy()
+    frozen.flags.writeable = False
+    f0, m0 = fresh().compute(1.234, s)
+    for other in (wide[::2], swapped, list(s), frozen):
+        f, m = fresh().compute(1.234, other)
+        assert f == f0 and np.array_equal(m, m0), type(other)
+    with pytest.raises(ValueError, match=r"state must have shape \(24,\)"):
+        fresh().compute(1.234, wide[:46:2])

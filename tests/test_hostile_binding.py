@@ -421,3 +421,11 @@ def test_load_attitude_reference_must_be_on_the_sphere(q_d, q_d_dot, field):
     else:
         with pytest.raises(ValueError, match=rf"^{field} \(the reference at t = 0\.5\) must be"):
             c.compute(0.5, oq.hover_state(p))
+
+
+def test_the_smallest_inertia_bound_is_the_one_the_message_states():
+    """The bound is 1e-12 kg m² exactly (it was 1e-3 * 1e-9, printed 1.0000000000000002e-12,
+    which refused 1e-12 itself)."""
+    assert np.allclose(oq.Params(inertia=(1e-12,) * 3).inertia, 1e-12 * np.eye(3), rtol=0, atol=0)
+    with pytest.raises(ValueError, match=r"^inertia must be >= 1e-12 kg m\^2, got smallest principal moment 9e-13$"):
+        oq.Params(inertia=(9e-13,) * 3)

@@ -740,13 +740,14 @@ class Wind:
     def dryden(mean: ArrayLike, intensity: Union[float, ArrayLike], length_scale: Union[float, ArrayLike],
                seed: Optional[int] = None) -> Wind:
         """The mean wind (3,) m/s plus Dryden turbulence of `intensity` (sigma_u, v, w) m/s and
-        `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`."""
+        `length_scale` (L_u, v, w) m (each a number or 3), from the random stream `seed`
+        (None: stream 0, so that a run is reproducible; every seed gives its own stream)."""
     def sample(self, dt: float, n: int) -> _F64:
         """The air velocities (n, 3) m/s at t = 0, dt, ..., (n-1) dt: what a run with step `dt`
         holds over its steps."""
     def psd(self, axis: int, omega: float) -> float:
         """Dryden only: the one-sided PSD of gust axis `axis` (0 u, 1 v, 2 w) at `omega` rad/s,
-        (m/s)^2 / (rad/s) (MIL-F-8785C)."""
+        (m/s)^2 / (rad/s) (MIL-F-8785C); `omega` must be finite."""
     @property
     def mean(self) -> _F64:
         """The mean air velocity (3,) m/s, world."""

@@ -321,7 +321,9 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
     """Runs the closed loop and returns a :class:`SimResult`.
 
     The plant ``params`` (:class:`Params`) is stepped by RK4 at ``dt`` (s) with the controller's
-    input held over each step (zero-order hold) for ``duration`` (s), from
+    input held over each step (zero-order hold) for ``duration`` (s): ``ceil(duration/dt)``
+    steps on the grid ``t_k = k dt``, the last one shortened to end at ``duration`` when
+    ``dt`` does not divide it (one step of length ``duration`` when ``dt > duration``), from
     ``initial_state`` (default :func:`paper_initial_state`; ``"reference"``: the state on the
     controller's flat reference at t = 0, ``controller.reference_state(0.0)``, for
     :class:`OffsetController` and :class:`ZeroOffsetController` or any object with that

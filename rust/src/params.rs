@@ -36,6 +36,9 @@ pub struct Params {
 /// `to_dict` / `from_dict` (`inertia` as 3 principal moments or a 3x3 matrix).
 pub const KEYS: [&str; 6] = ["quad_mass", "load_mass", "inertia", "cable_length", "offset", "gravity"];
 
+/// The smallest principal moment of inertia accepted, kg m² (1e-3 [`TINY`]).
+const MIN_INERTIA: f64 = 1e-12;
+
 /// Upper bound on any mass, length, gravity, offset or inertia entry; beyond it a value
 /// is a unit slip.
 pub const ABSURD: f64 = 1e9;
@@ -126,8 +129,8 @@ impl Params {
         }
         let moments = inertia.symmetric_eigenvalues();
         let (lo, hi) = (moments.min(), moments.max());
-        if lo.is_nan() || lo < 1e-3 * TINY {
-            return Err(Error::invalid("inertia", format!("smallest principal moment {lo:e}"), format!(">= {:e} kg m^2", 1e-3 * TINY)));
+        if lo.is_nan() || lo < MIN_INERTIA {
+            return Err(Error::invalid("inertia", format!("smallest principal moment {lo:e}"), format!(">= {MIN_INERTIA:e} kg m^2")));
         }
         if hi > MAX_INERTIA_CONDITION * lo {
             return Err(Error::invalid(

@@ -88,8 +88,12 @@ def test_fields_frames_and_nan_for_what_a_controller_does_not_compute():
     v = d.u_par + d.u_perp
     assert np.allclose(d.R_c[:, :, 2], v / np.linalg.norm(v, axis=1)[:, None], atol=1e-14)
     # The load-attitude goal has no load-position loop: e_x and e_v are NaN, the rest is not.
-    la = oq.LoadAttitudeController(p, lambda t: ([0.1 * math.sin(t), 0, -1], [0.1 * math.cos(t), 0, 0],
-                                                 [-0.1 * math.sin(t), 0, 0]))
+    def swing(t):   # q_d = (sin a, 0, -cos a) with a = 0.1 sin t: unit, and its derivatives
+        a, da, dda = 0.1 * math.sin(t), 0.1 * math.cos(t), -0.1 * math.sin(t)
+        along, across = np.array([math.cos(a), 0, math.sin(a)]), np.array([-math.sin(a), 0, math.cos(a)])
+        return [math.sin(a), 0, -math.cos(a)], da * along, dda * along + da * da * across
+
+    la = oq.LoadAttitudeController(p, swing)
     d = oq.simulate(p, la, duration=0.5, initial_state=oq.hover_state(p), record_every=100,
                     diagnostics=True, warn=False).diagnostics
     assert np.isnan(d.e_x).all() and np.isnan(d.e_v).all()

@@ -178,19 +178,20 @@ macro_rules! kernel {
             let alpha0 = mv(&p.inertia_inv, &torque);
             let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
 
-            let inv_mass = add(add(div(one, p.load_mass), div(one, p.quad_mass)), dot(&rho, &j_rho));
+            let (inv_m_l, inv_m_q, inv_len) = (div(one, p.load_mass), div(one, p.quad_mass), div(one, p.cable_length));
+            let inv_mass = add(add(inv_m_l, inv_m_q), dot(&rho, &j_rho));
             // `norm_squared` is `0 + v·v`; adding +0 to a sum of squares (never −0) is exact.
-            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), div(mul(thrust, dot(q, &b3)), p.quad_mass));
+            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), mul(mul(thrust, dot(q, &b3)), inv_m_q));
             let numerator = sub(sub(first, dot(&q_b, &centripetal)), dot(&rho, &alpha0));
             let tension = div(numerator, inv_mass);
 
             let big_omega_dot = mv(&p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
             let zero = splat(0.0);
             let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
-            let a_l = vsub(&vscale(&vneg(q), div(tension, p.load_mass)), &e3g);
-            let a_q = vsub(&vdiv(&vadd(&vscale(&b3, thrust), &vscale(q, tension)), p.quad_mass), &e3g);
+            let a_l = vsub(&vscale(&vneg(q), mul(tension, inv_m_l)), &e3g);
+            let a_q = vsub(&vscale(&vadd(&vscale(&b3, thrust), &vscale(q, tension)), inv_m_q), &e3g);
             let a_s = vadd(&a_q, &mv(&s.rot, &vadd(&centripetal, &cross(&big_omega_dot, r))));
-            let q_ddot = vdiv(&vsub(&a_l, &a_s), p.cable_length);
+            let q_ddot = vscale(&vsub(&a_l, &a_s), inv_len);
 
             State4 {
                 x_l: s.v_l,

@@ -76,6 +76,11 @@ struct Held<T> {
     moment: Vector3<T>,
     /// `1/m_L + 1/m_Q`, the state-free part of the effective inverse mass.
     inv_masses: T,
+    /// `1/m_Q`, `1/m_L` and `1/L`: the stages multiply by them instead of dividing (a
+    /// division has ~4x a product's latency and sits on the tension -> acceleration chain).
+    inv_m_q: T,
+    inv_m_l: T,
+    inv_len: T,
 }
 
 impl<T: SimdRealField + Copy> Held<T> {
@@ -85,7 +90,8 @@ impl<T: SimdRealField + Copy> Held<T> {
             Some([_, moment_ext, _]) => moment + moment_ext,
             None => *moment,
         };
-        Held { thrust, moment, inv_masses: T::one() / p.load_mass + T::one() / p.quad_mass }
+        let (inv_m_l, inv_m_q) = (T::one() / p.load_mass, T::one() / p.quad_mass);
+        Held { thrust, moment, inv_masses: inv_m_l + inv_m_q, inv_m_q, inv_m_l, inv_len: T::one() / p.cable_length }
     }
 }
 
@@ -113,8 +119,7 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
     let inv_mass = u.inv_masses + rho.dot(&j_rho);
-    let mut numerator =
-        p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) / p.quad_mass - q_b.dot(&centripetal) - rho.dot(&alpha0);
+    let mut numerator = p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) * u.inv_m_q - q_b.dot(&centripetal) - rho.dot(&alpha0);
     if let Some([force_quad, _, force_load]) = ext {
         numerator = numerator + q.dot(force_load) / p.load_mass - q.dot(force_quad) / p.quad_mass;
     }
@@ -125,16 +130,16 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     // of `Params::hover_input` is an exact fixed point of the discrete step).
     let big_omega_dot = p.inertia_inv * (free_moment + rho * tension);
     // − g e3 on z alone: the x and y entries of g e3 are 0·g = +0 (g finite), and x − (+0) = x.
-    let mut a_l = -q * (tension / p.load_mass);
+    let mut a_l = -q * (tension * u.inv_m_l);
     a_l.z -= g;
-    let mut a_q = (b3 * thrust + q * tension) / p.quad_mass;
+    let mut a_q = (b3 * thrust + q * tension) * u.inv_m_q;
     a_q.z -= g;
     if let Some([force_quad, _, force_load]) = ext {
         a_l += force_load / p.load_mass;
         a_q += force_quad / p.quad_mass;
     }
     let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
-    let q_ddot = (a_l - a_s) / p.cable_length;
+    let q_ddot = (a_l - a_s) * u.inv_len;
 
     let d =
         TautState { x_l: s.v_l, v_l: a_l, q: q_dot, omega: q.cross(&q_ddot), rot: rot_hat(&s.rot, &s.big_omega), big_omega: big_omega_dot };

@@ -3,7 +3,7 @@
 //! `R_d(t)` (Step 5 alone, Prop. 1).
 
 use super::errors::TrackingErrors;
-use super::{steps, Controller, Gains, Internals, LawOutput, Memory};
+use super::{steps, Controller, Gains, GainsOf, Internals, LawOutput, Memory};
 use crate::error::{fmt_vec, Error, Result};
 use crate::math::e3;
 use crate::params::Params;
@@ -33,11 +33,20 @@ pub(crate) struct Base {
     pub(crate) hold_compensation: bool,
     pub(crate) memory: Memory,
     pub(crate) errors: TrackingErrors,
+    /// `gains.applied()`, computed once.
+    applied: (f64, f64),
 }
 
 impl Base {
     pub(crate) fn new(model: Params, gains: Gains, hold_compensation: bool) -> Result<Self> {
-        Ok(Base { model, gains: gains.validate()?, hold_compensation, memory: Memory::default(), errors: TrackingErrors::default() })
+        let gains = gains.validate()?;
+        Ok(Base { model, gains, hold_compensation, memory: Memory::default(), errors: TrackingErrors::default(), applied: gains.applied() })
+    }
+
+    /// The gains in the scalar `T` ([`Gains::cast`], the applied ratios not recomputed).
+    #[inline(always)]
+    pub(crate) fn gains_of<T: crate::math::Real>(&self) -> GainsOf<T> {
+        self.gains.cast_applied(self.applied)
     }
 }
 
@@ -142,7 +151,7 @@ impl Controller for LoadAttitudeController {
     base_methods!();
 
     fn law(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let (p, k) = (&self.base.model.cast::<f64>(), &self.base.gains.cast::<f64>());
+        let (p, k) = (&self.base.model.cast::<f64>(), &self.base.gains_of::<f64>());
         let [q_c, q_d_dot, q_d_ddot] = self.reference.at(t);
         check_load_reference(t, &q_c, &q_d_dot)?;
         let q_c = q_c / q_c.norm();
@@ -176,7 +185,7 @@ impl Controller for QuadAttitudeController {
         let p = &self.base.model.cast::<f64>();
         let (rot_d, om_d, om_d_dot, thrust) = self.reference.at(t);
         check_rotation_reference(t, &rot_d)?;
-        let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains.cast(), s, &rot_d, &om_d, &om_d_dot);
+        let (w2, e_r, e_omega) = steps::attitude_wrench(&self.base.gains_of(), s, &rot_d, &om_d, &om_d_dot);
         let c = steps::cable_terms(p, s);
         let b3 = s.rot.column(2).into_owned();
         // The constraint q·(a_L − a_S) = −L|q̇|² with Ω̇ = W2 gives T.

@@ -297,7 +297,7 @@ impl GeometricController {
         w2c_prev: Option<Vector3<T>>,
         check: bool,
     ) -> Result<GenericLaw<T>> {
-        let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains.cast::<T>());
+        let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains_of::<T>());
         if check && !fr.is_finite() {
             return Err(Error::invalid(
                 format!("the flat reference at t = {t}"),

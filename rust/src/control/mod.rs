@@ -75,12 +75,29 @@ pub struct GainsOf<T> {
     pub k_omega: T,
     /// `ε`.
     pub eps: T,
+    /// The applied attitude gain `k_R/ε²` (1/s²), computed once in `f64` ([`Gains::applied`]).
+    pub k_r_applied: T,
+    /// The applied rate gain `k_Ω/ε` (1/s), computed once in `f64` ([`Gains::applied`]).
+    pub k_omega_applied: T,
 }
 
 impl Gains {
     /// The gains in the scalar `T` (the identity for `f64`).
     #[inline(always)]
     pub fn cast<T: crate::math::Real>(&self) -> GainsOf<T> {
+        self.cast_applied(self.applied())
+    }
+
+    /// The gains the attitude loop applies, `(k_R/ε², k_Ω/ε)` (1/s², 1/s).
+    #[inline]
+    pub fn applied(&self) -> (f64, f64) {
+        (self.k_r / (self.eps * self.eps), self.k_omega / self.eps)
+    }
+
+    /// [`Self::cast`] with [`Self::applied`] given (a controller computes it once, not per
+    /// sample: two divisions fewer per law evaluation).
+    #[inline(always)]
+    pub(crate) fn cast_applied<T: crate::math::Real>(&self, (k_r_applied, k_omega_applied): (f64, f64)) -> GainsOf<T> {
         use crate::math::{c, lift3};
         GainsOf {
             kx: lift3(&self.kx),
@@ -90,6 +107,8 @@ impl Gains {
             k_r: c(self.k_r),
             k_omega: c(self.k_omega),
             eps: c(self.eps),
+            k_r_applied: c(k_r_applied),
+            k_omega_applied: c(k_omega_applied),
         }
     }
 
@@ -125,7 +144,8 @@ impl Gains {
             }
         }
         // The gains the attitude loop actually applies.
-        for (name, x) in [("kR/eps^2", self.k_r / (self.eps * self.eps)), ("kOmega/eps", self.k_omega / self.eps)] {
+        let (k_r_applied, k_omega_applied) = self.applied();
+        for (name, x) in [("kR/eps^2", k_r_applied), ("kOmega/eps", k_omega_applied)] {
             if x.is_nan() || x > MAX_GAIN {
                 return Err(Error::invalid(name, x, format!("<= {MAX_GAIN:e} (raise eps or lower the gain)")));
             }
@@ -138,7 +158,10 @@ impl Gains {
 /// so that no controller ever hands back NaN or inf.
 pub(crate) fn check_input<T: crate::math::Real>(thrust: T, moment: &Vector3<T>) -> Result<()> {
     use crate::math::re;
-    if re(thrust).is_finite() && moment.iter().all(|x| re(*x).is_finite()) {
+    // `x * 0` is 0 for finite x and NaN for ±inf or NaN, so the sum is 0 exactly when all
+    // four are finite (no short-circuit branches; the error message is unchanged).
+    let zero_if_finite = re(thrust) * 0.0 + re(moment.x) * 0.0 + re(moment.y) * 0.0 + re(moment.z) * 0.0;
+    if zero_if_finite == 0.0 {
         Ok(())
     } else {
         Err(Error::invalid(

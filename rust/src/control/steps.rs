@@ -147,7 +147,7 @@ pub fn attitude_wrench<T: Real>(
     let half: T = crate::math::c(0.5);
     let e_r = Vector3::new(rc[(1, 2)] - rc[(2, 1)], rc[(2, 0)] - rc[(0, 2)], rc[(0, 1)] - rc[(1, 0)]) * half;
     let e_om = s.big_omega - s.rot.transpose() * (rot_c * om_c);
-    let w = feedforward_of(s, &rc, om_c, om_c_dot) - e_r * (g.k_r / (g.eps * g.eps)) - e_om * (g.k_omega / g.eps);
+    let w = feedforward_of(s, &rc, om_c, om_c_dot) - e_r * g.k_r_applied - e_om * g.k_omega_applied;
     (w, e_r, e_om)
 }
 

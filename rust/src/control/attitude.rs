@@ -116,14 +116,16 @@ attitude_constructors!(QuadAttitudeController, dyn AttitudeReference, "k_R, k_Ω
 /// ([`MANIFOLD_TOL`]): `q_d` unit and `q̇_d ⟂ q_d` (a NaN fails too). The law normalises
 /// `q_d` within that tolerance; beyond it the reference is not a cable direction.
 fn check_load_reference(t: f64, q_d: &Vector3<f64>, q_d_dot: &Vector3<f64>) -> Result<()> {
-    if !((q_d.norm() - 1.0).abs() <= MANIFOLD_TOL) {
+    let unit = (q_d.norm() - 1.0).abs() <= MANIFOLD_TOL; // false for NaN too
+    if !unit {
         return Err(Error::invalid(
             format!("q_d (the reference at t = {t})"),
             fmt_vec(q_d.as_slice()),
             "a unit vector (| |q_d| - 1 | <= 1e-6)",
         ));
     }
-    if !(q_d.dot(q_d_dot).abs() <= MANIFOLD_TOL * q_d_dot.norm().max(1.0)) {
+    let perpendicular = q_d.dot(q_d_dot).abs() <= MANIFOLD_TOL * q_d_dot.norm().max(1.0);
+    if !perpendicular {
         return Err(Error::invalid(
             format!("q_d_dot (the reference at t = {t})"),
             fmt_vec(q_d_dot.as_slice()),

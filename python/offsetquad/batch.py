@@ -12,7 +12,7 @@ import numpy as np
 
 from . import _core, report
 from .diagnostics import Diagnostics
-from .errors import RunWarning, SimulationInterrupted
+from .errors import RunWarning, SimulationInterrupted, attach_partial_result
 from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, run_warnings
 from .state import as_bool, as_choice, real_array
 
@@ -181,11 +181,9 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
                                   record_every, envelope, threads, cable, restitution, rotors, wind, drag, sensing,
                                   disturbance, diagnostics)
     except Exception as exc:
-        # A Python trajectory's exception out of a run it stopped: it keeps its type, and
-        # carries every system's samples as `result` (the core attached the record).
-        partial = exc.__dict__.pop("_offsetquad_record", None)
-        if partial is not None:
-            exc.result = _many_result(partial)[0]
+        # A Python trajectory's exception out of a run it stopped keeps its type and carries
+        # every system's samples as `result`.
+        attach_partial_result(exc, lambda raw: _many_result(raw)[0])
         raise
     result, interrupted = _many_result(raw)
     if warn:

@@ -8,7 +8,7 @@ raises :class:`SimulationInterrupted` (a ``KeyboardInterrupt``), which keeps it 
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any, Callable, Optional
 
 
 class OffsetQuadError(Exception):
@@ -57,6 +57,16 @@ class SimulationInterrupted(KeyboardInterrupt):
         super().__init__(message)
         self.time = float(time)
         self.result = result
+
+
+def attach_partial_result(exc: BaseException, make: Callable[[dict], Any]) -> None:
+    """Gives a Python callback's exception out of a native run its partial result: the
+    binding attaches the run's record dict as ``_offsetquad_record``
+    (``rust/python/src/sim.rs``); this sets ``exc.result = make(record)`` and removes the raw dict. A no-op
+    for any other exception."""
+    partial = exc.__dict__.pop("_offsetquad_record", None)
+    if partial is not None:
+        exc.result = make(partial)  # type: ignore[attr-defined]
 
 
 # ---------------------------------------------------------------------------------------

@@ -17,6 +17,7 @@ from .errors import (
     RunWarning,
     SaturationWarning,
     SimulationInterrupted,
+    attach_partial_result,
 )
 from .state import as_bool, as_choice
 
@@ -399,11 +400,9 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
                                       envelope, cable, initial_mode, restitution, thrust_limits,
                                       diagnostics, rotors, wind, drag, sensing, disturbance)
     except Exception as exc:
-        # A Python callback's exception out of a run it stopped: it keeps its type, and
-        # carries the samples until then as `result` (the core attached the record).
-        partial = exc.__dict__.pop("_offsetquad_record", None)
-        if partial is not None:
-            exc.result = SimResult._from_raw(partial, params=params)
+        # A Python callback's exception out of a run it stopped keeps its type and carries
+        # the samples until then as `result`.
+        attach_partial_result(exc, lambda raw: SimResult._from_raw(raw, params=params))
         raise
     result = SimResult._from_raw(raw, params=params)
     if warn:

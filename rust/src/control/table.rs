@@ -152,7 +152,8 @@ impl ReferenceTable {
         }
     }
 
-    /// `None` off the grid, else [`ReferenceTable::peek`]'s entry (`None` if not filled).
+    /// `None` off the grid, else the entry at `t` (`None` while its chunk is not filled or has
+    /// a non-finite entry).
     #[inline]
     pub fn on_grid(&self, t: f64) -> Option<Option<&FlatReference>> {
         self.index(t).map(|k| self.entry(k))
@@ -161,7 +162,7 @@ impl ReferenceTable {
     /// [`ReferenceTable::get`] without filling anything.
     #[inline]
     pub fn peek(&self, t: f64) -> Option<&FlatReference> {
-        self.entry(self.index(t)?)
+        self.on_grid(t).flatten()
     }
 }
 

@@ -329,7 +329,7 @@ impl GeometricController {
                 "nonzero and finite (the desired load acceleration must not be free fall)",
             ));
         }
-        let q_c = -n / n_norm;
+        let q_c = -n * (T::one() / n_norm); // one division (see steps::thrust_and_attitude)
 
         // Step 3 (eq. 26, PD sign fixed): cancel the load-acceleration effects on q.
         let (mut u_perp, e_q, e_qdot) = steps::perpendicular_input(k, p, s, &c, &q_c, &lift3(&fr.q_d_dot), &lift3(&fr.q_d_ddot));

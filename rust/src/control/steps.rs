@@ -11,7 +11,7 @@
 //! [`Gains::cast`](super::Gains::cast)).
 
 #[cfg(any(doc, test))]
-use super::errors::attitude_error;
+use super::errors::{angular_velocity_error, attitude_error};
 use super::errors::{load_attitude_error, load_rate_error};
 use super::GainsOf;
 use crate::error::{fmt_vec, Error, Result};
@@ -79,7 +79,7 @@ pub fn perpendicular_input<T: Real>(
     let e_q = load_attitude_error(q, q_c);
     let e_qdot = load_rate_error(q, &c.q_dot, q_c, q_d_dot);
     let u_perp = e_q * g.kq + e_qdot * g.kw - q.cross(&c.q_dot) * q.dot(&q_c.cross(q_d_dot)) - q_c.cross(q_d_ddot).cross(q)
-        + hat_q2(q, &c.centripetal) / model.cable_length;
+        + hat_q2(q, &c.centripetal) * (T::one() / model.cable_length);
     (u_perp, e_q, e_qdot)
 }
 
@@ -104,14 +104,17 @@ pub fn thrust_and_attitude<T: Real>(
     let v = (u_par + u_perp) * (model.quad_mass * model.cable_length);
     let b3 = s.rot.column(2).into_owned();
     let thrust = v.dot(&b3);
-    let b3c = v / v.norm();
+    // One division per unit vector, then products (a division has ~4x a product's latency
+    // and both sit on the chain q_c -> b3c -> b1c -> R_c): `x (1/n)` rounds twice where `x/n`
+    // rounds once, i.e. within 1 ulp more of the exact quotient.
+    let b3c = v * (T::one() / v.norm());
     let c = b3c.cross(b1d);
     let c_norm = c.norm();
     if re(c_norm).is_nan() || re(c_norm) <= 1e-9 {
         let b3c = b3c.map(re);
         return Err(Error::invalid("commanded thrust direction b3c", fmt_vec(b3c.as_slice()), format!("not parallel to {heading}")));
     }
-    let b1c = -b3c.cross(&c) / c_norm;
+    let b1c = -b3c.cross(&c) * (T::one() / c_norm);
     Ok((thrust, Matrix3::from_columns(&[b1c, b3c.cross(&b1c), b3c])))
 }
 
@@ -131,10 +134,13 @@ fn feedforward_of<T: Real>(s: &TautState<T>, rc: &Matrix3<T>, om_c: &Vector3<T>,
 /// The attitude feedback of eq. 23 / Step 4, `W2c = −Ω × (RᵀR_cΩ_c) + RᵀR_cΩ̇_c − (k_R/ε²) e_R −
 /// (k_Ω/ε) e_Ω` (rad/s², body), with the errors `e_R`, `e_Ω` (eq. 20) against `rot_c`.
 ///
-/// One product `rc = RᵀR_c` serves both the feed-forward and `e_R`: `R_cᵀR` is `rcᵀ` bit for
+/// One product `rc = RᵀR_c` serves the feed-forward, `e_R` and `e_Ω`: `R_cᵀR` is `rcᵀ` bit for
 /// bit (each entry is the same three products, commuted, summed in the same order), so
 /// [`attitude_error`]'s `½ vee(R_cᵀR − RᵀR_c)` is `½ (rc₁₂ − rc₂₁, rc₂₀ − rc₀₂, rc₀₁ − rc₁₀)`
-/// exactly (its `vee` of the skew difference doubles and halves, both exact).
+/// exactly (its `vee` of the skew difference doubles and halves, both exact). `e_Ω = Ω −
+/// RᵀR_cΩ_c` is eq. 20 with the product associated as `rc Ω_c`, the vector the feed-forward
+/// needs anyway: one matrix-vector product instead of the two of
+/// [`angular_velocity_error`]'s `Rᵀ(R_c Ω_c)` (the same quantity, rounded differently).
 #[inline(always)]
 pub fn attitude_wrench<T: Real>(
     g: &GainsOf<T>,
@@ -146,8 +152,9 @@ pub fn attitude_wrench<T: Real>(
     let rc = s.rot.transpose() * rot_c;
     let half: T = crate::math::c(0.5);
     let e_r = Vector3::new(rc[(1, 2)] - rc[(2, 1)], rc[(2, 0)] - rc[(0, 2)], rc[(0, 1)] - rc[(1, 0)]) * half;
-    let e_om = s.big_omega - s.rot.transpose() * (rot_c * om_c);
-    let w = feedforward_of(s, &rc, om_c, om_c_dot) - e_r * g.k_r_applied - e_om * g.k_omega_applied;
+    let rc_om = rc * om_c;
+    let e_om = s.big_omega - rc_om;
+    let w = -s.big_omega.cross(&rc_om) + rc * om_c_dot - e_r * g.k_r_applied - e_om * g.k_omega_applied;
     (w, e_r, e_om)
 }
 
@@ -171,15 +178,16 @@ pub fn moment<T: Real>(
 
 #[cfg(test)]
 mod tests {
-    //! `attitude_wrench` shares one product between e_R and the feed-forward: it must give
-    //! the bits of the definitions it replaces (eq. 20's `attitude_error`, `feedforward_wrench`).
+    //! `attitude_wrench` shares one product between e_R, e_Ω and the feed-forward: it must give
+    //! the bits of the definitions it replaces (eq. 20's `attitude_error`, `feedforward_wrench`)
+    //! and eq. 20's `angular_velocity_error` to the rounding of the other association.
     use super::*;
-    use crate::control::errors::angular_velocity_error;
     use crate::control::Gains;
     use crate::math::{rot_x, rot_z};
+    use crate::test_support::rounding_bound;
 
     #[test]
-    fn attitude_wrench_is_the_definitions_bit_for_bit() {
+    fn attitude_wrench_is_the_definitions() {
         let g = Gains::default().cast::<f64>();
         let mut s = TautState::paper_initial();
         for i in 0..200 {
@@ -191,10 +199,19 @@ mod tests {
             let (om_c, om_c_dot) = (Vector3::new(0.3, -a, 0.1), Vector3::new(a, 0.2, -1.5));
             let (w, e_r, e_om) = attitude_wrench(&g, &s, &rot_c, &om_c, &om_c_dot);
             let e_r_def = attitude_error(&s.rot, &rot_c);
+            assert_eq!(e_r, e_r_def, "sample {i}");
+            // e_Ω: (RᵀR_c)Ω_c against Rᵀ(R_cΩ_c). Each side is two chained 3-term dot products
+            // (6 ops) on entries of |R|, |R_c| <= 1 (to 1e-7) times |Ω_c|; factor 2 for the
+            // two sides, 2 for the intermediate sums (up to sqrt(3) |Ω_c|).
             let e_om_def = angular_velocity_error(&s.rot, &s.big_omega, &rot_c, &om_c);
+            let tol_om = rounding_bound(6.0, om_c.norm(), 4.0);
+            assert!((e_om - e_om_def).amax() <= tol_om, "sample {i}: {e_om} vs {e_om_def}");
+            // W2c: the feed-forward and e_R terms are the same bits; the e_Ω term differs by
+            // k_Ω/ε times the e_Ω difference, then each of the 3 chained sums rounds anew (|w|).
             let w_def =
                 feedforward_wrench(&s, &rot_c, &om_c, &om_c_dot) - e_r_def * (g.k_r / (g.eps * g.eps)) - e_om_def * (g.k_omega / g.eps);
-            assert_eq!((e_r, e_om, w), (e_r_def, e_om_def, w_def), "sample {i}");
+            let tol_w = g.k_omega_applied * tol_om * 2.0 + rounding_bound(3.0, w_def.amax(), 2.0);
+            assert!((w - w_def).amax() <= tol_w, "sample {i}: {w} vs {w_def}");
         }
     }
 }

@@ -48,12 +48,12 @@ pub trait Axpy: Sized {
 }
 
 impl<T: nalgebra::SimdRealField + Copy> Axpy for TautState<T> {
-    #[inline]
+    #[inline(always)]
     fn axpy(&self, h: f64, d: &Self) -> Self {
         TautState::axpy(self, h, d)
     }
 
-    #[inline]
+    #[inline(always)]
     fn rk4_sum(&self, a: f64, b: f64, [k1, k2, k3, k4]: [&Self; 4]) -> Self {
         let (a, b): (T, T) = (crate::math::c(a), crate::math::c(b));
         // Entry by entry ((((x + k₁a) + k₂b) + k₃b) + k₄a), as the chained axpy sums it.

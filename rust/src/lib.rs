@@ -53,6 +53,7 @@ pub mod linear;
 pub mod many;
 pub mod math;
 pub mod min_snap;
+mod multiversion;
 pub mod parallel;
 pub mod params;
 pub mod present;

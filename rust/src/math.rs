@@ -117,7 +117,7 @@ pub const NEWTON_SCHULZ_LAST: f64 = 1e-8;
 ///
 /// (The earlier rule stopped below 1e-16, under the rounding floor of `e`, so it made every
 /// pass it was allowed, 4, after each RK4 step.)
-#[inline]
+#[inline(always)]
 pub fn reorthonormalize_lanes<T: SimdRealField + Copy>(r: &Matrix3<T>) -> (Matrix3<T>, T::SimdBool) {
     let one = T::one();
     let no = one.simd_ne(one);
@@ -165,7 +165,7 @@ pub fn nearest_rotation<T: Real>(m: &Matrix3<T>) -> Option<Matrix3<T>> {
 
 /// Normalises `q` onto S² and removes the part of `omega` along it: the tangent
 /// projection used after every integration step (`|q| = 1`, `ω·q = 0`).
-#[inline]
+#[inline(always)]
 pub fn project_sphere<T: SimdRealField + Copy>(q: &Vector3<T>, omega: &Vector3<T>) -> (Vector3<T>, Vector3<T>) {
     let qn = q / q.norm();
     (qn, omega - qn * qn.dot(omega))

@@ -155,7 +155,7 @@ impl SlackState {
 
 impl<T: SimdRealField + Copy> TautState<T> {
     /// `self + h d`, entry by entry in the embedding space (the RK4 stage update).
-    #[inline]
+    #[inline(always)]
     pub fn axpy(&self, h: f64, d: &Self) -> Self {
         let h: T = c(h);
         TautState {
@@ -172,7 +172,7 @@ impl<T: SimdRealField + Copy> TautState<T> {
     /// 4-system lanes): the projected state and the mask of the lanes whose `R` was too
     /// far from SO(3) for the Newton–Schulz iterations (see
     /// [`crate::math::reorthonormalize_lanes`]); those lanes need the scalar path.
-    #[inline]
+    #[inline(always)]
     pub fn project_lanes(&self) -> (Self, T::SimdBool) {
         let (q, omega) = project_sphere(&self.q, &self.omega);
         let (rot, far) = reorthonormalize_lanes(&self.rot);
@@ -182,7 +182,7 @@ impl<T: SimdRealField + Copy> TautState<T> {
 
 impl<T: Real> TautState<T> {
     /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
-    #[inline]
+    #[inline(always)]
     pub fn project(&self) -> Self {
         let (y, far) = self.project_lanes();
         if far {

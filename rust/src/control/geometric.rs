@@ -388,16 +388,22 @@ impl Controller for GeometricController {
     /// evaluates it, then the same memory update as [`Controller::compute_output`]) without
     /// the [`LawOutput`]: the same input and memory, bit for bit, and the internals that
     /// nobody reads are never stored (the closed loop's step between recorded samples).
+    /// Compiled for AVX2 too, chosen at run time (the same bits; `crate::multiversion`).
     #[inline]
     fn compute(&mut self, t: f64, s: &TautState, hold: Option<f64>) -> Result<(f64, Vector3<f64>)> {
-        let mem = self.base.memory;
-        let out = match super::hold_point(hold, self.base.hold_compensation, Some(&self.base.model), t, s, mem.input)? {
-            Some((t_mid, predicted)) => self.steps_f64(t_mid, &predicted, &mem)?,
-            None => self.steps_f64(t, s, &mem)?,
-        };
-        self.base.memory = Memory { w2c: Some(out.w2c), input: Some((out.thrust, out.moment)) };
-        self.base.errors = out.errors;
-        Ok((out.thrust, out.moment))
+        crate::multiversion::run(
+            #[inline(always)]
+            || {
+                let mem = self.base.memory;
+                let out = match super::hold_point(hold, self.base.hold_compensation, Some(&self.base.model), t, s, mem.input)? {
+                    Some((t_mid, predicted)) => self.steps_f64(t_mid, &predicted, &mem)?,
+                    None => self.steps_f64(t, s, &mem)?,
+                };
+                self.base.memory = Memory { w2c: Some(out.w2c), input: Some((out.thrust, out.moment)) };
+                self.base.errors = out.errors;
+                Ok((out.thrust, out.moment))
+            },
+        )
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {

@@ -197,7 +197,11 @@ pub fn angular_momentum(p: &Params, s: &TautState, point: &Vector3<f64>) -> Vect
 /// Generic over the scalar like [`taut_derivative`].
 #[inline]
 pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
-    rk4_taut(&p.cast::<T>(), s, thrust, moment, dt).project()
+    // Compiled for AVX2 too, chosen at run time: the same bits (crate::multiversion).
+    crate::multiversion::run(
+        #[inline(always)]
+        || rk4_taut_inlined(&p.cast::<T>(), s, thrust, moment, dt).project(),
+    )
 }
 
 /// The RK4 part of [`step_taut`] (no projection) on any scalar, the parameters already
@@ -205,6 +209,13 @@ pub fn step_taut<T: Real>(p: &Params, s: &TautState<T>, thrust: T, moment: &Vect
 /// transcribes it, with [`TautState::project_lanes`], on 4-system lanes, bit for bit).
 #[inline]
 pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
+    rk4_taut_inlined(p, s, thrust, moment, dt)
+}
+
+/// [`rk4_taut`], always inlined: the body of [`step_taut`]'s two builds (an AVX2 build gets
+/// only what inlines into it, see `crate::multiversion`).
+#[inline(always)]
+fn rk4_taut_inlined<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thrust: T, moment: &Vector3<T>, dt: f64) -> TautState<T> {
     let u = Held::new(p, thrust, moment, None);
     crate::integrate::rk4(
         s,
@@ -218,15 +229,20 @@ pub fn rk4_taut<T: SimdRealField + Copy>(p: &ParamsOf<T>, s: &TautState<T>, thru
 /// RK4's first stage computes anyway (the same bits as [`tension`] there).
 #[inline]
 pub fn step_taut_with_tension(p: &Params, s: &TautState, thrust: f64, moment: &Vector3<f64>, dt: f64) -> (TautState, f64) {
-    let p = &p.cast::<f64>();
-    let u = Held::new(p, thrust, moment, None);
-    let (y, tension) = crate::integrate::rk4_with(
-        s,
-        dt,
+    crate::multiversion::run(
         #[inline(always)]
-        |x| taut_derivative_held(p, &u, x, None),
-    );
-    (y.project(), tension)
+        || {
+            let p = &p.cast::<f64>();
+            let u = Held::new(p, thrust, moment, None);
+            let (y, tension) = crate::integrate::rk4_with(
+                s,
+                dt,
+                #[inline(always)]
+                |x| taut_derivative_held(p, &u, x, None),
+            );
+            (y.project(), tension)
+        },
+    )
 }
 
 #[cfg(test)]

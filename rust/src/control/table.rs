@@ -4,16 +4,22 @@
 //! The table is cut in chunks of [`CHUNK`] grid points. Each chunk is unclaimed (its buffer,
 //! reserved but empty, is in `spare`), claimed (a filler took the buffer) or done (its entries
 //! are in `done`). A helper on the thread pool ([`Ahead`]) claims and fills chunks from the
-//! start; the run's loop, on reaching a grid point, uses its chunk if done, fills the chunk
-//! itself if unclaimed, and, if another filler holds it, evaluates the map for that sample
-//! on the fly: the same function of the same time, so the same bits whoever computed an
-//! entry, and the loop never waits. A table is a pure cache of the map: keeping one between
-//! runs, sharing it among clones, or filling it in any order changes no result.
+//! start; the run's loop, on reaching a grid point, uses its chunk if done and fills the
+//! chunk itself if unclaimed. If another filler holds it (the helper, which the loop catches
+//! at once: a flat map costs about one closed-loop step), the loop does not compute the
+//! helper's work again: it fills the LAST unclaimed chunk of the run instead (work the
+//! helper would have reached last; at most one per chunk of its own progress), and uses its
+//! own chunk if the helper finished it meanwhile; otherwise (nothing left to claim, or a
+//! chunk filled from the back within the last chunk) it evaluates the map for that sample
+//! on the fly. So both threads compute distinct entries until the table is
+//! complete, and the loop never waits. Every entry is the same function of the same time,
+//! so the same bits whoever computed it: a table is a pure cache of the map (keeping one
+//! between runs, sharing it among clones, or filling it in any order changes no result).
 
 use super::geometric::ReferenceMap;
 use super::Cancel;
 use crate::flatness::FlatReference;
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
 use std::sync::{Arc, Condvar, Mutex, OnceLock};
 
 /// Grid points per chunk: a chunk is ~68 KB (below glibc's mmap threshold) and ~0.2 ms of
@@ -24,6 +30,19 @@ pub const CHUNK: usize = 256;
 struct Filled {
     refs: Vec<FlatReference>,
     finite: bool,
+}
+
+/// What [`ReferenceTable::fill`] found or did.
+#[derive(Clone, Copy, PartialEq, Eq, Debug)]
+enum Fill {
+    /// The chunk was done already.
+    Done,
+    /// This call filled it.
+    Filled,
+    /// Another filler holds it.
+    Held,
+    /// This call gave it up (its `stop` turned true): unclaimed again.
+    Stopped,
 }
 
 /// One chunk: the empty reserved buffer while unclaimed, the entries once done.
@@ -42,6 +61,17 @@ pub struct ReferenceTable {
     len: usize,
     map: Arc<dyn ReferenceMap>,
     chunks: Vec<Chunk>,
+    /// Chunks at or above this index are claimed or done (a hint for the loop's search of
+    /// the last unclaimed chunk, [`ReferenceTable::fill_last`]); 0 until a helper is started
+    /// ([`Ahead::spawn`] raises it to the run's chunk count), so that without a helper the
+    /// loop never fills a chunk it is not at.
+    back: AtomicUsize,
+    /// One past the grid index at which the loop last filled a chunk from the back: it does
+    /// so at most once per [`CHUNK`] grid points of its own progress, so that between two
+    /// polls of the run's cancel flag it adds at most `POLL_EVERY / CHUNK` chunks of maps
+    /// (enough to share the work: the helper fills a chunk in about the time the loop
+    /// crosses one).
+    next_steal: AtomicUsize,
 }
 
 impl std::fmt::Debug for ReferenceTable {
@@ -62,7 +92,7 @@ impl ReferenceTable {
             buf.try_reserve_exact(CHUNK.min(n - c * CHUNK)).ok()?;
             chunks.push(Chunk { spare: Mutex::new(Some(buf)), done: OnceLock::new() });
         }
-        Some(ReferenceTable { t0, h, len: n, map, chunks })
+        Some(ReferenceTable { t0, h, len: n, map, chunks, back: AtomicUsize::new(0), next_steal: AtomicUsize::new(0) })
     }
 
     /// Whether this table covers the grid `t0 + k h`, `k = 0..n`.
@@ -91,23 +121,22 @@ impl ReferenceTable {
     }
 
     /// Claims chunk `c` and fills it unless `stop()` turns true first (the buffer is then
-    /// given back, the chunk unclaimed again). Returns whether the chunk is done (by this
-    /// call or an earlier one); `false` when another filler holds it.
-    fn fill(&self, c: usize, stop: impl Fn() -> bool) -> bool {
+    /// given back, the chunk unclaimed again).
+    fn fill(&self, c: usize, stop: impl Fn() -> bool) -> Fill {
         let chunk = &self.chunks[c];
         if chunk.done.get().is_some() {
-            return true;
+            return Fill::Done;
         }
         // A lock held only to take or give back the buffer: contention means another
         // filler is claiming it (a poisoned lock cannot happen: nothing panics under it).
         let Some(mut buf) = chunk.spare.try_lock().ok().and_then(|mut s| s.take()) else {
-            return chunk.done.get().is_some();
+            return if chunk.done.get().is_some() { Fill::Done } else { Fill::Held };
         };
         for k in c * CHUNK..(c * CHUNK + CHUNK).min(self.len) {
             if stop() {
                 buf.clear();
                 *chunk.spare.lock().unwrap_or_else(|e| e.into_inner()) = Some(buf);
-                return false;
+                return Fill::Stopped;
             }
             // The very time the loop evaluates (`get` requires t == t0 + k h).
             buf.push(self.map.at(self.t0 + k as f64 * self.h));
@@ -115,7 +144,23 @@ impl ReferenceTable {
         let finite = buf.iter().all(FlatReference::is_finite);
         // Only the claimant sets a chunk, so `set` cannot fail.
         let _ = chunk.done.set(Filled { refs: buf, finite });
-        true
+        Fill::Filled
+    }
+
+    /// Fills the last unclaimed chunk above chunk `c` (below the hint `back`, which it
+    /// lowers) and returns whether it found one: what the loop does instead of computing the
+    /// entries of a chunk another filler holds.
+    fn fill_last(&self, c: usize) -> bool {
+        let mut j = self.back.load(Ordering::Relaxed);
+        while j > c + 1 {
+            j -= 1;
+            // Chunks above j are claimed or done: the next search starts at j.
+            self.back.fetch_min(j + 1, Ordering::Relaxed);
+            if self.fill(j, || false) == Fill::Filled {
+                return true;
+            }
+        }
+        false
     }
 
     /// The grid index of `t` if `t` is a grid point (to 1e-9 of the spacing) below `len`.
@@ -138,15 +183,21 @@ impl ReferenceTable {
     }
 
     /// The tabulated reference at `t` if `t` is a grid point; an unclaimed chunk is filled
-    /// first (by the caller: the run's loop fills what no helper has reached). `None` off the
-    /// grid, while another filler holds the chunk, or when the chunk has a non-finite entry.
+    /// first (by the caller: the run's loop fills what no helper has reached), and while
+    /// another filler holds it, the caller fills the last unclaimed chunk of the run instead
+    /// ([`ReferenceTable::fill_last`]; at most one per [`CHUNK`] grid points). `None` off the grid, while another
+    /// filler still holds the chunk, or when the chunk has a non-finite entry.
     #[inline]
     pub fn get(&self, t: f64) -> Option<&FlatReference> {
         let k = self.index(t)?;
         match self.entry(k) {
             Some(r) => Some(r),
             None => {
-                self.fill(k / CHUNK, || false);
+                if self.fill(k / CHUNK, || false) == Fill::Held && k >= self.next_steal.load(Ordering::Relaxed) {
+                    if self.fill_last(k / CHUNK) {
+                        self.next_steal.store(k + CHUNK, Ordering::Relaxed);
+                    }
+                }
                 self.entry(k)
             }
         }
@@ -222,6 +273,8 @@ impl Ahead {
     /// grid points (call only from outside the pool: see [`super::Controller::prepare_ahead`]).
     pub fn spawn(table: Arc<ReferenceTable>, n: usize) -> Self {
         let chunks = table.chunks_for(n);
+        // The loop may now fill chunks from the back of the run while the helper holds its.
+        table.back.fetch_max(chunks, Ordering::Relaxed);
         let job =
             Arc::new(Job { table, chunks, stop: AtomicBool::new(false), state: Mutex::new(JobState::Queued), finished: Condvar::new() });
         let j = job.clone();
@@ -305,6 +358,42 @@ mod tests {
         }
     }
 
+    #[test]
+    fn the_loop_fills_the_last_unclaimed_chunk_when_its_own_is_held() {
+        // A table of 5 chunks whose chunks 1 and 2 another filler holds (their buffers
+        // taken, as a helper's claim does).
+        let p = Params::paper();
+        let map: Arc<dyn ReferenceMap> = Arc::new(PaperMap { model: p, traj: Arc::new(Circle::new(1.0, 0.3)) });
+        let n = 4 * CHUNK + 10;
+        let tab = ReferenceTable::new(map.clone(), 0.0, 1e-3, n).unwrap();
+        let _held: Vec<_> = [1, 2].map(|c| tab.chunks[c].spare.lock().unwrap().take().unwrap()).into();
+        let t = |k: usize| k as f64 * 1e-3;
+        let done = |c: usize| tab.chunks[c].done.get().is_some();
+        let states = || (0..5).map(done).collect::<Vec<_>>();
+        // Without a helper started, the loop fills only the chunk it is at.
+        assert!(tab.get(t(CHUNK)).is_none());
+        assert_eq!(states(), [false; 5]);
+        tab.back.fetch_max(tab.chunks_for(n), Ordering::Relaxed); // what Ahead::spawn does
+                                                                  // At a held chunk: nothing to use yet, but the last chunk is filled (with the map's
+                                                                  // own values), and no other.
+        assert!(tab.get(t(CHUNK + 3)).is_none());
+        assert_eq!(states(), [false, false, false, false, true]);
+        let k = 4 * CHUNK + 7;
+        assert_eq!(format!("{:?}", tab.peek(t(k)).unwrap()), format!("{:?}", map.at(t(k))));
+        // Within CHUNK grid points of that, no further chunk is taken from the back.
+        assert!(tab.get(t(2 * CHUNK - 1)).is_none());
+        assert_eq!(states(), [false, false, false, false, true]);
+        // After them the next one down is (chunk 3), and then nothing is left above.
+        assert!(tab.get(t(2 * CHUNK + 3)).is_none());
+        assert_eq!(states(), [false, false, false, true, true]);
+        assert!(tab.get(t(3 * CHUNK + 200)).is_some());
+        assert!(tab.get(t(3 * CHUNK - 1)).is_none());
+        assert_eq!(states(), [false, false, false, true, true]);
+        // An unclaimed chunk the loop reaches it fills itself.
+        assert!(tab.get(t(5)).is_some());
+        assert_eq!(states(), [true, false, false, true, true]);
+    }
+
     /// The paper's map of a circle, made slow (a busy wait per evaluation) on the loop's
     /// thread or off it, counting the evaluations made off it, and raising `cancel` (if
     /// given) at its first evaluation at or after `cancel_at`.
@@ -314,6 +403,7 @@ mod tests {
         slow_on_loop: Duration,
         slow_off_loop: Duration,
         off_loop: AtomicUsize,
+        calls: AtomicUsize,
         cancel: Option<(Arc<Cancel>, f64)>,
     }
 
@@ -323,6 +413,7 @@ mod tests {
             if !on_loop {
                 self.off_loop.fetch_add(1, Ordering::Relaxed);
             }
+            self.calls.fetch_add(1, Ordering::Relaxed);
             let wait = if on_loop { self.slow_on_loop } else { self.slow_off_loop };
             let start = Instant::now();
             while start.elapsed() < wait {
@@ -345,6 +436,7 @@ mod tests {
             slow_on_loop,
             slow_off_loop,
             off_loop: AtomicUsize::new(0),
+            calls: AtomicUsize::new(0),
             cancel,
         })
     }
@@ -404,8 +496,9 @@ mod tests {
     #[test]
     fn a_raised_cancel_flag_stops_the_helper_with_the_run() {
         // A helper slow enough to need 40 001 × 50 µs = 2 s for the table; the map raises the
-        // flag at t = 0.5 s; the loop sees it within POLL_EVERY steps (a few ms: its own maps
-        // are fast) and returns. The helper must then have stopped: no evaluation after the
+        // flag at its first evaluation at t >= 0.5 s (the loop's, when it fills a chunk from the
+        // back); the loop sees it within POLL_EVERY steps (a few ms: its own maps are fast,
+        // and it fills at most one chunk from the back per CHUNK steps) and returns. The helper must then have stopped: no evaluation after the
         // return, and the table left incomplete.
         let cancel = Arc::new(Cancel::new());
         let map = timed(Duration::ZERO, Duration::from_micros(50), Some((cancel.clone(), 0.5)));

@@ -67,15 +67,18 @@ fn sample_times(steps: usize, opts: &SimOptions) -> Vec<f64> {
 }
 
 /// A zeroed buffer of `len` entries, checked against the 4 GiB cap (calloc: its pages are
-/// zeroed by the kernel at their first touch, in the worker that writes them).
+/// zeroed by the kernel at their first touch, in the worker that writes them; huge pages
+/// when it is big, [`crate::alloc::advise_huge`]).
 fn zeroed<T: bytemuck::Zeroable>(len: usize) -> Result<Vec<T>> {
     let field = "runs*duration/(dt*record_every)";
     crate::alloc::check_buffer(field, len, std::mem::size_of::<T>())?;
-    bytemuck::allocation::try_zeroed_vec(len).map_err(|()| Error::TooBig {
+    let mut v = bytemuck::allocation::try_zeroed_vec(len).map_err(|()| Error::TooBig {
         field: field.to_string(),
         bytes: (len * std::mem::size_of::<T>()) as u128,
         detail: "the allocation failed: not enough memory".to_string(),
-    })
+    })?;
+    crate::alloc::advise_huge(&mut v);
+    Ok(v)
 }
 
 /// One run's samples into its rows (`m` samples each) of `cols` / `mode`, NaN (mode 0)

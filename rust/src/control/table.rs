@@ -193,10 +193,9 @@ impl ReferenceTable {
         match self.entry(k) {
             Some(r) => Some(r),
             None => {
-                if self.fill(k / CHUNK, || false) == Fill::Held && k >= self.next_steal.load(Ordering::Relaxed) {
-                    if self.fill_last(k / CHUNK) {
-                        self.next_steal.store(k + CHUNK, Ordering::Relaxed);
-                    }
+                if self.fill(k / CHUNK, || false) == Fill::Held && k >= self.next_steal.load(Ordering::Relaxed) && self.fill_last(k / CHUNK)
+                {
+                    self.next_steal.store(k + CHUNK, Ordering::Relaxed);
                 }
                 self.entry(k)
             }

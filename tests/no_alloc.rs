@@ -258,6 +258,35 @@ fn batch_steps_on_lanes_do_not_allocate() {
 }
 
 #[test]
+fn batch_steps_on_the_team_do_not_allocate() {
+    // issue 15 goal 6: a parallel batch from outside any pool (what Python's Batch.step
+    // and oq.step run): the caller and the team's helpers share the chunks. After a first
+    // call (which starts the helpers and the global pool's size), no call allocates on the
+    // caller's thread (the counter sees that thread only; the helpers run the same chunk
+    // body, counted serially above). Calls that find the team taken by another test use
+    // the pool instead, which does not allocate on the caller either.
+    use offsetquad::batch::{step_in_place_with, step_many, Inputs};
+    use offsetquad::parallel::run_batch;
+    let n = 1000;
+    let mut x: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+    let (p, thrust, moment) = ([Params::paper()], vec![5.7; n], [1e-3, -2e-3, 0.0]);
+    let (mut next, mut out) = (vec![0.0; x.len()], vec![0.0; x.len()]);
+    let never = &offsetquad::cancel::NEVER;
+    let u = Inputs { thrust: &thrust, moment: &moment };
+    for k in [Some(2), Some(3), None] {
+        run_batch(k, true, |par| step_many(&p[0], &x, u, 1e-3, &mut out, par, never)).unwrap().unwrap();
+    }
+    let ((), allocations) = count(|| {
+        for it in 0..300 {
+            let k = [Some(2), Some(3), None][it % 3];
+            run_batch(k, true, |par| step_in_place_with(&p, &mut x, &mut next, u, 1e-6, par, never)).unwrap().unwrap();
+            run_batch(k, true, |par| step_many(&p[0], &x, u, 1e-6, &mut out, par, never)).unwrap().unwrap();
+        }
+    });
+    assert_eq!(allocations, 0, "{allocations} allocations in 600 batch steps on the team");
+}
+
+#[test]
 fn the_flat_map_solvers_do_not_allocate() {
     // Both routes of the y-solver (cheap steps alone at 0.3 Hz; Newton after them at 0.5 Hz,
     // where the steps contract by ~0.3), with and without the record, the fixed point on jets

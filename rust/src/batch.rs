@@ -11,7 +11,6 @@ use crate::lanes::{self, Kernel, LANES};
 use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use nalgebra::Vector3;
-use rayon::prelude::*;
 
 pub use crate::parallel::with_threads;
 
@@ -128,28 +127,25 @@ where
 
 /// Runs `body(first, rows)` on consecutive chunks of [`chunk_rows`] rows of `width`
 /// ([`CHUNK`] when serial; the last one shorter), `first` being the index of the chunk's
-/// first system; in parallel when `parallel`. The error returned is the first chunk's that failed (each chunk returns its
-/// lowest-index error), whatever the thread count; a raised `cancel` stops it between chunks.
-/// Allocation-free: the errors are reduced, not collected.
+/// first system; in parallel when `parallel` ([`crate::parallel::for_chunks`]: the caller
+/// and the team's helpers from outside a pool). The error returned is the first chunk's
+/// that failed (each chunk returns its lowest-index error), whatever the thread count; a
+/// raised `cancel` stops it between chunks. Allocation-free: the errors are reduced, not
+/// collected.
 fn for_each_chunk<F>(out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
 where
     F: Fn(usize, &mut [f64]) -> Result<()> + Sync,
 {
     // Serial: the largest tasks (the pool is not consulted, nor started).
     let rows = if parallel { chunk_rows(out.len() / width.max(1)) } else { CHUNK };
-    let run_chunk = |(c, chunk): (usize, &mut [f64])| -> Result<()> {
+    let run_chunk = |c: usize, chunk: &mut [f64]| -> Result<()> {
         cancel.check(0.0, c * rows)?;
         body(c * rows, chunk)
     };
     if parallel {
-        let first_err = out
-            .par_chunks_mut(width * rows)
-            .enumerate()
-            .filter_map(|(c, chunk)| run_chunk((c, chunk)).err().map(|e| (c, e)))
-            .min_by_key(|(c, _)| *c);
-        first_err.map_or(Ok(()), |(_, e)| Err(e))
+        crate::parallel::for_chunks(out, width * rows, run_chunk)
     } else {
-        out.chunks_mut(width * rows).enumerate().try_for_each(run_chunk)
+        out.chunks_mut(width * rows).enumerate().try_for_each(|(c, chunk)| run_chunk(c, chunk))
     }
 }
 
@@ -389,35 +385,26 @@ pub fn step_in_place_with(
     let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
     let step = StepRows { params, u, dt, kernel: Some(Kernel::Auto), shared, batch: n > 1 };
     let rows = if parallel { chunk_rows(n) } else { CHUNK };
-    let run = |(c, (x, old)): (usize, (&mut [f64], &mut [f64]))| -> Result<()> {
+    let run = |c: usize, x: &mut [f64], old: &mut [f64]| -> Result<()> {
         old.copy_from_slice(x);
         cancel.check(0.0, c * rows)?;
         step.run(c * rows, old, x)
     };
     let len = STATE_DIM * rows;
-    // The first failing chunk and its error, and how many leading rows' entries may have
-    // changed: all of them in parallel (every chunk runs), up to that chunk's end when serial.
-    let (first_err, changed) = if parallel {
-        let first_err = states
-            .par_chunks_mut(len)
-            .zip(next.par_chunks_mut(len))
-            .enumerate()
-            .filter_map(|(c, pair)| run((c, pair)).err().map(|e| (c, e)))
-            .min_by_key(|(c, _)| *c);
-        (first_err, states.len())
+    // The error, and how many leading rows' entries may have changed: all of them in
+    // parallel (every chunk runs), up to the failing chunk's end when serial.
+    let (result, changed) = if parallel {
+        (crate::parallel::for_chunks2(states, len, next, len, run), states.len())
     } else {
         let first_err =
-            states.chunks_mut(len).zip(next.chunks_mut(len)).enumerate().find_map(|(c, pair)| run((c, pair)).err().map(|e| (c, e)));
+            states.chunks_mut(len).zip(next.chunks_mut(len)).enumerate().find_map(|(c, (x, old))| run(c, x, old).err().map(|e| (c, e)));
         let changed = first_err.as_ref().map_or(0, |(c, _)| ((c + 1) * len).min(states.len()));
-        (first_err, changed)
+        (first_err.map_or(Ok(()), |(_, e)| Err(e)), changed)
     };
-    match first_err {
-        None => Ok(()),
-        Some((_, e)) => {
-            states[..changed].copy_from_slice(&next[..changed]);
-            Err(e)
-        }
+    if result.is_err() {
+        states[..changed].copy_from_slice(&next[..changed]);
     }
+    result
 }
 
 thread_local! {
@@ -664,6 +651,91 @@ mod tests {
             let e = step_in_place_with(&p, &mut y, &mut next, u, 1e-3, parallel, &stop).unwrap_err();
             assert!(matches!(e, Error::Interrupted { .. }), "{e}");
             assert_eq!(bits(&y), bits(&x));
+        }
+    }
+
+    /// The team path (issue 15 goal 6: `run_batch` from outside any pool, the caller and
+    /// the team's helpers sharing the chunks) from 6 threads at once, 2, 3 or 8 threads
+    /// each, many calls: every in-place step has the serial bits, and a bad row gives the
+    /// serial error and leaves the batch as it was. Calls that find the team taken run on
+    /// the pool, with the same bits.
+    #[test]
+    fn the_team_path_from_many_threads_gives_the_serial_bits_and_errors() {
+        let p = [Params::paper()];
+        let n = 300;
+        let x: Vec<f64> = (0..n)
+            .flat_map(|i| {
+                let mut s = TautState::paper_initial();
+                s.rot = rot_x(1e-3 * i as f64);
+                s.to_array()
+            })
+            .collect();
+        let u = Inputs { thrust: &[5.7], moment: &[1e-3, 0.0, -1e-3] };
+        let never = &crate::cancel::NEVER;
+        let (mut want, mut next) = (x.clone(), vec![0.0; x.len()]);
+        step_in_place_with(&p, &mut want, &mut next, u, 1e-3, false, never).unwrap();
+        let mut bad = x.clone();
+        bad[123 * STATE_DIM + 6] = 2.0;
+        let expect = step_many(&p[0], &bad, u, 1e-3, &mut next, false, never).unwrap_err().to_string();
+        std::thread::scope(|s| {
+            for t in 0..6 {
+                let (x, want, bad, expect) = (&x, &want, &bad, &expect);
+                s.spawn(move || {
+                    let (mut y, mut next) = (x.clone(), vec![0.0; x.len()]);
+                    for it in 0..60 {
+                        let k = [2, 3, 8][(t + it) % 3];
+                        y.copy_from_slice(x);
+                        crate::parallel::run_batch(Some(k), true, |par| step_in_place_with(&p, &mut y, &mut next, u, 1e-3, par, never))
+                            .unwrap()
+                            .unwrap();
+                        assert_eq!(bits(&y), bits(want), "thread {t}, call {it}");
+                        y.copy_from_slice(bad);
+                        let e =
+                            crate::parallel::run_batch(Some(k), true, |par| step_in_place_with(&p, &mut y, &mut next, u, 1e-3, par, never));
+                        assert_eq!(e.unwrap().unwrap_err().to_string(), *expect);
+                        assert_eq!(bits(&y), bits(bad));
+                    }
+                });
+            }
+        });
+    }
+
+    /// A batch started inside a row of a team call (nested: it finds the team taken and
+    /// runs on the pool) gives the serial bits; a panic in a row reaches the caller, and the
+    /// team's next calls work and give the serial bits.
+    #[test]
+    fn nested_calls_and_a_panicking_row_leave_the_team_working() {
+        let p = Params::paper();
+        let n = 400;
+        let x: Vec<f64> = (0..n).flat_map(|_| TautState::paper_initial().to_array()).collect();
+        let u = Inputs { thrust: &[5.0], moment: &[0.0, 1e-3, 0.0] };
+        let never = &crate::cancel::NEVER;
+        let mut want = vec![0.0; x.len()];
+        step_many(&p, &x, u, 1e-3, &mut want, false, never).unwrap();
+        // 8 outer chunks, each stepping the whole batch itself (nested), in parallel.
+        let mut outs = vec![0.0; 8 * x.len()];
+        crate::parallel::run_batch(Some(2), true, |_| {
+            crate::parallel::for_chunks(&mut outs, x.len(), |_, out| step_many(&p, &x, u, 1e-3, out, true, never))
+        })
+        .unwrap()
+        .unwrap();
+        for out in outs.chunks(x.len()) {
+            assert_eq!(bits(out), bits(&want));
+        }
+        let mut rows = vec![0.0; 64];
+        let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+            crate::parallel::run_batch(Some(2), true, |_| {
+                crate::parallel::for_chunks(&mut rows, 1, |c, _| {
+                    assert!(c != 40, "row 40 panics");
+                    Ok(())
+                })
+            })
+        }));
+        assert!(r.is_err());
+        for _ in 0..50 {
+            let mut out = vec![0.0; x.len()];
+            crate::parallel::run_batch(Some(2), true, |par| step_many(&p, &x, u, 1e-3, &mut out, par, never)).unwrap().unwrap();
+            assert_eq!(bits(&out), bits(&want));
         }
     }
 

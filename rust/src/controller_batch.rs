@@ -19,7 +19,6 @@ use crate::params::Params;
 use crate::state::{TautState, MANIFOLD_TOL, STATE_DIM};
 use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
-use rayon::prelude::*;
 
 /// Rows per parallel task at most (a controller call is ~1-2 µs, an environment row ~6 µs:
 /// enough to amortise scheduling); fewer in small batches ([`crate::parallel::task_rows`]:
@@ -50,7 +49,7 @@ where
 {
     // Serial: the largest tasks (the pool is not consulted, nor started).
     let rows = if parallel { crate::parallel::task_rows(slots.len(), 1, CHUNK, 1) } else { CHUNK };
-    let run = |(c, (slots, out)): (usize, (&mut [Slot], &mut [f64]))| -> Result<()> {
+    let run = |c: usize, slots: &mut [Slot], out: &mut [f64]| -> Result<()> {
         cancel.check(0.0, c * rows)?;
         for (k, (slot, row)) in slots.iter_mut().zip(out.chunks_mut(width)).enumerate() {
             body(c * rows + k, slot, row)?;
@@ -59,16 +58,9 @@ where
     };
     if parallel {
         // The lowest failing chunk's error (each chunk stops at its first failing row).
-        slots
-            .par_chunks_mut(rows)
-            .zip(out.par_chunks_mut(width * rows))
-            .enumerate()
-            .map(|c| run(c).err())
-            .reduce_with(|a, b| a.or(b))
-            .flatten()
-            .map_or(Ok(()), Err)
+        crate::parallel::for_chunks2(slots, rows, out, width * rows, run)
     } else {
-        slots.chunks_mut(rows).zip(out.chunks_mut(width * rows)).enumerate().try_for_each(run)
+        slots.chunks_mut(rows).zip(out.chunks_mut(width * rows)).enumerate().try_for_each(|(c, (s, o))| run(c, s, o))
     }
 }
 

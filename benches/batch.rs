@@ -7,7 +7,11 @@
 //! Also `many::simulate_many_stacked` (what Python's `simulate_many` runs), and
 //! `batch_step_inplace_N`: what Python's `Batch.step` runs natively, each iteration one call
 //! from outside the pool (`parallel::run_batch` of `batch::step_in_place_with`: threads=1 on
-//! the calling thread, threads=2 handed to the pool), so that it pays what Python pays.
+//! the calling thread, threads=2 on the caller and the team's helper, `parallel::team`), so
+//! that it pays what Python pays; next to it `threads_2_pool_from_outside`, the same call
+//! handed to a 2-thread rayon pool (the path before the team, and what a call that finds the
+//! team taken runs). `batch_step_N/lanes_team_2`: `step_many_params_lanes` from outside any
+//! pool through `run_batch(Some(2))` (the team), next to `lanes_threads_2` (inside the pool).
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use nalgebra::Vector3;
 use offsetquad::batch::{step_in_place_with, step_many_params_lanes, with_threads, Inputs};
@@ -51,6 +55,9 @@ fn bench_step(c: &mut Criterion) {
             for k in [1usize, 2] {
                 g.bench_function(format!("{mode}_threads_{k}"), |b| with_threads(Some(k), || b.iter(|| step(true))).unwrap());
             }
+            if lanes {
+                g.bench_function("lanes_team_2", |b| b.iter(|| offsetquad::parallel::run_batch(Some(2), true, &mut step).unwrap()));
+            }
         }
         g.finish();
         // Python's Batch.step: in place, from outside the pool (the states reset each
@@ -68,6 +75,13 @@ fn bench_step(c: &mut Criterion) {
                 })
             });
         }
+        g.bench_function("threads_2_pool_from_outside", |b| {
+            b.iter(|| {
+                y.copy_from_slice(&x);
+                let u = Inputs { thrust: &thrust, moment: &moment };
+                with_threads(Some(2), || step_in_place_with(&params, &mut y, &mut next, u, 1e-3, true, &NEVER).unwrap()).unwrap()
+            })
+        });
         g.finish();
     }
 }

@@ -20,12 +20,22 @@
 //!   a pool that the caller joins would give Python's calls (no hand-off, the caller works).
 //! * `in place`: what Python's `Batch.step` runs natively, `parallel::run_batch` of
 //!   `batch::step_in_place_with` from outside the pool: threads=1 (on the caller, no pool)
-//!   -> threads=2, and on one thread its cost next to `step_many` (the copy of each chunk).
+//!   -> threads=2 (the caller and the team's helper, `parallel::team`), the same 2 threads
+//!   as a hand-off to the rayon pool (the path before the team), and on one thread its cost
+//!   next to `step_many` (the copy of each chunk).
+//! * `team`: `step_many` at N from outside any pool through `run_batch(Some(k))`, 1 -> 2
+//!   threads on the team, next to the pool from outside; and `handoff, team`: an empty
+//!   parallel loop (2 chunks) through the team and through the pool, both from outside.
+//! * `layout`: 2 plain threads stepping alternating chunks of 16 rows of one shared batch
+//!   (the team's cutting, output lines next to each other at the chunk edges) vs each its own
+//!   private batch: whether memory layout (false sharing at chunk edges, the output writes)
+//!   rather than the pool limits the 2-thread row.
 use nalgebra::Vector3;
 use offsetquad::batch::{step_in_place_with, step_many_params_kernel, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::lanes::Kernel;
 use offsetquad::math::rot_x;
+use offsetquad::parallel::{for_chunks, run_batch};
 use offsetquad::{Params, TautState, STATE_DIM};
 use std::time::Instant;
 
@@ -148,6 +158,88 @@ fn main() {
         let t = median(2001, || with_threads(k, || std::hint::black_box(0)).map(drop).unwrap());
         println!("handoff, threads = {k:?}: {:.2} us per call", t * 1e6);
     }
+    // handoff, team: an empty parallel loop of 2 chunks, through the team and the pool.
+    fn empty(team: bool) {
+        let mut two = [0u8; 2];
+        let mut lp = || for_chunks(&mut two, 1, |_, c| Ok(c[0] = std::hint::black_box(1))).unwrap();
+        if team {
+            run_batch(Some(2), true, |_| lp()).unwrap()
+        } else {
+            with_threads(Some(2), lp).unwrap()
+        }
+    }
+    let m = interleaved(rounds, &mut [("team", &mut || median(201, || empty(true))), ("pool", &mut || median(201, || empty(false)))]);
+    println!(
+        "handoff, team: an empty 2-chunk loop on 2 threads from outside: team {:.2} us, pool {:.2} us per call",
+        m[0] * 1e6,
+        m[1] * 1e6
+    );
+    // team: step_many from outside, 1 -> 2 threads on the team, and the pool from outside.
+    for n in [1000usize, 10_000] {
+        let x = states(n);
+        let mut out = vec![0.0; n * STATE_DIM];
+        let reps = (2_000_000 / n).max(20);
+        let mut row = |k: usize, team: bool| {
+            let mut call = || step(&x, &mut out, Some(Kernel::Auto), k > 1);
+            if team {
+                median(reps, || run_batch(Some(k), true, |_| call()).unwrap())
+            } else {
+                median(reps, || with_threads(Some(k), &mut call).unwrap())
+            }
+        };
+        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        for _ in 0..rounds {
+            a += row(1, true);
+            b += row(2, true);
+            c += row(2, false);
+        }
+        println!("team N = {n:5}: from outside, 1 -> 2 threads on the team x{:.2}; 2 threads, pool -> team x{:.2}", a / b, c / b);
+    }
+    // layout: 2 plain threads on alternating 16-row chunks of one batch vs private batches.
+    for n in [1000usize, 10_000] {
+        let rows = 16 * STATE_DIM;
+        let x = states(n);
+        let mut shared_out = vec![0.0; n * STATE_DIM];
+        let reps = (2_000_000 / n).max(20);
+        let mut shared = || {
+            let (x, out) = (&x, &mut shared_out);
+            median(reps, || {
+                let mut halves: [Vec<(usize, &mut [f64])>; 2] = [Vec::new(), Vec::new()];
+                for (c, chunk) in out.chunks_mut(rows).enumerate() {
+                    halves[c % 2].push((c, chunk));
+                }
+                std::thread::scope(|s| {
+                    for h in halves {
+                        s.spawn(move || {
+                            for (c, chunk) in h {
+                                let len = chunk.len();
+                                step(&x[c * rows..][..len], chunk, Some(Kernel::Auto), false);
+                            }
+                        });
+                    }
+                });
+            })
+        };
+        let half = n.div_ceil(2);
+        let mut private = || {
+            let x = &x;
+            median(reps, || {
+                std::thread::scope(|s| {
+                    for _ in 0..2 {
+                        s.spawn(move || {
+                            let mut out = vec![0.0; half * STATE_DIM];
+                            step(&x[..half * STATE_DIM], &mut out, Some(Kernel::Auto), false);
+                        });
+                    }
+                });
+            })
+        };
+        let m = interleaved(rounds, &mut [("shared", &mut shared), ("private", &mut private)]);
+        println!(
+            "layout N = {n:5}: 2 plain threads, private halves -> alternating 16-row chunks of one batch x{:.2} (1.00: no layout cost)",
+            m[1] / m[0]
+        );
+    }
     // in place: Batch.step's native call, from outside the pool, as Python makes it.
     for n in [1000usize, 10_000] {
         let (x, mut next, mut out) = (states(n), vec![0.0; n * STATE_DIM], vec![0.0; n * STATE_DIM]);
@@ -155,29 +247,32 @@ fn main() {
         let u = Inputs { thrust: &thrust, moment: &moment };
         let reps = (2_000_000 / n).max(20);
         let mut y = x.clone();
-        let mut in_place = |k: usize| {
+        let mut in_place = |k: usize, pool: bool| {
             // Each call steps from the same states (reset first), by the same dt as `step`.
             median(reps, || {
                 y.copy_from_slice(&x);
-                offsetquad::parallel::run_batch(Some(k), true, |par| {
-                    step_in_place_with(&p, &mut y, &mut next, u, 1e-3, par, &NEVER).unwrap()
-                })
-                .unwrap()
+                let mut call = |par| step_in_place_with(&p, &mut y, &mut next, u, 1e-3, par, &NEVER).unwrap();
+                match pool {
+                    true => with_threads(Some(k), || call(true)).unwrap(),
+                    false => run_batch(Some(k), true, call).unwrap(),
+                }
             })
         };
-        let (mut a, mut b, mut c) = (0.0, 0.0, 0.0);
+        let (mut a, mut b, mut c, mut d) = (0.0, 0.0, 0.0, 0.0);
         let mut y2 = x.clone();
         for _ in 0..rounds {
-            a += in_place(1);
-            b += in_place(2);
+            a += in_place(1, false);
+            b += in_place(2, false);
+            d += in_place(2, true);
             c += median(reps, || {
                 y2.copy_from_slice(&x);
                 step(std::hint::black_box(&y2), &mut out, Some(Kernel::Auto), false);
             });
         }
         println!(
-            "in place N = {n:5}: threads 1 (on the caller) -> 2 (pool, from outside) x{:.2}; on 1 thread, step_many (+ the same reset) -> in place x{:.2}",
+            "in place N = {n:5}: threads 1 (on the caller) -> 2 (the team) x{:.2}, -> 2 (pool, from outside) x{:.2}; on 1 thread, step_many (+ the same reset) -> in place x{:.2}",
             a / b,
+            a / d,
             c / a
         );
     }

@@ -44,7 +44,7 @@ fn batch_args(states: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, n: usize) -> PyRe
 }
 
 impl PyControllerBatch {
-    /// Runs `work` without the GIL (interruptible), on the batch's pool, with the callback
+    /// Runs `work` without the GIL (interruptible), on the batch's threads (`run_batch`), with the callback
     /// slot of the controllers' Python trajectory or reference checked afterwards.
     fn run<R: Send>(
         &mut self,
@@ -57,7 +57,7 @@ impl PyControllerBatch {
         let proto = self.proto.bind(py).borrow();
         drop(proto.take_callback_error());
         let (res, signal) = crate::interrupt::detach_interruptible(py, size, |cancel| match parallel {
-            true => offsetquad::parallel::with_threads(threads, || work(inner, true, cancel)).and_then(|r| r),
+            true => offsetquad::parallel::run_batch(threads, true, |par| work(inner, par, cancel)).and_then(|r| r),
             false => work(inner, false, cancel),
         });
         if let Some(e) = proto.take_callback_error() {

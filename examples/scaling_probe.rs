@@ -161,7 +161,13 @@ fn main() {
     // handoff, team: an empty parallel loop of 2 chunks, through the team and the pool.
     fn empty(team: bool) {
         let mut two = [0u8; 2];
-        let mut lp = || for_chunks(&mut two, 1, |_, c| Ok(c[0] = std::hint::black_box(1))).unwrap();
+        let mut lp = || {
+            for_chunks(&mut two, 1, |_, c| {
+                c[0] = std::hint::black_box(1);
+                Ok(())
+            })
+            .unwrap()
+        };
         if team {
             run_batch(Some(2), true, |_| lp()).unwrap()
         } else {

@@ -167,7 +167,6 @@ pub fn for_chunks2<A: Send, B: Send>(
     if k < 2 {
         work();
     } else if !team::run(k, &work) {
-        drop(chunks);
         let threads = WIDTH.with(Cell::get);
         return with_threads((threads > 0).then_some(threads), || on_pool(a, b))?;
     }

@@ -11,8 +11,10 @@ system-steps per second on 2 threads, and with ``threads=None``), ``simulate_man
 at N = 1000, 0.25 s, ``record_every=1000`` and the default recording; then, unless
 ``--no-probe``, ``examples/scaling_probe.rs``, which separates the causes: the machine's own
 scaling of the same work on plain OS threads (lane kernel vs one system at a time), the pool
-called from inside (criterion's rows) vs from outside (Python's calls), the per-call hand-off,
-the batch's tasks vs two static halves, ``Batch.step``'s native call on 1 and 2 threads.
+called from inside (criterion's rows) vs from outside (Python's calls), the per-call hand-off
+to the pool and to the team that Python's calls now run on (``parallel::team``), the batch's
+tasks vs two static halves, the memory layout (alternating chunks of one batch vs private
+halves), ``Batch.step``'s native call on 1 and 2 threads, on the team and on the pool.
 Timings only: nothing is written.
 """
 

@@ -123,3 +123,14 @@ def test_cli_help(argv):
                           capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
     assert "reproduce" in proc.stdout
+
+
+def test_the_run_count_of_table_md_names_every_run_its_wall_time_includes(quick_run):
+    # The wall time covers the table's runs and the real-vehicle and waypoint experiments, so
+    # the count beside it names all three (it once gave the table's alone).
+    out_dir, out = quick_run
+    last = (out_dir / "table.md").read_text(encoding="utf-8").strip().splitlines()[-1]
+    n, vehicle, waypoint = len(out["rows"]), len(out["real_vehicle"]), len(out["waypoint"])
+    assert vehicle and waypoint
+    assert last.startswith(f"{n} runs in this table (plus {vehicle} real-vehicle and {waypoint} waypoint runs), ")
+    assert last.endswith(" s wall time.")

@@ -97,7 +97,8 @@ class ManyResult(_ManyResultFields):
             for i in range(len(self)):
                 low = report.min_tension(self.t, self.tension[i], self.mode[i])
                 why = f"; {self.messages[i]}" if self.messages[i] else ""
-                items.append((f"system {i}", f"final error {self.final_error[i]:.4g} m, min tension "
+                fe = self.final_error[i]
+                items.append((f"system {i}", "final error " + (f"{fe:.4g} m" if np.isfinite(fe) else "n/a") + ", min tension "
                               + ("n/a" if low is None else f"{low[0]:.4g} N")
                               + f", slack {report.slack_time(self.t, self.mode[i]):.4g} s, "
                               + f"{report.plural(n_events[i], 'event')}, "

@@ -38,8 +38,13 @@ def out_dir(text: str) -> str:
 
 
 def _run_reproduce(args: argparse.Namespace) -> int:
+    from .files import make_out_dir
     from .reproduce import reproduce
 
+    why = make_out_dir(args.out)
+    if why:
+        print(f"offsetquad reproduce: --out: {why}", file=sys.stderr)
+        return 2
     out = reproduce(args.out, quick=args.quick, progress=not args.quiet)
     rows = {(r["offset"], r["f_hz"], r["controller"]): r for r in out["rows"]
             if r["experiment"] == "sweep"}
@@ -62,7 +67,9 @@ def _run_reproduce(args: argparse.Namespace) -> int:
     print(chatter_markdown(out["rows"]), end="")
     for what, why in out["unavailable"].items():
         print(f"not run ({what}): {why}")
-    print(f"{len(out['rows'])} runs, {len(out['paths'])} files in {args.out} "
+    from .reproduce import run_count
+    others = {"real-vehicle": len(out["real_vehicle"]), "waypoint": len(out["waypoint"])}
+    print(f"{run_count(len(out['rows']), others)}, {len(out['paths'])} files in {args.out} "
           f"({out['runtime_s']:.1f} s)")
     return 0
 

@@ -331,6 +331,7 @@ _noise_table = _key_values("x_load=0.005,q=0.01", "x_load, v_load, q, omega, R, 
 def run_animate(args: argparse.Namespace) -> int:
     """``offsetquad animate``: a saved result to a .gif or .mp4."""
     from .animation import animate
+    from .files import make_out_dir
     from .scenario import load_result
 
     try:
@@ -339,6 +340,10 @@ def run_animate(args: argparse.Namespace) -> int:
         print(f"offsetquad animate: cannot read {args.result}: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     title = getattr(getattr(res, "scenario", None), "name", None)
+    why = make_out_dir(os.path.dirname(os.path.abspath(args.out)))
+    if why:
+        print(f"offsetquad animate: --out: {why}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     try:
         path = animate(res, out=args.out, fps=args.fps, speed=args.speed, start=args.start,
                        end=args.end, dpi=args.dpi, title=title, progress=not args.quiet)

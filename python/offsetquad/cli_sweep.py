@@ -52,6 +52,12 @@ def _run_sweep(args: argparse.Namespace) -> int:
         print("offsetquad sweep: --workers sizes the local cluster; it cannot be combined "
               "with --scheduler", file=sys.stderr)
         return 2
+    from .files import make_out_dir
+
+    why = make_out_dir(args.out)
+    if why:
+        print(f"offsetquad sweep: --out: {why}", file=sys.stderr)
+        return 2
     try:
         report = sweep.run(spec, client=args.scheduler, out=args.out, workers=args.workers,
                            chunk_size=args.chunk_size, progress=not args.quiet)

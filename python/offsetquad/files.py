@@ -111,6 +111,19 @@ def check_out_dir(out: PathLike, what: str = "--out") -> str:
     return out
 
 
+def make_out_dir(folder: PathLike) -> Union[str, None]:
+    """Creates ``folder`` (and its parents) unless it exists; the reason it cannot, or None.
+    The commands call it before any work, so that an output folder that cannot exist is
+    one line and exit 2, not a traceback after the runs."""
+    if os.path.exists(folder):         # a folder, or a file the command's own check refuses
+        return None
+    try:
+        os.makedirs(os.fspath(folder), exist_ok=True)
+    except OSError as exc:
+        return f"{exc.strerror or exc}: {os.fspath(folder)!r}"
+    return None
+
+
 def figure_path(path: PathLike) -> str:
     """The file :func:`save_figure` writes for ``path``: ``path`` itself when it has an
     extension, else ``path`` + ``.`` + matplotlib's ``savefig.format`` (as ``savefig`` does)."""

@@ -32,7 +32,10 @@ class Stability:
     name (complex, largest entry 1); ``names`` the coordinates (:data:`TANGENT_NAMES`, then the
     controller memory it reads: ``W2c.*`` rad/s² body, ``prev_f`` N, ``prev_M.*`` N m);
     ``state`` (24,) and ``memory`` the orbit at ``t = 0``; ``period`` (s), ``dt`` (s),
-    ``steps`` per period; ``monodromy`` (n, n); ``residual`` of the orbit's Newton solve.
+    ``steps`` per period; ``monodromy`` (n, n); ``residual`` of the orbit's Newton solve;
+    ``constant``: the reference does not move (``Hover``, a circle of frequency 0), so the
+    "orbit" is a fixed point and ``period`` only the window the multipliers are taken over
+    (a constant trajectory reports ``period = 1`` s: every period fits it).
     """
 
     multipliers: np.ndarray
@@ -47,6 +50,7 @@ class Stability:
     steps: int
     monodromy: np.ndarray
     residual: float
+    constant: bool = False
 
     @property
     def largest_multiplier(self) -> complex:
@@ -59,11 +63,13 @@ class Stability:
         return bool(np.abs(self.multipliers[0]) < 1.0)
 
     def __repr__(self) -> str:
-        return (f"Stability(period={self.period:g} s, steps={self.steps}, slowest_rate={self.slowest_rate:.4g} 1/s, "
+        window = (f"constant reference (a fixed point; multipliers over {self.period:g} s)" if self.constant
+                  else f"period={self.period:g} s")
+        return (f"Stability({window}, steps={self.steps}, slowest_rate={self.slowest_rate:.4g} 1/s, "
                 f"largest multiplier={self.largest_multiplier:.4g})")
 
 
-def _stability(d: dict) -> Stability:
+def _stability(d: dict, constant: bool = False) -> Stability:
     mult = d["multipliers"][0] + 1j * d["multipliers"][1]
     mode = d["mode"][0] + 1j * d["mode"][1]
     names = tuple(d["names"])
@@ -73,7 +79,7 @@ def _stability(d: dict) -> Stability:
         multipliers=mult, rates=rates, slowest_rate=float(d["slowest_rate"]),
         mode={n: complex(z) for n, z in zip(names, mode)}, names=names, state=d["state"],
         memory=d["memory"], period=float(d["period"]), dt=float(d["dt"]), steps=int(d["steps"]),
-        monodromy=d["monodromy"], residual=float(d["residual"]),
+        monodromy=d["monodromy"], residual=float(d["residual"]), constant=constant,
     )
 
 
@@ -105,14 +111,25 @@ def closed_loop_eigenvalues(params, controller, dt: float) -> Stability:
     """The closed loop at hover, sampled every ``dt`` s: its fixed point (found by Newton's
     method, so C_Z's offset equilibrium too) and the eigenvalues of the sample Jacobian there
     (``period = dt``). The controller's reference must be constant (:class:`Hover`)."""
-    return _stability(_core.closed_loop_eigenvalues(params, controller, dt))
+    return _stability(_core.closed_loop_eigenvalues(params, controller, dt), constant=True)
 
 
 def floquet(params, controller, dt: float) -> Stability:
     """The Floquet multipliers of the closed loop along its periodic orbit (from ``t = 0``) for
     a periodic reference, sampled every ``dt`` s; the period must be a whole number of samples
-    (else a ValueError suggests a ``dt``)."""
-    return _stability(_core.floquet(params, controller, dt))
+    (else a ValueError suggests a ``dt``). A constant reference (:class:`Hover`) reports a
+    1-s period, so its "orbit" is the hover fixed point and the multipliers are those of 1 s
+    of samples (``Stability.constant`` is True; :func:`closed_loop_eigenvalues` gives one
+    sample's)."""
+    d = _core.floquet(params, controller, dt)
+    return _stability(d, constant=_is_constant(controller, d["period"]))
+
+
+def _is_constant(controller, period: float) -> bool:
+    """True when the controller's desired load position is the same at 8 times of the period
+    (a constant reference; a moving periodic one differs somewhere on that grid)."""
+    xs = [controller.desired_position(k * period / 8) for k in range(8)]
+    return all(x is not None and np.array_equal(x, xs[0]) for x in xs)
 
 
 def period_dt(period: float, dt: float) -> float:

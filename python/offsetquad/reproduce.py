@@ -369,7 +369,8 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
     paths.update(waypoint.write(waypoint_rows, out))
     runtime = time.perf_counter() - start
     paths["table_md"] = _write_md(os.path.join(out, "table.md"), rows, sweep, dt_conv,
-                                  hybrid, plan, available, unavailable, runtime)
+                                  hybrid, plan, available, unavailable, runtime,
+                                  others={"real-vehicle": len(vehicle_rows), "waypoint": len(waypoint_rows)})
     return dict(rows=rows, sweep=sweep, dt_convergence=dt_conv, hybrid=hybrid,
                 real_vehicle=[{k: v for k, v in r.items() if k != "result"} for r in vehicle_rows],
                 waypoint=[{k: v for k, v in r.items() if k != "result"} for r in waypoint_rows],
@@ -768,8 +769,16 @@ def reproduction_rows(plan: Plan = None) -> List[Dict[str, Any]]:
     return [j.row for j in jobs]
 
 
+def run_count(n_table: int, others: Optional[Dict[str, int]] = None) -> str:
+    """"N runs" of table.md's last line and the command's summary: the table's runs, plus
+    the runs of the other experiments that the same wall time includes (real_vehicle.md,
+    waypoint.md), so that the time is not read as the table's alone."""
+    extra = [f"{n} {name}" for name, n in (others or {}).items() if n]
+    return f"{n_table} runs" + (f" in this table (plus {' and '.join(extra)} runs)" if extra else "")
+
+
 def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
-              runtime) -> str:
+              runtime, others: Optional[Dict[str, int]] = None) -> str:
     blocks = doc_blocks(rows, plan)
     lines = [
         "# Zeng & Sreenath, Section V: reproduction",
@@ -802,6 +811,6 @@ def _write_md(path, rows, sweep, dt_conv, hybrid, plan, available, unavailable,
     if hybrid:
         lines += ["", f"## Rigid against hybrid cable (C_O, r1, f = {plan.f_main:g} Hz)", "",
                   _block("reproduction-hybrid", blocks["reproduction-hybrid"])]
-    lines += ["", f"{len(rows)} runs, {runtime:.1f} s wall time.", ""]
+    lines += ["", f"{run_count(len(rows), others)}, {runtime:.1f} s wall time.", ""]
     atomic_write(path, lambda fh: fh.write("\n".join(lines).encode("utf-8")))
     return path

@@ -68,7 +68,7 @@ class SimResult:
     mode : (N,) 0 taut, 1 slack.
     events : list of :class:`Event`.
     final_error, final_error_std : mean and standard deviation of ``load_error`` over the
-        last 5 s, m.
+        last 5 s, m (NaN without a reference; ``repr`` and :meth:`summary` then say "n/a").
     saturated_steps, first_saturation : steps whose thrust was clamped to
         ``thrust_limits`` and the time (s) of the first one.
     thrust_stats : the commanded thrust at every control sample (not only the recorded
@@ -165,16 +165,30 @@ class SimResult:
     def __repr__(self) -> str:
         span = f"t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if len(self.t) else "no samples"
         return (f"SimResult({report.plural(len(self.t), 'sample')}, {span}, final error "
-                f"{self.final_error:.4g} m, {report.plural(len(self.events), 'event')}, "
+                f"{self._final_error_text()}, {report.plural(len(self.events), 'event')}, "
                 f"{report.plural(len(self.warnings), 'warning')})")
+
+    def _final_error_text(self, std: bool = False) -> str:
+        """The final error for repr and summary; never a bare "nan": a run whose controller
+        has no desired load position (a Python callable, the attitude controllers) has no
+        error to measure, and says so."""
+        if np.isfinite(self.final_error):
+            if not std:
+                return f"{self.final_error:.4g} m"
+            return (f"{self.final_error:.4g} ± {self.final_error_std:.2g} m "
+                    f"(mean |x_L - x_L^d| over the last {FINAL_WINDOW:g} s)")
+        if not np.isfinite(np.asarray(self.desired, dtype=float)).any():
+            return ("n/a (no reference: the controller gives no desired load position x_L^d)" if std
+                    else "n/a (no reference)")
+        return "n/a (no finite load error recorded)" if std else "n/a"
 
     def _summary_items(self) -> List[report.Item]:
         n = len(self.t)
         items = [("samples", f"{n}" + (f", t = {self.t[0]:.4g}..{self.t[-1]:.4g} s" if n else "")),
-                 ("final error", f"{self.final_error:.4g} ± {self.final_error_std:.2g} m "
-                                 f"(mean |x_L - x_L^d| over the last {FINAL_WINDOW:g} s)")]
+                 ("final error", self._final_error_text(std=True))]
         if n:
-            items.append(("max load error", f"{np.max(self.load_error):.4g} m"))
+            worst = np.max(self.load_error)
+            items.append(("max load error", f"{worst:.4g} m" if np.isfinite(worst) else "n/a"))
         low = report.min_tension(self.t, self.tension, self.mode)
         items.append(("min tension", "no taut sample" if low is None else f"{low[0]:.4g} N at t = {low[1]:.4g} s"))
         if self.thrust_stats.get("samples"):

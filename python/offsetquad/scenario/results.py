@@ -84,8 +84,10 @@ def load_result(path: PathLike) -> SimResult:
 
     try:
         z = np.load(name, allow_pickle=False)
-    except ValueError as exc:            # pickled data (np.save of an object, a pickle file)
-        raise bad(f"{exc}") from None
+    except ValueError:                   # pickled data (np.save of an object, a pickle file), or
+        # not NumPy data at all (np.load then guesses pickle); numpy's own message suggests
+        # allow_pickle=True, which is never the way to read a result.
+        raise bad("it is not an .npz archive of arrays (offsetquad never unpickles a file)") from None
     # truncated, not a zip, or a zip whose (corrupt) version field says it needs a newer zip
     except (OSError, EOFError, zipfile.BadZipFile, NotImplementedError) as exc:
         raise bad(f"cannot read it as .npz ({type(exc).__name__}: {exc})") from None

@@ -104,9 +104,9 @@ impl PyControllerBatch {
 
     #[doc = pydoc!(ControllerBatch.reset)]
     #[pyo3(signature = (rows=None))]
-    fn reset(&mut self, rows: Option<PyReadonlyArray1<'_, bool>>) -> PyResult<()> {
-        let r = rows.as_ref().map(|r| r.as_slice()).transpose().map_err(|_| value_error("rows must be a contiguous bool array"))?;
-        Ok(self.inner.reset(r)?)
+    fn reset(&mut self, rows: convert::Opt) -> PyResult<()> {
+        let r = convert::given(rows).map(|o| bool_rows(o, self.inner.len())).transpose()?;
+        Ok(self.inner.reset(r.as_deref())?)
     }
 
     #[doc = pydoc!(ControllerBatch.memory)]
@@ -114,6 +114,22 @@ impl PyControllerBatch {
         let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
         crate::args_sim::dict(py, offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")).value())
     }
+}
+
+/// `rows` of `ControllerBatch.reset`: a one-dimensional bool array or sequence (NumPy reads
+/// a list); any other dtype is a `TypeError` naming `rows` (a 0/1 integer mask is not a bool one).
+fn bool_rows(obj: &Bound<'_, PyAny>, n: usize) -> PyResult<Vec<bool>> {
+    let a = obj.py().import("numpy")?.call_method1("asarray", (obj,))?;
+    let a = a.cast::<numpy::PyArray1<bool>>().map_err(|_| {
+        let attr = |k: &str| a.getattr(k).and_then(|x| x.str()).map(|s| s.to_string()).unwrap_or_default();
+        type_error(format!(
+            "rows must be None or a bool array of shape ({n},), got {} of dtype {} and shape {}",
+            convert::type_name(obj),
+            attr("dtype"),
+            attr("shape")
+        ))
+    })?;
+    Ok(numpy::PyArrayMethods::readonly(a).as_array().iter().copied().collect())
 }
 
 #[doc = pydoc!(EnvStepper)]

@@ -21,6 +21,17 @@ use pyo3::exceptions::PyKeyboardInterrupt;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
+/// What a Python controller returned, for the error that refuses it: its type, and its shape
+/// or length when it has one.
+fn returned(out: &Any<'_>) -> String {
+    let ty = crate::convert::type_name(out);
+    match (out.getattr("shape"), out.len()) {
+        (Ok(s), _) => format!("{ty} of shape {s}"),
+        (_, Ok(n)) => format!("{ty} of length {n}"),
+        _ => ty,
+    }
+}
+
 /// A controller written in Python: an object with `compute(t, state)` or a callable
 /// `f(t, state)`, returning `(thrust, moment)`. Its memory is its own: [`Controller::reset`]
 /// calls the object's `reset()` if it has one. Its exception is kept and re-raised.
@@ -39,8 +50,9 @@ fn py_controller(
         Python::attach(|py| {
             let (o, st) = (obj.bind(py), PyArray1::from_slice(py, &s.to_array()));
             let out = if how == ObjectCall::Method { o.call_method1(ObjectCall::METHOD, (t, st))? } else { o.call1((t, st))? };
-            let (f, m): (Any<'_>, Any<'_>) =
-                out.extract().map_err(|_| type_error("controller.compute(t, state) must return (thrust, moment)"))?;
+            let (f, m): (Any<'_>, Any<'_>) = out
+                .extract()
+                .map_err(|_| type_error(format!("controller.compute(t, state) must return (thrust, moment), got {}", returned(&out))))?;
             Ok((float(&f, "thrust returned by the controller")?, Vector3::from(vec3(&m, "moment returned by the controller")?)))
         })
         .map_err(|e: crate::errors::Fail| e.0)

@@ -179,6 +179,7 @@ pub fn linear_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> 
 #[pyo3(signature = (params, state, point=None))]
 pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
     let o = opt_vec3(point, "point", [0.0; 3])?;
+    offsetquad::error::check_finite("point", o.as_slice())?;
     let c = StateCall::read(params, state, "state", None)?;
     c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
 }

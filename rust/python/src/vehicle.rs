@@ -267,7 +267,9 @@ methods! { PyDrag; ; ;
         wind: &Any<'py>,
     ) -> PyResult<(Arr<'py>, Arr<'py>)> {
         let s = super::control::read_taut_state(state)?;
-        let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(vec3(wind, "wind")?));
+        let w = vec3(wind, "wind")?;
+        offsetquad::error::check_finite("wind", &w)?;
+        let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(w));
         Ok((v3py(py, &e.force_quad), v3py(py, &e.force_load)))
     }
 }

@@ -94,11 +94,15 @@ impl FlatReference {
     }
 
     /// Whether every entry is finite. (Every entry is tested, without early exit: branch-free,
-    /// and the controller asks it at every call.)
+    /// and the controller asks it at every call.) `x · 0` is ±0 for a finite x and NaN for an
+    /// infinite or NaN one, so the sum of those products is zero exactly when every entry is
+    /// finite (it cannot overflow): one product and one sum per entry, where `is_finite` per
+    /// entry costs an abs, a compare and an and.
     pub fn is_finite(&self) -> bool {
         let vectors = [self.x_l, self.v_l, self.a_l, self.q_d, self.q_d_dot, self.q_d_ddot, self.x_q, self.omega_d, self.omega_d_dot];
-        let all = |acc: bool, x: &f64| acc & x.is_finite();
-        vectors.iter().fold(true, |acc, v| v.iter().fold(acc, all)) & self.rot_d.iter().fold(true, all) & self.thrust_d.is_finite()
+        let add = |acc: f64, x: &f64| acc + x * 0.0;
+        let sum = vectors.iter().fold(self.thrust_d * 0.0, |acc, v| v.iter().fold(acc, add));
+        self.rot_d.iter().fold(sum, add) == 0.0
     }
 }
 
@@ -1210,6 +1214,55 @@ mod tests {
             let (a, b) = (flat_reference_unrecorded(p, d, b1d, r), flat_reference_with_offset(p, d, b1d, r).0);
             assert!(bits(&a, &b), "{a:?} vs {b:?}");
         });
+    }
+
+    #[test]
+    fn is_finite_refuses_any_one_non_finite_entry() {
+        // Against the plain per-entry test, with each entry in turn set to ±inf and NaN, and
+        // with extreme finite values (largest, smallest subnormal, −0: x·0 stays ±0, the sum
+        // cannot overflow) everywhere.
+        let base = at(&paper_params(), 0.9, false);
+        let entries = |f: &FlatReference| {
+            let mut v: Vec<f64> = [f.x_l, f.v_l, f.a_l, f.q_d, f.q_d_dot, f.q_d_ddot, f.x_q, f.omega_d, f.omega_d_dot]
+                .iter()
+                .flat_map(|x| x.iter().copied())
+                .collect();
+            v.extend(f.rot_d.iter().copied());
+            v.push(f.thrust_d);
+            v
+        };
+        let n = entries(&base).len();
+        assert_eq!(n, 37);
+        let set = |f: &mut FlatReference, i: usize, x: f64| {
+            let vectors = [
+                &mut f.x_l,
+                &mut f.v_l,
+                &mut f.a_l,
+                &mut f.q_d,
+                &mut f.q_d_dot,
+                &mut f.q_d_ddot,
+                &mut f.x_q,
+                &mut f.omega_d,
+                &mut f.omega_d_dot,
+            ];
+            match i {
+                0..27 => vectors.into_iter().nth(i / 3).unwrap()[i % 3] = x,
+                27..36 => f.rot_d[i - 27] = x,
+                _ => f.thrust_d = x,
+            }
+        };
+        assert!(base.is_finite() && !FlatReference::nan().is_finite());
+        for i in 0..n {
+            for x in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN, f64::MAX, -f64::MAX, 5e-324, -0.0] {
+                let mut f = base;
+                set(&mut f, i, x);
+                assert_eq!(entries(&f)[i].to_bits(), x.to_bits(), "entry {i}");
+                assert_eq!(f.is_finite(), entries(&f).iter().all(|v| v.is_finite()), "entry {i} = {x}");
+            }
+        }
+        let mut big = base;
+        (0..n).for_each(|i| set(&mut big, i, f64::MAX));
+        assert!(big.is_finite());
     }
 
     #[test]

@@ -303,7 +303,9 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `u × v` (Cauchy product of the cross products).
-    #[inline]
+    // Not inlined: inlined into the flat map (b2 = b3 × b1 of its final pass) it cost more
+    // instructions than the call (callgrind, examples/profile_count.rs).
+    #[inline(never)]
     pub fn cross(&self, o: &Self) -> Self {
         let mut c = [Vector3::zeros(); N];
         for (k, ck) in c.iter_mut().enumerate() {

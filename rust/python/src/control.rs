@@ -76,10 +76,11 @@ pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
     // The usual argument, a C-contiguous float64 array of shape (24,), copied once; anything
     // else (conversions, the shape error) through `fixed`, as before.
     let direct = s.cast::<PyArray1<f64>>().ok().filter(|a| a.len() == STATE_DIM && a.is_c_contiguous()).and_then(|a| a.to_vec().ok());
-    let x = TautState::from_slice(&match direct {
+    // 24 entries either way; check_manifold refuses a non-finite one with from_slice's error.
+    let x = TautState::from_array(&match direct {
         Some(v) => v,
         None => fixed(s, "state", &[STATE_DIM])?,
-    })?;
+    });
     x.check_manifold(MANIFOLD_TOL)?;
     Ok(x)
 }

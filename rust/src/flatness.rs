@@ -704,6 +704,7 @@ mod tests {
             cable_length: 1.0,
             offset: Vector3::new(0.05, 0.05, -0.05),
             gravity: 9.81,
+            inertia_diagonal: false,
         }
     }
 

@@ -65,6 +65,13 @@ macro_rules! kernel {
             pub offset: V,
             /// `g`, m/s².
             pub gravity: L,
+            /// The lanes whose inertia is diagonal ([`crate::params::inertia_is_diagonal`] of
+            /// their `J` and `J⁻¹`, as `Params::inertia_diagonal`), and whether all or any are.
+            pub diagonal: Mask,
+            /// All four lanes are in `diagonal`.
+            pub all_diagonal: bool,
+            /// Some lane is in `diagonal`.
+            pub any_diagonal: bool,
         }
 
         $(#[$attr])*
@@ -126,6 +133,23 @@ macro_rules! kernel {
             ]
         }
 
+        /// `m v` for `m` the lanes' `J` or `J⁻¹` (`ParamsOf::inertia_times`): the diagonal
+        /// product in a lane with a diagonal inertia, the full product in the others, as the
+        /// scalar step of each lane's system decides (a group of both kinds computes both and
+        /// picks per lane, so that every lane keeps its scalar bits, zero signs included).
+        $(#[$attr])*
+        fn inertia_mv(p: &Params4, m: &M, v: &V) -> V {
+            let diag = || [mul(m[0][0], v[0]), mul(m[1][1], v[1]), mul(m[2][2], v[2])];
+            if p.all_diagonal {
+                diag()
+            } else if !p.any_diagonal {
+                mv(m, v)
+            } else {
+                let (d, f) = (diag(), mv(m, v));
+                [select(p.diagonal, d[0], f[0]), select(p.diagonal, d[1], f[1]), select(p.diagonal, d[2], f[2])]
+            }
+        }
+
         /// `mᵀ v` (nalgebra's product with the transposed matrix).
         $(#[$attr])*
         fn mtv(m: &M, v: &V) -> V {
@@ -173,9 +197,9 @@ macro_rules! kernel {
             let rho = cross(r, &q_b);
             let q_dot = cross(&s.omega, q);
 
-            let j_rho = mv(&p.inertia_inv, &rho);
-            let torque = vsub(moment, &cross(&s.big_omega, &mv(&p.inertia, &s.big_omega)));
-            let alpha0 = mv(&p.inertia_inv, &torque);
+            let j_rho = inertia_mv(p, &p.inertia_inv, &rho);
+            let torque = vsub(moment, &cross(&s.big_omega, &inertia_mv(p, &p.inertia, &s.big_omega)));
+            let alpha0 = inertia_mv(p, &p.inertia_inv, &torque);
             let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
 
             let (inv_m_l, inv_m_q, inv_len) = (div(one, p.load_mass), div(one, p.quad_mass), div(one, p.cable_length));
@@ -185,7 +209,7 @@ macro_rules! kernel {
             let numerator = sub(sub(first, dot(&q_b, &centripetal)), dot(&rho, &alpha0));
             let tension = div(numerator, inv_mass);
 
-            let big_omega_dot = mv(&p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
+            let big_omega_dot = inertia_mv(p, &p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
             let zero = splat(0.0);
             let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
             let a_l = vsub(&vscale(&vneg(q), mul(tension, inv_m_l)), &e3g);
@@ -363,7 +387,13 @@ macro_rules! kernel {
         /// The parameters in this module's lanes.
         $(#[$attr])*
         fn params(p: &Soa) -> Params4 {
+            let diagonal: [bool; 4] = std::array::from_fn(|k| {
+                (0..3).all(|r| (0..3).all(|c| r == c || (p.inertia[r][c][k] == 0.0 && p.inertia_inv[r][c][k] == 0.0)))
+            });
             Params4 {
+                diagonal: lt(from_array(diagonal.map(|d| if d { 0.0 } else { 1.0 })), splat(0.5)),
+                all_diagonal: diagonal == [true; 4],
+                any_diagonal: diagonal != [false; 4],
                 quad_mass: from_array(p.quad_mass),
                 load_mass: from_array(p.load_mass),
                 inertia: [lanes3(&p.inertia[0]), lanes3(&p.inertia[1]), lanes3(&p.inertia[2])],
@@ -700,6 +730,39 @@ mod tests {
                 let one = step_taut(&p, &s[k], u[k].0, &u[k].1, dt).to_array();
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&y[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
+            }
+        }
+    }
+
+    /// Each lane takes the inertia product its scalar step takes (`Params::inertia_diagonal`):
+    /// groups of diagonal inertias only, full ones only and both, on states with zero body
+    /// rates of either sign (where the two products can differ in the sign of a zero), give
+    /// the scalar step's bits in every lane and both builds.
+    #[test]
+    fn lanes_take_the_scalar_inertia_product() {
+        let diag = Params::paper();
+        let mut j = diag.inertia;
+        (j[(0, 1)], j[(1, 0)]) = (1e-4, 1e-4);
+        let full = Params::new(diag.quad_mass, diag.load_mass, j, diag.cable_length, diag.offset, diag.gravity).unwrap();
+        assert!(diag.inertia_diagonal && !full.inertia_diagonal);
+        let mut s = [TautState::paper_initial(); LANES];
+        let rates = [Vector3::new(-0.0, 0.0, 0.7), Vector3::new(0.0, -0.0, -0.0), Vector3::new(-0.0, 1.5, 0.0), Vector3::new(0.3, -0.0, -0.2)];
+        for (x, w) in s.iter_mut().zip(rates) {
+            x.big_omega = w;
+        }
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let u = [(5.7, Vector3::new(0.0, -0.0, 1e-3)); LANES];
+        let (f, m) = pack_inputs(&u);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for group in [[&diag; LANES], [&full; LANES], [&diag, &full, &full, &diag], [&full, &diag, &diag, &diag]] {
+            let p4 = pack_params(group);
+            for kernel in [Kernel::Auto, Kernel::Portable] {
+                let mut y = vec![0.0; rows.len()];
+                assert_eq!(step_rows(kernel, &p4, &rows, f, &m, 0.01, &mut y), [false; LANES]);
+                for k in 0..LANES {
+                    let one = step_taut(group[k], &s[k], u[k].0, &u[k].1, 0.01).to_array();
+                    assert_eq!(bits(&y[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
+                }
             }
         }
     }

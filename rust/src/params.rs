@@ -30,6 +30,18 @@ pub struct Params {
     pub offset: Vector3<f64>,
     /// Gravitational acceleration `g`, m/s² (gravity is `−g e3`).
     pub gravity: f64,
+    /// Whether `inertia` and `inertia_inv` are both diagonal (every off-diagonal entry ±0),
+    /// decided once by [`inertia_is_diagonal`]; the closed-loop step then multiplies by their
+    /// diagonals instead of the full matrices ([`ParamsOf::inertia_times`]). [`Params::new`]
+    /// sets it; `false` is always correct (the full products), `true` only when the test holds.
+    pub inertia_diagonal: bool,
+}
+
+/// True when every off-diagonal entry of `j` and of `j_inv` is zero (of either sign): then
+/// [`ParamsOf::inertia_times`] and [`ParamsOf::inertia_inv_times`] multiply by the
+/// diagonals alone ([`crate::lane_kernel`] decides each lane by the same test).
+pub fn inertia_is_diagonal(j: &Matrix3<f64>, j_inv: &Matrix3<f64>) -> bool {
+    (0..3).all(|r| (0..3).all(|c| r == c || (j[(r, c)] == 0.0 && j_inv[(r, c)] == 0.0)))
 }
 
 /// The parameter names, in order: the keywords of the Python `Params` and the keys of its
@@ -70,6 +82,46 @@ pub struct ParamsOf<T> {
     pub offset: Vector3<T>,
     /// Gravitational acceleration `g`, m/s².
     pub gravity: T,
+    /// [`Params::inertia_diagonal`].
+    pub inertia_diagonal: bool,
+}
+
+impl<T: SimdRealField + Copy> ParamsOf<T> {
+    /// `J v`: the diagonal `(J_00 v_x, J_11 v_y, J_22 v_z)` when
+    /// [`Params::inertia_diagonal`], else the full product.
+    ///
+    /// **The same numbers.** nalgebra's product entry is `(J_i0 v_0 + J_i1 v_1) + J_i2 v_2`
+    /// (its gemv, column by column). With the off-diagonal `J_ij = ±0` and `v` finite each
+    /// off-diagonal term `J_ij v_j` is `±0`, and adding `±0` to a number, or a number to
+    /// `±0`, gives that number exactly unless it is itself a zero: the entry is `J_ii v_i`
+    /// except that, where `J_ii v_i` is `±0`, the full sum may be a zero of the other sign
+    /// (`−0 + +0 = +0`). Signed zeros then stay zeros through the step's sums and products
+    /// (it divides only by masses, the length and the effective inverse mass, never by a
+    /// product by `J`), so results differ from the full products at most in the sign of a
+    /// zero entry. (With a non-finite `v` the full product has `0·∞ = NaN` where the diagonal
+    /// keeps `J_ii v_i`: both non-finite, which the step's finiteness check reports.)
+    /// `tests::diagonal_inertia_products_are_the_full_products` checks this on random and
+    /// zero-laden vectors.
+    #[inline(always)]
+    pub fn inertia_times(&self, v: &Vector3<T>) -> Vector3<T> {
+        diagonal_or_full(self.inertia_diagonal, &self.inertia, v)
+    }
+
+    /// `J⁻¹ v`, as [`Self::inertia_times`] with the computed `J⁻¹` (its diagonal entries are
+    /// those of the inverse computed by [`Params::new`], not `1/J_ii`).
+    #[inline(always)]
+    pub fn inertia_inv_times(&self, v: &Vector3<T>) -> Vector3<T> {
+        diagonal_or_full(self.inertia_diagonal, &self.inertia_inv, v)
+    }
+}
+
+#[inline(always)]
+fn diagonal_or_full<T: SimdRealField + Copy>(diagonal: bool, m: &Matrix3<T>, v: &Vector3<T>) -> Vector3<T> {
+    if diagonal {
+        Vector3::new(m[(0, 0)] * v.x, m[(1, 1)] * v.y, m[(2, 2)] * v.z)
+    } else {
+        m * v
+    }
 }
 
 impl Params {
@@ -85,6 +137,7 @@ impl Params {
             cable_length: c(self.cable_length),
             offset: lift3(&self.offset),
             gravity: c(self.gravity),
+            inertia_diagonal: self.inertia_diagonal,
         }
     }
     /// Validates and builds parameters.
@@ -143,7 +196,8 @@ impl Params {
         if !inertia_inv.iter().all(|x| x.is_finite()) {
             return Err(Error::invalid("inertia", fmt_vec(inertia.as_slice()), "invertible in floating point"));
         }
-        Ok(Params { quad_mass, load_mass, inertia, inertia_inv, cable_length, offset, gravity })
+        let inertia_diagonal = inertia_is_diagonal(&inertia, &inertia_inv);
+        Ok(Params { quad_mass, load_mass, inertia, inertia_inv, cable_length, offset, gravity, inertia_diagonal })
     }
 
     /// Table II of the paper: `m_Q = 0.5`, `m_L = 0.087`, `J = diag(2.32, 2.32, 0.4)·1e-3`,
@@ -198,5 +252,46 @@ mod tests {
         asym[(0, 1)] = 0.1;
         let e = Params::new(0.5, 0.1, asym, 1.0, Vector3::zeros(), 9.81).unwrap_err();
         assert!(e.to_string().contains("symmetric"), "{e}");
+    }
+
+    /// The diagonal path gives the full products' numbers: bit for bit, except that a zero
+    /// entry may be a zero of the other sign (the argument at [`ParamsOf::inertia_times`]).
+    #[test]
+    fn diagonal_inertia_products_are_the_full_products() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(15);
+        let mut signed_zeros = 0;
+        for i in 0..2000 {
+            let moments = Vector3::from_fn(|_, _| 10f64.powf(rng.random_range(-6.0..2.0)));
+            let p = Params::new(0.5, 0.1, Matrix3::from_diagonal(&moments), 1.0, Vector3::zeros(), 9.81).unwrap();
+            assert!(p.inertia_diagonal, "sample {i}");
+            let (diag, full) = (p.cast::<f64>(), ParamsOf { inertia_diagonal: false, ..p.cast::<f64>() });
+            // Entries of either sign, zeros of either sign and tiny entries whose product underflows.
+            let v = Vector3::from_fn(|_, _| match rng.random_range(0..4) {
+                0 => 0.0,
+                1 => -0.0,
+                2 => rng.random_range(-1e-320..1e-320),
+                _ => rng.random_range(-10.0..10.0),
+            });
+            for (d, f) in [(diag.inertia_times(&v), full.inertia_times(&v)), (diag.inertia_inv_times(&v), full.inertia_inv_times(&v))] {
+                for k in 0..3 {
+                    if d[k] == 0.0 {
+                        assert_eq!(f[k], 0.0, "sample {i}");
+                        signed_zeros += usize::from(d[k].to_bits() != f[k].to_bits());
+                    } else {
+                        assert_eq!(d[k].to_bits(), f[k].to_bits(), "sample {i}");
+                    }
+                }
+            }
+        }
+        // The test can see a sign difference (−0 + +0 = +0 in the full sum).
+        assert!(signed_zeros > 0);
+        // A full inertia takes the full path; the paper's diagonal one keeps its computed inverse.
+        let mut j = Matrix3::from_diagonal(&Vector3::new(2.0, 3.0, 4.0));
+        (j[(0, 1)], j[(1, 0)]) = (0.5, 0.5);
+        assert!(!Params::new(0.5, 0.1, j, 1.0, Vector3::zeros(), 9.81).unwrap().inertia_diagonal);
+        let p = Params::paper();
+        assert!(p.inertia_diagonal);
+        assert_eq!(p.inertia_inv, p.inertia.cholesky().unwrap().inverse());
     }
 }

@@ -170,9 +170,10 @@ pub fn moment<T: Real>(
     u_par: &Vector3<T>,
 ) -> Vector3<T> {
     let q = &s.q;
-    let j = &model.inertia;
-    s.big_omega.cross(&(j * s.big_omega))
-        + j * w2c
+    // J's diagonal alone for a diagonal inertia (the sign of a zero entry aside:
+    // `ParamsOf::inertia_times`).
+    s.big_omega.cross(&model.inertia_times(&s.big_omega))
+        + model.inertia_times(w2c)
         + c.rho * (model.quad_mass * (-q.dot(w1) + c.rho.dot(w2c) + model.cable_length * q.dot(u_par) + c.s_term))
 }
 

@@ -113,9 +113,11 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     let q_dot = s.omega.cross(q);
 
     // Free angular acceleration (without the cable) and the centripetal term at S.
-    let j_rho = p.inertia_inv * rho;
-    let free_moment = moment - s.big_omega.cross(&(p.inertia * s.big_omega)); // M − Ω × JΩ
-    let alpha0 = p.inertia_inv * free_moment;
+    // The products by J and J⁻¹ take their diagonals alone for a diagonal inertia (the same
+    // numbers but for the sign of a zero entry: `ParamsOf::inertia_times`).
+    let j_rho = p.inertia_inv_times(&rho);
+    let free_moment = moment - s.big_omega.cross(&p.inertia_times(&s.big_omega)); // M − Ω × JΩ
+    let alpha0 = p.inertia_inv_times(&free_moment);
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
     let inv_mass = u.inv_masses + rho.dot(&j_rho);
@@ -128,7 +130,7 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     // Ω̇ = J⁻¹ (M − Ω × JΩ + T ρ), the moments summed before J⁻¹ is applied (equal to
     // α0 + J⁻¹ρ T, but a trim moment that cancels T ρ then cancels exactly, so the hover
     // of `Params::hover_input` is an exact fixed point of the discrete step).
-    let big_omega_dot = p.inertia_inv * (free_moment + rho * tension);
+    let big_omega_dot = p.inertia_inv_times(&(free_moment + rho * tension));
     // − g e3 on z alone: the x and y entries of g e3 are 0·g = +0 (g finite), and x − (+0) = x.
     let mut a_l = -q * (tension * u.inv_m_l);
     a_l.z -= g;

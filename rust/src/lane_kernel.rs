@@ -746,7 +746,8 @@ mod tests {
         let full = Params::new(diag.quad_mass, diag.load_mass, j, diag.cable_length, diag.offset, diag.gravity).unwrap();
         assert!(diag.inertia_diagonal && !full.inertia_diagonal);
         let mut s = [TautState::paper_initial(); LANES];
-        let rates = [Vector3::new(-0.0, 0.0, 0.7), Vector3::new(0.0, -0.0, -0.0), Vector3::new(-0.0, 1.5, 0.0), Vector3::new(0.3, -0.0, -0.2)];
+        let rates =
+            [Vector3::new(-0.0, 0.0, 0.7), Vector3::new(0.0, -0.0, -0.0), Vector3::new(-0.0, 1.5, 0.0), Vector3::new(0.3, -0.0, -0.2)];
         for (x, w) in s.iter_mut().zip(rates) {
             x.big_omega = w;
         }

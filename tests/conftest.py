@@ -157,6 +157,21 @@ class Line:
         return d
 
 
+class PyCircle:
+    """The paper's circle defined in Python: a controller built on it calls back into Python
+    for every reference (the vector env falls back to per-copy controllers; a batch's rows
+    call it from the team's helper threads)."""
+
+    def __init__(self):
+        self.c = oq.Circle(3.0, 0.3)
+
+    def derivatives(self, t):
+        return self.c.derivatives(t)
+
+    def position(self, t):
+        return self.c.position(t)
+
+
 def write_spec(tmp_path_factory, name: str, text: str) -> str:
     """Writes a sweep spec `text` to a fresh temporary directory; returns its path."""
     path = tmp_path_factory.mktemp("spec") / name

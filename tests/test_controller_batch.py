@@ -8,7 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import step_vector_envs
+from conftest import PyCircle, step_vector_envs
 from test_controller_memory import KINDS, P, _start, controllers
 
 import offsetquad as oq
@@ -87,18 +87,6 @@ def test_shared_time_reset_and_errors():
         oq.ControllerBatch(lambda t, s: (0.0, np.zeros(3)), 3)
 
 
-class _PyCircle:
-    """The paper's circle, defined in Python (the vector env falls back to per-copy controllers)."""
-
-    def __init__(self):
-        self.c = oq.Circle(3.0, 0.3)
-
-    def derivatives(self, t):
-        return self.c.derivatives(t)
-
-    def position(self, t):
-        return self.c.position(t)
-
 
 def _same_infos(got, want):
     """The per-copy infos agree where they are set (the masks `_key`)."""
@@ -118,7 +106,7 @@ def test_vector_env_on_threads_equals_single_envs(kwargs):
     """70 copies (the Rust step on threads): identical to SyncVectorEnv over single envs,
     through crashes, time limits and autoresets."""
     if kwargs.get("trajectory") == "python":
-        kwargs = {"trajectory": _PyCircle()}
+        kwargs = {"trajectory": PyCircle()}
     n, kw = 70, dict(max_episode_steps=12, init_noise=(0.5, 0.5, 20.0, 20.0), substeps=3, **kwargs)
     vec = OffsetQuadLoadVectorEnv(num_envs=n, **kw)
     assert (vec.stepper is None) == ("trajectory" in kwargs)

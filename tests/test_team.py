@@ -7,6 +7,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from conftest import PyCircle
 
 import offsetquad as oq
 
@@ -60,23 +61,11 @@ def test_batch_steps_from_several_python_threads_equal_one_thread():
         assert np.array_equal(got, ref.states)
 
 
-class _PyCircle:
-    """The paper's circle, defined in Python: every row's controller calls back into it."""
-
-    def __init__(self):
-        self.c = oq.Circle(3.0, 0.3)
-
-    def derivatives(self, t):
-        return self.c.derivatives(t)
-
-    def position(self, t):
-        return self.c.position(t)
-
 
 def test_rows_calling_python_from_the_helpers_equal_one_thread_from_several_threads():
     p, n = oq.Params.paper(), 300
     x = _states(n)
-    ctrl = oq.OffsetController(p, _PyCircle())
+    ctrl = oq.OffsetController(p, PyCircle())
     t = np.linspace(0.0, 0.5, n)
 
     def job(threads=2):

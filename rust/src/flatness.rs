@@ -133,6 +133,7 @@ struct LoadSide {
 }
 
 impl LoadSide {
+    #[inline(always)]
     fn new(p: &Params, derivs: &[Vector3<f64>; 7]) -> Self {
         let ge3 = Vector3::new(0.0, 0.0, p.gravity);
         // ẍ_L + g e3 and its derivatives up to order 4 (needs x_L⁽⁶⁾).
@@ -235,15 +236,22 @@ pub fn flat_reference_with_offset(
 pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> FlatReference {
     // The steps of `flat_reference_with_offset` (the r = 0 one is `fixed_point`'s first pass)
     // returning the reference alone: a (reference, record) pair cost two copies per call.
-    let load = LoadSide::new(p, derivs);
-    let zero = Vector3::zeros();
-    if *r == zero {
-        return pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
-    }
-    match solve_y::<false>(p, derivs, &load, b1d, r) {
-        Some((rot, omega, _)) => pass(p, derivs, &load, b1d, r, &rot, &omega),
-        None => fixed_point(p, derivs, &load, b1d, r).0,
-    }
+    // Compiled for AVX2 too, chosen at run time (the same bits: `crate::multiversion`;
+    // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map).
+    crate::multiversion::run(
+        #[inline(always)]
+        || {
+            let load = LoadSide::new(p, derivs);
+            let zero = Vector3::zeros();
+            if *r == zero {
+                return pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
+            }
+            match solve_y::<false>(p, derivs, &load, b1d, r) {
+                Some((rot, omega, _)) => pass(p, derivs, &load, b1d, r, &rot, &omega),
+                None => fixed_point(p, derivs, &load, b1d, r).0,
+            }
+        },
+    )
 }
 
 /// The flat map of [`flat_reference_with_offset`] solved by the plain fixed-point iteration
@@ -421,6 +429,7 @@ impl FrameParts {
 }
 
 /// y = (F, Ḟ) as one 6-vector.
+#[inline(always)]
 fn stack6(a: &Vector3<f64>, b: &Vector3<f64>) -> Vector6<f64> {
     Vector6::new(a[0], a[1], a[2], b[0], b[1], b[2])
 }
@@ -511,6 +520,7 @@ impl Solver {
 
 /// y = (F, Ḟ) without the offset terms: `c = (m_Q(ẍ_S + g e3) + m_L(ẍ_L + g e3), m_Q x_S⁽³⁾
 /// + m_L x_L⁽³⁾)`, the zero-offset y; the map is solved for `y = c − m_Q (w₂, w₃)(y)`.
+#[inline(always)]
 fn offset_free_y(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide) -> Vector6<f64> {
     let (m_q, m_l) = (p.quad_mass, p.load_mass);
     let ge3 = Vector3::new(0.0, 0.0, p.gravity);
@@ -539,6 +549,7 @@ const FAST_RATIO: f64 = 0.05;
 /// Returns (R_d, Ω_d) at the solution (Ω_d body) with the record, `None` as [`newton`].
 /// With `RECORD = false` the cheap steps skip the record (`change`, `omega_change` stay 0;
 /// the steps, and so the result, are the same: the record only reads the iterates).
+#[inline(always)]
 fn solve_y<const RECORD: bool>(
     p: &Params,
     derivs: &[Vector3<f64>; 7],
@@ -1198,7 +1209,8 @@ mod tests {
         // The record only reads the iterates: the same reference, bit for bit (Debug prints
         // the shortest round trip of each f64, sign of zero and NaN included), on the paper's
         // circle (cheap steps), at 0.5 Hz (Newton) and on random cases (the fixed-point
-        // fallback too).
+        // fallback too), with the offset and with r = 0. On a CPU with AVX2 this is also the
+        // AVX2 build of the unrecorded map against the portable recorded one.
         let bits = |a: &FlatReference, b: &FlatReference| format!("{a:?}") == format!("{b:?}");
         let p = paper_params();
         for c in [paper_circle(), Circle::new(3.0, 0.5)] {
@@ -1214,6 +1226,9 @@ mod tests {
         random_cases(1000, |p, d, b1d, r| {
             let (a, b) = (flat_reference_unrecorded(p, d, b1d, r), flat_reference_with_offset(p, d, b1d, r).0);
             assert!(bits(&a, &b), "{a:?} vs {b:?}");
+            let zero = Vector3::zeros();
+            let (a, b) = (flat_reference_unrecorded(p, d, b1d, &zero), flat_reference_with_offset(p, d, b1d, &zero).0);
+            assert!(bits(&a, &b), "r = 0: {a:?} vs {b:?}");
         });
     }
 

@@ -51,7 +51,7 @@ const FACTORIALS: [f64; 23] = {
 const SUM_START: f64 = -0.0;
 
 /// `k!` from the table for k ≤ 22, else computed.
-#[inline]
+#[inline(always)]
 fn fact(k: usize) -> f64 {
     if k < FACTORIALS.len() {
         FACTORIALS[k]
@@ -61,7 +61,7 @@ fn fact(k: usize) -> f64 {
 }
 
 /// Taylor coefficients `x⁽ᵏ⁾/k!` from derivatives `x⁽ᵏ⁾`, k = 0..N.
-#[inline]
+#[inline(always)]
 pub fn derivatives_to_taylor<T, const N: usize>(d: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
@@ -74,7 +74,7 @@ where
 }
 
 /// Derivatives `x⁽ᵏ⁾ = k! c[k]` from Taylor coefficients, k = 0..N.
-#[inline]
+#[inline(always)]
 pub fn taylor_to_derivatives<T, const N: usize>(c: &[T; N]) -> [T; N]
 where
     T: Copy + Mul<f64, Output = T>,
@@ -112,13 +112,13 @@ impl<const N: usize> Jet<N> {
     }
 
     /// From the derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
-    #[inline]
+    #[inline(always)]
     pub fn from_derivatives(d: &[f64; N]) -> Self {
         Jet { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `x⁽ᵏ⁾(t0)`, k = 0..N.
-    #[inline]
+    #[inline(always)]
     pub fn derivatives(&self) -> [f64; N] {
         taylor_to_derivatives(&self.c)
     }
@@ -149,7 +149,7 @@ impl<const N: usize> Jet<N> {
     }
 
     /// `1/x`: `y0 = 1/x0`, `y_k = −(1/x0) Σ_{j=1..k} x_j y_{k−j}`. Needs `x0 ≠ 0`.
-    #[inline]
+    #[inline(always)]
     pub fn recip(&self) -> Self {
         let inv0 = 1.0 / self.c[0];
         let mut y = [0.0; N];
@@ -165,7 +165,7 @@ impl<const N: usize> Jet<N> {
     }
 
     /// `√x`: `y0 = √x0`, `y_k = (x_k − Σ_{j=1..k−1} y_j y_{k−j})/(2 y0)`. Needs `x0 > 0`.
-    #[inline]
+    #[inline(always)]
     pub fn sqrt(&self) -> Self {
         let mut y = [0.0; N];
         y[0] = self.c[0].sqrt();
@@ -205,7 +205,7 @@ impl<const N: usize> Neg for Jet<N> {
 /// Cauchy product: `(xy)_k = Σ_{j=0..k} x_j y_{k−j}`.
 impl<const N: usize> Mul for Jet<N> {
     type Output = Self;
-    #[inline]
+    #[inline(always)]
     fn mul(self, o: Self) -> Self {
         let mut c = [SUM_START; N];
         for (k, ck) in c.iter_mut().enumerate() {
@@ -250,13 +250,13 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// From the derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
-    #[inline]
+    #[inline(always)]
     pub fn from_derivatives(d: &[Vector3<f64>; N]) -> Self {
         Jet3 { c: derivatives_to_taylor(d) }
     }
 
     /// The derivatives `v⁽ᵏ⁾(t0)`, k = 0..N.
-    #[inline]
+    #[inline(always)]
     pub fn derivatives(&self) -> [Vector3<f64>; N] {
         taylor_to_derivatives(&self.c)
     }
@@ -291,7 +291,7 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `u · v` (Cauchy product of the dot products).
-    #[inline]
+    #[inline(always)]
     pub fn dot(&self, o: &Self) -> Jet<N> {
         let mut c = [SUM_START; N];
         for (k, ck) in c.iter_mut().enumerate() {
@@ -303,9 +303,10 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `u × v` (Cauchy product of the cross products).
-    // Not inlined: inlined into the flat map (b2 = b3 × b1 of its final pass) it cost more
-    // instructions than the call (callgrind, examples/profile_count.rs).
-    #[inline(never)]
+    // Inlined always, as every jet operation: the flat map's AVX2 build
+    // (`flatness::flat_reference_unrecorded`, `crate::multiversion`) gets only what inlines
+    // into it (callgrind, examples/profile_count.rs: fewer instructions than out of line).
+    #[inline(always)]
     pub fn cross(&self, o: &Self) -> Self {
         let mut c = [Vector3::zeros(); N];
         for (k, ck) in c.iter_mut().enumerate() {
@@ -319,32 +320,32 @@ impl<const N: usize> Jet3<N> {
     /// `u × v` for a constant `v` (the Cauchy product with a constant jet, without its zero
     /// terms: the same values, except that an exact zero may come out as −0 where the full
     /// sum, which starts from +0, gives +0).
-    #[inline]
+    #[inline(always)]
     pub fn cross_constant(&self, v: &Vector3<f64>) -> Self {
         Jet3 { c: self.c.map(|u| u.cross(v)) }
     }
 
     /// `u · v` for a constant `v` (the Cauchy product with a constant jet, without its zero
     /// terms).
-    #[inline]
+    #[inline(always)]
     pub fn dot_constant(&self, v: &Vector3<f64>) -> Jet<N> {
         Jet { c: self.c.map(|u| u.dot(v)) }
     }
 
     /// `‖v‖²`.
-    #[inline]
+    #[inline(always)]
     pub fn norm_squared(&self) -> Jet<N> {
         self.dot(self)
     }
 
     /// `‖v‖ = √(v·v)`. Needs `v(t0) ≠ 0`.
-    #[inline]
+    #[inline(always)]
     pub fn norm(&self) -> Jet<N> {
         self.norm_squared().sqrt()
     }
 
     /// `s v` for a scalar jet `s`.
-    #[inline]
+    #[inline(always)]
     pub fn scale(&self, s: &Jet<N>) -> Self {
         let mut c = [Vector3::zeros(); N];
         for (k, ck) in c.iter_mut().enumerate() {
@@ -356,7 +357,7 @@ impl<const N: usize> Jet3<N> {
     }
 
     /// `v/‖v‖` and its derivatives. Needs `v(t0) ≠ 0`.
-    #[inline]
+    #[inline(always)]
     pub fn normalize(&self) -> Self {
         self.scale(&self.norm().recip())
     }

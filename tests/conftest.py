@@ -157,7 +157,7 @@ class Line:
         return d
 
 
-class PyCircle:
+class PyPaperCircle:
     """The paper's circle defined in Python: a controller built on it calls back into Python
     for every reference (the vector env falls back to per-copy controllers; a batch's rows
     call it from the team's helper threads)."""

@@ -8,7 +8,7 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import PyCircle, step_vector_envs
+from conftest import PyPaperCircle, step_vector_envs
 from test_controller_memory import KINDS, P, _start, controllers
 
 import offsetquad as oq
@@ -106,7 +106,7 @@ def test_vector_env_on_threads_equals_single_envs(kwargs):
     """70 copies (the Rust step on threads): identical to SyncVectorEnv over single envs,
     through crashes, time limits and autoresets."""
     if kwargs.get("trajectory") == "python":
-        kwargs = {"trajectory": PyCircle()}
+        kwargs = {"trajectory": PyPaperCircle()}
     n, kw = 70, dict(max_episode_steps=12, init_noise=(0.5, 0.5, 20.0, 20.0), substeps=3, **kwargs)
     vec = OffsetQuadLoadVectorEnv(num_envs=n, **kw)
     assert (vec.stepper is None) == ("trajectory" in kwargs)

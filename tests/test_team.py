@@ -7,7 +7,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
-from conftest import PyCircle
+from conftest import PyPaperCircle
 
 import offsetquad as oq
 
@@ -65,7 +65,7 @@ def test_batch_steps_from_several_python_threads_equal_one_thread():
 def test_rows_calling_python_from_the_helpers_equal_one_thread_from_several_threads():
     p, n = oq.Params.paper(), 300
     x = _states(n)
-    ctrl = oq.OffsetController(p, PyCircle())
+    ctrl = oq.OffsetController(p, PyPaperCircle())
     t = np.linspace(0.0, 0.5, n)
 
     def job(threads=2):

@@ -65,8 +65,8 @@ macro_rules! kernel {
             pub offset: V,
             /// `g`, m/s².
             pub gravity: L,
-            /// The lanes whose inertia is diagonal ([`crate::params::inertia_is_diagonal`] of
-            /// their `J` and `J⁻¹`, as `Params::inertia_diagonal`), and whether all or any are.
+            /// The lanes whose inertia is diagonal (each lane's `Params::inertia_diagonal`,
+            /// [`Soa::inertia_diagonal`]), and whether all or any are.
             pub diagonal: Mask,
             /// All four lanes are in `diagonal`.
             pub all_diagonal: bool,
@@ -387,9 +387,7 @@ macro_rules! kernel {
         /// The parameters in this module's lanes.
         $(#[$attr])*
         fn params(p: &Soa) -> Params4 {
-            let diagonal: [bool; 4] = std::array::from_fn(|k| {
-                (0..3).all(|r| (0..3).all(|c| r == c || (p.inertia[r][c][k] == 0.0 && p.inertia_inv[r][c][k] == 0.0)))
-            });
+            let diagonal = p.inertia_diagonal;
             Params4 {
                 diagonal: lt(from_array(diagonal.map(|d| if d { 0.0 } else { 1.0 })), splat(0.5)),
                 all_diagonal: diagonal == [true; 4],
@@ -456,6 +454,9 @@ pub struct Soa {
     pub offset: [Lanes; 3],
     /// `g`, m/s².
     pub gravity: Lanes,
+    /// Each lane's [`crate::params::Params::inertia_diagonal`]: its step multiplies by the
+    /// diagonals of `J` and `J⁻¹`, as the scalar step of its system does.
+    pub inertia_diagonal: [bool; 4],
 }
 
 /// The kernel on `[f64; 4]`: any CPU.

@@ -42,6 +42,7 @@ pub fn pack_params(p: [&Params; LANES]) -> Soa {
         cable_length: f(|p| p.cable_length),
         offset: pack3(p.map(|p| &p.offset)),
         gravity: f(|p| p.gravity),
+        inertia_diagonal: p.map(|p| p.inertia_diagonal),
     }
 }
 

@@ -39,7 +39,7 @@ pub struct Params {
 
 /// True when every off-diagonal entry of `j` and of `j_inv` is zero (of either sign): then
 /// [`ParamsOf::inertia_times`] and [`ParamsOf::inertia_inv_times`] multiply by the
-/// diagonals alone ([`crate::lane_kernel`] decides each lane by the same test).
+/// diagonals alone (and so does each lane of [`crate::lane_kernel`], from the same flag).
 pub fn inertia_is_diagonal(j: &Matrix3<f64>, j_inv: &Matrix3<f64>) -> bool {
     (0..3).all(|r| (0..3).all(|c| r == c || (j[(r, c)] == 0.0 && j_inv[(r, c)] == 0.0)))
 }

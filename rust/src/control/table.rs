@@ -272,8 +272,10 @@ impl Ahead {
     /// grid points (call only from outside the pool: see [`super::Controller::prepare_ahead`]).
     pub fn spawn(table: Arc<ReferenceTable>, n: usize) -> Self {
         let chunks = table.chunks_for(n);
-        // The loop may now fill chunks from the back of the run while the helper holds its.
+        // The loop may now fill chunks from the back of the run while the helper holds its,
+        // from this run's start on (a table kept from an earlier run keeps no steal point).
         table.back.fetch_max(chunks, Ordering::Relaxed);
+        table.next_steal.store(0, Ordering::Relaxed);
         let job =
             Arc::new(Job { table, chunks, stop: AtomicBool::new(false), state: Mutex::new(JobState::Queued), finished: Condvar::new() });
         let j = job.clone();
@@ -372,9 +374,9 @@ mod tests {
         // Without a helper started, the loop fills only the chunk it is at.
         assert!(tab.get(t(CHUNK)).is_none());
         assert_eq!(states(), [false; 5]);
-        tab.back.fetch_max(tab.chunks_for(n), Ordering::Relaxed); // what Ahead::spawn does
-                                                                  // At a held chunk: nothing to use yet, but the last chunk is filled (with the map's
-                                                                  // own values), and no other.
+        // What Ahead::spawn does. Then, at a held chunk: nothing to use yet, but the last
+        // chunk is filled (with the map's own values), and no other.
+        tab.back.fetch_max(tab.chunks_for(n), Ordering::Relaxed);
         assert!(tab.get(t(CHUNK + 3)).is_none());
         assert_eq!(states(), [false, false, false, false, true]);
         let k = 4 * CHUNK + 7;
@@ -402,7 +404,6 @@ mod tests {
         slow_on_loop: Duration,
         slow_off_loop: Duration,
         off_loop: AtomicUsize,
-        calls: AtomicUsize,
         cancel: Option<(Arc<Cancel>, f64)>,
     }
 
@@ -412,7 +413,6 @@ mod tests {
             if !on_loop {
                 self.off_loop.fetch_add(1, Ordering::Relaxed);
             }
-            self.calls.fetch_add(1, Ordering::Relaxed);
             let wait = if on_loop { self.slow_on_loop } else { self.slow_off_loop };
             let start = Instant::now();
             while start.elapsed() < wait {
@@ -435,7 +435,6 @@ mod tests {
             slow_on_loop,
             slow_off_loop,
             off_loop: AtomicUsize::new(0),
-            calls: AtomicUsize::new(0),
             cancel,
         })
     }

@@ -80,7 +80,7 @@ class Plan:
 FULL = Plan("full", rounds=7, sample_s=0.05, run_s=40.0, sweep_freqs=FIG5_FREQS,
             batch_ns=(1, 3, 10, 30, 100, 300, 1000, 3000, 10000), loop_max_n=100,
             durations=(0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 40.0), budget_s=5.0, prefix_s=0.05,
-            prefix_wall_s=0.5, sweep_rounds=3)
+            prefix_wall_s=0.5, sweep_rounds=7)
 QUICK = Plan("quick", rounds=3, sample_s=0.003, run_s=0.5, sweep_freqs=(0.0, 0.3),
              batch_ns=(1, 10, 100), loop_max_n=10, durations=(0.05, 0.1, 0.2),
              budget_s=0.05, prefix_s=0.01, prefix_wall_s=0.0, sweep_rounds=1)
@@ -582,7 +582,7 @@ def _timed_runs(S: _Setup, plan: Plan, duration: float, freq: float = F_MAIN,
 
 
 def _row_run(S: _Setup, plan: Plan) -> Row:
-    cells = _timed_runs(S, plan, plan.run_s, rounds=max(3, plan.rounds // 2))
+    cells = _timed_runs(S, plan, plan.run_s)
     return Row("run", f"a {plan.run_s:g} s paper run (C_O, 1 ms)", cells,
                "`oq.simulate` with a fresh controller (its feed-forward table filled during the run, "
                "every step recorded); NumPy: `reference.simulate`; MuJoCo: the Python loop of "
@@ -702,8 +702,7 @@ def batch_curve(S: _Setup, plan: Plan) -> Dict[str, Dict[int, Cell]]:
             models = [S.udaan_system(p0, wrench=True)[0] for _ in range(n)]
             u0 = np.array([S.f0, *S.M0])
             cases["ud"] = lambda models=models, u0=u0: [m.step(u0.copy()) for m in models]
-        cells = interleaved(cases, plan, rounds=max(3, plan.rounds // 2),
-                            scale={k: 1.0 / n for k in cases})
+        cells = interleaved(cases, plan, scale={k: 1.0 / n for k in cases})
         for k, c in cells.items():
             out.setdefault(k, {})[n] = c
         if S.mujoco is not None:

@@ -26,6 +26,54 @@ use std::sync::{Arc, Condvar, Mutex, OnceLock};
 /// flat maps, so a filler sees a stop request within that time.
 pub const CHUNK: usize = 256;
 
+/// Most chunk buffers [`SPARE`] keeps: 320 × ~68 KB ≈ 22 MB, the chunks of two paper runs'
+/// tables (40 001 points, 157 chunks each) or of one with the hold compensation (313).
+pub const MAX_SPARE_CHUNKS: usize = 320;
+
+/// Chunk buffers (each of capacity [`CHUNK`], empty) of dropped tables, for new tables to
+/// fill: their pages are resident already, so a later fresh run in a process takes none of
+/// the ~17 first-touch page faults per chunk that a new heap buffer costs (glibc gives a
+/// freed table's memory back to the kernel, and a fresh run's helper, which fills most of
+/// the table, ran slower than the loop because of them). A pure memory cache: a buffer is
+/// handed out empty (`len` 0) and a filler pushes every entry it holds, so no entry is read
+/// before this table wrote it (whatever the memory held before; see the test
+/// `recycled_buffers_full_of_nan_give_the_same_bits`).
+static SPARE: Mutex<Vec<Vec<FlatReference>>> = Mutex::new(Vec::new());
+
+/// `n` empty buffers of capacity [`CHUNK`], from `spare` first (the process's [`SPARE`]);
+/// `None` when the memory cannot be reserved.
+fn chunk_buffers(spare: &Mutex<Vec<Vec<FlatReference>>>, n: usize) -> Option<Vec<Vec<FlatReference>>> {
+    let mut bufs = Vec::new();
+    bufs.try_reserve_exact(n).ok()?;
+    {
+        // A poisoned lock cannot happen (nothing panics under it); its list is valid anyway.
+        let mut spare = spare.lock().unwrap_or_else(|e| e.into_inner());
+        let k = spare.len().saturating_sub(n);
+        bufs.extend(spare.drain(k..));
+    }
+    while bufs.len() < n {
+        let mut buf = Vec::new();
+        buf.try_reserve_exact(CHUNK).ok()?;
+        bufs.push(buf);
+    }
+    Some(bufs)
+}
+
+/// Gives the buffers of a dropped table back to `spare` (the process's [`SPARE`]), emptied;
+/// those beyond [`MAX_SPARE_CHUNKS`] are freed.
+fn recycle(spare: &Mutex<Vec<Vec<FlatReference>>>, bufs: impl Iterator<Item = Vec<FlatReference>>) {
+    let mut spare = spare.lock().unwrap_or_else(|e| e.into_inner());
+    for mut buf in bufs {
+        if spare.len() >= MAX_SPARE_CHUNKS {
+            break;
+        }
+        if buf.capacity() == CHUNK {
+            buf.clear();
+            spare.push(buf);
+        }
+    }
+}
+
 /// One chunk's entries once filled, and whether all of them are finite.
 struct Filled {
     refs: Vec<FlatReference>,
@@ -84,14 +132,19 @@ impl ReferenceTable {
     /// An empty table of `map` at `t0 + k h`, `k = 0..n`, its memory reserved (not touched:
     /// the pages are faulted in by whoever fills them). `None` when the memory cannot be
     /// reserved (the controller then evaluates the map at each call, with the same results).
+    /// Its chunk buffers come from those of dropped tables first ([`SPARE`]), each of room
+    /// for [`CHUNK`] entries (the last chunk's too, so that every spare buffer fits any chunk).
     pub fn new(map: Arc<dyn ReferenceMap>, t0: f64, h: f64, n: usize) -> Option<Self> {
+        Self::with_buffers(map, t0, h, n, chunk_buffers(&SPARE, n.div_ceil(CHUNK))?)
+    }
+
+    /// [`ReferenceTable::new`] with the given chunk buffers (one per chunk, each of capacity
+    /// [`CHUNK`]; what they hold is never read).
+    fn with_buffers(map: Arc<dyn ReferenceMap>, t0: f64, h: f64, n: usize, bufs: Vec<Vec<FlatReference>>) -> Option<Self> {
+        debug_assert!(bufs.len() == n.div_ceil(CHUNK) && bufs.iter().all(|b| b.capacity() >= CHUNK));
         let mut chunks = Vec::new();
-        chunks.try_reserve_exact(n.div_ceil(CHUNK)).ok()?;
-        for c in 0..n.div_ceil(CHUNK) {
-            let mut buf = Vec::new();
-            buf.try_reserve_exact(CHUNK.min(n - c * CHUNK)).ok()?;
-            chunks.push(Chunk { spare: Mutex::new(Some(buf)), done: OnceLock::new() });
-        }
+        chunks.try_reserve_exact(bufs.len()).ok()?;
+        chunks.extend(bufs.into_iter().map(|buf| Chunk { spare: Mutex::new(Some(buf)), done: OnceLock::new() }));
         Some(ReferenceTable { t0, h, len: n, map, chunks, back: AtomicUsize::new(0), next_steal: AtomicUsize::new(0) })
     }
 
@@ -132,6 +185,9 @@ impl ReferenceTable {
         let Some(mut buf) = chunk.spare.try_lock().ok().and_then(|mut s| s.take()) else {
             return if chunk.done.get().is_some() { Fill::Done } else { Fill::Held };
         };
+        // Empty already (a new or recycled buffer, or one given back by a stopped filler):
+        // every entry of the chunk is pushed below, none read before.
+        buf.clear();
         for k in c * CHUNK..(c * CHUNK + CHUNK).min(self.len) {
             if stop() {
                 buf.clear();
@@ -213,6 +269,20 @@ impl ReferenceTable {
     #[inline]
     pub fn peek(&self, t: f64) -> Option<&FlatReference> {
         self.on_grid(t).flatten()
+    }
+}
+
+impl Drop for ReferenceTable {
+    /// The chunk buffers go to [`SPARE`] for the next table.
+    fn drop(&mut self) {
+        let chunks = std::mem::take(&mut self.chunks);
+        recycle(
+            &SPARE,
+            chunks.into_iter().filter_map(|c| {
+                let Chunk { spare, mut done } = c;
+                done.take().map(|f| f.refs).or_else(|| spare.into_inner().unwrap_or_else(|e| e.into_inner()))
+            }),
+        );
     }
 }
 
@@ -393,6 +463,64 @@ mod tests {
         // An unclaimed chunk the loop reaches it fills itself.
         assert!(tab.get(t(5)).is_some());
         assert_eq!(states(), [true, false, false, true, true]);
+    }
+
+    #[test]
+    fn recycled_buffers_full_of_nan_give_the_same_bits() {
+        // Buffers as stale as can be: full (len CHUNK, not even emptied) of NaN entries and of
+        // finite entries of another trajectory. A table on them fills every entry with the
+        // map's own value before anything reads it.
+        let p = Params::paper();
+        let map: Arc<dyn ReferenceMap> = Arc::new(PaperMap { model: p, traj: Arc::new(Circle::new(1.0, 0.3)) });
+        let nan = map.at(f64::NAN);
+        assert!(!nan.is_finite());
+        let other = PaperMap { model: p, traj: Arc::new(Hover { point: Vector3::new(7.0, -3.0, 2.0) }) }.at(0.5);
+        let garbage = |c: usize| vec![if c % 2 == 0 { nan } else { other }; CHUNK];
+        let n = 3 * CHUNK + 17;
+        let tab = ReferenceTable::with_buffers(map.clone(), 0.0, 1e-3, n, (0..4).map(garbage).collect()).unwrap();
+        for k in 0..n {
+            let t = k as f64 * 1e-3;
+            let got = tab.get(t).unwrap_or_else(|| panic!("no entry at k = {k}"));
+            assert_eq!(format!("{got:?}"), format!("{:?}", map.at(t)), "k = {k}");
+        }
+        assert!(tab.is_filled(n));
+        // A whole run on a table whose buffers come from the process's spare list, seeded
+        // with such garbage first (other tests may take some of it: the bits must not care
+        // either way), equals a run with no table at all (one thread).
+        SPARE.lock().unwrap().extend((0..200).map(garbage));
+        let opts = SimOptions { duration: 0.5, ..Default::default() };
+        let plain = timed(Duration::ZERO, Duration::ZERO, None);
+        for hold in [false, true] {
+            let (want, r) = crate::parallel::with_threads(Some(1), || run(&plain, &mut controller(&plain, hold), &opts, &NEVER)).unwrap();
+            r.unwrap();
+            let mut c = controller(&plain, hold);
+            c.prepare(0.0, opts.dt, 500, &NEVER);
+            assert!(run(&plain, &mut c, &opts, &NEVER).0 == want, "hold {hold}: a table on recycled buffers changed the run");
+        }
+    }
+
+    #[test]
+    fn the_spare_list_is_bounded_and_hands_out_empty_buffers_of_a_chunk() {
+        let spare = Mutex::new(Vec::new());
+        let p = Params::paper();
+        let nan = PaperMap { model: p, traj: Arc::new(Circle::new(1.0, 0.3)) }.at(f64::NAN);
+        // Given back: emptied, at most MAX_SPARE_CHUNKS kept, none of another capacity.
+        recycle(&spare, (0..MAX_SPARE_CHUNKS + 5).map(|_| vec![nan; CHUNK]));
+        recycle(&spare, std::iter::once(Vec::with_capacity(CHUNK + 1)));
+        assert_eq!(spare.lock().unwrap().len(), MAX_SPARE_CHUNKS);
+        let mut small = Mutex::new(Vec::new());
+        recycle(&small, [Vec::with_capacity(CHUNK - 1), Vec::with_capacity(2 * CHUNK)].into_iter());
+        assert!(small.get_mut().unwrap().is_empty());
+        let ptrs: Vec<_> = spare.lock().unwrap().iter().map(|b| b.as_ptr()).collect();
+        // Taken: the list's buffers first (the same memory), new ones when it runs out.
+        let bufs = chunk_buffers(&spare, 3).unwrap();
+        assert!(bufs.iter().all(|b| b.is_empty() && b.capacity() == CHUNK && ptrs.contains(&b.as_ptr())));
+        assert_eq!(spare.lock().unwrap().len(), MAX_SPARE_CHUNKS - 3);
+        let all = chunk_buffers(&spare, MAX_SPARE_CHUNKS + 2).unwrap();
+        assert_eq!(all.len(), MAX_SPARE_CHUNKS + 2);
+        assert!(all.iter().all(|b| b.is_empty() && b.capacity() == CHUNK));
+        assert_eq!(all.iter().filter(|b| ptrs.contains(&b.as_ptr())).count(), MAX_SPARE_CHUNKS - 3);
+        assert!(spare.lock().unwrap().is_empty());
     }
 
     /// The paper's map of a circle, made slow (a busy wait per evaluation) on the loop's

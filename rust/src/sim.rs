@@ -458,6 +458,8 @@ pub fn run_into<C: Controller + ?Sized>(
     // a spare thread); the guard stops the helper however the run ends.
     let _ahead = if cancel.is_cancelled() { Default::default() } else { ctrl.prepare_ahead(0.0, opts.dt, n, cancel) };
     let mut x = *x0;
+    // The next step recorded (every `record_every`-th; a counter, not a division per step).
+    let mut next_record = 0;
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
         if k % POLL_EVERY == 0 {
@@ -466,23 +468,32 @@ pub fn run_into<C: Controller + ?Sized>(
         // The last sample's input is recorded but never applied: evaluating it leaves the
         // memory at the last applied sample, so a loop continued from the final state goes
         // on exactly as one longer run.
-        let mut taut_view = x.taut_view(p);
-        if let Some(s) = sensors.as_mut() {
-            // The vehicle stage's sensors: noisy, sampled, delayed.
-            taut_view = s.observe(k, &taut_view);
-        }
+        // A taut state is shown to the controller as it is (borrowed, not copied).
+        let shown;
+        let taut_view = match (&x, sensors.as_mut()) {
+            (HybridState::Taut(s), None) => s,
+            (_, sensors) => {
+                let view = x.taut_view(p);
+                // The vehicle stage's sensors: noisy, sampled, delayed.
+                shown = sensors.map_or(view, |s| s.observe(k, &view));
+                &shown
+            }
+        };
         // Everything the law computed only where the diagnostics record it; elsewhere just
         // the input (the same bits and memory update, without building a `LawOutput`).
-        let recorded = k % opts.record_every == 0 || k == n;
+        let recorded = k == next_record || k == n;
+        if k == next_record {
+            next_record += opts.record_every;
+        }
         let law = match (rec.diagnostics.is_some() && recorded, k == n) {
-            (true, true) => Some(ctrl.evaluate_output(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
-            (true, false) => Some(ctrl.compute_output(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
+            (true, true) => Some(ctrl.evaluate_output(t, taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
+            (true, false) => Some(ctrl.compute_output(t, taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?),
             (false, _) => None,
         };
         let (mut f, m) = match &law {
             Some(law) => (law.thrust, law.moment),
-            None if k == n => ctrl.evaluate(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
-            None => ctrl.compute(t, &taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
+            None if k == n => ctrl.evaluate(t, taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
+            None => ctrl.compute(t, taut_view, Some(opts.dt)).map_err(|e| stopped(e, t, k))?,
         };
         rec.thrust_stats.observe(t, f);
         if let Some((lo, hi)) = opts.thrust_limits {
@@ -583,8 +594,17 @@ pub fn run_into<C: Controller + ?Sized>(
             (Cable::Taut, _, _) => return Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
         };
         let x_l = next.load_position();
-        // A fold without early exit (branch-free, as `TautState::is_finite`).
-        let finite = next.to_array().iter().fold(true, |ok, v| ok & v.is_finite());
+        // `v * 0` is ±0 for a finite v and NaN for ±inf or NaN, so the sums are 0 exactly when
+        // every entry is finite (no branch per entry; four independent sums, which the
+        // compiler keeps in vector lanes).
+        const _: () = assert!(STATE_DIM % 4 == 0, "chunks_exact(4) sees every entry");
+        let mut z = [0.0f64; 4];
+        for four in next.to_array().chunks_exact(4) {
+            for (z, v) in z.iter_mut().zip(four) {
+                *z += v * 0.0;
+            }
+        }
+        let finite = (z[0] + z[1]) + (z[2] + z[3]) == 0.0;
         if !finite || x_l.norm() > opts.envelope {
             let reason = if finite {
                 format!("|x_L| = {:.3e} m left the envelope {:.0e} m", x_l.norm(), opts.envelope)

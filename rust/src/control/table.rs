@@ -225,10 +225,15 @@ impl ReferenceTable {
         let x = (t - self.t0) / self.h;
         // round(x) for every x within 1e-9 of an integer k >= 0 (x + 0.5 is then exact to far
         // below 0.5 for any table length, and `as` truncates it to k), without libm's `round`;
-        // any other x fails the test below with either choice of k (a NaN casts to 0).
-        let k = (x + 0.5) as u64 as f64;
+        // any other x fails the test below with either choice of k (a NaN casts to 0, an x
+        // below -0.5 to a negative k, which `as usize` makes huge, so out of the table). One
+        // signed conversion each way (the unsigned ones take a dozen instructions), and the
+        // integer k itself is the index: where `k as f64` is not exact (k > 2^53) k is out of
+        // the table anyway.
+        let ki = (x + 0.5) as i64;
+        let k = ki as f64;
         // The grid point must be the very time the map would be evaluated at.
-        ((x - k).abs() < 1e-9 && (k as usize) < self.len && self.t0 + k * self.h == t).then_some(k as usize)
+        ((x - k).abs() < 1e-9 && (ki as usize) < self.len && self.t0 + k * self.h == t).then_some(ki as usize)
     }
 
     /// The entry at grid index `k` if its chunk is done and finite.

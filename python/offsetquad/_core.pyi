@@ -218,7 +218,8 @@ class Trajectory:
     def derivatives(self, t: float) -> _F64:
         """The derivatives of x_L^d at t (s) as a (7, 3) array: row k is d^k x / dt^k (m/s^k)."""
     def position(self, t: Union[float, ArrayLike]) -> _F64:
-        """x_L^d(t), m, world. Also accepts an array of times and returns (n, 3)."""
+        """x_L^d(t), m, world. Also accepts an array of times and returns shape ``t.shape + (3,)``
+        ((n, 3) for n times)."""
     def yaw_direction(self, t: float) -> _F64:
         """The heading b1d(t) (world, unit) used for the quadrotor yaw; e1 by default."""
     @property

@@ -1,10 +1,10 @@
 //! Python classes for gains and controllers (Section IV of the paper).
 
 use crate::args_sim::dict;
-use crate::convert::{choice, fixed, float, name_of, vec3, Any, Arr1, Opt};
+use crate::convert::{fixed, float, given, name_of, opt_bool, opt_choice, vec3, Any, Arr1, Opt};
 use crate::errors::{type_error, value_error, Fail, PyResult};
 use crate::macros_control::{ctor, read_fields, value_class};
-use crate::params::{Par, PyParams};
+use crate::params::{params_of, Par, PyParams};
 use crate::trajectory::{finite_time, trajectory_arg, v3py, Held, Slot};
 use crate::value::Ctor;
 use nalgebra::{Matrix3, Vector3};
@@ -67,7 +67,7 @@ fn gains_arg(g: Opt) -> PyResult<Gains> {
 fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
     match crate::convert::given(model) {
         None => Ok(p.get().inner),
-        Some(m) => Ok(m.cast::<PyParams>().map_err(|_| type_error("model must be an offsetquad.Params"))?.get().inner),
+        Some(m) => Ok(params_of(m, "model")?.get().inner),
     }
 }
 
@@ -143,9 +143,9 @@ impl PyController {
     }
 
     #[doc = pydoc!(Controller.compute)]
-    #[pyo3(signature = (t, state, dt=None, advance=true))]
-    fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: bool) -> PyResult<(f64, Arr1<'py>)> {
-        let t = finite_time(t)?;
+    #[pyo3(signature = (t, state, dt=None, advance=None), text_signature = "($self, t, state, dt=None, advance=True)")]
+    fn compute<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt, advance: Opt) -> PyResult<(f64, Arr1<'py>)> {
+        let (t, advance) = (finite_time(t)?, opt_bool(advance, "advance", true)?);
         let hold = present::hold(crate::convert::opt_real(dt, "dt")?)?;
         let s = read_taut_state(state)?;
         let inner = &mut self.inner;
@@ -157,7 +157,7 @@ impl PyController {
     /// Same as `compute(t, state, dt)`.
     #[pyo3(signature = (t, state, dt=None))]
     fn __call__<'py>(&mut self, py: Python<'py>, t: &Any, state: &Any, dt: Opt) -> PyResult<(f64, Arr1<'py>)> {
-        self.compute(py, t, state, dt, true)
+        self.compute(py, t, state, dt, None)
     }
 
     #[doc = pydoc!(Controller.memory)]
@@ -252,7 +252,7 @@ impl PyController {
 }
 
 /// The base-class part of a native controller built for the plant `p` from the arguments `ctor`.
-fn base(p: &Par, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
+fn base(p: &Bound<'_, PyParams>, inner: AnyController, callback: Option<(Slot, Held)>, ctor: Ctor) -> PyClassInitializer<PyController> {
     let (traj_error, held) = callback.unzip();
     PyClassInitializer::from(PyController { inner, plant: p.get().inner, traj_error, held, ctor })
 }
@@ -282,23 +282,23 @@ pub struct PyOffsetController {}
 #[pymethods]
 impl PyOffsetController {
     #[new]
-    #[pyo3(signature = (params, trajectory, gains=None, variant="paper", hold_compensation=None, model=None, w2=None))]
-    fn new(
-        params: &Par,
-        trajectory: &Any,
-        gains: Opt,
-        variant: &str,
-        hold_compensation: Option<bool>,
-        model: Opt,
-        w2: Option<&str>,
-    ) -> PyResult<Init<Self>> {
-        let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(params, model)?);
+    #[pyo3(
+        signature = (params, trajectory, gains=None, variant=None, hold_compensation=None, model=None, w2=None),
+        text_signature = "(params, trajectory, gains=None, variant='paper', hold_compensation=None, model=None, w2=None)"
+    )]
+    fn new(params: Par, trajectory: &Any, gains: Opt, variant: Opt, hold_compensation: Opt, model: Opt, w2: Opt) -> PyResult<Init<Self>> {
+        let ((traj, callback), g, m) = (trajectory_arg(trajectory)?, gains_arg(gains)?, model_arg(&params, model)?);
+        let (v, hold) = (opt_choice(variant, "variant", &VARIANTS, "paper")?, given(hold_compensation));
+        let (hold_compensation, w) = (hold.map(|h| crate::convert::boolean(h, "hold_compensation")).transpose()?, given(w2));
+        let w = w.map(|w| crate::convert::choice_arg(w, "w2", &W2S)).transpose()?;
         // The exact variant solves its flat map now: a Python trajectory raising there is chained.
-        let inner = match choice("variant", variant, &VARIANTS)? {
+        let inner = match v {
             Variant::Exact => exact_arg(m, traj, g, &callback.as_ref().map(|c| c.0.clone()))?,
             v => GeometricController::of_variant(v, m, traj, g)?,
         };
-        let inner = inner.with_options(hold_compensation, w2.map(|w| choice("w2", w, &W2S)).transpose()?)?;
+        let inner = inner.with_options(hold_compensation, w)?;
+        // The constructor's arguments as read (the names, not the objects given).
+        let (variant, w2, params) = (name_of(v, &VARIANTS), w.map(|w| name_of(w, &W2S)), &*params);
         let py = params.py();
         let ctor =
             ctor!(py; params, trajectory, gains, variant, hold_compensation, model, w2; show trajectory, variant, hold_compensation, w2)?;
@@ -313,11 +313,17 @@ pub struct PyZeroOffsetController {}
 #[pymethods]
 impl PyZeroOffsetController {
     #[new]
-    #[pyo3(signature = (params, trajectory, gains=None, hold_compensation=false, model=None, w2="previous"))]
-    fn new(params: &Par, trajectory: &Any, gains: Opt, hold_compensation: bool, model: Opt, w2: &str) -> PyResult<Init<Self>> {
+    #[pyo3(
+        signature = (params, trajectory, gains=None, hold_compensation=None, model=None, w2=None),
+        text_signature = "(params, trajectory, gains=None, hold_compensation=False, model=None, w2='previous')"
+    )]
+    fn new(params: Par, trajectory: &Any, gains: Opt, hold_compensation: Opt, model: Opt, w2: Opt) -> PyResult<Init<Self>> {
         let (traj, callback) = trajectory_arg(trajectory)?;
-        let inner = GeometricController::zero_offset(model_arg(params, model)?, traj, gains_arg(gains)?)?;
-        let inner = inner.with_options(Some(hold_compensation), Some(choice("w2", w2, &W2S)?))?;
+        let inner = GeometricController::zero_offset(model_arg(&params, model)?, traj, gains_arg(gains)?)?;
+        let hold_compensation = opt_bool(hold_compensation, "hold_compensation", false)?;
+        let w = opt_choice(w2, "w2", &W2S, "previous")?;
+        let inner = inner.with_options(Some(hold_compensation), Some(w))?;
+        let (w2, params) = (name_of(w, &W2S), &*params);
         let py = params.py();
         let ctor = ctor!(py; params, trajectory, gains, hold_compensation, model, w2; show trajectory, hold_compensation, w2)?;
         Ok(base(params, AnyController::Geometric(inner), callback, ctor).add_subclass(PyZeroOffsetController {}))
@@ -376,14 +382,16 @@ macro_rules! attitude_controller {
         #[pymethods]
         impl $py {
             #[new]
-            #[pyo3(signature = (params, reference, gains=None, model=None, hold_compensation=false))]
-            fn new(
-                params: &Par, reference: &Any, gains: Opt, model: Opt, hold_compensation: bool,
-            ) -> PyResult<Init<Self>> {
+            #[pyo3(
+                signature = (params, reference, gains=None, model=None, hold_compensation=None),
+                text_signature = "(params, reference, gains=None, model=None, hold_compensation=False)"
+            )]
+            fn new(params: Par, reference: &Any, gains: Opt, model: Opt, hold_compensation: Opt) -> PyResult<Init<Self>> {
                 let (cb, callback) = callback_arg(reference, (concat!($kind, " reference must return ", $returns), $returns), $read)?;
-                let mut inner = $core::new(model_arg(params, model)?, cb, gains_arg(gains)?)?;
+                let mut inner = $core::new(model_arg(&params, model)?, cb, gains_arg(gains)?)?;
+                let hold_compensation = opt_bool(hold_compensation, "hold_compensation", false)?;
                 inner.set_hold_compensation(hold_compensation);
-                let py = params.py();
+                let (py, params) = (params.py(), &*params);
                 let ctor = ctor!(py; params, reference, gains, model, hold_compensation; show reference, hold_compensation)?;
                 Ok(base(params, AnyController::$any(inner), Some(callback), ctor).add_subclass($py {}))
             }

@@ -7,7 +7,7 @@ use crate::errors::PyResult;
 use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::PyMemoryError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
+use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::borrow::Cow;
 
 pub use offsetquad::present::{choice, name_of};
@@ -132,6 +132,32 @@ pub fn boolean(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
             type_name(obj),
             obj.repr().map(|s| s.to_string()).unwrap_or_default()
         ))),
+    }
+}
+
+/// [`boolean`] of an optional argument, `default` when absent or None.
+pub fn opt_bool(obj: Opt, name: &str, default: bool) -> PyResult<bool> {
+    or_default(obj, default, |x| boolean(x, name))
+}
+
+/// Reads a string option `name` among `choices`: the core's [`choice`] error for an unknown
+/// string, a `TypeError` naming `name`, the choices and what was given for a non-str.
+pub fn choice_arg<T: Clone>(obj: &Any, name: &str, choices: &[(&str, T)]) -> PyResult<T> {
+    match obj.cast::<PyString>() {
+        Ok(s) => Ok(choice(name, &s.to_cow()?, choices)?),
+        Err(_) => {
+            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
+            let got = obj.repr().map(|s| s.to_string()).unwrap_or_default();
+            Err(crate::errors::type_error(format!("{name} must be a str, {}, got {} {got}", names.join(" or "), type_name(obj))))
+        }
+    }
+}
+
+/// [`choice_arg`] of an optional argument, the choice named `default` when absent or None.
+pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default: &str) -> PyResult<T> {
+    match given(obj) {
+        Some(x) => choice_arg(x, name, choices),
+        None => Ok(choice(name, default, choices)?),
     }
 }
 

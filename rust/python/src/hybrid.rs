@@ -4,7 +4,7 @@
 //! Slack states use the layout `x_L(3) v_L(3) x_Q(3) v_Q(3) R(9, row-major) Omega(3)`;
 //! every function takes one `(24,)` state or a batch `(N, 24)`.
 
-use crate::convert::{choice, fixed, float, opt_float, opt_int, vec3, Any, Arr1, Opt};
+use crate::convert::{choice_arg, fixed, float, opt_float, opt_int, vec3, Any, Arr1, Opt};
 use crate::errors::PyResult;
 use crate::params::Par;
 use crate::state::StateCall;
@@ -19,39 +19,39 @@ use pyo3::types::PyList;
 
 #[doc = pydoc!(slack_derivative)]
 #[pyfunction]
-fn slack_derivative<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
+fn slack_derivative<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
 }
 
 #[doc = pydoc!(step_slack)]
 #[pyfunction]
-fn step_slack<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
+fn step_slack<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
-    let c = StateCall::read(params, xs, "xs", Some((thrust, moment)))?;
+    let c = StateCall::read(&params, xs, "xs", Some((thrust, moment)))?;
     c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
 }
 
 #[doc = pydoc!(to_slack)]
 #[pyfunction]
-fn to_slack<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+fn to_slack<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.map(py, |x, out, _, _| rows::to_slack_rows(&c.p, x, out, c.st.batch))
 }
 
 #[doc = pydoc!(to_taut)]
 #[pyfunction]
-fn to_taut<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, xs, "xs", None)?;
+fn to_taut<'py>(py: Python<'py>, params: Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, xs, "xs", None)?;
     c.map(py, |x, out, _, _| rows::to_taut_rows(&c.p, x, out, c.st.batch))
 }
 
 #[doc = pydoc!(impact)]
 #[pyfunction]
 #[pyo3(signature = (params, xs, restitution=None), text_signature = "(params, xs, restitution=0.0)")]
-fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -> PyResult<(Any<'py>, Any<'py>)> {
+fn impact<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, restitution: Opt) -> PyResult<(Any<'py>, Any<'py>)> {
     let e = opt_float(restitution, "restitution", HybridOptions::default().restitution)?;
-    let c = StateCall::read(params, xs, "xs", None)?;
+    let c = StateCall::read(&params, xs, "xs", None)?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(STATE_DIM), c.st.n * STATE_DIM, 0.0)?;
     let mut impulses = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     rows::impact_rows(&c.p, &c.st.arr.data(), e, &mut out, &mut impulses, c.st.batch)?;
@@ -60,8 +60,8 @@ fn impact<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>, restitution: Opt) -
 
 #[doc = pydoc!(slack_energy)]
 #[pyfunction]
-fn slack_energy<'py>(py: Python<'py>, params: &Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, xs, "xs", None)?;
+fn slack_energy<'py>(py: Python<'py>, params: Par, xs: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, xs, "xs", None)?;
     let out = rows::slack_energy_rows(&c.p, &c.st.arr.data(), c.st.batch, &c.st.output(1))?;
     c.st.scalars(py, out)
 }
@@ -78,9 +78,9 @@ type StepOut<'py> = (Arr1<'py>, &'static str, Bound<'py, PyList>);
 #[allow(clippy::too_many_arguments)]
 fn hybrid_step<'py>(
     py: Python<'py>,
-    params: &Par,
+    params: Par,
     state: &Any<'py>,
-    mode: &str,
+    mode: &Any,
     thrust: &Any,
     moment: &Any,
     dt: &Any,
@@ -91,7 +91,7 @@ fn hybrid_step<'py>(
     contact_speed: Opt,
     max_events_per_step: Opt,
 ) -> PyResult<StepOut<'py>> {
-    let mode = choice("mode", mode, &Mode::NAMES)?;
+    let mode = choice_arg(mode, "mode", &Mode::NAMES)?;
     let (thrust, dt, t) = (float(thrust, "thrust")?, float(dt, "dt")?, opt_float(t, "t", 0.0)?);
     let d = HybridOptions::default();
     let opts = HybridOptions {

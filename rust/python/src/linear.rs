@@ -14,7 +14,29 @@ use offsetquad::linear::{self, Stability};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
-type Ctl<'py> = PyRef<'py, PyController>;
+/// A `controller` argument of the analyses: a native geometric controller (else a TypeError
+/// naming the argument, the classes and what was given).
+pub struct Ctl<'py>(PyRef<'py, PyController>);
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Ctl<'py> {
+    type Error = crate::errors::Fail;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        let got = || crate::errors::type_error(format!("{GEOMETRIC}, got {}", crate::convert::type_name(&obj)));
+        let c = obj.cast::<PyController>().map_err(|_| got())?.try_borrow()?;
+        c.inner.geometric().ok_or_else(got)?;
+        Ok(Ctl(c))
+    }
+}
+
+impl std::ops::Deref for Ctl<'_> {
+    type Target = PyController;
+    fn deref(&self) -> &PyController {
+        &self.0
+    }
+}
+
+/// What the analyses take.
+const GEOMETRIC: &str = "controller must be an OffsetController or a ZeroOffsetController";
 type Dict<'py> = Bound<'py, PyDict>;
 /// A stability analysis of the core (`closed_loop_eigenvalues`, `floquet`).
 type Analysis = fn(&offsetquad::Params, &GeometricController, f64, &offsetquad::cancel::Cancel) -> offsetquad::Result<Stability>;
@@ -30,12 +52,12 @@ fn point(state: &Any, thrust: &Any, moment: &Any) -> PyResult<(offsetquad::TautS
 
 /// The geometric controller inside `c` (C_O or C_Z), or a TypeError naming the argument.
 fn geometric(c: &PyController) -> PyResult<&GeometricController> {
-    c.inner.geometric().ok_or_else(|| crate::errors::type_error("controller must be an OffsetController or a ZeroOffsetController"))
+    c.inner.geometric().ok_or_else(|| crate::errors::type_error(GEOMETRIC))
 }
 
 #[doc = pydoc!(linearize)]
 #[pyfunction]
-pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Any<'py>, Any<'py>)> {
+pub fn linearize<'py>(py: Python<'py>, params: Par, state: &Any, thrust: &Any, moment: &Any) -> PyResult<(Any<'py>, Any<'py>)> {
     let (s, f, m) = point(state, thrust, moment)?;
     let (a, b) = linear::linearize(&params.get().inner, &s, f, &m)?;
     Ok((mat(py, 16, 16, a.as_slice())?, mat(py, 16, 4, b.as_slice())?))
@@ -45,7 +67,7 @@ pub fn linearize<'py>(py: Python<'py>, params: &Par, state: &Any, thrust: &Any, 
 #[pyfunction]
 pub fn step_jacobian<'py>(
     py: Python<'py>,
-    params: &Par,
+    params: Par,
     state: &Any,
     thrust: &Any,
     moment: &Any,
@@ -60,7 +82,7 @@ pub fn step_jacobian<'py>(
 #[pyfunction]
 pub fn closed_loop_jacobian<'py>(
     py: Python<'py>,
-    params: &Par,
+    params: Par,
     controller: Ctl<'py>,
     t: &Any,
     state: &Any,
@@ -101,14 +123,14 @@ fn stability<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any,
 
 #[doc = pydoc!(closed_loop_eigenvalues)]
 #[pyfunction]
-pub fn closed_loop_eigenvalues<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
-    stability(py, params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
+pub fn closed_loop_eigenvalues<'py>(py: Python<'py>, params: Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
+    stability(py, &params, controller, dt, linear::closed_loop_eigenvalues_cancellable)
 }
 
 #[doc = pydoc!(floquet)]
 #[pyfunction]
-pub fn floquet<'py>(py: Python<'py>, params: &Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
-    stability(py, params, controller, dt, linear::floquet_cancellable)
+pub fn floquet<'py>(py: Python<'py>, params: Par, controller: Ctl<'py>, dt: &Any) -> PyResult<Dict<'py>> {
+    stability(py, &params, controller, dt, linear::floquet_cancellable)
 }
 
 /// Linearisation and stability.

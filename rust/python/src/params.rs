@@ -1,7 +1,7 @@
 //! `offsetquad.Params`: the validated physical parameters as an immutable Python class.
 
-use crate::convert::{Any, Arr1, Opt};
-use crate::errors::PyResult;
+use crate::convert::{type_name, Any, Arr1, Opt};
+use crate::errors::{type_error, Fail, PyResult};
 use crate::macros_control::{read_fields, value_class};
 use numpy::PyArray1;
 use offsetquad::params::Params;
@@ -9,8 +9,28 @@ use offsetquad::present::PARAMS_FIELDS;
 use pyo3::prelude::*;
 use pyo3::types::PyType;
 
-/// A `Params` argument.
-pub type Par<'py> = Bound<'py, PyParams>;
+/// A `params` argument: an `offsetquad.Params` (else the TypeError "params must be an
+/// offsetquad.Params, got NoneType"; pyo3's own says neither the argument nor what it got).
+pub struct Par<'py>(Bound<'py, PyParams>);
+
+impl<'py> std::ops::Deref for Par<'py> {
+    type Target = Bound<'py, PyParams>;
+    fn deref(&self) -> &Self::Target {
+        &self.0
+    }
+}
+
+impl<'a, 'py> FromPyObject<'a, 'py> for Par<'py> {
+    type Error = Fail;
+    fn extract(obj: Borrowed<'a, 'py, PyAny>) -> PyResult<Self> {
+        Ok(Par(params_of(&obj, "params")?))
+    }
+}
+
+/// `obj` as a Params, else the TypeError "`name` must be an offsetquad.Params, got `type`".
+pub fn params_of<'py>(obj: &Any<'py>, name: &str) -> PyResult<Bound<'py, PyParams>> {
+    obj.cast::<PyParams>().cloned().map_err(|_| type_error(format!("{name} must be an offsetquad.Params, got {}", type_name(obj))))
+}
 
 #[doc = pydoc!(Params)]
 #[pyclass(frozen, subclass, name = "Params", module = "offsetquad._core")]

@@ -3,8 +3,8 @@
 
 use crate::args_sim::dict;
 use crate::control::PyController;
-use crate::convert::{array, choice, fixed, float, vec3, Any, Opt};
-use crate::convert::{given, opt_count, opt_real};
+use crate::convert::{array, fixed, float, vec3, Any, Opt};
+use crate::convert::{given, opt_bool, opt_choice, opt_count, opt_real};
 use crate::errors::{type_error, PyResult};
 use crate::interrupt::detach_interruptible;
 use crate::params::{Par, PyParams};
@@ -67,18 +67,11 @@ fn py_controller(
 }
 
 /// The run options shared by `simulate` and `simulate_many`, converted (no thrust limits).
-fn run_options(
-    duration: &Any<'_>,
-    dt: &Any<'_>,
-    every: Opt,
-    envelope: Opt,
-    cable: &str,
-    restitution: Opt,
-) -> PyResult<SimOptions<'static>> {
+fn run_options(duration: &Any<'_>, dt: &Any<'_>, every: Opt, envelope: Opt, cable: Opt, restitution: Opt) -> PyResult<SimOptions<'static>> {
     let (duration, dt) = (float(duration, "duration")?, float(dt, "dt")?);
     let (record_every, envelope) = (opt_count(every, "record_every", 1, i64::MAX)?, opt_real(envelope, "envelope")?);
     let hybrid = RunSpec::hybrid_options(opt_real(restitution, "restitution")?)?;
-    let cable = choice("cable", cable, &Cable::choices(hybrid))?;
+    let cable = opt_choice(cable, "cable", &Cable::choices(hybrid), "taut")?;
     Ok(RunSpec { duration, dt, record_every, envelope, cable }.options()?)
 }
 
@@ -91,24 +84,24 @@ fn limits_arg(obj: Opt) -> PyResult<Option<(f64, f64)>> {
 #[doc = pydoc!(simulate)]
 #[pyfunction]
 #[pyo3(
-    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable="taut", initial_mode="taut", restitution=None, thrust_limits=None, diagnostics=false, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
+    signature = (params, controller, duration, dt, initial_state, record_every=None, envelope=None, cable=None, initial_mode=None, restitution=None, thrust_limits=None, diagnostics=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None),
     text_signature = "(params, controller, duration, dt, initial_state, record_every=1, envelope=10000.0, cable='taut', initial_mode='taut', restitution=0.0, thrust_limits=None, diagnostics=False, rotors=None, wind=None, drag=None, sensing=None, disturbance=None)"
 )]
 #[allow(clippy::too_many_arguments)]
 pub fn simulate<'py>(
     py: Python<'py>,
-    params: &Par<'py>,
+    params: Par<'py>,
     controller: &Any<'py>,
     duration: &Any<'py>,
     dt: &Any<'py>,
     initial_state: &Any<'py>,
     record_every: Option<&Any<'py>>,
     envelope: Option<&Any<'py>>,
-    cable: &str,
-    initial_mode: &str,
+    cable: Opt,
+    initial_mode: Opt,
     restitution: Option<&Any<'py>>,
     thrust_limits: Option<&Any<'py>>,
-    diagnostics: bool,
+    diagnostics: Opt,
     rotors: Option<&Any<'py>>,
     wind: Option<&Any<'py>>,
     drag: Option<&Any<'py>>,
@@ -118,7 +111,8 @@ pub fn simulate<'py>(
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
     let (vehicle, dist_fn) = super::vehicle::vehicle_and_callback((rotors, wind, drag, sensing), disturbance)?;
     let disturbance_fn = dist_fn.as_ref().map(|f| offsetquad::vehicle::DisturbanceCallback(f));
-    let opts = SimOptions { thrust_limits: limits_arg(thrust_limits)?, diagnostics, vehicle, disturbance_fn, ..opts };
+    let (thrust_limits, diagnostics) = (limits_arg(thrust_limits)?, opt_bool(diagnostics, "diagnostics", false)?);
+    let opts = SimOptions { thrust_limits, diagnostics, vehicle, disturbance_fn, ..opts };
     let (x0, plant) = (initial_arg(initial_state, initial_mode)?, params.get().inner);
     let (outcome, py_err) = if let Ok(native) = controller.cast::<PyController>() {
         let mut c = native.try_borrow_mut()?;
@@ -136,8 +130,8 @@ pub fn simulate<'py>(
 }
 
 /// The initial state in the layout of `initial_mode` ("taut" or "slack"), checked by the core.
-fn initial_arg(initial_state: &Any<'_>, initial_mode: &str) -> PyResult<HybridState> {
-    let slack = choice("initial_mode", initial_mode, &run_spec::INITIAL_MODES)?;
+fn initial_arg(initial_state: &Any<'_>, initial_mode: Opt) -> PyResult<HybridState> {
+    let slack = opt_choice(initial_mode, "initial_mode", &run_spec::INITIAL_MODES, "taut")?;
     Ok(run_spec::initial_state(&fixed(initial_state, "initial_state", &[STATE_DIM])?, slack)?)
 }
 
@@ -206,7 +200,7 @@ fn one_or_many<'py>(obj: &Any<'py>) -> PyResult<Vec<Any<'py>>> {
 #[doc = pydoc!(simulate_many)]
 #[pyfunction]
 #[pyo3(
-    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable="taut", restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=false),
+    signature = (params, controllers, initial_states, duration, dt, record_every=None, envelope=None, threads=None, cable=None, restitution=None, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=None),
     text_signature = "(params, controllers, initial_states, duration, dt, record_every=1, envelope=10000.0, threads=None, cable='taut', restitution=0.0, rotors=None, wind=None, drag=None, sensing=None, disturbance=None, diagnostics=False)"
 )]
 #[allow(clippy::too_many_arguments)]
@@ -220,17 +214,19 @@ pub fn simulate_many<'py>(
     record_every: Option<&Any<'py>>,
     envelope: Option<&Any<'py>>,
     threads: Option<&Any<'py>>,
-    cable: &str,
+    cable: Opt,
     restitution: Option<&Any<'py>>,
     rotors: Option<&Any<'py>>,
     wind: Option<&Any<'py>>,
     drag: Option<&Any<'py>>,
     sensing: Option<&Any<'py>>,
     disturbance: Option<&Any<'py>>,
-    diagnostics: bool,
+    diagnostics: Opt,
 ) -> PyResult<Bound<'py, PyDict>> {
     let opts = run_options(duration, dt, record_every, envelope, cable, restitution)?;
-    let opts = SimOptions { vehicle: super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?, diagnostics, ..opts };
+    let (vehicle, diagnostics) =
+        (super::vehicle::vehicle_arg(rotors, wind, drag, sensing, disturbance)?, opt_bool(diagnostics, "diagnostics", false)?);
+    let opts = SimOptions { vehicle, diagnostics, ..opts };
     let (threads, plants, x0) = (crate::convert::threads(threads)?, params_list(params)?, initial_states_arg(initial_states)?);
     let ctl_objs = one_or_many(controllers)?;
     let ctrls = native_controllers(&ctl_objs)?;
@@ -247,7 +243,9 @@ pub fn simulate_many<'py>(
 /// `params`: one `Params` or a sequence of them.
 pub fn params_list(params: &Any<'_>) -> PyResult<Vec<offsetquad::Params>> {
     let one = |p: &Any<'_>| {
-        p.cast::<PyParams>().map(|p| p.get().inner).map_err(|_| type_error("params must be an offsetquad.Params or a list of them"))
+        p.cast::<PyParams>()
+            .map(|p| p.get().inner)
+            .map_err(|_| type_error(format!("params must be an offsetquad.Params or a list of them, got {}", crate::convert::type_name(p))))
     };
     one_or_many(params)?.iter().map(one).collect()
 }

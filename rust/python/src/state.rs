@@ -123,23 +123,23 @@ impl InputArgs {
 
 #[doc = pydoc!(derivative)]
 #[pyfunction]
-pub fn derivative<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
 #[pyfunction]
-pub fn step<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
+pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
 #[pyfunction]
-pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
     interrupt::run(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel))?;
@@ -148,46 +148,46 @@ pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &An
 
 #[doc = pydoc!(energy)]
 #[pyfunction]
-pub fn energy<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn energy<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| [energy_of(&c.p, x)])
 }
 
 #[doc = pydoc!(quad_position)]
 #[pyfunction]
-pub fn quad_position<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn quad_position<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| x.quad_position(&c.p).into())
 }
 
 #[doc = pydoc!(quad_velocity)]
 #[pyfunction]
-pub fn quad_velocity<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn quad_velocity<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| x.quad_velocity(&c.p).into())
 }
 
 #[doc = pydoc!(linear_momentum)]
 #[pyfunction]
-pub fn linear_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn linear_momentum<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| lin_mom(&c.p, x).into())
 }
 
 #[doc = pydoc!(angular_momentum)]
 #[pyfunction]
 #[pyo3(signature = (params, state, point=None))]
-pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
+pub fn angular_momentum<'py>(py: Python<'py>, params: Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
     let o = opt_vec3(point, "point", [0.0; 3])?;
     offsetquad::error::check_finite("point", o.as_slice())?;
-    let c = StateCall::read(params, state, "state", None)?;
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
 }
 
 #[doc = pydoc!(hover_state)]
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
-pub fn hover_state<'py>(py: Python<'py>, params: &Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
+pub fn hover_state<'py>(py: Python<'py>, params: Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
     let _ = params.get();
     let yaw = opt_float(yaw, "yaw", 0.0)?;
     let x = TautState::hover_checked(opt_vec3(x_load, "x_load", [0.0; 3])?, yaw)?;
@@ -202,9 +202,9 @@ pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 
 #[doc = pydoc!(check_state)]
 #[pyfunction]
-#[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
-pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bool) -> PyResult<Arr1<'py>> {
-    let tol = opt_float(tol, "tol", offsetquad::state::STATE_TOL)?;
+#[pyo3(signature = (state, tol=None, project=None), text_signature = "(state, tol=1e-9, project=False)")]
+pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: Opt) -> PyResult<Arr1<'py>> {
+    let (tol, project) = (opt_float(tol, "tol", offsetquad::state::STATE_TOL)?, convert::opt_bool(project, "project", false)?);
     let x = TautState::checked(&convert::fixed(state, "state", &[STATE_DIM])?, tol, project)?;
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }

@@ -90,9 +90,10 @@ impl PyTrajectory {
         if !crate::convert::is_array_like(t) {
             return Ok(v3py(py, &callback::position(&*self.inner, float(t, "t")?)?).into_any());
         }
-        let out = callback::positions(&*self.inner, &array(t, "t")?.data())?;
-        let n = out.len() / 3;
-        Ok(PyArray1::from_vec(py, out).reshape([n, 3])?.into_any())
+        // One position per time, in the times' shape: `t.shape + (3,)`.
+        let t = array(t, "t")?;
+        let shape = [t.shape.as_slice(), &[3]].concat();
+        Ok(PyArray1::from_vec(py, callback::positions(&*self.inner, &t.data())?).reshape(shape)?.into_any())
     }
 
     #[doc = pydoc!(Trajectory.period)]
@@ -250,7 +251,7 @@ pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot,
         return Ok((Arc::new(traj), Some((error, held))));
     }
     Err(type_error(format!(
-        "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous, Fourier) or an object with derivatives(t) -> (7, 3), got {}",
+        "trajectory must be an offsetquad trajectory (Circle, Hover, Lissajous, Fourier, MinSnap) or an object with derivatives(t) -> (7, 3), got {}",
         crate::convert::type_name(obj)
     )))
 }

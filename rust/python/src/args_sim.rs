@@ -11,7 +11,9 @@ use pyo3::types::{PyDict, PyList, PyTuple};
 
 /// A NumPy array of `shape` holding `values`.
 fn array<'py, T: numpy::Element>(py: Python<'py>, values: Vec<T>, shape: Vec<usize>) -> PyResult<Any<'py>> {
-    let a = PyArray1::from_vec(py, values);
+    // A small result (a state, a vector) is copied: cheaper than handing NumPy the buffer
+    // (an owner object per array).
+    let a = if values.len() <= 64 { PyArray1::from_slice(py, &values) } else { PyArray1::from_vec(py, values) };
     match shape.len() {
         1 => Ok(a.into_any()),
         _ => Ok(a.reshape(shape)?.into_any()),

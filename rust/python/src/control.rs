@@ -8,7 +8,7 @@ use crate::params::{params_of, Par, PyParams};
 use crate::trajectory::{finite_time, trajectory_arg, v3py, Held, Slot};
 use crate::value::Ctor;
 use nalgebra::{Matrix3, Vector3};
-use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
+use numpy::PyArray1;
 use offsetquad::callback::FnReference;
 use offsetquad::control::{AnyController, Controller, Gains, GeometricController, LoadAttitudeController, QuadAttitudeController, Variant};
 use offsetquad::present::{self, pack_memory, unpack_memory, MemoryState, GAIN_FIELDS, VARIANTS, W2S};
@@ -73,14 +73,13 @@ fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
 
 /// A taut `(24,)` state argument, checked to lie on the manifold to `MANIFOLD_TOL`.
 pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
-    // The usual argument, a C-contiguous float64 array of shape (24,), copied once; anything
-    // else (conversions, the shape error) through `fixed`, as before.
-    let direct = s.cast::<PyArray1<f64>>().ok().filter(|a| a.len() == STATE_DIM && a.is_c_contiguous()).and_then(|a| a.to_vec().ok());
-    // 24 entries either way; check_manifold refuses a non-finite one with from_slice's error.
-    let x = TautState::from_array(&match direct {
-        Some(v) => v,
-        None => fixed(s, "state", &[STATE_DIM])?,
-    });
+    // The usual argument, a C-contiguous float64 array of shape (24,), read without a buffer;
+    // anything else (conversions, the shape error) through `fixed`, as before.
+    let x = match s.cast::<PyArray1<f64>>().ok().and_then(crate::convert::small_vector::<STATE_DIM>) {
+        Some(a) => TautState::from_array(&a),
+        // 24 entries either way; check_manifold refuses a non-finite one with from_slice's error.
+        None => TautState::from_array(&fixed(s, "state", &[STATE_DIM])?),
+    };
     x.check_manifold(MANIFOLD_TOL)?;
     Ok(x)
 }

@@ -46,6 +46,14 @@ impl Arr<'_> {
             ArrInner::Borrowed(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
         }
     }
+
+    /// The entries, row-major, as a vector (a copied array's own, not a second copy).
+    pub fn into_vec(self) -> Vec<f64> {
+        match self.inner {
+            ArrInner::Owned(v) => v,
+            ArrInner::Borrowed(_) => self.data().into_owned(),
+        }
+    }
 }
 
 pub(crate) fn type_name(obj: &Bound<'_, PyAny>) -> String {
@@ -190,6 +198,19 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     let mut v = offsetquad::alloc::try_with_capacity::<f64>(name, a.len())?;
     v.extend(a.as_array().iter().copied());
     Ok(Arr { inner: ArrInner::Owned(v), shape })
+}
+
+/// The `N` entries of a C-contiguous float64 vector of length `N` (None for another one),
+/// copied without a buffer: what numpy's safe `to_vec` does, into an array on the stack.
+#[allow(unsafe_code)]
+pub fn small_vector<const N: usize>(a: &Bound<'_, numpy::PyArray1<f64>>) -> Option<[f64; N]> {
+    if a.len() != N || !a.is_c_contiguous() {
+        return None;
+    }
+    // SAFETY: as in numpy's `to_vec` (`as_slice`, then a copy): the slice lives only for the
+    // copy, made holding the GIL and calling no Python code, so nothing can resize or free
+    // the array meanwhile (a write by code running without the GIL would race `to_vec` too).
+    <[f64; N]>::try_from(unsafe { a.as_slice() }.ok()?).ok()
 }
 
 /// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].

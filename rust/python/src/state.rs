@@ -62,7 +62,7 @@ impl<'py> StateCall<'py> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
-            None => InputArgs { thrust: Vec::new(), moment: Vec::new() },
+            None => InputArgs { one: [0.0], thrust: Some(Vec::new()), moment: Vec::new() },
         };
         Ok(StateCall { p: params.get().inner, st, u })
     }
@@ -74,7 +74,9 @@ impl<'py> StateCall<'py> {
         F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
     {
         let (st, data) = (&self.st, self.st.arr.data());
-        let (systems, name) = (st.systems(), st.output(STATE_DIM));
+        // The output's name is for allocation errors: one system's 24 entries cannot be one.
+        let name = if st.batch { st.output(STATE_DIM) } else { String::new() };
+        let systems = st.systems();
         let run = |cancel: &Cancel| systems.map_rows(&name, &data, cancel, &f);
         let out = match systems.parallel() {
             false => run(&NEVER)?,
@@ -96,28 +98,30 @@ impl<'py> StateCall<'py> {
 
 /// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
 pub struct InputArgs {
-    thrust: Vec<f64>,
+    /// A thrust given as a number (`thrust` is then None).
+    one: [f64; 1],
+    thrust: Option<Vec<f64>>,
     moment: Vec<f64>,
 }
 
 impl InputArgs {
     pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
         let systems = Systems { n, batch };
-        let thrust = match convert::is_array_like(thrust) {
-            false => vec![float(thrust, "thrust")?],
-            true => {
+        let (one, thrust) = match thrust.cast::<pyo3::types::PyFloat>().is_ok() || !convert::is_array_like(thrust) {
+            true => ([float(thrust, "thrust")?], None),
+            false => {
                 let a = array(thrust, "thrust")?;
                 systems.check_thrust(&a.shape)?;
-                a.data().into_owned()
+                ([0.0], Some(a.into_vec()))
             }
         };
         let m = array(moment, "moment")?;
         systems.check_moment(&m.shape)?;
-        Ok(InputArgs { thrust, moment: m.data().into_owned() })
+        Ok(InputArgs { one, thrust, moment: m.into_vec() })
     }
 
     pub fn inputs(&self) -> Inputs<'_> {
-        Inputs { thrust: &self.thrust, moment: &self.moment }
+        Inputs { thrust: self.thrust.as_deref().unwrap_or(&self.one), moment: &self.moment }
     }
 }
 

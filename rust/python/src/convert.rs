@@ -7,7 +7,7 @@ use crate::errors::PyResult;
 use numpy::{AllowTypeChange, PyArrayDescrMethods, PyArrayDyn, PyArrayLikeDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::PyMemoryError;
 use pyo3::prelude::*;
-use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyTuple};
+use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::borrow::Cow;
 
 pub use offsetquad::present::{choice, name_of};
@@ -44,6 +44,14 @@ impl Arr<'_> {
         match &self.inner {
             ArrInner::Owned(v) => Cow::Borrowed(v),
             ArrInner::Borrowed(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
+        }
+    }
+
+    /// The entries, row-major, as a vector (a copied array's own, not a second copy).
+    pub fn into_vec(self) -> Vec<f64> {
+        match self.inner {
+            ArrInner::Owned(v) => v,
+            ArrInner::Borrowed(_) => self.data().into_owned(),
         }
     }
 }
@@ -135,6 +143,32 @@ pub fn boolean(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<bool> {
     }
 }
 
+/// [`boolean`] of an optional argument, `default` when absent or None.
+pub fn opt_bool(obj: Opt, name: &str, default: bool) -> PyResult<bool> {
+    or_default(obj, default, |x| boolean(x, name))
+}
+
+/// Reads a string option `name` among `choices`: the core's [`choice`] error for an unknown
+/// string, a `TypeError` naming `name`, the choices and what was given for a non-str.
+pub fn choice_arg<T: Clone>(obj: &Any, name: &str, choices: &[(&str, T)]) -> PyResult<T> {
+    match obj.cast::<PyString>() {
+        Ok(s) => Ok(choice(name, &s.to_cow()?, choices)?),
+        Err(_) => {
+            let names: Vec<String> = choices.iter().map(|(k, _)| format!("'{k}'")).collect();
+            let got = obj.repr().map(|s| s.to_string()).unwrap_or_default();
+            Err(crate::errors::type_error(format!("{name} must be a str, {}, got {} {got}", names.join(" or "), type_name(obj))))
+        }
+    }
+}
+
+/// [`choice_arg`] of an optional argument, the choice named `default` when absent or None.
+pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default: &str) -> PyResult<T> {
+    match given(obj) {
+        Some(x) => choice_arg(x, name, choices),
+        None => Ok(choice(name, default, choices)?),
+    }
+}
+
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
 /// errors; bool, complex, string and object dtypes are refused with a `TypeError`, a
 /// conversion or copy over [`offsetquad::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
@@ -164,6 +198,19 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     let mut v = offsetquad::alloc::try_with_capacity::<f64>(name, a.len())?;
     v.extend(a.as_array().iter().copied());
     Ok(Arr { inner: ArrInner::Owned(v), shape })
+}
+
+/// The `N` entries of a C-contiguous float64 vector of length `N` (None for another one),
+/// copied without a buffer: what numpy's safe `to_vec` does, into an array on the stack.
+#[allow(unsafe_code)]
+pub fn small_vector<const N: usize>(a: &Bound<'_, numpy::PyArray1<f64>>) -> Option<[f64; N]> {
+    if a.len() != N || !a.is_c_contiguous() {
+        return None;
+    }
+    // SAFETY: as in numpy's `to_vec` (`as_slice`, then a copy): the slice lives only for the
+    // copy, made holding the GIL and calling no Python code, so nothing can resize or free
+    // the array meanwhile (a write by code running without the GIL would race `to_vec` too).
+    <[f64; N]>::try_from(unsafe { a.as_slice() }.ok()?).ok()
 }
 
 /// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].

@@ -62,7 +62,7 @@ impl<'py> StateCall<'py> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
-            None => InputArgs { thrust: Vec::new(), moment: Vec::new() },
+            None => InputArgs { one: [0.0], thrust: Some(Vec::new()), moment: Vec::new() },
         };
         Ok(StateCall { p: params.get().inner, st, u })
     }
@@ -74,7 +74,9 @@ impl<'py> StateCall<'py> {
         F: Fn(&[f64], &mut [f64], bool, &Cancel) -> offsetquad::Result<()> + Send + Sync,
     {
         let (st, data) = (&self.st, self.st.arr.data());
-        let (systems, name) = (st.systems(), st.output(STATE_DIM));
+        // The output's name is for allocation errors: one system's 24 entries cannot be one.
+        let name = if st.batch { st.output(STATE_DIM) } else { String::new() };
+        let systems = st.systems();
         let run = |cancel: &Cancel| systems.map_rows(&name, &data, cancel, &f);
         let out = match systems.parallel() {
             false => run(&NEVER)?,
@@ -96,50 +98,52 @@ impl<'py> StateCall<'py> {
 
 /// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
 pub struct InputArgs {
-    thrust: Vec<f64>,
+    /// A thrust given as a number (`thrust` is then None).
+    one: [f64; 1],
+    thrust: Option<Vec<f64>>,
     moment: Vec<f64>,
 }
 
 impl InputArgs {
     pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
         let systems = Systems { n, batch };
-        let thrust = match convert::is_array_like(thrust) {
-            false => vec![float(thrust, "thrust")?],
-            true => {
+        let (one, thrust) = match thrust.cast::<pyo3::types::PyFloat>().is_ok() || !convert::is_array_like(thrust) {
+            true => ([float(thrust, "thrust")?], None),
+            false => {
                 let a = array(thrust, "thrust")?;
                 systems.check_thrust(&a.shape)?;
-                a.data().into_owned()
+                ([0.0], Some(a.into_vec()))
             }
         };
         let m = array(moment, "moment")?;
         systems.check_moment(&m.shape)?;
-        Ok(InputArgs { thrust, moment: m.data().into_owned() })
+        Ok(InputArgs { one, thrust, moment: m.into_vec() })
     }
 
     pub fn inputs(&self) -> Inputs<'_> {
-        Inputs { thrust: &self.thrust, moment: &self.moment }
+        Inputs { thrust: self.thrust.as_deref().unwrap_or(&self.one), moment: &self.moment }
     }
 }
 
 #[doc = pydoc!(derivative)]
 #[pyfunction]
-pub fn derivative<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
 #[pyfunction]
-pub fn step<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
+pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
 #[pyfunction]
-pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", Some((thrust, moment)))?;
+pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
     interrupt::run(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel))?;
@@ -148,46 +152,46 @@ pub fn tension<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, thrust: &An
 
 #[doc = pydoc!(energy)]
 #[pyfunction]
-pub fn energy<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn energy<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| [energy_of(&c.p, x)])
 }
 
 #[doc = pydoc!(quad_position)]
 #[pyfunction]
-pub fn quad_position<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn quad_position<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| x.quad_position(&c.p).into())
 }
 
 #[doc = pydoc!(quad_velocity)]
 #[pyfunction]
-pub fn quad_velocity<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn quad_velocity<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| x.quad_velocity(&c.p).into())
 }
 
 #[doc = pydoc!(linear_momentum)]
 #[pyfunction]
-pub fn linear_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>) -> PyResult<Any<'py>> {
-    let c = StateCall::read(params, state, "state", None)?;
+pub fn linear_momentum<'py>(py: Python<'py>, params: Par, state: &Any<'py>) -> PyResult<Any<'py>> {
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| lin_mom(&c.p, x).into())
 }
 
 #[doc = pydoc!(angular_momentum)]
 #[pyfunction]
 #[pyo3(signature = (params, state, point=None))]
-pub fn angular_momentum<'py>(py: Python<'py>, params: &Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
+pub fn angular_momentum<'py>(py: Python<'py>, params: Par, state: &Any<'py>, point: Opt) -> PyResult<Any<'py>> {
     let o = opt_vec3(point, "point", [0.0; 3])?;
     offsetquad::error::check_finite("point", o.as_slice())?;
-    let c = StateCall::read(params, state, "state", None)?;
+    let c = StateCall::read(&params, state, "state", None)?;
     c.per_state(py, |x| ang_mom(&c.p, x, &o).into())
 }
 
 #[doc = pydoc!(hover_state)]
 #[pyfunction]
 #[pyo3(signature = (params, x_load=None, yaw=None), text_signature = "(params, x_load=None, yaw=0.0)")]
-pub fn hover_state<'py>(py: Python<'py>, params: &Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
+pub fn hover_state<'py>(py: Python<'py>, params: Par, x_load: Opt, yaw: Opt) -> PyResult<Arr1<'py>> {
     let _ = params.get();
     let yaw = opt_float(yaw, "yaw", 0.0)?;
     let x = TautState::hover_checked(opt_vec3(x_load, "x_load", [0.0; 3])?, yaw)?;
@@ -202,9 +206,9 @@ pub fn paper_initial_state(py: Python<'_>) -> Bound<'_, PyArray1<f64>> {
 
 #[doc = pydoc!(check_state)]
 #[pyfunction]
-#[pyo3(signature = (state, tol=None, project=false), text_signature = "(state, tol=1e-9, project=False)")]
-pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: bool) -> PyResult<Arr1<'py>> {
-    let tol = opt_float(tol, "tol", offsetquad::state::STATE_TOL)?;
+#[pyo3(signature = (state, tol=None, project=None), text_signature = "(state, tol=1e-9, project=False)")]
+pub fn check_state<'py>(py: Python<'py>, state: &Any<'py>, tol: Opt, project: Opt) -> PyResult<Arr1<'py>> {
+    let (tol, project) = (opt_float(tol, "tol", offsetquad::state::STATE_TOL)?, convert::opt_bool(project, "project", false)?);
     let x = TautState::checked(&convert::fixed(state, "state", &[STATE_DIM])?, tol, project)?;
     Ok(PyArray1::from_slice(py, &x.to_array()))
 }

@@ -8,7 +8,7 @@ use crate::trajectory::v3py;
 use nalgebra::Vector3;
 use numpy::PyArray1;
 use offsetquad::fields::Value;
-use offsetquad::vehicle::{Drag, Dryden, Noise, Rotors, Sensing, Vehicle, Wind};
+use offsetquad::vehicle::{Drag, Dryden, Noise, Rotors, Sensing, Spec, Vehicle, Wind};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
@@ -36,6 +36,19 @@ macro_rules! methods {
             $($rest)*
         }
     };
+}
+
+/// `__reduce__` of a vehicle object from the core's [`Spec`]: `(type(obj).factory, args)`,
+/// or for the constructor `(copyreg.__newobj_ex__, (type(obj), args, kwargs))`.
+pub(crate) fn reduce<'py>(obj: &Any<'py>, spec: Spec) -> PyResult<(Any<'py>, Any<'py>)> {
+    let py = obj.py();
+    let args = crate::args_sim::to_py(py, Value::Tuple(spec.args))?;
+    if spec.factory != "__new__" {
+        return Ok((obj.get_type().getattr(spec.factory)?, args));
+    }
+    let kwargs = crate::args_sim::to_py(py, Value::Dict(spec.kwargs))?;
+    let newobj = py.import("copyreg")?.getattr("__newobj_ex__")?;
+    Ok((newobj, pyo3::types::PyTuple::new(py, [obj.get_type().into_any(), args, kwargs])?.into_any()))
 }
 
 #[doc = pydoc!(Rotors)]
@@ -79,6 +92,11 @@ methods! { PyRotors;
     #[doc = pydoc!(Rotors.mixer)]
     mixer => |r| Value::array(r.mixer_matrix(), &[r.count(), 4]);
     ;
+    #[doc = pydoc!(Rotors.__reduce__)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Any<'py>, Any<'py>)> {
+        reduce(slf.as_any(), slf.get().inner.spec())
+    }
+
     #[new]
     #[pyo3(signature = (positions, spin, thrust_max, thrust_min=None, *, yaw_coeff, time_constant=None))]
     fn new(positions: &Any<'_>, spin: &Any<'_>, thrust_max: &Any<'_>, thrust_min: Opt<'_, '_>, yaw_coeff: &Any<'_>, time_constant: Opt<'_, '_>) -> PyResult<Self> {
@@ -199,6 +217,11 @@ methods! { PyWind;
         _ => Value::None,
     };
     ;
+    #[doc = pydoc!(Wind.__reduce__)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Any<'py>, Any<'py>)> {
+        reduce(slf.as_any(), slf.get().inner.spec())
+    }
+
     #[doc = pydoc!(Wind.constant)]
     #[staticmethod]
     fn constant(v: &Any<'_>) -> PyResult<Self> {
@@ -250,6 +273,11 @@ pub struct PyDrag {
 }
 
 methods! { PyDrag; ; ;
+    #[doc = pydoc!(Drag.__reduce__)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Any<'py>, Any<'py>)> {
+        reduce(slf.as_any(), slf.get().inner.spec())
+    }
+
     #[new]
     #[pyo3(signature = (quad_linear=None, quad_quadratic=None, load_cd_area=None, air_density=None))]
     fn new(quad_linear: Opt<'_, '_>, quad_quadratic: Opt<'_, '_>, load_cd_area: Opt<'_, '_>, air_density: Opt<'_, '_>) -> PyResult<Self> {
@@ -267,9 +295,7 @@ methods! { PyDrag; ; ;
         wind: &Any<'py>,
     ) -> PyResult<(Arr<'py>, Arr<'py>)> {
         let s = super::control::read_taut_state(state)?;
-        let w = vec3(wind, "wind")?;
-        offsetquad::error::check_finite("wind", &w)?;
-        let e = self.inner.forces(&p.get().inner, &s, &Vector3::from(w));
+        let e = self.inner.forces_checked(&p.get().inner, &s, vec3(wind, "wind")?)?;
         Ok((v3py(py, &e.force_quad), v3py(py, &e.force_load)))
     }
 }
@@ -306,6 +332,11 @@ methods! { PySensing;
     #[doc = pydoc!(Sensing.noise)]
     noise => |s| Value::Dict(s.noise.items().map(|(k, v)| (k, Value::F64(v))).to_vec());
     ;
+    #[doc = pydoc!(Sensing.__reduce__)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Any<'py>, Any<'py>)> {
+        reduce(slf.as_any(), slf.get().inner.spec())
+    }
+
     #[new]
     #[pyo3(signature = (noise=None, delay=None, rate=None, seed=None))]
     fn new(noise: Opt<'_, '_>, delay: Opt<'_, '_>, rate: Opt<'_, '_>, seed: Opt<'_, '_>) -> PyResult<Self> {

@@ -83,6 +83,26 @@ impl PyDisturbance {
         Ok((v3py(py, &e.force_quad), v3py(py, &e.moment), v3py(py, &e.force_load)))
     }
 
+    #[doc = pydoc!(Disturbance.__reduce__)]
+    fn __reduce__<'py>(slf: &Bound<'py, Self>) -> PyResult<(Any<'py>, Any<'py>)> {
+        let (py, d) = (slf.py(), slf.get());
+        match (d.inner.spec(), &d.callback) {
+            (Some(spec), None) => return crate::vehicle::reduce(slf.as_any(), spec),
+            (None, Some(c)) if d.inner.terms().is_empty() => {
+                return Ok((slf.get_type().getattr("callback")?, pyo3::types::PyTuple::new(py, [c.clone_ref(py)])?.into_any()));
+            }
+            _ => {}
+        }
+        // The sum of its one-term parts, in order, then the callback (`sum` adds them up).
+        let part = |inner, callback| Py::new(py, PyDisturbance { inner, callback }).map(Py::into_any);
+        let mut parts = d.inner.split().into_iter().map(|t| part(t, None)).collect::<pyo3::PyResult<Vec<_>>>()?;
+        if let Some(c) = &d.callback {
+            parts.push(part(Disturbance::zero(), Some(c.clone_ref(py)))?);
+        }
+        let args = pyo3::types::PyTuple::new(py, [pyo3::types::PyList::new(py, parts)?])?.into_any();
+        Ok((py.import("builtins")?.getattr("sum")?, args))
+    }
+
     fn __add__(&self, other: &Any<'_>) -> PyResult<Self> {
         let o = other.cast::<PyDisturbance>().map_err(|_| type_error("a Disturbance can only be added to a Disturbance"))?;
         let callback = match (&self.callback, &o.get().callback) {

@@ -9,6 +9,7 @@ pub mod aero;
 pub mod batch;
 pub mod disturbance;
 mod present;
+pub use present::Spec;
 pub mod rotors;
 pub mod sensing;
 pub mod wind;

@@ -62,13 +62,43 @@ impl Rotors {
     }
 }
 
+/// True when every force and moment of `e` is finite.
+fn external_finite(e: &External) -> bool {
+    e.force_quad.iter().chain(e.moment.iter()).chain(e.force_load.iter()).all(|x| x.is_finite())
+}
+
+impl Drag {
+    /// [`Drag::forces`] in a finite air velocity `wind` (m/s, world), refused (naming `wind`)
+    /// when it is not finite or so large, with the state's velocities, that a force is not.
+    pub fn forces_checked(&self, p: &crate::params::Params, s: &TautState, wind: [f64; 3]) -> Result<External> {
+        check_finite("wind", &wind)?;
+        let e = self.forces(p, s, &Vector3::from(wind));
+        if !external_finite(&e) {
+            return Err(Error::invalid(
+                "wind",
+                crate::error::fmt_vec(&wind),
+                "small enough (with the state's velocities) that the drag forces stay finite",
+            ));
+        }
+        Ok(e)
+    }
+}
+
 impl Disturbance {
     /// [`Disturbance::at`] a finite time `t` (s).
     pub fn at_checked(&self, t: f64) -> Result<External> {
         if !t.is_finite() {
             return Err(Error::invalid("t", t, "finite"));
         }
-        Ok(self.at(t))
+        let e = self.at(t);
+        if !(external_finite(&e)) {
+            return Err(Error::invalid(
+                "disturbance",
+                format!("a sum that is not finite at t = {t} s"),
+                "terms whose sum stays finite (each force and moment well below 1e308)",
+            ));
+        }
+        Ok(e)
     }
 
     /// `Disturbance(n terms[, callback])`, the `repr` of a disturbance with or without a callback.
@@ -172,6 +202,107 @@ impl Sensing {
 
 impl fmt::Display for Sensing {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "Sensing(delay={}, rate={:?}, seed={})", self.delay, self.rate, self.seed)
+        // Python's spelling (the binding's repr): the nonzero noise as a dict, rate None or Hz.
+        let noise: Vec<String> = self.noise.items().iter().filter(|(_, v)| *v != 0.0).map(|(k, v)| format!("'{k}': {v}")).collect();
+        let rate = self.rate.map_or_else(|| "None".to_string(), |r| r.to_string());
+        write!(f, "Sensing(noise={{{}}}, delay={}, rate={rate}, seed={})", noise.join(", "), self.delay, self.seed)
+    }
+}
+
+/// How to build a vehicle object again (its pickle, `__reduce__`): the Python factory
+/// `factory` of its class (`"__new__"`: the constructor) called with `args`, then the
+/// keywords `kwargs`. Every value is one the factory accepts, so the object built is equal.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    /// The static method of the class, or `"__new__"`.
+    pub factory: &'static str,
+    /// The positional arguments.
+    pub args: Vec<crate::fields::Value>,
+    /// The keyword arguments.
+    pub kwargs: Vec<(&'static str, crate::fields::Value)>,
+}
+
+fn v3(v: &Vector3<f64>) -> crate::fields::Value {
+    crate::fields::Value::vec3(v)
+}
+
+impl Spec {
+    fn call(factory: &'static str, args: Vec<crate::fields::Value>) -> Self {
+        Spec { factory, args, kwargs: Vec::new() }
+    }
+}
+
+impl Rotors {
+    /// `Rotors(positions, spin, thrust_max, thrust_min, yaw_coeff=, time_constant=)`.
+    pub fn spec(&self) -> Spec {
+        use crate::fields::Value;
+        let pos: Vec<f64> = self.positions().iter().flat_map(|p| p.iter().copied()).collect();
+        let args = vec![
+            Value::array(pos, &[self.count(), 3]),
+            Value::array1(self.spin().to_vec()),
+            self.thrust_max().into(),
+            self.thrust_min().into(),
+        ];
+        Spec {
+            factory: "__new__",
+            args,
+            kwargs: vec![("yaw_coeff", self.yaw_coeff().into()), ("time_constant", self.time_constant().into())],
+        }
+    }
+}
+
+impl Wind {
+    /// `Wind.constant(v)`, `Wind.sinusoid(mean, amplitude, frequency, phase)` or
+    /// `Wind.dryden(mean, intensity, length_scale, seed)`.
+    pub fn spec(&self) -> Spec {
+        match self {
+            Wind::Constant(v) => Spec::call("constant", vec![v3(v)]),
+            Wind::Sinusoid { mean, amplitude, frequency, phase } => {
+                Spec::call("sinusoid", vec![v3(mean), v3(amplitude), v3(frequency), v3(phase)])
+            }
+            Wind::Dryden(d) => {
+                Spec::call("dryden", vec![v3(&d.mean), v3(&d.intensity), v3(&d.length_scale), crate::fields::Value::Int(d.seed)])
+            }
+        }
+    }
+}
+
+impl Drag {
+    /// `Drag(quad_linear, quad_quadratic, load_cd_area, air_density)`.
+    pub fn spec(&self) -> Spec {
+        let args = vec![v3(&self.quad_linear), v3(&self.quad_quadratic), self.load_cd_area.into(), self.air_density.into()];
+        Spec { factory: "__new__", args, kwargs: Vec::new() }
+    }
+}
+
+impl Sensing {
+    /// `Sensing(noise, delay, rate, seed)`.
+    pub fn spec(&self) -> Spec {
+        use crate::fields::Value;
+        let noise = Value::Dict(self.noise.items().iter().map(|&(k, v)| (k, Value::F64(v))).collect());
+        let rate = self.rate.map_or(Value::None, Value::F64);
+        Spec { factory: "__new__", args: vec![noise, self.delay.into(), rate, Value::Int(self.seed)], kwargs: Vec::new() }
+    }
+}
+
+impl Disturbance {
+    /// Each term as a disturbance of its own, in order (their sum is `self`).
+    pub fn split(&self) -> Vec<Disturbance> {
+        self.terms().iter().filter_map(|&(shape, e)| Disturbance::new(shape, e).ok()).collect()
+    }
+
+    /// The spec of a one-term disturbance (`Disturbance.constant(force_quad, moment,
+    /// force_load)`, `.sinusoid(frequency, ..., phase)`, `.pulse(start, duration, ...)`);
+    /// None for any other count (its pickle is the sum of [`Disturbance::split`]).
+    pub fn spec(&self) -> Option<Spec> {
+        let [(shape, e)] = self.terms() else { return None };
+        let forces = [v3(&e.force_quad), v3(&e.moment), v3(&e.force_load)];
+        Some(match *shape {
+            super::Shape::Constant => Spec::call("constant", forces.to_vec()),
+            super::Shape::Sinusoid { frequency, phase } => {
+                Spec::call("sinusoid", [vec![frequency.into()], forces.to_vec(), vec![phase.into()]].concat())
+            }
+            super::Shape::Pulse { start, duration } => Spec::call("pulse", [vec![start.into(), duration.into()], forces.to_vec()].concat()),
+        })
     }
 }

@@ -168,4 +168,27 @@ fn presentation_checks() {
     assert!(one.at_checked(f64::INFINITY).is_err());
     assert_eq!(one.describe(false), "Disturbance(1 term)");
     assert_eq!(one.plus(&one).unwrap().describe(true), "Disturbance(2 terms, callback)");
+    // Two finite terms whose sum overflows: refused, not an inf force.
+    let huge = Disturbance::new(Shape::Constant, External { force_quad: Vector3::new(1e308, 0.0, 0.0), ..External::default() }).unwrap();
+    assert!(huge.at_checked(0.0).is_ok());
+    assert!(huge
+        .plus(&huge)
+        .unwrap()
+        .at_checked(0.0)
+        .unwrap_err()
+        .to_string()
+        .starts_with("disturbance must be terms whose sum stays finite"));
+}
+
+/// Drag in a wind that overflows the quadratic term is refused naming `wind`; a finite
+/// wind gives exactly the unchecked forces.
+#[test]
+fn drag_forces_checked() {
+    let (p, s) = (Params::paper(), TautState::hover(Vector3::zeros(), 0.0));
+    let d = Drag::new(Vector3::repeat(0.1), Vector3::repeat(0.05), 0.01, Drag::SEA_LEVEL_DENSITY).unwrap();
+    assert_eq!(d.forces_checked(&p, &s, [3.0, 0.0, 0.0]).unwrap(), d.forces(&p, &s, &Vector3::new(3.0, 0.0, 0.0)));
+    for w in [[1e160, 0.0, 0.0], [0.0, -1e200, 0.0], [f64::MAX, f64::MAX, 0.0]] {
+        assert!(d.forces_checked(&p, &s, w).unwrap_err().to_string().starts_with("wind must be small enough"), "{w:?}");
+    }
+    assert!(d.forces_checked(&p, &s, [f64::NAN, 0.0, 0.0]).unwrap_err().to_string().starts_with("wind[0] must be finite"));
 }

@@ -94,6 +94,22 @@ impl ControllerBatch {
         self.slots.get(i).map(|s| &s.ctrl)
     }
 
+    /// The memory and tracking errors of every system, in order (a batch's pickle).
+    pub fn memories(&self) -> Vec<crate::present::MemoryState> {
+        self.slots.iter().map(|s| crate::present::pack_memory(&s.ctrl.memory(), &s.ctrl.errors())).collect()
+    }
+
+    /// Sets what [`ControllerBatch::memories`] gave: one entry per system (else an error
+    /// naming `state`, nothing changed).
+    pub fn set_memories(&mut self, rows: Vec<crate::present::MemoryState>) -> Result<()> {
+        self.check_len("state", rows.len(), 1)?;
+        for (s, row) in self.slots.iter_mut().zip(rows) {
+            let (mem, errors) = crate::present::unpack_memory(row);
+            s.ctrl.set_memory(mem, errors);
+        }
+        Ok(())
+    }
+
     /// Restores the initial memory of every system (`rows = None`) or of the systems whose
     /// entry of `rows` (N flags) is true.
     pub fn reset(&mut self, rows: Option<&[bool]>) -> Result<()> {

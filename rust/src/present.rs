@@ -395,6 +395,11 @@ impl GeometricController {
 /// threshold is [`crate::state::PARALLEL_MIN`]).
 pub const BATCH_PARALLEL_MIN: usize = 64;
 
+/// The error of a call on a batch (`ControllerBatch`, `Batch`) that another call is using:
+/// one object serves one call at a time.
+pub const BATCH_IN_USE: &str =
+    "the batch is in use by another call (another Python thread, or a callback of its own rows): a batch serves one call at a time; give each thread its own";
+
 /// The largest controller batch (as the vector environment's `MAX_NUM_ENVS`).
 pub const MAX_BATCH: i64 = 1_000_000;
 

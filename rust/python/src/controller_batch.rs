@@ -13,7 +13,7 @@ use nalgebra::Vector3;
 use numpy::PyReadonlyArray1;
 use offsetquad::controller_batch::{env_row, ActionMode, ControllerBatch, EnvStepper};
 use offsetquad::fields;
-use offsetquad::present::{runs_parallel, MAX_BATCH};
+use offsetquad::present::{runs_parallel, MemoryState, MAX_BATCH};
 use offsetquad::state::STATE_DIM;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
@@ -81,39 +81,61 @@ impl PyControllerBatch {
         Ok(PyControllerBatch { inner, threads: convert::threads(threads)?, proto: c.clone().unbind() })
     }
 
-    fn __len__(&self) -> usize {
-        self.inner.len()
+    fn __len__(slf: &Bound<'_, Self>) -> PyResult<usize> {
+        Ok(slf.try_borrow().map_err(|_| in_use())?.inner.len())
     }
 
     #[doc = pydoc!(ControllerBatch.compute)]
     #[pyo3(signature = (t, states, dt=None))]
     fn compute<'py>(
-        &mut self,
+        slf: &Bound<'py, Self>,
         py: Python<'py>,
         t: &Bound<'py, PyAny>,
         states: &Bound<'py, PyAny>,
         dt: Option<&Bound<'py, PyAny>>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let n = self.inner.len();
+        let mut this = slf.try_borrow_mut().map_err(|_| in_use())?;
+        let n = this.inner.len();
         let (x, times) = batch_args(states, t, n)?;
         let hold = crate::convert::opt_real(dt, "dt")?;
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
-        self.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
+        this.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
         to_py(py, fields::thrust_moment(&out, n))
     }
 
     #[doc = pydoc!(ControllerBatch.reset)]
     #[pyo3(signature = (rows=None))]
-    fn reset(&mut self, rows: convert::Opt) -> PyResult<()> {
-        let r = convert::given(rows).map(|o| bool_rows(o, self.inner.len())).transpose()?;
-        Ok(self.inner.reset(r.as_deref())?)
+    fn reset(slf: &Bound<'_, Self>, rows: convert::Opt) -> PyResult<()> {
+        let mut this = slf.try_borrow_mut().map_err(|_| in_use())?;
+        let r = convert::given(rows).map(|o| bool_rows(o, this.inner.len())).transpose()?;
+        Ok(this.inner.reset(r.as_deref())?)
+    }
+
+    #[doc = pydoc!(ControllerBatch.__reduce__)]
+    #[allow(clippy::type_complexity)]
+    fn __reduce__<'py>(
+        slf: &Bound<'py, Self>,
+    ) -> PyResult<(Bound<'py, pyo3::types::PyType>, (Py<PyController>, usize, Option<usize>), Vec<MemoryState>)> {
+        let this = slf.try_borrow().map_err(|_| in_use())?;
+        Ok((slf.get_type(), (this.proto.clone_ref(slf.py()), this.inner.len(), this.threads), this.inner.memories()))
+    }
+
+    #[doc = pydoc!(ControllerBatch.__setstate__)]
+    fn __setstate__(&mut self, state: Vec<MemoryState>) -> PyResult<()> {
+        Ok(self.inner.set_memories(state)?)
     }
 
     #[doc = pydoc!(ControllerBatch.memory)]
-    fn memory<'py>(&self, py: Python<'py>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
-        let i = convert::int(i, "i", 0, self.inner.len() as i64 - 1)? as usize;
-        crate::args_sim::dict(py, offsetquad::control::Controller::memory(self.inner.get(i).expect("checked index")).value())
+    fn memory<'py>(slf: &Bound<'py, Self>, i: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let this = slf.try_borrow().map_err(|_| in_use())?;
+        let i = convert::int(i, "i", 0, this.inner.len() as i64 - 1)? as usize;
+        crate::args_sim::dict(slf.py(), offsetquad::control::Controller::memory(this.inner.get(i).expect("checked index")).value())
     }
+}
+
+/// The error of a call on a batch that another call is using (pyo3 would say "Already borrowed").
+fn in_use() -> crate::errors::Fail {
+    value_error(offsetquad::present::BATCH_IN_USE)
 }
 
 /// `rows` of `ControllerBatch.reset`: a one-dimensional bool array or sequence (NumPy reads
@@ -182,7 +204,7 @@ impl PyEnvStepper {
         actions: &Bound<'py, PyAny>,
         active: PyReadonlyArray1<'py, bool>,
     ) -> PyResult<Bound<'py, PyAny>> {
-        let mut b = batch.try_borrow_mut().map_err(|_| value_error("batch is in use"))?;
+        let mut b = batch.try_borrow_mut().map_err(|_| in_use())?;
         let n = b.inner.len();
         let (x, times) = batch_args(states, t, n)?;
         let a = array(actions, "actions")?.data().into_owned();

@@ -28,8 +28,10 @@ impl Fourier {
         if cos.len() > 4096 {
             return Err(Error::invalid("cos", format!("{} harmonics", cos.len()), "at most 4096"));
         }
-        for (i, v) in cos.iter().chain(sin.iter()).enumerate() {
-            check_finite(&format!("coefficient {i}"), v.as_slice())?;
+        for (name, vs) in [("cos", &cos), ("sin", &sin)] {
+            for (k, v) in vs.iter().enumerate() {
+                check_finite(&format!("{name}[{k}]"), v.as_slice())?;
+            }
         }
         Ok(Fourier { period, mean, cos, sin })
     }

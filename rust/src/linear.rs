@@ -457,6 +457,18 @@ pub fn floquet_cancellable(p: &Params, ctrl: &GeometricController, dt: f64, canc
     orbit(p, ctrl, dt, n as usize, cancel)
 }
 
+/// The error of a closed loop that left the finite states while its orbit was sought
+/// (sample `k`, time `t` in the period; `why`: what the sample refused then), not blamed on
+/// the quantity that overflowed first (the wrench, the state).
+fn lost(k: usize, t: f64, why: Option<Error>) -> Error {
+    let why = why.map(|e| format!(": {e}")).unwrap_or_default();
+    Error::invalid(
+        "the closed loop",
+        format!("a loop that diverged while its orbit was sought (sample {k}, t = {} s in the period{why})", fmt_real(t)),
+        "stable or nearly stable for floquet (a periodic orbit to converge to; a dt the loop tolerates)",
+    )
+}
+
 /// The closed-loop state `(x, memory)` as `f64` values, and the period map.
 struct Loop<'a> {
     p: &'a Params,
@@ -476,13 +488,9 @@ impl Loop<'_> {
                 self.cancel.check(t, k)?;
             }
             let (t, fr) = law_reference(self.ctrl, t, self.dt);
-            let (y, w, u) = sample(self.p, self.ctrl, (t, &fr), &x, mem.w2c, mem.input, self.dt)?;
+            let (y, w, u) = sample(self.p, self.ctrl, (t, &fr), &x, mem.w2c, mem.input, self.dt).map_err(|e| lost(k, t, Some(e)))?;
             if !y.is_finite() {
-                return Err(Error::invalid(
-                    "the closed loop",
-                    "a loop that diverged while its orbit was sought",
-                    "stable or nearly stable for floquet",
-                ));
+                return Err(lost(k, t, None));
             }
             (x, mem) = (y, Memory { w2c: Some(w), input: Some(u) });
         }
@@ -496,7 +504,8 @@ impl Loop<'_> {
             if k % (POLL_EVERY / 64) == 0 {
                 self.cancel.check(k as f64 * self.dt, k)?; // a Jacobian costs ~64 samples
             }
-            let j = closed_loop_jacobian(self.p, self.ctrl, k as f64 * self.dt, &x, &mem, self.dt)?;
+            let j = closed_loop_jacobian(self.p, self.ctrl, k as f64 * self.dt, &x, &mem, self.dt)
+                .map_err(|e| lost(k, k as f64 * self.dt, Some(e)))?;
             m = Some(match m {
                 None => j.matrix,
                 Some(m) => &j.matrix * m,

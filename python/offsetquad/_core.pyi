@@ -633,6 +633,11 @@ class ControllerBatch:
     all of them in one call with the GIL released, on `threads` threads (None: every core),
     bit-identical to N separate controllers."""
 
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...], Any]:
+        """Pickling and `copy`: the controller, `n`, `threads` and every system's memory (see `__setstate__`)."""
+    def __setstate__(self, state: Any) -> None:
+        """Restores the memories that `__reduce__` kept (one per system)."""
+
     def __new__(cls, controller: Controller, n: int, threads: Optional[int] = None) -> ControllerBatch: ...
     def __len__(self) -> int: ...
     def compute(self, t: Union[float, ArrayLike], states: ArrayLike,
@@ -669,6 +674,9 @@ class EnvStepper:
 class Rotors:
     """Rotors: positions (m, body), spins (±1), per-rotor thrust limits (N), yaw coefficient
     (m) and first-order lag (s); the mixer between `(f, M)` and the rotor thrusts."""
+
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the constructor: the copy behaves the same."""
 
     def __new__(cls, positions: ArrayLike, spin: ArrayLike, thrust_max: float,
                 thrust_min: Optional[float] = None, *, yaw_coeff: float,
@@ -729,6 +737,9 @@ def rotors_step(rotors: Rotors, rotor_thrust: Optional[ArrayLike], thrust: Array
 class Wind:
     """The air velocity as a function of time (m/s, world): constant, sinusoid or Dryden."""
 
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the factory that made it: the copy behaves the same."""
+
     @staticmethod
     def constant(v: ArrayLike) -> Wind:
         """A constant air velocity `v` (3,) m/s, world."""
@@ -770,6 +781,9 @@ class Drag:
     """Drag: linear (N s/m) and quadratic (N s^2/m^2) on the quadrotor per body axis, the load's
     C_d A (m^2), the air density (kg/m^3)."""
 
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the constructor: the copy behaves the same."""
+
     def __new__(cls, quad_linear: Optional[Union[float, ArrayLike]] = None,
                 quad_quadratic: Optional[Union[float, ArrayLike]] = None,
                 load_cd_area: Optional[float] = None, air_density: Optional[float] = None) -> Drag: ...
@@ -786,6 +800,9 @@ class Drag:
 class Sensing:
     """Sensing: the controller sees a noisy (standard deviations `noise` by state part), delayed
     (`delay` s), possibly slower-sampled (`rate` Hz) state; noise stream `seed`."""
+
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the constructor: the copy behaves the same."""
 
     def __new__(cls, noise: Optional[Dict[str, float]] = None, delay: Optional[float] = None,
                 rate: Optional[float] = None, seed: Optional[int] = None) -> Sensing: ...
@@ -814,6 +831,9 @@ class Disturbance:
     """External forces as functions of time: a sum of terms (constant, sinusoid, pulse), each a
     force on the quadrotor (N, world), a moment on it (N m, body) and a force on the load (N,
     world); `a + b` adds two."""
+
+    def __reduce__(self) -> Tuple[Any, Tuple[Any, ...]]:
+        """Pickling and `copy` go through the factories of its terms (their sum): the copy behaves the same."""
 
     @staticmethod
     def constant(force_quad: Optional[ArrayLike] = None, moment: Optional[ArrayLike] = None,

@@ -13,7 +13,7 @@ import numpy as np
 from . import _core, report
 from .diagnostics import Diagnostics
 from .errors import RunWarning, SimulationInterrupted, attach_partial_result
-from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, run_warnings
+from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, check_restitution, run_warnings
 from .state import as_bool, as_choice, real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
@@ -170,6 +170,7 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     warn = as_bool("warn", warn)
     diagnostics = as_bool("diagnostics", diagnostics)
     check_params(params)
+    check_restitution(restitution, cable)
     for i, c in enumerate(controllers if isinstance(controllers, (list, tuple)) else [controllers]):
         if callable(c) and not isinstance(c, _core.Controller):
             where = "controllers" if not isinstance(controllers, (list, tuple)) else f"controllers[{i}]"
@@ -297,8 +298,7 @@ class Batch:
         All or nothing: on a bad input, an overflowing step or Ctrl-C (``KeyboardInterrupt``)
         every state is left as it was."""
         if self._rotors is None and self._external is None:
-            _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads,
-                               self._scratch)
+            self._step_inplace(thrust, moment, dt)
             return self._view
         n = len(self)
         f = np.ascontiguousarray(np.broadcast_to(real_array("thrust", thrust), (n,)))
@@ -310,9 +310,19 @@ class Batch:
             if self._rotors is None:
                 return self._view
         else:
-            _core.step_inplace(self._params, self._states, fb, mb, dt, self._threads, self._scratch)
+            self._step_inplace(fb, mb, dt)
         self.rotor_thrust, self.rotor_saturated = rotor, np.asarray(sat)   # only after the step succeeded
         return self._view
+
+    def _step_inplace(self, thrust, moment, dt) -> None:
+        try:
+            _core.step_inplace(self._params, self._states, thrust, moment, dt, self._threads, self._scratch)
+        except ValueError as exc:
+            # The batch's own arrays are borrowed: only another call on this batch holds them.
+            if str(exc).startswith(("states must be writeable", "scratch must be writeable")):
+                raise ValueError("the Batch is in use by another call (another Python thread): a Batch "
+                                 "steps one call at a time; give each thread its own") from None
+            raise
 
     def derivative(self, thrust, moment) -> np.ndarray:
         """Time derivatives ``(N, 24)`` at the current states (one shared Params only)."""

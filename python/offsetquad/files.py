@@ -55,16 +55,22 @@ def atomic_path(path: PathLike) -> Iterator[str]:
     folder = os.path.dirname(os.path.abspath(path))
     base = os.path.basename(path)
     ext = os.path.splitext(base)[1]
-    fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + ext, dir=folder)
-    os.close(fd)
+    tmp = ""
     try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{base}.", suffix=".tmp" + ext, dir=folder)
+        os.close(fd)
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())
         with open(tmp, "rb+") as fh:
             os.fsync(fh.fileno())
         os.replace(tmp, path)
+    except OSError as exc:
+        # The error names the file the caller asked for, not the temporary one beside it.
+        if exc.filename is None or os.path.basename(str(exc.filename)).startswith(f".{base}."):
+            exc.filename = path
+        raise
     finally:
-        if os.path.lexists(tmp):
+        if tmp and os.path.lexists(tmp):
             os.unlink(tmp)
     _fsync_dir(folder)
 

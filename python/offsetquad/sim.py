@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import inspect
+import numbers
 from dataclasses import dataclass, field, fields
 from typing import Any, Callable, Dict, List, Optional, Tuple, Union
 
@@ -175,12 +176,20 @@ class SimResult:
         if np.isfinite(self.final_error):
             if not std:
                 return f"{self.final_error:.4g} m"
-            return (f"{self.final_error:.4g} ± {self.final_error_std:.2g} m "
-                    f"(mean |x_L - x_L^d| over the last {FINAL_WINDOW:g} s)")
+            return f"{self.final_error:.4g} ± {self.final_error_std:.2g} m ({self._window_text()})"
         if not np.isfinite(np.asarray(self.desired, dtype=float)).any():
             return ("n/a (no reference: the controller gives no desired load position x_L^d)" if std
                     else "n/a (no reference)")
         return "n/a (no finite load error recorded)" if std else "n/a"
+
+    def _window_text(self) -> str:
+        """What the final error averages: the last FINAL_WINDOW s, or the whole run (its
+        samples) when it is shorter."""
+        span = float(self.t[-1] - self.t[0]) if len(self.t) else 0.0
+        if span + WINDOW_SLACK >= FINAL_WINDOW:
+            return f"mean |x_L - x_L^d| over the last {FINAL_WINDOW:g} s"
+        return (f"mean |x_L - x_L^d| over the whole {span:.4g} s run, shorter than the "
+                f"{FINAL_WINDOW:g} s window" if len(self.t) > 1 else "|x_L - x_L^d| of the one sample")
 
     def _summary_items(self) -> List[report.Item]:
         n = len(self.t)
@@ -321,6 +330,15 @@ def reference_start(controller: Any, initial_state: str, initial_mode: str = "ta
                      f"got {type(controller).__name__}{why}")
 
 
+def check_restitution(restitution: Any, cable: Any) -> None:
+    """A ``restitution`` other than the default 0 with the rigid cable is refused: only the
+    hybrid cable's slack to taut snap uses it, so a taut run would ignore it silently."""
+    real = isinstance(restitution, numbers.Real) and not isinstance(restitution, (bool, np.bool_))
+    if cable == "taut" and real and restitution != RUN_DEFAULTS["restitution"]:   # others: the core's TypeError
+        raise ValueError(f"restitution needs cable='hybrid' (the coefficient of a slack cable's snap taut; "
+                         f"the rigid cable never snaps), got restitution={restitution!r} with cable='taut'")
+
+
 ControllerLike = Union[_core.Controller, Callable[[float, np.ndarray], Any], Any]
 
 
@@ -358,7 +376,8 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
 
     ``cable="taut"`` is the rigid-rod model;
     ``cable="hybrid"`` lets the cable go slack when its tension reaches zero and snap taut
-    again (impact with coefficient of restitution ``restitution``, 0 = inelastic), with
+    again (impact with coefficient of restitution ``restitution``, default 0 = inelastic;
+    another value with ``cable="taut"``, which never snaps, is refused rather than ignored), with
     every event located to 1e-9 s and listed in ``result.events``. While slack, the
     controller sees the state mapped by :func:`to_taut`. ``initial_mode="slack"`` starts a
     hybrid run from ``initial_state`` in the slack layout. ``thrust_limits=(min, max)`` (N)
@@ -403,6 +422,7 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
     diagnostics = as_bool("diagnostics", diagnostics)
     if initial_mode == "slack" and cable != "hybrid":
         raise ValueError("initial_mode='slack' needs cable='hybrid'")
+    check_restitution(restitution, cable)
     if initial_state is None:
         initial_state = _core.paper_initial_state()
     elif isinstance(initial_state, str):

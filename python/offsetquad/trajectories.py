@@ -34,8 +34,11 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     periodic = as_bool("periodic", periodic)
     if t.ndim != 1 or x.shape != (t.size, 3):
         raise ValueError(f"t must have shape (M,) and x shape (M, 3), got {t.shape} and {x.shape}")
-    if not (np.all(np.isfinite(t)) and np.all(np.isfinite(x))):
-        raise ValueError("t and x must be finite")
+    for name, a in (("t", t), ("x", x)):
+        bad = np.argwhere(~np.isfinite(a))
+        if len(bad):
+            i = tuple(int(k) for k in bad[0])
+            raise ValueError(f"{name}[{', '.join(map(str, i))}] must be finite, got {a[i]}")
     if t.size < 8:
         raise ValueError(f"t must have at least 8 samples, got {t.size}")
     dt = np.diff(t)

@@ -280,8 +280,11 @@ class EnvCore:
         a = real_array("action", actions)
         if a.shape != shape:
             raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
-        if not np.isfinite(a).all():
-            raise ValueError(f"action must be finite, got {actions!r}")
+        bad = np.argwhere(~np.isfinite(a))
+        if len(bad):   # one line naming the first bad entry (the row of a batch), not the array
+            i = bad[0]
+            where, value = (f"action[{i[0]}]", a[i[0]].tolist()) if a.ndim == 2 else (f"action[{i[0]}]", a[i[0]])
+            raise ValueError(f"{where} must be finite, got {value}")
         return np.clip(a, -1.0, 1.0)
 
     def inputs(self, actions: np.ndarray, states: np.ndarray, times: np.ndarray,

@@ -31,6 +31,11 @@ from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, VEHICLE_KEYWORDS, EnvCore, 
 __all__ = ["OffsetQuadLoadVectorEnv"]
 
 
+def _is_seed(s: Any) -> bool:
+    """An integer (Python or NumPy), not a bool."""
+    return isinstance(s, (int, np.integer)) and not isinstance(s, (bool, np.bool_))
+
+
 class OffsetQuadLoadVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`~offsetquad.envs.OffsetQuadLoadEnv` in one batch.
 
@@ -116,18 +121,27 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
               options: Optional[Dict[str, Any]] = None) -> Tuple[np.ndarray, Dict[str, Any]]:
         """Resets every copy; ``seed`` an int (copy i gets ``seed + i``) or a list of N."""
         check_options(options)
+        want = f"None, an int >= 0 or a list of {self.num_envs} of them (None entries keep a copy's stream)"
         if seed is None:
             seeds: Sequence[Optional[int]] = [None] * self.num_envs
-        elif isinstance(seed, (int, np.integer)):
+        elif _is_seed(seed):
+            if seed < 0:
+                raise ValueError(f"seed must be {want}, got {seed!r}")
             seeds = [int(seed) + i for i in range(self.num_envs)]
             self._np_random, self._np_random_seed = seeding.np_random(int(seed))
         else:
+            if isinstance(seed, (str, bytes)) or not isinstance(seed, (Sequence, np.ndarray)):
+                raise TypeError(f"seed must be {want}, got {type(seed).__name__} {seed!r}")
             seeds = list(seed)
             if len(seeds) != self.num_envs:
-                raise ValueError(f"seed must be an int or a list of {self.num_envs}, got {len(seeds)}")
+                raise ValueError(f"seed must be {want}, got a list of {len(seeds)}")
+            for i, s in enumerate(seeds):
+                if s is not None and not (_is_seed(s) and s >= 0):
+                    raise (ValueError if _is_seed(s) else TypeError)(
+                        f"seed[{i}] must be None or an int >= 0, got {type(s).__name__} {s!r}")
         for i, s in enumerate(seeds):
             if s is not None:
-                self._rngs[i] = seeding.np_random(s)[0]
+                self._rngs[i] = seeding.np_random(int(s))[0]
             self._reset_one(i, options)
         self._autoreset[:] = False
         obs = self.core.observe(self.states, self.times)

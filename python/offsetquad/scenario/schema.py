@@ -405,6 +405,9 @@ class Checker:
         if duration / dt > MAX_STEPS:
             self.fail(("duration",), f"duration / dt = {duration / dt:.3g} steps; at most "
                       f"{MAX_STEPS:.0e} steps are run")
+        if out.get("restitution", 0.0) != _SIM_DEFAULTS["restitution"] and out.get("cable", "taut") != "hybrid":   # as oq.simulate
+            self.fail(("restitution",), "needs cable = 'hybrid' (the coefficient of a slack cable's snap "
+                      f"taut; the rigid cable never snaps), got {out['restitution']} with cable = 'taut'")
         every = out.get("record_every", _SIM_DEFAULTS["record_every"])
         if duration / dt / every > MAX_SAMPLES:
             self.fail(("record_every",), f"{duration / dt / every:.3g} "

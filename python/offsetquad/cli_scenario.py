@@ -17,6 +17,7 @@ import sys
 import time
 from typing import Any, Callable, Dict, List, Optional, Sequence
 
+from . import report
 from .cli import bounded, out_dir
 
 __all__ = ["register", "main", "run_simulate", "run_animate"]
@@ -50,6 +51,13 @@ class _Stages:
     def close(self) -> None:
         if self.bar is not None:
             self.bar.close()
+
+    def say(self, message: str) -> None:
+        """Prints ``message`` to stderr on a line of its own (above the bar, not on it)."""
+        if self.bar is not None:
+            self.bar.write(message, file=sys.stderr)
+        else:
+            print(message, file=sys.stderr)
 
 
 def _fallback_plots(res: Any, out: str) -> Dict[str, str]:
@@ -134,6 +142,12 @@ def run_simulate(args: argparse.Namespace) -> int:
     except (ScenarioError, OSError, ValueError, TypeError) as exc:
         print(f"offsetquad simulate: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
+    try:   # what the run builds, built before any work: its errors are a bad scenario too
+        ctrl = sc.build_controller()
+        sc.build_initial_state(ctrl), sc.build_vehicle()
+    except (OSError, ValueError, TypeError) as exc:
+        print(f"offsetquad simulate: {sc.source or args.scenario}: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
     stem = os.path.splitext(os.path.basename(str(args.scenario)))[0]
     out = args.out or os.path.join("results", stem)
     try:
@@ -152,9 +166,9 @@ def run_simulate(args: argparse.Namespace) -> int:
             res = sc.run(warn=False)   # printed below
         except DivergenceError as exc:
             res, status = exc.result, EXIT_DIVERGED
-            print(f"offsetquad simulate: diverged at t = {exc.time:.4g} s: {exc}", file=sys.stderr)
+            bar.say(f"offsetquad simulate: {exc}")   # "simulation diverged at t = ...: why"
         except ValueError as exc:      # e.g. a variant or cable model this build lacks
-            print(f"offsetquad simulate: {exc}", file=sys.stderr)
+            bar.say(f"offsetquad simulate: {exc}")
             return EXIT_BAD_INPUT
         bar.done()
         bar.start("save")
@@ -175,8 +189,7 @@ def run_simulate(args: argparse.Namespace) -> int:
             bar.done()
     finally:
         bar.close()
-    print(f"{sc.name}: final error {res.final_error:.4g} ± {res.final_error_std:.2g} m "
-          f"(mean |x_L - x_L^d| over the last 5 s), {len(res.t)} samples, "
+    print(f"{sc.name}: final error {res._final_error_text(std=True)}, {report.plural(len(res.t), 'sample')}, "
           f"{time.perf_counter() - t0:.1f} s")
     for what, path in files.items():
         print(f"  {what}: {path}")

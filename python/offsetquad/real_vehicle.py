@@ -23,7 +23,7 @@ from __future__ import annotations
 import csv
 import io
 import os
-from typing import Any, Dict, List
+from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -46,12 +46,18 @@ VEHICLE: Dict[str, Any] = {
     "rate": 200.0, "delay": 0.01, "seed": 1,
 }
 CONTROLLERS = ("C_O", "C_O w2=estimate", "C_O exact", "C_Z")
+#: The reference circle's radius (m).
+RADIUS = 3.0
+#: A run whose final error exceeds this (m) is lost: the load is farther from its reference
+#: than the circle's radius, so it does not follow the path at all (the envelope that stops a
+#: run as diverged is kilometres).
+LOST_ERROR = RADIUS
 #: The effects one at a time (rigid cable), to say which one a controller does not survive.
 ABLATION = ("rotor limits only", "rotor lag only", "wind and drag only", "sensing only")
 
 
 def _controller(name: str, p):
-    traj = _core.Circle(radius=3.0, frequency=0.3)
+    traj = _core.Circle(radius=RADIUS, frequency=0.3)
     if name == "C_O":
         return _core.OffsetController(p, traj, gains=_core.Gains())
     if name == "C_O w2=estimate":
@@ -94,11 +100,21 @@ def _cases(p):
             yield name, "taut", which, _ablation(p, which)
 
 
-def run(duration: float = 40.0, dt: float = 1e-3) -> List[Dict[str, Any]]:
+#: The number of rows (runs) of :func:`run`.
+ROWS = len(CONTROLLERS) * (4 + len(ABLATION))
+
+
+def run(duration: float = 40.0, dt: float = 1e-3,
+        on_row: Optional[Callable[[str], None]] = None) -> List[Dict[str, Any]]:
     """Every controller, rigid and hybrid, ideal and real, and each effect alone (rigid): one
-    row each (the table's columns)."""
+    row each (the table's columns). ``on_row(what)`` is called after each run (a progress bar)."""
     p = Params.paper()
-    return [_row(p, name, cable, plant, kw, duration, dt) for name, cable, plant, kw in _cases(p)]
+    rows = []
+    for name, cable, plant, kw in _cases(p):
+        rows.append(_row(p, name, cable, plant, kw, duration, dt))
+        if on_row is not None:
+            on_row(f"real vehicle: {name}, {cable}, {plant}")
+    return rows
 
 
 def _row(p, name: str, cable: str, plant: str, kw: Dict[str, Any], duration: float, dt: float) -> Dict[str, Any]:
@@ -115,6 +131,7 @@ def _row(p, name: str, cable: str, plant: str, kw: Dict[str, Any], duration: flo
         "final_error_std_m": float("nan") if diverged is not None else res.final_error_std,
         "max_error_m": float(np.max(res.load_error)),
         "diverged_at_s": diverged,
+        "lost": bool(diverged is not None or not res.final_error <= LOST_ERROR),
         "negative_thrust_fraction": st["negative"] / max(st["samples"], 1),
         "thrust_min_N": st["min"], "thrust_max_N": st["max"],
         "rotor_saturated_fraction": rs.get("saturated_fraction", 0.0),
@@ -167,6 +184,12 @@ def _fmt(x) -> str:
     return f"{x:.3g}"
 
 
+def _outcome(r: Dict[str, Any]) -> str:
+    if r["diverged_at_s"] is not None:
+        return f"diverged at t = {r['diverged_at_s']:.3g} s"
+    return "lost" if r["lost"] else "tracks"
+
+
 def markdown(rows: List[Dict[str, Any]]) -> str:
     """The table of :func:`run`'s rows (and the stated vehicle)."""
     v = VEHICLE
@@ -176,14 +199,16 @@ def markdown(rows: List[Dict[str, Any]]) -> str:
              f"Dryden wind mean {v['wind_mean']} m/s, σ {v['wind_intensity']} m/s, L {v['wind_length_scale']} m; "
              f"drag {v['quad_quadratic']} N s²/m² (quad), C_d A {v['load_cd_area']} m² (load); sensing noise "
              f"{v['noise']}, {v['rate']:g} Hz, {v['delay'] * 1e3:g} ms delay.", "",
-             "| controller | cable | plant | final error (m) | max error (m) | diverged at (s) | negative thrust | "
+             "| controller | cable | plant | final error (m) | max error (m) | outcome | negative thrust | "
              "thrust range (N) | rotor saturation | slack time (s) |",
              "|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         fe = _fmt(r["final_error_m"]) + ("" if np.isnan(r["final_error_m"]) else f" ± {_fmt(r['final_error_std_m'])}")
         lines.append(f"| {r['controller']} | {'rigid' if r['cable'] == 'taut' else 'hybrid'} | {r['plant']} | {fe} | "
-                     f"{_fmt(r['max_error_m'])} | {_fmt(r['diverged_at_s'])} | {r['negative_thrust_fraction']:.1%} | "
+                     f"{_fmt(r['max_error_m'])} | {_outcome(r)} | {r['negative_thrust_fraction']:.1%} | "
                      f"{_fmt(r['thrust_min_N'])} .. {_fmt(r['thrust_max_N'])} | {r['rotor_saturated_fraction']:.1%} | "
                      f"{_fmt(r['slack_time_s'])} |")
-    lines += ["", "Plant \"real\" has every effect above; the other plants one effect at a time (rigid cable)."]
+    lines += ["", "Plant \"real\" has every effect above; the other plants one effect at a time (rigid cable). "
+              f"A run is lost when its final error exceeds the circle's radius ({LOST_ERROR:g} m): the load does "
+              "not follow the path at all; it is diverged when it left the envelope and stopped."]
     return "\n".join(lines) + "\n"

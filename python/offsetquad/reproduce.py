@@ -355,16 +355,14 @@ def reproduce(out_dir="results", quick: bool = False, progress: bool = True) -> 
     paths["table_csv"] = _write_csv(os.path.join(out, "table.csv"), rows)
     # The "real vehicle" experiment (issue 16): its own table and figure.
     from . import real_vehicle
-    bar = _Progress(1, progress)
-    vehicle_rows = real_vehicle.run(duration=plan.duration, dt=plan.dt)
-    bar.update(f"real vehicle: {len(vehicle_rows)} runs")
+    bar = _Progress(real_vehicle.ROWS, progress)
+    vehicle_rows = real_vehicle.run(duration=plan.duration, dt=plan.dt, on_row=bar.update)
     bar.close()
     paths.update(real_vehicle.write(vehicle_rows, out))
     # The waypoint-delivery experiment (issue 17): MinSnap rest to rest, exact variant included.
     from . import waypoint
-    bar = _Progress(1, progress)
-    waypoint_rows = waypoint.run()
-    bar.update(f"waypoint delivery: {len(waypoint_rows)} runs")
+    bar = _Progress(waypoint.ROWS, progress)
+    waypoint_rows = waypoint.run(on_row=bar.update)
     bar.close()
     paths.update(waypoint.write(waypoint_rows, out))
     runtime = time.perf_counter() - start

@@ -18,7 +18,7 @@ calls all three. About 5 s.
 from __future__ import annotations
 
 import os
-from typing import Any, Dict, List
+from typing import Any, Callable, Dict, List, Optional
 
 import numpy as np
 
@@ -44,6 +44,8 @@ OFF_GRID = 0.2 + 1e-3 / 3
 DURATION = 12.0
 #: The steps (s) of the convergence rows.
 DTS = (2e-3, 1e-3, 5e-4)
+#: The number of rows (runs) of :func:`run`.
+ROWS = len(ORDERS) * 2 * len(CONTROLLERS) + len(ORDERS) * len(DTS)
 #: The blocks of README.md that :func:`markdown` generates.
 BLOCK_NAMES = ("waypoint-delivery", "waypoint-dt")
 
@@ -76,15 +78,20 @@ def _row(p, experiment: str, order: int, name: str, cable: str, dt: float, shift
             "events": len(res.events), "result": res}
 
 
-def run() -> List[Dict[str, Any]]:
+def run(on_row: Optional[Callable[[str], None]] = None) -> List[Dict[str, Any]]:
     """Every row: ``experiment`` "delivery" (each order, controller and cable at dt = 1 ms, on
     the step grid) and "dt" (the exact variant, rigid cable, each order, :data:`DTS`, shifted by
     :data:`OFF_GRID`). Each row: max error (m) overall, while moving and after arrival, when
-    the max occurs (s), the final error, the minimum tension (N), cable events and the result."""
+    the max occurs (s), the final error, the minimum tension (N), cable events and the result.
+    ``on_row(what)`` is called after each run (a progress bar)."""
     p = Params.paper()
-    rows = [_row(p, "delivery", o, c, cable, 1e-3, 0.0)
-            for o in ORDERS for cable in ("taut", "hybrid") for c in CONTROLLERS]
-    rows += [_row(p, "dt", o, "C_O exact", "taut", dt, OFF_GRID) for o in ORDERS for dt in DTS]
+    cases = [("delivery", o, c, cable, 1e-3, 0.0) for o in ORDERS for cable in ("taut", "hybrid") for c in CONTROLLERS]
+    cases += [("dt", o, "C_O exact", "taut", dt, OFF_GRID) for o in ORDERS for dt in DTS]
+    rows = []
+    for case in cases:
+        rows.append(_row(p, *case))
+        if on_row is not None:
+            on_row(f"waypoint: {case[0]}, order {case[1]}, {case[2]}, {case[3]}")
     return rows
 
 

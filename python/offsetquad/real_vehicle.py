@@ -131,7 +131,7 @@ def _row(p, name: str, cable: str, plant: str, kw: Dict[str, Any], duration: flo
         "final_error_std_m": float("nan") if diverged is not None else res.final_error_std,
         "max_error_m": float(np.max(res.load_error)),
         "diverged_at_s": diverged,
-        "lost": bool(diverged is not None or not res.final_error <= LOST_ERROR),
+        "lost": outcome(res.final_error, diverged) != "tracks",
         "negative_thrust_fraction": st["negative"] / max(st["samples"], 1),
         "thrust_min_N": st["min"], "thrust_max_N": st["max"],
         "rotor_saturated_fraction": rs.get("saturated_fraction", 0.0),
@@ -184,10 +184,12 @@ def _fmt(x) -> str:
     return f"{x:.3g}"
 
 
-def _outcome(r: Dict[str, Any]) -> str:
-    if r["diverged_at_s"] is not None:
-        return f"diverged at t = {r['diverged_at_s']:.3g} s"
-    return "lost" if r["lost"] else "tracks"
+def outcome(final_error: float, diverged_at: Optional[float]) -> str:
+    """``"diverged at t = ... s"`` (the run left the envelope and stopped), ``"lost"`` (its
+    final error, m, is beyond :data:`LOST_ERROR` or not finite) or ``"tracks"``."""
+    if diverged_at is not None:
+        return f"diverged at t = {diverged_at:.3g} s"
+    return "tracks" if final_error <= LOST_ERROR else "lost"
 
 
 def markdown(rows: List[Dict[str, Any]]) -> str:
@@ -205,7 +207,7 @@ def markdown(rows: List[Dict[str, Any]]) -> str:
     for r in rows:
         fe = _fmt(r["final_error_m"]) + ("" if np.isnan(r["final_error_m"]) else f" ± {_fmt(r['final_error_std_m'])}")
         lines.append(f"| {r['controller']} | {'rigid' if r['cable'] == 'taut' else 'hybrid'} | {r['plant']} | {fe} | "
-                     f"{_fmt(r['max_error_m'])} | {_outcome(r)} | {r['negative_thrust_fraction']:.1%} | "
+                     f"{_fmt(r['max_error_m'])} | {outcome(r['final_error_m'], r['diverged_at_s'])} | {r['negative_thrust_fraction']:.1%} | "
                      f"{_fmt(r['thrust_min_N'])} .. {_fmt(r['thrust_max_N'])} | {r['rotor_saturated_fraction']:.1%} | "
                      f"{_fmt(r['slack_time_s'])} |")
     lines += ["", "Plant \"real\" has every effect above; the other plants one effect at a time (rigid cable). "

@@ -66,7 +66,7 @@ def atomic_path(path: PathLike) -> Iterator[str]:
         os.replace(tmp, path)
     except OSError as exc:
         # The error names the file the caller asked for, not the temporary one beside it.
-        if exc.filename is None or os.path.basename(str(exc.filename)).startswith(f".{base}."):
+        if exc.filename is not None and os.path.basename(str(exc.filename)).startswith(f".{base}."):
             exc.filename = path
         raise
     finally:

@@ -1,4 +1,4 @@
-"""What a new or a hostile user met outside ``reproduce`` : each class of
+"""What a new or a hostile user met outside ``reproduce``: each class of
 finding is tested on many members. Bad input is a Python exception that names the field, the
 value and what was expected; no run prints a bare NaN as its result; the commands refuse an
 output folder that cannot exist in one line, before any work."""

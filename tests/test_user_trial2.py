@@ -1,4 +1,4 @@
-"""The second user trial : each class of finding tested on many
+"""The second user trial: each class of finding tested on many
 members. No call returns a non-finite force; a busy batch says so; bad input names the entry;
 an option a run would ignore is refused; the command line reports a bad scenario before any
 work and a divergence once, on its own line; the vehicle objects and a ControllerBatch pickle

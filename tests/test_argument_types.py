@@ -110,6 +110,14 @@ CASES += [
      "float"),
     ("simulate_many-diagnostics", lambda: oq.simulate_many(P, [c_o()], S, 0.01, 1e-3, diagnostics=1),
      "diagnostics", "bool", "int"),
+    # integer and class arguments of the vehicle models and the vector env's native stepper
+    ("Wind.psd-axis-str", lambda: oq.Wind.dryden([1.0, 0, 0], 0.5, 10.0).psd("x", 1.0), "axis", "integer", "str"),
+    ("Wind.psd-axis-float", lambda: oq.Wind.dryden([1.0, 0, 0], 0.5, 10.0).psd(1.5, 1.0), "axis", "integer",
+     "float"),
+    ("EnvStepper-params", lambda: _core.EnvStepper(None, oq.Circle(), 1e-2, 10, 5.7, M0, 20.0), "params",
+     "Params", "NoneType"),
+    ("EnvStepper-trajectory", lambda: _core.EnvStepper(P, lambda t: None, 1e-2, 10, 5.7, M0, 20.0),
+     "trajectory", "trajectory", "function"),
 ]
 
 
@@ -162,6 +170,12 @@ def test_a_bad_trajectory_lists_every_native_trajectory_class():
     for cls in ("Circle", "Hover", "Lissajous", "Fourier", "MinSnap"):
         assert cls in str(e.value)
     assert "got NoneType" in str(e.value)
+
+
+@pytest.mark.parametrize("axis", [-1, 3])
+def test_a_psd_axis_out_of_range_is_a_value_error_naming_it(axis):
+    with pytest.raises(ValueError, match=rf"axis must be an integer in \[0, 2\], got {axis}"):
+        oq.Wind.dryden([1.0, 0, 0], 0.5, 10.0).psd(axis, 1.0)
 
 
 @pytest.mark.parametrize("shape", [(2, 2), (3, 1, 2), (1,), (0,)])

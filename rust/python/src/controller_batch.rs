@@ -7,7 +7,6 @@ use crate::args_sim::to_py;
 use crate::control::PyController;
 use crate::convert::{self, array, bad_shape, fixed, float};
 use crate::errors::{type_error, value_error, PyResult};
-use crate::params::PyParams;
 use crate::trajectory::PyTrajectory;
 use nalgebra::Vector3;
 use numpy::PyReadonlyArray1;
@@ -166,8 +165,8 @@ impl PyEnvStepper {
     #[pyo3(signature = (params, trajectory, dt, substeps, f_hover, m_trim, max_thrust, residual_scale=None, moment_scale=None))]
     #[allow(clippy::too_many_arguments)]
     fn new(
-        params: &Bound<'_, PyParams>,
-        trajectory: &Bound<'_, PyTrajectory>,
+        params: crate::params::Par<'_>,
+        trajectory: &Bound<'_, PyAny>,
         dt: &Bound<'_, PyAny>,
         substeps: &Bound<'_, PyAny>,
         f_hover: &Bound<'_, PyAny>,
@@ -183,7 +182,14 @@ impl PyEnvStepper {
         let mode = ActionMode::new(crate::convert::given(residual_scale).map(scale).transpose()?, moment_scale);
         let inner = EnvStepper {
             plant: params.get().inner,
-            traj: trajectory.get().inner.clone(),
+            traj: trajectory
+                .cast::<PyTrajectory>()
+                .map_err(|_| {
+                    type_error(format!("trajectory must be a native offsetquad trajectory, got {}", crate::convert::type_name(trajectory)))
+                })?
+                .get()
+                .inner
+                .clone(),
             dt: float(dt, "dt")?,
             substeps: convert::int(substeps, "substeps", 1, 100_000)? as usize,
             mode,

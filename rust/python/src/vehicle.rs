@@ -253,7 +253,8 @@ methods! { PyWind;
     }
 
     #[doc = pydoc!(Wind.psd)]
-    fn psd(&self, axis: usize, omega: &Any<'_>) -> PyResult<f64> {
+    fn psd(&self, axis: &Any<'_>, omega: &Any<'_>) -> PyResult<f64> {
+        let axis = super::convert::int(axis, "axis", 0, 2)? as usize;
         Ok(self.inner.psd_checked(axis, float(omega, "omega")?)?)
     }
 

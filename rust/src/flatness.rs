@@ -9,7 +9,8 @@
 //! solved at each t on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d and Ω_d)
 //! from the zero-offset map, by cheap fixed-point steps with the closed-form frame (no jets:
 //! ≤ 8 steps on the paper's circle, ~0.2 k instructions each) and, where those contract
-//! slowly, Newton with a closed-form Jacobian (≤ 3 steps); then one pass of jets (issue 15).
+//! slowly, Newton with a closed-form Jacobian (≤ 3 steps); then one closed-form pass to
+//! second order (`final_pass`: the pass of jets written out; issue 15).
 //! The fixed-point iteration on (R_d, Ω_d) with full passes of jets from `R_d r = 0` that it
 //! replaces (7-10 passes) is kept as the reference and fallback,
 //! [`flat_reference_fixed_point`]; they agree to ≤ 1e-15 (rounding).
@@ -197,6 +198,60 @@ fn pass(
     }
 }
 
+/// The final pass of [`flat_reference_with_offset`] in closed form: the same map as [`pass`]
+/// at the frame of `fr` (R_d, Ω_d of the y-solver's last iterate, with its offset terms
+/// `(ω×)ⁿ ρ`, n = 2..4, world), with the derivatives of the frame written out to second order
+/// instead of carried by jets. With F⁽ⁿ⁾ (n ≤ 2) from eq. 18: `n = ‖F‖`, `b3 = F/n`,
+/// `ṅ = b3·Ḟ`, `ḃ3 = (Ḟ − b3 ṅ)/n`, `n̈ = ḃ3·Ḟ + b3·F̈`, `b̈3 = (F̈ − 2 ṅ ḃ3 − b3 n̈)/n` (from
+/// `n b3 = F` twice differentiated); the same for `b1 = u/‖u‖`, `u = b1d − b3 (b3·b1d)`;
+/// `b2 = b3 × b1` by the product rule; Ω_d, Ω̇_d from those as in [`pass`].
+#[inline(always)]
+fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
+    let (m_q, m_l) = (p.quad_mass, p.load_mass);
+    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+    let [w2, w3, w4] = fr.w;
+    let f0 = (load.x_s[2] - w2 + ge3) * m_q + (derivs[2] + ge3) * m_l;
+    let f1 = (load.x_s[3] - w3) * m_q + derivs[3] * m_l;
+    let f2 = (load.x_s[4] - w4) * m_q + derivs[4] * m_l;
+    // b3 and its derivatives.
+    let n = f0.norm();
+    let n_inv = n.recip();
+    let b3 = f0 * n_inv;
+    let n1 = b3.dot(&f1);
+    let b3_1 = (f1 - b3 * n1) * n_inv;
+    let n2 = b3_1.dot(&f1) + b3.dot(&f2);
+    let b3_2 = (f2 - b3_1 * (2.0 * n1) - b3 * n2) * n_inv;
+    // u = b1d − b3 k, k = b3·b1d, and b1 = u/‖u‖.
+    let (k0, k1, k2) = (b3.dot(b1d), b3_1.dot(b1d), b3_2.dot(b1d));
+    let u0 = b1d - b3 * k0;
+    let u1 = -(b3_1 * k0 + b3 * k1);
+    let u2 = -(b3_2 * k0 + b3_1 * (2.0 * k1) + b3 * k2);
+    let m = u0.norm();
+    let m_inv = m.recip();
+    let b1 = u0 * m_inv;
+    let m1 = b1.dot(&u1);
+    let b1_1 = (u1 - b1 * m1) * m_inv;
+    let m2 = b1_1.dot(&u1) + b1.dot(&u2);
+    let b1_2 = (u2 - b1_1 * (2.0 * m1) - b1 * m2) * m_inv;
+    let b2 = b3.cross(&b1);
+    let b2_1 = b3_1.cross(&b1) + b3.cross(&b1_1);
+    let b2_2 = b3_2.cross(&b1) + b3_1.cross(&b1_1) * 2.0 + b3.cross(&b1_2);
+    let rot_d = Matrix3::from_columns(&[b1, b2, b3]);
+    FlatReference {
+        x_l: derivs[0],
+        v_l: derivs[1],
+        a_l: derivs[2],
+        q_d: load.q[0],
+        q_d_dot: load.q[1],
+        q_d_ddot: load.q[2],
+        x_q: load.x_s[0] - rot_d * r,
+        rot_d,
+        omega_d: Vector3::new(b3.dot(&b2_1), b1.dot(&b3_1), b2.dot(&b1_1)),
+        omega_d_dot: Vector3::new(b3_1.dot(&b2_1) + b3.dot(&b2_2), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2)),
+        thrust_d: f0.dot(&b3),
+    }
+}
+
 /// The flat map of control.md §1 (Lemma 1, eq. 15-18 with eq. 17 fixed), with the
 /// solver's record.
 ///
@@ -210,7 +265,8 @@ fn pass(
 /// implicit in (R_d, Ω_d), which depend only on y = (F, Ḟ): it is solved on y from the
 /// zero-offset y by cheap fixed-point steps with the closed-form frame, then Newton with the
 /// closed-form Jacobian if those contract slowly (see `solve_y`; ≤ 8 cheap steps and no
-/// Jacobian on the paper's circle), then evaluated once at the solution. The solution is the
+/// Jacobian on the paper's circle), then evaluated once at the solution (the same pass in
+/// closed form, `final_pass`: the jets' steps written out to second order). The solution is the
 /// fixed point of [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if the
 /// y-solver does not settle the fixed-point iteration is used instead. Nothing carries over
 /// between calls. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
@@ -226,7 +282,7 @@ pub fn flat_reference_with_offset(
         return fixed_point(p, derivs, &load, b1d, r);
     }
     match solve_y::<true>(p, derivs, &load, b1d, r) {
-        Some((rot, omega, info)) => (pass(p, derivs, &load, b1d, r, &rot, &omega), info),
+        Some((fr, info)) => (final_pass(p, derivs, &load, b1d, r, &fr), info),
         None => fixed_point(p, derivs, &load, b1d, r),
     }
 }
@@ -247,7 +303,7 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
                 return pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
             }
             match solve_y::<false>(p, derivs, &load, b1d, r) {
-                Some((rot, omega, _)) => pass(p, derivs, &load, b1d, r, &rot, &omega),
+                Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
                 None => fixed_point(p, derivs, &load, b1d, r).0,
             }
         },
@@ -309,8 +365,8 @@ struct Frame {
     rot: Matrix3<f64>,
     /// Ω_d = R_dᵀ ω, body, rad/s.
     omega: Vector3<f64>,
-    /// (w₂, w₃) = ((ω×)² ρ, (ω×)³ ρ), world, m/s², m/s³.
-    w: [Vector3<f64>; 2],
+    /// (w₂, w₃, w₄) = ((ω×)ⁿ ρ), n = 2..4, world, m/sⁿ (w₄ for the final pass only).
+    w: [Vector3<f64>; 3],
 }
 
 /// The frame, the offset terms and (into `jacobian`, if given) their derivative
@@ -383,7 +439,7 @@ impl FrameParts {
         Frame {
             rot: Matrix3::from_columns(&[b1, b2, b3]),
             omega: Vector3::new(b1.dot(&omega), b2.dot(&omega), b3.dot(&omega)),
-            w: [self.v2, self.v3],
+            w: [self.v2, self.v3, omega.cross(&self.v3)],
         }
     }
 
@@ -534,7 +590,7 @@ const MAX_CHEAP: usize = 17;
 /// [`solve_y`] switches to Newton once a cheap step shrinks by less than this.
 const CHEAP_RATIO: f64 = 0.1;
 
-/// [`solve_y`] counts the final pass of jets as one more step where two successive cheap
+/// [`solve_y`] counts the final pass as one more step where two successive cheap
 /// steps shrink by at least this much (the paper's circle: ≤ 0.016 per step).
 const FAST_RATIO: f64 = 0.05;
 
@@ -543,7 +599,7 @@ const FAST_RATIO: f64 = 0.05;
 /// of a pass of jets each), which contracts by ≤ 0.03 per step on the paper's circle; it stops
 /// once the error left, estimated from the last two steps as `step · ratio/(1 − ratio)`, is
 /// below `eps ‖y‖` (`eps ‖c‖`), or, where the last two steps contracted by ≤ [`FAST_RATIO`],
-/// once the error the final pass of jets leaves (one more contraction) is. If a step shrinks by less than [`CHEAP_RATIO`] (fast references, heavy
+/// once the error the final pass leaves (one more contraction) is. If a step shrinks by less than [`CHEAP_RATIO`] (fast references, heavy
 /// offsets: ~0.3 at 0.5 Hz) it continues with [`newton`] from the iterate reached. Same
 /// equation, same solution as the fixed point on jets ([`flat_reference_fixed_point`]).
 /// Returns (R_d, Ω_d) at the solution (Ω_d body) with the record, `None` as [`newton`].
@@ -556,7 +612,7 @@ fn solve_y<const RECORD: bool>(
     load: &LoadSide,
     b1d: &Vector3<f64>,
     r: &Vector3<f64>,
-) -> Option<(Matrix3<f64>, Vector3<f64>, FixedPointInfo)> {
+) -> Option<(Frame, FixedPointInfo)> {
     let m_q = p.quad_mass;
     let c = offset_free_y(p, derivs, load);
     let mut y = c;
@@ -586,14 +642,13 @@ fn solve_y<const RECORD: bool>(
         let ratio = if k == 0 { 1.0 } else { step / last_step };
         // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
         // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the paper's
-        // runs), the final pass of jets, which is one more step of the same map (its frame
+        // runs), the final pass, which is one more step of the same map (its frame
         // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the loop
         // may stop one step earlier.
         let q = ratio.max(last_ratio);
         let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
         if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
-            let fr = fr.frame();
-            return Some((fr.rot, fr.omega, info));
+            return Some((fr.frame(), info));
         }
         if ratio > CHEAP_RATIO && k > 0 {
             break;
@@ -619,7 +674,7 @@ fn newton(
     c: &Vector6<f64>,
     mut y: Vector6<f64>,
     mut info: FixedPointInfo,
-) -> Option<(Matrix3<f64>, Vector3<f64>, FixedPointInfo)> {
+) -> Option<(Frame, FixedPointInfo)> {
     let c = *c;
     let mut dw = Matrix6::zeros();
     let mut fr = frame(&y, b1d, r, Some(&mut dw));
@@ -661,7 +716,7 @@ fn newton(
         info.passes = start + k + 1;
         fr = next;
         if done {
-            return Some((fr.rot, fr.omega, info));
+            return Some((fr, info));
         }
         last_step = step;
     }
@@ -1015,8 +1070,8 @@ mod tests {
         let load = LoadSide::new(p, d);
         let c = offset_free_y(p, d, &load);
         let info0 = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
-        let (rot, omega, info) = newton(b1d, r, p.quad_mass, &c, c, info0)?;
-        Some((pass(p, d, &load, b1d, r, &rot, &omega), info))
+        let (fr, info) = newton(b1d, r, p.quad_mass, &c, c, info0)?;
+        Some((pass(p, d, &load, b1d, r, &fr.rot, &fr.omega), info))
     }
 
     #[test]
@@ -1024,7 +1079,8 @@ mod tests {
         // The paper's circle over a period with r1, then random models, offsets and curves,
         // each solved three ways: the library's (cheap steps on y, Newton if they are slow),
         // Newton alone from the zero-offset y, and the fixed point on jets. All solve the same
-        // equation; they differ by the rounding of the last pass of jets (FRAME_OPS on the
+        // equation; they differ by the rounding of the last pass (the library's in closed form,
+        // `final_pass`, the others' of jets, `pass`: the same steps, FRAME_OPS on the
         // frame, twice that plus the dot for Ω_d and Ω̇_d, on unit sizes) and the fixed point's
         // remainder below FIXED_POINT_TOL; issue 15 asks ≤ 1e-14.
         let tol = (rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0, 2.0) + FIXED_POINT_TOL).min(1e-14);
@@ -1073,6 +1129,108 @@ mod tests {
             worst.0, worst.1, worst.2, worst.3
         );
         assert!(compared >= 3400, "only {compared} of 4000 random cases converge");
+    }
+
+    #[test]
+    fn closed_form_final_pass_is_the_pass_of_jets() {
+        // `final_pass` (the frame's derivatives written out) against `pass` (the same map
+        // carried by jets) at the same frame: the solver's frame and, away from any solution,
+        // the zero-offset frame `frame(c)`, on every trajectory kind of the crate (circles at
+        // 0.3 and 0.5 Hz, hover, Lissajous, Fourier, minimum snap), the paper's two offsets,
+        // random models, offsets, curves and raw derivative stacks, and near-singular headings
+        // (b1d 0.1°-1° from b3, ‖u‖ = ‖b3 × b1d‖ down to ~2e-3) and thrusts (ẍ_L within 1 %
+        // of −g e3). The two differ by rounding only. Their longest chain (to Ω̇_d): ‖F‖, b3, ṅ,
+        // ḃ3, n̈, b̈3 (≈ 23 ops), k and u to order 2 (12), b1 and its derivatives (23), b2 to
+        // order 2 (11), the Ω̇ dots (7): ≈ 80 ops a side, of the jets' recursions about as many;
+        // factor 2 for the two sides. Sizes: b's are unit; ḃ ≤ s1 = ‖Ḟ‖/(‖F‖ ‖u‖), b̈ ≤ s2 =
+        // ‖F̈‖/(‖F‖ ‖u‖) + 3 s1² (the 1/‖u‖ of b1 = u/‖u‖ enters each order); Ω_d is on the scale
+        // s1, Ω̇_d on s2 + s1². The offset terms differ by the rounding of R hat(Ω)ⁿ r against
+        // (ω×)ⁿ ρ (≤ 4n + 5 ops on ‖Ω‖ⁿ ‖r‖), through m_Q/‖F‖ into b3: inside the same bound,
+        // as F's own rounding is.
+        let check = |p: &Params, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>| -> usize {
+            let load = LoadSide::new(p, d);
+            let c = offset_free_y(p, d, &load);
+            let mut frames = vec![frame(&c, b1d, r, None)];
+            if let Some((fr, _)) = solve_y::<true>(p, d, &load, b1d, r) {
+                frames.push(fr);
+            }
+            for fr in &frames {
+                let (a, b) = (final_pass(p, d, &load, b1d, r, fr), pass(p, d, &load, b1d, r, &fr.rot, &fr.omega));
+                let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+                let f = [
+                    (load.x_s[2] - fr.w[0] + ge3) * p.quad_mass + (d[2] + ge3) * p.load_mass,
+                    (load.x_s[3] - fr.w[1]) * p.quad_mass + d[3] * p.load_mass,
+                    (load.x_s[4] - fr.w[2]) * p.quad_mass + d[4] * p.load_mass,
+                ];
+                let b3 = f[0].normalize();
+                let m = (b1d - b3 * b3.dot(b1d)).norm();
+                let s1 = f[1].norm() / (f[0].norm() * m);
+                let s2 = f[2].norm() / (f[0].norm() * m) + 3.0 * s1 * s1;
+                let tol = |scale: f64| rounding_bound(80.0, scale, 2.0);
+                let e = [
+                    ((a.rot_d - b.rot_d).amax(), tol(1.0)),
+                    ((a.omega_d - b.omega_d).amax(), tol(1.0 + s1)),
+                    ((a.omega_d_dot - b.omega_d_dot).amax(), tol(1.0 + s2 + s1 * s1)),
+                    ((a.thrust_d - b.thrust_d).abs(), tol(f[0].norm())),
+                    ((a.x_q - b.x_q).amax(), tol(r.norm()) + tol(load.x_s[0].amax())),
+                ];
+                for (i, (err, bound)) in e.into_iter().enumerate() {
+                    assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?} {r:?}");
+                }
+            }
+            frames.len()
+        };
+        let base = paper_params();
+        let offsets = [base.offset, Vector3::new(0.0, 0.0, -0.05)];
+        let trajectories: Vec<Box<dyn Trajectory>> = vec![
+            Box::new(paper_circle()),
+            Box::new(Circle::new(3.0, 0.5)),
+            Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
+            Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
+            Box::new(
+                crate::fourier::Fourier::new(
+                    4.0,
+                    Vector3::new(0.0, 0.0, 1.0),
+                    vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
+                    vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
+                )
+                .unwrap(),
+            ),
+            Box::new(
+                crate::min_snap::MinSnap::new(
+                    vec![Vector3::zeros(), Vector3::new(2.0, 1.0, 0.5), Vector3::new(3.0, -1.0, 1.0), Vector3::new(0.0, 0.0, 0.0)],
+                    vec![0.0, 2.0, 4.0, 6.0],
+                    true,
+                )
+                .unwrap(),
+            ),
+        ];
+        let mut solved = 0;
+        for traj in &trajectories {
+            for r in &offsets {
+                for i in 0..100 {
+                    let t = i as f64 * 0.061;
+                    solved += check(&base, &traj.derivatives(t), &traj.yaw_direction(t), r) - 1;
+                }
+            }
+        }
+        random_cases(2000, |p, d, b1d, r| {
+            solved += check(p, d, b1d, r) - 1;
+        });
+        // Near-singular: b1d tilted towards b3 (vertical at hover), and ẍ_L near −g e3.
+        let hover = Hover { point: Vector3::zeros() }.derivatives(0.0);
+        for deg in [89.0f64, 89.5, 89.9] {
+            let th = deg.to_radians();
+            for r in &offsets {
+                let b1d = Vector3::new(th.cos(), 0.0, th.sin());
+                let mut d = paper_circle().derivatives(0.7);
+                solved += check(&base, &d, &b1d, r) - 1;
+                d[2] = Vector3::new(0.05, 0.0, -0.99 * base.gravity);
+                solved += check(&base, &d, &Vector3::x(), r) - 1;
+                solved += check(&base, &hover, &b1d, r) - 1;
+            }
+        }
+        assert!(solved >= 2000, "the solver settled in only {solved} cases");
     }
 
     #[test]

@@ -204,7 +204,9 @@ fn pass(
 /// instead of carried by jets. With F⁽ⁿ⁾ (n ≤ 2) from eq. 18: `n = ‖F‖`, `b3 = F/n`,
 /// `ṅ = b3·Ḟ`, `ḃ3 = (Ḟ − b3 ṅ)/n`, `n̈ = ḃ3·Ḟ + b3·F̈`, `b̈3 = (F̈ − 2 ṅ ḃ3 − b3 n̈)/n` (from
 /// `n b3 = F` twice differentiated); the same for `b1 = u/‖u‖`, `u = b1d − b3 (b3·b1d)`;
-/// `b2 = b3 × b1` by the product rule; Ω_d, Ω̇_d from those as in [`pass`].
+/// `b2 = b3 × b1` by the product rule to first order. Ω_d, Ω̇_d as in [`pass`], with two
+/// identities of the orthonormal frame: `b3·ḃ2 = −b2·ḃ3` (b3·b2 = 0 differentiated), so
+/// `Ω_d,1 = −b2·ḃ3` and `Ω̇_d,1 = −(ḃ2·ḃ3 + b2·b̈3)` need no b̈2; and `f_d = F·b3 = ‖F‖`.
 #[inline(always)]
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
     let (m_q, m_l) = (p.quad_mass, p.load_mass);
@@ -235,7 +237,6 @@ fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vec
     let b1_2 = (u2 - b1_1 * (2.0 * m1) - b1 * m2) * m_inv;
     let b2 = b3.cross(&b1);
     let b2_1 = b3_1.cross(&b1) + b3.cross(&b1_1);
-    let b2_2 = b3_2.cross(&b1) + b3_1.cross(&b1_1) * 2.0 + b3.cross(&b1_2);
     let rot_d = Matrix3::from_columns(&[b1, b2, b3]);
     FlatReference {
         x_l: derivs[0],
@@ -246,9 +247,9 @@ fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vec
         q_d_ddot: load.q[2],
         x_q: load.x_s[0] - rot_d * r,
         rot_d,
-        omega_d: Vector3::new(b3.dot(&b2_1), b1.dot(&b3_1), b2.dot(&b1_1)),
-        omega_d_dot: Vector3::new(b3_1.dot(&b2_1) + b3.dot(&b2_2), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2)),
-        thrust_d: f0.dot(&b3),
+        omega_d: Vector3::new(-b2.dot(&b3_1), b1.dot(&b3_1), b2.dot(&b1_1)),
+        omega_d_dot: Vector3::new(-(b2_1.dot(&b3_1) + b2.dot(&b3_2)), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2)),
+        thrust_d: n,
     }
 }
 

@@ -125,7 +125,9 @@ pub fn reorthonormalize_lanes<T: SimdRealField + Copy>(r: &Matrix3<T>) -> (Matri
     let (mut far, mut done) = (no, no);
     let mut x = *r;
     for _ in 0..NEWTON_SCHULZ_PASSES {
-        let e = x.transpose() * x - Matrix3::identity();
+        // `xᵀx` without forming `xᵀ`: entry (i, j) is column i · column j, `(a₀b₀ + a₁b₁) + a₂b₂`,
+        // the products and sums of `x.transpose() * x` in the same order (the same bits).
+        let e = x.tr_mul(&x) - Matrix3::identity();
         let err = e.amax();
         let now_far = err.simd_gt(far_limit) & !done;
         far = far | now_far;

@@ -108,7 +108,9 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     let r = &p.offset;
     let q = &s.q;
     let b3 = s.rot.column(2).into_owned();
-    let q_b = s.rot.transpose() * q;
+    // Rᵀq without forming Rᵀ: column i · q as `(R₀ᵢq₀ + R₁ᵢq₁) + R₂ᵢq₂`, the products and sums
+    // of `s.rot.transpose() * q` in the same order (the same bits; the lane kernel's `mtv`).
+    let q_b = s.rot.tr_mul(q);
     let rho = r.cross(&q_b);
     let q_dot = s.omega.cross(q);
 

@@ -157,21 +157,12 @@ fn pass(
     rot: &Matrix3<f64>,
     omega: &Vector3<f64>,
 ) -> FlatReference {
-    let (m_q, m_l) = (p.quad_mass, p.load_mass);
-    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
     // w[n] = R hat(Ω)ⁿ r for the orders F uses, n = 2..4 (the products of the lower orders
     // are not needed).
     let h2 = omega.cross(&omega.cross(r));
     let h3 = omega.cross(&h2);
     let h4 = omega.cross(&h3);
-    let w = [rot * h2, rot * h3, rot * h4];
-    // x_Q⁽ⁿ⁾ (eq. 18, fixed), n = 2..4, then F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3) to order 2.
-    let x_q: [Vector3<f64>; 3] = core::array::from_fn(|n| load.x_s[n + 2] - w[n]);
-    let f = Jet3::<3>::from_derivatives(&[
-        (x_q[0] + ge3) * m_q + (derivs[2] + ge3) * m_l,
-        x_q[1] * m_q + derivs[3] * m_l,
-        x_q[2] * m_q + derivs[4] * m_l,
-    ]);
+    let f = Jet3::<3>::from_derivatives(&thrust_vector(p, derivs, load, &[rot * h2, rot * h3, rot * h4]));
     let b3 = f.normalize();
     // −b3 × (b3 × b1d) = b1d (b3·b3) − b3 (b3·b1d) = b1d − b3 (b3·b1d) for the unit jet b3
     // (b3·b3 = 1 to rounding at every order): one scale instead of two crosses.
@@ -183,6 +174,33 @@ fn pass(
     let omega_d_dot =
         Vector3::new(b3[1].dot(&b2[1]) + b3[0].dot(&b2[2]), b1[1].dot(&b3[1]) + b1[0].dot(&b3[2]), b2[1].dot(&b1[1]) + b2[0].dot(&b1[2]));
     let rot_d = Matrix3::from_columns(&[b1[0], b2[0], b3[0]]);
+    flat_output(derivs, load, r, rot_d, omega_d, omega_d_dot, f.value().dot(&b3[0]))
+}
+
+/// F, Ḟ, F̈ of eq. 18 (fixed): `F = m_Q(ẍ_Q + g e3) + m_L(ẍ_L + g e3)` with
+/// `x_Q⁽ⁿ⁾ = x_S⁽ⁿ⁾ − wₙ`, `w = [w₂, w₃, w₄]` the offset terms `R hat(Ω)ⁿ r` (world), N, N/s, N/s².
+#[inline(always)]
+fn thrust_vector(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, w: &[Vector3<f64>; 3]) -> [Vector3<f64>; 3] {
+    let (m_q, m_l) = (p.quad_mass, p.load_mass);
+    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+    [
+        (load.x_s[2] - w[0] + ge3) * m_q + (derivs[2] + ge3) * m_l,
+        (load.x_s[3] - w[1]) * m_q + derivs[3] * m_l,
+        (load.x_s[4] - w[2]) * m_q + derivs[4] * m_l,
+    ]
+}
+
+/// The map's output from the desired frame, its rates and the thrust, with the load side.
+#[inline(always)]
+fn flat_output(
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    r: &Vector3<f64>,
+    rot_d: Matrix3<f64>,
+    omega_d: Vector3<f64>,
+    omega_d_dot: Vector3<f64>,
+    thrust_d: f64,
+) -> FlatReference {
     FlatReference {
         x_l: derivs[0],
         v_l: derivs[1],
@@ -194,7 +212,7 @@ fn pass(
         rot_d,
         omega_d,
         omega_d_dot,
-        thrust_d: f.value().dot(&b3[0]),
+        thrust_d,
     }
 }
 
@@ -209,12 +227,7 @@ fn pass(
 /// `Ω_d,1 = −b2·ḃ3` and `Ω̇_d,1 = −(ḃ2·ḃ3 + b2·b̈3)` need no b̈2; and `f_d = F·b3 = ‖F‖`.
 #[inline(always)]
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
-    let (m_q, m_l) = (p.quad_mass, p.load_mass);
-    let ge3 = Vector3::new(0.0, 0.0, p.gravity);
-    let [w2, w3, w4] = fr.w;
-    let f0 = (load.x_s[2] - w2 + ge3) * m_q + (derivs[2] + ge3) * m_l;
-    let f1 = (load.x_s[3] - w3) * m_q + derivs[3] * m_l;
-    let f2 = (load.x_s[4] - w4) * m_q + derivs[4] * m_l;
+    let [f0, f1, f2] = thrust_vector(p, derivs, load, &fr.w);
     // b3 and its derivatives.
     let n = f0.norm();
     let n_inv = n.recip();
@@ -238,19 +251,9 @@ fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vec
     let b2 = b3.cross(&b1);
     let b2_1 = b3_1.cross(&b1) + b3.cross(&b1_1);
     let rot_d = Matrix3::from_columns(&[b1, b2, b3]);
-    FlatReference {
-        x_l: derivs[0],
-        v_l: derivs[1],
-        a_l: derivs[2],
-        q_d: load.q[0],
-        q_d_dot: load.q[1],
-        q_d_ddot: load.q[2],
-        x_q: load.x_s[0] - rot_d * r,
-        rot_d,
-        omega_d: Vector3::new(-b2.dot(&b3_1), b1.dot(&b3_1), b2.dot(&b1_1)),
-        omega_d_dot: Vector3::new(-(b2_1.dot(&b3_1) + b2.dot(&b3_2)), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2)),
-        thrust_d: n,
-    }
+    let omega_d = Vector3::new(-b2.dot(&b3_1), b1.dot(&b3_1), b2.dot(&b1_1));
+    let omega_d_dot = Vector3::new(-(b2_1.dot(&b3_1) + b2.dot(&b3_2)), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2));
+    flat_output(derivs, load, r, rot_d, omega_d, omega_d_dot, n)
 }
 
 /// The flat map of control.md §1 (Lemma 1, eq. 15-18 with eq. 17 fixed), with the

@@ -272,7 +272,8 @@ fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vec
 /// Jacobian on the paper's circle), then evaluated once at the solution (the same pass in
 /// closed form, `final_pass`: the jets' steps written out to second order). The solution is the
 /// fixed point of [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if the
-/// y-solver does not settle the fixed-point iteration is used instead. Nothing carries over
+/// y-solver does not settle the fixed-point iteration is used instead, and where that has not
+/// converged either the reference's thrust is NaN ([`fallback`]). Nothing carries over
 /// between calls. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
 /// Allocation-free.
 pub fn flat_reference_with_offset(
@@ -287,8 +288,32 @@ pub fn flat_reference_with_offset(
     }
     match solve_y::<true>(p, derivs, &load, b1d, r) {
         Some((fr, info)) => (final_pass(p, derivs, &load, b1d, r, &fr), info),
-        None => fixed_point(p, derivs, &load, b1d, r),
+        None => fallback(p, derivs, &load, b1d, r),
     }
+}
+
+/// Where the last pass of the fallback fixed-point iteration still changed R_d by this much
+/// (Frobenius norm; R_d's columns are unit vectors) it has not converged: [`fallback`]
+/// refuses its iterate.
+pub const FALLBACK_TOL: f64 = 1e-9;
+
+/// The fixed-point iteration where the y-solver did not settle (neither its cheap steps nor
+/// Newton converged: a reference too fast for the offset, e.g. a 3 m circle at 0.6 Hz and
+/// above with the paper's r1), its iterate refused when it has not converged either: the
+/// thrust is then NaN, so the reference is not finite and the controllers stop with an
+/// error at that time (a wrong feed-forward is never returned as if it were the map).
+fn fallback(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+) -> (FlatReference, FixedPointInfo) {
+    let (mut fr, info) = fixed_point(p, derivs, load, b1d, r);
+    if info.passes > 0 && (info.change[info.passes - 1].is_nan() || info.change[info.passes - 1] >= FALLBACK_TOL) {
+        fr.thrust_d = f64::NAN;
+    }
+    (fr, info)
 }
 
 /// [`flat_reference_with_offset`] without the solver's record: the same reference, bit for
@@ -308,7 +333,7 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
             }
             match solve_y::<false>(p, derivs, &load, b1d, r) {
                 Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
-                None => fixed_point(p, derivs, &load, b1d, r).0,
+                None => fallback(p, derivs, &load, b1d, r).0,
             }
         },
     )
@@ -1316,6 +1341,47 @@ mod tests {
             let (dr, dw) = ((again.rot_d - f.rot_d).amax(), (again.omega_d - f.omega_d).amax());
             assert!(dr <= tol && dw <= tol, "t = {t}: one more pass moves R_d by {dr:e}, Ω_d by {dw:e} (bound {tol:e})");
         }
+    }
+
+    #[test]
+    fn a_reference_too_fast_for_the_offset_is_refused_never_returned_wrong() {
+        // 3 m circles from 0.6 Hz up with the paper's r1 (trial finding M3): at some phases
+        // neither the y-solver nor the fixed-point iteration converges, and the fixed point's
+        // last iterate is no solution (one more pass moved R_d by O(1)). Every time of a period
+        // of each: a reference that is returned (finite) is a fixed point of the pass (one more
+        // pass moves R_d and Ω_d by rounding only, the bound of newton_solution_is_a_fixed_point,
+        // widened by the fallback's accepted remainder FALLBACK_TOL), the recorded and the
+        // controllers' maps agree on which times are refused, and the refused ones are those
+        // whose raw fixed point did not converge. Both kinds occur on these circles.
+        let p = paper_params();
+        let (mut refused, mut returned) = (0, 0);
+        for f in [0.6, 0.8, 1.2] {
+            let c = Circle::new(3.0, f);
+            for i in 0..100 {
+                let t = i as f64 * 0.01 / f;
+                let d = c.derivatives(t);
+                let b1d = Vector3::x();
+                let (fr, info) = flat_reference_with_offset(&p, &d, &b1d, &p.offset);
+                let fast = flat_reference_unrecorded(&p, &d, &b1d, &p.offset);
+                assert_eq!(fr.is_finite(), fast.is_finite(), "f = {f}, t = {t}");
+                if !fr.is_finite() {
+                    refused += 1;
+                    let (raw, raw_info) = flat_reference_fixed_point(&p, &d, &b1d, &p.offset);
+                    assert!(!info.newton || raw_info.passes == MAX_PASSES, "f = {f}, t = {t}: {info:?}");
+                    assert!(raw.is_finite() && raw_info.change[raw_info.passes - 1] >= FALLBACK_TOL, "f = {f}, t = {t}: {raw_info:?}");
+                    continue;
+                }
+                returned += 1;
+                let again = pass(&p, &d, &LoadSide::new(&p, &d), &b1d, &p.offset, &fr.rot_d, &fr.omega_d);
+                let tol = rounding_bound(2.0 * FRAME_OPS + 3.0, 1.0 + fr.omega_d.norm(), 4.0) + 10.0 * FALLBACK_TOL;
+                let (dr, dw) = ((again.rot_d - fr.rot_d).amax(), (again.omega_d - fr.omega_d).amax());
+                assert!(
+                    dr <= tol && dw <= tol * (1.0 + fr.omega_d.norm()),
+                    "f = {f}, t = {t}: one more pass moves R_d by {dr:e}, Ω_d by {dw:e}"
+                );
+            }
+        }
+        assert!(refused > 0 && returned > 0, "refused {refused}, returned {returned}");
     }
 
     #[test]

@@ -179,7 +179,7 @@ impl PyController {
     #[doc = pydoc!(Controller.reference)]
     fn reference<'py>(&self, py: Python<'py>, t: &Any) -> PyResult<Bound<'py, PyDict>> {
         let (t, g) = (finite_time(t)?, self.geometric()?);
-        dict(py, present::dict(Self::with_callbacks(&self.traj_error, || Ok(g.reference(t)))?.fields(), true))
+        dict(py, present::dict(Self::with_callbacks(&self.traj_error, || g.reference_checked(t))?.fields(), true))
     }
 
     #[doc = pydoc!(Controller.desired_position)]

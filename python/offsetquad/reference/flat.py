@@ -41,7 +41,8 @@ def flat_reference(p, derivs, zero_offset=False, tol=1e-15, max_passes=50):
     Returns a dict: x_L, v_L, a_L (world, m, m/s, m/s^2), q_d, q_d_dot, q_d_ddot (world),
     omega_d = q_d x q_d_dot (world, rad/s), R_d (body to world), Omega_d, Omega_d_dot (body,
     rad/s, rad/s^2), thrust_d = F . b3 (N), moment_d = J Omega_d_dot + Omega_d x J Omega_d
-    (N m), passes (number of fixed-point passes).
+    (N m), passes (number of fixed-point passes). Raises ValueError if the iteration has not
+    converged after ``max_passes`` passes.
     """
     m = model(p)
     r = np.zeros(3) if zero_offset else m.r
@@ -67,6 +68,13 @@ def flat_reference(p, derivs, zero_offset=False, tol=1e-15, max_passes=50):
         R_d, Omega_d, Omega_d_dot = new
         if not r.any() or change <= tol * (1.0 + np.max(np.abs(Omega_d_dot))):
             break
+    else:
+        # A last iterate that is not a solution must not pass for the reference: fast
+        # references make the iteration oscillate or diverge instead of contracting.
+        raise ValueError(
+            f"the flat map's fixed-point iteration did not converge in {max_passes} passes "
+            f"(last change {change:.3g} > tol {tol:.3g} x (1 + |Omega_d_dot|)): the reference is "
+            "too fast for the offset's low-angular-acceleration map here")
 
     qd0, qd1, qd2 = q_d.derivative(0), q_d.derivative(1), q_d.derivative(2)
     return dict(x_L=derivs[0], v_L=derivs[1], a_L=derivs[2], q_d=qd0, q_d_dot=qd1,

@@ -48,3 +48,57 @@ def test_the_numpy_flat_map_still_converges_on_the_paper_circle():
         more = ref.flat_reference(p, ref.circle(t, 3.0, 0.3), max_passes=d["passes"] + 5)
         assert np.array_equal(more["R_d"], d["R_d"]) and more["passes"] == d["passes"]
         assert math.isfinite(d["thrust_d"])
+
+
+# --- B1: a pickle's memory is refused unless finite (it was taken, and the next compute
+# blamed the reference: "controller wrench N must be nonzero and finite") --------------------
+
+NAN, INF = float("nan"), float("inf")
+ZERO_ERRORS = [[0.0] * 3] * 6
+BAD_MEMORIES = {
+    "W2c NaN": (([NAN, 0.0, 0.0], None, ZERO_ERRORS), r"\[0\] \(W2c\)"),
+    "held thrust NaN": ((None, (NAN, [0.0, 0.0, 0.0]), ZERO_ERRORS), r"\[1\] \(the held thrust and moment\)"),
+    "held moment inf": ((None, (5.0, [0.0, INF, 0.0]), ZERO_ERRORS), r"\[1\] \(the held thrust and moment\)"),
+    "errors NaN": ((None, None, [[0.0] * 3] * 5 + [[0.0, 0.0, NAN]]), r"\[2\] \(the tracking errors\)"),
+}
+
+
+def _controller():
+    return oq.OffsetController(oq.Params.paper(), oq.Circle(), hold_compensation=True)
+
+
+@pytest.mark.parametrize("kind", sorted(BAD_MEMORIES))
+@pytest.mark.parametrize("target", ["controller", "batch"])
+def test_a_pickles_memory_must_be_finite(kind, target):
+    bad, where = BAD_MEMORIES[kind]
+    s = oq.paper_initial_state()
+    if target == "controller":
+        c = _controller()
+        before = c.__reduce__()[2]
+        with pytest.raises(ValueError, match=r"^state" + where + ".* finite.*got \\[.*(NaN|inf)"):
+            c.__setstate__(bad)
+        assert c.__reduce__()[2] == before
+        # the controller still computes what a fresh one does
+        assert c.compute(0.0, s, dt=1e-3)[0] == _controller().compute(0.0, s, dt=1e-3)[0]
+    else:
+        b = oq.ControllerBatch(_controller(), 3)
+        before = b.__reduce__()[2]
+        good = before[0]
+        with pytest.raises(ValueError, match=r"^state\[2\]" + where):
+            b.__setstate__([good, good, bad])
+        assert b.__reduce__()[2] == before          # nothing changed, row 0 and 1 included
+
+
+def test_a_finite_pickle_still_round_trips():
+    """A memory after a few computes (W2c, the held input and the errors all set) comes back
+    bit for bit through pickle, and the copy computes the same next input."""
+    import pickle
+    c = _controller()
+    s = oq.paper_initial_state()
+    for k in range(3):
+        c.compute(k * 1e-3, s, dt=1e-3)
+    c2 = pickle.loads(pickle.dumps(c))
+    assert c2.__reduce__()[2] == c.__reduce__()[2]
+    f1, m1 = c.compute(3e-3, s, dt=1e-3)
+    f2, m2 = c2.compute(3e-3, s, dt=1e-3)
+    assert f1 == f2 and np.array_equal(m1, m2)

@@ -335,7 +335,7 @@ class Controller:
     def __reduce__(self) -> Tuple[Any, Tuple[Any, ...], Any]:
         """Pickling and `copy`: the constructor's arguments and the memory (see `__setstate__`)."""
     def __setstate__(self, state: Any) -> None:
-        """Restores the memory and errors that `__reduce__` kept."""
+        """Restores the memory and errors that `__reduce__` kept (each entry must be finite: else ValueError naming it)."""
 
 @final
 class OffsetController(Controller):
@@ -637,7 +637,7 @@ class ControllerBatch:
     def __reduce__(self) -> Tuple[Any, Tuple[Any, ...], Any]:
         """Pickling and `copy`: the controller, `n`, `threads` and every system's memory (see `__setstate__`)."""
     def __setstate__(self, state: Any) -> None:
-        """Restores the memories that `__reduce__` kept (one per system)."""
+        """Restores the memories that `__reduce__` kept (one per system, each entry finite: else ValueError naming it; nothing changed)."""
 
     def __new__(cls, controller: Controller, n: int, threads: Optional[int] = None) -> ControllerBatch: ...
     def __len__(self) -> int: ...

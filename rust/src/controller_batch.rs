@@ -103,8 +103,9 @@ impl ControllerBatch {
     /// naming `state`, nothing changed).
     pub fn set_memories(&mut self, rows: Vec<crate::present::MemoryState>) -> Result<()> {
         self.check_len("state", rows.len(), 1)?;
-        for (s, row) in self.slots.iter_mut().zip(rows) {
-            let (mem, errors) = crate::present::unpack_memory(row);
+        let rows = rows.into_iter().enumerate().map(|(i, row)| crate::present::unpack_memory(&format!("state[{i}]"), row));
+        let rows = rows.collect::<Result<Vec<_>>>()?;
+        for (s, (mem, errors)) in self.slots.iter_mut().zip(rows) {
             s.ctrl.set_memory(mem, errors);
         }
         Ok(())

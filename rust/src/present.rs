@@ -249,11 +249,23 @@ pub fn pack_memory(mem: &Memory, errors: &TrackingErrors) -> MemoryState {
     (mem.w2c.map(Into::into), mem.input.map(|(f, m)| (f, m.into())), errors.rows())
 }
 
-/// The inverse of [`pack_memory`].
-pub fn unpack_memory(state: MemoryState) -> (Memory, TrackingErrors) {
+/// The inverse of [`pack_memory`], refusing a non-finite entry (a corrupted or hand-made
+/// pickle) with an error naming `name` and the part: W2c, the held input, the errors.
+pub fn unpack_memory(name: &str, state: MemoryState) -> Result<(Memory, TrackingErrors)> {
     let (w2c, input, e) = state;
+    let held = input.map(|(f, m)| [f, m[0], m[1], m[2]]);
+    let parts: [(&str, &[f64], &str); 3] = [
+        ("[0] (W2c)", w2c.as_ref().map_or(&[], |w| w.as_slice()), "None or 3 finite numbers"),
+        ("[1] (the held thrust and moment)", held.as_ref().map_or(&[], |h| h.as_slice()), "None or (finite thrust, 3 finite numbers)"),
+        ("[2] (the tracking errors)", e.as_flattened(), "6 rows of 3 finite numbers"),
+    ];
+    for (part, xs, expected) in parts {
+        if xs.iter().any(|x| !x.is_finite()) {
+            return Err(Error::invalid(format!("{name}{part}"), crate::error::fmt_vec(xs), expected));
+        }
+    }
     let mem = Memory { w2c: w2c.map(Vector3::from), input: input.map(|(f, m)| (f, Vector3::from(m))) };
-    (mem, TrackingErrors::from_rows(e))
+    Ok((mem, TrackingErrors::from_rows(e)))
 }
 
 /// The constants the Python module exports (`_core.STATE_DIM`, ...), each defined once in the

@@ -244,9 +244,10 @@ impl PyController {
     }
 
     #[doc = pydoc!(Controller.__setstate__)]
-    fn __setstate__(&mut self, state: MemoryState) {
-        let (mem, errors) = unpack_memory(state);
+    fn __setstate__(&mut self, state: MemoryState) -> PyResult<()> {
+        let (mem, errors) = unpack_memory("state", state)?;
         self.inner.set_memory(mem, errors);
+        Ok(())
     }
 }
 

@@ -549,7 +549,11 @@ mod tests {
     fn memory_packs_and_unpacks() {
         let mem = Memory { w2c: Some(Vector3::new(1.0, 2.0, 3.0)), input: Some((4.0, Vector3::new(5.0, 6.0, 7.0))) };
         let e = TrackingErrors { e_omega: Vector3::new(8.0, 9.0, 10.0), ..TrackingErrors::default() };
-        assert_eq!(unpack_memory(pack_memory(&mem, &e)), (mem, e));
+        assert_eq!(unpack_memory("state", pack_memory(&mem, &e)), Ok((mem, e)));
+        // A non-finite entry is refused, naming the part (a corrupted pickle).
+        let bad = Memory { input: Some((f64::NAN, Vector3::zeros())), ..mem };
+        let msg = unpack_memory("state[2]", pack_memory(&bad, &e)).unwrap_err().to_string();
+        assert!(msg.starts_with("state[2][1] (the held thrust and moment) must be") && msg.ends_with("got [NaN, 0, 0, 0]"), "{msg}");
         assert_eq!(e.fields()[5], ("e_Omega", Field::Vec3(e.e_omega)));
     }
 

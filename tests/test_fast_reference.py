@@ -39,8 +39,11 @@ def test_refused_times_are_where_the_numpy_iteration_fails_too(frequency):
     c = oq.OffsetController(P, traj)
     refused, compared = 0, 0
     for t in np.arange(100) * 0.01 / frequency:
-        numpy_map = ref.flat_reference(P, np.asarray(traj.derivatives(float(t))))
-        converged = numpy_map["passes"] < 50
+        try:
+            numpy_map = ref.flat_reference(P, np.asarray(traj.derivatives(float(t))))
+            converged = True
+        except ValueError:   # its 50 passes did not converge
+            converged = False
         try:
             got = c.reference(float(t))
         except ValueError:

@@ -1,4 +1,4 @@
-"""Findings of the third user trial (FINDINGS.md of h-trial3) that are fixed: each test fails
+"""Findings of the third user trial that are fixed: each test fails
 on main 1d166f1."""
 
 from __future__ import annotations

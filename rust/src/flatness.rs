@@ -190,6 +190,21 @@ fn thrust_vector(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, w: &[V
     ]
 }
 
+/// `b = v/‖v‖` and its first two derivatives from `v, v̇, v̈` (`‖v‖ b = v` twice
+/// differentiated: `ṅ = b·v̇`, `ḃ = (v̇ − b ṅ)/n`, `n̈ = ḃ·v̇ + b·v̈`,
+/// `b̈ = (v̈ − 2 ṅ ḃ − b n̈)/n`), with `n = ‖v‖`.
+#[inline(always)]
+fn unit_to_order_2(v0: Vector3<f64>, v1: Vector3<f64>, v2: Vector3<f64>) -> ([Vector3<f64>; 3], f64) {
+    let n = v0.norm();
+    let n_inv = n.recip();
+    let b = v0 * n_inv;
+    let n1 = b.dot(&v1);
+    let b_1 = (v1 - b * n1) * n_inv;
+    let n2 = b_1.dot(&v1) + b.dot(&v2);
+    let b_2 = (v2 - b_1 * (2.0 * n1) - b * n2) * n_inv;
+    ([b, b_1, b_2], n)
+}
+
 /// The map's output from the desired frame, its rates and the thrust, with the load side.
 #[inline(always)]
 fn flat_output(
@@ -229,25 +244,13 @@ fn flat_output(
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
     let [f0, f1, f2] = thrust_vector(p, derivs, load, &fr.w);
     // b3 and its derivatives.
-    let n = f0.norm();
-    let n_inv = n.recip();
-    let b3 = f0 * n_inv;
-    let n1 = b3.dot(&f1);
-    let b3_1 = (f1 - b3 * n1) * n_inv;
-    let n2 = b3_1.dot(&f1) + b3.dot(&f2);
-    let b3_2 = (f2 - b3_1 * (2.0 * n1) - b3 * n2) * n_inv;
+    let ([b3, b3_1, b3_2], n) = unit_to_order_2(f0, f1, f2);
     // u = b1d − b3 k, k = b3·b1d, and b1 = u/‖u‖.
     let (k0, k1, k2) = (b3.dot(b1d), b3_1.dot(b1d), b3_2.dot(b1d));
     let u0 = b1d - b3 * k0;
     let u1 = -(b3_1 * k0 + b3 * k1);
     let u2 = -(b3_2 * k0 + b3_1 * (2.0 * k1) + b3 * k2);
-    let m = u0.norm();
-    let m_inv = m.recip();
-    let b1 = u0 * m_inv;
-    let m1 = b1.dot(&u1);
-    let b1_1 = (u1 - b1 * m1) * m_inv;
-    let m2 = b1_1.dot(&u1) + b1.dot(&u2);
-    let b1_2 = (u2 - b1_1 * (2.0 * m1) - b1 * m2) * m_inv;
+    let ([b1, b1_1, b1_2], _) = unit_to_order_2(u0, u1, u2);
     let b2 = b3.cross(&b1);
     let b2_1 = b3_1.cross(&b1) + b3.cross(&b1_1);
     let rot_d = Matrix3::from_columns(&[b1, b2, b3]);

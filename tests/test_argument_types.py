@@ -116,6 +116,10 @@ CASES += [
      "float"),
     ("EnvStepper-params", lambda: _core.EnvStepper(None, oq.Circle(), 1e-2, 10, 5.7, M0, 20.0), "params",
      "Params", "NoneType"),
+    ("Drag.forces-p-int", lambda: oq.Drag(quad_linear=0.1).forces(5, S, M0), "p", "Params", "int"),
+    ("Drag.forces-p-None", lambda: oq.Drag(quad_linear=0.1).forces(None, S, M0), "p", "Params", "NoneType"),
+    ("rotors_step-rotors", lambda: _core.rotors_step(None, None, np.ones(1), np.zeros((1, 3)), 1e-3), "rotors",
+     "Rotors", "NoneType"),
     ("EnvStepper-trajectory", lambda: _core.EnvStepper(P, lambda t: None, 1e-2, 10, 5.7, M0, 20.0),
      "trajectory", "trajectory", "function"),
 ]

@@ -291,10 +291,11 @@ methods! { PyDrag; ; ;
     fn forces<'py>(
         &self,
         py: Python<'py>,
-        p: &Bound<'py, super::params::PyParams>,
+        p: &Any<'py>,
         state: &Any<'py>,
         wind: &Any<'py>,
     ) -> PyResult<(Arr<'py>, Arr<'py>)> {
+        let p = super::params::params_of(p, "p")?;
         let s = super::control::read_taut_state(state)?;
         let e = self.inner.forces_checked(&p.get().inner, &s, vec3(wind, "wind")?)?;
         Ok((v3py(py, &e.force_quad), v3py(py, &e.force_load)))

@@ -5,7 +5,7 @@
 use crate::args_sim::to_py;
 use crate::convert::given;
 use crate::convert::{array, float, Any};
-use crate::errors::PyResult;
+use crate::errors::{type_error, PyResult};
 use crate::vehicle::{Opt, PyRotors};
 use numpy::{PyArray1, PyArrayMethods};
 use offsetquad::fields::Value;
@@ -19,12 +19,15 @@ use std::sync::Mutex;
 #[pyo3(signature = (rotors, rotor_thrust, thrust, moment, dt))]
 pub fn rotors_step<'py>(
     py: Python<'py>,
-    rotors: &Bound<'py, PyRotors>,
+    rotors: &Any<'py>,
     rotor_thrust: Opt<'_, 'py>,
     thrust: &Any<'py>,
     moment: &Any<'py>,
     dt: &Any<'py>,
 ) -> PyResult<(Any<'py>, Any<'py>, Any<'py>, Vec<bool>)> {
+    let rotors = rotors
+        .cast::<PyRotors>()
+        .map_err(|_| type_error(format!("rotors must be an offsetquad.Rotors, got {}", crate::convert::type_name(rotors))))?;
     let (r, f, m) = (rotors.get().inner, array(thrust, "thrust")?, array(moment, "moment")?);
     let started = given(rotor_thrust).map(|o| array(o, "rotor_thrust")).transpose()?;
     let given_state = started.as_ref().map(|a| (a.data(), a.shape.as_slice()));

@@ -276,7 +276,7 @@ fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vec
 /// closed form, `final_pass`: the jets' steps written out to second order). The solution is the
 /// fixed point of [`flat_reference_fixed_point`] (the same to ≤ 1e-14, rounding); if the
 /// y-solver does not settle the fixed-point iteration is used instead, and where that has not
-/// converged either the reference's thrust is NaN ([`fallback`]). Nothing carries over
+/// converged either the reference's thrust is NaN ([`refuse_unconverged`]). Nothing carries over
 /// between calls. Needs `ẍ_L + g e3 ≠ 0`, `F ≠ 0` and b3 not parallel to b1d.
 /// Allocation-free.
 pub fn flat_reference_with_offset(
@@ -291,29 +291,23 @@ pub fn flat_reference_with_offset(
     }
     match solve_y::<true>(p, derivs, &load, b1d, r) {
         Some((fr, info)) => (final_pass(p, derivs, &load, b1d, r, &fr), info),
-        None => fallback(p, derivs, &load, b1d, r),
+        None => refuse_unconverged(fixed_point(p, derivs, &load, b1d, r)),
     }
 }
 
 /// Where the last pass of the fallback fixed-point iteration still changed R_d by this much
-/// (Frobenius norm; R_d's columns are unit vectors) it has not converged: [`fallback`]
-/// refuses its iterate.
+/// (Frobenius norm; R_d's columns are unit vectors) it has not converged:
+/// [`refuse_unconverged`] refuses its iterate.
 pub const FALLBACK_TOL: f64 = 1e-9;
 
-/// The fixed-point iteration where the y-solver did not settle (neither its cheap steps nor
-/// Newton converged: a reference too fast for the offset, e.g. a 3 m circle at 0.6 Hz and
-/// above with the paper's r1), its iterate refused when it has not converged either: the
+/// The result of the fixed-point iteration run where the y-solver did not settle (neither its
+/// cheap steps nor Newton converged: a reference too fast for the offset, e.g. a 3 m circle at
+/// 0.6 Hz and above with the paper's r1), its iterate refused when it has not converged: the
 /// thrust is then NaN, so the reference is not finite and the controllers stop with an
 /// error at that time (a wrong feed-forward is never returned as if it were the map).
-fn fallback(
-    p: &Params,
-    derivs: &[Vector3<f64>; 7],
-    load: &LoadSide,
-    b1d: &Vector3<f64>,
-    r: &Vector3<f64>,
-) -> (FlatReference, FixedPointInfo) {
-    let (mut fr, info) = fixed_point(p, derivs, load, b1d, r);
-    if info.passes > 0 && (info.change[info.passes - 1].is_nan() || info.change[info.passes - 1] >= FALLBACK_TOL) {
+fn refuse_unconverged((mut fr, info): (FlatReference, FixedPointInfo)) -> (FlatReference, FixedPointInfo) {
+    let last = if info.passes > 0 { info.change[info.passes - 1] } else { 0.0 };
+    if last.is_nan() || last >= FALLBACK_TOL {
         fr.thrust_d = f64::NAN;
     }
     (fr, info)
@@ -336,7 +330,7 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
             }
             match solve_y::<false>(p, derivs, &load, b1d, r) {
                 Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
-                None => fallback(p, derivs, &load, b1d, r).0,
+                None => refuse_unconverged(fixed_point(p, derivs, &load, b1d, r)).0,
             }
         },
     )

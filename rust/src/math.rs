@@ -56,6 +56,22 @@ pub fn e3<T: SimdRealField + Copy>() -> Vector3<T> {
     Vector3::z()
 }
 
+/// Whether every entry of `v` is finite, without a branch per entry: `x * 0` is ±0 for a
+/// finite x and NaN for ±inf or NaN, so four independent sums of them (kept in vector lanes)
+/// are all 0 exactly when every entry is finite.
+#[inline]
+pub fn all_finite(v: &[f64]) -> bool {
+    let mut z = [0.0f64; 4];
+    let four = v.chunks_exact(4);
+    let rest = four.remainder().iter().fold(0.0, |acc, x| acc + x * 0.0);
+    for c in four {
+        for (z, x) in z.iter_mut().zip(c) {
+            *z += x * 0.0;
+        }
+    }
+    (z[0] + z[1]) + (z[2] + z[3]) + rest == 0.0
+}
+
 /// Rotation by `angle` (rad) about world x.
 pub fn rot_x(angle: f64) -> Matrix3<f64> {
     let (s, c) = angle.sin_cos();
@@ -178,6 +194,25 @@ mod tests {
     use super::*;
     use crate::test_support::rounding_bound;
     use approx::assert_relative_eq;
+
+    #[test]
+    fn all_finite_is_the_per_entry_test() {
+        // Each entry in turn ±inf or NaN among extreme finite values (largest, smallest
+        // subnormal, −0: x·0 stays ±0 and the sums cannot overflow), lengths 0..=9 (every
+        // remainder of the four lanes).
+        let finite = [f64::MAX, -f64::MAX, f64::MIN_POSITIVE * f64::EPSILON, -0.0, 1.0, -3.5, 0.0, 1e300, -1e-300];
+        for n in 0..=finite.len() {
+            let v = &finite[..n];
+            assert!(all_finite(v), "n = {n}");
+            for k in 0..n {
+                for bad in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+                    let mut w = v.to_vec();
+                    w[k] = bad;
+                    assert_eq!(all_finite(&w), w.iter().all(|x| x.is_finite()), "n = {n}, k = {k}, {bad}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn hat_is_the_cross_product_and_vee_inverts_it() {

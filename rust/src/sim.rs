@@ -594,17 +594,7 @@ pub fn run_into<C: Controller + ?Sized>(
             (Cable::Taut, _, _) => return Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
         };
         let x_l = next.load_position();
-        // `v * 0` is ±0 for a finite v and NaN for ±inf or NaN, so the sums are 0 exactly when
-        // every entry is finite (no branch per entry; four independent sums, which the
-        // compiler keeps in vector lanes).
-        const _: () = assert!(STATE_DIM % 4 == 0, "chunks_exact(4) sees every entry");
-        let mut z = [0.0f64; 4];
-        for four in next.to_array().chunks_exact(4) {
-            for (z, v) in z.iter_mut().zip(four) {
-                *z += v * 0.0;
-            }
-        }
-        let finite = (z[0] + z[1]) + (z[2] + z[3]) == 0.0;
+        let finite = crate::math::all_finite(&next.to_array());
         if !finite || x_l.norm() > opts.envelope {
             let reason = if finite {
                 format!("|x_L| = {:.3e} m left the envelope {:.0e} m", x_l.norm(), opts.envelope)

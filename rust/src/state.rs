@@ -127,9 +127,9 @@ macro_rules! flat_layout {
             /// True when every entry is finite.
             #[inline]
             pub fn is_finite(&self) -> bool {
-                // A fold without early exit over the flat copy: branch-free, vectorised (the
-                // chained iterators with `all` cost ~500 instructions per state in batches).
-                self.to_array().iter().fold(true, |ok, x| ok & x.is_finite())
+                // Branch-free over the flat copy (the chained iterators with `all` cost ~500
+                // instructions per state in batches).
+                crate::math::all_finite(&self.to_array())
             }
         }
     };

@@ -331,7 +331,7 @@ def test_bad_arguments_raise_value_errors_that_name_them():
         oq.slack_derivative(p, np.zeros(23), 1.0, np.zeros(3))
     bad = xs.copy()
     bad[12] = 2.0
-    with pytest.raises(ValueError, match=r"R \(state\[12:21\]\)"):
+    with pytest.raises(ValueError, match=r"R \(xs\[12:21\]\)"):     # the argument's name
         oq.to_taut(p, bad)
     on_s = xs.copy()
     on_s[0:3] = suspension(p, xs)[0]
@@ -343,5 +343,5 @@ def test_bad_arguments_raise_value_errors_that_name_them():
         oq.hybrid_step(p, xs, "slack", 1.0, np.zeros(3), -1.0)
     nan = xs.copy()
     nan[4] = np.nan
-    with pytest.raises(ValueError, match=r"state\[4\]"):
+    with pytest.raises(ValueError, match=r"^xs\[4\]"):
         oq.slack_derivative(p, nan, 1.0, np.zeros(3))

@@ -553,10 +553,9 @@ const NEWTON_MAX: usize = 40;
 
 fn orbit(p: &Params, ctrl: &GeometricController, dt: f64, steps: usize, cancel: &Cancel) -> Result<Stability> {
     let lp = Loop { p, ctrl, dt, steps, cancel };
-    let fr = ctrl.reference(0.0);
-    if !fr.is_finite() {
-        return Err(Error::invalid("the flat reference at t = 0", "a non-finite value", "finite"));
-    }
+    // The controllers' own refusal (the same message as `compute` and `reference`: why a
+    // reference can be non-finite, the flat map's convergence included).
+    let fr = ctrl.reference_checked(0.0)?;
     let x0 = TautState { x_l: fr.x_l, v_l: fr.v_l, q: fr.q_d, omega: fr.q_d.cross(&fr.q_d_dot), rot: fr.rot_d, big_omega: fr.omega_d };
     let x0 = x0.project_far()?;
     // Settle onto the orbit for at least 3 s (whole periods), then Newton (chord) steps with

@@ -434,9 +434,8 @@ pub fn run_into<C: Controller + ?Sized>(
     let n = opts.steps()?;
     let check = match (x0, &opts.cable) {
         (HybridState::Taut(s), _) => s.check_manifold(crate::state::MANIFOLD_TOL),
-        (HybridState::Slack(s), Cable::Hybrid(_)) => {
-            crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL).and_then(|_| crate::dynamics::slack::check_cable_reach(p, s))
-        }
+        (HybridState::Slack(s), Cable::Hybrid(_)) => crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL, "state")
+            .and_then(|_| crate::dynamics::slack::check_cable_reach(p, s)),
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
     check?;
@@ -524,6 +523,8 @@ pub fn run_into<C: Controller + ?Sized>(
         if let Some(cb) = &opts.disturbance_fn {
             held = match cb.add_to(held, t, &x) {
                 Ok(e) => e,
+                // An `Invalid` already names the callback, the part and the time (said once).
+                Err(e @ Error::Invalid { .. }) => return Err(Error::Diverged { time: t, step: k, reason: e.to_string() }),
                 Err(e) => return Err(Error::Diverged { time: t, step: k, reason: format!("the disturbance callback failed: {e}") }),
             };
         }

@@ -1,7 +1,8 @@
 //! The slack-cable functions (paper eq. 12-14, the impact map; `equations.md` §3) on flat
 //! `(N, 24)` buffers in the slack layout `x_L v_L x_Q v_Q R(row-major) Ω`, system by system:
-//! every system read and checked, every result checked finite. With `batch`, errors name
-//! `states[i]`.
+//! every system read and checked, every result checked finite. The Python functions call
+//! their slack argument `xs`, and so do their errors (`xs[3]`; with `batch`, `xs[i]: xs[3]`);
+//! [`read_slack`] is for callers whose argument is `state` (`hybrid_step`).
 
 use crate::batch::{check_finite_output, collect_rows, prefix, Inputs};
 use crate::dynamics::impact::impact;
@@ -16,16 +17,27 @@ use nalgebra::Vector3;
 /// to [`MANIFOLD_TOL`].
 pub fn read_slack(states: &[f64], i: usize, batch: bool) -> Result<SlackState> {
     let s = SlackState::from_array(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
-    check_slack(&s, MANIFOLD_TOL).map_err(|e| prefix(e, i, batch))?;
+    check_slack(&s, MANIFOLD_TOL, "state").map_err(|e| prefix(e, i, batch))?;
+    Ok(s)
+}
+
+/// [`read_slack`] for the functions whose argument is `xs`: errors name `xs[3]`, and with
+/// `batch` `xs[i]: xs[3]`.
+fn read_xs(states: &[f64], i: usize, batch: bool) -> Result<SlackState> {
+    let s = SlackState::from_array(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
+    check_slack(&s, MANIFOLD_TOL, "xs").map_err(|e| match e {
+        Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("xs[{i}]: {field}"), value, expected },
+        other => other,
+    })?;
     Ok(s)
 }
 
 /// Reads slack system `i` and refuses a load on the suspension point (the cable direction
 /// `x_L − x_S` is then undefined).
 pub fn read_slack_directed(p: &Params, states: &[f64], i: usize, batch: bool) -> Result<SlackState> {
-    let s = read_slack(states, i, batch)?;
+    let s = read_xs(states, i, batch)?;
     if cable_direction(p, &s).is_none() {
-        let field = if batch { format!("states[{i}]: x_L - x_S") } else { "x_L - x_S".to_string() };
+        let field = if batch { format!("xs[{i}]: x_L - x_S") } else { "x_L - x_S".to_string() };
         let d = cable_vector(p, &s);
         return Err(Error::invalid(
             field,
@@ -66,7 +78,7 @@ enum SlackOrTaut {
 pub fn slack_derivative_rows(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], batch: bool) -> Result<()> {
     map_rows(out, batch, |i| {
         let (f, m) = input(&u, i)?;
-        Ok(SlackOrTaut::Slack(slack_derivative(p, &read_slack(states, i, batch)?, f, &m)))
+        Ok(SlackOrTaut::Slack(slack_derivative(p, &read_xs(states, i, batch)?, f, &m)))
     })
 }
 
@@ -75,7 +87,7 @@ pub fn step_slack_rows(p: &Params, states: &[f64], u: Inputs<'_>, dt: f64, out: 
     crate::error::check_positive("dt", dt)?;
     map_rows(out, batch, |i| {
         let (f, m) = input(&u, i)?;
-        Ok(SlackOrTaut::Slack(step_slack(p, &read_slack(states, i, batch)?, f, &m, dt)))
+        Ok(SlackOrTaut::Slack(step_slack(p, &read_xs(states, i, batch)?, f, &m, dt)))
     })
 }
 
@@ -105,5 +117,5 @@ pub fn impact_rows(p: &Params, states: &[f64], e: f64, out: &mut [f64], impulses
 /// The mechanical energy (J) of every slack system; `out_name` names the output in
 /// allocation errors.
 pub fn slack_energy_rows(p: &Params, states: &[f64], batch: bool, out_name: &str) -> Result<Vec<f64>> {
-    collect_rows(states, batch, out_name, read_slack, |s| [slack_energy(p, s)])
+    collect_rows(states, batch, out_name, read_xs, |s| [slack_energy(p, s)])
 }

@@ -312,7 +312,7 @@ pub fn advance(
     match x {
         HybridState::Taut(s) => s.check_manifold(crate::state::MANIFOLD_TOL)?,
         HybridState::Slack(s) => {
-            super::slack::check_slack(s, crate::state::MANIFOLD_TOL)?;
+            super::slack::check_slack(s, crate::state::MANIFOLD_TOL, "state")?;
             super::slack::check_cable_reach(p, s)?
         }
     }

@@ -120,16 +120,18 @@ pub fn to_taut(p: &Params, s: &SlackState) -> TautState {
 }
 
 /// Checks that a slack state is finite and that `R` is a rotation to `tol`
-/// (`‖RᵀR − I‖` max entry, `det R > 0`); errors name `R (state[12:21])`.
-pub fn check_slack(s: &SlackState, tol: f64) -> Result<()> {
+/// (`‖RᵀR − I‖` max entry, `det R > 0`); errors name the argument `name` as the caller
+/// spells it: `name[3]`, `R (name[12:21])` (`state` for `hybrid_step`, `xs` for the slack
+/// functions).
+pub fn check_slack(s: &SlackState, tol: f64, name: &str) -> Result<()> {
     if !s.is_finite() {
-        check_finite("state", &s.to_array())?;
+        check_finite(name, &s.to_array())?;
     }
     let oe = orthogonality_error(&s.rot);
     let det = s.rot.determinant();
     if oe > tol || det < 0.0 {
         return Err(Error::invalid(
-            "R (state[12:21])",
+            format!("R ({name}[12:21])"),
             format!("|R^T R - I| = {oe:e}, det = {det}"),
             format!("a rotation matrix (to {tol:e})"),
         ));
@@ -284,9 +286,11 @@ mod tests {
     fn slack_states_with_a_bad_rotation_are_refused() {
         let p = Params::paper();
         let mut xs = to_slack(&p, &swinging());
-        assert!(check_slack(&xs, 1e-12).is_ok());
+        assert!(check_slack(&xs, 1e-12, "state").is_ok());
         xs.rot *= 1.01;
-        let e = check_slack(&xs, 1e-6).unwrap_err().to_string();
+        let e = check_slack(&xs, 1e-6, "state").unwrap_err().to_string();
         assert!(e.starts_with("R (state[12:21])"), "{e}");
+        let e = check_slack(&xs, 1e-6, "xs").unwrap_err().to_string();
+        assert!(e.starts_with("R (xs[12:21])"), "{e}");
     }
 }

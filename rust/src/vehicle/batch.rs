@@ -76,7 +76,13 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
         let (y, _) = step_taut_external(p, &s, f, &m, drag, &w(0), &held, h);
         let out = y.to_array();
         if !out.iter().all(|v| v.is_finite()) {
-            return Err(Error::invalid(format!("states[{i}]"), "a non-finite step", "a state the step keeps finite"));
+            // The step overflowed: any of its inputs can be the cause, not the state alone
+            // (the same words as `oq.step`'s `crate::batch` check).
+            return Err(Error::invalid(
+                format!("step of system {i}"),
+                "a non-finite result",
+                "finite (the step overflowed: the inputs (thrust, moment, wind, external, drag) or the state are too large)",
+            ));
         }
         states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(&out);
     }

@@ -147,6 +147,16 @@ impl Rotors {
         }
         // Rank 4 ⇔ B Bᵀ invertible; judged relative to its size so that units do not matter.
         let scale = bbt.diagonal().iter().fold(0.0f64, |m, x| m.max(*x));
+        if !(scale.powi(4).is_finite()) {
+            // Not a layout on one line: entries whose squares (or the test's fourth powers of
+            // them) overflow, which the rank test below cannot judge.
+            let big = positions.iter().flat_map(|p| p.iter()).fold(yaw_coeff, |m, x| m.max(x.abs()));
+            return Err(Error::invalid(
+                "positions and yaw_coeff",
+                format!("entries up to {big:e}"),
+                "sizes whose allocation matrix B B^T can be inverted in f64 (entries below about 1e38, m)",
+            ));
+        }
         let inv = bbt.try_inverse().filter(|_| bbt.determinant().abs() > 1e-12 * scale.powi(4));
         let Some(inv) = inv else {
             return Err(Error::invalid(
@@ -169,7 +179,18 @@ impl Rotors {
         crate::error::check_positive("arm_length", arm_length)?;
         let a = arm_length / 2f64.sqrt();
         let positions = [Vector3::new(a, a, 0.0), Vector3::new(-a, a, 0.0), Vector3::new(-a, -a, 0.0), Vector3::new(a, -a, 0.0)];
-        Rotors::new(&positions, &[1.0, -1.0, 1.0, -1.0], thrust_max, 0.0, yaw_coeff, time_constant)
+        // The layout is fixed: a refused one is refused for its size, which is arm_length's
+        // (and yaw_coeff's, which sets the scale of the yaw column), not for the positions the
+        // caller never gave.
+        Rotors::new(&positions, &[1.0, -1.0, 1.0, -1.0], thrust_max, 0.0, yaw_coeff, time_constant).map_err(|e| match e {
+            Error::Invalid { field, .. } if field.starts_with("positions") => Error::invalid(
+                "arm_length",
+                format!("{arm_length:e} (yaw_coeff = {yaw_coeff:e})"),
+                "a length, m, for which the X layout's allocation matrix B B^T = diag(4, 2 l^2, 2 l^2, 4 yaw_coeff^2) \
+                 can be inverted in f64 (l^2 neither overflowing nor negligible beside 1 and yaw_coeff^2)",
+            ),
+            other => other,
+        })
     }
 
     /// Number of rotors `k`.

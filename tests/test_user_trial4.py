@@ -124,3 +124,69 @@ def test_a_non_finite_disturbance_is_said_once():
     assert msg.count("disturbance callback") == 1, msg
     assert "force_quad at t = 0 s must be finite" in msg, msg
 
+
+# --- a Python trajectory's exception says which row and time it was raised for -------------------
+
+class _Raises:
+    """A Python trajectory that raises from t = 0.5 s on (at rest before)."""
+    period = 10.0
+
+    def derivatives(self, t):
+        if t > 0.5:
+            raise KeyError("boom")
+        return np.zeros((7, 3))
+
+
+def test_a_python_trajectorys_exception_notes_the_batch_row_and_time():
+    b = oq.ControllerBatch(oq.OffsetController(P, _Raises()), 4)
+    states = np.array([oq.paper_initial_state()] * 4)
+    with pytest.raises(KeyError) as e:
+        b.compute(np.array([0.1, 0.2, 0.7, 0.9]), states)      # rows 2 and 3 raise; 2 first
+    notes = getattr(e.value, "__notes__", [])
+    assert any("states[2]" in n and "t = 0.7" in n for n in notes), notes
+
+
+def test_a_python_trajectorys_exception_notes_the_time_in_compute():
+    with pytest.raises(KeyError) as e:
+        oq.OffsetController(P, _Raises()).compute(0.7, oq.paper_initial_state())
+    assert any("t = 0.7" in n for n in getattr(e.value, "__notes__", [])), e.value
+
+
+# --- __setstate__ of the wrong type names state ------------------------------------------------
+
+@pytest.mark.parametrize("bad", [None, 5, "memory", [1, 2, 3]])
+def test_setstate_of_the_wrong_type_names_state(bad):
+    c = oq.OffsetController(P, oq.Circle())
+    with pytest.raises(TypeError, match=r"^state must be a controller memory as __reduce__ gives it"):
+        c.__setstate__(bad)
+    with pytest.raises(TypeError, match=r"^state must be a controller memory as __reduce__ gives it, a list"):
+        oq.ControllerBatch(c, 2).__setstate__(bad if bad != [1, 2, 3] else 5)
+
+
+# --- Wind, Drag, Sensing, Disturbance compare by value ------------------------------------------
+
+VEHICLE_OBJECTS = {
+    "wind constant": lambda: oq.Wind.constant([1.0, 0.0, 0.0]),
+    "wind dryden": lambda: oq.Wind.dryden([1.0, 0.0, 0.0], 0.5, 10.0, seed=3),
+    "drag": lambda: oq.Drag(quad_linear=0.1),
+    "sensing": lambda: oq.Sensing(noise={"x_load": 0.01}, delay=0.002, seed=2),
+    "disturbance sum": lambda: oq.Disturbance.constant(force_quad=[0.1, 0, 0]) + oq.Disturbance.pulse(1.0, 0.5, moment=[0, 0, 0.01]),
+}
+
+
+@pytest.mark.parametrize("name", sorted(VEHICLE_OBJECTS))
+def test_vehicle_objects_compare_by_value(name):
+    import copy
+    import pickle
+    a, b = VEHICLE_OBJECTS[name](), VEHICLE_OBJECTS[name]()
+    assert a == b and pickle.loads(pickle.dumps(a)) == a and copy.deepcopy(a) == a
+    others = [f() for k, f in VEHICLE_OBJECTS.items() if k != name]
+    assert all(a != o for o in others)
+
+
+def test_values_that_differ_compare_unequal():
+    assert oq.Wind.dryden([1.0, 0, 0], 0.5, 10.0, seed=3) != oq.Wind.dryden([1.0, 0, 0], 0.5, 10.0, seed=4)
+    assert oq.Drag(quad_linear=0.1) != oq.Drag(quad_linear=0.2)
+    f = lambda t, s: (np.zeros(3), np.zeros(3), np.zeros(3))      # noqa: E731
+    assert oq.Disturbance.callback(f) == oq.Disturbance.callback(f)
+    assert oq.Disturbance.callback(f) != oq.Disturbance.callback(lambda t, s: f(t, s))

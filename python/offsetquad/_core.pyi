@@ -776,6 +776,7 @@ class Wind:
     @property
     def axes(self) -> Optional[_F64]:
         """Dryden only: the gust axes e_u, e_v, e_w as the columns of a (3, 3) array (world)."""
+    def __eq__(self, value: object, /) -> bool: ...
 
 @final
 class Drag:
@@ -791,6 +792,7 @@ class Drag:
     def forces(self, p: Params, state: ArrayLike, wind: ArrayLike) -> Tuple[_F64, _F64]:
         """`(force_quad (3,) N world, force_load (3,) N world)` at the taut state `state` in the
         air velocity `wind` (3,) m/s."""
+    def __eq__(self, value: object, /) -> bool: ...
 
 
 # ---------------------------------------------------------------------------------------
@@ -821,6 +823,7 @@ class Sensing:
         """Seed of the noise stream."""
     def measure(self, state: ArrayLike, n: int) -> _F64:
         """`n` noisy measurements (n, 24) of the taut `state` (no delay; for checking the noise)."""
+    def __eq__(self, value: object, /) -> bool: ...
 
 
 # ---------------------------------------------------------------------------------------
@@ -860,6 +863,7 @@ class Disturbance:
         """`(force_quad, moment, force_load)` at `t` (s), each (3,) (native terms only)."""
     def __add__(self, value: Disturbance, /) -> Disturbance: ...
     def __radd__(self, value: Disturbance, /) -> Disturbance: ...
+    def __eq__(self, value: object, /) -> bool: ...
 
 
 # ---------------------------------------------------------------------------------------

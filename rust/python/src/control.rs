@@ -100,6 +100,20 @@ fn take_slot(slot: &Option<Slot>) -> Option<PyErr> {
     slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
 }
 
+/// The TypeError of a `__setstate__` whose `state` is not the shape `__reduce__` gives.
+pub(crate) fn bad_state(state: &Any<'_>, shape: &str) -> Fail {
+    type_error(format!("state must be a controller memory as __reduce__ gives it, {shape}, got {}", crate::convert::type_name(state)))
+}
+
+/// A Python callback's exception `e` with a note of what the core was computing when it
+/// raised (from the core's error `res`: the row of a batch and the time).
+pub(crate) fn noted<R>(e: PyErr, res: &offsetquad::Result<R>) -> PyErr {
+    if let Err(offsetquad::Error::Invalid { field, .. }) = res {
+        Python::attach(|py| drop(e.value(py).call_method1("add_note", (format!("raised by the Python callback for {field}"),))));
+    }
+    e
+}
+
 impl PyController {
     /// Takes the exception a Python trajectory or reference raised during a Rust call.
     pub fn take_callback_error(&self) -> Option<PyErr> {
@@ -112,7 +126,7 @@ impl PyController {
         drop(take_slot(slot));
         let out = f();
         match take_slot(slot) {
-            Some(e) => Err(e.into()),
+            Some(e) => Err(noted(e, &out).into()),
             None => Ok(out?),
         }
     }
@@ -244,7 +258,8 @@ impl PyController {
     }
 
     #[doc = pydoc!(Controller.__setstate__)]
-    fn __setstate__(&mut self, state: MemoryState) -> PyResult<()> {
+    fn __setstate__(&mut self, state: &Any<'_>) -> PyResult<()> {
+        let state = state.extract().map_err(|_| bad_state(state, "(W2c or None, (thrust, moment) or None, the 6 errors)"))?;
         let (mem, errors) = unpack_memory("state", state)?;
         self.inner.set_memory(mem, errors);
         Ok(())

@@ -60,7 +60,7 @@ impl PyControllerBatch {
             false => work(inner, false, cancel),
         });
         if let Some(e) = proto.take_callback_error() {
-            return Err(e.into());
+            return Err(super::control::noted(e, &res).into());
         }
         if let Some(e) = signal {
             return Err(e.into());
@@ -120,8 +120,9 @@ impl PyControllerBatch {
     }
 
     #[doc = pydoc!(ControllerBatch.__setstate__)]
-    fn __setstate__(&mut self, state: Vec<MemoryState>) -> PyResult<()> {
-        Ok(self.inner.set_memories(state)?)
+    fn __setstate__(&mut self, state: &Bound<'_, PyAny>) -> PyResult<()> {
+        let rows = state.extract().map_err(|_| super::control::bad_state(state, "a list of one per row"))?;
+        Ok(self.inner.set_memories(rows)?)
     }
 
     #[doc = pydoc!(ControllerBatch.memory)]

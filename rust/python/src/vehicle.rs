@@ -33,6 +33,10 @@ macro_rules! methods {
             fn __repr__(&self) -> String {
                 self.inner.to_string()
             }
+            // Value equality: a pickled copy equals its original.
+            fn __eq__(&self, other: &Any<'_>) -> bool {
+                other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner)
+            }
             $($rest)*
         }
     };
@@ -134,10 +138,6 @@ methods! { PyRotors;
     fn wrench<'py>(&self, py: Python<'py>, thrusts: &Any<'py>) -> PyResult<(f64, Arr<'py>)> {
         let (f, m) = self.inner.wrench_checked(&array(thrusts, "thrusts")?.data())?;
         Ok((f, v3py(py, &m)))
-    }
-
-    fn __eq__(&self, other: &Any<'_>) -> bool {
-        other.cast::<PyRotors>().is_ok_and(|o| o.get().inner == self.inner)
     }
 }
 

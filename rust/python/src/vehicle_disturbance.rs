@@ -124,6 +124,16 @@ impl PyDisturbance {
     fn __repr__(&self) -> String {
         self.inner.describe(self.callback.is_some())
     }
+
+    // Value equality of the terms (a pickled copy equals its original); a callback only
+    // equals the same function object.
+    fn __eq__(&self, other: &Any<'_>) -> bool {
+        let same = |a: &Option<Py<PyAny>>, b: &Option<Py<PyAny>>| match (a, b) {
+            (Some(a), Some(b)) => a.is(b),
+            (a, b) => a.is_none() && b.is_none(),
+        };
+        other.cast::<Self>().is_ok_and(|o| o.get().inner == self.inner && same(&o.get().callback, &self.callback))
+    }
 }
 
 /// `fn(t, state) -> (force_quad, moment, force_load)`, called with the GIL at each sample;

@@ -39,8 +39,8 @@ pub trait Axpy: Sized {
     /// `self + h d`.
     fn axpy(&self, h: f64, d: &Self) -> Self;
 
-    /// RK4's combination `self + a k₁ + b k₂ + b k₃ + a k₄`, summed left to right: the
-    /// chained [`Axpy::axpy`] calls; an override (one pass over the entries) gives the same bits.
+    /// RK4's combination `self + a k₁ + b k₂ + b k₃ + a k₄`, by default summed left to right
+    /// (the chained [`Axpy::axpy`] calls); an override may sum it in one pass over the entries.
     #[inline]
     fn rk4_sum(&self, a: f64, b: f64, k: [&Self; 4]) -> Self {
         self.axpy(a, k[0]).axpy(b, k[1]).axpy(b, k[2]).axpy(a, k[3])
@@ -56,10 +56,13 @@ impl<T: nalgebra::SimdRealField + Copy> Axpy for TautState<T> {
     #[inline(always)]
     fn rk4_sum(&self, a: f64, b: f64, [k1, k2, k3, k4]: [&Self; 4]) -> Self {
         let (a, b): (T, T) = (crate::math::c(a), crate::math::c(b));
-        // Entry by entry ((((x + k₁a) + k₂b) + k₃b) + k₄a), as the chained axpy sums it.
+        // Entry by entry x + ((k₁ + k₄)a + (k₂ + k₃)b): the equal weights summed first, six
+        // operations where the chained axpy's ((((x + k₁a) + k₂b) + k₃b) + k₄a) takes eight
+        // (the same sum, rounded differently: each of the four increments rounds once more
+        // or less, all far below the step's own truncation error). The lane kernel's `rk4_sum`.
         macro_rules! sum {
             ($f:ident) => {
-                self.$f + k1.$f * a + k2.$f * b + k3.$f * b + k4.$f * a
+                self.$f + ((k1.$f + k4.$f) * a + (k2.$f + k3.$f) * b)
             };
         }
         TautState { x_l: sum!(x_l), v_l: sum!(v_l), q: sum!(q), omega: sum!(omega), rot: sum!(rot), big_omega: sum!(big_omega) }

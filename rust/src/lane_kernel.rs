@@ -192,7 +192,6 @@ macro_rules! kernel {
             let g = p.gravity;
             let r = &p.offset;
             let q = &s.q;
-            let b3 = [s.rot[0][2], s.rot[1][2], s.rot[2][2]];
             let q_b = mtv(&s.rot, q);
             let rho = cross(r, &q_b);
             let q_dot = cross(&s.omega, q);
@@ -203,9 +202,10 @@ macro_rules! kernel {
             let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
 
             let (inv_m_l, inv_m_q, inv_len) = (div(one, p.load_mass), div(one, p.quad_mass), div(one, p.cable_length));
+            let thrust_accel = mul(thrust, inv_m_q);
             let inv_mass = add(add(inv_m_l, inv_m_q), dot(&rho, &j_rho));
             // `norm_squared` is `0 + v·v`; adding +0 to a sum of squares (never −0) is exact.
-            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), mul(mul(thrust, dot(q, &b3)), inv_m_q));
+            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), mul(q_b[2], thrust_accel));
             let numerator = sub(sub(first, dot(&q_b, &centripetal)), dot(&rho, &alpha0));
             let tension = div(numerator, inv_mass);
 
@@ -213,15 +213,15 @@ macro_rules! kernel {
             let zero = splat(0.0);
             let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
             let a_l = vsub(&vscale(&vneg(q), mul(tension, inv_m_l)), &e3g);
-            let a_q = vsub(&vscale(&vadd(&vscale(&b3, thrust), &vscale(q, tension)), inv_m_q), &e3g);
-            let a_s = vadd(&a_q, &mv(&s.rot, &vadd(&centripetal, &cross(&big_omega_dot, r))));
-            let q_ddot = vscale(&vsub(&a_l, &a_s), inv_len);
+            let mut body = vadd(&centripetal, &cross(&big_omega_dot, r));
+            body[2] = add(body[2], thrust_accel);
+            let w = mv(&s.rot, &body);
 
             State4 {
                 x_l: s.v_l,
                 v_l: a_l,
                 q: q_dot,
-                omega: cross(q, &q_ddot),
+                omega: vscale(&cross(&w, q), inv_len),
                 rot: [cross(&s.rot[0], &s.big_omega), cross(&s.rot[1], &s.big_omega), cross(&s.rot[2], &s.big_omega)],
                 big_omega: big_omega_dot,
             }
@@ -247,6 +247,32 @@ macro_rules! kernel {
             }
         }
 
+        /// One vector of [`rk4_sum`]: `x + ((d1 + d4) a + (d2 + d3) b)`.
+        $(#[$attr])*
+        fn vsum(x: &V, a: L, b: L, [d1, d2, d3, d4]: [&V; 4]) -> V {
+            vadd(x, &vadd(&vscale(&vadd(d1, d4), a), &vscale(&vadd(d2, d3), b)))
+        }
+
+        /// RK4's combination `s + ((k₁ + k₄) a + (k₂ + k₃) b)` entry by entry (the
+        /// [`crate::integrate::Axpy::rk4_sum`] of a taut state).
+        $(#[$attr])*
+        fn rk4_sum(s: &State4, a: f64, b: f64, [k1, k2, k3, k4]: [&State4; 4]) -> State4 {
+            let (a, b) = (splat(a), splat(b));
+            let (r, [r1, r2, r3, r4]) = (&s.rot, [&k1.rot, &k2.rot, &k3.rot, &k4.rot]);
+            State4 {
+                x_l: vsum(&s.x_l, a, b, [&k1.x_l, &k2.x_l, &k3.x_l, &k4.x_l]),
+                v_l: vsum(&s.v_l, a, b, [&k1.v_l, &k2.v_l, &k3.v_l, &k4.v_l]),
+                q: vsum(&s.q, a, b, [&k1.q, &k2.q, &k3.q, &k4.q]),
+                omega: vsum(&s.omega, a, b, [&k1.omega, &k2.omega, &k3.omega, &k4.omega]),
+                rot: [
+                    vsum(&r[0], a, b, [&r1[0], &r2[0], &r3[0], &r4[0]]),
+                    vsum(&r[1], a, b, [&r1[1], &r2[1], &r3[1], &r4[1]]),
+                    vsum(&r[2], a, b, [&r1[2], &r2[2], &r3[2], &r4[2]]),
+                ],
+                big_omega: vsum(&s.big_omega, a, b, [&k1.big_omega, &k2.big_omega, &k3.big_omega, &k4.big_omega]),
+            }
+        }
+
         /// [`crate::dynamics::taut::rk4_taut`] followed by
         /// [`crate::state::TautState::project_lanes`]: the stepped states and the lanes
         /// whose rotation left the Newton–Schulz range (the caller recomputes them by the
@@ -257,7 +283,7 @@ macro_rules! kernel {
             let k2 = derivative(p, &axpy(s, 0.5 * dt, &k1), thrust, moment);
             let k3 = derivative(p, &axpy(s, 0.5 * dt, &k2), thrust, moment);
             let k4 = derivative(p, &axpy(s, dt, &k3), thrust, moment);
-            let y = axpy(&axpy(&axpy(&axpy(s, dt / 6.0, &k1), dt / 3.0, &k2), dt / 3.0, &k3), dt / 6.0, &k4);
+            let y = rk4_sum(s, dt / 6.0, dt / 3.0, [&k1, &k2, &k3, &k4]);
             project(&y)
         }
 

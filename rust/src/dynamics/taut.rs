@@ -71,16 +71,16 @@ pub fn taut_derivative_of<T: SimdRealField + Copy>(
 /// give the same bits as [`taut_derivative_of`] computing them itself.
 #[derive(Clone, Copy)]
 struct Held<T> {
-    thrust: T,
     /// `M` (with the external moment added).
     moment: Vector3<T>,
     /// `1/m_L + 1/m_Q`, the state-free part of the effective inverse mass.
     inv_masses: T,
-    /// `1/m_Q`, `1/m_L` and `1/L`: the stages multiply by them instead of dividing (a
-    /// division has ~4x a product's latency and sits on the tension -> acceleration chain).
-    inv_m_q: T,
+    /// `1/m_L` and `1/L`: the stages multiply by them instead of dividing (a division has
+    /// ~4x a product's latency and sits on the tension -> acceleration chain).
     inv_m_l: T,
     inv_len: T,
+    /// `f (1/m_Q)`, the thrust's acceleration of the quadrotor.
+    thrust_accel: T,
 }
 
 impl<T: SimdRealField + Copy> Held<T> {
@@ -91,7 +91,8 @@ impl<T: SimdRealField + Copy> Held<T> {
             None => *moment,
         };
         let (inv_m_l, inv_m_q) = (T::one() / p.load_mass, T::one() / p.quad_mass);
-        Held { thrust, moment, inv_masses: inv_m_l + inv_m_q, inv_m_q, inv_m_l, inv_len: T::one() / p.cable_length }
+        let inv_len = T::one() / p.cable_length;
+        Held { moment, inv_masses: inv_m_l + inv_m_q, inv_m_l, inv_len, thrust_accel: thrust * inv_m_q }
     }
 }
 
@@ -103,13 +104,13 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     s: &TautState<T>,
     ext: Option<&[Vector3<T>; 3]>,
 ) -> (TautState<T>, T) {
-    let (thrust, moment) = (u.thrust, &u.moment);
+    let moment = &u.moment;
     let g = p.gravity;
     let r = &p.offset;
     let q = &s.q;
-    let b3 = s.rot.column(2).into_owned();
     // Rᵀq without forming Rᵀ: column i · q as `(R₀ᵢq₀ + R₁ᵢq₁) + R₂ᵢq₂`, the products and sums
-    // of `s.rot.transpose() * q` in the same order (the same bits; the lane kernel's `mtv`).
+    // of `s.rot.transpose() * q` in the same order (the lane kernel's `mtv`). Its z entry is
+    // `q · b3` (`b3 = R e3`, the same products in the same order).
     let q_b = s.rot.tr_mul(q);
     let rho = r.cross(&q_b);
     let q_dot = s.omega.cross(q);
@@ -123,7 +124,7 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     let centripetal = s.big_omega.cross(&s.big_omega.cross(r)); // hat(Ω)² r, body
 
     let inv_mass = u.inv_masses + rho.dot(&j_rho);
-    let mut numerator = p.cable_length * q_dot.norm_squared() - thrust * q.dot(&b3) * u.inv_m_q - q_b.dot(&centripetal) - rho.dot(&alpha0);
+    let mut numerator = p.cable_length * q_dot.norm_squared() - q_b.z * u.thrust_accel - q_b.dot(&centripetal) - rho.dot(&alpha0);
     if let Some([force_quad, _, force_load]) = ext {
         numerator = numerator + q.dot(force_load) / p.load_mass - q.dot(force_quad) / p.quad_mass;
     }
@@ -136,17 +137,26 @@ fn taut_derivative_held<T: SimdRealField + Copy>(
     // − g e3 on z alone: the x and y entries of g e3 are 0·g = +0 (g finite), and x − (+0) = x.
     let mut a_l = -q * (tension * u.inv_m_l);
     a_l.z -= g;
-    let mut a_q = (b3 * thrust + q * tension) * u.inv_m_q;
-    a_q.z -= g;
+    // ω̇ = q × q̈ with L q̈ = a_L − a_S = −T q (1/m_L + 1/m_Q) − (f/m_Q) b3 − R (hat(Ω)² r +
+    // Ω̇ × r) (+ F_L/m_L − F_Q/m_Q): g cancels, q × q = 0 drops the tension, and b3 = R e3
+    // joins the body vector, so ω̇ = (w × q)/L with w = R (hat(Ω)² r + Ω̇ × r + (f/m_Q) e3)
+    // (− F_L/m_L + F_Q/m_Q). The same quantity as `q × ((a_L − a_S)/L)`, rounded differently.
+    let mut body = centripetal + big_omega_dot.cross(r);
+    body.z += u.thrust_accel;
+    let mut w = s.rot * body;
     if let Some([force_quad, _, force_load]) = ext {
         a_l += force_load / p.load_mass;
-        a_q += force_quad / p.quad_mass;
+        w += force_quad / p.quad_mass - force_load / p.load_mass;
     }
-    let a_s = a_q + s.rot * (centripetal + big_omega_dot.cross(r));
-    let q_ddot = (a_l - a_s) * u.inv_len;
 
-    let d =
-        TautState { x_l: s.v_l, v_l: a_l, q: q_dot, omega: q.cross(&q_ddot), rot: rot_hat(&s.rot, &s.big_omega), big_omega: big_omega_dot };
+    let d = TautState {
+        x_l: s.v_l,
+        v_l: a_l,
+        q: q_dot,
+        omega: w.cross(q) * u.inv_len,
+        rot: rot_hat(&s.rot, &s.big_omega),
+        big_omega: big_omega_dot,
+    };
     (d, tension)
 }
 

@@ -642,45 +642,54 @@ fn solve_y<const RECORD: bool>(
     let m_q = p.quad_mass;
     let c = offset_free_y(p, derivs, load);
     let mut y = c;
-    // The frame's intermediates, inlined: a cheap step needs only the offset terms.
-    let mut fr = FrameParts::at(&y, b1d, r);
     let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
-    let (mut last_step, mut last_ratio) = (f64::INFINITY, 1.0);
+    // The last step's length, the contraction over the last two steps (unknown after the
+    // first) and the one before.
+    let (mut step, mut ratio, mut last_ratio) = (f64::INFINITY, 1.0, 1.0);
+    // The previous iterate's frame, for the record only.
+    let mut prev: Option<Frame> = None;
     // The tolerance's scale: ‖y‖ moves from ‖c‖ by the offset terms only (≤ 3 % on the
     // paper's runs), so ‖c‖, once, serves as well as ‖y‖ at every step.
     let scale = f64::EPSILON * c.norm();
-    for k in 0..MAX_CHEAP {
+    // Iteration k makes the frame at y (the k-th iterate; the frame's intermediates, inlined),
+    // tests the stop after step k, and takes step k + 1. Only y and the step lengths carry
+    // over from one iteration to the next (the frame is rebuilt from y), which keeps the
+    // loop's registers few.
+    for k in 0..=MAX_CHEAP {
+        let fr = FrameParts::at(&y, b1d, r);
+        if k > 0 {
+            if RECORD && k <= MAX_PASSES {
+                let (a, b) = (fr.frame(), prev.take().unwrap_or_else(|| fr.frame()));
+                info.change[k - 1] = (a.rot - b.rot).norm();
+                info.omega_change[k - 1] = (a.omega - b.omega).norm();
+            }
+            info.passes = k;
+            // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
+            // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the
+            // paper's runs), the final pass, which is one more step of the same map (its frame
+            // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the
+            // loop may stop one step earlier. (`q`: the larger ratio; both are finite.)
+            let q = if ratio > last_ratio { ratio } else { last_ratio };
+            let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
+            if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
+                return Some((fr.frame(), info));
+            }
+            if (ratio > CHEAP_RATIO && k > 1) || k == MAX_CHEAP {
+                break;
+            }
+        }
+        if RECORD {
+            prev = Some(fr.frame());
+        }
         let y_next = c - stack6(&fr.v2, &fr.v3) * m_q;
-        let step = (y_next - y).norm();
+        let last_step = step;
+        last_ratio = ratio;
+        step = (y_next - y).norm();
         if !step.is_finite() {
             return None;
         }
+        ratio = if k == 0 { 1.0 } else { step / last_step };
         y = y_next;
-        let next = FrameParts::at(&y, b1d, r);
-        if RECORD && k < MAX_PASSES {
-            let (a, b) = (next.frame(), fr.frame());
-            info.change[k] = (a.rot - b.rot).norm();
-            info.omega_change[k] = (a.omega - b.omega).norm();
-        }
-        info.passes = k + 1;
-        fr = next;
-        // The contraction observed over the last two steps (unknown after the first).
-        let ratio = if k == 0 { 1.0 } else { step / last_step };
-        // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
-        // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the paper's
-        // runs), the final pass, which is one more step of the same map (its frame
-        // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the loop
-        // may stop one step earlier.
-        let q = ratio.max(last_ratio);
-        let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
-        if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
-            return Some((fr.frame(), info));
-        }
-        if ratio > CHEAP_RATIO && k > 0 {
-            break;
-        }
-        last_step = step;
-        last_ratio = ratio;
     }
     newton(b1d, r, m_q, &c, y, info)
 }

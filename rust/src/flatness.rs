@@ -1526,4 +1526,48 @@ mod tests {
         });
         assert_eq!(first, flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset));
     }
+
+    mod cheap_steps_tests {
+        //! `solve_y`'s cheap steps against the plain iteration `y ← c − m_Q (w₂, w₃)(y)` written
+        //! out here from `FrameParts::at`: the same iterates, the same record, the same result.
+        use super::*;
+
+        #[test]
+        fn the_cheap_steps_are_the_plain_iteration_with_its_record() {
+            let mut checked = 0;
+            let mut check = |p: &Params, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>| {
+                let (out, info) = flat_reference_with_offset(p, d, b1d, r);
+                if info.jacobians > 0 || info.passes == 0 || !out.is_finite() {
+                    return; // Newton took over (or the fallback): not the cheap steps alone
+                }
+                let load = LoadSide::new(p, d);
+                let c = offset_free_y(p, d, &load);
+                // The iterates y_0 = c, y_k = G(y_{k−1}), k ≤ passes, and their frames.
+                let mut frames = vec![FrameParts::at(&c, b1d, r)];
+                for _ in 0..info.passes {
+                    let f = frames.last().unwrap();
+                    let y = c - stack6(&f.v2, &f.v3) * p.quad_mass;
+                    frames.push(FrameParts::at(&y, b1d, r));
+                }
+                for k in 1..=info.passes.min(MAX_PASSES) {
+                    let (a, b) = (frames[k].frame(), frames[k - 1].frame());
+                    // Bit for bit: the same operations on the same numbers.
+                    assert_eq!(info.change[k - 1].to_bits(), (a.rot - b.rot).norm().to_bits(), "change {k}");
+                    assert_eq!(info.omega_change[k - 1].to_bits(), (a.omega - b.omega).norm().to_bits(), "omega change {k}");
+                }
+                let last = frames[info.passes].frame();
+                assert_eq!(out, final_pass(p, d, &load, b1d, r, &last));
+                checked += 1;
+            };
+            let p = paper_params();
+            let circle = paper_circle();
+            for i in 0..200 {
+                let t = 0.05 * i as f64;
+                check(&p, &circle.derivatives(t), &circle.yaw_direction(t), &p.offset);
+            }
+            random_cases(300, &mut check);
+            // Most cases settle by the cheap steps alone (the paper's circle always does).
+            assert!(checked >= 300, "{checked} cases checked");
+        }
+    }
 }

@@ -642,45 +642,54 @@ fn solve_y<const RECORD: bool>(
     let m_q = p.quad_mass;
     let c = offset_free_y(p, derivs, load);
     let mut y = c;
-    // The frame's intermediates, inlined: a cheap step needs only the offset terms.
-    let mut fr = FrameParts::at(&y, b1d, r);
     let mut info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: true, jacobians: 0 };
-    let (mut last_step, mut last_ratio) = (f64::INFINITY, 1.0);
+    // The last step's length, the contraction over the last two steps (unknown after the
+    // first) and the one before.
+    let (mut step, mut ratio, mut last_ratio) = (f64::INFINITY, 1.0, 1.0);
+    // The previous iterate's frame, for the record only.
+    let mut prev: Option<Frame> = None;
     // The tolerance's scale: ‖y‖ moves from ‖c‖ by the offset terms only (≤ 3 % on the
     // paper's runs), so ‖c‖, once, serves as well as ‖y‖ at every step.
     let scale = f64::EPSILON * c.norm();
-    for k in 0..MAX_CHEAP {
+    // Iteration k makes the frame at y (the k-th iterate; the frame's intermediates, inlined),
+    // tests the stop after step k, and takes step k + 1. Only y and the step lengths carry
+    // over from one iteration to the next (the frame is rebuilt from y), which keeps the
+    // loop's registers few.
+    for k in 0..=MAX_CHEAP {
+        let fr = FrameParts::at(&y, b1d, r);
+        if k > 0 {
+            if RECORD && k <= MAX_PASSES {
+                let (a, b) = (fr.frame(), prev.take().unwrap_or_else(|| fr.frame()));
+                info.change[k - 1] = (a.rot - b.rot).norm();
+                info.omega_change[k - 1] = (a.omega - b.omega).norm();
+            }
+            info.passes = k;
+            // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
+            // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the
+            // paper's runs), the final pass, which is one more step of the same map (its frame
+            // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the
+            // loop may stop one step earlier. (`q`: the larger ratio; both are finite.)
+            let q = if ratio > last_ratio { ratio } else { last_ratio };
+            let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
+            if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
+                return Some((fr.frame(), info));
+            }
+            if (ratio > CHEAP_RATIO && k > 1) || k == MAX_CHEAP {
+                break;
+            }
+        }
+        if RECORD {
+            prev = Some(fr.frame());
+        }
         let y_next = c - stack6(&fr.v2, &fr.v3) * m_q;
-        let step = (y_next - y).norm();
+        let last_step = step;
+        last_ratio = ratio;
+        step = (y_next - y).norm();
         if !step.is_finite() {
             return None;
         }
+        ratio = if k == 0 { 1.0 } else { step / last_step };
         y = y_next;
-        let next = FrameParts::at(&y, b1d, r);
-        if RECORD && k < MAX_PASSES {
-            let (a, b) = (next.frame(), fr.frame());
-            info.change[k] = (a.rot - b.rot).norm();
-            info.omega_change[k] = (a.omega - b.omega).norm();
-        }
-        info.passes = k + 1;
-        fr = next;
-        // The contraction observed over the last two steps (unknown after the first).
-        let ratio = if k == 0 { 1.0 } else { step / last_step };
-        // The error left in y is ~ step · q/(1 − q) for a contraction q. Where the steps
-        // contract fast and evenly (q ≤ FAST_RATIO over the last two steps, as on the paper's
-        // runs), the final pass, which is one more step of the same map (its frame
-        // is this frame: newton_frame_is_the_jets_frame), shrinks it by q again, so the loop
-        // may stop one step earlier.
-        let q = ratio.max(last_ratio);
-        let left = if q <= FAST_RATIO { step * q * q } else { step * ratio };
-        if step <= scale || (ratio < 0.5 && left <= scale * (1.0 - ratio)) {
-            return Some((fr.frame(), info));
-        }
-        if ratio > CHEAP_RATIO && k > 0 {
-            break;
-        }
-        last_step = step;
-        last_ratio = ratio;
     }
     newton(b1d, r, m_q, &c, y, info)
 }
@@ -1516,5 +1525,49 @@ mod tests {
             flat_reference_with_offset(p, d, b1d, r);
         });
         assert_eq!(first, flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset));
+    }
+
+    mod cheap_steps_tests {
+        //! `solve_y`'s cheap steps against the plain iteration `y ← c − m_Q (w₂, w₃)(y)` written
+        //! out here from `FrameParts::at`: the same iterates, the same record, the same result.
+        use super::*;
+
+        #[test]
+        fn the_cheap_steps_are_the_plain_iteration_with_its_record() {
+            let mut checked = 0;
+            let mut check = |p: &Params, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>| {
+                let (out, info) = flat_reference_with_offset(p, d, b1d, r);
+                if info.jacobians > 0 || info.passes == 0 || !out.is_finite() {
+                    return; // Newton took over (or the fallback): not the cheap steps alone
+                }
+                let load = LoadSide::new(p, d);
+                let c = offset_free_y(p, d, &load);
+                // The iterates y_0 = c, y_k = G(y_{k−1}), k ≤ passes, and their frames.
+                let mut frames = vec![FrameParts::at(&c, b1d, r)];
+                for _ in 0..info.passes {
+                    let f = frames.last().unwrap();
+                    let y = c - stack6(&f.v2, &f.v3) * p.quad_mass;
+                    frames.push(FrameParts::at(&y, b1d, r));
+                }
+                for k in 1..=info.passes.min(MAX_PASSES) {
+                    let (a, b) = (frames[k].frame(), frames[k - 1].frame());
+                    // Bit for bit: the same operations on the same numbers.
+                    assert_eq!(info.change[k - 1].to_bits(), (a.rot - b.rot).norm().to_bits(), "change {k}");
+                    assert_eq!(info.omega_change[k - 1].to_bits(), (a.omega - b.omega).norm().to_bits(), "omega change {k}");
+                }
+                let last = frames[info.passes].frame();
+                assert_eq!(out, final_pass(p, d, &load, b1d, r, &last));
+                checked += 1;
+            };
+            let p = paper_params();
+            let circle = paper_circle();
+            for i in 0..200 {
+                let t = 0.05 * i as f64;
+                check(&p, &circle.derivatives(t), &circle.yaw_direction(t), &p.offset);
+            }
+            random_cases(300, &mut check);
+            // Most cases settle by the cheap steps alone (the paper's circle always does).
+            assert!(checked >= 300, "{checked} cases checked");
+        }
     }
 }

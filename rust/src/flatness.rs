@@ -136,13 +136,36 @@ struct LoadSide {
 impl LoadSide {
     #[inline(always)]
     fn new(p: &Params, derivs: &[Vector3<f64>; 7]) -> Self {
+        // q_d = −b, b = a/‖a‖, with a = ẍ_L + g e3 and its derivatives up to order 4 (needs
+        // x_L⁽⁶⁾), in closed form (`unit_to_order_4`: the jets' normalisation written out).
         let ge3 = Vector3::new(0.0, 0.0, p.gravity);
-        // ẍ_L + g e3 and its derivatives up to order 4 (needs x_L⁽⁶⁾).
-        let a = Jet3::<5>::from_derivatives(&core::array::from_fn(|k| derivs[k + 2] + if k == 0 { ge3 } else { Vector3::zeros() }));
-        let q = (-a.normalize()).derivatives();
+        let b = unit_to_order_4(&[derivs[2] + ge3, derivs[3], derivs[4], derivs[5], derivs[6]]);
+        let q = b.map(|bk| -bk);
         let x_s = core::array::from_fn(|n| derivs[n] - q[n] * p.cable_length);
         LoadSide { q, x_s }
     }
+}
+
+/// `b = v/‖v‖` and its derivatives to order 4 from `v, v̇, …, v⁽⁴⁾` (`v = n b`, `n = ‖v‖`,
+/// differentiated k times by Leibniz: `b⁽ᵏ⁾ = (v⁽ᵏ⁾ − Σⱼ₌₁..ₖ C(k,j) n⁽ʲ⁾ b⁽ᵏ⁻ʲ⁾)/n`; and
+/// `n = b·v` with `ḃ·v = n ḃ·b = 0`, so `ṅ = b·v̇` and
+/// `n⁽ᵏ⁾ = Σⱼ₌₀..ₖ₋₁ C(k−1,j) b⁽ʲ⁾·v⁽ᵏ⁻ʲ⁾`). The same derivatives as
+/// `Jet3::normalize` (`load_side_closed_form_is_the_jets_normalisation`) at about half its
+/// operations: 10 dot products and 10 scaled subtractions, no Taylor conversions.
+#[inline(always)]
+fn unit_to_order_4(v: &[Vector3<f64>; 5]) -> [Vector3<f64>; 5] {
+    let n = v[0].norm();
+    let n_inv = n.recip();
+    let b0 = v[0] * n_inv;
+    let n1 = b0.dot(&v[1]);
+    let b1 = (v[1] - b0 * n1) * n_inv;
+    let n2 = b1.dot(&v[1]) + b0.dot(&v[2]);
+    let b2 = (v[2] - b1 * (2.0 * n1) - b0 * n2) * n_inv;
+    let n3 = b2.dot(&v[1]) + 2.0 * b1.dot(&v[2]) + b0.dot(&v[3]);
+    let b3 = (v[3] - b2 * (3.0 * n1) - b1 * (3.0 * n2) - b0 * n3) * n_inv;
+    let n4 = b3.dot(&v[1]) + 3.0 * (b2.dot(&v[2]) + b1.dot(&v[3])) + b0.dot(&v[4]);
+    let b4 = (v[4] - b3 * (4.0 * n1) - b2 * (6.0 * n2) - b1 * (4.0 * n3) - b0 * n4) * n_inv;
+    [b0, b1, b2, b3, b4]
 }
 
 /// One evaluation of the map (R_d, Ω_d) ↦ (R_d, Ω_d, Ω̇_d, f_d) of control.md §1, with the
@@ -1516,5 +1539,76 @@ mod tests {
             flat_reference_with_offset(p, d, b1d, r);
         });
         assert_eq!(first, flat_reference_with_offset(&p, &d, &Vector3::x(), &p.offset));
+    }
+
+    mod rest_tests {
+        //! The map outside its cheap steps: the load side in closed form.
+        use super::*;
+
+        #[test]
+        fn load_side_closed_form_is_the_jets_normalisation() {
+            // `unit_to_order_4` against `Jet3::normalize` on a = ẍ_L + g e3 and its derivatives
+            // (every trajectory kind, random curves and raw derivative stacks, ẍ_L near −g e3).
+            // Sizes: with n = ‖a‖ and ρ = maxₖ (‖a⁽ᵏ⁾‖/n)^(1/k), k = 1..4, the recursions give
+            // |n⁽ᵏ⁾|/n ≤ Aₖ ρᵏ and ‖b⁽ᵏ⁾‖ ≤ Bₖ ρᵏ with A = (1, 3, 13, 87) and
+            // B = (1, 2, 8, 56, 560) (A_k = Σ C(k−1,j) B_j, B_k = 1 + Σ C(k,j) A_j B_{k−j}), and
+            // every term of order k is within that scale. Each side's longest chain to b⁽⁴⁾ is
+            // ≈ 60 ops (the norm 6, then per order its dot products and scaled subtractions;
+            // the jets' Cauchy sums, sqrt, reciprocal, scale and two Taylor conversions are
+            // about as many); factor 2 for the two sides.
+            const B: [f64; 5] = [1.0, 2.0, 8.0, 56.0, 560.0];
+            let mut checked = 0;
+            let mut check = |p: &Params, d: &[Vector3<f64>; 7]| {
+                let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+                let v = [d[2] + ge3, d[3], d[4], d[5], d[6]];
+                let closed = unit_to_order_4(&v);
+                let jets = Jet3::<5>::from_derivatives(&v).normalize().derivatives();
+                let n = v[0].norm();
+                let rho = (1..5).map(|k| (v[k].norm() / n).powf(1.0 / k as f64)).fold(0.0, f64::max);
+                for k in 0..5 {
+                    let err = (closed[k] - jets[k]).amax();
+                    let bound = rounding_bound(60.0, B[k] * rho.powi(k as i32), 2.0);
+                    assert!(err <= bound, "order {k}: {err:e} > {bound:e} for {d:?}");
+                }
+                checked += 1;
+            };
+            let base = paper_params();
+            let trajectories: Vec<Box<dyn Trajectory>> = vec![
+                Box::new(paper_circle()),
+                Box::new(Circle::new(3.0, 0.5)),
+                Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
+                Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
+                Box::new(
+                    crate::fourier::Fourier::new(
+                        4.0,
+                        Vector3::new(0.0, 0.0, 1.0),
+                        vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
+                        vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
+                    )
+                    .unwrap(),
+                ),
+                Box::new(
+                    crate::min_snap::MinSnap::new(
+                        vec![Vector3::zeros(), Vector3::new(2.0, 1.0, 0.5), Vector3::new(3.0, -1.0, 1.0), Vector3::new(0.0, 0.0, 0.0)],
+                        vec![0.0, 2.0, 4.0, 6.0],
+                        true,
+                    )
+                    .unwrap(),
+                ),
+            ];
+            for traj in &trajectories {
+                for i in 0..200 {
+                    check(&base, &traj.derivatives(i as f64 * 0.061));
+                }
+            }
+            random_cases(2000, |p, d, _, _| check(p, d));
+            // ẍ_L within 1 %, 0.1 % of −g e3: n small, ρ large.
+            for s in [0.99, 0.999] {
+                let mut d = paper_circle().derivatives(0.7);
+                d[2] = Vector3::new(0.05 * (1.0 - s), 0.0, -s * base.gravity);
+                check(&base, &d);
+            }
+            assert_eq!(checked, 6 * 200 + 2000 + 2);
+        }
     }
 }

@@ -213,21 +213,6 @@ fn thrust_vector(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, w: &[V
     ]
 }
 
-/// `b = v/‖v‖` and its first two derivatives from `v, v̇, v̈` (`‖v‖ b = v` twice
-/// differentiated: `ṅ = b·v̇`, `ḃ = (v̇ − b ṅ)/n`, `n̈ = ḃ·v̇ + b·v̈`,
-/// `b̈ = (v̈ − 2 ṅ ḃ − b n̈)/n`), with `n = ‖v‖`.
-#[inline(always)]
-fn unit_to_order_2(v0: Vector3<f64>, v1: Vector3<f64>, v2: Vector3<f64>) -> ([Vector3<f64>; 3], f64) {
-    let n = v0.norm();
-    let n_inv = n.recip();
-    let b = v0 * n_inv;
-    let n1 = b.dot(&v1);
-    let b_1 = (v1 - b * n1) * n_inv;
-    let n2 = b_1.dot(&v1) + b.dot(&v2);
-    let b_2 = (v2 - b_1 * (2.0 * n1) - b * n2) * n_inv;
-    ([b, b_1, b_2], n)
-}
-
 /// The map's output from the desired frame, its rates and the thrust, with the load side.
 #[inline(always)]
 fn flat_output(
@@ -256,30 +241,53 @@ fn flat_output(
 
 /// The final pass of [`flat_reference_with_offset`] in closed form: the same map as [`pass`]
 /// at the frame of `fr` (R_d, Ω_d of the y-solver's last iterate, with its offset terms
-/// `(ω×)ⁿ ρ`, n = 2..4, world), with the derivatives of the frame written out to second order
-/// instead of carried by jets. With F⁽ⁿ⁾ (n ≤ 2) from eq. 18: `n = ‖F‖`, `b3 = F/n`,
-/// `ṅ = b3·Ḟ`, `ḃ3 = (Ḟ − b3 ṅ)/n`, `n̈ = ḃ3·Ḟ + b3·F̈`, `b̈3 = (F̈ − 2 ṅ ḃ3 − b3 n̈)/n` (from
-/// `n b3 = F` twice differentiated); the same for `b1 = u/‖u‖`, `u = b1d − b3 (b3·b1d)`;
-/// `b2 = b3 × b1` by the product rule to first order. Ω_d, Ω̇_d as in [`pass`], with two
-/// identities of the orthonormal frame: `b3·ḃ2 = −b2·ḃ3` (b3·b2 = 0 differentiated), so
-/// `Ω_d,1 = −b2·ḃ3` and `Ω̇_d,1 = −(ḃ2·ḃ3 + b2·b̈3)` need no b̈2; and `f_d = F·b3 = ‖F‖`.
+/// `(ω×)ⁿ ρ`, n = 2..4, world), with the derivatives of the frame written out instead of
+/// carried by jets, and only the scalars Ω_d, Ω̇_d need. With F⁽ⁿ⁾ (n ≤ 2) from eq. 18:
+/// `n = ‖F‖`, `b3 = F/n`, `ṅ = b3·Ḟ`, `ḃ3 = (Ḟ − b3 ṅ)/n` and `b̈3 = (F̈ − 2 ṅ ḃ3 − b3 n̈)/n`
+/// (`n b3 = F` differentiated); `b1 = u/m`, `m = ‖u‖`, `u = b1d − b3 k`, `k = b3·b1d`, the
+/// same way; `b2 = b3 × b1`. Then, with the frame orthonormal (`bᵢ·bⱼ = δᵢⱼ`, which removes
+/// every term along the differentiated vector itself) and `ḃᵢ = ω × bᵢ` (ω = R_d Ω_d, so
+/// `ḃᵢ·ḃⱼ = −Ωᵢ Ωⱼ` for i ≠ j):
+/// `Ω₁ = b3·ḃ2 = −b2·ḃ3`, `Ω₂ = b1·ḃ3`, `Ω₃ = b2·ḃ1 = b2·u̇/m = k Ω₁/m` (`u̇ = −(ḃ3 k + b3 k̇)`);
+/// `Ω̇₁ = −(ḃ2·ḃ3 + b2·b̈3) = Ω₂Ω₃ − b2·b̈3`, `Ω̇₂ = ḃ1·ḃ3 + b1·b̈3 = −Ω₁Ω₃ + b1·b̈3`,
+/// `Ω̇₃ = ḃ2·ḃ1 + b2·b̈1 = −Ω₁Ω₂ + b2·b̈1`, with `b2·b̈3 = (b2·F̈ + 2ṅ Ω₁)/n`,
+/// `b1·b̈3 = (b1·F̈ − 2ṅ Ω₂)/n`, `b2·b̈1 = (b2·ü − 2ṁ Ω₃)/m`, `ṁ = b1·u̇ = −k Ω₂` and
+/// `b2·ü = −(k b2·b̈3 − 2k̇ Ω₁)`; `f_d = F·b3 = ‖F‖`. (No b̈3, ḃ1, b̈1 or ḃ2 vector.)
 #[inline(always)]
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
     let [f0, f1, f2] = thrust_vector(p, derivs, load, &fr.w);
-    // b3 and its derivatives.
-    let ([b3, b3_1, b3_2], n) = unit_to_order_2(f0, f1, f2);
-    // u = b1d − b3 k, k = b3·b1d, and b1 = u/‖u‖.
-    let (k0, k1, k2) = (b3.dot(b1d), b3_1.dot(b1d), b3_2.dot(b1d));
+    let n = f0.norm();
+    let n_inv = n.recip();
+    let b3 = f0 * n_inv;
+    let n1 = b3.dot(&f1);
+    let b3_1 = (f1 - b3 * n1) * n_inv;
+    let k0 = b3.dot(b1d);
     let u0 = b1d - b3 * k0;
-    let u1 = -(b3_1 * k0 + b3 * k1);
-    let u2 = -(b3_2 * k0 + b3_1 * (2.0 * k1) + b3 * k2);
-    let ([b1, b1_1, b1_2], _) = unit_to_order_2(u0, u1, u2);
+    let m = u0.norm();
+    let m_inv = m.recip();
+    let b1 = u0 * m_inv;
     let b2 = b3.cross(&b1);
-    let b2_1 = b3_1.cross(&b1) + b3.cross(&b1_1);
+    let w1 = -b2.dot(&b3_1);
+    let w2 = b1.dot(&b3_1);
+    let w3 = k0 * w1 * m_inv;
+    let k1 = b3_1.dot(b1d);
+    let b2_b3_2 = (b2.dot(&f2) + 2.0 * n1 * w1) * n_inv;
+    let b1_b3_2 = (b1.dot(&f2) - 2.0 * n1 * w2) * n_inv;
+    let b2_u2 = -(k0 * b2_b3_2 - 2.0 * k1 * w1);
+    let m1 = -(k0 * w2);
+    let b2_b1_2 = (b2_u2 - 2.0 * m1 * w3) * m_inv;
     let rot_d = Matrix3::from_columns(&[b1, b2, b3]);
-    let omega_d = Vector3::new(-b2.dot(&b3_1), b1.dot(&b3_1), b2.dot(&b1_1));
-    let omega_d_dot = Vector3::new(-(b2_1.dot(&b3_1) + b2.dot(&b3_2)), b1_1.dot(&b3_1) + b1.dot(&b3_2), b2_1.dot(&b1_1) + b2.dot(&b1_2));
+    let omega_d = Vector3::new(w1, w2, w3);
+    let omega_d_dot = Vector3::new(w2 * w3 - b2_b3_2, b1_b3_2 - w1 * w3, b2_b1_2 - w1 * w2);
     flat_output(derivs, load, r, rot_d, omega_d, omega_d_dot, n)
+}
+
+/// The explicit map of r = 0 (no offset terms): [`final_pass`] with w = 0, the closed form of
+/// the pass of jets that [`fixed_point`] starts from (`zero_offset_closed_form_is_the_pass_of_jets`).
+#[inline(always)]
+fn zero_offset_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>) -> FlatReference {
+    let zero = Vector3::zeros();
+    final_pass(p, derivs, load, b1d, &zero, &Frame { rot: Matrix3::identity(), omega: zero, w: [zero; 3] })
 }
 
 /// The flat map of control.md §1 (Lemma 1, eq. 15-18 with eq. 17 fixed), with the
@@ -310,7 +318,8 @@ pub fn flat_reference_with_offset(
 ) -> (FlatReference, FixedPointInfo) {
     let load = LoadSide::new(p, derivs);
     if *r == Vector3::zeros() {
-        return fixed_point(p, derivs, &load, b1d, r);
+        let info = FixedPointInfo { passes: 0, change: [0.0; MAX_PASSES], omega_change: [0.0; MAX_PASSES], newton: false, jacobians: 0 };
+        return (zero_offset_pass(p, derivs, &load, b1d), info);
     }
     match solve_y::<true>(p, derivs, &load, b1d, r) {
         Some((fr, info)) => (final_pass(p, derivs, &load, b1d, r, &fr), info),
@@ -339,7 +348,7 @@ fn refuse_unconverged((mut fr, info): (FlatReference, FixedPointInfo)) -> (FlatR
 /// [`flat_reference_with_offset`] without the solver's record: the same reference, bit for
 /// bit, a little faster (the controllers' feed-forward and its table use it). Allocation-free.
 pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> FlatReference {
-    // The steps of `flat_reference_with_offset` (the r = 0 one is `fixed_point`'s first pass)
+    // The steps of `flat_reference_with_offset` (the r = 0 one is `zero_offset_pass`)
     // returning the reference alone: a (reference, record) pair cost two copies per call.
     // Compiled for AVX2 too, chosen at run time (the same bits: `crate::multiversion`;
     // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map).
@@ -347,9 +356,8 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
         #[inline(always)]
         || {
             let load = LoadSide::new(p, derivs);
-            let zero = Vector3::zeros();
-            if *r == zero {
-                return pass(p, derivs, &load, b1d, &zero, &Matrix3::identity(), &zero);
+            if *r == Vector3::zeros() {
+                return zero_offset_pass(p, derivs, &load, b1d);
             }
             match solve_y::<false>(p, derivs, &load, b1d, r) {
                 Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
@@ -1188,10 +1196,12 @@ mod tests {
         // 0.3 and 0.5 Hz, hover, Lissajous, Fourier, minimum snap), the paper's two offsets,
         // random models, offsets, curves and raw derivative stacks, and near-singular headings
         // (b1d 0.1°-1° from b3, ‖u‖ = ‖b3 × b1d‖ down to ~2e-3) and thrusts (ẍ_L within 1 %
-        // of −g e3). The two differ by rounding only. Their longest chain (to Ω̇_d): ‖F‖, b3, ṅ,
-        // ḃ3, n̈, b̈3 (≈ 23 ops), k and u to order 2 (12), b1 and its derivatives (23), b2 to
-        // order 2 (11), the Ω̇ dots (7): ≈ 80 ops a side, of the jets' recursions about as many;
-        // factor 2 for the two sides. Sizes: b's are unit; ḃ ≤ s1 = ‖Ḟ‖/(‖F‖ ‖u‖), b̈ ≤ s2 =
+        // of −g e3). The two differ by rounding only. The jets' longest chain (to Ω̇_d): ‖F‖, b3,
+        // ṅ, ḃ3, n̈, b̈3 (≈ 23 ops), k and u to order 2 (12), b1 and its derivatives (23), b2 to
+        // order 2 (11), the Ω̇ dots (7): ≈ 80 ops; `final_pass`'s scalar chain is shorter (‖F‖,
+        // b3, ṅ, ḃ3, k, u, ‖u‖, b1, b2, Ω, b2·b̈3, b2·ü, b2·b̈1, Ω̇: ≈ 50), and the identities it
+        // uses (bᵢ·bⱼ = δᵢⱼ, ḃᵢ = ω × bᵢ) hold for the computed frame to a few ops on the same
+        // scales, so 80 bounds it too; factor 2 for the two sides. Sizes: b's are unit; ḃ ≤ s1 = ‖Ḟ‖/(‖F‖ ‖u‖), b̈ ≤ s2 =
         // ‖F̈‖/(‖F‖ ‖u‖) + 3 s1² (the 1/‖u‖ of b1 = u/‖u‖ enters each order); Ω_d is on the scale
         // s1, Ω̇_d on s2 + s1². The offset terms differ by the rounding of R hat(Ω)ⁿ r against
         // (ω×)ⁿ ρ (≤ 4n + 5 ops on ‖Ω‖ⁿ ‖r‖), through m_Q/‖F‖ into b3: inside the same bound,
@@ -1609,6 +1619,79 @@ mod tests {
                 check(&base, &d);
             }
             assert_eq!(checked, 6 * 200 + 2000 + 2);
+        }
+
+        #[test]
+        fn zero_offset_closed_form_is_the_pass_of_jets() {
+            // The r = 0 map (`zero_offset_pass`: `final_pass` with no offset terms) against the
+            // pass of jets (`fixed_point`'s, which is the whole map at r = 0), on every
+            // trajectory kind, random models, curves, raw derivative stacks and headings, and
+            // near-singular headings and thrusts: rounding only, with the bound (and its
+            // derivation) of `closed_form_final_pass_is_the_pass_of_jets`.
+            let zero = Vector3::zeros();
+            let mut checked = 0;
+            let mut check = |p: &Params, d: &[Vector3<f64>; 7], b1d: &Vector3<f64>| {
+                let (a, info) = flat_reference_with_offset(p, d, b1d, &zero);
+                let (b, _) = flat_reference_fixed_point(p, d, b1d, &zero);
+                assert_eq!(info.passes, 0);
+                let ge3 = Vector3::new(0.0, 0.0, p.gravity);
+                let load = LoadSide::new(p, d);
+                let f = [
+                    (load.x_s[2] + ge3) * p.quad_mass + (d[2] + ge3) * p.load_mass,
+                    load.x_s[3] * p.quad_mass + d[3] * p.load_mass,
+                    load.x_s[4] * p.quad_mass + d[4] * p.load_mass,
+                ];
+                let b3 = f[0].normalize();
+                let m = (b1d - b3 * b3.dot(b1d)).norm();
+                let s1 = f[1].norm() / (f[0].norm() * m);
+                let s2 = f[2].norm() / (f[0].norm() * m) + 3.0 * s1 * s1;
+                let tol = |scale: f64| rounding_bound(80.0, scale, 2.0);
+                let e = [
+                    ((a.rot_d - b.rot_d).amax(), tol(1.0)),
+                    ((a.omega_d - b.omega_d).amax(), tol(1.0 + s1)),
+                    ((a.omega_d_dot - b.omega_d_dot).amax(), tol(1.0 + s2 + s1 * s1)),
+                    ((a.thrust_d - b.thrust_d).abs(), tol(f[0].norm())),
+                ];
+                for (i, (err, bound)) in e.into_iter().enumerate() {
+                    assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?}");
+                }
+                assert_eq!((a.x_q, a.q_d, a.q_d_dot, a.q_d_ddot), (b.x_q, b.q_d, b.q_d_dot, b.q_d_ddot));
+                checked += 1;
+            };
+            let base = paper_params();
+            let trajectories: Vec<Box<dyn Trajectory>> = vec![
+                Box::new(paper_circle()),
+                Box::new(Circle::new(3.0, 0.5)),
+                Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
+                Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
+                Box::new(
+                    crate::fourier::Fourier::new(
+                        4.0,
+                        Vector3::new(0.0, 0.0, 1.0),
+                        vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
+                        vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
+                    )
+                    .unwrap(),
+                ),
+            ];
+            for traj in &trajectories {
+                for i in 0..100 {
+                    let t = i as f64 * 0.061;
+                    check(&base, &traj.derivatives(t), &traj.yaw_direction(t));
+                }
+            }
+            random_cases(2000, |p, d, b1d, _| check(p, d, b1d));
+            let hover = Hover { point: Vector3::zeros() }.derivatives(0.0);
+            for deg in [89.0f64, 89.5, 89.9] {
+                let th = deg.to_radians();
+                let b1d = Vector3::new(th.cos(), 0.0, th.sin());
+                let mut d = paper_circle().derivatives(0.7);
+                check(&base, &d, &b1d);
+                d[2] = Vector3::new(0.05, 0.0, -0.99 * base.gravity);
+                check(&base, &d, &Vector3::x());
+                check(&base, &hover, &b1d);
+            }
+            assert_eq!(checked, 5 * 100 + 2000 + 9);
         }
     }
 }

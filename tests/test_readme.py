@@ -86,6 +86,7 @@ RESULT_LIKE = re.compile(r"""
 #: derived constants, not outputs. Each entry must still occur (a stale entry fails).
 ALLOWED = [
     ("README.md", "m_L 0.087 kg"),                                  # Table II
+    ("README.md", "Python ≥ 3.10"),                                 # pyproject's requires-python (an input)
     ("README.md", "exceed 5 % of the hover thrust"),                # the alternation threshold
     ("README.md", "1 % threshold instead of 5 %"),
     ("README.md", "(`e^{−40}` = 4e-18)"),                           # arithmetic

@@ -73,9 +73,10 @@ fn model_arg(p: &Par, model: Opt) -> PyResult<offsetquad::Params> {
 
 /// A taut `(24,)` state argument, checked to lie on the manifold to `MANIFOLD_TOL`.
 pub fn read_taut_state(s: &Any) -> PyResult<TautState> {
-    // The usual argument, a C-contiguous float64 array of shape (24,), read without a buffer;
-    // anything else (conversions, the shape error) through `fixed`, as before.
-    let x = match s.cast::<PyArray1<f64>>().ok().and_then(crate::convert::small_vector::<STATE_DIM>) {
+    // The usual argument, a C-contiguous float64 np.ndarray of shape (24,), read without a
+    // buffer after a pointer test of its type and dtype; anything else (subclasses, other
+    // dtypes and layouts, the shape error) through `fixed`, as before.
+    let x = match crate::convert::small_vector::<STATE_DIM>(s) {
         Some(a) => TautState::from_array(&a),
         // 24 entries either way; check_manifold refuses a non-finite one with from_slice's error.
         None => TautState::from_array(&fixed(s, "state", &[STATE_DIM])?),

@@ -200,17 +200,21 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     Ok(Arr { inner: ArrInner::Owned(v), shape })
 }
 
-/// The `N` entries of a C-contiguous float64 vector of length `N` (None for another one),
-/// copied without a buffer: what numpy's safe `to_vec` does, into an array on the stack.
+/// The `N` entries of `obj` when it is exactly an `np.ndarray` (not a subclass) of shape
+/// `(N,)`, C-contiguous, with NumPy's own float64 descriptor (None for anything else: the
+/// caller's general path reads it), copied without a buffer: a pointer test of the type and
+/// of the dtype instead of numpy's typed cast (its `PyArray_Check` and dtype equivalence).
 #[allow(unsafe_code)]
-pub fn small_vector<const N: usize>(a: &Bound<'_, numpy::PyArray1<f64>>) -> Option<[f64; N]> {
-    if a.len() != N || !a.is_c_contiguous() {
+pub fn small_vector<const N: usize>(obj: &Any<'_>) -> Option<[f64; N]> {
+    let a = obj.cast_exact::<PyUntypedArray>().ok()?;
+    if a.shape() != [N] || !a.is_c_contiguous() || !a.dtype().is(numpy::dtype::<f64>(obj.py())) {
         return None;
     }
-    // SAFETY: as in numpy's `to_vec` (`as_slice`, then a copy): the slice lives only for the
-    // copy, made holding the GIL and calling no Python code, so nothing can resize or free
-    // the array meanwhile (a write by code running without the GIL would race `to_vec` too).
-    <[f64; N]>::try_from(unsafe { a.as_slice() }.ok()?).ok()
+    // SAFETY: `a` is an ndarray of float64 (its type and dtype checked above), so the typed
+    // view is what numpy's own cast would give; then as in numpy's `to_vec` (`as_slice`, then
+    // a copy): the slice lives only for the copy, made holding the GIL and calling no Python
+    // code, so nothing can resize or free the array meanwhile.
+    <[f64; N]>::try_from(unsafe { a.cast_unchecked::<numpy::PyArray1<f64>>().as_slice() }.ok()?).ok()
 }
 
 /// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].

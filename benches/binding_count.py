@@ -14,6 +14,7 @@ profile, not the fast flags, for numbers to compare with).
 
 from __future__ import annotations
 
+import os
 import re
 import subprocess
 import sys
@@ -50,9 +51,12 @@ def total(name: str, n: int) -> int:
     """Instructions of one Python run of `n` calls (callgrind's 'Collected' line)."""
     setup, call = CALLS[name]
     code = f"{SETUP}\n{setup}\nfor _ in range({n}):\n    {call}\n"
+    # A fixed hash seed: with a random one, the start-up's count moves by millions between
+    # the two runs (dict and set layouts), which is over a hundred instructions per call.
+    env = {**os.environ, "PYTHONHASHSEED": "0"}
     with tempfile.TemporaryDirectory() as tmp:
         out = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={tmp}/cg.out",
-                              sys.executable, "-c", code], capture_output=True, text=True, check=True).stderr
+                              sys.executable, "-c", code], capture_output=True, text=True, check=True, env=env).stderr
     m = re.search(r"Collected\s*:\s*(\d+)", out)
     if not m:
         raise RuntimeError(f"no 'Collected' line in valgrind's output for {name}:\n{out}")

@@ -239,6 +239,38 @@ fn flat_output(
     }
 }
 
+/// The frame to first order from F = `f0` and Ḟ = `f1`: `b3 = F/n` (n = ‖F‖), `ḃ3 = (Ḟ − b3 s)/n`
+/// (s = b3·Ḟ), `b1 = u/m` with `u = b1d − b3 k` (k = b3·b1d, m = ‖u‖), `b2 = b3 × b1`, one
+/// division per norm; shared by the cheap steps ([`FrameParts::at`]) and [`final_pass`].
+struct FirstOrder {
+    n: f64,
+    n_inv: f64,
+    b3: Vector3<f64>,
+    s: f64,
+    b3_dot: Vector3<f64>,
+    k: f64,
+    m: f64,
+    m_inv: f64,
+    b1: Vector3<f64>,
+    b2: Vector3<f64>,
+}
+
+#[inline(always)]
+fn first_order(f0: &Vector3<f64>, f1: &Vector3<f64>, b1d: &Vector3<f64>) -> FirstOrder {
+    let n = f0.norm();
+    let n_inv = n.recip();
+    let b3 = f0 * n_inv;
+    let s = b3.dot(f1);
+    let b3_dot = (f1 - b3 * s) * n_inv;
+    let k = b3.dot(b1d);
+    let u = b1d - b3 * k;
+    let m = u.norm();
+    let m_inv = m.recip();
+    let b1 = u * m_inv;
+    let b2 = b3.cross(&b1);
+    FirstOrder { n, n_inv, b3, s, b3_dot, k, m, m_inv, b1, b2 }
+}
+
 /// The final pass of [`flat_reference_with_offset`] in closed form: the same map as [`pass`]
 /// at the frame of `fr` (R_d, Ω_d of the y-solver's last iterate, with its offset terms
 /// `(ω×)ⁿ ρ`, n = 2..4, world), with the derivatives of the frame written out instead of
@@ -256,17 +288,7 @@ fn flat_output(
 #[inline(always)]
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
     let [f0, f1, f2] = thrust_vector(p, derivs, load, &fr.w);
-    let n = f0.norm();
-    let n_inv = n.recip();
-    let b3 = f0 * n_inv;
-    let n1 = b3.dot(&f1);
-    let b3_1 = (f1 - b3 * n1) * n_inv;
-    let k0 = b3.dot(b1d);
-    let u0 = b1d - b3 * k0;
-    let m = u0.norm();
-    let m_inv = m.recip();
-    let b1 = u0 * m_inv;
-    let b2 = b3.cross(&b1);
+    let FirstOrder { n, n_inv, b3, s: n1, b3_dot: b3_1, k: k0, m: _, m_inv, b1, b2 } = first_order(&f0, &f1, b1d);
     let w1 = -b2.dot(&b3_1);
     let w2 = b1.dot(&b3_1);
     let w3 = k0 * w1 * m_inv;
@@ -468,17 +490,7 @@ impl FrameParts {
         let f0 = Vector3::new(y[0], y[1], y[2]);
         let f1 = Vector3::new(y[3], y[4], y[5]);
         // One division per norm (the cheap steps of `solve_y` call this ~6 times per map).
-        let n = f0.norm();
-        let n_inv = n.recip();
-        let b3 = f0 * n_inv;
-        let s = b3.dot(&f1);
-        let b3_dot = (f1 - b3 * s) * n_inv;
-        let k = b3.dot(b1d);
-        let u = b1d - b3 * k;
-        let m = u.norm();
-        let m_inv = m.recip();
-        let b1 = u * m_inv;
-        let b2 = b3.cross(&b1);
+        let FirstOrder { n, n_inv: _, b3, s, b3_dot, k, m, m_inv, b1, b2 } = first_order(&f0, &f1, b1d);
         let p = b2.dot(&b3_dot);
         let yaw = -k * p * m_inv;
         let omega = b3.cross(&b3_dot) + b3 * yaw;
@@ -847,6 +859,57 @@ mod tests {
     /// The circle of eq. 41, A = 3 m, f = 0.3 Hz.
     fn paper_circle() -> Circle {
         Circle::new(3.0, 0.3)
+    }
+
+    /// One trajectory of every native kind (the paper's circle, a faster circle, a hover, a
+    /// figure eight, a Fourier series and a closed MinSnap through four points).
+    fn trajectory_kinds() -> Vec<Box<dyn Trajectory>> {
+        vec![
+            Box::new(paper_circle()),
+            Box::new(Circle::new(3.0, 0.5)),
+            Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
+            Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
+            Box::new(
+                crate::fourier::Fourier::new(
+                    4.0,
+                    Vector3::new(0.0, 0.0, 1.0),
+                    vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
+                    vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
+                )
+                .unwrap(),
+            ),
+            Box::new(
+                crate::min_snap::MinSnap::new(
+                    vec![Vector3::zeros(), Vector3::new(2.0, 1.0, 0.5), Vector3::new(3.0, -1.0, 1.0), Vector3::new(0.0, 0.0, 0.0)],
+                    vec![0.0, 2.0, 4.0, 6.0],
+                    true,
+                )
+                .unwrap(),
+            ),
+        ]
+    }
+
+    /// The closed-form final pass against the pass of jets (`closed_form_final_pass_is_the_pass_of_jets`
+    /// derives it): 80 ops, factor 2 for the two sides, on the scale `scale`.
+    fn final_pass_tol(scale: f64) -> f64 {
+        rounding_bound(80.0, scale, 2.0)
+    }
+
+    /// The differences of R_d, Ω_d, Ω̇_d and f_d between `a` and `b` with their bounds
+    /// ([`final_pass_tol`]) at the thrust vector's
+    /// derivatives `f` (F, Ḟ, F̈) and heading `b1d`: b's unit, ḃ ≤ s1 = ‖Ḟ‖/(‖F‖ ‖u‖), b̈ ≤ s2 =
+    /// ‖F̈‖/(‖F‖ ‖u‖) + 3 s1² (u = b1d across b3), Ω_d on s1, Ω̇_d on s2 + s1², f_d on ‖F‖.
+    fn final_pass_errors(a: &FlatReference, b: &FlatReference, f: &[Vector3<f64>; 3], b1d: &Vector3<f64>) -> [(f64, f64); 4] {
+        let b3 = f[0].normalize();
+        let m = (b1d - b3 * b3.dot(b1d)).norm();
+        let s1 = f[1].norm() / (f[0].norm() * m);
+        let s2 = f[2].norm() / (f[0].norm() * m) + 3.0 * s1 * s1;
+        [
+            ((a.rot_d - b.rot_d).amax(), final_pass_tol(1.0)),
+            ((a.omega_d - b.omega_d).amax(), final_pass_tol(1.0 + s1)),
+            ((a.omega_d_dot - b.omega_d_dot).amax(), final_pass_tol(1.0 + s2 + s1 * s1)),
+            ((a.thrust_d - b.thrust_d).abs(), final_pass_tol(f[0].norm())),
+        ]
     }
 
     const TIMES: [f64; 4] = [0.0, 0.9, 2.1, 3.3];
@@ -1230,19 +1293,8 @@ mod tests {
                     (load.x_s[3] - fr.w[1]) * p.quad_mass + d[3] * p.load_mass,
                     (load.x_s[4] - fr.w[2]) * p.quad_mass + d[4] * p.load_mass,
                 ];
-                let b3 = f[0].normalize();
-                let m = (b1d - b3 * b3.dot(b1d)).norm();
-                let s1 = f[1].norm() / (f[0].norm() * m);
-                let s2 = f[2].norm() / (f[0].norm() * m) + 3.0 * s1 * s1;
-                let tol = |scale: f64| rounding_bound(80.0, scale, 2.0);
-                let e = [
-                    ((a.rot_d - b.rot_d).amax(), tol(1.0)),
-                    ((a.omega_d - b.omega_d).amax(), tol(1.0 + s1)),
-                    ((a.omega_d_dot - b.omega_d_dot).amax(), tol(1.0 + s2 + s1 * s1)),
-                    ((a.thrust_d - b.thrust_d).abs(), tol(f[0].norm())),
-                    ((a.x_q - b.x_q).amax(), tol(r.norm()) + tol(load.x_s[0].amax())),
-                ];
-                for (i, (err, bound)) in e.into_iter().enumerate() {
+                let x_q = ((a.x_q - b.x_q).amax(), final_pass_tol(r.norm()) + final_pass_tol(load.x_s[0].amax()));
+                for (i, (err, bound)) in final_pass_errors(&a, &b, &f, b1d).into_iter().chain([x_q]).enumerate() {
                     assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?} {r:?}");
                 }
             }
@@ -1250,29 +1302,7 @@ mod tests {
         };
         let base = paper_params();
         let offsets = [base.offset, Vector3::new(0.0, 0.0, -0.05)];
-        let trajectories: Vec<Box<dyn Trajectory>> = vec![
-            Box::new(paper_circle()),
-            Box::new(Circle::new(3.0, 0.5)),
-            Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
-            Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
-            Box::new(
-                crate::fourier::Fourier::new(
-                    4.0,
-                    Vector3::new(0.0, 0.0, 1.0),
-                    vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
-                    vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
-                )
-                .unwrap(),
-            ),
-            Box::new(
-                crate::min_snap::MinSnap::new(
-                    vec![Vector3::zeros(), Vector3::new(2.0, 1.0, 0.5), Vector3::new(3.0, -1.0, 1.0), Vector3::new(0.0, 0.0, 0.0)],
-                    vec![0.0, 2.0, 4.0, 6.0],
-                    true,
-                )
-                .unwrap(),
-            ),
-        ];
+        let trajectories = trajectory_kinds();
         let mut solved = 0;
         for traj in &trajectories {
             for r in &offsets {
@@ -1636,29 +1666,7 @@ mod tests {
                 checked += 1;
             };
             let base = paper_params();
-            let trajectories: Vec<Box<dyn Trajectory>> = vec![
-                Box::new(paper_circle()),
-                Box::new(Circle::new(3.0, 0.5)),
-                Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
-                Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
-                Box::new(
-                    crate::fourier::Fourier::new(
-                        4.0,
-                        Vector3::new(0.0, 0.0, 1.0),
-                        vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
-                        vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
-                    )
-                    .unwrap(),
-                ),
-                Box::new(
-                    crate::min_snap::MinSnap::new(
-                        vec![Vector3::zeros(), Vector3::new(2.0, 1.0, 0.5), Vector3::new(3.0, -1.0, 1.0), Vector3::new(0.0, 0.0, 0.0)],
-                        vec![0.0, 2.0, 4.0, 6.0],
-                        true,
-                    )
-                    .unwrap(),
-                ),
-            ];
+            let trajectories = trajectory_kinds();
             for traj in &trajectories {
                 for i in 0..200 {
                     check(&base, &traj.derivatives(i as f64 * 0.061));
@@ -1694,39 +1702,14 @@ mod tests {
                     load.x_s[3] * p.quad_mass + d[3] * p.load_mass,
                     load.x_s[4] * p.quad_mass + d[4] * p.load_mass,
                 ];
-                let b3 = f[0].normalize();
-                let m = (b1d - b3 * b3.dot(b1d)).norm();
-                let s1 = f[1].norm() / (f[0].norm() * m);
-                let s2 = f[2].norm() / (f[0].norm() * m) + 3.0 * s1 * s1;
-                let tol = |scale: f64| rounding_bound(80.0, scale, 2.0);
-                let e = [
-                    ((a.rot_d - b.rot_d).amax(), tol(1.0)),
-                    ((a.omega_d - b.omega_d).amax(), tol(1.0 + s1)),
-                    ((a.omega_d_dot - b.omega_d_dot).amax(), tol(1.0 + s2 + s1 * s1)),
-                    ((a.thrust_d - b.thrust_d).abs(), tol(f[0].norm())),
-                ];
-                for (i, (err, bound)) in e.into_iter().enumerate() {
+                for (i, (err, bound)) in final_pass_errors(&a, &b, &f, b1d).into_iter().enumerate() {
                     assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?}");
                 }
                 assert_eq!((a.x_q, a.q_d, a.q_d_dot, a.q_d_ddot), (b.x_q, b.q_d, b.q_d_dot, b.q_d_ddot));
                 checked += 1;
             };
             let base = paper_params();
-            let trajectories: Vec<Box<dyn Trajectory>> = vec![
-                Box::new(paper_circle()),
-                Box::new(Circle::new(3.0, 0.5)),
-                Box::new(Hover { point: Vector3::new(1.0, -2.0, 0.5) }),
-                Box::new(Lissajous::figure8(Vector3::zeros(), 2.0, 0.2)),
-                Box::new(
-                    crate::fourier::Fourier::new(
-                        4.0,
-                        Vector3::new(0.0, 0.0, 1.0),
-                        vec![Vector3::new(1.0, 0.5, 0.1), Vector3::new(0.1, 0.2, 0.05)],
-                        vec![Vector3::new(0.3, 1.0, 0.0), Vector3::new(0.0, 0.1, 0.02)],
-                    )
-                    .unwrap(),
-                ),
-            ];
+            let trajectories = trajectory_kinds();
             for traj in &trajectories {
                 for i in 0..100 {
                     let t = i as f64 * 0.061;
@@ -1744,7 +1727,7 @@ mod tests {
                 check(&base, &d, &Vector3::x());
                 check(&base, &hover, &b1d);
             }
-            assert_eq!(checked, 5 * 100 + 2000 + 9);
+            assert_eq!(checked, trajectories.len() * 100 + 2000 + 9);
         }
     }
 }

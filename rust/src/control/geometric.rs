@@ -269,7 +269,7 @@ impl GeometricController {
     /// building (and copying) a [`LawOutput`].
     #[inline(always)]
     fn steps_f64(&self, t: f64, s: &TautState, mem: &Memory) -> Result<GenericLaw<f64>> {
-        // The table's entry is borrowed, not copied (a reference is 264 bytes), and not
+        // The table's entry is borrowed, not copied (a reference is 296 bytes), and not
         // checked again (`ReferenceTable::build` keeps only finite tables).
         match self.table.as_ref().and_then(|tab| tab.get(t)) {
             Some(fr) => self.steps_of(t, fr, s, mem.w2c, false),

@@ -13,7 +13,7 @@ import numpy as np
 
 from . import _core
 
-__all__ = ["state", "unpack", "StateParts", "STATE_TOL", "real_array", "as_bool", "as_choice"]
+__all__ = ["state", "unpack", "StateParts", "STATE_TOL", "real_array", "check_finite_entries", "as_bool", "as_choice"]
 
 #: Tolerance of :func:`state`: ``| |q| - 1 |``, ``|omega . q|`` and ``max|R^T R - I|``.
 STATE_TOL: float = _core.STATE_TOL
@@ -56,6 +56,21 @@ def real_array(name: str, x: object, **kwargs) -> np.ndarray:
         raise MemoryError(f"{name}: {exc}") from None
     except (TypeError, ValueError, OverflowError):
         raise TypeError(f"{name} must be an array of real numbers, got {x!r}") from None
+
+
+def check_finite_entries(name: str, a: np.ndarray, rows: bool = False) -> None:
+    """ValueError naming the first non-finite entry of ``a`` (``name[i, j] must be finite,
+    got nan``), or with ``rows`` the first row of a 2-D ``a`` that holds one, with its values
+    (``name[i] must be finite, got [...]``)."""
+    bad = np.argwhere(~np.isfinite(a))
+    if not len(bad):
+        return
+    i = tuple(int(k) for k in bad[0])
+    if rows:
+        where, value = f"{name}[{i[0]}]", (a[i[0]].tolist() if a.ndim == 2 else a[i[0]])
+    else:
+        where, value = f"{name}[{', '.join(map(str, i))}]", a[i]
+    raise ValueError(f"{where} must be finite, got {value}")
 
 
 def as_choice(name: str, value: Any, choices: Tuple[str, ...], extra: str = "") -> str:

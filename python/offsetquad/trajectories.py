@@ -8,7 +8,7 @@ from typing import Optional
 import numpy as np
 
 from . import _core
-from .state import as_bool, real_array
+from .state import as_bool, check_finite_entries, real_array
 
 __all__ = ["sampled_trajectory", "SplineTrajectory"]
 
@@ -34,11 +34,8 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     periodic = as_bool("periodic", periodic)
     if t.ndim != 1 or x.shape != (t.size, 3):
         raise ValueError(f"t must have shape (M,) and x shape (M, 3), got {t.shape} and {x.shape}")
-    for name, a in (("t", t), ("x", x)):
-        bad = np.argwhere(~np.isfinite(a))
-        if len(bad):
-            i = tuple(int(k) for k in bad[0])
-            raise ValueError(f"{name}[{', '.join(map(str, i))}] must be finite, got {a[i]}")
+    check_finite_entries("t", t)
+    check_finite_entries("x", x)
     if t.size < 8:
         raise ValueError(f"t must have at least 8 samples, got {t.size}")
     dt = np.diff(t)

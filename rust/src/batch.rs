@@ -95,8 +95,13 @@ pub fn collect_rows<S, const W: usize>(
 
 /// Prefixes a batch error with the system `states[i]` it is about.
 pub fn prefix(e: Error, i: usize, batch: bool) -> Error {
+    prefix_as(e, "states", i, batch)
+}
+
+/// [`prefix`] for a batch argument called `name`: `name[i]: ...`.
+pub fn prefix_as(e: Error, name: &str, i: usize, batch: bool) -> Error {
     match e {
-        Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("states[{i}]: {field}"), value, expected },
+        Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("{name}[{i}]: {field}"), value, expected },
         other => other,
     }
 }

@@ -1287,12 +1287,7 @@ mod tests {
             }
             for fr in &frames {
                 let (a, b) = (final_pass(p, d, &load, b1d, r, fr), pass(p, d, &load, b1d, r, &fr.rot, &fr.omega));
-                let ge3 = Vector3::new(0.0, 0.0, p.gravity);
-                let f = [
-                    (load.x_s[2] - fr.w[0] + ge3) * p.quad_mass + (d[2] + ge3) * p.load_mass,
-                    (load.x_s[3] - fr.w[1]) * p.quad_mass + d[3] * p.load_mass,
-                    (load.x_s[4] - fr.w[2]) * p.quad_mass + d[4] * p.load_mass,
-                ];
+                let f = thrust_vector(p, d, &load, &fr.w);
                 let x_q = ((a.x_q - b.x_q).amax(), final_pass_tol(r.norm()) + final_pass_tol(load.x_s[0].amax()));
                 for (i, (err, bound)) in final_pass_errors(&a, &b, &f, b1d).into_iter().chain([x_q]).enumerate() {
                     assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?} {r:?}");
@@ -1695,13 +1690,8 @@ mod tests {
                 let (a, info) = flat_reference_with_offset(p, d, b1d, &zero);
                 let (b, _) = flat_reference_fixed_point(p, d, b1d, &zero);
                 assert_eq!(info.passes, 0);
-                let ge3 = Vector3::new(0.0, 0.0, p.gravity);
                 let load = LoadSide::new(p, d);
-                let f = [
-                    (load.x_s[2] + ge3) * p.quad_mass + (d[2] + ge3) * p.load_mass,
-                    load.x_s[3] * p.quad_mass + d[3] * p.load_mass,
-                    load.x_s[4] * p.quad_mass + d[4] * p.load_mass,
-                ];
+                let f = thrust_vector(p, d, &load, &[Vector3::zeros(); 3]);
                 for (i, (err, bound)) in final_pass_errors(&a, &b, &f, b1d).into_iter().enumerate() {
                     assert!(err <= bound, "entry {i}: {err:e} > {bound:e} for {p:?} {d:?} {b1d:?}");
                 }

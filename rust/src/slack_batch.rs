@@ -4,7 +4,7 @@
 //! their slack argument `xs`, and so do their errors (`xs[3]`; with `batch`, `xs[i]: xs[3]`);
 //! [`read_slack`] is for callers whose argument is `state` (`hybrid_step`).
 
-use crate::batch::{check_finite_output, collect_rows, prefix, Inputs};
+use crate::batch::{check_finite_output, collect_rows, prefix_as, Inputs};
 use crate::dynamics::impact::impact;
 use crate::dynamics::slack::{cable_direction, cable_vector, check_slack, slack_derivative, slack_energy, step_slack, to_slack, to_taut};
 use crate::error::fmt_vec;
@@ -16,19 +16,20 @@ use nalgebra::Vector3;
 /// Reads and checks slack system `i` of a flat `(N, 24)` buffer: finite, `R` a rotation
 /// to [`MANIFOLD_TOL`].
 pub fn read_slack(states: &[f64], i: usize, batch: bool) -> Result<SlackState> {
-    let s = SlackState::from_array(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
-    check_slack(&s, MANIFOLD_TOL, "state").map_err(|e| prefix(e, i, batch))?;
-    Ok(s)
+    read_slack_as(states, i, batch, "state", "states")
 }
 
 /// [`read_slack`] for the functions whose argument is `xs`: errors name `xs[3]`, and with
 /// `batch` `xs[i]: xs[3]`.
 fn read_xs(states: &[f64], i: usize, batch: bool) -> Result<SlackState> {
+    read_slack_as(states, i, batch, "xs", "xs")
+}
+
+/// Reads slack system `i`, its errors naming the entries `name[k]` and, with `batch`, the
+/// system `rows[i]`.
+fn read_slack_as(states: &[f64], i: usize, batch: bool, name: &str, rows: &str) -> Result<SlackState> {
     let s = SlackState::from_array(&states[i * STATE_DIM..(i + 1) * STATE_DIM]);
-    check_slack(&s, MANIFOLD_TOL, "xs").map_err(|e| match e {
-        Error::Invalid { field, value, expected } if batch => Error::Invalid { field: format!("xs[{i}]: {field}"), value, expected },
-        other => other,
-    })?;
+    check_slack(&s, MANIFOLD_TOL, name).map_err(|e| prefix_as(e, rows, i, batch))?;
     Ok(s)
 }
 

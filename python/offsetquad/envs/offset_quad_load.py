@@ -113,7 +113,7 @@ from gymnasium import spaces
 
 from .. import _core
 from ..params import Params
-from ..state import STATE_TOL, real_array
+from ..state import STATE_TOL, check_finite_entries, real_array
 from ..state import as_bool as flag
 from ..state import as_choice as choice
 
@@ -280,11 +280,7 @@ class EnvCore:
         a = real_array("action", actions)
         if a.shape != shape:
             raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
-        bad = np.argwhere(~np.isfinite(a))
-        if len(bad):   # one line naming the first bad entry (the row of a batch), not the array
-            i = bad[0]
-            where, value = (f"action[{i[0]}]", a[i[0]].tolist()) if a.ndim == 2 else (f"action[{i[0]}]", a[i[0]])
-            raise ValueError(f"{where} must be finite, got {value}")
+        check_finite_entries("action", a, rows=True)   # one line: the first bad entry (a batch's row)
         return np.clip(a, -1.0, 1.0)
 
     def inputs(self, actions: np.ndarray, states: np.ndarray, times: np.ndarray,

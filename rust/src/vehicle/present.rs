@@ -91,7 +91,7 @@ impl Disturbance {
             return Err(Error::invalid("t", t, "finite"));
         }
         let e = self.at(t);
-        if !(external_finite(&e)) {
+        if !external_finite(&e) {
             return Err(Error::invalid(
                 "disturbance",
                 format!("a sum that is not finite at t = {t} s"),
@@ -227,6 +227,7 @@ fn v3(v: &Vector3<f64>) -> crate::fields::Value {
 }
 
 impl Spec {
+    /// `factory(*args)`, no keywords.
     fn call(factory: &'static str, args: Vec<crate::fields::Value>) -> Self {
         Spec { factory, args, kwargs: Vec::new() }
     }
@@ -271,7 +272,7 @@ impl Drag {
     /// `Drag(quad_linear, quad_quadratic, load_cd_area, air_density)`.
     pub fn spec(&self) -> Spec {
         let args = vec![v3(&self.quad_linear), v3(&self.quad_quadratic), self.load_cd_area.into(), self.air_density.into()];
-        Spec { factory: "__new__", args, kwargs: Vec::new() }
+        Spec::call("__new__", args)
     }
 }
 
@@ -281,7 +282,7 @@ impl Sensing {
         use crate::fields::Value;
         let noise = Value::Dict(self.noise.items().iter().map(|&(k, v)| (k, Value::F64(v))).collect());
         let rate = self.rate.map_or(Value::None, Value::F64);
-        Spec { factory: "__new__", args: vec![noise, self.delay.into(), rate, Value::Int(self.seed)], kwargs: Vec::new() }
+        Spec::call("__new__", vec![noise, self.delay.into(), rate, Value::Int(self.seed)])
     }
 }
 

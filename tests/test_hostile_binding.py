@@ -429,3 +429,38 @@ def test_the_smallest_inertia_bound_is_the_one_the_message_states():
     assert np.allclose(oq.Params(inertia=(1e-12,) * 3).inertia, 1e-12 * np.eye(3), rtol=0, atol=0)
     with pytest.raises(ValueError, match=r"^inertia must be >= 1e-12 kg m\^2, got smallest principal moment 9e-13$"):
         oq.Params(inertia=(9e-13,) * 3)
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_batch_inputs_that_are_views_of_its_own_states_are_read_before_the_step(threads):
+    """A batch's input arrays are borrowed, not copied; one that shares memory with the
+    batch's states (here contiguous views of its buffer) must still be read as it was before
+    the step overwrote the states: the result equals oq.step on copies."""
+    p, n = oq.Params.paper(), 300
+    x = np.tile(oq.paper_initial_state(), (n, 1))
+    x[:, 0] += 1e-3 * np.arange(n)
+    for which in ("thrust", "moment"):
+        b = oq.Batch(p, x.copy(), threads=threads)
+        flat = b.states.reshape(-1)
+        thrust = flat[:n] if which == "thrust" else np.full(n, 5.7)
+        moment = flat[:3 * n].reshape(n, 3) if which == "moment" else np.zeros((n, 3))
+        assert np.shares_memory(thrust if which == "thrust" else moment, b.states)
+        expect = oq.step(p, x, np.array(thrust), np.array(moment), 1e-3)
+        b.step(thrust, moment, 1e-3)
+        assert np.array_equal(b.states, expect), which
+        # and the batch is not left borrowed: the next step works
+        b.step(np.full(n, 5.7), np.zeros((n, 3)), 1e-3)
+
+
+def test_step_inplace_inputs_aliasing_the_scratch_are_read_before_it_is_overwritten():
+    """The low-level in-place step copies each chunk's rows into `scratch` before stepping:
+    an input that is a view of the scratch must be read as it was (copied first)."""
+    p, n = oq.Params.paper(), 300
+    x = np.tile(oq.paper_initial_state(), (n, 1))
+    scratch = np.zeros((n, 24))
+    scratch.reshape(-1)[:n] = 5.7 + 1e-3 * np.arange(n)
+    thrust = scratch.reshape(-1)[:n]
+    expect = oq.step(p, x, np.array(thrust), np.zeros(3), 1e-3)
+    states = x.copy()
+    oq._core.step_inplace(p, states, thrust, np.zeros(3), 1e-3, 2, scratch)
+    assert np.array_equal(states, expect)

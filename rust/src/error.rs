@@ -133,6 +133,11 @@ pub fn check_positive(field: &str, x: f64) -> Result<f64> {
 
 /// Checks that every entry of `xs` is finite.
 pub fn check_finite(field: &str, xs: &[f64]) -> Result<()> {
+    // The branch-free sum first (a batch's inputs are thousands of entries), the search for
+    // the first bad entry only when there is one.
+    if crate::math::all_finite(xs) {
+        return Ok(());
+    }
     match xs.iter().position(|x| !x.is_finite()) {
         None => Ok(()),
         Some(i) => Err(Error::invalid(format!("{field}[{i}]"), xs[i], "finite")),

@@ -53,16 +53,16 @@ impl<'py> States<'py> {
 pub struct StateCall<'py> {
     pub p: offsetquad::Params,
     pub st: States<'py>,
-    pub u: InputArgs,
+    pub u: InputArgs<'py>,
 }
 
 impl<'py> StateCall<'py> {
     /// Reads `state` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
-    pub fn read(params: &Par, state: &Any<'py>, name: &'static str, input: Option<(&Any, &Any)>) -> PyResult<Self> {
+    pub fn read(params: &Par, state: &Any<'py>, name: &'static str, input: Option<(&Any<'py>, &Any<'py>)>) -> PyResult<Self> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
-            None => InputArgs { one: [0.0], thrust: Some(Vec::new()), moment: Vec::new() },
+            None => InputArgs::none(),
         };
         Ok(StateCall { p: params.get().inner, st, u })
     }
@@ -97,56 +97,77 @@ impl<'py> StateCall<'py> {
 }
 
 /// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
-pub struct InputArgs {
+/// A batch's input arrays are borrowed, not copied (see [`convert::Arr`]).
+pub struct InputArgs<'py> {
     /// A thrust given as a number (`thrust` is then None).
     one: [f64; 1],
-    thrust: Option<Vec<f64>>,
-    moment: Vec<f64>,
+    thrust: Option<convert::Arr<'py>>,
+    /// None: no inputs (a state function without them).
+    moment: Option<convert::Arr<'py>>,
 }
 
-impl InputArgs {
-    pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
+impl<'py> InputArgs<'py> {
+    pub fn read(thrust: &Any<'py>, moment: &Any<'py>, n: usize, batch: bool) -> PyResult<Self> {
         let systems = Systems { n, batch };
         let (one, thrust) = match thrust.cast::<pyo3::types::PyFloat>().is_ok() || !convert::is_array_like(thrust) {
             true => ([float(thrust, "thrust")?], None),
             false => {
                 let a = array(thrust, "thrust")?;
                 systems.check_thrust(&a.shape)?;
-                ([0.0], Some(a.into_vec()))
+                ([0.0], Some(a))
             }
         };
         let m = array(moment, "moment")?;
         systems.check_moment(&m.shape)?;
-        Ok(InputArgs { one, thrust, moment: m.into_vec() })
+        Ok(InputArgs { one, thrust, moment: Some(m) })
+    }
+
+    /// No inputs.
+    fn none() -> Self {
+        InputArgs { one: [0.0], thrust: None, moment: None }
+    }
+
+    /// The inputs with buffers of their own: no NumPy borrow is held (for a call that then
+    /// borrows an array mutably, which may be one of these).
+    fn owned(self) -> Self {
+        InputArgs { one: self.one, thrust: self.thrust.map(convert::Arr::owned), moment: self.moment.map(convert::Arr::owned) }
     }
 
     pub fn inputs(&self) -> Inputs<'_> {
-        Inputs { thrust: self.thrust.as_deref().unwrap_or(&self.one), moment: &self.moment }
+        let thrust = match &self.thrust {
+            Some(a) => a.slice(),
+            None if self.moment.is_some() => &self.one,
+            None => &[],
+        };
+        Inputs { thrust, moment: self.moment.as_ref().map_or(&[], |m| m.slice()) }
     }
 }
 
 #[doc = pydoc!(derivative)]
 #[pyfunction]
-pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
+    let (p, u) = (&c.p, c.u.inputs());
+    c.map(py, |x, out, par, cancel| derivative_many(p, x, u, out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
 #[pyfunction]
-pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
+pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
+    let (p, u) = (&c.p, c.u.inputs());
+    c.map(py, |x, out, par, cancel| step_many(p, x, u, dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
 #[pyfunction]
-pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
+pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
-    interrupt::run(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel))?;
+    let (p, u) = (&c.p, c.u.inputs());
+    interrupt::run(py, c.st.n as f64, |cancel| tension_many(p, &data, u, &mut out, cancel))?;
     c.st.scalars(py, out)
 }
 
@@ -232,6 +253,17 @@ pub fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -
     rw.as_slice_mut().map_err(|_| refuse())
 }
 
+/// `arr` (named `name`) borrowed mutably. The inputs `u` are borrowed too, and one that is
+/// (a view of) `arr` blocks that borrow: they are then copied (as they must be, since the
+/// step overwrites `arr` before it has read them all) and the borrow is tried again.
+fn borrow_mut<'py>(arr: &Arr2<'py>, u: &mut InputArgs<'py>, name: &str) -> PyResult<numpy::PyReadwriteArray2<'py, f64>> {
+    if let Ok(rw) = arr.try_readwrite() {
+        return Ok(rw);
+    }
+    *u = std::mem::replace(u, InputArgs::none()).owned();
+    arr.try_readwrite().map_err(|_| value_error(format!("{name} must be writeable (not borrowed elsewhere)")))
+}
+
 #[doc = pydoc!(step_inplace)]
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
@@ -240,8 +272,8 @@ pub fn step_inplace<'py>(
     py: Python<'py>,
     params: &Any,
     states: &Any<'py>,
-    thrust: &Any,
-    moment: &Any,
+    thrust: &Any<'py>,
+    moment: &Any<'py>,
     dt: &Any,
     threads: Opt,
     scratch: Option<&Any<'py>>,
@@ -254,17 +286,18 @@ pub fn step_inplace<'py>(
     if shape.len() != 2 || shape[1] != STATE_DIM {
         return Err(bad_shape("states must have shape (N, 24)", &shape));
     }
-    let u = InputArgs::read(thrust, moment, shape[0], true)?;
-    let mut rw = states.try_readwrite().map_err(|_| value_error("states must be writeable (not borrowed elsewhere)"))?;
+    let mut u = InputArgs::read(thrust, moment, shape[0], true)?;
+    let mut rw = borrow_mut(states, &mut u, "states")?;
     let buf = rows_mut(&mut rw, "states")?;
-    let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| value_error("scratch must be writeable"))).transpose()?;
+    let mut sw = scratch.map(|s| borrow_mut(s, &mut u, "scratch")).transpose()?;
     let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
+    let u = u.inputs();
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     interrupt::run(py, shape[0] as f64, |cancel| {
         let big = shape[0] >= offsetquad::state::PARALLEL_MIN;
         offsetquad::parallel::run_batch(threads, big, |parallel| match next {
-            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, parallel, cancel),
-            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, parallel, cancel),
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u, dt, parallel, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u, dt, parallel, cancel),
         })?
     })
 }

@@ -24,7 +24,7 @@ def test_floquet_on_a_refused_reference_gives_the_controllers_reason():
         c.reference(0.0)
     with pytest.raises(ValueError) as floquet_error:
         oq.floquet(oq.Params(offset=R1), c, 1 / 600)
-    assert "flat map converges" in str(floquet_error.value)
+    assert "did not converge" in str(floquet_error.value)
     assert str(floquet_error.value) == str(compute_error.value)
 
 

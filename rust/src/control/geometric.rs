@@ -248,7 +248,7 @@ impl GeometricController {
     pub fn reference_checked(&self, t: f64) -> Result<FlatReference> {
         let fr = self.reference(t);
         if !fr.is_finite() {
-            return Err(non_finite_reference(t));
+            return Err(super::refusal::refused_reference(&self.base.model, self.traj.as_ref(), t, &fr));
         }
         Ok(fr)
     }
@@ -304,7 +304,7 @@ impl GeometricController {
     ) -> Result<GenericLaw<T>> {
         let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains_of::<T>());
         if check && !fr.is_finite() {
-            return Err(non_finite_reference(t));
+            return Err(super::refusal::refused_reference(&self.base.model, self.traj.as_ref(), t, fr));
         }
         let (fr_x_l, fr_v_l, fr_a_l) = (lift3::<T>(&fr.x_l), lift3::<T>(&fr.v_l), lift3::<T>(&fr.a_l));
         let (fr_rot_d, fr_omega_d, fr_omega_d_dot) = (lift33::<T>(&fr.rot_d), lift3::<T>(&fr.omega_d), lift3::<T>(&fr.omega_d_dot));
@@ -452,17 +452,6 @@ impl GeometricController {
         }
         self.table.clone().map(|tab| (tab, n))
     }
-}
-
-/// The error of a flat reference that is not finite at `t`, with what makes one so.
-#[cold]
-fn non_finite_reference(t: f64) -> Error {
-    Error::invalid(
-        format!("the flat reference at t = {t}"),
-        "a non-finite value",
-        "finite (finite trajectory derivatives, a heading b1d not parallel to the thrust direction, no free fall, and with an \
-         offset a reference slow enough that the flat map converges)",
-    )
 }
 
 #[cfg(test)]

@@ -7,6 +7,7 @@
 pub mod attitude;
 pub mod errors;
 pub mod geometric;
+pub mod refusal;
 pub mod steps;
 pub mod table;
 

@@ -178,12 +178,33 @@ fn check_out(out: &[f64], n: usize, width: usize) -> Result<()> {
     Ok(())
 }
 
+/// Whether errors name the system (`states[i]: ...`): the caller's `batch` (its argument was
+/// `(N, 24)`, also for N = 1), else for more than one system.
+fn rows_named(batch: Option<bool>, n: usize) -> bool {
+    batch.unwrap_or(n > 1)
+}
+
 /// Taut derivatives of `N` systems into `out` `(N, 24)`.
 pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], parallel: bool, cancel: &Cancel) -> Result<()> {
+    derivative_many_as(p, states, None, u, out, parallel, cancel)
+}
+
+/// [`derivative_many`] whose errors name the system when `batch` is `Some(true)` (the
+/// caller's argument was `(N, 24)`, also for N = 1), not when `Some(false)` (one `(24,)`
+/// state); `None`: for N > 1.
+pub fn derivative_many_as(
+    p: &Params,
+    states: &[f64],
+    batch: Option<bool>,
+    u: Inputs<'_>,
+    out: &mut [f64],
+    parallel: bool,
+    cancel: &Cancel,
+) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
     check_out(out, n, STATE_DIM)?;
-    let batch = n > 1;
+    let batch = rows_named(batch, n);
     let scalar = |i: usize, row: &mut [f64]| {
         let s = read_state(states, i, batch)?;
         let (f, m) = u.get(i);
@@ -231,14 +252,20 @@ fn by_lanes(
 
 /// Tensions (N) of `N` systems into `out` `(N,)`.
 pub fn tension_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64], cancel: &Cancel) -> Result<()> {
+    tension_many_as(p, states, None, u, out, cancel)
+}
+
+/// [`tension_many`] naming the system in errors as [`derivative_many_as`] does.
+pub fn tension_many_as(p: &Params, states: &[f64], batch: Option<bool>, u: Inputs<'_>, out: &mut [f64], cancel: &Cancel) -> Result<()> {
     let n = count(states)?;
     u.check(n)?;
     check_out(out, n, 1)?;
+    let batch = rows_named(batch, n);
     for_each_system(out, 1, false, cancel, |i, row| {
-        let s = read_state(states, i, n > 1)?;
+        let s = read_state(states, i, batch)?;
         let (f, m) = u.get(i);
         row[0] = taut_derivative(p, &s, f, &m).1;
-        check_output("tension", row, i, n > 1)
+        check_output("tension", row, i, batch)
     })
 }
 
@@ -288,13 +315,43 @@ pub fn step_many_params_kernel(
     kernel: Option<Kernel>,
     cancel: &Cancel,
 ) -> Result<()> {
+    step_kernel_as(params, states, None, u, dt, out, parallel, kernel, cancel)
+}
+
+/// [`step_many`] naming the system in errors as [`derivative_many_as`] does.
+#[allow(clippy::too_many_arguments)]
+pub fn step_many_as(
+    p: &Params,
+    states: &[f64],
+    batch: Option<bool>,
+    u: Inputs<'_>,
+    dt: f64,
+    out: &mut [f64],
+    parallel: bool,
+    cancel: &Cancel,
+) -> Result<()> {
+    step_kernel_as(std::slice::from_ref(p), states, batch, u, dt, out, parallel, Some(Kernel::Auto), cancel)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn step_kernel_as(
+    params: &[Params],
+    states: &[f64],
+    batch: Option<bool>,
+    u: Inputs<'_>,
+    dt: f64,
+    out: &mut [f64],
+    parallel: bool,
+    kernel: Option<Kernel>,
+    cancel: &Cancel,
+) -> Result<()> {
     crate::error::check_positive("dt", dt)?;
     let n = count(states)?;
     u.check(n)?;
     check_params(params, n)?;
     check_out(out, n, STATE_DIM)?;
     let shared = (params.len() == 1 && kernel.is_some()).then(|| lanes::pack_params([&params[0]; LANES]));
-    let step = StepRows { params, u, dt, kernel, shared, batch: n > 1 };
+    let step = StepRows { params, u, dt, kernel, shared, batch: rows_named(batch, n) };
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| step.run(first, &states[first * STATE_DIM..][..rows.len()], rows))
 }
 
@@ -388,7 +445,8 @@ pub fn step_in_place_with(
     check_params(params, n)?;
     check_out(next, n, STATE_DIM)?;
     let shared = (params.len() == 1).then(|| lanes::pack_params([&params[0]; LANES]));
-    let step = StepRows { params, u, dt, kernel: Some(Kernel::Auto), shared, batch: n > 1 };
+    // `states` is `(N, 24)`: errors name the row, also for N = 1.
+    let step = StepRows { params, u, dt, kernel: Some(Kernel::Auto), shared, batch: true };
     let rows = if parallel { chunk_rows(n) } else { CHUNK };
     let run = |c: usize, x: &mut [f64], old: &mut [f64]| -> Result<()> {
         old.copy_from_slice(x);
@@ -422,6 +480,42 @@ mod tests {
     //! A batch equals the single-system path bit for bit, serial or parallel.
     use super::*;
     use crate::math::rot_x;
+
+    /// Errors name the system whenever the caller's argument was a batch, also of one
+    /// (`Some(true)`), never for one `(24,)` state (`Some(false)`); `None` names it for N > 1.
+    /// The in-place step always has `(N, 24)` rows.
+    #[test]
+    fn errors_name_the_row_of_a_batch_of_one() {
+        use crate::cancel::NEVER;
+        let p = Params::paper();
+        let mut bad = TautState::paper_initial().to_array().to_vec();
+        bad[8] = 2.0;
+        let two = [TautState::paper_initial().to_array().to_vec(), bad.clone()].concat();
+        let u = Inputs { thrust: &[5.0], moment: &[0.0; 3] };
+        let unit = "q (state[6:9]) must be a unit vector";
+        for (states, batch, want) in [
+            (&bad, Some(true), format!("states[0]: {unit}")),
+            (&bad, Some(false), unit.to_string()),
+            (&bad, None, unit.to_string()),
+            (&two, None, format!("states[1]: {unit}")),
+            (&two, Some(true), format!("states[1]: {unit}")),
+        ] {
+            let mut out = vec![0.0; states.len()];
+            let mut t = vec![0.0; states.len() / STATE_DIM];
+            let errs = [
+                derivative_many_as(&p, states, batch, u, &mut out, false, &NEVER).unwrap_err(),
+                step_many_as(&p, states, batch, u, 1e-3, &mut out, false, &NEVER).unwrap_err(),
+                tension_many_as(&p, states, batch, u, &mut t, &NEVER).unwrap_err(),
+            ];
+            for e in errs {
+                assert!(e.to_string().starts_with(&want), "{batch:?}: {e}");
+            }
+        }
+        let mut one = bad.clone();
+        let e = step_in_place(std::slice::from_ref(&p), &mut one, u, 1e-3, false, &NEVER).unwrap_err().to_string();
+        assert!(e.starts_with(&format!("states[0]: {unit}")), "{e}");
+        assert_eq!(one, bad);
+    }
 
     #[test]
     fn batch_step_is_bit_identical_to_single_steps_in_any_mode() {

@@ -435,7 +435,7 @@ pub fn run_into<C: Controller + ?Sized>(
     let check = match (x0, &opts.cable) {
         (HybridState::Taut(s), _) => s.check_manifold(crate::state::MANIFOLD_TOL),
         (HybridState::Slack(s), Cable::Hybrid(_)) => crate::dynamics::slack::check_slack(s, crate::state::MANIFOLD_TOL, "state")
-            .and_then(|_| crate::dynamics::slack::check_cable_reach(p, s)),
+            .and_then(|_| crate::dynamics::slack::check_cable_reach(p, s, "state")),
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
     check?;

@@ -7,7 +7,7 @@ use crate::errors::{value_error, PyResult};
 use crate::interrupt;
 use crate::params::Par;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
-use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::batch::{collect_rows, derivative_many_as, read_state, step_many_as, tension_many_as, Inputs};
 use offsetquad::cancel::{Cancel, NEVER};
 use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
 use offsetquad::state::{Systems, TautState, STATE_DIM};
@@ -129,7 +129,7 @@ impl InputArgs {
 #[pyfunction]
 pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    c.map(py, |x, out, par, cancel| derivative_many(&c.p, x, c.u.inputs(), out, par, cancel))
+    c.map(py, |x, out, par, cancel| derivative_many_as(&c.p, x, Some(c.st.batch), c.u.inputs(), out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
@@ -137,7 +137,7 @@ pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &
 pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    c.map(py, |x, out, par, cancel| step_many(&c.p, x, c.u.inputs(), dt, out, par, cancel))
+    c.map(py, |x, out, par, cancel| step_many_as(&c.p, x, Some(c.st.batch), c.u.inputs(), dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
@@ -146,7 +146,7 @@ pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
-    interrupt::run(py, c.st.n as f64, |cancel| tension_many(&c.p, &data, c.u.inputs(), &mut out, cancel))?;
+    interrupt::run(py, c.st.n as f64, |cancel| tension_many_as(&c.p, &data, Some(c.st.batch), c.u.inputs(), &mut out, cancel))?;
     c.st.scalars(py, out)
 }
 

@@ -64,7 +64,7 @@ pub fn step_external<'py>(
     let (w, e) = (opt_values(wind, "wind")?, opt_values(external, "external")?);
     let drag = super::vehicle::vehicle_arg(None, None, drag, None, None)?.drag;
     let u = Held { thrust: &f.data(), moment: &m.data(), wind: &w, external: &e };
-    step_external_many(&plants, &mut x, u, drag.as_ref(), float(dt, "dt")?)?;
+    step_external_many(&plants, &mut x, u, drag.as_ref(), float(dt, "dt")?, s.shape.len() == 2)?;
     Ok(PyArray1::from_vec(py, x).reshape(s.shape.clone())?.into_any())
 }
 

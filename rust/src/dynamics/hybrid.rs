@@ -313,7 +313,7 @@ pub fn advance(
         HybridState::Taut(s) => s.check_manifold(crate::state::MANIFOLD_TOL)?,
         HybridState::Slack(s) => {
             super::slack::check_slack(s, crate::state::MANIFOLD_TOL, "state")?;
-            super::slack::check_cable_reach(p, s)?
+            super::slack::check_cable_reach(p, s, "state")?
         }
     }
     let y = advance_unchecked(p, x, u, t, dt, opts, on_event)?;

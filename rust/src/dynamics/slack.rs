@@ -146,12 +146,13 @@ pub fn check_slack(s: &SlackState, tol: f64, name: &str) -> Result<()> {
 pub const REACH_TOL: f64 = 1e-3;
 
 /// Checks that the cable of the slack state `s` is not stretched beyond `L` (see
-/// [`REACH_TOL`]): the load within reach of the suspension point.
-pub fn check_cable_reach(p: &Params, s: &SlackState) -> Result<()> {
+/// [`REACH_TOL`]): the load within reach of the suspension point. `name` is the argument
+/// that holds `s` (`state`): the error names its entries.
+pub fn check_cable_reach(p: &Params, s: &SlackState, name: &str) -> Result<()> {
     let d = cable_vector(p, s).norm();
     if d > (1.0 + REACH_TOL) * p.cable_length {
         return Err(Error::invalid(
-            "|x_L - x_S| (slack state)",
+            format!("|x_L - x_S| of the slack {name} (x_L = {name}[0:3], x_S = {name}[6:9] + R r)"),
             format!("{d} m"),
             format!("at most the cable length L = {} m (to {REACH_TOL:e} L): the load must be within the cable's reach", p.cable_length),
         ));

@@ -43,7 +43,9 @@ fn row3(a: &[f64], i: usize, width: usize) -> impl Fn(usize) -> Vector3<f64> + '
 /// wind and external forces of `u`; `plants` has one entry or N. Checks shapes, `h > 0`,
 /// finite inputs and each state's manifold before changing anything; a system whose step
 /// is non-finite is an error naming it (the states are then those before the call up to it).
-pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, drag: Option<&Drag>, h: f64) -> Result<()> {
+/// `batch`: the caller's argument was `(N, 24)` (errors name the system, `states[i]: ...`,
+/// also for N = 1), not one `(24,)` state.
+pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, drag: Option<&Drag>, h: f64, batch: bool) -> Result<()> {
     crate::error::check_positive("dt", h)?;
     let n = states.len() / STATE_DIM;
     if states.len() != n * STATE_DIM || n == 0 {
@@ -65,10 +67,10 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
         crate::error::check_finite(name, a)?;
     }
     for i in 0..n {
-        read_state(states, i, true)?;
+        read_state(states, i, batch)?;
     }
     for i in 0..n {
-        let s = read_state(states, i, true)?;
+        let s = read_state(states, i, batch)?;
         let p = &plants[if plants.len() == 1 { 0 } else { i }];
         let (w, e) = (row3(u.wind, i, 3), row3(u.external, i, 9));
         let held = External { force_quad: e(0), moment: e(1), force_load: e(2) };
@@ -79,7 +81,7 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
             // The step overflowed: any of its inputs can be the cause, not the state alone
             // (the same words as `oq.step`'s `crate::batch` check).
             return Err(Error::invalid(
-                format!("step of system {i}"),
+                if batch { format!("step of system {i}") } else { "step".to_string() },
                 "a non-finite result",
                 "finite (the step overflowed: the inputs (thrust, moment, wind, external, drag) or the state are too large)",
             ));
@@ -141,7 +143,7 @@ impl ExternalBatch {
         self.scratch.extend_from_slice(states);
         let external: &[f64] = if self.disturbance.is_some() { &self.ext_buf } else { &[] };
         let u = Held { thrust, moment, wind: &self.wind_buf, external };
-        step_external_many(plants, &mut self.scratch, u, self.drag.as_ref(), h)?;
+        step_external_many(plants, &mut self.scratch, u, self.drag.as_ref(), h, true)?;
         states.copy_from_slice(&self.scratch);
         for w in &mut self.winds {
             w.advance(h);

@@ -175,6 +175,13 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
 /// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if !a.is_aligned() {
+            // Misaligned data or strides that are not multiples of 8 bytes (a view at an odd
+            // offset of a buffer): numpy's views of them would misread it; NumPy copies it.
+            offsetquad::alloc::check_buffer(name, a.len(), 8)?;
+            let copy = obj.py().import("numpy")?.call_method1("array", (obj, "float64"))?;
+            return array(&copy, name);
+        }
         if a.len() <= SMALL && a.is_c_contiguous() {
             if let Ok(v) = a.to_vec() {
                 return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Owned(v) });

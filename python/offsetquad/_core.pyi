@@ -663,10 +663,16 @@ class EnvStepper:
                 m_trim: ArrayLike, max_thrust: float, residual_scale: Optional[ArrayLike] = None,
                 moment_scale: Optional[float] = None) -> EnvStepper: ...
     def step(self, batch: ControllerBatch, states: ArrayLike, t: ArrayLike, actions: ArrayLike,
-             active: NDArray[np.bool_]) -> Tuple[_F64, _F64, _F64, NDArray[np.bool_], _F64, _F64]:
+             active: NDArray[np.bool_]) -> Tuple[_F64, _F64, _F64, NDArray[np.bool_], _F64, _F64, NDArray[np.bool_]]:
         """One step of every system with `active` (bool (N,)) True: returns `(states (N, 24),
-        thrust (N,), moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3))`,
-        desired = x_L^d, v_L^d, a_L^d at the new time. `actions` (N, 4) in [−1, 1]."""
+        thrust (N,), moment (N, 3), failed (N,) bool, tension (N,), desired (N, 3, 3),
+        refused (N,) bool)`, desired = x_L^d, v_L^d, a_L^d at the new time, refused where a
+        system failed because its controller refused its (valid) state (`refusal` says why).
+        `actions` (N, 4) in [−1, 1]."""
+    def refusal(self, batch: ControllerBatch, i: int, state: ArrayLike, t: float) -> Optional[str]:
+        """The message of the refusal of system `i`'s controller in `batch` at `(t, state)` (a
+        system `step` flagged refused, with the state and time it was called with): its
+        compute run again on a copy; None where it computes."""
 # ---------------------------------------------------------------------------------------
 # Vehicle effects (issue 16): rotors
 # ---------------------------------------------------------------------------------------

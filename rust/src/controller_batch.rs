@@ -163,7 +163,7 @@ impl ControllerBatch {
     ) -> Result<()> {
         self.check_call(times, states, hold)?;
         self.check_len("out", out.len(), 4)?;
-        let batch = self.len() > 1;
+        let batch = true; // `states` is (N, 24): errors name the row, also for N = 1
         for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
             let t = times[if times.len() == 1 { 0 } else { i }];
             let s = read_state(states, i, batch)?;
@@ -211,6 +211,11 @@ pub struct EnvStepper {
     pub max_thrust: f64,
 }
 
+/// [`env_row::FAILED`] of a system whose state was refused or whose step failed.
+pub const STEP_FAILED: f64 = 1.0;
+/// [`env_row::FAILED`] of a system whose controller refused its (valid) state.
+pub const REFUSED: f64 = 2.0;
+
 /// Width of one output row of [`EnvStepper::step`], and where each part of it starts.
 pub mod env_row {
     /// The new state, 24 entries.
@@ -221,7 +226,9 @@ pub mod env_row {
     pub const MOMENT: usize = 25;
     /// The cable tension at the new state with that input, N (NaN where it cannot be computed).
     pub const TENSION: usize = 28;
-    /// 1.0 when the controller refused the state or the step could not be taken, else 0.0.
+    /// Why the system failed: 0.0 it did not, [`super::STEP_FAILED`] the state was refused or
+    /// the step could not be taken, [`super::REFUSED`] the controller refused a valid state
+    /// (its reference, say: [`super::EnvStepper::refusal`] gives its message).
     pub const FAILED: usize = 29;
     /// The desired load position, velocity and acceleration at the new time (world; m, m/s, m/s²), 9 entries.
     pub const DESIRED: usize = 30;
@@ -286,13 +293,14 @@ impl EnvStepper {
         // The caller's state, checked once (the controller, the integrator and the tension
         // of a system that does not move all read it).
         let start = read_state(states, i, false);
-        let (mut f, mut m, mut failed) = (self.f_hover, self.m_trim, false);
+        let (mut f, mut m, mut failed, mut code) = (self.f_hover, self.m_trim, false, STEP_FAILED);
         match self.mode {
             ActionMode::Residual(k) => {
                 if active {
                     match start.as_ref().map(|s| slot.ctrl.compute(t, s, Some(self.dt))) {
                         Ok(Ok((fc, mc))) => (f, m) = (fc, mc),
-                        _ => failed = true,
+                        Ok(Err(_)) => (failed, code) = (true, REFUSED),
+                        Err(_) => failed = true,
                     }
                 }
                 f += k[0] * a[0];
@@ -329,7 +337,7 @@ impl EnvStepper {
         row[THRUST] = f;
         row[MOMENT..MOMENT + 3].copy_from_slice(m.as_slice());
         row[TENSION] = s1.map(|s| taut_derivative(&self.plant, &s, f, &m).1).ok().filter(|x| x.is_finite()).unwrap_or(f64::NAN);
-        row[FAILED] = if failed { 1.0 } else { 0.0 };
+        row[FAILED] = if failed { code } else { 0.0 };
         let t1 = if active { t + self.dt } else { t };
         let d = self.traj.derivatives(t1);
         for k in 0..3 {
@@ -339,6 +347,16 @@ impl EnvStepper {
             return Err(Error::invalid(format!("trajectory at t = {t1}"), "a non-finite value", "a trajectory finite at every time"));
         }
         Ok(())
+    }
+
+    /// The message of the refusal of system `i`'s controller at `(t, state)` (a row that
+    /// [`EnvStepper::step`] flagged [`REFUSED`]): its `compute(t, state, dt)` run again on a
+    /// copy (a refusal leaves the memory as it was, so the copy refuses likewise); `None`
+    /// where it computes or `state` is not a valid one.
+    pub fn refusal(&self, batch: &ControllerBatch, i: usize, state: &[f64], t: f64) -> Option<String> {
+        let s = read_state(state, 0, false).ok()?;
+        let mut c = batch.get(i)?.clone();
+        c.compute(t, &s, Some(self.dt)).err().map(|e| e.to_string())
     }
 
     /// `substeps` RK4 steps of one system from the checked state `s`, refusing a
@@ -552,5 +570,46 @@ mod tests {
             let t1 = if active[i] { times[i] + 0.01 } else { times[i] };
             assert_eq!(&row[env_row::DESIRED + 6..env_row::DESIRED + 9], traj.derivatives(t1)[2].as_slice());
         }
+    }
+
+    #[test]
+    fn env_step_tells_a_refused_reference_from_a_failed_step_and_says_why() {
+        // Residual mode on a 3 m circle at 0.6 Hz, whose flat map with the paper's offset does
+        // not converge at t = 0 (but does at t = 0.1): row 0 at t = 0 is refused by its
+        // controller (REFUSED, state kept), row 1 at t = 0.1 steps, row 2 (q not unit) is a
+        // refused state (STEP_FAILED). `refusal` gives row 0's message and None for row 1.
+        let n = 3;
+        let mut x = states(n);
+        x[48 + 6] = 2.0;
+        let p = Params::paper();
+        let traj: Arc<dyn Trajectory> = Arc::new(Circle::new(3.0, 0.6));
+        let env = EnvStepper {
+            plant: p,
+            traj: traj.clone(),
+            dt: 0.01,
+            substeps: 2,
+            mode: ActionMode::Residual([1.0, 0.02, 0.02, 0.01]),
+            f_hover: 6.0,
+            m_trim: Vector3::zeros(),
+            max_thrust: 15.0,
+        }
+        .checked()
+        .unwrap();
+        let c = GeometricController::paper(p, traj, Gains::default()).unwrap();
+        let said = c.reference_state(0.0).unwrap_err().to_string();
+        let proto = AnyController::Geometric(c);
+        let mut batch = ControllerBatch::new(&proto, n).unwrap();
+        let times = [0.0, 0.1, 0.1];
+        let mut out = vec![0.0; env_row::WIDTH * n];
+        env.step(&mut batch, &x, &times, &[0.0; 12], &[true; 3], &mut out, false, &NEVER).unwrap();
+        let code = |i: usize| out[env_row::WIDTH * i + env_row::FAILED];
+        assert_eq!((code(0), code(1), code(2)), (REFUSED, 0.0, STEP_FAILED));
+        assert_eq!(&out[..24], &x[..24]);
+        let why = env.refusal(&batch, 0, &x[..24], 0.0).expect("row 0 is refused");
+        assert!(why.starts_with("the flat reference at t = 0 must be finite") && why.contains("did not converge"), "{why}");
+        assert_eq!(why, said);
+        assert_eq!(env.refusal(&batch, 1, &x[24..48], 0.1), None);
+        assert_eq!(env.refusal(&batch, 2, &x[48..72], 0.1), None); // not a valid state: no refusal
+        assert_eq!(env.refusal(&batch, 3, &x[..24], 0.0), None); // no such row
     }
 }

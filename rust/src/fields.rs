@@ -342,17 +342,21 @@ pub fn thrust_moment(out: &[f64], n: usize) -> Value {
 
 /// `EnvStepper.step`'s result from its `n` rows ([`env_row`]): the states `(n, 24)`, the
 /// thrusts `(n,)`, the moments `(n, 3)`, whether each failed `(n,)`, the tensions `(n,)`,
-/// the desired attitudes `(n, 3, 3)`.
+/// the desired load states `(n, 3, 3)`, whether each failed because its controller refused
+/// its state `(n,)` (`EnvStepper.refusal` says why).
 pub fn env_outputs(out: &[f64], n: usize) -> Value {
     let part = |lo: usize, w: usize| columns(out, env_row::WIDTH, lo, w);
-    let failed = out.chunks(env_row::WIDTH).map(|r| r[env_row::FAILED] != 0.0).collect();
+    let flag = |code: Option<f64>| {
+        out.chunks(env_row::WIDTH).map(|r| code.map_or(r[env_row::FAILED] != 0.0, |c| r[env_row::FAILED] == c)).collect()
+    };
     Value::Tuple(vec![
         Value::array(part(env_row::STATE, STATE_DIM), &[n, STATE_DIM]),
         Value::array1(part(env_row::THRUST, 1)),
         Value::array(part(env_row::MOMENT, 3), &[n, 3]),
-        Value::bools(failed),
+        Value::bools(flag(None)),
         Value::array1(part(env_row::TENSION, 1)),
         Value::array(part(env_row::DESIRED, 9), &[n, 3, 3]),
+        Value::bools(flag(Some(crate::controller_batch::REFUSED))),
     ])
 }
 
@@ -429,15 +433,20 @@ mod tests {
         let want = Value::Tuple(vec![Value::array1(vec![0.0, 4.0]), Value::array(vec![1.0, 2.0, 3.0, 5.0, 6.0, 7.0], &[2, 3])]);
         assert_eq!(thrust_moment(&out, 2), want);
         let mut rows = vec![0.0; 2 * env_row::WIDTH];
-        rows[env_row::WIDTH + env_row::FAILED] = 1.0;
+        rows[env_row::WIDTH + env_row::FAILED] = crate::controller_batch::STEP_FAILED;
         rows[env_row::WIDTH + env_row::TENSION] = 7.0;
         let Value::Tuple(items) = env_outputs(&rows, 2) else { panic!("a tuple") };
         assert_eq!(
             items.iter().map(|v| v.shape().unwrap().to_vec()).collect::<Vec<_>>(),
-            [vec![2, 24], vec![2], vec![2, 3], vec![2], vec![2], vec![2, 3, 3]]
+            [vec![2, 24], vec![2], vec![2, 3], vec![2], vec![2], vec![2, 3, 3], vec![2]]
         );
         assert_eq!(items[3], Value::bools(vec![false, true]));
         assert_eq!(items[4], Value::array1(vec![0.0, 7.0]));
+        // A failed step is not a refusal; a refusal is both a failure and a refusal.
+        assert_eq!(items[6], Value::bools(vec![false, false]));
+        rows[env_row::FAILED] = crate::controller_batch::REFUSED;
+        let Value::Tuple(items) = env_outputs(&rows, 2) else { panic!("a tuple") };
+        assert_eq!((&items[3], &items[6]), (&Value::bools(vec![true, true]), &Value::bools(vec![true, false])));
     }
 
     /// The diagnostics' `R_c` (width 9) is `(.., 3, 3)`; the others `(.., width)`.

@@ -79,10 +79,16 @@ Observation, ``Box(-OBS_HIGH, OBS_HIGH, (27,), float32)``, each entry clipped to
 Reward per step: ``exp(−‖e_x‖ / reward_scale) − action_cost ‖a‖² / 4`` (in [−action_cost,
 1]), and ``−crash_penalty`` on the step that terminates.
 
-Termination: the state became non-finite or could not be stepped, ``‖e_x‖ >
-max_position_error`` (m), or the tilt of the body z axis from e3 exceeds ``max_tilt_deg``;
-``info["termination"]`` says which (``"non_finite"``, ``"distance"``, ``"tilt"``,
-``"slack"``; None while the episode goes on). Truncation: ``max_episode_steps`` steps
+Termination: the state became non-finite or could not be stepped, the controller refused
+to compute an input (residual mode: its flat reference at that time is refused — the
+trajectory's derivatives not finite, the heading parallel to the thrust, free fall, or with an
+offset a reference too fast for the flat map to converge — while the state is finite; the
+state is kept), ``‖e_x‖ > max_position_error`` (m), or the tilt of the body z axis from e3
+exceeds ``max_tilt_deg``; ``info["termination"]`` says which (``"non_finite"``,
+``"reference_refused"``, ``"distance"``, ``"tilt"``, ``"slack"``; None while the episode
+goes on). ``info["refusal"]`` holds the controller's message on a refused step (it names the
+cause and its numbers), None otherwise (the vector env: an ``(N,)`` str array, ``""`` where
+none). Truncation: ``max_episode_steps`` steps
 (default 1000 = 10 s). ``gym.make`` registers that default as ``spec.max_episode_steps``
 and truncates with gymnasium's ``TimeLimit`` (``gym.make(ENV_ID, max_episode_steps=N)``
 changes it); an env built directly (``OffsetQuadLoadEnv(max_episode_steps=N)``) and the
@@ -122,9 +128,10 @@ __all__ = ["OffsetQuadLoadEnv", "OBS_DIM", "ACT_DIM", "OBS_HIGH", "EnvCore", "TE
            "MAX_SUBSTEPS", "MAX_STEPS_CAP", "MAX_NUM_ENVS"]
 
 #: Why an episode terminated (``info["termination"]``), in the order they are tested: the
-#: state became non-finite or could not be stepped, ``‖e_x‖ > max_position_error``, the
+#: state became non-finite or could not be stepped, the controller refused its reference at a
+#: finite state (its message in ``info["refusal"]``), ``‖e_x‖ > max_position_error``, the
 #: tilt exceeded ``max_tilt_deg``, the tension went negative with ``terminate_on_slack``.
-TERMINATION_REASONS = ("non_finite", "distance", "tilt", "slack")
+TERMINATION_REASONS = ("non_finite", "reference_refused", "distance", "tilt", "slack")
 #: Default episode length, steps (the registered ``spec.max_episode_steps``).
 MAX_EPISODE_STEPS = 1000
 #: Caps of the counts (ValueError above them): substeps per env step (each one a Python
@@ -285,12 +292,14 @@ class EnvCore:
 
     def inputs(self, actions: np.ndarray, states: np.ndarray, times: np.ndarray,
                controllers: List[_core.Controller], active: Optional[np.ndarray] = None
-               ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Thrust (N,), moment (N, 3) and a failure flag (N,) for actions (N, 4). Only the
-        controllers of ``active`` rows (default all) are called: a call updates their memory."""
+               ) -> Tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Thrust (N,), moment (N, 3), a failure flag (N,) and the controllers' refusals (N,)
+        (their messages, ``""`` where none) for actions (N, 4). Only the controllers of
+        ``active`` rows (default all) are called: a call updates their memory."""
         a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
         n = len(a)
         failed = np.zeros(n, dtype=bool)
+        refusals = np.full(n, "", dtype=object)
         if self.action_mode == "direct":
             thrust = self.f_hover * (1.0 + a[:, 0])
             moment = self.m_trim + self.moment_scale * a[:, 1:]
@@ -302,11 +311,12 @@ class EnvCore:
                 try:
                     # held for one env step: the hold compensation acts as in oq.simulate
                     thrust[i], moment[i] = controllers[i].compute(float(times[i]), states[i], dt=self.dt)
-                except (ValueError, ArithmeticError):      # a state the controller refuses
+                except (ValueError, ArithmeticError) as exc:   # the controller refuses
                     thrust[i], moment[i], failed[i] = self.f_hover, self.m_trim, True
+                    refusals[i] = str(exc) or type(exc).__name__
             thrust = thrust + self.residual_scale[0] * a[:, 0]
             moment = moment + self.residual_scale[1:] * a[:, 1:]
-        return np.clip(thrust, 0.0, self.max_thrust), moment, failed
+        return np.clip(thrust, 0.0, self.max_thrust), moment, failed, refusals
 
     def draw(self, rng: np.random.Generator) -> Tuple[_core.Params, Optional[_core.Rotors], Dict[str, Any]]:
         """One randomised plant and its rotors (the nominal ones without ``randomize``) and
@@ -469,13 +479,17 @@ class EnvCore:
         return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
 
     def outcome(self, obs: np.ndarray, states: np.ndarray, actions: np.ndarray,
-                failed: np.ndarray, tension: np.ndarray) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
+                failed: np.ndarray, tension: np.ndarray, refused: Optional[np.ndarray] = None
+                ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reward (N,), termination (N,) and its reason (N,) of the step that led to ``obs``:
-        the first of :data:`TERMINATION_REASONS` that holds, "" where not terminated."""
+        the first of :data:`TERMINATION_REASONS` that holds, "" where not terminated.
+        ``refused`` (N,): the rows of ``failed`` whose controller refused a finite state."""
         err = np.linalg.norm(obs[:, 0:3].astype(float), axis=1)
         a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
         reward = np.exp(-err / self.reward_scale) - self.action_cost * np.sum(a * a, axis=1) / 4.0
-        causes = {"non_finite": failed | ~np.isfinite(obs).all(axis=1),
+        refused = np.zeros(len(err), bool) if refused is None else refused & failed
+        causes = {"non_finite": (failed & ~refused) | ~np.isfinite(obs).all(axis=1),
+                  "reference_refused": refused,
                   "distance": err > self.max_position_error,
                   "tilt": states[:, 20] < self.cos_max_tilt,                # R[2, 2] = b3 · e3
                   "slack": (tension < 0) if self.terminate_on_slack else np.zeros(len(err), bool)}
@@ -671,7 +685,7 @@ class OffsetQuadLoadEnv(gym.Env):
         a = c.check_actions(action, (ACT_DIM,)).reshape(1, ACT_DIM)
         s0 = self.state[None]
         seen = self.seen if c.sensing is not None else self.state     # what the controller sees
-        thrust, moment, bad_input = c.inputs(a, seen[None], np.array([self.t]), [self.controller])
+        thrust, moment, bad_input, refusal = c.inputs(a, seen[None], np.array([self.t]), [self.controller])
         rand = bool(c.randomize)
         if c.has_vehicle:
             s1, bad_step, rotor = self._vehicle_step(s0, thrust, moment)
@@ -685,7 +699,7 @@ class OffsetQuadLoadEnv(gym.Env):
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
         tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
-        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
+        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension, refusal != "")
         if c.sensing is not None:       # the controller and the agent see the sensed state
             self.seen = self.episode.sense(self.state, self.steps)
             obs = c.observe(self.seen[None], np.array([self.t]))
@@ -694,7 +708,8 @@ class OffsetQuadLoadEnv(gym.Env):
         self._trail.append(self.state[0:3].copy())
         info = {"t": self.t, "tension": float(tension[0]), "thrust": float(thrust[0]),
                 "moment": moment[0].copy(), "load_error": float(np.linalg.norm(obs[0, 0:3])),
-                "failed": bool(failed[0]), "termination": reason[0] or None}
+                "failed": bool(failed[0]), "termination": reason[0] or None,
+                "refusal": refusal[0] or None}
         if self.rotor_thrust is not None:
             info["rotor_thrust"] = self.rotor_thrust[0].copy()
         return obs[0], float(reward[0]), bool(terminated[0]), truncated, info

@@ -43,7 +43,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
     disturbance: see the module doc) is accepted and shared by all copies.
     Observations are ``(N, 27)`` float32, actions ``(N, 4)`` in [−1, 1]; infos are dicts of
     ``(N, ...)`` arrays (``t``, ``tension``, ``thrust``, ``moment``, ``load_error``,
-    ``failed``), each with its ``_key`` mask.
+    ``failed``, ``termination``, ``refusal``: the controller's message where it refused
+    the reference, ``""`` elsewhere), each with its ``_key`` mask.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.NEXT_STEP}
@@ -161,11 +162,14 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         s0 = self.states
         times = np.where(restart, self.times, self.times + c.dt)
         if self.stepper is not None:
-            s1, thrust, moment, failed, tension, desired = self.stepper.step(
+            s1, thrust, moment, failed, tension, desired, refused = self.stepper.step(
                 self.batch, s0, self.times, a, ~restart)
             obs = c.observe_reference(s1, desired)
+            refusal = np.full(n, "", dtype=object)
+            for i in np.flatnonzero(refused):   # the message, from the row's state and time
+                refusal[i] = self.stepper.refusal(self.batch, int(i), s0[i], self.times[i]) or "refused"
         else:
-            thrust, moment, bad_input = c.inputs(a, s0, self.times, self.controllers, active=~restart)
+            thrust, moment, bad_input, refusal = c.inputs(a, s0, self.times, self.controllers, active=~restart)
             rand = bool(c.randomize)
             s1, bad_step, rotor = c.integrate(s0, thrust, moment, self.rotor_thrust,
                                               self.plants if rand else None, self.plant_rotors if rand else None)
@@ -176,7 +180,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             obs = c.observe(s1, times)
             tension = c.tension(s1, thrust, moment, self.plants if rand else None)
         steps = np.where(restart, self.steps, self.steps + 1)
-        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension)
+        reward, terminated, reason = c.outcome(obs, s1, a, failed, tension, refusal != "")
         truncated = (steps >= c.max_episode_steps) & ~terminated
         reward = np.where(restart, 0.0, reward)
         terminated &= ~restart
@@ -186,7 +190,8 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         stepped = ~restart
         info = {"t": times.copy(), "tension": tension, "thrust": thrust, "moment": moment,
                 "load_error": np.linalg.norm(obs[:, 0:3].astype(float), axis=1), "failed": failed,
-                "termination": np.where(terminated, reason, "").astype(str)}
+                "termination": np.where(terminated, reason, "").astype(str),
+                "refusal": np.where(terminated, refusal, "").astype(str)}
         if self.rotor_thrust is not None:
             info["rotor_thrust"] = self.rotor_thrust.copy()
         infos: Dict[str, Any] = {}

@@ -222,6 +222,19 @@ impl PyEnvStepper {
         b.run(py, size, |b, par, cancel| env.step(b, &x, &times, &a, &act, &mut out, par, cancel))?;
         to_py(py, fields::env_outputs(&out, n))
     }
+
+    #[doc = pydoc!(EnvStepper.refusal)]
+    fn refusal(
+        &self,
+        batch: &Bound<'_, PyControllerBatch>,
+        i: &Bound<'_, PyAny>,
+        state: &Bound<'_, PyAny>,
+        t: &Bound<'_, PyAny>,
+    ) -> PyResult<Option<String>> {
+        let b = batch.try_borrow().map_err(|_| in_use())?;
+        let i = convert::int(i, "i", 0, b.inner.len() as i64 - 1)? as usize;
+        Ok(self.inner.refusal(&b.inner, i, &fixed(state, "state", &[STATE_DIM])?, float(t, "t")?))
+    }
 }
 
 /// Registers the classes of this file.

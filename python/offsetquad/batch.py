@@ -47,7 +47,10 @@ class ManyResult(_ManyResultFields):
     ``final_error (N,)`` and ``final_error_std (N,)`` (over the last 5 s), ``diverged (N,)``
     and ``diverged_time (N,)`` (s; NaN where the run did not diverge). A diverged run's
     rows after its last good sample are NaN and its ``final_error`` is NaN; ``messages[i]``
-    says why it stopped. ``thrust_stats[i]``, ``tension_stats[i]``, ``saturated_steps[i]``
+    says why it stopped. A run refused before its first sample (what :func:`simulate` raises
+    as a ``ValueError``, e.g. a flat reference the controller refuses at t = 0) has
+    ``diverged[i]`` True, ``diverged_time[i]`` NaN, no samples (all NaN) and the refusal in
+    ``messages[i]``. ``thrust_stats[i]``, ``tension_stats[i]``, ``saturated_steps[i]``
     and ``first_saturation[i]`` are system i's tallies over every control sample (as in
     :class:`SimResult`), and ``warnings[i]`` lists what it hit, as :attr:`SimResult.warnings`
     does. With ``rotors``, ``rotor_thrust (N, M, k)`` (N, NaN-padded) and ``rotor_stats[i]``

@@ -6,7 +6,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Mapping
-from typing import Any, Dict, List, Tuple
+from typing import Any, Dict, List, Optional, Tuple
 
 import numpy as np
 
@@ -18,7 +18,9 @@ from .common import OUTPUTS, TOP_INPUTS
 
 
 def _metrics(sc: Mapping[str, Any], t, load_error, tension, thrust, mode, diverged: bool,
-             diverged_time: float) -> Dict[str, Any]:
+             diverged_time: float, why: Optional[str] = None) -> Dict[str, Any]:
+    """The output record of one run; ``why``: what stopped a diverged run (its message,
+    "simulation diverged at t = ... s (step k): the controller failed: ...")."""
     t = np.asarray(t, float)
     keep = t < diverged_time if diverged else np.ones(len(t), bool)
     t, err = t[keep], np.asarray(load_error, float)[keep]
@@ -27,7 +29,7 @@ def _metrics(sc: Mapping[str, Any], t, load_error, tension, thrust, mode, diverg
     h = sc["dt"] * sc["record_every"]
     nan = math.nan
     out = dict(status="diverged" if diverged else "ok",
-               message=f"diverged at t = {diverged_time:.6g} s" if diverged else "",
+               message=(why or f"diverged at t = {diverged_time:.6g} s") if diverged else "",
                diverged=bool(diverged), diverged_time=float(diverged_time) if diverged else nan,
                final_error=nan, final_error_std=nan, final_error_max=nan,
                max_error=float(err.max()) if len(t) else nan,
@@ -58,13 +60,13 @@ def evaluate(scenario: Mapping[str, Any]) -> Dict[str, Any]:
     is ``oq.simulate``: the serial reference path."""
     try:
         res = Scenario.from_dict(scenario).run(warn=False)     # the records keep the numbers
-        diverged, t_div = False, math.nan
+        diverged, t_div, why = False, math.nan, None
     except DivergenceError as exc:
-        res, diverged, t_div = exc.result, True, float(exc.time)
-    except _REFUSED as exc:
+        res, diverged, t_div, why = exc.result, True, float(exc.time), str(exc)
+    except _REFUSED as exc:         # refused before the first sample (a reference refused at t = 0, ...)
         return _error(exc)
     return _metrics(scenario, res.t, res.load_error, res.tension, res.thrust, res.mode,
-                    diverged, t_div)
+                    diverged, t_div, why)
 
 
 def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[str, Any]]:
@@ -92,8 +94,13 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
             records[k] = _error(exc)
         return records
     for j, (k, _) in enumerate(built):
+        if out.diverged[j] and np.isnan(out.diverged_time[j]):
+            # Refused before its first sample: simulate raises ValueError(message) there.
+            records[k] = _error(ValueError(out.messages[j]))
+            continue
         records[k] = _metrics(sc0, out.t, out.load_error[j], out.tension[j], out.thrust[j],
-                              out.mode[j], bool(out.diverged[j]), float(out.diverged_time[j]))
+                              out.mode[j], bool(out.diverged[j]), float(out.diverged_time[j]),
+                              out.messages[j])
     return records
 
 

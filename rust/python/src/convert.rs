@@ -224,9 +224,12 @@ pub fn small_vector<const N: usize>(obj: &Any<'_>) -> Option<[f64; N]> {
     <[f64; N]>::try_from(unsafe { a.cast_unchecked::<numpy::PyArray1<f64>>().as_slice() }.ok()?).ok()
 }
 
-/// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].
+/// True for a list, tuple, memoryview or NumPy array with dimensions: read with [`array`], not [`float`].
 pub fn is_array_like(obj: &Bound<'_, PyAny>) -> bool {
-    obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() || obj.cast::<PyUntypedArray>().map(|a| a.ndim() > 0).unwrap_or(false)
+    obj.is_instance_of::<PyList>()
+        || obj.is_instance_of::<PyTuple>()
+        || obj.is_instance_of::<pyo3::types::PyMemoryView>()
+        || obj.cast::<PyUntypedArray>().map(|a| a.ndim() > 0).unwrap_or(false)
 }
 
 /// Reads a length-3 vector (tuple, list or array of real numbers).

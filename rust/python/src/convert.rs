@@ -186,6 +186,13 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
 /// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
+        if !a.is_aligned() {
+            // Misaligned data or strides that are not multiples of 8 bytes (a view at an odd
+            // offset of a buffer): numpy's views of them would misread it; NumPy copies it.
+            offsetquad::alloc::check_buffer(name, a.len(), 8)?;
+            let copy = obj.py().import("numpy")?.call_method1("array", (obj, "float64"))?;
+            return array(&copy, name);
+        }
         if a.len() <= SMALL && a.is_c_contiguous() {
             if let Ok(v) = a.to_vec() {
                 return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Owned(v) });
@@ -228,9 +235,12 @@ pub fn small_vector<const N: usize>(obj: &Any<'_>) -> Option<[f64; N]> {
     <[f64; N]>::try_from(unsafe { a.cast_unchecked::<numpy::PyArray1<f64>>().as_slice() }.ok()?).ok()
 }
 
-/// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].
+/// True for a list, tuple, memoryview or NumPy array with dimensions: read with [`array`], not [`float`].
 pub fn is_array_like(obj: &Bound<'_, PyAny>) -> bool {
-    obj.is_instance_of::<PyList>() || obj.is_instance_of::<PyTuple>() || obj.cast::<PyUntypedArray>().map(|a| a.ndim() > 0).unwrap_or(false)
+    obj.is_instance_of::<PyList>()
+        || obj.is_instance_of::<PyTuple>()
+        || obj.is_instance_of::<pyo3::types::PyMemoryView>()
+        || obj.cast::<PyUntypedArray>().map(|a| a.ndim() > 0).unwrap_or(false)
 }
 
 /// Reads a length-3 vector (tuple, list or array of real numbers).

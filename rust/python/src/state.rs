@@ -7,7 +7,7 @@ use crate::errors::{value_error, PyResult};
 use crate::interrupt;
 use crate::params::Par;
 use numpy::{PyArray1, PyArrayMethods, PyUntypedArrayMethods};
-use offsetquad::batch::{collect_rows, derivative_many, read_state, step_many, tension_many, Inputs};
+use offsetquad::batch::{collect_rows, derivative_many_as, read_state, step_many_as, tension_many_as, Inputs};
 use offsetquad::cancel::{Cancel, NEVER};
 use offsetquad::dynamics::{angular_momentum as ang_mom, energy as energy_of, linear_momentum as lin_mom};
 use offsetquad::state::{Systems, TautState, STATE_DIM};
@@ -147,8 +147,8 @@ impl<'py> InputArgs<'py> {
 #[pyfunction]
 pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    let (p, u) = (&c.p, c.u.inputs());
-    c.map(py, |x, out, par, cancel| derivative_many(p, x, u, out, par, cancel))
+    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
+    c.map(py, |x, out, par, cancel| derivative_many_as(p, x, Some(batch), u, out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
@@ -156,8 +156,8 @@ pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &
 pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    let (p, u) = (&c.p, c.u.inputs());
-    c.map(py, |x, out, par, cancel| step_many(p, x, u, dt, out, par, cancel))
+    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
+    c.map(py, |x, out, par, cancel| step_many_as(p, x, Some(batch), u, dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
@@ -166,8 +166,8 @@ pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
-    let (p, u) = (&c.p, c.u.inputs());
-    interrupt::run(py, c.st.n as f64, |cancel| tension_many(p, &data, u, &mut out, cancel))?;
+    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
+    interrupt::run(py, c.st.n as f64, |cancel| tension_many_as(p, &data, Some(batch), u, &mut out, cancel))?;
     c.st.scalars(py, out)
 }
 

@@ -8,7 +8,7 @@
 //! `x_Q⁽ⁿ⁾ = x_L⁽ⁿ⁾ − L q_d⁽ⁿ⁾ − R_d hat(Ω_d)ⁿ r`, n ≤ 4, implicit in (R_d, Ω_d). It is
 //! solved at each t on y = (F, Ḟ) (the thrust vector and its rate, which fix R_d and Ω_d)
 //! from the zero-offset map, by cheap fixed-point steps with the closed-form frame (no jets:
-//! ≤ 8 steps on the paper's circle, ~0.2 k instructions each) and, where those contract
+//! ≤ 8 steps on the paper's circle; in the AVX2 build on `ymm` registers, module `ymm`) and, where those contract
 //! slowly, Newton with a closed-form Jacobian (≤ 3 steps); then one closed-form pass to
 //! second order (`final_pass`: the pass of jets written out; issue 15).
 //! The fixed-point iteration on (R_d, Ω_d) with full passes of jets from `R_d r = 0` that it
@@ -24,6 +24,9 @@ use crate::math::hat;
 use crate::params::Params;
 use crate::trajectory::Trajectory;
 use nalgebra::{Matrix3, Matrix6, Vector3, Vector6};
+
+#[cfg(target_arch = "x86_64")]
+mod ymm;
 
 /// Maximum number of fixed-point passes after the zero-offset start. On the paper's
 /// circle (r1, f = 0.3 Hz) each pass shrinks the change in R_d by a factor ≤ 0.03, and
@@ -372,21 +375,45 @@ fn refuse_unconverged((mut fr, info): (FlatReference, FixedPointInfo)) -> (FlatR
 pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>, r: &Vector3<f64>) -> FlatReference {
     // The steps of `flat_reference_with_offset` (the r = 0 one is `zero_offset_pass`)
     // returning the reference alone: a (reference, record) pair cost two copies per call.
-    // Compiled for AVX2 too, chosen at run time (the same bits: `crate::multiversion`;
-    // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map).
-    crate::multiversion::run(
-        #[inline(always)]
-        || {
-            let load = LoadSide::new(p, derivs);
-            if *r == Vector3::zeros() {
-                return zero_offset_pass(p, derivs, &load, b1d);
-            }
-            match solve_y::<false>(p, derivs, &load, b1d, r) {
-                Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
-                None => refuse_unconverged(fixed_point(p, derivs, &load, b1d, r)).0,
-            }
-        },
+    // Built portable and for AVX2, chosen at run time (the same bits: `crate::multiversion`;
+    // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map):
+    // the AVX2 build is `unrecorded` compiled for AVX2 with the cheap steps on AVX2 registers
+    // (`ymm`).
+    crate::multiversion::run_either(
+        (p, derivs, b1d, r),
+        |(p, derivs, b1d, r)| unrecorded(p, derivs, b1d, r, LoadSide::new(p, derivs), |load| solve_y::<false>(p, derivs, load, b1d, r)),
+        #[cfg(target_arch = "x86_64")]
+        unrecorded_avx2,
     )
+}
+
+/// [`flat_reference_unrecorded`]'s AVX2 build (a safe `#[target_feature]` function: the
+/// dispatch calls it after checking the CPU).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn unrecorded_avx2((p, derivs, b1d, r): (&Params, &[Vector3<f64>; 7], &Vector3<f64>, &Vector3<f64>)) -> FlatReference {
+    unrecorded(p, derivs, b1d, r, ymm::load_side(p, derivs), |load| ymm::solve_y(p, derivs, load, b1d, r))
+}
+
+/// The body of [`flat_reference_unrecorded`] with the load side `load` and the cheap steps'
+/// solver `solve` (the portable [`LoadSide::new`] and [`solve_y`] or their builds on AVX2
+/// registers, the same bits).
+#[inline(always)]
+fn unrecorded(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    b1d: &Vector3<f64>,
+    r: &Vector3<f64>,
+    load: LoadSide,
+    solve: impl FnOnce(&LoadSide) -> Option<(Frame, FixedPointInfo)>,
+) -> FlatReference {
+    if *r == Vector3::zeros() {
+        return zero_offset_pass(p, derivs, &load, b1d);
+    }
+    match solve(&load) {
+        Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
+        None => refuse_unconverged(fixed_point(p, derivs, &load, b1d, r)).0,
+    }
 }
 
 /// The flat map of [`flat_reference_with_offset`] solved by the plain fixed-point iteration
@@ -811,7 +838,31 @@ pub fn flat_reference(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &Vector3<f64>
 
 /// [`flat_reference`] of a trajectory at time `t` (s), with its heading `yaw_direction(t)`.
 pub fn flat_reference_at(p: &Params, traj: &dyn Trajectory, t: f64, zero_offset: bool) -> FlatReference {
-    flat_reference(p, &traj.derivatives(t), &traj.yaw_direction(t), zero_offset)
+    let r = if zero_offset { Vector3::zeros() } else { p.offset };
+    flat_reference_of(p, traj, t, &r)
+}
+
+/// [`flat_reference_unrecorded`] of a trajectory at time `t` (s) with its heading
+/// `yaw_direction(t)` and the offset `r` (body, m): the same reference, bit for bit, with the
+/// trajectory's calls inside the dispatched build (one dispatch per map).
+pub fn flat_reference_of(p: &Params, traj: &dyn Trajectory, t: f64, r: &Vector3<f64>) -> FlatReference {
+    crate::multiversion::run_either(
+        (p, traj, t, r),
+        |(p, traj, t, r)| {
+            let (d, b1d) = (traj.derivatives(t), traj.yaw_direction(t));
+            unrecorded(p, &d, &b1d, r, LoadSide::new(p, &d), |load| solve_y::<false>(p, &d, load, &b1d, r))
+        },
+        #[cfg(target_arch = "x86_64")]
+        of_avx2,
+    )
+}
+
+/// [`flat_reference_of`]'s AVX2 build (see [`unrecorded_avx2`]).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn of_avx2((p, traj, t, r): (&Params, &dyn Trajectory, f64, &Vector3<f64>)) -> FlatReference {
+    let (d, b1d) = (traj.derivatives(t), traj.yaw_direction(t));
+    unrecorded_avx2((p, &d, &b1d, r))
 }
 
 /// Low-angular-acceleration estimate of `(R_d r)⁽ⁿ⁾ ≈ R_d hat(Ω_d)ⁿ r` (eq. 17-18,
@@ -1522,6 +1573,42 @@ mod tests {
             let (a, b) = (flat_reference_unrecorded(p, d, b1d, &zero), flat_reference_with_offset(p, d, b1d, &zero).0);
             assert!(bits(&a, &b), "r = 0: {a:?} vs {b:?}");
         });
+        // The AVX2 build's own cheap steps and load side (`ymm`) at the edges: a hover (Ω = 0,
+        // signed zeros), −0 entries, a heading nearly along b3, huge and tiny scales, and
+        // non-finite derivatives (NaN, ±inf: the NaN paths must agree too).
+        let mut edge: Vec<([Vector3<f64>; 7], Vector3<f64>)> = Vec::new();
+        edge.push((Hover { point: Vector3::new(1.0, -2.0, 0.5) }.derivatives(0.0), Vector3::x()));
+        let mut d = paper_circle().derivatives(0.7);
+        d[1] = Vector3::new(-0.0, 0.0, -0.0);
+        edge.push((d, Vector3::new(0.0, -1.0, 0.0)));
+        let th = 89.99f64.to_radians();
+        edge.push((paper_circle().derivatives(1.1), Vector3::new(th.cos(), 0.0, th.sin())));
+        for s in [1e-150, 1e150] {
+            edge.push((paper_circle().derivatives(2.3).map(|v| v * s), Vector3::x()));
+        }
+        for (k, x) in [(2, f64::NAN), (3, f64::INFINITY), (4, f64::NEG_INFINITY), (6, f64::NAN), (0, f64::NAN)] {
+            let mut d = paper_circle().derivatives(0.4);
+            d[k][1] = x;
+            edge.push((d, Vector3::x()));
+        }
+        for (d, b1d) in &edge {
+            for r in [p.offset, Vector3::zeros()] {
+                let (a, b) = (flat_reference_unrecorded(&p, d, b1d, &r), flat_reference_with_offset(&p, d, b1d, &r).0);
+                assert!(bits(&a, &b), "edge case {d:?} {b1d:?} r = {r:?}: {a:?} vs {b:?}");
+            }
+        }
+        // A trajectory's map (`flat_reference_of`, what the controllers call) is the map of its
+        // derivatives and heading.
+        for traj in trajectory_kinds() {
+            for i in 0..50 {
+                let t = i as f64 * 0.13;
+                for r in [p.offset, Vector3::zeros()] {
+                    let a = flat_reference_of(&p, &*traj, t, &r);
+                    let b = flat_reference_unrecorded(&p, &traj.derivatives(t), &traj.yaw_direction(t), &r);
+                    assert!(bits(&a, &b), "t = {t}: {a:?} vs {b:?}");
+                }
+            }
+        }
     }
 
     #[test]

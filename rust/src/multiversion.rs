@@ -1,5 +1,6 @@
 //! Function multiversioning of the scalar hot paths (the closed-loop step: RK4 + projection
-//! of [`crate::dynamics::step_taut`] and C_O's `compute`).
+//! of [`crate::dynamics::step_taut`], C_O's `compute` and the flat map, whose AVX2 build has
+//! its cheap steps and load side written with AVX2 intrinsics: [`run_either`]).
 //!
 //! The crate is built for baseline x86-64 (wheels run on any x86-64 CPU), i.e. SSE2, whose
 //! two-operand instructions overwrite a source: callgrind's per-instruction count of the step
@@ -36,6 +37,23 @@ pub(crate) fn run<R>(f: impl FnOnce() -> R) -> R {
         return unsafe { on_avx2(f) };
     }
     f()
+}
+
+/// `avx2(args)` when the CPU has AVX2, else `portable(args)`: for a call whose AVX2 build
+/// is written apart (with AVX2 intrinsics: [`crate::flatness`]'s cheap steps), where [`run`]
+/// compiles one closure both ways. `avx2` must be a safe `#[target_feature(enable =
+/// "avx2")]` function (coerced to an `unsafe fn` pointer; it needs nothing but AVX2) giving
+/// the same results as `portable`.
+#[inline(always)]
+pub(crate) fn run_either<A, R>(args: A, portable: impl FnOnce(A) -> R, #[cfg(target_arch = "x86_64")] avx2_build: unsafe fn(A) -> R) -> R {
+    #[cfg(target_arch = "x86_64")]
+    if avx2() {
+        // SAFETY: `avx2_build` is a safe function that needs only AVX2, which `avx2` has
+        // just checked the CPU has.
+        #[allow(unsafe_code)]
+        return unsafe { avx2_build(args) };
+    }
+    portable(args)
 }
 
 /// `f()` inside an AVX2 function: the closure and what inlines into it are compiled for AVX2.

@@ -9,7 +9,7 @@ use super::steps;
 use super::table::Ahead;
 use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
 use crate::error::{Error, Result};
-use crate::flatness::{flat_reference_unrecorded, FlatReference};
+use crate::flatness::{flat_reference_of, FlatReference};
 use crate::math::{e3, lift3, lift33, re, Real};
 use crate::params::Params;
 use crate::state::TautState;
@@ -62,8 +62,7 @@ pub struct PaperMap {
 
 impl ReferenceMap for PaperMap {
     fn at(&self, t: f64) -> FlatReference {
-        let d = self.traj.derivatives(t);
-        flat_reference_unrecorded(&self.model, &d, &self.traj.yaw_direction(t), &self.model.offset)
+        flat_reference_of(&self.model, &*self.traj, t, &self.model.offset)
     }
 
     fn parallel_safe(&self) -> bool {

@@ -290,29 +290,70 @@ fn first_order(f0: &Vector3<f64>, f1: &Vector3<f64>, b1d: &Vector3<f64>) -> Firs
 /// `b2·ü = −(k b2·b̈3 − 2k̇ Ω₁)`; `f_d = F·b3 = ‖F‖`. (No b̈3, ḃ1, b̈1 or ḃ2 vector.)
 #[inline(always)]
 fn final_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>, r: &Vector3<f64>, fr: &Frame) -> FlatReference {
-    let [f0, f1, f2] = thrust_vector(p, derivs, load, &fr.w);
-    let FirstOrder { n, n_inv, b3, s: n1, b3_dot: b3_1, k: k0, m: _, m_inv, b1, b2 } = first_order(&f0, &f1, b1d);
+    final_pass_with(p, derivs, load, r, &fr.w, |f| rates(f, b1d))
+}
+
+/// R_d, Ω_d (body), Ω̇_d and f_d of [`final_pass`].
+struct Rates {
+    rot_d: Matrix3<f64>,
+    omega_d: Vector3<f64>,
+    omega_d_dot: Vector3<f64>,
+    thrust_d: f64,
+}
+
+/// [`final_pass`] with the offset terms `w` and its frame and rates from F, Ḟ, F̈ by `rates`
+/// ([`rates`], or its build on AVX2 registers: the same bits).
+#[inline(always)]
+fn final_pass_with(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    r: &Vector3<f64>,
+    w: &[Vector3<f64>; 3],
+    rates: impl FnOnce(&[Vector3<f64>; 3]) -> Rates,
+) -> FlatReference {
+    let Rates { rot_d, omega_d, omega_d_dot, thrust_d } = rates(&thrust_vector(p, derivs, load, w));
+    flat_output(derivs, load, r, rot_d, omega_d, omega_d_dot, thrust_d)
+}
+
+/// [`final_pass`]'s frame and rates from `f` = (F, Ḟ, F̈) (see there).
+#[inline(always)]
+fn rates([f0, f1, f2]: &[Vector3<f64>; 3], b1d: &Vector3<f64>) -> Rates {
+    let FirstOrder { n, n_inv, b3, s: n1, b3_dot: b3_1, k: k0, m: _, m_inv, b1, b2 } = first_order(f0, f1, b1d);
     let w1 = -b2.dot(&b3_1);
     let w2 = b1.dot(&b3_1);
     let w3 = k0 * w1 * m_inv;
     let k1 = b3_1.dot(b1d);
-    let b2_b3_2 = (b2.dot(&f2) + 2.0 * n1 * w1) * n_inv;
-    let b1_b3_2 = (b1.dot(&f2) - 2.0 * n1 * w2) * n_inv;
+    let b2_b3_2 = (b2.dot(f2) + 2.0 * n1 * w1) * n_inv;
+    let b1_b3_2 = (b1.dot(f2) - 2.0 * n1 * w2) * n_inv;
     let b2_u2 = -(k0 * b2_b3_2 - 2.0 * k1 * w1);
     let m1 = -(k0 * w2);
     let b2_b1_2 = (b2_u2 - 2.0 * m1 * w3) * m_inv;
-    let rot_d = Matrix3::from_columns(&[b1, b2, b3]);
-    let omega_d = Vector3::new(w1, w2, w3);
-    let omega_d_dot = Vector3::new(w2 * w3 - b2_b3_2, b1_b3_2 - w1 * w3, b2_b1_2 - w1 * w2);
-    flat_output(derivs, load, r, rot_d, omega_d, omega_d_dot, n)
+    Rates {
+        rot_d: Matrix3::from_columns(&[b1, b2, b3]),
+        omega_d: Vector3::new(w1, w2, w3),
+        omega_d_dot: Vector3::new(w2 * w3 - b2_b3_2, b1_b3_2 - w1 * w3, b2_b1_2 - w1 * w2),
+        thrust_d: n,
+    }
 }
 
 /// The explicit map of r = 0 (no offset terms): [`final_pass`] with w = 0, the closed form of
 /// the pass of jets that [`fixed_point`] starts from (`zero_offset_closed_form_is_the_pass_of_jets`).
 #[inline(always)]
 fn zero_offset_pass(p: &Params, derivs: &[Vector3<f64>; 7], load: &LoadSide, b1d: &Vector3<f64>) -> FlatReference {
+    zero_offset_pass_with(p, derivs, load, |f| rates(f, b1d))
+}
+
+/// [`zero_offset_pass`] with the frame and rates by `rates` (as [`final_pass_with`]).
+#[inline(always)]
+fn zero_offset_pass_with(
+    p: &Params,
+    derivs: &[Vector3<f64>; 7],
+    load: &LoadSide,
+    rates: impl FnOnce(&[Vector3<f64>; 3]) -> Rates,
+) -> FlatReference {
     let zero = Vector3::zeros();
-    final_pass(p, derivs, load, b1d, &zero, &Frame { rot: Matrix3::identity(), omega: zero, w: [zero; 3] })
+    final_pass_with(p, derivs, load, &zero, &[zero; 3], rates)
 }
 
 /// The flat map of control.md §1 (Lemma 1, eq. 15-18 with eq. 17 fixed), with the
@@ -381,7 +422,9 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
     // (`ymm`).
     crate::multiversion::run_either(
         (p, derivs, b1d, r),
-        |(p, derivs, b1d, r)| unrecorded(p, derivs, b1d, r, LoadSide::new(p, derivs), |load| solve_y::<false>(p, derivs, load, b1d, r)),
+        |(p, derivs, b1d, r)| {
+            unrecorded(p, derivs, b1d, r, LoadSide::new(p, derivs), |load| solve_y::<false>(p, derivs, load, b1d, r), |f| rates(f, b1d))
+        },
         #[cfg(target_arch = "x86_64")]
         unrecorded_avx2,
     )
@@ -392,12 +435,13 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn unrecorded_avx2((p, derivs, b1d, r): (&Params, &[Vector3<f64>; 7], &Vector3<f64>, &Vector3<f64>)) -> FlatReference {
-    unrecorded(p, derivs, b1d, r, ymm::load_side(p, derivs), |load| ymm::solve_y(p, derivs, load, b1d, r))
+    unrecorded(p, derivs, b1d, r, ymm::load_side(p, derivs), |load| ymm::solve_y(p, derivs, load, b1d, r), |f| ymm::rates(f, b1d))
 }
 
-/// The body of [`flat_reference_unrecorded`] with the load side `load` and the cheap steps'
-/// solver `solve` (the portable [`LoadSide::new`] and [`solve_y`] or their builds on AVX2
-/// registers, the same bits).
+/// The body of [`flat_reference_unrecorded`] with the load side `load`, the cheap steps'
+/// solver `solve` and the final pass's frame and rates `rates` (the portable
+/// [`LoadSide::new`], [`solve_y`] and [`rates`] or their builds on AVX2 registers, the same
+/// bits).
 #[inline(always)]
 fn unrecorded(
     p: &Params,
@@ -406,12 +450,13 @@ fn unrecorded(
     r: &Vector3<f64>,
     load: LoadSide,
     solve: impl FnOnce(&LoadSide) -> Option<(Frame, FixedPointInfo)>,
+    rates: impl FnOnce(&[Vector3<f64>; 3]) -> Rates,
 ) -> FlatReference {
     if *r == Vector3::zeros() {
-        return zero_offset_pass(p, derivs, &load, b1d);
+        return zero_offset_pass_with(p, derivs, &load, rates);
     }
     match solve(&load) {
-        Some((fr, _)) => final_pass(p, derivs, &load, b1d, r, &fr),
+        Some((fr, _)) => final_pass_with(p, derivs, &load, r, &fr.w, rates),
         None => refuse_unconverged(fixed_point(p, derivs, &load, b1d, r)).0,
     }
 }
@@ -850,7 +895,7 @@ pub fn flat_reference_of(p: &Params, traj: &dyn Trajectory, t: f64, r: &Vector3<
         (p, traj, t, r),
         |(p, traj, t, r)| {
             let (d, b1d) = (traj.derivatives(t), traj.yaw_direction(t));
-            unrecorded(p, &d, &b1d, r, LoadSide::new(p, &d), |load| solve_y::<false>(p, &d, load, &b1d, r))
+            unrecorded(p, &d, &b1d, r, LoadSide::new(p, &d), |load| solve_y::<false>(p, &d, load, &b1d, r), |f| rates(f, &b1d))
         },
         #[cfg(target_arch = "x86_64")]
         of_avx2,

@@ -1,5 +1,5 @@
-//! The cheap steps of [`super::solve_y`] and the load side ([`super::LoadSide::new`]) on
-//! AVX2 registers: each 3-vector in one `ymm` register (x, y, z and a zero lane), for the AVX2
+//! The cheap steps of [`super::solve_y`], the load side ([`super::LoadSide::new`]) and the
+//! final pass's frame and rates ([`super::rates`]) on AVX2 registers: each 3-vector in one `ymm` register (x, y, z and a zero lane), for the AVX2
 //! build of the unrecorded map ([`super::flat_reference_unrecorded`]). LLVM's vectoriser
 //! leaves these 3-vectors in scalars and pairs (two or three instructions per vector
 //! operation, and the shuffles between them); here a sum, difference or scaling of 3-vectors
@@ -15,7 +15,7 @@
 //! inputs). The zero lane stays zero (every operation maps zeros to zero) and is never read.
 //! Every function is a safe `#[target_feature(enable = "avx2")]` function, callable from the
 //! AVX2 build of the map only.
-use super::{newton, offset_free_y, FixedPointInfo, Frame, LoadSide, CHEAP_RATIO, FAST_RATIO, MAX_CHEAP, MAX_PASSES};
+use super::{newton, offset_free_y, FixedPointInfo, Frame, LoadSide, Rates, CHEAP_RATIO, FAST_RATIO, MAX_CHEAP, MAX_PASSES};
 use crate::params::Params;
 use nalgebra::{Matrix3, Vector3, Vector6};
 use std::arch::x86_64::*;
@@ -209,4 +209,37 @@ pub(super) fn load_side(p: &Params, derivs: &[Vector3<f64>; 7]) -> LoadSide {
     let q = [b0, b1, b2, b3, b4].map(|b| _mm256_xor_pd(b, splat(-0.0)));
     let l = splat(p.cable_length);
     LoadSide { q: q.map(|b| store(b)), x_s: core::array::from_fn(|k| store(sub(d[k], mul(q[k], l)))) }
+}
+
+/// [`super::rates`] (the final pass's frame and rates from F, Ḟ, F̈) on AVX2 registers.
+#[target_feature(enable = "avx2")]
+#[inline]
+pub(super) fn rates(f: &[Vector3<f64>; 3], b1d: &Vector3<f64>) -> Rates {
+    let (f0, f1, f2, b1d) = (load(&f[0]), load(&f[1]), load(&f[2]), load(b1d));
+    // `super::first_order`.
+    let n = dot(f0, f0).sqrt();
+    let n_inv = n.recip();
+    let b3 = mul(f0, splat(n_inv));
+    let n1 = dot(b3, f1);
+    let b3_1 = mul(sub(f1, mul(b3, splat(n1))), splat(n_inv));
+    let k0 = dot(b3, b1d);
+    let u = sub(b1d, mul(b3, splat(k0)));
+    let m_inv = dot(u, u).sqrt().recip();
+    let b1 = mul(u, splat(m_inv));
+    let b2 = cross(b3, b1);
+    let w1 = -dot(b2, b3_1);
+    let w2 = dot(b1, b3_1);
+    let w3 = k0 * w1 * m_inv;
+    let k1 = dot(b3_1, b1d);
+    let b2_b3_2 = (dot(b2, f2) + 2.0 * n1 * w1) * n_inv;
+    let b1_b3_2 = (dot(b1, f2) - 2.0 * n1 * w2) * n_inv;
+    let b2_u2 = -(k0 * b2_b3_2 - 2.0 * k1 * w1);
+    let m1 = -(k0 * w2);
+    let b2_b1_2 = (b2_u2 - 2.0 * m1 * w3) * m_inv;
+    Rates {
+        rot_d: Matrix3::from_columns(&[store(b1), store(b2), store(b3)]),
+        omega_d: Vector3::new(w1, w2, w3),
+        omega_d_dot: Vector3::new(w2 * w3 - b2_b3_2, b1_b3_2 - w1 * w3, b2_b1_2 - w1 * w2),
+        thrust_d: n,
+    }
 }

@@ -418,8 +418,8 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
     // returning the reference alone: a (reference, record) pair cost two copies per call.
     // Built portable and for AVX2, chosen at run time (the same bits: `crate::multiversion`;
     // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map):
-    // the AVX2 build is `unrecorded` compiled for AVX2 with the cheap steps on AVX2 registers
-    // (`ymm`).
+    // the AVX2 build is `unrecorded` compiled for AVX2 with its load side, cheap steps and
+    // final pass's rates on AVX2 registers (`ymm`).
     crate::multiversion::run_either(
         (p, derivs, b1d, r),
         |(p, derivs, b1d, r)| {

@@ -420,22 +420,56 @@ pub fn flat_reference_unrecorded(p: &Params, derivs: &[Vector3<f64>; 7], b1d: &V
     // `the_unrecorded_map_is_the_recorded_one` compares it with the portable recorded map):
     // the AVX2 build is `unrecorded` compiled for AVX2 with its load side, cheap steps and
     // final pass's rates on AVX2 registers (`ymm`).
+    unrecorded_of(p, Source::Derivs(derivs, b1d), r)
+}
+
+/// Where a map's trajectory derivatives and heading come from.
+#[derive(Clone, Copy)]
+enum Source<'a> {
+    /// Given (`flat_reference_unrecorded`).
+    Derivs(&'a [Vector3<f64>; 7], &'a Vector3<f64>),
+    /// A trajectory's, at a time (`flat_reference_of`: its calls inside the dispatched build).
+    Traj(&'a dyn Trajectory, f64),
+}
+
+/// The unrecorded map of `src` with the offset `r`, dispatched once: one portable and one
+/// AVX2 build serve both sources, so that the AVX2 build's load side, cheap steps and rates
+/// have one caller each and LLVM inlines them (with an AVX2 entry per source it kept them,
+/// or one entry inside the other, out of line in some builds: ~50 instructions per map).
+#[inline(always)]
+fn unrecorded_of(p: &Params, src: Source<'_>, r: &Vector3<f64>) -> FlatReference {
     crate::multiversion::run_either(
-        (p, derivs, b1d, r),
-        |(p, derivs, b1d, r)| {
-            unrecorded(p, derivs, b1d, r, LoadSide::new(p, derivs), |load| solve_y::<false>(p, derivs, load, b1d, r), |f| rates(f, b1d))
+        (p, src, r),
+        |(p, src, r)| {
+            let (dd, bb);
+            let (d, b1d) = match src {
+                Source::Derivs(d, b) => (d, b),
+                Source::Traj(traj, t) => {
+                    (dd, bb) = (traj.derivatives(t), traj.yaw_direction(t));
+                    (&dd, &bb)
+                }
+            };
+            unrecorded(p, d, b1d, r, LoadSide::new(p, d), |load| solve_y::<false>(p, d, load, b1d, r), |f| rates(f, b1d))
         },
         #[cfg(target_arch = "x86_64")]
         unrecorded_avx2,
     )
 }
 
-/// [`flat_reference_unrecorded`]'s AVX2 build (a safe `#[target_feature]` function: the
-/// dispatch calls it after checking the CPU).
+/// [`unrecorded_of`]'s AVX2 build (a safe `#[target_feature]` function: the dispatch calls
+/// it after checking the CPU).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn unrecorded_avx2((p, derivs, b1d, r): (&Params, &[Vector3<f64>; 7], &Vector3<f64>, &Vector3<f64>)) -> FlatReference {
-    unrecorded(p, derivs, b1d, r, ymm::load_side(p, derivs), |load| ymm::solve_y(p, derivs, load, b1d, r), |f| ymm::rates(f, b1d))
+fn unrecorded_avx2((p, src, r): (&Params, Source<'_>, &Vector3<f64>)) -> FlatReference {
+    let (dd, bb);
+    let (d, b1d) = match src {
+        Source::Derivs(d, b) => (d, b),
+        Source::Traj(traj, t) => {
+            (dd, bb) = (traj.derivatives(t), traj.yaw_direction(t));
+            (&dd, &bb)
+        }
+    };
+    unrecorded(p, d, b1d, r, ymm::load_side(p, d), |load| ymm::solve_y(p, d, load, b1d, r), |f| ymm::rates(f, b1d))
 }
 
 /// The body of [`flat_reference_unrecorded`] with the load side `load`, the cheap steps'
@@ -891,23 +925,7 @@ pub fn flat_reference_at(p: &Params, traj: &dyn Trajectory, t: f64, zero_offset:
 /// `yaw_direction(t)` and the offset `r` (body, m): the same reference, bit for bit, with the
 /// trajectory's calls inside the dispatched build (one dispatch per map).
 pub fn flat_reference_of(p: &Params, traj: &dyn Trajectory, t: f64, r: &Vector3<f64>) -> FlatReference {
-    crate::multiversion::run_either(
-        (p, traj, t, r),
-        |(p, traj, t, r)| {
-            let (d, b1d) = (traj.derivatives(t), traj.yaw_direction(t));
-            unrecorded(p, &d, &b1d, r, LoadSide::new(p, &d), |load| solve_y::<false>(p, &d, load, &b1d, r), |f| rates(f, &b1d))
-        },
-        #[cfg(target_arch = "x86_64")]
-        of_avx2,
-    )
-}
-
-/// [`flat_reference_of`]'s AVX2 build (see [`unrecorded_avx2`]).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn of_avx2((p, traj, t, r): (&Params, &dyn Trajectory, f64, &Vector3<f64>)) -> FlatReference {
-    let (d, b1d) = (traj.derivatives(t), traj.yaw_direction(t));
-    unrecorded_avx2((p, &d, &b1d, r))
+    unrecorded_of(p, Source::Traj(traj, t), r)
 }
 
 /// Low-angular-acceleration estimate of `(R_d r)⁽ⁿ⁾ ≈ R_d hat(Ω_d)ⁿ r` (eq. 17-18,

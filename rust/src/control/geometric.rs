@@ -252,6 +252,21 @@ impl GeometricController {
         Ok(fr)
     }
 
+    /// `e` with the diagnosis of a refused reference ([`refused_at`]'s error, which names only
+    /// the time) added: the causes that apply to [`Self::reference`] there. Other errors
+    /// pass unchanged.
+    #[cold]
+    #[inline(never)]
+    fn explained(&self, e: Error) -> Error {
+        match &e {
+            Error::Invalid { field, value, .. } if value == REFUSED => match field.strip_prefix(REFUSED_AT).map(str::parse::<f64>) {
+                Some(Ok(t)) => super::refusal::refused_reference(&self.base.model, self.traj.as_ref(), t, &self.reference(t)),
+                _ => e,
+            },
+            _ => e,
+        }
+    }
+
     /// The precomputed feed-forward table, if any (shared by clones).
     pub fn table(&self) -> Option<&Arc<ReferenceTable>> {
         self.table.as_ref()
@@ -260,7 +275,7 @@ impl GeometricController {
     /// Steps 1-5 at time `t` on state `s`, from the memory `mem`.
     #[inline]
     fn steps(&self, t: f64, s: &TautState, mem: &Memory) -> Result<LawOutput> {
-        let out = self.steps_f64(t, s, mem)?;
+        let out = self.steps_f64(t, s, mem).map_err(|e| self.explained(e))?;
         Ok(LawOutput { thrust: out.thrust, moment: out.moment, w2c: Some(out.w2c), errors: out.errors, internals: out.internals })
     }
 
@@ -272,7 +287,7 @@ impl GeometricController {
         // checked again (`ReferenceTable::build` keeps only finite tables).
         match self.table.as_ref().and_then(|tab| tab.get(t)) {
             Some(fr) => self.steps_of(t, fr, s, mem.w2c, false),
-            None => self.steps_generic(t, &self.map.at(t), s, mem.w2c),
+            None => self.steps_of(t, &self.map.at(t), s, mem.w2c, true),
         }
     }
 
@@ -287,7 +302,7 @@ impl GeometricController {
         s: &TautState<T>,
         w2c_prev: Option<Vector3<T>>,
     ) -> Result<GenericLaw<T>> {
-        self.steps_of(t, fr, s, w2c_prev, true)
+        self.steps_of(t, fr, s, w2c_prev, true).map_err(|e| self.explained(e))
     }
 
     /// [`Self::steps_generic`]; `check = false` skips the finiteness check of `fr` (for a
@@ -303,7 +318,7 @@ impl GeometricController {
     ) -> Result<GenericLaw<T>> {
         let (p, k) = (&self.base.model.cast::<T>(), &self.base.gains_of::<T>());
         if check && !fr.is_finite() {
-            return Err(super::refusal::refused_reference(&self.base.model, self.traj.as_ref(), t, fr));
+            return Err(refused_at(t));
         }
         let (fr_x_l, fr_v_l, fr_a_l) = (lift3::<T>(&fr.x_l), lift3::<T>(&fr.v_l), lift3::<T>(&fr.a_l));
         let (fr_rot_d, fr_omega_d, fr_omega_d_dot) = (lift33::<T>(&fr.rot_d), lift3::<T>(&fr.omega_d), lift3::<T>(&fr.omega_d_dot));
@@ -404,6 +419,7 @@ impl Controller for GeometricController {
                 Ok((out.thrust, out.moment))
             },
         )
+        .map_err(|e| self.explained(e))
     }
 
     fn desired_load_position(&self, t: f64) -> Option<Vector3<f64>> {
@@ -453,6 +469,21 @@ impl GeometricController {
     }
 }
 
+/// The value and field prefix of [`refused_at`]'s error.
+const REFUSED: &str = "a non-finite value";
+const REFUSED_AT: &str = "the flat reference at t = ";
+
+/// The error of the law's reference refused at `t` (s), naming only the time: the law's
+/// entry points add the causes ([`GeometricController::explained`]). Out of line and given
+/// only `t`, because with more arguments this branch kept LLVM from inlining the law into
+/// the AVX2 build of `compute` (7 % more instructions per call). `{t}` prints the shortest
+/// decimal that parses back to the same `f64`, so the entry points read the time back exactly.
+#[cold]
+#[inline(never)]
+fn refused_at(t: f64) -> Error {
+    Error::invalid(format!("{REFUSED_AT}{t}"), REFUSED, "finite")
+}
+
 #[cfg(test)]
 mod tests {
     //! At the hover equilibrium C_O returns the equilibrium input: f = (m_Q + m_L) g and the
@@ -460,6 +491,31 @@ mod tests {
     use super::*;
     use crate::trajectory::Hover;
 
+    /// Every entry point of the law that can meet a refused reference (compute, its hold
+    /// point, compute_output, law, steps_generic, reference_checked) names the cause, not
+    /// only the time that the hot path's `refused_at` carries.
+    #[test]
+    fn every_entry_point_explains_a_refused_reference() {
+        use crate::trajectory::Circle;
+        let p = Params::paper();
+        let mut c = GeometricController::paper(p, Arc::new(Circle::new(3.0, 2.0)), Gains::default()).unwrap();
+        let s = TautState::paper_initial();
+        let mem = Memory::default();
+        let fr = c.reference(0.25);
+        let msgs = [
+            c.compute(0.25, &s, None).unwrap_err(),
+            c.compute(0.25, &s, Some(1e-3)).unwrap_err(),
+            c.compute_output(0.25, &s, None).unwrap_err(),
+            c.law(0.25, &s, &mem).unwrap_err(),
+            c.steps_generic(0.25, &fr, &s, None).unwrap_err(),
+            c.reference_checked(0.25).unwrap_err(),
+        ]
+        .map(|e| e.to_string());
+        for m in &msgs {
+            assert!(m.contains("the flat reference at t = 0.25") && m.contains("did not converge"), "{m}");
+        }
+        assert_eq!(refused_at(0.1 + 0.2).to_string(), format!("{REFUSED_AT}{} must be finite, got {REFUSED}", 0.1 + 0.2));
+    }
     #[test]
     fn offset_controller_returns_the_trim_input_at_hover() {
         let p = Params::paper();

@@ -53,6 +53,26 @@ impl Inputs<'_> {
         let j = if self.moment.len() == 3 { 0 } else { 3 * i };
         (f, Vector3::new(self.moment[j], self.moment[j + 1], self.moment[j + 2]))
     }
+
+    /// The inputs of systems `i..i + 4` in lanes ([`lanes::pack_inputs`] of their
+    /// [`Inputs::get`]), read straight from the arrays: a shared entry splat, per-system
+    /// thrusts as they are, the `(4, 3)` block of moments transposed.
+    #[inline]
+    fn lanes(&self, i: usize) -> (lane_kernel::Lanes, [lane_kernel::Lanes; 3]) {
+        let f = if self.thrust.len() == 1 {
+            [self.thrust[0]; LANES]
+        } else {
+            let t = &self.thrust[i..i + LANES];
+            [t[0], t[1], t[2], t[3]]
+        };
+        let m = if self.moment.len() == 3 {
+            std::array::from_fn(|r| [self.moment[r]; LANES])
+        } else {
+            let m = &self.moment[3 * i..3 * (i + LANES)];
+            std::array::from_fn(|r| [m[r], m[3 + r], m[6 + r], m[9 + r]])
+        };
+        (f, m)
+    }
 }
 
 /// Reads and checks system `i` of a flat `(N, 24)` buffer (finite, on the manifold to
@@ -193,7 +213,7 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
     let p4 = lanes::pack_params([p; LANES]);
     for_each_chunk(out, STATE_DIM, parallel, cancel, |first, rows| {
         by_lanes(first, rows, &scalar, |i, out| {
-            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| u.get(i + k)));
+            let (f, m) = u.lanes(i);
             lanes::derivative_rows(Kernel::Auto, &p4, &states[i * STATE_DIM..], f, &m, out)
         })
     })
@@ -202,9 +222,10 @@ pub fn derivative_many(p: &Params, states: &[f64], u: Inputs<'_>, out: &mut [f64
 /// The lane path of a chunk of rows (`rows` holds systems `first..`): each group of
 /// [`LANES`] systems goes through `group(i, out)` (systems `i..i + 4`), which writes the
 /// group's lane results into its rows `out` and returns the lanes to recompute by `scalar`
-/// (all four when one of its states does not pass the scalar path's check); those lanes,
-/// the lanes whose result is not finite, and the remainder run `scalar(i, row)`. Errors
-/// are therefore the scalar path's, for the same lowest-index system.
+/// (those whose result is not finite, checked by the kernel on its lanes, and all four
+/// when one of its states does not pass the scalar path's check); those lanes and the
+/// remainder run `scalar(i, row)`. Errors are therefore the scalar path's, for the same
+/// lowest-index system.
 fn by_lanes(
     first: usize,
     rows: &mut [f64],
@@ -217,7 +238,7 @@ fn by_lanes(
         let i = first + g * LANES;
         let redo = group(i, out);
         for (k, row) in out.chunks_mut(STATE_DIM).enumerate() {
-            if redo[k] || !row.iter().all(|x| x.is_finite()) {
+            if redo[k] {
                 scalar(i + k, row)?;
             }
         }
@@ -329,9 +350,17 @@ impl StepRows<'_> {
             return Ok(());
         };
         by_lanes(first, out, &scalar, |i, out| {
-            let p4 = self.shared.unwrap_or_else(|| lanes::pack_params(std::array::from_fn(|k| plant(i + k))));
-            let (f, m) = lanes::pack_inputs(&std::array::from_fn(|k| self.u.get(i + k)));
-            lanes::step_rows(kernel, &p4, &x[(i - first) * STATE_DIM..], f, &m, self.dt, out)
+            // The shared parameters by reference (not a copy per group).
+            let own;
+            let p4 = match &self.shared {
+                Some(p4) => p4,
+                None => {
+                    own = lanes::pack_params(std::array::from_fn(|k| plant(i + k)));
+                    &own
+                }
+            };
+            let (f, m) = self.u.lanes(i);
+            lanes::step_rows(kernel, p4, &x[(i - first) * STATE_DIM..], f, &m, self.dt, out)
         })
     }
 }

@@ -48,23 +48,20 @@ macro_rules! kernel {
             pub big_omega: V,
         }
 
-        /// The parameters of 4 systems (the fields of [`crate::params::ParamsOf`]).
+        /// What every derivative of a group's step shares, computed once per group from its
+        /// [`Soa`] with the scalar derivative's operations (so the same bits). The other
+        /// parameters are read from the `Soa` where they are used (passed by reference,
+        /// not copied per group).
         #[derive(Clone, Copy)]
         pub struct Params4 {
-            /// `m_Q`, kg.
-            pub quad_mass: L,
-            /// `m_L`, kg.
-            pub load_mass: L,
-            /// `J`, kg m², body.
-            pub inertia: M,
-            /// `J⁻¹`.
-            pub inertia_inv: M,
-            /// `L`, m.
-            pub cable_length: L,
-            /// `r`, m, body.
-            pub offset: V,
-            /// `g`, m/s².
-            pub gravity: L,
+            /// `1 / m_L` (the scalar derivative's `1.0 / p.load_mass`).
+            pub inv_load_mass: L,
+            /// `1 / m_Q`.
+            pub inv_quad_mass: L,
+            /// `1 / L`.
+            pub inv_cable_length: L,
+            /// `g e₃` as the scalar derivative forms it: `(0 g, 0 g, 1 g)`.
+            pub e3g: V,
             /// The lanes whose inertia is diagonal (each lane's `Params::inertia_diagonal`,
             /// [`Soa::inertia_diagonal`]), and whether all or any are.
             pub diagonal: Mask,
@@ -187,32 +184,30 @@ macro_rules! kernel {
         /// [`crate::dynamics::taut::taut_derivative_of`] without external forces (the
         /// derivative).
         $(#[$attr])*
-        pub(crate) fn derivative(p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
-            let one = splat(1.0);
-            let g = p.gravity;
-            let r = &p.offset;
+        pub(crate) fn derivative(soa: &Soa, p: &Params4, s: &State4, thrust: L, moment: &V) -> State4 {
+            let (inertia, inertia_inv) = (lanes33(&soa.inertia), lanes33(&soa.inertia_inv));
+            let cable_length = from_array(soa.cable_length);
+            let r = &lanes3(&soa.offset);
             let q = &s.q;
             let q_b = mtv(&s.rot, q);
             let rho = cross(r, &q_b);
             let q_dot = cross(&s.omega, q);
 
-            let j_rho = inertia_mv(p, &p.inertia_inv, &rho);
-            let torque = vsub(moment, &cross(&s.big_omega, &inertia_mv(p, &p.inertia, &s.big_omega)));
-            let alpha0 = inertia_mv(p, &p.inertia_inv, &torque);
+            let j_rho = inertia_mv(p, &inertia_inv, &rho);
+            let torque = vsub(moment, &cross(&s.big_omega, &inertia_mv(p, &inertia, &s.big_omega)));
+            let alpha0 = inertia_mv(p, &inertia_inv, &torque);
             let centripetal = cross(&s.big_omega, &cross(&s.big_omega, r));
 
-            let (inv_m_l, inv_m_q, inv_len) = (div(one, p.load_mass), div(one, p.quad_mass), div(one, p.cable_length));
+            let (inv_m_l, inv_m_q, inv_len) = (p.inv_load_mass, p.inv_quad_mass, p.inv_cable_length);
             let thrust_accel = mul(thrust, inv_m_q);
             let inv_mass = add(add(inv_m_l, inv_m_q), dot(&rho, &j_rho));
             // `norm_squared` is `0 + v·v`; adding +0 to a sum of squares (never −0) is exact.
-            let first = sub(mul(p.cable_length, dot(&q_dot, &q_dot)), mul(q_b[2], thrust_accel));
+            let first = sub(mul(cable_length, dot(&q_dot, &q_dot)), mul(q_b[2], thrust_accel));
             let numerator = sub(sub(first, dot(&q_b, &centripetal)), dot(&rho, &alpha0));
             let tension = div(numerator, inv_mass);
 
-            let big_omega_dot = inertia_mv(p, &p.inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
-            let zero = splat(0.0);
-            let e3g = [mul(zero, g), mul(zero, g), mul(one, g)];
-            let a_l = vsub(&vscale(&vneg(q), mul(tension, inv_m_l)), &e3g);
+            let big_omega_dot = inertia_mv(p, &inertia_inv, &vadd(&torque, &vscale(&rho, tension)));
+            let a_l = vsub(&vscale(&vneg(q), mul(tension, inv_m_l)), &p.e3g);
             let mut body = vadd(&centripetal, &cross(&big_omega_dot, r));
             body[2] = add(body[2], thrust_accel);
             let w = mv(&s.rot, &body);
@@ -278,11 +273,12 @@ macro_rules! kernel {
         /// whose rotation left the Newton–Schulz range (the caller recomputes them by the
         /// scalar path, which takes the SVD there).
         $(#[$attr])*
-        pub(crate) fn step(p: &Params4, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
-            let k1 = derivative(p, s, thrust, moment);
-            let k2 = derivative(p, &axpy(s, 0.5 * dt, &k1), thrust, moment);
-            let k3 = derivative(p, &axpy(s, 0.5 * dt, &k2), thrust, moment);
-            let k4 = derivative(p, &axpy(s, dt, &k3), thrust, moment);
+        pub(crate) fn step(soa: &Soa, s: &State4, thrust: L, moment: &V, dt: f64) -> (State4, Mask) {
+            let p = &params(soa);
+            let k1 = derivative(soa, p, s, thrust, moment);
+            let k2 = derivative(soa, p, &axpy(s, 0.5 * dt, &k1), thrust, moment);
+            let k3 = derivative(soa, p, &axpy(s, 0.5 * dt, &k2), thrust, moment);
+            let k4 = derivative(soa, p, &axpy(s, dt, &k3), thrust, moment);
             let y = rk4_sum(s, dt / 6.0, dt / 3.0, [&k1, &k2, &k3, &k4]);
             project(&y)
         }
@@ -371,14 +367,27 @@ macro_rules! kernel {
             !any(or(or(bad_q, bad_w), bad_r))
         }
 
-        /// The lanes of four rows `x[..96]` of a flat `(N, 24)` buffer.
+        /// The 24 lane values of four rows `x[..96]` of a flat `(N, 24)` buffer, in the
+        /// rows' order: six 4x4 transpositions of the rows' blocks of 4 entries.
         $(#[$attr])*
-        fn pack_rows(x: &[f64]) -> State4 {
+        fn transpose_rows(x: &[f64]) -> [L; STATE_DIM] {
             let x = &x[..4 * STATE_DIM];
             let mut a = [splat(0.0); STATE_DIM];
-            for j in 0..STATE_DIM {
-                a[j] = from_array([x[j], x[STATE_DIM + j], x[2 * STATE_DIM + j], x[3 * STATE_DIM + j]]);
+            for c in 0..STATE_DIM / 4 {
+                let at = |k: usize| load(&x[k * STATE_DIM + 4 * c..]);
+                let t = transpose4([at(0), at(1), at(2), at(3)]);
+                // (Index loops, not `copy_from_slice` or iterator adapters: a build without
+                // LTO does not inline those into this function and calls memcpy.)
+                for i in 0..4 {
+                    a[4 * c + i] = t[i];
+                }
             }
+            a
+        }
+
+        /// The lanes of 24 lane values in the rows' order.
+        $(#[$attr])*
+        fn state_of(a: &[L; STATE_DIM]) -> State4 {
             State4 {
                 x_l: [a[0], a[1], a[2]],
                 v_l: [a[3], a[4], a[5]],
@@ -389,20 +398,44 @@ macro_rules! kernel {
             }
         }
 
-        /// Writes `s` as four rows `out[..96]`, the layout of
-        /// [`crate::state::TautState::write_to`].
+        /// The lanes whose entry in one of the 24 lane values is not finite: `v − v` is +0
+        /// for a finite `v` and NaN for NaN and ±inf, and a sum of +0s and NaNs (summed as
+        /// a tree, 24 → 12 → 6 → 3 → 1) is NaN exactly when one of them is.
         $(#[$attr])*
-        fn write_rows(s: &State4, out: &mut [f64]) {
+        fn not_finite(a: &[L; STATE_DIM]) -> Mask {
+            let mut d = *a;
+            for j in 0..STATE_DIM {
+                d[j] = sub(d[j], d[j]);
+            }
+            let mut half = STATE_DIM / 2;
+            while half >= 3 {
+                for j in 0..half {
+                    d[j] = add(d[j], d[j + half]);
+                }
+                half /= 2;
+            }
+            let zero = splat(0.0);
+            not_le(add(add(d[0], d[1]), d[2]), zero)
+        }
+
+        /// Writes `s` as four rows `out[..96]`, the layout of
+        /// [`crate::state::TautState::write_to`] (the transpositions of [`transpose_rows`]
+        /// back), and returns the lanes whose row is not finite.
+        $(#[$attr])*
+        fn write_rows(s: &State4, out: &mut [f64]) -> Mask {
             let out = &mut out[..4 * STATE_DIM];
-            let vs = [&s.x_l, &s.v_l, &s.q, &s.omega, &s.rot[0], &s.rot[1], &s.rot[2], &s.big_omega];
-            for (j, v) in vs.into_iter().enumerate() {
-                for r in 0..3 {
-                    let a = to_array(v[r]);
-                    for k in 0..4 {
-                        out[k * STATE_DIM + 3 * j + r] = a[k];
-                    }
+            let ([x, v, q, w, o], r) = ([&s.x_l, &s.v_l, &s.q, &s.omega, &s.big_omega], &s.rot);
+            let a = [
+                x[0], x[1], x[2], v[0], v[1], v[2], q[0], q[1], q[2], w[0], w[1], w[2], r[0][0], r[0][1], r[0][2], r[1][0], r[1][1],
+                r[1][2], r[2][0], r[2][1], r[2][2], o[0], o[1], o[2],
+            ];
+            for c in 0..STATE_DIM / 4 {
+                let t = transpose4([a[4 * c], a[4 * c + 1], a[4 * c + 2], a[4 * c + 3]]);
+                for k in 0..4 {
+                    store(t[k], &mut out[k * STATE_DIM + 4 * c..]);
                 }
             }
+            not_finite(&a)
         }
 
         $(#[$attr])*
@@ -410,43 +443,46 @@ macro_rules! kernel {
             [from_array(v[0]), from_array(v[1]), from_array(v[2])]
         }
 
+        $(#[$attr])*
+        fn lanes33(m: &[[Lanes; 3]; 3]) -> M {
+            [lanes3(&m[0]), lanes3(&m[1]), lanes3(&m[2])]
+        }
+
         /// The parameters in this module's lanes.
         $(#[$attr])*
         fn params(p: &Soa) -> Params4 {
             let diagonal = p.inertia_diagonal;
+            let (one, zero, g) = (splat(1.0), splat(0.0), from_array(p.gravity));
+            let flag = |k: usize| if diagonal[k] { 0.0 } else { 1.0 };
             Params4 {
-                diagonal: lt(from_array(diagonal.map(|d| if d { 0.0 } else { 1.0 })), splat(0.5)),
+                inv_load_mass: div(one, from_array(p.load_mass)),
+                inv_quad_mass: div(one, from_array(p.quad_mass)),
+                inv_cable_length: div(one, from_array(p.cable_length)),
+                e3g: [mul(zero, g), mul(zero, g), mul(one, g)],
+                diagonal: lt(from_array([flag(0), flag(1), flag(2), flag(3)]), splat(0.5)),
                 all_diagonal: diagonal == [true; 4],
                 any_diagonal: diagonal != [false; 4],
-                quad_mass: from_array(p.quad_mass),
-                load_mass: from_array(p.load_mass),
-                inertia: [lanes3(&p.inertia[0]), lanes3(&p.inertia[1]), lanes3(&p.inertia[2])],
-                inertia_inv: [lanes3(&p.inertia_inv[0]), lanes3(&p.inertia_inv[1]), lanes3(&p.inertia_inv[2])],
-                cable_length: from_array(p.cable_length),
-                offset: lanes3(&p.offset),
-                gravity: from_array(p.gravity),
             }
         }
 
         /// The four rows `x[..96]` in lanes, if they are all finite and on the manifold.
         $(#[$attr])*
         fn checked_rows(x: &[f64]) -> Option<State4> {
-            let x = &x[..4 * STATE_DIM];
-            let finite = x.iter().fold(true, |ok, v| ok & v.is_finite());
-            let s = pack_rows(x);
-            (finite && on_manifold(&s)).then_some(s)
+            let a = transpose_rows(x);
+            let s = state_of(&a);
+            (!any(not_finite(&a)) && on_manifold(&s)).then_some(s)
         }
 
         /// [`crate::dynamics::step_taut`] of the four systems in rows `x[..96]` into
         /// `out[..96]`; returns the lanes that must be recomputed by the scalar path: those
-        /// whose rotation left the Newton–Schulz range, or all four (`out` untouched) when a
-        /// row is not finite or off the manifold (the scalar path reports it).
+        /// whose rotation left the Newton–Schulz range or whose result is not finite, or all
+        /// four (`out` untouched) when a row is not finite or off the manifold (the scalar
+        /// path reports it).
         $(#[$attr])*
         pub(crate) fn step_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], dt: f64, out: &mut [f64]) -> [bool; 4] {
             let Some(s) = checked_rows(x) else { return [true; 4] };
-            let (y, far) = step(&params(p), &s, from_array(thrust), &lanes3(moment), dt);
-            write_rows(&y, out);
-            bits(far)
+            let (y, far) = step(p, &s, from_array(thrust), &lanes3(moment), dt);
+            bits(or(far, write_rows(&y, out)))
         }
 
         /// [`crate::dynamics::taut_derivative`] (the derivatives) of the four systems in
@@ -454,8 +490,7 @@ macro_rules! kernel {
         $(#[$attr])*
         pub(crate) fn derivative_rows(p: &Soa, x: &[f64], thrust: Lanes, moment: &[Lanes; 3], out: &mut [f64]) -> [bool; 4] {
             let Some(s) = checked_rows(x) else { return [true; 4] };
-            write_rows(&derivative(&params(p), &s, from_array(thrust), &lanes3(moment)), out);
-            [false; 4]
+            bits(write_rows(&derivative(p, &params(p), &s, from_array(thrust), &lanes3(moment)), out))
         }
     };
 }
@@ -552,9 +587,35 @@ pub mod portable {
     fn le(a: L, b: L) -> Mask {
         [a[0] <= b[0], a[1] <= b[1], a[2] <= b[2], a[3] <= b[3]]
     }
+    /// `!(a <= b)` per lane (true where either is NaN).
+    #[inline(always)]
+    fn not_le(a: L, b: L) -> Mask {
+        std::array::from_fn(|k| a[k].partial_cmp(&b[k]).is_none_or(|o| o.is_gt()))
+    }
     #[inline(always)]
     fn no() -> Mask {
         [false; 4]
+    }
+    /// The first 4 entries of `x`.
+    #[inline(always)]
+    fn load(x: &[f64]) -> L {
+        [x[0], x[1], x[2], x[3]]
+    }
+    /// `v` into the first 4 entries of `out`.
+    #[inline(always)]
+    fn store(v: L, out: &mut [f64]) {
+        let (a, out) = (to_array(v), &mut out[..4]);
+        // A loop, not `copy_from_slice` (called out of line in a build without LTO) nor a
+        // destructuring assignment (four scalar stores instead of one).
+        #[allow(clippy::manual_memcpy)]
+        for k in 0..4 {
+            out[k] = a[k];
+        }
+    }
+    /// The 4x4 transposition: lane `k` of entry `i` becomes lane `i` of entry `k`.
+    #[inline(always)]
+    fn transpose4(r: [L; 4]) -> [L; 4] {
+        std::array::from_fn(|i| std::array::from_fn(|k| r[k][i]))
     }
     #[inline(always)]
     fn or(a: Mask, b: Mask) -> Mask {
@@ -675,10 +736,49 @@ pub mod avx2 {
     fn le(a: L, b: L) -> Mask {
         _mm256_cmp_pd::<_CMP_LE_OQ>(a, b)
     }
+    /// `!(a <= b)` per lane (true where either is NaN).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn not_le(a: L, b: L) -> Mask {
+        _mm256_cmp_pd::<_CMP_NLE_UQ>(a, b)
+    }
     #[target_feature(enable = "avx2")]
     #[inline]
     fn no() -> Mask {
         _mm256_setzero_pd()
+    }
+    /// The first 4 entries of `x` (an unaligned load).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn load(x: &[f64]) -> L {
+        let a: Lanes = x[..4].try_into().expect("4 entries");
+        from_array(a)
+    }
+    /// `v` into the first 4 entries of `out` (an unaligned store).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn store(v: L, out: &mut [f64]) {
+        let (a, out) = (to_array(v), &mut out[..4]);
+        // A loop, not `copy_from_slice` (called out of line in a build without LTO) nor a
+        // destructuring assignment (four scalar stores instead of one).
+        #[allow(clippy::manual_memcpy)]
+        for k in 0..4 {
+            out[k] = a[k];
+        }
+    }
+    /// The 4x4 transposition (lane `k` of entry `i` becomes lane `i` of entry `k`): two
+    /// unpacks and a 128-bit permutation per entry, data movement only.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn transpose4([r0, r1, r2, r3]: [L; 4]) -> [L; 4] {
+        let (lo01, hi01) = (_mm256_unpacklo_pd(r0, r1), _mm256_unpackhi_pd(r0, r1));
+        let (lo23, hi23) = (_mm256_unpacklo_pd(r2, r3), _mm256_unpackhi_pd(r2, r3));
+        [
+            _mm256_permute2f128_pd::<0x20>(lo01, lo23),
+            _mm256_permute2f128_pd::<0x20>(hi01, hi23),
+            _mm256_permute2f128_pd::<0x31>(lo01, lo23),
+            _mm256_permute2f128_pd::<0x31>(hi01, hi23),
+        ]
     }
     #[target_feature(enable = "avx2")]
     #[inline]
@@ -758,6 +858,57 @@ mod tests {
                 let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
                 assert_eq!(bits(&y[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
             }
+        }
+    }
+
+    /// A NaN or an infinity at any of the 24 entries of any row of a group makes the kernel
+    /// hand all four systems to the scalar path (which reports the entry) and leaves the
+    /// output untouched; a lane whose derivative overflows (a huge body rate) is flagged
+    /// alone, the others keeping the scalar bits. Both builds.
+    #[test]
+    fn non_finite_rows_and_results_are_flagged_in_every_entry_and_lane() {
+        use crate::dynamics::taut_derivative;
+        use crate::lanes::derivative_rows;
+        let p = Params::paper();
+        let mut s = [TautState::paper_initial(); LANES];
+        for (k, x) in s.iter_mut().enumerate() {
+            x.rot = rot_x(0.2 * k as f64);
+            x.big_omega = Vector3::new(0.3, -0.1 * k as f64, 0.2);
+        }
+        let rows: Vec<f64> = s.iter().flat_map(|x| x.to_array()).collect();
+        let u = [(5.7, Vector3::new(1e-3, 0.0, -2e-3)); LANES];
+        let (f, m) = pack_inputs(&u);
+        let p4 = pack_params([&p; LANES]);
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        for kernel in [Kernel::Auto, Kernel::Portable] {
+            let mut out = vec![0.0; rows.len()];
+            assert_eq!(step_rows(kernel, &p4, &rows, f, &m, 1e-3, &mut out), [false; LANES]);
+            assert_eq!(derivative_rows(kernel, &p4, &rows, f, &m, &mut out), [false; LANES]);
+            for k in 0..LANES {
+                for j in 0..STATE_DIM {
+                    for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                        let mut x = rows.clone();
+                        x[k * STATE_DIM + j] = bad;
+                        let mut out = vec![7.0; rows.len()];
+                        assert_eq!(step_rows(kernel, &p4, &x, f, &m, 1e-3, &mut out), [true; LANES], "row {k}, entry {j}, {bad}");
+                        assert_eq!(derivative_rows(kernel, &p4, &x, f, &m, &mut out), [true; LANES], "row {k}, entry {j}, {bad}");
+                        assert!(out.iter().all(|&v| v == 7.0), "row {k}, entry {j}: output written");
+                    }
+                }
+            }
+            let mut big = s;
+            big[2].big_omega = Vector3::new(0.0, 1e200, 1e200);
+            let x: Vec<f64> = big.iter().flat_map(|x| x.to_array()).collect();
+            let mut out = vec![0.0; rows.len()];
+            assert_eq!(derivative_rows(kernel, &p4, &x, f, &m, &mut out), [false, false, true, false]);
+            for k in 0..LANES {
+                let one = taut_derivative(&p, &big[k], u[k].0, &u[k].1).0.to_array();
+                assert_eq!(one.iter().all(|v| v.is_finite()), k != 2, "lane {k}");
+                if k != 2 {
+                    assert_eq!(bits(&out[k * STATE_DIM..(k + 1) * STATE_DIM]), bits(&one), "lane {k}");
+                }
+            }
+            assert_eq!(step_rows(kernel, &p4, &x, f, &m, 1e-3, &mut out), [false, false, true, false]);
         }
     }
 

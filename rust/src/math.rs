@@ -65,8 +65,9 @@ pub fn all_finite(v: &[f64]) -> bool {
     let four = v.chunks_exact(4);
     let rest = four.remainder().iter().fold(0.0, |acc, x| acc + x * 0.0);
     for c in four {
-        for (z, x) in z.iter_mut().zip(c) {
-            *z += x * 0.0;
+        // (An index loop: a build without LTO calls `Zip::new` out of line per chunk.)
+        for k in 0..4 {
+            z[k] += c[k] * 0.0;
         }
     }
     (z[0] + z[1]) + (z[2] + z[3]) + rest == 0.0

@@ -65,11 +65,14 @@ impl Inputs<'_> {
             let t = &self.thrust[i..i + LANES];
             [t[0], t[1], t[2], t[3]]
         };
+        // (Arrays written out, not `array::from_fn`: a build without LTO calls its closure
+        // out of line.)
         let m = if self.moment.len() == 3 {
-            std::array::from_fn(|r| [self.moment[r]; LANES])
+            let m = &self.moment[..3];
+            [[m[0]; LANES], [m[1]; LANES], [m[2]; LANES]]
         } else {
             let m = &self.moment[3 * i..3 * (i + LANES)];
-            std::array::from_fn(|r| [m[r], m[3 + r], m[6 + r], m[9 + r]])
+            [[m[0], m[3], m[6], m[9]], [m[1], m[4], m[7], m[10]], [m[2], m[5], m[8], m[11]]]
         };
         (f, m)
     }

@@ -230,9 +230,11 @@ mod tests {
         run(threads, &work)
     }
 
-    /// Whether a helper takes part in one call: the caller's first piece waits (up to 10 s,
-    /// yielding) until another thread has claimed the second. Retried while the team is
-    /// taken by another test.
+    /// Whether a helper takes part in one call: whoever claims the first of two pieces waits
+    /// (up to 10 s, yielding) until another thread has claimed the second, so two threads
+    /// claim them, and at most one is the caller. (Not "the caller claims the first": a
+    /// helper still spinning from the previous call may enter before the caller runs its
+    /// share, and take the first piece.) Retried while the team is taken by another test.
     fn a_helper_joins() -> bool {
         loop {
             let (next, helper) = (AtomicUsize::new(0), AtomicBool::new(false));
@@ -241,9 +243,10 @@ mod tests {
                 if c >= 2 {
                     break;
                 }
+                if std::thread::current().name().is_some_and(|s| s.starts_with("offsetquad-team-")) {
+                    helper.store(true, Ordering::SeqCst);
+                }
                 if c == 1 {
-                    let name = std::thread::current().name().map(str::to_owned);
-                    helper.store(name.is_some_and(|s| s.starts_with("offsetquad-team-")), Ordering::SeqCst);
                     break;
                 }
                 let t0 = Instant::now();

@@ -355,14 +355,24 @@ impl SimRecord {
 }
 
 /// Mean and (population) standard deviation of `err` over the samples with
-/// `t ≥ t_last − window` (the paper's "final error" with window = 5 s).
+/// `t ≥ t_last − window` (the paper's "final error" with window = 5 s), summed in sample
+/// order. The sample times are nondecreasing (a record's are), so those samples are the
+/// run's last ones: they are found from the end, reading the window's samples only (a
+/// filter over the whole run cost about a million instructions per 40 s run at 1 ms).
 pub fn final_error(t: &[f64], err: &[f64], window: f64) -> (f64, f64) {
     let Some(&t_end) = t.last() else { return (f64::NAN, f64::NAN) };
-    let tail: Vec<f64> = t.iter().zip(err).filter(|(ti, _)| **ti >= t_end - window - FINAL_WINDOW_TOL).map(|(_, e)| *e).collect();
+    let tail = &err[window_start(t, t_end - window - FINAL_WINDOW_TOL).min(err.len())..t.len().min(err.len())];
     let n = tail.len() as f64;
     let mean = tail.iter().sum::<f64>() / n;
     let var = tail.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / n;
     (mean, var.sqrt())
+}
+
+/// The first index of the nondecreasing `t`'s last samples with `t ≥ from` (`t.len()` when
+/// there are none): what a filter over all of `t` would keep, found from the end.
+fn window_start(t: &[f64], from: f64) -> usize {
+    debug_assert!(t.windows(2).all(|w| w[0] <= w[1]), "sample times are nondecreasing");
+    t.iter().rposition(|ti| !(*ti >= from)).map_or(0, |i| i + 1)
 }
 
 /// A run that stopped early, with everything recorded until then.
@@ -690,4 +700,54 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
             })
             .collect()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The formula as a filter over every sample (what `final_error` computed before it
+    /// read the window from the end): the same bits on the sample times a run records.
+    fn filtered(t: &[f64], err: &[f64], window: f64) -> (f64, f64) {
+        let Some(&t_end) = t.last() else { return (f64::NAN, f64::NAN) };
+        let tail: Vec<f64> = t.iter().zip(err).filter(|(ti, _)| **ti >= t_end - window - FINAL_WINDOW_TOL).map(|(_, e)| *e).collect();
+        let n = tail.len() as f64;
+        let mean = tail.iter().sum::<f64>() / n;
+        let var = tail.iter().map(|e| (e - mean) * (e - mean)).sum::<f64>() / n;
+        (mean, var.sqrt())
+    }
+
+    fn bits((a, b): (f64, f64)) -> (u64, u64) {
+        (a.to_bits(), b.to_bits())
+    }
+
+    /// Grids `t_k = k dt` ending at `duration` (dt dividing it or not, every `every`-th sample,
+    /// repeated times, runs shorter than the window, one sample, none), errors with a
+    /// rounding-sensitive mix of magnitudes: the window read from the end gives the filter's
+    /// bits, also where a sample lies on the window's start (to the slack) or just before it.
+    #[test]
+    fn final_error_reads_the_window_from_the_end() {
+        let mut cases: Vec<Vec<f64>> =
+            vec![vec![], vec![3.0], vec![0.0, 0.0, 1.0, 1.0], vec![0.0, 5.0 - 1e-9, 10.0], vec![0.0, 5.0 - 2e-9, 10.0]];
+        for (duration, dt, every) in [(40.0, 1e-3, 1), (40.0, 1e-3, 7), (3.0, 1e-2, 1), (5.0, 1e-3, 1), (12.345, 0.01, 3), (7.0, 0.3, 1)] {
+            let n = SimOptions { duration, dt, ..SimOptions::default() }.steps().unwrap();
+            cases.push((0..=n).step_by(every).map(|k| if k == n { duration } else { k as f64 * dt }).collect());
+        }
+        for t in &cases {
+            let err: Vec<f64> = (0..t.len()).map(|i| 1e-3 * (1.0 + (i as f64 * 0.37).sin()) + 1e-12 * i as f64).collect();
+            for window in [FINAL_WINDOW, 0.0, 1.0, 100.0] {
+                assert_eq!(
+                    bits(final_error(t, &err, window)),
+                    bits(filtered(t, &err, window)),
+                    "t of {} samples, window {window}",
+                    t.len()
+                );
+            }
+            let short = &err[..err.len() / 2];
+            assert_eq!(bits(final_error(t, short, FINAL_WINDOW)), bits(filtered(t, short, FINAL_WINDOW)), "fewer errors than times");
+        }
+        assert_eq!(window_start(&[0.0, 1.0, 2.0], 5.0), 3, "no sample in the window");
+        assert_eq!(window_start(&[0.0, 1.0, 2.0], -1.0), 0, "every sample");
+        assert_eq!(window_start(&[0.0, 1.0, 1.0, 2.0], 1.0), 1, "repeated times on the start");
+    }
 }

@@ -575,8 +575,66 @@ def test_every_layout_of_a_state_gives_the_same_compute():
     frozen = s.copy()
     frozen.flags.writeable = False
     f0, m0 = fresh().compute(1.234, s)
-    for other in (wide[::2], swapped, list(s), frozen):
+    for other in (wide[::2], swapped, list(s), frozen, _unaligned(s), s.view(_Sub)):
         f, m = fresh().compute(1.234, other)
         assert f == f0 and np.array_equal(m, m0), type(other)
     with pytest.raises(ValueError, match=r"state must have shape \(24,\)"):
         fresh().compute(1.234, wide[:46:2])
+    for shape in [(1, 24), (24, 1)]:   # 24 contiguous entries, but not the shape (24,)
+        with pytest.raises(ValueError, match=r"state must have shape \(24,\), got shape \(" + str(shape[0])):
+            fresh().compute(1.234, s.reshape(shape))
+
+
+class _Sub(np.ndarray):
+    """An ndarray subclass: read by the general conversion, not the exact-type path."""
+
+
+def _unaligned(a: np.ndarray) -> np.ndarray:
+    """A float64 array holding ``a``'s entries at an odd address (NumPy flags it unaligned)."""
+    buf = bytearray(a.nbytes + 1)
+    out = np.frombuffer(buf, dtype=np.float64, count=a.size, offset=1).reshape(a.shape)
+    out[...] = a
+    assert not out.flags.aligned
+    return out
+
+
+def test_the_returned_moment_is_a_new_float64_array_of_its_own():
+    # compute's moment is built from NumPy's array type and float64 descriptor looked up once:
+    # an exact, writeable, C-contiguous float64 ndarray of shape (3,) that owns its buffer,
+    # a new one each call (writing into one changes neither the next nor the controller).
+    c = oq.OffsetController(oq.Params.paper(), oq.Circle(3.0, 0.3))
+    _, m1 = c.compute(1.0, S, advance=False)
+    _, m2 = c.compute(1.0, S, advance=False)
+    for m in (m1, m2):
+        assert type(m) is np.ndarray and m.dtype == np.float64 and m.shape == (3,)
+        assert m.flags.c_contiguous and m.flags.writeable and m.flags.owndata
+    assert m1 is not m2 and np.array_equal(m1, m2)
+    m1[:] = 7.0
+    assert np.array_equal(c.compute(1.0, S, advance=False)[1], m2) and not np.array_equal(m1, m2)
+
+
+def test_every_layout_of_a_small_array_gives_the_same_step():
+    # The general conversion copies a small exact float64 ndarray after pointer tests of its
+    # type and dtype; every other layout of the same numbers (a subclass, unaligned, strided,
+    # non-native byte order, a list, a 0-d thrust, a Fortran-ordered batch) is read by numpy's
+    # typed path or converted: the same step to the bit. Shapes are checked the same way.
+    s = np.asarray(S, dtype=float)
+    f, m = P.hover_input()
+    m = np.asarray(m, dtype=float) + np.array([1e-3, -2e-3, 3e-4])
+    x0 = oq.step(P, s, f, m, 1e-3)
+    wide = np.zeros(6)
+    wide[::2] = m
+    for mm in (m.view(_Sub), _unaligned(m), wide[::2], m.astype(">f8"), list(m)):
+        assert np.array_equal(oq.step(P, s, f, mm, 1e-3), x0), type(mm)
+    for ss in (s.view(_Sub), _unaligned(s)):
+        assert np.array_equal(oq.step(P, ss, f, m, 1e-3), x0), type(ss)
+    assert np.array_equal(oq.step(P, s, np.float64(f), m, 1e-3), x0)
+    two = np.stack([s, s])
+    want = oq.step(P, two, f, m, 1e-3)
+    assert np.array_equal(want[0], x0) and np.array_equal(want[1], x0)
+    for tt in (np.asfortranarray(two), _unaligned(two), two.view(_Sub)):
+        assert np.array_equal(oq.step(P, tt, f, m, 1e-3), want), type(tt)
+    with pytest.raises(ValueError, match="moment"):
+        oq.step(P, s, f, m[:2], 1e-3)
+    with pytest.raises(ValueError, match="state"):
+        oq.step(P, s[:23], f, m, 1e-3)

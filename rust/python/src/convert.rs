@@ -9,6 +9,7 @@ use pyo3::exceptions::PyMemoryError;
 use pyo3::prelude::*;
 use pyo3::types::{PyBool, PyFloat, PyInt, PyList, PyString, PyTuple};
 use std::borrow::Cow;
+use std::sync::atomic::{AtomicPtr, Ordering};
 
 pub use offsetquad::present::{choice, name_of};
 
@@ -174,6 +175,18 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
 /// conversion or copy over [`offsetquad::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
 /// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
+    // The usual small argument (a state, a moment): an exact float64 ndarray, copied.
+    let (mut dims, mut v) = ([0usize; 8], Vec::new());
+    let buf = &mut v;
+    let fill = move |len: usize| {
+        let buf = buf; // moved in (FnOnce), not reborrowed
+        buf.resize(len, 0.0);
+        Some(&mut buf[..])
+    };
+    if let Some(shape) = exact_f64(obj, SMALL, &mut dims, fill) {
+        let shape = shape.to_vec();
+        return Ok(Arr { shape, inner: ArrInner::Owned(v) });
+    }
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
         if a.len() <= SMALL && a.is_c_contiguous() {
             if let Ok(v) = a.to_vec() {
@@ -200,21 +213,116 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
     Ok(Arr { inner: ArrInner::Owned(v), shape })
 }
 
-/// The `N` entries of `obj` when it is exactly an `np.ndarray` (not a subclass) of shape
-/// `(N,)`, C-contiguous, with NumPy's own float64 descriptor (None for anything else: the
-/// caller's general path reads it), copied without a buffer: a pointer test of the type and
-/// of the dtype instead of numpy's typed cast (its `PyArray_Check` and dtype equivalence).
+/// NumPy's array type and its float64 descriptor, as pointers: looked up once per process
+/// (the numpy crate looks both up, through NumPy's API table, at every typed cast and every
+/// new array). Stored racily: two threads that look them up at once store the same
+/// pointers (the descriptor's one reference each is kept for the process; it is NumPy's
+/// static float64 descriptor).
+struct NumpyPtrs {
+    array_type: AtomicPtr<pyo3::ffi::PyTypeObject>,
+    f64_descr: AtomicPtr<numpy::npyffi::PyArray_Descr>,
+}
+
+static NUMPY: NumpyPtrs = NumpyPtrs { array_type: AtomicPtr::new(std::ptr::null_mut()), f64_descr: AtomicPtr::new(std::ptr::null_mut()) };
+
+/// [`NUMPY`]'s pointers (`np.ndarray`, float64), looked up on the first call.
 #[allow(unsafe_code)]
-pub fn small_vector<const N: usize>(obj: &Any<'_>) -> Option<[f64; N]> {
-    let a = obj.cast_exact::<PyUntypedArray>().ok()?;
-    if a.shape() != [N] || !a.is_c_contiguous() || !a.dtype().is(numpy::dtype::<f64>(obj.py())) {
-        return None;
+fn numpy_ptrs(py: Python<'_>) -> (*mut pyo3::ffi::PyTypeObject, *mut numpy::npyffi::PyArray_Descr) {
+    let (ty, descr) = (NUMPY.array_type.load(Ordering::Acquire), NUMPY.f64_descr.load(Ordering::Acquire));
+    if !ty.is_null() && !descr.is_null() {
+        return (ty, descr);
     }
-    // SAFETY: `a` is an ndarray of float64 (its type and dtype checked above), so the typed
-    // view is what numpy's own cast would give; then as in numpy's `to_vec` (`as_slice`, then
-    // a copy): the slice lives only for the copy, made holding the GIL and calling no Python
-    // code, so nothing can resize or free the array meanwhile.
-    <[f64; N]>::try_from(unsafe { a.cast_unchecked::<numpy::PyArray1<f64>>().as_slice() }.ok()?).ok()
+    // SAFETY: the numpy crate's own lookup of `np.ndarray` (a static type object of NumPy's,
+    // alive while NumPy is loaded, which it stays once imported).
+    let ty = unsafe { numpy::npyffi::get_type_object(py, numpy::npyffi::NpyTypes::PyArray_Type) };
+    // A reference kept for the process (never released), so the pointer stays valid.
+    let descr = numpy::dtype::<f64>(py).into_ptr().cast::<numpy::npyffi::PyArray_Descr>();
+    NUMPY.f64_descr.store(descr, Ordering::Release);
+    NUMPY.array_type.store(ty, Ordering::Release);
+    (ty, descr)
+}
+
+/// The shape of `obj` when it is exactly an `np.ndarray` (not a subclass), C-contiguous,
+/// with NumPy's own float64 descriptor and at most `max` entries, its entries copied into
+/// the slice that `dest` gives for their count; None for anything else (or when `dest`
+/// gives none: the caller's general path reads it). Pointer tests of the type and of the
+/// dtype (against [`numpy_ptrs`]) and reads of the array's fields, instead of numpy's typed
+/// cast (its `PyArray_Check`, its API-table look-ups and dtype equivalence).
+#[allow(unsafe_code)]
+fn exact_f64<'s, 'd>(
+    obj: &Any<'_>,
+    max: usize,
+    shape: &'s mut [usize; 8],
+    dest: impl FnOnce(usize) -> Option<&'d mut [f64]>,
+) -> Option<&'s [usize]> {
+    let (array_type, f64_descr) = numpy_ptrs(obj.py());
+    let p = obj.as_ptr();
+    // SAFETY: `p` is a live object (borrowed from `obj`, GIL held); only once its type is
+    // exactly `np.ndarray` are its fields read as NumPy's `PyArrayObject` (the layout the
+    // numpy crate reads too): `dimensions` holds `nd` sizes. C-contiguous and float64 mean
+    // that `data` holds their product of consecutive f64, copied bytewise (no alignment of
+    // the source assumed) into `dest`'s slice of exactly that length, while the GIL is held
+    // and no Python code runs, so nothing can resize or free the array meanwhile.
+    unsafe {
+        if pyo3::ffi::Py_TYPE(p) != array_type {
+            return None;
+        }
+        let a = &(*p.cast::<numpy::npyffi::PyArrayObject>()).fields;
+        let nd = usize::try_from(a.nd).ok().filter(|&nd| nd <= shape.len())?;
+        if a.flags & numpy::npyffi::NPY_ARRAY_C_CONTIGUOUS == 0 || a.descr != f64_descr {
+            return None;
+        }
+        let mut len = 1usize;
+        for (i, d) in shape.iter_mut().enumerate().take(nd) {
+            *d = usize::try_from(*a.dimensions.add(i)).ok()?;
+            len = len.saturating_mul(*d);
+        }
+        if len > max {
+            return None;
+        }
+        let out = dest(len).filter(|d| d.len() == len)?;
+        if len > 0 {
+            std::ptr::copy_nonoverlapping(a.data.cast::<u8>(), out.as_mut_ptr().cast::<u8>(), len * std::mem::size_of::<f64>());
+        }
+        Some(&shape[..nd])
+    }
+}
+
+/// The `N` entries of `obj` when it is exactly an `np.ndarray` of shape `(N,)`, C-contiguous
+/// float64 ([`exact_f64`]; None for anything else: the caller's general path reads it).
+pub fn small_vector<const N: usize>(obj: &Any<'_>) -> Option<[f64; N]> {
+    let (mut v, mut shape) = ([0.0f64; N], [0usize; 8]);
+    let ok = exact_f64(obj, N, &mut shape, |len| (len == N).then_some(&mut v[..]))? == [N];
+    ok.then_some(v)
+}
+
+/// A new float64 `np.ndarray` of shape `(N,)` holding `v` (what `PyArray1::from_slice`
+/// makes), created with [`numpy_ptrs`]'s type and descriptor instead of their look-ups.
+#[allow(unsafe_code)]
+pub fn small_array<'py, const N: usize>(py: Python<'py>, v: &[f64; N]) -> Arr1<'py> {
+    let (array_type, f64_descr) = numpy_ptrs(py);
+    let mut dims = [N as numpy::npyffi::npy_intp];
+    // SAFETY: as the numpy crate's `PyArray::new` (then `from_slice`'s copy): the descriptor
+    // reference that `PyArray_NewFromDescr` steals is a new one (INCREF), the array it returns
+    // (a new reference, checked by `from_owned_ptr`) owns a fresh C-contiguous buffer of N
+    // float64, into which `v` is copied before anyone else can see the array.
+    unsafe {
+        pyo3::ffi::Py_INCREF(f64_descr.cast());
+        let ptr = numpy::npyffi::PY_ARRAY_API.PyArray_NewFromDescr(
+            py,
+            array_type,
+            f64_descr,
+            1,
+            dims.as_mut_ptr(),
+            std::ptr::null_mut(),
+            std::ptr::null_mut(),
+            0,
+            std::ptr::null_mut(),
+        );
+        let a: Arr1<'py> = Bound::from_owned_ptr(py, ptr).cast_into_unchecked();
+        std::ptr::copy_nonoverlapping(v.as_ptr(), (*ptr.cast::<numpy::npyffi::PyArrayObject>()).fields.data.cast::<f64>(), N);
+        a
+    }
 }
 
 /// True for a list, tuple or NumPy array with dimensions: read with [`array`], not [`float`].

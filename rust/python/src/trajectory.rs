@@ -52,7 +52,7 @@ impl Held {
 }
 
 pub fn v3py<'py>(py: Python<'py>, v: &Vector3<f64>) -> Arr1<'py> {
-    PyArray1::from_slice(py, v.as_slice())
+    crate::convert::small_array(py, &[v.x, v.y, v.z])
 }
 
 /// Reads a time `t` (s): a real number (the conversion layer), finite.

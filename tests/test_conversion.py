@@ -614,10 +614,10 @@ def test_the_returned_moment_is_a_new_float64_array_of_its_own():
 
 
 def test_every_layout_of_a_small_array_gives_the_same_step():
-    # The general conversion copies a small exact float64 ndarray after pointer tests of its
-    # type and dtype; every other layout of the same numbers (a subclass, unaligned, strided,
-    # non-native byte order, a list, a 0-d thrust, a Fortran-ordered batch) is read by numpy's
-    # typed path or converted: the same step to the bit. Shapes are checked the same way.
+    # Every layout of the same numbers (a subclass, unaligned, strided, non-native byte order,
+    # a list, a NumPy scalar thrust, a Fortran-ordered batch) is read by the general
+    # conversion (numpy's typed path, or a conversion): the same step to the bit. Shapes are
+    # checked the same way.
     s = np.asarray(S, dtype=float)
     f, m = P.hover_input()
     m = np.asarray(m, dtype=float) + np.array([1e-3, -2e-3, 3e-4])

@@ -372,7 +372,7 @@ pub fn final_error(t: &[f64], err: &[f64], window: f64) -> (f64, f64) {
 /// there are none): what a filter over all of `t` would keep, found from the end.
 fn window_start(t: &[f64], from: f64) -> usize {
     debug_assert!(t.windows(2).all(|w| w[0] <= w[1]), "sample times are nondecreasing");
-    t.iter().rposition(|ti| !(*ti >= from)).map_or(0, |i| i + 1)
+    t.len() - t.iter().rev().take_while(|&&ti| ti >= from).count()
 }
 
 /// A run that stopped early, with everything recorded until then.

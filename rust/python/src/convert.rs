@@ -175,18 +175,6 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
 /// conversion or copy over [`offsetquad::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
 /// `MemoryError`.
 pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
-    // The usual small argument (a state, a moment): an exact float64 ndarray, copied.
-    let (mut dims, mut v) = ([0usize; 8], Vec::new());
-    let buf = &mut v;
-    let fill = move |len: usize| {
-        let buf = buf; // moved in (FnOnce), not reborrowed
-        buf.resize(len, 0.0);
-        Some(&mut buf[..])
-    };
-    if let Some(shape) = exact_f64(obj, SMALL, &mut dims, fill) {
-        let shape = shape.to_vec();
-        return Ok(Arr { shape, inner: ArrInner::Owned(v) });
-    }
     if let Ok(a) = obj.cast::<PyArrayDyn<f64>>() {
         if a.len() <= SMALL && a.is_c_contiguous() {
             if let Ok(v) = a.to_vec() {

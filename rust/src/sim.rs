@@ -717,8 +717,12 @@ mod tests {
         (mean, var.sqrt())
     }
 
+    /// The bit patterns, every NaN as one: an empty window's 0/0 is a NaN whose sign bit
+    /// depends on whether the compiler folded the division (+NaN) or the CPU did it (x86's
+    /// default NaN has the sign bit set), which differs between two builds of the same sum.
     fn bits((a, b): (f64, f64)) -> (u64, u64) {
-        (a.to_bits(), b.to_bits())
+        let one = |x: f64| if x.is_nan() { f64::NAN.to_bits() } else { x.to_bits() };
+        (one(a), one(b))
     }
 
     /// Grids `t_k = k dt` ending at `duration` (dt dividing it or not, every `every`-th sample,

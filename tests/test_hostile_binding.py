@@ -464,3 +464,18 @@ def test_step_inplace_inputs_aliasing_the_scratch_are_read_before_it_is_overwrit
     states = x.copy()
     oq._core.step_inplace(p, states, thrust, np.zeros(3), 1e-3, 2, scratch)
     assert np.array_equal(states, expect)
+
+
+@pytest.mark.parametrize("call", ["batch", "step", "derivative", "tension"])
+def test_a_bad_moment_entry_of_a_batch_is_named_by_row_and_component(call):
+    """An (N, 3) moment's non-finite entry is moment[i][k] (row, component), not its flat index."""
+    p, n = oq.Params.paper(), 8
+    x = np.tile(oq.paper_initial_state(), (n, 1))
+    m = np.zeros((n, 3))
+    m[5, 1] = np.nan
+    run = {"batch": lambda: oq.Batch(p, x.copy()).step(5.6, m, 1e-3),
+           "step": lambda: oq.step(p, x, 5.6, m, 1e-3),
+           "derivative": lambda: oq.derivative(p, x, 5.6, m),
+           "tension": lambda: oq.tension(p, x, 5.6, m)}[call]
+    with pytest.raises(ValueError, match=r"^moment\[5\]\[1\] must be finite, got NaN"):
+        run()

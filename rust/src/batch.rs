@@ -42,8 +42,22 @@ impl Inputs<'_> {
         if self.moment.len() != 3 * n && self.moment.len() != 3 {
             return Err(Error::invalid("moment", format!("{} entries", self.moment.len()), format!("shape (3,) or ({n}, 3)")));
         }
+        self.check_finite()
+    }
+
+    /// Every thrust and moment entry finite; an `(N, 3)` moment's bad entry is named by its
+    /// row and component (`moment[i][k]`), not its flat index.
+    pub fn check_finite(&self) -> Result<()> {
         check_finite("thrust", self.thrust)?;
-        check_finite("moment", self.moment)
+        match self.moment.len() {
+            3 => check_finite("moment", self.moment),
+            _ if crate::math::all_finite(self.moment) => Ok(()),
+            // An (N, 3) moment: name the row and the component (moment[i][k]), not the flat index.
+            _ => {
+                let i = self.moment.iter().position(|x| !x.is_finite()).unwrap_or(0) / 3;
+                check_finite(&format!("moment[{i}]"), &self.moment[3 * i..3 * i + 3])
+            }
+        }
     }
 
     /// The input of system `i` (a shared entry or row `i`).

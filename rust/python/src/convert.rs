@@ -53,7 +53,8 @@ impl Arr<'_> {
         }
     }
 
-    /// The same entries in a buffer of their own (a borrowed array's borrow released).
+    /// The same entries in a buffer of their own (a borrowed array's borrow released): for
+    /// what the core reads without the GIL while other Python threads may write the array.
     pub fn owned(self) -> Self {
         let shape = self.shape.clone();
         Arr { inner: ArrInner::Owned(self.into_vec()), shape }

@@ -97,7 +97,9 @@ impl<'py> StateCall<'py> {
 }
 
 /// Thrust and moment for `n` systems: a scalar and a (3,) shared by all, or `(N,)`, `(N, 3)`.
-/// A batch's input arrays are borrowed, not copied (see [`convert::Arr`]).
+/// Copied while the GIL is held: the core reads them without it, and a borrowed array could
+/// be written by another Python thread meanwhile (a data race: an entry checked finite, then
+/// read as NaN), or be a view of the states an in-place step overwrites.
 pub struct InputArgs<'py> {
     /// A thrust given as a number (`thrust` is then None).
     one: [f64; 1],
@@ -114,23 +116,17 @@ impl<'py> InputArgs<'py> {
             false => {
                 let a = array(thrust, "thrust")?;
                 systems.check_thrust(&a.shape)?;
-                ([0.0], Some(a))
+                ([0.0], Some(a.owned()))
             }
         };
         let m = array(moment, "moment")?;
         systems.check_moment(&m.shape)?;
-        Ok(InputArgs { one, thrust, moment: Some(m) })
+        Ok(InputArgs { one, thrust, moment: Some(m.owned()) })
     }
 
     /// No inputs.
     fn none() -> Self {
         InputArgs { one: [0.0], thrust: None, moment: None }
-    }
-
-    /// The inputs with buffers of their own: no NumPy borrow is held (for a call that then
-    /// borrows an array mutably, which may be one of these).
-    fn owned(self) -> Self {
-        InputArgs { one: self.one, thrust: self.thrust.map(convert::Arr::owned), moment: self.moment.map(convert::Arr::owned) }
     }
 
     pub fn inputs(&self) -> Inputs<'_> {
@@ -253,17 +249,6 @@ pub fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -
     rw.as_slice_mut().map_err(|_| refuse())
 }
 
-/// `arr` (named `name`) borrowed mutably. The inputs `u` are borrowed too, and one that is
-/// (a view of) `arr` blocks that borrow: they are then copied (as they must be, since the
-/// step overwrites `arr` before it has read them all) and the borrow is tried again.
-fn borrow_mut<'py>(arr: &Arr2<'py>, u: &mut InputArgs<'py>, name: &str) -> PyResult<numpy::PyReadwriteArray2<'py, f64>> {
-    if let Ok(rw) = arr.try_readwrite() {
-        return Ok(rw);
-    }
-    *u = std::mem::replace(u, InputArgs::none()).owned();
-    arr.try_readwrite().map_err(|_| value_error(format!("{name} must be writeable (not borrowed elsewhere)")))
-}
-
 #[doc = pydoc!(step_inplace)]
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
@@ -286,10 +271,10 @@ pub fn step_inplace<'py>(
     if shape.len() != 2 || shape[1] != STATE_DIM {
         return Err(bad_shape("states must have shape (N, 24)", &shape));
     }
-    let mut u = InputArgs::read(thrust, moment, shape[0], true)?;
-    let mut rw = borrow_mut(states, &mut u, "states")?;
+    let u = InputArgs::read(thrust, moment, shape[0], true)?;
+    let mut rw = states.try_readwrite().map_err(|_| value_error("states must be writeable (not borrowed elsewhere)"))?;
     let buf = rows_mut(&mut rw, "states")?;
-    let mut sw = scratch.map(|s| borrow_mut(s, &mut u, "scratch")).transpose()?;
+    let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| value_error("scratch must be writeable"))).transpose()?;
     let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
     let u = u.inputs();
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).

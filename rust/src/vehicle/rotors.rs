@@ -475,8 +475,7 @@ pub fn control_many(
             format!("shared or one per system ({n})"),
         ));
     }
-    crate::error::check_finite("thrust", u.thrust)?;
-    crate::error::check_finite("moment", u.moment)?;
+    u.check_finite()?;
     for i in 0..n {
         let row = &mut thrusts[i * k..(i + 1) * k];
         let mut st = if started { RotorState::running(row) } else { RotorState::new() };

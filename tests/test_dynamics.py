@@ -238,7 +238,7 @@ def test_params_round_trip_through_dict_toml_and_pickle(tmp_path):
     (lambda p, s: oq.derivative(p, np.where(np.arange(24) == 3, np.nan, s), 1.0, np.zeros(3)), "state[3] must be finite, got NaN"),
     (lambda p, s: oq.step(p, s, 1.0, np.zeros(3), 0.0), "dt must be finite and > 0, got 0"),
     (lambda p, s: oq.step(p, s, 1.0, np.zeros(2), 1e-3), "moment must have shape (3,), got shape (2,)"),
-    (lambda p, s: oq.step(p, s, float("inf"), np.zeros(3), 1e-3), "thrust[0] must be finite, got inf"),
+    (lambda p, s: oq.step(p, s, float("inf"), np.zeros(3), 1e-3), "thrust must be finite, got inf"),
     (lambda p, s: oq.tension(p, s * np.where(np.arange(24) == 6, 2.0, 1.0), 1.0, np.zeros(3)), "q (state[6:9])"),
     (lambda p, s: oq.step(p, np.stack([s, s * np.where(np.arange(24) == 12, 3.0, 1.0)]), 1.0, np.zeros(3), 1e-3), "states[1]: R (state[12:21])"),
     (lambda p, s: oq.step(p, np.stack([s, s]), np.ones(3), np.zeros(3), 1e-3), "thrust must be a number or shape (2,), got shape (3,)"),

@@ -48,7 +48,11 @@ impl Inputs<'_> {
     /// Every thrust and moment entry finite; an `(N, 3)` moment's bad entry is named by its
     /// row and component (`moment[i][k]`), not its flat index.
     pub fn check_finite(&self) -> Result<()> {
-        check_finite("thrust", self.thrust)?;
+        match self.thrust {
+            // A shared thrust (given as a number, or one entry): `thrust`, not `thrust[0]`.
+            [f] if !f.is_finite() => return Err(Error::invalid("thrust", f, "finite")),
+            _ => check_finite("thrust", self.thrust)?,
+        }
         match self.moment.len() {
             3 => check_finite("moment", self.moment),
             _ if crate::math::all_finite(self.moment) => Ok(()),

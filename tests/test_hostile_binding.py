@@ -272,6 +272,12 @@ def test_overflow_and_sampling_messages_read_as_sentences():
         with pytest.raises(ValueError) as e:
             call()
         assert str(e.value).startswith(f"{field} must be finite (the step overflowed"), str(e.value)
+    # A derivative or a tension that overflows is named as such, not as a step.
+    for what, call in [("derivative", lambda: oq.derivative(p, np.stack([s, s]), 5.6, np.full((2, 3), 1e308))),
+                       ("tension", lambda: oq.tension(p, np.stack([s, s]), 5.6, np.full((2, 3), 1e308)))]:
+        with pytest.raises(ValueError) as e:
+            call()
+        assert str(e.value).startswith(f"{what} of system 0 must be finite (the {what} overflowed"), str(e.value)
     with pytest.raises(ValueError, match=r"^dt must be a whole fraction of the period \(3\.33"):
         oq.linear.floquet(p, oq.OffsetController(p, CIRCLE), dt=1.1e-3)
     w = oq.Wind.dryden([3.0, 0.0, 0.0], [1.0, 1.0, 1.0], [40.0, 20.0, 10.0], seed=1)

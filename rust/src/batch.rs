@@ -152,7 +152,8 @@ fn check_output(field: &str, xs: &[f64], i: usize, batch: bool) -> Result<()> {
         Ok(())
     } else {
         let at = if batch { format!("{field} of system {i}") } else { field.to_string() };
-        Err(Error::invalid(at, "a non-finite result", "finite (the step overflowed: the inputs or the state are too large)"))
+        // Named after the computation that overflowed (a derivative or a tension is no step).
+        Err(Error::invalid(at, "a non-finite result", format!("finite (the {field} overflowed: the inputs or the state are too large)")))
     }
 }
 

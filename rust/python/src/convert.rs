@@ -42,22 +42,10 @@ const SMALL: usize = 64;
 impl Arr<'_> {
     /// The entries, row-major.
     pub fn data(&self) -> Cow<'_, [f64]> {
-        Cow::Borrowed(self.slice())
-    }
-
-    /// The entries, row-major: the array's own buffer when borrowed, the copy otherwise.
-    pub fn slice(&self) -> &[f64] {
         match &self.inner {
-            ArrInner::Owned(v) => v,
-            ArrInner::Borrowed(a) => a.as_slice().expect("only C-contiguous arrays are borrowed"),
+            ArrInner::Owned(v) => Cow::Borrowed(v),
+            ArrInner::Borrowed(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
         }
-    }
-
-    /// The same entries in a buffer of their own (a borrowed array's borrow released): for
-    /// what the core reads without the GIL while other Python threads may write the array.
-    pub fn owned(self) -> Self {
-        let shape = self.shape.clone();
-        Arr { inner: ArrInner::Owned(self.into_vec()), shape }
     }
 
     /// The entries, row-major, as a vector (a copied array's own, not a second copy).

@@ -53,7 +53,7 @@ impl<'py> States<'py> {
 pub struct StateCall<'py> {
     pub p: offsetquad::Params,
     pub st: States<'py>,
-    pub u: InputArgs<'py>,
+    pub u: InputArgs,
 }
 
 impl<'py> StateCall<'py> {
@@ -62,7 +62,7 @@ impl<'py> StateCall<'py> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
-            None => InputArgs::none(),
+            None => InputArgs { one: [0.0], thrust: Some(Vec::new()), moment: Vec::new() },
         };
         Ok(StateCall { p: params.get().inner, st, u })
     }
@@ -100,42 +100,31 @@ impl<'py> StateCall<'py> {
 /// Copied while the GIL is held: the core reads them without it, and a borrowed array could
 /// be written by another Python thread meanwhile (a data race: an entry checked finite, then
 /// read as NaN), or be a view of the states an in-place step overwrites.
-pub struct InputArgs<'py> {
+pub struct InputArgs {
     /// A thrust given as a number (`thrust` is then None).
     one: [f64; 1],
-    thrust: Option<convert::Arr<'py>>,
-    /// None: no inputs (a state function without them).
-    moment: Option<convert::Arr<'py>>,
+    thrust: Option<Vec<f64>>,
+    moment: Vec<f64>,
 }
 
-impl<'py> InputArgs<'py> {
-    pub fn read(thrust: &Any<'py>, moment: &Any<'py>, n: usize, batch: bool) -> PyResult<Self> {
+impl InputArgs {
+    pub fn read(thrust: &Any, moment: &Any, n: usize, batch: bool) -> PyResult<Self> {
         let systems = Systems { n, batch };
         let (one, thrust) = match thrust.cast::<pyo3::types::PyFloat>().is_ok() || !convert::is_array_like(thrust) {
             true => ([float(thrust, "thrust")?], None),
             false => {
                 let a = array(thrust, "thrust")?;
                 systems.check_thrust(&a.shape)?;
-                ([0.0], Some(a.owned()))
+                ([0.0], Some(a.into_vec()))
             }
         };
         let m = array(moment, "moment")?;
         systems.check_moment(&m.shape)?;
-        Ok(InputArgs { one, thrust, moment: Some(m.owned()) })
-    }
-
-    /// No inputs.
-    fn none() -> Self {
-        InputArgs { one: [0.0], thrust: None, moment: None }
+        Ok(InputArgs { one, thrust, moment: m.into_vec() })
     }
 
     pub fn inputs(&self) -> Inputs<'_> {
-        let thrust = match &self.thrust {
-            Some(a) => a.slice(),
-            None if self.moment.is_some() => &self.one,
-            None => &[],
-        };
-        Inputs { thrust, moment: self.moment.as_ref().map_or(&[], |m| m.slice()) }
+        Inputs { thrust: self.thrust.as_deref().unwrap_or(&self.one), moment: &self.moment }
     }
 }
 

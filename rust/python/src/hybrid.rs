@@ -19,19 +19,17 @@ use pyo3::types::PyList;
 
 #[doc = pydoc!(slack_derivative)]
 #[pyfunction]
-fn slack_derivative<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+fn slack_derivative<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, xs, "xs", Some((thrust, moment)))?;
-    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
-    c.map(py, |x, out, _, _| rows::slack_derivative_rows(p, x, u, out, batch))
+    c.map(py, |x, out, _, _| rows::slack_derivative_rows(&c.p, x, c.u.inputs(), out, c.st.batch))
 }
 
 #[doc = pydoc!(step_slack)]
 #[pyfunction]
-fn step_slack<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any) -> PyResult<Any<'py>> {
+fn step_slack<'py>(py: Python<'py>, params: Par, xs: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(&params, xs, "xs", Some((thrust, moment)))?;
-    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
-    c.map(py, |x, out, _, _| rows::step_slack_rows(p, x, u, dt, out, batch))
+    c.map(py, |x, out, _, _| rows::step_slack_rows(&c.p, x, c.u.inputs(), dt, out, c.st.batch))
 }
 
 #[doc = pydoc!(to_slack)]

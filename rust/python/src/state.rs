@@ -58,7 +58,7 @@ pub struct StateCall<'py> {
 
 impl<'py> StateCall<'py> {
     /// Reads `state` (named `name`) as `(24,)`/`(N, 24)` and, if given, the inputs for it.
-    pub fn read(params: &Par, state: &Any<'py>, name: &'static str, input: Option<(&Any<'py>, &Any<'py>)>) -> PyResult<Self> {
+    pub fn read(params: &Par, state: &Any<'py>, name: &'static str, input: Option<(&Any, &Any)>) -> PyResult<Self> {
         let st = States::read(state, name)?;
         let u = match input {
             Some((thrust, moment)) => InputArgs::read(thrust, moment, st.n, st.batch)?,
@@ -130,29 +130,26 @@ impl InputArgs {
 
 #[doc = pydoc!(derivative)]
 #[pyfunction]
-pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn derivative<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
-    c.map(py, |x, out, par, cancel| derivative_many_as(p, x, Some(batch), u, out, par, cancel))
+    c.map(py, |x, out, par, cancel| derivative_many_as(&c.p, x, Some(c.st.batch), c.u.inputs(), out, par, cancel))
 }
 
 #[doc = pydoc!(step)]
 #[pyfunction]
-pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>, dt: &Any) -> PyResult<Any<'py>> {
+pub fn step<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any, dt: &Any) -> PyResult<Any<'py>> {
     let dt = float(dt, "dt")?;
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
-    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
-    c.map(py, |x, out, par, cancel| step_many_as(p, x, Some(batch), u, dt, out, par, cancel))
+    c.map(py, |x, out, par, cancel| step_many_as(&c.p, x, Some(c.st.batch), c.u.inputs(), dt, out, par, cancel))
 }
 
 #[doc = pydoc!(tension)]
 #[pyfunction]
-pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any<'py>, moment: &Any<'py>) -> PyResult<Any<'py>> {
+pub fn tension<'py>(py: Python<'py>, params: Par, state: &Any<'py>, thrust: &Any, moment: &Any) -> PyResult<Any<'py>> {
     let c = StateCall::read(&params, state, "state", Some((thrust, moment)))?;
     let mut out = offsetquad::alloc::try_filled(&c.st.output(1), c.st.n, 0.0)?;
     let data = c.st.arr.data();
-    let (p, u, batch) = (&c.p, c.u.inputs(), c.st.batch);
-    interrupt::run(py, c.st.n as f64, |cancel| tension_many_as(p, &data, Some(batch), u, &mut out, cancel))?;
+    interrupt::run(py, c.st.n as f64, |cancel| tension_many_as(&c.p, &data, Some(c.st.batch), c.u.inputs(), &mut out, cancel))?;
     c.st.scalars(py, out)
 }
 
@@ -246,8 +243,8 @@ pub fn step_inplace<'py>(
     py: Python<'py>,
     params: &Any,
     states: &Any<'py>,
-    thrust: &Any<'py>,
-    moment: &Any<'py>,
+    thrust: &Any,
+    moment: &Any,
     dt: &Any,
     threads: Opt,
     scratch: Option<&Any<'py>>,
@@ -265,13 +262,12 @@ pub fn step_inplace<'py>(
     let buf = rows_mut(&mut rw, "states")?;
     let mut sw = scratch.map(|s| s.try_readwrite().map_err(|_| value_error("scratch must be writeable"))).transpose()?;
     let next = sw.as_mut().map(|w| rows_mut(w, "scratch")).transpose()?;
-    let u = u.inputs();
     // Ctrl-C: the batch is unchanged (every row is stepped into the scratch first).
     interrupt::run(py, shape[0] as f64, |cancel| {
         let big = shape[0] >= offsetquad::state::PARALLEL_MIN;
         offsetquad::parallel::run_batch(threads, big, |parallel| match next {
-            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u, dt, parallel, cancel),
-            None => offsetquad::batch::step_in_place(&plants, buf, u, dt, parallel, cancel),
+            Some(next) => offsetquad::batch::step_in_place_with(&plants, buf, next, u.inputs(), dt, parallel, cancel),
+            None => offsetquad::batch::step_in_place(&plants, buf, u.inputs(), dt, parallel, cancel),
         })?
     })
 }

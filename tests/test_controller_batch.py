@@ -75,7 +75,9 @@ def test_shared_time_reset_and_errors():
     assert batch.memory(1)["W2c"] is None and batch.memory(0)["W2c"] is not None
     for args, kind, match in [((0.0, states[:3]), ValueError, "states must have shape"),
                               ((np.zeros(4), states), ValueError, "t must be"),
-                              ((np.nan, states), ValueError, "t"),
+                              ((np.nan, states), ValueError, r"^t must be finite, got NaN$"),
+                              ((np.array([0, 0, np.inf, 0, 0.0]), states), ValueError,
+                               r"^t\[2\] must be finite, got inf$"),
                               ((0.0, states.astype(complex)), TypeError, "states")]:
         with pytest.raises(kind, match=match):
             batch.compute(*args)
@@ -85,6 +87,29 @@ def test_shared_time_reset_and_errors():
         oq.ControllerBatch(oq.OffsetController(P, oq.Circle(3.0, 0.3)), 0)
     with pytest.raises(TypeError, match="controller"):
         oq.ControllerBatch(lambda t, s: (0.0, np.zeros(3)), 3)
+    # A batch of one: a (1,) time array's entry is t[0], a number is t.
+    one = oq.ControllerBatch(oq.OffsetController(P, oq.Circle(3.0, 0.3)), 1)
+    with pytest.raises(ValueError, match=r"^t\[0\] must be finite, got NaN$"):
+        one.compute(np.array([np.nan]), states[:1])
+    with pytest.raises(ValueError, match=r"^t must be finite, got -inf$"):
+        one.compute(-np.inf, states[:1])
+
+
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_refused_reference_names_the_time_not_a_state(threads):
+    """A reference the controller refuses (a 3 m circle at 2 Hz is too fast for the paper's
+    offset) is the time's fault: with a shared t the message is the refusal itself (no
+    `states[0]:`), with the rows' own times it names `t[i]`, the first refused row's."""
+    n = 70                                          # above the parallel threshold
+    batch = oq.ControllerBatch(oq.OffsetController(P, oq.Circle(3.0, 2.0)), n, threads=threads)
+    states = np.tile(oq.paper_initial_state(), (n, 1))
+    with pytest.raises(ValueError) as e:
+        batch.compute(0.25, states)
+    msg = str(e.value)
+    assert msg.startswith("the flat reference at t = 0.25 must be defined, got none: "), msg
+    assert "did not converge" in msg and "states[" not in msg
+    with pytest.raises(ValueError, match=r"^t\[0\]: the flat reference at t = 0.25 must be defined"):
+        batch.compute(np.full(n, 0.25), states)
 
 
 

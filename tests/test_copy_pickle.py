@@ -131,3 +131,33 @@ def test_params_and_gains_copies_are_equal_and_reprs_rebuild_them(obj):
         assert how(obj) == obj
     assert eval(repr(obj), {"Params": oq.Params, "Gains": oq.Gains}) == obj
     assert type(pickle.loads(pickle.dumps(obj))) is type(obj)
+
+
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "pickle"])
+@pytest.mark.parametrize("kwargs", [{}, {"wind": oq.Wind.dryden([3.0, 0.0, 0.0], 1.0, 20.0, seed=3)}])
+def test_batch_copies_are_independent_and_their_states_follow_their_steps(how, kwargs):
+    """A copy of a Batch steps bit for bit like the original and is independent of it: its
+    `states` is a read-only view of its own states (updated by its steps, never writeable),
+    and stepping one leaves the other as it was; with wind, each copy's streams go on from
+    where the original's were (the same gusts)."""
+    n = 3
+    hover = np.full(n, (P.quad_mass + P.load_mass) * P.gravity)
+    b = oq.Batch(P, np.tile(S, (n, 1)), **kwargs)
+    b.step(hover, np.ones(3) * 1e-3, 0.01)
+    if kwargs and how == "pickle":
+        # The wind streams' state is not picklable: refused, not silently restarted.
+        with pytest.raises(TypeError, match="ExternalBatch"):
+            pickle.dumps(b)
+        return
+    c = {"copy": copy.copy, "deepcopy": copy.deepcopy, "pickle": lambda x: pickle.loads(pickle.dumps(x))}[how](b)
+    before = b.states.copy()
+    c.step(hover, np.ones(3) * 1e-3, 0.01)
+    assert np.array_equal(b.states, before)                 # the original did not move
+    assert not np.array_equal(c.states, before)              # the copy's view shows its step
+    b.step(hover, np.ones(3) * 1e-3, 0.01)
+    assert np.array_equal(c.states, b.states)                # the same step, bit for bit
+    for batch in (b, c):
+        with pytest.raises(ValueError, match="WRITEABLE"):
+            batch.states.flags.writeable = True
+        with pytest.raises(ValueError, match="read-only"):
+            batch.states[0, 0] = 1.0

@@ -181,6 +181,20 @@ def test_bad_arguments_are_refused():
         OffsetQuadLoadEnv(initial_state="upside-down")
 
 
+def test_a_reference_refused_at_t0_is_named_by_reset():
+    """A 3 m circle at 2 Hz is too fast for the paper's offset: its flat reference at t = 0,
+    where initial_state="reference" starts, is refused; the reset says so (and why), while
+    the other initial states still reset (and the episode then ends as refused)."""
+    with pytest.raises(ValueError, match=r"^initial_state='reference' starts on the controller's flat "
+                                         r"reference at t = 0, which it refuses \(the flat reference at "
+                                         r"t = 0 must be defined, got none: the flat map .* did not converge"):
+        OffsetQuadLoadEnv(trajectory=oq.Circle(3.0, 2.0))     # the constructor resets once
+    env = OffsetQuadLoadEnv(trajectory=oq.Circle(3.0, 2.0), initial_state="paper")
+    env.reset(seed=0)
+    _, _, terminated, _, info = env.step(np.zeros(4))
+    assert terminated and info["termination"] == "reference_refused" and "did not converge" in info["refusal"]
+
+
 # ---------------------------------------------------------------------------------------
 # Issue 13, class 8: actions and constructor numbers. Gymnasium convention (documented in
 # the module doc): a finite action outside the Box is clipped to [-1, 1]; an action that

@@ -19,7 +19,7 @@ P = oq.Params.paper()   # the paper's r1 offset
 @pytest.mark.parametrize("frequency", [0.6, 0.8, 1.2])
 def test_a_too_fast_circle_is_refused_naming_the_time(frequency):
     c = oq.OffsetController(P, oq.Circle(3.0, frequency))
-    with pytest.raises(ValueError, match=r"the flat reference at t = 0 must be finite, got a non-finite value: the flat map with the offset .* did not converge"):
+    with pytest.raises(ValueError, match=r"the flat reference at t = 0 must be defined, got none: the flat map with the offset .* did not converge"):
         c.reference(0.0)
     with pytest.raises(ValueError, match=r"at t = 0 .*flat map with the offset .* did not converge"):
         c.compute(0.0, oq.paper_initial_state(), 1e-3)
@@ -67,7 +67,7 @@ def test_a_run_that_reaches_a_refused_time_stops_there_and_keeps_what_it_compute
     pts = np.stack([3 * np.cos(th), 3 * np.sin(th), np.zeros_like(th)], axis=1)
     times = np.cumsum(np.r_[0.0, np.linspace(1.2, 0.25, 16)])
     c = oq.OffsetController(P, oq.MinSnap(pts, times))
-    with pytest.raises(oq.DivergenceError, match=r"the flat reference at t = \S+ must be finite, got a non-finite value: the flat map with the offset .* did not converge") as e:
+    with pytest.raises(oq.DivergenceError, match=r"the flat reference at t = \S+ must be defined, got none: the flat map with the offset .* did not converge") as e:
         oq.simulate(P, c, float(times[-1]), 1e-3, initial_state="reference")
     res = e.value.result
     t_fail = float(str(e.value).split("diverged at t = ")[1].split(" s")[0])

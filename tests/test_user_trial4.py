@@ -143,7 +143,8 @@ def test_a_python_trajectorys_exception_notes_the_batch_row_and_time():
     with pytest.raises(KeyError) as e:
         b.compute(np.array([0.1, 0.2, 0.7, 0.9]), states)      # rows 2 and 3 raise; 2 first
     notes = getattr(e.value, "__notes__", [])
-    assert any("states[2]" in n and "t = 0.7" in n for n in notes), notes
+    # The callback computes the reference at row 2's own time: named t[2] (not states[2]).
+    assert any("for t[2]: the flat reference at t = 0.7" in n for n in notes), notes
 
 
 def test_a_python_trajectorys_exception_notes_the_time_in_compute():

@@ -81,7 +81,7 @@ def test_the_refusal_names_only_the_cause_that_applies(cause, ctrl):
     with pytest.raises(ValueError) as ref:
         c.reference_state(0.0)
     assert_says_only(str(ref.value), cause)
-    assert str(ref.value).startswith("the flat reference at t = 0 must be finite, got a non-finite value: ")
+    assert str(ref.value).startswith("the flat reference at t = 0 must be defined, got none: ")
     with pytest.raises(ValueError) as comp:
         c.compute(0.0, oq.hover_state(P, [0.0, 0.0, 1.0]), 1e-3)
     assert str(comp.value) == str(ref.value)

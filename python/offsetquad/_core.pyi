@@ -900,3 +900,7 @@ class ExternalBatch:
     @property
     def time(self) -> float:
         """The time of the steps taken, s."""
+    def __copy__(self) -> ExternalBatch:
+        """An independent copy: the wind streams where they are, the same time."""
+    def __deepcopy__(self, memo: Any) -> ExternalBatch:
+        """The same as `__copy__` (nothing in it is shared)."""

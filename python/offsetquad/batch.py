@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import copy
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, make_dataclass
@@ -222,6 +223,14 @@ def check_params(params):
     return list(params)
 
 
+def _frozen_view(a: np.ndarray) -> np.ndarray:
+    """A read-only view of ``a`` that cannot be made writeable: its base is a read-only
+    memoryview, not ``a`` (NumPy lets ``flags.writeable = True`` through whenever an array in
+    the base chain is writeable). Same memory, no copy: each step's update shows through."""
+    v = np.frombuffer(memoryview(a).toreadonly(), dtype=a.dtype).reshape(a.shape)
+    return v
+
+
 class Batch:
     """N taut systems stepped together in place, for your own loop.
 
@@ -262,8 +271,7 @@ class Batch:
         self._states = states
         self._scratch = np.empty_like(states)   # each step is computed here first
         self._threads = threads
-        self._view = states.view()
-        self._view.flags.writeable = False
+        self._view = _frozen_view(states)
         if rotors is not None and not isinstance(rotors, _core.Rotors):
             raise TypeError(f"rotors must be None or an oq.Rotors, got {type(rotors).__name__}")
         self._rotors = rotors
@@ -276,6 +284,21 @@ class Batch:
     def states(self) -> np.ndarray:
         """The current states ``(N, 24)``, a read-only view that each step updates."""
         return self._view
+
+    # Copies (copy.copy, copy.deepcopy, pickle) are independent batches: their own states,
+    # scratch and wind streams, and a `states` view of their own states (a copied view
+    # would be a frozen snapshot, or writeable).
+    def __getstate__(self) -> dict:
+        state = self.__dict__.copy()
+        del state["_view"]
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._view = _frozen_view(self._states)
+
+    def __copy__(self) -> "Batch":
+        return copy.deepcopy(self)
 
     @property
     def time(self) -> float:

@@ -10,7 +10,7 @@
 //! Frames and units as everywhere: thrust N along b3, moment N m body, states in the
 //! layout of [`crate::state`], times s.
 
-use crate::batch::{prefix, read_state};
+use crate::batch::{prefix, prefix_as, read_state};
 use crate::cancel::Cancel;
 use crate::control::{AnyController, Controller, Memory, TrackingErrors};
 use crate::dynamics::{step_taut, taut_derivative};
@@ -136,10 +136,16 @@ impl ControllerBatch {
 
     /// Checks times (1 shared or N), states (N, 24) and the hold.
     fn check_call(&self, times: &[f64], states: &[f64], hold: Option<f64>) -> Result<()> {
-        if times.len() != 1 {
-            self.check_len("t", times.len(), 1)?;
+        match times {
+            // One shared time is the number `t` (a (1,) array of a batch of one is checked
+            // by the caller that knows it was one: Python's binding names it `t[0]`).
+            [t] if !t.is_finite() => return Err(Error::invalid("t", t, "finite")),
+            [_] => {}
+            _ => {
+                self.check_len("t", times.len(), 1)?;
+                check_finite("t", times)?;
+            }
         }
-        check_finite("t", times)?;
         self.check_len("states", states.len(), STATE_DIM)?;
         if let Some(dt) = hold {
             check_positive("dt", dt)?;
@@ -167,7 +173,14 @@ impl ControllerBatch {
         for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
             let t = times[if times.len() == 1 { 0 } else { i }];
             let s = read_state(states, i, batch)?;
-            let law = slot.ctrl.law_held(t, &s, hold, &slot.ctrl.memory()).map_err(|e| prefix(e, i, batch))?;
+            // A refused reference is an error of the time, not of the state: unprefixed for a
+            // shared `t` (it names the time), `t[i]: ...` for the row's own.
+            let named = |e: Error| match (crate::control::refusal::is_refusal(&e), times.len()) {
+                (true, 1) => e,
+                (true, _) => prefix_as(e, "t", i, batch),
+                (false, _) => prefix(e, i, batch),
+            };
+            let law = slot.ctrl.law_held(t, &s, hold, &slot.ctrl.memory()).map_err(named)?;
             slot.pending = (Memory { w2c: law.w2c, input: Some((law.thrust, law.moment)) }, law.errors);
             row[0] = law.thrust;
             row[1..4].copy_from_slice(law.moment.as_slice());
@@ -463,7 +476,35 @@ mod tests {
         assert!(e.to_string().starts_with("states[17]: q"), "{e}");
         assert!((0..n).all(|i| batch.get(i).unwrap().memory() == Memory::default()));
         let e = batch.compute(&[0.5, 1.0], &states(n), None, &mut out, true, &NEVER).unwrap_err();
-        assert!(e.to_string().contains("t"), "{e}");
+        assert_eq!(e.to_string(), format!("t must be shape ({n},), got 2 entries"));
+        // One shared time is the number `t`; the rows' own times are `t[i]`.
+        let e = batch.compute(&[f64::NAN], &states(n), None, &mut out, true, &NEVER).unwrap_err();
+        assert_eq!(e.to_string(), "t must be finite, got NaN");
+        let mut times = vec![0.5; n];
+        times[3] = f64::INFINITY;
+        let e = batch.compute(&times, &states(n), None, &mut out, true, &NEVER).unwrap_err();
+        assert_eq!(e.to_string(), "t[3] must be finite, got inf");
+    }
+
+    /// A refused reference is the time's error, not the state's: a shared `t` is named by the
+    /// refusal itself (no `states[0]:`), a row's own time as `t[i]` (a bad state still names
+    /// `states[i]`: `a_bad_row_is_named_and_changes_no_memory`). No memory changes.
+    #[test]
+    fn a_refused_reference_names_the_time_not_the_state() {
+        let p = Params::paper();
+        // A 3 m circle at 2 Hz: the offset map does not converge at t = 0.25.
+        let c = GeometricController::paper(p, Arc::new(Circle::new(3.0, 2.0)), Gains::default()).unwrap();
+        let n = 5;
+        let mut batch = ControllerBatch::new(&AnyController::Geometric(c), n).unwrap();
+        let mut out = vec![0.0; 4 * n];
+        for parallel in [false, true] {
+            let e = batch.compute(&[0.25], &states(n), None, &mut out, parallel, &NEVER).unwrap_err().to_string();
+            assert!(e.starts_with("the flat reference at t = 0.25 must be defined, got none: ") && e.contains("did not converge"), "{e}");
+            // The rows' own times, all 0.25: the first row's is named.
+            let e = batch.compute(&[0.25; 5], &states(n), None, &mut out, parallel, &NEVER).unwrap_err().to_string();
+            assert!(e.starts_with("t[0]: the flat reference at t = 0.25 must be defined"), "{e}");
+            assert!((0..n).all(|i| batch.get(i).unwrap().memory() == Memory::default()));
+        }
     }
 
     #[test]
@@ -606,7 +647,7 @@ mod tests {
         assert_eq!((code(0), code(1), code(2)), (REFUSED, 0.0, STEP_FAILED));
         assert_eq!(&out[..24], &x[..24]);
         let why = env.refusal(&batch, 0, &x[..24], 0.0).expect("row 0 is refused");
-        assert!(why.starts_with("the flat reference at t = 0 must be finite") && why.contains("did not converge"), "{why}");
+        assert!(why.starts_with("the flat reference at t = 0 must be defined, got none: ") && why.contains("did not converge"), "{why}");
         assert_eq!(why, said);
         assert_eq!(env.refusal(&batch, 1, &x[24..48], 0.1), None);
         assert_eq!(env.refusal(&batch, 2, &x[48..72], 0.1), None); // not a valid state: no refusal

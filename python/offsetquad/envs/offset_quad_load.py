@@ -268,7 +268,12 @@ class EnvCore:
         dx = rng.uniform(-npos, npos, size=3)
         if self.initial_state == "hover":
             return _core.hover_state(self.p, self.trajectory.position(0.0) + dx, 0.0)
-        ref = ctrl.reference(0.0)
+        try:
+            ref = ctrl.reference(0.0)
+        except ValueError as e:
+            raise ValueError(f"initial_state='reference' starts on the controller's flat reference at "
+                             f"t = 0, which it refuses ({e}); slow the trajectory down, use the "
+                             f"zero-offset controller, or another initial_state") from None
         q = _rotation(_random_unit(rng), np.radians(rng.uniform(0, ncable))) @ ref["q"]
         omega = np.cross(ref["q"], ref["q_dot"])
         omega = omega - omega.dot(q) * q

@@ -35,7 +35,10 @@ fn batch_args(states: &Bound<'_, PyAny>, t: &Bound<'_, PyAny>, n: usize) -> PyRe
         if a.shape != [n] {
             return Err(bad_shape(format!("t must be a number or shape ({n},)"), &a.shape));
         }
-        a.data().into_owned()
+        let times = a.data().into_owned();
+        // Entries named `t[i]` (the core names one shared time `t`, which this is not).
+        offsetquad::error::check_finite("t", &times)?;
+        times
     } else {
         vec![float(t, "t")?]
     };

@@ -111,4 +111,14 @@ impl PyExternalBatch {
     fn __repr__(&self) -> String {
         format!("ExternalBatch(time={})", self.time())
     }
+
+    #[doc = pydoc!(ExternalBatch.__copy__)]
+    fn __copy__(&self) -> Self {
+        PyExternalBatch { inner: Mutex::new(self.inner.lock().unwrap_or_else(|p| p.into_inner()).clone()) }
+    }
+
+    #[doc = pydoc!(ExternalBatch.__deepcopy__)]
+    fn __deepcopy__(&self, _memo: &Bound<'_, PyAny>) -> Self {
+        self.__copy__()
+    }
 }

@@ -469,9 +469,9 @@ impl GeometricController {
     }
 }
 
-/// The value and field prefix of [`refused_at`]'s error.
-const REFUSED: &str = "a non-finite value";
-const REFUSED_AT: &str = "the flat reference at t = ";
+/// The value of [`refused_at`]'s error (its field: [`REFUSED_AT`] and the time).
+const REFUSED: &str = "none";
+use super::refusal::{DEFINED, REFUSED_AT};
 
 /// The error of the law's reference refused at `t` (s), naming only the time: the law's
 /// entry points add the causes ([`GeometricController::explained`]). Out of line and given
@@ -481,7 +481,7 @@ const REFUSED_AT: &str = "the flat reference at t = ";
 #[cold]
 #[inline(never)]
 fn refused_at(t: f64) -> Error {
-    Error::invalid(format!("{REFUSED_AT}{t}"), REFUSED, "finite")
+    Error::invalid(format!("{REFUSED_AT}{t}"), REFUSED, DEFINED)
 }
 
 #[cfg(test)]
@@ -514,7 +514,8 @@ mod tests {
         for m in &msgs {
             assert!(m.contains("the flat reference at t = 0.25") && m.contains("did not converge"), "{m}");
         }
-        assert_eq!(refused_at(0.1 + 0.2).to_string(), format!("{REFUSED_AT}{} must be finite, got {REFUSED}", 0.1 + 0.2));
+        assert_eq!(refused_at(0.1 + 0.2).to_string(), format!("{REFUSED_AT}{} must be defined, got {REFUSED}", 0.1 + 0.2));
+        assert!(msgs.iter().all(|m| m.contains("must be defined, got none: the flat map")), "{msgs:?}");
     }
     #[test]
     fn offset_controller_returns_the_trim_input_at_hover() {

@@ -20,6 +20,28 @@ fn vec(v: &Vector3<f64>) -> String {
     fmt_vec(v.as_slice())
 }
 
+/// The field prefix of a refusal's error: `the flat reference at t = {t}`.
+pub(crate) const REFUSED_AT: &str = "the flat reference at t = ";
+/// What a refusal's error says was expected of the reference.
+pub(crate) const DEFINED: &str = "defined";
+
+/// Whether `e` is a controller's refusal of its flat reference ([`refused_reference`], or the
+/// hot path's marker of one): an error of the time alone, not of the state.
+pub fn is_refusal(e: &Error) -> bool {
+    matches!(e, Error::Invalid { field, expected, .. } if expected == DEFINED && field.starts_with(REFUSED_AT))
+}
+
+/// `‖v‖` without the underflow or overflow of the sum of squares (`[1e-300, 0, 0]` has norm
+/// 1e-300, not 0): what the messages print. The tests of a cause use `norm()`, as the map
+/// does: its underflow to 0 is one way the map meets free fall.
+fn norm(v: &Vector3<f64>) -> f64 {
+    let m = v.amax();
+    if m == 0.0 || !m.is_finite() {
+        return m;
+    }
+    m * (v / m).norm()
+}
+
 /// The error of the flat reference `fr` refused at `t` (not finite), for the controller whose
 /// model is `model` (its offset is the map's: zero for C_Z) on `traj`: each cause that
 /// applies — the trajectory's derivatives or heading not finite, free fall (the load's
@@ -28,9 +50,9 @@ fn vec(v: &Vector3<f64>) -> String {
 #[cold]
 #[inline(never)]
 pub fn refused_reference(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> Error {
-    let field = format!("the flat reference at t = {t}");
+    let field = format!("{REFUSED_AT}{t}");
     let causes = causes(model, traj, t, fr);
-    Error::invalid(field, format!("a non-finite value: {}", causes.join("; ")), "finite")
+    Error::invalid(field, format!("none: {}", causes.join("; ")), DEFINED)
 }
 
 fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> Vec<String> {
@@ -54,7 +76,7 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
         return vec![format!(
             "free fall: the load's ẍ_L^d + g e3 = {} m/s² (norm {}), so the cable direction q_d = −(ẍ_L^d + g e3)/‖ẍ_L^d + g e3‖ is undefined",
             vec(&a),
-            fmt_real(a.norm())
+            fmt_real(norm(&a))
         )];
     }
     // The zero-offset map's thrust vector F = m_Q (ẍ_L − L q̈_d + g e3) + m_L (ẍ_L + g e3)
@@ -63,9 +85,9 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     let f = (d[2] - z.q_d_ddot * model.cable_length + Vector3::new(0.0, 0.0, g)) * model.quad_mass + a * model.load_mass;
     let scale = model.total_mass() * g;
     if finite(&f) && f.norm() <= DEGENERATE * scale {
-        out.push(format!("free fall (thrust ≈ 0): the thrust vector F = {} N (norm {}) vanishes", vec(&f), fmt_real(f.norm())));
+        out.push(format!("free fall (thrust ≈ 0): the thrust vector F = {} N (norm {}) vanishes", vec(&f), fmt_real(norm(&f))));
     } else if finite(&f) {
-        let (b3, h) = (f / f.norm(), b1d / b1d.norm());
+        let (b3, h) = (f / norm(&f), b1d / norm(&b1d));
         let sin = b3.cross(&h).norm();
         if sin <= DEGENERATE {
             out.push(format!(
@@ -148,7 +170,7 @@ mod tests {
     /// The message for `traj` at t = 0.25 names exactly the cause `want` (an entry of `CAUSES`).
     fn says_only(p: &Params, traj: &dyn Trajectory, want: &str) -> String {
         let e = refused_reference(p, traj, 0.25, &FlatReference::nan()).to_string();
-        assert!(e.starts_with("the flat reference at t = 0.25 must be finite, got a non-finite value: "), "{e}");
+        assert!(e.starts_with("the flat reference at t = 0.25 must be defined, got none: "), "{e}");
         for c in CAUSES {
             assert_eq!(e.contains(c), c == want, "{c:?} in {e}");
         }
@@ -166,6 +188,12 @@ mod tests {
         // The load in free fall: ẍ_L^d = −g e3.
         let e = says_only(&p, &fixed(Vector3::new(0.0, 0.0, -g), Vector3::x()), CAUSES[1]);
         assert!(e.contains("ẍ_L^d + g e3 = [0, 0, 0]"), "{e}");
+        // A tiny ẍ_L^d + g e3, whose sum of squares underflows (the map's norm 0): the
+        // message prints its true norm.
+        for tiny in [1e-300, 3e-170, 5e-324] {
+            let e = says_only(&p, &fixed(Vector3::new(tiny, 0.0, -g), Vector3::x()), CAUSES[1]);
+            assert!(e.contains(&format!("(norm {})", fmt_real(tiny))), "{e}");
+        }
         // Thrust along e1 = b1d: ẍ_L^d + g e3 = 5 e1 (the cable swings out along e1, F ∥ e1).
         let e = says_only(&p, &fixed(Vector3::new(5.0, 0.0, -g), Vector3::x()), CAUSES[3]);
         assert!(e.contains("b1d = [1, 0, 0]") && e.contains("b3 = [1, 0, 0]"), "{e}");
@@ -209,7 +237,8 @@ mod tests {
             assert!(e.contains("is parallel to the thrust direction"), "{e}");
             let e = c.compute(0.5, &crate::state::TautState::paper_initial(), None).unwrap_err().to_string();
             assert!(
-                e.starts_with("the flat reference at t = 0.5 must be finite") && e.contains("is parallel to the thrust direction"),
+                e.starts_with("the flat reference at t = 0.5 must be defined, got none: ")
+                    && e.contains("is parallel to the thrust direction"),
                 "{e}"
             );
         }

@@ -284,6 +284,20 @@ fn batch_steps_on_the_team_do_not_allocate() {
         }
     });
     assert_eq!(allocations, 0, "{allocations} allocations in 600 batch steps on the team");
+    // From inside a pool (criterion's rows, simulate_many's runs): the pool's threads claim
+    // the chunks through `rayon::join` (stack jobs); counted on the pool thread that calls.
+    let pool = offsetquad::parallel::with_threads(Some(2), || {
+        step_many(&p[0], &x, u, 1e-3, &mut out, true, never).unwrap();
+        count(|| {
+            for _ in 0..300 {
+                step_in_place_with(&p, &mut x, &mut next, u, 1e-6, true, never).unwrap();
+                step_many(&p[0], &x, u, 1e-6, &mut out, true, never).unwrap();
+            }
+        })
+        .1
+    })
+    .unwrap();
+    assert_eq!(pool, 0, "{pool} allocations in 600 batch steps on a pool");
 }
 
 #[test]

@@ -1,7 +1,6 @@
 //! The thread pools of the parallel paths (batches, many closed loops).
 
 use crate::error::{Error, Result};
-use rayon::prelude::*;
 use std::cell::Cell;
 use std::sync::{Mutex, OnceLock, PoisonError};
 
@@ -122,14 +121,65 @@ pub fn for_chunks<A: Send>(a: &mut [A], len_a: usize, body: impl Fn(usize, &mut 
     for_chunks2(a, len_a, &mut units, 1, |c, x, _| body(c, x))
 }
 
+/// Runs `work(i)` for every thread `i` of the current pool: `work(0)` on this thread, the
+/// others as jobs of `rayon::join` (on the stack: no allocation) that idle workers steal (a
+/// job that nobody stole runs here after, and finds no work left).
+fn on_pool(work: &(dyn Fn(usize) + Sync)) {
+    fn spread(lo: usize, hi: usize, work: &(dyn Fn(usize) + Sync)) {
+        if hi - lo <= 1 {
+            work(lo)
+        } else {
+            let mid = lo + (hi - lo) / 2;
+            rayon::join(|| spread(lo, mid, work), || spread(mid, hi, work));
+        }
+    }
+    spread(0, rayon::current_num_threads().max(1), work)
+}
+
+/// The chunks `first..end` of a [`for_chunks2`] call that nobody has claimed yet: what is
+/// left of its two buffers (cut at chunk boundaries: chunk `c` is `a[c len_a..]`'s first
+/// `len_a` entries, and `b`'s likewise).
+struct Rest<'x, A, B> {
+    a: &'x mut [A],
+    b: &'x mut [B],
+    first: usize,
+    end: usize,
+}
+
+impl<'x, A, B> Rest<'x, A, B> {
+    /// Claims `⌈left / (2 threads)⌉` chunks from the front or the back: the first one's index
+    /// and their entries of `a` and `b`; None when none is left.
+    fn claim(&mut self, from_back: bool, threads: usize, len_a: usize, len_b: usize) -> Option<(usize, &'x mut [A], &'x mut [B])> {
+        let left = self.end - self.first;
+        if left == 0 {
+            return None;
+        }
+        let m = left.div_ceil(2 * threads.max(1));
+        let (a, b) = (std::mem::take(&mut self.a), std::mem::take(&mut self.b));
+        // Cut where the claimed chunks start (back) or end (front); the last chunk may be short.
+        let cut = if from_back { left - m } else { m };
+        let (a0, a1) = a.split_at_mut((cut * len_a).min(a.len()));
+        let (b0, b1) = b.split_at_mut((cut * len_b).min(b.len()));
+        if from_back {
+            (self.a, self.b, self.end) = (a0, b0, self.end - m);
+            Some((self.end, a1, b1))
+        } else {
+            let c = self.first;
+            (self.a, self.b, self.first) = (a1, b1, self.first + m);
+            Some((c, a0, b0))
+        }
+    }
+}
+
 /// Runs `body(c, a_c, b_c)` for every chunk `c` of `len_a` elements of `a` and `len_b` of
 /// `b` (zipped: as many chunks as the shorter has), in parallel on [`width`] threads, and
 /// returns the error of the lowest-index failing chunk (each chunk returns its own first),
 /// whatever the thread count; every chunk runs, also after an error (the in-place step
 /// relies on it). From outside any pool, on the calling thread and the [`team`]'s helpers,
-/// which claim the chunks one by one from a shared iterator (a lock held only to take the
-/// next chunk); when the team is taken (another thread's call, or a nested call), on the
-/// rayon pool as from inside one: `par_chunks_mut`, rayon's splitting and stealing.
+/// which claim runs of chunks from what is left (a lock held only to take a run), the caller
+/// from the front and the helpers from the back; from inside a pool, and when the team is
+/// taken (another thread's call, or a nested call), the same with the pool's threads
+/// ([`on_pool`]).
 /// Allocation-free (the team's helpers are started once).
 pub fn for_chunks2<A: Send, B: Send>(
     a: &mut [A],
@@ -139,36 +189,38 @@ pub fn for_chunks2<A: Send, B: Send>(
     body: impl Fn(usize, &mut [A], &mut [B]) -> Result<()> + Sync,
 ) -> Result<()> {
     let (len_a, len_b) = (len_a.max(1), len_b.max(1));
-    let on_pool = |a: &mut [A], b: &mut [B]| {
-        let first_err = a
-            .par_chunks_mut(len_a)
-            .zip(b.par_chunks_mut(len_b))
-            .enumerate()
-            .filter_map(|(c, (x, y))| body(c, x, y).err().map(|e| (c, e)))
-            .min_by_key(|(c, _)| *c);
-        first_err.map_or(Ok(()), |(_, e)| Err(e))
-    };
-    if rayon::current_thread_index().is_some() {
-        return on_pool(a, b);
-    }
     let k = width();
-    let chunks = Mutex::new(a.chunks_mut(len_a).zip(b.chunks_mut(len_b)).enumerate());
+    let n = a.len().div_ceil(len_a).min(b.len().div_ceil(len_b));
+    let (a_n, b_n) = ((n * len_a).min(a.len()), (n * len_b).min(b.len()));
+    let rest = Mutex::new(Rest { a: &mut a[..a_n], b: &mut b[..b_n], first: 0, end: n });
     let first_err: Mutex<Option<(usize, Error)>> = Mutex::new(None);
-    let work = || loop {
-        let next = chunks.lock().unwrap_or_else(PoisonError::into_inner).next();
-        let Some((c, (x, y))) = next else { break };
-        if let Err(e) = body(c, x, y) {
-            let mut first = first_err.lock().unwrap_or_else(PoisonError::into_inner);
-            if first.as_ref().is_none_or(|(f, _)| c < *f) {
-                *first = Some((c, e));
+    // The first thread (0) claims chunks from the front, the others from the back, each claim
+    // `1/(2k)` of what is left (at least one chunk): in a loop of calls each thread then
+    // mostly gets the rows it had last time, still in its cache (an in-place step reads and
+    // writes them; claimed one by one in turns, about half of them moved between the cores'
+    // caches every call), and a call takes a few claims, not one per chunk (each moves the
+    // lock's cache line between the cores: hundreds of ns on a VM whose vCPUs sit on
+    // different L3s; rayon's splitting into tasks cost as much per steal).
+    let work = |who: usize| loop {
+        let claim = rest.lock().unwrap_or_else(PoisonError::into_inner).claim(who != 0, k, len_a, len_b);
+        let Some((c0, xs, ys)) = claim else { break };
+        for (j, (x, y)) in xs.chunks_mut(len_a).zip(ys.chunks_mut(len_b)).enumerate() {
+            let c = c0 + j;
+            if let Err(e) = body(c, x, y) {
+                let mut first = first_err.lock().unwrap_or_else(PoisonError::into_inner);
+                if first.as_ref().is_none_or(|(f, _)| c < *f) {
+                    *first = Some((c, e));
+                }
             }
         }
     };
-    if k < 2 {
-        work();
+    if rayon::current_thread_index().is_some() {
+        on_pool(&work);
+    } else if k < 2 {
+        work(0);
     } else if !team::run(k, &work) {
         let threads = WIDTH.with(Cell::get);
-        return with_threads((threads > 0).then_some(threads), || on_pool(a, b))?;
+        with_threads((threads > 0).then_some(threads), || on_pool(&work))?;
     }
     match first_err.into_inner().unwrap_or_else(PoisonError::into_inner) {
         None => Ok(()),
@@ -192,6 +244,51 @@ mod tests {
             }
         }
         assert_eq!(with_threads(Some(2), || task_rows(256, 1, 16, 1)).unwrap(), 8);
+    }
+
+    /// Every chunk of the zipped buffers (as many as the shorter has, the last one short) runs
+    /// exactly once with its own index, on 1-5 threads from outside any pool (the team, whose
+    /// caller and helpers claim runs of chunks from the two ends) and from inside a pool;
+    /// entries past the zipped chunks are not touched; the error is the lowest failing
+    /// chunk's, and every chunk still runs.
+    #[test]
+    fn for_chunks2_runs_every_chunk_once_with_its_index() {
+        for threads in [1usize, 2, 3, 5] {
+            for (na, la, nb, lb) in [(0, 3, 0, 2), (1, 3, 5, 2), (100, 7, 60, 4), (64, 4, 64, 4), (97, 8, 500, 3), (1000, 32, 1000, 32)] {
+                for inside in [false, true] {
+                    let (mut a, mut b) = (vec![0usize; na], vec![0usize; nb]);
+                    let n = na.div_ceil(la).min(nb.div_ceil(lb));
+                    let fail = [n / 3, n / 2, n.saturating_sub(1)];
+                    let call = |a: &mut [usize], b: &mut [usize]| {
+                        run_batch(Some(threads), true, |_| {
+                            for_chunks2(a, la, b, lb, |c, x, y| {
+                                x.iter_mut().for_each(|v| *v += c + 1);
+                                y.iter_mut().for_each(|v| *v += c + 1);
+                                match fail.contains(&c) {
+                                    true => Err(Error::invalid("chunk", c, "not failing")),
+                                    false => Ok(()),
+                                }
+                            })
+                        })
+                        .unwrap()
+                    };
+                    let got = match inside {
+                        false => call(&mut a, &mut b),
+                        true => with_threads(Some(threads), || call(&mut a, &mut b)).unwrap(),
+                    };
+                    let case = format!("{threads} threads, inside {inside}, {na}/{la} {nb}/{lb}");
+                    if n > 0 {
+                        assert_eq!(got.unwrap_err().to_string(), format!("chunk must be not failing, got {}", n / 3), "{case}");
+                    }
+                    for (buf, len) in [(&a, la), (&b, lb)] {
+                        for (i, v) in buf.iter().enumerate() {
+                            let want = if i / len < n { i / len + 1 } else { 0 };
+                            assert_eq!(*v, want, "{case}: entry {i}");
+                        }
+                    }
+                }
+            }
+        }
     }
 
     /// `None` from outside a pool runs on the global pool (its worker), from inside a pool

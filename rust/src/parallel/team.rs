@@ -6,7 +6,7 @@
 //! and the caller does none of the work. Here a call ([`run`]) publishes the closure, bumps
 //! an epoch, unparks the helpers it wants (an atomic swap, no system call, when a helper is
 //! still spinning after the previous call) and runs the closure itself; a helper that wakes
-//! in time runs it too. The closure claims its own work (the chunk iterator of
+//! in time runs it too. The closure claims its own work (the runs of chunks of
 //! [`super::for_chunks2`]), so whoever is there does it: a late helper finds nothing left.
 //!
 //! The gate. The closure lives on the caller's stack, so no helper may call it after the
@@ -41,8 +41,9 @@ use std::sync::{Mutex, PoisonError, TryLockError};
 use std::thread::Thread;
 use std::time::{Duration, Instant};
 
-/// The closure a call shares.
-pub type Work<'a> = &'a (dyn Fn() + Sync);
+/// The closure a call shares; its argument says who runs it: 0 the caller, `i + 1` helper `i`
+/// (so that the work can give each thread its own part first, see [`super::for_chunks2`]).
+pub type Work<'a> = &'a (dyn Fn(usize) + Sync);
 
 /// How long a helper spins for the next call before it parks (a loop of batch steps from
 /// Python calls again within a few microseconds, and then finds the helper awake).
@@ -111,7 +112,7 @@ pub fn run(threads: usize, work: Work<'_>) -> bool {
         h.unpark();
     }
     IN_TEAM.with(|c| c.set(true));
-    let mine = catch_unwind(AssertUnwindSafe(work));
+    let mine = catch_unwind(AssertUnwindSafe(|| work(0)));
     IN_TEAM.with(|c| c.set(false));
     // Close: from here on nobody enters; wait until nobody is inside.
     GATE.fetch_and(!OPEN, Ordering::AcqRel);
@@ -137,19 +138,19 @@ pub fn run(threads: usize, work: Work<'_>) -> bool {
     true
 }
 
-/// Calls the closure that `CLOSURE` points at.
+/// Calls the closure that `CLOSURE` points at, as helper `i`.
 ///
 /// # Safety
 /// The caller must be inside the gate (entered while it was open, not yet left): the
 /// owner then neither returns nor changes `CLOSURE` (it waits for the gate to empty), so
 /// the pointer is the `Work` of the current call, alive on the owner's stack.
-unsafe fn call() {
+unsafe fn call(i: usize) {
     let p = CLOSURE.load(Ordering::Relaxed) as *const Work<'static>;
     // SAFETY: by this function's contract `p` points at a live `Work` (`&(dyn Fn() +
     // Sync)`, shareable across threads); the `'static` is never relied on beyond this call,
     // which returns before the helper leaves the gate.
     let work: Work<'_> = unsafe { *p };
-    work()
+    work(i + 1)
 }
 
 /// A helper's life: wait for a new epoch (spin, then park), enter the gate if it is open,
@@ -190,7 +191,7 @@ fn helper(i: usize) {
         }
         if i < WANTED.load(Ordering::Relaxed) {
             // SAFETY: inside the gate (entered above, left below).
-            if let Err(p) = catch_unwind(|| unsafe { call() }) {
+            if let Err(p) = catch_unwind(|| unsafe { call(i) }) {
                 let mut slot = PANIC.lock().unwrap_or_else(PoisonError::into_inner);
                 if slot.is_none() {
                     *slot = Some(p);
@@ -215,7 +216,7 @@ mod tests {
     /// Counts `0..n` claimed through one counter by whoever runs `work`: each claimed once.
     fn claim_all(threads: usize, n: usize, hits: &[AtomicUsize], on_helper: &AtomicBool) -> bool {
         let next = AtomicUsize::new(0);
-        let work = || loop {
+        let work = |_: usize| loop {
             let c = next.fetch_add(1, Ordering::Relaxed);
             if c >= n {
                 break;
@@ -238,7 +239,7 @@ mod tests {
     fn a_helper_joins() -> bool {
         loop {
             let (next, helper) = (AtomicUsize::new(0), AtomicBool::new(false));
-            let work = || loop {
+            let work = |_: usize| loop {
                 let c = next.fetch_add(1, Ordering::SeqCst);
                 if c >= 2 {
                     break;
@@ -274,7 +275,7 @@ mod tests {
             }
         }
         assert!(a_helper_joins());
-        assert!(!run(1, &|| panic!("threads = 1 never runs on the team")));
+        assert!(!run(1, &|_: usize| panic!("threads = 1 never runs on the team")));
     }
 
     /// A panic on any participant reaches the caller after all others returned; the team
@@ -283,7 +284,7 @@ mod tests {
     fn a_panic_reaches_the_caller_and_later_calls_still_use_the_team() {
         for _ in 0..20 {
             let next = AtomicUsize::new(0);
-            let work = || loop {
+            let work = |_: usize| loop {
                 let c = next.fetch_add(1, Ordering::Relaxed);
                 if c >= 64 {
                     break;
@@ -312,8 +313,8 @@ mod tests {
         }
         assert!(a_helper_joins(), "no helper took part after the panics");
         let nested = AtomicUsize::new(0);
-        let outer = || {
-            if !run(2, &|| ()) {
+        let outer = |_: usize| {
+            if !run(2, &|_: usize| ()) {
                 nested.fetch_add(1, Ordering::Relaxed);
             }
         };

@@ -38,23 +38,38 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.add_argument("--wait-idle", type=float, default=0.0, metavar="SECONDS",
                    help="first wait (at most SECONDS) until the 1-min load average is below "
-                        "0.3, e.g. after the cargo bench run that precedes this one")
+                        "0.3, e.g. after the cargo bench run that precedes this one, and (when "
+                        "examples/machine_probe.rs is built) until the two CPUs scale work in "
+                        "registers by at least 1.9x: a VM's vCPUs that the host is sharing are "
+                        "not idle cores, whatever the load average inside says")
     return p
 
 
-def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=print) -> bool:
-    """Waits until ``os.getloadavg()[0] < threshold`` or ``limit_s`` has passed; True if idle."""
+#: The FP scaling of the machine probe below which its two CPUs do not count as idle.
+IDLE_SCALING = 1.9
+
+
+def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=print,
+              probe=sidebyside.machine_probe) -> bool:
+    """Waits until ``os.getloadavg()[0] < threshold`` and the machine probe's FP scaling
+    (``probe()``; None: not built, not checked) is at least :data:`IDLE_SCALING`, or
+    ``limit_s`` has passed; True if idle."""
     import time
 
     t0 = time.monotonic()
     while True:
         load = os.getloadavg()[0]
-        if load < threshold:
+        probe_now = probe() if load < threshold else None
+        scaling = None if probe_now is None else probe_now["fp"]["median"]
+        if load < threshold and (scaling is None or scaling >= IDLE_SCALING):
             return True
         if time.monotonic() - t0 >= limit_s:
-            say(f"still not idle after {limit_s:g} s (load {load:.2f}); running anyway")
+            say(f"still not idle after {limit_s:g} s (load {load:.2f}, FP scaling "
+                f"{'-' if scaling is None else f'{scaling:.2f}'}); running anyway")
             return False
-        say(f"load {load:.2f} >= {threshold:g}, waiting")
+        say(f"load {load:.2f} >= {threshold:g}, waiting" if load >= threshold else
+            f"the two CPUs scale work in registers by {scaling:.2f}x < {IDLE_SCALING:g}x "
+            f"(the host is sharing them), waiting")
         time.sleep(poll_s)
 
 

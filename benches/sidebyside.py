@@ -857,6 +857,40 @@ def machine_info() -> Dict[str, object]:
     return info
 
 
+def _target_dir() -> str:
+    here = os.path.dirname(os.path.abspath(__file__))
+    return os.environ.get("CARGO_TARGET_DIR") or os.path.join(here, "..", "target")
+
+
+def machine_probe() -> Optional[Dict[str, object]]:
+    """What ``examples/machine_probe.rs`` prints (the machine's own 1 -> 2 thread scaling of
+    register-only floating-point work and of the lane kernel on private data, and the
+    hand-over time of a cache line between the two threads), or None when its binary is not
+    built (``cargo build --release --example machine_probe``)."""
+    import subprocess
+    exe = os.path.join(_target_dir(), "release", "examples", "machine_probe")
+    if not os.path.exists(exe):
+        return None
+    try:
+        out = subprocess.run([exe], capture_output=True, text=True, timeout=120, check=True).stdout
+        return json.loads(out.strip().splitlines()[-1])
+    except (OSError, subprocess.SubprocessError, ValueError, IndexError):
+        return None
+
+
+def criterion_probes() -> Dict[str, object]:
+    """The machine probes stored around the last ``cargo bench`` (``target/machine_probe_
+    criterion_{before,after}.json``, written by the benchmark commands of BENCHMARKS.md)."""
+    out: Dict[str, object] = {}
+    for when in ("before", "after"):
+        try:
+            with open(os.path.join(_target_dir(), f"machine_probe_criterion_{when}.json")) as fh:
+                out[f"criterion_{when}"] = json.loads(fh.read().strip().splitlines()[-1])
+        except (OSError, ValueError, IndexError):
+            pass
+    return out
+
+
 def busy_cpu_s() -> Optional[float]:
     """CPU seconds the whole machine has been busy (all CPUs, /proc/stat), or None."""
     try:
@@ -1162,6 +1196,7 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
     plan = plan or (QUICK if quick else FULL)
     t0 = time.perf_counter()
     machine = machine_info()
+    probes = {**criterion_probes(), "start": machine_probe()}
     busy0, own0 = busy_cpu_s(), own_cpu_s()
     S = _Setup()
 
@@ -1181,7 +1216,9 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
     targets = python_targets(S, plan)
     say("thread scaling")
     quick = plan.name == "quick"
+    probes["threads_before"] = machine_probe()
     threads = thread_scaling(S, plan, 100 if quick else 1000)
+    probes["threads_after"] = machine_probe()
     say("batch throughput vs N")
     batch = batch_curve(S, plan)
     say("cost vs duration")
@@ -1192,6 +1229,8 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
         agreement = udaan_agreement(S, 0.02 if quick else 0.5, (4,) if quick else (4, 40))
     report = Report(plan, machine, rows, batch, durations, targets, threads, agreement,
                     S.unavailable)
+    probes["end"] = machine_probe()
+    report.machine["probes"] = probes
     report.runtime_s = time.perf_counter() - t0
     try:
         report.machine["loadavg_end"] = os.getloadavg()

@@ -63,6 +63,31 @@ def idle(d: dict) -> Tuple[Optional[bool], str]:
     return ok, "yes" if ok else "no"
 
 
+def _probe(p: Optional[dict]) -> str:
+    """One machine probe (examples/machine_probe.rs): 'FP ×a, lanes ×b, hand-over c ns'."""
+    if not p:
+        return "not measured"
+    return (f"FP {_ratio(p['fp']['median'])}, lanes {_ratio(p['lanes']['median'])}, "
+            f"hand-over {p['handover_ns']['median']:.0f} ns")
+
+
+#: The probes of a run, in the order they were taken, and what each was taken around.
+PROBES = (("criterion_before", "before the criterion run"), ("criterion_after", "after it"),
+          ("start", "at the start of the Python run"), ("threads_before", "before its thread rows"),
+          ("threads_after", "after them"), ("end", "at its end"))
+
+
+def probe_lines(d: dict) -> List[str]:
+    """The machine's own 1 -> 2 thread scaling around the runs (medians of the probe's
+    rounds), or a note that this run has none."""
+    probes = d.get("machine", {}).get("probes")
+    if probes is None:
+        return ["- the machine's own thread scaling: not recorded (benchmarks.json predates the probe)"]
+    return ["- the machine's own 1 → 2 thread scaling and hand-over time (`examples/machine_probe.rs`: "
+            "work in registers, the lane kernel on private data, a cache line passed between the "
+            "two threads): " + "; ".join(f"{what}: {_probe(probes.get(k))}" for k, what in PROBES)]
+
+
 def machine_line(root: Optional[pathlib.Path] = None) -> str:
     """The machine block: CPU, flags, nproc, versions, load before/after, idle verdict."""
     d = load(root)
@@ -81,6 +106,7 @@ def machine_line(root: Optional[pathlib.Path] = None) -> str:
         f"- load average (1, 5, 15 min) at the start of the Python run {_load(m.get('loadavg'))}, at its "
         f"end {_load(m.get('loadavg_end'))}; other processes' CPU during the run: "
         + (f"{others:.2f} cores" if others is not None else "not recorded"),
+        *probe_lines(d),
         f"- idle (start load and others' CPU < {IDLE_LOAD:g}): {verdict}; plan `{d['plan']['name']}`, "
         f"Python run {d.get('runtime_s', 0):.0f} s; criterion results: "
         + (f"{len(d['criterion'])} benches" if d.get("criterion") else "none in benchmarks.json"),

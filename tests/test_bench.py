@@ -105,10 +105,24 @@ def test_compare_script_parses_its_options():
 def test_wait_idle_returns_at_once_when_idle_and_gives_up_after_its_limit():
     # thresholds above / below any possible load average, so the outcome does not depend on
     # what else runs on the machine
-    assert compare.wait_idle(0.0, threshold=float("inf"), say=lambda m: None) is True
+    # (and a stand-in for the machine probe: None is "not built", not checked)
+    assert compare.wait_idle(0.0, threshold=float("inf"), say=lambda m: None, probe=lambda: None) is True
     said = []
-    assert compare.wait_idle(0.0, threshold=-1.0, poll_s=0.0, say=said.append) is False
+    assert compare.wait_idle(0.0, threshold=-1.0, poll_s=0.0, say=said.append, probe=lambda: None) is False
     assert said and "not idle" in said[-1]
+
+
+def test_wait_idle_waits_while_the_host_shares_the_cpus():
+    # A VM's load average cannot see the host: the probe's FP scaling below 1.9 is not idle,
+    # waited out until it is back (here on the third probe).
+    scalings, said = iter([1.4, 1.7, 1.98]), []
+    probe = lambda: {"fp": {"median": next(scalings)}}  # noqa: E731
+    assert compare.wait_idle(10.0, threshold=float("inf"), poll_s=0.0, say=said.append, probe=probe) is True
+    assert len(said) == 2 and all("1.9" in m and "waiting" in m for m in said), said
+    low = lambda: {"fp": {"median": 1.5}}  # noqa: E731
+    said.clear()
+    assert compare.wait_idle(0.0, threshold=float("inf"), poll_s=0.0, say=said.append, probe=low) is False
+    assert "not idle" in said[-1] and "1.50" in said[-1]
 
 
 def test_the_udaan_adapter_sets_the_private_attributes_it_names():
@@ -120,3 +134,12 @@ def test_the_udaan_adapter_sets_the_private_attributes_it_names():
     model = types.SimpleNamespace(_inner_loop_steps=4, h=bench.DT / 4)
     bench.UdaanPrivate.set_substeps(model, 40)
     assert model._inner_loop_steps == 40 and model.h == bench.DT / 40
+
+
+def test_the_machine_block_shows_each_probe_of_the_run_or_that_it_is_missing():
+    p = {"fp": {"median": 1.987}, "lanes": {"median": 1.71}, "handover_ns": {"median": 412.6}}
+    (line,) = summary.probe_lines({"machine": {"probes": {"start": p, "threads_after": None}}})
+    assert "at the start of the Python run: FP 1.99×, lanes 1.71×, hand-over 413 ns" in line
+    assert "after them: not measured" in line and "before the criterion run: not measured" in line
+    (old,) = summary.probe_lines({"machine": {}})
+    assert "not recorded" in old

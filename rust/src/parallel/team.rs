@@ -36,7 +36,7 @@
 use std::any::Any;
 use std::cell::Cell;
 use std::panic::{catch_unwind, resume_unwind, AssertUnwindSafe};
-use std::sync::atomic::{AtomicPtr, AtomicU64, AtomicUsize, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicPtr, AtomicU64, AtomicUsize, Ordering};
 use std::sync::{Mutex, PoisonError, TryLockError};
 use std::thread::Thread;
 use std::time::{Duration, Instant};
@@ -53,15 +53,37 @@ const SPIN: Duration = Duration::from_micros(50);
 const OPEN: usize = 1;
 const INSIDE: usize = 2;
 
-/// Bumped once per call (helpers wait for it to change).
-static EPOCH: AtomicU64 = AtomicU64::new(0);
-static GATE: AtomicUsize = AtomicUsize::new(0);
-/// A pointer to the caller's `Work` (a fat reference on its stack), valid while the gate is
-/// open or anyone is inside; written only by the owner while `GATE == 0`.
-static CLOSURE: AtomicPtr<()> = AtomicPtr::new(std::ptr::null_mut());
-/// Helpers `0..WANTED` take part in the current call.
-static WANTED: AtomicUsize = AtomicUsize::new(0);
-/// The calling thread of the current call (the last helper out wakes it).
+/// What a call publishes and its helpers read, in one cache line: on a VM whose two vCPUs
+/// sit on different L3s of the host, each line that the caller writes and a helper then reads
+/// costs hundreds of nanoseconds, one after the other (a helper's entry reads them in turn).
+#[repr(align(64))]
+struct Shared {
+    /// Bumped once per call (helpers wait for it to change).
+    epoch: AtomicU64,
+    /// The open bit and the count of helpers inside (`GATE`).
+    gate: AtomicUsize,
+    /// A pointer to the caller's `Work` (a fat reference on its stack), valid while the gate
+    /// is open or anyone is inside; written only by the owner while the gate is 0.
+    closure: AtomicPtr<()>,
+    /// Helpers `0..wanted` take part in the current call.
+    wanted: AtomicUsize,
+    /// Set by the owner before it parks (after spinning [`SPIN`] for the helpers to leave):
+    /// only then does the last helper out wake it through [`OWNER`].
+    parked: AtomicBool,
+}
+
+static SHARED: Shared = Shared {
+    epoch: AtomicU64::new(0),
+    gate: AtomicUsize::new(0),
+    closure: AtomicPtr::new(std::ptr::null_mut()),
+    wanted: AtomicUsize::new(0),
+    parked: AtomicBool::new(false),
+};
+static EPOCH: &AtomicU64 = &SHARED.epoch;
+static GATE: &AtomicUsize = &SHARED.gate;
+static CLOSURE: &AtomicPtr<()> = &SHARED.closure;
+static WANTED: &AtomicUsize = &SHARED.wanted;
+/// The owner of the current call, set when it parks (the last helper out wakes it).
 static OWNER: Mutex<Option<Thread>> = Mutex::new(None);
 /// The first panic payload of a helper in the current call.
 static PANIC: Mutex<Option<Box<dyn Any + Send>>> = Mutex::new(None);
@@ -100,7 +122,6 @@ pub fn run(threads: usize, work: Work<'_>) -> bool {
     if helpers == 0 {
         return false;
     }
-    *OWNER.lock().unwrap_or_else(PoisonError::into_inner) = Some(std::thread::current());
     // The gate is closed and empty here (every call leaves it so): no helper reads these.
     CLOSURE.store(&work as *const Work<'_> as *mut (), Ordering::Relaxed);
     WANTED.store(helpers, Ordering::Relaxed);
@@ -122,8 +143,15 @@ pub fn run(threads: usize, work: Work<'_>) -> bool {
         if start.elapsed() < SPIN {
             std::hint::spin_loop();
         } else {
-            // Woken by the last helper out; the timeout only bounds a lost race's cost.
-            std::thread::park_timeout(Duration::from_millis(1));
+            // Woken by the last helper out: it reads `parked` after leaving (SeqCst), this
+            // reads the gate after setting it (SeqCst), so one of the two sees the other.
+            // The timeout only bounds the cost of a wake-up lost otherwise.
+            *OWNER.lock().unwrap_or_else(PoisonError::into_inner) = Some(std::thread::current());
+            SHARED.parked.store(true, Ordering::SeqCst);
+            if GATE.load(Ordering::SeqCst) != 0 {
+                std::thread::park_timeout(Duration::from_millis(1));
+            }
+            SHARED.parked.store(false, Ordering::Relaxed);
         }
     }
     CLOSURE.store(std::ptr::null_mut(), Ordering::Relaxed);
@@ -199,8 +227,8 @@ fn helper(i: usize) {
             }
         }
         // Release: this helper's writes happen before the owner sees the gate empty.
-        if GATE.fetch_sub(INSIDE, Ordering::AcqRel) == INSIDE {
-            // Last out of a closed gate: the owner may be parked.
+        if GATE.fetch_sub(INSIDE, Ordering::SeqCst) == INSIDE && SHARED.parked.load(Ordering::SeqCst) {
+            // Last out of a closed gate, and the owner has parked (or is about to).
             if let Some(t) = OWNER.lock().unwrap_or_else(PoisonError::into_inner).as_ref() {
                 t.unpark();
             }
@@ -320,6 +348,38 @@ mod tests {
         };
         while !run(2, &outer) {}
         assert!(nested.load(Ordering::Relaxed) >= 1);
+    }
+
+    /// A helper slower than the owner's spin ([`SPIN`]): the owner parks, and still returns
+    /// only after the helper has left, with the helper's writes visible (woken by it, or at
+    /// worst by the timeout: either way never before it leaves).
+    #[test]
+    fn the_owner_parks_for_a_slow_helper_and_sees_its_work() {
+        let (mut slow_seen, t0) = (0, Instant::now());
+        while slow_seen < 10 && t0.elapsed() < Duration::from_secs(20) {
+            let (done, ran) = (AtomicBool::new(false), AtomicBool::new(false));
+            let work = |who: usize| {
+                if who == 0 {
+                    // The caller's share: wait (up to 1 s) for a helper to start, so that
+                    // the caller then waits at the gate while the helper sleeps.
+                    let t0 = Instant::now();
+                    while !ran.load(Ordering::SeqCst) && t0.elapsed() < Duration::from_secs(1) {
+                        std::thread::yield_now();
+                    }
+                } else if !ran.swap(true, Ordering::SeqCst) {
+                    std::thread::sleep(Duration::from_millis(3));
+                    done.store(true, Ordering::Relaxed);
+                }
+            };
+            if !run(2, &work) {
+                std::thread::sleep(Duration::from_millis(1)); // the team is another test's
+            } else if ran.load(Ordering::Relaxed) {
+                assert!(done.load(Ordering::Relaxed), "returned before the helper left");
+                slow_seen += 1;
+            }
+        }
+        // A call that gets the team has a helper (the caller waits up to 1 s for one).
+        assert!(slow_seen == 10, "a helper took part in only {slow_seen} calls in 20 s");
     }
 
     /// Calls from 6 threads at once: one owns the team at a time, the others are refused

@@ -64,10 +64,12 @@ def idle(d: dict) -> Tuple[Optional[bool], str]:
 
 
 def _probe(p: Optional[dict]) -> str:
-    """One machine probe (examples/machine_probe.rs): 'FP ×a, lanes ×b, hand-over c ns'."""
+    """One machine probe (examples/machine_probe.rs): 'FP ×a, lanes ×b, fresh writes ×c,
+    hand-over d ns' (fresh writes: not in probes taken before it measured them)."""
     if not p:
         return "not measured"
-    return (f"FP {_ratio(p['fp']['median'])}, lanes {_ratio(p['lanes']['median'])}, "
+    writes = f"fresh writes {_ratio(p['fresh_writes']['median'])}, " if "fresh_writes" in p else ""
+    return (f"FP {_ratio(p['fp']['median'])}, lanes {_ratio(p['lanes']['median'])}, {writes}"
             f"hand-over {p['handover_ns']['median']:.0f} ns")
 
 
@@ -84,8 +86,8 @@ def probe_lines(d: dict) -> List[str]:
     if probes is None:
         return ["- the machine's own thread scaling: not recorded (benchmarks.json predates the probe)"]
     return ["- the machine's own 1 → 2 thread scaling and hand-over time (`examples/machine_probe.rs`: "
-            "work in registers, the lane kernel on private data, a cache line passed between the "
-            "two threads): " + "; ".join(f"{what}: {_probe(probes.get(k))}" for k, what in PROBES)]
+            "work in registers, the lane kernel on private data, fresh memory written once, a cache "
+            "line passed between the two threads): " + "; ".join(f"{what}: {_probe(probes.get(k))}" for k, what in PROBES)]
 
 
 def machine_line(root: Optional[pathlib.Path] = None) -> str:

@@ -11,6 +11,12 @@
 //!   physical core, or shares with another guest, show well under 2.
 //! * `lanes`: this crate's lane kernel stepping a private batch of N = 1000 (the batch rows'
 //!   work without their threads).
+//! * `fresh_writes`: 48 MiB of fresh memory written once per thread (a recorded run's
+//!   output: page faults, the kernel's zeroing, the writes), bound by the memory's bandwidth,
+//!   which the two vCPUs share.
+//!
+//! And `handover_ns`: the time to hand a cache line from one thread to the other (half a
+//! round trip of a ping-pong on one atomic).
 //!
 //! On a 2-vCPU VM the host's placement changes over minutes: on the same VM, with nothing
 //! else running in it, this gave near 2 in one hour and well under in the next. `benches/compare.py` runs it around its rows and stores what it printed, so that a
@@ -65,6 +71,21 @@ fn lanes() -> f64 {
     out[0]
 }
 
+/// 48 MiB of fresh memory written once, in order (as `simulate_many` writes a run's record
+/// into its stacked output: zeroed pages, advised huge, touched first by the writer): the
+/// page faults, the kernel's zeroing and the writes, all bound by the memory's bandwidth.
+/// Above glibc's largest mmap threshold (32 MiB), so every round gets fresh pages, not
+/// memory a previous round freed.
+fn fresh_writes() -> f64 {
+    let n = 6 << 20;
+    let mut v = vec![0.0f64; n];
+    offsetquad::alloc::advise_huge(&mut v);
+    for (i, x) in v.iter_mut().enumerate() {
+        *x = i as f64;
+    }
+    black_box(&v)[n / 2]
+}
+
 /// Seconds of `work` on one thread, and on two at once (the slower's).
 fn one_and_two(work: fn() -> f64) -> (f64, f64) {
     let timed = move || {
@@ -113,7 +134,7 @@ fn summary(mut r: Vec<f64>) -> String {
 }
 
 fn main() {
-    let (mut f, mut l, mut h) = (Vec::new(), Vec::new(), Vec::new());
+    let (mut f, mut l, mut h, mut w) = (Vec::new(), Vec::new(), Vec::new(), Vec::new());
     black_box(lanes()); // the lazy initialisations (kernel choice) out of the first round
     for _ in 0..ROUNDS {
         let (a, b) = one_and_two(|| fp(8_000_000));
@@ -121,6 +142,14 @@ fn main() {
         let (a, b) = one_and_two(lanes);
         l.push(2.0 * a / b);
         h.push(ping_pong(20_000));
+        let (a, b) = one_and_two(fresh_writes);
+        w.push(2.0 * a / b);
     }
-    println!("{{\"fp\": {}, \"lanes\": {}, \"handover_ns\": {}, \"rounds\": {ROUNDS}}}", summary(f), summary(l), summary(h));
+    println!(
+        "{{\"fp\": {}, \"lanes\": {}, \"fresh_writes\": {}, \"handover_ns\": {}, \"rounds\": {ROUNDS}}}",
+        summary(f),
+        summary(l),
+        summary(w),
+        summary(h)
+    );
 }

@@ -137,9 +137,10 @@ def test_the_udaan_adapter_sets_the_private_attributes_it_names():
 
 
 def test_the_machine_block_shows_each_probe_of_the_run_or_that_it_is_missing():
-    p = {"fp": {"median": 1.987}, "lanes": {"median": 1.71}, "handover_ns": {"median": 412.6}}
+    p = {"fp": {"median": 1.987}, "lanes": {"median": 1.71}, "fresh_writes": {"median": 1.234},
+         "handover_ns": {"median": 412.6}}
     (line,) = summary.probe_lines({"machine": {"probes": {"start": p, "threads_after": None}}})
-    assert "at the start of the Python run: FP 1.99×, lanes 1.71×, hand-over 413 ns" in line
+    assert "at the start of the Python run: FP 1.99×, lanes 1.71×, fresh writes 1.23×, hand-over 413 ns" in line
     assert "after them: not measured" in line and "before the criterion run: not measured" in line
     (old,) = summary.probe_lines({"machine": {}})
     assert "not recorded" in old

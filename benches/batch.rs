@@ -13,29 +13,17 @@
 //! team taken runs). `batch_step_N/lanes_team_2`: `step_many_params_lanes` from outside any
 //! pool through `run_batch(Some(2))` (the team), next to `lanes_threads_2` (inside the pool).
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
-use nalgebra::Vector3;
 use offsetquad::batch::{step_in_place_with, step_many_params_lanes, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::control::Controller;
 use offsetquad::control::{Gains, GeometricController};
 use offsetquad::dynamics::hybrid::HybridState;
-use offsetquad::math::rot_x;
 use offsetquad::sim::{simulate_many, SimOptions};
+use offsetquad::test_support::bench_states as states;
 use offsetquad::trajectory::{Circle, Trajectory};
 use offsetquad::{Params, TautState, STATE_DIM};
 use std::hint::black_box;
 use std::sync::Arc;
-
-fn states(n: usize) -> Vec<f64> {
-    let mut out = vec![0.0; n * STATE_DIM];
-    for i in 0..n {
-        let mut s = TautState::paper_initial();
-        s.rot = rot_x(1e-4 * i as f64);
-        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
-        s.write_to(&mut out[i * STATE_DIM..]);
-    }
-    out
-}
 
 fn bench_step(c: &mut Criterion) {
     let params = vec![Params::paper()];

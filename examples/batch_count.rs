@@ -4,12 +4,10 @@
 //! (arguments: N, steps, `lanes` (the AVX2 kernel where the CPU has it), `portable` (the
 //! portable kernel) or `scalar`). Prints a checksum of the final states (the same in every
 //! mode). Per system-step: (count at 4 steps − count at 2 steps) / (2 N).
-use nalgebra::Vector3;
 use offsetquad::batch::{step_many_params_kernel, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::lanes::Kernel;
-use offsetquad::math::rot_x;
-use offsetquad::{Params, TautState, STATE_DIM};
+use offsetquad::Params;
 
 fn main() {
     let args: Vec<String> = std::env::args().collect();
@@ -21,13 +19,7 @@ fn main() {
         "scalar" => None,
         other => panic!("mode {other:?}: expected lanes, portable or scalar"),
     };
-    let mut x = vec![0.0; n * STATE_DIM];
-    for i in 0..n {
-        let mut s = TautState::paper_initial();
-        s.rot = rot_x(1e-4 * i as f64);
-        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
-        s.write_to(&mut x[i * STATE_DIM..]);
-    }
+    let mut x = offsetquad::test_support::bench_states(n);
     let thrust: Vec<f64> = (0..n).map(|i| 5.7 + 1e-5 * i as f64).collect();
     let moment = [1e-3, -2e-3, 0.0];
     let mut next = vec![0.0; x.len()];

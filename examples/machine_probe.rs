@@ -21,12 +21,11 @@
 //! On a 2-vCPU VM the host's placement changes over minutes: on the same VM, with nothing
 //! else running in it, this gave near 2 in one hour and well under in the next. `benches/compare.py` runs it around its rows and stores what it printed, so that a
 //! thread-scaling row can be read next to what the machine itself gave at the time.
-use nalgebra::Vector3;
 use offsetquad::batch::{step_many_params_kernel, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::lanes::Kernel;
-use offsetquad::math::rot_x;
-use offsetquad::{Params, TautState, STATE_DIM};
+use offsetquad::test_support::bench_states as states;
+use offsetquad::{Params, STATE_DIM};
 use std::hint::black_box;
 use std::time::Instant;
 
@@ -47,17 +46,6 @@ fn fp(n: usize) -> f64 {
         x = black_box(x);
     }
     x.iter().sum()
-}
-
-fn states(n: usize) -> Vec<f64> {
-    let mut x = vec![0.0; n * STATE_DIM];
-    for i in 0..n {
-        let mut s = TautState::paper_initial();
-        s.rot = rot_x(1e-4 * i as f64);
-        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
-        s.write_to(&mut x[i * STATE_DIM..]);
-    }
-    x
 }
 
 /// 100 lane-kernel steps of a private batch of 1000 systems.

@@ -30,25 +30,13 @@
 //!   (the team's cutting, output lines next to each other at the chunk edges) vs each its own
 //!   private batch: whether memory layout (false sharing at chunk edges, the output writes)
 //!   rather than the pool limits the 2-thread row.
-use nalgebra::Vector3;
 use offsetquad::batch::{step_in_place_with, step_many_params_kernel, with_threads, Inputs};
 use offsetquad::cancel::NEVER;
 use offsetquad::lanes::Kernel;
-use offsetquad::math::rot_x;
 use offsetquad::parallel::{for_chunks, run_batch};
-use offsetquad::{Params, TautState, STATE_DIM};
+use offsetquad::test_support::bench_states as states;
+use offsetquad::{Params, STATE_DIM};
 use std::time::Instant;
-
-fn states(n: usize) -> Vec<f64> {
-    let mut x = vec![0.0; n * STATE_DIM];
-    for i in 0..n {
-        let mut s = TautState::paper_initial();
-        s.rot = rot_x(1e-4 * i as f64);
-        s.big_omega = Vector3::new(0.1, -2e-5 * i as f64, 0.3);
-        s.write_to(&mut x[i * STATE_DIM..]);
-    }
-    x
-}
 
 /// One call: N systems stepped from `x` into `out`.
 fn step(x: &[f64], out: &mut [f64], kernel: Option<Kernel>, parallel: bool) {

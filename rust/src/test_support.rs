@@ -85,3 +85,19 @@ impl crate::trajectory::Trajectory for Ramp {
         Some((0.0, 2.0))
     }
 }
+
+/// `n` taut states in a row-major `(n, 24)` buffer, the paper's initial state with the body
+/// turned by `1e-4 i` rad about e1 and a body rate that changes with `i`: the batches of the
+/// benches and the probes (examples/*.rs), every row different, all on the manifold.
+#[doc(hidden)]
+pub fn bench_states(n: usize) -> Vec<f64> {
+    use crate::state::{TautState, STATE_DIM};
+    let mut x = vec![0.0; n * STATE_DIM];
+    for i in 0..n {
+        let mut s = TautState::paper_initial();
+        s.rot = crate::math::rot_x(1e-4 * i as f64);
+        s.big_omega = nalgebra::Vector3::new(0.1, -2e-5 * i as f64, 0.3);
+        s.write_to(&mut x[i * STATE_DIM..]);
+    }
+    x
+}

@@ -110,6 +110,12 @@ def test_a_refused_reference_names_the_time_not_a_state(threads):
     assert "did not converge" in msg and "states[" not in msg
     with pytest.raises(ValueError, match=r"^t\[0\]: the flat reference at t = 0.25 must be defined"):
         batch.compute(np.full(n, 0.25), states)
+    # A batch of one: a (1,) array is the row's own time, t[0], as for n > 1; a number is t.
+    one = oq.ControllerBatch(oq.OffsetController(P, oq.Circle(3.0, 2.0)), 1, threads=threads)
+    with pytest.raises(ValueError, match=r"^t\[0\]: the flat reference at t = 0.25 must be defined"):
+        one.compute(np.array([0.25]), states[:1])
+    with pytest.raises(ValueError, match=r"^the flat reference at t = 0.25 must be defined"):
+        one.compute(0.25, states[:1])
 
 
 
@@ -138,3 +144,33 @@ def test_vector_env_on_threads_equals_single_envs(kwargs):
     ref = gym.vector.SyncVectorEnv([lambda: OffsetQuadLoadEnv(**kw) for _ in range(n)])
     ends = step_vector_envs(vec, ref, n, 30, seeds=(5, 4), check=_same_infos)
     assert ends[1] > 0
+
+
+def _raises_late(t):
+    """A Python trajectory (x_L^d and its derivatives, all zero) that raises after 0.5 s."""
+    if t > 0.5:
+        raise RuntimeError(f"boom at t = {t}")
+    return np.zeros((7, 3))
+
+
+@pytest.mark.parametrize("threads", [1, 2, None])
+def test_a_python_trajectorys_exception_is_the_lowest_failing_rows(threads):
+    """The rows run on any threads in any order: of the rows whose Python trajectory raised,
+    the lowest one's exception is raised (noted with its row), and where a lower row failed
+    otherwise (a bad state), that row's error is, not another row's exception."""
+    n = 300
+    batch = oq.ControllerBatch(oq.OffsetController(P, _raises_late), n, threads=threads)
+    states = np.tile(oq.paper_initial_state(), (n, 1))
+    times = np.full(n, 0.1)
+    times[[3, n // 2, n - 1]] = (0.6, 0.7, 0.9)
+    for _ in range(20):
+        with pytest.raises(RuntimeError) as e:
+            batch.compute(times, states)
+        assert str(e.value) == "boom at t = 0.6"
+        assert any(note.startswith("raised by the Python callback for t[3]: ") for note in e.value.__notes__)
+    bad = states.copy()
+    bad[1, 3] = np.nan
+    for _ in range(20):
+        with pytest.raises(ValueError, match=r"^states\[1\]: state\[3\] must be finite, got NaN$"):
+            batch.compute(times, bad)
+    assert all(batch.memory(i)["W2c"] is None for i in range(n))

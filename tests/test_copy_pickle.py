@@ -146,7 +146,9 @@ def test_batch_copies_are_independent_and_their_states_follow_their_steps(how, k
     b.step(hover, np.ones(3) * 1e-3, 0.01)
     if kwargs and how == "pickle":
         # The wind streams' state is not picklable: refused, not silently restarted.
-        with pytest.raises(TypeError, match="ExternalBatch"):
+        with pytest.raises(TypeError, match=r"^a Batch with wind, drag or a disturbance cannot be pickled "
+                                            r"\(the state of its wind streams is not serialisable\); "
+                                            r"copy.deepcopy copies it$"):
             pickle.dumps(b)
         return
     c = {"copy": copy.copy, "deepcopy": copy.deepcopy, "pickle": lambda x: pickle.loads(pickle.dumps(x))}[how](b)
@@ -161,3 +163,31 @@ def test_batch_copies_are_independent_and_their_states_follow_their_steps(how, k
             batch.states.flags.writeable = True
         with pytest.raises(ValueError, match="read-only"):
             batch.states[0, 0] = 1.0
+
+
+def test_reading_a_batch_while_another_thread_steps_it_is_a_clear_error():
+    """Batch.derivative / tension from one thread while another steps the batch: the states
+    are being written without the GIL, so reading them is refused with a ValueError naming
+    them (never the numpy crate's PanicException, a BaseException `except Exception` misses)."""
+    import threading
+
+    n = 20000
+    b = oq.Batch(P, np.tile(S, (n, 1)), threads=1)
+    f0, stop, seen = P.total_mass * P.gravity, threading.Event(), []
+
+    def stepper():
+        for _ in range(100):
+            b.step(f0, np.zeros(3), 1e-4)
+        stop.set()
+
+    t = threading.Thread(target=stepper)
+    t.start()
+    while not stop.is_set():
+        for call in (b.derivative, b.tension):
+            try:
+                call(f0, np.zeros(3))
+            except BaseException as e:  # noqa: B036 (a PanicException is what must not happen)
+                seen.append(e)
+    t.join()
+    for e in seen:
+        assert type(e) is ValueError and "is being written by another call (another Python thread)" in str(e), repr(e)

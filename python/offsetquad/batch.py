@@ -289,6 +289,12 @@ class Batch:
     # scratch and wind streams, and a `states` view of their own states (a copied view
     # would be a frozen snapshot, or writeable).
     def __getstate__(self) -> dict:
+        if self._external is not None:
+            raise TypeError("a Batch with wind, drag or a disturbance cannot be pickled (the state of "
+                            "its wind streams is not serialisable); copy.deepcopy copies it")
+        return self._state()
+
+    def _state(self) -> dict:
         state = self.__dict__.copy()
         del state["_view"]
         return state
@@ -296,6 +302,12 @@ class Batch:
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._view = _frozen_view(self._states)
+
+    def __deepcopy__(self, memo: dict) -> "Batch":
+        new = Batch.__new__(Batch)
+        memo[id(self)] = new
+        new.__setstate__(copy.deepcopy(self._state(), memo))
+        return new
 
     def __copy__(self) -> "Batch":
         return copy.deepcopy(self)

@@ -64,12 +64,37 @@ pub fn derivative_rows(shape: &[usize], data: &[f64]) -> std::result::Result<[Ve
     Ok(core::array::from_fn(|k| Vector3::from_row_slice(&data[3 * k..3 * k + 3])))
 }
 
-/// Where a callback leaves its first error.
-pub type ErrorSlot<E> = Arc<Mutex<Option<E>>>;
+/// Where a callback leaves its error: the first one of the lowest batch row ([`with_row`])
+/// that failed, with that row (`usize::MAX` outside a batch).
+pub type ErrorSlot<E> = Arc<Mutex<Option<(usize, E)>>>;
 
-/// Keeps `e` in `slot` unless it already holds an earlier error.
+thread_local! {
+    /// The batch row whose computation runs on this thread (`usize::MAX`: none).
+    static ROW: std::cell::Cell<usize> = const { std::cell::Cell::new(usize::MAX) };
+}
+
+/// Runs `f` as the computation of batch row `row`: a callback that fails inside it keeps its
+/// error with that row, so that of the errors of many rows (on any threads, in any order) the
+/// slot ends with the lowest row's, the one a batch reports (restored after, also on a panic).
+pub fn with_row<R>(row: usize, f: impl FnOnce() -> R) -> R {
+    struct Restore(usize);
+    impl Drop for Restore {
+        fn drop(&mut self) {
+            ROW.with(|r| r.set(self.0));
+        }
+    }
+    let _restore = Restore(ROW.with(|r| r.replace(row)));
+    f()
+}
+
+/// Keeps `e` in `slot`, with the current [`with_row`] row, unless the slot already holds an
+/// error of that row or a lower one (so the first error of the lowest row is kept).
 pub fn keep_first<E>(slot: &ErrorSlot<E>, e: E) {
-    slot.lock().unwrap_or_else(|p| p.into_inner()).get_or_insert(e);
+    let row = ROW.with(std::cell::Cell::get);
+    let mut kept = slot.lock().unwrap_or_else(|p| p.into_inner());
+    if kept.as_ref().is_none_or(|(r, _)| row < *r) {
+        *kept = Some((row, e));
+    }
 }
 
 /// The function of a [`Callback`]: the derivatives at `t`, or its error.
@@ -201,8 +226,31 @@ mod tests {
         assert_eq!(cb.derivatives(0.5)[3], Vector3::repeat(0.5));
         assert!(slot.lock().unwrap().is_none());
         assert!(cb.derivatives(1.5)[0].x.is_nan() && cb.derivatives(2.5)[6].z.is_nan());
-        assert_eq!(slot.lock().unwrap().as_deref(), Some("failed at 1.5"));
+        assert_eq!(kept(&slot), Some((usize::MAX, "failed at 1.5".to_string())));
         assert!(!cb.parallel_safe() && cb.period() == Some(2.0) && cb.rest_interval().is_none());
+    }
+
+    fn kept<E: Clone>(slot: &ErrorSlot<E>) -> Option<(usize, E)> {
+        slot.lock().unwrap().clone()
+    }
+
+    /// In a batch the slot ends with the first error of the lowest failing row, whatever the
+    /// order the rows failed in; an error outside any row does not replace a row's.
+    #[test]
+    fn a_batch_keeps_the_lowest_rows_error() {
+        let eval: Eval<String> = Box::new(|t| if t < 1.0 { Ok([Vector3::repeat(t); 7]) } else { Err(format!("failed at {t}")) });
+        let (cb, slot) = Callback::new(eval, None, None);
+        with_row(7, || cb.derivatives(1.7));
+        assert_eq!(kept(&slot), Some((7, "failed at 1.7".to_string())));
+        with_row(3, || cb.derivatives(1.3));
+        with_row(5, || cb.derivatives(1.5));
+        with_row(3, || cb.derivatives(3.3)); // the same row again: its first error stays
+        cb.derivatives(9.0);
+        assert_eq!(kept(&slot), Some((3, "failed at 1.3".to_string())));
+        // The row is restored after the call (also nested).
+        with_row(1, || with_row(2, || ()));
+        cb.derivatives(9.5);
+        assert_eq!(kept(&slot).unwrap().0, 3);
     }
 
     /// A failing reference gives NaN and keeps its first error; a working one its values.
@@ -212,11 +260,11 @@ mod tests {
         let (r, slot) = FnReference::new(load);
         assert_eq!(LoadAttitudeReference::at(&r, 0.5)[2], Vector3::repeat(0.5));
         assert!(LoadAttitudeReference::at(&r, 1.5)[0].x.is_nan() && LoadAttitudeReference::at(&r, 2.5)[1].y.is_nan());
-        assert_eq!(slot.lock().unwrap().as_deref(), Some("load at 1.5"));
+        assert_eq!(kept(&slot), Some((usize::MAX, "load at 1.5".to_string())));
         let quad = |t: f64| if t < 1.0 { Ok((Matrix3::identity(), Vector3::zeros(), Vector3::zeros(), t)) } else { Err(t) };
         let (q, slot) = FnReference::new(quad);
         assert_eq!(AttitudeReference::at(&q, 0.25).3, 0.25);
         let (rot, _, _, f) = AttitudeReference::at(&q, 3.0);
-        assert!(rot[(0, 0)].is_nan() && f.is_nan() && *slot.lock().unwrap() == Some(3.0));
+        assert!(rot[(0, 0)].is_nan() && f.is_nan() && kept(&slot) == Some((usize::MAX, 3.0)));
     }
 }

@@ -38,30 +38,47 @@ struct Slot {
 #[derive(Clone)]
 pub struct ControllerBatch {
     slots: Vec<Slot>,
+    /// The row whose error the last failed [`Self::compute`] (or [`EnvStepper::step`]) returned.
+    failed: Option<usize>,
 }
 
-/// Runs `body(i, slot, out_row)` for every row (rows of `width` entries of `out`), in
-/// parallel chunks when `parallel`, and returns the error of the lowest-index failing row.
-/// A raised `cancel` stops it between chunks with [`Error::Interrupted`].
-fn for_each_row<F>(slots: &mut [Slot], out: &mut [f64], width: usize, parallel: bool, cancel: &Cancel, body: F) -> Result<()>
+/// Runs `body(i, slot, out_row)` for every row (rows of `width` entries of `out`; each as
+/// batch row `i` for the callbacks, [`crate::callback::with_row`]), in parallel chunks when
+/// `parallel`, and returns the error of the lowest-index failing row, with that row. A raised
+/// `cancel` stops it between chunks with [`Error::Interrupted`] (its row: the chunk's first).
+fn for_each_row<F>(
+    slots: &mut [Slot],
+    out: &mut [f64],
+    width: usize,
+    parallel: bool,
+    cancel: &Cancel,
+    body: F,
+) -> std::result::Result<(), (usize, Error)>
 where
     F: Fn(usize, &mut Slot, &mut [f64]) -> Result<()> + Sync,
 {
     // Serial: the largest tasks (the pool is not consulted, nor started).
     let rows = if parallel { crate::parallel::task_rows(slots.len(), 1, CHUNK, 1) } else { CHUNK };
+    // The lowest failing row: the first failing row of the lowest failing chunk, whose error
+    // the chunks return (each chunk stops at its first failing row).
+    let failed = std::sync::atomic::AtomicUsize::new(usize::MAX);
+    let fail_at = |i: usize| {
+        failed.fetch_min(i, std::sync::atomic::Ordering::Relaxed);
+    };
     let run = |c: usize, slots: &mut [Slot], out: &mut [f64]| -> Result<()> {
-        cancel.check(0.0, c * rows)?;
+        cancel.check(0.0, c * rows).inspect_err(|_| fail_at(c * rows))?;
         for (k, (slot, row)) in slots.iter_mut().zip(out.chunks_mut(width)).enumerate() {
-            body(c * rows + k, slot, row)?;
+            let i = c * rows + k;
+            crate::callback::with_row(i, || body(i, slot, row)).inspect_err(|_| fail_at(i))?;
         }
         Ok(())
     };
-    if parallel {
-        // The lowest failing chunk's error (each chunk stops at its first failing row).
+    let res = if parallel {
         crate::parallel::for_chunks2(slots, rows, out, width * rows, run)
     } else {
         slots.chunks_mut(rows).zip(out.chunks_mut(width * rows)).enumerate().try_for_each(|(c, (s, o))| run(c, s, o))
-    }
+    };
+    res.map_err(|e| (failed.into_inner(), e))
 }
 
 impl ControllerBatch {
@@ -76,7 +93,7 @@ impl ControllerBatch {
         let mut slots = Vec::new();
         slots.try_reserve_exact(n).map_err(|_| Error::invalid("n", n, "a batch that fits in memory"))?;
         slots.resize(n, Slot { ctrl, pending: Default::default() });
-        Ok(ControllerBatch { slots })
+        Ok(ControllerBatch { slots, failed: None })
     }
 
     /// The number of systems N.
@@ -125,6 +142,14 @@ impl ControllerBatch {
         Ok(())
     }
 
+    /// The row whose error the last [`Self::compute`] or [`EnvStepper::step`] on this batch
+    /// returned (None: it succeeded, or failed
+    /// before any row, on its arguments): a caller that keeps its own per-row errors (a
+    /// Python callback's exception) reports the one of this row.
+    pub fn failed_row(&self) -> Option<usize> {
+        self.failed
+    }
+
     fn check_len(&self, name: &str, len: usize, width: usize) -> Result<()> {
         let n = self.len();
         if len != n * width {
@@ -167,10 +192,11 @@ impl ControllerBatch {
         parallel: bool,
         cancel: &Cancel,
     ) -> Result<()> {
+        self.failed = None;
         self.check_call(times, states, hold)?;
         self.check_len("out", out.len(), 4)?;
         let batch = true; // `states` is (N, 24): errors name the row, also for N = 1
-        for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
+        let res = for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
             let t = times[if times.len() == 1 { 0 } else { i }];
             let s = read_state(states, i, batch)?;
             // A refused reference is an error of the time, not of the state: unprefixed for a
@@ -185,7 +211,11 @@ impl ControllerBatch {
             row[0] = law.thrust;
             row[1..4].copy_from_slice(law.moment.as_slice());
             Ok(())
-        })?;
+        });
+        if let Err((i, e)) = res {
+            self.failed = Some(i);
+            return Err(e);
+        }
         for s in self.slots.iter_mut() {
             s.ctrl.set_memory(s.pending.0, s.pending.1);
         }
@@ -294,8 +324,13 @@ impl EnvStepper {
         batch.check_len("out", out.len(), env_row::WIDTH)?;
         check_finite("t", times)?;
         check_finite("actions", actions)?;
+        batch.failed = None;
         for_each_row(&mut batch.slots, out, env_row::WIDTH, parallel, cancel, |i, slot, row| {
             self.row(i, slot, states, times[i], &actions[4 * i..4 * i + 4], active[i], row)
+        })
+        .map_err(|(i, e)| {
+            batch.failed = Some(i);
+            e
         })
     }
 

@@ -272,8 +272,7 @@ class EnvCore:
             ref = ctrl.reference(0.0)
         except ValueError as e:
             raise ValueError(f"initial_state='reference' starts on the controller's flat reference at "
-                             f"t = 0, which it refuses ({e}); slow the trajectory down, use the "
-                             f"zero-offset controller, or another initial_state") from None
+                             f"t = 0, which it refuses ({e}); or use another initial_state") from None
         q = _rotation(_random_unit(rng), np.radians(rng.uniform(0, ncable))) @ ref["q"]
         omega = np.cross(ref["q"], ref["q_dot"])
         omega = omega - omega.dot(q) * q

@@ -98,6 +98,12 @@ pub struct PyController {
 
 /// Empties the callback slot `slot`, returning the exception a Python callback left there.
 fn take_slot(slot: &Option<Slot>) -> Option<PyErr> {
+    take_slot_row(slot).map(|(_, e)| e)
+}
+
+/// [`take_slot`] with the batch row the exception was raised for (`usize::MAX`: not in a
+/// batch row; see `offsetquad::callback::with_row`).
+fn take_slot_row(slot: &Option<Slot>) -> Option<(usize, PyErr)> {
     slot.as_ref().and_then(|e| e.lock().unwrap_or_else(|p| p.into_inner()).take())
 }
 
@@ -119,6 +125,11 @@ impl PyController {
     /// Takes the exception a Python trajectory or reference raised during a Rust call.
     pub fn take_callback_error(&self) -> Option<PyErr> {
         take_slot(&self.traj_error)
+    }
+
+    /// [`Self::take_callback_error`] with the batch row it was raised for.
+    pub fn take_callback_error_row(&self) -> Option<(usize, PyErr)> {
+        take_slot_row(&self.traj_error)
     }
 
     /// Runs `f` with a clean callback slot: an exception a Python callback raises inside

@@ -62,8 +62,14 @@ impl PyControllerBatch {
             true => offsetquad::parallel::run_batch(threads, true, |par| work(inner, par, cancel)).and_then(|r| r),
             false => work(inner, false, cancel),
         });
-        if let Some(e) = proto.take_callback_error() {
-            return Err(super::control::noted(e, &res).into());
+        if let Some((row, e)) = proto.take_callback_error_row() {
+            // The exception of the lowest row that raised (the rows run on any threads, in
+            // any order); the batch's error is the lowest failing row's: where that row is
+            // lower, it failed otherwise (a bad state, say), and its error is the answer.
+            match (&res, self.inner.failed_row()) {
+                (Err(_), Some(failed)) if failed < row => {}
+                _ => return Err(super::control::noted(e, &res).into()),
+            }
         }
         if let Some(e) = signal {
             return Err(e.into());
@@ -101,7 +107,14 @@ impl PyControllerBatch {
         let (x, times) = batch_args(states, t, n)?;
         let hold = crate::convert::opt_real(dt, "dt")?;
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), 4 * n, 0.0)?;
-        this.run(py, n as f64 * 10.0, |b, par, cancel| b.compute(&times, &x, hold, &mut out, par, cancel))?;
+        // A (1,) array of times for a batch of one is the row's own time, not a shared one.
+        let own = n == 1 && convert::is_array_like(t);
+        this.run(py, n as f64 * 10.0, |b, par, cancel| {
+            b.compute(&times, &x, hold, &mut out, par, cancel).map_err(|e| match own && offsetquad::control::refusal::is_refusal(&e) {
+                true => offsetquad::batch::prefix_as(e, "t", 0, true),
+                false => e,
+            })
+        })?;
         to_py(py, fields::thrust_moment(&out, n))
     }
 

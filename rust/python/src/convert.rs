@@ -170,6 +170,18 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
     }
 }
 
+/// Refuses an array that another call is writing (a Batch's states while another Python
+/// thread steps it) with a `ValueError` naming it, where the numpy crate would panic on
+/// reading it. Checked and then read with the GIL held, which borrows and releases need.
+fn not_being_written(a: &Bound<'_, PyArrayDyn<f64>>, name: &str) -> PyResult<()> {
+    match a.try_readonly() {
+        Ok(_) => Ok(()),
+        Err(_) => Err(crate::errors::value_error(format!(
+            "{name} is being written by another call (another Python thread): read it when that call has returned"
+        ))),
+    }
+}
+
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
 /// errors; bool, complex, string and object dtypes are refused with a `TypeError`, a
 /// conversion or copy over [`offsetquad::alloc::MAX_BUFFER_BYTES`] or beyond the memory with a
@@ -188,6 +200,7 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
                 return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Owned(v) });
             }
         }
+        not_being_written(a, name)?;
     } else {
         check_real_dtype(obj, name)?;
     }

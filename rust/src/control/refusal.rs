@@ -44,7 +44,8 @@ fn norm(v: &Vector3<f64>) -> f64 {
 
 /// The error of the flat reference `fr` refused at `t` (not finite), for the controller whose
 /// model is `model` (its offset is the map's: zero for C_Z) on `traj`: each cause that
-/// applies — the trajectory's derivatives or heading not finite, free fall (the load's
+/// applies — the trajectory's derivatives or heading not finite, a derivative too large for
+/// the map's norms, free fall (the load's
 /// ẍ_L^d + g e3 or the thrust vector F ≈ 0), the heading b1d parallel to the thrust
 /// direction, the flat map with the offset not converging — with its numbers.
 #[cold]
@@ -67,6 +68,17 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     if !finite(&b1d) || b1d == Vector3::zeros() {
         out.push(format!("the heading b1d = {} is not a finite nonzero vector", vec(&b1d)));
     }
+    if !out.is_empty() {
+        return out;
+    }
+    // Finite but so large that the map's norms overflow (|x| > ~1e154 squares to inf).
+    out.extend(d.iter().enumerate().filter(|(_, v)| !v.norm().is_finite()).map(|(k, v)| {
+        format!(
+            "the trajectory's derivative x_L^({k}) = {} is too large for the map (its norm {} overflows when squared)",
+            vec(v),
+            fmt_real(norm(v))
+        )
+    }));
     if !out.is_empty() {
         return out;
     }
@@ -164,8 +176,8 @@ mod tests {
         Fixed { d, b1d }
     }
 
-    const CAUSES: [&str; 5] =
-        ["is not finite", "free fall: the load", "free fall (thrust", "is parallel to the thrust", "did not converge"];
+    const CAUSES: [&str; 6] =
+        ["is not finite", "free fall: the load", "free fall (thrust", "is parallel to the thrust", "did not converge", "is too large"];
 
     /// The message for `traj` at t = 0.25 names exactly the cause `want` (an entry of `CAUSES`).
     fn says_only(p: &Params, traj: &dyn Trajectory, want: &str) -> String {
@@ -188,6 +200,9 @@ mod tests {
         // The load in free fall: ẍ_L^d = −g e3.
         let e = says_only(&p, &fixed(Vector3::new(0.0, 0.0, -g), Vector3::x()), CAUSES[1]);
         assert!(e.contains("ẍ_L^d + g e3 = [0, 0, 0]"), "{e}");
+        // A huge but finite acceleration, whose norm overflows in the map.
+        let e = says_only(&p, &fixed(Vector3::new(1e300, 1e300, 0.0), Vector3::x()), CAUSES[5]);
+        assert!(e.contains("x_L^(2) = [1e300, 1e300, 0] is too large") && e.contains("its norm 1.4142135623730952e300"), "{e}");
         // A tiny ẍ_L^d + g e3, whose sum of squares underflows (the map's norm 0): the
         // message prints its true norm.
         for tiny in [1e-300, 3e-170, 5e-324] {

@@ -57,19 +57,21 @@ def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=p
     import time
 
     t0 = time.monotonic()
+    probed = False  # the probe passed: then only the load (which the probe itself raised)
     while True:
         load = os.getloadavg()[0]
-        probe_now = probe() if load < threshold else None
+        probe_now = probe() if load < threshold and not probed else None
         scaling = None if probe_now is None else probe_now["fp"]["median"]
-        if load < threshold and (scaling is None or scaling >= IDLE_SCALING):
+        probed = probed or (load < threshold and (scaling is None or scaling >= IDLE_SCALING))
+        if probed and os.getloadavg()[0] < threshold:
             return True
         if time.monotonic() - t0 >= limit_s:
             say(f"still not idle after {limit_s:g} s (load {load:.2f}, FP scaling "
                 f"{'-' if scaling is None else f'{scaling:.2f}'}); running anyway")
             return False
-        say(f"load {load:.2f} >= {threshold:g}, waiting" if load >= threshold else
-            f"the two CPUs scale work in registers by {scaling:.2f}x < {IDLE_SCALING:g}x "
-            f"(the host is sharing them), waiting")
+        say(f"the two CPUs scale work in registers by {scaling:.2f}x < {IDLE_SCALING:g}x "
+            f"(the host is sharing them), waiting" if scaling is not None and not probed else
+            f"load {os.getloadavg()[0]:.2f} >= {threshold:g}, waiting")
         time.sleep(poll_s)
 
 

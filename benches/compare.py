@@ -39,20 +39,28 @@ def parser() -> argparse.ArgumentParser:
     p.add_argument("--wait-idle", type=float, default=0.0, metavar="SECONDS",
                    help="first wait (at most SECONDS) until the 1-min load average is below "
                         "0.3, e.g. after the cargo bench run that precedes this one, and (when "
-                        "examples/machine_probe.rs is built) until the two CPUs scale work in "
-                        "registers by at least 1.9x: a VM's vCPUs that the host is sharing are "
-                        "not idle cores, whatever the load average inside says")
+                        "examples/machine_probe.rs is built) until the two CPUs scale its work "
+                        "(in registers, and the lane kernel on private data) by at least 1.9x: "
+                        "a VM's vCPUs that the host is sharing are not idle cores, whatever the "
+                        "load average inside says")
     return p
 
 
-#: The FP scaling of the machine probe below which its two CPUs do not count as idle.
+#: The machine probe's 1 -> 2 thread scaling (of its work in registers and of the lane kernel
+#: on private data, each) below which the two CPUs do not count as idle.
 IDLE_SCALING = 1.9
+
+
+def _scaling(probe: dict) -> float:
+    """The lower of the probe's two compute scalings: the host can share the FP units (the
+    register work drops) or only the caches (the lane kernel drops, the registers do not)."""
+    return min(probe["fp"]["median"], probe.get("lanes", probe["fp"])["median"])
 
 
 def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=print,
               probe=sidebyside.machine_probe) -> bool:
-    """Waits until ``os.getloadavg()[0] < threshold`` and the machine probe's FP scaling
-    (``probe()``; None: not built, not checked) is at least :data:`IDLE_SCALING`, or
+    """Waits until ``os.getloadavg()[0] < threshold`` and the machine probe's scaling
+    (``probe()``, :func:`_scaling`; None: not built, not checked) is at least :data:`IDLE_SCALING`, or
     ``limit_s`` has passed; True if idle."""
     import time
 
@@ -61,15 +69,15 @@ def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=p
     while True:
         load = os.getloadavg()[0]
         probe_now = probe() if load < threshold and not probed else None
-        scaling = None if probe_now is None else probe_now["fp"]["median"]
+        scaling = None if probe_now is None else _scaling(probe_now)
         probed = probed or (load < threshold and (scaling is None or scaling >= IDLE_SCALING))
         if probed and os.getloadavg()[0] < threshold:
             return True
         if time.monotonic() - t0 >= limit_s:
-            say(f"still not idle after {limit_s:g} s (load {load:.2f}, FP scaling "
+            say(f"still not idle after {limit_s:g} s (load {load:.2f}, scaling "
                 f"{'-' if scaling is None else f'{scaling:.2f}'}); running anyway")
             return False
-        say(f"the two CPUs scale work in registers by {scaling:.2f}x < {IDLE_SCALING:g}x "
+        say(f"the two CPUs scale the probe's work by {scaling:.2f}x < {IDLE_SCALING:g}x "
             f"(the host is sharing them), waiting" if scaling is not None and not probed else
             f"load {os.getloadavg()[0]:.2f} >= {threshold:g}, waiting")
         time.sleep(poll_s)

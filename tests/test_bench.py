@@ -113,16 +113,21 @@ def test_wait_idle_returns_at_once_when_idle_and_gives_up_after_its_limit():
 
 
 def test_wait_idle_waits_while_the_host_shares_the_cpus():
-    # A VM's load average cannot see the host: the probe's FP scaling below 1.9 is not idle,
-    # waited out until it is back (here on the third probe).
-    scalings, said = iter([1.4, 1.7, 1.98]), []
-    probe = lambda: {"fp": {"median": next(scalings)}}  # noqa: E731
+    # A VM's load average cannot see the host: the probe's scaling below 1.9 (of its work in
+    # registers, or of the lane kernel alone) is not idle, waited out until it is back (here
+    # on the third probe).
+    scalings, said = iter([(1.4, 1.99), (1.99, 1.7), (1.98, 1.95)]), []
+
+    def probe():
+        fp, lanes = next(scalings)
+        return {"fp": {"median": fp}, "lanes": {"median": lanes}}
+
     assert compare.wait_idle(10.0, threshold=float("inf"), poll_s=0.0, say=said.append, probe=probe) is True
     assert len(said) == 2 and all("1.9" in m and "waiting" in m for m in said), said
     low = lambda: {"fp": {"median": 1.5}}  # noqa: E731
     said.clear()
     assert compare.wait_idle(0.0, threshold=float("inf"), poll_s=0.0, say=said.append, probe=low) is False
-    assert "not idle" in said[-1] and "1.50" in said[-1]
+    assert "not idle" in said[-1] and "scaling 1.50" in said[-1]
 
 
 def test_the_udaan_adapter_sets_the_private_attributes_it_names():

@@ -32,7 +32,10 @@ pub struct Arr<'py> {
 }
 
 enum ArrInner<'py> {
-    Borrowed(PyArrayLikeDyn<'py, f64, AllowTypeChange>),
+    /// A float64 array, borrowed as it is.
+    Borrowed(numpy::PyReadonlyArrayDyn<'py, f64>),
+    /// Another array or a sequence, converted to float64 by NumPy.
+    Converted(PyArrayLikeDyn<'py, f64, AllowTypeChange>),
     Owned(Vec<f64>),
 }
 
@@ -45,6 +48,7 @@ impl Arr<'_> {
         match &self.inner {
             ArrInner::Owned(v) => Cow::Borrowed(v),
             ArrInner::Borrowed(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
+            ArrInner::Converted(a) => Cow::Borrowed(a.as_slice().expect("only C-contiguous arrays are borrowed")),
         }
     }
 
@@ -52,7 +56,7 @@ impl Arr<'_> {
     pub fn into_vec(self) -> Vec<f64> {
         match self.inner {
             ArrInner::Owned(v) => v,
-            ArrInner::Borrowed(_) => self.data().into_owned(),
+            ArrInner::Borrowed(_) | ArrInner::Converted(_) => self.data().into_owned(),
         }
     }
 }
@@ -170,16 +174,26 @@ pub fn opt_choice<T: Clone>(obj: Opt, name: &str, choices: &[(&str, T)], default
     }
 }
 
-/// Refuses an array that another call is writing (a Batch's states while another Python
-/// thread steps it) with a `ValueError` naming it, where the numpy crate would panic on
-/// reading it. Checked and then read with the GIL held, which borrows and releases need.
-fn not_being_written(a: &Bound<'_, PyArrayDyn<f64>>, name: &str) -> PyResult<()> {
-    match a.try_readonly() {
-        Ok(_) => Ok(()),
-        Err(_) => Err(crate::errors::value_error(format!(
+/// `a` borrowed for reading; an array that another call is writing (a Batch's states while
+/// another Python thread steps it) is refused with a `ValueError` naming it, where the numpy
+/// crate's own borrow would panic.
+fn not_being_written<'py>(a: &Bound<'py, PyArrayDyn<f64>>, name: &str) -> PyResult<numpy::PyReadonlyArrayDyn<'py, f64>> {
+    a.try_readonly().map_err(|_| {
+        crate::errors::value_error(format!(
             "{name} is being written by another call (another Python thread): read it when that call has returned"
-        ))),
+        ))
+    })
+}
+
+/// None when `a` is C-contiguous (borrowed as it is), else its entries copied in logical
+/// row-major order (Fortran-ordered or strided), fallibly.
+fn copy_unless_contiguous(a: &numpy::PyReadonlyArrayDyn<'_, f64>, name: &str) -> PyResult<Option<Vec<f64>>> {
+    if a.is_c_contiguous() && a.as_slice().is_ok() {
+        return Ok(None);
     }
+    let mut v = offsetquad::alloc::try_with_capacity::<f64>(name, a.len())?;
+    v.extend(a.as_array().iter().copied());
+    Ok(Some(v))
 }
 
 /// Reads `obj` as a float64 array (converting lists and integer dtypes), named `name` in
@@ -200,10 +214,12 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
                 return Ok(Arr { shape: a.shape().to_vec(), inner: ArrInner::Owned(v) });
             }
         }
-        not_being_written(a, name)?;
-    } else {
-        check_real_dtype(obj, name)?;
+        let a = not_being_written(a, name)?;
+        let shape = a.shape().to_vec();
+        let inner = copy_unless_contiguous(&a, name)?.map_or(ArrInner::Borrowed(a), ArrInner::Owned);
+        return Ok(Arr { inner, shape });
     }
+    check_real_dtype(obj, name)?;
     let a: PyArrayLikeDyn<'py, f64, AllowTypeChange> = obj.extract().map_err(|e: PyErr| {
         if e.is_instance_of::<PyMemoryError>(obj.py()) {
             crate::errors::Fail(PyMemoryError::new_err(format!("{name}: converting to float64: {e}")))
@@ -212,13 +228,8 @@ pub fn array<'py>(obj: &Bound<'py, PyAny>, name: &str) -> PyResult<Arr<'py>> {
         }
     })?;
     let shape = a.shape().to_vec();
-    if a.is_c_contiguous() && a.as_slice().is_ok() {
-        return Ok(Arr { inner: ArrInner::Borrowed(a), shape });
-    }
-    // Fortran-ordered or strided: copy in logical row-major order, fallibly.
-    let mut v = offsetquad::alloc::try_with_capacity::<f64>(name, a.len())?;
-    v.extend(a.as_array().iter().copied());
-    Ok(Arr { inner: ArrInner::Owned(v), shape })
+    let inner = copy_unless_contiguous(&a, name)?.map_or(ArrInner::Converted(a), ArrInner::Owned);
+    Ok(Arr { inner, shape })
 }
 
 /// NumPy's array type and its float64 descriptor, as pointers: looked up once per process

@@ -77,14 +77,7 @@ thread_local! {
 /// error with that row, so that of the errors of many rows (on any threads, in any order) the
 /// slot ends with the lowest row's, the one a batch reports (restored after, also on a panic).
 pub fn with_row<R>(row: usize, f: impl FnOnce() -> R) -> R {
-    struct Restore(usize);
-    impl Drop for Restore {
-        fn drop(&mut self) {
-            ROW.with(|r| r.set(self.0));
-        }
-    }
-    let _restore = Restore(ROW.with(|r| r.replace(row)));
-    f()
+    crate::parallel::with_local(&ROW, row, f)
 }
 
 /// Keeps `e` in `slot`, with the current [`with_row`] row, unless the slot already holds an

@@ -38,8 +38,6 @@ struct Slot {
 #[derive(Clone)]
 pub struct ControllerBatch {
     slots: Vec<Slot>,
-    /// The row whose error the last failed [`Self::compute`] (or [`EnvStepper::step`]) returned.
-    failed: Option<usize>,
 }
 
 /// Runs `body(i, slot, out_row)` for every row (rows of `width` entries of `out`; each as
@@ -93,7 +91,7 @@ impl ControllerBatch {
         let mut slots = Vec::new();
         slots.try_reserve_exact(n).map_err(|_| Error::invalid("n", n, "a batch that fits in memory"))?;
         slots.resize(n, Slot { ctrl, pending: Default::default() });
-        Ok(ControllerBatch { slots, failed: None })
+        Ok(ControllerBatch { slots })
     }
 
     /// The number of systems N.
@@ -142,14 +140,6 @@ impl ControllerBatch {
         Ok(())
     }
 
-    /// The row whose error the last [`Self::compute`] or [`EnvStepper::step`] on this batch
-    /// returned (None: it succeeded, or failed
-    /// before any row, on its arguments): a caller that keeps its own per-row errors (a
-    /// Python callback's exception) reports the one of this row.
-    pub fn failed_row(&self) -> Option<usize> {
-        self.failed
-    }
-
     fn check_len(&self, name: &str, len: usize, width: usize) -> Result<()> {
         let n = self.len();
         if len != n * width {
@@ -192,9 +182,24 @@ impl ControllerBatch {
         parallel: bool,
         cancel: &Cancel,
     ) -> Result<()> {
-        self.failed = None;
-        self.check_call(times, states, hold)?;
-        self.check_len("out", out.len(), 4)?;
+        self.compute_rows(times, states, hold, out, parallel, cancel).map_err(|(_, e)| e)
+    }
+
+    /// [`Self::compute`], its error with the row it is the error of (None: of the arguments):
+    /// a caller that keeps its own per-row errors (a Python callback's exception) reports the
+    /// one of that row.
+    pub fn compute_rows(
+        &mut self,
+        times: &[f64],
+        states: &[f64],
+        hold: Option<f64>,
+        out: &mut [f64],
+        parallel: bool,
+        cancel: &Cancel,
+    ) -> std::result::Result<(), (Option<usize>, Error)> {
+        let whole = |e| (None, e);
+        self.check_call(times, states, hold).map_err(whole)?;
+        self.check_len("out", out.len(), 4).map_err(whole)?;
         let batch = true; // `states` is (N, 24): errors name the row, also for N = 1
         let res = for_each_row(&mut self.slots, out, 4, parallel, cancel, |i, slot, row| {
             let t = times[if times.len() == 1 { 0 } else { i }];
@@ -212,10 +217,7 @@ impl ControllerBatch {
             row[1..4].copy_from_slice(law.moment.as_slice());
             Ok(())
         });
-        if let Err((i, e)) = res {
-            self.failed = Some(i);
-            return Err(e);
-        }
+        res.map_err(|(i, e)| (Some(i), e))?;
         for s in self.slots.iter_mut() {
             s.ctrl.set_memory(s.pending.0, s.pending.1);
         }
@@ -324,14 +326,10 @@ impl EnvStepper {
         batch.check_len("out", out.len(), env_row::WIDTH)?;
         check_finite("t", times)?;
         check_finite("actions", actions)?;
-        batch.failed = None;
         for_each_row(&mut batch.slots, out, env_row::WIDTH, parallel, cancel, |i, slot, row| {
             self.row(i, slot, states, times[i], &actions[4 * i..4 * i + 4], active[i], row)
         })
-        .map_err(|(i, e)| {
-            batch.failed = Some(i);
-            e
-        })
+        .map_err(|(_, e)| e)
     }
 
     #[allow(clippy::too_many_arguments)]

@@ -90,13 +90,19 @@ thread_local! {
 
 /// Runs `f` with [`WIDTH`] set to `k` (restored after, also on a panic).
 fn with_width<R>(k: usize, f: impl FnOnce() -> R) -> R {
-    struct Restore(usize);
+    with_local(&WIDTH, k, f)
+}
+
+/// Runs `f` with the thread-local `key` set to `value`, the earlier value restored after,
+/// also on a panic.
+pub(crate) fn with_local<R>(key: &'static std::thread::LocalKey<Cell<usize>>, value: usize, f: impl FnOnce() -> R) -> R {
+    struct Restore(&'static std::thread::LocalKey<Cell<usize>>, usize);
     impl Drop for Restore {
         fn drop(&mut self) {
-            WIDTH.with(|w| w.set(self.0));
+            self.0.with(|c| c.set(self.1));
         }
     }
-    let _restore = Restore(WIDTH.with(|w| w.replace(k)));
+    let _restore = Restore(key, key.with(|c| c.replace(value)));
     f()
 }
 

@@ -52,21 +52,26 @@ impl PyControllerBatch {
         &mut self,
         py: Python<'_>,
         size: f64,
-        work: impl FnOnce(&mut ControllerBatch, bool, &offsetquad::cancel::Cancel) -> offsetquad::Result<R> + Send,
+        work: impl FnOnce(&mut ControllerBatch, bool, &offsetquad::cancel::Cancel) -> Result<R, (Option<usize>, offsetquad::Error)> + Send,
     ) -> PyResult<R> {
         let parallel = runs_parallel(self.inner.len(), self.threads);
         let (threads, inner) = (self.threads, &mut self.inner);
         let proto = self.proto.bind(py).borrow();
         drop(proto.take_callback_error());
         let (res, signal) = crate::interrupt::detach_interruptible(py, size, |cancel| match parallel {
-            true => offsetquad::parallel::run_batch(threads, true, |par| work(inner, par, cancel)).and_then(|r| r),
+            true => offsetquad::parallel::run_batch(threads, true, |par| work(inner, par, cancel)).map_err(|e| (None, e)).and_then(|r| r),
             false => work(inner, false, cancel),
         });
+        // The row the error is of (None: of the arguments).
+        let (res, failed) = match res {
+            Ok(r) => (Ok(r), None),
+            Err((row, e)) => (Err(e), row),
+        };
         if let Some((row, e)) = proto.take_callback_error_row() {
             // The exception of the lowest row that raised (the rows run on any threads, in
             // any order); the batch's error is the lowest failing row's: where that row is
             // lower, it failed otherwise (a bad state, say), and its error is the answer.
-            match (&res, self.inner.failed_row()) {
+            match (&res, failed) {
                 (Err(_), Some(failed)) if failed < row => {}
                 _ => return Err(super::control::noted(e, &res).into()),
             }
@@ -110,9 +115,11 @@ impl PyControllerBatch {
         // A (1,) array of times for a batch of one is the row's own time, not a shared one.
         let own = n == 1 && convert::is_array_like(t);
         this.run(py, n as f64 * 10.0, |b, par, cancel| {
-            b.compute(&times, &x, hold, &mut out, par, cancel).map_err(|e| match own && offsetquad::control::refusal::is_refusal(&e) {
-                true => offsetquad::batch::prefix_as(e, "t", 0, true),
-                false => e,
+            b.compute_rows(&times, &x, hold, &mut out, par, cancel).map_err(|(row, e)| {
+                match own && offsetquad::control::refusal::is_refusal(&e) {
+                    true => (row, offsetquad::batch::prefix_as(e, "t", 0, true)),
+                    false => (row, e),
+                }
             })
         })?;
         to_py(py, fields::thrust_moment(&out, n))
@@ -235,7 +242,7 @@ impl PyEnvStepper {
         let mut out = offsetquad::alloc::try_filled(&format!("the output for {n} systems"), env_row::WIDTH * n, 0.0)?;
         let env = &self.inner;
         let size = (n * env.substeps) as f64;
-        b.run(py, size, |b, par, cancel| env.step(b, &x, &times, &a, &act, &mut out, par, cancel))?;
+        b.run(py, size, |b, par, cancel| env.step(b, &x, &times, &a, &act, &mut out, par, cancel).map_err(|e| (None, e)))?;
         to_py(py, fields::env_outputs(&out, n))
     }
 

@@ -244,7 +244,7 @@ fn flat_output(
 
 /// The frame to first order from F = `f0` and Ḟ = `f1`: `b3 = F/n` (n = ‖F‖), `ḃ3 = (Ḟ − b3 s)/n`
 /// (s = b3·Ḟ), `b1 = u/m` with `u = b1d − b3 k` (k = b3·b1d, m = ‖u‖), `b2 = b3 × b1`, one
-/// division per norm; shared by the cheap steps ([`FrameParts::at`]) and [`final_pass`].
+/// division per norm; the first step of [`final_pass`]'s rates.
 struct FirstOrder {
     n: f64,
     n_inv: f64,
@@ -252,7 +252,6 @@ struct FirstOrder {
     s: f64,
     b3_dot: Vector3<f64>,
     k: f64,
-    m: f64,
     m_inv: f64,
     b1: Vector3<f64>,
     b2: Vector3<f64>,
@@ -271,7 +270,7 @@ fn first_order(f0: &Vector3<f64>, f1: &Vector3<f64>, b1d: &Vector3<f64>) -> Firs
     let m_inv = m.recip();
     let b1 = u * m_inv;
     let b2 = b3.cross(&b1);
-    FirstOrder { n, n_inv, b3, s, b3_dot, k, m, m_inv, b1, b2 }
+    FirstOrder { n, n_inv, b3, s, b3_dot, k, m_inv, b1, b2 }
 }
 
 /// The final pass of [`flat_reference_with_offset`] in closed form: the same map as [`pass`]
@@ -319,7 +318,7 @@ fn final_pass_with(
 /// [`final_pass`]'s frame and rates from `f` = (F, Ḟ, F̈) (see there).
 #[inline(always)]
 fn rates([f0, f1, f2]: &[Vector3<f64>; 3], b1d: &Vector3<f64>) -> Rates {
-    let FirstOrder { n, n_inv, b3, s: n1, b3_dot: b3_1, k: k0, m: _, m_inv, b1, b2 } = first_order(f0, f1, b1d);
+    let FirstOrder { n, n_inv, b3, s: n1, b3_dot: b3_1, k: k0, m_inv, b1, b2 } = first_order(f0, f1, b1d);
     let w1 = -b2.dot(&b3_1);
     let w2 = b1.dot(&b3_1);
     let w3 = k0 * w1 * m_inv;
@@ -578,6 +577,7 @@ struct FrameParts {
     m: f64,
     p: f64,
     yaw: f64,
+    oo: f64,
     b1: Vector3<f64>,
     b2: Vector3<f64>,
     b3: Vector3<f64>,
@@ -590,21 +590,39 @@ struct FrameParts {
 }
 
 impl FrameParts {
-    /// The frame and the offset terms at y (see [`frame`]).
+    /// The frame and the offset terms at y (see [`frame`]), by a route with a short chain of
+    /// dependent operations (the cheap steps of `solve_y` are latency-bound: each step needs
+    /// the last): `b2 = (F × b1d)/‖F × b1d‖` (= b3 × b1 for b1 = −b3 × (b3 × b1d)/‖·‖), so
+    /// its norm runs beside ‖F‖ instead of after it; `b1 = b2 × b3`; with b2 ⊥ b3,
+    /// `b2·ḃ3 = (b2·Ḟ)/‖F‖` and `‖u‖ = ‖F × b1d‖/‖F‖`, so `b2·ḃ1 = −k (b2·Ḟ)/‖F × b1d‖`;
+    /// `b3 × ḃ3 = b3 × Ḟ/‖F‖`; and `(ω×)² ρ = ω (ω·ρ) − ρ ‖ω‖²`,
+    /// `(ω×)³ ρ = −‖ω‖² (ω × ρ)`, `(ω×)⁴ ρ = −‖ω‖² (ω×)² ρ`. The same quantities as the
+    /// definitions in [`frame`], to rounding (`cheap_frame_is_the_definitions_frame`).
     #[inline(always)]
     fn at(y: &Vector6<f64>, b1d: &Vector3<f64>, r: &Vector3<f64>) -> Self {
         let f0 = Vector3::new(y[0], y[1], y[2]);
         let f1 = Vector3::new(y[3], y[4], y[5]);
-        // One division per norm (the cheap steps of `solve_y` call this ~6 times per map).
-        let FirstOrder { n, n_inv: _, b3, s, b3_dot, k, m, m_inv, b1, b2 } = first_order(&f0, &f1, b1d);
-        let p = b2.dot(&b3_dot);
-        let yaw = -k * p * m_inv;
-        let omega = b3.cross(&b3_dot) + b3 * yaw;
+        let n = f0.dot(&f0).sqrt();
+        let n_inv = n.recip();
+        let b3 = f0 * n_inv;
+        let c = f0.cross(b1d);
+        let c_norm = c.dot(&c).sqrt();
+        let c_inv = c_norm.recip();
+        let b2 = c * c_inv;
+        let b1 = b2.cross(&b3);
+        let k = b3.dot(b1d);
+        let yaw = -(k * b2.dot(&f1)) * c_inv;
+        let omega = b3.cross(&f1) * n_inv + b3 * yaw;
         let rho = b1 * r[0] + b2 * r[1] + b3 * r[2];
+        let oo = omega.dot(&omega);
         let v1 = omega.cross(&rho);
-        let v2 = omega.cross(&v1);
-        let v3 = omega.cross(&v2);
-        FrameParts { f1, n, s, k, m, p, yaw, b1, b2, b3, b3_dot, omega, rho, v1, v2, v3 }
+        let v2 = omega * omega.dot(&rho) - rho * oo;
+        let v3 = v1 * -oo;
+        // For the Jacobian only (the cheap steps leave these unused).
+        let s = b3.dot(&f1);
+        let b3_dot = (f1 - b3 * s) * n_inv;
+        let (m, p) = (c_norm * n_inv, b2.dot(&f1) * n_inv);
+        FrameParts { f1, n, s, k, m, p, yaw, oo, b1, b2, b3, b3_dot, omega, rho, v1, v2, v3 }
     }
 
     /// R_d, Ω_d (body) and the offset terms.
@@ -614,7 +632,7 @@ impl FrameParts {
         Frame {
             rot: Matrix3::from_columns(&[b1, b2, b3]),
             omega: Vector3::new(b1.dot(&omega), b2.dot(&omega), b3.dot(&omega)),
-            w: [self.v2, self.v3, omega.cross(&self.v3)],
+            w: [self.v2, self.v3, self.v2 * -self.oo],
         }
     }
 
@@ -1470,6 +1488,66 @@ mod tests {
                 assert!(e2 <= 0.3 * e1 || e1 <= floor, "column {j}: FD errors {e1:e} (h) and {e2:e} (h/2) for |col| {:e}", col.norm());
             }
         });
+    }
+
+    #[test]
+    fn cheap_frame_is_the_definitions_frame() {
+        // `FrameParts::at` takes a short-latency route (b2 from F × b1d, the powers of ω× by
+        // identities); here it is compared with the definitions of `frame`, written out as
+        // they read, at the zero-offset y and at y moved by up to 30 % (the iterates the
+        // solvers visit lie between).
+        use rand::{rngs::StdRng, Rng, SeedableRng};
+        let mut rng = StdRng::seed_from_u64(16);
+        let mut checked = 0;
+        random_cases(400, |p, d, b1d, r| {
+            let c = offset_free_y(p, d, &LoadSide::new(p, d));
+            for trial in 0..4 {
+                let y = if trial == 0 {
+                    c
+                } else {
+                    c + Vector6::from_fn(|i, _| rng.random_range(-0.3..0.3) * c.fixed_rows::<3>(i / 3 * 3).norm())
+                };
+                let (f0, f1) = (Vector3::new(y[0], y[1], y[2]), Vector3::new(y[3], y[4], y[5]));
+                let n = f0.norm();
+                let b3 = f0 / n;
+                let b3_dot = (f1 - b3 * b3.dot(&f1)) / n;
+                let k = b3.dot(b1d);
+                let u = b1d - b3 * k;
+                let m = u.norm();
+                let b1 = u / m;
+                let b2 = b3.cross(&b1);
+                let yaw = -k * b2.dot(&b3_dot) / m;
+                let omega = b3.cross(&b3_dot) + b3 * yaw;
+                let rho = Matrix3::from_columns(&[b1, b2, b3]) * r;
+                let w2 = omega.cross(&omega.cross(&rho));
+                let w = [w2, omega.cross(&w2), omega.cross(&omega.cross(&w2))];
+                let parts = FrameParts::at(&y, b1d, r);
+                let fr = parts.frame();
+                // Both sides build unit vectors in ≤ FRAME_OPS + 10 operations; the cancellation
+                // in u (or in F × b1d) scales their error by 1/m = 1/‖b3 × b1d‖. ω's error is
+                // that, relative to |ḃ3| + |yaw| (its two terms); each power of ω× adds a
+                // cross (6 ops, two sides) and carries the relative error once more.
+                let rel = rounding_bound(FRAME_OPS + 10.0, 1.0, 2.0) / m;
+                let big_w = b3_dot.norm() + yaw.abs();
+                let tol_rot = rel;
+                let tol_omega = rel * big_w;
+                assert!(
+                    (fr.rot - Matrix3::from_columns(&[b1, b2, b3])).amax() <= tol_rot,
+                    "R_d: {:e}",
+                    (fr.rot - Matrix3::from_columns(&[b1, b2, b3])).amax()
+                );
+                assert!((parts.omega - omega).amax() <= tol_omega, "ω: {:e} (bound {tol_omega:e})", (parts.omega - omega).amax());
+                assert!((parts.b3_dot - b3_dot).amax() <= rel * b3_dot.norm().max(f64::MIN_POSITIVE));
+                assert!((parts.m - m).abs() <= rel * m && (parts.yaw - yaw).abs() <= rel * big_w);
+                for (j, (a, b)) in fr.w.iter().zip(&w).enumerate() {
+                    let order = (j + 2) as f64;
+                    let tol = order * (rel + rounding_bound(6.0 * order, 1.0, 2.0)) * big_w.powi(j as i32 + 2) * r.norm();
+                    assert!((a - b).amax() <= tol, "w{}: {:e} (bound {tol:e})", j + 2, (a - b).amax());
+                }
+                checked += 1;
+            }
+        });
+        assert_eq!(checked, 1600);
     }
 
     #[test]

@@ -107,6 +107,7 @@ struct Parts {
     b2: V,
     b3: V,
     omega: V,
+    oo: f64,
     v2: V,
     v3: V,
 }
@@ -114,24 +115,21 @@ struct Parts {
 #[target_feature(enable = "avx2")]
 #[inline]
 fn at(f0: V, f1: V, b1d: V, r: &[V; 3]) -> Parts {
-    let n = dot(f0, f0).sqrt();
-    let n_inv = splat(n.recip());
-    let b3 = mul(f0, n_inv);
-    let s = dot(b3, f1);
-    let b3_dot = mul(sub(f1, mul(b3, splat(s))), n_inv);
+    let n_inv = dot(f0, f0).sqrt().recip();
+    let b3 = mul(f0, splat(n_inv));
+    let c = cross(f0, b1d);
+    let c_inv = dot(c, c).sqrt().recip();
+    let b2 = mul(c, splat(c_inv));
+    let b1 = cross(b2, b3);
     let k = dot(b3, b1d);
-    let u = sub(b1d, mul(b3, splat(k)));
-    let m_inv = dot(u, u).sqrt().recip();
-    let b1 = mul(u, splat(m_inv));
-    let b2 = cross(b3, b1);
-    let p = dot(b2, b3_dot);
-    let yaw = -k * p * m_inv;
-    let omega = add(cross(b3, b3_dot), mul(b3, splat(yaw)));
+    let yaw = -(k * dot(b2, f1)) * c_inv;
+    let omega = add(mul(cross(b3, f1), splat(n_inv)), mul(b3, splat(yaw)));
     let rho = add(add(mul(b1, r[0]), mul(b2, r[1])), mul(b3, r[2]));
+    let oo = dot(omega, omega);
     let v1 = cross(omega, rho);
-    let v2 = cross(omega, v1);
-    let v3 = cross(omega, v2);
-    Parts { b1, b2, b3, omega, v2, v3 }
+    let v2 = sub(mul(omega, splat(dot(omega, rho))), mul(rho, splat(oo)));
+    let v3 = mul(v1, splat(-oo));
+    Parts { b1, b2, b3, omega, oo, v2, v3 }
 }
 
 /// [`super::solve_y`] without the record (`RECORD = false`), its cheap steps on AVX2
@@ -164,7 +162,7 @@ pub(super) fn solve_y(
                 let frame = Frame {
                     rot: Matrix3::from_columns(&[b1, b2, b3]),
                     omega: Vector3::new(dot(fr.b1, fr.omega), dot(fr.b2, fr.omega), dot(fr.b3, fr.omega)),
-                    w: [store(fr.v2), store(fr.v3), store(cross(fr.omega, fr.v3))],
+                    w: [store(fr.v2), store(fr.v3), store(mul(fr.v2, splat(-fr.oo)))],
                 };
                 return Some((frame, info));
             }

@@ -425,3 +425,39 @@ def test_reset_refuses_unknown_options(options):
             env.reset(seed=0, options=options)
         env.reset(seed=0, options={})           # empty options: the default start
         env.reset(seed=0, options=None)
+
+
+class _DerivativesOnly:
+    """A user trajectory with derivatives(t) and nothing else (no position)."""
+
+    def __init__(self, inner):
+        self.inner = inner
+
+    def derivatives(self, t):
+        return self.inner.derivatives(t)
+
+
+@pytest.mark.parametrize("initial_state", ["hover", "reference"])
+@pytest.mark.parametrize("form", ["callable", "derivatives_only"])
+def test_python_trajectories_of_every_accepted_form_run_as_the_native_one(form, initial_state):
+    """The controllers take a plain callable f(t) -> (7, 3) or an object with derivatives(t)
+    as a trajectory; the envs take the same and give exactly the native circle's rollouts
+    (the same numbers reach the same maths), single and vector, and render."""
+    circle = oq.Circle(3.0, 0.3)
+    traj = circle.derivatives if form == "callable" else _DerivativesOnly(circle)
+    kw = dict(max_episode_steps=20, initial_state=initial_state)
+    for make in (lambda t: OffsetQuadLoadVectorEnv(num_envs=3, trajectory=t, **kw),
+                 lambda t: gym.vector.SyncVectorEnv([lambda: OffsetQuadLoadEnv(trajectory=t, **kw)
+                                                     for _ in range(3)])):
+        step_vector_envs(make(traj), make(circle), 3, 30, seeds=(5, 6))
+    env = OffsetQuadLoadEnv(trajectory=traj, render_mode="rgb_array", **kw)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.std() > 1.0
+
+
+@pytest.mark.parametrize("initial_state", ["hover", "paper"])
+def test_a_python_trajectory_of_the_wrong_shape_is_named_when_the_env_is_built(initial_state):
+    for make in (OffsetQuadLoadEnv, lambda **kw: OffsetQuadLoadVectorEnv(num_envs=2, **kw)):
+        with pytest.raises(ValueError, match=r"trajectory\.derivatives\(t\) must return shape \(7, 3\).*got shape \(3,\)"):
+            make(trajectory=lambda t: np.zeros(3), initial_state=initial_state)

@@ -157,6 +157,27 @@ def check_start(name: str, value: Any) -> np.ndarray:
     return _core.check_state(a, STATE_TOL)
 
 
+def trajectory_derivatives(trajectory: Any, t: float) -> np.ndarray:
+    """``[x_L^d, ..., x_L^d^(6)]`` (7, 3) at ``t`` of any trajectory the controllers take: an
+    offsetquad trajectory, an object with ``derivatives(t)``, or a callable ``f(t)``."""
+    f = trajectory.derivatives if hasattr(trajectory, "derivatives") else trajectory
+    d = np.asarray(f(float(t)), dtype=float)
+    if d.shape != (7, 3):
+        raise ValueError(f"trajectory.derivatives(t) must return shape (7, 3) (x_L^d and its "
+                         f"derivatives to order 6), got shape {d.shape} at t = {t}")
+    return d
+
+
+def trajectory_position(trajectory: Any, t: Union[float, np.ndarray]) -> np.ndarray:
+    """x_L^d at ``t`` (a time: (3,); an array of times: (n, 3)), of any trajectory
+    :func:`trajectory_derivatives` takes (its own ``position`` when it has one)."""
+    if hasattr(trajectory, "position"):
+        return np.asarray(trajectory.position(t), dtype=float)
+    if np.ndim(t) == 0:
+        return trajectory_derivatives(trajectory, float(t))[0]
+    return np.array([trajectory_derivatives(trajectory, float(ti))[0] for ti in np.ravel(t)])
+
+
 def _rotation(axis: np.ndarray, angle: float) -> np.ndarray:
     """Rodrigues: rotation by ``angle`` (rad) about the unit ``axis``."""
     k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
@@ -245,6 +266,8 @@ class EnvCore:
         self.randomize = check_randomize(randomize, rotors, wind, sensing)
         self.check_draw_ends()          # fail early on a range whose ends give a bad plant
         self.make_controller()          # fail early on a bad variant/gains
+        if not isinstance(self.trajectory, _core.Trajectory):
+            trajectory_derivatives(self.trajectory, 0.0)  # fail early on a Python one's shape
         self.action_space = spaces.Box(-1.0, 1.0, (ACT_DIM,), np.float32)
         self.observation_space = spaces.Box(-OBS_HIGH, OBS_HIGH, (OBS_DIM,), np.float32)
 
@@ -267,7 +290,7 @@ class EnvCore:
         npos, nvel, ncable, natt = self.init_noise
         dx = rng.uniform(-npos, npos, size=3)
         if self.initial_state == "hover":
-            return _core.hover_state(self.p, self.trajectory.position(0.0) + dx, 0.0)
+            return _core.hover_state(self.p, trajectory_position(self.trajectory, 0.0) + dx, 0.0)
         try:
             ref = ctrl.reference(0.0)
         except ValueError as e:
@@ -469,7 +492,7 @@ class EnvCore:
 
     def reference(self, times: np.ndarray) -> np.ndarray:
         """Desired load position, velocity, acceleration at each time: (N, 3, 3)."""
-        return np.stack([np.asarray(self.trajectory.derivatives(float(t)))[:3] for t in times])
+        return np.stack([trajectory_derivatives(self.trajectory, t)[:3] for t in times])
 
     def observe(self, states: np.ndarray, times: np.ndarray) -> np.ndarray:
         return self.observe_reference(states, self.reference(times))
@@ -734,8 +757,8 @@ class OffsetQuadLoadEnv(gym.Env):
 
         x_l, x_q, R = system_geometry(self.core.p, self.state[None])
         if self._renderer is None:
-            path = np.asarray(self.core.trajectory.position(
-                np.linspace(0.0, self.core.dt * self.core.max_episode_steps, 200)))
+            path = trajectory_position(self.core.trajectory,
+                                       np.linspace(0.0, self.core.dt * self.core.max_episode_steps, 200))
             pts = np.vstack([path, x_l, x_q])
             lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
             self._renderer = FrameRenderer(self.core.p, list(zip(lo, hi)), desired=path, blit=True,

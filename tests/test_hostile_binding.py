@@ -485,3 +485,19 @@ def test_a_bad_moment_entry_of_a_batch_is_named_by_row_and_component(call):
            "tension": lambda: oq.tension(p, x, 5.6, m)}[call]
     with pytest.raises(ValueError, match=r"^moment\[5\]\[1\] must be finite, got NaN"):
         run()
+
+
+@pytest.mark.parametrize("field", ["params", "controllers", "initial_states"])
+@pytest.mark.parametrize("empty", ["list", "array"])
+def test_simulate_many_refuses_no_systems_naming_the_field(field, empty):
+    """No entries in any of simulate_many's per-system arguments is refused by name, for an
+    empty list and an empty array alike (an empty (0, 24) array was called "an empty list")."""
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
+    args = {"params": p, "controllers": c, "initial_states": oq.paper_initial_state()}
+    args[field] = [] if empty == "list" or field != "initial_states" else np.zeros((0, 24))
+    want = rf"^{field} must be one or N entries, got 0 entries"
+    if field == "initial_states" and empty == "list":     # [] reads as an array of shape (0,)
+        want = r"^initial_states must have shape \(24,\) or \(N, 24\), got shape \(0,\)"
+    with pytest.raises(ValueError, match=want):
+        oq.simulate_many(args["params"], args["controllers"], args["initial_states"], 0.1, 1e-3)

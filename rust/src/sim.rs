@@ -619,8 +619,6 @@ pub fn run_into<C: Controller + ?Sized>(
     Ok(())
 }
 
-/// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call and the
-/// memory of all its records together; returns `(N, steps per run)`.
 /// An error of the controller at sample `k` (time `t`). After the first sample the run has
 /// computed something, so it stops as a failed run ([`Error::Diverged`]: it says when, and
 /// the caller keeps the record); at the first sample nothing has run, and the controller's
@@ -632,11 +630,13 @@ fn stopped(e: Error, t: f64, k: usize) -> Error {
     }
 }
 
+/// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call and the
+/// memory of all its records together; returns `(N, steps per run)`.
 pub(crate) fn check_many(plants: usize, ctrls: usize, x0: usize, opts: &SimOptions) -> Result<(usize, usize)> {
     let n = plants.max(ctrls).max(x0);
     for (name, len) in [("params", plants), ("controllers", ctrls), ("initial_states", x0)] {
         if len == 0 {
-            return Err(Error::invalid(name, "an empty list", "one or N entries"));
+            return Err(Error::invalid(name, "0 entries (an empty list or array)", "one or N entries"));
         }
         if len != 1 && len != n {
             return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per system)")));

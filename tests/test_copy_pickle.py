@@ -191,3 +191,43 @@ def test_reading_a_batch_while_another_thread_steps_it_is_a_clear_error():
     t.join()
     for e in seen:
         assert type(e) is ValueError and "is being written by another call (another Python thread)" in str(e), repr(e)
+
+
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "set_states"])
+def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_its_rows(how):
+    """All rows of the batch start equal, so after every whole step they are equal. A copy
+    (copy.copy, copy.deepcopy) or a set_states from one thread while another steps the batch
+    either waits for no step and is refused with the Batch's ValueError, or sees (writes)
+    whole rows: never a snapshot half stepped, and never rows written under a running step."""
+    import threading
+    import time
+
+    n = 20000
+    b = oq.Batch(P, np.tile(S, (n, 1)), threads=1)
+    f0, stop, done, refused = P.total_mass * P.gravity, threading.Event(), [], []
+
+    def stepper():
+        for _ in range(60):
+            b.step(f0 * 1.01, np.zeros(3), 1e-4)
+            time.sleep(0.002)                # a gap between steps, for a copy to go through
+        stop.set()
+
+    t = threading.Thread(target=stepper)
+    t.start()
+    while not stop.is_set():
+        try:
+            if how == "set_states":
+                b.set_states(np.tile(S, (n, 1)))
+                rows = None
+            else:
+                rows = (copy.copy if how == "copy" else copy.deepcopy)(b).states
+        except ValueError as e:
+            assert str(e).startswith("the Batch is in use by another call (another Python thread)"), e
+            refused.append(e)
+            continue
+        if rows is not None:
+            assert (rows == rows[0]).all(), "a copy holds rows of two different steps"
+        done.append(how)
+    t.join()
+    assert (b.states == b.states[0]).all(), "the batch's rows were written by two calls at once"
+    assert done, "no copy or set_states went through between the steps"

@@ -247,6 +247,8 @@ OVERRIDES = {
     "step_external": {"states": S, "thrust": np.array([5.7]), "moment": np.zeros((1, 3)), "wind": Z3,
                       "external": np.zeros(9), "drag": core.Drag(quad_linear=0.1)},
     "ExternalBatch": {"n": 2},
+    "rows_copy": {"rows": S[None].copy()},
+    "set_rows": {"rows": np.zeros((1, 24)), "new": S[None].copy()},
     # issue 15
     "ControllerBatch": {"n": 2},
     "EnvStepper": {"dt": 0.01, "substeps": 2, "f_hover": 5.7, "m_trim": Z3, "max_thrust": 17.0,

@@ -44,7 +44,7 @@ __all__ = [
     "energy", "quad_position", "quad_velocity", "linear_momentum", "angular_momentum", "hover_state",
     "paper_initial_state", "check_state", "Gains", "Trajectory", "Circle", "Hover",
     "Lissajous", "Controller", "OffsetController", "ZeroOffsetController", "LoadAttitudeController", "QuadAttitudeController",
-    "simulate", "simulate_many", "step_inplace", "as_real", "as_int",
+    "simulate", "simulate_many", "step_inplace", "rows_copy", "set_rows", "as_real", "as_int",
     "DIAGNOSTIC_FIELDS",
     "MinSnap",
     "linearize", "step_jacobian", "closed_loop_jacobian", "closed_loop_eigenvalues", "floquet",
@@ -495,6 +495,17 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
 
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """
+
+def rows_copy(rows: NDArray[np.float64]) -> NDArray[np.float64]:
+    """A copy of a batch's float64 ``rows`` (N, 24), taken under the same borrow as a step of
+    them: while another Python thread steps them it raises ValueError ("the Batch is in use by
+    another call") instead of copying rows half stepped. Used by ``Batch``'s copies."""
+
+def set_rows(rows: NDArray[np.float64], new: NDArray[np.float64]) -> None:
+    """``rows[...] = new`` for a batch's float64 rows (N, 24) and a float64 ``new`` of that
+    shape, under the same borrow as a step of them: while another Python thread steps them it
+    raises ValueError ("the Batch is in use by another call") and writes nothing. Used by
+    ``Batch.set_states``."""
 
 def as_real(name: str, x: float) -> float:
     """The conversion layer's check of a real number, for the Python layer: ``x`` as a float.

@@ -295,8 +295,12 @@ class Batch:
         return self._state()
 
     def _state(self) -> dict:
+        # The states copied under the step's borrow (never rows half stepped by another
+        # thread); the scratch's contents are never read, so a copy gets a fresh one.
         state = self.__dict__.copy()
         del state["_view"]
+        state["_states"] = _core.rows_copy(self._states)
+        state["_scratch"] = np.empty_like(self._states)
         return state
 
     def __setstate__(self, state: dict) -> None:
@@ -375,9 +379,10 @@ class Batch:
         new = real_array("states", states)
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")
+        new = np.array(new, order="C") if np.shares_memory(new, self._states) else np.ascontiguousarray(new)
         _core.derivative(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],
-                         np.ascontiguousarray(new), 0.0, np.zeros(3))
-        self._states[...] = new
+                         new, 0.0, np.zeros(3))
+        _core.set_rows(self._states, new)     # refused while another thread steps the batch
 
     def _shared_params(self):
         if isinstance(self._params, _core.Params):

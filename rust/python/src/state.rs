@@ -235,6 +235,38 @@ pub fn rows_mut<'a>(rw: &'a mut numpy::PyReadwriteArray2<'_, f64>, name: &str) -
     rw.as_slice_mut().map_err(|_| refuse())
 }
 
+/// The numpy crate's borrow of a batch's own `rows` for `what` (reading or writing): taken
+/// while a step of it runs on another Python thread (the step holds its rows' borrow with the
+/// GIL released), it is refused with the Batch's message instead of reading or writing rows
+/// that are being written.
+fn batch_in_use(what: &str) -> crate::errors::Fail {
+    value_error(format!(
+        "the Batch is in use by another call (another Python thread): {what} waits for no step; a Batch steps one call at a time, give each thread its own"
+    ))
+}
+
+#[doc = pydoc!(rows_copy)]
+#[pyfunction]
+pub fn rows_copy<'py>(py: Python<'py>, rows: &Any<'py>) -> PyResult<Arr2<'py>> {
+    let rows = rows_arg(rows, "rows")?;
+    let r = rows.try_readonly().map_err(|_| batch_in_use("a copy"))?;
+    Ok(numpy::PyArray2::from_array(py, &r.as_array()))
+}
+
+#[doc = pydoc!(set_rows)]
+#[pyfunction]
+pub fn set_rows(rows: &Any, new: &Any) -> PyResult<()> {
+    let rows = rows_arg(rows, "rows")?;
+    let new = rows_arg(new, "states")?;
+    let mut w = rows.try_readwrite().map_err(|_| batch_in_use("set_states"))?;
+    let r = new.try_readonly().map_err(|_| batch_in_use("set_states"))?;
+    if r.shape() != w.shape() {
+        return Err(bad_shape(&format!("states must have shape ({}, 24)", w.shape()[0]), r.shape()));
+    }
+    w.as_array_mut().assign(&r.as_array());
+    Ok(())
+}
+
 #[doc = pydoc!(step_inplace)]
 #[pyfunction]
 #[pyo3(signature = (params, states, thrust, moment, dt, threads=None, scratch=None))]
@@ -275,6 +307,6 @@ pub fn step_inplace<'py>(
 /// The functions of one state or a batch.
 pub(crate) fn register(m: &Bound<'_, PyModule>) -> pyo3::PyResult<()> {
     add_functions!(m, derivative, step, tension, energy, quad_position, quad_velocity, linear_momentum);
-    add_functions!(m, angular_momentum, hover_state, paper_initial_state, check_state, step_inplace);
+    add_functions!(m, angular_momentum, hover_state, paper_initial_state, check_state, step_inplace, rows_copy, set_rows);
     Ok(())
 }

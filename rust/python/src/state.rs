@@ -261,7 +261,7 @@ pub fn set_rows(rows: &Any, new: &Any) -> PyResult<()> {
     let mut w = rows.try_readwrite().map_err(|_| batch_in_use("set_states"))?;
     let r = new.try_readonly().map_err(|_| batch_in_use("set_states"))?;
     if r.shape() != w.shape() {
-        return Err(bad_shape(&format!("states must have shape ({}, 24)", w.shape()[0]), r.shape()));
+        return Err(bad_shape(format!("states must have shape ({}, 24)", w.shape()[0]), r.shape()));
     }
     w.as_array_mut().assign(&r.as_array());
     Ok(())

@@ -115,3 +115,42 @@ def test_exact_variant_refuses_non_periodic_references_with_a_clear_error():
     b = oq.OffsetController(p, oq.Circle(3.0, 0.3), variant="exact")
     s = oq.paper_initial_state()
     np.testing.assert_allclose(a.compute(0.0, s)[1], b.compute(0.0, s)[1], atol=1e-12)
+
+
+class _Periodic:
+    """A periodic Python reference whose derivatives are `make(t)` (7, 3)."""
+    period = 10.0
+
+    def __init__(self, make):
+        self.make = make
+
+    def derivatives(self, t):
+        return self.make(t)
+
+
+def _free_fall(t):
+    d = np.zeros((7, 3))
+    d[0] = [np.cos(2 * np.pi * t / 10), 0.0, 1.0]
+    d[2] = [0.0, 0.0, -9.81]          # ẍ_L + g e3 = 0: the cable direction is undefined
+    return d
+
+
+def _not_finite(t):
+    d = np.zeros((7, 3))
+    d[3, 1] = np.nan
+    return d
+
+
+@pytest.mark.parametrize("make,cause", [
+    (_free_fall, r"free fall: the load's ẍ_L\^d \+ g e3 = \[0, 0, 0\]"),
+    (_not_finite, r"the trajectory's derivative x_L\^\(3\) = \[0, NaN, 0\] is not finite"),
+])
+def test_exact_variant_refuses_a_reference_the_map_cannot_start_from_with_its_cause(make, cause):
+    """The exact map starts from the §1 map at each sample: where that is refused, building
+    the exact variant says so with the §1 refusal's cause (as the paper variant's compute
+    does), not a wrong cause or a debug dump of NaN vectors."""
+    p, traj = oq.Params.paper(), _Periodic(make)
+    with pytest.raises(ValueError, match=r"^the flat reference at t = 0 must be defined, got none: " + cause):
+        oq.OffsetController(p, traj, variant="exact")
+    with pytest.raises(ValueError, match=r"must be defined, got none: " + cause):
+        oq.OffsetController(p, traj, variant="paper").compute(0.0, oq.paper_initial_state())

@@ -157,15 +157,25 @@ impl Sample {
     fn at(p: &Params, traj: &dyn Trajectory, t: f64) -> Result<Sample> {
         let d = traj.derivatives(t);
         let b1d = traj.yaw_direction(t);
-        check_sample(t, &d, &b1d)?;
+        // The §1 map starts the solve: where it is refused (non-finite derivatives or heading,
+        // free fall, b1d parallel to the thrust, ...) its refusal names the cause.
+        let start = flat_reference(p, &d, &b1d, false);
+        if !start.is_finite() {
+            return Err(crate::control::refusal::refused_reference(p, traj, t, &start));
+        }
         let (_, g) = load_side(p, &[d[0], d[1], d[2], d[3], d[4]]);
-        let b3_0 = flat_reference(p, &d, &b1d, false).rot_d.column(2).into_owned();
+        let b3_0 = start.rot_d.column(2).into_owned();
         let e_a = b3_0.cross(&b1d);
-        if !(e_a.norm() > 1e-6 && g.norm() > 0.0 && b3_0.iter().all(|x| x.is_finite())) {
+        if !(e_a.norm() > 1e-6 && g.norm() > 0.0) {
             return Err(Error::invalid(
                 "trajectory",
-                format!("b3 = {b3_0:?}, b1d = {b1d:?} at t = {t} s"),
-                "a reference with finite thrust and b3 not parallel to the heading b1d",
+                format!(
+                    "b3 = {}, b1d = {} (‖b3 × b1d‖ = {:e}) at t = {t} s",
+                    crate::error::fmt_vec(b3_0.as_slice()),
+                    crate::error::fmt_vec(b1d.as_slice()),
+                    e_a.norm()
+                ),
+                "a reference whose thrust direction b3 (the §1 map's) is not parallel to the heading b1d (‖b3 × b1d‖ > 1e-6)",
             ));
         }
         let e_a = e_a.normalize();

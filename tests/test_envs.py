@@ -4,6 +4,7 @@ environment = N single environments step for step."""
 
 from __future__ import annotations
 
+import re
 import warnings
 
 import gymnasium as gym  # noqa: E402  (a declared test extra)
@@ -461,3 +462,41 @@ def test_a_python_trajectory_of_the_wrong_shape_is_named_when_the_env_is_built(i
     for make in (OffsetQuadLoadEnv, lambda **kw: OffsetQuadLoadVectorEnv(num_envs=2, **kw)):
         with pytest.raises(ValueError, match=r"trajectory\.derivatives\(t\) must return shape \(7, 3\).*got shape \(3,\)"):
             make(trajectory=lambda t: np.zeros(3), initial_state=initial_state)
+
+
+def _nan_after(t0):
+    circle = oq.Circle(3.0, 0.3)
+
+    def f(t):
+        d = np.array(circle.derivatives(t))
+        if t > t0:
+            d[0, 0] = np.nan
+        return d
+    return f
+
+
+@pytest.mark.parametrize("kw", [{}, {"drag": oq.Drag(quad_linear=0.1)}])
+def test_a_trajectory_turning_non_finite_ends_as_a_refused_reference_with_its_cause(kw):
+    """The trajectory's derivatives turn NaN after t = 0.05 s while the state stays finite: the
+    episode ends as "reference_refused" (not "non_finite": the state is finite), on the step
+    whose observation needs the NaN reference, with the cause in info["refusal"]; single env
+    and vector env (its native stepper, and the Python path a vehicle effect takes) alike."""
+    cause = r"^the flat reference at t = 0\.06\d* must be defined, got none: the trajectory's derivative x_L\^\(0\) = \[NaN"
+    single = OffsetQuadLoadEnv(trajectory=_nan_after(0.05), initial_state="paper", **kw)
+    single.reset(seed=0)
+    for _ in range(10):
+        _, _, term, _, info = single.step(np.zeros(4, np.float32))
+        if term:
+            break
+    assert term and info["termination"] == "reference_refused" and np.isfinite(single.state).all()
+    assert re.match(cause, info["refusal"]), info["refusal"]
+    if kw:
+        return                                   # the vector env takes no vehicle effects
+    vec = OffsetQuadLoadVectorEnv(num_envs=2, trajectory=_nan_after(0.05), initial_state="paper")
+    vec.reset(seed=0)
+    for _ in range(10):
+        _, _, term, _, info = vec.step(np.zeros((2, 4), np.float32))
+        if term.any():
+            break
+    assert term.all() and list(info["termination"]) == ["reference_refused"] * 2
+    assert all(re.match(cause, m) for m in info["refusal"]), info["refusal"]

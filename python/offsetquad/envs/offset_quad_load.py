@@ -514,8 +514,9 @@ class EnvCore:
         err = np.linalg.norm(obs[:, 0:3].astype(float), axis=1)
         a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
         reward = np.exp(-err / self.reward_scale) - self.action_cost * np.sum(a * a, axis=1) / 4.0
-        refused = np.zeros(len(err), bool) if refused is None else refused & failed
-        causes = {"non_finite": (failed & ~refused) | ~np.isfinite(obs).all(axis=1),
+        bad_obs = ~np.isfinite(obs).all(axis=1)
+        refused = np.zeros(len(err), bool) if refused is None else refused & (failed | bad_obs)
+        causes = {"non_finite": (failed | bad_obs) & ~refused,
                   "reference_refused": refused,
                   "distance": err > self.max_position_error,
                   "tilt": states[:, 20] < self.cos_max_tilt,                # R[2, 2] = b3 · e3
@@ -526,6 +527,26 @@ class EnvCore:
         terminated = reason != ""
         reward = np.where(terminated, reward - self.crash_penalty, reward)
         return reward, terminated, reason
+
+    def trajectory_refusals(self, obs: np.ndarray, states: np.ndarray, failed: np.ndarray,
+                            times: np.ndarray, refusal: np.ndarray) -> np.ndarray:
+        """``refusal`` (N,) with a message for each row whose step went through to a finite
+        state but whose observation is not finite: the trajectory's reference at the row's time
+        (``times``) is not (its derivatives turned non-finite), which the controller refuses at
+        its next step; the message is that refusal (a zero-offset map of the trajectory names
+        the same cause)."""
+        rows = np.flatnonzero(~np.isfinite(obs).all(axis=1) & np.isfinite(states).all(axis=1)
+                              & ~failed & (refusal == ""))
+        if len(rows) == 0:
+            return refusal
+        refusal, probe = refusal.copy(), _core.ZeroOffsetController(self.p, self.trajectory)
+        for i in rows:
+            try:
+                probe.reference(float(times[i]))
+                refusal[i] = f"the trajectory's reference at t = {float(times[i])} is not finite"
+            except ValueError as exc:
+                refusal[i] = str(exc)
+        return refusal
 
     def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
                 plants: Optional[List[_core.Params]] = None) -> np.ndarray:
@@ -725,6 +746,7 @@ class OffsetQuadLoadEnv(gym.Env):
             self.rotor_thrust = rotor
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
+        refusal = c.trajectory_refusals(obs, s1, failed, np.array([self.t]), refusal)
         tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension, refusal != "")
         if c.sensing is not None:       # the controller and the agent see the sensed state

@@ -99,6 +99,9 @@ ENTRY = {
                        "threads": ("int", "threads"), "restitution": ("real", "restitution")}),
     "step_inplace": (lambda **k: _core.step_inplace(states=S[None].copy(), **k), dict(params=P, thrust=5.0, moment=Z3, dt=1e-3),
                      {"thrust": ("real", "thrust"), "moment": ("vec", "moment"), "dt": ("real", "dt"), "threads": ("int", "threads")}),
+    # Batch's own rows (float64 (N, 24) arrays it made), no user argument.
+    "rows_copy": (lambda **k: _core.rows_copy(S[None].copy()), {}, {}),
+    "set_rows": (lambda **k: _core.set_rows(np.zeros((1, 24)), S[None].copy()), {}, {}),
     "as_real": (_core.as_real, dict(name="the_value", x=1.0), {"x": ("real", "the_value")}),
     "as_int": (_core.as_int, dict(name="the_count", x=3), {"x": ("int", "the_count")}),
     "Params": (_core.Params, dict(quad_mass=0.5, load_mass=0.1, inertia=[1e-3, 1e-3, 2e-3], cable_length=1.0,

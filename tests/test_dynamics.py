@@ -278,3 +278,45 @@ def test_state_packs_checks_and_projects():
         oq.state("abc", (0, 0, 0), (0, 0, -1), (0, 0, 0), R, (0, 0, 0))
     batch = oq.unpack(np.stack([s, s2]))
     assert batch.R.shape == (2, 3, 3)
+
+
+def _blowups():
+    """(state, dt, moment) whose RK4 step takes R far from SO(3), to a matrix with no
+    rotation near it (the new-user trial's cases): a step far too long, a huge moment, a
+    huge spin."""
+    p = oq.Params.paper()
+    s = oq.hover_state(p)
+    spin = s.copy()
+    spin[21:24] = [1e4, 1e4, 0.0]
+    return [(s, 10.0, [0.1, 0.0, 0.0]), (s, 0.01, [1e5, 1e5, 0.0]), (spin, 0.01, [0.0, 0.0, 0.0]),
+            (s, 1e3, [1e5, 0.0, 0.0])]
+
+
+@pytest.mark.parametrize("case", range(4))
+@pytest.mark.parametrize("entry", ["step", "step_batch", "Batch", "hybrid_step", "step_external", "step_slack",
+                                   "Batch_drag"])
+def test_no_step_returns_a_finite_state_off_the_manifold(entry, case):
+    """Every step either refuses (a ValueError saying the step overflowed or left SO(3)) or
+    returns a state on the manifold: never a finite R that is no rotation (which the next
+    call would refuse as input, far from the step that made it)."""
+    p = oq.Params.paper()
+    x, dt, m = _blowups()[case]
+    run = {"step": lambda: oq.step(p, x, 5.0, m, dt),
+           "step_batch": lambda: oq.step(p, np.stack([x] * 9), 5.0, m, dt)[8],
+           "Batch": lambda: oq.Batch(p, np.stack([x] * 9)).step(5.0, m, dt)[8].copy(),
+           "Batch_drag": lambda: oq.Batch(p, np.stack([x] * 3), drag=oq.Drag(quad_linear=0.1)).step(5.0, m, dt)[2].copy(),
+           "hybrid_step": lambda: np.asarray(oq.hybrid_step(p, x, "taut", 5.0, m, dt)[0]),
+           "step_external": lambda: oq._core.step_external(p, x, 5.0, m, dt, oq.Drag(quad_linear=0.1)),
+           "step_slack": lambda: oq.step_slack(p, oq.to_slack(p, x), 5.0, m, dt)}[entry]
+    try:
+        y = run()
+    except ValueError as e:
+        assert "overflowed" in str(e), str(e)
+        return
+    y = np.asarray(y, dtype=float)
+    rot = y[12:21].reshape(3, 3)
+    assert np.isfinite(y).all()
+    # Projected by Newton-Schulz or the SVD polar factor: orthogonal to rounding.
+    assert np.abs(rot.T @ rot - np.eye(3)).max() <= ORTHO_TOL and np.linalg.det(rot) > 0
+    if entry != "step_slack":
+        assert abs(np.linalg.norm(y[6:9]) - 1.0) <= UNIT_NORM_TOL

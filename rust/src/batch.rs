@@ -153,7 +153,17 @@ fn check_output(field: &str, xs: &[f64], i: usize, batch: bool) -> Result<()> {
     } else {
         let at = if batch { format!("{field} of system {i}") } else { field.to_string() };
         // Named after the computation that overflowed (a derivative or a tension is no step).
-        Err(Error::invalid(at, "a non-finite result", format!("finite (the {field} overflowed: the inputs or the state are too large)")))
+        Err(Error::invalid(at, "a non-finite result", format!("finite ({})", failed_because(field))))
+    }
+}
+
+/// Why a step (or a derivative, a tension) gave a non-finite result: it overflowed, or (a
+/// step) its R had no rotation near it to project to ([`crate::state::TautState::project`]).
+pub(crate) fn failed_because(field: &str) -> String {
+    if field.starts_with("step") {
+        "the step overflowed or left SO(3): the inputs, the state or dt are too large".to_string()
+    } else {
+        format!("the {field} overflowed: the inputs or the state are too large")
     }
 }
 

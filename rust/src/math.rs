@@ -95,14 +95,23 @@ pub fn orthogonality_error(r: &Matrix3<f64>) -> f64 {
 /// Newton–Schulz iterations `R ← R (3I − RᵀR)/2` (quadratic convergence, no inverse).
 ///
 /// Meant for the integrator, where `r` is within ~1e-8 of SO(3); farther away (error
-/// above 0.1) it falls back to [`nearest_rotation`].
+/// above 0.1) it falls back to [`nearest_rotation`]. Where no rotation is near `r`
+/// (singular or not finite) the result is NaN, never a matrix that is no rotation: the
+/// callers' finite checks then refuse the step ([`far_rotation`]).
 #[inline]
 pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
     let (x, far) = reorthonormalize_lanes(r);
     if far {
-        return nearest_rotation(r).unwrap_or(x);
+        return far_rotation(r);
     }
     x
+}
+
+/// The rotation nearest to an `r` far from SO(3) ([`nearest_rotation`]), or NaN entries
+/// where there is none (singular or not finite `r`).
+#[cold]
+pub fn far_rotation<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
+    nearest_rotation(r).unwrap_or(Matrix3::from_element(c(f64::NAN)))
 }
 
 /// The most Newton–Schulz passes [`reorthonormalize_lanes`] makes: enough to reach the stop

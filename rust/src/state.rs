@@ -182,11 +182,15 @@ impl<T: SimdRealField + Copy> TautState<T> {
 
 impl<T: Real> TautState<T> {
     /// Projects back onto the manifold: `|q| = 1`, `ω·q = 0`, `R ∈ SO(3)` (polar factor).
+    /// An `R` with no rotation near it (singular or not finite: a step far too long for the
+    /// state's rates) has none to project to: its entries come back NaN, so that every
+    /// step's finite check refuses the step instead of passing on a matrix that is no
+    /// rotation (`a_step_whose_rotation_cannot_be_projected_is_refused`).
     #[inline(always)]
     pub fn project(&self) -> Self {
         let (y, far) = self.project_lanes();
         if far {
-            return TautState { rot: nearest_rotation(&self.rot).unwrap_or(y.rot), ..y };
+            return TautState { rot: crate::math::far_rotation(&self.rot), ..y };
         }
         y
     }
@@ -374,6 +378,28 @@ impl Systems {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_step_whose_rotation_cannot_be_projected_is_refused() {
+        // R far from SO(3) (error > 0.1): a nonsingular one goes to its polar factor (a
+        // rotation to rounding, det +1); a singular one (rank 2, as RK4 leaves R hat(Ω) for a
+        // huge spin) or one with a huge entry has no rotation near it and comes back NaN,
+        // never as the matrix it was (which no step's finite check would catch).
+        let base = TautState::paper_initial();
+        let far = Matrix3::new(2.0, 0.3, 0.0, -0.1, 0.5, 0.2, 0.0, 0.4, 3.0);
+        let y = TautState { rot: far, ..base }.project();
+        assert!(crate::math::orthogonality_error(&y.rot) <= crate::test_support::rounding_bound(12.0, 1.0, 8.0));
+        assert!(y.rot.determinant() > 0.0);
+        let omega = Vector3::new(1e4, 1e4, 0.0);
+        for bad in
+            [crate::math::hat(&omega) * 1e10, Matrix3::from_element(1e17), Matrix3::new(1e300, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0)]
+        {
+            let y = TautState { rot: bad, ..base }.project();
+            assert!(y.rot.iter().all(|x| x.is_nan()), "{bad} -> {}", y.rot);
+            assert!(!y.is_finite());
+            assert_eq!(crate::math::reorthonormalize(&bad).iter().filter(|x| x.is_nan()).count(), 9);
+        }
+    }
 
     #[test]
     fn the_flat_layout_round_trips_with_row_major_rotation() {

@@ -321,7 +321,7 @@ pub fn advance(
         return Err(Error::invalid(
             "state after the step",
             "a non-finite result",
-            "finite (the step overflowed: the inputs or the state are too large)",
+            "finite (the step overflowed or left SO(3): the inputs, the state or dt are too large)",
         ));
     }
     Ok(y)

@@ -83,7 +83,7 @@ pub fn step_external_many(plants: &[Params], states: &mut [f64], u: Held<'_>, dr
             return Err(Error::invalid(
                 if batch { format!("step of system {i}") } else { "step".to_string() },
                 "a non-finite result",
-                "finite (the step overflowed: the inputs (thrust, moment, wind, external, drag) or the state are too large)",
+                "finite (the step overflowed or left SO(3): the inputs (thrust, moment, wind, external, drag), the state or dt are too large)",
             ));
         }
         states[i * STATE_DIM..(i + 1) * STATE_DIM].copy_from_slice(&out);

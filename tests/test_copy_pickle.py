@@ -231,3 +231,21 @@ def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_it
     t.join()
     assert (b.states == b.states[0]).all(), "the batch's rows were written by two calls at once"
     assert done, "no copy or set_states went through between the steps"
+
+
+@pytest.mark.parametrize("kwargs", [{}, {"rotors": "quad"}, {"drag": "drag"}])
+def test_batch_time_is_the_sum_of_the_steps_taken(kwargs):
+    """batch.time is the sum of the steps taken, with or without vehicle effects (it stayed
+    0.0 without wind, drag or a disturbance); a refused step adds nothing; copies carry it."""
+    kw = {"rotors": {"rotors": oq.Rotors.quad_x(0.2, 5.0, 0.02, 0.0)}, "drag": {"drag": oq.Drag(quad_linear=0.1)}}
+    b = oq.Batch(P, np.tile(S, (3, 1)), **kw.get(next(iter(kwargs.values()), ""), {}))
+    assert b.time == 0.0
+    total = 0.0
+    for dt in (1e-3, 2e-3, 5e-4):
+        b.step(P.total_mass * P.gravity, np.zeros(3), dt)
+        total += dt
+    assert b.time == total
+    with pytest.raises(ValueError):
+        b.step(np.nan, np.zeros(3), 1e-3)
+    assert b.time == total
+    assert copy.deepcopy(b).time == total and copy.copy(b).time == total

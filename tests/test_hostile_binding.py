@@ -501,3 +501,46 @@ def test_simulate_many_refuses_no_systems_naming_the_field(field, empty):
         want = r"^initial_states must have shape \(24,\) or \(N, 24\), got shape \(0,\)"
     with pytest.raises(ValueError, match=want):
         oq.simulate_many(args["params"], args["controllers"], args["initial_states"], 0.1, 1e-3)
+
+
+@pytest.mark.parametrize("value", [5, None, "abc", np.zeros((7, 3))])
+def test_a_trajectory_whose_derivatives_is_not_a_method_is_named(value):
+    """`derivatives` is an attribute but not callable: a TypeError naming
+    trajectory.derivatives and what it is, when the controller is built (not a bare
+    "'int' object is not callable" at the first compute)."""
+
+    class A:
+        derivatives = value
+
+    with pytest.raises(TypeError, match=r"^trajectory\.derivatives must be a method derivatives\(t\) -> \(7, 3\), got "):
+        oq.OffsetController(oq.Params.paper(), A())
+
+
+@pytest.mark.parametrize("call", ["Batch", "set_states"])
+def test_batch_state_errors_name_the_batch_argument_and_row(call):
+    """A bad row of a Batch's states is named by the Batch's own argument (`initial_states[i]`
+    for the constructor, `states[i]` for set_states), not by its internal check's call
+    ("derivative of system i")."""
+    p = oq.Params.paper()
+    s = oq.hover_state(p)
+    name = "initial_states" if call == "Batch" else "states"
+    for row, (cols, value, want) in enumerate([(slice(0, 1), np.nan, r"\[0\]: state\[0\] must be finite, got NaN"),
+                                               (slice(6, 9), [0, 0, -2], r"\[1\]: q \(state\[6:9\]\) must be a unit vector"),
+                                               (slice(21, 24), 1e200, r"\[2\] must be a state small enough for a finite "
+                                                                      r"time derivative .*got max \|entry\| 1e\+200")]):
+        x = np.stack([s] * 3)
+        x[row, cols] = value
+        run = (lambda: oq.Batch(p, x)) if call == "Batch" else (lambda: oq.Batch(p, np.stack([s] * 3)).set_states(x))
+        with pytest.raises(ValueError, match="^" + name + want):
+            run()
+
+
+def test_packages_export_no_future_feature_names():
+    """`from __future__ import annotations` binds `annotations` in a module: the packages a
+    user tab-completes (`oq.`, `oq.envs.`) must not show it."""
+    import __future__
+
+    import offsetquad.envs
+    for mod in (oq, offsetquad.envs):
+        stray = [n for n in dir(mod) if not n.startswith("_") and isinstance(getattr(mod, n), __future__._Feature)]
+        assert stray == [], f"{mod.__name__} exports {stray}"

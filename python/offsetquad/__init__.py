@@ -95,3 +95,5 @@ __all__ = [
     "ControllerBatch",
     "Rotors", "Wind", "Drag", "Sensing", "Disturbance", "step_external",
 ]
+
+del annotations  # the __future__ import's name, not part of the package

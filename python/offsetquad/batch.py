@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import copy
+import re
 import warnings
 from collections.abc import Sequence
 from dataclasses import dataclass, field, make_dataclass
@@ -223,6 +224,23 @@ def check_params(params):
     return list(params)
 
 
+def _check_rows(params, states: np.ndarray, name: str) -> None:
+    """Checks every row of ``states`` (finite, on the manifold, a finite time derivative),
+    naming the rows ``name[i]`` (the Batch's own argument, not the check's internal call)."""
+    try:
+        _core.derivative(params, states, 0.0, np.zeros(3))
+    except ValueError as e:
+        msg = str(e)
+        big = re.match(r"derivative of system (\d+) must be finite", msg)
+        if big:
+            raise ValueError(f"{name}[{big[1]}] must be a state small enough for a finite time derivative "
+                             f"(the derivative overflows: an entry is too large), got "
+                             f"max |entry| {np.abs(states[int(big[1])]).max():g}") from None
+        if msg.startswith("states["):
+            raise ValueError(name + msg[len("states"):]) from None
+        raise
+
+
 def _frozen_view(a: np.ndarray) -> np.ndarray:
     """A read-only view of ``a`` that cannot be made writeable: its base is a read-only
     memoryview, not ``a`` (NumPy lets ``flags.writeable = True`` through whenever an array in
@@ -266,7 +284,7 @@ class Batch:
         if threads is not None:
             threads = _core.as_int("threads", threads, 1, 4096)
         # Checks every state (finite, on the manifold) once, up front.
-        _core.derivative(plist if isinstance(plist, _core.Params) else plist[0], states, 0.0, np.zeros(3))
+        _check_rows(plist if isinstance(plist, _core.Params) else plist[0], states, "initial_states")
         self._params = plist
         self._states = states
         self._scratch = np.empty_like(states)   # each step is computed here first
@@ -279,6 +297,7 @@ class Batch:
             _core.ExternalBatch(n, wind, drag, disturbance)
         self.rotor_thrust: Optional[np.ndarray] = None
         self.rotor_saturated: Optional[np.ndarray] = None
+        self._time = 0.0
 
     @property
     def states(self) -> np.ndarray:
@@ -304,7 +323,7 @@ class Batch:
         return state
 
     def __setstate__(self, state: dict) -> None:
-        self.__dict__.update(state)
+        self.__dict__.update({"_time": 0.0, **state})     # (a pickle from before `time` counted)
         self._view = _frozen_view(self._states)
 
     def __deepcopy__(self, memo: dict) -> "Batch":
@@ -318,8 +337,9 @@ class Batch:
 
     @property
     def time(self) -> float:
-        """With wind, drag or a disturbance: the sum of the steps taken, s (0.0 otherwise)."""
-        return 0.0 if self._external is None else self._external.time
+        """The sum of the steps taken, s (0.0 before the first; a refused step adds nothing).
+        With wind, drag or a disturbance it is the time they are evaluated at."""
+        return self._time if self._external is None else self._external.time
 
     @property
     def params(self):
@@ -341,6 +361,7 @@ class Batch:
         every state is left as it was."""
         if self._rotors is None and self._external is None:
             self._step_inplace(thrust, moment, dt)
+            self._time += float(dt)
             return self._view
         n = len(self)
         f = np.ascontiguousarray(np.broadcast_to(real_array("thrust", thrust), (n,)))
@@ -353,6 +374,7 @@ class Batch:
                 return self._view
         else:
             self._step_inplace(fb, mb, dt)
+            self._time += float(dt)
         self.rotor_thrust, self.rotor_saturated = rotor, np.asarray(sat)   # only after the step succeeded
         return self._view
 
@@ -380,8 +402,8 @@ class Batch:
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")
         new = np.array(new, order="C") if np.shares_memory(new, self._states) else np.ascontiguousarray(new)
-        _core.derivative(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],
-                         new, 0.0, np.zeros(3))
+        _check_rows(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],
+                    new, "states")
         _core.set_rows(self._states, new)     # refused while another thread steps the batch
 
     def _shared_params(self):

@@ -34,3 +34,5 @@ if ENV_ID not in registry:
     register(id=ENV_ID, entry_point="offsetquad.envs.offset_quad_load:OffsetQuadLoadEnv",
              vector_entry_point="offsetquad.envs.vector:OffsetQuadLoadVectorEnv",
              max_episode_steps=MAX_EPISODE_STEPS)
+
+del annotations  # the __future__ import's name, not part of the package

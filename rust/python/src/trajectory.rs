@@ -243,6 +243,14 @@ pub fn trajectory_arg(obj: &Any) -> PyResult<(Arc<dyn Trajectory>, Option<(Slot,
     if let Ok(t) = obj.cast::<PyTrajectory>() {
         return Ok((t.get().inner.clone(), None));
     }
+    if obj.hasattr("derivatives")? && !obj.getattr("derivatives")?.is_callable() {
+        let d = obj.getattr("derivatives")?;
+        return Err(type_error(format!(
+            "trajectory.derivatives must be a method derivatives(t) -> (7, 3), got {} {}",
+            crate::convert::type_name(&d),
+            d.repr().map_or_else(|_| "?".to_string(), |r| r.to_string())
+        )));
+    }
     if obj.hasattr("derivatives")? || obj.is_callable() {
         let ((period, rest), held) = (crate::finite::claims(obj)?, Held::new(obj));
         let cell = held.clone();

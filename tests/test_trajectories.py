@@ -119,3 +119,22 @@ def test_spline_time_is_a_real_number():
     for bad in (True, 1j, "1", None):
         with pytest.raises(TypeError, match="^t "):
             spline.derivatives(bad)
+
+
+@pytest.mark.parametrize("m", [16, 101])
+def test_periodic_samples_with_the_repeated_end_point_are_refused_not_fitted_wrong(m):
+    """np.linspace(0, P, M) repeats the start at the end: fitted as one period it would give
+    a period of P + P/(M - 1) and a velocity off by that much, silently (new-user trial).
+    It is refused; the same grid without the end point gives the analytic circle."""
+    period = 10.0
+    path = lambda t: np.c_[np.cos(2 * np.pi * t / period), np.sin(2 * np.pi * t / period), np.ones_like(t)]  # noqa: E731
+    t = np.linspace(0.0, period, m)
+    with pytest.raises(ValueError, match=r"^x\[-1\] repeats x\[0\] \(the end point of the period, t = 10\.0\)"):
+        oq.sampled_trajectory(t, path(t))
+    t = np.linspace(0.0, period, m, endpoint=False)
+    traj = oq.sampled_trajectory(t, path(t))
+    assert traj.period == pytest.approx(period, rel=1e-12)
+    np.testing.assert_allclose(traj.derivatives(0.0)[1], [0.0, 2 * np.pi / period, 0.0], atol=1e-9)
+    # A path at rest (every sample the same) is no end point repeated: it is accepted.
+    still = oq.sampled_trajectory(t, np.ones((m, 3)))
+    np.testing.assert_allclose(still.derivatives(1.0)[0], [1.0, 1.0, 1.0], atol=1e-12)

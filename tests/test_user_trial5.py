@@ -232,8 +232,10 @@ def test_a_batch_names_its_row_also_for_one_system(name, n, row):
     x[row] = BAD
     with pytest.raises(ValueError) as e:
         TAUT_CALLS[name](x)
-    prefix = "initial_states: " if name == "simulate_many" else ""
-    assert str(e.value).startswith(f"{prefix}states[{row}]: q (state[6:9]) must be a unit vector"), str(e.value)
+    # simulate_many names its argument before the rows' own prefix; a Batch names its rows
+    # by its argument (initial_states[i]).
+    prefix = {"simulate_many": "initial_states: states", "Batch": "initial_states"}.get(name, "states")
+    assert str(e.value).startswith(f"{prefix}[{row}]: q (state[6:9]) must be a unit vector"), str(e.value)
     if name in ONE_STATE:
         with pytest.raises(ValueError, match=r"^q \(state\[6:9\]\) must be a unit vector"):
             TAUT_CALLS[name](BAD)

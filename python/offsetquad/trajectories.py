@@ -47,6 +47,13 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     if np.max(np.abs(dt - h)) > 1e-9 * max(1.0, abs(t[-1])):
         raise ValueError("periodic samples must be on a uniform grid t0 + j P / M")
     m = t.size
+    # One period without its repeated end point: with it (np.linspace(0, P, M), the usual
+    # grid) the series would take a period of P + P/(M - 1) and be silently wrong.
+    scale = float(np.ptp(x, axis=0).max())
+    if scale > 0 and np.abs(x[-1] - x[0]).max() <= 1e-9 * scale < np.abs(x[1] - x[0]).max():
+        raise ValueError(f"x[-1] repeats x[0] (the end point of the period, t = {t[-1]!r}): periodic samples are "
+                         f"one period without the repeated end point; drop the last sample (e.g. "
+                         f"np.linspace(t0, t0 + P, M, endpoint=False))")
     period = m * h
     spec = np.fft.rfft(x, axis=0)
     k_max = (m - 1) // 2  # harmonics strictly below Nyquist

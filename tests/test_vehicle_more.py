@@ -523,3 +523,18 @@ def test_wind_replace_and_sensing_delay_say_what_is_wrong():
         oq.Wind.constant([1.0, 0.0, 0.0]).replace(seed=3)
     with pytest.raises(ValueError, match=r"got 5000 s \(5e6 steps\)"):
         oq.simulate(P, ctrl(), duration=0.01, sensing=oq.Sensing(delay=5000.0), warn=False)
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["--thrust-limits", "10", "0"], "--thrust-limits: must be [min, max] with min <= max, got [10.0, 0.0]"),
+    (["--duration", "1e8", "--dt", "1e-3"], "--duration: "),
+])
+def test_cli_run_options_that_break_the_scenario_are_that_options_error(argv, message, capsys, tmp_path):
+    """A bad value set by a run option (--thrust-limits, --w2, ...) is reported as that
+    option's error, not as the (valid) built-in scenario file's (new-user trial)."""
+    from offsetquad import cli
+    out = tmp_path / "out"
+    assert cli.main(["simulate", "paper_circle", "--duration", "0.01", "--no-plots", "--quiet", "--out", str(out), *argv]) == 2
+    err = capsys.readouterr().err
+    assert f"offsetquad simulate: {message}" in err and ".toml" not in err, err
+    assert not out.exists()

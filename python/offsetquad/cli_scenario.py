@@ -224,11 +224,23 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
     try:
         return sc.replace(**changes)
     except (ValueError, TypeError) as exc:
-        if not vehicle:
-            raise
-        # The scenario file was valid on its own: say which options made it invalid.
-        flags = ", ".join(sorted({_VEHICLE_FLAG[k] for k in vehicle}))
+        # The scenario file was valid on its own: the options made it invalid. A bad value an
+        # option set is that option's error; anything else names the options applied.
+        from .scenario import ScenarioError
+        key = getattr(exc, "key", "")
+        top = key.split(".")[0]
+        if isinstance(exc, ScenarioError) and top in changes and top not in vehicle:
+            raise type(exc)(exc.reason, _flag(key)) from exc
+        flags = ", ".join(sorted({_VEHICLE_FLAG[k] if k in vehicle else _flag(k) for k in changes}))
         raise type(exc)(f"{exc} (after the command-line options for {flags})") from exc
+
+
+def _flag(key: str) -> str:
+    """The option of ``simulate`` that sets the scenario key ``key`` (``thrust_limits`` ->
+    ``--thrust-limits``, ``controller.w2`` -> ``--w2``, ``rotors`` -> ``--rotors``)."""
+    if key == "controller":
+        return "--hold-compensation/--w2"
+    return "--" + key.split(".")[-1].replace("_", "-")
 
 
 #: The scenario table each group of vehicle options of ``simulate`` sets.

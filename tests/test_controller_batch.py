@@ -174,3 +174,10 @@ def test_a_python_trajectorys_exception_is_the_lowest_failing_rows(threads):
         with pytest.raises(ValueError, match=r"^states\[1\]: state\[3\] must be finite, got NaN$"):
             batch.compute(times, bad)
     assert all(batch.memory(i)["W2c"] is None for i in range(n))
+
+
+def test_controller_batch_repr_names_its_controller_size_and_threads():
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
+    assert repr(oq.ControllerBatch(c, 4)) == f"ControllerBatch({c!r}, n=4, threads=None)"
+    assert repr(oq.ControllerBatch(c, 2, threads=1)) == f"ControllerBatch({c!r}, n=2, threads=1)"

@@ -98,6 +98,13 @@ impl PyControllerBatch {
         Ok(slf.try_borrow().map_err(|_| in_use())?.inner.len())
     }
 
+    /// `ControllerBatch(<the controller's repr>, n=N, threads=K)`.
+    fn __repr__(slf: &Bound<'_, Self>) -> PyResult<String> {
+        let this = slf.try_borrow().map_err(|_| in_use())?;
+        let threads = this.threads.map_or_else(|| "None".to_string(), |k| k.to_string());
+        Ok(format!("ControllerBatch({}, n={}, threads={threads})", this.proto.bind(slf.py()).repr()?, this.inner.len()))
+    }
+
     #[doc = pydoc!(ControllerBatch.compute)]
     #[pyo3(signature = (t, states, dt=None))]
     fn compute<'py>(

@@ -486,11 +486,23 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
         for f in [0.0, 5.0, -5.0, 1e6] {
             for dt in [0.0, 1e-3, 0.1] {
                 let mut events = Vec::new();
-                let y = advance(&p, &HybridState::Slack(xs), &offsetquad::Input::new(f, Vector3::zeros()), 0.0, dt, &o, &mut |e| {
+                let step = advance(&p, &HybridState::Slack(xs), &offsetquad::Input::new(f, Vector3::zeros()), 0.0, dt, &o, &mut |e| {
                     events.push(e)
-                })
-                .unwrap();
+                });
+                // 1e6 N on 0.5 kg for 0.1 s snaps the cable taut at ~1e5 m/s: the taut RK4 step
+                // after it leaves SO(3) with no rotation near its R, and says so; every other
+                // case steps to a finite state on the manifold.
+                let y = match step {
+                    Err(e) if f == 1e6 && dt == 0.1 => {
+                        assert!(e.to_string().contains("left SO(3)"), "{e}");
+                        continue;
+                    }
+                    r => r.unwrap_or_else(|e| panic!("v = {v:?}, f = {f}, dt = {dt}: {e}")),
+                };
                 assert!(y.to_array().iter().all(|v| v.is_finite()), "f = {f}, dt = {dt}: {y:?}");
+                if let HybridState::Taut(s) = y {
+                    s.check_manifold(offsetquad::state::MANIFOLD_TOL).unwrap_or_else(|e| panic!("f = {f}, dt = {dt}: {e}"));
+                }
                 assert!(events.iter().all(|e| e.time.is_finite() && e.impulse.is_finite()));
             }
         }
@@ -499,9 +511,13 @@ fn hybrid_steps_from_degenerate_states_stay_finite() {
     let mut fast = to_slack(&p, &hover);
     fast.v_l = Vector3::new(0.0, 0.0, -1e6);
     let elastic = HybridOptions { restitution: 1.0, ..o };
-    let y =
-        advance(&p, &HybridState::Slack(fast), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &elastic, &mut |_| {}).unwrap();
-    assert!(y.to_array().iter().all(|v| v.is_finite()));
+    // The snap's impulse at the offset spins the body at ~1e7 rad/s: the step after it
+    // leaves SO(3) and says so, rather than returning a finite R that is no rotation.
+    match advance(&p, &HybridState::Slack(fast), &offsetquad::Input::new(5.7, Vector3::zeros()), 0.0, 1e-3, &elastic, &mut |_| {}) {
+        Ok(HybridState::Taut(s)) => s.check_manifold(offsetquad::state::MANIFOLD_TOL).unwrap(),
+        Ok(y) => assert!(y.to_array().iter().all(|v| v.is_finite())),
+        Err(e) => assert!(e.to_string().contains("left SO(3)"), "{e}"),
+    }
     // Off-manifold and non-finite states are refused.
     let mut bad = hover;
     bad.q *= 2.0;

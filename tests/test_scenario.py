@@ -455,7 +455,7 @@ def test_cli_sets_every_run_option(tmp_path, capsys):
     assert cli_scenario.main(argv) == 0
     assert Scenario.from_toml(out / "scenario.toml").controller["hold_compensation"] is False
     assert cli_scenario.main(argv[:2] + ["--thrust-limits", "5", "1", "--quiet", "--out", str(out)]) == 2
-    assert "thrust_limits: must be [min, max] with min <= max" in capsys.readouterr().err
+    assert "--thrust-limits: must be [min, max] with min <= max" in capsys.readouterr().err
 
 
 # -- review: what the CLI's ChatterWarning advises (w2='estimate') works from a file, and a

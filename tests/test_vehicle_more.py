@@ -263,6 +263,8 @@ def test_vector_env_refuses_the_vehicle_effects_up_front_with_one_message(kw, na
     # vector env then refused. Both now get the same refusal, naming what was given and the
     # way that works (the sync mode, tested below).
     import gymnasium as gym
+
+    import offsetquad.envs  # noqa: F401  (registers OffsetQuadLoad-v0, also when run alone)
     with pytest.raises(ValueError, match="vector env") as exc:
         gym.make_vec("OffsetQuadLoad-v0", num_envs=2, **kw)
     msg = str(exc.value)

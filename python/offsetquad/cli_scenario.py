@@ -229,7 +229,7 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
         from .scenario import ScenarioError
         key = getattr(exc, "key", "")
         top = key.split(".")[0]
-        if isinstance(exc, ScenarioError) and top in changes and top not in vehicle:
+        if isinstance(exc, ScenarioError) and top in changes and (top in _RUN_OVERRIDES or top == "controller"):
             raise type(exc)(exc.reason, _flag(key)) from exc
         flags = ", ".join(sorted({_VEHICLE_FLAG[k] if k in vehicle else _flag(k) for k in changes}))
         raise type(exc)(f"{exc} (after the command-line options for {flags})") from exc
@@ -240,7 +240,7 @@ def _flag(key: str) -> str:
     ``--thrust-limits``, ``controller.w2`` -> ``--w2``, ``rotors`` -> ``--rotors``)."""
     if key == "controller":
         return "--hold-compensation/--w2"
-    return "--" + key.split(".")[-1].replace("_", "-")
+    return "--" + (key.split(".")[-1] if key.startswith("controller.") else key).replace("_", "-")
 
 
 #: The scenario table each group of vehicle options of ``simulate`` sets.

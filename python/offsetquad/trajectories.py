@@ -51,7 +51,7 @@ def sampled_trajectory(t, x, periodic: bool = True, harmonics: Optional[int] = N
     # grid) the series would take a period of P + P/(M - 1) and be silently wrong.
     scale = float(np.ptp(x, axis=0).max())
     if scale > 0 and np.abs(x[-1] - x[0]).max() <= 1e-9 * scale < np.abs(x[1] - x[0]).max():
-        raise ValueError(f"x[-1] repeats x[0] (the end point of the period, t = {t[-1]!r}): periodic samples are "
+        raise ValueError(f"x[-1] repeats x[0] (the end point of the period, t = {float(t[-1])!r}): periodic samples are "
                          f"one period without the repeated end point; drop the last sample (e.g. "
                          f"np.linspace(t0, t0 + P, M, endpoint=False))")
     period = m * h

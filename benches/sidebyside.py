@@ -774,8 +774,16 @@ def python_targets(S: _Setup, plan: Plan) -> Dict[str, Cell]:
                        rounds=2 * plan.rounds + 1)
 
 
+#: The interleaved simulate_many rows of :func:`thread_scaling`: N systems sharing one C_O for
+#: 0.25 s (as criterion's stacked rows), every step recorded and every 1000th.
+MANY_CASES = {f"simulate_many, record_every={re}, threads={k}": (re, k) for re in (1, 1000) for k in (1, 2)}
+
+
 def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
-    """Batch stepping at N on 1 and 2 threads, interleaved (the 1.8x target)."""
+    """Batch stepping at N on 1 and 2 threads, and ``oq.simulate_many`` of N systems (0.25 s,
+    ``warn=False``: no Python warnings emitted; the result is built as always) every step
+    recorded and every 1000th on 1 and 2 threads, all interleaved in one set of rounds (the
+    1.8x target, goal 6: each ratio from the same rounds)."""
     oq = S.oq
     x = _batch_states(S, n)
     b1, b2, ball = oq.Batch(S.p, x, threads=1), oq.Batch(S.p, x, threads=2), oq.Batch(S.p, x)
@@ -786,6 +794,10 @@ def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
              "threads=None": lambda: ball.step(f, M, 1e-6),
              "N=1, threads=1": lambda: s1.step(f, M, 1e-6),
              "N=1, threads=None": lambda: sall.step(f, M, 1e-6)}
+    ctrl, x0 = oq.OffsetController(S.p, oq.Circle(3.0, 0.3)), np.tile(S.s, (n, 1))
+    for name, (re, k) in MANY_CASES.items():
+        cases[name] = (lambda re=re, k=k: oq.simulate_many(S.p, ctrl, x0, duration=0.25, dt=1e-3,
+                                                           record_every=re, threads=k, warn=False))
     return interleaved(cases, dataclasses.replace(plan, sample_s=plan.sample_s / 2),
                        rounds=2 * plan.rounds + 1)
 
@@ -1083,6 +1095,16 @@ class Report:
                 lines.append(f"| Batch.step N = {n}, threads=None (global pool, "
                              f"{self.machine['nproc']} threads) | {_fmt_s(th['threads=None'].median)} | "
                              f"{_fmt_s(min(th['threads=None'].samples))} | (context) | |")
+            for re in (1, 1000):
+                a_key, b_key = (f"simulate_many, record_every={re}, threads={k}" for k in (1, 2))
+                if a_key in th and b_key in th:
+                    a, b = th[a_key].samples, th[b_key].samples
+                    sp = statistics.median(x / y for x, y in zip(a, b))
+                    best = min(a) / min(b)
+                    lines.append(f"| `simulate_many` N = {n} × 0.25 s, `record_every={re}`, threads 1 → 2 | "
+                                 f"{_fmt_s(th[a_key].median)} → {_fmt_s(th[b_key].median)}: {sp:.2f}× | "
+                                 f"{_fmt_s(min(a))} → {_fmt_s(min(b))}: {best:.2f}× | ≥ 1.8× | "
+                                 f"{'yes' if sp >= 1.8 else 'no'}/{'yes' if best >= 1.8 else 'no'} |")
             if "N=1, threads=1" in th and "N=1, threads=None" in th:
                 d = th["N=1, threads=1"].median - th["N=1, threads=None"].median
                 lines.append(f"| pool built per call (`threads=k`): Batch.step N = 1, threads=1 minus "

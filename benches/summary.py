@@ -155,6 +155,18 @@ def _thread_ratio(d: dict) -> Optional[float]:
     return statistics.median(a / b for a, b in zip(th["threads=1"]["samples_s"], th["threads=2"]["samples_s"]))
 
 
+def _many_ratio(record_every: int):
+    """The median per-round 1 -> 2 thread ratio of the interleaved ``simulate_many`` rows
+    (sidebyside's ``MANY_CASES``) recording every ``record_every``-th step."""
+    def ratio(d: dict) -> Optional[float]:
+        th = d.get("threads", {})
+        a, b = (th.get(f"simulate_many, record_every={record_every}, threads={k}") for k in (1, 2))
+        if d.get("plan", {}).get("name") != "full" or a is None or b is None:
+            return None
+        return statistics.median(x / y for x, y in zip(a["samples_s"], b["samples_s"]))
+    return ratio
+
+
 def _div(a: Optional[float], b: Optional[float]) -> Optional[float]:
     return None if a is None or b is None or b == 0 else a / b
 
@@ -195,13 +207,10 @@ GOALS: List[Tuple[str, str, Callable[[dict], Optional[float]], Callable[[float],
      lambda d: _div(_crit(d, "env_step_256_pool"), 256.0), fmt_s, "<=", 3e-6),
     ("6. thread scaling 1 → 2, `Batch.step` N = 1000", "Python (targets, median per-round ratio)",
      _thread_ratio, _ratio, ">=", 1.8),
-    ("6. thread scaling 1 → 2, batch step N = 1000, lanes", "criterion `batch_step_1000/lanes_threads_{1,2}`",
-     lambda d: _div(_crit(d, "batch_step_1000/lanes_threads_1"), _crit(d, "batch_step_1000/lanes_threads_2")),
-     _ratio, ">=", 1.8),
-    ("6. thread scaling 1 → 2, `simulate_many` N = 1000, every step recorded", "criterion (stacked)",
-     lambda d: _div(_crit(d, STACKED.format(1, 1)), _crit(d, STACKED.format(1, 2))), _ratio, ">=", 1.8),
-    ("6. thread scaling 1 → 2, `simulate_many` N = 1000, `record_every=1000`", "criterion (stacked)",
-     lambda d: _div(_crit(d, STACKED.format(1000, 1)), _crit(d, STACKED.format(1000, 2))), _ratio, ">=", 1.8),
+    ("6. thread scaling 1 → 2, `simulate_many` N = 1000, every step recorded", "Python (targets, median per-round ratio)",
+     _many_ratio(1), _ratio, ">=", 1.8),
+    ("6. thread scaling 1 → 2, `simulate_many` N = 1000, `record_every=1000`", "Python (targets, median per-round ratio)",
+     _many_ratio(1000), _ratio, ">=", 1.8),
 ]
 
 _CMP = {">=": (lambda v, t: v >= t, "≥"), "<=": (lambda v, t: v <= t, "≤"), "<": (lambda v, t: v < t, "<")}

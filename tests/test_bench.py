@@ -83,9 +83,17 @@ def test_criterion_results_are_read_from_the_estimates_and_judged_against_the_go
     v, met = by_goal["2. `simulate_many` closed loop, `record_every=1000`, 2 threads"]
     assert math.isclose(v, 1000 * 250 / 60e-3) and met is True  # 4.17e6 >= 4e6
     assert by_goal["2. recording cost: every step / every 1000th, 1 thread"][1] is True  # 1.5 < 2
-    assert by_goal["6. thread scaling 1 → 2, batch step N = 1000, lanes"] == (2.0, True)
-    v, met = by_goal["6. thread scaling 1 → 2, `simulate_many` N = 1000, `record_every=1000`"]
-    assert math.isclose(v, 100 / 60) and met is False
+    # Goal 6 is judged on the interleaved Python rounds only (criterion's thread rows are
+    # separate benches measured apart): paired per round, median of the ratios.
+    assert not any(g.startswith("6.") for g in by_goal)
+    threads = {f"simulate_many, record_every={re}, threads={k}": {"samples_s": s}
+               for re, k, s in [(1, 1, [3.0, 2.0, 4.0]), (1, 2, [1.5, 1.0, 2.5]),
+                                (1000, 1, [2.0, 2.0, 2.0]), (1000, 2, [1.0, 1.25, 1.5])]}
+    py = {g: (v, met) for g, by, v, _, met in summary.goal_rows({"plan": {"name": "full"}, "threads": threads})
+          if g.startswith("6. ") and "simulate_many" in g}
+    assert py["6. thread scaling 1 → 2, `simulate_many` N = 1000, every step recorded"] == (2.0, True)  # 2, 2, 1.6
+    v, met = py["6. thread scaling 1 → 2, `simulate_many` N = 1000, `record_every=1000`"]
+    assert math.isclose(v, 1.6) and met is False  # ratios 2, 1.6, 1.33
     # Not measured stays empty, not "no".
     assert by_goal["5. vector env, per env-step at 256 envs (Rust core, 10 substeps)"] == (None, None)
     # The Python run row judges a 40 s run only: a --quick plan's shorter run is not measured.

@@ -67,13 +67,18 @@ class ManyResult(_ManyResultFields):
             self.warnings = [self._system_warnings(i) for i in range(len(self.final_error))]
 
     def _system_warnings(self, i: int) -> List[RunWarning]:
-        ok = np.isfinite(self.tension[i])
-        return run_warnings(self.thrust_stats[i] if self.thrust_stats else {},
-                            self.tension_stats[i] if self.tension_stats else {},
+        stats = self.tension_stats[i] if self.tension_stats else {}
+        if stats and stats.get("samples"):
+            # The tally decides (report.tension_warning): the recorded arrays are not read,
+            # so N systems cost no array work here (serial, after the parallel runs).
+            t = tension = mode = np.empty(0)
+        else:
+            ok = np.isfinite(self.tension[i])
+            t, tension, mode = self.t[ok], self.tension[i][ok], self.mode[i][ok]
+        return run_warnings(self.thrust_stats[i] if self.thrust_stats else {}, stats,
                             self.saturated_steps[i] if self.saturated_steps else 0,
                             self.first_saturation[i] if self.first_saturation else None,
-                            self.t[ok], self.tension[i][ok], self.mode[i][ok],
-                            self.rotor_stats[i] if self.rotor_stats else None)
+                            t, tension, mode, self.rotor_stats[i] if self.rotor_stats else None)
 
     def __len__(self) -> int:
         return len(self.final_error)

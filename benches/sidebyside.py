@@ -780,10 +780,11 @@ MANY_CASES = {f"simulate_many, record_every={re}, threads={k}": (re, k) for re i
 
 
 def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
-    """Batch stepping at N on 1 and 2 threads, and ``oq.simulate_many`` of N systems (0.25 s,
-    ``warn=False``: no Python warnings emitted; the result is built as always) every step
-    recorded and every 1000th on 1 and 2 threads, all interleaved in one set of rounds (the
-    1.8x target, goal 6: each ratio from the same rounds)."""
+    """Batch stepping at N on 1 and 2 threads, interleaved (the 1.8x target, goal 6); then
+    ``oq.simulate_many`` of N systems (0.25 s, ``warn=False``: no Python warnings emitted,
+    the result built as always) every step recorded and every 1000th on 1 and 2 threads,
+    interleaved in rounds of their own (calls of ~0.1 s between the batch's microsecond
+    steps would leave the team's helper parked at each batch sample)."""
     oq = S.oq
     x = _batch_states(S, n)
     b1, b2, ball = oq.Batch(S.p, x, threads=1), oq.Batch(S.p, x, threads=2), oq.Batch(S.p, x)
@@ -794,12 +795,13 @@ def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
              "threads=None": lambda: ball.step(f, M, 1e-6),
              "N=1, threads=1": lambda: s1.step(f, M, 1e-6),
              "N=1, threads=None": lambda: sall.step(f, M, 1e-6)}
+    out = interleaved(cases, dataclasses.replace(plan, sample_s=plan.sample_s / 2),
+                      rounds=2 * plan.rounds + 1)
     ctrl, x0 = oq.OffsetController(S.p, oq.Circle(3.0, 0.3)), np.tile(S.s, (n, 1))
-    for name, (re, k) in MANY_CASES.items():
-        cases[name] = (lambda re=re, k=k: oq.simulate_many(S.p, ctrl, x0, duration=0.25, dt=1e-3,
-                                                           record_every=re, threads=k, warn=False))
-    return interleaved(cases, dataclasses.replace(plan, sample_s=plan.sample_s / 2),
-                       rounds=2 * plan.rounds + 1)
+    many = {name: (lambda re=re, k=k: oq.simulate_many(S.p, ctrl, x0, duration=0.25, dt=1e-3,
+                                                       record_every=re, threads=k, warn=False))
+            for name, (re, k) in MANY_CASES.items()}
+    return {**out, **interleaved(many, plan, rounds=2 * plan.rounds + 1)}
 
 
 # ---------------------------------------------------------------------------------------

@@ -776,7 +776,7 @@ def python_targets(S: _Setup, plan: Plan) -> Dict[str, Cell]:
 
 #: The interleaved simulate_many rows of :func:`thread_scaling`: N systems sharing one C_O for
 #: 0.25 s (as criterion's stacked rows), every step recorded and every 1000th.
-MANY_CASES = {f"simulate_many, record_every={re}, threads={k}": (re, k) for re in (1, 1000) for k in (1, 2)}
+MANY_CASES = {summary.many_key(re, k): (re, k) for re in (1, 1000) for k in (1, 2)}
 
 
 def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
@@ -807,6 +807,15 @@ def thread_scaling(S: _Setup, plan: Plan, n: int = 1000) -> Dict[str, Cell]:
 # ---------------------------------------------------------------------------------------
 # the report
 # ---------------------------------------------------------------------------------------
+
+def _scaling_line(label: str, one: Cell, two: Cell) -> str:
+    """A targets-table row of a 1 -> 2 thread pair: medians and the median per-round ratio,
+    best rounds and their ratio, each against the 1.8x target."""
+    a, b = one.samples, two.samples
+    sp, best = statistics.median(x / y for x, y in zip(a, b)), min(a) / min(b)
+    return (f"| {label} | {_fmt_s(one.median)} → {_fmt_s(two.median)}: {sp:.2f}× | {_fmt_s(min(a))} → "
+            f"{_fmt_s(min(b))}: {best:.2f}× | ≥ 1.8× | {'yes' if sp >= 1.8 else 'no'}/{'yes' if best >= 1.8 else 'no'} |")
+
 
 # Seconds with a unit, three significant digits: one definition, in benches/summary.py (which
 # docs/blocks.py imports without this heavy module).
@@ -1085,28 +1094,17 @@ class Report:
             lines.append(f"| `{name}` per Python call | {_fmt_s(c.median)} | {_fmt_s(min(c.samples))} | "
                          f"{'≤ 2 µs' if goal else '(context)'} | {met} |")
         if "threads=1" in th and "threads=2" in th:
-            a, b = th["threads=1"].samples, th["threads=2"].samples
-            sp = statistics.median(x / y for x, y in zip(a, b))
-            best = min(a) / min(b)
             n = 1000 if self.plan.name != "quick" else 100
-            lines.append(f"| Batch.step N = {n}, threads 1 → 2 | {_fmt_s(th['threads=1'].median)} → "
-                         f"{_fmt_s(th['threads=2'].median)}: {sp:.2f}× | {_fmt_s(min(a))} → "
-                         f"{_fmt_s(min(b))}: {best:.2f}× | ≥ 1.8× | "
-                         f"{'yes' if sp >= 1.8 else 'no'}/{'yes' if best >= 1.8 else 'no'} |")
+            lines.append(_scaling_line(f"Batch.step N = {n}, threads 1 → 2", th["threads=1"], th["threads=2"]))
             if "threads=None" in th:
                 lines.append(f"| Batch.step N = {n}, threads=None (global pool, "
                              f"{self.machine['nproc']} threads) | {_fmt_s(th['threads=None'].median)} | "
                              f"{_fmt_s(min(th['threads=None'].samples))} | (context) | |")
             for re in (1, 1000):
-                a_key, b_key = (f"simulate_many, record_every={re}, threads={k}" for k in (1, 2))
+                a_key, b_key = summary.many_key(re, 1), summary.many_key(re, 2)
                 if a_key in th and b_key in th:
-                    a, b = th[a_key].samples, th[b_key].samples
-                    sp = statistics.median(x / y for x, y in zip(a, b))
-                    best = min(a) / min(b)
-                    lines.append(f"| `simulate_many` N = {n} × 0.25 s, `record_every={re}`, threads 1 → 2 | "
-                                 f"{_fmt_s(th[a_key].median)} → {_fmt_s(th[b_key].median)}: {sp:.2f}× | "
-                                 f"{_fmt_s(min(a))} → {_fmt_s(min(b))}: {best:.2f}× | ≥ 1.8× | "
-                                 f"{'yes' if sp >= 1.8 else 'no'}/{'yes' if best >= 1.8 else 'no'} |")
+                    lines.append(_scaling_line(f"`simulate_many` N = {n} × 0.25 s, `record_every={re}`, threads 1 → 2",
+                                               th[a_key], th[b_key]))
             if "N=1, threads=1" in th and "N=1, threads=None" in th:
                 d = th["N=1, threads=1"].median - th["N=1, threads=None"].median
                 lines.append(f"| pool built per call (`threads=k`): Batch.step N = 1, threads=1 minus "

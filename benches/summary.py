@@ -146,25 +146,30 @@ def _batch(d: dict, col: str, n: int) -> Optional[float]:
     return None if c is None else c["median_s"]
 
 
-def _thread_ratio(d: dict) -> Optional[float]:
-    th = d.get("threads", {})
-    if d.get("plan", {}).get("name") != "full":  # --quick measures N = 100, not 1000
-        return None
-    if "threads=1" not in th or "threads=2" not in th:
-        return None
-    return statistics.median(a / b for a, b in zip(th["threads=1"]["samples_s"], th["threads=2"]["samples_s"]))
+def many_key(record_every: int, threads: int) -> str:
+    """The key of an interleaved ``simulate_many`` row of the side-by-side run's thread rows
+    (``sidebyside.MANY_CASES``)."""
+    return f"simulate_many, record_every={record_every}, threads={threads}"
+
+
+def _paired_ratio(one: str, two: str):
+    """The median per-round ratio of the side-by-side run's interleaved thread rows ``one`` /
+    ``two`` (None for a --quick plan, which measures N = 100, not 1000, or a missing row)."""
+    def ratio(d: dict) -> Optional[float]:
+        th = d.get("threads", {})
+        if d.get("plan", {}).get("name") != "full" or one not in th or two not in th:
+            return None
+        return statistics.median(a / b for a, b in zip(th[one]["samples_s"], th[two]["samples_s"]))
+    return ratio
+
+
+_thread_ratio = _paired_ratio("threads=1", "threads=2")
 
 
 def _many_ratio(record_every: int):
-    """The median per-round 1 -> 2 thread ratio of the interleaved ``simulate_many`` rows
-    (sidebyside's ``MANY_CASES``) recording every ``record_every``-th step."""
-    def ratio(d: dict) -> Optional[float]:
-        th = d.get("threads", {})
-        a, b = (th.get(f"simulate_many, record_every={record_every}, threads={k}") for k in (1, 2))
-        if d.get("plan", {}).get("name") != "full" or a is None or b is None:
-            return None
-        return statistics.median(x / y for x, y in zip(a["samples_s"], b["samples_s"]))
-    return ratio
+    """The 1 -> 2 thread ratio of the ``simulate_many`` rows recording every
+    ``record_every``-th step."""
+    return _paired_ratio(many_key(record_every, 1), many_key(record_every, 2))
 
 
 def _div(a: Optional[float], b: Optional[float]) -> Optional[float]:

@@ -155,11 +155,7 @@ pub fn hybrid_step(
     crate::error::check_positive("dt", dt)?;
     let y = advance(p, x, u, t, dt, opts, on_event)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
-        return Err(Error::invalid(
-            "state",
-            "a non-finite result",
-            "finite (the step overflowed or left SO(3): the inputs, the state or dt are too large)",
-        ));
+        return Err(Error::invalid("state", "a non-finite result", format!("finite ({})", crate::batch::failed_because("step"))));
     }
     Ok(y)
 }

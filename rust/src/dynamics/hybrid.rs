@@ -321,7 +321,7 @@ pub fn advance(
         return Err(Error::invalid(
             "state after the step",
             "a non-finite result",
-            "finite (the step overflowed or left SO(3): the inputs, the state or dt are too large)",
+            format!("finite ({})", crate::batch::failed_because("step")),
         ));
     }
     Ok(y)

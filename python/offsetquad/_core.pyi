@@ -497,7 +497,7 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
     """
 
 def rows_copy(rows: NDArray[np.float64]) -> NDArray[np.float64]:
-    """A copy of a batch's float64 ``rows`` (N, 24), taken under the same borrow as a step of
+    """A copy of a batch's float64 ``rows`` (N, 24: states in the flat layout, SI units), taken under the same borrow as a step of
     them: while another Python thread steps them it raises ValueError ("the Batch is in use by
     another call") instead of copying rows half stepped. Used by ``Batch``'s copies."""
 

@@ -107,8 +107,8 @@ pub fn reorthonormalize<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
     x
 }
 
-/// The rotation nearest to an `r` far from SO(3) ([`nearest_rotation`]), or NaN entries
-/// where there is none (singular or not finite `r`).
+/// The rotation nearest to an `r` far from SO(3) ([`nearest_rotation`]; body to world, as
+/// `R` is), or NaN entries where there is none (singular or not finite `r`).
 #[cold]
 pub fn far_rotation<T: Real>(r: &Matrix3<T>) -> Matrix3<T> {
     nearest_rotation(r).unwrap_or(Matrix3::from_element(c(f64::NAN)))

@@ -158,8 +158,9 @@ def check_start(name: str, value: Any) -> np.ndarray:
 
 
 def trajectory_derivatives(trajectory: Any, t: float) -> np.ndarray:
-    """``[x_L^d, ..., x_L^d^(6)]`` (7, 3) at ``t`` of any trajectory the controllers take: an
-    offsetquad trajectory, an object with ``derivatives(t)``, or a callable ``f(t)``."""
+    """``[x_L^d, ..., x_L^d^(6)]`` (7, 3; world frame, m/s^k for row k) at time ``t`` (s) of
+    any trajectory the controllers take: an offsetquad trajectory, an object with
+    ``derivatives(t)``, or a callable ``f(t)``. ValueError naming the shape otherwise."""
     f = trajectory.derivatives if hasattr(trajectory, "derivatives") else trajectory
     d = np.asarray(f(float(t)), dtype=float)
     if d.shape != (7, 3):
@@ -169,8 +170,8 @@ def trajectory_derivatives(trajectory: Any, t: float) -> np.ndarray:
 
 
 def trajectory_position(trajectory: Any, t: Union[float, np.ndarray]) -> np.ndarray:
-    """x_L^d at ``t`` (a time: (3,); an array of times: (n, 3)), of any trajectory
-    :func:`trajectory_derivatives` takes (its own ``position`` when it has one)."""
+    """x_L^d (world frame, m) at ``t`` (s; a time: (3,); an array of times: (n, 3)), of any
+    trajectory :func:`trajectory_derivatives` takes (its own ``position`` when it has one)."""
     if hasattr(trajectory, "position"):
         return np.asarray(trajectory.position(t), dtype=float)
     if np.ndim(t) == 0:

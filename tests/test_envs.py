@@ -464,39 +464,53 @@ def test_a_python_trajectory_of_the_wrong_shape_is_named_when_the_env_is_built(i
             make(trajectory=lambda t: np.zeros(3), initial_state=initial_state)
 
 
-def _nan_after(t0):
+def _bad_after(t0, row=0, value=np.nan):
     circle = oq.Circle(3.0, 0.3)
 
     def f(t):
         d = np.array(circle.derivatives(t))
         if t > t0:
-            d[0, 0] = np.nan
+            d[row, 0] = value
         return d
     return f
 
 
-@pytest.mark.parametrize("kw", [{}, {"drag": oq.Drag(quad_linear=0.1)}])
-def test_a_trajectory_turning_non_finite_ends_as_a_refused_reference_with_its_cause(kw):
-    """The trajectory's derivatives turn NaN after t = 0.05 s while the state stays finite: the
-    episode ends as "reference_refused" (not "non_finite": the state is finite), on the step
-    whose observation needs the NaN reference, with the cause in info["refusal"]; single env
+@pytest.mark.parametrize("row, value", [(0, np.nan), (0, np.inf), (2, -np.inf), (1, np.nan)])
+@pytest.mark.parametrize("kw", [{}, {"drag": oq.Drag(quad_linear=0.1)}, {"action_mode": "direct"}])
+def test_a_trajectory_turning_non_finite_ends_as_a_refused_reference_with_its_cause(kw, row, value):
+    """The trajectory's derivatives turn NaN or inf after t = 0.05 s while the state stays
+    finite: the episode ends as "reference_refused" (not "non_finite": the state is finite;
+    not "distance": an inf the clip would hide), on the step whose observation needs the bad
+    reference, with the cause in info["refusal"], a finite observation and reward; single env
     and vector env (its native stepper, and the Python path a vehicle effect takes) alike."""
-    cause = r"^the flat reference at t = 0\.06\d* must be defined, got none: the trajectory's derivative x_L\^\(0\) = \[NaN"
-    single = OffsetQuadLoadEnv(trajectory=_nan_after(0.05), initial_state="paper", **kw)
+    bad = "NaN" if np.isnan(value) else ("inf" if value > 0 else "-inf")
+    cause = (r"^the flat reference at t = 0\.06\d* must be defined, got none: the trajectory's derivative "
+             rf"x_L\^\({row}\) = \[{bad}")
+    single = OffsetQuadLoadEnv(trajectory=_bad_after(0.05, row, value), initial_state="paper", **kw)
     single.reset(seed=0)
     for _ in range(10):
-        _, _, term, _, info = single.step(np.zeros(4, np.float32))
+        obs, reward, term, _, info = single.step(np.zeros(4, np.float32))
         if term:
             break
     assert term and info["termination"] == "reference_refused" and np.isfinite(single.state).all()
     assert re.match(cause, info["refusal"]), info["refusal"]
-    if kw:
+    assert np.isfinite(obs).all() and np.isfinite(reward) and reward < 0
+    if "drag" in kw:
         return                                   # the vector env takes no vehicle effects
-    vec = OffsetQuadLoadVectorEnv(num_envs=2, trajectory=_nan_after(0.05), initial_state="paper")
+    vec = OffsetQuadLoadVectorEnv(num_envs=2, trajectory=_bad_after(0.05, row, value), initial_state="paper", **kw)
     vec.reset(seed=0)
     for _ in range(10):
-        _, _, term, _, info = vec.step(np.zeros((2, 4), np.float32))
+        obs, reward, term, _, info = vec.step(np.zeros((2, 4), np.float32))
         if term.any():
             break
     assert term.all() and list(info["termination"]) == ["reference_refused"] * 2
     assert all(re.match(cause, m) for m in info["refusal"]), info["refusal"]
+    assert np.isfinite(obs).all() and np.isfinite(reward).all()
+
+
+@pytest.mark.parametrize("value", [np.nan, np.inf])
+def test_render_draws_the_finite_part_of_a_path_that_turns_non_finite_later(value):
+    env = OffsetQuadLoadEnv(trajectory=_bad_after(0.3, 0, value), initial_state="paper", render_mode="rgb_array")
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.dtype == np.uint8 and frame.ndim == 3 and frame.std() > 1.0

@@ -157,6 +157,10 @@ def check_start(name: str, value: Any) -> np.ndarray:
     return _core.check_state(a, STATE_TOL)
 
 
+#: The observation's entries made from the reference (e_x, e_v, ẍ_L^d).
+REF_COLUMNS = np.r_[0:6, 24:27]
+
+
 def trajectory_derivatives(trajectory: Any, t: float) -> np.ndarray:
     """``[x_L^d, ..., x_L^d^(6)]`` (7, 3; world frame, m/s^k for row k) at time ``t`` (s) of
     any trajectory the controllers take: an offsetquad trajectory, an object with
@@ -504,19 +508,25 @@ class EnvCore:
         acceleration ``ref`` (N, 3, 3) at their times."""
         obs = np.concatenate([states[:, 0:3] - ref[:, 0], states[:, 3:6] - ref[:, 1],
                               states[:, 6:24], ref[:, 2]], axis=1)
-        return np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
+        obs = np.clip(obs.astype(np.float32), -OBS_HIGH, OBS_HIGH)
+        # A reference that is not finite (inf too, which the clip would hide) leaves its row
+        # NaN: trajectory_refusals names it and ends the episode there.
+        bad = ~np.isfinite(ref.reshape(len(ref), -1)).all(axis=1)
+        obs[np.ix_(bad, REF_COLUMNS)] = np.nan
+        return obs
 
     def outcome(self, obs: np.ndarray, states: np.ndarray, actions: np.ndarray,
                 failed: np.ndarray, tension: np.ndarray, refused: Optional[np.ndarray] = None
                 ) -> Tuple[np.ndarray, np.ndarray, np.ndarray]:
         """Reward (N,), termination (N,) and its reason (N,) of the step that led to ``obs``:
         the first of :data:`TERMINATION_REASONS` that holds, "" where not terminated.
-        ``refused`` (N,): the rows of ``failed`` whose controller refused a finite state."""
+        ``refused`` (N,): the rows whose controller refused a finite state (``failed`` ones), or
+        whose trajectory's reference turned non-finite (:meth:`trajectory_refusals`)."""
         err = np.linalg.norm(obs[:, 0:3].astype(float), axis=1)
         a = np.clip(np.asarray(actions, dtype=float).reshape(-1, ACT_DIM), -1.0, 1.0)
         reward = np.exp(-err / self.reward_scale) - self.action_cost * np.sum(a * a, axis=1) / 4.0
         bad_obs = ~np.isfinite(obs).all(axis=1)
-        refused = np.zeros(len(err), bool) if refused is None else refused & (failed | bad_obs)
+        refused = np.zeros(len(err), bool) if refused is None else refused
         causes = {"non_finite": (failed | bad_obs) & ~refused,
                   "reference_refused": refused,
                   "distance": err > self.max_position_error,
@@ -530,16 +540,19 @@ class EnvCore:
         return reward, terminated, reason
 
     def trajectory_refusals(self, obs: np.ndarray, states: np.ndarray, failed: np.ndarray,
-                            times: np.ndarray, refusal: np.ndarray) -> np.ndarray:
-        """``refusal`` (N,) with a message for each row whose step went through to a finite
-        state but whose observation is not finite: the trajectory's reference at the row's time
-        (``times``) is not (its derivatives turned non-finite), which the controller refuses at
-        its next step; the message is that refusal (a zero-offset map of the trajectory names
-        the same cause)."""
-        rows = np.flatnonzero(~np.isfinite(obs).all(axis=1) & np.isfinite(states).all(axis=1)
-                              & ~failed & (refusal == ""))
-        if len(rows) == 0:
-            return refusal
+                            times: np.ndarray, refusal: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """``(obs, refusal)``: ``refusal`` (N,) with a message for each row whose step went
+        through to a finite state but whose observation is not finite, because the trajectory's
+        reference at the row's time (``times``) is not (its derivatives turned non-finite),
+        which the controller refuses at its next step; the message is that refusal (a
+        zero-offset map of the trajectory names the same cause). Those rows' non-finite
+        observation entries become 0, so the observation and the reward stay finite."""
+        bad = ~np.isfinite(obs).all(axis=1) & np.isfinite(states).all(axis=1)
+        if not bad.any():
+            return obs, refusal
+        obs = obs.copy()
+        obs[bad] = np.nan_to_num(obs[bad], nan=0.0)
+        rows = np.flatnonzero(bad & ~failed & (refusal == ""))
         refusal, probe = refusal.copy(), _core.ZeroOffsetController(self.p, self.trajectory)
         for i in rows:
             try:
@@ -547,7 +560,7 @@ class EnvCore:
                 refusal[i] = f"the trajectory's reference at t = {float(times[i])} is not finite"
             except ValueError as exc:
                 refusal[i] = str(exc)
-        return refusal
+        return obs, refusal
 
     def tension(self, states: np.ndarray, thrust: np.ndarray, moment: np.ndarray,
                 plants: Optional[List[_core.Params]] = None) -> np.ndarray:
@@ -747,12 +760,12 @@ class OffsetQuadLoadEnv(gym.Env):
             self.rotor_thrust = rotor
         self.state, self.t, self.steps = s1[0], self.t + c.dt, self.steps + 1
         obs = c.observe(s1, np.array([self.t]))
-        refusal = c.trajectory_refusals(obs, s1, failed, np.array([self.t]), refusal)
+        obs, refusal = c.trajectory_refusals(obs, s1, failed, np.array([self.t]), refusal)
         tension = c.tension(s1, thrust, moment, [self.plant] if rand else None)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension, refusal != "")
         if c.sensing is not None:       # the controller and the agent see the sensed state
             self.seen = self.episode.sense(self.state, self.steps)
-            obs = c.observe(self.seen[None], np.array([self.t]))
+            obs = np.nan_to_num(c.observe(self.seen[None], np.array([self.t])), nan=0.0)
         # Made by gym.make, gymnasium's TimeLimit (spec.max_episode_steps) truncates.
         truncated = bool(self.spec is None and self.steps >= c.max_episode_steps and not terminated[0])
         self._trail.append(self.state[0:3].copy())
@@ -782,6 +795,7 @@ class OffsetQuadLoadEnv(gym.Env):
         if self._renderer is None:
             path = trajectory_position(self.core.trajectory,
                                        np.linspace(0.0, self.core.dt * self.core.max_episode_steps, 200))
+            path = path[np.isfinite(path).all(axis=1)]   # a trajectory that turns non-finite later
             pts = np.vstack([path, x_l, x_q])
             lo, hi = pts.min(axis=0) - 1.0, pts.max(axis=0) + 1.0
             self._renderer = FrameRenderer(self.core.p, list(zip(lo, hi)), desired=path, blit=True,

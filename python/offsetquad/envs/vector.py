@@ -180,7 +180,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
             obs = c.observe(s1, times)
             tension = c.tension(s1, thrust, moment, self.plants if rand else None)
         steps = np.where(restart, self.steps, self.steps + 1)
-        refusal = c.trajectory_refusals(obs, s1, failed | restart, times, refusal)
+        obs, refusal = c.trajectory_refusals(obs, s1, failed | restart, times, refusal)
         reward, terminated, reason = c.outcome(obs, s1, a, failed, tension, refusal != "")
         truncated = (steps >= c.max_episode_steps) & ~terminated
         reward = np.where(restart, 0.0, reward)

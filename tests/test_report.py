@@ -146,3 +146,62 @@ def test_load_refuses_bad_warning_entries(res, tmp_path):
         np.savez(bad, **{**data, **change})
         with pytest.raises(ValueError, match=why):
             oq.load_result(bad)
+
+
+def test_quiet_tallies_is_exactly_run_warnings_being_empty():
+    # ManyResult skips run_warnings for the systems quiet_tallies calls quiet: over every
+    # combination of the tallies' conditions (each alone and together), "quiet" must mean
+    # run_warnings gives nothing, and "not quiet" with a tension tally must mean it warns.
+    import itertools
+
+    from offsetquad.sim import quiet_tallies, run_warnings
+
+    def thrust(alt, neg):
+        return {"samples": 10, "min": -1.0 if neg else 1.0, "max": 9.0, "negative": neg,
+                "first_negative": 0.1 if neg else None, "alternations": alt,
+                "first_alternation": 0.2 if alt else None}
+
+    def rotor(sat, neg):
+        return {"samples": 10, "saturated": sat, "saturated_fraction": sat / 10, "first_saturation": 0.3,
+                "negative": neg, "first_negative": 0.4, "min_command": -1.0, "max_command": 5.0}
+
+    tensions = [None, {}, {"samples": 0, "min": 1.0, "min_time": 0.0},
+                *({"samples": 10, "min": m, "min_time": 0.5} for m in (2.0, 0.0, -0.0, -1e-300, -3.0, np.nan))]
+    rotors = [None, rotor(0, 0), rotor(2, 0), rotor(0, 3), rotor(1, 1)]
+    t, tension, mode = np.array([0.0, 0.1]), np.array([1.0, -1.0]), np.array([0, 0], dtype=np.uint8)
+    quiet_seen = loud_seen = 0
+    for (alt, neg, sat), ten, rot in itertools.product(itertools.product((0, 3), (0, 2), (0, 5)), tensions, rotors):
+        ts = thrust(alt, neg)
+        out = run_warnings(ts, ten, sat, 0.7 if sat else None, t, tension, mode, rot)
+        if quiet_tallies(ts, ten, sat, rot):
+            quiet_seen += 1
+            assert out == [], (ts, ten, sat, rot, out)
+        elif ten and ten.get("samples"):
+            loud_seen += 1
+            assert out, (ts, ten, sat, rot)
+    assert quiet_seen and loud_seen
+
+
+def test_many_result_warnings_built_when_read_equal_single_runs():
+    # warn=False builds no warnings until they are read; then they are each system's single
+    # run's, for quiet and warning systems alike, and they survive copies and pickling.
+    import copy
+    import dataclasses
+    import pickle
+
+    c = oq.OffsetController(P, oq.Circle())
+    x0 = np.stack([c.reference_state(0.0), oq.paper_initial_state()])   # quiet, then warning
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")                        # warn=False emits nothing
+        out = oq.simulate_many(P, c, x0, duration=1.0, warn=False)
+    singles = [oq.simulate(P, c, duration=1.0, initial_state=x, warn=False) for x in x0]
+    assert [[str(w) for w in ws] for ws in out.warnings] == [[str(w) for w in s.warnings] for s in singles]
+    assert [[w.category for w in ws] for ws in out.warnings] == [[w.category for w in s.warnings] for s in singles]
+    assert out.warnings[0] == [] and out.warnings[1]
+    assert out.warnings is out.warnings                       # built once
+    for other in (pickle.loads(pickle.dumps(out)), copy.deepcopy(out), dataclasses.replace(out)):
+        assert other.warnings == out.warnings
+    from offsetquad.errors import RunWarning
+    given = [[], [RunWarning("given", oq.ChatterWarning)]]
+    assert dataclasses.replace(out, warnings=given).warnings == given
+    assert f"{sum(map(len, out.warnings))} warnings)" in repr(out)

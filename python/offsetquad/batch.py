@@ -15,7 +15,7 @@ import numpy as np
 from . import _core, report
 from .diagnostics import Diagnostics
 from .errors import RunWarning, SimulationInterrupted, attach_partial_result
-from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, check_restitution, run_warnings
+from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, check_restitution, quiet_tallies, run_warnings
 from .state import as_bool, as_choice, real_array
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
@@ -62,23 +62,38 @@ class ManyResult(_ManyResultFields):
     :meth:`summary` a few (one per system up to 20).
     """
 
-    def __post_init__(self) -> None:
-        if not self.warnings:
-            self.warnings = [self._system_warnings(i) for i in range(len(self.final_error))]
+    # ``warnings`` is built from the tallies when first read (``warn=True`` reads it at once):
+    # N systems' messages are serial Python after the parallel runs, so a call with
+    # ``warn=False`` whose warnings are never read does not pay for them. The dataclass's
+    # ``__init__`` assigns the field through this property; an empty list means "from the
+    # tallies", as it did when they were built at once.
+    @property
+    def warnings(self) -> List[List[RunWarning]]:
+        if self._warnings is None:
+            self._warnings = [self._system_warnings(i) for i in range(len(self.final_error))]
+        return self._warnings
+
+    @warnings.setter
+    def warnings(self, value) -> None:
+        self._warnings = list(value) if value else None
 
     def _system_warnings(self, i: int) -> List[RunWarning]:
         stats = self.tension_stats[i] if self.tension_stats else {}
+        thrust = self.thrust_stats[i] if self.thrust_stats else {}
+        saturated = self.saturated_steps[i] if self.saturated_steps else 0
+        rotors = self.rotor_stats[i] if self.rotor_stats else None
+        if quiet_tallies(thrust, stats, saturated, rotors):
+            # Nothing to warn about, from the tallies alone: N quiet systems cost a few
+            # lookups each (serial Python after the parallel runs; issue 15's thread scaling).
+            return []
         if stats and stats.get("samples"):
-            # The tally decides (report.tension_warning): the recorded arrays are not read,
-            # so N systems cost no array work here (serial, after the parallel runs).
+            # The tally decides (report.tension_warning): the recorded arrays are not read.
             t = tension = mode = np.empty(0)
         else:
             ok = np.isfinite(self.tension[i])
             t, tension, mode = self.t[ok], self.tension[i][ok], self.mode[i][ok]
-        return run_warnings(self.thrust_stats[i] if self.thrust_stats else {}, stats,
-                            self.saturated_steps[i] if self.saturated_steps else 0,
-                            self.first_saturation[i] if self.first_saturation else None,
-                            t, tension, mode, self.rotor_stats[i] if self.rotor_stats else None)
+        return run_warnings(thrust, stats, saturated, self.first_saturation[i] if self.first_saturation else None,
+                            t, tension, mode, rotors)
 
     def __len__(self) -> int:
         return len(self.final_error)

@@ -252,6 +252,18 @@ def run_warnings(thrust_stats: Dict[str, Any], tension_stats: Dict[str, Any], sa
     return out + rotor_warnings(rotor_stats) + report.tension_warning(t, tension, mode, tension_stats)
 
 
+def quiet_tallies(thrust_stats: Optional[Dict[str, Any]], tension_stats: Optional[Dict[str, Any]],
+                  saturated_steps: int, rotor_stats: Optional[Dict[str, Any]] = None) -> bool:
+    """Whether :func:`run_warnings` of these tallies is empty, decided from the tallies alone
+    (a few lookups; ``False`` also when the recorded arrays would decide: no tension tally)."""
+    ts = thrust_stats or {}
+    if ts.get("alternations") or ts.get("negative") or saturated_steps:
+        return False
+    if rotor_stats and (rotor_stats["saturated"] or rotor_stats["negative"]):
+        return False
+    return bool(tension_stats and tension_stats.get("samples")) and tension_stats["min"] >= 0.0
+
+
 def rotor_warnings(stats: Optional[Dict[str, Any]]) -> List[RunWarning]:
     """The warnings that the rotor tally ``stats`` (``SimResult.rotor_stats``) calls for:
     saturated rotors and negative rotor commands."""

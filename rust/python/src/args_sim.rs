@@ -43,7 +43,7 @@ pub(crate) fn dict(py: Python<'_>, v: Value) -> PyResult<Bound<'_, PyDict>> {
     let d = PyDict::new(py);
     if let Value::Dict(items) = v {
         for (k, v) in items {
-            d.set_item(k, to_py(py, v)?)?;
+            d.set_item(crate::value::key(py, k), to_py(py, v)?)?;
         }
     }
     Ok(d)

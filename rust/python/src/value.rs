@@ -7,8 +7,9 @@
 use crate::convert::Any;
 use crate::errors::{type_error, value_error, PyResult};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyTuple, PyType};
+use pyo3::types::{PyDict, PyString, PyTuple, PyType};
 use pyo3::BoundObject;
+use std::sync::Mutex;
 
 /// The keyword arguments a native object was built from, in the constructor's order, and
 /// the part of them (plus summaries) that its `repr` shows.
@@ -68,9 +69,31 @@ impl Ctor {
 pub fn dict_of<'py>(py: Python<'py>, items: impl IntoIterator<Item = (&'static str, Any<'py>)>) -> PyResult<Bound<'py, PyDict>> {
     let d = PyDict::new(py);
     for (k, v) in items {
-        d.set_item(k, v)?;
+        d.set_item(key(py, k), v)?;
     }
     Ok(d)
+}
+
+/// The interned Python string of the dict key `k`, made once per key and process: a result
+/// of N systems has N dicts with the same keys (`thrust_stats`, `tension_stats`), and a new
+/// string per key and dict (its allocation, UTF-8 decoding and hash) was most of their cost,
+/// serial after the parallel runs.
+pub fn key<'py>(py: Python<'py>, k: &'static str) -> Bound<'py, PyString> {
+    // Sorted by the literal's address and length (a `&'static str` lives as long as its
+    // entry); the same text at two addresses gets two entries of one interned string. Few
+    // distinct keys (the result fields' names): a binary search, no hashing.
+    static KEYS: Mutex<Vec<((usize, usize), Py<PyString>)>> = Mutex::new(Vec::new());
+    // A poisoned lock only means a panic elsewhere while it was held: the entries stay valid.
+    let mut keys = KEYS.lock().unwrap_or_else(|e| e.into_inner());
+    let id = (k.as_ptr() as usize, k.len());
+    match keys.binary_search_by_key(&id, |(i, _)| *i) {
+        Ok(at) => keys[at].1.bind(py).clone(),
+        Err(at) => {
+            let s = PyString::intern(py, k);
+            keys.insert(at, (id, s.clone().unbind()));
+            s
+        }
+    }
 }
 
 /// A plain Python value (float, int, str, list, None, object) of a Rust value.

@@ -345,3 +345,60 @@ def test_bad_arguments_raise_value_errors_that_name_them():
     nan[4] = np.nan
     with pytest.raises(ValueError, match=r"^xs\[4\]"):
         oq.slack_derivative(p, nan, 1.0, np.zeros(3))
+
+
+def load_reach(p, xs):
+    """|x_L - x_S| of the slack state xs (m)."""
+    return np.linalg.norm(xs[0:3] - suspension(p, xs)[0])
+
+
+def test_no_hybrid_step_leaves_the_load_beyond_the_cable():
+    """A long step or a fast spin can carry the slack load inside and back out between the
+    step's end points (the hostile trial's hybrid_step(p, s, "taut", f, [30, 10, 0], 0.1)
+    returned the load 1.42 m from S with L = 1). The impact must be located, or the step
+    refused naming dt: never a slack state beyond the cable that the next call refuses.
+    Many members: taut and slack starts x moments x step lengths."""
+    p = oq.Params.paper()
+    rng = np.random.default_rng(15)
+    f = p.hover_input()[0]
+    starts = [("taut", np.asarray(oq.paper_initial_state(), dtype=float)), ("taut", oq.hover_state(p)),
+              ("slack", hanging_inside(p, 0.9)), ("slack", hanging_inside(p, 0.99))]
+    starts += [("taut", random_taut_state(rng)) for _ in range(3)]
+    moments = [(30.0, 10.0, 0.0), (3.0, 1.0, 0.0), (0.3, -0.2, 0.05), (0.0, 0.0, 5.0), (-10.0, 20.0, 1.0)]
+    located = refused = 0
+    for mode0, x0 in starts:
+        for M in moments:
+            for dt in (0.1, 0.05, 0.02, 0.005):
+                try:
+                    x, mode, ev = oq.hybrid_step(p, x0, mode0, f, M, dt)
+                except ValueError as e:
+                    # The reach refusal, or the one for a step that overflows (huge spins).
+                    refused += 1
+                    assert str(e).startswith(("dt must be short enough to locate the taut event",
+                                              "state after the step must be finite (the step overflowed")), e
+                    continue
+                located += sum(kind == "taut" for _, kind, _ in ev)
+                if mode == "slack":
+                    assert load_reach(p, x) <= (1 + 1e-3) * p.cable_length, (mode0, M, dt, ev)
+                try:                                                # the next call takes it
+                    oq.hybrid_step(p, x, mode, f, np.zeros(3), 1e-4)
+                except ValueError as e:                             # (or overflows: 1e15 rad/s)
+                    assert "reach" not in str(e), e
+    print(f"{located} taut events located, {refused} steps refused")
+    assert located > 0
+
+
+def test_a_long_steps_first_impact_does_not_depend_on_the_step_length():
+    """The located impact is a root of the gap along RK4 steps of every length from the
+    step's start, so a step of 0.02, 0.05 or 0.1 s that contains it finds the same time
+    (to the event tolerance); with the end points alone the 0.05 and 0.1 s steps found none
+    and the 0.02 s step one at a time where the load was inside."""
+    p = oq.Params.paper()
+    s, f = np.asarray(oq.paper_initial_state(), dtype=float), p.hover_input()[0]
+    times = []
+    for dt in (0.02, 0.05, 0.1):
+        _, _, ev = oq.hybrid_step(p, s, "taut", f, [30.0, 10.0, 0.0], dt, event_tol=1e-12)
+        taut = [t for t, kind, _ in ev if kind == "taut"]
+        assert taut, (dt, ev)
+        times.append(taut[0])
+    assert max(times) - min(times) < 1e-10, times

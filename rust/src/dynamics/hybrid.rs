@@ -50,7 +50,7 @@
 //! is negative reports `Taut` (with its impulse) followed by `Slack` at the same time.
 
 use super::impact::impact;
-use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut};
+use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut, REACH_TOL};
 use super::taut::step_taut;
 use super::taut::{energy, taut_derivative, tension};
 use super::Input;
@@ -362,9 +362,11 @@ pub(crate) fn advance_unchecked(
             }
             HybridState::Slack(s) => {
                 if !watch {
-                    return Ok(HybridState::Slack(run.step_slack(&s, h)));
+                    let y = run.step_slack(&s, h);
+                    run.check_reach(&y, t + tau, h)?;
+                    return Ok(HybridState::Slack(y));
                 }
-                match run.slack_substep(&s, h) {
+                match run.slack_substep(&s, h, t + tau)? {
                     Substep::Done(y) => return Ok(y),
                     Substep::Switch(ha, y) => {
                         tau = if ha >= h { dt } else { tau + ha };
@@ -492,20 +494,72 @@ impl Run<'_> {
         Substep::Switch(hb, HybridState::Slack(to_slack(p, &sb)))
     }
 
-    /// Slack mode for the rest of the step (`h` s): the guard is `|x_L − x_S| ≥ L` while
-    /// separating. Returns the slack state at the impact, on the inner side of the
-    /// located bracket (the gap is `≤ L` there, so a rebound starts strictly inside).
-    fn slack_substep(&self, s: &SlackState, h: f64) -> Substep {
+    /// Refuses the slack state `y` that a sub-step of `h` s from `t0` left beyond the
+    /// cable's reach (more than [`REACH_TOL`] L: an impact the step could not locate), with
+    /// the fix; the next call would refuse `y` as its argument anyway.
+    fn check_reach(&self, y: &SlackState, t0: f64, h: f64) -> Result<()> {
+        let d = cable_vector(self.p, y).norm();
+        if d > (1.0 + REACH_TOL) * self.p.cable_length {
+            return Err(Error::invalid(
+                "dt",
+                format!("{h} s (the slack flight from t = {t0} s)"),
+                format!(
+                    "short enough to locate the taut event: the step carried the load to {d} m from the suspension point, \
+                     beyond the cable length L = {} m, and no crossing of L was found inside it (a fast spin or a \
+                     long step); take a smaller dt",
+                    self.p.cable_length
+                ),
+            ));
+        }
+        Ok(())
+    }
+
+    /// The first return of the gap `|x_L − x_S| − L` to `≥ 0` after the load has been
+    /// inside (gap `< 0`) in a slack sub-step of `h` s from `s`, found from probes on ever
+    /// finer uniform grids (16, 128, 1024 points) and located between the two probes
+    /// around it: the impact the end points of a long step hide (the load went in and came
+    /// back out). `(h_a, state)` on the inner side, as [`locate`] gives it; `None` when no
+    /// probe is inside before one is out.
+    fn return_to_length(&self, s: &SlackState, h: f64) -> Option<(f64, SlackState)> {
+        let p = self.p;
+        let eval_gap = |hh: f64| {
+            let y = self.step_slack(s, hh);
+            (cable_vector(p, &y).norm() - p.cable_length, y)
+        };
+        for k in [16usize, 128, 1024] {
+            let mut inside: Option<(f64, f64, SlackState)> = None;
+            for j in 1..=k {
+                let hh = h * j as f64 / k as f64;
+                let (g, y) = eval_gap(hh);
+                if !g.is_finite() {
+                    return None;
+                }
+                match inside {
+                    Some(lo) if g >= 0.0 => return Some(locate(eval_gap, lo, (hh, g, y), self.opts.event_tol).0),
+                    _ if g < 0.0 => inside = Some((hh, g, y)),
+                    _ => {}
+                }
+            }
+        }
+        None
+    }
+
+    /// Slack mode for the rest of the step (`h` s, starting at `t0`): the guard is
+    /// `|x_L − x_S| ≥ L` while separating. Returns the slack state at the impact, on the
+    /// inner side of the located bracket (the gap is `≤ L` there, so a rebound starts
+    /// strictly inside). A sub-step that would end beyond the cable's reach with no impact
+    /// found is refused ([`Run::check_reach`]).
+    fn slack_substep(&self, s: &SlackState, h: f64, t0: f64) -> Result<Substep> {
         let p = self.p;
         let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
         let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
         let (phi0, v0) = (gap(s), separation_speed(p, s));
         if phi0 >= 0.0 && (v0 > cs || (v0 >= -cs && self.tension(&to_taut(p, s)) > tol)) {
             // At full length and separating (an impact), or a resting contact that pulls.
-            return Substep::Switch(0.0, HybridState::Slack(*s));
+            return Ok(Substep::Switch(0.0, HybridState::Slack(*s)));
         }
         if h <= 0.0 {
-            return Substep::Done(HybridState::Slack(*s));
+            return Ok(Substep::Done(HybridState::Slack(*s)));
         }
         let s1 = self.step_slack(s, h);
         let (phi1, v1) = (gap(&s1), separation_speed(p, &s1));
@@ -525,26 +579,41 @@ impl Run<'_> {
                     (pm >= 0.0).then_some((theta * h, pm, sm))
                 })
             };
-            return match bracket {
+            return Ok(match bracket {
                 None => Substep::Done(HybridState::Slack(s1)),
                 Some(b) => {
                     let (ha, sa) = locate(eval_gap, (0.0, phi0, *s), b, tol_t).0;
                     Substep::Switch(ha, HybridState::Slack(sa))
                 }
-            };
+            });
         }
         // Resting at full length (|v_rel| ≤ contact_speed or moving in): the cable
         // re-tautens if, still at full length, it starts separating faster than
         // contact_speed during the step.
+        // If instead the load went inside and came back out (a long step, a fast spin: the
+        // end points do not show it), the impact is the gap's return to L, not a speed.
+        let reach = REACH_TOL * p.cable_length;
         if phi1 >= 0.0 && v1 > cs {
             let eval_speed = |hh: f64| {
                 let y = self.step_slack(s, hh);
                 (separation_speed(p, &y) - cs, y)
             };
             let (hb, sb) = locate(eval_speed, (0.0, v0 - cs, *s), (h, v1 - cs, s1), tol_t).1;
-            return Substep::Switch(hb, HybridState::Slack(sb));
+            if gap(&sb) >= -reach {
+                return Ok(Substep::Switch(hb, HybridState::Slack(sb)));
+            }
+            if let Some((ha, sa)) = self.return_to_length(s, h) {
+                return Ok(Substep::Switch(ha, HybridState::Slack(sa)));
+            }
+            return Ok(Substep::Switch(hb, HybridState::Slack(sb)));
         }
-        Substep::Done(HybridState::Slack(s1))
+        if phi1 > reach {
+            if let Some((ha, sa)) = self.return_to_length(s, h) {
+                return Ok(Substep::Switch(ha, HybridState::Slack(sa)));
+            }
+        }
+        self.check_reach(&s1, t0, h)?;
+        Ok(Substep::Done(HybridState::Slack(s1)))
     }
 
     /// The slack → taut impact at `time`, then the mode decision (module docs, Zeno rules

@@ -193,12 +193,13 @@ def test_reading_a_batch_while_another_thread_steps_it_is_a_clear_error():
         assert type(e) is ValueError and "is being written by another call (another Python thread)" in str(e), repr(e)
 
 
-@pytest.mark.parametrize("how", ["copy", "deepcopy", "set_states"])
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "set_states", "set_own_view", "set_own_reversed"])
 def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_its_rows(how):
     """All rows of the batch start equal, so after every whole step they are equal. A copy
     (copy.copy, copy.deepcopy) or a set_states from one thread while another steps the batch
     either waits for no step and is refused with the Batch's ValueError, or sees (writes)
-    whole rows: never a snapshot half stepped, and never rows written under a running step."""
+    whole rows: never a snapshot half stepped, and never rows written under a running step.
+    set_states given the batch's own view reads it under the same rule."""
     import threading
     import time
 
@@ -218,6 +219,11 @@ def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_it
         try:
             if how == "set_states":
                 b.set_states(np.tile(S, (n, 1)))
+                rows = None
+            elif how.startswith("set_own"):
+                # The batch's own live view (or a view of it): read under the step's borrow,
+                # not while the step writes it (hostile trial helper-74, item 4).
+                b.set_states(b.states if how == "set_own_view" else b.states[::-1])
                 rows = None
             else:
                 rows = (copy.copy if how == "copy" else copy.deepcopy)(b).states
@@ -249,3 +255,19 @@ def test_batch_time_is_the_sum_of_the_steps_taken(kwargs):
         b.step(np.nan, np.zeros(3), 1e-3)
     assert b.time == total
     assert copy.deepcopy(b).time == total and copy.copy(b).time == total
+
+
+def test_rows_copy_of_a_view_is_an_independent_c_ordered_copy_of_the_view():
+    # What Batch.set_states uses for the batch's own view: the copy is of the view given
+    # (reversed, strided or the read-only states), owned, writeable and C-ordered.
+    from offsetquad import _core
+
+    rows = np.tile(S, (4, 1))
+    rows[:, 0] += 1e-3 * np.arange(4)                       # the load's x tells the rows apart
+    b = oq.Batch(P, rows)
+    for view in (b.states, b.states[::-1], b.states[::2], b.states[:, :5]):
+        c = _core.rows_copy(b._states, view)
+        assert np.array_equal(c, view) and c.flags.c_contiguous and c.flags.writeable
+        assert not np.may_share_memory(c, b._states)
+    b.set_states(b.states[::-1])
+    assert np.array_equal(b.states, rows[::-1])

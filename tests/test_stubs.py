@@ -247,7 +247,7 @@ OVERRIDES = {
     "step_external": {"states": S, "thrust": np.array([5.7]), "moment": np.zeros((1, 3)), "wind": Z3,
                       "external": np.zeros(9), "drag": core.Drag(quad_linear=0.1)},
     "ExternalBatch": {"n": 2},
-    "rows_copy": {"rows": S[None].copy()},
+    "rows_copy": {"rows": S[None].copy(), "of": S[None].copy()},
     "set_rows": {"rows": np.zeros((1, 24)), "new": S[None].copy()},
     # issue 15
     "ControllerBatch": {"n": 2},

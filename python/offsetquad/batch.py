@@ -418,10 +418,14 @@ class Batch:
 
     def set_states(self, states) -> None:
         """Replaces the states (same shape), checking them."""
-        new = real_array("states", states)
+        if isinstance(states, np.ndarray) and states.ndim == 2 and states.dtype == np.float64 \
+                and np.may_share_memory(states, self._states):
+            # The batch's own view (or a view of it) is copied under the step's borrow: read
+            # while another thread steps the batch, it would mix rows of two steps.
+            states = _core.rows_copy(self._states, states)
+        new = real_array("states", states)     # a copy: the caller's array is not kept
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")
-        new = np.array(new, order="C") if np.shares_memory(new, self._states) else np.ascontiguousarray(new)
         _check_rows(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],
                     new, "states")
         _core.set_rows(self._states, new)     # refused while another thread steps the batch

@@ -247,10 +247,20 @@ fn batch_in_use(what: &str) -> crate::errors::Fail {
 
 #[doc = pydoc!(rows_copy)]
 #[pyfunction]
-pub fn rows_copy<'py>(py: Python<'py>, rows: &Any<'py>) -> PyResult<Arr2<'py>> {
+#[pyo3(signature = (rows, of=None))]
+pub fn rows_copy<'py>(py: Python<'py>, rows: &Any<'py>, of: Option<&Any<'py>>) -> PyResult<Arr2<'py>> {
     let rows = rows_arg(rows, "rows")?;
     let r = rows.try_readonly().map_err(|_| batch_in_use("a copy"))?;
-    Ok(numpy::PyArray2::from_array(py, &r.as_array()))
+    let Some(of) = of else {
+        return Ok(numpy::PyArray2::from_array(py, &r.as_array()));
+    };
+    // A view of the rows' memory whose base chain ends elsewhere (the Batch's read-only
+    // `states`, whose base is a memoryview): the numpy crate's borrows do not see that it
+    // is the rows, so it is copied here, while the rows' own borrow is held (and the GIL:
+    // the copy is Rust's, no step can start in it).
+    let of = rows_arg(of, "of")?;
+    let v = of.try_readonly().map_err(|_| batch_in_use("a copy"))?;
+    Ok(numpy::PyArray2::from_owned_array(py, v.as_array().as_standard_layout().into_owned()))
 }
 
 #[doc = pydoc!(set_rows)]

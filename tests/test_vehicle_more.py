@@ -413,7 +413,7 @@ def test_cli_vehicle_overrides_build_the_tables(tmp_path, capsys):
     (["--wind-intensity", "1"], "--wind-intensity and --wind-seed need --wind-mean"),
     (["--wind-seed", "5"], "--wind-intensity and --wind-seed need --wind-mean"),
     (["--wind-mean", "1", "0", "0", "--wind-seed", "5"], "only a Dryden wind has a seed"),
-    (["--drag", "quad_linear=-1"], "after the command-line options for --drag"),
+    (["--drag", "quad_linear=-1"], "--drag quad_linear: quad_linear[0] must be finite and >= 0"),
 ])
 def test_cli_vehicle_options_that_contradict_or_break_the_scenario_name_the_options(argv, message, capsys, tmp_path):
     # Found by a hostile-user review: --no-wind with --wind-mean ran silently without wind, and
@@ -530,10 +530,14 @@ def test_wind_replace_and_sensing_delay_say_what_is_wrong():
 @pytest.mark.parametrize("argv, message", [
     (["--thrust-limits", "10", "0"], "--thrust-limits: must be [min, max] with min <= max, got [10.0, 0.0]"),
     (["--duration", "1e8", "--dt", "1e-3"], "--duration: "),
+    (["--rotors", "arm_length=0.2"], "--rotors thrust_max: missing; the 'quad_x' layout needs"),
+    (["--rotors", "arm_length=0.2,thrust_max=-3,yaw_coeff=0.02"], "--rotors thrust_max: must be > 0, got -3.0"),
+    (["--drag", "quad_linear=-1"], "--drag quad_linear: "),
 ])
 def test_cli_run_options_that_break_the_scenario_are_that_options_error(argv, message, capsys, tmp_path):
-    """A bad value set by a run option (--thrust-limits, --w2, ...) is reported as that
-    option's error, not as the (valid) built-in scenario file's (new-user trial)."""
+    """A bad value set by a run option (--thrust-limits, --w2, ...) or by an option that
+    sets a table (--rotors, --drag) is reported as that option's error, not as the (valid)
+    built-in scenario file's (new-user trial; hostile trial helper-74 for --rotors)."""
     from offsetquad import cli
     out = tmp_path / "out"
     assert cli.main(["simulate", "paper_circle", "--duration", "0.01", "--no-plots", "--quiet", "--out", str(out), *argv]) == 2

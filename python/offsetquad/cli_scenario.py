@@ -231,6 +231,11 @@ def _with_overrides(sc: Any, args: argparse.Namespace) -> Any:
         top = key.split(".")[0]
         if isinstance(exc, ScenarioError) and top in changes and (top in _RUN_OVERRIDES or top == "controller"):
             raise type(exc)(exc.reason, _flag(key)) from exc
+        if isinstance(exc, ScenarioError) and top in changes and (top in vehicle or top == "rotors"):
+            # A table the options set (--rotors, --drag, --wind-*, ...): that option's error,
+            # with the table's key (`--rotors thrust_max: missing; ...`).
+            flag = _VEHICLE_FLAG.get(top, "--rotors")
+            raise type(exc)(exc.reason, f"{flag} {key[len(top) + 1:]}".rstrip()) from exc
         flags = ", ".join(sorted({_VEHICLE_FLAG[k] if k in vehicle else _flag(k) for k in changes}))
         raise type(exc)(f"{exc} (after the command-line options for {flags})") from exc
 

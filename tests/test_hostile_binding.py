@@ -498,7 +498,7 @@ def test_simulate_many_refuses_no_systems_naming_the_field(field, empty):
     args[field] = [] if empty == "list" or field != "initial_states" else np.zeros((0, 24))
     want = rf"^{field} must be one or N entries, got 0 entries"
     if field == "initial_states" and empty == "list":     # [] reads as an array of shape (0,)
-        want = r"^initial_states must have shape \(24,\) or \(N, 24\), got shape \(0,\)"
+        want = r"^initial_states must have shape \(24,\) or \(N, 24\), not an empty list or array, got shape \(0,\)"
     with pytest.raises(ValueError, match=want):
         oq.simulate_many(args["params"], args["controllers"], args["initial_states"], 0.1, 1e-3)
 

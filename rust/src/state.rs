@@ -314,6 +314,7 @@ impl Systems {
         match shape {
             [STATE_DIM] => Ok(Systems { n: 1, batch: false }),
             [n, STATE_DIM] => Ok(Systems { n: *n, batch: true }),
+            [0] => Err(ShapeError::new(format!("{name} must have shape (24,) or (N, 24), not an empty list or array"), &[0])),
             s => Err(ShapeError::new(format!("{name} must have shape (24,) or (N, 24)"), s)),
         }
     }

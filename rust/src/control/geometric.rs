@@ -8,7 +8,7 @@ use super::errors::TrackingErrors;
 use super::steps;
 use super::table::Ahead;
 use super::{Cancel, Controller, Gains, Internals, LawOutput, Memory};
-use crate::error::{Error, Result};
+use crate::error::{fmt_real, Error, Result};
 use crate::flatness::{flat_reference_of, FlatReference};
 use crate::math::{e3, lift3, lift33, re, Real};
 use crate::params::Params;
@@ -338,11 +338,7 @@ impl GeometricController {
         let (n, u_par) = steps::parallel_input(p, s, &c, &w1, &w2);
         let n_norm = n.norm();
         if !(re(n_norm) > 0.0 && re(n_norm).is_finite()) {
-            return Err(Error::invalid(
-                "controller wrench N",
-                re(n_norm),
-                "nonzero and finite (the desired load acceleration must not be free fall)",
-            ));
+            return Err(wrench_refused(t, fr, re(n_norm)));
         }
         let q_c = -n * (T::one() / n_norm); // one division (see steps::thrust_and_attitude)
 
@@ -482,6 +478,24 @@ use super::refusal::{DEFINED, REFUSED_AT};
 #[inline(never)]
 fn refused_at(t: f64) -> Error {
     Error::invalid(format!("{REFUSED_AT}{t}"), REFUSED, DEFINED)
+}
+
+/// The error of a controller wrench `N` of norm `n` that is zero (free fall) or not finite
+/// (a finite flat reference at `t` whose numbers overflow it). Cold: kept out of the step.
+#[cold]
+#[inline(never)]
+fn wrench_refused(t: f64, fr: &FlatReference, n: f64) -> Error {
+    let why = if n == 0.0 {
+        "nonzero (the desired load acceleration must not be free fall)".to_string()
+    } else {
+        format!(
+            "finite (it overflowed: the flat reference at t = {t} is too large for the controller, |ẍ_L^d| = {} m/s², |Ω_d| = {} rad/s, |Ω̇_d| = {} rad/s²)",
+            fmt_real(fr.a_l.norm()),
+            fmt_real(fr.omega_d.norm()),
+            fmt_real(fr.omega_d_dot.norm())
+        )
+    };
+    Error::invalid("controller wrench N", n, why)
 }
 
 #[cfg(test)]

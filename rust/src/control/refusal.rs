@@ -114,9 +114,14 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     if out.is_empty() && model.offset != Vector3::zeros() && z.is_finite() {
         let (pm, info) = flat_reference_with_offset(model, &d, &b1d, &model.offset);
         if pm.is_finite() {
-            return out_or_unknown(out, &a, &f, &b1d, fr);
+            return out_or_unknown(out, &d, &a, &f, &b1d, fr);
         }
         let last = if info.passes > 0 { info.change[info.passes - 1] } else { f64::NAN };
+        if let Some(big) = last.is_nan().then(|| too_large(&d)).flatten() {
+            // The iteration's change is NaN: its products overflowed, it did not stall.
+            out.push(big);
+            return out;
+        }
         out.push(format!(
             "the flat map with the offset r = {} m did not converge (the fixed-point iteration still changed R_d by {} after {} passes, \
              more than {FALLBACK_TOL:e}; |ẍ_L^d| = {} m/s², |x_L^d⁽⁴⁾| = {} m/s⁴): the reference is too fast for the offset, \
@@ -128,13 +133,45 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
             fmt_real(d[4].norm())
         ));
     }
-    out_or_unknown(out, &a, &f, &b1d, fr)
+    out_or_unknown(out, &d, &a, &f, &b1d, fr)
+}
+
+/// Above this norm a trajectory derivative is called too large for the map when the map
+/// fails with no other cause: the map multiplies up to four derivatives (q⁽⁴⁾ holds
+/// (x_L⁽³⁾)⁴/‖F‖³) and squares norms, so derivatives beyond about (1e308)^(1/8) ≈ 1e38
+/// overflow the f64 range (a physical reference is many orders of magnitude below it: a
+/// 100 Hz circle of 1 m has ‖x_L⁽⁶⁾‖ ≈ 6e16).
+pub const PRODUCT_LIMIT: f64 = 1e38;
+
+/// The cause "a derivative too large for the map's products", naming the largest one, when
+/// one is above [`PRODUCT_LIMIT`].
+fn too_large(d: &[Vector3<f64>; 7]) -> Option<String> {
+    let (k, v) = d.iter().enumerate().skip(1).max_by(|a, b| norm(a.1).total_cmp(&norm(b.1)))?;
+    (norm(v) > PRODUCT_LIMIT).then(|| {
+        format!(
+            "the trajectory's derivative x_L^({k}) = {} (norm {}) is too large for the map: its products with the other \
+             derivatives overflow the f64 range (beyond about {PRODUCT_LIMIT:e}); a physical reference is many orders of magnitude smaller",
+            vec(v),
+            fmt_real(norm(v))
+        )
+    })
 }
 
 /// `out`, or where it names no cause, the numbers of a refusal none of them explains (a map
 /// that overflowed, say).
-fn out_or_unknown(mut out: Vec<String>, a: &Vector3<f64>, f: &Vector3<f64>, b1d: &Vector3<f64>, fr: &FlatReference) -> Vec<String> {
+fn out_or_unknown(
+    mut out: Vec<String>,
+    d: &[Vector3<f64>; 7],
+    a: &Vector3<f64>,
+    f: &Vector3<f64>,
+    b1d: &Vector3<f64>,
+    fr: &FlatReference,
+) -> Vec<String> {
     if out.is_empty() {
+        if let Some(big) = too_large(d) {
+            out.push(big);
+            return out;
+        }
         out.push(format!(
             "no known cause applies (finite trajectory derivatives, ẍ_L^d + g e3 = {}, F = {} N, heading b1d = {}); \
              the map gave R_d = {}, Ω_d = {}, thrust {}",
@@ -233,6 +270,42 @@ mod tests {
         let z = p.with_offset(Vector3::zeros()).unwrap();
         let e = refused_reference(&z, &fast, 0.0, &FlatReference::nan()).to_string();
         assert!(e.contains("no known cause"), "{e}");
+    }
+
+    /// Derivatives each of whose norms squares finely but whose products in the map overflow
+    /// (hostile trial helper-74: "no known cause", "did not converge ... by NaN") are named
+    /// as too large, the largest one with its norm; and a finite reference that overflows
+    /// the controller's wrench says so, not "free fall".
+    #[test]
+    fn derivatives_whose_products_overflow_are_named_too_large() {
+        use crate::control::geometric::GeometricController;
+        use crate::control::{Controller, Gains};
+        use std::sync::Arc;
+        let p = Params::paper();
+        let mut named = 0;
+        for (k, v) in [(3, 1e100), (5, 1e100), (3, 1e120), (5, 1e150)] {
+            let mut t = fixed(Vector3::zeros(), Vector3::x());
+            t.d[k] = Vector3::new(v, 0.0, 0.0);
+            let fr = crate::flatness::flat_reference_at(&p, &t, 0.25, false);
+            if fr.is_finite() {
+                continue; // (this map survives it: nothing to explain)
+            }
+            let e = says_only(&p, &t, CAUSES[5]);
+            assert!(e.contains(&format!("x_L^({k}) = [{}, 0, 0] (norm {})", fmt_real(v), fmt_real(v))) && e.contains("products"), "{e}");
+            named += 1;
+        }
+        assert!(named >= 3, "only {named} of the cases were refused by the map");
+        // Below the limit nothing is blamed on the size: a refusal there has another cause.
+        assert!(too_large(&[Vector3::new(1e37, 0.0, 0.0); 7]).is_none());
+        assert!(too_large(&[Vector3::new(1e39, 0.0, 0.0); 7]).is_some());
+        // x_L⁽⁶⁾ = 1e200: the map's Ω̇_d is finite but overflows C_O's wrench.
+        let mut t = fixed(Vector3::zeros(), Vector3::x());
+        t.d[6] = Vector3::new(1e200, 0.0, 0.0);
+        let traj: Arc<dyn Trajectory> = Arc::new(t);
+        let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
+        let e = c.compute(0.0, &crate::state::TautState::paper_initial(), None).unwrap_err().to_string();
+        assert!(e.starts_with("controller wrench N must be finite (it overflowed: the flat reference at t = 0 is too large"), "{e}");
+        assert!(!e.contains("free fall"), "{e}");
     }
 
     /// The refusal of a controller (`reference_state`, and `compute` through its law) is this

@@ -250,7 +250,7 @@ def test_cli_simulate_takes_rotors_from_the_file_and_the_command_line(tmp_path, 
     capsys.readouterr()
     assert cli_scenario.main(["simulate", str(f), "--out", str(tmp_path / "d"), "--quiet",
                               "--rotors", "arm_length=0.2,thrust_max=-1,yaw_coeff=0.02"]) == 2
-    assert "rotors.thrust_max" in capsys.readouterr().err
+    assert "offsetquad simulate: --rotors thrust_max: must be > 0, got -1.0" in capsys.readouterr().err
 
 
 def test_gym_env_with_rotors_flies_the_rotor_loop_of_simulate():

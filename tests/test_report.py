@@ -205,3 +205,13 @@ def test_many_result_warnings_built_when_read_equal_single_runs():
     given = [[], [RunWarning("given", oq.ChatterWarning)]]
     assert dataclasses.replace(out, warnings=given).warnings == given
     assert f"{sum(map(len, out.warnings))} warnings)" in repr(out)
+    # to_dict holds the fields (warnings built) and rebuilds the result (hostile trial
+    # helper-75: it held the private cache, None until read); an assigned list is kept.
+    fresh = oq.simulate_many(P, c, x0, duration=1.0, warn=False)
+    d = fresh.to_dict()
+    assert set(d) == {f.name for f in dataclasses.fields(fresh)} and d["warnings"] == out.warnings
+    assert oq.ManyResult(**d).warnings == out.warnings
+    fresh.warnings = []
+    assert fresh.warnings == []
+    fresh.warnings = None                                     # None: from the tallies again
+    assert fresh.warnings == out.warnings

@@ -7,6 +7,7 @@ import copy
 import re
 import warnings
 from collections.abc import Sequence
+import dataclasses
 from dataclasses import dataclass, field, make_dataclass
 from typing import List, Optional, Tuple
 
@@ -32,7 +33,7 @@ _ManyResultFields = make_dataclass(
        ("tension_stats", List[dict], field(default_factory=list)),
        ("saturated_steps", List[int], field(default_factory=list)),
        ("first_saturation", List[Optional[float]], field(default_factory=list)),
-       ("warnings", List[List[RunWarning]], field(default_factory=list)),
+       ("warnings", Optional[List[List[RunWarning]]], field(default=None)),
        ("rotor_thrust", Optional[np.ndarray], field(default=None)),
        ("rotor_stats", List[Optional[dict]], field(default_factory=list)),
        ("diagnostics", Optional[Diagnostics], field(default=None))],
@@ -65,8 +66,8 @@ class ManyResult(_ManyResultFields):
     # ``warnings`` is built from the tallies when first read (``warn=True`` reads it at once):
     # N systems' messages are serial Python after the parallel runs, so a call with
     # ``warn=False`` whose warnings are never read does not pay for them. The dataclass's
-    # ``__init__`` assigns the field through this property; an empty list means "from the
-    # tallies", as it did when they were built at once.
+    # ``__init__`` assigns the field through this property: None (the default) means "from
+    # the tallies"; a list given (or assigned later) is kept as it is.
     @property
     def warnings(self) -> List[List[RunWarning]]:
         if self._warnings is None:
@@ -75,7 +76,7 @@ class ManyResult(_ManyResultFields):
 
     @warnings.setter
     def warnings(self, value) -> None:
-        self._warnings = list(value) if value else None
+        self._warnings = None if value is None else list(value)
 
     def _system_warnings(self, i: int) -> List[RunWarning]:
         stats = self.tension_stats[i] if self.tension_stats else {}
@@ -143,8 +144,9 @@ class ManyResult(_ManyResultFields):
         return report.html_table("ManyResult", self._summary_items(), self._warning_lines())
 
     def to_dict(self) -> dict:
-        """The result as a dict of arrays."""
-        return dict(self.__dict__)
+        """The result as a dict of its fields (``ManyResult(**d)`` rebuilds it), ``warnings``
+        built."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
 
 
 

@@ -4,10 +4,10 @@
 from __future__ import annotations
 
 import copy
+import dataclasses
 import re
 import warnings
 from collections.abc import Sequence
-import dataclasses
 from dataclasses import dataclass, field, make_dataclass
 from typing import List, Optional, Tuple
 

@@ -193,7 +193,8 @@ def test_reading_a_batch_while_another_thread_steps_it_is_a_clear_error():
         assert type(e) is ValueError and "is being written by another call (another Python thread)" in str(e), repr(e)
 
 
-@pytest.mark.parametrize("how", ["copy", "deepcopy", "set_states", "set_own_view", "set_own_reversed"])
+@pytest.mark.parametrize("how", ["copy", "deepcopy", "set_states", "set_own_view", "set_own_reversed",
+                                 "set_own_row_views"])
 def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_its_rows(how):
     """All rows of the batch start equal, so after every whole step they are equal. A copy
     (copy.copy, copy.deepcopy) or a set_states from one thread while another steps the batch
@@ -223,7 +224,10 @@ def test_copying_or_setting_a_batch_while_another_thread_steps_it_never_tears_it
             elif how.startswith("set_own"):
                 # The batch's own live view (or a view of it): read under the step's borrow,
                 # not while the step writes it (hostile trial helper-74, item 4).
-                b.set_states(b.states if how == "set_own_view" else b.states[::-1])
+                # A list of its row views too (hostile trial helper-75).
+                views = {"set_own_view": lambda: b.states, "set_own_reversed": lambda: b.states[::-1],
+                         "set_own_row_views": lambda: list(b.states)}
+                b.set_states(views[how]())
                 rows = None
             else:
                 rows = (copy.copy if how == "copy" else copy.deepcopy)(b).states
@@ -271,3 +275,9 @@ def test_rows_copy_of_a_view_is_an_independent_c_ordered_copy_of_the_view():
         assert not np.may_share_memory(c, b._states)
     b.set_states(b.states[::-1])
     assert np.array_equal(b.states, rows[::-1])
+    b.set_states(list(b.states[::-1]))                        # a list of its row views
+    assert np.array_equal(b.states, rows)
+    for bad, err in [(None, TypeError), ("abc", TypeError), ([[1j] * 24] * 4, TypeError), ([[1.0, 2.0]], ValueError)]:
+        with pytest.raises(err, match="^states must"):
+            b.set_states(bad)
+    assert np.array_equal(b.states, rows)

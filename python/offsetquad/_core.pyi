@@ -496,13 +496,15 @@ def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.flo
     ``thrust`` N, scalar or ``(N,)``; ``moment`` N m (body frame), ``(3,)`` or ``(N, 3)``.
     """
 
-def rows_copy(rows: NDArray[np.float64], of: Optional[NDArray[np.float64]] = None) -> NDArray[np.float64]:
+def rows_copy(rows: NDArray[np.float64], of: Any = None) -> NDArray[Any]:
     """A copy of a batch's float64 ``rows`` (N, 24: states in the flat layout, SI units), taken under the same borrow as a step of
     them: while another Python thread steps them it raises ValueError ("the Batch is in use by
     another call") instead of copying rows half stepped. Used by ``Batch``'s copies. With
-    ``of`` (a float64 array of 2 dimensions that is a view of ``rows``' memory, such as the
-    Batch's read-only ``states``, which the borrows do not see as ``rows``), the C-ordered copy
-    is of ``of``, taken under the same borrow of ``rows``. Used by ``Batch.set_states``."""
+    ``of`` (anything that may alias ``rows``' memory where the borrows do not see it: the
+    Batch's read-only ``states``, a view of it, a list of its row views), the copy is of
+    ``of``, made under the same borrow of ``rows``: a float64 array of 2 dimensions is copied
+    C-ordered, anything else by ``numpy.array(of)`` (any dtype; the caller checks it). Used by
+    ``Batch.set_states``."""
 
 def set_rows(rows: NDArray[np.float64], new: NDArray[np.float64]) -> None:
     """``rows[...] = new`` for a batch's float64 rows (N, 24) and a float64 ``new`` of that

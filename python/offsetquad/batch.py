@@ -420,11 +420,16 @@ class Batch:
 
     def set_states(self, states) -> None:
         """Replaces the states (same shape), checking them."""
-        if isinstance(states, np.ndarray) and states.ndim == 2 and states.dtype == np.float64 \
-                and np.may_share_memory(states, self._states):
-            # The batch's own view (or a view of it) is copied under the step's borrow: read
-            # while another thread steps the batch, it would mix rows of two steps.
-            states = _core.rows_copy(self._states, states)
+        if states is not None and (not isinstance(states, np.ndarray) or np.may_share_memory(states, self._states)):
+            # What may alias the batch's rows (its own view, a view of it, a list of its row
+            # views) is read under the step's borrow: read while another thread steps the
+            # batch, it would mix rows of two steps.
+            try:
+                states = _core.rows_copy(self._states, states)
+            except (TypeError, ValueError) as exc:
+                if str(exc).startswith("the Batch is in use"):
+                    raise
+                # (not convertible: real_array below says why, naming `states`)
         new = real_array("states", states)     # a copy: the caller's array is not kept
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")

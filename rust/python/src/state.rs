@@ -248,19 +248,24 @@ fn batch_in_use(what: &str) -> crate::errors::Fail {
 #[doc = pydoc!(rows_copy)]
 #[pyfunction]
 #[pyo3(signature = (rows, of=None))]
-pub fn rows_copy<'py>(py: Python<'py>, rows: &Any<'py>, of: Option<&Any<'py>>) -> PyResult<Arr2<'py>> {
+pub fn rows_copy<'py>(py: Python<'py>, rows: &Any<'py>, of: Option<&Any<'py>>) -> PyResult<Any<'py>> {
     let rows = rows_arg(rows, "rows")?;
     let r = rows.try_readonly().map_err(|_| batch_in_use("a copy"))?;
     let Some(of) = of else {
-        return Ok(numpy::PyArray2::from_array(py, &r.as_array()));
+        return Ok(numpy::PyArray2::from_array(py, &r.as_array()).into_any());
     };
-    // A view of the rows' memory whose base chain ends elsewhere (the Batch's read-only
-    // `states`, whose base is a memoryview): the numpy crate's borrows do not see that it
-    // is the rows, so it is copied here, while the rows' own borrow is held (and the GIL:
-    // the copy is Rust's, no step can start in it).
-    let of = rows_arg(of, "of")?;
-    let v = of.try_readonly().map_err(|_| batch_in_use("a copy"))?;
-    Ok(numpy::PyArray2::from_owned_array(py, v.as_array().as_standard_layout().into_owned()))
+    // Something that may alias the rows' memory without the numpy crate's borrows seeing it
+    // (the Batch's read-only `states`, whose base is a memoryview; a view of it; a list of
+    // its row views): copied while the rows' own borrow is held, so that no step of them
+    // runs during the copy (a step started meanwhile from another thread is refused).
+    if let Ok(a) = of.cast::<numpy::PyArray2<f64>>() {
+        let v = a.try_readonly().map_err(|_| batch_in_use("a copy"))?;
+        return Ok(numpy::PyArray2::from_owned_array(py, v.as_array().as_standard_layout().into_owned()).into_any());
+    }
+    // Anything else: NumPy's conversion (a copy, any dtype: the caller checks it).
+    let copy = py.import("numpy")?.getattr("array")?.call1((of,))?;
+    drop(r);
+    Ok(copy)
 }
 
 #[doc = pydoc!(set_rows)]

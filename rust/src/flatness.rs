@@ -145,9 +145,29 @@ impl LoadSide {
         let b = unit_to_order_4(&[derivs[2] + ge3, derivs[3], derivs[4], derivs[5], derivs[6]]);
         let q = b.map(|bk| -bk);
         let x_s = core::array::from_fn(|n| derivs[n] - q[n] * p.cable_length);
-        LoadSide { q, x_s }
+        LoadSide { q, x_s }.within(derivs)
+    }
+
+    /// `self`, or NaN throughout when a derivative is beyond [`DERIVATIVE_LIMIT`] (the map
+    /// then refuses the reference instead of returning finite garbage).
+    #[inline(always)]
+    fn within(self, derivs: &[Vector3<f64>; 7]) -> Self {
+        if derivs.iter().all(|v| v.amax() <= DERIVATIVE_LIMIT) {
+            self
+        } else {
+            LoadSide { q: [Vector3::repeat(f64::NAN); 5], x_s: [Vector3::repeat(f64::NAN); 5] }
+        }
     }
 }
+
+/// Largest entry (SI units) of a trajectory derivative `x_L⁽ᵏ⁾`, k = 0..6, that the flat map
+/// takes: beyond it the map is refused (NaN), and a controller names the derivative as too
+/// large. The map multiplies up to four derivatives (q⁽⁴⁾ holds (x_L⁽³⁾)⁴/‖ẍ_L + g e3‖³)
+/// and squares norms, so beyond about (1e308)^(1/8) ≈ 1e38 it overflows the f64 range; well
+/// before that its outputs are finite but absurd (a jerk of 1e40 m/s³ gave a thrust of
+/// 1e77 N). A physical reference is many orders of magnitude below it: a 100 Hz circle of
+/// 1 m has ‖x_L⁽⁶⁾‖ ≈ 6e16.
+pub const DERIVATIVE_LIMIT: f64 = 1e38;
 
 /// `b = v/‖v‖` and its derivatives to order 4 from `v, v̇, …, v⁽⁴⁾` (`v = n b`, `n = ‖v‖`,
 /// differentiated k times by Leibniz: `b⁽ᵏ⁾ = (v⁽ᵏ⁾ − Σⱼ₌₁..ₖ C(k,j) n⁽ʲ⁾ b⁽ᵏ⁻ʲ⁾)/n`; and

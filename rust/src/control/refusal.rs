@@ -4,7 +4,7 @@
 //! has already been refused, so it re-evaluates what it needs.
 
 use crate::error::{fmt_real, fmt_vec, Error};
-use crate::flatness::{flat_reference, flat_reference_with_offset, FlatReference, FALLBACK_TOL};
+use crate::flatness::{flat_reference, flat_reference_with_offset, FlatReference, DERIVATIVE_LIMIT, FALLBACK_TOL};
 use crate::params::Params;
 use crate::trajectory::Trajectory;
 use nalgebra::Vector3;
@@ -82,6 +82,10 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     if !out.is_empty() {
         return out;
     }
+    // Beyond the map's limit: refused for that alone (the causes below would read garbage).
+    if let Some(big) = too_large(&d) {
+        return vec![big];
+    }
     let g = model.gravity;
     let a = d[2] + Vector3::new(0.0, 0.0, g);
     if a.norm() <= DEGENERATE * g {
@@ -136,21 +140,15 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     out_or_unknown(out, &d, &a, &f, &b1d, fr)
 }
 
-/// Above this norm a trajectory derivative is called too large for the map when the map
-/// fails with no other cause: the map multiplies up to four derivatives (q⁽⁴⁾ holds
-/// (x_L⁽³⁾)⁴/‖F‖³) and squares norms, so derivatives beyond about (1e308)^(1/8) ≈ 1e38
-/// overflow the f64 range (a physical reference is many orders of magnitude below it: a
-/// 100 Hz circle of 1 m has ‖x_L⁽⁶⁾‖ ≈ 6e16).
-pub const PRODUCT_LIMIT: f64 = 1e38;
-
 /// The cause "a derivative too large for the map's products", naming the largest one, when
-/// one is above [`PRODUCT_LIMIT`].
+/// one is above [`DERIVATIVE_LIMIT`].
 fn too_large(d: &[Vector3<f64>; 7]) -> Option<String> {
-    let (k, v) = d.iter().enumerate().skip(1).max_by(|a, b| norm(a.1).total_cmp(&norm(b.1)))?;
-    (norm(v) > PRODUCT_LIMIT).then(|| {
+    let (k, v) = d.iter().enumerate().max_by(|a, b| a.1.amax().total_cmp(&b.1.amax()))?;
+    (v.amax() > DERIVATIVE_LIMIT).then(|| {
         format!(
             "the trajectory's derivative x_L^({k}) = {} (norm {}) is too large for the map: its products with the other \
-             derivatives overflow the f64 range (beyond about {PRODUCT_LIMIT:e}); a physical reference is many orders of magnitude smaller",
+             derivatives overflow the f64 range or give absurd values (an entry beyond {DERIVATIVE_LIMIT:e} in SI units is refused); a \
+             physical reference is many orders of magnitude smaller",
             vec(v),
             fmt_real(norm(v))
         )
@@ -298,14 +296,23 @@ mod tests {
         // Below the limit nothing is blamed on the size: a refusal there has another cause.
         assert!(too_large(&[Vector3::new(1e37, 0.0, 0.0); 7]).is_none());
         assert!(too_large(&[Vector3::new(1e39, 0.0, 0.0); 7]).is_some());
-        // x_L⁽⁶⁾ = 1e200: the map's Ω̇_d is finite but overflows C_O's wrench.
-        let mut t = fixed(Vector3::zeros(), Vector3::x());
-        t.d[6] = Vector3::new(1e200, 0.0, 0.0);
-        let traj: Arc<dyn Trajectory> = Arc::new(t);
-        let mut c = GeometricController::paper(p, traj, Gains::default()).unwrap();
-        let e = c.compute(0.0, &crate::state::TautState::paper_initial(), None).unwrap_err().to_string();
-        assert!(e.starts_with("controller wrench N must be finite (it overflowed: the flat reference at t = 0 is too large"), "{e}");
-        assert!(!e.contains("free fall"), "{e}");
+        // Sideways entries beyond the limit, in every order (position included) and for both
+        // controllers: refused naming the derivative (hostile trial helper-75: C_O gave a
+        // thrust of 1e77 N for a jerk of 1e40 m/s³, C_Z moments of 1e296 N m).
+        for k in 0..7 {
+            for v in [1e40, 1e150, -1e300] {
+                let mut t = fixed(Vector3::zeros(), Vector3::x());
+                t.d[k] = Vector3::new(v, 0.0, 0.0);
+                let traj: Arc<dyn Trajectory> = Arc::new(t);
+                for mut c in [
+                    GeometricController::paper(p, traj.clone(), Gains::default()).unwrap(),
+                    GeometricController::zero_offset(p, traj.clone(), Gains::default()).unwrap(),
+                ] {
+                    let e = c.compute(0.0, &crate::state::TautState::paper_initial(), None).unwrap_err().to_string();
+                    assert!(e.contains(&format!("x_L^({k}) = [{}, 0, 0]", fmt_real(v))) && e.contains("too large"), "{e}");
+                }
+            }
+        }
     }
 
     /// The refusal of a controller (`reference_state`, and `compute` through its law) is this

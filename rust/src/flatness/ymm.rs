@@ -206,7 +206,7 @@ pub(super) fn load_side(p: &Params, derivs: &[Vector3<f64>; 7]) -> LoadSide {
     // q = −b (the sign flipped), x_S = x_L − L q.
     let q = [b0, b1, b2, b3, b4].map(|b| _mm256_xor_pd(b, splat(-0.0)));
     let l = splat(p.cable_length);
-    LoadSide { q: q.map(|b| store(b)), x_s: core::array::from_fn(|k| store(sub(d[k], mul(q[k], l)))) }
+    LoadSide { q: q.map(|b| store(b)), x_s: core::array::from_fn(|k| store(sub(d[k], mul(q[k], l)))) }.within(derivs)
 }
 
 /// [`super::rates`] (the final pass's frame and rates from F, Ḟ, F̈) on AVX2 registers.

@@ -402,3 +402,34 @@ def test_a_long_steps_first_impact_does_not_depend_on_the_step_length():
         assert taut, (dt, ev)
         times.append(taut[0])
     assert max(times) - min(times) < 1e-10, times
+
+
+def test_a_long_step_that_ends_inside_finds_the_impact_it_hides():
+    """Both end points of a 0.3 s slack step inside the cable, the load out past L and back
+    in between (hostile trial helper-75: no event with dt = 0.3 s, an impact at 0.217 s with
+    0.1 and 0.03 s): a step long for its motion is probed, and the impact found is within
+    the coarse step's accuracy of the fine steps' one."""
+    p = oq.Params.paper()
+    xs = np.array([-0.10351661682696933, 0.7961076572445133, 0.4360723941942142, 0.8810134021866852,
+                   0.5748194759246261, 1.308066646989824, 0, 0, 0, 0.8037708242115854, 0.6306090386144806,
+                   1.2584526298660157, -0.032991891837486964, 0.1214732882910084, -0.9920462566356234,
+                   0.9994043583887813, -0.006043246127687141, -0.03397657442634555, -0.010122425919331934,
+                   -0.9925763040733997, -0.12120155562325885, 0, 0, 0])
+    f, M = 5.6, np.array([0.006016496219046117, 0.001063767465208629, 0.028578136993675077])
+
+    def first_taut(dt):
+        x, mode, t = xs, "slack", 0.0
+        while t < 0.3 - 1e-12:
+            x, mode, ev = oq.hybrid_step(p, x, mode, f, M, dt, t=t)
+            if mode == "slack":
+                assert load_reach(p, x) <= (1 + 1e-3) * p.cable_length
+            taut = [e[0] for e in ev if e[1] == "taut"]
+            if taut:
+                return taut[0]
+            t += dt
+        return None
+
+    fine = first_taut(0.003)
+    assert fine is not None and abs(first_taut(0.03) - fine) < 1e-3
+    coarse = first_taut(0.3)
+    assert coarse is not None and abs(coarse - fine) < 0.01, (coarse, fine)

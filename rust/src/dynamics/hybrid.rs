@@ -514,34 +514,58 @@ impl Run<'_> {
         Ok(())
     }
 
-    /// The first return of the gap `|x_L − x_S| − L` to `≥ 0` after the load has been
-    /// inside (gap `< 0`) in a slack sub-step of `h` s from `s`, found from probes on ever
-    /// finer uniform grids (16, 128, 1024 points) and located between the two probes
-    /// around it: the impact the end points of a long step hide (the load went in and came
-    /// back out). `(h_a, state)` on the inner side, as [`locate`] gives it; `None` when no
-    /// probe is inside before one is out.
-    fn return_to_length(&self, s: &SlackState, h: f64) -> Option<(f64, SlackState)> {
-        let p = self.p;
+    /// The first impact inside a slack sub-step of `h` s from `s`, found from probes on ever
+    /// finer uniform grids (16, 128, 1024 points; each probe one RK4 step from `s`, as
+    /// [`locate`] evaluates) and located between the two probes around it: the gap
+    /// `|x_L − x_S| − L` returning to `≥ 0` after a probe inside (located on the gap), or, at
+    /// full length from one probe to the next, the separation speed passing `contact_speed`
+    /// (located on the speed). What the end points of a long step, or of one with a fast
+    /// spin, hide. `(h, state)` on the inner side of a gap bracket, on the outer side of a
+    /// speed bracket (as the callers' single-bracket cases); `None` when no probe shows one.
+    fn first_impact(&self, s: &SlackState, h: f64) -> Option<(f64, SlackState)> {
+        let (p, cs, tol) = (self.p, self.opts.contact_speed, self.opts.event_tol);
+        let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
         let eval_gap = |hh: f64| {
             let y = self.step_slack(s, hh);
-            (cable_vector(p, &y).norm() - p.cable_length, y)
+            (gap(&y), y)
         };
+        let eval_speed = |hh: f64| {
+            let y = self.step_slack(s, hh);
+            (separation_speed(p, &y) - cs, y)
+        };
+        let start = (0.0, gap(s), separation_speed(p, s), *s);
         for k in [16usize, 128, 1024] {
-            let mut inside: Option<(f64, f64, SlackState)> = None;
+            let mut prev = start;
             for j in 1..=k {
                 let hh = h * j as f64 / k as f64;
-                let (g, y) = eval_gap(hh);
-                if !g.is_finite() {
+                let y = self.step_slack(s, hh);
+                let (g, v) = (gap(&y), separation_speed(p, &y));
+                if !(g.is_finite() && v.is_finite()) {
                     return None;
                 }
-                match inside {
-                    Some(lo) if g >= 0.0 => return Some(locate(eval_gap, lo, (hh, g, y), self.opts.event_tol).0),
-                    _ if g < 0.0 => inside = Some((hh, g, y)),
-                    _ => {}
+                if g >= 0.0 && prev.1 < 0.0 {
+                    return Some(locate(eval_gap, (prev.0, prev.1, prev.3), (hh, g, y), tol).0);
                 }
+                if g >= 0.0 && v > cs && prev.2 <= cs {
+                    return Some(locate(eval_speed, (prev.0, prev.2 - cs, prev.3), (hh, v - cs, y), tol).1);
+                }
+                prev = (hh, g, v, y);
             }
         }
         None
+    }
+
+    /// Whether a slack sub-step of `h` s from `s` to `s1` is long for its motion (more than
+    /// half a radian of the body's spin, of the load's swing about the suspension point or of
+    /// a pendulum under the thrust's acceleration): the cubic model of the gap from the end
+    /// points then cannot be trusted to show an impact in between, and [`Run::first_impact`]
+    /// probes the step. Never on the paper's runs (dt = 1 ms: that needs spins of 500 rad/s).
+    fn is_long(&self, s: &SlackState, s1: &SlackState, h: f64) -> bool {
+        let p = self.p;
+        let spin = s.big_omega.norm().max(s1.big_omega.norm());
+        let swing = (s.v_l - s.v_q).norm().max((s1.v_l - s1.v_q).norm()) / p.cable_length;
+        let pendulum = ((p.gravity + self.f.abs() / p.quad_mass) / p.cable_length).sqrt();
+        h * (spin + swing + pendulum) > 0.5
     }
 
     /// Slack mode for the rest of the step (`h` s, starting at `t0`): the guard is
@@ -580,6 +604,11 @@ impl Run<'_> {
                 })
             };
             return Ok(match bracket {
+                // A long step may hide an impact the cubic misses (hostile trial helper-75).
+                None if self.is_long(s, &s1, h) => match self.first_impact(s, h) {
+                    Some((ha, sa)) => Substep::Switch(ha, HybridState::Slack(sa)),
+                    None => Substep::Done(HybridState::Slack(s1)),
+                },
                 None => Substep::Done(HybridState::Slack(s1)),
                 Some(b) => {
                     let (ha, sa) = locate(eval_gap, (0.0, phi0, *s), b, tol_t).0;
@@ -602,13 +631,15 @@ impl Run<'_> {
             if gap(&sb) >= -reach {
                 return Ok(Substep::Switch(hb, HybridState::Slack(sb)));
             }
-            if let Some((ha, sa)) = self.return_to_length(s, h) {
+            if let Some((ha, sa)) = self.first_impact(s, h) {
                 return Ok(Substep::Switch(ha, HybridState::Slack(sa)));
             }
             return Ok(Substep::Switch(hb, HybridState::Slack(sb)));
         }
-        if phi1 > reach {
-            if let Some((ha, sa)) = self.return_to_length(s, h) {
+        // Ending beyond the reach, or a long step that ends inside: probe it (an impact the
+        // end points hide: in and back out, or pulled taut at full length and let go).
+        if phi1 > reach || self.is_long(s, &s1, h) {
+            if let Some((ha, sa)) = self.first_impact(s, h) {
                 return Ok(Substep::Switch(ha, HybridState::Slack(sa)));
             }
         }

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import gc
 import math
+import re
 import weakref
 
 import numpy as np
@@ -544,3 +545,12 @@ def test_packages_export_no_future_feature_names():
     for mod in (oq, offsetquad.envs):
         stray = [n for n in dir(mod) if not n.startswith("_") and isinstance(getattr(mod, n), __future__._Feature)]
         assert stray == [], f"{mod.__name__} exports {stray}"
+
+
+def test_the_envelope_message_prints_the_envelope_given():
+    # "left the envelope 2e0 m" for envelope=1.5 (one significant digit; hostile trial helper-75).
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
+    out = oq.simulate_many(p, c, oq.paper_initial_state(), duration=1.0, envelope=1.5, warn=False)
+    assert out.diverged[0] and "left the envelope 1.5 m" in out.messages[0], out.messages[0]
+    assert re.search(r"\|x_L\| = 1\.\d+ m left", out.messages[0]), out.messages[0]

@@ -6,7 +6,7 @@ use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
 use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
 use crate::dynamics::{step_taut_with_tension, Input};
-use crate::error::{check_positive, Error, Result};
+use crate::error::{check_positive, fmt_real, Error, Result};
 use crate::params::Params;
 use crate::state::{TautState, STATE_DIM};
 use nalgebra::Vector3;
@@ -608,7 +608,7 @@ pub fn run_into<C: Controller + ?Sized>(
         let finite = crate::math::all_finite(&next.to_array());
         if !finite || x_l.norm() > opts.envelope {
             let reason = if finite {
-                format!("|x_L| = {:.3e} m left the envelope {:.0e} m", x_l.norm(), opts.envelope)
+                format!("|x_L| = {} m left the envelope {} m", fmt_real(x_l.norm()), fmt_real(opts.envelope))
             } else {
                 "the state became non-finite".to_string()
             };

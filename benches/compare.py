@@ -42,7 +42,8 @@ def parser() -> argparse.ArgumentParser:
                         "examples/machine_probe.rs is built) until the two CPUs scale its work "
                         "(in registers, and the lane kernel on private data) by at least 1.9x: "
                         "a VM's vCPUs that the host is sharing are not idle cores, whatever the "
-                        "load average inside says")
+                        "load average inside says; the thread rows wait (at most SECONDS again) "
+                        "for the same scaling just before they start")
     return p
 
 
@@ -83,12 +84,35 @@ def wait_idle(limit_s: float, threshold: float = 0.3, poll_s: float = 5.0, say=p
         time.sleep(poll_s)
 
 
+def wait_scaling(limit_s: float, say=print, probe=sidebyside.machine_probe, poll_s: float = 5.0):
+    """Waits until the machine probe's scaling (:func:`_scaling`) is at least
+    :data:`IDLE_SCALING` or ``limit_s`` has passed, and returns the last probe (None when the
+    probe is not built). For the middle of a run, where the load average counts the run itself:
+    the thread rows start when the two CPUs scale as idle ones, as each criterion group does."""
+    import time
+
+    t0 = time.monotonic()
+    while True:
+        got = probe()
+        if got is None or _scaling(got) >= IDLE_SCALING:
+            return got
+        if time.monotonic() - t0 >= limit_s:
+            say(f"the two CPUs still scale the probe's work by {_scaling(got):.2f}x < {IDLE_SCALING:g}x "
+                f"after {limit_s:g} s; running the thread rows anyway")
+            return got
+        say(f"the two CPUs scale the probe's work by {_scaling(got):.2f}x < {IDLE_SCALING:g}x "
+            "(the host is sharing them), waiting before the thread rows")
+        time.sleep(poll_s)
+
+
 def main(argv=None) -> int:
     args = parser().parse_args(argv)
+    say = (lambda msg: None) if args.quiet else (lambda msg: print(msg, file=sys.stderr, flush=True))
+    gate = None
     if args.wait_idle > 0:
-        wait_idle(args.wait_idle, say=(lambda msg: None) if args.quiet else
-                  (lambda msg: print(msg, file=sys.stderr, flush=True)))
-    report = sidebyside.run(quick=args.quick, out=args.out, progress=not args.quiet)
+        wait_idle(args.wait_idle, say=say)
+        gate = lambda: wait_scaling(args.wait_idle, say=say)  # noqa: E731
+    report = sidebyside.run(quick=args.quick, out=args.out, progress=not args.quiet, gate=gate)
     print(report.table())
     print()
     print(report.targets_table())

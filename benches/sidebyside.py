@@ -1212,9 +1212,12 @@ def plot(report: Report, out: str) -> Dict[str, str]:
 
 
 def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
-        plan: Optional[Plan] = None, plots: bool = True) -> Report:
+        plan: Optional[Plan] = None, plots: bool = True,
+        gate: Optional[Callable[[], Optional[Dict[str, object]]]] = None) -> Report:
     """Runs the whole comparison and returns the :class:`Report`; with ``out``, also
-    writes ``benchmarks.md``, ``benchmarks.json`` and the plots there."""
+    writes ``benchmarks.md``, ``benchmarks.json`` and the plots there. ``gate``, when given,
+    is called just before the thread rows and returns the machine probe it waited for (the
+    two CPUs scaling as idle ones, ``compare.py --wait-idle``); the rows start after it."""
     plan = plan or (QUICK if quick else FULL)
     t0 = time.perf_counter()
     machine = machine_info()
@@ -1238,7 +1241,7 @@ def run(quick: bool = False, out: Optional[str] = None, progress: bool = True,
     targets = python_targets(S, plan)
     say("thread scaling")
     quick = plan.name == "quick"
-    probes["threads_before"] = machine_probe()
+    probes["threads_before"] = (gate() if gate is not None else None) or machine_probe()
     threads = thread_scaling(S, plan, 100 if quick else 1000)
     probes["threads_after"] = machine_probe()
     say("batch throughput vs N")

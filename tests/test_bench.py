@@ -138,6 +138,25 @@ def test_wait_idle_waits_while_the_host_shares_the_cpus():
     assert "not idle" in said[-1] and "scaling 1.50" in said[-1]
 
 
+def test_wait_scaling_gates_the_thread_rows_on_the_probe_alone():
+    # Mid-run the load average counts the run itself: the gate before the thread rows waits on
+    # the probe's scaling only, returns the probe it waited for, and gives up after its limit
+    # with the last probe (None: the probe is not built, nothing to wait for).
+    seq, said = iter([(1.5, 1.99), (1.99, 1.62), (1.97, 1.93)]), []
+
+    def probe():
+        fp, lanes = next(seq)
+        return {"fp": {"median": fp}, "lanes": {"median": lanes}}
+
+    got = compare.wait_scaling(10.0, say=said.append, probe=probe, poll_s=0.0)
+    assert got["lanes"]["median"] == 1.93 and len(said) == 2 and all("waiting" in m for m in said), said
+    said.clear()
+    low = lambda: {"fp": {"median": 1.6}}  # noqa: E731
+    assert compare.wait_scaling(0.0, say=said.append, probe=low, poll_s=0.0)["fp"]["median"] == 1.6
+    assert "anyway" in said[-1]
+    assert compare.wait_scaling(0.0, say=said.append, probe=lambda: None) is None
+
+
 def test_the_udaan_adapter_sets_the_private_attributes_it_names():
     # udaan is optional (the bench extra), so CI may never run its columns: the one class
     # that touches its private attributes is checked on a stand-in object instead (a

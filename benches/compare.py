@@ -91,18 +91,16 @@ def wait_scaling(limit_s: float, say=print, probe=sidebyside.machine_probe, poll
     the thread rows start when the two CPUs scale as idle ones, as each criterion group does."""
     import time
 
-    t0 = time.monotonic()
-    while True:
-        got = probe()
-        if got is None or _scaling(got) >= IDLE_SCALING:
-            return got
+    t0, got = time.monotonic(), probe()
+    while got is not None and _scaling(got) < IDLE_SCALING:
+        what = f"the two CPUs scale the probe's work by {_scaling(got):.2f}x < {IDLE_SCALING:g}x"
         if time.monotonic() - t0 >= limit_s:
-            say(f"the two CPUs still scale the probe's work by {_scaling(got):.2f}x < {IDLE_SCALING:g}x "
-                f"after {limit_s:g} s; running the thread rows anyway")
-            return got
-        say(f"the two CPUs scale the probe's work by {_scaling(got):.2f}x < {IDLE_SCALING:g}x "
-            "(the host is sharing them), waiting before the thread rows")
+            say(f"{what} after {limit_s:g} s; running the thread rows anyway")
+            break
+        say(f"{what} (the host is sharing them), waiting before the thread rows")
         time.sleep(poll_s)
+        got = probe()
+    return got
 
 
 def main(argv=None) -> int:

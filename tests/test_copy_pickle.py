@@ -277,7 +277,19 @@ def test_rows_copy_of_a_view_is_an_independent_c_ordered_copy_of_the_view():
     assert np.array_equal(b.states, rows[::-1])
     b.set_states(list(b.states[::-1]))                        # a list of its row views
     assert np.array_equal(b.states, rows)
-    for bad, err in [(None, TypeError), ("abc", TypeError), ([[1j] * 24] * 4, TypeError), ([[1.0, 2.0]], ValueError)]:
+    ragged = [[1.0] * 24, [1.0] * 3]
+    for bad, err in [(None, TypeError), ("abc", TypeError), ([[1j] * 24] * 4, TypeError), ([[1.0, 2.0]], ValueError),
+                     (ragged, TypeError)]:
         with pytest.raises(err, match="^states must"):
             b.set_states(bad)
     assert np.array_equal(b.states, rows)
+
+    class Exporter:                                           # read once, under the borrow
+        calls = 0
+
+        def __array__(self, dtype=None, copy=None):
+            Exporter.calls += 1
+            raise ValueError("refuses to export")
+    with pytest.raises(TypeError, match="^states must be an array of real numbers, got .*refuses to export"):
+        b.set_states(Exporter())
+    assert Exporter.calls == 1, "set_states read its input again outside the step's borrow"

@@ -429,7 +429,9 @@ class Batch:
             except (TypeError, ValueError) as exc:
                 if str(exc).startswith("the Batch is in use"):
                     raise
-                # (not convertible: real_array below says why, naming `states`)
+                # Not convertible. Said without converting it again: a second read would be
+                # outside the borrow (hostile trial helper-76).
+                raise TypeError(f"states must be an array of real numbers, got {states!r} ({exc})") from None
         new = real_array("states", states)     # a copy: the caller's array is not kept
         if new.shape != self._states.shape:
             raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")

@@ -118,14 +118,9 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
     if out.is_empty() && model.offset != Vector3::zeros() && z.is_finite() {
         let (pm, info) = flat_reference_with_offset(model, &d, &b1d, &model.offset);
         if pm.is_finite() {
-            return out_or_unknown(out, &d, &a, &f, &b1d, fr);
+            return out_or_unknown(out, &a, &f, &b1d, fr);
         }
         let last = if info.passes > 0 { info.change[info.passes - 1] } else { f64::NAN };
-        if let Some(big) = last.is_nan().then(|| too_large(&d)).flatten() {
-            // The iteration's change is NaN: its products overflowed, it did not stall.
-            out.push(big);
-            return out;
-        }
         out.push(format!(
             "the flat map with the offset r = {} m did not converge (the fixed-point iteration still changed R_d by {} after {} passes, \
              more than {FALLBACK_TOL:e}; |ẍ_L^d| = {} m/s², |x_L^d⁽⁴⁾| = {} m/s⁴): the reference is too fast for the offset, \
@@ -137,7 +132,7 @@ fn causes(model: &Params, traj: &dyn Trajectory, t: f64, fr: &FlatReference) -> 
             fmt_real(d[4].norm())
         ));
     }
-    out_or_unknown(out, &d, &a, &f, &b1d, fr)
+    out_or_unknown(out, &a, &f, &b1d, fr)
 }
 
 /// The cause "a derivative too large for the map's products", naming the largest one, when
@@ -157,19 +152,8 @@ fn too_large(d: &[Vector3<f64>; 7]) -> Option<String> {
 
 /// `out`, or where it names no cause, the numbers of a refusal none of them explains (a map
 /// that overflowed, say).
-fn out_or_unknown(
-    mut out: Vec<String>,
-    d: &[Vector3<f64>; 7],
-    a: &Vector3<f64>,
-    f: &Vector3<f64>,
-    b1d: &Vector3<f64>,
-    fr: &FlatReference,
-) -> Vec<String> {
+fn out_or_unknown(mut out: Vec<String>, a: &Vector3<f64>, f: &Vector3<f64>, b1d: &Vector3<f64>, fr: &FlatReference) -> Vec<String> {
     if out.is_empty() {
-        if let Some(big) = too_large(d) {
-            out.push(big);
-            return out;
-        }
         out.push(format!(
             "no known cause applies (finite trajectory derivatives, ẍ_L^d + g e3 = {}, F = {} N, heading b1d = {}); \
              the map gave R_d = {}, Ω_d = {}, thrust {}",

@@ -50,7 +50,7 @@
 //! is negative reports `Taut` (with its impulse) followed by `Slack` at the same time.
 
 use super::impact::impact;
-use super::slack::{cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut, REACH_TOL};
+use super::slack::{beyond_reach, cable_vector, separation_speed, slack_energy, step_slack, to_slack, to_taut, REACH_TOL};
 use super::taut::step_taut;
 use super::taut::{energy, taut_derivative, tension};
 use super::Input;
@@ -494,12 +494,17 @@ impl Run<'_> {
         Substep::Switch(hb, HybridState::Slack(to_slack(p, &sb)))
     }
 
+    /// The slack guard's gap `|x_L − x_S| − L` (m) of `y`: ≥ 0 at or beyond full length.
+    #[inline]
+    fn gap(&self, y: &SlackState) -> f64 {
+        cable_vector(self.p, y).norm() - self.p.cable_length
+    }
+
     /// Refuses the slack state `y` that a sub-step of `h` s from `t0` left beyond the
     /// cable's reach (more than [`REACH_TOL`] L: an impact the step could not locate), with
     /// the fix; the next call would refuse `y` as its argument anyway.
     fn check_reach(&self, y: &SlackState, t0: f64, h: f64) -> Result<()> {
-        let d = cable_vector(self.p, y).norm();
-        if d > (1.0 + REACH_TOL) * self.p.cable_length {
+        if let Some(d) = beyond_reach(self.p, y) {
             return Err(Error::invalid(
                 "dt",
                 format!("{h} s (the slack flight from t = {t0} s)"),
@@ -524,7 +529,7 @@ impl Run<'_> {
     /// speed bracket (as the callers' single-bracket cases); `None` when no probe shows one.
     fn first_impact(&self, s: &SlackState, h: f64) -> Option<(f64, SlackState)> {
         let (p, cs, tol) = (self.p, self.opts.contact_speed, self.opts.event_tol);
-        let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
+        let gap = |y: &SlackState| self.gap(y);
         let eval_gap = |hh: f64| {
             let y = self.step_slack(s, hh);
             (gap(&y), y)
@@ -576,7 +581,7 @@ impl Run<'_> {
     fn slack_substep(&self, s: &SlackState, h: f64, t0: f64) -> Result<Substep> {
         let p = self.p;
         let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
-        let gap = |y: &SlackState| cable_vector(p, y).norm() - p.cable_length;
+        let gap = |y: &SlackState| self.gap(y);
         let (phi0, v0) = (gap(s), separation_speed(p, s));
         if phi0 >= 0.0 && (v0 > cs || (v0 >= -cs && self.tension(&to_taut(p, s)) > tol)) {
             // At full length and separating (an impact), or a resting contact that pulls.

@@ -145,12 +145,18 @@ pub fn check_slack(s: &SlackState, tol: f64, name: &str) -> Result<()> {
 /// step's travel beyond `L`, and only after the per-step event cap (1e-4 L measured).
 pub const REACH_TOL: f64 = 1e-3;
 
+/// `|x_L − x_S|` (m) of the slack state `s` when it is beyond the cable's reach (more than
+/// `(1 + REACH_TOL) L`), else `None`.
+pub fn beyond_reach(p: &Params, s: &SlackState) -> Option<f64> {
+    let d = cable_vector(p, s).norm();
+    (d > (1.0 + REACH_TOL) * p.cable_length).then_some(d)
+}
+
 /// Checks that the cable of the slack state `s` is not stretched beyond `L` (see
 /// [`REACH_TOL`]): the load within reach of the suspension point. `name` is the argument
 /// that holds `s` (`state`): the error names its entries.
 pub fn check_cable_reach(p: &Params, s: &SlackState, name: &str) -> Result<()> {
-    let d = cable_vector(p, s).norm();
-    if d > (1.0 + REACH_TOL) * p.cable_length {
+    if let Some(d) = beyond_reach(p, s) {
         return Err(Error::invalid(
             format!("|x_L - x_S| of the slack {name} (x_L = {name}[0:3], x_S = {name}[6:9] + R r)"),
             format!("{d} m"),

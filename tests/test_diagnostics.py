@@ -156,7 +156,8 @@ def test_simulate_many_diagnostics_equal_single_runs_bit_for_bit():
     p = oq.Params(offset=R1)
     s0 = oq.paper_initial_state()
     states = np.stack([s0] * 4)
-    states[2, 0] += 40.0       # far off: leaves the 30 m envelope within the run
+    states[2, 0] += 25.0       # near the edge and thrown out: leaves the 30 m envelope within the run
+    states[2, 3] += 100.0
     ctrls = [oq.OffsetController(p, oq.Circle(3.0, 0.3)), oq.ZeroOffsetController(p, oq.Circle(3.0, 0.3))]
     kw = dict(duration=0.5, dt=1e-3, record_every=3, envelope=30.0)
     for controllers in (ctrls[0], [ctrls[0], ctrls[1], ctrls[0], ctrls[1]]):

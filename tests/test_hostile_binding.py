@@ -549,8 +549,39 @@ def test_packages_export_no_future_feature_names():
 
 def test_the_envelope_message_prints_the_envelope_given():
     # "left the envelope 2e0 m" for envelope=1.5 (one significant digit; hostile trial helper-75).
+    # The paper's start has |x_L| = sqrt(3) m, inside 1.75 m; the circle of radius 3 leaves it.
     p = oq.Params.paper()
     c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
-    out = oq.simulate_many(p, c, oq.paper_initial_state(), duration=1.0, envelope=1.5, warn=False)
-    assert out.diverged[0] and "left the envelope 1.5 m" in out.messages[0], out.messages[0]
+    out = oq.simulate_many(p, c, oq.paper_initial_state(), duration=1.0, envelope=1.75, warn=False)
+    assert out.diverged[0] and "left the envelope 1.75 m" in out.messages[0], out.messages[0]
     assert re.search(r"\|x_L\| = 1\.\d+ m left", out.messages[0]), out.messages[0]
+
+
+def _far(x0, r):
+    """`x0` with the whole vehicle moved so that |x_L| = r (the load on the x axis)."""
+    x = np.array(x0, dtype=float)
+    x[0:3] = (r, 0.0, 0.0)
+    return x
+
+
+@pytest.mark.parametrize("cable", ["taut", "hybrid"])
+def test_a_start_outside_the_envelope_is_refused_as_an_argument(cable):
+    """A start beyond the envelope was stepped and reported as a divergence at step 1 ("left
+    the envelope"), which the run did not cause: it is refused, naming the argument (and the
+    row in simulate_many), with |x_L| and the envelope. A start inside it still runs."""
+    p = oq.Params.paper()
+    c = oq.OffsetController(p, oq.Circle(3.0, 0.3))
+    x0 = oq.paper_initial_state()
+    want = r"x_L \(state\[0:3\]\) must be inside the envelope \|x_L\| <= {env} m .*got \|x_L\| = {r} m"
+    for env, r in [(1e4, "20000"), (2.5, "3")]:
+        far = _far(x0, 2e4 if env == 1e4 else 3.0)
+        with pytest.raises(ValueError, match="^initial_state: " + want.format(env=f"{env:g}", r=r)):
+            oq.simulate(p, c, 0.01, 1e-3, initial_state=far, envelope=env, cable=cable, warn=False)
+        rows = np.stack([x0, far, x0])
+        with pytest.raises(ValueError, match=r"^initial_states\[1\]: " + want.format(env=f"{env:g}", r=r)):
+            oq.simulate_many(p, c, rows, 0.01, 1e-3, envelope=env, cable=cable, warn=False)
+        with pytest.raises(ValueError, match="^initial_states: " + want.format(env=f"{env:g}", r=r)):
+            oq.simulate_many(p, c, far, 0.01, 1e-3, envelope=env, cable=cable, warn=False)
+    # A start just inside (1 mm, more than one step of 1 ms moves the load from rest) runs.
+    out = oq.simulate(p, c, 1e-3, 1e-3, initial_state=_far(x0, 2.0), envelope=2.001, cable=cable, warn=False)
+    assert len(out.t) == 2 and np.linalg.norm(out.x_load[0]) == 2.0

@@ -222,7 +222,9 @@ def test_a_scenario_the_controller_refuses_is_exit_2_before_any_work(tmp_path, c
 
 def test_a_divergence_is_said_once_on_a_line_of_its_own(tmp_path, capsys):
     div = tmp_path / "div.toml"
-    div.write_text("duration = 2.0\nenvelope = 0.5\n")
+    # A start inside the 0.5 m envelope, thrown out of it at 1 km/s: it leaves it in the first step.
+    div.write_text('duration = 2.0\nenvelope = 0.5\n[initial_state]\ntype = "state"\n'
+                   'v_load = [1000.0, 0.0, 0.0]\n')
     assert cli.main(["simulate", str(div), "--out", str(tmp_path / "o"), "--no-plots"]) == 1
     captured = capsys.readouterr()
     lines = captured.err.replace("\r", "\n").splitlines()
@@ -230,6 +232,21 @@ def test_a_divergence_is_said_once_on_a_line_of_its_own(tmp_path, capsys):
     assert len(said) == 1 and said[0].startswith("offsetquad simulate: simulation diverged at t = 0.001 s"), lines
     assert said[0].count("diverged") == 1
     assert "1 sample," in captured.out and "over the last 5 s" not in captured.out, captured.out
+
+
+def test_a_start_outside_the_envelope_is_a_bad_argument_not_a_divergence(tmp_path, capsys):
+    """The paper's start (|x_L| = sqrt 3 m) with a 0.5 m envelope: nothing is simulated, the
+    exit status is that of a bad input, and the one line says which bound and which value."""
+    bad = tmp_path / "bad.toml"
+    bad.write_text("duration = 2.0\nenvelope = 0.5\n")
+    assert cli.main(["simulate", str(bad), "--out", str(tmp_path / "o"), "--no-plots"]) == 2
+    captured = capsys.readouterr()
+    said = [ln for ln in captured.err.replace("\r", "\n").splitlines() if "envelope" in ln]
+    assert len(said) == 1 and "diverged" not in captured.err, captured.err
+    assert said[0].startswith("offsetquad simulate: initial_state: x_L (state[0:3]) must be inside the "
+                              "envelope |x_L| <= 0.5 m"), said
+    assert f"got |x_L| = {float(np.sqrt(3.0))!r} m" in said[0], said
+    assert not (tmp_path / "o" / "result.npz").exists()
 
 
 @pytest.mark.parametrize("duration, said", [(0.5, "over the whole 0.5 s run, shorter than the 5 s window"),

@@ -399,3 +399,22 @@ def test_sweeps_of_refused_references_say_why_on_both_paths():
     assert_says_only(late["message"], "convergence")
     assert first["status"] == "error" and first["message"].startswith("ValueError: the flat reference at t = 0 ")
     assert_says_only(first["message"], "convergence")
+
+
+def test_a_sweep_member_starting_outside_the_envelope_is_refused_alone_on_both_paths():
+    """One start beyond the envelope in a batched group: that run is an error naming the
+    start, the others run, and the batched path gives the serial path's records."""
+    runs = []
+    for x in (0.0, 1.0, 3.5, 2.0):
+        runs += sweep.expand({"duration": 0.05, "dt": 1e-3, "envelope": 3.0,
+                              "initial_state": {"type": "state", "x_load": [x, 0.0, 0.0]}})
+    runs = [(f"r{i}", r.scenario) for i, r in enumerate(runs)]
+    serial, batched = sweep.run_chunk(runs, batch="never"), sweep.run_chunk(runs, batch="always")
+    for a, b in zip(serial, batched):
+        assert a.keys() == b.keys()
+        for k in a:
+            same = a[k] == b[k] or (isinstance(a[k], float) and np.isnan(a[k]) and np.isnan(b[k]))
+            assert same, (k, a[k], b[k])
+    assert [r["status"] for r in serial] == ["ok", "ok", "error", "ok"], serial
+    assert serial[2]["message"].startswith("ValueError: initial_state: x_L (state[0:3]) must be inside "
+                                           "the envelope |x_L| <= 3 m"), serial[2]["message"]

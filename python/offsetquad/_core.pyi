@@ -461,7 +461,8 @@ def simulate(params: Params, controller: _ControllerLike, duration: float, dt: f
     `(kind, message, time, step)`, kind "diverged" or "interrupted" (Ctrl-C); the Python
     wrapper turns it into `DivergenceError` / `SimulationInterrupted` with the partial record.
 
-    ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m).
+    ``duration`` and ``dt`` in s; the run stops when ``|x_L|`` exceeds ``envelope`` (m)
+    (a start beyond it is refused).
     Use :func:`offsetquad.simulate`, which returns a ``SimResult``.
     """
 

@@ -409,11 +409,12 @@ def simulate(params, controller: ControllerLike, duration: float = 40.0, dt: flo
     ``disturbance`` (:class:`Disturbance`): forces on the quadrotor and the load and a moment
     on the quadrotor as functions of time, sampled at each step and held over it.
     A run whose state becomes non-finite or whose ``|x_L|`` exceeds ``envelope`` (m)
-    raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then).
-    So does a controller that fails after the first sample (a non-finite output, a reference
-    it cannot follow); an exception raised by a Python callback (controller, trajectory,
-    disturbance) after the first sample propagates with its own type, a note saying when,
-    and the samples until then as its ``.result``.
+    raises :class:`DivergenceError` with ``.time`` and ``.result`` (the samples until then;
+    a start outside the envelope is refused with ``ValueError``). So does a controller that
+    fails after the first sample (a non-finite output, a reference it cannot follow); an
+    exception raised by a Python callback (controller, trajectory, disturbance) after the
+    first sample propagates with its own type, a note saying when, and the samples until
+    then as its ``.result``.
     Ctrl-C stops a run within ~0.1 s with :class:`SimulationInterrupted` (a
     ``KeyboardInterrupt``), which carries ``.result`` too.
 

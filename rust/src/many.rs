@@ -105,7 +105,7 @@ pub fn simulate_many_stacked<C: Controller + Clone + Send + Sync>(
     threads: Option<usize>,
     cancel: &Cancel,
 ) -> Result<Stacked> {
-    let (n, steps) = crate::sim::check_many(plants.len(), ctrls.len(), x0.len(), opts)?;
+    let (n, steps) = crate::sim::check_many(plants.len(), ctrls.len(), x0, opts)?;
     let t = sample_times(steps, opts);
     let m = t.len();
     let rotors = opts.vehicle.rotors.map_or(0, |r| r.count());
@@ -263,11 +263,12 @@ mod tests {
         let traj: Arc<dyn crate::trajectory::Trajectory> = Arc::new(Circle::new(3.0, 0.3));
         let c = AnyController::Geometric(GeometricController::paper(p, traj, Gains::default()).unwrap());
         let x = crate::state::TautState::paper_initial();
-        // A few initial states far off (these runs diverge early with a small envelope).
+        // A few initial states flung out at 300 m/s (these runs leave a small envelope early).
         let x0 = (0..n)
             .map(|i| {
                 let mut s = x;
-                s.x_l.x += if i % 3 == 2 { 50.0 } else { 0.01 * i as f64 };
+                s.x_l.x += 0.01 * i as f64;
+                s.v_l.x += if i % 3 == 2 { 300.0 } else { 0.0 };
                 HybridState::Taut(s)
             })
             .collect();

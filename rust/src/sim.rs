@@ -449,6 +449,7 @@ pub fn run_into<C: Controller + ?Sized>(
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
     check?;
+    check_envelope(x0, opts.envelope, "initial_state")?;
     let rotors = opts.vehicle.rotors.as_ref();
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
@@ -630,9 +631,26 @@ fn stopped(e: Error, t: f64, k: usize) -> Error {
     }
 }
 
-/// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call and the
-/// memory of all its records together; returns `(N, steps per run)`.
-pub(crate) fn check_many(plants: usize, ctrls: usize, x0: usize, opts: &SimOptions) -> Result<(usize, usize)> {
+/// Refuses a start `x0` (the argument `name`) whose load is outside the run's envelope
+/// `|x_L| <= envelope`: stepping it would report a divergence at step 1 that the run did not
+/// cause.
+pub(crate) fn check_envelope(x0: &HybridState, envelope: f64, name: &str) -> Result<()> {
+    let r = x0.load_position().norm();
+    if r > envelope {
+        return Err(Error::invalid(
+            format!("{name}: x_L (state[0:3])"),
+            format!("|x_L| = {} m", fmt_real(r)),
+            format!("inside the envelope |x_L| <= {} m (a run stops when the load leaves it)", fmt_real(envelope)),
+        ));
+    }
+    Ok(())
+}
+
+/// Checks the lengths (each 1 or `N`) and the options of a `simulate_many` call, its starts
+/// against the envelope (the row named) and the memory of all its records together;
+/// returns `(N, steps per run)`.
+pub(crate) fn check_many(plants: usize, ctrls: usize, starts: &[HybridState], opts: &SimOptions) -> Result<(usize, usize)> {
+    let x0 = starts.len();
     let n = plants.max(ctrls).max(x0);
     for (name, len) in [("params", plants), ("controllers", ctrls), ("initial_states", x0)] {
         if len == 0 {
@@ -641,6 +659,10 @@ pub(crate) fn check_many(plants: usize, ctrls: usize, x0: usize, opts: &SimOptio
         if len != 1 && len != n {
             return Err(Error::invalid(name, format!("{len} entries"), format!("one or {n} (one per system)")));
         }
+    }
+    for (i, x) in starts.iter().enumerate() {
+        let name = if x0 == 1 { "initial_states".to_string() } else { format!("initial_states[{i}]") };
+        check_envelope(x, opts.envelope, &name)?;
     }
     let steps = opts.steps()?;
     let samples = (steps / opts.record_every + 2) as f64 * n as f64;
@@ -681,7 +703,7 @@ pub fn simulate_many<C: Controller + Clone + Send + Sync>(
     cancel: &Cancel,
 ) -> Result<Vec<std::result::Result<SimRecord, SimFailure>>> {
     use rayon::prelude::*;
-    let (n, steps) = check_many(plants.len(), ctrls.len(), x0.len(), opts)?;
+    let (n, steps) = check_many(plants.len(), ctrls.len(), x0, opts)?;
     crate::parallel::with_threads(threads, || {
         let mut runs: Vec<C> = if ctrls.len() == 1 {
             let mut proto = ctrls[0].clone();

@@ -73,14 +73,22 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
     """Output records of runs sharing duration, dt, cable, record_every and the initial
     mode, in one ``simulate_many`` call (samples after a divergence are ignored)."""
     sc0 = group[0]
+    envelope = sc0.get("envelope", 1e4)
     built, records = [], [None] * len(group)
     for k, scenario in enumerate(group):
         try:
             sc = Scenario.from_dict(scenario)
             ctrl = sc.build_controller()
-            built.append((k, (sc.params, ctrl, sc.build_initial_state(ctrl))))
+            x0 = sc.build_initial_state(ctrl)
         except _REFUSED as exc:
             records[k] = _error(exc)
+            continue
+        if not np.linalg.norm(x0[:3]) <= envelope * (1.0 - 1e-12):
+            # At (or beyond) the envelope: simulate_many would refuse the whole group for this
+            # one start, so it goes the serial way (refused alone, or run, as it would be there).
+            records[k] = evaluate(scenario)
+            continue
+        built.append((k, (sc.params, ctrl, x0)))
     if not built:
         return records
     try:

@@ -388,6 +388,46 @@ def test_no_hybrid_step_leaves_the_load_beyond_the_cable():
     assert located > 0
 
 
+def test_a_step_whose_flight_overshoots_the_cable_is_taken_in_pieces():
+    """Long steps from fast swings or spins whose slack flight RK4 carried beyond the cable
+    with no crossing found were refused naming dt (69 of these 3000 members; helper-75's
+    item 7): splitting would locate the impact, and the step is now taken in pieces. None
+    is refused so; every result is within the reach or taut, its events are in time order
+    inside the step, and the next call takes it. (That the pieces are exactly `advance`
+    chained over them, and that every step taken whole is unchanged, bit for bit, is the
+    core's test `steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals`;
+    a step this long is as accurate as RK4 at its pieces' length, so no comparison with
+    small steps is made here.) What is still refused is a step that overflows or leaves
+    SO(3) (too long for RK4 even in pieces), with its own message."""
+    p = oq.Params.paper()
+    rng = np.random.default_rng(1)
+    f = p.hover_input()[0]
+    taken = refused = 0
+    for trial in range(3000):
+        x0 = hanging_inside(p, rng.uniform(0.5, 0.999)) if trial % 2 else random_taut_state(rng)
+        mode0 = "slack" if trial % 2 else "taut"
+        x0 = np.array(x0)
+        x0[3:6] += rng.normal(0, 3, 3)
+        M, dt, thrust = rng.normal(0, 3, 3), rng.choice([0.2, 0.1, 0.05, 0.02]), f * rng.uniform(0, 3)
+        try:
+            x, mode, ev = oq.hybrid_step(p, x0, mode0, thrust, M, dt)
+        except ValueError as e:
+            assert str(e).startswith("state after the step must be finite (the step overflowed or left SO(3)"), e
+            refused += 1
+            continue
+        taken += 1
+        if mode == "slack":
+            assert load_reach(p, x) <= (1 + 1e-3) * p.cable_length, (trial, ev)
+        times = [t for t, _, _ in ev]
+        assert times == sorted(times) and all(0.0 <= t <= dt for t in times), (trial, ev)
+        try:                                                # the next call takes it
+            oq.hybrid_step(p, x, mode, thrust, np.zeros(3), 1e-4)
+        except ValueError as e:                             # (or overflows: a huge spin)
+            assert "reach" not in str(e), e
+    print(f"{taken} steps taken, {refused} refused as overflowing")
+    assert taken > 2000
+
+
 def test_a_long_steps_first_impact_does_not_depend_on_the_step_length():
     """The located impact is a root of the gap along RK4 steps of every length from the
     step's start, so a step of 0.02, 0.05 or 0.1 s that contains it finds the same time

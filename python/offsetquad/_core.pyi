@@ -558,7 +558,9 @@ def hybrid_step(params: Params, state: ArrayLike, mode: str, thrust: float, mome
     """One hybrid step of ``dt`` s from time ``t`` with the input held (equations.md §3):
     located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
     state in the layout of ``mode`` ("taut" or "slack"). Returns ``(state_new, mode_new,
-    events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut"."""
+    events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut".
+    A step whose slack flight would end beyond the cable with no impact located is taken in
+    halves (down to ``dt / 1024``) before it is refused naming ``dt``."""
 
 
 @final

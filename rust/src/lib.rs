@@ -68,7 +68,7 @@ pub mod test_support;
 pub mod trajectory;
 pub mod vehicle;
 
-pub use dynamics::hybrid::{advance, Event, EventKind, HybridOptions, HybridState, Mode};
+pub use dynamics::hybrid::{advance, advance_in_pieces, Event, EventKind, HybridOptions, HybridState, Mode};
 pub use dynamics::impact::impact;
 pub use dynamics::slack::{slack_derivative, slack_energy, step_slack, to_slack, to_taut};
 pub use dynamics::{angular_momentum, energy, linear_momentum, taut_derivative, tension};

@@ -3,7 +3,7 @@
 //! `thrust_limits`, how a run that ended early is reported ([`failure`]), and the checked
 //! single hybrid step of `hybrid_step` ([`hybrid_step`]).
 
-use crate::dynamics::hybrid::{advance, Event, HybridOptions, HybridState, Mode};
+use crate::dynamics::hybrid::{advance_in_pieces, Event, HybridOptions, HybridState, Mode};
 use crate::error::{Error, Result};
 use crate::sim::{Cable, SimFailure, SimOptions, SimRecord};
 use crate::state::STATE_DIM;
@@ -141,19 +141,20 @@ pub fn read_hybrid(mode: Mode, data: &[f64]) -> Result<HybridState> {
     })
 }
 
-/// One hybrid step of `dt` s from `t` with the input `u` held ([`advance`]); `dt` must be
-/// `> 0` (a step of zero length would only apply the guards; the simulator uses that
-/// internally), and a non-finite result is refused.
+/// One hybrid step of `dt` s from `t` with the input `u` held, its events appended to
+/// `events` ([`advance_in_pieces`]: a step whose flight it cannot locate in one piece is
+/// split); `dt` must be `> 0` (a step of zero length would only apply the guards; the
+/// simulator uses that internally), and a non-finite result is refused.
 pub fn hybrid_step(
     p: &crate::Params,
     x: &HybridState,
     u: &crate::Input,
     (t, dt): (f64, f64),
     opts: &HybridOptions,
-    on_event: &mut dyn FnMut(Event),
+    events: &mut Vec<Event>,
 ) -> Result<HybridState> {
     crate::error::check_positive("dt", dt)?;
-    let y = advance(p, x, u, t, dt, opts, on_event)?;
+    let y = advance_in_pieces(p, x, u, t, dt, opts, events)?;
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid("state", "a non-finite result", format!("finite ({})", crate::batch::failed_because("step"))));
     }
@@ -209,11 +210,11 @@ mod tests {
         let opts = HybridOptions::default();
         let s = read_hybrid(Mode::Taut, &x).unwrap();
         assert_eq!(s, HybridState::Taut(crate::TautState::from_array(&x)));
-        let y = hybrid_step(&p, &s, &u, (0.0, 0.01), &opts, &mut |_| {}).unwrap();
-        let want = advance(&p, &s, &u, 0.0, 0.01, &opts, &mut |_| {}).unwrap();
+        let y = hybrid_step(&p, &s, &u, (0.0, 0.01), &opts, &mut Vec::new()).unwrap();
+        let want = crate::dynamics::hybrid::advance(&p, &s, &u, 0.0, 0.01, &opts, &mut |_| {}).unwrap();
         assert_eq!(y.to_array(), want.to_array());
         let huge = crate::Input::new(1e308, nalgebra::Vector3::new(1e308, 0.0, 0.0));
-        assert!(hybrid_step(&p, &s, &huge, (0.0, 0.01), &opts, &mut |_| {}).is_err());
+        assert!(hybrid_step(&p, &s, &huge, (0.0, 0.01), &opts, &mut Vec::new()).is_err());
         let mut off = x;
         off[6] += 0.5;
         assert!(read_hybrid(Mode::Taut, &off).is_err());

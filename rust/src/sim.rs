@@ -4,7 +4,7 @@
 
 use crate::cancel::{Cancel, NEVER, POLL_EVERY};
 use crate::control::Controller;
-use crate::dynamics::hybrid::{advance_unchecked, Event, HybridOptions, HybridState};
+use crate::dynamics::hybrid::{advance_in_pieces_unchecked, advance_unchecked, Event, HybridOptions, HybridState};
 use crate::dynamics::{step_taut_with_tension, Input};
 use crate::error::{check_positive, fmt_real, Error, Result};
 use crate::params::Params;
@@ -595,14 +595,8 @@ pub fn run_into<C: Controller + ?Sized>(
         }
         let next = match (&opts.cable, &x, stepped) {
             (Cable::Taut, HybridState::Taut(_), Some(y)) => y,
-            (Cable::Hybrid(o), _, _) => {
-                let events = &mut rec.events;
-                advance_unchecked(p, &x, &input, t, h, o, &mut |e| events.push(e)).map_err(|e| Error::Diverged {
-                    time: t + h,
-                    step: k + 1,
-                    reason: e.to_string(),
-                })?
-            }
+            (Cable::Hybrid(o), _, _) => advance_in_pieces_unchecked(p, &x, &input, t, h, o, &mut rec.events)
+                .map_err(|e| Error::Diverged { time: t + h, step: k + 1, reason: e.to_string() })?,
             (Cable::Taut, _, _) => return Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
         };
         let x_l = next.load_position();

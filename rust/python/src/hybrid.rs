@@ -103,7 +103,8 @@ fn hybrid_step<'py>(
     };
     let x = read_hybrid(mode, &fixed(state, "state", &[STATE_DIM])?)?;
     let (u, mut events) = (offsetquad::Input::new(thrust, Vector3::from(vec3(moment, "moment")?)), Vec::new());
-    let y = hybrid_step_checked(&params.get().inner, &x, &u, (t, dt), &opts, &mut |e| events.push((e.time, e.kind.name(), e.impulse)))?;
+    let y = hybrid_step_checked(&params.get().inner, &x, &u, (t, dt), &opts, &mut events)?;
+    let events = events.iter().map(|e| (e.time, e.kind.name(), e.impulse));
     Ok((PyArray1::from_slice(py, &y.to_array()), y.mode().name(), PyList::new(py, events)?))
 }
 

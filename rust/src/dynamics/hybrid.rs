@@ -44,7 +44,8 @@
 //!    at that start).
 //!
 //! # Events
-//! Events go out through a callback (nothing on this path allocates). They alternate
+//! Events go out through a callback (nothing on this path allocates; [`advance_in_pieces`],
+//! which may drop an attempt's events, appends them to a `Vec`). They alternate
 //! `Slack, Taut, Slack, …` and after an event of kind `K` the mode is `K`, at least for
 //! an instant: a bouncing impact (`e > 0`) or an inelastic snap after which the tension
 //! is negative reports `Taut` (with its impulse) followed by `Slack` at the same time.
@@ -274,7 +275,9 @@ impl HybridOptions {
 /// # Errors
 /// Invalid options, a non-finite or negative `dt`, a non-finite input, a state that is
 /// not finite or off the manifold, a step whose result (state or impulse) is not finite
-/// (the inputs overflow); no event is reported with a non-finite impulse.
+/// (the inputs overflow), a step whose slack flight ends beyond the cable's reach with no
+/// impact located (naming `dt`; [`advance_in_pieces`] takes such a step in pieces); no
+/// event is reported with a non-finite impulse.
 ///
 /// ```
 /// use offsetquad::{Input, Params, TautState};
@@ -298,6 +301,71 @@ pub fn advance(
     opts: &HybridOptions,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<HybridState> {
+    check_args(p, x, u, t, dt, opts)?;
+    let y = advance_unchecked(p, x, u, t, dt, opts, on_event)?;
+    check_result(&y)
+}
+
+/// [`advance`] with the events appended to `events`, and a step whose slack flight would
+/// end beyond the cable's reach with no impact located (RK4 over a long step, or with a
+/// fast spin, can carry the load out where the flight itself comes back to `L` first; or
+/// chattering events at one instant use up `max_events_per_step`) taken again as two
+/// halves, each split the same way, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`, where
+/// [`advance`] refuses it. A step that [`advance`] takes is taken the same, bit for bit
+/// (its events too); `max_events_per_step` then counts per piece. The events of an attempt
+/// that was split are dropped (the pieces' events replace them), which is why this takes a
+/// `Vec` where [`advance`] takes a callback.
+pub fn advance_in_pieces(
+    p: &Params,
+    x: &HybridState,
+    u: &Input,
+    t: f64,
+    dt: f64,
+    opts: &HybridOptions,
+    events: &mut Vec<Event>,
+) -> Result<HybridState> {
+    check_args(p, x, u, t, dt, opts)?;
+    let y = advance_in_pieces_unchecked(p, x, u, t, dt, opts, events)?;
+    check_result(&y)
+}
+
+/// How many times [`advance_in_pieces`] halves a step at most (pieces of `dt / 1024`).
+pub const MAX_SPLIT_DEPTH: u32 = 10;
+
+/// [`advance_in_pieces`] after its argument checks.
+pub(crate) fn advance_in_pieces_unchecked(
+    p: &Params,
+    x: &HybridState,
+    u: &Input,
+    t: f64,
+    dt: f64,
+    opts: &HybridOptions,
+    events: &mut Vec<Event>,
+) -> Result<HybridState> {
+    fn piece(
+        (p, u, opts): (&Params, &Input, &HybridOptions),
+        x: &HybridState,
+        t: f64,
+        h: f64,
+        depth: u32,
+        events: &mut Vec<Event>,
+    ) -> std::result::Result<HybridState, Failed> {
+        let mark = events.len();
+        match attempt(p, x, u, t, h, opts, &mut |e| events.push(e)) {
+            Err(Failed::Beyond { .. }) if depth < MAX_SPLIT_DEPTH => {
+                events.truncate(mark);
+                let half = 0.5 * h;
+                let y = piece((p, u, opts), x, t, half, depth + 1, events)?;
+                piece((p, u, opts), &y, t + half, h - half, depth + 1, events)
+            }
+            other => other,
+        }
+    }
+    piece((p, u, opts), x, t, dt, 0, events).map_err(|f| f.error(dt))
+}
+
+/// The checks of [`advance`]'s arguments.
+fn check_args(p: &Params, x: &HybridState, u: &Input, t: f64, dt: f64, opts: &HybridOptions) -> Result<()> {
     opts.validate()?;
     if !(dt.is_finite() && dt >= 0.0) {
         return Err(Error::invalid("dt", dt, "finite and >= 0 (seconds)"));
@@ -316,7 +384,11 @@ pub fn advance(
             super::slack::check_cable_reach(p, s, "state")?
         }
     }
-    let y = advance_unchecked(p, x, u, t, dt, opts, on_event)?;
+    Ok(())
+}
+
+/// Refuses a non-finite result of a step.
+fn check_result(y: &HybridState) -> Result<HybridState> {
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid(
             "state after the step",
@@ -324,7 +396,40 @@ pub fn advance(
             format!("finite ({})", crate::batch::failed_because("step")),
         ));
     }
-    Ok(y)
+    Ok(*y)
+}
+
+/// Why an attempt at a step failed: its slack flight from `t0` over `h` s ended `d` m from
+/// the suspension point, beyond the cable's reach, with no impact located (pieces of the
+/// step may locate it: [`advance_in_pieces`]); or another error.
+enum Failed {
+    Beyond { t0: f64, h: f64, d: f64, l: f64 },
+    Other(Error),
+}
+
+impl From<Error> for Failed {
+    fn from(e: Error) -> Self {
+        Failed::Other(e)
+    }
+}
+
+impl Failed {
+    /// The error of a step of `dt` s that failed so: a refusal of the load beyond the
+    /// cable's reach names `dt` and the flight's piece of it (the fix: a smaller `dt`).
+    fn error(self, dt: f64) -> Error {
+        match self {
+            Failed::Other(e) => e,
+            Failed::Beyond { t0, h, d, l } => Error::invalid(
+                "dt",
+                format!("{dt} s"),
+                format!(
+                    "short enough to locate the taut event: the slack flight from t = {t0} s over {h} s carried the load \
+                     to {d} m from the suspension point, beyond the cable length L = {l} m, and no crossing of L was found \
+                     inside it (a fast spin or a long step); take a smaller dt"
+                ),
+            ),
+        }
+    }
 }
 
 /// [`advance`] after its argument checks: for callers that already guarantee valid options,
@@ -339,6 +444,19 @@ pub(crate) fn advance_unchecked(
     opts: &HybridOptions,
     on_event: &mut dyn FnMut(Event),
 ) -> Result<HybridState> {
+    attempt(p, x, u, t, dt, opts, on_event).map_err(|f| f.error(dt))
+}
+
+/// [`advance_unchecked`], telling a flight beyond the cable's reach from other failures.
+fn attempt(
+    p: &Params,
+    x: &HybridState,
+    u: &Input,
+    t: f64,
+    dt: f64,
+    opts: &HybridOptions,
+    on_event: &mut dyn FnMut(Event),
+) -> std::result::Result<HybridState, Failed> {
     let (thrust, moment) = (u.thrust, &u.moment);
     let mut run = Run { p, f: thrust, m: *moment, ext: u.external, opts, on_event, events: 0 };
     let mut x = *x;
@@ -500,23 +618,14 @@ impl Run<'_> {
         cable_vector(self.p, y).norm() - self.p.cable_length
     }
 
-    /// Refuses the slack state `y` that a sub-step of `h` s from `t0` left beyond the
-    /// cable's reach (more than [`REACH_TOL`] L: an impact the step could not locate), with
-    /// the fix; the next call would refuse `y` as its argument anyway.
-    fn check_reach(&self, y: &SlackState, t0: f64, h: f64) -> Result<()> {
-        if let Some(d) = beyond_reach(self.p, y) {
-            return Err(Error::invalid(
-                "dt",
-                format!("{h} s (the slack flight from t = {t0} s)"),
-                format!(
-                    "short enough to locate the taut event: the step carried the load to {d} m from the suspension point, \
-                     beyond the cable length L = {} m, and no crossing of L was found inside it (a fast spin or a \
-                     long step); take a smaller dt",
-                    self.p.cable_length
-                ),
-            ));
+    /// Fails on the slack state `y` that a sub-step of `h` s from `t0` left beyond the
+    /// cable's reach (more than [`REACH_TOL`] L: an impact the step could not locate); the
+    /// next call would refuse `y` as its argument anyway.
+    fn check_reach(&self, y: &SlackState, t0: f64, h: f64) -> std::result::Result<(), Failed> {
+        match beyond_reach(self.p, y) {
+            Some(d) => Err(Failed::Beyond { t0, h, d, l: self.p.cable_length }),
+            None => Ok(()),
         }
-        Ok(())
     }
 
     /// The first impact inside a slack sub-step of `h` s from `s`, found from probes on ever
@@ -577,8 +686,8 @@ impl Run<'_> {
     /// `|x_L − x_S| ≥ L` while separating. Returns the slack state at the impact, on the
     /// inner side of the located bracket (the gap is `≤ L` there, so a rebound starts
     /// strictly inside). A sub-step that would end beyond the cable's reach with no impact
-    /// found is refused ([`Run::check_reach`]).
-    fn slack_substep(&self, s: &SlackState, h: f64, t0: f64) -> Result<Substep> {
+    /// found fails ([`Run::check_reach`]).
+    fn slack_substep(&self, s: &SlackState, h: f64, t0: f64) -> std::result::Result<Substep, Failed> {
         let p = self.p;
         let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
         let gap = |y: &SlackState| self.gap(y);

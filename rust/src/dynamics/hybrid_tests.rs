@@ -313,3 +313,73 @@ fn a_slack_state_beyond_the_cable_length_is_refused() {
         }
     }
 }
+
+/// `advance_in_pieces` takes every step that `advance` takes the same, bit for bit (the
+/// state and the events), and takes steps that `advance` refuses for a slack flight beyond
+/// the cable's reach (a long step from a fast swing or spin: helper-75's item) in pieces:
+/// then the result is a slack state within the reach or a taut one, its events are in
+/// time order inside the step, and where halves were enough it is `advance` chained over
+/// the two halves, bits and events. Many members: random taut and slack starts, thrusts,
+/// moments and step lengths (the generator of the Python test that found the refusals).
+#[test]
+fn steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals() {
+    use rand::{Rng, SeedableRng};
+    let p = Params::paper();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let opts = HybridOptions::default();
+    let (mut same, mut split, mut halves) = (0, 0, 0);
+    for trial in 0..1500 {
+        let v =
+            |rng: &mut rand::rngs::StdRng, s: f64| Vector3::new(rng.random_range(-s..s), rng.random_range(-s..s), rng.random_range(-s..s));
+        let mut v = |s: f64| v(&mut rng, s);
+        let x = if trial % 2 == 0 {
+            let q = (v(1.0) + Vector3::new(0.0, 0.0, -1.5)).normalize();
+            let w = v(5.0);
+            let rot = nalgebra::Rotation3::new(v(2.0)).into_inner();
+            HybridState::Taut(TautState { x_l: v(10.0), v_l: v(6.0), q, omega: w - q * q.dot(&w), rot, big_omega: v(20.0) })
+        } else {
+            let d = v(1.0).x.abs() * 0.499 + 0.5;
+            let mut s = hanging_inside(&p, d);
+            s.v_l += v(6.0);
+            HybridState::Slack(s)
+        };
+        let u = Input::new(p.quad_mass * p.gravity * (1.5 * v(1.0).x + 1.5), v(5.0));
+        let dt = [0.2, 0.1, 0.05, 0.02][trial % 4];
+        let mut whole_events = Vec::new();
+        let whole = advance(&p, &x, &u, 0.0, dt, &opts, &mut |e| whole_events.push(e));
+        let mut events = Vec::new();
+        let pieces = advance_in_pieces(&p, &x, &u, 0.0, dt, &opts, &mut events);
+        match (whole, pieces) {
+            (Ok(a), Ok(b)) => {
+                assert_eq!(a.to_array().map(f64::to_bits), b.to_array().map(f64::to_bits), "trial {trial}");
+                assert_eq!(whole_events, events, "trial {trial}");
+                same += 1;
+            }
+            (Err(e), Ok(y)) => {
+                let why = e.to_string();
+                assert!(why.starts_with("dt must be short enough to locate the taut event"), "trial {trial}: {why}");
+                assert!(why.contains(&format!("got {dt} s")), "the refusal names the step's dt: {why}");
+                if let HybridState::Slack(s) = &y {
+                    assert!(beyond_reach(&p, s).is_none(), "trial {trial}: the load beyond the reach");
+                }
+                assert!(events.windows(2).all(|w| w[0].time <= w[1].time), "trial {trial}: {events:?}");
+                assert!(events.iter().all(|e| (0.0..=dt).contains(&e.time)), "trial {trial}: {events:?}");
+                split += 1;
+                // Two halves, each taken whole by `advance`: the pieces are exactly those.
+                let mut chain = Vec::new();
+                let first = advance(&p, &x, &u, 0.0, 0.5 * dt, &opts, &mut |e| chain.push(e));
+                if let Ok(z) = first {
+                    if let Ok(w) = advance(&p, &z, &u, 0.5 * dt, dt - 0.5 * dt, &opts, &mut |e| chain.push(e)) {
+                        assert_eq!(w.to_array().map(f64::to_bits), y.to_array().map(f64::to_bits), "trial {trial}");
+                        assert_eq!(chain, events, "trial {trial}");
+                        halves += 1;
+                    }
+                }
+            }
+            (Ok(_), Err(e)) => panic!("trial {trial}: advance takes the step, in pieces refused: {e}"),
+            (Err(_), Err(_)) => {}
+        }
+    }
+    println!("{same} steps the same, {split} refusals taken in pieces ({halves} in two halves)");
+    assert!(same > 300 && split >= 5 && halves >= 1, "{same} {split} {halves}");
+}

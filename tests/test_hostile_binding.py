@@ -585,3 +585,41 @@ def test_a_start_outside_the_envelope_is_refused_as_an_argument(cable):
     # A start just inside (1 mm, more than one step of 1 ms moves the load from rest) runs.
     out = oq.simulate(p, c, 1e-3, 1e-3, initial_state=_far(x0, 2.0), envelope=2.001, cable=cable, warn=False)
     assert len(out.t) == 2 and np.linalg.norm(out.x_load[0]) == 2.0
+
+
+# -- an empty input is said to be empty, on every shape check of the Python layer -----------------
+
+def _empty_refusals():
+    from offsetquad.envs import OffsetQuadLoadEnv, OffsetQuadLoadVectorEnv
+    env, vec = OffsetQuadLoadEnv(), OffsetQuadLoadVectorEnv(num_envs=2)
+    env.reset(seed=0)
+    vec.reset(seed=0)
+    batch = oq.Batch(oq.Params(), np.stack([oq.paper_initial_state()] * 2))
+    return {
+        "unpack": ("state", lambda: oq.unpack([])),
+        "Batch": ("initial_states", lambda: oq.Batch(oq.Params(), [])),
+        "Batch.set_states": ("states", lambda: batch.set_states(np.zeros((0, 24)))),
+        "env initial_state": ("initial_state", lambda: OffsetQuadLoadEnv(initial_state=[])),
+        "env reset state": ('options["state"]', lambda: env.reset(options={"state": []})),
+        "env action": ("action", lambda: env.step([])),
+        "vector env reset state": ('options["state"]', lambda: vec.reset(options={"state": []})),
+        "vector env action": ("action", lambda: vec.step(np.zeros((0, 4)))),
+    }
+
+
+@pytest.mark.parametrize("member", list(_empty_refusals()))
+def test_an_empty_input_is_refused_as_empty_naming_the_argument(member):
+    name, call = _empty_refusals()[member]
+    with pytest.raises(ValueError) as info:
+        call()
+    said = str(info.value)
+    assert said.startswith(f"{name} must have shape "), said
+    assert "not an empty list or array, got shape (0" in said, said
+
+
+def test_the_mujoco_bridge_names_the_non_finite_entry():
+    from offsetquad import mjcf
+    s = oq.paper_initial_state()
+    s[14] = math.nan
+    with pytest.raises(ValueError, match=re.escape("s must be a finite (24,) taut state, got s[14] = nan")):
+        mjcf._check_state(s)

@@ -17,7 +17,7 @@ from . import _core, report
 from .diagnostics import Diagnostics
 from .errors import RunWarning, SimulationInterrupted, attach_partial_result
 from .sim import RESULT_ARRAYS, RUN_DEFAULTS, Event, check_restitution, quiet_tallies, run_warnings
-from .state import as_bool, as_choice, real_array
+from .state import as_bool, as_choice, real_array, shape_error
 
 __all__ = ["Batch", "ManyResult", "simulate_many"]
 
@@ -298,7 +298,7 @@ class Batch:
                  wind=None, drag=None, disturbance=None) -> None:
         states = real_array("initial_states", initial_states, order="C", copy=True)
         if states.ndim != 2 or states.shape[1] != 24:
-            raise ValueError(f"initial_states must have shape (N, 24), got shape {states.shape}")
+            raise shape_error("initial_states", "(N, 24)", states.shape)
         n = states.shape[0]
         plist = check_params(params)
         if not isinstance(plist, _core.Params) and len(plist) not in (1, n):
@@ -434,7 +434,7 @@ class Batch:
                 raise TypeError(f"states must be an array of real numbers, got {states!r} ({exc})") from None
         new = real_array("states", states)     # a copy: the caller's array is not kept
         if new.shape != self._states.shape:
-            raise ValueError(f"states must have shape {self._states.shape}, got shape {new.shape}")
+            raise shape_error("states", str(self._states.shape), new.shape)
         _check_rows(self._shared_params() if isinstance(self._params, _core.Params) else self._params[0],
                     new, "states")
         _core.set_rows(self._states, new)     # refused while another thread steps the batch

@@ -211,8 +211,11 @@ def _quat_mul(a, b):
 
 def _check_state(s):
     s = np.asarray(s, dtype=float)
-    if s.shape != (24,) or not np.all(np.isfinite(s)):
+    if s.shape != (24,):
         raise ValueError(f"s must be a finite (24,) taut state, got shape {s.shape}")
+    bad = np.flatnonzero(~np.isfinite(s))
+    if bad.size:
+        raise ValueError(f"s must be a finite (24,) taut state, got s[{bad[0]}] = {s[bad[0]]}")
     return s
 
 

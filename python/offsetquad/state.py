@@ -94,13 +94,20 @@ def as_bool(name: str, value: Any) -> bool:
     return bool(value)
 
 
+def shape_error(name: str, expected: str, shape: Tuple[int, ...]) -> ValueError:
+    """The error for ``name`` given with ``shape`` where ``expected`` (text, e.g. "(24,)")
+    was wanted; an empty input is said to be one (as the core says it)."""
+    empty = ", not an empty list or array" if 0 in shape else ""
+    return ValueError(f"{name} must have shape {expected}{empty}, got shape {shape}")
+
+
 def _vec(name: str, x: object, shape: tuple) -> np.ndarray:
     try:
         a = real_array(name, x)
     except TypeError:
         raise TypeError(f"{name} must be an array of real numbers of shape {shape}, got {x!r}") from None
     if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
+        raise shape_error(name, str(shape), a.shape)
     return a
 
 
@@ -125,7 +132,7 @@ def unpack(s) -> StateParts:
     ``None`` would become NaN and a complex entry would lose its imaginary part."""
     a = np.asarray(s) if isinstance(s, np.ndarray) and s.dtype == np.float64 else real_array("state", s)
     if a.shape[-1:] != (24,) or a.ndim not in (1, 2):
-        raise ValueError(f"state must have shape (24,) or (N, 24), got shape {a.shape}")
+        raise shape_error("state", "(24,) or (N, 24)", a.shape)
     lead = a.shape[:-1]
     return StateParts(
         a[..., 0:3], a[..., 3:6], a[..., 6:9], a[..., 9:12],

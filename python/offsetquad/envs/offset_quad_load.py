@@ -119,7 +119,7 @@ from gymnasium import spaces
 
 from .. import _core
 from ..params import Params
-from ..state import STATE_TOL, check_finite_entries, real_array
+from ..state import STATE_TOL, check_finite_entries, real_array, shape_error
 from ..state import as_bool as flag
 from ..state import as_choice as choice
 
@@ -153,7 +153,7 @@ def check_start(name: str, value: Any) -> np.ndarray:
     manifold (ValueError)."""
     a = real_array(name, value)
     if a.shape != (24,):
-        raise ValueError(f"{name} must have shape (24,), got shape {a.shape}")
+        raise shape_error(name, "(24,)", a.shape)
     return _core.check_state(a, STATE_TOL)
 
 
@@ -318,7 +318,7 @@ class EnvCore:
         another shape or a non-finite entry."""
         a = real_array("action", actions)
         if a.shape != shape:
-            raise ValueError(f"action must have shape {shape}, got shape {a.shape}")
+            raise shape_error("action", str(shape), a.shape)
         check_finite_entries("action", a, rows=True)   # one line: the first bad entry (a batch's row)
         return np.clip(a, -1.0, 1.0)
 

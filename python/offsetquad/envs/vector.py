@@ -25,7 +25,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .. import _core
-from ..state import STATE_TOL, real_array
+from ..state import STATE_TOL, real_array, shape_error
 from .offset_quad_load import ACT_DIM, MAX_NUM_ENVS, VEHICLE_KEYWORDS, EnvCore, check_options, vector_refusal
 
 __all__ = ["OffsetQuadLoadVectorEnv"]
@@ -107,8 +107,7 @@ class OffsetQuadLoadVectorEnv(VectorEnv):
         if state is not None:
             a = real_array('options["state"]', state)
             if a.shape not in ((24,), (self.num_envs, 24)):
-                raise ValueError(f'options["state"] must have shape (24,) or ({self.num_envs}, 24), '
-                                 f"got shape {a.shape}")
+                raise shape_error('options["state"]', f"(24,) or ({self.num_envs}, 24)", a.shape)
             self.states[i] = _core.check_state(a if a.ndim == 1 else a[i], STATE_TOL)
         else:
             self.states[i] = self.core.sample_initial(self._rng(i), self._proto)

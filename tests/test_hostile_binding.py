@@ -618,8 +618,14 @@ def test_an_empty_input_is_refused_as_empty_naming_the_argument(member):
 
 
 def test_the_mujoco_bridge_names_the_non_finite_entry():
+    import mujoco  # a test extra
+
     from offsetquad import mjcf
+    p = oq.Params.paper()
+    model = mjcf.build_model(p)
+    data = mujoco.MjData(model)
     s = oq.paper_initial_state()
     s[14] = math.nan
-    with pytest.raises(ValueError, match=re.escape("s must be a finite (24,) taut state, got s[14] = nan")):
-        mjcf._check_state(s)
+    for call in (lambda: mjcf.to_mujoco(p, model, data, s), lambda: mjcf.rollout(p, s, 1.0, np.zeros(3), 0.01)):
+        with pytest.raises(ValueError, match=re.escape("s must be a finite (24,) taut state, got s[14] = nan")):
+            call()

@@ -8,6 +8,7 @@ maps run against both the Rust core and the NumPy reference (offsetquad.referenc
 """
 
 import math
+import re
 import time
 
 import numpy as np
@@ -391,18 +392,19 @@ def test_no_hybrid_step_leaves_the_load_beyond_the_cable():
 def test_a_step_whose_flight_overshoots_the_cable_is_taken_in_pieces():
     """Long steps from fast swings or spins whose slack flight RK4 carried beyond the cable
     with no crossing found were refused naming dt (69 of these 3000 members; helper-75's
-    item 7): splitting would locate the impact, and the step is now taken in pieces. None
-    is refused so; every result is within the reach or taut, its events are in time order
-    inside the step, and the next call takes it. (That the pieces are exactly `advance`
-    chained over them, and that every step taken whole is unchanged, bit for bit, is the
-    core's test `steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals`;
-    a step this long is as accurate as RK4 at its pieces' length, so no comparison with
-    small steps is made here.) What is still refused is a step that overflows or leaves
-    SO(3) (too long for RK4 even in pieces), with its own message."""
+    item 7): splitting would locate the impact, and the step is now taken in pieces, each
+    kept when it agrees with its two halves. None is refused for the reach; every result is
+    within the reach or taut, its events are in time order inside the step, no impact
+    pushes, and the next call takes it. (That a step taken whole is unchanged, bit for bit,
+    and that a split one agrees with the interval in 4096 steps, is the core's test
+    `steps_in_pieces_equal_advance_where_it_succeeds_and_resolve_its_flight_refusals`.)
+    What is still refused is a step that overflows or leaves SO(3) (too long for RK4 even
+    in pieces), or whose pieces of dt/1024 still disagree with their halves (a spin too
+    fast for that), each with its own message."""
     p = oq.Params.paper()
     rng = np.random.default_rng(1)
     f = p.hover_input()[0]
-    taken = refused = 0
+    taken = overflow = pieces = 0
     for trial in range(3000):
         x0 = hanging_inside(p, rng.uniform(0.5, 0.999)) if trial % 2 else random_taut_state(rng)
         mode0 = "slack" if trial % 2 else "taut"
@@ -412,20 +414,89 @@ def test_a_step_whose_flight_overshoots_the_cable_is_taken_in_pieces():
         try:
             x, mode, ev = oq.hybrid_step(p, x0, mode0, thrust, M, dt)
         except ValueError as e:
-            assert str(e).startswith("state after the step must be finite (the step overflowed or left SO(3)"), e
-            refused += 1
+            if str(e).startswith("dt must be short enough for RK4 on the flight: the step was split"):
+                assert str(e).endswith(f"take a smaller dt, got {dt} s"), e
+                pieces += 1
+            else:
+                assert str(e).startswith("state after the step must be finite (the step overflowed or left SO(3)"), e
+                overflow += 1
             continue
         taken += 1
         if mode == "slack":
             assert load_reach(p, x) <= (1 + 1e-3) * p.cable_length, (trial, ev)
         times = [t for t, _, _ in ev]
         assert times == sorted(times) and all(0.0 <= t <= dt for t in times), (trial, ev)
+        assert all(k == "slack" or j >= -p.load_mass * 1e-3 for _, k, j in ev), (trial, ev)
         try:                                                # the next call takes it
             oq.hybrid_step(p, x, mode, thrust, np.zeros(3), 1e-4)
         except ValueError as e:                             # (or overflows: a huge spin)
             assert "reach" not in str(e), e
-    print(f"{taken} steps taken, {refused} refused as overflowing")
+    print(f"{taken} steps taken, {overflow} refused as overflowing, {pieces} as too fast for pieces")
     assert taken > 2000
+
+
+# The three members of hostile trial helper-77 that found the split steps' flaws.
+_TAUT_OVERFLOW = [-1.780639897263705, -0.7995834678077132, 3.222664668752511, 0.3354421305038132,
+                  -0.18904657416632772, -0.10530658465079472, -0.011005852855355732, 0.9411609724024198,
+                  -0.3377793587972152, -0.5368533347149008, -0.05070460513459629, -0.12378692059771546,
+                  0.17001628421642612, -0.22262615526879348, -0.9599646129370992, 0.8775104255913776,
+                  0.47747140643442343, 0.04468231211534446, 0.4484082025115943, -0.8499756767271454,
+                  0.2765346865992626, 9.740473583799217, 7.681529784031764, 3.787542251416788]
+_SLACK_SPIN = [1.1275969424745833, -1.5186480222201273, 1.1193216941455915, -0.24217577297833964,
+               -4.285702299580137, 2.412392164797363, 1.5806585268228053, -1.11113604031372,
+               1.5249673738896379, 6.802600698027861, -2.944200941893642, 0.11918851675922817,
+               -0.5190585789877327, 0.06539225748402125, -0.852233562024155, 0.8547385898725434,
+               0.03928295118202822, -0.5175700848475756, -0.0003668268416984947, -0.9970861058141238,
+               -0.07628343876946242, -5.345941393606136, -25.443937258581766, -19.621226642461703]
+
+
+@pytest.mark.parametrize("dt", [0.2, 0.1])
+def test_an_overflow_inside_a_step_is_said_as_one_not_as_a_bad_argument(dt):
+    """A finite start on the manifold whose step overflows part-way (a spin pumped up by a
+    large moment): the message is the overflow's, at any dt, not "state must be a load away
+    from the suspension point ... NaN" (a NaN sub-step taken for the argument)."""
+    p = oq.Params.paper()
+    M = [7.7757277894997765, 1.812096774216566, -7.478351472109102]
+    with pytest.raises(ValueError, match=re.escape("state after the step must be finite (the step overflowed")):
+        oq.hybrid_step(p, np.array(_TAUT_OVERFLOW), "taut", 5.75847, M, dt, t=1234.5, restitution=1.0)
+
+
+def test_no_impact_is_applied_while_the_load_moves_inward():
+    """A 0.05 s slack step with a fast spin: the long step's RK4 path crossed L with the load
+    moving inward, and the impulse came out negative (-0.42 N s at 46.8 ms, the cable
+    pushing). Now the step is taken in pieces and agrees with the interval in 500 steps: the
+    same impact, pulling, at the same time, and the same end state."""
+    p = oq.Params.paper()
+    th, M, e = 10.18221526752848, [1.8028014901653713, -0.04258431628059775, 1.6263704721388292], 0.5
+    x, mode, ev = oq.hybrid_step(p, np.array(_SLACK_SPIN), "slack", th, M, 0.05, restitution=e)
+    fine, fine_mode, fine_ev = run(p, np.array(_SLACK_SPIN), "slack", th, M, 1e-4, 0.05, restitution=e)
+    assert mode == fine_mode and [k for _, k, _ in ev] == [k for _, k, _ in fine_ev], (ev, fine_ev)
+    assert all(j >= 0.0 for _, k, j in ev if k == "taut"), ev
+    # event times to the located tolerance plus the 1e-4 s run's error; impulses and the end
+    # state to RK4's error at the pieces (<= 1e-6 relative per piece, about 1/15 of it kept)
+    np.testing.assert_allclose([t for t, _, _ in ev], [t for t, _, _ in fine_ev], rtol=0, atol=1e-7)
+    np.testing.assert_allclose([j for _, _, j in ev], [j for _, _, j in fine_ev], rtol=1e-5)
+    np.testing.assert_allclose(x, fine, rtol=0, atol=1e-3 * (1 + np.abs(fine)).max())
+
+
+@pytest.mark.parametrize("speed, dt", [(300.0, 0.2), (100.0, 0.5), (1000.0, 0.05)])
+def test_a_step_too_fast_for_its_flight_is_accurate_or_refused_not_nonsense(speed, dt):
+    """A slack load 0.5 m below S thrown sideways at `speed` with e = 0.9 under hover thrust:
+    split into plain halves, these steps came back finite with the energy grown by up to
+    1e12 (7e15 J from 3.9e3 J). Now each is refused naming dt, or agrees with the interval in
+    4000 steps."""
+    p = oq.Params(offset=[0.0, 0.0, 0.0])
+    f = (p.quad_mass + p.load_mass) * p.gravity
+    x0 = np.array(hanging_inside(p, 0.5))
+    x0[3] = speed
+    try:
+        x, mode, _ = oq.hybrid_step(p, x0, "slack", f, np.zeros(3), dt, restitution=0.9)
+    except ValueError as e:
+        assert str(e).startswith("dt must be short enough") and str(e).endswith(f"got {dt} s"), e
+        return
+    fine, fine_mode, _ = run(p, x0, "slack", f, np.zeros(3), dt / 4000, dt, restitution=0.9)
+    assert mode == fine_mode
+    np.testing.assert_allclose(x, fine, rtol=0, atol=1e-3 * (1 + np.abs(fine)).max())
 
 
 def test_a_long_steps_first_impact_does_not_depend_on_the_step_length():

@@ -559,8 +559,10 @@ def hybrid_step(params: Params, state: ArrayLike, mode: str, thrust: float, mome
     located taut <-> slack switches, the impact map, the Zeno rule. ``state`` is a ``(24,)``
     state in the layout of ``mode`` ("taut" or "slack"). Returns ``(state_new, mode_new,
     events)``, ``events`` a list of ``(time, kind, impulse)`` with kind "slack" or "taut".
-    A step whose slack flight would end beyond the cable with no impact located is taken in
-    halves (down to ``dt / 1024``) before it is refused naming ``dt``."""
+    A step too long for its flight (a slack flight that would end beyond the cable with no
+    impact located, or an impact located with the load moving inward) is taken in pieces,
+    each kept when it agrees with its two halves to 1e-6 (down to ``dt / 1024``), before it
+    is refused naming ``dt``."""
 
 
 @final

@@ -275,9 +275,10 @@ impl HybridOptions {
 /// # Errors
 /// Invalid options, a non-finite or negative `dt`, a non-finite input, a state that is
 /// not finite or off the manifold, a step whose result (state or impulse) is not finite
-/// (the inputs overflow), a step whose slack flight ends beyond the cable's reach with no
-/// impact located (naming `dt`; [`advance_in_pieces`] takes such a step in pieces); no
-/// event is reported with a non-finite impulse.
+/// (the inputs overflow), a step too long for its flight (naming `dt`; [`advance_in_pieces`]
+/// takes such a step in pieces): a slack flight that ends beyond the cable's reach with no
+/// impact located, or an impact located with the load moving inward faster than
+/// `contact_speed` (its impulse would push); no event is reported with a non-finite impulse.
 ///
 /// ```
 /// use offsetquad::{Input, Params, TautState};
@@ -306,15 +307,19 @@ pub fn advance(
     check_result(&y)
 }
 
-/// [`advance`] with the events appended to `events`, and a step whose slack flight would
-/// end beyond the cable's reach with no impact located (RK4 over a long step, or with a
-/// fast spin, can carry the load out where the flight itself comes back to `L` first; or
-/// chattering events at one instant use up `max_events_per_step`) taken again as two
-/// halves, each split the same way, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`, where
-/// [`advance`] refuses it. A step that [`advance`] takes is taken the same, bit for bit
-/// (its events too); `max_events_per_step` then counts per piece. The events of an attempt
-/// that was split are dropped (the pieces' events replace them), which is why this takes a
-/// `Vec` where [`advance`] takes a callback.
+/// [`advance`] with the events appended to `events`, and a step that [`advance`] refuses
+/// because its flight could not be resolved in one piece taken again in pieces. Those are a
+/// slack flight that would end beyond the cable's reach with no impact located (RK4 over a
+/// long step, or with a fast spin, can carry the load out where the flight itself comes
+/// back to `L` first; or chattering events at one instant use up `max_events_per_step`),
+/// and an impact located while the load moves inward (a crossing of `L` that only the
+/// long step's RK4 path makes). Such a step is taken as two halves, and each piece of it is
+/// kept only when it agrees with its own two halves to [`PIECE_TOL`] (step doubling: RK4's
+/// error over the piece is about 16/15 of the difference; the halves are kept), else
+/// halved again, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`; there the step is refused,
+/// naming `dt`. A step that [`advance`] takes is taken the same, bit for bit (its events
+/// too); `max_events_per_step` then counts per piece. The events of the attempts not kept
+/// are dropped, which is why this takes a `Vec` where [`advance`] takes a callback.
 pub fn advance_in_pieces(
     p: &Params,
     x: &HybridState,
@@ -332,6 +337,14 @@ pub fn advance_in_pieces(
 /// How many times [`advance_in_pieces`] halves a step at most (pieces of `dt / 1024`).
 pub const MAX_SPLIT_DEPTH: u32 = 10;
 
+/// How closely a piece of a split step must agree with its two halves to be kept
+/// ([`advance_in_pieces`]): each vector of the slack layout (m, m/s, R's rows, rad/s)
+/// within `PIECE_TOL · (1 + |vector|)` ([`agree`]).
+pub const PIECE_TOL: f64 = 1e-6;
+
+/// The fixed arguments of one step taken in pieces.
+type Ctx<'a> = (&'a Params, &'a Input, &'a HybridOptions);
+
 /// [`advance_in_pieces`] after its argument checks.
 pub(crate) fn advance_in_pieces_unchecked(
     p: &Params,
@@ -342,26 +355,106 @@ pub(crate) fn advance_in_pieces_unchecked(
     opts: &HybridOptions,
     events: &mut Vec<Event>,
 ) -> Result<HybridState> {
-    fn piece(
-        (p, u, opts): (&Params, &Input, &HybridOptions),
-        x: &HybridState,
-        t: f64,
-        h: f64,
-        depth: u32,
-        events: &mut Vec<Event>,
-    ) -> std::result::Result<HybridState, Failed> {
-        let mark = events.len();
-        match attempt(p, x, u, t, h, opts, &mut |e| events.push(e)) {
-            Err(Failed::Beyond { .. }) if depth < MAX_SPLIT_DEPTH => {
-                events.truncate(mark);
-                let half = 0.5 * h;
-                let y = piece((p, u, opts), x, t, half, depth + 1, events)?;
-                piece((p, u, opts), &y, t + half, h - half, depth + 1, events)
-            }
-            other => other,
+    let mark = events.len();
+    match attempt(p, x, u, t, dt, opts, &mut |e| events.push(e)) {
+        Err(f) if f.splits() => {
+            events.truncate(mark);
+            halves((p, u, opts), x, t, dt, 1, events)
         }
+        other => other,
     }
-    piece((p, u, opts), x, t, dt, 0, events).map_err(|f| f.error(dt))
+    .map_err(|f| f.error(dt))
+}
+
+/// One attempt at a piece whose result another piece starts from: a non-finite result is
+/// refused here, as [`advance`] refuses it, not as the next piece's argument.
+fn piece_attempt(
+    (p, u, opts): Ctx<'_>,
+    x: &HybridState,
+    t: f64,
+    h: f64,
+    events: &mut Vec<Event>,
+) -> std::result::Result<HybridState, Failed> {
+    let y = attempt(p, x, u, t, h, opts, &mut |e| events.push(e))?;
+    Ok(check_result(&y)?)
+}
+
+/// The piece of `h` s from `x` at `t` as two halves, each [`checked_piece`] at `depth`.
+fn halves(ctx: Ctx<'_>, x: &HybridState, t: f64, h: f64, depth: u32, events: &mut Vec<Event>) -> std::result::Result<HybridState, Failed> {
+    let half = 0.5 * h;
+    let y = checked_piece(ctx, x, t, half, depth, events)?;
+    checked_piece(ctx, &y, t + half, h - half, depth, events)
+}
+
+/// A piece of `h` s of a split step, at split depth `depth`: taken whole and as two plain
+/// halves; the halves are kept when the two agree ([`agree`]), else the piece is split
+/// further ([`halves`]) down to [`MAX_SPLIT_DEPTH`], where it fails.
+fn checked_piece(
+    ctx: Ctx<'_>,
+    x: &HybridState,
+    t: f64,
+    h: f64,
+    depth: u32,
+    events: &mut Vec<Event>,
+) -> std::result::Result<HybridState, Failed> {
+    let deeper = depth < MAX_SPLIT_DEPTH;
+    let mark = events.len();
+    let whole = match piece_attempt(ctx, x, t, h, events) {
+        Err(f) if f.splits() && deeper => {
+            events.truncate(mark);
+            return halves(ctx, x, t, h, depth + 1, events);
+        }
+        other => other?,
+    };
+    let mid = events.len();
+    let half = 0.5 * h;
+    let split = piece_attempt(ctx, x, t, half, events).and_then(|y| piece_attempt(ctx, &y, t + half, h - half, events));
+    match split {
+        Ok(y) => match agree(ctx.0, &whole, &y) {
+            Ok(()) => {
+                events.drain(mark..mid);
+                Ok(y)
+            }
+            Err(_) if deeper => {
+                events.truncate(mark);
+                halves(ctx, x, t, h, depth + 1, events)
+            }
+            Err(diff) => Err(Failed::Disagree { t0: t, h, diff }),
+        },
+        Err(f) if f.splits() && deeper => {
+            events.truncate(mark);
+            halves(ctx, x, t, h, depth + 1, events)
+        }
+        Err(f) => Err(f),
+    }
+}
+
+/// Whether two results of one piece agree to [`PIECE_TOL`], compared in the slack layout
+/// (a taut state is mapped to it, so a piece ending taut and its halves ending at full
+/// length but slack compare by their positions and velocities) vector by vector: `x_L`,
+/// `v_L`, `x_Q`, `v_Q`, the rows of `R` and `Omega`, each difference relative to
+/// `1 + |vector|` (m, m/s, rad/s); `Err` the largest.
+fn agree(p: &Params, a: &HybridState, b: &HybridState) -> std::result::Result<(), f64> {
+    let worst = disagreement(p, a, b);
+    if worst <= PIECE_TOL {
+        Ok(())
+    } else {
+        Err(worst)
+    }
+}
+
+/// The largest relative difference of [`agree`].
+fn disagreement(p: &Params, a: &HybridState, b: &HybridState) -> f64 {
+    let slack = |x: &HybridState| match x {
+        HybridState::Taut(s) => to_slack(p, s).to_array(),
+        HybridState::Slack(s) => s.to_array(),
+    };
+    let (a, b) = (slack(a), slack(b));
+    let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
+    a.chunks_exact(3).zip(b.chunks_exact(3)).fold(0.0, |worst: f64, (u, w)| {
+        let d = [u[0] - w[0], u[1] - w[1], u[2] - w[2]];
+        worst.max(norm(&d) / (1.0 + norm(u).max(norm(w))))
+    })
 }
 
 /// The checks of [`advance`]'s arguments.
@@ -387,7 +480,7 @@ fn check_args(p: &Params, x: &HybridState, u: &Input, t: f64, dt: f64, opts: &Hy
     Ok(())
 }
 
-/// Refuses a non-finite result of a step.
+/// Refuses a non-finite result of a step (or of a sub-step inside it).
 fn check_result(y: &HybridState) -> Result<HybridState> {
     if !y.to_array().iter().all(|v| v.is_finite()) {
         return Err(Error::invalid(
@@ -400,10 +493,15 @@ fn check_result(y: &HybridState) -> Result<HybridState> {
 }
 
 /// Why an attempt at a step failed: its slack flight from `t0` over `h` s ended `d` m from
-/// the suspension point, beyond the cable's reach, with no impact located (pieces of the
-/// step may locate it: [`advance_in_pieces`]); or another error.
+/// the suspension point, beyond the cable's reach, with no impact located; an impact was
+/// located at `t0` with the load moving inward at `v` m/s; a piece of a split step from
+/// `t0` of `h` s disagreed with its halves by `diff` ([`agree`]) at the last depth; or
+/// another error. The first two may be resolved by pieces of the step
+/// ([`advance_in_pieces`]).
 enum Failed {
     Beyond { t0: f64, h: f64, d: f64, l: f64 },
+    Inward { t0: f64, v: f64 },
+    Disagree { t0: f64, h: f64, diff: f64 },
     Other(Error),
 }
 
@@ -414,21 +512,33 @@ impl From<Error> for Failed {
 }
 
 impl Failed {
-    /// The error of a step of `dt` s that failed so: a refusal of the load beyond the
-    /// cable's reach names `dt` and the flight's piece of it (the fix: a smaller `dt`).
+    /// Whether pieces of the step may resolve it.
+    fn splits(&self) -> bool {
+        matches!(self, Failed::Beyond { .. } | Failed::Inward { .. })
+    }
+
+    /// The error of a step of `dt` s that failed so: the refusals of a flight the step
+    /// could not resolve name `dt` and the piece of it that failed (the fix: a smaller `dt`).
     fn error(self, dt: f64) -> Error {
-        match self {
-            Failed::Other(e) => e,
-            Failed::Beyond { t0, h, d, l } => Error::invalid(
-                "dt",
-                format!("{dt} s"),
-                format!(
-                    "short enough to locate the taut event: the slack flight from t = {t0} s over {h} s carried the load \
-                     to {d} m from the suspension point, beyond the cable length L = {l} m, and no crossing of L was found \
-                     inside it (a fast spin or a long step); take a smaller dt"
-                ),
+        let fix = "; take a smaller dt";
+        let why = match self {
+            Failed::Other(e) => return e,
+            Failed::Beyond { t0, h, d, l } => format!(
+                "short enough to locate the taut event: the slack flight from t = {t0} s over {h} s carried the load \
+                 to {d} m from the suspension point, beyond the cable length L = {l} m, and no crossing of L was found \
+                 inside it (a fast spin or a long step){fix}"
             ),
-        }
+            Failed::Inward { t0, v } => format!(
+                "short enough to locate the taut event: the cable reached full length at t = {t0} s with the load \
+                 moving inward at {v} m/s, a crossing only the step's RK4 path makes (a fast spin or a long step){fix}"
+            ),
+            Failed::Disagree { t0, h, diff } => format!(
+                "short enough for RK4 on the flight: the step was split, and its piece from t = {t0} s of {h} s and \
+                 that piece's two halves disagree by {diff:.2e} (relative; at most {PIECE_TOL:.0e} is kept) (a fast \
+                 spin or a long step){fix}"
+            ),
+        };
+        Error::invalid("dt", format!("{dt} s"), why)
     }
 }
 
@@ -474,7 +584,7 @@ fn attempt(
                     Substep::Switch(hb, y) => {
                         tau = if hb >= h { dt } else { tau + hb };
                         run.emit(t + tau, EventKind::Slack, 0.0);
-                        x = y;
+                        x = check_result(&y)?;
                     }
                 }
             }
@@ -488,7 +598,9 @@ fn attempt(
                     Substep::Done(y) => return Ok(y),
                     Substep::Switch(ha, y) => {
                         tau = if ha >= h { dt } else { tau + ha };
-                        x = run.snap(&y.slack_view(p), t + tau)?;
+                        // An overflow inside the step is said as one, not as a bad state at
+                        // the impact (hostile trial helper-77).
+                        x = run.snap(&check_result(&y)?.slack_view(p), t + tau)?;
                     }
                 }
             }
@@ -764,13 +876,18 @@ impl Run<'_> {
     /// The slack → taut impact at `time`, then the mode decision (module docs, Zeno rules
     /// 2-3): a rebound faster than `contact_speed` stays slack; otherwise the impact is
     /// inelastic and the cable is taut iff the taut tension is `≥ −tension_tol`.
-    fn snap(&mut self, s: &SlackState, time: f64) -> Result<HybridState> {
+    /// An impact located with the load moving inward faster than `contact_speed` (a
+    /// crossing of `L` made by a long step's RK4 path, whose impulse would push) fails.
+    fn snap(&mut self, s: &SlackState, time: f64) -> std::result::Result<HybridState, Failed> {
         let (cs, tol) = (self.opts.contact_speed, self.opts.tension_tol);
         let v_rel = separation_speed(self.p, s);
+        if v_rel < -cs {
+            return Err(Failed::Inward { t0: time, v: -v_rel });
+        }
         let e = if self.opts.restitution * v_rel > cs { self.opts.restitution } else { 0.0 };
         let (after, impulse) = impact(self.p, s, e)?;
         if !(impulse.is_finite() && after.is_finite()) {
-            return Err(Error::invalid("state at the impact", format!("impulse {impulse} N s"), "finite (the velocities overflow)"));
+            return Err(Error::invalid("state at the impact", format!("impulse {impulse} N s"), "finite (the velocities overflow)").into());
         }
         self.emit(time, EventKind::Taut, impulse);
         if e > 0.0 {

@@ -322,12 +322,12 @@ fn a_slack_state_beyond_the_cable_length_is_refused() {
 /// the two halves, bits and events. Many members: random taut and slack starts, thrusts,
 /// moments and step lengths (the generator of the Python test that found the refusals).
 #[test]
-fn steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals() {
+fn steps_in_pieces_equal_advance_where_it_succeeds_and_resolve_its_flight_refusals() {
     use rand::{Rng, SeedableRng};
     let p = Params::paper();
     let mut rng = rand::rngs::StdRng::seed_from_u64(1);
     let opts = HybridOptions::default();
-    let (mut same, mut split, mut halves) = (0, 0, 0);
+    let (mut same, mut split, mut inward, mut both, mut worst) = (0, 0, 0, 0, 0.0f64);
     for trial in 0..1500 {
         let v =
             |rng: &mut rand::rngs::StdRng, s: f64| Vector3::new(rng.random_range(-s..s), rng.random_range(-s..s), rng.random_range(-s..s));
@@ -349,6 +349,10 @@ fn steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals()
         let whole = advance(&p, &x, &u, 0.0, dt, &opts, &mut |e| whole_events.push(e));
         let mut events = Vec::new();
         let pieces = advance_in_pieces(&p, &x, &u, 0.0, dt, &opts, &mut events);
+        // No impact pushes: an impulse below -m_L contact_speed would be an impact located
+        // while the load moved inward (a contact, |v_rel| <= contact_speed, may be slightly).
+        let pull = |events: &[Event]| events.iter().all(|e| e.kind == EventKind::Slack || e.impulse >= -p.load_mass * opts.contact_speed);
+        assert!(pull(&events) && (whole.is_err() || pull(&whole_events)), "trial {trial}: {whole_events:?} {events:?}");
         match (whole, pieces) {
             (Ok(a), Ok(b)) => {
                 assert_eq!(a.to_array().map(f64::to_bits), b.to_array().map(f64::to_bits), "trial {trial}");
@@ -359,27 +363,73 @@ fn steps_in_pieces_equal_advance_where_it_succeeds_and_take_its_reach_refusals()
                 let why = e.to_string();
                 assert!(why.starts_with("dt must be short enough to locate the taut event"), "trial {trial}: {why}");
                 assert!(why.contains(&format!("got {dt} s")), "the refusal names the step's dt: {why}");
+                inward += usize::from(why.contains("moving inward"));
                 if let HybridState::Slack(s) = &y {
                     assert!(beyond_reach(&p, s).is_none(), "trial {trial}: the load beyond the reach");
                 }
                 assert!(events.windows(2).all(|w| w[0].time <= w[1].time), "trial {trial}: {events:?}");
                 assert!(events.iter().all(|e| (0.0..=dt).contains(&e.time)), "trial {trial}: {events:?}");
                 split += 1;
-                // Two halves, each taken whole by `advance`: the pieces are exactly those.
-                let mut chain = Vec::new();
-                let first = advance(&p, &x, &u, 0.0, 0.5 * dt, &opts, &mut |e| chain.push(e));
-                if let Ok(z) = first {
-                    if let Ok(w) = advance(&p, &z, &u, 0.5 * dt, dt - 0.5 * dt, &opts, &mut |e| chain.push(e)) {
-                        assert_eq!(w.to_array().map(f64::to_bits), y.to_array().map(f64::to_bits), "trial {trial}");
-                        assert_eq!(chain, events, "trial {trial}");
-                        halves += 1;
-                    }
+                // Against the same interval in 4096 steps (each taken in pieces if need be).
+                let (n, mut z) = (4096, x);
+                for k in 0..n {
+                    let h = dt / n as f64;
+                    z = advance_in_pieces(&p, &z, &u, k as f64 * h, h, &opts, &mut Vec::new()).unwrap();
                 }
+                let d = disagreement(&p, &y, &z);
+                println!("trial {trial} dt {dt}: {} events, {d:.2e} from the fine run", events.len());
+                worst = worst.max(d);
+                // Each kept piece's error is about 1/15 of its disagreement (<= PIECE_TOL) with
+                // the piece taken whole; at most 2^MAX_SPLIT_DEPTH pieces add up.
+                assert!(d <= PIECE_TOL * f64::from(1u32 << MAX_SPLIT_DEPTH), "trial {trial}: {d:e} from the fine run");
             }
             (Ok(_), Err(e)) => panic!("trial {trial}: advance takes the step, in pieces refused: {e}"),
-            (Err(_), Err(_)) => {}
+            (Err(a), Err(b)) => {
+                let (a, b) = (a.to_string(), b.to_string());
+                // Refused for the same reason, unless the refusal was one that pieces may
+                // resolve (then the pieces' own: overflow, or naming dt).
+                assert!(a == b || a.starts_with("dt must be short enough to locate"), "trial {trial}: {a} / {b}");
+                both += 1;
+            }
         }
     }
-    println!("{same} steps the same, {split} refusals taken in pieces ({halves} in two halves)");
-    assert!(same > 300 && split >= 5 && halves >= 1, "{same} {split} {halves}");
+    println!("{same} steps the same, {split} refusals taken in pieces ({inward} inward), {both} refused by both; worst {worst:.2e}");
+    assert!(same > 300 && split >= 5 && inward >= 1, "{same} {split} {inward}");
+}
+
+#[test]
+fn a_split_step_is_accurate_or_refused_not_nonsense() {
+    // Hostile trial helper-77: a slack load 0.5 m below the suspension point thrown sideways
+    // at 100-1000 m/s, e = 0.9, steps of 0.05-0.5 s. Split into plain halves, such a step
+    // came back finite with its energy grown by 1e12; checked pieces either agree with the
+    // interval in 4096 steps or refuse, naming dt.
+    let p = Params { offset: Vector3::zeros(), ..Params::paper() };
+    let opts = HybridOptions { restitution: 0.9, ..HybridOptions::default() };
+    let u = Input::new((p.quad_mass + p.load_mass) * p.gravity, Vector3::zeros());
+    let (mut kept, mut refused) = (0, 0);
+    for (speed, dt) in [(300.0, 0.2), (100.0, 0.5), (1000.0, 0.05), (30.0, 0.2), (10.0, 0.5)] {
+        let mut s = hanging_inside(&p, 0.5);
+        s.v_l.x = speed;
+        let x = HybridState::Slack(s);
+        match advance_in_pieces(&p, &x, &u, 0.0, dt, &opts, &mut Vec::new()) {
+            Ok(y) => {
+                let (n, mut z) = (4096, x);
+                for k in 0..n {
+                    let h = dt / n as f64;
+                    z = advance_in_pieces(&p, &z, &u, k as f64 * h, h, &opts, &mut Vec::new()).unwrap();
+                }
+                let d = disagreement(&p, &y, &z);
+                println!("{speed} m/s over {dt} s: {d:.2e} from the fine run");
+                assert!(d <= PIECE_TOL * f64::from(1u32 << MAX_SPLIT_DEPTH), "{speed} m/s, dt {dt}: {d:e}");
+                kept += 1;
+            }
+            Err(e) => {
+                let why = e.to_string();
+                println!("{speed} m/s over {dt} s: {why}");
+                assert!(why.starts_with("dt must be short enough") && why.ends_with(&format!("got {dt} s")), "{why}");
+                refused += 1;
+            }
+        }
+    }
+    println!("{kept} kept, {refused} refused");
 }

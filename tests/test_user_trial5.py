@@ -232,13 +232,29 @@ def test_a_batch_names_its_row_also_for_one_system(name, n, row):
     x[row] = BAD
     with pytest.raises(ValueError) as e:
         TAUT_CALLS[name](x)
-    # simulate_many names its argument before the rows' own prefix; a Batch names its rows
-    # by its argument (initial_states[i]).
-    prefix = {"simulate_many": "initial_states: states", "Batch": "initial_states"}.get(name, "states")
+    # simulate_many and a Batch name their rows by their argument (initial_states[i]).
+    prefix = {"simulate_many": "initial_states", "Batch": "initial_states"}.get(name, "states")
     assert str(e.value).startswith(f"{prefix}[{row}]: q (state[6:9]) must be a unit vector"), str(e.value)
     if name in ONE_STATE:
         with pytest.raises(ValueError, match=r"^q \(state\[6:9\]\) must be a unit vector"):
             TAUT_CALLS[name](BAD)
+
+
+@pytest.mark.parametrize("bad, said", [(BAD, "q (state[6:9]) must be a unit vector"),
+                                       (np.r_[np.nan, S[1:]], "state[0] must be finite, got NaN")])
+def test_simulate_many_names_its_argument_for_a_shared_start_as_for_its_rows(bad, said):
+    """One (24,) start shared by the runs: the refusal names ``initial_states`` (it named no
+    argument), as a row's names ``initial_states[i]`` and ``simulate``'s ``initial_state``."""
+    c = oq.OffsetController(P, oq.Circle(3.0, 0.3))
+    with pytest.raises(ValueError) as e:
+        oq.simulate_many(P, [c, c], bad, duration=0.01, warn=False)
+    assert str(e.value).startswith(f"initial_states: {said}"), str(e.value)
+    with pytest.raises(ValueError) as e:
+        oq.simulate_many(P, [c, c], np.stack([S, bad]), duration=0.01, warn=False)
+    assert str(e.value).startswith(f"initial_states[1]: {said}"), str(e.value)
+    with pytest.raises(ValueError) as e:
+        oq.simulate(P, c, duration=0.01, initial_state=bad, warn=False)
+    assert str(e.value).startswith(f"initial_state: {said}"), str(e.value)
 
 
 @pytest.mark.parametrize("name", sorted(SLACK_CALLS))

@@ -482,7 +482,9 @@ def simulate_many(params: Union[Params, Sequence[Params]],
 
     ``params`` and ``controllers`` (native ones) are one shared by all or a list of N;
     ``initial_states`` is ``(N, 24)``; ``duration`` and ``dt`` in s; ``threads=None`` uses
-    every core. Use :func:`offsetquad.simulate_many`, which returns a ``ManyResult``.
+    every core. A start off the manifold or outside ``|x_L| <= envelope`` is refused
+    (``ValueError`` naming ``initial_states[i]``). Use :func:`offsetquad.simulate_many`,
+    which returns a ``ManyResult``.
     """
 
 def step_inplace(params: Union[Params, Sequence[Params]], states: NDArray[np.float64],

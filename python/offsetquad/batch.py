@@ -180,9 +180,12 @@ def simulate_many(params, controllers, initial_states, duration: float = 40.0,
     not changed: every system runs its own copy, starting from the initial memory (so the
     results do not depend on what the controllers did before). A shared controller has its
     flat feed-forward tabulated once for all the copies. Ctrl-C stops every run within
-    ~0.1 s with :class:`SimulationInterrupted` carrying the partial :class:`ManyResult`. Controllers must be
-    native (:class:`OffsetController`, :class:`ZeroOffsetController`, ...). Diverging runs
-    do not raise: see ``diverged``. ``threads=None`` uses every core. Memory: the states
+    ~0.1 s with :class:`SimulationInterrupted` carrying the partial :class:`ManyResult`.
+    Controllers must be native (:class:`OffsetController`, :class:`ZeroOffsetController`,
+    ...). Diverging runs do not raise: see ``diverged``. A bad start does, before any run
+    is stepped: ``ValueError`` naming ``initial_states[i]`` (``initial_states`` when shared)
+    for a row off the manifold, non-finite or outside ``|x_L| <= envelope``.
+    ``threads=None`` uses every core. Memory: the states
     take ``N * (duration / dt / record_every) * 24 * 8`` bytes, so raise ``record_every``
     for big batches. With ``warn=True`` the systems' ``warnings`` are emitted as Python
     warnings, one per category for the whole batch (how many systems, the first one's

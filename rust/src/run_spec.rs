@@ -61,15 +61,19 @@ pub fn thrust_limits(values: &[f64], shape: &[usize]) -> Result<(f64, f64)> {
 pub type Failure = (&'static str, String, f64, usize);
 
 /// `initial_states` of shape `(24,)` (one taut state, shared) or `(N, 24)`, holding `values`:
-/// each checked on the manifold (a row's error names `initial_states: states[i]`).
+/// each checked on the manifold (a row's error names `initial_states[i]`, a shared
+/// state's `initial_states`).
 pub fn initial_states(values: &[f64], shape: &[usize]) -> Result<Vec<HybridState>> {
     crate::error::check_len("initial_states", values.len(), shape)?;
-    let named = under("initial_states");
+    // Rows are named `initial_states[i]` (as the envelope check names them), a shared
+    // state `initial_states`.
+    let row = |i: usize| crate::batch::read_state(values, i, false).map_err(|e| crate::batch::prefix_as(e, "initial_states", i, true));
     match shape {
-        [n, STATE_DIM] => (0..*n).map(|i| crate::batch::read_state(values, i, true).map(HybridState::Taut).map_err(&named)).collect(),
+        [n, STATE_DIM] => (0..*n).map(|i| row(i).map(HybridState::Taut)).collect(),
         _ => {
-            let x = crate::TautState::from_slice(values)?;
-            x.check_manifold(crate::state::MANIFOLD_TOL)?;
+            let named = under("initial_states");
+            let x = crate::TautState::from_slice(values).map_err(&named)?;
+            x.check_manifold(crate::state::MANIFOLD_TOL).map_err(&named)?;
             Ok(vec![HybridState::Taut(x)])
         }
     }
@@ -230,7 +234,7 @@ mod tests {
         let mut rows = [x, x, x].concat();
         assert_eq!(initial_states(&rows, &[3, STATE_DIM]).unwrap().len(), 3);
         rows[STATE_DIM + 6] += 0.5;
-        assert!(initial_states(&rows, &[3, STATE_DIM]).unwrap_err().to_string().starts_with("initial_states: states[1]: "));
+        assert!(initial_states(&rows, &[3, STATE_DIM]).unwrap_err().to_string().starts_with("initial_states[1]: "));
         assert!(initial_states(&rows[STATE_DIM..2 * STATE_DIM], &[STATE_DIM]).is_err());
     }
 

@@ -316,8 +316,8 @@ pub fn advance(
 /// long step's RK4 path makes). Such a step is taken as two halves, and each piece of it is
 /// kept only when it agrees with its own two halves to [`PIECE_TOL`] (step doubling: RK4's
 /// error over the piece is about 16/15 of the difference; the halves are kept), else
-/// halved again, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`; there the step is refused,
-/// naming `dt`. A step that [`advance`] takes is taken the same, bit for bit (its events
+/// split again, into 2 to 16 equal pieces as RK4's `h^5` local error asks, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`; there the step is
+/// refused, naming `dt`. A step that [`advance`] takes is taken the same, bit for bit (its events
 /// too); `max_events_per_step` then counts per piece. The events of the attempts not kept
 /// are dropped, which is why this takes a `Vec` where [`advance`] takes a callback.
 pub fn advance_in_pieces(
@@ -339,7 +339,7 @@ pub const MAX_SPLIT_DEPTH: u32 = 10;
 
 /// How closely a piece of a split step must agree with its two halves to be kept
 /// ([`advance_in_pieces`]): each vector of the slack layout (m, m/s, R's rows, rad/s)
-/// within `PIECE_TOL · (1 + |vector|)` ([`agree`]).
+/// within `PIECE_TOL · (1 + |vector|)`.
 pub const PIECE_TOL: f64 = 1e-6;
 
 /// The fixed arguments of one step taken in pieces.
@@ -381,14 +381,42 @@ fn piece_attempt(
 
 /// The piece of `h` s from `x` at `t` as two halves, each [`checked_piece`] at `depth`.
 fn halves(ctx: Ctx<'_>, x: &HybridState, t: f64, h: f64, depth: u32, events: &mut Vec<Event>) -> std::result::Result<HybridState, Failed> {
+    split_into(ctx, x, t, h, depth, 1, events)
+}
+
+/// The piece of `h` s from `x` at `t` as `2^levels` equal pieces (halves of halves), each
+/// [`checked_piece`] at `depth + levels - 1`.
+fn split_into(
+    ctx: Ctx<'_>,
+    x: &HybridState,
+    t: f64,
+    h: f64,
+    depth: u32,
+    levels: u32,
+    events: &mut Vec<Event>,
+) -> std::result::Result<HybridState, Failed> {
+    if levels == 0 {
+        return checked_piece(ctx, x, t, h, depth - 1, events);
+    }
     let half = 0.5 * h;
-    let y = checked_piece(ctx, x, t, half, depth, events)?;
-    checked_piece(ctx, &y, t + half, h - half, depth, events)
+    let y = split_into(ctx, x, t, half, depth + 1, levels - 1, events)?;
+    split_into(ctx, &y, t + half, h - half, depth + 1, levels - 1, events)
+}
+
+/// How many levels deeper than `depth` a piece whose halves disagree with it by `diff`
+/// is split: RK4's disagreement falls as `h^5`, so by `(diff / PIECE_TOL)^(1/5)` the
+/// pieces that should agree are that many times shorter (one level at least, at most
+/// four at once, so a disagreement that is not smooth, at an event, costs little more
+/// than halving; never past [`MAX_SPLIT_DEPTH`]).
+fn levels_for(diff: f64, depth: u32) -> u32 {
+    let want = ((diff / PIECE_TOL).log2() / 5.0).ceil();
+    let want = if want.is_finite() { want.clamp(1.0, 4.0) as u32 } else { 1 };
+    want.min(MAX_SPLIT_DEPTH - depth).max(1)
 }
 
 /// A piece of `h` s of a split step, at split depth `depth`: taken whole and as two plain
 /// halves; the halves are kept when the two agree ([`agree`]), else the piece is split
-/// further ([`halves`]) down to [`MAX_SPLIT_DEPTH`], where it fails.
+/// further ([`split_into`], [`levels_for`]) down to [`MAX_SPLIT_DEPTH`], where it fails.
 fn checked_piece(
     ctx: Ctx<'_>,
     x: &HybridState,
@@ -415,9 +443,9 @@ fn checked_piece(
                 events.drain(mark..mid);
                 Ok(y)
             }
-            Err(_) if deeper => {
+            Err(diff) if deeper => {
                 events.truncate(mark);
-                halves(ctx, x, t, h, depth + 1, events)
+                split_into(ctx, x, t, h, depth + 1, levels_for(diff, depth), events)
             }
             Err(diff) => Err(Failed::Disagree { t0: t, h, diff }),
         },

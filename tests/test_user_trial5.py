@@ -396,11 +396,9 @@ def test_a_misaligned_state_is_read_not_misread():
 # -- sweeps of refused references -------------------------------------------------------------
 
 
-def test_sweeps_of_refused_references_say_why_on_both_paths():
-    runs = []
-    for f in (0.3, 0.56, 0.6):
-        runs += sweep.expand({"duration": 0.05, "dt": 1e-3,
-                              "trajectory": {"type": "circle", "radius": 3.0, "frequency": f}})
+def on_both_paths(runs):
+    """The records of the sweep runs ``runs`` on the serial path, checked equal, key by key
+    (NaN equal to NaN), to the batched path's."""
     runs = [(f"r{i}", r.scenario) for i, r in enumerate(runs)]
     serial, batched = sweep.run_chunk(runs, batch="never"), sweep.run_chunk(runs, batch="always")
     for a, b in zip(serial, batched):
@@ -408,6 +406,15 @@ def test_sweeps_of_refused_references_say_why_on_both_paths():
         for k in a:
             same = a[k] == b[k] or (isinstance(a[k], float) and np.isnan(a[k]) and np.isnan(b[k]))
             assert same, (k, a[k], b[k])
+    return serial
+
+
+def test_sweeps_of_refused_references_say_why_on_both_paths():
+    runs = []
+    for f in (0.3, 0.56, 0.6):
+        runs += sweep.expand({"duration": 0.05, "dt": 1e-3,
+                              "trajectory": {"type": "circle", "radius": 3.0, "frequency": f}})
+    serial = on_both_paths(runs)
     ok, late, first = serial
     assert ok["status"] == "ok" and ok["message"] == ""
     assert late["status"] == "diverged" and late["diverged_time"] == 0.005
@@ -424,13 +431,7 @@ def test_a_sweep_member_starting_outside_the_envelope_is_refused_alone_on_both_p
     for x in (0.0, 1.0, 3.5, 2.0):
         runs += sweep.expand({"duration": 0.05, "dt": 1e-3, "envelope": 3.0,
                               "initial_state": {"type": "state", "x_load": [x, 0.0, 0.0]}})
-    runs = [(f"r{i}", r.scenario) for i, r in enumerate(runs)]
-    serial, batched = sweep.run_chunk(runs, batch="never"), sweep.run_chunk(runs, batch="always")
-    for a, b in zip(serial, batched):
-        assert a.keys() == b.keys()
-        for k in a:
-            same = a[k] == b[k] or (isinstance(a[k], float) and np.isnan(a[k]) and np.isnan(b[k]))
-            assert same, (k, a[k], b[k])
+    serial = on_both_paths(runs)
     assert [r["status"] for r in serial] == ["ok", "ok", "error", "ok"], serial
     assert serial[2]["message"].startswith("ValueError: initial_state: x_L (state[0:3]) must be inside "
                                            "the envelope |x_L| <= 3 m"), serial[2]["message"]

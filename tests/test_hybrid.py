@@ -544,3 +544,18 @@ def test_a_long_step_that_ends_inside_finds_the_impact_it_hides():
     assert fine is not None and abs(first_taut(0.03) - fine) < 1e-3
     coarse = first_taut(0.3)
     assert coarse is not None and abs(coarse - fine) < 0.01, (coarse, fine)
+
+
+@pytest.mark.parametrize("dt, kw", [(0.1, dict(cable="hybrid", restitution=1.0)), (0.07, {}),
+                                    (0.03, dict(cable="hybrid")), (0.01, dict(cable="hybrid", restitution=0.9))])
+def test_times_in_a_divergence_message_are_the_times_meant_not_float_noise(dt, kw):
+    """k * dt sums to 0.30000000000000004 for k = 3, dt = 0.1 (helper-78): the message says
+    "t = 0.3 s" (12 significant digits) and ``.time`` keeps the exact value; the times of a
+    hybrid refusal inside it are printed the same way."""
+    p = oq.Params.paper()
+    with pytest.raises(oq.DivergenceError) as info:
+        oq.simulate(p, oq.OffsetController(p, oq.Circle(3.0, 0.3)), duration=5.0, dt=dt, warn=False, **kw)
+    said, e = str(info.value), info.value
+    assert said.startswith(f"simulation diverged at t = {float(f'{e.time:.11e}')!r} s (step {e.step}): "), said
+    for t in re.findall(r"t = ([0-9.e+-]+) s", said):
+        assert len(t.replace(".", "").lstrip("0")) <= 12, said

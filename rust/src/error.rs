@@ -20,7 +20,7 @@ pub enum Error {
         expected: String,
     },
     /// The simulated state became non-finite or left the sane envelope.
-    #[error("simulation diverged at t = {time} s (step {step}): {reason}")]
+    #[error("simulation diverged at t = {} s (step {step}): {reason}", fmt_time(*.time))]
     Diverged {
         /// Simulated time of the first bad step, s.
         time: f64,
@@ -30,7 +30,7 @@ pub enum Error {
         reason: String,
     },
     /// The computation was stopped through its [`crate::cancel::Cancel`] flag (Ctrl-C).
-    #[error("interrupted at t = {time} s (step {step})")]
+    #[error("interrupted at t = {} s (step {step})", fmt_time(*.time))]
     Interrupted {
         /// Simulated time reached, s (0 where the computation has no time).
         time: f64,
@@ -105,6 +105,14 @@ pub fn fmt_shape(shape: &[usize]) -> String {
 /// that is long (`1e308`, not 309 digits).
 pub fn fmt_real(x: f64) -> String {
     compact(x.to_string())
+}
+
+/// A time (s) in a message: rounded to 12 significant digits, so a sum of steps shows as
+/// the time it is meant to be (`0.3`, not `0.30000000000000004`); the exact value is in
+/// the error's fields.
+pub fn fmt_time(t: f64) -> String {
+    let rounded: f64 = format!("{t:.11e}").parse().unwrap_or(t);
+    fmt_real(rounded)
 }
 
 /// `s` unchanged, unless it is a number written with more than 24 characters: then in

@@ -412,7 +412,8 @@ pub fn simulate_from(
 /// RK4 step with projection (taut) or by [`crate::dynamics::hybrid::advance`] (hybrid: located events, impacts).
 /// A run whose state becomes non-finite or leaves `|x_L| ≤ envelope` stops with
 /// [`Error::Diverged`] and keeps what it recorded; one whose `cancel` flag is raised stops
-/// within [`POLL_EVERY`] steps with [`Error::Interrupted`], also keeping its record.
+/// within [`POLL_EVERY`] steps (one step with the hybrid cable) with
+/// [`Error::Interrupted`], also keeping its record.
 pub fn simulate_cancellable(
     p: &Params,
     ctrl: &mut dyn Controller,
@@ -470,9 +471,12 @@ pub fn run_into<C: Controller + ?Sized>(
     let mut x = *x0;
     // The next step recorded (every `record_every`-th; a counter, not a division per step).
     let mut next_record = 0;
+    // A hybrid step may be taken in many pieces (a long or fast flight): such a run polls
+    // the flag at every step, so Ctrl-C does not wait for thousands of them.
+    let poll = if matches!(opts.cable, Cable::Hybrid(_)) { 1 } else { POLL_EVERY };
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
-        if k % POLL_EVERY == 0 {
+        if k % poll == 0 {
             cancel.check(t, k)?;
         }
         // The last sample's input is recorded but never applied: evaluating it leaves the

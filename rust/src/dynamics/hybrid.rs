@@ -56,7 +56,7 @@ use super::taut::step_taut;
 use super::taut::{energy, taut_derivative, tension};
 use super::Input;
 use crate::error::fmt_vec;
-use crate::error::{check_finite, Error, Result};
+use crate::error::{check_finite, fmt_time, Error, Result};
 use crate::integrate::rk4;
 use crate::params::Params;
 use crate::state::{SlackState, TautState, STATE_DIM};
@@ -552,18 +552,23 @@ impl Failed {
         let why = match self {
             Failed::Other(e) => return e,
             Failed::Beyond { t0, h, d, l } => format!(
-                "short enough to locate the taut event: the slack flight from t = {t0} s over {h} s carried the load \
+                "short enough to locate the taut event: the slack flight from t = {} s over {} s carried the load \
                  to {d} m from the suspension point, beyond the cable length L = {l} m, and no crossing of L was found \
-                 inside it (a fast spin or a long step){fix}"
+                 inside it (a fast spin or a long step){fix}",
+                fmt_time(t0),
+                fmt_time(h)
             ),
             Failed::Inward { t0, v } => format!(
-                "short enough to locate the taut event: the cable reached full length at t = {t0} s with the load \
-                 moving inward at {v} m/s, a crossing only the step's RK4 path makes (a fast spin or a long step){fix}"
+                "short enough to locate the taut event: the cable reached full length at t = {} s with the load \
+                 moving inward at {v:.3e} m/s, a crossing only the step's RK4 path makes (a fast spin or a long step){fix}",
+                fmt_time(t0)
             ),
             Failed::Disagree { t0, h, diff } => format!(
-                "short enough for RK4 on the flight: the step was split, and its piece from t = {t0} s of {h} s and \
+                "short enough for RK4 on the flight: the step was split, and its piece from t = {} s of {} s and \
                  that piece's two halves disagree by {diff:.2e} (relative; at most {PIECE_TOL:.0e} is kept) (a fast \
-                 spin or a long step){fix}"
+                 spin or a long step){fix}",
+                fmt_time(t0),
+                fmt_time(h)
             ),
         };
         Error::invalid("dt", format!("{dt} s"), why)

@@ -380,7 +380,8 @@ fn steps_in_pieces_equal_advance_where_it_succeeds_and_resolve_its_flight_refusa
                 println!("trial {trial} dt {dt}: {} events, {d:.2e} from the fine run", events.len());
                 worst = worst.max(d);
                 // Each kept piece's error is about 1/15 of its disagreement (<= PIECE_TOL) with
-                // the piece taken whole; at most 2^MAX_SPLIT_DEPTH pieces add up.
+                // the piece taken whole; at most 2^MAX_SPLIT_DEPTH pieces add up. (With e = 0
+                // here: a bouncing cascade can amplify them, helper-78 found 1.5e-3 at e = 0.9.)
                 assert!(d <= PIECE_TOL * f64::from(1u32 << MAX_SPLIT_DEPTH), "trial {trial}: {d:e} from the fine run");
             }
             (Ok(_), Err(e)) => panic!("trial {trial}: advance takes the step, in pieces refused: {e}"),

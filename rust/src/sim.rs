@@ -473,10 +473,11 @@ pub fn run_into<C: Controller + ?Sized>(
     let mut next_record = 0;
     // A hybrid step may be taken in many pieces (a long or fast flight): such a run polls
     // the flag at every step, so Ctrl-C does not wait for thousands of them.
-    let poll = if matches!(opts.cable, Cable::Hybrid(_)) { 1 } else { POLL_EVERY };
+    // (A flag, not a variable modulus: `k % POLL_EVERY` stays a mask in the taut loop.)
+    let every_step = matches!(opts.cable, Cable::Hybrid(_));
     for k in 0..=n {
         let t = if k == n { opts.duration } else { k as f64 * opts.dt };
-        if k % poll == 0 {
+        if every_step || k % POLL_EVERY == 0 {
             cancel.check(t, k)?;
         }
         // The last sample's input is recorded but never applied: evaluating it leaves the

@@ -450,7 +450,7 @@ pub fn run_into<C: Controller + ?Sized>(
         (HybridState::Slack(_), Cable::Taut) => Err(Error::invalid("initial_mode", "'slack'", "'taut' unless the cable model is hybrid")),
     };
     check?;
-    check_envelope(x0, opts.envelope, "initial_state")?;
+    check_envelope(x0, opts.envelope, || "initial_state".to_string())?;
     let rotors = opts.vehicle.rotors.as_ref();
     let mut rotor_state = crate::vehicle::RotorState::new();
     let aero = opts.vehicle.drag.as_ref();
@@ -633,11 +633,11 @@ fn stopped(e: Error, t: f64, k: usize) -> Error {
 /// Refuses a start `x0` (the argument `name`) whose load is outside the run's envelope
 /// `|x_L| <= envelope`: stepping it would report a divergence at step 1 that the run did not
 /// cause.
-pub(crate) fn check_envelope(x0: &HybridState, envelope: f64, name: &str) -> Result<()> {
+pub(crate) fn check_envelope(x0: &HybridState, envelope: f64, name: impl FnOnce() -> String) -> Result<()> {
     let r = x0.load_position().norm();
     if r > envelope {
         return Err(Error::invalid(
-            format!("{name}: x_L (state[0:3])"),
+            format!("{}: x_L (state[0:3])", name()),
             format!("|x_L| = {} m", fmt_real(r)),
             format!("inside the envelope |x_L| <= {} m (a run stops when the load leaves it)", fmt_real(envelope)),
         ));
@@ -660,8 +660,7 @@ pub(crate) fn check_many(plants: usize, ctrls: usize, starts: &[HybridState], op
         }
     }
     for (i, x) in starts.iter().enumerate() {
-        let name = if x0 == 1 { "initial_states".to_string() } else { format!("initial_states[{i}]") };
-        check_envelope(x, opts.envelope, &name)?;
+        check_envelope(x, opts.envelope, || if x0 == 1 { "initial_states".to_string() } else { format!("initial_states[{i}]") })?;
     }
     let steps = opts.steps()?;
     let samples = (steps / opts.record_every + 2) as f64 * n as f64;

@@ -13,7 +13,7 @@ import numpy as np
 from ..batch import simulate_many
 from ..errors import DivergenceError
 from ..scenario import Scenario
-from ..sim import final_error, final_window
+from ..sim import RUN_DEFAULTS, final_error, final_window
 from .common import OUTPUTS, TOP_INPUTS
 
 
@@ -73,7 +73,7 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
     """Output records of runs sharing duration, dt, cable, record_every and the initial
     mode, in one ``simulate_many`` call (samples after a divergence are ignored)."""
     sc0 = group[0]
-    envelope = sc0.get("envelope", 1e4)
+    envelope = sc0.get("envelope", RUN_DEFAULTS["envelope"])
     built, records = [], [None] * len(group)
     for k, scenario in enumerate(group):
         try:
@@ -96,7 +96,7 @@ def _evaluate_batch(group: List[Mapping[str, Any]], threads: int) -> List[Dict[s
                             np.stack([b[2] for _, b in built]), duration=sc0["duration"],
                             dt=sc0["dt"], cable=sc0["cable"], threads=threads,
                             record_every=sc0["record_every"], warn=False,
-                            restitution=sc0.get("restitution", 0.0), envelope=sc0.get("envelope", 1e4))
+                            restitution=sc0.get("restitution", 0.0), envelope=envelope)
     except _REFUSED as exc:
         for k, _ in built:
             records[k] = _error(exc)

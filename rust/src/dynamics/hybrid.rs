@@ -316,9 +316,10 @@ pub fn advance(
 /// long step's RK4 path makes). Such a step is taken as two halves, and each piece of it is
 /// kept only when it agrees with its own two halves to [`PIECE_TOL`] (step doubling: RK4's
 /// error over the piece is about 16/15 of the difference; the halves are kept), else
-/// split again, into 2 to 16 equal pieces as RK4's `h^5` local error asks, down to pieces of `dt / 2^MAX_SPLIT_DEPTH`; there the step is
-/// refused, naming `dt`. A step that [`advance`] takes is taken the same, bit for bit (its events
-/// too); `max_events_per_step` then counts per piece. The events of the attempts not kept
+/// split again, into 2 to 16 equal pieces as RK4's `h^5` local error asks, down to pieces
+/// of `dt / 2^MAX_SPLIT_DEPTH`; there the step is refused, naming `dt`. A step that
+/// [`advance`] takes is taken the same, bit for bit (its events too);
+/// `max_events_per_step` then counts per piece. The events of the attempts not kept
 /// are dropped, which is why this takes a `Vec` where [`advance`] takes a callback.
 pub fn advance_in_pieces(
     p: &Params,
@@ -359,7 +360,7 @@ pub(crate) fn advance_in_pieces_unchecked(
     match attempt(p, x, u, t, dt, opts, &mut |e| events.push(e)) {
         Err(f) if f.splits() => {
             events.truncate(mark);
-            halves((p, u, opts), x, t, dt, 1, events)
+            split_into((p, u, opts), x, t, dt, 1, 1, events)
         }
         other => other,
     }
@@ -379,13 +380,8 @@ fn piece_attempt(
     Ok(check_result(&y)?)
 }
 
-/// The piece of `h` s from `x` at `t` as two halves, each [`checked_piece`] at `depth`.
-fn halves(ctx: Ctx<'_>, x: &HybridState, t: f64, h: f64, depth: u32, events: &mut Vec<Event>) -> std::result::Result<HybridState, Failed> {
-    split_into(ctx, x, t, h, depth, 1, events)
-}
-
 /// The piece of `h` s from `x` at `t` as `2^levels` equal pieces (halves of halves), each
-/// [`checked_piece`] at `depth + levels - 1`.
+/// a [`checked_piece`] at split depth `depth` (the pieces' own).
 fn split_into(
     ctx: Ctx<'_>,
     x: &HybridState,
@@ -396,11 +392,11 @@ fn split_into(
     events: &mut Vec<Event>,
 ) -> std::result::Result<HybridState, Failed> {
     if levels == 0 {
-        return checked_piece(ctx, x, t, h, depth - 1, events);
+        return checked_piece(ctx, x, t, h, depth, events);
     }
     let half = 0.5 * h;
-    let y = split_into(ctx, x, t, half, depth + 1, levels - 1, events)?;
-    split_into(ctx, &y, t + half, h - half, depth + 1, levels - 1, events)
+    let y = split_into(ctx, x, t, half, depth, levels - 1, events)?;
+    split_into(ctx, &y, t + half, h - half, depth, levels - 1, events)
 }
 
 /// How many levels deeper than `depth` a piece whose halves disagree with it by `diff`
@@ -430,7 +426,7 @@ fn checked_piece(
     let whole = match piece_attempt(ctx, x, t, h, events) {
         Err(f) if f.splits() && deeper => {
             events.truncate(mark);
-            return halves(ctx, x, t, h, depth + 1, events);
+            return split_into(ctx, x, t, h, depth + 1, 1, events);
         }
         other => other?,
     };
@@ -445,13 +441,14 @@ fn checked_piece(
             }
             Err(diff) if deeper => {
                 events.truncate(mark);
-                split_into(ctx, x, t, h, depth + 1, levels_for(diff, depth), events)
+                let levels = levels_for(diff, depth);
+                split_into(ctx, x, t, h, depth + levels, levels, events)
             }
             Err(diff) => Err(Failed::Disagree { t0: t, h, diff }),
         },
         Err(f) if f.splits() && deeper => {
             events.truncate(mark);
-            halves(ctx, x, t, h, depth + 1, events)
+            split_into(ctx, x, t, h, depth + 1, 1, events)
         }
         Err(f) => Err(f),
     }
@@ -473,11 +470,7 @@ fn agree(p: &Params, a: &HybridState, b: &HybridState) -> std::result::Result<()
 
 /// The largest relative difference of [`agree`].
 fn disagreement(p: &Params, a: &HybridState, b: &HybridState) -> f64 {
-    let slack = |x: &HybridState| match x {
-        HybridState::Taut(s) => to_slack(p, s).to_array(),
-        HybridState::Slack(s) => s.to_array(),
-    };
-    let (a, b) = (slack(a), slack(b));
+    let (a, b) = (a.slack_view(p).to_array(), b.slack_view(p).to_array());
     let norm = |v: &[f64]| v.iter().map(|x| x * x).sum::<f64>().sqrt();
     a.chunks_exact(3).zip(b.chunks_exact(3)).fold(0.0, |worst: f64, (u, w)| {
         let d = [u[0] - w[0], u[1] - w[1], u[2] - w[2]];
